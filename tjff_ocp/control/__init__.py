@@ -1,0 +1,1 @@
+"""Trim, linearization, LQR and time-varying LQR for the TJ-FlyingFish (issue 4)."""

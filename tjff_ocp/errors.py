@@ -1,0 +1,64 @@
+"""Typed errors of tjff-ocp.
+
+Every error a user can cause (a bad file, infeasible request, failed solve) is a subclass of
+:class:`TjffError`; the command-line interface prints ``str(err)`` as one line and exits non-zero,
+without a traceback.
+"""
+from __future__ import annotations
+
+
+class TjffError(Exception):
+    """Base class of all errors raised by tjff-ocp for user-facing problems."""
+
+
+class InputFileError(TjffError):
+    """A user-written file (YAML, CSV, ULog) is malformed or violates its schema.
+
+    Parameters
+    ----------
+    path
+        The file.
+    message
+        What is wrong and what was expected.
+    key
+        Dotted key path (YAML) or column name (CSV), if known.
+    line
+        1-based line number (YAML) or row number (CSV), if known.
+    """
+
+    def __init__(self, path: str, message: str, key: str | None = None, line: int | None = None):
+        self.path = str(path)
+        self.key = key
+        self.line = line
+        self.message = message
+        where = self.path if line is None else f"{self.path}:{line}"
+        text = f"{where}: {key}: {message}" if key else f"{where}: {message}"
+        super().__init__(text)
+
+
+class ParameterFileError(InputFileError):
+    """The vehicle parameter file is invalid."""
+
+
+class SpecError(InputFileError):
+    """A problem/maneuver/controller specification file is invalid."""
+
+
+class DataError(InputFileError):
+    """Measured or bench data is unusable (NaN, non-monotonic time, missing columns, ...)."""
+
+
+class ModelError(TjffError):
+    """A model cannot be built from the given parameters or options."""
+
+
+class SimulationError(TjffError):
+    """A simulation failed (integrator error, non-finite state)."""
+
+
+class SolveError(TjffError):
+    """An optimization (optimal control, trim, fit) did not succeed."""
+
+
+class TrimError(SolveError):
+    """No equilibrium exists (or none was found) for the requested condition."""

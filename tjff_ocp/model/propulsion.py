@@ -1,0 +1,64 @@
+"""Propulsion: rotor geometry, tilt directions, thruster curves and the wrench tau_p.
+
+Paper eqs. 23-31 under the geometry that reproduces them exactly (errata 6):
+
+- rotor i sits at r_i = L [cos a_i, sin a_i, 0] in the body frame (FRD), a = (45, 225, -45, 135) deg:
+  1 front-right, 2 rear-left, 3 front-left, 4 rear-right;
+- unit i tilts about its arm axis e_a,i = r_i / L by beta_i;
+- its thrust direction is d_i = sin(beta_i) (e_z x e_a,i) - cos(beta_i) e_z: **beta = 0 is thrust
+  straight up (-z_b), beta = +90 deg is thrust horizontal along e_z x e_a,i**. The paper's text
+  convention (0 = rotor forward, +90 = up) is beta_text = 90 deg - beta;
+- force F_i = T_i d_i, moment r_i x F_i + s_i Q_i d_i with spin signs s = (+1, +1, -1, -1).
+
+Thruster curves: T = K_t1 w|w| + K_t2 w + K_t3, Q likewise (eqs. 30-31 in the w|w| form of errata 7),
+with coefficients mixed per rotor by the medium it is in (eqs. 32-33 made smooth, see surface.py).
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["ROTOR_AZIMUTH", "rotor_positions", "thrust_directions", "thruster_curve", "tau_p"]
+
+#: Azimuth a_i of each rotor arm [rad], measured from x_b towards y_b (errata 6).
+ROTOR_AZIMUTH = np.deg2rad([45.0, 225.0, -45.0, 135.0])
+
+
+def rotor_positions(L) -> list[ca.SX]:
+    """Rotor hub positions r_i = L [cos a_i, sin a_i, 0] in the body frame [m]."""
+    return [ca.vertcat(L * np.cos(a), L * np.sin(a), 0) for a in ROTOR_AZIMUTH]
+
+
+def thrust_directions(beta) -> list[ca.SX]:
+    """Unit thrust directions d_i(beta_i) in the body frame (errata 6).
+
+    d_i = sin(beta_i) (e_z x e_a,i) - cos(beta_i) e_z, with e_z x e_a = [-sin a, cos a, 0].
+    """
+    out = []
+    for i, a in enumerate(ROTOR_AZIMUTH):
+        s, c = ca.sin(beta[i]), ca.cos(beta[i])
+        out.append(ca.vertcat(-np.sin(a) * s, np.cos(a) * s, -c))
+    return out
+
+
+def thruster_curve(K, omega) -> ca.SX:
+    """K[0] w|w| + K[1] w + K[2]: thrust [N] or reaction torque [N m] at propeller speed w [rad/s]."""
+    return K[0] * omega * ca.fabs(omega) + K[1] * omega + K[2]
+
+
+def tau_p(T, Q, beta, L, spin) -> ca.SX:
+    """Propulsion wrench tau_p = [X, Y, Z, K, M, N] in the body frame [N, N m] (paper eqs. 23-29).
+
+    Parameters
+    ----------
+    T, Q : (4,) thrust [N] and reaction torque magnitude [N m] of each unit
+    beta : (4,) tilt angles [rad] (beta = 0: thrust up)
+    L : arm length [m]
+    spin : (4,) spin signs s_i (+1, +1, -1, -1)
+    """
+    F = ca.SX.zeros(3, 1)
+    Mo = ca.SX.zeros(3, 1)
+    for r, d, Ti, Qi, si in zip(rotor_positions(L), thrust_directions(beta), ca.vertsplit(T), ca.vertsplit(Q), spin):
+        F += Ti * d
+        Mo += ca.cross(r, Ti * d) + si * Qi * d
+    return ca.vertcat(F, Mo)

@@ -1,0 +1,188 @@
+"""``tjff-ocp fit-thruster``: identify a propulsion unit from a bench recording (section 5.1).
+
+Usage::
+
+    tjff-ocp fit-thruster BENCH.csv --medium water --out DIR [--force] [--tare] [--no-constant] ...
+    python3 -m tjff_ocp.thruster.cli fit-thruster BENCH.csv --medium air --out DIR
+
+Writes into ``DIR`` (created if needed; existing result files are only replaced with
+``--force``): ``thruster_<medium>.yaml`` (vehicle-file fragment, only if the fit is physical),
+``fit.json``, ``steady_points.csv``, ``signals.png``, ``fit_thrust.png``, ``fit_torque.png``.
+Exits 0 on success; a refused fit is saved (``fit.json`` with ``status: refused``) and raised as
+:class:`~tjff_ocp.errors.SolveError`, so the command exits non-zero.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from tjff_ocp.errors import SolveError, TjffError
+from tjff_ocp.thruster.bench import read_bench_csv
+from tjff_ocp.thruster.pipeline import MEDIA, IdentifyOptions, identify
+from tjff_ocp.thruster.report import output_names, write_fragment, write_steady_points, write_summary
+from tjff_ocp.thruster.segments import SegmentOptions
+
+__all__ = ["register", "run", "main"]
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0 (got {text})")
+    return v
+
+
+def _sign(text: str) -> float:
+    if text not in ("1", "+1", "-1"):
+        raise argparse.ArgumentTypeError(f"expected +1 or -1 (got {text!r})")
+    return float(text)
+
+
+def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the ``fit-thruster`` subcommand to ``subparsers``.
+
+    Parameters
+    ----------
+    subparsers
+        From ``parser.add_subparsers()``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The subcommand's parser (``func`` is set to :func:`run`).
+    """
+    d = SegmentOptions()
+    p = subparsers.add_parser(
+        "fit-thruster", help="fit thrust and torque curves (eqs. 30-31) to bench data (paper section 5.1)",
+        description="Identify T(omega) and Q(omega) of one propulsion unit from a throttle-step bench "
+                    "recording: zero-phase low-pass filter, steady segments, quadratic fits with 95%% "
+                    "confidence intervals, MAPE (eq. 34) for throttle up and down. The bench CSV format "
+                    "is documented in docs/thruster_identification.md.")
+    p.add_argument("bench", metavar="BENCH.csv", help="bench recording (columns t [s], omega [rad/s], "
+                   "thrust [N], torque [N m], optional t_omega [s], throttle [-])")
+    p.add_argument("--medium", required=True, choices=MEDIA, help="medium of the recording")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if needed)")
+    p.add_argument("--force", action="store_true", help="replace result files already in DIR")
+    p.add_argument("--no-constant", action="store_true",
+                   help="fit without the constant terms K_t3, K_q3 (fixed at 0)")
+    p.add_argument("--tare", action="store_true",
+                   help="subtract the mean force/torque of the rest segments (rotor stopped) before fitting")
+    p.add_argument("--offset-tol", type=_positive, default=0.05, metavar="FRAC",
+                   help="refuse a significant constant term larger than FRAC of the largest fitted value "
+                        "(default 0.05)")
+    p.add_argument("--gear-ratio", type=_positive, default=1.0, metavar="R",
+                   help="measured speed / propeller speed, if the sensor is on the motor side (default 1)")
+    p.add_argument("--thrust-sign", type=_sign, default=1.0, metavar="+1|-1",
+                   help="multiply the thrust channel (sensor axis against the thrust)")
+    p.add_argument("--torque-sign", type=_sign, default=1.0, metavar="+1|-1",
+                   help="multiply the torque channel (sensor axis against the reaction torque)")
+    p.add_argument("--f-pass", type=_positive, default=10.0, metavar="HZ", help="filter pass band edge (default 10)")
+    p.add_argument("--f-stop", type=_positive, default=40.0, metavar="HZ", help="filter stop band edge (default 40)")
+    p.add_argument("--window", type=_positive, default=d.window, metavar="S",
+                   help=f"steady-state test window (default {d.window} s)")
+    p.add_argument("--min-duration", type=_positive, default=d.min_duration, metavar="S",
+                   help=f"shortest steady segment (default {d.min_duration} s)")
+    p.add_argument("--trim", type=float, default=d.trim, metavar="S",
+                   help=f"trimmed at both ends of a steady segment (default {d.trim} s)")
+    p.add_argument("--rel-tol", type=_positive, default=d.rel_tol, metavar="FRAC",
+                   help=f"allowed change within the window relative to the level (default {d.rel_tol})")
+    p.add_argument("--range-tol", type=_positive, default=d.range_tol, metavar="FRAC",
+                   help=f"allowed change relative to the signal's full range (default {d.range_tol})")
+    p.add_argument("--rest-frac", type=_positive, default=d.rest_frac, metavar="FRAC",
+                   help=f"segments slower than FRAC of the fastest are rest, not fitted (default {d.rest_frac})")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
+    p.set_defaults(func=run)
+    return p
+
+
+def _options(args: argparse.Namespace) -> IdentifyOptions:
+    if args.trim < 0:
+        raise TjffError(f"--trim must be >= 0 (got {args.trim})")
+    if not args.f_pass < args.f_stop:
+        raise TjffError(f"--f-pass ({args.f_pass} Hz) must be below --f-stop ({args.f_stop} Hz)")
+    seg = SegmentOptions(window=args.window, min_duration=args.min_duration, trim=args.trim,
+                         rel_tol=args.rel_tol, range_tol=args.range_tol, rest_frac=args.rest_frac)
+    return IdentifyOptions(f_pass=args.f_pass, f_stop=args.f_stop, segments=seg, constant=not args.no_constant,
+                           offset_tol=args.offset_tol, tare=args.tare, thrust_sign=args.thrust_sign,
+                           torque_sign=args.torque_sign)
+
+
+def _table(fit) -> str:  # type: ignore[no-untyped-def]
+    lines = ["MAPE (eq. 34)      throttle up   throttle down",
+             *(f"{q:<18} {fit.mape[q]['up']:>9.2f} %   {fit.mape[q]['down']:>11.2f} %" for q in ("thrust", "torque"))]
+    for pf in (fit.thrust, fit.torque):
+        for i in range(3):
+            if pf.free[i]:
+                lo, hi = pf.ci95[i]
+                lines.append(f"{pf.symbol}{i + 1} = {pf.coef[i]:.5g} {pf.coef_units[i]}  (95% CI {lo:.4g} .. {hi:.4g})")
+            else:
+                lines.append(f"{pf.symbol}{i + 1} = 0 {pf.coef_units[i]}  (fixed)")
+    lines.append(f"valid for omega in [{fit.omega_min:.4g}, {fit.omega_max:.4g}] rad/s")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``fit-thruster`` with parsed arguments; return the exit code (0 on success).
+
+    Raises
+    ------
+    TjffError
+        Bad input (:class:`~tjff_ocp.errors.DataError`), existing outputs without ``--force``,
+        or a refused fit (:class:`~tjff_ocp.errors.SolveError`, after the results are saved).
+    """
+    def say(msg: str) -> None:
+        if not args.quiet:
+            print(f"fit-thruster: {msg}", file=sys.stderr, flush=True)
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise TjffError(f"{out}: --out must be a directory (it is a file)")
+    names = output_names(args.medium)
+    if args.no_plots:
+        names = [n for n in names if not n.endswith(".png")]
+    existing = [n for n in names if (out / n).exists()]
+    if existing and not args.force:
+        raise TjffError(f"{out / existing[0]}: exists; pass --force to replace the results in {out} "
+                        "or choose another --out")
+    options = _options(args)
+    say(f"reading {args.bench}")
+    bench = read_bench_csv(args.bench, gear_ratio=args.gear_ratio)
+    ident = identify(bench, args.medium, options, progress=say)
+    out.mkdir(parents=True, exist_ok=True)
+    write_steady_points(ident, out / "steady_points.csv")
+    write_summary(ident, options, out / "fit.json")
+    if not args.no_plots:
+        from tjff_ocp.thruster.plots import save_plots  # matplotlib only when plotting
+        say("plotting")
+        save_plots(ident, out)
+    if not ident.fit.ok:
+        stale = out / f"thruster_{args.medium}.yaml"
+        note = f"; the existing {stale.name} is from an earlier run" if stale.exists() else ""
+        raise SolveError(f"{args.bench}: thruster fit refused ({'; '.join(ident.fit.problems)}); "
+                         f"details in {out / 'fit.json'}{note}")
+    write_fragment(ident, out / f"thruster_{args.medium}.yaml")
+    print(_table(ident.fit))
+    print(f"wrote {', '.join(str(out / n) for n in names)}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry point (``python3 -m tjff_ocp.thruster.cli fit-thruster ...``)."""
+    parser = argparse.ArgumentParser(prog="tjff-ocp")
+    sub = parser.add_subparsers(dest="command", required=True)
+    register(sub)
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except TjffError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
