@@ -130,11 +130,12 @@ def _parse_header(path: str, header: list[str], line: int) -> tuple[dict[str, in
             f = units[match[0]]
         index[name] = i
         factor[name] = f
-    for name in _REQUIRED:
-        if name not in index:
-            found = ", ".join(h.strip() for h in header) or "none"
-            raise DataError(path, f"missing column '{name} [{_SI_UNIT[name]}]' (found: {found})",
-                            key=name, line=line)
+    missing = [name for name in _REQUIRED if name not in index]
+    if missing:
+        found = ", ".join(h.strip() for h in header) or "none"
+        what = ", ".join(f"'{m} [{_SI_UNIT[m]}]'" for m in missing)
+        raise DataError(path, f"missing column{'s' if len(missing) > 1 else ''} {what} (found: {found})",
+                        key=missing[0], line=line)
     return index, factor, ignored
 
 

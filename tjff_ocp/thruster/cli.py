@@ -18,12 +18,20 @@ import sys
 from pathlib import Path
 
 from tjff_ocp.errors import SolveError, TjffError
+from tjff_ocp.thruster import MEDIA
 from tjff_ocp.thruster.bench import read_bench_csv
-from tjff_ocp.thruster.pipeline import MEDIA, IdentifyOptions, identify
-from tjff_ocp.thruster.report import output_names, write_fragment, write_steady_points, write_summary
 from tjff_ocp.thruster.segments import SegmentOptions
 
-__all__ = ["register", "run", "main"]
+# scipy, matplotlib and the vehicle schema are imported in run(), so that registering the
+# subcommand (every start of the tjff-ocp command line) stays cheap.
+
+__all__ = ["register", "run", "main", "output_names"]
+
+
+def output_names(medium: str, plots: bool = True) -> list[str]:
+    """Names of the files ``fit-thruster`` writes into its output directory."""
+    names = [f"thruster_{medium}.yaml", "fit.json", "steady_points.csv"]
+    return names + (["signals.png", "fit_thrust.png", "fit_torque.png"] if plots else [])
 
 
 def _positive(text: str) -> float:
@@ -100,11 +108,17 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
-def _options(args: argparse.Namespace) -> IdentifyOptions:
+def _check_args(args: argparse.Namespace) -> None:
     if args.trim < 0:
         raise TjffError(f"--trim must be >= 0 (got {args.trim})")
     if not args.f_pass < args.f_stop:
         raise TjffError(f"--f-pass ({args.f_pass} Hz) must be below --f-stop ({args.f_stop} Hz)")
+
+
+def _options(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    """Build :class:`~tjff_ocp.thruster.pipeline.IdentifyOptions` from the arguments."""
+    from tjff_ocp.thruster.pipeline import IdentifyOptions
+
     seg = SegmentOptions(window=args.window, min_duration=args.min_duration, trim=args.trim,
                          rel_tol=args.rel_tol, range_tol=args.range_tol, rest_frac=args.rest_frac)
     return IdentifyOptions(f_pass=args.f_pass, f_stop=args.f_stop, segments=seg, constant=not args.no_constant,
@@ -113,8 +127,12 @@ def _options(args: argparse.Namespace) -> IdentifyOptions:
 
 
 def _table(fit) -> str:  # type: ignore[no-untyped-def]
+    """The MAPE table (as the paper's Table 2) and the coefficients with their intervals."""
+    def pct(x: float) -> str:
+        return "n/a" if x != x else f"{x:.2f} %"
+
     lines = ["MAPE (eq. 34)      throttle up   throttle down",
-             *(f"{q:<18} {fit.mape[q]['up']:>9.2f} %   {fit.mape[q]['down']:>11.2f} %" for q in ("thrust", "torque"))]
+             *(f"{q:<18} {pct(fit.mape[q]['up']):>11}   {pct(fit.mape[q]['down']):>13}" for q in ("thrust", "torque"))]
     for pf in (fit.thrust, fit.torque):
         for i in range(3):
             if pf.free[i]:
@@ -139,19 +157,21 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"fit-thruster: {msg}", file=sys.stderr, flush=True)
 
+    _check_args(args)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise TjffError(f"{out}: --out must be a directory (it is a file)")
-    names = output_names(args.medium)
-    if args.no_plots:
-        names = [n for n in names if not n.endswith(".png")]
+    names = output_names(args.medium, plots=not args.no_plots)
     existing = [n for n in names if (out / n).exists()]
     if existing and not args.force:
         raise TjffError(f"{out / existing[0]}: exists; pass --force to replace the results in {out} "
                         "or choose another --out")
-    options = _options(args)
     say(f"reading {args.bench}")
     bench = read_bench_csv(args.bench, gear_ratio=args.gear_ratio)
+    options = _options(args)
+    from tjff_ocp.thruster.pipeline import identify
+    from tjff_ocp.thruster.report import write_fragment, write_steady_points, write_summary
+
     ident = identify(bench, args.medium, options, progress=say)
     out.mkdir(parents=True, exist_ok=True)
     write_steady_points(ident, out / "steady_points.csv")
@@ -180,8 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except TjffError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 1
+        print(f"tjff-ocp fit-thruster: error: {err}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

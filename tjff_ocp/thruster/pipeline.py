@@ -11,14 +11,13 @@ from typing import Callable
 import numpy as np
 
 from tjff_ocp.errors import DataError
+from tjff_ocp.thruster import MEDIA
 from tjff_ocp.thruster.bench import BenchData, align_to_force_time
 from tjff_ocp.thruster.filtering import LowPassDesign, design_lowpass, zero_phase_filter
 from tjff_ocp.thruster.fit import ThrusterFit, fit_thruster
 from tjff_ocp.thruster.segments import Segment, SegmentOptions, find_steady_segments
 
 __all__ = ["IdentifyOptions", "Identification", "identify", "MEDIA"]
-
-MEDIA = ("water", "air")
 
 
 @dataclass(frozen=True)

@@ -88,7 +88,8 @@ def plot_fit(ident: Identification, quantity: str) -> Figure:
     ax, axr = fig.subplots(2, 1, sharex=True, height_ratios=(3, 1))
     wg = np.linspace(ident.fit.omega_min, ident.fit.omega_max, 200)
     c = fit.coef
-    ax.plot(wg, fit(wg), "k-", label=f"fit: {c[0]:.4g} w|w| + {c[1]:.3g} w + {c[2]:.3g}")
+    label = f"fit: {c[0]:.4g} w|w| {'-' if c[1] < 0 else '+'} {abs(c[1]):.3g} w {'-' if c[2] < 0 else '+'} {abs(c[2]):.3g}"
+    ax.plot(wg, fit(wg), "k-", label=label)
     ax.fill_between(wg, fit(wg) - fit.band(wg), fit(wg) + fit.band(wg), color="k", alpha=0.12,
                     label="95% confidence band")
     for k in ("up", "down"):

@@ -10,8 +10,6 @@
 """
 from __future__ import annotations
 
-import csv
-import json
 import math
 from pathlib import Path
 
@@ -20,20 +18,19 @@ import yaml
 
 from tjff_ocp.errors import ParameterFileError
 from tjff_ocp.params import ThrusterMediumSpec
+from tjff_ocp.results import to_jsonable, write_csv, write_json
 from tjff_ocp.thruster.pipeline import Identification, IdentifyOptions
 from tjff_ocp.yamlio import validate_data
 
-__all__ = ["fragment", "write_fragment", "summary", "write_summary", "write_steady_points", "output_names"]
-
-
-def output_names(medium: str) -> list[str]:
-    """Names of the files a run writes into its output directory."""
-    return [f"thruster_{medium}.yaml", "fit.json", "steady_points.csv",
-            "signals.png", "fit_thrust.png", "fit_torque.png"]
+__all__ = ["fragment", "write_fragment", "summary", "write_summary", "write_steady_points"]
 
 
 def _r(x: float) -> float:
     return float(f"{x:.6g}")
+
+
+def _pct(x: float) -> str:
+    return "n/a" if math.isnan(x) else f"{x:.2f}%"
 
 
 def fragment(ident: Identification) -> dict:
@@ -54,7 +51,7 @@ def fragment(ident: Identification) -> dict:
         rel = 100 * (fit.ci95[0, 1] - fit.coef[0]) / abs(fit.coef[0])
         const = "" if fit.free[2] else f", {fit.symbol}3 fixed at 0"
         return (f"bench: fitted by tjff-ocp fit-thruster from {name} ({n} steady segments{const}; "
-                f"95% CI of {fit.symbol}1 +-{rel:.1f}%), MAPE {q} up {m[q]['up']:.2f}%, down {m[q]['down']:.2f}% "
+                f"95% CI of {fit.symbol}1 +-{rel:.1f}%), MAPE {q} up {_pct(m[q]['up'])}, down {_pct(m[q]['down'])} "
                 f"(eq. 34); valid for omega in [{f.omega_min:.4g}, {f.omega_max:.4g}] rad/s")
 
     body = {
@@ -79,24 +76,11 @@ def write_fragment(ident: Identification, path: str | Path) -> None:
     Path(path).write_text(header + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=200))
 
 
-def _clean(x):  # type: ignore[no-untyped-def]
-    """Replace non-finite floats by None for JSON."""
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, (float, np.floating)):
-        return float(x) if math.isfinite(x) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
-
-
 def summary(ident: Identification, options: IdentifyOptions) -> dict:
     """JSON-ready summary of the identification (see the module docstring)."""
     f = ident.fit
     segs = ident.segments
-    return _clean({
+    return to_jsonable({
         "status": "ok" if f.ok else "refused",
         "problems": list(f.problems),
         "medium": ident.medium,
@@ -125,24 +109,38 @@ def summary(ident: Identification, options: IdentifyOptions) -> dict:
 
 
 def write_summary(ident: Identification, options: IdentifyOptions, path: str | Path) -> None:
-    """Write :func:`summary` as indented JSON."""
-    Path(path).write_text(json.dumps(summary(ident, options), indent=2) + "\n")
+    """Write :func:`summary` as indented JSON (:func:`tjff_ocp.results.write_json`)."""
+    write_json(path, summary(ident, options))
 
 
 def write_steady_points(ident: Identification, path: str | Path) -> None:
-    """Write one row per steady segment (units in the header; model values for fitted rows)."""
+    """Write one row per steady segment with :func:`tjff_ocp.results.write_csv` (units in the header).
+
+    Columns: ``segment``, ``direction`` (up/down/rest), ``used_in_fit`` (1/0), ``t_start [s]``,
+    ``t_stop [s]``, ``throttle [-]`` (empty without a throttle channel), means and standard
+    deviations of ``omega [rad/s]``, ``thrust [N]``, ``torque [N m]``, and the model values
+    ``thrust_model [N]``, ``torque_model [N m]`` (empty for rest segments).
+    """
     f = ident.fit
-    header = ["segment", "direction", "used_in_fit", "t_start [s]", "t_stop [s]", "throttle [-]",
-              "omega [rad/s]", "omega_std [rad/s]", "thrust [N]", "thrust_std [N]", "torque [N m]",
-              "torque_std [N m]", "thrust_model [N]", "torque_model [N m]"]
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        for i, s in enumerate(ident.segments):
-            used = s.direction != "rest"
-            w.writerow([i, s.direction, int(used), f"{s.t_start:.4f}", f"{s.t_stop:.4f}",
-                        "" if math.isnan(s.throttle) else f"{s.throttle:.4g}",
-                        f"{s.omega:.6g}", f"{s.omega_std:.4g}", f"{s.thrust:.6g}", f"{s.thrust_std:.4g}",
-                        f"{s.torque:.6g}", f"{s.torque_std:.4g}",
-                        f"{float(f.thrust(s.omega)):.6g}" if used else "",
-                        f"{float(f.torque(s.omega)):.6g}" if used else ""])
+    segs = ident.segments
+    used = [s.direction != "rest" for s in segs]
+
+    def model(curve, s, u):  # type: ignore[no-untyped-def]
+        return float(curve(s.omega)) if u else ""
+
+    write_csv(path, {
+        "segment": ("", [str(i) for i in range(len(segs))]),
+        "direction": ("", [s.direction for s in segs]),
+        "used_in_fit": ("", [str(int(u)) for u in used]),
+        "t_start": ("s", [s.t_start for s in segs]),
+        "t_stop": ("s", [s.t_stop for s in segs]),
+        "throttle": ("-", ["" if math.isnan(s.throttle) else s.throttle for s in segs]),
+        "omega": ("rad/s", [s.omega for s in segs]),
+        "omega_std": ("rad/s", [s.omega_std for s in segs]),
+        "thrust": ("N", [s.thrust for s in segs]),
+        "thrust_std": ("N", [s.thrust_std for s in segs]),
+        "torque": ("N m", [s.torque for s in segs]),
+        "torque_std": ("N m", [s.torque_std for s in segs]),
+        "thrust_model": ("N", [model(f.thrust, s, u) for s, u in zip(segs, used)]),
+        "torque_model": ("N m", [model(f.torque, s, u) for s, u in zip(segs, used)]),
+    })

@@ -168,7 +168,7 @@ def find_steady_segments(t: np.ndarray, omega: np.ndarray, thrust: np.ndarray, t
         else:
             direction = prev_dir
         prev_level, prev_dir = lev, direction
-        label = "rest" if abs(w_means[k]) < options.rest_frac * w_top else direction
+        label = "rest" if abs(w_means[k]) <= options.rest_frac * w_top else direction
         segments.append(Segment(
             start=a, stop=b, t_start=float(t[a]), t_stop=float(t[b - 1]),
             omega=float(w_means[k]), thrust=float(np.mean(thrust[a:b])), torque=float(np.mean(torque[a:b])),
