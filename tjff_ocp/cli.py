@@ -61,7 +61,10 @@ def _run_simulate(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every available subcommand."""
-    parser = argparse.ArgumentParser(prog="tjff-ocp", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="tjff-ocp",
+        description="Optimal control, trajectory planning and identification for the TJ-FlyingFish "
+                    "aerial-aquatic quadrotor.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sim = sub.add_parser("simulate", help="simulate a vehicle under piecewise-constant controls from a YAML spec")
     sim.add_argument("spec", help="simulation YAML file")
