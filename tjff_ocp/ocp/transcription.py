@@ -143,8 +143,10 @@ class Transcription:
         ``phase.N`` or ``method.N`` intervals.
     """
 
-    def __init__(self, problem: OcpProblem, method: Method, meshes: list[np.ndarray] | None = None):
+    def __init__(self, problem: OcpProblem, method: Method, meshes: list[np.ndarray] | None = None,
+                 symbolic: str = "SX"):
         t0 = time.perf_counter()
+        self.symbolic = symbolic
         self.problem = problem
         self.method = method
         self.meshes = _default_meshes(problem, method, meshes)
@@ -202,15 +204,16 @@ class Transcription:
     # ------------------------------------------------------------------------------------------
     def _build_graph(self) -> None:
         m = self.method
-        w = ca.SX.sym("w", self.n_w)
-        p = ca.SX.sym("p", self.n_p)
+        S = ca.MX if self.symbolic == "MX" else ca.SX
+        w = S.sym("w", self.n_w)
+        p = S.sym("p", self.n_p)
         wu = w * ca.DM(self.w_scale)
         rows = RowInfo()
         g_blocks: list[ca.SX] = []
         g_keys: list[np.ndarray] = []  # (phase, interval) sort key per row
         self._g_scale_parts: list[np.ndarray] = []
         self._bound_parts: list[tuple[str, Any]] = []  # how to compute lbg/ubg for each block
-        J = ca.SX(0)
+        J = S(1, 1)
         self._points: list[dict[str, ca.SX]] = []
 
         def add_rows(expr: ca.SX, scale: np.ndarray, names: list[str], labels: list[str], phase: int,
@@ -247,7 +250,7 @@ class Transcription:
             else:  # compressed Hermite-Simpson
                 F = ph.f.map(nX)(X, U[:, ::2])
                 D, Xm = fns.defect.map(N)(X[:, cols_x], F[:, cols_x], U[:, cols_u], H)
-                Xu = ca.SX(nx, nU)
+                Xu = S(nx, nU)
                 Xu[:, ::2] = X
                 Xu[:, 1::2] = Xm
             # defects: D is (nx, n_def * N); column c belongs to interval c // n_def
@@ -323,7 +326,7 @@ class Transcription:
                     args.extend(self._points[pi][where])
                 J = J + mt.weight * mt.fun(*args)
 
-        g = ca.vertcat(*g_blocks) if g_blocks else ca.SX(0, 1)
+        g = ca.vertcat(*g_blocks) if g_blocks else S(0, 1)
         keys = np.concatenate(g_keys) if g_keys else np.zeros((0, 2), dtype=int)
         # stage-wise row order: by phase, then by interval (stable)
         perm = np.lexsort((keys[:, 1], keys[:, 0])) if len(keys) else np.zeros(0, dtype=int)

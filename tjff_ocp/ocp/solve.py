@@ -1,0 +1,288 @@
+"""Solve an :class:`~tjff_ocp.ocp.problem.OcpProblem`: transcribe, IPOPT, verify by re-simulation,
+refine the mesh until the re-simulation error is within tolerance, and report honestly.
+
+A solve is ``"solved"`` only if IPOPT converged **and** every phase re-simulates within
+``resim_tol``. Otherwise the status says what went wrong (``"inaccurate"``, ``"infeasible"``,
+``"failed"``), the worst violated constraints are listed by name and phase, and the returned
+solution holds the best (least infeasible) iterate.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tjff_ocp.ocp.guess import interpolated_guess, simulated_guess, solution_guess
+from tjff_ocp.ocp.methods import Method, Radau
+from tjff_ocp.ocp.problem import OcpProblem
+from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
+from tjff_ocp.ocp.transcription import Transcription, transcribe
+from tjff_ocp.ocp.verify import refine_mesh, resimulate_phase
+
+__all__ = ["solve", "CONVERGED", "WARM_START_OPTIONS"]
+
+#: IPOPT return statuses counted as converged.
+CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+_INFEASIBLE = ("Infeasible_Problem_Detected",)
+
+#: IPOPT options used when primal and dual values of a previous solve are given.
+WARM_START_OPTIONS: dict[str, Any] = {
+    "warm_start_init_point": "yes",
+    "warm_start_bound_push": 1e-9,
+    "warm_start_bound_frac": 1e-9,
+    "warm_start_slack_bound_push": 1e-9,
+    "warm_start_slack_bound_frac": 1e-9,
+    "warm_start_mult_bound_push": 1e-9,
+    "mu_init": 1e-6,
+    "mu_strategy": "monotone",
+}
+
+#: IPOPT options for a re-solve on a refined mesh started from the interpolated previous solution.
+_REFINE_OPTIONS: dict[str, Any] = {"mu_init": 1e-4, "bound_push": 1e-6, "bound_frac": 1e-6}
+
+
+def solve(problem: OcpProblem, method: Method | None = None, *, guess: str | Solution = "interpolate",
+          warm_start: Solution | str | Path | None = None, ipopt_options: dict[str, Any] | None = None,
+          resim_tol: float = 1e-3, refine: bool = True, max_refinements: int = 4, max_intervals: int = 400,
+          meshes: list[np.ndarray] | None = None, verbose: bool = True, cache: bool = True) -> Solution:
+    """Solve a multi-phase optimal-control problem.
+
+    Parameters
+    ----------
+    problem
+        The declarative problem.
+    method
+        Transcription; default ``Radau(N=20, degree=3)``.
+    guess
+        ``"interpolate"`` (linear in the boundary values), ``"simulate"`` (forward simulation of the
+        control guess), or a :class:`Solution` to interpolate from.
+    warm_start
+        A previous solution (or its ``.npz`` file). On the same layout its primal and dual values
+        are used (IPOPT ``warm_start_init_point``); otherwise it is interpolated as a primal guess.
+    ipopt_options
+        IPOPT options overriding :data:`~tjff_ocp.ocp.transcription.DEFAULT_IPOPT`.
+    resim_tol
+        Tolerance on the max normalized re-simulation error of every phase.
+    refine, max_refinements, max_intervals
+        h-refinement until ``resim_tol`` is met: at most this many re-solves and intervals per phase.
+    meshes
+        Initial interval fractions per phase (default uniform).
+    verbose
+        Show IPOPT's iteration log (``print_level`` 5) and refinement progress.
+    cache
+        Reuse the symbolic build of a problem with the same structure.
+
+    Returns
+    -------
+    Solution
+        Check ``solution.success``; :meth:`Solution.report` says what failed.
+    """
+    method = method or Radau(N=20, degree=3)
+    user_opts = dict(ipopt_options or {})
+    if not verbose:
+        user_opts.setdefault("print_level", 0)
+    if isinstance(warm_start, (str, Path)):
+        warm_start = load_solution(warm_start)
+
+    tr = transcribe(problem, method, meshes, cache=cache)
+    history: list[dict[str, Any]] = []
+    total_build = tr.graph_time
+    total_solve = 0.0
+    total_iter = 0
+    start: dict[str, Any] = _start_point(tr, guess, warm_start)
+    sol: Solution | None = None
+    n_ref = 0
+    while True:
+        opts = dict(user_opts)
+        if start.get("lam_x") is not None:
+            for k, v in WARM_START_OPTIONS.items():
+                opts.setdefault(k, v)
+        elif start.get("refined"):
+            for k, v in _REFINE_OPTIONS.items():
+                opts.setdefault(k, v)
+        sb0 = tr.solver_build_time
+        solver = tr.solver(opts)
+        total_build += tr.solver_build_time - sb0
+        lbx, ubx, lbg, ubg = tr.bounds()
+        x0 = np.clip(start["w"], lbx, ubx)
+        args: dict[str, Any] = {"x0": x0, "p": tr.parameters(), "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+        if start.get("lam_x") is not None:
+            args["lam_x0"], args["lam_g0"] = start["lam_x"], start["lam_g"]
+        tr.recorder.reset(lbg, ubg, lbx, ubx)
+        t0 = time.perf_counter()
+        res = solver(**args)
+        dt = time.perf_counter() - t0
+        stats = solver.stats()
+        ipopt_status = str(stats.get("return_status", "unknown"))
+        iters = int(stats.get("iter_count", 0))
+        total_solve += dt
+        total_iter += iters
+        converged = ipopt_status in CONVERGED
+        w = np.array(res["x"]).ravel()
+        lam_x, lam_g = np.array(res["lam_x"]).ravel(), np.array(res["lam_g"]).ravel()
+        g = np.array(res["g"]).ravel()
+        f_val = float(res["f"])
+        if not converged and tr.recorder.best is not None and \
+                tr.recorder.best_inf < _infeasibility(w, g, lbx, ubx, lbg, ubg):
+            best = tr.recorder.best
+            w, g, f_val, lam_x, lam_g = best["x"], best["g"], best["f"], best["lam_x"], best["lam_g"]
+        phases = _phase_solutions(tr, w)
+        t_v = time.perf_counter()
+        errs = []
+        for ph_sol, ph in zip(phases, problem.phases):
+            r = resimulate_phase(ph_sol, ph.f, local=True)
+            ph_sol.resim_error = float(r["error"])
+            ph_sol.interval_errors = np.asarray(r["interval_errors"])
+            errs.append(ph_sol.resim_error)
+        verify_time = time.perf_counter() - t_v
+        resim_err = float(max(errs))
+        viol, max_viol = _violations(tr, w, g, lbx, ubx, lbg, ubg, phases)
+        history.append({"intervals": [p.N for p in phases], "ipopt_status": ipopt_status, "iterations": iters,
+                        "objective": f_val, "solve_time_s": dt, "verify_time_s": verify_time,
+                        "resim_error": resim_err, "resim_error_per_phase": errs})
+        if converged and resim_err <= resim_tol:
+            status = "solved"
+        elif converged:
+            status = "inaccurate"
+        elif ipopt_status in _INFEASIBLE:
+            status = "infeasible"
+        else:
+            status = "failed"
+        sol = Solution(phases=phases, status=status, ipopt_status=ipopt_status, objective=f_val,
+                       iterations=total_iter, build_time=total_build, solve_time=total_solve,
+                       resim_error=resim_err, resim_tol=resim_tol, max_violation=max_viol, violations=viol,
+                       refinements=n_ref, history=history,
+                       nlp={"w": w, "lam_x": lam_x, "lam_g": lam_g, "layout_key": tr.layout_key()})
+        if status != "inaccurate" or not refine or n_ref >= max_refinements:
+            break
+        new_meshes = []
+        grew = False
+        for ph_sol, lay in zip(phases, tr.layouts):
+            if ph_sol.resim_error > resim_tol:
+                fr = refine_mesh(lay.fractions, ph_sol.interval_errors, resim_tol, method.order, max_intervals)
+                if fr is not None:
+                    new_meshes.append(fr)
+                    grew = True
+                    continue
+            new_meshes.append(lay.fractions)
+        if not grew:
+            break
+        n_ref += 1
+        if verbose:
+            print(f"[tjff-ocp] mesh refinement {n_ref}: re-simulation error {resim_err:.2e} > {resim_tol:.1e}; "
+                  f"intervals {[p.N for p in phases]} -> {[len(m) for m in new_meshes]}", flush=True)
+        tr = transcribe(problem, method, new_meshes, cache=cache)
+        total_build += tr.graph_time
+        start = {"w": tr.pack(solution_guess(tr, sol)), "refined": True}
+
+    assert sol is not None
+    sol.message = _message(sol)
+    return sol
+
+
+def _start_point(tr: Transcription, guess: str | Solution, warm: Solution | None) -> dict[str, Any]:
+    if warm is not None:
+        if warm.nlp.get("layout_key") == tr.layout_key() and "lam_g" in warm.nlp and \
+                np.size(warm.nlp["w"]) == tr.n_w:
+            return {"w": np.asarray(warm.nlp["w"], float), "lam_x": np.asarray(warm.nlp["lam_x"], float),
+                    "lam_g": np.asarray(warm.nlp["lam_g"], float)}
+        return {"w": tr.pack(solution_guess(tr, warm))}
+    if isinstance(guess, Solution):
+        return {"w": tr.pack(solution_guess(tr, guess))}
+    if guess == "simulate":
+        return {"w": tr.pack(simulated_guess(tr))}
+    if guess == "interpolate":
+        return {"w": tr.pack(interpolated_guess(tr))}
+    raise ValueError(f"unknown guess {guess!r}; expected 'interpolate', 'simulate' or a Solution")
+
+
+def _phase_solutions(tr: Transcription, w: np.ndarray) -> list[PhaseSolution]:
+    out = []
+    t0 = 0.0
+    for (T, X, U), ph, lay in zip(tr.unpack(w), tr.problem.phases, tr.layouts):
+        ps = PhaseSolution(name=ph.name, t0=t0, duration=T, fractions=lay.fractions.copy(), method=tr.method,
+                           x=X, xdot=np.zeros_like(X), u=U, state_names=ph.state_names,
+                           input_names=ph.input_names, state_units=ph.state_units, input_units=ph.input_units,
+                           x_scale=lay.x_scale.copy(), u_scale=lay.u_scale.copy(), u_lb=ph.u_lb.copy(),
+                           u_ub=ph.u_ub.copy())
+        t_x, itv = ps.grid("x")
+        Ux = ps.control(t_x, interval=itv)
+        ps.xdot = np.array(ph.f.map(X.shape[1])(X, Ux))
+        out.append(ps)
+        t0 += T
+    return out
+
+
+def _infeasibility(w, g, lbx, ubx, lbg, ubg) -> float:
+    vg = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
+    vx = np.maximum(np.maximum(lbx - w, w - ubx), 0.0)
+    return float(max(np.max(vg, initial=0.0), np.max(vx, initial=0.0)))
+
+
+def _violations(tr: Transcription, w, g, lbx, ubx, lbg, ubg, phases: list[PhaseSolution],
+                n_max: int = 25) -> tuple[list[dict[str, Any]], float]:
+    """The worst violated constraints (scaled by their nominal magnitudes), with names."""
+    vg = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
+    vx = np.maximum(np.maximum(lbx - w, w - ubx), 0.0)
+    max_v = float(max(np.max(vg, initial=0.0), np.max(vx, initial=0.0)))
+    items: list[dict[str, Any]] = []
+    for r in np.argsort(-vg)[:n_max]:
+        if vg[r] <= 1e-6:
+            break
+        k = tr.rows.phase[r]
+        ps = phases[k]
+        t = ps.t0 + ps.duration * tr.rows.tau[r]
+        s = tr.g_scale[r]
+        items.append({"phase": ps.name, "constraint": tr.rows.name[r], "component": tr.rows.label[r],
+                      "time_s": t, "value": g[r] * s, "lower": lbg[r] * s, "upper": ubg[r] * s,
+                      "violation": float(vg[r]),
+                      "text": f"phase '{ps.name}': {tr.rows.name[r]}[{tr.rows.label[r]}] at t = {t:.3f} s: "
+                              f"{g[r] * s:.4g} not in [{lbg[r] * s:.4g}, {ubg[r] * s:.4g}] "
+                              f"(scaled violation {vg[r]:.2e})"})
+    for j in np.argsort(-vx)[:n_max]:
+        if vx[j] <= 1e-6:
+            break
+        items.append(_bound_item(tr, j, w, lbx, ubx, vx[j], phases))
+    items.sort(key=lambda d: -d["violation"])
+    return items[:n_max], max_v
+
+
+def _bound_item(tr: Transcription, j: int, w, lbx, ubx, v: float, phases: list[PhaseSolution]) -> dict[str, Any]:
+    s = tr.w_scale[j]
+    for k, lay in enumerate(tr.layouts):
+        ph = tr.problem.phases[k]
+        if j == lay.idx_T:
+            name, t = "duration", phases[k].t_end
+            break
+        hit = np.argwhere(lay.idx_X == j)
+        if hit.size:
+            i, c = hit[0]
+            name, t = f"state {ph.state_names[i]}", phases[k].t_x[c]
+            break
+        hit = np.argwhere(lay.idx_U == j)
+        if hit.size:
+            i, c = hit[0]
+            name, t = f"input {ph.input_names[i]}", phases[k].t_u[c]
+            break
+    return {"phase": ph.name, "constraint": "bound", "component": name, "time_s": float(t),
+            "value": w[j] * s, "lower": lbx[j] * s, "upper": ubx[j] * s, "violation": float(v),
+            "text": f"phase '{ph.name}': bound on {name} at t = {t:.3f} s: {w[j] * s:.4g} not in "
+                    f"[{lbx[j] * s:.4g}, {ubx[j] * s:.4g}] (scaled violation {v:.2e})"}
+
+
+def _message(sol: Solution) -> str:
+    if sol.status == "solved":
+        return (f"solved: IPOPT converged and every phase re-simulates within {sol.resim_tol:.1e} "
+                f"(max error {sol.resim_error:.2e})")
+    if sol.status == "inaccurate":
+        worst = max(sol.phases, key=lambda p: p.resim_error)
+        return (f"not solved: IPOPT converged but phase '{worst.name}' re-simulates with error "
+                f"{worst.resim_error:.2e} > {sol.resim_tol:.1e} after {sol.refinements} mesh refinements")
+    head = ("not solved: IPOPT found the problem locally infeasible" if sol.status == "infeasible"
+            else f"not solved: IPOPT stopped with {sol.ipopt_status}")
+    if sol.violations:
+        v = sol.violations[0]
+        head += f"; worst violated: {v['text']}"
+    return head

@@ -1,0 +1,160 @@
+"""Verification of a solution by re-integration, and h-mesh refinement driven by it.
+
+Each phase is re-integrated with CVODES (adaptive BDF, relative and absolute tolerance 1e-10 on
+the scaled state) under the interpolated controls (the collocation polynomials, clipped to the
+input bounds), interval by interval because the control polynomials jump at mesh points:
+
+* the **global** error of a phase: start from the solution's state at the phase start, chain the
+  intervals, and compare with the collocation polynomial at check points in every interval;
+* the **local** error of each interval: start from the solution's state at the interval start.
+  It drives h-refinement (as GPOPS-II and Dymos do with their error estimates): intervals whose
+  local error is largest are split and the problem is re-solved, warm-started.
+
+Errors are normalized by each state's nominal magnitude ``x_scale`` (so 1e-3 means 1 mm for a
+1 m position scale) and the maximum over states and check points is reported.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from tjff_ocp.ocp.methods import lagrange_basis
+from tjff_ocp.ocp.solution import PhaseSolution
+
+__all__ = ["resimulate_phase", "refine_mesh", "check_tau"]
+
+_INTEGRATOR_CACHE: dict[tuple, ca.Function] = {}
+
+
+def check_tau(method) -> np.ndarray:
+    """Local check points of an interval: six equally spaced points, the state and control nodes
+    (all in (0, 1])."""
+    pts = np.concatenate([np.linspace(0.0, 1.0, 7)[1:], method.tau_x[1:], method.tau_u])
+    pts = np.unique(np.round(pts, 12))
+    return pts[pts > 0]
+
+
+def _integrator(f: ca.Function, method, x_scale: np.ndarray, u_lb: np.ndarray, u_ub: np.ndarray,
+                tau_out: np.ndarray, tol: float) -> ca.Function:
+    """CVODES integrator over one interval in normalized time, controls as polynomial parameters."""
+    nx, nu = f.size1_in(0), f.size1_in(1)
+    n_c = len(method.tau_u)
+    key = (f.serialize(), method.signature(), x_scale.tobytes(), u_lb.tobytes(), u_ub.tobytes(),
+           tau_out.tobytes(), tol)
+    if key in _INTEGRATOR_CACHE:
+        return _INTEGRATOR_CACHE[key]
+    xs = ca.SX.sym("xs", nx)  # scaled state
+    tau = ca.SX.sym("tau")
+    Ub = ca.SX.sym("Ub", nu, n_c)  # control node values of the interval
+    h = ca.SX.sym("h")
+    coeffs = ca.mtimes(Ub, ca.DM(lagrange_basis(method.tau_u)))  # (nu, n_c) polynomial coefficients
+    u = coeffs[:, 0]
+    for j in range(1, n_c):
+        u = u * tau + coeffs[:, j]
+    lb = ca.DM(np.where(np.isfinite(u_lb), u_lb, -1e20))
+    ub = ca.DM(np.where(np.isfinite(u_ub), u_ub, 1e20))
+    u = ca.fmin(ca.fmax(u, lb), ub)
+    sc = ca.DM(x_scale)
+    xdot = h * f(xs * sc, u) / sc
+    dae = {"x": ca.vertcat(xs, tau), "p": ca.vertcat(ca.vec(Ub), h), "ode": ca.vertcat(xdot, 1.0)}
+    opts = {"reltol": tol, "abstol": tol, "max_num_steps": 200000}
+    F = ca.integrator("resim", "cvodes", dae, 0.0, [float(t) for t in tau_out], opts)
+    _INTEGRATOR_CACHE[key] = F
+    if len(_INTEGRATOR_CACHE) > 32:
+        _INTEGRATOR_CACHE.pop(next(iter(_INTEGRATOR_CACHE)))
+    return F
+
+
+def resimulate_phase(ph: PhaseSolution, f: ca.Function, tol: float = 1e-10,
+                     local: bool = True) -> dict[str, np.ndarray | float]:
+    """Re-integrate one phase under its interpolated controls.
+
+    Parameters
+    ----------
+    ph
+        The phase result.
+    f
+        Its dynamics ``f(x, u) -> xdot``.
+    tol
+        CVODES relative and absolute tolerance (on the scaled state).
+    local
+        Also compute the per-interval local errors (for mesh refinement).
+
+    Returns
+    -------
+    dict with ``error`` (max normalized global error), ``interval_errors`` (local, (N,)) if
+    ``local``, ``t`` and ``x_sim`` (the chained re-simulation at the check points) and ``x_col``
+    (the collocation polynomial there).
+    """
+    m = ph.method
+    tau_out = check_tau(m)
+    F = _integrator(f, m, np.asarray(ph.x_scale, float), np.asarray(ph.u_lb, float), np.asarray(ph.u_ub, float),
+                    tau_out, tol)
+    N = ph.N
+    h = ph.duration * ph.fractions
+    sc = np.asarray(ph.x_scale, float)[:, None]
+    mesh = ph.t_mesh
+    P = np.vstack([np.column_stack([ph.u[:, m.u_block(i)].ravel(order="F") for i in range(N)]), h[None, :]])
+    # collocation polynomial at the check points
+    t_chk = (mesh[:-1, None] + np.diff(mesh)[:, None] * tau_out[None, :]).ravel()
+    itv = np.repeat(np.arange(N), tau_out.size)
+    x_col = ph.state(t_chk, interval=itv)
+    # chained (global) re-simulation
+    x_sim = np.zeros_like(x_col)
+    x0 = ph.x[:, 0] / sc[:, 0]
+    n_out = tau_out.size
+    ok = True
+    for i in range(N):
+        try:
+            res = F(x0=np.append(x0, 0.0), p=P[:, i])
+        except RuntimeError:
+            ok = False
+            x_sim[:, i * n_out:] = np.nan
+            break
+        xf = np.array(res["xf"])[:-1, :]
+        x_sim[:, i * n_out:(i + 1) * n_out] = xf * sc
+        x0 = xf[:, -1]
+    err = np.abs(x_sim - x_col) / sc
+    g_err = float(np.max(err)) if ok and np.all(np.isfinite(err)) else float("inf")
+    out: dict[str, np.ndarray | float] = {"error": g_err, "t": t_chk, "x_sim": x_sim, "x_col": x_col}
+    if local:
+        X0 = np.column_stack([ph.x[:, m.x_block(i)][:, 0] for i in range(N)]) / sc
+        try:
+            res = F.map(N)(x0=np.vstack([X0, np.zeros((1, N))]), p=P)
+            xf = np.array(res["xf"])[:-1, :] * sc
+            e_loc = np.abs(xf - x_col) / sc
+            out["interval_errors"] = np.max(e_loc.reshape(-1, N, n_out), axis=(0, 2))
+        except RuntimeError:
+            out["interval_errors"] = np.full(N, np.inf)
+    return out
+
+
+def refine_mesh(fractions: np.ndarray, interval_errors: np.ndarray, tol: float, order: int,
+                max_intervals: int = 400) -> np.ndarray | None:
+    """Split the intervals whose local error is largest.
+
+    An interval with local error ``e > tol_split`` is split into ``n = ceil((e/tol_split)^(1/(order+1)))``
+    equal pieces (2..4), where ``tol_split = tol / 4``; if no interval exceeds it (the global error
+    is an accumulation of small local ones) the worst quarter of the intervals is halved.
+    Returns the new fractions, or ``None`` if nothing can be split (``max_intervals`` reached).
+    """
+    e = np.asarray(interval_errors, dtype=float)
+    e = np.where(np.isfinite(e), e, 1e300)
+    tol_split = tol / 4.0
+    n = np.ones(e.size, dtype=int)
+    bad = e > tol_split
+    if not bad.any():
+        k = max(1, e.size // 4)
+        bad = np.zeros(e.size, dtype=bool)
+        bad[np.argsort(e)[-k:]] = True
+    ratio = np.maximum(e[bad] / tol_split, 1.0)
+    n[bad] = np.clip(np.ceil(ratio ** (1.0 / (order + 1))), 2, 4).astype(int)
+    if e.size >= max_intervals:
+        return None
+    while n.sum() > max_intervals:
+        # keep the splits of the worst intervals only
+        j = np.argmin(np.where(n > 1, e, np.inf))
+        n[j] = 1
+        if (n > 1).sum() == 0:
+            return None
+    return np.concatenate([np.full(k, fr / k) for fr, k in zip(fractions, n)])
