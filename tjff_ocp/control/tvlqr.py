@@ -50,11 +50,15 @@ class Reference:
     t : (N,) strictly increasing times [s]
     x : (nx, N) states
     u : (nu, N) inputs
+    u_lb, u_ub : optional (nu, N) input bounds along the trajectory (e.g. each phase's gear range),
+        held from each sample to the next; used as the tracking law's saturation by default
     """
 
     t: np.ndarray
     x: np.ndarray
     u: np.ndarray
+    u_lb: np.ndarray | None = None
+    u_ub: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t, float)
@@ -77,6 +81,22 @@ class Reference:
     def u_at(self, t: float) -> np.ndarray:
         """Reference input at t (linear interpolation, held beyond the ends)."""
         return _interp_rows(self.t, self.u, t)
+
+    def _held(self, values: np.ndarray, t: float) -> np.ndarray:
+        k = int(np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 1))
+        return values[:, k]
+
+    def lower_bound_at(self, t: float) -> np.ndarray:
+        """Input lower bound at t (sample-and-hold of ``u_lb``)."""
+        if self.u_lb is None:
+            raise ValueError("this reference carries no input bounds")
+        return self._held(self.u_lb, t)
+
+    def upper_bound_at(self, t: float) -> np.ndarray:
+        """Input upper bound at t (sample-and-hold of ``u_ub``)."""
+        if self.u_ub is None:
+            raise ValueError("this reference carries no input bounds")
+        return self._held(self.u_ub, t)
 
 
 @dataclass(frozen=True)
@@ -161,10 +181,16 @@ def tvlqr(model: VehicleModel, ref: Reference, Q: np.ndarray, R: np.ndarray, Qf:
     return TvlqrGains(t=t, K=K, P=P, A=A, B=B, n_steps=int(sol.nfev))
 
 
-def tracking_law(ref: Reference, gains: TvlqrGains, u_min: np.ndarray | Callable[[float], np.ndarray],
-                 u_max: np.ndarray | Callable[[float], np.ndarray]) -> LinearFeedback:
-    """The saturated TVLQR tracking law u = sat(u_ref(t) - K(t) (x - x_ref(t)))."""
-    return LinearFeedback(ref.x_at, ref.u_at, gains.K_at, u_min, u_max)
+def tracking_law(ref: Reference, gains: TvlqrGains, u_min: np.ndarray | Callable[[float], np.ndarray] | None = None,
+                 u_max: np.ndarray | Callable[[float], np.ndarray] | None = None) -> LinearFeedback:
+    """The saturated TVLQR tracking law u = sat(u_ref(t) - K(t) (x - x_ref(t))).
+
+    ``u_min``, ``u_max``: constant (nu,) bounds or callables of t; default the reference's own
+    bounds (``ref.u_lb``, ``ref.u_ub``).
+    """
+    lo = ref.lower_bound_at if u_min is None else u_min
+    hi = ref.upper_bound_at if u_max is None else u_max
+    return LinearFeedback(ref.x_at, ref.u_at, gains.K_at, lo, hi)
 
 
 def smooth_move_reference(model: VehicleModel, x_trim: np.ndarray, u_trim: np.ndarray, K: np.ndarray,
