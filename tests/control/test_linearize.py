@@ -84,3 +84,19 @@ def test_floating_with_rotors_off_is_not_stabilizable(model):
     # heave now has a restoring stiffness (the waterline) and oscillates
     heave = [m for m in modes if m.kind == "oscillation" and m.dofs[0] == "heave"]
     assert len(heave) == 1 and heave[0].frequency > 3.0 and not heave[0].controllable
+
+
+def test_actuator_lags_add_first_order_modes(params):
+    from tjff_ocp.control.lqr import design_lqr, weights
+    from tjff_ocp.model import build_model
+    m = build_model(params.replace(rotor_lag=0.05, servo_lag=0.1))
+    tr = find_trim(m, TrimCondition("hover_water", z_n=1.0))
+    assert m.nx == 24 and tr.max_residual < 1e-10
+    np.testing.assert_allclose([tr.state(f"omega_{i}") for i in range(1, 5)], tr.u[:4], atol=1e-9)
+    sys = linearize(m, tr)
+    modes = modal_analysis(sys)
+    lags = sorted(m.eigenvalue.real for m in modes if m.kind == "real" and m.eigenvalue.real < -5)
+    np.testing.assert_allclose(lags, [-20.0] * 4 + [-10.0] * 4, rtol=1e-6)   # -1/tau_rotor, -1/tau_servo
+    assert sum(m.kind == "integrator" for m in modes) == 8
+    des = design_lqr(sys, *weights(m, omega_range=tr.omega_range))
+    assert des.closed_loop_eigenvalues.real.max() < 0
