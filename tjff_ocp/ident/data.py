@@ -33,7 +33,7 @@ from tjff_ocp.errors import DataError
 
 __all__ = [
     "Dataset", "read_data_csv", "write_data_csv", "validate_dataset", "OUTPUT_CHANNELS", "CHANNEL_UNITS",
-    "INPUT_COLUMNS", "FULL_STATE", "IMU_DEPTH", "CHANNEL_DOF", "CHANNEL_STATE", "noise_floor",
+    "INPUT_COLUMNS", "FULL_STATE", "IMU_DEPTH", "CHANNEL_DOF", "CHANNEL_STATE", "noise_floor", "decimate",
 ]
 
 #: Output channels the identification knows, in canonical order.
@@ -86,6 +86,7 @@ class Dataset:
     source: str = "<memory>"
     first_line: int = 2
     notices: tuple[str, ...] = field(default=())
+    omega_hold: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -118,12 +119,14 @@ class Dataset:
     def segment(self, i0: int, i1: int) -> "Dataset":
         """Samples ``i0 <= i < i1`` as a new Dataset."""
         return Dataset(self.t[i0:i1], self.inputs[:, i0:i1], self.outputs[:, i0:i1], self.output_names,
-                       self.source, self.first_line + i0, self.notices)
+                       self.source, self.first_line + i0, self.notices,
+                       None if self.omega_hold is None else self.omega_hold[:, i0:i1])
 
     def select(self, channels: Sequence[str]) -> "Dataset":
         """Keep only some output channels (e.g. reduce full state to the IMU + depth set)."""
         idx = [self.output_names.index(c) for c in channels]
-        return Dataset(self.t, self.inputs, self.outputs[idx], tuple(channels), self.source, self.first_line, self.notices)
+        return Dataset(self.t, self.inputs, self.outputs[idx], tuple(channels), self.source, self.first_line,
+                       self.notices, self.omega_hold)
 
 
 def _parse_header(path: str, header: str) -> tuple[list[str], dict[str, str]]:
@@ -297,3 +300,19 @@ def noise_floor(y: np.ndarray) -> np.ndarray:
     d3 = np.diff(y, n=3, axis=1)
     mad = np.median(np.abs(d3 - np.median(d3, axis=1, keepdims=True)), axis=1)
     return 1.4826 * mad / np.sqrt(20.0)
+
+
+def decimate(ds: Dataset, q: int) -> Dataset:
+    """Keep every ``q``-th sample for fitting: outputs are sampled (no filter, so no phase or gain
+    error), rotor-speed commands are averaged over each new interval (their zero-order hold),
+    tilt commands are sampled (their ramps stay ramps)."""
+    if q <= 1:
+        return ds
+    n = (ds.n - 1) // q * q + 1
+    idx = np.arange(0, n, q)
+    inputs = ds.inputs[:, idx].copy()
+    hold = inputs[:4].copy()
+    w = ds.inputs[:4, :n - 1].reshape(4, -1, q)
+    m = np.mean(w * np.abs(w), axis=2)           # thrust and torque go with omega|omega|
+    hold[:, :-1] = np.sign(m) * np.sqrt(np.abs(m))
+    return Dataset(ds.t[idx], inputs, ds.outputs[:, idx], ds.output_names, ds.source, ds.first_line, ds.notices, hold)

@@ -1,0 +1,78 @@
+"""The library of candidate physical effects the nominal model may lack.
+
+Each candidate is a parametric term with a physical meaning and an equation; it is switched on by
+freeing model parameters that are zero (or nominal) in the nominal vehicle, or, for the actuator
+lags, by adding the lag's states to the model (``params.rotor_lag`` / ``params.servo_lag``).
+
+For ranking, every candidate is linearized at its null value. The lags are singular there (the
+state dimension changes), so their null direction is the small-lag limit: a first-order lag with
+time constant tau delays its input by tau, ``omega_act ~ omega_cmd - tau d(omega_cmd)/dt``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from tjff_ocp.params import VehicleParams
+
+__all__ = ["Candidate", "LIBRARY", "candidate", "augment_params"]
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One physical effect.
+
+    Attributes
+    ----------
+    name : identifier (``current``, ``rotor_lag``, ...)
+    title : what it is physically
+    equation : the term it adds to the model
+    params : model parameters it frees (names of ``model.param_names``)
+    structural : ``rotor`` or ``servo`` if the effect adds lag states, else ``""``
+    start : initial value of each parameter for the nonlinear refit (lags start at 0.05 s)
+    """
+
+    name: str
+    title: str
+    equation: str
+    params: tuple[str, ...]
+    structural: str = ""
+    start: tuple[float, ...] = ()
+
+
+LIBRARY: tuple[Candidate, ...] = (
+    Candidate("current", "constant 3-D water current", "nu_r = nu - [R_nb^T v_c_n; 0], v_c_n = (vc_n, vc_e, vc_d)",
+              ("vc_n", "vc_e", "vc_d")),
+    Candidate("rotor_lag", "first-order thruster (rotor-speed) lag", "d omega/dt = (omega_cmd - omega) / tau_rotor",
+              ("tau_rotor",), "rotor", (0.05,)),
+    Candidate("servo_lag", "first-order tilt-servo lag", "d beta/dt = (beta_cmd - beta) / tau_servo",
+              ("tau_servo",), "servo", (0.05,)),
+    Candidate("cg_offset", "horizontal CG offset", "r_G = (x_G, y_G, z_G) in M_RB, C_RB and g(eta)", ("x_G", "y_G")),
+    Candidate("buoyancy", "weight/buoyancy mismatch (displaced volume)", "B = rho g V", ("V",)),
+    Candidate("coupled_damping", "cross-coupled linear damping", "D(2,4) = D(4,2) = dC_sway_roll, D(1,5) = D(5,1) = dC_surge_pitch",
+              ("dC_sway_roll", "dC_surge_pitch")),
+    Candidate("inflow_loss", "thrust loss with axial inflow (advance ratio)", "T_i -= c_inflow omega_i V_a,i", ("c_inflow",)),
+    Candidate("surface_loss", "thrust loss near the surface (ventilation)", "T_i *= 1 - c_surface exp(-d_i / 0.12 m)",
+              ("c_surface",)),
+    Candidate("cg_height", "CG height (metacentric height via the CG)", "r_G = (0, 0, z_G): restoring moment W z_G", ("z_G",)),
+    Candidate("cb_height", "CB height (metacentric height via the CB)", "r_B = (0, 0, z_B): restoring moment -B z_B", ("z_B",)),
+)
+
+
+def candidate(name: str) -> Candidate:
+    """A library candidate by name."""
+    for c in LIBRARY:
+        if c.name == name:
+            return c
+    raise KeyError(f"unknown candidate '{name}'; library: {', '.join(c.name for c in LIBRARY)}")
+
+
+def augment_params(params: VehicleParams, names: tuple[str, ...] | list[str]) -> VehicleParams:
+    """Vehicle parameters with the structure of the given candidates (lag states switched on)."""
+    out = params
+    for n in names:
+        c = candidate(n)
+        if c.structural == "rotor" and out.rotor_lag is None:
+            out = out.replace(rotor_lag=c.start[0])
+        if c.structural == "servo" and out.servo_lag is None:
+            out = out.replace(servo_lag=c.start[0])
+    return out

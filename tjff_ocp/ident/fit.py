@@ -1,0 +1,861 @@
+"""Parameter estimation: equation-error least squares, then multiple-shooting output error.
+
+The discrete model is the vehicle's ``f_p(x, u, p)`` integrated with fixed-step RK4 over each sample
+interval (rotor speeds held, tilt commands ramped between samples, the logged convention of
+:mod:`tjff_ocp.ident.data`). Output error (MATLAB ``nlgreyest``'s prediction error with K = inf) is
+solved in the CasADi multiple-shooting pattern: node states every ``M`` samples and the free
+parameters are decision variables, gaps between intervals are equality constraints, and IPOPT runs
+with a Gauss-Newton Hessian ``J^T J`` of the whitened residual. Only the measured channels enter the
+residual, so the same code serves full-state and IMU + depth data.
+
+Uncertainty: at the optimum the trajectory is an ordinary simulation from each segment's initial
+state, so the reduced Jacobian of the residual with respect to (initial states, parameters) follows
+from forward sensitivities. The Gauss-Newton covariance ``s^2 (J^T J)^-1`` is reported together with
+a Newey-West (HAC) sandwich that stays honest when the residual is coloured; the 95% intervals use
+the larger of the two standard errors.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from tjff_ocp.errors import DataError, SolveError
+from tjff_ocp.ident.data import CHANNEL_STATE, INPUT_COLUMNS, Dataset
+from tjff_ocp.model import VehicleModel
+
+__all__ = ["DiscreteModel", "FitResult", "fit_output_error", "fit_equation_error", "simulate_outputs",
+           "estimate_initial_state", "smooth_states", "hac_covariance", "newey_west_bandwidth", "PARAM_SCALE"]
+
+#: Typical magnitude of parameters whose nominal value is zero (used for scaling and step sizes).
+PARAM_SCALE = {"vc_n": 0.1, "vc_e": 0.1, "vc_d": 0.1, "x_G": 0.01, "y_G": 0.01, "z_G": 0.01, "x_B": 0.01,
+               "y_B": 0.01, "z_B": 0.01, "dC_sway_roll": 0.03, "dC_surge_pitch": 0.03, "c_inflow": 0.03,
+               "c_surface": 0.3, "tau_rotor": 0.1, "tau_servo": 0.05, "V": 1e-4, "m": 0.05}
+
+#: Physical bounds of parameters (SI): lags positive, losses non-negative, damping non-negative.
+PARAM_BOUNDS = {"tau_rotor": (0.003, 2.0), "tau_servo": (0.003, 2.0), "c_inflow": (0.0, 1.0),
+                "c_surface": (0.0, 1.0), "V": (1e-4, 1e-2), "m": (0.5, 5.0)}
+
+
+def _bounds(name: str) -> tuple[float, float]:
+    if name in PARAM_BOUNDS:
+        return PARAM_BOUNDS[name]
+    if name.startswith(("dL_", "dQ_", "Kt_", "Kq_", "I_")):
+        return (0.0, np.inf)
+    return (-np.inf, np.inf)
+
+
+def _scale(name: str, p0: float) -> float:
+    return PARAM_SCALE.get(name, abs(p0) if abs(p0) > 0 else 1.0)
+
+
+class DiscreteModel:
+    """The vehicle model sampled at the data's interval, with the outputs of a sensor set.
+
+    Only the ``active`` parameters stay symbolic (input ``th`` of every function); the others are
+    numbers from ``p_base``, so CasADi folds them and the functions are several times cheaper.
+
+    Parameters
+    ----------
+    model : the symbolic vehicle model
+    dt : sample interval [s]
+    channels : measured output channels (see :data:`tjff_ocp.ident.data.OUTPUT_CHANNELS`)
+    active : names of the parameters left symbolic
+    p_base : full parameter vector for the others (default: the model's nominal)
+    """
+
+    def __init__(self, model: VehicleModel, dt: float, channels: Sequence[str], active: Sequence[str] = (),
+                 p_base: np.ndarray | None = None):
+        self.model = model
+        self.dt = float(dt)
+        self.channels = tuple(channels)
+        self.active = tuple(active)
+        self.p_base = np.asarray(model.p_nominal if p_base is None else p_base, float).copy()
+        self.idx = [model.param_names.index(n) for n in self.active]
+        self.nx, self.nu, self.np = model.nx, model.nu, len(self.active)
+        x, u, th = ca.SX.sym("x", self.nx), ca.SX.sym("u", self.nu), ca.SX.sym("th", self.np)
+        plist = [ca.SX(float(v)) for v in self.p_base]
+        for k, i in enumerate(self.idx):
+            plist[i] = th[k]
+        p = ca.vertcat(*plist)
+        f = ca.Function("f", [x, u, th], [model.f_p(x, u, p)])
+        n_sub = max(1, int(np.ceil(self.dt / 0.0401)))
+        h = self.dt / n_sub
+        X = x
+        for _ in range(n_sub):
+            k1 = f(X, u, th)
+            k2 = f(X + h / 2 * k1, u, th)
+            k3 = f(X + h / 2 * k2, u, th)
+            k4 = f(X + h * k3, u, th)
+            X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self.F = ca.Function("F", [x, u, th], [X], ["x", "u", "th"], ["x_next"])
+        ys = []
+        f_spec = None
+        for c in self.channels:
+            if c in CHANNEL_STATE:
+                ys.append(x[model.index(CHANNEL_STATE[c])])
+            else:
+                if f_spec is None:
+                    f_spec = model.output_p("specific_force_b")(x, u, p)
+                ys.append(f_spec["xyz".index(c[1])])
+        y = ca.vertcat(*ys) if ys else ca.SX(0, 1)
+        self.h = ca.Function("h", [x, u, th], [y], ["x", "u", "th"], ["y"])
+        self._lin_expr = (x, u, th, X, y)
+        self._lin: ca.Function | None = None
+        self.ny = len(self.channels)
+        self.lag_rotor = model.params.rotor_lag is not None
+        self.lag_servo = model.params.servo_lag is not None
+        names = model.state_names
+        self.i_beta = [names.index(f"beta_{i}") for i in range(1, 5)]
+        self.i_omega = [names.index(f"omega_{i}") for i in range(1, 5)] if self.lag_rotor else []
+        self.i_bcmd = [names.index(f"beta_cmd_{i}") for i in range(1, 5)] if self.lag_servo else []
+        self._sim_cache: dict[int, ca.Function] = {}
+
+    @property
+    def lin(self) -> ca.Function:
+        """Per-step Jacobians (A, B_th, B_u, C, D_th, D_u) of the step and the outputs (built lazily)."""
+        if self._lin is None:
+            x, u, th, X, y = self._lin_expr
+            self._lin = ca.Function("lin", [x, u, th], [ca.jacobian(X, x), ca.jacobian(X, th), ca.jacobian(X, u),
+                                                        ca.jacobian(y, x), ca.jacobian(y, th), ca.jacobian(y, u)])
+        return self._lin
+
+    def theta(self, p: np.ndarray) -> np.ndarray:
+        """Active parameter values taken from a full vector."""
+        return np.asarray(p, float)[self.idx]
+
+    def full_p(self, th: np.ndarray) -> np.ndarray:
+        """Full parameter vector with the active entries set to ``th``."""
+        p = self.p_base.copy()
+        p[self.idx] = th
+        return p
+
+    # ---- signals -------------------------------------------------------------------------
+    def model_inputs(self, data: Dataset) -> np.ndarray:
+        """(nu, N) model inputs of the dynamics: rotor-speed commands held over each interval, tilt
+        rates that ramp the tilt between samples."""
+        U = np.zeros((self.nu, data.n))
+        U[:4] = data.inputs[:4] if data.omega_hold is None else data.omega_hold
+        U[4:, :-1] = np.diff(data.inputs[4:], axis=1) / self.dt
+        return U
+
+    def output_inputs(self, data: Dataset) -> np.ndarray:
+        """(nu, N) inputs seen by the outputs at the samples (the sampled rotor-speed commands)."""
+        U = self.model_inputs(data)
+        U[:4] = data.inputs[:4]
+        return U
+
+    def fixed_mask(self, data: Dataset) -> np.ndarray:
+        """(nx,) states known from the commands (tilts without servo lag; servo commands)."""
+        m = np.zeros(self.nx, bool)
+        if self.lag_servo:
+            m[self.i_bcmd] = True
+        else:
+            m[self.i_beta] = True
+        return m
+
+    def data_states(self, data: Dataset) -> np.ndarray:
+        """(nx, N) states as far as the data gives them (unmeasured ones zero, actuators = command)."""
+        X = np.zeros((self.nx, data.n))
+        for c in data.output_names:
+            if c in CHANNEL_STATE:
+                X[self.model.index(CHANNEL_STATE[c])] = data.channel(c)
+        X[self.i_beta] = data.inputs[4:]
+        if self.lag_servo:
+            X[self.i_bcmd] = data.inputs[4:]
+        if self.lag_rotor:
+            X[self.i_omega] = data.inputs[:4]
+        return X
+
+    def measured_state_mask(self, data: Dataset) -> np.ndarray:
+        """(nx,) states measured directly by a channel of ``data``."""
+        m = np.zeros(self.nx, bool)
+        for c in data.output_names:
+            if c in CHANNEL_STATE:
+                m[self.model.index(CHANNEL_STATE[c])] = True
+        return m
+
+    def simulate(self, x0: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Free-run simulation: (nx, N) states at the samples from ``x0``."""
+        N = U.shape[1]
+        if N not in self._sim_cache:
+            self._sim_cache[N] = self.F.mapaccum(N - 1) if N > 1 else None
+        X = np.zeros((self.nx, N))
+        X[:, 0] = x0
+        if N > 1:
+            Xn = self._sim_cache[N](x0, U[:, :-1], np.tile(np.asarray(p)[:, None], (1, N - 1)))
+            X[:, 1:] = np.array(Xn)
+        return X
+
+    def outputs(self, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """(ny, N) model outputs along a state trajectory."""
+        N = X.shape[1]
+        return np.array(self.h.map(N)(X, U, np.tile(np.asarray(p)[:, None], (1, N))))
+
+    def sensitivities(self, X: np.ndarray, U: np.ndarray, p: np.ndarray, extra_x: np.ndarray | None = None,
+                      extra_y: np.ndarray | None = None, reset: dict[int, np.ndarray] | None = None,
+                      Uh: np.ndarray | None = None, extra_fn=None):
+        """Forward sensitivities of the outputs along a trajectory.
+
+        Returns ``(Sy_x0, Sy_p, lin)``: output sensitivities (ny, N, nx) to the initial state and
+        (ny, N, np + n_extra) to the parameters (plus extra directions given as per-step state
+        increments ``extra_x`` (nx, N, n_extra) and output increments ``extra_y`` (ny, N, n_extra)),
+        and the per-step Jacobians. ``reset`` overwrites state-sensitivity rows per extra column
+        (used for the servo-lag direction, which shifts the tilt without accumulating).
+        """
+        N = X.shape[1]
+        P = np.tile(np.asarray(p)[:, None], (1, N))
+        A, Bp, Bu, _, _, _ = (np.array(v) for v in self.lin.map(N)(X, U, P))
+        _, _, _, C, Dp, Du = (np.array(v) for v in self.lin.map(N)(X, U if Uh is None else Uh, P))
+        nx, npar, ny = self.nx, self.np, self.ny
+
+        def blocks(Mat: np.ndarray, cols: int) -> np.ndarray:
+            """(rows, N*cols) horizontally stacked Jacobians -> (N, rows, cols)."""
+            return Mat.reshape(Mat.shape[0], N, cols).transpose(1, 0, 2)
+
+        Ab, Bpb, Bub = blocks(A, nx), blocks(Bp, npar), blocks(Bu, self.nu)
+        Cb, Dpb, Dub = blocks(C, nx), blocks(Dp, npar), blocks(Du, self.nu)
+        if extra_fn is not None:
+            extra_x, extra_y, reset = extra_fn(Bub, Dub)
+        ne = 0 if extra_x is None else extra_x.shape[2]
+        Z = np.zeros((nx, nx + npar + ne))
+        Z[:, :nx] = np.eye(nx)
+        Sy = np.zeros((ny, N, nx + npar + ne))
+        Ex = None if extra_x is None else (extra_x if reset is None else _mask_reset_all(extra_x, reset))
+        for k in range(N):
+            if reset is not None:
+                for j, rows in reset.items():
+                    Z[rows, nx + npar + j] = extra_x[rows, k, j]
+            Sy[:, k, :] = Cb[k] @ Z
+            Sy[:, k, nx:nx + npar] += Dpb[k]
+            if extra_y is not None:
+                Sy[:, k, nx + npar:] += extra_y[:, k, :]
+            if k < N - 1:
+                Zn = Ab[k] @ Z
+                Zn[:, nx:nx + npar] += Bpb[k]
+                if Ex is not None:
+                    Zn[:, nx + npar:] += Ex[:, k, :]
+                Z = Zn
+        return Sy[:, :, :nx], Sy[:, :, nx:], (Ab, Bpb, Bub, Cb, Dpb, Dub)
+
+
+def _mask_reset_all(E: np.ndarray, reset: dict[int, np.ndarray]) -> np.ndarray:
+    E = E.copy()
+    for j, rows in reset.items():
+        E[rows, :, j] = 0.0
+    return E
+
+
+# ------------------------------------------------------------------------------------------------
+@dataclass
+class FitResult:
+    """Result of an output-error fit.
+
+    Attributes
+    ----------
+    p : full parameter vector (physical units) at the estimate
+    free : names of the estimated parameters
+    estimate, se_gn, se_hac, ci_low, ci_high : per free parameter (95% CI from max(se_gn, se_hac))
+    success, status : solver outcome (IPOPT return status)
+    cost : whitened sum of squared residuals; n_res : number of residuals
+    X : per segment (nx, n) fitted states; residual : per segment (ny, n) whitened residual
+    """
+
+    p: np.ndarray
+    free: tuple[str, ...]
+    estimate: np.ndarray
+    se_gn: np.ndarray
+    se_hac: np.ndarray
+    ci_low: np.ndarray
+    ci_high: np.ndarray
+    success: bool
+    status: str
+    iterations: int
+    cost: float
+    n_res: int
+    X: list[np.ndarray]
+    residual: list[np.ndarray]
+    segments: list[tuple[int, int]]
+    sigma: np.ndarray
+    wall_time: float = 0.0
+    correlation: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    x0_cols: list[np.ndarray] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        """JSON-ready summary of the estimates."""
+        return {"success": self.success, "status": self.status, "iterations": self.iterations,
+                "cost_whitened": self.cost, "n_residuals": self.n_res, "wall_time_s": self.wall_time,
+                "parameters": [{"name": n, "estimate": float(e), "se_gauss_newton": float(s1), "se_hac": float(s2),
+                                "ci95": [float(lo), float(hi)]}
+                               for n, e, s1, s2, lo, hi in zip(self.free, self.estimate, self.se_gn, self.se_hac,
+                                                               self.ci_low, self.ci_high)]}
+
+
+def _intervals(segments: Sequence[tuple[int, int]], M: int) -> tuple[list[tuple[int, int, int]], list[int]]:
+    """Split segments into shooting intervals; returns (start sample, node, next node) and node samples."""
+    ints, nodes = [], []
+    for i0, i1 in segments:
+        n = i1 - i0
+        n_int = max(1, (n - 1) // M)
+        base = len(nodes)
+        for j in range(n_int + 1):
+            nodes.append(i0 + j * M)
+        for j in range(n_int):
+            ints.append((i0 + j * M, base + j, base + j + 1))
+    return ints, nodes
+
+
+def _nodes_per_interval(dt: float, n_total: int) -> int:
+    return max(2, int(round(0.1 / dt)))
+
+
+def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0: np.ndarray,
+                     segments: Sequence[tuple[int, int]], sigma: np.ndarray, X_init: list[np.ndarray] | None = None,
+                     max_iter: int = 60, verbose: bool = False, label: str = "fit",
+                     soft_gaps: np.ndarray | None = None, covariance: bool = True, solver: str = "gn") -> FitResult:
+    """Multiple-shooting output-error estimate of ``free`` parameters (and the states).
+
+    Parameters
+    ----------
+    model : the vehicle model (its structure: lags or not)
+    data : the record (all samples; ``segments`` selects the ones fitted)
+    free : names of the parameters to estimate (may be empty: then only the states are fitted)
+    p0 : initial full parameter vector (the others stay at these values)
+    segments : list of (i0, i1) sample ranges fitted (training segments)
+    sigma : (ny,) noise standard deviation of each channel (whitening)
+    X_init : per segment initial state guesses (nx, n); default from the data
+    soft_gaps : if given, (nx,) standard deviations of a process noise per interval; gaps become
+        penalties instead of constraints (a smoother) and no covariance is computed
+    max_iter : iteration limit
+    verbose : iterations and a summary line on stderr
+    solver : ``gn`` (default: sparse Gauss-Newton SQP on the multiple-shooting problem, one
+        Jacobian per iteration) or ``ipopt`` (CasADi nlpsol with the Gauss-Newton Hessian as
+        ``hess_lag``; same solution, about three times slower)
+
+    Returns
+    -------
+    FitResult
+        ``success`` is False (with IPOPT's status) when the solver did not converge.
+    """
+    t_start = time.time()
+    free = tuple(free)
+    p0 = np.asarray(p0, float).copy()
+    dm = DiscreteModel(model, data.dt, data.output_names, free, p0)
+    idx = dm.idx
+    th0 = p0[idx]
+    scales = np.array([_scale(n, p0[i]) for n, i in zip(free, idx)])
+    M = _nodes_per_interval(dm.dt, data.n)
+    ints, nodes = _intervals(segments, M)
+    n_nodes, n_int = len(nodes), len(ints)
+    nx, ny, nu = dm.nx, dm.ny, dm.nu
+    U = dm.model_inputs(data)
+    Uh = dm.output_inputs(data)
+    Ymeas = data.outputs
+    sig = np.asarray(sigma, float)
+
+    Xd = dm.data_states(data)
+    if X_init is None:
+        X_init = [initial_trajectory(dm, data, th0, s) for s in segments]
+    Xfull = Xd.copy()
+    for (i0, i1), Xi in zip(segments, X_init):
+        Xfull[:, i0:i1] = Xi[:, :i1 - i0]
+    W0 = Xfull[:, nodes]
+
+    # one shooting interval as an SX function of (node state, inputs, measurements, scaled params)
+    xs, ts = ca.SX.sym("x", nx), ca.SX.sym("t", len(free))
+    ths = th0 + scales * ts
+    Us, Uhs, Ym = ca.SX.sym("U", nu, M), ca.SX.sym("Uh", nu, M), ca.SX.sym("Y", ny, M)
+    Xk = xs
+    es = []
+    for j in range(M):
+        es.append((dm.h(Xk, Uhs[:, j], ths) - Ym[:, j]) / sig)
+        Xk = dm.F(Xk, Us[:, j], ths)
+    e_int = ca.vertcat(*es)
+    uu, yy = ca.SX.sym("u", nu), ca.SX.sym("y", ny)
+    e_term = (dm.h(xs, uu, ths) - yy) / sig
+    starts = [s for s, _, _ in ints]
+    U_int = np.hstack([U[:, s:s + M] for s in starts])
+    Uh_int = np.hstack([Uh[:, s:s + M] for s in starts])
+    Y_int = np.hstack([Ymeas[:, s:s + M] for s in starts])
+    a_nodes = [a for _, a, _ in ints]
+    b_nodes = [b for _, _, b in ints]
+    term = [b for b in b_nodes if b not in set(a_nodes)]
+    term_samples = [nodes[b] for b in term]
+    fixed = dm.fixed_mask(data)
+    meas = dm.measured_state_mask(data)
+    seg_first = [nodes.index(i0) for i0, _ in segments]
+    lbw = -np.inf * np.ones((nx, n_nodes))
+    ubw = np.inf * np.ones((nx, n_nodes))
+    lbw[fixed] = Xd[fixed][:, nodes]
+    ubw[fixed] = Xd[fixed][:, nodes]
+    W0[fixed] = Xd[fixed][:, nodes]
+    for i in (model.index("x_n"), model.index("y_n")):
+        if not meas[i]:
+            lbw[i, seg_first] = ubw[i, seg_first] = W0[i, seg_first]
+    lbt, ubt = np.zeros(len(free)), np.zeros(len(free))
+    for k, (n, i) in enumerate(zip(free, idx)):
+        lo, hi = _bounds(n)
+        lbt[k] = (lo - p0[i]) / scales[k] if np.isfinite(lo) else -np.inf
+        ubt[k] = (hi - p0[i]) / scales[k] if np.isfinite(hi) else np.inf
+    if verbose:
+        print(f"{label}: output error, {len(free)} parameter(s) {', '.join(free) or '-'}; {n_nodes} nodes x {nx} "
+              f"states, {n_int} intervals of {M} samples; "
+              f"{'IPOPT (Gauss-Newton Hessian)' if solver == 'ipopt' else 'Gauss-Newton SQP'}", file=sys.stderr)
+    if solver == "gn":
+        G_int = ca.Function("G_int", [xs, Us, Uhs, Ym, ts],
+                            [Xk, e_int, ca.jacobian(Xk, xs), ca.jacobian(Xk, ts), ca.jacobian(e_int, xs),
+                             ca.jacobian(e_int, ts)])
+        G_term = ca.Function("G_term", [xs, uu, yy, ts], [e_term, ca.jacobian(e_term, xs), ca.jacobian(e_term, ts)])
+        sol_W, sol_t, status, success, n_it = _gauss_newton_ms(
+            G_int.map(n_int), G_term.map(len(term)), W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, U_int, Uh_int,
+            Y_int, U[:, term_samples], Uh[:, term_samples], Ymeas[:, term_samples], soft_gaps, max_iter, verbose, label)
+        return _finish(dm, data, free, idx, th0, scales, sol_W, sol_t, status, success, n_it, nodes, segments,
+                       seg_first, U, Uh, Ymeas, sig, soft_gaps, covariance, fixed, t_start, verbose, label)
+    F_int = ca.Function("F_int", [xs, Us, Uhs, Ym, ts], [Xk, e_int])
+    h_w = ca.Function("h_w", [xs, uu, yy, ts], [e_term])
+
+    Wn = ca.MX.sym("W", nx, n_nodes)
+    th = ca.MX.sym("th", len(free))
+    Xend, E = F_int.map(n_int)(Wn[:, a_nodes], U_int, Uh_int, Y_int, ca.repmat(th, 1, n_int))
+    E_term = ca.vec(h_w.map(len(term))(Wn[:, term], Uh[:, term_samples], Ymeas[:, term_samples],
+                                        ca.repmat(th, 1, len(term))))
+    gaps = Xend - Wn[:, b_nodes]
+    e = ca.vertcat(ca.vec(E), E_term)
+    if soft_gaps is not None:
+        sg = np.asarray(soft_gaps, float)
+        e = ca.vertcat(e, ca.vec(gaps / ca.repmat(ca.DM(sg), 1, n_int)))
+        g = ca.MX(0, 1)
+    else:
+        g = ca.vec(gaps)
+    w = ca.vertcat(ca.vec(Wn), th)
+    f = 0.5 * ca.dot(e, e)
+    J = ca.jacobian(e, w)
+    sigma_f = ca.MX.sym("lam_f")
+    lam_g = ca.MX.sym("lam_g", g.shape[0])
+    H = sigma_f * ca.triu(ca.mtimes(J.T, J))
+    hess = ca.Function("nlp_hess_l", [w, ca.MX(0, 1), sigma_f, lam_g], [H],
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    opts = {"hess_lag": hess, "print_time": False,
+            "ipopt": {"max_iter": max_iter, "print_level": 5 if verbose else 0, "sb": "yes", "tol": 1e-8,
+                      "acceptable_tol": 1e-5, "acceptable_iter": 5, "mu_strategy": "adaptive"}}
+    nlp = ca.nlpsol("oe", "ipopt", {"x": w, "f": f, "g": g}, opts)
+    lbx = np.concatenate([lbw.ravel(order="F"), lbt])
+    ubx = np.concatenate([ubw.ravel(order="F"), ubt])
+    x0v = np.clip(np.concatenate([W0.ravel(order="F"), np.zeros(len(free))]), lbx, ubx)
+    sol = nlp(x0=x0v, lbx=lbx, ubx=ubx, lbg=0, ubg=0)
+    stats = nlp.stats()
+    if verbose:
+        print(f"{label}: IPOPT time split " + ", ".join(f"{k[7:]} {v:.2f} s" for k, v in stats.items()
+                                                      if k.startswith("t_wall_nlp")), file=sys.stderr)
+    status = str(stats.get("return_status", "unknown"))
+    success = bool(stats.get("success", False)) or status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    wopt = np.array(sol["x"]).ravel()
+    Wopt = wopt[:nx * n_nodes].reshape((nx, n_nodes), order="F")
+    return _finish(dm, data, free, idx, th0, scales, Wopt, wopt[nx * n_nodes:], status, success,
+                   int(stats.get("iter_count", -1)), nodes, segments, seg_first, U, Uh, Ymeas, sig, soft_gaps,
+                   covariance, fixed, t_start, verbose, label)
+
+
+def _finish(dm, data, free, idx, th0, scales, Wopt, t_opt, status, success, n_it, nodes, segments, seg_first,
+            U, Uh, Ymeas, sig, soft_gaps, covariance, fixed, t_start, verbose, label) -> FitResult:
+    """Trajectories, residuals and covariances at the solution."""
+    th_opt = th0 + scales * np.asarray(t_opt)
+    p = dm.full_p(th_opt)
+    Xs, Rs = [], []
+    for (i0, i1), fi in zip(segments, seg_first):
+        if soft_gaps is None:
+            Xseg = dm.simulate(Wopt[:, fi], U[:, i0:i1], th_opt)
+        else:
+            Xseg = _interp_nodes(dm, Wopt, nodes, i0, i1, U, th_opt)
+        Xs.append(Xseg)
+        Rs.append((dm.outputs(Xseg, Uh[:, i0:i1], th_opt) - Ymeas[:, i0:i1]) / sig[:, None])
+    cost = float(sum(np.sum(r * r) for r in Rs))
+    n_res = int(sum(r.size for r in Rs))
+    nf = len(free)
+    se_gn = np.full(nf, np.nan)
+    se_hac = np.full(nf, np.nan)
+    corr = np.eye(nf)
+    if covariance and soft_gaps is None and nf:
+        Jr, rr = [], []
+        free_x0 = ~fixed & _affects_outputs(dm, data)
+        for (i0, i1), Xseg, R in zip(segments, Xs, Rs):
+            Sx, Sp, _ = dm.sensitivities(Xseg, U[:, i0:i1], th_opt, Uh=Uh[:, i0:i1])
+            Jr.append((Sx[:, :, free_x0], Sp))
+            rr.append(R)
+        cov_gn, cov_hac = _covariances(Jr, rr, sig, nf)
+        se_gn = np.sqrt(np.abs(np.diag(cov_gn)))
+        se_hac = np.sqrt(np.abs(np.diag(cov_hac)))
+        d = se_gn + 1e-300
+        corr = cov_gn / np.outer(d, d)
+    se = np.fmax(se_gn, se_hac)
+    res = FitResult(p=p, free=tuple(free), estimate=th_opt, se_gn=se_gn, se_hac=se_hac, ci_low=th_opt - 1.96 * se,
+                    ci_high=th_opt + 1.96 * se, success=success, status=status, iterations=n_it, cost=cost,
+                    n_res=n_res, X=Xs, residual=Rs, segments=list(segments), sigma=sig,
+                    wall_time=time.time() - t_start, correlation=corr)
+    if verbose:
+        txt = ", ".join(f"{n} = {v:.4g} +- {1.96 * s:.2g}" for n, v, s in zip(free, th_opt, se))
+        print(f"{label}: {status} after {n_it} iterations, whitened cost {cost:.1f} / {n_res} residuals "
+              f"({res.wall_time:.1f} s){'; ' + txt if txt else ''}", file=sys.stderr)
+    return res
+
+
+def _gauss_newton_ms(G, Gt, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, U_int, Uh_int, Y_int, U_t, Uh_t, Y_t,
+                     soft_gaps, max_iter, verbose, label):
+    """Sparse Gauss-Newton SQP for the multiple-shooting least-squares problem.
+
+    min 0.5 ||e(W, t)||^2  s.t.  gaps(W, t) = 0  (or gaps/soft_gaps added to e), fixed states and
+    parameter bounds respected. Each iteration solves the equality-constrained linear least-squares
+    step through its sparse KKT system, with Levenberg-Marquardt damping and a merit line search.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    nx, n_nodes = W0.shape
+    nt = lbt.size
+    n_int = len(a_nodes)
+    W = W0.copy()
+    t = np.clip(np.zeros(nt), lbt, ubt)
+    freeW = ~(lbw == ubw)
+    # variable numbering: free node states (column-major), then t
+    vid = -np.ones((nx, n_nodes), int)
+    vid.T[freeW.T] = np.arange(int(freeW.sum()))
+    nw = int(freeW.sum())
+    nv = nw + nt
+    tcols = np.arange(nw, nv)
+
+    def evaluate(W, t):
+        Tm = np.tile(t[:, None], (1, n_int))
+        Xe, E, Ax, At, Ex, Et = (np.array(v) for v in G(W[:, a_nodes], U_int, Uh_int, Y_int, Tm))
+        ne_i = E.shape[0]
+        gaps = Xe - W[:, b_nodes]
+        Tt = np.tile(t[:, None], (1, len(term)))
+        et, Etx, Ett = (np.array(v) for v in Gt(W[:, term], Uh_t, Y_t, Tt))
+        return Xe, E, Ax, At, Ex, Et, gaps, et, Etx, Ett, ne_i
+
+    def assemble(ev):
+        Xe, E, Ax, At, Ex, Et, gaps, et, Etx, Ett, ne_i = ev
+        rows, cols, vals = [], [], []
+        # residual Jacobian
+        ny_t = et.shape[0]
+        for j, a in enumerate(a_nodes):
+            r0 = j * ne_i
+            cx = vid[:, a]
+            m = cx >= 0
+            Exj = Ex[:, j * nx:(j + 1) * nx][:, m]
+            rr, cc = np.nonzero(np.ones_like(Exj, bool))
+            rows.append(r0 + rr); cols.append(cx[m][cc]); vals.append(Exj[rr, cc])
+            if nt:
+                Etj = Et[:, j * nt:(j + 1) * nt]
+                rr, cc = np.nonzero(np.ones_like(Etj, bool))
+                rows.append(r0 + rr); cols.append(tcols[cc]); vals.append(Etj[rr, cc])
+        off = n_int * ne_i
+        for j, b in enumerate(term):
+            cx = vid[:, b]
+            m = cx >= 0
+            B = Etx[:, j * nx:(j + 1) * nx][:, m]
+            rr, cc = np.nonzero(np.ones_like(B, bool))
+            rows.append(off + j * ny_t + rr); cols.append(cx[m][cc]); vals.append(B[rr, cc])
+            if nt:
+                B = Ett[:, j * nt:(j + 1) * nt]
+                rr, cc = np.nonzero(np.ones_like(B, bool))
+                rows.append(off + j * ny_t + rr); cols.append(tcols[cc]); vals.append(B[rr, cc])
+        n_e = off + len(term) * ny_t
+        # gap Jacobian: d(Xe_j - W_b)/d(W_a, t)
+        grows, gcols, gvals = [], [], []
+        for j, (a, b) in enumerate(zip(a_nodes, b_nodes)):
+            cx = vid[:, a]
+            m = cx >= 0
+            Aj = Ax[:, j * nx:(j + 1) * nx][:, m]
+            rr, cc = np.nonzero(np.ones_like(Aj, bool))
+            grows.append(j * nx + rr); gcols.append(cx[m][cc]); gvals.append(Aj[rr, cc])
+            if nt:
+                B = At[:, j * nt:(j + 1) * nt]
+                rr, cc = np.nonzero(np.ones_like(B, bool))
+                grows.append(j * nx + rr); gcols.append(tcols[cc]); gvals.append(B[rr, cc])
+            cb = vid[:, b]
+            m = cb >= 0
+            grows.append(j * nx + np.flatnonzero(m)); gcols.append(cb[m]); gvals.append(-np.ones(int(m.sum())))
+        Je = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_e, nv))
+        Jg = sp.csr_matrix((np.concatenate(gvals), (np.concatenate(grows), np.concatenate(gcols))), shape=(n_int * nx, nv))
+        e = np.concatenate([E.ravel(order="F"), et.ravel(order="F")])
+        c = gaps.ravel(order="F")
+        return Je, Jg[keep], e, c[keep]
+
+    # gaps of states fixed at the next node (commanded tilts) hold by construction: no constraint
+    keep = freeW[:, b_nodes].ravel(order="F")
+    sg = None if soft_gaps is None else np.tile(np.asarray(soft_gaps, float), n_int)[keep]
+
+    def merit_parts(W, t):
+        ev = evaluate(W, t)
+        Xe, E, *_rest = ev
+        gaps, et = ev[6], ev[7]
+        e = np.concatenate([E.ravel(order="F"), et.ravel(order="F")])
+        c = gaps.ravel(order="F")[keep]
+        if sg is not None:
+            return 0.5 * float(e @ e + np.sum((c / sg) ** 2)), 0.0, ev
+        return 0.5 * float(e @ e), float(np.abs(c).sum()), ev
+
+    f, cv, ev = merit_parts(W, t)
+    mu = 1e-6
+    rho = 1.0
+    status, success = "Maximum_Iterations_Exceeded", False
+    it = 0
+    for it in range(1, max_iter + 1):
+        Je, Jg, e, c = assemble(ev)
+        if sg is not None:
+            Jall = sp.vstack([Je, sp.diags(1 / sg) @ Jg]).tocsr()
+            eall = np.concatenate([e, c / sg])
+            H = (Jall.T @ Jall).tocsc()
+            gvec = Jall.T @ eall
+            D = H.diagonal() + 1e-12
+            dv = spsolve((H + mu * sp.diags(D)).tocsc(), -gvec)
+            lam = np.zeros(0)
+        else:
+            H = (Je.T @ Je).tocsc()
+            gvec = Je.T @ e
+            D = H.diagonal() + 1e-9 * (H.diagonal().max() + 1)
+            K = sp.bmat([[H + mu * sp.diags(D), Jg.T], [Jg, None]]).tocsc()
+            sol = spsolve(K, -np.concatenate([gvec, c]))
+            dv, lam = sol[:nv], sol[nv:]
+            rho = max(rho, 1.5 * float(np.max(np.abs(lam))) if lam.size else 1.0)
+        if not np.all(np.isfinite(dv)):
+            status = "Linear_Solver_Failed"
+            break
+        alpha = 1.0
+        phi0 = f + rho * cv
+        accepted = False
+        for _ in range(12):
+            Wn = W.copy()
+            Wn[freeW] = W[freeW] + alpha * dv[:nw][vid[freeW]]
+            tn = np.clip(t + alpha * dv[nw:], lbt, ubt)
+            fn, cvn, evn = merit_parts(Wn, tn)
+            if np.isfinite(fn) and fn + rho * cvn <= phi0 - 1e-4 * alpha * max(phi0 - f, 0) or \
+                    (np.isfinite(fn) and fn + rho * cvn < phi0):
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:
+            mu = mu * 10 + 1e-4
+            if mu > 1e6:
+                status = "Line_Search_Failed"
+                break
+            continue
+        df = f - fn
+        W, t, f, cv, ev = Wn, tn, fn, cvn, evn
+        mu = max(mu / 3, 1e-9) if alpha == 1.0 else mu * 2
+        step = float(np.max(np.abs(alpha * dv))) if dv.size else 0.0
+        gap_max = float(np.max(np.abs(ev[6]))) if ev[6].size else 0.0
+        if verbose:
+            print(f"{label}:   it {it:3d}  cost {2 * f:12.4f}  max gap {gap_max:8.2e}  step {step:8.2e}  "
+                  f"alpha {alpha:.3g}", file=sys.stderr)
+        if (sg is not None or gap_max < 1e-7) and (abs(df) < 1e-9 * max(f, 1) or step < 1e-9):
+            status, success = "Solve_Succeeded", True
+            break
+    return W, t, status, success, it
+
+
+def _affects_outputs(dm: DiscreteModel, data: Dataset) -> np.ndarray:
+    """States whose initial value influences the outputs (all except unmeasured horizontal position)."""
+    m = np.ones(dm.nx, bool)
+    meas = dm.measured_state_mask(data)
+    for n in ("x_n", "y_n"):
+        i = dm.model.index(n)
+        m[i] = meas[i]
+    return m
+
+
+def _interp_nodes(dm: DiscreteModel, W: np.ndarray, nodes: list[int], i0: int, i1: int, U: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """States at every sample of a soft-gap (smoothed) solution: each interval simulated from its node."""
+    X = np.zeros((dm.nx, i1 - i0))
+    seg_nodes = [j for j, s in enumerate(nodes) if i0 <= s < i1]
+    for a, j in enumerate(seg_nodes):
+        s0 = nodes[j]
+        s1 = nodes[seg_nodes[a + 1]] if a + 1 < len(seg_nodes) else i1
+        s1 = min(s1, i1)
+        X[:, s0 - i0:s1 - i0] = dm.simulate(W[:, j], U[:, s0:s1], p) if s1 - s0 > 1 else W[:, [j]]
+    return X
+
+
+def newey_west_bandwidth(g: np.ndarray) -> int:
+    """Data-driven Newey-West bandwidth: twice the lag where the scores' autocorrelation falls below 0.1."""
+    n = g.shape[0]
+    if n < 10:
+        return 1
+    gc = g - g.mean(axis=0)
+    var = np.sum(gc * gc) + 1e-300
+    L = 1
+    for lag in range(1, n // 4):
+        rho = np.sum(gc[lag:] * gc[:-lag]) / var
+        if rho < 0.1:
+            L = lag
+            break
+    else:
+        L = n // 4
+    return int(min(max(2 * L, 3), n // 4))
+
+
+def hac_covariance(g_list: Sequence[np.ndarray], L: int | None = None) -> np.ndarray:
+    """Newey-West long-run covariance sum_k sum_l w_l g_k g_{k-l}^T of score series (n_k, d)."""
+    d = g_list[0].shape[1]
+    S = np.zeros((d, d))
+    for g in g_list:
+        Lg = newey_west_bandwidth(g) if L is None else L
+        S += g.T @ g
+        for lag in range(1, Lg + 1):
+            w = 1 - lag / (Lg + 1)
+            G = g[lag:].T @ g[:-lag]
+            S += w * (G + G.T)
+    return S
+
+
+def _covariances(Jr, rr, sig, n_p: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Newton and HAC covariance of the parameters with the initial states profiled out."""
+    blocks_JTJ = []
+    # assemble full J^T J over [x0 of each segment, parameters]
+    nx0 = [J[0].shape[2] for J in Jr]
+    nt = sum(nx0) + n_p
+    JTJ = np.zeros((nt, nt))
+    scores = []
+    sse, nres = 0.0, 0
+    off = 0
+    for (Sx, Sp), R, k0 in zip(Jr, rr, nx0):
+        ny, N, _ = Sx.shape
+        Jseg = np.concatenate([Sx, Sp], axis=2) / sig[:, None, None]
+        cols = list(range(off, off + k0)) + list(range(nt - n_p, nt))
+        Jm = Jseg.reshape(ny * N, k0 + n_p)
+        JTJ[np.ix_(cols, cols)] += Jm.T @ Jm
+        gk = np.einsum("ink,in->nk", Jseg, R)      # (N, k0 + n_p) per-sample scores
+        gfull = np.zeros((N, nt))
+        gfull[:, cols] = gk
+        scores.append(gfull)
+        sse += float(np.sum(R * R))
+        nres += R.size
+        off += k0
+    s2 = sse / max(nres - nt, 1)
+    Hinv = np.linalg.pinv(JTJ, rcond=1e-12)
+    cov_gn = s2 * Hinv
+    Om = hac_covariance(scores)
+    cov_hac = Hinv @ Om @ Hinv
+    return cov_gn[-n_p:, -n_p:], cov_hac[-n_p:, -n_p:]
+
+
+def initial_trajectory(dm: DiscreteModel, data: Dataset, th: np.ndarray, seg: tuple[int, int], reset_every: int = 10) -> np.ndarray:
+    """State guess for a segment: a simulation re-set to the measured states every ``reset_every`` samples."""
+    i0, i1 = seg
+    Xd = dm.data_states(data)[:, i0:i1]
+    meas = dm.measured_state_mask(data) | dm.fixed_mask(data)
+    U = dm.model_inputs(data)[:, i0:i1]
+    X = np.zeros_like(Xd)
+    x = Xd[:, 0].copy()
+    n = i1 - i0
+    for k0 in range(0, n, reset_every):
+        x[meas] = Xd[meas, k0]
+        k1 = min(k0 + reset_every + 1, n)
+        Xi = dm.simulate(x, U[:, k0:k1], th)
+        X[:, k0:k1] = Xi
+        x = Xi[:, -1].copy()
+    X[meas] = Xd[meas]
+    return X
+
+
+def simulate_outputs(model: VehicleModel, data: Dataset, p: np.ndarray, x0: np.ndarray,
+                     seg: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Free-run states (nx, n) and outputs (ny, n) over a segment from ``x0`` with parameters ``p``."""
+    dm = DiscreteModel(model, data.dt, data.output_names, (), p)
+    i0, i1 = seg
+    U = dm.model_inputs(data)[:, i0:i1]
+    X = dm.simulate(x0, U, np.zeros(0))
+    return X, dm.outputs(X, U, np.zeros(0))
+
+
+def estimate_initial_state(model: VehicleModel, data: Dataset, p: np.ndarray, seg: tuple[int, int],
+                           sigma: np.ndarray, window: float = 2.0) -> np.ndarray:
+    """Initial state of a segment by output error on its first ``window`` seconds (parameters fixed)."""
+    i0, i1 = seg
+    n = min(i1 - i0, max(int(round(window / data.dt)), 20))
+    r = fit_output_error(model, data, (), p, [(i0, i0 + n)], sigma, max_iter=40, covariance=False)
+    return r.X[0][:, 0]
+
+
+def smooth_states(model: VehicleModel, data: Dataset, p: np.ndarray, seg: tuple[int, int],
+                  sigma: np.ndarray) -> np.ndarray:
+    """State estimate at every sample of a segment that follows the data (a smoother).
+
+    Gaps between shooting intervals are penalized with a process noise (not enforced), so the
+    states track the measurements even where the model is wrong; used as starting points of
+    k-step predictions.
+    """
+    sg = np.full(model.nx, 1e-3)
+    for i, n in enumerate(model.state_names):
+        if n in ("x_n", "y_n", "z_n", "phi", "theta", "psi"):
+            sg[i] = 0.003
+        elif n in ("u", "v", "w"):
+            sg[i] = 0.01
+        elif n in ("p", "q", "r"):
+            sg[i] = 0.03
+        elif n.startswith("omega_"):
+            sg[i] = 1.0
+    r = fit_output_error(model, data, (), p, [seg], sigma, max_iter=40, covariance=False, soft_gaps=sg)
+    return r.X[0]
+
+
+def fit_equation_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0: np.ndarray,
+                       segments: Sequence[tuple[int, int]], iters: int = 5) -> np.ndarray:
+    """Equation-error least squares on full-state data: accelerations from smoothed derivatives.
+
+    Regresses Savitzky-Golay derivatives of the measured body velocities and rates on the
+    parametric model (Gauss-Newton on ``M (nu_dot_meas - f_nu(x, u, p))``). Only for full-state
+    data; returns the updated full parameter vector (a starting point for output error).
+    """
+    from scipy.signal import savgol_filter
+
+    if data.sensor_set != "full_state":
+        return np.asarray(p0, float).copy()
+    dm = DiscreteModel(model, data.dt, ())
+    p = np.asarray(p0, float).copy()
+    if dm.lag_rotor or dm.lag_servo:
+        return p
+    idx = [model.param_names.index(n) for n in free]
+    if not idx:
+        return p
+    xs, us, ps = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("p", model.np)
+    nud = model.f_p(xs, us, ps)[6:12]
+    Fn = ca.Function("EE", [xs, us, ps], [nud, ca.jacobian(nud, ps)[:, idx]])
+    rows_r, rows_J = [], []
+    Mdiag = np.sqrt(np.diag(np.array(model.terms["M"](model.state_vector(z_n=1.0)))))
+    segs_data = []
+    for i0, i1 in segments:
+        n = i1 - i0
+        win = min(max(2 * (int(0.15 / data.dt) // 2) + 1, 7), n - (1 - n % 2))
+        if win < 5:
+            continue
+        X = dm.data_states(data)[:, i0:i1]
+        X[6:12] = savgol_filter(X[6:12], win, 3, axis=1)
+        NUD = savgol_filter(dm.data_states(data)[6:12, i0:i1], win, 3, deriv=1, delta=data.dt, axis=1)
+        U = dm.model_inputs(data)[:, i0:i1]
+        segs_data.append((X, U, NUD))
+    if not segs_data:
+        return p
+    for _ in range(iters):
+        rows_r, rows_J = [], []
+        for X, U, NUD in segs_data:
+            N = X.shape[1]
+            r, J = Fn.map(N)(X, U, np.tile(p[:, None], (1, N)))
+            r = (np.array(r) - NUD) * Mdiag[:, None]
+            J = np.array(J).reshape(6, N, len(idx)) * Mdiag[:, None, None]
+            rows_r.append(r.ravel())
+            rows_J.append(J.reshape(6 * N, len(idx)))
+        Jm, rv = np.vstack(rows_J), np.concatenate(rows_r)
+        colscale = np.linalg.norm(Jm, axis=0) + 1e-300
+        step = np.linalg.lstsq(Jm / colscale, -rv, rcond=1e-10)[0] / colscale
+        p[idx] += step
+        for k, (n, i) in enumerate(zip(free, idx)):
+            lo, hi = _bounds(n)
+            p[i] = min(max(p[i], lo), hi)
+        if np.max(np.abs(step)) < 1e-10:
+            break
+    return p

@@ -1,0 +1,288 @@
+"""The closed loop: fit, residual, trace, augment, refit, report before and after.
+
+:func:`identify` runs the whole loop on one record and returns an :class:`IdentResult` with the
+verdict (``no_effect_needed`` / ``effect_found`` / ``unexplained_residual``), the ranked candidates,
+the accepted effects with estimates and 95% CIs, collinear pairs, and the held-out error tables
+before and after.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from tjff_ocp.errors import DataError, SolveError
+from tjff_ocp.ident.candidates import LIBRARY, Candidate, augment_params, candidate
+from tjff_ocp.ident.data import Dataset, noise_floor
+from tjff_ocp.ident.fit import FitResult, fit_equation_error, fit_output_error
+from tjff_ocp.ident.residual import ErrorTable, error_table, signature
+from tjff_ocp.ident.trace import CandidateScore, canonical_correlation, score_candidates
+from tjff_ocp.model import VehicleModel, build_model, params_from_vector
+from tjff_ocp.params import VehicleParams
+
+__all__ = ["IdentOptions", "IdentResult", "identify", "split_segments", "DEFAULT_FREE"]
+
+#: Nominal parameters refitted by default (thruster coefficients and linear damping).
+DEFAULT_FREE = ("Kt_water", "Kq_water", "dL_surge", "dL_sway", "dL_heave", "dL_yaw")
+
+
+@dataclass(frozen=True)
+class IdentOptions:
+    """Options of the loop.
+
+    Attributes
+    ----------
+    free : nominal parameters to refit (always refitted, before and after augmenting)
+    holdout : fraction of the record held out (taken from the end)
+    candidates : names of the library candidates considered (default: all)
+    max_effects : most effects accepted
+    alpha : significance level of the robust score test
+    min_gain : least relative drop of the held-out free-run error for accepting an effect
+    collinear_threshold : canonical correlation above which two candidates are called collinear
+    horizon : k-step prediction horizon [s]
+    """
+
+    free: tuple[str, ...] = DEFAULT_FREE
+    holdout: float = 0.3
+    candidates: tuple[str, ...] = tuple(c.name for c in LIBRARY)
+    max_effects: int = 3
+    alpha: float = 1e-2
+    min_gain: float = 0.05
+    collinear_threshold: float = 0.95
+    horizon: float = 0.5
+    top_k: int = 2
+    unexplained_mse: float = 1.6
+
+
+@dataclass
+class IdentResult:
+    """Everything the loop found (see :meth:`as_dict` for the report.json layout)."""
+
+    verdict: str
+    accepted: list[dict]
+    ranking: list[list[dict]]
+    collinear: list[dict]
+    before: ErrorTable
+    after: ErrorTable
+    fit_before: FitResult
+    fit_after: FitResult
+    params_after: VehicleParams
+    model_after: VehicleModel
+    unexplained: dict
+    sigma: np.ndarray
+    segments_train: list[tuple[int, int]]
+    segments_holdout: list[tuple[int, int]]
+    log: list[str] = field(default_factory=list)
+    wall_time: float = 0.0
+
+    def as_dict(self) -> dict:
+        """JSON-ready report."""
+        return {"verdict": self.verdict, "accepted_effects": self.accepted,
+                "ranked_candidates": self.ranking, "collinear_pairs": self.collinear,
+                "unexplained": self.unexplained,
+                "error_before": self.before.as_dict(), "error_after": self.after.as_dict(),
+                "fit_before": self.fit_before.as_dict(), "fit_after": self.fit_after.as_dict(),
+                "noise_sigma": dict(zip(self.before.channels, self.sigma.tolist())),
+                "segments": {"train": self.segments_train, "holdout": self.segments_holdout},
+                "log": self.log, "wall_time_s": self.wall_time}
+
+
+def split_segments(n: int, holdout: float) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+    """Training and held-out sample ranges: the last ``holdout`` fraction is held out."""
+    if not 0.05 <= holdout <= 0.6:
+        raise DataError("--holdout", f"held-out fraction must be within [0.05, 0.6] (got {holdout})", key="holdout")
+    n_ho = int(round(holdout * n))
+    return [(0, n - n_ho)], [(n - n_ho, n)]
+
+
+def _log(res_log: list[str], msg: str, verbose: bool) -> None:
+    res_log.append(msg)
+    if verbose:
+        print(msg, file=sys.stderr)
+
+
+def _check_excitation(model: VehicleModel, data: Dataset, free: Sequence[str], p: np.ndarray,
+                      seg: tuple[int, int]) -> None:
+    """Refuse parameters the data cannot inform (zero sensitivity)."""
+    from tjff_ocp.ident.fit import DiscreteModel, initial_trajectory
+    dm = DiscreteModel(model, data.dt, data.output_names, free, p)
+    X = initial_trajectory(dm, data, dm.theta(p), seg)
+    i0, i1 = seg
+    _, Sp, _ = dm.sensitivities(X, dm.model_inputs(data)[:, i0:i1], dm.theta(p), Uh=dm.output_inputs(data)[:, i0:i1])
+    sig = noise_floor(data.outputs[:, i0:i1]) + 1e-9
+    for k, n in enumerate(free):
+        info = float(np.sum((Sp[:, :, k] / sig[:, None]) ** 2))
+        scale = abs(p[model.param_names.index(n)]) or 1.0
+        if info * scale ** 2 < 1.0:
+            raise DataError(data.source, f"too little excitation to identify '{n}': the measured channels "
+                                         f"{', '.join(data.output_names)} barely depend on it (information "
+                                         f"{info * scale ** 2:.2g} < 1); excite it or leave it fixed", key=n)
+
+
+def _refit(params: VehicleParams, effects: Sequence[str], free_base: Sequence[str], p_prev: np.ndarray | None,
+           prev_model: VehicleModel | None, data: Dataset, train, sigma, verbose: bool, label: str):
+    """Build the augmented model and refit all free parameters (base + effects) by output error."""
+    aug = augment_params(params, effects)
+    model = build_model(aug)
+    p0 = model.p_nominal.copy()
+    if p_prev is not None and prev_model is not None:
+        for i, n in enumerate(prev_model.param_names):
+            if n in model.param_names:
+                p0[model.param_names.index(n)] = p_prev[i]
+    free = list(free_base)
+    for e in effects:
+        c = candidate(e)
+        for k, n in enumerate(c.params):
+            if n not in free:
+                free.append(n)
+            if c.structural:
+                p0[model.param_names.index(n)] = p0[model.param_names.index(n)] if p_prev is not None and \
+                    prev_model is not None and n in prev_model.param_names else c.start[k]
+    fit = fit_output_error(model, data, free, p0, train, sigma, verbose=verbose, label=label)
+    return model, fit
+
+
+def identify(data: Dataset, params: VehicleParams, options: IdentOptions = IdentOptions(),
+             sigma: np.ndarray | None = None, verbose: bool = False) -> IdentResult:
+    """Run the loop on one record.
+
+    Parameters
+    ----------
+    data : the record (validated)
+    params : the nominal vehicle
+    options : see :class:`IdentOptions`
+    sigma : noise standard deviation per channel (default: estimated from the data, robust third
+        differences)
+    verbose : progress on stderr
+
+    Raises
+    ------
+    DataError
+        too little excitation for a requested parameter, bad options.
+    SolveError
+        the base fit did not converge.
+    """
+    t0 = time.time()
+    log: list[str] = []
+    train, hold = split_segments(data.n, options.holdout)
+    sig = noise_floor(data.outputs) if sigma is None else np.asarray(sigma, float)
+    sig = np.maximum(sig, 1e-6)
+    model0 = build_model(params)
+    unknown = [n for n in options.free if n not in model0.param_names]
+    if unknown:
+        raise DataError("--fit", f"unknown parameter(s) {', '.join(unknown)}; known: {', '.join(model0.param_names)}",
+                        key=unknown[0])
+    _check_excitation(model0, data, options.free, model0.p_nominal, train[0])
+    _log(log, f"identify: {data.n} samples at {1 / data.dt:.0f} Hz, sensor set {data.sensor_set}, train "
+              f"{train}, held out {hold}; noise floor {np.round(sig, 4).tolist()}", verbose)
+    # 1. equation error to start (full state), then output error
+    p_ee = fit_equation_error(model0, data, options.free, model0.p_nominal, train)
+    fit0 = fit_output_error(model0, data, options.free, p_ee, train, sig, verbose=verbose, label="fit[base]")
+    if not fit0.success:
+        raise SolveError(f"base output-error fit did not converge: {fit0.status}")
+    before, X_ho, R_ho = error_table(model0, data, fit0.p, hold, sig, options.horizon)
+    _log(log, f"identify: base model held-out whitened MSE (free run) {np.round(before.whitened_mse_free, 2).tolist()}",
+         verbose)
+    effects: list[str] = []
+    accepted: list[dict] = []
+    ranking: list[list[dict]] = []
+    collinear: list[dict] = []
+    model, fit, table = model0, fit0, before
+    remaining = [candidate(n) for n in options.candidates]
+    ho_cost = float(np.sum(before.whitened_mse_free))
+    for rnd in range(options.max_effects):
+        if not remaining:
+            break
+        _log(log, f"trace: round {rnd + 1}, ranking {len(remaining)} candidates", verbose)
+        scores = score_candidates(model, data, fit, fit.free, remaining, hold, X_ho, R_ho, verbose=verbose)
+        ranking.append([s.as_dict() for s in scores])
+        eligible = [s for s in scores if s.physical and s.p_value < options.alpha and s.heldout_gain > options.min_gain / 2]
+        if not eligible:
+            _log(log, "trace: no candidate is significant, physical and helpful on held-out data", verbose)
+            break
+        trials = []
+        for s in eligible[:options.top_k]:
+            m_try, f_try = _refit(params, effects + [s.name], options.free, fit.p, model, data, train, sig, verbose,
+                                  f"fit[+{s.name}]")
+            if not f_try.success:
+                _log(log, f"trace: refit with {s.name} did not converge ({f_try.status}); skipped", verbose)
+                continue
+            tab, Xh, Rh = error_table(m_try, data, f_try.p, hold, sig, options.horizon)
+            cost = float(np.sum(tab.whitened_mse_free))
+            c = candidate(s.name)
+            k_idx = [f_try.free.index(n) for n in c.params]
+            est = f_try.estimate[k_idx]
+            se = np.fmax(f_try.se_gn[k_idx], f_try.se_hac[k_idx])
+            null = np.array([0.0 if c.structural else float(model.p_nominal[model.param_names.index(n)])
+                             if n in model.param_names else 0.0 for n in c.params])
+            z = float(np.max(np.abs(est - null) / np.maximum(se, 1e-300)))
+            trials.append((cost, s, m_try, f_try, tab, Xh, Rh, z))
+            _log(log, f"trace:   refit +{s.name}: held-out cost {cost:.2f} (current {ho_cost:.2f}), max |z| {z:.1f}", verbose)
+        if not trials:
+            break
+        trials.sort(key=lambda t: t[0])
+        cost, s, m_try, f_try, tab, Xh, Rh, z = trials[0]
+        if not (cost < ho_cost * (1 - options.min_gain) and z > 3.0):
+            _log(log, f"trace: best candidate {s.name} does not improve held-out error enough "
+                      f"({cost:.2f} vs {ho_cost:.2f}) or is not significant (|z| {z:.1f}); stop", verbose)
+            break
+        # collinearity: other eligible candidates nearly parallel to the accepted one
+        pair = None
+        for o in eligible:
+            if o.name == s.name:
+                continue
+            cc = canonical_correlation(s.S_perp, o.S_perp)
+            other = next((t for t in trials if t[1].name == o.name), None)
+            close = other is not None and other[0] < cost * 1.1 + 0.05 * len(tab.channels)
+            if cc > options.collinear_threshold and (close or o.heldout_gain > 0.7 * s.heldout_gain):
+                pair = {"candidates": [s.name, o.name], "canonical_correlation": cc,
+                        "heldout_cost": [cost, other[0] if other else None],
+                        "note": f"{s.name} and {o.name} are collinear on this data (canonical correlation "
+                                f"{cc:.3f}): the data determine their combination, not each; kept {s.name} "
+                                f"(lower held-out error) but the attribution is ambiguous"}
+                collinear.append(pair)
+                _log(log, "trace: collinear pair " + " ~ ".join(pair["candidates"]) + f" (corr {cc:.3f})", verbose)
+        c = candidate(s.name)
+        effects.append(s.name)
+        entry = {"name": s.name, "title": c.title, "equation": c.equation, "round": rnd + 1,
+                 "heldout_cost_before": ho_cost, "heldout_cost_after": cost,
+                 "ambiguous_with": pair["candidates"][1] if pair else None, "parameters": []}
+        for n in c.params:
+            k = f_try.free.index(n)
+            se = max(f_try.se_gn[k], f_try.se_hac[k])
+            entry["parameters"].append({"name": n, "unit": m_try.param_units[m_try.param_names.index(n)],
+                                        "estimate": float(f_try.estimate[k]), "se_gauss_newton": float(f_try.se_gn[k]),
+                                        "se_hac": float(f_try.se_hac[k]), "ci95": [float(f_try.ci_low[k]), float(f_try.ci_high[k])]})
+        accepted.append(entry)
+        _log(log, f"trace: accepted {s.name} ({c.title})", verbose)
+        model, fit, table, X_ho, R_ho, ho_cost = m_try, f_try, tab, Xh, Rh, cost
+        drop = {s.name}
+        if pair:
+            drop.add(pair["candidates"][1])
+        remaining = [r for r in remaining if r.name not in drop and not (r.structural and r.structural in
+                     [candidate(e).structural for e in effects])]
+    # final: accepted effects are already refitted with all free parameters (the last refit)
+    after = table
+    excess = [c for c, m in zip(after.channels, after.whitened_mse_free) if m > options.unexplained_mse]
+    unexplained: dict = {}
+    if excess:
+        unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
+    if effects and not excess:
+        verdict = "effect_found"
+    elif effects:
+        verdict = "effect_found"
+        unexplained["note"] = "accepted effects leave residual above the noise floor in " + ", ".join(excess)
+    elif excess:
+        verdict = "unexplained_residual"
+        unexplained["note"] = ("no library candidate explains the residual; it is above the noise floor in "
+                               + ", ".join(excess))
+    else:
+        verdict = "no_effect_needed"
+    pa = model.params
+    p_after = params_from_vector(pa, fit.p, model.param_names)
+    _log(log, f"identify: verdict {verdict}; effects {effects or 'none'} ({time.time() - t0:.1f} s)", verbose)
+    return IdentResult(verdict, accepted, ranking, collinear, before, after, fit0, fit, p_after, model, unexplained,
+                       sig, train, hold, log, time.time() - t0)

@@ -1,0 +1,232 @@
+"""Tracing the missing effect: rank the candidate library against the residual, select, augment.
+
+Ranking (for every candidate, around the current fitted model):
+
+1. output sensitivities of the candidate's parameters at their null value along the fitted
+   trajectory, with the directions of the already-free parameters and of the initial states
+   projected out (so only what the current model cannot already absorb counts);
+2. a Lagrange-multiplier (score) test whose variance is a Newey-West long-run covariance of the
+   per-sample scores: it stays valid when the residual is coloured (as it always is with a model
+   error), unlike a white-noise chi-square;
+3. the effect size on *held-out* data: the relative drop of the held-out output error predicted by
+   the one-step Gauss-Newton estimate from the training data;
+4. a physical-sign check (lags and losses cannot be negative).
+
+Forward selection refits the top candidates by nonlinear output error (all free parameters),
+judges them by their held-out free-run error, accepts the best if it lowers that error clearly
+and its parameter is significant (robust CI excluding the null value), then re-ranks the rest.
+Candidates whose projected sensitivities are nearly parallel (canonical correlation > 0.95) and
+explain the residual about equally well are reported as a collinear pair instead of guessed.
+"""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from scipy.stats import chi2
+
+from tjff_ocp.ident.candidates import LIBRARY, Candidate, augment_params
+from tjff_ocp.ident.data import Dataset
+from tjff_ocp.ident.fit import DiscreteModel, FitResult, _affects_outputs, _bounds, hac_covariance
+from tjff_ocp.model import VehicleModel
+
+__all__ = ["CandidateScore", "score_candidates", "canonical_correlation"]
+
+
+@dataclass
+class CandidateScore:
+    """Statistics of one candidate against the current residual."""
+
+    name: str
+    params: tuple[str, ...]
+    lm_robust: float            # HAC-robust score statistic (chi-square with k dof under no effect)
+    p_value: float
+    delta: np.ndarray           # one-step GN estimate (change of the parameters)
+    train_gain: float           # relative drop of the whitened training SSE (linearized)
+    heldout_gain: float         # relative drop of the held-out SSE (linearized, estimate from training)
+    effect_size: float          # fraction of the excess (above-noise) training residual explained
+    physical: bool
+    dbic: float                 # BIC change on the effective (autocorrelation-corrected) sample size
+    S_perp: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+
+    def as_dict(self) -> dict:
+        """JSON-ready statistics."""
+        return {"name": self.name, "params": list(self.params), "lm_hac": self.lm_robust, "p_value": self.p_value,
+                "one_step_delta": self.delta.tolist(), "train_gain": self.train_gain, "heldout_gain": self.heldout_gain,
+                "effect_size": self.effect_size, "physical_sign": self.physical, "delta_bic_eff": self.dbic}
+
+
+def _rotor_servo_extras(dm: DiscreteModel, U: np.ndarray, which: Sequence[str]):
+    """Null directions of the lags (small-lag limit) as extra sensitivity columns."""
+    N = U.shape[1]
+    omega_rate = np.zeros((4, N))
+    omega_rate[:, 1:] = np.diff(U[:4], axis=1) / dm.dt
+    beta_rate = U[4:8]
+
+    def fn(Bub, Dub):
+        ne = len(which)
+        ex = np.zeros((dm.nx, N, ne))
+        ey = np.zeros((dm.ny, N, ne))
+        reset = {}
+        for j, w in enumerate(which):
+            if w == "rotor":
+                ex[:, :, j] = -np.einsum("nij,jn->in", Bub[:, :, :4], omega_rate)
+                ey[:, :, j] = -np.einsum("nij,jn->in", Dub[:, :, :4], omega_rate)
+            else:
+                ex[dm.i_beta, :, j] = -beta_rate
+                reset[j] = np.array(dm.i_beta)
+        return ex, ey, (reset or None)
+
+    return fn
+
+
+def _segment_sensitivities(model: VehicleModel, data: Dataset, p: np.ndarray, base_free: Sequence[str],
+                           cands: Sequence[Candidate], seg: tuple[int, int], X: np.ndarray):
+    """Whitening-free sensitivities on one segment: (S_x0, S_base, {cand: S_c})."""
+    names = list(base_free)
+    for c in cands:
+        if not c.structural:
+            names += [n for n in c.params if n not in names]
+    dm = DiscreteModel(model, data.dt, data.output_names, names, p)
+    i0, i1 = seg
+    U = dm.model_inputs(data)[:, i0:i1]
+    Uh = dm.output_inputs(data)[:, i0:i1]
+    structural = [c.structural for c in cands if c.structural and not
+                  ((c.structural == "rotor" and dm.lag_rotor) or (c.structural == "servo" and dm.lag_servo))]
+    extra_fn = _rotor_servo_extras(dm, U, structural) if structural else None
+    Sx, Sp, _ = dm.sensitivities(X, U, dm.theta(p), Uh=Uh, extra_fn=extra_fn)
+    fixed = dm.fixed_mask(data)
+    Sx = Sx[:, :, ~fixed & _affects_outputs(dm, data)]
+    base = Sp[:, :, [names.index(n) for n in base_free]]
+    out = {}
+    k = 0
+    for c in cands:
+        if c.structural:
+            if c.structural in structural:
+                out[c.name] = Sp[:, :, [len(names) + structural.index(c.structural)]]
+        else:
+            out[c.name] = Sp[:, :, [names.index(n) for n in c.params]]
+    return Sx, base, out
+
+
+def canonical_correlation(A: np.ndarray, B: np.ndarray) -> float:
+    """Largest canonical correlation between the column spaces of A and B (n, k)."""
+    qa, _ = np.linalg.qr(A)
+    qb, _ = np.linalg.qr(B)
+    s = np.linalg.svd(qa.T @ qb, compute_uv=False)
+    return float(s[0]) if s.size else 0.0
+
+
+def _project_out(S: np.ndarray, B: np.ndarray) -> np.ndarray:
+    if B.shape[1] == 0:
+        return S
+    coef = np.linalg.lstsq(B, S, rcond=1e-10)[0]
+    return S - B @ coef
+
+
+def score_candidates(model: VehicleModel, data: Dataset, fit: FitResult, base_free: Sequence[str],
+                     cands: Sequence[Candidate], heldout: Sequence[tuple[int, int]], X_ho: Sequence[np.ndarray],
+                     R_ho: Sequence[np.ndarray], verbose: bool = False) -> list[CandidateScore]:
+    """Score every candidate against the current fit (training residual) and held-out residual.
+
+    Parameters
+    ----------
+    model, data : the current model structure and the record
+    fit : the current output-error fit (training segments, fitted trajectories, whitened residuals)
+    base_free : the parameters free in ``fit``
+    cands : candidates to score (not yet in the model)
+    heldout, X_ho, R_ho : held-out segments, the current model's free-run states and whitened residuals there
+    """
+    sig = fit.sigma
+    # training
+    parts = [_segment_sensitivities(model, data, fit.p, base_free, cands, seg, X) for seg, X in zip(fit.segments, fit.X)]
+    ho_parts = [_segment_sensitivities(model, data, fit.p, base_free, cands, seg, X) for seg, X in zip(heldout, X_ho)]
+
+    def stack(parts_, key=None):
+        """Stack whitened matrices over segments: base block-diagonal in x0, shared parameters."""
+        mats = []
+        for Sx, base, cs in parts_:
+            mats.append((Sx, base, cs))
+        return mats
+
+    n_res = sum(r.size for r in fit.residual)
+    sse = sum(float(np.sum(r * r)) for r in fit.residual)
+    sse_ho = sum(float(np.sum(r * r)) for r in R_ho)
+    scores = []
+    for c in cands:
+        if any(c.name not in cs for _, _, cs in parts):
+            continue
+        # training: block-diagonal x0 columns, shared base and candidate columns
+        rows_B, rows_C, rows_r, per_seg = [], [], [], []
+        nx0 = [Sx.shape[2] for Sx, _, _ in parts]
+        off = 0
+        tot = sum(nx0)
+        for (Sx, base, cs), r, k0 in zip(parts, fit.residual, nx0):
+            ny, N, _ = Sx.shape
+            w = 1.0 / sig[:, None, None]
+            Bx = np.zeros((ny * N, tot))
+            Bx[:, off:off + k0] = (Sx * w).reshape(ny * N, k0)
+            rows_B.append(np.hstack([Bx, (base * w).reshape(ny * N, base.shape[2])]))
+            rows_C.append((cs[c.name] * w).reshape(ny * N, -1))
+            rows_r.append(r.reshape(-1))
+            per_seg.append((ny, N))
+            off += k0
+        B = np.vstack(rows_B)
+        C = np.vstack(rows_C)
+        rv = np.concatenate(rows_r)
+        Cp = _project_out(C, B)
+        k = C.shape[1]
+        if not np.all(np.isfinite(Cp)) or np.linalg.norm(Cp) < 1e-12:
+            continue
+        delta = -np.linalg.lstsq(Cp, rv, rcond=1e-10)[0]
+        gain = float(np.sum((Cp @ delta) ** 2))
+        # robust score test: per-sample scores g_n = sum_ch C_perp^T r
+        g_list = []
+        o = 0
+        for ny, N in per_seg:
+            blk = Cp[o:o + ny * N].reshape(ny, N, k)
+            rb = rv[o:o + ny * N].reshape(ny, N)
+            g_list.append(np.einsum("ink,in->nk", blk, rb))
+            o += ny * N
+        Om = hac_covariance(g_list, L=max(3, int(round(0.5 / data.dt))))
+        gs = sum(g.sum(axis=0) for g in g_list)
+        lm = float(gs @ np.linalg.pinv(Om, rcond=1e-12) @ gs)
+        pval = float(chi2.sf(lm, k))
+        white = sum(g.T @ g for g in g_list)
+        infl = max(float(np.trace(Om) / max(np.trace(white), 1e-300)), 1.0)
+        n_eff = n_res / infl
+        dbic = n_eff * np.log(max(1 - gain / sse, 1e-12)) + k * np.log(n_eff)
+        # held-out: apply delta, re-adjust the held-out initial states
+        ho_gain = 0.0
+        if ho_parts and all(c.name in cs for _, _, cs in ho_parts):
+            tot_drop = 0.0
+            for (Sx, base, cs), r in zip(ho_parts, R_ho):
+                ny, N, k0 = Sx.shape
+                w = 1.0 / sig[:, None, None]
+                Bx = (Sx * w).reshape(ny * N, k0)
+                Cc = (cs[c.name] * w).reshape(ny * N, -1)
+                rr = r.reshape(-1)
+                r0 = _project_out(rr[:, None], Bx)[:, 0]
+                r1 = _project_out((rr + Cc @ delta)[:, None], Bx)[:, 0]
+                tot_drop += float(r0 @ r0 - r1 @ r1)
+            ho_gain = tot_drop / max(sse_ho, 1e-300)
+        # physical sign
+        physical = True
+        for n, d in zip(c.params, delta):
+            lo, hi = _bounds(n)
+            base_val = 0.0 if c.structural else float(fit.p[model.param_names.index(n)])
+            if c.structural:
+                physical &= d > 0
+            else:
+                physical &= (lo - 1e-12) <= base_val + d <= (hi + 1e-12)
+        excess = max(sse - n_res, 1e-9 * n_res)
+        s = CandidateScore(c.name, c.params, lm, pval, delta, gain / sse, ho_gain, min(gain / excess, 1.0),
+                           bool(physical), float(dbic), Cp)
+        scores.append(s)
+        if verbose:
+            print(f"trace:   {c.name:16s} LM_hac {lm:10.1f} (p {pval:.1e})  held-out gain {100 * ho_gain:6.2f} %  "
+                  f"effect size {s.effect_size:.2f}  {'ok' if physical else 'unphysical sign'}", file=sys.stderr)
+    scores.sort(key=lambda s: (s.physical and s.p_value < 1e-3, s.heldout_gain), reverse=True)
+    return scores
