@@ -621,6 +621,15 @@ def _gauss_newton_ms(G, Gt, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, U_in
             K = sp.bmat([[H + mu * sp.diags(D), Jg.T], [Jg, None]]).tocsc()
             sol = spsolve(K, -np.concatenate([gvec, c]))
             dv, lam = sol[:nv], sol[nv:]
+            # active bounds: parameters at a bound whose step points outward are held there
+            dt_ = dv[nw:]
+            act = ((t <= lbt + 1e-12) & (dt_ < 0)) | ((t >= ubt - 1e-12) & (dt_ > 0))
+            if np.any(act):
+                Dh = D.copy()
+                Dh[nw:][act] = 1e12 * (D.max() + 1)
+                K = sp.bmat([[H + mu * sp.diags(D) + sp.diags(Dh - D), Jg.T], [Jg, None]]).tocsc()
+                sol = spsolve(K, -np.concatenate([gvec, c]))
+                dv, lam = sol[:nv], sol[nv:]
             rho = max(rho, 1.5 * float(np.max(np.abs(lam))) if lam.size else 1.0)
         if not np.all(np.isfinite(dv)):
             status = "Linear_Solver_Failed"

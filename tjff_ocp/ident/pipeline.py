@@ -182,7 +182,8 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
     p_ee = fit_equation_error(model0, data, options.free, model0.p_nominal, train)
     fit0 = fit_output_error(model0, data, options.free, p_ee, train, sig, verbose=verbose, label="fit[base]")
     if not fit0.success:
-        raise SolveError(f"base output-error fit did not converge: {fit0.status}")
+        _log(log, f"identify: WARNING base output-error fit did not converge ({fit0.status}); a strongly "
+                  f"mis-specified model is itself a symptom, the loop goes on and the report says so", verbose)
     before, X_ho, R_ho = error_table(model0, data, fit0.p, hold, sig, options.horizon)
     _log(log, f"identify: base model held-out whitened MSE (free run) {np.round(before.whitened_mse_free, 2).tolist()}",
          verbose)

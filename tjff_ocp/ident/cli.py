@@ -1,0 +1,125 @@
+"""Subcommands ``identify``, ``evaluate`` and ``synth`` of the ``tjff-ocp`` command line."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from tjff_ocp.errors import DataError
+
+__all__ = ["register", "load_data"]
+
+
+def load_data(path: str, verbose: bool = True):
+    """Load a CSV or ULog record as a :class:`~tjff_ocp.ident.data.Dataset`."""
+    from tjff_ocp.ident.data import read_data_csv
+    if str(path).lower().endswith(".ulg"):
+        from tjff_ocp.ident.ulog import read_ulog
+        return read_ulog(path)
+    return read_data_csv(path, verbose=verbose)
+
+
+def _prepare(ds, fit_rate: float):
+    from tjff_ocp.ident.data import decimate, noise_floor
+    sigma = noise_floor(ds.outputs)
+    q = max(1, int(round((1.0 / ds.dt) / fit_rate)))
+    return decimate(ds, q), sigma
+
+
+def _run_identify(args: argparse.Namespace) -> int:
+    from tjff_ocp.ident.pipeline import DEFAULT_FREE, IdentOptions, identify
+    from tjff_ocp.ident.report import write_report
+    from tjff_ocp.params import load_vehicle
+
+    out = Path(args.out)
+    if (out / "report.json").exists():
+        raise DataError(str(out), "already holds a report.json; refusing to overwrite it (choose another --out)")
+    ds = load_data(args.data)
+    ds, sigma = _prepare(ds, args.fit_rate)
+    params = load_vehicle(args.vehicle)
+    free = tuple(s for s in args.fit.split(",") if s) if args.fit else DEFAULT_FREE
+    opts = IdentOptions(free=free, holdout=args.holdout, max_effects=args.max_effects)
+    res = identify(ds, params, opts, sigma=sigma, verbose=True)
+    files = write_report(out, res, str(args.data), args.vehicle)
+    print(f"identify: verdict {res.verdict}; wrote {', '.join(str(f) for f in files.values())}")
+    return 0
+
+
+def _run_evaluate(args: argparse.Namespace) -> int:
+    from tjff_ocp.ident.pipeline import split_segments
+    from tjff_ocp.ident.report import write_error_csv
+    from tjff_ocp.ident.residual import error_table
+    from tjff_ocp.model import build_model
+    from tjff_ocp.params import load_vehicle
+    from tjff_ocp.results import write_json
+
+    ds = load_data(args.data)
+    ds, sigma = _prepare(ds, args.fit_rate)
+    model = build_model(load_vehicle(args.vehicle))
+    segs = [(0, ds.n)]
+    tab, _, _ = error_table(model, ds, model.p_nominal, segs, sigma, args.horizon)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if (out / "errors.json").exists():
+        raise DataError(str(out), "already holds errors.json; refusing to overwrite it")
+    write_error_csv(out / "errors.csv", tab)
+    write_json(out / "errors.json", {"data": str(args.data), "vehicle": str(args.vehicle), "errors": tab.as_dict()})
+    for c, a, b in zip(tab.channels, tab.rmse_free, tab.fit_free):
+        print(f"{c:6s} RMSE {a:.4g}  fit {b:6.1f} %")
+    return 0
+
+
+def _run_synth(args: argparse.Namespace) -> int:
+    from tjff_ocp.ident.data import write_data_csv
+    from tjff_ocp.ident.synth import SynthConfig, parse_effect, synthesize
+    from tjff_ocp.params import load_vehicle
+    from tjff_ocp.results import write_json
+
+    effects = dict(parse_effect(e) for e in (args.effect or []))
+    cfg = SynthConfig(duration=args.duration, rate=args.rate, effects=effects, profile=args.profile,
+                      sensors=args.sensors, noise_scale=args.noise, seed=args.seed)
+    res = synthesize(cfg, load_vehicle(args.vehicle), verbose=True)
+    path = write_data_csv(args.out, res.data)
+    truth_path = Path(str(path) + ".truth.json")
+    write_json(truth_path, {"effects": {k: list(v) for k, v in effects.items()}, "equivalent_values": res.truth,
+                            "noise_sigma": res.noise_sigma, "config": {"duration": cfg.duration, "rate": cfg.rate,
+                                                                        "profile": cfg.profile, "sensors": cfg.sensors,
+                                                                        "seed": cfg.seed}})
+    print(f"synth: wrote {path} ({res.data.n} samples) and {truth_path}")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``identify``, ``evaluate`` and ``synth`` to the ``tjff-ocp`` command line."""
+    p = subparsers.add_parser("identify", help="trace the effect a model lacks from measured data")
+    p.add_argument("data", help="DATA.csv or DATA.ulg")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--vehicle", default=None, help="nominal vehicle file (default: the shipped one)")
+    p.add_argument("--fit", default="", help="comma-separated nominal parameters to refit (default: "
+                                             "Kt_water,Kq_water,dL_surge,dL_sway,dL_heave,dL_yaw)")
+    p.add_argument("--holdout", type=float, default=0.3, help="held-out fraction at the end of the record")
+    p.add_argument("--max-effects", type=int, default=3)
+    p.add_argument("--fit-rate", type=float, default=25.0, help="rate [Hz] the data are decimated to for fitting")
+    p.set_defaults(func=_run_identify)
+
+    p = subparsers.add_parser("evaluate", help="error table of a vehicle file on a data set")
+    p.add_argument("data")
+    p.add_argument("--vehicle", required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--horizon", type=float, default=0.5, help="k-step prediction horizon [s]")
+    p.add_argument("--fit-rate", type=float, default=25.0)
+    p.set_defaults(func=_run_evaluate)
+
+    p = subparsers.add_parser("synth", help="synthetic data with injected effects")
+    p.add_argument("--effect", action="append", help="NAME[=V1,V2,...] (SI); repeatable")
+    p.add_argument("--out", required=True, help="DATA.csv to write")
+    p.add_argument("--duration", type=float, default=20.0)
+    p.add_argument("--rate", type=float, default=50.0)
+    p.add_argument("--profile", default="deep", choices=("deep", "near_surface"))
+    p.add_argument("--sensors", default="full_state", choices=("full_state", "imu_depth"))
+    p.add_argument("--noise", type=float, default=1.0, help="noise scale")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--vehicle", default=None)
+    p.set_defaults(func=_run_synth)

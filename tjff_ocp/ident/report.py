@@ -1,0 +1,211 @@
+"""Reports of the loop: report.json, report.md, error-table CSVs, plots, the augmented vehicle file."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import yaml  # noqa: E402
+
+from tjff_ocp.errors import ParameterFileError  # noqa: E402
+from tjff_ocp.ident.data import CHANNEL_DOF, CHANNEL_UNITS  # noqa: E402
+from tjff_ocp.ident.residual import ErrorTable  # noqa: E402
+from tjff_ocp.params import VehicleFile, VehicleParams, load_vehicle_file  # noqa: E402
+from tjff_ocp.results import write_csv, write_json  # noqa: E402
+from tjff_ocp.yamlio import validate_data  # noqa: E402
+
+__all__ = ["write_error_csv", "write_report", "augmented_vehicle_dict", "write_vehicle", "plot_compare"]
+
+
+def write_error_csv(path: str | Path, table: ErrorTable) -> Path:
+    """Per-channel error table as CSV (units in the header)."""
+    return write_csv(path, {
+        "channel": ("", list(table.channels)), "dof": ("", [CHANNEL_DOF[c] for c in table.channels]),
+        "unit": ("", [CHANNEL_UNITS[c] for c in table.channels]),
+        "rmse_free_run": ("channel unit", table.rmse_free), "fit_free_run": ("%", table.fit_free),
+        "rmse_k_step": ("channel unit", table.rmse_k), "fit_k_step": ("%", table.fit_k),
+        "noise_floor": ("channel unit", table.noise), "factor_k_step": ("1", table.rmse_k / table.noise)})
+
+
+def _fmt_table(before: ErrorTable, after: ErrorTable | None) -> str:
+    head = "| channel | DOF | unit | RMSE free before | fit % before | RMSE k-step before |"
+    sep = "|---|---|---|---|---|---|"
+    if after is not None:
+        head += " RMSE free after | fit % after | RMSE k-step after | factor to noise (k-step after) |"
+        sep += "---|---|---|---|"
+    rows = [head, sep]
+    for i, c in enumerate(before.channels):
+        r = f"| {c} | {CHANNEL_DOF[c]} | {CHANNEL_UNITS[c]} | {before.rmse_free[i]:.4g} | {before.fit_free[i]:.1f} | {before.rmse_k[i]:.4g} |"
+        if after is not None:
+            r += (f" {after.rmse_free[i]:.4g} | {after.fit_free[i]:.1f} | {after.rmse_k[i]:.4g} | "
+                  f"{after.rmse_k[i] / after.noise[i]:.2f} |")
+        rows.append(r)
+    return "\n".join(rows)
+
+
+def plot_compare(path: str | Path, before: ErrorTable, after: ErrorTable, title: str = "") -> Path:
+    """Measured against predicted (free run) before and after, and the residual, per channel."""
+    n = len(before.channels)
+    fig, axes = plt.subplots(n, 2, figsize=(12, 1.7 * n), sharex=True, squeeze=False)
+    for i, c in enumerate(before.channels):
+        ax = axes[i, 0]
+        ax.plot(before.t, before.y[i], "k.", ms=2, label="measured")
+        ax.plot(before.t, before.y_free[i], "C3", lw=1, label="nominal model")
+        ax.plot(after.t, after.y_free[i], "C0", lw=1, label="augmented model")
+        ax.set_ylabel(f"{c} [{CHANNEL_UNITS[c]}]")
+        ax2 = axes[i, 1]
+        ax2.plot(before.t, before.y_free[i] - before.y[i], "C3", lw=0.8, label="before")
+        ax2.plot(after.t, after.y_free[i] - after.y[i], "C0", lw=0.8, label="after")
+        ax2.axhspan(-2 * after.noise[i], 2 * after.noise[i], color="0.85", zorder=0)
+        ax2.set_ylabel(f"residual {c}")
+    axes[0, 0].legend(fontsize=7, loc="upper right")
+    axes[0, 1].legend(fontsize=7, loc="upper right")
+    axes[0, 0].set_title("held-out: measured vs free-run prediction")
+    axes[0, 1].set_title("held-out residual (grey: +-2 noise floor)")
+    axes[-1, 0].set_xlabel("t [s]")
+    axes[-1, 1].set_xlabel("t [s]")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_ranking(path: str | Path, ranking: list[dict]) -> Path:
+    """Bar chart of the held-out gain of each candidate in the first ranking round."""
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    names = [r["name"] for r in ranking]
+    gains = [100 * r["heldout_gain"] for r in ranking]
+    colors = ["C2" if r["physical_sign"] and r["p_value"] < 1e-2 else "0.6" for r in ranking]
+    ax.barh(names[::-1], gains[::-1], color=colors[::-1])
+    ax.set_xlabel("predicted held-out error drop [%] (green: significant, physical)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+_EFFECT_KEYS = {"vc_n": ("effects", "current_n", 0), "vc_e": ("effects", "current_n", 1),
+                "vc_d": ("effects", "current_n", 2), "c_inflow": ("effects", "thrust_inflow_loss", None),
+                "c_surface": ("effects", "surface_thrust_loss", None), "tau_rotor": ("actuators", "rotor_lag", None),
+                "tau_servo": ("actuators", "servo_lag", None), "m": ("rigid_body", "mass", None),
+                "V": ("rigid_body", "volume", None), "x_G": ("rigid_body", "r_g", 0), "y_G": ("rigid_body", "r_g", 1),
+                "z_G": ("rigid_body", "r_g", 2), "x_B": ("rigid_body", "r_b", 0), "y_B": ("rigid_body", "r_b", 1),
+                "z_B": ("rigid_body", "r_b", 2), "I_xx": ("rigid_body", "inertia_cg", 0),
+                "I_yy": ("rigid_body", "inertia_cg", 1), "I_zz": ("rigid_body", "inertia_cg", 2)}
+_UNITS = {"current_n": "m/s", "thrust_inflow_loss": "N s^2/m", "surface_thrust_loss": "1", "rotor_lag": "s",
+          "servo_lag": "s"}
+
+
+def augmented_vehicle_dict(base_file: str | Path | None, params: VehicleParams, fitted: dict[str, tuple[float, float, float]],
+                           data_source: str) -> dict:
+    """The vehicle file (as a dict) of the identified, augmented vehicle.
+
+    ``fitted`` maps parameter names to (estimate, ci_low, ci_high); their ``source`` becomes
+    ``identified: <data> (95% CI [lo, hi])``. Damping becomes ``from: explicit`` with the values of
+    ``params``; unfitted entries keep their provenance.
+    """
+    from tjff_ocp.params import DEFAULT_VEHICLE
+    vf = load_vehicle_file(DEFAULT_VEHICLE if base_file is None else base_file)
+    d = vf.model_dump(mode="json", by_alias=True, exclude_none=True)
+
+    def src(names: list[str]) -> str:
+        parts = [f"{n} 95% CI [{fitted[n][1]:.4g}, {fitted[n][2]:.4g}]" for n in names if n in fitted]
+        return f"identified: {Path(data_source).name}; " + "; ".join(parts)
+
+    for n, (sec, key, i) in _EFFECT_KEYS.items():
+        if n not in fitted:
+            continue
+        val = fitted[n][0]
+        d.setdefault(sec, {})
+        if i is None:
+            if key in ("thrust_inflow_loss", "surface_thrust_loss"):
+                val = max(val, 0.0)
+            d[sec][key] = {"value": float(val), "unit": d[sec].get(key, {}).get("unit", _UNITS.get(key, "1")),
+                           "source": src([n])}
+        else:
+            cur = d[sec].get(key) or {"value": [0.0, 0.0, 0.0], "unit": _UNITS.get(key, "m")}
+            vals = list(cur["value"])
+            vals[i] = float(val)
+            names = [m for m, (s2, k2, _) in _EFFECT_KEYS.items() if s2 == sec and k2 == key]
+            d[sec][key] = {"value": vals, "unit": cur["unit"], "source": src(names)}
+    dmp = [n for n in fitted if n.startswith(("dL_", "dQ_", "dC_"))]
+    if dmp:
+        d["damping"] = {"from": "explicit", "linear": {"value": [float(v) for v in params.damping_linear], "unit": "SI",
+                                                       "source": src([n for n in dmp if n.startswith("dL_")]) if any(n.startswith("dL_") for n in dmp) else "fitted: paper Tables 3-4 (CFD)"},
+                        "quadratic": {"value": [float(v) for v in params.damping_quadratic], "unit": "SI",
+                                      "source": src([n for n in dmp if n.startswith("dQ_")]) if any(n.startswith("dQ_") for n in dmp) else "fitted: paper Tables 3-4 (CFD)"},
+                        "coupling_linear": {"value": [float(v) for v in params.damping_coupling], "unit": "SI",
+                                            "source": src([n for n in dmp if n.startswith("dC_")]) if any(n.startswith("dC_") for n in dmp) else "assumed: zero in the nominal model"},
+                        "air_scale": d["damping"]["air_scale"]}
+    for n, med, coef in (("Kt_water", "water", "K_t"), ("Kq_water", "water", "K_q"), ("Kt_air", "air", "K_t"),
+                         ("Kq_air", "air", "K_q")):
+        if n in fitted:
+            q = d["thrusters"][med][coef]
+            vals = list(q["value"])
+            vals[0] = float(fitted[n][0])
+            d["thrusters"][med][coef] = {"value": vals, "unit": q["unit"], "source": src([n])}
+    d["name"] = f"{d['name']} (identified)"
+    return d
+
+
+def write_vehicle(path: str | Path, d: dict, header: str = "") -> Path:
+    """Validate and write a vehicle file dict (refuses to overwrite)."""
+    path = Path(path)
+    if path.exists():
+        raise ParameterFileError(str(path), "file exists; refusing to overwrite it (choose another --out)")
+    text = "".join(f"# {ln}\n" for ln in header.splitlines()) + yaml.safe_dump(d, sort_keys=False)
+    validate_data(yaml.safe_load(text), VehicleFile, path, error=ParameterFileError)
+    path.write_text(text)
+    return path
+
+
+def write_report(out: str | Path, result, data_source: str, base_vehicle: str | Path | None) -> dict[str, Path]:
+    """Write report.json, report.md, error CSVs, plots and vehicle_augmented.yaml into ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {}
+    rep = result.as_dict()
+    rep["data"] = data_source
+    files["json"] = write_json(out / "report.json", rep)
+    files["err_before"] = write_error_csv(out / "errors_before.csv", result.before)
+    files["err_after"] = write_error_csv(out / "errors_after.csv", result.after)
+    files["compare"] = plot_compare(out / "compare_heldout.png", result.before, result.after,
+                                    f"{Path(data_source).name}: verdict {result.verdict}")
+    if result.ranking:
+        files["ranking"] = plot_ranking(out / "ranking.png", result.ranking[0])
+    fitted = {n: (float(e), float(lo), float(hi)) for n, e, lo, hi in
+              zip(result.fit_after.free, result.fit_after.estimate, result.fit_after.ci_low, result.fit_after.ci_high)}
+    vd = augmented_vehicle_dict(base_vehicle, result.params_after, fitted, data_source)
+    files["vehicle"] = write_vehicle(out / "vehicle_augmented.yaml", vd,
+                                     f"Identified by tjff-ocp identify from {data_source}; verdict {result.verdict}")
+    md = [f"# Identification report: {Path(data_source).name}", "", f"**Verdict: `{result.verdict}`**", ""]
+    if result.accepted:
+        md += ["## Accepted effects", ""]
+        for a in result.accepted:
+            md.append(f"- **{a['name']}** ({a['title']}): `{a['equation']}`" +
+                      (f"; ambiguous with {a['ambiguous_with']} (collinear)" if a["ambiguous_with"] else ""))
+            for p in a["parameters"]:
+                md.append(f"  - {p['name']} = {p['estimate']:.5g} {p['unit']}, 95% CI [{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]")
+        md.append("")
+    if result.collinear:
+        md += ["## Collinear candidates", ""] + [f"- {c['note']}" for c in result.collinear] + [""]
+    if result.unexplained:
+        md += ["## Unexplained residual", "", f"```\n{yaml.safe_dump(result.unexplained, sort_keys=False)}```", ""]
+    if result.ranking:
+        md += ["## Candidate ranking (first round)", "", "| candidate | LM (HAC) | p | held-out gain % | effect size | physical |",
+               "|---|---|---|---|---|---|"]
+        for r in result.ranking[0]:
+            md.append(f"| {r['name']} | {r['lm_hac']:.1f} | {r['p_value']:.1e} | {100 * r['heldout_gain']:.2f} | "
+                      f"{r['effect_size']:.2f} | {r['physical_sign']} |")
+        md.append("")
+    md += ["## Held-out error before and after", "", f"k-step horizon {result.after.horizon_s:.2f} s", "",
+           _fmt_table(result.before, result.after), "", "![compare](compare_heldout.png)", "",
+           "## Log", "", "```", *result.log, "```", ""]
+    (out / "report.md").write_text("\n".join(md))
+    files["md"] = out / "report.md"
+    return files
