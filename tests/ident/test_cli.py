@@ -48,3 +48,16 @@ def test_synth_identify_evaluate(tmp_path):
 def test_unknown_effect_and_parameter(tmp_path):
     with pytest.raises(DataError, match="unknown effect"):
         _run(["synth", "--effect", "gremlins", "--out", str(tmp_path / "x.csv")])
+
+
+def test_notebook_executes():
+    from pathlib import Path
+
+    import nbformat
+    from nbclient import NotebookClient
+
+    path = Path(__file__).resolve().parents[2] / "notebooks" / "04_closing_the_loop.ipynb"
+    nb = nbformat.read(path, as_version=4)
+    NotebookClient(nb, timeout=300, kernel_name="python3").execute()
+    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+    assert "verdict: effect_found" in text and "current:" in text
