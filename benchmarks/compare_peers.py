@@ -1,0 +1,565 @@
+"""Side-by-side benchmark: tjff-ocp against rockit and a hand-written CasADi Opti formulation on the
+same problems (issue 6).
+
+For each problem (the shipped water exit and dive), the three formulations are built from the same
+parsed :class:`tjff_ocp.ocp.OcpProblem` (same model dynamics ``phase.f``, Radau collocation of the
+same degree and N, bounds, objective, scaling and initial guess) and solved with the same IPOPT
+options. Reported per tool, as medians of ``--runs`` runs in this one process: build time, solve
+time, IPOPT iterations, objective, max re-simulation error (our CVODES verification for all three),
+NLP size, and the ratios ours/peer. The comparison of a problem is void unless the objectives agree
+to 1e-6 relative.
+
+Our extras: rebuild of a problem seen before (cached symbolic build), warm re-solve after one tilt
+bound changes, the growth of the cost with the mesh size (log-log slope over N), where IPOPT's time
+goes, and FATROP against IPOPT per iteration.
+
+Run (from the repository root)::
+
+    python3 -m benchmarks.compare_peers --out benchmarks/results          # the full table
+    python3 -m benchmarks.compare_peers --tiny --peers opti --out DIR     # CI size
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import copy
+import json
+import os
+import platform
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from statistics import median
+from typing import Any, Callable
+
+import numpy as np
+
+from tjff_ocp.ocp import OcpProblem, Radau, clear_cache, solve, transcribe
+from tjff_ocp.ocp.guess import interpolated_guess, simulated_guess
+from tjff_ocp.ocp.transcription import DEFAULT_IPOPT
+
+from benchmarks.peers.common import NlpSize, PeerResult, resim_error
+from benchmarks.peers.opti_radau import OptiRadau
+
+__all__ = ["load_problems", "run_ours", "run_peer", "compare", "main"]
+
+REPO = Path(__file__).resolve().parents[1]
+REL_TOL = 1e-6
+
+
+# ----------------------------------------------------------------------------------------------
+# problems
+# ----------------------------------------------------------------------------------------------
+def _double_integrator_2phase() -> OcpProblem:
+    """A small problem with a unique optimum that uses every feature the peers must translate:
+    two phases linked, free durations, input bounds, a path constraint, a boundary constraint on
+    the control, an event, a Lagrange term and minimum time."""
+    import casadi as ca
+
+    from tjff_ocp.ocp import Duration
+
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    f = ca.Function("f", [x, u], [ca.vertcat(x[1], u)])
+    ocp = OcpProblem()
+    p1 = ocp.add_phase("slow", f, ["pos", "vel"], ["acc"], duration=Duration(min=0.1, max=10, guess=1.0))
+    p1.bound_input("acc", -1, 1)
+    p1.initial(pos=0, vel=0)
+    p1.add_path_constraint("speed", ca.Function("s", [x, u], [x[1]]), ub=0.9)
+    p1.add_boundary_constraint("u_start", "start", ca.Function("us", [x, u], [u]), lb=0.5)
+    p2 = ocp.add_phase("fast", f, ["pos", "vel"], ["acc"], duration=Duration(min=0.1, max=10, guess=1.0))
+    p2.bound_input("acc", -2, 2)
+    p2.final(pos=2, vel=0)
+    xa, ua, xb, ub = ca.SX.sym("xa", 2), ca.SX.sym("ua"), ca.SX.sym("xb", 2), ca.SX.sym("ub")
+    ocp.add_event_constraint("switch_at_1m", ca.Function("e", [xa, ua, xb, ub], [xa[0]]),
+                             [("slow", "end"), ("fast", "start")], lb=1.0, ub=1.0)
+    for ph in (p1, p2):
+        ph.add_lagrange("effort", ca.Function("L", [x, u], [0.1 * u**2]))
+    ocp.minimize_time()
+    return ocp
+
+
+def _builtin_problem(name: str) -> OcpProblem:
+    """Stand-in vehicle problems built with the Python API (used only while the shipped YAML files
+    are missing): an underwater transit and a descent, minimum time plus tilt-rate effort."""
+    import casadi as ca
+
+    from tjff_ocp.model import build_model
+    from tjff_ocp.ocp import Duration
+    from tjff_ocp.params import load_vehicle
+
+    if name == "double_integrator":
+        return _double_integrator_2phase()
+    p = load_vehicle()
+    m = build_model(p)
+    ocp = OcpProblem()
+    ph = ocp.add_phase(name, m.f, m.state_names, m.input_names, Duration(min=0.5, max=20, guess=4.0),
+                       state_units=m.state_units, input_units=m.input_units)
+    for i in range(1, 5):
+        ph.bound_input(f"omega_{i}", p.thruster_water.omega_min, p.thruster_water.omega_max)
+        ph.bound_input(f"beta_dot_{i}", -p.tilt_rate_max, p.tilt_rate_max)
+        ph.bound_state(f"beta_{i}", -np.pi, np.pi)
+    ph.bound_state("phi", -1.0, 1.0)
+    ph.bound_state("theta", -1.0, 1.0)
+    ph.bound_state("z_n", 0.3, 5.0)
+    rest = dict(phi=0, theta=0, psi=0, u=0, v=0, w=0, p=0, q=0, r=0)
+    ph.initial(x_n=0, y_n=0, z_n=1.0, **rest)
+    if name == "dive":
+        ph.final(x_n=0, y_n=0, z_n=2.0, **rest)
+    else:
+        ph.final(x_n=1.0, y_n=0, z_n=1.0, **rest)
+    ocp.minimize_time()
+    x, u = ca.SX.sym("x", m.nx), ca.SX.sym("u", m.nu)
+    ph.add_lagrange("tilt_rate_effort", ca.Function("L", [x, u], [1e-2 * ca.sumsqr(u[4:])]))
+    return ocp
+
+
+@dataclass
+class Case:
+    """One benchmark problem: the parsed problem, the Radau method, the guess and IPOPT options."""
+
+    name: str
+    problem: OcpProblem
+    method: Radau
+    source: str
+    guess: str = "interpolate"
+    ipopt: dict[str, Any] = field(default_factory=dict)
+
+
+def load_problems(names: list[str], N: int | None, degree: int | None) -> dict[str, Case]:
+    """``name -> Case``: the shipped ``problems/<name>.yaml`` parsed by the engine, else a stand-in."""
+    out = {}
+    for name in names:
+        path = REPO / "problems" / f"{name}.yaml"
+        if path.exists():
+            from tjff_ocp.model import build_model
+            from tjff_ocp.ocp.maneuver import build_problem
+            from tjff_ocp.ocp.spec import load_maneuver
+            from tjff_ocp.params import load_vehicle
+
+            spec, vehicle = load_maneuver(path)
+            params = load_vehicle(vehicle)
+            built = build_problem(spec, build_model(params), params)
+            case = Case(name, built.problem, built.method, f"problems/{name}.yaml", spec.solver.guess,
+                        dict(spec.solver.ipopt))
+        else:
+            case = Case(name, _builtin_problem(name), Radau(N=20, degree=3),
+                        f"built-in stand-in (problems/{name}.yaml missing)")
+        m = case.method
+        case.method = Radau(N=N or m.N, degree=degree or (m.degree if isinstance(m, Radau) else 3))
+        if N is not None:
+            for ph in case.problem.phases:
+                ph.N = None  # one uniform N per phase for all tools
+        out[name] = case
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# one run of each tool
+# ----------------------------------------------------------------------------------------------
+def _ipopt_opts(case: Case) -> dict[str, Any]:
+    """Our IPOPT defaults plus the problem's own options, silent: what every tool is given."""
+    opts = dict(DEFAULT_IPOPT)
+    opts.update(case.ipopt)
+    opts["print_level"] = 0
+    return opts
+
+
+def _setup(case: Case, problem: OcpProblem):
+    """Guess, scales and layout read from our transcription (shared by every tool)."""
+    tr = transcribe(problem, case.method, cache=False)
+    guess = simulated_guess(tr) if case.guess == "simulate" else interpolated_guess(tr)
+    xs = [lay.x_scale for lay in tr.layouts]
+    us = [lay.u_scale for lay in tr.layouts]
+    Ts = [lay.T_scale for lay in tr.layouts]
+    return tr, guess, xs, us, Ts
+
+
+def run_ours(case: Case, problem: OcpProblem | None = None, method: Radau | None = None, cold: bool = True,
+             **kw: Any) -> tuple[PeerResult, Any]:
+    """Our engine through its public ``solve`` (no mesh refinement: the same mesh as the peers)."""
+    problem = copy.deepcopy(case.problem) if problem is None else problem
+    method = method or case.method
+    if cold:
+        clear_cache()
+    opts = _ipopt_opts(case)
+    opts.update(kw.pop("ipopt_options", None) or {})
+    t0 = time.perf_counter()
+    sol = solve(problem, method, guess=case.guess, refine=False, verbose=False, ipopt_options=opts, **kw)
+    wall = time.perf_counter() - t0
+    tr = transcribe(problem, method)  # cached: the transcription the solve used
+    traj = [(p.duration, p.x, p.u) for p in sol.phases]
+    lbx, ubx, lbg, ubg = tr.bounds()
+    size = NlpSize(n_x=tr.n_w, n_g=tr.n_g, n_eq=int(np.sum(lbg == ubg)), n_fixed=int(np.sum(lbx == ubx)))
+    res = PeerResult(tool="tjff-ocp", build_time=sol.build_time, solve_time=sol.solve_time,
+                     iterations=sol.iterations, objective=sol.objective, status=sol.ipopt_status, size=size,
+                     trajectory=traj, timing={"wall_with_verification": wall})
+    return res, sol
+
+
+def run_peer(cls: type, case: Case) -> PeerResult:
+    """Build and solve a peer formulation (guess and scales from our transcription, untimed)."""
+    problem = copy.deepcopy(case.problem)
+    _, guess, xs, us, Ts = _setup(case, problem)
+    t0 = time.perf_counter()
+    peer = cls(problem, case.method, guess, xs, us, Ts, ipopt_options=_ipopt_opts(case))
+    build = time.perf_counter() - t0
+    res = peer.solve()
+    res.build_time = res.build_time - peer.graph_time + build
+    return res
+
+
+# ----------------------------------------------------------------------------------------------
+# the comparison
+# ----------------------------------------------------------------------------------------------
+def _med(rs: list[PeerResult], attr: str) -> float:
+    return float(median(getattr(r, attr) for r in rs))
+
+
+def summarize(rs: list[PeerResult], problem: OcpProblem, method: Radau) -> dict[str, Any]:
+    """Medians over the runs, plus the re-simulation error of the last run."""
+    last = rs[-1]
+    xs = [ph.x_scale() for ph in problem.phases]
+    us = [ph.u_scale() for ph in problem.phases]
+    return {"tool": last.tool, "runs": len(rs), "build_s": _med(rs, "build_time"), "solve_s": _med(rs, "solve_time"),
+            "total_s": _med(rs, "total_time"), "iterations": int(median(r.iterations for r in rs)),
+            "objective": last.objective, "status": last.status, "converged": all(r.converged for r in rs),
+            "resim_error": resim_error(problem, method, last.trajectory, xs, us),
+            "n_x": last.size.n_x, "n_g": last.size.n_g, "n_eq": last.size.n_eq, "dof": last.size.dof,
+            "timing": {k: float(median(r.timing.get(k, np.nan) for r in rs)) for k in last.timing}}
+
+
+def compare(case: Case, runs: int, peers: list[str], log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Run every tool ``runs`` times on one problem; the per-tool medians and the ratios."""
+    name, problem, method = case.name, case.problem, case.method
+    tools: dict[str, list[PeerResult]] = {"tjff-ocp": []}
+    classes: dict[str, type] = {}
+    if "opti" in peers:
+        classes["casadi.Opti"] = OptiRadau
+    if "rockit" in peers:
+        from benchmarks.peers.rockit_radau import RockitRadau
+        classes["rockit"] = RockitRadau
+    for c in classes:
+        tools[c] = []
+    for r in range(runs):
+        res, _ = run_ours(case)
+        tools["tjff-ocp"].append(res)
+        log(f"  [{name}] run {r + 1}/{runs} tjff-ocp: build {res.build_time:.3f} s, solve {res.solve_time:.3f} s, "
+            f"{res.iterations} it, J = {res.objective:.10g} ({res.status})")
+        for cname, cls in classes.items():
+            pr = run_peer(cls, case)
+            tools[cname].append(pr)
+            log(f"  [{name}] run {r + 1}/{runs} {cname}: build {pr.build_time:.3f} s, solve {pr.solve_time:.3f} s, "
+                f"{pr.iterations} it, J = {pr.objective:.10g} ({pr.status})")
+    out: dict[str, Any] = {"problem": name, "N": method.N, "degree": method.degree,
+                           "tools": {k: summarize(v, problem, method) for k, v in tools.items()}}
+    ours = out["tools"]["tjff-ocp"]
+    ratios, agree = {}, {}
+    for k, s in out["tools"].items():
+        if k == "tjff-ocp":
+            continue
+        rel = abs(s["objective"] - ours["objective"]) / max(abs(ours["objective"]), 1e-12)
+        agree[k] = {"rel_diff": rel, "agree": bool(rel <= REL_TOL and s["converged"] and ours["converged"])}
+        ratios[k] = {f: ours[f] / s[f] if s[f] > 0 else float("nan") for f in ("build_s", "solve_s", "total_s")}
+        ratios[k]["iterations"] = ours["iterations"] / s["iterations"] if s["iterations"] > 0 else float("nan")
+    # a void comparison: is the peer's optimum a local optimum of our NLP (same problem, other
+    # local minimum) or not (a formulation difference)? Re-solve ours from the peer's point.
+    for k in agree:
+        if agree[k]["agree"]:
+            continue
+        agree[k]["ours_from_peer_point"] = _polish(case, tools[k][-1])
+        pol = agree[k]["ours_from_peer_point"]
+        agree[k]["peer_point_is_our_local_optimum"] = bool(
+            pol["converged"] and abs(pol["objective"] - out["tools"][k]["objective"])
+            <= REL_TOL * abs(out["tools"][k]["objective"]))
+    out["ratios"], out["objective_agreement"] = ratios, agree
+    out["void"] = [k for k, a in agree.items() if not a["agree"]]
+    return out
+
+
+def _polish(case: Case, peer: PeerResult) -> dict[str, Any]:
+    """Our NLP solved from a peer's solution (primal start): objective, iterations, status."""
+    problem = copy.deepcopy(case.problem)
+    tr = transcribe(problem, case.method)
+    solver = tr.solver(_ipopt_opts(case))
+    lbx, ubx, lbg, ubg = tr.bounds()
+    x0 = np.clip(tr.pack(peer.trajectory), lbx, ubx)
+    tr.recorder.reset(lbg, ubg, lbx, ubx)
+    res = solver(x0=x0, p=tr.parameters(), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    st = solver.stats()
+    return {"objective": float(res["f"]), "iterations": int(st.get("iter_count", -1)),
+            "status": str(st.get("return_status")),
+            "converged": str(st.get("return_status")) in ("Solve_Succeeded", "Solved_To_Acceptable_Level")}
+
+
+# ----------------------------------------------------------------------------------------------
+# our extras
+# ----------------------------------------------------------------------------------------------
+def rebuild_time(case: Case, runs: int) -> dict[str, float]:
+    """Build time of a problem seen before (a fresh but identical problem object; cache warm)."""
+    problem, method = case.problem, case.method
+    run_ours(case)  # populate the cache
+    times = []
+    for _ in range(runs):
+        p2 = copy.deepcopy(problem)
+        t0 = time.perf_counter()
+        tr = transcribe(p2, method)
+        tr.solver({"print_level": 0})
+        times.append(time.perf_counter() - t0)
+    return {"rebuild_s": float(median(times)), "runs": runs}
+
+
+def _tilt_bound_change(problem: OcpProblem, sol: Any) -> tuple[OcpProblem, str]:
+    """The same problem with one tilt bound moved just inside the optimal tilt range."""
+    p2 = copy.deepcopy(problem)
+    ph = p2.phases[0]
+    ps = sol.phases[0]
+    name = next(n for n in ph.state_names if n.startswith("beta"))
+    i = ph.state_index(name)
+    b_max = float(np.max(ps.x[i]))
+    b_min = float(np.min(ps.x[i]))
+    new_ub = b_max - 0.02 * max(b_max - b_min, 0.05)
+    ph.x_ub[i] = new_ub
+    return p2, f"phase '{ph.name}': {name} <= {new_ub:.4f} rad (was {problem.phases[0].x_ub[i]:.4f}; optimum reached {b_max:.4f})"
+
+
+def warm_resolve(case: Case, runs: int) -> dict[str, Any]:
+    """Cold solve, then change one tilt bound and re-solve warm (primal + dual)."""
+    its, times, objs, cold_its = [], [], [], []
+    desc = ""
+    for _ in range(runs):
+        problem, method = case.problem, case.method
+        base, sol = run_ours(case)
+        p2, desc = _tilt_bound_change(problem, sol)
+        t0 = time.perf_counter()
+        s2 = solve(p2, method, refine=False, verbose=False, warm_start=sol, ipopt_options=_ipopt_opts(case))
+        times.append(time.perf_counter() - t0)
+        its.append(s2.iterations)
+        objs.append(s2.objective)
+        cold2, _ = run_ours(case, problem=p2)
+        cold_its.append(cold2.iterations)
+        status = s2.ipopt_status
+        ok = abs(s2.objective - cold2.objective) <= 1e-6 * max(abs(cold2.objective), 1e-12)
+    return {"change": desc, "warm_iterations": int(median(its)), "warm_wall_s": float(median(times)),
+            "cold_iterations_changed_problem": int(median(cold_its)), "warm_status": status,
+            "warm_objective": float(objs[-1]), "matches_cold_objective": bool(ok)}
+
+
+def mesh_scaling(case: Case, Ns: list[int], runs: int,
+                 log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Build and solve time of ours over N; log-log slopes of total time and of time per iteration."""
+    rows = []
+    for N in Ns:
+        rs = []
+        for _ in range(runs):
+            res, _ = run_ours(case, method=Radau(N=N, degree=case.method.degree))
+            rs.append(res)
+        row = {"N": N, "build_s": _med(rs, "build_time"), "solve_s": _med(rs, "solve_time"),
+               "iterations": int(median(r.iterations for r in rs)), "converged": all(r.converged for r in rs)}
+        row["total_s"] = row["build_s"] + row["solve_s"]
+        row["solve_per_iter_ms"] = 1e3 * row["solve_s"] / max(row["iterations"], 1)
+        rows.append(row)
+        log(f"  [scaling] N = {N}: build {row['build_s']:.3f} s, solve {row['solve_s']:.3f} s, "
+            f"{row['iterations']} it, {row['solve_per_iter_ms']:.2f} ms/it")
+    lN = np.log([r["N"] for r in rows])
+    slope = {}
+    for key in ("total_s", "build_s", "solve_per_iter_ms", "solve_s"):
+        slope[key] = float(np.polyfit(lN, np.log([r[key] for r in rows]), 1)[0]) if len(rows) > 1 else float("nan")
+    return {"rows": rows, "loglog_slope": slope}
+
+
+@contextlib.contextmanager
+def _capture_fd1():
+    """Capture C-level stdout (IPOPT prints there) into a string list."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    buf: list[str] = []
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 1)
+        try:
+            yield buf
+        finally:
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
+            tmp.seek(0)
+            buf.append(tmp.read().decode(errors="replace"))
+
+
+def time_shares(case: Case) -> dict[str, Any]:
+    """Where the wall time of one cold build + solve goes (IPOPT's ``print_timing_statistics``)."""
+    clear_cache()
+    t0 = time.perf_counter()
+    with _capture_fd1() as buf:
+        opts = _ipopt_opts(case)
+        opts.update({"print_timing_statistics": "yes", "print_level": 3})
+        sol = solve(copy.deepcopy(case.problem), case.method, guess=case.guess, refine=False, verbose=True,
+                    ipopt_options=opts)
+    wall = time.perf_counter() - t0
+    text = buf[0] if buf else ""
+
+    def grab(label: str) -> float:
+        m = re.search(rf"{label}[ .]*:\s*([0-9.]+)\s*\(sys\)\s*:\s*([0-9.]+)\s*\(wall\)", text)
+        if m:
+            return float(m.group(2))
+        m = re.search(rf"{label}[ .]*:\s*([0-9.eE+-]+)\s*\(cpu\)\s*([0-9.eE+-]+)\s*\(wall\)", text)
+        return float(m.group(2)) if m else float("nan")
+
+    def grab_any(label: str) -> float:
+        m = re.search(rf"{label}[^\n]*?([0-9.]+)\s*\(wall\)", text)
+        return float(m.group(1)) if m else float("nan")
+
+    lin_fact = grab_any("LinearSystemFactorization")
+    lin_back = grab_any("LinearSystemBackSolve")
+    lin_struct = grab_any("LinearSystemStructureConverter")
+    lin_total = grab_any("PDSystemSolverTotal")
+    f_eval = sum(v for v in (grab_any(r"Function Evaluations"),) if np.isfinite(v))
+    ipopt_total = grab_any("OverallAlgorithm")
+    build, solve_t = sol.build_time, sol.solve_time
+    verify = wall - build - solve_t
+    shares = {"wall_s": wall, "build_s": build, "ipopt_total_s": ipopt_total, "linear_solver_s": lin_total,
+              "factorization_s": lin_fact, "backsolve_s": lin_back, "structure_convert_s": lin_struct,
+              "function_evals_s": f_eval, "verification_s": verify, "iterations": sol.iterations}
+    rest = solve_t - (lin_total if np.isfinite(lin_total) else 0) - (f_eval if np.isfinite(f_eval) else 0)
+    shares["ipopt_other_and_python_s"] = rest
+    for k in ("build_s", "linear_solver_s", "function_evals_s", "ipopt_other_and_python_s", "verification_s"):
+        shares[k.replace("_s", "_share")] = shares[k] / wall
+    shares["raw_timing"] = text[text.find("Timing Statistics"):][:3000] if "Timing Statistics" in text else text[-3000:]
+    return shares
+
+
+def fatrop_vs_ipopt(case: Case) -> dict[str, Any]:
+    """Per-iteration time of FATROP against IPOPT, if the engine offers FATROP."""
+    import inspect
+    params = inspect.signature(solve).parameters
+    if "solver" not in params:
+        return {"available": False, "reason": "the engine's solve() has no 'solver' option yet"}
+    out: dict[str, Any] = {"available": True}
+    for name in ("ipopt", "fatrop"):
+        clear_cache()
+        sol = solve(copy.deepcopy(case.problem), case.method, guess=case.guess, refine=False, verbose=False,
+                    solver=name)
+        clear_cache()
+        out[name] = {"iterations": sol.iterations, "solve_s": sol.solve_time, "build_s": sol.build_time,
+                     "objective": sol.objective, "status": sol.ipopt_status,
+                     "per_iter_ms": 1e3 * sol.solve_time / max(sol.iterations, 1)}
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# report
+# ----------------------------------------------------------------------------------------------
+def machine() -> dict[str, str]:
+    """``nproc`` and ``lscpu | head`` of this machine, plus versions."""
+    import casadi
+
+    def sh(cmd: str) -> str:
+        try:
+            return subprocess.run(cmd, shell=True, capture_output=True, text=True, timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    info = {"nproc": sh("nproc"), "lscpu": sh("lscpu | head"), "python": platform.python_version(),
+            "casadi": casadi.__version__}
+    try:
+        import importlib.metadata as md
+        info["rockit-meco"] = md.version("rockit-meco")
+    except Exception:  # noqa: BLE001 (optional dependency)
+        info["rockit-meco"] = "not installed"
+    return info
+
+
+def _verdict(a: dict[str, Any]) -> str:
+    if a["agree"]:
+        return "valid"
+    if a.get("peer_point_is_our_local_optimum"):
+        return ("VOID: objectives differ; the peer's point is also a local optimum of our NLP "
+                f"(ours re-solved from it: J = {a['ours_from_peer_point']['objective']:.10g}, "
+                f"{a['ours_from_peer_point']['iterations']} it): same NLP, another local minimum")
+    return "VOID: objectives differ"
+
+
+def markdown(results: dict[str, Any]) -> str:
+    """The tables of BENCHMARKS.md from a results dict."""
+    L = []
+    for c in results["comparisons"]:
+        L.append(f"### {c['problem']} (Radau degree {c['degree']}, N = {c['N']} per phase; source: {c['source']})\n")
+        L.append("| tool | build [s] | solve [s] | total [s] | IPOPT it | objective | max resim err | n_x | n_g | dof |")
+        L.append("|---|---|---|---|---|---|---|---|---|---|")
+        for k, s in c["tools"].items():
+            L.append(f"| {k} | {s['build_s']:.3f} | {s['solve_s']:.3f} | {s['total_s']:.3f} | {s['iterations']} | "
+                     f"{s['objective']:.10g} | {s['resim_error']:.2e} | {s['n_x']} | {s['n_g']} | {s['dof']} |")
+        L.append("")
+        L.append("| ours / peer | build | solve | total | iterations | objective rel. diff | comparison |")
+        L.append("|---|---|---|---|---|---|---|")
+        for k, r in c["ratios"].items():
+            a = c["objective_agreement"][k]
+            L.append(f"| ours / {k} | {r['build_s']:.3f} | {r['solve_s']:.3f} | {r['total_s']:.3f} | "
+                     f"{r['iterations']:.2f} | {a['rel_diff']:.1e} | {_verdict(a)} |")
+        L.append("")
+    return "\n".join(L)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--problems", nargs="+", default=["water_exit", "dive"])
+    ap.add_argument("--runs", type=int, default=5, help="repetitions per tool (medians are reported)")
+    ap.add_argument("--N", type=int, default=None, help="intervals per phase (default: the problem's)")
+    ap.add_argument("--degree", type=int, default=None, help="Radau degree (default: the problem's)")
+    ap.add_argument("--peers", nargs="+", default=["rockit", "opti"], choices=["rockit", "opti"])
+    ap.add_argument("--scaling", nargs="*", type=int, default=[25, 50, 100, 200, 400],
+                    help="mesh sizes N for the log-log slope (empty: skip)")
+    ap.add_argument("--scaling-runs", type=int, default=1)
+    ap.add_argument("--no-extras", action="store_true", help="only the side-by-side table")
+    ap.add_argument("--only-scaling", action="store_true", help="only the mesh-size scaling of ours")
+    ap.add_argument("--extra-runs", type=int, default=3, help="repetitions for the rebuild and warm re-solve")
+    ap.add_argument("--tiny", action="store_true", help="CI size: N = 4, 1 run, no extras, Opti only")
+    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
+    a = ap.parse_args(argv)
+    if a.tiny:
+        a.N, a.runs, a.no_extras, a.scaling = a.N or 4, 1, True, []
+    a.out.mkdir(parents=True, exist_ok=True)
+    probs = load_problems(a.problems, a.N, a.degree)
+    results: dict[str, Any] = {"machine": machine(), "command": "python3 -m benchmarks.compare_peers " +
+                               " ".join(argv if argv is not None else sys.argv[1:]), "comparisons": [], "extras": {}}
+    for name, case in probs.items():
+        method = case.method
+        print(f"[compare_peers] {name}: {case.source}, Radau(N={method.N}, degree={method.degree}), {a.runs} runs",
+              flush=True)
+        if a.only_scaling:
+            results["extras"][name] = {"mesh_scaling": mesh_scaling(case, a.scaling, a.scaling_runs)}
+            (a.out / "compare_peers_scaling.json").write_text(json.dumps(results, indent=1, default=float))
+            continue
+        c = compare(case, a.runs, a.peers)
+        c["source"] = case.source
+        results["comparisons"].append(c)
+        if not a.no_extras:
+            ex: dict[str, Any] = {}
+            ex["rebuild"] = rebuild_time(case, a.extra_runs)
+            print(f"  [{name}] rebuild (cache warm): {ex['rebuild']['rebuild_s']:.3f} s", flush=True)
+            ex["warm_resolve"] = warm_resolve(case, a.extra_runs)
+            print(f"  [{name}] warm re-solve: {ex['warm_resolve']['warm_iterations']} it "
+                  f"({ex['warm_resolve']['change']})", flush=True)
+            ex["time_shares"] = time_shares(case)
+            ex["fatrop"] = fatrop_vs_ipopt(case)
+            if a.scaling:
+                ex["mesh_scaling"] = mesh_scaling(case, a.scaling, a.scaling_runs)
+            results["extras"][name] = ex
+        (a.out / "compare_peers.json").write_text(json.dumps(results, indent=1, default=float))
+    if a.only_scaling:
+        return 0
+    md = markdown(results)
+    (a.out / "compare_peers.md").write_text(md)
+    print(md)
+    void = [(c["problem"], v) for c in results["comparisons"] for v in c["void"]]
+    if void:
+        print(f"[compare_peers] VOID comparisons (objectives differ by more than {REL_TOL:g} relative): {void}")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

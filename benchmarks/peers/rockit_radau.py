@@ -1,0 +1,192 @@
+"""The same problem in rockit (KU Leuven, ``rockit-meco``): one rockit stage per phase,
+``DirectCollocation(N, degree, scheme="radau")``, IPOPT with the expanded graph.
+
+What is identical to ours: the dynamics (``phase.f``, the model's own CasADi function), the
+collocation points and polynomials (Radau IIA, same degree, same uniform mesh of ``N`` intervals),
+the bounds, boundary values, path constraints (at the LGR points), linkages, events, the objective
+(the same Radau quadrature: rockit's ``integral(..., grid="inf")``), the nominal magnitudes and the
+initial guess.
+
+What rockit cannot express directly, and how it is matched: rockit holds a control constant over a
+control interval, whereas our Radau transcription (and the textbook LGR method) has an
+independent control value at each LGR point. The rockit control is therefore the stacked vector of
+the ``d`` LGR-point values of the interval, and the dynamics receive the control polynomial
+``u(tau) = sum_j l_j(tau) U_j`` evaluated at the local time of each collocation point
+(``tau = N t / T - k``), which rockit passes to the ODE. At each LGR point this is exactly ``U_j``,
+so the discrete equations are those of our transcription. Rockit's own layout keeps a separate
+state variable at every mesh point (linked to the last collocation state by a continuity
+equality), so its NLP has ``nx N`` more variables and as many more equalities per phase: the
+same degrees of freedom and the same optimum.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from tjff_ocp.ocp import OcpProblem, Radau
+from tjff_ocp.ocp.methods import lagrange_basis
+
+from benchmarks.peers.common import IPOPT_COMMON, NlpSize, PeerResult, ipopt_timing
+
+__all__ = ["RockitRadau"]
+
+
+def _constrain(stage: Any, lb: np.ndarray, expr: Any, ub: np.ndarray, **kw: Any) -> None:
+    for i in range(lb.size):
+        lo, hi = lb[i], ub[i]
+        if np.isfinite(lo) and lo == hi:
+            stage.subject_to(expr[i] == lo, **kw)
+        elif np.isfinite(lo) and np.isfinite(hi):
+            stage.subject_to((lo <= expr[i]) <= hi, **kw)
+        elif np.isfinite(lo):
+            stage.subject_to(expr[i] >= lo, **kw)
+        elif np.isfinite(hi):
+            stage.subject_to(expr[i] <= hi, **kw)
+
+
+class RockitRadau:
+    """Build (constructor, plus rockit's transcription inside the first solve) and solve with rockit.
+
+    Parameters are those of :class:`benchmarks.peers.opti_radau.OptiRadau`.
+    """
+
+    tool = "rockit"
+
+    def __init__(self, problem: OcpProblem, method: Radau, guess: list[tuple[float, np.ndarray, np.ndarray]],
+                 x_scales: list[np.ndarray], u_scales: list[np.ndarray], T_scales: list[float],
+                 expand: bool = True, ipopt_options: dict[str, Any] | None = None):
+        import rockit  # benchmark-only dependency
+
+        t0 = time.perf_counter()
+        self.problem, self.method = problem, method
+        d = method.degree
+        basis_u = lagrange_basis(method.tau_u)  # (d, d) rows: l_j, np.polyval order
+        ocp = rockit.Ocp()
+        self.ocp = ocp
+        self.stages, self.x, self.u, self.N, self.Tv = [], [], [], [], []
+        points = []
+        J = 0
+        for k, ph in enumerate(problem.phases):
+            N = ph.N or method.N
+            lo, hi = ph.duration.bounds
+            Tg = guess[k][0]
+            # a stage on normalized time [0, 1] with the duration as a stage variable (rockit's ODE
+            # cannot see a FreeTime T; the time-scaled ODE gives the same collocation equations)
+            st = ocp.stage(t0=0, T=1.0)
+            Tv = st.variable(scale=T_scales[k]) if ph.duration.is_free else float(lo)
+            x = st.state(ph.nx, scale=ca.DM(x_scales[k]))
+            U = st.control(ph.nu * d, scale=ca.DM(np.tile(u_scales[k], d)))
+            # the control polynomial of the interval at local time tau (exact at the LGR points)
+            tau_c = N * st.t
+            kk = ca.fmax(ca.floor(tau_c - 1e-6), 0)
+            tau = tau_c - kk
+            u = 0
+            for j in range(d):
+                lj = 0
+                for c in basis_u[j]:
+                    lj = lj * tau + float(c)
+                u = u + lj * U[j * ph.nu:(j + 1) * ph.nu]
+            st.set_der(x, Tv * ph.f(x, u))
+            st.method(rockit.DirectCollocation(N=N, degree=d, scheme="radau"))
+            if ph.duration.is_free:
+                st.subject_to(Tv >= lo)
+                st.subject_to(Tv <= hi)
+            # bounds on every node: the mesh points (control grid) and the LGR points
+            _constrain(st, ph.x_lb, x, ph.x_ub)
+            _constrain(st, ph.x_lb, x, ph.x_ub, grid="integrator_roots")
+            _constrain(st, np.tile(ph.u_lb, d), U, np.tile(ph.u_ub, d))
+            _constrain(st, ph.x0_lb, st.at_t0(x), ph.x0_ub)
+            _constrain(st, ph.xf_lb, st.at_tf(x), ph.xf_ub)
+            for c in ph.path:
+                _constrain(st, c.lb / c.scale, c.fun(x, u) / ca.DM(c.scale), c.ub / c.scale, grid="integrator_roots")
+            pt = {"start": (st.at_t0(x), st.at_t0(u)), "end": (st.at_tf(x), st.at_tf(u)), "T": Tv}
+            points.append(pt)
+            if not np.allclose(method.start_control_weights(), np.eye(d)[0]):
+                # the start control extrapolates the first control polynomial: bounded like the nodes
+                _constrain(st, ph.u_lb, st.at_t0(u), ph.u_ub)
+            for c in ph.boundary:
+                xb, ub = pt[c.where]
+                _constrain(st, c.lb / c.scale, c.fun(xb, ub) / ca.DM(c.scale), c.ub / c.scale)
+            for t in ph.lagrange:
+                st.add_objective(t.weight * st.integral(Tv * t.fun(x, u), grid="inf"))
+            self.stages.append(st)
+            self.x.append(x)
+            self.u.append(U)
+            self.N.append(N)
+            self.Tv.append(Tv)
+            # initial guess: the engine's node values (linear interpolation in time between nodes)
+            _, Xg, Ug = guess[k]
+            tau_nodes = method.node_tau(np.full(N, 1.0 / N), "x")
+            lin = ca.interpolant(f"guess_{k}", "linear", [tau_nodes.tolist()], Xg.ravel(order="F").tolist())
+            st.set_initial(x, lin(st.t))
+            st.set_initial(U, ca.DM(np.vstack([Ug[:, j::d] for j in range(d)])))
+            if ph.duration.is_free:
+                st.set_initial(Tv, Tg)
+        for lk in problem.linkages:
+            pa, pb = problem.phases[lk.a], problem.phases[lk.b]
+            ia = [pa.state_index(s) for s in lk.states]
+            ib = [pb.state_index(s) for s in lk.states]
+            sc = ca.DM(x_scales[lk.a][ia])
+            ocp.subject_to((points[lk.b]["start"][0][ib] - points[lk.a]["end"][0][ia]) / sc == ca.DM(lk.offset) / sc)
+        for e in problem.events:
+            args = []
+            for pi, where in e.refs:
+                args.extend(points[pi][where])
+            _constrain(ocp, e.lb / e.scale, e.fun(*args) / ca.DM(e.scale), e.ub / e.scale)
+        for mt in problem.mayer:
+            if mt.fun is None:
+                st = self.stages[mt.refs[0][0]]
+                if not isinstance(points[mt.refs[0][0]]["T"], float):
+                    st.add_objective(mt.weight * points[mt.refs[0][0]]["T"])
+                else:
+                    J = J + mt.weight * points[mt.refs[0][0]]["T"]
+            else:
+                args = []
+                for pi, where in mt.refs:
+                    args.extend(points[pi][where])
+                J = J + mt.weight * mt.fun(*args)
+        ocp.add_objective(J)
+        ipopt = dict(IPOPT_COMMON)
+        ipopt.update(ipopt_options or {})
+        ocp.solver("ipopt", {"expand": expand, "print_time": False, "record_time": True, "ipopt": ipopt})
+        self.graph_time = time.perf_counter() - t0
+
+    def solve(self) -> PeerResult:
+        """Solve; rockit transcribes inside ``solve``: the non-IPOPT part of it counts as build."""
+        ocp = self.ocp
+        t0 = time.perf_counter()
+        try:
+            sol = ocp.solve()
+        except Exception:  # rockit raises on a failed solve; keep the last iterate
+            sol = ocp.non_converged_solution
+        wall = time.perf_counter() - t0
+        stats = sol.stats
+        t_ipopt = float(stats.get("t_wall_total", wall))
+        d = self.method.degree
+        traj = []
+        for st, x, U, N, ph, Tv in zip(self.stages, self.x, self.u, self.N, self.problem.phases, self.Tv):
+            _, Xm = sol(st).sample(x, grid="control")
+            _, Xr = sol(st).sample(x, grid="integrator_roots")
+            _, Us = sol(st).sample(U, grid="control")
+            Xm, Xr, Us = np.atleast_2d(Xm), np.atleast_2d(Xr), np.atleast_2d(Us)
+            if Xm.shape[0] != N + 1:
+                Xm, Xr, Us = Xm.T, Xr.T, Us.T
+            X = np.zeros((ph.nx, N * d + 1))
+            X[:, 0] = Xm[0]
+            X[:, 1:] = Xr.T
+            Uu = np.zeros((ph.nu, N * d))
+            for j in range(d):
+                Uu[:, j::d] = Us[:N, j * ph.nu:(j + 1) * ph.nu].T
+            T = float(sol(st).value(Tv)) if not isinstance(Tv, float) else Tv
+            traj.append((T, X, Uu))
+        opti = ocp._method.opti
+        lbg = np.array(opti.value(opti.lbg)).ravel()
+        ubg = np.array(opti.value(opti.ubg)).ravel()
+        size = NlpSize(n_x=int(opti.nx), n_g=int(lbg.size), n_eq=int(np.sum(lbg == ubg)))
+        return PeerResult(tool=self.tool, build_time=self.graph_time + max(wall - t_ipopt, 0.0), solve_time=t_ipopt,
+                          iterations=int(stats.get("iter_count", -1)), objective=float(opti.value(opti.f)),
+                          status=str(stats.get("return_status", "unknown")), size=size, trajectory=traj,
+                          timing=ipopt_timing(stats))

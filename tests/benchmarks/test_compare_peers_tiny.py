@@ -1,0 +1,89 @@
+"""The peer benchmark (benchmarks/compare_peers.py) runs at a tiny size and the formulations agree.
+
+Timings are not asserted (speed is measured in the benchmark, not in tests). What is asserted:
+the hand-written CasADi Opti formulation, derived from the same parsed problem, is the same NLP as
+ours (same number of variables, constraints, equalities and degrees of freedom), both converge,
+and they reach the same objective to 1e-6 relative; every number the table needs is present.
+rockit (a benchmark-only dependency) is compared in the slow test.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _run(tmp_path: Path, *args: str) -> dict:
+    cmd = [sys.executable, "-m", "benchmarks.compare_peers", "--out", str(tmp_path), *args]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return json.loads((tmp_path / "compare_peers.json").read_text())
+
+
+def _check_pair(comp: dict, peer: str) -> None:
+    ours, other = comp["tools"]["tjff-ocp"], comp["tools"][peer]
+    assert ours["converged"] and other["converged"], (ours["status"], other["status"])
+    rel = abs(ours["objective"] - other["objective"]) / abs(ours["objective"])
+    assert rel <= 1e-6, f"{comp['problem']}: objectives {ours['objective']} vs {other['objective']} ({peer})"
+    assert comp["objective_agreement"][peer]["agree"] is True
+    assert comp["void"] == []
+    for tool in (ours, other):
+        assert tool["build_s"] > 0 and tool["solve_s"] > 0 and tool["iterations"] > 0
+        assert tool["resim_error"] >= 0
+    r = comp["ratios"][peer]
+    assert r["total_s"] > 0 and r["build_s"] > 0 and r["solve_s"] > 0
+
+
+def test_tiny_benchmark_ours_vs_opti(tmp_path: Path) -> None:
+    """Two-phase problem with a unique optimum: Opti is the same NLP and reaches the same objective."""
+    res = _run(tmp_path, "--tiny", "--peers", "opti", "--problems", "double_integrator")
+    (comp,) = res["comparisons"]
+    assert comp["N"] == 4 and comp["degree"] == 3
+    _check_pair(comp, "casadi.Opti")
+    ours, opti = comp["tools"]["tjff-ocp"], comp["tools"]["casadi.Opti"]
+    for key in ("n_x", "n_g", "n_eq", "dof"):
+        assert ours[key] == opti[key], (key, ours[key], opti[key])
+    md = (tmp_path / "compare_peers.md").read_text()
+    assert "tjff-ocp" in md and "casadi.Opti" in md and "| valid |" in md
+    assert int(res["machine"]["nproc"]) >= 1
+
+
+def test_tiny_water_exit_is_the_same_nlp_in_opti(tmp_path: Path) -> None:
+    """The shipped water exit at N = 4: the Opti formulation derived from the parsed YAML has our NLP
+    size, and either reaches our objective or a point that is a local optimum of our NLP too
+    (checked by re-solving ours from it): a formulation difference fails this test."""
+    cmd = [sys.executable, "-m", "benchmarks.compare_peers", "--out", str(tmp_path), "--tiny", "--peers", "opti",
+           "--problems", "water_exit"]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert proc.returncode in (0, 1), proc.stderr[-3000:]
+    (comp,) = json.loads((tmp_path / "compare_peers.json").read_text())["comparisons"]
+    assert comp["source"] == "problems/water_exit.yaml"
+    ours, opti = comp["tools"]["tjff-ocp"], comp["tools"]["casadi.Opti"]
+    for key in ("n_x", "n_g", "n_eq", "dof"):
+        assert ours[key] == opti[key], (key, ours[key], opti[key])
+    assert ours["converged"] and opti["converged"]
+    a = comp["objective_agreement"]["casadi.Opti"]
+    assert a["agree"] or a["peer_point_is_our_local_optimum"], a
+    assert (proc.returncode == 0) == a["agree"]
+
+
+@pytest.mark.slow
+def test_rockit_reaches_the_same_optimum(tmp_path: Path) -> None:
+    """rockit, on a two-phase problem with a unique optimum that exercises every translated feature
+    (linkage, event, path and boundary constraints, Lagrange term, free durations): same objective
+    to 1e-6 and the same degrees of freedom (rockit's NLP keeps extra mesh-point states tied by
+    continuity equalities, so n_x and n_g differ)."""
+    import rockit  # noqa: F401  (declared in the bench extra; its absence is a failure, not a skip)
+
+    res = _run(tmp_path, "--runs", "1", "--no-extras", "--N", "5", "--peers", "rockit", "opti",
+               "--problems", "double_integrator")
+    (comp,) = res["comparisons"]
+    _check_pair(comp, "rockit")
+    _check_pair(comp, "casadi.Opti")
+    assert comp["tools"]["tjff-ocp"]["dof"] == comp["tools"]["rockit"]["dof"]
+    assert comp["tools"]["tjff-ocp"]["n_x"] < comp["tools"]["rockit"]["n_x"]
