@@ -163,7 +163,8 @@ def test_transcription_cache_and_row_names(lq):
     tr2 = transcribe(ocp, Radau(7, 2))
     assert tr1 is tr2 and tr2.graph_time == 0.0
     assert len(tr1.rows.name) == tr1.n_g
-    assert all(n.startswith("defect.collocation") for n in tr1.rows.name)
+    assert all(n.startswith(("defect.collocation", "start_control_bound")) for n in tr1.rows.name)
+    assert sum(n.startswith("defect") for n in tr1.rows.name) == 7 * 2
 
 
 @pytest.mark.parametrize("kwargs, msg", [({"min": 0.0, "max": 1.0}, "strictly positive"),

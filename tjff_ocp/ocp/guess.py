@@ -32,15 +32,26 @@ def _known(lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
 
 
 def _endpoints(problem: OcpProblem) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Known (start, end) state values per phase, propagated through the linkages."""
-    ends = []
-    for ph in problem.phases:
-        s, e = _known(ph.x0_lb, ph.x0_ub), _known(ph.xf_lb, ph.xf_ub)
+    """Known (start, end) state values per phase: boundary conditions, propagated through the
+    linkages, then the phases' guesses where still unknown, propagated again."""
+    ends = [(_known(ph.x0_lb, ph.x0_ub), _known(ph.xf_lb, ph.xf_ub)) for ph in problem.phases]
+    _propagate(problem, ends)
+    for ph, (s, e) in zip(problem.phases, ends):
         for name, (a, b) in ph.x_guess.items():
             i = ph.state_index(name)
-            s[i], e[i] = a, b
-        ends.append((s, e))
-    for _ in range(len(problem.phases)):
+            if np.isnan(s[i]):
+                s[i] = a
+            if np.isnan(e[i]):
+                e[i] = b
+    _propagate(problem, ends)
+    for s, e in ends:
+        m1, m2 = np.isnan(s) & ~np.isnan(e), np.isnan(e) & ~np.isnan(s)
+        s[m1], e[m2] = e[m1], s[m2]
+    return ends
+
+
+def _propagate(problem: OcpProblem, ends: list[tuple[np.ndarray, np.ndarray]]) -> None:
+    for _ in range(len(problem.phases) + 1):
         changed = False
         for lk in problem.linkages:
             pa, pb = problem.phases[lk.a], problem.phases[lk.b]
@@ -53,15 +64,8 @@ def _endpoints(problem: OcpProblem) -> list[tuple[np.ndarray, np.ndarray]]:
                 elif np.isnan(ea[ia]) and not np.isnan(sb[ib]):
                     ea[ia] = sb[ib] - off
                     changed = True
-        # inside a phase: a missing end takes the start and vice versa
-        for s, e in ends:
-            m1, m2 = np.isnan(s) & ~np.isnan(e), np.isnan(e) & ~np.isnan(s)
-            if m1.any() or m2.any():
-                changed = True
-            s[m1], e[m2] = e[m1], s[m2]
         if not changed:
             break
-    return ends
 
 
 def _fallback(lb: np.ndarray, ub: np.ndarray) -> np.ndarray:

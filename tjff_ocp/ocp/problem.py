@@ -211,6 +211,7 @@ class Phase:
         self.path: list[PathConstraint] = []
         self.boundary: list[BoundaryConstraint] = []
         self.lagrange: list[LagrangeTerm] = []
+        self.smoothness: list[tuple[float, tuple[int, ...]]] = []
         self.x_guess: dict[str, tuple[float, float]] = {}
         self.u_guess: dict[str, tuple[float, float]] = {}
 
@@ -312,6 +313,13 @@ class Phase:
             raise ValueError(f"Lagrange term {name!r} must be scalar")
         self.lagrange.append(LagrangeTerm(name, fun, float(weight)))
 
+    def add_control_smoothness(self, weight: float, inputs: Sequence[str] | None = None) -> None:
+        """Add ``weight * integral of sum_i (du_i/dt / u_scale_i)^2 dt`` (finite differences of
+        consecutive control nodes): a regularization that keeps controls resolvable by the mesh
+        (real rotors and servos have finite bandwidth) instead of chattering between bounds."""
+        idx = tuple(range(self.nu)) if inputs is None else tuple(self.input_index(n) for n in inputs)
+        self.smoothness.append((float(weight), idx))
+
     # -- derived ------------------------------------------------------------------------------
     def x_scale(self) -> np.ndarray:
         """Nominal state magnitudes: user value, else max |finite bound|, else 1."""
@@ -342,6 +350,7 @@ class Phase:
         parts += [f"P{c.name}:{c.fun.serialize()}" for c in self.path]
         parts += [f"B{c.name}:{c.where}:{c.fun.serialize()}" for c in self.boundary]
         parts += [f"L{t.name}:{t.fun.serialize()}:{t.weight!r}" for t in self.lagrange]
+        parts += [f"S{w!r}:{idx}" for w, idx in self.smoothness]
         return "|".join(parts)
 
 

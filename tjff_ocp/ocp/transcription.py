@@ -19,11 +19,12 @@ import hashlib
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
 
+from tjff_ocp.ocp.blocks import Assembler
 from tjff_ocp.ocp.methods import HermiteSimpson, Method, Radau
 from tjff_ocp.ocp.problem import OcpProblem, Phase
 
@@ -143,17 +144,14 @@ class Transcription:
         ``phase.N`` or ``method.N`` intervals.
     """
 
-    def __init__(self, problem: OcpProblem, method: Method, meshes: list[np.ndarray] | None = None,
-                 symbolic: str = "SX"):
+    def __init__(self, problem: OcpProblem, method: Method, meshes: list[np.ndarray] | None = None):
         t0 = time.perf_counter()
-        self.symbolic = symbolic
         self.problem = problem
         self.method = method
         self.meshes = _default_meshes(problem, method, meshes)
         self._build_layout()
         self._build_graph()
         self._solvers: dict[str, ca.Function] = {}
-        self._derivatives: dict[str, ca.Function] = {}
         self.recorder = _IterationRecorder(self.n_w, self.n_g)
         self.graph_time = time.perf_counter() - t0
         self.solver_build_time = 0.0
@@ -204,147 +202,230 @@ class Transcription:
     # ------------------------------------------------------------------------------------------
     def _build_graph(self) -> None:
         m = self.method
-        S = ca.MX if self.symbolic == "MX" else ca.SX
-        w = S.sym("w", self.n_w)
-        p = S.sym("p", self.n_p)
-        wu = w * ca.DM(self.w_scale)
+        asm = Assembler(self.n_w, self.n_p)
+        p = asm.p
         rows = RowInfo()
-        g_blocks: list[ca.SX] = []
-        g_keys: list[np.ndarray] = []  # (phase, interval) sort key per row
-        self._g_scale_parts: list[np.ndarray] = []
-        self._bound_parts: list[tuple[str, Any]] = []  # how to compute lbg/ubg for each block
-        J = S(1, 1)
-        self._points: list[dict[str, ca.SX]] = []
+        keys: list[np.ndarray] = []  # (phase, interval) sort key per row, in registration order
+        self._bound_parts: list[Callable[[], tuple[np.ndarray, np.ndarray]]] = []
+        scale_parts: list[np.ndarray] = []
 
-        def add_rows(expr: ca.SX, scale: np.ndarray, names: list[str], labels: list[str], phase: int,
-                     taus: np.ndarray, kind: str, key: np.ndarray, bounds: tuple[str, Any]) -> None:
-            g_blocks.append(expr / ca.DM(scale) if np.any(scale != 1.0) else expr)
-            self._g_scale_parts.append(scale)
+        def register(fun: ca.Function, z_idx: np.ndarray, q, names: list[str], labels: list[str], phase: int,
+                     taus: list[float], key: np.ndarray, row_scale: np.ndarray,
+                     bounds: Callable[[], tuple[np.ndarray, np.ndarray]] | None) -> None:
+            _, n = asm.add(fun, z_idx, q)
+            assert len(names) == n == len(labels) == len(taus) == len(key) == len(row_scale), fun.name()
             rows.name.extend(names)
             rows.label.extend(labels)
-            rows.phase.extend([phase] * len(names))
-            rows.tau.extend(list(taus))
-            rows.kind.extend([kind] * len(names))
-            g_keys.append(key)
-            self._bound_parts.append(bounds)
+            rows.phase.extend([phase] * n)
+            rows.tau.extend(taus)
+            rows.kind.extend([nm.split(".")[0] for nm in names])
+            keys.append(np.asarray(key, dtype=int).reshape(-1, 2) if n else np.zeros((0, 2), dtype=int))
+            scale_parts.append(np.asarray(row_scale, dtype=float))
+            if bounds is not None and n:
+                self._bound_parts.append(bounds)
 
+        self._point_idx: list[dict[str, np.ndarray]] = []
         for k, (ph, lay) in enumerate(zip(self.problem.phases, self.layouts)):
             N, nx, nu = lay.N, ph.nx, ph.nu
-            nX, nU = lay.idx_X.shape[1], lay.idx_U.shape[1]
-            T = wu[lay.idx_T]
-            X = ca.reshape(wu[lay.idx_X.ravel(order="F").tolist()], nx, nX)
-            U = ca.reshape(wu[lay.idx_U.ravel(order="F").tolist()], nu, nU)
-            H = (T * p[lay.p_slice]).T  # (1, N) interval lengths [s]
-            fns = m.interval_functions(ph.f, lay.x_scale)
-            cols_x = m.block_columns(N, "x").tolist()
-            cols_u = m.block_columns(N, "u").tolist()
-            tau_x = m.node_tau(lay.fractions, "x")
-            tau_u = m.node_tau(lay.fractions, "u")
-            if isinstance(m, Radau):
-                D = fns.defect.map(N)(X[:, cols_x], U[:, cols_u], H)
-                Xu = X[:, 1:]
-            elif isinstance(m, HermiteSimpson) and not m.compressed:
-                F = ph.f.map(nX)(X, U)
-                D = fns.defect.map(N)(X[:, cols_x], F[:, cols_x], U[:, cols_u], H)
-                Xu = X
-            else:  # compressed Hermite-Simpson
-                F = ph.f.map(nX)(X, U[:, ::2])
-                D, Xm = fns.defect.map(N)(X[:, cols_x], F[:, cols_x], U[:, cols_u], H)
-                Xu = S(nx, nU)
-                Xu[:, ::2] = X
-                Xu[:, 1::2] = Xm
-            # defects: D is (nx, n_def * N); column c belongs to interval c // n_def
+            xs, us, Ts = lay.x_scale, lay.u_scale, lay.T_scale
+            fns = m.interval_functions(ph.f, xs)
             nd = fns.n_defects
-            n_rows = nx * nd * N
-            interval_of_row = np.repeat(np.arange(N), nx * nd)
-            names = [f"defect.{fns.defect_labels[(r // nx) % nd]}" for r in range(n_rows)]
-            labels = [ph.state_names[r % nx] for r in range(n_rows)]
+            lx, lu = len(m.tau_x), len(m.tau_u)
             edges = np.concatenate([[0.0], np.cumsum(lay.fractions)])
-            add_rows(ca.vec(D), np.ones(n_rows), names, labels, k, edges[interval_of_row], "defect",
-                     np.stack([np.full(n_rows, k), interval_of_row], 1), ("zero", n_rows))
-            # path constraints at the control nodes (x interpolated where it is not a variable)
-            interval_of_u = np.minimum(np.searchsorted(edges, tau_u, side="right") - 1, N - 1)
-            for j, c in enumerate(ph.path):
-                nc = c.fun.size1_out(0)
-                vals = c.fun.map(nU)(Xu, U)
-                nr = nc * nU
-                add_rows(ca.vec(vals), np.tile(c.scale, nU), [f"path.{c.name}"] * nr,
-                         [c.labels[r % nc] for r in range(nr)], k, np.repeat(tau_u, nc), "path",
-                         np.stack([np.full(nr, k), np.repeat(interval_of_u, nc)], 1),
-                         ("path", (k, j, nU)))
-            # boundary points
+            # ---- interval blocks: defects, path constraints at the interval's own control nodes, Lagrange
+            own_u = list(range(m.stride_u))
+            for last in (False, True):
+                inst = [N - 1] if last else list(range(N - 1))
+                if not inst:
+                    continue
+                nodes = own_u + (list(range(m.stride_u, lu)) if last else [])
+                fun = self._interval_block(ph, fns, xs, us, Ts, nodes, f"interval_{ph.name}_{int(last)}")
+                z_idx = np.array([np.concatenate([lay.idx_X[:, m.x_block(i)].ravel(order="F"),
+                                                  lay.idx_U[:, m.u_block(i)].ravel(order="F"), [lay.idx_T]])
+                                  for i in inst])
+                q = ca.reshape(p[[lay.p_slice.start + i for i in inst]], 1, len(inst))
+                names, labels, taus, key, scl = [], [], [], [], []
+                path_rows = [(j, c) for j, c in enumerate(ph.path)]
+                for i in inst:
+                    for col in range(nd):
+                        for s in range(nx):
+                            names.append(f"defect.{fns.defect_labels[col]}")
+                            labels.append(ph.state_names[s])
+                            taus.append(edges[i])
+                            key.append((k, i))
+                            scl.append(1.0)
+                    for nloc in nodes:
+                        for j, c in path_rows:
+                            for r in range(c.fun.size1_out(0)):
+                                names.append(f"path.{c.name}")
+                                labels.append(c.labels[r])
+                                taus.append(edges[i] + lay.fractions[i] * m.tau_u[nloc])
+                                key.append((k, i))
+                                scl.append(c.scale[r])
+
+                def bnd(k=k, inst=inst, nodes=nodes):
+                    ph_ = self.problem.phases[k]
+                    lo, hi = [], []
+                    for _ in inst:
+                        lo.append(np.zeros(nx * nd))
+                        hi.append(np.zeros(nx * nd))
+                        for _n in nodes:
+                            for c in ph_.path:
+                                lo.append(c.lb / c.scale)
+                                hi.append(c.ub / c.scale)
+                    return np.concatenate(lo), np.concatenate(hi)
+
+                register(fun, z_idx, q, names, labels, k, taus, key, scl, bnd)
+            # ---- boundary points
             w0 = m.start_control_weights()
-            u_start = ca.mtimes(U[:, m.u_block(0)], ca.DM(w0))
-            point = {"start": (X[:, 0], u_start), "end": (X[:, -1], U[:, -1]), "T": T}
-            self._points.append(point)
+            pt_start = np.concatenate([lay.idx_X[:, 0], lay.idx_U[:, m.u_block(0)].ravel(order="F")])
+            pt_end = np.concatenate([lay.idx_X[:, -1], lay.idx_U[:, -1]])
+            self._point_idx.append({"start": pt_start, "end": pt_end, "T": np.array([lay.idx_T])})
+            unpack_start = _point_unpacker(nx, nu, xs, us, w0)
+            unpack_end = _point_unpacker(nx, nu, xs, us, np.array([1.0]))
+            self._unpackers = getattr(self, "_unpackers", [])
+            self._unpackers.append({"start": unpack_start, "end": unpack_end})
+            if not np.allclose(w0, np.eye(len(w0))[0]):
+                # the start control extrapolates the first control polynomial: bound it as well
+                z = ca.SX.sym("z", lu * nu)
+                ustart = ca.mtimes(ca.reshape(z, nu, lu), ca.DM(w0))
+                fun = ca.Function(f"ustart_{ph.name}", [z, ca.SX.sym("q", 0)], [ustart, ca.SX(0)])
+                register(fun, lay.idx_U[:, m.u_block(0)].ravel(order="F")[None, :], None,
+                         ["start_control_bound"] * nu, list(ph.input_names), k, [0.0] * nu, [(k, 0)] * nu,
+                         us, lambda k=k, us=us: (self.problem.phases[k].u_lb / us, self.problem.phases[k].u_ub / us))
             for j, c in enumerate(ph.boundary):
                 nc = c.fun.size1_out(0)
-                xb, ub = point[c.where]
-                vals = c.fun(xb, ub)
+                unp = unpack_start if c.where == "start" else unpack_end
+                idx = pt_start if c.where == "start" else pt_end
+                z = ca.SX.sym("z", idx.size)
+                xb, ub = unp(z)
+                fun = ca.Function(f"bc_{ph.name}_{c.name}", [z, ca.SX.sym("q", 0)],
+                                  [c.fun(xb, ub) / ca.DM(c.scale), ca.SX(0)])
                 itv = 0 if c.where == "start" else N - 1
-                add_rows(vals, c.scale, [f"boundary.{c.where}.{c.name}"] * nc, list(c.labels), k,
-                         np.full(nc, 0.0 if c.where == "start" else 1.0), "boundary",
-                         np.stack([np.full(nc, k), np.full(nc, itv)], 1), ("boundary", (k, j)))
-            # Lagrange terms
-            wq, _ = m.quadrature_weights()
-            for t in ph.lagrange:
-                Lv = t.fun.map(nU)(Xu, U)  # (1, nU)
-                Lb = ca.reshape(Lv[:, cols_u], len(wq), N)  # (n_quad, N)
-                J = J + t.weight * ca.mtimes(ca.mtimes(ca.DM(wq).T, Lb), H.T)
-            # remember symbolic pieces for later numeric evaluation
-            point["X"], point["U"], point["Xu"] = X, U, Xu
+                register(fun, idx[None, :], None, [f"boundary.{c.where}.{c.name}"] * nc, list(c.labels), k,
+                         [0.0 if c.where == "start" else 1.0] * nc, [(k, itv)] * nc, c.scale,
+                         lambda k=k, j=j: (self.problem.phases[k].boundary[j].lb / self.problem.phases[k].boundary[j].scale,
+                                           self.problem.phases[k].boundary[j].ub / self.problem.phases[k].boundary[j].scale))
+            # ---- control smoothness (pairs of consecutive control nodes)
+            nU = lay.idx_U.shape[1]
+            if ph.smoothness and nU > 1:
+                tau_u = m.node_tau(lay.fractions, "u")
+                mid = 0.5 * (tau_u[1:] + tau_u[:-1])
+                itv = np.clip(np.searchsorted(edges, mid, side="right") - 1, 0, N - 1)
+                coef = np.diff(tau_u) / lay.fractions[itv]
+                z = ca.SX.sym("z", 2 * nu + 1)
+                q = ca.SX.sym("q", 2)
+                J_s = ca.SX(0)
+                for weight, idx in ph.smoothness:
+                    d = (z[nu:2 * nu] - z[:nu])[list(idx)]
+                    J_s = J_s + weight * ca.sumsqr(d) / (q[0] * q[1] * z[2 * nu] * Ts)
+                fun = ca.Function(f"smooth_{ph.name}", [z, q], [ca.SX(0, 1), J_s])
+                z_idx = np.column_stack([lay.idx_U[:, :-1].T, lay.idx_U[:, 1:].T, np.full(nU - 1, lay.idx_T)])
+                qv = ca.vertcat(ca.reshape(p[[lay.p_slice.start + int(i) for i in itv]], 1, nU - 1),
+                                ca.DM(coef).T)
+                register(fun, z_idx, qv, [], [], k, [], np.zeros((0, 2)), np.zeros(0), None)
 
-        n_ph = len(self.problem.phases)
+        # ---- linkages and events
         for jl, lk in enumerate(self.problem.linkages):
             pa, pb = self.problem.phases[lk.a], self.problem.phases[lk.b]
+            la, lb_ = self.layouts[lk.a], self.layouts[lk.b]
             ia = [pa.state_index(s) for s in lk.states]
             ib = [pb.state_index(s) for s in lk.states]
-            xa = self._points[lk.a]["end"][0]
-            xb = self._points[lk.b]["start"][0]
-            expr = xb[ib] - xa[ia]
+            z = ca.SX.sym("z", pa.nx + pb.nx)
+            xa = z[:pa.nx] * ca.DM(la.x_scale)
+            xb = z[pa.nx:] * ca.DM(lb_.x_scale)
+            sc = la.x_scale[ia]
+            fun = ca.Function(f"link_{jl}", [z, ca.SX.sym("q", 0)], [(xb[ib] - xa[ia]) / ca.DM(sc), ca.SX(0)])
             nr = len(ia)
-            add_rows(expr, self.layouts[lk.a].x_scale[ia], [f"linkage.{pa.name}->{pb.name}"] * nr, list(lk.states),
-                     lk.b, np.zeros(nr), "linkage",
-                     np.stack([np.full(nr, lk.a), np.full(nr, self.layouts[lk.a].N)], 1), ("link", jl))
+            register(fun, np.concatenate([la.idx_X[:, -1], lb_.idx_X[:, 0]])[None, :], None,
+                     [f"linkage.{pa.name}->{pb.name}"] * nr, list(lk.states), lk.b, [0.0] * nr,
+                     [(lk.a, la.N)] * nr, sc,
+                     lambda jl=jl, sc=sc: (self.problem.linkages[jl].offset / sc, self.problem.linkages[jl].offset / sc))
         for je, e in enumerate(self.problem.events):
-            args = []
-            for (pi, where) in e.refs:
-                args.extend(self._points[pi][where])
-            vals = e.fun(*args)
-            nc = vals.size1()
+            idx = np.concatenate([self._point_idx[pi][wh] for pi, wh in e.refs])
+            z = ca.SX.sym("z", idx.size)
+            args, off = [], 0
+            for pi, wh in e.refs:
+                n = self._point_idx[pi][wh].size
+                args.extend(self._unpackers[pi][wh](z[off:off + n]))
+                off += n
+            nc = e.fun.size1_out(0)
+            fun = ca.Function(f"event_{je}", [z, ca.SX.sym("q", 0)], [e.fun(*args) / ca.DM(e.scale), ca.SX(0)])
             last = max(pi for pi, _ in e.refs)
-            first_ref = e.refs[0]
-            add_rows(vals, e.scale, [f"event.{e.name}"] * nc, list(e.labels), first_ref[0],
-                     np.full(nc, 0.0 if first_ref[1] == "start" else 1.0), "event",
-                     np.stack([np.full(nc, last), np.full(nc, self.layouts[last].N)], 1), ("event", je))
-        for mt in self.problem.mayer:
+            register(fun, idx[None, :], None, [f"event.{e.name}"] * nc, list(e.labels), e.refs[0][0],
+                     [0.0 if e.refs[0][1] == "start" else 1.0] * nc, [(last, self.layouts[last].N)] * nc, e.scale,
+                     lambda je=je: (self.problem.events[je].lb / self.problem.events[je].scale,
+                                    self.problem.events[je].ub / self.problem.events[je].scale))
+        for jm, mt in enumerate(self.problem.mayer):
             if mt.fun is None:
-                J = J + mt.weight * self._points[mt.refs[0][0]]["T"]
+                pi = mt.refs[0][0]
+                z = ca.SX.sym("z", 1)
+                fun = ca.Function(f"mayer_{jm}", [z, ca.SX.sym("q", 0)],
+                                  [ca.SX(0, 1), mt.weight * self.layouts[pi].T_scale * z])
+                idx = np.array([self.layouts[pi].idx_T])
             else:
-                args = []
-                for (pi, where) in mt.refs:
-                    args.extend(self._points[pi][where])
-                J = J + mt.weight * mt.fun(*args)
+                idx = np.concatenate([self._point_idx[pi][wh] for pi, wh in mt.refs])
+                z = ca.SX.sym("z", idx.size)
+                args, off = [], 0
+                for pi, wh in mt.refs:
+                    n = self._point_idx[pi][wh].size
+                    args.extend(self._unpackers[pi][wh](z[off:off + n]))
+                    off += n
+                fun = ca.Function(f"mayer_{jm}", [z, ca.SX.sym("q", 0)], [ca.SX(0, 1), mt.weight * mt.fun(*args)])
+            register(fun, idx[None, :], None, [], [], 0, [], np.zeros((0, 2)), np.zeros(0), None)
 
-        g = ca.vertcat(*g_blocks) if g_blocks else S(0, 1)
-        keys = np.concatenate(g_keys) if g_keys else np.zeros((0, 2), dtype=int)
-        # stage-wise row order: by phase, then by interval (stable)
-        perm = np.lexsort((keys[:, 1], keys[:, 0])) if len(keys) else np.zeros(0, dtype=int)
+        key_arr = np.concatenate(keys) if keys else np.zeros((0, 2), dtype=int)
+        perm = np.lexsort((key_arr[:, 1], key_arr[:, 0])) if len(key_arr) else np.zeros(0, dtype=int)
         self._perm = perm
-        self.g_scale = np.concatenate(self._g_scale_parts)[perm] if g_blocks else np.zeros(0)
+        self.g_scale = np.concatenate(scale_parts)[perm] if len(perm) else np.zeros(0)
         self.rows = RowInfo(name=[rows.name[i] for i in perm], label=[rows.label[i] for i in perm],
                             phase=[rows.phase[i] for i in perm], tau=[rows.tau[i] for i in perm],
                             kind=[rows.kind[i] for i in perm])
-        g = g[perm.tolist()] if len(perm) else g
-        self.n_g = g.size1()
-        self.objective_scale = 1.0
-        self.nlp = {"x": w, "p": p, "f": J, "g": g}
-        self._w_sym, self._p_sym = w, p
-        # numeric helpers: unscaled trajectory pieces from (w, p)
-        outs, self._unpack_names = [], []
-        for k, pt in enumerate(self._points):
-            outs += [pt["T"], pt["X"], pt["U"]]
-        self._unpack = ca.Function("unpack", [w], outs)
+        built = asm.build(perm)
+        self.n_g = asm.n_g
+        self.nlp = {"x": asm.w, "p": p, "f": built["f"], "g": built["g"]}
+        self._derivatives = {k: built[k] for k in ("grad_f", "jac_g", "hess_lag")}
+        wu = asm.w * ca.DM(self.w_scale)
+        outs = []
+        for lay, ph in zip(self.layouts, self.problem.phases):
+            outs += [wu[lay.idx_T], ca.reshape(wu[lay.idx_X.ravel(order="F").tolist()], ph.nx, lay.idx_X.shape[1]),
+                     ca.reshape(wu[lay.idx_U.ravel(order="F").tolist()], ph.nu, lay.idx_U.shape[1])]
+        self._unpack = ca.Function("unpack", [asm.w], outs)
+
+    def _interval_block(self, ph: Phase, fns, xs: np.ndarray, us: np.ndarray, Ts: float, nodes: list[int],
+                        name: str) -> ca.Function:
+        """One interval: z = [vec(X block), vec(U block), T] (scaled), q = [fraction] ->
+        (defects and path rows at ``nodes``, Lagrange quadrature)."""
+        m = self.method
+        nx, nu = ph.nx, ph.nu
+        lx, lu = len(m.tau_x), len(m.tau_u)
+        z = ca.SX.sym("z", nx * lx + nu * lu + 1)
+        q = ca.SX.sym("q", 1)
+        X = ca.reshape(z[:nx * lx], nx, lx) * ca.repmat(ca.DM(xs), 1, lx)
+        U = ca.reshape(z[nx * lx:nx * lx + nu * lu], nu, lu) * ca.repmat(ca.DM(us), 1, lu)
+        T = z[-1] * Ts
+        h = T * q[0]
+        if isinstance(m, Radau):
+            D = fns.defect(X, U, h)
+            Xu = X[:, 1:]
+        elif not m.compressed:
+            F = ca.horzcat(*[ph.f(X[:, j], U[:, j]) for j in range(3)])
+            D = fns.defect(X, F, U, h)
+            Xu = X
+        else:
+            F = ca.horzcat(ph.f(X[:, 0], U[:, 0]), ph.f(X[:, 1], U[:, 2]))
+            D, xm = fns.defect(X, F, U, h)
+            Xu = ca.horzcat(X[:, 0], xm, X[:, 1])
+        rows = [ca.vec(D)]
+        for n in nodes:
+            for c in ph.path:
+                rows.append(c.fun(Xu[:, n], U[:, n]) / ca.DM(c.scale))
+        wq, _ = m.quadrature_weights()
+        J = ca.SX(0)
+        for t in ph.lagrange:
+            J = J + t.weight * h * sum(float(wq[j]) * t.fun(Xu[:, j], U[:, j]) for j in range(lu))
+        return ca.Function(name, [z, q], [ca.vertcat(*rows), J])
+
 
     # ------------------------------------------------------------------------------------------
     # numbers
@@ -381,30 +462,12 @@ class Transcription:
         lbx /= self.w_scale
         ubx /= self.w_scale
         lg, ug = [], []
-        for kind, obj in self._bound_parts:
-            if kind == "zero":
-                lg.append(np.zeros(obj))
-                ug.append(np.zeros(obj))
-            elif kind == "path":
-                k, j, n = obj
-                c = self.problem.phases[k].path[j]
-                lg.append(np.tile(c.lb, n))
-                ug.append(np.tile(c.ub, n))
-            elif kind == "boundary":
-                k, j = obj
-                c = self.problem.phases[k].boundary[j]
-                lg.append(np.asarray(c.lb, dtype=float))
-                ug.append(np.asarray(c.ub, dtype=float))
-            elif kind == "event":
-                e = self.problem.events[obj]
-                lg.append(np.asarray(e.lb, dtype=float))
-                ug.append(np.asarray(e.ub, dtype=float))
-            elif kind == "link":
-                lk = self.problem.linkages[obj]
-                lg.append(np.asarray(lk.offset, dtype=float))
-                ug.append(np.asarray(lk.offset, dtype=float))
-        lbg = (np.concatenate(lg)[self._perm] if lg else np.zeros(0)) / np.where(self.g_scale == 0, 1, self.g_scale)
-        ubg = (np.concatenate(ug)[self._perm] if ug else np.zeros(0)) / np.where(self.g_scale == 0, 1, self.g_scale)
+        for fn in self._bound_parts:
+            lo, hi = fn()
+            lg.append(np.asarray(lo, dtype=float))
+            ug.append(np.asarray(hi, dtype=float))
+        lbg = np.concatenate(lg)[self._perm] if lg else np.zeros(0)
+        ubg = np.concatenate(ug)[self._perm] if ug else np.zeros(0)
         return lbx, ubx, lbg, ubg
 
     def unpack(self, w: np.ndarray) -> list[tuple[float, np.ndarray, np.ndarray]]:
@@ -447,16 +510,8 @@ class Transcription:
         t0 = time.perf_counter()
         opts: dict[str, Any] = {"ipopt": ipopt, "print_time": False, "iteration_callback": self.recorder,
                                 "iteration_callback_ignore_errors": True}
-        opts.update(self._derivatives)
+        opts.update(self._derivatives)  # block-assembled derivatives: nlpsol does no AD of its own
         s = ca.nlpsol("solver", "ipopt", self.nlp, opts)
-        if not self._derivatives:
-            # reuse the generated derivative functions for later option sets (no second AD pass)
-            try:
-                self._derivatives = {"grad_f": s.get_function("nlp_grad_f"),
-                                     "jac_g": s.get_function("nlp_jac_g"),
-                                     "hess_lag": s.get_function("nlp_hess_l")}
-            except RuntimeError:
-                self._derivatives = {}
         self.solver_build_time += time.perf_counter() - t0
         self._solvers[key] = s
         return s
@@ -515,3 +570,15 @@ def transcribe(problem: OcpProblem, method: Method, meshes: list[np.ndarray] | N
     while len(_CACHE) > _CACHE_SIZE:
         _CACHE.popitem(last=False)
     return tr
+
+
+def _point_unpacker(nx: int, nu: int, xs: np.ndarray, us: np.ndarray, weights: np.ndarray):
+    """(x, u) of a boundary point from its scaled variables z = [x, vec(U block)]; u = U @ weights."""
+    n_u = len(weights)
+
+    def unpack(z):
+        x = z[:nx] * ca.DM(xs)
+        U = ca.reshape(z[nx:nx + nu * n_u], nu, n_u) * ca.repmat(ca.DM(us), 1, n_u)
+        return x, ca.mtimes(U, ca.DM(weights))
+
+    return unpack

@@ -1,0 +1,47 @@
+# Surface dive: floating at rest on the surface, pull under, hover at 1 m depth.
+#
+# The vehicle floats with its body origin 0.036 m below the surface (B/W = 1.02: 98 % of the hull
+# submerged); the rotors are in the water, so the whole maneuver uses the water gear.
+# Phases: surface (the hull goes fully under) -> submerged (hover at depth). Units: m, s, deg.
+name: surface_dive
+description: floating at the surface to a submerged hover at 1 m depth
+vehicle: vehicles/tjff.yaml
+phases:
+  - name: surface
+    medium: surface
+    duration: {min: 0.2, max: 4.0, guess: 1.0}
+    roll_max_deg: 30
+    pitch_max_deg: 30
+    start:
+      x: 0
+      y: 0
+      depth: 0.036                # floating equilibrium of tjff.yaml (sigma = W/B)
+      roll_deg: 0
+      pitch_deg: 0
+      yaw_deg: 0
+      at_rest: true
+    end:
+      depth: 0.05                 # hull fully submerged
+    guess: {depth: [0.036, 0.05], beta_deg: [150, 150, -150, -150]}
+  - name: submerged
+    medium: water
+    duration: {min: 0.5, max: 6.0, guess: 2.0}
+    roll_max_deg: 30
+    pitch_max_deg: 30
+    end:
+      x: 0
+      y: 0
+      depth: 1.0
+      roll_deg: 0
+      pitch_deg: 0
+      hover: true
+objective:
+  min_time: 1.0
+  control_effort: 0.05
+  control_rate: 0.01
+transcription:
+  method: radau
+  degree: 3
+  intervals: 15
+solver:
+  ipopt: {max_iter: 1500}

@@ -1,0 +1,57 @@
+# Water exit (the default maneuver): hover at 1 m depth, breach the surface, hover 1 m above it.
+#
+# Phases: submerged (water gear) -> breach (surface: water gear, the vehicle crosses on its upward
+# momentum, buoyancy and water-gear thrust; its minimum duration is the dwell for the gear change)
+# -> airborne (air gear, every rotor out of the water). Units: m, s, deg.
+name: water_exit
+description: hover at 1 m depth, breach, hover 1 m above the surface
+vehicle: vehicles/tjff.yaml
+phases:
+  - name: submerged
+    medium: water
+    duration: {min: 0.5, max: 6.0, guess: 2.0}
+    roll_max_deg: 30
+    pitch_max_deg: 30
+    start:
+      x: 0
+      y: 0
+      depth: 1.0
+      roll_deg: 0
+      pitch_deg: 0
+      yaw_deg: 0
+      hover: true            # at rest, zero accelerations: the solver picks the underwater trim
+    end:                     # the breach event: hull top at the surface, rising, nearly level
+      depth: 0.05
+      vertical_speed: {max: -0.8}
+      roll_deg: {min: -10, max: 10}
+      pitch_deg: {min: -10, max: 10}
+  - name: breach
+    medium: surface
+    duration: {min: 0.15, max: 1.5, guess: 0.3}   # min = dwell for the gear change
+    roll_max_deg: 20
+    pitch_max_deg: 20
+    end:
+      rotor_depth: {max: -0.02}   # every rotor clear of the water before the air gear engages
+    guess: {depth: [0.05, -0.08]}
+  - name: airborne
+    medium: air
+    duration: {min: 0.5, max: 6.0, guess: 2.0}
+    roll_max_deg: 30
+    pitch_max_deg: 30
+    end:
+      x: 0
+      y: 0
+      altitude: 1.0
+      roll_deg: 0
+      pitch_deg: 0
+      hover: true
+objective:
+  min_time: 1.0
+  control_effort: 0.05
+  control_rate: 0.01
+transcription:
+  method: radau
+  degree: 3
+  intervals: 15
+solver:
+  ipopt: {max_iter: 1500}
