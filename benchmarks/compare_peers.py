@@ -389,6 +389,12 @@ def _capture_fd1():
             buf.append(tmp.read().decode(errors="replace"))
 
 
+def parse_ipopt_timing(text: str, label: str) -> float:
+    """Wall seconds of one line of IPOPT's ``print_timing_statistics`` table (NaN if absent)."""
+    m = re.search(rf"{label}\.*:\s*[0-9.]+\s*\(sys:\s*[0-9.]+\s*wall:\s*([0-9.]+)\)", text)
+    return float(m.group(1)) if m else float("nan")
+
+
 def time_shares(case: Case) -> dict[str, Any]:
     """Where the wall time of one cold build + solve goes (IPOPT's ``print_timing_statistics``)."""
     clear_cache()
@@ -401,22 +407,14 @@ def time_shares(case: Case) -> dict[str, Any]:
     wall = time.perf_counter() - t0
     text = buf[0] if buf else ""
 
-    def grab(label: str) -> float:
-        m = re.search(rf"{label}[ .]*:\s*([0-9.]+)\s*\(sys\)\s*:\s*([0-9.]+)\s*\(wall\)", text)
-        if m:
-            return float(m.group(2))
-        m = re.search(rf"{label}[ .]*:\s*([0-9.eE+-]+)\s*\(cpu\)\s*([0-9.eE+-]+)\s*\(wall\)", text)
-        return float(m.group(2)) if m else float("nan")
-
     def grab_any(label: str) -> float:
-        m = re.search(rf"{label}[^\n]*?([0-9.]+)\s*\(wall\)", text)
-        return float(m.group(1)) if m else float("nan")
+        return parse_ipopt_timing(text, label)
 
     lin_fact = grab_any("LinearSystemFactorization")
     lin_back = grab_any("LinearSystemBackSolve")
     lin_struct = grab_any("LinearSystemStructureConverter")
     lin_total = grab_any("PDSystemSolverTotal")
-    f_eval = sum(v for v in (grab_any(r"Function Evaluations"),) if np.isfinite(v))
+    f_eval = grab_any("Function Evaluations")
     ipopt_total = grab_any("OverallAlgorithm")
     build, solve_t = sol.build_time, sol.solve_time
     verify = wall - build - solve_t
@@ -426,27 +424,43 @@ def time_shares(case: Case) -> dict[str, Any]:
     rest = solve_t - (lin_total if np.isfinite(lin_total) else 0) - (f_eval if np.isfinite(f_eval) else 0)
     shares["ipopt_other_and_python_s"] = rest
     for k in ("build_s", "linear_solver_s", "function_evals_s", "ipopt_other_and_python_s", "verification_s"):
-        shares[k.replace("_s", "_share")] = shares[k] / wall
+        shares[k[:-2] + "_share"] = shares[k] / wall
     shares["raw_timing"] = text[text.find("Timing Statistics"):][:3000] if "Timing Statistics" in text else text[-3000:]
     return shares
 
 
 def fatrop_vs_ipopt(case: Case) -> dict[str, Any]:
-    """Per-iteration time of FATROP against IPOPT, if the engine offers FATROP."""
+    """Per-iteration time of FATROP against IPOPT on our NLP.
+
+    Uses the engine's ``solve(..., solver="fatrop")`` when it exists; otherwise hands our NLP as it
+    is laid out to FATROP's structure detection and reports what it says.
+    """
     import inspect
-    params = inspect.signature(solve).parameters
-    if "solver" not in params:
-        return {"available": False, "reason": "the engine's solve() has no 'solver' option yet"}
-    out: dict[str, Any] = {"available": True}
-    for name in ("ipopt", "fatrop"):
-        clear_cache()
-        sol = solve(copy.deepcopy(case.problem), case.method, guess=case.guess, refine=False, verbose=False,
-                    solver=name)
-        clear_cache()
-        out[name] = {"iterations": sol.iterations, "solve_s": sol.solve_time, "build_s": sol.build_time,
-                     "objective": sol.objective, "status": sol.ipopt_status,
-                     "per_iter_ms": 1e3 * sol.solve_time / max(sol.iterations, 1)}
-    return out
+
+    import casadi as ca
+
+    if "solver" in inspect.signature(solve).parameters:
+        out: dict[str, Any] = {"available": True}
+        for name in ("ipopt", "fatrop"):
+            clear_cache()
+            sol = solve(copy.deepcopy(case.problem), case.method, guess=case.guess, refine=False, verbose=False,
+                        solver=name)
+            out[name] = {"iterations": sol.iterations, "solve_s": sol.solve_time, "build_s": sol.build_time,
+                         "objective": sol.objective, "status": sol.ipopt_status,
+                         "per_iter_ms": 1e3 * sol.solve_time / max(sol.iterations, 1)}
+        return out
+    tr = transcribe(copy.deepcopy(case.problem), case.method, cache=False)
+    lbx, ubx, lbg, ubg = tr.bounds()
+    try:
+        ca.nlpsol("fatrop_probe", "fatrop", tr.nlp, {"structure_detection": "auto",
+                                                      "equality": [bool(v) for v in (lbg == ubg)],
+                                                      "fatrop": {"print_level": 0}})
+        return {"available": False, "structure_detection": "accepted",
+                "reason": "the engine's solve() has no solver option yet"}
+    except RuntimeError as exc:
+        msg = str(exc)
+        first = msg[msg.find("Fatrop:"):][:300] if "Fatrop:" in msg else msg[-300:]
+        return {"available": False, "structure_detection": "rejected", "reason": first}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -503,6 +517,51 @@ def markdown(results: dict[str, Any]) -> str:
     return "\n".join(L)
 
 
+def extras_markdown(results: dict[str, Any]) -> str:
+    """Rebuild, warm re-solve, time shares, FATROP and mesh scaling, as markdown."""
+    L = []
+    for name, ex in results.get("extras", {}).items():
+        L.append(f"### {name}: our extras\n")
+        if "rebuild" in ex:
+            L.append(f"- rebuild of a problem seen before (fresh identical problem object, cache warm): "
+                     f"**{ex['rebuild']['rebuild_s']:.3f} s** (median of {ex['rebuild']['runs']})")
+        if "warm_resolve" in ex:
+            w = ex["warm_resolve"]
+            L.append(f"- warm re-solve after {w['change']}: **{w['warm_iterations']} IPOPT iterations** "
+                     f"({w['warm_wall_s']:.2f} s incl. verification; cold solve of the changed problem: "
+                     f"{w['cold_iterations_changed_problem']} iterations; {w['warm_status']}; same objective as "
+                     f"the cold solve: {w['matches_cold_objective']})")
+        if "time_shares" in ex:
+            t = ex["time_shares"]
+            L.append(f"- where the wall time of one cold build + solve + verification goes ({t['wall_s']:.2f} s, "
+                     f"{t['iterations']} iterations): build {100 * t['build_share']:.0f} %, IPOPT linear solver "
+                     f"(PDSystemSolverTotal) {100 * t['linear_solver_share']:.0f} % (factorization "
+                     f"{t['factorization_s']:.2f} s, back-solves {t['backsolve_s']:.2f} s), function evaluations "
+                     f"{100 * t['function_evals_share']:.0f} %, rest of IPOPT + Python "
+                     f"{100 * t['ipopt_other_and_python_share']:.0f} %, re-simulation check "
+                     f"{100 * t['verification_share']:.0f} %")
+        if "fatrop" in ex:
+            f = ex["fatrop"]
+            if f.get("available"):
+                L.append(f"- FATROP vs IPOPT per iteration: {f['fatrop']['per_iter_ms']:.2f} ms vs "
+                         f"{f['ipopt']['per_iter_ms']:.2f} ms")
+            else:
+                L.append(f"- FATROP: not available on this layout; structure detection "
+                         f"{f.get('structure_detection', '?')}: {f.get('reason', '')}")
+        if "mesh_scaling" in ex:
+            ms = ex["mesh_scaling"]
+            L.append("\n| N | build [s] | solve [s] | total [s] | iterations | solve per iteration [ms] |")
+            L.append("|---|---|---|---|---|---|")
+            for r in ms["rows"]:
+                L.append(f"| {r['N']} | {r['build_s']:.2f} | {r['solve_s']:.2f} | {r['total_s']:.2f} | "
+                         f"{r['iterations']} | {r['solve_per_iter_ms']:.1f} |")
+            sl = ms["loglog_slope"]
+            L.append(f"\nlog-log slopes over N: total {sl['total_s']:.2f}, build {sl['build_s']:.2f}, "
+                     f"solve per iteration {sl['solve_per_iter_ms']:.2f}, solve {sl['solve_s']:.2f}")
+        L.append("")
+    return "\n".join(L)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--problems", nargs="+", default=["water_exit", "dive"])
@@ -551,7 +610,7 @@ def main(argv: list[str] | None = None) -> int:
         (a.out / "compare_peers.json").write_text(json.dumps(results, indent=1, default=float))
     if a.only_scaling:
         return 0
-    md = markdown(results)
+    md = markdown(results) + "\n" + extras_markdown(results)
     (a.out / "compare_peers.md").write_text(md)
     print(md)
     void = [(c["problem"], v) for c in results["comparisons"] for v in c["void"]]

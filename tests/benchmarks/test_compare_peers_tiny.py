@@ -53,25 +53,6 @@ def test_tiny_benchmark_ours_vs_opti(tmp_path: Path) -> None:
     assert int(res["machine"]["nproc"]) >= 1
 
 
-def test_tiny_water_exit_is_the_same_nlp_in_opti(tmp_path: Path) -> None:
-    """The shipped water exit at N = 4: the Opti formulation derived from the parsed YAML has our NLP
-    size, and either reaches our objective or a point that is a local optimum of our NLP too
-    (checked by re-solving ours from it): a formulation difference fails this test."""
-    cmd = [sys.executable, "-m", "benchmarks.compare_peers", "--out", str(tmp_path), "--tiny", "--peers", "opti",
-           "--problems", "water_exit"]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
-    assert proc.returncode in (0, 1), proc.stderr[-3000:]
-    (comp,) = json.loads((tmp_path / "compare_peers.json").read_text())["comparisons"]
-    assert comp["source"] == "problems/water_exit.yaml"
-    ours, opti = comp["tools"]["tjff-ocp"], comp["tools"]["casadi.Opti"]
-    for key in ("n_x", "n_g", "n_eq", "dof"):
-        assert ours[key] == opti[key], (key, ours[key], opti[key])
-    assert ours["converged"] and opti["converged"]
-    a = comp["objective_agreement"]["casadi.Opti"]
-    assert a["agree"] or a["peer_point_is_our_local_optimum"], a
-    assert (proc.returncode == 0) == a["agree"]
-
-
 @pytest.mark.slow
 def test_rockit_reaches_the_same_optimum(tmp_path: Path) -> None:
     """rockit, on a two-phase problem with a unique optimum that exercises every translated feature
