@@ -31,6 +31,7 @@ phases:
     duration: {min: 0.15, max: 3.0, guess: 1.0}   # min = dwell for the gear change
     roll_max_deg: 30
     pitch_max_deg: 30
+    altitude: {max: 0.15}         # change gear at most 15 cm above the water (no free fall from height)
     end:
       depth: 0.05                 # hull fully submerged
     guess: {depth: [-0.03, 0.05], beta_deg: [90, 90, -90, -90]}

@@ -86,6 +86,10 @@ def solve(problem: OcpProblem, method: Method | None = None, *, guess: str | Sol
     if isinstance(warm_start, (str, Path)):
         warm_start = load_solution(warm_start)
 
+    if warm_start is not None and meshes is None and len(warm_start.phases) == len(problem.phases) and \
+            all(w.name == ph.name and w.method.signature() == method.signature()
+                for w, ph in zip(warm_start.phases, problem.phases)):
+        meshes = [np.asarray(w.fractions, dtype=float) for w in warm_start.phases]  # reuse its (refined) mesh
     tr = transcribe(problem, method, meshes, cache=cache)
     history: list[dict[str, Any]] = []
     total_build = tr.graph_time
@@ -161,7 +165,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *, guess: str | Sol
         grew = False
         for ph_sol, lay in zip(phases, tr.layouts):
             if ph_sol.resim_error > resim_tol:
-                fr = refine_mesh(lay.fractions, ph_sol.interval_errors, resim_tol, method.order, max_intervals)
+                fr = refine_mesh(lay.fractions, ph_sol.interval_errors, resim_tol, method.order, max_intervals,
+                                 global_error=ph_sol.resim_error)
                 if fr is not None:
                     new_meshes.append(fr)
                     grew = True

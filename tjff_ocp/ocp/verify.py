@@ -130,24 +130,29 @@ def resimulate_phase(ph: PhaseSolution, f: ca.Function, tol: float = 1e-10,
 
 
 def refine_mesh(fractions: np.ndarray, interval_errors: np.ndarray, tol: float, order: int,
-                max_intervals: int = 400) -> np.ndarray | None:
-    """Split the intervals whose local error is largest.
+                max_intervals: int = 400, global_error: float | None = None) -> np.ndarray | None:
+    """Split the intervals whose local error is too large for the global tolerance.
 
-    An interval with local error ``e > tol_split`` is split into ``n = ceil((e/tol_split)^(1/(order+1)))``
-    equal pieces (2..4), where ``tol_split = tol / 4``; if no interval exceeds it (the global error
-    is an accumulation of small local ones) the worst quarter of the intervals is halved.
-    Returns the new fractions, or ``None`` if nothing can be split (``max_intervals`` reached).
+    The local target is ``tol / 4``, tightened by the phase's error amplification
+    ``A = global_error / max(local errors)`` when the open-loop re-simulation amplifies local
+    errors (unstable or marginally stable modes): ``target = tol / (4 A)``. An interval with local
+    error ``e > target`` is split into ``n = ceil((e/target)^(1/(order+1)))`` equal pieces (2..4);
+    if none exceeds it the worst quarter is halved. Returns the new fractions, or ``None`` if
+    nothing can be split (``max_intervals`` reached).
     """
     e = np.asarray(interval_errors, dtype=float)
     e = np.where(np.isfinite(e), e, 1e300)
-    tol_split = tol / 4.0
+    target = tol / 4.0
+    e_max = float(np.max(e)) if e.size else 0.0
+    if global_error is not None and np.isfinite(global_error) and e_max > 0 and global_error > e_max:
+        target = target / (global_error / e_max)
     n = np.ones(e.size, dtype=int)
-    bad = e > tol_split
+    bad = e > target
     if not bad.any():
         k = max(1, e.size // 4)
         bad = np.zeros(e.size, dtype=bool)
         bad[np.argsort(e)[-k:]] = True
-    ratio = np.maximum(e[bad] / tol_split, 1.0)
+    ratio = np.maximum(e[bad] / target, 1.0)
     n[bad] = np.clip(np.ceil(ratio ** (1.0 / (order + 1))), 2, 4).astype(int)
     if e.size >= max_intervals:
         return None

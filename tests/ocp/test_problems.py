@@ -1,0 +1,187 @@
+"""Every shipped maneuver solves from a cold start, satisfies its bounds and boundary conditions at
+every collocation point, crosses the surface where it should and re-simulates within tolerance."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tjff_ocp.model import build_model
+from tjff_ocp.ocp import cli, load_solution, solve
+from tjff_ocp.ocp.maneuver import build_problem
+from tjff_ocp.ocp.spec import load_maneuver
+from tjff_ocp.params import load_vehicle
+from tjff_ocp.results import read_csv
+
+ROOT = Path(__file__).resolve().parents[2]
+PROBLEMS = ROOT / "problems"
+TOL = 1e-6  # bound tolerance (IPOPT constr_viol_tol is 1e-4 on scaled rows; bounds are kept by IPOPT)
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    params = load_vehicle(PROBLEMS / "vehicles" / "tjff.yaml")
+    return params, build_model(params)
+
+
+def _solve(name: str, vehicle, overrides=()):
+    params, model = vehicle
+    spec, _ = load_maneuver(PROBLEMS / f"{name}.yaml", list(overrides))
+    built = build_problem(spec, model, params)
+    t = spec.transcription
+    sol = solve(built.problem, built.method, verbose=False, ipopt_options=dict(spec.solver.ipopt),
+                resim_tol=t.resim_tol, refine=t.refine, max_refinements=t.max_refinements)
+    return spec, built, sol
+
+
+@pytest.fixture(scope="module")
+def solved(vehicle):
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            cache[name] = _solve(name, vehicle)
+        return cache[name]
+
+    return get
+
+
+def _check_bounds_and_bcs(built, sol, model):
+    for ph, ps in zip(built.problem.phases, sol.phases):
+        # IPOPT may relax bounds by 1e-8 relative (bound_relax_factor): compare on the nominal scale
+        tx, tu = (TOL * ps.x_scale)[:, None], (TOL * ps.u_scale)[:, None]
+        assert np.all(ps.x >= ph.x_lb[:, None] - tx) and np.all(ps.x <= ph.x_ub[:, None] + tx), ph.name
+        assert np.all(ps.u >= ph.u_lb[:, None] - tu) and np.all(ps.u <= ph.u_ub[:, None] + tu), ph.name
+        # boundary values: fixed ones hold, ranges are respected
+        assert np.all(ps.x[:, 0] >= ph.x0_lb - tx[:, 0]) and np.all(ps.x[:, 0] <= ph.x0_ub + tx[:, 0]), ph.name
+        assert np.all(ps.x[:, -1] >= ph.xf_lb - tx[:, 0]) and np.all(ps.x[:, -1] <= ph.xf_ub + tx[:, 0]), ph.name
+        # path constraints at the control nodes (states from the collocation polynomial)
+        t_u, itv = ps.grid("u")
+        for c in ph.path:
+            _, v = ps.sample(c.fun, grid=t_u)
+            assert np.all(v >= c.lb[:, None] - 1e-5) and np.all(v <= c.ub[:, None] + 1e-5), (ph.name, c.name)
+        for c in ph.boundary:
+            x, u = (ps.x[:, 0], ps.control(ps.t0)[:, 0]) if c.where == "start" else (ps.x[:, -1], ps.u[:, -1])
+            v = np.array(c.fun(x, u)).ravel()
+            assert np.all(v >= c.lb - 1e-5) and np.all(v <= c.ub + 1e-5), (ph.name, c.name, v)
+        assert ph.duration.bounds[0] - TOL <= ps.duration <= ph.duration.bounds[1] + TOL
+    for a, b in zip(sol.phases[:-1], sol.phases[1:]):
+        assert np.allclose(a.x[:, -1], b.x[:, 0], atol=1e-8), "states continuous across phases"
+
+
+def _medium_checks(sol, model, params):
+    medium = model.output("rotor_medium")
+    for ps in sol.phases:
+        _, rm = ps.sample(medium, grid="u")
+        if ps.name in ("submerged", "transit"):
+            assert np.all(rm > 1 - 1e-6), ps.name        # every rotor in water: water gear is valid
+            assert np.all(ps.x_named("z_n") >= params.hull_height / 2 - TOL)
+        if ps.name == "airborne":
+            assert np.all(rm < 1e-6), ps.name            # every rotor in air: air gear is valid
+
+
+@pytest.mark.parametrize("name", ["water_exit", "dive", "surface_dive", "underwater_transit"])
+def test_shipped_problem_solves(name, solved, vehicle):
+    params, model = vehicle
+    spec, built, sol = solved(name)
+    assert sol.success, sol.report()
+    assert sol.resim_error <= spec.transcription.resim_tol
+    assert all(p.resim_error <= spec.transcription.resim_tol for p in sol.phases)
+    _check_bounds_and_bcs(built, sol, model)
+    _medium_checks(sol, model, params)
+    for ps in sol.phases:
+        assert np.all(np.abs(ps.x_named("theta")) < math.radians(89))
+        assert np.all(np.abs(ps.u[4:8]) <= params.tilt_rate_max * (1 + TOL))
+
+
+def test_water_exit_crosses_the_surface(solved, vehicle):
+    params, model = vehicle
+    _, _, sol = solved("water_exit")
+    sub, breach, air = sol.phases
+    z_b = breach.state(np.linspace(breach.t0, breach.t_end, 200))[2]
+    assert sub.x_named("z_n")[0] == pytest.approx(1.0) and air.x_named("z_n")[-1] == pytest.approx(-1.0)
+    assert z_b[0] > 0 > z_b[-1]                     # the breach phase contains the crossing
+    _, sigma, _ = sol.sample(model.output("submerged_fraction"), grid="x")
+    assert sigma.max() == pytest.approx(1.0) and sigma.min() == pytest.approx(0.0, abs=1e-9)
+    # the breach is a rising one: vertical speed at the end of the submerged phase
+    vz = float(model.f(sub.x[:, -1], sub.u[:, -1])[2])
+    assert vz <= -0.8 + 1e-6
+    # the air phase ends in an air hover: thrust ~ weight
+    thrust = np.array(model.output("thrust")(air.x[:, -1], air.u[:, -1])).ravel()
+    assert thrust.sum() == pytest.approx(params.weight, rel=0.05)
+
+
+def test_dive_and_surface_dive_go_under(solved, vehicle):
+    params, model = vehicle
+    _, _, dive = solved("dive")
+    assert dive.phases[0].x_named("z_n")[0] == pytest.approx(-1.0)
+    assert dive.phases[-1].x_named("z_n")[-1] == pytest.approx(1.0)
+    entry = dive.phase("entry")
+    z = entry.state(np.linspace(entry.t0, entry.t_end, 200))[2]
+    assert z[0] < 0 < z[-1]
+    _, _, sd = solved("surface_dive")
+    assert sd.phases[0].x_named("z_n")[0] == pytest.approx(0.036)
+    assert sd.phases[-1].x_named("z_n")[-1] == pytest.approx(1.0)
+    # under water, hover needs tilted units: net buoyancy is held by a thrust component pointing down
+    last = sd.phases[-1]
+    tz = np.array(model.output("tau_p")(last.x[:, -1], last.u[:, -1])).ravel()[2]
+    assert tz == pytest.approx(params.buoyancy_full - params.weight, rel=0.02)
+
+
+def test_underwater_transit_respects_tilt_limits(solved):
+    _, _, sol = solved("underwater_transit")
+    ps = sol.phases[0]
+    beta = ps.x[12:16]
+    assert np.all(np.abs(beta) <= math.radians(120) * (1 + TOL))
+    assert ps.x_named("x_n")[-1] == pytest.approx(3.0)
+
+
+def test_cli_solve_writes_results(tmp_path, capsys, solved):
+    # warm-started from the cold solve of the fixture (the cold path of the CLI is exercised by the
+    # infeasible case below): same optimum in a few iterations, and every result file
+    _, _, cold = solved("water_exit")
+    start = cold.save(tmp_path / "cold.npz")
+    out = tmp_path / "we"
+    parser = argparse.ArgumentParser()
+    cli.register(parser.add_subparsers())
+    args = parser.parse_args(["solve", str(PROBLEMS / "water_exit.yaml"), "--out", str(out), "--quiet",
+                              "--warm-start", str(start)])
+    assert args.func(args) == 0, capsys.readouterr().err
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("status", "objective", "phase_durations_s", "final_time_s", "ipopt_iterations", "build_time_s",
+                "solve_time_s", "max_resimulation_error", "max_constraint_violation"):
+        assert key in summary
+    assert summary["status"] == "solved" and summary["max_resimulation_error"] <= 1e-3
+    assert summary["ipopt_iterations"] <= 10
+    assert summary["objective"] == pytest.approx(cold.objective, rel=1e-6)
+    cols, units = read_csv(out / "trajectory.csv")
+    assert units["time"] == "s" and units["z_n"] == "m" and units["omega_1"] == "rad/s" and units["beta_1"] == "rad"
+    assert set(cols["phase"]) == {"submerged", "breach", "airborne"}
+    assert np.all(np.diff(cols["time"]) >= 0)
+    sol = load_solution(out / "solution.npz")
+    assert sol.success and sol.final_time == pytest.approx(summary["final_time_s"])
+    for png in ("states.png", "tilt_angles.png", "rotor_speeds.png", "side_view.png", "crossing.png"):
+        assert (out / png).stat().st_size > 10_000
+    assert start.read_bytes() == (tmp_path / "cold.npz").read_bytes()  # the user's file is untouched
+
+
+def test_infeasible_maneuver_reports_and_exits_nonzero(tmp_path, capsys):
+    # 3 m in at most 0.6 s under water is beyond the water gear
+    out = tmp_path / "inf"
+    parser = argparse.ArgumentParser()
+    cli.register(parser.add_subparsers())
+    args = parser.parse_args(["solve", str(PROBLEMS / "underwater_transit.yaml"), "--out", str(out), "--quiet",
+                              "--set", "phases.transit.duration={min: 0.5, max: 0.6}",
+                              "--set", "solver.ipopt.max_iter=150"])
+    code = args.func(args)
+    err = capsys.readouterr().err
+    assert code == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] in ("infeasible", "failed") and not summary["success"]
+    assert summary["worst_violations"] and summary["worst_violations"][0]["phase"] == "transit"
+    assert "not solved" in err and "phase 'transit'" in err
+    assert load_solution(out / "solution.npz").status == summary["status"]  # the best iterate is saved
