@@ -52,6 +52,6 @@ objective:
 transcription:
   method: radau
   degree: 3
-  intervals: 15
+  intervals: 30               # solves in one shot (re-simulation error ~2e-4 < 1e-3)
 solver:
   ipopt: {max_iter: 1500}

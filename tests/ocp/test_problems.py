@@ -185,3 +185,28 @@ def test_infeasible_maneuver_reports_and_exits_nonzero(tmp_path, capsys):
     assert summary["worst_violations"] and summary["worst_violations"][0]["phase"] == "transit"
     assert "not solved" in err and "phase 'transit'" in err
     assert load_solution(out / "solution.npz").status == summary["status"]  # the best iterate is saved
+
+
+def test_min_energy_term_integrates_model_power(vehicle):
+    """The min_energy objective is the Radau quadrature of the model output 'power' [W] over time."""
+    import casadi as ca
+
+    from tjff_ocp.ocp import transcribe
+    from tjff_ocp.ocp.guess import interpolated_guess
+    from tjff_ocp.ocp.solve import _phase_solutions
+
+    params, model = vehicle
+    spec, _ = load_maneuver(PROBLEMS / "water_exit.yaml",
+                            ["objective.min_time=0", "objective.control_effort=0", "objective.control_rate=0",
+                             "objective.min_energy=1"])
+    built = build_problem(spec, model, params)
+    tr = transcribe(built.problem, built.method, cache=False)
+    w0 = tr.pack(interpolated_guess(tr))
+    J = float(ca.Function("J", [tr.nlp["x"], tr.nlp["p"]], [tr.nlp["f"]])(w0, tr.parameters()))
+    energy = 0.0
+    for ps in _phase_solutions(tr, w0):
+        t = np.linspace(ps.t0, ps.t_end, 4001)
+        _, pw = ps.sample(model.output("power"), grid=t)
+        energy += np.trapezoid(pw[0], t)
+    assert energy > 10.0  # the air phase alone needs ~150 W
+    assert J == pytest.approx(energy, rel=2e-3)

@@ -56,7 +56,7 @@ BAD = [
     ("    medium: surface\n", "    medium: air\n", "phases", "needs a surface phase"),
     ("    medium: surface\n", "    medium: lava\n", "phases[1].medium", "'water', 'air' or 'surface'"),
     ("      pitch_deg: 0\n      yaw_deg: 0", "      pitch_deg: 95\n      yaw_deg: 0", "phases[0].start", "(-90, 90)"),
-    ("  intervals: 15", "  intervals: many", "transcription.intervals", "valid integer"),
+    ("  intervals: 30", "  intervals: many", "transcription.intervals", "valid integer"),
 ]
 
 
