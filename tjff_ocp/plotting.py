@@ -16,6 +16,21 @@ import numpy as np  # noqa: E402
 __all__ = ["plot_states", "plot_tilts", "plot_rotor_speeds", "plot_depth", "plot_side_view", "plot_all"]
 
 
+def _draw_water(ax, z_surface: float, deepest: float) -> None:
+    """Shade the water below the surface line (depth axis, down positive)."""
+    ax.axhspan(z_surface, deepest, color="tab:blue", alpha=0.12, label="water")
+    ax.axhline(z_surface, color="tab:blue", lw=1.2)
+
+
+def _finish(fig, ax, path: str | Path) -> Path:
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
 def _series(names: Sequence[str], x: np.ndarray, name: str) -> np.ndarray:
     return x[list(names).index(name)]
 
@@ -84,8 +99,7 @@ def plot_depth(t: np.ndarray, z_n: np.ndarray, path: str | Path, z_surface: floa
     fig, ax = plt.subplots(figsize=(9, 4))
     lo = min(z_n.min(), z_surface) - 0.2
     hi = max(z_n.max(), z_surface) + 0.2
-    ax.axhspan(z_surface, hi, color="tab:blue", alpha=0.12, label="water")
-    ax.axhline(z_surface, color="tab:blue", lw=1.2)
+    _draw_water(ax, z_surface, hi)
     if hull_height:
         ax.axhspan(z_surface - hull_height / 2, z_surface + hull_height / 2, color="tab:cyan", alpha=0.15,
                    label="crossing band")
@@ -93,12 +107,7 @@ def plot_depth(t: np.ndarray, z_n: np.ndarray, path: str | Path, z_surface: floa
     ax.set_ylim(hi, lo)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("depth z_n [m] (down +)")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _finish(fig, ax, path)
 
 
 def plot_side_view(x_n: np.ndarray, z_n: np.ndarray, path: str | Path, z_surface: float = 0.0) -> Path:
@@ -106,20 +115,14 @@ def plot_side_view(x_n: np.ndarray, z_n: np.ndarray, path: str | Path, z_surface
     fig, ax = plt.subplots(figsize=(9, 4.5))
     lo = min(z_n.min(), z_surface) - 0.3
     hi = max(z_n.max(), z_surface) + 0.3
-    ax.axhspan(z_surface, hi, color="tab:blue", alpha=0.12, label="water")
-    ax.axhline(z_surface, color="tab:blue", lw=1.2)
+    _draw_water(ax, z_surface, hi)
     ax.plot(x_n, z_n, "k-", lw=1.5, label="path")
     ax.plot(x_n[0], z_n[0], "go", label="start")
     ax.plot(x_n[-1], z_n[-1], "rs", label="end")
     ax.set_ylim(hi, lo)
     ax.set_xlabel("x_n [m] (north)")
     ax.set_ylabel("depth z_n [m]")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _finish(fig, ax, path)
 
 
 def plot_all(t: np.ndarray, x: np.ndarray, u: np.ndarray, state_names: Sequence[str], input_names: Sequence[str],

@@ -8,18 +8,9 @@ from tjff_ocp.control.closed_loop import LinearFeedback, saturation_bounds
 from tjff_ocp.control.linearize import linearize
 from tjff_ocp.control.lqr import design_lqr, weights
 from tjff_ocp.control.trim import TrimCondition, find_trim
-from tjff_ocp.model import build_model
-from tjff_ocp.params import load_vehicle
 
 
-@pytest.fixture(scope="session")
-def params():
-    return load_vehicle()
-
-
-@pytest.fixture(scope="session")
-def model(params):
-    return build_model(params)
+# `params` and `model` come from tests/conftest.py.
 
 
 @pytest.fixture(scope="session")
