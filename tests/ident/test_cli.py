@@ -1,12 +1,25 @@
-"""identify / evaluate / synth through argparse: files written, vehicle file reloadable, errors non-zero."""
+"""identify / evaluate / synth: through the ``tjff-ocp`` console script end to end, files written,
+vehicle file reloadable, errors one line and non-zero; the notebook executes."""
 import argparse
 import json
+import shutil
+import subprocess
+import sys
 
 import pytest
 
 from tjff_ocp.errors import DataError
 from tjff_ocp.ident.cli import register
 from tjff_ocp.params import load_vehicle
+
+
+def _cli():
+    exe = shutil.which("tjff-ocp")
+    return [exe] if exe else [sys.executable, "-m", "tjff_ocp.cli"]
+
+
+def _sh(args, cwd):
+    return subprocess.run(_cli() + args, cwd=cwd, capture_output=True, text=True, timeout=600)
 
 
 def _parser():
@@ -20,34 +33,50 @@ def _run(argv):
     return a.func(a)
 
 
-def test_synth_identify_evaluate(tmp_path):
-    data = tmp_path / "run.csv"
-    assert _run(["synth", "--effect", "buoyancy", "--duration", "14", "--rate", "25", "--seed", "2",
-                 "--out", str(data)]) == 0
-    truth = json.loads((tmp_path / "run.csv.truth.json").read_text())
+def test_console_script_synth_identify_evaluate(tmp_path):
+    p = _sh(["synth", "--effect", "current=0.12,-0.08,0", "--duration", "12", "--rate", "40", "--seed", "1",
+             "--out", "data.csv"], tmp_path)
+    assert p.returncode == 0, p.stderr
+    truth = json.loads((tmp_path / "data.csv.truth.json").read_text())
+    p = _sh(["identify", "data.csv", "--out", "out", "--max-effects", "1", "--fit-rate", "20"], tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert "fit[base]" in p.stderr and "trace:" in p.stderr        # progress is shown
     out = tmp_path / "out"
-    assert _run(["identify", str(data), "--out", str(out), "--max-effects", "1"]) == 0
     rep = json.loads((out / "report.json").read_text())
     assert rep["verdict"] == "effect_found"
-    assert rep["accepted_effects"][0]["name"] == "buoyancy"
-    assert {"error_before", "error_after", "ranked_candidates"} <= set(rep)
-    for f in ("report.md", "compare_heldout.png", "errors_before.csv", "errors_after.csv"):
+    acc = rep["accepted_effects"][0]
+    assert acc["name"] == "current" and acc["attribution"] == "unique"
+    eq = truth["equivalent_values"]["current"]
+    for prm in acc["parameters"]:
+        lo, hi = prm["ci95"]
+        assert lo - 0.05 * abs(eq[prm["name"]]) - 2e-3 <= eq[prm["name"]] <= hi + 0.05 * abs(eq[prm["name"]]) + 2e-3
+    assert {"error_before", "error_after", "ranked_candidates", "collinear_pairs", "refused_candidates"} <= set(rep)
+    before = {c["channel"]: c["factor_free_run"] for c in rep["error_before"]["channels"]}
+    after = {c["channel"]: c["factor_free_run"] for c in rep["error_after"]["channels"]}
+    after_k = {c["channel"]: c["factor_k_step"] for c in rep["error_after"]["channels"]}
+    # k-step error near the noise floor; the free run (which integrates the truth's slowly varying
+    # current over the held-out 3.6 s) at least 3x closer to it than before
+    assert max(after_k.values()) < 2.5 and max(after.values()) < max(before.values()) / 3
+    for f in ("report.md", "compare_heldout.png", "errors_before.csv", "errors_after.csv", "vehicle_augmented.yaml"):
         assert (out / f).is_file()
     veh = load_vehicle(out / "vehicle_augmented.yaml")
-    v_true = truth["equivalent_values"]["buoyancy"]["V"]
-    assert abs(veh.volume - v_true) < 0.02 * (v_true - 1.67e-3) + 2e-6
-    ev = tmp_path / "eval"
-    assert _run(["evaluate", str(data), "--vehicle", str(out / "vehicle_augmented.yaml"), "--out", str(ev)]) == 0
-    e = json.loads((ev / "errors.json").read_text())
+    est = {prm["name"]: prm["estimate"] for prm in acc["parameters"]}
+    assert abs(veh.current_n[0] - est["vc_n"]) < 1e-6 and abs(veh.current_n[1] - est["vc_e"]) < 1e-6
+    p = _sh(["evaluate", "data.csv", "--vehicle", "out/vehicle_augmented.yaml", "--out", "eval", "--fit-rate", "20"],
+            tmp_path)
+    assert p.returncode == 0, p.stderr
+    e = json.loads((tmp_path / "eval" / "errors.json").read_text())
     assert len(e["errors"]["channels"]) == 12
-    # refuses to overwrite
-    with pytest.raises(DataError, match="refusing"):
-        _run(["identify", str(data), "--out", str(out)])
+    # refuses to overwrite: one line, non-zero
+    p = _sh(["identify", "data.csv", "--out", "out"], tmp_path)
+    assert p.returncode != 0 and "refusing" in p.stderr and "Traceback" not in p.stderr
 
 
 def test_unknown_effect_and_parameter(tmp_path):
     with pytest.raises(DataError, match="unknown effect"):
         _run(["synth", "--effect", "gremlins", "--out", str(tmp_path / "x.csv")])
+    with pytest.raises(DataError, match="takes 3 value"):
+        _run(["synth", "--effect", "current=0.1", "--out", str(tmp_path / "x.csv")])
 
 
 def test_notebook_executes():

@@ -48,6 +48,7 @@ LIBRARY: tuple[Candidate, ...] = (
               ("tau_servo",), "servo", (0.05,)),
     Candidate("cg_offset", "horizontal CG offset", "r_G = (x_G, y_G, z_G) in M_RB, C_RB and g(eta)", ("x_G", "y_G")),
     Candidate("buoyancy", "weight/buoyancy mismatch (displaced volume)", "B = rho g V", ("V",)),
+    Candidate("payload", "weight/buoyancy mismatch (mass: payload, water in the hull)", "W = m g, m in M_RB", ("m",)),
     Candidate("coupled_damping", "cross-coupled linear damping", "D(2,4) = D(4,2) = dC_sway_roll, D(1,5) = D(5,1) = dC_surge_pitch",
               ("dC_sway_roll", "dC_surge_pitch")),
     Candidate("inflow_loss", "thrust loss with axial inflow (advance ratio)", "T_i -= c_inflow omega_i V_a,i", ("c_inflow",)),

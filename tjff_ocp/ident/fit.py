@@ -410,8 +410,10 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
                             [Xk, e_int, ca.jacobian(Xk, xs), ca.jacobian(Xk, ts), ca.jacobian(e_int, xs),
                              ca.jacobian(e_int, ts)])
         G_term = ca.Function("G_term", [xs, uu, yy, ts], [e_term, ca.jacobian(e_term, xs), ca.jacobian(e_term, ts)])
+        G0_int = ca.Function("G0_int", [xs, Us, Uhs, Ym, ts], [Xk, e_int])
+        G0_term = ca.Function("G0_term", [xs, uu, yy, ts], [e_term])
         sol_W, sol_t, status, success, n_it = _gauss_newton_ms(
-            G_int.map(n_int), G_term.map(len(term)), W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, U_int, Uh_int,
+            (G_int.map(n_int), G0_int.map(n_int)), (G_term.map(len(term)), G0_term.map(len(term))), W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, U_int, Uh_int,
             Y_int, U[:, term_samples], Uh[:, term_samples], Ymeas[:, term_samples], soft_gaps, max_iter, verbose, label)
         return _finish(dm, data, free, idx, th0, scales, sol_W, sol_t, status, success, n_it, nodes, segments,
                        seg_first, U, Uh, Ymeas, sig, soft_gaps, covariance, fixed, t_start, verbose, label)
@@ -468,7 +470,8 @@ def _finish(dm, data, free, idx, th0, scales, Wopt, t_opt, status, success, n_it
     Xs, Rs = [], []
     for (i0, i1), fi in zip(segments, seg_first):
         if soft_gaps is None:
-            Xseg = dm.simulate(Wopt[:, fi], U[:, i0:i1], th_opt)
+            with np.errstate(all="ignore"):
+                Xseg = dm.simulate(Wopt[:, fi], U[:, i0:i1], th_opt)
         else:
             Xseg = _interp_nodes(dm, Wopt, nodes, i0, i1, U, th_opt)
         Xs.append(Xseg)
@@ -483,14 +486,24 @@ def _finish(dm, data, free, idx, th0, scales, Wopt, t_opt, status, success, n_it
         Jr, rr = [], []
         free_x0 = ~fixed & _affects_outputs(dm, data)
         for (i0, i1), Xseg, R in zip(segments, Xs, Rs):
-            Sx, Sp, _ = dm.sensitivities(Xseg, U[:, i0:i1], th_opt, Uh=Uh[:, i0:i1])
+            with np.errstate(all="ignore"):
+                Sx, Sp, _ = dm.sensitivities(Xseg, U[:, i0:i1], th_opt, Uh=Uh[:, i0:i1])
             Jr.append((Sx[:, :, free_x0], Sp))
             rr.append(R)
-        cov_gn, cov_hac = _covariances(Jr, rr, sig, nf)
-        se_gn = np.sqrt(np.abs(np.diag(cov_gn)))
-        se_hac = np.sqrt(np.abs(np.diag(cov_hac)))
-        d = se_gn + 1e-300
-        corr = cov_gn / np.outer(d, d)
+        finite = all(np.all(np.isfinite(a)) for J in Jr for a in J) and all(np.all(np.isfinite(R)) for R in rr)
+        if finite:
+            try:
+                cov_gn, cov_hac = _covariances(Jr, rr, sig, nf)
+            except np.linalg.LinAlgError:
+                finite = False
+        if finite:
+            se_gn = np.sqrt(np.abs(np.diag(cov_gn)))
+            se_hac = np.sqrt(np.abs(np.diag(cov_hac)))
+            d = se_gn + 1e-300
+            corr = cov_gn / np.outer(d, d)
+        else:
+            # the free run from the fitted initial state diverges: no covariance, and not a success
+            success, status = False, "Free_Run_Diverged"
     se = np.fmax(se_gn, se_hac)
     res = FitResult(p=p, free=tuple(free), estimate=th_opt, se_gn=se_gn, se_hac=se_hac, ci_low=th_opt - 1.96 * se,
                     ci_high=th_opt + 1.96 * se, success=success, status=status, iterations=n_it, cost=cost,
@@ -501,6 +514,55 @@ def _finish(dm, data, free, idx, th0, scales, Wopt, t_opt, status, success, n_it
         print(f"{label}: {status} after {n_it} iterations, whitened cost {cost:.1f} / {n_res} residuals "
               f"({res.wall_time:.1f} s){'; ' + txt if txt else ''}", file=sys.stderr)
     return res
+
+
+def _kkt_solve(K, rhs: np.ndarray, n_primal: int, order: np.ndarray | None = None, tol: float = 1e-6) -> np.ndarray:
+    """Solve the sparse KKT system [[H, J^T], [J, 0]] x = rhs.
+
+    With ``order`` (a symmetric permutation that puts every gap constraint right after the node
+    states it starts from, the parameters last), SuperLU factorizes with static (diagonal) pivots in
+    that order: the elimination is the Riccati-like block recursion of multiple shooting, every
+    constraint pivot is a negative definite Schur complement, the block-banded sparsity is kept and
+    the solve is 10-20x faster than ``spsolve`` with partial pivoting (which fills the band). A
+    tiny negative diagonal on the constraint block keeps the static pivots non-zero; iterative
+    refinement against the exact matrix brings the relative residual below ``tol`` (else, or with
+    ``tol = 0``, ``spsolve`` with partial pivoting: the Gauss-Newton loop asks for that exact solve
+    when an inexact step fails the line search near convergence).
+    """
+    if tol <= 0:
+        from scipy.sparse.linalg import spsolve
+        return spsolve(K.tocsc(), rhs)
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu, spsolve
+
+    n = K.shape[0]
+    scale = float(np.max(np.abs(K.diagonal()[:n_primal]))) if n_primal else 1.0
+    reg = np.zeros(n)
+    reg[n_primal:] = -1e-14 * max(scale, 1.0)
+    try:
+        perm = np.arange(n) if order is None else order
+        Kp = (K + sp.diags(reg)).tocsr()[perm][:, perm].tocsc()
+        lu = splu(Kp, permc_spec="NATURAL" if order is not None else "COLAMD", diag_pivot_thresh=0.0,
+                  options={"SymmetricMode": True})
+        Kc = K.tocsr()
+
+        def sol(b):
+            y = np.empty_like(b)
+            y[perm] = lu.solve(b[perm])
+            return y
+
+        x = sol(rhs)
+        nr = np.linalg.norm(rhs) + 1e-300
+        for _ in range(4):
+            res = rhs - Kc @ x
+            if not np.all(np.isfinite(res)) or np.linalg.norm(res) <= 1e-11 * nr:
+                break
+            x = x + sol(res)
+        if np.all(np.isfinite(x)) and np.linalg.norm(Kc @ x - rhs) <= tol * nr:
+            return x
+    except RuntimeError:
+        pass
+    return spsolve(K.tocsc(), rhs)
 
 
 def _gauss_newton_ms(G, Gt, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, U_int, Uh_int, Y_int, U_t, Uh_t, Y_t,
@@ -514,6 +576,7 @@ def _gauss_newton_ms(G, Gt, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, U_in
     import scipy.sparse as sp
     from scipy.sparse.linalg import spsolve
 
+    (G, G0), (Gt, Gt0) = G, Gt         # with Jacobians / values only (line search)
     nx, n_nodes = W0.shape
     nt = lbt.size
     n_int = len(a_nodes)
@@ -587,24 +650,35 @@ def _gauss_newton_ms(G, Gt, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, U_in
 
     # gaps of states fixed at the next node (commanded tilts) hold by construction: no constraint
     keep = freeW[:, b_nodes].ravel(order="F")
+    # KKT elimination order: node states in time, each gap right after its start node, parameters last
+    node_of_var = np.empty(nw)
+    node_of_var[vid[freeW]] = np.nonzero(freeW)[1]
+    gap_node = np.repeat(np.asarray(a_nodes, float), nx)[keep]
+    kkt_order = np.argsort(np.concatenate([2 * node_of_var, np.full(nt, np.inf), 2 * gap_node + 1]), kind="stable")
     sg = None if soft_gaps is None else np.tile(np.asarray(soft_gaps, float), n_int)[keep]
 
     def merit_parts(W, t):
-        ev = evaluate(W, t)
-        Xe, E, *_rest = ev
-        gaps, et = ev[6], ev[7]
+        """Merit terms from a value-only evaluation (no Jacobians: cheap line-search trials)."""
+        Xe, E = (np.array(v) for v in G0(W[:, a_nodes], U_int, Uh_int, Y_int, np.tile(t[:, None], (1, n_int))))
+        gaps = Xe - W[:, b_nodes]
+        et = np.array(Gt0(W[:, term], Uh_t, Y_t, np.tile(t[:, None], (1, len(term)))))
         e = np.concatenate([E.ravel(order="F"), et.ravel(order="F")])
         c = gaps.ravel(order="F")[keep]
         if sg is not None:
-            return 0.5 * float(e @ e + np.sum((c / sg) ** 2)), 0.0, ev
-        return 0.5 * float(e @ e), float(np.abs(c).sum()), ev
+            return 0.5 * float(e @ e + np.sum((c / sg) ** 2)), 0.0, gaps
+        return 0.5 * float(e @ e), float(np.abs(c).sum()), gaps
 
-    f, cv, ev = merit_parts(W, t)
+    f, cv, gaps_now = merit_parts(W, t)
+    ev = None
     mu = 1e-6
     rho = 1.0
     status, success = "Maximum_Iterations_Exceeded", False
     it = 0
+    exact = False
     for it in range(1, max_iter + 1):
+        kt = 0.0 if exact else 1e-6
+        if ev is None:
+            ev = evaluate(W, t)
         Je, Jg, e, c = assemble(ev)
         if sg is not None:
             Jall = sp.vstack([Je, sp.diags(1 / sg) @ Jg]).tocsr()
@@ -612,14 +686,14 @@ def _gauss_newton_ms(G, Gt, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, U_in
             H = (Jall.T @ Jall).tocsc()
             gvec = Jall.T @ eall
             D = H.diagonal() + 1e-12
-            dv = spsolve((H + mu * sp.diags(D)).tocsc(), -gvec)
+            dv = _kkt_solve((H + mu * sp.diags(D)).tocsc(), -gvec, nv, kkt_order[kkt_order < nv], kt)
             lam = np.zeros(0)
         else:
             H = (Je.T @ Je).tocsc()
             gvec = Je.T @ e
             D = H.diagonal() + 1e-9 * (H.diagonal().max() + 1)
             K = sp.bmat([[H + mu * sp.diags(D), Jg.T], [Jg, None]]).tocsc()
-            sol = spsolve(K, -np.concatenate([gvec, c]))
+            sol = _kkt_solve(K, -np.concatenate([gvec, c]), nv, kkt_order, kt)
             dv, lam = sol[:nv], sol[nv:]
             # active bounds: parameters at a bound whose step points outward are held there
             dt_ = dv[nw:]
@@ -628,7 +702,7 @@ def _gauss_newton_ms(G, Gt, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, U_in
                 Dh = D.copy()
                 Dh[nw:][act] = 1e12 * (D.max() + 1)
                 K = sp.bmat([[H + mu * sp.diags(D) + sp.diags(Dh - D), Jg.T], [Jg, None]]).tocsc()
-                sol = spsolve(K, -np.concatenate([gvec, c]))
+                sol = _kkt_solve(K, -np.concatenate([gvec, c]), nv, kkt_order, kt)
                 dv, lam = sol[:nv], sol[nv:]
             rho = max(rho, 1.5 * float(np.max(np.abs(lam))) if lam.size else 1.0)
         if not np.all(np.isfinite(dv)):
@@ -647,6 +721,10 @@ def _gauss_newton_ms(G, Gt, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, U_in
                 accepted = True
                 break
             alpha *= 0.5
+        if not accepted and not exact:
+            exact = True            # retry this iteration with an exact linear solve
+            continue
+        exact = False
         if not accepted:
             mu = mu * 10 + 1e-4
             if mu > 1e6:
@@ -654,10 +732,10 @@ def _gauss_newton_ms(G, Gt, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, U_in
                 break
             continue
         df = f - fn
-        W, t, f, cv, ev = Wn, tn, fn, cvn, evn
+        W, t, f, cv, gaps_now, ev = Wn, tn, fn, cvn, evn, None
         mu = max(mu / 3, 1e-9) if alpha == 1.0 else mu * 2
         step = float(np.max(np.abs(alpha * dv))) if dv.size else 0.0
-        gap_max = float(np.max(np.abs(ev[6]))) if ev[6].size else 0.0
+        gap_max = float(np.max(np.abs(gaps_now))) if gaps_now.size else 0.0
         if verbose:
             print(f"{label}:   it {it:3d}  cost {2 * f:12.4f}  max gap {gap_max:8.2e}  step {step:8.2e}  "
                   f"alpha {alpha:.3g}", file=sys.stderr)

@@ -43,6 +43,10 @@ class IdentOptions:
     min_gain : least relative drop of the held-out free-run error for accepting an effect
     collinear_threshold : canonical correlation above which two candidates are called collinear
     horizon : k-step prediction horizon [s]
+    top_k : candidates refitted by nonlinear output error per round
+    unexplained_mse : held-out whitened MSE (free run) above which a channel is not at the noise floor
+    equal_margin : two collinear candidates whose refits' held-out whitened MSE differ by less than
+        this per channel (or 10%) explain the data equally well: reported as a collinear pair
     """
 
     free: tuple[str, ...] = DEFAULT_FREE
@@ -55,6 +59,7 @@ class IdentOptions:
     horizon: float = 0.5
     top_k: int = 2
     unexplained_mse: float = 1.6
+    equal_margin: float = 0.25
 
 
 @dataclass
@@ -77,11 +82,13 @@ class IdentResult:
     segments_holdout: list[tuple[int, int]]
     log: list[str] = field(default_factory=list)
     wall_time: float = 0.0
+    refused: list[dict] = field(default_factory=list)
 
     def as_dict(self) -> dict:
         """JSON-ready report."""
         return {"verdict": self.verdict, "accepted_effects": self.accepted,
                 "ranked_candidates": self.ranking, "collinear_pairs": self.collinear,
+                "refused_candidates": self.refused,
                 "unexplained": self.unexplained,
                 "error_before": self.before.as_dict(), "error_after": self.after.as_dict(),
                 "fit_before": self.fit_before.as_dict(), "fit_after": self.fit_after.as_dict(),
@@ -122,10 +129,15 @@ def _check_excitation(model: VehicleModel, data: Dataset, free: Sequence[str], p
                                          f"{info * scale ** 2:.2g} < 1); excite it or leave it fixed", key=n)
 
 
-def _refit(params: VehicleParams, effects: Sequence[str], free_base: Sequence[str], p_prev: np.ndarray | None,
-           prev_model: VehicleModel | None, data: Dataset, train, sigma, verbose: bool, label: str):
-    """Build the augmented model and refit all free parameters (base + effects) by output error."""
-    aug = augment_params(params, effects)
+def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]], free_base: Sequence[str],
+           p_prev: np.ndarray | None, prev_model: VehicleModel | None, data: Dataset, train, sigma, verbose: bool,
+           label: str):
+    """Build the augmented model and refit all free parameters (base + effects) by output error.
+
+    ``effects`` holds (candidate name, parameters freed): a candidate may be restricted to the
+    parameters that are identifiable on the measured channels (the others stay at their null value).
+    """
+    aug = augment_params(params, [e for e, _ in effects])
     model = build_model(aug)
     p0 = model.p_nominal.copy()
     if p_prev is not None and prev_model is not None:
@@ -133,14 +145,16 @@ def _refit(params: VehicleParams, effects: Sequence[str], free_base: Sequence[st
             if n in model.param_names:
                 p0[model.param_names.index(n)] = p_prev[i]
     free = list(free_base)
-    for e in effects:
+    for e, names in effects:
         c = candidate(e)
         for k, n in enumerate(c.params):
+            if n not in names:
+                continue
             if n not in free:
                 free.append(n)
-            if c.structural:
-                p0[model.param_names.index(n)] = p0[model.param_names.index(n)] if p_prev is not None and \
-                    prev_model is not None and n in prev_model.param_names else c.start[k]
+            if c.structural and not (prev_model is not None and n in prev_model.param_names
+                                     and getattr(prev_model.params, f"{c.structural}_lag") is not None):
+                p0[model.param_names.index(n)] = c.start[k]
     fit = fit_output_error(model, data, free, p0, train, sigma, verbose=verbose, label=label)
     return model, fit
 
@@ -187,7 +201,9 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
     before, X_ho, R_ho = error_table(model0, data, fit0.p, hold, sig, options.horizon)
     _log(log, f"identify: base model held-out whitened MSE (free run) {np.round(before.whitened_mse_free, 2).tolist()}",
          verbose)
-    effects: list[str] = []
+    effects: list[tuple[str, tuple[str, ...]]] = []
+    refused: list[dict] = []
+    failed: dict | None = None
     accepted: list[dict] = []
     ranking: list[list[dict]] = []
     collinear: list[dict] = []
@@ -200,29 +216,50 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
         _log(log, f"trace: round {rnd + 1}, ranking {len(remaining)} candidates", verbose)
         scores = score_candidates(model, data, fit, fit.free, remaining, hold, X_ho, R_ho, verbose=verbose)
         ranking.append([s.as_dict() for s in scores])
-        eligible = [s for s in scores if s.physical and s.p_value < options.alpha and s.heldout_gain > options.min_gain / 2]
+        for s in scores:
+            if not s.identifiable and s.name not in [r["name"] for r in refused]:
+                refused.append({"name": s.name, "round": rnd + 1, "reason": "structurally unidentifiable on the "
+                                f"measured channels ({', '.join(data.output_names)}): its output sensitivity lies in "
+                                "the span of the initial-state and free-parameter sensitivities",
+                                "relative_sensitivity": dict(zip(candidate(s.name).params, s.rel_sensitivity))})
+                _log(log, f"trace: {s.name} refused: structurally unidentifiable with sensor set {data.sensor_set}",
+                     verbose)
+            elif s.unidentifiable:
+                _log(log, f"trace: {s.name}: {', '.join(s.unidentifiable)} unidentifiable with sensor set "
+                          f"{data.sensor_set}; only {', '.join(s.params)} considered", verbose)
+        # eligible: identifiable, physical sign, significant by the robust score test; the linearized
+        # held-out gain only orders them (it is a first-order prediction along the current model's
+        # free run, unreliable when that run is far off), the nonlinear refit's held-out error judges
+        eligible = [s for s in scores if s.identifiable and s.physical and s.p_value < options.alpha]
+        eligible.sort(key=lambda s: (s.heldout_gain > options.min_gain / 2, s.lm_robust / max(len(s.params), 1)),
+                      reverse=True)
         if not eligible:
             _log(log, "trace: no candidate is significant, physical and helpful on held-out data", verbose)
             break
         trials = []
-        for s in eligible[:options.top_k]:
-            m_try, f_try = _refit(params, effects + [s.name], options.free, fit.p, model, data, train, sig, verbose,
-                                  f"fit[+{s.name}]")
+        for rank_i, s in enumerate(eligible[:options.top_k]):
+            m_try, f_try = _refit(params, effects + [(s.name, s.params)], options.free, fit.p, model, data, train,
+                                  sig, verbose, f"fit[+{s.name}]")
             if not f_try.success:
-                _log(log, f"trace: refit with {s.name} did not converge ({f_try.status}); skipped", verbose)
+                _log(log, f"trace: refit with {s.name} did not converge ({f_try.status})", verbose)
+                if rank_i == 0:
+                    # the best-ranked explanation cannot be fitted: do not fall back to a worse-ranked one
+                    failed = {"name": s.name, "round": rnd + 1, "status": f_try.status,
+                              "estimate": dict(zip(f_try.free, f_try.estimate.tolist()))}
+                    break
                 continue
             tab, Xh, Rh = error_table(m_try, data, f_try.p, hold, sig, options.horizon)
             cost = float(np.sum(tab.whitened_mse_free))
             c = candidate(s.name)
-            k_idx = [f_try.free.index(n) for n in c.params]
+            k_idx = [f_try.free.index(n) for n in s.params]
             est = f_try.estimate[k_idx]
             se = np.fmax(f_try.se_gn[k_idx], f_try.se_hac[k_idx])
             null = np.array([0.0 if c.structural else float(model.p_nominal[model.param_names.index(n)])
-                             if n in model.param_names else 0.0 for n in c.params])
+                             if n in model.param_names else 0.0 for n in s.params])
             z = float(np.max(np.abs(est - null) / np.maximum(se, 1e-300)))
             trials.append((cost, s, m_try, f_try, tab, Xh, Rh, z))
             _log(log, f"trace:   refit +{s.name}: held-out cost {cost:.2f} (current {ho_cost:.2f}), max |z| {z:.1f}", verbose)
-        if not trials:
+        if failed is not None or not trials:
             break
         trials.sort(key=lambda t: t[0])
         cost, s, m_try, f_try, tab, Xh, Rh, z = trials[0]
@@ -237,21 +274,37 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
                 continue
             cc = canonical_correlation(s.S_perp, o.S_perp)
             other = next((t for t in trials if t[1].name == o.name), None)
-            close = other is not None and other[0] < cost * 1.1 + 0.05 * len(tab.channels)
-            if cc > options.collinear_threshold and (close or o.heldout_gain > 0.7 * s.heldout_gain):
+            # "explain about equally well": held-out whitened MSE within 10% or within a quarter of the
+            # noise variance per channel
+            close = other is not None and other[0] - cost < max(0.1 * cost, options.equal_margin * len(tab.channels))
+            # both refits bring every held-out channel to the noise floor: the data cannot tell them apart
+            both_adequate = other is not None and bool(np.all(tab.whitened_mse_free <= options.unexplained_mse)) \
+                and bool(np.all(other[4].whitened_mse_free <= options.unexplained_mse))
+            _log(log, f"trace:   {s.name} vs {o.name}: canonical correlation {cc:.3f}"
+                      + (f", held-out cost {other[0]:.2f} vs {cost:.2f}" if other else ""), verbose)
+            if cc > options.collinear_threshold and (close or both_adequate or o.heldout_gain > 0.7 * s.heldout_gain):
+                combo = ""
+                if s.S_perp.shape[1] == 1 and o.S_perp.shape[1] == 1:
+                    a = float(np.linalg.lstsq(s.S_perp, o.S_perp, rcond=None)[0][0, 0])
+                    combo = f"{s.params[0]} + ({a:.4g}) * {o.params[0]}"
                 pair = {"candidates": [s.name, o.name], "canonical_correlation": cc,
-                        "heldout_cost": [cost, other[0] if other else None],
+                        "heldout_cost": [cost, other[0] if other else None], "identified_combination": combo,
                         "note": f"{s.name} and {o.name} are collinear on this data (canonical correlation "
-                                f"{cc:.3f}): the data determine their combination, not each; kept {s.name} "
+                                f"{cc:.3f}): the data determine their combination"
+                                f"{' ' + combo if combo else ''}, not each; the model keeps {s.name} "
                                 f"(lower held-out error) but the attribution is ambiguous"}
                 collinear.append(pair)
                 _log(log, "trace: collinear pair " + " ~ ".join(pair["candidates"]) + f" (corr {cc:.3f})", verbose)
+                break
         c = candidate(s.name)
-        effects.append(s.name)
+        effects.append((s.name, s.params))
         entry = {"name": s.name, "title": c.title, "equation": c.equation, "round": rnd + 1,
+                 "unidentifiable_params": list(s.unidentifiable),
                  "heldout_cost_before": ho_cost, "heldout_cost_after": cost,
-                 "ambiguous_with": pair["candidates"][1] if pair else None, "parameters": []}
-        for n in c.params:
+                 "ambiguous_with": pair["candidates"][1] if pair else None,
+                 "attribution": "ambiguous" if pair else "unique",
+                 "identified_combination": pair["identified_combination"] if pair else "", "parameters": []}
+        for n in s.params:
             k = f_try.free.index(n)
             se = max(f_try.se_gn[k], f_try.se_hac[k])
             entry["parameters"].append({"name": n, "unit": m_try.param_units[m_try.param_names.index(n)],
@@ -264,14 +317,26 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
         if pair:
             drop.add(pair["candidates"][1])
         remaining = [r for r in remaining if r.name not in drop and not (r.structural and r.structural in
-                     [candidate(e).structural for e in effects])]
+                     [candidate(e).structural for e, _ in effects])]
     # final: accepted effects are already refitted with all free parameters (the last refit)
     after = table
     excess = [c for c, m in zip(after.channels, after.whitened_mse_free) if m > options.unexplained_mse]
     unexplained: dict = {}
     if excess:
         unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
-    if effects and not excess:
+    if failed is not None:
+        # a refit that did not converge never lets another candidate through by default
+        unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
+        note = (f"the best-ranked candidate {failed['name']} could not be fitted (output error {failed['status']}); "
+                f"its name is not given to the residual")
+        unexplained["failed_refit"] = failed
+    if failed is not None and not effects:
+        verdict = "unexplained_residual"
+        unexplained["note"] = note
+    elif failed is not None:
+        verdict = "effect_found"
+        unexplained["note"] = note
+    elif effects and not excess:
         verdict = "effect_found"
     elif effects:
         verdict = "effect_found"
@@ -284,6 +349,7 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
         verdict = "no_effect_needed"
     pa = model.params
     p_after = params_from_vector(pa, fit.p, model.param_names)
-    _log(log, f"identify: verdict {verdict}; effects {effects or 'none'} ({time.time() - t0:.1f} s)", verbose)
+    _log(log, f"identify: verdict {verdict}; effects {[e for e, _ in effects] or 'none'} "
+              f"({time.time() - t0:.1f} s)", verbose)
     return IdentResult(verdict, accepted, ranking, collinear, before, after, fit0, fit, p_after, model, unexplained,
-                       sig, train, hold, log, time.time() - t0)
+                       sig, train, hold, log, time.time() - t0, refused)

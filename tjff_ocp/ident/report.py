@@ -194,13 +194,17 @@ def write_report(out: str | Path, result, data_source: str, base_vehicle: str | 
         md.append("")
     if result.collinear:
         md += ["## Collinear candidates", ""] + [f"- {c['note']}" for c in result.collinear] + [""]
+    if getattr(result, "refused", None):
+        md += ["## Candidates refused before fitting", ""] + [f"- {r['name']}: {r['reason']}" for r in result.refused] + [""]
     if result.unexplained:
         md += ["## Unexplained residual", "", f"```\n{yaml.safe_dump(result.unexplained, sort_keys=False)}```", ""]
     if result.ranking:
-        md += ["## Candidate ranking (first round)", "", "| candidate | LM (HAC) | p | held-out gain % | effect size | physical |",
-               "|---|---|---|---|---|---|"]
+        md += ["## Candidate ranking (first round)", "", "| candidate | identifiable | LM (HAC) | p | held-out gain % | "
+               "effect size | physical |", "|---|---|---|---|---|---|---|"]
         for r in result.ranking[0]:
-            md.append(f"| {r['name']} | {r['lm_hac']:.1f} | {r['p_value']:.1e} | {100 * r['heldout_gain']:.2f} | "
+            idf = "yes" if r.get("identifiable", True) and not r.get("unidentifiable_params") else (
+                "no" if not r.get("identifiable", True) else "not " + ", ".join(r["unidentifiable_params"]))
+            md.append(f"| {r['name']} | {idf} | {r['lm_hac']:.1f} | {r['p_value']:.1e} | {100 * r['heldout_gain']:.2f} | "
                       f"{r['effect_size']:.2f} | {r['physical_sign']} |")
         md.append("")
     md += ["## Held-out error before and after", "", f"k-step horizon {result.after.horizon_s:.2f} s", "",

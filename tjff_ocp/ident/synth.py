@@ -10,7 +10,7 @@ effect               truth form (library form in brackets)
                      slow 0.005 m/s vertical oscillation  [constant 3-D current]
 ``rotor_lag``        second-order rotor response (two cascaded lags 0.7 tau, 0.3 tau) with a
                      rate limit of 250 rad/s^2  [first-order lag tau]
-``servo_lag``        rate-limited (1.5 rad/s) first-order tilt servo  [first-order lag]
+``servo_lag``        rate-limited (2.5 rad/s) first-order tilt servo  [first-order lag]
 ``cg_offset``        a 0.35 kg internal battery moved horizontally: CG shift *and* inertia change
                      [point CG offset x_G, y_G]
 ``buoyancy``         a trapped air bubble compressing with depth (Boyle)  [constant volume V]
@@ -57,7 +57,7 @@ DEFAULT_VALUES: dict[str, tuple[float, ...]] = {
     "current": (0.12, -0.08, 0.0),          # m/s NED mean
     "rotor_lag": (0.12,),                   # s total
     "servo_lag": (0.08,),                   # s
-    "cg_offset": (0.006, -0.004),           # m CG shift x, y
+    "cg_offset": (0.002, -0.0015),          # m CG shift x, y
     "buoyancy": (4.0e-5,),                  # m^3 bubble volume at the surface
     "coupled_damping": (0.03, -0.02),       # N s sway-roll, surge-pitch
     "inflow_loss": (0.05,),                 # N s^2/m
@@ -67,6 +67,7 @@ DEFAULT_VALUES: dict[str, tuple[float, ...]] = {
 }
 _BATTERY_MASS = 0.35   # kg, internal mass moved for the CG effects
 _P_ATM = 101325.0      # Pa
+_SERVO_RATE_MAX = 2.5  # rad/s, rate limit of the true tilt servo (active at the fastest tilt commands)
 
 NOISE_SIGMA = {"x": 0.01, "y": 0.01, "z": 0.004, "phi": 0.004, "theta": 0.004, "psi": 0.004,
                "u": 0.01, "v": 0.01, "w": 0.01, "p": 0.01, "q": 0.01, "r": 0.01,
@@ -103,6 +104,9 @@ class SynthConfig:
     sensors : ``full_state`` or ``imu_depth`` (the latter keeps attitude, rates, specific force, z)
     noise_scale : multiplies the default sensor noise (0 for noise-free)
     seed : random seed for the excitation phases and the noise
+    amplitude : multiplies the excitation amplitudes
+    rotor_bandwidth, tilt_bandwidth : highest frequency [Hz] of the rotor-speed and tilt multisines
+        (low values give quasi-static data, where restoring terms of the CG and CB are collinear)
     """
 
     duration: float = 20.0
@@ -113,6 +117,8 @@ class SynthConfig:
     noise_scale: float = 1.0
     seed: int = 0
     amplitude: float = 1.0
+    rotor_bandwidth: float = 2.5
+    tilt_bandwidth: float = 1.5
 
 
 @dataclass
@@ -209,7 +215,7 @@ def _build_truth(params: VehicleParams, cfg: SynthConfig, dt: float):
     beta = x[12:16]
     if "servo_lag" in eff:
         tau_s = eff["servo_lag"][0]
-        rmax = 1.5
+        rmax = _SERVO_RATE_MAX
         beta_dot = ca.fmin(ca.fmax((beta_cmd - beta) / tau_s, -rmax), rmax)
     else:
         beta_dot = u[4:8]
@@ -336,8 +342,8 @@ def synthesize(cfg: SynthConfig, params: VehicleParams | None = None, verbose: b
     z0 = 1.0 if cfg.profile == "deep" else 0.17
     K = _lqr_gain(build_model(params), omega0, beta0, z0)
     amp = cfg.amplitude
-    exc_w = 5.0 * amp * _multisine(t, 4, 0.08, 2.5, 12, rng)
-    exc_b = 0.30 * amp * _multisine(t, 4, 0.05, 1.5, 10, rng)
+    exc_w = 5.0 * amp * _multisine(t, 4, 0.08, cfg.rotor_bandwidth, 12, rng)
+    exc_b = 0.30 * amp * _multisine(t, 4, 0.05, cfg.tilt_bandwidth, 10, rng)
     z_ref = z0 + (0.25 if cfg.profile == "deep" else 0.07) * np.sin(2 * np.pi * t / 11.0 + rng.uniform(0, 6))
     v_ref = 0.15 * amp * _multisine(t, 2, 0.03, 0.3, 4, rng)
     tw = params.thruster_water

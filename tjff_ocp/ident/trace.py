@@ -32,7 +32,7 @@ from tjff_ocp.ident.data import Dataset
 from tjff_ocp.ident.fit import DiscreteModel, FitResult, _affects_outputs, _bounds, hac_covariance
 from tjff_ocp.model import VehicleModel
 
-__all__ = ["CandidateScore", "score_candidates", "canonical_correlation"]
+__all__ = ["CandidateScore", "score_candidates", "canonical_correlation", "identifiability", "IDENT_TOL"]
 
 
 @dataclass
@@ -50,20 +50,99 @@ class CandidateScore:
     physical: bool
     dbic: float                 # BIC change on the effective (autocorrelation-corrected) sample size
     S_perp: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+    identifiable: bool = True   # structurally identifiable on the measured channels (see identifiability)
+    unidentifiable: tuple[str, ...] = ()   # parameters the measured channels cannot separate from the rest
+    rel_sensitivity: tuple[float, ...] = ()  # per parameter ||S_perp|| / ||S|| (0: fully absorbed)
+    crlb_se: tuple[float, ...] = ()        # Cramer-Rao standard error of each parameter (projected information)
 
     def as_dict(self) -> dict:
         """JSON-ready statistics."""
         return {"name": self.name, "params": list(self.params), "lm_hac": self.lm_robust, "p_value": self.p_value,
                 "one_step_delta": self.delta.tolist(), "train_gain": self.train_gain, "heldout_gain": self.heldout_gain,
-                "effect_size": self.effect_size, "physical_sign": self.physical, "delta_bic_eff": self.dbic}
+                "effect_size": self.effect_size, "physical_sign": self.physical, "delta_bic_eff": self.dbic,
+                "identifiable": self.identifiable, "unidentifiable_params": list(self.unidentifiable),
+                "relative_sensitivity": list(self.rel_sensitivity), "crlb_se": list(self.crlb_se)}
+
+
+#: A parameter whose output sensitivity keeps less than this fraction of its norm after the
+#: directions of the initial states and the already-free parameters are projected out is
+#: structurally unidentifiable on the measured channels (its Fisher information is rank-deficient
+#: up to round-off): e.g. a horizontal current on IMU + depth data, which a shift of the unmeasured
+#: initial body velocity absorbs exactly.
+IDENT_TOL = 1e-3
+#: Window length [s] of the identifiability analysis (each window has its own initial state).
+IDENT_WINDOW = 2.0
+
+
+def identifiability(C: np.ndarray, B: np.ndarray, names: Sequence[str],
+                    Q: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Structural identifiability of candidate parameters from whitened output sensitivities.
+
+    Parameters
+    ----------
+    C : (n_res, k) whitened output sensitivities of the candidate's parameters
+    B : (n_res, m) whitened sensitivities of the initial states and already-free parameters
+    names : the k parameter names
+    Q : optional orthonormal basis of span(B) (saves the factorization when called repeatedly)
+
+    Returns
+    -------
+    rel : (k,) ||C_perp,j|| / ||C_j|| with C_perp the part of C orthogonal to span(B)
+    keep : (k,) bool, parameters that are identifiable (rel > IDENT_TOL), greedily so that the kept
+        set has full rank jointly (a parameter collinear with kept ones is dropped)
+    crlb : (k,) Cramer-Rao standard error 1 / ||C_perp,j|| (parameter units)
+    """
+    Cp = _project_out(C, B, Q)
+    cn = np.linalg.norm(C, axis=0)
+    pn = np.linalg.norm(Cp, axis=0)
+    rel = np.where(cn > 0, pn / np.maximum(cn, 1e-300), 0.0)
+    keep = rel > IDENT_TOL
+    kept: list[int] = []
+    for j in np.argsort(-rel):
+        if not keep[j]:
+            continue
+        if kept:
+            r = _project_out(Cp[:, [j]], Cp[:, kept])
+            if np.linalg.norm(r) <= IDENT_TOL * max(cn[j], 1e-300):
+                keep[j] = False
+                continue
+        kept.append(int(j))
+    crlb = np.where(pn > 0, 1.0 / np.maximum(pn, 1e-300), np.inf)
+    return rel, keep, crlb
+
+
+#: Time constant [s] of the secant direction of the lag candidates (see :func:`_lag_shift`).
+LAG_SECANT_TAU = 0.06
+
+
+def _lag_shift(cmd: np.ndarray, dt: float, tau: float, ramp: bool) -> np.ndarray:
+    """(lag_tau(cmd) - cmd) / tau for a first-order lag (exact discretization, ZOH or ramp input).
+
+    The secant direction of a lag of time constant ``tau`` per unit of tau; its limit for tau -> 0
+    is the small-lag derivative ``-d cmd/dt``, but at finite tau it keeps the lag's attenuation and
+    phase, which matters once tau * bandwidth is not small (as for a real tilt servo).
+    """
+    a = np.exp(-dt / tau)
+    y = np.empty_like(cmd)
+    y[:, 0] = cmd[:, 0]
+    for k in range(cmd.shape[1] - 1):
+        if ramp:
+            slope = (cmd[:, k + 1] - cmd[:, k]) / dt
+            y[:, k + 1] = a * y[:, k] + (1 - a) * cmd[:, k] + slope * (dt - tau * (1 - a))
+        else:
+            y[:, k + 1] = a * y[:, k] + (1 - a) * cmd[:, k]
+    return (y - cmd) / tau
 
 
 def _rotor_servo_extras(dm: DiscreteModel, U: np.ndarray, which: Sequence[str]):
-    """Null directions of the lags (small-lag limit) as extra sensitivity columns."""
+    """Null directions of the lags as extra sensitivity columns: the secant of a first-order lag of
+    :data:`LAG_SECANT_TAU` applied to the commanded rotor speeds (an input increment) and tilts (a
+    shift of the tilt state that does not accumulate)."""
     N = U.shape[1]
-    omega_rate = np.zeros((4, N))
-    omega_rate[:, 1:] = np.diff(U[:4], axis=1) / dm.dt
-    beta_rate = U[4:8]
+    d_omega = _lag_shift(U[:4], dm.dt, LAG_SECANT_TAU, ramp=False)
+    beta_rel = np.zeros((4, N))
+    beta_rel[:, 1:] = np.cumsum(U[4:8, :-1], axis=1) * dm.dt
+    d_beta = _lag_shift(beta_rel, dm.dt, LAG_SECANT_TAU, ramp=True)
 
     def fn(Bub, Dub):
         ne = len(which)
@@ -72,10 +151,10 @@ def _rotor_servo_extras(dm: DiscreteModel, U: np.ndarray, which: Sequence[str]):
         reset = {}
         for j, w in enumerate(which):
             if w == "rotor":
-                ex[:, :, j] = -np.einsum("nij,jn->in", Bub[:, :, :4], omega_rate)
-                ey[:, :, j] = -np.einsum("nij,jn->in", Dub[:, :, :4], omega_rate)
+                ex[:, :, j] = np.einsum("nij,jn->in", Bub[:, :, :4], d_omega)
+                ey[:, :, j] = np.einsum("nij,jn->in", Dub[:, :, :4], d_omega)
             else:
-                ex[dm.i_beta, :, j] = -beta_rate
+                ex[dm.i_beta, :, j] = d_beta
                 reset[j] = np.array(dm.i_beta)
         return ex, ey, (reset or None)
 
@@ -119,11 +198,25 @@ def canonical_correlation(A: np.ndarray, B: np.ndarray) -> float:
     return float(s[0]) if s.size else 0.0
 
 
-def _project_out(S: np.ndarray, B: np.ndarray) -> np.ndarray:
+def orthonormal_basis(B: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
+    """Orthonormal basis (n, r) of the column space of B (columns scaled first; rank-revealing SVD)."""
     if B.shape[1] == 0:
-        return S
-    coef = np.linalg.lstsq(B, S, rcond=1e-10)[0]
-    return S - B @ coef
+        return B
+    nb = np.linalg.norm(B, axis=0)
+    Bs = B[:, nb > 0] / nb[nb > 0]
+    if Bs.shape[1] == 0:
+        return np.zeros((B.shape[0], 0))
+    U, s, _ = np.linalg.svd(Bs, full_matrices=False)
+    return U[:, s > rcond * s[0]]
+
+
+def _project_out(S: np.ndarray, B: np.ndarray, Q: np.ndarray | None = None) -> np.ndarray:
+    """S minus its projection on span(B) (``Q``: an orthonormal basis of it, if already known)."""
+    if Q is None:
+        if B.shape[1] == 0:
+            return S
+        Q = orthonormal_basis(B)
+    return S - Q @ (Q.T @ S)
 
 
 def score_candidates(model: VehicleModel, data: Dataset, fit: FitResult, base_free: Sequence[str],
@@ -144,17 +237,39 @@ def score_candidates(model: VehicleModel, data: Dataset, fit: FitResult, base_fr
     parts = [_segment_sensitivities(model, data, fit.p, base_free, cands, seg, X) for seg, X in zip(fit.segments, fit.X)]
     ho_parts = [_segment_sensitivities(model, data, fit.p, base_free, cands, seg, X) for seg, X in zip(heldout, X_ho)]
 
-    def stack(parts_, key=None):
-        """Stack whitened matrices over segments: base block-diagonal in x0, shared parameters."""
-        mats = []
-        for Sx, base, cs in parts_:
-            mats.append((Sx, base, cs))
-        return mats
+    # structural identifiability on short windows (each with its own initial state), so that an
+    # unstable or drifting free run does not let one growing mode dominate every sensitivity
+    wparts = []
+    for (i0, i1), X in zip(fit.segments, fit.X):
+        L = max(10, int(round(IDENT_WINDOW / data.dt)))
+        for a in range(0, i1 - i0 - L // 2, L):
+            b = min(a + L, i1 - i0)
+            if b - a < L // 2:
+                continue
+            wparts.append(_segment_sensitivities(model, data, fit.p, base_free, cands, (i0 + a, i0 + b), X[:, a:b]))
+    QW: dict[int, np.ndarray] = {}
+
+    def windowed(cname: str, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Identifiability over the windows: a parameter is identifiable if it is in some window
+        (a structural invariance such as current vs initial velocity holds in every window)."""
+        rels, keeps, crlbs = [], [], []
+        for j, (Sx, base, cs) in enumerate(wparts):
+            ny, N, k0 = Sx.shape
+            w = 1.0 / sig[:, None, None]
+            if j not in QW:
+                QW[j] = orthonormal_basis(np.hstack([(Sx * w).reshape(ny * N, k0),
+                                                     (base * w).reshape(ny * N, base.shape[2])]))
+            r_, k_, c_ = identifiability((cs[cname] * w).reshape(ny * N, -1), None, names, QW[j])
+            rels.append(r_), keeps.append(k_), crlbs.append(c_)
+        crlb_all = 1.0 / np.sqrt(np.sum(1.0 / np.asarray(crlbs) ** 2, axis=0))
+        return np.max(rels, axis=0), np.any(keeps, axis=0), crlb_all
 
     n_res = sum(r.size for r in fit.residual)
     sse = sum(float(np.sum(r * r)) for r in fit.residual)
     sse_ho = sum(float(np.sum(r * r)) for r in R_ho)
     scores = []
+    QB: np.ndarray | None = None        # the same projection basis serves every candidate
+    QH: dict[int, np.ndarray] = {}
     for c in cands:
         if any(c.name not in cs for _, _, cs in parts):
             continue
@@ -173,13 +288,29 @@ def score_candidates(model: VehicleModel, data: Dataset, fit: FitResult, base_fr
             rows_r.append(r.reshape(-1))
             per_seg.append((ny, N))
             off += k0
-        B = np.vstack(rows_B)
+        if QB is None:
+            QB = orthonormal_basis(np.vstack(rows_B))
         C = np.vstack(rows_C)
         rv = np.concatenate(rows_r)
-        Cp = _project_out(C, B)
-        k = C.shape[1]
-        if not np.all(np.isfinite(Cp)) or np.linalg.norm(Cp) < 1e-12:
+        if not np.all(np.isfinite(C)):
             continue
+        if wparts and all(c.name in cs for _, _, cs in wparts):
+            rel, keep, crlb = windowed(c.name, c.params)
+        else:
+            rel, keep, crlb = identifiability(C, None, c.params, QB)
+        bad = tuple(n for n, kk in zip(c.params, keep) if not kk)
+        if not np.any(keep):
+            s = CandidateScore(c.name, c.params, 0.0, 1.0, np.zeros(len(c.params)), 0.0, 0.0, 0.0, False, 0.0,
+                               np.zeros((C.shape[0], 0)), False, bad, tuple(map(float, rel)), tuple(map(float, crlb)))
+            scores.append(s)
+            if verbose:
+                print(f"trace:   {c.name:16s} structurally unidentifiable on {', '.join(data.output_names)} "
+                      f"(relative sensitivity after projection {np.round(rel, 6).tolist()}); refused", file=sys.stderr)
+            continue
+        params_kept = tuple(n for n, kk in zip(c.params, keep) if kk)
+        C = C[:, keep]
+        Cp = _project_out(C, None, QB)
+        k = C.shape[1]
         delta = -np.linalg.lstsq(Cp, rv, rcond=1e-10)[0]
         gain = float(np.sum((Cp @ delta) ** 2))
         # robust score test: per-sample scores g_n = sum_ch C_perp^T r
@@ -202,19 +333,21 @@ def score_candidates(model: VehicleModel, data: Dataset, fit: FitResult, base_fr
         ho_gain = 0.0
         if ho_parts and all(c.name in cs for _, _, cs in ho_parts):
             tot_drop = 0.0
-            for (Sx, base, cs), r in zip(ho_parts, R_ho):
+            for hi, ((Sx, base, cs), r) in enumerate(zip(ho_parts, R_ho)):
                 ny, N, k0 = Sx.shape
                 w = 1.0 / sig[:, None, None]
                 Bx = (Sx * w).reshape(ny * N, k0)
-                Cc = (cs[c.name] * w).reshape(ny * N, -1)
+                Cc = (cs[c.name] * w).reshape(ny * N, -1)[:, keep]
                 rr = r.reshape(-1)
-                r0 = _project_out(rr[:, None], Bx)[:, 0]
-                r1 = _project_out((rr + Cc @ delta)[:, None], Bx)[:, 0]
+                if hi not in QH:
+                    QH[hi] = orthonormal_basis(Bx)
+                r0 = _project_out(rr[:, None], None, QH[hi])[:, 0]
+                r1 = _project_out((rr + Cc @ delta)[:, None], None, QH[hi])[:, 0]
                 tot_drop += float(r0 @ r0 - r1 @ r1)
             ho_gain = tot_drop / max(sse_ho, 1e-300)
         # physical sign
         physical = True
-        for n, d in zip(c.params, delta):
+        for n, d in zip(params_kept, delta):
             lo, hi = _bounds(n)
             base_val = 0.0 if c.structural else float(fit.p[model.param_names.index(n)])
             if c.structural:
@@ -222,11 +355,12 @@ def score_candidates(model: VehicleModel, data: Dataset, fit: FitResult, base_fr
             else:
                 physical &= (lo - 1e-12) <= base_val + d <= (hi + 1e-12)
         excess = max(sse - n_res, 1e-9 * n_res)
-        s = CandidateScore(c.name, c.params, lm, pval, delta, gain / sse, ho_gain, min(gain / excess, 1.0),
-                           bool(physical), float(dbic), Cp)
+        s = CandidateScore(c.name, params_kept, lm, pval, delta, gain / sse, ho_gain, min(gain / excess, 1.0),
+                           bool(physical), float(dbic), Cp, True, bad, tuple(map(float, rel)), tuple(map(float, crlb)))
         scores.append(s)
         if verbose:
             print(f"trace:   {c.name:16s} LM_hac {lm:10.1f} (p {pval:.1e})  held-out gain {100 * ho_gain:6.2f} %  "
-                  f"effect size {s.effect_size:.2f}  {'ok' if physical else 'unphysical sign'}", file=sys.stderr)
-    scores.sort(key=lambda s: (s.physical and s.p_value < 1e-3, s.heldout_gain), reverse=True)
+                  f"effect size {s.effect_size:.2f}  {'ok' if physical else 'unphysical sign'}"
+                  + (f"; {', '.join(bad)} unidentifiable on these channels (held at null)" if bad else ""), file=sys.stderr)
+    scores.sort(key=lambda s: (s.identifiable, s.physical and s.p_value < 1e-3, s.heldout_gain), reverse=True)
     return scores

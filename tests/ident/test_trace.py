@@ -1,0 +1,44 @@
+"""Tracing building blocks: structural identifiability from projected sensitivities, the lag
+secant direction, canonical correlation of candidate directions."""
+import numpy as np
+
+from tjff_ocp.ident.trace import IDENT_TOL, _lag_shift, canonical_correlation, identifiability
+
+
+def test_identifiability_refuses_directions_absorbed_by_the_initial_states():
+    rng = np.random.default_rng(0)
+    B = rng.standard_normal((400, 6))                      # initial states and free parameters
+    c_absorbed = B @ rng.standard_normal((6, 1))   # exactly in span(B): like vc_n on IMU data
+    c_free = rng.standard_normal((400, 1))                 # an independent direction
+    c_dup = 2.0 * c_free + 1e-9 * rng.standard_normal((400, 1))   # duplicates the independent one
+    C = np.hstack([c_absorbed, c_free, c_dup])
+    rel, keep, crlb = identifiability(C, B, ("vc_n", "vc_d", "vc_dup"))
+    assert rel[0] < 1e-8 and rel[1] > 0.5
+    assert keep.tolist() == [False, True, False]            # the duplicate is dropped for joint rank
+    assert np.isfinite(crlb[1]) and crlb[0] > 1e6
+    # a direction that keeps a small but real part is kept
+    c_small = c_absorbed + 10 * IDENT_TOL * np.linalg.norm(c_absorbed) / np.sqrt(400) * rng.standard_normal((400, 1))
+    _, keep2, _ = identifiability(c_small, B, ("x",))
+    assert keep2[0]
+
+
+def test_lag_secant_tends_to_the_small_lag_derivative():
+    dt = 0.01
+    t = np.arange(0, 4, dt)
+    cmd = np.sin(2 * np.pi * 0.5 * t)[None]
+    d = _lag_shift(cmd, dt, 1e-4, ramp=True)
+    backward = np.diff(cmd[0]) / dt                          # the slope of the ramp just ended
+    assert np.allclose(d[0, 1:], -backward, atol=1e-3 * np.pi)
+    # at finite tau the secant is the true lag difference per unit tau: exact first-order response
+    tau = 0.2
+    d = _lag_shift(cmd, dt, tau, ramp=True)
+    w = 2 * np.pi * 0.5
+    steady = (np.sin(w * t - np.arctan(w * tau)) / np.sqrt(1 + (w * tau) ** 2) - cmd[0]) / tau
+    assert np.allclose(d[0, 300:], steady[300:], atol=2e-3)
+
+
+def test_canonical_correlation():
+    rng = np.random.default_rng(1)
+    A = rng.standard_normal((300, 2))
+    assert abs(canonical_correlation(A, A @ np.array([[1.0], [2.0]])) - 1.0) < 1e-12
+    assert canonical_correlation(A, rng.standard_normal((300, 1))) < 0.3
