@@ -17,6 +17,8 @@ Run (from the repository root)::
 
     python3 -m benchmarks.compare_peers --out benchmarks/results          # the full table
     python3 -m benchmarks.compare_peers --tiny --peers opti --out DIR     # CI size
+    python3 -m benchmarks.compare_peers --only-scaling --problems water_exit --scaling 25 50 100 200 400
+    python3 -m benchmarks.compare_peers --only-extras --problems water_exit underwater_transit --scaling
 """
 from __future__ import annotations
 
@@ -57,7 +59,7 @@ REL_TOL = 1e-6
 def _double_integrator_2phase() -> OcpProblem:
     """A small problem with a unique optimum that uses every feature the peers must translate:
     two phases linked, free durations, input bounds, a path constraint, a boundary constraint on
-    the control, an event, a Lagrange term and minimum time."""
+    the control, an event, a Lagrange term, control smoothness and minimum time."""
     import casadi as ca
 
     from tjff_ocp.ocp import Duration
@@ -78,6 +80,7 @@ def _double_integrator_2phase() -> OcpProblem:
                              [("slow", "end"), ("fast", "start")], lb=1.0, ub=1.0)
     for ph in (p1, p2):
         ph.add_lagrange("effort", ca.Function("L", [x, u], [0.1 * u**2]))
+        ph.add_control_smoothness(0.01)
     ocp.minimize_time()
     return ocp
 
@@ -312,8 +315,10 @@ def rebuild_time(case: Case, runs: int) -> dict[str, float]:
     return {"rebuild_s": float(median(times)), "runs": runs}
 
 
-def _tilt_bound_change(problem: OcpProblem, sol: Any) -> tuple[OcpProblem, str]:
-    """The same problem with one tilt bound moved just inside the optimal tilt range."""
+def _tilt_bound_change(problem: OcpProblem, sol: Any, frac: float) -> tuple[OcpProblem, str]:
+    """The same problem with the first tilt angle's upper bound in the first phase moved to
+    ``max - frac * range`` of its optimal trajectory (``frac < 0``: a tightening that stays
+    inactive; ``frac > 0``: the bound becomes slightly active and cuts the optimum)."""
     p2 = copy.deepcopy(problem)
     ph = p2.phases[0]
     ps = sol.phases[0]
@@ -321,31 +326,49 @@ def _tilt_bound_change(problem: OcpProblem, sol: Any) -> tuple[OcpProblem, str]:
     i = ph.state_index(name)
     b_max = float(np.max(ps.x[i]))
     b_min = float(np.min(ps.x[i]))
-    new_ub = b_max - 0.02 * max(b_max - b_min, 0.05)
+    new_ub = b_max - frac * max(b_max - b_min, 0.05)
     ph.x_ub[i] = new_ub
-    return p2, f"phase '{ph.name}': {name} <= {new_ub:.4f} rad (was {problem.phases[0].x_ub[i]:.4f}; optimum reached {b_max:.4f})"
+    kind = "inactive tightening" if frac < 0 else "slightly active"
+    return p2, (f"{kind}: phase '{ph.name}': {name} <= {new_ub:.4f} rad (was {problem.phases[0].x_ub[i]:.4f}; "
+                f"optimum reached {b_max:.4f})")
 
 
-def warm_resolve(case: Case, runs: int) -> dict[str, Any]:
-    """Cold solve, then change one tilt bound and re-solve warm (primal + dual)."""
-    its, times, objs, cold_its = [], [], [], []
-    desc = ""
-    for _ in range(runs):
-        problem, method = case.problem, case.method
-        base, sol = run_ours(case)
-        p2, desc = _tilt_bound_change(problem, sol)
-        t0 = time.perf_counter()
-        s2 = solve(p2, method, refine=False, verbose=False, warm_start=sol, ipopt_options=_ipopt_opts(case))
-        times.append(time.perf_counter() - t0)
-        its.append(s2.iterations)
-        objs.append(s2.objective)
+#: The warm-start IPOPT options of the re-solve (primal + dual start, tiny pushes, small mu).
+WARM_IPOPT: dict[str, Any] = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
+                              "warm_start_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9,
+                              "warm_start_slack_bound_push": 1e-9, "warm_start_slack_bound_frac": 1e-9,
+                              "mu_init": 1e-6, "mu_strategy": "monotone"}
+
+
+def warm_resolve(case: Case, runs: int, fracs: tuple[float, ...] = (-0.05, 0.001)) -> list[dict[str, Any]]:
+    """Cold solve, then change one tilt bound and re-solve warm (cached solver, primal + dual start
+    ``x0, lam_x0, lam_g0`` through the engine's ``warm_start``, :data:`WARM_IPOPT`)."""
+    out = []
+    problem, method = case.problem, case.method
+    base, sol = run_ours(case)
+    for frac in fracs:
+        its, times, objs, cold_its, cold_objs = [], [], [], [], []
+        desc, status = "", ""
+        for _ in range(runs):
+            p2, desc = _tilt_bound_change(problem, sol, frac)
+            opts = _ipopt_opts(case)
+            opts.update(WARM_IPOPT)
+            t0 = time.perf_counter()
+            s2 = solve(p2, method, refine=False, verbose=False, warm_start=sol, ipopt_options=opts)
+            times.append(time.perf_counter() - t0)
+            its.append(s2.iterations)
+            objs.append(s2.objective)
+            status = s2.ipopt_status
         cold2, _ = run_ours(case, problem=p2)
         cold_its.append(cold2.iterations)
-        status = s2.ipopt_status
-        ok = abs(s2.objective - cold2.objective) <= 1e-6 * max(abs(cold2.objective), 1e-12)
-    return {"change": desc, "warm_iterations": int(median(its)), "warm_wall_s": float(median(times)),
-            "cold_iterations_changed_problem": int(median(cold_its)), "warm_status": status,
-            "warm_objective": float(objs[-1]), "matches_cold_objective": bool(ok)}
+        cold_objs.append(cold2.objective)
+        ok = abs(objs[-1] - cold_objs[-1]) <= 1e-6 * max(abs(cold_objs[-1]), 1e-12)
+        out.append({"change": desc, "frac": frac, "base_objective": base.objective,
+                    "warm_iterations": int(median(its)), "warm_wall_s": float(median(times)),
+                    "cold_iterations_changed_problem": int(median(cold_its)), "warm_status": status,
+                    "warm_objective": float(objs[-1]), "cold_objective_changed_problem": float(cold_objs[-1]),
+                    "matches_cold_objective": bool(ok)})
+    return out
 
 
 def mesh_scaling(case: Case, Ns: list[int], runs: int,
@@ -429,38 +452,35 @@ def time_shares(case: Case) -> dict[str, Any]:
     return shares
 
 
-def fatrop_vs_ipopt(case: Case) -> dict[str, Any]:
-    """Per-iteration time of FATROP against IPOPT on our NLP.
+def fatrop_vs_ipopt(case: Case, max_iter: int = 300) -> dict[str, Any]:
+    """FATROP against IPOPT on the same stage-wise NLP of a single-phase problem
+    (:class:`benchmarks.peers.stagewise_radau.StagewiseRadau`), plus our engine's IPOPT solve of the
+    same problem: iterations, wall time per iteration, status, objective and the solvers' own
+    ``t_wall_*`` split (function evaluations vs the rest)."""
+    from benchmarks.peers.stagewise_radau import StagewiseRadau
 
-    Uses the engine's ``solve(..., solver="fatrop")`` when it exists; otherwise hands our NLP as it
-    is laid out to FATROP's structure detection and reports what it says.
-    """
-    import inspect
-
-    import casadi as ca
-
-    if "solver" in inspect.signature(solve).parameters:
-        out: dict[str, Any] = {"available": True}
-        for name in ("ipopt", "fatrop"):
-            clear_cache()
-            sol = solve(copy.deepcopy(case.problem), case.method, guess=case.guess, refine=False, verbose=False,
-                        solver=name)
-            out[name] = {"iterations": sol.iterations, "solve_s": sol.solve_time, "build_s": sol.build_time,
-                         "objective": sol.objective, "status": sol.ipopt_status,
-                         "per_iter_ms": 1e3 * sol.solve_time / max(sol.iterations, 1)}
-        return out
-    tr = transcribe(copy.deepcopy(case.problem), case.method, cache=False)
-    lbx, ubx, lbg, ubg = tr.bounds()
-    try:
-        ca.nlpsol("fatrop_probe", "fatrop", tr.nlp, {"structure_detection": "auto",
-                                                      "equality": [bool(v) for v in (lbg == ubg)],
-                                                      "fatrop": {"print_level": 0}})
-        return {"available": False, "structure_detection": "accepted",
-                "reason": "the engine's solve() has no solver option yet"}
-    except RuntimeError as exc:
-        msg = str(exc)
-        first = msg[msg.find("Fatrop:"):][:300] if "Fatrop:" in msg else msg[-300:]
-        return {"available": False, "structure_detection": "rejected", "reason": first}
+    if len(case.problem.phases) != 1:
+        return {"available": False, "reason": "the stage-wise layout is implemented for single-phase problems"}
+    res, _ = run_ours(case)
+    out: dict[str, Any] = {"available": True, "problem": case.name, "N": case.method.N,
+                           "ours_ipopt": {"iterations": res.iterations, "solve_s": res.solve_time,
+                                          "per_iter_ms": 1e3 * res.solve_time / max(res.iterations, 1),
+                                          "objective": res.objective, "status": res.status}}
+    _, guess, xs, us, Ts = _setup(case, copy.deepcopy(case.problem))
+    sw = StagewiseRadau(copy.deepcopy(case.problem), case.method, guess[0], xs[0], us[0], Ts[0])
+    out["n_w"], out["n_g"], out["stagewise_build_s"] = sw.n_w, sw.n_g, sw.graph_time
+    for name in ("ipopt", "fatrop"):
+        try:
+            r = sw.solve(name, {"max_iter": max_iter})
+        except RuntimeError as exc:  # structure detection refused the layout
+            out[name] = {"error": str(exc)[-400:]}
+            continue
+        r.pop("w")
+        ev = sum(v for k, v in r["t_wall"].items() if k.startswith("t_wall_nlp_"))
+        r["function_evals_s"] = ev
+        r["per_iter_ms_without_evals"] = 1e3 * (r["wall_s"] - ev) / max(r["iterations"], 1)
+        out[name] = r
+    return out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -525,12 +545,11 @@ def extras_markdown(results: dict[str, Any]) -> str:
         if "rebuild" in ex:
             L.append(f"- rebuild of a problem seen before (fresh identical problem object, cache warm): "
                      f"**{ex['rebuild']['rebuild_s']:.3f} s** (median of {ex['rebuild']['runs']})")
-        if "warm_resolve" in ex:
-            w = ex["warm_resolve"]
-            L.append(f"- warm re-solve after {w['change']}: **{w['warm_iterations']} IPOPT iterations** "
-                     f"({w['warm_wall_s']:.2f} s incl. verification; cold solve of the changed problem: "
-                     f"{w['cold_iterations_changed_problem']} iterations; {w['warm_status']}; same objective as "
-                     f"the cold solve: {w['matches_cold_objective']})")
+        for w in ex.get("warm_resolve", []):
+            L.append(f"- warm re-solve after one tilt bound change ({w['change']}): **{w['warm_iterations']} IPOPT "
+                     f"iterations** ({w['warm_wall_s']:.2f} s incl. verification; {w['warm_status']}; "
+                     f"J {w['base_objective']:.8g} -> {w['warm_objective']:.8g}; cold solve of the changed problem: "
+                     f"{w['cold_iterations_changed_problem']} iterations, J = {w['cold_objective_changed_problem']:.8g})")
         if "time_shares" in ex:
             t = ex["time_shares"]
             L.append(f"- where the wall time of one cold build + solve + verification goes ({t['wall_s']:.2f} s, "
@@ -543,11 +562,21 @@ def extras_markdown(results: dict[str, Any]) -> str:
         if "fatrop" in ex:
             f = ex["fatrop"]
             if f.get("available"):
-                L.append(f"- FATROP vs IPOPT per iteration: {f['fatrop']['per_iter_ms']:.2f} ms vs "
-                         f"{f['ipopt']['per_iter_ms']:.2f} ms")
+                L.append(f"- FATROP vs IPOPT on the same stage-wise NLP ({f['problem']}, N = {f['N']}, "
+                         f"{f['n_w']} variables, {f['n_g']} rows):")
+                for k in ("ipopt", "fatrop"):
+                    r = f.get(k, {})
+                    if "error" in r:
+                        L.append(f"  - {k}: {r['error']}")
+                        continue
+                    L.append(f"  - {k}: {r['iterations']} iterations, {r['per_iter_ms']:.2f} ms/iteration "
+                             f"({r['per_iter_ms_without_evals']:.2f} ms/iteration without function evaluations), "
+                             f"J = {r['objective']:.10g}, success {r['success']} ({r['status']})")
+                o = f["ours_ipopt"]
+                L.append(f"  - our engine (IPOPT, block-assembled derivatives): {o['iterations']} iterations, "
+                         f"{o['per_iter_ms']:.2f} ms/iteration, J = {o['objective']:.10g}")
             else:
-                L.append(f"- FATROP: not available on this layout; structure detection "
-                         f"{f.get('structure_detection', '?')}: {f.get('reason', '')}")
+                L.append(f"- FATROP: {f.get('reason', '')}")
         if "mesh_scaling" in ex:
             ms = ex["mesh_scaling"]
             L.append("\n| N | build [s] | solve [s] | total [s] | iterations | solve per iteration [ms] |")
@@ -574,6 +603,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scaling-runs", type=int, default=1)
     ap.add_argument("--no-extras", action="store_true", help="only the side-by-side table")
     ap.add_argument("--only-scaling", action="store_true", help="only the mesh-size scaling of ours")
+    ap.add_argument("--rockit-bounds", choices=["variables", "rows"], default="rows",
+                    help="rockit's bound rows handed to IPOPT as variable bounds (detect_simple_bounds, "
+                         "as Opti and ours) or kept as constraint rows (rockit's default)")
+    ap.add_argument("--only-extras", action="store_true",
+                    help="only our extras (rebuild, warm re-solve, time shares, FATROP probe; no peers)")
     ap.add_argument("--extra-runs", type=int, default=3, help="repetitions for the rebuild and warm re-solve")
     ap.add_argument("--tiny", action="store_true", help="CI size: N = 4, 1 run, no extras, Opti only")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
@@ -581,6 +615,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.tiny:
         a.N, a.runs, a.no_extras, a.scaling = a.N or 4, 1, True, []
     a.out.mkdir(parents=True, exist_ok=True)
+    if "rockit" in a.peers and not a.only_extras and not a.only_scaling:
+        import benchmarks.peers.rockit_radau as rr
+        rr.RockitRadau_DETECT_SIMPLE_BOUNDS = a.rockit_bounds == "variables"
     probs = load_problems(a.problems, a.N, a.degree)
     results: dict[str, Any] = {"machine": machine(), "command": "python3 -m benchmarks.compare_peers " +
                                " ".join(argv if argv is not None else sys.argv[1:]), "comparisons": [], "extras": {}}
@@ -592,26 +629,29 @@ def main(argv: list[str] | None = None) -> int:
             results["extras"][name] = {"mesh_scaling": mesh_scaling(case, a.scaling, a.scaling_runs)}
             (a.out / "compare_peers_scaling.json").write_text(json.dumps(results, indent=1, default=float))
             continue
-        c = compare(case, a.runs, a.peers)
-        c["source"] = case.source
-        results["comparisons"].append(c)
+        if not a.only_extras:
+            c = compare(case, a.runs, a.peers)
+            c["source"] = case.source
+            results["comparisons"].append(c)
         if not a.no_extras:
             ex: dict[str, Any] = {}
             ex["rebuild"] = rebuild_time(case, a.extra_runs)
             print(f"  [{name}] rebuild (cache warm): {ex['rebuild']['rebuild_s']:.3f} s", flush=True)
             ex["warm_resolve"] = warm_resolve(case, a.extra_runs)
-            print(f"  [{name}] warm re-solve: {ex['warm_resolve']['warm_iterations']} it "
-                  f"({ex['warm_resolve']['change']})", flush=True)
+            for w in ex["warm_resolve"]:
+                print(f"  [{name}] warm re-solve: {w['warm_iterations']} it ({w['change']})", flush=True)
             ex["time_shares"] = time_shares(case)
-            ex["fatrop"] = fatrop_vs_ipopt(case)
+            if len(case.problem.phases) == 1:
+                ex["fatrop"] = fatrop_vs_ipopt(case)
             if a.scaling:
                 ex["mesh_scaling"] = mesh_scaling(case, a.scaling, a.scaling_runs)
             results["extras"][name] = ex
-        (a.out / "compare_peers.json").write_text(json.dumps(results, indent=1, default=float))
+        fname = "compare_peers_extras.json" if a.only_extras else "compare_peers.json"
+        (a.out / fname).write_text(json.dumps(results, indent=1, default=float))
     if a.only_scaling:
         return 0
     md = markdown(results) + "\n" + extras_markdown(results)
-    (a.out / "compare_peers.md").write_text(md)
+    (a.out / ("compare_peers_extras.md" if a.only_extras else "compare_peers.md")).write_text(md)
     print(md)
     void = [(c["problem"], v) for c in results["comparisons"] for v in c["void"]]
     if void:

@@ -5,7 +5,8 @@ Same NLP as the engine, term by term: per phase a duration variable and, on a un
 (``N d + 1`` nodes) and the controls at the LGR points (``N d`` nodes); Radau collocation defects
 ``sum_j C[j,k] X_j - h f(X_k, U_k)`` divided by the state scale; path constraints at the LGR
 points; boundary values, boundary constraints, linkages and events; the objective with the same
-Radau quadrature. Variables carry the engine's nominal magnitudes (``Opti.set_linear_scale``),
+Radau quadrature and the same control-smoothness term (squared scaled differences of consecutive
+control nodes over their time step). Variables carry the engine's nominal magnitudes (``Opti.set_linear_scale``),
 simple bounds are passed to IPOPT as variable bounds (``detect_simple_bounds``), the graph is
 expanded to SX (``expand``): a careful Opti user, not a naive one.
 """
@@ -146,6 +147,12 @@ class OptiRadau:
             for t in ph.lagrange:
                 L = t.fun.map(nU)(X[:, 1:], U)  # (1, nU)
                 J = J + t.weight * h * ca.dot(ca.DM(np.tile(B, N)), L.T)
+            # control smoothness: weight * sum over consecutive control nodes of |du / u_scale|^2 / dt
+            dtau = np.diff(method.node_tau(np.full(N, 1.0 / N), "u"))
+            for weight, idx in ph.smoothness:
+                idx = list(idx)
+                dU = (U[idx, 1:] - U[idx, :-1]) / ca.repmat(ca.DM(u_scales[k][idx]), 1, nU - 1)
+                J = J + weight * ca.dot(ca.sum1(dU ** 2), ca.DM(1.0 / dtau).T) / T
         for lk in problem.linkages:
             pa, pb = problem.phases[lk.a], problem.phases[lk.b]
             ia = [pa.state_index(s) for s in lk.states]

@@ -33,6 +33,11 @@ from benchmarks.peers.common import IPOPT_COMMON, NlpSize, PeerResult, ipopt_tim
 
 __all__ = ["RockitRadau"]
 
+#: Pass rockit's bound rows to IPOPT as variable bounds (``detect_simple_bounds``, a CasADi nlpsol
+#: option rockit forwards), as the Opti formulation does. Off by default (rockit's own behaviour:
+#: bounds are constraint rows); the benchmark's ``--rockit-bounds variables`` turns it on.
+RockitRadau_DETECT_SIMPLE_BOUNDS = False
+
 
 def _constrain(stage: Any, lb: np.ndarray, expr: Any, ub: np.ndarray, **kw: Any) -> None:
     for i in range(lb.size):
@@ -57,8 +62,12 @@ class RockitRadau:
 
     def __init__(self, problem: OcpProblem, method: Radau, guess: list[tuple[float, np.ndarray, np.ndarray]],
                  x_scales: list[np.ndarray], u_scales: list[np.ndarray], T_scales: list[float],
-                 expand: bool = True, ipopt_options: dict[str, Any] | None = None):
+                 expand: bool = True, ipopt_options: dict[str, Any] | None = None,
+                 detect_simple_bounds: bool | None = None):
         import rockit  # benchmark-only dependency
+
+        if detect_simple_bounds is None:
+            detect_simple_bounds = RockitRadau_DETECT_SIMPLE_BOUNDS
 
         t0 = time.perf_counter()
         self.problem, self.method = problem, method
@@ -112,6 +121,24 @@ class RockitRadau:
                 _constrain(st, c.lb / c.scale, c.fun(xb, ub) / ca.DM(c.scale), c.ub / c.scale)
             for t in ph.lagrange:
                 st.add_objective(t.weight * st.integral(Tv * t.fun(x, u), grid="inf"))
+            # control smoothness (the engine's term): pairs of consecutive LGR control nodes, inside an
+            # interval (U_j, U_j+1) and across its end (U_d of interval k, U_1 of interval k + 1)
+            dtau = np.diff(method.node_tau(np.full(N, 1.0 / N), "u"))
+            su_k = ca.DM(u_scales[k])
+            for weight, idx in ph.smoothness:
+                idx = list(idx)
+
+                def node(j, V=U, nu=ph.nu):
+                    return V[j * nu:(j + 1) * nu][idx] / su_k[idx]
+
+                inner = sum(ca.sumsqr(node(j + 1) - node(j)) / float(dtau[j]) for j in range(d - 1)) if d > 1 else 0
+                if d > 1:
+                    st.add_objective(weight * st.sum(inner / Tv))
+                if N > 1:
+                    Un = st.next(U)
+                    cross = ca.sumsqr(node(0, Un) - node(d - 1)) / float(dtau[d - 1])
+                    last = ca.if_else(N * st.t < N - 1 - 0.5, 1, 0)  # no pair after the last interval
+                    st.add_objective(weight * st.sum(last * cross / Tv))
             self.stages.append(st)
             self.x.append(x)
             self.u.append(U)
@@ -151,7 +178,9 @@ class RockitRadau:
         ocp.add_objective(J)
         ipopt = dict(IPOPT_COMMON)
         ipopt.update(ipopt_options or {})
-        ocp.solver("ipopt", {"expand": expand, "print_time": False, "record_time": True, "ipopt": ipopt})
+        # simple bounds as constraint rows (rockit's default) or as IPOPT variable bounds
+        ocp.solver("ipopt", {"expand": expand, "detect_simple_bounds": detect_simple_bounds, "print_time": False,
+                             "record_time": True, "ipopt": ipopt})
         self.graph_time = time.perf_counter() - t0
 
     def solve(self) -> PeerResult:
