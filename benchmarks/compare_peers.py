@@ -42,6 +42,7 @@ import numpy as np
 
 from tjff_ocp.ocp import OcpProblem, Radau, clear_cache, solve, transcribe
 from tjff_ocp.ocp.guess import interpolated_guess, simulated_guess
+from tjff_ocp.ocp.solve import WARM_START_OPTIONS
 from tjff_ocp.ocp.transcription import DEFAULT_IPOPT
 
 from benchmarks.peers.common import NlpSize, PeerResult, resim_error
@@ -333,11 +334,9 @@ def _tilt_bound_change(problem: OcpProblem, sol: Any, frac: float) -> tuple[OcpP
                 f"optimum reached {b_max:.4f})")
 
 
-#: The warm-start IPOPT options of the re-solve (primal + dual start, tiny pushes, small mu).
-WARM_IPOPT: dict[str, Any] = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
-                              "warm_start_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9,
-                              "warm_start_slack_bound_push": 1e-9, "warm_start_slack_bound_frac": 1e-9,
-                              "mu_init": 1e-6, "mu_strategy": "monotone"}
+#: The warm-start IPOPT options of the re-solve: the engine's own (primal + dual start,
+#: ``warm_start_init_point yes``, all pushes and fractions 1e-9, ``mu_init`` 1e-6, adaptive mu).
+WARM_IPOPT: dict[str, Any] = dict(WARM_START_OPTIONS)
 
 
 def warm_resolve(case: Case, runs: int, fracs: tuple[float, ...] = (-0.05, 0.001)) -> list[dict[str, Any]]:
@@ -452,34 +451,44 @@ def time_shares(case: Case) -> dict[str, Any]:
     return shares
 
 
-def fatrop_vs_ipopt(case: Case, max_iter: int = 300) -> dict[str, Any]:
+def fatrop_vs_ipopt(case: Case, runs: int = 3, max_iter: int = 300) -> dict[str, Any]:
     """FATROP against IPOPT on the same stage-wise NLP of a single-phase problem
     (:class:`benchmarks.peers.stagewise_radau.StagewiseRadau`), plus our engine's IPOPT solve of the
-    same problem: iterations, wall time per iteration, status, objective and the solvers' own
-    ``t_wall_*`` split (function evaluations vs the rest)."""
+    same problem, ``runs`` interleaved runs each: iterations, median wall time per iteration (with
+    and without the function evaluations, CasADi's ``t_wall_nlp_*``), status, objective."""
     from benchmarks.peers.stagewise_radau import StagewiseRadau
 
     if len(case.problem.phases) != 1:
         return {"available": False, "reason": "the stage-wise layout is implemented for single-phase problems"}
-    res, _ = run_ours(case)
-    out: dict[str, Any] = {"available": True, "problem": case.name, "N": case.method.N,
-                           "ours_ipopt": {"iterations": res.iterations, "solve_s": res.solve_time,
-                                          "per_iter_ms": 1e3 * res.solve_time / max(res.iterations, 1),
-                                          "objective": res.objective, "status": res.status}}
     _, guess, xs, us, Ts = _setup(case, copy.deepcopy(case.problem))
     sw = StagewiseRadau(copy.deepcopy(case.problem), case.method, guess[0], xs[0], us[0], Ts[0])
-    out["n_w"], out["n_g"], out["stagewise_build_s"] = sw.n_w, sw.n_g, sw.graph_time
+    out: dict[str, Any] = {"available": True, "problem": case.name, "N": case.method.N, "runs": runs,
+                           "n_w": sw.n_w, "n_g": sw.n_g, "stagewise_build_s": sw.graph_time}
+    per: dict[str, list[dict[str, Any]]] = {"ipopt": [], "fatrop": [], "ours": []}
+    for _ in range(runs):
+        for name in ("ipopt", "fatrop"):
+            try:
+                r = sw.solve(name, {"max_iter": max_iter})
+            except RuntimeError as exc:  # structure detection refused the layout
+                out[name] = {"error": str(exc)[-400:]}
+                continue
+            r.pop("w")
+            ev = sum(v for k, v in r["t_wall"].items() if k.startswith("t_wall_nlp_"))
+            r["function_evals_s"] = ev
+            r["per_iter_ms_without_evals"] = 1e3 * (r["wall_s"] - ev) / max(r["iterations"], 1)
+            per[name].append(r)
+        res, _ = run_ours(case)
+        per["ours"].append({"iterations": res.iterations, "solve_s": res.solve_time, "objective": res.objective,
+                            "per_iter_ms": 1e3 * res.solve_time / max(res.iterations, 1), "status": res.status})
     for name in ("ipopt", "fatrop"):
-        try:
-            r = sw.solve(name, {"max_iter": max_iter})
-        except RuntimeError as exc:  # structure detection refused the layout
-            out[name] = {"error": str(exc)[-400:]}
-            continue
-        r.pop("w")
-        ev = sum(v for k, v in r["t_wall"].items() if k.startswith("t_wall_nlp_"))
-        r["function_evals_s"] = ev
-        r["per_iter_ms_without_evals"] = 1e3 * (r["wall_s"] - ev) / max(r["iterations"], 1)
-        out[name] = r
+        if per[name]:
+            r = dict(per[name][-1])
+            for k in ("per_iter_ms", "per_iter_ms_without_evals", "wall_s"):
+                r[k] = float(median(x[k] for x in per[name]))
+            out[name] = r
+    o = dict(per["ours"][-1])
+    o["per_iter_ms"] = float(median(x["per_iter_ms"] for x in per["ours"]))
+    out["ours_ipopt"] = o
     return out
 
 
@@ -563,7 +572,7 @@ def extras_markdown(results: dict[str, Any]) -> str:
             f = ex["fatrop"]
             if f.get("available"):
                 L.append(f"- FATROP vs IPOPT on the same stage-wise NLP ({f['problem']}, N = {f['N']}, "
-                         f"{f['n_w']} variables, {f['n_g']} rows):")
+                         f"{f['n_w']} variables, {f['n_g']} rows; medians of {f['runs']} interleaved runs):")
                 for k in ("ipopt", "fatrop"):
                     r = f.get(k, {})
                     if "error" in r:

@@ -36,7 +36,9 @@ WARM_START_OPTIONS: dict[str, Any] = {
     "warm_start_slack_bound_frac": 1e-9,
     "warm_start_mult_bound_push": 1e-9,
     "mu_init": 1e-6,
-    "mu_strategy": "monotone",
+    # adaptive mu from a warm point: a bound that cuts the previous optimum slightly is handled in
+    # 6 iterations on the underwater transit (monotone from mu_init: 16); see BENCHMARKS.md
+    "mu_strategy": "adaptive",
 }
 
 #: IPOPT options for a re-solve on a refined mesh started from the interpolated previous solution.
