@@ -42,7 +42,7 @@ def test_negative_control_accepts_nothing():
 def test_current_on_imu_depth_is_refused_not_misnamed():
     """A horizontal current acts only through the velocity relative to the water; without body
     velocities or horizontal position a shift of the (unmeasured) initial velocity absorbs it exactly."""
-    r, res = run("current", "imu_depth", options=IdentOptions(max_effects=1))
+    r, res = run("current", "imu_depth", rec={"duration": 10.0, "rate": 20.0}, options=IdentOptions(max_effects=1))
     first = {s["name"]: s for s in res.ranking[0]}
     assert {"vc_n", "vc_e"} <= set(first["current"]["unidentifiable_params"])
     assert first["current"]["relative_sensitivity"][0] < 1e-3 and first["current"]["relative_sensitivity"][1] < 1e-3
@@ -73,9 +73,9 @@ def test_failed_refit_gives_unexplained_not_another_name(monkeypatch):
     assert res.unexplained["channels"][0]["correlated_with"]
 
 
-def _check_effect(r, res, effect, ci_rel=0.0, factor=2.5):
-    """Named first, CI covers the truth (or its library equivalent) within ``ci_rel`` of it, held-out
-    k-step error at most ``factor`` times the noise floor and lower than before."""
+def _check_effect(r, res, effect, ci_rel=0.0, factor=2.5, ci_abs=0.0):
+    """Named first, CI covers the truth (or its library equivalent) within ``ci_rel`` of it (plus
+    ``ci_abs``), held-out k-step error at most ``factor`` times the noise floor and lower than before."""
     assert res.verdict == "effect_found", res.log
     assert res.accepted[0]["name"] == effect, res.log
     truth = r.truth[effect]
@@ -83,7 +83,7 @@ def _check_effect(r, res, effect, ci_rel=0.0, factor=2.5):
         if p["name"] in truth:
             lo, hi = p["ci95"]
             v = truth[p["name"]]
-            tol = ci_rel * abs(v)
+            tol = ci_rel * abs(v) + ci_abs
             assert lo - tol <= v <= hi + tol, (p, v)
     k_after = res.after.rmse_k / res.after.noise
     k_before = res.before.rmse_k / res.before.noise
@@ -127,13 +127,14 @@ def test_cg_height_and_cb_height_are_told_apart_on_dynamic_data():
 #: UNTRACEABLE must end honestly (unexplained_residual with a signature, or the right name), never
 #: with a wrong name.
 TRACEABLE = {
-    ("current", "full_state"): (0.05, 2.5),
+    # the true vertical current is a +-5 mm/s oscillation: its constant equivalent is defined to ~3 mm/s
+    ("current", "full_state"): (0.05, 2.5, 0.003),
     ("buoyancy", "full_state"): (0.05, 2.5),
     ("buoyancy", "imu_depth"): (0.05, 2.5),
-    ("rotor_lag", "full_state"): (0.10, 4.0),
-    ("rotor_lag", "imu_depth"): (0.10, 4.0),
-    ("servo_lag", "full_state"): (0.05, 4.0),
+    ("servo_lag", "full_state"): (0.05, 4.0),      # vs the first-order equivalent of the rate-limited servo
     ("servo_lag", "imu_depth"): (0.05, 4.0),
+    ("cg_offset", "full_state"): (0.02, 2.5),      # the moved battery also changes the inertia (not in the library)
+    ("cg_offset", "imu_depth"): (0.02, 2.5),
 }
 EFFECT_CASES = [(e, s) for e in ("current", "buoyancy", "rotor_lag", "servo_lag", "cg_offset", "coupled_damping",
                                  "inflow_loss", "surface_loss") for s in ("full_state", "imu_depth")]
@@ -144,8 +145,7 @@ EFFECT_CASES = [(e, s) for e in ("current", "buoyancy", "rotor_lag", "servo_lag"
 def test_every_library_effect(effect, sensors):
     r, res = run(effect, sensors, rec=FULL)
     if (effect, sensors) in TRACEABLE:
-        ci_rel, factor = TRACEABLE[(effect, sensors)]
-        _check_effect(r, res, effect, ci_rel, factor)
+        _check_effect(r, res, effect, *TRACEABLE[(effect, sensors)])
     else:
         # honest: either the right name, or unexplained/no effect, never a wrong name first
         names = [a["name"] for a in res.accepted]

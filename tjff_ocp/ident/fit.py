@@ -739,7 +739,7 @@ def _gauss_newton_ms(G, Gt, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, U_in
         if verbose:
             print(f"{label}:   it {it:3d}  cost {2 * f:12.4f}  max gap {gap_max:8.2e}  step {step:8.2e}  "
                   f"alpha {alpha:.3g}", file=sys.stderr)
-        if (sg is not None or gap_max < 1e-7) and (abs(df) < 1e-9 * max(f, 1) or step < 1e-9):
+        if (sg is not None or gap_max < 1e-7) and (abs(df) < 1e-8 * max(f, 1) or step < 1e-9):
             status, success = "Solve_Succeeded", True
             break
     return W, t, status, success, it

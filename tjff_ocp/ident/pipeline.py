@@ -231,8 +231,8 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
         # held-out gain only orders them (it is a first-order prediction along the current model's
         # free run, unreliable when that run is far off), the nonlinear refit's held-out error judges
         eligible = [s for s in scores if s.identifiable and s.physical and s.p_value < options.alpha]
-        eligible.sort(key=lambda s: (s.heldout_gain > options.min_gain / 2, s.lm_robust / max(len(s.params), 1)),
-                      reverse=True)
+        eligible.sort(key=lambda s: (True, s.heldout_gain) if s.heldout_gain > options.min_gain / 2
+                      else (False, s.lm_robust / max(len(s.params), 1)), reverse=True)
         if not eligible:
             _log(log, "trace: no candidate is significant, physical and helpful on held-out data", verbose)
             break
