@@ -162,6 +162,19 @@ def _check_psd(M: list[list[float]], n: int, label: str, definite: bool) -> np.n
     return A
 
 
+def _signal_weights(v: dict[str, float], info: ValidationInfo, kind: str, allow_degrees: bool, strict: bool,
+                    message: str) -> dict[str, float]:
+    """Resolve named per-signal values to SI and check their sign (> 0 if ``strict``, else >= 0)."""
+    if not v:
+        return v
+    names, units = _names(info, kind)
+    out = resolve_signals(v, names, units, kind, allow_degrees=allow_degrees)
+    for k, x in out.items():
+        if (strict and not x > 0) or (not strict and x < 0):
+            raise ValueError(message.format(k=k, x=x))
+    return out
+
+
 class LqrSpec(StrictModel):
     """LQR weights: Bryson's rule from maximum acceptable deviations, with optional overrides."""
 
@@ -177,50 +190,24 @@ class LqrSpec(StrictModel):
     @field_validator("max_deviation")
     @classmethod
     def _dev(cls, v: dict[str, float], info: ValidationInfo) -> dict[str, float]:
-        if not v:
-            return v
-        names, units = _names(info, "state")
-        out = resolve_signals(v, names, units, "state")
-        for k, x in out.items():
-            if not x > 0:
-                raise ValueError(f"maximum deviation of {k} must be > 0 (got {x})")
-        return out
+        return _signal_weights(v, info, "state", True, True, "maximum deviation of {k} must be > 0 (got {x})")
 
     @field_validator("max_input")
     @classmethod
     def _inp(cls, v: dict[str, float], info: ValidationInfo) -> dict[str, float]:
-        if not v:
-            return v
-        names, units = _names(info, "input")
-        out = resolve_signals(v, names, units, "input")
-        for k, x in out.items():
-            if not x > 0:
-                raise ValueError(f"maximum input deviation of {k} must be > 0 (got {x})")
-        return out
+        return _signal_weights(v, info, "input", True, True, "maximum input deviation of {k} must be > 0 (got {x})")
 
     @field_validator("Q")
     @classmethod
     def _q(cls, v: dict[str, float], info: ValidationInfo) -> dict[str, float]:
-        if not v:
-            return v
-        names, units = _names(info, "state")
-        out = resolve_signals(v, names, units, "state", allow_degrees=False)
-        for k, x in out.items():
-            if x < 0:
-                raise ValueError(f"Q is not positive semi-definite: weight of {k} is {x} (must be >= 0)")
-        return out
+        return _signal_weights(v, info, "state", False, False,
+                               "Q is not positive semi-definite: weight of {k} is {x} (must be >= 0)")
 
     @field_validator("R")
     @classmethod
     def _r(cls, v: dict[str, float], info: ValidationInfo) -> dict[str, float]:
-        if not v:
-            return v
-        names, units = _names(info, "input")
-        out = resolve_signals(v, names, units, "input", allow_degrees=False)
-        for k, x in out.items():
-            if not x > 0:
-                raise ValueError(f"R is not positive definite: weight of {k} is {x} (must be > 0)")
-        return out
+        return _signal_weights(v, info, "input", False, True,
+                               "R is not positive definite: weight of {k} is {x} (must be > 0)")
 
     @field_validator("Q_matrix")
     @classmethod
