@@ -529,6 +529,18 @@ def _kkt_solve(K, rhs: np.ndarray, n_primal: int, order: np.ndarray | None = Non
     ``tol = 0``, ``spsolve`` with partial pivoting: the Gauss-Newton loop asks for that exact solve
     when an inexact step fails the line search near convergence).
     """
+    if tol <= 0 and order is not None:
+        # exact: threshold pivoting that prefers the diagonal, in the same banded order
+        from scipy.sparse.linalg import splu
+        try:
+            Kp = K.tocsr()[order][:, order].tocsc()
+            lu = splu(Kp, permc_spec="NATURAL", diag_pivot_thresh=0.1, options={"SymmetricMode": True})
+            y = np.empty_like(rhs)
+            y[order] = lu.solve(rhs[order])
+            if np.all(np.isfinite(y)) and np.linalg.norm(K @ y - rhs) <= 1e-10 * (np.linalg.norm(rhs) + 1e-300):
+                return y
+        except RuntimeError:
+            pass
     if tol <= 0:
         from scipy.sparse.linalg import spsolve
         return spsolve(K.tocsc(), rhs)
@@ -676,7 +688,7 @@ def _gauss_newton_ms(G, Gt, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, U_in
     it = 0
     exact = False
     for it in range(1, max_iter + 1):
-        kt = 0.0 if exact else 1e-6
+        kt = 0.0 if exact else 1e-4
         if ev is None:
             ev = evaluate(W, t)
         Je, Jg, e, c = assemble(ev)
