@@ -1,5 +1,7 @@
 """identify / evaluate / synth: through the ``tjff-ocp`` console script end to end, files written,
-vehicle file reloadable, errors one line and non-zero; the notebook executes."""
+vehicle file reloadable, errors one line and non-zero.
+
+The notebook 04_closing_the_loop (which asserts its verdict) is executed by tests/test_notebooks.py."""
 import argparse
 import json
 import shutil
@@ -77,16 +79,3 @@ def test_unknown_effect_and_parameter(tmp_path):
         _run(["synth", "--effect", "gremlins", "--out", str(tmp_path / "x.csv")])
     with pytest.raises(DataError, match="takes 3 value"):
         _run(["synth", "--effect", "current=0.1", "--out", str(tmp_path / "x.csv")])
-
-
-def test_notebook_executes():
-    from pathlib import Path
-
-    import nbformat
-    from nbclient import NotebookClient
-
-    path = Path(__file__).resolve().parents[2] / "notebooks" / "04_closing_the_loop.ipynb"
-    nb = nbformat.read(path, as_version=4)
-    NotebookClient(nb, timeout=300, kernel_name="python3").execute()
-    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
-    assert "verdict: effect_found" in text and "current:" in text
