@@ -40,6 +40,7 @@ from scipy.linalg import solve_continuous_are
 
 from tjff_ocp.errors import DataError, SimulationError
 from tjff_ocp.ident.data import CHANNEL_STATE, FULL_STATE, IMU_DEPTH, INPUT_COLUMNS, Dataset
+from tjff_ocp.ident.lag import first_order_lag
 from tjff_ocp.model import build_model
 from tjff_ocp.model.propulsion import tau_p
 from tjff_ocp.params import VehicleParams, load_vehicle
@@ -463,17 +464,7 @@ def _first_order_fit(cmd: np.ndarray, out: np.ndarray, dt: float, ramp: bool = F
     from scipy.optimize import minimize_scalar
 
     def sim(tau: float) -> np.ndarray:
-        a = np.exp(-dt / tau)
-        y = np.empty_like(out)
-        y[:, 0] = out[:, 0]
-        for k in range(cmd.shape[1] - 1):
-            if ramp:
-                slope = (cmd[:, k + 1] - cmd[:, k]) / dt
-                # exact response to a ramp input over one interval
-                y[:, k + 1] = a * y[:, k] + (1 - a) * cmd[:, k] + slope * (dt - tau * (1 - a))
-            else:
-                y[:, k + 1] = a * y[:, k] + (1 - a) * cmd[:, k]
-        return y
+        return first_order_lag(cmd, dt, tau, out[:, 0], ramp)
 
     res = minimize_scalar(lambda tau: float(np.sum((sim(tau) - out) ** 2)), bounds=(0.002, 1.0), method="bounded",
                           options={"xatol": 1e-5})

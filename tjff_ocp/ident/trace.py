@@ -29,6 +29,7 @@ from scipy.stats import chi2
 
 from tjff_ocp.ident.candidates import LIBRARY, Candidate, augment_params
 from tjff_ocp.ident.data import Dataset
+from tjff_ocp.ident.lag import first_order_lag
 from tjff_ocp.ident.fit import DiscreteModel, FitResult, _affects_outputs, _bounds, hac_covariance
 from tjff_ocp.model import VehicleModel
 
@@ -122,15 +123,7 @@ def _lag_shift(cmd: np.ndarray, dt: float, tau: float, ramp: bool) -> np.ndarray
     is the small-lag derivative ``-d cmd/dt``, but at finite tau it keeps the lag's attenuation and
     phase, which matters once tau * bandwidth is not small (as for a real tilt servo).
     """
-    a = np.exp(-dt / tau)
-    y = np.empty_like(cmd)
-    y[:, 0] = cmd[:, 0]
-    for k in range(cmd.shape[1] - 1):
-        if ramp:
-            slope = (cmd[:, k + 1] - cmd[:, k]) / dt
-            y[:, k + 1] = a * y[:, k] + (1 - a) * cmd[:, k] + slope * (dt - tau * (1 - a))
-        else:
-            y[:, k + 1] = a * y[:, k] + (1 - a) * cmd[:, k]
+    y = first_order_lag(cmd, dt, tau, cmd[:, 0], ramp)
     return (y - cmd) / tau
 
 
