@@ -64,10 +64,15 @@ def test_alignment_interpolates_speed_onto_force_time() -> None:
 
 
 @pytest.mark.parametrize("text, needles", [
-    ("t [s],thrust [N],torque [N m]\n0,1,1\n", ["bench.csv:1", "omega", "missing column 'omega [rad/s]'"]),
-    ("t [s],omega [rad/s],thrust [N]\n0,1,1\n", ["bench.csv:1", "torque", "missing column"]),
-    ("t,x\n0,1\n", ["bench.csv:1: thrust: missing columns 'thrust [N]', 'torque [N m]', 'omega [rad/s]' (found: t, x)"]),
-    ("t [s],omega [furlong/s],thrust [N],torque [N m]\n", ["bench.csv:1", "omega", "unit [furlong/s]", "[rad/s]"]),
+    ("t [s],thrust [N],torque [N m]\n0,1,1\n", ["bench.csv:1: omega: missing column 'omega [rad/s]'"]),
+    ("omega [rad/s],thrust [N]\n0,1\n", ["bench.csv:1: t: missing column 't [s]'", "--format table"]),
+    ("t,x\n0,1\n", ["bench.csv:1: thrust: missing columns 'thrust [N]' (or 'Thrust (gf)'", "'omega [rad/s]' (or 'RPM'",
+                     "(found: t, x)"]),
+    ("t [s],omega [furlong/s],thrust [N],torque [N m]\n", ["bench.csv:1: omega [furlong/s]: unit (furlong/s) not "
+                                                          "understood; expected one of rad/s, rpm, rev/s"]),
+    ("Time (s),Thrust (stone),Motor Electrical Speed (RPM),\n", ["bench.csv:1: Thrust (stone): unit (stone) not understood",
+                                                                 "gf", "kgf", "lbf"]),
+    ("t [s],omega [rad/s],thrust [N],torque [kN m]\n", ["bench.csv:1: torque [kN m]: unit (kN m)"]),
     ("t [s],omega,thrust,thrust,torque\n", ["bench.csv:1", "thrust", "twice"]),
     ("t;omega;thrust;torque\n", ["bench.csv:1", "comma-separated"]),
     ("# only a comment\n", ["bench.csv", "no header row"]),
@@ -93,7 +98,7 @@ def _corrupt(rows: list[str], i: int, col: int, value: str) -> list[str]:
     (40, 0, "0.0385", ["bench.csv:43", ": t:", "time must increase strictly", "0.0385 s follows 0.039 s"]),
     (10, 2, "nan", ["bench.csv:13", ": thrust:", "not a finite number ('nan')"]),
     (10, 1, "NaN", ["bench.csv:13", ": omega:", "not a finite number", "leave the cell empty"]),
-    (17, 3, "", ["bench.csv:20", ": torque:", "empty cell", "every row"]),
+    (17, 0, "", ["bench.csv:20", ": t:", "empty cell", "every row"]),
     (30, 3, "0.05x", ["bench.csv:33", ": torque:", "expected a number, got '0.05x'"]),
     (50, 1, "20,3", ["bench.csv:53", "expected 4 comma-separated fields, found 5"]),
     (50, 2, "inf", ["bench.csv:53", "thrust", "not a finite number"]),
@@ -117,7 +122,7 @@ def test_missing_file_gap_and_too_few_speed_samples(tmp_path: Path) -> None:
     rows = _good_rows()
     rows[60] = "0.500," + rows[60].split(",", 1)[1]
     rows = rows[:61]
-    with pytest.raises(DataError, match=r"bench.csv:63: t: gap of 0.441 s in the force stream"):
+    with pytest.raises(DataError, match=r"bench.csv:63: t: gap of 0.441 s in the thrust stream"):
         read_bench_csv(_write(tmp_path, "# c\n" + HEADER + "\n" + "\n".join(rows) + "\n"))
     with pytest.raises(DataError, match=r"bench.csv: omega: only 2 rotor-speed samples"):
         read_bench_csv(_write(tmp_path, HEADER + "\n" + "\n".join(_good_rows(100, 50)) + "\n"))

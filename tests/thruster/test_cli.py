@@ -75,13 +75,13 @@ def test_out_must_be_a_directory(bench_files: dict[str, Path], tmp_path: Path) -
 
 def test_module_entry_point(bench_files: dict[str, Path], tmp_path: Path) -> None:
     bad = tmp_path / "bad.csv"
-    bad.write_text("t [s],omega [rad/s],thrust [N]\n0,1,2\n")
+    bad.write_text("t [s],thrust [N],torque [N m]\n0,1,2\n")
     p = subprocess.run([sys.executable, "-m", "tjff_ocp.thruster.cli", "fit-thruster", str(bad),
                         "--medium", "water", "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
-    assert lines[-1].startswith("tjff-ocp fit-thruster: error: ") and "bad.csv:1: torque: missing column 'torque [N m]'" in lines[-1]
+    assert lines[-1].startswith("tjff-ocp fit-thruster: error: ") and "bad.csv:1: omega: missing column 'omega [rad/s]'" in lines[-1]
     assert "Traceback" not in p.stderr
     p = subprocess.run([sys.executable, "-m", "tjff_ocp.thruster.cli", "fit-thruster", str(bench_files["water"]),
                         "--medium", "water", "--out", str(tmp_path / "o"), "--no-plots", "--quiet"],

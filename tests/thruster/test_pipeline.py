@@ -101,12 +101,14 @@ def test_unusable_recordings_are_data_errors() -> None:
                      t_omega=t_w, omega=30 + 20 * np.sin(2 * np.pi * 0.2 * t_w))
     with pytest.raises(DataError, match=r"^sweep.csv: no steady-state segments found"):
         identify(data, "water")
+    # a 50 Hz force stream cannot carry the 40 Hz stop band: it is averaged unfiltered (still a sweep)
     slow = BenchData(path="slow.csv", t=t[::20], thrust=data.thrust[::20], torque=data.torque[::20],
                      t_omega=t_w, omega=data.omega)
-    with pytest.raises(DataError, match=r"slow.csv: t: force sample rate 50 Hz is too low for a 40 Hz stop band"):
+    with pytest.raises(DataError, match=r"^slow.csv: no steady-state segments found"):
         identify(slow, "water")
     few = synth_bench(preset("water", n_levels=2))
-    with pytest.raises(DataError, match=r"only 3 steady segments above rest; need at least 4"):
+    with pytest.raises(DataError, match=r"^<synthetic>: forward: the 3 steady points span only 2 distinct speed levels "
+                                        r"\(10, 49.0\d rad/s; .*\); a quadratic needs at least 4 \(3 with --no-constant\)$"):
         identify(few, "water")
     with pytest.raises(DataError, match="--tare needs a rest segment"):
         identify(synth_bench(preset("water", rest=0.3)), "water", IdentifyOptions(tare=True))

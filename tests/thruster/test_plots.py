@@ -21,7 +21,7 @@ def test_plots_show_the_data_and_the_fit(tmp_path: Path) -> None:
     sig = plot_signals(r)
     assert len(sig.axes) == 3
     filtered = sig.axes[1].lines[1]
-    np.testing.assert_allclose(filtered.get_ydata(), r.filtered[0])
+    np.testing.assert_allclose(filtered.get_ydata(), r.channels["thrust"].values)
     files = save_plots(r, tmp_path)
     assert [f.name for f in files] == ["signals.png", "fit_thrust.png", "fit_torque.png"]
     for f in files:

@@ -51,7 +51,9 @@ def test_summary_and_steady_points(ident, tmp_path: Path) -> None:  # type: igno
     assert k1["ci95"][0] < k1["value"] < k1["ci95"][1]
     assert s["mape_percent"]["thrust"]["up"] == pytest.approx(ident.fit.mape["thrust"]["up"])
     assert set(s["mape_percent"]["torque"]) == {"up", "down", "all"}
-    assert s["filter"]["order"] == 3 and s["filter"]["f_pass_Hz"] == 10.0
+    assert s["filter"]["thrust"]["order"] == 3 and s["filter"]["thrust"]["f_pass_Hz"] == 10.0
+    assert s["filter"]["torque"]["filtered"] and s["input"]["torque_identified"]
+    assert list(s["branches"]) == ["forward"] and s["branches"]["forward"]["n_speed_levels"] >= 8
     write_steady_points(ident, tmp_path / "steady_points.csv")
     with open(tmp_path / "steady_points.csv") as fh:
         rows = list(csv.DictReader(fh))

@@ -3,11 +3,14 @@
 Usage::
 
     tjff-ocp fit-thruster BENCH.csv --medium water --out DIR [--force] [--tare] [--no-constant] ...
+    tjff-ocp fit-thruster Log_2019-11-05.csv --medium air --out DIR          # RCbenchmark export
+    tjff-ocp fit-thruster T200_table.csv --format table --medium water --out DIR
     python3 -m tjff_ocp.thruster.cli fit-thruster BENCH.csv --medium air --out DIR
 
 Writes into ``DIR`` (created if needed; existing result files are only replaced with
-``--force``): ``thruster_<medium>.yaml`` (vehicle-file fragment, only if the fit is physical),
-``fit.json``, ``steady_points.csv``, ``signals.png``, ``fit_thrust.png``, ``fit_torque.png``.
+``--force``): ``thruster_<medium>.yaml`` (vehicle-file fragment, only if the forward fit is
+physical and has torque), ``fit.json``, ``steady_points.csv``, ``signals.png`` (time series
+only), ``fit_thrust.png``, ``fit_torque.png`` (with torque).
 Exits 0 on success; a refused fit is saved (``fit.json`` with ``status: refused``) and raised as
 :class:`~tjff_ocp.errors.SolveError`, so the command exits non-zero.
 """
@@ -19,7 +22,7 @@ from pathlib import Path
 
 from tjff_ocp.errors import SolveError, TjffError
 from tjff_ocp.thruster import MEDIA
-from tjff_ocp.thruster.bench import read_bench_csv
+from tjff_ocp.thruster.bench import FORMATS, read_bench
 from tjff_ocp.thruster.segments import SegmentOptions
 
 # scipy, matplotlib and the vehicle schema are imported in run(), so that registering the
@@ -41,6 +44,16 @@ def _positive(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
     if not v > 0:
         raise argparse.ArgumentTypeError(f"must be > 0 (got {text})")
+    return v
+
+
+def _poles(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an even integer, got {text!r}") from None
+    if v < 2 or v % 2:
+        raise argparse.ArgumentTypeError(f"must be an even number >= 2 (magnets on the rotor), got {text}")
     return v
 
 
@@ -66,15 +79,39 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     d = SegmentOptions()
     p = subparsers.add_parser(
         "fit-thruster", help="fit thrust and torque curves (eqs. 30-31) to bench data (paper section 5.1)",
-        description="Identify T(omega) and Q(omega) of one propulsion unit from a throttle-step bench "
-                    "recording: zero-phase low-pass filter, steady segments, quadratic fits with 95%% "
-                    "confidence intervals, MAPE (eq. 34) for throttle up and down. The bench CSV format "
-                    "is documented in docs/thruster_identification.md.")
-    p.add_argument("bench", metavar="BENCH.csv", help="bench recording (columns t [s], omega [rad/s], "
-                   "thrust [N], torque [N m], optional t_omega [s], throttle [-])")
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Identify T(omega) [N] and Q(omega) [N m] of one propulsion unit (omega = propeller "
+                    "speed [rad/s]) from a throttle-step bench recording or a table of steady points: "
+                    "zero-phase low-pass filter where the sample rate allows it, steady segments, forward "
+                    "and reverse quadratic fits with 95%% confidence intervals, MAPE (eq. 34) for throttle "
+                    "up and down. Formats (time series, RCbenchmark/Tyto exports, steady-point tables), "
+                    "units and refusals: docs/thruster_identification.md.",
+        epilog="examples:\n"
+               "  tjff-ocp fit-thruster bench_water.csv --medium water --out results/unit1_water --tare\n"
+               "  tjff-ocp fit-thruster Log_2019-11-05_171350.csv --medium air --out results/t7056\n"
+               "      (RCbenchmark export: Thrust (gf), Torque (N·m), Motor Electrical Speed (RPM))\n"
+               "  tjff-ocp fit-thruster t200.csv --format table --medium water --out results/t200\n"
+               "      (one row per steady point: PWM (us), RPM, Force (kgf); no torque)")
+    p.add_argument("bench", metavar="BENCH.csv", help="bench file: a time series (t [s], omega [rad/s] or "
+                   "RPM, thrust [N] or gf/kgf/lbf, optional torque [N m], throttle), an RCbenchmark export, "
+                   "or a steady-point table (no time column)")
     p.add_argument("--medium", required=True, choices=MEDIA, help="medium of the recording")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if needed)")
     p.add_argument("--force", action="store_true", help="replace result files already in DIR")
+    p.add_argument("--format", dest="fmt", choices=FORMATS, default="auto",
+                   help="file layout: 'timeseries' (a time column; each sensor fills its own rows), 'rcbench' "
+                        "(an RCbenchmark/Tyto export), 'table' (one row per steady point), 'auto' (default: a "
+                        "time column means a time series, else a table)")
+    p.add_argument("--poles", type=_poles, default=None, metavar="N",
+                   help="motor magnet poles, when the speed comes from an electrical-speed column holding "
+                        "commutation rpm (divided by N/2). Default: the column is taken as mechanical rpm, as "
+                        "the RCbenchmark software writes it after applying the poles set in its setup")
+    p.add_argument("--speed", choices=("auto", "omega", "optical", "electrical"), default="auto",
+                   help="speed column when several exist (default: omega, else a non-zero optical column, "
+                        "else electrical)")
+    p.add_argument("--branches", choices=("both", "forward", "reverse"), default="both",
+                   help="curves to fit: forward (speed > 0), reverse (speed < 0, negative thrust) or both "
+                        "(default; each branch present is fitted separately)")
     p.add_argument("--no-constant", action="store_true",
                    help="fit without the constant terms K_t3, K_q3 (fixed at 0)")
     p.add_argument("--tare", action="store_true",
@@ -82,6 +119,12 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--offset-tol", type=_positive, default=0.05, metavar="FRAC",
                    help="refuse a significant constant term larger than FRAC of the largest fitted value "
                         "(default 0.05)")
+    p.add_argument("--max-ci", type=_positive, default=0.5, metavar="FRAC",
+                   help="refuse a fit whose K_t1 (or K_q1) 95%% interval half-width exceeds FRAC of its value "
+                        "(default 0.5)")
+    p.add_argument("--level-tol", type=_positive, default=0.02, metavar="FRAC",
+                   help="speeds closer than FRAC of the top speed are one level; fewer than 3 levels (4 with "
+                        "the constant term) are refused (default 0.02)")
     p.add_argument("--gear-ratio", type=_positive, default=1.0, metavar="R",
                    help="measured speed / propeller speed, if the sensor is on the motor side (default 1)")
     p.add_argument("--thrust-sign", type=_sign, default=1.0, metavar="+1|-1",
@@ -89,9 +132,11 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--torque-sign", type=_sign, default=1.0, metavar="+1|-1",
                    help="multiply the torque channel (sensor axis against the reaction torque)")
     p.add_argument("--f-pass", type=_positive, default=10.0, metavar="HZ", help="filter pass band edge (default 10)")
-    p.add_argument("--f-stop", type=_positive, default=40.0, metavar="HZ", help="filter stop band edge (default 40)")
+    p.add_argument("--f-stop", type=_positive, default=40.0, metavar="HZ",
+                   help="filter stop band edge (default 40); a channel sampled at or below 2 x HZ (a 5-10 Hz load "
+                        "cell) is not filtered: its samples are averaged over each steady segment")
     p.add_argument("--window", type=_positive, default=d.window, metavar="S",
-                   help=f"steady-state test window (default {d.window} s)")
+                   help=f"steady-state test window (default {d.window} s; widened to 6 samples of the slowest stream)")
     p.add_argument("--min-duration", type=_positive, default=d.min_duration, metavar="S",
                    help=f"shortest steady segment (default {d.min_duration} s)")
     p.add_argument("--trim", type=float, default=d.trim, metavar="S",
@@ -123,24 +168,32 @@ def _options(args: argparse.Namespace):  # type: ignore[no-untyped-def]
                          rel_tol=args.rel_tol, range_tol=args.range_tol, rest_frac=args.rest_frac)
     return IdentifyOptions(f_pass=args.f_pass, f_stop=args.f_stop, segments=seg, constant=not args.no_constant,
                            offset_tol=args.offset_tol, tare=args.tare, thrust_sign=args.thrust_sign,
-                           torque_sign=args.torque_sign)
+                           torque_sign=args.torque_sign, max_ci=args.max_ci, level_tol=args.level_tol,
+                           branches=args.branches)
 
 
-def _table(fit) -> str:  # type: ignore[no-untyped-def]
-    """The MAPE table (as the paper's Table 2) and the coefficients with their intervals."""
+def _table(ident) -> str:  # type: ignore[no-untyped-def]
+    """Per branch: the MAPE table (as the paper's Table 2) and the coefficients with their intervals."""
     def pct(x: float) -> str:
         return "n/a" if x != x else f"{x:.2f} %"
 
-    lines = ["MAPE (eq. 34)      throttle up   throttle down",
-             *(f"{q:<18} {pct(fit.mape[q]['up']):>11}   {pct(fit.mape[q]['down']):>13}" for q in ("thrust", "torque"))]
-    for pf in (fit.thrust, fit.torque):
-        for i in range(3):
-            if pf.free[i]:
-                lo, hi = pf.ci95[i]
-                lines.append(f"{pf.symbol}{i + 1} = {pf.coef[i]:.5g} {pf.coef_units[i]}  (95% CI {lo:.4g} .. {hi:.4g})")
+    lines: list[str] = []
+    for br, fit in ident.fits.items():
+        lines += [f"{br} curve ({sum(fit.n_points.values())} steady points, {fit.n_levels} speed levels)",
+                  "MAPE (eq. 34)      throttle up   throttle down"]
+        for q in ("thrust", "torque"):
+            if getattr(fit, q) is None:
+                lines.append(f"{q:<18} not identified (no torque column)")
             else:
-                lines.append(f"{pf.symbol}{i + 1} = 0 {pf.coef_units[i]}  (fixed)")
-    lines.append(f"valid for omega in [{fit.omega_min:.4g}, {fit.omega_max:.4g}] rad/s")
+                lines.append(f"{q:<18} {pct(fit.mape[q]['up']):>11}   {pct(fit.mape[q]['down']):>13}")
+        for pf in fit.curves:
+            for i in range(3):
+                if pf.free[i]:
+                    lo, hi = pf.ci95[i]
+                    lines.append(f"{pf.symbol}{i + 1} = {pf.coef[i]:.5g} {pf.coef_units[i]}  (95% CI {lo:.4g} .. {hi:.4g})")
+                else:
+                    lines.append(f"{pf.symbol}{i + 1} = 0 {pf.coef_units[i]}  (fixed)")
+        lines.append(f"valid for omega in [{fit.omega_min:.4g}, {fit.omega_max:.4g}] rad/s")
     return "\n".join(lines)
 
 
@@ -167,27 +220,37 @@ def run(args: argparse.Namespace) -> int:
         raise TjffError(f"{out / existing[0]}: exists; pass --force to replace the results in {out} "
                         "or choose another --out")
     say(f"reading {args.bench}")
-    bench = read_bench_csv(args.bench, gear_ratio=args.gear_ratio)
+    bench = read_bench(args.bench, fmt=args.fmt, gear_ratio=args.gear_ratio, poles=args.poles, speed=args.speed)
+    for n in bench.notes:
+        say(f"note: {n}")
     options = _options(args)
     from tjff_ocp.thruster.pipeline import identify
     from tjff_ocp.thruster.report import write_fragment, write_steady_points, write_summary
 
     ident = identify(bench, args.medium, options, progress=say)
     out.mkdir(parents=True, exist_ok=True)
-    write_steady_points(ident, out / "steady_points.csv")
-    write_summary(ident, options, out / "fit.json")
+    written = [out / "steady_points.csv", out / "fit.json"]
+    write_steady_points(ident, written[0])
+    write_summary(ident, options, written[1])
     if not args.no_plots:
         from tjff_ocp.thruster.plots import save_plots  # matplotlib only when plotting
         say("plotting")
-        save_plots(ident, out)
-    if not ident.fit.ok:
-        stale = out / f"thruster_{args.medium}.yaml"
+        written += save_plots(ident, out)
+    stale = out / f"thruster_{args.medium}.yaml"
+    if not ident.ok:
         note = f"; the existing {stale.name} is from an earlier run" if stale.exists() else ""
-        raise SolveError(f"{args.bench}: thruster fit refused ({'; '.join(ident.fit.problems)}); "
+        raise SolveError(f"{args.bench}: thruster fit refused ({'; '.join(ident.problems)}); "
                          f"details in {out / 'fit.json'}{note}")
-    write_fragment(ident, out / f"thruster_{args.medium}.yaml")
-    print(_table(ident.fit))
-    print(f"wrote {', '.join(str(out / n) for n in names)}")
+    print(_table(ident))
+    if "forward" in ident.fits and ident.has_torque:
+        write_fragment(ident, stale)
+        written.append(stale)
+    else:
+        why = "torque not identified (no torque column)" if not ident.has_torque else "no forward curve"
+        note = f"; the existing {stale.name} is from an earlier run" if stale.exists() else ""
+        print(f"no vehicle-file fragment written: {why}; the vehicle file needs K_t and K_q "
+              f"(the coefficients are in {out / 'fit.json'}){note}")
+    print(f"wrote {', '.join(str(p) for p in written)}")
     return 0
 
 

@@ -19,14 +19,18 @@ points (the paper's Table 2). The polynomial is meaningful only inside the fitte
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import stats
 
 from tjff_ocp.errors import SolveError
 
-__all__ = ["PolyFit", "ThrusterFit", "fit_quadratic", "fit_thruster", "mape", "physical_problems"]
+__all__ = ["PolyFit", "ThrusterFit", "fit_quadratic", "fit_thruster", "mape", "physical_problems",
+           "distinct_levels", "mirror", "BRANCHES"]
+
+#: The two curves of a reversible propulsion unit, fitted separately.
+BRANCHES = ("forward", "reverse")
 
 _NAMES = {"thrust": ("K_t", "N", ("N s^2", "N s", "N")),
           "torque": ("K_q", "N m", ("N m s^2", "N m s", "N m"))}
@@ -205,12 +209,15 @@ def fit_quadratic(omega: np.ndarray, y: np.ndarray, quantity: str = "thrust", co
                    rmse=float(np.sqrt(np.mean(resid ** 2))), cov=cov, t_quantile=tq)
 
 
-def physical_problems(fit: PolyFit, omega_min: float, omega_max: float, offset_tol: float = 0.05) -> list[str]:
+def physical_problems(fit: PolyFit, omega_min: float, omega_max: float, offset_tol: float = 0.05,
+                      max_ci: float = 0.5) -> list[str]:
     """Reasons why a fitted curve is not a physical propeller characteristic (empty if none).
 
     Checks: positive curvature (``c1 > 0``); no significant value at zero speed (``c3`` is
     refused when its 95% interval excludes 0 *and* ``|c3|`` exceeds ``offset_tol`` times the
-    largest fitted value in the range); positive and increasing inside ``[omega_min, omega_max]``.
+    largest fitted value in the range); positive and increasing inside ``[omega_min, omega_max]``;
+    a determined curvature (the 95% interval half-width of ``c1`` at most ``max_ci`` times
+    ``|c1|``: wider intervals mean the steady points do not pin the curve down).
 
     Parameters
     ----------
@@ -220,6 +227,8 @@ def physical_problems(fit: PolyFit, omega_min: float, omega_max: float, offset_t
         Fitted speed range [rad/s].
     offset_tol
         Largest tolerated ``|c3|`` relative to the largest value in the range.
+    max_ci
+        Largest tolerated half-width of the 95% interval of ``c1``, relative to ``|c1|``.
 
     Returns
     -------
@@ -243,6 +252,11 @@ def physical_problems(fit: PolyFit, omega_min: float, omega_max: float, offset_t
                        f"at zero rotor speed, {100 * abs(c3) / y_max:.1f}% of the largest fitted value "
                        f"(limit {100 * offset_tol:.0f}%); tare the sensor (--tare uses the rest segments) "
                        f"or fit without the constant (--no-constant)")
+    half = float(fit.ci95[0, 1] - fit.coef[0])
+    if c1 != 0 and half > max_ci * abs(c1):
+        out.append(f"{fit.quantity}: {s}1 = {c1:.4g} {u[0]} +-{100 * half / abs(c1):.0f}% (95% CI, limit "
+                   f"+-{100 * max_ci:.0f}%, --max-ci): the steady points do not determine the curve (too few or too "
+                   f"close speed levels, or too much scatter)")
     if np.any(y <= 0):
         w_bad = float(w[np.argmax(y <= 0)])
         out.append(f"{fit.quantity}: the fit is <= 0 at omega = {w_bad:.4g} rad/s inside the fitted range "
@@ -263,9 +277,11 @@ class ThrusterFit:
     Attributes
     ----------
     thrust, torque
-        Fits over all (up and down) steady points.
+        Fits over all (up and down) steady points of the branch; ``torque`` is ``None`` when the
+        data has no torque (not identified).
     omega_min, omega_max
-        Speed range of the steady points [rad/s]: the range where the fit is valid.
+        Speed range of the steady points [rad/s]: the range where the fit is valid (negative
+        speeds for the reverse branch).
     mape
         ``{"thrust": {"up": %, "down": %, "all": %}, "torque": {...}}`` (eq. 34, Table 2);
         ``nan`` where a direction has no points.
@@ -277,16 +293,27 @@ class ThrusterFit:
         hysteresis but are not written to the vehicle file.
     problems
         Reasons for refusing the fit (empty when physical).
+    branch
+        ``"forward"`` or ``"reverse"``.
+    n_levels
+        Distinct speed levels among the points (:func:`distinct_levels`).
     """
 
     thrust: PolyFit
-    torque: PolyFit
+    torque: PolyFit | None
     omega_min: float
     omega_max: float
     mape: dict[str, dict[str, float]]
     n_points: dict[str, int]
     by_direction: dict[str, dict[str, PolyFit]] = field(default_factory=dict)
     problems: tuple[str, ...] = ()
+    branch: str = "forward"
+    n_levels: int = 0
+
+    @property
+    def curves(self) -> list[PolyFit]:
+        """The fitted curves: thrust, and torque when it was identified."""
+        return [self.thrust] + ([self.torque] if self.torque is not None else [])
 
     @property
     def ok(self) -> bool:
@@ -299,35 +326,94 @@ class ThrusterFit:
             raise SolveError("thruster fit refused: " + "; ".join(self.problems))
 
 
-def fit_thruster(omega: np.ndarray, thrust: np.ndarray, torque: np.ndarray, direction: np.ndarray,
-                 constant: bool = True, offset_tol: float = 0.05, level: float = 0.95) -> ThrusterFit:
-    """Fit eqs. 30-31 to steady-state points and evaluate eq. 34 per throttle direction.
+def distinct_levels(omega: np.ndarray, rel_tol: float = 0.02) -> list[float]:
+    """The distinct speed levels among steady points.
+
+    Speeds are sorted by magnitude; a new level starts where a speed exceeds the first speed of
+    the current level by more than ``rel_tol`` times the largest magnitude (no chaining: a dense
+    sweep counts as many levels, repeated visits of a few levels as few).
+
+    Parameters
+    ----------
+    omega
+        Speeds of the steady points [rad/s], shape (N,).
+    rel_tol
+        Level width relative to the largest ``|omega|``.
+
+    Returns
+    -------
+    list of float
+        The mean speed of each level, by increasing magnitude.
+    """
+    w = np.asarray(omega, dtype=float)
+    if w.size == 0:
+        return []
+    order = np.argsort(np.abs(w))
+    ws = w[order]
+    tol = rel_tol * float(np.max(np.abs(w)))
+    levels: list[list[float]] = [[float(ws[0])]]
+    for x in ws[1:]:
+        if abs(x) - abs(levels[-1][0]) > tol:
+            levels.append([float(x)])
+        else:
+            levels[-1].append(float(x))
+    return [float(np.mean(v)) for v in levels]
+
+
+def mirror(fit: PolyFit) -> PolyFit:
+    """The curve ``-y(-omega)``: maps a reverse-branch fit to a forward-looking one and back.
+
+    With ``y = c1 w|w| + c2 w + c3``, ``-y(-w) = c1 w|w| + c2 w - c3``: the constant changes sign.
+    """
+    s = np.array([1.0, 1.0, -1.0])
+    return replace(fit, coef=fit.coef * s, ci95=np.sort(fit.ci95 * s[:, None], axis=1),
+                   cov=fit.cov * np.outer(s, s))
+
+
+def fit_thruster(omega: np.ndarray, thrust: np.ndarray, torque: np.ndarray | None, direction: np.ndarray,
+                 constant: bool = True, offset_tol: float = 0.05, level: float = 0.95,
+                 branch: str = "forward", max_ci: float = 0.5) -> ThrusterFit:
+    """Fit eqs. 30-31 to the steady-state points of one branch and evaluate eq. 34 per direction.
 
     Parameters
     ----------
     omega, thrust, torque
-        Steady-state points: rotor speed [rad/s], thrust [N], torque [N m], shape (N,).
+        Steady-state points: rotor speed [rad/s], thrust [N], torque [N m] (or ``None``:
+        thrust-only data), shape (N,). Reverse-branch points have negative speed and thrust.
     direction
         ``"up"`` or ``"down"`` per point, shape (N,).
     constant
         Fit the constant terms ``K_t3``, ``K_q3`` (default, as the paper).
-    offset_tol
+    offset_tol, max_ci
         See :func:`physical_problems`.
     level
         Confidence level of the coefficient intervals.
+    branch
+        ``"forward"`` or ``"reverse"``. The reverse branch is fitted as the mirrored curve
+        ``-T(-omega)`` (so that the same physical checks apply) and reported in the vehicle's
+        ``omega|omega|`` basis at negative speeds.
 
     Returns
     -------
     ThrusterFit
         Check :attr:`ThrusterFit.problems` (or call :meth:`ThrusterFit.raise_if_refused`).
     """
-    w = np.asarray(omega, dtype=float)
+    if branch not in BRANCHES:
+        raise ValueError(f"branch must be one of {BRANCHES} (got {branch!r})")
+    sign = 1.0 if branch == "forward" else -1.0
+    w = sign * np.asarray(omega, dtype=float)
     d = np.asarray(direction)
-    ys = {"thrust": np.asarray(thrust, dtype=float), "torque": np.asarray(torque, dtype=float)}
+    ys = {"thrust": sign * np.asarray(thrust, dtype=float)}
+    if torque is not None:
+        ys["torque"] = sign * np.asarray(torque, dtype=float)
     fits = {q: fit_quadratic(w, y, q, constant, level) for q, y in ys.items()}
     w_lo, w_hi = float(np.min(w)), float(np.max(w))
     table: dict[str, dict[str, float]] = {}
-    for q, y in ys.items():
+    for q in ("thrust", "torque"):
+        if q not in ys:
+            table[q] = {"up": float("nan"), "down": float("nan"), "all": float("nan")}
+            continue
+        y = ys[q]
         table[q] = {k: mape(y[d == k], fits[q](w[d == k])) for k in ("up", "down")}
         table[q]["all"] = mape(y, fits[q](w))
     by_dir: dict[str, dict[str, PolyFit]] = {}
@@ -337,8 +423,14 @@ def fit_thruster(omega: np.ndarray, thrust: np.ndarray, torque: np.ndarray, dire
         if np.unique(w[sel]).size >= p + 1:
             by_dir[k] = {q: fit_quadratic(w[sel], y[sel], q, constant, level) for q, y in ys.items()}
     problems: list[str] = []
-    for q in ("thrust", "torque"):
-        problems += physical_problems(fits[q], w_lo, w_hi, offset_tol)
-    return ThrusterFit(thrust=fits["thrust"], torque=fits["torque"], omega_min=w_lo, omega_max=w_hi,
+    for q in ys:
+        problems += physical_problems(fits[q], w_lo, w_hi, offset_tol, max_ci)
+    if branch == "reverse":
+        problems = [f"reverse {p} (checked on the mirrored curve -T(-omega))" for p in problems]
+        fits = {q: mirror(f) for q, f in fits.items()}
+        by_dir = {k: {q: mirror(f) for q, f in v.items()} for k, v in by_dir.items()}
+        w_lo, w_hi = -w_hi, -w_lo
+    return ThrusterFit(thrust=fits["thrust"], torque=fits.get("torque"), omega_min=w_lo, omega_max=w_hi,
                        mape=table, n_points={k: int(np.sum(d == k)) for k in ("up", "down")},
-                       by_direction=by_dir, problems=tuple(problems))
+                       by_direction=by_dir, problems=tuple(problems), branch=branch,
+                       n_levels=len(distinct_levels(w)))

@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 
 from tjff_ocp.thruster.pipeline import Identification
 
-__all__ = ["plot_signals", "plot_fit", "save_plots"]
+__all__ = ["plot_signals", "plot_fit", "plot_names", "save_plots"]
 
 _COLORS = {"up": "tab:green", "down": "tab:orange", "rest": "0.6"}
 _MARKERS = {"up": "^", "down": "v"}
@@ -25,48 +25,63 @@ _MAX_PLOT_POINTS = 200_000
 
 def _shade(ax, ident: Identification) -> None:  # type: ignore[no-untyped-def]
     for s in ident.segments:
+        if s.t_start != s.t_start:  # table rows have no times
+            continue
         ax.axvspan(s.t_start, s.t_stop, color=_COLORS[s.direction], alpha=0.15, lw=0)
 
 
 def plot_signals(ident: Identification) -> Figure:
-    """Rotor speed, raw (blue) and filtered (red) thrust and torque against time.
+    """Rotor speed, raw (blue) and used (red: filtered, or the native samples) thrust and torque.
 
     Parameters
     ----------
     ident
-        Result of :func:`~tjff_ocp.thruster.pipeline.identify`.
+        Result of :func:`~tjff_ocp.thruster.pipeline.identify` on a time series.
 
     Returns
     -------
     matplotlib.figure.Figure
     """
+    if ident.is_table:
+        raise ValueError("a steady-point table has no time signals to plot")
     fig = Figure(figsize=(10, 8), layout="constrained")
     axs = fig.subplots(3, 1, sharex=True)
     t = ident.t
     stride = max(1, t.size // _MAX_PLOT_POINTS)
     axs[0].plot(ident.bench.t_omega, ident.bench.omega, ".", ms=2, color="tab:blue",
-                label=f"speed sensor ({ident.bench.fs_omega:.0f} Hz)")
-    axs[0].plot(t[::stride], ident.omega[::stride], "-", lw=0.8, color="k", label="resampled to force time base")
+                label=f"speed sensor ({ident.bench.fs_omega:.3g} Hz)")
+    axs[0].plot(t[::stride], ident.omega[::stride], "-", lw=0.8, color="k", label="on the detector grid")
     axs[0].set_ylabel("omega [rad/s]")
-    labels = (("thrust [N]", "thrust"), ("torque [N m]", "torque"))
-    for i, (ylabel, name) in enumerate(labels):
+    for i, (ylabel, name) in enumerate((("thrust [N]", "thrust"), ("torque [N m]", "torque"))):
         ax = axs[i + 1]
-        ax.plot(t[::stride], ident.raw[i, ::stride], lw=0.4, color="tab:blue", label=f"raw {name}")
-        ax.plot(t[::stride], ident.filtered[i, ::stride], lw=1.0, color="tab:red",
-                label=f"filtered ({ident.design.f_pass:g}/{ident.design.f_stop:g} Hz zero-phase)")
+        ch = ident.channels.get(name)
         ax.set_ylabel(ylabel)
+        if ch is None:
+            ax.text(0.5, 0.5, f"no {name} channel: {name} not identified", transform=ax.transAxes,
+                    ha="center", va="center")
+            continue
+        st = max(1, ch.t_raw.size // _MAX_PLOT_POINTS)
+        ax.plot(ch.t_raw[::st], ch.raw[::st], lw=0.4, color="tab:blue", marker="." if ch.design is None else "",
+                ms=2, label=f"raw {name} ({ch.fs:.3g} Hz)")
+        if ch.design is not None:
+            su = max(1, ch.t.size // _MAX_PLOT_POINTS)
+            ax.plot(ch.t[::su], ch.values[::su], lw=1.0, color="tab:red",
+                    label=f"filtered ({ch.design.f_pass:g}/{ch.design.f_stop:g} Hz zero-phase)")
+        for s in ident.segments:
+            if s.direction != "rest":
+                ax.hlines(getattr(s, name), s.t_start, s.t_stop, color="tab:red", lw=2.0)
     for ax in axs:
         _shade(ax, ident)
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(loc="upper left", fontsize=8)
     axs[-1].set_xlabel("t [s]")
     fig.suptitle(f"Bench data ({ident.medium}): {Path(ident.bench.path).name}; shaded: steady segments "
-                 "(green up, orange down, grey rest)", fontsize=10)
+                 "(green up, orange down, grey rest); red bars: segment means", fontsize=10)
     return fig
 
 
 def plot_fit(ident: Identification, quantity: str) -> Figure:
-    """Fitted curve, confidence band and steady-state points (up and down marked).
+    """Fitted curves (forward and reverse), confidence bands and steady points (up and down marked).
 
     Parameters
     ----------
@@ -79,44 +94,55 @@ def plot_fit(ident: Identification, quantity: str) -> Figure:
     -------
     matplotlib.figure.Figure
     """
-    fit = getattr(ident.fit, quantity)
-    segs = ident.fit_segments
-    w = np.array([s.omega for s in segs])
-    y = np.array([getattr(s, quantity) for s in segs])
-    d = np.array([s.direction for s in segs])
     fig = Figure(figsize=(7, 6), layout="constrained")
     ax, axr = fig.subplots(2, 1, sharex=True, height_ratios=(3, 1))
-    wg = np.linspace(ident.fit.omega_min, ident.fit.omega_max, 200)
-    c = fit.coef
-    label = f"fit: {c[0]:.4g} w|w| {'-' if c[1] < 0 else '+'} {abs(c[1]):.3g} w {'-' if c[2] < 0 else '+'} {abs(c[2]):.3g}"
-    ax.plot(wg, fit(wg), "k-", label=label)
-    ax.fill_between(wg, fit(wg) - fit.band(wg), fit(wg) + fit.band(wg), color="k", alpha=0.12,
-                    label="95% confidence band")
-    for k in ("up", "down"):
-        sel = d == k
-        if not np.any(sel):
+    unit = "N" if quantity == "thrust" else "N m"
+    for br, bf in ident.fits.items():
+        fit = getattr(bf, quantity)
+        if fit is None:
             continue
-        m = ident.fit.mape[quantity][k]
-        ax.plot(w[sel], y[sel], _MARKERS[k], color=_COLORS[k], ms=7, label=f"steady, throttle {k} (MAPE {m:.2f}%)")
-        axr.plot(w[sel], 100.0 * (y[sel] - fit(w[sel])) / fit(w[sel]), _MARKERS[k], color=_COLORS[k])
-        sub = ident.fit.by_direction.get(k)
-        if sub is not None:
-            ax.plot(wg, sub[quantity](wg), "--", lw=0.8, color=_COLORS[k], label=f"fit of {k} points only")
-    unit = fit.unit
+        segs = [s for s in ident.fit_segments if s.branch == br]
+        w = np.array([s.omega for s in segs])
+        y = np.array([getattr(s, quantity) for s in segs])
+        d = np.array([s.direction for s in segs])
+        wg = np.linspace(bf.omega_min, bf.omega_max, 200)
+        c = fit.coef
+        label = (f"{br} fit: {c[0]:.4g} w|w| {'-' if c[1] < 0 else '+'} {abs(c[1]):.3g} w "
+                 f"{'-' if c[2] < 0 else '+'} {abs(c[2]):.3g}")
+        ax.plot(wg, fit(wg), "k-" if br == "forward" else "b-", label=label)
+        ax.fill_between(wg, fit(wg) - fit.band(wg), fit(wg) + fit.band(wg), color="k", alpha=0.12,
+                        label=f"95% confidence band ({br})")
+        for k in ("up", "down"):
+            sel = d == k
+            if not np.any(sel):
+                continue
+            m = bf.mape[quantity][k]
+            ax.plot(w[sel], y[sel], _MARKERS[k], color=_COLORS[k], ms=6,
+                    label=f"{br} steady, {k} (MAPE {m:.2f}%)")
+            axr.plot(w[sel], 100.0 * (y[sel] - fit(w[sel])) / fit(w[sel]), _MARKERS[k], color=_COLORS[k])
+            sub = bf.by_direction.get(k)
+            if sub is not None and quantity in sub:
+                ax.plot(wg, sub[quantity](wg), "--", lw=0.8, color=_COLORS[k], label=f"fit of {br} {k} points only")
     ax.set_ylabel(f"{quantity} [{unit}]")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     axr.axhline(0.0, color="k", lw=0.8)
     axr.set_ylabel("residual [%]")
     axr.set_xlabel("omega [rad/s]")
     axr.grid(alpha=0.3)
-    status = "" if ident.fit.ok else " (REFUSED)"
-    ax.set_title(f"{ident.medium} {quantity} vs rotor speed{status}", fontsize=10)
+    status = "" if ident.ok else " (REFUSED)"
+    ax.set_title(f"{ident.medium} {quantity} vs rotor speed{status}: {Path(ident.bench.path).name}", fontsize=10)
     return fig
 
 
+def plot_names(ident: Identification) -> list[str]:
+    """The PNG files :func:`save_plots` writes for this identification."""
+    return ([] if ident.is_table else ["signals.png"]) + ["fit_thrust.png"] + \
+        (["fit_torque.png"] if ident.has_torque else [])
+
+
 def save_plots(ident: Identification, out_dir: str | Path) -> list[Path]:
-    """Write ``signals.png``, ``fit_thrust.png`` and ``fit_torque.png`` into ``out_dir``.
+    """Write ``signals.png`` (time series only), ``fit_thrust.png`` and ``fit_torque.png`` (with torque).
 
     Returns
     -------
@@ -125,8 +151,10 @@ def save_plots(ident: Identification, out_dir: str | Path) -> list[Path]:
     """
     out = Path(out_dir)
     files = []
-    for name, fig in (("signals.png", plot_signals(ident)), ("fit_thrust.png", plot_fit(ident, "thrust")),
-                      ("fit_torque.png", plot_fit(ident, "torque"))):
+    makers = {"signals.png": plot_signals, "fit_thrust.png": lambda r: plot_fit(r, "thrust"),
+              "fit_torque.png": lambda r: plot_fit(r, "torque")}
+    for name in plot_names(ident):
+        fig = makers[name](ident)
         path = out / name
         fig.savefig(path, dpi=110)
         files.append(path)

@@ -71,13 +71,20 @@ class Segment:
     t_start, t_stop
         Times [s].
     omega, thrust, torque
-        Segment means: rotor speed [rad/s], thrust [N], reaction torque [N m].
+        Segment means: rotor speed [rad/s], thrust [N], reaction torque [N m] (``nan`` when the
+        recording has no torque).
     omega_std, thrust_std, torque_std
         Standard deviations within the segment (same units).
     throttle
-        Mean throttle [-], ``nan`` without a throttle channel.
+        Mean command (fraction or us), ``nan`` without a command channel.
     direction
         ``"up"``, ``"down"`` or ``"rest"``.
+    branch
+        ``"forward"`` (positive speed and thrust) or ``"reverse"`` (negative speed and thrust).
+    n_thrust, n_torque
+        Number of native thrust and torque samples averaged (1 for a table row).
+    line
+        File line of a steady-point table row (0 for a time-series segment).
     """
 
     start: int
@@ -92,6 +99,10 @@ class Segment:
     torque_std: float
     throttle: float
     direction: str
+    branch: str = "forward"
+    n_thrust: int = 0
+    n_torque: int = 0
+    line: int = 0
 
 
 def _half_window_change(x: np.ndarray, h: int) -> np.ndarray:
@@ -108,7 +119,7 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
 
 
-def find_steady_segments(t: np.ndarray, omega: np.ndarray, thrust: np.ndarray, torque: np.ndarray,
+def find_steady_segments(t: np.ndarray, omega: np.ndarray, thrust: np.ndarray, torque: np.ndarray | None,
                          throttle: np.ndarray | None = None,
                          options: SegmentOptions = SegmentOptions()) -> list[Segment]:
     """Find the steady-state segments of a step recording.
@@ -120,7 +131,8 @@ def find_steady_segments(t: np.ndarray, omega: np.ndarray, thrust: np.ndarray, t
     omega
         Rotor speed on ``t`` [rad/s], shape (n,).
     thrust, torque
-        Filtered thrust [N] and torque [N m] on ``t``, shape (n,).
+        Filtered thrust [N] and torque [N m] on ``t``, shape (n,) (torque may be ``None``; only
+        rotor speed and thrust decide what is steady).
     throttle
         Throttle on ``t`` [-], shape (n,), or ``None``.
     options
@@ -171,9 +183,10 @@ def find_steady_segments(t: np.ndarray, omega: np.ndarray, thrust: np.ndarray, t
         label = "rest" if abs(w_means[k]) <= options.rest_frac * w_top else direction
         segments.append(Segment(
             start=a, stop=b, t_start=float(t[a]), t_stop=float(t[b - 1]),
-            omega=float(w_means[k]), thrust=float(np.mean(thrust[a:b])), torque=float(np.mean(torque[a:b])),
+            omega=float(w_means[k]), thrust=float(np.mean(thrust[a:b])),
+            torque=float(np.mean(torque[a:b])) if torque is not None else float("nan"),
             omega_std=float(np.std(omega[a:b])), thrust_std=float(np.std(thrust[a:b])),
-            torque_std=float(np.std(torque[a:b])),
+            torque_std=float(np.std(torque[a:b])) if torque is not None else float("nan"),
             throttle=float(np.mean(throttle[a:b])) if throttle is not None else float("nan"),
             direction=label))
     return segments
