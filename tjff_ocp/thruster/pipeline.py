@@ -10,7 +10,8 @@ when its own sample rate carries the filter's stop band (``f_stop < fs / 2``); a
 samples inside the segment (averaging is then the low-pass; the segment's standard error says
 how well it is known). The steady segments are found on a uniform grid at the rate of the
 faster of the rotor-speed and thrust streams, with a test window of at least six samples of
-the slower one; the segment means are then taken from each channel's own samples.
+the slower one; the segment means are then taken from each channel's own samples (the speed's
+as the median, which ignores the drop-outs of optical and electrical speed probes).
 """
 from __future__ import annotations
 
@@ -208,12 +209,13 @@ def _channel(name: str, t: np.ndarray, x: np.ndarray, options: IdentifyOptions) 
     return Channel(name, t, x, t, x, None, fs)
 
 
-def _mean_in(t: np.ndarray, x: np.ndarray, a: float, b: float) -> tuple[float, float, int]:
+def _mean_in(t: np.ndarray, x: np.ndarray, a: float, b: float, robust: bool = False) -> tuple[float, float, int]:
+    """Mean (or median), standard deviation and count of the samples with ``a <= t <= b``."""
     k0, k1 = np.searchsorted(t, a, side="left"), np.searchsorted(t, b, side="right")
     v = x[k0:k1]
     if v.size == 0:
         return float("nan"), float("nan"), 0
-    return float(np.mean(v)), float(np.std(v)), int(v.size)
+    return float(np.median(v) if robust else np.mean(v)), float(np.std(v)), int(v.size)
 
 
 def _segments(bench: BenchData, channels: dict[str, Channel], options: IdentifyOptions
@@ -239,7 +241,7 @@ def _segments(bench: BenchData, channels: dict[str, Channel], options: IdentifyO
     out: list[Segment] = []
     tq = channels.get("torque")
     for s in raw:
-        w, w_sd, n_w = _mean_in(bench.t_omega, bench.omega, s.t_start, s.t_stop)
+        w, w_sd, n_w = _mean_in(bench.t_omega, bench.omega, s.t_start, s.t_stop, robust=True)
         T, T_sd, n_T = _mean_in(th.t, th.values, s.t_start, s.t_stop)
         Q, Q_sd, n_Q = (_mean_in(tq.t, tq.values, s.t_start, s.t_stop) if tq is not None
                         else (float("nan"), float("nan"), 0))
