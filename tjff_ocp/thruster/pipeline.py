@@ -289,7 +289,8 @@ def _assign_branches(segments: list[Segment], notes: list[str], options: Identif
         return segments
     T_top = max(abs(s.thrust) for s in moving)
     unsigned = all(s.omega >= 0 for s in moving)
-    flip = [s for s in moving if s.thrust < -options.segments.rest_frac * T_top] if unsigned else []
+    reverse_seen = unsigned and any(s.thrust < -options.segments.rest_frac * T_top for s in moving)
+    flip = [s for s in moving if s.thrust < 0] if reverse_seen else []
     if flip:
         notes.append(f"the speed column has no sign; {len(flip)} steady points with negative thrust are taken "
                      "as reverse rotation (negative speed)")

@@ -73,7 +73,8 @@ def plot_signals(ident: Identification) -> Figure:
     for ax in axs:
         _shade(ax, ident)
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper left", fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="upper left", fontsize=8)
     axs[-1].set_xlabel("t [s]")
     fig.suptitle(f"Bench data ({ident.medium}): {Path(ident.bench.path).name}; shaded: steady segments "
                  "(green up, orange down, grey rest); red bars: segment means", fontsize=10)
