@@ -534,7 +534,7 @@ def _series(p: str, hd: _Header, data: dict[str, list[float]], tcol: dict[str, l
     def channel(chan: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         t, x, ln, n = _merge_same_times(np.asarray(tcol[chan]), np.asarray(data[chan]), np.asarray(lcol[chan]))
         if n:
-            notes.append(f"{hd.label[chan]}: {n} samples with a repeated time stamp averaged")
+            notes.append(f"{hd.label[chan]}: {n} sample{'s' if n > 1 else ''} with a repeated time stamp averaged")
         return t, x, ln
 
     t, thrust, la = channel("thrust")
