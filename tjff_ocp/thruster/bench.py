@@ -23,11 +23,13 @@ time                ``t``, ``time``                         s, ms, us
 thrust              ``thrust``, ``force``                   N, mN, gf (g), kgf (kg, Kg f), lbf, ozf
 torque (optional)   ``torque``                              N m (N·m, Nm, N*m, N.m), N mm, mN m,
                                                             kgf cm, gf cm, lbf in, lbf ft, ozf in
-rotor speed         ``omega``, ``speed``, ``rpm``           rad/s, rpm, rev/s
+rotor speed         ``omega``, ``speed``, ``rpm``,          rad/s, rpm, rev/s
+                    ``motor speed``, ``rotation speed``
 electrical speed    ``motor electrical speed``              rpm (see ``poles``)
 optical speed       ``motor optical speed``                 rpm
 speed sample time   ``t_omega``                             s, ms
-command (optional)  ``throttle``, ``esc signal``, ``pwm``   fraction (-, 1), %, us
+command (optional)  ``throttle``, ``esc signal``, ``esc``,  fraction (-, 1), %, us
+                    ``pwm``, ``command``
 ==================  =====================================  ==========================================
 
 Lines starting with ``#`` are comments. Other columns are ignored and listed in
@@ -78,16 +80,16 @@ _SHOWN = {"t": "s, ms, us", "thrust": "N, mN, gf, g, kgf, lbf, ozf",
           "torque": "N m (N·m, Nm), N mm, mN m, kgf cm, gf cm, lbf in, lbf ft, ozf in",
           "omega": "rad/s, rpm, rev/s", "omega_electrical": "RPM", "omega_optical": "RPM, rad/s",
           "t_omega": "s, ms", "throttle": "- (fraction), %, us (PWM)"}
-_SI_UNIT = {"t": "s", "thrust": "N", "torque": "N m", "omega": "rad/s", "t_omega": "s", "throttle": "-"}
 #: Header name (lower case, single spaces) -> canonical channel.
 _ALIASES = {"t": "t", "time": "t", "thrust": "thrust", "force": "thrust", "torque": "torque",
             "omega": "omega", "speed": "omega", "rotor speed": "omega", "propeller speed": "omega",
-            "rpm": "omega", "motor electrical speed": "omega_electrical", "electrical speed": "omega_electrical",
+            "rpm": "omega", "motor speed": "omega", "rotation speed": "omega",
+            "motor electrical speed": "omega_electrical", "electrical speed": "omega_electrical",
             "motor optical speed": "omega_optical", "optical speed": "omega_optical",
-            "t_omega": "t_omega", "throttle": "throttle", "esc signal": "throttle", "pwm": "throttle",
-            "command": "throttle"}
+            "t_omega": "t_omega", "throttle": "throttle", "esc signal": "throttle", "esc": "throttle",
+            "pwm": "throttle", "command": "throttle"}
 #: Unit implied by a header name without a unit.
-_IMPLIED_UNIT = {"rpm": "rpm", "pwm": "us", "motor electrical speed": "rpm", "electrical speed": "rpm",
+_IMPLIED_UNIT = {"rpm": "rpm", "pwm": "us", "esc": "us", "motor electrical speed": "rpm", "electrical speed": "rpm",
                  "motor optical speed": "rpm", "optical speed": "rpm"}
 #: Columns only the RCbenchmark / Tyto software writes (for format detection).
 _RCBENCH_NAMES = ("motor electrical speed", "motor optical speed", "esc signal")
@@ -573,6 +575,8 @@ def _series(p: str, hd: _Header, data: dict[str, list[float]], tcol: dict[str, l
     t_thr = thr = None
     if "throttle" in hd.index and data["throttle"]:
         t_thr, thr, _ = channel("throttle")
+    elif "throttle" in hd.index:
+        notes.append(f"'{hd.label['throttle']}' is empty: up/down directions from the rotor speed")
     fmt = "rcbench" if hd.rcbench else "timeseries"
     return BenchData(path=p, t=t, thrust=thrust, torque=torque, t_omega=t_om, omega=om * w_factor,
                      t_throttle=t_thr, throttle=thr, ignored_columns=ignored, lines=la, t_torque=t_torque,

@@ -246,7 +246,8 @@ def run(args: argparse.Namespace) -> int:
         write_fragment(ident, stale)
         written.append(stale)
     else:
-        why = "torque not identified (no torque column)" if not ident.has_torque else "no forward curve"
+        why = ("torque not identified (no torque column)" if not ident.has_torque else
+               "no forward curve (all thrust negative: --thrust-sign -1 if the load cell points against the thrust)")
         note = f"; the existing {stale.name} is from an earlier run" if stale.exists() else ""
         print(f"no vehicle-file fragment written: {why}; the vehicle file needs K_t and K_q "
               f"(the coefficients are in {out / 'fit.json'}){note}")

@@ -294,6 +294,9 @@ def _assign_branches(segments: list[Segment], notes: list[str], options: Identif
     if flip:
         notes.append(f"the speed column has no sign; {len(flip)} steady points with negative thrust are taken "
                      "as reverse rotation (negative speed)")
+        if len(flip) == len(moving):
+            notes.append("every steady point has negative thrust: if the propeller turns one way only, the load "
+                         "cell's axis points against the thrust (use --thrust-sign -1)")
     out = []
     for s in segments:
         if s in flip:
