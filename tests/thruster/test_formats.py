@@ -113,6 +113,10 @@ def test_unknown_units_and_unnamed_columns_are_one_line_errors(tmp_path: Path) -
     p = _write(tmp_path / "v.csv", "Time (s),Thrust (N),RPM,\n0,1,1000,\n0.1,1,1000,7\n")
     with pytest.raises(DataError, match=r"v.csv:3: column 4: this column has no header but holds data \('7'\)"):
         read_bench(p)
+    p = _write(tmp_path / "z.csv", "Time (s),Thrust (gf),Motor Electrical Speed (RPM),\n" + "\n".join(
+        f"{0.1 * i:.1f},{i},0," for i in range(20)) + "\n")
+    with pytest.raises(DataError, match=r"z.csv: Motor Electrical Speed \(RPM\): the rotor-speed column holds only zeros"):
+        read_bench(p)
     p = _write(tmp_path / "w.csv", "t [s],omega [rad/s],thrust [N]\n" + "\n".join(f"{i},1,1" for i in range(20)))
     with pytest.raises(DataError, match=r"w.csv:1: does not look like an RCbenchmark export"):
         read_bench(p, fmt="rcbench")
@@ -223,3 +227,14 @@ def test_wide_coefficient_intervals_are_refused(tmp_path: Path) -> None:
     assert any(x.startswith("thrust: K_t1 = ") and "(95% CI, limit +-50%, --max-ci)" in x for x in r.problems), r.problems
     loose = identify(read_bench(p), "water", IdentifyOptions(branches="forward", max_ci=50.0))
     assert not any("--max-ci" in x for x in loose.problems)
+
+
+def test_help_names_formats_units_and_examples(capsys: pytest.CaptureFixture[str]) -> None:
+    parser = argparse.ArgumentParser(prog="tjff-ocp")
+    cli.register(parser.add_subparsers(dest="command", required=True))
+    with pytest.raises(SystemExit):
+        parser.parse_args(["fit-thruster", "--help"])
+    text = " ".join(capsys.readouterr().out.split())    # argparse wraps the lines
+    for needle in ("examples:", "--format table", "Thrust (gf)", "[rad/s]", "--poles N", "--branches",
+                   "--max-ci FRAC", "not filtered", "95% confidence"):
+        assert needle in text, needle

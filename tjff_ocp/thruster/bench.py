@@ -495,6 +495,9 @@ def read_bench(path: str | Path, fmt: str = "auto", gear_ratio: float = 1.0, pol
         source += f" / gear ratio {gear_ratio:g}"
     if not data[want]:
         raise DataError(p, "the rotor-speed column is empty", key=hd.label[want])
+    if not any(v != 0 for v in data[want]):
+        raise DataError(p, "the rotor-speed column holds only zeros (no speed probe connected?); the curves are "
+                        "fitted against the propeller speed", key=hd.label[want])
     torque_col = "torque" in hd.index and len(data["torque"]) > 0
     if "torque" in hd.index and not torque_col:
         notes.append(f"'{hd.label['torque']}' is empty: torque not identified")

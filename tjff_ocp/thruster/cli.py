@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
 from pathlib import Path
 
 from tjff_ocp.errors import SolveError, TjffError
@@ -80,12 +81,12 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "fit-thruster", help="fit thrust and torque curves (eqs. 30-31) to bench data (paper section 5.1)",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        description="Identify T(omega) [N] and Q(omega) [N m] of one propulsion unit (omega = propeller "
-                    "speed [rad/s]) from a throttle-step bench recording or a table of steady points: "
-                    "zero-phase low-pass filter where the sample rate allows it, steady segments, forward "
-                    "and reverse quadratic fits with 95%% confidence intervals, MAPE (eq. 34) for throttle "
-                    "up and down. Formats (time series, RCbenchmark/Tyto exports, steady-point tables), "
-                    "units and refusals: docs/thruster_identification.md.",
+        description=textwrap.fill(
+            "Identify T(omega) [N] and Q(omega) [N m] of one propulsion unit (omega = propeller speed [rad/s]) "
+            "from a throttle-step bench recording or a table of steady points: zero-phase low-pass filter where "
+            "the sample rate allows it, steady segments, forward and reverse quadratic fits with 95% confidence "
+            "intervals, MAPE (eq. 34) for throttle up and down. Formats (time series, RCbenchmark/Tyto exports, "
+            "steady-point tables), units and refusals: docs/thruster_identification.md.", width=90),
         epilog="examples:\n"
                "  tjff-ocp fit-thruster bench_water.csv --medium water --out results/unit1_water --tare\n"
                "  tjff-ocp fit-thruster Log_2019-11-05_171350.csv --medium air --out results/t7056\n"
