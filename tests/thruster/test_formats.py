@@ -238,3 +238,19 @@ def test_help_names_formats_units_and_examples(capsys: pytest.CaptureFixture[str
     for needle in ("examples:", "--format table", "Thrust (gf)", "[rad/s]", "--poles N", "--branches",
                    "--max-ci FRAC", "not filtered", "95% confidence"):
         assert needle in text, needle
+
+
+def test_optical_probe_preferred_and_poles_convert_electrical_speed(tmp_path: Path) -> None:
+    """Both probes: the optical one (mechanical) is used and the electrical/optical ratio noted;
+    --speed electrical with --poles 14 divides the commutation rpm by 7 and gives the same speeds."""
+    rows = [f"{0.05 * i:.2f},{1.0 + 0.01 * i:.3f},{7 * (3000 + 10 * i)},{3000 + 10 * i}," for i in range(40)]
+    p = _write(tmp_path / "both.csv", "Time (s),Thrust (N),Motor Electrical Speed (RPM),Motor Optical Speed (RPM),\n"
+               + "\n".join(rows) + "\n")
+    opt = read_bench(p)
+    assert opt.speed_source == "Motor Optical Speed (RPM)"
+    assert any("electrical / optical speed = 7 (median)" in n for n in opt.notes)
+    ele = read_bench(p, speed="electrical", poles=14)
+    np.testing.assert_allclose(ele.omega, opt.omega, rtol=1e-12)
+    assert ele.omega[0] == pytest.approx(3000 * RPM)
+    with pytest.raises(DataError, match="--poles must be an even number"):
+        read_bench(p, speed="electrical", poles=7)
