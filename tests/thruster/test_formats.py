@@ -254,3 +254,27 @@ def test_optical_probe_preferred_and_poles_convert_electrical_speed(tmp_path: Pa
     assert ele.omega[0] == pytest.approx(3000 * RPM)
     with pytest.raises(DataError, match="--poles must be an even number"):
         read_bench(p, speed="electrical", poles=7)
+
+
+def test_each_channel_filtered_at_its_own_rate() -> None:
+    """1000 Hz thrust is filtered (3rd order at 1000 Hz); torque logged at 9.7 Hz on other rows is
+    averaged unfiltered; both curves recovered. (9.7 Hz, not 10 Hz: the synthetic vibration lines
+    at 60-120 Hz are multiples of 10 Hz and would alias to a constant offset per step, as they would
+    on any load cell sampled without an anti-alias filter at a submultiple of the vibration.)"""
+    from dataclasses import replace
+
+    from tjff_ocp.thruster.synth import preset, synth_bench
+
+    spec = preset("air", seed=1, hysteresis_thrust=0.0, hysteresis_torque=0.0, hysteresis_omega=0.0)
+    d = synth_bench(spec)
+    k = np.arange(3, d.t.size, 103)                    # 9.7 Hz, offset from the thrust rows
+    slow = replace(d, torque=d.torque[k], t_torque=d.t[k] + 2e-4)
+    r = identify(slow, "air")
+    assert r.channels["thrust"].design is not None and r.channels["thrust"].design.order == 3
+    assert r.channels["thrust"].design.fs == pytest.approx(1000.0)
+    assert r.channels["torque"].design is None and r.channels["torque"].fs == pytest.approx(1000 / 103)
+    assert r.ok
+    assert r.fit.thrust.coef[0] == pytest.approx(spec.K_t[0], rel=0.03)
+    w = np.linspace(0.5 * (r.fit.omega_min + r.fit.omega_max), r.fit.omega_max, 20)
+    np.testing.assert_allclose(r.fit.torque(w), spec.torque(w), rtol=0.03)
+    assert all(s.n_torque >= 10 for s in r.fit_segments)
