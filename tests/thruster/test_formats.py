@@ -278,3 +278,16 @@ def test_each_channel_filtered_at_its_own_rate() -> None:
     w = np.linspace(0.5 * (r.fit.omega_min + r.fit.omega_max), r.fit.omega_max, 20)
     np.testing.assert_allclose(r.fit.torque(w), spec.torque(w), rtol=0.03)
     assert all(s.n_torque >= 10 for s in r.fit_segments)
+
+
+def test_windows_1252_export_is_read_and_binary_files_refused(tmp_path: Path) -> None:
+    rows = [f"{0.1 * i:.1f},,{100 + i},{3000 + 10 * i}," for i in range(20)]
+    p = tmp_path / "cp.csv"
+    p.write_bytes(("Time (s),ESC signal (µs),Thrust (gf),Motor Electrical Speed (RPM),\n" + "\n".join(rows)
+                   + "\n").encode("cp1252"))
+    b = read_bench(p)
+    assert "not UTF-8: decoded as Windows-1252" in b.notes and b.thrust[0] == pytest.approx(0.1 * G0)
+    q = tmp_path / "log.BIN"
+    q.write_bytes(b"\xa3\x95\x80\x80\x00\x00" * 100)
+    with pytest.raises(DataError, match=r"log.BIN: binary file, not a CSV table"):
+        read_bench(q)

@@ -40,6 +40,7 @@ the file, the line and the column, in one line.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import re
 from dataclasses import dataclass, field
@@ -323,27 +324,37 @@ def _merge_same_times(t: np.ndarray, x: np.ndarray, lines: np.ndarray) -> tuple[
     return tu, xs, lines[first], int(t.size - tu.size)
 
 
-def _read_rows(path: str, p: Path) -> tuple[_Header | None, list[tuple[int, list[str]]], int]:
+def _decode(path: str, p: Path) -> tuple[str, str | None]:
+    """The file's text: UTF-8 (with or without byte-order mark), else Windows-1252 (noted)."""
+    raw = p.read_bytes()
+    if b"\x00" in raw[:65536]:
+        raise DataError(path, "binary file, not a CSV table (a bench export, or a table of steady points, is "
+                        "comma-separated text)")
+    try:
+        return raw.decode("utf-8-sig"), None
+    except UnicodeDecodeError:
+        return raw.decode("cp1252", errors="replace"), "not UTF-8: decoded as Windows-1252"
+
+
+def _read_rows(path: str, p: Path) -> tuple[_Header | None, list[tuple[int, list[str]]], int, str | None]:
     rows: list[tuple[int, list[str]]] = []
     header: _Header | None = None
     header_line = 0
-    with open(p, newline="", encoding="utf-8-sig") as fh:
-        reader = csv.reader(fh)
-        try:
-            for row in reader:
-                line = reader.line_num
-                if not row or all(c.strip() == "" for c in row) or row[0].lstrip().startswith("#"):
-                    continue
-                if header is None:
-                    header = _parse_header(path, row, line)
-                    header_line = line
-                    continue
-                rows.append((line, row))
-        except csv.Error as exc:
-            raise DataError(path, f"CSV syntax error: {exc}", line=reader.line_num) from None
-        except UnicodeDecodeError:
-            raise DataError(path, "not a UTF-8 text file (expected a CSV table)") from None
-    return header, rows, header_line
+    text, note = _decode(path, p)
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        for row in reader:
+            line = reader.line_num
+            if not row or all(c.strip() == "" for c in row) or row[0].lstrip().startswith("#"):
+                continue
+            if header is None:
+                header = _parse_header(path, row, line)
+                header_line = line
+                continue
+            rows.append((line, row))
+    except csv.Error as exc:
+        raise DataError(path, f"CSV syntax error: {exc}", line=reader.line_num) from None
+    return header, rows, header_line, note
 
 
 def _missing(path: str, hd: _Header, header_cells: str, need_time: bool, line: int) -> None:
@@ -405,7 +416,7 @@ def read_bench(path: str | Path, fmt: str = "auto", gear_ratio: float = 1.0, pol
         raise DataError(p, f"gear ratio must be > 0 (got {gear_ratio})")
     if poles is not None and (poles < 2 or poles % 2):
         raise DataError(p, f"--poles must be an even number >= 2 (magnets on the rotor), got {poles}")
-    hd, rows, hline = _read_rows(p, Path(path))
+    hd, rows, hline, enc_note = _read_rows(p, Path(path))
     if hd is None:
         raise DataError(p, "no header row; expected columns t [s], omega [rad/s], thrust [N] (torque [N m] "
                         "optional), an RCbenchmark export, or a table of steady points")
@@ -457,7 +468,7 @@ def read_bench(path: str | Path, fmt: str = "auto", gear_ratio: float = 1.0, pol
             data[chan].append(_number(p, cell, chan, line) * hd.factor[chan])
             tcol[chan].append(ti)
             lcol[chan].append(line)
-    notes: list[str] = []
+    notes: list[str] = [enc_note] if enc_note else []
     # choose the speed source
     if want is None:
         if "omega" in hd.index:
