@@ -122,7 +122,7 @@ def plot_fit(ident: Identification, quantity: str) -> Figure:
                     label=f"{br} steady, {k} (MAPE {m:.2f}%)")
             axr.plot(w[sel], 100.0 * (y[sel] - fit(w[sel])) / fit(w[sel]), _MARKERS[k], color=_COLORS[k])
             sub = bf.by_direction.get(k)
-            if sub is not None and quantity in sub:
+            if sub is not None and quantity in sub and len(bf.by_direction) == 2:   # hysteresis: both directions
                 ax.plot(wg, sub[quantity](wg), "--", lw=0.8, color=_COLORS[k], label=f"fit of {br} {k} points only")
     ax.set_ylabel(f"{quantity} [{unit}]")
     ax.grid(alpha=0.3)
