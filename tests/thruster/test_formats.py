@@ -291,3 +291,22 @@ def test_windows_1252_export_is_read_and_binary_files_refused(tmp_path: Path) ->
     q.write_bytes(b"\xa3\x95\x80\x80\x00\x00" * 100)
     with pytest.raises(DataError, match=r"log.BIN: binary file, not a CSV table"):
         read_bench(q)
+
+
+def test_project_format_round_trip_without_torque(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from tjff_ocp.thruster.bench import write_bench_csv
+    from tjff_ocp.thruster.synth import preset, synth_bench
+
+    d = replace(synth_bench(preset("water", seed=2, n_levels=5, hold=3.0)), torque=None)
+    p = tmp_path / "no_torque.csv"
+    write_bench_csv(p, d)
+    assert "torque" not in p.read_text().splitlines()[0]
+    b = read_bench(p)
+    assert b.fmt == "timeseries" and b.torque is None and b.t.size == d.t.size
+    np.testing.assert_allclose(b.thrust, d.thrust, rtol=1e-5, atol=1e-6)
+    r = identify(b, "water")
+    assert r.ok and r.fit.torque is None
+    w = np.linspace(0.5 * r.fit.omega_max, r.fit.omega_max, 10)       # +-3% hysteresis in this preset
+    np.testing.assert_allclose(r.fit.thrust(w), 9.0e-3 * w ** 2, rtol=0.05)
