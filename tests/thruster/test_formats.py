@@ -310,3 +310,14 @@ def test_project_format_round_trip_without_torque(tmp_path: Path) -> None:
     assert r.ok and r.fit.torque is None
     w = np.linspace(0.5 * r.fit.omega_max, r.fit.omega_max, 10)       # +-3% hysteresis in this preset
     np.testing.assert_allclose(r.fit.thrust(w), 9.0e-3 * w ** 2, rtol=0.05)
+
+
+def test_spreadsheet_title_line_above_the_header_is_skipped(tmp_path: Path) -> None:
+    rows = "\n".join(f"{1500 + 10 * i},{100 * i},{0.001 * i * i:.4f}" for i in range(10))
+    p = _write(tmp_path / "t.csv", "T200 performance at 16 V,,\n\n PWM (µs),RPM,Force (Kg f)\n" + rows + "\n")
+    tab = read_bench(p)
+    assert isinstance(tab, SteadyTable) and tab.lines[0] == 4 and tab.omega.size == 10
+    assert "title line above the header skipped: T200 performance at 16 V" in tab.notes
+    q = _write(tmp_path / "xy.csv", "A title\nx,y\n0,1\n")
+    with pytest.raises(DataError, match=r"xy.csv:2: thrust: missing columns .* \(found: x, y\)$"):
+        read_bench(q)

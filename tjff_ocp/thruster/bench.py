@@ -336,25 +336,50 @@ def _decode(path: str, p: Path) -> tuple[str, str | None]:
         return raw.decode("cp1252", errors="replace"), "not UTF-8: decoded as Windows-1252"
 
 
-def _read_rows(path: str, p: Path) -> tuple[_Header | None, list[tuple[int, list[str]]], int, str | None]:
+def _read_rows(path: str, p: Path) -> tuple[_Header | None, list[tuple[int, list[str]]], int, list[str]]:
+    """The header, the data rows ``(line, cells)``, the header's line, and notes on the decoding."""
     rows: list[tuple[int, list[str]]] = []
     header: _Header | None = None
     header_line = 0
-    text, note = _decode(path, p)
+    text, enc = _decode(path, p)
+    notes = [enc] if enc else []
     reader = csv.reader(io.StringIO(text, newline=""))
+    titles: list[tuple[int, list[str]]] = []
     try:
         for row in reader:
             line = reader.line_num
             if not row or all(c.strip() == "" for c in row) or row[0].lstrip().startswith("#"):
                 continue
             if header is None:
-                header = _parse_header(path, row, line)
-                header_line = line
+                hd = _parse_header(path, row, line)
+                if not hd.index and not _numeric_row(row):
+                    titles.append((line, row))   # a spreadsheet's title line above the header?
+                    continue
+                if not hd.index and titles:      # data follows: the last such line was the header
+                    header_line, title_row = titles.pop()
+                    header = _parse_header(path, title_row, header_line)
+                    rows.append((line, row))
+                    continue
+                header, header_line = hd, line
                 continue
             rows.append((line, row))
     except csv.Error as exc:
         raise DataError(path, f"CSV syntax error: {exc}", line=reader.line_num) from None
-    return header, rows, header_line, note
+    if header is None and titles:
+        header, header_line = _parse_header(path, titles[0][1], titles[0][0]), titles[0][0]
+        rows = titles[1:] + rows
+    elif titles:
+        shown = " | ".join(",".join(c.strip() for c in r if c.strip()) for _, r in titles)
+        notes.append(f"title line{'s' if len(titles) > 1 else ''} above the header skipped: {shown[:80]}")
+    return header, rows, header_line, notes
+
+
+def _numeric_row(row: list[str]) -> bool:
+    """True if every non-empty cell is a number (a data row, not a title)."""
+    try:
+        return all(float(c) is not None for c in row if c.strip())
+    except ValueError:
+        return False
 
 
 def _missing(path: str, hd: _Header, header_cells: str, need_time: bool, line: int) -> None:
@@ -416,12 +441,11 @@ def read_bench(path: str | Path, fmt: str = "auto", gear_ratio: float = 1.0, pol
         raise DataError(p, f"gear ratio must be > 0 (got {gear_ratio})")
     if poles is not None and (poles < 2 or poles % 2):
         raise DataError(p, f"--poles must be an even number >= 2 (magnets on the rotor), got {poles}")
-    hd, rows, hline, enc_note = _read_rows(p, Path(path))
+    hd, rows, hline, read_notes = _read_rows(p, Path(path))
     if hd is None:
         raise DataError(p, "no header row; expected columns t [s], omega [rad/s], thrust [N] (torque [N m] "
                         "optional), an RCbenchmark export, or a table of steady points")
-    cells = ", ".join(n for n in (hd.label.get(k) for k in hd.index) if n)
-    cells = ", ".join([cells] + hd.ignored) if hd.ignored else cells
+    cells = ", ".join([hd.label[k] for k in hd.index] + hd.ignored)
     is_table = fmt == "table" or (fmt == "auto" and "t" not in hd.index)
     if fmt == "rcbench" and not hd.rcbench:
         raise DataError(p, "does not look like an RCbenchmark export (no 'Motor Electrical Speed', "
@@ -468,7 +492,7 @@ def read_bench(path: str | Path, fmt: str = "auto", gear_ratio: float = 1.0, pol
             data[chan].append(_number(p, cell, chan, line) * hd.factor[chan])
             tcol[chan].append(ti)
             lcol[chan].append(line)
-    notes: list[str] = [enc_note] if enc_note else []
+    notes: list[str] = list(read_notes)
     # choose the speed source
     if want is None:
         if "omega" in hd.index:
