@@ -422,7 +422,8 @@ def identify(bench: BenchData | SteadyTable, medium: str, options: IdentifyOptio
     if not segments:
         raise DataError(bench.path, f"no steady-state segments found (each throttle level must hold rotor speed "
                         f"and thrust within {100 * so.rel_tol:g}% for at least {so.min_duration + window + 2 * so.trim:.3g} s); "
-                        "is this a step recording?")
+                        "is this a step recording? (shorter holds: lower --min-duration, --window, --trim; noisier "
+                        "data: raise --rel-tol, --range-tol)")
     tare = (0.0, 0.0)
     if options.tare:
         rest = [s for s in segments if s.direction == "rest"]
