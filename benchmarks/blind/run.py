@@ -1,0 +1,204 @@
+"""Blind evaluation of ``tjff-ocp identify`` on records from an independent truth (issue 12, item 6).
+
+Each case draws an effect (or none), its magnitude, an excitation family (multisine, random steps,
+pilot-like doublets) and a sensor set (full state or IMU + depth) from a fixed seed. The truth
+simulator (:mod:`benchmarks.blind.truth`) makes a record for ``identify`` and a second, unseen one
+(another excitation seed). ``tjff-ocp identify`` runs as a user would run it, through the command
+line; its verdict is classified (:func:`benchmarks.blind.score.classify`), and the held-out error of
+the nominal and of the augmented vehicle file is measured independently on the unseen record
+(:func:`benchmarks.blind.score.kstep_error`).
+
+Run::
+
+    python3 -m benchmarks.blind.run --cases 24 --seed 7 --out out/blind            # full (slow)
+    python3 -m benchmarks.blind.run --cases 4 --duration 20 --out out/blind_small  # smoke
+
+Writes ``cases.csv`` (one row per case, as it finishes), ``confusion.json`` and ``confusion.md``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.blind.score import OUT_OF_LIBRARY, VERDICT_CLASSES, Verdict, classify, kstep_error
+from benchmarks.blind.truth import Effect, TruthConfig, simulate_record
+
+#: The effect draws: name -> function(rng) -> Effect (magnitudes randomized over physical ranges).
+DRAWS = {
+    "none": None,
+    "tether": lambda r: Effect("tether", {"k": r.uniform(0.6, 2.0), "c": r.uniform(0.2, 1.0), "dx": r.choice([-1.0, 1.0])},
+                               in_library=False),
+    "damaged_prop": lambda r: Effect("damaged_prop", {"rotor": float(r.integers(1, 5)), "eta": r.uniform(0.65, 0.85)}),
+    "payload": lambda r: Effect("payload", {"m": r.uniform(0.08, 0.2), "dz": r.uniform(0.02, 0.04)}),
+    "rotor_lag": lambda r: Effect("rotor_lag", {"tau": r.uniform(0.06, 0.2)}),
+    "servo_lag": lambda r: Effect("servo_lag", {"tau": r.uniform(0.04, 0.12)}),
+    "current": lambda r: Effect("current", {"V": r.uniform(0.08, 0.2), "chi": r.uniform(-np.pi, np.pi)}),
+    "cg_shift": lambda r: Effect("cg_shift", {"dx": r.uniform(1.5, 3.5) * r.choice([-1, 1]) * 1e-3,
+                                              "dy": r.uniform(1.5, 3.5) * r.choice([-1, 1]) * 1e-3}),
+    "buoyancy": lambda r: Effect("buoyancy", {"dV": r.uniform(0.006, 0.02) * r.choice([-1, 1]) * 1.67e-3}),
+    "drift_force": lambda r: Effect("drift_force", {"F1": r.uniform(0.3, 0.8), "dir": r.uniform(-np.pi, np.pi)},
+                                    in_library=False),
+}
+#: Combined cases (pairs of the draws above).
+COMBOS = (("rotor_lag", "cg_shift"), ("current", "servo_lag"))
+EXCITATIONS = ("multisine", "steps", "doublets")
+SENSORS = ("full_state", "imu_depth")
+
+
+def draw_cases(n: int, seed: int) -> list[dict]:
+    """``n`` randomized cases; every effect, and the negative control, appear in turn."""
+    rng = np.random.default_rng(seed)
+    kinds = list(DRAWS) + [c for c in COMBOS]
+    cases = []
+    for i in range(n):
+        kind = kinds[i % len(kinds)]
+        names = kind if isinstance(kind, tuple) else (() if kind == "none" else (kind,))
+        effects = tuple(DRAWS[k](rng) for k in names)
+        cases.append({"id": i, "effects": effects, "excitation": EXCITATIONS[int(rng.integers(3))],
+                      "excitation_unseen": EXCITATIONS[int(rng.integers(3))],
+                      "sensors": SENSORS[int(rng.integers(2))], "amplitude": float(rng.uniform(0.7, 1.2)),
+                      "depth": float(rng.uniform(0.8, 1.6)), "seed": int(rng.integers(1 << 30))})
+    return cases
+
+
+def _describe(effects: tuple[Effect, ...]) -> str:
+    return " + ".join(f"{e.name}(" + ", ".join(f"{k}={v:.4g}" for k, v in e.values.items()) + ")" for e in effects) or "none"
+
+
+def run_case(case: dict, out: Path, duration: float, rate: float, timeout: float, extra_args: list[str]) -> dict:
+    """Make the two records of one case, run identify, classify, score the held-out error."""
+    d = out / f"case_{case['id']:03d}"
+    d.mkdir(parents=True, exist_ok=True)
+    common = dict(effects=case["effects"], duration=duration, rate=rate, sensors=case["sensors"],
+                  amplitude=case["amplitude"], depth=case["depth"])
+    rec = simulate_record(TruthConfig(excitation=case["excitation"], seed=case["seed"], **common))
+    unseen = simulate_record(TruthConfig(excitation=case["excitation_unseen"], seed=case["seed"] + 1, **common))
+    rec.write_csv(d / "train.csv")
+    t0 = time.time()
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    try:
+        proc = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", "identify", str(d / "train.csv"), "--out",
+                               str(d / "ident"), *extra_args], capture_output=True, text=True, timeout=timeout, env=env)
+        code, err_tail = proc.returncode, (proc.stderr.strip().splitlines() or [""])[-1]
+    except subprocess.TimeoutExpired:
+        code, err_tail = -9, f"timeout after {timeout:.0f} s"
+    wall = time.time() - t0
+    rep_path = d / "ident" / "report.json"
+    verdict, names, descs = "none", (), ()
+    if rep_path.exists():
+        rep = json.loads(rep_path.read_text())
+        verdict = rep.get("verdict", "none")
+        acc = rep.get("accepted_effects", [])
+        names = tuple(a.get("name", "") for a in acc)
+        descs = tuple(str(a.get("description", "")) + " " + str(a.get("title", "")) + " " + str(a.get("equation", ""))
+                      for a in acc)
+    v = Verdict(code, verdict, names, descs)
+    cls = classify(tuple(e.name for e in case["effects"]), v)
+    row = {"id": case["id"], "truth": _describe(case["effects"]),
+           "truth_kind": "+".join(e.name for e in case["effects"]) or "none",
+           "out_of_library": any(e.name in OUT_OF_LIBRARY for e in case["effects"]),
+           "excitation": case["excitation"], "sensors": case["sensors"], "exit_code": code, "verdict": verdict,
+           "accepted": ";".join(names), "class": cls, "identify_wall_s": round(wall, 1), "stderr_last": err_tail}
+    # independent held-out error on the unseen record: nominal vs the written vehicle file
+    row["kstep_nominal"] = kstep_error(None, unseen)
+    aug = d / "ident" / "vehicle_augmented.yaml"
+    if aug.exists() and verdict == "effect_found":
+        try:
+            row["kstep_augmented"] = kstep_error(aug, unseen)
+        except Exception as exc:  # the written file must load: if it does not, that is a finding
+            row["kstep_augmented"] = float("nan")
+            row["stderr_last"] = f"augmented vehicle file unusable: {exc}"
+        row["error_ratio"] = row["kstep_nominal"] / row["kstep_augmented"]
+    else:
+        row["kstep_augmented"] = float("nan")
+        row["error_ratio"] = float("nan")
+    return row
+
+
+def summarize(rows: list[dict]) -> dict:
+    """Confusion matrix (truth kind x verdict class) and the headline rates."""
+    kinds = sorted({r["truth_kind"] for r in rows})
+    matrix = {k: {c: sum(1 for r in rows if r["truth_kind"] == k and r["class"] == c) for c in VERDICT_CLASSES}
+              for k in kinds}
+    n = len(rows)
+    neg = [r for r in rows if r["truth_kind"] == "none"]
+    ool = [r for r in rows if r["out_of_library"]]
+    present = [r for r in rows if r["truth_kind"] != "none" and r["class"] == "right" and np.isfinite(r["error_ratio"])]
+    return {
+        "cases": n,
+        "right_rate": sum(r["class"] == "right" for r in rows) / max(n, 1),
+        "negative_control_right_rate": (sum(r["class"] == "right" for r in neg) / len(neg)) if neg else None,
+        "out_of_library_confident_wrong": sum(r["class"] == "wrong_confident" for r in ool),
+        "wrong_confident_total": sum(r["class"] == "wrong_confident" for r in rows),
+        "error_ratio_min_where_right": min((r["error_ratio"] for r in present), default=None),
+        "error_ratio_median_where_right": float(np.median([r["error_ratio"] for r in present])) if present else None,
+        "identify_wall_s_max": max((r["identify_wall_s"] for r in rows), default=None),
+        "identify_wall_s_median": float(np.median([r["identify_wall_s"] for r in rows])) if rows else None,
+        "matrix": matrix,
+    }
+
+
+def _markdown(summary: dict, rows: list[dict]) -> str:
+    cls = VERDICT_CLASSES
+    lines = ["| truth | " + " | ".join(cls) + " |", "|---|" + "---|" * len(cls)]
+    for k, v in summary["matrix"].items():
+        lines.append(f"| {k} | " + " | ".join(str(v[c]) for c in cls) + " |")
+    lines += ["", f"right {summary['right_rate']:.0%} of {summary['cases']}; negative control right "
+                  f"{summary['negative_control_right_rate']}; confident wrong on out-of-library effects "
+                  f"{summary['out_of_library_confident_wrong']}; error ratio (nominal / augmented, unseen run) "
+                  f"min {summary['error_ratio_min_where_right']}, median {summary['error_ratio_median_where_right']}; "
+                  f"identify wall time median {summary['identify_wall_s_median']} s, max {summary['identify_wall_s_max']} s",
+              "", "| id | truth | excitation | sensors | verdict | accepted | class | ratio | wall s |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['id']} | {r['truth']} | {r['excitation']} | {r['sensors']} | {r['verdict']} | "
+                     f"{r['accepted']} | {r['class']} | {r['error_ratio']:.2f} | {r['identify_wall_s']} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", type=int, default=24)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--duration", type=float, default=60.0, help="record length [s]")
+    ap.add_argument("--rate", type=float, default=100.0, help="log rate [Hz]")
+    ap.add_argument("--timeout", type=float, default=600.0, help="per identify run [s]")
+    ap.add_argument("--only", default="", help="comma-separated truth kinds to keep (e.g. none,tether)")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("identify_args", nargs="*", help="extra arguments passed to identify (after --)")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cases = draw_cases(a.cases, a.seed)
+    if a.only:
+        keep = set(a.only.split(","))
+        cases = [c for c in cases if ("+".join(e.name for e in c["effects"]) or "none") in keep]
+    rows = []
+    for c in cases:
+        print(f"[{len(rows) + 1}/{len(cases)}] case {c['id']}: {_describe(c['effects'])}, {c['excitation']}, "
+              f"{c['sensors']}", file=sys.stderr, flush=True)
+        row = run_case(c, out, a.duration, a.rate, a.timeout, a.identify_args)
+        rows.append(row)
+        print(f"    -> {row['verdict']} [{row['accepted']}] = {row['class']}, ratio {row['error_ratio']:.2f}, "
+              f"{row['identify_wall_s']} s", file=sys.stderr, flush=True)
+        keys = list(rows[0])
+        with open(out / "cases.csv", "w") as fh:
+            fh.write(",".join(keys) + "\n")
+            for r in rows:
+                fh.write(",".join(json.dumps(r.get(k)) if isinstance(r.get(k), str) else str(r.get(k)) for k in keys) + "\n")
+    summary = summarize(rows)
+    (out / "confusion.json").write_text(json.dumps({"summary": summary, "cases": rows}, indent=1, default=str))
+    (out / "confusion.md").write_text(_markdown(summary, rows))
+    print(_markdown(summary, rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
