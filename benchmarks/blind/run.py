@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.blind.score import OUT_OF_LIBRARY, VERDICT_CLASSES, Verdict, classify, kstep_error
-from benchmarks.blind.truth import Effect, TruthConfig, simulate_record
+from .score import OUT_OF_LIBRARY, VERDICT_CLASSES, Verdict, classify, kstep_error
+from .truth import Effect, TruthConfig, simulate_record
 
 #: The effect draws: name -> function(rng) -> Effect (magnitudes randomized over physical ranges).
 DRAWS = {

@@ -16,7 +16,7 @@ import numpy as np
 from tjff_ocp.model import build_model
 from tjff_ocp.params import load_vehicle
 
-from benchmarks.blind.truth import NOISE, Record
+from .truth import NOISE, Record
 
 __all__ = ["kstep_error", "classify", "VERDICT_CLASSES"]
 

@@ -32,7 +32,7 @@ from tjff_ocp.control import TrimCondition, design_lqr, find_trim, linearize, we
 from tjff_ocp.model import build_model
 from tjff_ocp.params import VehicleParams, load_vehicle
 
-__all__ = ["Effect", "EFFECTS", "TruthConfig", "Record", "simulate_record", "NOISE", "FULL_STATE", "IMU_DEPTH"]
+__all__ = ["Effect", "EFFECTS", "TruthConfig", "Record", "simulate_record", "truth_rhs", "NOISE", "FULL_STATE", "IMU_DEPTH"]
 
 FULL_STATE = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
 IMU_DEPTH = ("z", "phi", "theta", "psi", "p", "q", "r", "ax", "ay", "az")
@@ -214,14 +214,15 @@ def _truth_params(params: VehicleParams, effects: tuple[Effect, ...]) -> Vehicle
     return dataclasses.replace(params, **changes) if changes else params
 
 
-def _truth_step(model, nominal: VehicleParams, cfg: TruthConfig, eff: dict[str, Effect], dt: float,
-                substeps: int) -> ca.Function:
-    """One log interval of the truth as a CasADi Function (RK4, ``substeps`` steps):
-    ``(z, t0, omega_cmd, beta_cmd0, beta_cmd1) -> (z_next, nu_dot at t0)`` with z = [x (16); omega_act (4)].
-
-    The effects' wrenches are written here (CasADi SX so the step is one compiled call)."""
+def truth_rhs(model, nominal: VehicleParams, cfg: TruthConfig, eff: dict[str, Effect], dt: float) -> ca.Function:
+    """The truth's state derivative as a CasADi Function
+    ``(t, z, omega_cmd, beta_cmd0, beta_cmd1, frac) -> z_dot`` with z = [x (16); omega_act (4)]:
+    the model's f with the actuators' actual outputs, plus ``M^-1 w_b`` of the external wrench
+    ``w_b`` of the effects (written here in CasADi SX), ``frac`` the position in the log interval
+    ``dt`` (the tilt command ramps from beta_cmd0 to beta_cmd1)."""
     z = ca.SX.sym("z", 20)
-    t0 = ca.SX.sym("t0")
+    tt_s = ca.SX.sym("t")
+    fr_s = ca.SX.sym("frac")
     wc = ca.SX.sym("wc", 4)
     bc0 = ca.SX.sym("bc0", 4)
     bc1 = ca.SX.sym("bc1", 4)
@@ -291,6 +292,25 @@ def _truth_step(model, nominal: VehicleParams, cfg: TruthConfig, eff: dict[str, 
             nud = ca.solve(M + ca.DM(M_p), M @ d[6:12] + wrench(tt, x, om_use))
             d = ca.vertcat(d[0:6], nud, d[12:16])
         return ca.vertcat(d, dom)
+
+    return ca.Function("truth_rhs", [tt_s, z, wc, bc0, bc1, fr_s], [full(tt_s, z, fr_s)])
+
+
+def _truth_step(model, nominal: VehicleParams, cfg: TruthConfig, eff: dict[str, Effect], dt: float,
+                substeps: int) -> ca.Function:
+    """One log interval of the truth (classical RK4, ``substeps`` steps) as a CasADi Function
+    ``(z, t0, omega_cmd, beta_cmd0, beta_cmd1) -> (z_next, nu_dot at t0)``."""
+    rhs = truth_rhs(model, nominal, cfg, eff, dt)
+    z = ca.SX.sym("z", 20)
+    t0 = ca.SX.sym("t0")
+    wc = ca.SX.sym("wc", 4)
+    bc0 = ca.SX.sym("bc0", 4)
+    bc1 = ca.SX.sym("bc1", 4)
+    tau_rotor = eff["rotor_lag"].values["tau"] if "rotor_lag" in eff else 0.0
+    tau_servo = eff["servo_lag"].values["tau"] if "servo_lag" in eff else 0.0
+
+    def full(tt, zz, frac):
+        return rhs(tt, zz, wc, bc0, bc1, frac)
 
     h = dt / substeps
     zz = z

@@ -1,0 +1,137 @@
+"""The blind evaluation's independent truth simulator: it agrees with the model where no effect acts,
+and each effect's wrench is the physics it claims (checked against hand-computed values)."""
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tjff_ocp.model import build_model
+from tjff_ocp.params import load_vehicle
+
+# benchmarks/blind is loaded by path (tests/benchmarks is a package of the same top-level name)
+_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "blind"
+if "tjff_blind" not in sys.modules:
+    _spec = importlib.util.spec_from_file_location("tjff_blind", _DIR / "__init__.py", submodule_search_locations=[str(_DIR)])
+    sys.modules["tjff_blind"] = importlib.util.module_from_spec(_spec)
+    _spec.loader.exec_module(sys.modules["tjff_blind"])
+from tjff_blind.score import Verdict, classify, kstep_error  # noqa: E402
+from tjff_blind.truth import IMU_DEPTH, Effect, TruthConfig, simulate_record, truth_rhs  # noqa: E402
+
+
+def _rzyx(phi, theta, psi):
+    """Independent rotation: R_z(psi) R_y(theta) R_x(phi) as matrix products."""
+    cx, sx, cy, sy, cz, sz = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
+    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+@pytest.fixture(scope="module")
+def setup():
+    params = load_vehicle()
+    model = build_model(params)
+    rng = np.random.default_rng(4)
+    x = np.zeros(16)
+    x[:3] = [0.3, -0.2, 1.1]
+    x[3:6] = rng.uniform(-0.3, 0.3, 3)
+    x[6:12] = rng.uniform(-0.3, 0.3, 6)
+    x[12:16] = np.deg2rad([95, 95, -95, -95]) + rng.uniform(-0.1, 0.1, 4)
+    omega = np.array([20.0, 22.0, 25.0, 18.0])
+    return params, model, x, omega
+
+
+def _nudot(params, model, x, omega, effects, depth=1.0):
+    cfg = TruthConfig(effects=tuple(effects), depth=depth, duration=10.0)
+    rhs = truth_rhs(model, params, cfg, {e.name: e for e in effects}, 0.01)
+    z = np.concatenate([x, omega])
+    return np.array(rhs(2.0, z, omega, x[12:16], x[12:16], 0.0)).ravel()
+
+
+def test_no_effect_is_the_model(setup):
+    params, model, x, omega = setup
+    zdot = _nudot(params, model, x, omega, [])
+    xdot = np.array(model.f(x, np.concatenate([omega, np.zeros(4)]))).ravel()
+    np.testing.assert_allclose(zdot[:16], xdot, rtol=0, atol=1e-12)
+
+
+def test_tether_is_a_spring_damper_in_ned(setup):
+    params, model, x, omega = setup
+    k, c, dx = 1.3, 0.4, 1.0
+    d0 = _nudot(params, model, x, omega, [])
+    d1 = _nudot(params, model, x, omega, [Effect("tether", {"k": k, "c": c, "dx": dx}, in_library=False)], depth=1.0)
+    M = np.array(model.terms["M"](x))
+    w = M @ (d1[6:12] - d0[6:12])          # the wrench the hook added, body frame
+    R = _rzyx(*x[3:6])
+    F_n = -k * (x[:3] - np.array([dx, 0.0, 1.0])) - c * (R @ x[6:9])
+    np.testing.assert_allclose(w[:3], R.T @ F_n, atol=1e-10)
+    np.testing.assert_allclose(w[3:], 0.0, atol=1e-10)      # attached at the body origin: no moment
+
+
+def test_damaged_prop_removes_its_share_of_one_rotor(setup):
+    params, model, x, omega = setup
+    eta, j = 0.7, 2
+    d0 = _nudot(params, model, x, omega, [])
+    d1 = _nudot(params, model, x, omega, [Effect("damaged_prop", {"rotor": j + 1, "eta": eta})])
+    M = np.array(model.terms["M"](x))
+    w = M @ (d1[6:12] - d0[6:12])
+    # rotor j alone: thrust T_j along d_j at r_j, reaction torque; from the model's own thrust output
+    T = np.array(model.output("thrust")(x, np.concatenate([omega, np.zeros(4)]))).ravel()
+    a = np.deg2rad([45, 225, -45, 135])[j]
+    r = params.arm_length * np.array([np.cos(a), np.sin(a), 0.0])
+    e_arm = r / np.linalg.norm(r)
+    b = x[12 + j]
+    d = np.sin(b) * np.cross([0, 0, 1.0], e_arm) - np.cos(b) * np.array([0, 0, 1.0])
+    F = T[j] * d
+    np.testing.assert_allclose(w[:3], -(1 - eta) * F, atol=1e-9)
+    # the moment: r x F plus the reaction torque s_j Q_j along d (errata 6)
+    Q = np.array(model.output("rotor_torque")(x, np.concatenate([omega, np.zeros(4)]))).ravel()
+    np.testing.assert_allclose(w[3:], -(1 - eta) * (np.cross(r, F) + params.spin[j] * Q[j] * d), atol=1e-9)
+
+
+def test_payload_adds_its_weight_at_rest(setup):
+    params, model, x, omega = setup
+    xs = x.copy()
+    xs[6:12] = 0.0                           # at rest: no centripetal terms
+    m_p, dz = 0.15, 0.03
+    d0 = _nudot(params, model, xs, omega, [])
+    d1 = _nudot(params, model, xs, omega, [Effect("payload", {"m": m_p, "dz": dz})])
+    M = np.array(model.terms["M"](xs))
+    r_p = np.asarray(params.r_g) + [0, 0, dz]
+    S = np.array([[0, -r_p[2], r_p[1]], [r_p[2], 0, -r_p[0]], [-r_p[1], r_p[0], 0]])
+    M_p = m_p * np.block([[np.eye(3), -S], [S, -S @ S]])
+    w = (M + M_p) @ d1[6:12] - M @ d0[6:12]
+    W_b = _rzyx(*xs[3:6]).T @ np.array([0, 0, m_p * 9.81])
+    np.testing.assert_allclose(w[:3], W_b, atol=1e-10)
+    np.testing.assert_allclose(w[3:], np.cross(r_p, W_b), atol=1e-10)
+
+
+@pytest.mark.parametrize("excitation", ["multisine", "steps", "doublets"])
+def test_records_are_bounded_and_the_nominal_model_predicts_them(excitation):
+    rec = simulate_record(TruthConfig(duration=5.0, excitation=excitation, seed=11, sensors="imu_depth"))
+    assert set(IMU_DEPTH) <= set(rec.columns) and "x" not in rec.columns
+    assert np.abs(rec.x_true[3:5]).max() < 0.8
+    assert 0.5 < rec.x_true[2].min() and rec.x_true[2].max() < 1.5
+    # the model predicts a no-effect record to the truth's integration error, far below the noise
+    assert kstep_error(None, rec) < 1e-3
+    # and misses a rotor lag by many noise units
+    lag = simulate_record(TruthConfig(duration=5.0, excitation=excitation, seed=11,
+                                      effects=(Effect("rotor_lag", {"tau": 0.15}),)))
+    assert kstep_error(None, lag) > 5.0
+
+
+def test_classify():
+    none = ()
+    assert classify(none, Verdict(0, "no_effect_needed", (), ())) == "right"
+    assert classify(none, Verdict(0, "unexplained_residual", (), ())) == "false_alarm"
+    assert classify(("tether",), Verdict(0, "effect_found", ("coupled_damping",), ("",))) == "wrong_confident"
+    assert classify(("tether",), Verdict(0, "unexplained_residual", (), ())) == "right"
+    assert classify(("tether",), Verdict(0, "effect_found", ("discovered",), ("force along x_n like a spring",))) == "right"
+    assert classify(("rotor_lag",), Verdict(0, "effect_found", ("rotor_lag",), ("",))) == "right"
+    assert classify(("rotor_lag", "cg_shift"), Verdict(0, "effect_found", ("rotor_lag",), ("",))) == "honest_unexplained"
+    assert classify(("rotor_lag",), Verdict(0, "no_effect_needed", (), ())) == "missed"
+    assert classify(("rotor_lag",), Verdict(1, "none", (), ())) == "failed"
