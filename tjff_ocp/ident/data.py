@@ -34,6 +34,7 @@ from tjff_ocp.errors import DataError
 __all__ = [
     "Dataset", "read_data_csv", "write_data_csv", "validate_dataset", "OUTPUT_CHANNELS", "CHANNEL_UNITS",
     "INPUT_COLUMNS", "FULL_STATE", "IMU_DEPTH", "CHANNEL_DOF", "CHANNEL_STATE", "noise_floor", "decimate",
+    "dataset_noise_floor",
 ]
 
 #: Output channels the identification knows, in canonical order.
@@ -77,6 +78,10 @@ class Dataset:
     output_names : measured channel names (subset of :data:`OUTPUT_CHANNELS`)
     source : file the data came from (for error messages and reports)
     first_line : file line of the first sample (for row numbers in messages)
+    mask : (ny, N) bool or None: True where the output sample is a native measurement of its sensor
+        (a log import puts channels of different rates on one grid; the other grid points are
+        interpolated for initial guesses only and never compared with the model). None: every
+        sample is measured (a CSV).
     """
 
     t: np.ndarray
@@ -87,6 +92,7 @@ class Dataset:
     first_line: int = 2
     notices: tuple[str, ...] = field(default=())
     omega_hold: np.ndarray | None = None
+    mask: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -120,13 +126,27 @@ class Dataset:
         """Samples ``i0 <= i < i1`` as a new Dataset."""
         return Dataset(self.t[i0:i1], self.inputs[:, i0:i1], self.outputs[:, i0:i1], self.output_names,
                        self.source, self.first_line + i0, self.notices,
-                       None if self.omega_hold is None else self.omega_hold[:, i0:i1])
+                       None if self.omega_hold is None else self.omega_hold[:, i0:i1],
+                       None if self.mask is None else self.mask[:, i0:i1])
 
     def select(self, channels: Sequence[str]) -> "Dataset":
         """Keep only some output channels (e.g. reduce full state to the IMU + depth set)."""
         idx = [self.output_names.index(c) for c in channels]
         return Dataset(self.t, self.inputs, self.outputs[idx], tuple(channels), self.source, self.first_line,
-                       self.notices, self.omega_hold)
+                       self.notices, self.omega_hold, None if self.mask is None else self.mask[idx])
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(ny, N) 1.0 where an output sample is measured, 0.0 where it only fills the grid."""
+        return np.ones(self.outputs.shape) if self.mask is None else self.mask.astype(float)
+
+    def native(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Times and values of the measured samples of one output channel."""
+        y = self.channel(name)
+        if self.mask is None:
+            return self.t, y
+        m = self.mask[self.output_names.index(name)]
+        return self.t[m], y[m]
 
 
 def _parse_header(path: str, header: str) -> tuple[list[str], dict[str, str]]:
@@ -161,7 +181,11 @@ def read_data_csv(path: str | Path, verbose: bool = True) -> Dataset:
     p = Path(path)
     if not p.is_file():
         raise DataError(path, "file not found")
-    lines = p.read_text().splitlines()
+    try:
+        lines = p.read_text().splitlines()
+    except UnicodeDecodeError as exc:
+        raise DataError(path, f"not a ULog/DataFlash/MAVLink file and not a text CSV (byte {exc.start} is not "
+                              f"text); expected a PX4 .ulg, an ArduPilot .BIN, a MAVLink .tlog or the CSV format") from None
     if not lines:
         raise DataError(path, "empty file; expected a header row and samples")
     names, units = _parse_header(path, lines[0])
@@ -302,10 +326,26 @@ def noise_floor(y: np.ndarray) -> np.ndarray:
     return 1.4826 * mad / np.sqrt(20.0)
 
 
+def dataset_noise_floor(ds: Dataset) -> np.ndarray:
+    """:func:`noise_floor` of each output channel on its measured samples only (a channel logged
+    slower than the grid is not judged on interpolated points, which would make its noise 0)."""
+    if ds.mask is None:
+        return noise_floor(ds.outputs)
+    out = np.zeros(len(ds.output_names))
+    for i, c in enumerate(ds.output_names):
+        _, y = ds.native(c)
+        out[i] = noise_floor(y[None])[0] if y.size > 8 else np.nan
+    return out
+
+
 def decimate(ds: Dataset, q: int) -> Dataset:
     """Keep every ``q``-th sample for fitting: outputs are sampled (no filter, so no phase or gain
     error), rotor-speed commands are averaged over each new interval (their zero-order hold),
-    tilt commands are sampled (their ramps stay ramps)."""
+    tilt commands are sampled (their ramps stay ramps).
+
+    With a native-sample mask, every new grid point takes the measured sample nearest to it
+    within half a new interval (so a channel slower than the new grid keeps all its samples),
+    and is marked unmeasured if there is none."""
     if q <= 1:
         return ds
     n = (ds.n - 1) // q * q + 1
@@ -315,4 +355,17 @@ def decimate(ds: Dataset, q: int) -> Dataset:
     w = ds.inputs[:4, :n - 1].reshape(4, -1, q)
     m = np.mean(w * np.abs(w), axis=2)           # thrust and torque go with omega|omega|
     hold[:, :-1] = np.sign(m) * np.sqrt(np.abs(m))
-    return Dataset(ds.t[idx], inputs, ds.outputs[:, idx], ds.output_names, ds.source, ds.first_line, ds.notices, hold)
+    if ds.mask is None:
+        return Dataset(ds.t[idx], inputs, ds.outputs[:, idx], ds.output_names, ds.source, ds.first_line, ds.notices,
+                       hold)
+    Y, mask = ds.outputs[:, idx].copy(), np.zeros((len(ds.output_names), idx.size), bool)
+    for i in range(len(ds.output_names)):
+        k_old = np.flatnonzero(ds.mask[i, :n])
+        k_new = np.rint(k_old / q).astype(np.int64)
+        k_old, k_new = k_old[k_new < idx.size], k_new[k_new < idx.size]
+        o = np.lexsort((np.abs(k_old - k_new * q), k_new))
+        k_old, k_new = k_old[o], k_new[o]
+        first = np.concatenate([[True], np.diff(k_new) > 0]) if k_new.size else np.zeros(0, bool)
+        Y[i, k_new[first]] = ds.outputs[i, k_old[first]]
+        mask[i, k_new[first]] = True
+    return Dataset(ds.t[idx], inputs, Y, ds.output_names, ds.source, ds.first_line, ds.notices, hold, mask)

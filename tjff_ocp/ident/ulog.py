@@ -1,19 +1,10 @@
-"""PX4 ULog import (pyulog): standard topics mapped onto the identification series.
+"""PX4 ULog reader (pyulog): every logged topic with its own sample times.
 
-=============================  ===============================================================
-topic                          series
-=============================  ===============================================================
-``vehicle_attitude``           ``q[0..3]`` (w, x, y, z; body FRD -> NED) -> phi, theta, psi
-``vehicle_angular_velocity``   ``xyz[0..2]`` -> p, q, r
-``vehicle_local_position``     ``x, y, z`` -> x, y, z; ``vx, vy, vz`` (NED) rotated to u, v, w
-``sensor_combined``            ``accelerometer_m_s2[0..2]`` -> ax, ay, az
-``esc_status``                 ``esc[i].esc_rpm`` (propeller rpm) -> omega_i [rad/s]; else
-``actuator_motors``            ``control[i]`` (normalized 0..1) times ``omega_max`` -> omega_i
-``actuator_servos``            ``control[i]`` (normalized -1..1) times pi -> beta_i [rad]
-=============================  ===============================================================
-
-All series are resampled by linear interpolation (yaw unwrapped first) onto a uniform grid at
-``rate`` over the time span every topic covers, and validated like a CSV.
+:func:`read_ulog_topics` turns a ``.ulg`` file into a :class:`~tjff_ocp.ident.logfile.LogFile`
+(times in seconds since the log's start timestamp, each multi-instance topic under its instance).
+Which topics become which identification signals is the topic map's business
+(:mod:`tjff_ocp.ident.topicmap`; the PX4 defaults are ``tjff_ocp/data/topicmaps/ulog.yaml``, with
+fallbacks for older logs). :func:`read_ulog` does both in one call.
 """
 from __future__ import annotations
 
@@ -22,94 +13,63 @@ from pathlib import Path
 import numpy as np
 
 from tjff_ocp.errors import DataError
-from tjff_ocp.ident.data import Dataset, dataset_from_columns
+from tjff_ocp.ident.logfile import LogFile, Topic
 
-__all__ = ["read_ulog"]
-
-
-def _quat_to_euler(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    w, x, y, z = q
-    phi = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    theta = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
-    psi = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return phi, theta, psi
+__all__ = ["read_ulog_topics", "read_ulog"]
 
 
-def read_ulog(path: str | Path, rate: float = 50.0, omega_max: float = 50.0) -> Dataset:
-    """Read a PX4 ``.ulg`` file into a :class:`Dataset` (see the module docstring for the mapping).
-
-    Parameters
-    ----------
-    path : the ULog file
-    rate : resampling rate [Hz]
-    omega_max : propeller speed [rad/s] of a normalized motor command of 1 (``actuator_motors``)
+def read_ulog_topics(path: str | Path) -> LogFile:
+    """Parse a PX4 ULog file into topics (numeric fields only).
 
     Raises
     ------
     DataError
-        unreadable file, or a required topic/field missing.
+        pyulog cannot parse the file (one line with pyulog's reason).
     """
     from pyulog import ULog
 
     path = str(path)
     try:
         ulog = ULog(path)
-    except Exception as err:  # pyulog raises bare exceptions on corrupt files
-        raise DataError(path, f"not a readable ULog file ({err})") from None
-    topics = {d.name: d for d in ulog.data_list}
+    except Exception as exc:  # noqa: BLE001 - a third-party parser on arbitrary bytes: any failure is bad input
+        raise DataError(path, f"cannot parse the ULog ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+                        ) from None
+    t0 = float(ulog.start_timestamp)
+    topics: dict[tuple[str, int], Topic] = {}
+    for d in ulog.data_list:
+        ts = d.data.get("timestamp")
+        if ts is None or ts.size == 0:
+            continue
+        t = ts.astype(np.float64)
+        # one clock for every topic: the log's start timestamp is t = 0 (a topic never published since
+        # boot can carry timestamp 0 and so a negative time)
+        t = (t - t0) * 1e-6
+        fields = {k: np.asarray(v, float) for k, v in d.data.items()
+                  if k != "timestamp" and np.asarray(v).dtype.kind in "fiub"}
+        topics[(d.name, int(d.multi_id))] = Topic(d.name, int(d.multi_id), t, fields)
+    params = {k: float(v) for k, v in ulog.initial_parameters.items() if isinstance(v, (int, float))}
+    info = {k: str(v) for k, v in ulog.msg_info_dict.items() if k in ("sys_name", "ver_hw", "ver_sw_branch",
+                                                                     "sys_os_name", "ver_sw_release")}
+    if getattr(ulog, "file_corruption", False):
+        info["corruption"] = "pyulog reported corrupt data; the readable part is used"
+    return LogFile(path, "ulog", topics, params, info)
 
-    def series(topic: str, fields: list[str], required: bool = True):
-        if topic not in topics:
-            if required:
-                raise DataError(path, f"ULog topic '{topic}' missing (need vehicle_attitude, vehicle_angular_velocity, "
-                                      f"actuator_servos and esc_status or actuator_motors)", key=topic)
-            return None
-        d = topics[topic].data
-        for f in fields:
-            if f not in d:
-                raise DataError(path, f"field '{f}' missing in topic '{topic}'", key=f"{topic}.{f}")
-        return d["timestamp"] * 1e-6, np.array([d[f] for f in fields], float)
 
-    t_att, q = series("vehicle_attitude", [f"q[{i}]" for i in range(4)])
-    t_rate, w = series("vehicle_angular_velocity", [f"xyz[{i}]" for i in range(3)])
-    t_srv, srv = series("actuator_servos", [f"control[{i}]" for i in range(4)])
-    esc = series("esc_status", [f"esc[{i}].esc_rpm" for i in range(4)], required=False)
-    if esc is not None:
-        t_mot, mot = esc[0], esc[1] * 2 * np.pi / 60
-    else:
-        t_mot, mot = series("actuator_motors", [f"control[{i}]" for i in range(4)])
-        mot = mot * omega_max
-    pos = series("vehicle_local_position", ["x", "y", "z", "vx", "vy", "vz"], required=False)
-    acc = series("sensor_combined", [f"accelerometer_m_s2[{i}]" for i in range(3)], required=False)
-    spans = [t_att, t_rate, t_srv, t_mot] + [s[0] for s in (pos, acc) if s is not None]
-    t0 = max(s[0] for s in spans)
-    t1 = min(s[-1] for s in spans)
-    if t1 - t0 < 1.0:
-        raise DataError(path, f"topics overlap for only {max(t1 - t0, 0):.2f} s; need at least 1 s")
-    t = np.arange(t0, t1, 1.0 / rate)
-    phi, theta, psi = _quat_to_euler(q)
-    cols = {"t": t - t0, "phi": np.interp(t, t_att, phi), "theta": np.interp(t, t_att, theta),
-            "psi": np.angle(np.exp(1j * np.interp(t, t_att, np.unwrap(psi))))}
-    for i, c in enumerate("pqr"):
-        cols[c] = np.interp(t, t_rate, w[i])
-    for i in range(4):
-        cols[f"omega_{i + 1}"] = np.interp(t, t_mot, mot[i])
-        cols[f"beta_{i + 1}"] = np.interp(t, t_srv, srv[i] * np.pi)
-    if pos is not None:
-        tp, P = pos
-        for i, c in enumerate("xyz"):
-            cols[c] = np.interp(t, tp, P[i])
-        vn = np.array([np.interp(t, tp, P[3 + i]) for i in range(3)])
-        ph, th, ps = cols["phi"], cols["theta"], cols["psi"]
-        cph, sph, cth, sth, cps, sps = np.cos(ph), np.sin(ph), np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
-        # v_b = R_nb^T v_n (zyx Euler)
-        R = np.array([[cps * cth, -sps * cph + cps * sth * sph, sps * sph + cps * cph * sth],
-                      [sps * cth, cps * cph + sph * sth * sps, -cps * sph + sth * sps * cph],
-                      [-sth, cth * sph, cth * cph]])
-        vb = np.einsum("jin,jn->in", R, vn)
-        cols["u"], cols["v"], cols["w"] = vb
-    if acc is not None:
-        ta, A = acc
-        for i, c in enumerate(("ax", "ay", "az")):
-            cols[c] = np.interp(t, ta, A[i])
-    return dataset_from_columns(cols, path)
+def read_ulog(path: str | Path, rate: float | None = None, topic_map: str | Path | None = None, **options):
+    """Read a PX4 ``.ulg`` file into a :class:`~tjff_ocp.ident.data.Dataset` through a topic map.
+
+    Parameters
+    ----------
+    path : the log
+    rate : sample rate [Hz] of the common time grid (default: the fastest mapped output channel)
+    topic_map : a topic-map YAML file (default: the shipped PX4 map)
+    options : further :class:`~tjff_ocp.ident.topicmap.ImportOptions` fields (window, fixed tilts,
+        rotor-speed calibration)
+    """
+    from tjff_ocp.ident.logfile import open_log
+    from tjff_ocp.ident.topicmap import ImportOptions, build_dataset, load_topic_map
+
+    log = open_log(path)
+    if log.format != "ulog":
+        raise DataError(str(path), f"a {log.format} file, not a ULog")
+    return build_dataset(log, load_topic_map(topic_map, log.format), ImportOptions(rate=rate, **options))
