@@ -12,18 +12,34 @@ from tjff_ocp.errors import DataError
 __all__ = ["register", "load_data"]
 
 
-def load_data(path: str, verbose: bool = True):
-    """Load a CSV or ULog record as a :class:`~tjff_ocp.ident.data.Dataset`."""
+def load_data(path: str, verbose: bool = True, args: argparse.Namespace | None = None):
+    """Load a record as a :class:`~tjff_ocp.ident.data.Dataset`: a PX4 ULog, ArduPilot DataFlash or
+    MAVLink tlog (recognised by its first bytes, read through a topic map with the import options
+    of ``args``), else the identification CSV."""
     from tjff_ocp.ident.data import read_data_csv
-    if str(path).lower().endswith(".ulg"):
-        from tjff_ocp.ident.ulog import read_ulog
-        return read_ulog(path)
-    return read_data_csv(path, verbose=verbose)
+    from tjff_ocp.ident.logfile import open_log, sniff_format
+
+    try:
+        sniff_format(path)
+    except DataError:
+        return read_data_csv(path, verbose=verbose)
+    from tjff_ocp.ident.inspect import import_options
+    from tjff_ocp.ident.topicmap import ImportOptions, build_dataset, load_topic_map
+    log = open_log(path)
+    opts = import_options(args) if args is not None and hasattr(args, "omega_max") else ImportOptions()
+    return build_dataset(log, load_topic_map(getattr(args, "topic_map", None), log.format), opts, verbose=verbose)
 
 
 def _prepare(ds, fit_rate: float):
-    from tjff_ocp.ident.data import decimate, noise_floor
-    sigma = noise_floor(ds.outputs)
+    from tjff_ocp.ident.data import dataset_noise_floor, decimate
+    if not fit_rate > 0:
+        raise DataError("--fit-rate", f"must be positive (got {fit_rate})")
+    # the noise floor on each channel's own measured samples (native rate), before decimation
+    sigma = dataset_noise_floor(ds)
+    bad = [c for c, s in zip(ds.output_names, sigma) if not np.isfinite(s) or s <= 0]
+    if bad:
+        raise DataError(ds.source, f"no noise floor for {', '.join(bad)}: too few distinct measured samples "
+                                   f"(a channel held constant or quantized away?)", key=bad[0])
     q = max(1, int(round((1.0 / ds.dt) / fit_rate)))
     return decimate(ds, q), sigma
 
@@ -36,7 +52,7 @@ def _run_identify(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if (out / "report.json").exists():
         raise DataError(str(out), "already holds a report.json; refusing to overwrite it (choose another --out)")
-    ds = load_data(args.data)
+    ds = load_data(args.data, args=args)
     ds, sigma = _prepare(ds, args.fit_rate)
     params = load_vehicle(args.vehicle)
     free = tuple(s for s in args.fit.split(",") if s) if args.fit else DEFAULT_FREE
@@ -55,7 +71,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     from tjff_ocp.params import load_vehicle
     from tjff_ocp.results import write_json
 
-    ds = load_data(args.data)
+    ds = load_data(args.data, args=args)
     ds, sigma = _prepare(ds, args.fit_rate)
     model = build_model(load_vehicle(args.vehicle))
     segs = [(0, ds.n)]
@@ -92,9 +108,10 @@ def _run_synth(args: argparse.Namespace) -> int:
 
 
 def register(subparsers) -> None:
-    """Add ``identify``, ``evaluate`` and ``synth`` to the ``tjff-ocp`` command line."""
+    """Add ``identify``, ``evaluate``, ``synth`` and ``inspect`` to the ``tjff-ocp`` command line."""
+    from tjff_ocp.ident.inspect import add_import_arguments, register as register_inspect
     p = subparsers.add_parser("identify", help="trace the effect a model lacks from measured data")
-    p.add_argument("data", help="DATA.csv or DATA.ulg")
+    p.add_argument("data", help="DATA.csv, or a log: PX4 .ulg, ArduPilot .BIN, MAVLink .tlog (see inspect)")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--vehicle", default=None, help="nominal vehicle file (default: the shipped one)")
     p.add_argument("--fit", default="", help="comma-separated nominal parameters to refit (default: "
@@ -102,6 +119,7 @@ def register(subparsers) -> None:
     p.add_argument("--holdout", type=float, default=0.3, help="held-out fraction at the end of the record")
     p.add_argument("--max-effects", type=int, default=3)
     p.add_argument("--fit-rate", type=float, default=25.0, help="rate [Hz] the data are decimated to for fitting")
+    add_import_arguments(p)
     p.set_defaults(func=_run_identify)
 
     p = subparsers.add_parser("evaluate", help="error table of a vehicle file on a data set")
@@ -110,6 +128,7 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True)
     p.add_argument("--horizon", type=float, default=0.5, help="k-step prediction horizon [s]")
     p.add_argument("--fit-rate", type=float, default=25.0)
+    add_import_arguments(p)
     p.set_defaults(func=_run_evaluate)
 
     p = subparsers.add_parser("synth", help="synthetic data with injected effects")
@@ -125,3 +144,5 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--vehicle", default=None)
     p.set_defaults(func=_run_synth)
+
+    register_inspect(subparsers)

@@ -52,12 +52,10 @@ class Topic:
 
     @property
     def rate(self) -> float:
-        """Median sample rate [Hz] (0 with fewer than two distinct times)."""
-        if self.n < 2:
+        """Mean sample rate [Hz] over the topic's span (0 with fewer than two distinct times)."""
+        if self.n < 2 or not self.t[-1] > self.t[0]:
             return 0.0
-        dt = np.diff(self.t)
-        dt = dt[dt > 0]
-        return float(1.0 / np.median(dt)) if dt.size else 0.0
+        return float((self.n - 1) / (self.t[-1] - self.t[0]))
 
     @property
     def key(self) -> str:

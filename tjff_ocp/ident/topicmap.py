@@ -99,9 +99,14 @@ class SourceSpec(StrictModel):
 
     def label(self) -> str:
         """``topic[instance].field, ...`` for messages."""
+        import re
         inst = f"[{','.join(map(str, self.instances))}]" if self.instances else (f"[{self.instance}]" if self.instance else "")
         f = self.fields
-        fs = f"{f[0]}..{f[-1]}" if len(f) > 2 else ",".join(f)
+        m = [re.fullmatch(r"(.*)\[(\d+)\](.*)", x) for x in f]
+        if len(f) > 1 and all(m) and len({(a.group(1), a.group(3)) for a in m}) == 1:
+            fs = f"{m[0].group(1)}[{m[0].group(2)}..{m[-1].group(2)}]{m[0].group(3)}"
+        else:
+            fs = ",".join(f)
         return f"{self.topic}{inst}.{fs}"
 
 
@@ -158,6 +163,8 @@ class Window(StrictModel):
     start_s: float | None = None
     end_s: float | None = None
     segments: Literal["all", "armed", "in_water"] = "all"
+    #: depth of the body origin [m] beyond which the vehicle counts as in the water
+    in_water_depth_m: float = Field(default=0.05, ge=0)
 
 
 class Signals(StrictModel):
@@ -572,9 +579,9 @@ def _window(log: LogFile, tm: TopicMap, opts: ImportOptions, res: Resolution, da
         tz, z = outs["z"]
         sel = (tz >= lo) & (tz <= hi)
         tz, z = tz[sel], z[sel]
-        runs = [(tz[a], tz[b - 1]) for a, b in _segments(z > 0) if b - a > 1]
+        runs = [(tz[a], tz[b - 1]) for a, b in _segments(z > w.in_water_depth_m) if b - a > 1]
         if not runs:
-            raise DataError(log.path, f"the vehicle is never below the surface (z > 0) within {lo:.3f}-{hi:.3f} s "
+            raise DataError(log.path, f"the vehicle is never in the water (z > {w.in_water_depth_m:g} m) within {lo:.3f}-{hi:.3f} s "
                                       f"(z {np.min(z):.3g}..{np.max(z):.3g} m)", key="window.segments")
         lo, hi = max(runs, key=lambda ab: ab[1] - ab[0])
         how += f", longest in-water segment {lo:.3f}-{hi:.3f} s"
