@@ -506,6 +506,13 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
         fns = dm.interval_functions(M, dirs, n_int, len(term))
         nd = len(dirs)
         sig_int = np.tile(sig, M)[:, None]
+        sig_t = sig[:, None]
+        if data.mask is not None:
+            # each channel is compared at its own (native) samples only: a grid point without a measurement
+            # of a channel gets an infinite standard deviation, so its residual and Jacobian rows are zero
+            sw = np.where(data.mask, sig[:, None], np.inf)
+            sig_int = np.column_stack([sw[:, s:s + M].ravel(order="F") for s in starts])
+            sig_t = sw[:, term_samples]
         U_t, Uh_t, Y_t = U[:, term_samples], Uh[:, term_samples], Ymeas[:, term_samples]
 
         def th_cols(t, n):
@@ -514,7 +521,7 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
         def scale_jac(J, rows, n, w_rows):
             """(rows, n * n_dir) dz/d[x_dirs, th] -> (rows, n, n_dir) whitened, in scaled parameters."""
             J = np.array(J).reshape(rows, n, nd + len(free))
-            J[w_rows:] /= (sig_int if w_rows else sig[:, None])[:, :, None]
+            J[w_rows:] /= (sig_int if w_rows else sig_t)[:, :, None]
             J[:, :, nd:] *= scales
             return J
 
@@ -529,16 +536,18 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
 
         def T_eval(Wt, t):
             e, J = fns["T"](Wt, Uh_t, Y_t, th_cols(t, len(term)))
-            return np.array(e) / sig[:, None], scale_jac(J, ny, len(term), 0)
+            return np.array(e) / sig_t, scale_jac(J, ny, len(term), 0)
 
         def T_val(Wt, t):
-            return np.array(fns["T0"](Wt, Uh_t, Y_t, th_cols(t, len(term)))) / sig[:, None]
+            return np.array(fns["T0"](Wt, Uh_t, Y_t, th_cols(t, len(term)))) / sig_t
 
         sol_W, sol_t, status, success, n_it = _gauss_newton_ms(
             (G_eval, G_val), (T_eval, T_val), dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, soft_gaps,
             max_iter, verbose, label, model.state_names)
         return _finish(dm, data, free, idx, th0, scales, sol_W, sol_t, status, success, n_it, nodes, segments,
                        seg_first, U, Uh, Ymeas, sig, soft_gaps, covariance, fixed, t_start, verbose, label)
+    if data.mask is not None:
+        raise DataError(data.source, "solver 'ipopt' does not take per-channel native samples; use solver 'gn'")
     # IPOPT: one shooting interval as an SX function of (node state, inputs, measurements, scaled params)
     xs, ts = ca.SX.sym("x", nx), ca.SX.sym("t", len(free))
     ths = th0 + scales * ts
@@ -610,8 +619,10 @@ def _finish(dm, data, free, idx, th0, scales, Wopt, t_opt, status, success, n_it
             Xseg = _interp_nodes(dm, Wopt, nodes, i0, i1, U, th_opt)
         Xs.append(Xseg)
         Rs.append((dm.outputs(Xseg, Uh[:, i0:i1], th_opt) - Ymeas[:, i0:i1]) / sig[:, None])
+        if data.mask is not None:       # only the measured samples of each channel are residuals
+            Rs[-1] = np.where(data.mask[:, i0:i1], Rs[-1], 0.0)
     cost = float(sum(np.sum(r * r) for r in Rs))
-    n_res = int(sum(r.size for r in Rs))
+    n_res = int(sum(r.size for r in Rs)) if data.mask is None else int(sum(data.mask[:, a:b].sum() for a, b in segments))
     nf = len(free)
     se_gn = np.full(nf, np.nan)
     se_hac = np.full(nf, np.nan)
@@ -622,12 +633,14 @@ def _finish(dm, data, free, idx, th0, scales, Wopt, t_opt, status, success, n_it
         for (i0, i1), Xseg, R in zip(segments, Xs, Rs):
             with np.errstate(all="ignore"):
                 Sx, Sp, _ = dm.sensitivities(Xseg, U[:, i0:i1], th_opt, Uh=Uh[:, i0:i1])
+            if data.mask is not None:
+                Sx, Sp = Sx * data.mask[:, i0:i1, None], Sp * data.mask[:, i0:i1, None]
             Jr.append((Sx[:, :, free_x0], Sp))
             rr.append(R)
         finite = all(np.all(np.isfinite(a)) for J in Jr for a in J) and all(np.all(np.isfinite(R)) for R in rr)
         if finite:
             try:
-                cov_gn, cov_hac = _covariances(Jr, rr, sig, nf)
+                cov_gn, cov_hac = _covariances(Jr, rr, sig, nf, n_res)
             except np.linalg.LinAlgError:
                 finite = False
         if finite:
@@ -1110,7 +1123,7 @@ def hac_covariance(g_list: Sequence[np.ndarray], L: int | None = None) -> np.nda
     return S
 
 
-def _covariances(Jr, rr, sig, n_p: int) -> tuple[np.ndarray, np.ndarray]:
+def _covariances(Jr, rr, sig, n_p: int, n_res: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Newton and HAC covariance of the parameters with the initial states profiled out."""
     blocks_JTJ = []
     # assemble full J^T J over [x0 of each segment, parameters]
@@ -1133,7 +1146,7 @@ def _covariances(Jr, rr, sig, n_p: int) -> tuple[np.ndarray, np.ndarray]:
         sse += float(np.sum(R * R))
         nres += R.size
         off += k0
-    s2 = sse / max(nres - nt, 1)
+    s2 = sse / max((nres if n_res is None else n_res) - nt, 1)     # n_res: the measured samples only
     Hinv = np.linalg.pinv(JTJ, rcond=1e-12)
     cov_gn = s2 * Hinv
     Om = hac_covariance(scores)

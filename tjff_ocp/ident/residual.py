@@ -81,6 +81,7 @@ def error_table(model: VehicleModel, data: Dataset, p: np.ndarray, segments: Seq
     th = np.zeros(0)
     K = max(1, int(round(horizon / data.dt)))
     ys, yf, yk_meas, yk, ts, Xs, Rs = [], [], [], [], [], [], []
+    Ms, Mk = [], []        # measured samples (all, unless the data carry a native-sample mask)
     U_all = dm.model_inputs(data)
     Uh_all = dm.output_inputs(data)
     for i0, i1 in segments:
@@ -94,6 +95,9 @@ def error_table(model: VehicleModel, data: Dataset, p: np.ndarray, segments: Seq
         ts.append(data.t[i0:i1])
         Xs.append(X)
         Rs.append((Y - Ym) / sigma[:, None])
+        Ms.append(data.weights[:, i0:i1] > 0)
+        if data.mask is not None:       # compared at each channel's measured samples only
+            Rs[-1] = np.where(Ms[-1], Rs[-1], 0.0)
         # k-step: from smoothed states at every sample
         Xs_s = smooth_states(model, data, p, (i0, i1), sigma)
         n = i1 - i0
@@ -104,13 +108,14 @@ def error_table(model: VehicleModel, data: Dataset, p: np.ndarray, segments: Seq
                 Xk = np.array(Fm(Xk, U[:, j:n - K + j], np.zeros((0, n - K))))
             yk.append(dm.outputs(Xk, Uh[:, K:], th))
             yk_meas.append(Ym[:, K:])
-    Y, YF = np.hstack(ys), np.hstack(yf)
-    rm_f = np.sqrt(np.mean((Y - YF) ** 2, axis=1))
-    fit_f = np.array([fit_percent(a, b) for a, b in zip(Y, YF)])
+            Mk.append(Ms[-1][:, K:])
+    Y, YF, MM = np.hstack(ys), np.hstack(yf), np.hstack(Ms)
+    rm_f = np.array([np.sqrt(np.mean((a[m] - b[m]) ** 2)) for a, b, m in zip(Y, YF, MM)])
+    fit_f = np.array([fit_percent(a[m], b[m]) for a, b, m in zip(Y, YF, MM)])
     if yk:
-        YKm, YK = np.hstack(yk_meas), np.hstack(yk)
-        rm_k = np.sqrt(np.mean((YKm - YK) ** 2, axis=1))
-        fit_k = np.array([fit_percent(a, b) for a, b in zip(YKm, YK)])
+        YKm, YK, MK = np.hstack(yk_meas), np.hstack(yk), np.hstack(Mk)
+        rm_k = np.array([np.sqrt(np.mean((a[m] - b[m]) ** 2)) for a, b, m in zip(YKm, YK, MK)])
+        fit_k = np.array([fit_percent(a[m], b[m]) for a, b, m in zip(YKm, YK, MK)])
     else:
         rm_k = fit_k = np.full(len(data.output_names), np.nan)
     tab = ErrorTable(tuple(data.output_names), rm_f, fit_f, rm_k, fit_k, np.asarray(sigma, float), K, K * data.dt,
