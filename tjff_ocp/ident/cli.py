@@ -22,12 +22,25 @@ def load_data(path: str, verbose: bool = True, args: argparse.Namespace | None =
     try:
         sniff_format(path)
     except DataError:
-        return read_data_csv(path, verbose=verbose)
+        return select_channels(read_data_csv(path, verbose=verbose), getattr(args, "channels", None))
     from tjff_ocp.ident.inspect import import_options
     from tjff_ocp.ident.topicmap import ImportOptions, build_dataset, load_topic_map
     log = open_log(path)
     opts = import_options(args) if args is not None and hasattr(args, "omega_max") else ImportOptions()
-    return build_dataset(log, load_topic_map(getattr(args, "topic_map", None), log.format), opts, verbose=verbose)
+    ds = build_dataset(log, load_topic_map(getattr(args, "topic_map", None), log.format), opts, verbose=verbose)
+    return select_channels(ds, getattr(args, "channels", None))
+
+
+def select_channels(ds, channels: str | None):
+    """Keep only the comma-separated output ``channels`` (``None``: all)."""
+    if not channels:
+        return ds
+    want = [c.strip() for c in channels.split(",") if c.strip()]
+    bad = [c for c in want if c not in ds.output_names]
+    if bad or not want:
+        raise DataError("--channels", f"not in the data: {', '.join(bad) or '(none given)'}; the data have "
+                                      f"{', '.join(ds.output_names)}", key=bad[0] if bad else None)
+    return ds.select([c for c in ds.output_names if c in want])
 
 
 def _prepare(ds, fit_rate: float):
@@ -56,7 +69,7 @@ def _run_identify(args: argparse.Namespace) -> int:
     ds, sigma = _prepare(ds, args.fit_rate)
     params = load_vehicle(args.vehicle)
     free = tuple(s for s in args.fit.split(",") if s) if args.fit else DEFAULT_FREE
-    opts = IdentOptions(free=free, holdout=args.holdout, max_effects=args.max_effects)
+    opts = IdentOptions(free=free, holdout=args.holdout, max_effects=args.max_effects, acceptance=args.acceptance)
     res = identify(ds, params, opts, sigma=sigma, verbose=True)
     files = write_report(out, res, str(args.data), args.vehicle)
     print(f"identify: verdict {res.verdict}; wrote {', '.join(str(f) for f in files.values())}")
@@ -118,6 +131,9 @@ def register(subparsers) -> None:
                                              "Kt_water,Kq_water,dL_surge,dL_sway,dL_heave,dL_yaw)")
     p.add_argument("--holdout", type=float, default=0.3, help="held-out fraction at the end of the record")
     p.add_argument("--max-effects", type=int, default=3)
+    p.add_argument("--acceptance", choices=("free_run", "kstep"), default="free_run",
+                   help="held-out measure that accepts effects: the free run, or k-step predictions (closed-loop "
+                        "data of an open-loop unstable vehicle, e.g. a multirotor in flight)")
     p.add_argument("--fit-rate", type=float, default=25.0, help="rate [Hz] the data are decimated to for fitting")
     add_import_arguments(p)
     p.set_defaults(func=_run_identify)

@@ -183,6 +183,9 @@ def add_import_arguments(p: argparse.ArgumentParser) -> None:
                    help="declared water surface at this z [m, NED down] of the log's position frame")
     g.add_argument("--surface-pressure", type=float, default=None, help="pressure at the water surface [Pa]")
     g.add_argument("--water-density", type=float, default=None, help="water density [kg/m^3] for a pressure depth")
+    g.add_argument("--channels", default=None,
+                   help="comma-separated output channels to keep (e.g. phi,theta,psi,p,q,r,ax,ay,az,z: the raw sensors, "
+                        "without the estimator's smoothed position and velocity)")
 
 
 def import_options(args: argparse.Namespace):

@@ -66,6 +66,20 @@ class IdentOptions:
     unexplained_mse: float = 1.6
     equal_margin: float = 0.25
     min_relevance: float = 1.0
+    #: held-out measure that accepts effects: ``free_run`` (simulation from the estimated initial state)
+    #: or ``kstep`` (predictions over ``horizon`` from smoothed states), for closed-loop data of an
+    #: open-loop unstable vehicle, whose free run diverges whatever the model (issue 13)
+    acceptance: str = "free_run"
+
+
+def _heldout_mse(tab: ErrorTable, options: IdentOptions) -> np.ndarray:
+    """Whitened held-out MSE per channel of the acceptance measure (free run or k-step)."""
+    return tab.whitened_mse_free if options.acceptance == "free_run" else (tab.rmse_k / tab.noise) ** 2
+
+
+def _free_run_diverged(tab: ErrorTable) -> bool:
+    """The free run leaves the data: a non-finite error, or one ten times a channel's own variation."""
+    return bool(np.any(~np.isfinite(tab.rmse_free)) or np.any(np.nan_to_num(tab.fit_free, nan=0.0) < -900.0))
 
 
 @dataclass
@@ -383,6 +397,17 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
     before, X_ho, R_ho = error_table(model0, data, fit0.p, hold, sig, options.horizon)
     _log(log, f"identify: base model held-out whitened MSE (free run) {np.round(before.whitened_mse_free, 2).tolist()}",
          verbose)
+    if options.acceptance not in ("free_run", "kstep"):
+        raise DataError("--acceptance", f"expected free_run or kstep, got {options.acceptance!r}", key="acceptance")
+    if options.acceptance == "kstep" and not fit0.success:
+        raise SolveError(f"the base fit did not converge ({fit0.status}, whitened cost {fit0.cost / max(fit0.n_res, 1):.3g} "
+                         f"per residual): the model does not follow this record (ground contact, a wrong vehicle file "
+                         f"or rotor-speed calibration?); no estimates are reported")
+    if options.acceptance == "free_run" and _free_run_diverged(before):
+        worst = int(np.argmin(np.nan_to_num(before.fit_free, nan=-np.inf)))
+        raise SolveError(f"the free run of the base fit diverges (held-out {before.channels[worst]}: fit "
+                         f"{before.fit_free[worst]:.3g} %): closed-loop data of an unstable vehicle; use k-step "
+                         f"acceptance (--acceptance kstep)")
     effects: list[tuple[str, tuple[str, ...]]] = []
     refused: list[dict] = []
     failed: dict | None = None
@@ -391,7 +416,7 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
     collinear: list[dict] = []
     model, fit, table = model0, fit0, before
     remaining = [candidate(n) for n in options.candidates]
-    ho_cost = float(np.sum(before.whitened_mse_free))
+    ho_cost = float(np.sum(_heldout_mse(before, options)))
     for rnd in range(options.max_effects):
         if not remaining:
             break
@@ -448,7 +473,7 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
                     break
                 continue
             tab, Xh, Rh = error_table(m_try, data, f_try.p, hold, sig, options.horizon)
-            cost = float(np.sum(tab.whitened_mse_free))
+            cost = float(np.sum(_heldout_mse(tab, options)))
             c = candidate(s.name)
             # the candidate's parameters as refitted (a shape candidate's magnitude, or its table's nodes)
             judged = [n for n in f_try.free if n not in fit.free and n != c.shape_param] or list(s.params)
@@ -495,8 +520,8 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
             # noise variance per channel
             close = other is not None and other[0] - cost < max(0.1 * cost, options.equal_margin * len(tab.channels))
             # both refits bring every held-out channel to the noise floor: the data cannot tell them apart
-            both_adequate = other is not None and bool(np.all(tab.whitened_mse_free <= options.unexplained_mse)) \
-                and bool(np.all(other[4].whitened_mse_free <= options.unexplained_mse))
+            both_adequate = other is not None and bool(np.all(_heldout_mse(tab, options) <= options.unexplained_mse)) \
+                and bool(np.all(_heldout_mse(other[4], options) <= options.unexplained_mse))
             _log(log, f"trace:   {s.name} vs {o.name}: canonical correlation {cc:.3f}"
                       + (f", held-out cost {other[0]:.2f} vs {cost:.2f}" if other else ""), verbose)
             if cc > options.collinear_threshold and (close or both_adequate or o.heldout_gain > 0.7 * s.heldout_gain):
@@ -537,7 +562,7 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
                      [candidate(e).structural for e, _ in effects])]
     # final: accepted effects are already refitted with all free parameters (the last refit)
     after = table
-    excess = [c for c, m in zip(after.channels, after.whitened_mse_free) if m > options.unexplained_mse]
+    excess = [c for c, m in zip(after.channels, _heldout_mse(after, options)) if m > options.unexplained_mse]
     unexplained: dict = {}
     if excess:
         unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
