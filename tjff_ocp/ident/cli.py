@@ -22,6 +22,8 @@ def load_data(path: str, verbose: bool = True, args: argparse.Namespace | None =
     try:
         sniff_format(path)
     except DataError:
+        if Path(path).suffix.lower() in (".ulg", ".bin", ".tlog", ".log"):
+            raise               # named as a log but not one: "not a ULog/DataFlash/MAVLink file"
         return select_channels(read_data_csv(path, verbose=verbose), getattr(args, "channels", None))
     from tjff_ocp.ident.inspect import import_options
     from tjff_ocp.ident.topicmap import ImportOptions, build_dataset, load_topic_map
