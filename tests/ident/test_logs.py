@@ -202,3 +202,35 @@ def test_no_hard_wired_rate_or_rotor_speed():
     for mod in ("logfile", "topicmap", "ulog", "mavlink", "inspect"):
         text = (PROJECT_ROOT / "tjff_ocp" / "ident" / f"{mod}.py").read_text()
         assert not re.search(r"(?<![\w.])50(\.0)?(?![\w.])", text), mod
+
+
+@needs_real
+def test_inspect_cli_screen_and_json(tmp_path, capsys):
+    log = str(REAL / "robologs_test.ulg")
+    assert main(["inspect", log]) == 0
+    out = capsys.readouterr().out
+    assert len(out.splitlines()) <= 40 and "MISSING (3)" in out and "[fallback]" in out
+    assert main(["inspect", log, "--json", str(tmp_path / "r.json"), "--fixed-tilt-deg", "0", "--omega-max", "1000",
+                 "--surface-z", "100", "--segments", "armed"]) == 0
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["missing"] == [] and rep["dataset"]["sensor_set"] == "full_state"
+    assert rep["dataset"]["native_samples"]["z"] == 46 and rep["dataset"]["native_samples"]["p"] == 228
+    assert main(["inspect", log, "--fixed-tilt-deg", "0,1"]) == 2
+    assert "expected one or four numbers" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@needs_real
+def test_identify_real_quadrotor_refuses_in_one_line(tmp_path, capsys):
+    """The free run of a closed-loop multirotor diverges: one line naming k-step acceptance; with k-step
+    the base fit on this ground run does not converge: one line, no estimates."""
+    base = ["identify", str(REAL / "robologs_test.ulg"), "--vehicle", QUAD, "--fit", "Kt_air,Kq_air",
+            "--omega-max", "1000", "--fixed-tilt-deg", "0", "--surface-z", "100", "--segments", "armed",
+            "--channels", "phi,theta,psi,p,q,r,ax,ay,az,z"]
+    assert main(base + ["--out", str(tmp_path / "a")]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("tjff-ocp identify: error:")]
+    assert len(err) == 1 and "free run of the base fit diverges" in err[0] and "--acceptance kstep" in err[0]
+    assert main(base + ["--out", str(tmp_path / "b"), "--acceptance", "kstep"]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("tjff-ocp identify: error:")]
+    assert len(err) == 1 and "base fit did not converge" in err[0]
+    assert not (tmp_path / "b" / "report.json").exists()

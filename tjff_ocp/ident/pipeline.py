@@ -78,8 +78,9 @@ def _heldout_mse(tab: ErrorTable, options: IdentOptions) -> np.ndarray:
 
 
 def _free_run_diverged(tab: ErrorTable) -> bool:
-    """The free run leaves the data: a non-finite error, or one ten times a channel's own variation."""
-    return bool(np.any(~np.isfinite(tab.rmse_free)) or np.any(np.nan_to_num(tab.fit_free, nan=0.0) < -900.0))
+    """The free run leaves the data: a non-finite error, or one a hundred times a channel's own variation
+    (fit below -9900 %; a mis-specified but stable model stays far above that)."""
+    return bool(np.any(~np.isfinite(tab.rmse_free)) or np.any(np.nan_to_num(tab.fit_free, nan=0.0) < -9900.0))
 
 
 @dataclass
@@ -394,15 +395,15 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
     if not fit0.success:
         _log(log, f"identify: WARNING base output-error fit did not converge ({fit0.status}); a strongly "
                   f"mis-specified model is itself a symptom, the loop goes on and the report says so", verbose)
-    before, X_ho, R_ho = error_table(model0, data, fit0.p, hold, sig, options.horizon)
-    _log(log, f"identify: base model held-out whitened MSE (free run) {np.round(before.whitened_mse_free, 2).tolist()}",
-         verbose)
     if options.acceptance not in ("free_run", "kstep"):
         raise DataError("--acceptance", f"expected free_run or kstep, got {options.acceptance!r}", key="acceptance")
     if options.acceptance == "kstep" and not fit0.success:
         raise SolveError(f"the base fit did not converge ({fit0.status}, whitened cost {fit0.cost / max(fit0.n_res, 1):.3g} "
                          f"per residual): the model does not follow this record (ground contact, a wrong vehicle file "
                          f"or rotor-speed calibration?); no estimates are reported")
+    before, X_ho, R_ho = error_table(model0, data, fit0.p, hold, sig, options.horizon)
+    _log(log, f"identify: base model held-out whitened MSE (free run) {np.round(before.whitened_mse_free, 2).tolist()}",
+         verbose)
     if options.acceptance == "free_run" and _free_run_diverged(before):
         worst = int(np.argmin(np.nan_to_num(before.fit_free, nan=-np.inf)))
         raise SolveError(f"the free run of the base fit diverges (held-out {before.channels[worst]}: fit "
