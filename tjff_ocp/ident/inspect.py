@@ -131,7 +131,8 @@ def format_report(rep: dict, all_topics: bool = False, width: int = 100) -> str:
             lines.append(f"  {name:15s} -" + (f"   (tried {'; '.join(s['tried'])})" if s["tried"] else ""))
         else:
             fb = "  [fallback]" if s["tried"] else ""
-            lines.append(f"  {name:15s} {s['source']:44s} {s['samples']:6d} samples {s['rate_hz']:7.1f} Hz  "
+            rate = "    events" if s["kind"] == "boolean" else f"{s['rate_hz']:7.1f} Hz"
+            lines.append(f"  {name:15s} {s['source']:44s} {s['samples']:6d} samples {rate}  "
                          f"{s['kind'] or ''}{fb}")
     lines.append(f"  {'rotor speed':15s} {rep['rotor_speed'] or '-'}")
     lines.append(f"  {'tilt':15s} {rep['tilt'] or '-'}")
