@@ -99,7 +99,7 @@ def test_ardusub_import_with_declared_calibration(tmp_path):
     assert native["phi"] == 237 and native["z"] == 237
 
 
-def _tlog(path, n=300):
+def _tlog(path, n=300, ardusub=True):
     from pymavlink.dialects.v20 import ardupilotmega as mav
 
     m = mav.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -116,6 +116,8 @@ def _tlog(path, n=300):
                                                                                for i in range(4)), 0, 0, 0, 0)),
                      (m, mav.MAVLink_heartbeat_message(12, 3, 128 | 1, 0, 4, 3)),
                      (gcs, mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))]
+        if k == 0 and ardusub:          # ArduSub's parameter: the second pressure sensor is the depth sensor
+            msgs.append((m, mav.MAVLink_param_value_message(b"SURFACE_DEPTH", -10.0, 9, 1, 0)))
         for src, msg in msgs:
             out += struct.pack(">Q", t_wall + tb * 1000 + 700) + msg.pack(src)
     path.write_bytes(bytes(out))
@@ -128,6 +130,7 @@ def test_mavlink_tlog_mapped_like_dataflash(tmp_path):
     assert log.format == "tlog"
     assert abs(log.get("ATTITUDE").rate - 50.0) < 0.1 and abs(log.get("SERVO_OUTPUT_RAW").rate - 10.0) < 0.1
     assert np.all(log.get("HEARTBEAT").fields["armed"] == 1.0)        # the ground station's heartbeat is dropped
+    assert log.params["SURFACE_DEPTH"] == -10.0
     tm = load_topic_map(None, "tlog")
     opts = ImportOptions(fixed_tilt_deg=(0.0,) * 4, omega_max=50.0, surface_pressure=101325.0, water_density=1000.0,
                          segments="armed")
@@ -140,6 +143,15 @@ def test_mavlink_tlog_mapped_like_dataflash(tmp_path):
     native = dict(zip(ds.output_names, ds.mask.sum(axis=1)))
     assert abs(native["z"] - native["phi"] / 5) <= 1
     assert set(np.unique(np.round(ds.inputs[:4], 6))) <= {25.0, 30.0}         # PWM 1500 / 1600 of 1000-2000
+
+
+def test_second_barometer_of_a_copter_is_not_a_depth_sensor(tmp_path):
+    p = tmp_path / "copter.tlog"
+    _tlog(p, ardusub=False)
+    rep = inspect_log(p)
+    assert rep["signals"]["depth"]["source"] is None
+    assert "only for logs with parameter SURFACE_DEPTH" in rep["signals"]["depth"]["tried"][0]
+    assert "surface" in _missing(rep)
 
 
 @pytest.mark.parametrize("content", [b"", bytes(np.random.default_rng(3).integers(0, 256, 4000, dtype=np.uint8)),

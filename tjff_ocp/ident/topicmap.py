@@ -95,6 +95,9 @@ class SourceSpec(StrictModel):
     range: tuple[float, float] | None = None
     #: armed: the value meaning armed (default: non-zero)
     equals: float | None = None
+    #: use the source only if the log has this parameter (e.g. ArduSub's SURFACE_DEPTH: a second barometer
+    #: of an ArduCopter is not a depth sensor)
+    when_param: str | None = None
     note: str = ""
 
     def label(self) -> str:
@@ -277,6 +280,8 @@ class Resolution:
 
 def _columns(log: LogFile, s: SourceSpec) -> list[tuple[np.ndarray, np.ndarray]] | str:
     """Per column (times, values in SI after scale/offset), or the reason the source is unusable."""
+    if s.when_param is not None and s.when_param not in log.params:
+        return f"only for logs with parameter {s.when_param}"
     out = []
     insts = s.instances or [s.instance]
     for inst in insts:

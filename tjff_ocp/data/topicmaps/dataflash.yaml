@@ -16,8 +16,8 @@ signals:
   velocity:
     - {topic: XKF1, fields: [VN, VE, VD]}
   depth:
-    - {topic: BARO, instance: 1, fields: [Press], kind: pressure, note: "ArduSub's external depth sensor (Bar30)"}
-    - {topic: CTUN, fields: [Alt], kind: altitude, note: "ArduSub's depth estimate (negative altitude from the surface)"}
+    - {topic: BARO, instance: 1, fields: [Press], kind: pressure, when_param: SURFACE_DEPTH, note: "ArduSub's external depth sensor (Bar30)"}
+    - {topic: CTUN, fields: [Alt], kind: altitude, when_param: SURFACE_DEPTH, note: "ArduSub's depth estimate (negative altitude from the surface)"}
   rotor_command:
     - {topic: ESC, instances: [0, 1, 2, 3], fields: [RPM], kind: rpm, note: "BLHeli telemetry, one instance per ESC"}
     - {topic: RCOU, fields: [C1, C2, C3, C4], kind: pwm, range: [1100.0, 1900.0], note: "servo outputs [us]"}

@@ -16,7 +16,7 @@ signals:
   velocity:
     - {topic: LOCAL_POSITION_NED, fields: [vx, vy, vz]}
   depth:
-    - {topic: SCALED_PRESSURE2, fields: [press_abs], kind: pressure, scale: 100.0, note: "hPa; ArduSub's external depth sensor"}
+    - {topic: SCALED_PRESSURE2, fields: [press_abs], kind: pressure, scale: 100.0, when_param: SURFACE_DEPTH, note: "hPa; ArduSub's external depth sensor (the parameters must be in the tlog)"}
   rotor_command:
     - {topic: ESC_TELEMETRY_1_TO_4, fields: ["rpm[0]", "rpm[1]", "rpm[2]", "rpm[3]"], kind: rpm}
     - {topic: SERVO_OUTPUT_RAW, fields: [servo1_raw, servo2_raw, servo3_raw, servo4_raw], kind: pwm, range: [1000.0, 2000.0]}

@@ -11,6 +11,7 @@ signals:
     - {topic: vehicle_angular_velocity, fields: ["xyz[0]", "xyz[1]", "xyz[2]"]}
     - {topic: vehicle_attitude, fields: [rollspeed, pitchspeed, yawspeed], note: "PX4 before v1.10"}
     - {topic: sensor_combined, fields: ["gyro_rad[0]", "gyro_rad[1]", "gyro_rad[2]"], note: "raw gyro, not bias-corrected"}
+    - {topic: sensor_combined, fields: ["gyro_rad_s[0]", "gyro_rad_s[1]", "gyro_rad_s[2]"], note: "PX4 before v1.6"}
   specific_force:
     - {topic: sensor_combined, fields: ["accelerometer_m_s2[0]", "accelerometer_m_s2[1]", "accelerometer_m_s2[2]"]}
     - {topic: vehicle_acceleration, fields: ["xyz[0]", "xyz[1]", "xyz[2]"]}
