@@ -246,3 +246,22 @@ def test_identify_real_quadrotor_refuses_in_one_line(tmp_path, capsys):
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("tjff-ocp identify: error:")]
     assert len(err) == 1 and "base fit did not converge" in err[0]
     assert not (tmp_path / "b" / "report.json").exists()
+
+
+def test_out_of_range_values_named_by_log_time(tmp_path):
+    """rpm given where rad/s is declared: refused naming the channel and the log time."""
+    p = tmp_path / "rpm.tlog"
+    _tlog(p)
+    log = open_log(p)
+    opts = ImportOptions(fixed_tilt_deg=(0.0,) * 4, omega_max=3000.0, surface_pressure=101325.0)
+    with pytest.raises(DataError, match=r"rpm\.tlog: omega_1: value 1500 outside .* \(at log time \d+\.\d{3} s\)"):
+        build_dataset(log, load_topic_map(None, "tlog"), opts)
+
+
+def test_inspect_csv(tmp_path):
+    from tjff_ocp.ident.synth import SynthConfig, synthesize
+    from tjff_ocp.ident.data import write_data_csv
+    r = synthesize(SynthConfig(duration=3.0, rate=20.0, sensors="imu_depth", seed=1))
+    p = write_data_csv(tmp_path / "d.csv", r.data)
+    rep = inspect_log(p)
+    assert rep["format"] == "csv" and rep["dataset"]["samples"] == r.data.n and rep["missing"] == []

@@ -653,7 +653,11 @@ def build_dataset(log: LogFile, tm: TopicMap, opts: ImportOptions = ImportOption
                                   + ", ".join(f"{c} {int(m.sum())} ({_mean_rate(outs[c][0]):.3g} Hz)"
                                               for c, m in zip(names, mask)),)
     ds = Dataset(t, U, Y, names, log.path, 0, notices, mask=mask)
-    validate_dataset(ds, np.arange(n))
+    try:
+        validate_dataset(ds, np.arange(n))
+    except DataError as err:          # a grid sample index means nothing to the user: name the log time
+        where = f" (at log time {t[err.line]:.3f} s)" if err.line is not None and 0 <= err.line < n else ""
+        raise DataError(log.path, err.message + where, key=err.key) from None
     if verbose:
         import sys
         for msg in notices:
