@@ -70,7 +70,7 @@ NEEDED_FOR = {
                "surface.z_m declared for the position's z (--surface-z)",
 }
 #: Grid samples above which the import refuses (a corrupt timestamp or a far too high rate).
-MAX_GRID_SAMPLES = 5_000_000
+MAX_GRID_SAMPLES = 2_000_000
 _COUNTS = {"rates": 3, "specific_force": 3, "position": 3, "velocity": 3, "depth": 1, "rotor_command": 4, "tilt": 4,
            "armed": 1}
 _SHIPPED = Path(__file__).resolve().parent.parent / "data" / "topicmaps"
