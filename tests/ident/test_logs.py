@@ -265,3 +265,11 @@ def test_inspect_csv(tmp_path):
     p = write_data_csv(tmp_path / "d.csv", r.data)
     rep = inspect_log(p)
     assert rep["format"] == "csv" and rep["dataset"]["samples"] == r.data.n and rep["missing"] == []
+
+
+@needs_real
+def test_grid_too_large_refused_before_allocating():
+    log = open_log(REAL / "robologs_test.ulg")
+    opts = ImportOptions(fixed_tilt_deg=(0.0,) * 4, omega_max=1000.0, surface_z=0.0, rate=1e6)
+    with pytest.raises(DataError, match="would be 5531943 samples"):
+        build_dataset(log, load_topic_map(None, "ulog"), opts)
