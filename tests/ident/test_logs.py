@@ -273,3 +273,18 @@ def test_grid_too_large_refused_before_allocating():
     opts = ImportOptions(fixed_tilt_deg=(0.0,) * 4, omega_max=1000.0, surface_z=0.0, rate=1e6)
     with pytest.raises(DataError, match="would be 5531943 samples"):
         build_dataset(log, load_topic_map(None, "ulog"), opts)
+
+
+def test_fit_thruster_steady_points_as_rotor_calibration(tmp_path):
+    """A fit-thruster steady_points.csv calibrates a PWM command (header [us]) on its own scale and a
+    fractional or percent throttle as a fraction."""
+    from tjff_ocp.ident.topicmap import _fit_thruster_table
+
+    (tmp_path / "pwm").mkdir()
+    (tmp_path / "pwm" / "steady_points.csv").write_text(
+        "throttle [us],omega [rad/s]\n1100,120\n1300,400\n1500,650\n1700,820\n")
+    thr, om, unit = _fit_thruster_table(str(tmp_path / "pwm"))
+    assert unit == "us" and thr.tolist() == [1100, 1300, 1500, 1700] and om.tolist() == [120, 400, 650, 820]
+    (tmp_path / "pct.csv").write_text("throttle [%],omega [rad/s]\n10,120\n40,400\n70,650\n")
+    thr, om, unit = _fit_thruster_table(str(tmp_path / "pct.csv"))
+    assert unit == "-" and np.allclose(thr, [0.1, 0.4, 0.7])

@@ -442,11 +442,16 @@ def _calibrate(log: LogFile, tm: TopicMap, opts: ImportOptions, s: SourceSpec, i
     if rs.table is not None or rs.tables is not None:
         tab = rs.table if rs.table is not None else rs.tables[i]
         return np.interp(y, tab.command, tab.omega)
-    return np.interp(np.clip((y - lo) / (hi - lo), 0.0, 1.0), *_fit_thruster_table(rs.fit_thruster))
+    thr, om, unit = _fit_thruster_table(rs.fit_thruster)
+    if unit == "us":                 # the stand logged the PWM pulse width itself: same scale as y
+        return np.interp(y, thr, om)
+    return np.interp(np.clip((y - lo) / (hi - lo), 0.0, 1.0), thr, om)
 
 
-def _fit_thruster_table(path: str) -> tuple[np.ndarray, np.ndarray]:
-    """(throttle, omega) of the steady points of a ``fit-thruster`` result (``steady_points.csv``)."""
+def _fit_thruster_table(path: str) -> tuple[np.ndarray, np.ndarray, str]:
+    """(throttle, omega, throttle unit) of the steady points of a ``fit-thruster`` result
+    (``steady_points.csv``): the throttle as a fraction, or as a PWM pulse width when its header
+    says ``[us]``."""
     from tjff_ocp.results import read_csv
 
     p = Path(path)
@@ -454,7 +459,7 @@ def _fit_thruster_table(path: str) -> tuple[np.ndarray, np.ndarray]:
         p = p / "steady_points.csv"
     if not p.is_file():
         raise DataError(str(p), "fit-thruster result not found (expected its steady_points.csv)", key="rotor_speed.fit_thruster")
-    cols, _ = read_csv(p)
+    cols, units = read_csv(p)
     if "throttle" not in cols or "omega" not in cols:
         raise DataError(str(p), "needs the columns throttle [-] and omega [rad/s] of fit-thruster's steady points")
     try:
@@ -470,9 +475,12 @@ def _fit_thruster_table(path: str) -> tuple[np.ndarray, np.ndarray]:
     if u.size < 2:
         raise DataError(str(p), "fewer than 2 distinct throttle levels in the steady points")
     om = np.array([np.mean(om[thr == v]) for v in u])
-    if np.nanmax(u) > 1.5:          # percent
+    unit = units.get("throttle", "")
+    if unit == "us":
+        return u, om, "us"
+    if unit == "%" or (unit in ("", "-") and np.nanmax(u) > 1.5):          # percent
         u = u / 100.0
-    return u, om
+    return u, om, "-"
 
 
 def _segments(mask: np.ndarray) -> list[tuple[int, int]]:
