@@ -124,8 +124,11 @@ def test_warm_start_primal_dual(tmp_path, min_time_problem):
     assert warm.objective == pytest.approx(cold.objective, rel=1e-8)
     # a small change of a bound: the cached NLP is reused and the warm start stays short
     ocp.phases[0].bound_input("acc", -0.9, 0.9)
+    tr = transcribe(ocp, m)
+    n_solvers = len(tr._solvers)
     warm2 = solve(ocp, m, verbose=False, warm_start=cold)
-    assert warm2.success and warm2.build_time < 0.05
+    # structural, not a wall-clock check: the same cached transcription and IPOPT instance are reused
+    assert warm2.success and transcribe(ocp, m) is tr and len(tr._solvers) == n_solvers
     assert warm2.objective == pytest.approx(2 / np.sqrt(0.9), abs=1e-6)
     assert warm2.iterations < cold.iterations
 

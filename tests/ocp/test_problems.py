@@ -148,9 +148,16 @@ def test_cli_solve_writes_results(tmp_path, capsys, solved):
     out = tmp_path / "we"
     parser = argparse.ArgumentParser()
     cli.register(parser.add_subparsers())
-    args = parser.parse_args(["solve", str(PROBLEMS / "water_exit.yaml"), "--out", str(out), "--quiet",
+    args = parser.parse_args(["solve", str(PROBLEMS / "water_exit.yaml"), "--out", str(out),
                               "--warm-start", str(start)])
     assert args.func(args) == 0, capsys.readouterr().err
+    # the compact progress view on stderr, IPOPT's raw log in DIR/solver.log only
+    captured = capsys.readouterr()
+    assert "This is Ipopt" not in captured.out + captured.err and "iter    objective" not in captured.err
+    assert "solve with IPOPT on mesh 1: " in captured.err and "(warm start)" in captured.err
+    assert " it    0  J " in captured.err and "inf_pr" in captured.err
+    log = (out / "solver.log").read_text()
+    assert "This is Ipopt" in log and "iter    objective    inf_pr" in log and "EXIT: Optimal Solution Found" in log
     summary = json.loads((out / "summary.json").read_text())
     for key in ("status", "objective", "phase_durations_s", "final_time_s", "ipopt_iterations", "build_time_s",
                 "solve_time_s", "max_resimulation_error", "max_constraint_violation"):

@@ -1,6 +1,8 @@
 """``tjff-ocp solve SPEC.yaml --out DIR``: solve a maneuver file and write verified results.
 
-Shows the solver's (IPOPT's or, with ``--solver fatrop``, FATROP's) iteration log while it runs,
+Shows a compact progress view while it runs (stage, mesh, iteration, objective, infeasibility,
+elapsed time; ``--verbose``: the solver's raw iteration log instead, ``--quiet``: nothing), keeps
+the solver's (IPOPT's or, with ``--solver fatrop``, FATROP's) full log in ``DIR/solver.log``,
 then writes ``DIR/summary.json``, ``DIR/trajectory.csv``, ``DIR/solution.npz`` (reload with
 :func:`tjff_ocp.ocp.load_solution`, or pass to ``--warm-start``) and PNG plots. Exit code 0 only if
 the solve succeeded (the solver converged and the re-simulation is
@@ -35,7 +37,10 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--solver", choices=["ipopt", "fatrop"], default=None,
                    help="NLP solver (overrides solver.name; same as --set solver.name=...): ipopt (default) or "
                         "fatrop (structure-exploiting, stage-wise layout, radau only)")
-    p.add_argument("--quiet", action="store_true", help="no solver iteration log")
+    p.add_argument("--verbose", action="store_true",
+                   help="show the solver's raw iteration log instead of the compact progress view "
+                        "(it is always in DIR/solver.log)")
+    p.add_argument("--quiet", action="store_true", help="no progress view (DIR/solver.log is still written)")
     p.set_defaults(func=run)
     return p
 
@@ -60,6 +65,7 @@ def _run(args: argparse.Namespace) -> int:
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp.maneuver import build_problem
     from tjff_ocp.ocp.output import write_outputs
+    from tjff_ocp.ocp.progress import Progress
     from tjff_ocp.ocp.solution import load_solution
     from tjff_ocp.ocp.solve import solve
     from tjff_ocp.params import load_vehicle
@@ -81,12 +87,19 @@ def _run(args: argparse.Namespace) -> int:
     print(f"tjff-ocp solve {spec_path}: {len(spec.phases)} phases "
           f"({', '.join(f'{p.name}/{p.medium}' for p in spec.phases)}), {built.method}, "
           f"vehicle {vehicle_path.name}, solver {spec.solver.name}", file=sys.stderr, flush=True)
+    progress = Progress(log_path=out / "solver.log", raw=bool(getattr(args, "verbose", False)),
+                        compact=not args.quiet)
     t0 = time.perf_counter()
-    sol = solve(built.problem, built.method, guess=spec.solver.guess, warm_start=warm,
-                ipopt_options=dict(spec.solver.ipopt), solver=spec.solver.name,
-                fatrop_options=dict(spec.solver.fatrop), resim_tol=t.resim_tol, refine=t.refine,
-                max_refinements=t.max_refinements, verbose=not args.quiet)
-    wall = time.perf_counter() - t0
+    try:
+        sol = solve(built.problem, built.method, guess=spec.solver.guess, warm_start=warm,
+                    ipopt_options=dict(spec.solver.ipopt), solver=spec.solver.name,
+                    fatrop_options=dict(spec.solver.fatrop), resim_tol=t.resim_tol, refine=t.refine,
+                    max_refinements=t.max_refinements, progress=progress)
+        wall = time.perf_counter() - t0
+        progress.stage("write summary.json, trajectory.csv, solution.npz" +
+                       (" and plots" if spec.outputs.plots else ""))
+    finally:
+        progress.close()
     extra = {"spec": str(spec_path), "vehicle": str(vehicle_path), "overrides": overrides,
              "solver": spec.solver.name,
              "warm_start": args.warm_start, "wall_time_s": wall,

@@ -8,6 +8,7 @@ solution holds the best (least infeasible) iterate.
 """
 from __future__ import annotations
 
+import contextlib
 import time
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,7 @@ import numpy as np
 from tjff_ocp.ocp.guess import interpolated_guess, simulated_guess, solution_guess
 from tjff_ocp.ocp.methods import Method, Radau
 from tjff_ocp.ocp.problem import OcpProblem
+from tjff_ocp.ocp.progress import Progress
 from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
 from tjff_ocp.ocp.stagewise import DEFAULT_FATROP, StagewiseUnsupported, fatrop_status, transcribe_stagewise
 from tjff_ocp.ocp.transcription import Transcription, transcribe
@@ -56,7 +58,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
           warm_start: Solution | str | Path | None = None, ipopt_options: dict[str, Any] | None = None,
           solver: str = "ipopt", fatrop_options: dict[str, Any] | None = None, resim_tol: float = 1e-3,
           refine: bool = True, max_refinements: int = 4, max_intervals: int = 400,
-          meshes: list[np.ndarray] | None = None, verbose: bool = True, cache: bool = True) -> Solution:
+          meshes: list[np.ndarray] | None = None, verbose: bool = True, cache: bool = True,
+          progress: Progress | None = None) -> Solution:
     """Solve a multi-phase optimal-control problem.
 
     Parameters
@@ -89,9 +92,14 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     meshes
         Initial interval fractions per phase (default uniform).
     verbose
-        Show IPOPT's iteration log (``print_level`` 5) and refinement progress.
+        Without ``progress``: show IPOPT's iteration log (``print_level`` 5) and refinement progress
+        on stdout; ``False``: silent (``print_level`` 0).
     cache
         Reuse the symbolic build of a problem with the same structure.
+    progress
+        A :class:`~tjff_ocp.ocp.progress.Progress` view: the solver's log goes through it (to its
+        log file, and compact or raw to its stream) and the stages (mesh, refinement) are shown;
+        ``verbose`` is then ignored.
 
     Returns
     -------
@@ -103,8 +111,9 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         raise StagewiseUnsupported(f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}")
     fatrop = solver == "fatrop"
     user_opts = dict((fatrop_options if fatrop else ipopt_options) or {})
-    if not verbose:
+    if not verbose and progress is None:
         user_opts.setdefault("print_level", 0)
+    name = "FATROP" if fatrop else "IPOPT"
     if isinstance(warm_start, (str, Path)):
         warm_start = load_solution(warm_start)
 
@@ -112,6 +121,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             all(w.name == ph.name and w.method.signature() == method.signature()
                 for w, ph in zip(warm_start.phases, problem.phases)):
         meshes = [np.asarray(w.fractions, dtype=float) for w in warm_start.phases]  # reuse its (refined) mesh
+    if progress is not None:
+        progress.stage(f"build the NLP ({method}, {len(problem.phases)} phases)")
     tr = _transcribe(problem, method, meshes, cache, fatrop)
     history: list[dict[str, Any]] = []
     total_build = tr.graph_time
@@ -142,9 +153,13 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             args["lam_x0"], args["lam_g0"] = start["lam_x"], start["lam_g"]
         if tr.recorder is not None:
             tr.recorder.reset(lbg, ubg, lbx, ubx)
+        if progress is not None:
+            progress.stage(f"solve with {name} on mesh {n_ref + 1}: {'/'.join(str(lay.N) for lay in tr.layouts)} "
+                           f"intervals, {tr.n_w} variables" + (" (warm start)" if "lam_x0" in args else ""))
         t0 = time.perf_counter()
         try:
-            res = nlp_solver(**args)
+            with progress.capture() if progress is not None else contextlib.nullcontext():
+                res = nlp_solver(**args)
         except RuntimeError as exc:  # e.g. an option FATROP does not know
             if not fatrop:
                 raise
@@ -178,6 +193,10 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             errs.append(ph_sol.resim_error)
         verify_time = time.perf_counter() - t_v
         resim_err = float(max(errs))
+        if progress is not None:
+            progress.note(f"{name} {ipopt_status}: {iters} iterations in {dt:.1f} s, J = {f_val:.6g}; "
+                          f"re-simulation error {resim_err:.2e} (tolerance {resim_tol:.1e}, "
+                          f"{verify_time:.1f} s)")
         viol, max_viol = _violations(tr, w, g, lbx, ubx, lbg, ubg, phases)
         history.append({"solver": solver, "intervals": [p.N for p in phases], "ipopt_status": ipopt_status,
                         "iterations": iters,
@@ -212,7 +231,10 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         if not grew:
             break
         n_ref += 1
-        if verbose:
+        if progress is not None:
+            progress.note(f"mesh refinement {n_ref}: re-simulation error {resim_err:.2e} > {resim_tol:.1e}; "
+                          f"intervals {[p.N for p in phases]} -> {[len(m) for m in new_meshes]}")
+        elif verbose:
             print(f"[tjff-ocp] mesh refinement {n_ref}: re-simulation error {resim_err:.2e} > {resim_tol:.1e}; "
                   f"intervals {[p.N for p in phases]} -> {[len(m) for m in new_meshes]}", flush=True)
         tr = _transcribe(problem, method, new_meshes, cache, fatrop)
@@ -220,7 +242,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         start = {"w": tr.pack(solution_guess(tr, sol)), "refined": True}
 
     assert sol is not None
-    sol.message = _message(sol, "FATROP" if fatrop else "IPOPT")
+    sol.message = _message(sol, name)
     return sol
 
 
