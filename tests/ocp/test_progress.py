@@ -3,6 +3,7 @@ in a file, the raw log only when asked for."""
 from __future__ import annotations
 
 import io
+import re
 
 from tjff_ocp.ocp import Radau, solve
 from tjff_ocp.ocp.progress import Progress, parse_iteration
@@ -30,6 +31,9 @@ def test_solve_writes_log_file_and_compact_view(tmp_path, min_time_problem):
     text = log.read_text()
     # the log file holds IPOPT's whole output: banner, the iteration table (one line per iterate), exit
     assert "This is Ipopt" in text and "iter    objective    inf_pr" in text and "EXIT: Optimal Solution Found" in text
+    # the options in effect, as IPOPT read them: the MUMPS workspace default reached it and was used
+    assert re.search(r"^\s*mumps_mem_percent = 5\s+yes$", text, re.M), text[:2000]
+    assert re.search(r"^\s*linear_solver = mumps\s+yes$", text, re.M)
     n_lines = sum(parse_iteration(ln) is not None for ln in text.splitlines())
     assert n_lines == sol.iterations + 1  # iterates 0..n
     shown = view.getvalue()
@@ -66,8 +70,13 @@ def test_raw_log_on_request(min_time_problem):
 def test_quiet_still_logs(tmp_path, min_time_problem):
     view = io.StringIO()
     p = Progress(stream=view, log_path=tmp_path / "solver.log", compact=False)
-    assert solve(min_time_problem(), Radau(12, 3), progress=p, refine=False).success
+    # a user's MUMPS options override the defaults and reach IPOPT
+    sol = solve(min_time_problem(), Radau(12, 3), progress=p, refine=False,
+                ipopt_options={"mumps_pivot_order": 4, "mumps_mem_percent": 20})
     p.close()
-    assert view.getvalue() == ""
-    assert "EXIT: Optimal Solution Found" in (tmp_path / "solver.log").read_text()
+    assert sol.success and view.getvalue() == ""
+    text = (tmp_path / "solver.log").read_text()
+    assert "EXIT: Optimal Solution Found" in text
+    assert re.search(r"^\s*mumps_pivot_order = 4\s+yes$", text, re.M)
+    assert re.search(r"^\s*mumps_mem_percent = 20\s+yes$", text, re.M)
 

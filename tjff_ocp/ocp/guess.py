@@ -6,7 +6,6 @@ Each returns, per phase, unscaled ``(T, X, U)`` on the transcription's nodes.
 from __future__ import annotations
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from tjff_ocp.ocp.problem import OcpProblem, Phase
 from tjff_ocp.ocp.solution import Solution
@@ -127,6 +126,8 @@ def simulated_guess(tr: Transcription) -> Guess:
 
         def rhs(t: float, x: np.ndarray) -> np.ndarray:
             return np.asarray(ph.f(x, u_of(t))).ravel()
+
+        from scipy.integrate import solve_ivp  # here, not at import: the solve path needs it only for this guess
 
         try:
             sol = solve_ivp(rhs, (0.0, T), x0, t_eval=tau_x * T, rtol=1e-6, atol=1e-8)

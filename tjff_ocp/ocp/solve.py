@@ -113,6 +113,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     user_opts = dict((fatrop_options if fatrop else ipopt_options) or {})
     if not verbose and progress is None:
         user_opts.setdefault("print_level", 0)
+    if progress is not None and not fatrop:
+        user_opts.setdefault("print_user_options", "yes")  # the log file records the options IPOPT used
     name = "FATROP" if fatrop else "IPOPT"
     if isinstance(warm_start, (str, Path)):
         warm_start = load_solution(warm_start)

@@ -33,6 +33,11 @@ __all__ = ["Transcription", "transcribe", "clear_cache", "DEFAULT_IPOPT"]
 #: IPOPT defaults (overridden by the user's options). Keys without a prefix are IPOPT options.
 DEFAULT_IPOPT: dict[str, Any] = {
     "linear_solver": "mumps",
+    # MUMPS reserves 1000 % extra workspace by default; 5 % cut IPOPT's CPU per iteration on the
+    # water exit to 0.82-0.89 x with identical iterates (IPOPT enlarges it itself if MUMPS runs short);
+    # the fill-reducing ordering stays MUMPS's automatic choice (AMD/QAMD measured 1.2-1.3 x slower).
+    # benchmarks/bench_ipopt_options.py, BENCHMARKS.md
+    "mumps_mem_percent": 5,
     "print_level": 5,
     "tol": 1e-8,
     "acceptable_tol": 1e-6,
