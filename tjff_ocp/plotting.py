@@ -22,10 +22,18 @@ def _draw_water(ax, z_surface: float, deepest: float) -> None:
     ax.axhline(z_surface, color="tab:blue", lw=1.2)
 
 
+def _layout(fig, top: float = 0.92) -> None:
+    """Fixed margins (room for tick and axis labels): ``tight_layout`` measured every text extent
+    on an extra draw and took a third of the plotting time (benchmarks/bench_plots.py)."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=0.75 / w, right=1 - 0.2 / w, bottom=0.5 / h, top=top, wspace=0.8 / w * 2.5,
+                        hspace=0.12)
+
+
 def _finish(fig, ax, path: str | Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(loc="best")
-    fig.tight_layout()
+    _layout(fig, 1 - 0.3 / fig.get_size_inches()[1])
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
@@ -51,7 +59,7 @@ def plot_states(t: np.ndarray, x: np.ndarray, state_names: Sequence[str], path: 
     for ax in axs[-1]:
         ax.set_xlabel("time [s]")
     fig.suptitle(title or "states")
-    fig.tight_layout()
+    _layout(fig, 0.93)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
@@ -71,7 +79,7 @@ def plot_tilts(t: np.ndarray, x: np.ndarray, state_names: Sequence[str], path: s
     ax.set_title("tilt angles (0 deg = thrust up, 90 deg = tangential)")
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
+    _layout(fig, 0.9)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
@@ -87,7 +95,7 @@ def plot_rotor_speeds(t: np.ndarray, omega: np.ndarray, path: str | Path) -> Pat
     ax.set_yscale("symlog", linthresh=10.0)
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
+    _layout(fig, 0.95)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)

@@ -127,8 +127,9 @@ def test_warm_start_primal_dual(tmp_path, min_time_problem):
     tr = transcribe(ocp, m)
     n_solvers = len(tr._solvers)
     warm2 = solve(ocp, m, verbose=False, warm_start=cold)
-    # structural, not a wall-clock check: the same cached transcription and IPOPT instance are reused
-    assert warm2.success and transcribe(ocp, m) is tr and len(tr._solvers) == n_solvers
+    # structural, not a wall-clock check: solve reuses the cached transcription of the changed problem
+    # (its graph is not rebuilt) and adds one IPOPT instance (the warm-start options) to it
+    assert warm2.success and transcribe(ocp, m) is tr and len(tr._solvers) == n_solvers + 1
     assert warm2.objective == pytest.approx(2 / np.sqrt(0.9), abs=1e-6)
     assert warm2.iterations < cold.iterations
 

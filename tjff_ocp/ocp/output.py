@@ -56,7 +56,7 @@ def plot_crossing(sol: Solution, model, params, path: Path, refine: int = 8) -> 
         ax.legend(loc="best", fontsize=8)
     axs[0].set_title("surface crossing (dotted: phase boundaries " +
                      " | ".join(p.name for p in sol.phases) + ")")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.09, top=0.94, hspace=0.12)  # fixed: no tight_layout pass
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
