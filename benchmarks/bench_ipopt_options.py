@@ -30,6 +30,7 @@ EVAL_KEYS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
 OPTION_SETS: dict[str, dict] = {
     "mumps defaults (mem 1000 %, ordering auto)": {"mumps_mem_percent": 1000, "mumps_pivot_order": 7},
     "mumps_mem_percent 5": {"mumps_mem_percent": 5, "mumps_pivot_order": 7},
+    "mumps_mem_percent 20": {"mumps_mem_percent": 20, "mumps_pivot_order": 7},
     "mem 5, AMD (0)": {"mumps_mem_percent": 5, "mumps_pivot_order": 0},
     "mem 5, AMF (2)": {"mumps_mem_percent": 5, "mumps_pivot_order": 2},
     "mem 5, PORD (4)": {"mumps_mem_percent": 5, "mumps_pivot_order": 4},
