@@ -106,6 +106,6 @@ def _run(args: argparse.Namespace) -> int:
              "media": {p.name: p.medium for p in spec.phases}}
     files = write_outputs(sol, out, model, params, extra, spec.outputs.samples_per_interval, spec.outputs.plots)
     print(sol.report(), file=sys.stderr)
-    print(f"wrote {len(files)} files to {out}/ (summary.json, trajectory.csv, solution.npz"
-          f"{', plots' if spec.outputs.plots else ''}); wall time {wall:.1f} s", file=sys.stderr)
+    print(f"wrote {len(files) + 1} files to {out}/ (summary.json, trajectory.csv, solution.npz"
+          f"{', plots' if spec.outputs.plots else ''}, solver.log); wall time {wall:.1f} s", file=sys.stderr)
     return 0 if sol.success else 1
