@@ -215,7 +215,10 @@ def test_cli_solver_flag_writes_the_same_outputs(tmp_path, capsys) -> None:
                               "--set", "outputs.plots=false"])
     assert args.func(args) == 1
     captured = capsys.readouterr()
-    assert "solver fatrop" in captured.err and "Fatrop" in captured.out  # FATROP's own iteration log
+    assert "solver fatrop" in captured.err and "solve with FATROP on mesh 1" in captured.err
+    assert "Fatrop" not in captured.out + captured.err  # the compact view, not FATROP's raw log ...
+    log = (out / "solver.log").read_text()
+    assert "This program contains Fatrop" in log and "iter    objective" in log  # ... which is in the log file
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "inaccurate" and summary["success"] is False
     assert summary["ipopt_status"] == "FATROP_Solve_Succeeded" and summary["solver"] == "fatrop"
