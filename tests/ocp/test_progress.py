@@ -32,7 +32,7 @@ def test_solve_writes_log_file_and_compact_view(tmp_path, min_time_problem):
     # the log file holds IPOPT's whole output: banner, the iteration table (one line per iterate), exit
     assert "This is Ipopt" in text and "iter    objective    inf_pr" in text and "EXIT: Optimal Solution Found" in text
     # the options in effect, as IPOPT read them: the MUMPS workspace default reached it and was used
-    assert re.search(r"^\s*mumps_mem_percent = 5\s+yes$", text, re.M), text[:2000]
+    assert re.search(r"^\s*mumps_mem_percent = 20\s+yes$", text, re.M), text[:2000]
     assert re.search(r"^\s*linear_solver = mumps\s+yes$", text, re.M)
     n_lines = sum(parse_iteration(ln) is not None for ln in text.splitlines())
     assert n_lines == sol.iterations + 1  # iterates 0..n
@@ -72,11 +72,11 @@ def test_quiet_still_logs(tmp_path, min_time_problem):
     p = Progress(stream=view, log_path=tmp_path / "solver.log", compact=False)
     # a user's MUMPS options override the defaults and reach IPOPT
     sol = solve(min_time_problem(), Radau(12, 3), progress=p, refine=False,
-                ipopt_options={"mumps_pivot_order": 4, "mumps_mem_percent": 20})
+                ipopt_options={"mumps_pivot_order": 4, "mumps_mem_percent": 40})
     p.close()
     assert sol.success and view.getvalue() == ""
     text = (tmp_path / "solver.log").read_text()
     assert "EXIT: Optimal Solution Found" in text
     assert re.search(r"^\s*mumps_pivot_order = 4\s+yes$", text, re.M)
-    assert re.search(r"^\s*mumps_mem_percent = 20\s+yes$", text, re.M)
+    assert re.search(r"^\s*mumps_mem_percent = 40\s+yes$", text, re.M)
 

@@ -33,11 +33,12 @@ __all__ = ["Transcription", "transcribe", "clear_cache", "DEFAULT_IPOPT"]
 #: IPOPT defaults (overridden by the user's options). Keys without a prefix are IPOPT options.
 DEFAULT_IPOPT: dict[str, Any] = {
     "linear_solver": "mumps",
-    # MUMPS reserves 1000 % extra workspace by default; 5 % cut IPOPT's CPU per iteration on the
-    # water exit to 0.82-0.89 x with identical iterates (IPOPT enlarges it itself if MUMPS runs short);
-    # the fill-reducing ordering stays MUMPS's automatic choice (AMD/QAMD measured 1.2-1.3 x slower).
+    # MUMPS reserves 1000 % extra workspace by default; 5 or 20 % cut IPOPT's CPU per iteration on
+    # the water exit to 0.82-0.89 x with identical iterates. 20: at 5 MUMPS ran short at every solve
+    # and IPOPT re-allocated twice (5 -> 10 -> 20) before the first factorization. The fill-reducing
+    # ordering stays MUMPS's automatic choice (AMD/QAMD measured 1.1-1.2 x slower).
     # benchmarks/bench_ipopt_options.py, BENCHMARKS.md
-    "mumps_mem_percent": 5,
+    "mumps_mem_percent": 20,
     "print_level": 5,
     "tol": 1e-8,
     "acceptable_tol": 1e-6,
