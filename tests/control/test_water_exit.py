@@ -63,7 +63,8 @@ def water_exit():
     return params, model, sol
 
 
-@pytest.mark.parametrize("sign", [+1, -1], ids=["plus20", "minus20"])
+# one sign in the default suite (each took ~100 s of a 54 min suite on the loaded machine), both with -m slow
+@pytest.mark.parametrize("sign", [+1, pytest.param(-1, marks=pytest.mark.slow)], ids=["plus20", "minus20"])
 def test_tvlqr_tracks_the_water_exit_under_mismatch(water_exit, sign):
     params, model, sol = water_exit
     ref = reference_from_solution(sol, params)

@@ -84,7 +84,14 @@ def _medium_checks(sol, model, params):
             assert np.all(rm < 1e-6), ps.name            # every rotor in air: air gear is valid
 
 
-@pytest.mark.parametrize("name", ["water_exit", "dive", "surface_dive", "underwater_transit"])
+# The default suite solves the README's main job (shared with the CLI test below); the other three
+# cold solves took 256-299 s each of a 54 min suite on the loaded 2-core machine: slow (issue 14).
+_SLOW = pytest.mark.slow
+
+
+@pytest.mark.parametrize("name", ["water_exit", pytest.param("dive", marks=_SLOW),
+                                  pytest.param("surface_dive", marks=_SLOW),
+                                  pytest.param("underwater_transit", marks=_SLOW)])
 def test_shipped_problem_solves(name, solved, vehicle):
     params, model = vehicle
     spec, built, sol = solved(name)
@@ -115,6 +122,7 @@ def test_water_exit_crosses_the_surface(solved, vehicle):
     assert thrust.sum() == pytest.approx(params.weight, rel=0.05)
 
 
+@_SLOW
 def test_dive_and_surface_dive_go_under(solved, vehicle):
     params, model = vehicle
     _, _, dive = solved("dive")
@@ -132,6 +140,7 @@ def test_dive_and_surface_dive_go_under(solved, vehicle):
     assert tz == pytest.approx(params.buoyancy_full - params.weight, rel=0.02)
 
 
+@_SLOW
 def test_underwater_transit_respects_tilt_limits(solved):
     _, _, sol = solved("underwater_transit")
     ps = sol.phases[0]
