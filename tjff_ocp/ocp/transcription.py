@@ -34,8 +34,8 @@ __all__ = ["Transcription", "transcribe", "clear_cache", "DEFAULT_IPOPT"]
 DEFAULT_IPOPT: dict[str, Any] = {
     "linear_solver": "mumps",
     # MUMPS reserves 1000 % extra workspace by default; 5 or 20 % cut IPOPT's CPU per iteration on
-    # the water exit to 0.82-0.89 x with identical iterates. 20: at 5 MUMPS ran short at every solve
-    # and IPOPT re-allocated twice (5 -> 10 -> 20) before the first factorization. The fill-reducing
+    # the water exit to 0.82-0.89 x with identical iterates. 20: at 5 MUMPS ran short 5 times in the
+    # main job (IPOPT re-allocates: 5 -> 10 -> 20 at the start of each solve), at 20 once. The fill-reducing
     # ordering stays MUMPS's automatic choice (AMD/QAMD measured 1.1-1.2 x slower).
     # benchmarks/bench_ipopt_options.py, BENCHMARKS.md
     "mumps_mem_percent": 20,
