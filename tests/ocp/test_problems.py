@@ -172,7 +172,7 @@ def test_cli_solve_writes_results(tmp_path, capsys, solved):
                 "solve_time_s", "max_resimulation_error", "max_constraint_violation"):
         assert key in summary
     assert summary["status"] == "solved" and summary["max_resimulation_error"] <= 1e-3
-    assert summary["ipopt_iterations"] <= 10
+    assert summary["ipopt_iterations"] <= 10 and summary["mesh_refinements"] == 0  # its own mesh is reused
     assert summary["objective"] == pytest.approx(cold.objective, rel=1e-6)
     cols, units = read_csv(out / "trajectory.csv")
     assert units["time"] == "s" and units["z_n"] == "m" and units["omega_1"] == "rad/s" and units["beta_1"] == "rad"

@@ -43,6 +43,8 @@ def test_solve_writes_log_file_and_compact_view(tmp_path, min_time_problem):
     assert f"it {sol.iterations:4d}" in compact[-1]
     assert "solve with IPOPT on mesh 1: 12 intervals" in shown
     assert f"{sol.iterations} iterations" in shown and "re-simulation error" in shown
+    n_reg = sum(bool(it and it.regularized) for it in map(parse_iteration, text.splitlines()))
+    assert f"inertia corrected in {n_reg} of {sol.iterations + 1}" in shown
 
 
 def test_periodic_lines_off_a_terminal_and_in_place_on_one(min_time_problem):

@@ -196,7 +196,9 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         verify_time = time.perf_counter() - t_v
         resim_err = float(max(errs))
         if progress is not None:
-            progress.note(f"{name} {ipopt_status}: {iters} iterations in {dt:.1f} s, J = {f_val:.6g}; "
+            reg = (f", inertia corrected in {progress.n_regularized} of {progress.n_iter_lines}"
+                   if progress.n_iter_lines else "")
+            progress.note(f"{name} {ipopt_status}: {iters} iterations in {dt:.1f} s{reg}, J = {f_val:.6g}; "
                           f"re-simulation error {resim_err:.2e} (tolerance {resim_tol:.1e}, "
                           f"{verify_time:.1f} s)")
         viol, max_viol = _violations(tr, w, g, lbx, ubx, lbg, ubg, phases)
