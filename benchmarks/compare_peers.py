@@ -678,7 +678,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scaling-runs", type=int, default=1)
     ap.add_argument("--no-extras", action="store_true", help="only the side-by-side table")
     ap.add_argument("--only-scaling", action="store_true", help="only the mesh-size scaling of ours")
-    ap.add_argument("--rockit-bounds", choices=["variables", "rows"], default="rows",
+    ap.add_argument("--rockit-bounds", choices=["variables", "rows"], default="variables",
                     help="rockit's bound rows handed to IPOPT as variable bounds (detect_simple_bounds, "
                          "as Opti and ours) or kept as constraint rows (rockit's default)")
     ap.add_argument("--only-extras", action="store_true",

@@ -34,22 +34,36 @@ from benchmarks.peers.common import IPOPT_COMMON, NlpSize, PeerResult, ipopt_tim
 __all__ = ["RockitRadau"]
 
 #: Pass rockit's bound rows to IPOPT as variable bounds (``detect_simple_bounds``, a CasADi nlpsol
-#: option rockit forwards), as the Opti formulation does. Off by default (rockit's own behaviour:
-#: bounds are constraint rows); the benchmark's ``--rockit-bounds variables`` turns it on.
-RockitRadau_DETECT_SIMPLE_BOUNDS = False
+#: option rockit forwards), as the Opti formulation does and as a rockit user would for a
+#: collocation problem with many bounds (issue 14: a peer with every bound as a constraint row is
+#: not the comparison a rockit expert would accept). ``--rockit-bounds rows`` restores rockit's
+#: default (bounds as rows).
+RockitRadau_DETECT_SIMPLE_BOUNDS = True
 
 
 def _constrain(stage: Any, lb: np.ndarray, expr: Any, ub: np.ndarray, **kw: Any) -> None:
-    for i in range(lb.size):
-        lo, hi = lb[i], ub[i]
-        if np.isfinite(lo) and lo == hi:
-            stage.subject_to(expr[i] == lo, **kw)
-        elif np.isfinite(lo) and np.isfinite(hi):
-            stage.subject_to((lo <= expr[i]) <= hi, **kw)
-        elif np.isfinite(lo):
-            stage.subject_to(expr[i] >= lo, **kw)
-        elif np.isfinite(hi):
-            stage.subject_to(expr[i] <= hi, **kw)
+    """``lb <= expr <= ub`` as at most four vectorised constraints (equalities, two-sided, lower,
+    upper), one ``subject_to`` each instead of one per component."""
+    lb, ub = np.asarray(lb, float).ravel(), np.asarray(ub, float).ravel()
+    fin_lo, fin_hi = np.isfinite(lb), np.isfinite(ub)
+    eq = fin_lo & fin_hi & (lb == ub)
+    both = fin_lo & fin_hi & ~eq
+    lo_only = fin_lo & ~fin_hi
+    hi_only = fin_hi & ~fin_lo
+    for mask, kind in ((eq, "eq"), (both, "both"), (lo_only, "lo"), (hi_only, "hi")):
+        idx = np.flatnonzero(mask).tolist()
+        if not idx:
+            continue
+        e = expr[idx]
+        lo, hi = ca.DM(lb[idx]), ca.DM(ub[idx])
+        if kind == "eq":
+            stage.subject_to(e == lo, **kw)
+        elif kind == "both":
+            stage.subject_to((lo <= e) <= hi, **kw)
+        elif kind == "lo":
+            stage.subject_to(e >= lo, **kw)
+        else:
+            stage.subject_to(e <= hi, **kw)
 
 
 class RockitRadau:
@@ -103,8 +117,10 @@ class RockitRadau:
             if ph.duration.is_free:
                 st.subject_to(Tv >= lo)
                 st.subject_to(Tv <= hi)
-            # bounds on every node: the mesh points (control grid) and the LGR points
-            _constrain(st, ph.x_lb, x, ph.x_ub)
+            # state bounds imposed once per node: the phase start (the first mesh point) and the LGR
+            # points; every later mesh point equals the last LGR point of its interval (rockit's
+            # continuity equality), so bounding it too would impose each bound twice
+            _constrain(st, ph.x_lb, st.at_t0(x), ph.x_ub)
             _constrain(st, ph.x_lb, x, ph.x_ub, grid="integrator_roots")
             _constrain(st, np.tile(ph.u_lb, d), U, np.tile(ph.u_ub, d))
             _constrain(st, ph.x0_lb, st.at_t0(x), ph.x0_ub)
