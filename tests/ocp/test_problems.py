@@ -84,7 +84,14 @@ def _medium_checks(sol, model, params):
             assert np.all(rm < 1e-6), ps.name            # every rotor in air: air gear is valid
 
 
-@pytest.mark.parametrize("name", ["water_exit", "dive", "surface_dive", "underwater_transit"])
+# The default suite solves the README's main job (shared with the CLI test below); the other three
+# cold solves took 256-299 s each of a 54 min suite on the loaded 2-core machine: slow (issue 14).
+_SLOW = pytest.mark.slow
+
+
+@pytest.mark.parametrize("name", ["water_exit", pytest.param("dive", marks=_SLOW),
+                                  pytest.param("surface_dive", marks=_SLOW),
+                                  pytest.param("underwater_transit", marks=_SLOW)])
 def test_shipped_problem_solves(name, solved, vehicle):
     params, model = vehicle
     spec, built, sol = solved(name)
@@ -115,6 +122,7 @@ def test_water_exit_crosses_the_surface(solved, vehicle):
     assert thrust.sum() == pytest.approx(params.weight, rel=0.05)
 
 
+@_SLOW
 def test_dive_and_surface_dive_go_under(solved, vehicle):
     params, model = vehicle
     _, _, dive = solved("dive")
@@ -132,6 +140,7 @@ def test_dive_and_surface_dive_go_under(solved, vehicle):
     assert tz == pytest.approx(params.buoyancy_full - params.weight, rel=0.02)
 
 
+@_SLOW
 def test_underwater_transit_respects_tilt_limits(solved):
     _, _, sol = solved("underwater_transit")
     ps = sol.phases[0]
@@ -148,15 +157,22 @@ def test_cli_solve_writes_results(tmp_path, capsys, solved):
     out = tmp_path / "we"
     parser = argparse.ArgumentParser()
     cli.register(parser.add_subparsers())
-    args = parser.parse_args(["solve", str(PROBLEMS / "water_exit.yaml"), "--out", str(out), "--quiet",
+    args = parser.parse_args(["solve", str(PROBLEMS / "water_exit.yaml"), "--out", str(out),
                               "--warm-start", str(start)])
     assert args.func(args) == 0, capsys.readouterr().err
+    # the compact progress view on stderr, IPOPT's raw log in DIR/solver.log only
+    captured = capsys.readouterr()
+    assert "This is Ipopt" not in captured.out + captured.err and "iter    objective" not in captured.err
+    assert "solve with IPOPT on mesh 1: " in captured.err and "(warm start)" in captured.err
+    assert " it    0  J " in captured.err and "inf_pr" in captured.err
+    log = (out / "solver.log").read_text()
+    assert "This is Ipopt" in log and "iter    objective    inf_pr" in log and "EXIT: Optimal Solution Found" in log
     summary = json.loads((out / "summary.json").read_text())
     for key in ("status", "objective", "phase_durations_s", "final_time_s", "ipopt_iterations", "build_time_s",
                 "solve_time_s", "max_resimulation_error", "max_constraint_violation"):
         assert key in summary
     assert summary["status"] == "solved" and summary["max_resimulation_error"] <= 1e-3
-    assert summary["ipopt_iterations"] <= 10
+    assert summary["ipopt_iterations"] <= 10 and summary["mesh_refinements"] == 0  # its own mesh is reused
     assert summary["objective"] == pytest.approx(cold.objective, rel=1e-6)
     cols, units = read_csv(out / "trajectory.csv")
     assert units["time"] == "s" and units["z_n"] == "m" and units["omega_1"] == "rad/s" and units["beta_1"] == "rad"
