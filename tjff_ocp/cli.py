@@ -23,6 +23,7 @@ SUBCOMMAND_MODULES = (
     "tjff_ocp.control.cli",
     "tjff_ocp.ident.cli",
     "tjff_ocp.thruster.cli",
+    "tjff_ocp.study.cli",
 )
 
 
