@@ -214,7 +214,7 @@ class ContinuationSpec(StrictModel):
     enabled: bool = Field(True, description="start each case from its nearest solved neighbour's primal and dual "
                                             "values (IPOPT warm start)")
     cold_retry: bool = Field(True, description="re-solve from the cold guess if the warm-started solve fails")
-    max_distance: float = Field(0.5, gt=0, description="largest neighbour distance used (parameters scaled to "
+    max_distance: float = Field(1.0, gt=0, description="largest neighbour distance used (parameters scaled to "
                                                        "their ranges over the study, Euclidean)")
 
 
