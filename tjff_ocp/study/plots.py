@@ -124,18 +124,19 @@ def plot_response_2d(table, x: str, y: str, z: str, units, path: Path, grid: boo
         ux, ex = _cells(xs)
         uy, ey = _cells(ys)
         Z = np.full((uy.size, ux.size), np.nan)
-        F = np.zeros((uy.size, ux.size), bool)
-        for xi, yi, zi, oki in zip(xs, ys, zs, ok):
+        F = np.full((uy.size, ux.size), "", dtype=object)
+        for xi, yi, zi, oki, st in zip(xs, ys, zs, ok, table["status"]):
             i, j = int(np.searchsorted(uy, yi)), int(np.searchsorted(ux, xi))
             Z[i, j] = zi if oki else np.nan
-            F[i, j] = F[i, j] or not oki
+            if not oki:
+                F[i, j] = str(st)
         mesh = ax.pcolormesh(ex, ey, np.ma.masked_invalid(Z), cmap="viridis", shading="flat")
         for i in range(uy.size):
             for j in range(ux.size):
                 if np.isfinite(Z[i, j]):
                     ax.text(ux[j], uy[i], f"{Z[i, j]:.3g}", ha="center", va="center", fontsize=8, color="w")
                 elif F[i, j]:
-                    ax.text(ux[j], uy[i], "failed", ha="center", va="center", fontsize=8, color="tab:red")
+                    ax.text(ux[j], uy[i], F[i, j], ha="center", va="center", fontsize=8, color="tab:red")
     else:
         mesh = ax.scatter(xs[ok], ys[ok], c=zs[ok], cmap="viridis", s=30)
         ax.plot(xs[~ok], ys[~ok], "x", color="tab:red", ms=8, mew=2, label="failed")
