@@ -114,3 +114,14 @@ def test_bad_value_unknown_key_and_kinds(write_study):
     assert "nearest: summary.phase_durations_s" in msg
     msg = _err(write_study, SOLVE_HEAD + "vary:\n  parameters:\n    - {key: objective.min_time, values: [1]}\n")
     assert "must start with 'spec.'" in msg
+
+
+def test_cli_bad_study_is_one_line_exit_2(write_study, tmp_path, capsys):
+    from tjff_ocp.cli import main
+
+    path = write_study(SOLVE_HEAD + "vary:\n  parameters:\n    - {key: spec.phases.mve.end.x, values: [0.3]}\n")
+    assert main(["study", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert err.startswith("tjff-ocp study: error: ") and "nearest: spec.phases.move.end.x" in err
+    assert not (tmp_path / "o").exists()                               # nothing written for bad input

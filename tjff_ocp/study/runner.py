@@ -132,7 +132,7 @@ class _Serial:
     def wait(self, futures, timeout):
         return [f for f in futures if f.done()]
 
-    def close(self) -> None:
+    def close(self, wait: bool = True) -> None:
         pass
 
 
@@ -168,8 +168,8 @@ class _Pool:
         done, _ = wait(futures, timeout=timeout, return_when=FIRST_COMPLETED)
         return list(done)
 
-    def close(self) -> None:
-        self.ex.shutdown(wait=True, cancel_futures=True)
+    def close(self, wait: bool = True) -> None:
+        self.ex.shutdown(wait=wait, cancel_futures=True)
 
 
 class _Dask:
@@ -205,7 +205,7 @@ class _Dask:
             pass
         return [f for f in futures if f.done()]
 
-    def close(self) -> None:
+    def close(self, wait: bool = True) -> None:
         self.client.close()
 
 
@@ -370,7 +370,7 @@ def run_study(study: Study, out: str | Path, *, workers: int | None = None, clus
         if stream is not None:
             stream.write(f"study {study.spec.name}: interrupted; {len(table.rows)} rows kept in {out}; "
                          "continue with --resume\n")
-        backend.close()
+        backend.close(wait=False)
         raise
     backend.close()
     prog.close()
