@@ -164,3 +164,33 @@ def test_continuation_warm_starts_from_the_nearest_solved_case(write_study, tmp_
     ft = t["final_time"][np.argsort(t["distance"])]
     assert np.all(np.diff(ft) > 0.02)                                  # a longer move takes longer
     assert rep.summary["continuation"]["warm_started"] == 2 and rep.summary["continuation"]["enabled"]
+
+
+@pytest.mark.slow
+def test_track_monte_carlo_flies_one_nominal_plan_on_each_vehicle(write_study, tmp_path):
+    """TVLQR tracking of one nominal plan (small transit, 8 intervals) on 2 perturbed vehicles:
+    closed loop beats open-loop replay of the planned controls on each."""
+    text = f"""
+name: track_mc
+base:
+  kind: track
+  spec: {STUDIES}/small_transit.yaml
+  set: {{transcription.intervals: 8}}
+tracking: {{max_position_error: 0.05}}
+vary:
+  method: lhs
+  samples: 2
+  seed: 1
+  parameters:
+    - {{key: vehicle.damping.scale, name: damping_scale, distribution: {{kind: relative, percent: 20}}}}
+    - {{key: "vehicle.effects.current_n[0]", name: current_north, distribution: {{kind: uniform, min: -0.1, max: 0.1}}}}
+outputs: [tracking_error, open_loop_error, plan_final_time, summary.max_error_per_axis_m.x_n]
+"""
+    rep = run_study(load_study(write_study(text)), tmp_path, workers=1, stream=None, plots=True)
+    t = read_results(tmp_path)
+    assert set(t["status"]) == {"tracked"} and len(t["status"]) == 2
+    assert np.all(t["tracking_error"] < 0.05) and np.all(t["open_loop_error"] > 2 * t["tracking_error"])
+    assert np.ptp(t["plan_final_time"]) == 0.0                         # one plan for every case
+    assert np.all(t["summary.max_error_per_axis_m.x_n"] <= t["tracking_error"] + 1e-12)
+    assert rep.summary["plan"]["status"] == "solved" and rep.summary["success_rate"] == 1.0
+    assert (tmp_path / "hist_tracking_error.png").is_file()

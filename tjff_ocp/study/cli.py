@@ -27,6 +27,9 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="local pool size (default: the machine's cores; 1 = in this process); with --cluster: "
                         "cases in flight")
+    p.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override a value of the base spec for every case, after the study's base.set "
+                        "(e.g. --set transcription.intervals=12; repeatable)")
     p.add_argument("--no-continuation", action="store_true",
                    help="start every case from the cold guess (no warm start from solved neighbours)")
     p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
@@ -44,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise SpecError("<command line>", f"--workers must be >= 1 (got {args.workers})")
-    study = load_study(args.spec)
+    study = load_study(args.spec, args.set)
     if args.list:
         cols = [p.column for p in study.parameters]
         print("case_id," + ",".join(cols))

@@ -546,8 +546,11 @@ def _base_model(kind: str):
     return ControllerSpec
 
 
-def load_study(path: str | Path) -> Study:
+def load_study(path: str | Path, overrides: list[str] | None = None) -> Study:
     """Load and validate a study file, its base spec and vehicle, and every parameter key.
+
+    ``overrides`` (``key.path=value``, as ``tjff-ocp solve --set``) are applied to the base spec
+    after the study's ``base.set`` (e.g. ``transcription.intervals=12`` for a quick run).
 
     Raises
     ------
@@ -577,6 +580,10 @@ def load_study(path: str | Path) -> Study:
         except (KeyError, IndexError, TypeError):
             raise st.error(f"{key!r} is not a key of {base_path.name}{_nearest(key, valid_spec_paths, '')}",
                            "base", "set", key) from None
+    if overrides:
+        from tjff_ocp.ocp.spec import apply_overrides
+
+        base_data = apply_overrides(base_data, list(overrides), "--set")
     veh = base_data.get("vehicle")
     if spec.base.kind == "linearize" and veh is None:
         vehicle_path = DEFAULT_VEHICLE
@@ -598,7 +605,7 @@ def load_study(path: str | Path) -> Study:
     try:
         base_obj = _validate_base(spec.base.kind, base_data, vehicle_data, str(base_path))
     except SpecError as exc:
-        raise st.error(f"the base spec with base.set applied is invalid: {exc}", "base", "set") from None
+        raise st.error(f"the base spec with base.set and --set applied is invalid: {exc}", "base", "set") from None
     base_dump = base_obj.model_dump(mode="python")
     # every parameter key: it exists, has a nominal value where a relative distribution needs one,
     # and the base spec (or vehicle file) with that key set to a trial value is still valid
