@@ -125,3 +125,23 @@ def test_cli_bad_study_is_one_line_exit_2(write_study, tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "Traceback" not in err
     assert err.startswith("tjff-ocp study: error: ") and "nearest: spec.phases.move.end.x" in err
     assert not (tmp_path / "o").exists()                               # nothing written for bad input
+
+
+def test_shipped_studies_load():
+    from pathlib import Path
+
+    studies = Path(__file__).resolve().parents[2] / "problems" / "studies"
+    design = load_study(studies / "water_exit_design.yaml")
+    cases = make_cases(design)
+    assert len(cases) == 20 and design.units == {"tilt_rate_max": "rad/s", "start_depth": "m"}
+    assert design.nominal == {"tilt_rate_max": 3.0, "start_depth": 1.0}
+    mc = load_study(studies / "water_exit_tracking_mc.yaml")
+    v = np.array([[c.values[k] for k in ("damping_scale", "volume", "current_north")] for c in make_cases(mc)])
+    assert v.shape == (64, 3) and np.all(np.abs(v[:, 0] - 1) <= 0.2) and np.all(np.abs(v[:, 2]) <= 0.1)
+    assert np.all(np.abs(v[:, 1] / mc.nominal["volume"] - 1) <= 0.01)
+
+
+def test_plot_columns_are_checked(write_study):
+    msg = _err(write_study, SOLVE_HEAD + "vary:\n  parameters:\n    - {key: spec.objective.min_time, name: w, values: [1]}\n"
+                                         "outputs: [final_time]\nplots:\n  - {kind: response, x: w, z: final_tim}\n")
+    assert "plots[0].z: 'final_tim' is not a column" in msg and "nearest: final_time" in msg

@@ -333,7 +333,8 @@ def run_study(study: Study, out: str | Path, *, workers: int | None = None, clus
         prog.running = len(inflight)
         warm = f", warm from {row['warm_start_from'][:6]}" if row.get("warm_start_from") else ""
         it = f", {int(row['iterations'])} it" if row.get("iterations") is not None else ""
-        prog.show(f"{case.case_id[:8]} {row['status']} in {row['wall_time']:.1f} s{it}{warm}")
+        wt = f" in {row['wall_time']:.1f} s" if row.get("wall_time") is not None else ""
+        prog.show(f"{case.case_id[:8]} {row['status']}{wt}{it}{warm}")
 
     attempts: dict[str, int] = {}
     try:
@@ -390,7 +391,13 @@ def run_study(study: Study, out: str | Path, *, workers: int | None = None, clus
     if plots and table.rows:
         from tjff_ocp.study.plots import plot_study
 
-        report.files += plot_study(out, study)
+        try:
+            report.files += plot_study(out, study)
+        except Exception as exc:  # noqa: BLE001 - the table is written; say what went wrong with the plots
+            summ["plot_error"] = f"{type(exc).__name__}: {exc}"
+            write_json(out / "summary.json", summ)
+            if stream is not None:
+                stream.write(f"study {study.spec.name}: plots not drawn: {type(exc).__name__}: {exc}\n")
     if stream is not None:
         rate = summ["success_rate"]
         stream.write(f"study {study.spec.name}: {summ['succeeded']}/{summ['cases']} succeeded"

@@ -267,6 +267,18 @@ class StudySpec(StrictModel):
                                  f"one of {', '.join(known)} or summary.<path>{near}")
         if len(set(self.outputs)) != len(self.outputs):
             raise ValueError("outputs: an output is listed twice")
+        params = [p.column for p in self.vary.parameters]
+        columns = params + list(self.outputs) + ["iterations", "wall_time"]
+        for i, ps in enumerate(self.plots or []):
+            for axis in ("x", "y", "z"):
+                col = getattr(ps, axis)
+                pool = columns if (ps.kind == "histogram" or axis == "z") else params
+                if col is not None and col not in pool:
+                    raise ValueError(f"plots[{i}].{axis}: {col!r} is not a "
+                                     f"{'column' if pool is columns else 'parameter'} of this study; expected one "
+                                     f"of {', '.join(pool)}{_nearest(col, pool, '')}")
+            if ps.kind == "response" and ps.z is None:
+                raise ValueError(f"plots[{i}]: a response plot needs z (the output to draw)")
         return self
 
 
