@@ -9,6 +9,7 @@
 
     python3 benchmarks/bench_study.py                      # both parts
     python3 benchmarks/bench_study.py --part pool --repeats 2
+    python3 benchmarks/bench_study.py --part pool --pool-problem water_exit --intervals 8 --repeats 1
     python3 benchmarks/bench_study.py --part warm --intervals 12 --json benchmarks/results/bench_study.json
 """
 from __future__ import annotations
@@ -35,8 +36,24 @@ def _study(text: str, name: str) -> Path:
     return path
 
 
-def bench_pool(repeats: int, n_distances: int) -> dict:
-    """Wall time of the same sweep serially and on the pool of 2, interleaved repeats."""
+def _water_exit_text(intervals: int, rates: list[float], depths: list[float], name: str) -> str:
+    base = (STUDIES / "water_exit_design.yaml").read_text()
+    text = base.replace("spec: ../water_exit.yaml", f"spec: {ROOT / 'problems' / 'water_exit.yaml'}")
+    text = text.replace("set: {outputs.plots: false}", f"set: {{outputs.plots: false, transcription.intervals: {intervals}}}")
+    text = text.replace("values: [1.0, 2.0, 3.0, 4.0]", f"values: {rates}")
+    text = text.replace("values: [0.6, 0.8, 1.0, 1.2, 1.4]", f"values: {depths}")
+    return text.replace("name: water_exit_design", f"name: {name}")
+
+
+def bench_pool(repeats: int, n_distances: int, problem: str = "small_transit", intervals: int = 8,
+               rates: list[float] | None = None, depths: list[float] | None = None) -> dict:
+    """Wall time of the same sweep serially and on the pool of 2, interleaved repeats. ``problem``:
+    the small transit (about a second a case: the pool's start-up dominates) or the water exit
+    (tens of seconds a case, as real studies)."""
+    if problem == "water_exit":
+        text = _water_exit_text(intervals, rates or [2.0, 3.0], depths or [0.8, 1.0, 1.2], "bench_pool")
+        text += "continuation: {enabled: false}\n"
+        return _bench_pool_text(text, repeats, problem)
     xs = ", ".join(f"{x:.3f}" for x in np.linspace(0.3, 0.8, n_distances))
     text = f"""
 name: bench_pool
@@ -49,6 +66,10 @@ vary:
 outputs: [objective, final_time]
 continuation: {{enabled: false}}
 """
+    return _bench_pool_text(text, repeats, problem)
+
+
+def _bench_pool_text(text: str, repeats: int, problem: str) -> dict:
     study = load_study(_study(text, "bench_pool"))
     walls: dict[str, list[float]] = {"serial": [], "pool2": []}
     objs: dict[str, list] = {}
@@ -63,18 +84,13 @@ continuation: {{enabled: false}}
             print(f"  {mode}: {walls[mode][-1]:.1f} s for {len(t['case_id'])} cases", flush=True)
     same = all(abs(a[1] - b[1]) <= 1e-7 * abs(a[1]) for a, b in zip(objs["serial"], objs["pool2"]))
     med = {k: statistics.median(v) for k, v in walls.items()}
-    return {"cases": 2 * n_distances, "repeats": repeats, "wall_s": walls, "median_wall_s": med,
+    return {"problem": problem, "cases": len(objs["serial"]), "repeats": repeats, "wall_s": walls, "median_wall_s": med,
             "speedup_pool2_over_serial": med["serial"] / med["pool2"], "same_objectives": same}
 
 
 def bench_warm(intervals: int, rates: list[float], depths: list[float]) -> dict:
     """The water-exit design subset serially with and without continuation."""
-    base = (STUDIES / "water_exit_design.yaml").read_text()
-    text = base.replace("spec: ../water_exit.yaml", f"spec: {ROOT / 'problems' / 'water_exit.yaml'}")
-    text = text.replace("set: {outputs.plots: false}", f"set: {{outputs.plots: false, transcription.intervals: {intervals}}}")
-    text = text.replace("values: [1.0, 2.0, 3.0, 4.0]", f"values: {rates}")
-    text = text.replace("values: [0.6, 0.8, 1.0, 1.2, 1.4]", f"values: {depths}")
-    study = load_study(_study(text, "bench_warm"))
+    study = load_study(_study(_water_exit_text(intervals, rates, depths, "bench_warm"), "bench_warm"))
     res = {}
     for mode, cont in (("cold", False), ("continuation", True)):
         out = Path(tempfile.mkdtemp(prefix=f"bench_{mode}_"))
@@ -103,7 +119,9 @@ def main() -> None:
     ap.add_argument("--part", choices=["pool", "warm", "both"], default="both")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--distances", type=int, default=6, help="pool part: distances x 2 tilt rates = cases")
-    ap.add_argument("--intervals", type=int, default=12, help="warm part: mesh intervals per phase")
+    ap.add_argument("--pool-problem", choices=["small_transit", "water_exit"], default="small_transit",
+                    help="pool part: the sweep to time (water_exit: the rates x depths subset at --intervals)")
+    ap.add_argument("--intervals", type=int, default=12, help="water exit: mesh intervals per phase")
     ap.add_argument("--rates", type=float, nargs="+", default=[2.0, 3.0])
     ap.add_argument("--depths", type=float, nargs="+", default=[0.8, 1.0, 1.2])
     ap.add_argument("--json", type=Path, default=None)
@@ -111,7 +129,8 @@ def main() -> None:
     out: dict = {}
     if args.part in ("pool", "both"):
         print("pool vs serial:", flush=True)
-        out["pool"] = bench_pool(args.repeats, args.distances)
+        out["pool"] = bench_pool(args.repeats, args.distances, args.pool_problem, args.intervals, args.rates,
+                                 args.depths)
         p = out["pool"]
         print(f"pool of 2 over serial: median {p['median_wall_s']['serial']:.1f} s / {p['median_wall_s']['pool2']:.1f} s"
               f" = {p['speedup_pool2_over_serial']:.2f}x ({p['cases']} cases, same objectives: {p['same_objectives']})")
