@@ -1,4 +1,4 @@
-"""Study files for the tests, written next to copies of nothing: they point at the shipped specs."""
+"""Study files for the tests: written to tmp_path, pointing at the shipped specs in problems/."""
 from __future__ import annotations
 
 from pathlib import Path
