@@ -27,7 +27,7 @@ from tjff_ocp.yamlio import StrictModel, load_yaml_model, validate_data
 
 __all__ = [
     "VehicleFile", "VehicleParams", "ThrusterCurve", "load_vehicle", "load_vehicle_file",
-    "vehicle_params_from_file", "dump_vehicle_file", "DEFAULT_VEHICLE",
+    "vehicle_params_from_file", "dump_vehicle_file", "DEFAULT_VEHICLE", "generic_terms_dict",
 ]
 
 #: The vehicle file shipped with the project.
@@ -195,6 +195,36 @@ class ActuatorsSpec(StrictModel):
         return self
 
 
+class GenericTermSpec(StrictModel):
+    """One generic term c (feature - anchor) along a target (see :mod:`tjff_ocp.model.generic`)."""
+
+    target: str
+    feature: str
+    coefficient: _Quantity
+    anchor: _Quantity | None = None
+    description: str = ""
+
+    @model_validator(mode="after")
+    def _check(self):  # type: ignore[no-untyped-def]
+        from tjff_ocp.model.generic import FEATURES, TARGETS, coefficient_unit, feature_unit
+        if self.target not in TARGETS:
+            raise ValueError(f"target must be one of {', '.join(TARGETS)} (got {self.target!r})")
+        if self.feature not in FEATURES:
+            raise ValueError(f"feature must be one of {', '.join(FEATURES)} (got {self.feature!r})")
+        for name, q, unit in (("coefficient", self.coefficient, coefficient_unit(self.target, self.feature)),
+                              ("anchor", self.anchor, feature_unit(self.feature))):
+            if q is None:
+                continue
+            if q.unit != unit:
+                raise ValueError(f"{name} unit must be '{unit}' for target {self.target} and feature "
+                                 f"{self.feature} (got '{q.unit}')")
+            if isinstance(q.value, bool) or not isinstance(q.value, (int, float)) or not np.isfinite(q.value):
+                raise ValueError(f"{name} value must be a finite number in {unit} (got {q.value!r})")
+        if self.feature == "1" and self.anchor is not None and float(self.anchor.value) != 0.0:
+            raise ValueError("a constant feature takes no anchor")
+        return self
+
+
 class EffectsSpec(StrictModel):
     """Physical effects the nominal model does without (all zero by default); identification adds them."""
 
@@ -204,6 +234,7 @@ class EffectsSpec(StrictModel):
     surface_thrust_loss: _q("1", nonneg=True) | None = None  # type: ignore[valid-type]
     surface_loss_reach: _q("m", positive=True) | None = None  # type: ignore[valid-type]
     surface_loss_table: _q("1", "vector", nonneg=True, length=5) | None = None  # type: ignore[valid-type]
+    generic_terms: list[GenericTermSpec] | None = None
 
 
 class VehicleFile(StrictModel):
@@ -276,6 +307,7 @@ class VehicleParams:
     surface_thrust_loss: float = 0.0  # [-] fraction of thrust lost at the surface (vanishes at the reach)
     surface_loss_reach: float = DEFAULT_SURFACE_LOSS_REACH  # [m] depth where the near-surface loss vanishes
     surface_loss_table: np.ndarray = field(default_factory=lambda: np.zeros(5))  # (5,) [-] tabulated loss
+    generic_terms: tuple = ()         # tuple[model.generic.GenericTerm, ...]: identified generic wrenches
     source_file: str = ""
 
     @property
@@ -333,8 +365,30 @@ def vehicle_params_from_file(vf: VehicleFile, source_file: str = "") -> VehicleP
         surface_thrust_loss=_v(eff.surface_thrust_loss) or 0.0,
         surface_loss_reach=_v(eff.surface_loss_reach) or DEFAULT_SURFACE_LOSS_REACH,
         surface_loss_table=np.asarray(_v(eff.surface_loss_table), float) if eff.surface_loss_table else np.zeros(5),
+        generic_terms=_generic_terms(eff.generic_terms),
         source_file=source_file,
     )
+
+
+def _generic_terms(specs: list[GenericTermSpec] | None) -> tuple:
+    from tjff_ocp.model.generic import GenericTerm
+    return tuple(GenericTerm(g.target, g.feature, float(g.coefficient.value),
+                             float(g.anchor.value) if g.anchor is not None else 0.0, g.description)
+                 for g in specs or ())
+
+
+def generic_terms_dict(terms: tuple, source: str) -> list[dict]:
+    """The generic terms of a :class:`VehicleParams` as ``effects.generic_terms`` entries of a vehicle file."""
+    from tjff_ocp.model.generic import feature_unit
+    out = []
+    for t in terms:
+        e = {"target": t.target, "feature": t.feature,
+             "coefficient": {"value": float(t.coefficient), "unit": t.unit, "source": source}}
+        if t.anchor:
+            e["anchor"] = {"value": float(t.anchor), "unit": feature_unit(t.feature), "source": source}
+        e["description"] = t.description
+        out.append(e)
+    return out
 
 
 def load_vehicle_file(path: str | Path) -> VehicleFile:

@@ -15,7 +15,7 @@ from tjff_ocp.ident.data import CHANNEL_DOF, CHANNEL_UNITS  # noqa: E402
 from tjff_ocp.ident.fit import PARAM_BOUNDS  # noqa: E402
 from tjff_ocp.model.propulsion import SURFACE_TABLE_PARAMS  # noqa: E402
 from tjff_ocp.ident.residual import ErrorTable  # noqa: E402
-from tjff_ocp.params import VehicleFile, VehicleParams, load_vehicle_file  # noqa: E402
+from tjff_ocp.params import VehicleFile, VehicleParams, generic_terms_dict, load_vehicle_file  # noqa: E402
 from tjff_ocp.results import write_csv, write_json  # noqa: E402
 from tjff_ocp.yamlio import validate_data  # noqa: E402
 
@@ -158,6 +158,10 @@ def augmented_vehicle_dict(base_file: str | Path | None, params: VehicleParams, 
             vals = list(q["value"])
             vals[0] = float(fitted[n][0])
             d["thrusters"][med][coef] = {"value": vals, "unit": q["unit"], "source": src([n])}
+    if params.generic_terms:
+        gen = [n for n in fitted if n.startswith("gen_")]
+        d.setdefault("effects", {})["generic_terms"] = generic_terms_dict(
+            params.generic_terms, src(gen) if gen else f"identified: {Path(data_source).name}; discovery (equation error)")
     d["name"] = f"{d['name']} (identified)"
     return d
 

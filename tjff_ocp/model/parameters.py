@@ -5,11 +5,12 @@ that system identification can estimate any subset and write the result back as 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
 
+from tjff_ocp.model.generic import feature_unit
 from tjff_ocp.model.propulsion import SURFACE_TABLE_DEPTHS, SURFACE_TABLE_PARAMS
 from tjff_ocp.params import ThrusterCurve, VehicleParams
 
@@ -73,6 +74,23 @@ def _thruster_entry(name: str, unit: str, desc: str, medium: str, coef: str) -> 
     return ParamEntry(name, unit, desc, get, set_)
 
 
+def _generic_entries(params: VehicleParams) -> list[ParamEntry]:
+    """``gen_k`` (coefficient) and ``gen_k_x0`` (anchor) of each generic term (model.generic)."""
+    out = []
+    for k, t in enumerate(params.generic_terms):
+        def setter(attr: str, k: int = k):
+            def set_(p: VehicleParams, v: float) -> VehicleParams:
+                terms = list(p.generic_terms)
+                terms[k] = replace(terms[k], **{attr: float(v)})
+                return p.replace(generic_terms=tuple(terms))
+            return set_
+        out.append(ParamEntry(f"gen_{k + 1}", t.unit, f"generic term {k + 1}: {t.target} x {t.feature}",
+                              lambda p, k=k: float(p.generic_terms[k].coefficient), setter("coefficient")))
+        out.append(ParamEntry(f"gen_{k + 1}_x0", feature_unit(t.feature), f"anchor of generic term {k + 1} ({t.feature})",
+                              lambda p, k=k: float(p.generic_terms[k].anchor), setter("anchor")))
+    return out
+
+
 def param_entries(params: VehicleParams) -> tuple[ParamEntry, ...]:
     """The parameter vector layout for this vehicle (lag time constants only if the lag is modelled)."""
     dofs = ("surge", "sway", "heave", "roll", "pitch", "yaw")
@@ -100,6 +118,7 @@ def param_entries(params: VehicleParams) -> tuple[ParamEntry, ...]:
                         "surface_loss_reach")]
     e += [_vec_entry(n, "1", f"tabulated near-surface thrust loss at rotor depth {z:.1f} m", "surface_loss_table", k)
           for k, (n, z) in enumerate(zip(SURFACE_TABLE_PARAMS, SURFACE_TABLE_DEPTHS))]
+    e += _generic_entries(params)
     if params.rotor_lag is not None:
         e.append(_scalar_entry("tau_rotor", "s", "rotor-speed lag time constant", "rotor_lag"))
     if params.servo_lag is not None:

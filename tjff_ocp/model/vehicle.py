@@ -2,7 +2,9 @@
 
 Equation of motion (errata 1; Fossen (2021) eq. 8.1 with a current):
 
-    M_RB nu_dot + C_RB(nu) nu + M_A nu_r_dot + C_A(nu_r) nu_r + D(nu_r) nu_r + g(eta) = tau_p
+    M_RB nu_dot + C_RB(nu) nu + M_A nu_r_dot + C_A(nu_r) nu_r + D(nu_r) nu_r + g(eta) = tau_p + tau_generic
+
+(tau_generic: identified generic terms, zero unless the vehicle file has effects.generic_terms; see generic.py)
 
 with nu_r = nu - nu_c, nu_c = [R_nb^T v_c_n; 0] for a constant NED current v_c_n, so that
 nu_c_dot = [-omega_b x v_c_b; 0]. Kinematics eta_dot = J(eta) nu (paper eq. 3). The tilt angles are
@@ -25,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from tjff_ocp.errors import ModelError
+from tjff_ocp.model.generic import GenericContext, tau_generic
 from tjff_ocp.model.hydrodynamics import C_A, D, M_A
 from tjff_ocp.model.kinematics import J_eta, Rzyx
 from tjff_ocp.model.parameters import param_entries, param_vector
@@ -45,7 +48,7 @@ INPUT_NAMES = ("omega_1", "omega_2", "omega_3", "omega_4", "beta_dot_1", "beta_d
 INPUT_UNITS = ("rad/s",) * 8
 
 OUTPUT_SIZES = {"submerged_fraction": 1, "buoyancy": 1, "thrust": 4, "rotor_torque": 4, "rotor_medium": 4,
-                "depth_rotors": 4, "tau_p": 6, "power": 1, "specific_force_b": 3, "nu_dot": 6}
+                "depth_rotors": 4, "tau_p": 6, "power": 1, "specific_force_b": 3, "nu_dot": 6, "tau_generic": 6}
 
 
 def _expressions(x: ca.SX, u: ca.SX, P: dict[str, Any], params: VehicleParams) -> dict[str, ca.SX]:
@@ -126,10 +129,13 @@ def _expressions(x: ca.SX, u: ca.SX, P: dict[str, Any], params: VehicleParams) -
         Q_list.append(Qr)
     T_vec, Q_vec = ca.vertcat(*T_list), ca.vertcat(*Q_list)
     tau = tau_p(T_vec, Q_vec, beta, L, params.spin)
+    n_gen = range(1, len(params.generic_terms) + 1)
+    tau_gen = tau_generic(params.generic_terms, [P[f"gen_{k}"] for k in n_gen], [P[f"gen_{k}_x0"] for k in n_gen],
+                          GenericContext(eta, nu, R_nb, omega, beta, T_vec, Q_vec, eta[2] - z_w, L, params.spin))
 
     # equation of motion, solved for nu_dot
     M = Mrb + Ma
-    rhs = tau - Crb @ nu - Ca @ nu_r - Dm @ nu_r - gv + Ma @ nu_c_dot
+    rhs = tau + tau_gen - Crb @ nu - Ca @ nu_r - Dm @ nu_r - gv + Ma @ nu_c_dot
     nu_dot = ca.solve(ca.sparsify(M), rhs)
     eta_dot = J_eta(eta) @ nu
 
@@ -146,7 +152,7 @@ def _expressions(x: ca.SX, u: ca.SX, P: dict[str, Any], params: VehicleParams) -
 
     f_spec = nu_dot[0:3] + ca.cross(nu[3:6], nu[0:3]) - R_nb.T @ ca.vertcat(0, 0, g)
     return {
-        "xdot": xdot, "M": M, "C_RB": Crb, "C_A": Ca, "D": Dm, "g": gv, "tau_p": tau,
+        "xdot": xdot, "M": M, "C_RB": Crb, "C_A": Ca, "D": Dm, "g": gv, "tau_p": tau, "tau_generic": tau_gen,
         "submerged_fraction": sigma, "buoyancy": B, "thrust": T_vec, "rotor_torque": Q_vec,
         "rotor_medium": sig_i, "depth_rotors": depth_i,
         "power": ca.sum1(Q_vec * omega), "specific_force_b": f_spec, "nu_dot": nu_dot,
