@@ -19,6 +19,7 @@ import numpy as np
 from tjff_ocp.errors import DataError, SolveError
 from tjff_ocp.ident.candidates import LIBRARY, Candidate, augment_params, candidate
 from tjff_ocp.ident.data import Dataset, noise_floor
+from tjff_ocp.ident.discovery import discovery_step
 from tjff_ocp.ident.fit import FitResult, _bounds, fit_equation_error, fit_output_error
 from tjff_ocp.ident.residual import ErrorTable, error_table, signature
 from tjff_ocp.ident.trace import CandidateScore, canonical_correlation, score_candidates
@@ -49,6 +50,8 @@ class IdentOptions:
     unexplained_mse : held-out whitened MSE (free run) above which a channel is not at the noise floor
     equal_margin : two collinear candidates whose refits' held-out whitened MSE differ by less than
         this per channel (or 10%) explain the data equally well: reported as a collinear pair
+    discover : when no library candidate explains the residual, run the discovery of
+        :mod:`tjff_ocp.ident.discovery` (a generic term, accepted only if it improves the held-out error)
     min_relevance : an accepted effect must move at least one parameter from its null value by this
         multiple of the candidate's physical relevance scale (``Candidate.relevance``); 0 switches
         the check off
@@ -66,6 +69,7 @@ class IdentOptions:
     unexplained_mse: float = 1.6
     equal_margin: float = 0.25
     min_relevance: float = 1.0
+    discover: bool = True
 
 
 @dataclass
@@ -562,6 +566,15 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
         verdict = "unexplained_residual"
         unexplained["note"] = ("no library candidate explains the residual; it is above the noise floor in "
                                + ", ".join(excess))
+        if options.discover:
+            # discovery beyond the library (ident/discovery.py): a stable generic term, accepted by held-out error
+            found = discovery_step(model, fit, data, train, hold, sig, ho_cost, options.horizon, options.min_gain,
+                                   log, verbose)
+            unexplained["discovery"] = found["report"]
+            if found["accepted"]:
+                verdict = "effect_found"
+                accepted.append(found["entry"])
+                model, fit, after = found["model"], found["fit"], found["table"]
     else:
         verdict = "no_effect_needed"
     pa = model.params

@@ -1,0 +1,153 @@
+"""Discovery beyond the library (ident/discovery.py): effects the library has no term for.
+
+The records are simulated by :func:`tjff_ocp.ident.synth.synthesize` (closed-loop multisine, full
+state) with the truth vehicle carrying the effect as generic terms of the model
+(:mod:`tjff_ocp.model.generic`): a tether spring toward an anchor 1 m north, and a damaged
+propeller (rotor 3 at 75 % of its thrust and torque). The discovery regresses on the *nominal*
+model and must name the feature, the target and the coefficient (and the anchor), and find
+nothing on records without an effect. Default cases: 12 s at 25 Hz; the loop end to end is slow.
+"""
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tjff_ocp.ident.data import write_data_csv
+from tjff_ocp.ident.discovery import DiscoveryOptions, dictionary, discover, select_stable
+from tjff_ocp.ident.pipeline import DEFAULT_FREE, IdentOptions, identify, split_segments
+from tjff_ocp.ident.synth import SynthConfig, synthesize
+from tjff_ocp.model import build_model
+from tjff_ocp.model.generic import FEATURES, GenericTerm
+from tjff_ocp.params import DEFAULT_VEHICLE, generic_terms_dict, load_vehicle
+
+TETHER = (GenericTerm("x_n", "x_n", -1.1, 1.0),)
+ROTOR3 = (GenericTerm("rotor_3", "thrust_3", -0.25), GenericTerm("rotor_torque_3", "torque_3", -0.25))
+FAST = {"duration": 12.0, "rate": 25.0}
+
+
+def record(terms=(), seed=1, rec=FAST):
+    p0 = load_vehicle()
+    r = synthesize(SynthConfig(duration=rec["duration"], rate=rec["rate"], seed=seed), params=p0.replace(generic_terms=terms))
+    sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
+    return r, sig
+
+
+def run_discover(terms, seed=1, rec=FAST):
+    r, sig = record(terms, seed, rec)
+    m = build_model(load_vehicle())
+    tr, ho = split_segments(r.data.n, 0.3)
+    return r, discover(m, r.data, m.p_nominal, tr, ho, sig, DEFAULT_FREE)
+
+
+def test_dictionary_is_documented():
+    cols = dictionary()
+    assert len({c.name for c in cols}) == len(cols) > 200
+    assert all(c.feature in FEATURES for c in cols if c.kind == "model")
+    assert {"x_n x x_n", "x_n x 1", "rotor_3 x thrust_3", "surge x u|u|", "yaw x t", "rotor_2 x thrust_rate_2"} \
+        <= {c.name for c in cols}
+
+
+def test_tether_is_named_with_its_anchor():
+    r, res = run_discover(TETHER)
+    assert res.status == "discovered", res.reason
+    assert len(res.terms) == 1, res.words
+    t = res.terms[0]
+    assert (t.target, t.feature) == ("x_n", "x_n")
+    assert t.coefficient == pytest.approx(-1.1, rel=0.1)
+    assert t.anchor == pytest.approx(1.0, abs=0.1)
+    a = res.accepted[0]
+    assert a["ci95"][0] < -1.1 < a["ci95"][1]
+    assert "spring or tether pulling toward x_n" in a["words"] and "N/m" in a["words"]
+    assert res.explained_train > 0.5 and res.explained_holdout > 0.5
+
+
+def test_damaged_rotor_is_named_per_rotor():
+    r, res = run_discover(ROTOR3)
+    assert res.status == "discovered", res.reason
+    named = {(t.target, t.feature): t.coefficient for t in res.terms}
+    assert ("rotor_3", "thrust_3") in named, res.words
+    assert named[("rotor_3", "thrust_3")] == pytest.approx(-0.25, abs=0.02)
+    # no other rotor and no body term takes a share of it
+    assert all(k[0].endswith("_3") for k in named), res.words
+    assert "rotor 3 thrust 0.7" in res.words and "damaged or fouled propeller" in res.words
+
+
+@pytest.mark.parametrize("seed", [1, pytest.param(2, marks=pytest.mark.slow), pytest.param(3, marks=pytest.mark.slow),
+                                  pytest.param(4, marks=pytest.mark.slow)])
+def test_no_effect_finds_nothing(seed):
+    r, res = run_discover((), seed)
+    assert res.status == "not_explained", res.words
+    assert res.terms == [] and res.accepted == []
+
+
+def test_collinear_features_are_not_claimed():
+    """Two columns that the data cannot tell apart (correlation 0.999) share the selection: neither is
+    claimed, each is reported with the other as an alternative; an independent real term is claimed."""
+    rng = np.random.default_rng(0)
+    n = 1200
+    t = np.arange(n) * 0.04
+    a = np.sin(0.7 * t) + 0.3 * rng.standard_normal(n)
+    b = a + 0.05 * rng.standard_normal(n)            # collinear twin
+    c = np.cos(1.3 * t) * np.sign(np.sin(0.2 * t))   # independent, real
+    noise = [rng.standard_normal(n) for _ in range(20)]
+    X = np.column_stack([a, b, c] + noise)
+    y = 1.0 * a + 0.8 * c + 0.5 * rng.standard_normal(n)
+    X = X / np.linalg.norm(X, axis=0)
+    names = ["a", "b", "c"] + [f"n{i}" for i in range(20)]
+    pi, stable, rejected, C = select_stable(X, y, (t // 2.0).astype(int), names)
+    assert C[0, 1] > 0.99
+    assert [names[k] for k in stable] == ["c"]
+    rej = {r["term"]: r for r in rejected}
+    assert pi[0] + pi[1] > 0.9 and min(pi[0], pi[1]) > DiscoveryOptions().alternative_threshold
+    for me, other in (("a", "b"), ("b", "a")):
+        assert rej[me]["reason"].startswith(("ambiguous", "unstable"))
+        assert other in [x["term"] for x in rej[me]["alternatives"]]
+
+
+def test_evaluate_uses_the_generic_term(tmp_path):
+    """`tjff-ocp evaluate` with a vehicle file carrying the tether: the held-out errors drop to noise."""
+    import yaml
+    r, sig = record(TETHER, seed=5, rec={"duration": 8.0, "rate": 25.0})
+    data = write_data_csv(tmp_path / "tether.csv", r.data)
+    d = yaml.safe_load(DEFAULT_VEHICLE.read_text())
+    d.setdefault("effects", {})["generic_terms"] = generic_terms_dict(TETHER, "assumed: test tether")
+    veh = tmp_path / "tether.yaml"
+    veh.write_text(yaml.safe_dump(d, sort_keys=False))
+    out = {}
+    for name, v in (("nominal", str(DEFAULT_VEHICLE)), ("tether", str(veh))):
+        cp = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", "evaluate", str(data), "--vehicle", v, "--out",
+                             str(tmp_path / name)], capture_output=True, text=True)
+        assert cp.returncode == 0, cp.stderr
+        import json
+        e = json.loads((tmp_path / name / "errors.json").read_text())["errors"]["channels"]
+        out[name] = {c["channel"]: c["factor_free_run"] for c in e}
+    assert out["tether"]["x"] < 3.0 < out["nominal"]["x"]
+    assert out["tether"]["u"] < 0.5 * out["nominal"]["u"]
+
+
+@pytest.mark.slow
+def test_identify_names_the_tether_and_writes_it(tmp_path):
+    """The loop end to end: no library effect explains the tether; the discovery names it, the
+    held-out error drops, and the augmented vehicle file carries the term and reloads."""
+    from tjff_ocp.ident.report import write_report
+    r, sig = record(TETHER, rec={"duration": 16.0, "rate": 25.0})
+    res = identify(r.data, load_vehicle(), IdentOptions(), sigma=sig)
+    assert res.verdict == "effect_found", res.log
+    disc = [a for a in res.accepted if a["name"].startswith("discovered: ")]
+    assert disc and "tether" in disc[0]["name"], [a["name"] for a in res.accepted]
+    k = next(p for p in disc[0]["parameters"] if p["name"].endswith("gen_1") or p["name"] == "gen_1")
+    assert k["ci95"][0] < -1.1 < k["ci95"][1] or k["estimate"] == pytest.approx(-1.1, rel=0.1)
+    files = write_report(tmp_path / "out", res, "tether.csv", None)
+    pv = load_vehicle(files["vehicle"])
+    assert [(t.target, t.feature) for t in pv.generic_terms] == [("x_n", "x_n")]
+    assert pv.generic_terms[0].anchor == pytest.approx(1.0, abs=0.1)
+
+
+@pytest.mark.slow
+def test_identify_names_the_damaged_rotor():
+    r, sig = record(ROTOR3, rec={"duration": 16.0, "rate": 25.0})
+    res = identify(r.data, load_vehicle(), IdentOptions(), sigma=sig)
+    assert res.verdict == "effect_found", res.log
+    names = [a["name"] for a in res.accepted]
+    assert any(n.startswith("discovered: rotor 3 thrust 0.7") for n in names), names

@@ -1,0 +1,668 @@
+"""Discovery beyond the library: name a residual that no library effect explains.
+
+When the loop of :mod:`tjff_ocp.ident.pipeline` ends with a residual above the noise floor and no
+library candidate that explains it, :func:`discover` regresses the **residual generalized force**
+per degree of freedom on a documented dictionary of physically meaningful terms and keeps only the
+terms a sparse regression selects *stably*.
+
+Residual (equation error, body frame FRD, 6 DOF, [N, N m]):
+
+    tau_res = (M_RB + M_A) nu_dot + C(nu) nu + D(nu) nu + g(eta) - tau_p(x, u) = M (nu_dot - f_nu(x, u, p))
+
+evaluated with the fitted base model's own CasADi expressions (``model.f_p``, ``model.terms['M']``).
+States: on full-state records the measured channels smoothed by a Savitzky-Golay filter (cubic,
+0.3 s window) and nu_dot its derivative (the same filter, so that nu and nu_dot are consistent);
+on IMU + depth records the model-based smoother :func:`tjff_ocp.ident.fit.smooth_states` (soft
+gaps: the states follow the data where the model is wrong) and the Savitzky-Golay derivative of
+its nu. The choice for full state: the filter is model free, so the residual does not inherit the
+model error it is meant to show.
+
+Dictionary (:func:`dictionary`): every column is a *wrench* (6 body components) of one
+(target, feature) pair of :mod:`tjff_ocp.model.generic` (the same expressions the model uses once a
+term is accepted), plus diagnostic columns the model cannot carry:
+
+- body DOF (surge ... yaw) x {constant; unit down vector g_x, g_y, g_z (restoring errors); u, v, w,
+  p, q, r; a|a| of each; the 15 products of two of them (cross-coupled drag); near_surface};
+- earth axes x_n, y_n, z_n x {constant; x_n, y_n, z_n (springs, tethers); xdot_n, ydot_n, zdot_n
+  (tether damping)};
+- per rotor j: thrust line x thrust_j (damaged/fouled propeller), reaction torque x torque_j,
+  tilt direction x thrust_j (tilt offset);
+- diagnostic (reported, never put in the model): rotor j thrust line x dT_j/dt (a lagged command:
+  see the library's rotor_lag), body DOF x time (drift).
+
+Method. The free base parameters of the fit enter as unpenalized nuisance regressors (the residual
+is linear in damping and thrust coefficients): they are projected out of the residual and of every
+column (Frisch-Waugh-Lovell), columns they absorb (>= 95 % of their norm) are dropped. Rows are
+whitened per DOF by the residual's white-noise floor, columns scaled to unit norm (not centred: the
+constant is a feature). Selection is **stability selection** (Meinshausen and Buehlmann 2010) with
+scikit-learn's LARS-Lasso path (``sklearn.linear_model.lars_path``): over 100 random halves of the
+record's *time blocks* (2 s blocks: the residual is autocorrelated, so samples are not
+independent), the first ``max_terms`` variables to enter the Lasso path; a column's inclusion
+probability is the fraction of halves that select it. A term is claimed only if
+
+- its inclusion probability is >= 0.75 and no column collinear with it (|correlation| >= 0.9 after
+  projection) is also selected in >= 30 % of the halves (otherwise: "ambiguous", with the
+  alternatives listed);
+- its coefficient, refitted by least squares on the whole training part (with the nuisance),
+  is >= 3 block-bootstrap standard errors from zero;
+- together the terms explain >= 30 % of the residual's excess over the noise floor on the training
+  part and >= 20 % on the held-out part (coefficients from training).
+
+Otherwise the result is ``not_explained``, with the best candidate terms listed as not accepted.
+A position feature and the constant on the same target are reported as one affine term
+k (x - x0) with its anchor x0 = -c_const / k. See docs/identification.md, "When no library effect
+explains the data".
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from tjff_ocp.ident.data import Dataset, noise_floor
+from tjff_ocp.ident.fit import _bounds, discrete_model, smooth_states
+from tjff_ocp.model import VehicleModel
+from tjff_ocp.model.generic import (FEATURES, GenericContext, GenericTerm, coefficient_unit, direction_expr,
+                                    feature_expr, term_words)
+from tjff_ocp.params import VehicleParams
+
+__all__ = ["Column", "DiscoveryOptions", "DiscoveryResult", "dictionary", "discover", "select_stable",
+           "augment_with_terms", "discovery_step"]
+
+_DOFS = ("surge", "sway", "heave", "roll", "pitch", "yaw")
+_VEL = ("u", "v", "w", "p", "q", "r")
+_POSITION_FEATURES = ("x_n", "y_n", "z_n", "g_x", "g_y", "g_z", "near_surface")
+
+
+@dataclass(frozen=True)
+class Column:
+    """One dictionary column: the wrench of ``feature`` along ``target``.
+
+    ``kind`` is ``model`` (a :class:`~tjff_ocp.model.generic.GenericTerm` the model can carry) or
+    ``diagnostic`` (``thrust_rate_j``: a lagged command; ``t``: drift), which is reported, never
+    added to the model, with ``hint`` saying what it points to.
+    """
+
+    target: str
+    feature: str
+    kind: str = "model"
+    hint: str = ""
+
+    @property
+    def name(self) -> str:
+        return f"{self.target} x {self.feature}"
+
+    @property
+    def unit(self) -> str:
+        if self.kind == "model":
+            return coefficient_unit(self.target, self.feature)
+        return "s" if self.feature.startswith("thrust_rate") else ("N/s" if self.target in _DOFS[:3] else "N m/s")
+
+
+def dictionary(diagnostic: bool = True) -> list[Column]:
+    """The discovery dictionary (see the module docstring)."""
+    body_feats = ["1", "g_x", "g_y", "g_z", *_VEL, *[f"{a}|{a}|" for a in _VEL],
+                  *[f"{a}*{b}" for i, a in enumerate(_VEL) for b in _VEL[i + 1:]], "near_surface"]
+    cols = [Column(d, f) for d in _DOFS for f in body_feats]
+    cols += [Column(a, f) for a in ("x_n", "y_n", "z_n")
+             for f in ("1", "x_n", "y_n", "z_n", "xdot_n", "ydot_n", "zdot_n")]
+    for j in range(1, 5):
+        cols += [Column(f"rotor_{j}", f"thrust_{j}"), Column(f"rotor_torque_{j}", f"torque_{j}"),
+                 Column(f"rotor_tilt_{j}", f"thrust_{j}")]
+    if diagnostic:
+        cols += [Column(f"rotor_{j}", f"thrust_rate_{j}", "diagnostic",
+                        f"rotor {j}'s thrust follows its command late: try the library candidate rotor_lag")
+                 for j in range(1, 5)]
+        cols += [Column(d, "t", "diagnostic", "the residual drifts with time (a slow change during the record)")
+                 for d in _DOFS]
+    assert all(c.kind == "diagnostic" or c.feature in FEATURES for c in cols)
+    return cols
+
+
+@dataclass(frozen=True)
+class DiscoveryOptions:
+    """Thresholds of :func:`discover` (see the module docstring for their meaning)."""
+
+    block_s: float = 2.0
+    n_subsamples: int = 100
+    max_terms: int = 6
+    threshold: float = 0.75
+    alternative_threshold: float = 0.3
+    collinear_corr: float = 0.9
+    absorbed: float = 0.95
+    min_explained: float = 0.3
+    min_explained_holdout: float = 0.2
+    z_min: float = 3.0
+    min_share: float = 0.02
+    sg_window_s: float = 0.3
+    seed: int = 0
+
+
+@dataclass
+class DiscoveryResult:
+    """What :func:`discover` found.
+
+    Attributes
+    ----------
+    status : ``discovered`` (terms claimed), ``not_explained`` (nothing stable and large enough) or
+        ``not_applicable`` (the record cannot give the residual)
+    terms : the claimed model terms (affine terms merged, anchors set)
+    accepted : per claimed term: words, coefficient, unit, 95 % interval, inclusion probability,
+        alternatives
+    not_accepted : the best other candidate terms with the reason each was not claimed
+    explained_train, explained_holdout : fraction of the residual's excess over the noise floor the
+        claimed terms explain (equation error)
+    p_base : the full parameter vector with the free base parameters corrected jointly with the terms
+    reason : one line: why the result is what it is
+    """
+
+    status: str
+    terms: list[GenericTerm] = field(default_factory=list)
+    accepted: list[dict] = field(default_factory=list)
+    not_accepted: list[dict] = field(default_factory=list)
+    explained_train: float = 0.0
+    explained_holdout: float = 0.0
+    p_base: np.ndarray | None = None
+    reason: str = ""
+    inclusion: dict = field(default_factory=dict)
+    excess_factor: float = float("nan")
+
+    @property
+    def words(self) -> str:
+        """The claimed terms in physical words, joined by ``; ``."""
+        return "; ".join(a["words"] for a in self.accepted)
+
+    def as_dict(self) -> dict:
+        """JSON-ready summary."""
+        return {"status": self.status, "reason": self.reason, "accepted": self.accepted,
+                "not_accepted": self.not_accepted, "explained_train": self.explained_train,
+                "explained_holdout": self.explained_holdout,
+                "method": "stability selection (LARS-Lasso path, scikit-learn) over time-block halves; "
+                          "least-squares refit with block-bootstrap intervals"}
+
+
+# ---------------------------------------------------------------------------------------------
+# residual and dictionary along the record
+# ---------------------------------------------------------------------------------------------
+def _window(dt: float, n: int, span_s: float) -> int:
+    w = max(2 * (int(span_s / dt) // 2) + 1, 7)
+    return min(w, n - (1 - n % 2))
+
+
+class _Evaluator:
+    """CasADi functions of the residual, its Jacobian in the free base parameters and the columns."""
+
+    def __init__(self, model: VehicleModel, p: np.ndarray, free: Sequence[str], cols: Sequence[Column]):
+        x, u, nud = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("nud", 6)
+        idx = [model.param_names.index(n) for n in free]
+        th = ca.SX.sym("th", len(idx))
+        plist = [ca.SX(float(v)) for v in p]
+        for k, i in enumerate(idx):
+            plist[i] = th[k]
+        pp = ca.vertcat(*plist)
+        M = model.terms["M"](x)
+        Mf = M @ model.f_p(x, u, pp)[6:12]
+        self.res = ca.Function("res", [x, u, nud, th], [M @ nud, Mf, -ca.jacobian(Mf, th)])
+        prm = model.params
+        omega = x[model.state_names.index("omega_1"):][:4] if prm.rotor_lag is not None else u[0:4]
+        T = model.output_p("thrust")(x, u, pp)
+        Q = model.output_p("rotor_torque")(x, u, pp)
+        from tjff_ocp.model.kinematics import Rzyx
+        ctx = GenericContext(x[0:6], x[6:12], Rzyx(x[3], x[4], x[5]), omega, x[12:16], T, Q, x[2] - prm.z_surface,
+                             prm.arm_length, prm.spin)
+        W = []
+        self.rate_cols = []
+        for k, c in enumerate(cols):
+            if c.kind == "model":
+                W.append(feature_expr(c.feature, ctx) * direction_expr(c.target, ctx))
+            elif c.feature.startswith("thrust_rate"):
+                W.append(direction_expr(c.target, ctx))          # times dT/dt, numerically
+                self.rate_cols.append((k, int(c.feature[-1]) - 1))
+            else:
+                W.append(direction_expr(c.target, ctx))          # times t, numerically
+        self.W = ca.Function("W", [x, u, th], [ca.vertcat(*W), T])
+        self.theta = np.asarray(p, float)[idx]
+        self.ncol = len(cols)
+
+
+@dataclass
+class _Rows:
+    y: np.ndarray       # (6, N) residual [N, N m]
+    W: np.ndarray       # (6, ncol, N) columns
+    J: np.ndarray       # (6, nfree, N) nuisance (d residual / d theta)
+    t: np.ndarray       # (N,)
+
+
+def _rows(model: VehicleModel, data: Dataset, ev: _Evaluator, theta: np.ndarray, segs: Sequence[tuple[int, int]],
+          sigma: np.ndarray, cols: Sequence[Column], opts: DiscoveryOptions, p_full: np.ndarray) -> list[_Rows]:
+    from scipy.signal import savgol_filter
+
+    dm = discrete_model(model, data.dt, data.output_names, (), p_full)   # shared with error_table (cached)
+    out = []
+    Uall = dm.model_inputs(data)
+    meas = dm.measured_state_mask(data)
+    for i0, i1 in segs:
+        n = i1 - i0
+        win = _window(data.dt, n, opts.sg_window_s)
+        if win < 7 or n < 3 * win:
+            continue
+        X = dm.data_states(data)[:, i0:i1]
+        if not np.all(meas[:12]):
+            Xs = smooth_states(model, data, p_full, (i0, i1), sigma)
+            X[~meas] = Xs[~meas]
+        X[:12] = savgol_filter(X[:12], win, 3, axis=1)
+        nud = savgol_filter(X[6:12], win, 3, deriv=1, delta=data.dt, axis=1)
+        U = Uall[:, i0:i1]
+        TH = np.tile(theta[:, None], (1, n))
+        # the same filter on both sides of the equation of motion: the model side (its inputs step at
+        # every sample) is smoothed like the measured acceleration, otherwise the filter's own
+        # smearing of each step shows up as a spurious "lag" (thrust-rate) term
+        # The rotor-speed commands are held over each interval (zero-order hold), so at a sample the
+        # acceleration steps from the previous command's to the new one's; a filter centred on the
+        # sample sees both halves: the model side is the mean of the two (else a half-sample advance
+        # of the model shows up as a spurious thrust-rate term)
+        U_prev = np.concatenate([U[:, :1], U[:, :-1]], axis=1)
+        Mnud, Mf, J = (np.array(a) for a in ev.res.map(n)(X, U, nud, TH))
+        _, Mf2, J2 = (np.array(a) for a in ev.res.map(n)(X, U_prev, nud, TH))
+        r = Mnud - savgol_filter(0.5 * (Mf + Mf2), win, 3, axis=1)
+        J = savgol_filter(0.5 * (J + J2).reshape(6, n, len(theta)), win, 3, axis=1).transpose(0, 2, 1) \
+            if len(theta) else np.zeros((6, 0, n))
+        Wf, T = (np.array(a) for a in ev.W.map(n)(X, U, TH))
+        Wf2, T2 = (np.array(a) for a in ev.W.map(n)(X, U_prev, TH))
+        W = (0.5 * (Wf + Wf2)).reshape(ev.ncol, 6, n).transpose(1, 0, 2)
+        T = 0.5 * (T + T2)
+        dT = savgol_filter(T, win, 3, deriv=1, delta=data.dt, axis=1)
+        for k, j in ev.rate_cols:
+            W[:, k, :] *= dT[j][None, :]
+        tt = data.t[i0:i1]
+        for k, c in enumerate(cols):
+            if c.kind == "diagnostic" and c.feature == "t":
+                W[:, k, :] *= (tt - data.t[0])[None, :]
+        W = savgol_filter(W, win, 3, axis=2)
+        h = win // 2
+        sl = slice(h, n - h)
+        out.append(_Rows(r[:, sl], W[:, :, sl], J[:, :, sl], tt[sl]))
+    return out
+
+
+def _stack(rows: list[_Rows], scale: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(y (6N,), W (6N, ncol), J (6N, nfree), sample index (6N,)) whitened by ``scale`` per DOF;
+    rows of one sample are consecutive (so time blocks keep all six DOFs together)."""
+    y = np.concatenate([(r.y / scale[:, None]).T.ravel() for r in rows])
+    W = np.concatenate([(r.W / scale[:, None, None]).transpose(2, 0, 1).reshape(-1, r.W.shape[1]) for r in rows])
+    J = np.concatenate([(r.J / scale[:, None, None]).transpose(2, 0, 1).reshape(-1, r.J.shape[1]) for r in rows])
+    t = np.concatenate([np.repeat(r.t, 6) for r in rows])
+    return y, W, J, t
+
+
+def _noise_scale(model: VehicleModel, data: Dataset, sigma: np.ndarray, opts: DiscoveryOptions,
+                 rows: list[_Rows]) -> np.ndarray:
+    """White-noise floor of the residual per DOF [N, N m]: the Savitzky-Golay derivative's gain on
+    the velocity channels' noise through the mass matrix (a residual at this level is noise)."""
+    from scipy.signal import savgol_coeffs
+
+    win = _window(data.dt, data.n, opts.sg_window_s)
+    g = float(np.linalg.norm(savgol_coeffs(win, 3, deriv=1, delta=data.dt)))
+    s = np.full(6, np.nan)
+    for i, c in enumerate(("u", "v", "w", "p", "q", "r")):
+        if c in data.output_names:
+            s[i] = sigma[data.output_names.index(c)] * g
+    M = np.array(model.terms["M"](model.state_vector(z_n=1.0)))
+    out = np.sqrt((M ** 2) @ np.nan_to_num(s ** 2, nan=0.0))
+    # unmeasured velocities (IMU + depth): the residual's own high-frequency level
+    y = np.hstack([r.y for r in rows])
+    hf = noise_floor(y)
+    out = np.where(np.isnan(s), np.maximum(hf, 1e-9), np.maximum(out, hf))
+    return np.maximum(out, 1e-9)
+
+
+def _project(A: np.ndarray, Q: np.ndarray | None) -> np.ndarray:
+    return A if Q is None else A - Q @ (Q.T @ A)
+
+
+def _blocks(t: np.ndarray, block_s: float) -> np.ndarray:
+    return np.floor((t - t[0]) / block_s).astype(int)
+
+
+def _alternatives(k: int, C: np.ndarray, pi: np.ndarray, names: Sequence[str], opts: DiscoveryOptions) -> list[dict]:
+    return [{"term": names[o], "correlation": float(C[k, o]), "inclusion_probability": float(pi[o])}
+            for o in np.argsort(-C[k]) if o != k and C[k, o] >= opts.collinear_corr][:4]
+
+
+def select_stable(X: np.ndarray, y: np.ndarray, blocks: np.ndarray, names: Sequence[str],
+                  opts: DiscoveryOptions = DiscoveryOptions(), rng: np.random.Generator | None = None):
+    """Stability selection over time-block halves, with collinear alternatives.
+
+    Parameters
+    ----------
+    X : (n, k) columns, unit norm (not centred)
+    y : (n,) target
+    blocks : (n,) time-block index of each row (rows of one block are resampled together)
+    names : (k,) column names for the report
+
+    Returns
+    -------
+    (pi, stable, rejected, C)
+        inclusion probabilities (k,), indices of the columns claimed stable (inclusion >= threshold and
+        no collinear column also selected in >= ``alternative_threshold`` of the halves), the
+        rejected ones with reasons and alternatives, and |correlation| between columns.
+    """
+    from sklearn.linear_model import lars_path
+
+    rng = np.random.default_rng(opts.seed) if rng is None else rng
+    C = np.abs(X.T @ X)
+    nb = int(blocks.max()) + 1
+    counts = np.zeros(X.shape[1])
+    for _ in range(opts.n_subsamples):
+        pick = rng.permutation(nb)[:max(nb // 2, 1)]
+        m = np.isin(blocks, pick)
+        _, active, _ = lars_path(X[m], y[m], method="lasso", max_iter=opts.max_terms)
+        counts[np.asarray(active, int)] += 1
+    pi = counts / opts.n_subsamples
+    rejected: list[dict] = []
+    stable = []
+    for k in np.argsort(-pi):
+        alts = _alternatives(k, C, pi, names, opts)
+        if pi[k] < opts.threshold:
+            if pi[k] >= 0.2:
+                rejected.append({"term": names[k], "inclusion_probability": float(pi[k]),
+                                 "reason": f"unstable: selected in {100 * pi[k]:.0f} % of the time-block halves "
+                                           f"(needs {100 * opts.threshold:.0f} %)", "alternatives": alts})
+            continue
+        rivals = [a for a in alts if a["inclusion_probability"] >= opts.alternative_threshold]
+        if rivals:
+            rejected.append({"term": names[k], "inclusion_probability": float(pi[k]),
+                             "reason": "ambiguous: collinear with " + ", ".join(a["term"] for a in rivals)
+                                       + " (also selected): the data cannot tell them apart", "alternatives": alts})
+            continue
+        stable.append(int(k))
+    return pi, stable, rejected, C
+
+
+def _ols(A: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Least squares through the (column-scaled) normal equations: few columns, many rows."""
+    s = np.linalg.norm(A, axis=0) + 1e-300
+    As = A / s
+    return np.linalg.lstsq(As.T @ As, As.T @ y, rcond=1e-10)[0] / s
+
+
+# ---------------------------------------------------------------------------------------------
+def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[tuple[int, int]],
+             hold: Sequence[tuple[int, int]], sigma: np.ndarray, free: Sequence[str] = (),
+             options: DiscoveryOptions = DiscoveryOptions()) -> DiscoveryResult:
+    """Regress the residual generalized force on the dictionary; claim only stable, large terms.
+
+    Parameters
+    ----------
+    model : the fitted base model (its expressions give the residual)
+    data : the record
+    p : the fitted full parameter vector
+    train, hold : training and held-out sample ranges
+    sigma : noise standard deviation per output channel
+    free : base parameters refitted jointly (unpenalized nuisance regressors)
+    options : thresholds (see :class:`DiscoveryOptions`)
+
+    Returns
+    -------
+    DiscoveryResult
+    """
+    opts = options
+    if not {"p", "q", "r", "phi", "theta"} <= set(data.output_names):
+        return DiscoveryResult("not_applicable", reason="the record lacks body rates or attitude")
+    cols = dictionary()
+    free = [n for n in free if n in model.param_names]
+    ev = _Evaluator(model, p, free, cols)
+    rows_tr = _rows(model, data, ev, ev.theta, train, sigma, cols, opts, p)
+    rows_ho = _rows(model, data, ev, ev.theta, hold, sigma, cols, opts, p)
+    if not rows_tr:
+        return DiscoveryResult("not_applicable", reason="the training part is too short for the derivative filter")
+    scale = _noise_scale(model, data, sigma, opts, rows_tr)
+    y, W, J, t = _stack(rows_tr, scale)
+    Q = np.linalg.qr(J / (np.linalg.norm(J, axis=0) + 1e-300))[0] if J.shape[1] else None
+    y_p = _project(y, Q)
+    W_p = _project(W, Q)
+    n0 = np.linalg.norm(W, axis=0)
+    n1 = np.linalg.norm(W_p, axis=0)
+    usable = (n0 > 0) & (n1 > (1 - opts.absorbed) * n0)
+    # excess over the noise floor: whitened residual energy above 1 per row (after the nuisance)
+    n_rows = y_p.size
+    e_before = float(np.sum(y_p ** 2))
+    excess = max(e_before - n_rows * 1.0, 0.0)
+    X = np.where(usable, W_p / np.maximum(n1, 1e-300), 0.0)
+    ucols = np.flatnonzero(usable)
+    Xu = X[:, ucols]
+    blk = _blocks(t, opts.block_s)
+    nb = int(blk.max()) + 1
+    rng = np.random.default_rng(opts.seed)
+    names = [cols[k].name for k in ucols]
+    pi, stable, rejected, C = select_stable(Xu, y_p, blk, names, opts, rng)
+    order = np.argsort(-pi)
+    result = DiscoveryResult("not_explained", inclusion={names[k]: float(pi[k]) for k in order[:12]})
+
+    def alternatives(k: int) -> list[dict]:
+        return _alternatives(k, C, pi, names, opts)
+
+    # least-squares refit with the nuisance, block-bootstrap standard errors; drop insignificant and
+    # negligible terms one at a time (the weakest first)
+    nf = J.shape[1]
+    e_nuis = float(np.sum((y - J @ _ols(J, y)) ** 2)) if nf else float(np.sum(y ** 2))
+    while stable:
+        S = [int(ucols[k]) for k in stable]
+        A = np.hstack([J, W[:, S]])
+        b = _ols(A, y)
+        e_after = float(np.sum((y - A @ b) ** 2))
+        bs = []
+        for _ in range(200):
+            pick = rng.integers(0, nb, nb)
+            idx = np.concatenate([np.flatnonzero(blk == i) for i in pick])
+            bs.append(_ols(A[idx], y[idx]))
+        se = np.std(np.array(bs), axis=0)
+        z = np.abs(b[nf:]) / np.maximum(se[nf:], 1e-300)
+        # each term's own share: the rise of the residual energy without it
+        share = []
+        for i in range(len(S)):
+            keep = [c for c in range(A.shape[1]) if c != nf + i]
+            share.append(float((np.sum((y - A[:, keep] @ _ols(A[:, keep], y)) ** 2) - e_after) / max(e_nuis, 1e-300)))
+        worst = int(np.argmin(z))
+        if z[worst] < opts.z_min:
+            why = (f"not significant: |coefficient| {z[worst]:.1f} block-bootstrap standard errors "
+                   f"(needs {opts.z_min:g})")
+        else:
+            worst = int(np.argmin(share))
+            if share[worst] >= opts.min_share:
+                break
+            why = (f"negligible: explains {100 * share[worst]:.1f} % of the residual on its own "
+                   f"(needs {100 * opts.min_share:g} %)")
+        k = stable.pop(worst)
+        rejected.append({"term": cols[ucols[k]].name, "inclusion_probability": float(pi[k]), "reason": why,
+                         "alternatives": alternatives(k)})
+    result.not_accepted = rejected
+    if not stable:
+        result.reason = ("no term of the dictionary is selected stably and explains enough"
+                         + (f" (best: {cols[ucols[order[0]]].name}, inclusion {pi[order[0]]:.2f})" if order.size else ""))
+        return result
+    result.explained_train = float((e_nuis - e_after) / max(e_nuis, 1e-300))
+    result.excess_factor = e_nuis / n_rows
+    # held out: coefficients from training
+    if rows_ho:
+        yh, Wh, Jh, _ = _stack(rows_ho, scale)
+        bn = _ols(J, y) if nf else np.zeros(0)
+        e0 = float(np.sum((yh - Jh @ bn) ** 2))
+        e1 = float(np.sum((yh - np.hstack([Jh, Wh[:, S]]) @ b) ** 2))
+        result.explained_holdout = float((e0 - e1) / max(e0, 1e-300))
+    else:
+        result.explained_holdout = float("nan")
+    # the claimed terms, affine ones merged
+    coef = b[nf:]
+    cse = se[nf:]
+    bsS = np.array(bs)[:, nf:]
+    chosen = [cols[s] for s in S]
+    entries = []
+    terms = []
+    # affine pairs: a position-like feature and the constant on the same target
+    pair: dict[int, int] = {}
+    for i, c in enumerate(chosen):
+        if c.kind == "model" and c.feature in _POSITION_FEATURES:
+            j = next((j for j, o in enumerate(chosen) if o.target == c.target and o.feature == "1"
+                      and j not in pair.values()), None)
+            if j is not None:
+                pair[i] = j
+    used = set(pair.values())
+    for i, c in enumerate(chosen):
+        if i in used:
+            continue
+        entry = {"target": c.target, "feature": c.feature, "kind": c.kind, "unit": c.unit,
+                 "coefficient": float(coef[i]), "ci95": [float(coef[i] - 1.96 * cse[i]), float(coef[i] + 1.96 * cse[i])],
+                 "inclusion_probability": float(pi[stable[i]]), "share": share[i],
+                 "alternatives": alternatives(stable[i])}
+        anchor = 0.0
+        if i in pair:
+            j = pair[i]
+            anchor = float(-coef[j] / coef[i])
+            a_bs = -bsS[:, j] / bsS[:, i]
+            entry["anchor"] = anchor
+            entry["anchor_unit"] = FEATURES[c.feature][0]
+            entry["anchor_ci95"] = [float(anchor - 1.96 * np.std(a_bs)), float(anchor + 1.96 * np.std(a_bs))]
+        if c.kind == "model":
+            term = GenericTerm(c.target, c.feature, float(coef[i]), anchor)
+            entry["words"] = term_words(term, tuple(entry["ci95"]))
+            terms.append(GenericTerm(c.target, c.feature, float(coef[i]), anchor, entry["words"]))
+        else:
+            entry["words"] = f"{c.name}: {coef[i]:.3g} {c.unit} (diagnostic; not put in the model): {c.hint}"
+        entries.append(entry)
+    # a feature paired with the constant was handled; a constant left alone is its own term
+    result.accepted = entries
+    result.terms = terms
+    p_new = np.asarray(p, float).copy()
+    for k, n in enumerate(free):
+        i = model.param_names.index(n)
+        lo, hi = _bounds(n)
+        p_new[i] = float(np.clip(ev.theta[k] + b[k], lo, hi))
+    result.p_base = p_new
+    small = result.explained_train < opts.min_explained or not (result.explained_holdout >= opts.min_explained_holdout)
+    if small:
+        result.reason = (f"the stable terms explain {100 * result.explained_train:.0f} % of the residual's excess "
+                         f"over the noise floor on training data and {100 * result.explained_holdout:.0f} % held out "
+                         f"(need {100 * opts.min_explained:.0f} % and {100 * opts.min_explained_holdout:.0f} %)")
+        result.not_accepted = [dict(e, reason="explains too little: " + result.reason) for e in entries] + rejected
+        result.accepted, result.terms = [], []
+        return result
+    if not terms:
+        result.reason = "only diagnostic terms are stable (the model cannot carry them): " + result.words
+        result.not_accepted = [dict(e, reason="diagnostic: " + e["words"]) for e in entries] + rejected
+        result.accepted = []
+        return result
+    result.status = "discovered"
+    result.reason = (f"{len(entries)} stable term(s) explain {100 * result.explained_train:.0f} % of the residual's "
+                     f"excess on training data, {100 * result.explained_holdout:.0f} % held out")
+    return result
+
+
+def augment_with_terms(params: VehicleParams, terms: Sequence[GenericTerm]) -> VehicleParams:
+    """``params`` with the generic terms appended (see :mod:`tjff_ocp.model.generic`)."""
+    return params.replace(generic_terms=tuple(params.generic_terms) + tuple(terms))
+
+
+def _gen_names(model: VehicleModel, n_before: int, terms: Sequence[GenericTerm]) -> list[str]:
+    """Parameter names of the new terms (coefficients, and the anchors of affine terms)."""
+    out = []
+    for k, t in enumerate(terms, start=n_before + 1):
+        out.append(f"gen_{k}")
+        if t.anchor:
+            out.append(f"gen_{k}_x0")
+    return [n for n in out if n in model.param_names]
+
+
+def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.ndarray, ho_cost: float,
+                   horizon: float, min_gain: float, log: list[str] | None = None, verbose: bool = False,
+                   options: DiscoveryOptions = DiscoveryOptions()) -> dict:
+    """The loop's step after the library (called by :func:`tjff_ocp.ident.pipeline.identify` where the
+    verdict would be ``unexplained_residual``).
+
+    Runs :func:`discover` on the fitted base model; if it claims terms, builds the augmented model
+    (the terms as ``effects.generic_terms``, the free base parameters at the joint equation-error
+    estimate), refits the base parameters and the terms' coefficients (and anchors) by output error
+    on the training part, and accepts it only if the refit converged and the held-out free-run
+    whitened cost drops by at least ``min_gain`` (the rule for library effects).
+
+    Returns
+    -------
+    dict
+        ``report`` (JSON-ready: the discovery's findings, the held-out costs, and why it was or was
+        not accepted) and ``accepted`` (bool); if accepted also ``entry`` (an accepted-effect entry
+        named ``discovered: <words>``), ``model``, ``fit``, ``table``, ``X_ho``, ``R_ho``, ``cost``.
+    """
+    import sys
+
+    from tjff_ocp.ident.fit import fit_output_error
+    from tjff_ocp.ident.residual import error_table
+    from tjff_ocp.model import build_model, params_from_vector
+
+    def say(msg: str) -> None:
+        if log is not None:
+            log.append(msg)
+        if verbose:
+            print(msg, file=sys.stderr)
+
+    res = discover(model, data, fit.p, train, hold, sigma, fit.free, options)
+    report = res.as_dict()
+    say(f"discovery: {res.status}: {res.reason}" + (f": {res.words}" if res.accepted else ""))
+    if res.status != "discovered":
+        return {"accepted": False, "report": report}
+    base = params_from_vector(model.params, res.p_base, model.param_names)
+    n0 = len(base.generic_terms)
+    aug = augment_with_terms(base, res.terms)
+    m_aug = build_model(aug)
+    names = _gen_names(m_aug, n0, res.terms)
+    tab_ee, _, _ = error_table(m_aug, data, m_aug.p_nominal, hold, sigma, horizon)
+    cost_ee = float(np.sum(tab_ee.whitened_mse_free))
+    report["heldout_cost_before"] = ho_cost
+    report["heldout_cost_equation_error"] = cost_ee
+    f = fit_output_error(m_aug, data, tuple(fit.free) + tuple(names), m_aug.p_nominal, train, sigma,
+                         verbose=verbose, label="fit[+discovered]")
+    report["refit"] = {"success": bool(f.success), "status": f.status}
+    if not f.success or not np.all(np.isfinite(f.estimate)):
+        report["decision"] = f"not accepted: the output-error refit with the discovered terms did not converge ({f.status})"
+        say("discovery: " + report["decision"])
+        return {"accepted": False, "report": report}
+    tab, Xh, Rh = error_table(m_aug, data, f.p, hold, sigma, horizon)
+    cost = float(np.sum(tab.whitened_mse_free))
+    report["heldout_cost_after"] = cost
+    if not (np.isfinite(cost) and cost < ho_cost * (1 - min_gain)):
+        report["decision"] = (f"not accepted: held-out whitened cost {cost:.4g} after refit vs {ho_cost:.4g} before "
+                              f"(needs a drop of {100 * min_gain:.0f} %)")
+        say("discovery: " + report["decision"])
+        return {"accepted": False, "report": report}
+    # the words with the refitted coefficients and intervals
+    p_aug = params_from_vector(aug, f.p, m_aug.param_names)
+    new_terms = p_aug.generic_terms[n0:]
+    params_list = []
+    words = []
+    for k, t in enumerate(new_terms, start=n0 + 1):
+        i = f.free.index(f"gen_{k}")
+        t = GenericTerm(t.target, t.feature, t.coefficient, t.anchor,
+                        term_words(t, (float(f.ci_low[i]), float(f.ci_high[i]))))
+        words.append(t.description)
+        for n in (f"gen_{k}", f"gen_{k}_x0"):
+            if n in f.free:
+                j = f.free.index(n)
+                params_list.append({"name": n, "unit": m_aug.param_units[m_aug.param_names.index(n)],
+                                    "estimate": float(f.estimate[j]), "se_gauss_newton": float(f.se_gn[j]),
+                                    "se_hac": float(f.se_hac[j]), "ci95": [float(f.ci_low[j]), float(f.ci_high[j])]})
+    # the final model: the terms carry their words (descriptions) into the vehicle file
+    described = list(p_aug.generic_terms[:n0])
+    for k, t in enumerate(new_terms):
+        described.append(GenericTerm(t.target, t.feature, t.coefficient, t.anchor, words[k]))
+    final = aug.replace(generic_terms=tuple(described))
+    m_final = build_model(final)
+    report["decision"] = f"accepted: held-out whitened cost {ho_cost:.4g} -> {cost:.4g}"
+    say("discovery: " + report["decision"] + ": " + "; ".join(words))
+    entry = {"name": "discovered: " + "; ".join(words), "title": "discovered generic term (not a library effect)",
+             "equation": "tau += c (feature - anchor) along target (effects.generic_terms)", "round": None,
+             "unidentifiable_params": [], "heldout_cost_before": ho_cost, "heldout_cost_after": cost,
+             "ambiguous_with": None, "attribution": "discovered", "identified_combination": "",
+             "parameters": params_list, "discovery": res.as_dict()}
+    return {"accepted": True, "report": report, "entry": entry, "model": m_final, "fit": f, "table": tab,
+            "X_ho": Xh, "R_ho": Rh, "cost": cost}
