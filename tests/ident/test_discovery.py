@@ -7,12 +7,12 @@ propeller (rotor 3 at 75 % of its thrust and torque). The discovery regresses on
 model and must name the feature, the target and the coefficient (and the anchor), and find
 nothing on records without an effect. Default cases: 12 s at 25 Hz; the loop end to end is slow.
 """
-import subprocess
-import sys
+import json
 
 import numpy as np
 import pytest
 
+from tjff_ocp.cli import main
 from tjff_ocp.ident.data import write_data_csv
 from tjff_ocp.ident.discovery import DiscoveryOptions, dictionary, discover, select_stable
 from tjff_ocp.ident.pipeline import DEFAULT_FREE, IdentOptions, identify, split_segments
@@ -108,7 +108,7 @@ def test_collinear_features_are_not_claimed():
 def test_evaluate_uses_the_generic_term(tmp_path):
     """`tjff-ocp evaluate` with a vehicle file carrying the tether: the held-out errors drop to noise."""
     import yaml
-    r, sig = record(TETHER, seed=5, rec={"duration": 8.0, "rate": 25.0})
+    r, sig = record(TETHER, seed=5, rec={"duration": 6.0, "rate": 20.0})
     data = write_data_csv(tmp_path / "tether.csv", r.data)
     d = yaml.safe_load(DEFAULT_VEHICLE.read_text())
     d.setdefault("effects", {})["generic_terms"] = generic_terms_dict(TETHER, "assumed: test tether")
@@ -116,10 +116,8 @@ def test_evaluate_uses_the_generic_term(tmp_path):
     veh.write_text(yaml.safe_dump(d, sort_keys=False))
     out = {}
     for name, v in (("nominal", str(DEFAULT_VEHICLE)), ("tether", str(veh))):
-        cp = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", "evaluate", str(data), "--vehicle", v, "--out",
-                             str(tmp_path / name)], capture_output=True, text=True)
-        assert cp.returncode == 0, cp.stderr
-        import json
+        # the console script's entry point, in process (tests/ident/test_cli.py runs it as a subprocess)
+        assert main(["evaluate", str(data), "--vehicle", v, "--out", str(tmp_path / name)]) == 0
         e = json.loads((tmp_path / name / "errors.json").read_text())["errors"]["channels"]
         out[name] = {c["channel"]: c["factor_free_run"] for c in e}
     assert out["tether"]["x"] < 3.0 < out["nominal"]["x"]

@@ -381,6 +381,29 @@ def select_stable(X: np.ndarray, y: np.ndarray, blocks: np.ndarray, names: Seque
     return pi, stable, rejected, C
 
 
+def _clip_free(model: VehicleModel, free: Sequence[str], th: np.ndarray, degenerate_to_nominal: bool = False) -> np.ndarray:
+    """Free base parameters inside the estimator's bounds; thrust and torque coefficients below 5 %
+    of nominal back at nominal if ``degenerate_to_nominal`` (only their shape matters for the columns)."""
+    th = np.asarray(th, float).copy()
+    for k, n in enumerate(free):
+        lo, hi = _bounds(n)
+        th[k] = float(np.clip(th[k], lo, hi))
+        nom = float(model.p_nominal[model.param_names.index(n)])
+        if degenerate_to_nominal and n.startswith(("Kt_", "Kq_")) and th[k] < 0.05 * nom:
+            th[k] = nom
+    return th
+
+
+def _fit(A: np.ndarray, y: np.ndarray, blk: np.ndarray, nb: int, rng: np.random.Generator, n_boot: int = 200):
+    """Least squares with block-bootstrap standard errors: (b, se, bootstrap draws, residual energy)."""
+    b = _ols(A, y)
+    e = float(np.sum((y - A @ b) ** 2))
+    rows = [np.flatnonzero(blk == i) for i in range(nb)]
+    bs = np.array([_ols(A[idx], y[idx]) for idx in
+                   (np.concatenate([rows[i] for i in rng.integers(0, nb, nb)]) for _ in range(n_boot))])
+    return b, np.std(bs, axis=0), bs, e
+
+
 def _ols(A: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Least squares through the (column-scaled) normal equations: few columns, many rows."""
     s = np.linalg.norm(A, axis=0) + 1e-300
@@ -415,11 +438,17 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     free = [n for n in free if n in model.param_names]
     ev = _Evaluator(model, p, free, cols)
     rows_tr = _rows(model, data, ev, ev.theta, train, sigma, cols, opts, p)
-    rows_ho = _rows(model, data, ev, ev.theta, hold, sigma, cols, opts, p)
     if not rows_tr:
         return DiscoveryResult("not_applicable", reason="the training part is too short for the derivative filter")
     scale = _noise_scale(model, data, sigma, opts, rows_tr)
     y, W, J, t = _stack(rows_tr, scale)
+    # the free base parameters at their equation-error estimate first (the residual is linear in them):
+    # a degenerate output-error fit (thrust near zero) would make the rotor columns vanish
+    # (y(th + d) = y(th) + J d, so the regression's coefficient of J is -d)
+    th = _clip_free(model, free, ev.theta - (_ols(J, y) if J.shape[1] else 0.0), degenerate_to_nominal=True)
+    if J.shape[1]:
+        rows_tr = _rows(model, data, ev, th, train, sigma, cols, opts, p)
+        y, W, J, t = _stack(rows_tr, scale)
     Q = np.linalg.qr(J / (np.linalg.norm(J, axis=0) + 1e-300))[0] if J.shape[1] else None
     y_p = _project(y, Q)
     W_p = _project(W, Q)
@@ -451,14 +480,7 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     while stable:
         S = [int(ucols[k]) for k in stable]
         A = np.hstack([J, W[:, S]])
-        b = _ols(A, y)
-        e_after = float(np.sum((y - A @ b) ** 2))
-        bs = []
-        for _ in range(200):
-            pick = rng.integers(0, nb, nb)
-            idx = np.concatenate([np.flatnonzero(blk == i) for i in pick])
-            bs.append(_ols(A[idx], y[idx]))
-        se = np.std(np.array(bs), axis=0)
+        b, se, bs, e_after = _fit(A, y, blk, nb, rng)
         z = np.abs(b[nf:]) / np.maximum(se[nf:], 1e-300)
         # each term's own share: the rise of the residual energy without it
         share = []
@@ -483,6 +505,15 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
         result.reason = ("no term of the dictionary is selected stably and explains enough"
                          + (f" (best: {cols[ucols[order[0]]].name}, inclusion {pi[order[0]]:.2f})" if order.size else ""))
         return result
+    # polish: the features (the rotors' thrust) and the residual at the joint estimate of the base parameters
+    if nf:
+        th = _clip_free(model, free, th - b[:nf])
+        rows_tr = _rows(model, data, ev, th, train, sigma, cols, opts, p)
+        y, W, J, t = _stack(rows_tr, scale)
+        e_nuis = float(np.sum((y - J @ _ols(J, y)) ** 2))
+        A = np.hstack([J, W[:, S]])
+        b, se, bs, e_after = _fit(A, y, blk, nb, rng)
+    rows_ho = _rows(model, data, ev, th, hold, sigma, cols, opts, p)
     result.explained_train = float((e_nuis - e_after) / max(e_nuis, 1e-300))
     result.excess_factor = e_nuis / n_rows
     # held out: coefficients from training
@@ -539,7 +570,7 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     for k, n in enumerate(free):
         i = model.param_names.index(n)
         lo, hi = _bounds(n)
-        p_new[i] = float(np.clip(ev.theta[k] + b[k], lo, hi))
+        p_new[i] = float(np.clip(th[k] - b[k], lo, hi))
     result.p_base = p_new
     small = result.explained_train < opts.min_explained or not (result.explained_holdout >= opts.min_explained_holdout)
     if small:

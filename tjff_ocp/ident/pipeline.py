@@ -566,17 +566,20 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
         verdict = "unexplained_residual"
         unexplained["note"] = ("no library candidate explains the residual; it is above the noise floor in "
                                + ", ".join(excess))
-        if options.discover:
-            # discovery beyond the library (ident/discovery.py): a stable generic term, accepted by held-out error
-            found = discovery_step(model, fit, data, train, hold, sig, ho_cost, options.horizon, options.min_gain,
-                                   log, verbose)
-            unexplained["discovery"] = found["report"]
-            if found["accepted"]:
-                verdict = "effect_found"
-                accepted.append(found["entry"])
-                model, fit, after = found["model"], found["fit"], found["table"]
     else:
         verdict = "no_effect_needed"
+    if verdict == "unexplained_residual" and options.discover:
+        # discovery beyond the library (ident/discovery.py): a stable generic term, accepted by held-out error
+        found = discovery_step(model, fit, data, train, hold, sig, ho_cost, options.horizon, options.min_gain,
+                               log, verbose)
+        unexplained["discovery"] = found["report"]
+        if found["accepted"]:
+            verdict = "effect_found"
+            accepted.append(found["entry"])
+            model, fit, after = found["model"], found["fit"], found["table"]
+            left = [c for c, m in zip(after.channels, after.whitened_mse_free) if m > options.unexplained_mse]
+            unexplained["note"] = unexplained.get("note", "") + ("; the discovered term leaves residual above the noise floor in " + ", ".join(left)
+                                    if left else "; the discovered term brings every held-out channel to the noise floor")
     pa = model.params
     p_after = params_from_vector(pa, fit.p, model.param_names)
     _log(log, f"identify: verdict {verdict}; effects {[e for e, _ in effects] or 'none'} "

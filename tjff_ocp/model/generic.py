@@ -257,7 +257,7 @@ _DIR_WORDS = {"surge": "force along x_b", "sway": "force along y_b", "heave": "f
 def term_words(t: GenericTerm, interval: tuple[float, float] | None = None) -> str:
     """A term in physical words and units, e.g. ``force along x_n proportional to x_n: -1.1 N/m, like a
     spring or tether pulling toward x_n = 1.0 m``."""
-    ci = f" [{interval[0]:.3g}, {interval[1]:.3g}]" if interval is not None else ""
+    ci = f" [{interval[0]:.4g}, {interval[1]:.4g}]" if interval is not None else ""
     kind, _, j = t.target.rpartition("_")
     if t.target.startswith("rotor") and t.feature in (f"thrust_{j}", f"torque_{j}"):
         what = "thrust" if t.feature.startswith("thrust") else "reaction torque"
