@@ -22,6 +22,8 @@ from tjff_ocp.model.generic import FEATURES, GenericTerm
 from tjff_ocp.params import DEFAULT_VEHICLE, generic_terms_dict, load_vehicle
 
 TETHER = (GenericTerm("x_n", "x_n", -1.1, 1.0),)
+#: the truth of the damaged propeller in the form of the issue (thrust and torque each at 75 %), not the
+#: discovery's single rotor_unit column
 ROTOR3 = (GenericTerm("rotor_3", "thrust_3", -0.25), GenericTerm("rotor_torque_3", "torque_3", -0.25))
 FAST = {"duration": 12.0, "rate": 25.0}
 
@@ -44,7 +46,7 @@ def test_dictionary_is_documented():
     cols = dictionary()
     assert len({c.name for c in cols}) == len(cols) > 200
     assert all(c.feature in FEATURES for c in cols if c.kind == "model")
-    assert {"x_n x x_n", "x_n x 1", "rotor_3 x thrust_3", "surge x u|u|", "yaw x t", "rotor_2 x thrust_rate_2"} \
+    assert {"x_n x x_n", "x_n x 1", "rotor_unit_3 x 1", "surge x u|u|", "yaw x t", "rotor_2 x thrust_rate_2"} \
         <= {c.name for c in cols}
 
 
@@ -66,11 +68,11 @@ def test_damaged_rotor_is_named_per_rotor():
     r, res = run_discover(ROTOR3)
     assert res.status == "discovered", res.reason
     named = {(t.target, t.feature): t.coefficient for t in res.terms}
-    assert ("rotor_3", "thrust_3") in named, res.words
-    assert named[("rotor_3", "thrust_3")] == pytest.approx(-0.25, abs=0.02)
+    assert ("rotor_unit_3", "1") in named, res.words
+    assert named[("rotor_unit_3", "1")] == pytest.approx(-0.25, abs=0.02)
     # no other rotor and no body term takes a share of it
     assert all(k[0].endswith("_3") for k in named), res.words
-    assert "rotor 3 thrust 0.7" in res.words and "damaged or fouled propeller" in res.words
+    assert "rotor 3 thrust and torque 0.7" in res.words and "damaged or fouled propeller" in res.words
 
 
 @pytest.mark.parametrize("seed", [1, pytest.param(2, marks=pytest.mark.slow), pytest.param(3, marks=pytest.mark.slow),
@@ -148,4 +150,4 @@ def test_identify_names_the_damaged_rotor():
     res = identify(r.data, load_vehicle(), IdentOptions(), sigma=sig)
     assert res.verdict == "effect_found", res.log
     names = [a["name"] for a in res.accepted]
-    assert any(n.startswith("discovered: rotor 3 thrust 0.7") for n in names), names
+    assert any(n.startswith("discovered: rotor 3 thrust and torque 0.7") for n in names), names

@@ -69,7 +69,7 @@ def test_units_and_words():
     assert coefficient_unit("z_n", "1") == "N"
     assert "spring or tether pulling toward x_n = 1 m" in term_words(TETHER)
     assert "rotor 3 thrust 0.75 x nominal" in term_words(ROTOR3)
-    assert len(TARGETS) == 21 and "u*q" in FEATURES
+    assert len(TARGETS) == 25 and "u*q" in FEATURES
 
 
 def _write(tmp_path, terms):

@@ -23,10 +23,10 @@ term is accepted), plus diagnostic columns the model cannot carry:
 
 - body DOF (surge ... yaw) x {constant; unit down vector g_x, g_y, g_z (restoring errors); u, v, w,
   p, q, r; a|a| of each; the 15 products of two of them (cross-coupled drag); near_surface};
-- earth axes x_n, y_n, z_n x {constant; x_n, y_n, z_n (springs, tethers); xdot_n, ydot_n, zdot_n
+- earth axes x_n, y_n, z_n x {constant; the same axis' position (a spring, a tether); its velocity
   (tether damping)};
-- per rotor j: thrust line x thrust_j (damaged/fouled propeller), reaction torque x torque_j,
-  tilt direction x thrust_j (tilt offset);
+- per rotor j: its whole wrench (thrust and torque, x 1: a damaged or fouled propeller), reaction
+  torque x torque_j, tilt direction x thrust_j (tilt offset);
 - diagnostic (reported, never put in the model): rotor j thrust line x dT_j/dt (a lagged command:
   see the library's rotor_lag), body DOF x time (drift).
 
@@ -106,10 +106,13 @@ def dictionary(diagnostic: bool = True) -> list[Column]:
     body_feats = ["1", "g_x", "g_y", "g_z", *_VEL, *[f"{a}|{a}|" for a in _VEL],
                   *[f"{a}*{b}" for i, a in enumerate(_VEL) for b in _VEL[i + 1:]], "near_surface"]
     cols = [Column(d, f) for d in _DOFS for f in body_feats]
-    cols += [Column(a, f) for a in ("x_n", "y_n", "z_n")
-             for f in ("1", "x_n", "y_n", "z_n", "xdot_n", "ydot_n", "zdot_n")]
+    # same-axis springs and dampers only: a cross-axis column (a force along x_n proportional to z_n)
+    # names nothing common and is nearly collinear with the constant wherever the depth varies little
+    cols += [Column(a, f) for a in ("x_n", "y_n", "z_n") for f in ("1", a, a[0] + "dot_n")]
     for j in range(1, 5):
-        cols += [Column(f"rotor_{j}", f"thrust_{j}"), Column(f"rotor_torque_{j}", f"torque_{j}"),
+        # a damaged propeller loses thrust and torque together (one column); a torque-only change and a
+        # tilt offset are their own
+        cols += [Column(f"rotor_unit_{j}", "1"), Column(f"rotor_torque_{j}", f"torque_{j}"),
                  Column(f"rotor_tilt_{j}", f"thrust_{j}")]
     if diagnostic:
         cols += [Column(f"rotor_{j}", f"thrust_rate_{j}", "diagnostic",
@@ -126,8 +129,9 @@ class DiscoveryOptions:
     """Thresholds of :func:`discover` (see the module docstring for their meaning)."""
 
     block_s: float = 2.0
+    min_blocks: int = 12
     n_subsamples: int = 100
-    max_terms: int = 6
+    max_terms: int = 10
     threshold: float = 0.75
     alternative_threshold: float = 0.3
     collinear_corr: float = 0.9
@@ -212,17 +216,19 @@ class _Evaluator:
         from tjff_ocp.model.kinematics import Rzyx
         ctx = GenericContext(x[0:6], x[6:12], Rzyx(x[3], x[4], x[5]), omega, x[12:16], T, Q, x[2] - prm.z_surface,
                              prm.arm_length, prm.spin)
-        W = []
+        W, F = [], []
         self.rate_cols = []
         for k, c in enumerate(cols):
+            F.append(feature_expr(c.feature, ctx) if c.kind == "model" else ca.SX(0.0))
             if c.kind == "model":
-                W.append(feature_expr(c.feature, ctx) * direction_expr(c.target, ctx))
+                W.append(F[-1] * direction_expr(c.target, ctx))
             elif c.feature.startswith("thrust_rate"):
                 W.append(direction_expr(c.target, ctx))          # times dT/dt, numerically
                 self.rate_cols.append((k, int(c.feature[-1]) - 1))
             else:
                 W.append(direction_expr(c.target, ctx))          # times t, numerically
         self.W = ca.Function("W", [x, u, th], [ca.vertcat(*W), T])
+        self.F = ca.Function("F", [x, u, th], [ca.vertcat(*F)])
         self.theta = np.asarray(p, float)[idx]
         self.ncol = len(cols)
 
@@ -233,6 +239,7 @@ class _Rows:
     W: np.ndarray       # (6, ncol, N) columns
     J: np.ndarray       # (6, nfree, N) nuisance (d residual / d theta)
     t: np.ndarray       # (N,)
+    F: np.ndarray       # (ncol, N) feature values (zero for diagnostic columns)
 
 
 def _rows(model: VehicleModel, data: Dataset, ev: _Evaluator, theta: np.ndarray, segs: Sequence[tuple[int, int]],
@@ -283,7 +290,8 @@ def _rows(model: VehicleModel, data: Dataset, ev: _Evaluator, theta: np.ndarray,
         W = savgol_filter(W, win, 3, axis=2)
         h = win // 2
         sl = slice(h, n - h)
-        out.append(_Rows(r[:, sl], W[:, :, sl], J[:, :, sl], tt[sl]))
+        Fv = np.array(ev.F.map(n)(X, U, TH))
+        out.append(_Rows(r[:, sl], W[:, :, sl], J[:, :, sl], tt[sl], Fv[:, sl]))
     return out
 
 
@@ -440,6 +448,24 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     rows_tr = _rows(model, data, ev, ev.theta, train, sigma, cols, opts, p)
     if not rows_tr:
         return DiscoveryResult("not_applicable", reason="the training part is too short for the derivative filter")
+    # position-like features centred on their training mean (the constant on the same target takes the
+    # rest): k (x - x0) = k (x - mean) + k (mean - x0), two nearly orthogonal columns instead of two
+    # nearly parallel ones when the record stays on one side of the anchor
+    names_all = [c.name for c in cols]
+    const_of = {k: names_all.index(f"{c.target} x 1") for k, c in enumerate(cols)
+                if c.kind == "model" and c.feature in _POSITION_FEATURES and f"{c.target} x 1" in names_all}
+    center = {k: float(np.mean(np.concatenate([r.F[k] for r in rows_tr]))) for k in const_of}
+
+    def _centred(rows: list[_Rows]) -> list[_Rows]:
+        for r in rows:
+            for k, j in const_of.items():
+                r.W[:, k, :] -= center[k] * r.W[:, j, :]
+        return rows
+
+    def rows_at(th_: np.ndarray, segs) -> list[_Rows]:
+        return _centred(_rows(model, data, ev, th_, segs, sigma, cols, opts, p))
+
+    rows_tr = _centred(rows_tr)
     scale = _noise_scale(model, data, sigma, opts, rows_tr)
     y, W, J, t = _stack(rows_tr, scale)
     # the free base parameters at their equation-error estimate first (the residual is linear in them):
@@ -447,7 +473,7 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     # (y(th + d) = y(th) + J d, so the regression's coefficient of J is -d)
     th = _clip_free(model, free, ev.theta - (_ols(J, y) if J.shape[1] else 0.0), degenerate_to_nominal=True)
     if J.shape[1]:
-        rows_tr = _rows(model, data, ev, th, train, sigma, cols, opts, p)
+        rows_tr = rows_at(th, train)
         y, W, J, t = _stack(rows_tr, scale)
     Q = np.linalg.qr(J / (np.linalg.norm(J, axis=0) + 1e-300))[0] if J.shape[1] else None
     y_p = _project(y, Q)
@@ -462,7 +488,8 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     X = np.where(usable, W_p / np.maximum(n1, 1e-300), 0.0)
     ucols = np.flatnonzero(usable)
     Xu = X[:, ucols]
-    blk = _blocks(t, opts.block_s)
+    # time blocks: opts.block_s long, but at least min_blocks of them (halves of few blocks are too alike)
+    blk = _blocks(t, min(opts.block_s, (t[-1] - t[0]) / opts.min_blocks))
     nb = int(blk.max()) + 1
     rng = np.random.default_rng(opts.seed)
     names = [cols[k].name for k in ucols]
@@ -508,12 +535,12 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     # polish: the features (the rotors' thrust) and the residual at the joint estimate of the base parameters
     if nf:
         th = _clip_free(model, free, th - b[:nf])
-        rows_tr = _rows(model, data, ev, th, train, sigma, cols, opts, p)
+        rows_tr = rows_at(th, train)
         y, W, J, t = _stack(rows_tr, scale)
         e_nuis = float(np.sum((y - J @ _ols(J, y)) ** 2))
         A = np.hstack([J, W[:, S]])
         b, se, bs, e_after = _fit(A, y, blk, nb, rng)
-    rows_ho = _rows(model, data, ev, th, hold, sigma, cols, opts, p)
+    rows_ho = rows_at(th, hold)
     result.explained_train = float((e_nuis - e_after) / max(e_nuis, 1e-300))
     result.excess_factor = e_nuis / n_rows
     # held out: coefficients from training
@@ -549,16 +576,26 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
                  "inclusion_probability": float(pi[stable[i]]), "share": share[i],
                  "alternatives": alternatives(stable[i])}
         anchor = 0.0
+        k_col = S[i]
+        if k_col in center:
+            # a centred feature: k (x - mean) [+ c] = k (x - x0) with x0 = mean - c / k
+            anchor = center[k_col]
+            entry["anchor_note"] = "the record's mean (no constant selected on this target)"
+            a_bs = np.full(bsS.shape[0], anchor)
         if i in pair:
             j = pair[i]
-            anchor = float(-coef[j] / coef[i])
-            a_bs = -bsS[:, j] / bsS[:, i]
+            anchor = float(center.get(k_col, 0.0) - coef[j] / coef[i])
+            a_bs = center.get(k_col, 0.0) - bsS[:, j] / bsS[:, i]
+            entry.pop("anchor_note", None)
+        if k_col in center or i in pair:
             entry["anchor"] = anchor
             entry["anchor_unit"] = FEATURES[c.feature][0]
-            entry["anchor_ci95"] = [float(anchor - 1.96 * np.std(a_bs)), float(anchor + 1.96 * np.std(a_bs))]
+            entry["anchor_ci95"] = None if "anchor_note" in entry else \
+                [float(anchor - 1.96 * np.std(a_bs)), float(anchor + 1.96 * np.std(a_bs))]
         if c.kind == "model":
             term = GenericTerm(c.target, c.feature, float(coef[i]), anchor)
-            entry["words"] = term_words(term, tuple(entry["ci95"]))
+            entry["words"] = term_words(term, tuple(entry["ci95"])) + (
+                f" (anchor: {entry['anchor_note']})" if "anchor_note" in entry else "")
             terms.append(GenericTerm(c.target, c.feature, float(coef[i]), anchor, entry["words"]))
         else:
             entry["words"] = f"{c.name}: {coef[i]:.3g} {c.unit} (diagnostic; not put in the model): {c.hint}"

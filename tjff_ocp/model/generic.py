@@ -19,6 +19,9 @@ with a **feature** phi_k (a scalar of the state and input, :data:`FEATURES`), it
   (c = -0.25: a damaged propeller giving 75 %);
 - ``rotor_torque_j``: along rotor j's reaction torque, d = [0; s_j d_j] per N m (with ``torque_j``:
   the fractional change of its torque);
+- ``rotor_unit_j``: rotor j's whole wrench, thrust and reaction torque together,
+  d = T_j [d_j; r_j x d_j] + Q_j [0; s_j d_j] (with the feature ``1`` the coefficient is the
+  fractional change of both: c = -0.25 is a damaged propeller giving 75 % of its thrust and torque);
 - ``rotor_tilt_j``: the change of rotor j's thrust wrench per radian of tilt, d = [d'_j; r_j x d'_j]
   with d'_j = d d_j / d beta_j (with ``thrust_j``: a tilt offset of c radians).
 
@@ -60,6 +63,8 @@ TARGETS: dict[str, tuple[str, str]] = {
     **{f"rotor_{j}": ("N", f"along rotor {j}'s thrust line") for j in _ROT},
     **{f"rotor_torque_{j}": ("N m", f"along rotor {j}'s reaction torque") for j in _ROT},
     **{f"rotor_tilt_{j}": ("N rad", f"change of rotor {j}'s thrust wrench per radian of tilt") for j in _ROT},
+    **{f"rotor_unit_{j}": ("1", f"rotor {j}'s whole wrench (thrust and reaction torque), as a fraction")
+       for j in _ROT},
 }
 
 _VEL = {"u": "m/s", "v": "m/s", "w": "m/s", "p": "rad/s", "q": "rad/s", "r": "rad/s"}
@@ -218,6 +223,12 @@ def direction_expr(target: str, c: GenericContext) -> ca.SX:
     if kind == "rotor_torque":
         d = thrust_directions(c.beta)[j]
         return ca.vertcat(ca.SX.zeros(3), float(c.spin[j]) * d)
+    if kind == "rotor_unit":
+        d = thrust_directions(c.beta)[j]
+        return c.thrust[j] * ca.vertcat(d, ca.cross(r, d)) + c.torque[j] * ca.vertcat(ca.SX.zeros(3), float(c.spin[j]) * d)
+    if kind == "rotor_unit":
+        d = thrust_directions(c.beta)[j]
+        return c.thrust[j] * ca.vertcat(d, ca.cross(r, d)) + c.torque[j] * ca.vertcat(ca.SX.zeros(3), float(c.spin[j]) * d)
     if kind == "rotor_tilt":
         b = ca.SX.sym("b")
         beta = [c.beta[i] for i in range(4)]
@@ -259,6 +270,9 @@ def term_words(t: GenericTerm, interval: tuple[float, float] | None = None) -> s
     spring or tether pulling toward x_n = 1.0 m``."""
     ci = f" [{interval[0]:.4g}, {interval[1]:.4g}]" if interval is not None else ""
     kind, _, j = t.target.rpartition("_")
+    if kind == "rotor_unit" and t.feature == "1":
+        return (f"rotor {j} thrust and torque {1 + t.coefficient:.3g} x nominal (coefficient {t.coefficient:+.3g}{ci}): "
+                + ("a damaged or fouled propeller" if t.coefficient < 0 else "a larger or mis-geared propeller"))
     if t.target.startswith("rotor") and t.feature in (f"thrust_{j}", f"torque_{j}"):
         what = "thrust" if t.feature.startswith("thrust") else "reaction torque"
         if kind == "rotor_tilt":
@@ -271,7 +285,8 @@ def term_words(t: GenericTerm, interval: tuple[float, float] | None = None) -> s
     if t.feature == "1":
         s = f"constant {where}: {t.coefficient:.3g}{ci} {t.unit}"
         return s + (", like a buoyancy or weight error" if t.target in ("z_n", "heave") else ", like a bias or steady push")
-    s = f"{where} proportional to {t.feature}" + (f" - {t.anchor:.3g} {fu}" if t.anchor else "") + \
+    off = (f" - {t.anchor:.3g} {fu}" if t.anchor > 0 else f" + {-t.anchor:.3g} {fu}") if t.anchor else ""
+    s = f"{where} proportional to {t.feature}{off}" + \
         f": {t.coefficient:.3g}{ci} {t.unit}"
     pos = {"x_n": "x_n", "y_n": "y_n", "z_n": "z_n"}
     if t.feature in pos and t.target == t.feature:
