@@ -12,9 +12,10 @@ Residual (equation error, body frame FRD, 6 DOF, [N, N m]):
 evaluated with the fitted base model's own CasADi expressions (``model.f_p``, ``model.terms['M']``).
 States: on full-state records the measured channels smoothed by a Savitzky-Golay filter (cubic,
 0.3 s window) and nu_dot its derivative (the same filter, so that nu and nu_dot are consistent);
-on IMU + depth records the model-based smoother :func:`tjff_ocp.ident.fit.smooth_states` (soft
-gaps: the states follow the data where the model is wrong) and the Savitzky-Golay derivative of
-its nu. The choice for full state: the filter is model free, so the residual does not inherit the
+on IMU + depth records the unmeasured states from the model-based smoother
+:func:`tjff_ocp.ident.fit.smooth_states` (soft gaps: the states follow the data where the model is
+wrong), the angular accelerations from the measured rates as above and the linear ones from the
+accelerometer (nu_dot_lin = f - omega x v + R_nb^T [0, 0, g], the same filter). The choice for full state: the filter is model free, so the residual does not inherit the
 model error it is meant to show.
 
 Dictionary (:func:`dictionary`): every column is a *wrench* (6 body components) of one
@@ -261,6 +262,13 @@ def _rows(model: VehicleModel, data: Dataset, ev: _Evaluator, theta: np.ndarray,
             X[~meas] = Xs[~meas]
         X[:12] = savgol_filter(X[:12], win, 3, axis=1)
         nud = savgol_filter(X[6:12], win, 3, deriv=1, delta=data.dt, axis=1)
+        if not np.all(meas[6:9]) and {"ax", "ay", "az"} <= set(data.output_names):
+            # unmeasured body velocities: the linear accelerations from the accelerometer (specific force
+            # f = nu_dot_lin + omega x v - R^T [0, 0, g]), the velocities only in the small omega x v
+            f = savgol_filter(np.array([data.channel(c)[i0:i1] for c in ("ax", "ay", "az")]), win, 3, axis=1)
+            phi, th_, g = X[3], X[4], model.params.g
+            gb = g * np.vstack([-np.sin(th_), np.cos(th_) * np.sin(phi), np.cos(th_) * np.cos(phi)])
+            nud[0:3] = f - np.cross(X[9:12].T, X[6:9].T).T + gb
         U = Uall[:, i0:i1]
         TH = np.tile(theta[:, None], (1, n))
         # the same filter on both sides of the equation of motion: the model side (its inputs step at
@@ -313,10 +321,13 @@ def _noise_scale(model: VehicleModel, data: Dataset, sigma: np.ndarray, opts: Di
 
     win = _window(data.dt, data.n, opts.sg_window_s)
     g = float(np.linalg.norm(savgol_coeffs(win, 3, deriv=1, delta=data.dt)))
+    g0 = float(np.linalg.norm(savgol_coeffs(win, 3)))
     s = np.full(6, np.nan)
     for i, c in enumerate(("u", "v", "w", "p", "q", "r")):
         if c in data.output_names:
             s[i] = sigma[data.output_names.index(c)] * g
+        elif i < 3 and "a" + "xyz"[i] in data.output_names:
+            s[i] = sigma[data.output_names.index("a" + "xyz"[i])] * g0      # from the accelerometer
     M = np.array(model.terms["M"](model.state_vector(z_n=1.0)))
     out = np.sqrt((M ** 2) @ np.nan_to_num(s ** 2, nan=0.0))
     # unmeasured velocities (IMU + depth): the residual's own high-frequency level
