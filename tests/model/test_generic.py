@@ -108,3 +108,17 @@ def test_bad_terms_give_one_line_errors(tmp_path, term, msg):
         load_vehicle(f)
     s = str(e.value)
     assert msg in s and "effects.generic_terms[0]" in s and "\n" not in s and str(f) in s
+
+
+def test_linearize_sees_the_spring():
+    """`linearize` (control.linearize) works on model.f: a tether spring adds M^-1 [-k; 0] to d nu_dot / d x_n."""
+    from tjff_ocp.control.linearize import linearize
+    p = load_vehicle()
+    m, mg = build_model(p), build_model(p.replace(generic_terms=(TETHER,)))
+    x, u = m.state_vector(x_n=1.0, z_n=1.0), m.input_vector(22.0)     # at the anchor: no force, no attitude term
+    x[12:16] = [1.6, 1.6, -1.6, -1.6]
+    A0, A1 = np.asarray(linearize(m, x, u).A), np.asarray(linearize(mg, x, u).A)
+    M = np.array(m.terms["M"](x))
+    expect = np.linalg.solve(M, np.array([-1.1, 0, 0, 0, 0, 0]))
+    assert np.allclose(A1[6:12, 0] - A0[6:12, 0], expect, rtol=1e-9, atol=1e-12)
+    assert np.allclose(np.delete(A1, 0, axis=1), np.delete(A0, 0, axis=1), atol=1e-12)

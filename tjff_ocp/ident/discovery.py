@@ -135,6 +135,7 @@ class DiscoveryOptions:
     max_terms: int = 10
     threshold: float = 0.75
     alternative_threshold: float = 0.3
+    partner_threshold: float = 0.5
     collinear_corr: float = 0.9
     absorbed: float = 0.95
     min_explained: float = 0.3
@@ -505,6 +506,15 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     rng = np.random.default_rng(opts.seed)
     names = [cols[k].name for k in ucols]
     pi, stable, rejected, C = select_stable(Xu, y_p, blk, names, opts, rng)
+    # an affine term is one physical unit (a spring and its anchor): with the constant along an earth
+    # axis stable, the same axis' position gets in at half the threshold; significance and share decide
+    for k in list(stable):
+        c = cols[ucols[k]]
+        if c.feature == "1" and c.target in ("x_n", "y_n", "z_n") and f"{c.target} x {c.target}" in names:
+            q = names.index(f"{c.target} x {c.target}")
+            if q not in stable and pi[q] >= opts.partner_threshold:
+                stable.append(q)
+                rejected = [r for r in rejected if r["term"] != names[q]]
     order = np.argsort(-pi)
     result = DiscoveryResult("not_explained", inclusion={names[k]: float(pi[k]) for k in order[:12]})
 
@@ -608,6 +618,11 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
             entry["words"] = term_words(term, tuple(entry["ci95"])) + (
                 f" (anchor: {entry['anchor_note']})" if "anchor_note" in entry else "")
             terms.append(GenericTerm(c.target, c.feature, float(coef[i]), anchor, entry["words"]))
+            if c.feature == "1" and c.target in ("x_n", "y_n", "z_n"):
+                # a constant earth-axis force and a stiff spring toward a far anchor look alike over a short range
+                xs = np.concatenate([r.F[names_all.index(f"{c.target} x {c.target}")] for r in rows_tr])
+                entry["words"] += (f" (or a spring toward an anchor far outside the {xs.min():.2f} to {xs.max():.2f} m "
+                                   f"that {c.target} spanned: the data tell them apart only over a longer excursion)")
         else:
             entry["words"] = f"{c.name}: {coef[i]:.3g} {c.unit} (diagnostic; not put in the model): {c.hint}"
         entries.append(entry)
