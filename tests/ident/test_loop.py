@@ -65,7 +65,8 @@ def test_failed_refit_gives_unexplained_not_another_name(monkeypatch):
         return res
 
     monkeypatch.setattr(pipeline, "fit_output_error", failing)
-    r, res = run("current", "full_state", options=IdentOptions(max_effects=1))
+    # discovery beyond the library off: this is about the library's own fallback (tests/ident/test_discovery.py)
+    r, res = run("current", "full_state", options=IdentOptions(max_effects=1, discover=False))
     assert res.ranking[0][0]["name"] == "current"
     assert res.verdict == "unexplained_residual" and res.accepted == []
     assert res.unexplained["failed_refit"]["name"] == "current"

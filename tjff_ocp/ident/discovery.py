@@ -37,17 +37,20 @@ column (Frisch-Waugh-Lovell), columns they absorb (>= 95 % of their norm) are dr
 whitened per DOF by the residual's white-noise floor, columns scaled to unit norm (not centred: the
 constant is a feature). Selection is **stability selection** (Meinshausen and Buehlmann 2010) with
 scikit-learn's LARS-Lasso path (``sklearn.linear_model.lars_path``): over 100 random halves of the
-record's *time blocks* (2 s blocks: the residual is autocorrelated, so samples are not
-independent), the first ``max_terms`` variables to enter the Lasso path; a column's inclusion
+record's *time blocks* (2 s blocks, at least 12: the residual is autocorrelated, so samples are not
+independent), the first ``max_terms`` (10) variables to enter the Lasso path; a column's inclusion
 probability is the fraction of halves that select it. A term is claimed only if
 
 - its inclusion probability is >= 0.75 and no column collinear with it (|correlation| >= 0.9 after
   projection) is also selected in >= 30 % of the halves (otherwise: "ambiguous", with the
   alternatives listed);
 - its coefficient, refitted by least squares on the whole training part (with the nuisance),
-  is >= 3 block-bootstrap standard errors from zero;
-- together the terms explain >= 30 % of the residual's excess over the noise floor on the training
-  part and >= 20 % on the held-out part (coefficients from training).
+  is >= 3 block-bootstrap standard errors from zero, and on its own it explains >= 2 % of the
+  residual energy;
+- together the terms explain >= 30 % of the residual energy (whitened, after the base parameters) on
+  the training part, and >= 2 % on the held-out part (coefficients from training: they must not
+  make it worse; the held-out part may hardly excite the effect, e.g. a tether whose vehicle stays
+  near the anchor there; the loop's output-error held-out check decides).
 
 Otherwise the result is ``not_explained``, with the best candidate terms listed as not accepted.
 A position feature and the constant on the same target are reported as one affine term
@@ -139,7 +142,7 @@ class DiscoveryOptions:
     collinear_corr: float = 0.9
     absorbed: float = 0.95
     min_explained: float = 0.3
-    min_explained_holdout: float = 0.2
+    min_explained_holdout: float = 0.02
     z_min: float = 3.0
     min_share: float = 0.02
     sg_window_s: float = 0.3
@@ -158,10 +161,13 @@ class DiscoveryResult:
     accepted : per claimed term: words, coefficient, unit, 95 % interval, inclusion probability,
         alternatives
     not_accepted : the best other candidate terms with the reason each was not claimed
-    explained_train, explained_holdout : fraction of the residual's excess over the noise floor the
-        claimed terms explain (equation error)
+    explained_train, explained_holdout : fraction of the residual energy (whitened, after the base
+        parameters) the claimed terms explain on the training and the held-out part (equation error)
     p_base : the full parameter vector with the free base parameters corrected jointly with the terms
     reason : one line: why the result is what it is
+    inclusion : the largest inclusion probabilities of the stability selection {column: probability}
+    excess_factor : the training residual's energy (after the base parameters) over its white-noise
+        floor (about 1 when there is nothing to find)
     """
 
     status: str
@@ -184,7 +190,8 @@ class DiscoveryResult:
         """JSON-ready summary."""
         return {"status": self.status, "reason": self.reason, "accepted": self.accepted,
                 "not_accepted": self.not_accepted, "explained_train": self.explained_train,
-                "explained_holdout": self.explained_holdout,
+                "explained_holdout": self.explained_holdout, "inclusion_probabilities": self.inclusion,
+                "residual_to_noise_energy": self.excess_factor,
                 "method": "stability selection (LARS-Lasso path, scikit-learn) over time-block halves; "
                           "least-squares refit with block-bootstrap intervals"}
 
@@ -218,21 +225,21 @@ class _Evaluator:
         from tjff_ocp.model.kinematics import Rzyx
         ctx = GenericContext(x[0:6], x[6:12], Rzyx(x[3], x[4], x[5]), omega, x[12:16], T, Q, x[2] - prm.z_surface,
                              prm.arm_length, prm.spin)
-        W, F = [], []
+        # the columns factor into a feature (scalar) and a target direction (6-vector): evaluate each
+        # distinct one once, form the products in numpy
         self.rate_cols = []
+        feats = sorted({c.feature for c in cols if c.kind == "model"} | {"1"})
+        targets = sorted({c.target for c in cols})
+        self.fi = np.array([feats.index(c.feature if c.kind == "model" else "1") for c in cols])
+        self.ti = np.array([targets.index(c.target) for c in cols])
+        self.is_model = np.array([c.kind == "model" for c in cols])
         for k, c in enumerate(cols):
-            F.append(feature_expr(c.feature, ctx) if c.kind == "model" else ca.SX(0.0))
-            if c.kind == "model":
-                W.append(F[-1] * direction_expr(c.target, ctx))
-            elif c.feature.startswith("thrust_rate"):
-                W.append(direction_expr(c.target, ctx))          # times dT/dt, numerically
-                self.rate_cols.append((k, int(c.feature[-1]) - 1))
-            else:
-                W.append(direction_expr(c.target, ctx))          # times t, numerically
-        self.W = ca.Function("W", [x, u, th], [ca.vertcat(*W), T])
-        self.F = ca.Function("F", [x, u, th], [ca.vertcat(*F)])
+            if c.feature.startswith("thrust_rate"):
+                self.rate_cols.append((k, int(c.feature[-1]) - 1))      # times dT/dt, numerically
+        self.nt = len(targets)
+        self.FD = ca.Function("FD", [x, u, th], [ca.vertcat(*[feature_expr(f, ctx) for f in feats]),
+                                                 ca.vertcat(*[direction_expr(t, ctx) for t in targets]), T])
         self.theta = np.asarray(p, float)[idx]
-        self.ncol = len(cols)
 
 
 @dataclass
@@ -285,10 +292,12 @@ def _rows(model: VehicleModel, data: Dataset, ev: _Evaluator, theta: np.ndarray,
         r = Mnud - savgol_filter(0.5 * (Mf + Mf2), win, 3, axis=1)
         J = savgol_filter(0.5 * (J + J2).reshape(6, n, len(theta)), win, 3, axis=1).transpose(0, 2, 1) \
             if len(theta) else np.zeros((6, 0, n))
-        Wf, T = (np.array(a) for a in ev.W.map(n)(X, U, TH))
-        Wf2, T2 = (np.array(a) for a in ev.W.map(n)(X, U_prev, TH))
-        W = (0.5 * (Wf + Wf2)).reshape(ev.ncol, 6, n).transpose(1, 0, 2)
-        T = 0.5 * (T + T2)
+        F1, D1, T1 = (np.array(a) for a in ev.FD.map(n)(X, U, TH))
+        F2, D2, T2 = (np.array(a) for a in ev.FD.map(n)(X, U_prev, TH))
+        D1, D2 = D1.reshape(ev.nt, 6, n).transpose(1, 0, 2), D2.reshape(ev.nt, 6, n).transpose(1, 0, 2)
+        W = 0.5 * (F1[ev.fi][None] * D1[:, ev.ti] + F2[ev.fi][None] * D2[:, ev.ti])
+        T = 0.5 * (T1 + T2)
+        Fv = np.where(ev.is_model[:, None], F1[ev.fi], 0.0)
         dT = savgol_filter(T, win, 3, deriv=1, delta=data.dt, axis=1)
         for k, j in ev.rate_cols:
             W[:, k, :] *= dT[j][None, :]
@@ -299,7 +308,6 @@ def _rows(model: VehicleModel, data: Dataset, ev: _Evaluator, theta: np.ndarray,
         W = savgol_filter(W, win, 3, axis=2)
         h = win // 2
         sl = slice(h, n - h)
-        Fv = np.array(ev.F.map(n)(X, U, TH))
         out.append(_Rows(r[:, sl], W[:, :, sl], J[:, :, sl], tt[sl], Fv[:, sl]))
     return out
 
@@ -369,16 +377,21 @@ def select_stable(X: np.ndarray, y: np.ndarray, blocks: np.ndarray, names: Seque
         no collinear column also selected in >= ``alternative_threshold`` of the halves), the
         rejected ones with reasons and alternatives, and |correlation| between columns.
     """
-    from sklearn.linear_model import lars_path
+    from sklearn.linear_model import lars_path_gram
 
     rng = np.random.default_rng(opts.seed) if rng is None else rng
     C = np.abs(X.T @ X)
     nb = int(blocks.max()) + 1
+    # per-block Gram matrices: a half's Gram is their sum (the LARS path needs only X^T X and X^T y)
+    rows = [np.flatnonzero(blocks == i) for i in range(nb)]
+    G = np.array([X[r].T @ X[r] for r in rows])
+    Xy = np.array([X[r].T @ y[r] for r in rows])
+    ns = np.array([r.size for r in rows])
     counts = np.zeros(X.shape[1])
     for _ in range(opts.n_subsamples):
         pick = rng.permutation(nb)[:max(nb // 2, 1)]
-        m = np.isin(blocks, pick)
-        _, active, _ = lars_path(X[m], y[m], method="lasso", max_iter=opts.max_terms)
+        _, active, _ = lars_path_gram(Xy[pick].sum(axis=0), G[pick].sum(axis=0), n_samples=int(ns[pick].sum()),
+                                      method="lasso", max_iter=opts.max_terms)
         counts[np.asarray(active, int)] += 1
     pi = counts / opts.n_subsamples
     rejected: list[dict] = []
@@ -418,9 +431,16 @@ def _fit(A: np.ndarray, y: np.ndarray, blk: np.ndarray, nb: int, rng: np.random.
     """Least squares with block-bootstrap standard errors: (b, se, bootstrap draws, residual energy)."""
     b = _ols(A, y)
     e = float(np.sum((y - A @ b) ** 2))
+    s = np.linalg.norm(A, axis=0) + 1e-300
+    As = A / s
     rows = [np.flatnonzero(blk == i) for i in range(nb)]
-    bs = np.array([_ols(A[idx], y[idx]) for idx in
-                   (np.concatenate([rows[i] for i in rng.integers(0, nb, nb)]) for _ in range(n_boot))])
+    G = np.array([As[r].T @ As[r] for r in rows])
+    g = np.array([As[r].T @ y[r] for r in rows])
+    bs = []
+    for _ in range(n_boot):
+        w = np.bincount(rng.integers(0, nb, nb), minlength=nb).astype(float)
+        bs.append(np.linalg.lstsq(np.tensordot(w, G, 1), w @ g, rcond=1e-10)[0] / s)
+    bs = np.array(bs)
     return b, np.std(bs, axis=0), bs, e
 
 
@@ -493,10 +513,7 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     n0 = np.linalg.norm(W, axis=0)
     n1 = np.linalg.norm(W_p, axis=0)
     usable = (n0 > 0) & (n1 > (1 - opts.absorbed) * n0)
-    # excess over the noise floor: whitened residual energy above 1 per row (after the nuisance)
     n_rows = y_p.size
-    e_before = float(np.sum(y_p ** 2))
-    excess = max(e_before - n_rows * 1.0, 0.0)
     X = np.where(usable, W_p / np.maximum(n1, 1e-300), 0.0)
     ucols = np.flatnonzero(usable)
     Xu = X[:, ucols]
@@ -637,8 +654,8 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     result.p_base = p_new
     small = result.explained_train < opts.min_explained or not (result.explained_holdout >= opts.min_explained_holdout)
     if small:
-        result.reason = (f"the stable terms explain {100 * result.explained_train:.0f} % of the residual's excess "
-                         f"over the noise floor on training data and {100 * result.explained_holdout:.0f} % held out "
+        result.reason = (f"the stable terms explain {100 * result.explained_train:.0f} % of the residual "
+                         f"on training data and {100 * result.explained_holdout:.0f} % held out "
                          f"(need {100 * opts.min_explained:.0f} % and {100 * opts.min_explained_holdout:.0f} %)")
         result.not_accepted = [dict(e, reason="explains too little: " + result.reason) for e in entries] + rejected
         result.accepted, result.terms = [], []
@@ -649,8 +666,8 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
         result.accepted = []
         return result
     result.status = "discovered"
-    result.reason = (f"{len(entries)} stable term(s) explain {100 * result.explained_train:.0f} % of the residual's "
-                     f"excess on training data, {100 * result.explained_holdout:.0f} % held out")
+    result.reason = (f"{len(entries)} stable term(s) explain {100 * result.explained_train:.0f} % of the residual "
+                     f"on training data, {100 * result.explained_holdout:.0f} % held out")
     return result
 
 
