@@ -688,7 +688,7 @@ def _gen_names(model: VehicleModel, n_before: int, terms: Sequence[GenericTerm])
 
 def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.ndarray, ho_cost: float,
                    horizon: float, min_gain: float, log: list[str] | None = None, verbose: bool = False,
-                   options: DiscoveryOptions = DiscoveryOptions()) -> dict:
+                   options: DiscoveryOptions = DiscoveryOptions(), heldout=None) -> dict:
     """The loop's step after the library (called by :func:`tjff_ocp.ident.pipeline.identify` where the
     verdict would be ``unexplained_residual``).
 
@@ -696,7 +696,9 @@ def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: 
     (the terms as ``effects.generic_terms``, the free base parameters at the joint equation-error
     estimate), refits the base parameters and the terms' coefficients (and anchors) by output error
     on the training part, and accepts it only if the refit converged and the held-out free-run
-    whitened cost drops by at least ``min_gain`` (the rule for library effects).
+    whitened cost drops by at least ``min_gain`` (the rule for library effects). ``heldout`` maps an
+    error table to the per-channel held-out measure the loop accepts by (default: the free run's
+    whitened MSE).
 
     Returns
     -------
@@ -710,6 +712,8 @@ def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: 
     from tjff_ocp.ident.fit import fit_output_error
     from tjff_ocp.ident.residual import error_table
     from tjff_ocp.model import build_model, params_from_vector
+
+    heldout = heldout or (lambda tab: tab.whitened_mse_free)
 
     def say(msg: str) -> None:
         if log is not None:
@@ -728,7 +732,7 @@ def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: 
     m_aug = build_model(aug)
     names = _gen_names(m_aug, n0, res.terms)
     tab_ee, _, _ = error_table(m_aug, data, m_aug.p_nominal, hold, sigma, horizon)
-    cost_ee = float(np.sum(tab_ee.whitened_mse_free))
+    cost_ee = float(np.sum(heldout(tab_ee)))
     report["heldout_cost_before"] = ho_cost
     report["heldout_cost_equation_error"] = cost_ee
     f = fit_output_error(m_aug, data, tuple(fit.free) + tuple(names), m_aug.p_nominal, train, sigma,
@@ -739,7 +743,7 @@ def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: 
         say("discovery: " + report["decision"])
         return {"accepted": False, "report": report}
     tab, Xh, Rh = error_table(m_aug, data, f.p, hold, sigma, horizon)
-    cost = float(np.sum(tab.whitened_mse_free))
+    cost = float(np.sum(heldout(tab)))
     report["heldout_cost_after"] = cost
     if not (np.isfinite(cost) and cost < ho_cost * (1 - min_gain)):
         report["decision"] = (f"not accepted: held-out whitened cost {cost:.4g} after refit vs {ho_cost:.4g} before "
