@@ -46,7 +46,7 @@ probability is the fraction of halves that select it. A term is claimed only if
   alternatives listed);
 - its coefficient, refitted by least squares on the whole training part (with the nuisance),
   is >= 3 block-bootstrap standard errors from zero, and on its own it explains >= 2 % of the
-  residual energy;
+  residual energy or >= 0.05 of the noise variance per sample;
 - together the terms explain >= 30 % of the residual energy (whitened, after the base parameters) on
   the training part, and >= 2 % on the held-out part (coefficients from training: they must not
   make it worse; the held-out part may hardly excite the effect, e.g. a tether whose vehicle stays
@@ -145,6 +145,7 @@ class DiscoveryOptions:
     min_explained_holdout: float = 0.02
     z_min: float = 3.0
     min_share: float = 0.02
+    min_per_row: float = 0.05
     sg_window_s: float = 0.3
     seed: int = 0
 
@@ -553,15 +554,20 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
             keep = [c for c in range(A.shape[1]) if c != nf + i]
             share.append(float((np.sum((y - A[:, keep] @ _ols(A[:, keep], y)) ** 2) - e_after) / max(e_nuis, 1e-300)))
         worst = int(np.argmin(z))
+        # a term is negligible if it explains little both of the residual and against the noise floor (a
+        # small real term next to a large one, such as a tether's damper next to its spring, passes the latter)
+        per_row = np.array(share) * e_nuis / n_rows
+        weak = (np.array(share) < opts.min_share) & (per_row < opts.min_per_row)
         if z[worst] < opts.z_min:
             why = (f"not significant: |coefficient| {z[worst]:.1f} block-bootstrap standard errors "
                    f"(needs {opts.z_min:g})")
         else:
-            worst = int(np.argmin(share))
-            if share[worst] >= opts.min_share:
+            if not np.any(weak):
                 break
-            why = (f"negligible: explains {100 * share[worst]:.1f} % of the residual on its own "
-                   f"(needs {100 * opts.min_share:g} %)")
+            worst = int(np.flatnonzero(weak)[np.argmin(np.array(share)[weak])])
+            why = (f"negligible: explains {100 * share[worst]:.1f} % of the residual on its own (needs "
+                   f"{100 * opts.min_share:g} %) and {per_row[worst]:.3f} of the noise variance per sample (needs "
+                   f"{opts.min_per_row:g})")
         k = stable.pop(worst)
         rejected.append({"term": cols[ucols[k]].name, "inclusion_probability": float(pi[k]), "reason": why,
                          "alternatives": alternatives(k)})
