@@ -38,7 +38,7 @@ identification's output-error fit).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Sequence
 
 import casadi as ca
 import numpy as np
