@@ -87,6 +87,16 @@ class Dataset:
     first_line: int = 2
     notices: tuple[str, ...] = field(default=())
     omega_hold: np.ndarray | None = None
+    #: (8, (N - 1) q + 1) the commands at their native rate when the record was decimated by q
+    #: (:func:`decimate`): the fit integrates each fit interval over its q native command samples
+    inputs_fine: np.ndarray | None = None
+
+    @property
+    def input_substeps(self) -> int:
+        """Native command samples per sample interval (1 unless decimated with the commands kept)."""
+        if self.inputs_fine is None or self.n < 2:
+            return 1
+        return int(round((self.inputs_fine.shape[1] - 1) / (self.n - 1)))
 
     @property
     def n(self) -> int:
@@ -118,15 +128,17 @@ class Dataset:
 
     def segment(self, i0: int, i1: int) -> "Dataset":
         """Samples ``i0 <= i < i1`` as a new Dataset."""
+        q = self.input_substeps
         return Dataset(self.t[i0:i1], self.inputs[:, i0:i1], self.outputs[:, i0:i1], self.output_names,
                        self.source, self.first_line + i0, self.notices,
-                       None if self.omega_hold is None else self.omega_hold[:, i0:i1])
+                       None if self.omega_hold is None else self.omega_hold[:, i0:i1],
+                       None if self.inputs_fine is None else self.inputs_fine[:, i0 * q:(max(i1, i0 + 1) - 1) * q + 1])
 
     def select(self, channels: Sequence[str]) -> "Dataset":
         """Keep only some output channels (e.g. reduce full state to the IMU + depth set)."""
         idx = [self.output_names.index(c) for c in channels]
         return Dataset(self.t, self.inputs, self.outputs[idx], tuple(channels), self.source, self.first_line,
-                       self.notices, self.omega_hold)
+                       self.notices, self.omega_hold, self.inputs_fine)
 
 
 def _parse_header(path: str, header: str) -> tuple[list[str], dict[str, str]]:
@@ -305,7 +317,10 @@ def noise_floor(y: np.ndarray) -> np.ndarray:
 def decimate(ds: Dataset, q: int) -> Dataset:
     """Keep every ``q``-th sample for fitting: outputs are sampled (no filter, so no phase or gain
     error), rotor-speed commands are averaged over each new interval (their zero-order hold),
-    tilt commands are sampled (their ramps stay ramps)."""
+    tilt commands are sampled (their ramps stay ramps). The native commands are kept
+    (``inputs_fine``): the fit integrates each interval over them, so that decimating does not
+    shift the commands' timing (a zero-order-hold rotor command averaged over 40 ms turned an exact
+    95 ms rotor lag into a fitted 93.6 ms)."""
     if q <= 1:
         return ds
     n = (ds.n - 1) // q * q + 1
@@ -315,4 +330,5 @@ def decimate(ds: Dataset, q: int) -> Dataset:
     w = ds.inputs[:4, :n - 1].reshape(4, -1, q)
     m = np.mean(w * np.abs(w), axis=2)           # thrust and torque go with omega|omega|
     hold[:, :-1] = np.sign(m) * np.sqrt(np.abs(m))
-    return Dataset(ds.t[idx], inputs, ds.outputs[:, idx], ds.output_names, ds.source, ds.first_line, ds.notices, hold)
+    return Dataset(ds.t[idx], inputs, ds.outputs[:, idx], ds.output_names, ds.source, ds.first_line, ds.notices, hold,
+                   ds.inputs[:, :n].copy() if ds.inputs_fine is None else None)

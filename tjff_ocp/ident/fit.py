@@ -57,6 +57,9 @@ def _scale(name: str, p0: float) -> float:
     return PARAM_SCALE.get(name, abs(p0) if abs(p0) > 0 else 1.0)
 
 
+#: Longest native command substep [s] integrated by Kutta's third-order rule instead of RK4 (see DiscreteModel).
+SUBSTEP_RK3_MAX = 0.0125
+
 #: Threads of the mapped per-sample and per-interval evaluations (the development and CI machines have 2 cores).
 MAP_THREADS = 2
 
@@ -82,30 +85,47 @@ class DiscreteModel:
     """
 
     def __init__(self, model: VehicleModel, dt: float, channels: Sequence[str], active: Sequence[str] = (),
-                 p_base: np.ndarray | None = None):
+                 p_base: np.ndarray | None = None, substeps: int = 1):
         self.model = model
         self.dt = float(dt)
+        #: native command samples per interval: the step's input stacks ``substeps`` model inputs,
+        #: each held over dt / substeps (:meth:`model_inputs`)
+        self.q = max(1, int(substeps))
         self.channels = tuple(channels)
         self.active = tuple(active)
         self.p_base = np.asarray(model.p_nominal if p_base is None else p_base, float).copy()
         self.idx = [model.param_names.index(n) for n in self.active]
         self.nx, self.nu, self.np = model.nx, model.nu, len(self.active)
         x, u, th = ca.SX.sym("x", self.nx), ca.SX.sym("u", self.nu), ca.SX.sym("th", self.np)
+        us = ca.SX.sym("us", self.nu * self.q)      # the step's inputs: one model input per native sample
         plist = [ca.SX(float(v)) for v in self.p_base]
         for k, i in enumerate(self.idx):
             plist[i] = th[k]
         p = ca.vertcat(*plist)
         f = ca.Function("f", [x, u, th], [model.f_p(x, u, p)])
-        n_sub = max(1, int(np.ceil(self.dt / 0.0401)))
-        h = self.dt / n_sub
+        h_q = self.dt / self.q
+        n_sub = max(1, int(np.ceil(h_q / 0.0401)))
+        h = h_q / n_sub
         X = x
-        for _ in range(n_sub):
-            k1 = f(X, u, th)
-            k2 = f(X + h / 2 * k1, u, th)
-            k3 = f(X + h / 2 * k2, u, th)
-            k4 = f(X + h * k3, u, th)
-            X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        self.F = ca.Function("F", [x, u, th], [X], ["x", "u", "th"], ["x_next"])
+        for j in range(self.q):
+            uj = us[j * self.nu:(j + 1) * self.nu]
+            for _ in range(n_sub):
+                if self.q > 1 and h <= SUBSTEP_RK3_MAX:
+                    # native command substeps of at most 12.5 ms: Kutta's third-order rule (three
+                    # evaluations, local error O(h^4)) keeps the cost of a 100 Hz-commanded 25 Hz fit at
+                    # three times that of one RK4 step per interval instead of four (the midpoint rule
+                    # biased an exact 95 ms rotor lag by -0.1 %, outside its interval)
+                    k1 = f(X, uj, th)
+                    k2 = f(X + h / 2 * k1, uj, th)
+                    k3 = f(X + h * (2 * k2 - k1), uj, th)
+                    X = X + h / 6 * (k1 + 4 * k2 + k3)
+                    continue
+                k1 = f(X, uj, th)
+                k2 = f(X + h / 2 * k1, uj, th)
+                k3 = f(X + h / 2 * k2, uj, th)
+                k4 = f(X + h * k3, uj, th)
+                X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self.F = ca.Function("F", [x, us, th], [X], ["x", "u", "th"], ["x_next"])
         ys = []
         f_spec = None
         for c in self.channels:
@@ -117,7 +137,8 @@ class DiscreteModel:
                 ys.append(f_spec["xyz".index(c[1])])
         y = ca.vertcat(*ys) if ys else ca.SX(0, 1)
         self.h = ca.Function("h", [x, u, th], [y], ["x", "u", "th"], ["y"])
-        self._lin_expr = (x, u, th, X, y)
+        self._lin_expr = (x, us, th, X, y)
+        self._u_out = u
         self._lin: ca.Function | None = None
         self.ny = len(self.channels)
         self.lag_rotor = model.params.rotor_lag is not None
@@ -135,8 +156,9 @@ class DiscreteModel:
         """Per-step Jacobians (A, B_th, B_u, C, D_th, D_u) of the step and the outputs (built lazily)."""
         if self._lin is None:
             x, u, th, X, y = self._lin_expr
-            self._lin = ca.Function("lin", [x, u, th], [ca.jacobian(X, x), ca.jacobian(X, th), ca.jacobian(X, u),
-                                                        ca.jacobian(y, x), ca.jacobian(y, th), ca.jacobian(y, u)])
+            uo = self._u_out
+            self._lin = ca.Function("lin", [x, u, uo, th], [ca.jacobian(X, x), ca.jacobian(X, th), ca.jacobian(X, u),
+                                                            ca.jacobian(y, x), ca.jacobian(y, th), ca.jacobian(y, uo)])
         return self._lin
 
     def interval_functions(self, M: int, dirs_x: tuple[int, ...], n: int, n_term: int) -> dict:
@@ -151,8 +173,9 @@ class DiscreteModel:
         """
         key = (M, dirs_x)
         if key not in self._int_fns:
-            x, u, th = self._lin_expr[:3]
-            Us, Uhs, Ym = ca.SX.sym("U", self.nu, M), ca.SX.sym("Uh", self.nu, M), ca.SX.sym("Y", self.ny, M)
+            x, th, u = self._lin_expr[0], self._lin_expr[2], self._u_out
+            Us = ca.SX.sym("U", self.nu * self.q, M)
+            Uhs, Ym = ca.SX.sym("Uh", self.nu, M), ca.SX.sym("Y", self.ny, M)
             Xk = x
             es = []
             for j in range(M):
@@ -182,7 +205,8 @@ class DiscreteModel:
         """Per-step Jacobians of the step (``step``: A, B_th, B_u) or of the outputs (``out``: C, D_th,
         D_u), built once and mapped over the samples (two threads)."""
         if kind not in self._jac_fns:
-            x, u, th, X, y = self._lin_expr
+            x, us, th, X, y = self._lin_expr
+            u = self._u_out if kind == "out" else us
             z = y if kind == "out" else X
             # without B_u (kind "step"; only the lag directions of the trace need it) the step Jacobian is
             # a quarter cheaper
@@ -193,14 +217,19 @@ class DiscreteModel:
     def jacobians(self, X: np.ndarray, U: np.ndarray, p: np.ndarray, Uh: np.ndarray | None = None,
                   with_u: bool = True) -> tuple:
         """Per-sample Jacobians along a trajectory, each (N, rows, cols): A = dF/dx, B_th = dF/dth,
-        B_u = dF/du of the step (inputs ``U``; B_u zero unless ``with_u``) and C, D_th, D_u of the
-        outputs (inputs ``Uh``)."""
+        B_u = dF/du of the step (inputs ``U``; B_u zero unless ``with_u``; with native command
+        substeps summed over them: the derivative along an input change held over the whole interval)
+        and C, D_th, D_u of the outputs (inputs ``Uh``)."""
         N = X.shape[1]
         P = np.tile(np.asarray(p, float)[:, None], (1, N))
         A, Bp, Bu = (np.array(v) for v in _mapped(self._jac("step_u" if with_u else "step"), N)(X, U, P))
         if not with_u:
             Bu = np.zeros((self.nx, N * self.nu))
-        C, Dp, Du = (np.array(v) for v in _mapped(self._jac("out"), N)(X, U if Uh is None else Uh, P))
+        elif self.q > 1:
+            Bu = Bu.reshape(self.nx, N, self.q, self.nu).sum(axis=2).reshape(self.nx, N * self.nu)
+        if Uh is None:
+            Uh = self.output_inputs_from(U)
+        C, Dp, Du = (np.array(v) for v in _mapped(self._jac("out"), N)(X, Uh, P))
 
         def blocks(Mat: np.ndarray, cols: int) -> np.ndarray:
             """(rows, N*cols) horizontally stacked Jacobians -> (N, rows, cols)."""
@@ -221,16 +250,37 @@ class DiscreteModel:
 
     # ---- signals -------------------------------------------------------------------------
     def model_inputs(self, data: Dataset) -> np.ndarray:
-        """(nu, N) model inputs of the dynamics: rotor-speed commands held over each interval, tilt
-        rates that ramp the tilt between samples."""
+        """(nu q, N) model inputs of the dynamics: rotor-speed commands held over each interval, tilt
+        rates that ramp the tilt between samples. With q native command samples per interval
+        (``data.inputs_fine``, a decimated record) each interval stacks the q native inputs, each
+        held over dt / q: the commands keep their own timing whatever the fit rate."""
+        if self.q > 1:
+            q, nu = self.q, self.nu
+            if data.input_substeps != q:
+                raise DataError(data.source, f"the record has {data.input_substeps} command samples per interval, "
+                                             f"the model expects {q}")
+            fine = data.inputs_fine
+            n_f = fine.shape[1]
+            Uf = np.zeros((nu, n_f))
+            Uf[:4] = fine[:4]
+            Uf[4:, :-1] = np.diff(fine[4:], axis=1) / (self.dt / q)
+            U = np.zeros((nu * q, data.n))
+            blocks = Uf[:, :n_f - 1].reshape(nu, data.n - 1, q)          # (nu, interval, substep)
+            U[:, :-1] = blocks.transpose(2, 0, 1).reshape(q * nu, data.n - 1)
+            U[:nu, -1] = Uf[:, -1]
+            return U
         U = np.zeros((self.nu, data.n))
         U[:4] = data.inputs[:4] if data.omega_hold is None else data.omega_hold
         U[4:, :-1] = np.diff(data.inputs[4:], axis=1) / self.dt
         return U
 
+    def output_inputs_from(self, U: np.ndarray) -> np.ndarray:
+        """(nu, N) the first native input of each stacked step input (the input at the sample)."""
+        return U[:self.nu]
+
     def output_inputs(self, data: Dataset) -> np.ndarray:
         """(nu, N) inputs seen by the outputs at the samples (the sampled rotor-speed commands)."""
-        U = self.model_inputs(data)
+        U = self.model_inputs(data)[:self.nu].copy()
         U[:4] = data.inputs[:4]
         return U
 
@@ -329,7 +379,7 @@ _DM_CACHE_SIZE = 32
 
 
 def discrete_model(model: VehicleModel, dt: float, channels: Sequence[str], active: Sequence[str] = (),
-                   p_base: np.ndarray | None = None) -> DiscreteModel:
+                   p_base: np.ndarray | None = None, substeps: int = 1) -> DiscreteModel:
     """A :class:`DiscreteModel`, built once per (model, dt, channels, active parameters, values of
     the other parameters) and reused: fits of the same model structure and free set (the base
     fit, its refits, the initial-state and smoother fits of one parameter vector, the trace's
@@ -338,12 +388,12 @@ def discrete_model(model: VehicleModel, dt: float, channels: Sequence[str], acti
     active = tuple(active)
     pb = np.asarray(model.p_nominal if p_base is None else p_base, float).copy()
     pb[[model.param_names.index(n) for n in active]] = 0.0      # symbolic there: the value is not used
-    key = (id(model), round(float(dt), 12), tuple(channels), active, pb.tobytes())
+    key = (id(model), round(float(dt), 12), tuple(channels), active, pb.tobytes(), int(substeps))
     hit = _DM_CACHE.get(key)
     if hit is not None and hit[0] is model:
         _DM_CACHE.move_to_end(key)
         return hit[1]
-    dm = DiscreteModel(model, dt, channels, active, pb)
+    dm = DiscreteModel(model, dt, channels, active, pb, substeps)
     _DM_CACHE[key] = (model, dm)
     while len(_DM_CACHE) > _DM_CACHE_SIZE:
         _DM_CACHE.popitem(last=False)
@@ -451,7 +501,7 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
     t_start = time.time()
     free = tuple(free)
     p0 = np.asarray(p0, float).copy()
-    dm = discrete_model(model, data.dt, data.output_names, free, p0)
+    dm = discrete_model(model, data.dt, data.output_names, free, p0, data.input_substeps)
     idx = dm.idx
     th0 = p0[idx]
     scales = np.array([_scale(n, p0[i]) for n, i in zip(free, idx)])
@@ -542,7 +592,7 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
     # IPOPT: one shooting interval as an SX function of (node state, inputs, measurements, scaled params)
     xs, ts = ca.SX.sym("x", nx), ca.SX.sym("t", len(free))
     ths = th0 + scales * ts
-    Us, Uhs, Ym = ca.SX.sym("U", nu, M), ca.SX.sym("Uh", nu, M), ca.SX.sym("Y", ny, M)
+    Us, Uhs, Ym = ca.SX.sym("U", nu * dm.q, M), ca.SX.sym("Uh", nu, M), ca.SX.sym("Y", ny, M)
     Xk = xs
     es = []
     for j in range(M):
@@ -1163,11 +1213,11 @@ def initial_trajectory(dm: DiscreteModel, data: Dataset, th: np.ndarray, seg: tu
 def simulate_outputs(model: VehicleModel, data: Dataset, p: np.ndarray, x0: np.ndarray,
                      seg: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Free-run states (nx, n) and outputs (ny, n) over a segment from ``x0`` with parameters ``p``."""
-    dm = DiscreteModel(model, data.dt, data.output_names, (), p)
+    dm = DiscreteModel(model, data.dt, data.output_names, (), p, data.input_substeps)
     i0, i1 = seg
     U = dm.model_inputs(data)[:, i0:i1]
     X = dm.simulate(x0, U, np.zeros(0))
-    return X, dm.outputs(X, U, np.zeros(0))
+    return X, dm.outputs(X, dm.output_inputs(data)[:, i0:i1], np.zeros(0))
 
 
 def estimate_initial_state(model: VehicleModel, data: Dataset, p: np.ndarray, seg: tuple[int, int],

@@ -121,7 +121,7 @@ def _check_excitation(model: VehicleModel, data: Dataset, free: Sequence[str], p
                       seg: tuple[int, int]) -> None:
     """Refuse parameters the data cannot inform (zero sensitivity)."""
     from tjff_ocp.ident.fit import DiscreteModel, initial_trajectory
-    dm = DiscreteModel(model, data.dt, data.output_names, free, p)
+    dm = DiscreteModel(model, data.dt, data.output_names, free, p, data.input_substeps)
     X = initial_trajectory(dm, data, dm.theta(p), seg)
     i0, i1 = seg
     _, Sp, _ = dm.sensitivities(X, dm.model_inputs(data)[:, i0:i1], dm.theta(p), Uh=dm.output_inputs(data)[:, i0:i1])

@@ -77,7 +77,7 @@ def error_table(model: VehicleModel, data: Dataset, p: np.ndarray, segments: Seq
 
     Returns the table and, per segment, the free-run states and whitened free-run residuals.
     """
-    dm = discrete_model(model, data.dt, data.output_names, (), p)
+    dm = discrete_model(model, data.dt, data.output_names, (), p, data.input_substeps)
     th = np.zeros(0)
     K = max(1, int(round(horizon / data.dt)))
     ys, yf, yk_meas, yk, ts, Xs, Rs = [], [], [], [], [], [], []
@@ -190,7 +190,7 @@ def generalized_force_residual(model: VehicleModel, data: Dataset, p: np.ndarray
     nu_s = savgol_filter(Xm[6:12], win, 3, axis=1)
     nud = savgol_filter(Xm[6:12], win, 3, deriv=1, delta=data.dt, axis=1)
     Xm[6:12] = nu_s
-    U = dm.model_inputs(data)[:, i0:i1]
+    U = dm.output_inputs(data)[:, i0:i1]
     f = np.array(model.f_p.map(n)(Xm, U, np.tile(np.asarray(p)[:, None], (1, n))))[6:12]
     Mm = np.array(model.terms["M"](Xm[:, 0]))
     return Mm @ (nud - f)

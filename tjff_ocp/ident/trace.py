@@ -180,13 +180,15 @@ def _segment_sensitivities(model: VehicleModel, data: Dataset, p: np.ndarray, ba
     for c in cands:
         if not c.structural:
             names += [n for n in c.params if n not in names]
-    dm = discrete_model(model, data.dt, data.output_names, names, p)
+    dm = discrete_model(model, data.dt, data.output_names, names, p, data.input_substeps)
     i0, i1 = seg
     U = dm.model_inputs(data)[:, i0:i1]
     Uh = dm.output_inputs(data)[:, i0:i1]
     structural = [c.structural for c in cands if c.structural and not
                   ((c.structural == "rotor" and dm.lag_rotor) or (c.structural == "servo" and dm.lag_servo))]
-    extra_fn = _rotor_servo_extras(dm, U, structural) if structural else None
+    # the lag directions from the interval means of the native command substeps (rotor speed, tilt rate)
+    U_mean = U.reshape(dm.q, dm.nu, -1).mean(axis=0) if dm.q > 1 else U
+    extra_fn = _rotor_servo_extras(dm, U_mean, structural) if structural else None
     Sx, Sp, lin_used = dm.sensitivities(X, U, dm.theta(p), Uh=Uh, extra_fn=extra_fn, lin=lin)
     if lin_out is not None:
         lin_out.append(lin_used)

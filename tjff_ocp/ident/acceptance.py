@@ -1,0 +1,156 @@
+"""What an identified model must satisfy before the loop calls it an explanation.
+
+One place for the rules of verdict discipline (``docs/identification.md``, "Verdict discipline"):
+
+* :data:`PLAUSIBLE_FACTOR`: how far (a factor either way) each base parameter may move from its
+  nominal value in an accepted model. A refit that needs more is compensating for something the
+  model lacks, whatever it lowers the error by. The estimator itself is bounded by
+  :data:`ESTIMATOR_FACTOR` times that (so that a fit cannot run off to a degenerate vehicle, thrust
+  near zero or damping x200, while the drift it wants stays visible).
+* :func:`passivity_violation`: the symmetric part of the low-rate damping matrix must be positive
+  semi-definite (damping removes energy).
+* :func:`degenerate`: thrust and torque coefficients near zero are not a vehicle.
+* :func:`whiteness`: the held-out residual must be white by an autocorrelation test.
+* :func:`non_finite`: any non-finite error, estimate or interval makes a verdict a failure.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ["PLAUSIBLE_FACTOR", "ESTIMATOR_FACTOR", "plausible_factor", "estimator_bounds", "implausible",
+           "passivity_violation", "degenerate", "whiteness", "non_finite", "WHITE_MAX_LAG_S", "WHITE_BAND_Z",
+           "WHITE_MIN_BAND", "DEGENERATE_FRACTION"]
+
+#: Plausible range of a base parameter in an accepted model: ``nominal / f <= estimate <= nominal * f``
+#: (by name prefix; the first match counts). Damping from CFD tables is uncertain to a factor of
+#: about 3 (the paper's Tables 3-4 give one hull; real hulls with cables and sensors differ); thruster
+#: coefficients are bench-measured (a fouled or damaged propeller loses thrust, it does not lose
+#: two thirds of it on all four); mass and inertia are weighed or computed from CAD.
+PLAUSIBLE_FACTOR: dict[str, float] = {
+    "dL_": 3.0,       # linear damping
+    "dQ_": 3.0,       # quadratic damping
+    "Kt_": 1.5,       # thrust coefficient (omega|omega|)
+    "Kq_": 2.0,       # reaction-torque coefficient
+    "I_": 2.0,        # inertia about the CG
+    "MA_": 3.0,       # added mass
+    "m": 1.3,         # mass (exact name)
+    "V": 1.3,         # displaced volume (exact name)
+}
+#: The estimator's bounds of a base parameter: this many times wider than its plausible range.
+ESTIMATOR_FACTOR = 10.0
+#: A thrust or torque coefficient below this fraction of nominal makes the model degenerate.
+DEGENERATE_FRACTION = 0.2
+
+
+def plausible_factor(name: str) -> float | None:
+    """The plausible factor of a base parameter (None: no range, e.g. an effect's own parameter)."""
+    if name in ("m", "V"):
+        return PLAUSIBLE_FACTOR[name]
+    for k, f in PLAUSIBLE_FACTOR.items():
+        if k.endswith("_") and name.startswith(k):
+            return f
+    return None
+
+
+def estimator_bounds(name: str, nominal: float) -> tuple[float, float] | None:
+    """Bounds of the estimator for a base parameter with a positive nominal value (None if none apply)."""
+    f = plausible_factor(name)
+    if f is None or not np.isfinite(nominal) or nominal <= 0:
+        return None
+    F = f * ESTIMATOR_FACTOR
+    return nominal / F, nominal * F
+
+
+def implausible(names: Sequence[str], values: np.ndarray, nominal: dict[str, float]) -> dict[str, float]:
+    """Base parameters outside their plausible range: {name: estimate / nominal}."""
+    out = {}
+    for n, v in zip(names, np.asarray(values, float)):
+        f = plausible_factor(n)
+        v0 = nominal.get(n, 0.0)
+        if f is None or v0 <= 0:
+            continue
+        r = float(v) / v0
+        if not (np.isfinite(r) and 1.0 / f <= r <= f):
+            out[n] = r
+    return out
+
+
+def passivity_violation(values: dict[str, float]) -> float:
+    """Smallest eigenvalue of the symmetric part of the damping matrix at low rates, if negative (else 0).
+
+    D(0) = diag(dL_surge .. dL_yaw) with the linear couplings D(2,4) = D(4,2) = dC_sway_roll and
+    D(1,5) = D(5,1) = dC_surge_pitch (:func:`tjff_ocp.model.hydrodynamics.D`); the quadratic terms
+    vanish at low rates. An indefinite D injects energy along its negative eigenvector.
+    """
+    dofs = ("surge", "sway", "heave", "roll", "pitch", "yaw")
+    Dm = np.diag([values.get(f"dL_{d}", 0.0) for d in dofs])
+    Dm[1, 3] = Dm[3, 1] = values.get("dC_sway_roll", 0.0)
+    Dm[0, 4] = Dm[4, 0] = values.get("dC_surge_pitch", 0.0)
+    lam = float(np.min(np.linalg.eigvalsh(0.5 * (Dm + Dm.T))))
+    return lam if lam < 0 else 0.0
+
+
+def degenerate(values: dict[str, float], nominal: dict[str, float]) -> dict[str, float]:
+    """Thrust/torque coefficients below :data:`DEGENERATE_FRACTION` of nominal: {name: estimate / nominal}."""
+    out = {}
+    for n in ("Kt_water", "Kq_water", "Kt_air", "Kq_air"):
+        if n in values and nominal.get(n, 0.0) > 0:
+            r = values[n] / nominal[n]
+            if not (np.isfinite(r) and r >= DEGENERATE_FRACTION):
+                out[n] = float(r)
+    return out
+
+
+#: Lags [s] of the whiteness test: 1 .. this many seconds.
+WHITE_MAX_LAG_S = 1.0
+#: Two-sided band of a white residual's autocorrelation: this many standard errors (99 %).
+WHITE_BAND_Z = 2.58
+#: The band is at least this wide: a residual at the noise floor may keep a slow part of a few
+#: percent of its variance (the initial-state error of the free run, parameter error); 0.2 is the
+#: lag-1 autocorrelation of a residual 20 % of whose variance is slow.
+WHITE_MIN_BAND = 0.2
+
+
+def whiteness(R: Sequence[np.ndarray], dt: float, channels: Sequence[str]) -> dict:
+    """Autocorrelation test of whitened residuals (per segment (ny, n), concatenated per channel).
+
+    A channel passes if the mean of its normalized autocorrelation over lags 1 .. L
+    (L = :data:`WHITE_MAX_LAG_S` / dt) lies within +-band, band = max(:data:`WHITE_BAND_Z` / sqrt(n),
+    :data:`WHITE_MIN_BAND`) (the mean over L lags of a white residual has standard error about
+    1 / sqrt(n L); a coloured residual, with a slow model error, keeps it near its lag-1 value).
+
+    Returns ``{"white": bool, "band": float, "max_lag": int, "channels": {name: mean autocorrelation},
+    "failed": [names]}``.
+    """
+    Rs = [np.atleast_2d(np.asarray(r, float)) for r in R]
+    ny = Rs[0].shape[0] if Rs else 0
+    n_tot = sum(r.shape[1] for r in Rs)
+    L = max(1, int(round(WHITE_MAX_LAG_S / dt)))
+    band = max(WHITE_BAND_Z / np.sqrt(max(n_tot, 1)), WHITE_MIN_BAND)
+    out: dict[str, float] = {}
+    failed = []
+    for i in range(ny):
+        num = np.zeros(L)
+        den = 0.0
+        for r in Rs:
+            x = r[i] - np.mean(r[i])
+            den += float(x @ x)
+            for lag in range(1, min(L, x.size - 1) + 1):
+                num[lag - 1] += float(x[lag:] @ x[:-lag])
+        rho = float(np.mean(num / den)) if den > 0 and np.isfinite(den) else float("nan")
+        out[channels[i]] = rho
+        if not (np.isfinite(rho) and abs(rho) <= band):
+            failed.append(channels[i])
+    return {"white": not failed, "band": float(band), "max_lag": L, "channels": out, "failed": failed}
+
+
+def non_finite(items: dict[str, np.ndarray | float | Sequence[float]]) -> list[str]:
+    """Names of the items holding a non-finite number."""
+    bad = []
+    for k, v in items.items():
+        a = np.asarray(v, float)
+        if a.size and not np.all(np.isfinite(a)):
+            bad.append(k)
+    return bad
