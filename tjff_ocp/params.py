@@ -204,6 +204,17 @@ class EffectsSpec(StrictModel):
     surface_thrust_loss: _q("1", nonneg=True) | None = None  # type: ignore[valid-type]
     surface_loss_reach: _q("m", positive=True) | None = None  # type: ignore[valid-type]
     surface_loss_table: _q("1", "vector", nonneg=True, length=5) | None = None  # type: ignore[valid-type]
+    #: per-rotor thrust and torque efficiency (1: as the thruster curve; a damaged or fouled propeller < 1)
+    rotor_efficiency: _q("1", "vector", positive=True, length=4) | None = None  # type: ignore[valid-type]
+    #: per-rotor offset added to the commanded rotor speed (ESC calibration) [rad/s]
+    rotor_command_offset: _q("rad/s", "vector", length=4) | None = None  # type: ignore[valid-type]
+
+
+class SensorsSpec(StrictModel):
+    """Where the sensors sit (all zero by default)."""
+
+    #: accelerometer position in the body frame (FRD, from the body origin) [m]
+    imu_lever_arm: _q("m", "vector", length=3) | None = None  # type: ignore[valid-type]
 
 
 class VehicleFile(StrictModel):
@@ -218,6 +229,7 @@ class VehicleFile(StrictModel):
     thrusters: ThrustersSpec
     actuators: ActuatorsSpec
     effects: EffectsSpec = EffectsSpec()
+    sensors: SensorsSpec = SensorsSpec()
 
 
 # --------------------------------------------------------------------------------------------
@@ -276,6 +288,9 @@ class VehicleParams:
     surface_thrust_loss: float = 0.0  # [-] fraction of thrust lost at the surface (vanishes at the reach)
     surface_loss_reach: float = DEFAULT_SURFACE_LOSS_REACH  # [m] depth where the near-surface loss vanishes
     surface_loss_table: np.ndarray = field(default_factory=lambda: np.zeros(5))  # (5,) [-] tabulated loss
+    rotor_efficiency: np.ndarray = field(default_factory=lambda: np.ones(4))  # (4,) [-] thrust and torque factor
+    rotor_command_offset: np.ndarray = field(default_factory=lambda: np.zeros(4))  # (4,) [rad/s] added to the command
+    imu_lever_arm: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) [m] accelerometer in body FRD
     source_file: str = ""
 
     @property
@@ -333,6 +348,11 @@ def vehicle_params_from_file(vf: VehicleFile, source_file: str = "") -> VehicleP
         surface_thrust_loss=_v(eff.surface_thrust_loss) or 0.0,
         surface_loss_reach=_v(eff.surface_loss_reach) or DEFAULT_SURFACE_LOSS_REACH,
         surface_loss_table=np.asarray(_v(eff.surface_loss_table), float) if eff.surface_loss_table else np.zeros(5),
+        rotor_efficiency=np.asarray(_v(eff.rotor_efficiency), float) if eff.rotor_efficiency else np.ones(4),
+        rotor_command_offset=(np.asarray(_v(eff.rotor_command_offset), float) if eff.rotor_command_offset
+                              else np.zeros(4)),
+        imu_lever_arm=(np.asarray(_v(vf.sensors.imu_lever_arm), float) if vf.sensors.imu_lever_arm
+                       else np.zeros(3)),
         source_file=source_file,
     )
 

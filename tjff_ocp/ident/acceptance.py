@@ -109,14 +109,16 @@ WHITE_MAX_LAG_S = 1.0
 WHITE_BAND_Z = 2.58
 #: The band is at least this wide: a residual at the noise floor may keep a slow part of a few
 #: percent of its variance (the initial-state error of the free run, parameter error); 0.2 is the
-#: lag-1 autocorrelation of a residual 20 % of whose variance is slow.
+#: mean autocorrelation of a residual 20 % of whose variance is slow and smooth.
 WHITE_MIN_BAND = 0.2
 
 
-def whiteness(R: Sequence[np.ndarray], dt: float, channels: Sequence[str]) -> dict:
+def whiteness(R: Sequence[np.ndarray], dt: float, channels: Sequence[str], folds: int = 3) -> dict:
     """Autocorrelation test of whitened residuals (per segment (ny, n), concatenated per channel).
 
-    A channel passes if the mean of its normalized autocorrelation over lags 1 .. L
+    Each segment is cut into ``folds`` pieces and a straight line is removed from each (the free
+    run's slow drift from its initial-state error is not a model error the test should see; a
+    model error at the excitation's time scales stays). A channel passes if the mean of its normalized autocorrelation over lags 1 .. L
     (L = :data:`WHITE_MAX_LAG_S` / dt) lies within +-band, band = max(:data:`WHITE_BAND_Z` / sqrt(n),
     :data:`WHITE_MIN_BAND`) (the mean over L lags of a white residual has standard error about
     1 / sqrt(n L); a coloured residual, with a slow model error, keeps it near its lag-1 value).
@@ -124,7 +126,18 @@ def whiteness(R: Sequence[np.ndarray], dt: float, channels: Sequence[str]) -> di
     Returns ``{"white": bool, "band": float, "max_lag": int, "channels": {name: mean autocorrelation},
     "failed": [names]}``.
     """
-    Rs = [np.atleast_2d(np.asarray(r, float)) for r in R]
+    Rs = []
+    for r in R:
+        r = np.atleast_2d(np.asarray(r, float))
+        for ix in np.array_split(np.arange(r.shape[1]), max(1, folds)):
+            if ix.size < 3:
+                continue
+            t = np.linspace(-1, 1, ix.size)
+            seg = r[:, ix]
+            if np.all(np.isfinite(seg)):
+                coef = np.polyfit(t, seg.T, 1)
+                seg = seg - (coef[0][:, None] * t[None] + coef[1][:, None])
+            Rs.append(seg)
     ny = Rs[0].shape[0] if Rs else 0
     n_tot = sum(r.shape[1] for r in Rs)
     L = max(1, int(round(WHITE_MAX_LAG_S / dt)))

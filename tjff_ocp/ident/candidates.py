@@ -24,7 +24,7 @@ import casadi as ca
 from tjff_ocp.model.propulsion import SURFACE_TABLE_DEPTHS, SURFACE_TABLE_PARAMS, surface_loss_fraction
 from tjff_ocp.params import VehicleParams
 
-__all__ = ["Candidate", "LIBRARY", "candidate", "augment_params"]
+__all__ = ["Candidate", "LIBRARY", "candidate", "augment_params", "REPLACES"]
 
 
 @dataclass(frozen=True)
@@ -110,7 +110,17 @@ LIBRARY: tuple[Candidate, ...] = (
               relevance=(5e-4,)),
     Candidate("cb_height", "CB height (metacentric height via the CB)", "r_B = (0, 0, z_B): restoring moment -B z_B", ("z_B",),
               relevance=(5e-4,)),
+    # faults of real vehicles: a damaged, fouled or mis-mounted propeller, and an ESC calibration offset. The
+    # efficiencies' common factor is the thrust coefficient: with this candidate Kt_water and Kq_water are not
+    # refitted (pipeline._refit), so the four efficiencies carry it
+    Candidate("rotor_efficiency", "per-rotor thrust/torque efficiency (damaged, fouled or mis-mounted propeller)",
+              "T_i, Q_i *= eta_i", ("eta_1", "eta_2", "eta_3", "eta_4"), relevance=(0.05, 0.05, 0.05, 0.05)),
+    Candidate("rotor_offset", "per-rotor command offset (ESC calibration)", "omega_cmd,i += domega_i",
+              ("domega_1", "domega_2", "domega_3", "domega_4"), relevance=(3.0, 3.0, 3.0, 3.0)),
 )
+
+#: Base parameters a candidate replaces while it is in the model (they are not refitted with it).
+REPLACES: dict[str, tuple[str, ...]] = {"rotor_efficiency": ("Kt_water", "Kq_water")}
 
 
 def candidate(name: str) -> Candidate:

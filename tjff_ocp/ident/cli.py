@@ -40,10 +40,17 @@ def _run_identify(args: argparse.Namespace) -> int:
     ds, sigma = _prepare(ds, args.fit_rate)
     params = load_vehicle(args.vehicle)
     free = tuple(s for s in args.fit.split(",") if s) if args.fit else DEFAULT_FREE
-    opts = IdentOptions(free=free, holdout=args.holdout, max_effects=args.max_effects)
+    opts = IdentOptions(free=free, holdout=args.holdout, max_effects=args.max_effects, time_budget=args.time_budget)
     res = identify(ds, params, opts, sigma=sigma, verbose=True)
     files = write_report(out, res, str(args.data), args.vehicle)
     print(f"identify: verdict {res.verdict}; wrote {', '.join(str(f) for f in files.values())}")
+    if res.failed:
+        print(f"identify: failed: {res.reason}", file=sys.stderr)
+        return 1
+    if not res.final:
+        print(f"identify: time budget reached ({args.time_budget:g} s): verdict {res.verdict} is not final "
+              f"({res.reason})", file=sys.stderr)
+        return 3
     return 0
 
 
@@ -102,6 +109,9 @@ def register(subparsers) -> None:
     p.add_argument("--holdout", type=float, default=0.3, help="held-out fraction at the end of the record")
     p.add_argument("--max-effects", type=int, default=3)
     p.add_argument("--fit-rate", type=float, default=25.0, help="rate [Hz] the data are decimated to for fitting")
+    p.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
+                   help="stop cleanly after this many seconds with the best honest verdict so far (exit 3 if the "
+                        "verdict is not final)")
     p.set_defaults(func=_run_identify)
 
     p = subparsers.add_parser("evaluate", help="error table of a vehicle file on a data set")

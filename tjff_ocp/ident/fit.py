@@ -31,24 +31,37 @@ from tjff_ocp.model import VehicleModel
 from tjff_ocp.model.propulsion import SURFACE_TABLE_PARAMS
 
 __all__ = ["DiscreteModel", "discrete_model", "FitResult", "fit_output_error", "fit_equation_error", "simulate_outputs",
-           "estimate_initial_state", "smooth_states", "hac_covariance", "newey_west_bandwidth", "PARAM_SCALE"]
+           "estimate_initial_state", "smooth_states", "hac_covariance", "newey_west_bandwidth", "PARAM_SCALE",
+           "wrap_output_error"]
 
 #: Typical magnitude of parameters whose nominal value is zero (used for scaling and step sizes).
 PARAM_SCALE = {"vc_n": 0.1, "vc_e": 0.1, "vc_d": 0.1, "x_G": 0.01, "y_G": 0.01, "z_G": 0.01, "x_B": 0.01,
                "y_B": 0.01, "z_B": 0.01, "dC_sway_roll": 0.03, "dC_surge_pitch": 0.03, "c_inflow": 0.03,
                "c_inflow2": 1.0, "c_surface": 0.3, "L_surface": 0.2,
-               **{n: 0.1 for n in SURFACE_TABLE_PARAMS}, "tau_rotor": 0.1, "tau_servo": 0.05, "V": 1e-4, "m": 0.05}
+               **{n: 0.1 for n in SURFACE_TABLE_PARAMS}, "tau_rotor": 0.1, "tau_servo": 0.05, "V": 1e-4, "m": 0.05,
+               **{f"eta_{i}": 0.1 for i in range(1, 5)}, **{f"domega_{i}": 5.0 for i in range(1, 5)}}
 
 #: Physical bounds of parameters (SI): lags positive, losses non-negative, damping non-negative.
 PARAM_BOUNDS = {"tau_rotor": (0.003, 2.0), "tau_servo": (0.003, 2.0), "c_inflow": (0.0, 1.0),
                 "c_inflow2": (0.0, 10.0), "c_surface": (0.0, 1.0), "L_surface": (0.03, 1.5),
-                **{n: (0.0, 1.0) for n in SURFACE_TABLE_PARAMS}, "V": (1e-4, 1e-2), "m": (0.5, 5.0)}
+                **{n: (0.0, 1.0) for n in SURFACE_TABLE_PARAMS}, "V": (1e-4, 1e-2), "m": (0.5, 5.0),
+                **{f"eta_{i}": (0.05, 1.5) for i in range(1, 5)}, **{f"domega_{i}": (-100.0, 100.0) for i in range(1, 5)}}
 
 
-def _bounds(name: str) -> tuple[float, float]:
+def _bounds(name: str, nominal: float | None = None) -> tuple[float, float]:
+    """Estimator bounds of a parameter. With its ``nominal`` value, a base parameter (damping, thruster
+    coefficient, inertia, ...) is bounded to :func:`tjff_ocp.ident.acceptance.estimator_bounds` (a
+    positive lower bound, as the vehicle schema demands K_t > 0)."""
     if name in PARAM_BOUNDS:
         return PARAM_BOUNDS[name]
-    if name.startswith(("dL_", "dQ_", "Kt_", "Kq_", "I_")):
+    if nominal is not None:
+        from tjff_ocp.ident.acceptance import estimator_bounds
+        b = estimator_bounds(name, float(nominal))
+        if b is not None:
+            return b
+    if name.startswith(("Kt_", "Kq_")):
+        return (1e-12, np.inf)
+    if name.startswith(("dL_", "dQ_", "I_")):
         return (0.0, np.inf)
     return (-np.inf, np.inf)
 
@@ -62,6 +75,15 @@ SUBSTEP_RK3_MAX = 0.0125
 
 #: Threads of the mapped per-sample and per-interval evaluations (the development and CI machines have 2 cores).
 MAP_THREADS = 2
+
+
+def wrap_output_error(E: np.ndarray, channels: Sequence[str]) -> np.ndarray:
+    """(ny, n) output errors with the yaw row (``psi``) wrapped to (-pi, pi]."""
+    E = np.array(E, float)
+    if "psi" in channels:
+        i = list(channels).index("psi")
+        E[i] = -np.remainder(-E[i] + np.pi, 2 * np.pi) + np.pi
+    return E
 
 
 def _mapped(fn: ca.Function, n: int) -> ca.Function:
@@ -151,6 +173,15 @@ class DiscreteModel:
         self._jac_fns: dict[str, ca.Function] = {}
         self._int_fns: dict[tuple, dict] = {}
 
+    def output_error(self, yhat, y):
+        """Model minus measured output, the yaw channel wrapped to (-pi, pi] (a yaw crossing +-pi is
+        no error)."""
+        e = yhat - y
+        if "psi" in self.channels:
+            i = self.channels.index("psi")
+            e = ca.vertcat(e[:i], ca.atan2(ca.sin(e[i]), ca.cos(e[i])), e[i + 1:])
+        return e
+
     @property
     def lin(self) -> ca.Function:
         """Per-step Jacobians (A, B_th, B_u, C, D_th, D_u) of the step and the outputs (built lazily)."""
@@ -179,7 +210,7 @@ class DiscreteModel:
             Xk = x
             es = []
             for j in range(M):
-                es.append(self.h(Xk, Uhs[:, j], th) - Ym[:, j])
+                es.append(self.output_error(self.h(Xk, Uhs[:, j], th), Ym[:, j]))
                 Xk = self.F(Xk, Us[:, j], th)
             z = ca.vertcat(Xk, *es)
             w = ca.vertcat(x, th)
@@ -188,7 +219,7 @@ class DiscreteModel:
             seed[self.nx + np.arange(self.np), len(dirs_x) + np.arange(self.np)] = 1.0
             seed = ca.DM(seed)
             yy = ca.SX.sym("y", self.ny)
-            et = self.h(x, u, th) - yy
+            et = self.output_error(self.h(x, u, th), yy)
             self._int_fns[key] = {
                 "G": ca.Function("G_int", [x, Us, Uhs, Ym, th], [z, ca.densify(ca.jtimes(z, w, seed))]),
                 "G0": ca.Function("G0_int", [x, Us, Uhs, Ym, th], [Xk, ca.vertcat(*es)]),
@@ -298,7 +329,8 @@ class DiscreteModel:
         X = np.zeros((self.nx, data.n))
         for c in data.output_names:
             if c in CHANNEL_STATE:
-                X[self.model.index(CHANNEL_STATE[c])] = data.channel(c)
+                # yaw continuous (the measured one wraps at +-pi; the model's state does not)
+                X[self.model.index(CHANNEL_STATE[c])] = np.unwrap(data.channel(c)) if c == "psi" else data.channel(c)
         X[self.i_beta] = data.inputs[4:]
         if self.lag_servo:
             X[self.i_bcmd] = data.inputs[4:]
@@ -543,7 +575,9 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
             lbw[i, seg_first] = ubw[i, seg_first] = W0[i, seg_first]
     lbt, ubt = np.zeros(len(free)), np.zeros(len(free))
     for k, (n, i) in enumerate(zip(free, idx)):
-        lo, hi = _bounds(n)
+        lo, hi = _bounds(n, model.p_nominal[i])
+        p0[i] = min(max(p0[i], lo), hi)
+        th0[k] = p0[i]
         lbt[k] = (lo - p0[i]) / scales[k] if np.isfinite(lo) else -np.inf
         ubt[k] = (hi - p0[i]) / scales[k] if np.isfinite(hi) else np.inf
     if verbose:
@@ -596,7 +630,7 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
     Xk = xs
     es = []
     for j in range(M):
-        es.append((dm.h(Xk, Uhs[:, j], ths) - Ym[:, j]) / sig)
+        es.append(dm.output_error(dm.h(Xk, Uhs[:, j], ths), Ym[:, j]) / sig)
         Xk = dm.F(Xk, Us[:, j], ths)
     e_int = ca.vertcat(*es)
     uu, yy = ca.SX.sym("u", nu), ca.SX.sym("y", ny)
@@ -659,7 +693,8 @@ def _finish(dm, data, free, idx, th0, scales, Wopt, t_opt, status, success, n_it
         else:
             Xseg = _interp_nodes(dm, Wopt, nodes, i0, i1, U, th_opt)
         Xs.append(Xseg)
-        Rs.append((dm.outputs(Xseg, Uh[:, i0:i1], th_opt) - Ymeas[:, i0:i1]) / sig[:, None])
+        Rs.append(wrap_output_error(dm.outputs(Xseg, Uh[:, i0:i1], th_opt) - Ymeas[:, i0:i1], data.output_names)
+                  / sig[:, None])
     cost = float(sum(np.sum(r * r) for r in Rs))
     n_res = int(sum(r.size for r in Rs))
     nf = len(free)
@@ -897,6 +932,27 @@ def _kkt_solve(K, rhs: np.ndarray, n_primal: int, order: np.ndarray | None = Non
     return spsolve(K.tocsc(), rhs)
 
 
+#: Wall-clock time (``time.time()``) after which every Gauss-Newton fit stops (status
+#: ``Time_Budget_Reached``, not a success); set by :func:`fit_deadline`.
+_DEADLINE: list[float | None] = [None]
+
+
+class fit_deadline:
+    """Context manager: fits started inside stop at ``deadline`` (``time.time()`` seconds; None: never)."""
+
+    def __init__(self, deadline: float | None):
+        self.deadline, self.prev = deadline, None
+
+    def __enter__(self):
+        self.prev = _DEADLINE[0]
+        _DEADLINE[0] = self.deadline
+        return self
+
+    def __exit__(self, *exc):
+        _DEADLINE[0] = self.prev
+        return False
+
+
 def _gauss_newton_ms(G, Gt, dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, soft_gaps, max_iter, verbose,
                      label, state_names=None):
     """Sparse Gauss-Newton SQP for the multiple-shooting least-squares problem.
@@ -1026,6 +1082,9 @@ def _gauss_newton_ms(G, Gt, dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term
     info: dict = {}
     dv_prev = None
     for it in range(1, max_iter + 1):
+        if _DEADLINE[0] is not None and time.time() > _DEADLINE[0]:
+            status = "Time_Budget_Reached"
+            break
         kt = 0.0 if exact else 1e-4
         info["exact"] = False
         if ev is None:
@@ -1320,7 +1379,7 @@ def fit_equation_error(model: VehicleModel, data: Dataset, free: Sequence[str], 
         step = np.linalg.lstsq(Jm / colscale, -rv, rcond=1e-10)[0] / colscale
         p[idx] += step
         for k, (n, i) in enumerate(zip(free, idx)):
-            lo, hi = _bounds(n)
+            lo, hi = _bounds(n, model.p_nominal[i])
             p[i] = min(max(p[i], lo), hi)
         if np.max(np.abs(step)) < 1e-10:
             break

@@ -17,15 +17,21 @@ from typing import Sequence
 import numpy as np
 
 from tjff_ocp.errors import DataError, SolveError
+from tjff_ocp.ident import acceptance
 from tjff_ocp.ident.candidates import LIBRARY, Candidate, augment_params, candidate
 from tjff_ocp.ident.data import Dataset, noise_floor
-from tjff_ocp.ident.fit import FitResult, _bounds, fit_equation_error, fit_output_error
+from tjff_ocp.ident.fit import FitResult, _bounds, fit_deadline, fit_equation_error, fit_output_error
 from tjff_ocp.ident.residual import ErrorTable, error_table, signature
 from tjff_ocp.ident.trace import CandidateScore, canonical_correlation, score_candidates
 from tjff_ocp.model import VehicleModel, build_model, params_from_vector
 from tjff_ocp.params import VehicleParams
 
-__all__ = ["IdentOptions", "IdentResult", "identify", "split_segments", "DEFAULT_FREE"]
+__all__ = ["IdentOptions", "IdentResult", "identify", "split_segments", "DEFAULT_FREE", "VERDICTS", "FAILED"]
+
+#: The verdicts. ``fit_failed`` is the failure verdict: a fit diverged or a reported number is not
+#: finite, so nothing can be concluded (the command exits 1).
+VERDICTS = ("no_effect_needed", "effect_found", "unexplained_residual", "fit_failed")
+FAILED = "fit_failed"
 
 #: Nominal parameters refitted by default (thruster coefficients and linear damping).
 DEFAULT_FREE = ("Kt_water", "Kq_water", "dL_surge", "dL_sway", "dL_heave", "dL_yaw")
@@ -52,6 +58,14 @@ class IdentOptions:
     min_relevance : an accepted effect must move at least one parameter from its null value by this
         multiple of the candidate's physical relevance scale (``Candidate.relevance``); 0 switches
         the check off
+    kstep_floor : a held-out channel is at the noise floor if its free-run whitened MSE is at most
+        ``unexplained_mse`` or its k-step RMSE at most this many noise standard deviations
+    folds : the held-out data are cut into this many contiguous folds; an effect counts only if its
+        refit lowers the held-out error on every fold (the spread across folds is reported)
+    time_budget : wall-clock seconds after which the loop stops cleanly with the best honest verdict
+        so far (``IdentResult.final`` False if the loop had not finished; None: no budget)
+    white_test : the final held-out residual must also be white by
+        :func:`tjff_ocp.ident.acceptance.whiteness` for ``no_effect_needed`` / ``effect_found``
     """
 
     free: tuple[str, ...] = DEFAULT_FREE
@@ -66,6 +80,10 @@ class IdentOptions:
     unexplained_mse: float = 1.6
     equal_margin: float = 0.25
     min_relevance: float = 1.0
+    folds: int = 3
+    kstep_floor: float = 2.0
+    time_budget: float | None = None
+    white_test: bool = True
 
 
 @dataclass
@@ -89,10 +107,22 @@ class IdentResult:
     log: list[str] = field(default_factory=list)
     wall_time: float = 0.0
     refused: list[dict] = field(default_factory=list)
+    final: bool = True
+    reason: str = ""
+    partial: list[dict] = field(default_factory=list)
+    unscored: list[dict] = field(default_factory=list)
+    checks: dict = field(default_factory=dict)
+
+    @property
+    def failed(self) -> bool:
+        """The verdict is the failure verdict (nothing can be concluded)."""
+        return self.verdict == FAILED
 
     def as_dict(self) -> dict:
         """JSON-ready report."""
-        return {"verdict": self.verdict, "accepted_effects": self.accepted,
+        return {"verdict": self.verdict, "final": self.final, "reason": self.reason,
+                "best_partial_explanation_not_accepted": self.partial, "unscored_candidates": self.unscored,
+                "checks": self.checks, "accepted_effects": self.accepted,
                 "ranked_candidates": self.ranking, "collinear_pairs": self.collinear,
                 "refused_candidates": self.refused,
                 "unexplained": self.unexplained,
@@ -173,7 +203,9 @@ def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]]
         for i, n in enumerate(prev_model.param_names):
             if n in model.param_names and not (nominal_base and n in free_base):
                 p0[model.param_names.index(n)] = p_prev[i]
-    free = list(free_base)
+    from tjff_ocp.ident.candidates import REPLACES
+    replaced = {n for e, _ in effects for n in REPLACES.get(e, ())}
+    free = [n for n in free_base if n not in replaced]
     for e, names in effects:
         c = candidate(e)
         free += [n for n in names if n not in free and n not in c.params]     # a tabulated refit's nodes
@@ -343,6 +375,50 @@ def _shape_start(s: CandidateScore, model: VehicleModel, p: np.ndarray) -> dict[
 
 def identify(data: Dataset, params: VehicleParams, options: IdentOptions = IdentOptions(),
              sigma: np.ndarray | None = None, verbose: bool = False) -> IdentResult:
+    """Run the loop on one record (within ``options.time_budget`` seconds if set).
+
+    The verdict is decided by :func:`_finalize_verdict` (``docs/identification.md``, "Verdict
+    discipline"); ``fit_failed`` when a fit diverged or any reported number is not finite.
+\n    Parameters, raises: as :func:`_identify`.
+    """
+    t0 = time.time()
+    deadline = None if options.time_budget is None else t0 + float(options.time_budget)
+    with fit_deadline(deadline):
+        return _identify(data, params, options, sigma, verbose, t0, deadline)
+
+
+def _fold_costs(R: Sequence[np.ndarray], k: int) -> np.ndarray:
+    """Held-out whitened free-run cost (sum over channels of the mean squared residual) on each of
+    ``k`` contiguous folds of the held-out segments (concatenated)."""
+    Rc = np.hstack([np.asarray(r, float) for r in R])
+    parts = np.array_split(np.arange(Rc.shape[1]), max(1, k))
+    return np.array([float(np.sum(np.mean(Rc[:, ix] ** 2, axis=1))) for ix in parts if ix.size])
+
+
+def _base_checks(fit: FitResult, model: VehicleModel, base_free: Sequence[str]) -> list[str]:
+    """Why a fit's base parameters are not a physical vehicle (empty: they are): outside the plausible
+    range of nominal (:data:`tjff_ocp.ident.acceptance.PLAUSIBLE_FACTOR`), a non-passive damping
+    matrix, thrust near zero."""
+    vals = {n: float(fit.p[model.param_names.index(n)]) for n in model.param_names}
+    nom = {n: float(v) for n, v in zip(model.param_names, model.p_nominal)}
+    out = []
+    bad = acceptance.implausible(list(base_free), [vals[n] for n in base_free], nom)
+    if bad:
+        out.append("base parameters outside their plausible range of nominal ("
+                   + ", ".join(f"{n} x {r:.3g} (allowed x{acceptance.plausible_factor(n):g})" for n, r in bad.items())
+                   + ")")
+    lam = acceptance.passivity_violation(vals)
+    if lam < 0:
+        out.append(f"damping matrix indefinite at low rates (smallest eigenvalue of its symmetric part {lam:.3g}): "
+                   "the model would inject energy")
+    deg = acceptance.degenerate(vals, nom)
+    if deg:
+        out.append("degenerate thrusters (" + ", ".join(f"{n} x {r:.3g} of nominal" for n, r in deg.items()) + ")")
+    return out
+
+
+def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma: np.ndarray | None,
+              verbose: bool, t0: float, deadline: float | None) -> IdentResult:
     """Run the loop on one record.
 
     Parameters
@@ -361,7 +437,6 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
     SolveError
         the base fit did not converge.
     """
-    t0 = time.time()
     log: list[str] = []
     train, hold = split_segments(data.n, options.holdout)
     sig = noise_floor(data.outputs) if sigma is None else np.asarray(sigma, float)
@@ -376,13 +451,23 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
               f"{train}, held out {hold}; noise floor {np.round(sig, 4).tolist()}", verbose)
     # 1. equation error to start (full state), then output error
     p_ee = fit_equation_error(model0, data, options.free, model0.p_nominal, train)
+    _log(log, f"identify: [1/3] base fit ({time.time() - t0:.0f} s)", verbose)
     fit0 = fit_output_error(model0, data, options.free, p_ee, train, sig, verbose=verbose, label="fit[base]")
     if not fit0.success:
         _log(log, f"identify: WARNING base output-error fit did not converge ({fit0.status}); a strongly "
                   f"mis-specified model is itself a symptom, the loop goes on and the report says so", verbose)
-    before, X_ho, R_ho = error_table(model0, data, fit0.p, hold, sig, options.horizon)
+    with np.errstate(all="ignore"):
+        before, X_ho, R_ho = error_table(model0, data, fit0.p, hold, sig, options.horizon)
     _log(log, f"identify: base model held-out whitened MSE (free run) {np.round(before.whitened_mse_free, 2).tolist()}",
          verbose)
+    state = {"budget_hit": False, "unscored": [], "partial": [], "fold_before": _fold_costs(R_ho, options.folds)}
+    base_bad = acceptance.non_finite({"held-out errors": np.r_[before.rmse_free, before.rmse_k],
+                                      "base estimates": fit0.estimate})
+    if fit0.status in ("Free_Run_Diverged", "Linear_Solver_Failed") or base_bad:
+        why = (f"the base fit ended {fit0.status}" + (f"; non-finite {', '.join(base_bad)}" if base_bad else ""))
+        _log(log, f"identify: {why}: no candidate can be judged against it", verbose)
+        return _finalize_verdict(data, params, options, log, t0, fit0, fit0, model0, before, before, X_ho, R_ho, hold,
+                                 sig, train, [], [], [], [], [], None, state, failure=why, verbose=verbose)
     effects: list[tuple[str, tuple[str, ...]]] = []
     refused: list[dict] = []
     failed: dict | None = None
@@ -395,8 +480,17 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
     for rnd in range(options.max_effects):
         if not remaining:
             break
-        _log(log, f"trace: round {rnd + 1}, ranking {len(remaining)} candidates", verbose)
-        scores = score_candidates(model, data, fit, fit.free, remaining, hold, X_ho, R_ho, verbose=verbose)
+        if deadline is not None and time.time() > deadline:
+            state["budget_hit"] = True
+            break
+        _log(log, f"identify: [2/3] round {rnd + 1}: ranking {len(remaining)} candidates ({time.time() - t0:.0f} s)", verbose)
+        skipped: list[dict] = []
+        scores = score_candidates(model, data, fit, fit.free, remaining, hold, X_ho, R_ho, verbose=verbose,
+                                  skipped=skipped)
+        for sk in skipped:
+            sk = dict(sk, round=rnd + 1)
+            state["unscored"].append(sk)
+            _log(log, f"trace: {sk['name']} {sk['reason']}", verbose)
         ranking.append([s.as_dict() for s in scores])
         for s in scores:
             if not s.identifiable and s.name not in [r["name"] for r in refused]:
@@ -428,6 +522,10 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
             break
         trials = []
         for rank_i, s in enumerate(eligible[:options.top_k]):
+            if deadline is not None and time.time() > deadline:
+                state["budget_hit"] = True
+                break
+            _log(log, f"identify: [2/3] round {rnd + 1}: refit with {s.name} ({time.time() - t0:.0f} s)", verbose)
             # the second start only for the best-ranked candidate: over the slow suite it changed the
             # outcome of no other refit (docs/identification.md, "Open"), and it costs one more fit
             kw = {}
@@ -479,11 +577,36 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
         if failed is not None or not trials:
             break
         trials.sort(key=lambda t: t[0])
-        cost, s, m_try, f_try, tab, Xh, Rh, z = trials[0]
-        if not (cost < ho_cost * (1 - options.min_gain) and z > 3.0):
-            _log(log, f"trace: best candidate {s.name} does not improve held-out error enough "
-                      f"({cost:.2f} vs {ho_cost:.2f}) or is not significant (|z| {z:.1f}); stop", verbose)
+        folds_now = _fold_costs(R_ho, options.folds)
+        chosen = None
+        for tr in trials:
+            cost, s, m_try, f_try, tab, Xh, Rh, z = tr
+            why = []
+            if not (cost < ho_cost * (1 - options.min_gain) and z > 3.0):
+                why.append(f"does not improve the held-out error enough ({cost:.2f} vs {ho_cost:.2f}) or is not "
+                           f"significant (|z| {z:.1f})")
+            fc = _fold_costs(Rh, options.folds)
+            if not (fc.size == folds_now.size and np.all(fc < folds_now)):
+                why.append("does not improve every held-out fold (cost per fold "
+                           + ", ".join(f"{a:.2f} vs {b:.2f}" for a, b in zip(fc, folds_now)) + ")")
+            why += _base_checks(f_try, m_try, options.free)
+            fin = acceptance.non_finite({"estimates": f_try.estimate, "intervals": np.r_[f_try.ci_low, f_try.ci_high],
+                                         "held-out errors": np.r_[tab.rmse_free, tab.rmse_k]})
+            if fin:
+                why.append("non-finite " + ", ".join(fin))
+            if not why:
+                chosen = tr
+                break
+            state["partial"].append({"name": s.name, "round": rnd + 1, "label": "best partial explanation (not accepted)",
+                                     "heldout_cost": cost, "heldout_cost_before": ho_cost,
+                                     "fold_costs": fc.tolist(), "fold_costs_before": folds_now.tolist(),
+                                     "estimate": dict(zip(f_try.free, f_try.estimate.tolist())),
+                                     "why_not_accepted": "; ".join(why)})
+            _log(log, f"trace: {s.name} not accepted: {'; '.join(why)}", verbose)
+        if chosen is None:
             break
+        cost, s, m_try, f_try, tab, Xh, Rh, z = chosen
+        fc_after = _fold_costs(Rh, options.folds)
         # collinearity: other eligible candidates nearly parallel to the accepted one
         pair = None
         for o in eligible:
@@ -518,6 +641,8 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
         entry = {"name": s.name, "title": c.title, "equation": c.equation, "round": rnd + 1,
                  "unidentifiable_params": list(s.unidentifiable),
                  "heldout_cost_before": ho_cost, "heldout_cost_after": cost,
+                 "fold_costs_before": folds_now.tolist(), "fold_costs_after": fc_after.tolist(),
+                 "fold_gain_spread": [float(np.min(1 - fc_after / folds_now)), float(np.max(1 - fc_after / folds_now))],
                  "ambiguous_with": pair["candidates"][1] if pair else None,
                  "attribution": "ambiguous" if pair else "unique",
                  "identified_combination": pair["identified_combination"] if pair else "", "parameters": []}
@@ -536,37 +661,93 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
         remaining = [r for r in remaining if r.name not in drop and not (r.structural and r.structural in
                      [candidate(e).structural for e, _ in effects])]
     # final: accepted effects are already refitted with all free parameters (the last refit)
-    after = table
-    excess = [c for c, m in zip(after.channels, after.whitened_mse_free) if m > options.unexplained_mse]
+    return _finalize_verdict(data, params, options, log, t0, fit0, fit, model, before, table, X_ho, R_ho, hold, sig,
+                             train, effects, accepted, ranking, collinear, refused, failed, state, verbose=verbose)
+
+
+def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOptions, log: list[str], t0: float,
+                      fit0: FitResult, fit: FitResult, model: VehicleModel, before: ErrorTable, after: ErrorTable,
+                      X_ho, R_ho, hold, sig: np.ndarray, train, effects, accepted: list[dict], ranking, collinear,
+                      refused, failed: dict | None, state: dict, failure: str = "", verbose: bool = False) -> IdentResult:
+    """The verdict, by the rules of ``docs/identification.md`` ("Verdict discipline").
+
+    * ``fit_failed``: the base fit diverged, or any reported error, estimate or interval is not
+      finite (``failure`` says which); nothing is concluded.
+    * ``no_effect_needed`` / ``effect_found``: only if the final fit converged, every held-out channel
+      is at the noise floor (whitened MSE <= ``unexplained_mse``) and its residual is white
+      (:func:`tjff_ocp.ident.acceptance.whiteness`), and every accepted effect passed its checks.
+    * otherwise ``unexplained_residual``; the effects accepted on the way are then reported as the
+      "best partial explanation (not accepted)". This is where discovery beyond the library hooks in.
+    """
+    reasons: list[str] = []
+    checks: dict = {}
+    if not failure:
+        bad = acceptance.non_finite({"held-out errors before": np.r_[before.rmse_free, before.rmse_k],
+                                     "held-out errors after": np.r_[after.rmse_free, after.rmse_k],
+                                     "estimates": fit.estimate, "95% intervals": np.r_[fit.ci_low, fit.ci_high]
+                                     if fit.free else np.zeros(0)})
+        if fit.status in ("Free_Run_Diverged", "Linear_Solver_Failed"):
+            failure = f"the final fit ended {fit.status}"
+        elif bad:
+            failure = "non-finite " + ", ".join(bad)
     unexplained: dict = {}
-    if excess:
-        unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
-    if failed is not None:
-        # a refit that did not converge never lets another candidate through by default
-        unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
-        note = (f"the best-ranked candidate {failed['name']} could not be fitted (output error {failed['status']}); "
-                f"its name is not given to the residual")
-        unexplained["failed_refit"] = failed
-    if failed is not None and not effects:
-        verdict = "unexplained_residual"
-        unexplained["note"] = note
-    elif failed is not None:
-        verdict = "effect_found"
-        unexplained["note"] = note
-    elif effects and not excess:
-        verdict = "effect_found"
-    elif effects:
-        verdict = "effect_found"
-        unexplained["note"] = "accepted effects leave residual above the noise floor in " + ", ".join(excess)
-    elif excess:
-        verdict = "unexplained_residual"
-        unexplained["note"] = ("no library candidate explains the residual; it is above the noise floor in "
-                               + ", ".join(excess))
+    partial = list(state.get("partial", []))
+    if failure:
+        verdict = FAILED
+        reasons.append(failure)
+        if effects:
+            partial += [dict(a, label="best partial explanation (not accepted)") for a in accepted]
+            accepted = []
     else:
-        verdict = "no_effect_needed"
+        mse = after.whitened_mse_free
+        kf = after.rmse_k / after.noise
+        # at the noise floor: the free run's whitened MSE, or the k-step error (which a drift of the
+        # unmeasured states does not accumulate into), within its threshold
+        excess = [c for c, m, k in zip(after.channels, mse, kf)
+                  if not ((np.isfinite(m) and m <= options.unexplained_mse) or (np.isfinite(k) and k <= options.kstep_floor))]
+        white = acceptance.whiteness(R_ho, data.dt, after.channels, options.folds)
+        checks = {"noise_floor": {"threshold_whitened_mse": options.unexplained_mse,
+                                  "whitened_mse": dict(zip(after.channels, map(float, mse))),
+                                  "threshold_k_step_factor": options.kstep_floor,
+                                  "k_step_factor": dict(zip(after.channels, map(float, kf))), "above": excess},
+                  "whiteness": white}
+        not_white = white["failed"] if options.white_test else []
+        base_bad = _base_checks(fit, model, options.free)
+        if excess or not_white:
+            unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
+        if failed is not None:
+            unexplained = unexplained or signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
+            unexplained["failed_refit"] = failed
+            reasons.append(f"the best-ranked candidate {failed['name']} could not be fitted (output error "
+                           f"{failed['status']}); its name is not given to the residual")
+        if excess:
+            reasons.append("held-out residual above the noise floor in " + ", ".join(excess))
+        if not_white:
+            reasons.append(f"held-out residual not white in {', '.join(not_white)} (mean autocorrelation over lags "
+                           f"1-{white['max_lag']} beyond +-{white['band']:.2f})")
+        if base_bad:
+            reasons += base_bad
+        if not fit.success:
+            reasons.append(f"the final fit did not converge ({fit.status})")
+        if state.get("budget_hit"):
+            reasons.append("time budget reached before the loop finished")
+        if not reasons:
+            verdict = "effect_found" if effects else "no_effect_needed"
+        else:
+            verdict = "unexplained_residual"
+            if effects:
+                partial += [dict(a, label="best partial explanation (not accepted)") for a in accepted]
+                accepted = []
+            unexplained["note"] = "; ".join(reasons)
+    final = not (state.get("budget_hit") and verdict != "effect_found" and verdict != "no_effect_needed")
+    reason = "; ".join(reasons)
     pa = model.params
     p_after = params_from_vector(pa, fit.p, model.param_names)
-    _log(log, f"identify: verdict {verdict}; effects {[e for e, _ in effects] or 'none'} "
-              f"({time.time() - t0:.1f} s)", verbose)
-    return IdentResult(verdict, accepted, ranking, collinear, before, after, fit0, fit, p_after, model, unexplained,
-                       sig, train, hold, log, time.time() - t0, refused)
+    _log(log, f"identify: [3/3] verdict {verdict}{'' if final else ' (not final: time budget reached)'}; "
+              f"effects {[a['name'] for a in accepted] or 'none'}"
+              + (f"; best partial explanation (not accepted): {[a['name'] for a in partial]}" if partial else "")
+              + (f"; why: {reason}" if reason else "") + f" ({time.time() - t0:.1f} s)", verbose)
+    res = IdentResult(verdict, accepted, ranking, collinear, before, after, fit0, fit, p_after, model, unexplained,
+                      sig, train, hold, log, time.time() - t0, refused)
+    res.final, res.reason, res.partial, res.unscored, res.checks = final, reason, partial, state.get("unscored", []), checks
+    return res

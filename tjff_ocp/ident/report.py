@@ -101,11 +101,15 @@ _EFFECT_KEYS = {"vc_n": ("effects", "current_n", 0), "vc_e": ("effects", "curren
                 "V": ("rigid_body", "volume", None), "x_G": ("rigid_body", "r_g", 0), "y_G": ("rigid_body", "r_g", 1),
                 "z_G": ("rigid_body", "r_g", 2), "x_B": ("rigid_body", "r_b", 0), "y_B": ("rigid_body", "r_b", 1),
                 "z_B": ("rigid_body", "r_b", 2), "I_xx": ("rigid_body", "inertia_cg", 0),
-                "I_yy": ("rigid_body", "inertia_cg", 1), "I_zz": ("rigid_body", "inertia_cg", 2)}
+                "I_yy": ("rigid_body", "inertia_cg", 1), "I_zz": ("rigid_body", "inertia_cg", 2),
+                **{f"eta_{i + 1}": ("effects", "rotor_efficiency", i) for i in range(4)},
+                **{f"domega_{i + 1}": ("effects", "rotor_command_offset", i) for i in range(4)}}
 _UNITS = {"current_n": "m/s", "thrust_inflow_loss": "N s^2/m", "thrust_inflow_quadratic": "N s^2/m^2",
           "surface_thrust_loss": "1", "surface_loss_reach": "m", "surface_loss_table": "1", "rotor_lag": "s",
-          "servo_lag": "s"}
-_VECTOR_LENGTH = {"surface_loss_table": len(SURFACE_TABLE_PARAMS)}
+          "servo_lag": "s", "rotor_efficiency": "1", "rotor_command_offset": "rad/s"}
+_VECTOR_LENGTH = {"surface_loss_table": len(SURFACE_TABLE_PARAMS), "rotor_efficiency": 4, "rotor_command_offset": 4}
+#: Entries of a vector key that no fitted parameter sets (the efficiencies are 1 by default, not 0).
+_VECTOR_DEFAULT = {"rotor_efficiency": 1.0}
 
 
 def augmented_vehicle_dict(base_file: str | Path | None, params: VehicleParams, fitted: dict[str, tuple[float, float, float]],
@@ -137,7 +141,8 @@ def augmented_vehicle_dict(base_file: str | Path | None, params: VehicleParams, 
             d[sec][key] = {"value": float(val), "unit": d[sec].get(key, {}).get("unit", _UNITS.get(key, "1")),
                            "source": src([n])}
         else:
-            cur = d[sec].get(key) or {"value": [0.0] * _VECTOR_LENGTH.get(key, 3), "unit": _UNITS.get(key, "m")}
+            cur = d[sec].get(key) or {"value": [_VECTOR_DEFAULT.get(key, 0.0)] * _VECTOR_LENGTH.get(key, 3),
+                                      "unit": _UNITS.get(key, "m")}
             vals = list(cur["value"])
             vals[i] = float(val)
             names = [m for m, (s2, k2, _) in _EFFECT_KEYS.items() if s2 == sec and k2 == key]
@@ -163,13 +168,31 @@ def augmented_vehicle_dict(base_file: str | Path | None, params: VehicleParams, 
 
 
 def write_vehicle(path: str | Path, d: dict, header: str = "") -> Path:
-    """Validate and write a vehicle file dict (refuses to overwrite)."""
+    """Validate and write a vehicle file dict (refuses to overwrite).
+
+    The file is written under a temporary name, loaded back with
+    :func:`tjff_ocp.params.load_vehicle` (schema and physical checks, damping, thrusters) and only
+    then renamed to ``path``: a file that would not load is never left behind.
+    """
+    import os
+
+    from tjff_ocp.params import load_vehicle
     path = Path(path)
     if path.exists():
         raise ParameterFileError(str(path), "file exists; refusing to overwrite it (choose another --out)")
     text = "".join(f"# {ln}\n" for ln in header.splitlines()) + yaml.safe_dump(d, sort_keys=False)
     validate_data(yaml.safe_load(text), VehicleFile, path, error=ParameterFileError)
-    path.write_text(text)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text)
+    try:
+        load_vehicle(tmp)
+    except ParameterFileError as err:
+        tmp.unlink()
+        raise ParameterFileError(str(path), f"the identified vehicle does not validate, not written: {err}") from None
+    except BaseException:
+        tmp.unlink()
+        raise
+    os.replace(tmp, path)
     return path
 
 
@@ -180,7 +203,6 @@ def write_report(out: str | Path, result, data_source: str, base_vehicle: str | 
     files = {}
     rep = result.as_dict()
     rep["data"] = data_source
-    files["json"] = write_json(out / "report.json", rep)
     files["err_before"] = write_error_csv(out / "errors_before.csv", result.before)
     files["err_after"] = write_error_csv(out / "errors_after.csv", result.after)
     files["compare"] = plot_compare(out / "compare_heldout.png", result.before, result.after,
@@ -189,10 +211,32 @@ def write_report(out: str | Path, result, data_source: str, base_vehicle: str | 
         files["ranking"] = plot_ranking(out / "ranking.png", result.ranking[0])
     fitted = {n: (float(e), float(lo), float(hi)) for n, e, lo, hi in
               zip(result.fit_after.free, result.fit_after.estimate, result.fit_after.ci_low, result.fit_after.ci_high)}
-    vd = augmented_vehicle_dict(base_vehicle, result.params_after, fitted, data_source)
-    files["vehicle"] = write_vehicle(out / "vehicle_augmented.yaml", vd,
-                                     f"Identified by tjff-ocp identify from {data_source}; verdict {result.verdict}")
-    md = [f"# Identification report: {Path(data_source).name}", "", f"**Verdict: `{result.verdict}`**", ""]
+    vehicle_note = ""
+    if getattr(result, "failed", False):
+        vehicle_note = "no vehicle file written: the verdict is a failure (" + result.reason + ")"
+    else:
+        vd = augmented_vehicle_dict(base_vehicle, result.params_after, fitted, data_source)
+        head = f"Identified by tjff-ocp identify from {data_source}; verdict {result.verdict}"
+        if getattr(result, "partial", None):
+            head += ("\nholds the best partial explanation (not accepted): "
+                     + ", ".join(a["name"] for a in result.partial))
+        try:
+            files["vehicle"] = write_vehicle(out / "vehicle_augmented.yaml", vd, head)
+        except ParameterFileError as err:
+            vehicle_note = f"no vehicle file written: {err}"
+    rep["vehicle_file"] = vehicle_note or "vehicle_augmented.yaml (loads and validates)"
+    files["json"] = write_json(out / "report.json", rep)
+    md = [f"# Identification report: {Path(data_source).name}", "", f"**Verdict: `{result.verdict}`**"
+          + ("" if getattr(result, "final", True) else " (not final: time budget reached)"), ""]
+    if getattr(result, "reason", ""):
+        md += [f"Why: {result.reason}", ""]
+    if vehicle_note:
+        md += [vehicle_note, ""]
+    if getattr(result, "partial", None):
+        md += ["## Best partial explanation (not accepted)", ""]
+        for a in result.partial:
+            md.append(f"- {a['name']}: " + (a.get("why_not_accepted") or "the verdict's checks failed"))
+        md.append("")
     if result.accepted:
         md += ["## Accepted effects", ""]
         for a in result.accepted:

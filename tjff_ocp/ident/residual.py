@@ -17,7 +17,8 @@ from typing import Sequence
 import numpy as np
 
 from tjff_ocp.ident.data import CHANNEL_DOF, CHANNEL_UNITS, INPUT_COLUMNS, Dataset
-from tjff_ocp.ident.fit import DiscreteModel, discrete_model, estimate_initial_state, smooth_states
+from tjff_ocp.ident.fit import (DiscreteModel, discrete_model, estimate_initial_state, smooth_states,
+                                wrap_output_error)
 from tjff_ocp.model import VehicleModel
 
 __all__ = ["ErrorTable", "error_table", "fit_percent", "autocorrelation", "cross_correlation", "signature",
@@ -93,7 +94,7 @@ def error_table(model: VehicleModel, data: Dataset, p: np.ndarray, segments: Seq
         yf.append(Y)
         ts.append(data.t[i0:i1])
         Xs.append(X)
-        Rs.append((Y - Ym) / sigma[:, None])
+        Rs.append(wrap_output_error(Y - Ym, data.output_names) / sigma[:, None])
         # k-step: from smoothed states at every sample
         Xs_s = smooth_states(model, data, p, (i0, i1), sigma)
         n = i1 - i0
@@ -105,11 +106,11 @@ def error_table(model: VehicleModel, data: Dataset, p: np.ndarray, segments: Seq
             yk.append(dm.outputs(Xk, Uh[:, K:], th))
             yk_meas.append(Ym[:, K:])
     Y, YF = np.hstack(ys), np.hstack(yf)
-    rm_f = np.sqrt(np.mean((Y - YF) ** 2, axis=1))
+    rm_f = np.sqrt(np.mean(wrap_output_error(Y - YF, data.output_names) ** 2, axis=1))
     fit_f = np.array([fit_percent(a, b) for a, b in zip(Y, YF)])
     if yk:
         YKm, YK = np.hstack(yk_meas), np.hstack(yk)
-        rm_k = np.sqrt(np.mean((YKm - YK) ** 2, axis=1))
+        rm_k = np.sqrt(np.mean(wrap_output_error(YKm - YK, data.output_names) ** 2, axis=1))
         fit_k = np.array([fit_percent(a, b) for a, b in zip(YKm, YK)])
     else:
         rm_k = fit_k = np.full(len(data.output_names), np.nan)

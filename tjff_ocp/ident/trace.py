@@ -237,14 +237,18 @@ def _project_out(S: np.ndarray, B: np.ndarray, Q: np.ndarray | None = None) -> n
 
 def score_candidates(model: VehicleModel, data: Dataset, fit: FitResult, base_free: Sequence[str],
                      cands: Sequence[Candidate], heldout: Sequence[tuple[int, int]], X_ho: Sequence[np.ndarray],
-                     R_ho: Sequence[np.ndarray], verbose: bool = False) -> list[CandidateScore]:
+                     R_ho: Sequence[np.ndarray], verbose: bool = False,
+                     skipped: list[dict] | None = None) -> list[CandidateScore]:
     """Score every candidate against the current fit (training residual) and held-out residual.
 
     Candidates with a shape parameter are profiled over its grid (module text); the others are
-    scored once. Same parameters and return value as :func:`_score`.
+    scored once. Same parameters and return value as :func:`_score`; ``skipped`` receives
+    ``{"name", "reason"}`` of every candidate that could not be scored (non-finite sensitivities
+    along a diverging run, ...), so that none is dropped silently.
     """
+    skipped = [] if skipped is None else skipped
     plain = [c for c in cands if not c.shape]
-    scores = _score(model, data, fit, base_free, plain, heldout, X_ho, R_ho, verbose) if plain else []
+    scores = _score(model, data, fit, base_free, plain, heldout, X_ho, R_ho, verbose, skipped=skipped) if plain else []
     for c in cands:
         if not c.shape:
             continue
@@ -260,10 +264,12 @@ def score_candidates(model: VehicleModel, data: Dataset, fit: FitResult, base_fr
             p = fit.p.copy()
             p[i] = g
             sc = _score(model, data, dataclasses.replace(fit, p=p), base_free, [reduced], heldout, X_ho, R_ho,
-                        train_only=len(grid) > 1)
+                        train_only=len(grid) > 1, skipped=[])
             if sc:
                 profile.append((g, sc[0]))
         if not profile:
+            skipped.append({"name": c.name, "reason": f"not scored: no value of its shape parameter {name} gave "
+                                                      "finite sensitivities"})
             continue
         ok = [t for t in profile if t[1].identifiable] or profile
         g, best = max(ok, key=lambda t: t[1].train_gain)
@@ -272,7 +278,8 @@ def score_candidates(model: VehicleModel, data: Dataset, fit: FitResult, base_fr
             # the full statistics (held-out gain, windowed identifiability) at the chosen grid value
             p = fit.p.copy()
             p[i] = g
-            full = _score(model, data, dataclasses.replace(fit, p=p), base_free, [reduced], heldout, X_ho, R_ho)
+            full = _score(model, data, dataclasses.replace(fit, p=p), base_free, [reduced], heldout, X_ho, R_ho,
+                          skipped=skipped)
             if not full:
                 continue
             best = full[0]
@@ -312,7 +319,8 @@ def effective_number_of_tests(columns: Sequence[np.ndarray]) -> float:
 
 def _score(model: VehicleModel, data: Dataset, fit: FitResult, base_free: Sequence[str],
            cands: Sequence[Candidate], heldout: Sequence[tuple[int, int]], X_ho: Sequence[np.ndarray],
-           R_ho: Sequence[np.ndarray], verbose: bool = False, train_only: bool = False) -> list[CandidateScore]:
+           R_ho: Sequence[np.ndarray], verbose: bool = False, train_only: bool = False,
+           skipped: list[dict] | None = None) -> list[CandidateScore]:
     """Score every candidate (no shape parameter) against the current fit and held-out residual.
 
     With ``train_only`` the held-out gain (left at 0) and the identifiability check (every parameter
@@ -369,8 +377,10 @@ def _score(model: VehicleModel, data: Dataset, fit: FitResult, base_free: Sequen
     scores = []
     QB: np.ndarray | None = None        # the same projection basis serves every candidate
     QH: dict[int, np.ndarray] = {}
+    skipped = [] if skipped is None else skipped
     for c in cands:
         if any(c.name not in cs for _, _, cs in parts):
+            skipped.append({"name": c.name, "reason": "not scored: no sensitivity direction on the training segments"})
             continue
         # training: block-diagonal x0 columns, shared base and candidate columns
         rows_B, rows_C, rows_r, per_seg = [], [], [], []
@@ -392,6 +402,11 @@ def _score(model: VehicleModel, data: Dataset, fit: FitResult, base_free: Sequen
         C = np.vstack(rows_C)
         rv = np.concatenate(rows_r)
         if not np.all(np.isfinite(C)):
+            # along a diverging free run the sensitivities overflow: say so instead of dropping it
+            skipped.append({"name": c.name, "reason": "not scored: its output sensitivities along the current "
+                                                      "model's run are not finite (the run diverges)"})
+            if verbose:
+                print(f"trace:   {c.name:16s} not scored: non-finite sensitivities", file=sys.stderr)
             continue
         if train_only:
             # the grid of a shape profile: identifiability is judged at the chosen value (on windows;

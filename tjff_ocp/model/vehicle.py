@@ -52,11 +52,13 @@ def _expressions(x: ca.SX, u: ca.SX, P: dict[str, Any], params: VehicleParams) -
     """All model expressions for state x, input u and parameter values P (symbols or numbers)."""
     eta, nu, beta = x[0:6], x[6:12], x[12:16]
     n = 16
+    # the command each rotor's controller acts on: the logged command plus its offset (zero nominally)
+    omega_cmd = u[0:4] + ca.vertcat(*[P[f"domega_{j + 1}"] for j in range(4)])
     if params.rotor_lag is not None:
         omega = x[n:n + 4]
         n += 4
     else:
-        omega = u[0:4]
+        omega = omega_cmd
     if params.servo_lag is not None:
         beta_cmd = x[n:n + 4]
         n += 4
@@ -122,8 +124,9 @@ def _expressions(x: ca.SX, u: ca.SX, P: dict[str, Any], params: VehicleParams) -
         # near-surface thrust loss (ventilation, loss of disc area), vanishing at the reach L_surface
         T = T * (1 - s * (surface_loss_fraction(depth_i[j], P["c_surface"], P["L_surface"])
                           + surface_loss_table(depth_i[j], [P[n] for n in SURFACE_TABLE_PARAMS])))
-        T_list.append(T)
-        Q_list.append(Qr)
+        # a damaged, fouled or mis-mounted propeller: thrust and torque scaled (1 nominally)
+        T_list.append(P[f"eta_{j + 1}"] * T)
+        Q_list.append(P[f"eta_{j + 1}"] * Qr)
     T_vec, Q_vec = ca.vertcat(*T_list), ca.vertcat(*Q_list)
     tau = tau_p(T_vec, Q_vec, beta, L, params.spin)
 
@@ -139,12 +142,17 @@ def _expressions(x: ca.SX, u: ca.SX, P: dict[str, Any], params: VehicleParams) -
     else:
         parts.append(u[4:8])
     if params.rotor_lag is not None:
-        parts.append((u[0:4] - omega) / P["tau_rotor"])
+        parts.append((omega_cmd - omega) / P["tau_rotor"])
     if params.servo_lag is not None:
         parts.append(u[4:8])
     xdot = ca.vertcat(*parts)
 
-    f_spec = nu_dot[0:3] + ca.cross(nu[3:6], nu[0:3]) - R_nb.T @ ca.vertcat(0, 0, g)
+    # accelerometer at r_imu (body FRD): the body origin's specific force plus the lever-arm terms
+    # omega_dot x r + omega x (omega x r) (Fossen 2021, eq. 14.6 with a lever arm; zero arm nominally)
+    r_imu = ca.vertcat(P["r_imu_x"], P["r_imu_y"], P["r_imu_z"])
+    w_b = nu[3:6]
+    f_spec = (nu_dot[0:3] + ca.cross(w_b, nu[0:3]) - R_nb.T @ ca.vertcat(0, 0, g)
+              + ca.cross(nu_dot[3:6], r_imu) + ca.cross(w_b, ca.cross(w_b, r_imu)))
     return {
         "xdot": xdot, "M": M, "C_RB": Crb, "C_A": Ca, "D": Dm, "g": gv, "tau_p": tau,
         "submerged_fraction": sigma, "buoyancy": B, "thrust": T_vec, "rotor_torque": Q_vec,
