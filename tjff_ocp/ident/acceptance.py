@@ -20,7 +20,7 @@ from typing import Sequence
 import numpy as np
 
 __all__ = ["PLAUSIBLE_FACTOR", "ESTIMATOR_FACTOR", "plausible_factor", "estimator_bounds", "implausible",
-           "passivity_violation", "degenerate", "whiteness", "non_finite", "WHITE_MAX_LAG_S", "WHITE_BAND_Z",
+           "passivity_violation", "degenerate", "whiteness", "non_finite", "WHITE_MAX_LAG_S", "WHITE_LEVEL",
            "WHITE_MIN_BAND", "DEGENERATE_FRACTION"]
 
 #: Plausible range of a base parameter in an accepted model: ``nominal / f <= estimate <= nominal * f``
@@ -105,11 +105,11 @@ def degenerate(values: dict[str, float], nominal: dict[str, float]) -> dict[str,
 
 #: Lags [s] of the whiteness test: 1 .. this many seconds.
 WHITE_MAX_LAG_S = 1.0
-#: Two-sided band of a white residual's autocorrelation: this many standard errors (99 %).
-WHITE_BAND_Z = 2.58
+#: Level of the portmanteau (Box-Pierce) band of a white residual's autocorrelations.
+WHITE_LEVEL = 0.99
 #: The band is at least this wide: a residual at the noise floor may keep a slow part of a few
 #: percent of its variance (the initial-state error of the free run, parameter error); 0.2 is the
-#: mean autocorrelation of a residual 20 % of whose variance is slow and smooth.
+#: RMS autocorrelation of a residual about 20 % of whose variance is slow and smooth.
 WHITE_MIN_BAND = 0.2
 
 
@@ -118,12 +118,13 @@ def whiteness(R: Sequence[np.ndarray], dt: float, channels: Sequence[str], folds
 
     Each segment is cut into ``folds`` pieces and a straight line is removed from each (the free
     run's slow drift from its initial-state error is not a model error the test should see; a
-    model error at the excitation's time scales stays). A channel passes if the mean of its normalized autocorrelation over lags 1 .. L
-    (L = :data:`WHITE_MAX_LAG_S` / dt) lies within +-band, band = max(:data:`WHITE_BAND_Z` / sqrt(n),
-    :data:`WHITE_MIN_BAND`) (the mean over L lags of a white residual has standard error about
-    1 / sqrt(n L); a coloured residual, with a slow model error, keeps it near its lag-1 value).
+    model error at the excitation's time scales stays). A channel passes if the root mean square of
+    its normalized autocorrelations rho_k over lags k = 1 .. L (L = :data:`WHITE_MAX_LAG_S` / dt) is
+    within the band max(sqrt(chi2_L^-1(:data:`WHITE_LEVEL`) / (n L)), :data:`WHITE_MIN_BAND`): the
+    Box-Pierce statistic n sum rho_k^2 of a white residual is chi-square with L degrees of freedom;
+    the floor allows the few percent of slow variance a residual at the noise floor keeps.
 
-    Returns ``{"white": bool, "band": float, "max_lag": int, "channels": {name: mean autocorrelation},
+    Returns ``{"white": bool, "band": float, "max_lag": int, "channels": {name: RMS autocorrelation},
     "failed": [names]}``.
     """
     Rs = []
@@ -141,7 +142,8 @@ def whiteness(R: Sequence[np.ndarray], dt: float, channels: Sequence[str], folds
     ny = Rs[0].shape[0] if Rs else 0
     n_tot = sum(r.shape[1] for r in Rs)
     L = max(1, int(round(WHITE_MAX_LAG_S / dt)))
-    band = max(WHITE_BAND_Z / np.sqrt(max(n_tot, 1)), WHITE_MIN_BAND)
+    from scipy.stats import chi2
+    band = max(float(np.sqrt(chi2.ppf(WHITE_LEVEL, L) / (max(n_tot, 1) * L))), WHITE_MIN_BAND)
     out: dict[str, float] = {}
     failed = []
     for i in range(ny):
@@ -152,7 +154,7 @@ def whiteness(R: Sequence[np.ndarray], dt: float, channels: Sequence[str], folds
             den += float(x @ x)
             for lag in range(1, min(L, x.size - 1) + 1):
                 num[lag - 1] += float(x[lag:] @ x[:-lag])
-        rho = float(np.mean(num / den)) if den > 0 and np.isfinite(den) else float("nan")
+        rho = float(np.sqrt(np.mean((num / den) ** 2))) if den > 0 and np.isfinite(den) else float("nan")
         out[channels[i]] = rho
         if not (np.isfinite(rho) and abs(rho) <= band):
             failed.append(channels[i])

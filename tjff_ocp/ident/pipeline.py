@@ -723,8 +723,8 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
         if excess:
             reasons.append("held-out residual above the noise floor in " + ", ".join(excess))
         if not_white:
-            reasons.append(f"held-out residual not white in {', '.join(not_white)} (mean autocorrelation over lags "
-                           f"1-{white['max_lag']} beyond +-{white['band']:.2f})")
+            reasons.append(f"held-out residual not white in {', '.join(not_white)} (RMS autocorrelation over lags "
+                           f"1-{white['max_lag']} above {white['band']:.2f})")
         if base_bad:
             reasons += base_bad
         if not fit.success:
