@@ -51,6 +51,37 @@ def _reference(model) -> callable:
     return run
 
 
+#: Cases unlike the tests' (``--cases``): combined effects, a wave force (not in the library), a
+#: slow closed loop, a 60 s record each; per case the wall time, the verdict and whether it is final
+#: under the 60 s time budget (issue 12, item 5).
+CASES = {
+    "lag+cg": {"effects": {"rotor_lag": (0.095,), "cg_offset": (-0.0018, 0.0024)}},
+    "wave": {"effects": {"wave": (0.6,)}},
+    "current+imu": {"effects": {"current": (0.15, 0.0, 0.0)}, "sensors": "imu_depth"},
+    "none+imu": {"effects": {}, "sensors": "imu_depth"},
+}
+
+
+def cases(names: tuple[str, ...], budget: float = 60.0) -> dict:
+    """Each case of :data:`CASES` once with ``IdentOptions(time_budget=budget)``: wall time and verdict."""
+    params = load_vehicle()
+    out = {}
+    for name in names:
+        c = CASES[name]
+        r = synthesize(SynthConfig(duration=60, rate=100, effects=c["effects"], sensors=c.get("sensors", "full_state"),
+                                   seed=9, amplitude=c.get("amplitude", 1.0)))
+        sig = np.array([r.noise_sigma[k] for k in r.data.output_names])
+        ds = decimate(r.data, 4)
+        t0 = time.perf_counter()
+        res = identify(ds, params, IdentOptions(time_budget=budget), sigma=sig)
+        dt = time.perf_counter() - t0
+        out[name] = {"wall_s": dt, "verdict": res.verdict, "final": res.final, "accepted": [a["name"] for a in res.accepted],
+                     "partial": [a["name"] for a in res.partial], "reason": res.reason}
+        print(f"case {name:12s}: {dt:6.1f} s  verdict {res.verdict}{'' if res.final else ' (not final)'}  effects "
+              f"{out[name]['accepted']}  partial {out[name]['partial']}  {res.reason}", flush=True)
+    return out
+
+
 def main(repeats: int = 3, sensor_sets: tuple[str, ...] = ("full_state", "imu_depth"), json_path: str = "") -> dict:
     params = load_vehicle()
     model = build_model(params)
@@ -99,5 +130,13 @@ if __name__ == "__main__":
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--sensors", default="full_state,imu_depth")
     ap.add_argument("--json", default="", help="also write the timings to this JSON file")
+    ap.add_argument("--cases", default="", help=f"instead: run these cases once ({', '.join(CASES)}; 'all')")
+    ap.add_argument("--budget", type=float, default=60.0, help="time budget of each case [s]")
     a = ap.parse_args()
-    main(a.repeats, tuple(a.sensors.split(",")), a.json)
+    if a.cases:
+        res = cases(tuple(CASES) if a.cases == "all" else tuple(a.cases.split(",")), a.budget)
+        if a.json:
+            with open(a.json, "w") as fh:
+                json.dump(res, fh, indent=1)
+    else:
+        main(a.repeats, tuple(a.sensors.split(",")), a.json)

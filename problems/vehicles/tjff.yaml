@@ -52,3 +52,7 @@ actuators:
   tilt_min_deg: {value: -180.0, unit: deg, source: "published: each unit tilts +-180 deg"}
   tilt_max_deg: {value: 180.0, unit: deg, source: "published: each unit tilts +-180 deg"}
   tilt_rate_max: {value: 3.0, unit: rad/s, source: "assumed: hobby servo 0.07-0.16 s per 60 deg, slowed by water load"}
+sensors:
+  # accelerometer position in the body frame (FRD, from the body origin); its specific force gains
+  # omega_dot x r + omega x (omega x r). Identification of IMU + depth records uses it.
+  imu_lever_arm: {value: [0.0, 0.0, 0.0], unit: m, source: "assumed: IMU at the body origin (centre of buoyancy); measure it on the vehicle"}
