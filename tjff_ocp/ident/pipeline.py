@@ -26,7 +26,8 @@ from tjff_ocp.ident.trace import CandidateScore, canonical_correlation, score_ca
 from tjff_ocp.model import VehicleModel, build_model, params_from_vector
 from tjff_ocp.params import VehicleParams
 
-__all__ = ["IdentOptions", "IdentResult", "identify", "split_segments", "DEFAULT_FREE", "VERDICTS", "FAILED"]
+__all__ = ["IdentOptions", "IdentResult", "identify", "split_segments", "DEFAULT_FREE", "VERDICTS", "FAILED",
+           "fold_spread_se"]
 
 #: The verdicts. ``fit_failed`` is the failure verdict: a fit diverged or a reported number is not
 #: finite, so nothing can be concluded (the command exits 1).
@@ -64,6 +65,8 @@ class IdentOptions:
         refit lowers the held-out error on every fold (the spread across folds is reported)
     time_budget : wall-clock seconds after which the loop stops cleanly with the best honest verdict
         so far (``IdentResult.final`` False if the loop had not finished; None: no budget)
+    fold_intervals : the 95 % intervals of an ``effect_found`` verdict are widened to the spread
+        across two training folds where that is larger (:func:`fold_spread_se`)
     white_test : the final held-out residual must also be white by
         :func:`tjff_ocp.ident.acceptance.whiteness` for ``no_effect_needed`` / ``effect_found``
     """
@@ -84,6 +87,7 @@ class IdentOptions:
     kstep_floor: float = 2.0
     time_budget: float | None = None
     white_test: bool = True
+    fold_intervals: bool = True
 
 
 @dataclass
@@ -186,7 +190,7 @@ def _model(params: VehicleParams) -> VehicleModel:
 def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]], free_base: Sequence[str],
            p_prev: np.ndarray | None, prev_model: VehicleModel | None, data: Dataset, train, sigma, verbose: bool,
            label: str, nominal_base: bool = False, start: dict[str, float] | None = None, covariance: bool = True,
-           max_iter: int = 60):
+           max_iter: int | None = None):
     """Build the augmented model and refit all free parameters (base + effects) by output error.
 
     ``effects`` holds (candidate name, parameters freed): a candidate may be restricted to the
@@ -220,7 +224,7 @@ def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]]
     for n, v in (start or {}).items():
         p0[model.param_names.index(n)] = v
     fit = fit_output_error(model, data, free, p0, train, sigma, verbose=verbose, label=label, covariance=covariance,
-                           max_iter=max_iter)
+                           max_iter=FIT_MAX_ITER if max_iter is None else max_iter)
     return model, fit
 
 
@@ -280,6 +284,11 @@ def _refit_two_starts(params: VehicleParams, effects: Sequence[tuple[str, tuple[
         return warm
     return min(ok, key=lambda t: t[1].cost)
 
+
+#: Iteration cap of the base fit and of every refit: a fit that needs more is a model that does not fit
+#: (on the tether record the base fit went on for 60 iterations, drifting the damping x65-x208); it ends
+#: ``Maximum_Iterations_Exceeded`` (not a success) and the verdict says so.
+FIT_MAX_ITER = 40
 
 #: Iteration limit of the fits with the shape held on the grid (they only choose the free refit's start).
 HELD_SHAPE_MAX_ITER = 8
@@ -387,12 +396,46 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
         return _identify(data, params, options, sigma, verbose, t0, deadline)
 
 
+def deadline_passed(state: dict) -> bool:
+    """The time budget of the run was reached (set by the loop, or now past its deadline)."""
+    d = state.get("deadline")
+    return bool(state.get("budget_hit")) or (d is not None and time.time() > d)
+
+
 def _fold_costs(R: Sequence[np.ndarray], k: int) -> np.ndarray:
     """Held-out whitened free-run cost (sum over channels of the mean squared residual) on each of
     ``k`` contiguous folds of the held-out segments (concatenated)."""
     Rc = np.hstack([np.asarray(r, float) for r in R])
     parts = np.array_split(np.arange(Rc.shape[1]), max(1, k))
     return np.array([float(np.sum(np.mean(Rc[:, ix] ** 2, axis=1))) for ix in parts if ix.size])
+
+
+def fold_spread_se(model: VehicleModel, data: Dataset, fit: FitResult, sigma: np.ndarray,
+                   max_iter: int = 15) -> np.ndarray:
+    """Standard error of each free parameter from the spread across two folds of the training data.
+
+    The training segments are cut into a leading and a trailing half; the model is refitted on each
+    (warm-started at ``fit``, at most ``max_iter`` iterations, no covariance) and the standard error
+    of the whole-record estimate is taken as |theta_1 - theta_2| / 2 (each half has twice the
+    variance; their difference four times). A model-form error that makes the estimate depend on
+    which part of the record it comes from shows here, where the Gauss-Newton and HAC intervals,
+    which assume the model right, do not see it. NaN where a fold's fit failed.
+    """
+    segs = []
+    for i0, i1 in fit.segments:
+        m = (i0 + i1) // 2
+        segs.append(((i0, m), (m, i1)))
+    halves = [[a for a, _ in segs], [b for _, b in segs]]
+    est = []
+    for h in halves:
+        if min(i1 - i0 for i0, i1 in h) < 20:
+            return np.full(len(fit.free), np.nan)
+        f = fit_output_error(model, data, fit.free, fit.p, h, sigma, max_iter=max_iter, covariance=False,
+                             label="fit[fold]")
+        if not (f.success or f.status == "Maximum_Iterations_Exceeded") or not np.all(np.isfinite(f.estimate)):
+            return np.full(len(fit.free), np.nan)
+        est.append(f.estimate)
+    return np.abs(est[0] - est[1]) / 2
 
 
 def _base_checks(fit: FitResult, model: VehicleModel, base_free: Sequence[str]) -> list[str]:
@@ -451,8 +494,17 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
               f"{train}, held out {hold}; noise floor {np.round(sig, 4).tolist()}", verbose)
     # 1. equation error to start (full state), then output error
     p_ee = fit_equation_error(model0, data, options.free, model0.p_nominal, train)
+    nom0 = dict(zip(model0.param_names, model0.p_nominal))
+    far = acceptance.implausible(options.free, [p_ee[model0.param_names.index(n)] for n in options.free], nom0)
+    if far:
+        # an equation-error start outside the plausible ranges (thrust x0.2, damping 0 on a damaged-propeller
+        # record) is the regression absorbing what the model lacks: output error starts from nominal instead
+        _log(log, "identify: equation-error start implausible (" + ", ".join(f"{n} x {r:.3g}" for n, r in far.items())
+             + "); the output-error fit starts from the nominal values", verbose)
+        p_ee = model0.p_nominal.copy()
     _log(log, f"identify: [1/3] base fit ({time.time() - t0:.0f} s)", verbose)
-    fit0 = fit_output_error(model0, data, options.free, p_ee, train, sig, verbose=verbose, label="fit[base]")
+    fit0 = fit_output_error(model0, data, options.free, p_ee, train, sig, verbose=verbose, label="fit[base]",
+                            max_iter=FIT_MAX_ITER)
     if not fit0.success:
         _log(log, f"identify: WARNING base output-error fit did not converge ({fit0.status}); a strongly "
                   f"mis-specified model is itself a symptom, the loop goes on and the report says so", verbose)
@@ -460,7 +512,8 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         before, X_ho, R_ho = error_table(model0, data, fit0.p, hold, sig, options.horizon)
     _log(log, f"identify: base model held-out whitened MSE (free run) {np.round(before.whitened_mse_free, 2).tolist()}",
          verbose)
-    state = {"budget_hit": False, "unscored": [], "partial": [], "fold_before": _fold_costs(R_ho, options.folds)}
+    state = {"budget_hit": False, "unscored": [], "partial": [], "fold_before": _fold_costs(R_ho, options.folds),
+             "deadline": deadline}
     base_bad = acceptance.non_finite({"held-out errors": np.r_[before.rmse_free, before.rmse_k],
                                       "base estimates": fit0.estimate})
     if fit0.status in ("Free_Run_Diverged", "Linear_Solver_Failed") or base_bad:
@@ -705,7 +758,10 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
         # unmeasured states does not accumulate into), within its threshold
         excess = [c for c, m, k in zip(after.channels, mse, kf)
                   if not ((np.isfinite(m) and m <= options.unexplained_mse) or (np.isfinite(k) and k <= options.kstep_floor))]
-        white = acceptance.whiteness(R_ho, data.dt, after.channels, options.folds)
+        # whiteness of the k-step prediction residual (the prediction-error method's test): the free run of a
+        # neutrally stable DOF (yaw) integrates a tiny moment error into a drift that no white test passes
+        white = acceptance.whiteness(after.r_k or R_ho, data.dt, after.channels, options.folds)
+        white["residual"] = "k-step" if after.r_k else "free run"
         checks = {"noise_floor": {"threshold_whitened_mse": options.unexplained_mse,
                                   "whitened_mse": dict(zip(after.channels, map(float, mse))),
                                   "threshold_k_step_factor": options.kstep_floor,
@@ -729,8 +785,22 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
             reasons += base_bad
         if not fit.success:
             reasons.append(f"the final fit did not converge ({fit.status})")
-        if state.get("budget_hit"):
+        if state.get("budget_hit") or fit.status == "Time_Budget_Reached" or \
+                (failed is not None and failed["status"] == "Time_Budget_Reached"):
+            state["budget_hit"] = True
             reasons.append("time budget reached before the loop finished")
+        if not reasons and effects and options.fold_intervals and not (deadline_passed(state)):
+            # intervals calibrated for model-form error: widened to the spread across two training folds
+            se_f = fold_spread_se(model, data, fit, sig)
+            se = np.fmax(np.fmax(fit.se_gn, fit.se_hac), np.nan_to_num(se_f, nan=0.0))
+            fit.ci_low, fit.ci_high = fit.estimate - 1.96 * se, fit.estimate + 1.96 * se
+            for a in accepted:
+                for prm in a["parameters"]:
+                    k = fit.free.index(prm["name"])
+                    prm["se_fold_spread"] = float(se_f[k])
+                    prm["ci95"] = [float(fit.ci_low[k]), float(fit.ci_high[k])]
+            _log(log, "identify: intervals widened to the spread across two training folds where larger ("
+                      + ", ".join(f"{n} {v:.3g}" for n, v in zip(fit.free, se_f)) + ")", verbose)
         if not reasons:
             verdict = "effect_found" if effects else "no_effect_needed"
         else:
@@ -739,7 +809,7 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                 partial += [dict(a, label="best partial explanation (not accepted)") for a in accepted]
                 accepted = []
             unexplained["note"] = "; ".join(reasons)
-    final = not (state.get("budget_hit") and verdict != "effect_found" and verdict != "no_effect_needed")
+    final = not (state.get("budget_hit") and verdict not in ("effect_found", "no_effect_needed"))
     reason = "; ".join(reasons)
     pa = model.params
     p_after = params_from_vector(pa, fit.p, model.param_names)

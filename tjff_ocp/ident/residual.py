@@ -56,6 +56,8 @@ class ErrorTable:
     t: np.ndarray
     y: np.ndarray
     y_free: np.ndarray
+    #: per held-out segment, the whitened k-step prediction residual (ny, n - k_steps) (for the whiteness test)
+    r_k: list = None
 
     @property
     def whitened_mse_free(self) -> np.ndarray:
@@ -81,7 +83,7 @@ def error_table(model: VehicleModel, data: Dataset, p: np.ndarray, segments: Seq
     dm = discrete_model(model, data.dt, data.output_names, (), p, data.input_substeps)
     th = np.zeros(0)
     K = max(1, int(round(horizon / data.dt)))
-    ys, yf, yk_meas, yk, ts, Xs, Rs = [], [], [], [], [], [], []
+    ys, yf, yk_meas, yk, ts, Xs, Rs, rks = [], [], [], [], [], [], [], []
     U_all = dm.model_inputs(data)
     Uh_all = dm.output_inputs(data)
     for i0, i1 in segments:
@@ -105,6 +107,7 @@ def error_table(model: VehicleModel, data: Dataset, p: np.ndarray, segments: Seq
                 Xk = np.array(Fm(Xk, U[:, j:n - K + j], np.zeros((0, n - K))))
             yk.append(dm.outputs(Xk, Uh[:, K:], th))
             yk_meas.append(Ym[:, K:])
+            rks.append(wrap_output_error(yk[-1] - yk_meas[-1], data.output_names) / sigma[:, None])
     Y, YF = np.hstack(ys), np.hstack(yf)
     rm_f = np.sqrt(np.mean(wrap_output_error(Y - YF, data.output_names) ** 2, axis=1))
     fit_f = np.array([fit_percent(a, b) for a, b in zip(Y, YF)])
@@ -115,7 +118,7 @@ def error_table(model: VehicleModel, data: Dataset, p: np.ndarray, segments: Seq
     else:
         rm_k = fit_k = np.full(len(data.output_names), np.nan)
     tab = ErrorTable(tuple(data.output_names), rm_f, fit_f, rm_k, fit_k, np.asarray(sigma, float), K, K * data.dt,
-                     np.concatenate(ts), Y, YF)
+                     np.concatenate(ts), Y, YF, rks)
     return tab, Xs, Rs
 
 
