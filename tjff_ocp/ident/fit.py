@@ -31,24 +31,37 @@ from tjff_ocp.model import VehicleModel
 from tjff_ocp.model.propulsion import SURFACE_TABLE_PARAMS
 
 __all__ = ["DiscreteModel", "discrete_model", "FitResult", "fit_output_error", "fit_equation_error", "simulate_outputs",
-           "estimate_initial_state", "smooth_states", "hac_covariance", "newey_west_bandwidth", "PARAM_SCALE"]
+           "estimate_initial_state", "smooth_states", "hac_covariance", "newey_west_bandwidth", "PARAM_SCALE",
+           "wrap_output_error"]
 
 #: Typical magnitude of parameters whose nominal value is zero (used for scaling and step sizes).
 PARAM_SCALE = {"vc_n": 0.1, "vc_e": 0.1, "vc_d": 0.1, "x_G": 0.01, "y_G": 0.01, "z_G": 0.01, "x_B": 0.01,
                "y_B": 0.01, "z_B": 0.01, "dC_sway_roll": 0.03, "dC_surge_pitch": 0.03, "c_inflow": 0.03,
                "c_inflow2": 1.0, "c_surface": 0.3, "L_surface": 0.2,
-               **{n: 0.1 for n in SURFACE_TABLE_PARAMS}, "tau_rotor": 0.1, "tau_servo": 0.05, "V": 1e-4, "m": 0.05}
+               **{n: 0.1 for n in SURFACE_TABLE_PARAMS}, "tau_rotor": 0.1, "tau_servo": 0.05, "V": 1e-4, "m": 0.05,
+               **{f"eta_{i}": 0.1 for i in range(1, 5)}, **{f"domega_{i}": 5.0 for i in range(1, 5)}}
 
 #: Physical bounds of parameters (SI): lags positive, losses non-negative, damping non-negative.
 PARAM_BOUNDS = {"tau_rotor": (0.003, 2.0), "tau_servo": (0.003, 2.0), "c_inflow": (0.0, 1.0),
                 "c_inflow2": (0.0, 10.0), "c_surface": (0.0, 1.0), "L_surface": (0.03, 1.5),
-                **{n: (0.0, 1.0) for n in SURFACE_TABLE_PARAMS}, "V": (1e-4, 1e-2), "m": (0.5, 5.0)}
+                **{n: (0.0, 1.0) for n in SURFACE_TABLE_PARAMS}, "V": (1e-4, 1e-2), "m": (0.5, 5.0),
+                **{f"eta_{i}": (0.05, 1.5) for i in range(1, 5)}, **{f"domega_{i}": (-100.0, 100.0) for i in range(1, 5)}}
 
 
-def _bounds(name: str) -> tuple[float, float]:
+def _bounds(name: str, nominal: float | None = None) -> tuple[float, float]:
+    """Estimator bounds of a parameter. With its ``nominal`` value, a base parameter (damping, thruster
+    coefficient, inertia, ...) is bounded to :func:`tjff_ocp.ident.acceptance.estimator_bounds` (a
+    positive lower bound, as the vehicle schema demands K_t > 0)."""
     if name in PARAM_BOUNDS:
         return PARAM_BOUNDS[name]
-    if name.startswith(("dL_", "dQ_", "Kt_", "Kq_", "I_")):
+    if nominal is not None:
+        from tjff_ocp.ident.acceptance import estimator_bounds
+        b = estimator_bounds(name, float(nominal))
+        if b is not None:
+            return b
+    if name.startswith(("Kt_", "Kq_")):
+        return (1e-12, np.inf)
+    if name.startswith(("dL_", "dQ_", "I_")):
         return (0.0, np.inf)
     return (-np.inf, np.inf)
 
@@ -57,8 +70,20 @@ def _scale(name: str, p0: float) -> float:
     return PARAM_SCALE.get(name, abs(p0) if abs(p0) > 0 else 1.0)
 
 
+#: Longest native command substep [s] integrated by Kutta's third-order rule instead of RK4 (see DiscreteModel).
+SUBSTEP_RK3_MAX = 0.0125
+
 #: Threads of the mapped per-sample and per-interval evaluations (the development and CI machines have 2 cores).
 MAP_THREADS = 2
+
+
+def wrap_output_error(E: np.ndarray, channels: Sequence[str]) -> np.ndarray:
+    """(ny, n) output errors with the yaw row (``psi``) wrapped to (-pi, pi]."""
+    E = np.array(E, float)
+    if "psi" in channels:
+        i = list(channels).index("psi")
+        E[i] = -np.remainder(-E[i] + np.pi, 2 * np.pi) + np.pi
+    return E
 
 
 def _mapped(fn: ca.Function, n: int) -> ca.Function:
@@ -82,30 +107,47 @@ class DiscreteModel:
     """
 
     def __init__(self, model: VehicleModel, dt: float, channels: Sequence[str], active: Sequence[str] = (),
-                 p_base: np.ndarray | None = None):
+                 p_base: np.ndarray | None = None, substeps: int = 1):
         self.model = model
         self.dt = float(dt)
+        #: native command samples per interval: the step's input stacks ``substeps`` model inputs,
+        #: each held over dt / substeps (:meth:`model_inputs`)
+        self.q = max(1, int(substeps))
         self.channels = tuple(channels)
         self.active = tuple(active)
         self.p_base = np.asarray(model.p_nominal if p_base is None else p_base, float).copy()
         self.idx = [model.param_names.index(n) for n in self.active]
         self.nx, self.nu, self.np = model.nx, model.nu, len(self.active)
         x, u, th = ca.SX.sym("x", self.nx), ca.SX.sym("u", self.nu), ca.SX.sym("th", self.np)
+        us = ca.SX.sym("us", self.nu * self.q)      # the step's inputs: one model input per native sample
         plist = [ca.SX(float(v)) for v in self.p_base]
         for k, i in enumerate(self.idx):
             plist[i] = th[k]
         p = ca.vertcat(*plist)
         f = ca.Function("f", [x, u, th], [model.f_p(x, u, p)])
-        n_sub = max(1, int(np.ceil(self.dt / 0.0401)))
-        h = self.dt / n_sub
+        h_q = self.dt / self.q
+        n_sub = max(1, int(np.ceil(h_q / 0.0401)))
+        h = h_q / n_sub
         X = x
-        for _ in range(n_sub):
-            k1 = f(X, u, th)
-            k2 = f(X + h / 2 * k1, u, th)
-            k3 = f(X + h / 2 * k2, u, th)
-            k4 = f(X + h * k3, u, th)
-            X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        self.F = ca.Function("F", [x, u, th], [X], ["x", "u", "th"], ["x_next"])
+        for j in range(self.q):
+            uj = us[j * self.nu:(j + 1) * self.nu]
+            for _ in range(n_sub):
+                if self.q > 1 and h <= SUBSTEP_RK3_MAX:
+                    # native command substeps of at most 12.5 ms: Kutta's third-order rule (three
+                    # evaluations, local error O(h^4)) keeps the cost of a 100 Hz-commanded 25 Hz fit at
+                    # three times that of one RK4 step per interval instead of four (the midpoint rule
+                    # biased an exact 95 ms rotor lag by -0.1 %, outside its interval)
+                    k1 = f(X, uj, th)
+                    k2 = f(X + h / 2 * k1, uj, th)
+                    k3 = f(X + h * (2 * k2 - k1), uj, th)
+                    X = X + h / 6 * (k1 + 4 * k2 + k3)
+                    continue
+                k1 = f(X, uj, th)
+                k2 = f(X + h / 2 * k1, uj, th)
+                k3 = f(X + h / 2 * k2, uj, th)
+                k4 = f(X + h * k3, uj, th)
+                X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self.F = ca.Function("F", [x, us, th], [X], ["x", "u", "th"], ["x_next"])
         ys = []
         f_spec = None
         for c in self.channels:
@@ -117,7 +159,8 @@ class DiscreteModel:
                 ys.append(f_spec["xyz".index(c[1])])
         y = ca.vertcat(*ys) if ys else ca.SX(0, 1)
         self.h = ca.Function("h", [x, u, th], [y], ["x", "u", "th"], ["y"])
-        self._lin_expr = (x, u, th, X, y)
+        self._lin_expr = (x, us, th, X, y)
+        self._u_out = u
         self._lin: ca.Function | None = None
         self.ny = len(self.channels)
         self.lag_rotor = model.params.rotor_lag is not None
@@ -130,13 +173,23 @@ class DiscreteModel:
         self._jac_fns: dict[str, ca.Function] = {}
         self._int_fns: dict[tuple, dict] = {}
 
+    def output_error(self, yhat, y):
+        """Model minus measured output, the yaw channel wrapped to (-pi, pi] (a yaw crossing +-pi is
+        no error)."""
+        e = yhat - y
+        if "psi" in self.channels:
+            i = self.channels.index("psi")
+            e = ca.vertcat(e[:i], ca.atan2(ca.sin(e[i]), ca.cos(e[i])), e[i + 1:])
+        return e
+
     @property
     def lin(self) -> ca.Function:
         """Per-step Jacobians (A, B_th, B_u, C, D_th, D_u) of the step and the outputs (built lazily)."""
         if self._lin is None:
             x, u, th, X, y = self._lin_expr
-            self._lin = ca.Function("lin", [x, u, th], [ca.jacobian(X, x), ca.jacobian(X, th), ca.jacobian(X, u),
-                                                        ca.jacobian(y, x), ca.jacobian(y, th), ca.jacobian(y, u)])
+            uo = self._u_out
+            self._lin = ca.Function("lin", [x, u, uo, th], [ca.jacobian(X, x), ca.jacobian(X, th), ca.jacobian(X, u),
+                                                            ca.jacobian(y, x), ca.jacobian(y, th), ca.jacobian(y, uo)])
         return self._lin
 
     def interval_functions(self, M: int, dirs_x: tuple[int, ...], n: int, n_term: int) -> dict:
@@ -151,12 +204,13 @@ class DiscreteModel:
         """
         key = (M, dirs_x)
         if key not in self._int_fns:
-            x, u, th = self._lin_expr[:3]
-            Us, Uhs, Ym = ca.SX.sym("U", self.nu, M), ca.SX.sym("Uh", self.nu, M), ca.SX.sym("Y", self.ny, M)
+            x, th, u = self._lin_expr[0], self._lin_expr[2], self._u_out
+            Us = ca.SX.sym("U", self.nu * self.q, M)
+            Uhs, Ym = ca.SX.sym("Uh", self.nu, M), ca.SX.sym("Y", self.ny, M)
             Xk = x
             es = []
             for j in range(M):
-                es.append(self.h(Xk, Uhs[:, j], th) - Ym[:, j])
+                es.append(self.output_error(self.h(Xk, Uhs[:, j], th), Ym[:, j]))
                 Xk = self.F(Xk, Us[:, j], th)
             z = ca.vertcat(Xk, *es)
             w = ca.vertcat(x, th)
@@ -165,7 +219,7 @@ class DiscreteModel:
             seed[self.nx + np.arange(self.np), len(dirs_x) + np.arange(self.np)] = 1.0
             seed = ca.DM(seed)
             yy = ca.SX.sym("y", self.ny)
-            et = self.h(x, u, th) - yy
+            et = self.output_error(self.h(x, u, th), yy)
             self._int_fns[key] = {
                 "G": ca.Function("G_int", [x, Us, Uhs, Ym, th], [z, ca.densify(ca.jtimes(z, w, seed))]),
                 "G0": ca.Function("G0_int", [x, Us, Uhs, Ym, th], [Xk, ca.vertcat(*es)]),
@@ -182,7 +236,8 @@ class DiscreteModel:
         """Per-step Jacobians of the step (``step``: A, B_th, B_u) or of the outputs (``out``: C, D_th,
         D_u), built once and mapped over the samples (two threads)."""
         if kind not in self._jac_fns:
-            x, u, th, X, y = self._lin_expr
+            x, us, th, X, y = self._lin_expr
+            u = self._u_out if kind == "out" else us
             z = y if kind == "out" else X
             # without B_u (kind "step"; only the lag directions of the trace need it) the step Jacobian is
             # a quarter cheaper
@@ -193,14 +248,19 @@ class DiscreteModel:
     def jacobians(self, X: np.ndarray, U: np.ndarray, p: np.ndarray, Uh: np.ndarray | None = None,
                   with_u: bool = True) -> tuple:
         """Per-sample Jacobians along a trajectory, each (N, rows, cols): A = dF/dx, B_th = dF/dth,
-        B_u = dF/du of the step (inputs ``U``; B_u zero unless ``with_u``) and C, D_th, D_u of the
-        outputs (inputs ``Uh``)."""
+        B_u = dF/du of the step (inputs ``U``; B_u zero unless ``with_u``; with native command
+        substeps summed over them: the derivative along an input change held over the whole interval)
+        and C, D_th, D_u of the outputs (inputs ``Uh``)."""
         N = X.shape[1]
         P = np.tile(np.asarray(p, float)[:, None], (1, N))
         A, Bp, Bu = (np.array(v) for v in _mapped(self._jac("step_u" if with_u else "step"), N)(X, U, P))
         if not with_u:
             Bu = np.zeros((self.nx, N * self.nu))
-        C, Dp, Du = (np.array(v) for v in _mapped(self._jac("out"), N)(X, U if Uh is None else Uh, P))
+        elif self.q > 1:
+            Bu = Bu.reshape(self.nx, N, self.q, self.nu).sum(axis=2).reshape(self.nx, N * self.nu)
+        if Uh is None:
+            Uh = self.output_inputs_from(U)
+        C, Dp, Du = (np.array(v) for v in _mapped(self._jac("out"), N)(X, Uh, P))
 
         def blocks(Mat: np.ndarray, cols: int) -> np.ndarray:
             """(rows, N*cols) horizontally stacked Jacobians -> (N, rows, cols)."""
@@ -221,16 +281,37 @@ class DiscreteModel:
 
     # ---- signals -------------------------------------------------------------------------
     def model_inputs(self, data: Dataset) -> np.ndarray:
-        """(nu, N) model inputs of the dynamics: rotor-speed commands held over each interval, tilt
-        rates that ramp the tilt between samples."""
+        """(nu q, N) model inputs of the dynamics: rotor-speed commands held over each interval, tilt
+        rates that ramp the tilt between samples. With q native command samples per interval
+        (``data.inputs_fine``, a decimated record) each interval stacks the q native inputs, each
+        held over dt / q: the commands keep their own timing whatever the fit rate."""
+        if self.q > 1:
+            q, nu = self.q, self.nu
+            if data.input_substeps != q:
+                raise DataError(data.source, f"the record has {data.input_substeps} command samples per interval, "
+                                             f"the model expects {q}")
+            fine = data.inputs_fine
+            n_f = fine.shape[1]
+            Uf = np.zeros((nu, n_f))
+            Uf[:4] = fine[:4]
+            Uf[4:, :-1] = np.diff(fine[4:], axis=1) / (self.dt / q)
+            U = np.zeros((nu * q, data.n))
+            blocks = Uf[:, :n_f - 1].reshape(nu, data.n - 1, q)          # (nu, interval, substep)
+            U[:, :-1] = blocks.transpose(2, 0, 1).reshape(q * nu, data.n - 1)
+            U[:nu, -1] = Uf[:, -1]
+            return U
         U = np.zeros((self.nu, data.n))
         U[:4] = data.inputs[:4] if data.omega_hold is None else data.omega_hold
         U[4:, :-1] = np.diff(data.inputs[4:], axis=1) / self.dt
         return U
 
+    def output_inputs_from(self, U: np.ndarray) -> np.ndarray:
+        """(nu, N) the first native input of each stacked step input (the input at the sample)."""
+        return U[:self.nu]
+
     def output_inputs(self, data: Dataset) -> np.ndarray:
         """(nu, N) inputs seen by the outputs at the samples (the sampled rotor-speed commands)."""
-        U = self.model_inputs(data)
+        U = self.model_inputs(data)[:self.nu].copy()
         U[:4] = data.inputs[:4]
         return U
 
@@ -248,7 +329,8 @@ class DiscreteModel:
         X = np.zeros((self.nx, data.n))
         for c in data.output_names:
             if c in CHANNEL_STATE:
-                X[self.model.index(CHANNEL_STATE[c])] = data.channel(c)
+                # yaw continuous (the measured one wraps at +-pi; the model's state does not)
+                X[self.model.index(CHANNEL_STATE[c])] = np.unwrap(data.channel(c)) if c == "psi" else data.channel(c)
         X[self.i_beta] = data.inputs[4:]
         if self.lag_servo:
             X[self.i_bcmd] = data.inputs[4:]
@@ -329,7 +411,7 @@ _DM_CACHE_SIZE = 32
 
 
 def discrete_model(model: VehicleModel, dt: float, channels: Sequence[str], active: Sequence[str] = (),
-                   p_base: np.ndarray | None = None) -> DiscreteModel:
+                   p_base: np.ndarray | None = None, substeps: int = 1) -> DiscreteModel:
     """A :class:`DiscreteModel`, built once per (model, dt, channels, active parameters, values of
     the other parameters) and reused: fits of the same model structure and free set (the base
     fit, its refits, the initial-state and smoother fits of one parameter vector, the trace's
@@ -338,12 +420,12 @@ def discrete_model(model: VehicleModel, dt: float, channels: Sequence[str], acti
     active = tuple(active)
     pb = np.asarray(model.p_nominal if p_base is None else p_base, float).copy()
     pb[[model.param_names.index(n) for n in active]] = 0.0      # symbolic there: the value is not used
-    key = (id(model), round(float(dt), 12), tuple(channels), active, pb.tobytes())
+    key = (id(model), round(float(dt), 12), tuple(channels), active, pb.tobytes(), int(substeps))
     hit = _DM_CACHE.get(key)
     if hit is not None and hit[0] is model:
         _DM_CACHE.move_to_end(key)
         return hit[1]
-    dm = DiscreteModel(model, dt, channels, active, pb)
+    dm = DiscreteModel(model, dt, channels, active, pb, substeps)
     _DM_CACHE[key] = (model, dm)
     while len(_DM_CACHE) > _DM_CACHE_SIZE:
         _DM_CACHE.popitem(last=False)
@@ -451,7 +533,7 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
     t_start = time.time()
     free = tuple(free)
     p0 = np.asarray(p0, float).copy()
-    dm = discrete_model(model, data.dt, data.output_names, free, p0)
+    dm = discrete_model(model, data.dt, data.output_names, free, p0, data.input_substeps)
     idx = dm.idx
     th0 = p0[idx]
     scales = np.array([_scale(n, p0[i]) for n, i in zip(free, idx)])
@@ -493,7 +575,9 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
             lbw[i, seg_first] = ubw[i, seg_first] = W0[i, seg_first]
     lbt, ubt = np.zeros(len(free)), np.zeros(len(free))
     for k, (n, i) in enumerate(zip(free, idx)):
-        lo, hi = _bounds(n)
+        lo, hi = _bounds(n, model.p_nominal[i])
+        p0[i] = min(max(p0[i], lo), hi)
+        th0[k] = p0[i]
         lbt[k] = (lo - p0[i]) / scales[k] if np.isfinite(lo) else -np.inf
         ubt[k] = (hi - p0[i]) / scales[k] if np.isfinite(hi) else np.inf
     if verbose:
@@ -551,11 +635,11 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
     # IPOPT: one shooting interval as an SX function of (node state, inputs, measurements, scaled params)
     xs, ts = ca.SX.sym("x", nx), ca.SX.sym("t", len(free))
     ths = th0 + scales * ts
-    Us, Uhs, Ym = ca.SX.sym("U", nu, M), ca.SX.sym("Uh", nu, M), ca.SX.sym("Y", ny, M)
+    Us, Uhs, Ym = ca.SX.sym("U", nu * dm.q, M), ca.SX.sym("Uh", nu, M), ca.SX.sym("Y", ny, M)
     Xk = xs
     es = []
     for j in range(M):
-        es.append((dm.h(Xk, Uhs[:, j], ths) - Ym[:, j]) / sig)
+        es.append(dm.output_error(dm.h(Xk, Uhs[:, j], ths), Ym[:, j]) / sig)
         Xk = dm.F(Xk, Us[:, j], ths)
     e_int = ca.vertcat(*es)
     uu, yy = ca.SX.sym("u", nu), ca.SX.sym("y", ny)
@@ -618,7 +702,8 @@ def _finish(dm, data, free, idx, th0, scales, Wopt, t_opt, status, success, n_it
         else:
             Xseg = _interp_nodes(dm, Wopt, nodes, i0, i1, U, th_opt)
         Xs.append(Xseg)
-        Rs.append((dm.outputs(Xseg, Uh[:, i0:i1], th_opt) - Ymeas[:, i0:i1]) / sig[:, None])
+        Rs.append(wrap_output_error(dm.outputs(Xseg, Uh[:, i0:i1], th_opt) - Ymeas[:, i0:i1], data.output_names)
+                  / sig[:, None])
         if data.mask is not None:       # only the measured samples of each channel are residuals
             Rs[-1] = np.where(data.mask[:, i0:i1], Rs[-1], 0.0)
     cost = float(sum(np.sum(r * r) for r in Rs))
@@ -860,6 +945,27 @@ def _kkt_solve(K, rhs: np.ndarray, n_primal: int, order: np.ndarray | None = Non
     return spsolve(K.tocsc(), rhs)
 
 
+#: Wall-clock time (``time.time()``) after which every Gauss-Newton fit stops (status
+#: ``Time_Budget_Reached``, not a success); set by :func:`fit_deadline`.
+_DEADLINE: list[float | None] = [None]
+
+
+class fit_deadline:
+    """Context manager: fits started inside stop at ``deadline`` (``time.time()`` seconds; None: never)."""
+
+    def __init__(self, deadline: float | None):
+        self.deadline, self.prev = deadline, None
+
+    def __enter__(self):
+        self.prev = _DEADLINE[0]
+        _DEADLINE[0] = self.deadline
+        return self
+
+    def __exit__(self, *exc):
+        _DEADLINE[0] = self.prev
+        return False
+
+
 def _gauss_newton_ms(G, Gt, dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, soft_gaps, max_iter, verbose,
                      label, state_names=None):
     """Sparse Gauss-Newton SQP for the multiple-shooting least-squares problem.
@@ -989,6 +1095,9 @@ def _gauss_newton_ms(G, Gt, dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term
     info: dict = {}
     dv_prev = None
     for it in range(1, max_iter + 1):
+        if _DEADLINE[0] is not None and time.time() > _DEADLINE[0]:
+            status = "Time_Budget_Reached"
+            break
         kt = 0.0 if exact else 1e-4
         info["exact"] = False
         if ev is None:
@@ -1176,11 +1285,11 @@ def initial_trajectory(dm: DiscreteModel, data: Dataset, th: np.ndarray, seg: tu
 def simulate_outputs(model: VehicleModel, data: Dataset, p: np.ndarray, x0: np.ndarray,
                      seg: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Free-run states (nx, n) and outputs (ny, n) over a segment from ``x0`` with parameters ``p``."""
-    dm = DiscreteModel(model, data.dt, data.output_names, (), p)
+    dm = DiscreteModel(model, data.dt, data.output_names, (), p, data.input_substeps)
     i0, i1 = seg
     U = dm.model_inputs(data)[:, i0:i1]
     X = dm.simulate(x0, U, np.zeros(0))
-    return X, dm.outputs(X, U, np.zeros(0))
+    return X, dm.outputs(X, dm.output_inputs(data)[:, i0:i1], np.zeros(0))
 
 
 def estimate_initial_state(model: VehicleModel, data: Dataset, p: np.ndarray, seg: tuple[int, int],
@@ -1283,7 +1392,7 @@ def fit_equation_error(model: VehicleModel, data: Dataset, free: Sequence[str], 
         step = np.linalg.lstsq(Jm / colscale, -rv, rcond=1e-10)[0] / colscale
         p[idx] += step
         for k, (n, i) in enumerate(zip(free, idx)):
-            lo, hi = _bounds(n)
+            lo, hi = _bounds(n, model.p_nominal[i])
             p[i] = min(max(p[i], lo), hi)
         if np.max(np.abs(step)) < 1e-10:
             break

@@ -17,16 +17,23 @@ from typing import Sequence
 import numpy as np
 
 from tjff_ocp.errors import DataError, SolveError
+from tjff_ocp.ident import acceptance
 from tjff_ocp.ident.candidates import LIBRARY, Candidate, augment_params, candidate
 from tjff_ocp.ident.data import Dataset, noise_floor
 from tjff_ocp.ident.discovery import discovery_step
-from tjff_ocp.ident.fit import FitResult, _bounds, fit_equation_error, fit_output_error
+from tjff_ocp.ident.fit import FitResult, _bounds, fit_deadline, fit_equation_error, fit_output_error
 from tjff_ocp.ident.residual import ErrorTable, error_table, signature
 from tjff_ocp.ident.trace import CandidateScore, canonical_correlation, score_candidates
 from tjff_ocp.model import VehicleModel, build_model, params_from_vector
 from tjff_ocp.params import VehicleParams
 
-__all__ = ["IdentOptions", "IdentResult", "identify", "split_segments", "DEFAULT_FREE"]
+__all__ = ["IdentOptions", "IdentResult", "identify", "split_segments", "DEFAULT_FREE", "VERDICTS", "FAILED",
+           "fold_spread_se"]
+
+#: The verdicts. ``fit_failed`` is the failure verdict: a fit diverged or a reported number is not
+#: finite, so nothing can be concluded (the command exits 1).
+VERDICTS = ("no_effect_needed", "effect_found", "unexplained_residual", "fit_failed")
+FAILED = "fit_failed"
 
 #: Nominal parameters refitted by default (thruster coefficients and linear damping).
 DEFAULT_FREE = ("Kt_water", "Kq_water", "dL_surge", "dL_sway", "dL_heave", "dL_yaw")
@@ -55,6 +62,16 @@ class IdentOptions:
     min_relevance : an accepted effect must move at least one parameter from its null value by this
         multiple of the candidate's physical relevance scale (``Candidate.relevance``); 0 switches
         the check off
+    kstep_floor : a held-out channel is at the noise floor if its free-run whitened MSE is at most
+        ``unexplained_mse`` or its k-step RMSE at most this many noise standard deviations
+    folds : the held-out data are cut into this many contiguous folds; an effect counts only if its
+        refit lowers the held-out error on every fold (the spread across folds is reported)
+    time_budget : wall-clock seconds after which the loop stops cleanly with the best honest verdict
+        so far (``IdentResult.final`` False if the loop had not finished; None: no budget)
+    fold_intervals : the 95 % intervals of an ``effect_found`` verdict are widened to the spread
+        across two training folds where that is larger (:func:`fold_spread_se`)
+    white_test : the final held-out residual must also be white by
+        :func:`tjff_ocp.ident.acceptance.whiteness` for ``no_effect_needed`` / ``effect_found``
     """
 
     free: tuple[str, ...] = DEFAULT_FREE
@@ -74,6 +91,11 @@ class IdentOptions:
     #: or ``kstep`` (predictions over ``horizon`` from smoothed states), for closed-loop data of an
     #: open-loop unstable vehicle, whose free run diverges whatever the model (issue 13)
     acceptance: str = "free_run"
+    folds: int = 3
+    kstep_floor: float = 2.0
+    time_budget: float | None = None
+    white_test: bool = True
+    fold_intervals: bool = True
 
 
 def _heldout_mse(tab: ErrorTable, options: IdentOptions) -> np.ndarray:
@@ -82,9 +104,15 @@ def _heldout_mse(tab: ErrorTable, options: IdentOptions) -> np.ndarray:
 
 
 def _free_run_diverged(tab: ErrorTable) -> bool:
-    """The free run leaves the data: a non-finite error, or one a hundred times a channel's own variation
-    (fit below -9900 %; a mis-specified but stable model stays far above that)."""
-    return bool(np.any(~np.isfinite(tab.rmse_free)) or np.any(np.nan_to_num(tab.fit_free, nan=0.0) < -9900.0))
+    """The free run leaves the data: an error a hundred times a channel's own variation (fit below
+    -9900 %; a mis-specified but stable model stays far above that). Non-finite errors are a failure
+    of their own (``fit_failed``, see :func:`_finalize_verdict`)."""
+    return bool(np.any(np.nan_to_num(tab.fit_free, nan=0.0) < -9900.0))
+
+
+def _reported_errors(tab: ErrorTable, options: IdentOptions) -> np.ndarray:
+    """The held-out errors a verdict rests on (the free run is not one under k-step acceptance)."""
+    return tab.rmse_k if options.acceptance == "kstep" else np.r_[tab.rmse_free, tab.rmse_k]
 
 
 @dataclass
@@ -108,10 +136,22 @@ class IdentResult:
     log: list[str] = field(default_factory=list)
     wall_time: float = 0.0
     refused: list[dict] = field(default_factory=list)
+    final: bool = True
+    reason: str = ""
+    partial: list[dict] = field(default_factory=list)
+    unscored: list[dict] = field(default_factory=list)
+    checks: dict = field(default_factory=dict)
+
+    @property
+    def failed(self) -> bool:
+        """The verdict is the failure verdict (nothing can be concluded)."""
+        return self.verdict == FAILED
 
     def as_dict(self) -> dict:
         """JSON-ready report."""
-        return {"verdict": self.verdict, "accepted_effects": self.accepted,
+        return {"verdict": self.verdict, "final": self.final, "reason": self.reason,
+                "best_partial_explanation_not_accepted": self.partial, "unscored_candidates": self.unscored,
+                "checks": self.checks, "accepted_effects": self.accepted,
                 "ranked_candidates": self.ranking, "collinear_pairs": self.collinear,
                 "refused_candidates": self.refused,
                 "unexplained": self.unexplained,
@@ -140,7 +180,7 @@ def _check_excitation(model: VehicleModel, data: Dataset, free: Sequence[str], p
                       seg: tuple[int, int]) -> None:
     """Refuse parameters the data cannot inform (zero sensitivity)."""
     from tjff_ocp.ident.fit import DiscreteModel, initial_trajectory
-    dm = DiscreteModel(model, data.dt, data.output_names, free, p)
+    dm = DiscreteModel(model, data.dt, data.output_names, free, p, data.input_substeps)
     X = initial_trajectory(dm, data, dm.theta(p), seg)
     i0, i1 = seg
     _, Sp, _ = dm.sensitivities(X, dm.model_inputs(data)[:, i0:i1], dm.theta(p), Uh=dm.output_inputs(data)[:, i0:i1])
@@ -175,7 +215,7 @@ def _model(params: VehicleParams) -> VehicleModel:
 def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]], free_base: Sequence[str],
            p_prev: np.ndarray | None, prev_model: VehicleModel | None, data: Dataset, train, sigma, verbose: bool,
            label: str, nominal_base: bool = False, start: dict[str, float] | None = None, covariance: bool = True,
-           max_iter: int = 60):
+           max_iter: int | None = None):
     """Build the augmented model and refit all free parameters (base + effects) by output error.
 
     ``effects`` holds (candidate name, parameters freed): a candidate may be restricted to the
@@ -192,7 +232,9 @@ def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]]
         for i, n in enumerate(prev_model.param_names):
             if n in model.param_names and not (nominal_base and n in free_base):
                 p0[model.param_names.index(n)] = p_prev[i]
-    free = list(free_base)
+    from tjff_ocp.ident.candidates import REPLACES
+    replaced = {n for e, _ in effects for n in REPLACES.get(e, ())}
+    free = [n for n in free_base if n not in replaced]
     for e, names in effects:
         c = candidate(e)
         free += [n for n in names if n not in free and n not in c.params]     # a tabulated refit's nodes
@@ -207,7 +249,7 @@ def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]]
     for n, v in (start or {}).items():
         p0[model.param_names.index(n)] = v
     fit = fit_output_error(model, data, free, p0, train, sigma, verbose=verbose, label=label, covariance=covariance,
-                           max_iter=max_iter)
+                           max_iter=FIT_MAX_ITER if max_iter is None else max_iter)
     return model, fit
 
 
@@ -267,6 +309,11 @@ def _refit_two_starts(params: VehicleParams, effects: Sequence[tuple[str, tuple[
         return warm
     return min(ok, key=lambda t: t[1].cost)
 
+
+#: Iteration cap of the base fit and of every refit: a fit that needs more is a model that does not fit
+#: (on the tether record the base fit went on for 60 iterations, drifting the damping x65-x208); it ends
+#: ``Maximum_Iterations_Exceeded`` (not a success) and the verdict says so.
+FIT_MAX_ITER = 40
 
 #: Iteration limit of the fits with the shape held on the grid (they only choose the free refit's start).
 HELD_SHAPE_MAX_ITER = 8
@@ -362,6 +409,84 @@ def _shape_start(s: CandidateScore, model: VehicleModel, p: np.ndarray) -> dict[
 
 def identify(data: Dataset, params: VehicleParams, options: IdentOptions = IdentOptions(),
              sigma: np.ndarray | None = None, verbose: bool = False) -> IdentResult:
+    """Run the loop on one record (within ``options.time_budget`` seconds if set).
+
+    The verdict is decided by :func:`_finalize_verdict` (``docs/identification.md``, "Verdict
+    discipline"); ``fit_failed`` when a fit diverged or any reported number is not finite.
+\n    Parameters, raises: as :func:`_identify`.
+    """
+    t0 = time.time()
+    deadline = None if options.time_budget is None else t0 + float(options.time_budget)
+    with fit_deadline(deadline):
+        return _identify(data, params, options, sigma, verbose, t0, deadline)
+
+
+def deadline_passed(state: dict) -> bool:
+    """The time budget of the run was reached (set by the loop, or now past its deadline)."""
+    d = state.get("deadline")
+    return bool(state.get("budget_hit")) or (d is not None and time.time() > d)
+
+
+def _fold_costs(R: Sequence[np.ndarray], k: int) -> np.ndarray:
+    """Held-out whitened free-run cost (sum over channels of the mean squared residual) on each of
+    ``k`` contiguous folds of the held-out segments (concatenated)."""
+    Rc = np.hstack([np.asarray(r, float) for r in R])
+    parts = np.array_split(np.arange(Rc.shape[1]), max(1, k))
+    return np.array([float(np.sum(np.mean(Rc[:, ix] ** 2, axis=1))) for ix in parts if ix.size])
+
+
+def fold_spread_se(model: VehicleModel, data: Dataset, fit: FitResult, sigma: np.ndarray,
+                   max_iter: int = 15) -> np.ndarray:
+    """Standard error of each free parameter from the spread across two folds of the training data.
+
+    The training segments are cut into a leading and a trailing half; the model is refitted on each
+    (warm-started at ``fit``, at most ``max_iter`` iterations, no covariance) and the standard error
+    of the whole-record estimate is taken as |theta_1 - theta_2| / 2 (each half has twice the
+    variance; their difference four times). A model-form error that makes the estimate depend on
+    which part of the record it comes from shows here, where the Gauss-Newton and HAC intervals,
+    which assume the model right, do not see it. NaN where a fold's fit failed.
+    """
+    segs = []
+    for i0, i1 in fit.segments:
+        m = (i0 + i1) // 2
+        segs.append(((i0, m), (m, i1)))
+    halves = [[a for a, _ in segs], [b for _, b in segs]]
+    est = []
+    for h in halves:
+        if min(i1 - i0 for i0, i1 in h) < 20:
+            return np.full(len(fit.free), np.nan)
+        f = fit_output_error(model, data, fit.free, fit.p, h, sigma, max_iter=max_iter, covariance=False,
+                             label="fit[fold]")
+        if not (f.success or f.status == "Maximum_Iterations_Exceeded") or not np.all(np.isfinite(f.estimate)):
+            return np.full(len(fit.free), np.nan)
+        est.append(f.estimate)
+    return np.abs(est[0] - est[1]) / 2
+
+
+def _base_checks(fit: FitResult, model: VehicleModel, base_free: Sequence[str]) -> list[str]:
+    """Why a fit's base parameters are not a physical vehicle (empty: they are): outside the plausible
+    range of nominal (:data:`tjff_ocp.ident.acceptance.PLAUSIBLE_FACTOR`), a non-passive damping
+    matrix, thrust near zero."""
+    vals = {n: float(fit.p[model.param_names.index(n)]) for n in model.param_names}
+    nom = {n: float(v) for n, v in zip(model.param_names, model.p_nominal)}
+    out = []
+    bad = acceptance.implausible(list(base_free), [vals[n] for n in base_free], nom)
+    if bad:
+        out.append("base parameters outside their plausible range of nominal ("
+                   + ", ".join(f"{n} x {r:.3g} (allowed x{acceptance.plausible_factor(n):g})" for n, r in bad.items())
+                   + ")")
+    lam = acceptance.passivity_violation(vals)
+    if lam < 0:
+        out.append(f"damping matrix indefinite at low rates (smallest eigenvalue of its symmetric part {lam:.3g}): "
+                   "the model would inject energy")
+    deg = acceptance.degenerate(vals, nom)
+    if deg:
+        out.append("degenerate thrusters (" + ", ".join(f"{n} x {r:.3g} of nominal" for n, r in deg.items()) + ")")
+    return out
+
+
+def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma: np.ndarray | None,
+              verbose: bool, t0: float, deadline: float | None) -> IdentResult:
     """Run the loop on one record.
 
     Parameters
@@ -380,7 +505,6 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
     SolveError
         the base fit did not converge.
     """
-    t0 = time.time()
     log: list[str] = []
     train, hold = split_segments(data.n, options.holdout)
     sig = noise_floor(data.outputs) if sigma is None else np.asarray(sigma, float)
@@ -395,7 +519,17 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
               f"{train}, held out {hold}; noise floor {np.round(sig, 4).tolist()}", verbose)
     # 1. equation error to start (full state), then output error
     p_ee = fit_equation_error(model0, data, options.free, model0.p_nominal, train)
-    fit0 = fit_output_error(model0, data, options.free, p_ee, train, sig, verbose=verbose, label="fit[base]")
+    nom0 = dict(zip(model0.param_names, model0.p_nominal))
+    far = acceptance.implausible(options.free, [p_ee[model0.param_names.index(n)] for n in options.free], nom0)
+    if far:
+        # an equation-error start outside the plausible ranges (thrust x0.2, damping 0 on a damaged-propeller
+        # record) is the regression absorbing what the model lacks: output error starts from nominal instead
+        _log(log, "identify: equation-error start implausible (" + ", ".join(f"{n} x {r:.3g}" for n, r in far.items())
+             + "); the output-error fit starts from the nominal values", verbose)
+        p_ee = model0.p_nominal.copy()
+    _log(log, f"identify: [1/3] base fit ({time.time() - t0:.0f} s)", verbose)
+    fit0 = fit_output_error(model0, data, options.free, p_ee, train, sig, verbose=verbose, label="fit[base]",
+                            max_iter=FIT_MAX_ITER)
     if not fit0.success:
         _log(log, f"identify: WARNING base output-error fit did not converge ({fit0.status}); a strongly "
                   f"mis-specified model is itself a symptom, the loop goes on and the report says so", verbose)
@@ -405,7 +539,8 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
         raise SolveError(f"the base fit did not converge ({fit0.status}, whitened cost {fit0.cost / max(fit0.n_res, 1):.3g} "
                          f"per residual): the model does not follow this record (ground contact, a wrong vehicle file "
                          f"or rotor-speed calibration?); no estimates are reported")
-    before, X_ho, R_ho = error_table(model0, data, fit0.p, hold, sig, options.horizon)
+    with np.errstate(all="ignore"):
+        before, X_ho, R_ho = error_table(model0, data, fit0.p, hold, sig, options.horizon)
     _log(log, f"identify: base model held-out whitened MSE (free run) {np.round(before.whitened_mse_free, 2).tolist()}",
          verbose)
     if options.acceptance == "free_run" and _free_run_diverged(before):
@@ -413,6 +548,17 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
         raise SolveError(f"the free run of the base fit diverges (held-out {before.channels[worst]}: fit "
                          f"{before.fit_free[worst]:.3g} %): closed-loop data of an unstable vehicle; use k-step "
                          f"acceptance (--acceptance kstep)")
+    state = {"budget_hit": False, "unscored": [], "partial": [], "fold_before": _fold_costs(R_ho, options.folds),
+             "deadline": deadline}
+    base_bad = acceptance.non_finite({"held-out errors": _reported_errors(before, options),
+                                      "base estimates": fit0.estimate})
+    if fit0.status in ("Free_Run_Diverged", "Linear_Solver_Failed") or base_bad:
+        why = (f"the base fit ended {fit0.status}" + (f"; non-finite {', '.join(base_bad)}" if base_bad else ""))
+        if options.acceptance == "free_run" and not np.all(np.isfinite(before.rmse_free)):
+            why += " (a free run that leaves the data: for closed-loop data of an unstable vehicle use --acceptance kstep)"
+        _log(log, f"identify: {why}: no candidate can be judged against it", verbose)
+        return _finalize_verdict(data, params, options, log, t0, fit0, fit0, model0, before, before, X_ho, R_ho, hold,
+                                 sig, train, [], [], [], [], [], None, state, failure=why, verbose=verbose)
     effects: list[tuple[str, tuple[str, ...]]] = []
     refused: list[dict] = []
     failed: dict | None = None
@@ -425,8 +571,17 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
     for rnd in range(options.max_effects):
         if not remaining:
             break
-        _log(log, f"trace: round {rnd + 1}, ranking {len(remaining)} candidates", verbose)
-        scores = score_candidates(model, data, fit, fit.free, remaining, hold, X_ho, R_ho, verbose=verbose)
+        if deadline is not None and time.time() > deadline:
+            state["budget_hit"] = True
+            break
+        _log(log, f"identify: [2/3] round {rnd + 1}: ranking {len(remaining)} candidates ({time.time() - t0:.0f} s)", verbose)
+        skipped: list[dict] = []
+        scores = score_candidates(model, data, fit, fit.free, remaining, hold, X_ho, R_ho, verbose=verbose,
+                                  skipped=skipped)
+        for sk in skipped:
+            sk = dict(sk, round=rnd + 1)
+            state["unscored"].append(sk)
+            _log(log, f"trace: {sk['name']} {sk['reason']}", verbose)
         ranking.append([s.as_dict() for s in scores])
         for s in scores:
             if not s.identifiable and s.name not in [r["name"] for r in refused]:
@@ -458,6 +613,10 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
             break
         trials = []
         for rank_i, s in enumerate(eligible[:options.top_k]):
+            if deadline is not None and time.time() > deadline:
+                state["budget_hit"] = True
+                break
+            _log(log, f"identify: [2/3] round {rnd + 1}: refit with {s.name} ({time.time() - t0:.0f} s)", verbose)
             # the second start only for the best-ranked candidate: over the slow suite it changed the
             # outcome of no other refit (docs/identification.md, "Open"), and it costs one more fit
             kw = {}
@@ -509,11 +668,36 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
         if failed is not None or not trials:
             break
         trials.sort(key=lambda t: t[0])
-        cost, s, m_try, f_try, tab, Xh, Rh, z = trials[0]
-        if not (cost < ho_cost * (1 - options.min_gain) and z > 3.0):
-            _log(log, f"trace: best candidate {s.name} does not improve held-out error enough "
-                      f"({cost:.2f} vs {ho_cost:.2f}) or is not significant (|z| {z:.1f}); stop", verbose)
+        folds_now = _fold_costs(R_ho, options.folds)
+        chosen = None
+        for tr in trials:
+            cost, s, m_try, f_try, tab, Xh, Rh, z = tr
+            why = []
+            if not (cost < ho_cost * (1 - options.min_gain) and z > 3.0):
+                why.append(f"does not improve the held-out error enough ({cost:.2f} vs {ho_cost:.2f}) or is not "
+                           f"significant (|z| {z:.1f})")
+            fc = _fold_costs(Rh, options.folds)
+            if not (fc.size == folds_now.size and np.all(fc < folds_now)):
+                why.append("does not improve every held-out fold (cost per fold "
+                           + ", ".join(f"{a:.2f} vs {b:.2f}" for a, b in zip(fc, folds_now)) + ")")
+            why += _base_checks(f_try, m_try, options.free)
+            fin = acceptance.non_finite({"estimates": f_try.estimate, "intervals": np.r_[f_try.ci_low, f_try.ci_high],
+                                         "held-out errors": np.r_[tab.rmse_free, tab.rmse_k]})
+            if fin:
+                why.append("non-finite " + ", ".join(fin))
+            if not why:
+                chosen = tr
+                break
+            state["partial"].append({"name": s.name, "round": rnd + 1, "label": "best partial explanation (not accepted)",
+                                     "heldout_cost": cost, "heldout_cost_before": ho_cost,
+                                     "fold_costs": fc.tolist(), "fold_costs_before": folds_now.tolist(),
+                                     "estimate": dict(zip(f_try.free, f_try.estimate.tolist())),
+                                     "why_not_accepted": "; ".join(why)})
+            _log(log, f"trace: {s.name} not accepted: {'; '.join(why)}", verbose)
+        if chosen is None:
             break
+        cost, s, m_try, f_try, tab, Xh, Rh, z = chosen
+        fc_after = _fold_costs(Rh, options.folds)
         # collinearity: other eligible candidates nearly parallel to the accepted one
         pair = None
         for o in eligible:
@@ -548,6 +732,8 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
         entry = {"name": s.name, "title": c.title, "equation": c.equation, "round": rnd + 1,
                  "unidentifiable_params": list(s.unidentifiable),
                  "heldout_cost_before": ho_cost, "heldout_cost_after": cost,
+                 "fold_costs_before": folds_now.tolist(), "fold_costs_after": fc_after.tolist(),
+                 "fold_gain_spread": [float(np.min(1 - fc_after / folds_now)), float(np.max(1 - fc_after / folds_now))],
                  "ambiguous_with": pair["candidates"][1] if pair else None,
                  "attribution": "ambiguous" if pair else "unique",
                  "identified_combination": pair["identified_combination"] if pair else "", "parameters": []}
@@ -566,49 +752,133 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
         remaining = [r for r in remaining if r.name not in drop and not (r.structural and r.structural in
                      [candidate(e).structural for e, _ in effects])]
     # final: accepted effects are already refitted with all free parameters (the last refit)
-    after = table
-    excess = [c for c, m in zip(after.channels, _heldout_mse(after, options)) if m > options.unexplained_mse]
+    return _finalize_verdict(data, params, options, log, t0, fit0, fit, model, before, table, X_ho, R_ho, hold, sig,
+                             train, effects, accepted, ranking, collinear, refused, failed, state, verbose=verbose)
+
+
+def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOptions, log: list[str], t0: float,
+                      fit0: FitResult, fit: FitResult, model: VehicleModel, before: ErrorTable, after: ErrorTable,
+                      X_ho, R_ho, hold, sig: np.ndarray, train, effects, accepted: list[dict], ranking, collinear,
+                      refused, failed: dict | None, state: dict, failure: str = "", verbose: bool = False) -> IdentResult:
+    """The verdict, by the rules of ``docs/identification.md`` ("Verdict discipline").
+
+    * ``fit_failed``: the base fit diverged, or any reported error, estimate or interval is not
+      finite (``failure`` says which); nothing is concluded.
+    * ``no_effect_needed`` / ``effect_found``: only if the final fit converged, every held-out channel
+      is at the noise floor (whitened MSE <= ``unexplained_mse``) and its residual is white
+      (:func:`tjff_ocp.ident.acceptance.whiteness`), and every accepted effect passed its checks.
+    * otherwise ``unexplained_residual``; the effects accepted on the way are then reported as the
+      "best partial explanation (not accepted)". This is where discovery beyond the library hooks in.
+    """
+    reasons: list[str] = []
+    checks: dict = {}
+    accepted_in = list(accepted)
+    if not failure:
+        bad = acceptance.non_finite({"held-out errors before": _reported_errors(before, options),
+                                     "held-out errors after": _reported_errors(after, options),
+                                     "estimates": fit.estimate, "95% intervals": np.r_[fit.ci_low, fit.ci_high]
+                                     if fit.free else np.zeros(0)})
+        if fit.status in ("Free_Run_Diverged", "Linear_Solver_Failed"):
+            failure = f"the final fit ended {fit.status}"
+        elif bad:
+            failure = "non-finite " + ", ".join(bad)
     unexplained: dict = {}
-    if excess:
-        unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
-    if failed is not None:
-        # a refit that did not converge never lets another candidate through by default
-        unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
-        note = (f"the best-ranked candidate {failed['name']} could not be fitted (output error {failed['status']}); "
-                f"its name is not given to the residual")
-        unexplained["failed_refit"] = failed
-    if failed is not None and not effects:
-        verdict = "unexplained_residual"
-        unexplained["note"] = note
-    elif failed is not None:
-        verdict = "effect_found"
-        unexplained["note"] = note
-    elif effects and not excess:
-        verdict = "effect_found"
-    elif effects:
-        verdict = "effect_found"
-        unexplained["note"] = "accepted effects leave residual above the noise floor in " + ", ".join(excess)
-    elif excess:
-        verdict = "unexplained_residual"
-        unexplained["note"] = ("no library candidate explains the residual; it is above the noise floor in "
-                               + ", ".join(excess))
+    partial = list(state.get("partial", []))
+    if failure:
+        verdict = FAILED
+        reasons.append(failure)
+        if effects:
+            partial += [dict(a, label="best partial explanation (not accepted)") for a in accepted]
+            accepted = []
     else:
-        verdict = "no_effect_needed"
-    if verdict == "unexplained_residual" and options.discover:
-        # discovery beyond the library (ident/discovery.py): a stable generic term, accepted by held-out error
+        mse = after.whitened_mse_free
+        kf = after.rmse_k / after.noise
+        # at the noise floor: the free run's whitened MSE, or the k-step error (which a drift of the
+        # unmeasured states does not accumulate into), within its threshold
+        free_ok = options.acceptance == "free_run"      # under k-step acceptance the free run does not count
+        excess = [c for c, m, k in zip(after.channels, mse, kf)
+                  if not ((free_ok and np.isfinite(m) and m <= options.unexplained_mse)
+                          or (np.isfinite(k) and k <= options.kstep_floor))]
+        # whiteness of the k-step prediction residual (the prediction-error method's test): the free run of a
+        # neutrally stable DOF (yaw) integrates a tiny moment error into a drift that no white test passes
+        white = acceptance.whiteness(after.r_k or R_ho, data.dt, after.channels, options.folds)
+        white["residual"] = "k-step" if after.r_k else "free run"
+        checks = {"noise_floor": {"threshold_whitened_mse": options.unexplained_mse,
+                                  "whitened_mse": dict(zip(after.channels, map(float, mse))),
+                                  "threshold_k_step_factor": options.kstep_floor,
+                                  "k_step_factor": dict(zip(after.channels, map(float, kf))), "above": excess},
+                  "whiteness": white}
+        not_white = white["failed"] if options.white_test else []
+        base_bad = _base_checks(fit, model, options.free)
+        if excess or not_white:
+            unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
+        if failed is not None:
+            unexplained = unexplained or signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
+            unexplained["failed_refit"] = failed
+            reasons.append(f"the best-ranked candidate {failed['name']} could not be fitted (output error "
+                           f"{failed['status']}); its name is not given to the residual")
+        if excess:
+            reasons.append("held-out residual above the noise floor in " + ", ".join(excess))
+        if not_white:
+            reasons.append(f"held-out residual not white in {', '.join(not_white)} (RMS autocorrelation over lags "
+                           f"1-{white['max_lag']} above {white['band']:.2f})")
+        if base_bad:
+            reasons += base_bad
+        if not fit.success:
+            reasons.append(f"the final fit did not converge ({fit.status})")
+        if state.get("budget_hit") or fit.status == "Time_Budget_Reached" or \
+                (failed is not None and failed["status"] == "Time_Budget_Reached"):
+            state["budget_hit"] = True
+            reasons.append("time budget reached before the loop finished")
+        if not reasons and effects and options.fold_intervals and not (deadline_passed(state)):
+            # intervals calibrated for model-form error: widened to the spread across two training folds
+            se_f = fold_spread_se(model, data, fit, sig)
+            se = np.fmax(np.fmax(fit.se_gn, fit.se_hac), np.nan_to_num(se_f, nan=0.0))
+            fit.ci_low, fit.ci_high = fit.estimate - 1.96 * se, fit.estimate + 1.96 * se
+            for a in accepted:
+                for prm in a["parameters"]:
+                    if prm["name"] not in fit.free:
+                        continue
+                    k = fit.free.index(prm["name"])
+                    prm["se_fold_spread"] = float(se_f[k])
+                    prm["ci95"] = [float(fit.ci_low[k]), float(fit.ci_high[k])]
+            _log(log, "identify: intervals widened to the spread across two training folds where larger ("
+                      + ", ".join(f"{n} {v:.3g}" for n, v in zip(fit.free, se_f)) + ")", verbose)
+        if not reasons:
+            verdict = "effect_found" if effects else "no_effect_needed"
+        else:
+            verdict = "unexplained_residual"
+            if effects:
+                partial += [dict(a, label="best partial explanation (not accepted)") for a in accepted]
+                accepted = []
+            unexplained["note"] = "; ".join(reasons)
+    if verdict == "unexplained_residual" and options.discover and not state.get("discovery_done") \
+            and not deadline_passed(state):
+        # discovery beyond the library (ident/discovery.py): a stable generic term, accepted by held-out error;
+        # the model with it (and the library effects accepted before) is judged by the same rules as any other
+        state["discovery_done"] = True
+        ho_cost = float(np.sum(_heldout_mse(after, options)))
         found = discovery_step(model, fit, data, train, hold, sig, ho_cost, options.horizon, options.min_gain,
                                log, verbose, heldout=lambda tab: _heldout_mse(tab, options))
-        unexplained["discovery"] = found["report"]
         if found["accepted"]:
-            verdict = "effect_found"
-            accepted.append(found["entry"])
-            model, fit, after = found["model"], found["fit"], found["table"]
-            left = [c for c, m in zip(after.channels, _heldout_mse(after, options)) if m > options.unexplained_mse]
-            unexplained["note"] = unexplained.get("note", "") + ("; the discovered term leaves residual above the noise floor in " + ", ".join(left)
-                                    if left else "; the discovered term brings every held-out channel to the noise floor")
+            res = _finalize_verdict(data, params, options, log, t0, fit0, found["fit"], found["model"], before,
+                                    found["table"], found["X_ho"], found["R_ho"], hold, sig, train,
+                                    list(effects) + [(found["entry"]["name"], ())], accepted_in + [found["entry"]],
+                                    ranking, collinear, refused, None, state, verbose=verbose)
+            res.unexplained["discovery"] = found["report"]
+            if failed is not None:
+                res.unexplained.setdefault("failed_refit", failed)
+            return res
+        unexplained["discovery"] = found["report"]
+    final = not (state.get("budget_hit") and verdict not in ("effect_found", "no_effect_needed"))
+    reason = "; ".join(reasons)
     pa = model.params
     p_after = params_from_vector(pa, fit.p, model.param_names)
-    _log(log, f"identify: verdict {verdict}; effects {[e for e, _ in effects] or 'none'} "
-              f"({time.time() - t0:.1f} s)", verbose)
-    return IdentResult(verdict, accepted, ranking, collinear, before, after, fit0, fit, p_after, model, unexplained,
-                       sig, train, hold, log, time.time() - t0, refused)
+    _log(log, f"identify: [3/3] verdict {verdict}{'' if final else ' (not final: time budget reached)'}; "
+              f"effects {[a['name'] for a in accepted] or 'none'}"
+              + (f"; best partial explanation (not accepted): {[a['name'] for a in partial]}" if partial else "")
+              + (f"; why: {reason}" if reason else "") + f" ({time.time() - t0:.1f} s)", verbose)
+    res = IdentResult(verdict, accepted, ranking, collinear, before, after, fit0, fit, p_after, model, unexplained,
+                      sig, train, hold, log, time.time() - t0, refused)
+    res.final, res.reason, res.partial, res.unscored, res.checks = final, reason, partial, state.get("unscored", []), checks
+    return res

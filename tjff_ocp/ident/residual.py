@@ -17,7 +17,8 @@ from typing import Sequence
 import numpy as np
 
 from tjff_ocp.ident.data import CHANNEL_DOF, CHANNEL_UNITS, INPUT_COLUMNS, Dataset
-from tjff_ocp.ident.fit import DiscreteModel, discrete_model, estimate_initial_state, smooth_states
+from tjff_ocp.ident.fit import (DiscreteModel, discrete_model, estimate_initial_state, smooth_states,
+                                wrap_output_error)
 from tjff_ocp.model import VehicleModel
 
 __all__ = ["ErrorTable", "error_table", "fit_percent", "autocorrelation", "cross_correlation", "signature",
@@ -55,6 +56,8 @@ class ErrorTable:
     t: np.ndarray
     y: np.ndarray
     y_free: np.ndarray
+    #: per held-out segment, the whitened k-step prediction residual (ny, n - k_steps) (for the whiteness test)
+    r_k: list = None
 
     @property
     def whitened_mse_free(self) -> np.ndarray:
@@ -77,10 +80,10 @@ def error_table(model: VehicleModel, data: Dataset, p: np.ndarray, segments: Seq
 
     Returns the table and, per segment, the free-run states and whitened free-run residuals.
     """
-    dm = discrete_model(model, data.dt, data.output_names, (), p)
+    dm = discrete_model(model, data.dt, data.output_names, (), p, data.input_substeps)
     th = np.zeros(0)
     K = max(1, int(round(horizon / data.dt)))
-    ys, yf, yk_meas, yk, ts, Xs, Rs = [], [], [], [], [], [], []
+    ys, yf, yk_meas, yk, ts, Xs, Rs, rks = [], [], [], [], [], [], [], []
     Ms, Mk = [], []        # measured samples (all, unless the data carry a native-sample mask)
     U_all = dm.model_inputs(data)
     Uh_all = dm.output_inputs(data)
@@ -94,7 +97,7 @@ def error_table(model: VehicleModel, data: Dataset, p: np.ndarray, segments: Seq
         yf.append(Y)
         ts.append(data.t[i0:i1])
         Xs.append(X)
-        Rs.append((Y - Ym) / sigma[:, None])
+        Rs.append(wrap_output_error(Y - Ym, data.output_names) / sigma[:, None])
         Ms.append(data.weights[:, i0:i1] > 0)
         if data.mask is not None:       # compared at each channel's measured samples only
             Rs[-1] = np.where(Ms[-1], Rs[-1], 0.0)
@@ -109,17 +112,22 @@ def error_table(model: VehicleModel, data: Dataset, p: np.ndarray, segments: Seq
             yk.append(dm.outputs(Xk, Uh[:, K:], th))
             yk_meas.append(Ym[:, K:])
             Mk.append(Ms[-1][:, K:])
+            rks.append(wrap_output_error(yk[-1] - yk_meas[-1], data.output_names) / sigma[:, None])
+            if data.mask is not None:
+                rks[-1] = np.where(Mk[-1], rks[-1], 0.0)
     Y, YF, MM = np.hstack(ys), np.hstack(yf), np.hstack(Ms)
-    rm_f = np.array([np.sqrt(np.mean((a[m] - b[m]) ** 2)) for a, b, m in zip(Y, YF, MM)])
+    EF = wrap_output_error(Y - YF, data.output_names)          # yaw compared wrapped
+    rm_f = np.array([np.sqrt(np.mean(e[m] ** 2)) for e, m in zip(EF, MM)])
     fit_f = np.array([fit_percent(a[m], b[m]) for a, b, m in zip(Y, YF, MM)])
     if yk:
         YKm, YK, MK = np.hstack(yk_meas), np.hstack(yk), np.hstack(Mk)
-        rm_k = np.array([np.sqrt(np.mean((a[m] - b[m]) ** 2)) for a, b, m in zip(YKm, YK, MK)])
+        EK = wrap_output_error(YKm - YK, data.output_names)
+        rm_k = np.array([np.sqrt(np.mean(e[m] ** 2)) for e, m in zip(EK, MK)])
         fit_k = np.array([fit_percent(a[m], b[m]) for a, b, m in zip(YKm, YK, MK)])
     else:
         rm_k = fit_k = np.full(len(data.output_names), np.nan)
     tab = ErrorTable(tuple(data.output_names), rm_f, fit_f, rm_k, fit_k, np.asarray(sigma, float), K, K * data.dt,
-                     np.concatenate(ts), Y, YF)
+                     np.concatenate(ts), Y, YF, rks)
     return tab, Xs, Rs
 
 
@@ -195,7 +203,7 @@ def generalized_force_residual(model: VehicleModel, data: Dataset, p: np.ndarray
     nu_s = savgol_filter(Xm[6:12], win, 3, axis=1)
     nud = savgol_filter(Xm[6:12], win, 3, deriv=1, delta=data.dt, axis=1)
     Xm[6:12] = nu_s
-    U = dm.model_inputs(data)[:, i0:i1]
+    U = dm.output_inputs(data)[:, i0:i1]
     f = np.array(model.f_p.map(n)(Xm, U, np.tile(np.asarray(p)[:, None], (1, n))))[6:12]
     Mm = np.array(model.terms["M"](Xm[:, 0]))
     return Mm @ (nud - f)
