@@ -118,13 +118,13 @@ def param_entries(params: VehicleParams) -> tuple[ParamEntry, ...]:
                         "surface_loss_reach")]
     e += [_vec_entry(n, "1", f"tabulated near-surface thrust loss at rotor depth {z:.1f} m", "surface_loss_table", k)
           for k, (n, z) in enumerate(zip(SURFACE_TABLE_PARAMS, SURFACE_TABLE_DEPTHS))]
-    e += _generic_entries(params)
     e += [_vec_entry(f"eta_{i + 1}", "1", f"thrust and torque efficiency of rotor {i + 1}", "rotor_efficiency", i)
           for i in range(4)]
     e += [_vec_entry(f"domega_{i + 1}", "rad/s", f"command offset of rotor {i + 1}", "rotor_command_offset", i)
           for i in range(4)]
     e += [_vec_entry(f"r_imu_{a}", "m", f"accelerometer lever arm, body {a}", "imu_lever_arm", i)
           for i, a in enumerate("xyz")]
+    e += _generic_entries(params)          # last: their number depends on the vehicle file
     if params.rotor_lag is not None:
         e.append(_scalar_entry("tau_rotor", "s", "rotor-speed lag time constant", "rotor_lag"))
     if params.servo_lag is not None:
