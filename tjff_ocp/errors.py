@@ -8,7 +8,14 @@ from __future__ import annotations
 
 
 class TjffError(Exception):
-    """Base class of all errors raised by tjff-ocp for user-facing problems."""
+    """Base class of all errors raised by tjff-ocp for user-facing problems.
+
+    ``exit_code`` is what the command line returns for it: 2 for bad input (the default), 1 for a
+    run that was set up correctly but did not succeed (:class:`SolveError`, :class:`SimulationError`,
+    :class:`BudgetExceeded`).
+    """
+
+    exit_code: int = 2
 
 
 class InputFileError(TjffError):
@@ -55,10 +62,42 @@ class ModelError(TjffError):
 class SimulationError(TjffError):
     """A simulation failed (integrator error, non-finite state)."""
 
+    exit_code = 1
+
 
 class SolveError(TjffError):
     """An optimization (optimal control, trim, fit) did not succeed."""
 
+    exit_code = 1
+
 
 class TrimError(SolveError):
     """No equilibrium exists (or none was found) for the requested condition."""
+
+
+class UsageError(TjffError):
+    """A command-line argument is invalid (out of its range, not finite, inconsistent).
+
+    Parameters
+    ----------
+    option
+        The option, e.g. ``--duration``.
+    message
+        What was expected, ending with ``(got ...)``.
+    """
+
+    def __init__(self, option: str, message: str):
+        self.option = option
+        self.message = message
+        super().__init__(f"{option}: {message}")
+
+
+class OutputExistsError(TjffError):
+    """The output folder holds files a run would replace (and ``--force`` was not given), or the
+    output path cannot be a folder (it is a file, or lies below a file)."""
+
+
+class BudgetExceeded(TjffError):
+    """The wall-clock budget (``--time-budget``) ran out before the run finished."""
+
+    exit_code = 1
