@@ -19,10 +19,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field, PrivateAttr, field_validator, model_validator
 
 from tjff_ocp.errors import SpecError
-from tjff_ocp.yamlio import StrictModel, load_yaml_model
+from tjff_ocp.limits import check, check_samples
+from tjff_ocp.yamlio import StrictModel, load_yaml, validate_data
 
 __all__ = ["SimulationSpec", "load_simulation_spec"]
 
@@ -55,6 +56,15 @@ class ControlSegment(StrictModel):
             raise ValueError("rotor speeds must be >= 0 rad/s")
         return self
 
+    @field_validator("omega")
+    @classmethod
+    def _omega_range(cls, v: Vec4) -> Vec4:
+        for w in v:
+            problem = check("rotor speed", w, "omega")
+            if problem:
+                raise ValueError(problem)
+        return v
+
 
 class SimulationSpec(StrictModel):
     """Schema of a simulation file."""
@@ -64,9 +74,22 @@ class SimulationSpec(StrictModel):
     sample_time: float = Field(gt=0.0)
     initial: InitialState = InitialState()
     controls: list[ControlSegment] = Field(min_length=1)
+    _lines: dict = PrivateAttr(default_factory=dict)
+
+    @field_validator("duration", "sample_time")
+    @classmethod
+    def _range(cls, v: float, info) -> float:  # type: ignore[no-untyped-def]
+        problem = check(info.field_name, v, info.field_name)
+        if problem:
+            raise ValueError(problem)
+        return v
 
     @model_validator(mode="after")
     def _checks(self):  # type: ignore[no-untyped-def]
+        problem = check_samples(self.duration / self.sample_time + 1, f"duration {self.duration:g} s at "
+                                                                      f"sample_time {self.sample_time:g} s")
+        if problem:
+            raise ValueError(problem)
         ts = [c.t for c in self.controls]
         if ts[0] != 0.0:
             raise ValueError("the first control segment must start at t = 0")
@@ -74,7 +97,25 @@ class SimulationSpec(StrictModel):
             raise ValueError("control segment start times must increase")
         if self.sample_time > self.duration:
             raise ValueError("sample_time must not exceed duration")
+        if ts[-1] >= self.duration:
+            raise ValueError(f"the last control segment starts at t = {ts[-1]:g} s, not before the end "
+                             f"(duration {self.duration:g} s)")
         return self
+
+    def check_vehicle(self, params, path: str | Path) -> None:  # type: ignore[no-untyped-def]
+        """Refuse rotor speeds beyond the vehicle's fastest gear by more than 10 % (rpm given as rad/s?).
+
+        Raises
+        ------
+        SpecError
+            naming the control segment.
+        """
+        top = max(params.thruster_water.omega_max, params.thruster_air.omega_max)
+        for i, seg in enumerate(self.controls):
+            if max(seg.omega) > 1.1 * top:
+                raise SpecError(str(path), f"rotor speed {max(seg.omega):g} rad/s is beyond the vehicle's gear "
+                                           f"range (at most {top:g} rad/s); rpm instead of rad/s?",
+                                key=f"controls[{i}].omega", line=self._lines.get(("controls", i, "omega")))
 
     def x0(self, state_names: tuple[str, ...]) -> np.ndarray:
         """Initial state vector (SI, radians) for a model with these state names."""
@@ -104,8 +145,10 @@ class SimulationSpec(StrictModel):
 
 def load_simulation_spec(path: str | Path) -> tuple[SimulationSpec, Path]:
     """Load a simulation spec; returns it and the resolved vehicle-file path."""
-    spec = load_yaml_model(path, SimulationSpec, error=SpecError)
+    data, lines = load_yaml(path, SpecError)
+    spec = validate_data(data, SimulationSpec, path, lines, SpecError)
+    spec._lines = lines
     vehicle = (Path(path).parent / spec.vehicle).resolve()
-    if not vehicle.exists():
-        raise SpecError(str(path), f"vehicle file not found: {vehicle}", key="vehicle")
+    if not vehicle.is_file():
+        raise SpecError(str(path), f"vehicle file not found: {vehicle}", key="vehicle", line=lines.get(("vehicle",)))
     return spec, vehicle

@@ -16,6 +16,8 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from tjff_ocp.errors import SimulationError
+from tjff_ocp.limits import check_samples
 from tjff_ocp.model.vehicle import VehicleModel
 from tjff_ocp.results import write_csv
 
@@ -73,7 +75,7 @@ class SimulationResult:
 
 def simulate(model: VehicleModel, x0: np.ndarray, controls: np.ndarray | ControlLaw, t_grid: np.ndarray,
              interp: str = "zoh", rtol: float = 1e-9, atol: float = 1e-11, p: np.ndarray | None = None,
-             outputs: tuple[str, ...] = ()) -> SimulationResult:
+             outputs: tuple[str, ...] = (), max_nfev: int | None = None) -> SimulationResult:
     """Integrate ``x_dot = f(x, u)`` from ``x0`` over ``t_grid``.
 
     Parameters
@@ -86,6 +88,8 @@ def simulate(model: VehicleModel, x0: np.ndarray, controls: np.ndarray | Control
     rtol, atol : integrator tolerances
     p : optional parameter vector for ``model.f_p``
     outputs : names of model outputs to evaluate along the solution (stored in ``.outputs``)
+    max_nfev : most right-hand-side evaluations before the run stops unsuccessfully (default
+        ``max(200000, 4000 * N)``): absurd inputs end with a named message instead of a hang
 
     Returns
     -------
@@ -99,8 +103,32 @@ def simulate(model: VehicleModel, x0: np.ndarray, controls: np.ndarray | Control
         raise ValueError(f"x0 has {x0.size} entries, the model has {model.nx} states")
     if t_grid.ndim != 1 or t_grid.size < 2 or np.any(np.diff(t_grid) <= 0):
         raise ValueError("t_grid must be a strictly increasing 1-D array of at least 2 times")
-    fun = model.f if p is None else ca.Function("f_fixed", [model.x_sym, model.u_sym],
+    # input guards: stop at once with a named error instead of integrating NaN or for hours
+    if not np.all(np.isfinite(x0)):
+        bad = int(np.flatnonzero(~np.isfinite(x0))[0])
+        raise SimulationError(f"initial state {model.state_names[bad]} = {x0[bad]} is not finite")
+    if not np.all(np.isfinite(t_grid)):
+        raise SimulationError("the time grid is not finite")
+    too_long = check_samples(t_grid.size, f"a time grid of {t_grid.size} points")
+    if too_long:
+        raise SimulationError(too_long)
+    if not callable(controls):
+        Uc0 = np.asarray(controls, dtype=float)
+        if Uc0.size and not np.all(np.isfinite(Uc0)):
+            row, col = (int(v[0]) for v in np.nonzero(~np.isfinite(Uc0)))
+            name = model.input_names[row] if row < len(model.input_names) else f"input {row}"
+            raise SimulationError(f"control {name} = {Uc0[row, col]} at t = {t_grid[min(col, t_grid.size - 1)]:g} s "
+                                  "is not finite")
+    budget = max_nfev if max_nfev is not None else max(200_000, 4_000 * t_grid.size)
+    calls = [0]
+    raw = model.f if p is None else ca.Function("f_fixed", [model.x_sym, model.u_sym],
                                                 [model.f_p(model.x_sym, model.u_sym, np.asarray(p, float))])
+
+    def fun(x, u):  # counts evaluations: a stiff or absurd input stops instead of hanging
+        calls[0] += 1
+        if calls[0] > budget:
+            raise _TooManyEvaluations()
+        return raw(x, u)
 
     N = t_grid.size
     X = np.full((model.nx, N), np.nan)
@@ -109,6 +137,33 @@ def simulate(model: VehicleModel, x0: np.ndarray, controls: np.ndarray | Control
     nfev = 0
     success, message = True, "reached final time"
 
+    try:
+        X, U, nfev, success, message = _integrate(fun, model, x0, controls, t_grid, interp, rtol, atol, X, U)
+    except _TooManyEvaluations:
+        k = int(np.flatnonzero(np.all(np.isfinite(X), axis=0))[-1])
+        success, message = False, (f"stopped after {budget} model evaluations at t = {t_grid[k]:.4g} s (the dynamics "
+                                   "are too stiff for these inputs: absurd rotor speeds or states?)")
+        nfev = calls[0]
+    if success and not np.all(np.isfinite(X)):
+        success, message = False, "state became non-finite"
+    res = SimulationResult(t_grid, X, U, model.state_names, model.state_units, model.input_names,
+                           model.input_units, success, message, nfev)
+    for name in outputs:
+        fo = model.output(name)
+        vals = [np.asarray(fo(X[:, i], U[:, i])).ravel() for i in range(N)]
+        res.outputs[name] = np.array(vals).T
+    return res
+
+
+class _TooManyEvaluations(Exception):
+    """The right-hand-side evaluation budget of :func:`simulate` ran out."""
+
+
+def _integrate(fun, model, x0, controls, t_grid, interp, rtol, atol, X, U):  # type: ignore[no-untyped-def]
+    """The integration loops of :func:`simulate` (fills ``X`` and ``U`` in place)."""
+    N = t_grid.size
+    nfev = 0
+    success, message = True, "reached final time"
     if callable(controls):
         law = controls
 
@@ -154,12 +209,4 @@ def simulate(model: VehicleModel, x0: np.ndarray, controls: np.ndarray | Control
                 success, message = False, f"state became non-finite at t = {t1:.4g} s"
                 break
             X[:, i + 1] = x
-    if success and not np.all(np.isfinite(X)):
-        success, message = False, "state became non-finite"
-    res = SimulationResult(t_grid, X, U, model.state_names, model.state_units, model.input_names,
-                           model.input_units, success, message, nfev)
-    for name in outputs:
-        fo = model.output(name)
-        vals = [np.asarray(fo(X[:, i], U[:, i])).ravel() for i in range(N)]
-        res.outputs[name] = np.array(vals).T
-    return res
+    return X, U, nfev, success, message

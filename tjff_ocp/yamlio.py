@@ -254,7 +254,7 @@ def validate_data(data: Any, model: type[T], path: str | Path, lines: KeyLines |
             if not isinstance(got, (dict, list)):
                 text = repr(got)
                 msg = f"{msg} (got {text if len(text) <= 60 else text[:57] + '...'})"
-        raise error(str(path), msg, key=dotted(loc), line=_line_for(loc, lines)) from None
+        raise error(str(path), msg, key=dotted(loc) if loc else None, line=_line_for(loc, lines)) from None
 
 
 def _data_loc(data: Any, loc: tuple) -> tuple:
