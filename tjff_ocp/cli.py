@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import os
 import signal
 import sys
@@ -182,14 +183,40 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=_run_simulate)
     for name in SUBCOMMAND_MODULES:
         try:
-            module = importlib.import_module(name)
+            module = _import_registration(name)
         except ModuleNotFoundError as exc:
             if exc.name is not None and name.startswith(exc.name):
                 continue  # subpackage not installed in this checkout
             raise
+        if module is None:
+            continue
         module.register(sub)
     _add_common_options(sub)
     return parser
+
+
+def _import_registration(name: str):  # type: ignore[no-untyped-def]
+    """Import a subcommand module without running its package's ``__init__`` (which imports the
+    solvers for its public API): the module itself imports only argparse-level code at the top and
+    its heavy parts when the command runs. Modules outside this package are imported normally.
+    Returns None if the module's file does not exist in this checkout."""
+    if name in sys.modules:
+        return sys.modules[name]
+    parts = name.split(".")
+    if parts[0] != __package__ or len(parts) < 3 or ".".join(parts[:-1]) in sys.modules:
+        return importlib.import_module(name)
+    path = Path(__file__).resolve().parent.joinpath(*parts[1:]).with_suffix(".py")
+    if not path.is_file():
+        return None
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)  # type: ignore[union-attr]
+    except BaseException:
+        del sys.modules[name]
+        raise
+    return module
 
 
 class _Budget:

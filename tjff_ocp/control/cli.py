@@ -10,28 +10,27 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+# numpy, casadi, scipy and python-control are imported when the command runs, so that registering
+# it (every start of the tjff-ocp command line, --help) stays cheap.
+if TYPE_CHECKING:
+    import numpy as np
 
-from tjff_ocp.control.closed_loop import (LinearFeedback, converged, perturbation_tolerance, saturation_bounds,
-                                          simulate_closed_loop)
-from tjff_ocp.control.linearize import format_modes, linearize
-from tjff_ocp.control.lqr import default_max_deviation, design_lqr, weights
-from tjff_ocp.control.spec import ControllerSpec, load_controller_spec
-from tjff_ocp.control.trim import find_trim
-from tjff_ocp.model.vehicle import VehicleModel
-from tjff_ocp.results import write_json
+    from tjff_ocp.control.spec import ControllerSpec
+    from tjff_ocp.model.vehicle import VehicleModel
 
 __all__ = ["register", "run", "design"]
 
 
-def _eigs(values: np.ndarray) -> list[dict[str, float]]:
+def _eigs(values: "np.ndarray") -> list[dict[str, float]]:
+    import numpy as np
+
     return [{"re": float(v.real), "im": float(v.imag)} for v in sorted(np.asarray(values, complex),
                                                                       key=lambda z: (z.real, z.imag))]
 
 
-def design(spec: ControllerSpec, model: VehicleModel, progress: Any = print) -> tuple[dict[str, Any], Any]:
+def design(spec: "ControllerSpec", model: "VehicleModel", progress: Any = print) -> tuple[dict[str, Any], Any]:
     """Run the whole design of a spec: returns (summary dict for lqr.json, closed-loop result or None).
 
     Raises
@@ -39,6 +38,14 @@ def design(spec: ControllerSpec, model: VehicleModel, progress: Any = print) -> 
     TrimError, SolveError
         if no trim exists or the linearization is not stabilizable.
     """
+    import numpy as np
+
+    from tjff_ocp.control.closed_loop import (LinearFeedback, converged, perturbation_tolerance,
+                                              saturation_bounds, simulate_closed_loop)
+    from tjff_ocp.control.linearize import format_modes, linearize
+    from tjff_ocp.control.lqr import default_max_deviation, design_lqr, weights
+    from tjff_ocp.control.trim import find_trim
+
     trim = find_trim(model, spec.trim.condition(model.params.z_surface))
     progress(trim.summary())
     sys = linearize(model, trim)
@@ -101,8 +108,12 @@ def design(spec: ControllerSpec, model: VehicleModel, progress: Any = print) -> 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``linearize``: returns 0 on success, 1 if the closed loop did not converge."""
+    from tjff_ocp.control.spec import load_controller_spec
+    from tjff_ocp.outdir import OUTPUT_NAMES, check_out_dir
+    from tjff_ocp.results import write_json
+
+    out_dir = check_out_dir(args.out, OUTPUT_NAMES["linearize"], getattr(args, "force", False))
     spec, model = load_controller_spec(args.spec)
-    out_dir = Path(args.out)
     summary, res = design(spec, model)
     summary["spec"] = str(Path(args.spec))
     path = write_json(out_dir / "lqr.json", summary)
@@ -117,7 +128,10 @@ def run(args: argparse.Namespace) -> int:
 
 def register(subparsers: Any) -> None:
     """Add the ``linearize`` subcommand."""
-    p = subparsers.add_parser("linearize", help="trim, exact linearization, modes and LQR from a controller YAML spec")
+    p = subparsers.add_parser("linearize", help="trim, exact linearization, modes and LQR from a controller YAML spec",
+                              description="Find the trim of a controller YAML file, linearize the model exactly "
+                                          "about it, design an LQR and check the nonlinear closed loop.")
     p.add_argument("spec", help="controller YAML file (e.g. problems/hover_underwater.yaml)")
     p.add_argument("--out", required=True, help="output directory (lqr.json, closed_loop.csv)")
+    p.add_argument("--force", action="store_true", help="replace lqr.json / closed_loop.csv already in --out")
     p.set_defaults(func=run)

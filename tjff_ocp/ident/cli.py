@@ -5,11 +5,15 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
+from tjff_ocp.errors import DataError, UsageError
+from tjff_ocp.limits import argtype
 
-from tjff_ocp.errors import DataError
+__all__ = ["register", "load_data", "SYNTH_EFFECTS"]
 
-__all__ = ["register", "load_data"]
+#: The effect names of ``synth --effect`` (``tjff_ocp.ident.synth.EFFECTS``, repeated here so that
+#: ``--help`` does not import the simulator; tests/cli/test_help.py checks they agree).
+SYNTH_EFFECTS = ("current", "rotor_lag", "servo_lag", "cg_offset", "buoyancy", "coupled_damping", "inflow_loss",
+                 "surface_loss", "cg_height", "wave")
 
 
 def load_data(path: str, verbose: bool = True):
@@ -33,9 +37,9 @@ def _run_identify(args: argparse.Namespace) -> int:
     from tjff_ocp.ident.report import write_report
     from tjff_ocp.params import load_vehicle
 
-    out = Path(args.out)
-    if (out / "report.json").exists():
-        raise DataError(str(out), "already holds a report.json; refusing to overwrite it (choose another --out)")
+    from tjff_ocp.outdir import OUTPUT_NAMES, check_out_dir
+
+    out = check_out_dir(args.out, OUTPUT_NAMES["identify"], getattr(args, "force", False))
     ds = load_data(args.data)
     ds, sigma = _prepare(ds, args.fit_rate)
     params = load_vehicle(args.vehicle)
@@ -55,15 +59,18 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     from tjff_ocp.params import load_vehicle
     from tjff_ocp.results import write_json
 
+    from tjff_ocp.outdir import OUTPUT_NAMES, check_out_dir
+
+    out = check_out_dir(args.out, OUTPUT_NAMES["evaluate"], getattr(args, "force", False))
     ds = load_data(args.data)
+    if args.horizon > ds.t[-1] - ds.t[0]:
+        raise DataError(str(args.data), f"--horizon {args.horizon:g} s is longer than the record "
+                                        f"({ds.t[-1] - ds.t[0]:.3g} s)")
     ds, sigma = _prepare(ds, args.fit_rate)
     model = build_model(load_vehicle(args.vehicle))
     segs = [(0, ds.n)]
     tab, _, _ = error_table(model, ds, model.p_nominal, segs, sigma, args.horizon)
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    if (out / "errors.json").exists():
-        raise DataError(str(out), "already holds errors.json; refusing to overwrite it")
     write_error_csv(out / "errors.csv", tab)
     write_json(out / "errors.json", {"data": str(args.data), "vehicle": str(args.vehicle), "errors": tab.as_dict()})
     for c, a, b in zip(tab.channels, tab.rmse_free, tab.fit_free):
@@ -77,6 +84,16 @@ def _run_synth(args: argparse.Namespace) -> int:
     from tjff_ocp.params import load_vehicle
     from tjff_ocp.results import write_json
 
+    from tjff_ocp.limits import check_samples
+    from tjff_ocp.outdir import check_out_file
+
+    check_out_file(args.out, (".truth.json",), getattr(args, "force", False))
+    too_long = check_samples(args.duration * args.rate, f"--duration {args.duration:g} s at --rate {args.rate:g} Hz")
+    if too_long:
+        raise UsageError("--duration", too_long)
+    if args.duration * args.rate < 50:
+        raise UsageError("--duration", f"--duration {args.duration:g} s at --rate {args.rate:g} Hz gives "
+                                       f"{args.duration * args.rate:.0f} samples; identification needs at least 50")
     effects = dict(parse_effect(e) for e in (args.effect or []))
     cfg = SynthConfig(duration=args.duration, rate=args.rate, effects=effects, profile=args.profile,
                       sensors=args.sensors, noise_scale=args.noise, seed=args.seed)
@@ -93,35 +110,55 @@ def _run_synth(args: argparse.Namespace) -> int:
 
 def register(subparsers) -> None:
     """Add ``identify``, ``evaluate`` and ``synth`` to the ``tjff-ocp`` command line."""
-    p = subparsers.add_parser("identify", help="trace the effect a model lacks from measured data")
-    p.add_argument("data", help="DATA.csv or DATA.ulg")
-    p.add_argument("--out", required=True, help="output directory")
+    p = subparsers.add_parser("identify", help="trace the effect a model lacks from measured data",
+                              description="Trace the effect the nominal model lacks from a measured record: "
+                                          "refit nominal parameters, rank candidate effects on held-out data, "
+                                          "write a report and an augmented vehicle file.")
+    p.add_argument("data", help="DATA.csv (identification CSV, SI units, radians) or DATA.ulg (PX4 ULog)")
+    p.add_argument("--out", required=True, help="output folder (report.json, report.md, error tables, plots)")
     p.add_argument("--vehicle", default=None, help="nominal vehicle file (default: the shipped one)")
     p.add_argument("--fit", default="", help="comma-separated nominal parameters to refit (default: "
                                              "Kt_water,Kq_water,dL_surge,dL_sway,dL_heave,dL_yaw)")
-    p.add_argument("--holdout", type=float, default=0.3, help="held-out fraction at the end of the record")
-    p.add_argument("--max-effects", type=int, default=3)
-    p.add_argument("--fit-rate", type=float, default=25.0, help="rate [Hz] the data are decimated to for fitting")
+    p.add_argument("--holdout", type=argtype("holdout"), default=0.3,
+                   help="held-out fraction at the end of the record (0 .. 0.9, default 0.3)")
+    p.add_argument("--max-effects", type=argtype("max_effects"), default=3,
+                   help="most effects added to the model (0 .. 20, default 3)")
+    p.add_argument("--fit-rate", type=argtype("fit_rate"), default=25.0,
+                   help="rate [Hz] the data are decimated to for fitting (0.5 .. 1000, default 25)")
     p.set_defaults(func=_run_identify)
 
-    p = subparsers.add_parser("evaluate", help="error table of a vehicle file on a data set")
-    p.add_argument("data")
-    p.add_argument("--vehicle", required=True)
-    p.add_argument("--out", required=True)
-    p.add_argument("--horizon", type=float, default=0.5, help="k-step prediction horizon [s]")
-    p.add_argument("--fit-rate", type=float, default=25.0)
+    p = subparsers.add_parser("evaluate", help="error table of a vehicle file on a data set",
+                              description="Error table of a vehicle file on a measured record: per output "
+                                          "channel the RMSE (in the channel's unit) and the fit [%] of the "
+                                          "k-step-ahead prediction, written to errors.csv and errors.json.")
+    p.add_argument("data", help="DATA.csv (identification CSV, SI units, radians) or DATA.ulg (PX4 ULog)")
+    p.add_argument("--vehicle", required=True, help="vehicle YAML file to evaluate, e.g. problems/vehicles/tjff.yaml")
+    p.add_argument("--out", required=True, help="output folder (errors.csv, errors.json)")
+    p.add_argument("--horizon", type=argtype("horizon"), default=0.5,
+                   help="k-step prediction horizon [s] (> 0 .. 60, default 0.5)")
+    p.add_argument("--fit-rate", type=argtype("fit_rate"), default=25.0,
+                   help="rate [Hz] the data are decimated to (0.5 .. 1000, default 25)")
     p.set_defaults(func=_run_evaluate)
 
-    p = subparsers.add_parser("synth", help="synthetic data with injected effects")
-    p.add_argument("--effect", action="append", help="NAME[=V1,V2,...] (SI); repeatable")
-    p.add_argument("--out", required=True, help="DATA.csv to write")
-    p.add_argument("--duration", type=float, default=20.0)
-    p.add_argument("--rate", type=float, default=50.0)
+    EFFECTS = SYNTH_EFFECTS
+    p = subparsers.add_parser("synth", help="synthetic data with injected effects",
+                              description="Simulate the vehicle under closed-loop multisine excitation with "
+                                          "injected effects and write noisy measurements (the identification "
+                                          f"CSV format). Effects: {', '.join(EFFECTS)}.")
+    p.add_argument("--effect", action="append", metavar="NAME[=V1,V2,...]",
+                   help=f"inject an effect (values in SI units; default values without '='); repeatable. "
+                        f"NAME is one of: {', '.join(EFFECTS)}")
+    p.add_argument("--out", required=True, help="DATA.csv to write (and DATA.csv.truth.json)")
+    p.add_argument("--duration", type=argtype("duration"), default=20.0, help="record length [s] (> 0 .. 3600, "
+                                                                              "default 20)")
+    p.add_argument("--rate", type=argtype("rate"), default=50.0, help="sample rate [Hz] (0.1 .. 10000, default 50)")
     p.add_argument("--profile", default="deep", choices=("deep", "near_surface", "through_surface"),
                    help="depth profile: deep (~1 m), near_surface (rotors 0.05-0.3 m deep), through_surface "
                         "(depth reference oscillating across the surface: rotors leave and re-enter the water)")
     p.add_argument("--sensors", default="full_state", choices=("full_state", "imu_depth"))
-    p.add_argument("--noise", type=float, default=1.0, help="noise scale")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--vehicle", default=None)
+    p.add_argument("--noise", type=argtype("noise_scale"), default=1.0,
+                   help="noise scale (x the nominal sensor noise; 0 .. 100, default 1)")
+    p.add_argument("--seed", type=argtype("seed"), default=0, help="random seed (integer 0 .. 2^32-1, default 0)")
+    p.add_argument("--vehicle", default=None, help="vehicle file (default: the shipped one)")
+    p.add_argument("--force", action="store_true", help="replace DATA.csv and its .truth.json if they exist")
     p.set_defaults(func=_run_synth)

@@ -67,7 +67,7 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "fit-thruster", help="fit thrust and torque curves (eqs. 30-31) to bench data (paper section 5.1)",
         description="Identify T(omega) and Q(omega) of one propulsion unit from a throttle-step bench "
-                    "recording: zero-phase low-pass filter, steady segments, quadratic fits with 95%% "
+                    "recording: zero-phase low-pass filter, steady segments, quadratic fits with 95 % "
                     "confidence intervals, MAPE (eq. 34) for throttle up and down. The bench CSV format "
                     "is documented in docs/thruster_identification.md.")
     p.add_argument("bench", metavar="BENCH.csv", help="bench recording (columns t [s], omega [rad/s], "
