@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 from tjff_ocp.errors import InputFileError, SpecError
 
-__all__ = ["StrictModel", "load_yaml", "load_yaml_model", "validate_data", "KeyLines", "read_text_file",
+__all__ = ["StrictModel", "check_key_path", "load_yaml", "load_yaml_model", "validate_data", "KeyLines", "read_text_file",
            "parse_yaml_text", "MAX_YAML_BYTES", "MAX_DEPTH", "MAX_NODES"]
 
 #: Largest YAML file read [bytes] (maneuver, vehicle and spec files are a few kB).
@@ -327,3 +327,79 @@ def load_yaml_model(path: str | Path, model: type[T], error: type[InputFileError
     """
     data, lines = load_yaml(path, error)
     return validate_data(data, model, path, lines, error, context)
+
+
+def _field_paths(model: Any, prefix: str = "", depth: int = 0) -> list[str]:
+    """Every dotted key path a schema accepts (lists as ``[0]``), for the nearest-path hint."""
+    out: list[str] = []
+    fields = getattr(model, "model_fields", None)
+    if not fields or depth > 6:
+        return out
+    for name, info in fields.items():
+        path = f"{prefix}.{name}" if prefix else name
+        out.append(path)
+        inner = _inner_model(info.annotation)
+        if inner is not None:
+            sub = f"{path}[0]" if _is_list(info.annotation) else path
+            out += _field_paths(inner, sub, depth + 1)
+    return out
+
+
+def _is_list(ann: Any) -> bool:
+    origin = getattr(ann, "__origin__", None)
+    if origin in (list, tuple):
+        return True
+    return any(_is_list(a) for a in getattr(ann, "__args__", ()) or () if a is not type(None))
+
+
+def _is_free_dict(ann: Any) -> bool:
+    """Whether the annotation is a ``dict[str, ...]`` of free keys (solver options, weights)."""
+    if getattr(ann, "__origin__", None) is dict:
+        return True
+    return any(_is_free_dict(a) for a in getattr(ann, "__args__", ()) or ())
+
+
+def check_key_path(model: type[BaseModel], parts: list, where: str, text: str,
+                   error: type[InputFileError] = SpecError) -> None:
+    """Check that a ``--set`` key path exists in the schema ``model``; name the nearest valid path.
+
+    ``parts`` are the path's keys (str) and list indices or item names (int or str after a list).
+
+    Raises
+    ------
+    InputFileError
+        (of class ``error``) naming the first part that does not exist and the nearest valid path.
+    """
+    import difflib
+
+    current: Any = model
+    in_list = False
+    canon = ""
+    for i, part in enumerate(parts):
+        if in_list:  # an index or an item name
+            in_list = False
+            canon += "[0]"
+            continue
+        fields = getattr(current, "model_fields", None)
+        if fields is None:
+            return  # a free mapping or a value: the schema validation judges the rest
+        if not isinstance(part, str) or part not in fields:
+            so_far = dotted(tuple(parts[:i])) if i else ""
+            valid = _field_paths(model)
+            wanted = f"{canon}.{part}" if canon else str(part)
+            close = difflib.get_close_matches(wanted, valid, n=1, cutoff=0.6)
+            hint = f"; nearest valid path: {close[0]}" if close else f"; valid keys here: {', '.join(fields)}"
+            raise error(where, f"--set {text}: no key {part!r} in {so_far or 'the file'}{hint}",
+                        key=dotted(tuple(parts[:i + 1])))
+        canon = f"{canon}.{part}" if canon else part
+        ann = fields[part].annotation
+        if _is_free_dict(ann) and _inner_model(ann) is None:
+            return
+        inner = _inner_model(ann)
+        in_list = _is_list(ann)
+        if inner is None:
+            if i < len(parts) - 1 and not in_list:
+                raise error(where, f"--set {text}: {dotted(tuple(parts[:i + 1]))} is a value, it has no sub-keys",
+                            key=dotted(tuple(parts[:i + 2])))
+            return
+        current = inner

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from tjff_ocp.errors import SpecError, TjffError
+from tjff_ocp.limits import argtype
 
 __all__ = ["register", "run"]
 
@@ -36,17 +37,48 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="NLP solver (overrides solver.name; same as --set solver.name=...): ipopt (default) or "
                         "fatrop (structure-exploiting, stage-wise layout, radau only)")
     p.add_argument("--quiet", action="store_true", help="no solver iteration log")
+    p.add_argument("--force", action="store_true", help="replace result files already in --out (default: refuse)")
+    p.add_argument("--time-budget", type=argtype("time_budget"), default=None, metavar="SECONDS",
+                   help="wall-clock budget [s] of the solve: IPOPT's max_wall_time (unless solver.ipopt sets "
+                        "it); the best iterate is written and the run exits 1 if it ran out")
     p.set_defaults(func=run)
     return p
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run ``solve``; returns the exit code (0 solved, 1 not solved, 2 bad input)."""
+    """Run ``solve``; returns the exit code (0 solved, 1 not solved, 2 bad input, 130 interrupted)."""
     try:
         return _run(args)
     except TjffError as err:
-        print(f"tjff-ocp solve: error: {err}", file=sys.stderr)
-        return 2
+        print(f"tjff-ocp solve: error: {' '.join(str(err).split())}", file=sys.stderr)
+        return err.exit_code
+
+
+def _load_warm_start(path: str, spec, model):  # type: ignore[no-untyped-def]
+    """Load a warm-start file and check it matches the problem's phases and sizes."""
+    import zipfile
+
+    from tjff_ocp.ocp.solution import load_solution
+
+    try:
+        warm = load_solution(path)
+    except (KeyError, ValueError, TypeError, IndexError, zipfile.BadZipFile, EOFError) as exc:
+        raise SpecError(path, f"--warm-start: not a complete tjff-ocp solution file ({type(exc).__name__}: "
+                              f"{str(exc).strip()[:80]})") from None
+    names = [p.name for p in spec.phases]
+    got = [p.name for p in warm.phases]
+    if got != names:
+        raise SpecError(path, f"--warm-start has {len(got)} phase(s) {got}; the problem has {len(names)}: {names}")
+    for ph in warm.phases:
+        x, u = ph.x, ph.u
+        if x.ndim != 2 or x.shape[0] != model.nx or u.ndim != 2 or u.shape[0] != model.nu or x.shape[1] < 2:
+            raise SpecError(path, f"--warm-start phase {ph.name!r}: arrays x {x.shape}, u {u.shape}; expected "
+                                  f"({model.nx}, n) states and ({model.nu}, n) inputs")
+        import numpy as np
+
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u))):
+            raise SpecError(path, f"--warm-start phase {ph.name!r}: holds NaN or inf values")
+    return warm
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -57,22 +89,22 @@ def _run(args: argparse.Namespace) -> int:
         return 0
     if not args.spec:
         raise SpecError("<command line>", "give a maneuver file (SPEC.yaml) or --schema")
+    _watch_sigint()
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp.maneuver import build_problem
     from tjff_ocp.ocp.output import write_outputs
-    from tjff_ocp.ocp.solution import load_solution
     from tjff_ocp.ocp.solve import solve
+    from tjff_ocp.outdir import OUTPUT_NAMES, check_out_dir
     from tjff_ocp.params import load_vehicle
 
     spec_path = Path(args.spec)
     overrides = list(args.set) + ([f"solver.name={args.solver}"] if getattr(args, "solver", None) else [])
+    out = check_out_dir(Path(args.out) if args.out else Path("out") / spec_path.stem, OUTPUT_NAMES["solve"],
+                        getattr(args, "force", False))
     spec, vehicle_path = load_maneuver(spec_path, overrides)
-    out = Path(args.out) if args.out else Path("out") / spec_path.stem
-    if out.exists() and not out.is_dir():
-        raise SpecError(str(out), "--out must be a directory (a file of that name exists; not overwriting it)")
-    warm = load_solution(args.warm_start) if args.warm_start else None
     params = load_vehicle(vehicle_path)
     model = build_model(params)
+    warm = _load_warm_start(args.warm_start, spec, model) if args.warm_start else None
     try:
         built = build_problem(spec, model, params)
     except (ValueError, KeyError) as exc:
@@ -81,18 +113,58 @@ def _run(args: argparse.Namespace) -> int:
     print(f"tjff-ocp solve {spec_path}: {len(spec.phases)} phases "
           f"({', '.join(f'{p.name}/{p.medium}' for p in spec.phases)}), {built.method}, "
           f"vehicle {vehicle_path.name}, solver {spec.solver.name}", file=sys.stderr, flush=True)
+    ipopt_options = dict(spec.solver.ipopt)
+    fatrop_options = dict(spec.solver.fatrop)
+    budget = getattr(args, "time_budget", None)
+    if budget is not None:
+        ipopt_options.setdefault("max_wall_time", float(budget))
+        if spec.solver.name == "fatrop":
+            fatrop_options.setdefault("max_iter", 10_000)  # FATROP has no wall-time option: the hard stop below
     t0 = time.perf_counter()
-    sol = solve(built.problem, built.method, guess=spec.solver.guess, warm_start=warm,
-                ipopt_options=dict(spec.solver.ipopt), solver=spec.solver.name,
-                fatrop_options=dict(spec.solver.fatrop), resim_tol=t.resim_tol, refine=t.refine,
-                max_refinements=t.max_refinements, verbose=not args.quiet)
+    from tjff_ocp.cli import time_budget
+
+    with time_budget(None if budget is None else 2.0 * budget + 60.0):  # the hard stop (refinements, FATROP)
+        sol = solve(built.problem, built.method, guess=spec.solver.guess, warm_start=warm,
+                    ipopt_options=ipopt_options, solver=spec.solver.name,
+                    fatrop_options=fatrop_options, resim_tol=t.resim_tol, refine=t.refine,
+                    max_refinements=t.max_refinements, verbose=not args.quiet)
     wall = time.perf_counter() - t0
+    # CasADi turns Ctrl-C inside IPOPT into the status NonIpopt_Exception_Thrown: say "interrupted"
+    interrupted = str(getattr(sol, "ipopt_status", "")) == "NonIpopt_Exception_Thrown" and _sigint_seen()
     extra = {"spec": str(spec_path), "vehicle": str(vehicle_path), "overrides": overrides,
              "solver": spec.solver.name,
              "warm_start": args.warm_start, "wall_time_s": wall,
              "media": {p.name: p.medium for p in spec.phases}}
+    if interrupted:
+        extra.update(interrupted=True, status="interrupted")
     files = write_outputs(sol, out, model, params, extra, spec.outputs.samples_per_interval, spec.outputs.plots)
+    if interrupted:
+        print(f"tjff-ocp solve: interrupted (Ctrl-C) after {wall:.1f} s; the last iterate is in {out}/solution.npz "
+              "(not a solution)", file=sys.stderr)
+        return 130
     print(sol.report(), file=sys.stderr)
     print(f"wrote {len(files)} files to {out}/ (summary.json, trajectory.csv, solution.npz"
           f"{', plots' if spec.outputs.plots else ''}); wall time {wall:.1f} s", file=sys.stderr)
     return 0 if sol.success else 1
+
+
+_SIGINT = {"seen": False}
+
+
+def _sigint_seen() -> bool:
+    """Whether Ctrl-C was pressed since :func:`_watch_sigint` was installed."""
+    return _SIGINT["seen"]
+
+
+def _watch_sigint() -> None:
+    """Record Ctrl-C (and keep Python's KeyboardInterrupt, which CasADi uses to stop IPOPT)."""
+    import signal
+
+    def handler(signum, frame):  # type: ignore[no-untyped-def]
+        _SIGINT["seen"] = True
+        raise KeyboardInterrupt
+
+    try:
+        signal.signal(signal.SIGINT, handler)
+    except ValueError:  # not the main thread
+        pass

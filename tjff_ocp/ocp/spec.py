@@ -20,11 +20,10 @@ import math
 from pathlib import Path
 from typing import Any, Literal, Union
 
-import yaml
 from pydantic import Field, field_validator, model_validator
 
 from tjff_ocp.errors import SpecError
-from tjff_ocp.yamlio import StrictModel, dotted, load_yaml, validate_data
+from tjff_ocp.yamlio import StrictModel, check_key_path, dotted, load_yaml, parse_yaml_text, validate_data
 
 __all__ = ["Range", "PointSpec", "PhaseSpec", "ObjectiveSpec", "TranscriptionSpec", "SolverSpec",
            "OutputsSpec", "ManeuverSpec", "load_maneuver", "json_schema", "apply_overrides"]
@@ -273,6 +272,22 @@ class SolverSpec(StrictModel):
             return {"name": data}
         return data
 
+    @field_validator("ipopt", mode="before")
+    @classmethod
+    def _ipopt_options(cls, v: Any) -> Any:
+        if isinstance(v, dict):  # names, types and ranges from IPOPT's own option list
+            from tjff_ocp.solver_options import check_ipopt_options
+            check_ipopt_options(v)
+        return v
+
+    @field_validator("fatrop", mode="before")
+    @classmethod
+    def _fatrop_options(cls, v: Any) -> Any:
+        if isinstance(v, dict) and v:  # FATROP itself says which names it knows
+            from tjff_ocp.solver_options import check_fatrop_options
+            check_fatrop_options(v)
+        return v
+
 
 class OutputsSpec(StrictModel):
     """What the CLI writes besides summary.json and the solution file."""
@@ -351,16 +366,24 @@ def _set_path(data: Any, path: str, value: Any, where: str) -> None:
             cur = cur[part]
 
 
-def apply_overrides(data: Any, overrides: list[str], where: str) -> Any:
-    """Apply ``key.path=value`` overrides (values parsed as YAML) to parsed data (a copy)."""
+def apply_overrides(data: Any, overrides: list[str], where: str, model: Any = None) -> Any:
+    """Apply ``key.path=value`` overrides (values parsed as YAML) to parsed data (a copy).
+
+    With ``model`` (a schema), a key path the schema does not have is an error naming the nearest
+    valid path.
+    """
     data = copy.deepcopy(data)
     for item in overrides or []:
         if "=" not in item:
             raise SpecError(where, f"--set expects key.path=value (got {item!r})")
         key, text = item.split("=", 1)
+        if model is not None:
+            parts = [int(t) if t.lstrip("-").isdigit() else t
+                     for t in key.strip().replace("[", ".").replace("]", "").split(".") if t]
+            check_key_path(model, parts, where, item)
         try:
-            value = yaml.safe_load(text) if text.strip() else None
-        except yaml.YAMLError:
+            value = parse_yaml_text(text, f"--set {key.strip()}")[0] if text.strip() else None
+        except SpecError:
             value = text
         _set_path(data, key.strip(), value, where)
     return data
@@ -377,7 +400,7 @@ def load_maneuver(path: str | Path, overrides: list[str] | None = None) -> tuple
     path = Path(path)
     data, lines = load_yaml(path, SpecError)
     if overrides:
-        data = apply_overrides(data, overrides, str(path))
+        data = apply_overrides(data, overrides, str(path), ManeuverSpec)
     spec = validate_data(data, ManeuverSpec, path, lines, SpecError)
     vehicle = Path(spec.vehicle)
     if not vehicle.is_absolute():
