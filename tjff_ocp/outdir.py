@@ -59,8 +59,8 @@ def check_out_dir(out: str | Path, names: tuple[str, ...] | list[str], force: bo
         existing = [n for n in names if (out / n).exists()]
         if existing:
             more = f" and {len(existing) - 1} more result file(s)" if len(existing) > 1 else ""
-            raise OutputExistsError(f"{out / existing[0]}: exists{more}; pass --force to replace the results in "
-                                    f"{out}, or choose another {option}")
+            raise OutputExistsError(f"{out / existing[0]}: exists{more}; refusing to replace results without "
+                                    f"--force (or choose another {option})")
     return out
 
 
@@ -82,5 +82,6 @@ def check_out_file(path: str | Path, companions: tuple[str, ...] = (), force: bo
     if not force:
         for p in (path, *(Path(str(path) + c) for c in companions)):
             if p.exists():
-                raise OutputExistsError(f"{p}: exists; pass --force to replace it, or choose another {option}")
+                raise OutputExistsError(f"{p}: exists; refusing to replace it without --force (or choose another "
+                                        f"{option})")
     return path

@@ -119,6 +119,15 @@ class RigidBodySpec(StrictModel):
     r_b: _q("m", "vector", length=3)  # type: ignore[valid-type]
     volume: _q("m^3", positive=True)  # type: ignore[valid-type]
 
+    @field_validator("mass")
+    @classmethod
+    def _mass_range(cls, v: _Quantity) -> _Quantity:
+        from tjff_ocp.limits import check
+        problem = check("mass", v.value, "mass")
+        if problem:
+            raise ValueError(problem)
+        return v
+
 
 class HullSpec(StrictModel):
     height: _q("m", positive=True)  # type: ignore[valid-type]
@@ -175,8 +184,9 @@ class ThrustersSpec(StrictModel):
     @field_validator("spin")
     @classmethod
     def _spin(cls, v: _Quantity) -> _Quantity:
-        if v.unit != "1" or not (isinstance(v.value, list) and len(v.value) == 4 and all(s in (1, -1) for s in v.value)):
-            raise ValueError("spin must be {value: [4 entries of +1 or -1], unit: '1'}")
+        if v.unit != "1" or not (isinstance(v.value, list) and len(v.value) == 4 and
+                                 all(type(s) is int and s in (1, -1) for s in v.value)):  # True == 1: no booleans
+            raise ValueError(f"spin must be {{value: [4 integers, each +1 or -1], unit: '1'}} (got {v.value!r})"[:160])
         return v
 
 

@@ -16,13 +16,56 @@ SYNTH_EFFECTS = ("current", "rotor_lag", "servo_lag", "cg_offset", "buoyancy", "
                  "surface_loss", "cg_height", "wave")
 
 
-def load_data(path: str, verbose: bool = True):
-    """Load a CSV or ULog record as a :class:`~tjff_ocp.ident.data.Dataset`."""
+def load_data(path: str, verbose: bool = True, params=None):  # type: ignore[no-untyped-def]
+    """Load a CSV or ULog record as a :class:`~tjff_ocp.ident.data.Dataset` and refuse data whose
+    units do not fit the header (see :func:`check_units`)."""
     from tjff_ocp.ident.data import read_data_csv
     if str(path).lower().endswith(".ulg"):
         from tjff_ocp.ident.ulog import read_ulog
-        return read_ulog(path)
-    return read_data_csv(path, verbose=verbose)
+        ds = read_ulog(path)
+    else:
+        ds = read_data_csv(path, verbose=verbose)
+    check_units(ds, params)
+    return ds
+
+
+#: Longest sample interval of a record usable for identification [s] (20 "seconds" are ms).
+MAX_SAMPLE_INTERVAL = 1.0
+
+
+def check_units(ds, params=None) -> None:  # type: ignore[no-untyped-def]
+    """Refuse a record whose numbers do not fit its header's units.
+
+    - a median sample interval above :data:`MAX_SAMPLE_INTERVAL` (time in ms under ``[s]``);
+    - rotor speeds beyond the vehicle's fastest gear by more than 50 % (rpm under ``[rad/s]`` are
+      9.55 times too large);
+    - an output channel that never changes (a stuck sensor).
+
+    Raises
+    ------
+    DataError
+        naming the file, the column and what was expected.
+    """
+    import numpy as np
+
+    from tjff_ocp.params import load_vehicle
+
+    dt = float(np.median(np.diff(ds.t)))
+    if dt > MAX_SAMPLE_INTERVAL:
+        raise DataError(ds.source, f"median sample interval {dt:.4g} s; expected at most {MAX_SAMPLE_INTERVAL:g} s "
+                                   "(time in ms under a [s] header?)", key="t")
+    params = params if params is not None else load_vehicle()
+    top = max(params.thruster_water.omega_max, params.thruster_air.omega_max)
+    w = ds.inputs[:4]
+    if np.max(np.abs(w)) > 1.5 * top:
+        i = int(np.argmax(np.max(np.abs(w), axis=1)))
+        raise DataError(ds.source, f"rotor speed up to {np.max(np.abs(w[i])):.6g} rad/s, beyond the vehicle's gear "
+                                   f"range (at most {top:g} rad/s); rpm under a [rad/s] header? (divide by 9.549)",
+                        key=f"omega_{i + 1}")
+    for k, name in enumerate(ds.output_names):
+        if np.ptp(ds.outputs[k]) == 0.0:
+            raise DataError(ds.source, f"the {name} channel is constant ({ds.outputs[k][0]:.6g}) over the whole record: "
+                                       "a stuck sensor? remove the column or fix the record", key=name)
 
 
 def _prepare(ds, fit_rate: float):
@@ -40,9 +83,9 @@ def _run_identify(args: argparse.Namespace) -> int:
     from tjff_ocp.outdir import OUTPUT_NAMES, check_out_dir
 
     out = check_out_dir(args.out, OUTPUT_NAMES["identify"], getattr(args, "force", False))
-    ds = load_data(args.data)
-    ds, sigma = _prepare(ds, args.fit_rate)
     params = load_vehicle(args.vehicle)
+    ds = load_data(args.data, params=params)
+    ds, sigma = _prepare(ds, args.fit_rate)
     free = tuple(s for s in args.fit.split(",") if s) if args.fit else DEFAULT_FREE
     opts = IdentOptions(free=free, holdout=args.holdout, max_effects=args.max_effects)
     res = identify(ds, params, opts, sigma=sigma, verbose=True)
@@ -62,12 +105,13 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     from tjff_ocp.outdir import OUTPUT_NAMES, check_out_dir
 
     out = check_out_dir(args.out, OUTPUT_NAMES["evaluate"], getattr(args, "force", False))
-    ds = load_data(args.data)
+    params = load_vehicle(args.vehicle)
+    ds = load_data(args.data, params=params)
     if args.horizon > ds.t[-1] - ds.t[0]:
         raise DataError(str(args.data), f"--horizon {args.horizon:g} s is longer than the record "
                                         f"({ds.t[-1] - ds.t[0]:.3g} s)")
     ds, sigma = _prepare(ds, args.fit_rate)
-    model = build_model(load_vehicle(args.vehicle))
+    model = build_model(params)
     segs = [(0, ds.n)]
     tab, _, _ = error_table(model, ds, model.p_nominal, segs, sigma, args.horizon)
     out.mkdir(parents=True, exist_ok=True)

@@ -161,7 +161,8 @@ def read_data_csv(path: str | Path, verbose: bool = True) -> Dataset:
     p = Path(path)
     if not p.is_file():
         raise DataError(path, "file not found")
-    lines = p.read_text().splitlines()
+    from tjff_ocp.yamlio import read_text_file
+    lines = read_text_file(p, DataError, kind="data CSV (or give a .ulg name for a ULog)").splitlines()
     if not lines:
         raise DataError(path, "empty file; expected a header row and samples")
     names, units = _parse_header(path, lines[0])

@@ -55,7 +55,8 @@ def read_ulog(path: str | Path, rate: float = 50.0, omega_max: float = 50.0) -> 
     try:
         ulog = ULog(path)
     except Exception as err:  # pyulog raises bare exceptions on corrupt files
-        raise DataError(path, f"not a readable ULog file ({err})") from None
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0][:120]
+        raise DataError(path, f"not a ULog file, or a corrupt one ({first})") from None
     topics = {d.name: d for d in ulog.data_list}
 
     def series(topic: str, fields: list[str], required: bool = True):
@@ -68,7 +69,13 @@ def read_ulog(path: str | Path, rate: float = 50.0, omega_max: float = 50.0) -> 
         for f in fields:
             if f not in d:
                 raise DataError(path, f"field '{f}' missing in topic '{topic}'", key=f"{topic}.{f}")
-        return d["timestamp"] * 1e-6, np.array([d[f] for f in fields], float)
+        ts = d["timestamp"] * 1e-6
+        back = np.flatnonzero(np.diff(ts) < 0)
+        if back.size:  # a corrupt or reset clock: refuse rather than resample garbage
+            k = int(back[0]) + 1
+            raise DataError(path, f"time goes backwards in topic '{topic}' at sample {k} "
+                                  f"({ts[k - 1]:.6g} s then {ts[k]:.6g} s)", key=f"{topic}.timestamp")
+        return ts, np.array([d[f] for f in fields], float)
 
     t_att, q = series("vehicle_attitude", [f"q[{i}]" for i in range(4)])
     t_rate, w = series("vehicle_angular_velocity", [f"xyz[{i}]" for i in range(3)])
@@ -86,6 +93,10 @@ def read_ulog(path: str | Path, rate: float = 50.0, omega_max: float = 50.0) -> 
     t1 = min(s[-1] for s in spans)
     if t1 - t0 < 1.0:
         raise DataError(path, f"topics overlap for only {max(t1 - t0, 0):.2f} s; need at least 1 s")
+    from tjff_ocp.limits import check_samples
+    too_long = check_samples((t1 - t0) * rate, f"the topics' common span of {t1 - t0:.4g} s at {rate:g} Hz")
+    if too_long:
+        raise DataError(path, too_long + " (a corrupt timestamp?)")
     t = np.arange(t0, t1, 1.0 / rate)
     phi, theta, psi = _quat_to_euler(q)
     cols = {"t": t - t0, "phi": np.interp(t, t_att, phi), "theta": np.interp(t, t_att, theta),

@@ -18,7 +18,7 @@ import copy
 import json
 import math
 from pathlib import Path
-from typing import Any, Literal, Union
+from typing import Annotated, Any, Literal, Union
 
 from pydantic import Field, field_validator, model_validator
 
@@ -162,9 +162,9 @@ class DurationSpec(StrictModel):
 class GuessSpec(StrictModel):
     """Initial-guess hints of a phase (optional)."""
 
-    omega: float | None = Field(None, description="rotor speed guess [rad/s] (all rotors)")
-    beta_deg: list[float] | None = Field(None, min_length=4, max_length=4,
-                                         description="tilt guess [deg] (constant over the phase)")
+    omega: float | None = Field(None, ge=0, le=5000, description="rotor speed guess [rad/s] (all rotors)")
+    beta_deg: list[Annotated[float, Field(ge=-180, le=180)]] | None = Field(
+        None, min_length=4, max_length=4, description="tilt guess [deg] (constant over the phase)")
     depth: list[float] | None = Field(None, min_length=2, max_length=2,
                                       description="depth guess [m] at the phase start and end (linear between)")
 
@@ -183,8 +183,8 @@ class PhaseSpec(StrictModel):
     tilt_min_deg: float | None = Field(None, ge=-180, le=180, description="tilt lower bound [deg] (default: vehicle)")
     tilt_max_deg: float | None = Field(None, ge=-180, le=180, description="tilt upper bound [deg] (default: vehicle)")
     tilt_rate_max_deg_s: float | None = Field(None, gt=0, description="tilt rate bound [deg/s] (default: vehicle)")
-    tilt_target_deg: list[float] | None = Field(None, min_length=4, max_length=4,
-                                                description="tilt angles to reach at the phase end [deg]")
+    tilt_target_deg: list[Annotated[float, Field(ge=-180, le=180)]] | None = Field(
+        None, min_length=4, max_length=4, description="tilt angles to reach at the phase end [deg]")
     roll_max_deg: float = Field(45.0, gt=0, lt=90, description="|roll| bound along the phase [deg]")
     pitch_max_deg: float = Field(45.0, gt=0, lt=90, description="|pitch| bound along the phase [deg] (< 90)")
     depth: Range | None = Field(None, description="bounds on the depth of the body origin [m] along the phase")
@@ -381,6 +381,9 @@ def apply_overrides(data: Any, overrides: list[str], where: str, model: Any = No
             parts = [int(t) if t.lstrip("-").isdigit() else t
                      for t in key.strip().replace("[", ".").replace("]", "").split(".") if t]
             check_key_path(model, parts, where, item)
+        if text.lstrip().startswith(("!", "&", "*")):
+            raise SpecError(where, f"--set {item}: tags, anchors and aliases are not allowed in values "
+                                   "(quote the value for a plain string)", key=key.strip())
         try:
             value = parse_yaml_text(text, f"--set {key.strip()}")[0] if text.strip() else None
         except SpecError:

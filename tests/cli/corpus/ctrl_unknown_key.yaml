@@ -1,0 +1,4 @@
+vehicle: ../../../problems/vehicles/tjff.yaml
+trim:
+  mode: hover_water
+  depht: 1.0

@@ -1,0 +1,3 @@
+vehicle: vehicles/tjff.yaml
+duration: &d
+  x: *d

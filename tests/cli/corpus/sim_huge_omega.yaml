@@ -1,0 +1,5 @@
+vehicle: ../../../problems/vehicles/tjff.yaml
+duration: 1.0
+sample_time: 0.02
+controls:
+  - {t: 0.0, omega: [1.0e6, 1.0e6, 1.0e6, 1.0e6]}

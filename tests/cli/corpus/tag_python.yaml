@@ -1,0 +1,2 @@
+vehicle: !!python/name:os.system
+duration: 1
