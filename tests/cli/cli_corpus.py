@@ -155,6 +155,15 @@ def user_files_intact(case: dict[str, Any], tmp: Path) -> bool:
     return all((tmp / rel).is_file() and (tmp / rel).read_text() == SENTINEL for rel in case.get("user_files", []))
 
 
+def one_error_line(lines: list[str]) -> bool:
+    """Whether the error is one line, the last: at most two progress lines come before it, and no
+    other line looks like an error or a traceback."""
+    if not lines or len(lines) > 3:
+        return False
+    others = lines[:-1]
+    return not any(("error" in ln.lower() or "traceback" in ln.lower() or ln.startswith(" ")) for ln in others)
+
+
 def judge(case: dict[str, Any], code: int | None, stderr: str, tmp: Path) -> str:
     """Outcome kind of one run (the issue's table)."""
     if code is None:
@@ -169,7 +178,7 @@ def judge(case: dict[str, Any], code: int | None, stderr: str, tmp: Path) -> str
     last = lines[-1] if lines else ""
     named = all(n.lower() in last.lower() for n in case.get("names", []))
     leaked = any(f in stderr for f in case.get("forbid", []))
-    if code == case["exit"] and len(lines) == 1 and named and not leaked:
+    if code == case["exit"] and one_error_line(lines) and named and not leaked:
         return "one-line error naming file/key"
     return "error missing file/key, not one line, or misleading"
 

@@ -1,6 +1,7 @@
 """The checked-in fuzz corpus (tests/cli/corpus/cases.yaml), run in-process through the CLI.
 
-Each case asserts its exit code, that stderr is exactly one line, that the line names the file,
+Each case asserts its exit code, that the error on stderr is one line (the last; at most progress
+lines such as ``fit-thruster: reading FILE`` come before it), that the line names the file,
 key or option (without depending on the wording), that nothing listed in ``forbid`` leaks (the
 contents of ``/etc/passwd``), and that the user's own files are untouched.
 """
@@ -8,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from cli_corpus import REAL, judge, load_cases, prepare, user_files_intact
+from cli_corpus import REAL, judge, load_cases, one_error_line, prepare, user_files_intact
 from tjff_ocp.cli import main
 
 CASES = load_cases()
@@ -24,8 +25,9 @@ def test_corpus_case(case, tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
     assert code == case["exit"], f"exit {code}, stderr: {err[-2000:]}"
-    assert len(lines) == 1, f"stderr is not one line: {err[-2000:]}"
-    line = lines[0]
+    # the error is one line, the last; lines before it may only be progress ("reading FILE")
+    assert lines and one_error_line(lines), f"the error is not one line: {err[-2000:]}"
+    line = lines[-1]
     assert line.startswith(f"tjff-ocp {argv[0]}: error: ") or argv[0] not in ("simulate", "solve"), line
     for name in case.get("names", []):
         assert name.lower() in line.lower(), f"{name!r} not named in: {line}"

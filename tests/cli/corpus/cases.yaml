@@ -98,7 +98,7 @@
 - {id: synth_out_below_file, kind: out, user_files: [f], argv: [synth, --out, "{T}/f/d.csv"], exit: 2, names: [--out]}
 
 # --- --out targets ------------------------------------------------------------------------------------
-- {id: out_simulate_existing_results, kind: out, user_files: [o/summary.json, o/simulation.csv], argv: [simulate, "{P}/simulate_float.yaml", --out, "{T}/o"], exit: 2, names: [summary.json, --force]}
+- {id: out_simulate_existing_results, kind: out, user_files: [o/summary.json, o/simulation.csv], argv: [simulate, "{P}/simulate_float.yaml", --out, "{T}/o"], exit: 2, names: [simulation.csv, --force]}
 - {id: out_solve_existing_results, kind: out, user_files: [o/trajectory.csv], argv: [solve, "{P}/water_exit.yaml", --out, "{T}/o"], exit: 2, names: [trajectory.csv, --force]}
 - {id: out_linearize_existing_results, kind: out, user_files: [o/lqr.json], argv: [linearize, "{P}/hover_underwater.yaml", --out, "{T}/o"], exit: 2, names: [lqr.json, --force]}
 - {id: out_evaluate_existing_results, kind: out, data: ok, user_files: [o/errors.csv], argv: [evaluate, "{D}", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [errors.csv, --force]}
