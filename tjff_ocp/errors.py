@@ -34,13 +34,20 @@ class InputFileError(TjffError):
     """
 
     def __init__(self, path: str, message: str, key: str | None = None, line: int | None = None):
-        self.path = str(path)
-        self.key = key
+        self.path = _printable(str(path))
+        self.key = None if key is None else _printable(str(key))
         self.line = line
-        self.message = message
+        self.message = _printable(str(message))
         where = self.path if line is None else f"{self.path}:{line}"
-        text = f"{where}: {key}: {message}" if key else f"{where}: {message}"
+        text = f"{where}: {self.key}: {self.message}" if self.key else f"{where}: {self.message}"
         super().__init__(text)
+
+
+def _printable(text: str) -> str:
+    """One line: control characters (a newline in a key, a NUL in a path) as escapes."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 class ParameterFileError(InputFileError):

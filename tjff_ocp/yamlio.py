@@ -28,7 +28,7 @@ MAX_YAML_BYTES = 2_000_000
 #: Deepest nesting of mappings/sequences accepted.
 MAX_DEPTH = 64
 #: Most nodes a document may expand to once aliases are followed (the shipped files have < 2000).
-MAX_NODES = 100_000
+MAX_NODES = 50_000
 #: Largest text (CSV) file read by :func:`read_text_file` [bytes].
 MAX_TEXT_BYTES = 2_000_000_000
 
@@ -142,13 +142,32 @@ class _DuplicateKey(Exception):
         self.path, self.line = path, line
 
 
+def _expanded_size(node: yaml.Node, memo: dict[int, int]) -> int:
+    """Number of nodes once every alias is followed (memoized: linear in the file's size)."""
+    key = id(node)
+    if key in memo:
+        return memo[key]
+    if isinstance(node, yaml.MappingNode):
+        n = 1 + sum(_expanded_size(k, memo) + _expanded_size(v, memo) for k, v in node.value)
+    elif isinstance(node, yaml.SequenceNode):
+        n = 1 + sum(_expanded_size(v, memo) for v in node.value)
+    else:
+        n = 1
+    memo[key] = n
+    return n
+
+
+_SCALAR_LOADER = yaml.SafeLoader("")
+
+
 def _scalar(node: yaml.ScalarNode) -> Any:
     """Resolve a scalar with the safe loader's implicit typing (int, float, bool, null, str)."""
-    loader = yaml.SafeLoader("")
+    loader = _SCALAR_LOADER  # one loader for every scalar (creating one costs more than the scalar)
     try:
         return loader.construct_object(node, deep=True)
     finally:
-        loader.dispose()
+        loader.constructed_objects.clear()
+        loader.recursive_objects.clear()
 
 
 def dotted(path: tuple) -> str:
@@ -192,25 +211,35 @@ def parse_yaml_text(text: str, where: str = "<text>", error: type[InputFileError
         nesting or a duplicate key.
     """
     lines: KeyLines = {}
-    loader = _BoundedLoader(text)
+    loader = None
     try:
+        loader = _BoundedLoader(text)  # the reader refuses control characters here
         node = loader.get_single_node()
         if node is None:
             return None, lines
+        size = _expanded_size(node, {})
+        if size > MAX_NODES:
+            raise _Refused(f"aliases expand to {size:.3g} nodes, more than {MAX_NODES} (an alias bomb?)",
+                           node.start_mark.line + 1)
         data = _construct(node, (), lines, [MAX_NODES])
     except _Refused as exc:
         raise error(where, exc.message, line=exc.line) from None
     except _DuplicateKey as exc:
         raise error(where, "duplicate key", key=dotted(exc.path), line=exc.line) from None
+    except yaml.reader.ReaderError as exc:
+        line = text.count("\n", 0, exc.position) + 1
+        raise error(where, f"not a text file: control character #x{exc.character:04x} at character {exc.position}",
+                    line=line) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = mark.line + 1 if mark is not None else None
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise error(where, f"not valid YAML: {problem}", line=line) from None
+        raise error(where, f"not valid YAML: {' '.join(str(problem).split())}", line=line) from None
     except RecursionError:
         raise error(where, f"nesting too deep (at most {MAX_DEPTH} levels)") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
     return data, lines
 
 
