@@ -142,7 +142,7 @@ def _run_synth(args: argparse.Namespace) -> int:
     cfg = SynthConfig(duration=args.duration, rate=args.rate, effects=effects, profile=args.profile,
                       sensors=args.sensors, noise_scale=args.noise, seed=args.seed)
     res = synthesize(cfg, load_vehicle(args.vehicle), verbose=True)
-    path = write_data_csv(args.out, res.data)
+    path = write_data_csv(args.out, res.data, overwrite=getattr(args, "force", False))
     truth_path = Path(str(path) + ".truth.json")
     write_json(truth_path, {"effects": {k: list(v) for k, v in effects.items()}, "equivalent_values": res.truth,
                             "noise_sigma": res.noise_sigma, "config": {"duration": cfg.duration, "rate": cfg.rate,

@@ -1,0 +1,143 @@
+"""The one error path of ``tjff-ocp``: help, version, exit codes, the last-resort handler, Ctrl-C,
+the wall-clock budget and the output-folder guard."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tjff_ocp import cli
+from tjff_ocp.cli import EXAMPLES, build_parser, main
+from tjff_ocp.outdir import OUTPUT_NAMES
+
+ROOT = Path(__file__).resolve().parents[2]
+COMMANDS = ("simulate", "solve", "linearize", "identify", "evaluate", "synth", "fit-thruster")
+ENV = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_every_help_names_format_units_and_an_example(command, capsys):
+    assert main([command, "--help"]) == 0
+    text = capsys.readouterr().out
+    assert "example:" in text and f"tjff-ocp {command} " in text.split("example:")[1]
+    assert "--time-budget" in text
+    assert "%%" not in text
+    assert any(u in text for u in ("[s]", "[rad/s]", "[m]", "[Hz]", "rad/s", " s)"))  # units named
+    if command != "fit-thruster" and command != "synth":
+        assert "--force" in text
+
+
+def test_synth_help_lists_its_effects_and_they_match_the_simulator(capsys):
+    from tjff_ocp.ident.cli import SYNTH_EFFECTS
+    from tjff_ocp.ident.synth import EFFECTS
+
+    assert tuple(EFFECTS) == SYNTH_EFFECTS
+    main(["synth", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert all(e in text for e in EFFECTS)
+
+
+def test_examples_cover_every_command():
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    assert set(COMMANDS) <= set(sub.choices) and set(COMMANDS) <= set(EXAMPLES)
+
+
+def test_version(capsys):
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.startswith("tjff-ocp ")
+
+
+def test_help_imports_no_solver():
+    code = ("import sys, contextlib, io\nfrom tjff_ocp.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    for c in ('--help', 'solve --help', 'linearize --help', 'identify --help', 'fit-thruster --help'):\n"
+            "        assert main(c.split()) == 0\n"
+            "print(sorted(m for m in ('casadi', 'scipy', 'control', 'matplotlib') if m in sys.modules))\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "[]"
+
+
+def test_argument_errors_are_one_line(capsys):
+    assert main(["synth", "--out", "x.csv", "--duration", "abc"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("tjff-ocp synth: error:") and "--duration" in err[0]
+    assert main(["no-such-command"]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_unexpected_error_is_one_line_with_a_saved_traceback(monkeypatch, capsys, tmp_path):
+    def boom(args):  # type: ignore[no-untyped-def]
+        raise ZeroDivisionError("a bug")
+
+    parser = build_parser()
+    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+    sub = next(a for a in parser._actions if a.dest == "command")
+    sub.choices["simulate"].set_defaults(func=boom)
+    out = tmp_path / "o"
+    out.mkdir()
+    assert main(["simulate", "x.yaml", "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "internal error: ZeroDivisionError: a bug" in err[0]
+    log = Path(err[0].split("traceback saved in ")[1].split(" (please")[0])
+    assert log.parent == out and "Traceback" in log.read_text() and "boom" in log.read_text()
+
+
+def test_error_types_give_their_exit_codes(monkeypatch, capsys):
+    from tjff_ocp.errors import SimulationError, SpecError
+
+    parser = build_parser()
+    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+    sub = next(a for a in parser._actions if a.dest == "command").choices["simulate"]
+    for exc, code in ((SpecError("f.yaml", "bad", key="k", line=3), 2), (SimulationError("diverged"), 1),
+                      (KeyboardInterrupt(), 130)):
+        def raise_it(args, exc=exc):  # type: ignore[no-untyped-def]
+            raise exc
+        sub.set_defaults(func=raise_it)
+        assert main(["simulate", "x.yaml", "--out", "o"]) == code
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1
+    assert err[0] == "tjff-ocp simulate: interrupted"
+
+
+def test_time_budget_stops_a_run_with_one_line(tmp_path):
+    # in a subprocess: the budget may stop the run in the middle of an import
+    spec = ROOT / "problems" / "simulate_float.yaml"
+    p = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", "simulate", str(spec), "--out", str(tmp_path / "o"),
+                        "--time-budget", "0.3"], capture_output=True, text=True, env=ENV, timeout=120)
+    assert p.returncode == 1, p.stderr
+    err = [ln for ln in p.stderr.strip().splitlines() if ln]
+    assert "--time-budget" in err[-1] and "0.3 s" in err[-1] and "Traceback" not in p.stderr
+
+
+def test_ctrl_c_during_start_up_says_interrupted(tmp_path):
+    p = subprocess.Popen([sys.executable, "-m", "tjff_ocp.cli", "simulate", str(ROOT / "problems" / "simulate_float.yaml"),
+                          "--out", str(tmp_path / "o")], stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                         env=ENV)
+    time.sleep(1.5)  # importing the model and the solvers
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    lines = [ln for ln in err.strip().splitlines() if ln]
+    assert lines[-1].endswith("interrupted") and "Traceback" not in err and len(lines) <= 2
+
+
+def test_force_replaces_and_the_outputs_are_the_stated_ones(tmp_path, capsys):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")
+    (out / "notes.txt").write_text("mine")
+    spec = ROOT / "problems" / "simulate_float.yaml"
+    assert main(["simulate", str(spec), "--out", str(out)]) == 2
+    assert (out / "summary.json").read_text() == "{}"
+    assert main(["simulate", str(spec), "--out", str(out), "--force"]) == 0
+    assert json.loads((out / "summary.json").read_text())["status"] == "success"
+    assert (out / "notes.txt").read_text() == "mine"
+    written = {p.name for p in out.iterdir()} - {"notes.txt"}
+    assert written == set(OUTPUT_NAMES["simulate"])
