@@ -234,7 +234,7 @@ class SearchSpec(StrictModel):
 class ClosedLoopSpec(StrictModel):
     """Nonlinear closed-loop check from a perturbed initial state."""
 
-    duration: float = Field(20.0, gt=0.0, description="[s] simulated time")
+    duration: float = Field(20.0, gt=0.0, le=3600.0, description="[s] simulated time (at most an hour)")
     perturbation: dict[str, float] = Field(default_factory=dict,
                                            description="initial deviation from trim (SI, or *_deg, *_deg_s)")
     settle_fraction: float = Field(0.05, gt=0.0, le=1.0,
