@@ -7,6 +7,7 @@ counts by outcome, as in the issue's table::
 
     python3 tests/cli/cli_corpus.py                      # this checkout
     python3 tests/cli/cli_corpus.py --against /work/main # another checkout (its tjff_ocp first on the path)
+    python3 tests/cli/cli_corpus.py --in-process         # this checkout, in one process (fast)
 """
 from __future__ import annotations
 
@@ -183,7 +184,25 @@ def judge(case: dict[str, Any], code: int | None, stderr: str, tmp: Path) -> str
     return "error missing file/key, not one line, or misleading"
 
 
-def _run_all(against: Path, timeout: float) -> None:
+def _in_process(argv: list[str], cwd: Path) -> tuple[int, str]:
+    """Run ``tjff_ocp.cli.main`` of this checkout in this process; returns (exit code, stderr)."""
+    import contextlib
+    import io
+
+    from tjff_ocp.cli import main
+
+    err, out = io.StringIO(), io.StringIO()
+    old = os.getcwd()
+    os.chdir(cwd)
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+            code = main(argv)
+    finally:
+        os.chdir(old)
+    return code, err.getvalue()
+
+
+def _run_all(against: Path, timeout: float, in_process: bool = False) -> None:
     import tempfile
 
     env = dict(os.environ, PYTHONPATH=str(against), MPLBACKEND="Agg")
@@ -194,17 +213,22 @@ def _run_all(against: Path, timeout: float) -> None:
         for case in cases:
             tmp = Path(td) / case["id"]
             argv = prepare(case, tmp)
-            try:
-                p = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", *argv], capture_output=True, text=True,
-                                   timeout=timeout, env=env, cwd=tmp)
-                code, err = p.returncode, p.stderr
-            except subprocess.TimeoutExpired as exc:
-                code, err = None, (exc.stderr or b"").decode(errors="replace") if isinstance(exc.stderr, bytes) else ""
+            if in_process:
+                code, err = _in_process(argv, tmp)
+            else:
+                try:
+                    p = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", *argv], capture_output=True, text=True,
+                                       timeout=timeout, env=env, cwd=tmp)
+                    code, err = p.returncode, p.stderr
+                except subprocess.TimeoutExpired as exc:
+                    code = None
+                    err = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else (exc.stderr or "")
             kind = judge(case, code, err, tmp)
             counts.setdefault(kind, []).append(case["id"])
             last = (err.strip().splitlines() or [""])[-1][:150]
             print(f"{case['id']:38s} {kind:28s} rc={code} | {last}", flush=True)
-    print(f"\n{len(cases)} cases against {against} in {time.time() - t0:.0f} s (timeout {timeout:g} s)\n")
+    how = "in-process" if in_process else f"subprocesses, timeout {timeout:g} s"
+    print(f"\n{len(cases)} cases against {against} in {time.time() - t0:.0f} s ({how})\n")
     print("| outcome | count |\n|---|---|")
     for kind, ids in sorted(counts.items(), key=lambda kv: -len(kv[1])):
         print(f"| {kind} | {len(ids)} |")
@@ -214,5 +238,12 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--against", default=str(ROOT), help="checkout whose tjff_ocp to run (default: this one)")
     ap.add_argument("--timeout", type=float, default=90.0, help="seconds before a case counts as a hang")
+    ap.add_argument("--in-process", action="store_true",
+                    help="call this checkout's tjff_ocp.cli.main directly (fast; no hang detection)")
     a = ap.parse_args()
-    _run_all(Path(a.against), a.timeout)
+    if a.in_process and Path(a.against).resolve() != ROOT:
+        ap.error("--in-process runs this checkout only")
+    if a.in_process:
+        sys.path.insert(0, str(ROOT))
+        os.environ.setdefault("MPLBACKEND", "Agg")
+    _run_all(Path(a.against), a.timeout, a.in_process)
