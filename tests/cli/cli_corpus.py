@@ -202,12 +202,12 @@ def _in_process(argv: list[str], cwd: Path) -> tuple[int, str]:
     return code, err.getvalue()
 
 
-def _run_all(against: Path, timeout: float, in_process: bool = False) -> None:
+def _run_all(against: Path, timeout: float, in_process: bool = False, start: int = 0, stop: int | None = None) -> None:
     import tempfile
 
     env = dict(os.environ, PYTHONPATH=str(against), MPLBACKEND="Agg")
     counts: dict[str, list[str]] = {}
-    cases = [c for c in load_cases() if not (c.get("needs_real") and not REAL.is_dir())]
+    cases = [c for c in load_cases() if not (c.get("needs_real") and not REAL.is_dir())][start:stop]
     t0 = time.time()
     with tempfile.TemporaryDirectory() as td:
         for case in cases:
@@ -240,10 +240,12 @@ if __name__ == "__main__":
     ap.add_argument("--timeout", type=float, default=90.0, help="seconds before a case counts as a hang")
     ap.add_argument("--in-process", action="store_true",
                     help="call this checkout's tjff_ocp.cli.main directly (fast; no hang detection)")
+    ap.add_argument("--start", type=int, default=0, help="first case (index) to run, to split a slow run")
+    ap.add_argument("--stop", type=int, default=None, help="run cases before this index only")
     a = ap.parse_args()
     if a.in_process and Path(a.against).resolve() != ROOT:
         ap.error("--in-process runs this checkout only")
     if a.in_process:
         sys.path.insert(0, str(ROOT))
         os.environ.setdefault("MPLBACKEND", "Agg")
-    _run_all(Path(a.against), a.timeout, a.in_process)
+    _run_all(Path(a.against), a.timeout, a.in_process, a.start, a.stop)
