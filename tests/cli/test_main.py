@@ -141,3 +141,25 @@ def test_force_replaces_and_the_outputs_are_the_stated_ones(tmp_path, capsys):
     assert (out / "notes.txt").read_text() == "mine"
     written = {p.name for p in out.iterdir()} - {"notes.txt"}
     assert written == set(OUTPUT_NAMES["simulate"])
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_a_solve_keeps_the_iterate_and_says_interrupted(tmp_path):
+    out = tmp_path / "o"
+    p = subprocess.Popen([sys.executable, "-m", "tjff_ocp.cli", "solve", str(ROOT / "problems" / "water_exit.yaml"),
+                          "--out", str(out)], stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=ENV)
+    deadline = time.time() + 300
+    log = ""
+    while time.time() < deadline:  # wait for IPOPT's first iterations on stdout
+        line = p.stdout.readline()
+        log += line
+        if line.lstrip().startswith("5 ") or "iter    objective" in log and log.count("\n") > 20:
+            break
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 130, err
+    assert err.strip().splitlines()[-1].startswith("tjff-ocp solve: interrupted") and "Traceback" not in err
+    assert "NonIpopt_Exception_Thrown" not in err.strip().splitlines()[-1]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["interrupted"] is True
+    assert (out / "solution.npz").stat().st_size > 1000
