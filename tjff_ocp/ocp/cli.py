@@ -116,10 +116,8 @@ def _run(args: argparse.Namespace) -> int:
     ipopt_options = dict(spec.solver.ipopt)
     fatrop_options = dict(spec.solver.fatrop)
     budget = getattr(args, "time_budget", None)
-    if budget is not None:
+    if budget is not None:  # FATROP has no wall-time option: the hard stop below covers it
         ipopt_options.setdefault("max_wall_time", float(budget))
-        if spec.solver.name == "fatrop":
-            fatrop_options.setdefault("max_iter", 10_000)  # FATROP has no wall-time option: the hard stop below
     t0 = time.perf_counter()
     from tjff_ocp.cli import time_budget
 
