@@ -42,8 +42,18 @@ def read_csv(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     """Read a CSV written by :func:`write_csv`: returns ``(columns, units)``.
 
     Numeric columns become float arrays, others stay arrays of str.
+
+    Raises
+    ------
+    tjff_ocp.errors.DataError
+        if the file is missing, binary or has no header row.
     """
-    lines = Path(path).read_text().splitlines()
+    from tjff_ocp.errors import DataError
+    from tjff_ocp.yamlio import read_text_file
+
+    lines = read_text_file(path, DataError, kind="CSV").splitlines()
+    if not lines:
+        raise DataError(str(path), "empty file; expected a header row 'name [unit],...'")
     header = lines[0].split(",")
     names, units = [], {}
     for h in header:

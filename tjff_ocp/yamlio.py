@@ -417,6 +417,8 @@ def check_key_path(model: type[BaseModel], parts: list, where: str, text: str,
             valid = _field_paths(model)
             wanted = f"{canon}.{part}" if canon else str(part)
             close = difflib.get_close_matches(wanted, valid, n=1, cutoff=0.6)
+            if close and canon and close[0].startswith(canon + "."):  # in the user's own spelling
+                close = [f"{so_far}.{close[0][len(canon) + 1:]}"]
             hint = f"; nearest valid path: {close[0]}" if close else f"; valid keys here: {', '.join(fields)}"
             raise error(where, f"--set {text}: no key {part!r} in {so_far or 'the file'}{hint}",
                         key=dotted(tuple(parts[:i + 1])))
