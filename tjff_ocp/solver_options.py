@@ -48,8 +48,22 @@ def _fmt(v: Any) -> str:
     return text if len(text) <= 40 else text[:37] + "..."
 
 
-def check_ipopt_options(options: dict[str, Any]) -> None:
-    """Check names, types and ranges of IPOPT options.
+def _numeric_text(value: Any, integer: bool) -> Any:
+    """``"1e-6"`` (YAML 1.1 reads exponents without a dot as text) as the number it means."""
+    if not isinstance(value, str):
+        return value
+    try:
+        v = float(value)
+    except ValueError:
+        return value
+    if integer and v.is_integer():
+        return int(v)
+    return v
+
+
+def check_ipopt_options(options: dict[str, Any]) -> dict[str, Any]:
+    """Check names, types and ranges of IPOPT options; returns them with numbers written as text
+    (``tol: 1e-6``) converted.
 
     Raises
     ------
@@ -57,6 +71,8 @@ def check_ipopt_options(options: dict[str, Any]) -> None:
         naming the first bad option and what it expects.
     """
     table = ipopt_table()
+    options = {k: (_numeric_text(v, table[k]["type"] == "integer") if k in table and table[k]["type"] != "string"
+                   else v) for k, v in options.items()}
     for name, value in options.items():
         spec = table.get(name)
         if spec is None:
@@ -84,16 +100,19 @@ def check_ipopt_options(options: dict[str, Any]) -> None:
         if hi is not None and (v > hi or (spec.get("upper_strict") and v == hi)):
             raise ValueError(f"IPOPT option {name!r} must be {'<' if spec.get('upper_strict') else '<='} {hi:g} "
                              f"(got {_fmt(value)})")
+    return options
 
 
-def check_fatrop_options(options: dict[str, Any]) -> None:
-    """Check FATROP option values' types, then ask FATROP whether it knows every name.
+def check_fatrop_options(options: dict[str, Any]) -> dict[str, Any]:
+    """Check FATROP option values' types, then ask FATROP whether it knows every name; returns the
+    options with numbers written as text converted.
 
     Raises
     ------
     ValueError
         naming the first bad option.
     """
+    options = {k: _numeric_text(v, k in _FATROP_INT) for k, v in options.items()}
     for name, value in options.items():
         if name in _FATROP_INT and (isinstance(value, bool) or not isinstance(value, int)):
             raise ValueError(f"FATROP option {name!r} takes an integer (got {_fmt(value)})")
@@ -104,6 +123,7 @@ def check_fatrop_options(options: dict[str, Any]) -> None:
     unknown = _fatrop_unknown(tuple(sorted((k, type(v).__name__) for k, v in options.items())), options)
     if unknown:
         raise ValueError(f"unknown FATROP option {unknown!r}")
+    return options
 
 
 def _fatrop_unknown(_key: tuple, options: dict[str, Any]) -> str | None:

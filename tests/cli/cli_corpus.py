@@ -7,7 +7,7 @@ counts by outcome, as in the issue's table::
 
     python3 tests/cli/cli_corpus.py                      # this checkout
     python3 tests/cli/cli_corpus.py --against /work/main # another checkout (its tjff_ocp first on the path)
-    python3 tests/cli/cli_corpus.py --in-process         # this checkout, in one process (fast)
+    python3 tests/cli/cli_corpus.py --in-process         # in one process (fast; also with --against)
 """
 from __future__ import annotations
 
@@ -184,20 +184,46 @@ def judge(case: dict[str, Any], code: int | None, stderr: str, tmp: Path) -> str
     return "error missing file/key, not one line, or misleading"
 
 
-def _in_process(argv: list[str], cwd: Path) -> tuple[int, str]:
-    """Run ``tjff_ocp.cli.main`` of this checkout in this process; returns (exit code, stderr)."""
+class _CaseTimeout(BaseException):
+    """The per-case alarm of the in-process runner."""
+
+
+def _in_process(argv: list[str], cwd: Path, timeout: float) -> tuple[int | None, str]:
+    """Run ``tjff_ocp.cli.main`` (of the checkout first on ``sys.path``) in this process.
+
+    Returns (exit code, stderr); the code is None if the case ran past ``timeout`` (a hang). An
+    exception escaping ``main`` is reported as the traceback the console script would print.
+    """
     import contextlib
     import io
+    import signal
+    import traceback
 
     from tjff_ocp.cli import main
+
+    def alarm(signum, frame):  # type: ignore[no-untyped-def]
+        raise _CaseTimeout()
 
     err, out = io.StringIO(), io.StringIO()
     old = os.getcwd()
     os.chdir(cwd)
+    previous = signal.signal(signal.SIGALRM, alarm)
+    signal.setitimer(signal.ITIMER_REAL, timeout)
+    code: int | None
     try:
         with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
-            code = main(argv)
+            try:
+                code = main(argv)
+            except SystemExit as exc:
+                code = exc.code if isinstance(exc.code, int) else 1
+            except _CaseTimeout:
+                code = None
+            except BaseException:  # noqa: BLE001 - what the console script would print
+                err.write(traceback.format_exc())
+                code = 1
     finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
         os.chdir(old)
     return code, err.getvalue()
 
@@ -214,7 +240,7 @@ def _run_all(against: Path, timeout: float, in_process: bool = False, start: int
             tmp = Path(td) / case["id"]
             argv = prepare(case, tmp)
             if in_process:
-                code, err = _in_process(argv, tmp)
+                code, err = _in_process(argv, tmp, timeout)
             else:
                 try:
                     p = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", *argv], capture_output=True, text=True,
@@ -239,13 +265,12 @@ if __name__ == "__main__":
     ap.add_argument("--against", default=str(ROOT), help="checkout whose tjff_ocp to run (default: this one)")
     ap.add_argument("--timeout", type=float, default=90.0, help="seconds before a case counts as a hang")
     ap.add_argument("--in-process", action="store_true",
-                    help="call this checkout's tjff_ocp.cli.main directly (fast; no hang detection)")
+                    help="call the checkout's tjff_ocp.cli.main in this process (fast: imports paid once; a case "
+                         "past --timeout counts as a hang)")
     ap.add_argument("--start", type=int, default=0, help="first case (index) to run, to split a slow run")
     ap.add_argument("--stop", type=int, default=None, help="run cases before this index only")
     a = ap.parse_args()
-    if a.in_process and Path(a.against).resolve() != ROOT:
-        ap.error("--in-process runs this checkout only")
-    if a.in_process:
-        sys.path.insert(0, str(ROOT))
-        os.environ.setdefault("MPLBACKEND", "Agg")
+    if a.in_process:  # the checkout's tjff_ocp first on the path, imported once for every case
+        sys.path.insert(0, str(Path(a.against).resolve()))
+        os.environ["MPLBACKEND"] = "Agg"
     _run_all(Path(a.against), a.timeout, a.in_process, a.start, a.stop)

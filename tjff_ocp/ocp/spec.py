@@ -277,7 +277,7 @@ class SolverSpec(StrictModel):
     def _ipopt_options(cls, v: Any) -> Any:
         if isinstance(v, dict):  # names, types and ranges from IPOPT's own option list
             from tjff_ocp.solver_options import check_ipopt_options
-            check_ipopt_options(v)
+            return check_ipopt_options(v)
         return v
 
     @field_validator("fatrop", mode="before")
@@ -285,7 +285,7 @@ class SolverSpec(StrictModel):
     def _fatrop_options(cls, v: Any) -> Any:
         if isinstance(v, dict) and v:  # FATROP itself says which names it knows
             from tjff_ocp.solver_options import check_fatrop_options
-            check_fatrop_options(v)
+            return check_fatrop_options(v)
         return v
 
 
