@@ -94,6 +94,8 @@ class _Matrix6(_Quantity):
         v = self.value
         if not (isinstance(v, list) and len(v) == 6 and all(isinstance(r, list) and len(r) == 6 for r in v)):
             raise ValueError("value must be a 6x6 list of lists")
+        if not all(isinstance(e, (int, float)) and not isinstance(e, bool) and np.isfinite(e) for r in v for e in r):
+            raise ValueError("value must be a 6x6 list of lists of finite numbers")
         A = np.array(v, dtype=float)
         if not np.allclose(A, A.T, atol=1e-12):
             i, j = np.argwhere(~np.isclose(A, A.T, atol=1e-12))[0]
