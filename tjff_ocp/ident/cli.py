@@ -78,9 +78,8 @@ def _prepare(ds, fit_rate: float):
 def _run_identify(args: argparse.Namespace) -> int:
     from tjff_ocp.ident.pipeline import DEFAULT_FREE, IdentOptions, identify
     from tjff_ocp.ident.report import write_report
-    from tjff_ocp.params import load_vehicle
-
     from tjff_ocp.outdir import OUTPUT_NAMES, check_out_dir
+    from tjff_ocp.params import load_vehicle
 
     out = check_out_dir(args.out, OUTPUT_NAMES["identify"], getattr(args, "force", False))
     params = load_vehicle(args.vehicle)
@@ -99,10 +98,9 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     from tjff_ocp.ident.report import write_error_csv
     from tjff_ocp.ident.residual import error_table
     from tjff_ocp.model import build_model
+    from tjff_ocp.outdir import OUTPUT_NAMES, check_out_dir
     from tjff_ocp.params import load_vehicle
     from tjff_ocp.results import write_json
-
-    from tjff_ocp.outdir import OUTPUT_NAMES, check_out_dir
 
     out = check_out_dir(args.out, OUTPUT_NAMES["evaluate"], getattr(args, "force", False))
     params = load_vehicle(args.vehicle)
@@ -125,11 +123,10 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 def _run_synth(args: argparse.Namespace) -> int:
     from tjff_ocp.ident.data import write_data_csv
     from tjff_ocp.ident.synth import SynthConfig, parse_effect, synthesize
-    from tjff_ocp.params import load_vehicle
-    from tjff_ocp.results import write_json
-
     from tjff_ocp.limits import check_samples
     from tjff_ocp.outdir import check_out_file
+    from tjff_ocp.params import load_vehicle
+    from tjff_ocp.results import write_json
 
     check_out_file(args.out, (".truth.json",), getattr(args, "force", False))
     too_long = check_samples(args.duration * args.rate, f"--duration {args.duration:g} s at --rate {args.rate:g} Hz")
