@@ -68,15 +68,15 @@ def _data_csv(mutation: str, path: Path) -> Path:
     for i, c in enumerate(("p", "q", "r")):
         cols[c] = ("rad/s", 0.03 * np.cos(0.7 * t + i) + 1e-3 * rng.standard_normal(n))
     for i in range(4):
-        cols[f"omega_{i + 1}"] = ("rad/s", 60 + 10 * np.sin(1.1 * t + i))
+        cols[f"omega_{i + 1}"] = ("rad/s", 30 + 10 * np.sin(1.1 * t + i))  # the water gear: 10 .. 50 rad/s
         cols[f"beta_{i + 1}"] = ("rad", 0.1 * np.sin(0.9 * t + i))
     if mutation == "rpm":
         for i in range(4):
-            cols[f"omega_{i + 1}"] = ("rad/s", cols[f"omega_{i + 1}"][1] * 60 / (2 * np.pi) * 20)
+            cols[f"omega_{i + 1}"] = ("rad/s", cols[f"omega_{i + 1}"][1] * 60 / (2 * np.pi))  # rpm
     elif mutation == "ms":
-        cols["t"] = ("s", t * 1000)
+        cols["t"] = ("s", t * 1000)  # 20 "seconds" per sample
     elif mutation == "slow_clock":
-        cols["t"] = ("s", t * 1000 / 1.0)  # 20 "seconds" per sample
+        cols["t"] = ("s", np.arange(n) * 1.0)  # a 1 kHz log in ms: 1 "second" per sample
     elif mutation == "stuck_z":
         cols["z"] = ("m", np.full(n, 1.0))
     elif mutation == "backwards":

@@ -29,16 +29,18 @@ def load_data(path: str, verbose: bool = True, params=None):  # type: ignore[no-
     return ds
 
 
-#: Longest sample interval of a record usable for identification [s] (20 "seconds" are ms).
-MAX_SAMPLE_INTERVAL = 1.0
+#: Longest sample interval of a record usable for identification [s] (2 Hz; 20 "seconds" or the
+#: 1 "second" of a 1 kHz log are milliseconds).
+MAX_SAMPLE_INTERVAL = 0.5
 
 
 def check_units(ds, params=None) -> None:  # type: ignore[no-untyped-def]
     """Refuse a record whose numbers do not fit its header's units.
 
     - a median sample interval above :data:`MAX_SAMPLE_INTERVAL` (time in ms under ``[s]``);
-    - rotor speeds beyond the vehicle's fastest gear by more than 50 % (rpm under ``[rad/s]`` are
-      9.55 times too large);
+    - rotor speeds beyond the gear's range by more than 50 % (the water gear for a record whose
+      median depth is under the surface, else the fastest gear): rpm under ``[rad/s]`` are 9.55
+      times too large;
     - an output channel that never changes (a stuck sensor).
 
     Raises
@@ -56,11 +58,14 @@ def check_units(ds, params=None) -> None:  # type: ignore[no-untyped-def]
                                    "(time in ms under a [s] header?)", key="t")
     params = params if params is not None else load_vehicle()
     top = max(params.thruster_water.omega_max, params.thruster_air.omega_max)
+    gear = "fastest gear"
+    if "z" in ds.output_names and np.median(ds.outputs[list(ds.output_names).index("z")]) > params.z_surface:
+        top, gear = params.thruster_water.omega_max, "water gear"  # a record under water: the water gear
     w = ds.inputs[:4]
     if np.max(np.abs(w)) > 1.5 * top:
         i = int(np.argmax(np.max(np.abs(w), axis=1)))
-        raise DataError(ds.source, f"rotor speed up to {np.max(np.abs(w[i])):.6g} rad/s, beyond the vehicle's gear "
-                                   f"range (at most {top:g} rad/s); rpm under a [rad/s] header? (divide by 9.549)",
+        raise DataError(ds.source, f"rotor speed up to {np.max(np.abs(w[i])):.6g} rad/s, beyond the vehicle's {gear} "
+                                   f"(at most {top:g} rad/s); rpm under a [rad/s] header? (divide by 9.549)",
                         key=f"omega_{i + 1}")
     for k, name in enumerate(ds.output_names):
         if np.ptp(ds.outputs[k]) == 0.0:

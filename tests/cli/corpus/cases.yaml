@@ -66,7 +66,7 @@
 - {id: data_random_as_ulog, kind: data, copy_corpus: {random.bin: random.ulg}, argv: [evaluate, "{T}/random.ulg", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [random.ulg]}
 - {id: data_rpm_under_rad_s, kind: data, data: rpm, argv: [evaluate, "{D}", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [data.csv, omega_]}
 - {id: data_time_in_ms, kind: data, data: ms, argv: [evaluate, "{D}", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [data.csv, t]}
-- {id: data_time_20s_steps, kind: data, data: slow_clock, argv: [evaluate, "{D}", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [data.csv, t]}
+- {id: data_time_1khz_in_ms, kind: data, data: slow_clock, argv: [evaluate, "{D}", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [data.csv, t]}
 - {id: data_stuck_depth, kind: data, data: stuck_z, argv: [evaluate, "{D}", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [data.csv, z]}
 - {id: data_time_backwards, kind: data, data: backwards, argv: [evaluate, "{D}", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [data.csv, t]}
 - {id: data_nan_cell, kind: data, data: nan, argv: [evaluate, "{D}", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [data.csv, phi]}
