@@ -167,10 +167,10 @@ def one_error_line(lines: list[str]) -> bool:
 
 def judge(case: dict[str, Any], code: int | None, stderr: str, tmp: Path) -> str:
     """Outcome kind of one run (the issue's table)."""
-    if code is None:
-        return "hang (killed)"
     if not user_files_intact(case, tmp):
         return "user files overwritten"
+    if code is None:
+        return "hang (killed)"
     if "Traceback (most recent call last)" in stderr or "internal error" in stderr:
         return "Python traceback"
     if code == 0:
@@ -228,12 +228,15 @@ def _in_process(argv: list[str], cwd: Path, timeout: float) -> tuple[int | None,
     return code, err.getvalue()
 
 
-def _run_all(against: Path, timeout: float, in_process: bool = False, start: int = 0, stop: int | None = None) -> None:
+def _run_all(against: Path, timeout: float, in_process: bool = False, start: int = 0, stop: int | None = None,
+             ids: tuple[str, ...] = ()) -> None:
     import tempfile
 
     env = dict(os.environ, PYTHONPATH=str(against), MPLBACKEND="Agg")
     counts: dict[str, list[str]] = {}
     cases = [c for c in load_cases() if not (c.get("needs_real") and not REAL.is_dir())][start:stop]
+    if ids:
+        cases = [c for c in cases if c["id"] in ids]
     t0 = time.time()
     with tempfile.TemporaryDirectory() as td:
         for case in cases:
@@ -269,8 +272,9 @@ if __name__ == "__main__":
                          "past --timeout counts as a hang)")
     ap.add_argument("--start", type=int, default=0, help="first case (index) to run, to split a slow run")
     ap.add_argument("--stop", type=int, default=None, help="run cases before this index only")
+    ap.add_argument("--ids", default="", help="comma-separated case ids to run (default: all)")
     a = ap.parse_args()
     if a.in_process:  # the checkout's tjff_ocp first on the path, imported once for every case
         sys.path.insert(0, str(Path(a.against).resolve()))
         os.environ["MPLBACKEND"] = "Agg"
-    _run_all(Path(a.against), a.timeout, a.in_process, a.start, a.stop)
+    _run_all(Path(a.against), a.timeout, a.in_process, a.start, a.stop, tuple(i for i in a.ids.split(",") if i))
