@@ -163,3 +163,14 @@ def test_ctrl_c_during_a_solve_keeps_the_iterate_and_says_interrupted(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted" and summary["interrupted"] is True
     assert (out / "solution.npz").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_solve_time_budget_is_ipopts_wall_time_and_keeps_the_best_iterate(tmp_path, capsys):
+    out = tmp_path / "o"
+    code = main(["solve", str(ROOT / "problems" / "water_exit.yaml"), "--out", str(out), "--quiet",
+                 "--time-budget", "1", "--set", "transcription.refine=false"])
+    assert code == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] != "success" and "WallTime" in summary["ipopt_status"]
+    assert (out / "solution.npz").is_file()
