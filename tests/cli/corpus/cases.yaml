@@ -54,7 +54,7 @@
 
 # --- vehicle files ------------------------------------------------------------------------------------
 - {id: vehicle_tiny_mass, kind: vehicle, vehicle_patch: {rigid_body.mass.value: 1.0e-12}, argv: [synth, --vehicle, "{V}", --out, "{T}/d.csv"], exit: 2, names: [vehicle.yaml, rigid_body.mass]}
-- {id: vehicle_bool_spins, kind: vehicle, vehicle_patch: {thrusters.spin.value: [true, false, true, false]}, argv: [synth, --vehicle, "{V}", --out, "{T}/d.csv"], exit: 2, names: [vehicle.yaml, thrusters.spin]}
+- {id: vehicle_bool_spins, kind: vehicle, vehicle_patch: {thrusters.spin.value: [true, true, true, true]}, argv: [synth, --vehicle, "{V}", --out, "{T}/d.csv"], exit: 2, names: [vehicle.yaml, thrusters.spin]}
 - {id: vehicle_nan_mass, kind: vehicle, vehicle_patch: {rigid_body.mass.value: .nan}, argv: [evaluate, "{D}", --vehicle, "{V}", --out, "{T}/o"], data: ok, exit: 2, names: [vehicle.yaml, rigid_body.mass]}
 - {id: vehicle_random_bytes, kind: vehicle, argv: [synth, --vehicle, "{C}/random.bin", --out, "{T}/d.csv"], exit: 2, names: [random.bin]}
 - {id: vehicle_passwd, kind: vehicle, argv: [evaluate, "{D}", --vehicle, /etc/passwd, --out, "{T}/o"], data: ok, exit: 2, names: [/etc/passwd], forbid: ["root:", "/bin/"]}
