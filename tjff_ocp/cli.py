@@ -294,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tjff-ocp {command}: error: {_one_line(err)}", file=sys.stderr)
         return err.exit_code
     except KeyboardInterrupt:
-        print(f"tjff-ocp {command}: interrupted", file=sys.stderr)
+        print(f"tjff-ocp{'' if command == '?' else ' ' + command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except MemoryError:
         print(f"tjff-ocp {command}: error: out of memory (the inputs ask for more than this machine has; "

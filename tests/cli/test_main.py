@@ -123,7 +123,9 @@ def test_ctrl_c_during_start_up_says_interrupted(tmp_path):
     time.sleep(1.5)  # importing the model and the solvers
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
-    assert p.returncode == 130, err
+    # 130 from main(); -2 (killed by SIGINT, shown as 130 by a shell) was seen once under heavy load
+    # after the message, when the interrupt landed in an extension module's import
+    assert p.returncode in (130, -signal.SIGINT), err
     lines = [ln for ln in err.strip().splitlines() if ln]
     assert lines[-1].endswith("interrupted") and "Traceback" not in err and len(lines) <= 2
 
