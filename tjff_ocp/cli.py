@@ -250,6 +250,23 @@ def time_budget(seconds: float | None) -> Iterator[None]:
         signal.signal(signal.SIGALRM, old)
 
 
+def _watch_interrupts(seen: dict[str, bool]):  # type: ignore[no-untyped-def]
+    """Install a SIGINT handler that remembers Ctrl-C in ``seen`` and raises KeyboardInterrupt as
+    usual, so an interrupt that an extension module swallows or garbles is still reported (main
+    thread only)."""
+
+    def handler(signum, frame):  # type: ignore[no-untyped-def]
+        seen["interrupted"] = True
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        try:
+            return signal.signal(signal.SIGINT, handler)  # the previous handler
+        except ValueError:
+            pass
+    return None
+
+
 def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
@@ -280,6 +297,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``tjff-ocp`` console script; returns the exit code."""
     command = "?"
     args: argparse.Namespace | None = None
+    seen = {"interrupted": False}
     try:
         parser = build_parser()
         try:
@@ -288,8 +306,18 @@ def main(argv: list[str] | None = None) -> int:
             return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_BAD_INPUT
         command = args.command
         budget = args.time_budget if getattr(args, "_generic_budget", False) else None
-        with time_budget(budget):
-            return int(args.func(args) or 0)
+        previous = _watch_interrupts(seen)
+        try:
+            with time_budget(budget):
+                code = int(args.func(args) or 0)
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
+        if seen["interrupted"] and code == 0:  # a Ctrl-C swallowed by an extension (CasADi evaluations)
+            print(f"tjff-ocp {command}: interrupted (Ctrl-C; the run went on to its end, its files are written)",
+                  file=sys.stderr)
+            return EXIT_INTERRUPTED
+        return code
     except TjffError as err:
         print(f"tjff-ocp {command}: error: {_one_line(err)}", file=sys.stderr)
         return err.exit_code
@@ -301,6 +329,9 @@ def main(argv: list[str] | None = None) -> int:
               "see docs/errors.md for the limits)", file=sys.stderr)
         return EXIT_FAILED
     except Exception as exc:  # noqa: BLE001 - the last resort: one line and a saved traceback
+        if seen["interrupted"]:  # Ctrl-C inside an extension surfaces as e.g. SystemError
+            print(f"tjff-ocp {command}: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
         log = _save_traceback(args, command)
         where = f"; traceback saved in {log}" if log else ""
         print(f"tjff-ocp {command}: internal error: {type(exc).__name__}: {_one_line(exc)[:200]}{where} "
