@@ -94,6 +94,8 @@ class _Matrix6(_Quantity):
         v = self.value
         if not (isinstance(v, list) and len(v) == 6 and all(isinstance(r, list) and len(r) == 6 for r in v)):
             raise ValueError("value must be a 6x6 list of lists")
+        if not all(isinstance(e, (int, float)) and not isinstance(e, bool) and np.isfinite(e) for r in v for e in r):
+            raise ValueError("value must be a 6x6 list of lists of finite numbers")
         A = np.array(v, dtype=float)
         if not np.allclose(A, A.T, atol=1e-12):
             i, j = np.argwhere(~np.isclose(A, A.T, atol=1e-12))[0]
@@ -118,6 +120,15 @@ class RigidBodySpec(StrictModel):
     r_g: _q("m", "vector", length=3)  # type: ignore[valid-type]
     r_b: _q("m", "vector", length=3)  # type: ignore[valid-type]
     volume: _q("m^3", positive=True)  # type: ignore[valid-type]
+
+    @field_validator("mass")
+    @classmethod
+    def _mass_range(cls, v: _Quantity) -> _Quantity:
+        from tjff_ocp.limits import check
+        problem = check("mass", v.value, "mass")
+        if problem:
+            raise ValueError(problem)
+        return v
 
 
 class HullSpec(StrictModel):
@@ -175,8 +186,9 @@ class ThrustersSpec(StrictModel):
     @field_validator("spin")
     @classmethod
     def _spin(cls, v: _Quantity) -> _Quantity:
-        if v.unit != "1" or not (isinstance(v.value, list) and len(v.value) == 4 and all(s in (1, -1) for s in v.value)):
-            raise ValueError("spin must be {value: [4 entries of +1 or -1], unit: '1'}")
+        if v.unit != "1" or not (isinstance(v.value, list) and len(v.value) == 4 and
+                                 all(type(s) is int and s in (1, -1) for s in v.value)):  # True == 1: no booleans
+            raise ValueError(f"spin must be {{value: [4 integers, each +1 or -1], unit: '1'}} (got {v.value!r})"[:160])
         return v
 
 

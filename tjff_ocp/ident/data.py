@@ -193,11 +193,8 @@ def read_data_csv(path: str | Path, verbose: bool = True) -> Dataset:
     p = Path(path)
     if not p.is_file():
         raise DataError(path, "file not found")
-    try:
-        lines = p.read_text().splitlines()
-    except UnicodeDecodeError as exc:
-        raise DataError(path, f"not a ULog/DataFlash/MAVLink file and not a text CSV (byte {exc.start} is not "
-                              f"text); expected a PX4 .ulg, an ArduPilot .BIN, a MAVLink .tlog or the CSV format") from None
+    from tjff_ocp.yamlio import read_text_file
+    lines = read_text_file(p, DataError, kind="data CSV (or a PX4 .ulg, ArduPilot .BIN or MAVLink .tlog log)").splitlines()
     if not lines:
         raise DataError(path, "empty file; expected a header row and samples")
     names, units = _parse_header(path, lines[0])

@@ -18,13 +18,12 @@ import copy
 import json
 import math
 from pathlib import Path
-from typing import Any, Literal, Union
+from typing import Annotated, Any, Literal, Union
 
-import yaml
 from pydantic import Field, field_validator, model_validator
 
 from tjff_ocp.errors import SpecError
-from tjff_ocp.yamlio import StrictModel, dotted, load_yaml, validate_data
+from tjff_ocp.yamlio import StrictModel, check_key_path, dotted, load_yaml, parse_yaml_text, validate_data
 
 __all__ = ["Range", "PointSpec", "PhaseSpec", "ObjectiveSpec", "TranscriptionSpec", "SolverSpec",
            "OutputsSpec", "ManeuverSpec", "load_maneuver", "json_schema", "apply_overrides"]
@@ -163,9 +162,9 @@ class DurationSpec(StrictModel):
 class GuessSpec(StrictModel):
     """Initial-guess hints of a phase (optional)."""
 
-    omega: float | None = Field(None, description="rotor speed guess [rad/s] (all rotors)")
-    beta_deg: list[float] | None = Field(None, min_length=4, max_length=4,
-                                         description="tilt guess [deg] (constant over the phase)")
+    omega: float | None = Field(None, ge=0, le=5000, description="rotor speed guess [rad/s] (all rotors)")
+    beta_deg: list[Annotated[float, Field(ge=-180, le=180)]] | None = Field(
+        None, min_length=4, max_length=4, description="tilt guess [deg] (constant over the phase)")
     depth: list[float] | None = Field(None, min_length=2, max_length=2,
                                       description="depth guess [m] at the phase start and end (linear between)")
 
@@ -184,8 +183,8 @@ class PhaseSpec(StrictModel):
     tilt_min_deg: float | None = Field(None, ge=-180, le=180, description="tilt lower bound [deg] (default: vehicle)")
     tilt_max_deg: float | None = Field(None, ge=-180, le=180, description="tilt upper bound [deg] (default: vehicle)")
     tilt_rate_max_deg_s: float | None = Field(None, gt=0, description="tilt rate bound [deg/s] (default: vehicle)")
-    tilt_target_deg: list[float] | None = Field(None, min_length=4, max_length=4,
-                                                description="tilt angles to reach at the phase end [deg]")
+    tilt_target_deg: list[Annotated[float, Field(ge=-180, le=180)]] | None = Field(
+        None, min_length=4, max_length=4, description="tilt angles to reach at the phase end [deg]")
     roll_max_deg: float = Field(45.0, gt=0, lt=90, description="|roll| bound along the phase [deg]")
     pitch_max_deg: float = Field(45.0, gt=0, lt=90, description="|pitch| bound along the phase [deg] (< 90)")
     depth: Range | None = Field(None, description="bounds on the depth of the body origin [m] along the phase")
@@ -273,6 +272,22 @@ class SolverSpec(StrictModel):
             return {"name": data}
         return data
 
+    @field_validator("ipopt", mode="before")
+    @classmethod
+    def _ipopt_options(cls, v: Any) -> Any:
+        if isinstance(v, dict):  # names, types and ranges from IPOPT's own option list
+            from tjff_ocp.solver_options import check_ipopt_options
+            return check_ipopt_options(v)
+        return v
+
+    @field_validator("fatrop", mode="before")
+    @classmethod
+    def _fatrop_options(cls, v: Any) -> Any:
+        if isinstance(v, dict) and v:  # FATROP itself says which names it knows
+            from tjff_ocp.solver_options import check_fatrop_options
+            return check_fatrop_options(v)
+        return v
+
 
 class OutputsSpec(StrictModel):
     """What the CLI writes besides summary.json and the solution file."""
@@ -351,16 +366,27 @@ def _set_path(data: Any, path: str, value: Any, where: str) -> None:
             cur = cur[part]
 
 
-def apply_overrides(data: Any, overrides: list[str], where: str) -> Any:
-    """Apply ``key.path=value`` overrides (values parsed as YAML) to parsed data (a copy)."""
+def apply_overrides(data: Any, overrides: list[str], where: str, model: Any = None) -> Any:
+    """Apply ``key.path=value`` overrides (values parsed as YAML) to parsed data (a copy).
+
+    With ``model`` (a schema), a key path the schema does not have is an error naming the nearest
+    valid path.
+    """
     data = copy.deepcopy(data)
     for item in overrides or []:
         if "=" not in item:
             raise SpecError(where, f"--set expects key.path=value (got {item!r})")
         key, text = item.split("=", 1)
+        if model is not None:
+            parts = [int(t) if t.lstrip("-").isdigit() else t
+                     for t in key.strip().replace("[", ".").replace("]", "").split(".") if t]
+            check_key_path(model, parts, where, item)
+        if text.lstrip().startswith(("!", "&", "*")):
+            raise SpecError(where, f"--set {item}: tags, anchors and aliases are not allowed in values "
+                                   "(quote the value for a plain string)", key=key.strip())
         try:
-            value = yaml.safe_load(text) if text.strip() else None
-        except yaml.YAMLError:
+            value = parse_yaml_text(text, f"--set {key.strip()}")[0] if text.strip() else None
+        except SpecError:
             value = text
         _set_path(data, key.strip(), value, where)
     return data
@@ -377,7 +403,7 @@ def load_maneuver(path: str | Path, overrides: list[str] | None = None) -> tuple
     path = Path(path)
     data, lines = load_yaml(path, SpecError)
     if overrides:
-        data = apply_overrides(data, overrides, str(path))
+        data = apply_overrides(data, overrides, str(path), ManeuverSpec)
     spec = validate_data(data, ManeuverSpec, path, lines, SpecError)
     vehicle = Path(spec.vehicle)
     if not vehicle.is_absolute():
