@@ -24,7 +24,7 @@ _SIM_PLOTS = ("states.png", "tilt_angles.png", "rotor_speeds.png", "depth.png", 
 #: The files each command writes into its ``--out`` folder.
 OUTPUT_NAMES: dict[str, tuple[str, ...]] = {
     "simulate": ("simulation.csv", "summary.json") + _SIM_PLOTS,
-    "solve": ("summary.json", "trajectory.csv", "solution.npz", "crossing.png") + _SIM_PLOTS,
+    "solve": ("summary.json", "trajectory.csv", "solution.npz", "solver.log", "crossing.png") + _SIM_PLOTS,
     "linearize": ("lqr.json", "closed_loop.csv"),
     "identify": ("report.json", "report.md", "errors_before.csv", "errors_after.csv", "compare_heldout.png",
                  "ranking.png", "vehicle_augmented.yaml"),
