@@ -99,6 +99,8 @@ def check_units(ds, params=None) -> None:  # type: ignore[no-untyped-def]
 
 
 def _prepare(ds, fit_rate: float):
+    import numpy as np
+
     from tjff_ocp.ident.data import dataset_noise_floor, decimate
     if not fit_rate > 0:
         raise DataError("--fit-rate", f"must be positive (got {fit_rate})")
