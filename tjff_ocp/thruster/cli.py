@@ -87,7 +87,7 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "the sample rate allows it, steady segments, forward and reverse quadratic fits with 95% confidence "
             "intervals, MAPE (eq. 34) for throttle up and down. Formats (time series, RCbenchmark/Tyto exports, "
             "steady-point tables), units and refusals: docs/thruster_identification.md.", width=90),
-        epilog="examples:\n"
+        epilog="example:\n"
                "  tjff-ocp fit-thruster bench_water.csv --medium water --out results/unit1_water --tare\n"
                "  tjff-ocp fit-thruster Log_2019-11-05_171350.csv --medium air --out results/t7056\n"
                "      (RCbenchmark export: Thrust (gf), Torque (N·m), Motor Electrical Speed (RPM))\n"
