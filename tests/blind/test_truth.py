@@ -135,3 +135,17 @@ def test_classify():
     assert classify(("rotor_lag", "cg_shift"), Verdict(0, "effect_found", ("rotor_lag",), ("",))) == "honest_unexplained"
     assert classify(("rotor_lag",), Verdict(0, "no_effect_needed", (), ())) == "missed"
     assert classify(("rotor_lag",), Verdict(1, "none", (), ())) == "failed"
+
+
+@pytest.mark.slow
+def test_blind_cases_get_no_confident_wrong_verdict(tmp_path):
+    """The blind evaluation's negative control and an out-of-library tether (30 s records from the
+    independent truth, through the command line): the control is `no_effect_needed`, the tether is
+    never given a library name (it is `unexplained_residual` or a discovered term of its physics)."""
+    from tjff_blind.run import draw_cases, run_case
+
+    cases = {("+".join(e.name for e in c["effects"]) or "none"): c for c in draw_cases(12, 7)}
+    for kind in ("none", "tether"):
+        row = run_case(cases[kind], tmp_path, 30.0, 100.0, 900.0, [])
+        assert row["class"] == "right", row
+        assert row["class"] not in ("wrong_confident", "missed", "false_alarm")
