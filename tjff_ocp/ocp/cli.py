@@ -62,6 +62,7 @@ def _run(args: argparse.Namespace) -> int:
     from tjff_ocp.ocp.output import write_outputs
     from tjff_ocp.ocp.solution import load_solution
     from tjff_ocp.ocp.solve import solve
+    from tjff_ocp.ocp.speccheck import check_maneuver, load_lines
     from tjff_ocp.params import load_vehicle
 
     spec_path = Path(args.spec)
@@ -72,6 +73,7 @@ def _run(args: argparse.Namespace) -> int:
         raise SpecError(str(out), "--out must be a directory (a file of that name exists; not overwriting it)")
     warm = load_solution(args.warm_start) if args.warm_start else None
     params = load_vehicle(vehicle_path)
+    check_maneuver(spec, params, spec_path, load_lines(spec_path))  # contradictions: exit 2 before solving
     model = build_model(params)
     try:
         built = build_problem(spec, model, params)
