@@ -14,11 +14,17 @@ __all__ = ["trajectory_columns", "write_outputs", "plot_crossing"]
 def trajectory_columns(sol: Solution, samples_per_interval: int = 4) -> dict[str, tuple[str, Any]]:
     """Columns ``{name: (unit, values)}`` of the trajectory sampled from the collocation polynomials.
 
-    Angles are written in the model's units (rad); a phase boundary appears twice (end of one phase,
+    Controls are limited to their bounds (the NLP bounds them at the nodes; the polynomial between
+    them may overshoot by a little, which ``summary.json`` reports under
+    ``max_excess_between_nodes``). Angles are written in the model's units (rad); a phase boundary appears twice (end of one phase,
     start of the next), which keeps the control jump of a gear change visible.
     """
     t, v, k = sol.sample(None, grid="uniform", refine=samples_per_interval)
     ph0 = sol.phases[0]
+    nx = len(ph0.state_names)
+    for j, ph in enumerate(sol.phases):  # the control polynomials between nodes, limited to the bounds
+        sel = k == j
+        v[nx:, sel] = np.clip(v[nx:, sel], ph.u_lb[:, None], ph.u_ub[:, None])
     cols: dict[str, tuple[str, Any]] = {"time": ("s", t), "phase": ("", [sol.phases[i].name for i in k])}
     names = list(ph0.state_names) + list(ph0.input_names)
     units = list(ph0.state_units) + list(ph0.input_units)

@@ -216,6 +216,11 @@ class Solution:
     refinements: int = 0
     history: list[dict[str, Any]] = field(default_factory=list)
     nlp: dict[str, Any] = field(default_factory=dict)
+    #: per phase, how far the polynomials leave each bound between the nodes
+    #: (:func:`tjff_ocp.ocp.verify.bound_excess`)
+    bound_excess: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
+    #: the elastic re-solve's verdict on an infeasible maneuver (:mod:`tjff_ocp.ocp.diagnose`)
+    diagnosis: dict[str, Any] = field(default_factory=dict)
 
     @property
     def success(self) -> bool:
@@ -269,6 +274,8 @@ class Solution:
             "worst_violations": self.violations[:10],
             "mesh_refinements": self.refinements,
             "history": self.history,
+            "max_excess_between_nodes": self.bound_excess,
+            **({"diagnosis": self.diagnosis} if self.diagnosis else {}),
         }
 
     def report(self) -> str:

@@ -20,7 +20,7 @@ from tjff_ocp.ocp.problem import OcpProblem
 from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
 from tjff_ocp.ocp.stagewise import DEFAULT_FATROP, StagewiseUnsupported, fatrop_status, transcribe_stagewise
 from tjff_ocp.ocp.transcription import Transcription, transcribe
-from tjff_ocp.ocp.verify import refine_mesh, resimulate_phase
+from tjff_ocp.ocp.verify import bound_excess, refine_mesh, resimulate_phase
 
 __all__ = ["solve", "CONVERGED", "WARM_START_OPTIONS", "SOLVERS"]
 
@@ -220,6 +220,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         start = {"w": tr.pack(solution_guess(tr, sol)), "refined": True}
 
     assert sol is not None
+    sol.bound_excess = {p.name: bound_excess(p, ph) for p, ph in zip(sol.phases, problem.phases)}
     sol.message = _message(sol, "FATROP" if fatrop else "IPOPT")
     return sol
 

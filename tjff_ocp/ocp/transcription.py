@@ -293,6 +293,22 @@ class Transcription:
                 register(fun, lay.idx_U[:, m.u_block(0)].ravel(order="F")[None, :], None,
                          ["start_control_bound"] * nu, list(ph.input_names), k, [0.0] * nu, [(k, 0)] * nu,
                          us, lambda k=k, us=us: (self.problem.phases[k].u_lb / us, self.problem.phases[k].u_ub / us))
+            # path constraints at the phase start (node 0 and the start control): the interval
+            # blocks carry them at the collocation points only
+            if ph.path:
+                z = ca.SX.sym("z", pt_start.size)
+                xb, ub = unpack_start(z)
+                vals = ca.vertcat(*[c.fun(xb, ub) / ca.DM(c.scale) for c in ph.path])
+                fun = ca.Function(f"path_start_{ph.name}", [z, ca.SX.sym("q", 0)], [vals, ca.SX(0)])
+                names_s, labels_s, scl_s = [], [], []
+                for c in ph.path:
+                    names_s += [f"path.{c.name}"] * c.fun.size1_out(0)
+                    labels_s += list(c.labels)
+                    scl_s += list(c.scale)
+                register(fun, pt_start[None, :], None, names_s, labels_s, k, [0.0] * len(names_s),
+                         [(k, 0)] * len(names_s), np.asarray(scl_s),
+                         lambda k=k: (np.concatenate([c.lb / c.scale for c in self.problem.phases[k].path]),
+                                      np.concatenate([c.ub / c.scale for c in self.problem.phases[k].path])))
             for j, c in enumerate(ph.boundary):
                 nc = c.fun.size1_out(0)
                 unp = unpack_start if c.where == "start" else unpack_end

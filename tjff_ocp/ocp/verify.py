@@ -21,7 +21,7 @@ import numpy as np
 from tjff_ocp.ocp.methods import lagrange_basis
 from tjff_ocp.ocp.solution import PhaseSolution
 
-__all__ = ["resimulate_phase", "refine_mesh", "check_tau"]
+__all__ = ["resimulate_phase", "refine_mesh", "check_tau", "bound_excess"]
 
 _INTEGRATOR_CACHE: dict[tuple, ca.Function] = {}
 
@@ -163,3 +163,43 @@ def refine_mesh(fractions: np.ndarray, interval_errors: np.ndarray, tol: float, 
         if (n > 1).sum() == 0:
             return None
     return np.concatenate([np.full(k, fr / k) for fr, k in zip(fractions, n)])
+
+
+def bound_excess(ps: PhaseSolution, phase, samples: int = 20) -> dict[str, dict]:
+    """How far the collocation polynomials leave each bound between the nodes, sampled densely.
+
+    The NLP imposes bounds and path constraints at the nodes only; between them the state and
+    control polynomials may overshoot. Each interval is sampled at ``samples`` equally spaced points
+    (plus the phase end) and every finite state bound, input bound and path constraint of
+    ``phase`` (a :class:`~tjff_ocp.ocp.problem.Phase`) is evaluated there.
+
+    Returns
+    -------
+    dict
+        ``{"path.rotors_in_water": {"max_excess": e, "component": "rotor_2", "time_s": t, "unit": "m"},
+        "state.z_n": ..., "input.omega_1": ...}``: ``e >= 0`` in the constraint's own units
+        (0: the polynomial stays inside); only constraints with a finite bound are listed.
+    """
+    t, itv = ps.grid("uniform", refine=max(int(samples), 1))
+    X = ps.state(t, interval=itv)
+    U = ps.control(t, interval=itv)
+    out: dict[str, dict] = {}
+
+    def put(key: str, vals: np.ndarray, lb: np.ndarray, ub: np.ndarray, labels, unit: str) -> None:
+        vals = np.atleast_2d(vals)
+        ex = np.maximum(np.where(np.isfinite(lb)[:, None], lb[:, None] - vals, -np.inf),
+                        np.where(np.isfinite(ub)[:, None], vals - ub[:, None], -np.inf))
+        if not np.isfinite(ex).any():
+            return
+        r, c = np.unravel_index(int(np.argmax(ex)), ex.shape)
+        out[key] = {"max_excess": float(max(ex[r, c], 0.0)), "component": str(labels[r]),
+                    "time_s": float(t[c]), "unit": unit}
+
+    for i, n in enumerate(ps.state_names):
+        put(f"state.{n}", X[i], np.array([phase.x_lb[i]]), np.array([phase.x_ub[i]]), [n], ps.state_units[i])
+    for i, n in enumerate(ps.input_names):
+        put(f"input.{n}", U[i], np.array([phase.u_lb[i]]), np.array([phase.u_ub[i]]), [n], ps.input_units[i])
+    for c in phase.path:
+        vals = np.array(c.fun.map(t.size)(X, U)).reshape(-1, t.size)
+        put(f"path.{c.name}", vals, np.asarray(c.lb, float), np.asarray(c.ub, float), c.labels, "")
+    return out
