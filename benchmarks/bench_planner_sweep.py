@@ -262,12 +262,15 @@ def main() -> None:
     ap.add_argument("--intervals", type=int, default=None, help="override the mesh (exploration only)")
     ap.add_argument("--set", action="append", default=[], help="extra override for every variant")
     ap.add_argument("--list", action="store_true", help="print the variants and exit")
+    ap.add_argument("--interleave", action="store_true", help="run the families' variants in turn")
     ap.add_argument("--out", type=Path, default=None, help="keep each variant's output folder here")
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
     args = ap.parse_args()
     vs = variants(args.seed, args.per_family, tuple(args.families))
     if args.only is not None:
         vs = [v for v in vs if v["index"] in args.only]
+    if args.interleave:  # variant 0 of every family, then variant 1, ...: partial runs cover all families
+        vs.sort(key=lambda v: (v["index"], FAMILIES.index(v["family"])))
     if args.list:
         for v in vs:
             print(f"{v['family']}[{v['index']}]: " + " ".join(f"--set {o}" for o in v["overrides"]))

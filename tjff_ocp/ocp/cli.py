@@ -58,6 +58,7 @@ def _run(args: argparse.Namespace) -> int:
     if not args.spec:
         raise SpecError("<command line>", "give a maneuver file (SPEC.yaml) or --schema")
     from tjff_ocp.model import build_model
+    from tjff_ocp.ocp.diagnose import maneuver_diagnosis_options
     from tjff_ocp.ocp.maneuver import build_problem
     from tjff_ocp.ocp.output import write_outputs
     from tjff_ocp.ocp.solution import load_solution
@@ -87,7 +88,8 @@ def _run(args: argparse.Namespace) -> int:
     sol = solve(built.problem, built.method, guess=spec.solver.guess, warm_start=warm,
                 ipopt_options=dict(spec.solver.ipopt), solver=spec.solver.name,
                 fatrop_options=dict(spec.solver.fatrop), resim_tol=t.resim_tol, refine=t.refine,
-                max_refinements=t.max_refinements, verbose=not args.quiet)
+                max_refinements=t.max_refinements, verbose=not args.quiet,
+                diagnose=maneuver_diagnosis_options(spec, params))
     wall = time.perf_counter() - t0
     extra = {"spec": str(spec_path), "vehicle": str(vehicle_path), "overrides": overrides,
              "solver": spec.solver.name,

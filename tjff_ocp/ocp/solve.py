@@ -55,8 +55,9 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
           guess: str | Solution | list[tuple[float, np.ndarray, np.ndarray]] = "interpolate",
           warm_start: Solution | str | Path | None = None, ipopt_options: dict[str, Any] | None = None,
           solver: str = "ipopt", fatrop_options: dict[str, Any] | None = None, resim_tol: float = 1e-3,
-          refine: bool = True, max_refinements: int = 4, max_intervals: int = 400,
-          meshes: list[np.ndarray] | None = None, verbose: bool = True, cache: bool = True) -> Solution:
+          refine: bool = True, max_refinements: int = 8, max_intervals: int = 400,
+          meshes: list[np.ndarray] | None = None, verbose: bool = True, cache: bool = True,
+          diagnose: bool | dict[str, Any] = False, stall_iterations: int = 80) -> Solution:
     """Solve a multi-phase optimal-control problem.
 
     Parameters
@@ -86,12 +87,25 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         Tolerance on the max normalized re-simulation error of every phase.
     refine, max_refinements, max_intervals
         h-refinement until ``resim_tol`` is met: at most this many re-solves and intervals per phase.
+        Error-driven: intervals are split where the local error is large; a phase whose error fell
+        by less than half in the last round is split uniformly; two rounds in a row that make the
+        error grow stop the refinement.
     meshes
         Initial interval fractions per phase (default uniform).
     verbose
         Show IPOPT's iteration log (``print_level`` 5) and refinement progress.
     cache
         Reuse the symbolic build of a problem with the same structure.
+    diagnose
+        On an infeasible or failed solve, run the elastic re-solve of :mod:`tjff_ocp.ocp.diagnose`
+        (``True``, or keyword arguments of :func:`~tjff_ocp.ocp.diagnose.elastic_diagnosis` such as
+        :func:`~tjff_ocp.ocp.diagnose.maneuver_diagnosis_options` for a maneuver file's keys):
+        ``solution.diagnosis`` names the limits that must move. With it, the first (cold) solve
+        stops early when no iterate has come within 1e-3 of feasibility after ``stall_iterations``
+        iterations; if the elastic re-solve then needs no limit moved, the solve resumes from its
+        (feasible) trajectory instead of reporting failure.
+    stall_iterations
+        The early-stop budget above (IPOPT only).
 
     Returns
     -------
@@ -120,6 +134,10 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     start: dict[str, Any] = _start_point(tr, guess, warm_start)
     sol: Solution | None = None
     n_ref = 0
+    diagnosis: dict[str, Any] | None = None
+    prev_errs: tuple[float, list[float]] | None = None  # (max, per phase) of the previous refinement round
+    n_grow = 0
+    stall = bool(diagnose) and not fatrop and warm_start is None
     while True:
         opts = dict(user_opts)
         if fatrop:
@@ -141,6 +159,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         if start.get("lam_x") is not None:
             args["lam_x0"], args["lam_g0"] = start["lam_x"], start["lam_g"]
         if tr.recorder is not None:
+            tr.recorder.stall_after = stall_iterations if stall else None
             tr.recorder.reset(lbg, ubg, lbx, ubx)
         t0 = time.perf_counter()
         try:
@@ -183,11 +202,16 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                         "iterations": iters,
                         "objective": f_val, "solve_time_s": dt, "verify_time_s": verify_time,
                         "resim_error": resim_err, "resim_error_per_phase": errs})
+        stalled = tr.recorder is not None and tr.recorder.stalled
+        if stalled:
+            ipopt_status = f"{ipopt_status} (no iterate within {tr.recorder.stall_inf:g} of feasibility " \
+                           f"after {stall_iterations} iterations)"
+        stall = False
         if converged and resim_err <= resim_tol:
             status = "solved"
         elif converged:
             status = "inaccurate"
-        elif ipopt_status in _INFEASIBLE:
+        elif ipopt_status in _INFEASIBLE or stalled:
             status = "infeasible"
         else:
             status = "failed"
@@ -196,14 +220,42 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                        resim_error=resim_err, resim_tol=resim_tol, max_violation=max_viol, violations=viol,
                        refinements=n_ref, history=history,
                        nlp={"w": w, "lam_x": lam_x, "lam_g": lam_g, "layout_key": tr.layout_key()})
+        if status in ("infeasible", "failed") and diagnose and diagnosis is None:
+            from tjff_ocp.ocp.diagnose import elastic_diagnosis
+
+            if verbose:
+                print(f"[tjff-ocp] {status} ({ipopt_status}): elastic re-solve over the limits", flush=True)
+            kw = dict(diagnose) if isinstance(diagnose, dict) else {}
+            kw.setdefault("ipopt_options", {k: v for k, v in user_opts.items() if k == "linear_solver"})
+            diagnosis = elastic_diagnosis(problem, **kw)
+            if diagnosis["status"] == "no_limit":  # feasible after all: resume from the relaxed trajectory
+                start = {"w": tr.pack(solution_guess(tr, diagnosis.pop("solution"))), "refined": True}
+                history[-1]["elastic"] = {k: v for k, v in diagnosis.items() if k != "solution"}
+                continue
+            diagnosis.pop("solution", None)
+            sol.diagnosis = diagnosis
+            break
         if status != "inaccurate" or not refine or n_ref >= max_refinements:
             break
+        # error-driven policy: another round while the error still falls; two rounds in a row with a
+        # growing error stop it; a phase whose error fell by less than half since the last round
+        # (the local estimates missed what drives the global error) is split uniformly
+        if prev_errs is not None and resim_err > prev_errs[0]:
+            n_grow += 1
+            if n_grow >= 2:
+                break
+        else:
+            n_grow = 0
         new_meshes = []
         grew = False
-        for ph_sol, lay in zip(phases, tr.layouts):
+        for kph, (ph_sol, lay) in enumerate(zip(phases, tr.layouts)):
             if ph_sol.resim_error > resim_tol:
-                fr = refine_mesh(lay.fractions, ph_sol.interval_errors, resim_tol, method.order, max_intervals,
-                                 global_error=ph_sol.resim_error)
+                stalled_ph = prev_errs is not None and ph_sol.resim_error > 0.5 * prev_errs[1][kph]
+                if stalled_ph and 2 * lay.fractions.size <= max_intervals:
+                    fr = np.repeat(lay.fractions / 2.0, 2)
+                else:
+                    fr = refine_mesh(lay.fractions, ph_sol.interval_errors, resim_tol, method.order, max_intervals,
+                                     global_error=ph_sol.resim_error)
                 if fr is not None:
                     new_meshes.append(fr)
                     grew = True
@@ -211,6 +263,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             new_meshes.append(lay.fractions)
         if not grew:
             break
+        prev_errs = (resim_err, list(errs))
         n_ref += 1
         if verbose:
             print(f"[tjff-ocp] mesh refinement {n_ref}: re-simulation error {resim_err:.2e} > {resim_tol:.1e}; "
@@ -221,7 +274,11 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
 
     assert sol is not None
     sol.bound_excess = {p.name: bound_excess(p, ph) for p, ph in zip(sol.phases, problem.phases)}
+    if diagnosis is not None and not sol.diagnosis and not sol.success:
+        sol.diagnosis = {k: v for k, v in diagnosis.items() if k != "solution"}
     sol.message = _message(sol, "FATROP" if fatrop else "IPOPT")
+    if sol.diagnosis:
+        sol.message += f"; {sol.diagnosis['text']}"
     return sol
 
 

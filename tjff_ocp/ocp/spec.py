@@ -251,7 +251,8 @@ class TranscriptionSpec(StrictModel):
     intervals: int = Field(20, ge=1, le=2000, description="mesh intervals per phase")
     resim_tol: float = Field(1e-3, gt=0, description="max normalized re-simulation error for 'solved'")
     refine: bool = Field(True, description="h-refine the mesh until resim_tol is met")
-    max_refinements: int = Field(3, ge=0, le=20, description="maximum mesh-refinement re-solves")
+    max_refinements: int = Field(8, ge=0, le=20, description="maximum mesh-refinement re-solves (the refinement "
+                                                             "also stops when the error grows two rounds in a row)")
 
 
 class SolverSpec(StrictModel):

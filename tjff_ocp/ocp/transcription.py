@@ -90,6 +90,11 @@ class _IterationRecorder(ca.Callback):
         self.best_inf = np.inf
         self.best: dict[str, np.ndarray] | None = None
         self.n_calls = 0
+        #: stop the solve (IPOPT ``User_Requested_Stop``) if after this many iterations no iterate
+        #: has come within ``stall_inf`` of feasibility (``None``: never); ``stalled`` says it did
+        self.stall_after: int | None = getattr(self, "stall_after", None)
+        self.stall_inf: float = getattr(self, "stall_inf", 1e-3)
+        self.stalled = False
 
     def get_n_in(self) -> int:
         return ca.nlpsol_n_out()
@@ -125,6 +130,9 @@ class _IterationRecorder(ca.Callback):
             self.best_inf = inf
             self.best = {"x": x.copy(), "f": float(np.asarray(arg[1]).ravel()[0]), "g": g.copy(),
                          "lam_x": np.asarray(arg[3]).ravel().copy(), "lam_g": np.asarray(arg[4]).ravel().copy()}
+        if self.stall_after is not None and self.n_calls > self.stall_after and self.best_inf > self.stall_inf:
+            self.stalled = True
+            return [1]  # non-zero: CasADi asks IPOPT to stop
         return [0]
 
 
@@ -263,7 +271,7 @@ class Transcription:
                                 key.append((k, i))
                                 scl.append(c.scale[r])
 
-                def bnd(k=k, inst=inst, nodes=nodes):
+                def bnd(k=k, inst=inst, nodes=nodes, nx=nx, nd=nd):  # bound now: phases may differ in nx
                     ph_ = self.problem.phases[k]
                     lo, hi = [], []
                     for _ in inst:
