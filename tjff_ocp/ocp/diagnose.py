@@ -114,7 +114,8 @@ def _elastic_problem(problem: OcpProblem, objective_weight: float, refs: dict[st
         names = list(ph.state_names) + [f"clock_{k}"] + [f"slack_{k}_{j}" for j in range(ns)]
         lo, hi = ph.duration.bounds
         d_ref = max(hi, (refs or {}).get("duration", 0.0))
-        dur = Duration(min=max(lo / 4.0, 1e-3), max=max(hi * 3.0, hi + 3.0 * d_ref), guess=ph.duration.initial_guess)
+        dur = Duration(min=max(lo / 4.0, 1e-3), max=max(hi * 3.0, hi + 3.0 * d_ref), guess=ph.duration.initial_guess) \
+            if "duration" in kinds else ph.duration
         link = "all" if k == 0 else [n for n in ph.state_names if n in problem.phases[k - 1].state_names]
         q = ocp.add_phase(ph.name, f, names, ph.input_names, dur, link=None if k == 0 else link,
                           state_units=list(ph.state_units) + ["s"] + [""] * ns, input_units=ph.input_units, N=None)
