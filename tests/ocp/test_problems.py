@@ -185,6 +185,13 @@ def test_infeasible_maneuver_reports_and_exits_nonzero(tmp_path, capsys):
     assert summary["worst_violations"] and summary["worst_violations"][0]["phase"] == "transit"
     assert "not solved" in err and "phase 'transit'" in err
     assert load_solution(out / "solution.npz").status == summary["status"]  # the best iterate is saved
+    # the elastic re-solve names the user's limits that must move (issue 14): the duration cap
+    diag = summary["diagnosis"]
+    assert diag["status"] == "diagnosed", diag["text"]
+    keys = {d["key"]: d for d in diag["limits"]}
+    assert "phases.transit.duration.max" in keys, diag["text"]
+    assert keys["phases.transit.duration.max"]["required"] > 0.6
+    assert "must be at least" in err
 
 
 def test_min_energy_term_integrates_model_power(vehicle):
