@@ -102,7 +102,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         :func:`~tjff_ocp.ocp.diagnose.maneuver_diagnosis_options` for a maneuver file's keys):
         ``solution.diagnosis`` names the limits that must move. With it, the first (cold) solve
         stops early when no iterate has come within 1e-3 of feasibility after ``stall_iterations``
-        iterations; if the elastic re-solve then needs no limit moved, the solve resumes from its
+        iterations (or within 1e-6 after three times as many); if the elastic re-solve then needs no limit moved, the solve resumes from its
         (feasible) trajectory instead of reporting failure.
     stall_iterations
         The early-stop budget above (IPOPT only).
@@ -204,8 +204,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                         "resim_error": resim_err, "resim_error_per_phase": errs})
         stalled = tr.recorder is not None and tr.recorder.stalled
         if stalled:
-            ipopt_status = f"{ipopt_status} (no iterate within {tr.recorder.stall_inf:g} of feasibility " \
-                           f"after {stall_iterations} iterations)"
+            ipopt_status = f"{ipopt_status} (stalled: least infeasibility {tr.recorder.best_inf:.1e} after " \
+                           f"{iters} iterations)"
         stall = False
         if converged and resim_err <= resim_tol:
             status = "solved"

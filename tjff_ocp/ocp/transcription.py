@@ -91,7 +91,8 @@ class _IterationRecorder(ca.Callback):
         self.best: dict[str, np.ndarray] | None = None
         self.n_calls = 0
         #: stop the solve (IPOPT ``User_Requested_Stop``) if after this many iterations no iterate
-        #: has come within ``stall_inf`` of feasibility (``None``: never); ``stalled`` says it did
+        #: has come within ``stall_inf`` of feasibility, or after three times as many none within
+        #: 1e-6 (``None``: never); ``stalled`` says it did
         self.stall_after: int | None = getattr(self, "stall_after", None)
         self.stall_inf: float = getattr(self, "stall_inf", 1e-3)
         self.stalled = False
@@ -130,7 +131,8 @@ class _IterationRecorder(ca.Callback):
             self.best_inf = inf
             self.best = {"x": x.copy(), "f": float(np.asarray(arg[1]).ravel()[0]), "g": g.copy(),
                          "lam_x": np.asarray(arg[3]).ravel().copy(), "lam_g": np.asarray(arg[4]).ravel().copy()}
-        if self.stall_after is not None and self.n_calls > self.stall_after and self.best_inf > self.stall_inf:
+        if self.stall_after is not None and ((self.n_calls > self.stall_after and self.best_inf > self.stall_inf) or
+                                             (self.n_calls > 3 * self.stall_after and self.best_inf > 1e-6)):
             self.stalled = True
             return [1]  # non-zero: CasADi asks IPOPT to stop
         return [0]
