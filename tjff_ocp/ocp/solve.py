@@ -88,7 +88,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     refine, max_refinements, max_intervals
         h-refinement until ``resim_tol`` is met: at most this many re-solves and intervals per phase.
         Error-driven: intervals are split where the local error is large; a phase whose error fell
-        by less than half in the last round is split uniformly; two rounds in a row that make the
+        by less than 30 % in the last round is split uniformly; two rounds in a row that make the
         error grow stop the refinement.
     meshes
         Initial interval fractions per phase (default uniform).
@@ -238,7 +238,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         if status != "inaccurate" or not refine or n_ref >= max_refinements:
             break
         # error-driven policy: another round while the error still falls; two rounds in a row with a
-        # growing error stop it; a phase whose error fell by less than half since the last round
+        # growing error stop it; a phase whose error fell by less than 30 % since the last round
         # (the local estimates missed what drives the global error) is split uniformly
         if prev_errs is not None and resim_err > prev_errs[0]:
             n_grow += 1
@@ -250,7 +250,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         grew = False
         for kph, (ph_sol, lay) in enumerate(zip(phases, tr.layouts)):
             if ph_sol.resim_error > resim_tol:
-                stalled_ph = prev_errs is not None and ph_sol.resim_error > 0.5 * prev_errs[1][kph]
+                stalled_ph = prev_errs is not None and ph_sol.resim_error > 0.7 * prev_errs[1][kph]
                 if stalled_ph and 2 * lay.fractions.size <= max_intervals:
                     fr = np.repeat(lay.fractions / 2.0, 2)
                 else:
