@@ -35,7 +35,7 @@ _DEG = math.pi / 180.0
 #: Pre-tilt [rad] of the tilt guess of a water exit (a water phase that starts at a hover and ends
 #: rising): the diagonal pair 3, 4 tilted by this much towards thrust-up, the pair 1, 2 by as much
 #: further down, off the mirror-symmetric trim (see ``_guess``).
-EXIT_PRETILT = 0.5
+EXIT_PRETILT = 0.3
 
 
 @dataclass
@@ -223,9 +223,10 @@ def _guess(ph: Phase, ps: PhaseSpec, params, w_lo: float, w_hi: float, tilt_lo: 
     reverses the spins and the tilt signs); a Newton-type solver started on it stays on it and
     converges to the best mirror-symmetric trajectory, which for the water exit is a saddle point
     of the NLP, not a minimum (BENCHMARKS.md, "Water exit: the old optimum was a saddle"). The
-    pre-tilted start reaches a local minimum at N = 15 and at the shipped N = 30 (0.2 and 0.6 still
-    fall back to the saddle at N = 30, 0.3 at N = 15); which of the many nearby minima is reached
-    depends on the path, so the value is a tested choice, not a derived one.
+    pre-tilted start reaches a local minimum at the shipped N = 30. With the path constraints at each
+    phase's first node (issue 14) 0.5 and 0.4 fall back to the saddle (J = 2.0707) at N = 30, 0.3
+    reaches J = 1.9997 (0.7: 2.0071); which of the many nearby minima is reached depends on the
+    path, so the value is a tested choice, not a derived one.
     """
     if ps.guess.omega is not None:
         w_g = ps.guess.omega
