@@ -96,11 +96,13 @@ def _run(args: argparse.Namespace) -> int:
         raise SpecError("<command line>", "give a maneuver file (SPEC.yaml) or --schema")
     _watch_sigint()
     from tjff_ocp.model import build_model
+    from tjff_ocp.ocp.diagnose import maneuver_diagnosis_options
     from tjff_ocp.ocp.maneuver import build_problem
     from tjff_ocp.ocp.output import write_outputs
     from tjff_ocp.ocp.progress import Progress
     from tjff_ocp.ocp.solve import solve
     from tjff_ocp.outdir import OUTPUT_NAMES, check_out_dir
+    from tjff_ocp.ocp.speccheck import check_maneuver, load_lines
     from tjff_ocp.params import load_vehicle
 
     spec_path = Path(args.spec)
@@ -109,6 +111,7 @@ def _run(args: argparse.Namespace) -> int:
                         getattr(args, "force", False))
     spec, vehicle_path = load_maneuver(spec_path, overrides)
     params = load_vehicle(vehicle_path)
+    check_maneuver(spec, params, spec_path, load_lines(spec_path))  # contradictions: exit 2 before solving
     model = build_model(params)
     warm = _load_warm_start(args.warm_start, spec, model) if args.warm_start else None
     try:
@@ -134,7 +137,8 @@ def _run(args: argparse.Namespace) -> int:
             sol = solve(built.problem, built.method, guess=spec.solver.guess, warm_start=warm,
                         ipopt_options=ipopt_options, solver=spec.solver.name,
                         fatrop_options=fatrop_options, resim_tol=t.resim_tol, refine=t.refine,
-                        max_refinements=t.max_refinements, progress=progress)
+                        max_refinements=t.max_refinements, progress=progress,
+                        diagnose=maneuver_diagnosis_options(spec, params))
         wall = time.perf_counter() - t0
         progress.stage("write summary.json, trajectory.csv, solution.npz" +
                        (" and plots" if spec.outputs.plots else ""))

@@ -96,6 +96,12 @@ class _IterationRecorder(ca.Callback):
         self.best_inf = np.inf
         self.best: dict[str, np.ndarray] | None = None
         self.n_calls = 0
+        #: stop the solve (IPOPT ``User_Requested_Stop``) if after this many iterations no iterate
+        #: has come within ``stall_inf`` of feasibility, or after three times as many none within
+        #: 1e-6 (``None``: never); ``stalled`` says it did
+        self.stall_after: int | None = getattr(self, "stall_after", None)
+        self.stall_inf: float = getattr(self, "stall_inf", 1e-3)
+        self.stalled = False
 
     def get_n_in(self) -> int:
         return ca.nlpsol_n_out()
@@ -131,6 +137,10 @@ class _IterationRecorder(ca.Callback):
             self.best_inf = inf
             self.best = {"x": x.copy(), "f": float(np.asarray(arg[1]).ravel()[0]), "g": g.copy(),
                          "lam_x": np.asarray(arg[3]).ravel().copy(), "lam_g": np.asarray(arg[4]).ravel().copy()}
+        if self.stall_after is not None and ((self.n_calls > self.stall_after and self.best_inf > self.stall_inf) or
+                                             (self.n_calls > 3 * self.stall_after and self.best_inf > 1e-6)):
+            self.stalled = True
+            return [1]  # non-zero: CasADi asks IPOPT to stop
         return [0]
 
 
@@ -269,7 +279,7 @@ class Transcription:
                                 key.append((k, i))
                                 scl.append(c.scale[r])
 
-                def bnd(k=k, inst=inst, nodes=nodes):
+                def bnd(k=k, inst=inst, nodes=nodes, nx=nx, nd=nd):  # bound now: phases may differ in nx
                     ph_ = self.problem.phases[k]
                     lo, hi = [], []
                     for _ in inst:
@@ -299,6 +309,22 @@ class Transcription:
                 register(fun, lay.idx_U[:, m.u_block(0)].ravel(order="F")[None, :], None,
                          ["start_control_bound"] * nu, list(ph.input_names), k, [0.0] * nu, [(k, 0)] * nu,
                          us, lambda k=k, us=us: (self.problem.phases[k].u_lb / us, self.problem.phases[k].u_ub / us))
+            # path constraints at the phase start (node 0 and the start control): the interval
+            # blocks carry them at the collocation points only
+            if ph.path:
+                z = ca.SX.sym("z", pt_start.size)
+                xb, ub = unpack_start(z)
+                vals = ca.vertcat(*[c.fun(xb, ub) / ca.DM(c.scale) for c in ph.path])
+                fun = ca.Function(f"path_start_{ph.name}", [z, ca.SX.sym("q", 0)], [vals, ca.SX(0)])
+                names_s, labels_s, scl_s = [], [], []
+                for c in ph.path:
+                    names_s += [f"path.{c.name}"] * c.fun.size1_out(0)
+                    labels_s += list(c.labels)
+                    scl_s += list(c.scale)
+                register(fun, pt_start[None, :], None, names_s, labels_s, k, [0.0] * len(names_s),
+                         [(k, 0)] * len(names_s), np.asarray(scl_s),
+                         lambda k=k: (np.concatenate([c.lb / c.scale for c in self.problem.phases[k].path]),
+                                      np.concatenate([c.ub / c.scale for c in self.problem.phases[k].path])))
             for j, c in enumerate(ph.boundary):
                 nc = c.fun.size1_out(0)
                 unp = unpack_start if c.where == "start" else unpack_end
