@@ -139,6 +139,11 @@ class OptiRadau:
                     # the start control extrapolates the first control polynomial: bounded like the nodes
                     n_eq_g += int(np.sum(np.isfinite(ph.u_lb) & (ph.u_lb == ph.u_ub)))
                     _bound(opti, ph.u_lb / u_scales[k], pt["start"][1] / su, ph.u_ub / u_scales[k])
+                if i == 0:
+                    # the path constraints also hold at the phase start (node 0 and the start control)
+                    for c in ph.path:
+                        n_eq_g += int(np.sum(c.lb == c.ub))
+                        _bound(opti, c.lb / c.scale, c.fun(*pt["start"]) / ca.DM(c.scale), c.ub / c.scale)
                 for c in ph.boundary:
                     if (c.where == "start" and i == 0) or (c.where == "end" and i == N - 1):
                         xb, ub = pt[c.where]
