@@ -235,7 +235,7 @@ def test_help_names_formats_units_and_examples(capsys: pytest.CaptureFixture[str
     with pytest.raises(SystemExit):
         parser.parse_args(["fit-thruster", "--help"])
     text = " ".join(capsys.readouterr().out.split())    # argparse wraps the lines
-    for needle in ("examples:", "--format table", "Thrust (gf)", "[rad/s]", "--poles N", "--branches",
+    for needle in ("example:", "--format table", "Thrust (gf)", "[rad/s]", "--poles N", "--branches",
                    "--max-ci FRAC", "not filtered", "95% confidence"):
         assert needle in text, needle
 
