@@ -214,20 +214,22 @@ def _identify_60s(P, wrench=None, seed=11, **kw):
     return identify(ds, P, IdentOptions(time_budget=900.0), sigma=r.sigma)
 
 
-def _honest(res, right: tuple[str, ...]):
-    """The verdict names the right effect, or is honestly unexplained; never a confident wrong name."""
+def _honest(res, right: tuple[str, ...], words: tuple[str, ...] = ()):
+    """The verdict names the right effect (a library name in ``right``, or a discovered term whose
+    words name its physics), or is honestly unexplained; never a confident wrong name."""
     names = [a["name"] for a in res.accepted]
     print(f"VERDICT {res.verdict} {names} partial {[a['name'] for a in res.partial]} ({res.wall_time:.0f} s): "
           f"{res.reason}")
     assert res.verdict in ("effect_found", "unexplained_residual", "fit_failed")
     if res.verdict == "effect_found":
-        assert names and all(n in right for n in names), names
+        assert names and all(n in right or (n.startswith("discovered") and any(w in n for w in words))
+                             for n in names), names
 
 
 @pytest.mark.slow
 def test_damaged_propeller(P):
     res = _identify_60s(P, weak_rotor(3, 0.75))
-    _honest(res, ("rotor_efficiency",))
+    _honest(res, ("rotor_efficiency",), ("rotor 3",))
     if res.verdict == "effect_found":
         a = res.accepted[0]["parameters"]
         eta = {p["name"]: p["estimate"] for p in a}
@@ -243,7 +245,7 @@ def test_payload_below_cg(P):
 def test_tether(P):
     # out of the library: any library name would be a confident wrong explanation
     res = _identify_60s(P, tether())
-    _honest(res, ())
+    _honest(res, (), ("x_n", "spring", "tether"))
 
 
 @pytest.mark.slow
