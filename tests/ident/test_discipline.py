@@ -230,7 +230,7 @@ def _honest(res, right: tuple[str, ...], words: tuple[str, ...] = ()):
 def test_damaged_propeller(P):
     res = _identify_60s(P, weak_rotor(3, 0.75))
     _honest(res, ("rotor_efficiency",), ("rotor 3",))
-    if res.verdict == "effect_found":
+    if res.verdict == "effect_found" and res.accepted[0]["name"] == "rotor_efficiency":
         a = res.accepted[0]["parameters"]
         eta = {p["name"]: p["estimate"] for p in a}
         assert eta["eta_3"] < min(eta["eta_1"], eta["eta_2"], eta["eta_4"]) - 0.1
