@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from tjff_ocp.control.lqr import weights
-from tjff_ocp.control.tvlqr import Reference, tracking_law, tvlqr
+from tjff_ocp.control.tvlqr import reference_from_solution, tracking_law, tvlqr
 from tjff_ocp.model import build_model
 from tjff_ocp.ocp import solve
 from tjff_ocp.ocp.maneuver import build_problem
@@ -25,26 +25,6 @@ ROOT = Path(__file__).resolve().parents[2]
 
 #: TVLQR must keep the worst position error this many times below open-loop replay.
 FACTOR = 10.0
-
-
-def reference_from_solution(sol, params, points_per_interval: int = 4) -> Reference:
-    """Sample every phase of an OCP solution on a uniform sub-grid (phase joints once) with the
-    phase gear's full input range as saturation (the plan itself keeps a margin)."""
-    ts, xs, us, lbs, ubs = [], [], [], [], []
-    for k, ph in enumerate(sol.phases):
-        t, xu = ph.sample(None, grid="uniform", refine=points_per_interval)
-        if k > 0:                       # the joint belongs to the previous phase's end
-            t, xu = t[1:], xu[:, 1:]
-        nx = len(ph.state_names)
-        ts.append(t)
-        xs.append(xu[:nx])
-        us.append(xu[nx:])
-        gear = params.thruster_air if ph.u_ub[0] > params.thruster_water.omega_max else params.thruster_water
-        lb, ub = ph.u_lb.copy(), ph.u_ub.copy()
-        lb[:4], ub[:4] = gear.omega_min, gear.omega_max
-        lbs.append(np.repeat(lb[:, None], t.size, 1))
-        ubs.append(np.repeat(ub[:, None], t.size, 1))
-    return Reference(np.concatenate(ts), np.hstack(xs), np.hstack(us), np.hstack(lbs), np.hstack(ubs))
 
 
 @pytest.fixture(scope="module")

@@ -30,7 +30,7 @@ from tjff_ocp.control.lqr import design_lqr
 from tjff_ocp.errors import SolveError
 from tjff_ocp.model.vehicle import VehicleModel
 
-__all__ = ["Reference", "TvlqrGains", "tvlqr", "tracking_law", "smooth_move_reference"]
+__all__ = ["Reference", "TvlqrGains", "tvlqr", "tracking_law", "smooth_move_reference", "reference_from_solution"]
 
 
 def _interp_rows(t_grid: np.ndarray, values: np.ndarray, t: float) -> np.ndarray:
@@ -233,3 +233,33 @@ def smooth_move_reference(model: VehicleModel, x_trim: np.ndarray, u_trim: np.nd
     if not res.success:
         raise SolveError(f"reference maneuver simulation failed: {res.message}")
     return Reference(res.t, res.x, res.u)
+
+
+def reference_from_solution(sol, params, points_per_interval: int = 4) -> Reference:
+    """A TVLQR reference from an OCP solution.
+
+    Every phase is sampled on a uniform sub-grid (a phase joint once, as the previous phase's end)
+    with the model's own interpolation (``PhaseSolution.sample``); the saturation is each phase
+    gear's full rotor-speed range (the plan itself keeps a margin) and the phase's other input bounds.
+
+    Parameters
+    ----------
+    sol : a :class:`tjff_ocp.ocp.Solution`
+    params : the vehicle parameters (their gears' ranges)
+    points_per_interval : samples per collocation interval
+    """
+    ts, xs, us, lbs, ubs = [], [], [], [], []
+    for k, ph in enumerate(sol.phases):
+        t, xu = ph.sample(None, grid="uniform", refine=points_per_interval)
+        if k > 0:                       # the joint belongs to the previous phase's end
+            t, xu = t[1:], xu[:, 1:]
+        nx = len(ph.state_names)
+        ts.append(t)
+        xs.append(xu[:nx])
+        us.append(xu[nx:])
+        gear = params.thruster_air if ph.u_ub[0] > params.thruster_water.omega_max else params.thruster_water
+        lb, ub = ph.u_lb.copy(), ph.u_ub.copy()
+        lb[:4], ub[:4] = gear.omega_min, gear.omega_max
+        lbs.append(np.repeat(lb[:, None], t.size, 1))
+        ubs.append(np.repeat(ub[:, None], t.size, 1))
+    return Reference(np.concatenate(ts), np.hstack(xs), np.hstack(us), np.hstack(lbs), np.hstack(ubs))

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["evaluate_case", "vehicle_from_data", "reference_from_solution", "plan_reference", "summary_value"]
+__all__ = ["evaluate_case", "vehicle_from_data", "plan_reference", "summary_value"]
 
 #: Per-process cache of tracking plans (reference and gains) by the plan's spec data.
 _PLANS: dict[str, Any] = {}
@@ -186,28 +186,6 @@ def _linearize_case(payload: dict, row: dict, outputs: dict) -> dict:
     return summary
 
 
-def reference_from_solution(sol, params, points_per_interval: int = 4):
-    """A TVLQR reference from an OCP solution: every phase sampled on a uniform sub-grid (phase joints
-    once), with each phase gear's full rotor-speed range as the saturation (the plan keeps a margin)."""
-    from tjff_ocp.control.tvlqr import Reference
-
-    ts, xs, us, lbs, ubs = [], [], [], [], []
-    for k, ph in enumerate(sol.phases):
-        t, xu = ph.sample(None, grid="uniform", refine=points_per_interval)
-        if k > 0:
-            t, xu = t[1:], xu[:, 1:]
-        nx = len(ph.state_names)
-        ts.append(t)
-        xs.append(xu[:nx])
-        us.append(xu[nx:])
-        gear = params.thruster_air if ph.u_ub[0] > params.thruster_water.omega_max else params.thruster_water
-        lb, ub = ph.u_lb.copy(), ph.u_ub.copy()
-        lb[:4], ub[:4] = gear.omega_min, gear.omega_max
-        lbs.append(np.repeat(lb[:, None], t.size, 1))
-        ubs.append(np.repeat(ub[:, None], t.size, 1))
-    return Reference(np.concatenate(ts), np.hstack(xs), np.hstack(us), np.hstack(lbs), np.hstack(ubs))
-
-
 def plan_reference(base: dict, nominal_vehicle: dict, tracking: dict, base_name: str = "<study>") -> dict[str, Any]:
     """Plan the maneuver on the nominal vehicle (rotor speeds within ``omega_margin`` of each gear's
     maximum) and design the TVLQR along it. Returns ``{"reference", "gains", "plan"}`` where ``plan``
@@ -235,6 +213,8 @@ def plan_reference(base: dict, nominal_vehicle: dict, tracking: dict, base_name:
             "iterations": sol.iterations, "wall_time_s": time.perf_counter() - t0, "message": sol.message}
     out: dict[str, Any] = {"reference": None, "gains": None, "plan": plan}
     if sol.success:
+        from tjff_ocp.control.tvlqr import reference_from_solution
+
         ref = reference_from_solution(sol, params, int(tracking.get("points_per_interval", 4)))
         Q, R = weights(model, omega_range=(params.thruster_air.omega_min, params.thruster_air.omega_max))
         g = tvlqr(model, ref, Q, R)
