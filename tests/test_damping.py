@@ -34,3 +34,27 @@ def test_fit_recovers_known_coefficients_exactly():
     np.testing.assert_allclose(fit.linear, 0.3, rtol=1e-9)
     np.testing.assert_allclose(fit.quadratic, 5.0, rtol=1e-9)
     assert np.all(fit.mape_percent < 1e-8)
+
+
+def test_stored_fit_is_scipys_nnls_to_the_bit():
+    """A vehicle load takes the stored coefficients (no scipy.optimize import); they must be
+    exactly what scipy's NNLS gives on the current tables (re-run ``python3 -m tjff_ocp.damping``
+    after changing a table: the stored file is then ignored until it is rewritten)."""
+    from tjff_ocp import damping
+
+    assert damping._stored_fit() is not None  # the stored file belongs to the shipped tables
+    stored, fitted = fit_damping(), fit_damping(use_stored=False)
+    assert stored.linear.tobytes() == fitted.linear.tobytes()
+    assert stored.quadratic.tobytes() == fitted.quadratic.tobytes()
+    assert stored.mape_percent.tobytes() == fitted.mape_percent.tobytes()
+
+
+def test_vehicle_load_imports_no_scipy():
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom tjff_ocp.params import load_vehicle\nload_vehicle()\n"
+            "print(sorted(m for m in ('scipy', 'scipy.optimize') if m in sys.modules))\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "[]"

@@ -33,7 +33,7 @@ from typing import Iterator
 
 from tjff_ocp.errors import BudgetExceeded, SimulationError, TjffError
 
-__all__ = ["main", "build_parser", "SUBCOMMAND_MODULES", "EXAMPLES"]
+__all__ = ["main", "build_parser", "SUBCOMMAND_MODULES", "COMMAND_MODULES", "EXAMPLES"]
 
 #: Subcommand modules, each with ``register(subparsers)``.
 SUBCOMMAND_MODULES = (
@@ -43,6 +43,22 @@ SUBCOMMAND_MODULES = (
     "tjff_ocp.thruster.cli",
     "tjff_ocp.study.cli",
 )
+
+#: The module that registers each command (``None``: defined here). ``main`` registers only the
+#: command it runs (the other modules' imports, e.g. the log readers of ``identify``, cost tenths
+#: of a second at every start); ``--help``, an unknown command and :func:`build_parser` without
+#: arguments register them all.
+COMMAND_MODULES: dict[str, str | None] = {
+    "simulate": None,
+    "solve": "tjff_ocp.ocp.cli",
+    "linearize": "tjff_ocp.control.cli",
+    "identify": "tjff_ocp.ident.cli",
+    "evaluate": "tjff_ocp.ident.cli",
+    "synth": "tjff_ocp.ident.cli",
+    "inspect": "tjff_ocp.ident.cli",
+    "fit-thruster": "tjff_ocp.thruster.cli",
+    "study": "tjff_ocp.study.cli",
+}
 
 #: Exit codes: bad input, a run that did not succeed, Ctrl-C.
 EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED = 2, 1, 130
@@ -101,6 +117,19 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         message = " ".join(message.split())
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: looks the installed version up only when asked (``importlib.metadata`` costs
+    ~0.05-0.2 s at every start otherwise)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS,  # type: ignore[no-untyped-def]
+                 help="show program's version number and exit"):
+        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):  # type: ignore[no-untyped-def]
+        print(f"tjff-ocp {_version()}", file=sys.stdout)
+        parser.exit()
 
 
 def _version() -> str:
@@ -168,13 +197,16 @@ def _add_common_options(sub: argparse._SubParsersAction) -> None:
             p.formatter_class = argparse.RawDescriptionHelpFormatter
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every available subcommand (registration imports no solver)."""
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser with every available subcommand (registration imports no solver).
+
+    ``only``: a command name of :data:`COMMAND_MODULES`; register just the module that defines it
+    (what :func:`main` does for the command it runs)."""
     parser = _Parser(
         prog="tjff-ocp",
         description="Optimal control, trajectory planning and identification for the TJ-FlyingFish "
                     "aerial-aquatic quadrotor. Errors, exit codes, --force and --time-budget: docs/errors.md.")
-    parser.add_argument("--version", action="version", version=f"tjff-ocp {_version()}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sim = sub.add_parser("simulate", help="simulate a vehicle under piecewise-constant controls from a YAML spec",
                          description="Simulate the vehicle model under piecewise-constant controls (adaptive "
@@ -182,7 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("spec", help="simulation YAML file, e.g. problems/simulate_float.yaml")
     sim.add_argument("--out", required=True, help="output folder (CSV, JSON summary, PNG plots)")
     sim.set_defaults(func=_run_simulate)
-    for name in SUBCOMMAND_MODULES:
+    modules = SUBCOMMAND_MODULES if only is None else tuple(m for m in (COMMAND_MODULES.get(only),) if m)
+    for name in modules:
         try:
             module = _import_registration(name)
         except ModuleNotFoundError as exc:
@@ -294,13 +327,22 @@ def _save_traceback(args: argparse.Namespace | None, command: str) -> Path | Non
     return None
 
 
+def _command_of(argv: list[str]) -> str | None:
+    """The command ``argv`` runs, if its first word is a known command (``--help`` and an unknown
+    word get the full parser)."""
+    if argv and argv[0] in COMMAND_MODULES:
+        return argv[0]
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``tjff-ocp`` console script; returns the exit code."""
     command = "?"
     args: argparse.Namespace | None = None
     seen = {"interrupted": False}
     try:
-        parser = build_parser()
+        only = _command_of(sys.argv[1:] if argv is None else argv)
+        parser = build_parser(only) if only else build_parser()
         try:
             args = parser.parse_args(argv)
         except SystemExit as exc:  # --help, --version, or a one-line argument error

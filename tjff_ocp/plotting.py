@@ -1,19 +1,57 @@
-"""Plots of time series: states, tilt angles, rotor speeds, depth with the water surface.
+"""Plots of time series: states, tilt angles, rotor speeds, depth with the water surface, and the
+surface crossing of a maneuver.
 
 Uses matplotlib's non-interactive Agg backend; every function writes a PNG and returns its path.
+matplotlib is imported when the first plot is drawn, not with this module.
+
+Drawing costs about a second of CPU for the six plots of a maneuver and importing matplotlib half
+a second more. :class:`PlotWorkers` moves both off a command's critical path: worker processes
+start (and import matplotlib) while the command computes, then draw their share of the plots in
+parallel when the data is ready; the command waits for them, so the files exist when it returns.
+
+Run ``python3 -m tjff_ocp.plotting --worker`` only through :class:`PlotWorkers` (it reads its
+jobs from stdin).
 """
 from __future__ import annotations
 
+import os
+import pickle
+import subprocess
+import sys
+import time
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+__all__ = ["plot_states", "plot_tilts", "plot_rotor_speeds", "plot_depth", "plot_side_view", "plot_all",
+           "plot_crossing", "all_jobs", "run_jobs", "PlotWorkers"]
 
-__all__ = ["plot_states", "plot_tilts", "plot_rotor_speeds", "plot_depth", "plot_side_view", "plot_all"]
+#: PNG resolution and zlib level: level 1 encodes in ~half the time of the default 6 for files
+#: ~1.3 x larger (benchmarks/bench_plots.py); the pixels are the same.
+DPI = 100
+_PNG = {"compress_level": 1}
+
+_PLT: Any = None
+
+
+def _pyplot():  # type: ignore[no-untyped-def]
+    """matplotlib.pyplot on the Agg backend, imported on first use."""
+    global _PLT
+    if _PLT is None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        _PLT = plt
+    return _PLT
+
+
+def _save(fig, path: str | Path) -> Path:
+    fig.savefig(path, dpi=DPI, pil_kwargs=_PNG)
+    _pyplot().close(fig)
+    return Path(path)
 
 
 def _draw_water(ax, z_surface: float, deepest: float) -> None:
@@ -34,9 +72,7 @@ def _finish(fig, ax, path: str | Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(loc="best")
     _layout(fig, 1 - 0.3 / fig.get_size_inches()[1])
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def _series(names: Sequence[str], x: np.ndarray, name: str) -> np.ndarray:
@@ -45,7 +81,7 @@ def _series(names: Sequence[str], x: np.ndarray, name: str) -> np.ndarray:
 
 def plot_states(t: np.ndarray, x: np.ndarray, state_names: Sequence[str], path: str | Path, title: str = "") -> Path:
     """Position (NED), attitude [deg], body velocities and rates against time."""
-    fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    fig, axs = _pyplot().subplots(2, 2, figsize=(11, 7), sharex=True)
     groups = [("position [m] (NED)", ["x_n", "y_n", "z_n"], 1.0),
               ("attitude [deg]", ["phi", "theta", "psi"], np.rad2deg(1.0)),
               ("body velocity [m/s]", ["u", "v", "w"], 1.0),
@@ -60,15 +96,13 @@ def plot_states(t: np.ndarray, x: np.ndarray, state_names: Sequence[str], path: 
         ax.set_xlabel("time [s]")
     fig.suptitle(title or "states")
     _layout(fig, 0.93)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def plot_tilts(t: np.ndarray, x: np.ndarray, state_names: Sequence[str], path: str | Path,
                limits_rad: tuple[float, float] | None = None) -> Path:
     """Tilt angles beta_1..4 [deg] (0 = thrust up, +90 = horizontal tangential)."""
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, ax = _pyplot().subplots(figsize=(9, 4))
     for i in range(1, 5):
         ax.plot(t, np.rad2deg(_series(state_names, x, f"beta_{i}")), label=f"beta_{i}")
     if limits_rad is not None:
@@ -80,14 +114,12 @@ def plot_tilts(t: np.ndarray, x: np.ndarray, state_names: Sequence[str], path: s
     ax.grid(alpha=0.3)
     ax.legend()
     _layout(fig, 0.9)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def plot_rotor_speeds(t: np.ndarray, omega: np.ndarray, path: str | Path) -> Path:
     """Rotor (propeller) speeds [rad/s], shape (4, N)."""
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, ax = _pyplot().subplots(figsize=(9, 4))
     for i in range(4):
         ax.step(t, omega[i], where="post", label=f"omega_{i+1}")
     ax.set_xlabel("time [s]")
@@ -96,15 +128,13 @@ def plot_rotor_speeds(t: np.ndarray, omega: np.ndarray, path: str | Path) -> Pat
     ax.grid(alpha=0.3)
     ax.legend()
     _layout(fig, 0.95)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def plot_depth(t: np.ndarray, z_n: np.ndarray, path: str | Path, z_surface: float = 0.0,
                hull_height: float | None = None) -> Path:
     """Depth z_n [m] (down positive, axis inverted so up is up) with the water surface drawn."""
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, ax = _pyplot().subplots(figsize=(9, 4))
     lo = min(z_n.min(), z_surface) - 0.2
     hi = max(z_n.max(), z_surface) + 0.2
     _draw_water(ax, z_surface, hi)
@@ -120,7 +150,7 @@ def plot_depth(t: np.ndarray, z_n: np.ndarray, path: str | Path, z_surface: floa
 
 def plot_side_view(x_n: np.ndarray, z_n: np.ndarray, path: str | Path, z_surface: float = 0.0) -> Path:
     """Side view of the path (x_n against depth, up is up) with the water surface."""
-    fig, ax = plt.subplots(figsize=(9, 4.5))
+    fig, ax = _pyplot().subplots(figsize=(9, 4.5))
     lo = min(z_n.min(), z_surface) - 0.3
     hi = max(z_n.max(), z_surface) + 0.3
     _draw_water(ax, z_surface, hi)
@@ -133,18 +163,188 @@ def plot_side_view(x_n: np.ndarray, z_n: np.ndarray, path: str | Path, z_surface
     return _finish(fig, ax, path)
 
 
+def plot_crossing(t: np.ndarray, z_n: np.ndarray, submerged: np.ndarray, rotor_in_water: np.ndarray,
+                  path: str | Path, z_surface: float = 0.0, boundaries: Sequence[float] = (),
+                  phase_names: Sequence[str] = ()) -> Path:
+    """Depth, the hull's submerged fraction and each rotor's medium against time, with the phase
+    boundaries (dotted). ``rotor_in_water`` is (n_rotors, N), 1 in water and 0 in air."""
+    fig, axs = _pyplot().subplots(2, 1, figsize=(9, 6), sharex=True)
+    axs[0].axhspan(z_surface, max(z_n.max(), 0) + 0.1, color="tab:blue", alpha=0.12, label="water")
+    axs[0].axhline(z_surface, color="tab:blue")
+    axs[0].plot(t, z_n, "k", label="z_n (body origin)")
+    axs[0].set_ylim(max(z_n.max(), 0) + 0.1, min(z_n.min(), 0) - 0.1)
+    axs[0].set_ylabel("depth z_n [m] (down +)")
+    axs[1].plot(t, submerged, "k", label="hull submerged fraction")
+    for i in range(rotor_in_water.shape[0]):
+        axs[1].plot(t, rotor_in_water[i], "--", lw=1, label=f"rotor {i + 1} in water")
+    axs[1].set_ylabel("fraction [-]")
+    axs[1].set_xlabel("time [s]")
+    for ax in axs:
+        for tb in boundaries:
+            ax.axvline(tb, color="tab:red", lw=0.8, ls=":")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    axs[0].set_title("surface crossing (dotted: phase boundaries " + " | ".join(phase_names) + ")")
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.09, top=0.94, hspace=0.12)  # fixed: no tight_layout pass
+    return _save(fig, path)
+
+
+#: Relative drawing cost of each plot (CPU, measured), to share them between workers.
+_COST = {"plot_states": 4.0, "plot_crossing": 3.0, "plot_tilts": 1.2, "plot_rotor_speeds": 1.5, "plot_depth": 1.0,
+         "plot_side_view": 1.0}
+
+
+def all_jobs(t: np.ndarray, x: np.ndarray, u: np.ndarray, state_names: Sequence[str], input_names: Sequence[str],
+             out_dir: str | Path, z_surface: float = 0.0, hull_height: float | None = None,
+             tilt_limits: tuple[float, float] | None = None) -> list[tuple[str, dict[str, Any]]]:
+    """The plots of :func:`plot_all` as ``(function name, keyword arguments)`` jobs (for
+    :func:`run_jobs` or :class:`PlotWorkers`)."""
+    out = Path(out_dir)
+    omega_rows = [list(input_names).index(f"omega_{i}") for i in range(1, 5)]
+    z = _series(state_names, x, "z_n")
+    names = list(state_names)
+    return [
+        ("plot_states", {"t": t, "x": x, "state_names": names, "path": out / "states.png"}),
+        ("plot_tilts", {"t": t, "x": x, "state_names": names, "path": out / "tilt_angles.png",
+                        "limits_rad": tilt_limits}),
+        ("plot_rotor_speeds", {"t": t, "omega": u[omega_rows], "path": out / "rotor_speeds.png"}),
+        ("plot_depth", {"t": t, "z_n": z, "path": out / "depth.png", "z_surface": z_surface,
+                        "hull_height": hull_height}),
+        ("plot_side_view", {"x_n": _series(state_names, x, "x_n"), "z_n": z, "path": out / "side_view.png",
+                            "z_surface": z_surface}),
+    ]
+
+
+_JOB_FUNCTIONS = ("plot_states", "plot_tilts", "plot_rotor_speeds", "plot_depth", "plot_side_view", "plot_crossing")
+
+
+def run_jobs(jobs: Sequence[tuple[str, dict[str, Any]]]) -> list[Path]:
+    """Draw ``(function name, keyword arguments)`` jobs in this process; returns the files."""
+    out = []
+    for name, kwargs in jobs:
+        if name not in _JOB_FUNCTIONS:
+            raise ValueError(f"unknown plot {name!r}; expected one of {', '.join(_JOB_FUNCTIONS)}")
+        Path(kwargs["path"]).parent.mkdir(parents=True, exist_ok=True)
+        out.append(globals()[name](**kwargs))
+    return out
+
+
 def plot_all(t: np.ndarray, x: np.ndarray, u: np.ndarray, state_names: Sequence[str], input_names: Sequence[str],
              out_dir: str | Path, z_surface: float = 0.0, hull_height: float | None = None,
              tilt_limits: tuple[float, float] | None = None) -> list[Path]:
     """Write states.png, tilt_angles.png, rotor_speeds.png, depth.png and side_view.png to ``out_dir``."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    omega_rows = [list(input_names).index(f"omega_{i}") for i in range(1, 5)]
-    z = _series(state_names, x, "z_n")
-    return [
-        plot_states(t, x, state_names, out / "states.png"),
-        plot_tilts(t, x, state_names, out / "tilt_angles.png", tilt_limits),
-        plot_rotor_speeds(t, u[omega_rows], out / "rotor_speeds.png"),
-        plot_depth(t, z, out / "depth.png", z_surface, hull_height),
-        plot_side_view(_series(state_names, x, "x_n"), z, out / "side_view.png", z_surface),
-    ]
+    return run_jobs(all_jobs(t, x, u, state_names, input_names, out_dir, z_surface, hull_height, tilt_limits))
+
+
+class PlotWorkers:
+    """Worker processes that import matplotlib now and draw plots later, in parallel.
+
+    Start them as early as possible (their imports then overlap the command's own work on a second
+    core); :meth:`submit` hands them the jobs (shared by cost), :meth:`wait` waits until every file
+    is written. A worker that could not start or failed is replaced by drawing its jobs in this
+    process, so the plots are written either way (an error in a plot raises as it would in-process).
+
+    Parameters
+    ----------
+    n
+        Number of workers (0: draw in this process).
+    """
+
+    def __init__(self, n: int = 2):
+        self._procs: list[subprocess.Popen] = []
+        self._jobs: list[list[tuple[str, dict[str, Any]]]] = []
+        self.wait_time = 0.0  #: wall seconds :meth:`wait` waited for the workers
+        env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
+                   MPLBACKEND="Agg")
+        for _ in range(max(int(n), 0)):
+            try:
+                self._procs.append(subprocess.Popen(
+                    [sys.executable, "-m", "tjff_ocp.plotting", "--worker"], stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env))
+            except OSError:
+                break
+
+    @property
+    def n(self) -> int:
+        """Number of running workers."""
+        return len(self._procs)
+
+    def submit(self, jobs: Sequence[tuple[str, dict[str, Any]]]) -> None:
+        """Share ``jobs`` between the workers (largest first, to the least loaded) and send them."""
+        buckets: list[list[tuple[str, dict[str, Any]]]] = [[] for _ in range(max(self.n, 1))]
+        load = [0.0] * len(buckets)
+        for job in sorted(jobs, key=lambda j: -_COST.get(j[0], 1.0)):
+            k = int(np.argmin(load))
+            buckets[k].append(job)
+            load[k] += _COST.get(job[0], 1.0)
+        self._jobs = buckets
+        for proc, bucket in zip(self._procs, buckets):
+            try:
+                pickle.dump(bucket, proc.stdin)  # type: ignore[arg-type]
+                proc.stdin.close()  # type: ignore[union-attr]
+            except (OSError, ValueError):  # the worker died: wait() draws its jobs here
+                pass
+
+    def wait(self) -> list[Path]:
+        """Wait for the workers; returns the files written (drawing here what a worker did not)."""
+        t0 = time.perf_counter()
+        files: list[Path] = []
+        if not self._procs:
+            files = run_jobs([j for b in self._jobs for j in b])
+        for proc, bucket in zip(self._procs, self._jobs):
+            out = proc.stdout.read()  # type: ignore[union-attr]
+            proc.stdout.close()  # type: ignore[union-attr]
+            if proc.wait() == 0:
+                files += [Path(ln) for ln in out.decode().splitlines() if ln.strip()]
+            else:
+                files += run_jobs(bucket)  # raises here what the worker hit
+        self._procs, self._jobs = [], []
+        self.wait_time = time.perf_counter() - t0
+        return files
+
+    def close(self) -> None:
+        """Stop the workers that are still running (no jobs, or an error before :meth:`wait`)."""
+        for proc in self._procs:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+            for pipe in (proc.stdin, proc.stdout):
+                if pipe is not None and not pipe.closed:
+                    pipe.close()
+        self._procs, self._jobs = [], []
+
+    def __enter__(self) -> "PlotWorkers":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _warm_up() -> None:
+    """Draw a small figure with text into memory: loads the fonts and the glyph cache before the
+    real plots are asked for."""
+    import io
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(2, 1.5))
+    ax.plot([0.0, 1.0], [0.0, 1.0], label="warm-up 0123456789")
+    ax.set_xlabel("time [s]")
+    ax.legend(loc="best", fontsize=8)
+    fig.savefig(io.BytesIO(), format="png", dpi=DPI, pil_kwargs=_PNG)
+    plt.close(fig)
+
+
+def _worker_main() -> int:
+    """The worker: import matplotlib, warm up, read the pickled jobs from stdin, draw them, print the
+    files. Exits quietly when its input ends without jobs."""
+    _warm_up()
+    data = sys.stdin.buffer.read()
+    if not data:
+        return 0
+    files = run_jobs(pickle.loads(data))
+    sys.stdout.write("".join(f"{f}\n" for f in files))
+    return 0
+
+
+if __name__ == "__main__" and sys.argv[1:] == ["--worker"]:
+    sys.exit(_worker_main())

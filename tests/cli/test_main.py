@@ -48,6 +48,27 @@ def test_examples_cover_every_command():
     assert set(COMMANDS) <= set(sub.choices) and set(COMMANDS) <= set(EXAMPLES)
 
 
+def test_each_command_is_registered_by_its_own_module():
+    """``main`` registers only the module of the command it runs: the map must name every command,
+    and each module's parser must take the same arguments as the full one."""
+    full = next(a for a in build_parser()._actions if a.dest == "command").choices
+    assert set(full) == set(cli.COMMAND_MODULES)
+    for name in full:
+        one = next(a for a in build_parser(name)._actions if a.dest == "command").choices
+        assert name in one and len(one) <= 5  # simulate (defined in cli.py) + the module's own
+        assert sorted(one[name]._option_string_actions) == sorted(full[name]._option_string_actions)
+        assert one[name].epilog == full[name].epilog
+
+
+def test_solve_imports_only_its_own_command_module():
+    code = ("import sys\nfrom tjff_ocp import cli\ncli.build_parser('solve')\n"
+            "print(sorted(m for m in ('tjff_ocp.ident.cli', 'tjff_ocp.control.cli', 'tjff_ocp.thruster.cli', "
+            "'tjff_ocp.study.cli', 'importlib.metadata', 'scipy', 'matplotlib') if m in sys.modules))\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "[]"
+
+
 def test_version(capsys):
     assert main(["--version"]) == 0
     assert capsys.readouterr().out.startswith("tjff-ocp ")
@@ -77,7 +98,7 @@ def test_unexpected_error_is_one_line_with_a_saved_traceback(monkeypatch, capsys
         raise ZeroDivisionError("a bug")
 
     parser = build_parser()
-    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+    monkeypatch.setattr(cli, "build_parser", lambda *only: parser)
     sub = next(a for a in parser._actions if a.dest == "command")
     sub.choices["simulate"].set_defaults(func=boom)
     out = tmp_path / "o"
@@ -93,7 +114,7 @@ def test_error_types_give_their_exit_codes(monkeypatch, capsys):
     from tjff_ocp.errors import SimulationError, SpecError
 
     parser = build_parser()
-    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+    monkeypatch.setattr(cli, "build_parser", lambda *only: parser)
     sub = next(a for a in parser._actions if a.dest == "command").choices["simulate"]
     for exc, code in ((SpecError("f.yaml", "bad", key="k", line=3), 2), (SimulationError("diverged"), 1),
                       (KeyboardInterrupt(), 130)):

@@ -87,14 +87,24 @@ def _load_warm_start(path: str, spec, model):  # type: ignore[no-untyped-def]
 
 
 def _run(args: argparse.Namespace) -> int:
-    from tjff_ocp.ocp.spec import json_schema, load_maneuver
-
     if args.schema:
+        from tjff_ocp.ocp.spec import json_schema
+
         print(json.dumps(json_schema(), indent=2))
         return 0
     if not args.spec:
         raise SpecError("<command line>", "give a maneuver file (SPEC.yaml) or --schema")
     _watch_sigint()
+    from tjff_ocp.plotting import PlotWorkers
+
+    # the plot workers import matplotlib on the second core while this process builds and solves
+    with PlotWorkers(2) as plotter:
+        return _solve(args, plotter)
+
+
+def _solve(args: argparse.Namespace, plotter) -> int:  # type: ignore[no-untyped-def]
+    from tjff_ocp.clock import elapsed, process_start
+    from tjff_ocp.ocp.spec import load_maneuver
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp.diagnose import maneuver_diagnosis_options
     from tjff_ocp.ocp.maneuver import build_problem
@@ -130,7 +140,8 @@ def _run(args: argparse.Namespace) -> int:
     from tjff_ocp.cli import time_budget
 
     progress = Progress(log_path=out / "solver.log", raw=bool(getattr(args, "verbose", False)),
-                        compact=not args.quiet)
+                        compact=not args.quiet, t_start=process_start())
+    progress.note(f"set up in {elapsed():.2f} s (start-up, imports, model and problem)")
     t0 = time.perf_counter()
     try:
         with time_budget(None if budget is None else 2.0 * budget + 60.0):  # the hard stop (refinements, FATROP)
@@ -148,18 +159,20 @@ def _run(args: argparse.Namespace) -> int:
     interrupted = str(getattr(sol, "ipopt_status", "")) == "NonIpopt_Exception_Thrown" and _sigint_seen()
     extra = {"spec": str(spec_path), "vehicle": str(vehicle_path), "overrides": overrides,
              "solver": spec.solver.name,
-             "warm_start": args.warm_start, "wall_time_s": wall,
+             "warm_start": args.warm_start, "solve_wall_time_s": wall, "wall_time_s": elapsed(),
              "media": {p.name: p.medium for p in spec.phases}}
     if interrupted:
         extra.update(interrupted=True, status="interrupted")
-    files = write_outputs(sol, out, model, params, extra, spec.outputs.samples_per_interval, spec.outputs.plots)
+    files = write_outputs(sol, out, model, params, extra, spec.outputs.samples_per_interval, spec.outputs.plots,
+                          plotter=plotter)
     if interrupted:
-        print(f"tjff-ocp solve: interrupted (Ctrl-C) after {wall:.1f} s; the last iterate is in {out}/solution.npz "
+        print(f"tjff-ocp solve: interrupted (Ctrl-C) after {elapsed():.1f} s; the last iterate is in {out}/solution.npz "
               "(not a solution)", file=sys.stderr)
         return 130
     print(sol.report(), file=sys.stderr)
     print(f"wrote {len(files) + 1} files to {out}/ (summary.json, trajectory.csv, solution.npz"
-          f"{', plots' if spec.outputs.plots else ''}, solver.log); wall time {wall:.1f} s", file=sys.stderr)
+          f"{', plots' if spec.outputs.plots else ''}, solver.log); wall time {elapsed():.1f} s since the start "
+          f"(solve {wall:.1f} s)", file=sys.stderr)
     return 0 if sol.success else 1
 
 

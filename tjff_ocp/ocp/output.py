@@ -8,7 +8,7 @@ import numpy as np
 
 from tjff_ocp.ocp.solution import Solution
 
-__all__ = ["trajectory_columns", "write_outputs", "plot_crossing"]
+__all__ = ["trajectory_columns", "write_outputs", "plot_crossing", "plot_jobs", "crossing_job"]
 
 
 def trajectory_columns(sol: Solution, samples_per_interval: int = 4) -> dict[str, tuple[str, Any]]:
@@ -33,59 +33,58 @@ def trajectory_columns(sol: Solution, samples_per_interval: int = 4) -> dict[str
     return cols
 
 
-def plot_crossing(sol: Solution, model, params, path: Path, refine: int = 8) -> Path:
-    """Depth, submerged fraction and rotor media against time with the phase boundaries."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def crossing_job(sol: Solution, model, params, path: Path, refine: int = 8) -> tuple[str, dict[str, Any]]:
+    """The crossing plot of ``sol`` as a job of :func:`tjff_ocp.plotting.run_jobs` (the model's
+    outputs are sampled here; only the drawing is left)."""
     t, sigma, _ = sol.sample(model.output("submerged_fraction"), grid="uniform", refine=refine)
     _, medium, _ = sol.sample(model.output("rotor_medium"), grid="uniform", refine=refine)
     _, xu, _ = sol.sample(None, grid="uniform", refine=refine)
     z = xu[list(sol.phases[0].state_names).index("z_n")]
-    fig, axs = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    axs[0].axhspan(params.z_surface, max(z.max(), 0) + 0.1, color="tab:blue", alpha=0.12, label="water")
-    axs[0].axhline(params.z_surface, color="tab:blue")
-    axs[0].plot(t, z, "k", label="z_n (body origin)")
-    axs[0].set_ylim(max(z.max(), 0) + 0.1, min(z.min(), 0) - 0.1)
-    axs[0].set_ylabel("depth z_n [m] (down +)")
-    axs[1].plot(t, sigma[0], "k", label="hull submerged fraction")
-    for i in range(medium.shape[0]):
-        axs[1].plot(t, medium[i], "--", lw=1, label=f"rotor {i + 1} in water")
-    axs[1].set_ylabel("fraction [-]")
-    axs[1].set_xlabel("time [s]")
-    for ax in axs:
-        for p in sol.phases[1:]:
-            ax.axvline(p.t0, color="tab:red", lw=0.8, ls=":")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-    axs[0].set_title("surface crossing (dotted: phase boundaries " +
-                     " | ".join(p.name for p in sol.phases) + ")")
-    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.09, top=0.94, hspace=0.12)  # fixed: no tight_layout pass
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return ("plot_crossing", {"t": t, "z_n": z, "submerged": sigma[0], "rotor_in_water": medium, "path": Path(path),
+                              "z_surface": params.z_surface, "boundaries": [p.t0 for p in sol.phases[1:]],
+                              "phase_names": [p.name for p in sol.phases]})
+
+
+def plot_crossing(sol: Solution, model, params, path: Path, refine: int = 8) -> Path:
+    """Depth, submerged fraction and rotor media against time with the phase boundaries."""
+    from tjff_ocp.plotting import run_jobs
+
+    return run_jobs([crossing_job(sol, model, params, path, refine)])[0]
+
+
+def plot_jobs(sol: Solution, out: Path, model, params, samples_per_interval: int = 4) -> list[tuple[str, dict[str, Any]]]:
+    """Every plot of a solve (states, tilts, rotor speeds, depth, side view, crossing) as jobs."""
+    from tjff_ocp.plotting import all_jobs
+
+    t, v, _ = sol.sample(None, grid="uniform", refine=samples_per_interval)
+    nx = len(sol.phases[0].state_names)
+    return all_jobs(t, v[:nx], v[nx:], sol.phases[0].state_names, sol.phases[0].input_names, out,
+                    params.z_surface, params.hull_height, (params.tilt_min, params.tilt_max)) + \
+        [crossing_job(sol, model, params, out / "crossing.png")]
 
 
 def write_outputs(sol: Solution, out: Path, model, params, extra: dict[str, Any] | None = None,
-                  samples_per_interval: int = 4, plots: bool = True) -> list[Path]:
-    """Write ``summary.json``, ``trajectory.csv``, ``solution.npz`` and (optionally) PNG plots to ``out``."""
+                  samples_per_interval: int = 4, plots: bool = True, plotter=None) -> list[Path]:
+    """Write ``summary.json``, ``trajectory.csv``, ``solution.npz`` and (optionally) PNG plots to ``out``.
+
+    ``plotter``: a :class:`tjff_ocp.plotting.PlotWorkers` started earlier; the plots are handed to
+    it first, drawn while the other files are written, and waited for (the files exist when this
+    returns). Without it the plots are drawn in this process.
+    """
+    from tjff_ocp.plotting import PlotWorkers
     from tjff_ocp.results import write_csv, write_json
 
     out.mkdir(parents=True, exist_ok=True)
+    workers = None
+    if plots:
+        workers = plotter if plotter is not None else PlotWorkers(0)
+        workers.submit(plot_jobs(sol, out, model, params, samples_per_interval))
     files = []
     summary = sol.summary()
     summary.update(extra or {})
     files.append(write_json(out / "summary.json", summary))
     files.append(write_csv(out / "trajectory.csv", trajectory_columns(sol, samples_per_interval)))
     files.append(sol.save(out / "solution.npz"))
-    if plots:
-        from tjff_ocp.plotting import plot_all
-
-        t, v, _ = sol.sample(None, grid="uniform", refine=samples_per_interval)
-        nx = len(sol.phases[0].state_names)
-        files += plot_all(t, v[:nx], v[nx:], sol.phases[0].state_names, sol.phases[0].input_names, out,
-                          params.z_surface, params.hull_height, (params.tilt_min, params.tilt_max))
-        files.append(plot_crossing(sol, model, params, out / "crossing.png"))
+    if workers is not None:
+        files += workers.wait()
     return files

@@ -79,10 +79,14 @@ class Progress:
         Update one line in place; default: whether ``stream`` is a terminal.
     interval_s
         Not on a terminal: at most one iteration line per this many seconds.
+    t_start
+        The ``time.perf_counter()`` value the elapsed times count from (default: now; the CLI
+        gives the process's start, :func:`tjff_ocp.clock.process_start`).
     """
 
     def __init__(self, stream: IO[str] | None = None, *, log_path: str | Path | None = None, raw: bool = False,
-                 compact: bool = True, tty: bool | None = None, interval_s: float = 2.0):
+                 compact: bool = True, tty: bool | None = None, interval_s: float = 2.0,
+                 t_start: float | None = None):
         self.stream = stream if stream is not None else sys.stderr
         self.log_path = Path(log_path) if log_path is not None else None
         self.raw = raw
@@ -91,7 +95,7 @@ class Progress:
             tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.tty = tty
         self.interval_s = interval_s
-        self.t_start = time.perf_counter()
+        self.t_start = time.perf_counter() if t_start is None else float(t_start)
         self.stage_name = ""
         self.last: IterationLine | None = None
         self.n_iter_lines = 0
@@ -120,7 +124,7 @@ class Progress:
         self._emit(f"[tjff-ocp {self.elapsed():6.1f} s]   {text}")
 
     def elapsed(self) -> float:
-        """Seconds since this view was created."""
+        """Seconds since ``t_start`` (by default: since this view was created)."""
         return time.perf_counter() - self.t_start
 
     @contextlib.contextmanager

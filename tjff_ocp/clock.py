@@ -1,0 +1,54 @@
+"""The wall clock of a command, counted from the start of the process.
+
+A command's reported wall time must match what ``/usr/bin/time`` measures: the interpreter's start,
+the imports and the symbolic build come before any timer in our code could start. On Linux the
+process's start is read from ``/proc/self/stat`` (clock ticks since boot, 10 ms resolution) and
+compared with ``CLOCK_BOOTTIME``; elsewhere the clock starts when this module is first imported
+(which ``tjff_ocp.cli`` does first of all).
+
+>>> from tjff_ocp.clock import elapsed
+>>> 0.0 <= elapsed() < 3600.0
+True
+"""
+from __future__ import annotations
+
+import os
+import time
+
+__all__ = ["process_start", "elapsed"]
+
+_IMPORTED = time.perf_counter()
+
+
+def _process_age() -> float | None:
+    """Seconds since this process started, from ``/proc`` (``None`` where that is not available)."""
+    try:
+        with open("/proc/self/stat", "rb") as fh:
+            fields = fh.read().rsplit(b")", 1)[1].split()
+        start_ticks = int(fields[19])  # field 22 of proc(5); the list starts at field 3 (state)
+        age = time.clock_gettime(time.CLOCK_BOOTTIME) - start_ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
+    return age if 0.0 <= age < 365 * 86400.0 else None
+
+
+def _start() -> float:
+    age = _process_age()
+    now = time.perf_counter()
+    if age is None:
+        return _IMPORTED
+    return min(now - age, _IMPORTED)
+
+
+_START = _start()
+
+
+def process_start() -> float:
+    """The ``time.perf_counter()`` value at the start of this process (or of the first import of
+    this module where the process's start cannot be read)."""
+    return _START
+
+
+def elapsed() -> float:
+    """Wall seconds since the start of this process."""
+    return time.perf_counter() - _START
