@@ -1,15 +1,24 @@
-"""Start-up cost of ``tjff-ocp solve``: imports, measured in fresh interpreters (issue 14, item 4).
+"""Start-up and overhead of ``tjff-ocp solve``: imports in fresh interpreters, and where the main
+job's time goes outside IPOPT (issue 14, item 4).
 
-Each case runs ``python3 -c CODE`` in a new process, ``--runs`` times interleaved; we report the
-median wall time and the median CPU time (user + system of the child, which other jobs on a
-shared machine disturb less than wall time).
+Two parts, each in fresh processes (``--runs`` times, interleaved; medians):
 
-Cases: the modules the ``solve`` subcommand imports (``solve path``); the same plus
-``scipy.integrate`` (what ``tjff_ocp.ocp.guess`` imported at module level before it was made
-lazy); the full console-script parser (``tjff_ocp.cli.build_parser``: every subcommand module);
-matplotlib with pyplot (what the plots add).
+* **imports** (``--imports``): ``python3 -c CODE`` for the modules the ``solve`` command loads,
+  the full console-script parser, matplotlib. Wall time and CPU time (user + system of the child,
+  which other jobs on a shared machine disturb less than wall time).
+* **main job** (``--main-job``): ``python3 -m tjff_ocp.cli solve problems/water_exit.yaml`` run in a
+  child that times each step with ``time.process_time`` (CPU of this process) and
+  ``time.perf_counter`` (wall): start-up until the solve begins (interpreter, imports, vehicle,
+  model, problem), the symbolic builds, IPOPT, the re-simulation checks, the rest of the solve
+  loop, the outputs (summary, CSV, npz, and the wait for the plot workers) and the process exit
+  (the parent's wall time of the child minus the child's clock at its last line). The plot workers'
+  CPU is reported separately (they run on the second core).
 
-Run: ``python3 -m benchmarks.bench_startup --runs 5 [--json FILE]``.
+The quiet-machine estimate of everything but IPOPT is the main process's CPU outside IPOPT plus
+the part of the workers' drawing that did not overlap this process's own work after the plots
+were handed over (``max(0, max(worker draw CPU) - CPU between submit and wait)``), plus the exit.
+
+Run: ``python3 -m benchmarks.bench_startup --main-job --imports --runs 3 --json FILE``.
 """
 from __future__ import annotations
 
@@ -20,16 +29,20 @@ import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
-SOLVE_PATH = ("import tjff_ocp.ocp.cli, tjff_ocp.ocp.solve, tjff_ocp.ocp.maneuver, tjff_ocp.ocp.output, "
-              "tjff_ocp.model, tjff_ocp.params")
+ROOT = Path(__file__).resolve().parents[1]
+
+SOLVE_PATH = ("import tjff_ocp.cli as c; c.build_parser('solve'); import tjff_ocp.ocp.solve, tjff_ocp.ocp.maneuver, "
+              "tjff_ocp.ocp.output, tjff_ocp.ocp.spec, tjff_ocp.model, tjff_ocp.params, tjff_ocp.plotting")
 CASES = {
     "python3 -c pass": "pass",
-    "solve path": SOLVE_PATH,
-    "solve path + scipy.integrate (before)": SOLVE_PATH + "; import scipy.integrate",
+    "solve path (what `solve` imports)": SOLVE_PATH,
+    "solve path + scipy.optimize (what the vehicle load imported before)": SOLVE_PATH + "; import scipy.optimize",
     "tjff_ocp.cli.build_parser() (all subcommands)": "import tjff_ocp.cli as c; c.build_parser()",
-    "matplotlib.pyplot (Agg)": "import matplotlib; matplotlib.use('Agg'); import matplotlib.pyplot",
+    "matplotlib.pyplot (Agg; in the plot workers)": "import matplotlib; matplotlib.use('Agg'); import matplotlib.pyplot",
 }
 
 
@@ -37,29 +50,174 @@ def run_once(code: str) -> tuple[float, float]:
     """Wall and CPU seconds of ``python3 -c code`` in a fresh process."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", code], check=True)
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return wall, cpu
 
 
+# ----------------------------------------------------------------------------------------------
+# the main job, timed step by step in a child process
+# ----------------------------------------------------------------------------------------------
+def _child(out: str, spec: str) -> None:
+    """Run the main job with timers around its steps; print one JSON line; exit as the console does."""
+    from tjff_ocp import clock  # first: the clock module records its import time as a fallback
+
+    import tjff_ocp.ocp.output as output
+    import tjff_ocp.ocp.solve as solve_mod
+    import tjff_ocp.ocp.transcription as transcription
+    from tjff_ocp import cli
+
+    rec: dict[str, float] = {"ipopt_cpu": 0.0, "ipopt_wall": 0.0, "build_cpu": 0.0, "verify_cpu": 0.0,
+                             "solve_cpu": 0.0, "outputs_cpu": 0.0, "outputs_wall": 0.0}
+    orig_solver = transcription.Transcription.solver
+
+    class Timed:
+        def __init__(self, s):  # type: ignore[no-untyped-def]
+            self.s = s
+
+        def __call__(self, **kw):  # type: ignore[no-untyped-def]
+            c, w = time.process_time(), time.perf_counter()
+            try:
+                return self.s(**kw)
+            finally:
+                rec["ipopt_cpu"] += time.process_time() - c
+                rec["ipopt_wall"] += time.perf_counter() - w
+
+        def stats(self):  # type: ignore[no-untyped-def]
+            return self.s.stats()
+
+    def solver(self, opts=None):  # type: ignore[no-untyped-def]
+        c = time.process_time()
+        s = orig_solver(self, opts)
+        rec["build_cpu"] += time.process_time() - c
+        return Timed(s)
+
+    def timed(mod, name, key):  # type: ignore[no-untyped-def]
+        f = getattr(mod, name)
+
+        def wrapper(*a, **k):  # type: ignore[no-untyped-def]
+            c, w = time.process_time(), time.perf_counter()
+            if key == "solve_cpu":
+                rec["setup_cpu"], rec["setup_wall"] = c, clock.elapsed()
+            try:
+                return f(*a, **k)
+            finally:
+                rec[key] += time.process_time() - c
+                if key == "outputs_cpu":
+                    rec["outputs_wall"] += time.perf_counter() - w
+
+        setattr(mod, name, wrapper)
+
+    transcription.Transcription.solver = solver
+    timed(solve_mod, "_transcribe", "build_cpu")
+    timed(solve_mod, "resimulate_phase", "verify_cpu")
+    timed(solve_mod, "solve", "solve_cpu")
+    timed(output, "write_outputs", "outputs_cpu")
+    import tjff_ocp.plotting as plotting
+
+    workers: list = []
+    orig_init = plotting.PlotWorkers.__init__
+
+    def init(self, *a, **k):  # type: ignore[no-untyped-def]
+        orig_init(self, *a, **k)
+        workers.append(self)
+
+    plotting.PlotWorkers.__init__ = init
+    code = cli.main(["solve", spec, "--out", out, "--quiet"])
+    rec["end_elapsed"] = clock.elapsed()
+    rec["main_cpu"] = time.process_time()
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    rec["workers_cpu"] = ch.ru_utime + ch.ru_stime
+    if workers:
+        rec["plot_wait_wall"] = workers[0].wait_time
+        rec["plot_draw_cpu_max"] = max(workers[0].draw_cpu, default=0.0)
+        rec["plot_overlap_cpu"] = workers[0].overlap_cpu
+    summary = json.loads((Path(out) / "summary.json").read_text())
+    rec.update(exit_code=code, iterations=summary.get("iterations"), objective=summary.get("objective"),
+               resim_error=summary.get("resim_error"), refinements=summary.get("refinements"))
+    print("BENCH " + json.dumps(rec), flush=True)
+    sys.stderr.flush()
+    os._exit(0)
+
+
+def main_job_once(spec: str) -> dict[str, float]:
+    """One main job in a fresh interpreter; the child's record plus the parent's wall time."""
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        p = subprocess.run([sys.executable, "-m", "benchmarks.bench_startup", "--child", str(Path(tmp) / "o"),
+                            "--spec", spec], capture_output=True, text=True, cwd=ROOT, check=True)
+        wall = time.perf_counter() - t0
+    line = next(ln for ln in p.stdout.splitlines() if ln.startswith("BENCH "))
+    rec = json.loads(line[6:])
+    rec["process_wall"] = wall
+    rec["exit_wall"] = wall - rec["end_elapsed"]
+    rec["other_solve_cpu"] = rec["solve_cpu"] - rec["build_cpu"] - rec["ipopt_cpu"] - rec["verify_cpu"]
+    rec["non_ipopt_cpu"] = rec["main_cpu"] - rec["ipopt_cpu"]
+    rec["plot_critical_cpu"] = max(0.0, rec.get("plot_draw_cpu_max", 0.0) - rec.get("plot_overlap_cpu", 0.0))
+    rec["quiet_estimate_non_ipopt"] = rec["non_ipopt_cpu"] + rec["plot_critical_cpu"]
+    return rec
+
+
+ROWS = [("setup_cpu", "start-up until the solve begins (interpreter, imports, vehicle, model, problem) [CPU s]"),
+        ("build_cpu", "symbolic builds + IPOPT instances, all meshes [CPU s]"),
+        ("verify_cpu", "re-simulation checks, all meshes [CPU s]"),
+        ("other_solve_cpu", "rest of the solve loop (start point, violations, bound excess, ...) [CPU s]"),
+        ("outputs_cpu", "outputs: plot data, summary.json, trajectory.csv, solution.npz, plot wait [CPU s]"),
+        ("plot_wait_wall", "... of which waiting for the plot workers [wall s]"),
+        ("plot_draw_cpu_max", "plot workers: drawing, the busier worker [CPU s]"),
+        ("plot_overlap_cpu", "main process work while the workers draw [CPU s]"),
+        ("workers_cpu", "plot workers in all (imports + drawing, second core) [CPU s]"),
+        ("non_ipopt_cpu", "main process outside IPOPT [CPU s]"),
+        ("quiet_estimate_non_ipopt", "quiet-machine estimate of everything but IPOPT [s]"),
+        ("ipopt_cpu", "IPOPT [CPU s]"),
+        ("ipopt_wall", "IPOPT [wall s]"),
+        ("end_elapsed", "the tool's own clock at its last line [wall s]"),
+        ("process_wall", "the process, as /usr/bin/time sees it [wall s]"),
+        ("exit_wall", "after the last line until the process ended [wall s]")]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--json")
+    ap.add_argument("--imports", action="store_true", help="time the imports in fresh interpreters")
+    ap.add_argument("--main-job", action="store_true", help="time the main job's steps in fresh interpreters")
+    ap.add_argument("--spec", default="problems/water_exit.yaml")
+    ap.add_argument("--child", metavar="OUT", help=argparse.SUPPRESS)
     a = ap.parse_args()
-    res: dict[str, list[tuple[float, float]]] = {k: [] for k in CASES}
-    for _ in range(a.runs):
-        for name, code in CASES.items():
-            res[name].append(run_once(code))
-    print(f"load average {os.getloadavg()}; medians of {a.runs} fresh interpreters\n")
-    print("| case | wall [s] | CPU [s] |\n|---|---|---|")
-    out = {}
-    for name, v in res.items():
-        w, c = statistics.median(x[0] for x in v), statistics.median(x[1] for x in v)
-        out[name] = {"wall_s": [x[0] for x in v], "cpu_s": [x[1] for x in v], "wall_median_s": w, "cpu_median_s": c}
-        print(f"| {name} | {w:.2f} | {c:.2f} |")
+    if a.child:
+        _child(a.child, a.spec)
+        return
+    if not (a.imports or a.main_job):
+        a.imports = True
+    out: dict = {"load_average_start": os.getloadavg()}
+    if a.imports:
+        res: dict[str, list[tuple[float, float]]] = {k: [] for k in CASES}
+        for _ in range(a.runs):
+            for name, code in CASES.items():
+                res[name].append(run_once(code))
+        print(f"imports: medians of {a.runs} fresh interpreters\n")
+        print("| case | wall [s] | CPU [s] |\n|---|---|---|")
+        out["imports"] = {}
+        for name, v in res.items():
+            w, c = statistics.median(x[0] for x in v), statistics.median(x[1] for x in v)
+            out["imports"][name] = {"wall_s": [x[0] for x in v], "cpu_s": [x[1] for x in v], "wall_median_s": w,
+                                    "cpu_median_s": c}
+            print(f"| {name} | {w:.2f} | {c:.2f} |")
+    if a.main_job:
+        recs = [main_job_once(a.spec) for _ in range(a.runs)]
+        out["main_job"] = recs
+        print(f"\nmain job {a.spec}: medians of {a.runs} fresh processes (iterations "
+              f"{[r['iterations'] for r in recs]}, resim error {[r['resim_error'] for r in recs]})\n")
+        print("| step | median | runs |\n|---|---|---|")
+        for key, label in ROWS:
+            vals = [r[key] for r in recs if key in r]
+            if vals:
+                print(f"| {label} | {statistics.median(vals):.2f} | {', '.join(f'{v:.2f}' for v in vals)} |")
+    out["load_average_end"] = os.getloadavg()
+    print(f"\nload average at start {out['load_average_start']}, at end {out['load_average_end']}")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(out, fh, indent=2)

@@ -33,7 +33,7 @@ from typing import Iterator
 
 from tjff_ocp.errors import BudgetExceeded, SimulationError, TjffError
 
-__all__ = ["main", "build_parser", "SUBCOMMAND_MODULES", "COMMAND_MODULES", "EXAMPLES"]
+__all__ = ["main", "console_main", "build_parser", "SUBCOMMAND_MODULES", "COMMAND_MODULES", "EXAMPLES"]
 
 #: Subcommand modules, each with ``register(subparsers)``.
 SUBCOMMAND_MODULES = (
@@ -382,5 +382,22 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_FAILED
 
 
+def console_main() -> None:
+    """The console script: :func:`main`, then the exit handlers (``atexit``), then the process ends
+    without tearing the interpreter down. Freeing the symbolic graphs, the solver instances and
+    every module one by one took 0.05-0.1 s of CPU (0.5 s wall on a loaded machine) after the last
+    line was printed; the operating system reclaims the memory at once."""
+    code = main()
+    import atexit
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()

@@ -254,6 +254,9 @@ class PlotWorkers:
         self._procs: list[subprocess.Popen] = []
         self._jobs: list[list[tuple[str, dict[str, Any]]]] = []
         self.wait_time = 0.0  #: wall seconds :meth:`wait` waited for the workers
+        self.draw_cpu: list[float] = []  #: CPU seconds each worker spent drawing (benchmarks)
+        self.overlap_cpu = 0.0  #: CPU seconds this process worked between :meth:`submit` and :meth:`wait`
+        self._submit_cpu = 0.0
         env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
                    MPLBACKEND="Agg")
         for _ in range(max(int(n), 0)):
@@ -278,6 +281,7 @@ class PlotWorkers:
             buckets[k].append(job)
             load[k] += _COST.get(job[0], 1.0)
         self._jobs = buckets
+        self._submit_cpu = time.process_time()
         for proc, bucket in zip(self._procs, buckets):
             try:
                 pickle.dump(bucket, proc.stdin)  # type: ignore[arg-type]
@@ -288,6 +292,7 @@ class PlotWorkers:
     def wait(self) -> list[Path]:
         """Wait for the workers; returns the files written (drawing here what a worker did not)."""
         t0 = time.perf_counter()
+        self.overlap_cpu = time.process_time() - self._submit_cpu
         files: list[Path] = []
         if not self._procs:
             files = run_jobs([j for b in self._jobs for j in b])
@@ -295,7 +300,11 @@ class PlotWorkers:
             out = proc.stdout.read()  # type: ignore[union-attr]
             proc.stdout.close()  # type: ignore[union-attr]
             if proc.wait() == 0:
-                files += [Path(ln) for ln in out.decode().splitlines() if ln.strip()]
+                for ln in out.decode().splitlines():
+                    if ln.startswith("#cpu "):
+                        self.draw_cpu.append(float(ln.split()[1]))
+                    elif ln.strip():
+                        files.append(Path(ln))
             else:
                 files += run_jobs(bucket)  # raises here what the worker hit
         self._procs, self._jobs = [], []
@@ -341,8 +350,9 @@ def _worker_main() -> int:
     data = sys.stdin.buffer.read()
     if not data:
         return 0
+    c0 = time.process_time()
     files = run_jobs(pickle.loads(data))
-    sys.stdout.write("".join(f"{f}\n" for f in files))
+    sys.stdout.write("".join(f"{f}\n" for f in files) + f"#cpu {time.process_time() - c0:.4f}\n")
     return 0
 
 

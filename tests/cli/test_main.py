@@ -69,6 +69,19 @@ def test_solve_imports_only_its_own_command_module():
     assert p.stdout.strip() == "[]"
 
 
+def test_console_exit_keeps_exit_code_and_output(tmp_path):
+    """``python3 -m tjff_ocp.cli`` ends through console_main (exit handlers, then os._exit): the exit
+    code and the last line still arrive."""
+    p = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", "solve", str(tmp_path / "none.yaml"), "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True, env=ENV, timeout=120)
+    assert p.returncode == 2
+    err = p.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("tjff-ocp solve: error:") and "none.yaml" in err[0]
+    p = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", "--version"], capture_output=True, text=True, env=ENV,
+                       timeout=120)
+    assert p.returncode == 0 and p.stdout.startswith("tjff-ocp ")
+
+
 def test_version(capsys):
     assert main(["--version"]) == 0
     assert capsys.readouterr().out.startswith("tjff-ocp ")

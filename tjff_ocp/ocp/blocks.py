@@ -12,6 +12,8 @@ expanded SX (fast to evaluate) and are handed to ``nlpsol`` so it does no AD of 
 """
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Callable
 
@@ -56,9 +58,9 @@ class Assembler:
         """Register a group; returns (first row, number of rows) of its constraint rows (pre-ordering)."""
         z_idx = np.atleast_2d(np.asarray(z_idx, dtype=int))
         n_inst = z_idx.shape[0]
-        for r in z_idx:
-            if np.unique(r).size != r.size:
-                raise ValueError(f"block {fun.name()}: a decision variable appears twice in one instance")
+        srt = np.sort(z_idx, axis=1)
+        if z_idx.size and np.any(srt[:, 1:] == srt[:, :-1]):  # one sort for all instances
+            raise ValueError(f"block {fun.name()}: a decision variable appears twice in one instance")
         if q is None:
             q = self.S(0, n_inst)
         self.groups.append(BlockGroup(fun, z_idx, self.S(q) if isinstance(q, ca.DM) else q))
@@ -94,32 +96,21 @@ class Assembler:
             if ng:
                 g_parts.append(ca.vec(G))
             f_total = f_total + ca.sum2(F)
-            # local derivative functions (derived once per block type)
-            z = ca.SX.sym("z", nz)
-            q = ca.SX.sym("q", nq)
-            lam = ca.SX.sym("lam", ng)
-            sig = ca.SX.sym("sig")
-            gb, fb = fun(z, q)
+            # local derivative functions (derived once per block type, and reused by the next
+            # transcription of the same blocks, e.g. on a refined mesh)
+            (Jf, jrc), (Gf, grc), (Hf, hrc) = _block_derivatives(fun)
             old_rows = start + np.arange(n_inst)[:, None] * ng  # (n_inst, 1)
-            if ng:
-                Jb = ca.jacobian(gb, z)
-                r, c = Jb.sparsity().get_triplet()
-                if len(r):
-                    Jf = ca.Function("jb", [z, q], [ca.vertcat(*Jb.nonzeros())])
-                    jv.append(ca.vec(Jf.map(n_inst)(Z, Q)))
-                    jr.append(inv[(old_rows + np.asarray(r)[None, :]).ravel()])
-                    jc.append(grp.z_idx[:, np.asarray(c)].ravel())
-            gf = ca.jacobian(fb, z)
-            r, c = gf.sparsity().get_triplet()
-            if len(c):
-                Gf = ca.Function("gfb", [z, q], [ca.vertcat(*gf.nonzeros())])
+            if Jf is not None:
+                r, c = jrc
+                jv.append(ca.vec(Jf.map(n_inst)(Z, Q)))
+                jr.append(inv[(old_rows + np.asarray(r)[None, :]).ravel()])
+                jc.append(grp.z_idx[:, np.asarray(c)].ravel())
+            if Gf is not None:
+                r, c = grc
                 gr_v.append(ca.vec(Gf.map(n_inst)(Z, Q)))
                 gr_c.append(grp.z_idx[:, np.asarray(c)].ravel())
-            Lb = sig * fb + (ca.dot(lam, gb) if ng else 0)
-            Hb = ca.triu(ca.hessian(Lb, z)[0])
-            r, c = Hb.sparsity().get_triplet()
-            if len(r):
-                Hf = ca.Function("hb", [z, q, lam, sig], [ca.vertcat(*Hb.nonzeros())])
+            if Hf is not None:
+                r, c = hrc
                 if ng:
                     LAM = ca.reshape(lam_g[inv[(old_rows + np.arange(ng)[None, :]).ravel()].tolist()], ng, n_inst)
                 else:
@@ -146,6 +137,50 @@ class Assembler:
             "hess_lag": ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [H], ["x", "p", "lam_f", "lam_g"],
                                     ["triu_hess_gamma_x_x"]),
         }
+
+
+_DERIVATIVES: "OrderedDict[str, tuple]" = OrderedDict()
+_DERIVATIVES_SIZE = 256
+
+
+def _block_derivatives(fun: ca.Function) -> tuple:
+    """``((Jf, (r, c)), (Gf, (r, c)), (Hf, (r, c)))`` of a block: the nonzeros of the constraint
+    Jacobian, the objective gradient and the upper triangle of the Lagrangian's Hessian as SX
+    functions with their triplets (``(None, None)`` where empty). Memoized on the block's
+    serialization, so an identical block (the same interval on a refined mesh) is not derived again."""
+    key = hashlib.sha1(fun.serialize().encode()).hexdigest()
+    hit = _DERIVATIVES.get(key)
+    if hit is not None:
+        _DERIVATIVES.move_to_end(key)
+        return hit
+    nz, nq, ng = fun.size1_in(0), fun.size1_in(1), fun.size1_out(0)
+    z = ca.SX.sym("z", nz)
+    q = ca.SX.sym("q", nq)
+    lam = ca.SX.sym("lam", ng)
+    sig = ca.SX.sym("sig")
+    gb, fb = fun(z, q)
+    jac: tuple = (None, None)
+    if ng:
+        Jb = ca.jacobian(gb, z)
+        r, c = Jb.sparsity().get_triplet()
+        if len(r):
+            jac = (ca.Function("jb", [z, q], [ca.vertcat(*Jb.nonzeros())]), (r, c))
+    grad: tuple = (None, None)
+    gf = ca.jacobian(fb, z)
+    r, c = gf.sparsity().get_triplet()
+    if len(c):
+        grad = (ca.Function("gfb", [z, q], [ca.vertcat(*gf.nonzeros())]), (r, c))
+    hess: tuple = (None, None)
+    Lb = sig * fb + (ca.dot(lam, gb) if ng else 0)
+    Hb = ca.triu(ca.hessian(Lb, z)[0])
+    r, c = Hb.sparsity().get_triplet()
+    if len(r):
+        hess = (ca.Function("hb", [z, q, lam, sig], [ca.vertcat(*Hb.nonzeros())]), (r, c))
+    out = (jac, grad, hess)
+    _DERIVATIVES[key] = out
+    while len(_DERIVATIVES) > _DERIVATIVES_SIZE:
+        _DERIVATIVES.popitem(last=False)
+    return out
 
 
 def _sparse(rows: np.ndarray, cols: np.ndarray, vals, n_rows: int, n_cols: int, S=ca.SX):

@@ -54,8 +54,16 @@ def lagrange_basis(nodes: np.ndarray) -> np.ndarray:
 
 
 def _polyval_rows(coeffs: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """Evaluate each row polynomial of ``coeffs`` at ``tau``: returns ``(n_poly, len(tau))``."""
-    return np.vstack([np.polyval(c, tau) for c in coeffs])
+    """Evaluate each row polynomial of ``coeffs`` at ``tau``: returns ``(n_poly, len(tau))``.
+
+    Horner's scheme on all rows at once: the same operations as ``np.polyval`` row by row (so the
+    same numbers to the bit), without a Python loop over the rows."""
+    coeffs = np.asarray(coeffs, dtype=float)
+    tau = np.atleast_1d(np.asarray(tau, dtype=float))
+    y = np.zeros((coeffs.shape[0], tau.size))
+    for k in range(coeffs.shape[1]):
+        y = y * tau[None, :] + coeffs[:, k:k + 1]
+    return y
 
 
 @dataclass(frozen=True)

@@ -60,9 +60,37 @@ def _integrator(f: ca.Function, method, x_scale: np.ndarray, u_lb: np.ndarray, u
     opts = {"reltol": tol, "abstol": tol, "max_num_steps": 200000}
     F = ca.integrator("resim", "cvodes", dae, 0.0, [float(t) for t in tau_out], opts)
     _INTEGRATOR_CACHE[key] = F
+    _CHAINS.pop(key, None)
     if len(_INTEGRATOR_CACHE) > 32:
         _INTEGRATOR_CACHE.pop(next(iter(_INTEGRATOR_CACHE)))
     return F
+
+
+#: Chained and parallel forms of the cached integrators, per (integrator key, N).
+_CHAINS: dict[tuple, dict[int, tuple[ca.Function, ca.Function]]] = {}
+#: Threads of the local-error map (the intervals are independent; 2 cores in CI).
+_THREADS = 2
+
+
+def _chained(F: ca.Function, N: int) -> tuple[ca.Function, ca.Function]:
+    """``(global, local)`` for ``N`` intervals: ``global(x0, P)`` integrates interval after interval
+    (each from the end state of the previous one, as the Python loop did: one call instead of N);
+    ``local(X0, P)`` integrates every interval from its own start, on ``_THREADS`` threads.
+    Both call the same CVODES integrator ``F`` with the same inputs, so the numbers are those of
+    separate calls."""
+    key = next((k for k, v in _INTEGRATOR_CACHE.items() if v is F), None)
+    per = _CHAINS.setdefault(key, {}) if key is not None else {}
+    if N in per:
+        return per[N]
+    nx1 = F.size1_in(F.index_in("x0"))
+    xs = ca.MX.sym("x0", nx1)
+    p = ca.MX.sym("p", F.size1_in(F.index_in("p")))
+    xf = F(x0=xs, p=p)["xf"]
+    step = ca.Function("resim_step", [xs, p], [ca.vertcat(xf[:-1, -1], 0.0), xf])  # the end state, tau reset
+    out = (step.mapaccum("resim_chain", N), F.map(N, "thread", _THREADS))
+    if key is not None:
+        per[N] = out
+    return out
 
 
 def resimulate_phase(ph: PhaseSolution, f: ca.Function, tol: float = 1e-10,
@@ -104,23 +132,27 @@ def resimulate_phase(ph: PhaseSolution, f: ca.Function, tol: float = 1e-10,
     x0 = ph.x[:, 0] / sc[:, 0]
     n_out = tau_out.size
     ok = True
-    for i in range(N):
-        try:
-            res = F(x0=np.append(x0, 0.0), p=P[:, i])
-        except RuntimeError:
-            ok = False
-            x_sim[:, i * n_out:] = np.nan
-            break
-        xf = np.array(res["xf"])[:-1, :]
-        x_sim[:, i * n_out:(i + 1) * n_out] = xf * sc
-        x0 = xf[:, -1]
+    chain, local_map = _chained(F, N)
+    try:  # all intervals in one call
+        x_sim[:] = np.array(chain(np.append(x0, 0.0), P)[1])[:-1, :] * sc
+    except RuntimeError:  # an interval failed: find which, interval by interval
+        for i in range(N):
+            try:
+                res = F(x0=np.append(x0, 0.0), p=P[:, i])
+            except RuntimeError:
+                ok = False
+                x_sim[:, i * n_out:] = np.nan
+                break
+            xf = np.array(res["xf"])[:-1, :]
+            x_sim[:, i * n_out:(i + 1) * n_out] = xf * sc
+            x0 = xf[:, -1]
     err = np.abs(x_sim - x_col) / sc
     g_err = float(np.max(err)) if ok and np.all(np.isfinite(err)) else float("inf")
     out: dict[str, np.ndarray | float] = {"error": g_err, "t": t_chk, "x_sim": x_sim, "x_col": x_col}
     if local:
         X0 = np.column_stack([ph.x[:, m.x_block(i)][:, 0] for i in range(N)]) / sc
         try:
-            res = F.map(N)(x0=np.vstack([X0, np.zeros((1, N))]), p=P)
+            res = local_map(x0=np.vstack([X0, np.zeros((1, N))]), p=P)
             xf = np.array(res["xf"])[:-1, :] * sc
             e_loc = np.abs(xf - x_col) / sc
             out["interval_errors"] = np.max(e_loc.reshape(-1, N, n_out), axis=(0, 2))
