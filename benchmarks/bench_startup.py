@@ -18,7 +18,9 @@ The quiet-machine estimate of everything but IPOPT is the main process's CPU out
 the part of the workers' drawing that did not overlap this process's own work after the plots
 were handed over (``max(0, max(worker draw CPU) - CPU between submit and wait)``), plus the exit.
 
-Run: ``python3 -m benchmarks.bench_startup --main-job --imports --runs 3 --json FILE``.
+Run: ``python3 -m benchmarks.bench_startup --main-job --imports --runs 3 --json FILE``; with
+``--against CHECKOUT`` (e.g. ``git worktree add /tmp/base 615df52``) the baseline's main job is
+timed in the same session, run by run interleaved.
 """
 from __future__ import annotations
 
@@ -60,14 +62,33 @@ def run_once(code: str) -> tuple[float, float]:
 # ----------------------------------------------------------------------------------------------
 # the main job, timed step by step in a child process
 # ----------------------------------------------------------------------------------------------
+def _process_age() -> float:
+    """Seconds since this process started (Linux ``/proc``; the same reading as ``tjff_ocp.clock``,
+    repeated here so that ``--against`` can time a checkout that has no such module)."""
+    with open("/proc/self/stat", "rb") as fh:
+        start_ticks = int(fh.read().rsplit(b")", 1)[1].split()[19])
+    return time.clock_gettime(time.CLOCK_BOOTTIME) - start_ticks / os.sysconf("SC_CLK_TCK")
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.start = time.perf_counter() - _process_age()
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+
 def _child(out: str, spec: str) -> None:
     """Run the main job with timers around its steps; print one JSON line; exit as the console does."""
-    from tjff_ocp import clock  # first: the clock module records its import time as a fallback
+    clock = _Clock()
+    import importlib
+    import importlib.util
 
-    import tjff_ocp.ocp.output as output
-    import tjff_ocp.ocp.solve as solve_mod
-    import tjff_ocp.ocp.transcription as transcription
     from tjff_ocp import cli
+
+    output = importlib.import_module("tjff_ocp.ocp.output")
+    solve_mod = importlib.import_module("tjff_ocp.ocp.solve")  # (the package's ``solve`` is the function)
+    transcription = importlib.import_module("tjff_ocp.ocp.transcription")
 
     rec: dict[str, float] = {"ipopt_cpu": 0.0, "ipopt_wall": 0.0, "build_cpu": 0.0, "verify_cpu": 0.0,
                              "solve_cpu": 0.0, "outputs_cpu": 0.0, "outputs_wall": 0.0}
@@ -115,16 +136,20 @@ def _child(out: str, spec: str) -> None:
     timed(solve_mod, "resimulate_phase", "verify_cpu")
     timed(solve_mod, "solve", "solve_cpu")
     timed(output, "write_outputs", "outputs_cpu")
-    import tjff_ocp.plotting as plotting
-
     workers: list = []
-    orig_init = plotting.PlotWorkers.__init__
+    spec_p = importlib.util.find_spec("tjff_ocp.plotting")
+    has_workers = spec_p is not None and "class PlotWorkers" in Path(spec_p.origin).read_text()
+    # (a checkout without plot workers imports matplotlib with its plotting module: not here)
+    plotting = importlib.import_module("tjff_ocp.plotting") if has_workers else None
+
+    orig_init = plotting.PlotWorkers.__init__ if has_workers else None
 
     def init(self, *a, **k):  # type: ignore[no-untyped-def]
         orig_init(self, *a, **k)
         workers.append(self)
 
-    plotting.PlotWorkers.__init__ = init
+    if has_workers:
+        plotting.PlotWorkers.__init__ = init
     code = cli.main(["solve", spec, "--out", out, "--quiet"])
     rec["end_elapsed"] = clock.elapsed()
     rec["main_cpu"] = time.process_time()
@@ -135,20 +160,25 @@ def _child(out: str, spec: str) -> None:
         rec["plot_draw_cpu_max"] = max(workers[0].draw_cpu, default=0.0)
         rec["plot_overlap_cpu"] = workers[0].overlap_cpu
     summary = json.loads((Path(out) / "summary.json").read_text())
-    rec.update(exit_code=code, iterations=summary.get("iterations"), objective=summary.get("objective"),
-               resim_error=summary.get("resim_error"), refinements=summary.get("refinements"))
+    rec.update(exit_code=code, iterations=summary.get("ipopt_iterations"), objective=summary.get("objective"),
+               resim_error=summary.get("max_resimulation_error"), refinements=summary.get("mesh_refinements"))
     print("BENCH " + json.dumps(rec), flush=True)
     sys.stderr.flush()
-    os._exit(0)
+    if hasattr(cli, "console_main"):  # what the console script of this checkout does after main()
+        os._exit(0)
 
 
-def main_job_once(spec: str) -> dict[str, float]:
-    """One main job in a fresh interpreter; the child's record plus the parent's wall time."""
+def main_job_once(spec: str, checkout: Path = ROOT) -> dict[str, float]:
+    """One main job in a fresh interpreter running ``checkout``'s code; the child's record plus the
+    parent's wall time."""
+    env = dict(os.environ, PYTHONPATH=str(checkout))
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        p = subprocess.run([sys.executable, "-m", "benchmarks.bench_startup", "--child", str(Path(tmp) / "o"),
-                            "--spec", spec], capture_output=True, text=True, cwd=ROOT, check=True)
+        p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", str(Path(tmp) / "o"),
+                            "--spec", spec], capture_output=True, text=True, cwd=checkout, env=env)
         wall = time.perf_counter() - t0
+    if "BENCH " not in p.stdout:
+        raise RuntimeError(f"the main job failed in {checkout}: {p.stderr.strip()[-600:]}")
     line = next(ln for ln in p.stdout.splitlines() if ln.startswith("BENCH "))
     rec = json.loads(line[6:])
     rec["process_wall"] = wall
@@ -185,6 +215,8 @@ def main() -> None:
     ap.add_argument("--imports", action="store_true", help="time the imports in fresh interpreters")
     ap.add_argument("--main-job", action="store_true", help="time the main job's steps in fresh interpreters")
     ap.add_argument("--spec", default="problems/water_exit.yaml")
+    ap.add_argument("--against", metavar="CHECKOUT", help="also time the main job of this checkout (e.g. a git "
+                    "worktree of the baseline), interleaved run by run")
     ap.add_argument("--child", metavar="OUT", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
@@ -207,15 +239,23 @@ def main() -> None:
                                     "cpu_median_s": c}
             print(f"| {name} | {w:.2f} | {c:.2f} |")
     if a.main_job:
-        recs = [main_job_once(a.spec) for _ in range(a.runs)]
-        out["main_job"] = recs
-        print(f"\nmain job {a.spec}: medians of {a.runs} fresh processes (iterations "
-              f"{[r['iterations'] for r in recs]}, resim error {[r['resim_error'] for r in recs]})\n")
-        print("| step | median | runs |\n|---|---|---|")
+        checkouts = {"this checkout": ROOT} | ({"against": Path(a.against).resolve()} if a.against else {})
+        recs: dict[str, list[dict[str, float]]] = {k: [] for k in checkouts}
+        for _ in range(a.runs):
+            for name, path in checkouts.items():
+                recs[name].append(main_job_once(a.spec, path))
+        out["main_job"] = {k: v for k, v in recs.items()}
+        print(f"\nmain job {a.spec}: medians of {a.runs} fresh processes")
+        for name, rs in recs.items():
+            print(f"  {name} ({checkouts[name]}): iterations {[r['iterations'] for r in rs]}, "
+                  f"resim error {[r['resim_error'] for r in rs]}, J {[r['objective'] for r in rs]}")
+        print("\n| step | " + " | ".join(checkouts) + " |\n|---|" + "---|" * len(checkouts))
         for key, label in ROWS:
-            vals = [r[key] for r in recs if key in r]
-            if vals:
-                print(f"| {label} | {statistics.median(vals):.2f} | {', '.join(f'{v:.2f}' for v in vals)} |")
+            cells = []
+            for name in checkouts:
+                vals = [r[key] for r in recs[name] if key in r]
+                cells.append(f"{statistics.median(vals):.2f} ({', '.join(f'{v:.2f}' for v in vals)})" if vals else "-")
+            print(f"| {label} | " + " | ".join(cells) + " |")
     out["load_average_end"] = os.getloadavg()
     print(f"\nload average at start {out['load_average_start']}, at end {out['load_average_end']}")
     if a.json:

@@ -48,7 +48,19 @@ def _pyplot():  # type: ignore[no-untyped-def]
     return _PLT
 
 
+#: At most this many intervals between major ticks on a linear axis (matplotlib's automatic choice
+#: puts up to 9-10 on a wide axis; every tick is a label, a tick line and a grid line to draw: 5
+#: cut the drawing of the states plot by a fifth).
+MAX_TICKS = 5
+
+
 def _save(fig, path: str | Path) -> Path:
+    from matplotlib.ticker import MaxNLocator
+
+    for ax in fig.axes:
+        for axis, scale in ((ax.xaxis, ax.get_xscale()), (ax.yaxis, ax.get_yscale())):
+            if scale == "linear":
+                axis.set_major_locator(MaxNLocator(nbins=MAX_TICKS, steps=[1, 2, 2.5, 5, 10]))
     fig.savefig(path, dpi=DPI, pil_kwargs=_PNG)
     _pyplot().close(fig)
     return Path(path)
@@ -189,9 +201,10 @@ def plot_crossing(t: np.ndarray, z_n: np.ndarray, submerged: np.ndarray, rotor_i
     return _save(fig, path)
 
 
-#: Relative drawing cost of each plot (CPU, measured), to share them between workers.
-_COST = {"plot_states": 4.0, "plot_crossing": 3.0, "plot_tilts": 1.2, "plot_rotor_speeds": 1.5, "plot_depth": 1.0,
-         "plot_side_view": 1.0}
+#: Drawing cost of each plot of the water exit [CPU s, median of 2 runs at 100 dpi], to share them
+#: between workers.
+_COST = {"plot_states": 0.43, "plot_crossing": 0.25, "plot_tilts": 0.14, "plot_rotor_speeds": 0.15, "plot_depth": 0.12,
+         "plot_side_view": 0.10}
 
 
 def all_jobs(t: np.ndarray, x: np.ndarray, u: np.ndarray, state_names: Sequence[str], input_names: Sequence[str],
