@@ -272,6 +272,9 @@ class PlotWorkers:
         self._submit_cpu = 0.0
         env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
                    MPLBACKEND="Agg")
+        # the workers import this same package (not one that happens to be in their working folder)
+        root = str(Path(__file__).resolve().parents[1])
+        env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
         for _ in range(max(int(n), 0)):
             try:
                 self._procs.append(subprocess.Popen(
