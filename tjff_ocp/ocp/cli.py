@@ -97,13 +97,17 @@ def _run(args: argparse.Namespace) -> int:
     _watch_sigint()
     from tjff_ocp.plotting import PlotWorkers
 
-    # the plot workers import matplotlib on the second core while this process builds and solves
-    with PlotWorkers(2) as plotter:
-        return _solve(args, plotter)
+    workers: list[PlotWorkers] = []
+    try:
+        return _solve(args, workers)
+    finally:
+        for w in workers:
+            w.close()
 
 
-def _solve(args: argparse.Namespace, plotter) -> int:  # type: ignore[no-untyped-def]
+def _solve(args: argparse.Namespace, workers: list) -> int:  # type: ignore[no-untyped-def]
     from tjff_ocp.clock import elapsed, process_start
+    from tjff_ocp.plotting import PlotWorkers
     from tjff_ocp.ocp.spec import load_maneuver
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp.diagnose import maneuver_diagnosis_options
@@ -122,6 +126,10 @@ def _solve(args: argparse.Namespace, plotter) -> int:  # type: ignore[no-untyped
     spec, vehicle_path = load_maneuver(spec_path, overrides)
     params = load_vehicle(vehicle_path)
     check_maneuver(spec, params, spec_path, load_lines(spec_path))  # contradictions: exit 2 before solving
+    # the input is valid: the plot workers start now and import matplotlib on the second core while
+    # this process builds and solves (a bad input never starts them)
+    plotter = PlotWorkers(2 if spec.outputs.plots else 0)
+    workers.append(plotter)
     model = build_model(params)
     warm = _load_warm_start(args.warm_start, spec, model) if args.warm_start else None
     try:
