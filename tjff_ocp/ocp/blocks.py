@@ -140,7 +140,7 @@ class Assembler:
 
 
 _DERIVATIVES: "OrderedDict[str, tuple]" = OrderedDict()
-_DERIVATIVES_SIZE = 256
+_DERIVATIVES_SIZE = 64  # block types: two or three problem structures (25 for the water exit), a few MB each
 
 
 def _block_derivatives(fun: ca.Function) -> tuple:
