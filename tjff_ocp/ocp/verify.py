@@ -77,7 +77,9 @@ def _integrator(f: ca.Function, method, x_scale: np.ndarray, u_lb: np.ndarray, u
     _INTEGRATOR_CACHE[key] = F
     _CHAINS.pop(key, None)
     if len(_INTEGRATOR_CACHE) > 32:
-        _INTEGRATOR_CACHE.pop(next(iter(_INTEGRATOR_CACHE)))
+        old = next(iter(_INTEGRATOR_CACHE))
+        _INTEGRATOR_CACHE.pop(old)
+        _CHAINS.pop(old, None)
     return F
 
 
