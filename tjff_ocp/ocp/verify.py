@@ -1,8 +1,7 @@
 """Verification of a solution by re-integration, and h-mesh refinement driven by it.
 
-Each phase is re-integrated with CVODES (adaptive Adams-Moulton with functional iteration, relative
-and absolute tolerance 1e-10 on the scaled state; if that fails, e.g. on stiff dynamics, the phase
-is integrated again with BDF and Newton iteration at the same tolerance) under the interpolated controls (the collocation polynomials, clipped to the
+Each phase is re-integrated with CVODES (adaptive BDF, relative and absolute tolerance 1e-10 on
+the scaled state) under the interpolated controls (the collocation polynomials, clipped to the
 input bounds), interval by interval because the control polynomials jump at mesh points:
 
 * the **global** error of a phase: start from the solution's state at the phase start, chain the
@@ -14,10 +13,11 @@ input bounds), interval by interval because the control polynomials jump at mesh
 Errors are normalized by each state's nominal magnitude ``x_scale`` (so 1e-3 means 1 mm for a
 1 m position scale) and the maximum over states and check points is reported.
 
-Adams against BDF (the integrator used before, issue 14): on the water exit's solutions both
-agree with a BDF reference at 1e-13 to within 5e-8 in the reported error (Adams 1.3e-8 to
-2.2e-8, BDF 5.0e-8 to 5.6e-8), five orders below the tolerance 1e-3, for 0.38 x the CPU
-(no Jacobian factorizations: the dynamics are not stiff at these step sizes).
+BDF stays (issue 14): Adams-Moulton with functional iteration at the same tolerance cost 0.38 x
+the CPU and agreed to 2e-8 on the water exit, but on a refined underwater transit (97 intervals)
+it reported 3.79e-4 where BDF at 1e-10 and at 1e-13 both give 9.45e-3: a false "solved".
+The chained re-simulation is one ``mapaccum`` call and the local errors run on two threads (the
+same numbers as separate calls).
 """
 from __future__ import annotations
 
@@ -40,22 +40,13 @@ def check_tau(method) -> np.ndarray:
     return pts[pts > 0]
 
 
-#: CVODES options of the two schemes: Adams-Moulton with functional (fixed-point) iteration first,
-#: BDF with Newton iteration if that fails.
-_SCHEMES: dict[str, dict] = {
-    "adams": {"linear_multistep_method": "adams", "nonlinear_solver_iteration": "functional",
-              "max_num_steps": 20000},
-    "bdf": {"max_num_steps": 200000},
-}
-
-
 def _integrator(f: ca.Function, method, x_scale: np.ndarray, u_lb: np.ndarray, u_ub: np.ndarray,
-                tau_out: np.ndarray, tol: float, scheme: str = "adams") -> ca.Function:
+                tau_out: np.ndarray, tol: float) -> ca.Function:
     """CVODES integrator over one interval in normalized time, controls as polynomial parameters."""
     nx, nu = f.size1_in(0), f.size1_in(1)
     n_c = len(method.tau_u)
     key = (f.serialize(), method.signature(), x_scale.tobytes(), u_lb.tobytes(), u_ub.tobytes(),
-           tau_out.tobytes(), tol, scheme)
+           tau_out.tobytes(), tol)
     if key in _INTEGRATOR_CACHE:
         return _INTEGRATOR_CACHE[key]
     xs = ca.SX.sym("xs", nx)  # scaled state
@@ -72,7 +63,7 @@ def _integrator(f: ca.Function, method, x_scale: np.ndarray, u_lb: np.ndarray, u
     sc = ca.DM(x_scale)
     xdot = h * f(xs * sc, u) / sc
     dae = {"x": ca.vertcat(xs, tau), "p": ca.vertcat(ca.vec(Ub), h), "ode": ca.vertcat(xdot, 1.0)}
-    opts = {"reltol": tol, "abstol": tol, **_SCHEMES[scheme]}
+    opts = {"reltol": tol, "abstol": tol, "max_num_steps": 200000}
     F = ca.integrator("resim", "cvodes", dae, 0.0, [float(t) for t in tau_out], opts)
     _INTEGRATOR_CACHE[key] = F
     _CHAINS.pop(key, None)
@@ -111,7 +102,7 @@ def _chained(F: ca.Function, N: int) -> tuple[ca.Function, ca.Function]:
 
 
 def resimulate_phase(ph: PhaseSolution, f: ca.Function, tol: float = 1e-10,
-                     local: bool = True, scheme: str | None = None) -> dict[str, np.ndarray | float]:
+                     local: bool = True) -> dict[str, np.ndarray | float]:
     """Re-integrate one phase under its interpolated controls.
 
     Parameters
@@ -124,8 +115,6 @@ def resimulate_phase(ph: PhaseSolution, f: ca.Function, tol: float = 1e-10,
         CVODES relative and absolute tolerance (on the scaled state).
     local
         Also compute the per-interval local errors (for mesh refinement).
-    scheme
-        ``"adams"`` or ``"bdf"``; default: Adams, and BDF again if Adams fails anywhere.
 
     Returns
     -------
@@ -133,14 +122,10 @@ def resimulate_phase(ph: PhaseSolution, f: ca.Function, tol: float = 1e-10,
     ``local``, ``t`` and ``x_sim`` (the chained re-simulation at the check points) and ``x_col``
     (the collocation polynomial there).
     """
-    if scheme is None:
-        out = resimulate_phase(ph, f, tol, local, "adams")
-        failed = not np.isfinite(out["error"]) or (local and not np.all(np.isfinite(out["interval_errors"])))
-        return resimulate_phase(ph, f, tol, local, "bdf") if failed else out
     m = ph.method
     tau_out = check_tau(m)
     F = _integrator(f, m, np.asarray(ph.x_scale, float), np.asarray(ph.u_lb, float), np.asarray(ph.u_ub, float),
-                    tau_out, tol, scheme)
+                    tau_out, tol)
     N = ph.N
     h = ph.duration * ph.fractions
     sc = np.asarray(ph.x_scale, float)[:, None]
