@@ -1,5 +1,6 @@
-"""Start-up and overhead of ``tjff-ocp solve``: imports in fresh interpreters, and where the main
-job's time goes outside IPOPT (issue 14, item 4).
+"""Start-up and overhead of ``tjff-ocp solve`` (issue 14, item 4): imports and the main job's steps.
+
+Imports in fresh interpreters, and where the main job's time goes outside IPOPT.
 
 Two parts, each in fresh processes (``--runs`` times, interleaved; medians):
 
