@@ -35,6 +35,15 @@ OPTION_SETS: dict[str, dict] = {
     "mem 5, AMF (2)": {"mumps_mem_percent": 5, "mumps_pivot_order": 2},
     "mem 5, PORD (4)": {"mumps_mem_percent": 5, "mumps_pivot_order": 4},
     "mem 5, QAMD (6)": {"mumps_mem_percent": 5, "mumps_pivot_order": 6},
+    # second round (s14-speed): the shipped default (mem 20), METIS, the scalings, the pivot tolerance
+    "mem 20 (shipped)": {"mumps_mem_percent": 20},
+    "mem 20, METIS (5)": {"mumps_mem_percent": 20, "mumps_pivot_order": 5},
+    "mem 20, no permuting scaling": {"mumps_mem_percent": 20, "mumps_permuting_scaling": 0},
+    "mem 20, mumps_scaling 0": {"mumps_mem_percent": 20, "mumps_scaling": 0},
+    "mem 20, mumps_scaling 8": {"mumps_mem_percent": 20, "mumps_scaling": 8},
+    "mem 20, pivtol 1e-8": {"mumps_mem_percent": 20, "mumps_pivtol": 1e-8},
+    "mem 20, linear_system_scaling none": {"mumps_mem_percent": 20, "linear_system_scaling": "none"},
+    "mem 20, linear_system_scaling slack-based": {"mumps_mem_percent": 20, "linear_system_scaling": "slack-based"},
 }
 
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from tjff_ocp.ocp.guess import interpolated_guess, simulated_guess, solution_guess
 from tjff_ocp.ocp.methods import Method, Radau
+from tjff_ocp.ocp.presolve import refined_start
 from tjff_ocp.ocp.problem import OcpProblem
 from tjff_ocp.ocp.progress import Progress
 from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
@@ -297,9 +298,9 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         elif verbose:
             print(f"[tjff-ocp] mesh refinement {n_ref}: re-simulation error {resim_err:.2e} > {resim_tol:.1e}; "
                   f"intervals {[p.N for p in phases]} -> {[len(m) for m in new_meshes]}", flush=True)
-        tr = _transcribe(problem, method, new_meshes, cache, fatrop)
+        tr_old, tr = tr, _transcribe(problem, method, new_meshes, cache, fatrop)
         total_build += tr.graph_time
-        start = {"w": tr.pack(solution_guess(tr, sol)), "refined": True}
+        start = refined_start(tr, tr_old, sol, fatrop)
 
     assert sol is not None
     sol.bound_excess = {p.name: bound_excess(p, ph) for p, ph in zip(sol.phases, problem.phases)}

@@ -1,0 +1,136 @@
+"""Cold solves of the shipped maneuvers, as ``tjff-ocp solve`` runs them, timed in CPU (issue 14, item 4).
+
+For every maneuver file and every variant (IPOPT option sets and ``--set`` overrides, e.g. another
+mesh) this runs :func:`tjff_ocp.ocp.solve.solve` exactly as the CLI does (the file's mesh, guess,
+re-simulation tolerance and refinement policy; no plots, no output files) and records the CPU
+time (``time.process_time``: the machine is shared, wall time is not comparable) of the build plus
+all solves and verifications, the IPOPT iterations per mesh, the iterations with an inertia
+correction, the number of KKT factorizations and the MUMPS share (from IPOPT's
+``print_timing_statistics``), the objective, the status and the re-simulation error. Variants are
+interleaved run by run in one process; the symbolic cache is cleared before every run (a cold
+solve).
+
+    python3 benchmarks/bench_planner_speed.py --problems water_exit dive --runs 1
+    python3 benchmarks/bench_planner_speed.py --problems water_exit --variant base= \
+        --variant "amd=ipopt:mumps_pivot_order=0" --variant "mesh=set:transcription.intervals=24"
+"""
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import os
+import re
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+PROBLEMS = ("water_exit", "dive", "surface_dive", "underwater_transit")
+
+
+def _parse_variant(text: str) -> tuple[str, dict[str, Any], list[str]]:
+    """``name=ipopt:key=value,key=value;set:key.path=value;...`` -> (name, ipopt options, overrides)."""
+    name, _, rest = text.partition("=")
+    ipopt: dict[str, Any] = {}
+    sets: list[str] = []
+    for part in filter(None, rest.split(";")):
+        kind, _, body = part.partition(":")
+        if kind == "ipopt":
+            for kv in filter(None, body.split(",")):
+                k, _, v = kv.partition("=")
+                try:
+                    val: Any = int(v)
+                except ValueError:
+                    try:
+                        val = float(v)
+                    except ValueError:
+                        val = v
+                ipopt[k] = val
+        elif kind == "set":
+            sets.append(body)
+        else:
+            raise SystemExit(f"variant {text!r}: parts are ipopt:K=V,... or set:KEY.PATH=VALUE")
+    return name, ipopt, sets
+
+
+def _timing(log: str) -> dict[str, float]:
+    """CPU (user + sys) of IPOPT's parts from its ``print_timing_statistics``, summed over the solves."""
+    out = {}
+    for key, name in (("overall", "OverallAlgorithm"), ("linsys", "PDSystemSolverTotal"),
+                      ("factor", "LinearSystemFactorization"), ("evals", "Function Evaluations")):
+        out[key] = sum(float(m.group(1)) + float(m.group(2))
+                       for m in re.finditer(name + r"[.]*:\s+([\d.]+) \(sys:\s+([\d.]+)", log))
+    return out
+
+
+def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, Any]:
+    """Solve ``problems/<problem>.yaml`` as the CLI does, with extra IPOPT options and overrides."""
+    from tjff_ocp.model import build_model
+    from tjff_ocp.ocp import clear_cache
+    from tjff_ocp.ocp.maneuver import build_problem
+    from tjff_ocp.ocp.progress import Progress
+    from tjff_ocp.ocp.solve import solve
+    from tjff_ocp.ocp.spec import load_maneuver
+    from tjff_ocp.params import load_vehicle
+
+    spec, vehicle_path = load_maneuver(ROOT / "problems" / f"{problem}.yaml", list(sets))
+    params = load_vehicle(vehicle_path)
+    model = build_model(params)
+    clear_cache()
+    opts = dict(spec.solver.ipopt)
+    opts.update({"print_timing_statistics": "yes"})
+    opts.update(ipopt)
+    t = spec.transcription
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "solver.log"
+        progress = Progress(stream=io.StringIO(), log_path=log, compact=False)
+        c0, t0 = time.process_time(), time.perf_counter()
+        built = build_problem(spec, model, params)
+        sol = solve(built.problem, built.method, guess=spec.solver.guess, ipopt_options=opts,
+                    resim_tol=t.resim_tol, refine=t.refine, max_refinements=t.max_refinements, progress=progress)
+        cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+        progress.close()
+        text = log.read_text()
+    regs = [int(m.group(1)) for m in re.finditer(r"inertia corrected in (\d+) of", text)]
+    tim = _timing(text)
+    return {"status": sol.status, "objective": float(sol.objective), "iterations": int(sol.iterations),
+            "per_mesh": [(h["intervals"], h["iterations"]) for h in sol.history],
+            "resim_error": float(sol.resim_error), "cpu_s": cpu, "wall_s": wall,
+            "regularized": regs, "ipopt_cpu_s": tim["overall"], "linsys_cpu_s": tim["linsys"],
+            "factor_cpu_s": tim["factor"], "eval_cpu_s": tim["evals"]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--problems", nargs="*", default=list(PROBLEMS))
+    ap.add_argument("--variant", action="append", default=None,
+                    help="NAME=ipopt:K=V,K=V;set:KEY.PATH=VALUE (repeatable; default: one variant 'default')")
+    ap.add_argument("--runs", type=int, default=1)
+    ap.add_argument("--json")
+    a = ap.parse_args()
+    variants = [_parse_variant(v) for v in (a.variant or ["default="])]
+    print(f"load {os.getloadavg()}", flush=True)
+    rows: dict[str, dict[str, list[dict[str, Any]]]] = {p: {v[0]: [] for v in variants} for p in a.problems}
+    for r in range(a.runs):
+        for p in a.problems:
+            for name, ipopt, sets in variants:
+                d = one_run(p, ipopt, sets)
+                rows[p][name].append(d)
+                print(f"run {r} {p:20s} {name:24s} {d['status']:10s} it {d['iterations']:4d} {d['per_mesh']} "
+                      f"reg {d['regularized']} cpu {d['cpu_s']:6.2f} s (ipopt {d['ipopt_cpu_s']:.2f}: linsys "
+                      f"{d['linsys_cpu_s']:.2f}, factor {d['factor_cpu_s']:.2f}, evals {d['eval_cpu_s']:.2f}) wall {d['wall_s']:6.2f} J {d['objective']:.9f} "
+                      f"resim {d['resim_error']:.2e}", flush=True)
+    print(f"load {os.getloadavg()}")
+    summary = {}
+    for p, per in rows.items():
+        for name, ds in per.items():
+            summary[f"{p}/{name}"] = {"cpu_s_median": statistics.median(d["cpu_s"] for d in ds), "runs": ds}
+    if a.json:
+        Path(a.json).write_text(json.dumps(summary, indent=1, default=str) + "\n")
+
+
+if __name__ == "__main__":
+    main()
