@@ -90,15 +90,18 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
         c0, t0 = time.process_time(), time.perf_counter()
         built = build_problem(spec, model, params)
         sol = solve(built.problem, built.method, guess=spec.solver.guess, ipopt_options=opts,
-                    resim_tol=t.resim_tol, refine=t.refine, max_refinements=t.max_refinements, progress=progress)
+                    resim_tol=t.resim_tol, refine=t.refine, max_refinements=t.max_refinements, progress=progress,
+                    presolve=t.presolve_intervals)
         cpu, wall = time.process_time() - c0, time.perf_counter() - t0
         progress.close()
         text = log.read_text()
     regs = [int(m.group(1)) for m in re.finditer(r"inertia corrected in (\d+) of", text)]
     tim = _timing(text)
     return {"status": sol.status, "objective": float(sol.objective), "iterations": int(sol.iterations),
-            "per_mesh": [(h["intervals"], h["iterations"]) for h in sol.history],
-            "resim_error": float(sol.resim_error), "cpu_s": cpu, "wall_s": wall,
+            "per_mesh": ([("pre", sol.history[0]["presolve"]["intervals"], sol.history[0]["presolve"]["iterations"])] if sol.history and "presolve" in sol.history[0]
+                         else []) + [(h["intervals"], h["iterations"]) for h in sol.history],
+            "resim_error": float(sol.resim_error),
+            "resim_per_mesh": [[float(f"{e:.2e}") for e in h["resim_error_per_phase"]] for h in sol.history], "cpu_s": cpu, "wall_s": wall,
             "regularized": regs, "ipopt_cpu_s": tim["overall"], "linsys_cpu_s": tim["linsys"],
             "factor_cpu_s": tim["factor"], "eval_cpu_s": tim["evals"]}
 
@@ -122,7 +125,7 @@ def main() -> None:
                 print(f"run {r} {p:20s} {name:24s} {d['status']:10s} it {d['iterations']:4d} {d['per_mesh']} "
                       f"reg {d['regularized']} cpu {d['cpu_s']:6.2f} s (ipopt {d['ipopt_cpu_s']:.2f}: linsys "
                       f"{d['linsys_cpu_s']:.2f}, factor {d['factor_cpu_s']:.2f}, evals {d['eval_cpu_s']:.2f}) wall {d['wall_s']:6.2f} J {d['objective']:.9f} "
-                      f"resim {d['resim_error']:.2e}", flush=True)
+                      f"resim {d['resim_error']:.2e} {d['resim_per_mesh']}", flush=True)
     print(f"load {os.getloadavg()}")
     summary = {}
     for p, per in rows.items():

@@ -223,7 +223,7 @@ def run_variant(v: dict[str, Any], intervals: int | None = None, out_dir: Path |
     t0 = time.perf_counter()
     sol = solve(built.problem, built.method, guess=spec.solver.guess, ipopt_options=dict(spec.solver.ipopt),
                 solver=spec.solver.name, resim_tol=t.resim_tol, refine=t.refine,
-                max_refinements=t.max_refinements, verbose=False)
+                max_refinements=t.max_refinements, presolve=t.presolve_intervals, verbose=False)
     wall = time.perf_counter() - t0
     tmp = None
     if out_dir is None:

@@ -55,5 +55,6 @@ transcription:
   method: radau
   degree: 3
   intervals: 15
+  presolve_intervals: 8       # a coarse pre-solve warm-starts the 15: CPU 0.69 x (BENCHMARKS.md, planner speed)
 solver:
   ipopt: {max_iter: 1500}

@@ -43,5 +43,6 @@ transcription:
   method: radau
   degree: 3
   intervals: 15
+  presolve_intervals: 12      # a coarse pre-solve warm-starts the 15 (8 is too coarse here: 148 fine iterations)
 solver:
   ipopt: {max_iter: 1500}

@@ -37,5 +37,6 @@ transcription:
   method: radau
   degree: 3
   intervals: 20
+  presolve_intervals: 12      # a coarse pre-solve warm-starts the 20 (BENCHMARKS.md, planner speed)
 solver:
   ipopt: {max_iter: 1500}

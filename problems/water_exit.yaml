@@ -53,5 +53,6 @@ transcription:
   method: radau
   degree: 3
   intervals: 30               # first solve re-simulates at ~1.9e-3; one refinement of the breach phase (30 -> 36) gives ~8e-4 < 1e-3
+  presolve_intervals: 12      # solve on 12 per phase first, warm-start the 30 from it: 12 fine iterations instead of 82 (BENCHMARKS.md)
 solver:
   ipopt: {max_iter: 1500}

@@ -34,7 +34,8 @@ def _solve(name: str, vehicle, overrides=()):
     built = build_problem(spec, model, params)
     t = spec.transcription
     sol = solve(built.problem, built.method, verbose=False, ipopt_options=dict(spec.solver.ipopt),
-                resim_tol=t.resim_tol, refine=t.refine, max_refinements=t.max_refinements)
+                resim_tol=t.resim_tol, refine=t.refine, max_refinements=t.max_refinements,
+                presolve=t.presolve_intervals)  # as the CLI solves it
     return spec, built, sol
 
 

@@ -137,7 +137,7 @@ def _run(args: argparse.Namespace) -> int:
             sol = solve(built.problem, built.method, guess=spec.solver.guess, warm_start=warm,
                         ipopt_options=ipopt_options, solver=spec.solver.name,
                         fatrop_options=fatrop_options, resim_tol=t.resim_tol, refine=t.refine,
-                        max_refinements=t.max_refinements, progress=progress,
+                        max_refinements=t.max_refinements, presolve=t.presolve_intervals, progress=progress,
                         diagnose=maneuver_diagnosis_options(spec, params))
         wall = time.perf_counter() - t0
         progress.stage("write summary.json, trajectory.csv, solution.npz" +

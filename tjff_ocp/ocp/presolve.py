@@ -16,7 +16,9 @@ transcription, using what the multipliers approximate in the continuous problem:
   phase's first and last state node and of its duration: copied by name.
 
 :func:`coarse_to_fine` is the pre-solve: the problem on a coarse uniform mesh, from the usual
-guess, then its iterate mapped onto the fine transcription as a warm start.
+guess, then its optimum mapped onto the fine transcription as a primal-dual warm start (the
+coarse iterations are cheap: an iteration costs about linearly in the number of intervals; the
+fine mesh then needs only the last few).
 """
 from __future__ import annotations
 
@@ -53,9 +55,24 @@ def _interval_length(edges: np.ndarray, tau: np.ndarray) -> np.ndarray:
     return np.diff(edges)[i]
 
 
+def _defect_node(name: str, tau_x: np.ndarray) -> float:
+    """Local time in its interval of a defect row: Radau's ``collocation[k]`` at ``tau_x[k]``, else
+    (Hermite-Simpson) the midpoint."""
+    if name.endswith("]") and "[" in name:
+        return float(tau_x[int(name.rsplit("[", 1)[1][:-1])])
+    return 0.5
+
+
 def _interp(t_new: np.ndarray, t_old: np.ndarray, v_old: np.ndarray) -> np.ndarray:
+    """Piecewise-linear interpolation, extrapolated linearly beyond the first and last old points."""
     order = np.argsort(t_old, kind="stable")
-    return np.interp(t_new, t_old[order], v_old[order])
+    t, v = t_old[order], v_old[order]
+    out = np.interp(t_new, t, v)
+    if t.size >= 2 and t[-1] > t[0]:
+        for sel, (a, b) in ((t_new < t[0], (0, 1)), (t_new > t[-1], (-2, -1))):
+            if np.any(sel) and t[b] > t[a]:
+                out[sel] = v[a] + (v[b] - v[a]) * (t_new[sel] - t[a]) / (t[b] - t[a])
+    return out
 
 
 def mapped_start(tr: Transcription, old: Transcription, sol: Solution) -> dict[str, np.ndarray]:
@@ -88,6 +105,7 @@ def mapped_start(tr: Transcription, old: Transcription, sol: Solution) -> dict[s
             out.setdefault(key, []).append(r)
         return out
 
+    m_old, m_new = old.method, tr.method
     g_old, g_new = groups(old), groups(tr)
     lam_g = np.zeros(tr.n_g)
     tau_old, tau_new = np.asarray(old.rows.tau, float), np.asarray(tr.rows.tau, float)
@@ -98,8 +116,11 @@ def mapped_start(tr: Transcription, old: Transcription, sol: Solution) -> dict[s
         k, name = key[0], key[1]
         ro, rn = np.asarray(rows_old), np.asarray(rows_new)
         kind = name.split(".")[0]
-        if kind == "defect":
-            lam_g[rn] = _interp(tau_new[rn], tau_old[ro], lam_g_old[ro])
+        if kind == "defect":  # rows at their collocation point: interval start + h x node
+            node = _defect_node(name, m_new.tau_x)
+            t_o = tau_old[ro] + node * _interval_length(edges_old[k], tau_old[ro] + 2e-12)
+            t_n = tau_new[rn] + node * _interval_length(edges_new[k], tau_new[rn] + 2e-12)
+            lam_g[rn] = _interp(t_n, t_o, lam_g_old[ro])
         elif kind in _DENSITY_KINDS:
             dens = lam_g_old[ro] / _interval_length(edges_old[k], tau_old[ro])
             lam_g[rn] = _interp(tau_new[rn], tau_old[ro], dens) * _interval_length(edges_new[k], tau_new[rn])
@@ -108,7 +129,6 @@ def mapped_start(tr: Transcription, old: Transcription, sol: Solution) -> dict[s
 
     # ---- bound multipliers of the nodes
     lam_x = np.zeros(tr.n_w)
-    m_old, m_new = old.method, tr.method
     for k, (lo, ln) in enumerate(zip(old.layouts, tr.layouts)):
         lam_x[ln.idx_T] = lam_x_old[lo.idx_T]
         for what, io, inew in (("x", lo.idx_X, ln.idx_X), ("u", lo.idx_U, ln.idx_U)):
@@ -125,41 +145,77 @@ def mapped_start(tr: Transcription, old: Transcription, sol: Solution) -> dict[s
     return {"w": w, "lam_x": lam_x, "lam_g": lam_g}
 
 
-def coarse_to_fine(problem, method, meshes, guess, ipopt_options: dict[str, Any] | None, n_coarse: int,
-                   transcribe_fn, start_fn, solve_fn) -> tuple[dict[str, Any] | None, dict[str, Any]]:
-    """Solve ``problem`` on a uniform mesh of ``n_coarse`` intervals per phase and map the result
-    onto the fine transcription.
+def coarse_to_fine(tr: Transcription, problem, method, intervals: int, start: dict[str, Any],
+                   ipopt_options: dict[str, Any], cache: bool = True, progress=None,
+                   stall_iterations: int = 80) -> tuple[dict[str, Any] | None, dict[str, Any]]:
+    """The pre-solve: ``problem`` on a uniform mesh of ``intervals`` per phase from ``start`` (the
+    usual guess, packed for the coarse layout by the caller through ``start["guess"]``), then its
+    optimum mapped onto ``tr`` (:func:`mapped_start`) as a primal-dual warm start.
+
+    The coarse solve is not verified (the fine one is) and is abandoned, like the engine's first
+    solve with a diagnosis, when no iterate has come within 1e-3 of feasibility after
+    ``stall_iterations`` iterations: then ``None`` is returned and the caller starts the fine mesh
+    from its usual guess.
 
     Parameters
     ----------
-    problem, method, meshes, guess, ipopt_options
-        As for :func:`~tjff_ocp.ocp.solve.solve` (the fine mesh).
-    n_coarse
+    tr
+        The fine transcription.
+    problem, method
+        The problem and its method (the coarse mesh uses the same method).
+    intervals
         Intervals per phase of the coarse mesh.
-    transcribe_fn, start_fn, solve_fn
-        The engine's transcription, start point and single-solve functions (passed in to keep this
-        module free of an import cycle with :mod:`tjff_ocp.ocp.solve`).
+    start
+        ``{"guess": callable(transcription) -> packed w}``: the initial guess on any layout.
+    ipopt_options
+        The user's IPOPT options (the engine's defaults apply underneath).
+    cache, progress, stall_iterations
+        As for :func:`~tjff_ocp.ocp.solve.solve`.
 
     Returns
     -------
     (start, info)
-        ``start`` for the fine solve (``None`` if the coarse solve did not converge: the caller
-        starts from its usual guess), and ``info`` (coarse mesh, iterations, status, CPU time) for
-        the solve history.
+        The fine start (``w, lam_x, lam_g``) or ``None``, and ``info``: coarse intervals,
+        iterations, IPOPT status, objective, wall time [s].
     """
-    c0 = time.process_time()
-    coarse_meshes = [np.full(n_coarse, 1.0 / n_coarse) for _ in problem.phases]
-    tr_c = transcribe_fn(problem, method, coarse_meshes)
-    res = solve_fn(tr_c, start_fn(tr_c, guess, None), ipopt_options)
-    info = {"intervals": [n_coarse] * len(problem.phases), "iterations": res["iterations"],
-            "ipopt_status": res["status"], "objective": res["f"], "converged": res["converged"]}
-    if not res["converged"]:
-        info["cpu_s"] = time.process_time() - c0
+    import contextlib
+
+    from tjff_ocp.ocp.solve import CONVERGED, _phase_solutions  # here: solve imports this module
+    from tjff_ocp.ocp.transcription import transcribe
+
+    meshes = [np.full(intervals, 1.0 / intervals) for _ in problem.phases]
+    tr_c = transcribe(problem, method, meshes, cache=cache)
+    if progress is not None:
+        progress.stage(f"pre-solve with IPOPT on a coarse mesh: {'/'.join(str(intervals) for _ in problem.phases)} "
+                       f"intervals, {tr_c.n_w} variables")
+    lbx, ubx, lbg, ubg = tr_c.bounds()
+    solver = tr_c.solver(dict(ipopt_options))
+    tr_c.recorder.stall_after = stall_iterations
+    tr_c.recorder.reset(lbg, ubg, lbx, ubx)
+    t0 = time.perf_counter()
+    with progress.capture() if progress is not None else contextlib.nullcontext():
+        res = solver(x0=np.clip(start["guess"](tr_c), lbx, ubx), p=tr_c.parameters(), lbx=lbx, ubx=ubx,
+                     lbg=lbg, ubg=ubg)
+    dt = time.perf_counter() - t0
+    tr_c.recorder.stall_after = None
+    st = solver.stats()
+    status = str(st.get("return_status", "unknown"))
+    info = {"intervals": [intervals] * len(problem.phases), "iterations": int(st.get("iter_count", 0)),
+            "ipopt_status": status, "objective": float(res["f"]), "solve_time_s": dt,
+            "build_time_s": tr_c.build_time}
+    if progress is not None:
+        progress.note(f"pre-solve IPOPT {status}: {info['iterations']} iterations in {dt:.1f} s, "
+                      f"J = {info['objective']:.6g}" +
+                      ("" if status in CONVERGED and not tr_c.recorder.stalled else "; the fine mesh starts from the guess"))
+    if status not in CONVERGED or tr_c.recorder.stalled:
         return None, info
-    tr_f = transcribe_fn(problem, method, meshes)
-    start = mapped_start(tr_f, tr_c, res["solution"])
-    info["cpu_s"] = time.process_time() - c0
-    return start, info
+    w = np.array(res["x"]).ravel()
+    sol = Solution(phases=_phase_solutions(tr_c, w), status="presolve", ipopt_status=status,
+                   objective=float(res["f"]), iterations=info["iterations"], build_time=0.0, solve_time=dt,
+                   resim_error=float("nan"), resim_tol=float("nan"), max_violation=0.0, violations=[],
+                   refinements=0, history=[],
+                   nlp={"w": w, "lam_x": np.array(res["lam_x"]).ravel(), "lam_g": np.array(res["lam_g"]).ravel()})
+    return mapped_start(tr, tr_c, sol), info
 
 
 def refined_start(tr: Transcription, old: Transcription, sol: Solution, fatrop: bool = False) -> dict[str, Any]:

@@ -17,7 +17,7 @@ import numpy as np
 
 from tjff_ocp.ocp.guess import interpolated_guess, simulated_guess, solution_guess
 from tjff_ocp.ocp.methods import Method, Radau
-from tjff_ocp.ocp.presolve import refined_start
+from tjff_ocp.ocp.presolve import coarse_to_fine, refined_start
 from tjff_ocp.ocp.problem import OcpProblem
 from tjff_ocp.ocp.progress import Progress
 from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
@@ -61,7 +61,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
           refine: bool = True, max_refinements: int = 8, max_intervals: int = 400,
           meshes: list[np.ndarray] | None = None, verbose: bool = True, cache: bool = True,
           progress: Progress | None = None, diagnose: bool | dict[str, Any] = False,
-          stall_iterations: int = 80) -> Solution:
+          stall_iterations: int = 80, presolve: int | None = None) -> Solution:
     """Solve a multi-phase optimal-control problem.
 
     Parameters
@@ -115,6 +115,10 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         (feasible) trajectory instead of reporting failure.
     stall_iterations
         The early-stop budget above (IPOPT only).
+    presolve
+        Intervals per phase of a coarse pre-solve (IPOPT, a cold start from ``guess`` only): its
+        optimum, primal and dual values mapped onto the first mesh, warm-starts the solve there
+        (:func:`tjff_ocp.ocp.presolve.coarse_to_fine`). ``None``: no pre-solve.
 
     Returns
     -------
@@ -146,6 +150,13 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     total_solve = 0.0
     total_iter = 0
     start: dict[str, Any] = _start_point(tr, guess, warm_start)
+    pre: dict[str, Any] | None = None
+    if presolve and not fatrop and warm_start is None and isinstance(guess, str) and \
+            max(lay.N for lay in tr.layouts) > presolve:
+        mapped, pre = coarse_to_fine(tr, problem, method, int(presolve), {"guess": lambda t: _start_point(t, guess, None)["w"]},
+                                     user_opts, cache, progress, stall_iterations)
+        start = mapped or start
+        total_iter, total_solve, total_build = pre["iterations"], pre["solve_time_s"], total_build + pre["build_time_s"]
     sol: Solution | None = None
     n_ref = 0
     diagnosis: dict[str, Any] | None = None
@@ -303,6 +314,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         start = refined_start(tr, tr_old, sol, fatrop)
 
     assert sol is not None
+    if pre is not None:
+        history[0]["presolve"] = pre
     sol.bound_excess = {p.name: bound_excess(p, ph) for p, ph in zip(sol.phases, problem.phases)}
     if diagnosis is not None and not sol.diagnosis and not sol.success:
         sol.diagnosis = {k: v for k, v in diagnosis.items() if k != "solution"}

@@ -252,6 +252,9 @@ class TranscriptionSpec(StrictModel):
     refine: bool = Field(True, description="h-refine the mesh until resim_tol is met")
     max_refinements: int = Field(8, ge=0, le=20, description="maximum mesh-refinement re-solves (the refinement "
                                                              "also stops when the error grows two rounds in a row)")
+    presolve_intervals: int | None = Field(
+        None, ge=1, le=2000, description="intervals per phase of a coarse pre-solve whose optimum (primal and dual) "
+                                         "warm-starts the first mesh (default: none)")
 
 
 class SolverSpec(StrictModel):

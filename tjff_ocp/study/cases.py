@@ -127,7 +127,7 @@ def _solve(spec, params, warm=None):
     sol = solve(built.problem, built.method, guess=spec.solver.guess, warm_start=warm,
                 ipopt_options=dict(spec.solver.ipopt), solver=spec.solver.name,
                 fatrop_options=dict(spec.solver.fatrop), resim_tol=t.resim_tol, refine=t.refine,
-                max_refinements=t.max_refinements, verbose=False)
+                max_refinements=t.max_refinements, presolve=t.presolve_intervals, verbose=False)
     return sol, model
 
 

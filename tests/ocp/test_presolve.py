@@ -1,0 +1,57 @@
+"""Start points carried from a coarse mesh to a fine one (primal and dual): the pre-solve and the
+re-solve after mesh refinement reach the fine mesh's own optimum in a few iterations."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tjff_ocp.ocp import solve, transcribe
+from tjff_ocp.ocp.methods import Radau
+from tjff_ocp.ocp.presolve import mapped_start
+
+
+def test_mapped_duals_approximate_the_fine_optimum(lq):
+    """The LQ problem's multipliers on 4 intervals, mapped onto 16, are close to the 16-interval
+    optimum's own multipliers (defects: costate x weight; path/bounds: densities x h)."""
+    ocp = lq.problem()
+    coarse = solve(ocp, Radau(4, 3), verbose=False, refine=False)
+    fine = solve(ocp, Radau(16, 3), verbose=False, refine=False)
+    st = mapped_start(transcribe(ocp, Radau(16, 3)), transcribe(ocp, Radau(4, 3)), coarse)
+    lam_ref = fine.nlp["lam_g"]
+    assert st["lam_g"].shape == lam_ref.shape and st["w"].shape == fine.nlp["w"].shape
+    # the defect multipliers (costate x quadrature weight) carry over to within 10 % (6.6 % measured:
+    # linear interpolation of a costate sampled on 4 intervals; scaling them by h would be 75 % off)
+    rel = np.linalg.norm(st["lam_g"] - lam_ref) / np.linalg.norm(lam_ref)
+    assert rel < 0.1, rel
+    # an unmapped (zero) dual start would be 100 % off
+    assert np.linalg.norm(lam_ref) > 0
+
+
+def test_presolve_reaches_the_fine_optimum_in_few_fine_iterations(min_time_problem):
+    ocp = min_time_problem()
+    cold = solve(ocp, Radau(16, 3), verbose=False, refine=False)
+    pre = solve(ocp, Radau(16, 3), verbose=False, refine=False, presolve=4)
+    info = pre.history[0]["presolve"]
+    assert info["intervals"] == [4] and info["iterations"] >= 1
+    fine_it = pre.history[0]["iterations"]
+    assert pre.success and fine_it <= max(3, cold.iterations // 3), (fine_it, cold.iterations)
+    assert pre.iterations == info["iterations"] + fine_it  # the coarse iterations are counted
+    assert pre.objective == pytest.approx(2.0, abs=1e-6)  # T* = 2 sqrt(distance)
+    assert pre.objective == pytest.approx(cold.objective, rel=1e-8)
+
+
+def test_presolve_is_skipped_when_the_mesh_is_not_finer(min_time_problem):
+    ocp = min_time_problem()
+    sol = solve(ocp, Radau(6, 3), verbose=False, refine=False, presolve=8)
+    assert "presolve" not in sol.history[0] and sol.success
+    assert sol.objective == pytest.approx(2.0, abs=1e-6)
+
+
+def test_refinement_resolve_is_warm_started_with_duals(min_time_problem):
+    """A refinement round re-solves from the mapped primal-dual iterate: a few iterations, and the
+    min-time optimum T* = 2 is kept."""
+    ocp = min_time_problem()
+    sol = solve(ocp, Radau(5, 3), verbose=False, resim_tol=1e-9, max_refinements=2)
+    assert len(sol.history) >= 2
+    assert all(h["iterations"] <= max(10, sol.history[0]["iterations"] // 2) for h in sol.history[1:])
+    assert sol.objective == pytest.approx(2.0, abs=1e-6)
