@@ -28,6 +28,7 @@ phases:
   - name: breach
     medium: surface
     duration: {min: 0.15, max: 1.5, guess: 0.3}   # min = dwell for the gear change
+    intervals: 40             # the crossing needs the finer mesh: 30 re-simulates at 1.9e-3, 40 at 6.7e-4
     roll_max_deg: 20
     pitch_max_deg: 20
     end:
@@ -52,7 +53,7 @@ objective:
 transcription:
   method: radau
   degree: 3
-  intervals: 30               # first solve re-simulates at ~1.9e-3; one refinement of the breach phase (30 -> 36) gives ~8e-4 < 1e-3
+  intervals: 30               # submerged and airborne (8.1e-4, 3.8e-4 < 1e-3); the breach sets its own 40: no refinement round
   presolve_intervals: 12      # solve on 12 per phase first, warm-start the 30 from it: 12 fine iterations instead of 82 (BENCHMARKS.md)
 solver:
   ipopt: {max_iter: 1500}
