@@ -26,6 +26,7 @@ phases:
   - name: submerged
     medium: water
     duration: {min: 0.5, max: 6.0, guess: 2.0}
+    intervals: 40             # 15 re-simulates at 1.3e-2, 40 at 6.6e-4: no refinement round
     roll_max_deg: 30
     pitch_max_deg: 30
     end:
