@@ -4,9 +4,10 @@ For every maneuver file and every variant (IPOPT option sets and ``--set`` overr
 mesh) this runs :func:`tjff_ocp.ocp.solve.solve` exactly as the CLI does (the file's mesh, guess,
 re-simulation tolerance and refinement policy; no plots, no output files) and records the CPU
 time (``time.process_time``: the machine is shared, wall time is not comparable) of the build plus
-all solves and verifications, the IPOPT iterations per mesh, the iterations with an inertia
-correction, the number of KKT factorizations and the MUMPS share (from IPOPT's
-``print_timing_statistics``), the objective, the status and the re-simulation error. Variants are
+all solves and verifications, the IPOPT iterations per mesh (the pre-solve's first), the
+iterations with an inertia correction, IPOPT's own CPU and the linear solver's and evaluations'
+shares of it (from IPOPT's ``print_timing_statistics``), the objective, the status and the
+re-simulation error per mesh and phase. Variants are
 interleaved run by run in one process; the symbolic cache is cleared before every run (a cold
 solve).
 
@@ -60,7 +61,7 @@ def _timing(log: str) -> dict[str, float]:
     """CPU (user + sys) of IPOPT's parts from its ``print_timing_statistics``, summed over the solves."""
     out = {}
     for key, name in (("overall", "OverallAlgorithm"), ("linsys", "PDSystemSolverTotal"),
-                      ("factor", "LinearSystemFactorization"), ("evals", "Function Evaluations")):
+                      ("evals", "Function Evaluations")):
         out[key] = sum(float(m.group(1)) + float(m.group(2))
                        for m in re.finditer(name + r"[.]*:\s+([\d.]+) \(sys:\s+([\d.]+)", log))
     return out
@@ -103,7 +104,7 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
             "resim_error": float(sol.resim_error),
             "resim_per_mesh": [[float(f"{e:.2e}") for e in h["resim_error_per_phase"]] for h in sol.history], "cpu_s": cpu, "wall_s": wall,
             "regularized": regs, "ipopt_cpu_s": tim["overall"], "linsys_cpu_s": tim["linsys"],
-            "factor_cpu_s": tim["factor"], "eval_cpu_s": tim["evals"]}
+            "eval_cpu_s": tim["evals"]}
 
 
 def main() -> None:
@@ -124,7 +125,7 @@ def main() -> None:
                 rows[p][name].append(d)
                 print(f"run {r} {p:20s} {name:24s} {d['status']:10s} it {d['iterations']:4d} {d['per_mesh']} "
                       f"reg {d['regularized']} cpu {d['cpu_s']:6.2f} s (ipopt {d['ipopt_cpu_s']:.2f}: linsys "
-                      f"{d['linsys_cpu_s']:.2f}, factor {d['factor_cpu_s']:.2f}, evals {d['eval_cpu_s']:.2f}) wall {d['wall_s']:6.2f} J {d['objective']:.9f} "
+                      f"{d['linsys_cpu_s']:.2f}, evals {d['eval_cpu_s']:.2f}) wall {d['wall_s']:6.2f} J {d['objective']:.9f} "
                       f"resim {d['resim_error']:.2e} {d['resim_per_mesh']}", flush=True)
     print(f"load {os.getloadavg()}")
     summary = {}

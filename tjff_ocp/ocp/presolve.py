@@ -16,7 +16,8 @@ transcription, using what the multipliers approximate in the continuous problem:
   phase's first and last state node and of its duration: copied by name.
 
 :func:`coarse_to_fine` is the pre-solve: the problem on a coarse uniform mesh, from the usual
-guess, then its optimum mapped onto the fine transcription as a primal-dual warm start (the
+guess, then its optimum mapped onto the fine transcription as a primal-dual warm start (with the
+engine's ``WARM_START_OPTIONS``; the
 coarse iterations are cheap: an iteration costs about linearly in the number of intervals; the
 fine mesh then needs only the last few).
 """
@@ -31,19 +32,7 @@ from tjff_ocp.ocp.guess import solution_guess
 from tjff_ocp.ocp.solution import Solution
 from tjff_ocp.ocp.transcription import Transcription
 
-__all__ = ["mapped_start", "refined_start", "coarse_to_fine", "PRESOLVE_WARM_OPTIONS"]
-
-#: IPOPT options of the fine solve started from a mapped coarse iterate (primal and dual).
-PRESOLVE_WARM_OPTIONS: dict[str, Any] = {
-    "warm_start_init_point": "yes",
-    "warm_start_bound_push": 1e-6,
-    "warm_start_bound_frac": 1e-6,
-    "warm_start_slack_bound_push": 1e-6,
-    "warm_start_slack_bound_frac": 1e-6,
-    "warm_start_mult_bound_push": 1e-6,
-    "mu_init": 1e-5,
-    "mu_strategy": "adaptive",
-}
+__all__ = ["mapped_start", "refined_start", "coarse_to_fine"]
 
 _DENSITY_KINDS = ("path",)  # row kinds whose multipliers scale with the interval length
 

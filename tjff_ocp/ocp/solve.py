@@ -153,10 +153,12 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     pre: dict[str, Any] | None = None
     if presolve and not fatrop and warm_start is None and isinstance(guess, str) and \
             max(lay.N for lay in tr.layouts) > presolve:
-        mapped, pre = coarse_to_fine(tr, problem, method, int(presolve), {"guess": lambda t: _start_point(t, guess, None)["w"]},
-                                     user_opts, cache, progress, stall_iterations)
-        start = mapped or start
-        total_iter, total_solve, total_build = pre["iterations"], pre["solve_time_s"], total_build + pre["build_time_s"]
+        mapped, pre = coarse_to_fine(tr, problem, method, int(presolve),
+                                     {"guess": lambda t: _start_point(t, guess, None)["w"]}, user_opts, cache,
+                                     progress, stall_iterations)
+        start = mapped or start  # a pre-solve that did not converge: the first mesh starts from the guess
+        total_iter, total_solve = pre["iterations"], pre["solve_time_s"]
+        total_build += pre["build_time_s"]
     sol: Solution | None = None
     n_ref = 0
     diagnosis: dict[str, Any] | None = None
