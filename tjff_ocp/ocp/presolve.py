@@ -165,7 +165,8 @@ def coarse_to_fine(tr: Transcription, problem, method, intervals: int, start: di
     -------
     (start, info)
         The fine start (``w, lam_x, lam_g``) or ``None``, and ``info``: coarse intervals,
-        iterations, IPOPT status, objective, wall time [s].
+        iterations, IPOPT status, objective, wall times [s], and ``stalled`` (abandoned for making
+        no progress towards feasibility).
     """
     import contextlib
 
@@ -191,7 +192,7 @@ def coarse_to_fine(tr: Transcription, problem, method, intervals: int, start: di
     status = str(st.get("return_status", "unknown"))
     info = {"intervals": [intervals] * len(problem.phases), "iterations": int(st.get("iter_count", 0)),
             "ipopt_status": status, "objective": float(res["f"]), "solve_time_s": dt,
-            "build_time_s": tr_c.build_time}
+            "build_time_s": tr_c.build_time, "stalled": bool(tr_c.recorder.stalled)}
     if progress is not None:
         progress.note(f"pre-solve IPOPT {status}: {info['iterations']} iterations in {dt:.1f} s, "
                       f"J = {info['objective']:.6g}" +

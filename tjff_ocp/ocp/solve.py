@@ -157,6 +157,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                                      {"guess": lambda t: _start_point(t, guess, None)["w"]}, user_opts, cache,
                                      progress, stall_iterations)
         start = mapped or start  # a pre-solve that did not converge: the first mesh starts from the guess
+        if pre["stalled"]:  # no progress towards feasibility on the coarse mesh: a shorter budget here
+            stall_iterations = max(10, stall_iterations // 4)
         total_iter, total_solve = pre["iterations"], pre["solve_time_s"]
         total_build += pre["build_time_s"]
     sol: Solution | None = None
