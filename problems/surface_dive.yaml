@@ -26,6 +26,7 @@ phases:
   - name: submerged
     medium: water
     duration: {min: 0.5, max: 6.0, guess: 2.0}
+    intervals: 40             # 15 re-simulates at 1.3e-2, 40 at 6.6e-4: no refinement round
     roll_max_deg: 30
     pitch_max_deg: 30
     end:
@@ -43,5 +44,6 @@ transcription:
   method: radau
   degree: 3
   intervals: 15
+  presolve_intervals: 12      # a coarse pre-solve warm-starts the 15 (8 is too coarse here: 148 fine iterations)
 solver:
   ipopt: {max_iter: 1500}
