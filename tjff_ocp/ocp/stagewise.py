@@ -700,14 +700,19 @@ def _interval_block(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray, Ts
 
 
 def transcribe_stagewise(problem: OcpProblem, method: Method, meshes: list[np.ndarray] | None = None,
-                         cache: bool = True) -> StagewiseTranscription:
+                         cache: bool = True, condensed: bool = True) -> StagewiseTranscription:
     """The stage-wise transcription of ``problem`` (cached like :func:`~tjff_ocp.ocp.transcribe`:
-    on the symbolic structure, the method and the mesh sizes; numbers are read at solve time)."""
+    on the symbolic structure, the method and the mesh sizes; numbers are read at solve time).
+    ``condensed``: the collocation states eliminated inside each stage
+    (:class:`CondensedTranscription`); ``False``: they are stage controls."""
     check_stagewise(problem, method)
     meshes = _default_meshes(problem, method, meshes)
+    cls = CondensedTranscription if condensed else StagewiseTranscription
     if not cache:
-        return StagewiseTranscription(problem, method, meshes)
-    h = hashlib.sha1(b"stagewise")
+        return cls(problem, method, meshes)
+    h = hashlib.sha1(b"condensed" if condensed else b"stagewise")
+    if condensed:
+        h.update(repr([b.tolist() for b in _bounded_states(problem)]).encode())
     h.update(problem.structure_key().encode())
     h.update(method.signature().encode())
     for ph, fr in zip(problem.phases, meshes):
@@ -724,8 +729,473 @@ def transcribe_stagewise(problem: OcpProblem, method: Method, meshes: list[np.nd
         tr.graph_time = 0.0
         tr.solver_build_time = 0.0
         return tr
-    tr = StagewiseTranscription(problem, method, meshes)
+    tr = cls(problem, method, meshes)
     _CACHE[key] = tr
     while len(_CACHE) > _CACHE_SIZE:
         _CACHE.popitem(last=False)
     return tr
+
+
+# ----------------------------------------------------------------------------------------------
+# the condensed layout: collocation states eliminated inside every stage
+# ----------------------------------------------------------------------------------------------
+#: Newton options of the per-interval collocation solve (scaled defects; see CondensedTranscription)
+NEWTON_OPTIONS: dict[str, Any] = {"abstol": 1e-12, "abstolStep": 1e-14, "max_iter": 30, "error_on_fail": False}
+
+
+class CondensedTranscription(StagewiseTranscription):
+    """The stage-wise layout with the collocation states eliminated inside each stage (condensing).
+
+    Every interval is one stage with state ``s = [x_i, T, u_prev]`` and control ``v = [U_i1..U_id]``
+    (the LGR control nodes) only. The interval's collocation states ``X_i1..X_id`` are not
+    decision variables: they are the root of the interval's Radau defects (the engine's equations),
+    found by Newton's method inside every evaluation of the stage function (``casadi.rootfinder``),
+    with exact first and second derivatives by the implicit-function theorem. So a stage carries
+    ``nx + 1 + nu`` states and ``d nu`` controls (16 + 1 + 8 and 24 for the vehicle at degree 3),
+    not ``d (nx + nu)`` controls and ``nx d`` equality rows.
+
+    Every phase ends in an end stage ``[x_N, T, u_prev]`` (its state is the phase's end state, its
+    ``u_prev`` the end control). Between phases the end stage's controls are the next phase's
+    duration and free start states, and the phase switch is its gap into the next phase's first
+    stage; the last phase's end stage has no controls. Stage rows: path constraints at the LGR
+    nodes and at the phase start (node 0 with the extrapolated start control), state bounds at
+    the interior collocation points (only for states with a finite bound), the start-control
+    bound, boundary constraints and single-point events. The gap rows of interval ``i`` are
+    ``s_{i+1} = [X_id(s_i, v_i), T, U_id]``.
+
+    The NLP is the same as the engine's (same node values, quadrature and smoothness terms, every
+    constraint at the same nodes); only the variables differ: the collocation states are functions
+    of the stage variables. The optimum is therefore the engine's optimum on the same mesh.
+    """
+
+    kind = "condensed"
+
+    def __init__(self, problem: OcpProblem, method: Method, meshes: list[np.ndarray] | None = None):
+        self._bounded = _bounded_states(problem)
+        super().__init__(problem, method, meshes)
+
+    # ------------------------------------------------------------------------------------------
+    def _build_layout(self) -> None:
+        d = self.method.degree
+        phases = self.problem.phases
+        n_ph = len(phases)
+        counter = 0
+        scale: list[np.ndarray] = []
+        self.layouts = []
+        self.stages = []
+        self._incoming = {lk.b: lk for lk in self.problem.linkages}
+        n_stage = 0
+        p_counter = 0
+
+        def take(n: int, s: np.ndarray | float) -> np.ndarray:
+            nonlocal counter
+            idx = np.arange(counter, counter + n)
+            counter += n
+            scale.append(np.broadcast_to(np.asarray(s, dtype=float), (n,)).copy())
+            return idx
+
+        for k, (ph, fr) in enumerate(zip(phases, self.meshes)):
+            N = len(fr)
+            nx, nu = ph.nx, ph.nu
+            xs, us = ph.x_scale(), ph.u_scale()
+            Ts = max(ph.duration.initial_guess, 1e-3)
+            st = _PhaseStages(stage0=n_stage)
+            for i in range(N + 1):  # N interval stages and the end stage
+                st.sx.append(take(nx, xs))
+                st.sT.append(int(take(1, Ts)[0]))
+                st.sup.append(take(nu, us))
+                if i < N:
+                    st.vU.append(take(nu * d, np.tile(us, d)).reshape(d, nu).T)
+                elif k < n_ph - 1:
+                    nxt = phases[k + 1]
+                    lk = self._incoming.get(k + 1)
+                    linked = set(nxt.state_index(s) for s in lk.states) if lk is not None else set()
+                    st.free_states = np.array([j for j in range(nxt.nx) if j not in linked], dtype=int)
+                    st.sw_T = int(take(1, max(nxt.duration.initial_guess, 1e-3))[0])
+                    st.sw_free = take(st.free_states.size, nxt.x_scale()[st.free_states])
+                n_stage += 1
+            nX, nU = N * d + 1, N * d
+            idx_X = np.full((nx, nX), -1, dtype=int)  # -1: an eliminated collocation state
+            idx_U = np.zeros((nu, nU), dtype=int)
+            for i in range(N + 1):
+                idx_X[:, i * d] = st.sx[i]
+            for i in range(N):
+                idx_U[:, i * d:i * d + d] = st.vU[i]
+            self.layouts.append(PhaseLayout(N=N, fractions=np.asarray(fr, float), idx_T=st.sT[0], idx_X=idx_X,
+                                            idx_U=idx_U, x_scale=xs, u_scale=us, T_scale=Ts,
+                                            p_slice=slice(p_counter, p_counter + N)))
+            p_counter += N
+            self.stages.append(st)
+        self.n_w = counter
+        self.n_p = p_counter + 1  # the mesh fractions and a structural zero (see _condensed_interval)
+        self.n_stages = n_stage
+        self.w_scale = np.concatenate(scale)
+
+    def parameters(self) -> np.ndarray:
+        """The NLP parameter vector (mesh fractions of all phases, then the structural zero)."""
+        return np.concatenate(self.meshes + [np.zeros(1)])
+
+    # ------------------------------------------------------------------------------------------
+    def _build_graph(self) -> None:
+        m = self.method
+        d = m.degree
+        w = ca.MX.sym("w", self.n_w)
+        p = ca.MX.sym("p", self.n_p)
+        entries: list[tuple[int, int, int, ca.MX, list, list, int, list, np.ndarray, Any]] = []
+        f_total = ca.MX(0)
+        self._bound_parts = []
+        phases = self.problem.phases
+        x_nodes: list[ca.MX] = []
+        self._points: list[dict[str, Any]] = []
+
+        def add(stage: int, sub: int, expr: ca.MX, names, labels, phase, taus, scales, bounds) -> None:
+            n = expr.size1()
+            assert len(names) == n == len(labels) == len(taus) == len(scales), names[:1]
+            if n:
+                entries.append((stage, sub, len(entries), expr, list(names), list(labels), phase, list(taus),
+                                np.asarray(scales, float), bounds))
+
+        def W(idx) -> ca.MX:
+            return w[[int(i) for i in np.atleast_1d(idx)]]
+
+        for k, (ph, lay, st) in enumerate(zip(phases, self.layouts, self.stages)):
+            N, nx, nu = lay.N, ph.nx, ph.nu
+            xs, us, Ts = lay.x_scale, lay.u_scale, lay.T_scale
+            edges = np.concatenate([[0.0], np.cumsum(lay.fractions)])
+            fns = m.interval_functions(ph.f, xs)
+            bsel = self._bounded[k]
+            fun = _condensed_interval(ph, fns, m, xs, us, Ts, bsel, f"cd_interval_{ph.name}")
+            Z = ca.horzcat(*[ca.vertcat(W(st.sx[i]), W(st.vU[i].ravel(order="F")), W(st.sT[i]), W(st.sup[i]))
+                             for i in range(N)])
+            Q = ca.vertcat(ca.reshape(p[lay.p_slice.start:lay.p_slice.stop], 1, N),
+                           ca.DM(np.r_[0.0, np.ones(N - 1)]).T, ca.repmat(p[self.n_p - 1], 1, N))
+            Xc, G, J = fun.map(N)(Z, Q)  # Xc: (nx d, N) scaled collocation states
+            f_total = f_total + ca.sum2(J)
+            ng_i = fun.size1_out(1)
+            path_names, path_labels, path_scl, path_tau = [], [], [], []
+            for j in range(d):
+                for c in ph.path:
+                    for r in range(c.fun.size1_out(0)):
+                        path_names.append(f"path.{c.name}")
+                        path_labels.append(c.labels[r])
+                        path_scl.append(c.scale[r])
+                        path_tau.append(float(m.tau_u[j]))
+            for j in range(d - 1):
+                for s in bsel:
+                    path_names.append("bound.collocation_state")
+                    path_labels.append(ph.state_names[s])
+                    path_scl.append(xs[s])
+                    path_tau.append(float(m.tau_c[j]))
+            assert len(path_names) == ng_i
+
+            def bnd_itv(k=k, bsel=bsel):
+                ph_ = self.problem.phases[k]
+                lo, hi = [], []
+                for _j in range(d):
+                    for c in ph_.path:
+                        lo.append(c.lb / c.scale)
+                        hi.append(c.ub / c.scale)
+                xs_ = self.layouts[k].x_scale
+                for _j in range(d - 1):
+                    lo.append(ph_.x_lb[bsel] / xs_[bsel])
+                    hi.append(ph_.x_ub[bsel] / xs_[bsel])
+                return (np.concatenate(lo) if lo else np.zeros(0)), (np.concatenate(hi) if hi else np.zeros(0))
+
+            for i in range(N):
+                stage = st.stage0 + i
+                # gap: s_{i+1} = [X_id, T, U_id]
+                nxt = ca.vertcat(Xc[(d - 1) * nx:d * nx, i], W(st.sT[i]), W(st.vU[i][:, d - 1]))
+                gap = ca.vertcat(W(st.sx[i + 1]), W(st.sT[i + 1]), W(st.sup[i + 1])) - nxt
+                add(stage, 0, gap, ["gap.state"] * nx + ["gap.duration"] + ["gap.previous_control"] * nu,
+                    list(ph.state_names) + ["T"] + list(ph.input_names), k, [edges[i + 1]] * (nx + 1 + nu),
+                    np.ones(nx + 1 + nu), lambda n=nx + 1 + nu: (np.zeros(n), np.zeros(n)))
+                if ng_i:
+                    add(stage, 1, G[:, i], path_names, path_labels, k,
+                        [edges[i] + lay.fractions[i] * t for t in path_tau], path_scl, bnd_itv)
+            # node values (unscaled) for unpack: mesh points are stage states, the rest the roots
+            cols = []
+            for i in range(N):
+                cols.append(W(st.sx[i]))
+                for j in range(d - 1):
+                    cols.append(Xc[j * nx:(j + 1) * nx, i])
+            cols.append(W(st.sx[N]))
+            x_nodes.append(ca.horzcat(*cols) * ca.repmat(ca.DM(xs), 1, N * d + 1))
+            # phase switch: the end stage's gap into the next phase's first stage
+            if k < len(phases) - 1:
+                self._condensed_switch(add, W, k)
+            # start point: path rows at node 0, the start-control bound, boundary constraints
+            w0 = m.start_control_weights()
+            x0s = W(st.sx[0])
+            U0 = ca.reshape(W(st.vU[0].ravel(order="F")), nu, d)
+            u0 = ca.mtimes(U0 * ca.repmat(ca.DM(us), 1, d), ca.DM(w0))
+            x0 = x0s * ca.DM(xs)
+            if not np.allclose(w0, np.eye(d)[0]):
+                add(st.stage0, 1, u0 / ca.DM(us), ["start_control_bound"] * nu, list(ph.input_names), k,
+                    [0.0] * nu, us, lambda k=k, us=us: (self.problem.phases[k].u_lb / us,
+                                                         self.problem.phases[k].u_ub / us))
+            if ph.path:
+                vals = ca.vertcat(*[c.fun(x0, u0) / ca.DM(c.scale) for c in ph.path])
+                nm, lb_, sc = [], [], []
+                for c in ph.path:
+                    nm += [f"path.{c.name}"] * c.fun.size1_out(0)
+                    lb_ += list(c.labels)
+                    sc += list(c.scale)
+                add(st.stage0, 1, vals, nm, lb_, k, [0.0] * len(nm), sc,
+                    lambda k=k: (np.concatenate([c.lb / c.scale for c in self.problem.phases[k].path]),
+                                 np.concatenate([c.ub / c.scale for c in self.problem.phases[k].path])))
+            xN, uN = W(st.sx[N]) * ca.DM(xs), W(st.sup[N]) * ca.DM(us)
+            for j, c in enumerate(ph.boundary):
+                nc = c.fun.size1_out(0)
+                xb, ub = (x0, u0) if c.where == "start" else (xN, uN)
+                stage = st.stage0 if c.where == "start" else st.stage0 + N
+                add(stage, 1, c.fun(xb, ub) / ca.DM(c.scale), [f"boundary.{c.where}.{c.name}"] * nc,
+                    list(c.labels), k, [0.0 if c.where == "start" else 1.0] * nc, c.scale,
+                    lambda k=k, j=j: (self.problem.phases[k].boundary[j].lb / self.problem.phases[k].boundary[j].scale,
+                                      self.problem.phases[k].boundary[j].ub / self.problem.phases[k].boundary[j].scale))
+            self._points.append({"start": ((x0, u0), st.stage0), "end": ((xN, uN), st.stage0 + N)})
+        # ---- Mayer terms (one point each) and events (all refs on one point)
+        for mt in self.problem.mayer:
+            if mt.fun is None:
+                pi = mt.refs[0][0]
+                f_total = f_total + mt.weight * self.layouts[pi].T_scale * W(self.stages[pi].sT[0])
+            else:
+                (xp, up), _ = self._points[mt.refs[0][0]][mt.refs[0][1]]
+                f_total = f_total + mt.weight * mt.fun(*([xp, up] * len(mt.refs)))
+        for je, e in enumerate(self.problem.events):
+            pi, wh = e.refs[0]
+            (xp, up), stage = self._points[pi][wh]
+            nc = e.fun.size1_out(0)
+            add(stage, 1, e.fun(*([xp, up] * len(e.refs))) / ca.DM(e.scale), [f"event.{e.name}"] * nc,
+                list(e.labels), pi, [0.0 if wh == "start" else 1.0] * nc, e.scale,
+                lambda je=je: (self.problem.events[je].lb / self.problem.events[je].scale,
+                               self.problem.events[je].ub / self.problem.events[je].scale))
+        entries.sort(key=lambda t: (t[0], t[1], t[2]))
+        self._entries_bounds = [t[9] for t in entries]
+        g = ca.vertcat(*[t[3] for t in entries]) if entries else ca.MX(0, 1)
+        self.n_g = int(g.size1())
+        self._perm = np.arange(self.n_g)
+        self.g_scale = np.concatenate([t[8] for t in entries]) if entries else np.zeros(0)
+        self.rows = RowInfo(name=[n for t in entries for n in t[4]], label=[n for t in entries for n in t[5]],
+                            phase=[t[6] for t in entries for _ in t[4]], tau=[x for t in entries for x in t[7]],
+                            kind=[n.split(".")[0] for t in entries for n in t[4]])
+        self.row_stage = np.array([t[0] for t in entries for _ in t[4]], dtype=int)
+        self._row_sub = np.array([t[1] for t in entries for _ in t[4]], dtype=int)
+        self.nlp = {"x": w, "p": p, "f": f_total, "g": g}
+        self._xfun = ca.Function("condensed_nodes", [w, p], x_nodes)
+
+    def _condensed_switch(self, add, W, k: int) -> None:
+        """Gap rows from phase ``k``'s end stage into phase ``k+1``'s first stage."""
+        pa, pb = self.problem.phases[k], self.problem.phases[k + 1]
+        la, lb_ = self.layouts[k], self.layouts[k + 1]
+        sa, sb = self.stages[k], self.stages[k + 1]
+        lk = self._incoming.get(k + 1)
+        src_of = {pb.state_index(s): pa.state_index(s) for s in (lk.states if lk is not None else [])}
+        free_pos = {int(j): r for r, j in enumerate(sa.free_states)}
+        xa_end, free = W(sa.sx[la.N]), W(sa.sw_free) if sa.sw_free.size else ca.MX(0, 1)
+        xb0, upb0 = W(sb.sx[0]), W(sb.sup[0])
+        rows, names, labels = [], [], []
+        for ib in range(pb.nx):
+            if ib in src_of:
+                ia = src_of[ib]
+                rows.append(xb0[ib] - xa_end[ia] * float(la.x_scale[ia] / lb_.x_scale[ib]))
+                names.append(f"linkage.{pa.name}->{pb.name}")
+            else:
+                rows.append(xb0[ib] - free[free_pos[ib]])
+                names.append("gap.free_start_state")
+            labels.append(pb.state_names[ib])
+        rows.append(W(sb.sT[0]) - W(sa.sw_T))
+        names.append("gap.duration")
+        labels.append("T")
+        rows += [upb0[j] for j in range(pb.nu)]
+        names += ["gap.previous_control"] * pb.nu
+        labels += list(pb.input_names)
+        nxb, nub = pb.nx, pb.nu
+
+        def bnd(k=k, nxb=nxb, nub=nub):
+            lkk = self._incoming.get(k + 1)
+            lo = np.zeros(nxb + 1 + nub)
+            if lkk is not None:
+                pbb = self.problem.phases[k + 1]
+                for s, o in zip(lkk.states, lkk.offset):
+                    ib = pbb.state_index(s)
+                    lo[ib] = o / self.layouts[k + 1].x_scale[ib]
+            return lo, lo.copy()
+
+        add(sa.stage0 + la.N, 0, ca.vertcat(*rows), names, labels, k + 1, [0.0] * len(rows),
+            np.concatenate([lb_.x_scale, [1.0], np.ones(nub)]), bnd)
+
+    # ------------------------------------------------------------------------------------------
+    def bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Scaled ``lbx, ubx, lbg, ubg``: state bounds on the stage states (initial values on a
+        phase's first, final values merged with the next phase's linked start values on its end
+        stage), control bounds on the control nodes, interior collocation bounds as rows."""
+        lbx = np.full(self.n_w, -np.inf)
+        ubx = np.full(self.n_w, np.inf)
+        phases = self.problem.phases
+        for k, (ph, lay, st) in enumerate(zip(phases, self.layouts, self.stages)):
+            N = lay.N
+            if tuple(np.nonzero(np.isfinite(ph.x_lb) | np.isfinite(ph.x_ub))[0]) != tuple(self._bounded[k]):
+                raise StagewiseUnsupported(f"solver fatrop: phase {ph.name!r}: the set of bounded states changed "
+                                           f"since the condensed layout was built; rebuild it")
+            lo, hi = ph.duration.bounds
+            lbx[st.sT[0]], ubx[st.sT[0]] = lo, hi
+            x0l, x0u = np.maximum(ph.x_lb, ph.x0_lb), np.minimum(ph.x_ub, ph.x0_ub)
+            _check(ph, x0l, x0u, "initial")
+            lk = self._incoming.get(k)
+            if k > 0 and lk is not None:
+                x0l, x0u = x0l.copy(), x0u.copy()
+                for s in lk.states:
+                    i = ph.state_index(s)
+                    x0l[i], x0u[i] = -np.inf, np.inf
+            lbx[st.sx[0]], ubx[st.sx[0]] = x0l, x0u
+            if k == 0:
+                lbx[st.sup[0]], ubx[st.sup[0]] = 0.0, 0.0
+            for i in range(1, N):
+                lbx[st.sx[i]], ubx[st.sx[i]] = ph.x_lb, ph.x_ub
+            for i in range(N):
+                lbx[st.vU[i]] = ph.u_lb[:, None]
+                ubx[st.vU[i]] = ph.u_ub[:, None]
+            lbx[st.sup[N]], ubx[st.sup[N]] = ph.u_lb, ph.u_ub  # the end control (a copy of the last node)
+            xfl, xfu = np.maximum(ph.x_lb, ph.xf_lb), np.minimum(ph.x_ub, ph.xf_ub)
+            _check(ph, xfl, xfu, "final")
+            if k < len(phases) - 1:
+                nxt = phases[k + 1]
+                lkn = self._incoming.get(k + 1)
+                if lkn is not None:
+                    nl, nu_ = np.maximum(nxt.x_lb, nxt.x0_lb), np.minimum(nxt.x_ub, nxt.x0_ub)
+                    for s, o in zip(lkn.states, lkn.offset):
+                        ia, ib = ph.state_index(s), nxt.state_index(s)
+                        xfl[ia] = max(xfl[ia], nl[ib] - o)
+                        xfu[ia] = min(xfu[ia], nu_[ib] - o)
+                    bad = np.nonzero(xfl > xfu)[0]
+                    if bad.size:
+                        i = int(bad[0])
+                        raise ValueError(f"phase {ph.name!r}: end value of {ph.state_names[i]} and the start value "
+                                         f"of phase {nxt.name!r} are incompatible ([{xfl[i]}, {xfu[i]}] is empty)")
+                free = st.free_states
+                if free.size:
+                    lbx[st.sw_free] = np.maximum(nxt.x_lb, nxt.x0_lb)[free]
+                    ubx[st.sw_free] = np.minimum(nxt.x_ub, nxt.x0_ub)[free]
+                lbx[st.sw_T], ubx[st.sw_T] = nxt.duration.bounds
+            lbx[st.sx[N]], ubx[st.sx[N]] = xfl, xfu
+        lbx /= self.w_scale
+        ubx /= self.w_scale
+        if not np.any((lbx < ubx) & (np.isfinite(lbx) | np.isfinite(ubx))):
+            e = self.stages[-1].sx[-1][0]  # see StagewiseTranscription.bounds
+            lbx[e], ubx[e] = -_WIDE, _WIDE
+        lg, ug = [], []
+        for fn in self._entries_bounds:
+            lo, hi = fn()
+            lg.append(np.asarray(lo, dtype=float))
+            ug.append(np.asarray(hi, dtype=float))
+        lbg = np.concatenate(lg) if lg else np.zeros(0)
+        ubg = np.concatenate(ug) if ug else np.zeros(0)
+        return lbx, ubx, lbg, ubg
+
+    def unpack(self, w: np.ndarray) -> list[tuple[float, np.ndarray, np.ndarray]]:
+        """Unscaled ``(T, X, U)`` per phase on the engine's nodes; the collocation states are the
+        roots of the defects at ``w`` (Newton, as inside the NLP)."""
+        wv = np.asarray(w, dtype=float).ravel()
+        wu = wv * self.w_scale
+        Xs = self._xfun(wv, self.parameters())
+        Xs = [Xs] if isinstance(Xs, ca.DM) else list(Xs)
+        return [(float(wu[lay.idx_T]), np.array(X), wu[lay.idx_U]) for lay, X in zip(self.layouts, Xs)]
+
+    def pack(self, phases: list[tuple[float, np.ndarray, np.ndarray]]) -> np.ndarray:
+        """Scaled decision vector from unscaled ``(T, X, U)`` per phase (the collocation states are
+        not variables: only the mesh-point states are taken from ``X``)."""
+        d = self.method.degree
+        w = np.zeros(self.n_w)
+        for k, ((T, X, U), lay, st) in enumerate(zip(phases, self.layouts, self.stages)):
+            X, U = np.asarray(X, float), np.asarray(U, float)
+            for i in range(len(st.sx)):
+                w[st.sx[i]] = X[:, i * d]
+                w[st.sT[i]] = T
+                w[st.sup[i]] = U[:, i * d - 1] if i > 0 else 0.0
+            for i in range(lay.N):
+                w[st.vU[i]] = U[:, i * d:i * d + d]
+            if st.sw_T >= 0:
+                Tn, Xn, _ = phases[k + 1]
+                w[st.sw_T] = Tn
+                w[st.sw_free] = np.asarray(Xn, float)[st.free_states, 0]
+        return w / self.w_scale
+
+    def layout_key(self) -> str:
+        return "cd" + super().layout_key()[2:]
+
+    def stage_dims(self) -> dict[str, list[int]]:
+        """Per stage: state size, control size and stage (non-gap) rows."""
+        d = self.method.degree
+        nx, nu = [], []
+        for ph, lay, st in zip(self.problem.phases, self.layouts, self.stages):
+            nx += [ph.nx + 1 + ph.nu] * (lay.N + 1)
+            nu += [d * ph.nu] * lay.N + [(1 + st.sw_free.size) if st.sw_T >= 0 else 0]
+        counts = np.bincount(self.row_stage[self._row_sub == 1], minlength=self.n_stages) \
+            if self.n_g else np.zeros(self.n_stages, int)
+        return {"nx": nx, "nu": nu, "ng": [int(c) for c in counts]}
+
+
+def _bounded_states(problem: OcpProblem) -> list[np.ndarray]:
+    """Per phase, the states with a finite lower or upper bound (they get rows at the interior
+    collocation points of the condensed layout)."""
+    return [np.nonzero(np.isfinite(ph.x_lb) | np.isfinite(ph.x_ub))[0] for ph in problem.phases]
+
+
+def _condensed_interval(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray, Ts: float,
+                        bsel: np.ndarray, name: str) -> ca.Function:
+    """One condensed interval: ``z = [x_i, vec(U_i), T, u_prev]`` (scaled), ``q = [fraction,
+    has_prev]`` -> (collocation states ``X_i1..X_id`` (scaled, stacked), stage rows (path rows at
+    the LGR nodes, bounded states at the interior collocation points), cost (Lagrange quadrature
+    and control smoothness)). The collocation states solve the Radau defects (Newton)."""
+    nx, nu, d = ph.nx, ph.nu, m.degree
+    nz = nx + nu * d + 1 + nu
+    # residual in SX (expanded): unknowns the scaled collocation states
+    Xc = ca.SX.sym("Xc", nx * d)
+    zs = ca.SX.sym("z", nz)
+    qs = ca.SX.sym("q", 2)
+    xi = zs[:nx] * ca.DM(xs)
+    U = ca.reshape(zs[nx:nx + nu * d], nu, d) * ca.repmat(ca.DM(us), 1, d)
+    T = zs[nx + nu * d] * Ts
+    up = zs[nx + nu * d + 1:] * ca.DM(us)
+    h = T * qs[0]
+    Xu = ca.reshape(Xc, nx, d) * ca.repmat(ca.DM(xs), 1, d)
+    X = ca.horzcat(xi, Xu)
+    res = ca.Function(f"{name}_res", [Xc, ca.vertcat(zs, qs)], [ca.vec(fns.defect(X, U, h))])
+    # Newton start: one explicit step from x_i to every collocation point
+    f0 = ph.f(xi, U[:, 0])
+    guess = ca.vertcat(*[(xi + float(m.tau_c[j]) * h * f0) / ca.DM(xs) for j in range(d)])
+    gfun = ca.Function(f"{name}_guess", [zs, qs], [guess])
+    # stage rows and cost from the collocation states
+    rows = []
+    for j in range(d):
+        for c in ph.path:
+            rows.append(c.fun(Xu[:, j], U[:, j]) / ca.DM(c.scale))
+    for j in range(d - 1):
+        if len(bsel):
+            rows.append(Xc[j * nx:(j + 1) * nx][[int(s) for s in bsel]])
+    wq, _ = m.quadrature_weights()
+    J = ca.SX(0)
+    for t in ph.lagrange:
+        J = J + t.weight * h * sum(float(wq[j]) * t.fun(Xu[:, j], U[:, j]) for j in range(d))
+    tc = m.tau_c
+    for weight, sel in ph.smoothness:
+        sel = list(sel)
+        for j in range(d - 1):
+            du = (U[:, j + 1] - U[:, j])[sel] / ca.DM(us[sel])
+            J = J + weight * ca.sumsqr(du) / (h * float(tc[j + 1] - tc[j]))
+        du = (U[:, 0] - up)[sel] / ca.DM(us[sel])
+        J = J + qs[1] * weight * ca.sumsqr(du) / (h * float(tc[0]))
+    post = ca.Function(f"{name}_post", [Xc, zs, qs],
+                       [ca.vertcat(*rows) if rows else ca.SX(0, 1), J])
+    rf = ca.rootfinder(f"{name}_newton", "newton", res, dict(NEWTON_OPTIONS))
+    z = ca.MX.sym("z", nz)
+    q = ca.MX.sym("q", 3)
+    Xm = rf(gfun(z, q[:2]), ca.vertcat(z, q[:2]))
+    # q[2] is a parameter that is always 0: it makes every collocation state structurally depend
+    # on every input of its stage. Otherwise the Jacobian's column compression mixes a state of the
+    # next stage with an input of this stage that the Newton solve's linear algebra leaves at
+    # round-off (1e-16) instead of 0, and the gap rows' identity entries (which FATROP checks to be
+    # exactly 1) come out as 1 - 1e-16.
+    Xm = Xm + q[2] * ca.sum1(z)
+    G, Jm = post(Xm, z, q[:2])
+    return ca.Function(name, [z, q], [Xm, G, Jm])
