@@ -20,7 +20,7 @@ from tjff_ocp.ocp.methods import Method, Radau
 from tjff_ocp.ocp.problem import OcpProblem
 from tjff_ocp.ocp.progress import Progress
 from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
-from tjff_ocp.ocp.stagewise import DEFAULT_FATROP, StagewiseUnsupported, fatrop_status, transcribe_stagewise
+from tjff_ocp.ocp.stagewise import DEFAULT_FATROP, LAYOUTS, StagewiseUnsupported, fatrop_status, transcribe_stagewise
 from tjff_ocp.ocp.transcription import Transcription, transcribe
 from tjff_ocp.ocp.verify import bound_excess, refine_mesh, resimulate_phase
 
@@ -85,7 +85,9 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         for a problem it cannot lay out). With FATROP a warm start uses the previous primal values
         only.
     fatrop_options
-        FATROP options overriding :data:`~tjff_ocp.ocp.stagewise.DEFAULT_FATROP`.
+        FATROP options overriding :data:`~tjff_ocp.ocp.stagewise.DEFAULT_FATROP`; the key ``layout``
+        (``"stagewise"`` default, or ``"condensed"``) chooses the stage layout
+        (:data:`~tjff_ocp.ocp.stagewise.LAYOUTS`) and is not passed to FATROP.
     resim_tol
         Tolerance on the max normalized re-simulation error of every phase.
     refine, max_refinements, max_intervals
@@ -125,6 +127,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         raise StagewiseUnsupported(f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}")
     fatrop = solver == "fatrop"
     user_opts = dict((fatrop_options if fatrop else ipopt_options) or {})
+    condensed = fatrop and _fatrop_layout(user_opts.pop("layout", "stagewise")) == "condensed"
     if not verbose and progress is None:
         user_opts.setdefault("print_level", 0)
     if progress is not None and not fatrop:
@@ -139,7 +142,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         meshes = [np.asarray(w.fractions, dtype=float) for w in warm_start.phases]  # reuse its (refined) mesh
     if progress is not None:
         progress.stage(f"build the NLP ({method}, {len(problem.phases)} phases)")
-    tr = _transcribe(problem, method, meshes, cache, fatrop)
+    tr = _transcribe(problem, method, meshes, cache, fatrop, condensed)
     history: list[dict[str, Any]] = []
     total_build = tr.graph_time
     total_solve = 0.0
@@ -297,7 +300,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         elif verbose:
             print(f"[tjff-ocp] mesh refinement {n_ref}: re-simulation error {resim_err:.2e} > {resim_tol:.1e}; "
                   f"intervals {[p.N for p in phases]} -> {[len(m) for m in new_meshes]}", flush=True)
-        tr = _transcribe(problem, method, new_meshes, cache, fatrop)
+        tr = _transcribe(problem, method, new_meshes, cache, fatrop, condensed)
         total_build += tr.graph_time
         start = {"w": tr.pack(solution_guess(tr, sol)), "refined": True}
 
@@ -311,11 +314,18 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     return sol
 
 
-def _transcribe(problem: OcpProblem, method: Method, meshes, cache: bool, fatrop: bool):
+def _transcribe(problem: OcpProblem, method: Method, meshes, cache: bool, fatrop: bool, condensed: bool = False):
     """The engine's transcription, or its stage-wise layout for FATROP."""
     if fatrop:
-        return transcribe_stagewise(problem, method, meshes, cache=cache)
+        return transcribe_stagewise(problem, method, meshes, cache=cache, condensed=condensed)
     return transcribe(problem, method, meshes, cache=cache)
+
+
+def _fatrop_layout(value: Any) -> str:
+    """The FATROP option ``layout`` checked (one line naming the choices)."""
+    if value not in LAYOUTS:
+        raise StagewiseUnsupported(f"solver fatrop: option layout must be one of {', '.join(LAYOUTS)} (got {value!r})")
+    return str(value)
 
 
 def _start_point(tr: Transcription, guess: str | Solution | list, warm: Solution | None) -> dict[str, Any]:

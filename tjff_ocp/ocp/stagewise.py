@@ -26,7 +26,8 @@ Layout (Radau collocation of degree ``d``; every variable scaled by the engine's
   between the last stage of one phase and the first stage of the next, so events at the end of a
   phase (boundary constraints at the surface) are constraints of that phase's last stage;
 * stage constraints: the collocation defects and path rows of the interval (the engine's equations,
-  same Radau coefficients, same scaling), the start-control bound and start boundary constraints
+  same Radau coefficients, same scaling), the path rows at the phase start (node 0 with the
+  extrapolated start control, as the engine has them), the start-control bound and start boundary constraints
   (first interval), the end boundary constraints (last interval); variable bounds stay ``lbx/ubx``.
   A terminal stage ``[x_N, T, u_prev]`` carries the end state of the last phase (a state-only
   terminal stage ``[x_N]`` needed 4x more FATROP iterations on the underwater transit: 301 vs 70).
@@ -54,8 +55,13 @@ from tjff_ocp.ocp.methods import Method, Radau
 from tjff_ocp.ocp.problem import OcpProblem, Phase
 from tjff_ocp.ocp.transcription import PhaseLayout, RowInfo, _default_meshes
 
-__all__ = ["StagewiseTranscription", "StagewiseUnsupported", "transcribe_stagewise", "check_stagewise",
-           "DEFAULT_FATROP", "fatrop_status", "clear_stagewise_cache"]
+__all__ = ["StagewiseTranscription", "CondensedTranscription", "StagewiseUnsupported", "transcribe_stagewise",
+           "check_stagewise", "DEFAULT_FATROP", "LAYOUTS", "fatrop_status", "clear_stagewise_cache"]
+
+#: stage layouts for FATROP: ``"stagewise"`` (collocation states as stage controls, the default) and
+#: ``"condensed"`` (collocation states eliminated inside each stage; :class:`CondensedTranscription`).
+#: Chosen with the FATROP option ``layout`` (``solve(..., fatrop_options={"layout": "condensed"})``).
+LAYOUTS = ("stagewise", "condensed")
 
 #: FATROP defaults (overridden by the user's ``fatrop`` options).
 DEFAULT_FATROP: dict[str, Any] = {
@@ -341,6 +347,20 @@ class StagewiseTranscription:
                 add(fun, st.vU[0].ravel(order="F")[None, :], None, ["start_control_bound"] * nu,
                     list(ph.input_names), k, [0.0] * nu, [(st.stage0, 1)] * nu, us,
                     lambda k=k, us=us: (self.problem.phases[k].u_lb / us, self.problem.phases[k].u_ub / us))
+            if ph.path:  # path constraints at the phase start (node 0 with the start control)
+                idx, unp, stage = self._point(k, "start")
+                z = ca.SX.sym("z", idx.size)
+                xb, ub = unp(z)
+                fun = ca.Function(f"sw_path_start_{ph.name}", [z, ca.SX.sym("q", 0)],
+                                  [ca.vertcat(*[c.fun(xb, ub) / ca.DM(c.scale) for c in ph.path]), ca.SX(0)])
+                nm, lb_, sc = [], [], []
+                for c in ph.path:
+                    nm += [f"path.{c.name}"] * c.fun.size1_out(0)
+                    lb_ += list(c.labels)
+                    sc += list(c.scale)
+                add(fun, idx[None, :], None, nm, lb_, k, [0.0] * len(nm), [(stage, 1)] * len(nm), sc,
+                    lambda k=k: (np.concatenate([c.lb / c.scale for c in self.problem.phases[k].path]),
+                                 np.concatenate([c.ub / c.scale for c in self.problem.phases[k].path])))
             for j, c in enumerate(ph.boundary):
                 nc = c.fun.size1_out(0)
                 idx, unp, stage = self._point(k, c.where)
@@ -699,43 +719,6 @@ def _interval_block(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray, Ts
     return ca.Function(name, [z, q], [ca.vertcat(*rows), J])
 
 
-def transcribe_stagewise(problem: OcpProblem, method: Method, meshes: list[np.ndarray] | None = None,
-                         cache: bool = True, condensed: bool = True) -> StagewiseTranscription:
-    """The stage-wise transcription of ``problem`` (cached like :func:`~tjff_ocp.ocp.transcribe`:
-    on the symbolic structure, the method and the mesh sizes; numbers are read at solve time).
-    ``condensed``: the collocation states eliminated inside each stage
-    (:class:`CondensedTranscription`); ``False``: they are stage controls."""
-    check_stagewise(problem, method)
-    meshes = _default_meshes(problem, method, meshes)
-    cls = CondensedTranscription if condensed else StagewiseTranscription
-    if not cache:
-        return cls(problem, method, meshes)
-    h = hashlib.sha1(b"condensed" if condensed else b"stagewise")
-    if condensed:
-        h.update(repr([b.tolist() for b in _bounded_states(problem)]).encode())
-    h.update(problem.structure_key().encode())
-    h.update(method.signature().encode())
-    for ph, fr in zip(problem.phases, meshes):
-        h.update(f"{len(fr)}".encode())
-        h.update(ph.x_scale().tobytes() + ph.u_scale().tobytes() + np.float64(ph.duration.initial_guess).tobytes())
-    key = h.hexdigest()
-    tr = _CACHE.get(key)
-    if tr is not None:
-        _CACHE.move_to_end(key)
-        tr.problem = problem
-        tr.meshes = meshes
-        for lay, fr in zip(tr.layouts, meshes):
-            lay.fractions = fr
-        tr.graph_time = 0.0
-        tr.solver_build_time = 0.0
-        return tr
-    tr = cls(problem, method, meshes)
-    _CACHE[key] = tr
-    while len(_CACHE) > _CACHE_SIZE:
-        _CACHE.popitem(last=False)
-    return tr
-
-
 # ----------------------------------------------------------------------------------------------
 # the condensed layout: collocation states eliminated inside every stage
 # ----------------------------------------------------------------------------------------------
@@ -827,13 +810,9 @@ class CondensedTranscription(StagewiseTranscription):
             p_counter += N
             self.stages.append(st)
         self.n_w = counter
-        self.n_p = p_counter + 1  # the mesh fractions and a structural zero (see _condensed_interval)
+        self.n_p = p_counter
         self.n_stages = n_stage
         self.w_scale = np.concatenate(scale)
-
-    def parameters(self) -> np.ndarray:
-        """The NLP parameter vector (mesh fractions of all phases, then the structural zero)."""
-        return np.concatenate(self.meshes + [np.zeros(1)])
 
     # ------------------------------------------------------------------------------------------
     def _build_graph(self) -> None:
@@ -864,14 +843,28 @@ class CondensedTranscription(StagewiseTranscription):
             edges = np.concatenate([[0.0], np.cumsum(lay.fractions)])
             fns = m.interval_functions(ph.f, xs)
             bsel = self._bounded[k]
-            fun = _condensed_interval(ph, fns, m, xs, us, Ts, bsel, f"cd_interval_{ph.name}")
+            newton, res, post = _condensed_interval(ph, fns, m, xs, us, Ts, bsel, f"cd_interval_{ph.name}")
             Z = ca.horzcat(*[ca.vertcat(W(st.sx[i]), W(st.vU[i].ravel(order="F")), W(st.sT[i]), W(st.sup[i]))
                              for i in range(N)])
             Q = ca.vertcat(ca.reshape(p[lay.p_slice.start:lay.p_slice.stop], 1, N),
-                           ca.DM(np.r_[0.0, np.ones(N - 1)]).T, ca.repmat(p[self.n_p - 1], 1, N))
-            Xc, G, J = fun.map(N)(Z, Q)  # Xc: (nx d, N) scaled collocation states
+                           ca.DM(np.r_[0.0, np.ones(N - 1)]).T)
+            # The collocation states as a function of the stage variables z, with exact first and
+            # second derivatives at the root: with the root X*, S = -A^-1 dr/dz and A^-1 (A = dr/dX)
+            # computed by Newton at z0 = z and held constant, Y(z) = X* + S (z - z0) is exact to
+            # first order and one Newton step with the fixed A, X~(z) = Y - A^-1 r(Y, z), to second
+            # order (error O(|z - z0|^3)); at z = z0, X~ = X*. Its derivatives need only the
+            # defects' second derivatives (the implicit-function theorem; the Newton iterations
+            # are not differentiated).
+            Xb, Sm, Ai = [ca.stop_diff(v, 1) for v in newton.map(N)(Z, Q)]
+            dZ = Z - ca.stop_diff(Z, 1)
+            nz = Z.size1()
+            nc = nx * d
+            Y = ca.horzcat(*[Xb[:, i] + ca.mtimes(Sm[:, i * nz:(i + 1) * nz], dZ[:, i]) for i in range(N)])
+            R = res.map(N)(Y, ca.vertcat(Z, Q))
+            Xc = ca.horzcat(*[Y[:, i] - ca.mtimes(Ai[:, i * nc:(i + 1) * nc], R[:, i]) for i in range(N)])
+            G, J = post.map(N)(Xc, Z, Q)  # Xc: (nx d, N) scaled collocation states
             f_total = f_total + ca.sum2(J)
-            ng_i = fun.size1_out(1)
+            ng_i = post.size1_out(0)
             path_names, path_labels, path_scl, path_tau = [], [], [], []
             for j in range(d):
                 for c in ph.path:
@@ -1185,17 +1178,54 @@ def _condensed_interval(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray
             J = J + weight * ca.sumsqr(du) / (h * float(tc[j + 1] - tc[j]))
         du = (U[:, 0] - up)[sel] / ca.DM(us[sel])
         J = J + qs[1] * weight * ca.sumsqr(du) / (h * float(tc[0]))
-    post = ca.Function(f"{name}_post", [Xc, zs, qs],
-                       [ca.vertcat(*rows) if rows else ca.SX(0, 1), J])
+    # Newton's root X* with, at (X*, z), A = dr/dX, its inverse and S = -A^-1 dr/dz (numbers only)
     rf = ca.rootfinder(f"{name}_newton", "newton", res, dict(NEWTON_OPTIONS))
+    pr = ca.vertcat(zs, qs)
+    rX = res(Xc, pr)
+    jac = ca.Function(f"{name}_jac", [Xc, pr], [ca.jacobian(rX, Xc), ca.jacobian(rX, zs)])
     z = ca.MX.sym("z", nz)
-    q = ca.MX.sym("q", 3)
-    Xm = rf(gfun(z, q[:2]), ca.vertcat(z, q[:2]))
-    # q[2] is a parameter that is always 0: it makes every collocation state structurally depend
-    # on every input of its stage. Otherwise the Jacobian's column compression mixes a state of the
-    # next stage with an input of this stage that the Newton solve's linear algebra leaves at
-    # round-off (1e-16) instead of 0, and the gap rows' identity entries (which FATROP checks to be
-    # exactly 1) come out as 1 - 1e-16.
-    Xm = Xm + q[2] * ca.sum1(z)
-    G, Jm = post(Xm, z, q[:2])
-    return ca.Function(name, [z, q], [Xm, G, Jm])
+    q = ca.MX.sym("q", 2)
+    pm = ca.vertcat(z, q)
+    Xbar = rf(gfun(z, q), pm)
+    A, Rz = jac(Xbar, pm)
+    Ainv = ca.solve(A, ca.MX.eye(nx * d), "lapacklu")
+    newton = ca.Function(f"{name}_root", [z, q], [Xbar, -ca.mtimes(Ainv, Rz), Ainv])
+    post = ca.Function(f"{name}_post", [Xc, zs, qs], [ca.vertcat(*rows) if rows else ca.SX(0, 1), J])
+    return newton, res, post
+
+
+def transcribe_stagewise(problem: OcpProblem, method: Method, meshes: list[np.ndarray] | None = None,
+                         cache: bool = True, condensed: bool = False) -> StagewiseTranscription:
+    """The stage-wise transcription of ``problem`` (cached like :func:`~tjff_ocp.ocp.transcribe`:
+    on the symbolic structure, the method and the mesh sizes; numbers are read at solve time).
+    ``condensed``: the collocation states eliminated inside each stage
+    (:class:`CondensedTranscription`); ``False``: they are stage controls."""
+    check_stagewise(problem, method)
+    meshes = _default_meshes(problem, method, meshes)
+    cls = CondensedTranscription if condensed else StagewiseTranscription
+    if not cache:
+        return cls(problem, method, meshes)
+    h = hashlib.sha1(b"condensed" if condensed else b"stagewise")
+    if condensed:
+        h.update(repr([b.tolist() for b in _bounded_states(problem)]).encode())
+    h.update(problem.structure_key().encode())
+    h.update(method.signature().encode())
+    for ph, fr in zip(problem.phases, meshes):
+        h.update(f"{len(fr)}".encode())
+        h.update(ph.x_scale().tobytes() + ph.u_scale().tobytes() + np.float64(ph.duration.initial_guess).tobytes())
+    key = h.hexdigest()
+    tr = _CACHE.get(key)
+    if tr is not None:
+        _CACHE.move_to_end(key)
+        tr.problem = problem
+        tr.meshes = meshes
+        for lay, fr in zip(tr.layouts, meshes):
+            lay.fractions = fr
+        tr.graph_time = 0.0
+        tr.solver_build_time = 0.0
+        return tr
+    tr = cls(problem, method, meshes)
+    _CACHE[key] = tr
+    while len(_CACHE) > _CACHE_SIZE:
+        _CACHE.popitem(last=False)
+    return tr
