@@ -57,6 +57,32 @@ def test_condensed_known_optima_equal_ipopt(min_time_problem, lq, two_phase) -> 
     assert abs(b.x[1, 0] - a.x[1, -1]) <= 1e-7
 
 
+def test_condensed_effort_and_smoothness_terms_equal_the_engine() -> None:
+    """Minimum time with control effort and the control-smoothness term (which couples the last
+    control node of an interval with the next interval's first, through ``u_prev``): a unique
+    optimum, the same on the condensed layout as on the engine's."""
+    from tjff_ocp.ocp import Duration, OcpProblem
+
+    def make():
+        x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+        ocp = OcpProblem()
+        ph = ocp.add_phase("move", ca.Function("f", [x, u], [ca.vertcat(x[1], u)]), ["pos", "vel"], ["acc"],
+                           duration=Duration(min=0.1, max=10, guess=1.0))
+        ph.bound_input("acc", -1, 1)
+        ph.initial(pos=0, vel=0)
+        ph.final(pos=1, vel=0)
+        ph.add_lagrange("effort", ca.Function("L", [x, u], [0.1 * u**2]))
+        ph.add_control_smoothness(0.01)
+        ocp.minimize_time()
+        return ocp
+
+    ip, cd = _pair(make, Radau(N=10, degree=3))
+    assert ip.ipopt_status == "Solve_Succeeded" and cd.ipopt_status == "FATROP_Solve_Succeeded"
+    assert _rel(cd.objective, ip.objective) <= 1e-7
+    np.testing.assert_allclose(cd.phases[0].u, ip.phases[0].u, atol=1e-5)
+    assert abs(cd.phases[0].duration - ip.phases[0].duration) <= 1e-6
+
+
 def test_condensed_stage_is_state_and_control_nodes_only(two_phase) -> None:
     """Per stage: state [x, T, u_prev] (2 + 1 + 1), control the d = 3 control nodes; an end stage
     per phase (the switch carries the next duration); FATROP detects exactly this, and the node
