@@ -50,18 +50,20 @@ _EVAL_KEYS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l", "nlp_gr
 
 
 def load_problem(name: str, N: int):
-    """The shipped ``problems/<name>.yaml`` with ``N`` intervals per phase (the engine's parser)."""
+    """The shipped ``problems/<name>.yaml`` with ``N`` intervals per phase (``N <= 0``: the file's own
+    mesh), read by the engine's parser."""
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp.maneuver import build_problem
     from tjff_ocp.ocp.spec import load_maneuver
     from tjff_ocp.params import load_vehicle
 
-    spec, vehicle = load_maneuver(REPO / "problems" / f"{name}.yaml", [f"transcription.intervals={N}"]
-                                  + [f"phases.{i}.intervals={N}" for i, p in enumerate(
-                                      load_maneuver(REPO / "problems" / f"{name}.yaml")[0].phases) if p.intervals])
+    sets = [] if N <= 0 else [f"transcription.intervals={N}"] + [
+        f"phases.{i}.intervals={N}" for i, p in enumerate(load_maneuver(REPO / "problems" / f"{name}.yaml")[0].phases)
+        if p.intervals]
+    spec, vehicle = load_maneuver(REPO / "problems" / f"{name}.yaml", sets)
     params = load_vehicle(vehicle)
     built = build_problem(spec, build_model(params), params)
-    return built.problem, Radau(N=N, degree=3)
+    return built.problem, (Radau(N=N, degree=3) if N > 0 else built.method)
 
 
 class Case:
@@ -221,7 +223,7 @@ def markdown(data: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problems", nargs="+", default=["underwater_transit", "surface_dive"])
-    ap.add_argument("--N", nargs="+", type=int, default=[20, 50, 100])
+    ap.add_argument("--N", nargs="+", type=int, default=[20, 50, 100], help="intervals per phase (0: the file's own)")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--max-iter", type=int, default=500)
     ap.add_argument("--tiny", action="store_true", help="CI size: underwater_transit, N = 3, 1 run, 20 iterations")

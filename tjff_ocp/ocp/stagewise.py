@@ -722,8 +722,12 @@ def _interval_block(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray, Ts
 # ----------------------------------------------------------------------------------------------
 # the condensed layout: collocation states eliminated inside every stage
 # ----------------------------------------------------------------------------------------------
+#: build the condensed NLP in SX (the Newton solve a non-differentiated call node) instead of MX
+_CONDENSED_SX = False
+
 #: Newton options of the per-interval collocation solve (scaled defects; see CondensedTranscription)
-NEWTON_OPTIONS: dict[str, Any] = {"abstol": 1e-12, "abstolStep": 1e-14, "max_iter": 30, "error_on_fail": False}
+#: (the stage function takes one more Newton step with the root's Jacobian, so 1e-10 ends below 1e-15)
+NEWTON_OPTIONS: dict[str, Any] = {"abstol": 1e-10, "abstolStep": 1e-14, "max_iter": 30, "error_on_fail": False}
 
 
 class CondensedTranscription(StagewiseTranscription):
@@ -818,10 +822,11 @@ class CondensedTranscription(StagewiseTranscription):
     def _build_graph(self) -> None:
         m = self.method
         d = m.degree
-        w = ca.MX.sym("w", self.n_w)
-        p = ca.MX.sym("p", self.n_p)
+        SYM = ca.SX if _CONDENSED_SX else ca.MX
+        w = SYM.sym("w", self.n_w)
+        p = SYM.sym("p", self.n_p)
         entries: list[tuple[int, int, int, ca.MX, list, list, int, list, np.ndarray, Any]] = []
-        f_total = ca.MX(0)
+        f_total = SYM(0)
         self._bound_parts = []
         phases = self.problem.phases
         x_nodes: list[ca.MX] = []
@@ -855,8 +860,8 @@ class CondensedTranscription(StagewiseTranscription):
             # order (error O(|z - z0|^3)); at z = z0, X~ = X*. Its derivatives need only the
             # defects' second derivatives (the implicit-function theorem; the Newton iterations
             # are not differentiated).
-            Xb, Sm, Ai = [ca.stop_diff(v, 1) for v in newton.map(N)(Z, Q)]
-            dZ = Z - ca.stop_diff(Z, 1)
+            Xb, Sm, Ai, Z0 = newton.map(N)(Z, Q)  # numbers only: no derivatives through them
+            dZ = Z - Z0
             nz = Z.size1()
             nc = nx * d
             Y = ca.horzcat(*[Xb[:, i] + ca.mtimes(Sm[:, i * nz:(i + 1) * nz], dZ[:, i]) for i in range(N)])
@@ -964,7 +969,7 @@ class CondensedTranscription(StagewiseTranscription):
                                self.problem.events[je].ub / self.problem.events[je].scale))
         entries.sort(key=lambda t: (t[0], t[1], t[2]))
         self._entries_bounds = [t[9] for t in entries]
-        g = ca.vertcat(*[t[3] for t in entries]) if entries else ca.MX(0, 1)
+        g = ca.vertcat(*[t[3] for t in entries]) if entries else SYM(0, 1)
         self.n_g = int(g.size1())
         self._perm = np.arange(self.n_g)
         self.g_scale = np.concatenate([t[8] for t in entries]) if entries else np.zeros(0)
@@ -984,7 +989,8 @@ class CondensedTranscription(StagewiseTranscription):
         lk = self._incoming.get(k + 1)
         src_of = {pb.state_index(s): pa.state_index(s) for s in (lk.states if lk is not None else [])}
         free_pos = {int(j): r for r, j in enumerate(sa.free_states)}
-        xa_end, free = W(sa.sx[la.N]), W(sa.sw_free) if sa.sw_free.size else ca.MX(0, 1)
+        xa_end = W(sa.sx[la.N])
+        free = W(sa.sw_free) if sa.sw_free.size else xa_end[:0]
         xb0, upb0 = W(sb.sx[0]), W(sb.sup[0])
         rows, names, labels = [], [], []
         for ib in range(pb.nx):
@@ -1189,7 +1195,7 @@ def _condensed_interval(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray
     Xbar = rf(gfun(z, q), pm)
     A, Rz = jac(Xbar, pm)
     Ainv = ca.solve(A, ca.MX.eye(nx * d), "lapacklu")
-    newton = ca.Function(f"{name}_root", [z, q], [Xbar, -ca.mtimes(Ainv, Rz), Ainv])
+    newton = ca.Function(f"{name}_root", [z, q], [ca.stop_diff(v, 1) for v in (Xbar, -ca.mtimes(Ainv, Rz), Ainv, z)])
     post = ca.Function(f"{name}_post", [Xc, zs, qs], [ca.vertcat(*rows) if rows else ca.SX(0, 1), J])
     return newton, res, post
 
