@@ -722,9 +722,6 @@ def _interval_block(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray, Ts
 # ----------------------------------------------------------------------------------------------
 # the condensed layout: collocation states eliminated inside every stage
 # ----------------------------------------------------------------------------------------------
-#: build the condensed NLP in SX (the Newton solve a non-differentiated call node) instead of MX
-_CONDENSED_SX = False
-
 #: Newton options of the per-interval collocation solve (scaled defects; see CondensedTranscription)
 #: (the stage function takes one more Newton step with the root's Jacobian, so 1e-10 ends below 1e-15)
 NEWTON_OPTIONS: dict[str, Any] = {"abstol": 1e-10, "abstolStep": 1e-14, "max_iter": 30, "error_on_fail": False}
@@ -822,7 +819,7 @@ class CondensedTranscription(StagewiseTranscription):
     def _build_graph(self) -> None:
         m = self.method
         d = m.degree
-        SYM = ca.SX if _CONDENSED_SX else ca.MX
+        SYM = ca.MX
         w = SYM.sym("w", self.n_w)
         p = SYM.sym("p", self.n_p)
         entries: list[tuple[int, int, int, ca.MX, list, list, int, list, np.ndarray, Any]] = []
@@ -831,6 +828,7 @@ class CondensedTranscription(StagewiseTranscription):
         phases = self.problem.phases
         x_nodes: list[ca.MX] = []
         self._points: list[dict[str, Any]] = []
+        self._callbacks: list[ca.Callback] = []  # kept alive with the NLP
 
         def add(stage: int, sub: int, expr: ca.MX, names, labels, phase, taus, scales, bounds) -> None:
             n = expr.size1()
@@ -848,28 +846,19 @@ class CondensedTranscription(StagewiseTranscription):
             edges = np.concatenate([[0.0], np.cumsum(lay.fractions)])
             fns = m.interval_functions(ph.f, xs)
             bsel = self._bounded[k]
-            newton, res, post = _condensed_interval(ph, fns, m, xs, us, Ts, bsel, f"cd_interval_{ph.name}")
+            pieces = _condensed_interval(ph, fns, m, xs, us, Ts, bsel, f"cd_interval_{ph.name}")
             Z = ca.horzcat(*[ca.vertcat(W(st.sx[i]), W(st.vU[i].ravel(order="F")), W(st.sT[i]), W(st.sup[i]))
                              for i in range(N)])
             Q = ca.vertcat(ca.reshape(p[lay.p_slice.start:lay.p_slice.stop], 1, N),
                            ca.DM(np.r_[0.0, np.ones(N - 1)]).T)
-            # The collocation states as a function of the stage variables z, with exact first and
-            # second derivatives at the root: with the root X*, S = -A^-1 dr/dz and A^-1 (A = dr/dX)
-            # computed by Newton at z0 = z and held constant, Y(z) = X* + S (z - z0) is exact to
-            # first order and one Newton step with the fixed A, X~(z) = Y - A^-1 r(Y, z), to second
-            # order (error O(|z - z0|^3)); at z = z0, X~ = X*. Its derivatives need only the
-            # defects' second derivatives (the implicit-function theorem; the Newton iterations
-            # are not differentiated).
-            Xb, Sm, Ai, Z0 = newton.map(N)(Z, Q)  # numbers only: no derivatives through them
-            dZ = Z - Z0
-            nz = Z.size1()
+            cb = _CondensedStages(f"cd_stages_{ph.name}_{k}", N, nx * d, Z.size1(), *pieces)
+            self._callbacks.append(cb)
+            Phi = cb(Z, Q)  # (nx d + stage rows + 1, N): collocation states, stage rows, cost
             nc = nx * d
-            Y = ca.horzcat(*[Xb[:, i] + ca.mtimes(Sm[:, i * nz:(i + 1) * nz], dZ[:, i]) for i in range(N)])
-            R = res.map(N)(Y, ca.vertcat(Z, Q))
-            Xc = ca.horzcat(*[Y[:, i] - ca.mtimes(Ai[:, i * nc:(i + 1) * nc], R[:, i]) for i in range(N)])
-            G, J = post.map(N)(Xc, Z, Q)  # Xc: (nx d, N) scaled collocation states
-            f_total = f_total + ca.sum2(J)
-            ng_i = post.size1_out(0)
+            Xc = Phi[:nc, :]
+            G = Phi[nc:-1, :]
+            f_total = f_total + ca.sum2(Phi[-1, :])
+            ng_i = G.size1()
             path_names, path_labels, path_scl, path_tau = [], [], [], []
             for j in range(d):
                 for c in ph.path:
@@ -1134,6 +1123,254 @@ class CondensedTranscription(StagewiseTranscription):
         return {"nx": nx, "nu": nu, "ng": [int(c) for c in counts]}
 
 
+class _CondensedStages(ca.Callback):
+    """All condensed intervals of one phase as one CasADi function with exact derivatives.
+
+    ``(Z, Q) -> Phi``: ``Z`` (nz, N) the stage variables, ``Q`` (2, N) the mesh fractions and the
+    previous-control flags, ``Phi`` (nc + np, N) per interval the collocation states ``X*`` (the
+    Newton root of the defects) over the stage rows and the cost (``post``). Derivatives by the
+    implicit-function theorem from the root: the Jacobian ``[S; P_X S + P_z]`` (``S = dX*/dz``),
+    and, through the reverse function's own Jacobian, the exact Lagrangian Hessian
+    ``W' hess(lam' post + mu' r) W`` with ``W = [S; I]`` and ``mu = -A^-T (lam_X + P_X' lam_P)``:
+    the Newton iterations are never differentiated. The numbers of the last few points are cached
+    (FATROP evaluates the constraints, Jacobian and Hessian at the same iterate). All arithmetic is
+    in compiled CasADi functions (no conversion to numpy)."""
+
+    def __init__(self, name: str, N: int, nc: int, nz: int, newton: ca.Function, post: ca.Function,
+                 post_jac: ca.Function, hess: ca.Function):
+        ca.Callback.__init__(self)
+        self.N, self.nc, self.nz = N, nc, nz
+        self.np = npost = post.size1_out(0)
+        self.nphi = nphi = nc + npost
+        # per stage: root, S, A^-1, Phi, the Jacobian block
+        z, q = ca.MX.sym("z", nz), ca.MX.sym("q", 2)
+        Xb, S, Ai = newton(z, q)
+        PX, Pz = post_jac(Xb, z, q)
+        stage = ca.Function("stage", [z, q], [ca.vertcat(Xb, post(Xb, z, q)), Xb, S, Ai, PX,
+                                              ca.vertcat(S, ca.mtimes(PX, S) + Pz)])
+        Zs, Qs = ca.MX.sym("Z", nz, N), ca.MX.sym("Q", 2, N)
+        outs = stage.map(N)(Zs, Qs)
+        self._data = ca.Function("data", [Zs, Qs], outs)
+        # the block-diagonal Jacobian and its transpose from the side-by-side blocks
+        Jh = ca.MX.sym("J", nphi, nz * N)
+        blocks = [Jh[:, k * nz:(k + 1) * nz] for k in range(N)]
+        self._jac = ca.Function("blockjac", [Jh], [ca.diagcat(*blocks)])
+        self._jacT = ca.Function("jacT", [Jh], [ca.diagcat(*[bk.T for bk in blocks])])
+        # the Hessian block per stage: lam (nphi) -> W' hess W
+        lam = ca.MX.sym("lam", nphi)
+        Xb1, S1, Ai1, PX1 = ca.MX.sym("Xb", nc), ca.MX.sym("S", nc, nz), ca.MX.sym("Ai", nc, nc), ca.MX.sym("PX", npost, nc)
+        lP = lam[nc:]
+        LX = lam[:nc] + ca.mtimes(PX1.T, lP)
+        mu = -ca.mtimes(Ai1.T, LX)
+        Hf = hess(Xb1, z, q, lP, mu)
+        Wm = ca.vertcat(S1, ca.MX.eye(nz))
+        hst = ca.Function("hstage", [Xb1, S1, Ai1, PX1, z, q, lam], [ca.mtimes([Wm.T, Hf, Wm])])
+        Xbs, Ss, Ais, PXs = (ca.MX.sym(n, r, c * N) for n, r, c in
+                             (("Xb", nc, 1), ("S", nc, nz), ("Ai", nc, nc), ("PX", npost, nc)))
+        Ls = ca.MX.sym("L", nphi, N)
+        Hh = hst.map(N)(Xbs, Ss, Ais, PXs, Zs, Qs, Ls)
+        self._hess = ca.Function("blockhess", [Xbs, Ss, Ais, PXs, Zs, Qs, Ls],
+                                 [ca.diagcat(*[Hh[:, k * nz:(k + 1) * nz] for k in range(N)])])
+        # reverse products for nadj directions (built on demand)
+        self._rev: dict[int, ca.Function] = {}
+        self._cache: list[tuple[ca.DM, ca.DM, list]] = []
+        self._keep: list[ca.Callback] = []
+        self._sp: dict[tuple[int, int], ca.Sparsity] = {}
+        self.construct(name, {"enable_fd": False})
+
+    # ---- numbers
+    def data(self, Z: ca.DM, Q: ca.DM) -> list:
+        """``[Phi, X*, S, A^-1, P_X, J]`` (blocks side by side) at ``(Z, Q)``, cached."""
+        for Zc, Qc, d in self._cache:
+            if float(ca.mmax(ca.fabs(Zc - Z))) == 0.0 and float(ca.mmax(ca.fabs(Qc - Q))) == 0.0:
+                return d
+        d = self._data(Z, Q)
+        self._cache.append((Z, Q, d))
+        if len(self._cache) > 4:
+            self._cache.pop(0)
+        return d
+
+    def rev(self, nadj: int) -> ca.Function:
+        """``(J side by side, lam (nphi, N nadj)) -> J_k' lam_k`` per stage and direction."""
+        if nadj not in self._rev:
+            nz, nphi, N = self.nz, self.nphi, self.N
+            Jk, lk = ca.MX.sym("J", nphi, nz), ca.MX.sym("l", nphi)
+            f = ca.Function("jtl", [Jk, lk], [ca.mtimes(Jk.T, lk)]).map(N * nadj)
+            Jh, L = ca.MX.sym("J", nphi, nz * N), ca.MX.sym("L", nphi, N * nadj)
+            self._rev[nadj] = ca.Function("rev", [Jh, L], [f(ca.repmat(Jh, 1, nadj), L)])
+        return self._rev[nadj]
+
+    def block_sparsity(self, nr: int, nc: int) -> ca.Sparsity:
+        key = (nr, nc)
+        if key not in self._sp:
+            self._sp[key] = ca.diagcat(*[ca.Sparsity.dense(nr, nc)] * self.N)
+        return self._sp[key]
+
+    # ---- the Callback interface
+    def get_n_in(self) -> int:
+        return 2
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.nz if i == 0 else 2, self.N)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.nphi, self.N)
+
+    def eval(self, arg: list) -> list:
+        return [self.data(arg[0], arg[1])[0]]
+
+    def has_jac_sparsity(self, oind: int, iind: int) -> bool:
+        return True
+
+    def get_jac_sparsity(self, oind: int, iind: int, symmetric: bool) -> ca.Sparsity:
+        if iind == 0:
+            return self.block_sparsity(self.nphi, self.nz)
+        return ca.Sparsity(self.nphi * self.N, 2 * self.N)
+
+    def has_jacobian(self) -> bool:
+        return True
+
+    def get_jacobian(self, name: str, inames: list, onames: list, opts: dict) -> ca.Function:
+        cb = _CondensedJacobian(name, self)
+        self._keep.append(cb)
+        return cb
+
+    def has_reverse(self, nadj: int) -> bool:
+        return True
+
+    def get_reverse(self, nadj: int, name: str, inames: list, onames: list, opts: dict) -> ca.Function:
+        cb = _CondensedReverse(name, self, nadj)
+        self._keep.append(cb)
+        return cb
+
+
+class _CondensedJacobian(ca.Callback):
+    """``(Z, Q, Phi) -> (dPhi/dZ (block diagonal), dPhi/dQ (not needed: zero))``."""
+
+    def __init__(self, name: str, st: _CondensedStages):
+        ca.Callback.__init__(self)
+        self.st = st
+        self.construct(name, {"enable_fd": False})
+
+    def get_n_in(self) -> int:
+        return 3
+
+    def get_n_out(self) -> int:
+        return 2
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        st = self.st
+        return ca.Sparsity.dense(st.nphi, st.N) if i == 2 else st.get_sparsity_in(i)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        st = self.st
+        return st.block_sparsity(st.nphi, st.nz) if i == 0 else ca.Sparsity(st.nphi * st.N, 2 * st.N)
+
+    def eval(self, arg: list) -> list:
+        st = self.st
+        d = st.data(arg[0], arg[1])
+        return [st._jac(d[5]), ca.DM(ca.Sparsity(st.nphi * st.N, 2 * st.N))]
+
+
+class _CondensedReverse(ca.Callback):
+    """``(Z, Q, Phi, Phi_bar) -> (Z_bar, Q_bar)`` for ``nadj`` adjoint directions; for one
+    direction its Jacobian in ``Z`` is the exact Lagrangian Hessian of the condensed stages."""
+
+    def __init__(self, name: str, st: _CondensedStages, nadj: int):
+        ca.Callback.__init__(self)
+        self.st, self.nadj = st, nadj
+        self._keep: list[ca.Callback] = []
+        self.construct(name, {"enable_fd": False})
+
+    def get_n_in(self) -> int:
+        return 4
+
+    def get_n_out(self) -> int:
+        return 2
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        st = self.st
+        return [ca.Sparsity.dense(st.nz, st.N), ca.Sparsity.dense(2, st.N), ca.Sparsity.dense(st.nphi, st.N),
+                ca.Sparsity.dense(st.nphi, st.N * self.nadj)][i]
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        st = self.st
+        return ca.Sparsity.dense(st.nz if i == 0 else 2, st.N * self.nadj)
+
+    def eval(self, arg: list) -> list:
+        st = self.st
+        d = st.data(arg[0], arg[1])
+        return [st.rev(self.nadj)(d[5], arg[3]), ca.DM.zeros(2, st.N * self.nadj)]
+
+    def has_jac_sparsity(self, oind: int, iind: int) -> bool:
+        return True
+
+    def get_jac_sparsity(self, oind: int, iind: int, symmetric: bool) -> ca.Sparsity:
+        st = self.st
+        rows = (st.nz if oind == 0 else 2) * st.N * self.nadj
+        cols = self.get_sparsity_in(iind).numel()
+        if oind == 0 and self.nadj == 1 and iind == 0:
+            return st.block_sparsity(st.nz, st.nz)
+        if oind == 0 and self.nadj == 1 and iind == 3:
+            return st.block_sparsity(st.nz, st.nphi)
+        if oind == 0 and iind in (0, 3):  # several directions: not block-structured here
+            return ca.Sparsity.dense(rows, cols)
+        return ca.Sparsity(rows, cols)
+
+    def has_jacobian(self) -> bool:
+        return self.nadj == 1
+
+    def get_jacobian(self, name: str, inames: list, onames: list, opts: dict) -> ca.Function:
+        cb = _CondensedHessian(name, self.st)
+        self._keep.append(cb)
+        return cb
+
+
+class _CondensedHessian(ca.Callback):
+    """The Jacobian of :class:`_CondensedReverse` (one direction): ``dZ_bar/dZ`` = the exact
+    Hessian of ``lam' Phi(Z)`` per stage and ``dZ_bar/dPhi_bar`` = the transposed Jacobian."""
+
+    def __init__(self, name: str, st: _CondensedStages):
+        ca.Callback.__init__(self)
+        self.st = st
+        self.construct(name, {"enable_fd": False})
+
+    def get_n_in(self) -> int:
+        return 6
+
+    def get_n_out(self) -> int:
+        return 8
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        st = self.st
+        return [ca.Sparsity.dense(st.nz, st.N), ca.Sparsity.dense(2, st.N), ca.Sparsity.dense(st.nphi, st.N),
+                ca.Sparsity.dense(st.nphi, st.N), ca.Sparsity.dense(st.nz, st.N), ca.Sparsity.dense(2, st.N)][i]
+
+    def _shape(self, i: int) -> tuple[int, int]:
+        st = self.st
+        return (st.nz if i < 4 else 2) * st.N, [st.nz, 2, st.nphi, st.nphi][i % 4] * st.N
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        st = self.st
+        if i == 0:
+            return st.block_sparsity(st.nz, st.nz)
+        if i == 3:
+            return st.block_sparsity(st.nz, st.nphi)
+        return ca.Sparsity(*self._shape(i))
+
+    def eval(self, arg: list) -> list:
+        st = self.st
+        d = st.data(arg[0], arg[1])
+        out = [st._hess(d[1], d[2], d[3], d[4], arg[0], arg[1], arg[3])]
+        out += [ca.DM(ca.Sparsity(*self._shape(i))) for i in (1, 2)]
+        out.append(st._jacT(d[5]))
+        out += [ca.DM(ca.Sparsity(*self._shape(i))) for i in range(4, 8)]
+        return out
+
+
 def _bounded_states(problem: OcpProblem) -> list[np.ndarray]:
     """Per phase, the states with a finite lower or upper bound (they get rows at the interior
     collocation points of the condensed layout)."""
@@ -1141,11 +1378,14 @@ def _bounded_states(problem: OcpProblem) -> list[np.ndarray]:
 
 
 def _condensed_interval(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray, Ts: float,
-                        bsel: np.ndarray, name: str) -> ca.Function:
-    """One condensed interval: ``z = [x_i, vec(U_i), T, u_prev]`` (scaled), ``q = [fraction,
-    has_prev]`` -> (collocation states ``X_i1..X_id`` (scaled, stacked), stage rows (path rows at
-    the LGR nodes, bounded states at the interior collocation points), cost (Lagrange quadrature
-    and control smoothness)). The collocation states solve the Radau defects (Newton)."""
+                        bsel: np.ndarray, name: str) -> tuple[ca.Function, ...]:
+    """The numbers of one condensed interval, ``z = [x_i, vec(U_i), T, u_prev]`` (scaled),
+    ``q = [fraction, has_prev]``: ``newton(z, q)`` -> (the collocation states ``X* = X_i1..X_id``
+    (scaled, stacked) solving the Radau defects ``r(X, z) = 0``, ``S = dX*/dz = -A^-1 dr/dz``,
+    ``A^-1`` with ``A = dr/dX``); ``post(X, z, q)`` -> the stage rows (path rows at the LGR nodes,
+    bounded states at the interior collocation points) and the cost (Lagrange quadrature and
+    control smoothness) stacked; ``post_jac`` its Jacobians in X and z; ``hess(X, z, q, lam, mu)``
+    -> the Hessian in (X, z) of ``lam' post + mu' r`` (for the implicit-function Hessian)."""
     nx, nu, d = ph.nx, ph.nu, m.degree
     nz = nx + nu * d + 1 + nu
     # residual in SX (expanded): unknowns the scaled collocation states
@@ -1195,9 +1435,16 @@ def _condensed_interval(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray
     Xbar = rf(gfun(z, q), pm)
     A, Rz = jac(Xbar, pm)
     Ainv = ca.solve(A, ca.MX.eye(nx * d), "lapacklu")
-    newton = ca.Function(f"{name}_root", [z, q], [ca.stop_diff(v, 1) for v in (Xbar, -ca.mtimes(Ainv, Rz), Ainv, z)])
-    post = ca.Function(f"{name}_post", [Xc, zs, qs], [ca.vertcat(*rows) if rows else ca.SX(0, 1), J])
-    return newton, res, post
+    newton = ca.Function(f"{name}_root", [z, q], [Xbar, -ca.mtimes(Ainv, Rz), Ainv])
+    P = ca.vertcat(*rows, J) if rows else ca.vertcat(J)
+    post = ca.Function(f"{name}_post", [Xc, zs, qs], [P])
+    post_jac = ca.Function(f"{name}_post_jac", [Xc, zs, qs], [ca.jacobian(P, Xc), ca.jacobian(P, zs)])
+    lam = ca.SX.sym("lam", P.size1())
+    mu = ca.SX.sym("mu", nx * d)
+    Lr = ca.dot(lam, P) + ca.dot(mu, rX)
+    hess = ca.Function(f"{name}_hess", [Xc, zs, qs, lam, mu],
+                       [ca.hessian(Lr, ca.vertcat(Xc, zs))[0]])
+    return newton, post, post_jac, hess
 
 
 def transcribe_stagewise(problem: OcpProblem, method: Method, meshes: list[np.ndarray] | None = None,
