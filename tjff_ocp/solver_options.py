@@ -113,6 +113,11 @@ def check_fatrop_options(options: dict[str, Any]) -> dict[str, Any]:
         naming the first bad option.
     """
     options = {k: _numeric_text(v, k in _FATROP_INT) for k, v in options.items()}
+    if "layout" in options:  # the engine's stage layout (tjff_ocp.ocp.stagewise.LAYOUTS), not FATROP's
+        layout = options.pop("layout")
+        if layout not in ("stagewise", "condensed"):
+            raise ValueError(f"FATROP option 'layout' must be stagewise or condensed (got {_fmt(layout)})")
+        return dict(check_fatrop_options(options), layout=layout) if options else {"layout": layout}
     for name, value in options.items():
         if name in _FATROP_INT and (isinstance(value, bool) or not isinstance(value, int)):
             raise ValueError(f"FATROP option {name!r} takes an integer (got {_fmt(value)})")

@@ -162,7 +162,7 @@ def test_layout_option_is_checked(min_time_problem) -> None:
     assert "layout must be one of stagewise, condensed" in str(e.value) and "\n" not in str(e.value)
 
 
-@pytest.mark.slow
+@pytest.mark.slow  # ~7-10 s; the stage-wise layout's vehicle test (test_fatrop.py) runs by default
 def test_condensed_vehicle_same_objective_as_ipopt() -> None:
     """The underwater transit (16 states, 8 inputs) shortened to 0.5 m in a fixed 3 s, 5 intervals:
     a stage of 25 states and 24 controls, the same optimum as IPOPT on the engine's layout."""
@@ -179,3 +179,14 @@ def test_condensed_vehicle_same_objective_as_ipopt() -> None:
     assert _rel(cd.objective, ip.objective) <= 1e-6
     assert abs(cd.resim_error - ip.resim_error) <= 1e-3 * max(ip.resim_error, 1e-3)
     assert cd.max_violation <= 1e-6 and cd.status == ip.status
+
+
+def test_layout_from_the_maneuver_file() -> None:
+    spec, _ = load_maneuver(PROBLEMS / "underwater_transit.yaml",
+                            ["solver.name=fatrop", "solver.fatrop.layout=condensed", "solver.fatrop.max_iter=50"])
+    assert spec.solver.fatrop == {"max_iter": 50, "layout": "condensed"}
+    from tjff_ocp.errors import SpecError
+
+    with pytest.raises(SpecError) as e:
+        load_maneuver(PROBLEMS / "underwater_transit.yaml", ["solver.name=fatrop", "solver.fatrop.layout=dense"])
+    assert "solver.fatrop" in str(e.value) and "stagewise or condensed" in str(e.value) and "\n" not in str(e.value)

@@ -851,7 +851,7 @@ class CondensedTranscription(StagewiseTranscription):
                              for i in range(N)])
             Q = ca.vertcat(ca.reshape(p[lay.p_slice.start:lay.p_slice.stop], 1, N),
                            ca.DM(np.r_[0.0, np.ones(N - 1)]).T)
-            cb = _CondensedStages(f"cd_stages_{ph.name}_{k}", N, nx * d, Z.size1(), *pieces)
+            cb = _CondensedStages(f"cd_stages_{k}", N, nx * d, Z.size1(), *pieces)
             self._callbacks.append(cb)
             Phi = cb(Z, Q)  # (nx d + stage rows + 1, N): collocation states, stage rows, cost
             nc = nx * d
