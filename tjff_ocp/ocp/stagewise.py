@@ -722,8 +722,9 @@ def _interval_block(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray, Ts
 # ----------------------------------------------------------------------------------------------
 # the condensed layout: collocation states eliminated inside every stage
 # ----------------------------------------------------------------------------------------------
+#: largest scaled defect a Newton root may leave (else the evaluation is NaN)
+_NEWTON_RESIDUAL = 1e-8
 #: Newton options of the per-interval collocation solve (scaled defects; see CondensedTranscription)
-#: (the stage function takes one more Newton step with the root's Jacobian, so 1e-10 ends below 1e-15)
 NEWTON_OPTIONS: dict[str, Any] = {"abstol": 1e-10, "abstolStep": 1e-14, "max_iter": 30, "error_on_fail": False}
 
 
@@ -1136,21 +1137,23 @@ class _CondensedStages(ca.Callback):
     (FATROP evaluates the constraints, Jacobian and Hessian at the same iterate). All arithmetic is
     in compiled CasADi functions (no conversion to numpy)."""
 
-    def __init__(self, name: str, N: int, nc: int, nz: int, newton: ca.Function, post: ca.Function,
-                 post_jac: ca.Function, hess: ca.Function):
+    def __init__(self, name: str, N: int, nc: int, nz: int, newton: ca.Function, guess: ca.Function,
+                 post: ca.Function, post_jac: ca.Function, hess: ca.Function):
         ca.Callback.__init__(self)
         self.N, self.nc, self.nz = N, nc, nz
         self.np = npost = post.size1_out(0)
         self.nphi = nphi = nc + npost
         # per stage: root, S, A^-1, Phi, the Jacobian block
-        z, q = ca.MX.sym("z", nz), ca.MX.sym("q", 2)
-        Xb, S, Ai = newton(z, q)
+        z, q, xg = ca.MX.sym("z", nz), ca.MX.sym("q", 2), ca.MX.sym("xg", nc)
+        Xb, S, Ai, rn = newton(z, q, xg)
         PX, Pz = post_jac(Xb, z, q)
-        stage = ca.Function("stage", [z, q], [ca.vertcat(Xb, post(Xb, z, q)), Xb, S, Ai, PX,
-                                              ca.vertcat(S, ca.mtimes(PX, S) + Pz)])
-        Zs, Qs = ca.MX.sym("Z", nz, N), ca.MX.sym("Q", 2, N)
-        outs = stage.map(N)(Zs, Qs)
-        self._data = ca.Function("data", [Zs, Qs], outs)
+        stage = ca.Function("stage", [z, q, xg], [ca.vertcat(Xb, post(Xb, z, q)), Xb, S, Ai, PX,
+                                                  ca.vertcat(S, ca.mtimes(PX, S) + Pz), rn])
+        Zs, Qs, Xg = ca.MX.sym("Z", nz, N), ca.MX.sym("Q", 2, N), ca.MX.sym("Xg", nc, N)
+        outs = list(stage.map(N)(Zs, Qs, Xg))
+        outs[-1] = ca.mmax(outs[-1])
+        self._data = ca.Function("data", [Zs, Qs, Xg], outs)
+        self._guess = guess.map(N)
         # the block-diagonal Jacobian and its transpose from the side-by-side blocks
         Jh = ca.MX.sym("J", nphi, nz * N)
         blocks = [Jh[:, k * nz:(k + 1) * nz] for k in range(N)]
@@ -1184,7 +1187,16 @@ class _CondensedStages(ca.Callback):
         for Zc, Qc, d in self._cache:
             if float(ca.mmax(ca.fabs(Zc - Z))) == 0.0 and float(ca.mmax(ca.fabs(Qc - Q))) == 0.0:
                 return d
-        d = self._data(Z, Q)
+        # Newton from the last root (a nearby iterate: 1-2 steps), else from the explicit guess; a
+        # stage whose defects it does not solve to 1e-8 makes the whole evaluation NaN (the solver
+        # then shortens its step) rather than a value that is not on the collocation polynomial
+        d = None
+        if self._cache:
+            d = self._data(Z, Q, self._cache[-1][2][1])
+        if d is None or not float(d[6]) <= _NEWTON_RESIDUAL:
+            d = self._data(Z, Q, self._guess(Z, Q))
+        if not float(d[6]) <= _NEWTON_RESIDUAL:
+            d = [ca.DM.nan(v.sparsity()) if k < 6 else v for k, v in enumerate(d)]
         self._cache.append((Z, Q, d))
         if len(self._cache) > 4:
             self._cache.pop(0)
@@ -1432,10 +1444,12 @@ def _condensed_interval(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray
     z = ca.MX.sym("z", nz)
     q = ca.MX.sym("q", 2)
     pm = ca.vertcat(z, q)
-    Xbar = rf(gfun(z, q), pm)
+    xg = ca.MX.sym("xg", nx * d)  # the Newton start (the previous iterate's root, or gfun's)
+    Xbar = rf(xg, pm)
     A, Rz = jac(Xbar, pm)
     Ainv = ca.solve(A, ca.MX.eye(nx * d), "lapacklu")
-    newton = ca.Function(f"{name}_root", [z, q], [Xbar, -ca.mtimes(Ainv, Rz), Ainv])
+    newton = ca.Function(f"{name}_root", [z, q, xg], [Xbar, -ca.mtimes(Ainv, Rz), Ainv,
+                                                      ca.mmax(ca.fabs(res(Xbar, pm)))])
     P = ca.vertcat(*rows, J) if rows else ca.vertcat(J)
     post = ca.Function(f"{name}_post", [Xc, zs, qs], [P])
     post_jac = ca.Function(f"{name}_post_jac", [Xc, zs, qs], [ca.jacobian(P, Xc), ca.jacobian(P, zs)])
@@ -1444,7 +1458,7 @@ def _condensed_interval(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray
     Lr = ca.dot(lam, P) + ca.dot(mu, rX)
     hess = ca.Function(f"{name}_hess", [Xc, zs, qs, lam, mu],
                        [ca.hessian(Lr, ca.vertcat(Xc, zs))[0]])
-    return newton, post, post_jac, hess
+    return newton, gfun, post, post_jac, hess
 
 
 def transcribe_stagewise(problem: OcpProblem, method: Method, meshes: list[np.ndarray] | None = None,
