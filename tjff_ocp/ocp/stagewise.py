@@ -1137,22 +1137,26 @@ class _CondensedStages(ca.Callback):
     (FATROP evaluates the constraints, Jacobian and Hessian at the same iterate). All arithmetic is
     in compiled CasADi functions (no conversion to numpy)."""
 
-    def __init__(self, name: str, N: int, nc: int, nz: int, newton: ca.Function, guess: ca.Function,
-                 post: ca.Function, post_jac: ca.Function, hess: ca.Function):
+    def __init__(self, name: str, N: int, nc: int, nz: int, root: ca.Function, sens: ca.Function,
+                 guess: ca.Function, post: ca.Function, post_jac: ca.Function, hess: ca.Function):
         ca.Callback.__init__(self)
         self.N, self.nc, self.nz = N, nc, nz
         self.np = npost = post.size1_out(0)
         self.nphi = nphi = nc + npost
         # per stage: root, S, A^-1, Phi, the Jacobian block
+        # values at a point (Newton), and the derivative numbers only when a derivative is asked
+        # for (the line search's trial points need values only)
         z, q, xg = ca.MX.sym("z", nz), ca.MX.sym("q", 2), ca.MX.sym("xg", nc)
-        Xb, S, Ai, rn = newton(z, q, xg)
-        PX, Pz = post_jac(Xb, z, q)
-        stage = ca.Function("stage", [z, q, xg], [ca.vertcat(Xb, post(Xb, z, q)), Xb, S, Ai, PX,
-                                                  ca.vertcat(S, ca.mtimes(PX, S) + Pz), rn])
+        Xb, rn = root(z, q, xg)
+        vals = ca.Function("vals", [z, q, xg], [ca.vertcat(Xb, post(Xb, z, q)), Xb, rn])
+        S, Ai = sens(z, q, xg)  # here xg is the root
+        PX, Pz = post_jac(xg, z, q)
+        ders = ca.Function("ders", [z, q, xg], [S, Ai, PX, ca.vertcat(S, ca.mtimes(PX, S) + Pz)])
         Zs, Qs, Xg = ca.MX.sym("Z", nz, N), ca.MX.sym("Q", 2, N), ca.MX.sym("Xg", nc, N)
-        outs = list(stage.map(N)(Zs, Qs, Xg))
+        outs = list(vals.map(N)(Zs, Qs, Xg))
         outs[-1] = ca.mmax(outs[-1])
-        self._data = ca.Function("data", [Zs, Qs, Xg], outs)
+        self._vals = ca.Function("vals", [Zs, Qs, Xg], outs)
+        self._ders = ca.Function("ders", [Zs, Qs, Xg], list(ders.map(N)(Zs, Qs, Xg)))
         self._guess = guess.map(N)
         # the block-diagonal Jacobian and its transpose from the side-by-side blocks
         Jh = ca.MX.sym("J", nphi, nz * N)
@@ -1182,24 +1186,32 @@ class _CondensedStages(ca.Callback):
         self.construct(name, {"enable_fd": False})
 
     # ---- numbers
-    def data(self, Z: ca.DM, Q: ca.DM) -> list:
-        """``[Phi, X*, S, A^-1, P_X, J]`` (blocks side by side) at ``(Z, Q)``, cached."""
-        for Zc, Qc, d in self._cache:
-            if float(ca.mmax(ca.fabs(Zc - Z))) == 0.0 and float(ca.mmax(ca.fabs(Qc - Q))) == 0.0:
-                return d
-        # Newton from the last root (a nearby iterate: 1-2 steps), else from the explicit guess; a
-        # stage whose defects it does not solve to 1e-8 makes the whole evaluation NaN (the solver
-        # then shortens its step) rather than a value that is not on the collocation polynomial
-        d = None
-        if self._cache:
-            d = self._data(Z, Q, self._cache[-1][2][1])
-        if d is None or not float(d[6]) <= _NEWTON_RESIDUAL:
-            d = self._data(Z, Q, self._guess(Z, Q))
-        if not float(d[6]) <= _NEWTON_RESIDUAL:
-            d = [ca.DM.nan(v.sparsity()) if k < 6 else v for k, v in enumerate(d)]
-        self._cache.append((Z, Q, d))
-        if len(self._cache) > 4:
-            self._cache.pop(0)
+    def data(self, Z: ca.DM, Q: ca.DM, derivatives: bool = True) -> list:
+        """``[Phi, X*, S, A^-1, P_X, J]`` (blocks side by side) at ``(Z, Q)``, cached; without
+        ``derivatives`` only ``[Phi, X*]`` are sure to be there."""
+        hit = None
+        for entry in self._cache:
+            if float(ca.mmax(ca.fabs(entry[0] - Z))) == 0.0 and float(ca.mmax(ca.fabs(entry[1] - Q))) == 0.0:
+                hit = entry
+                break
+        if hit is None:
+            # Newton from the last root (a nearby iterate: 1-2 steps), else from the explicit
+            # guess; a stage whose defects it does not solve to 1e-8 makes the whole evaluation NaN
+            # (the solver then shortens its step) rather than a point off the collocation polynomial
+            v = self._vals(Z, Q, self._cache[-1][2][1]) if self._cache else None
+            if v is None or not float(v[2]) <= _NEWTON_RESIDUAL:
+                v = self._vals(Z, Q, self._guess(Z, Q))
+            ok = float(v[2]) <= _NEWTON_RESIDUAL
+            hit = (Z, Q, [v[0] if ok else ca.DM.nan(v[0].sparsity()), v[1]], ok)
+            self._cache.append(hit)
+            if len(self._cache) > 4:
+                self._cache.pop(0)
+        d = hit[2]
+        if derivatives and len(d) == 2:
+            if hit[3]:
+                d += list(self._ders(Z, Q, d[1]))
+            else:
+                d += [ca.DM.nan(self._ders.sparsity_out(i)) for i in range(self._ders.n_out())]
         return d
 
     def rev(self, nadj: int) -> ca.Function:
@@ -1232,7 +1244,7 @@ class _CondensedStages(ca.Callback):
         return ca.Sparsity.dense(self.nphi, self.N)
 
     def eval(self, arg: list) -> list:
-        return [self.data(arg[0], arg[1])[0]]
+        return [self.data(arg[0], arg[1], derivatives=False)[0]]
 
     def has_jac_sparsity(self, oind: int, iind: int) -> bool:
         return True
@@ -1446,10 +1458,11 @@ def _condensed_interval(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray
     pm = ca.vertcat(z, q)
     xg = ca.MX.sym("xg", nx * d)  # the Newton start (the previous iterate's root, or gfun's)
     Xbar = rf(xg, pm)
-    A, Rz = jac(Xbar, pm)
+    root = ca.Function(f"{name}_root", [z, q, xg], [Xbar, ca.mmax(ca.fabs(res(Xbar, pm)))])
+    Xr = ca.MX.sym("Xr", nx * d)
+    A, Rz = jac(Xr, pm)
     Ainv = ca.solve(A, ca.MX.eye(nx * d), "lapacklu")
-    newton = ca.Function(f"{name}_root", [z, q, xg], [Xbar, -ca.mtimes(Ainv, Rz), Ainv,
-                                                      ca.mmax(ca.fabs(res(Xbar, pm)))])
+    sens = ca.Function(f"{name}_sens", [z, q, Xr], [-ca.mtimes(Ainv, Rz), Ainv])
     P = ca.vertcat(*rows, J) if rows else ca.vertcat(J)
     post = ca.Function(f"{name}_post", [Xc, zs, qs], [P])
     post_jac = ca.Function(f"{name}_post_jac", [Xc, zs, qs], [ca.jacobian(P, Xc), ca.jacobian(P, zs)])
@@ -1458,7 +1471,7 @@ def _condensed_interval(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray
     Lr = ca.dot(lam, P) + ca.dot(mu, rX)
     hess = ca.Function(f"{name}_hess", [Xc, zs, qs, lam, mu],
                        [ca.hessian(Lr, ca.vertcat(Xc, zs))[0]])
-    return newton, gfun, post, post_jac, hess
+    return root, sens, gfun, post, post_jac, hess
 
 
 def transcribe_stagewise(problem: OcpProblem, method: Method, meshes: list[np.ndarray] | None = None,
