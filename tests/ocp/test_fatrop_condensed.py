@@ -190,3 +190,34 @@ def test_layout_from_the_maneuver_file() -> None:
     with pytest.raises(SpecError) as e:
         load_maneuver(PROBLEMS / "underwater_transit.yaml", ["solver.name=fatrop", "solver.fatrop.layout=dense"])
     assert "solver.fatrop" in str(e.value) and "stagewise or condensed" in str(e.value) and "\n" not in str(e.value)
+
+
+def test_unsolvable_collocation_equations_give_nan_not_a_false_point() -> None:
+    """x' = x^2 over one interval of 1 s: from x0 = 0.1 the Radau equations have a root (Newton
+    finds it; the engine's defects vanish there); from x0 = 10 the solution blows up at t = 0.1 s
+    and the equations have no real root: the stage function returns NaN (the solver must shorten
+    its step), never values off the collocation polynomial."""
+    from tjff_ocp.ocp import Duration, OcpProblem
+
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    ocp = OcpProblem()
+    ph = ocp.add_phase("blow", ca.Function("f", [x, u], [x**2 + u]), ["x"], ["u"], duration=Duration(fixed=1.0))
+    ph.add_lagrange("effort", ca.Function("L", [x, u], [u**2]))
+    method = Radau(N=1, degree=3)
+    cd = CondensedTranscription(ocp, method)
+    cb = cd._callbacks[0]
+    tr = transcribe(ocp, method, cache=False)
+    ge = ca.Function("ge", [tr.nlp["x"], tr.nlp["p"]], [tr.nlp["g"]])
+    defects = np.array([nm.startswith("defect.") for nm in tr.rows.name])
+    q = ca.DM([[1.0], [0.0]])
+    for x0, solvable in ((0.1, True), (10.0, False)):
+        z = ca.DM([x0, 0.0, 0.0, 0.0, 1.0, 0.0])  # [x_0, U (3), T (scaled), u_prev]
+        phi = np.array(cb(z, q)).ravel()
+        if solvable:
+            assert np.all(np.isfinite(phi))
+            X = np.array([[x0, *phi[:3]]])  # node 0 and the three Radau roots
+            we = tr.pack([(1.0, X, np.zeros((1, 3)))])
+            assert np.max(np.abs(np.array(ge(we, tr.parameters())).ravel()[defects])) <= 1e-9
+            assert phi[2] > x0  # x grows
+        else:
+            assert np.all(np.isnan(phi))
