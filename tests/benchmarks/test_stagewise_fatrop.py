@@ -64,8 +64,8 @@ def test_stagewise_layout_reaches_our_optimum_with_ipopt_and_fatrop() -> None:
 
 
 def test_bench_fatrop_runs_at_tiny_size(tmp_path) -> None:
-    """benchmarks/bench_fatrop.py at the CI size: the three solvers run on the same problem and the
-    stage-wise NLP and the engine's NLP have the same number of degrees of freedom per stage."""
+    """benchmarks/bench_fatrop.py at the CI size: the four solvers run on the same problem; the
+    stage-wise stage is 25 + 72 wide, the condensed one 25 + 24."""
     path = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_fatrop.py"
     spec = importlib.util.spec_from_file_location("bench_fatrop", path)
     mod = importlib.util.module_from_spec(spec)
@@ -76,6 +76,9 @@ def test_bench_fatrop_runs_at_tiny_size(tmp_path) -> None:
     data = json.loads((tmp_path / "fatrop_vs_ipopt.json").read_text())
     row = data["results"][0]
     assert row["N"] == 3 and row["stages"] == 4 and row["stage_nx"] == 25 and row["stage_nu_max"] == 72
-    for solver in ("fatrop", "ipopt_stagewise", "ipopt_engine"):
+    assert row["condensed_stage_nu_max"] == 24  # the collocation states condensed out of the stage
+    assert row["condensed_n_w"] == 4 * 25 + 3 * 24  # 3 interval stages and the end stage
+    for solver in ("fatrop", "fatrop_condensed", "ipopt_stagewise", "ipopt_engine"):
         assert row[solver]["iterations"] >= 1 and np.isfinite(row[solver]["objective"])
-    assert (tmp_path / "fatrop_vs_ipopt.md").read_text().count("| underwater_transit |") == 3
+        assert row[solver]["cpu_per_iter_ms"] > 0
+    assert (tmp_path / "fatrop_vs_ipopt.md").read_text().count("| underwater_transit |") == 4
