@@ -36,6 +36,10 @@ The discrete equations and the objective are those of :class:`~tjff_ocp.ocp.tran
 (same node values, same quadrature and smoothness terms), so the optimum is the same NLP optimum;
 only the variable order, the copies tied by gap rows, and the bound placement differ.
 
+:class:`CondensedTranscription` (``layout: condensed``) is the same NLP with the collocation states
+eliminated inside each stage (Newton on the defects inside every evaluation, exact derivatives by
+the implicit-function theorem): a stage of ``nx + 1 + nu`` states and ``d nu`` controls.
+
 Not laid out (a one-line :class:`StagewiseUnsupported`): Hermite-Simpson, event constraints or
 Mayer terms that couple points of different stages, linkages between non-consecutive phases.
 """
