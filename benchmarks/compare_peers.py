@@ -275,6 +275,11 @@ def compare(case: Case, runs: int, peers: list[str], log: Callable[[str], None] 
         agree[k] = {"rel_diff": rel, "agree": bool(rel <= REL_TOL and s["converged"] and ours["converged"])}
         ratios[k] = {f: ours[f] / s[f] if s[f] > 0 else float("nan") for f in ("build_s", "solve_s", "total_s")}
         ratios[k]["iterations"] = ours["iterations"] / s["iterations"] if s["iterations"] > 0 else float("nan")
+    # the same constraints on both sides: the peer's final point, evaluated in OUR NLP (every row,
+    # the phase-start path rows included, and every bound), must be feasible to IPOPT's tolerance
+    for k in agree:
+        agree[k]["peer_point_violation_in_our_nlp"] = our_violation(case, tools[k][-1].trajectory)
+        agree[k]["our_point_violation_in_our_nlp"] = our_violation(case, tools["tjff-ocp"][-1].trajectory)
     # a void comparison: is the peer's optimum a local optimum of our NLP (same problem, other
     # local minimum) or not (a formulation difference)? Re-solve ours from the peer's point.
     for k in agree:
@@ -288,6 +293,23 @@ def compare(case: Case, runs: int, peers: list[str], log: Callable[[str], None] 
     out["ratios"], out["objective_agreement"] = ratios, agree
     out["void"] = [k for k, a in agree.items() if not a["agree"]]
     return out
+
+
+def our_violation(case: Case, trajectory: list[tuple[float, np.ndarray, np.ndarray]]) -> dict[str, Any]:
+    """Largest scaled violation of our NLP's rows and bounds at a trajectory (node values on our
+    layout), with the name of the worst row: a peer that omits a constraint we impose shows here."""
+    import casadi as ca
+
+    problem = copy.deepcopy(case.problem)
+    tr = transcribe(problem, case.method)
+    lbx, ubx, lbg, ubg = tr.bounds()
+    w = tr.pack(trajectory)
+    g = np.array(ca.Function("g_eval", [tr.nlp["x"], tr.nlp["p"]], [tr.nlp["g"]])(w, tr.parameters())).ravel()
+    vg = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
+    vx = np.maximum(np.maximum(lbx - w, w - ubx), 0.0)
+    r = int(np.argmax(vg)) if vg.size else -1
+    return {"rows": float(np.max(vg, initial=0.0)), "bounds": float(np.max(vx, initial=0.0)),
+            "worst_row": f"{tr.rows.name[r]}[{tr.rows.label[r]}] phase {tr.rows.phase[r]}" if r >= 0 else ""}
 
 
 def _polish(case: Case, peer: PeerResult) -> dict[str, Any]:
@@ -602,12 +624,15 @@ def markdown(results: dict[str, Any]) -> str:
             L.append(f"| {k} | {s['build_s']:.3f} | {s['solve_s']:.3f} | {s['total_s']:.3f} | {s['iterations']} | "
                      f"{s['objective']:.10g} | {s['resim_error']:.2e} | {s['n_x']} | {s['n_g']} | {s['dof']} |")
         L.append("")
-        L.append("| ours / peer | build | solve | total | iterations | objective rel. diff | comparison |")
-        L.append("|---|---|---|---|---|---|---|")
+        L.append("| ours / peer | build | solve | total | iterations | objective rel. diff | peer's point in our NLP: "
+                 "max row / bound violation | comparison |")
+        L.append("|---|---|---|---|---|---|---|---|")
         for k, r in c["ratios"].items():
             a = c["objective_agreement"][k]
+            v = a.get("peer_point_violation_in_our_nlp", {})
+            vtxt = f"{v['rows']:.1e} / {v['bounds']:.1e}" if v else "n/a"
             L.append(f"| ours / {k} | {r['build_s']:.3f} | {r['solve_s']:.3f} | {r['total_s']:.3f} | "
-                     f"{r['iterations']:.2f} | {a['rel_diff']:.1e} | {_verdict(a)} |")
+                     f"{r['iterations']:.2f} | {a['rel_diff']:.1e} | {vtxt} | {_verdict(a)} |")
         L.append("")
     return "\n".join(L)
 
@@ -691,8 +716,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="start every tool from our converged solution plus this relative noise (scaled "
                          "variables) instead of the problem's guess; results go to compare_peers_basin.json/.md")
     ap.add_argument("--basin-seed", type=int, default=0)
+    ap.add_argument("--side-by-side", action="store_true",
+                    help="the issue-14 comparison in one command: rockit only, dive and water exit, N = 15, "
+                         "3 interleaved runs, no extras (same as --peers rockit --problems dive water_exit "
+                         "--N 15 --runs 3 --no-extras); results compare_peers_side_by_side.{json,md}")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
     a = ap.parse_args(argv)
+    if a.side_by_side:
+        a.peers, a.problems, a.N, a.no_extras = ["rockit"], ["dive", "water_exit"], a.N or 15, True
+        if "--runs" not in (argv if argv is not None else sys.argv[1:]):
+            a.runs = 3
     if a.tiny:
         a.N, a.runs, a.no_extras, a.scaling = a.N or 4, 1, True, []
     a.out.mkdir(parents=True, exist_ok=True)
@@ -738,13 +771,15 @@ def main(argv: list[str] | None = None) -> int:
                 ex["mesh_scaling"] = mesh_scaling(case, a.scaling, a.scaling_runs)
             results["extras"][name] = ex
         fname = "compare_peers_extras.json" if a.only_extras else \
-            ("compare_peers_basin.json" if a.basin is not None else "compare_peers.json")
+            ("compare_peers_basin.json" if a.basin is not None else
+             "compare_peers_side_by_side.json" if a.side_by_side else "compare_peers.json")
         (a.out / fname).write_text(json.dumps(results, indent=1, default=float))
     if a.only_scaling:
         return 0
     md = markdown(results) + "\n" + extras_markdown(results)
     (a.out / ("compare_peers_extras.md" if a.only_extras else
-              "compare_peers_basin.md" if a.basin is not None else "compare_peers.md")).write_text(md)
+              "compare_peers_basin.md" if a.basin is not None else
+              "compare_peers_side_by_side.md" if a.side_by_side else "compare_peers.md")).write_text(md)
     print(md)
     void = [(c["problem"], v) for c in results["comparisons"] for v in c["void"]]
     if void:

@@ -128,6 +128,8 @@ class RockitRadau:
             for c in ph.path:
                 _constrain(st, c.lb / c.scale, c.fun(x, u) / ca.DM(c.scale), c.ub / c.scale, grid="integrator_roots")
             pt = {"start": (st.at_t0(x), st.at_t0(u)), "end": (st.at_tf(x), st.at_tf(u)), "T": Tv}
+            for c in ph.path:  # and at the phase start (node 0 with the start control), as the engine does
+                _constrain(st, c.lb / c.scale, c.fun(*pt["start"]) / ca.DM(c.scale), c.ub / c.scale)
             points.append(pt)
             if not np.allclose(method.start_control_weights(), np.eye(d)[0]):
                 # the start control extrapolates the first control polynomial: bounded like the nodes
