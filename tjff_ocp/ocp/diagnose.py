@@ -33,7 +33,10 @@ import numpy as np
 from tjff_ocp.ocp.methods import Method, Radau
 from tjff_ocp.ocp.problem import Duration, OcpProblem, Phase
 
-__all__ = ["Limit", "elastic_diagnosis", "maneuver_namer", "maneuver_diagnosis_options"]
+__all__ = ["Limit", "elastic_diagnosis", "maneuver_namer", "maneuver_diagnosis_options", "maneuver_user_limits"]
+
+#: magnitude [rad] a softened bound never passes: roll and pitch stay clear of the Euler singularity
+_SOFT_CAP = {"phi": 80.0 * math.pi / 180.0, "theta": 80.0 * math.pi / 180.0}
 
 #: end-state targets that may be relaxed (velocities of a hover/rest stay hard)
 _TARGET_STATES = ("x_n", "y_n", "z_n", "phi", "theta", "psi", "beta_1", "beta_2", "beta_3", "beta_4")
@@ -65,8 +68,9 @@ def _group(name: str) -> str:
 
 
 def _limits(ph: Phase, k: int, refs: dict[str, float] | None = None,
-            kinds: tuple[str, ...] = ("input", "state", "final", "duration")) -> list[Limit]:
-    return [lim for lim in _all_limits(ph, k, refs) if lim.kind in kinds]
+            kinds: tuple[str, ...] = ("input", "state", "final", "duration"),
+            hard: Callable[[Limit], bool] | None = None) -> list[Limit]:
+    return [lim for lim in _all_limits(ph, k, refs) if lim.kind in kinds and not (hard is not None and hard(lim))]
 
 
 def _all_limits(ph: Phase, k: int, refs: dict[str, float] | None = None) -> list[Limit]:
@@ -98,13 +102,13 @@ def _all_limits(ph: Phase, k: int, refs: dict[str, float] | None = None) -> list
 
 
 def _elastic_problem(problem: OcpProblem, objective_weight: float, refs: dict[str, float] | None = None,
-                     kinds: tuple[str, ...] = ("input", "state", "final", "duration"), target_weight: float = 10.0
-                     ) -> tuple[OcpProblem, list[Limit]]:
+                     kinds: tuple[str, ...] = ("input", "state", "final", "duration"), target_weight: float = 10.0,
+                     hard: Callable[[Limit], bool] | None = None) -> tuple[OcpProblem, list[Limit]]:
     """The relaxed copy of ``problem`` and its limits (slack j of phase k is state ``slack_k_j``)."""
     ocp = OcpProblem()
     limits: list[Limit] = []
     for k, ph in enumerate(problem.phases):
-        lims = _limits(ph, k, refs, kinds)
+        lims = _limits(ph, k, refs, kinds, hard)
         limits += lims
         nx, nu, ns = ph.nx, ph.nu, len(lims)
         xa = ca.SX.sym("xa", nx + 1 + ns)
@@ -131,6 +135,14 @@ def _elastic_problem(problem: OcpProblem, objective_weight: float, refs: dict[st
         for n, sc in ph.u_scale_user.items():
             q.u_scale_user[n] = sc
         q.x_scale_user[f"clock_{k}"] = max(hi, 1e-3)
+        xs_k, us_k = ph.x_scale(), ph.u_scale()
+        for lim in lims:  # a signal whose bound may move is scaled by the yardstick of the move
+            if lim.kind == "input":
+                for n in lim.names:
+                    q.u_scale_user[n] = max(float(us_k[ph.input_names.index(n)]), lim.ref)
+            elif lim.kind == "state":
+                for n in lim.names:
+                    q.x_scale_user[n] = max(float(xs_k[ph.state_names.index(n)]), lim.ref)
         for j, lim in enumerate(lims):
             q.x_scale_user[f"slack_{k}_{j}"] = lim.ref
             if lim.kind == "duration" and lim.side == "lower":
@@ -166,11 +178,13 @@ def _elastic_problem(problem: OcpProblem, objective_weight: float, refs: dict[st
                 if lim.side == "lower":
                     soft = lim.bounds - wide
                     soft = np.where(lim.bounds >= 0, np.maximum(soft, 0.0), soft)  # keep the sign (rotor speeds)
+                    soft = np.maximum(soft, np.minimum(-_SOFT_CAP.get(lim.group, np.inf), lim.bounds))
                     lb_h[idx] = np.minimum(orig_lo, soft)  # softened, far bound kept finite
                     q.x_ub[nx + 1 + j] = float(np.max(lim.bounds - soft))
                 else:
                     soft = lim.bounds + wide
                     soft = np.where(lim.bounds <= 0, np.minimum(soft, 0.0), soft)
+                    soft = np.minimum(soft, np.maximum(_SOFT_CAP.get(lim.group, np.inf), lim.bounds))
                     ub_h[idx] = np.maximum(orig_hi, soft)
                     q.x_ub[nx + 1 + j] = float(np.max(soft - lim.bounds))
                 expr = ca.vertcat(*[sign * sig[i] + s for i in idx])
@@ -200,10 +214,10 @@ def _elastic_problem(problem: OcpProblem, objective_weight: float, refs: dict[st
     return ocp, limits
 
 
-def _elastic_guess(tr, problem: OcpProblem, limits: list[Limit], guess) -> np.ndarray:
-    """Initial point of the relaxed NLP: the original trajectory (``guess``, a Solution, else the
-    interpolated guess), each phase clock running from 0, and every slack just large enough that
-    the starting point satisfies its elastic row."""
+def _elastic_guess(tr, problem: OcpProblem, limits: list[Limit], guess) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """Initial point of the relaxed NLP (unscaled node values per phase): the original trajectory
+    (``guess``, a Solution, else the interpolated guess), each phase clock running from 0, and every
+    slack just large enough that the starting point satisfies its elastic row."""
     from tjff_ocp.ocp.guess import interpolated_guess, simulated_guess, solution_guess
 
     view = _OrigView(tr, problem)
@@ -215,15 +229,25 @@ def _elastic_guess(tr, problem: OcpProblem, limits: list[Limit], guess) -> np.nd
     else:  # the original problem's own guess (its end targets shape it; the relaxed copy has none)
         orig = interpolated_guess(view)
     out = []
-    slot: dict[int, int] = {}
-    by_phase: dict[int, list[Limit]] = {}
-    for lim in limits:
-        by_phase.setdefault(lim.phase, []).append(lim)
     for k, ((T, X, U), ph, lay) in enumerate(zip(base, problem.phases, tr.layouts)):
         nx = ph.nx
         T, X[:nx], U = orig[k][0], orig[k][1], orig[k][2]
-        tau_x = tr.method.node_tau(lay.fractions, "x")
-        X[nx] = tau_x * T
+        X[nx] = tr.method.node_tau(lay.fractions, "x") * T
+        out.append((T, X, U))
+    return _cover_slacks(problem, limits, out)
+
+
+def _cover_slacks(problem: OcpProblem, limits: list[Limit], nodes: list[tuple[float, np.ndarray, np.ndarray]],
+                  margin: float = 1.01) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """Set every slack of ``nodes`` (unscaled node values of the relaxed NLP) to the least value
+    that covers its limit's violation by the trajectory (times ``margin``); the slack rows hold."""
+    by_phase: dict[int, list[Limit]] = {}
+    for lim in limits:
+        by_phase.setdefault(lim.phase, []).append(lim)
+    out = []
+    for k, ((T, X, U), ph) in enumerate(zip(nodes, problem.phases)):
+        X, U = X.copy(), U.copy()
+        nx = ph.nx
         for j, lim in enumerate(by_phase.get(k, [])):
             if lim.kind in ("input", "state"):
                 names = ph.input_names if lim.kind == "input" else ph.state_names
@@ -234,11 +258,11 @@ def _elastic_guess(tr, problem: OcpProblem, limits: list[Limit], guess) -> np.nd
                 v = X[ph.state_names.index(lim.names[0]), -1]
                 viol = np.array([lim.bounds[0] - v if lim.side == "lower" else v - lim.bounds[0]])
             else:
-                viol = np.array([lim.bounds[0] - T if lim.side == "lower" else T - lim.bounds[0]])
-            X[nx + 1 + j] = max(float(np.max(viol)), 0.0) * 1.01
-        slot[k] = len(by_phase.get(k, []))
+                t_end = float(X[nx, -1]) if X.shape[0] > nx else T
+                viol = np.array([lim.bounds[0] - t_end if lim.side == "lower" else t_end - lim.bounds[0]])
+            X[nx + 1 + j] = max(float(np.max(viol)), 0.0) * margin + 1e-6 * lim.ref
         out.append((T, X, U))
-    return tr.pack(out)
+    return out
 
 
 class _OrigView:
@@ -255,7 +279,9 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                       kinds: tuple[str, ...] = ("input", "state", "final", "duration"), target_weight: float = 10.0,
                       namer: Callable[[Limit, np.ndarray, OcpProblem], dict[str, Any]] | None = None, max_iter: int = 500,
                       objective_weight: float = 1e-3, threshold: float = 1e-4,
-                      ipopt_options: dict[str, Any] | None = None) -> dict[str, Any]:
+                      ipopt_options: dict[str, Any] | None = None, soften_first: bool = True,
+                      verify: bool = True, verify_margin: float = 0.02,
+                      hard: Callable[[Limit], bool] | None = None, fallback: bool = True) -> dict[str, Any]:
     """Solve the elastic version of ``problem`` and say which limits must move, and by how much.
 
     Parameters
@@ -302,31 +328,69 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     from tjff_ocp.ocp.transcription import transcribe
 
     t0 = time.perf_counter()
-    ocp, limits = _elastic_problem(problem, objective_weight, refs, kinds, target_weight)
+    if fallback and (hard is not None or "final" not in kinds):
+        first = elastic_diagnosis(problem, method, intervals=intervals, guess=guess, refs=refs, kinds=kinds,
+                                  target_weight=target_weight, namer=namer, max_iter=max_iter,
+                                  objective_weight=objective_weight, threshold=threshold,
+                                  ipopt_options=ipopt_options, soften_first=soften_first, verify=verify,
+                                  verify_margin=verify_margin, hard=hard, fallback=False)
+        if first["status"] != "failed":
+            return first
+        # the limits the user wrote cannot explain it (or the relaxed solve failed): every limit,
+        # the vehicle's and the end targets too
+        wide = tuple(dict.fromkeys(tuple(kinds) + ("input", "state", "final", "duration")))
+        second = elastic_diagnosis(problem, method, intervals=intervals, guess=guess, refs=refs, kinds=wide,
+                                   target_weight=target_weight, namer=namer, max_iter=max_iter,
+                                   objective_weight=objective_weight, threshold=threshold,
+                                   ipopt_options=ipopt_options, soften_first=soften_first, verify=verify,
+                                   verify_margin=verify_margin, hard=None, fallback=False)
+        second["stages"] = first["stages"] + second["stages"]
+        second["iterations"] += first["iterations"]
+        second["time_s"] += first["time_s"]
+        second["fallback"] = "every limit (the vehicle's and the end targets too)"
+        return second
+    ocp, limits = _elastic_problem(problem, objective_weight, refs, kinds, target_weight, hard)
     method = method or Radau(N=intervals, degree=3)
     meshes = [np.full(intervals, 1.0 / intervals) for _ in ocp.phases]
     tr = transcribe(ocp, method, meshes, cache=True)
+    slack_cols = _slack_columns(ocp, problem, limits)
     opts = {"print_level": 0, "max_iter": max_iter}
     opts.update(ipopt_options or {})
-    nlp = tr.solver(opts)
-    lbx, ubx, lbg, ubg = tr.bounds()
-    w0 = np.clip(_elastic_guess(tr, problem, limits, guess), lbx, ubx)
-    res = nlp(x0=w0, p=tr.parameters(), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-    stats = nlp.stats()
-    status_ipopt = str(stats.get("return_status", "unknown"))
+    stages: list[dict[str, Any]] = []
+    nodes = _elastic_guess(tr, problem, limits, guess)
+    if soften_first:
+        # stage 1: every elastic limit held at its softened value (the slacks fixed at their upper
+        # bounds): a problem as easy as the shipped maneuvers, whose solution satisfies the physics;
+        # stage 2 then only has to shrink the slacks from there
+        saved = [q.x_lb.copy() for q in ocp.phases]
+        try:
+            for k, cols in slack_cols.items():
+                ocp.phases[k].x_lb[cols] = ocp.phases[k].x_ub[cols]
+            res1, st1 = _run(tr, opts, nodes)
+        finally:
+            for q, lb in zip(ocp.phases, saved):
+                q.x_lb[:] = lb
+        stages.append({"stage": "softened", "ipopt_status": st1["status"], "iterations": st1["iter"]})
+        if st1["status"] in CONVERGED or st1["inf"] < 1e-4:
+            nodes = _cover_slacks(problem, limits, tr.unpack(np.array(res1["x"]).ravel()))
+    opts2 = dict(opts)
+    if soften_first and stages[-1]["ipopt_status"] in CONVERGED:
+        for key, v in _FROM_FEASIBLE.items():
+            opts2.setdefault(key, v)
+    res, st = _run(tr, opts2, nodes)
+    stages.append({"stage": "elastic", "ipopt_status": st["status"], "iterations": st["iter"]})
+    status_ipopt = st["status"]
     w = np.array(res["x"]).ravel()
     phases = _phase_solutions(tr, w)
     out_limits = []
-    nx_of = [ph.nx for ph in problem.phases]
-    slot = {}
+    moved: list[tuple[Limit, float]] = []
     for lim in limits:
-        j = slot.get(lim.phase, 0)
-        slot[lim.phase] = j + 1
         ps = phases[lim.phase]
-        lim.slack = float(np.max(ps.x[nx_of[lim.phase] + 1 + j]))
+        lim.slack = float(np.max(ps.x[slack_cols[lim.phase][limits_in_phase(limits, lim)]]))
         if lim.slack <= threshold * lim.ref:
             continue
         req = lim.bounds - lim.slack if lim.side == "lower" else lim.bounds + lim.slack
+        moved.append((lim, lim.slack))
         info = (namer or _generic_name)(lim, req, problem)
         info.update({"phase": problem.phases[lim.phase].name, "kind": lim.kind, "side": lim.side,
                      "slack_si": lim.slack})
@@ -334,14 +398,100 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     out_limits = _merge(out_limits)
     converged = status_ipopt in CONVERGED
     status = "diagnosed" if out_limits and converged else "failed" if not converged else "no_limit"
-    return {"status": status, "ipopt_status": status_ipopt, "solution": _original_solution(problem, phases), "iterations": int(stats.get("iter_count", 0)),
-            "time_s": time.perf_counter() - t0, "intervals_per_phase": intervals, "limits": out_limits,
-            "text": _text(status, out_limits)}
+    orig = _original_solution(problem, phases)
+    out: dict[str, Any] = {"status": status, "ipopt_status": status_ipopt, "solution": orig,
+                           "iterations": sum(s["iterations"] for s in stages), "stages": stages,
+                           "intervals_per_phase": intervals, "limits": out_limits}
+    if verify and status == "diagnosed":
+        out["verification"] = _verify(problem, method, meshes, moved, orig, opts, verify_margin)
+    out["time_s"] = time.perf_counter() - t0
+    out["text"] = _text(status, out_limits, out.get("verification"))
+    return out
 
 
-def _text(status: str, limits: list[dict[str, Any]]) -> str:
+#: IPOPT options of the elastic stage when it starts from the softened stage's solution
+_FROM_FEASIBLE: dict[str, Any] = {"mu_init": 1e-3, "bound_push": 1e-6, "bound_frac": 1e-6}
+
+
+def limits_in_phase(limits: list[Limit], lim: Limit) -> int:
+    """Position of ``lim`` among the limits of its phase (its slack's column)."""
+    return [x for x in limits if x.phase == lim.phase].index(lim)
+
+
+def _slack_columns(ocp: OcpProblem, problem: OcpProblem, limits: list[Limit]) -> dict[int, np.ndarray]:
+    """Per phase, the state indices of the slacks in the relaxed problem."""
+    out: dict[int, np.ndarray] = {}
+    for k, ph in enumerate(problem.phases):
+        n = sum(1 for lim in limits if lim.phase == k)
+        out[k] = ph.nx + 1 + np.arange(n)
+    return out
+
+
+def _run(tr, opts: dict[str, Any], nodes) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One IPOPT solve of ``tr`` from unscaled node values; (result, {status, iter, inf})."""
+    nlp = tr.solver(opts)
+    lbx, ubx, lbg, ubg = tr.bounds()
+    w0 = np.clip(tr.pack(nodes), lbx, ubx)
+    res = nlp(x0=w0, p=tr.parameters(), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    stats = nlp.stats()
+    g = np.array(res["g"]).ravel()
+    x = np.array(res["x"]).ravel()
+    inf = max(float(np.max(np.maximum(np.maximum(lbg - g, g - ubg), 0.0), initial=0.0)),
+              float(np.max(np.maximum(np.maximum(lbx - x, x - ubx), 0.0), initial=0.0)))
+    return res, {"status": str(stats.get("return_status", "unknown")), "iter": int(stats.get("iter_count", 0)),
+                 "inf": inf}
+
+
+def _verify(problem: OcpProblem, method: Method, meshes: list[np.ndarray], moved: list[tuple[Limit, float]],
+            start: Any, opts: dict[str, Any], margin: float) -> dict[str, Any]:
+    """Re-solve the original problem (hard limits, no slacks) on the coarse mesh with every named
+    limit moved by its slack times ``1 + margin``, from the elastic trajectory; restores the bounds."""
+    from dataclasses import replace
+
+    from tjff_ocp.ocp.solve import CONVERGED, solve
+
+    saved = [(ph.u_lb.copy(), ph.u_ub.copy(), ph.x_lb.copy(), ph.x_ub.copy(), ph.xf_lb.copy(), ph.xf_ub.copy(),
+              ph.duration) for ph in problem.phases]
+    t0 = time.perf_counter()
+    try:
+        for lim, slack in moved:
+            ph = problem.phases[lim.phase]
+            d = slack * (1.0 + margin)
+            sign = -1.0 if lim.side == "lower" else 1.0
+            if lim.kind in ("input", "state"):
+                names = ph.input_names if lim.kind == "input" else ph.state_names
+                idx = [names.index(n) for n in lim.names]
+                arr = (ph.u_lb if lim.side == "lower" else ph.u_ub) if lim.kind == "input" else \
+                    (ph.x_lb if lim.side == "lower" else ph.x_ub)
+                arr[idx] = lim.bounds + sign * d
+            elif lim.kind == "final":
+                i = ph.state_names.index(lim.names[0])
+                (ph.xf_lb if lim.side == "lower" else ph.xf_ub)[i] = lim.bounds[0] + sign * d
+            else:
+                lo, hi = ph.duration.bounds
+                lo, hi = (max(lo - d, 1e-3), hi) if lim.side == "lower" else (lo, hi + d)
+                ph.duration = replace(ph.duration, fixed=None, min=lo, max=max(hi, lo), guess=None)
+        sol = solve(problem, method, guess=start, meshes=meshes, refine=False, verbose=False,
+                    ipopt_options={k: v for k, v in opts.items()}, cache=True)
+    finally:
+        for ph, (ulb, uub, xlb, xub, flb, fub, dur) in zip(problem.phases, saved):
+            ph.u_lb[:], ph.u_ub[:], ph.x_lb[:], ph.x_ub[:], ph.xf_lb[:], ph.xf_ub[:] = ulb, uub, xlb, xub, flb, fub
+            ph.duration = dur
+    ok = sol.ipopt_status in CONVERGED
+    return {"solves": bool(ok), "ipopt_status": sol.ipopt_status, "iterations": int(sol.iterations),
+            "margin": margin, "intervals_per_phase": [len(m) for m in meshes], "time_s": time.perf_counter() - t0}
+
+
+def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any] | None = None) -> str:
     if status == "diagnosed":
-        return "infeasible as written; to make it feasible: " + "; ".join(d["text"] for d in limits)
+        text = "infeasible as written; to make it feasible: " + "; ".join(d["text"] for d in limits)
+        if verification is not None:
+            how = f"{100 * verification['margin']:g} % further than named"
+            text += (f" (checked: with the limits moved {how} the maneuver solves on the coarse mesh of the "
+                     "diagnosis)" if verification["solves"] else
+                     f" (not confirmed: with the limits moved {how} the coarse re-solve ended "
+                     f"{verification['ipopt_status']})")
+        return text
     if status == "no_limit":
         return ("the elastic re-solve needs no change of any limit: the failure is numerical or comes from a "
                 "hard rule (dynamics, media, hover, continuity)")
@@ -451,9 +601,40 @@ def _original_solution(problem: OcpProblem, phases) -> Any:
                     max_violation=float("nan"))
 
 
+def maneuver_user_limits(spec, params) -> Callable[[Limit], bool]:
+    """``hard(limit)`` for a maneuver file: True for a bound the file does not write (the gear's
+    rotor-speed range, the vehicle's tilt range and rate, the hull-submerged depth of a water
+    phase), so the first elastic re-solve moves only limits the user can edit and the durations."""
+    h_half = 0.5 * params.hull_height
+
+    def hard(lim: Limit) -> bool:
+        ps = spec.phases[lim.phase]
+        lo = lim.side == "lower"
+        g = lim.group
+        if lim.kind == "duration":
+            return False
+        if lim.kind == "input" and g == "omega":
+            return (ps.omega_min if lo else ps.omega_max) is None
+        if lim.kind == "input" and g == "beta_dot":
+            return ps.tilt_rate_max_deg_s is None
+        if lim.kind == "state" and g == "beta":
+            return (ps.tilt_min_deg if lo else ps.tilt_max_deg) is None
+        if lim.kind == "state" and g in ("phi", "theta"):
+            return False
+        if lim.kind == "state" and g == "z_n":
+            d_lo, d_hi = ps.depth_range()
+            if lo:
+                return not math.isfinite(d_lo) or (ps.medium == "water" and d_lo < h_half)
+            return not math.isfinite(d_hi)
+        return True
+
+    return hard
+
+
 def maneuver_diagnosis_options(spec, params) -> dict[str, Any]:
     """Keyword arguments of :func:`elastic_diagnosis` for a maneuver file: its key names, and
     yardsticks from the vehicle (the servo's tilt-rate limit, 1 s for durations) so that a tiny
     limit the user wrote is not itself the measure of how far it must move."""
     return {"namer": maneuver_namer(spec, params.z_surface),
-            "refs": {"beta_dot": float(params.tilt_rate_max), "duration": 1.0}}
+            "refs": {"beta_dot": float(params.tilt_rate_max), "duration": 1.0},
+            "kinds": ("input", "state", "duration"), "hard": maneuver_user_limits(spec, params)}
