@@ -279,7 +279,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                       kinds: tuple[str, ...] = ("input", "state", "final", "duration"), target_weight: float = 10.0,
                       namer: Callable[[Limit, np.ndarray, OcpProblem], dict[str, Any]] | None = None, max_iter: int = 500,
                       objective_weight: float = 1e-3, threshold: float = 1e-4,
-                      ipopt_options: dict[str, Any] | None = None, soften_first: bool = True,
+                      ipopt_options: dict[str, Any] | None = None, soften_first: bool | str = "auto",
                       verify: bool = True, verify_margin: float = 0.02,
                       hard: Callable[[Limit], bool] | None = None, fallback: bool = True) -> dict[str, Any]:
     """Solve the elastic version of ``problem`` and say which limits must move, and by how much.
@@ -357,28 +357,31 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     opts = {"print_level": 0, "max_iter": max_iter}
     opts.update(ipopt_options or {})
     stages: list[dict[str, Any]] = []
-    nodes = _elastic_guess(tr, problem, limits, guess)
-    if soften_first:
-        # stage 1: every elastic limit held at its softened value (the slacks fixed at their upper
-        # bounds): a problem as easy as the shipped maneuvers, whose solution satisfies the physics;
-        # stage 2 then only has to shrink the slacks from there
-        saved = [q.x_lb.copy() for q in ocp.phases]
-        try:
-            for k, cols in slack_cols.items():
-                ocp.phases[k].x_lb[cols] = ocp.phases[k].x_ub[cols]
-            res1, st1 = _run(tr, opts, nodes)
-        finally:
-            for q, lb in zip(ocp.phases, saved):
-                q.x_lb[:] = lb
-        stages.append({"stage": "softened", "ipopt_status": st1["status"], "iterations": st1["iter"]})
-        if st1["status"] in CONVERGED or st1["inf"] < 1e-4:
-            nodes = _cover_slacks(problem, limits, tr.unpack(np.array(res1["x"]).ravel()))
-    opts2 = dict(opts)
-    if soften_first and stages[-1]["ipopt_status"] in CONVERGED:
-        for key, v in _FROM_FEASIBLE.items():
-            opts2.setdefault(key, v)
-    res, st = _run(tr, opts2, nodes)
-    stages.append({"stage": "elastic", "ipopt_status": st["status"], "iterations": st["iter"]})
+    first_nodes = _elastic_guess(tr, problem, limits, guess)
+    for soften in ([False, True] if soften_first == "auto" else [bool(soften_first)]):
+        nodes = first_nodes
+        opts2 = dict(opts)
+        if soften:
+            # stage 1: every elastic limit held at its softened value (the slacks fixed at their upper
+            # bounds): a problem as easy as the shipped maneuvers, whose solution satisfies the physics;
+            # stage 2 then only has to shrink the slacks from there
+            saved = [q.x_lb.copy() for q in ocp.phases]
+            try:
+                for k, cols in slack_cols.items():
+                    ocp.phases[k].x_lb[cols] = ocp.phases[k].x_ub[cols]
+                res1, st1 = _run(tr, opts, nodes)
+            finally:
+                for q, lb in zip(ocp.phases, saved):
+                    q.x_lb[:] = lb
+            stages.append({"stage": "softened", "ipopt_status": st1["status"], "iterations": st1["iter"]})
+            if st1["status"] in CONVERGED or st1["inf"] < 1e-4:
+                nodes = _cover_slacks(problem, limits, tr.unpack(np.array(res1["x"]).ravel()))
+                for key, v in _FROM_FEASIBLE.items():
+                    opts2.setdefault(key, v)
+        res, st = _run(tr, opts2, nodes)
+        stages.append({"stage": "elastic", "ipopt_status": st["status"], "iterations": st["iter"]})
+        if st["status"] in CONVERGED:
+            break
     status_ipopt = st["status"]
     w = np.array(res["x"]).ravel()
     phases = _phase_solutions(tr, w)
@@ -410,7 +413,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
 
 
 #: IPOPT options of the elastic stage when it starts from the softened stage's solution
-_FROM_FEASIBLE: dict[str, Any] = {"mu_init": 1e-3, "bound_push": 1e-6, "bound_frac": 1e-6}
+_FROM_FEASIBLE: dict[str, Any] = {"mu_init": 1e-4, "bound_push": 1e-6, "bound_frac": 1e-6}
 
 
 def limits_in_phase(limits: list[Limit], lim: Limit) -> int:
@@ -471,8 +474,11 @@ def _verify(problem: OcpProblem, method: Method, meshes: list[np.ndarray], moved
                 lo, hi = ph.duration.bounds
                 lo, hi = (max(lo - d, 1e-3), hi) if lim.side == "lower" else (lo, hi + d)
                 ph.duration = replace(ph.duration, fixed=None, min=lo, max=max(hi, lo), guess=None)
+        ipopt = dict(opts)
+        for key, v in _FROM_FEASIBLE.items():  # the elastic trajectory satisfies the moved limits
+            ipopt.setdefault(key, v)
         sol = solve(problem, method, guess=start, meshes=meshes, refine=False, verbose=False,
-                    ipopt_options={k: v for k, v in opts.items()}, cache=True)
+                    ipopt_options=ipopt, cache=True)
     finally:
         for ph, (ulb, uub, xlb, xub, flb, fub, dur) in zip(problem.phases, saved):
             ph.u_lb[:], ph.u_ub[:], ph.x_lb[:], ph.x_ub[:], ph.xf_lb[:], ph.xf_ub[:] = ulb, uub, xlb, xub, flb, fub

@@ -1,0 +1,170 @@
+"""Time to a verdict on impossible maneuvers (issue 14, item 3), and whether the verdict is right.
+
+The corpus (:data:`CASES`): variants of the shipped maneuvers that cannot be flown, each with the
+verdict it must get. Two kinds:
+
+* ``spec``: contradicted by the file alone; ``tjff-ocp solve`` must refuse it before solving, exit
+  2, one line ``file:line: key.path: ...`` naming ``key``;
+* ``elastic``: a truly infeasible maneuver; the solve must end exit 1 with ``summary.json``
+  written, and its elastic diagnosis must name ``key`` (a YAML key of phase ``phase``) with the
+  direction ``side`` ("at least": the bound must grow).
+
+Each case runs ``python3 -m tjff_ocp.cli solve`` as a child process; reported per case: exit code,
+wall time and the child's CPU time (user + sys), the verdict text, whether it is the expected one.
+With ``--check-values`` each named value is also checked by two more solves of the maneuver with
+that limit moved (``--set``): ``1 + margin`` beyond the named value must solve (status solved or
+inaccurate: the NLP converged) and ``well_below`` of the way from the current value must not.
+
+Run (from the repository root)::
+
+    python3 benchmarks/bench_infeasible.py --json benchmarks/results/infeasible.json
+    python3 benchmarks/bench_infeasible.py --cases dive_tilt_rate_1 --check-values
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: name -> spec, --set overrides, expected verdict
+CASES: dict[str, dict[str, Any]] = {
+    # the issue's three slow cases
+    "dive_tilt_rate_1": {"spec": "dive", "sets": [f"phases.{p}.tilt_rate_max_deg_s=1"
+                                                   for p in ("airborne", "entry", "submerged")],
+                         "kind": "elastic", "key": "tilt_rate_max_deg_s", "side": "at least"},
+    "water_exit_submerged_0.1s": {"spec": "water_exit", "sets": ["phases.submerged.duration=0.1"],
+                                  "kind": "elastic", "key": "duration", "phase": "submerged",
+                                  "side": "at least"},
+    "water_exit_air_omega_400": {"spec": "water_exit", "sets": ["phases.airborne.omega_max=400"],
+                                 "kind": "spec", "key": "phases[2].omega_max"},
+    # others
+    "transit_duration_0.6": {"spec": "underwater_transit", "sets": ["phases.transit.duration={min: 0.5, max: 0.6}"],
+                             "kind": "elastic", "key": "duration.max", "phase": "transit", "side": "at least"},
+    "water_exit_altitude_5_in_0.8s": {"spec": "water_exit",
+                                      "sets": ["phases.airborne.end.altitude=5",
+                                               "phases.airborne.duration={min: 0.5, max: 0.8, guess: 0.7}"],
+                                      "kind": "elastic", "key": "duration.max", "phase": "airborne",
+                                      "side": "at least"},
+    "dive_air_omega_500": {"spec": "dive", "sets": ["phases.airborne.omega_max=500"],
+                           "kind": "spec", "key": "phases[0].omega_max"},
+    "transit_depth_limit_above_start": {"spec": "underwater_transit", "sets": ["phases.transit.depth.max=0.8"],
+                                        "kind": "spec", "key": "phases[0].start.depth"},
+    "water_exit_tilt_60": {"spec": "water_exit",
+                           "sets": ["phases.submerged.tilt_max_deg=60", "phases.submerged.tilt_min_deg=-60"],
+                           "kind": "spec", "key": "phases[0].tilt_max_deg"},
+    "transit_end_depth_outside": {"spec": "underwater_transit", "sets": ["phases.transit.end.depth=2.5"],
+                                  "kind": "spec", "key": "phases[0].end.depth"},
+}
+
+
+def _child_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def run_solve(spec: str, sets: list[str], out: Path, timeout: float = 1800.0) -> dict[str, Any]:
+    """``tjff-ocp solve`` in a child process: exit code, wall and CPU time, stderr, summary."""
+    cmd = [sys.executable, "-m", "tjff_ocp.cli", "solve", str(ROOT / "problems" / f"{spec}.yaml"), "--quiet",
+           "--out", str(out), "--force"]
+    for s in sets:
+        cmd += ["--set", s]
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    c0, t0 = _child_cpu(), time.perf_counter()
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
+    wall, cpu = time.perf_counter() - t0, _child_cpu() - c0
+    summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else None
+    return {"exit": r.returncode, "wall_s": wall, "cpu_s": cpu, "stderr": r.stderr.strip(), "summary": summary}
+
+
+def judge(case: dict[str, Any], r: dict[str, Any]) -> dict[str, Any]:
+    """The verdict of one run against the case's expectation."""
+    if case["kind"] == "spec":
+        lines = [ln for ln in r["stderr"].splitlines() if ln.strip()]
+        ok = r["exit"] == 2 and len(lines) == 1 and f": {case['key']}: " in lines[0]
+        return {"right": ok, "verdict": lines[-1] if lines else "", "limits": []}
+    s = r["summary"] or {}
+    d = s.get("diagnosis") or {}
+    limits = d.get("limits", [])
+    named = [x for x in limits if x.get("yaml_key") == case["key"] and
+             (case.get("phase") is None or x.get("phase") == case["phase"]) and case["side"] in x.get("text", "")]
+    ok = r["exit"] == 1 and s.get("status") in ("infeasible", "failed") and d.get("status") == "diagnosed" and \
+        bool(named)
+    return {"right": ok, "verdict": d.get("text", s.get("message", r["stderr"][-300:])), "limits": limits,
+            "named": named, "diagnosis_time_s": d.get("time_s"), "stages": d.get("stages"),
+            "verification": d.get("verification"), "main_iterations": s.get("ipopt_iterations")}
+
+
+def check_values(case: dict[str, Any], named: list[dict[str, Any]], tmp: Path, margin: float = 0.03,
+                 well_below: float = 0.5) -> dict[str, Any]:
+    """Re-solve with every named limit moved just beyond the named value (must converge) and with
+    the first one only ``well_below`` of the way from its current to its named value (must not)."""
+    def sets_for(frac: float | None, only_first: bool = False) -> list[str]:
+        out = list(case["sets"])
+        for i, x in enumerate(named):
+            cur, req = x["current"], x["required"]
+            if frac is None:
+                v = req + margin * (req - cur)
+            else:
+                v = cur + frac * (req - cur) if (i == 0 or not only_first) else req + margin * (req - cur)
+            out.append(f"{x['key']}={v:.6g}")
+        return out
+
+    above = run_solve(case["spec"], sets_for(None), tmp / "above")
+    below = run_solve(case["spec"], sets_for(well_below, only_first=True), tmp / "below")
+
+    def converged(r: dict[str, Any]) -> bool:
+        return (r["summary"] or {}).get("status") in ("solved", "inaccurate")
+
+    return {"above": {"sets": sets_for(None), "status": (above["summary"] or {}).get("status"),
+                      "converged": converged(above), "cpu_s": above["cpu_s"]},
+            "below": {"sets": sets_for(well_below, True), "status": (below["summary"] or {}).get("status"),
+                      "converged": converged(below), "cpu_s": below["cpu_s"]},
+            "right": converged(above) and not converged(below)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
+    ap.add_argument("--check-values", action="store_true",
+                    help="re-solve with each named limit just beyond (must solve) and well short of (must not) "
+                         "the named value")
+    ap.add_argument("--json", type=Path, default=None)
+    a = ap.parse_args(argv)
+    rows = []
+    with tempfile.TemporaryDirectory() as td:
+        for name in a.cases:
+            case = CASES[name]
+            r = run_solve(case["spec"], case["sets"], Path(td) / name)
+            v = judge(case, r)
+            row = {"case": name, **{k: case[k] for k in ("spec", "sets", "kind", "key")}, "exit": r["exit"],
+                   "wall_s": r["wall_s"], "cpu_s": r["cpu_s"], **v}
+            if a.check_values and case["kind"] == "elastic" and v.get("named"):
+                row["values"] = check_values(case, v["named"], Path(td) / f"{name}_check")
+            rows.append(row)
+            print(f"[bench_infeasible] {name}: exit {r['exit']}, {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU, "
+                  f"{'RIGHT' if v['right'] else 'WRONG'}: {v['verdict'][:400]}"
+                  + (f"; values {'RIGHT' if row['values']['right'] else 'WRONG'}: {row['values']}"
+                     if "values" in row else ""), flush=True)
+    res = {"command": "python3 benchmarks/bench_infeasible.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+           "nproc": os.cpu_count(), "load_1min": os.getloadavg()[0], "rows": rows}
+    if a.json:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(json.dumps(res, indent=1, default=float))
+    print("\n| case | kind | exit | wall [s] | CPU [s] | right | verdict |\n|---|---|---|---|---|---|---|")
+    for row in rows:
+        print(f"| {row['case']} | {row['kind']} | {row['exit']} | {row['wall_s']:.1f} | {row['cpu_s']:.1f} | "
+              f"{'yes' if row['right'] else 'NO'} | {row['verdict'][:200]} |")
+    return 0 if all(r["right"] for r in rows) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
