@@ -6,7 +6,8 @@ slack ``s >= 0`` that is constant over the phase, and the objective becomes the 
 the slacks (an exact L1 penalty; a small multiple of the original objective keeps it regular).
 The physics stays hard: the dynamics, the medium rules (rotors in the water / in the air), the
 hover and rest conditions, the continuity between phases and the start state. The relaxed
-problem is always feasible, and is solved on a coarse mesh. A slack that ends up positive names a
+problem is always feasible, and is solved on a coarse mesh; the named change is then checked by a
+re-solve of the original problem with the limits moved. A slack that ends up positive names a
 limit that must move, and by how much: the relaxed bound ``ub + s`` is the least value with
 which the maneuver becomes possible (on that mesh, and for the combination the penalty chose).
 
@@ -315,6 +316,24 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         Weight of the original objective terms (keeps the relaxed problem regular).
     threshold
         A slack counts when above ``threshold`` times the limit's nominal magnitude.
+    ipopt_options
+        IPOPT options of the relaxed solves (default: print level 0 and ``max_iter``).
+    soften_first
+        ``"auto"``: solve the relaxed problem from the guess, and only if that does not converge,
+        first with every elastic limit held at its softened value, then the relaxed problem from
+        that solution; ``True``/``False``: always/never the softened stage.
+    verify
+        Re-solve the original problem (hard limits) on the same coarse mesh with each named limit
+        moved ``1 + verify_margin`` times its slack, from the relaxed trajectory; the result is
+        ``verification`` (``solves``, ``ipopt_status``, ``iterations``) and part of the text.
+    verify_margin
+        The relative margin of that check.
+    hard
+        ``hard(limit) -> bool``: limits that stay hard in the first attempt (e.g. the vehicle's own
+        limits, :func:`maneuver_user_limits`).
+    fallback
+        If the first attempt (with ``hard`` or without ``"final"`` in ``kinds``) fails, retry with
+        every limit elastic, the end targets included.
 
     Returns
     -------
@@ -322,7 +341,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         ``status`` (``"diagnosed"``: limits found; ``"no_limit"``: the relaxed problem needs no
         slack, so the failure is numerical or in a hard rule; ``"failed"``: the relaxed solve
         itself did not converge), ``limits`` (the ones that must move: ``key``, ``text``,
-        ``current``, ``required``, ``phase``), ``time_s``, ``iterations``.
+        ``current``, ``required``, ``phase``), ``stages`` (each relaxed solve), ``verification``,
+        ``time_s``, ``iterations``.
     """
     from tjff_ocp.ocp.solve import CONVERGED, _phase_solutions
     from tjff_ocp.ocp.transcription import transcribe
@@ -389,7 +409,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     moved: list[tuple[Limit, float]] = []
     for lim in limits:
         ps = phases[lim.phase]
-        lim.slack = float(np.max(ps.x[slack_cols[lim.phase][limits_in_phase(limits, lim)]]))
+        lim.slack = float(np.max(ps.x[slack_cols[lim.phase][_slot(limits, lim)]]))
         if lim.slack <= threshold * lim.ref:
             continue
         req = lim.bounds - lim.slack if lim.side == "lower" else lim.bounds + lim.slack
@@ -416,7 +436,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
 _FROM_FEASIBLE: dict[str, Any] = {"mu_init": 1e-4, "bound_push": 1e-6, "bound_frac": 1e-6}
 
 
-def limits_in_phase(limits: list[Limit], lim: Limit) -> int:
+def _slot(limits: list[Limit], lim: Limit) -> int:
     """Position of ``lim`` among the limits of its phase (its slack's column)."""
     return [x for x in limits if x.phase == lim.phase].index(lim)
 
