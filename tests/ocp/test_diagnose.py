@@ -37,6 +37,9 @@ def test_short_duration_names_duration_max_at_the_minimum_time():
     assert lim["current"] == 1.5
     assert lim["required"] == pytest.approx(2.0, rel=0.02)  # T* = 2 sqrt(d / a) = 2 s
     assert "duration.max of phase move must be at least 2.0" in d["text"]
+    # the diagnosis checks its own answer: the original problem solves with the limit moved 2 % further
+    assert d["verification"]["solves"] and "checked:" in d["text"]
+    assert d["stages"][-1]["stage"] == "elastic" and d["stages"][-1]["ipopt_status"] == "Solve_Succeeded"
     # the bound it names is sufficient (feasible a little above) and necessary (not a little below)
     assert _feasible(_move(t_max=lim["required"] * 1.02))
     assert not _feasible(_move(t_max=lim["required"] * 0.95))
@@ -70,3 +73,14 @@ def test_feasible_problem_needs_no_limit():
     d = elastic_diagnosis(_move(t_max=3.0), intervals=5)
     assert d["status"] == "no_limit" and d["limits"] == []
     assert np.isfinite(d["time_s"])
+
+
+def test_a_limit_kept_hard_is_not_named_and_the_fallback_frees_every_limit():
+    # with the input bound hard, the duration is the only way out; with both hard, the first
+    # attempt cannot explain it and the fallback (every limit, the end targets too) does
+    only_duration = elastic_diagnosis(_move(t_max=1.5), intervals=5, hard=lambda lim: lim.kind == "input")
+    assert [x["key"] for x in only_duration["limits"]] == ["duration.max"]
+    both = elastic_diagnosis(_move(t_max=1.5), intervals=5, kinds=("input", "duration"),
+                             hard=lambda lim: True)
+    assert both.get("fallback") and both["status"] == "diagnosed", both["text"]
+    assert len(both["stages"]) >= 2

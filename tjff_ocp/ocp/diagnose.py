@@ -119,8 +119,12 @@ def _elastic_problem(problem: OcpProblem, objective_weight: float, refs: dict[st
         names = list(ph.state_names) + [f"clock_{k}"] + [f"slack_{k}_{j}" for j in range(ns)]
         lo, hi = ph.duration.bounds
         d_ref = max(hi, (refs or {}).get("duration", 0.0))
-        dur = Duration(min=max(lo / 4.0, 1e-3), max=max(hi * 3.0, hi + 3.0 * d_ref), guess=ph.duration.initial_guess) \
-            if "duration" in kinds else ph.duration
+        soft_lo = any(lim.kind == "duration" and lim.side == "lower" for lim in lims)
+        soft_hi = any(lim.kind == "duration" and lim.side == "upper" for lim in lims)
+        # a duration bound made elastic is widened (its elastic row holds it); a hard one stays
+        dur = Duration(min=max(lo / 4.0, 1e-3) if soft_lo else lo,
+                       max=max(hi * 3.0, hi + 3.0 * d_ref) if soft_hi else hi,
+                       guess=ph.duration.initial_guess) if soft_lo or soft_hi else ph.duration
         link = "all" if k == 0 else [n for n in ph.state_names if n in problem.phases[k - 1].state_names]
         q = ocp.add_phase(ph.name, f, names, ph.input_names, dur, link=None if k == 0 else link,
                           state_units=list(ph.state_units) + ["s"] + [""] * ns, input_units=ph.input_units, N=None)
