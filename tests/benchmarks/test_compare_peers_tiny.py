@@ -31,6 +31,9 @@ def _check_pair(comp: dict, peer: str) -> None:
     rel = abs(ours["objective"] - other["objective"]) / abs(ours["objective"])
     assert rel <= 1e-6, f"{comp['problem']}: objectives {ours['objective']} vs {other['objective']} ({peer})"
     assert comp["objective_agreement"][peer]["agree"] is True
+    # the same constraints: the peer's point satisfies every row and bound of our NLP
+    v = comp["objective_agreement"][peer]["peer_point_violation_in_our_nlp"]
+    assert v["rows"] <= 1e-6 and v["bounds"] <= 1e-6, v
     assert comp["void"] == []
     for tool in (ours, other):
         assert tool["build_s"] > 0 and tool["solve_s"] > 0 and tool["iterations"] > 0
