@@ -430,7 +430,12 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                            "iterations": sum(s["iterations"] for s in stages), "stages": stages,
                            "intervals_per_phase": intervals, "limits": out_limits}
     if verify and status == "diagnosed":
-        out["verification"] = _verify(problem, method, meshes, moved, orig, opts, verify_margin)
+        try:
+            out["verification"] = _verify(problem, method, meshes, moved, orig, opts, verify_margin)
+        except (RuntimeError, ValueError) as exc:  # the verdict stands; say the check could not run
+            out["verification"] = {"solves": False, "ipopt_status": f"not run ({type(exc).__name__}: "
+                                                                    f"{str(exc).strip()[:80]})",
+                                   "iterations": 0, "margin": verify_margin}
     out["time_s"] = time.perf_counter() - t0
     out["text"] = _text(status, out_limits, out.get("verification"))
     return out
