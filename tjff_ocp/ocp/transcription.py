@@ -98,12 +98,13 @@ class _IterationRecorder(ca.Callback):
         self.n_calls = 0
         #: stop the solve (IPOPT ``User_Requested_Stop``) if after this many iterations no iterate
         #: has come within ``stall_inf`` of feasibility, or after three times as many none within
-        #: 1e-6, or after a third as many the infeasibility has not even halved from the start and is
-        #: above 1e-2 (no progress towards feasibility at all) (``None``: never); ``stalled`` says it did
+        #: 1e-6, or after a third as many the infeasibility has not even halved from the start, is
+        #: above 1e-2 and fell by less than 10 % over the last half of those iterations (no progress
+        #: towards feasibility at all) (``None``: never); ``stalled`` says it did
         self.stall_after: int | None = getattr(self, "stall_after", None)
         self.stall_inf: float = getattr(self, "stall_inf", 1e-3)
         self.stalled = False
-        self.first_inf = np.nan
+        self.infs: list[float] = []
 
     def get_n_in(self) -> int:
         return ca.nlpsol_n_out()
@@ -135,8 +136,7 @@ class _IterationRecorder(ca.Callback):
         if g.size:
             inf = float(np.max(np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0), initial=0.0))
         inf = max(inf, float(np.max(np.maximum(np.maximum(self.lbx - x, x - self.ubx), 0.0), initial=0.0)))
-        if self.n_calls == 1:
-            self.first_inf = inf
+        self.infs.append(inf)
         if inf <= self.best_inf:
             self.best_inf = inf
             self.best = {"x": x.copy(), "f": float(np.asarray(arg[1]).ravel()[0]), "g": g.copy(),
@@ -144,7 +144,8 @@ class _IterationRecorder(ca.Callback):
         if self.stall_after is not None and ((self.n_calls > self.stall_after and self.best_inf > self.stall_inf) or
                                              (self.n_calls > 3 * self.stall_after and self.best_inf > 1e-6) or
                                              (self.n_calls > self.stall_after // 3 and
-                                              self.best_inf > max(0.5 * self.first_inf, 1e-2))):
+                                              self.best_inf > max(0.5 * self.infs[0], 1e-2) and
+                                              inf > 0.9 * self.infs[self.n_calls // 2])):
             self.stalled = True
             return [1]  # non-zero: CasADi asks IPOPT to stop
         return [0]
