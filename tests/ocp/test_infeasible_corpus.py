@@ -27,7 +27,7 @@ ELASTIC_CASES = [n for n, c in CASES.items() if c["kind"] == "elastic"]
 #: Not the dive with tilt rate 1 deg/s: its values (1.85 / 1.73 deg/s) hold on the diagnosis' coarse
 #: mesh (asserted), but with them moved 3 % further the cold solve at the shipped N = 15 did not
 #: converge in 1500 iterations (measured 17 Dec, BENCHMARKS.md): not established there.
-VALUE_CASES = ["transit_duration_0.6", "water_exit_submerged_0.1s"]
+VALUE_CASES = ["transit_duration_0.6", "water_exit_submerged_0.1s", "water_exit_altitude_5_in_0.8s"]
 
 
 def _load(case: dict):
