@@ -14,7 +14,13 @@ def test_min_time_double_integrator(method_name, methods, min_time_problem):
     sol = solve(min_time_problem(), methods[method_name](20), verbose=False)
     assert sol.success, sol.report()
     ph = sol.phases[0]
-    assert abs(ph.duration - 2.0) < 1e-6
+    if method_name.startswith("hs"):
+        # Hermite-Simpson shares the control node at a mesh point, and the control polynomials are
+        # bounded between the nodes too, so the switch at t = 1 cannot jump: one interval of
+        # partial thrust costs h^2 / 6 (1.67e-3 at h = 0.1); Radau switches at the mesh point exactly
+        assert 0.0 <= ph.duration - 2.0 < 0.2 * 0.1**2
+    else:
+        assert abs(ph.duration - 2.0) < 1e-6
     # bang-bang: full acceleration in the first half, full braking in the second (away from the switch)
     t = ph.t_u
     u = ph.u[0]
@@ -182,7 +188,7 @@ def test_transcription_cache_and_row_names(lq):
     tr2 = transcribe(ocp, Radau(7, 2))
     assert tr1 is tr2 and tr2.graph_time == 0.0
     assert len(tr1.rows.name) == tr1.n_g
-    assert all(n.startswith(("defect.collocation", "start_control_bound")) for n in tr1.rows.name)
+    assert all(n.startswith(("defect.collocation", "start_control_bound", "control_hull_bound")) for n in tr1.rows.name)
     assert sum(n.startswith("defect") for n in tr1.rows.name) == 7 * 2
 
 

@@ -309,6 +309,30 @@ class Transcription:
                 register(fun, lay.idx_U[:, m.u_block(0)].ravel(order="F")[None, :], None,
                          ["start_control_bound"] * nu, list(ph.input_names), k, [0.0] * nu, [(k, 0)] * nu,
                          us, lambda k=k, us=us: (self.problem.phases[k].u_lb / us, self.problem.phases[k].u_ub / us))
+            # control polynomials inside their bounds between the nodes, not only at them: the
+            # interval's polynomial lies in the hull of its Bernstein coefficients, so bounding
+            # those (linear in the node values) bounds the control the re-simulation, the
+            # trajectory and the vehicle see (a clipped overshoot was a re-simulation error floor
+            # that h-refinement did not lower)
+            hull = _bernstein_rows(m.tau_u)
+            if hull.shape[0]:
+                skip0 = not np.allclose(w0, np.eye(len(w0))[0])  # interval 0's p(0) is the start control
+                for first in (True, False):
+                    inst = [0] if first else list(range(1, N))
+                    H = hull[1:] if (first and skip0 and np.allclose(hull[0], w0)) else hull
+                    if not inst or not H.shape[0]:
+                        continue
+                    z = ca.SX.sym("z", lu * nu)
+                    vals = ca.vec(ca.mtimes(ca.reshape(z, nu, lu), ca.DM(H.T)))  # (nu * n_rows)
+                    fun = ca.Function(f"uhull_{ph.name}_{int(first)}", [z, ca.SX.sym("q", 0)], [vals, ca.SX(0)])
+                    z_idx = np.array([lay.idx_U[:, m.u_block(i)].ravel(order="F") for i in inst])
+                    nr = H.shape[0]
+                    register(fun, z_idx, None, ["control_hull_bound"] * (nu * nr * len(inst)),
+                             list(ph.input_names) * (nr * len(inst)), k,
+                             [float(edges[i]) for i in inst for _ in range(nu * nr)],
+                             [(k, i) for i in inst for _ in range(nu * nr)], np.tile(us, nr * len(inst)),
+                             lambda k=k, us=us, n=nr * len(inst): (np.tile(self.problem.phases[k].u_lb / us, n),
+                                                                   np.tile(self.problem.phases[k].u_ub / us, n)))
             # path constraints at the phase start (node 0 and the start control): the interval
             # blocks carry them at the collocation points only
             if ph.path:
@@ -602,6 +626,26 @@ def transcribe(problem: OcpProblem, method: Method, meshes: list[np.ndarray] | N
     while len(_CACHE) > _CACHE_SIZE:
         _CACHE.popitem(last=False)
     return tr
+
+
+def _bernstein_rows(tau_u: np.ndarray) -> np.ndarray:
+    """Weights on an interval's control nodes giving the Bernstein coefficients of its control
+    polynomial on [0, 1] that are not node values themselves, ``(n_rows, len(tau_u))``.
+
+    The polynomial through the nodes lies in the convex hull of its Bernstein coefficients, so
+    bounding these rows (and the nodes) keeps the whole polynomial inside the bounds.
+    """
+    from math import comb
+
+    tau = np.asarray(tau_u, dtype=float)
+    n = tau.size - 1
+    if n < 1:
+        return np.zeros((0, tau.size))
+    V = np.array([[comb(n, j) * t ** j * (1.0 - t) ** (n - j) for j in range(n + 1)] for t in tau])
+    M = np.linalg.inv(V)
+    M[np.abs(M) < 1e-13] = 0.0
+    unit = [np.count_nonzero(np.abs(r) > 1e-12) == 1 and np.isclose(np.max(np.abs(r)), 1.0) for r in M]
+    return M[[not u for u in unit]]
 
 
 def _point_unpacker(nx: int, nu: int, xs: np.ndarray, us: np.ndarray, weights: np.ndarray):
