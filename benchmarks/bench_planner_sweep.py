@@ -17,7 +17,9 @@ Every variant is solved with the default settings (the file's own transcription 
 options), then **checked from its trajectory.csv** (not from the summary): controls inside their
 bounds, tilt, roll, pitch and depth inside the phase limits, the water phases' rotors at least
 ``medium_band/2`` under water and the air phases' rotors as far above it (sampled between nodes,
-so a tolerance of ``--path-tol`` applies), and the start and end targets met.
+so a tolerance of ``--path-tol`` applies), and the start and end targets met; and from its
+summary.json: the control polynomials inside their bounds between the nodes too (the csv's
+controls are limited to the bounds, so an overshoot would only show there).
 
     python3 benchmarks/bench_planner_sweep.py                         # 13 per family, seed 14
     python3 benchmarks/bench_planner_sweep.py --families dive --per-family 3 --intervals 8
@@ -201,6 +203,28 @@ def check_trajectory(csv_path: Path, spec, params, model, path_tol: float = 2e-3
     return problems
 
 
+def check_between_nodes(summary: dict[str, Any], spec, params, u_tol: float = 1e-6) -> list[str]:
+    """What ``summary.json``'s ``max_excess_between_nodes`` says the control polynomials do between
+    the nodes: trajectory.csv limits the controls to their bounds, so an overshoot the writer
+    removed shows here (the polynomials are bounded by their Bernstein coefficients, so only
+    IPOPT's bound relaxation, ~1e-8 relative, may remain; ``u_tol`` is relative to the bound)."""
+    from tjff_ocp.ocp.maneuver import _gear
+
+    problems: list[str] = []
+    excess = summary.get("max_excess_between_nodes") or {}
+    for ps in spec.phases:
+        g = _gear(params, ps.medium)
+        w_hi = g.omega_max if ps.omega_max is None else ps.omega_max
+        for key, e in (excess.get(ps.name) or {}).items():
+            if not key.startswith("input."):
+                continue
+            scale = w_hi if key.startswith("input.omega") else params.tilt_rate_max
+            if e["max_excess"] > u_tol * scale:
+                problems.append(f"{ps.name}: {key} polynomial leaves its bound by {e['max_excess']:.3g} "
+                                f"{e['unit']} between nodes (t = {e['time_s']:.3f} s)")
+    return problems
+
+
 # ------------------------------------------------------------------------------------------------
 # runner
 # ------------------------------------------------------------------------------------------------
@@ -233,6 +257,8 @@ def run_variant(v: dict[str, Any], intervals: int | None = None, out_dir: Path |
         out = out_dir / f"{v['family']}_{v['index']:02d}"
     write_outputs(sol, out, model, params, {"overrides": over}, spec.outputs.samples_per_interval, plots=False)
     problems = check_trajectory(out / "trajectory.csv", spec, params, model)
+    summary = json.loads((out / "summary.json").read_text())
+    problems += check_between_nodes(summary, spec, params)
     if tmp is not None:
         tmp.cleanup()
     ok = sol.status == "solved" and not problems
