@@ -513,8 +513,14 @@ class Transcription:
                                      f"[{i_start[i]}, {i_end[i]}] lies outside its bounds [{ph.x_lb[i]}, {ph.x_ub[i]}]")
             lbx[lay.idx_X], ubx[lay.idx_X] = xl, xu
             nU = lay.idx_U.shape[1]
-            lbx[lay.idx_U] = np.repeat(ph.u_lb[:, None], nU, 1)
-            ubx[lay.idx_U] = np.repeat(ph.u_ub[:, None], nU, 1)
+            ul = np.repeat(ph.u_lb[:, None], nU, 1)
+            uu = np.repeat(ph.u_ub[:, None], nU, 1)
+            # control nodes inside an interval are convex combinations of its Bernstein
+            # coefficients, which carry the bounds (rows ``control_hull_bound``): bounding them
+            # again would make a bang arc's active constraints linearly dependent
+            cols = _interior_u_columns(self.method, lay.N)
+            ul[:, cols], uu[:, cols] = -np.inf, np.inf
+            lbx[lay.idx_U], ubx[lay.idx_U] = ul, uu
         lbx /= self.w_scale
         ubx /= self.w_scale
         lg, ug = [], []
@@ -626,6 +632,16 @@ def transcribe(problem: OcpProblem, method: Method, meshes: list[np.ndarray] | N
     while len(_CACHE) > _CACHE_SIZE:
         _CACHE.popitem(last=False)
     return tr
+
+
+def _interior_u_columns(method: Method, N: int) -> np.ndarray:
+    """Control-node columns strictly inside their interval, bounded through the Bernstein rows
+    (empty when the method has none)."""
+    tau = np.asarray(method.tau_u, dtype=float)
+    if not _bernstein_rows(tau).shape[0]:
+        return np.zeros(0, dtype=int)
+    inner = np.nonzero((tau > 1e-12) & (tau < 1.0 - 1e-12))[0]
+    return np.array([i * method.stride_u + j for i in range(N) for j in inner], dtype=int)
 
 
 def _bernstein_rows(tau_u: np.ndarray) -> np.ndarray:
