@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+import pytest
 
-from tjff_ocp.ocp import Duration, OcpProblem, Radau, solve
+from tjff_ocp.ocp import Duration, HermiteSimpson, OcpProblem, Radau, solve
 from tjff_ocp.ocp.verify import bound_excess
 
 
@@ -37,8 +38,14 @@ def test_path_constraint_holds_at_the_phase_start():
     assert np.min(sol.phases[0].x[0]) >= 0.2 - 1e-7
 
 
-def test_between_node_excess_matches_dense_sampling_and_csv_controls_are_clipped(tmp_path):
+@pytest.mark.parametrize("method", [Radau(N=5, degree=3), HermiteSimpson(N=6)], ids=["radau3", "hs"])
+def test_control_polynomials_stay_inside_their_bounds_between_nodes(tmp_path, method):
+    """Bang-bang minimum time: the node values alone would let the control polynomial overshoot
+    at the switch (the Radau quadratic through nodes at 1, 1, -1 peaks at 1.1); the Bernstein rows
+    keep it inside everywhere, so re-simulating with or without clipping is the same, and the
+    summary's between-node report agrees with dense sampling."""
     from tjff_ocp.ocp.output import trajectory_columns
+    from tjff_ocp.ocp.verify import resimulate_phase
 
     x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
     f = ca.Function("f", [x, u], [ca.vertcat(x[1], u)])
@@ -47,18 +54,39 @@ def test_between_node_excess_matches_dense_sampling_and_csv_controls_are_clipped
     ph.bound_input("acc", -1, 1)
     ph.initial(pos=0, vel=0)
     ph.final(pos=1, vel=0)
-    ocp.minimize_time()  # bang-bang: the quadratic control polynomial overshoots at the switch
-    sol = solve(ocp, Radau(N=5, degree=3), verbose=False, refine=False)
-    assert sol.status in ("solved", "inaccurate")
+    ocp.minimize_time()
+    sol = solve(ocp, method, verbose=False, refine=False)
+    assert sol.status == "solved", sol.message
     rep = sol.summary()["max_excess_between_nodes"]["move"]
-    assert set(rep) >= {"input.acc"}
     ps = sol.phases[0]
-    t, itv = ps.grid("uniform", refine=20)
+    t, itv = ps.grid("uniform", refine=50)
     a = ps.control(t, interval=itv)[0]
     dense = max(float(np.max(a - 1.0)), float(np.max(-1.0 - a)), 0.0)
-    assert abs(rep["input.acc"]["max_excess"] - dense) < 1e-12
-    assert dense > 1e-3  # the polynomial does leave the bound between nodes here
-    cols = trajectory_columns(sol, samples_per_interval=20)
-    acc = np.asarray(cols["acc"][1])
-    assert acc.max() <= 1.0 and acc.min() >= -1.0
+    assert dense < 1e-7, dense
+    assert rep["input.acc"]["max_excess"] < 1e-7
     assert bound_excess(ps, ocp.phases[0], samples=20) == rep
+    # the node values of a switching interval are not all at a bound: the hull, not the nodes, holds it
+    assert np.any(np.abs(ps.u[0]) < 1 - 1e-3)
+    clipped = resimulate_phase(ps, ocp.phases[0].f)["error"]
+    ps.u_lb, ps.u_ub = np.array([-np.inf]), np.array([np.inf])
+    free = resimulate_phase(ps, ocp.phases[0].f)["error"]
+    assert abs(clipped - free) < 1e-7  # IPOPT relaxes bounds by ~1e-8: nothing left to clip
+    acc = np.asarray(trajectory_columns(sol, samples_per_interval=20)["acc"][1])
+    assert acc.max() <= 1.0 + 1e-7 and acc.min() >= -1.0 - 1e-7
+
+
+def test_interior_control_nodes_are_bounded_by_the_hull_rows():
+    from tjff_ocp.ocp import transcribe
+
+    ocp = _start_on_path_problem()
+    tr = transcribe(ocp, Radau(N=4, degree=3))
+    lbx, ubx, lbg, ubg = tr.bounds()
+    lay = tr.layouts[0]
+    col = lay.idx_U[0]
+    # per interval the LGR nodes at 0.155 and 0.645 carry no box bound, the node at 1 does
+    blk = col.reshape(4, 3)
+    assert np.all(np.isinf(lbx[blk[:, :2]])) and np.allclose(lbx[blk[:, 2]] * tr.w_scale[blk[:, 2]], -1.0)
+    rows = [r for r, n in enumerate(tr.rows.name) if n == "control_hull_bound"]
+    # b0 and b1 of intervals 1..3, b1 of interval 0 (its b0 is the start control's row)
+    assert len(rows) == 3 * 2 + 1
+    assert np.allclose(lbg[rows] * tr.g_scale[rows], -1.0) and np.allclose(ubg[rows] * tr.g_scale[rows], 1.0)
