@@ -56,13 +56,24 @@ def test_every_variant_passes_the_pre_solve_checks():
         check_maneuver(spec, params, path, load_lines(path))
 
 
+def _assert_family_converges(fam: str, seed: int, per_family: int, out: Path) -> None:
+    rr = [run_variant(v, out_dir=out) for v in variants(seed, per_family, (fam,))]
+    ok = sum(r["ok"] for r in rr)
+    bad = [(r["index"], r["status"], f"{r['resim_error']:.2e}", r["csv_problems"][:2]) for r in rr if not r["ok"]]
+    # ok: IPOPT converged, every phase re-simulates within the file's tolerance, and the
+    # trajectory.csv (bounds, path rules, targets) and summary.json (controls between nodes) are clean
+    assert ok >= math.ceil(0.98 * len(rr)), f"{fam} seed {seed}: {ok}/{len(rr)} solved; failures {bad}"
+
+
 @pytest.mark.slow
-def test_randomized_sweep_converges_on_98_percent_of_each_family(tmp_path):
-    by_family: dict[str, list[dict]] = {}
-    for v in variants(SEED, 13):
-        r = run_variant(v, out_dir=tmp_path)
-        by_family.setdefault(v["family"], []).append(r)
-    for fam, rr in by_family.items():
-        ok = sum(r["ok"] for r in rr)
-        bad = [(r["index"], r["status"], r["csv_problems"][:2]) for r in rr if not r["ok"]]
-        assert ok >= math.ceil(0.98 * len(rr)), f"{fam}: {ok}/{len(rr)} solved; failures {bad}"
+@pytest.mark.parametrize("family", FAMILIES)
+def test_randomized_sweep_converges_on_98_percent_of_each_family(tmp_path, family):
+    """The benchmark's own variants (seed 14, 13 per family): 98 % of 13 is all 13."""
+    _assert_family_converges(family, SEED, 13, tmp_path)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("family", FAMILIES)
+def test_randomized_sweep_on_a_second_seed(tmp_path, family):
+    """Other variants than the ones the policy was chosen on (seed 15)."""
+    _assert_family_converges(family, SEED + 1, 8, tmp_path)

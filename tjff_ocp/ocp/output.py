@@ -14,9 +14,9 @@ __all__ = ["trajectory_columns", "write_outputs", "plot_crossing"]
 def trajectory_columns(sol: Solution, samples_per_interval: int = 4) -> dict[str, tuple[str, Any]]:
     """Columns ``{name: (unit, values)}`` of the trajectory sampled from the collocation polynomials.
 
-    Controls are limited to their bounds (the NLP bounds them at the nodes; the polynomial between
-    them may overshoot by a little, which ``summary.json`` reports under
-    ``max_excess_between_nodes``). Angles are written in the model's units (rad); a phase boundary appears twice (end of one phase,
+    Controls are limited to their bounds: the NLP bounds the control polynomials between the nodes
+    too (their Bernstein coefficients), so the limit removes only IPOPT's bound relaxation (~1e-8
+    relative); any larger overshoot shows in ``summary.json`` under ``max_excess_between_nodes``. Angles are written in the model's units (rad); a phase boundary appears twice (end of one phase,
     start of the next), which keeps the control jump of a gear change visible.
     """
     t, v, k = sol.sample(None, grid="uniform", refine=samples_per_interval)

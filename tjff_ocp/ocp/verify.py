@@ -2,7 +2,11 @@
 
 Each phase is re-integrated with CVODES (adaptive BDF, relative and absolute tolerance 1e-10 on
 the scaled state) under the interpolated controls (the collocation polynomials, clipped to the
-input bounds), interval by interval because the control polynomials jump at mesh points:
+input bounds; the transcription bounds the polynomials between the nodes through their Bernstein
+coefficients, so the clip removes only IPOPT's bound relaxation, ~1e-8: before, a clipped
+overshoot of 6e-3 rad/s at the start of a rotor-speed bang arc re-simulated at 1.45e-3 where the
+unclipped polynomial gave 2e-5, a floor no mesh refinement lowered), interval by interval because
+the control polynomials jump at mesh points:
 
 * the **global** error of a phase: start from the solution's state at the phase start, chain the
   intervals, and compare with the collocation polynomial at check points in every interval;
