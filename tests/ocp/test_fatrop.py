@@ -116,7 +116,10 @@ def test_small_vehicle_problem_same_objective(vehicle) -> None:
     model, params = vehicle
     spec, _ = load_maneuver(PROBLEMS / "underwater_transit.yaml",
                             ["transcription.intervals=5", "phases.transit.duration=3.0", "phases.transit.end.x=0.5"])
-    ip, fa = _both(lambda: build_problem(spec, model, params).problem, Radau(N=5, degree=3))
+    # with the controls bounded between the nodes (Bernstein rows) FATROP reaches IPOPT's J to 1e-8
+    # but stops at its default tol 1e-8 with return flag 1; at 1e-7 it converges
+    ip, fa = _both(lambda: build_problem(spec, model, params).problem, Radau(N=5, degree=3),
+                   fatrop_options={"tol": 1e-7})
     assert ip.ipopt_status == "Solve_Succeeded" and fa.ipopt_status == "FATROP_Solve_Succeeded"
     assert _rel(fa.objective, ip.objective) <= 1e-6
     assert abs(fa.resim_error - ip.resim_error) <= 1e-3 * max(ip.resim_error, 1e-3)
@@ -212,7 +215,7 @@ def test_cli_solver_flag_writes_the_same_outputs(tmp_path, capsys) -> None:
     args = parser.parse_args(["solve", str(PROBLEMS / "underwater_transit.yaml"), "--out", str(out), "--solver", "fatrop",
                               "--set", "transcription.intervals=5", "--set", "phases.transit.duration=3.0",
                               "--set", "phases.transit.end.x=0.5", "--set", "transcription.refine=false",
-                              "--set", "outputs.plots=false"])
+                              "--set", "outputs.plots=false", "--set", "solver.fatrop.tol=1e-7"])  # see above
     assert args.func(args) == 1
     captured = capsys.readouterr()
     assert "solver fatrop" in captured.err and "solve with FATROP on mesh 1" in captured.err

@@ -52,7 +52,7 @@ import numpy as np
 from tjff_ocp.errors import TjffError
 from tjff_ocp.ocp.methods import Method, Radau
 from tjff_ocp.ocp.problem import OcpProblem, Phase
-from tjff_ocp.ocp.transcription import PhaseLayout, RowInfo, _default_meshes
+from tjff_ocp.ocp.transcription import PhaseLayout, RowInfo, _bernstein_rows, _default_meshes, _interior_u_columns
 
 __all__ = ["StagewiseTranscription", "StagewiseUnsupported", "transcribe_stagewise", "check_stagewise",
            "DEFAULT_FATROP", "fatrop_status", "clear_stagewise_cache"]
@@ -341,6 +341,20 @@ class StagewiseTranscription:
                 add(fun, st.vU[0].ravel(order="F")[None, :], None, ["start_control_bound"] * nu,
                     list(ph.input_names), k, [0.0] * nu, [(st.stage0, 1)] * nu, us,
                     lambda k=k, us=us: (self.problem.phases[k].u_lb / us, self.problem.phases[k].u_ub / us))
+            # control polynomials bounded between the nodes (as in the engine's transcription)
+            hull = _bernstein_rows(m.tau_u)
+            for i in range(N if hull.shape[0] else 0):
+                H = hull[1:] if (i == 0 and not np.allclose(w0, np.eye(d)[0]) and np.allclose(hull[0], w0)) else hull
+                if not H.shape[0]:
+                    continue
+                z = ca.SX.sym("z", d * nu)
+                vals = ca.vec(ca.mtimes(ca.reshape(z, nu, d), ca.DM(H.T)))
+                fun = ca.Function(f"sw_uhull_{ph.name}_{i}", [z, ca.SX.sym("q", 0)], [vals, ca.SX(0)])
+                nr = H.shape[0]
+                add(fun, st.vU[i].ravel(order="F")[None, :], None, ["control_hull_bound"] * (nu * nr),
+                    list(ph.input_names) * nr, k, [float(edges[i])] * (nu * nr), [(st.stage0 + i, 1)] * (nu * nr),
+                    np.tile(us, nr), lambda k=k, us=us, nr=nr: (np.tile(self.problem.phases[k].u_lb / us, nr),
+                                                              np.tile(self.problem.phases[k].u_ub / us, nr)))
             for j, c in enumerate(ph.boundary):
                 nc = c.fun.size1_out(0)
                 idx, unp, stage = self._point(k, c.where)
@@ -536,6 +550,8 @@ class StagewiseTranscription:
                     lbx[st.vX[i][:, j]], ubx[st.vX[i][:, j]] = ph.x_lb, ph.x_ub
                 lbx[st.vU[i]] = ph.u_lb[:, None]
                 ubx[st.vU[i]] = ph.u_ub[:, None]
+                inner = _interior_u_columns(self.method, 1)  # bounded through the hull rows
+                lbx[st.vU[i][:, inner]], ubx[st.vU[i][:, inner]] = -np.inf, np.inf
             xfl, xfu = np.maximum(ph.x_lb, ph.xf_lb), np.minimum(ph.x_ub, ph.xf_ub)
             _check(ph, xfl, xfu, "final")
             if not last_phase:
