@@ -185,6 +185,22 @@ def test_cli_solve_writes_results(tmp_path, capsys, solved):
     assert start.read_bytes() == (tmp_path / "cold.npz").read_bytes()  # the user's file is untouched
 
 
+def test_warm_re_solve_after_a_small_change(solved, vehicle):
+    """Warm start (primal and dual values, its own mesh) after raising the end altitude by 0.1 m:
+    at most 10 IPOPT iterations and no refinement (issue 14: 10 + 10 with a refinement, when the
+    clipped control overshoot made the first warm solve re-simulate at 1.08e-3)."""
+    _, _, cold = solved("water_exit")
+    params, model = vehicle
+    spec, _ = load_maneuver(PROBLEMS / "water_exit.yaml", ["phases.airborne.end.altitude=1.1"])
+    built = build_problem(spec, model, params)
+    sol = solve(built.problem, built.method, warm_start=cold, verbose=False, ipopt_options=dict(spec.solver.ipopt))
+    assert sol.status == "solved", sol.message
+    assert sol.refinements == 0 and sol.iterations <= 10, sol.history
+    assert [p.N for p in sol.phases] == [p.N for p in cold.phases]
+    z_end = sol.phases[-1].x_named("z_n")[-1]
+    assert z_end == pytest.approx(params.z_surface - 1.1, abs=1e-6)
+
+
 def test_infeasible_maneuver_reports_and_exits_nonzero(tmp_path, capsys):
     # 3 m in at most 0.6 s under water is beyond the water gear
     out = tmp_path / "inf"
