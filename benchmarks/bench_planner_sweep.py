@@ -262,7 +262,10 @@ def run_variant(v: dict[str, Any], intervals: int | None = None, out_dir: Path |
     if tmp is not None:
         tmp.cleanup()
     ok = sol.status == "solved" and not problems
+    between = {f"{ph}.{k}": e["max_excess"] for ph, d in (summary.get("max_excess_between_nodes") or {}).items()
+               for k, e in d.items() if e["max_excess"] > 0}
     return {"family": v["family"], "index": v["index"], "overrides": over, "status": sol.status,
+            "max_excess_between_nodes": between,
             "ok": ok, "csv_problems": problems, "iterations": sol.iterations, "refinements": sol.refinements,
             "resim_error": sol.resim_error, "wall_s": wall, "objective": sol.objective,
             "history": [{k: h[k] for k in ("intervals", "ipopt_status", "iterations", "resim_error")}
