@@ -649,7 +649,8 @@ def _bernstein_rows(tau_u: np.ndarray) -> np.ndarray:
     polynomial on [0, 1] that are not node values themselves, ``(n_rows, len(tau_u))``.
 
     The polynomial through the nodes lies in the convex hull of its Bernstein coefficients, so
-    bounding these rows (and the nodes) keeps the whole polynomial inside the bounds.
+    bounding these rows (and the nodes at tau = 0 or 1, which are coefficients themselves) keeps
+    the whole polynomial inside the bounds.
     """
     from math import comb
 
