@@ -75,5 +75,5 @@ def test_randomized_sweep_converges_on_98_percent_of_each_family(tmp_path, famil
 @pytest.mark.slow
 @pytest.mark.parametrize("family", FAMILIES)
 def test_randomized_sweep_on_a_second_seed(tmp_path, family):
-    """Other variants than the ones the policy was chosen on (seed 15)."""
-    _assert_family_converges(family, SEED + 1, 10, tmp_path)
+    """Other variants than the ones the policy was chosen on (seed 15, 25 per family)."""
+    _assert_family_converges(family, SEED + 1, 25, tmp_path)
