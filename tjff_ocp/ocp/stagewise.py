@@ -951,6 +951,18 @@ class CondensedTranscription(StagewiseTranscription):
                 add(st.stage0, 1, vals, nm, lb_, k, [0.0] * len(nm), sc,
                     lambda k=k: (np.concatenate([c.lb / c.scale for c in self.problem.phases[k].path]),
                                  np.concatenate([c.ub / c.scale for c in self.problem.phases[k].path])))
+            # control polynomials bounded between the nodes (as in the engine's transcription)
+            hull = _bernstein_rows(m.tau_u)
+            for i in range(N if hull.shape[0] else 0):
+                H = hull[1:] if (i == 0 and not np.allclose(w0, np.eye(d)[0]) and np.allclose(hull[0], w0)) else hull
+                if not H.shape[0]:
+                    continue
+                nr = H.shape[0]
+                Ui = ca.reshape(W(st.vU[i].ravel(order="F")), nu, d)
+                add(st.stage0 + i, 1, ca.vec(ca.mtimes(Ui, ca.DM(H.T))), ["control_hull_bound"] * (nu * nr),
+                    list(ph.input_names) * nr, k, [float(edges[i])] * (nu * nr), np.tile(us, nr),
+                    lambda k=k, us=us, nr=nr: (np.tile(self.problem.phases[k].u_lb / us, nr),
+                                               np.tile(self.problem.phases[k].u_ub / us, nr)))
             xN, uN = W(st.sx[N]) * ca.DM(xs), W(st.sup[N]) * ca.DM(us)
             for j, c in enumerate(ph.boundary):
                 nc = c.fun.size1_out(0)
@@ -1061,9 +1073,11 @@ class CondensedTranscription(StagewiseTranscription):
                 lbx[st.sup[0]], ubx[st.sup[0]] = 0.0, 0.0
             for i in range(1, N):
                 lbx[st.sx[i]], ubx[st.sx[i]] = ph.x_lb, ph.x_ub
+            inner = _interior_u_columns(self.method, 1)  # bounded through the hull rows
             for i in range(N):
                 lbx[st.vU[i]] = ph.u_lb[:, None]
                 ubx[st.vU[i]] = ph.u_ub[:, None]
+                lbx[st.vU[i][:, inner]], ubx[st.vU[i][:, inner]] = -np.inf, np.inf
             lbx[st.sup[N]], ubx[st.sup[N]] = ph.u_lb, ph.u_ub  # the end control (a copy of the last node)
             xfl, xfu = np.maximum(ph.x_lb, ph.xf_lb), np.minimum(ph.x_ub, ph.xf_ub)
             _check(ph, xfl, xfu, "final")
