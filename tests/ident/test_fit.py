@@ -98,5 +98,8 @@ def test_cached_fit_equals_uncached_and_ipopt(model, short_record):
     # the same optimum as IPOPT with the Gauss-Newton Hessian (an independent solver and derivative path)
     d = fit_output_error(model, data, free, model.p_nominal, train, sig, solver="ipopt")
     assert d.success
-    assert np.allclose(a.estimate, d.estimate, rtol=1e-5, atol=1e-9)
+    # the Gauss-Newton fit stops by its statistical rule (fit.STOP_COST: a cost change far below the
+    # residual variance), so it agrees with IPOPT to a tiny fraction of a standard error
+    assert np.all(np.abs(a.estimate - d.estimate) <= 0.01 * a.se_gn)
+    assert np.allclose(a.estimate, d.estimate, rtol=1e-4, atol=1e-9)
     assert abs(a.cost - d.cost) <= 1e-5 * d.cost

@@ -114,7 +114,14 @@ def _prepare(ds, fit_rate: float):
     return decimate(ds, q), sigma
 
 
+#: Share of ``--time-budget`` kept for writing the report and plots after the loop (at least 1 s, at most 10 s).
+REPORT_RESERVE = 0.1
+
+
 def _run_identify(args: argparse.Namespace) -> int:
+    import time
+
+    t_cmd = time.time()
     from tjff_ocp.ident.pipeline import DEFAULT_FREE, IdentOptions, identify
     from tjff_ocp.ident.report import write_report
     from tjff_ocp.outdir import OUTPUT_NAMES, check_out_dir
@@ -125,8 +132,13 @@ def _run_identify(args: argparse.Namespace) -> int:
     ds = load_data(args.data, args=args, params=params)
     ds, sigma = _prepare(ds, args.fit_rate)
     free = tuple(s for s in args.fit.split(",") if s) if args.fit else DEFAULT_FREE
+    budget = None
+    if args.time_budget is not None:
+        # the budget is the whole command's: what loading took is spent, and the report needs its share
+        reserve = min(max(REPORT_RESERVE * args.time_budget, 1.0), 10.0)
+        budget = max(args.time_budget - (time.time() - t_cmd) - reserve, 0.0)
     opts = IdentOptions(free=free, holdout=args.holdout, max_effects=args.max_effects, acceptance=args.acceptance,
-                        time_budget=args.time_budget)
+                        time_budget=budget)
     res = identify(ds, params, opts, sigma=sigma, verbose=True)
     files = write_report(out, res, str(args.data), args.vehicle)
     print(f"identify: verdict {res.verdict}; wrote {', '.join(str(f) for f in files.values())}")

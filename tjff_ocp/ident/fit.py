@@ -148,6 +148,8 @@ class DiscreteModel:
                 k4 = f(X + h * k3, uj, th)
                 X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         self.F = ca.Function("F", [x, us, th], [X], ["x", "u", "th"], ["x_next"])
+        # the substep plan, for the approximate-derivative interval (:meth:`interval_functions`)
+        self._f, self._plan = f, (n_sub, h, self.q > 1 and h <= SUBSTEP_RK3_MAX)
         ys = []
         f_spec = None
         for c in self.channels:
@@ -225,12 +227,54 @@ class DiscreteModel:
                 "G0": ca.Function("G0_int", [x, Us, Uhs, Ym, th], [Xk, ca.vertcat(*es)]),
                 "T": ca.Function("G_term", [x, u, yy, th], [et, ca.densify(ca.jtimes(et, w, seed))]),
                 "T0": ca.Function("G0_term", [x, u, yy, th], [et]), "maps": {}}
+            if self._plan[2]:
+                self._int_fns[key]["Gc"] = self._approx_interval(M, seed)
         fns = self._int_fns[key]
         mkey = (n, n_term)
         if mkey not in fns["maps"]:
             fns["maps"][mkey] = {"G": _mapped(fns["G"], n), "G0": _mapped(fns["G0"], n),
                                  "T": _mapped(fns["T"], n_term), "T0": _mapped(fns["T0"], n_term)}
+            if "Gc" in fns:
+                fns["maps"][mkey]["Gc"] = _mapped(fns["Gc"], n)
         return fns["maps"][mkey]
+
+    def _approx_interval(self, M: int, seed: ca.DM) -> ca.Function:
+        """``Gc(x, U, Uh, Y, th) -> (z, Jz)`` as ``G`` of :meth:`interval_functions`: the same values
+        (the exact third-order substeps), but the derivative of the explicit-Euler substep map along
+        them (one directional evaluation of f per substep instead of three, about a third of ``G``'s
+        cost). Only the Gauss-Newton direction uses it (:func:`_gauss_newton_ms`: the iterations
+        before the final ones, which use the exact ``G``); values, line search, convergence test,
+        covariance and sensitivities stay exact. Native command substeps of at most
+        :data:`SUBSTEP_RK3_MAX` only (a 10 ms Euler step: the derivative is accurate to a few per
+        cent even for a 40 ms lag)."""
+        n_sub, h, _ = self._plan
+        f = self._f
+        x, th, u = self._lin_expr[0], self._lin_expr[2], self._u_out
+        nw = seed.shape[1]
+        Zs = ca.SX.sym("Z", self.nx, nw)
+        E = ca.DM(np.asarray(seed)[self.nx:])               # d th / d [x_dirs, th]
+        fx = f(x, u, th)
+        fz = ca.Function("fz", [x, u, th, Zs], [fx, ca.jtimes(fx, ca.vertcat(x, th), ca.vertcat(Zs, E))])
+        yy = ca.SX.sym("y", self.ny)
+        ex = self.output_error(self.h(x, u, th), yy)
+        hz = ca.Function("hz", [x, u, yy, th, Zs], [ex, ca.jtimes(ex, ca.vertcat(x, th), ca.vertcat(Zs, E))])
+        Us = ca.SX.sym("U", self.nu * self.q, M)
+        Uhs, Ym = ca.SX.sym("Uh", self.nu, M), ca.SX.sym("Y", self.ny, M)
+        X, Z = x, ca.SX(ca.DM(np.asarray(seed)[:self.nx]))
+        es, des = [], []
+        for k in range(M):
+            e_k, de_k = hz(X, Uhs[:, k], Ym[:, k], th, Z)
+            es.append(e_k)
+            des.append(de_k)
+            for j in range(self.q):
+                uj = Us[j * self.nu:(j + 1) * self.nu, k]
+                for _ in range(n_sub):
+                    k1, dk1 = fz(X, uj, th, Z)
+                    k2 = f(X + h / 2 * k1, uj, th)
+                    k3 = f(X + h * (2 * k2 - k1), uj, th)
+                    X = X + h / 6 * (k1 + 4 * k2 + k3)
+                    Z = Z + h * dk1
+        return ca.Function("Gc_int", [x, Us, Uhs, Ym, th], [ca.vertcat(X, *es), ca.densify(ca.vertcat(Z, *des))])
 
     def _jac(self, kind: str) -> ca.Function:
         """Per-step Jacobians of the step (``step``: A, B_th, B_u) or of the outputs (``out``: C, D_th,
@@ -516,7 +560,9 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
     p0 : initial full parameter vector (the others stay at these values)
     segments : list of (i0, i1) sample ranges fitted (training segments)
     sigma : (ny,) noise standard deviation of each channel (whitening)
-    X_init : per segment initial state guesses (nx, n); default from the data
+    X_init : per segment initial state guesses (nx, n); default from the data. Rows that are NaN
+        (states the guess does not know, e.g. a lag state new in an augmented model) are taken from
+        the default guess
     soft_gaps : if given, (nx,) standard deviations of a process noise per interval; gaps become
         penalties instead of constraints (a smoother) and no covariance is computed
     max_iter : iteration limit
@@ -549,6 +595,9 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
     Xd = dm.data_states(data)
     if X_init is None:
         X_init = [initial_trajectory(dm, data, th0, s) for s in segments]
+    elif any(np.isnan(Xi).any() for Xi in X_init):
+        X_init = [np.where(np.isnan(Xi), initial_trajectory(dm, data, th0, s), Xi) if np.isnan(Xi).any() else Xi
+                  for Xi, s in zip(X_init, segments)]
     Xfull = Xd.copy()
     for (i0, i1), Xi in zip(segments, X_init):
         Xfull[:, i0:i1] = Xi[:, :i1 - i0]
@@ -609,8 +658,8 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
             J[:, :, nd:] *= scales
             return J
 
-        def G_eval(Wa, t):
-            z, J = fns["G"](Wa, U_int, Uh_int, Y_int, th_cols(t, n_int))
+        def G_eval(Wa, t, approx=False):
+            z, J = fns["Gc" if approx else "G"](Wa, U_int, Uh_int, Y_int, th_cols(t, n_int))
             z = np.array(z)
             return z[:nx], z[nx:] / sig_int, scale_jac(J, z.shape[0], n_int, nx)
 
@@ -627,7 +676,7 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
 
         sol_W, sol_t, status, success, n_it = _gauss_newton_ms(
             (G_eval, G_val), (T_eval, T_val), dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, soft_gaps,
-            max_iter, verbose, label, model.state_names)
+            max_iter, verbose, label, model.state_names, approx="Gc" in fns and APPROX_JACOBIAN)
         return _finish(dm, data, free, idx, th0, scales, sol_W, sol_t, status, success, n_it, nodes, segments,
                        seg_first, U, Uh, Ymeas, sig, soft_gaps, covariance, fixed, t_start, verbose, label)
     if data.mask is not None:
@@ -966,8 +1015,22 @@ class fit_deadline:
         return False
 
 
+#: Statistical stopping rule of :func:`_gauss_newton_ms`: largest gap [state units] and the cost change,
+#: as a fraction of the residual variance per sample, below which the fit has converged.
+STOP_GAP = 1e-6
+STOP_COST = 1e-3
+
+#: Gauss-Newton directions from the approximate-derivative interval (``DiscreteModel._approx_interval``)
+#: until the iterations settle (:data:`APPROX_SWITCH`), then from the exact one to convergence.
+APPROX_JACOBIAN = True
+#: The approximate phase ends when a step changes the merit by less than this fraction and the gaps
+#: are below :data:`APPROX_GAP`, when its line search fails, or after half the iterations.
+APPROX_SWITCH = 1e-4
+APPROX_GAP = np.inf
+
+
 def _gauss_newton_ms(G, Gt, dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, soft_gaps, max_iter, verbose,
-                     label, state_names=None):
+                     label, state_names=None, approx: bool = False):
     """Sparse Gauss-Newton SQP for the multiple-shooting least-squares problem.
 
     min 0.5 ||e(W, t)||^2  s.t.  gaps(W, t) = 0  (or gaps/soft_gaps added to e), fixed states and
@@ -975,7 +1038,10 @@ def _gauss_newton_ms(G, Gt, dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term
     step through its sparse KKT system, with Levenberg-Marquardt damping and a merit line search.
     ``G = (G_eval, G_val)``: the intervals from their start nodes, with the (whitened) Jacobian
     along the state directions ``dirs`` and the scaled parameters / values only (line search);
-    ``Gt``: the same for the terminal nodes' output errors.
+    ``Gt``: the same for the terminal nodes' output errors. With ``approx``, ``G(W, t, True)`` gives
+    an approximate Jacobian (same values), used for the steps until they settle; the last steps,
+    and so the solution, use the exact one (an inexact Jacobian alone would converge to a biased
+    point on a large-residual problem: its fixed point solves J_approx^T e = 0).
     """
     import scipy.sparse as sp
 
@@ -996,8 +1062,10 @@ def _gauss_newton_ms(G, Gt, dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term
     dirs = np.asarray(dirs, int)
     nd = dirs.size
 
+    mode = {"approx": bool(approx)}
+
     def evaluate(W, t):
-        Xe, E, J = G(W[:, a_nodes], t)
+        Xe, E, J = G(W[:, a_nodes], t, True) if mode["approx"] else G(W[:, a_nodes], t)
         gaps = Xe - W[:, b_nodes]
         et, Jt = Gt(W[:, term], t)
         return E, J, gaps, et, Jt
@@ -1103,6 +1171,7 @@ def _gauss_newton_ms(G, Gt, dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term
         if ev is None:
             ev = evaluate(W, t)
         Je, Jg, e, c = assemble(ev)
+        n_e = e.size
         if sg is not None:
             Jall = sp.vstack([Je, sp.diags(1 / sg) @ Jg]).tocsr()
             eall = np.concatenate([e, c / sg])
@@ -1152,6 +1221,9 @@ def _gauss_newton_ms(G, Gt, dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term
                 accepted = True
                 break
             alpha *= 0.5
+        if not accepted and mode["approx"]:
+            mode["approx"], ev = False, None       # retry this iteration with the exact Jacobian
+            continue
         if not accepted and not exact and not info["exact"]:
             exact = True            # retry this iteration with an exact linear solve
             continue
@@ -1171,8 +1243,19 @@ def _gauss_newton_ms(G, Gt, dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term
         if verbose:
             worst = state_names[int(np.argmax(np.max(np.abs(gaps_now), axis=1)))] if state_names and gaps_now.size else ""
             print(f"{label}:   it {it:3d}  cost {2 * f:12.4f}  max gap {gap_max:8.2e} {worst:8s} step {step:8.2e}  "
-                  f"alpha {alpha:.3g}", file=sys.stderr)
+                  f"alpha {alpha:.3g}{'  (approximate Jacobian)' if mode['approx'] else ''}", file=sys.stderr)
+        if mode["approx"]:
+            if ((sg is not None or gap_max < APPROX_GAP) and abs(df) < APPROX_SWITCH * max(f, 1)) \
+                    or it >= max_iter // 2:
+                mode["approx"] = False          # the next steps (and the convergence test) with the exact Jacobian
+            continue
         if (sg is not None or gap_max < 1e-7) and (abs(df) < 1e-8 * max(f, 1) or step < 1e-9):
+            status, success = "Solve_Succeeded", True
+            break
+        # the statistical stopping rule: gaps closed to well below any sensor noise, and the last step
+        # changed the cost by less than STOP_COST x the residual variance per sample (s^2 = 2 f / n): a
+        # parameter change below ~0.05 standard errors, which further iterations cannot make matter
+        if (sg is not None or gap_max < STOP_GAP) and abs(df) <= STOP_COST * max(1.0, 2 * f / max(n_e, 1)):
             status, success = "Solve_Succeeded", True
             break
     return W, t, status, success, it
@@ -1337,8 +1420,40 @@ def smooth_states(model: VehicleModel, data: Dataset, p: np.ndarray, seg: tuple[
             # rotors makes yaw very sensitive to them): with 1 rad/s per interval the exact first-order
             # model's k-step error was 2.8 x noise instead of 1.6
             sg[i] = 0.05
-    r = fit_output_error(model, data, (), p, [seg], sigma, max_iter=40, covariance=False, soft_gaps=sg)
+    key = _smooth_key(data, seg)
+    prev = _SMOOTH_CACHE.get(key)
+    X_init = None
+    if prev is not None:
+        names, Xp = prev
+        X_init = np.full((model.nx, Xp.shape[1]), np.nan)
+        for i, n in enumerate(model.state_names):
+            if n in names:
+                X_init[i] = Xp[list(names).index(n)]
+    r = fit_output_error(model, data, (), p, [seg], sigma, max_iter=40, covariance=False, soft_gaps=sg,
+                         X_init=None if X_init is None else [X_init])
+    if np.all(np.isfinite(r.X[0])):
+        _SMOOTH_CACHE[key] = (tuple(model.state_names), r.X[0])
+        while len(_SMOOTH_CACHE) > 16:
+            _SMOOTH_CACHE.pop(next(iter(_SMOOTH_CACHE)))
     return r.X[0]
+
+
+#: The last smoothed states per record segment ({key: (state names, (nx, n) states)}): the next
+#: smoother of the same segment (another model or parameter vector: the error table of each refit,
+#: discovery's regression) starts there instead of at a guess from the data. Only the start of the
+#: iterations depends on it (the soft-gap problem is solved to the same tolerance); it saves most of
+#: the smoother's Gauss-Newton iterations.
+_SMOOTH_CACHE: dict = {}
+
+
+def _smooth_key(data: Dataset, seg: tuple[int, int]) -> tuple:
+    """Key of a record segment by content (a hash of its samples, not the object's identity)."""
+    import hashlib
+
+    i0, i1 = seg
+    h = hashlib.blake2b(np.ascontiguousarray(data.outputs[:, i0:i1]).tobytes(), digest_size=16)
+    h.update(np.ascontiguousarray(data.inputs[:, i0:i1]).tobytes())
+    return (h.hexdigest(), int(i0), int(i1), tuple(data.output_names), round(float(data.dt), 12), data.input_substeps)
 
 
 def fit_equation_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0: np.ndarray,
