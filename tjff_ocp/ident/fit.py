@@ -313,6 +313,24 @@ class DiscreteModel:
         return (blocks(A, self.nx), blocks(Bp, self.np), blocks(Bu, self.nu), blocks(C, self.nx),
                 blocks(Dp, self.np), blocks(Du, self.nu))
 
+    def param_jacobians(self, X: np.ndarray, U: np.ndarray, p: np.ndarray, Uh: np.ndarray,
+                        cols: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Per-sample Jacobians of the step and of the outputs along a trajectory with respect to the
+        active parameters ``cols`` only: (N, nx, k) and (N, ny, k), the B_th and D_th columns of
+        :meth:`jacobians` at a fraction of its cost (no state Jacobian)."""
+        cols = tuple(int(c) for c in cols)
+        key = ("th", cols)
+        if key not in self._jac_fns:
+            x, us, th, X_, y = self._lin_expr
+            ths = ca.vertcat(*[th[c] for c in cols]) if cols else ca.SX(0, 1)
+            self._jac_fns[key] = ca.Function("jac_th", [x, us, self._u_out, th],
+                                             [ca.jacobian(X_, ths), ca.jacobian(y, ths)])
+        N = X.shape[1]
+        P = np.tile(np.asarray(p, float)[:, None], (1, N))
+        Bc, Dc = (np.array(v) for v in _mapped(self._jac_fns[key], N)(X, U, Uh, P))
+        k = len(cols)
+        return (Bc.reshape(self.nx, N, k).transpose(1, 0, 2), Dc.reshape(self.ny, N, k).transpose(1, 0, 2))
+
     def theta(self, p: np.ndarray) -> np.ndarray:
         """Active parameter values taken from a full vector."""
         return np.asarray(p, float)[self.idx]

@@ -170,12 +170,15 @@ def _rotor_servo_extras(dm: DiscreteModel, U: np.ndarray, which: Sequence[str]):
 
 def _segment_sensitivities(model: VehicleModel, data: Dataset, p: np.ndarray, base_free: Sequence[str],
                            cands: Sequence[Candidate], seg: tuple[int, int], X: np.ndarray, lin: tuple | None = None,
-                           lin_out: list | None = None):
+                           lin_out: list | None = None, lin_shape: tuple | None = None):
     """Whitening-free sensitivities on one segment: (S_x0, S_base, {cand: S_c}).
 
     ``lin``: the per-sample Jacobians along ``X`` if already known (a window of a longer segment
     whose Jacobians were computed: the same numbers, not evaluated again); ``lin_out``: a list
-    that receives the Jacobians evaluated here."""
+    that receives the Jacobians evaluated here. ``lin_shape``: (Jacobians, p0) evaluated at another
+    value of a shape parameter whose effect is switched off (its magnitude at null, a profile's grid):
+    every Jacobian but the candidate parameters' columns is the same, so only those are evaluated
+    (checked: the step must give the same states at both parameter vectors, else all are evaluated)."""
     names = list(base_free)
     for c in cands:
         if not c.structural:
@@ -184,6 +187,19 @@ def _segment_sensitivities(model: VehicleModel, data: Dataset, p: np.ndarray, ba
     i0, i1 = seg
     U = dm.model_inputs(data)[:, i0:i1]
     Uh = dm.output_inputs(data)[:, i0:i1]
+    if lin is None and lin_shape is not None and not any(c.structural for c in cands):
+        lin0, p0 = lin_shape
+        k = min(X.shape[1], 8)
+        dm0 = discrete_model(model, data.dt, data.output_names, names, p0, data.input_substeps)
+        same = np.array_equal(np.array(dm.F(X[:, :k], U[:, :k], np.tile(dm.theta(p)[:, None], (1, k)))),
+                              np.array(dm0.F(X[:, :k], U[:, :k], np.tile(dm0.theta(p0)[:, None], (1, k)))))
+        if same:
+            cols = [names.index(n) for c in cands for n in c.params]
+            Bc, Dc = dm.param_jacobians(X, U, dm.theta(p), Uh, cols)
+            A, Bp, Bu, C, Dp, Du = lin0
+            Bp, Dp = Bp.copy(), Dp.copy()
+            Bp[:, :, cols], Dp[:, :, cols] = Bc, Dc
+            lin = (A, Bp, Bu, C, Dp, Du)
     structural = [c.structural for c in cands if c.structural and not
                   ((c.structural == "rotor" and dm.lag_rotor) or (c.structural == "servo" and dm.lag_servo))]
     # the lag directions from the interval means of the native command substeps (rotor speed, tilt rate)
@@ -260,11 +276,12 @@ def score_candidates(model: VehicleModel, data: Dataset, fit: FitResult, base_fr
             # not at the null value: the shape is defined, score at the current one
             grid = (float(fit.p[i]),)
         profile = []
+        cache: dict = {}            # the grid shares every Jacobian but the candidate's columns
         for g in grid:
             p = fit.p.copy()
             p[i] = g
             sc = _score(model, data, dataclasses.replace(fit, p=p), base_free, [reduced], heldout, X_ho, R_ho,
-                        train_only=len(grid) > 1, skipped=[])
+                        train_only=len(grid) > 1, skipped=[], shape_cache=cache)
             if sc:
                 profile.append((g, sc[0]))
         if not profile:
@@ -279,7 +296,7 @@ def score_candidates(model: VehicleModel, data: Dataset, fit: FitResult, base_fr
             p = fit.p.copy()
             p[i] = g
             full = _score(model, data, dataclasses.replace(fit, p=p), base_free, [reduced], heldout, X_ho, R_ho,
-                          skipped=skipped)
+                          skipped=skipped, shape_cache=cache)
             if not full:
                 continue
             best = full[0]
@@ -320,7 +337,7 @@ def effective_number_of_tests(columns: Sequence[np.ndarray]) -> float:
 def _score(model: VehicleModel, data: Dataset, fit: FitResult, base_free: Sequence[str],
            cands: Sequence[Candidate], heldout: Sequence[tuple[int, int]], X_ho: Sequence[np.ndarray],
            R_ho: Sequence[np.ndarray], verbose: bool = False, train_only: bool = False,
-           skipped: list[dict] | None = None) -> list[CandidateScore]:
+           skipped: list[dict] | None = None, shape_cache: dict | None = None) -> list[CandidateScore]:
     """Score every candidate (no shape parameter) against the current fit and held-out residual.
 
     With ``train_only`` the held-out gain (left at 0) and the identifiability check (every parameter
@@ -338,8 +355,13 @@ def _score(model: VehicleModel, data: Dataset, fit: FitResult, base_free: Sequen
     sig = fit.sigma
     # training
     seg_lin: list = []      # per training segment, its per-sample Jacobians (reused by the windows below)
-    parts = [_segment_sensitivities(model, data, fit.p, base_free, cands, seg, X, lin_out=seg_lin)
-             for seg, X in zip(fit.segments, fit.X)]
+    # shape_cache (a shape profile's grid): the training Jacobians of the first grid value, for the others
+    prev = None if shape_cache is None else shape_cache.get("lin")
+    parts = [_segment_sensitivities(model, data, fit.p, base_free, cands, seg, X, lin_out=seg_lin,
+                                    lin_shape=None if prev is None else (prev[j], shape_cache["p"]))
+             for j, (seg, X) in enumerate(zip(fit.segments, fit.X))]
+    if shape_cache is not None and prev is None:
+        shape_cache.update(lin=seg_lin, p=fit.p.copy())
     ho_parts = [] if train_only else [_segment_sensitivities(model, data, fit.p, base_free, cands, seg, X)
                                       for seg, X in zip(heldout, X_ho)]
 
