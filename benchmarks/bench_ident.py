@@ -1,6 +1,7 @@
 """Benchmark: the whole identification pipeline on 60 s of 100 Hz data (IMU + depth and full state).
 
-Run: ``python3 benchmarks/bench_ident.py [--repeats N] [--sensors full_state,imu_depth] [--json FILE]``.
+Run: ``python3 benchmarks/bench_ident.py [--repeats N] [--sensors full_state,imu_depth] [--json FILE]``, or
+``python3 -m benchmarks.bench_ident --compare /tmp/base --out /tmp/bench [--only NAMES] [--json FILE]``.
 
 Data are synthesized once per sensor set (a constant-ish water current, seed 5) and decimated to
 the 25 Hz fit rate; then, interleaved and repeated, three timings are taken in the same process:
@@ -14,6 +15,16 @@ the 25 Hz fit rate; then, interleaved and repeated, three timings are taken in t
   now. ``pipeline / reference`` is comparable across machine loads and code versions.
 
 Medians over the repeats are printed with the 1-minute load average before and after.
+
+``--compare SRC`` (issue 12, item 5): ``tjff-ocp identify`` as a user runs it (a subprocess, imports,
+data loading and the report included) on 60 s / 100 Hz records of the independent blind truth
+(:mod:`benchmarks.blind.truth`: effects in forms of their own, closed-loop excitation, both sensor
+sets; seeds unlike the blind evaluation's and the tests'), once with the code in ``SRC`` (a checkout
+of the baseline, e.g. ``git archive BASE | tar -x -C /tmp/base``) and once with this checkout,
+interleaved per case. The child's CPU time (user + sys of the process and its threads, from
+``getrusage``) is the measure on a shared machine; the ratio baseline / this is per case, with the
+median. ``--budget S`` adds ``--time-budget S`` to this checkout's runs (wall time, exit code and
+whether the verdict was final are reported).
 """
 from __future__ import annotations
 
@@ -125,6 +136,74 @@ def main(repeats: int = 3, sensor_sets: tuple[str, ...] = ("full_state", "imu_de
     return out
 
 
+#: Blind-truth cases of ``--compare``: (name, effects, sensors, excitation, seed); 60 s at 100 Hz each.
+def _blind_cases() -> list[tuple]:
+    from benchmarks.blind.truth import Effect
+    return [
+        ("tether+imu", (Effect("tether", {"k": 1.4, "c": 0.5, "dx": -1.0}, in_library=False),), "imu_depth", "steps", 101),
+        ("damaged_prop+full", (Effect("damaged_prop", {"rotor": 3.0, "eta": 0.75}),), "full_state", "multisine", 102),
+        ("payload+imu", (Effect("payload", {"m": 0.15, "dz": 0.03}),), "imu_depth", "doublets", 103),
+        ("lag+cg+full", (Effect("rotor_lag", {"tau": 0.095}), Effect("cg_shift", {"dx": -0.0018, "dy": 0.0024})),
+         "full_state", "steps", 104),
+        ("none+imu", (), "imu_depth", "multisine", 105),
+    ]
+
+
+def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = None, duration: float = 60.0) -> dict:
+    """``identify`` CPU time on blind-truth records, baseline checkout ``src`` vs this one (module text)."""
+    import resource
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from benchmarks.blind.truth import TruthConfig, simulate_record
+
+    here = str(Path(__file__).resolve().parents[1])
+    root = Path(out)
+    root.mkdir(parents=True, exist_ok=True)
+    res = {"load_before": os.getloadavg(), "cases": {}}
+    for name, effects, sensors, excitation, seed in _blind_cases():
+        if names and name not in names:
+            continue
+        csv = root / f"{name}.csv"
+        if not csv.exists():
+            simulate_record(TruthConfig(effects=effects, duration=duration, rate=100.0, sensors=sensors,
+                                        excitation=excitation, seed=seed)).write_csv(csv)
+        row = {}
+        for label, path in (("baseline", src), ("this", here)):
+            extra = ["--time-budget", f"{budget:g}"] if (budget and label == "this") else []
+            env = {**os.environ, "PYTHONPATH": path, "MPLBACKEND": "Agg"}
+            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            t0 = time.perf_counter()
+            proc = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", "identify", str(csv), "--out",
+                                   str(root / f"{name}_{label}"), "--force", *extra], capture_output=True, text=True,
+                                  env=env, cwd=path)
+            wall = time.perf_counter() - t0
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+            rep = root / f"{name}_{label}" / "report.json"
+            verdict, acc, final = "none", [], None
+            if rep.exists():
+                js = json.loads(rep.read_text())
+                verdict, final = js.get("verdict"), js.get("final")
+                acc = [a.get("name") for a in js.get("accepted_effects", [])]
+            row[label] = {"cpu_s": cpu, "wall_s": wall, "exit": proc.returncode, "verdict": verdict,
+                          "accepted": acc, "final": final}
+            print(f"{name:18s} {label:8s}: cpu {cpu:6.1f} s  wall {wall:6.1f} s  exit {proc.returncode}  verdict "
+                  f"{verdict}{'' if final in (None, True) else ' (not final)'} {acc}", flush=True)
+        row["cpu_ratio"] = row["baseline"]["cpu_s"] / max(row["this"]["cpu_s"], 1e-9)
+        res["cases"][name] = row
+        print(f"{name:18s} cpu baseline / this {row['cpu_ratio']:.2f}", flush=True)
+    ratios = [r["cpu_ratio"] for r in res["cases"].values()]
+    res["cpu_ratio_median"] = statistics.median(ratios) if ratios else None
+    res["this_cpu_median_s"] = statistics.median([r["this"]["cpu_s"] for r in res["cases"].values()]) if ratios else None
+    res["load_after"] = os.getloadavg()
+    print(f"median cpu ratio baseline / this {res['cpu_ratio_median']}; this checkout's median cpu "
+          f"{res['this_cpu_median_s']} s; load {np.round(res['load_before'], 1).tolist()} -> "
+          f"{np.round(res['load_after'], 1).tolist()} on {os.cpu_count()} cores")
+    return res
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -132,8 +211,19 @@ if __name__ == "__main__":
     ap.add_argument("--json", default="", help="also write the timings to this JSON file")
     ap.add_argument("--cases", default="", help=f"instead: run these cases once ({', '.join(CASES)}; 'all')")
     ap.add_argument("--budget", type=float, default=60.0, help="time budget of each case [s]")
+    ap.add_argument("--compare", default="", metavar="SRC",
+                    help="instead: identify on blind-truth records, the checkout SRC vs this one (CPU time)")
+    ap.add_argument("--only", default="", help="with --compare: these cases only (comma-separated)")
+    ap.add_argument("--out", default="out/bench_ident", help="with --compare: records and reports")
+    ap.add_argument("--compare-budget", type=float, default=0.0, help="with --compare: --time-budget of this checkout's runs")
+    ap.add_argument("--duration", type=float, default=60.0, help="with --compare: record length [s]")
     a = ap.parse_args()
-    if a.cases:
+    if a.compare:
+        res = compare(a.compare, tuple(n for n in a.only.split(",") if n), a.out, a.compare_budget or None, a.duration)
+        if a.json:
+            with open(a.json, "w") as fh:
+                json.dump(res, fh, indent=1)
+    elif a.cases:
         res = cases(tuple(CASES) if a.cases == "all" else tuple(a.cases.split(",")), a.budget)
         if a.json:
             with open(a.json, "w") as fh:

@@ -6,6 +6,7 @@ import pytest
 import scipy.sparse as sp
 
 from tjff_ocp.ident import fit as fitmod
+from tjff_ocp.ident.data import decimate
 from tjff_ocp.ident.fit import _BandedKKT, _banded_solve, discrete_model, fit_output_error
 from tjff_ocp.ident.pipeline import split_segments
 from tjff_ocp.ident.synth import DEFAULT_VALUES, SynthConfig, synthesize
@@ -77,6 +78,51 @@ def test_interval_jacobian_equals_symbolic_jacobian(model, short_record):
     z_ref, J_ref = (np.array(v) for v in ref(x, th))
     assert np.allclose(z, z_ref, rtol=1e-12, atol=1e-12)
     assert np.allclose(J, J_ref[:, list(dirs) + [dm.nx, dm.nx + 1]], rtol=1e-10, atol=1e-10)
+
+
+@pytest.fixture(scope="module")
+def native_record():
+    """4 s at 100 Hz decimated to 25 Hz: four native command substeps per interval (the RK3 substeps)."""
+    r = synthesize(SynthConfig(duration=4.0, rate=100.0, effects={"rotor_lag": (0.08,)}, sensors="imu_depth", seed=4))
+    sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
+    return decimate(r.data, 4), sig
+
+
+def test_approximate_interval_has_exact_values_and_a_close_jacobian(model, native_record):
+    data, _ = native_record
+    dm = discrete_model(model, data.dt, data.output_names, ("Kt_water", "dL_heave"), substeps=data.input_substeps)
+    assert dm.q == 4
+    dirs = tuple(int(i) for i in np.nonzero(~dm.fixed_mask(data))[0])
+    fns = dm.interval_functions(3, dirs, 1, 1)
+    x = dm.data_states(data)[:, 20]
+    x[[model.index(n) for n in ("u", "v", "w")]] = (0.3, -0.1, 0.05)
+    U, Uh, Y = dm.model_inputs(data)[:, 20:23], dm.output_inputs(data)[:, 20:23], data.outputs[:, 20:23]
+    th = dm.theta(model.p_nominal)
+    z, J = (np.array(v) for v in fns["G"](x, U, Uh, Y, th))
+    zc, Jc = (np.array(v) for v in fns["Gc"](x, U, Uh, Y, th))
+    assert np.array_equal(z, zc)                          # the same values (the exact RK3 substeps)
+    err = np.linalg.norm(Jc - J) / np.linalg.norm(J)
+    assert 1e-6 < err < 0.05                              # an approximation, a few per cent off
+    # and the parameter columns of the per-sample Jacobians on their own equal those of the full ones
+    Xs = dm.simulate(x, dm.model_inputs(data)[:, 20:40], th)
+    lin = dm.jacobians(Xs, dm.model_inputs(data)[:, 20:40], th, Uh=dm.output_inputs(data)[:, 20:40], with_u=False)
+    Bc, Dc = dm.param_jacobians(Xs, dm.model_inputs(data)[:, 20:40], th, dm.output_inputs(data)[:, 20:40], [1])
+    assert np.allclose(Bc[:, :, 0], lin[1][:, :, 1], rtol=1e-12, atol=1e-14)
+    assert np.allclose(Dc[:, :, 0], lin[4][:, :, 1], rtol=1e-12, atol=1e-14)
+
+
+def test_approximate_jacobian_phase_reaches_the_exact_optimum(model, native_record, monkeypatch):
+    data, sig = native_record
+    train, _ = split_segments(data.n, 0.3)
+    free = ("Kt_water", "dL_heave", "dL_yaw")
+    monkeypatch.setattr(fitmod, "APPROX_JACOBIAN", False)
+    a = fit_output_error(model, data, free, model.p_nominal, train, sig)
+    monkeypatch.setattr(fitmod, "APPROX_JACOBIAN", True)
+    b = fit_output_error(model, data, free, model.p_nominal, train, sig)
+    assert a.success and b.success
+    # the last steps use the exact Jacobian: the same optimum to a tiny fraction of a standard error
+    assert np.all(np.abs(a.estimate - b.estimate) <= 0.01 * a.se_gn)
+    assert abs(a.cost - b.cost) <= 1e-6 * a.cost
 
 
 def test_cached_fit_equals_uncached_and_ipopt(model, short_record):
