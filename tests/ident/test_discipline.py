@@ -80,6 +80,27 @@ def test_time_budget_stops_cleanly_and_is_not_final(P, short, tmp_path, capsys):
     assert ("time budget reached" in res_err) or ("Time_Budget_Reached" in res_err)
 
 
+def test_time_budget_is_the_whole_commands_with_a_share_for_the_report(P, short, tmp_path, monkeypatch):
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def fake_identify(ds, params, options, sigma=None, verbose=False):
+        seen["budget"] = options.time_budget
+        raise Stop
+
+    monkeypatch.setattr(pipeline, "identify", fake_identify)
+    path = write_data_csv(tmp_path / "d.csv", short.data)
+    with pytest.raises(Stop):
+        _run_cli(["identify", str(path), "--out", str(tmp_path / "out"), "--fit-rate", "25", "--time-budget", "40"])
+    # 40 s for the command: the loop gets what loading left, minus a tenth (4 s) for the report
+    assert 0.0 < seen["budget"] <= 36.0
+    with pytest.raises(Stop):
+        _run_cli(["identify", str(path), "--out", str(tmp_path / "out2"), "--fit-rate", "25", "--time-budget", "0.5"])
+    assert seen["budget"] == 0.0          # at least 1 s is kept for the report: nothing is left for the loop
+
+
 def test_vehicle_that_would_not_validate_is_not_written(tmp_path):
     d = load_vehicle_file(pipeline_default()).model_dump(mode="json", by_alias=True, exclude_none=True)
     d["thrusters"]["water"]["K_t"]["value"][0] = 0.0          # the schema demands K_t[0] > 0
