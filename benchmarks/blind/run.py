@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import pickle
 import subprocess
 import sys
 import time
@@ -27,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .score import OUT_OF_LIBRARY, VERDICT_CLASSES, Verdict, classify, kstep_error
+from .score import OUT_OF_LIBRARY, RIGHT_CLASSES, VERDICT_CLASSES, Verdict, classify, kstep_error
 from .truth import Effect, TruthConfig, simulate_record
 
 #: The effect draws: name -> function(rng) -> Effect (magnitudes randomized over physical ranges).
@@ -72,26 +73,47 @@ def _describe(effects: tuple[Effect, ...]) -> str:
     return " + ".join(f"{e.name}(" + ", ".join(f"{k}={v:.4g}" for k, v in e.values.items()) + ")" for e in effects) or "none"
 
 
-def run_case(case: dict, out: Path, duration: float, rate: float, timeout: float, extra_args: list[str]) -> dict:
-    """Make the two records of one case, run identify, classify, score the held-out error."""
+def case_records(case: dict, out: Path, duration: float, rate: float, reuse: bool = False):
+    """The two truth records of one case (identify's and the unseen one), cached in ``out``'s case
+    directory (``records.pkl``) and, with ``reuse``, loaded from there if made for the same case."""
     d = out / f"case_{case['id']:03d}"
     d.mkdir(parents=True, exist_ok=True)
     common = dict(effects=case["effects"], duration=duration, rate=rate, sensors=case["sensors"],
                   amplitude=case["amplitude"], depth=case["depth"])
-    rec = simulate_record(TruthConfig(excitation=case["excitation"], seed=case["seed"], **common))
-    unseen = simulate_record(TruthConfig(excitation=case["excitation_unseen"], seed=case["seed"] + 1, **common))
+    cache = d / "records.pkl"
+    key = repr((case, duration, rate))
+    rec = unseen = None
+    if reuse and cache.exists():
+        with open(cache, "rb") as fh:
+            got = pickle.load(fh)
+        if got[0] == key:
+            rec, unseen = got[1], got[2]
+    if rec is None:
+        rec = simulate_record(TruthConfig(excitation=case["excitation"], seed=case["seed"], **common))
+        unseen = simulate_record(TruthConfig(excitation=case["excitation_unseen"], seed=case["seed"] + 1, **common))
+        with open(cache, "wb") as fh:
+            pickle.dump((key, rec, unseen), fh)
+    return d, rec, unseen
+
+
+def run_case(case: dict, out: Path, duration: float, rate: float, timeout: float, extra_args: list[str],
+             reuse: bool = False) -> dict:
+    """Make the two records of one case (or, with ``reuse``, load them from an earlier run of the same
+    case in ``out``), run identify, classify, score the held-out error."""
+    d, rec, unseen = case_records(case, out, duration, rate, reuse)
     rec.write_csv(d / "train.csv")
     t0 = time.time()
     env = {**os.environ, "MPLBACKEND": "Agg"}
     try:
         proc = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", "identify", str(d / "train.csv"), "--out",
-                               str(d / "ident"), *extra_args], capture_output=True, text=True, timeout=timeout, env=env)
+                               str(d / "ident"), "--force", *extra_args], capture_output=True, text=True, timeout=timeout, env=env)
         code, err_tail = proc.returncode, (proc.stderr.strip().splitlines() or [""])[-1]
+        (d / "identify.log").write_text(proc.stderr)
     except subprocess.TimeoutExpired:
         code, err_tail = -9, f"timeout after {timeout:.0f} s"
     wall = time.time() - t0
     rep_path = d / "ident" / "report.json"
-    verdict, names, descs = "none", (), ()
+    verdict, names, descs, unobs = "none", (), (), ()
     if rep_path.exists():
         rep = json.loads(rep_path.read_text())
         verdict = rep.get("verdict", "none")
@@ -99,13 +121,14 @@ def run_case(case: dict, out: Path, duration: float, rate: float, timeout: float
         names = tuple(a.get("name", "") for a in acc)
         descs = tuple(str(a.get("description", "")) + " " + str(a.get("title", "")) + " " + str(a.get("equation", ""))
                       for a in acc)
-    v = Verdict(code, verdict, names, descs)
+        unobs = tuple(o.get("name", "") for o in rep.get("not_observable", []))
+    v = Verdict(code, verdict, names, descs, unobs)
     cls = classify(tuple(e.name for e in case["effects"]), v)
     row = {"id": case["id"], "truth": _describe(case["effects"]),
            "truth_kind": "+".join(e.name for e in case["effects"]) or "none",
            "out_of_library": any(e.name in OUT_OF_LIBRARY for e in case["effects"]),
            "excitation": case["excitation"], "sensors": case["sensors"], "exit_code": code, "verdict": verdict,
-           "accepted": ";".join(names), "class": cls, "identify_wall_s": round(wall, 1), "stderr_last": err_tail}
+           "accepted": ";".join(names), "not_observable": ";".join(unobs), "class": cls, "identify_wall_s": round(wall, 1), "stderr_last": err_tail}
     # independent held-out error on the unseen record: nominal vs the written vehicle file
     row["kstep_nominal"] = kstep_error(None, unseen)
     aug = d / "ident" / "vehicle_augmented.yaml"
@@ -133,7 +156,10 @@ def summarize(rows: list[dict]) -> dict:
     present = [r for r in rows if r["truth_kind"] != "none" and r["class"] == "right" and np.isfinite(r["error_ratio"])]
     return {
         "cases": n,
-        "right_rate": sum(r["class"] == "right" for r in rows) / max(n, 1),
+        "right_rate": sum(r["class"] in RIGHT_CLASSES for r in rows) / max(n, 1),
+        "right_rate_strict": sum(r["class"] == "right" for r in rows) / max(n, 1),
+        "error_ratio_below_2_where_effect_found": sum(1 for r in rows if r["truth_kind"] != "none"
+                                                     and np.isfinite(r["error_ratio"]) and r["error_ratio"] < 2.0),
         "negative_control_right_rate": (sum(r["class"] == "right" for r in neg) / len(neg)) if neg else None,
         "out_of_library_confident_wrong": sum(r["class"] == "wrong_confident" for r in ool),
         "wrong_confident_total": sum(r["class"] == "wrong_confident" for r in rows),
@@ -150,16 +176,19 @@ def _markdown(summary: dict, rows: list[dict]) -> str:
     lines = ["| truth | " + " | ".join(cls) + " |", "|---|" + "---|" * len(cls)]
     for k, v in summary["matrix"].items():
         lines.append(f"| {k} | " + " | ".join(str(v[c]) for c in cls) + " |")
-    lines += ["", f"right {summary['right_rate']:.0%} of {summary['cases']}; negative control right "
+    lines += ["", f"right verdict {summary['right_rate']:.0%} of {summary['cases']} (strictly named or no effect: "
+                  f"{summary['right_rate_strict']:.0%}; the rest of the right ones: an effect the sensors cannot see, "
+                  f"stated as not observable); negative control right "
                   f"{summary['negative_control_right_rate']}; confident wrong on out-of-library effects "
                   f"{summary['out_of_library_confident_wrong']}; error ratio (nominal / augmented, unseen run) "
                   f"min {summary['error_ratio_min_where_right']}, median {summary['error_ratio_median_where_right']}; "
                   f"identify wall time median {summary['identify_wall_s_median']} s, max {summary['identify_wall_s_max']} s",
-              "", "| id | truth | excitation | sensors | verdict | accepted | class | ratio | wall s |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "", "| id | truth | excitation | sensors | verdict | accepted | not observable | class | ratio | wall s |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['id']} | {r['truth']} | {r['excitation']} | {r['sensors']} | {r['verdict']} | "
-                     f"{r['accepted']} | {r['class']} | {r['error_ratio']:.2f} | {r['identify_wall_s']} |")
+                     f"{r['accepted']} | {r.get('not_observable', '')} | {r['class']} | {r['error_ratio']:.2f} | "
+                     f"{r['identify_wall_s']} |")
     return "\n".join(lines) + "\n"
 
 
@@ -171,6 +200,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=100.0, help="log rate [Hz]")
     ap.add_argument("--timeout", type=float, default=600.0, help="per identify run [s]")
     ap.add_argument("--only", default="", help="comma-separated truth kinds to keep (e.g. none,tether)")
+    ap.add_argument("--ids", default="", help="comma-separated case ids to keep (e.g. 2,3; ids as drawn for --cases)")
+    ap.add_argument("--reuse-records", action="store_true",
+                    help="reuse the truth records of an earlier run of the same case in --out (records.pkl)")
     ap.add_argument("--out", required=True)
     ap.add_argument("identify_args", nargs="*", help="extra arguments passed to identify (after --)")
     a = ap.parse_args(argv)
@@ -180,11 +212,14 @@ def main(argv: list[str] | None = None) -> int:
     if a.only:
         keep = set(a.only.split(","))
         cases = [c for c in cases if ("+".join(e.name for e in c["effects"]) or "none") in keep]
+    if a.ids:
+        ids = {int(i) for i in a.ids.split(",")}
+        cases = [c for c in cases if c["id"] in ids]
     rows = []
     for c in cases:
         print(f"[{len(rows) + 1}/{len(cases)}] case {c['id']}: {_describe(c['effects'])}, {c['excitation']}, "
               f"{c['sensors']}", file=sys.stderr, flush=True)
-        row = run_case(c, out, a.duration, a.rate, a.timeout, a.identify_args)
+        row = run_case(c, out, a.duration, a.rate, a.timeout, a.identify_args, reuse=a.reuse_records)
         rows.append(row)
         print(f"    -> {row['verdict']} [{row['accepted']}] = {row['class']}, ratio {row['error_ratio']:.2f}, "
               f"{row['identify_wall_s']} s", file=sys.stderr, flush=True)

@@ -18,10 +18,14 @@ from tjff_ocp.params import load_vehicle
 
 from .truth import NOISE, Record
 
-__all__ = ["kstep_error", "classify", "VERDICT_CLASSES"]
+__all__ = ["kstep_error", "classify", "VERDICT_CLASSES", "RIGHT_CLASSES"]
 
 #: The classes of the confusion matrix's columns.
-VERDICT_CLASSES = ("right", "honest_unexplained", "missed", "wrong_confident", "false_alarm", "failed")
+VERDICT_CLASSES = ("right", "unobservable_stated", "honest_unexplained", "missed", "wrong_confident", "false_alarm",
+                   "failed")
+#: The classes that count as the right verdict (an effect the sensors cannot see, stated as such, is the
+#: right answer for them: no verdict can do better on those channels).
+RIGHT_CLASSES = ("right", "unobservable_stated")
 
 #: Which accepted-effect names count as the right explanation of each truth effect (substrings).
 ACCEPT = {
@@ -108,6 +112,7 @@ class Verdict:
     verdict: str
     accepted: tuple[str, ...]
     descriptions: tuple[str, ...]
+    not_observable: tuple[str, ...] = ()
 
 
 def classify(truth_effects: tuple[str, ...], v: Verdict) -> str:
@@ -117,6 +122,9 @@ def classify(truth_effects: tuple[str, ...], v: Verdict) -> str:
       name of its physics and nothing else accepted; or an out-of-library effect reported as
       ``unexplained_residual`` or as a discovered term with its physics' words;
     - ``honest_unexplained``: an in-library effect present, verdict ``unexplained_residual``;
+    - ``unobservable_stated``: every true effect present is one the report lists as not observable
+      with the record's sensors (``not_observable``: neither found nor excluded), verdict
+      ``no_effect_needed``;
     - ``missed``: an effect present, verdict ``no_effect_needed`` (a confident "nothing");
     - ``wrong_confident``: ``effect_found`` with a name that is not the truth's physics;
     - ``false_alarm``: no effect present, anything but ``no_effect_needed``;
@@ -127,6 +135,8 @@ def classify(truth_effects: tuple[str, ...], v: Verdict) -> str:
     if not truth_effects:
         return "right" if v.verdict == "no_effect_needed" else "false_alarm"
     if v.verdict == "no_effect_needed":
+        if all(any(w in n for n in v.not_observable for w in ACCEPT.get(e, ())) for e in truth_effects):
+            return "unobservable_stated"
         return "missed"
     if v.verdict == "unexplained_residual":
         if all(e in OUT_OF_LIBRARY for e in truth_effects):

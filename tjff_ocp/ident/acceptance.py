@@ -21,7 +21,7 @@ import numpy as np
 
 __all__ = ["PLAUSIBLE_FACTOR", "ESTIMATOR_FACTOR", "plausible_factor", "estimator_bounds", "implausible",
            "passivity_violation", "degenerate", "whiteness", "non_finite", "WHITE_MAX_LAG_S", "WHITE_LEVEL",
-           "WHITE_MIN_BAND", "DEGENERATE_FRACTION"]
+           "WHITE_MIN_BAND", "DEGENERATE_FRACTION", "efficiency_violation"]
 
 #: Plausible range of a base parameter in an accepted model: ``nominal / f <= estimate <= nominal * f``
 #: (by name prefix; the first match counts). Damping from CFD tables is uncertain to a factor of
@@ -100,6 +100,27 @@ def degenerate(values: dict[str, float], nominal: dict[str, float]) -> dict[str,
             r = values[n] / nominal[n]
             if not (np.isfinite(r) and r >= DEGENERATE_FRACTION):
                 out[n] = float(r)
+    return out
+
+
+def efficiency_violation(values: dict[str, float]) -> list[str]:
+    """Why per-rotor efficiencies ``eta_1..4`` are not a physical vehicle (empty: they are).
+
+    While ``rotor_efficiency`` is in the model the thrust and torque coefficients are held at nominal and
+    the efficiencies carry their common factor, so the plausible range of ``Kt_`` (:data:`PLAUSIBLE_FACTOR`)
+    applies to their mean, and a single rotor below :data:`DEGENERATE_FRACTION` is a degenerate thruster.
+    """
+    etas = [values[f"eta_{i}"] for i in range(1, 5) if f"eta_{i}" in values]
+    if not etas or all(e == 1.0 for e in etas):
+        return []
+    out = []
+    f = PLAUSIBLE_FACTOR["Kt_"]
+    mean = float(np.mean(etas))
+    if not (np.isfinite(mean) and 1.0 / f <= mean <= f):
+        out.append(f"mean rotor efficiency {mean:.3g} outside the thrust coefficient's plausible range (x{f:g})")
+    low = [f"eta_{i} {e:.3g}" for i, e in enumerate(etas, start=1) if not (np.isfinite(e) and e >= DEGENERATE_FRACTION)]
+    if low:
+        out.append("degenerate rotor efficiency (" + ", ".join(low) + f" < {DEGENERATE_FRACTION:g})")
     return out
 
 

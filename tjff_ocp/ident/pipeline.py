@@ -28,7 +28,7 @@ from tjff_ocp.model import VehicleModel, build_model, params_from_vector
 from tjff_ocp.params import VehicleParams
 
 __all__ = ["IdentOptions", "IdentResult", "identify", "split_segments", "DEFAULT_FREE", "VERDICTS", "FAILED",
-           "fold_spread_se"]
+           "fold_spread_se", "not_observable", "replaced_start", "SCREEN_JOINT"]
 
 #: The verdicts. ``fit_failed`` is the failure verdict: a fit diverged or a reported number is not
 #: finite, so nothing can be concluded (the command exits 1).
@@ -70,6 +70,9 @@ class IdentOptions:
         so far (``IdentResult.final`` False if the loop had not finished; None: no budget)
     fold_intervals : the 95 % intervals of an ``effect_found`` verdict are widened to the spread
         across two training folds where that is larger (:func:`fold_spread_se`)
+    screen : when the base fit alone is not a physical vehicle, also fit the candidates of
+        :data:`SCREEN_JOINT` jointly with the base parameters from their nominal values in the first
+        round (:func:`_screen_joint`)
     white_test : the final held-out residual must also be white by
         :func:`tjff_ocp.ident.acceptance.whiteness` for ``no_effect_needed`` / ``effect_found``
     """
@@ -96,6 +99,7 @@ class IdentOptions:
     time_budget: float | None = None
     white_test: bool = True
     fold_intervals: bool = True
+    screen: bool = True
 
 
 def _heldout_mse(tab: ErrorTable, options: IdentOptions) -> np.ndarray:
@@ -141,6 +145,7 @@ class IdentResult:
     partial: list[dict] = field(default_factory=list)
     unscored: list[dict] = field(default_factory=list)
     checks: dict = field(default_factory=dict)
+    not_observable: list[dict] = field(default_factory=list)
 
     @property
     def failed(self) -> bool:
@@ -151,7 +156,7 @@ class IdentResult:
         """JSON-ready report."""
         return {"verdict": self.verdict, "final": self.final, "reason": self.reason,
                 "best_partial_explanation_not_accepted": self.partial, "unscored_candidates": self.unscored,
-                "checks": self.checks, "accepted_effects": self.accepted,
+                "checks": self.checks, "not_observable": self.not_observable, "accepted_effects": self.accepted,
                 "ranked_candidates": self.ranking, "collinear_pairs": self.collinear,
                 "refused_candidates": self.refused,
                 "unexplained": self.unexplained,
@@ -246,11 +251,38 @@ def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]]
             if c.structural and not (prev_model is not None and n in prev_model.param_names
                                      and getattr(prev_model.params, f"{c.structural}_lag") is not None):
                 p0[model.param_names.index(n)] = c.start[k]
+    p0 = replaced_start(model, p0, effects)
     for n, v in (start or {}).items():
         p0[model.param_names.index(n)] = v
     fit = fit_output_error(model, data, free, p0, train, sigma, verbose=verbose, label=label, covariance=covariance,
                            max_iter=FIT_MAX_ITER if max_iter is None else max_iter)
     return model, fit
+
+
+def replaced_start(model: VehicleModel, p0: np.ndarray, effects: Sequence[tuple[str, tuple[str, ...]]]) -> np.ndarray:
+    """The start ``p0`` with the base parameters a candidate replaces (:data:`candidates.REPLACES`) at their
+    nominal values and the candidate's factors scaled by the ratio the current start had to nominal.
+
+    The same model as ``p0`` (T_i = Kt eta_i ...), but a degenerate current value (Kt_water x 0.07 on a
+    damaged-propeller record) is not frozen into the augmented model, where the efficiencies would have to
+    carry a factor of 14, beyond their bounds. Once the candidate is in the model the replaced parameters are
+    nominal and the ratio is 1.
+    """
+    from tjff_ocp.ident.candidates import REPLACES
+    p0 = np.asarray(p0, float).copy()
+    for e, names in effects:
+        rep = [n for n in REPLACES.get(e, ()) if n in model.param_names]
+        if not rep:
+            continue
+        i = model.param_names.index(rep[0])
+        ratio = float(p0[i] / model.p_nominal[i]) if model.p_nominal[i] else 1.0
+        for n in rep:
+            p0[model.param_names.index(n)] = model.p_nominal[model.param_names.index(n)]
+        for n in names:
+            lo, hi = _bounds(n)
+            j = model.param_names.index(n)
+            p0[j] = float(np.clip(p0[j] * ratio, lo, hi))
+    return p0
 
 
 #: A base parameter of the current fit more than this factor away from its nominal value (either way,
@@ -407,6 +439,84 @@ def _shape_start(s: CandidateScore, model: VehicleModel, p: np.ndarray) -> dict[
     return out
 
 
+#: Candidates fitted jointly with the base parameters, from their nominal values, in the first round when
+#: the base fit alone is not a physical vehicle (outside the plausible ranges, degenerate thrusters, or not
+#: converged). A damaged propeller or a payload is otherwise absorbed by the base parameters first (thrust
+#: coefficient x0.1 and all damping 0, heave damping x440), and the ranking, linearized at that fit, points
+#: elsewhere; a refit warm-started there stays in its basin. These are the candidates that change the static
+#: balance of forces and moments, which the damping and thrust coefficients can only mimic by running away.
+SCREEN_JOINT = ("rotor_efficiency", "payload", "cg_height", "cg_offset")
+#: Iterations of each screening fit; the best one (lowest training cost) is then fitted to convergence.
+SCREEN_MAX_ITER = 12
+#: The base fit is first run for this many iterations; if it has not converged and its base parameters are
+#: already outside their plausible range, it stops there and the first round screens (:data:`SCREEN_JOINT`).
+BASE_STAGE_ITER = 12
+
+
+def _unscored(name: str) -> CandidateScore:
+    """A placeholder score for a screened candidate the ranking could not score (no collinearity test)."""
+    c = candidate(name)
+    z = np.zeros(len(c.params))
+    return CandidateScore(name, c.params, 0.0, 1.0, z, 0.0, 0.0, 0.0, True, 0.0, np.zeros((0, 0)))
+
+
+def _screen_joint(params: VehicleParams, names: Sequence[str], free_base: Sequence[str], model0: VehicleModel,
+                  data: Dataset, train, sigma, verbose: bool, log: list[str], state: dict):
+    """Fit each candidate of ``names`` jointly with the base parameters from nominal (at most
+    :data:`SCREEN_MAX_ITER` iterations, no covariance); the one of lowest training cost whose base
+    parameters are a physical vehicle is fitted to convergence from there.
+
+    Returns ``[(name, model, fit)]``: the converged fit of the best screened candidate (empty if none
+    converged). The loop judges it like any other refit (held-out error on every fold, plausibility).
+    """
+    tries = []
+    for n in names:
+        if deadline_passed(state):
+            state["budget_hit"] = True
+            break
+        c = candidate(n)
+        _log(log, f"identify: [2/3] round 1: base fit implausible, screening {n} jointly with the base parameters "
+                  "from nominal", verbose)
+        m, f = _refit(params, [(n, c.params)], free_base, model0.p_nominal, model0, data, train, sigma, False,
+                      f"fit[screen {n}]", nominal_base=True, covariance=False, max_iter=SCREEN_MAX_ITER)
+        bad = _base_checks(f, m, free_base)
+        ok = np.isfinite(f.cost) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
+        _log(log, f"trace:   screen {n}: training cost {f.cost:.1f} ({f.status})"
+                  + (f"; {'; '.join(bad)}" if bad else ""), verbose)
+        if ok:
+            tries.append((0 if not bad else 1, f.cost, n, m, f))
+        if ok and f.success and not bad and f.cost <= SCREEN_ENOUGH * f.n_res:
+            _log(log, f"trace:   screen {n}: converged at the noise floor with physical base parameters; the "
+                      "remaining screens are skipped", verbose)
+            m2, f2 = _converge(params, n, free_base, m, f, data, train, sigma, verbose, log)
+            return [(n, m2, f2)] if f2.success else []
+    if not tries:
+        return []
+    tries.sort(key=lambda t: (t[0], t[1]))
+    bad, _, n, m, f = tries[0]
+    if bad:
+        _log(log, "trace:   screen: no screened candidate leaves the base parameters physical", verbose)
+        return []
+    _log(log, f"trace:   screen: best {n} (training cost {f.cost:.1f}); fitted to convergence", verbose)
+    m2, f2 = _converge(params, n, free_base, m, f, data, train, sigma, verbose, log)
+    if not f2.success:
+        _log(log, f"trace: joint fit with {n} did not converge ({f2.status})", verbose)
+        return []
+    return [(n, m2, f2)]
+
+
+#: A screening fit that converges with a whitened training cost per residual at most this (and physical base
+#: parameters) ends the screening: the others cannot do better than the noise floor.
+SCREEN_ENOUGH = 1.6
+
+
+def _converge(params: VehicleParams, name: str, free_base: Sequence[str], m: VehicleModel, f: FitResult,
+              data: Dataset, train, sigma, verbose: bool, log: list[str]):
+    """The screened fit of ``name`` continued to convergence, with its covariance (the refit the loop judges)."""
+    return _refit(params, [(name, candidate(name).params)], free_base, f.p, m, data, train, sigma, verbose,
+                  f"fit[+{name}, joint]")
+
+
 def identify(data: Dataset, params: VehicleParams, options: IdentOptions = IdentOptions(),
              sigma: np.ndarray | None = None, verbose: bool = False) -> IdentResult:
     """Run the loop on one record (within ``options.time_budget`` seconds if set).
@@ -482,7 +592,7 @@ def _base_checks(fit: FitResult, model: VehicleModel, base_free: Sequence[str]) 
     deg = acceptance.degenerate(vals, nom)
     if deg:
         out.append("degenerate thrusters (" + ", ".join(f"{n} x {r:.3g} of nominal" for n, r in deg.items()) + ")")
-    return out
+    return out + acceptance.efficiency_violation(vals)
 
 
 def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma: np.ndarray | None,
@@ -529,7 +639,18 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         p_ee = model0.p_nominal.copy()
     _log(log, f"identify: [1/3] base fit ({time.time() - t0:.0f} s)", verbose)
     fit0 = fit_output_error(model0, data, options.free, p_ee, train, sig, verbose=verbose, label="fit[base]",
-                            max_iter=FIT_MAX_ITER)
+                            max_iter=BASE_STAGE_ITER if options.screen else FIT_MAX_ITER)
+    if options.screen and fit0.status == "Maximum_Iterations_Exceeded":
+        stage_bad = _base_checks(fit0, model0, options.free)
+        if stage_bad:
+            # the base parameters are running away to absorb what the model lacks: the rest of the base fit
+            # would only take them further (38 iterations, 390 s on a damaged-propeller record); the first
+            # round screens the static candidates jointly with the base parameters instead (_screen_joint)
+            _log(log, f"identify: base fit stopped after {BASE_STAGE_ITER} iterations: {'; '.join(stage_bad)}",
+                 verbose)
+        else:
+            fit0 = fit_output_error(model0, data, options.free, fit0.p, train, sig, X_init=fit0.X, verbose=verbose,
+                                    label="fit[base]", max_iter=FIT_MAX_ITER - BASE_STAGE_ITER)
     if not fit0.success:
         _log(log, f"identify: WARNING base output-error fit did not converge ({fit0.status}); a strongly "
                   f"mis-specified model is itself a symptom, the loop goes on and the report says so", verbose)
@@ -608,34 +729,9 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         # the others and was ranked last of 7 (docs/identification.md, "The loop").
         eligible.sort(key=lambda s: (True, s.heldout_gain) if s.heldout_gain > options.min_gain / 2
                       else (False, s.train_gain), reverse=True)
-        if not eligible:
-            _log(log, "trace: no candidate is significant, physical and helpful on held-out data", verbose)
-            break
-        trials = []
-        for rank_i, s in enumerate(eligible[:options.top_k]):
-            if deadline is not None and time.time() > deadline:
-                state["budget_hit"] = True
-                break
-            _log(log, f"identify: [2/3] round {rnd + 1}: refit with {s.name} ({time.time() - t0:.0f} s)", verbose)
-            # the second start only for the best-ranked candidate: over the slow suite it changed the
-            # outcome of no other refit (docs/identification.md, "Open"), and it costs one more fit
-            kw = {}
-            if s.shape:
-                cs = candidate(s.name)
-                lin = [abs(d) / cs.relevance_of(n) for n, d in zip(s.params, s.delta) if cs.relevance_of(n) > 0]
-                kw = {"min_relevance": options.min_relevance, "linear_size": max(lin, default=np.inf)}
-            refit = _refit_profiled if s.shape else _refit_two_starts
-            m_try, f_try = refit(params, effects + [(s.name, s.params + tuple(s.shape))], options.free, fit.p, model,
-                                 data, train, sig, verbose, f"fit[+{s.name}]", log, second_start=rank_i == 0,
-                                 start=_shape_start(s, model, fit.p), **kw)
-            if not f_try.success:
-                _log(log, f"trace: refit with {s.name} did not converge ({f_try.status})", verbose)
-                if rank_i == 0:
-                    # the best-ranked explanation cannot be fitted: do not fall back to a worse-ranked one
-                    failed = {"name": s.name, "round": rnd + 1, "status": f_try.status,
-                              "estimate": dict(zip(f_try.free, f_try.estimate.tolist()))}
-                    break
-                continue
+
+        def judge(s: CandidateScore, m_try: VehicleModel, f_try: FitResult):
+            """The trial of a converged refit with candidate ``s`` (None: physically negligible)."""
             tab, Xh, Rh = error_table(m_try, data, f_try.p, hold, sig, options.horizon)
             cost = float(np.sum(_heldout_mse(tab, options)))
             c = candidate(s.name)
@@ -663,9 +759,51 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                                     "estimate": dict(zip(judged, est.tolist()))})
                 _log(log, f"trace:   {s.name} is physically negligible ({rel:.2g} x its relevance scale): not accepted",
                      verbose)
+                return None
+            return (cost, s, m_try, f_try, tab, Xh, Rh, z)
+
+        trials = []
+        screened = []
+        if rnd == 0 and options.screen and (not fit0.success or _base_checks(fit0, model0, options.free)):
+            screened = _screen_joint(params, [n for n in SCREEN_JOINT if n in [r.name for r in remaining]],
+                                     options.free, model0, data, train, sig, verbose, log, state)
+            for name, m_try, f_try in screened:
+                s = next((sc for sc in scores if sc.name == name), None) or _unscored(name)
+                tr = judge(s, m_try, f_try)
+                if tr is not None:
+                    trials.append(tr)
+        if not eligible and not trials:
+            _log(log, "trace: no candidate is significant, physical and helpful on held-out data", verbose)
+            break
+        done = {name for name, _, _ in screened}
+        for rank_i, s in enumerate([e for e in eligible if e.name not in done][:options.top_k]):
+            if deadline is not None and time.time() > deadline:
+                state["budget_hit"] = True
+                break
+            _log(log, f"identify: [2/3] round {rnd + 1}: refit with {s.name} ({time.time() - t0:.0f} s)", verbose)
+            # the second start only for the best-ranked candidate: over the slow suite it changed the
+            # outcome of no other refit (docs/identification.md, "Open"), and it costs one more fit
+            kw = {}
+            if s.shape:
+                cs = candidate(s.name)
+                lin = [abs(d) / cs.relevance_of(n) for n, d in zip(s.params, s.delta) if cs.relevance_of(n) > 0]
+                kw = {"min_relevance": options.min_relevance, "linear_size": max(lin, default=np.inf)}
+            refit = _refit_profiled if s.shape else _refit_two_starts
+            m_try, f_try = refit(params, effects + [(s.name, s.params + tuple(s.shape))], options.free, fit.p, model,
+                                 data, train, sig, verbose, f"fit[+{s.name}]", log, second_start=rank_i == 0,
+                                 start=_shape_start(s, model, fit.p), **kw)
+            if not f_try.success:
+                _log(log, f"trace: refit with {s.name} did not converge ({f_try.status})", verbose)
+                if rank_i == 0:
+                    # the best-ranked explanation cannot be fitted: do not fall back to a worse-ranked one
+                    failed = {"name": s.name, "round": rnd + 1, "status": f_try.status,
+                              "estimate": dict(zip(f_try.free, f_try.estimate.tolist()))}
+                    break
                 continue
-            trials.append((cost, s, m_try, f_try, tab, Xh, Rh, z))
-        if failed is not None or not trials:
+            tr = judge(s, m_try, f_try)
+            if tr is not None:
+                trials.append(tr)
+        if (failed is not None and not screened) or not trials:
             break
         trials.sort(key=lambda t: t[0])
         folds_now = _fold_costs(R_ho, options.folds)
@@ -696,12 +834,16 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             _log(log, f"trace: {s.name} not accepted: {'; '.join(why)}", verbose)
         if chosen is None:
             break
+        if failed is not None:
+            _log(log, f"trace: the refit with {failed['name']} did not converge, but {chosen[1].name}, fitted jointly "
+                      "with the base parameters from nominal, passed every check", verbose)
+            failed = None
         cost, s, m_try, f_try, tab, Xh, Rh, z = chosen
         fc_after = _fold_costs(Rh, options.folds)
         # collinearity: other eligible candidates nearly parallel to the accepted one
         pair = None
         for o in eligible:
-            if o.name == s.name:
+            if o.name == s.name or s.S_perp.size == 0 or o.S_perp.size == 0:
                 continue
             cc = canonical_correlation(s.S_perp, o.S_perp)
             other = next((t for t in trials if t[1].name == o.name), None)
@@ -871,6 +1013,13 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
             return res
         unexplained["discovery"] = found["report"]
     final = not (state.get("budget_hit") and verdict not in ("effect_found", "no_effect_needed"))
+    not_obs = not_observable(ranking, data.sensor_set)
+    if not_obs and verdict in ("no_effect_needed", "effect_found"):
+        # the verdict rests on the measured channels: what they cannot see is neither found nor excluded
+        reasons.append(f"{'no effect is needed' if verdict == 'no_effect_needed' else 'the accepted effects suffice'} "
+                       f"to explain the measured channels ({', '.join(data.output_names)}); not observable with "
+                       "them, so neither found nor excluded: "
+                       + ", ".join(f"{o['name']} ({', '.join(o['params'])})" for o in not_obs))
     reason = "; ".join(reasons)
     pa = model.params
     p_after = params_from_vector(pa, fit.p, model.param_names)
@@ -881,4 +1030,19 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
     res = IdentResult(verdict, accepted, ranking, collinear, before, after, fit0, fit, p_after, model, unexplained,
                       sig, train, hold, log, time.time() - t0, refused)
     res.final, res.reason, res.partial, res.unscored, res.checks = final, reason, partial, state.get("unscored", []), checks
+    res.not_observable = not_obs
     return res
+
+
+def not_observable(ranking: list[list[dict]], sensor_set: str) -> list[dict]:
+    """Library effects (or their parameters) the measured channels cannot see, from the first round's
+    identifiability analysis: ``[{"name", "params", "sensor_set", "why"}]`` (a horizontal current on IMU +
+    depth data: a shift of the unmeasured initial velocity absorbs it exactly)."""
+    out = []
+    for r in (ranking[0] if ranking else []):
+        if not r.get("identifiable", True) or r.get("unidentifiable_params"):
+            prm = list(r.get("unidentifiable_params") or candidate(r["name"]).params)
+            out.append({"name": r["name"], "params": prm, "sensor_set": sensor_set,
+                        "why": "structurally unidentifiable: its output sensitivity lies in the span of the "
+                               "initial-state and free-parameter sensitivities on every 2 s window"})
+    return out
