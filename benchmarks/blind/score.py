@@ -122,9 +122,9 @@ def classify(truth_effects: tuple[str, ...], v: Verdict) -> str:
       name of its physics and nothing else accepted; or an out-of-library effect reported as
       ``unexplained_residual`` or as a discovered term with its physics' words;
     - ``honest_unexplained``: an in-library effect present, verdict ``unexplained_residual``;
-    - ``unobservable_stated``: every true effect present is one the report lists as not observable
-      with the record's sensors (``not_observable``: neither found nor excluded), verdict
-      ``no_effect_needed``;
+    - ``unobservable_stated``: every true effect present is either explained by an accepted name of its
+      physics (verdict ``effect_found``) or one the report lists as not observable with the record's
+      sensors (``not_observable``: neither found nor excluded), and at least one is of the latter kind;
     - ``missed``: an effect present, verdict ``no_effect_needed`` (a confident "nothing");
     - ``wrong_confident``: ``effect_found`` with a name that is not the truth's physics;
     - ``false_alarm``: no effect present, anything but ``no_effect_needed``;
@@ -134,10 +134,11 @@ def classify(truth_effects: tuple[str, ...], v: Verdict) -> str:
         return "failed"
     if not truth_effects:
         return "right" if v.verdict == "no_effect_needed" else "false_alarm"
+    def stated(e: str) -> bool:
+        return any(w in n for n in v.not_observable for w in ACCEPT.get(e, ()))
+
     if v.verdict == "no_effect_needed":
-        if all(any(w in n for n in v.not_observable for w in ACCEPT.get(e, ())) for e in truth_effects):
-            return "unobservable_stated"
-        return "missed"
+        return "unobservable_stated" if all(stated(e) for e in truth_effects) else "missed"
     if v.verdict == "unexplained_residual":
         if all(e in OUT_OF_LIBRARY for e in truth_effects):
             return "right"
@@ -155,4 +156,6 @@ def classify(truth_effects: tuple[str, ...], v: Verdict) -> str:
         if hit is None:
             return "wrong_confident"
         explained.add(hit)
-    return "right" if explained == set(truth_effects) else "honest_unexplained"
+    if explained == set(truth_effects):
+        return "right"
+    return "unobservable_stated" if all(stated(e) for e in set(truth_effects) - explained) else "honest_unexplained"

@@ -135,6 +135,42 @@ def test_classify():
     assert classify(("rotor_lag", "cg_shift"), Verdict(0, "effect_found", ("rotor_lag",), ("",))) == "honest_unexplained"
     assert classify(("rotor_lag",), Verdict(0, "no_effect_needed", (), ())) == "missed"
     assert classify(("rotor_lag",), Verdict(1, "none", (), ())) == "failed"
+    # an effect the sensors cannot see, stated as such with the verdict, is the honest answer; not stated, a miss
+    assert classify(("current",), Verdict(0, "no_effect_needed", (), (), ("current",))) == "unobservable_stated"
+    assert classify(("current",), Verdict(0, "no_effect_needed", (), (), ("cg_offset",))) == "missed"
+    assert classify(("current", "servo_lag"), Verdict(0, "effect_found", ("servo_lag",), ("",), ("current",))) \
+        == "unobservable_stated"
+    assert classify(("current", "servo_lag"), Verdict(0, "effect_found", ("servo_lag",), ("",), ())) \
+        == "honest_unexplained"
+    # a stated unobservable effect does not excuse a wrong name
+    assert classify(("current",), Verdict(0, "effect_found", ("payload",), ("",), ("current",))) == "wrong_confident"
+
+
+def test_blind_generator_is_independent_of_ident():
+    """The truth, its scoring and the runner import nothing of tjff_ocp.ident (nor ident/synth.py): the
+    estimator cannot pass by sharing the generator's assumptions."""
+    import ast
+    for f in sorted(_DIR.glob("*.py")):
+        tree = ast.parse(f.read_text())
+        mods = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+        mods += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+        assert not [m for m in mods if m.startswith("tjff_ocp.ident") or m.endswith("synth")], f.name
+
+
+def test_blind_draws_cover_effects_excitations_and_sensor_sets():
+    """12 cases of seed 7 (and of another seed) draw every effect kind, the negative control, two
+    combinations, all three excitation families and both sensor sets, with randomized magnitudes."""
+    from tjff_blind.run import COMBOS, DRAWS, EXCITATIONS, SENSORS, draw_cases
+
+    for seed in (7, 11):
+        cases = draw_cases(12, seed)
+        kinds = {"+".join(e.name for e in c["effects"]) or "none" for c in cases}
+        assert kinds == set(DRAWS) | {"+".join(c) for c in COMBOS}
+        assert {c["excitation"] for c in cases} | {c["excitation_unseen"] for c in cases} == set(EXCITATIONS)
+        assert {c["sensors"] for c in cases} == set(SENSORS)
+    a = {c["id"]: c for c in draw_cases(12, 7)}
+    b = {c["id"]: c for c in draw_cases(12, 11)}
+    assert a[2]["effects"][0].values != b[2]["effects"][0].values        # magnitudes are drawn, not fixed
 
 
 @pytest.mark.slow

@@ -77,7 +77,9 @@ def test_screening_set_is_static_library_candidates():
     """The first-round screening fits candidates of the library that change the static balance (a fault
     or a mass property), never the lags or the current (which the base parameters cannot mimic)."""
     names = {c.name for c in LIBRARY}
-    assert set(pipeline.SCREEN_JOINT) <= names
-    assert {"rotor_efficiency", "payload"} <= set(pipeline.SCREEN_JOINT)
-    assert not any(candidate(n).structural for n in pipeline.SCREEN_JOINT)
-    assert "current" not in pipeline.SCREEN_JOINT
+    screened = {n for combo in pipeline.SCREEN_JOINT for n in combo}
+    assert screened <= names
+    assert ("rotor_efficiency",) in pipeline.SCREEN_JOINT
+    assert ("payload", "cg_height") in pipeline.SCREEN_JOINT       # a payload is a mass and a lower CG
+    assert not any(candidate(n).structural for n in screened)
+    assert "current" not in screened

@@ -445,7 +445,9 @@ def _shape_start(s: CandidateScore, model: VehicleModel, p: np.ndarray) -> dict[
 #: coefficient x0.1 and all damping 0, heave damping x440), and the ranking, linearized at that fit, points
 #: elsewhere; a refit warm-started there stays in its basin. These are the candidates that change the static
 #: balance of forces and moments, which the damping and thrust coefficients can only mimic by running away.
-SCREEN_JOINT = ("rotor_efficiency", "payload", "cg_height", "cg_offset")
+#: A payload is a mass *and* a lower CG: it is screened as ``payload`` + ``cg_height`` together (a member
+#: that the joint fit leaves negligible or insignificant is dropped and the rest refitted).
+SCREEN_JOINT: tuple[tuple[str, ...], ...] = (("rotor_efficiency",), ("payload", "cg_height"), ("cg_offset",))
 #: Iterations of each screening fit; the best one (lowest training cost) is then fitted to convergence.
 SCREEN_MAX_ITER = 12
 #: The base fit is first run for this many iterations; if it has not converged and its base parameters are
@@ -460,49 +462,73 @@ def _unscored(name: str) -> CandidateScore:
     return CandidateScore(name, c.params, 0.0, 1.0, z, 0.0, 0.0, 0.0, True, 0.0, np.zeros((0, 0)))
 
 
-def _screen_joint(params: VehicleParams, names: Sequence[str], free_base: Sequence[str], model0: VehicleModel,
-                  data: Dataset, train, sigma, verbose: bool, log: list[str], state: dict):
-    """Fit each candidate of ``names`` jointly with the base parameters from nominal (at most
+def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free_base: Sequence[str],
+                  model0: VehicleModel, data: Dataset, train, sigma, verbose: bool, log: list[str], state: dict):
+    """Fit each candidate set of ``combos`` jointly with the base parameters from nominal (at most
     :data:`SCREEN_MAX_ITER` iterations, no covariance); the one of lowest training cost whose base
-    parameters are a physical vehicle is fitted to convergence from there.
+    parameters are a physical vehicle is fitted to convergence from there (:func:`_converge`).
 
-    Returns ``[(name, model, fit)]``: the converged fit of the best screened candidate (empty if none
+    Returns ``[(names, model, fit)]``: the converged fit of the best screened set (empty if none
     converged). The loop judges it like any other refit (held-out error on every fold, plausibility).
     """
     tries = []
-    for n in names:
+    for names in combos:
         if deadline_passed(state):
             state["budget_hit"] = True
             break
-        c = candidate(n)
-        _log(log, f"identify: [2/3] round 1: base fit implausible, screening {n} jointly with the base parameters "
-                  "from nominal", verbose)
-        m, f = _refit(params, [(n, c.params)], free_base, model0.p_nominal, model0, data, train, sigma, False,
-                      f"fit[screen {n}]", nominal_base=True, covariance=False, max_iter=SCREEN_MAX_ITER)
+        label = " + ".join(names)
+        _log(log, f"identify: [2/3] round 1: base fit implausible, screening {label} jointly with the base "
+                  "parameters from nominal", verbose)
+        m, f = _refit(params, [(n, candidate(n).params) for n in names], free_base, model0.p_nominal, model0, data,
+                      train, sigma, False, f"fit[screen {label}]", nominal_base=True, covariance=False,
+                      max_iter=SCREEN_MAX_ITER)
         bad = _base_checks(f, m, free_base)
         ok = np.isfinite(f.cost) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
-        _log(log, f"trace:   screen {n}: training cost {f.cost:.1f} ({f.status})"
+        _log(log, f"trace:   screen {label}: training cost {f.cost:.1f} ({f.status})"
                   + (f"; {'; '.join(bad)}" if bad else ""), verbose)
         if ok:
-            tries.append((0 if not bad else 1, f.cost, n, m, f))
+            tries.append((0 if not bad else 1, f.cost, names, m, f))
         if ok and f.success and not bad and f.cost <= SCREEN_ENOUGH * f.n_res:
-            _log(log, f"trace:   screen {n}: converged at the noise floor with physical base parameters; the "
+            _log(log, f"trace:   screen {label}: converged at the noise floor with physical base parameters; the "
                       "remaining screens are skipped", verbose)
-            m2, f2 = _converge(params, n, free_base, m, f, data, train, sigma, verbose, log)
-            return [(n, m2, f2)] if f2.success else []
+            tries = tries[-1:]
+            break
     if not tries:
         return []
     tries.sort(key=lambda t: (t[0], t[1]))
-    bad, _, n, m, f = tries[0]
+    bad, _, names, m, f = tries[0]
     if bad:
         _log(log, "trace:   screen: no screened candidate leaves the base parameters physical", verbose)
         return []
-    _log(log, f"trace:   screen: best {n} (training cost {f.cost:.1f}); fitted to convergence", verbose)
-    m2, f2 = _converge(params, n, free_base, m, f, data, train, sigma, verbose, log)
+    _log(log, f"trace:   screen: best {' + '.join(names)} (training cost {f.cost:.1f}); fitted to convergence", verbose)
+    m2, f2 = _converge(params, names, free_base, m, f, data, train, sigma, verbose)
+    if f2.success and len(names) > 1:
+        keep = tuple(n for n in names if _member_matters(n, m2, f2))
+        if keep and keep != names:
+            _log(log, f"trace:   screen: {', '.join(n for n in names if n not in keep)} negligible or not significant "
+                      f"in the joint fit; refitted with {' + '.join(keep)}", verbose)
+            names = keep
+            m2, f2 = _converge(params, names, free_base, m2, f2, data, train, sigma, verbose)
     if not f2.success:
-        _log(log, f"trace: joint fit with {n} did not converge ({f2.status})", verbose)
+        _log(log, f"trace: joint fit with {' + '.join(names)} did not converge ({f2.status})", verbose)
         return []
-    return [(n, m2, f2)]
+    return [(names, m2, f2)]
+
+
+def _member_matters(name: str, model: VehicleModel, fit: FitResult) -> bool:
+    """A candidate's parameters in ``fit`` move from their null value by at least its relevance scale and
+    3 standard errors (the tests a single candidate's refit passes, ``judge`` in the loop)."""
+    c = candidate(name)
+    for n in c.params:
+        if n not in fit.free:
+            continue
+        k = fit.free.index(n)
+        null = 0.0 if c.structural else float(model.p_nominal[model.param_names.index(n)])
+        d = abs(float(fit.estimate[k]) - null)
+        se = max(float(fit.se_gn[k]), float(fit.se_hac[k]), 1e-300)
+        if d >= c.relevance_of(n) and d / se > 3.0:
+            return True
+    return False
 
 
 #: A screening fit that converges with a whitened training cost per residual at most this (and physical base
@@ -510,11 +536,11 @@ def _screen_joint(params: VehicleParams, names: Sequence[str], free_base: Sequen
 SCREEN_ENOUGH = 1.6
 
 
-def _converge(params: VehicleParams, name: str, free_base: Sequence[str], m: VehicleModel, f: FitResult,
-              data: Dataset, train, sigma, verbose: bool, log: list[str]):
-    """The screened fit of ``name`` continued to convergence, with its covariance (the refit the loop judges)."""
-    return _refit(params, [(name, candidate(name).params)], free_base, f.p, m, data, train, sigma, verbose,
-                  f"fit[+{name}, joint]")
+def _converge(params: VehicleParams, names: Sequence[str], free_base: Sequence[str], m: VehicleModel, f: FitResult,
+              data: Dataset, train, sigma, verbose: bool):
+    """The screened fit of ``names`` continued to convergence, with its covariance (the refit the loop judges)."""
+    return _refit(params, [(n, candidate(n).params) for n in names], free_base, f.p, m, data, train, sigma, verbose,
+                  f"fit[+{' + '.join(names)}, joint]")
 
 
 def identify(data: Dataset, params: VehicleParams, options: IdentOptions = IdentOptions(),
@@ -764,19 +790,29 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
 
         trials = []
         screened = []
+        combo: dict[int, tuple[str, ...]] = {}       # the candidates of a screened trial (a payload: two)
         if rnd == 0 and options.screen and (not fit0.success or _base_checks(fit0, model0, options.free)):
-            screened = _screen_joint(params, [n for n in SCREEN_JOINT if n in [r.name for r in remaining]],
+            left = [r.name for r in remaining]
+            screened = _screen_joint(params, [c for c in SCREEN_JOINT if all(n in left for n in c)],
                                      options.free, model0, data, train, sig, verbose, log, state)
-            for name, m_try, f_try in screened:
-                s = next((sc for sc in scores if sc.name == name), None) or _unscored(name)
+            for names, m_try, f_try in screened:
+                s = next((sc for sc in scores if sc.name == names[0]), None) or _unscored(names[0])
                 tr = judge(s, m_try, f_try)
                 if tr is not None:
                     trials.append(tr)
+                    combo[id(tr)] = names
         if not eligible and not trials:
             _log(log, "trace: no candidate is significant, physical and helpful on held-out data", verbose)
             break
-        done = {name for name, _, _ in screened}
-        for rank_i, s in enumerate([e for e in eligible if e.name not in done][:options.top_k]):
+        done = {n for names, _, _ in screened for n in names}
+        to_refit = [e for e in eligible if e.name not in done][:options.top_k]
+        if any(bool(np.all(_heldout_mse(tr[4], options) <= options.unexplained_mse)) for tr in trials):
+            # a screened candidate already brings every held-out channel to the noise floor: the ranking's
+            # candidates (linearized at the implausible base fit) are not refitted this round
+            _log(log, "trace: a screened candidate reaches the held-out noise floor; the ranked refits are skipped",
+                 verbose)
+            to_refit = []
+        for rank_i, s in enumerate(to_refit):
             if deadline is not None and time.time() > deadline:
                 state["budget_hit"] = True
                 break
@@ -869,26 +905,37 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                 collinear.append(pair)
                 _log(log, "trace: collinear pair " + " ~ ".join(pair["candidates"]) + f" (corr {cc:.3f})", verbose)
                 break
-        c = candidate(s.name)
-        effects.append((s.name, tuple(n for n in f_try.free if n not in fit.free)))
-        entry = {"name": s.name, "title": c.title, "equation": c.equation, "round": rnd + 1,
-                 "unidentifiable_params": list(s.unidentifiable),
-                 "heldout_cost_before": ho_cost, "heldout_cost_after": cost,
-                 "fold_costs_before": folds_now.tolist(), "fold_costs_after": fc_after.tolist(),
-                 "fold_gain_spread": [float(np.min(1 - fc_after / folds_now)), float(np.max(1 - fc_after / folds_now))],
-                 "ambiguous_with": pair["candidates"][1] if pair else None,
-                 "attribution": "ambiguous" if pair else "unique",
-                 "identified_combination": pair["identified_combination"] if pair else "", "parameters": []}
-        for n in (n for n in f_try.free if n not in fit.free):
-            k = f_try.free.index(n)
-            se = max(f_try.se_gn[k], f_try.se_hac[k])
-            entry["parameters"].append({"name": n, "unit": m_try.param_units[m_try.param_names.index(n)],
-                                        "estimate": float(f_try.estimate[k]), "se_gauss_newton": float(f_try.se_gn[k]),
-                                        "se_hac": float(f_try.se_hac[k]), "ci95": [float(f_try.ci_low[k]), float(f_try.ci_high[k])]})
-        accepted.append(entry)
-        _log(log, f"trace: accepted {s.name} ({c.title})", verbose)
+        names = combo.get(id(chosen), (s.name,))
+        new_params = [n for n in f_try.free if n not in fit.free]
+        for name in names:
+            c = candidate(name)
+            # a screened set's members each get their own parameters (the first also any table nodes)
+            mine = [n for n in new_params if n in c.params or (name == names[0] and
+                                                               not any(n in candidate(o).params for o in names))]
+            effects.append((name, tuple(mine)))
+            entry = {"name": name, "title": c.title, "equation": c.equation, "round": rnd + 1,
+                     "unidentifiable_params": list(s.unidentifiable) if name == s.name else [],
+                     "heldout_cost_before": ho_cost, "heldout_cost_after": cost,
+                     "fold_costs_before": folds_now.tolist(), "fold_costs_after": fc_after.tolist(),
+                     "fold_gain_spread": [float(np.min(1 - fc_after / folds_now)), float(np.max(1 - fc_after / folds_now))],
+                     "ambiguous_with": pair["candidates"][1] if pair else None,
+                     "attribution": "ambiguous" if pair else "unique",
+                     "identified_combination": pair["identified_combination"] if pair else "", "parameters": []}
+            if len(names) > 1:
+                entry["fitted_jointly_with"] = [o for o in names if o != name]
+            if id(chosen) in combo:
+                entry["screened"] = ("fitted jointly with the base parameters from nominal: the base fit alone was "
+                                     "not a physical vehicle")
+            for n in mine:
+                k = f_try.free.index(n)
+                entry["parameters"].append({"name": n, "unit": m_try.param_units[m_try.param_names.index(n)],
+                                            "estimate": float(f_try.estimate[k]), "se_gauss_newton": float(f_try.se_gn[k]),
+                                            "se_hac": float(f_try.se_hac[k]),
+                                            "ci95": [float(f_try.ci_low[k]), float(f_try.ci_high[k])]})
+            accepted.append(entry)
+            _log(log, f"trace: accepted {name} ({c.title})", verbose)
         model, fit, table, X_ho, R_ho, ho_cost = m_try, f_try, tab, Xh, Rh, cost
-        drop = {s.name}
+        drop = set(names)
         if pair:
             drop.add(pair["candidates"][1])
         remaining = [r for r in remaining if r.name not in drop and not (r.structural and r.structural in
