@@ -96,23 +96,35 @@ def case_records(case: dict, out: Path, duration: float, rate: float, reuse: boo
     return d, rec, unseen
 
 
-def run_case(case: dict, out: Path, duration: float, rate: float, timeout: float, extra_args: list[str],
-             reuse: bool = False) -> dict:
-    """Make the two records of one case (or, with ``reuse``, load them from an earlier run of the same
-    case in ``out``), run identify, classify, score the held-out error."""
-    d, rec, unseen = case_records(case, out, duration, rate, reuse)
-    rec.write_csv(d / "train.csv")
-    t0 = time.time()
+def _run_identify(d: Path, timeout: float, extra_args: list[str]) -> tuple[int, str]:
+    """``tjff-ocp identify`` on the case's ``train.csv`` through the command line: (exit code, last
+    stderr line); its stderr goes to ``identify.log``."""
     env = {**os.environ, "MPLBACKEND": "Agg"}
     try:
         proc = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", "identify", str(d / "train.csv"), "--out",
                                str(d / "ident"), "--force", *extra_args], capture_output=True, text=True, timeout=timeout, env=env)
-        code, err_tail = proc.returncode, (proc.stderr.strip().splitlines() or [""])[-1]
         (d / "identify.log").write_text(proc.stderr)
+        return proc.returncode, (proc.stderr.strip().splitlines() or [""])[-1]
     except subprocess.TimeoutExpired:
-        code, err_tail = -9, f"timeout after {timeout:.0f} s"
-    wall = time.time() - t0
+        return -9, f"timeout after {timeout:.0f} s"
+
+
+def run_case(case: dict, out: Path, duration: float, rate: float, timeout: float, extra_args: list[str],
+             reuse: bool = False, keep_ident: bool = False) -> dict:
+    """Make the two records of one case (or, with ``reuse``, load them from an earlier run of the same
+    case in ``out``), run identify (or, with ``keep_ident``, score the run already there), classify,
+    score the held-out error."""
+    d, rec, unseen = case_records(case, out, duration, rate, reuse)
+    rec.write_csv(d / "train.csv")
     rep_path = d / "ident" / "report.json"
+    t0 = time.time()
+    if keep_ident and rep_path.exists():
+        rep = json.loads(rep_path.read_text())
+        code = 1 if rep.get("verdict") == "fit_failed" else (0 if rep.get("final", True) else 3)
+        err_tail, wall = "identify run kept from an earlier call", float(rep.get("wall_time_s", float("nan")))
+    else:
+        code, err_tail = _run_identify(d, timeout, extra_args)
+        wall = time.time() - t0
     verdict, names, descs, unobs = "none", (), (), ()
     if rep_path.exists():
         rep = json.loads(rep_path.read_text())
@@ -203,6 +215,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ids", default="", help="comma-separated case ids to keep (e.g. 2,3; ids as drawn for --cases)")
     ap.add_argument("--reuse-records", action="store_true",
                     help="reuse the truth records of an earlier run of the same case in --out (records.pkl)")
+    ap.add_argument("--keep-ident", action="store_true",
+                    help="score an identify run already in --out for the case instead of running it again")
     ap.add_argument("--out", required=True)
     ap.add_argument("identify_args", nargs="*", help="extra arguments passed to identify (after --)")
     a = ap.parse_args(argv)
@@ -219,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
     for c in cases:
         print(f"[{len(rows) + 1}/{len(cases)}] case {c['id']}: {_describe(c['effects'])}, {c['excitation']}, "
               f"{c['sensors']}", file=sys.stderr, flush=True)
-        row = run_case(c, out, a.duration, a.rate, a.timeout, a.identify_args, reuse=a.reuse_records)
+        row = run_case(c, out, a.duration, a.rate, a.timeout, a.identify_args, reuse=a.reuse_records, keep_ident=a.keep_ident)
         rows.append(row)
         print(f"    -> {row['verdict']} [{row['accepted']}] = {row['class']}, ratio {row['error_ratio']:.2f}, "
               f"{row['identify_wall_s']} s", file=sys.stderr, flush=True)

@@ -455,6 +455,14 @@ SCREEN_MAX_ITER = 12
 BASE_STAGE_ITER = 12
 
 
+def _at_floor(tab: ErrorTable, options: IdentOptions) -> bool:
+    """Every held-out channel at the noise floor, by the verdict's rule (free-run whitened MSE or k-step)."""
+    mse, kf = tab.whitened_mse_free, tab.rmse_k / tab.noise
+    free_ok = options.acceptance == "free_run"
+    return all((free_ok and np.isfinite(m) and m <= options.unexplained_mse) or (np.isfinite(k) and k <= options.kstep_floor)
+               for m, k in zip(mse, kf))
+
+
 def _unscored(name: str) -> CandidateScore:
     """A placeholder score for a screened candidate the ranking could not score (no collinearity test)."""
     c = candidate(name)
@@ -798,6 +806,18 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             for names, m_try, f_try in screened:
                 s = next((sc for sc in scores if sc.name == names[0]), None) or _unscored(names[0])
                 tr = judge(s, m_try, f_try)
+                if tr is not None and not _at_floor(tr[4], options):
+                    # found outside the ranking, a screened set must explain the whole residual: a partial fit of
+                    # a static term is what an out-of-library force (a tether) also gets from it
+                    _log(log, f"trace: screened {' + '.join(names)} not taken: it leaves the held-out residual above "
+                              "the noise floor", verbose)
+                    state["partial"].append({"name": " + ".join(names), "round": 1,
+                                             "label": "best partial explanation (not accepted)",
+                                             "heldout_cost": tr[0], "heldout_cost_before": ho_cost,
+                                             "estimate": dict(zip(f_try.free, f_try.estimate.tolist())),
+                                             "why_not_accepted": "screened jointly with the base parameters, but the "
+                                                                 "held-out residual stays above the noise floor"})
+                    tr = None
                 if tr is not None:
                     trials.append(tr)
                     combo[id(tr)] = names
@@ -806,7 +826,7 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             break
         done = {n for names, _, _ in screened for n in names}
         to_refit = [e for e in eligible if e.name not in done][:options.top_k]
-        if any(bool(np.all(_heldout_mse(tr[4], options) <= options.unexplained_mse)) for tr in trials):
+        if trials:
             # a screened candidate already brings every held-out channel to the noise floor: the ranking's
             # candidates (linearized at the implausible base fit) are not refitted this round
             _log(log, "trace: a screened candidate reaches the held-out noise floor; the ranked refits are skipped",
