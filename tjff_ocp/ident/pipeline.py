@@ -764,8 +764,10 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         eligible.sort(key=lambda s: (True, s.heldout_gain) if s.heldout_gain > options.min_gain / 2
                       else (False, s.train_gain), reverse=True)
 
-        def judge(s: CandidateScore, m_try: VehicleModel, f_try: FitResult):
-            """The trial of a converged refit with candidate ``s`` (None: physically negligible)."""
+        def judge(s: CandidateScore, m_try: VehicleModel, f_try: FitResult, names: tuple[str, ...] = ()):
+            """The trial of a converged refit with candidate ``s`` (and the other candidates ``names`` of a
+            screened set) (None: physically negligible)."""
+            owner = {n: candidate(o) for o in names for n in candidate(o).params}
             tab, Xh, Rh = error_table(m_try, data, f_try.p, hold, sig, options.horizon)
             cost = float(np.sum(_heldout_mse(tab, options)))
             c = candidate(s.name)
@@ -777,7 +779,7 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             null = np.array([0.0 if c.structural else float(model.p_nominal[model.param_names.index(n)])
                              if n in model.param_names else 0.0 for n in judged])
             z = float(np.max(np.abs(est - null) / np.maximum(se, 1e-300)))
-            scale = np.array([c.relevance_of(n) for n in judged])
+            scale = np.array([owner.get(n, c).relevance_of(n) for n in judged])
             rel = float(np.max(np.abs(est - null) / scale)) if np.all(scale > 0) else np.inf
             _log(log, f"trace:   refit +{s.name}: held-out cost {cost:.2f} (current {ho_cost:.2f}), max |z| {z:.1f}, "
                       f"size {rel:.2g} x its relevance scale", verbose)
@@ -805,7 +807,7 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                                      options.free, model0, data, train, sig, verbose, log, state)
             for names, m_try, f_try in screened:
                 s = next((sc for sc in scores if sc.name == names[0]), None) or _unscored(names[0])
-                tr = judge(s, m_try, f_try)
+                tr = judge(s, m_try, f_try, names)
                 if tr is not None and not _at_floor(tr[4], options):
                     # found outside the ranking, a screened set must explain the whole residual: a partial fit of
                     # a static term is what an out-of-library force (a tether) also gets from it
