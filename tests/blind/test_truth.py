@@ -185,3 +185,18 @@ def test_blind_cases_get_no_confident_wrong_verdict(tmp_path):
         row = run_case(cases[kind], tmp_path, 30.0, 100.0, 900.0, [])
         assert row["class"] == "right", row
         assert row["class"] not in ("wrong_confident", "missed", "false_alarm")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["damaged_prop", "payload"])
+def test_blind_static_faults_are_named(tmp_path, kind):
+    """The blind evaluation's damaged propeller (IMU + depth) and payload below the CG (full state), 60 s
+    at 100 Hz from the independent truth (seed 7): the base fit alone runs away (thrust at its bound, or
+    heave damping x30), the first round's joint screening names the fault, and the augmented vehicle file
+    predicts the unseen record at least 2 x better than the nominal one."""
+    from tjff_blind.run import draw_cases, run_case
+
+    case = next(c for c in draw_cases(12, 7) if "+".join(e.name for e in c["effects"]) == kind)
+    row = run_case(case, tmp_path, 60.0, 100.0, 3000.0, [])
+    assert row["class"] == "right", row
+    assert row["error_ratio"] >= 2.0, row

@@ -800,7 +800,7 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
 
         trials = []
         screened = []
-        combo: dict[int, tuple[str, ...]] = {}       # the candidates of a screened trial (a payload: two)
+        screened_sets: dict[int, tuple[str, ...]] = {}     # the candidates of a screened trial (a payload: two)
         if rnd == 0 and options.screen and (not fit0.success or _base_checks(fit0, model0, options.free)):
             left = [r.name for r in remaining]
             screened = _screen_joint(params, [c for c in SCREEN_JOINT if all(n in left for n in c)],
@@ -822,7 +822,7 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                     tr = None
                 if tr is not None:
                     trials.append(tr)
-                    combo[id(tr)] = names
+                    screened_sets[id(tr)] = names
         if not eligible and not trials:
             _log(log, "trace: no candidate is significant, physical and helpful on held-out data", verbose)
             break
@@ -913,7 +913,10 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                 and bool(np.all(_heldout_mse(other[4], options) <= options.unexplained_mse))
             _log(log, f"trace:   {s.name} vs {o.name}: canonical correlation {cc:.3f}"
                       + (f", held-out cost {other[0]:.2f} vs {cost:.2f}" if other else ""), verbose)
-            if cc > options.collinear_threshold and (close or both_adequate or o.heldout_gain > 0.7 * s.heldout_gain):
+            # (the linearized gains compare only when positive, and not for a screened trial: they come from the
+            # linearization at the implausible base fit)
+            lin_close = s.heldout_gain > 0 and o.heldout_gain > 0.7 * s.heldout_gain and id(chosen) not in screened_sets
+            if cc > options.collinear_threshold and (close or both_adequate or lin_close):
                 combo = ""
                 if s.S_perp.shape[1] == 1 and o.S_perp.shape[1] == 1:
                     a = float(np.linalg.lstsq(s.S_perp, o.S_perp, rcond=None)[0][0, 0])
@@ -927,7 +930,7 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                 collinear.append(pair)
                 _log(log, "trace: collinear pair " + " ~ ".join(pair["candidates"]) + f" (corr {cc:.3f})", verbose)
                 break
-        names = combo.get(id(chosen), (s.name,))
+        names = screened_sets.get(id(chosen), (s.name,))
         new_params = [n for n in f_try.free if n not in fit.free]
         for name in names:
             c = candidate(name)
@@ -945,7 +948,7 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                      "identified_combination": pair["identified_combination"] if pair else "", "parameters": []}
             if len(names) > 1:
                 entry["fitted_jointly_with"] = [o for o in names if o != name]
-            if id(chosen) in combo:
+            if id(chosen) in screened_sets:
                 entry["screened"] = ("fitted jointly with the base parameters from nominal: the base fit alone was "
                                      "not a physical vehicle")
             for n in mine:
