@@ -28,7 +28,7 @@ from tjff_ocp.model import VehicleModel, build_model, params_from_vector
 from tjff_ocp.params import VehicleParams
 
 __all__ = ["IdentOptions", "IdentResult", "identify", "split_segments", "DEFAULT_FREE", "VERDICTS", "FAILED",
-           "fold_spread_se"]
+           "fold_spread_se", "not_observable", "replaced_start", "SCREEN_JOINT"]
 
 #: The verdicts. ``fit_failed`` is the failure verdict: a fit diverged or a reported number is not
 #: finite, so nothing can be concluded (the command exits 1).
@@ -70,6 +70,9 @@ class IdentOptions:
         so far (``IdentResult.final`` False if the loop had not finished; None: no budget)
     fold_intervals : the 95 % intervals of an ``effect_found`` verdict are widened to the spread
         across two training folds where that is larger (:func:`fold_spread_se`)
+    screen : when the base fit alone is not a physical vehicle, also fit the candidates of
+        :data:`SCREEN_JOINT` jointly with the base parameters from their nominal values in the first
+        round (:func:`_screen_joint`)
     white_test : the final held-out residual must also be white by
         :func:`tjff_ocp.ident.acceptance.whiteness` for ``no_effect_needed`` / ``effect_found``
     """
@@ -96,6 +99,7 @@ class IdentOptions:
     time_budget: float | None = None
     white_test: bool = True
     fold_intervals: bool = True
+    screen: bool = True
 
 
 def _heldout_mse(tab: ErrorTable, options: IdentOptions) -> np.ndarray:
@@ -141,6 +145,7 @@ class IdentResult:
     partial: list[dict] = field(default_factory=list)
     unscored: list[dict] = field(default_factory=list)
     checks: dict = field(default_factory=dict)
+    not_observable: list[dict] = field(default_factory=list)
 
     @property
     def failed(self) -> bool:
@@ -151,7 +156,7 @@ class IdentResult:
         """JSON-ready report."""
         return {"verdict": self.verdict, "final": self.final, "reason": self.reason,
                 "best_partial_explanation_not_accepted": self.partial, "unscored_candidates": self.unscored,
-                "checks": self.checks, "accepted_effects": self.accepted,
+                "checks": self.checks, "not_observable": self.not_observable, "accepted_effects": self.accepted,
                 "ranked_candidates": self.ranking, "collinear_pairs": self.collinear,
                 "refused_candidates": self.refused,
                 "unexplained": self.unexplained,
@@ -246,11 +251,38 @@ def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]]
             if c.structural and not (prev_model is not None and n in prev_model.param_names
                                      and getattr(prev_model.params, f"{c.structural}_lag") is not None):
                 p0[model.param_names.index(n)] = c.start[k]
+    p0 = replaced_start(model, p0, effects)
     for n, v in (start or {}).items():
         p0[model.param_names.index(n)] = v
     fit = fit_output_error(model, data, free, p0, train, sigma, verbose=verbose, label=label, covariance=covariance,
                            max_iter=FIT_MAX_ITER if max_iter is None else max_iter)
     return model, fit
+
+
+def replaced_start(model: VehicleModel, p0: np.ndarray, effects: Sequence[tuple[str, tuple[str, ...]]]) -> np.ndarray:
+    """The start ``p0`` with the base parameters a candidate replaces (:data:`candidates.REPLACES`) at their
+    nominal values and the candidate's factors scaled by the ratio the current start had to nominal.
+
+    The same model as ``p0`` (T_i = Kt eta_i ...), but a degenerate current value (Kt_water x 0.07 on a
+    damaged-propeller record) is not frozen into the augmented model, where the efficiencies would have to
+    carry a factor of 14, beyond their bounds. Once the candidate is in the model the replaced parameters are
+    nominal and the ratio is 1.
+    """
+    from tjff_ocp.ident.candidates import REPLACES
+    p0 = np.asarray(p0, float).copy()
+    for e, names in effects:
+        rep = [n for n in REPLACES.get(e, ()) if n in model.param_names]
+        if not rep:
+            continue
+        i = model.param_names.index(rep[0])
+        ratio = float(p0[i] / model.p_nominal[i]) if model.p_nominal[i] else 1.0
+        for n in rep:
+            p0[model.param_names.index(n)] = model.p_nominal[model.param_names.index(n)]
+        for n in names:
+            lo, hi = _bounds(n)
+            j = model.param_names.index(n)
+            p0[j] = float(np.clip(p0[j] * ratio, lo, hi))
+    return p0
 
 
 #: A base parameter of the current fit more than this factor away from its nominal value (either way,
@@ -407,6 +439,118 @@ def _shape_start(s: CandidateScore, model: VehicleModel, p: np.ndarray) -> dict[
     return out
 
 
+#: Candidates fitted jointly with the base parameters, from their nominal values, in the first round when
+#: the base fit alone is not a physical vehicle (outside the plausible ranges, degenerate thrusters, or not
+#: converged). A damaged propeller or a payload is otherwise absorbed by the base parameters first (thrust
+#: coefficient x0.1 and all damping 0, heave damping x440), and the ranking, linearized at that fit, points
+#: elsewhere; a refit warm-started there stays in its basin. These are the candidates that change the static
+#: balance of forces and moments, which the damping and thrust coefficients can only mimic by running away.
+#: A payload is a mass *and* a lower CG: it is screened as ``payload`` + ``cg_height`` together (a member
+#: that the joint fit leaves negligible or insignificant is dropped and the rest refitted).
+SCREEN_JOINT: tuple[tuple[str, ...], ...] = (("rotor_efficiency",), ("payload", "cg_height"), ("cg_offset",))
+#: Iterations of each screening fit; the best one (lowest training cost) is then fitted to convergence.
+SCREEN_MAX_ITER = 12
+#: The base fit is first run for this many iterations; if it has not converged and its base parameters are
+#: already outside their plausible range, it stops there and the first round screens (:data:`SCREEN_JOINT`).
+BASE_STAGE_ITER = 12
+
+
+def _at_floor(tab: ErrorTable, options: IdentOptions) -> bool:
+    """Every held-out channel at the noise floor, by the verdict's rule (free-run whitened MSE or k-step)."""
+    mse, kf = tab.whitened_mse_free, tab.rmse_k / tab.noise
+    free_ok = options.acceptance == "free_run"
+    return all((free_ok and np.isfinite(m) and m <= options.unexplained_mse) or (np.isfinite(k) and k <= options.kstep_floor)
+               for m, k in zip(mse, kf))
+
+
+def _unscored(name: str) -> CandidateScore:
+    """A placeholder score for a screened candidate the ranking could not score (no collinearity test)."""
+    c = candidate(name)
+    z = np.zeros(len(c.params))
+    return CandidateScore(name, c.params, 0.0, 1.0, z, 0.0, 0.0, 0.0, True, 0.0, np.zeros((0, 0)))
+
+
+def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free_base: Sequence[str],
+                  model0: VehicleModel, data: Dataset, train, sigma, verbose: bool, log: list[str], state: dict):
+    """Fit each candidate set of ``combos`` jointly with the base parameters from nominal (at most
+    :data:`SCREEN_MAX_ITER` iterations, no covariance); the one of lowest training cost whose base
+    parameters are a physical vehicle is fitted to convergence from there (:func:`_converge`).
+
+    Returns ``[(names, model, fit)]``: the converged fit of the best screened set (empty if none
+    converged). The loop judges it like any other refit (held-out error on every fold, plausibility).
+    """
+    tries = []
+    for names in combos:
+        if deadline_passed(state):
+            state["budget_hit"] = True
+            break
+        label = " + ".join(names)
+        _log(log, f"identify: [2/3] round 1: base fit implausible, screening {label} jointly with the base "
+                  "parameters from nominal", verbose)
+        m, f = _refit(params, [(n, candidate(n).params) for n in names], free_base, model0.p_nominal, model0, data,
+                      train, sigma, False, f"fit[screen {label}]", nominal_base=True, covariance=False,
+                      max_iter=SCREEN_MAX_ITER)
+        bad = _base_checks(f, m, free_base)
+        ok = np.isfinite(f.cost) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
+        _log(log, f"trace:   screen {label}: training cost {f.cost:.1f} ({f.status})"
+                  + (f"; {'; '.join(bad)}" if bad else ""), verbose)
+        if ok:
+            tries.append((0 if not bad else 1, f.cost, names, m, f))
+        if ok and f.success and not bad and f.cost <= SCREEN_ENOUGH * f.n_res:
+            _log(log, f"trace:   screen {label}: converged at the noise floor with physical base parameters; the "
+                      "remaining screens are skipped", verbose)
+            tries = tries[-1:]
+            break
+    if not tries:
+        return []
+    tries.sort(key=lambda t: (t[0], t[1]))
+    bad, _, names, m, f = tries[0]
+    if bad:
+        _log(log, "trace:   screen: no screened candidate leaves the base parameters physical", verbose)
+        return []
+    _log(log, f"trace:   screen: best {' + '.join(names)} (training cost {f.cost:.1f}); fitted to convergence", verbose)
+    m2, f2 = _converge(params, names, free_base, m, f, data, train, sigma, verbose)
+    if f2.success and len(names) > 1:
+        keep = tuple(n for n in names if _member_matters(n, m2, f2))
+        if keep and keep != names:
+            _log(log, f"trace:   screen: {', '.join(n for n in names if n not in keep)} negligible or not significant "
+                      f"in the joint fit; refitted with {' + '.join(keep)}", verbose)
+            names = keep
+            m2, f2 = _converge(params, names, free_base, m2, f2, data, train, sigma, verbose)
+    if not f2.success:
+        _log(log, f"trace: joint fit with {' + '.join(names)} did not converge ({f2.status})", verbose)
+        return []
+    return [(names, m2, f2)]
+
+
+def _member_matters(name: str, model: VehicleModel, fit: FitResult) -> bool:
+    """A candidate's parameters in ``fit`` move from their null value by at least its relevance scale and
+    3 standard errors (the tests a single candidate's refit passes, ``judge`` in the loop)."""
+    c = candidate(name)
+    for n in c.params:
+        if n not in fit.free:
+            continue
+        k = fit.free.index(n)
+        null = 0.0 if c.structural else float(model.p_nominal[model.param_names.index(n)])
+        d = abs(float(fit.estimate[k]) - null)
+        se = max(float(fit.se_gn[k]), float(fit.se_hac[k]), 1e-300)
+        if d >= c.relevance_of(n) and d / se > 3.0:
+            return True
+    return False
+
+
+#: A screening fit that converges with a whitened training cost per residual at most this (and physical base
+#: parameters) ends the screening: the others cannot do better than the noise floor.
+SCREEN_ENOUGH = 1.6
+
+
+def _converge(params: VehicleParams, names: Sequence[str], free_base: Sequence[str], m: VehicleModel, f: FitResult,
+              data: Dataset, train, sigma, verbose: bool):
+    """The screened fit of ``names`` continued to convergence, with its covariance (the refit the loop judges)."""
+    return _refit(params, [(n, candidate(n).params) for n in names], free_base, f.p, m, data, train, sigma, verbose,
+                  f"fit[+{' + '.join(names)}, joint]")
+
+
 def identify(data: Dataset, params: VehicleParams, options: IdentOptions = IdentOptions(),
              sigma: np.ndarray | None = None, verbose: bool = False) -> IdentResult:
     """Run the loop on one record (within ``options.time_budget`` seconds if set).
@@ -482,7 +626,7 @@ def _base_checks(fit: FitResult, model: VehicleModel, base_free: Sequence[str]) 
     deg = acceptance.degenerate(vals, nom)
     if deg:
         out.append("degenerate thrusters (" + ", ".join(f"{n} x {r:.3g} of nominal" for n, r in deg.items()) + ")")
-    return out
+    return out + acceptance.efficiency_violation(vals)
 
 
 def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma: np.ndarray | None,
@@ -529,7 +673,18 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         p_ee = model0.p_nominal.copy()
     _log(log, f"identify: [1/3] base fit ({time.time() - t0:.0f} s)", verbose)
     fit0 = fit_output_error(model0, data, options.free, p_ee, train, sig, verbose=verbose, label="fit[base]",
-                            max_iter=FIT_MAX_ITER)
+                            max_iter=BASE_STAGE_ITER if options.screen else FIT_MAX_ITER)
+    if options.screen and fit0.status == "Maximum_Iterations_Exceeded":
+        stage_bad = _base_checks(fit0, model0, options.free)
+        if stage_bad:
+            # the base parameters are running away to absorb what the model lacks: the rest of the base fit
+            # would only take them further (38 iterations, 390 s on a damaged-propeller record); the first
+            # round screens the static candidates jointly with the base parameters instead (_screen_joint)
+            _log(log, f"identify: base fit stopped after {BASE_STAGE_ITER} iterations: {'; '.join(stage_bad)}",
+                 verbose)
+        else:
+            fit0 = fit_output_error(model0, data, options.free, fit0.p, train, sig, X_init=fit0.X, verbose=verbose,
+                                    label="fit[base]", max_iter=FIT_MAX_ITER - BASE_STAGE_ITER)
     if not fit0.success:
         _log(log, f"identify: WARNING base output-error fit did not converge ({fit0.status}); a strongly "
                   f"mis-specified model is itself a symptom, the loop goes on and the report says so", verbose)
@@ -608,11 +763,78 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         # the others and was ranked last of 7 (docs/identification.md, "The loop").
         eligible.sort(key=lambda s: (True, s.heldout_gain) if s.heldout_gain > options.min_gain / 2
                       else (False, s.train_gain), reverse=True)
-        if not eligible:
+
+        def judge(s: CandidateScore, m_try: VehicleModel, f_try: FitResult, names: tuple[str, ...] = ()):
+            """The trial of a converged refit with candidate ``s`` (and the other candidates ``names`` of a
+            screened set) (None: physically negligible)."""
+            owner = {n: candidate(o) for o in names for n in candidate(o).params}
+            tab, Xh, Rh = error_table(m_try, data, f_try.p, hold, sig, options.horizon)
+            cost = float(np.sum(_heldout_mse(tab, options)))
+            c = candidate(s.name)
+            # the candidate's parameters as refitted (a shape candidate's magnitude, or its table's nodes)
+            judged = [n for n in f_try.free if n not in fit.free and n != c.shape_param] or list(s.params)
+            k_idx = [f_try.free.index(n) for n in judged]
+            est = f_try.estimate[k_idx]
+            se = np.fmax(f_try.se_gn[k_idx], f_try.se_hac[k_idx])
+            null = np.array([0.0 if c.structural else float(model.p_nominal[model.param_names.index(n)])
+                             if n in model.param_names else 0.0 for n in judged])
+            z = float(np.max(np.abs(est - null) / np.maximum(se, 1e-300)))
+            scale = np.array([owner.get(n, c).relevance_of(n) for n in judged])
+            rel = float(np.max(np.abs(est - null) / scale)) if np.all(scale > 0) else np.inf
+            _log(log, f"trace:   refit +{s.name}: held-out cost {cost:.2f} (current {ho_cost:.2f}), max |z| {z:.1f}, "
+                      f"size {rel:.2g} x its relevance scale", verbose)
+            if rel < options.min_relevance:
+                # it lowers the error but names nothing physical: it absorbs what another term leaves
+                if s.name not in [r["name"] for r in refused]:
+                    moved = ", ".join(f"{n} {e - n0:.3g} vs {sc:g}" for n, e, n0, sc in zip(judged, est, null, scale))
+                    refused.append({"name": s.name, "round": rnd + 1,
+                                    "reason": f"physically negligible: the refit moves every parameter by less than "
+                                              f"{options.min_relevance:g} x its relevance scale ({moved}; held-out "
+                                              f"cost {cost:.2f} vs {ho_cost:.2f}): it absorbs residual without naming "
+                                              "an effect",
+                                    "estimate": dict(zip(judged, est.tolist()))})
+                _log(log, f"trace:   {s.name} is physically negligible ({rel:.2g} x its relevance scale): not accepted",
+                     verbose)
+                return None
+            return (cost, s, m_try, f_try, tab, Xh, Rh, z)
+
+        trials = []
+        screened = []
+        screened_sets: dict[int, tuple[str, ...]] = {}     # the candidates of a screened trial (a payload: two)
+        if rnd == 0 and options.screen and (not fit0.success or _base_checks(fit0, model0, options.free)):
+            left = [r.name for r in remaining]
+            screened = _screen_joint(params, [c for c in SCREEN_JOINT if all(n in left for n in c)],
+                                     options.free, model0, data, train, sig, verbose, log, state)
+            for names, m_try, f_try in screened:
+                s = next((sc for sc in scores if sc.name == names[0]), None) or _unscored(names[0])
+                tr = judge(s, m_try, f_try, names)
+                if tr is not None and not _at_floor(tr[4], options):
+                    # found outside the ranking, a screened set must explain the whole residual: a partial fit of
+                    # a static term is what an out-of-library force (a tether) also gets from it
+                    _log(log, f"trace: screened {' + '.join(names)} not taken: it leaves the held-out residual above "
+                              "the noise floor", verbose)
+                    state["partial"].append({"name": " + ".join(names), "round": 1,
+                                             "label": "best partial explanation (not accepted)",
+                                             "heldout_cost": tr[0], "heldout_cost_before": ho_cost,
+                                             "estimate": dict(zip(f_try.free, f_try.estimate.tolist())),
+                                             "why_not_accepted": "screened jointly with the base parameters, but the "
+                                                                 "held-out residual stays above the noise floor"})
+                    tr = None
+                if tr is not None:
+                    trials.append(tr)
+                    screened_sets[id(tr)] = names
+        if not eligible and not trials:
             _log(log, "trace: no candidate is significant, physical and helpful on held-out data", verbose)
             break
-        trials = []
-        for rank_i, s in enumerate(eligible[:options.top_k]):
+        done = {n for names, _, _ in screened for n in names}
+        to_refit = [e for e in eligible if e.name not in done][:options.top_k]
+        if trials:
+            # a screened candidate already brings every held-out channel to the noise floor: the ranking's
+            # candidates (linearized at the implausible base fit) are not refitted this round
+            _log(log, "trace: a screened candidate reaches the held-out noise floor; the ranked refits are skipped",
+                 verbose)
+            to_refit = []
+        for rank_i, s in enumerate(to_refit):
             if deadline is not None and time.time() > deadline:
                 state["budget_hit"] = True
                 break
@@ -636,36 +858,10 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                               "estimate": dict(zip(f_try.free, f_try.estimate.tolist()))}
                     break
                 continue
-            tab, Xh, Rh = error_table(m_try, data, f_try.p, hold, sig, options.horizon)
-            cost = float(np.sum(_heldout_mse(tab, options)))
-            c = candidate(s.name)
-            # the candidate's parameters as refitted (a shape candidate's magnitude, or its table's nodes)
-            judged = [n for n in f_try.free if n not in fit.free and n != c.shape_param] or list(s.params)
-            k_idx = [f_try.free.index(n) for n in judged]
-            est = f_try.estimate[k_idx]
-            se = np.fmax(f_try.se_gn[k_idx], f_try.se_hac[k_idx])
-            null = np.array([0.0 if c.structural else float(model.p_nominal[model.param_names.index(n)])
-                             if n in model.param_names else 0.0 for n in judged])
-            z = float(np.max(np.abs(est - null) / np.maximum(se, 1e-300)))
-            scale = np.array([c.relevance_of(n) for n in judged])
-            rel = float(np.max(np.abs(est - null) / scale)) if np.all(scale > 0) else np.inf
-            _log(log, f"trace:   refit +{s.name}: held-out cost {cost:.2f} (current {ho_cost:.2f}), max |z| {z:.1f}, "
-                      f"size {rel:.2g} x its relevance scale", verbose)
-            if rel < options.min_relevance:
-                # it lowers the error but names nothing physical: it absorbs what another term leaves
-                if s.name not in [r["name"] for r in refused]:
-                    moved = ", ".join(f"{n} {e - n0:.3g} vs {sc:g}" for n, e, n0, sc in zip(judged, est, null, scale))
-                    refused.append({"name": s.name, "round": rnd + 1,
-                                    "reason": f"physically negligible: the refit moves every parameter by less than "
-                                              f"{options.min_relevance:g} x its relevance scale ({moved}; held-out "
-                                              f"cost {cost:.2f} vs {ho_cost:.2f}): it absorbs residual without naming "
-                                              "an effect",
-                                    "estimate": dict(zip(judged, est.tolist()))})
-                _log(log, f"trace:   {s.name} is physically negligible ({rel:.2g} x its relevance scale): not accepted",
-                     verbose)
-                continue
-            trials.append((cost, s, m_try, f_try, tab, Xh, Rh, z))
-        if failed is not None or not trials:
+            tr = judge(s, m_try, f_try)
+            if tr is not None:
+                trials.append(tr)
+        if (failed is not None and not screened) or not trials:
             break
         trials.sort(key=lambda t: t[0])
         folds_now = _fold_costs(R_ho, options.folds)
@@ -696,12 +892,16 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             _log(log, f"trace: {s.name} not accepted: {'; '.join(why)}", verbose)
         if chosen is None:
             break
+        if failed is not None:
+            _log(log, f"trace: the refit with {failed['name']} did not converge, but {chosen[1].name}, fitted jointly "
+                      "with the base parameters from nominal, passed every check", verbose)
+            failed = None
         cost, s, m_try, f_try, tab, Xh, Rh, z = chosen
         fc_after = _fold_costs(Rh, options.folds)
         # collinearity: other eligible candidates nearly parallel to the accepted one
         pair = None
         for o in eligible:
-            if o.name == s.name:
+            if o.name == s.name or s.S_perp.size == 0 or o.S_perp.size == 0:
                 continue
             cc = canonical_correlation(s.S_perp, o.S_perp)
             other = next((t for t in trials if t[1].name == o.name), None)
@@ -713,7 +913,10 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                 and bool(np.all(_heldout_mse(other[4], options) <= options.unexplained_mse))
             _log(log, f"trace:   {s.name} vs {o.name}: canonical correlation {cc:.3f}"
                       + (f", held-out cost {other[0]:.2f} vs {cost:.2f}" if other else ""), verbose)
-            if cc > options.collinear_threshold and (close or both_adequate or o.heldout_gain > 0.7 * s.heldout_gain):
+            # (the linearized gains compare only when positive, and not for a screened trial: they come from the
+            # linearization at the implausible base fit)
+            lin_close = s.heldout_gain > 0 and o.heldout_gain > 0.7 * s.heldout_gain and id(chosen) not in screened_sets
+            if cc > options.collinear_threshold and (close or both_adequate or lin_close):
                 combo = ""
                 if s.S_perp.shape[1] == 1 and o.S_perp.shape[1] == 1:
                     a = float(np.linalg.lstsq(s.S_perp, o.S_perp, rcond=None)[0][0, 0])
@@ -727,26 +930,37 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                 collinear.append(pair)
                 _log(log, "trace: collinear pair " + " ~ ".join(pair["candidates"]) + f" (corr {cc:.3f})", verbose)
                 break
-        c = candidate(s.name)
-        effects.append((s.name, tuple(n for n in f_try.free if n not in fit.free)))
-        entry = {"name": s.name, "title": c.title, "equation": c.equation, "round": rnd + 1,
-                 "unidentifiable_params": list(s.unidentifiable),
-                 "heldout_cost_before": ho_cost, "heldout_cost_after": cost,
-                 "fold_costs_before": folds_now.tolist(), "fold_costs_after": fc_after.tolist(),
-                 "fold_gain_spread": [float(np.min(1 - fc_after / folds_now)), float(np.max(1 - fc_after / folds_now))],
-                 "ambiguous_with": pair["candidates"][1] if pair else None,
-                 "attribution": "ambiguous" if pair else "unique",
-                 "identified_combination": pair["identified_combination"] if pair else "", "parameters": []}
-        for n in (n for n in f_try.free if n not in fit.free):
-            k = f_try.free.index(n)
-            se = max(f_try.se_gn[k], f_try.se_hac[k])
-            entry["parameters"].append({"name": n, "unit": m_try.param_units[m_try.param_names.index(n)],
-                                        "estimate": float(f_try.estimate[k]), "se_gauss_newton": float(f_try.se_gn[k]),
-                                        "se_hac": float(f_try.se_hac[k]), "ci95": [float(f_try.ci_low[k]), float(f_try.ci_high[k])]})
-        accepted.append(entry)
-        _log(log, f"trace: accepted {s.name} ({c.title})", verbose)
+        names = screened_sets.get(id(chosen), (s.name,))
+        new_params = [n for n in f_try.free if n not in fit.free]
+        for name in names:
+            c = candidate(name)
+            # a screened set's members each get their own parameters (the first also any table nodes)
+            mine = [n for n in new_params if n in c.params or (name == names[0] and
+                                                               not any(n in candidate(o).params for o in names))]
+            effects.append((name, tuple(mine)))
+            entry = {"name": name, "title": c.title, "equation": c.equation, "round": rnd + 1,
+                     "unidentifiable_params": list(s.unidentifiable) if name == s.name else [],
+                     "heldout_cost_before": ho_cost, "heldout_cost_after": cost,
+                     "fold_costs_before": folds_now.tolist(), "fold_costs_after": fc_after.tolist(),
+                     "fold_gain_spread": [float(np.min(1 - fc_after / folds_now)), float(np.max(1 - fc_after / folds_now))],
+                     "ambiguous_with": pair["candidates"][1] if pair else None,
+                     "attribution": "ambiguous" if pair else "unique",
+                     "identified_combination": pair["identified_combination"] if pair else "", "parameters": []}
+            if len(names) > 1:
+                entry["fitted_jointly_with"] = [o for o in names if o != name]
+            if id(chosen) in screened_sets:
+                entry["screened"] = ("fitted jointly with the base parameters from nominal: the base fit alone was "
+                                     "not a physical vehicle")
+            for n in mine:
+                k = f_try.free.index(n)
+                entry["parameters"].append({"name": n, "unit": m_try.param_units[m_try.param_names.index(n)],
+                                            "estimate": float(f_try.estimate[k]), "se_gauss_newton": float(f_try.se_gn[k]),
+                                            "se_hac": float(f_try.se_hac[k]),
+                                            "ci95": [float(f_try.ci_low[k]), float(f_try.ci_high[k])]})
+            accepted.append(entry)
+            _log(log, f"trace: accepted {name} ({c.title})", verbose)
         model, fit, table, X_ho, R_ho, ho_cost = m_try, f_try, tab, Xh, Rh, cost
-        drop = {s.name}
+        drop = set(names)
         if pair:
             drop.add(pair["candidates"][1])
         remaining = [r for r in remaining if r.name not in drop and not (r.structural and r.structural in
@@ -871,6 +1085,13 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
             return res
         unexplained["discovery"] = found["report"]
     final = not (state.get("budget_hit") and verdict not in ("effect_found", "no_effect_needed"))
+    not_obs = not_observable(ranking, data.sensor_set)
+    if not_obs and verdict in ("no_effect_needed", "effect_found"):
+        # the verdict rests on the measured channels: what they cannot see is neither found nor excluded
+        reasons.append(f"{'no effect is needed' if verdict == 'no_effect_needed' else 'the accepted effects suffice'} "
+                       f"to explain the measured channels ({', '.join(data.output_names)}); not observable with "
+                       "them, so neither found nor excluded: "
+                       + ", ".join(f"{o['name']} ({', '.join(o['params'])})" for o in not_obs))
     reason = "; ".join(reasons)
     pa = model.params
     p_after = params_from_vector(pa, fit.p, model.param_names)
@@ -881,4 +1102,19 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
     res = IdentResult(verdict, accepted, ranking, collinear, before, after, fit0, fit, p_after, model, unexplained,
                       sig, train, hold, log, time.time() - t0, refused)
     res.final, res.reason, res.partial, res.unscored, res.checks = final, reason, partial, state.get("unscored", []), checks
+    res.not_observable = not_obs
     return res
+
+
+def not_observable(ranking: list[list[dict]], sensor_set: str) -> list[dict]:
+    """Library effects (or their parameters) the measured channels cannot see, from the first round's
+    identifiability analysis: ``[{"name", "params", "sensor_set", "why"}]`` (a horizontal current on IMU +
+    depth data: a shift of the unmeasured initial velocity absorbs it exactly)."""
+    out = []
+    for r in (ranking[0] if ranking else []):
+        if not r.get("identifiable", True) or r.get("unidentifiable_params"):
+            prm = list(r.get("unidentifiable_params") or candidate(r["name"]).params)
+            out.append({"name": r["name"], "params": prm, "sensor_set": sensor_set,
+                        "why": "structurally unidentifiable: its output sensitivity lies in the span of the "
+                               "initial-state and free-parameter sensitivities on every 2 s window"})
+    return out
