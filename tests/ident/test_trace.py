@@ -85,3 +85,40 @@ def test_effective_number_of_tests():
     m = effective_number_of_tests(near)
     assert 1.0 < m < 3.0
     assert effective_number_of_tests([a]) == 1.0
+
+
+def test_score_test_uses_only_the_native_samples(model):
+    """A record whose channels are measured at only half of the grid points (a log import's native-sample
+    mask; the other points hold interpolated values for the state guesses only) must give the score test
+    the same one-step estimate and gain as the fully measured record: the fit's residual is zero at the
+    unmeasured points, so their sensitivity rows must not count either (with them the estimate and the
+    gain come out about half as large)."""
+    import dataclasses
+
+    from tjff_ocp.ident.candidates import candidate
+    from tjff_ocp.ident.data import noise_floor
+    from tjff_ocp.ident.fit import fit_output_error
+    from tjff_ocp.ident.residual import error_table
+    from tjff_ocp.ident.synth import SynthConfig, synthesize
+    from tjff_ocp.ident.trace import score_candidates
+
+    data = synthesize(SynthConfig(duration=8.0, rate=20.0, effects={"buoyancy": (8e-5,)}, seed=3)).data
+    sig = noise_floor(data.outputs)
+    n = data.n
+    train, hold = [(0, int(0.7 * n))], [(int(0.7 * n), n)]
+    mask = np.random.default_rng(0).random(data.outputs.shape) < 0.5
+    mask[:, 0] = True
+    k = np.arange(n)
+    Y = np.array([np.interp(k, k[m], y[m]) for y, m in zip(data.outputs, mask)])
+    masked = dataclasses.replace(data, outputs=Y, mask=mask)
+    out = []
+    for d in (data, masked):
+        f = fit_output_error(model, d, ("Kt_water",), model.p_nominal, train, sig)
+        assert f.success
+        _, X, R = error_table(model, d, f.p, hold, sig)
+        out.append(score_candidates(model, d, f, ("Kt_water",), [candidate("buoyancy")], hold, X, R)[0])
+    full, half = out
+    assert full.delta[0] > 4e-5                        # the effect is seen (truth 8e-5 m^3, partly in Kt)
+    assert 0.8 < half.delta[0] / full.delta[0] < 1.25, (half.delta, full.delta)
+    assert 0.8 < half.train_gain / full.train_gain < 1.25, (half.train_gain, full.train_gain)
+    assert 0.8 < half.effect_size / full.effect_size < 1.25, (half.effect_size, full.effect_size)

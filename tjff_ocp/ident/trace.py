@@ -192,6 +192,10 @@ def _segment_sensitivities(model: VehicleModel, data: Dataset, p: np.ndarray, ba
     Sx, Sp, lin_used = dm.sensitivities(X, U, dm.theta(p), Uh=Uh, extra_fn=extra_fn, lin=lin)
     if lin_out is not None:
         lin_out.append(lin_used)
+    if data.mask is not None:
+        # only native samples are residuals (the fit's residual is zero elsewhere): their rows only
+        m = data.mask[:, i0:i1, None]
+        Sx, Sp = Sx * m, Sp * m
     fixed = dm.fixed_mask(data)
     Sx = Sx[:, :, ~fixed & _affects_outputs(dm, data)]
     base = Sp[:, :, [names.index(n) for n in base_free]]
@@ -371,7 +375,7 @@ def _score(model: VehicleModel, data: Dataset, fit: FitResult, base_free: Sequen
         crlb_all = 1.0 / np.sqrt(np.sum(1.0 / np.asarray(crlbs) ** 2, axis=0))
         return np.max(rels, axis=0), np.any(keeps, axis=0), crlb_all
 
-    n_res = sum(r.size for r in fit.residual)
+    n_res = fit.n_res if fit.n_res else sum(r.size for r in fit.residual)     # the native samples only
     sse = sum(float(np.sum(r * r)) for r in fit.residual)
     sse_ho = sum(float(np.sum(r * r)) for r in R_ho)
     scores = []
