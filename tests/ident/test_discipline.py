@@ -252,28 +252,3 @@ def test_tether(P):
 def test_fast_tilt_commands_no_false_alarm(P):
     res = _identify_60s(P, None, tilt_hold=0.005, tilt_amp=0.08)
     assert res.verdict == "no_effect_needed", res.reason
-
-
-@pytest.mark.slow
-def test_interval_coverage_over_repeated_records(P):
-    """Rotor lag 0.095 s + CG shift (-1.8, +2.4) mm (the issue's combined case) on 5 records (20 s at
-    100 Hz, fitted at 25 Hz): the calibrated 95 % intervals (max of Gauss-Newton, HAC and the
-    across-fold spread) cover the truth in at least 4 of 5 for every parameter."""
-    truth = P.replace(rotor_lag=0.095, r_g=np.array([-0.0018, 0.0024, P.r_g[2]]))
-    m = build_model(P.replace(rotor_lag=0.05))
-    free = DEFAULT_FREE + ("x_G", "y_G", "tau_rotor")
-    true = {"tau_rotor": 0.095, "x_G": -0.0018, "y_G": 0.0024}
-    hits = {n: 0 for n in true}
-    for seed in range(5):
-        r = record(P, duration=20.0, rate=100.0, truth=truth, seed=100 + seed)
-        ds = decimate(r.data, 4)
-        train, _ = split_segments(ds.n, 0.3)
-        f = fit_output_error(m, ds, free, m.p_nominal, train, r.sigma)
-        assert f.success
-        se = np.fmax(np.fmax(f.se_gn, f.se_hac), np.nan_to_num(pipeline.fold_spread_se(m, ds, f, r.sigma)))
-        for n, v in true.items():
-            k = f.free.index(n)
-            hits[n] += int(abs(f.estimate[k] - v) <= 1.96 * se[k])
-        print("COVERAGE", seed, {n: (round(float(f.estimate[f.free.index(n)]), 5),
-                                     round(float(1.96 * se[f.free.index(n)]), 5)) for n in true})
-    assert all(h >= 4 for h in hits.values()), hits

@@ -17,7 +17,7 @@ from typing import Sequence
 import numpy as np
 
 from tjff_ocp.errors import DataError, SolveError
-from tjff_ocp.ident import acceptance
+from tjff_ocp.ident import acceptance, crossval
 from tjff_ocp.ident.candidates import LIBRARY, Candidate, augment_params, candidate
 from tjff_ocp.ident.data import Dataset, noise_floor
 from tjff_ocp.ident.discovery import discovery_step
@@ -28,7 +28,7 @@ from tjff_ocp.model import VehicleModel, build_model, params_from_vector
 from tjff_ocp.params import VehicleParams
 
 __all__ = ["IdentOptions", "IdentResult", "identify", "split_segments", "DEFAULT_FREE", "VERDICTS", "FAILED",
-           "fold_spread_se"]
+           "INTERVAL_METHOD"]
 
 #: The verdicts. ``fit_failed`` is the failure verdict: a fit diverged or a reported number is not
 #: finite, so nothing can be concluded (the command exits 1).
@@ -64,12 +64,16 @@ class IdentOptions:
         the check off
     kstep_floor : a held-out channel is at the noise floor if its free-run whitened MSE is at most
         ``unexplained_mse`` or its k-step RMSE at most this many noise standard deviations
-    folds : the held-out data are cut into this many contiguous folds; an effect counts only if its
-        refit lowers the held-out error on every fold (the spread across folds is reported)
+    folds : k-fold cross-validation over the record (:mod:`tjff_ocp.ident.crossval`): each fold holds
+        out one block as long as the held-out part, the last fold is the loop's own split; every
+        candidate that passes the other checks, and the current model, are refitted on each fold's
+        training part and scored on its block; an effect counts only if it lowers the held-out error
+        on every fold (the spread across folds is reported)
     time_budget : wall-clock seconds after which the loop stops cleanly with the best honest verdict
         so far (``IdentResult.final`` False if the loop had not finished; None: no budget)
-    fold_intervals : the 95 % intervals of an ``effect_found`` verdict are widened to the spread
-        across two training folds where that is larger (:func:`fold_spread_se`)
+    fold_intervals : the reported 95 % intervals are calibrated by the folds: the wider of the
+        Gauss-Newton/HAC interval and the fold-spread (delete-a-block jackknife, Student t) interval
+        (:func:`tjff_ocp.ident.crossval.calibrated_intervals`)
     white_test : the final held-out residual must also be white by
         :func:`tjff_ocp.ident.acceptance.whiteness` for ``no_effect_needed`` / ``effect_found``
     """
@@ -141,6 +145,7 @@ class IdentResult:
     partial: list[dict] = field(default_factory=list)
     unscored: list[dict] = field(default_factory=list)
     checks: dict = field(default_factory=dict)
+    intervals: dict = field(default_factory=dict)
 
     @property
     def failed(self) -> bool:
@@ -151,7 +156,7 @@ class IdentResult:
         """JSON-ready report."""
         return {"verdict": self.verdict, "final": self.final, "reason": self.reason,
                 "best_partial_explanation_not_accepted": self.partial, "unscored_candidates": self.unscored,
-                "checks": self.checks, "accepted_effects": self.accepted,
+                "checks": self.checks, "intervals": self.intervals, "accepted_effects": self.accepted,
                 "ranked_candidates": self.ranking, "collinear_pairs": self.collinear,
                 "refused_candidates": self.refused,
                 "unexplained": self.unexplained,
@@ -427,40 +432,33 @@ def deadline_passed(state: dict) -> bool:
     return bool(state.get("budget_hit")) or (d is not None and time.time() > d)
 
 
-def _fold_costs(R: Sequence[np.ndarray], k: int) -> np.ndarray:
-    """Held-out whitened free-run cost (sum over channels of the mean squared residual) on each of
-    ``k`` contiguous folds of the held-out segments (concatenated)."""
-    Rc = np.hstack([np.asarray(r, float) for r in R])
-    parts = np.array_split(np.arange(Rc.shape[1]), max(1, k))
-    return np.array([float(np.sum(np.mean(Rc[:, ix] ** 2, axis=1))) for ix in parts if ix.size])
+#: What the reported 95 % intervals mean (report.json ``intervals.method``; docs/identification.md).
+INTERVAL_METHOD = ("95 % interval: the wider of the model-based interval (estimate +- 1.96 max(Gauss-Newton, HAC "
+                   "standard error), right if the model form is right) and the cross-validation interval (estimate +- "
+                   "t_(k-1) x the standard error from the spread of the k fold refits, a delete-a-block jackknife that "
+                   "also sees model-form error); over repeated records it covers the truth in about 95 % of them")
 
 
-def fold_spread_se(model: VehicleModel, data: Dataset, fit: FitResult, sigma: np.ndarray,
-                   max_iter: int = 15) -> np.ndarray:
-    """Standard error of each free parameter from the spread across two folds of the training data.
+def _cv_of(state: dict, fit: FitResult) -> "crossval.CrossValidation | None":
+    """The cross-validation of ``fit`` computed earlier in this run (None if none)."""
+    for f, cv in state.get("cv", []):
+        if f is fit:
+            return cv
+    return None
 
-    The training segments are cut into a leading and a trailing half; the model is refitted on each
-    (warm-started at ``fit``, at most ``max_iter`` iterations, no covariance) and the standard error
-    of the whole-record estimate is taken as |theta_1 - theta_2| / 2 (each half has twice the
-    variance; their difference four times). A model-form error that makes the estimate depend on
-    which part of the record it comes from shows here, where the Gauss-Newton and HAC intervals,
-    which assume the model right, do not see it. NaN where a fold's fit failed.
-    """
-    segs = []
-    for i0, i1 in fit.segments:
-        m = (i0 + i1) // 2
-        segs.append(((i0, m), (m, i1)))
-    halves = [[a for a, _ in segs], [b for _, b in segs]]
-    est = []
-    for h in halves:
-        if min(i1 - i0 for i0, i1 in h) < 20:
-            return np.full(len(fit.free), np.nan)
-        f = fit_output_error(model, data, fit.free, fit.p, h, sigma, max_iter=max_iter, covariance=False,
-                             label="fit[fold]")
-        if not (f.success or f.status == "Maximum_Iterations_Exceeded") or not np.all(np.isfinite(f.estimate)):
-            return np.full(len(fit.free), np.nan)
-        est.append(f.estimate)
-    return np.abs(est[0] - est[1]) / 2
+
+def _cross_validate(state: dict, model: VehicleModel, data: Dataset, fit: FitResult, mse: np.ndarray, sig: np.ndarray,
+                    options: IdentOptions, label: str, log: list[str], verbose: bool) -> "crossval.CrossValidation":
+    """:func:`tjff_ocp.ident.crossval.cross_validate` of ``fit`` over the run's folds, computed once per fit."""
+    cv = _cv_of(state, fit)
+    if cv is None:
+        cv = crossval.cross_validate(model, data, fit, state["folds"], sig, mse, options.acceptance, options.horizon,
+                                     label=label, verbose=verbose)
+        state.setdefault("cv", []).append((fit, cv))
+        _log(log, f"crossval: {label}: held-out cost per fold " + ", ".join(f"{c:.2f}" for c in cv.costs)
+             + " (refits " + ", ".join(f"{f.fit.status} {f.fit.iterations} it" for f in cv.folds if not f.fold.main)
+             + ")", verbose)
+    return cv
 
 
 def _base_checks(fit: FitResult, model: VehicleModel, base_free: Sequence[str]) -> list[str]:
@@ -548,8 +546,8 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         raise SolveError(f"the free run of the base fit diverges (held-out {before.channels[worst]}: fit "
                          f"{before.fit_free[worst]:.3g} %): closed-loop data of an unstable vehicle; use k-step "
                          f"acceptance (--acceptance kstep)")
-    state = {"budget_hit": False, "unscored": [], "partial": [], "fold_before": _fold_costs(R_ho, options.folds),
-             "deadline": deadline}
+    state = {"budget_hit": False, "unscored": [], "partial": [], "deadline": deadline,
+             "folds": crossval.make_folds(data.n, train, hold, options.folds), "cv": []}
     base_bad = acceptance.non_finite({"held-out errors": _reported_errors(before, options),
                                       "base estimates": fit0.estimate})
     if fit0.status in ("Free_Run_Diverged", "Linear_Solver_Failed") or base_bad:
@@ -668,7 +666,6 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         if failed is not None or not trials:
             break
         trials.sort(key=lambda t: t[0])
-        folds_now = _fold_costs(R_ho, options.folds)
         chosen = None
         for tr in trials:
             cost, s, m_try, f_try, tab, Xh, Rh, z = tr
@@ -676,28 +673,40 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             if not (cost < ho_cost * (1 - options.min_gain) and z > 3.0):
                 why.append(f"does not improve the held-out error enough ({cost:.2f} vs {ho_cost:.2f}) or is not "
                            f"significant (|z| {z:.1f})")
-            fc = _fold_costs(Rh, options.folds)
-            if not (fc.size == folds_now.size and np.all(fc < folds_now)):
-                why.append("does not improve every held-out fold (cost per fold "
-                           + ", ".join(f"{a:.2f} vs {b:.2f}" for a, b in zip(fc, folds_now)) + ")")
             why += _base_checks(f_try, m_try, options.free)
             fin = acceptance.non_finite({"estimates": f_try.estimate, "intervals": np.r_[f_try.ci_low, f_try.ci_high],
                                          "held-out errors": np.r_[tab.rmse_free, tab.rmse_k]})
             if fin:
                 why.append("non-finite " + ", ".join(fin))
+            cv_d = None
             if not why:
-                chosen = tr
+                # cross-validation (the costly check, last): the current model and the candidate's, each refitted
+                # on every fold's training part and scored on its held-out block
+                cv_now = _cross_validate(state, model, data, fit, _heldout_mse(table, options), sig, options,
+                                         f"fit[round {rnd + 1} current model]", log, verbose)
+                cv_try = _cross_validate(state, m_try, data, f_try, _heldout_mse(tab, options), sig, options,
+                                         f"fit[+{s.name}]", log, verbose)
+                cv_d = cv_try.as_dict(cv_now)
+                fc, folds_now = cv_try.costs, cv_now.costs
+                if any(f.fit.status == "Time_Budget_Reached" for f in cv_now.folds + cv_try.folds):
+                    state["budget_hit"] = True
+                    why.append("time budget reached during its cross-validation")
+                elif not np.all(fc < folds_now):
+                    why.append(f"does not improve every one of the {fc.size} cross-validation folds (held-out cost "
+                               "per fold " + ", ".join(f"{a:.2f} vs {b:.2f}" for a, b in zip(fc, folds_now)) + ")")
+            if not why:
+                chosen = tr + (cv_d, cv_try, cv_now)
                 break
             state["partial"].append({"name": s.name, "round": rnd + 1, "label": "best partial explanation (not accepted)",
                                      "heldout_cost": cost, "heldout_cost_before": ho_cost,
-                                     "fold_costs": fc.tolist(), "fold_costs_before": folds_now.tolist(),
+                                     "cross_validation": cv_d,
                                      "estimate": dict(zip(f_try.free, f_try.estimate.tolist())),
                                      "why_not_accepted": "; ".join(why)})
             _log(log, f"trace: {s.name} not accepted: {'; '.join(why)}", verbose)
         if chosen is None:
             break
-        cost, s, m_try, f_try, tab, Xh, Rh, z = chosen
-        fc_after = _fold_costs(Rh, options.folds)
+        cost, s, m_try, f_try, tab, Xh, Rh, z, cv_d, cv_try, cv_now = chosen
+        fc_after, folds_now = cv_try.costs, cv_now.costs
         # collinearity: other eligible candidates nearly parallel to the accepted one
         pair = None
         for o in eligible:
@@ -734,6 +743,7 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                  "heldout_cost_before": ho_cost, "heldout_cost_after": cost,
                  "fold_costs_before": folds_now.tolist(), "fold_costs_after": fc_after.tolist(),
                  "fold_gain_spread": [float(np.min(1 - fc_after / folds_now)), float(np.max(1 - fc_after / folds_now))],
+                 "cross_validation": cv_d,
                  "ambiguous_with": pair["candidates"][1] if pair else None,
                  "attribution": "ambiguous" if pair else "unique",
                  "identified_combination": pair["identified_combination"] if pair else "", "parameters": []}
@@ -830,20 +840,6 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                 (failed is not None and failed["status"] == "Time_Budget_Reached"):
             state["budget_hit"] = True
             reasons.append("time budget reached before the loop finished")
-        if not reasons and effects and options.fold_intervals and not (deadline_passed(state)):
-            # intervals calibrated for model-form error: widened to the spread across two training folds
-            se_f = fold_spread_se(model, data, fit, sig)
-            se = np.fmax(np.fmax(fit.se_gn, fit.se_hac), np.nan_to_num(se_f, nan=0.0))
-            fit.ci_low, fit.ci_high = fit.estimate - 1.96 * se, fit.estimate + 1.96 * se
-            for a in accepted:
-                for prm in a["parameters"]:
-                    if prm["name"] not in fit.free:
-                        continue
-                    k = fit.free.index(prm["name"])
-                    prm["se_fold_spread"] = float(se_f[k])
-                    prm["ci95"] = [float(fit.ci_low[k]), float(fit.ci_high[k])]
-            _log(log, "identify: intervals widened to the spread across two training folds where larger ("
-                      + ", ".join(f"{n} {v:.3g}" for n, v in zip(fit.free, se_f)) + ")", verbose)
         if not reasons:
             verdict = "effect_found" if effects else "no_effect_needed"
         else:
@@ -870,6 +866,7 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                 res.unexplained.setdefault("failed_refit", failed)
             return res
         unexplained["discovery"] = found["report"]
+    intervals = _calibrate_intervals(state, model, data, fit, after, sig, options, accepted_in, verdict, log, verbose)
     final = not (state.get("budget_hit") and verdict not in ("effect_found", "no_effect_needed"))
     reason = "; ".join(reasons)
     pa = model.params
@@ -881,4 +878,49 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
     res = IdentResult(verdict, accepted, ranking, collinear, before, after, fit0, fit, p_after, model, unexplained,
                       sig, train, hold, log, time.time() - t0, refused)
     res.final, res.reason, res.partial, res.unscored, res.checks = final, reason, partial, state.get("unscored", []), checks
+    res.intervals = intervals
     return res
+
+
+def _calibrate_intervals(state: dict, model: VehicleModel, data: Dataset, fit: FitResult, after: ErrorTable,
+                         sig: np.ndarray, options: IdentOptions, entries: Sequence[dict], verdict: str,
+                         log: list[str], verbose: bool) -> dict:
+    """The reported 95 % intervals of the final fit, calibrated by cross-validation (:data:`INTERVAL_METHOD`).
+
+    The final fit's cross-validation is the one its acceptance computed (the last accepted effect's), or is
+    computed here (the base model of ``no_effect_needed``, a discovered term). ``fit.ci_low`` / ``ci_high``
+    and the accepted effects' ``parameters`` entries (estimate, ``ci95``, ``se_fold``, ``interval_source``)
+    are updated in place. Not done for ``fit_failed``, with ``options.fold_intervals`` off, or once the time
+    budget is spent (the intervals are then the model-based ones, and ``intervals.method`` says so)."""
+    if verdict == FAILED or not fit.free:
+        return {}
+    model_only = {"method": "model-based only (Gauss-Newton / HAC), not calibrated by cross-validation: "
+                            + ("switched off" if not options.fold_intervals else "time budget reached"),
+                  "calibrated": False}
+    if not options.fold_intervals or deadline_passed(state):
+        return model_only
+    cv = _cross_validate(state, model, data, fit, _heldout_mse(after, options), sig, options, "fit[final model]",
+                         log, verbose)
+    if any(f.fit.status == "Time_Budget_Reached" for f in cv.folds):
+        state["budget_hit"] = True
+        return model_only
+    ci = crossval.calibrated_intervals(fit, cv)
+    fit.ci_low, fit.ci_high = ci["low"], ci["high"]
+    for a in entries:
+        for prm in a.get("parameters", []):
+            if prm.get("name") not in fit.free:
+                continue
+            k = fit.free.index(prm["name"])
+            prm.update({"estimate": float(fit.estimate[k]), "se_fold": float(ci["se_fold"][k]),
+                        "interval_source": str(ci["source"][k]), "ci95": [float(ci["low"][k]), float(ci["high"][k])]})
+    per = {n: {"estimate": float(fit.estimate[k]), "se_model": float(ci["se_model"][k]),
+               "se_fold": float(ci["se_fold"][k]), "ci95": [float(ci["low"][k]), float(ci["high"][k])],
+               "source": str(ci["source"][k]),
+               "fold_estimates": [float(v) for v in cv.estimates[:, k]]}
+           for k, n in enumerate(fit.free)}
+    _log(log, f"identify: 95 % intervals calibrated by {len(cv.folds)}-fold cross-validation (t quantile "
+              f"{ci['t']:.2f}, {ci['dof']} dof): " + ", ".join(f"{n} [{v['ci95'][0]:.4g}, {v['ci95'][1]:.4g}] ({v['source']})"
+                                                             for n, v in per.items()), verbose)
+    return {"method": INTERVAL_METHOD, "calibrated": ci["dof"] > 0, "folds": len(cv.folds), "dof": ci["dof"],
+            "t_quantile": ci["t"], "z_quantile": ci["z"], "parameters": per,
+            "cross_validation": cv.as_dict()}

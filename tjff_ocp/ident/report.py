@@ -107,6 +107,37 @@ _EFFECT_KEYS = {"vc_n": ("effects", "current_n", 0), "vc_e": ("effects", "curren
 _UNITS = {"current_n": "m/s", "thrust_inflow_loss": "N s^2/m", "thrust_inflow_quadratic": "N s^2/m^2",
           "surface_thrust_loss": "1", "surface_loss_reach": "m", "surface_loss_table": "1", "rotor_lag": "s",
           "servo_lag": "s", "rotor_efficiency": "1", "rotor_command_offset": "rad/s"}
+def _cv_md(cv: dict) -> list[str]:
+    """A cross-validation entry (:meth:`tjff_ocp.ident.crossval.CrossValidation.as_dict`) as a markdown table."""
+    rows = ["| fold | held out [s] | trained on [s] | held-out cost before | after | gain % | refit |",
+            "|---|---|---|---|---|---|---|"]
+    for j, f in enumerate(cv["folds"]):
+        tr = ", ".join(f"{a:.1f}-{b:.1f}" for a, b in f["train_s"])
+        rows.append(f"| {j + 1}{' (the loop split)' if f['is_loop_split'] else ''} | {f['held_out_s'][0]:.1f}-"
+                    f"{f['held_out_s'][1]:.1f} | {tr} | {f.get('cost_before', float('nan')):.4g} | {f['cost']:.4g} | "
+                    f"{100 * f.get('gain', float('nan')):.1f} | {f['refit_status']}, {f['refit_iterations']} it |")
+    g = cv.get("gain_spread")
+    if g:
+        rows += ["", f"Gain across the folds: {100 * g['min']:.1f} % to {100 * g['max']:.1f} % (std {100 * g['std']:.1f} %)."]
+    return rows
+
+
+def _intervals_md(iv: dict) -> list[str]:
+    """The ``intervals`` entry of the report as markdown: what the 95 % intervals mean, per parameter."""
+    if not iv:
+        return []
+    out = ["## 95 % intervals", "", iv["method"] + ".", ""]
+    if iv.get("parameters"):
+        out += [f"Cross-validation over {iv['folds']} folds ({iv['dof']} degrees of freedom, t quantile "
+                f"{iv['t_quantile']:.2f}).", "", "| parameter | estimate | 95 % interval | interval from | se model | "
+                "se folds | estimate per fold |", "|---|---|---|---|---|---|---|"]
+        for n, v in iv["parameters"].items():
+            out.append(f"| {n} | {v['estimate']:.5g} | [{v['ci95'][0]:.5g}, {v['ci95'][1]:.5g}] | {v['source']} | "
+                       f"{v['se_model']:.3g} | {v['se_fold']:.3g} | " + ", ".join(f"{e:.5g}" for e in v["fold_estimates"])
+                       + " |")
+    return out + [""]
+
+
 _VECTOR_LENGTH = {"surface_loss_table": len(SURFACE_TABLE_PARAMS), "rotor_efficiency": 4, "rotor_command_offset": 4}
 #: Entries of a vector key that no fitted parameter sets (the efficiencies are 1 by default, not 0).
 _VECTOR_DEFAULT = {"rotor_efficiency": 1.0}
@@ -247,8 +278,17 @@ def write_report(out: str | Path, result, data_source: str, base_vehicle: str | 
             md.append(f"- **{a['name']}** ({a['title']}): `{a['equation']}`" +
                       (f"; ambiguous with {a['ambiguous_with']} (collinear)" if a["ambiguous_with"] else ""))
             for p in a["parameters"]:
-                md.append(f"  - {p['name']} = {p['estimate']:.5g} {p['unit']}, 95% CI [{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]")
+                md.append(f"  - {p['name']} = {p['estimate']:.5g} {p['unit']}, 95% CI [{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]"
+                          + ({"folds": " (interval from cross-validation)", "model": " (Gauss-Newton/HAC interval)"}
+                             .get(p.get("interval_source", ""), "")))
         md.append("")
+        for a in result.accepted:
+            if a.get("cross_validation"):
+                md += [f"### Cross-validation of {a['name']}", "",
+                       "Each fold refits the model without and with the effect on the fold's training part and "
+                       "scores both on its held-out block (whitened held-out MSE summed over channels); the effect "
+                       "counts only if it lowers the error on every fold.", "", *_cv_md(a["cross_validation"]), ""]
+    md += _intervals_md(getattr(result, "intervals", {}) or {})
     if result.collinear:
         md += ["## Collinear candidates", ""] + [f"- {c['note']}" for c in result.collinear] + [""]
     if getattr(result, "refused", None):

@@ -1,0 +1,81 @@
+"""Calibrated intervals over repeated records (issue 12, item 2): over independent records of an effect
+with a known truth, the reported 95 % intervals cover the truth in about 95 % of them.
+
+The records come from the blind evaluation's independent truth simulator (``benchmarks/blind/truth.py``:
+its own RK4 integration at 1 kHz, its own actuator and effect forms, a gentle LQR autopilot, its own
+sensor noise), not from ``tjff_ocp.ident.synth``. The effect is the issue's combined case, a rotor lag of
+0.095 s and a CG shift of (-1.8, +2.4) mm, where the Gauss-Newton interval was once about 10 x too narrow
+(0.0939 [0.0937, 0.0940]). Each record is fitted with the library's ``rotor_lag`` and ``cg_offset`` terms
+and the default base parameters by the loop's own refit (``pipeline._refit``), and its intervals are the
+loop's: ``crossval.calibrated_intervals`` over the loop's 3 folds (``pipeline`` does exactly this for an
+accepted effect). The ranking and acceptance are not part of this test (they are in test_loop.py).
+"""
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import binom
+
+from tjff_ocp.ident import crossval
+from tjff_ocp.ident.data import dataset_from_columns, dataset_noise_floor, decimate
+from tjff_ocp.ident.pipeline import DEFAULT_FREE, IdentOptions, _refit, split_segments
+from tjff_ocp.params import load_vehicle
+
+# benchmarks/blind is loaded by path (as tests/blind/test_truth.py does)
+_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "blind"
+if "tjff_blind" not in sys.modules:
+    _spec = importlib.util.spec_from_file_location("tjff_blind", _DIR / "__init__.py", submodule_search_locations=[str(_DIR)])
+    sys.modules["tjff_blind"] = importlib.util.module_from_spec(_spec)
+    _spec.loader.exec_module(sys.modules["tjff_blind"])
+from tjff_blind.truth import Effect, TruthConfig, simulate_record  # noqa: E402
+
+#: Independent records (noise and excitation seeds; the excitation family cycles through all three).
+N_RECORDS = 20
+TAU, DX, DY = 0.095, -1.8e-3, 2.4e-3
+
+
+@pytest.mark.slow
+def test_95_percent_intervals_cover_the_truth_over_repeated_blind_records():
+    """At least 16 of 20 (80 %) per parameter: a calibrated 95 % interval covers fewer with probability
+    0.3 % (binomial), an interval 10 x too narrow (coverage about 16 %) essentially never reaches it; every
+    interval finite, and not absurdly wide: median half-width below 10 % of the value. The model-based
+    (Gauss-Newton / HAC) coverage is printed for comparison."""
+    P = load_vehicle()
+    truth = {"tau_rotor": TAU, "x_G": float(P.r_g[0]) + DX, "y_G": float(P.r_g[1]) + DY}
+    opts = IdentOptions()
+    hits = {n: 0 for n in truth}
+    hits_model = {n: 0 for n in truth}
+    half = {n: [] for n in truth}
+    for i in range(N_RECORDS):
+        cfg = TruthConfig(effects=(Effect("rotor_lag", {"tau": TAU}), Effect("cg_shift", {"dx": DX, "dy": DY})),
+                          duration=30.0, rate=100.0, sensors="full_state",
+                          excitation=("multisine", "steps", "doublets")[i % 3], seed=5000 + 17 * i)
+        ds = dataset_from_columns(simulate_record(cfg).columns)
+        sig = dataset_noise_floor(ds)
+        ds = decimate(ds, 4)                                          # the default fit rate, 25 Hz
+        train, hold = split_segments(ds.n, opts.holdout)
+        m, f = _refit(P, [("rotor_lag", ("tau_rotor",)), ("cg_offset", ("x_G", "y_G"))], opts.free, None, None, ds,
+                      train, sig, False, "fit")
+        assert f.success, f.status
+        mse = crossval.heldout_mse(m, ds, f.p, hold[0], sig)
+        cv = crossval.cross_validate(m, ds, f, crossval.make_folds(ds.n, train, hold, opts.folds), sig, mse)
+        ci = crossval.calibrated_intervals(f, cv)
+        assert ci["dof"] == opts.folds - 1
+        row = []
+        for n, v in truth.items():
+            k = f.free.index(n)
+            assert np.isfinite(ci["low"][k]) and np.isfinite(ci["high"][k])
+            hits[n] += int(ci["low"][k] <= v <= ci["high"][k])
+            hits_model[n] += int(abs(f.estimate[k] - v) <= ci["z"] * ci["se_model"][k])
+            half[n].append(float(ci["half_width"][k]) / abs(v))
+            row.append(f"{n} {f.estimate[k]:.6g} [{ci['low'][k]:.6g}, {ci['high'][k]:.6g}] ({ci['source'][k]}, "
+                       f"z_model {(f.estimate[k] - v) / ci['se_model'][k]:+.2f})")
+        print(f"COVERAGE record {i} ({cfg.excitation}): " + "; ".join(row), flush=True)
+    print(f"COVERAGE calibrated {hits} model-based {hits_model} of {N_RECORDS}; median relative half-width "
+          + ", ".join(f"{n} {np.median(h):.3g}" for n, h in half.items()))
+    need = int(np.ceil(0.8 * N_RECORDS))
+    assert binom.cdf(need - 1, N_RECORDS, 0.95) < 0.005
+    assert all(h >= need for h in hits.values()), hits
+    assert all(np.median(h) < 0.10 for h in half.values()), {n: np.median(h) for n, h in half.items()}

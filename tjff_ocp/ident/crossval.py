@@ -1,0 +1,244 @@
+"""Cross-validation over the record and intervals calibrated for model-form error.
+
+**Folds.** The record is cut into ``k`` folds. Each fold holds out one contiguous block of the
+record, as long as the loop's held-out part (``--holdout``, the last 30 % by default), and trains on
+the rest (one or two segments). The blocks are spread evenly from the start to the end of the
+record: the last block *is* the loop's own held-out part, so that fold's fit is the loop's fit and
+costs nothing; with ``k = 3`` and 30 % held out the blocks are 0-30 %, 35-65 % and 70-100 % of the
+record. On every fold the model is refitted on the fold's training part (warm-started at the
+whole fit, at most :data:`FOLD_MAX_ITER` Gauss-Newton iterations, no covariance) and scored on the
+fold's held-out block by the loop's acceptance measure (free-run or k-step whitened MSE per
+channel). An effect counts only if its model's fold cost is below the current model's on every
+fold, each side refitted on the same training part (:func:`cross_validate`).
+
+**Intervals.** The fold estimates theta_j of a parameter come from overlapping training parts. For
+an estimate that is a mean over the record's samples (the linearization of any smooth estimator),
+``Cov(theta_i, theta_j) = sigma_u^2 |S_i & S_j| / (|S_i| |S_j|)`` with ``S_j`` the training samples
+of fold j and sigma_u^2 the long-run variance per sample, so the sample variance ``s^2`` of the k
+fold estimates has expectation ``sigma_u^2 (tr A - sum A / k) / (k - 1)`` with ``A_ij = |S_i & S_j|
+/ (|S_i| |S_j|)``, and the variance of the reported estimate (the loop's fit, trained on ``S_m``)
+is ``sigma_u^2 A_mm``. :func:`fold_se` scales ``s^2`` by their ratio (7/3 for three folds of 30 %),
+a delete-a-block jackknife. It needs no noise model: a model-form error that makes the estimate
+depend on which part of the record it comes from, residual autocorrelation, a wrong noise level
+all show in it, where the Gauss-Newton and HAC (sandwich) standard errors, which assume the model
+right, do not. With ``k`` folds it has ``k - 1`` degrees of freedom, so its 95 % interval uses
+Student's t quantile (4.30 for three folds). The reported interval (:func:`calibrated_intervals`)
+is the wider of the model-based one, estimate +- 1.96 max(se_GN, se_HAC), and the fold one,
+estimate +- t_{k-1} se_fold: it covers the truth in about 95 % of repeated records when either is
+right, and never less often than the better of the two.
+"""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from tjff_ocp.ident.data import Dataset
+from tjff_ocp.ident.fit import FitResult, estimate_initial_state, fit_output_error, simulate_outputs, wrap_output_error
+from tjff_ocp.model import VehicleModel
+
+__all__ = ["Fold", "FoldFit", "CrossValidation", "make_folds", "cross_validate", "heldout_mse", "fold_se",
+           "calibrated_intervals", "FOLD_MAX_ITER", "MIN_SEGMENT"]
+
+#: Iteration cap of a fold's refit, warm-started at the whole fit. Rotor lag + CG shift on 30 s records
+#: of the blind truth (benchmarks/blind/truth.py), 9 free parameters: after 3 iterations every fold
+#: estimate was within 0.03 of its standard error of the converged one (full state: 0.001 after 3,
+#: 0.012 after 2; IMU + depth: 0.03 after 3, 1.5 after 2), so 4 leaves a margin.
+FOLD_MAX_ITER = 4
+#: Shortest training segment of a fold [samples]; shorter pieces are left out.
+MIN_SEGMENT = 20
+
+
+@dataclass(frozen=True)
+class Fold:
+    """One fold: the training segments and the held-out block (sample ranges); ``main``: the loop's
+    own split (its fit is the loop's fit)."""
+
+    train: tuple[tuple[int, int], ...]
+    held: tuple[int, int]
+    main: bool = False
+
+
+def make_folds(n: int, train: Sequence[tuple[int, int]], hold: Sequence[tuple[int, int]], k: int) -> list[Fold]:
+    """The ``k`` folds of a record of ``n`` samples split into ``train`` and ``hold`` (module text).
+
+    Only the loop's split (training [0, n - n_ho), held out [n - n_ho, n)) is cut into folds; any
+    other split, or ``k < 2``, gives its one fold."""
+    main = Fold(tuple(map(tuple, train)), tuple(hold[0]), True)
+    if k < 2 or len(hold) != 1 or len(train) != 1 or tuple(train[0]) != (0, hold[0][0]) or hold[0][1] != n:
+        return [main]
+    n_ho = hold[0][1] - hold[0][0]
+    out = []
+    for j in range(k):
+        a = int(round(j * (n - n_ho) / (k - 1)))
+        if j == k - 1:
+            out.append(main)
+            continue
+        segs = tuple(s for s in ((0, a), (a + n_ho, n)) if s[1] - s[0] >= MIN_SEGMENT)
+        if segs:
+            out.append(Fold(segs, (a, a + n_ho)))
+    return out
+
+
+def heldout_mse(model: VehicleModel, data: Dataset, p: np.ndarray, seg: tuple[int, int], sigma: np.ndarray,
+                measure: str = "free_run", horizon: float = 0.5) -> np.ndarray:
+    """Whitened held-out MSE per channel on one segment by the loop's acceptance measure: the free
+    run from the initial state estimated on the segment's first 2 s (``free_run``), or the k-step
+    predictions of :func:`tjff_ocp.ident.residual.error_table` (``kstep``). Each channel is
+    compared at its measured samples only; yaw wrapped."""
+    if measure == "kstep":
+        from tjff_ocp.ident.residual import error_table
+        tab, _, _ = error_table(model, data, p, [seg], sigma, horizon)
+        return (tab.rmse_k / tab.noise) ** 2
+    i0, i1 = seg
+    with np.errstate(all="ignore"):
+        x0 = estimate_initial_state(model, data, p, seg, sigma)
+        _, Y = simulate_outputs(model, data, p, x0, seg)
+        E = wrap_output_error(Y - data.outputs[:, i0:i1], data.output_names) / sigma[:, None]
+    M = data.weights[:, i0:i1] > 0
+    return np.array([float(np.mean(e[m] ** 2)) if m.any() else np.nan for e, m in zip(E, M)])
+
+
+@dataclass
+class FoldFit:
+    """A fold's refit and its held-out score."""
+
+    fold: Fold
+    fit: FitResult
+    mse: np.ndarray
+    refitted: bool = True
+
+    @property
+    def cost(self) -> float:
+        """Sum over channels of the whitened held-out MSE (inf if not finite)."""
+        c = float(np.sum(self.mse))
+        return c if np.isfinite(c) else np.inf
+
+
+@dataclass
+class CrossValidation:
+    """The folds of one model structure (see :func:`cross_validate`)."""
+
+    folds: list[FoldFit]
+    free: tuple[str, ...]
+    channels: tuple[str, ...] = ()
+    t: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+
+    @property
+    def costs(self) -> np.ndarray:
+        """(k,) held-out cost per fold."""
+        return np.array([f.cost for f in self.folds])
+
+    @property
+    def estimates(self) -> np.ndarray:
+        """(k, n_free) estimates of each fold's refit."""
+        return np.array([f.fit.estimate for f in self.folds]).reshape(len(self.folds), len(self.free))
+
+    @property
+    def main(self) -> FoldFit:
+        """The fold whose fit is the loop's fit."""
+        return next(f for f in self.folds if f.fold.main)
+
+    def as_dict(self, before: "CrossValidation | None" = None) -> dict:
+        """JSON-ready folds: held-out block [s], training segments [s], cost (and the current model's
+        cost and the gain if ``before`` is given), refit status, estimates; spread of the gain and
+        of each estimate across the folds."""
+        t = self.t
+        ts = (lambda i: float(t[min(i, t.size - 1)])) if t.size else float
+        out = []
+        for j, f in enumerate(self.folds):
+            d = {"held_out_s": [ts(f.fold.held[0]), ts(f.fold.held[1] - 1)],
+                 "train_s": [[ts(a), ts(b - 1)] for a, b in f.fold.train], "is_loop_split": f.fold.main,
+                 "cost": f.cost, "whitened_mse": dict(zip(self.channels, map(float, f.mse))),
+                 "refit_status": f.fit.status, "refit_iterations": int(f.fit.iterations),
+                 "estimates": dict(zip(self.free, map(float, f.fit.estimate)))}
+            if before is not None:
+                b = before.folds[j]
+                d["cost_before"] = b.cost
+                d["gain"] = float(1 - f.cost / b.cost) if b.cost > 0 and np.isfinite(b.cost) else float("nan")
+            out.append(d)
+        E = self.estimates
+        res = {"k": len(self.folds), "folds": out,
+               "estimate_spread": {n: {"min": float(np.min(E[:, i])), "max": float(np.max(E[:, i])),
+                                       "std": float(np.std(E[:, i], ddof=1)) if len(E) > 1 else float("nan")}
+                                   for i, n in enumerate(self.free)}}
+        if before is not None:
+            g = np.array([d["gain"] for d in out])
+            res["gain_spread"] = {"min": float(np.min(g)), "max": float(np.max(g)),
+                                  "std": float(np.std(g, ddof=1)) if g.size > 1 else float("nan")}
+            mse_b = np.array([b.mse for b in before.folds])
+            mse_a = np.array([f.mse for f in self.folds])
+            res["error_spread"] = {c: {"before_min": float(np.min(mse_b[:, i])), "before_max": float(np.max(mse_b[:, i])),
+                                       "after_min": float(np.min(mse_a[:, i])), "after_max": float(np.max(mse_a[:, i]))}
+                                   for i, c in enumerate(self.channels)}
+        return res
+
+
+def cross_validate(model: VehicleModel, data: Dataset, fit: FitResult, folds: Sequence[Fold], sigma: np.ndarray,
+                   main_mse: np.ndarray, measure: str = "free_run", horizon: float = 0.5,
+                   max_iter: int = FOLD_MAX_ITER, label: str = "fit[fold]", verbose: bool = False) -> CrossValidation:
+    """Refit ``model`` on every fold's training part and score it on the fold's held-out block.
+
+    ``fit`` is the loop's fit of the model (on the main fold's training part) and ``main_mse`` its
+    held-out score there; the other folds start from it. A fold whose refit fails (diverged, not
+    finite) is scored with ``fit``'s parameters instead and marked ``refitted = False``: that fit saw
+    the block, so its score there is optimistic (for the current model, the conservative side).
+    """
+    out = []
+    for j, fo in enumerate(folds):
+        if fo.main:
+            out.append(FoldFit(fo, fit, np.asarray(main_mse, float)))
+            continue
+        f = fit_output_error(model, data, fit.free, fit.p, list(fo.train), sigma, max_iter=max_iter,
+                             covariance=False, label=f"{label}[{j + 1}/{len(folds)}]")
+        ok = np.all(np.isfinite(f.estimate)) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
+        mse = heldout_mse(model, data, f.p if ok else fit.p, fo.held, sigma, measure, horizon)
+        out.append(FoldFit(fo, f, mse, bool(ok)))
+        if verbose:
+            print(f"{label}: fold {j + 1}/{len(folds)} (held out samples {fo.held[0]}-{fo.held[1]}): {f.status} after "
+                  f"{f.iterations} iterations, held-out cost {out[-1].cost:.2f}", file=sys.stderr)
+    return CrossValidation(out, tuple(fit.free), tuple(data.output_names), data.t)
+
+
+def fold_se(cv: CrossValidation) -> tuple[np.ndarray, int]:
+    """Standard error of the loop's estimate (the main fold's) from the spread of the fold estimates
+    (a delete-a-block jackknife, module text), and its degrees of freedom (k - 1). NaN (and 0) with
+    fewer than two usable folds."""
+    ok = [f for f in cv.folds if f.refitted and np.all(np.isfinite(f.fit.estimate))]
+    if len(ok) < 2 or not any(f.fold.main for f in ok):
+        return np.full(len(cv.free), np.nan), 0
+    k = len(ok)
+    def overlap(s1, s2) -> int:
+        return sum(max(0, min(b1, b2) - max(a1, a2)) for a1, b1 in s1 for a2, b2 in s2)
+
+    size = np.array([overlap(f.fold.train, f.fold.train) for f in ok], float)
+    A = np.array([[overlap(fi.fold.train, fj.fold.train) for fj in ok] for fi in ok], float) / np.outer(size, size)
+    m = next(i for i, f in enumerate(ok) if f.fold.main)
+    E = np.array([f.fit.estimate for f in ok])
+    s2 = np.var(E, axis=0, ddof=1)
+    denom = (np.trace(A) - A.sum() / k) / (k - 1)
+    if not denom > 0:
+        return np.full(len(cv.free), np.nan), 0
+    return np.sqrt(s2 * A[m, m] / denom), k - 1
+
+
+def calibrated_intervals(fit: FitResult, cv: CrossValidation | None, level: float = 0.95) -> dict:
+    """The reported intervals of ``fit``'s free parameters (module text).
+
+    Returns ``{"se_model", "se_fold", "dof", "t", "half_width", "low", "high", "source"}``: arrays
+    over ``fit.free`` (``source`` per parameter: ``model`` or ``folds``, which interval was wider).
+    Without usable folds the model-based interval is returned (``dof`` 0)."""
+    from scipy.stats import norm, t as student_t
+    z = float(norm.ppf(0.5 + level / 2))
+    se_m = np.fmax(fit.se_gn, fit.se_hac)
+    se_f, dof = fold_se(cv) if cv is not None else (np.full(len(fit.free), np.nan), 0)
+    tq = float(student_t.ppf(0.5 + level / 2, dof)) if dof > 0 else float("nan")
+    h_m = z * se_m
+    h_f = tq * se_f if dof > 0 else np.full(len(fit.free), np.nan)
+    use_f = np.nan_to_num(h_f, nan=-1.0) > np.nan_to_num(h_m, nan=-1.0)
+    half = np.where(use_f, h_f, h_m)
+    return {"se_model": se_m, "se_fold": se_f, "dof": dof, "t": tq, "z": z, "half_width": half,
+            "low": fit.estimate - half, "high": fit.estimate + half,
+            "source": np.where(use_f, "folds", "model")}
