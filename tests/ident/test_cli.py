@@ -53,6 +53,22 @@ def test_console_script_synth_identify_evaluate(tmp_path):
         lo, hi = prm["ci95"]
         assert lo - 0.05 * abs(eq[prm["name"]]) - 2e-3 <= eq[prm["name"]] <= hi + 0.05 * abs(eq[prm["name"]]) + 2e-3
     assert {"error_before", "error_after", "ranked_candidates", "collinear_pairs", "refused_candidates"} <= set(rep)
+    # cross-validated on 3 folds, each refitted without and with the current on its own training part
+    cv = acc["cross_validation"]
+    assert cv["k"] == 3 and [f["is_loop_split"] for f in cv["folds"]] == [False, False, True]
+    assert all(f["cost"] < f["cost_before"] and f["gain"] > 0 for f in cv["folds"]), cv["folds"]
+    assert cv["gain_spread"]["min"] > 0 and set(cv["estimate_spread"]) >= {"vc_n", "vc_e"}
+    # the reported intervals are the calibrated ones, the same in every place they are reported
+    iv = rep["intervals"]
+    assert iv["calibrated"] and iv["dof"] == 2 and "95 %" in iv["method"]
+    for prm in acc["parameters"]:
+        q = iv["parameters"][prm["name"]]
+        assert prm["ci95"] == q["ci95"] and prm["interval_source"] == q["source"] in ("model", "folds")
+        half = (q["ci95"][1] - q["ci95"][0]) / 2
+        assert half >= 1.959 * q["se_model"] * (1 - 1e-9) and half >= iv["t_quantile"] * q["se_fold"] * (1 - 1e-9)
+        assert len(q["fold_estimates"]) == 3
+    md = (out / "report.md").read_text()
+    assert "## 95 % intervals" in md and "### Cross-validation of current" in md
     before = {c["channel"]: c["factor_free_run"] for c in rep["error_before"]["channels"]}
     after = {c["channel"]: c["factor_free_run"] for c in rep["error_after"]["channels"]}
     after_k = {c["channel"]: c["factor_k_step"] for c in rep["error_after"]["channels"]}

@@ -87,7 +87,8 @@ def heldout_mse(model: VehicleModel, data: Dataset, p: np.ndarray, seg: tuple[in
     """Whitened held-out MSE per channel on one segment by the loop's acceptance measure: the free
     run from the initial state estimated on the segment's first 2 s (``free_run``), or the k-step
     predictions of :func:`tjff_ocp.ident.residual.error_table` (``kstep``). Each channel is
-    compared at its measured samples only; yaw wrapped."""
+    compared at its measured samples only (0 if it has none in the segment); yaw wrapped; a run that
+    leaves the data gives a non-finite value."""
     if measure == "kstep":
         from tjff_ocp.ident.residual import error_table
         tab, _, _ = error_table(model, data, p, [seg], sigma, horizon)
@@ -98,7 +99,8 @@ def heldout_mse(model: VehicleModel, data: Dataset, p: np.ndarray, seg: tuple[in
         _, Y = simulate_outputs(model, data, p, x0, seg)
         E = wrap_output_error(Y - data.outputs[:, i0:i1], data.output_names) / sigma[:, None]
     M = data.weights[:, i0:i1] > 0
-    return np.array([float(np.mean(e[m] ** 2)) if m.any() else np.nan for e, m in zip(E, M)])
+    # a channel without a measured sample in the block adds nothing (to either model's cost)
+    return np.array([float(np.mean(e[m] ** 2)) if m.any() else 0.0 for e, m in zip(E, M)])
 
 
 @dataclass

@@ -905,6 +905,10 @@ def _calibrate_intervals(state: dict, model: VehicleModel, data: Dataset, fit: F
         state["budget_hit"] = True
         return model_only
     ci = crossval.calibrated_intervals(fit, cv)
+    if ci["dof"] == 0:
+        return {"method": "model-based only (Gauss-Newton / HAC): fewer than two usable cross-validation folds "
+                          f"({len(cv.folds)} of {options.folds})", "calibrated": False,
+                "cross_validation": cv.as_dict()}
     fit.ci_low, fit.ci_high = ci["low"], ci["high"]
     for a in entries:
         for prm in a.get("parameters", []):
@@ -921,6 +925,6 @@ def _calibrate_intervals(state: dict, model: VehicleModel, data: Dataset, fit: F
     _log(log, f"identify: 95 % intervals calibrated by {len(cv.folds)}-fold cross-validation (t quantile "
               f"{ci['t']:.2f}, {ci['dof']} dof): " + ", ".join(f"{n} [{v['ci95'][0]:.4g}, {v['ci95'][1]:.4g}] ({v['source']})"
                                                              for n, v in per.items()), verbose)
-    return {"method": INTERVAL_METHOD, "calibrated": ci["dof"] > 0, "folds": len(cv.folds), "dof": ci["dof"],
+    return {"method": INTERVAL_METHOD, "calibrated": True, "folds": len(cv.folds), "dof": ci["dof"],
             "t_quantile": ci["t"], "z_quantile": ci["z"], "parameters": per,
             "cross_validation": cv.as_dict()}
