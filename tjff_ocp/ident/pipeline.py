@@ -457,7 +457,7 @@ def _cross_validate(state: dict, model: VehicleModel, data: Dataset, fit: FitRes
         state.setdefault("cv", []).append((fit, cv))
         _log(log, f"crossval: {label}: held-out cost per fold " + ", ".join(f"{c:.2f}" for c in cv.costs)
              + " (refits " + ", ".join(f"{f.fit.status} {f.fit.iterations} it" for f in cv.folds if not f.fold.main)
-             + ")", verbose)
+             + f"; {sum(f.fit.wall_time for f in cv.folds if not f.fold.main):.1f} s)", verbose)
     return cv
 
 
