@@ -197,6 +197,6 @@ def test_blind_static_faults_are_named(tmp_path, kind):
     from tjff_blind.run import draw_cases, run_case
 
     case = next(c for c in draw_cases(12, 7) if "+".join(e.name for e in c["effects"]) == kind)
-    row = run_case(case, tmp_path, 60.0, 100.0, 3000.0, [])
+    row = run_case(case, tmp_path, 60.0, 100.0, 3000.0, ["--screen-static"])
     assert row["class"] == "right", row
     assert row["error_ratio"] >= 2.0, row

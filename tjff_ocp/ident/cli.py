@@ -138,7 +138,7 @@ def _run_identify(args: argparse.Namespace) -> int:
         reserve = min(max(REPORT_RESERVE * args.time_budget, 1.0), 10.0)
         budget = max(args.time_budget - (time.time() - t_cmd) - reserve, 0.0)
     opts = IdentOptions(free=free, holdout=args.holdout, max_effects=args.max_effects, acceptance=args.acceptance,
-                        time_budget=budget)
+                        time_budget=budget, screen=args.screen_static, stop_implausible_base=args.screen_static)
     res = identify(ds, params, opts, sigma=sigma, verbose=True)
     files = write_report(out, res, str(args.data), args.vehicle)
     print(f"identify: verdict {res.verdict}; wrote {', '.join(str(f) for f in files.values())}")
@@ -231,6 +231,11 @@ def register(subparsers) -> None:
     p.add_argument("--acceptance", choices=("free_run", "kstep"), default="free_run",
                    help="held-out measure that accepts effects: the free run, or k-step predictions (closed-loop "
                         "data of an open-loop unstable vehicle, e.g. a multirotor in flight)")
+    p.add_argument("--screen-static", action="store_true",
+                   help="when the base fit runs away, also fit the static faults (per-rotor efficiency, payload + "
+                        "CG height, CG offset) jointly with the base parameters from nominal (names a damaged "
+                        "propeller or a payload the base fit absorbs; off by default: on short records it can "
+                        "prefer a payload to a buoyancy error)")
     p.add_argument("--fit-rate", type=argtype("fit_rate"), default=25.0,
                    help="rate [Hz] the data are decimated to for fitting (0.5 .. 1000, default 25)")
     add_import_arguments(p)

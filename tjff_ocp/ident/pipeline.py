@@ -77,6 +77,10 @@ class IdentOptions:
     screen : when the base fit alone is not a physical vehicle, also fit the candidates of
         :data:`SCREEN_JOINT` jointly with the base parameters from their nominal values in the first
         round (:func:`_screen_joint`)
+    stop_implausible_base : stop the base fit after :data:`BASE_STAGE_ITER` iterations when its base
+        parameters are already implausible (faster on a damaged propeller; off by default: a base fit that
+        passes through implausible values on its way, as on a buoyancy or surface-loss record, must be
+        allowed to converge, or a static candidate wins by default)
     white_test : the final held-out residual must also be white by
         :func:`tjff_ocp.ident.acceptance.whiteness` for ``no_effect_needed`` / ``effect_found``
     """
@@ -103,7 +107,8 @@ class IdentOptions:
     time_budget: float | None = None
     white_test: bool = True
     fold_intervals: bool = True
-    screen: bool = True
+    screen: bool = False
+    stop_implausible_base: bool = False
 
 
 def _heldout_mse(tab: ErrorTable, options: IdentOptions) -> np.ndarray:
@@ -628,6 +633,20 @@ def _base_checks(fit: FitResult, model: VehicleModel, base_free: Sequence[str]) 
     return out + acceptance.efficiency_violation(vals)
 
 
+def _runaway(fit: FitResult, model: VehicleModel, base_free: Sequence[str]) -> bool:
+    """The base fit absorbs a static fault by running away: it did not converge, its thrusters are
+    degenerate, its damping is non-passive, or a base parameter grew beyond its plausible range. A
+    damping coefficient that merely shrank toward its lower bound (a short record that cannot see it)
+    is not a runaway, and does not start the screening of :data:`SCREEN_JOINT`."""
+    if not fit.success:
+        return True
+    vals = {n: float(fit.p[model.param_names.index(n)]) for n in model.param_names}
+    nom = {n: float(v) for n, v in zip(model.param_names, model.p_nominal)}
+    bad = acceptance.implausible(list(base_free), [vals[n] for n in base_free], nom)
+    return (any(r > 1.0 for r in bad.values()) or acceptance.passivity_violation(vals) < 0
+            or bool(acceptance.degenerate(vals, nom)) or bool(acceptance.efficiency_violation(vals)))
+
+
 def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma: np.ndarray | None,
               verbose: bool, t0: float, deadline: float | None) -> IdentResult:
     """Run the loop on one record.
@@ -675,7 +694,7 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                             max_iter=BASE_STAGE_ITER if options.screen else FIT_MAX_ITER)
     if options.screen and fit0.status == "Maximum_Iterations_Exceeded":
         stage_bad = _base_checks(fit0, model0, options.free)
-        if stage_bad:
+        if stage_bad and options.stop_implausible_base:
             # the base parameters are running away to absorb what the model lacks: the rest of the base fit
             # would only take them further (38 iterations, 390 s on a damaged-propeller record); the first
             # round screens the static candidates jointly with the base parameters instead (_screen_joint)
@@ -800,7 +819,7 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         trials = []
         screened = []
         screened_sets: dict[int, tuple[str, ...]] = {}     # the candidates of a screened trial (a payload: two)
-        if rnd == 0 and options.screen and (not fit0.success or _base_checks(fit0, model0, options.free)):
+        if rnd == 0 and options.screen and _runaway(fit0, model0, options.free):
             left = [r.name for r in remaining]
             screened = _screen_joint(params, [c for c in SCREEN_JOINT if all(n in left for n in c)],
                                      options.free, model0, data, train, sig, verbose, log, state)
@@ -828,11 +847,12 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         done = {n for names, _, _ in screened for n in names}
         to_refit = [e for e in eligible if e.name not in done][:options.top_k]
         if trials:
-            # a screened candidate already brings every held-out channel to the noise floor: the ranking's
-            # candidates (linearized at the implausible base fit) are not refitted this round
-            _log(log, "trace: a screened candidate reaches the held-out noise floor; the ranked refits are skipped",
-                 verbose)
-            to_refit = []
+            # a screened candidate already brings every held-out channel to the noise floor; the ranking's best
+            # candidate is still refitted, so that a collinear rival (a buoyancy error against a payload: both
+            # change the static balance) competes on held-out data instead of losing by default
+            _log(log, "trace: a screened candidate reaches the held-out noise floor; only the best-ranked rival is "
+                      "refitted", verbose)
+            to_refit = to_refit[:1]
         for rank_i, s in enumerate(to_refit):
             if deadline is not None and time.time() > deadline:
                 state["budget_hit"] = True
