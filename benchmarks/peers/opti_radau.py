@@ -19,6 +19,7 @@ import casadi as ca
 import numpy as np
 
 from tjff_ocp.ocp import OcpProblem, Radau
+from tjff_ocp.ocp.transcription import _bernstein_rows, _interior_u_columns
 
 from benchmarks.peers.common import IPOPT_COMMON, NlpSize, PeerResult, ipopt_timing
 
@@ -113,8 +114,13 @@ class OptiRadau:
             n_simple += _bound(opti, xl.ravel(order="F"), ca.vec(X), xu.ravel(order="F"))
             n_fixed += int(np.sum(np.isfinite(xl) & (xl == xu))) + int(lo == hi)
             n_fixed += int(np.sum(np.isfinite(ph.u_lb) & (ph.u_lb == ph.u_ub))) * nU
-            n_simple += _bound(opti, np.repeat(ph.u_lb[:, None], nU, 1).ravel(order="F"), ca.vec(U),
-                               np.repeat(ph.u_ub[:, None], nU, 1).ravel(order="F"))
+            # interior control nodes are bounded through the Bernstein rows below (as in the engine: a node
+            # bound beside them is linearly dependent where a control sits at its limit)
+            ul, uu = np.repeat(ph.u_lb[:, None], nU, 1), np.repeat(ph.u_ub[:, None], nU, 1)
+            inner = _interior_u_columns(method, N)
+            ul[:, inner], uu[:, inner] = -np.inf, np.inf
+            n_simple += _bound(opti, ul.ravel(order="F"), ca.vec(U), uu.ravel(order="F"))
+            hull = _bernstein_rows(method.tau_u)
             inv_s = ca.DM(1.0 / x_scales[k])
             h = T * (1.0 / N)
             F = ph.f.map(nU)(X[:, 1:], U)  # f at every LGR node
@@ -139,6 +145,13 @@ class OptiRadau:
                     # the start control extrapolates the first control polynomial: bounded like the nodes
                     n_eq_g += int(np.sum(np.isfinite(ph.u_lb) & (ph.u_lb == ph.u_ub)))
                     _bound(opti, ph.u_lb / u_scales[k], pt["start"][1] / su, ph.u_ub / u_scales[k])
+                # the control polynomial bounded between the nodes through its Bernstein coefficients
+                H = hull[1:] if (i == 0 and hull.shape[0] and not np.allclose(w0, np.eye(d)[0])
+                                 and np.allclose(hull[0], w0)) else hull
+                if H.shape[0]:
+                    hv = ca.mtimes(U[:, i * d: i * d + d], ca.DM(H.T)) / ca.repmat(su, 1, H.shape[0])
+                    _bound(opti, np.tile(ph.u_lb / u_scales[k], H.shape[0]), ca.vec(hv),
+                           np.tile(ph.u_ub / u_scales[k], H.shape[0]))
                 if i == 0:
                     # the path constraints also hold at the phase start (node 0 and the start control)
                     for c in ph.path:
