@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from tjff_ocp.ocp import OcpProblem, Radau
-from tjff_ocp.ocp.transcription import _bernstein_rows, _interior_u_columns
+from tjff_ocp.ocp.transcription import _bernstein_rows, _interior_u_columns, interval_hull_rows
 
 from benchmarks.peers.common import IPOPT_COMMON, NlpSize, PeerResult, ipopt_timing
 
@@ -146,8 +146,7 @@ class OptiRadau:
                     n_eq_g += int(np.sum(np.isfinite(ph.u_lb) & (ph.u_lb == ph.u_ub)))
                     _bound(opti, ph.u_lb / u_scales[k], pt["start"][1] / su, ph.u_ub / u_scales[k])
                 # the control polynomial bounded between the nodes through its Bernstein coefficients
-                H = hull[1:] if (i == 0 and hull.shape[0] and not np.allclose(w0, np.eye(d)[0])
-                                 and np.allclose(hull[0], w0)) else hull
+                H = interval_hull_rows(hull, w0, i == 0)
                 if H.shape[0]:
                     hv = ca.mtimes(U[:, i * d: i * d + d], ca.DM(H.T)) / ca.repmat(su, 1, H.shape[0])
                     _bound(opti, np.tile(ph.u_lb / u_scales[k], H.shape[0]), ca.vec(hv),

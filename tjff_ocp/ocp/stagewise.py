@@ -57,7 +57,8 @@ import numpy as np
 from tjff_ocp.errors import TjffError
 from tjff_ocp.ocp.methods import Method, Radau
 from tjff_ocp.ocp.problem import OcpProblem, Phase
-from tjff_ocp.ocp.transcription import PhaseLayout, RowInfo, _bernstein_rows, _default_meshes, _interior_u_columns
+from tjff_ocp.ocp.transcription import (PhaseLayout, RowInfo, _bernstein_rows, _default_meshes, _interior_u_columns,
+                                        interval_hull_rows)
 
 __all__ = ["StagewiseTranscription", "CondensedTranscription", "StagewiseUnsupported", "transcribe_stagewise",
            "check_stagewise", "DEFAULT_FATROP", "LAYOUTS", "fatrop_status", "clear_stagewise_cache"]
@@ -368,7 +369,7 @@ class StagewiseTranscription:
             # control polynomials bounded between the nodes (as in the engine's transcription)
             hull = _bernstein_rows(m.tau_u)
             for i in range(N if hull.shape[0] else 0):
-                H = hull[1:] if (i == 0 and not np.allclose(w0, np.eye(d)[0]) and np.allclose(hull[0], w0)) else hull
+                H = interval_hull_rows(hull, w0, i == 0)
                 if not H.shape[0]:
                     continue
                 z = ca.SX.sym("z", d * nu)
@@ -954,7 +955,7 @@ class CondensedTranscription(StagewiseTranscription):
             # control polynomials bounded between the nodes (as in the engine's transcription)
             hull = _bernstein_rows(m.tau_u)
             for i in range(N if hull.shape[0] else 0):
-                H = hull[1:] if (i == 0 and not np.allclose(w0, np.eye(d)[0]) and np.allclose(hull[0], w0)) else hull
+                H = interval_hull_rows(hull, w0, i == 0)
                 if not H.shape[0]:
                     continue
                 nr = H.shape[0]

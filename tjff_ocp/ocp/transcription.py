@@ -323,10 +323,9 @@ class Transcription:
             # that h-refinement did not lower)
             hull = _bernstein_rows(m.tau_u)
             if hull.shape[0]:
-                skip0 = not np.allclose(w0, np.eye(len(w0))[0])  # interval 0's p(0) is the start control
                 for first in (True, False):
                     inst = [0] if first else list(range(1, N))
-                    H = hull[1:] if (first and skip0 and np.allclose(hull[0], w0)) else hull
+                    H = interval_hull_rows(hull, w0, first)
                     if not inst or not H.shape[0]:
                         continue
                     z = ca.SX.sym("z", lu * nu)
@@ -649,6 +648,15 @@ def _interior_u_columns(method: Method, N: int) -> np.ndarray:
         return np.zeros(0, dtype=int)
     inner = np.nonzero((tau > 1e-12) & (tau < 1.0 - 1e-12))[0]
     return np.array([i * method.stride_u + j for i in range(N) for j in inner], dtype=int)
+
+
+def interval_hull_rows(hull: np.ndarray, w0: np.ndarray, first: bool) -> np.ndarray:
+    """The Bernstein rows bounded on one interval: all of ``hull``, except on a phase's first interval
+    when the start control extrapolates that polynomial (``w0`` not the unit vector) and the first row
+    is that extrapolation, which the start-control bound already carries."""
+    if first and hull.shape[0] and not np.allclose(w0, np.eye(len(w0))[0]) and np.allclose(hull[0], w0):
+        return hull[1:]
+    return hull
 
 
 def _bernstein_rows(tau_u: np.ndarray) -> np.ndarray:
