@@ -161,7 +161,17 @@ def test_ctrl_c_during_start_up_says_interrupted(tmp_path):
     # after the message, when the interrupt landed in an extension module's import
     assert p.returncode in (130, -signal.SIGINT), err
     lines = [ln for ln in err.strip().splitlines() if ln]
-    assert lines[-1].endswith("interrupted") and "Traceback" not in err and len(lines) <= 2
+    # two honest endings: the interrupt stopped the start-up ("...: interrupted"), or, on a fast
+    # machine, it landed inside a CasADi evaluation that swallows it and the run went on to its end
+    # ("...: interrupted (Ctrl-C; the run went on to its end, its files are written)")
+    assert "Traceback" not in err
+    head, _, tail = lines[-1].partition(": interrupted")
+    assert head in ("tjff-ocp", "tjff-ocp simulate"), lines[-1]
+    assert tail in ("", " (Ctrl-C; the run went on to its end, its files are written)"), lines[-1]
+    if tail:  # the progress view ran before the message
+        assert (tmp_path / "o" / "summary.json").exists()
+    else:
+        assert len(lines) <= 2
 
 
 def test_force_replaces_and_the_outputs_are_the_stated_ones(tmp_path, capsys):
