@@ -52,6 +52,9 @@ __all__ = ["load_problems", "run_ours", "run_peer", "compare", "main"]
 
 REPO = Path(__file__).resolve().parents[1]
 REL_TOL = 1e-6
+#: largest row or bound violation of one tool's converged point in the other tool's NLP for "same
+#: NLP" (IPOPT's tol is 1e-8 on its scaled problem; rows are scaled differently by each tool)
+SAME_NLP_TOL = 1e-5
 
 
 # ----------------------------------------------------------------------------------------------
@@ -188,6 +191,37 @@ def _setup(case: Case, problem: OcpProblem):
     return tr, guess, xs, us, Ts
 
 
+@contextlib.contextmanager
+def _cpu_outside_ipopt():
+    """CPU seconds our ``solve`` spends on the initial guess and on the re-simulation check (the
+    peers get the guess computed outside their timing and do no check): the engine's
+    ``_start_point`` and ``resimulate_phase`` timed in place for the duration of the block. The
+    engine's IPOPT stats carry no ``t_proc_total`` (it does not set ``record_time``), so our solve
+    CPU is the rest of ``solve`` (IPOPT plus the solution's unpacking, counted against us)."""
+    import importlib
+
+    solve_mod = importlib.import_module("tjff_ocp.ocp.solve")  # the module (the package exports the function)
+    acc = {"guess": 0.0, "verification": 0.0}
+    saved = {"guess": solve_mod._start_point, "verification": solve_mod.resimulate_phase}
+
+    def timed(key: str) -> Callable[..., Any]:
+        fn = saved[key]
+
+        def wrapper(*a: Any, **k: Any) -> Any:
+            c0 = time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                acc[key] += time.process_time() - c0
+        return wrapper
+
+    solve_mod._start_point, solve_mod.resimulate_phase = timed("guess"), timed("verification")
+    try:
+        yield acc
+    finally:
+        solve_mod._start_point, solve_mod.resimulate_phase = saved["guess"], saved["verification"]
+
+
 def run_ours(case: Case, problem: OcpProblem | None = None, method: Radau | None = None, cold: bool = True,
              **kw: Any) -> tuple[PeerResult, Any]:
     """Our engine through its public ``solve`` (no mesh refinement: the same mesh as the peers)."""
@@ -197,16 +231,26 @@ def run_ours(case: Case, problem: OcpProblem | None = None, method: Radau | None
         clear_cache()
     opts = _ipopt_opts(case)
     opts.update(kw.pop("ipopt_options", None) or {})
+    # CPU of the build: the transcription and the solver for these options, built here (what
+    # ``solve`` would build first) so that ``solve`` below finds them cached
+    c0 = time.process_time()
+    if cold and kw.get("cache", True) and not kw.get("warm_start"):
+        transcribe(problem, method).solver(opts)
+    c_build = time.process_time() - c0
     t0 = time.perf_counter()
-    sol = solve(problem, method, guess=case.guess, refine=False, verbose=False, ipopt_options=opts, **kw)
+    with _cpu_outside_ipopt() as outside:
+        c1 = time.process_time()
+        sol = solve(problem, method, guess=case.guess, refine=False, verbose=False, ipopt_options=opts, **kw)
+        c_solve = time.process_time() - c1 - outside["guess"] - outside["verification"]
     wall = time.perf_counter() - t0
     tr = transcribe(problem, method)  # cached: the transcription the solve used
     traj = [(p.duration, p.x, p.u) for p in sol.phases]
     lbx, ubx, lbg, ubg = tr.bounds()
     size = NlpSize(n_x=tr.n_w, n_g=tr.n_g, n_eq=int(np.sum(lbg == ubg)), n_fixed=int(np.sum(lbx == ubx)))
+    cpu = {"build": c_build, "solve": c_solve, "guess": outside["guess"], "verification": outside["verification"]}
     res = PeerResult(tool="tjff-ocp", build_time=sol.build_time, solve_time=sol.solve_time,
                      iterations=sol.iterations, objective=sol.objective, status=sol.ipopt_status, size=size,
-                     trajectory=traj, timing={"wall_with_verification": wall})
+                     trajectory=traj, timing={"wall_with_verification": wall}, cpu=cpu)
     return res, sol
 
 
@@ -214,11 +258,18 @@ def run_peer(cls: type, case: Case) -> PeerResult:
     """Build and solve a peer formulation (guess and scales from our transcription, untimed)."""
     problem = copy.deepcopy(case.problem)
     _, guess, xs, us, Ts = _setup(case, problem)
+    if cls.tool == "rockit":
+        import rockit  # noqa: F401  (the module import is not part of any run's build)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     peer = cls(problem, case.method, guess, xs, us, Ts, ipopt_options=_ipopt_opts(case))
     build = time.perf_counter() - t0
+    build_cpu = time.process_time() - c0
     res = peer.solve()
     res.build_time = res.build_time - peer.graph_time + build
+    if res.cpu:  # the constructor as the harness saw it (the peer measured its graph part inside)
+        res.cpu["build"] += build_cpu - res.cpu["graph"]
+        res.cpu["graph"] = build_cpu
     return res
 
 
@@ -234,7 +285,13 @@ def summarize(rs: list[PeerResult], problem: OcpProblem, method: Radau) -> dict[
     last = rs[-1]
     xs = [ph.x_scale() for ph in problem.phases]
     us = [ph.u_scale() for ph in problem.phases]
+    cpu = {k: float(median(r.cpu.get(k, np.nan) for r in rs)) for k in last.cpu}
+    if last.cpu:
+        cpu["total"] = float(median(r.total_cpu for r in rs))
+        cpu["solve_per_iter_ms"] = float(median(1e3 * r.cpu["solve"] / max(r.iterations, 1) for r in rs))
+        cpu["per_run_total"] = [r.total_cpu for r in rs]
     return {"tool": last.tool, "runs": len(rs), "build_s": _med(rs, "build_time"), "solve_s": _med(rs, "solve_time"),
+            "cpu": cpu,
             "total_s": _med(rs, "total_time"), "iterations": int(median(r.iterations for r in rs)),
             "objective": last.objective, "status": last.status, "converged": all(r.converged for r in rs),
             "resim_error": resim_error(problem, method, last.trajectory, xs, us),
@@ -275,11 +332,32 @@ def compare(case: Case, runs: int, peers: list[str], log: Callable[[str], None] 
         agree[k] = {"rel_diff": rel, "agree": bool(rel <= REL_TOL and s["converged"] and ours["converged"])}
         ratios[k] = {f: ours[f] / s[f] if s[f] > 0 else float("nan") for f in ("build_s", "solve_s", "total_s")}
         ratios[k]["iterations"] = ours["iterations"] / s["iterations"] if s["iterations"] > 0 else float("nan")
+        for f in ("build", "solve", "total", "solve_per_iter_ms"):
+            if f in s["cpu"] and f in ours["cpu"]:
+                ratios[k][f"cpu_{f}"] = ours["cpu"][f] / s["cpu"][f] if s["cpu"][f] > 0 else float("nan")
+        if "per_run_total" in s["cpu"] and "per_run_total" in ours["cpu"]:
+            ratios[k]["cpu_total_per_run"] = [a / b for a, b in zip(ours["cpu"]["per_run_total"],
+                                                                    s["cpu"]["per_run_total"])]
     # the same constraints on both sides: the peer's final point, evaluated in OUR NLP (every row,
     # the phase-start path rows included, and every bound), must be feasible to IPOPT's tolerance
+    # and the other way round: our final point in the peer's NLP (its own rows and objective).
+    # Same NLP = each tool's solution is feasible in the other's NLP and both objectives evaluate
+    # to the same value there (1e-6), whichever local minimum each tool ended in.
     for k in agree:
-        agree[k]["peer_point_violation_in_our_nlp"] = our_violation(case, tools[k][-1].trajectory)
-        agree[k]["our_point_violation_in_our_nlp"] = our_violation(case, tools["tjff-ocp"][-1].trajectory)
+        peer_last, ours_last = tools[k][-1], tools["tjff-ocp"][-1]
+        pv = our_violation(case, peer_last.trajectory)
+        agree[k]["peer_point_violation_in_our_nlp"] = pv
+        agree[k]["our_point_violation_in_our_nlp"] = our_violation(case, ours_last.trajectory)
+        ev = peer_last.formulation.evaluate(ours_last.trajectory) if hasattr(peer_last.formulation, "evaluate") \
+            else None
+        agree[k]["our_point_in_peer_nlp"] = ev
+        checks = [pv["rows"] <= SAME_NLP_TOL, pv["bounds"] <= SAME_NLP_TOL,
+                  abs(pv["objective"] - peer_last.objective) <= REL_TOL * max(abs(peer_last.objective), 1e-12)]
+        if ev is not None:
+            checks += [ev["rows"] <= SAME_NLP_TOL,
+                       abs(ev["objective"] - ours_last.objective) <= REL_TOL * max(abs(ours_last.objective), 1e-12)]
+        agree[k]["same_nlp"] = bool(all(checks))
+        agree[k]["same_nlp_checked_both_ways"] = ev is not None
     # a void comparison: is the peer's optimum a local optimum of our NLP (same problem, other
     # local minimum) or not (a formulation difference)? Re-solve ours from the peer's point.
     for k in agree:
@@ -308,7 +386,8 @@ def our_violation(case: Case, trajectory: list[tuple[float, np.ndarray, np.ndarr
     vg = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
     vx = np.maximum(np.maximum(lbx - w, w - ubx), 0.0)
     r = int(np.argmax(vg)) if vg.size else -1
-    return {"rows": float(np.max(vg, initial=0.0)), "bounds": float(np.max(vx, initial=0.0)),
+    f = float(ca.Function("f_eval", [tr.nlp["x"], tr.nlp["p"]], [tr.nlp["f"]])(w, tr.parameters()))
+    return {"rows": float(np.max(vg, initial=0.0)), "bounds": float(np.max(vx, initial=0.0)), "objective": f,
             "worst_row": f"{tr.rows.name[r]}[{tr.rows.label[r]}] phase {tr.rows.phase[r]}" if r >= 0 else ""}
 
 
@@ -602,6 +681,8 @@ def machine() -> dict[str, str]:
 
 
 def _verdict(a: dict[str, Any]) -> str:
+    if a.get("same_nlp") is False:
+        return "VOID: not the same NLP (a tool's point violates the other's rows or evaluates to another objective)"
     if a["agree"]:
         return "valid"
     if a.get("peer_point_is_our_local_optimum"):
@@ -634,6 +715,39 @@ def markdown(results: dict[str, Any]) -> str:
             L.append(f"| ours / {k} | {r['build_s']:.3f} | {r['solve_s']:.3f} | {r['total_s']:.3f} | "
                      f"{r['iterations']:.2f} | {a['rel_diff']:.1e} | {vtxt} | {_verdict(a)} |")
         L.append("")
+        if any(s.get("cpu") for s in c["tools"].values()):
+            L.append("CPU seconds (`time.process_time`; build = everything before IPOPT's first iteration "
+                     "(for rockit: graph, transcription, handing over the guess (`set_initial`), nlpsol "
+                     "construction); solve = IPOPT's `t_proc_total` for the peers, the rest of `solve()` for "
+                     "ours (IPOPT, its iteration callback and the unpacking; our guess and re-simulation check "
+                     "excluded)):\n")
+            L.append("| tool | build CPU [s] | of which: graph / transcription / guess / nlpsol | solve CPU [s] | "
+                     "total CPU [s] | IPOPT it | CPU per iteration [ms] |")
+            L.append("|---|---|---|---|---|---|---|")
+            for k, s in c["tools"].items():
+                cp = s.get("cpu", {})
+                if not cp:
+                    continue
+                parts = " / ".join(f"{cp[p]:.2f}" if p in cp else "-" for p in ("graph", "transcription", "guess",
+                                                                                  "nlpsol"))
+                L.append(f"| {k} | {cp['build']:.2f} | {parts} | {cp['solve']:.2f} | {cp['total']:.2f} | "
+                         f"{s['iterations']} | {cp['solve_per_iter_ms']:.1f} |")
+            L.append("")
+            L.append("| ours / peer (CPU) | build | solve | total | total per run | per iteration | "
+                     "same NLP: peer's point in ours (rows / bounds, J there) ; ours in the peer's (rows, J there) |")
+            L.append("|---|---|---|---|---|---|---|")
+            for k, r in c["ratios"].items():
+                if "cpu_total" not in r:
+                    continue
+                a = c["objective_agreement"][k]
+                v, e = a.get("peer_point_violation_in_our_nlp", {}), a.get("our_point_in_peer_nlp")
+                same = (f"{v['rows']:.1e} / {v['bounds']:.1e}, {v['objective']:.10g} ; " if v else "") + \
+                    (f"{e['rows']:.1e}, {e['objective']:.10g}" if e else "n/a") + \
+                    (" (same NLP)" if a.get("same_nlp") else " (NOT the same NLP)")
+                per_run = ", ".join(f"{x:.2f}" for x in r.get("cpu_total_per_run", []))
+                L.append(f"| ours / {k} | {r['cpu_build']:.3f} | {r['cpu_solve']:.3f} | **{r['cpu_total']:.3f}** | "
+                         f"{per_run} | {r['cpu_solve_per_iter_ms']:.2f} | {same} |")
+            L.append("")
     return "\n".join(L)
 
 

@@ -72,6 +72,18 @@ class PeerResult:
     #: per phase (T [s], X (nx, N d + 1), U (nu, N d)) on our node layout (unscaled)
     trajectory: list[tuple[float, np.ndarray, np.ndarray]]
     timing: dict[str, float] = field(default_factory=dict)
+    #: CPU seconds (``time.process_time``; on a shared machine the measure to compare): ``build``
+    #: (everything before IPOPT's first iteration: graph, transcription, guess, nlpsol construction),
+    #: ``solve`` (IPOPT's own ``t_proc_total``), and for a peer where its build goes
+    cpu: dict[str, float] = field(default_factory=dict)
+    #: the formulation object that produced this result (its ``evaluate`` puts another tool's point
+    #: into this tool's NLP); not serialized
+    formulation: Any = field(default=None, repr=False, compare=False)
+
+    @property
+    def total_cpu(self) -> float:
+        """Build plus solve CPU [s] (NaN when not measured)."""
+        return float(self.cpu.get("build", np.nan) + self.cpu.get("solve", np.nan))
 
     @property
     def total_time(self) -> float:

@@ -68,6 +68,7 @@ class OptiRadau:
                  x_scales: list[np.ndarray], u_scales: list[np.ndarray], T_scales: list[float],
                  expand: bool = True, ipopt_options: dict[str, Any] | None = None):
         t0 = time.perf_counter()
+        c0 = time.process_time()
         self.problem, self.method = problem, method
         d = method.degree
         C, B = method.C, method.B
@@ -204,11 +205,13 @@ class OptiRadau:
         n_x = opti.nx
         self.size = NlpSize(n_x=n_x, n_g=opti.ng - n_simple, n_eq=n_eq_g, n_fixed=n_fixed)
         self.graph_time = time.perf_counter() - t0
+        self.graph_cpu = time.process_time() - c0
 
     def solve(self) -> PeerResult:
         """Solve (Opti builds the nlpsol inside its first ``solve``; that part counts as build)."""
         opti = self.opti
         t0 = time.perf_counter()
+        c0 = time.process_time()
         try:
             sol = opti.solve()
             val = sol.value
@@ -216,7 +219,11 @@ class OptiRadau:
         except RuntimeError:
             val = opti.debug.value
             stats = opti.stats()
+        c1 = time.process_time()
         wall = time.perf_counter() - t0
+        ipopt_cpu = float(stats.get("t_proc_total", np.nan))
+        cpu = {"graph": self.graph_cpu, "nlpsol": c1 - c0 - ipopt_cpu, "solve": ipopt_cpu}
+        cpu["build"] = cpu["graph"] + cpu["nlpsol"]
         t_ipopt = float(stats.get("t_wall_total", wall))
         traj = [(float(val(T)), np.atleast_2d(np.array(val(X))), np.atleast_2d(np.array(val(U))))
                 for T, X, U in zip(self.T, self.X, self.U)]
@@ -224,4 +231,20 @@ class OptiRadau:
         return PeerResult(tool=self.tool, build_time=self.graph_time + max(wall - t_ipopt, 0.0), solve_time=t_ipopt,
                           iterations=int(stats.get("iter_count", -1)), objective=float(val(opti.f)),
                           status=str(stats.get("return_status", "unknown")), size=self.size, trajectory=traj,
-                          timing=ipopt_timing(stats))
+                          timing=ipopt_timing(stats), cpu=cpu, formulation=self)
+
+    def evaluate(self, trajectory: list[tuple[float, np.ndarray, np.ndarray]]) -> dict[str, Any]:
+        """Objective and largest violation of this NLP's rows (simple bounds included) at a point
+        given on our node layout (per phase ``(T, X, U)``, unscaled)."""
+        opti = self.opti
+        for T, X, U, (Tv, Xv, Uv) in zip(self.T, self.X, self.U, trajectory):
+            opti.set_initial(T, Tv)
+            opti.set_initial(X, Xv)
+            opti.set_initial(U, Uv)
+        vals = opti.initial()
+        g = np.array(opti.debug.value(opti.g, vals)).ravel()
+        lbg = np.array(opti.debug.value(opti.lbg, vals)).ravel()
+        ubg = np.array(opti.debug.value(opti.ubg, vals)).ravel()
+        viol = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
+        return {"objective": float(opti.debug.value(opti.f, vals)), "rows": float(np.max(viol, initial=0.0)),
+                "n_rows": int(g.size)}

@@ -28,6 +28,7 @@ import numpy as np
 
 from tjff_ocp.ocp import OcpProblem, Radau
 from tjff_ocp.ocp.methods import lagrange_basis
+from tjff_ocp.ocp.transcription import _bernstein_rows, _interior_u_columns, interval_hull_rows
 
 from benchmarks.peers.common import IPOPT_COMMON, NlpSize, PeerResult, ipopt_timing
 
@@ -84,9 +85,13 @@ class RockitRadau:
             detect_simple_bounds = RockitRadau_DETECT_SIMPLE_BOUNDS
 
         t0 = time.perf_counter()
+        c0 = time.process_time()
         self.problem, self.method = problem, method
         d = method.degree
         basis_u = lagrange_basis(method.tau_u)  # (d, d) rows: l_j, np.polyval order
+        w0 = method.start_control_weights()
+        hull = _bernstein_rows(method.tau_u)  # Bernstein coefficients of an interval's control polynomial
+        inner_u = set((_interior_u_columns(method, 1)).tolist())  # LGR nodes strictly inside (0, 1)
         ocp = rockit.Ocp()
         self.ocp = ocp
         self.stages, self.x, self.u, self.N, self.Tv = [], [], [], [], []
@@ -112,7 +117,9 @@ class RockitRadau:
                 for c in basis_u[j]:
                     lj = lj * tau + float(c)
                 u = u + lj * U[j * ph.nu:(j + 1) * ph.nu]
-            st.set_der(x, Tv * ph.f(x, u))
+            # defect rows scaled as the engine's ((X C - h f) / x_scale): rockit's row is
+            # X C / dt - T f on the normalized time, i.e. N x_scale times ours
+            st.set_der(x, Tv * ph.f(x, u), scale=ca.DM(N * np.asarray(x_scales[k], float)))
             st.method(rockit.DirectCollocation(N=N, degree=d, scheme="radau"))
             if ph.duration.is_free:
                 st.subject_to(Tv >= lo)
@@ -122,7 +129,29 @@ class RockitRadau:
             # continuity equality), so bounding it too would impose each bound twice
             _constrain(st, ph.x_lb, st.at_t0(x), ph.x_ub)
             _constrain(st, ph.x_lb, x, ph.x_ub, grid="integrator_roots")
-            _constrain(st, np.tile(ph.u_lb, d), U, np.tile(ph.u_ub, d))
+            # control bounds as in the engine: the node at the interval end (tau = 1) as a simple bound,
+            # and the interval's control polynomial between the nodes through its Bernstein
+            # coefficients (linear in the stacked LGR values U); the interior LGR nodes are convex
+            # combinations of those and are bounded through them only (a node bound beside them is
+            # linearly dependent where a control sits at its limit). Imposed on the N control
+            # intervals (include_last=False: rockit's extra point at tf repeats the last interval's
+            # U); a row equal to the start-control extrapolation is left out on the first interval,
+            # where the start-control bound below carries it (the engine's interval_hull_rows).
+            u_nodes = [j for j in range(d) if j not in inner_u]
+            if u_nodes:
+                U_end = ca.vertcat(*[U[j * ph.nu:(j + 1) * ph.nu] for j in u_nodes])
+                _constrain(st, np.tile(ph.u_lb, len(u_nodes)), U_end, np.tile(ph.u_ub, len(u_nodes)), include_last=False)
+            rows_all = interval_hull_rows(hull, w0, False)
+            rows_first = interval_hull_rows(hull, w0, True)
+            skip_first = [r for r in range(rows_all.shape[0])
+                          if not any(np.allclose(rows_all[r], q) for q in rows_first)]
+            for rows, first in (([r for r in range(rows_all.shape[0]) if r not in skip_first], True), (skip_first, False)):
+                if not rows:
+                    continue
+                Hr = ca.DM(np.kron(rows_all[rows], np.eye(ph.nu)))  # (nu * n_rows, nu * d) on the stacked U
+                su_r = np.tile(u_scales[k], len(rows))  # rows in units of the control scale, as the engine's
+                _constrain(st, np.tile(ph.u_lb, len(rows)) / su_r, ca.mtimes(Hr, U) / ca.DM(su_r),
+                           np.tile(ph.u_ub, len(rows)) / su_r, include_first=first, include_last=False)
             _constrain(st, ph.x0_lb, st.at_t0(x), ph.x0_ub)
             _constrain(st, ph.xf_lb, st.at_tf(x), ph.xf_ub)
             for c in ph.path:
@@ -131,9 +160,9 @@ class RockitRadau:
             for c in ph.path:  # and at the phase start (node 0 with the start control), as the engine does
                 _constrain(st, c.lb / c.scale, c.fun(*pt["start"]) / ca.DM(c.scale), c.ub / c.scale)
             points.append(pt)
-            if not np.allclose(method.start_control_weights(), np.eye(d)[0]):
+            if not np.allclose(w0, np.eye(d)[0]):
                 # the start control extrapolates the first control polynomial: bounded like the nodes
-                _constrain(st, ph.u_lb, st.at_t0(u), ph.u_ub)
+                _constrain(st, ph.u_lb / u_scales[k], st.at_t0(u) / ca.DM(u_scales[k]), ph.u_ub / u_scales[k])
             for c in ph.boundary:
                 xb, ub = pt[c.where]
                 _constrain(st, c.lb / c.scale, c.fun(xb, ub) / ca.DM(c.scale), c.ub / c.scale)
@@ -200,17 +229,44 @@ class RockitRadau:
         ocp.solver("ipopt", {"expand": expand, "detect_simple_bounds": detect_simple_bounds, "print_time": False,
                              "record_time": True, "ipopt": ipopt})
         self.graph_time = time.perf_counter() - t0
+        self.graph_cpu = time.process_time() - c0
 
     def solve(self) -> PeerResult:
         """Solve; rockit transcribes inside ``solve``: the non-IPOPT part of it counts as build."""
+        import rockit.direct_collocation as rdc
+
         ocp = self.ocp
         t0 = time.perf_counter()
+        # CPU where rockit's build goes: its transcription (triggered here as ``solve`` would), the
+        # part of it that sets the initial guess, and the nlpsol construction inside ``solve``
+        guess_cpu = [0.0]
+        orig = rdc.DirectCollocation.set_initial
+
+        def timed_set_initial(*a: Any, **kw: Any) -> Any:
+            g0 = time.process_time()
+            try:
+                return orig(*a, **kw)
+            finally:
+                guess_cpu[0] += time.process_time() - g0
+
+        c0 = time.process_time()
+        rdc.DirectCollocation.set_initial = timed_set_initial
+        try:
+            ocp._transcribed  # noqa: B018 (rockit transcribes on first access, as ocp.solve() does)
+        finally:
+            rdc.DirectCollocation.set_initial = orig
+        c1 = time.process_time()
         try:
             sol = ocp.solve()
         except Exception:  # rockit raises on a failed solve; keep the last iterate
             sol = ocp.non_converged_solution
+        c2 = time.process_time()
         wall = time.perf_counter() - t0
         stats = sol.stats
+        ipopt_cpu = float(stats.get("t_proc_total", np.nan))
+        cpu = {"graph": self.graph_cpu, "transcription": c1 - c0 - guess_cpu[0], "guess": guess_cpu[0],
+               "nlpsol": c2 - c1 - ipopt_cpu, "solve": ipopt_cpu}
+        cpu["build"] = cpu["graph"] + cpu["transcription"] + cpu["guess"] + cpu["nlpsol"]
         t_ipopt = float(stats.get("t_wall_total", wall))
         d = self.method.degree
         traj = []
@@ -236,4 +292,29 @@ class RockitRadau:
         return PeerResult(tool=self.tool, build_time=self.graph_time + max(wall - t_ipopt, 0.0), solve_time=t_ipopt,
                           iterations=int(stats.get("iter_count", -1)), objective=float(opti.value(opti.f)),
                           status=str(stats.get("return_status", "unknown")), size=size, trajectory=traj,
-                          timing=ipopt_timing(stats))
+                          timing=ipopt_timing(stats), cpu=cpu, formulation=self)
+
+    def evaluate(self, trajectory: list[tuple[float, np.ndarray, np.ndarray]]) -> dict[str, Any]:
+        """Objective and constraint violation of rockit's NLP at a point given on our node layout
+        (per phase ``(T, X, U)``, unscaled), after :meth:`solve` transcribed it: every row rockit
+        hands to IPOPT (the simple bounds included; rockit's extra mesh-point states are set to the
+        node they equal). The other half of the same-NLP check: our solution evaluated here."""
+        opti = self.ocp._method.opti
+        d = self.method.degree
+        for st, N, ph, (T, X, U) in zip(self.stages, self.N, self.problem.phases, trajectory):
+            m = st._method
+            for k in range(N + 1):
+                opti.set_initial(m.X[k], X[:, k * d])
+            for k in range(N):
+                opti.set_initial(m.xr[k][0], X[:, k * d + 1:(k + 1) * d + 1])
+                opti.set_initial(m.U[k], np.concatenate([U[:, k * d + j] for j in range(d)]))
+            if ph.duration.is_free:
+                opti.set_initial(m.V, T)
+        vals = opti.initial()
+        g = np.array(opti.debug.value(opti.g, vals)).ravel()
+        lbg = np.array(opti.debug.value(opti.lbg, vals)).ravel()
+        ubg = np.array(opti.debug.value(opti.ubg, vals)).ravel()
+        viol = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
+        return {"objective": float(opti.debug.value(opti.f, vals)), "rows": float(np.max(viol, initial=0.0)),
+                "n_rows": int(g.size)}
+
