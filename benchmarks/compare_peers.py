@@ -233,10 +233,10 @@ def run_ours(case: Case, problem: OcpProblem | None = None, method: Radau | None
     opts.update(kw.pop("ipopt_options", None) or {})
     # CPU of the build: the transcription and the solver for these options, built here (what
     # ``solve`` would build first) so that ``solve`` below finds them cached
-    c0 = time.process_time()
+    c0, b0 = time.process_time(), time.perf_counter()
     if cold and kw.get("cache", True) and not kw.get("warm_start"):
         transcribe(problem, method).solver(opts)
-    c_build = time.process_time() - c0
+    c_build, w_build = time.process_time() - c0, time.perf_counter() - b0
     t0 = time.perf_counter()
     with _cpu_outside_ipopt() as outside:
         c1 = time.process_time()
@@ -248,7 +248,7 @@ def run_ours(case: Case, problem: OcpProblem | None = None, method: Radau | None
     lbx, ubx, lbg, ubg = tr.bounds()
     size = NlpSize(n_x=tr.n_w, n_g=tr.n_g, n_eq=int(np.sum(lbg == ubg)), n_fixed=int(np.sum(lbx == ubx)))
     cpu = {"build": c_build, "solve": c_solve, "guess": outside["guess"], "verification": outside["verification"]}
-    res = PeerResult(tool="tjff-ocp", build_time=sol.build_time, solve_time=sol.solve_time,
+    res = PeerResult(tool="tjff-ocp", build_time=w_build + sol.build_time, solve_time=sol.solve_time,
                      iterations=sol.iterations, objective=sol.objective, status=sol.ipopt_status, size=size,
                      trajectory=traj, timing={"wall_with_verification": wall}, cpu=cpu)
     return res, sol
@@ -369,7 +369,7 @@ def compare(case: Case, runs: int, peers: list[str], log: Callable[[str], None] 
             pol["converged"] and abs(pol["objective"] - out["tools"][k]["objective"])
             <= REL_TOL * abs(out["tools"][k]["objective"]))
     out["ratios"], out["objective_agreement"] = ratios, agree
-    out["void"] = [k for k, a in agree.items() if not a["agree"]]
+    out["void"] = [k for k, a in agree.items() if not a["agree"] or not a.get("same_nlp", True)]
     return out
 
 
@@ -831,13 +831,17 @@ def main(argv: list[str] | None = None) -> int:
                          "variables) instead of the problem's guess; results go to compare_peers_basin.json/.md")
     ap.add_argument("--basin-seed", type=int, default=0)
     ap.add_argument("--side-by-side", action="store_true",
-                    help="the issue-14 comparison in one command: rockit only, dive and water exit, N = 15, "
-                         "3 interleaved runs, no extras (same as --peers rockit --problems dive water_exit "
-                         "--N 15 --runs 3 --no-extras); results compare_peers_side_by_side.{json,md}")
+                    help="the issue-14 comparison in one command: rockit only, dive and water exit (or "
+                         "--problems), N = 15, 3 interleaved runs, no extras, each problem from its own guess "
+                         "and then from the common start --basin (default 1e-3: our solution plus noise); "
+                         "results compare_peers_side_by_side.{json,md}")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
     a = ap.parse_args(argv)
     if a.side_by_side:
-        a.peers, a.problems, a.N, a.no_extras = ["rockit"], ["dive", "water_exit"], a.N or 15, True
+        given = argv if argv is not None else sys.argv[1:]
+        a.peers, a.N, a.no_extras = ["rockit"], a.N or 15, True
+        if "--problems" not in given:
+            a.problems = ["dive", "water_exit"]
         if "--runs" not in (argv if argv is not None else sys.argv[1:]):
             a.runs = 3
     if a.tiny:
@@ -863,14 +867,18 @@ def main(argv: list[str] | None = None) -> int:
             (a.out / "compare_peers_scaling.json").write_text(json.dumps(results, indent=1, default=float))
             continue
         if not a.only_extras:
-            if a.basin is not None:
-                b = basin_start(case, a.basin, a.basin_seed)
-                print(f"  [{name}] {case.start}", flush=True)
-            c = compare(case, a.runs, a.peers)
-            c["source"], c["start"] = case.source, case.start
-            if a.basin is not None:
-                c["basin"] = b
-            results["comparisons"].append(c)
+            # --side-by-side: the problem's own guess first, then the common start in the same process
+            starts = [None, a.basin if a.basin is not None else 1e-3] if a.side_by_side else [a.basin]
+            for noise in starts:
+                if noise is not None:
+                    case = copy.copy(case)
+                    b = basin_start(case, noise, a.basin_seed)
+                    print(f"  [{name}] {case.start}", flush=True)
+                c = compare(case, a.runs, a.peers)
+                c["source"], c["start"] = case.source, case.start
+                if noise is not None:
+                    c["basin"] = b
+                results["comparisons"].append(c)
         if not a.no_extras:
             ex: dict[str, Any] = {}
             ex["rebuild"] = rebuild_time(case, a.extra_runs)
@@ -885,15 +893,15 @@ def main(argv: list[str] | None = None) -> int:
                 ex["mesh_scaling"] = mesh_scaling(case, a.scaling, a.scaling_runs)
             results["extras"][name] = ex
         fname = "compare_peers_extras.json" if a.only_extras else \
-            ("compare_peers_basin.json" if a.basin is not None else
-             "compare_peers_side_by_side.json" if a.side_by_side else "compare_peers.json")
+            ("compare_peers_side_by_side.json" if a.side_by_side else
+             "compare_peers_basin.json" if a.basin is not None else "compare_peers.json")
         (a.out / fname).write_text(json.dumps(results, indent=1, default=float))
     if a.only_scaling:
         return 0
     md = markdown(results) + "\n" + extras_markdown(results)
     (a.out / ("compare_peers_extras.md" if a.only_extras else
-              "compare_peers_basin.md" if a.basin is not None else
-              "compare_peers_side_by_side.md" if a.side_by_side else "compare_peers.md")).write_text(md)
+              "compare_peers_side_by_side.md" if a.side_by_side else
+              "compare_peers_basin.md" if a.basin is not None else "compare_peers.md")).write_text(md)
     print(md)
     void = [(c["problem"], v) for c in results["comparisons"] for v in c["void"]]
     if void:
