@@ -137,6 +137,8 @@ class Case:
     #: how the start was made (for the report)
     start: str = "the problem's own guess"
     ipopt: dict[str, Any] = field(default_factory=dict)
+    #: the problem file's coarse pre-solve (``transcription.presolve_intervals``), for the shipped row
+    presolve: int | None = None
 
 
 def load_problems(names: list[str], N: int | None, degree: int | None) -> dict[str, Case]:
@@ -154,7 +156,7 @@ def load_problems(names: list[str], N: int | None, degree: int | None) -> dict[s
             params = load_vehicle(vehicle)
             built = build_problem(spec, build_model(params), params)
             case = Case(name, built.problem, built.method, f"problems/{name}.yaml", spec.solver.guess,
-                        dict(spec.solver.ipopt))
+                        dict(spec.solver.ipopt), presolve=spec.transcription.presolve_intervals)
         else:
             case = Case(name, _builtin_problem(name), Radau(N=20, degree=3),
                         f"built-in stand-in (problems/{name}.yaml missing)")
@@ -299,10 +301,19 @@ def summarize(rs: list[PeerResult], problem: OcpProblem, method: Radau) -> dict[
             "timing": {k: float(median(r.timing.get(k, np.nan) for r in rs)) for k in last.timing}}
 
 
-def compare(case: Case, runs: int, peers: list[str], log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run every tool ``runs`` times on one problem; the per-tool medians and the ratios."""
+SHIPPED = "tjff-ocp (shipped pre-solve)"
+
+
+def compare(case: Case, runs: int, peers: list[str], log: Callable[[str], None] = print,
+            shipped: bool = False) -> dict[str, Any]:
+    """Run every tool ``runs`` times on one problem; the per-tool medians and the ratios.
+
+    ``shipped``: also run ours as the problem file ships it (its coarse pre-solve warm-starting the
+    same final NLP, ``transcription.presolve_intervals``), reported as a further row against each
+    peer; only from the problem's own guess (a node-value start skips the pre-solve)."""
     name, problem, method = case.name, case.problem, case.method
     tools: dict[str, list[PeerResult]] = {"tjff-ocp": []}
+    shipped = bool(shipped and case.presolve and isinstance(case.guess, str))
     classes: dict[str, type] = {}
     if "opti" in peers:
         classes["casadi.Opti"] = OptiRadau
@@ -315,18 +326,24 @@ def compare(case: Case, runs: int, peers: list[str], log: Callable[[str], None] 
         res, _ = run_ours(case)
         tools["tjff-ocp"].append(res)
         log(f"  [{name}] run {r + 1}/{runs} tjff-ocp: build {res.build_time:.3f} s, solve {res.solve_time:.3f} s, "
-            f"{res.iterations} it, J = {res.objective:.10g} ({res.status})")
+            f"{res.iterations} it, J = {res.objective:.10g} ({res.status}); CPU {res.total_cpu:.2f} s")
+        if shipped:
+            rs, _ = run_ours(case, presolve=case.presolve)
+            rs.tool = SHIPPED
+            tools.setdefault(SHIPPED, []).append(rs)
+            log(f"  [{name}] run {r + 1}/{runs} {SHIPPED} ({case.presolve}): {rs.iterations} it, "
+                f"J = {rs.objective:.10g} ({rs.status}); CPU {rs.total_cpu:.2f} s")
         for cname, cls in classes.items():
             pr = run_peer(cls, case)
             tools[cname].append(pr)
             log(f"  [{name}] run {r + 1}/{runs} {cname}: build {pr.build_time:.3f} s, solve {pr.solve_time:.3f} s, "
-                f"{pr.iterations} it, J = {pr.objective:.10g} ({pr.status})")
+                f"{pr.iterations} it, J = {pr.objective:.10g} ({pr.status}); CPU {pr.total_cpu:.2f} s")
     out: dict[str, Any] = {"problem": name, "N": method.N, "degree": method.degree,
                            "tools": {k: summarize(v, problem, method) for k, v in tools.items()}}
     ours = out["tools"]["tjff-ocp"]
     ratios, agree = {}, {}
     for k, s in out["tools"].items():
-        if k == "tjff-ocp":
+        if k in ("tjff-ocp", SHIPPED):
             continue
         rel = abs(s["objective"] - ours["objective"]) / max(abs(ours["objective"]), 1e-12)
         agree[k] = {"rel_diff": rel, "agree": bool(rel <= REL_TOL and s["converged"] and ours["converged"])}
@@ -369,6 +386,18 @@ def compare(case: Case, runs: int, peers: list[str], log: Callable[[str], None] 
             pol["converged"] and abs(pol["objective"] - out["tools"][k]["objective"])
             <= REL_TOL * abs(out["tools"][k]["objective"]))
     out["ratios"], out["objective_agreement"] = ratios, agree
+    if shipped:  # ours as shipped against each peer (the final NLP is the one checked above)
+        sh = out["tools"][SHIPPED]
+        out["presolve_intervals"] = case.presolve
+        out["shipped_ratios"] = {}
+        for k in agree:
+            s = out["tools"][k]
+            rel = abs(s["objective"] - sh["objective"]) / max(abs(sh["objective"]), 1e-12)
+            r = {f"cpu_{f}": sh["cpu"][f] / s["cpu"][f] for f in ("build", "solve", "total")}
+            r["cpu_total_per_run"] = [a / b for a, b in zip(sh["cpu"]["per_run_total"], s["cpu"]["per_run_total"])]
+            r.update({"iterations": sh["iterations"] / max(s["iterations"], 1), "rel_diff": rel,
+                      "agree": bool(rel <= REL_TOL and s["converged"] and sh["converged"])})
+            out["shipped_ratios"][k] = r
     out["void"] = [k for k, a in agree.items() if not a["agree"] or not a.get("same_nlp", True)]
     return out
 
@@ -747,6 +776,11 @@ def markdown(results: dict[str, Any]) -> str:
                 per_run = ", ".join(f"{x:.2f}" for x in r.get("cpu_total_per_run", []))
                 L.append(f"| ours / {k} | {r['cpu_build']:.3f} | {r['cpu_solve']:.3f} | **{r['cpu_total']:.3f}** | "
                          f"{per_run} | {r['cpu_solve_per_iter_ms']:.2f} | {same} |")
+            for k, r in c.get("shipped_ratios", {}).items():
+                per_run = ", ".join(f"{x:.2f}" for x in r["cpu_total_per_run"])
+                L.append(f"| ours as shipped (pre-solve on {c['presolve_intervals']} intervals) / {k} | "
+                         f"{r['cpu_build']:.3f} | {r['cpu_solve']:.3f} | **{r['cpu_total']:.3f}** | {per_run} | - | "
+                         f"J rel. diff {r['rel_diff']:.1e} ({'same optimum' if r['agree'] else 'another optimum: VOID'}) |")
             L.append("")
     return "\n".join(L)
 
@@ -874,7 +908,7 @@ def main(argv: list[str] | None = None) -> int:
                     case = copy.copy(case)
                     b = basin_start(case, noise, a.basin_seed)
                     print(f"  [{name}] {case.start}", flush=True)
-                c = compare(case, a.runs, a.peers)
+                c = compare(case, a.runs, a.peers, shipped=a.side_by_side)
                 c["source"], c["start"] = case.source, case.start
                 if noise is not None:
                     c["basin"] = b
