@@ -17,6 +17,16 @@ so the discrete equations are those of our transcription. Rockit's own layout ke
 state variable at every mesh point (linked to the last collocation state by a continuity
 equality), so its NLP has ``nx N`` more variables and as many more equalities per phase: the
 same degrees of freedom and the same optimum.
+
+Bounds and rows as the engine has them (issue 14): simple bounds through ``subject_to`` on the
+variables, which ``detect_simple_bounds`` turns into IPOPT's ``lbx``/``ubx``, each imposed once
+per node; the control polynomial of every interval bounded between its nodes through its Bernstein
+coefficients (linear rows in the stacked LGR values, on rockit's control grid, ``include_last``
+off), the interior LGR control nodes bounded through those only, the start control (the first
+polynomial extrapolated to the phase start) bounded and the path constraints held at the phase
+start. Defect rows carry the engine's scaling (``set_der(..., scale=N x_scale)``), hull and
+start-control rows are divided by the control scale. :meth:`RockitRadau.evaluate` puts another
+tool's point into this NLP, so "same NLP" is checked both ways (``compare_peers``).
 """
 from __future__ import annotations
 
