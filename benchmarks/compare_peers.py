@@ -53,8 +53,9 @@ __all__ = ["load_problems", "run_ours", "run_peer", "compare", "main"]
 REPO = Path(__file__).resolve().parents[1]
 REL_TOL = 1e-6
 #: largest row or bound violation of one tool's converged point in the other tool's NLP for "same
-#: NLP" (IPOPT's tol is 1e-8 on its scaled problem; rows are scaled differently by each tool)
-SAME_NLP_TOL = 1e-5
+#: NLP" (IPOPT's tol is 1e-8 on its scaled problem; a peer's rows in physical units are measured
+#: relative to their bound's magnitude, see the peers' ``evaluate``)
+SAME_NLP_TOL = 1e-6
 
 
 # ----------------------------------------------------------------------------------------------
@@ -156,7 +157,7 @@ def load_problems(names: list[str], N: int | None, degree: int | None) -> dict[s
             params = load_vehicle(vehicle)
             built = build_problem(spec, build_model(params), params)
             case = Case(name, built.problem, built.method, f"problems/{name}.yaml", spec.solver.guess,
-                        dict(spec.solver.ipopt), presolve=spec.transcription.presolve_intervals)
+                        ipopt=dict(spec.solver.ipopt), presolve=spec.transcription.presolve_intervals)
         else:
             case = Case(name, _builtin_problem(name), Radau(N=20, degree=3),
                         f"built-in stand-in (problems/{name}.yaml missing)")

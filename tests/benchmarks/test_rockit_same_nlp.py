@@ -40,7 +40,7 @@ def test_rockit_peer_is_the_same_nlp_on_a_small_case(tmp_path: Path) -> None:
     # our point in rockit's NLP: feasible, and rockit's objective there is ours
     ev = a["our_point_in_peer_nlp"]
     assert ev is not None and ev["n_rows"] > 0
-    assert ev["rows"] <= 1e-6, ev
+    assert ev["rows"] <= 1e-6, ev  # relative to the bound where it exceeds 1
     assert abs(ev["objective"] - ours["objective"]) <= 1e-6 * abs(ours["objective"])
     assert a["same_nlp"] is True and a["same_nlp_checked_both_ways"] is True
     # one problem with a unique optimum: the same optimum
