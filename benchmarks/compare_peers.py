@@ -7,7 +7,10 @@ same degree and N, bounds, objective, scaling and initial guess) and solved with
 options. Reported per tool, as medians of ``--runs`` runs in this one process: build time, solve
 time, IPOPT iterations, objective, max re-simulation error (our CVODES verification for all three),
 NLP size, and the ratios ours/peer. The comparison of a problem is void unless the objectives agree
-to 1e-6 relative.
+to 1e-6 relative and each tool's converged point is feasible in the other's NLP with the same
+objective there ("same NLP", checked both ways). CPU seconds per part (``time.process_time``: build,
+split for rockit into graph / transcription / guess handover / nlpsol; IPOPT) are reported beside
+the wall times: on a shared machine the CPU ratios are the numbers to read.
 
 Our extras: rebuild of a problem seen before (cached symbolic build), warm re-solve after one tilt
 bound changes, the growth of the cost with the mesh size (log-log slope over N), where IPOPT's time

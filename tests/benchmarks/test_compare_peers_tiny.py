@@ -4,7 +4,8 @@ Timings are not asserted (speed is measured in the benchmark, not in tests). Wha
 the hand-written CasADi Opti formulation, derived from the same parsed problem, is the same NLP as
 ours (same number of variables, constraints, equalities and degrees of freedom), both converge,
 and they reach the same objective to 1e-6 relative; every number the table needs is present.
-rockit (a benchmark-only dependency) is compared in the slow test.
+rockit (a benchmark-only dependency) is compared in the slow test here and, both ways (each tool's
+point in the other's NLP), in test_rockit_same_nlp.py.
 """
 from __future__ import annotations
 
