@@ -39,6 +39,11 @@ DEFAULT_IPOPT: dict[str, Any] = {
     # ordering stays MUMPS's automatic choice (AMD/QAMD measured 1.1-1.2 x slower).
     # benchmarks/bench_ipopt_options.py, BENCHMARKS.md
     "mumps_mem_percent": 20,
+    # METIS ordering always: MUMPS's automatic choice is METIS on the larger KKT systems but QAMD on
+    # the small ones (the pre-solves, the dives' 15-interval meshes), whose factors then hold 1.6 x the
+    # entries and cost 3.7 x the flops (water exit on 12/12/12: 547k vs 340k entries, 85 vs 23 Mflop
+    # per factorization); identical on 30/40/30, where automatic already is METIS. BENCHMARKS.md
+    "mumps_pivot_order": 5,
     "print_level": 5,
     "tol": 1e-8,
     "acceptable_tol": 1e-6,
