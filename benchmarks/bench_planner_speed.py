@@ -13,7 +13,8 @@ solve).
 
     python3 benchmarks/bench_planner_speed.py --problems water_exit dive --runs 1
     python3 benchmarks/bench_planner_speed.py --problems water_exit --variant base= \
-        --variant "amd=ipopt:mumps_pivot_order=0" --variant "mesh=set:transcription.intervals=24"
+        --variant "amd=ipopt:mumps_pivot_order=0" --variant "mesh=set:transcription.intervals=24" \
+        --variant "pretol=presolve:tol=1e-5"
 """
 from __future__ import annotations
 
@@ -42,19 +43,27 @@ def _parse_variant(text: str) -> tuple[str, dict[str, Any], list[str]]:
         if kind == "ipopt":
             for kv in filter(None, body.split(",")):
                 k, _, v = kv.partition("=")
-                try:
-                    val: Any = int(v)
-                except ValueError:
-                    try:
-                        val = float(v)
-                    except ValueError:
-                        val = v
-                ipopt[k] = val
+                ipopt[k] = _value(v)
         elif kind == "set":
             sets.append(body)
+        elif kind == "presolve":  # IPOPT options of the pre-solve only (tjff_ocp.ocp.presolve.PRESOLVE_IPOPT)
+            for kv in filter(None, body.split(",")):
+                k, _, v = kv.partition("=")
+                ipopt.setdefault("__presolve__", {})[k] = _value(v)
         else:
             raise SystemExit(f"variant {text!r}: parts are ipopt:K=V,... or set:KEY.PATH=VALUE")
     return name, ipopt, sets
+
+
+def _value(v: str) -> Any:
+    """An option value from text: int, else float, else the string."""
+    try:
+        return int(v)
+    except ValueError:
+        try:
+            return float(v)
+        except ValueError:
+            return v
 
 
 def _timing(log: str) -> dict[str, float]:
@@ -71,6 +80,7 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
     """Solve ``problems/<problem>.yaml`` as the CLI does, with extra IPOPT options and overrides."""
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp import clear_cache
+    from tjff_ocp.ocp import presolve as presolve_mod
     from tjff_ocp.ocp.maneuver import build_problem
     from tjff_ocp.ocp.progress import Progress
     from tjff_ocp.ocp.solve import solve
@@ -83,7 +93,12 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
     clear_cache()
     opts = dict(spec.solver.ipopt)
     opts.update({"print_timing_statistics": "yes"})
+    ipopt = dict(ipopt)
+    pre_opts = ipopt.pop("__presolve__", None)
     opts.update(ipopt)
+    saved = dict(presolve_mod.PRESOLVE_IPOPT)
+    if pre_opts is not None:
+        presolve_mod.PRESOLVE_IPOPT.update(pre_opts)
     t = spec.transcription
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "solver.log"
@@ -96,6 +111,8 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
         cpu, wall = time.process_time() - c0, time.perf_counter() - t0
         progress.close()
         text = log.read_text()
+    presolve_mod.PRESOLVE_IPOPT.clear()
+    presolve_mod.PRESOLVE_IPOPT.update(saved)
     regs = [int(m.group(1)) for m in re.finditer(r"inertia corrected in (\d+) of", text)]
     tim = _timing(text)
     return {"status": sol.status, "objective": float(sol.objective), "iterations": int(sol.iterations),
@@ -104,7 +121,14 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
             "resim_error": float(sol.resim_error),
             "resim_per_mesh": [[float(f"{e:.2e}") for e in h["resim_error_per_phase"]] for h in sol.history], "cpu_s": cpu, "wall_s": wall,
             "regularized": regs, "ipopt_cpu_s": tim["overall"], "linsys_cpu_s": tim["linsys"],
-            "eval_cpu_s": tim["evals"]}
+            "eval_cpu_s": tim["evals"],
+            "saddle_checks": sol.history[0].get("presolve", {}).get("saddle_checks") if sol.history else None}
+
+
+def _saddles(d: dict[str, Any]) -> list[tuple[float, float, float]]:
+    """(coarse objective, least curvature, CPU s) of each saddle check of the pre-solve."""
+    return [(round(c["objective"], 6), round(min(c.get("eigenvalues") or [0.0]), 7), round(c["cpu_s"], 2))
+            for c in (d.get("saddle_checks") or [])]
 
 
 def main() -> None:
@@ -126,7 +150,7 @@ def main() -> None:
                 print(f"run {r} {p:20s} {name:24s} {d['status']:10s} it {d['iterations']:4d} {d['per_mesh']} "
                       f"reg {d['regularized']} cpu {d['cpu_s']:6.2f} s (ipopt {d['ipopt_cpu_s']:.2f}: linsys "
                       f"{d['linsys_cpu_s']:.2f}, evals {d['eval_cpu_s']:.2f}) wall {d['wall_s']:6.2f} J {d['objective']:.9f} "
-                      f"resim {d['resim_error']:.2e} {d['resim_per_mesh']}", flush=True)
+                      f"resim {d['resim_error']:.2e} {d['resim_per_mesh']} saddle {_saddles(d)}", flush=True)
     print(f"load {os.getloadavg()}")
     summary = {}
     for p, per in rows.items():

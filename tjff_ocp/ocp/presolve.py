@@ -32,7 +32,19 @@ from tjff_ocp.ocp.guess import solution_guess
 from tjff_ocp.ocp.solution import Solution
 from tjff_ocp.ocp.transcription import Transcription
 
-__all__ = ["mapped_start", "refined_start", "coarse_to_fine"]
+__all__ = ["mapped_start", "refined_start", "coarse_to_fine", "PRESOLVE_IPOPT"]
+
+#: IPOPT options of the pre-solve on top of the user's (it is only a warm start: the fine mesh
+#: converges to the user's tolerance). A looser tolerance stops the pre-solve as soon as it sits at
+#: a saddle (the mirror-symmetric trajectories of the water exit and the dives), which
+#: :func:`negative_curvature` then leaves; without the escape it would make the fine mesh leave it
+#: (BENCHMARKS.md, planner speed).
+PRESOLVE_IPOPT: dict[str, Any] = {"tol": 1e-5}
+
+#: Saddle escapes of the pre-solve: at most this many, each a step of ``SADDLE_STEP`` (largest
+#: change of a scaled variable) along the direction of most negative curvature.
+MAX_SADDLE_ESCAPES = 2
+SADDLE_STEP = 0.1
 
 _DENSITY_KINDS = ("path",)  # row kinds whose multipliers scale with the interval length
 
@@ -134,6 +146,75 @@ def mapped_start(tr: Transcription, old: Transcription, sol: Solution) -> dict[s
     return {"w": w, "lam_x": lam_x, "lam_g": lam_g}
 
 
+def negative_curvature(tr: Transcription, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray, g: np.ndarray,
+                       active_tol: float = 1e-6, sigma: float = -1e-2,
+                       threshold: float = -1e-5) -> tuple[np.ndarray | None, dict[str, Any]]:
+    """Direction of most negative curvature of the Lagrangian on the active constraints at a KKT point.
+
+    A point where IPOPT converged is a local minimum only if the Hessian of the Lagrangian is
+    positive semi-definite on the tangent space of the active constraints (rows with ``lbg == ubg``,
+    inequality rows and variable bounds that are active or carry a multiplier). Its smallest
+    eigenvalues there are found by shift-and-invert Lanczos (``scipy.sparse.linalg.eigsh``) through
+    one sparse LU of the KKT matrix ``[[H - sigma I, A'], [A, -1e-9 I]]`` on the free variables (``sigma``
+    below the eigenvalues sought). A direction is returned only if the least eigenvalue is below
+    ``threshold``: the point is then a saddle and a step along the direction (either sign) lowers
+    the objective to second order while keeping the active constraints to first order.
+
+    Returns
+    -------
+    (direction, info)
+        The direction on the scaled variables (largest component +1, so the sign is reproducible)
+        or ``None``, and ``info``: the smallest eigenvalues, sizes and CPU time.
+    """
+    import casadi as ca
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as sla
+
+    c0 = time.process_time()
+
+    def to_sp(m) -> "sp.csc_matrix":
+        m = ca.DM(m)
+        r, c = m.sparsity().get_triplet()
+        return sp.csc_matrix((np.array(m.nonzeros()).ravel(), (r, c)), shape=m.shape)
+
+    p = tr.parameters()
+    lbx, ubx, lbg, ubg = tr.bounds()
+    H = to_sp(tr._derivatives["hess_lag"](w, p, 1.0, lam_g))
+    if sp.tril(H, -1).nnz == 0 or sp.triu(H, 1).nnz == 0:  # one triangle stored
+        H = H + H.T - sp.diags(H.diagonal())
+    J = to_sp(tr._derivatives["jac_g"](w, p)[1]).tocsr()
+    act_g = (lbg == ubg) | (np.minimum(g - lbg, ubg - g) < active_tol) | (np.abs(lam_g) > active_tol)
+    act_x = (np.minimum(w - lbx, ubx - w) < active_tol) | (np.abs(lam_x) > active_tol)
+    free = np.flatnonzero(~act_x)
+    A = J[np.flatnonzero(act_g)][:, free].tocsc()
+    n, m = free.size, A.shape[0]
+    info: dict[str, Any] = {"free": int(n), "active_rows": int(m)}
+    if n == 0 or n <= m:
+        info["cpu_s"] = time.process_time() - c0
+        return None, info
+    # -1e-9 I on the rows' block: active rows that are linearly dependent (a degenerate vertex) would
+    # make the KKT matrix singular; the direction is still one of the constraints to first order
+    K = sp.bmat([[H[free][:, free] - sigma * sp.identity(n), A.T], [A, -1e-9 * sp.identity(m)]], format="csc")
+    try:
+        lu = sla.splu(K)
+        op = sla.LinearOperator((n, n), dtype=float,
+                                matvec=lambda v: lu.solve(np.concatenate([np.ravel(v), np.zeros(m)]))[:n])
+        k = min(6, n - 1)
+        nus, vecs = sla.eigsh(op, k=k, which="LM", tol=1e-6, maxiter=2000, v0=np.ones(n) / np.sqrt(n))
+    except (RuntimeError, ValueError, sla.ArpackNoConvergence) as exc:  # singular KKT, no convergence
+        info.update(error=str(exc).splitlines()[0][:200], cpu_s=time.process_time() - c0)
+        return None, info
+    vals = sigma + 1.0 / nus
+    i = int(np.argmin(vals))
+    info.update(eigenvalues=sorted(float(v) for v in vals), cpu_s=time.process_time() - c0)
+    if not vals[i] < threshold:
+        return None, info
+    d = np.zeros(w.size)
+    d[free] = vecs[:, i]
+    d /= d[np.argmax(np.abs(d))]
+    return d, info
+
+
 def coarse_to_fine(tr: Transcription, problem, method, intervals: int, start: dict[str, Any],
                    ipopt_options: dict[str, Any], cache: bool = True, progress=None,
                    stall_iterations: int = 80) -> tuple[dict[str, Any] | None, dict[str, Any]]:
@@ -165,8 +246,10 @@ def coarse_to_fine(tr: Transcription, problem, method, intervals: int, start: di
     -------
     (start, info)
         The fine start (``w, lam_x, lam_g``) or ``None``, and ``info``: coarse intervals,
-        iterations, IPOPT status, objective, wall times [s], and ``stalled`` (abandoned for making
-        no progress towards feasibility).
+        iterations, IPOPT status, objective, wall times [s], ``stalled`` (abandoned for making
+        no progress towards feasibility) and ``saddle_checks`` (per converged coarse solve, the
+        least curvature on its active constraints, :func:`negative_curvature`; a negative one was
+        stepped off and solved again).
     """
     import contextlib
 
@@ -179,25 +262,48 @@ def coarse_to_fine(tr: Transcription, problem, method, intervals: int, start: di
         progress.stage(f"pre-solve with IPOPT on a coarse mesh: {'/'.join(str(intervals) for _ in problem.phases)} "
                        f"intervals, {tr_c.n_w} variables")
     lbx, ubx, lbg, ubg = tr_c.bounds()
-    solver = tr_c.solver(dict(ipopt_options))
+    solver = tr_c.solver({**ipopt_options, **PRESOLVE_IPOPT})
     tr_c.recorder.stall_after = stall_iterations
     tr_c.recorder.reset(lbg, ubg, lbx, ubx)
     t0 = time.perf_counter()
     with progress.capture() if progress is not None else contextlib.nullcontext():
         res = solver(x0=np.clip(start["guess"](tr_c), lbx, ubx), p=tr_c.parameters(), lbx=lbx, ubx=ubx,
                      lbg=lbg, ubg=ubg)
-    dt = time.perf_counter() - t0
     tr_c.recorder.stall_after = None
     st = solver.stats()
     status = str(st.get("return_status", "unknown"))
-    info = {"intervals": [intervals] * len(problem.phases), "iterations": int(st.get("iter_count", 0)),
+    stalled = bool(tr_c.recorder.stalled)
+    iterations = int(st.get("iter_count", 0))
+    escapes: list[dict[str, Any]] = []
+    # a converged pre-solve may sit at a saddle (a symmetric trajectory of a symmetric problem): step
+    # along the direction of most negative curvature and solve again, before the fine mesh inherits it
+    while status in CONVERGED and not stalled and len(escapes) < MAX_SADDLE_ESCAPES:
+        w = np.array(res["x"]).ravel()
+        d, nc = negative_curvature(tr_c, w, np.array(res["lam_x"]).ravel(), np.array(res["lam_g"]).ravel(),
+                                   np.array(res["g"]).ravel())
+        nc["objective"] = float(res["f"])
+        escapes.append(nc)
+        if d is None:
+            break
+        if progress is not None:
+            progress.note(f"pre-solve: J = {float(res['f']):.6g} is a saddle (curvature {min(nc['eigenvalues']):.2e} "
+                          f"on the active constraints); stepping off it along the negative curvature")
+        tr_c.recorder.reset(lbg, ubg, lbx, ubx)
+        with progress.capture() if progress is not None else contextlib.nullcontext():
+            res = solver(x0=np.clip(w + SADDLE_STEP * d, lbx, ubx), p=tr_c.parameters(), lbx=lbx, ubx=ubx,
+                         lbg=lbg, ubg=ubg)
+        st = solver.stats()
+        status = str(st.get("return_status", "unknown"))
+        iterations += int(st.get("iter_count", 0))
+    dt = time.perf_counter() - t0
+    info = {"intervals": [intervals] * len(problem.phases), "iterations": iterations,
             "ipopt_status": status, "objective": float(res["f"]), "solve_time_s": dt,
-            "build_time_s": tr_c.build_time, "stalled": bool(tr_c.recorder.stalled)}
+            "build_time_s": tr_c.build_time, "stalled": stalled, "saddle_checks": escapes}
     if progress is not None:
         progress.note(f"pre-solve IPOPT {status}: {info['iterations']} iterations in {dt:.1f} s, "
                       f"J = {info['objective']:.6g}" +
                       ("" if status in CONVERGED and not tr_c.recorder.stalled else "; the fine mesh starts from the guess"))
-    if status not in CONVERGED or tr_c.recorder.stalled:
+    if status not in CONVERGED or stalled:
         return None, info
     w = np.array(res["x"]).ravel()
     sol = Solution(phases=_phase_solutions(tr_c, w), status="presolve", ipopt_status=status,
