@@ -55,3 +55,41 @@ def test_refinement_resolve_is_warm_started_with_duals(min_time_problem):
     assert len(sol.history) >= 2
     assert all(h["iterations"] <= max(10, sol.history[0]["iterations"] // 2) for h in sol.history[1:])
     assert sol.objective == pytest.approx(2.0, abs=1e-6)
+
+
+class _TinyNlp:
+    """The interface :func:`negative_curvature` reads (derivatives, bounds, parameters) for
+    ``min x0^2 + c x1^2 + x2^2`` s.t. ``x0 + x2 = 1``, x1 in [-5, 5]: at the KKT point (0.5, 0, 0.5)
+    the curvature on the tangent space {d0 + d2 = 0} is 2 c along x1 and 4 along (1, 0, -1)."""
+
+    def __init__(self, c: float):
+        import casadi as ca
+
+        x, p, lf, lg = ca.SX.sym("x", 3), ca.SX.sym("p", 0), ca.SX.sym("lam_f"), ca.SX.sym("lam_g", 1)
+        f = x[0] ** 2 + c * x[1] ** 2 + x[2] ** 2
+        g = x[0] + x[2]
+        hess = ca.hessian(lf * f + lg * g, x)[0]
+        self._derivatives = {"hess_lag": ca.Function("h", [x, p, lf, lg], [ca.triu(hess)]),
+                             "jac_g": ca.Function("j", [x, p], [g, ca.jacobian(g, x)])}
+
+    def parameters(self) -> np.ndarray:
+        return np.zeros(0)
+
+    def bounds(self):
+        return np.array([-np.inf, -5.0, -np.inf]), np.array([np.inf, 5.0, np.inf]), np.ones(1), np.ones(1)
+
+
+@pytest.mark.parametrize("c, least", [(-1.0, -2.0), (0.5, 1.0)])
+def test_negative_curvature_finds_the_saddle_direction(c, least):
+    """At a saddle (c < 0) the check returns the eigenvalue 2 c and the direction +x1 (largest
+    component +1); at a minimum (c > 0) no direction, and the least curvature 2 c."""
+    from tjff_ocp.ocp.presolve import negative_curvature
+
+    w = np.array([0.5, 0.0, 0.5])
+    d, info = negative_curvature(_TinyNlp(c), w, np.zeros(3), np.array([-1.0]), np.array([1.0]))
+    assert info["free"] == 3 and info["active_rows"] == 1
+    assert min(info["eigenvalues"]) == pytest.approx(least, rel=1e-6)
+    if c < 0:
+        assert d is not None and d == pytest.approx([0.0, 1.0, 0.0], abs=1e-6)
+    else:
+        assert d is None
