@@ -46,10 +46,10 @@ def _parse_variant(text: str) -> tuple[str, dict[str, Any], list[str]]:
                 ipopt[k] = _value(v)
         elif kind == "set":
             sets.append(body)
-        elif kind == "presolve":  # IPOPT options of the pre-solve only (tjff_ocp.ocp.presolve.PRESOLVE_IPOPT)
-            for kv in filter(None, body.split(",")):
+        elif kind in ("presolve", "escape"):  # IPOPT options of the pre-solve / of its solve after a saddle
+            for kv in filter(None, body.split(",")):  # escape (tjff_ocp.ocp.presolve.PRESOLVE_IPOPT, ESCAPE_IPOPT)
                 k, _, v = kv.partition("=")
-                ipopt.setdefault("__presolve__", {})[k] = _value(v)
+                ipopt.setdefault(f"__{kind}__", {})[k] = _value(v)
         else:
             raise SystemExit(f"variant {text!r}: parts are ipopt:K=V,... or set:KEY.PATH=VALUE")
     return name, ipopt, sets
@@ -95,10 +95,15 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
     opts.update({"print_timing_statistics": "yes"})
     ipopt = dict(ipopt)
     pre_opts = ipopt.pop("__presolve__", None)
+    esc_opts = dict(ipopt.pop("__escape__", {}))
+    step = esc_opts.pop("saddle_step", None)  # escape:saddle_step=0.3 sets presolve.SADDLE_STEP
     opts.update(ipopt)
-    saved = dict(presolve_mod.PRESOLVE_IPOPT)
+    saved = dict(presolve_mod.PRESOLVE_IPOPT), dict(presolve_mod.ESCAPE_IPOPT), presolve_mod.SADDLE_STEP
     if pre_opts is not None:
         presolve_mod.PRESOLVE_IPOPT.update(pre_opts)
+    presolve_mod.ESCAPE_IPOPT.update(esc_opts)
+    if step is not None:
+        presolve_mod.SADDLE_STEP = float(step)
     t = spec.transcription
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "solver.log"
@@ -111,8 +116,10 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
         cpu, wall = time.process_time() - c0, time.perf_counter() - t0
         progress.close()
         text = log.read_text()
-    presolve_mod.PRESOLVE_IPOPT.clear()
-    presolve_mod.PRESOLVE_IPOPT.update(saved)
+    for d_mod, d_saved in zip((presolve_mod.PRESOLVE_IPOPT, presolve_mod.ESCAPE_IPOPT), saved[:2]):
+        d_mod.clear()
+        d_mod.update(d_saved)
+    presolve_mod.SADDLE_STEP = saved[2]
     regs = [int(m.group(1)) for m in re.finditer(r"inertia corrected in (\d+) of", text)]
     tim = _timing(text)
     return {"status": sol.status, "objective": float(sol.objective), "iterations": int(sol.iterations),

@@ -45,6 +45,9 @@ PRESOLVE_IPOPT: dict[str, Any] = {"tol": 1e-5}
 #: change of a scaled variable) along the direction of most negative curvature.
 MAX_SADDLE_ESCAPES = 2
 SADDLE_STEP = 0.1
+#: IPOPT options of the solve after an escape, on top of the pre-solve's (default: none, a cold start
+#: from the stepped point).
+ESCAPE_IPOPT: dict[str, Any] = {}
 
 _DENSITY_KINDS = ("path",)  # row kinds whose multipliers scale with the interval length
 
@@ -289,10 +292,11 @@ def coarse_to_fine(tr: Transcription, problem, method, intervals: int, start: di
             progress.note(f"pre-solve: J = {float(res['f']):.6g} is a saddle (curvature {min(nc['eigenvalues']):.2e} "
                           f"on the active constraints); stepping off it along the negative curvature")
         tr_c.recorder.reset(lbg, ubg, lbx, ubx)
+        esc = tr_c.solver({**ipopt_options, **PRESOLVE_IPOPT, **ESCAPE_IPOPT}) if ESCAPE_IPOPT else solver
         with progress.capture() if progress is not None else contextlib.nullcontext():
-            res = solver(x0=np.clip(w + SADDLE_STEP * d, lbx, ubx), p=tr_c.parameters(), lbx=lbx, ubx=ubx,
-                         lbg=lbg, ubg=ubg)
-        st = solver.stats()
+            res = esc(x0=np.clip(w + SADDLE_STEP * d, lbx, ubx), p=tr_c.parameters(), lbx=lbx, ubx=ubx,
+                      lbg=lbg, ubg=ubg)
+        st = esc.stats()
         status = str(st.get("return_status", "unknown"))
         iterations += int(st.get("iter_count", 0))
     dt = time.perf_counter() - t0
