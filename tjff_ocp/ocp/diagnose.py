@@ -108,14 +108,18 @@ def _elastic_problem(problem: OcpProblem, objective_weight: float, refs: dict[st
     """The relaxed copy of ``problem`` and its limits (slack j of phase k is state ``slack_k_j``)."""
     ocp = OcpProblem()
     limits: list[Limit] = []
+    maps: list[list[tuple[float, float, int | None, int | None]]] = []
     for k, ph in enumerate(problem.phases):
         lims = _limits(ph, k, refs, kinds, hard)
         limits += lims
         nx, nu, ns = ph.nx, ph.nu, len(lims)
         xa = ca.SX.sym("xa", nx + 1 + ns)
-        u = ca.SX.sym("u", nu)
+        v = ca.SX.sym("u", nu)
         x = xa[:nx]
-        f = ca.Function(f"f_elastic_{k}", [xa, u], [ca.vertcat(ph.f(x, u), 1.0, ca.SX.zeros(ns))])
+        umap = _input_map(ph, lims)
+        maps.append(umap)
+        u = ca.vertcat(*_map_inputs(umap, [v[i] for i in range(nu)], xa[nx + 1:]))  # the input the vehicle sees
+        f = ca.Function(f"f_elastic_{k}", [xa, v], [ca.vertcat(ph.f(x, u), 1.0, ca.SX.zeros(ns))])
         names = list(ph.state_names) + [f"clock_{k}"] + [f"slack_{k}_{j}" for j in range(ns)]
         lo, hi = ph.duration.bounds
         d_ref = max(hi, (refs or {}).get("duration", 0.0))
@@ -161,7 +165,7 @@ def _elastic_problem(problem: OcpProblem, objective_weight: float, refs: dict[st
         q.x_guess[f"clock_{k}"] = (0.0, ph.duration.initial_guess)
 
         def wrap(fun: ca.Function) -> ca.Function:
-            return ca.Function(fun.name() + "_e", [xa, u], [fun(x, u)])
+            return ca.Function(fun.name() + "_e", [xa, v], [fun(x, u)])
 
         for c in ph.path:
             q.add_path_constraint(c.name, wrap(c.fun), c.lb, c.ub, c.scale, c.labels)
@@ -171,13 +175,28 @@ def _elastic_problem(problem: OcpProblem, objective_weight: float, refs: dict[st
         for j, lim in enumerate(lims):
             s = xa[nx + 1 + j]
             sign = 1.0 if lim.side == "lower" else -1.0
-            if lim.kind in ("input", "state"):
-                arr_names = ph.input_names if lim.kind == "input" else ph.state_names
+            if lim.kind == "input":
+                # no row: the NLP's input is the mapped one (``_input_map``), whose own bounds and
+                # Bernstein hull rows stay the original ones, so the vehicle's input keeps inside
+                # the bound moved by the slack between the nodes too, as the original problem's does
+                idx = [ph.input_names.index(n) for n in lim.names]
+                orig_lo, orig_hi = ph.u_lb[idx], ph.u_ub[idx]
+                span = np.where(np.isfinite(orig_hi - orig_lo), orig_hi - orig_lo, 0.0)
+                wide = np.maximum(np.maximum(np.abs(lim.bounds), span), lim.ref)
+                if lim.side == "lower":
+                    soft = lim.bounds - wide
+                    soft = np.where(lim.bounds >= 0, np.maximum(soft, 0.0), soft)  # keep the sign (rotor speeds)
+                    q.x_ub[nx + 1 + j] = float(np.max(lim.bounds - soft))
+                else:
+                    soft = lim.bounds + wide
+                    soft = np.where(lim.bounds <= 0, np.minimum(soft, 0.0), soft)
+                    q.x_ub[nx + 1 + j] = float(np.max(soft - lim.bounds))
+            elif lim.kind == "state":
+                arr_names = ph.state_names
                 idx = [arr_names.index(n) for n in lim.names]
-                sig = u if lim.kind == "input" else x
-                lb_h, ub_h = (q.u_lb, q.u_ub) if lim.kind == "input" else (q.x_lb, q.x_ub)
-                orig_lo = (ph.u_lb if lim.kind == "input" else ph.x_lb)[idx]
-                orig_hi = (ph.u_ub if lim.kind == "input" else ph.x_ub)[idx]
+                sig = x
+                lb_h, ub_h = q.x_lb, q.x_ub
+                orig_lo, orig_hi = ph.x_lb[idx], ph.x_ub[idx]
                 span = np.where(np.isfinite(orig_hi - orig_lo), orig_hi - orig_lo, 0.0)
                 wide = 1.0 * np.maximum(np.maximum(np.abs(lim.bounds), span), lim.ref)
                 if lim.side == "lower":
@@ -194,17 +213,17 @@ def _elastic_problem(problem: OcpProblem, objective_weight: float, refs: dict[st
                     q.x_ub[nx + 1 + j] = float(np.max(soft - lim.bounds))
                 expr = ca.vertcat(*[sign * sig[i] + s for i in idx])
                 q.add_path_constraint(f"elastic_{lim.kind}_{lim.group}_{lim.side}",
-                                      ca.Function(f"el_{k}_{j}", [xa, u], [expr]),
+                                      ca.Function(f"el_{k}_{j}", [xa, v], [expr]),
                                       lb=sign * lim.bounds, scale=lim.ref, labels=list(lim.names))
             elif lim.kind == "final":
                 i = ph.state_names.index(lim.names[0])
                 (q.xf_lb if lim.side == "lower" else q.xf_ub)[i] = -np.inf if lim.side == "lower" else np.inf
                 q.add_boundary_constraint(f"elastic_final_{lim.group}_{lim.side}", "end",
-                                          ca.Function(f"el_{k}_{j}", [xa, u], [sign * x[i] + s]),
+                                          ca.Function(f"el_{k}_{j}", [xa, v], [sign * x[i] + s]),
                                           lb=sign * lim.bounds, scale=lim.ref, labels=[lim.names[0]])
             else:  # duration via the phase clock
                 q.add_boundary_constraint(f"elastic_duration_{lim.side}", "end",
-                                          ca.Function(f"el_{k}_{j}", [xa, u], [sign * xa[nx] + s]),
+                                          ca.Function(f"el_{k}_{j}", [xa, v], [sign * xa[nx] + s]),
                                           lb=sign * lim.bounds, scale=lim.ref, labels=["T"])
             penalty = penalty + (target_weight if lim.kind == "final" else 1.0) * s / lim.ref
         for t in ph.lagrange:
@@ -212,11 +231,66 @@ def _elastic_problem(problem: OcpProblem, objective_weight: float, refs: dict[st
         for w, idx in ph.smoothness:
             q.add_control_smoothness(objective_weight * w, [ph.input_names[i] for i in idx])
         if ns:
-            ocp.add_mayer(f"slacks_{k}", ca.Function(f"pen_{k}", [xa, u], [penalty]), [(k, "end")], weight=1.0)
+            ocp.add_mayer(f"slacks_{k}", ca.Function(f"pen_{k}", [xa, v], [penalty]), [(k, "end")], weight=1.0)
     for m in problem.mayer:
         if m.fun is None:
             ocp.minimize_time(objective_weight * m.weight, phases=[m.refs[0][0]])
+    ocp.input_maps = maps  # type: ignore[attr-defined]
     return ocp, limits
+
+
+def _input_map(ph: Phase, lims: list[Limit]) -> list[tuple[float, float, int | None, int | None]]:
+    """Per input of ``ph``: ``(lb, ub, j_lo, j_hi)``, its bounds and the slots of the slacks of its
+    elastic lower and upper limit (``None``: hard) for :func:`_map_inputs`."""
+    out = []
+    for i, n in enumerate(ph.input_names):
+        j_lo = j_hi = None
+        for j, lim in enumerate(lims):
+            if lim.kind == "input" and n in lim.names:
+                if lim.side == "lower":
+                    j_lo = j
+                else:
+                    j_hi = j
+        out.append((float(ph.u_lb[i]), float(ph.u_ub[i]), j_lo, j_hi))
+    return out
+
+
+def _map_inputs(umap, v, s, inverse: bool = False) -> list:
+    """The input the vehicle sees from the NLP's input ``v`` (per input, symbolic or arrays) and the
+    slacks ``s`` (indexable by slot); ``inverse``: ``v`` from the vehicle's input.
+
+    An input whose bound ``[lb, ub]`` is elastic on one side is shifted by its slack (``u = v + s``,
+    ``v <= ub``); on both sides it is stretched affinely, ``[lb, ub]`` onto ``[lb - s_lo, ub + s_hi]``.
+    The NLP bounds ``v`` (nodes and Bernstein coefficients) by the original ``[lb, ub]``; a map that
+    is affine in ``v`` maps the coefficients of ``v``'s polynomial onto those of ``u``'s (the basis
+    sums to one), so ``u`` is held inside the moved bounds between the nodes as well."""
+    out = []
+    for vi, (lb, ub, j_lo, j_hi) in zip(v, umap):
+        s_lo = 0.0 if j_lo is None else s[j_lo]
+        s_hi = 0.0 if j_hi is None else s[j_hi]
+        if j_lo is None and j_hi is None:
+            out.append(vi)
+        elif j_lo is None or j_hi is None or not ub - lb > 0.0:
+            out.append(vi - s_hi + s_lo if inverse else vi + s_hi - s_lo)
+        elif inverse:
+            out.append(lb + (vi - lb + s_lo) * (ub - lb) / (ub - lb + s_lo + s_hi))
+        else:
+            out.append(lb - s_lo + (vi - lb) * (ub - lb + s_lo + s_hi) / (ub - lb))
+    return out
+
+
+def _nodes_map(ocp: OcpProblem, problem: OcpProblem, nodes: list[tuple[float, np.ndarray, np.ndarray]],
+               inverse: bool = False) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """Node values of the relaxed NLP (NLP inputs ``v``) -> the vehicle's inputs ``u`` (or back with
+    ``inverse``), with each node's slack values."""
+    out = []
+    for k, ((T, X, U), ph) in enumerate(zip(nodes, problem.phases)):
+        S = X[ph.nx + 1:]
+        if S.shape[1] != U.shape[1]:  # slacks are constant along the phase: any node's value
+            S = np.repeat(S[:, -1:], U.shape[1], axis=1)
+        U2 = np.vstack(_map_inputs(ocp.input_maps[k], list(U), S, inverse))
+        out.append((T, X, U2))
+    return out
 
 
 def _elastic_guess(tr, problem: OcpProblem, limits: list[Limit], guess) -> list[tuple[float, np.ndarray, np.ndarray]]:
@@ -239,7 +313,7 @@ def _elastic_guess(tr, problem: OcpProblem, limits: list[Limit], guess) -> list[
         T, X[:nx], U = orig[k][0], orig[k][1], orig[k][2]
         X[nx] = tr.method.node_tau(lay.fractions, "x") * T
         out.append((T, X, U))
-    return _cover_slacks(problem, limits, out)
+    return _nodes_map(tr.problem, problem, _cover_slacks(problem, limits, out), inverse=True)
 
 
 def _cover_slacks(problem: OcpProblem, limits: list[Limit], nodes: list[tuple[float, np.ndarray, np.ndarray]],
@@ -286,6 +360,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                       objective_weight: float = 1e-3, threshold: float = 1e-4,
                       ipopt_options: dict[str, Any] | None = None, soften_first: bool | str = "auto",
                       verify: bool = True, verify_margin: float = 0.02,
+                      verify_margins: tuple[float, ...] | None = None, verify_at: dict[str, Any] | None = None,
+                      verify_budget_s: float | None = None,
                       hard: Callable[[Limit], bool] | None = None, fallback: bool = True) -> dict[str, Any]:
     """Solve the elastic version of ``problem`` and say which limits must move, and by how much.
 
@@ -332,6 +408,16 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         ``verification`` (``solves``, ``ipopt_status``, ``iterations``) and part of the text.
     verify_margin
         The relative margin of that check.
+    verify_margins
+        Several margins, tried in turn until one solves (a bracket upwards); the verdict then
+        states the values with the margin that solved, as ``required`` (``estimate``: the elastic
+        value). If none solves, the values are stated as lower bounds, not confirmed.
+    verify_at
+        Where the check solves: ``None``, the coarse mesh of the diagnosis (IPOPT converged counts);
+        or the settings of the user's own solve, ``method``, ``meshes`` (``None``: the problem's
+        mesh), ``refine``, ``max_refinements``, ``resim_tol`` (status ``solved`` counts).
+    verify_budget_s
+        CPU seconds of the diagnosis after which no further margin is tried (``None``: no limit).
     hard
         ``hard(limit) -> bool``: limits that stay hard in the first attempt (e.g. the vehicle's own
         limits, :func:`maneuver_user_limits`).
@@ -351,13 +437,14 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     from tjff_ocp.ocp.solve import CONVERGED, _phase_solutions
     from tjff_ocp.ocp.transcription import transcribe
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if fallback and (hard is not None or "final" not in kinds):
         first = elastic_diagnosis(problem, method, intervals=intervals, guess=guess, refs=refs, kinds=kinds,
                                   target_weight=target_weight, namer=namer, max_iter=max_iter,
                                   objective_weight=objective_weight, threshold=threshold,
                                   ipopt_options=ipopt_options, soften_first=soften_first, verify=verify,
-                                  verify_margin=verify_margin, hard=hard, fallback=False)
+                                  verify_margin=verify_margin, verify_margins=verify_margins, verify_at=verify_at,
+                                  verify_budget_s=verify_budget_s, hard=hard, fallback=False)
         if first["status"] != "failed":
             return first
         # the limits the user wrote cannot explain it (or the relaxed solve failed): every limit,
@@ -367,7 +454,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                    target_weight=target_weight, namer=namer, max_iter=max_iter,
                                    objective_weight=objective_weight, threshold=threshold,
                                    ipopt_options=ipopt_options, soften_first=soften_first, verify=verify,
-                                   verify_margin=verify_margin, hard=None, fallback=False)
+                                   verify_margin=verify_margin, verify_margins=verify_margins,
+                                   verify_at=verify_at, verify_budget_s=verify_budget_s, hard=None, fallback=False)
         second["stages"] = first["stages"] + second["stages"]
         second["iterations"] += first["iterations"]
         second["time_s"] += first["time_s"]
@@ -399,7 +487,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                     q.x_lb[:] = lb
             stages.append({"stage": "softened", "ipopt_status": st1["status"], "iterations": st1["iter"]})
             if st1["status"] in CONVERGED or st1["inf"] < 1e-4:
-                nodes = _cover_slacks(problem, limits, tr.unpack(np.array(res1["x"]).ravel()))
+                nodes = _nodes_map(ocp, problem, tr.unpack(np.array(res1["x"]).ravel()))  # vehicle inputs
+                nodes = _nodes_map(ocp, problem, _cover_slacks(problem, limits, nodes), inverse=True)
                 for key, v in _FROM_FEASIBLE.items():
                     opts2.setdefault(key, v)
         res, st = _run(tr, opts2, nodes)
@@ -409,36 +498,61 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     status_ipopt = st["status"]
     w = np.array(res["x"]).ravel()
     phases = _phase_solutions(tr, w)
-    out_limits = []
-    moved: list[tuple[Limit, float]] = []
+    moved: list[Limit] = []
     for lim in limits:
         ps = phases[lim.phase]
         lim.slack = float(np.max(ps.x[slack_cols[lim.phase][_slot(limits, lim)]]))
-        if lim.slack <= threshold * lim.ref:
-            continue
-        req = lim.bounds - lim.slack if lim.side == "lower" else lim.bounds + lim.slack
-        moved.append((lim, lim.slack))
-        info = (namer or _generic_name)(lim, req, problem)
-        info.update({"phase": problem.phases[lim.phase].name, "kind": lim.kind, "side": lim.side,
-                     "slack_si": lim.slack})
-        out_limits.append(info)
-    out_limits = _merge(out_limits)
+        if lim.slack > threshold * lim.ref:
+            moved.append(lim)
+    out_limits = _named(problem, moved, 0.0, namer)
     converged = status_ipopt in CONVERGED
     status = "diagnosed" if out_limits and converged else "failed" if not converged else "no_limit"
-    orig = _original_solution(problem, phases)
+    orig = _original_solution(problem, phases, ocp.input_maps)
     out: dict[str, Any] = {"status": status, "ipopt_status": status_ipopt, "solution": orig,
                            "iterations": sum(s["iterations"] for s in stages), "stages": stages,
                            "intervals_per_phase": intervals, "limits": out_limits}
     if verify and status == "diagnosed":
+        margins = tuple(verify_margins) if verify_margins else (verify_margin,)
+        if verify_at is None:  # the coarse mesh of the diagnosis
+            at = {"method": method, "meshes": meshes, "refine": False, "mesh": "coarse"}
+        else:
+            at = {"refine": True, **verify_at, "mesh": "shipped",
+                  "coarse": {"method": method, "meshes": meshes, "refine": False}}
         try:
-            out["verification"] = _verify(problem, method, meshes, moved, orig, opts, verify_margin)
+            out["verification"] = _verify(problem, moved, orig, opts, margins, at, verify_budget_s, c0)
         except (RuntimeError, ValueError) as exc:  # the verdict stands; say the check could not run
             out["verification"] = {"solves": False, "ipopt_status": f"not run ({type(exc).__name__}: "
                                                                     f"{str(exc).strip()[:80]})",
-                                   "iterations": 0, "margin": verify_margin}
+                                   "iterations": 0, "margin": margins[0], "mesh": at["mesh"], "tried": []}
+        ver = out["verification"]
+        # the values the verdict states: the least ones the check confirmed (the elastic estimate
+        # when its first margin solved, a raised value when only a larger margin did); when none
+        # did, the elastic estimate, stated as a lower bound
+        estimate = {(d["phase"], d["key"]): d["required"] for d in out_limits}
+        if ver["solves"]:
+            out_limits = _named(problem, moved, ver["margin"], namer)
+        for d in out_limits:
+            d["estimate"] = estimate.get((d["phase"], d["key"]), d["required"])
+            d["verified"] = bool(ver["solves"])
+        out["limits"] = out_limits
     out["time_s"] = time.perf_counter() - t0
     out["text"] = _text(status, out_limits, out.get("verification"))
     return out
+
+
+def _named(problem: OcpProblem, moved: list[Limit], margin: float,
+           namer: Callable[[Limit, np.ndarray, OcpProblem], dict[str, Any]] | None) -> list[dict[str, Any]]:
+    """The moved limits in the words of the file, each moved by its slack times ``1 + margin``
+    (merged: one entry per key)."""
+    out = []
+    for lim in moved:
+        d = lim.slack * (1.0 + margin)
+        req = lim.bounds - d if lim.side == "lower" else lim.bounds + d
+        info = (namer or _generic_name)(lim, req, problem)
+        info.update({"phase": problem.phases[lim.phase].name, "kind": lim.kind, "side": lim.side,
+                     "slack_si": lim.slack})
+        out.append(info)
+    return _merge(out)
 
 
 #: IPOPT options of the elastic stage when it starts from the softened stage's solution
@@ -474,21 +588,87 @@ def _run(tr, opts: dict[str, Any], nodes) -> tuple[dict[str, Any], dict[str, Any
                  "inf": inf}
 
 
-def _verify(problem: OcpProblem, method: Method, meshes: list[np.ndarray], moved: list[tuple[Limit, float]],
-            start: Any, opts: dict[str, Any], margin: float) -> dict[str, Any]:
-    """Re-solve the original problem (hard limits, no slacks) on the coarse mesh with every named
-    limit moved by its slack times ``1 + margin``, from the elastic trajectory; restores the bounds."""
-    from dataclasses import replace
+def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str, Any], margins: tuple[float, ...],
+            at: dict[str, Any], budget_s: float | None, c0: float) -> dict[str, Any]:
+    """Re-solve the original problem (hard limits, no slacks) with every named limit moved by its
+    slack times ``1 + margin``, from the elastic trajectory, for each margin of ``margins`` in turn
+    until one solves (a bracket upwards: the value the verdict states is the least that solved).
 
+    ``at``: where the check solves: ``method``, ``meshes`` (``None``: the problem's own mesh, the one
+    the user will solve), ``refine`` and the refinement settings of the user's solve; ``mesh`` names
+    it (``"shipped"`` or ``"coarse"``). On the shipped mesh a margin counts when the solve ends
+    ``solved`` (converged, re-simulation within tolerance, after the user's refinements); on the
+    coarse mesh when IPOPT converged. ``budget_s``: every IPOPT iteration stops once the diagnosis
+    (started at CPU time ``c0``) has taken that much CPU time. If the shipped mesh confirms no margin,
+    the first margin is checked on the coarse mesh ``at["coarse"]`` (``coarse``: that result).
+    The problem's bounds are restored."""
     from tjff_ocp.ocp.solve import CONVERGED, solve
+    from tjff_ocp.ocp.transcription import _IterationRecorder
 
-    saved = [(ph.u_lb.copy(), ph.u_ub.copy(), ph.x_lb.copy(), ph.x_ub.copy(), ph.xf_lb.copy(), ph.xf_ub.copy(),
-              ph.duration) for ph in problem.phases]
-    t0 = time.perf_counter()
+    def attempt(m: float, where: dict[str, Any]) -> dict[str, Any]:
+        ipopt = dict(opts)
+        for key, v in _FROM_FEASIBLE.items():  # the elastic trajectory satisfies the moved limits
+            ipopt.setdefault(key, v)
+        t1 = time.perf_counter()
+        with _moved(problem, moved, m):
+            sol = solve(problem, where["method"], guess=start, meshes=where.get("meshes"),
+                        refine=bool(where.get("refine")), max_refinements=int(where.get("max_refinements", 3)),
+                        resim_tol=float(where.get("resim_tol", 1e-3)), max_intervals=int(where.get("max_intervals", 400)),
+                        verbose=False, ipopt_options=ipopt, cache=True)
+        ok = sol.status == "solved" if where.get("mesh") == "shipped" else sol.ipopt_status in CONVERGED
+        return {"margin": m, "status": sol.status, "ipopt_status": sol.ipopt_status,
+                "iterations": int(sol.iterations), "intervals_per_phase": [p.N for p in sol.phases],
+                "resim_error": float(sol.resim_error), "solves": bool(ok), "time_s": time.perf_counter() - t1,
+                "meshes": [{"intervals": h["intervals"], "ipopt_status": h["ipopt_status"],
+                            "iterations": h["iterations"], "resim_error": h["resim_error"]} for h in sol.history]}
+
+    tried: list[dict[str, Any]] = []
+    ok_margin: float | None = None
+    out_of_time = False
+    saved = _IterationRecorder.deadline
+    _IterationRecorder.deadline = None if budget_s is None else c0 + budget_s
+    _IterationRecorder.deadline_hit = False
     try:
-        for lim, slack in moved:
-            ph = problem.phases[lim.phase]
-            d = slack * (1.0 + margin)
+        for m in margins:
+            if budget_s is not None and time.process_time() - c0 >= budget_s:
+                out_of_time = True
+                break
+            tried.append(attempt(m, at))
+            if _IterationRecorder.deadline_hit and not tried[-1]["solves"]:
+                out_of_time = True
+                tried[-1]["ipopt_status"] += " (time budget)"
+                break
+            if tried[-1]["solves"]:
+                ok_margin = m
+                break
+    finally:
+        _IterationRecorder.deadline = saved
+        _IterationRecorder.deadline_hit = False
+    last = tried[-1] if tried else {"ipopt_status": "not run (time budget)", "intervals_per_phase": None}
+    out = {"solves": ok_margin is not None, "mesh": at.get("mesh", "coarse"),
+           "margin": ok_margin if ok_margin is not None else margins[0], "ipopt_status": last["ipopt_status"],
+           "iterations": sum(t["iterations"] for t in tried), "intervals_per_phase": last["intervals_per_phase"],
+           "tried": tried, "out_of_time": out_of_time, "budget_s": budget_s}
+    if ok_margin is None and at.get("coarse") is not None:
+        out["coarse"] = attempt(margins[0], {**at["coarse"], "mesh": "coarse"})
+    out["time_s"] = sum(t.get("time_s", 0.0) for t in tried) + out.get("coarse", {}).get("time_s", 0.0)
+    return out
+
+
+class _moved:
+    """Context: the problem's named limits moved by their slacks times ``1 + margin`` (restored on exit)."""
+
+    def __init__(self, problem: OcpProblem, moved: list[Limit], margin: float):
+        self.problem, self.moved, self.margin = problem, moved, margin
+
+    def __enter__(self) -> OcpProblem:
+        from dataclasses import replace
+
+        self.saved = [(ph.u_lb.copy(), ph.u_ub.copy(), ph.x_lb.copy(), ph.x_ub.copy(), ph.xf_lb.copy(),
+                       ph.xf_ub.copy(), ph.duration) for ph in self.problem.phases]
+        for lim in self.moved:
+            ph = self.problem.phases[lim.phase]
+            d = lim.slack * (1.0 + self.margin)
             sign = -1.0 if lim.side == "lower" else 1.0
             if lim.kind in ("input", "state"):
                 names = ph.input_names if lim.kind == "input" else ph.state_names
@@ -503,30 +683,43 @@ def _verify(problem: OcpProblem, method: Method, meshes: list[np.ndarray], moved
                 lo, hi = ph.duration.bounds
                 lo, hi = (max(lo - d, 1e-3), hi) if lim.side == "lower" else (lo, hi + d)
                 ph.duration = replace(ph.duration, fixed=None, min=lo, max=max(hi, lo), guess=None)
-        ipopt = dict(opts)
-        for key, v in _FROM_FEASIBLE.items():  # the elastic trajectory satisfies the moved limits
-            ipopt.setdefault(key, v)
-        sol = solve(problem, method, guess=start, meshes=meshes, refine=False, verbose=False,
-                    ipopt_options=ipopt, cache=True)
-    finally:
-        for ph, (ulb, uub, xlb, xub, flb, fub, dur) in zip(problem.phases, saved):
+        return self.problem
+
+    def __exit__(self, *exc: Any) -> None:
+        for ph, (ulb, uub, xlb, xub, flb, fub, dur) in zip(self.problem.phases, self.saved):
             ph.u_lb[:], ph.u_ub[:], ph.x_lb[:], ph.x_ub[:], ph.xf_lb[:], ph.xf_ub[:] = ulb, uub, xlb, xub, flb, fub
             ph.duration = dur
-    ok = sol.ipopt_status in CONVERGED
-    return {"solves": bool(ok), "ipopt_status": sol.ipopt_status, "iterations": int(sol.iterations),
-            "margin": margin, "intervals_per_phase": [len(m) for m in meshes], "time_s": time.perf_counter() - t0}
 
 
 def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any] | None = None) -> str:
     if status == "diagnosed":
-        text = "infeasible as written; to make it feasible: " + "; ".join(d["text"] for d in limits)
-        if verification is not None:
-            how = f"{100 * verification['margin']:g} % further than named"
-            text += (f" (checked: with the limits moved {how} the maneuver solves on the coarse mesh of the "
-                     "diagnosis)" if verification["solves"] else
-                     f" (not confirmed: with the limits moved {how} the coarse re-solve ended "
-                     f"{verification['ipopt_status']})")
-        return text
+        if verification is None:
+            return "infeasible as written; to make it feasible: " + "; ".join(d["text"] for d in limits)
+        shipped = verification["mesh"] == "shipped"
+        n = verification.get("intervals_per_phase")
+        where = ("at the mesh of the file" + (f" (reached {'/'.join(str(i) for i in n)} intervals)" if n else "")
+                 if shipped else "on the coarse mesh of the diagnosis")
+        tried = verification.get("tried") or []
+        failed = [t["margin"] for t in tried if not t["solves"]]
+        if verification["solves"]:
+            m = verification["margin"]
+            how = (f"the elastic estimate moved {100 * m:g} % further" if not failed else
+                   f"the elastic estimate moved {100 * max(failed):g} % further did not solve: these are "
+                   f"{100 * m:g} % further")
+            return ("infeasible as written; to make it feasible: " + "; ".join(d["text"] for d in limits) +
+                    f" (checked: with these values the maneuver solves {where}, started from the elastic "
+                    f"trajectory; {how})")
+        why = (f"no check finished within the diagnosis' {verification.get('budget_s'):g} s CPU budget"
+               if verification.get("out_of_time") else
+               f"with the changes up to {100 * max(failed, default=verification['margin']):g} % larger it still "
+               f"did not solve ({verification['ipopt_status']})")
+        coarse = verification.get("coarse")
+        on_coarse = ("" if not shipped else
+                     f"; with them moved {100 * coarse['margin']:g} % further it solves on the coarse mesh of the "
+                     "diagnosis" if coarse and coarse["solves"] else "; not on the coarse mesh of the diagnosis either")
+        return ("infeasible as written; at least these changes are needed (lower bounds, NOT confirmed to "
+                "suffice): " + "; ".join(d["text"] for d in limits) +
+                f" (not confirmed {where}: {why}{on_coarse})")
     if status == "no_limit":
         return ("the elastic re-solve needs no change of any limit: the failure is numerical or comes from a "
                 "hard rule (dynamics, media, hover, continuity)")
@@ -619,17 +812,22 @@ def maneuver_namer(spec, z_surface: float = 0.0) -> Callable[[Limit, np.ndarray,
     return name
 
 
-def _original_solution(problem: OcpProblem, phases) -> Any:
-    """The relaxed trajectory in the original problem's variables (clock and slacks dropped), as a
+def _original_solution(problem: OcpProblem, phases, maps: list | None = None) -> Any:
+    """The relaxed trajectory in the original problem's variables (clock and slacks dropped, the
+    vehicle's inputs from the NLP's through ``maps``), as a
     :class:`~tjff_ocp.ocp.solution.Solution` usable as an initial guess."""
     from dataclasses import replace
 
     from tjff_ocp.ocp.solution import Solution
 
     out = []
-    for ps, ph in zip(phases, problem.phases):
+    for k, (ps, ph) in enumerate(zip(phases, problem.phases)):
         n = ph.nx
-        out.append(replace(ps, x=ps.x[:n], xdot=ps.xdot[:n], state_names=ph.state_names,
+        u = ps.u
+        if maps is not None:
+            S = np.repeat(ps.x[n + 1:, -1:], u.shape[1], axis=1)
+            u = np.vstack(_map_inputs(maps[k], list(u), S))
+        out.append(replace(ps, x=ps.x[:n], xdot=ps.xdot[:n], u=u, state_names=ph.state_names,
                            state_units=ph.state_units, x_scale=ps.x_scale[:n]))
     return Solution(phases=out, status="elastic", ipopt_status="", objective=float("nan"), iterations=0,
                     build_time=0.0, solve_time=0.0, resim_error=float("nan"), resim_tol=float("nan"),
@@ -669,7 +867,24 @@ def maneuver_user_limits(spec, params) -> Callable[[Limit], bool]:
 def maneuver_diagnosis_options(spec, params) -> dict[str, Any]:
     """Keyword arguments of :func:`elastic_diagnosis` for a maneuver file: its key names, and
     yardsticks from the vehicle (the servo's tilt-rate limit, 1 s for durations) so that a tiny
-    limit the user wrote is not itself the measure of how far it must move."""
+    limit the user wrote is not itself the measure of how far it must move; the named change is
+    checked at the file's own mesh and refinement settings (:data:`VERIFY_MARGINS`,
+    :data:`VERIFY_BUDGET_S`)."""
+    from tjff_ocp.ocp.maneuver import make_method
+
+    t = spec.transcription
     return {"namer": maneuver_namer(spec, params.z_surface),
             "refs": {"beta_dot": float(params.tilt_rate_max), "duration": 1.0},
-            "kinds": ("input", "state", "duration"), "hard": maneuver_user_limits(spec, params)}
+            "kinds": ("input", "state", "duration"), "hard": maneuver_user_limits(spec, params),
+            "verify_at": {"method": make_method(spec), "meshes": None, "refine": t.refine,
+                          "max_refinements": t.max_refinements, "resim_tol": t.resim_tol},
+            "verify_margins": VERIFY_MARGINS, "verify_budget_s": VERIFY_BUDGET_S}
+
+
+#: margins of the check at the shipped mesh: each named limit moved by its slack times ``1 + m``,
+#: in turn until one solves (the elastic estimate comes from a coarse mesh; the fine one may need more)
+VERIFY_MARGINS: tuple[float, ...] = (0.02, 0.15, 0.5, 1.0)
+
+#: CPU seconds of the whole diagnosis after which no further margin is tried (the verdict then
+#: states the values as lower bounds, not confirmed)
+VERIFY_BUDGET_S: float = 15.0

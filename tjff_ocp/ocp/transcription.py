@@ -85,6 +85,12 @@ class RowInfo:
 class _IterationRecorder(ca.Callback):
     """IPOPT iteration callback: keeps the least-infeasible iterate (the 'best iterate')."""
 
+    #: CPU time (``time.process_time()``) after which every solve stops at its next iteration
+    #: (IPOPT ``User_Requested_Stop``; ``deadline_hit`` says so): a budget shared by all
+    #: transcriptions, set by the elastic diagnosis around its checks (``None``: none)
+    deadline: float | None = None
+    deadline_hit: bool = False
+
     def __init__(self, nx: int, ng: int):
         ca.Callback.__init__(self)
         self.nx, self.ng = nx, ng
@@ -130,6 +136,9 @@ class _IterationRecorder(ca.Callback):
 
     def eval(self, arg: list) -> list:
         self.n_calls += 1
+        if _IterationRecorder.deadline is not None and time.process_time() > _IterationRecorder.deadline:
+            _IterationRecorder.deadline_hit = True
+            return [1]
         x = np.asarray(arg[0]).ravel()
         g = np.asarray(arg[2]).ravel()
         inf = 0.0
