@@ -66,6 +66,53 @@ CASES: dict[str, dict[str, Any]] = {
 }
 
 
+#: the seed of the randomized variants (:func:`random_cases`)
+SEED = 14
+
+
+def random_cases(seed: int = SEED) -> dict[str, dict[str, Any]]:
+    """Randomized infeasible variants (fixed ``seed``): one value of each drawn at random within a
+    range where the maneuver cannot be flown. ``keys``: the verdict may name any of these YAML keys
+    (an elastic verdict is one sufficient combination, not a unique one)."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    w_air = float(np.round(rng.uniform(300.0, 590.0), 1))  # below the air hover's 599.7 rad/s
+    # lateral offset flown in the air only (the water phase and the breach end at x = 0), thrust
+    # tilted at most tilt + att from the vertical: accel <= g tan(tilt + att), rest to rest takes
+    # at least 2 sqrt(x / a) = 3.7-6.5 s against a duration.max of 1.5-2.5 s
+    x_off = float(np.round(rng.uniform(2.0, 3.0), 2))
+    tilt = float(np.round(rng.uniform(1.0, 3.0), 1))
+    att = float(np.round(rng.uniform(1.0, 2.0), 1))
+    t_air = float(np.round(rng.uniform(1.5, 2.5), 2))
+    d_max = float(np.round(rng.uniform(0.4, 0.9), 2))  # the dive's submerged waypoint is at 1 m depth
+    y_off = float(np.round(rng.uniform(2.0, 3.0), 2))
+    t_tr = float(np.round(rng.uniform(0.6, 1.0), 2))
+    return {
+        f"rand_dive_air_omega_{w_air:g}": {"spec": "dive", "sets": [f"phases.airborne.omega_max={w_air:g}"],
+                                            "kind": "spec", "key": "phases[0].omega_max"},
+        f"rand_exit_offset_{x_off:g}_tilt_{tilt:g}": {
+            "spec": "water_exit",
+            "sets": ["phases.submerged.end.x=0", "phases.breach.end.x=0",
+                     f"phases.airborne.end.x={x_off:g}", f"phases.airborne.tilt_max_deg={tilt:g}",
+                     f"phases.airborne.tilt_min_deg={-tilt:g}", f"phases.airborne.roll_max_deg={att:g}",
+                     f"phases.airborne.pitch_max_deg={att:g}",
+                     f"phases.airborne.duration={{min: 0.5, max: {t_air:g}, guess: {t_air:g}}}"],
+            "kind": "elastic", "keys": ["tilt_max_deg", "tilt_min_deg", "roll_max_deg", "pitch_max_deg",
+                                        "duration.max"], "phase": None},
+        f"rand_dive_depth_max_{d_max:g}": {"spec": "dive", "sets": [f"phases.submerged.depth={{max: {d_max:g}}}"],
+                                           "kind": "spec", "key": "phases[2].end.depth"},
+        f"rand_transit_offset_{y_off:g}_in_{t_tr:g}s": {
+            "spec": "underwater_transit",
+            "sets": [f"phases.transit.end.y={y_off:g}", f"phases.transit.duration={{min: 0.5, max: {t_tr:g}}}"],
+            "kind": "elastic", "keys": ["duration.max"], "phase": "transit", "side": "at least"},
+    }
+
+
+RANDOM_CASES = random_cases()
+ALL_CASES = {**CASES, **RANDOM_CASES}
+
+
 def _child_cpu() -> float:
     r = resource.getrusage(resource.RUSAGE_CHILDREN)
     return r.ru_utime + r.ru_stime
@@ -94,8 +141,10 @@ def judge(case: dict[str, Any], r: dict[str, Any]) -> dict[str, Any]:
     s = r["summary"] or {}
     d = s.get("diagnosis") or {}
     limits = d.get("limits", [])
-    named = [x for x in limits if x.get("yaml_key") == case["key"] and
-             (case.get("phase") is None or x.get("phase") == case["phase"]) and case["side"] in x.get("text", "")]
+    keys = case.get("keys") or [case["key"]]
+    named = [x for x in limits if x.get("yaml_key") in keys and
+             (case.get("phase") is None or x.get("phase") == case["phase"]) and
+             (case.get("side") is None or case["side"] in x.get("text", ""))]
     ok = r["exit"] == 1 and s.get("status") in ("infeasible", "failed") and d.get("status") == "diagnosed" and \
         bool(named)
     return {"right": ok, "verdict": d.get("text", s.get("message", r["stderr"][-300:])), "limits": limits,
@@ -133,7 +182,8 @@ def check_values(case: dict[str, Any], named: list[dict[str, Any]], tmp: Path, m
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
+    ap.add_argument("--cases", nargs="+", default=list(ALL_CASES), choices=list(ALL_CASES),
+                    help="default: the fixed corpus and the randomized variants (seed SEED)")
     ap.add_argument("--check-values", action="store_true",
                     help="re-solve with each named limit just beyond (must solve) and well short of (must not) "
                          "the named value")
@@ -142,14 +192,20 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     with tempfile.TemporaryDirectory() as td:
         for name in a.cases:
-            case = CASES[name]
+            case = ALL_CASES[name]
             r = run_solve(case["spec"], case["sets"], Path(td) / name)
             v = judge(case, r)
-            row = {"case": name, **{k: case[k] for k in ("spec", "sets", "kind", "key")}, "exit": r["exit"],
+            row = {"case": name, **{k: case.get(k) for k in ("spec", "sets", "kind", "key", "keys")}, "exit": r["exit"],
                    "wall_s": r["wall_s"], "cpu_s": r["cpu_s"], **v}
             if a.check_values and case["kind"] == "elastic" and v.get("named"):
                 row["values"] = check_values(case, v["named"], Path(td) / f"{name}_check")
             rows.append(row)
+            ver = v.get("verification") or {}
+            row["named_values"] = [{"phase": x.get("phase"), "key": x.get("yaml_key"), "required": x.get("required"),
+                                    "estimate": x.get("estimate"), "unit": x.get("unit"),
+                                    "verified": x.get("verified")} for x in v.get("limits", [])]
+            row["verified_at"] = (ver.get("mesh") if ver.get("solves") else
+                                  "coarse only" if (ver.get("coarse") or {}).get("solves") else "no") if ver else None
             print(f"[bench_infeasible] {name}: exit {r['exit']}, {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU, "
                   f"{'RIGHT' if v['right'] else 'WRONG'}: {v['verdict'][:400]}"
                   + (f"; values {'RIGHT' if row['values']['right'] else 'WRONG'}: {row['values']}"
@@ -159,10 +215,12 @@ def main(argv: list[str] | None = None) -> int:
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps(res, indent=1, default=float))
-    print("\n| case | kind | exit | wall [s] | CPU [s] | right | verdict |\n|---|---|---|---|---|---|---|")
+    print("\n| case | kind | exit | wall [s] | CPU [s] | right | named (value) | verified at | verdict |\n"
+          "|---|---|---|---|---|---|---|---|---|")
     for row in rows:
+        named = "; ".join(f"{x['phase']}.{x['key']} {x['required']:.3g} {x['unit']}" for x in row["named_values"])
         print(f"| {row['case']} | {row['kind']} | {row['exit']} | {row['wall_s']:.1f} | {row['cpu_s']:.1f} | "
-              f"{'yes' if row['right'] else 'NO'} | {row['verdict'][:200]} |")
+              f"{'yes' if row['right'] else 'NO'} | {named} | {row['verified_at']} | {row['verdict'][:160]} |")
     return 0 if all(r["right"] for r in rows) else 1
 
 

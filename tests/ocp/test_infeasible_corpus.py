@@ -104,3 +104,98 @@ def test_named_value_is_right_at_the_shipped_mesh(name, tmp_path):
     values = check_values(case, v["named"], tmp_path)
     assert values["above"]["converged"], values
     assert not values["below"]["converged"], values
+
+
+RANDOM_SPEC = [n for n, c in _bench.RANDOM_CASES.items() if c["kind"] == "spec"]
+RANDOM_ELASTIC = [n for n, c in _bench.RANDOM_CASES.items() if c["kind"] == "elastic"]
+
+
+def test_random_variants_are_fixed_by_the_seed():
+    # the randomized corpus is reproducible (seed 14) and holds both kinds
+    assert list(_bench.random_cases()) == list(_bench.RANDOM_CASES)
+    assert list(_bench.random_cases(15)) != list(_bench.RANDOM_CASES)
+    assert len(RANDOM_SPEC) >= 2 and len(RANDOM_ELASTIC) >= 2
+
+
+@pytest.mark.parametrize("name", RANDOM_SPEC)
+def test_random_spec_variants_are_refused_before_solving(name):
+    from tjff_ocp.errors import SpecError
+    from tjff_ocp.ocp.speccheck import check_maneuver, load_lines
+
+    case = _bench.RANDOM_CASES[name]
+    path, spec, params = _load(case)
+    with pytest.raises(SpecError) as exc:
+        check_maneuver(spec, params, path, load_lines(path))
+    assert f": {case['key']}: " in str(exc.value) and "\n" not in str(exc.value)
+
+
+@pytest.mark.parametrize("name", RANDOM_ELASTIC)
+def test_random_elastic_variants_pass_the_pre_solve_checks(name):
+    from tjff_ocp.ocp.speccheck import check_maneuver, load_lines
+
+    path, spec, params = _load(_bench.RANDOM_CASES[name])
+    check_maneuver(spec, params, path, load_lines(path))
+
+
+def _move(t_max: float):
+    """Rest to rest over 1 m with |acc| <= 1: at least 2 s (T* = 2 sqrt(d / a))."""
+    import casadi as ca
+
+    from tjff_ocp.ocp import Duration, OcpProblem
+
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    ocp = OcpProblem()
+    ph = ocp.add_phase("move", ca.Function("f", [x, u], [ca.vertcat(x[1], u)]), ["pos", "vel"], ["acc"],
+                       duration=Duration(min=0.1, max=t_max, guess=1.0))
+    ph.bound_input("acc", -1.0, 1.0)
+    ph.initial(pos=0, vel=0)
+    ph.final(pos=1.0, vel=0)
+    ocp.minimize_time()
+    return ocp
+
+
+def test_named_change_is_checked_at_the_mesh_the_user_solves():
+    from tjff_ocp.ocp import Radau
+    from tjff_ocp.ocp.diagnose import elastic_diagnosis
+
+    at = {"method": Radau(N=12), "meshes": None, "refine": True, "max_refinements": 2, "resim_tol": 1e-3}
+    d = elastic_diagnosis(_move(1.5), intervals=5, verify_at=at, verify_margins=(0.02, 0.5))
+    ver = d["verification"]
+    assert d["status"] == "diagnosed" and ver["mesh"] == "shipped" and ver["solves"], ver
+    assert ver["tried"][0]["intervals_per_phase"][0] >= 12 and ver["tried"][0]["status"] == "solved"
+    lim = d["limits"][0]
+    assert lim["verified"] and lim["required"] == pytest.approx(1.5 + 1.02 * (lim["estimate"] - 1.5))
+    assert lim["estimate"] == pytest.approx(2.0, rel=0.02)
+    assert "checked: with these values the maneuver solves at the mesh of the file" in d["text"]
+
+
+def test_an_unconfirmed_value_is_stated_as_a_lower_bound():
+    # no CPU left for the check at the user's mesh: the verdict must not claim the value suffices
+    from tjff_ocp.ocp import Radau
+    from tjff_ocp.ocp.diagnose import elastic_diagnosis
+
+    at = {"method": Radau(N=12), "meshes": None, "refine": True, "max_refinements": 2, "resim_tol": 1e-3}
+    d = elastic_diagnosis(_move(1.5), intervals=5, verify_at=at, verify_margins=(0.02,), verify_budget_s=1e-6)
+    ver = d["verification"]
+    assert not ver["solves"] and ver["out_of_time"], ver
+    assert not d["limits"][0]["verified"] and d["limits"][0]["required"] == pytest.approx(d["limits"][0]["estimate"])
+    assert "lower bounds, NOT confirmed to suffice" in d["text"] and "checked:" not in d["text"]
+    assert ver["coarse"]["solves"]  # it still says what it knows: the coarse mesh solves
+    assert "it solves on the coarse mesh of the diagnosis" in d["text"]
+
+
+def test_elastic_input_map_moves_the_bounds_of_the_polynomial_coefficients():
+    # the NLP bounds the mapped input's nodes and Bernstein coefficients by [lb, ub]; the map is
+    # affine with the elastic sides moved by their slacks (a hard side stays), and its inverse undoes it
+    import numpy as np
+
+    from tjff_ocp.ocp.diagnose import _map_inputs
+
+    inf = float("inf")
+    umap = [(-1.0, 2.0, 0, 1), (0.0, 5.0, None, 1), (-3.0, 3.0, 0, None), (1.0, 4.0, None, None), (-inf, 2.0, None, 1)]
+    s = [0.5, 1.5]
+    lo = _map_inputs(umap, [-1.0, 0.0, -3.0, 1.0, -7.0], s)
+    hi = _map_inputs(umap, [2.0, 5.0, 3.0, 4.0, 2.0], s)
+    assert np.allclose(lo, [-1.5, 0.0, -3.5, 1.0, -5.5]) and np.allclose(hi, [3.5, 6.5, 3.0, 4.0, 3.5])
+    v = [0.3, 2.0, -1.0, 2.5, -4.0]
+    assert np.allclose(_map_inputs(umap, _map_inputs(umap, v, s), s, inverse=True), v)

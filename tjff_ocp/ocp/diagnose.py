@@ -6,10 +6,16 @@ slack ``s >= 0`` that is constant over the phase, and the objective becomes the 
 the slacks (an exact L1 penalty; a small multiple of the original objective keeps it regular).
 The physics stays hard: the dynamics, the medium rules (rotors in the water / in the air), the
 hover and rest conditions, the continuity between phases and the start state. The relaxed
-problem is always feasible, and is solved on a coarse mesh; the named change is then checked by a
-re-solve of the original problem with the limits moved. A slack that ends up positive names a
+problem is always feasible, and is solved on a coarse mesh. A slack that ends up positive names a
 limit that must move, and by how much: the relaxed bound ``ub + s`` is the least value with
 which the maneuver becomes possible (on that mesh, and for the combination the penalty chose).
+An elastic input bound is relaxed through an affine map of the NLP's input (:func:`_map_inputs`),
+so the control polynomial stays inside the moved bound between the nodes as the original
+problem's Bernstein rows demand. The named change is then checked by solving the original problem
+with the limits moved, started from the elastic trajectory, at the mesh and refinement settings
+the user solves with (``verify_at``), raising the move when that does not converge, within a CPU
+budget; the verdict states only what the check established (values that solve, values with which
+IPOPT converges there, or lower bounds not confirmed).
 
 Limits made elastic (per phase): input bounds (rotor speeds, tilt rates), state bounds (tilt
 range, roll/pitch limits, depth/altitude limits), the duration bounds (through a phase clock
@@ -259,8 +265,9 @@ def _map_inputs(umap, v, s, inverse: bool = False) -> list:
     """The input the vehicle sees from the NLP's input ``v`` (per input, symbolic or arrays) and the
     slacks ``s`` (indexable by slot); ``inverse``: ``v`` from the vehicle's input.
 
-    An input whose bound ``[lb, ub]`` is elastic on one side is shifted by its slack (``u = v + s``,
-    ``v <= ub``); on both sides it is stretched affinely, ``[lb, ub]`` onto ``[lb - s_lo, ub + s_hi]``.
+    An input with an elastic bound is stretched affinely, ``[lb, ub]`` onto ``[lb - s_lo, ub + s_hi]``
+    (a hard side's slack is 0, so that side stays where it is); with only one finite bound it is
+    shifted by the slack (``u = v + s_hi``, ``v <= ub``).
     The NLP bounds ``v`` (nodes and Bernstein coefficients) by the original ``[lb, ub]``; a map that
     is affine in ``v`` maps the coefficients of ``v``'s polynomial onto those of ``u``'s (the basis
     sums to one), so ``u`` is held inside the moved bounds between the nodes as well."""
@@ -270,7 +277,7 @@ def _map_inputs(umap, v, s, inverse: bool = False) -> list:
         s_hi = 0.0 if j_hi is None else s[j_hi]
         if j_lo is None and j_hi is None:
             out.append(vi)
-        elif j_lo is None or j_hi is None or not ub - lb > 0.0:
+        elif not (math.isfinite(lb) and math.isfinite(ub) and ub - lb > 0.0):  # the other side unbounded
             out.append(vi - s_hi + s_lo if inverse else vi + s_hi - s_lo)
         elif inverse:
             out.append(lb + (vi - lb + s_lo) * (ub - lb) / (ub - lb + s_lo + s_hi))
@@ -529,11 +536,12 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         # when its first margin solved, a raised value when only a larger margin did); when none
         # did, the elastic estimate, stated as a lower bound
         estimate = {(d["phase"], d["key"]): d["required"] for d in out_limits}
-        if ver["solves"]:
-            out_limits = _named(problem, moved, ver["margin"], namer)
+        if ver["solves"] or ver.get("converges"):
+            out_limits = _named(problem, moved, ver["margin"] if ver["solves"] else ver["converges_margin"], namer)
         for d in out_limits:
             d["estimate"] = estimate.get((d["phase"], d["key"]), d["required"])
-            d["verified"] = bool(ver["solves"])
+            d["verified"] = bool(ver["solves"])  # the maneuver solves with this value at the file's mesh
+            d["feasible_at_file_mesh"] = bool(ver["solves"] or ver.get("converges"))
         out["limits"] = out_limits
     out["time_s"] = time.perf_counter() - t0
     out["text"] = _text(status, out_limits, out.get("verification"))
@@ -616,7 +624,11 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
                         resim_tol=float(where.get("resim_tol", 1e-3)), max_intervals=int(where.get("max_intervals", 400)),
                         verbose=False, ipopt_options=ipopt, cache=True)
         ok = sol.status == "solved" if where.get("mesh") == "shipped" else sol.ipopt_status in CONVERGED
-        return {"margin": m, "status": sol.status, "ipopt_status": sol.ipopt_status,
+        # IPOPT converged on the file's first mesh: the moved limits admit the maneuver there,
+        # whether or not the re-simulation reached its tolerance (refinement) before the check ended
+        conv = bool(sol.history) and sol.history[0]["ipopt_status"] in CONVERGED if where.get("mesh") == "shipped" \
+            else ok
+        return {"margin": m, "status": sol.status, "ipopt_status": sol.ipopt_status, "converges": bool(conv),
                 "iterations": int(sol.iterations), "intervals_per_phase": [p.N for p in sol.phases],
                 "resim_error": float(sol.resim_error), "solves": bool(ok), "time_s": time.perf_counter() - t1,
                 "meshes": [{"intervals": h["intervals"], "ipopt_status": h["ipopt_status"],
@@ -641,15 +653,19 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
             if tried[-1]["solves"]:
                 ok_margin = m
                 break
+            if tried[-1]["converges"]:  # feasible there; a larger move would not make it more accurate
+                break
     finally:
         _IterationRecorder.deadline = saved
         _IterationRecorder.deadline_hit = False
     last = tried[-1] if tried else {"ipopt_status": "not run (time budget)", "intervals_per_phase": None}
+    conv = [t for t in tried if t["converges"]]
     out = {"solves": ok_margin is not None, "mesh": at.get("mesh", "coarse"),
+           "converges": bool(conv), "converges_margin": conv[0]["margin"] if conv else None,
            "margin": ok_margin if ok_margin is not None else margins[0], "ipopt_status": last["ipopt_status"],
            "iterations": sum(t["iterations"] for t in tried), "intervals_per_phase": last["intervals_per_phase"],
            "tried": tried, "out_of_time": out_of_time, "budget_s": budget_s}
-    if ok_margin is None and at.get("coarse") is not None:
+    if ok_margin is None and not conv and at.get("coarse") is not None:
         out["coarse"] = attempt(margins[0], {**at["coarse"], "mesh": "coarse"})
     out["time_s"] = sum(t.get("time_s", 0.0) for t in tried) + out.get("coarse", {}).get("time_s", 0.0)
     return out
@@ -709,6 +725,15 @@ def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any
             return ("infeasible as written; to make it feasible: " + "; ".join(d["text"] for d in limits) +
                     f" (checked: with these values the maneuver solves {where}, started from the elastic "
                     f"trajectory; {how})")
+        if shipped and verification.get("converges"):
+            t = next(t for t in tried if t["converges"])
+            m0 = t["meshes"][0]
+            return ("infeasible as written; to make it feasible: " + "; ".join(d["text"] for d in limits) +
+                    f" (checked: with these values IPOPT converges at the mesh of the file "
+                    f"({'/'.join(str(i) for i in m0['intervals'])} intervals), started from the elastic trajectory; "
+                    f"the re-simulation error was still {t['resim_error']:.1e} at "
+                    f"{'/'.join(str(i) for i in t['intervals_per_phase'])} intervals when the check stopped "
+                    f"({t['ipopt_status']}), so the solve may end 'inaccurate' however far the limits move)")
         why = (f"no check finished within the diagnosis' {verification.get('budget_s'):g} s CPU budget"
                if verification.get("out_of_time") else
                f"with the changes up to {100 * max(failed, default=verification['margin']):g} % larger it still "
