@@ -204,8 +204,10 @@ def main(argv: list[str] | None = None) -> int:
             row["named_values"] = [{"phase": x.get("phase"), "key": x.get("yaml_key"), "required": x.get("required"),
                                     "estimate": x.get("estimate"), "unit": x.get("unit"),
                                     "verified": x.get("verified")} for x in v.get("limits", [])]
-            row["verified_at"] = (ver.get("mesh") if ver.get("solves") else
-                                  "coarse only" if (ver.get("coarse") or {}).get("solves") else "no") if ver else None
+            row["verified_at"] = (f"{ver.get('mesh')} (solves)" if ver.get("solves") else
+                                  f"{ver.get('mesh')} (converges; re-simulation above tolerance)" if ver.get("converges")
+                                  else "coarse only (lower bound)" if (ver.get("coarse") or {}).get("solves")
+                                  else "no") if ver else None
             print(f"[bench_infeasible] {name}: exit {r['exit']}, {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU, "
                   f"{'RIGHT' if v['right'] else 'WRONG'}: {v['verdict'][:400]}"
                   + (f"; values {'RIGHT' if row['values']['right'] else 'WRONG'}: {row['values']}"

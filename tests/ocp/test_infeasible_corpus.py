@@ -1,10 +1,13 @@
 """The corpus of impossible maneuvers (issue 14, item 3): benchmarks/bench_infeasible.py.
 
-Fast: the cases the file alone contradicts are refused by the pre-solve checks with the expected
-key; the elastic re-solve only moves limits the file writes (and durations). Slow: every truly
-infeasible case ends exit 1 with summary.json, its diagnosis names the expected key and direction
-and its own coarse-mesh check solved; for the cases of ``VALUE_CASES`` the named value is also right
-at the shipped mesh: with the limit just beyond it the maneuver solves, half-way from its current
+Fast: the cases the file alone contradicts (fixed and randomized, seed 14) are refused by the
+pre-solve checks with the expected key; the elastic re-solve only moves limits the file writes
+(and durations); the named change is checked at the user's mesh, and a value that check did not
+confirm is stated as a lower bound (on a double integrator with a known optimum). Slow: every truly
+infeasible case ends exit 1 with summary.json, its diagnosis names an expected key and direction,
+and its text claims exactly what its check at the file's mesh established (solved for
+``CONFIRMED_CASES``); for the cases of ``VALUE_CASES`` the named value is also right for cold solves
+of the changed file: with the limit just beyond it the maneuver solves, half-way from its current
 value it does not.
 """
 from __future__ import annotations
@@ -23,10 +26,11 @@ CASES, check_values, judge, run_solve = _bench.CASES, _bench.check_values, _benc
 
 SPEC_CASES = [n for n, c in CASES.items() if c["kind"] == "spec"]
 ELASTIC_CASES = [n for n, c in CASES.items() if c["kind"] == "elastic"]
-#: cases whose named values are also checked at the shipped mesh (BENCHMARKS.md, --check-values).
-#: Not the dive with tilt rate 1 deg/s: its values (1.85 / 1.73 deg/s) hold on the diagnosis' coarse
-#: mesh (asserted), but with them moved 3 % further the cold solve at the shipped N = 15 did not
-#: converge in 1500 iterations (measured 17 Dec, BENCHMARKS.md): not established there.
+RANDOM_SPEC = [n for n, c in _bench.RANDOM_CASES.items() if c["kind"] == "spec"]
+RANDOM_ELASTIC = [n for n, c in _bench.RANDOM_CASES.items() if c["kind"] == "elastic"]
+#: cases whose named values are also checked by cold solves of the changed file (BENCHMARKS.md,
+#: --check-values). Not the dive with tilt rate 1 deg/s: its value solves at the shipped mesh from
+#: the elastic trajectory only after 1079 iterations (228 s CPU), cold not in 1500 (17 Dec).
 VALUE_CASES = ["transit_duration_0.6", "water_exit_submerged_0.1s", "water_exit_altitude_5_in_0.8s"]
 
 
@@ -81,17 +85,36 @@ def test_elastic_limits_are_the_ones_the_file_writes():
     assert (2, "state", "z_n", "lower") not in soft
 
 
+#: cases whose named change the diagnosis confirms at the file's own mesh within its CPU budget
+#: (BENCHMARKS.md); the others (the dive's tilt rate, the altitude case, the random transit) get a
+#: verdict that says what was and was not confirmed
+CONFIRMED_CASES = ["transit_duration_0.6", "water_exit_submerged_0.1s"] + \
+    [n for n in RANDOM_ELASTIC if n.startswith("rand_exit_offset")]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ELASTIC_CASES)
+@pytest.mark.parametrize("name", ELASTIC_CASES + RANDOM_ELASTIC)
 def test_infeasible_case_names_the_right_limit_and_value(name, tmp_path):
-    case = CASES[name]
+    case = {**CASES, **_bench.RANDOM_CASES}[name]
     r = run_solve(case["spec"], case["sets"], tmp_path / "out")
     assert r["exit"] == 1 and r["summary"] is not None, r["stderr"][-500:]
     v = judge(case, r)
     assert v["right"], v["verdict"]
-    assert v["verification"]["solves"], v["verification"]  # the diagnosis' own coarse-mesh check
+    ver = v["verification"]
+    assert ver["mesh"] == "shipped"  # checked at the mesh the file solves on
+    for x in v["limits"]:  # the verdict claims exactly what the check established
+        assert x["verified"] == ver["solves"] and x["feasible_at_file_mesh"] == (ver["solves"] or ver["converges"])
+    if ver["solves"]:
+        assert "checked: with these values the maneuver solves" in v["verdict"]
+    elif ver["converges"]:
+        assert "checked: with these values IPOPT converges" in v["verdict"] and "inaccurate" in v["verdict"]
+    else:
+        assert "NOT confirmed" in v["verdict"] and "must be at least" in v["verdict"]
+    if name in CONFIRMED_CASES:
+        assert ver["solves"], ver
     for x in v["named"]:
-        assert x["required"] > x["current"]  # "at least": the bound must grow
+        if "at least" in x["text"]:
+            assert x["required"] > x["current"]  # the bound must grow
 
 
 @pytest.mark.slow
@@ -105,9 +128,6 @@ def test_named_value_is_right_at_the_shipped_mesh(name, tmp_path):
     assert values["above"]["converged"], values
     assert not values["below"]["converged"], values
 
-
-RANDOM_SPEC = [n for n, c in _bench.RANDOM_CASES.items() if c["kind"] == "spec"]
-RANDOM_ELASTIC = [n for n, c in _bench.RANDOM_CASES.items() if c["kind"] == "elastic"]
 
 
 def test_random_variants_are_fixed_by_the_seed():

@@ -728,12 +728,15 @@ def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any
         if shipped and verification.get("converges"):
             t = next(t for t in tried if t["converges"])
             m0 = t["meshes"][0]
+            best = min((m for m in t["meshes"] if m["ipopt_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")),
+                       key=lambda m: m["resim_error"])
+            stop = "its CPU budget ran out" if "time budget" in t["ipopt_status"] else f"it ended {t['status']}"
             return ("infeasible as written; to make it feasible: " + "; ".join(d["text"] for d in limits) +
                     f" (checked: with these values IPOPT converges at the mesh of the file "
                     f"({'/'.join(str(i) for i in m0['intervals'])} intervals), started from the elastic trajectory; "
-                    f"the re-simulation error was still {t['resim_error']:.1e} at "
-                    f"{'/'.join(str(i) for i in t['intervals_per_phase'])} intervals when the check stopped "
-                    f"({t['ipopt_status']}), so the solve may end 'inaccurate' however far the limits move)")
+                    f"the re-simulation error was still {best['resim_error']:.1e} (at "
+                    f"{'/'.join(str(i) for i in best['intervals'])} intervals) when {stop}, above tolerance: "
+                    "the solve may end 'inaccurate' however far the limits move)")
         why = (f"no check finished within the diagnosis' {verification.get('budget_s'):g} s CPU budget"
                if verification.get("out_of_time") else
                f"with the changes up to {100 * max(failed, default=verification['margin']):g} % larger it still "
