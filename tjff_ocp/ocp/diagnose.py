@@ -461,8 +461,9 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                    target_weight=target_weight, namer=namer, max_iter=max_iter,
                                    objective_weight=objective_weight, threshold=threshold,
                                    ipopt_options=ipopt_options, soften_first=soften_first, verify=verify,
-                                   verify_margin=verify_margin, verify_margins=verify_margins,
-                                   verify_at=verify_at, verify_budget_s=verify_budget_s, hard=None, fallback=False)
+                                   verify_margin=verify_margin, verify_margins=verify_margins, verify_at=verify_at,
+                                   verify_budget_s=None if verify_budget_s is None else
+                                   max(verify_budget_s - (time.process_time() - c0), 0.0), hard=None, fallback=False)
         second["stages"] = first["stages"] + second["stages"]
         second["iterations"] += first["iterations"]
         second["time_s"] += first["time_s"]
