@@ -126,3 +126,28 @@ def test_cross_validate_refits_every_fold_on_its_training_part_only(model):
     assert np.ptp(est) > 0
     d = cv.as_dict(cv)
     assert d["k"] == 3 and d["gain_spread"]["max"] == 0.0 and set(d["estimate_spread"]) == {"V"}
+
+
+def test_fold_refits_in_processes_equal_the_serial_ones(model, monkeypatch):
+    """The folds' refits run at once in forked processes (``fit.parallel_calls``): the same fits,
+    estimates and held-out scores as one after the other."""
+    from tjff_ocp.ident import fit as fitmod
+    from tjff_ocp.ident.data import noise_floor
+    from tjff_ocp.ident.fit import fit_output_error
+    from tjff_ocp.ident.synth import SynthConfig, synthesize
+
+    r = synthesize(SynthConfig(duration=8.0, rate=20.0, effects={"buoyancy": (4e-5,)}, seed=3))
+    data = r.data
+    sig = noise_floor(data.outputs)
+    n = data.n
+    train, hold = [(0, n - int(round(0.3 * n)))], [(n - int(round(0.3 * n)), n)]
+    f = fit_output_error(model, data, ("V",), model.p_nominal, train, sig)
+    mse = crossval.heldout_mse(model, data, f.p, hold[0], sig)
+    folds = make_folds(n, train, hold, 3)
+    monkeypatch.setattr(fitmod, "FIT_WORKERS", 1)
+    serial = crossval.cross_validate(model, data, f, folds, sig, mse)
+    monkeypatch.setattr(fitmod, "FIT_WORKERS", 2)
+    par = crossval.cross_validate(model, data, f, folds, sig, mse)
+    assert np.array_equal(serial.estimates, par.estimates) and np.array_equal(serial.costs, par.costs)
+    assert [ff.fit.iterations for ff in serial.folds] == [ff.fit.iterations for ff in par.folds]
+    assert np.all(np.isfinite(par.costs)) and np.ptp(par.estimates[:, 0]) > 0

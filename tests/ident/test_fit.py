@@ -149,3 +149,41 @@ def test_cached_fit_equals_uncached_and_ipopt(model, short_record):
     assert np.all(np.abs(a.estimate - d.estimate) <= 0.01 * a.se_gn)
     assert np.allclose(a.estimate, d.estimate, rtol=1e-4, atol=1e-9)
     assert abs(a.cost - d.cost) <= 1e-5 * d.cost
+
+
+def test_tangent_interval_and_step_jacobians_equal_symbolic_jacobians(model, native_record):
+    """The interval Jacobian and the per-sample step Jacobians, built by the chain rule through the
+    stages' sparse Jacobians (RK3 native-command substeps here; RK4 in the test above), equal
+    CasADi's jacobian of the same step to rounding, and their values are the step's exactly."""
+    data, _ = native_record
+    dm = discrete_model(model, data.dt, data.output_names, ("Kt_water", "dL_heave"), substeps=data.input_substeps)
+    dirs = tuple(int(i) for i in np.nonzero(~dm.fixed_mask(data))[0])
+    fns = dm.interval_functions(3, dirs, 1, 1)
+    x = dm.data_states(data)[:, 20]
+    x[[model.index(n) for n in ("u", "v", "w")]] = (0.3, -0.1, 0.05)
+    U, Uh, Y = dm.model_inputs(data)[:, 20:23], dm.output_inputs(data)[:, 20:23], data.outputs[:, 20:23]
+    th = dm.theta(model.p_nominal)
+    z, J = (np.array(v) for v in fns["G"](x, U, Uh, Y, th))
+    X0, E0 = (np.array(v) for v in fns["G0"](x, U, Uh, Y, th))
+    assert np.array_equal(z, np.vstack([X0, E0]))
+    xs, us, ths = ca.SX.sym("x", dm.nx), ca.SX.sym("u", dm.nu * dm.q, 3), ca.SX.sym("th", dm.np)
+    X, es = xs, []
+    for j in range(3):
+        es.append(dm.output_error(dm.h(X, Uh[:, j], ths), Y[:, j]))
+        X = dm.F(X, us[:, j], ths)
+    zr = ca.vertcat(X, *es)
+    ref = ca.Function("ref", [xs, us, ths], [ca.jacobian(zr, ca.vertcat(xs, ths))])
+    J_ref = np.array(ref(x, U, th))[:, list(dirs) + [dm.nx, dm.nx + 1]]
+    assert np.max(np.abs(J - J_ref)) <= 1e-12 * np.max(np.abs(J_ref))
+    # per-sample Jacobians of the step (A, B_th and, with the inputs, B_u summed over the substeps)
+    Xs = dm.simulate(x, dm.model_inputs(data)[:, 20:30], th)
+    Us = dm.model_inputs(data)[:, 20:30]
+    A, Bp, Bu, _, _, _ = dm.jacobians(Xs, Us, th, Uh=dm.output_inputs(data)[:, 20:30], with_u=True)
+    x1, u1 = ca.SX.sym("x", dm.nx), ca.SX.sym("u", dm.nu * dm.q)
+    Fx = dm.F(x1, u1, ths)
+    jr = ca.Function("jr", [x1, u1, ths], [ca.jacobian(Fx, x1), ca.jacobian(Fx, ths), ca.jacobian(Fx, u1)])
+    for k in range(Xs.shape[1]):
+        a, b, c = (np.array(v) for v in jr(Xs[:, k], Us[:, k], th))
+        c = c.reshape(dm.nx, dm.q, dm.nu).sum(axis=1)
+        for got, want in ((A[k], a), (Bp[k], b), (Bu[k], c)):
+            assert np.max(np.abs(got - want)) <= 1e-12 * max(np.max(np.abs(want)), 1.0)

@@ -36,7 +36,8 @@ from typing import Sequence
 import numpy as np
 
 from tjff_ocp.ident.data import Dataset
-from tjff_ocp.ident.fit import FitResult, estimate_initial_state, fit_output_error, simulate_outputs, wrap_output_error
+from tjff_ocp.ident.fit import (FitResult, estimate_initial_state, fit_output_error, parallel_calls, simulate_outputs,
+                                wrap_output_error)
 from tjff_ocp.model import VehicleModel
 
 __all__ = ["Fold", "FoldFit", "CrossValidation", "make_folds", "cross_validate", "heldout_mse", "fold_se",
@@ -178,6 +179,16 @@ class CrossValidation:
         return res
 
 
+def _fold_fit(model: VehicleModel, data: Dataset, fit: FitResult, fo: Fold, sigma: np.ndarray, measure: str,
+              horizon: float, max_iter: int, label: str) -> tuple[FitResult, np.ndarray, bool]:
+    """One fold of :func:`cross_validate`: the refit on its training part and its held-out score."""
+    f = fit_output_error(model, data, fit.free, fit.p, list(fo.train), sigma, max_iter=max_iter,
+                         covariance=False, label=label)
+    ok = bool(np.all(np.isfinite(f.estimate)) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed"))
+    mse = heldout_mse(model, data, f.p if ok else fit.p, fo.held, sigma, measure, horizon)
+    return f, mse, ok
+
+
 def cross_validate(model: VehicleModel, data: Dataset, fit: FitResult, folds: Sequence[Fold], sigma: np.ndarray,
                    main_mse: np.ndarray, measure: str = "free_run", horizon: float = 0.5,
                    max_iter: int = FOLD_MAX_ITER, label: str = "fit[fold]", verbose: bool = False) -> CrossValidation:
@@ -189,14 +200,15 @@ def cross_validate(model: VehicleModel, data: Dataset, fit: FitResult, folds: Se
     the block, so its score there is optimistic (for the current model, the conservative side).
     """
     out = []
+    # the folds' refits are independent: at once, in forked processes (:func:`parallel_calls`)
+    jobs = [(_fold_fit, (model, data, fit, fo, sigma, measure, horizon, max_iter, f"{label}[{j + 1}/{len(folds)}]"), {})
+            for j, fo in enumerate(folds) if not fo.main]
+    done = iter(parallel_calls(jobs, f"{label} folds", verbose))
     for j, fo in enumerate(folds):
         if fo.main:
             out.append(FoldFit(fo, fit, np.asarray(main_mse, float)))
             continue
-        f = fit_output_error(model, data, fit.free, fit.p, list(fo.train), sigma, max_iter=max_iter,
-                             covariance=False, label=f"{label}[{j + 1}/{len(folds)}]")
-        ok = np.all(np.isfinite(f.estimate)) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
-        mse = heldout_mse(model, data, f.p if ok else fit.p, fo.held, sigma, measure, horizon)
+        f, mse, ok = next(done)
         out.append(FoldFit(fo, f, mse, bool(ok)))
         if verbose:
             print(f"{label}: fold {j + 1}/{len(folds)} (held out samples {fo.held[0]}-{fo.held[1]}): {f.status} after "

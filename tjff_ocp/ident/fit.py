@@ -32,7 +32,7 @@ from tjff_ocp.model.propulsion import SURFACE_TABLE_PARAMS
 
 __all__ = ["DiscreteModel", "discrete_model", "FitResult", "fit_output_error", "fit_equation_error", "simulate_outputs",
            "estimate_initial_state", "smooth_states", "hac_covariance", "newey_west_bandwidth", "PARAM_SCALE",
-           "wrap_output_error"]
+           "wrap_output_error", "parallel_calls"]
 
 #: Typical magnitude of parameters whose nominal value is zero (used for scaling and step sizes).
 PARAM_SCALE = {"vc_n": 0.1, "vc_e": 0.1, "vc_d": 0.1, "x_G": 0.01, "y_G": 0.01, "z_G": 0.01, "x_B": 0.01,
@@ -174,6 +174,7 @@ class DiscreteModel:
         self._sim_cache: dict[int, ca.Function] = {}
         self._jac_fns: dict[str, ca.Function] = {}
         self._int_fns: dict[tuple, dict] = {}
+        self._stage_fns: dict[str, ca.Function] = {}
 
     def output_error(self, yhat, y):
         """Model minus measured output, the yaw channel wrapped to (-pi, pi] (a yaw crossing +-pi is
@@ -214,16 +215,19 @@ class DiscreteModel:
             for j in range(M):
                 es.append(self.output_error(self.h(Xk, Uhs[:, j], th), Ym[:, j]))
                 Xk = self.F(Xk, Us[:, j], th)
-            z = ca.vertcat(Xk, *es)
             w = ca.vertcat(x, th)
             seed = np.zeros((self.nx + self.np, len(dirs_x) + self.np))
             seed[list(dirs_x), np.arange(len(dirs_x))] = 1.0
             seed[self.nx + np.arange(self.np), len(dirs_x) + np.arange(self.np)] = 1.0
+            # the values as F; the derivative by the chain rule through every stage's sparse Jacobian
+            # (:meth:`_tangent_step`): the same derivative as forward AD of the interval (jtimes along the
+            # seed), at about a third of its instructions
+            zt, Jt = self._tangent_interval(M, x, Us, Uhs, Ym, th, seed)
             seed = ca.DM(seed)
             yy = ca.SX.sym("y", self.ny)
             et = self.output_error(self.h(x, u, th), yy)
             self._int_fns[key] = {
-                "G": ca.Function("G_int", [x, Us, Uhs, Ym, th], [z, ca.densify(ca.jtimes(z, w, seed))]),
+                "G": ca.Function("G_int", [x, Us, Uhs, Ym, th], [zt, ca.densify(Jt)]),
                 "G0": ca.Function("G0_int", [x, Us, Uhs, Ym, th], [Xk, ca.vertcat(*es)]),
                 "T": ca.Function("G_term", [x, u, yy, th], [et, ca.densify(ca.jtimes(et, w, seed))]),
                 "T0": ca.Function("G0_term", [x, u, yy, th], [et]), "maps": {}}
@@ -247,38 +251,111 @@ class DiscreteModel:
         covariance and sensitivities stay exact. Native command substeps of at most
         :data:`SUBSTEP_RK3_MAX` only (a 10 ms Euler step: the derivative is accurate to a few per
         cent even for a 40 ms lag)."""
-        n_sub, h, _ = self._plan
-        f = self._f
-        x, th, u = self._lin_expr[0], self._lin_expr[2], self._u_out
-        nw = seed.shape[1]
-        Zs = ca.SX.sym("Z", self.nx, nw)
-        E = ca.DM(np.asarray(seed)[self.nx:])               # d th / d [x_dirs, th]
-        fx = f(x, u, th)
-        fz = ca.Function("fz", [x, u, th, Zs], [fx, ca.jtimes(fx, ca.vertcat(x, th), ca.vertcat(Zs, E))])
-        yy = ca.SX.sym("y", self.ny)
-        ex = self.output_error(self.h(x, u, th), yy)
-        hz = ca.Function("hz", [x, u, yy, th, Zs], [ex, ca.jtimes(ex, ca.vertcat(x, th), ca.vertcat(Zs, E))])
+        x, th = self._lin_expr[0], self._lin_expr[2]
         Us = ca.SX.sym("U", self.nu * self.q, M)
         Uhs, Ym = ca.SX.sym("Uh", self.nu, M), ca.SX.sym("Y", self.ny, M)
-        X, Z = x, ca.SX(ca.DM(np.asarray(seed)[:self.nx]))
+        z, J = self._tangent_interval(M, x, Us, Uhs, Ym, th, np.asarray(seed), euler=True)
+        return ca.Function("Gc_int", [x, Us, Uhs, Ym, th], [z, ca.densify(J)])
+
+    def _stage(self, kind: str = "f") -> ca.Function:
+        """``f`` (kind ``f``: x, u, th -> f, df/dx, df/dth, df/du) or the output error (kind ``e``: x, u, y,
+        th -> e, de/dx, de/dth) with its Jacobians, built once: the stage derivatives of
+        :meth:`_tangent_step` (the Jacobian of f is sparse: 122 nonzeros of 16 x 22)."""
+        if kind not in self._stage_fns:
+            x, th, u = self._lin_expr[0], self._lin_expr[2], self._u_out
+            if kind == "f":
+                fx = self._f(x, u, th)
+                self._stage_fns[kind] = ca.Function("fJ", [x, u, th], [fx, ca.jacobian(fx, x), ca.jacobian(fx, th),
+                                                                      ca.jacobian(fx, u)])
+            else:
+                yy = ca.SX.sym("y", self.ny)
+                ex = self.output_error(self.h(x, u, th), yy)
+                self._stage_fns[kind] = ca.Function("eJ", [x, u, yy, th], [ex, ca.jacobian(ex, x), ca.jacobian(ex, th)])
+        return self._stage_fns[kind]
+
+    def _tangent_step(self, X, Z, us, th, Eth, Eu=None, euler: bool = False):
+        """One sample step of :attr:`F` from ``X`` with the forward derivative ``Z`` = dX/dw along
+        directions w (symbolic). The values are F's (the same stages in the same order); the
+        derivative is the chain rule through each stage, J_x Z + J_th Eth (+ J_u Eu[j], the native
+        input j's columns), with f's Jacobians evaluated at the stage points: exactly the derivative
+        forward AD of F gives, with a sparse Jacobian product instead of every direction pushed
+        through f's graph. ``euler``: the derivative of the explicit-Euler substep instead (one
+        Jacobian per substep; the approximate interval of :meth:`_approx_interval`)."""
+        fJ = self._stage("f")
+        n_sub, h, rk3 = self._plan
+        nu = self.nu
+
+        def lin(Jx, Jt, Ju, Zs, j):
+            d = ca.mtimes(Jx, Zs) + ca.mtimes(Jt, Eth)
+            return d if Eu is None else d + ca.mtimes(Ju, Eu[j])
+
+        for j in range(self.q):
+            uj = us[j * nu:(j + 1) * nu]
+            for _ in range(n_sub):
+                k1, J1x, J1t, J1u = fJ(X, uj, th)
+                dk1 = lin(J1x, J1t, J1u, Z, j)
+                if rk3:
+                    k2, J2x, J2t, J2u = fJ(X + h / 2 * k1, uj, th)
+                    k3, J3x, J3t, J3u = fJ(X + h * (2 * k2 - k1), uj, th)
+                    X = X + h / 6 * (k1 + 4 * k2 + k3)
+                    if euler:
+                        Z = Z + h * dk1
+                        continue
+                    dk2 = lin(J2x, J2t, J2u, Z + h / 2 * dk1, j)
+                    dk3 = lin(J3x, J3t, J3u, Z + h * (2 * dk2 - dk1), j)
+                    Z = Z + h / 6 * (dk1 + 4 * dk2 + dk3)
+                    continue
+                k2, J2x, J2t, J2u = fJ(X + h / 2 * k1, uj, th)
+                k3, J3x, J3t, J3u = fJ(X + h / 2 * k2, uj, th)
+                k4, J4x, J4t, J4u = fJ(X + h * k3, uj, th)
+                X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+                if euler:
+                    Z = Z + h * dk1
+                    continue
+                dk2 = lin(J2x, J2t, J2u, Z + h / 2 * dk1, j)
+                dk3 = lin(J3x, J3t, J3u, Z + h / 2 * dk2, j)
+                dk4 = lin(J4x, J4t, J4u, Z + h * dk3, j)
+                Z = Z + h / 6 * (dk1 + 2 * dk2 + 2 * dk3 + dk4)
+        return X, Z
+
+    def _tangent_interval(self, M: int, x, Us, Uhs, Ym, th, seed: np.ndarray, euler: bool = False):
+        """(z, dz/dw) of one shooting interval of ``M`` samples (:meth:`interval_functions`) through
+        :meth:`_tangent_step`; ``seed`` (nx + np, n_dir): d[x; th]/dw."""
+        eJ = self._stage("e")
+        Z = ca.SX(ca.sparsify(ca.DM(seed[:self.nx])))
+        Eth = ca.sparsify(ca.DM(seed[self.nx:]))
+        X = x
         es, des = [], []
         for k in range(M):
-            e_k, de_k = hz(X, Uhs[:, k], Ym[:, k], th, Z)
+            e_k, Jex, Jet = eJ(X, Uhs[:, k], Ym[:, k], th)
             es.append(e_k)
-            des.append(de_k)
-            for j in range(self.q):
-                uj = Us[j * self.nu:(j + 1) * self.nu, k]
-                for _ in range(n_sub):
-                    k1, dk1 = fz(X, uj, th, Z)
-                    k2 = f(X + h / 2 * k1, uj, th)
-                    k3 = f(X + h * (2 * k2 - k1), uj, th)
-                    X = X + h / 6 * (k1 + 4 * k2 + k3)
-                    Z = Z + h * dk1
-        return ca.Function("Gc_int", [x, Us, Uhs, Ym, th], [ca.vertcat(X, *es), ca.densify(ca.vertcat(Z, *des))])
+            des.append(ca.mtimes(Jex, Z) + ca.mtimes(Jet, Eth))
+            X, Z = self._tangent_step(X, Z, Us[:, k], th, Eth, euler=euler)
+        return ca.vertcat(X, *es), ca.vertcat(Z, *des)
 
     def _jac(self, kind: str) -> ca.Function:
         """Per-step Jacobians of the step (``step``: A, B_th, B_u) or of the outputs (``out``: C, D_th,
         D_u), built once and mapped over the samples (two threads)."""
+        if kind not in self._jac_fns and kind != "out":
+            # the step's Jacobians by the chain rule through its stages (:meth:`_tangent_step`; the
+            # same numbers as ``ca.jacobian`` of the step, at about a third of the instructions)
+            x, us, th = self._lin_expr[0], self._lin_expr[1], self._lin_expr[2]
+            nx, npar, nuq = self.nx, self.np, (self.nu * self.q if kind == "step_u" else 0)
+            nw = nx + npar + nuq
+            Z0 = np.zeros((nx, nw))
+            Z0[:, :nx] = np.eye(nx)
+            Eth = np.zeros((npar, nw))
+            Eth[:, nx:nx + npar] = np.eye(npar)
+            Eu = None
+            if nuq:
+                Eu = []
+                for j in range(self.q):
+                    e = np.zeros((self.nu, nw))
+                    e[:, nx + npar + j * self.nu + np.arange(self.nu)] = np.eye(self.nu)
+                    Eu.append(ca.sparsify(ca.DM(e)))
+            _, Z = self._tangent_step(x, ca.SX(ca.sparsify(ca.DM(Z0))), us, th, ca.sparsify(ca.DM(Eth)), Eu)
+            self._jac_fns[kind] = ca.Function(f"jac_{kind}", [x, us, th], [Z[:, :nx], Z[:, nx:nx + npar],
+                                                                        Z[:, nx + npar:] if nuq else ca.DM.zeros(nx, 0)])
         if kind not in self._jac_fns:
             x, us, th, X, y = self._lin_expr
             u = self._u_out if kind == "out" else us
@@ -323,8 +400,12 @@ class DiscreteModel:
         if key not in self._jac_fns:
             x, us, th, X_, y = self._lin_expr
             ths = ca.vertcat(*[th[c] for c in cols]) if cols else ca.SX(0, 1)
-            self._jac_fns[key] = ca.Function("jac_th", [x, us, self._u_out, th],
-                                             [ca.jacobian(X_, ths), ca.jacobian(y, ths)])
+            # the step's columns by the chain rule through its stages (:meth:`_tangent_step`, from a zero
+            # state direction), the outputs' by CasADi's jacobian (cheap)
+            E = np.zeros((self.np, len(cols)))
+            E[list(cols), np.arange(len(cols))] = 1.0
+            _, Z = self._tangent_step(x, ca.SX(self.nx, len(cols)), us, th, ca.sparsify(ca.DM(E)))
+            self._jac_fns[key] = ca.Function("jac_th", [x, us, self._u_out, th], [Z, ca.jacobian(y, ths)])
         N = X.shape[1]
         P = np.tile(np.asarray(p, float)[:, None], (1, N))
         Bc, Dc = (np.array(v) for v in _mapped(self._jac_fns[key], N)(X, U, Uh, P))
@@ -1031,6 +1112,56 @@ class fit_deadline:
     def __exit__(self, *exc):
         _DEADLINE[0] = self.prev
         return False
+
+
+#: Independent fits (the cross-validation folds, the two starts of a refit) run in this many forked
+#: processes at once (:func:`parallel_calls`); 1: one after the other in this process.
+FIT_WORKERS = 2
+_PAR_JOBS: list = []
+_IN_WORKER = [False]
+
+
+def _par_child(i: int):
+    _IN_WORKER[0] = True
+    fn, args, kw = _PAR_JOBS[i]
+    c0 = time.process_time()
+    out = fn(*args, **kw)
+    return out, time.process_time() - c0
+
+
+def parallel_calls(jobs: Sequence[tuple], label: str = "", verbose: bool = False) -> list:
+    """``[fn(*args, **kwargs) for fn, args, kwargs in jobs]``, the calls run at once in up to
+    :data:`FIT_WORKERS` forked processes (they inherit every built CasADi function and cache; each
+    returns its result by pickling). The calls must be independent and free of side effects the
+    caller needs (a worker's caches are not sent back). Serial when there is one job, one worker,
+    no ``fork`` on this platform, or inside a worker; a pool that cannot start or breaks falls back
+    to serial calls (the same results: the same calls)."""
+    import os
+
+    jobs = list(jobs)
+    if FIT_WORKERS < 2 or len(jobs) < 2 or _IN_WORKER[0] or not hasattr(os, "fork"):
+        return [fn(*a, **k) for fn, a, k in jobs]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    t0, c0 = time.time(), time.process_time()
+    _PAR_JOBS[:] = jobs
+    try:
+        with ProcessPoolExecutor(max_workers=min(FIT_WORKERS, len(jobs)),
+                                 mp_context=multiprocessing.get_context("fork")) as ex:
+            got = list(ex.map(_par_child, range(len(jobs))))
+    except (BrokenProcessPool, OSError) as exc:
+        if verbose:
+            print(f"{label}: parallel fits failed to run ({exc}); one after the other", file=sys.stderr)
+        return [fn(*a, **k) for fn, a, k in jobs]
+    finally:
+        _PAR_JOBS.clear()
+    if verbose:
+        print(f"{label}: {len(jobs)} independent fits in {min(FIT_WORKERS, len(jobs))} processes: "
+              f"{time.time() - t0:.1f} s wall, CPU per fit " + ", ".join(f"{c:.1f}" for _, c in got)
+              + f" s (this process {time.process_time() - c0:.1f} s)", file=sys.stderr)
+    return [r for r, _ in got]
 
 
 #: Statistical stopping rule of :func:`_gauss_newton_ms`: largest gap [state units] and the cost change,

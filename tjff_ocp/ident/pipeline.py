@@ -21,7 +21,7 @@ from tjff_ocp.ident import acceptance, crossval
 from tjff_ocp.ident.candidates import LIBRARY, Candidate, augment_params, candidate
 from tjff_ocp.ident.data import Dataset, noise_floor
 from tjff_ocp.ident.discovery import discovery_step
-from tjff_ocp.ident.fit import FitResult, _bounds, fit_deadline, fit_equation_error, fit_output_error
+from tjff_ocp.ident.fit import FitResult, _bounds, fit_deadline, fit_equation_error, fit_output_error, parallel_calls
 from tjff_ocp.ident.residual import ErrorTable, error_table, signature
 from tjff_ocp.ident.trace import CandidateScore, canonical_correlation, score_candidates
 from tjff_ocp.model import VehicleModel, build_model, params_from_vector
@@ -270,6 +270,11 @@ def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]]
     return model, fit
 
 
+def _refit_fit(*args, **kw) -> FitResult:
+    """:func:`_refit`'s fit only (a worker of :func:`tjff_ocp.ident.fit.parallel_calls` returns no model)."""
+    return _refit(*args, **kw)[1]
+
+
 def replaced_start(model: VehicleModel, p0: np.ndarray, effects: Sequence[tuple[str, tuple[str, ...]]]) -> np.ndarray:
     """The start ``p0`` with the base parameters a candidate replaces (:data:`candidates.REPLACES`) at their
     nominal values and the candidate's factors scaled by the ratio the current start had to nominal.
@@ -336,12 +341,16 @@ def _refit_two_starts(params: VehicleParams, effects: Sequence[tuple[str, tuple[
     every candidate but the best-ranked of a round), the second start is not run (it costs one more
     fit).
     """
-    warm = _refit(params, effects, free_base, p_prev, prev_model, data, train, sigma, verbose, label, start=start)
     drift = _drifted(free_base, p_prev, prev_model) if second_start else {}
     if not drift:
-        return warm
-    nominal = _refit(params, effects, free_base, p_prev, prev_model, data, train, sigma, verbose,
-                     label + "[nominal start]", nominal_base=True, start=start)
+        return _refit(params, effects, free_base, p_prev, prev_model, data, train, sigma, verbose, label, start=start)
+    # the two starts are independent fits: at once, in two processes (the model built here, once)
+    model = _model(augment_params(params, [e for e, _ in effects]))
+    args = (params, effects, free_base, p_prev, prev_model, data, train, sigma, verbose)
+    f_w, f_n = parallel_calls([(_refit_fit, args + (label,), {"start": start}),
+                               (_refit_fit, args + (label + "[nominal start]",), {"nominal_base": True, "start": start})],
+                              label, verbose)
+    warm, nominal = (model, f_w), (model, f_n)
     f_w, f_n = warm[1], nominal[1]
     _log(log, f"trace:   {label}: base parameters drifted from nominal ("
               + ", ".join(f"{n} x {r:.3g}" for n, r in drift.items())
