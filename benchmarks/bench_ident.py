@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import statistics
 import time
 
@@ -181,16 +182,27 @@ def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = N
             wall = time.perf_counter() - t0
             r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+            (root / f"{name}_{label}.log").write_text(proc.stderr)
             rep = root / f"{name}_{label}" / "report.json"
-            verdict, acc, final = "none", [], None
+            verdict, acc, final, est = "none", [], None, {}
             if rep.exists():
                 js = json.loads(rep.read_text())
                 verdict, final = js.get("verdict"), js.get("final")
                 acc = [a.get("name") for a in js.get("accepted_effects", [])]
+                # every reported estimate with its 95 % interval (the final model's)
+                est = {k: [v.get("estimate"), *(v.get("ci95") or [None, None])]
+                       for k, v in (js.get("intervals") or {}).get("parameters", {}).items()}
+            # the CPU of fits that ran beside another one (fit.parallel_calls): on an idle 2-core machine the
+            # shorter of each pair overlaps the longer, so cpu - overlap bounds the single-thread critical path
+            overlap = sum(min(float(c) for c in m.group(1).split(", ")) for m in
+                          re.finditer(r"independent fits in 2 processes: .* CPU per fit ([0-9., ]+) s", proc.stderr))
             row[label] = {"cpu_s": cpu, "wall_s": wall, "exit": proc.returncode, "verdict": verdict,
-                          "accepted": acc, "final": final}
-            print(f"{name:18s} {label:8s}: cpu {cpu:6.1f} s  wall {wall:6.1f} s  exit {proc.returncode}  verdict "
-                  f"{verdict}{'' if final in (None, True) else ' (not final)'} {acc}", flush=True)
+                          "accepted": acc, "final": final, "estimates": est, "parallel_overlap_cpu_s": overlap}
+            print(f"{name:18s} {label:8s}: cpu {cpu:6.1f} s (overlapped in parallel fits {overlap:5.1f} s)  wall "
+                  f"{wall:6.1f} s  exit {proc.returncode}  verdict {verdict}{'' if final in (None, True) else ' (not final)'} "
+                  f"{acc}", flush=True)
+            for k, v in est.items():
+                print(f"{'':29s}{k} {v[0]:.6g} [{v[1]:.6g}, {v[2]:.6g}]", flush=True)
         row["cpu_ratio"] = row["baseline"]["cpu_s"] / max(row["this"]["cpu_s"], 1e-9)
         res["cases"][name] = row
         print(f"{name:18s} cpu baseline / this {row['cpu_ratio']:.2f}", flush=True)
