@@ -198,12 +198,16 @@ class ActuatorsSpec(StrictModel):
     tilt_rate_max: _q("rad/s", positive=True)  # type: ignore[valid-type]
     rotor_lag: _q("s", positive=True) | None = None  # type: ignore[valid-type]
     servo_lag: _q("s", positive=True) | None = None  # type: ignore[valid-type]
+    # the tilt servo's rate limit in the model dynamics (a smooth saturation of the servo lag; needs servo_lag)
+    servo_rate_limit: _q("rad/s", positive=True) | None = None  # type: ignore[valid-type]
 
     @model_validator(mode="after")
     def _tilt(self):  # type: ignore[no-untyped-def]
         lo, hi = float(self.tilt_min_deg.value), float(self.tilt_max_deg.value)
         if not (-180.0 <= lo < hi <= 180.0):
             raise ValueError(f"need -180 <= tilt_min_deg < tilt_max_deg <= 180 (got {lo}, {hi})")
+        if self.servo_rate_limit is not None and self.servo_lag is None:
+            raise ValueError("servo_rate_limit limits the rate of the servo lag: it needs servo_lag")
         return self
 
 
@@ -336,6 +340,7 @@ class VehicleParams:
     rotor_command_offset: np.ndarray = field(default_factory=lambda: np.zeros(4))  # (4,) [rad/s] added to the command
     imu_lever_arm: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) [m] accelerometer in body FRD
     source_file: str = ""
+    servo_rate_limit: float | None = None  # [rad/s] tilt-servo rate limit (smooth saturation of servo_lag) or None
 
     @property
     def weight(self) -> float:
@@ -386,6 +391,7 @@ def vehicle_params_from_file(vf: VehicleFile, source_file: str = "") -> VehicleP
         tilt_min=np.deg2rad(_v(vf.actuators.tilt_min_deg)), tilt_max=np.deg2rad(_v(vf.actuators.tilt_max_deg)),
         tilt_rate_max=_v(vf.actuators.tilt_rate_max),
         rotor_lag=_v(vf.actuators.rotor_lag), servo_lag=_v(vf.actuators.servo_lag),
+        servo_rate_limit=_v(vf.actuators.servo_rate_limit),
         current_n=_v(eff.current_n) if eff.current_n else np.zeros(3),
         thrust_inflow_loss=_v(eff.thrust_inflow_loss) or 0.0,
         thrust_inflow_quadratic=_v(eff.thrust_inflow_quadratic) or 0.0,

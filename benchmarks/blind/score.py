@@ -30,7 +30,7 @@ RIGHT_CLASSES = ("right", "unobservable_stated")
 #: Which accepted-effect names count as the right explanation of each truth effect (substrings).
 ACCEPT = {
     "rotor_lag": ("rotor_lag",),
-    "servo_lag": ("servo_lag",),
+    "servo_lag": ("servo_lag", "servo_rate_limit"),
     "current": ("current",),
     "cg_shift": ("cg_offset",),
     "buoyancy": ("buoyancy", "payload"),          # a weight/buoyancy mismatch: V and m are statically collinear

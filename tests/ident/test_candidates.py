@@ -83,3 +83,64 @@ def test_screening_set_is_static_library_candidates():
     assert ("payload", "cg_height") in pipeline.SCREEN_JOINT       # a payload is a mass and a lower CG
     assert not any(candidate(n).structural for n in screened)
     assert "current" not in screened
+
+
+def test_servo_rate_limit_is_a_smooth_saturation_of_the_servo_lag():
+    """The servo's rate: exactly the first-order lag without a limit; with a limit 1/k it is the lag for
+    small errors and saturates at +-1/k for large ones (within 1 %), smooth in k (sensitivities exist)."""
+    import casadi as ca
+
+    from tjff_ocp.model.vehicle import servo_rate
+    err = np.array([1e-3, 0.05, 0.2, 1.0, -1.0])
+    tau, r_max = 0.1, 2.0
+    lag = err / tau
+    np.testing.assert_array_equal(np.array(ca.DM(servo_rate(ca.DM(err), tau, None))).ravel(), lag)
+    lim = np.array(ca.DM(servo_rate(ca.DM(err), tau, 1.0 / r_max))).ravel()
+    assert lim[0] == pytest.approx(lag[0], rel=1e-12)                        # small error: the lag
+    assert abs(lim[3]) == pytest.approx(r_max, rel=0.01) and lim[4] == -lim[3]   # large: the limit
+    assert np.all(np.abs(lim) <= np.minimum(np.abs(lag), r_max) + 1e-12)
+    k = ca.SX.sym("k")
+    dk = ca.Function("d", [k], [ca.jacobian(servo_rate(ca.DM(0.2), tau, k), k)])
+    assert float(dk(0.5)) < 0                                                  # a tighter limit, a slower servo
+
+
+def test_servo_rate_limit_candidate_augments_and_writes_the_vehicle_file(model, tmp_path):
+    """The candidate switches on the servo lag with a rate limit (k_servo = 1 / limit, from 3.3 rad/s); the
+    augmented model's tilt rate saturates; the written vehicle file carries the limit in rad/s and loads."""
+    from tjff_ocp.ident.candidates import augment_params
+    from tjff_ocp.ident.report import augmented_vehicle_dict, write_vehicle
+    from tjff_ocp.params import load_vehicle as load
+    c = candidate("servo_rate_limit")
+    assert c.structural == "servo" and c.params == ("tau_servo", "k_servo") and c.judged == ("k_servo",)
+    aug = augment_params(load_vehicle(), ["servo_rate_limit"])
+    assert aug.servo_lag == pytest.approx(0.05) and aug.servo_rate_limit == pytest.approx(1 / 0.3)
+    m = build_model(aug)
+    assert m.param_names[-2:] == ("tau_servo", "k_servo")
+    x = np.zeros(len(m.state_names))
+    x[12:16] = 1.6
+    x[16:20] = 1.6 + np.array([0.001, 0.1, 1.0, -1.0])
+    beta_dot = np.array(m.f(x, np.r_[np.full(4, 30.0), np.zeros(4)])).ravel()[12:16]
+    assert beta_dot[0] == pytest.approx(0.001 / 0.05, rel=1e-6)
+    np.testing.assert_allclose(np.abs(beta_dot[2:]), 1 / 0.3, rtol=0.01)
+    d = augmented_vehicle_dict(None, aug, {"tau_servo": (0.11, 0.10, 0.12), "k_servo": (0.5, 0.45, 0.55)}, "rec.csv")
+    assert d["actuators"]["servo_rate_limit"]["value"] == pytest.approx(2.0)
+    assert d["actuators"]["servo_rate_limit"]["unit"] == "rad/s"
+    path = write_vehicle(tmp_path / "v.yaml", d)
+    back = load(path)
+    assert back.servo_rate_limit == pytest.approx(2.0) and back.servo_lag == pytest.approx(0.11)
+
+
+def test_a_rate_limit_without_a_servo_lag_is_refused(tmp_path):
+    """servo_rate_limit limits the servo lag's rate: a vehicle file with the limit and no lag is an error."""
+    import yaml
+
+    from tjff_ocp.errors import ParameterFileError
+    from tjff_ocp.params import DEFAULT_VEHICLE
+    from tjff_ocp.params import load_vehicle as load
+    d = yaml.safe_load(open(DEFAULT_VEHICLE))
+    d["actuators"]["servo_rate_limit"] = {"value": 2.0, "unit": "rad/s", "source": "assumed"}
+    d["actuators"].pop("servo_lag", None)
+    p = tmp_path / "v.yaml"
+    p.write_text(yaml.safe_dump(d))
+    with pytest.raises(ParameterFileError, match="servo_rate_limit"):
+        load(p)

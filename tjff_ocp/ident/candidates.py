@@ -44,6 +44,9 @@ class Candidate:
     table, table_depths, table_relevance : if set, the refit fits the effect as a table of these
         model parameters (node values at ``table_depths``) instead of ``params``, started on the
         best profile of ``params`` (:meth:`table_start`); each node's relevance scale
+    judged : the parameters whose size and significance decide whether the effect is there (default:
+        all of ``params``); the servo's rate limit is judged by its inverse rate limit alone, since its
+        time constant is the servo lag's
     relevance : smallest physically relevant deviation of each parameter from its null value [SI]
         (a current of 1 cm/s, a CG shift of 0.5 mm, 5 mL of displaced volume, ...). A refit whose
         estimates all lie below it is *negligible*: it may lower the held-out error by absorbing
@@ -62,6 +65,7 @@ class Candidate:
     table: tuple[str, ...] = ()
     table_depths: tuple[float, ...] = ()
     table_relevance: float = 0.0
+    judged: tuple[str, ...] = ()
 
     def table_start(self, values: dict[str, float]) -> dict[str, float]:
         """Node values of the table that reproduce this candidate's profile with ``values``
@@ -90,6 +94,13 @@ LIBRARY: tuple[Candidate, ...] = (
               ("tau_rotor",), "rotor", (0.05,), (0.01,)),
     Candidate("servo_lag", "first-order tilt-servo lag", "d beta/dt = (beta_cmd - beta) / tau_servo",
               ("tau_servo",), "servo", (0.05,), (0.01,)),
+    # a real servo's speed is limited: on steps and doublets the first-order lag leaves a residual. The rate
+    # limit enters by its inverse k = 1 / r_max (0: no limit; model.vehicle.servo_rate): a refit whose k is not
+    # significant, or below 0.05 s/rad (a limit above 20 rad/s), names no rate limit. It is ranked by the servo
+    # lag's small-lag direction and refitted from a 3.3 rad/s limit (at k = 0 its sensitivity is zero)
+    Candidate("servo_rate_limit", "rate-limited tilt servo (first-order lag with a rate limit)",
+              "d beta/dt = v / (1 + (k_servo v)^8)^(1/8), v = (beta_cmd - beta) / tau_servo, rate limit 1 / k_servo",
+              ("tau_servo", "k_servo"), "servo", (0.05, 0.3), (0.01, 0.05), judged=("k_servo",)),
     Candidate("cg_offset", "horizontal CG offset", "r_G = (x_G, y_G, z_G) in M_RB, C_RB and g(eta)", ("x_G", "y_G"),
               relevance=(5e-4, 5e-4)),
     Candidate("buoyancy", "weight/buoyancy mismatch (displaced volume)", "B = rho g V", ("V",), relevance=(5e-6,)),
@@ -140,4 +151,6 @@ def augment_params(params: VehicleParams, names: tuple[str, ...] | list[str]) ->
             out = out.replace(rotor_lag=c.start[0])
         if c.structural == "servo" and out.servo_lag is None:
             out = out.replace(servo_lag=c.start[0])
+        if "k_servo" in c.params and out.servo_rate_limit is None:
+            out = out.replace(servo_rate_limit=1.0 / c.start[c.params.index("k_servo")])
     return out

@@ -231,11 +231,12 @@ def register(subparsers) -> None:
     p.add_argument("--acceptance", choices=("free_run", "kstep"), default="free_run",
                    help="held-out measure that accepts effects: the free run, or k-step predictions (closed-loop "
                         "data of an open-loop unstable vehicle, e.g. a multirotor in flight)")
-    p.add_argument("--screen-static", action="store_true",
+    p.add_argument("--screen-static", dest="screen_static", action="store_true", default=True,
                    help="when the base fit runs away, also fit the static faults (per-rotor efficiency, payload + "
                         "CG height, CG offset) jointly with the base parameters from nominal (names a damaged "
-                        "propeller or a payload the base fit absorbs; off by default: on short records it can "
-                        "prefer a payload to a buoyancy error)")
+                        "propeller or a payload the base fit absorbs; the default)")
+    p.add_argument("--no-screen-static", dest="screen_static", action="store_false",
+                   help="do not screen the static faults (the ranking alone)")
     p.add_argument("--fit-rate", type=argtype("fit_rate"), default=25.0,
                    help="rate [Hz] the data are decimated to for fitting (0.5 .. 1000, default 25)")
     add_import_arguments(p)

@@ -38,11 +38,11 @@ __all__ = ["DiscreteModel", "discrete_model", "FitResult", "fit_output_error", "
 PARAM_SCALE = {"vc_n": 0.1, "vc_e": 0.1, "vc_d": 0.1, "x_G": 0.01, "y_G": 0.01, "z_G": 0.01, "x_B": 0.01,
                "y_B": 0.01, "z_B": 0.01, "dC_sway_roll": 0.03, "dC_surge_pitch": 0.03, "c_inflow": 0.03,
                "c_inflow2": 1.0, "c_surface": 0.3, "L_surface": 0.2,
-               **{n: 0.1 for n in SURFACE_TABLE_PARAMS}, "tau_rotor": 0.1, "tau_servo": 0.05, "V": 1e-4, "m": 0.05,
+               **{n: 0.1 for n in SURFACE_TABLE_PARAMS}, "tau_rotor": 0.1, "tau_servo": 0.05, "k_servo": 0.3, "V": 1e-4, "m": 0.05,
                **{f"eta_{i}": 0.1 for i in range(1, 5)}, **{f"domega_{i}": 5.0 for i in range(1, 5)}}
 
 #: Physical bounds of parameters (SI): lags positive, losses non-negative, damping non-negative.
-PARAM_BOUNDS = {"tau_rotor": (0.003, 2.0), "tau_servo": (0.003, 2.0), "c_inflow": (0.0, 1.0),
+PARAM_BOUNDS = {"tau_rotor": (0.003, 2.0), "tau_servo": (0.003, 2.0), "k_servo": (1e-3, 10.0), "c_inflow": (0.0, 1.0),
                 "c_inflow2": (0.0, 10.0), "c_surface": (0.0, 1.0), "L_surface": (0.03, 1.5),
                 **{n: (0.0, 1.0) for n in SURFACE_TABLE_PARAMS}, "V": (1e-4, 1e-2), "m": (0.5, 5.0),
                 **{f"eta_{i}": (0.05, 1.5) for i in range(1, 5)}, **{f"domega_{i}": (-100.0, 100.0) for i in range(1, 5)}}

@@ -74,13 +74,16 @@ class IdentOptions:
     fold_intervals : the reported 95 % intervals are calibrated by the folds: the wider of the
         Gauss-Newton/HAC interval and the fold-spread (delete-a-block jackknife, Student t) interval
         (:func:`tjff_ocp.ident.crossval.calibrated_intervals`)
-    screen : when the base fit alone is not a physical vehicle, also fit the candidates of
+    screen : when the base fit runs away (:func:`_runaway`: parameters beyond their plausible range,
+        degenerate thrusters, non-passive damping; not merely unconverged), also fit the candidates of
         :data:`SCREEN_JOINT` jointly with the base parameters from their nominal values in the first
-        round (:func:`_screen_joint`)
-    stop_implausible_base : stop the base fit after :data:`BASE_STAGE_ITER` iterations when its base
-        parameters are already implausible (faster on a damaged propeller; off by default: a base fit that
-        passes through implausible values on its way, as on a buoyancy or surface-loss record, must be
-        allowed to converge, or a static candidate wins by default)
+        round (:func:`_screen_joint`); on by default
+    stop_implausible_base : with ``screen``, when the equation-error start already has an implausible thrust
+        or torque coefficient (a damaged propeller absorbed by the thrusters), stop the base fit after
+        :data:`BASE_STAGE_ITER` iterations if its base parameters are then implausible (38 iterations, 390 s
+        saved on a damaged-propeller record); a base fit without that signature is never staged (one that
+        passes through implausible damping on its way, as on a buoyancy record, converges as without
+        screening)
     white_test : the final held-out residual must also be white by
         :func:`tjff_ocp.ident.acceptance.whiteness` for ``no_effect_needed`` / ``effect_found``
     """
@@ -107,8 +110,8 @@ class IdentOptions:
     time_budget: float | None = None
     white_test: bool = True
     fold_intervals: bool = True
-    screen: bool = False
-    stop_implausible_base: bool = False
+    screen: bool = True
+    stop_implausible_base: bool = True
 
 
 def _heldout_mse(tab: ErrorTable, options: IdentOptions) -> np.ndarray:
@@ -501,7 +504,7 @@ def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free
         m, f = _refit(params, [(n, candidate(n).params) for n in names], free_base, model0.p_nominal, model0, data,
                       train, sigma, False, f"fit[screen {label}]", nominal_base=True, covariance=False,
                       max_iter=SCREEN_MAX_ITER)
-        bad = _base_checks(f, m, free_base)
+        bad = _base_checks(f, m, free_base) + _screen_inconsistent(names, m, f)
         ok = np.isfinite(f.cost) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
         _log(log, f"trace:   screen {label}: training cost {f.cost:.1f} ({f.status})"
                   + (f"; {'; '.join(bad)}" if bad else ""), verbose)
@@ -531,7 +534,26 @@ def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free
     if not f2.success:
         _log(log, f"trace: joint fit with {' + '.join(names)} did not converge ({f2.status})", verbose)
         return []
+    why = _screen_inconsistent(names, m2, f2)
+    if why:
+        _log(log, f"trace:   screen: {' + '.join(names)} not taken: {'; '.join(why)}", verbose)
+        return []
+    _log(log, f"trace:   screen: {' + '.join(names)} converged, training cost {f2.cost:.1f}", verbose)
     return [(names, m2, f2)]
+
+
+def _screen_inconsistent(names: Sequence[str], model: VehicleModel, fit: FitResult) -> list[str]:
+    """Why a screened fit of ``names`` is not the physical effect it names (empty: it is). A payload adds
+    mass: a screened ``payload`` whose mass came out *below* nominal is a lighter vehicle, which on the
+    record is the same static imbalance as a buoyancy excess; the screening does not name it (the ranking's
+    buoyancy and payload candidates then compete on held-out data as without screening)."""
+    out = []
+    if "payload" in names and "m" in fit.free:
+        i = model.param_names.index("m")
+        dm = float(fit.p[i] - model.p_nominal[i])
+        if dm < 0:
+            out.append(f"a payload must add mass (the joint fit gives {dm:+.4g} kg: a lighter vehicle or more buoyancy)")
+    return out
 
 
 def _member_matters(name: str, model: VehicleModel, fit: FitResult) -> bool:
@@ -634,12 +656,11 @@ def _base_checks(fit: FitResult, model: VehicleModel, base_free: Sequence[str]) 
 
 
 def _runaway(fit: FitResult, model: VehicleModel, base_free: Sequence[str]) -> bool:
-    """The base fit absorbs a static fault by running away: it did not converge, its thrusters are
-    degenerate, its damping is non-passive, or a base parameter grew beyond its plausible range. A
-    damping coefficient that merely shrank toward its lower bound (a short record that cannot see it)
-    is not a runaway, and does not start the screening of :data:`SCREEN_JOINT`."""
-    if not fit.success:
-        return True
+    """The base fit absorbs a static fault by running away: its thrusters are degenerate, its damping is
+    non-passive, or a base parameter grew beyond its plausible range (converged or not). A fit that merely
+    did not converge with plausible parameters (a short record), or a damping coefficient that merely shrank
+    toward its lower bound (a short record that cannot see it), is not a runaway, and does not start the
+    screening of :data:`SCREEN_JOINT`."""
     vals = {n: float(fit.p[model.param_names.index(n)]) for n in model.param_names}
     nom = {n: float(v) for n, v in zip(model.param_names, model.p_nominal)}
     bad = acceptance.implausible(list(base_free), [vals[n] for n in base_free], nom)
@@ -683,6 +704,9 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
     p_ee = fit_equation_error(model0, data, options.free, model0.p_nominal, train)
     nom0 = dict(zip(model0.param_names, model0.p_nominal))
     far = acceptance.implausible(options.free, [p_ee[model0.param_names.index(n)] for n in options.free], nom0)
+    # a thrust or torque coefficient already implausible in the equation-error regression (x0.2 on a damaged-
+    # propeller record) is a static fault absorbed by the thrusters: only then is the base fit staged
+    thrust_far = any(n.startswith(("Kt_", "Kq_")) for n in far)
     if far:
         # an equation-error start outside the plausible ranges (thrust x0.2, damping 0 on a damaged-propeller
         # record) is the regression absorbing what the model lacks: output error starts from nominal instead
@@ -690,11 +714,15 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
              + "); the output-error fit starts from the nominal values", verbose)
         p_ee = model0.p_nominal.copy()
     _log(log, f"identify: [1/3] base fit ({time.time() - t0:.0f} s)", verbose)
+    # the base fit is staged (to stop it early) only on the damaged-propeller signature: a restarted Gauss-Newton
+    # fit does not continue the same path (on a short surface-loss record the staged fit ended with dL_yaw x12.5
+    # where the plain one converged), and a buoyancy record's base fit passes through implausible damping on its way
+    staged = options.screen and options.stop_implausible_base and thrust_far
     fit0 = fit_output_error(model0, data, options.free, p_ee, train, sig, verbose=verbose, label="fit[base]",
-                            max_iter=BASE_STAGE_ITER if options.screen else FIT_MAX_ITER)
-    if options.screen and fit0.status == "Maximum_Iterations_Exceeded":
+                            max_iter=BASE_STAGE_ITER if staged else FIT_MAX_ITER)
+    if staged and fit0.status == "Maximum_Iterations_Exceeded":
         stage_bad = _base_checks(fit0, model0, options.free)
-        if stage_bad and options.stop_implausible_base:
+        if stage_bad:
             # the base parameters are running away to absorb what the model lacks: the rest of the base fit
             # would only take them further (38 iterations, 390 s on a damaged-propeller record); the first
             # round screens the static candidates jointly with the base parameters instead (_screen_joint)
@@ -791,6 +819,8 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             c = candidate(s.name)
             # the candidate's parameters as refitted (a shape candidate's magnitude, or its table's nodes)
             judged = [n for n in f_try.free if n not in fit.free and n != c.shape_param] or list(s.params)
+            # (a candidate that declares which of its parameters decide, the servo's rate limit: those only)
+            judged = [n for n in judged if n in c.judged] or judged
             k_idx = [f_try.free.index(n) for n in judged]
             est = f_try.estimate[k_idx]
             se = np.fmax(f_try.se_gn[k_idx], f_try.se_hac[k_idx])
@@ -866,7 +896,9 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                 lin = [abs(d) / cs.relevance_of(n) for n, d in zip(s.params, s.delta) if cs.relevance_of(n) > 0]
                 kw = {"min_relevance": options.min_relevance, "linear_size": max(lin, default=np.inf)}
             refit = _refit_profiled if s.shape else _refit_two_starts
-            m_try, f_try = refit(params, effects + [(s.name, s.params + tuple(s.shape))], options.free, fit.p, model,
+            # (a lag is ranked by one small-lag direction; its refit frees all the candidate's parameters)
+            own = candidate(s.name).params if candidate(s.name).structural else s.params
+            m_try, f_try = refit(params, effects + [(s.name, own + tuple(s.shape))], options.free, fit.p, model,
                                  data, train, sig, verbose, f"fit[+{s.name}]", log, second_start=rank_i == 0,
                                  start=_shape_start(s, model, fit.p), **kw)
             if not f_try.success:
@@ -945,7 +977,11 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                       + (f", held-out cost {other[0]:.2f} vs {cost:.2f}" if other else ""), verbose)
             # (the linearized gains compare only when positive, and not for a screened trial: they come from the
             # linearization at the implausible base fit)
-            lin_close = s.heldout_gain > 0 and o.heldout_gain > 0.7 * s.heldout_gain and chosen_key not in screened_sets
+            # (nor for two forms of one actuator, the servo lag with and without its rate limit: ranked by the same
+            # small-lag direction, their linearized gains are equal by construction; their refits decide)
+            same_dir = bool(candidate(s.name).structural) and candidate(s.name).structural == candidate(o.name).structural
+            lin_close = (s.heldout_gain > 0 and o.heldout_gain > 0.7 * s.heldout_gain and chosen_key not in screened_sets
+                         and not same_dir)
             if cc > options.collinear_threshold and (close or both_adequate or lin_close):
                 combo = ""
                 if s.S_perp.shape[1] == 1 and o.S_perp.shape[1] == 1:

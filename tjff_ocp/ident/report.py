@@ -97,7 +97,8 @@ _EFFECT_KEYS = {"vc_n": ("effects", "current_n", 0), "vc_e": ("effects", "curren
                 "c_surface": ("effects", "surface_thrust_loss", None),
                 "L_surface": ("effects", "surface_loss_reach", None),
                 **{n: ("effects", "surface_loss_table", k) for k, n in enumerate(SURFACE_TABLE_PARAMS)}, "tau_rotor": ("actuators", "rotor_lag", None),
-                "tau_servo": ("actuators", "servo_lag", None), "m": ("rigid_body", "mass", None),
+                "tau_servo": ("actuators", "servo_lag", None), "k_servo": ("actuators", "servo_rate_limit", None),
+                "m": ("rigid_body", "mass", None),
                 "V": ("rigid_body", "volume", None), "x_G": ("rigid_body", "r_g", 0), "y_G": ("rigid_body", "r_g", 1),
                 "z_G": ("rigid_body", "r_g", 2), "x_B": ("rigid_body", "r_b", 0), "y_B": ("rigid_body", "r_b", 1),
                 "z_B": ("rigid_body", "r_b", 2), "I_xx": ("rigid_body", "inertia_cg", 0),
@@ -106,7 +107,9 @@ _EFFECT_KEYS = {"vc_n": ("effects", "current_n", 0), "vc_e": ("effects", "curren
                 **{f"domega_{i + 1}": ("effects", "rotor_command_offset", i) for i in range(4)}}
 _UNITS = {"current_n": "m/s", "thrust_inflow_loss": "N s^2/m", "thrust_inflow_quadratic": "N s^2/m^2",
           "surface_thrust_loss": "1", "surface_loss_reach": "m", "surface_loss_table": "1", "rotor_lag": "s",
-          "servo_lag": "s", "rotor_efficiency": "1", "rotor_command_offset": "rad/s"}
+          "servo_lag": "s", "servo_rate_limit": "rad/s", "rotor_efficiency": "1", "rotor_command_offset": "rad/s"}
+#: Parameters fitted as the inverse of their vehicle-file value (k_servo = 1 / servo_rate_limit).
+_INVERSE = {"k_servo"}
 def _cv_md(cv: dict) -> list[str]:
     """A cross-validation entry (:meth:`tjff_ocp.ident.crossval.CrossValidation.as_dict`) as a markdown table."""
     rows = ["| fold | held out [s] | trained on [s] | held-out cost before | after | gain % | refit |",
@@ -167,6 +170,8 @@ def augmented_vehicle_dict(base_file: str | Path | None, params: VehicleParams, 
             # the estimator's physical bounds (losses non-negative, lags and reach positive), so that
             # round-off below a bound does not make the vehicle file invalid
             val = min(max(val, PARAM_BOUNDS[n][0]), PARAM_BOUNDS[n][1])
+        if n in _INVERSE:
+            val = 1.0 / val
         d.setdefault(sec, {})
         if i is None:
             d[sec][key] = {"value": float(val), "unit": d[sec].get(key, {}).get("unit", _UNITS.get(key, "1")),

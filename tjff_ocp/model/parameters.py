@@ -129,6 +129,11 @@ def param_entries(params: VehicleParams) -> tuple[ParamEntry, ...]:
         e.append(_scalar_entry("tau_rotor", "s", "rotor-speed lag time constant", "rotor_lag"))
     if params.servo_lag is not None:
         e.append(_scalar_entry("tau_servo", "s", "tilt-servo lag time constant", "servo_lag"))
+    if params.servo_lag is not None and params.servo_rate_limit is not None:
+        # the inverse of the rate limit, so that its null value (no limit) is 0, not infinity
+        e.append(ParamEntry("k_servo", "s/rad", "inverse tilt-servo rate limit (1 / servo_rate_limit)",
+                            lambda p: 1.0 / float(p.servo_rate_limit),
+                            lambda p, v: p.replace(servo_rate_limit=1.0 / float(v))))
     return tuple(e)
 
 

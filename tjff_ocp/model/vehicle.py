@@ -51,6 +51,19 @@ OUTPUT_SIZES = {"submerged_fraction": 1, "buoyancy": 1, "thrust": 4, "rotor_torq
                 "depth_rotors": 4, "tau_p": 6, "power": 1, "specific_force_b": 3, "nu_dot": 6, "tau_generic": 6}
 
 
+def servo_rate(err: ca.SX, tau: Any, k: Any | None) -> ca.SX:
+    """Tilt rate of a first-order servo [rad/s]: ``err / tau`` (``err = beta_cmd - beta`` [rad], time constant
+    ``tau`` [s]), with a rate limit ``1 / k`` [rad/s] if ``k`` [s/rad] is given, as a smooth saturation
+    ``v / (1 + (k v)^8)^(1/8)``, ``v = err / tau``: exactly the first-order lag at ``k = 0`` and for small
+    errors, ``sign(v) / k`` for large ones, smooth everywhere (the fit needs its sensitivities). The 8th power
+    makes the knee close to a hard clip (0.917 of the limit where the first-order rate equals it; tanh gives
+    0.76, a 4th power 0.84, which biased a fitted 2 rad/s limit of a clipped servo to 2.03-2.21 rad/s)."""
+    v = err / tau
+    if k is None:
+        return v
+    return v / (1 + (k * v) ** 8) ** 0.125
+
+
 def _expressions(x: ca.SX, u: ca.SX, P: dict[str, Any], params: VehicleParams) -> dict[str, ca.SX]:
     """All model expressions for state x, input u and parameter values P (symbols or numbers)."""
     eta, nu, beta = x[0:6], x[6:12], x[12:16]
@@ -144,7 +157,8 @@ def _expressions(x: ca.SX, u: ca.SX, P: dict[str, Any], params: VehicleParams) -
 
     parts = [eta_dot, nu_dot]
     if params.servo_lag is not None:
-        parts.append((beta_cmd - beta) / P["tau_servo"])
+        parts.append(servo_rate(beta_cmd - beta, P["tau_servo"],
+                                P["k_servo"] if params.servo_rate_limit is not None else None))
     else:
         parts.append(u[4:8])
     if params.rotor_lag is not None:
