@@ -99,7 +99,7 @@ LIBRARY: tuple[Candidate, ...] = (
     # significant, or below 0.05 s/rad (a limit above 20 rad/s), names no rate limit. It is ranked by the servo
     # lag's small-lag direction and refitted from a 3.3 rad/s limit (at k = 0 its sensitivity is zero)
     Candidate("servo_rate_limit", "rate-limited tilt servo (first-order lag with a rate limit)",
-              "d beta/dt = v / (1 + (k_servo v)^8)^(1/8), v = (beta_cmd - beta) / tau_servo, rate limit 1 / k_servo",
+              "d beta/dt = v / (1 + (k_servo v)^16)^(1/16), v = (beta_cmd - beta) / tau_servo, rate limit 1 / k_servo",
               ("tau_servo", "k_servo"), "servo", (0.05, 0.3), (0.01, 0.05), judged=("k_servo",)),
     Candidate("cg_offset", "horizontal CG offset", "r_G = (x_G, y_G, z_G) in M_RB, C_RB and g(eta)", ("x_G", "y_G"),
               relevance=(5e-4, 5e-4)),
