@@ -11,7 +11,7 @@ import pytest
 
 from tjff_ocp.ident import pipeline
 from tjff_ocp.ident.pipeline import IdentOptions, identify
-from tjff_ocp.ident.synth import DEFAULT_VALUES, SynthConfig, pseudo_true, synthesize
+from tjff_ocp.ident.synth import _SERVO_RATE_MAX, DEFAULT_VALUES, SynthConfig, pseudo_true, synthesize
 from tjff_ocp.params import load_vehicle
 
 #: Record length [s] and sample rate [Hz] of the default (CI) cases.
@@ -74,13 +74,23 @@ def test_failed_refit_gives_unexplained_not_another_name(monkeypatch):
     assert res.unexplained["channels"][0]["correlated_with"]
 
 
+def _named_truth(r, res, effect, truth=None):
+    """The reference values for the effect named first: the synthetic servo is rate limited
+    (synth._SERVO_RATE_MAX), so ``servo_rate_limit`` is its right name too, judged against the injected time
+    constant and the true limit (``servo_lag`` against the first-order equivalent)."""
+    name = res.accepted[0]["name"] if res.accepted else None
+    if effect == "servo_lag" and name == "servo_rate_limit":
+        return {"tau_servo": r.truth[effect]["injected_tau"], "k_servo": 1.0 / _SERVO_RATE_MAX}
+    assert name == effect, res.log
+    return r.truth[effect] if truth is None else truth
+
+
 def _check_effect(r, res, effect, ci_rel=0.0, factor=2.5, ci_abs=0.0, truth=None):
     """Named first, CI covers the truth (or its library equivalent, or ``truth`` if given) within
     ``ci_rel`` of it (plus ``ci_abs``), held-out k-step error at most ``factor`` times the noise floor
     and lower than before."""
     assert res.verdict == "effect_found", res.log
-    assert res.accepted[0]["name"] == effect, res.log
-    truth = r.truth[effect] if truth is None else truth
+    truth = _named_truth(r, res, effect, truth)
     for p in res.accepted[0]["parameters"]:
         if p["name"] in truth:
             lo, hi = p["ci95"]
@@ -263,7 +273,7 @@ def test_every_library_effect(effect, sensors):
     else:
         # honest: either the right name, or unexplained/no effect, never a wrong name first
         names = [a["name"] for a in res.accepted]
-        assert not names or names[0] == effect, res.log
+        assert not names or names[0] == effect or (effect, names[0]) == ("servo_lag", "servo_rate_limit"), res.log
         if res.verdict == "unexplained_residual":
             assert res.unexplained["dofs"] and res.unexplained["channels"]
 
@@ -279,8 +289,8 @@ def test_traceable_effects_on_other_seeds(effect, sensors, seed):
     ci_rel, factor, ci_abs, ref = (TRACEABLE[(effect, sensors)] + (0.0, "truth"))[:4]
     r, res = run(effect, sensors, seed=seed, rec=FULL)
     _summary(effect, f"{sensors}, seed {seed}", r, res)
-    assert res.verdict == "effect_found" and res.accepted[0]["name"] == effect, res.log
-    truth = pseudo_true(r, effect) if ref == "pseudo_true" else r.truth[effect]
+    assert res.verdict == "effect_found", res.log
+    truth = _named_truth(r, res, effect, pseudo_true(r, effect) if ref == "pseudo_true" else None)
     for p in res.accepted[0]["parameters"]:
         if p["name"] in truth:
             v = truth[p["name"]]
