@@ -90,3 +90,64 @@ def test_interior_control_nodes_are_bounded_by_the_hull_rows():
     # b0 and b1 of intervals 1..3, b1 of interval 0 (its b0 is the start control's row)
     assert len(rows) == 3 * 2 + 1
     assert np.allclose(lbg[rows] * tr.g_scale[rows], -1.0) and np.allclose(ubg[rows] * tr.g_scale[rows], 1.0)
+
+
+def _speed_limited(vmax: float = 0.6) -> OcpProblem:
+    """Rest to rest over 1 m in minimum time, |u| <= 1 and the state bound |vel| <= vmax: the speed
+    rides its bound (T* = 1/vmax + vmax); where the arc begins inside an interval, the cubic
+    through bounded nodes overshoots between them (by 0.011-0.024 m/s on N = 5 or 8 without the
+    state hull rows)."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    ocp = OcpProblem()
+    ph = ocp.add_phase("move", ca.Function("f", [x, u], [ca.vertcat(x[1], u)]), ["pos", "vel"], ["acc"],
+                       duration=Duration(min=0.1, max=10.0, guess=1.0))
+    ph.bound_input("acc", -1, 1)
+    ph.bound_state("vel", -vmax, vmax)
+    ph.initial(pos=0, vel=0)
+    ph.final(pos=1, vel=0)
+    ocp.minimize_time()
+    return ocp
+
+
+@pytest.mark.parametrize("N", [5, 8])
+def test_state_polynomials_stay_inside_their_bounds_between_nodes(N):
+    from tjff_ocp.ocp import clear_cache, transcribe
+
+    clear_cache()
+    method = Radau(N=N, degree=3)
+    sol = solve(_speed_limited(), method, verbose=False, refine=False)
+    assert sol.status == "solved", sol.message
+    ex = bound_excess(sol.phases[0], _speed_limited().phases[0], samples=200)
+    assert ex["state.vel"]["max_excess"] <= 1e-7, ex["state.vel"]
+    assert 1 / 0.6 + 0.6 <= sol.objective <= 1 / 0.6 + 0.6 + 0.03  # above T* (a tighter NLP), close to it
+    # the rows: the two Bernstein coefficients of the bounded state only, per interval; its interior
+    # collocation nodes carry no box bound (they are convex combinations of the coefficients)
+    tr = transcribe(_speed_limited(), method)
+    lbx, ubx, lbg, ubg = tr.bounds()
+    rows = [r for r, n in enumerate(tr.rows.name) if n == "state_hull_bound"]
+    assert len(rows) == 2 * N and {tr.rows.label[r] for r in rows} == {"vel"}
+    assert np.allclose(lbg[rows] * tr.g_scale[rows], -0.6) and np.allclose(ubg[rows] * tr.g_scale[rows], 0.6)
+    vel = tr.layouts[0].idx_X[1].reshape(-1)
+    inner = vel[[i * 3 + j for i in range(N) for j in (1, 2)]]
+    mesh = vel[3:-1:3]  # the mesh points between the intervals (the ends carry vel = 0)
+    assert np.all(np.isinf(lbx[inner])) and np.allclose(lbx[mesh] * tr.w_scale[mesh], -0.6)
+
+
+@pytest.mark.parametrize("layout", ["stagewise", "condensed"])
+def test_fatrop_layouts_carry_the_state_hull_rows(layout):
+    """Both FATROP layouts solve the same NLP as the engine with a bounded state (same objective)."""
+    from tjff_ocp.ocp import clear_cache
+    from tjff_ocp.ocp.stagewise import clear_stagewise_cache, transcribe_stagewise
+
+    clear_cache()
+    clear_stagewise_cache()
+    method = Radau(N=8, degree=3)
+    ip = solve(_speed_limited(), method, verbose=False, refine=False)
+    fa = solve(_speed_limited(), method, verbose=False, refine=False, solver="fatrop",
+               fatrop_options={"layout": layout})
+    assert fa.ipopt_status == "FATROP_Solve_Succeeded", fa.message
+    assert abs(fa.objective - ip.objective) <= 1e-6 * ip.objective  # without the rows: 2.26685 vs 2.27252
+    ex = bound_excess(fa.phases[0], _speed_limited().phases[0], samples=200)
+    assert ex["state.vel"]["max_excess"] <= 1e-7
+    tr = transcribe_stagewise(_speed_limited(), method, condensed=layout == "condensed")
+    assert sum(n == "state_hull_bound" for n in tr.rows.name) == 2 * 8

@@ -28,7 +28,8 @@ Layout (Radau collocation of degree ``d``; every variable scaled by the engine's
 * stage constraints: the collocation defects and path rows of the interval (the engine's equations,
   same Radau coefficients, same scaling), the path rows at the phase start (node 0 with the
   extrapolated start control, as the engine has them), the start-control bound and start boundary constraints
-  (first interval), the end boundary constraints (last interval); variable bounds stay ``lbx/ubx``.
+  (first interval), the end boundary constraints (last interval), the control and state hull rows
+  (Bernstein coefficients, as the engine's); variable bounds stay ``lbx/ubx``.
   A terminal stage ``[x_N, T, u_prev]`` carries the end state of the last phase (a state-only
   terminal stage ``[x_N]`` needed 4x more FATROP iterations on the underwater transit: 301 vs 70).
 
@@ -58,7 +59,7 @@ from tjff_ocp.errors import TjffError
 from tjff_ocp.ocp.methods import Method, Radau
 from tjff_ocp.ocp.problem import OcpProblem, Phase
 from tjff_ocp.ocp.transcription import (PhaseLayout, RowInfo, _bernstein_rows, _default_meshes, _interior_u_columns,
-                                        interval_hull_rows)
+                                        bounded_states, interval_hull_rows, state_hull_rows)
 
 __all__ = ["StagewiseTranscription", "CondensedTranscription", "StagewiseUnsupported", "transcribe_stagewise",
            "check_stagewise", "DEFAULT_FATROP", "LAYOUTS", "fatrop_status", "clear_stagewise_cache"]
@@ -256,6 +257,7 @@ class StagewiseTranscription:
         keys: list[tuple[int, int]] = []
         scales: list[float] = []
         self._bound_parts: list[Callable[[], tuple[np.ndarray, np.ndarray]]] = []
+        self._hull_states: list[np.ndarray] = []  # per phase: the states bounded by ``state_hull_bound`` rows
         phases = self.problem.phases
 
         def add(fun: ca.Function, z_idx: np.ndarray, q, names, labels, phase, taus, stage_sub, row_scale, bounds):
@@ -380,6 +382,21 @@ class StagewiseTranscription:
                     list(ph.input_names) * nr, k, [float(edges[i])] * (nu * nr), [(st.stage0 + i, 1)] * (nu * nr),
                     np.tile(us, nr), lambda k=k, us=us, nr=nr: (np.tile(self.problem.phases[k].u_lb / us, nr),
                                                               np.tile(self.problem.phases[k].u_ub / us, nr)))
+            # state polynomials of the bounded states bounded between the nodes (as in the engine)
+            xhull, bsel = state_hull_rows(m), bounded_states(ph)
+            self._hull_states.append(bsel if xhull.shape[0] else np.zeros(0, dtype=int))
+            if xhull.shape[0] and bsel.size:
+                nb, nr = bsel.size, xhull.shape[0]
+                z = ca.SX.sym("z", nb * (d + 1))
+                fun = ca.Function(f"sw_xhull_{ph.name}", [z, ca.SX.sym("q", 0)],
+                                  [ca.vec(ca.mtimes(ca.reshape(z, nb, d + 1), ca.DM(xhull.T))), ca.SX(0)])
+                for i in range(N):
+                    blk = np.column_stack([st.sx[i][bsel], st.vX[i][bsel]])  # (nb, d + 1): start, collocation
+                    add(fun, blk.ravel(order="F")[None, :], None, ["state_hull_bound"] * (nb * nr),
+                        [ph.state_names[s] for s in bsel] * nr, k, [float(edges[i])] * (nb * nr),
+                        [(st.stage0 + i, 1)] * (nb * nr), np.tile(xs[bsel], nr),
+                        lambda k=k, xs=xs, bsel=bsel, nr=nr: (np.tile(self.problem.phases[k].x_lb[bsel] / xs[bsel], nr),
+                                                              np.tile(self.problem.phases[k].x_ub[bsel] / xs[bsel], nr)))
             for j, c in enumerate(ph.boundary):
                 nc = c.fun.size1_out(0)
                 idx, unp, stage = self._point(k, c.where)
@@ -570,9 +587,11 @@ class StagewiseTranscription:
                 lbx[st.sup[0]], ubx[st.sup[0]] = 0.0, 0.0
             for i in range(1, N):
                 lbx[st.sx[i]], ubx[st.sx[i]] = ph.x_lb, ph.x_ub
+            hs = self._hull_states[k]  # interior nodes bounded through the state hull rows
             for i in range(N):
                 for j in range(d - 1):
                     lbx[st.vX[i][:, j]], ubx[st.vX[i][:, j]] = ph.x_lb, ph.x_ub
+                    lbx[st.vX[i][hs, j]], ubx[st.vX[i][hs, j]] = -np.inf, np.inf
                 lbx[st.vU[i]] = ph.u_lb[:, None]
                 ubx[st.vU[i]] = ph.u_ub[:, None]
                 inner = _interior_u_columns(self.method, 1)  # bounded through the hull rows
@@ -764,8 +783,9 @@ class CondensedTranscription(StagewiseTranscription):
     ``u_prev`` the end control). Between phases the end stage's controls are the next phase's
     duration and free start states, and the phase switch is its gap into the next phase's first
     stage; the last phase's end stage has no controls. Stage rows: path constraints at the LGR
-    nodes and at the phase start (node 0 with the extrapolated start control), state bounds at
-    the interior collocation points (only for states with a finite bound), the start-control
+    nodes and at the phase start (node 0 with the extrapolated start control), the Bernstein
+    coefficients of the state polynomial (only for states with a finite bound: they bound the
+    interior collocation states and the polynomial between them), the start-control
     bound, boundary constraints and single-point events. The gap rows of interval ``i`` are
     ``s_{i+1} = [X_id(s_i, v_i), T, U_id]``.
 
@@ -889,12 +909,12 @@ class CondensedTranscription(StagewiseTranscription):
                         path_labels.append(c.labels[r])
                         path_scl.append(c.scale[r])
                         path_tau.append(float(m.tau_u[j]))
-            for j in range(d - 1):
+            for _r in range(state_hull_rows(m).shape[0]):  # the state polynomial's Bernstein coefficients
                 for s in bsel:
-                    path_names.append("bound.collocation_state")
+                    path_names.append("state_hull_bound")
                     path_labels.append(ph.state_names[s])
                     path_scl.append(xs[s])
-                    path_tau.append(float(m.tau_c[j]))
+                    path_tau.append(0.0)
             assert len(path_names) == ng_i
 
             def bnd_itv(k=k, bsel=bsel):
@@ -905,7 +925,7 @@ class CondensedTranscription(StagewiseTranscription):
                         lo.append(c.lb / c.scale)
                         hi.append(c.ub / c.scale)
                 xs_ = self.layouts[k].x_scale
-                for _j in range(d - 1):
+                for _r in range(state_hull_rows(m).shape[0]):
                     lo.append(ph_.x_lb[bsel] / xs_[bsel])
                     hi.append(ph_.x_ub[bsel] / xs_[bsel])
                 return (np.concatenate(lo) if lo else np.zeros(0)), (np.concatenate(hi) if hi else np.zeros(0))
@@ -1050,7 +1070,7 @@ class CondensedTranscription(StagewiseTranscription):
     def bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Scaled ``lbx, ubx, lbg, ubg``: state bounds on the stage states (initial values on a
         phase's first, final values merged with the next phase's linked start values on its end
-        stage), control bounds on the control nodes, interior collocation bounds as rows."""
+        stage), control bounds on the control nodes, the state hull rows' bounds."""
         lbx = np.full(self.n_w, -np.inf)
         ubx = np.full(self.n_w, np.inf)
         phases = self.problem.phases
@@ -1442,7 +1462,7 @@ def _condensed_interval(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray
     ``q = [fraction, has_prev]``: ``newton(z, q)`` -> (the collocation states ``X* = X_i1..X_id``
     (scaled, stacked) solving the Radau defects ``r(X, z) = 0``, ``S = dX*/dz = -A^-1 dr/dz``,
     ``A^-1`` with ``A = dr/dX``); ``post(X, z, q)`` -> the stage rows (path rows at the LGR nodes,
-    bounded states at the interior collocation points) and the cost (Lagrange quadrature and
+    the bounded states' Bernstein coefficients, ``state_hull_bound``) and the cost (Lagrange quadrature and
     control smoothness) stacked; ``post_jac`` its Jacobians in X and z; ``hess(X, z, q, lam, mu)``
     -> the Hessian in (X, z) of ``lam' post + mu' r`` (for the implicit-function Hessian)."""
     nx, nu, d = ph.nx, ph.nu, m.degree
@@ -1468,9 +1488,10 @@ def _condensed_interval(ph: Phase, fns, m: Radau, xs: np.ndarray, us: np.ndarray
     for j in range(d):
         for c in ph.path:
             rows.append(c.fun(Xu[:, j], U[:, j]) / ca.DM(c.scale))
-    for j in range(d - 1):
-        if len(bsel):
-            rows.append(Xc[j * nx:(j + 1) * nx][[int(s) for s in bsel]])
+    hull = state_hull_rows(m)  # the bounded states' Bernstein coefficients (as the engine's state_hull_bound)
+    if len(bsel) and hull.shape[0]:
+        Xb = ca.horzcat(zs[:nx], ca.reshape(Xc, nx, d))[[int(s) for s in bsel], :]
+        rows.append(ca.vec(ca.mtimes(Xb, ca.DM(hull.T))))
     wq, _ = m.quadrature_weights()
     J = ca.SX(0)
     for t in ph.lagrange:
@@ -1521,8 +1542,7 @@ def transcribe_stagewise(problem: OcpProblem, method: Method, meshes: list[np.nd
     if not cache:
         return cls(problem, method, meshes)
     h = hashlib.sha1(b"condensed" if condensed else b"stagewise")
-    if condensed:
-        h.update(repr([b.tolist() for b in _bounded_states(problem)]).encode())
+    h.update(repr([b.tolist() for b in _bounded_states(problem)]).encode())  # hull rows / condensed bound rows
     h.update(problem.structure_key().encode())
     h.update(method.signature().encode())
     for ph, fr in zip(problem.phases, meshes):

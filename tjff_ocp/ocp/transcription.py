@@ -248,6 +248,7 @@ class Transcription:
                 self._bound_parts.append(bounds)
 
         self._point_idx: list[dict[str, np.ndarray]] = []
+        self._hull_states: list[np.ndarray] = []  # per phase: the states bounded by ``state_hull_bound`` rows
         for k, (ph, lay) in enumerate(zip(self.problem.phases, self.layouts)):
             N, nx, nu = lay.N, ph.nx, ph.nu
             xs, us, Ts = lay.x_scale, lay.u_scale, lay.T_scale
@@ -339,6 +340,26 @@ class Transcription:
                              [(k, i) for i in inst for _ in range(nu * nr)], np.tile(us, nr * len(inst)),
                              lambda k=k, us=us, n=nr * len(inst): (np.tile(self.problem.phases[k].u_lb / us, n),
                                                                    np.tile(self.problem.phases[k].u_ub / us, n)))
+            # state polynomials inside the state bounds between the nodes, by the same rule as the
+            # controls: the interval's state polynomial (through its start and collocation nodes)
+            # lies in the hull of its Bernstein coefficients, linear in the node values; rows only
+            # for the states with a finite bound (``bounded_states``, part of the cache key)
+            xhull = state_hull_rows(m)
+            bsel = bounded_states(ph)
+            if xhull.shape[0] and bsel.size:
+                nb, nr = bsel.size, xhull.shape[0]
+                z = ca.SX.sym("z", nb * lx)
+                vals = ca.vec(ca.mtimes(ca.reshape(z, nb, lx), ca.DM(xhull.T)))  # (nb * nr)
+                fun = ca.Function(f"xhull_{ph.name}", [z, ca.SX.sym("q", 0)], [vals, ca.SX(0)])
+                z_idx = np.array([lay.idx_X[bsel][:, m.x_block(i)].ravel(order="F") for i in range(N)])
+                register(fun, z_idx, None, ["state_hull_bound"] * (nb * nr * N),
+                         [ph.state_names[s] for s in bsel] * (nr * N), k,
+                         [float(edges[i]) for i in range(N) for _ in range(nb * nr)],
+                         [(k, i) for i in range(N) for _ in range(nb * nr)], np.tile(xs[bsel], nr * N),
+                         lambda k=k, xs=xs, bsel=bsel, n=nr * N: (
+                             np.tile(self.problem.phases[k].x_lb[bsel] / xs[bsel], n),
+                             np.tile(self.problem.phases[k].x_ub[bsel] / xs[bsel], n)))
+            self._hull_states.append(bsel if xhull.shape[0] else np.zeros(0, dtype=int))
             # path constraints at the phase start (node 0 and the start control): the interval
             # blocks carry them at the collocation points only
             if ph.path:
@@ -500,7 +521,7 @@ class Transcription:
         """Scaled ``lbx, ubx, lbg, ubg`` from the problem's current numbers."""
         lbx = np.full(self.n_w, -np.inf)
         ubx = np.full(self.n_w, np.inf)
-        for ph, lay in zip(self.problem.phases, self.layouts):
+        for k, (ph, lay) in enumerate(zip(self.problem.phases, self.layouts)):
             lo, hi = ph.duration.bounds
             lbx[lay.idx_T], ubx[lay.idx_T] = lo, hi
             nX = lay.idx_X.shape[1]
@@ -510,6 +531,10 @@ class Transcription:
             xu[:, 0] = np.minimum(xu[:, 0], ph.x0_ub)
             xl[:, -1] = np.maximum(xl[:, -1], ph.xf_lb)
             xu[:, -1] = np.minimum(xu[:, -1], ph.xf_ub)
+            # interior state nodes of the hull-bounded states: convex combinations of the Bernstein
+            # coefficients (rows ``state_hull_bound``), not bounded twice (as the controls)
+            hs, cols = self._hull_states[k], _interior_x_columns(self.method, lay.N)
+            xl[np.ix_(hs, cols)], xu[np.ix_(hs, cols)] = -np.inf, np.inf
             for arr_l, arr_u, i_start, i_end, what in ((xl[:, 0], xu[:, 0], ph.x0_lb, ph.x0_ub, "initial"),
                                                         (xl[:, -1], xu[:, -1], ph.xf_lb, ph.xf_ub, "final")):
                 bad = np.nonzero(arr_l > arr_u)[0]
@@ -622,6 +647,7 @@ def transcribe(problem: OcpProblem, method: Method, meshes: list[np.ndarray] | N
     for ph, fr in zip(problem.phases, meshes):
         h.update(f"{len(fr)}".encode())
         h.update(ph.x_scale().tobytes() + ph.u_scale().tobytes() + np.float64(ph.duration.initial_guess).tobytes())
+        h.update(bounded_states(ph).tobytes())  # which states carry hull rows
     key = h.hexdigest()
     tr = _CACHE.get(key)
     if tr is not None:
@@ -648,6 +674,33 @@ def _interior_u_columns(method: Method, N: int) -> np.ndarray:
         return np.zeros(0, dtype=int)
     inner = np.nonzero((tau > 1e-12) & (tau < 1.0 - 1e-12))[0]
     return np.array([i * method.stride_u + j for i in range(N) for j in inner], dtype=int)
+
+
+def bounded_states(ph: Phase) -> np.ndarray:
+    """Indices of the states of ``ph`` with a finite lower or upper bound."""
+    return np.nonzero(np.isfinite(ph.x_lb) | np.isfinite(ph.x_ub))[0]
+
+
+def state_hull_rows(method: Method) -> np.ndarray:
+    """Weights on an interval's state nodes (``method.tau_x``) giving the Bernstein coefficients of
+    its state polynomial that are not node values, ``(n_rows, len(tau_x))``: Radau's state is the
+    Lagrange polynomial through those nodes, so the rows are linear and bounding them (with the
+    nodes at tau = 0 and 1) keeps the state inside its bounds between the nodes. Empty for
+    Hermite-Simpson, whose cubic depends on the dynamics at the nodes (its state bounds hold at
+    the nodes, ``bound_excess`` reports between them)."""
+    if not isinstance(method, Radau):
+        return np.zeros((0, len(method.tau_x)))
+    return _bernstein_rows(method.tau_x)
+
+
+def _interior_x_columns(method: Method, N: int) -> np.ndarray:
+    """State-node columns strictly inside their interval, bounded through the ``state_hull_bound``
+    rows for the bounded states (empty when the method has none)."""
+    tau = np.asarray(method.tau_x, dtype=float)
+    if not state_hull_rows(method).shape[0]:
+        return np.zeros(0, dtype=int)
+    inner = np.nonzero((tau > 1e-12) & (tau < 1.0 - 1e-12))[0]
+    return np.array([i * method.stride_x + j for i in range(N) for j in inner], dtype=int)
 
 
 def interval_hull_rows(hull: np.ndarray, w0: np.ndarray, first: bool) -> np.ndarray:
