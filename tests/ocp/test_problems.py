@@ -202,6 +202,22 @@ def test_warm_re_solve_after_a_small_change(solved, vehicle):
     assert z_end == pytest.approx(params.z_surface - 1.1, abs=1e-6)
 
 
+def test_warm_re_solve_after_a_deeper_start(solved, vehicle):
+    """Warm start after starting 0.1 m deeper: solved on its own mesh without a refinement. Not yet
+    within the issue's 10 iterations (21 measured): the new optimum changes the activity of 36
+    bounds (rotor-speed and pitch hull rows of the submerged phase and the breach; the end-altitude
+    change: 2), and the interior-point warm start takes short steps through each change (tried:
+    warm_start_bound_push 1e-4..1e-2, mu_init 1e-9..1e-3, other mu oracles: 13-41)."""
+    _, _, cold = solved("water_exit")
+    params, model = vehicle
+    spec, _ = load_maneuver(PROBLEMS / "water_exit.yaml", ["phases.submerged.start.depth=1.1"])
+    built = build_problem(spec, model, params)
+    sol = solve(built.problem, built.method, warm_start=cold, verbose=False, ipopt_options=dict(spec.solver.ipopt))
+    assert sol.status == "solved", sol.message
+    assert sol.refinements == 0 and sol.iterations <= 25, sol.history
+    assert sol.phases[0].x_named("z_n")[0] == pytest.approx(params.z_surface + 1.1, abs=1e-9)
+
+
 def test_infeasible_maneuver_reports_and_exits_nonzero(tmp_path, capsys):
     # 3 m in at most 0.6 s under water is beyond the water gear
     out = tmp_path / "inf"

@@ -24,6 +24,7 @@ from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
 from tjff_ocp.ocp.stagewise import DEFAULT_FATROP, LAYOUTS, StagewiseUnsupported, fatrop_status, transcribe_stagewise
 from tjff_ocp.ocp.transcription import Transcription, transcribe
 from tjff_ocp.ocp.verify import bound_excess, refine_mesh, resimulate_phase
+from tjff_ocp.ocp.warm import shift_onto_boundaries
 
 __all__ = ["solve", "CONVERGED", "WARM_START_OPTIONS", "SOLVERS"]
 
@@ -50,6 +51,9 @@ WARM_START_OPTIONS: dict[str, Any] = {
 
 #: IPOPT options for a re-solve on a refined mesh started from the interpolated previous solution.
 _REFINE_OPTIONS: dict[str, Any] = {"mu_init": 1e-4, "bound_push": 1e-6, "bound_frac": 1e-6}
+#: in a refinement round, phases whose re-simulation error exceeds this fraction of the tolerance
+#: are refined too (not only those above it)
+_MARGIN = 0.8
 #: FATROP options for a start from a previous solution (refined mesh, or a primal warm start).
 _REFINE_FATROP: dict[str, Any] = {"mu_init": 1e-4, "bound_push": 1e-6, "bound_frac": 1e-6}
 
@@ -294,7 +298,10 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         new_meshes = []
         grew = False
         for kph, (ph_sol, lay) in enumerate(zip(phases, tr.layouts)):
-            if ph_sol.resim_error > resim_tol:
+            # a phase within _MARGIN of the tolerance is refined in the same round (it costs no
+            # extra round): otherwise a small change of the problem pushes it over and its warm
+            # re-solve refines (water exit, end altitude +0.1 m: the breach at 0.94e-3 -> 1.08e-3)
+            if ph_sol.resim_error > _MARGIN * resim_tol:
                 stalled_ph = prev_errs is not None and ph_sol.resim_error > 0.7 * prev_errs[1][kph]
                 if stalled_ph and 2 * lay.fractions.size <= max_intervals:
                     fr = np.repeat(lay.fractions / 2.0, 2)
@@ -350,7 +357,7 @@ def _start_point(tr: Transcription, guess: str | Solution | list, warm: Solution
     if warm is not None:
         if warm.nlp.get("layout_key") == tr.layout_key() and "lam_g" in warm.nlp and \
                 np.size(warm.nlp["w"]) == tr.n_w:
-            return {"w": np.asarray(warm.nlp["w"], float), "lam_x": np.asarray(warm.nlp["lam_x"], float),
+            return {"w": shift_onto_boundaries(tr, warm.nlp["w"]), "lam_x": np.asarray(warm.nlp["lam_x"], float),
                     "lam_g": np.asarray(warm.nlp["lam_g"], float)}
         return {"w": tr.pack(solution_guess(tr, warm))}
     if isinstance(guess, Solution):
