@@ -17,9 +17,10 @@ Every variant is solved with the default settings (the file's own transcription 
 options), then **checked from its trajectory.csv** (not from the summary): controls inside their
 bounds, tilt, roll, pitch and depth inside the phase limits, the water phases' rotors at least
 ``medium_band/2`` under water and the air phases' rotors as far above it (sampled between nodes,
-so a tolerance of ``--path-tol`` applies), and the start and end targets met; and from its
-summary.json: the control polynomials inside their bounds between the nodes too (the csv's
-controls are limited to the bounds, so an overshoot would only show there).
+so a tolerance of 2 mm applies to the rotors' rule, 1e-6 to the state bounds, which the Bernstein
+rows hold between the nodes), and the start and end targets met; and from its summary.json: the
+control and state polynomials inside their bounds between the nodes too (the csv's controls are
+limited to the bounds, so an overshoot would only show there).
 
     python3 benchmarks/bench_planner_sweep.py                         # 13 per family, seed 14
     python3 benchmarks/bench_planner_sweep.py --families dive --per-family 3 --intervals 8
@@ -132,8 +133,13 @@ def read_trajectory(path: Path) -> tuple[dict[str, np.ndarray], list[str]]:
 
 
 def check_trajectory(csv_path: Path, spec, params, model, path_tol: float = 2e-3,
-                     end_tol: float = 2e-3) -> list[str]:
-    """What the trajectory in ``csv_path`` violates (empty: it does what the spec asks)."""
+                     end_tol: float = 2e-3, state_tol: float = 1e-6) -> list[str]:
+    """What the trajectory in ``csv_path`` violates (empty: it does what the spec asks).
+
+    The state bounds (tilt, roll, pitch, depth) are checked to ``state_tol`` [rad, m]: the state
+    polynomials are bounded between the nodes by their Bernstein coefficients (rows
+    ``state_hull_bound``), so only IPOPT's tolerances remain; the rotors' medium rule (a
+    nonlinear path constraint, held at the nodes) to ``path_tol`` between them."""
     from tjff_ocp.ocp.maneuver import _gear
 
     cols, phase = read_trajectory(csv_path)
@@ -165,13 +171,13 @@ def check_trajectory(csv_path: Path, spec, params, model, path_tol: float = 2e-3
         for i in range(1, 5):
             within(f"omega_{i}", w_lo, w_hi, 1e-9 * w_hi)  # controls: never outside
             within(f"beta_dot_{i}", -rate, rate, 1e-9 * rate)
-            within(f"beta_{i}", t_lo, t_hi, path_tol)
-        within("phi", -ps.roll_max_deg * d2r, ps.roll_max_deg * d2r, path_tol)
-        within("theta", -ps.pitch_max_deg * d2r, ps.pitch_max_deg * d2r, path_tol)
+            within(f"beta_{i}", t_lo, t_hi, state_tol)
+        within("phi", -ps.roll_max_deg * d2r, ps.roll_max_deg * d2r, state_tol)
+        within("theta", -ps.pitch_max_deg * d2r, ps.pitch_max_deg * d2r, state_tol)
         d_lo, d_hi = ps.depth_range()
         if ps.medium == "water":
             d_lo = max(d_lo, 0.5 * params.hull_height)
-        within("z_n", zs + d_lo, zs + d_hi, path_tol)
+        within("z_n", zs + d_lo, zs + d_hi, state_tol)
         dr = depth_rotors[:, sel]
         if ps.medium == "water" and float(np.min(dr)) < 0.5 * params.medium_band - path_tol:
             problems.append(f"{ps.name}: a rotor at {np.min(dr) * 1e3:.1f} mm depth (water phase needs "
@@ -203,11 +209,13 @@ def check_trajectory(csv_path: Path, spec, params, model, path_tol: float = 2e-3
     return problems
 
 
-def check_between_nodes(summary: dict[str, Any], spec, params, u_tol: float = 1e-6) -> list[str]:
-    """What ``summary.json``'s ``max_excess_between_nodes`` says the control polynomials do between
-    the nodes: trajectory.csv limits the controls to their bounds, so an overshoot the writer
-    removed shows here (the polynomials are bounded by their Bernstein coefficients, so only
-    IPOPT's bound relaxation, ~1e-8 relative, may remain; ``u_tol`` is relative to the bound)."""
+def check_between_nodes(summary: dict[str, Any], spec, params, u_tol: float = 1e-6,
+                        x_tol: float = 1e-6) -> list[str]:
+    """What ``summary.json``'s ``max_excess_between_nodes`` says the control and state polynomials
+    do between the nodes: trajectory.csv limits the controls to their bounds, so an overshoot the
+    writer removed shows here (the polynomials are bounded by their Bernstein coefficients, so only
+    IPOPT's bound relaxation, ~1e-8 relative, may remain; ``u_tol`` is relative to the bound,
+    ``x_tol`` absolute for the states [rad, m])."""
     from tjff_ocp.ocp.maneuver import _gear
 
     problems: list[str] = []
@@ -216,6 +224,9 @@ def check_between_nodes(summary: dict[str, Any], spec, params, u_tol: float = 1e
         g = _gear(params, ps.medium)
         w_hi = g.omega_max if ps.omega_max is None else ps.omega_max
         for key, e in (excess.get(ps.name) or {}).items():
+            if key.startswith("state.") and e["max_excess"] > x_tol:
+                problems.append(f"{ps.name}: {key} polynomial leaves its bound by {e['max_excess']:.3g} "
+                                f"{e['unit']} between nodes (t = {e['time_s']:.3f} s)")
             if not key.startswith("input."):
                 continue
             scale = w_hi if key.startswith("input.omega") else params.tilt_rate_max

@@ -18,6 +18,7 @@ _spec = importlib.util.spec_from_file_location("bench_planner_sweep", ROOT / "be
 _sweep = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_sweep)
 FAMILIES, SEED, run_variant, variants = _sweep.FAMILIES, _sweep.SEED, _sweep.run_variant, _sweep.variants
+check_between_nodes = _sweep.check_between_nodes
 
 
 def _value(v: dict, key: str) -> float:
@@ -56,12 +57,33 @@ def test_every_variant_passes_the_pre_solve_checks():
         check_maneuver(spec, params, path, load_lines(path))
 
 
+def test_the_between_node_check_flags_a_state_polynomial_overshoot():
+    """The sweep's summary check: the state polynomials are bounded between the nodes (Bernstein
+    rows), so the dive of seed 14 variant 12, whose roll left its 30 deg bound by 0.00218 rad in the
+    airborne phase before those rows, fails it; IPOPT's ~1e-8 (measured <= 2.4e-8) passes."""
+    from tjff_ocp.ocp.spec import load_maneuver
+    from tjff_ocp.params import load_vehicle
+
+    spec, vehicle = load_maneuver(ROOT / "problems" / "dive.yaml", [])
+    params = load_vehicle(vehicle)
+
+    def summary(e: float) -> dict:
+        return {"max_excess_between_nodes": {"airborne": {
+            "state.phi": {"max_excess": e, "component": "phi", "time_s": 0.8, "unit": "rad"},
+            "input.omega_1": {"max_excess": 0.0, "component": "omega_1", "time_s": 0.1, "unit": "rad/s"}}}}
+
+    assert check_between_nodes(summary(2.4e-8), spec, params) == []
+    bad = check_between_nodes(summary(0.00218), spec, params)
+    assert len(bad) == 1 and bad[0].startswith("airborne: state.phi polynomial leaves its bound by 0.00218")
+
+
 def _assert_family_converges(fam: str, seed: int, per_family: int, out: Path) -> None:
     rr = [run_variant(v, out_dir=out) for v in variants(seed, per_family, (fam,))]
     ok = sum(r["ok"] for r in rr)
     bad = [(r["index"], r["status"], f"{r['resim_error']:.2e}", r["csv_problems"][:2]) for r in rr if not r["ok"]]
     # ok: IPOPT converged, every phase re-simulates within the file's tolerance, and the
-    # trajectory.csv (bounds, path rules, targets) and summary.json (controls between nodes) are clean
+    # trajectory.csv (state bounds to 1e-6, rotor medium rules, targets) and summary.json (controls
+    # and states between nodes) are clean
     assert ok >= math.ceil(0.98 * len(rr)), f"{fam} seed {seed}: {ok}/{len(rr)} solved; failures {bad}"
 
 
