@@ -19,7 +19,8 @@ import casadi as ca
 import numpy as np
 
 from tjff_ocp.ocp import OcpProblem, Radau
-from tjff_ocp.ocp.transcription import _bernstein_rows, _interior_u_columns, interval_hull_rows
+from tjff_ocp.ocp.transcription import (_bernstein_rows, _interior_u_columns, _interior_x_columns, bounded_states,
+                                        interval_hull_rows, state_hull_rows)
 
 from benchmarks.peers.common import IPOPT_COMMON, NlpSize, PeerResult, ipopt_timing
 
@@ -111,6 +112,11 @@ class OptiRadau:
             xu = np.repeat(ph.x_ub[:, None], nX, 1)
             xl[:, 0], xu[:, 0] = np.maximum(xl[:, 0], ph.x0_lb), np.minimum(xu[:, 0], ph.x0_ub)
             xl[:, -1], xu[:, -1] = np.maximum(xl[:, -1], ph.xf_lb), np.minimum(xu[:, -1], ph.xf_ub)
+            # the bounded states' interior nodes are bounded through their Bernstein rows below (as in the engine)
+            xhull = state_hull_rows(method)
+            hs = bounded_states(ph) if xhull.shape[0] else np.zeros(0, dtype=int)
+            xl[np.ix_(hs, _interior_x_columns(method, N))] = -np.inf
+            xu[np.ix_(hs, _interior_x_columns(method, N))] = np.inf
             n_simple += _bound(opti, xl.ravel(order="F"), ca.vec(X), xu.ravel(order="F"))
             n_fixed += int(np.sum(np.isfinite(xl) & (xl == xu))) + int(lo == hi)
             n_fixed += int(np.sum(np.isfinite(ph.u_lb) & (ph.u_lb == ph.u_ub))) * nU
@@ -151,6 +157,10 @@ class OptiRadau:
                     hv = ca.mtimes(U[:, i * d: i * d + d], ca.DM(H.T)) / ca.repmat(su, 1, H.shape[0])
                     _bound(opti, np.tile(ph.u_lb / u_scales[k], H.shape[0]), ca.vec(hv),
                            np.tile(ph.u_ub / u_scales[k], H.shape[0]))
+                if hs.size:  # the bounded states' polynomial bounded between the nodes (rows state_hull_bound)
+                    xv = ca.mtimes(Xi[hs.tolist(), :], ca.DM(xhull.T)) / ca.repmat(ca.DM(x_scales[k][hs]), 1, xhull.shape[0])
+                    _bound(opti, np.tile(ph.x_lb[hs] / x_scales[k][hs], xhull.shape[0]), ca.vec(xv),
+                           np.tile(ph.x_ub[hs] / x_scales[k][hs], xhull.shape[0]))
                 if i == 0:
                     # the path constraints also hold at the phase start (node 0 and the start control)
                     for c in ph.path:
