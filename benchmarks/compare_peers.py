@@ -66,8 +66,9 @@ SAME_NLP_TOL = 1e-6
 # ----------------------------------------------------------------------------------------------
 def _double_integrator_2phase() -> OcpProblem:
     """A small problem with a unique optimum that uses every feature the peers must translate:
-    two phases linked, free durations, input bounds, a path constraint, a boundary constraint on
-    the control, an event, a Lagrange term, control smoothness and minimum time."""
+    two phases linked, free durations, input bounds, a state bound (active on an arc of the second
+    phase), a path constraint, a boundary constraint on the control, an event, a Lagrange term,
+    control smoothness and minimum time."""
     import casadi as ca
 
     from tjff_ocp.ocp import Duration
@@ -82,6 +83,7 @@ def _double_integrator_2phase() -> OcpProblem:
     p1.add_boundary_constraint("u_start", "start", ca.Function("us", [x, u], [u]), lb=0.5)
     p2 = ocp.add_phase("fast", f, ["pos", "vel"], ["acc"], duration=Duration(min=0.1, max=10, guess=1.0))
     p2.bound_input("acc", -2, 2)
+    p2.bound_state("vel", ub=1.1)  # active through its state_hull_bound rows (the nodes stay below 1.096)
     p2.final(pos=2, vel=0)
     xa, ua, xb, ub = ca.SX.sym("xa", 2), ca.SX.sym("ua"), ca.SX.sym("xb", 2), ca.SX.sym("ub")
     ocp.add_event_constraint("switch_at_1m", ca.Function("e", [xa, ua, xb, ub], [xa[0]]),

@@ -24,7 +24,11 @@ per node; the control polynomial of every interval bounded between its nodes thr
 coefficients (linear rows in the stacked LGR values, on rockit's control grid, ``include_last``
 off), the interior LGR control nodes bounded through those only, the start control (the first
 polynomial extrapolated to the phase start) bounded and the path constraints held at the phase
-start. Defect rows carry the engine's scaling (``set_der(..., scale=N x_scale)``), hull and
+start. The bounded states' polynomials are bounded between the nodes the same way (the engine's
+``state_hull_bound`` rows on the Bernstein coefficients of each interval's state polynomial, added in
+rockit's collocation method, divided by the state scale), their interior collocation states bounded
+through those rows only and their node at each interval end on rockit's mesh point there. Defect
+rows carry the engine's scaling (``set_der(..., scale=N x_scale)``), hull and
 start-control rows are divided by the control scale. :meth:`RockitRadau.evaluate` puts another
 tool's point into this NLP, so "same NLP" is checked both ways (``compare_peers``).
 """
@@ -38,7 +42,8 @@ import numpy as np
 
 from tjff_ocp.ocp import OcpProblem, Radau
 from tjff_ocp.ocp.methods import lagrange_basis
-from tjff_ocp.ocp.transcription import _bernstein_rows, _interior_u_columns, interval_hull_rows
+from tjff_ocp.ocp.transcription import (_bernstein_rows, _interior_u_columns, bounded_states, interval_hull_rows,
+                                        state_hull_rows)
 
 from benchmarks.peers.common import IPOPT_COMMON, NlpSize, PeerResult, ipopt_timing
 
@@ -75,6 +80,30 @@ def _constrain(stage: Any, lb: np.ndarray, expr: Any, ub: np.ndarray, **kw: Any)
             stage.subject_to(e >= lo, **kw)
         else:
             stage.subject_to(e <= hi, **kw)
+
+
+def _hull_collocation(rockit: Any, rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], **kw: Any) -> Any:
+    """Rockit's ``DirectCollocation`` with the engine's ``state_hull_bound`` rows added to its
+    transcription: on every interval ``k``, ``lb / s <= (Xc_k[hs] H^T) / s <= ub / s`` with ``Xc_k``
+    rockit's own state nodes of the interval (the mesh point and the ``d`` collocation states) and
+    ``H`` the Bernstein rows of ``state_hull_rows`` (the coefficients that are not node values).
+    Rockit's public ``grid="inf"`` bounds the same polynomial through all ``d + 1`` coefficients,
+    the two end ones repeating the node bounds (linearly dependent rows where a state rides its
+    bound) and without the engine's scaling; the method's ``add_constraints`` is where rockit adds
+    rows on its collocation variables, so the rows go there. ``rows``: per entry
+    ``(hs, H, x_scale[hs], (lb, ub))``."""
+
+    class HullCollocation(rockit.DirectCollocation):
+        def add_constraints(self, stage: Any, opti: Any) -> None:
+            super().add_constraints(stage, opti)
+            for hs, H, s, (lb, ub) in rows:
+                nr = H.shape[0]
+                for k in range(self.N):
+                    Xc = self.Xc[k][0]  # (nx, d + 1): the interval's start node and collocation states
+                    v = ca.vec(ca.mtimes(Xc[hs.tolist(), :], ca.DM(H.T)) / ca.repmat(ca.DM(s), 1, nr))
+                    _constrain(opti, np.tile(lb / s, nr), v, np.tile(ub / s, nr))
+
+    return HullCollocation(**kw)
 
 
 class RockitRadau:
@@ -130,7 +159,13 @@ class RockitRadau:
             # defect rows scaled as the engine's ((X C - h f) / x_scale): rockit's row is
             # X C / dt - T f on the normalized time, i.e. N x_scale times ours
             st.set_der(x, Tv * ph.f(x, u), scale=ca.DM(N * np.asarray(x_scales[k], float)))
-            st.method(rockit.DirectCollocation(N=N, degree=d, scheme="radau"))
+            # the bounded states' polynomials bounded between the nodes as in the engine (rows
+            # ``state_hull_bound`` on the interval's Bernstein coefficients, in units of the state scale)
+            xhull = state_hull_rows(method)
+            hs = bounded_states(ph) if xhull.shape[0] else np.zeros(0, dtype=int)
+            xs_k = np.asarray(x_scales[k], float)
+            hull_rows = [(hs, xhull, xs_k[hs], (ph.x_lb[hs], ph.x_ub[hs]))] if hs.size else []
+            st.method(_hull_collocation(rockit, hull_rows, N=N, degree=d, scheme="radau"))
             if ph.duration.is_free:
                 st.subject_to(Tv >= lo)
                 st.subject_to(Tv <= hi)
@@ -138,7 +173,14 @@ class RockitRadau:
             # points; every later mesh point equals the last LGR point of its interval (rockit's
             # continuity equality), so bounding it too would impose each bound twice
             _constrain(st, ph.x_lb, st.at_t0(x), ph.x_ub)
-            _constrain(st, ph.x_lb, x, ph.x_ub, grid="integrator_roots")
+            if hs.size:
+                # with the hull rows, the bounded states' interior collocation nodes are convex
+                # combinations of the Bernstein coefficients and bounded through them only (as in the
+                # engine); their node at each interval end is bounded on rockit's mesh point there
+                # (grid "control" after the start: X_k+1, equal to the interval's last collocation state)
+                _constrain(st, ph.x_lb, x, ph.x_ub, grid="control", include_first=False)
+            else:
+                _constrain(st, ph.x_lb, x, ph.x_ub, grid="integrator_roots")
             # control bounds as in the engine: the node at the interval end (tau = 1) as a simple bound,
             # and the interval's control polynomial between the nodes through its Bernstein
             # coefficients (linear in the stacked LGR values U); the interior LGR nodes are convex

@@ -5,8 +5,11 @@ the Bernstein rows that bound the control polynomial between the nodes and the p
 rows included) and our converged point evaluated in rockit's NLP (every row rockit hands to
 IPOPT), each feasible to IPOPT's tolerance and with the same objective there to 1e-6. A peer
 missing the between-node control rows fails here: its optimum sits 6e-4 lower in J and violates
-our ``control_hull_bound`` rows by 0.23 (measured before the rows were added). No timing is
-asserted.
+our ``control_hull_bound`` rows by 0.23 (measured before the rows were added). The second phase
+bounds a state (vel <= 1.1, active through its ``state_hull_bound`` rows while the nodes stay below
+1.096): a peer without the state rows (interior collocation states box-bounded instead) fails too,
+its optimum 2.7e-4 lower in J and violating our ``state_hull_bound[vel]`` rows by 0.013 (measured
+with the rockit peer before the state rows were added). No timing is asserted.
 """
 from __future__ import annotations
 
