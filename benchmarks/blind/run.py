@@ -12,6 +12,8 @@ Run::
 
     python3 -m benchmarks.blind.run --cases 24 --seed 7 --out out/blind            # full (slow)
     python3 -m benchmarks.blind.run --cases 4 --duration 20 --out out/blind_small  # smoke
+    python3 -m benchmarks.blind.run --cases 12 --duration 60 --out out/blind_screen -- --screen-static
+                                         # arguments after ``--`` are passed to every identify
 
 Writes ``cases.csv`` (one row per case, as it finishes), ``confusion.json`` and ``confusion.md``.
 """
@@ -21,6 +23,7 @@ import argparse
 import json
 import os
 import pickle
+import resource
 import subprocess
 import sys
 import time
@@ -96,17 +99,22 @@ def case_records(case: dict, out: Path, duration: float, rate: float, reuse: boo
     return d, rec, unseen
 
 
-def _run_identify(d: Path, timeout: float, extra_args: list[str]) -> tuple[int, str]:
+def _run_identify(d: Path, timeout: float, extra_args: list[str]) -> tuple[int, str, float]:
     """``tjff-ocp identify`` on the case's ``train.csv`` through the command line: (exit code, last
-    stderr line); its stderr goes to ``identify.log``."""
+    stderr line, CPU time [s] of the command, user + system); its stderr goes to ``identify.log``."""
     env = {**os.environ, "MPLBACKEND": "Agg"}
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+
+    def cpu() -> float:
+        ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return ru.ru_utime + ru.ru_stime - ru0.ru_utime - ru0.ru_stime
     try:
         proc = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", "identify", str(d / "train.csv"), "--out",
                                str(d / "ident"), "--force", *extra_args], capture_output=True, text=True, timeout=timeout, env=env)
         (d / "identify.log").write_text(proc.stderr)
-        return proc.returncode, (proc.stderr.strip().splitlines() or [""])[-1]
+        return proc.returncode, (proc.stderr.strip().splitlines() or [""])[-1], cpu()
     except subprocess.TimeoutExpired:
-        return -9, f"timeout after {timeout:.0f} s"
+        return -9, f"timeout after {timeout:.0f} s", float("nan")
 
 
 def run_case(case: dict, out: Path, duration: float, rate: float, timeout: float, extra_args: list[str],
@@ -122,8 +130,9 @@ def run_case(case: dict, out: Path, duration: float, rate: float, timeout: float
         rep = json.loads(rep_path.read_text())
         code = 1 if rep.get("verdict") == "fit_failed" else (0 if rep.get("final", True) else 3)
         err_tail, wall = "identify run kept from an earlier call", float(rep.get("wall_time_s", float("nan")))
+        cpu_s = float("nan")
     else:
-        code, err_tail = _run_identify(d, timeout, extra_args)
+        code, err_tail, cpu_s = _run_identify(d, timeout, extra_args)
         wall = time.time() - t0
     verdict, names, descs, unobs = "none", (), (), ()
     if rep_path.exists():
@@ -140,7 +149,8 @@ def run_case(case: dict, out: Path, duration: float, rate: float, timeout: float
            "truth_kind": "+".join(e.name for e in case["effects"]) or "none",
            "out_of_library": any(e.name in OUT_OF_LIBRARY for e in case["effects"]),
            "excitation": case["excitation"], "sensors": case["sensors"], "exit_code": code, "verdict": verdict,
-           "accepted": ";".join(names), "not_observable": ";".join(unobs), "class": cls, "identify_wall_s": round(wall, 1), "stderr_last": err_tail}
+           "accepted": ";".join(names), "not_observable": ";".join(unobs), "class": cls, "identify_wall_s": round(wall, 1),
+           "identify_cpu_s": round(cpu_s, 1), "stderr_last": err_tail}
     # independent held-out error on the unseen record: nominal vs the written vehicle file
     row["kstep_nominal"] = kstep_error(None, unseen)
     aug = d / "ident" / "vehicle_augmented.yaml"
@@ -166,6 +176,7 @@ def summarize(rows: list[dict]) -> dict:
     neg = [r for r in rows if r["truth_kind"] == "none"]
     ool = [r for r in rows if r["out_of_library"]]
     present = [r for r in rows if r["truth_kind"] != "none" and r["class"] == "right" and np.isfinite(r["error_ratio"])]
+    cpu = [r["identify_cpu_s"] for r in rows if np.isfinite(r.get("identify_cpu_s", float("nan")))]
     return {
         "cases": n,
         "right_rate": sum(r["class"] in RIGHT_CLASSES for r in rows) / max(n, 1),
@@ -179,6 +190,8 @@ def summarize(rows: list[dict]) -> dict:
         "error_ratio_median_where_right": float(np.median([r["error_ratio"] for r in present])) if present else None,
         "identify_wall_s_max": max((r["identify_wall_s"] for r in rows), default=None),
         "identify_wall_s_median": float(np.median([r["identify_wall_s"] for r in rows])) if rows else None,
+        "identify_cpu_s_max": max(cpu) if cpu else None,
+        "identify_cpu_s_median": float(np.median(cpu)) if cpu else None,
         "matrix": matrix,
     }
 
@@ -194,13 +207,14 @@ def _markdown(summary: dict, rows: list[dict]) -> str:
                   f"{summary['negative_control_right_rate']}; confident wrong on out-of-library effects "
                   f"{summary['out_of_library_confident_wrong']}; error ratio (nominal / augmented, unseen run) "
                   f"min {summary['error_ratio_min_where_right']}, median {summary['error_ratio_median_where_right']}; "
-                  f"identify wall time median {summary['identify_wall_s_median']} s, max {summary['identify_wall_s_max']} s",
-              "", "| id | truth | excitation | sensors | verdict | accepted | not observable | class | ratio | wall s |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+                  f"identify wall time median {summary['identify_wall_s_median']} s, max {summary['identify_wall_s_max']} s "
+                  f"(CPU median {summary['identify_cpu_s_median']} s, max {summary['identify_cpu_s_max']} s)",
+              "", "| id | truth | excitation | sensors | verdict | accepted | not observable | class | ratio | wall s | CPU s |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['id']} | {r['truth']} | {r['excitation']} | {r['sensors']} | {r['verdict']} | "
                      f"{r['accepted']} | {r.get('not_observable', '')} | {r['class']} | {r['error_ratio']:.2f} | "
-                     f"{r['identify_wall_s']} |")
+                     f"{r['identify_wall_s']} | {r.get('identify_cpu_s', float('nan'))} |")
     return "\n".join(lines) + "\n"
 
 
@@ -243,6 +257,13 @@ def main(argv: list[str] | None = None) -> int:
             for r in rows:
                 fh.write(",".join(json.dumps(r.get(k)) if isinstance(r.get(k), str) else str(r.get(k)) for k in keys) + "\n")
     summary = summarize(rows)
+    summary["identify_args"] = list(a.identify_args)
+    summary["seed"], summary["duration_s"] = a.seed, a.duration
+    try:
+        summary["commit"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                           cwd=Path(__file__).resolve().parent).stdout.strip()
+    except OSError:
+        summary["commit"] = ""
     (out / "confusion.json").write_text(json.dumps({"summary": summary, "cases": rows}, indent=1, default=str))
     (out / "confusion.md").write_text(_markdown(summary, rows))
     print(_markdown(summary, rows))
