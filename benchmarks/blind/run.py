@@ -113,7 +113,10 @@ def _run_identify(d: Path, timeout: float, extra_args: list[str]) -> tuple[int, 
                                str(d / "ident"), "--force", *extra_args], capture_output=True, text=True, timeout=timeout, env=env)
         (d / "identify.log").write_text(proc.stderr)
         return proc.returncode, (proc.stderr.strip().splitlines() or [""])[-1], cpu()
-    except subprocess.TimeoutExpired:
+    except subprocess.TimeoutExpired as exc:
+        # keep what it printed up to the timeout (where it spent the time)
+        err = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else (exc.stderr or "")
+        (d / "identify.log").write_text(err + f"\n[benchmarks.blind.run: killed at the timeout, {timeout:.0f} s]\n")
         return -9, f"timeout after {timeout:.0f} s", float("nan")
 
 
@@ -126,14 +129,21 @@ def run_case(case: dict, out: Path, duration: float, rate: float, timeout: float
     rec.write_csv(d / "train.csv")
     rep_path = d / "ident" / "report.json"
     t0 = time.time()
+    run_path = d / "identify_run.json"
     if keep_ident and rep_path.exists():
         rep = json.loads(rep_path.read_text())
         code = 1 if rep.get("verdict") == "fit_failed" else (0 if rep.get("final", True) else 3)
         err_tail, wall = "identify run kept from an earlier call", float(rep.get("wall_time_s", float("nan")))
         cpu_s = float("nan")
+        if run_path.exists():
+            kept = json.loads(run_path.read_text())
+            code, wall, cpu_s = kept["exit_code"], kept["wall_s"], kept["cpu_s"]
     else:
+        if rep_path.exists():
+            rep_path.unlink()       # a report of an earlier run must not be scored for this one
         code, err_tail, cpu_s = _run_identify(d, timeout, extra_args)
         wall = time.time() - t0
+        run_path.write_text(json.dumps({"exit_code": code, "wall_s": wall, "cpu_s": cpu_s, "args": extra_args}))
     verdict, names, descs, unobs = "none", (), (), ()
     if rep_path.exists():
         rep = json.loads(rep_path.read_text())
