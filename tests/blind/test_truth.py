@@ -200,3 +200,21 @@ def test_blind_static_faults_are_named(tmp_path, kind):
     row = run_case(case, tmp_path, 60.0, 100.0, 3000.0, ["--screen-static"])
     assert row["class"] == "right", row
     assert row["error_ratio"] >= 2.0, row
+
+
+def test_blind_summary_counts_classes_and_skips_unknown_cpu_times():
+    """The runner's summary: the confusion matrix counts each class, the right rate counts a stated
+    unobservable effect as right, and a run without a CPU time (timeout, a kept report) is left out of the
+    CPU median and maximum rather than turning them into NaN."""
+    from tjff_blind.run import summarize
+
+    def row(i, kind, cls, cpu):
+        return {"id": i, "truth_kind": kind, "class": cls, "out_of_library": kind == "tether", "identify_wall_s": 10.0 * i,
+                "identify_cpu_s": cpu, "error_ratio": float("nan")}
+
+    s = summarize([row(0, "none", "right", 50.0), row(1, "tether", "right", 120.0),
+                   row(2, "current", "unobservable_stated", float("nan")), row(3, "payload", "honest_unexplained", 210.0)])
+    assert s["matrix"]["payload"]["honest_unexplained"] == 1 and s["matrix"]["none"]["right"] == 1
+    assert s["right_rate"] == 0.75 and s["right_rate_strict"] == 0.5
+    assert s["identify_cpu_s_max"] == 210.0 and s["identify_cpu_s_median"] == 120.0
+    assert s["negative_control_right_rate"] == 1.0 and s["out_of_library_confident_wrong"] == 0
