@@ -273,3 +273,30 @@ def test_tether(P):
 def test_fast_tilt_commands_no_false_alarm(P):
     res = _identify_60s(P, None, tilt_hold=0.005, tilt_amp=0.08)
     assert res.verdict == "no_effect_needed", res.reason
+
+
+def test_base_checks_of_a_discovered_model_are_relative_to_the_nominal_vehicle(P):
+    """A discovered term's model is built at the fitted values of the fit it extends (a runaway base fit:
+    damping x30 on the blind damaged-propeller record), so its own nominal values are not the user's. Its
+    final fit back at the true nominal damping is a physical vehicle (the blind case was refused with
+    'dL_surge x 0.0461'), and a final fit that stays at the runaway damping is not (it passed as x1)."""
+    from types import SimpleNamespace
+
+    from tjff_ocp.model import params_from_vector
+
+    m0 = pipeline._model(P)
+    names = list(m0.param_names)
+    p_run = m0.p_nominal.copy()
+    for n in ("dL_surge", "dL_sway", "dL_heave"):
+        p_run[names.index(n)] *= 30.0
+    m_run = pipeline._model(params_from_vector(P, p_run, m0.param_names))
+    back = SimpleNamespace(p=m0.p_nominal.copy())      # the final fit at the nominal values
+    stays = SimpleNamespace(p=p_run.copy())            # the final fit at the runaway values
+    free = list(DEFAULT_FREE)
+    # relative to the model's own (runaway) values: the wrong way round, both
+    assert any("dL_surge x 0.0333" in r for r in pipeline._base_checks(back, m_run, free))
+    assert pipeline._base_checks(stays, m_run, free) == []
+    # relative to the nominal vehicle
+    assert pipeline._base_checks(back, m_run, free, P) == []
+    bad = pipeline._base_checks(stays, m_run, free, P)
+    assert len(bad) == 1 and "dL_surge x 30" in bad[0] and "dL_heave x 30" in bad[0]

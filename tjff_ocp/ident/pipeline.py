@@ -611,12 +611,19 @@ def _cross_validate(state: dict, model: VehicleModel, data: Dataset, fit: FitRes
     return cv
 
 
-def _base_checks(fit: FitResult, model: VehicleModel, base_free: Sequence[str]) -> list[str]:
+def _base_checks(fit: FitResult, model: VehicleModel, base_free: Sequence[str],
+                 params: VehicleParams | None = None) -> list[str]:
     """Why a fit's base parameters are not a physical vehicle (empty: they are): outside the plausible
     range of nominal (:data:`tjff_ocp.ident.acceptance.PLAUSIBLE_FACTOR`), a non-passive damping
-    matrix, thrust near zero."""
+    matrix, thrust near zero.
+
+    ``params`` is the nominal vehicle the ranges are relative to (default: ``model``'s own nominal values).
+    A discovered term's model is built at the fitted values of the fit it extends (ident/discovery.py), so
+    its own nominal values are not the user's: the verdict passes the nominal vehicle."""
     vals = {n: float(fit.p[model.param_names.index(n)]) for n in model.param_names}
-    nom = {n: float(v) for n, v in zip(model.param_names, model.p_nominal)}
+    ref = model if params is None else _model(params)
+    nom = {n: float(v) for n, v in zip(ref.param_names, ref.p_nominal)}
+    nom = {n: nom.get(n, float(v)) for n, v in zip(model.param_names, model.p_nominal)}
     out = []
     bad = acceptance.implausible(list(base_free), [vals[n] for n in base_free], nom)
     if bad:
@@ -1054,7 +1061,7 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                                   "k_step_factor": dict(zip(after.channels, map(float, kf))), "above": excess},
                   "whiteness": white}
         not_white = white["failed"] if options.white_test else []
-        base_bad = _base_checks(fit, model, options.free)
+        base_bad = _base_checks(fit, model, options.free, params)
         if excess or not_white:
             unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
         if failed is not None:
