@@ -17,7 +17,7 @@ from tjff_ocp.ocp import OcpProblem, Radau
 from tjff_ocp.ocp.solution import PhaseSolution
 from tjff_ocp.ocp.verify import resimulate_phase
 
-__all__ = ["PeerResult", "NlpSize", "resim_error", "ipopt_timing"]
+__all__ = ["PeerResult", "NlpSize", "resim_error", "ipopt_timing", "opti_point_check"]
 
 #: IPOPT options every formulation (ours and the peers) is solved with.
 IPOPT_COMMON: dict[str, Any] = {
@@ -132,3 +132,19 @@ def resim_error(problem: OcpProblem, method: Radau, trajectory: list[tuple[float
         errs.append(float(resimulate_phase(ps, ph.f, local=False)["error"]))
         t0 += float(T)
     return max(errs)
+
+
+def opti_point_check(opti: Any) -> dict[str, float]:
+    """Objective and row violations of an ``Opti`` problem at its initial values (the point another
+    tool's solution was put into with ``set_initial``): the largest violation relative to the bound's
+    magnitude where it exceeds 1 (a bound in physical units, e.g. a rotor speed of 950 rad/s met to
+    IPOPT's 1e-8 on the scaled variable, is off by 1e-5 rad/s), the largest absolute one, the row count."""
+    vals = opti.initial()
+    g = np.array(opti.debug.value(opti.g, vals)).ravel()
+    lbg = np.array(opti.debug.value(opti.lbg, vals)).ravel()
+    ubg = np.array(opti.debug.value(opti.ubg, vals)).ravel()
+    viol = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
+    mag = np.maximum(1.0, np.maximum(np.where(np.isfinite(lbg), np.abs(lbg), 0.0),
+                                     np.where(np.isfinite(ubg), np.abs(ubg), 0.0)))
+    return {"objective": float(opti.debug.value(opti.f, vals)), "rows": float(np.max(viol / mag, initial=0.0)),
+            "rows_abs": float(np.max(viol, initial=0.0)), "n_rows": int(g.size)}

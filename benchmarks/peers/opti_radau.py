@@ -22,7 +22,7 @@ from tjff_ocp.ocp import OcpProblem, Radau
 from tjff_ocp.ocp.transcription import (_bernstein_rows, _interior_u_columns, _interior_x_columns, bounded_states,
                                         interval_hull_rows, state_hull_rows)
 
-from benchmarks.peers.common import IPOPT_COMMON, NlpSize, PeerResult, ipopt_timing
+from benchmarks.peers.common import IPOPT_COMMON, NlpSize, PeerResult, ipopt_timing, opti_point_check
 
 __all__ = ["OptiRadau"]
 
@@ -251,14 +251,4 @@ class OptiRadau:
             opti.set_initial(T, Tv)
             opti.set_initial(X, Xv)
             opti.set_initial(U, Uv)
-        vals = opti.initial()
-        g = np.array(opti.debug.value(opti.g, vals)).ravel()
-        lbg = np.array(opti.debug.value(opti.lbg, vals)).ravel()
-        ubg = np.array(opti.debug.value(opti.ubg, vals)).ravel()
-        viol = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
-        # relative to the bound's magnitude where it exceeds 1 (a bound in physical units, e.g. a
-        # rotor speed of 950 rad/s met to IPOPT's 1e-8 on the scaled variable, is off by 1e-5 rad/s)
-        mag = np.maximum(1.0, np.maximum(np.where(np.isfinite(lbg), np.abs(lbg), 0.0),
-                                         np.where(np.isfinite(ubg), np.abs(ubg), 0.0)))
-        return {"objective": float(opti.debug.value(opti.f, vals)), "rows": float(np.max(viol / mag, initial=0.0)),
-                "rows_abs": float(np.max(viol, initial=0.0)), "n_rows": int(g.size)}
+        return opti_point_check(opti)
