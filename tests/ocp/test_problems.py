@@ -186,16 +186,22 @@ def test_cli_solve_writes_results(tmp_path, capsys, solved):
     assert start.read_bytes() == (tmp_path / "cold.npz").read_bytes()  # the user's file is untouched
 
 
+def _warm_re_solve(solved, vehicle, override):  # type: ignore[no-untyped-def]
+    """The water exit re-solved from its cold optimum after one ``--set`` override; must be solved."""
+    _, _, cold = solved("water_exit")
+    params, model = vehicle
+    spec, _ = load_maneuver(PROBLEMS / "water_exit.yaml", [override])
+    built = build_problem(spec, model, params)
+    sol = solve(built.problem, built.method, warm_start=cold, verbose=False, ipopt_options=dict(spec.solver.ipopt))
+    assert sol.status == "solved", sol.message
+    return cold, params, sol
+
+
 def test_warm_re_solve_after_a_small_change(solved, vehicle):
     """Warm start (primal and dual values, its own mesh) after raising the end altitude by 0.1 m:
     at most 10 IPOPT iterations and no refinement (issue 14: 10 + 10 with a refinement, when the
     clipped control overshoot made the first warm solve re-simulate at 1.08e-3)."""
-    _, _, cold = solved("water_exit")
-    params, model = vehicle
-    spec, _ = load_maneuver(PROBLEMS / "water_exit.yaml", ["phases.airborne.end.altitude=1.1"])
-    built = build_problem(spec, model, params)
-    sol = solve(built.problem, built.method, warm_start=cold, verbose=False, ipopt_options=dict(spec.solver.ipopt))
-    assert sol.status == "solved", sol.message
+    cold, params, sol = _warm_re_solve(solved, vehicle, "phases.airborne.end.altitude=1.1")
     assert sol.refinements == 0 and sol.iterations <= 10, sol.history
     assert [p.N for p in sol.phases] == [p.N for p in cold.phases]
     z_end = sol.phases[-1].x_named("z_n")[-1]
@@ -208,12 +214,7 @@ def test_warm_re_solve_after_a_deeper_start(solved, vehicle):
     bounds (rotor-speed and pitch hull rows of the submerged phase and the breach; the end-altitude
     change: 2), and the interior-point warm start takes short steps through each change (tried:
     warm_start_bound_push 1e-4..1e-2, mu_init 1e-9..1e-3, other mu oracles: 13-41)."""
-    _, _, cold = solved("water_exit")
-    params, model = vehicle
-    spec, _ = load_maneuver(PROBLEMS / "water_exit.yaml", ["phases.submerged.start.depth=1.1"])
-    built = build_problem(spec, model, params)
-    sol = solve(built.problem, built.method, warm_start=cold, verbose=False, ipopt_options=dict(spec.solver.ipopt))
-    assert sol.status == "solved", sol.message
+    cold, params, sol = _warm_re_solve(solved, vehicle, "phases.submerged.start.depth=1.1")
     assert sol.refinements == 0 and sol.iterations <= 25, sol.history
     assert sol.phases[0].x_named("z_n")[0] == pytest.approx(params.z_surface + 1.1, abs=1e-9)
 
