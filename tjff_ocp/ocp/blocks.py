@@ -83,10 +83,15 @@ class Assembler:
         lam_g = S.sym("lam_g", self.n_g)
         lam_f = S.sym("lam_f")
         g_parts, f_total = [], S(1, 1)
+        gc_parts, fc_total = [], S(1, 1)
         jr, jc, jv = [], [], []
         hr, hc, hv = [], [], []
         gr_c, gr_v = [], []
-        for grp, start in zip(self.groups, self._row_start):
+        # per block type: the function evaluated and its local derivative functions (derived once
+        # per block type and reused by the next transcription of the same blocks, e.g. on a refined
+        # mesh; compiled C from the on-disk cache where there is one, :mod:`tjff_ocp.ocp.compiled`)
+        evals = _block_functions([grp.fun for grp in self.groups])
+        for grp, start, (fun_eval, derivs) in zip(self.groups, self._row_start, evals):
             fun = grp.fun
             n_inst, nz = grp.z_idx.shape
             ng = fun.size1_out(0)
@@ -96,9 +101,15 @@ class Assembler:
             if ng:
                 g_parts.append(ca.vec(G))
             f_total = f_total + ca.sum2(F)
-            # local derivative functions (derived once per block type, and reused by the next
-            # transcription of the same blocks, e.g. on a refined mesh)
-            (Jf, jrc), (Gf, grc), (Hf, hrc) = _block_derivatives(fun)
+            if fun_eval is not fun:  # compiled: g and f of the derivative functions (the NLP's own g
+                # and f stay SX, which CasADi differentiates for its multiplier of the parameters)
+                Gc, Fc = fun_eval.map(n_inst)(Z, Q)
+            else:
+                Gc, Fc = G, F
+            if ng:
+                gc_parts.append(ca.vec(Gc))
+            fc_total = fc_total + ca.sum2(Fc)
+            (Jf, jrc), (Gf, grc), (Hf, hrc) = derivs
             old_rows = start + np.arange(n_inst)[:, None] * ng  # (n_inst, 1)
             if Jf is not None:
                 r, c = jrc
@@ -122,6 +133,8 @@ class Assembler:
                 hc.append(np.maximum(a, b))
         g = ca.vertcat(*g_parts) if g_parts else S(0, 1)
         g = g[perm.tolist()] if self.n_g else g
+        gc = ca.vertcat(*gc_parts) if gc_parts else S(0, 1)
+        gc = gc[perm.tolist()] if self.n_g else gc
         n_w = self.n_w
         # Jacobian: no duplicate entries (each row belongs to one instance, z unique per instance)
         J = _sparse(np.concatenate(jr) if jr else np.zeros(0, int), np.concatenate(jc) if jc else np.zeros(0, int),
@@ -132,8 +145,8 @@ class Assembler:
                     ca.vertcat(*hv) if hv else S(0, 1), n_w, n_w, S)
         return {
             "g": g, "f": f_total,
-            "grad_f": ca.Function("nlp_grad_f", [w, p], [f_total, ca.densify(grad)], ["x", "p"], ["f", "grad_f_x"]),
-            "jac_g": ca.Function("nlp_jac_g", [w, p], [g, J], ["x", "p"], ["g", "jac_g_x"]),
+            "grad_f": ca.Function("nlp_grad_f", [w, p], [fc_total, ca.densify(grad)], ["x", "p"], ["f", "grad_f_x"]),
+            "jac_g": ca.Function("nlp_jac_g", [w, p], [gc, J], ["x", "p"], ["g", "jac_g_x"]),
             "hess_lag": ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [H], ["x", "p", "lam_f", "lam_g"],
                                     ["triu_hess_gamma_x_x"]),
         }
@@ -143,12 +156,57 @@ _DERIVATIVES: "OrderedDict[str, tuple]" = OrderedDict()
 _DERIVATIVES_SIZE = 64  # block types: two or three problem structures (25 for the water exit), a few MB each
 
 
-def _block_derivatives(fun: ca.Function) -> tuple:
+_COMPILED: "OrderedDict[str, tuple]" = OrderedDict()  # key -> compiled (fun, derivatives), this process
+
+
+def _block_key(fun: ca.Function) -> str:
+    """SHA-1 of a block's serialization: equal for blocks with the same operations."""
+    return hashlib.sha1(fun.serialize().encode()).hexdigest()
+
+
+def _block_functions(funs: list[ca.Function]) -> list[tuple[ca.Function, tuple]]:
+    """Per block: the function to evaluate and its derivatives (as :func:`_block_derivatives`),
+    compiled where the on-disk cache has them (or, with ``TJFF_OCP_COMPILE=1``, after compiling the
+    missing ones), else the SX functions."""
+    from tjff_ocp.ocp import compiled
+
+    use = compiled.mode()
+    keys = [_block_key(f) for f in funs]
+    out: list[tuple[ca.Function, tuple] | None] = [None] * len(funs)
+    missing: dict[str, int] = {}
+    for i, (f, key) in enumerate(zip(funs, keys)):
+        hit = _COMPILED.get(key) if use != "off" else None
+        if hit is None and use != "off":
+            hit = compiled.load_block(key)
+            if hit is not None:
+                _remember(_COMPILED, key, hit)
+        if hit is not None:
+            out[i] = hit
+        else:
+            out[i] = (f, _block_derivatives(f, key))
+            missing.setdefault(key, i)
+    if use == "compile" and missing:
+        built = compiled.compile_blocks([(key, funs[i], out[i][1]) for key, i in missing.items()])
+        for key, hit in built.items():
+            _remember(_COMPILED, key, hit)
+        out = [_COMPILED.get(key, o) if key in built else o for key, o in zip(keys, out)]
+    return out  # type: ignore[return-value]
+
+
+def _remember(memo: "OrderedDict[str, tuple]", key: str, value: tuple) -> None:
+    memo[key] = value
+    memo.move_to_end(key)
+    while len(memo) > _DERIVATIVES_SIZE:
+        memo.popitem(last=False)
+
+
+def _block_derivatives(fun: ca.Function, key: str | None = None) -> tuple:
     """``((Jf, (r, c)), (Gf, (r, c)), (Hf, (r, c)))`` of a block: the nonzeros of the constraint
     Jacobian, the objective gradient and the upper triangle of the Lagrangian's Hessian as SX
     functions with their triplets (``(None, None)`` where empty). Memoized on the block's
-    serialization, so an identical block (the same interval on a refined mesh) is not derived again."""
-    key = hashlib.sha1(fun.serialize().encode()).hexdigest()
+    serialization (``key``, :func:`_block_key`), so an identical block (the same interval on a
+    refined mesh) is not derived again."""
+    key = key or _block_key(fun)
     hit = _DERIVATIVES.get(key)
     if hit is not None:
         _DERIVATIVES.move_to_end(key)
