@@ -92,7 +92,7 @@ def _child(out: str, spec: str) -> None:
     transcription = importlib.import_module("tjff_ocp.ocp.transcription")
 
     rec: dict[str, float] = {"ipopt_cpu": 0.0, "ipopt_wall": 0.0, "build_cpu": 0.0, "verify_cpu": 0.0,
-                             "solve_cpu": 0.0, "outputs_cpu": 0.0, "outputs_wall": 0.0}
+                             "solve_cpu": 0.0, "outputs_cpu": 0.0, "outputs_wall": 0.0, "saddle_cpu": 0.0}
     orig_solver = transcription.Transcription.solver
 
     class Timed:
@@ -127,13 +127,19 @@ def _child(out: str, spec: str) -> None:
                 return f(*a, **k)
             finally:
                 rec[key] += time.process_time() - c
-                if key == "outputs_cpu":
-                    rec["outputs_wall"] += time.perf_counter() - w
+                if key in ("outputs_cpu", "saddle_cpu"):
+                    wk = key.replace("_cpu", "_wall")
+                    rec[wk] = rec.get(wk, 0.0) + time.perf_counter() - w
 
         setattr(mod, name, wrapper)
 
     transcription.Transcription.solver = solver
     timed(solve_mod, "_transcribe", "build_cpu")
+    if hasattr(solve_mod, "coarse_to_fine"):  # the pre-solve's own transcription and saddle check
+        presolve = importlib.import_module("tjff_ocp.ocp.presolve")
+        timed(transcription, "transcribe", "build_cpu")  # (solve's own goes through _transcribe)
+        if hasattr(presolve, "negative_curvature"):
+            timed(presolve, "negative_curvature", "saddle_cpu")
     timed(solve_mod, "resimulate_phase", "verify_cpu")
     timed(solve_mod, "solve", "solve_cpu")
     timed(output, "write_outputs", "outputs_cpu")
@@ -169,10 +175,10 @@ def _child(out: str, spec: str) -> None:
         os._exit(0)
 
 
-def main_job_once(spec: str, checkout: Path = ROOT) -> dict[str, float]:
-    """One main job in a fresh interpreter running ``checkout``'s code; the child's record plus the
-    parent's wall time."""
-    env = dict(os.environ, PYTHONPATH=str(checkout))
+def main_job_once(spec: str, checkout: Path = ROOT, env_extra: dict[str, str] | None = None) -> dict[str, float]:
+    """One main job in a fresh interpreter running ``checkout``'s code (with ``env_extra`` in its
+    environment); the child's record plus the parent's wall time."""
+    env = dict(os.environ, PYTHONPATH=str(checkout), **(env_extra or {}))
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", str(Path(tmp) / "o"),
@@ -184,7 +190,8 @@ def main_job_once(spec: str, checkout: Path = ROOT) -> dict[str, float]:
     rec = json.loads(line[6:])
     rec["process_wall"] = wall
     rec["exit_wall"] = wall - rec["end_elapsed"]
-    rec["other_solve_cpu"] = rec["solve_cpu"] - rec["build_cpu"] - rec["ipopt_cpu"] - rec["verify_cpu"]
+    rec["other_solve_cpu"] = rec["solve_cpu"] - rec["build_cpu"] - rec["ipopt_cpu"] - rec["verify_cpu"] - \
+        rec.get("saddle_cpu", 0.0)
     rec["non_ipopt_cpu"] = rec["main_cpu"] - rec["ipopt_cpu"]
     rec["plot_critical_cpu"] = max(0.0, rec.get("plot_draw_cpu_max", 0.0) - rec.get("plot_overlap_cpu", 0.0))
     rec["quiet_estimate_non_ipopt"] = rec["non_ipopt_cpu"] + rec["plot_critical_cpu"]
@@ -194,6 +201,8 @@ def main_job_once(spec: str, checkout: Path = ROOT) -> dict[str, float]:
 ROWS = [("setup_cpu", "start-up until the solve begins (interpreter, imports, vehicle, model, problem) [CPU s]"),
         ("build_cpu", "symbolic builds + IPOPT instances, all meshes [CPU s]"),
         ("verify_cpu", "re-simulation checks, all meshes [CPU s]"),
+        ("saddle_cpu", "saddle checks of the pre-solve (negative curvature, scipy import included) [CPU s]"),
+        ("saddle_wall", "... the same [wall s]"),
         ("other_solve_cpu", "rest of the solve loop (start point, violations, bound excess, ...) [CPU s]"),
         ("outputs_cpu", "outputs: plot data, summary.json, trajectory.csv, solution.npz, plot wait [CPU s]"),
         ("plot_wait_wall", "... of which waiting for the plot workers [wall s]"),
@@ -218,6 +227,9 @@ def main() -> None:
     ap.add_argument("--spec", default="problems/water_exit.yaml")
     ap.add_argument("--against", metavar="CHECKOUT", help="also time the main job of this checkout (e.g. a git "
                     "worktree of the baseline), interleaved run by run")
+    ap.add_argument("--variant", action="append", default=[], metavar="NAME:K=V,K=V",
+                    help="also time this checkout's main job with these environment variables (e.g. "
+                         "'sx:TJFF_OCP_COMPILE=0'), interleaved run by run; repeatable")
     ap.add_argument("--child", metavar="OUT", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
@@ -241,10 +253,15 @@ def main() -> None:
             print(f"| {name} | {w:.2f} | {c:.2f} |")
     if a.main_job:
         checkouts = {"this checkout": ROOT} | ({"against": Path(a.against).resolve()} if a.against else {})
+        envs: dict[str, dict[str, str]] = {k: {} for k in checkouts}
+        for v in a.variant:
+            name, _, kvs = v.partition(":")
+            checkouts[name] = ROOT
+            envs[name] = dict(kv.split("=", 1) for kv in kvs.split(",") if kv)
         recs: dict[str, list[dict[str, float]]] = {k: [] for k in checkouts}
         for _ in range(a.runs):
             for name, path in checkouts.items():
-                recs[name].append(main_job_once(a.spec, path))
+                recs[name].append(main_job_once(a.spec, path, envs[name]))
         out["main_job"] = {k: v for k, v in recs.items()}
         print(f"\nmain job {a.spec}: medians of {a.runs} fresh processes")
         for name, rs in recs.items():

@@ -87,6 +87,33 @@ class RowInfo:
     kind: list[str] = field(default_factory=list)
 
 
+#: Modules imported on a background thread when IPOPT first iterates: the pre-solve's saddle check
+#: (:func:`tjff_ocp.ocp.presolve.negative_curvature`) and the elastic diagnosis need
+#: ``scipy.sparse.linalg`` right after a solve, and importing it costs 0.3-0.45 s of CPU (most of it
+#: ``scipy._lib.array_api_compat`` loading ``numpy.f2py``). IPOPT runs without the GIL (only the
+#: iteration callback takes it), so the import runs on the second core meanwhile; the first use
+#: waits for it through Python's import lock if it has not finished.
+PREFETCH_MODULES: tuple[str, ...] = ("scipy.sparse.linalg",)
+_PREFETCHED: list[bool] = []
+
+
+def _prefetch_imports() -> None:
+    """Start the background import of :data:`PREFETCH_MODULES` (once per process)."""
+    import importlib
+    import threading
+
+    _PREFETCHED.append(True)
+
+    def run() -> None:
+        for name in PREFETCH_MODULES:
+            try:
+                importlib.import_module(name)
+            except ImportError:  # the user of the module reports it when it needs it
+                pass
+
+    threading.Thread(target=run, name="tjff-prefetch", daemon=True).start()
+
+
 class _IterationRecorder(ca.Callback):
     """IPOPT iteration callback: keeps the least-infeasible iterate (the 'best iterate')."""
 
@@ -141,6 +168,8 @@ class _IterationRecorder(ca.Callback):
 
     def eval(self, arg: list) -> list:
         self.n_calls += 1
+        if not _PREFETCHED:
+            _prefetch_imports()
         if _IterationRecorder.deadline is not None and time.process_time() > _IterationRecorder.deadline:
             _IterationRecorder.deadline_hit = True
             return [1]
