@@ -168,6 +168,8 @@ def compile_blocks(items: list[tuple[str, ca.Function, tuple]]) -> dict[str, tup
     except OSError as exc:
         _note(f"cannot create the compiled-code cache {d} ({exc.strerror}); using the SX virtual machine")
         return {}
+    print(f"tjff-ocp: compiling {len(items)} block function(s) into {d} (TJFF_OCP_COMPILE=1; later runs of "
+          "this problem structure load them)", file=sys.stderr, flush=True)
     procs: list[tuple[str, subprocess.Popen, Path, Path, dict]] = []
     tmpdir = Path(tempfile.mkdtemp(prefix="build-", dir=d))
     out: dict[str, tuple] = {}
