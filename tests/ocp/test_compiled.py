@@ -117,6 +117,15 @@ def test_no_compiler_and_damaged_entries_fall_back_to_sx(cache, monkeypatch, cap
     assert not blocks._COMPILED
     for k in ref:
         assert np.array_equal(ref[k], got[k]), k
+    # a compiler that fails (exit status 1): noted, nothing written to the cache, SX kept
+    cache()
+    monkeypatch.setenv("CC", "false")
+    got = _evaluate(transcribe(problem, Radau(N=5, degree=3), cache=False))
+    err = capsys.readouterr().err
+    assert "the C compiler failed" in err and not blocks._COMPILED
+    assert not list(compiled.cache_dir().glob("*.so")) and not list(compiled.cache_dir().glob("build-*"))
+    for k in ref:
+        assert np.array_equal(ref[k], got[k]), k
     # a damaged library in the cache: noted once, not used
     cache()
     monkeypatch.setenv("TJFF_OCP_COMPILE", "auto")

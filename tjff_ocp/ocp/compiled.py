@@ -35,6 +35,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -170,50 +171,61 @@ def compile_blocks(items: list[tuple[str, ca.Function, tuple]]) -> dict[str, tup
         return {}
     print(f"tjff-ocp: compiling {len(items)} block function(s) into {d} (TJFF_OCP_COMPILE=1; later runs of "
           "this problem structure load them)", file=sys.stderr, flush=True)
-    procs: list[tuple[str, subprocess.Popen, Path, Path, dict]] = []
+    procs: list[tuple[str, subprocess.Popen, Path, dict]] = []
     tmpdir = Path(tempfile.mkdtemp(prefix="build-", dir=d))
     out: dict[str, tuple] = {}
     try:
-        pending = list(items)
+        pending = []
+        for key, fun, derivs in items:  # generate every source first: the largest compile first
+            cname = f"b{key[:16]}.c"
+            cg = ca.CodeGenerator(cname, {"with_header": False})
+            cg.add(_renamed(fun, "blk"))
+            info: dict[str, Any] = {}
+            for name, (F, rc) in zip(_NAMES[1:], derivs):
+                if F is not None:
+                    cg.add(_renamed(F, name))
+                    info[name] = [list(map(int, rc[0])), list(map(int, rc[1]))]
+                else:
+                    info[name] = None
+            cg.generate(str(tmpdir) + os.sep)
+            pending.append((key, tmpdir / cname, info))
+        pending.sort(key=lambda it: -it[1].stat().st_size)
         n_par = max(1, os.cpu_count() or 1)
         while pending or procs:
             while pending and len(procs) < n_par:
-                key, fun, derivs = pending.pop(0)
-                cname = f"b{key[:16]}.c"
-                cg = ca.CodeGenerator(cname, {"with_header": False})
-                cg.add(_renamed(fun, "blk"))
-                info: dict[str, Any] = {}
-                for name, (F, rc) in zip(_NAMES[1:], derivs):
-                    if F is not None:
-                        cg.add(_renamed(F, name))
-                        info[name] = [list(map(int, rc[0])), list(map(int, rc[1]))]
-                    else:
-                        info[name] = None
-                cg.generate(str(tmpdir) + os.sep)
+                key, c_file, info = pending.pop(0)
                 so_tmp = tmpdir / f"{key}.so"
                 try:
-                    p = subprocess.Popen([*_compiler(), "-o", str(so_tmp), str(tmpdir / cname)],
-                                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                    with open(tmpdir / f"{key}.err", "wb") as err_fh:  # a file: a pipe could fill and block
+                        p = subprocess.Popen([*_compiler(), "-o", str(so_tmp), str(c_file)],
+                                             stdout=subprocess.DEVNULL, stderr=err_fh)
                 except OSError as exc:
                     _note(f"no C compiler ({_compiler()[0]}: {exc.strerror}); using the SX virtual machine")
                     return out
-                procs.append((key, p, so_tmp, tmpdir / cname, info))
-            key, p, so_tmp, c_file, info = procs.pop(0)
-            _, err = p.communicate()
-            if p.returncode != 0:
-                _note(f"the C compiler failed on block {key[:12]} ({err.decode(errors='replace').strip()[:120]}); "
-                      "using the SX virtual machine")
+                procs.append((key, p, so_tmp, info))
+            done = [it for it in procs if it[1].poll() is not None]
+            if not done:
+                time.sleep(0.02)
                 continue
-            meta_tmp = tmpdir / f"{key}.json"
-            meta_tmp.write_text(json.dumps(info))
-            os.replace(meta_tmp, d / f"{key}.json")  # metadata first: the library's presence marks the entry
-            os.replace(so_tmp, d / f"{key}.so")
-            hit = load_block(key) if mode() != "off" else None
-            if hit is not None:
-                out[key] = hit
+            for it in done:
+                procs.remove(it)
+                key, p, so_tmp, info = it
+                err = (tmpdir / f"{key}.err").read_bytes()
+                if p.returncode != 0:
+                    _note(f"the C compiler failed on block {key[:12]} "
+                          f"({err.decode(errors='replace').strip()[:120]}); using the SX virtual machine")
+                    continue
+                meta_tmp = tmpdir / f"{key}.json"
+                meta_tmp.write_text(json.dumps(info))
+                os.replace(meta_tmp, d / f"{key}.json")  # metadata first: the library marks the entry
+                os.replace(so_tmp, d / f"{key}.so")
+                hit = load_block(key)
+                if hit is not None:
+                    out[key] = hit
     finally:
         for _, p, *_rest in procs:
             p.kill()
+            p.wait()
         for f in tmpdir.iterdir():
             f.unlink(missing_ok=True)
         tmpdir.rmdir()
