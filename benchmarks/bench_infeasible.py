@@ -109,8 +109,101 @@ def random_cases(seed: int = SEED) -> dict[str, dict[str, Any]]:
     }
 
 
+#: the seed of the wider randomized set (:func:`random_cases_wide`)
+SEED_WIDE = 15
+
+
+def random_cases_wide(seed: int = SEED_WIDE) -> dict[str, dict[str, Any]]:
+    """A wider randomized set (fixed ``seed``): 15 variants of the four shipped maneuvers over the
+    families tilt and tilt-rate limits too tight, durations too short, rotor limits too low, depth
+    and altitude limits contradicting the boundaries, offsets too large for the time.
+
+    Each value is drawn where the maneuver is meant to be impossible; where that is not certain
+    from physics alone (``or_solved``: a variant the vehicle may fly after all, e.g. by pitching
+    the body instead of tilting the units, or by flying the offset in the air), the right verdict
+    is either an elastic diagnosis naming one of ``keys`` or a ``solved`` trajectory (re-simulated
+    within tolerance: a proof that it can be flown); never a failure without a verdict."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+
+    def u(lo: float, hi: float, nd: int = 2) -> float:
+        return float(np.round(rng.uniform(lo, hi), nd))
+
+    rate = u(0.3, 1.2)            # the dive's least tilt rate is near 1.8-1.9 deg/s (BENCHMARKS.md)
+    tilt = u(30.0, 85.0, 1)       # a level underwater hover needs a unit tilted past 90 deg (push down)
+    t_tr = u(0.6, 1.5)            # the transit's 3 m need ~1.95 s
+    t_sd = u(0.15, 0.4)           # surface dive: 0.95 m down from a float
+    w_air = u(300.0, 595.0, 1)    # below the air hover's 599.7 rad/s
+    w_edge = u(600.2, 603.0)      # just above hover: 0.07-1 % thrust margin to climb 0.9 m in 6 s
+    d_max = u(0.4, 0.95)          # the transit starts and ends at 1 m depth
+    a_max = u(0.3, 0.9)           # the water exit ends at 1 m altitude
+    x_dv, t_dv = u(2.0, 3.0), u(1.0, 1.5)   # dive: the offset may be flown in the air (no x target there)
+    y_sd, t_sd2 = u(2.0, 3.0), u(0.8, 1.3)
+    rate_tr = u(0.5, 3.0)         # transit: the body may pitch instead of tilting the units
+    t_we = u(0.15, 0.5)           # water exit: 1 m up to the breach needs ~0.63 s
+    t_air = u(0.25, 0.5)          # water exit: from the breach up 1 m to a hover, at most ~2.5 g of thrust
+    x_tr, t_tr2 = u(4.0, 6.0), u(1.0, 1.5)   # transit: 3 m need ~1.95 s
+    t_dd = u(0.15, 0.35)          # dive: 0.95 m down from the surface
+    return {
+        f"w15_dive_tilt_rate_{rate:g}": {
+            "spec": "dive", "sets": [f"phases.{p}.tilt_rate_max_deg_s={rate:g}" for p in ("airborne", "entry", "submerged")],
+            "kind": "elastic", "keys": ["tilt_rate_max_deg_s"], "phase": None, "side": "at least", "or_solved": True},
+        f"w15_exit_tilt_{tilt:g}": {
+            "spec": "water_exit", "sets": [f"phases.submerged.tilt_max_deg={tilt:g}", f"phases.submerged.tilt_min_deg={-tilt:g}"],
+            "kind": "spec", "key": "phases[0].tilt_max_deg"},
+        f"w15_transit_duration_{t_tr:g}": {
+            "spec": "underwater_transit", "sets": [f"phases.transit.duration={{min: 0.3, max: {t_tr:g}}}"],
+            "kind": "elastic", "keys": ["duration.max"], "phase": "transit", "side": "at least"},
+        f"w15_surface_dive_submerged_{t_sd:g}s": {
+            "spec": "surface_dive", "sets": [f"phases.submerged.duration={{min: 0.1, max: {t_sd:g}}}"],
+            "kind": "elastic", "keys": ["duration.max"], "phase": "submerged", "side": "at least"},
+        f"w15_exit_air_omega_{w_air:g}": {
+            "spec": "water_exit", "sets": [f"phases.airborne.omega_max={w_air:g}"],
+            "kind": "spec", "key": "phases[2].omega_max"},
+        f"w15_exit_air_omega_edge_{w_edge:g}": {
+            "spec": "water_exit", "sets": [f"phases.airborne.omega_max={w_edge:g}"],
+            "kind": "elastic", "keys": ["omega_max", "duration.max"], "phase": "airborne", "side": "at least",
+            "or_solved": True},
+        f"w15_transit_depth_max_{d_max:g}": {
+            "spec": "underwater_transit", "sets": [f"phases.transit.depth.max={d_max:g}"],
+            "kind": "spec", "key": "phases[0].start.depth"},
+        f"w15_exit_altitude_max_{a_max:g}": {
+            "spec": "water_exit", "sets": [f"phases.airborne.altitude={{max: {a_max:g}}}"],
+            "kind": "spec", "key": "phases[2].end.altitude"},
+        f"w15_dive_offset_{x_dv:g}_in_{t_dv:g}s": {
+            "spec": "dive", "sets": [f"phases.submerged.end.x={x_dv:g}",
+                                     f"phases.submerged.duration={{min: 0.5, max: {t_dv:g}}}"],
+            "kind": "elastic", "keys": ["duration.max", "roll_max_deg", "pitch_max_deg"], "phase": None,
+            "or_solved": True},
+        f"w15_surface_dive_offset_{y_sd:g}_in_{t_sd2:g}s": {
+            "spec": "surface_dive", "sets": [f"phases.submerged.end.y={y_sd:g}",
+                                             f"phases.submerged.duration={{min: 0.5, max: {t_sd2:g}}}"],
+            "kind": "elastic", "keys": ["duration.max", "roll_max_deg", "pitch_max_deg"], "phase": None,
+            "or_solved": True},
+        f"w15_transit_tilt_rate_{rate_tr:g}": {
+            "spec": "underwater_transit", "sets": [f"phases.transit.tilt_rate_max_deg_s={rate_tr:g}"],
+            "kind": "elastic", "keys": ["tilt_rate_max_deg_s", "duration.max", "roll_max_deg", "pitch_max_deg"],
+            "phase": "transit", "side": "at least", "or_solved": True},
+        f"w15_exit_submerged_{t_we:g}s": {
+            "spec": "water_exit", "sets": [f"phases.submerged.duration={{min: 0.05, max: {t_we:g}}}"],
+            "kind": "elastic", "keys": ["duration.max"], "phase": "submerged", "side": "at least"},
+        f"w15_exit_airborne_{t_air:g}s": {
+            "spec": "water_exit", "sets": [f"phases.airborne.duration={{min: 0.2, max: {t_air:g}}}"],
+            "kind": "elastic", "keys": ["duration.max"], "phase": None, "side": "at least"},
+        f"w15_transit_offset_{x_tr:g}_in_{t_tr2:g}s": {
+            "spec": "underwater_transit", "sets": [f"phases.transit.end.x={x_tr:g}",
+                                                   f"phases.transit.duration={{min: 0.5, max: {t_tr2:g}}}"],
+            "kind": "elastic", "keys": ["duration.max"], "phase": "transit", "side": "at least"},
+        f"w15_dive_submerged_{t_dd:g}s": {
+            "spec": "dive", "sets": [f"phases.submerged.duration={{min: 0.1, max: {t_dd:g}}}"],
+            "kind": "elastic", "keys": ["duration.max"], "phase": None, "side": "at least"},
+    }
+
+
 RANDOM_CASES = random_cases()
-ALL_CASES = {**CASES, **RANDOM_CASES}
+WIDE_CASES = random_cases_wide()
+ALL_CASES = {**CASES, **RANDOM_CASES, **WIDE_CASES}
 
 
 def _child_cpu() -> float:
@@ -139,6 +232,10 @@ def judge(case: dict[str, Any], r: dict[str, Any]) -> dict[str, Any]:
         ok = r["exit"] == 2 and len(lines) == 1 and f": {case['key']}: " in lines[0]
         return {"right": ok, "verdict": lines[-1] if lines else "", "limits": []}
     s = r["summary"] or {}
+    if case.get("or_solved") and r["exit"] == 0 and s.get("status") == "solved":
+        # feasible after all: right only because it solved (re-simulated within tolerance)
+        return {"right": True, "verdict": f"solved (feasible after all): {s.get('message', '')}", "limits": [],
+                "named": [], "solved": True, "main_iterations": s.get("ipopt_iterations")}
     d = s.get("diagnosis") or {}
     limits = d.get("limits", [])
     keys = case.get("keys") or [case["key"]]
@@ -182,16 +279,19 @@ def check_values(case: dict[str, Any], named: list[dict[str, Any]], tmp: Path, m
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--cases", nargs="+", default=list(ALL_CASES), choices=list(ALL_CASES),
-                    help="default: the fixed corpus and the randomized variants (seed SEED)")
+    ap.add_argument("--cases", nargs="+", default=None, choices=list(ALL_CASES),
+                    help="default: the fixed corpus and the randomized variants (seed SEED); see --wide")
+    ap.add_argument("--wide", action="store_true",
+                    help="run the wider randomized set (seed SEED_WIDE) instead of the default cases")
     ap.add_argument("--check-values", action="store_true",
                     help="re-solve with each named limit just beyond (must solve) and well short of (must not) "
                          "the named value")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
+    names = a.cases or (list(WIDE_CASES) if a.wide else list(CASES) + list(RANDOM_CASES))
     rows = []
     with tempfile.TemporaryDirectory() as td:
-        for name in a.cases:
+        for name in names:
             case = ALL_CASES[name]
             r = run_solve(case["spec"], case["sets"], Path(td) / name)
             v = judge(case, r)

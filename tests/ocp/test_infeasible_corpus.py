@@ -28,10 +28,14 @@ SPEC_CASES = [n for n, c in CASES.items() if c["kind"] == "spec"]
 ELASTIC_CASES = [n for n, c in CASES.items() if c["kind"] == "elastic"]
 RANDOM_SPEC = [n for n, c in _bench.RANDOM_CASES.items() if c["kind"] == "spec"]
 RANDOM_ELASTIC = [n for n, c in _bench.RANDOM_CASES.items() if c["kind"] == "elastic"]
+WIDE_SPEC = [n for n, c in _bench.WIDE_CASES.items() if c["kind"] == "spec"]
+WIDE_ELASTIC = [n for n, c in _bench.WIDE_CASES.items() if c["kind"] == "elastic"]
 #: cases whose named values are also checked by cold solves of the changed file (BENCHMARKS.md,
 #: --check-values). Not the dive with tilt rate 1 deg/s: its value solves at the shipped mesh from
 #: the elastic trajectory only after 1079 iterations (228 s CPU), cold not in 1500 (17 Dec).
 VALUE_CASES = ["transit_duration_0.6", "water_exit_submerged_0.1s", "water_exit_altitude_5_in_0.8s"]
+#: wide (seed 15) cases whose named values are checked the same way (BENCHMARKS.md, --wide --check-values)
+WIDE_VALUE_CASES: list[str] = []
 
 
 def _load(case: dict):
@@ -135,11 +139,56 @@ def test_named_value_is_right_at_the_shipped_mesh(name, tmp_path):
 
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("name", WIDE_ELASTIC)
+def test_wide_variant_gets_the_right_verdict(name, tmp_path):
+    # seed 15: a diagnosis naming an expected limit and direction (exit 1, summary.json written),
+    # or, for a variant the vehicle may fly after all, a solved trajectory
+    case = _bench.WIDE_CASES[name]
+    r = run_solve(case["spec"], case["sets"], tmp_path / "out")
+    assert r["summary"] is not None, r["stderr"][-500:]
+    v = judge(case, r)
+    assert v["right"], v["verdict"]
+    if v.get("solved"):
+        assert r["exit"] == 0 and case.get("or_solved")
+        return
+    assert r["exit"] == 1
+    ver = v["verification"]
+    for x in v["limits"]:  # the verdict claims exactly what its check established
+        assert x["verified"] == ver["solves"]
+    for x in v["named"]:
+        if "at least" in x["text"]:
+            assert x["required"] > x["current"]
+    if name in WIDE_VALUE_CASES:  # just beyond the named value it solves; half-way it does not
+        values = check_values(case, v["named"], tmp_path)
+        assert values["above"]["converged"], values
+        assert not values["below"]["converged"], values
+
+
 def test_random_variants_are_fixed_by_the_seed():
     # the randomized corpus is reproducible (seed 14) and holds both kinds
     assert list(_bench.random_cases()) == list(_bench.RANDOM_CASES)
     assert list(_bench.random_cases(15)) != list(_bench.RANDOM_CASES)
     assert len(RANDOM_SPEC) >= 2 and len(RANDOM_ELASTIC) >= 2
+    # the wider set (seed 15): all four maneuvers, both kinds, every family
+    assert list(_bench.random_cases_wide()) == list(_bench.WIDE_CASES) and len(_bench.WIDE_CASES) == 15
+    assert list(_bench.random_cases_wide(16)) != list(_bench.WIDE_CASES)
+    assert {c["spec"] for c in _bench.WIDE_CASES.values()} == {"dive", "water_exit", "surface_dive",
+                                                                 "underwater_transit"}
+    assert len(WIDE_SPEC) >= 3 and len(WIDE_ELASTIC) >= 6
+    sets = " ".join(s for c in _bench.WIDE_CASES.values() for s in c["sets"])
+    for family in ("tilt_rate_max_deg_s", "tilt_max_deg", "duration", "omega_max", "depth.max", "altitude", "end.x"):
+        assert family in sets, family
+
+
+def test_a_variant_that_solves_counts_only_when_it_solved():
+    # "random infeasible" variants the vehicle may fly after all: right when solved, not when failed
+    case = {"kind": "elastic", "keys": ["duration.max"], "phase": None, "or_solved": True}
+    solved = {"exit": 0, "stderr": "", "summary": {"status": "solved", "message": "solved"}}
+    assert judge(case, solved)["right"]
+    assert not judge(case, {**solved, "summary": {"status": "inaccurate"}})["right"]
+    assert not judge(case, {"exit": 1, "stderr": "", "summary": {"status": "failed"}})["right"]
+    assert not judge({**case, "or_solved": False}, solved)["right"]
 
 
 @pytest.mark.parametrize("name", RANDOM_SPEC)
@@ -159,6 +208,26 @@ def test_random_elastic_variants_pass_the_pre_solve_checks(name):
     from tjff_ocp.ocp.speccheck import check_maneuver, load_lines
 
     path, spec, params = _load(_bench.RANDOM_CASES[name])
+    check_maneuver(spec, params, path, load_lines(path))
+
+
+@pytest.mark.parametrize("name", WIDE_SPEC)
+def test_wide_spec_variants_are_refused_before_solving(name):
+    from tjff_ocp.errors import SpecError
+    from tjff_ocp.ocp.speccheck import check_maneuver, load_lines
+
+    case = _bench.WIDE_CASES[name]
+    path, spec, params = _load(case)
+    with pytest.raises(SpecError) as exc:
+        check_maneuver(spec, params, path, load_lines(path))
+    assert f": {case['key']}: " in str(exc.value) and "\n" not in str(exc.value)
+
+
+@pytest.mark.parametrize("name", WIDE_ELASTIC)
+def test_wide_elastic_variants_pass_the_pre_solve_checks(name):
+    from tjff_ocp.ocp.speccheck import check_maneuver, load_lines
+
+    path, spec, params = _load(_bench.WIDE_CASES[name])
     check_maneuver(spec, params, path, load_lines(path))
 
 
@@ -224,3 +293,26 @@ def test_elastic_input_map_moves_the_bounds_of_the_polynomial_coefficients():
     assert np.allclose(lo, [-1.5, 0.0, -3.5, 1.0, -5.5]) and np.allclose(hi, [3.5, 6.5, 3.0, 4.0, 3.5])
     v = [0.3, 2.0, -1.0, 2.5, -4.0]
     assert np.allclose(_map_inputs(umap, _map_inputs(umap, v, s), s, inverse=True), v)
+
+
+def test_a_check_that_converges_inaccurately_passes_on_to_a_larger_move():
+    # a tolerance no mesh reaches: the first margin converges without re-simulating within it after
+    # its capped refinements, so the larger margin is tried with the file's refinements; the verdict
+    # says feasible (IPOPT converges) but not confirmed to re-simulate within tolerance
+    from tjff_ocp.ocp import Radau
+    from tjff_ocp.ocp.diagnose import elastic_diagnosis
+
+    at = {"method": Radau(N=6), "meshes": None, "refine": True, "max_refinements": 1, "resim_tol": 1e-14}
+    d = elastic_diagnosis(_move(1.5), intervals=5, verify_at=at, verify_margins=(0.02, 0.5),
+                          verify_first_refinements=0)
+    ver = d["verification"]
+    assert not ver["solves"] and ver["converges"] and ver["converges_margin"] == 0.02, ver
+    assert [t["margin"] for t in ver["tried"]] == [0.02, 0.5]
+    assert [t["max_refinements"] for t in ver["tried"]] == [0, 1]
+    assert [len(t["meshes"]) for t in ver["tried"]] == [1, 2]
+    assert all(t["converges"] and t["status"] == "inaccurate" for t in ver["tried"])
+    lim = d["limits"][0]
+    assert not lim["verified"] and lim["feasible_at_file_mesh"]
+    assert lim["required"] == pytest.approx(1.5 + 1.02 * (lim["estimate"] - 1.5))  # the value IPOPT converged with
+    assert "IPOPT converges at the mesh of the file" in d["text"] and "2, 50 % further" in d["text"]
+    assert "NOT confirmed to re-simulate within tolerance" in d["text"]

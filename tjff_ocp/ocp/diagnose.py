@@ -368,7 +368,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                       ipopt_options: dict[str, Any] | None = None, soften_first: bool | str = "auto",
                       verify: bool = True, verify_margin: float = 0.02,
                       verify_margins: tuple[float, ...] | None = None, verify_at: dict[str, Any] | None = None,
-                      verify_budget_s: float | None = None,
+                      verify_budget_s: float | None = None, verify_cpu_deadline: float | None = None,
+                      verify_first_refinements: int | None = None,
                       hard: Callable[[Limit], bool] | None = None, fallback: bool = True) -> dict[str, Any]:
     """Solve the elastic version of ``problem`` and say which limits must move, and by how much.
 
@@ -425,6 +426,14 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         mesh), ``refine``, ``max_refinements``, ``resim_tol`` (status ``solved`` counts).
     verify_budget_s
         CPU seconds of the diagnosis after which no further margin is tried (``None``: no limit).
+    verify_cpu_deadline
+        A deadline on the process' CPU clock (a ``time.process_time()`` value) after which no
+        further margin is tried either: the failed solve before the diagnosis counts, so that a
+        whole run ends within a wall-time target.
+    verify_first_refinements
+        Every margin but the last refines at most this many times at ``verify_at`` (``None``: as
+        ``verify_at`` says); one that converges without reaching the re-simulation tolerance then
+        passes on to the next margin.
     hard
         ``hard(limit) -> bool``: limits that stay hard in the first attempt (e.g. the vehicle's own
         limits, :func:`maneuver_user_limits`).
@@ -451,7 +460,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                   objective_weight=objective_weight, threshold=threshold,
                                   ipopt_options=ipopt_options, soften_first=soften_first, verify=verify,
                                   verify_margin=verify_margin, verify_margins=verify_margins, verify_at=verify_at,
-                                  verify_budget_s=verify_budget_s, hard=hard, fallback=False)
+                                  verify_budget_s=verify_budget_s, verify_cpu_deadline=verify_cpu_deadline,
+                                  verify_first_refinements=verify_first_refinements, hard=hard, fallback=False)
         if first["status"] != "failed":
             return first
         # the limits the user wrote cannot explain it (or the relaxed solve failed): every limit,
@@ -463,7 +473,9 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                    ipopt_options=ipopt_options, soften_first=soften_first, verify=verify,
                                    verify_margin=verify_margin, verify_margins=verify_margins, verify_at=verify_at,
                                    verify_budget_s=None if verify_budget_s is None else
-                                   max(verify_budget_s - (time.process_time() - c0), 0.0), hard=None, fallback=False)
+                                   max(verify_budget_s - (time.process_time() - c0), 0.0),
+                                   verify_cpu_deadline=verify_cpu_deadline,
+                                   verify_first_refinements=verify_first_refinements, hard=None, fallback=False)
         second["stages"] = first["stages"] + second["stages"]
         second["iterations"] += first["iterations"]
         second["time_s"] += first["time_s"]
@@ -527,7 +539,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
             at = {"refine": True, **verify_at, "mesh": "shipped",
                   "coarse": {"method": method, "meshes": meshes, "refine": False}}
         try:
-            out["verification"] = _verify(problem, moved, orig, opts, margins, at, verify_budget_s, c0)
+            out["verification"] = _verify(problem, moved, orig, opts, margins, at, verify_budget_s, c0,
+                                          verify_cpu_deadline, verify_first_refinements)
         except (RuntimeError, ValueError) as exc:  # the verdict stands; say the check could not run
             out["verification"] = {"solves": False, "ipopt_status": f"not run ({type(exc).__name__}: "
                                                                     f"{str(exc).strip()[:80]})",
@@ -598,7 +611,8 @@ def _run(tr, opts: dict[str, Any], nodes) -> tuple[dict[str, Any], dict[str, Any
 
 
 def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str, Any], margins: tuple[float, ...],
-            at: dict[str, Any], budget_s: float | None, c0: float) -> dict[str, Any]:
+            at: dict[str, Any], budget_s: float | None, c0: float, cpu_deadline: float | None = None,
+            first_refinements: int | None = None) -> dict[str, Any]:
     """Re-solve the original problem (hard limits, no slacks) with every named limit moved by its
     slack times ``1 + margin``, from the elastic trajectory, for each margin of ``margins`` in turn
     until one solves (a bracket upwards: the value the verdict states is the least that solved).
@@ -608,7 +622,11 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
     it (``"shipped"`` or ``"coarse"``). On the shipped mesh a margin counts when the solve ends
     ``solved`` (converged, re-simulation within tolerance, after the user's refinements); on the
     coarse mesh when IPOPT converged. ``budget_s``: every IPOPT iteration stops once the diagnosis
-    (started at CPU time ``c0``) has taken that much CPU time. If the shipped mesh confirms no margin,
+    (started at CPU time ``c0``) has taken that much CPU time, or at ``cpu_deadline`` (a
+    ``time.process_time()`` value: the failed solve before the diagnosis counts too). Every margin but
+    the last refines at most ``first_refinements`` times (``None``: as ``at`` says); one that
+    converges without re-simulating within tolerance passes on to the next, larger margin (a value
+    off the edge of feasibility refines more easily). If the shipped mesh confirms no margin,
     the first margin is checked on the coarse mesh ``at["coarse"]`` (``coarse``: that result).
     The problem's bounds are restored."""
     from tjff_ocp.ocp.solve import CONVERGED, solve
@@ -639,22 +657,31 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
     ok_margin: float | None = None
     out_of_time = False
     saved = _IterationRecorder.deadline
-    _IterationRecorder.deadline = None if budget_s is None else c0 + budget_s
+    deadline = None if budget_s is None else c0 + budget_s
+    if cpu_deadline is not None:  # the run's CPU clock (the failed solve before the diagnosis included)
+        deadline = cpu_deadline if deadline is None else min(deadline, cpu_deadline)
+    _IterationRecorder.deadline = deadline
     _IterationRecorder.deadline_hit = False
+    n_ref = int(at.get("max_refinements", 3))
     try:
-        for m in margins:
-            if budget_s is not None and time.process_time() - c0 >= budget_s:
+        for i, m in enumerate(margins):
+            if deadline is not None and time.process_time() >= deadline:
                 out_of_time = True
                 break
-            tried.append(attempt(m, at))
+            # every margin but the last refines at most ``first_refinements`` times: a named value at
+            # the edge of feasibility (bang-bang controls on the moved bound) may need many rounds
+            # to re-simulate within tolerance, a larger move fewer; the last one refines as the file says
+            last = i == len(margins) - 1
+            where = at if last or first_refinements is None else \
+                {**at, "max_refinements": min(n_ref, int(first_refinements))}
+            tried.append(attempt(m, where))
+            tried[-1]["max_refinements"] = int(where.get("max_refinements", 3))
             if _IterationRecorder.deadline_hit and not tried[-1]["solves"]:
                 out_of_time = True
                 tried[-1]["ipopt_status"] += " (time budget)"
                 break
             if tried[-1]["solves"]:
                 ok_margin = m
-                break
-            if tried[-1]["converges"]:  # feasible there; a larger move would not make it more accurate
                 break
     finally:
         _IterationRecorder.deadline = saved
@@ -665,7 +692,7 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
            "converges": bool(conv), "converges_margin": conv[0]["margin"] if conv else None,
            "margin": ok_margin if ok_margin is not None else margins[0], "ipopt_status": last["ipopt_status"],
            "iterations": sum(t["iterations"] for t in tried), "intervals_per_phase": last["intervals_per_phase"],
-           "tried": tried, "out_of_time": out_of_time, "budget_s": budget_s}
+           "tried": tried, "out_of_time": out_of_time, "budget_s": budget_s, "cpu_deadline": cpu_deadline}
     if ok_margin is None and not conv and at.get("coarse") is not None:
         out["coarse"] = attempt(margins[0], {**at["coarse"], "mesh": "coarse"})
     out["time_s"] = sum(t.get("time_s", 0.0) for t in tried) + out.get("coarse", {}).get("time_s", 0.0)
@@ -721,24 +748,29 @@ def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any
         if verification["solves"]:
             m = verification["margin"]
             how = (f"the elastic estimate moved {100 * m:g} % further" if not failed else
-                   f"the elastic estimate moved {100 * max(failed):g} % further did not solve: these are "
-                   f"{100 * m:g} % further")
+                   "; ".join(_attempt_text(t) for t in tried if not t["solves"]) + f": these are {100 * m:g} % further")
             return ("infeasible as written; to make it feasible: " + "; ".join(d["text"] for d in limits) +
                     f" (checked: with these values the maneuver solves {where}, started from the elastic "
                     f"trajectory; {how})")
         if shipped and verification.get("converges"):
             t = next(t for t in tried if t["converges"])
             m0 = t["meshes"][0]
-            best = min((m for m in t["meshes"] if m["ipopt_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")),
-                       key=lambda m: m["resim_error"])
-            stop = "its CPU budget ran out" if "time budget" in t["ipopt_status"] else f"it ended {t['status']}"
+            conv = [t for t in tried if t["converges"]]
+            best_t, best = min(((c, m) for c in conv for m in c["meshes"]
+                                if m["ipopt_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")),
+                               key=lambda cm: cm[1]["resim_error"])
+            last = tried[-1]
+            stop = ("its CPU budget ran out" if "time budget" in last["ipopt_status"] else
+                    f"the refinement stopped ({last['status']})")
+            pcts = ", ".join(f"{100 * c['margin']:g}" for c in conv)
+            moved = f"with the limits moved {pcts} % further,"
             return ("infeasible as written; to make it feasible: " + "; ".join(d["text"] for d in limits) +
                     f" (checked: with these values IPOPT converges at the mesh of the file "
                     f"({'/'.join(str(i) for i in m0['intervals'])} intervals), started from the elastic trajectory; "
-                    f"the re-simulation error was still {best['resim_error']:.1e} (at "
+                    f"{moved} the least re-simulation error was {best['resim_error']:.1e} (at "
                     f"{'/'.join(str(i) for i in best['intervals'])} intervals) when {stop}, above tolerance: "
-                    "the solve may end 'inaccurate' however far the limits move)")
-        why = (f"no check finished within the diagnosis' {verification.get('budget_s'):g} s CPU budget"
+                    "feasible there, NOT confirmed to re-simulate within tolerance; the solve may end 'inaccurate')")
+        why = (f"no check finished within the diagnosis' CPU budget ({verification.get('budget_s') or float('nan'):g} s)"
                if verification.get("out_of_time") else
                f"with the changes up to {100 * max(failed, default=verification['margin']):g} % larger it still "
                f"did not solve ({verification['ipopt_status']})")
@@ -753,6 +785,17 @@ def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any
         return ("the elastic re-solve needs no change of any limit: the failure is numerical or comes from a "
                 "hard rule (dynamics, media, hover, continuity)")
     return "the elastic re-solve did not converge either: no verdict on which limit to move"
+
+
+def _attempt_text(t: dict[str, Any]) -> str:
+    """How one check of :func:`_verify` that did not solve ended, in a few words."""
+    head = f"the elastic estimate moved {100 * t['margin']:g} % further"
+    ok = [m for m in t.get("meshes", []) if m["ipopt_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")]
+    if t.get("converges") and ok:
+        best = min(ok, key=lambda m: m["resim_error"])
+        return (f"{head} converged but re-simulated at {best['resim_error']:.1e} (above tolerance) after "
+                f"{len(t['meshes']) - 1} refinements")
+    return f"{head} did not solve ({t['ipopt_status']})"
 
 
 def _merge(items: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -898,7 +941,8 @@ def maneuver_diagnosis_options(spec, params) -> dict[str, Any]:
     yardsticks from the vehicle (the servo's tilt-rate limit, 1 s for durations) so that a tiny
     limit the user wrote is not itself the measure of how far it must move; the named change is
     checked at the file's own mesh and refinement settings (:data:`VERIFY_MARGINS`,
-    :data:`VERIFY_BUDGET_S`)."""
+    :data:`VERIFY_BUDGET_S`, :data:`VERIFY_RUN_BUDGET_S` from this call on,
+    :data:`VERIFY_FIRST_REFINEMENTS`)."""
     from tjff_ocp.ocp.maneuver import make_method
 
     t = spec.transcription
@@ -907,7 +951,9 @@ def maneuver_diagnosis_options(spec, params) -> dict[str, Any]:
             "kinds": ("input", "state", "duration"), "hard": maneuver_user_limits(spec, params),
             "verify_at": {"method": make_method(spec), "meshes": None, "refine": t.refine,
                           "max_refinements": t.max_refinements, "resim_tol": t.resim_tol},
-            "verify_margins": VERIFY_MARGINS, "verify_budget_s": VERIFY_BUDGET_S}
+            "verify_margins": VERIFY_MARGINS, "verify_budget_s": VERIFY_BUDGET_S,
+            "verify_cpu_deadline": time.process_time() + VERIFY_RUN_BUDGET_S,
+            "verify_first_refinements": VERIFY_FIRST_REFINEMENTS}
 
 
 #: margins of the check at the shipped mesh: each named limit moved by its slack times ``1 + m``,
@@ -916,4 +962,14 @@ VERIFY_MARGINS: tuple[float, ...] = (0.02, 0.15, 0.5, 1.0)
 
 #: CPU seconds of the whole diagnosis after which no further margin is tried (the verdict then
 #: states the values as lower bounds, not confirmed)
-VERIFY_BUDGET_S: float = 15.0
+VERIFY_BUDGET_S: float = 18.0
+
+#: CPU seconds from :func:`maneuver_diagnosis_options` (called just before the solve) after which
+#: no further margin is tried either: the failed solve before the diagnosis counts, so that a run
+#: of ``tjff-ocp solve`` on an impossible maneuver (~3 s of imports and build before, ~1-2 s of
+#: writing after) ends within 30 s on a quiet 2-core machine
+VERIFY_RUN_BUDGET_S: float = 22.0
+
+#: refinements of every margin's check but the last (:func:`_verify`): a value at the edge of
+#: feasibility that converges but refines slowly leaves the rest of the budget to a larger move
+VERIFY_FIRST_REFINEMENTS: int = 2
