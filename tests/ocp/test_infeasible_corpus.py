@@ -295,7 +295,7 @@ def test_elastic_input_map_moves_the_bounds_of_the_polynomial_coefficients():
     assert np.allclose(_map_inputs(umap, _map_inputs(umap, v, s), s, inverse=True), v)
 
 
-def test_a_check_that_converges_inaccurately_passes_on_to_a_larger_move():
+def test_a_check_that_converges_inaccurately_keeps_its_margin_unless_told_to_pass_on():
     # a tolerance no mesh reaches: the first margin converges without re-simulating within it after
     # its capped refinements, so the larger margin is tried with the file's refinements; the verdict
     # says feasible (IPOPT converges) but not confirmed to re-simulate within tolerance
@@ -316,3 +316,10 @@ def test_a_check_that_converges_inaccurately_passes_on_to_a_larger_move():
     assert lim["required"] == pytest.approx(1.5 + 1.02 * (lim["estimate"] - 1.5))  # the value IPOPT converged with
     assert "IPOPT converges at the mesh of the file" in d["text"] and "2, 50 % further" in d["text"]
     assert "NOT confirmed to re-simulate within tolerance" in d["text"]
+    # by default (the maneuver files' setting) a check that converges keeps its margin, refines as
+    # the file says, and the verdict says the file's refinement ended above tolerance
+    d = elastic_diagnosis(_move(1.5), intervals=5, verify_at=at, verify_margins=(0.02, 0.5))
+    ver = d["verification"]
+    assert [t["margin"] for t in ver["tried"]] == [0.02] and not ver["solves"] and ver["converges"], ver
+    assert len(ver["tried"][0]["meshes"]) == 2 and ver["tried"][0]["status"] == "inaccurate"
+    assert "the file's refinement ended (1 refinements" in d["text"] and "NOT confirmed" in d["text"]

@@ -431,9 +431,10 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         further margin is tried either: the failed solve before the diagnosis counts, so that a
         whole run ends within a wall-time target.
     verify_first_refinements
-        Every margin but the last refines at most this many times at ``verify_at`` (``None``: as
-        ``verify_at`` says); one that converges without reaching the re-simulation tolerance then
-        passes on to the next margin.
+        ``None`` (default): a check that converges at ``verify_at`` keeps its margin and refines as
+        ``verify_at`` says. An integer: every margin but the last refines at most this many times,
+        and one that converges without reaching the re-simulation tolerance passes on to the next
+        margin (for a value at the edge of feasibility that refines slowly).
     hard
         ``hard(limit) -> bool``: limits that stay hard in the first attempt (e.g. the vehicle's own
         limits, :func:`maneuver_user_limits`).
@@ -623,10 +624,11 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
     ``solved`` (converged, re-simulation within tolerance, after the user's refinements); on the
     coarse mesh when IPOPT converged. ``budget_s``: every IPOPT iteration stops once the diagnosis
     (started at CPU time ``c0``) has taken that much CPU time, or at ``cpu_deadline`` (a
-    ``time.process_time()`` value: the failed solve before the diagnosis counts too). Every margin but
-    the last refines at most ``first_refinements`` times (``None``: as ``at`` says); one that
-    converges without re-simulating within tolerance passes on to the next, larger margin (a value
-    off the edge of feasibility refines more easily). If the shipped mesh confirms no margin,
+    ``time.process_time()`` value: the failed solve before the diagnosis counts too). A margin that
+    converges at the first mesh ends the bracket (its refinement is the file's) unless
+    ``first_refinements`` is set: then every margin but the last refines at most that many times and
+    one that converges without re-simulating within tolerance passes on to the next, larger margin.
+    If the shipped mesh confirms no margin,
     the first margin is checked on the coarse mesh ``at["coarse"]`` (``coarse``: that result).
     The problem's bounds are restored."""
     from tjff_ocp.ocp.solve import CONVERGED, solve
@@ -683,6 +685,8 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
             if tried[-1]["solves"]:
                 ok_margin = m
                 break
+            if tried[-1]["converges"] and first_refinements is None:
+                break  # feasible there, and its refinement ended as the file's own solve would
     finally:
         _IterationRecorder.deadline = saved
         _IterationRecorder.deadline_hit = False
@@ -761,7 +765,8 @@ def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any
                                key=lambda cm: cm[1]["resim_error"])
             last = tried[-1]
             stop = ("its CPU budget ran out" if "time budget" in last["ipopt_status"] else
-                    f"the refinement stopped ({last['status']})")
+                    f"the file's refinement ended ({len(last['meshes']) - 1} refinements, "
+                    f"{'/'.join(str(i) for i in last['meshes'][-1]['intervals'])} intervals)")
             pcts = ", ".join(f"{100 * c['margin']:g}" for c in conv)
             moved = f"with the limits moved {pcts} % further,"
             return ("infeasible as written; to make it feasible: " + "; ".join(d["text"] for d in limits) +
@@ -941,8 +946,9 @@ def maneuver_diagnosis_options(spec, params) -> dict[str, Any]:
     yardsticks from the vehicle (the servo's tilt-rate limit, 1 s for durations) so that a tiny
     limit the user wrote is not itself the measure of how far it must move; the named change is
     checked at the file's own mesh and refinement settings (:data:`VERIFY_MARGINS`,
-    :data:`VERIFY_BUDGET_S`, :data:`VERIFY_RUN_BUDGET_S` from this call on,
-    :data:`VERIFY_FIRST_REFINEMENTS`)."""
+    :data:`VERIFY_BUDGET_S`, :data:`VERIFY_RUN_BUDGET_S` from this call on). A check that converges
+    at the file's mesh keeps its margin and refines as the file says (no larger move: on the
+    corpus' dive and transit larger moves re-simulated no better, BENCHMARKS.md)."""
     from tjff_ocp.ocp.maneuver import make_method
 
     t = spec.transcription
@@ -952,8 +958,7 @@ def maneuver_diagnosis_options(spec, params) -> dict[str, Any]:
             "verify_at": {"method": make_method(spec), "meshes": None, "refine": t.refine,
                           "max_refinements": t.max_refinements, "resim_tol": t.resim_tol},
             "verify_margins": VERIFY_MARGINS, "verify_budget_s": VERIFY_BUDGET_S,
-            "verify_cpu_deadline": time.process_time() + VERIFY_RUN_BUDGET_S,
-            "verify_first_refinements": VERIFY_FIRST_REFINEMENTS}
+            "verify_cpu_deadline": time.process_time() + VERIFY_RUN_BUDGET_S}
 
 
 #: margins of the check at the shipped mesh: each named limit moved by its slack times ``1 + m``,
@@ -969,7 +974,3 @@ VERIFY_BUDGET_S: float = 18.0
 #: of ``tjff-ocp solve`` on an impossible maneuver (~3 s of imports and build before, ~1-2 s of
 #: writing after) ends within 30 s on a quiet 2-core machine
 VERIFY_RUN_BUDGET_S: float = 22.0
-
-#: refinements of every margin's check but the last (:func:`_verify`): a value at the edge of
-#: feasibility that converges but refines slowly leaves the rest of the budget to a larger move
-VERIFY_FIRST_REFINEMENTS: int = 2
