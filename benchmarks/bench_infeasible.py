@@ -19,6 +19,11 @@ Run (from the repository root)::
 
     python3 benchmarks/bench_infeasible.py --json benchmarks/results/infeasible.json
     python3 benchmarks/bench_infeasible.py --cases dive_tilt_rate_1 --check-values
+    python3 benchmarks/bench_infeasible.py --wide --check-values --json benchmarks/results/infeasible_wide_seed15.json
+
+``--wide`` runs the wider randomized set instead (:func:`random_cases_wide`, seed 15, 15 variants
+of all four maneuvers); a variant marked ``or_solved`` may be feasible after all and is right only
+if it solves.
 """
 from __future__ import annotations
 
