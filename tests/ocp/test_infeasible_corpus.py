@@ -35,7 +35,8 @@ WIDE_ELASTIC = [n for n, c in _bench.WIDE_CASES.items() if c["kind"] == "elastic
 #: the elastic trajectory only after 1079 iterations (228 s CPU), cold not in 1500 (17 Dec).
 VALUE_CASES = ["transit_duration_0.6", "water_exit_submerged_0.1s", "water_exit_altitude_5_in_0.8s"]
 #: wide (seed 15) cases whose named values are checked the same way (BENCHMARKS.md, --wide --check-values)
-WIDE_VALUE_CASES: list[str] = []
+WIDE_VALUE_CASES = [n for n in _bench.WIDE_CASES if n.startswith(("w15_transit_duration", "w15_transit_offset",
+                                                                    "w15_surface_dive_submerged"))]
 
 
 def _load(case: dict):
