@@ -8,7 +8,10 @@ infeasible case ends exit 1 with summary.json, its diagnosis names an expected k
 and its text claims exactly what its check at the file's mesh established (solved for
 ``CONFIRMED_CASES``); for the cases of ``VALUE_CASES`` the named value is also right for cold solves
 of the changed file: with the limit just beyond it the maneuver solves, half-way from its current
-value it does not.
+value it does not. The wider randomized set (seed 15, ``WIDE_CASES``): its file-contradicted cases
+are refused before solving, the others pass the pre-solve checks (fast); slow: each gets the right
+verdict (a diagnosis naming an expected key, or, for a variant that may be feasible after all, a
+solved trajectory), and ``WIDE_VALUE_CASES`` have their named values checked by cold solves.
 """
 from __future__ import annotations
 
