@@ -152,10 +152,12 @@ def random_cases_wide(seed: int = SEED_WIDE) -> dict[str, dict[str, Any]]:
     t_dd = u(0.15, 0.35)          # dive: 0.95 m down from the surface
     return {
         f"w15_dive_tilt_rate_{rate:g}": {
-            "spec": "dive", "sets": [f"phases.{p}.tilt_rate_max_deg_s={rate:g}" for p in ("airborne", "entry", "submerged")],
+            "spec": "dive",
+            "sets": [f"phases.{p}.tilt_rate_max_deg_s={rate:g}" for p in ("airborne", "entry", "submerged")],
             "kind": "elastic", "keys": ["tilt_rate_max_deg_s"], "phase": None, "side": "at least", "or_solved": True},
         f"w15_exit_tilt_{tilt:g}": {
-            "spec": "water_exit", "sets": [f"phases.submerged.tilt_max_deg={tilt:g}", f"phases.submerged.tilt_min_deg={-tilt:g}"],
+            "spec": "water_exit",
+            "sets": [f"phases.submerged.tilt_max_deg={tilt:g}", f"phases.submerged.tilt_min_deg={-tilt:g}"],
             "kind": "spec", "key": "phases[0].tilt_max_deg"},
         f"w15_transit_duration_{t_tr:g}": {
             "spec": "underwater_transit", "sets": [f"phases.transit.duration={{min: 0.3, max: {t_tr:g}}}"],

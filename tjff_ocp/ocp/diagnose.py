@@ -775,7 +775,8 @@ def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any
                     f"{moved} the least re-simulation error was {best['resim_error']:.1e} (at "
                     f"{'/'.join(str(i) for i in best['intervals'])} intervals) when {stop}, above tolerance: "
                     "feasible there, NOT confirmed to re-simulate within tolerance; the solve may end 'inaccurate')")
-        why = (f"no check finished within the diagnosis' CPU budget ({verification.get('budget_s') or float('nan'):g} s)"
+        budget = verification.get("budget_s") or float("nan")
+        why = (f"no check finished within the diagnosis' CPU budget ({budget:g} s)"
                if verification.get("out_of_time") else
                f"with the changes up to {100 * max(failed, default=verification['margin']):g} % larger it still "
                f"did not solve ({verification['ipopt_status']})")
