@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from tjff_ocp.ocp import Radau, clear_cache, solve, transcribe
-from tjff_ocp.ocp.warm import shift_onto_boundaries
+from tjff_ocp.ocp.warm import shift_onto_boundaries, tangent_predictor
 
 
 def _scaled(make, switch: float | None = None):
@@ -50,3 +50,35 @@ def test_a_moved_switch_stretches_both_linked_phases(two_phase):
     assert warm.success and abs(warm.objective - ref.objective) < 1e-6
     assert warm.iterations < ref.iterations
 
+
+
+def test_the_predictor_moves_the_optimum_to_the_moved_switch(two_phase):
+    """The tangential predictor from the optimum with the switch at pos = 1 to the switch at 1.2:
+    the moved and the fixed boundary values hold exactly at the predicted point, and the warm
+    re-solve from it reaches the cold optimum of the moved problem in fewer iterations. (On this
+    minimum-time bang-bang problem the Hessian is nearly zero and the linearization is poor: the
+    predicted point is no closer to the new optimum than the old one; 8 iterations against 7 for
+    the stretch. The water exit's predictor gains are in tests/ocp/test_problems.py.)"""
+    make, T_star, _ = two_phase
+    clear_cache()
+    m = Radau(N=6, degree=3)
+    cold = solve(_scaled(make), m, verbose=False, refine=False)
+    assert set(("lbx", "ubx", "lbg", "ubg")) <= set(cold.nlp)  # saved for the predictor
+    ocp = _scaled(make, 1.2)
+    tr = transcribe(ocp, m)
+    new = tr.bounds()
+    old = tuple(cold.nlp[k] for k in ("lbx", "ubx", "lbg", "ubg"))
+    w, lx, lg = (np.asarray(cold.nlp[k]) for k in ("w", "lam_x", "lam_g"))
+    assert tangent_predictor(tr, w, lx, lg, old, old) is None  # nothing changed: no predictor
+    pr = tangent_predictor(tr, w, lx, lg, old, new)
+    assert pr is not None and 1 <= pr["sweeps"] <= 8
+    ref = solve(_scaled(make, 1.2), m, verbose=False, refine=False)  # cold on the moved switch
+    w_ref = np.asarray(ref.nlp["w"])
+    (_, X1, _), (_, X2, _) = tr.unpack(pr["w"])
+    assert abs(X1[0, -1] - 1.2) < 1e-9 and abs(X1[0, 0]) < 1e-12 and abs(X1[1, 0]) < 1e-12
+    assert abs(X2[0, -1] - 2.0) < 1e-9 and abs(X2[1, -1]) < 1e-9
+    assert np.all(np.isfinite(pr["w"])) and w_ref.shape == pr["w"].shape
+    warm = solve(ocp, m, verbose=False, refine=False, warm_start=cold, warm_predictor=True)
+    assert warm.success and abs(warm.objective - ref.objective) < 1e-6
+    assert warm.history[0]["predictor"]["sweeps"] == pr["sweeps"]
+    assert warm.iterations < ref.iterations

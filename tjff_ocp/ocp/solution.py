@@ -310,7 +310,7 @@ class Solution:
                                 "state_names": list(p.state_names), "input_names": list(p.input_names),
                                 "state_units": list(p.state_units), "input_units": list(p.input_units),
                                 "resim_error": p.resim_error})
-        for key in ("w", "lam_x", "lam_g"):
+        for key in ("w", "lam_x", "lam_g", "lbx", "ubx", "lbg", "ubg"):  # the bounds: a warm start's predictor
             if key in self.nlp:
                 arrays[f"nlp_{key}"] = np.asarray(self.nlp[key])
         meta = {"format": "tjff-ocp-solution/1", "phases": meta_phases, "status": self.status,
@@ -370,7 +370,7 @@ def load_solution(path: str | Path) -> Solution:
             x_scale=data[f"p{k}_x_scale"], u_scale=data[f"p{k}_u_scale"], u_lb=data[f"p{k}_u_lb"],
             u_ub=data[f"p{k}_u_ub"], resim_error=nan if mp["resim_error"] is None else mp["resim_error"],
             interval_errors=ie))
-    nlp = {key: data[f"nlp_{key}"] for key in ("w", "lam_x", "lam_g") if f"nlp_{key}" in data}
+    nlp = {key: data[f"nlp_{key}"] for key in ("w", "lam_x", "lam_g", "lbx", "ubx", "lbg", "ubg") if f"nlp_{key}" in data}
     nlp["layout_key"] = meta.get("layout_key", "")
 
     def num(v: Any) -> float:

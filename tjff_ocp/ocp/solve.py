@@ -24,7 +24,7 @@ from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
 from tjff_ocp.ocp.stagewise import DEFAULT_FATROP, LAYOUTS, StagewiseUnsupported, fatrop_status, transcribe_stagewise
 from tjff_ocp.ocp.transcription import Transcription, transcribe
 from tjff_ocp.ocp.verify import bound_excess, refine_mesh, resimulate_phase
-from tjff_ocp.ocp.warm import shift_onto_boundaries
+from tjff_ocp.ocp.warm import PREDICTOR_OPTIONS, shift_onto_boundaries, tangent_predictor
 
 __all__ = ["solve", "CONVERGED", "WARM_START_OPTIONS", "SOLVERS"]
 
@@ -65,7 +65,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
           refine: bool = True, max_refinements: int = 8, max_intervals: int = 400,
           meshes: list[np.ndarray] | None = None, verbose: bool = True, cache: bool = True,
           progress: Progress | None = None, diagnose: bool | dict[str, Any] = False,
-          stall_iterations: int = 80, presolve: int | None = None) -> Solution:
+          stall_iterations: int = 80, presolve: int | None = None, warm_predictor: bool = False) -> Solution:
     """Solve a multi-phase optimal-control problem.
 
     Parameters
@@ -121,6 +121,14 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         (feasible) trajectory instead of reporting failure.
     stall_iterations
         The early-stop budget above (IPOPT only).
+    warm_predictor
+        With a warm start on the same layout (IPOPT): start from the tangential predictor of
+        :func:`~tjff_ocp.ocp.warm.tangent_predictor` (the previous optimum moved along the
+        linearized KKT conditions to the changed bounds, active set updated) instead of the
+        stretched previous optimum. Fewer IPOPT iterations (water exit, six small changes: median
+        8 against 12), but each of its up to 8 sparse linear solves costs about 3 IPOPT iterations of
+        CPU, so it is off by default (BENCHMARKS.md, warm re-solve). Needs a solution saved with its
+        bounds (this version); otherwise the stretch is used.
     presolve
         Intervals per phase of a coarse pre-solve (IPOPT, a cold start from ``guess`` only): its
         optimum, primal and dual values mapped onto the first mesh, warm-starts the solve there
@@ -156,7 +164,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     total_build = tr.graph_time
     total_solve = 0.0
     total_iter = 0
-    start: dict[str, Any] = _start_point(tr, guess, warm_start)
+    start: dict[str, Any] = _start_point(tr, guess, warm_start, warm_predictor and not fatrop)
     pre: dict[str, Any] | None = None
     if presolve and not fatrop and warm_start is None and isinstance(guess, str) and \
             max(lay.N for lay in tr.layouts) > presolve:
@@ -181,7 +189,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                 for k, v in _REFINE_FATROP.items():  # FATROP: primal warm start only, small barrier
                     opts.setdefault(k, v)
         if start.get("lam_x") is not None:
-            for k, v in WARM_START_OPTIONS.items():
+            for k, v in ({**WARM_START_OPTIONS, **PREDICTOR_OPTIONS} if start.get("predictor") else
+                         WARM_START_OPTIONS).items():
                 opts.setdefault(k, v)
         elif start.get("refined") and not fatrop:
             for k, v in _REFINE_OPTIONS.items():
@@ -219,6 +228,9 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         iters = int(stats.get("iter_count", 0))
         total_solve += dt
         total_iter += iters
+        pred = start.pop("predictor", None)
+        if pred is not None:
+            total_solve += pred["cpu_s"]  # its linear solves are part of this solve's cost
         w = np.array(res["x"]).ravel()
         lam_x, lam_g = np.array(res["lam_x"]).ravel(), np.array(res["lam_g"]).ravel()
         g = np.array(res["g"]).ravel()
@@ -248,6 +260,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                         "iterations": iters,
                         "objective": f_val, "solve_time_s": dt, "verify_time_s": verify_time,
                         "resim_error": resim_err, "resim_error_per_phase": errs})
+        if pred is not None:
+            history[-1]["predictor"] = pred
         stalled = tr.recorder is not None and tr.recorder.stalled
         if stalled:
             ipopt_status = f"{ipopt_status} (stalled: least infeasibility {tr.recorder.best_inf:.1e} after " \
@@ -265,7 +279,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                        iterations=total_iter, build_time=total_build, solve_time=total_solve,
                        resim_error=resim_err, resim_tol=resim_tol, max_violation=max_viol, violations=viol,
                        refinements=n_ref, history=history,
-                       nlp={"w": w, "lam_x": lam_x, "lam_g": lam_g, "layout_key": tr.layout_key()})
+                       nlp={"w": w, "lam_x": lam_x, "lam_g": lam_g, "layout_key": tr.layout_key(),
+                            "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg})
         if status in ("infeasible", "failed") and diagnose and diagnosis is None:
             from tjff_ocp.ocp.diagnose import elastic_diagnosis
 
@@ -353,10 +368,18 @@ def _fatrop_layout(value: Any) -> str:
     return str(value)
 
 
-def _start_point(tr: Transcription, guess: str | Solution | list, warm: Solution | None) -> dict[str, Any]:
+def _start_point(tr: Transcription, guess: str | Solution | list, warm: Solution | None,
+                 predictor: bool = False) -> dict[str, Any]:
     if warm is not None:
         if warm.nlp.get("layout_key") == tr.layout_key() and "lam_g" in warm.nlp and \
                 np.size(warm.nlp["w"]) == tr.n_w:
+            old = tuple(warm.nlp.get(k) for k in ("lbx", "ubx", "lbg", "ubg"))
+            if predictor and isinstance(tr, Transcription) and warm.ipopt_status in CONVERGED and \
+                    all(b is not None for b in old):
+                pr = tangent_predictor(tr, np.asarray(warm.nlp["w"], float), np.asarray(warm.nlp["lam_x"], float),
+                                       np.asarray(warm.nlp["lam_g"], float), old, tr.bounds())
+                if pr is not None:
+                    return {"w": pr.pop("w"), "lam_x": pr.pop("lam_x"), "lam_g": pr.pop("lam_g"), "predictor": pr}
             return {"w": shift_onto_boundaries(tr, warm.nlp["w"]), "lam_x": np.asarray(warm.nlp["lam_x"], float),
                     "lam_g": np.asarray(warm.nlp["lam_g"], float)}
         return {"w": tr.pack(solution_guess(tr, warm))}

@@ -13,7 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["shift_onto_boundaries"]
+__all__ = ["shift_onto_boundaries", "tangent_predictor", "PREDICTOR_OPTIONS"]
+
+#: IPOPT options for a start at the predicted point (over the warm-start options): pushes 1e-5
+#: (not 1e-9) so that the bounds the predictor just made active do not cut the first steps;
+#: measured against 1e-9 / 1e-3 in benchmarks/bench_warm.py (BENCHMARKS.md, warm re-solve)
+PREDICTOR_OPTIONS: dict = {"warm_start_bound_push": 1e-5, "warm_start_slack_bound_push": 1e-5,
+                           "warm_start_bound_frac": 1e-5, "warm_start_slack_bound_frac": 1e-5, "mu_init": 1e-6}
 
 
 def shift_onto_boundaries(tr, w: np.ndarray) -> np.ndarray:
@@ -77,3 +83,145 @@ def _stretch(X: np.ndarray, d0: np.ndarray, df: np.ndarray, tau: np.ndarray) -> 
         else:
             X[i] = X[i] + d0[i] * (1.0 - tau) + df[i] * tau
     return X
+
+
+def tangent_predictor(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
+                      old_bounds: tuple[np.ndarray, ...], new_bounds: tuple[np.ndarray, ...],
+                      sweeps: int = 8, tol_active: float = 1e-7, reg: float = 1e-9) -> dict | None:
+    """The previous optimum moved to the changed bounds by the tangential (first-order) predictor.
+
+    The KKT conditions of the NLP are linearized at the previous primal-dual optimum ``(w, lam_x,
+    lam_g)`` (scaled, CasADi's sign convention: ``grad f + J' lam_g + lam_x = 0``) and solved with
+    the new bounds: the QP ``min grad f' dw + dw' H dw / 2`` subject to the linearized constraints,
+    with the bounds that were active at the previous optimum held at their new values (an equality
+    row, a fixed start state, a bound with a multiplier). The active set then changes the way a
+    primal-dual active-set method changes it, for at most ``sweeps`` linear solves: a bound whose
+    multiplier changed sign is released, a bound the step crossed becomes active (sIPOPT's
+    sensitivity step with its "bound that would be crossed" rule, repeated on the same
+    linearization). Every sweep is one sparse KKT solve (SuperLU, COLAMD ordering) of the NLP's size;
+    the derivatives are evaluated once.
+
+    Parameters
+    ----------
+    tr
+        The engine's transcription (its ``_derivatives``), with the new problem's bounds.
+    w, lam_x, lam_g
+        The previous optimum (scaled), converged.
+    old_bounds, new_bounds
+        ``(lbx, ubx, lbg, ubg)`` (scaled) of the previous and of the changed problem.
+    sweeps
+        Maximum number of linear solves.
+    reg
+        Regularization of the KKT matrix (primal ``+reg``, active rows ``-reg``).
+    tol_active
+        A bound within this (scaled) distance of the previous optimum, with a multiplier of the
+        bound's sign, is active there.
+
+    Returns
+    -------
+    dict or None
+        ``w``, ``lam_x``, ``lam_g`` of the predicted point (``w`` may lie outside the new bounds by
+        the linearization error; clip it), ``sweeps`` (linear solves done), ``changes`` (active-set
+        changes per sweep) and ``cpu_s``; ``None`` when no bound changed or the linear solve failed.
+    """
+    import time
+
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    t0 = time.process_time()
+    lbx0, ubx0, lbg0, ubg0 = (np.asarray(b, dtype=float) for b in old_bounds)
+    lbx, ubx, lbg, ubg = (np.asarray(b, dtype=float) for b in new_bounds)
+    same = [np.array_equal(a, b) for a, b in zip((lbx0, ubx0, lbg0, ubg0), (lbx, ubx, lbg, ubg))]
+    if all(same):
+        return None
+    w, lam_x, lam_g = (np.asarray(v, dtype=float) for v in (w, lam_x, lam_g))
+    n, m = w.size, lam_g.size
+    p = tr.parameters()
+    d = tr._derivatives
+    _, gf = d["grad_f"](w, p)
+    g, Jc = d["jac_g"](w, p)
+    gf, g = np.asarray(gf, dtype=float).ravel(), np.asarray(g, dtype=float).ravel()
+    J = _csc(Jc)
+    Hu = _csc(d["hess_lag"](w, p, 1.0, lam_g))
+    H = (Hu + sp.triu(Hu, 1).T).tocsc()
+    # the KKT pattern once, every diagonal entry present: [[H, J'], [J, 0]]
+    Hc, Jo = H.tocoo(), J.tocoo()
+    idx = np.arange(n + m)
+    tr_r = np.concatenate([Hc.row, Jo.row + n, Jo.col, idx])
+    tr_c = np.concatenate([Hc.col, Jo.col, Jo.row + n, idx])
+    tr_v = np.concatenate([Hc.data, Jo.data, Jo.data, np.zeros(n + m)])
+    Kc = sp.csc_matrix((np.ones(tr_v.size), (tr_r, tr_c)), shape=(n + m, n + m))
+    Kc.sort_indices()
+    Kv = sp.csc_matrix((tr_v, (tr_r, tr_c)), shape=(n + m, n + m))
+    Kv.sort_indices()
+    if Kv.nnz != Kc.nnz or not np.array_equal(Kv.indices, Kc.indices):
+        return None
+    rows, vals0 = Kc.indices, Kv.data
+    cols = np.repeat(np.arange(n + m), np.diff(Kc.indptr))
+    fixed = lbx == ubx
+    eq = lbg == ubg
+    ax = np.zeros(n, dtype=int)  # -1 at the lower bound, +1 at the upper, 0 free
+    ax[(lam_x < 0) & (w - lbx0 < tol_active)] = -1
+    ax[(lam_x > 0) & (ubx0 - w < tol_active)] = 1
+    ag = np.zeros(m, dtype=int)
+    ag[(lam_g < 0) & (g - lbg0 < tol_active)] = -1
+    ag[(lam_g > 0) & (ubg0 - g < tol_active)] = 1
+    ax[fixed], ag[eq] = 0, 0
+    changes: list[int] = []
+    out = None
+    with np.errstate(invalid="ignore"):
+        for _ in range(sweeps):
+            held = fixed | (ax != 0)  # variables held at a bound: eliminated (unit row and column)
+            on = eq | (ag != 0)  # rows held at a bound; the others have lam = 0 (row -lam = 0)
+            dw = np.where(held, np.where(fixed | (ax < 0), lbx, ubx) - w, 0.0)
+            out_row = np.concatenate([held, ~on])
+            vals = np.where(out_row[rows] | out_row[cols], 0.0, vals0)
+            diag = rows == cols
+            primal, dual = diag & (rows < n), diag & (rows >= n)
+            held_r, on_r = held[np.minimum(rows, n - 1)], on[np.maximum(rows - n, 0)]
+            # a small regularization (as IPOPT's delta_w, delta_c) for degenerate active sets
+            # (dependent active rows, a bang arc whose Hessian block is zero)
+            vals[primal & ~held_r] += reg
+            vals[dual & on_r] = -reg
+            vals[primal & held_r] = 1.0
+            vals[dual & ~on_r] = -1.0
+            tgt = np.where(eq | (ag < 0), lbg, ubg)
+            r1 = -gf - H @ dw
+            r2 = np.where(on, tgt - g - J @ dw, 0.0)
+            r1[held] = dw[held]
+            Ks = sp.csc_matrix((vals, Kc.indices, Kc.indptr), shape=Kc.shape)
+            try:
+                sol = spla.splu(Ks, permc_spec="COLAMD").solve(np.concatenate([r1, r2]))
+            except RuntimeError:  # singular
+                return None
+            if not np.all(np.isfinite(sol)):
+                return None
+            dw = np.where(held, dw, sol[:n])
+            lg_new = np.where(on, sol[n:], 0.0)
+            lx_new = np.where(held, -(gf + H @ dw + J.T @ lg_new), 0.0)
+            out = (w + dw, lx_new, lg_new)
+            wl, gl = w + dw, g + J @ dw
+            release_x = ~fixed & (((ax < 0) & (lx_new > 0)) | ((ax > 0) & (lx_new < 0)))
+            release_g = ~eq & (((ag < 0) & (lg_new > 0)) | ((ag > 0) & (lg_new < 0)))
+            tol = 1e-9
+            add_lx, add_ux = (ax == 0) & ~fixed & (wl < lbx - tol), (ax == 0) & ~fixed & (wl > ubx + tol)
+            add_lg, add_ug = (ag == 0) & ~eq & (gl < lbg - tol), (ag == 0) & ~eq & (gl > ubg + tol)
+            ax[release_x], ag[release_g] = 0, 0
+            ax[add_lx], ax[add_ux], ag[add_lg], ag[add_ug] = -1, 1, -1, 1
+            changes.append(int(release_x.sum() + release_g.sum() + add_lx.sum() + add_ux.sum()
+                               + add_lg.sum() + add_ug.sum()))
+            if changes[-1] == 0:
+                break
+    assert out is not None
+    return {"w": out[0], "lam_x": out[1], "lam_g": out[2], "sweeps": len(changes), "changes": changes,
+            "cpu_s": time.process_time() - t0}
+
+
+def _csc(M):
+    """A CasADi sparse matrix as a SciPy CSC matrix."""
+    import scipy.sparse as sp
+
+    spm = M.sparsity()
+    return sp.csc_matrix((np.asarray(M.nonzeros(), dtype=float), np.asarray(spm.row()), np.asarray(spm.colind())),
+                         shape=(spm.size1(), spm.size2()))
