@@ -186,15 +186,29 @@ def test_cli_solve_writes_results(tmp_path, capsys, solved):
     assert start.read_bytes() == (tmp_path / "cold.npz").read_bytes()  # the user's file is untouched
 
 
-def _warm_re_solve(solved, vehicle, override):  # type: ignore[no-untyped-def]
+def _warm_re_solve(solved, vehicle, override, **kw):  # type: ignore[no-untyped-def]
     """The water exit re-solved from its cold optimum after one ``--set`` override; must be solved."""
     _, _, cold = solved("water_exit")
     params, model = vehicle
     spec, _ = load_maneuver(PROBLEMS / "water_exit.yaml", [override])
     built = build_problem(spec, model, params)
-    sol = solve(built.problem, built.method, warm_start=cold, verbose=False, ipopt_options=dict(spec.solver.ipopt))
+    sol = solve(built.problem, built.method, warm_start=cold, verbose=False, ipopt_options=dict(spec.solver.ipopt),
+                **kw)
     assert sol.status == "solved", sol.message
     return cold, params, sol
+
+
+@pytest.fixture(scope="module")
+def warm_solved(solved, vehicle):
+    """``get(override, predictor=False)``: :func:`_warm_re_solve`, each once per module."""
+    cache = {}
+
+    def get(override, predictor=False):
+        if (override, predictor) not in cache:
+            cache[override, predictor] = _warm_re_solve(solved, vehicle, override, warm_predictor=predictor)
+        return cache[override, predictor]
+
+    return get
 
 
 def test_warm_re_solve_after_a_small_change(solved, vehicle):
@@ -208,15 +222,30 @@ def test_warm_re_solve_after_a_small_change(solved, vehicle):
     assert z_end == pytest.approx(params.z_surface - 1.1, abs=1e-6)
 
 
-def test_warm_re_solve_after_a_deeper_start(solved, vehicle):
+def test_warm_re_solve_after_a_deeper_start(warm_solved):
     """Warm start after starting 0.1 m deeper: solved on its own mesh without a refinement. Not yet
     within the issue's 10 iterations (21 measured): the new optimum changes the activity of 36
     bounds (rotor-speed and pitch hull rows of the submerged phase and the breach; the end-altitude
     change: 2), and the interior-point warm start takes short steps through each change (tried:
     warm_start_bound_push 1e-4..1e-2, mu_init 1e-9..1e-3, other mu oracles: 13-41)."""
-    cold, params, sol = _warm_re_solve(solved, vehicle, "phases.submerged.start.depth=1.1")
+    cold, params, sol = warm_solved("phases.submerged.start.depth=1.1")
     assert sol.refinements == 0 and sol.iterations <= 25, sol.history
     assert sol.phases[0].x_named("z_n")[0] == pytest.approx(params.z_surface + 1.1, abs=1e-9)
+
+
+def test_warm_predictor_after_a_deeper_start(warm_solved):
+    """The same re-solve started from the tangential predictor (``warm_predictor=True``): at most
+    10 IPOPT iterations (the stretch: 17), no refinement, the start depth exact, and the same
+    optimum as the stretched warm start's (measured 1e-11 relative). The predictor's linear solves
+    are counted apart: history's ``predictor``."""
+    cold, params, sol = warm_solved("phases.submerged.start.depth=1.1", predictor=True)
+    assert sol.refinements == 0 and sol.iterations <= 10, sol.history
+    pred = sol.history[0]["predictor"]
+    assert 1 <= pred["sweeps"] <= 8
+    assert sol.phases[0].x_named("z_n")[0] == pytest.approx(params.z_surface + 1.1, abs=1e-9)
+    _, _, plain = warm_solved("phases.submerged.start.depth=1.1")
+    assert sol.objective == pytest.approx(plain.objective, rel=1e-6)
+    assert sol.iterations < plain.iterations
 
 
 def test_infeasible_maneuver_reports_and_exits_nonzero(tmp_path, capsys):

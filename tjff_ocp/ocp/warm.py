@@ -98,7 +98,7 @@ def tangent_predictor(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
     primal-dual active-set method changes it, for at most ``sweeps`` linear solves: a bound whose
     multiplier changed sign is released, a bound the step crossed becomes active (sIPOPT's
     sensitivity step with its "bound that would be crossed" rule, repeated on the same
-    linearization). Every sweep is one sparse KKT solve (SuperLU, COLAMD ordering) of the NLP's size;
+    linearization). Every sweep is one sparse KKT solve of the NLP's size (:func:`_kkt_solve`);
     the derivatives are evaluated once.
 
     Parameters
@@ -127,7 +127,6 @@ def tangent_predictor(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
     import time
 
     import scipy.sparse as sp
-    import scipy.sparse.linalg as spla
 
     t0 = time.process_time()
     lbx0, ubx0, lbg0, ubg0 = (np.asarray(b, dtype=float) for b in old_bounds)
@@ -191,9 +190,8 @@ def tangent_predictor(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
             r2 = np.where(on, tgt - g - J @ dw, 0.0)
             r1[held] = dw[held]
             Ks = sp.csc_matrix((vals, Kc.indices, Kc.indptr), shape=Kc.shape)
-            try:
-                sol = spla.splu(Ks, permc_spec="COLAMD").solve(np.concatenate([r1, r2]))
-            except RuntimeError:  # singular
+            sol = _kkt_solve(Ks, np.concatenate([r1, r2]), n)
+            if sol is None:
                 return None
             if not np.all(np.isfinite(sol)):
                 return None
@@ -216,6 +214,39 @@ def tangent_predictor(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
     assert out is not None
     return {"w": out[0], "lam_x": out[1], "lam_g": out[2], "sweeps": len(changes), "changes": changes,
             "cpu_s": time.process_time() - t0}
+
+
+def _kkt_solve(K, rhs: np.ndarray, n: int, reg: float = 1e-7, max_refine: int = 20) -> np.ndarray | None:
+    """``K x = rhs`` for the (symmetric, indefinite) KKT matrix ``K`` (``n`` primal rows first).
+
+    QDLDL (an LDL' factorization without pivoting, AMD ordering) of ``K`` regularized by ``+reg``
+    on the primal and ``-reg`` on the dual diagonal, with iterative refinement on ``K`` itself:
+    on the water exit's KKT (12k rows) 0.05 s against SuperLU's 0.3 s. When QDLDL is not
+    installed, meets a zero pivot, or the refinement does not reach a residual of 1e-10 relative,
+    SuperLU (COLAMD, partial pivoting) solves it; ``None`` if that finds ``K`` singular."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    tol = 1e-10 * max(1.0, float(np.max(np.abs(rhs))))
+    try:
+        import qdldl
+
+        d = np.concatenate([np.full(n, reg), np.full(K.shape[0] - n, -reg)])
+        f = qdldl.Solver(sp.triu(K + sp.diags(d), format="csc"))
+        x = f.solve(rhs)
+        for _ in range(max_refine):
+            r = rhs - K @ x
+            if not np.all(np.isfinite(r)):
+                break
+            if np.max(np.abs(r)) <= tol:
+                return x
+            x = x + f.solve(r)
+    except (ImportError, RuntimeError, ValueError):
+        pass
+    try:
+        return spla.splu(K.tocsc(), permc_spec="COLAMD").solve(rhs)
+    except RuntimeError:  # singular
+        return None
 
 
 def _csc(M):
