@@ -49,6 +49,11 @@ WARM_START_OPTIONS: dict[str, Any] = {
     "mu_strategy": "adaptive",
 }
 
+#: IPOPT iterations allowed from the tangential predictor's point before the warm start falls back
+#: to the stretched previous optimum (from the predictor: 5-17 where it went well, 54-131 where not;
+#: a cap of 15 cut two good ones, BENCHMARKS.md, warm re-solve)
+_PREDICTOR_MAX_ITER = 25
+
 #: IPOPT options for a re-solve on a refined mesh started from the interpolated previous solution.
 _REFINE_OPTIONS: dict[str, Any] = {"mu_init": 1e-4, "bound_push": 1e-6, "bound_frac": 1e-6}
 #: in a refinement round, phases whose re-simulation error exceeds this fraction of the tolerance
@@ -128,7 +133,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         stretched previous optimum. Fewer IPOPT iterations (water exit, six small changes: median
         8 against 12), but each of its up to 8 sparse linear solves costs about 3 IPOPT iterations of
         CPU, so it is off by default (BENCHMARKS.md, warm re-solve). Needs a solution saved with its
-        bounds (this version); otherwise the stretch is used.
+        bounds (this version); otherwise the stretch is used. A predicted start that has not
+        converged after 25 IPOPT iterations is abandoned for the stretch (``history[0]["predictor"]["fallback"]``; iterations counted).
     presolve
         Intervals per phase of a coarse pre-solve (IPOPT, a cold start from ``guess`` only): its
         optimum, primal and dual values mapped onto the first mesh, warm-starts the solve there
@@ -192,6 +198,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             for k, v in ({**WARM_START_OPTIONS, **PREDICTOR_OPTIONS} if start.get("predictor") else
                          WARM_START_OPTIONS).items():
                 opts.setdefault(k, v)
+            if start.get("predictor"):
+                opts["max_iter"] = min(int(opts.get("max_iter", 3000)), _PREDICTOR_MAX_ITER)
         elif start.get("refined") and not fatrop:
             for k, v in _REFINE_OPTIONS.items():
                 opts.setdefault(k, v)
@@ -275,6 +283,13 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             status = "infeasible"
         else:
             status = "failed"
+        if pred is not None and not converged:
+            # the predicted start went astray (not converged within _PREDICTOR_MAX_ITER; the surface
+            # dive, end depth +0.1 m: 131 iterations without this): start again from the stretched
+            # previous optimum (iterations counted)
+            pred["fallback"] = True
+            start = _start_point(tr, guess, warm_start, False)
+            continue
         sol = Solution(phases=phases, status=status, ipopt_status=ipopt_status, objective=f_val,
                        iterations=total_iter, build_time=total_build, solve_time=total_solve,
                        resim_error=resim_err, resim_tol=resim_tol, max_violation=max_viol, violations=viol,

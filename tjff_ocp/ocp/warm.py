@@ -8,6 +8,11 @@ start depth 0.1 m deeper, a scaled infeasibility of 0.41 at iteration 0 that IPO
 steps (16 iterations). :func:`shift_onto_boundaries` spreads the change over the phase instead
 (:func:`_stretch`: the changed state's trajectory stretched between its start and end values), so
 no single interval carries the jump; a linked next phase starts where the shifted end is.
+
+:func:`tangent_predictor` (``solve(..., warm_predictor=True)``) moves the previous primal-dual
+optimum along the linearized KKT conditions instead, with the active set updated for the new
+bounds (BENCHMARKS.md, warm re-solve: fewer IPOPT iterations, about as much CPU in its linear
+solves as the iterations it saves).
 """
 from __future__ import annotations
 
