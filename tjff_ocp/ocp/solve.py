@@ -130,11 +130,13 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         With a warm start on the same layout (IPOPT): start from the tangential predictor of
         :func:`~tjff_ocp.ocp.warm.tangent_predictor` (the previous optimum moved along the
         linearized KKT conditions to the changed bounds, active set updated) instead of the
-        stretched previous optimum. Fewer IPOPT iterations (water exit, six small changes: median
-        8 against 12), but each of its up to 8 sparse linear solves costs about 3 IPOPT iterations of
-        CPU, so it is off by default (BENCHMARKS.md, warm re-solve). Needs a solution saved with its
-        bounds (this version); otherwise the stretch is used. A predicted start that has not
-        converged after 25 IPOPT iterations is abandoned for the stretch (``history[0]["predictor"]["fallback"]``; iterations counted).
+        stretched previous optimum. Fewer IPOPT iterations on the water exit (six small changes:
+        median 8 against 12), but its sparse linear solves (up to 8, 0.2-0.5 s in all) cost about
+        as much CPU as the iterations they save, and on the dive and the surface dive a predicted
+        start can lead IPOPT far away; so it is off by default (BENCHMARKS.md, warm re-solve).
+        Needs a solution saved with its bounds (this version); otherwise the stretch is used. A
+        predicted start that has not converged after 25 IPOPT iterations is abandoned for the
+        stretch (``history[0]["predictor"]["fallback"]``; its iterations are counted).
     presolve
         Intervals per phase of a coarse pre-solve (IPOPT, a cold start from ``guess`` only): its
         optimum, primal and dual values mapped onto the first mesh, warm-starts the solve there
