@@ -19,6 +19,7 @@ solve).
 from __future__ import annotations
 
 import argparse
+import importlib
 import io
 import json
 import os
@@ -46,8 +47,8 @@ def _parse_variant(text: str) -> tuple[str, dict[str, Any], list[str]]:
                 ipopt[k] = _value(v)
         elif kind == "set":
             sets.append(body)
-        elif kind in ("presolve", "escape"):  # IPOPT options of the pre-solve / of its solve after a saddle
-            for kv in filter(None, body.split(",")):  # escape (tjff_ocp.ocp.presolve.PRESOLVE_IPOPT, ESCAPE_IPOPT)
+        elif kind in ("presolve", "escape", "warm", "predict"):  # IPOPT options of the pre-solve / of its solve after a saddle
+            for kv in filter(None, body.split(",")):  # escape, warm (presolve.PRESOLVE_IPOPT, ESCAPE_IPOPT, solve.WARM_START_OPTIONS)
                 k, _, v = kv.partition("=")
                 ipopt.setdefault(f"__{kind}__", {})[k] = _value(v)
         else:
@@ -87,6 +88,8 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
     from tjff_ocp.ocp.spec import load_maneuver
     from tjff_ocp.params import load_vehicle
 
+    solve_mod = importlib.import_module("tjff_ocp.ocp.solve")  # the module (the package exports the function)
+
     spec, vehicle_path = load_maneuver(ROOT / "problems" / f"{problem}.yaml", list(sets))
     params = load_vehicle(vehicle_path)
     model = build_model(params)
@@ -96,9 +99,16 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
     ipopt = dict(ipopt)
     pre_opts = ipopt.pop("__presolve__", None)
     esc_opts = dict(ipopt.pop("__escape__", {}))
+    warm_opts = dict(ipopt.pop("__warm__", {}))
+    predict = ipopt.pop("__predict__", {})  # predict:q=3 (q=none: no prediction) sets presolve.PREDICT_EXPONENT
     step = esc_opts.pop("saddle_step", None)  # escape:saddle_step=0.3 sets presolve.SADDLE_STEP
     opts.update(ipopt)
     saved = dict(presolve_mod.PRESOLVE_IPOPT), dict(presolve_mod.ESCAPE_IPOPT), presolve_mod.SADDLE_STEP
+    saved_warm = dict(solve_mod.WARM_START_OPTIONS)
+    saved_q = presolve_mod.PREDICT_EXPONENT
+    if "q" in predict:
+        presolve_mod.PREDICT_EXPONENT = None if predict["q"] == "none" else float(predict["q"])
+    solve_mod.WARM_START_OPTIONS.update(warm_opts)
     if pre_opts is not None:
         presolve_mod.PRESOLVE_IPOPT.update(pre_opts)
     presolve_mod.ESCAPE_IPOPT.update(esc_opts)
@@ -120,6 +130,9 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
         d_mod.clear()
         d_mod.update(d_saved)
     presolve_mod.SADDLE_STEP = saved[2]
+    solve_mod.WARM_START_OPTIONS.clear()
+    solve_mod.WARM_START_OPTIONS.update(saved_warm)
+    presolve_mod.PREDICT_EXPONENT = saved_q
     regs = [int(m.group(1)) for m in re.finditer(r"inertia corrected in (\d+) of", text)]
     tim = _timing(text)
     return {"status": sol.status, "objective": float(sol.objective), "iterations": int(sol.iterations),
@@ -129,13 +142,23 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
             "resim_per_mesh": [[float(f"{e:.2e}") for e in h["resim_error_per_phase"]] for h in sol.history], "cpu_s": cpu, "wall_s": wall,
             "regularized": regs, "ipopt_cpu_s": tim["overall"], "linsys_cpu_s": tim["linsys"],
             "eval_cpu_s": tim["evals"],
-            "saddle_checks": sol.history[0].get("presolve", {}).get("saddle_checks") if sol.history else None}
+            "saddle_checks": sol.history[0].get("presolve", {}).get("saddle_checks") if sol.history else None,
+            "predicted_mesh": sol.history[0].get("presolve", {}).get("predicted_mesh") if sol.history else None}
 
 
 def _saddles(d: dict[str, Any]) -> list[tuple[float, float, float]]:
     """(coarse objective, least curvature, CPU s) of each saddle check of the pre-solve."""
     return [(round(c["objective"], 6), round(min(c.get("eigenvalues") or [0.0]), 7), round(c["cpu_s"], 2))
             for c in (d.get("saddle_checks") or [])]
+
+
+def _predicted(d: dict[str, Any]) -> list[tuple[float, float, float]] | None:
+    """(coarse, predicted first-mesh, predicted after the refinement) re-simulation error per phase."""
+    p = d.get("predicted_mesh") or {}
+    if not p.get("exponent"):
+        return None
+    return [(float(f"{a:.2e}"), float(f"{b:.2e}"), float(f"{c:.2e}"))
+            for a, b, c in zip(p["coarse_error"], p["predicted_error"], p["predicted_after"])]
 
 
 def main() -> None:
@@ -157,7 +180,7 @@ def main() -> None:
                 print(f"run {r} {p:20s} {name:24s} {d['status']:10s} it {d['iterations']:4d} {d['per_mesh']} "
                       f"reg {d['regularized']} cpu {d['cpu_s']:6.2f} s (ipopt {d['ipopt_cpu_s']:.2f}: linsys "
                       f"{d['linsys_cpu_s']:.2f}, evals {d['eval_cpu_s']:.2f}) wall {d['wall_s']:6.2f} J {d['objective']:.9f} "
-                      f"resim {d['resim_error']:.2e} {d['resim_per_mesh']} saddle {_saddles(d)}", flush=True)
+                      f"resim {d['resim_error']:.2e} {d['resim_per_mesh']} saddle {_saddles(d)} predicted {_predicted(d)}", flush=True)
     print(f"load {os.getloadavg()}")
     summary = {}
     for p, per in rows.items():

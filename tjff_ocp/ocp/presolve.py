@@ -32,7 +32,7 @@ from tjff_ocp.ocp.guess import solution_guess
 from tjff_ocp.ocp.solution import Solution
 from tjff_ocp.ocp.transcription import Transcription
 
-__all__ = ["mapped_start", "refined_start", "coarse_to_fine", "PRESOLVE_IPOPT"]
+__all__ = ["mapped_start", "refined_start", "coarse_to_fine", "presolve_coarse", "predicted_meshes", "PRESOLVE_IPOPT"]
 
 #: IPOPT options of the pre-solve on top of the user's (it is only a warm start: the fine mesh
 #: converges to the user's tolerance). A looser tolerance stops the pre-solve as soon as it sits at
@@ -48,6 +48,16 @@ SADDLE_STEP = 0.1
 #: IPOPT options of the solve after an escape, on top of the pre-solve's (default: none, a cold start
 #: from the stepped point).
 ESCAPE_IPOPT: dict[str, Any] = {}
+
+#: Exponent q of the fine mesh's predicted local error, ``e_coarse (h_fine / h_coarse) ** q``
+#: (:func:`predicted_meshes`), ``None``: no prediction. The shipped maneuvers' coarse and first
+#: fine meshes fell by exponents 1.8-4.3 (BENCHMARKS.md, planner speed): a low value refines more.
+PREDICT_EXPONENT: float | None = 3.0
+#: Exponent of the test whether a phase is refined before its first solve at all (the optimistic
+#: end of the measured range: the file's mesh is kept unless even this predicts it fails)
+PREDICT_DETECT_EXPONENT = 4.0
+#: a phase predicted above this fraction of the tolerance is refined before its first solve
+PREDICT_MARGIN = 0.8
 
 _DENSITY_KINDS = ("path",)  # row kinds whose multipliers scale with the interval length
 
@@ -254,6 +264,22 @@ def coarse_to_fine(tr: Transcription, problem, method, intervals: int, start: di
         least curvature on its active constraints, :func:`negative_curvature`; a negative one was
         stepped off and solved again).
     """
+    tr_c, sol, info = presolve_coarse(problem, method, intervals, start, ipopt_options, cache, progress,
+                                      stall_iterations)
+    return (None if sol is None else mapped_start(tr, tr_c, sol)), info
+
+
+def presolve_coarse(problem, method, intervals: int, start: dict[str, Any], ipopt_options: dict[str, Any],
+                    cache: bool = True, progress=None,
+                    stall_iterations: int = 80) -> tuple[Transcription, Solution | None, dict[str, Any]]:
+    """The coarse solve of :func:`coarse_to_fine` (same parameters, no fine transcription).
+
+    Returns
+    -------
+    (coarse transcription, coarse solution or ``None``, info)
+        The solution (status ``"presolve"``, its ``nlp`` holding the iterate) is ``None`` when the
+        coarse solve did not converge or stalled; ``info`` as for :func:`coarse_to_fine`.
+    """
     import contextlib
 
     from tjff_ocp.ocp.solve import CONVERGED, _phase_solutions  # here: solve imports this module
@@ -308,14 +334,79 @@ def coarse_to_fine(tr: Transcription, problem, method, intervals: int, start: di
                       f"J = {info['objective']:.6g}" +
                       ("" if status in CONVERGED and not tr_c.recorder.stalled else "; the fine mesh starts from the guess"))
     if status not in CONVERGED or stalled:
-        return None, info
+        return tr_c, None, info
     w = np.array(res["x"]).ravel()
     sol = Solution(phases=_phase_solutions(tr_c, w), status="presolve", ipopt_status=status,
                    objective=float(res["f"]), iterations=info["iterations"], build_time=0.0, solve_time=dt,
                    resim_error=float("nan"), resim_tol=float("nan"), max_violation=0.0, violations=[],
                    refinements=0, history=[],
                    nlp={"w": w, "lam_x": np.array(res["lam_x"]).ravel(), "lam_g": np.array(res["lam_g"]).ravel()})
-    return mapped_start(tr, tr_c, sol), info
+    return tr_c, sol, info
+
+
+def predicted_meshes(problem, meshes: list[np.ndarray], coarse: Solution, tol: float, max_intervals: int = 400,
+                     exponent: float | None = None) -> tuple[list[np.ndarray], dict[str, Any]]:
+    """The fine meshes, refined where the coarse solution predicts they would not re-simulate within ``tol``.
+
+    Each coarse phase is re-simulated (:func:`~tjff_ocp.ocp.verify.resimulate_phase`); the local
+    error of a fine interval is predicted from the coarse interval holding its midpoint as
+    ``e_c (h_fine / h_coarse) ** q``, the phase's global error as that times the coarse
+    amplification ``max(1, global / max local)``. A phase predicted above :data:`PREDICT_MARGIN` x
+    ``tol`` with the optimistic exponent :data:`PREDICT_DETECT_EXPONENT` (the given mesh is trusted
+    unless even that predicts a failure) is refined with :func:`~tjff_ocp.ocp.verify.refine_mesh`
+    on the errors predicted with ``q`` = ``exponent`` (default :data:`PREDICT_EXPONENT`), as a
+    refinement round would on the measured ones, until those are within the margin (at most three
+    passes). The fine solve is still verified and refined as
+    before: the prediction only saves the rounds it foresees.
+
+    Returns
+    -------
+    (meshes, info)
+        Per phase the fractions (the given ones where no refinement is predicted) and ``info``: the
+        coarse global errors, the predicted ones before and after, the CPU time of the check.
+    """
+    from tjff_ocp.ocp.verify import refine_mesh, resimulate_phase
+
+    q = PREDICT_EXPONENT if exponent is None else exponent
+    if q is None:
+        return [np.asarray(fr, float) for fr in meshes], {"exponent": None}
+    c0 = time.process_time()
+    out: list[np.ndarray] = []
+    info: dict[str, Any] = {"exponent": q, "coarse_error": [], "predicted_error": [], "predicted_after": []}
+    for ps, ph, fr in zip(coarse.phases, problem.phases, meshes):
+        r = resimulate_phase(ps, ph.f, local=True)
+        e_c = np.asarray(r["interval_errors"], float)
+        g_c = float(r["error"])
+        edges_c = np.concatenate([[0.0], np.cumsum(ps.fractions)])
+        amp = max(1.0, g_c / float(np.max(e_c))) if np.all(np.isfinite(e_c)) and np.max(e_c) > 0 else 1.0
+
+        def predict(f: np.ndarray, q: float = q) -> np.ndarray:
+            mid = np.cumsum(f) - 0.5 * f
+            i = np.clip(np.searchsorted(edges_c, mid, side="right") - 1, 0, e_c.size - 1)
+            return e_c[i] * (f / np.diff(edges_c)[i]) ** q
+
+        fr = np.asarray(fr, float)
+        e_f = predict(fr)
+        g_detect = float(amp * np.max(predict(fr, PREDICT_DETECT_EXPONENT)))
+        info["coarse_error"].append(g_c)
+        info["predicted_error"].append(g_detect)
+        if not np.isfinite(g_c) or not np.all(np.isfinite(e_c)) or g_detect <= PREDICT_MARGIN * tol:
+            out.append(fr)
+            info["predicted_after"].append(g_detect)
+            continue
+        n0 = fr.size
+        for _ in range(3):  # at most three passes and 3 x the given intervals: a prediction, not a round
+            if amp * np.max(e_f) <= PREDICT_MARGIN * tol or fr.size > 3 * n0:
+                break
+            new = refine_mesh(fr, e_f, tol, q - 1.0, max_intervals, global_error=float(amp * np.max(e_f)))
+            if new is None:
+                break
+            fr = new
+            e_f = predict(fr)
+        out.append(fr)
+        info["predicted_after"].append(float(amp * np.max(e_f)))
+    info["cpu_s"] = time.process_time() - c0
+    return out, info
 
 
 def refined_start(tr: Transcription, old: Transcription, sol: Solution, fatrop: bool = False) -> dict[str, Any]:

@@ -17,12 +17,12 @@ import numpy as np
 
 from tjff_ocp.ocp.guess import interpolated_guess, simulated_guess, solution_guess
 from tjff_ocp.ocp.methods import Method, Radau
-from tjff_ocp.ocp.presolve import coarse_to_fine, refined_start
+from tjff_ocp.ocp.presolve import mapped_start, predicted_meshes, presolve_coarse, refined_start
 from tjff_ocp.ocp.problem import OcpProblem
 from tjff_ocp.ocp.progress import Progress
 from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
 from tjff_ocp.ocp.stagewise import DEFAULT_FATROP, LAYOUTS, StagewiseUnsupported, fatrop_status, transcribe_stagewise
-from tjff_ocp.ocp.transcription import Transcription, transcribe
+from tjff_ocp.ocp.transcription import Transcription, _default_meshes, transcribe
 from tjff_ocp.ocp.verify import bound_excess, refine_mesh, resimulate_phase
 from tjff_ocp.ocp.warm import shift_onto_boundaries
 
@@ -149,6 +149,23 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             all(w.name == ph.name and w.method.signature() == method.signature()
                 for w, ph in zip(warm_start.phases, problem.phases)):
         meshes = [np.asarray(w.fractions, dtype=float) for w in warm_start.phases]  # reuse its (refined) mesh
+    pre: dict[str, Any] | None = None
+    coarse = None
+    if presolve and not fatrop and warm_start is None and isinstance(guess, str) and \
+            max(fr.size for fr in _default_meshes(problem, method, meshes)) > presolve:
+        # the coarse solve first: its solution may refine the first mesh before it is built
+        tr_c, sol_c, pre = presolve_coarse(problem, method, int(presolve),
+                                           {"guess": lambda t: _start_point(t, guess, None)["w"]}, user_opts,
+                                           cache, progress, stall_iterations)
+        if sol_c is not None:
+            coarse = (tr_c, sol_c)
+            if refine:
+                meshes0 = _default_meshes(problem, method, meshes)
+                meshes, pre["predicted_mesh"] = predicted_meshes(problem, meshes0, sol_c, resim_tol, max_intervals)
+                if progress is not None and any(a.size != b.size for a, b in zip(meshes, meshes0)):
+                    progress.note(f"pre-solve: re-simulation error {max(pre['predicted_mesh']['coarse_error']):.2e} "
+                                  f"predicts the first mesh above {resim_tol:.1e}; intervals "
+                                  f"{[a.size for a in meshes0]} -> {[a.size for a in meshes]}")
     if progress is not None:
         progress.stage(f"build the NLP ({method}, {len(problem.phases)} phases)")
     tr = _transcribe(problem, method, meshes, cache, fatrop, condensed)
@@ -156,14 +173,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     total_build = tr.graph_time
     total_solve = 0.0
     total_iter = 0
-    start: dict[str, Any] = _start_point(tr, guess, warm_start)
-    pre: dict[str, Any] | None = None
-    if presolve and not fatrop and warm_start is None and isinstance(guess, str) and \
-            max(lay.N for lay in tr.layouts) > presolve:
-        mapped, pre = coarse_to_fine(tr, problem, method, int(presolve),
-                                     {"guess": lambda t: _start_point(t, guess, None)["w"]}, user_opts, cache,
-                                     progress, stall_iterations)
-        start = mapped or start  # a pre-solve that did not converge: the first mesh starts from the guess
+    start: dict[str, Any] = _start_point(tr, guess, warm_start) if coarse is None else mapped_start(tr, *coarse)
+    if pre is not None:  # a pre-solve that did not converge: the first mesh starts from the guess
         if pre["stalled"]:  # no progress towards feasibility on the coarse mesh: a shorter budget here
             stall_iterations = max(10, stall_iterations // 4)
         total_iter, total_solve = pre["iterations"], pre["solve_time_s"]
