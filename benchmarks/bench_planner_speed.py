@@ -102,6 +102,7 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
     warm_opts = dict(ipopt.pop("__warm__", {}))
     predict = ipopt.pop("__predict__", {})  # predict:q=3 (q=none: no prediction) sets presolve.PREDICT_EXPONENT
     step = esc_opts.pop("saddle_step", None)  # escape:saddle_step=0.3 sets presolve.SADDLE_STEP
+    esc_duals = esc_opts.pop("duals", None)  # escape:duals=1 sets presolve.ESCAPE_DUALS
     opts.update(ipopt)
     saved = dict(presolve_mod.PRESOLVE_IPOPT), dict(presolve_mod.ESCAPE_IPOPT), presolve_mod.SADDLE_STEP
     saved_warm = dict(solve_mod.WARM_START_OPTIONS)
@@ -114,6 +115,8 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
     presolve_mod.ESCAPE_IPOPT.update(esc_opts)
     if step is not None:
         presolve_mod.SADDLE_STEP = float(step)
+    if esc_duals is not None:
+        presolve_mod.ESCAPE_DUALS = bool(esc_duals)
     t = spec.transcription
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "solver.log"
@@ -130,6 +133,7 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
         d_mod.clear()
         d_mod.update(d_saved)
     presolve_mod.SADDLE_STEP = saved[2]
+    presolve_mod.ESCAPE_DUALS = False
     solve_mod.WARM_START_OPTIONS.clear()
     solve_mod.WARM_START_OPTIONS.update(saved_warm)
     presolve_mod.PREDICT_EXPONENT = saved_q

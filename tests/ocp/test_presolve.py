@@ -57,6 +57,26 @@ def test_refinement_resolve_is_warm_started_with_duals(min_time_problem):
     assert sol.objective == pytest.approx(2.0, abs=1e-6)
 
 
+def test_first_mesh_sized_from_the_coarse_error_saves_the_refinement_round(lq):
+    """The pre-solve's re-simulation predicts the first mesh's error (h^4 from 3 to 8 intervals:
+    1.0e-5 predicted, 1.1e-5 measured); at resim_tol 1e-6 the first mesh is refined before it is
+    solved (one mesh instead of 8 -> 15), the LQ optimum kept."""
+    from tjff_ocp.ocp import presolve
+
+    ocp = lq.problem()
+    plain = solve(ocp, Radau(8, 3), verbose=False, refine=False, resim_tol=1e-6)
+    pred = solve(ocp, Radau(8, 3), verbose=False, presolve=3, resim_tol=1e-6)
+    info = pred.history[0]["presolve"]["predicted_mesh"]
+    assert info["exponent"] == presolve.PREDICT_EXPONENT
+    assert 0.5 < info["predicted_error"][0] / plain.resim_error < 2.0, (info, plain.resim_error)
+    assert pred.success and len(pred.history) == 1 and pred.history[0]["intervals"][0] > 8
+    assert pred.resim_error <= 1e-6 and info["predicted_after"][0] <= presolve.PREDICT_MARGIN * 1e-6
+    assert pred.objective == pytest.approx(lq.J_star, abs=1e-7)
+    # a first mesh predicted within the tolerance is kept as given
+    loose = solve(ocp, Radau(8, 3), verbose=False, presolve=3, resim_tol=1e-4)
+    assert loose.success and [h["intervals"] for h in loose.history] == [[8]]
+
+
 class _TinyNlp:
     """The interface :func:`negative_curvature` reads (derivatives, bounds, parameters) for
     ``min x0^2 + c x1^2 + x2^2`` s.t. ``x0 + x2 = 1``, x1 in [-5, 5]: at the KKT point (0.5, 0, 0.5)

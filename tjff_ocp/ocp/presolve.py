@@ -48,6 +48,8 @@ SADDLE_STEP = 0.1
 #: IPOPT options of the solve after an escape, on top of the pre-solve's (default: none, a cold start
 #: from the stepped point).
 ESCAPE_IPOPT: dict[str, Any] = {}
+#: pass the saddle's multipliers to the solve after an escape (with warm-start options in ESCAPE_IPOPT)
+ESCAPE_DUALS = False
 
 #: Exponent q of the fine mesh's predicted local error, ``e_coarse (h_fine / h_coarse) ** q``
 #: (:func:`predicted_meshes`), ``None``: no prediction. The shipped maneuvers' coarse and first
@@ -319,9 +321,10 @@ def presolve_coarse(problem, method, intervals: int, start: dict[str, Any], ipop
                           f"on the active constraints); stepping off it along the negative curvature")
         tr_c.recorder.reset(lbg, ubg, lbx, ubx)
         esc = tr_c.solver({**ipopt_options, **PRESOLVE_IPOPT, **ESCAPE_IPOPT}) if ESCAPE_IPOPT else solver
+        duals = {"lam_x0": res["lam_x"], "lam_g0": res["lam_g"]} if ESCAPE_DUALS else {}
         with progress.capture() if progress is not None else contextlib.nullcontext():
             res = esc(x0=np.clip(w + SADDLE_STEP * d, lbx, ubx), p=tr_c.parameters(), lbx=lbx, ubx=ubx,
-                      lbg=lbg, ubg=ubg)
+                      lbg=lbg, ubg=ubg, **duals)
         st = esc.stats()
         status = str(st.get("return_status", "unknown"))
         iterations += int(st.get("iter_count", 0))
