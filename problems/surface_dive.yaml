@@ -44,6 +44,6 @@ transcription:
   method: radau
   degree: 3
   intervals: 15
-  presolve_intervals: 12      # a coarse pre-solve warm-starts the 15 (8 is too coarse here: 148 fine iterations)
+  presolve_intervals: 6       # a coarse pre-solve warm-starts the 15/40: 6 reaches the lower minimum J = 1.2004 (12: 1.4332), CPU 0.56 x (8: 165 fine iterations; BENCHMARKS.md)
 solver:
   ipopt: {max_iter: 1500}

@@ -106,6 +106,32 @@ def test_shipped_problem_solves(name, solved, vehicle):
         assert np.all(np.abs(ps.u[4:8]) <= params.tilt_rate_max * (1 + TOL))
 
 
+# Cold solves as the CLI runs them (issue 14, item 4; BENCHMARKS.md, planner speed, s14-iter):
+# (pre-solve iterations max, first-mesh iterations max, objective). The first mesh is the file's or
+# the one the pre-solve's re-simulation predicts (presolve.predicted_meshes): no refinement round.
+_COLD = {"water_exit": (75, 25, 1.999723549), "dive": (125, 35, 2.179944243),
+         "surface_dive": (140, 30, 1.200448898), "underwater_transit": (65, 28, 2.338336628)}
+
+
+@pytest.mark.parametrize("name", ["water_exit", pytest.param("dive", marks=_SLOW),
+                                  pytest.param("surface_dive", marks=_SLOW),
+                                  pytest.param("underwater_transit", marks=_SLOW)])
+def test_shipped_problem_cold_iterations(name, solved):
+    """The pre-solve and one first mesh, without a refinement round, to the recorded objective; the
+    water exit's pre-solve stops at the mirror-symmetric saddle, finds its negative curvature and
+    leaves it for a minimum (least curvature >= 0 at the second check)."""
+    spec, built, sol = solved(name)
+    pre_max, fine_max, J = _COLD[name]
+    pre = sol.history[0]["presolve"]
+    assert sol.success and len(sol.history) == 1, sol.history
+    assert pre["iterations"] <= pre_max and sol.history[0]["iterations"] <= fine_max, sol.history
+    assert sol.objective == pytest.approx(J, rel=1e-4)
+    if name == "water_exit":
+        checks = pre["saddle_checks"]
+        assert min(checks[0]["eigenvalues"]) < -1e-4 and checks[0]["objective"] > sol.objective + 0.03
+        assert min(checks[-1]["eigenvalues"]) > -1e-5
+
+
 def test_water_exit_crosses_the_surface(solved, vehicle):
     params, model = vehicle
     _, _, sol = solved("water_exit")
