@@ -106,12 +106,14 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
     opts.update(ipopt)
     saved = dict(presolve_mod.PRESOLVE_IPOPT), dict(presolve_mod.ESCAPE_IPOPT), presolve_mod.SADDLE_STEP
     saved_warm = dict(solve_mod.WARM_START_OPTIONS)
-    saved_q = presolve_mod.PREDICT_EXPONENT
+    saved_q, saved_duals = presolve_mod.PREDICT_EXPONENT, presolve_mod.ESCAPE_DUALS
     if "q" in predict:
         presolve_mod.PREDICT_EXPONENT = None if predict["q"] == "none" else float(predict["q"])
     solve_mod.WARM_START_OPTIONS.update(warm_opts)
     if pre_opts is not None:
         presolve_mod.PRESOLVE_IPOPT.update(pre_opts)
+    if esc_opts.pop("cold", None):  # escape:cold=1,duals=0,saddle_step=0.1: the cold escape of before
+        presolve_mod.ESCAPE_IPOPT.clear()
     presolve_mod.ESCAPE_IPOPT.update(esc_opts)
     if step is not None:
         presolve_mod.SADDLE_STEP = float(step)
@@ -133,7 +135,7 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
         d_mod.clear()
         d_mod.update(d_saved)
     presolve_mod.SADDLE_STEP = saved[2]
-    presolve_mod.ESCAPE_DUALS = False
+    presolve_mod.ESCAPE_DUALS = saved_duals
     solve_mod.WARM_START_OPTIONS.clear()
     solve_mod.WARM_START_OPTIONS.update(saved_warm)
     presolve_mod.PREDICT_EXPONENT = saved_q

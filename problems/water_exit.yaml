@@ -54,6 +54,6 @@ transcription:
   method: radau
   degree: 3
   intervals: 30               # submerged and airborne (8.1e-4, 3.8e-4 < 1e-3); the breach sets its own 40: no refinement round
-  presolve_intervals: 12      # solve on 12 per phase first, warm-start the 30 from it: 12 fine iterations instead of 82 (BENCHMARKS.md)
+  presolve_intervals: 10      # solve on 10 per phase first, warm-start the 30/40/30 from it (12: CPU 1.2 x, the same minimum; 8: another; BENCHMARKS.md)
 solver:
   ipopt: {max_iter: 1500}

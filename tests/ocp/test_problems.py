@@ -109,7 +109,7 @@ def test_shipped_problem_solves(name, solved, vehicle):
 # Cold solves as the CLI runs them (issue 14, item 4; BENCHMARKS.md, planner speed, s14-iter):
 # (pre-solve iterations max, first-mesh iterations max, objective). The first mesh is the file's or
 # the one the pre-solve's re-simulation predicts (presolve.predicted_meshes): no refinement round.
-_COLD = {"water_exit": (75, 25, 1.999723549), "dive": (125, 35, 2.179944243),
+_COLD = {"water_exit": (65, 20, 1.999723544), "dive": (125, 35, 2.179944243),
          "surface_dive": (140, 30, 1.200448898), "underwater_transit": (65, 28, 2.338336628)}
 
 

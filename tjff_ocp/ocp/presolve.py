@@ -42,14 +42,19 @@ __all__ = ["mapped_start", "refined_start", "coarse_to_fine", "presolve_coarse",
 PRESOLVE_IPOPT: dict[str, Any] = {"tol": 1e-5}
 
 #: Saddle escapes of the pre-solve: at most this many, each a step of ``SADDLE_STEP`` (largest
-#: change of a scaled variable) along the direction of most negative curvature.
+#: change of a scaled variable) along the direction of most negative curvature. 0.03 with the
+#: saddle's multipliers: the water exit's descent after the escape 56 instead of 61 iterations on
+#: 10/10/10 and 15 instead of 20 on the fine mesh, the same minimum (0.1 cold: the shipped value
+#: before; 0.03 cold: 75 + 18; BENCHMARKS.md, planner speed, round 3).
 MAX_SADDLE_ESCAPES = 2
-SADDLE_STEP = 0.1
-#: IPOPT options of the solve after an escape, on top of the pre-solve's (default: none, a cold start
-#: from the stepped point).
-ESCAPE_IPOPT: dict[str, Any] = {}
-#: pass the saddle's multipliers to the solve after an escape (with warm-start options in ESCAPE_IPOPT)
-ESCAPE_DUALS = False
+SADDLE_STEP = 0.03
+#: IPOPT options of the solve after an escape, on top of the pre-solve's: a primal-dual warm start
+#: from the stepped point (the multipliers stay those of the saddle, ``ESCAPE_DUALS``).
+ESCAPE_IPOPT: dict[str, Any] = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
+                                "warm_start_bound_frac": 1e-9, "warm_start_slack_bound_push": 1e-9,
+                                "warm_start_slack_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9}
+#: pass the saddle's multipliers to the solve after an escape (with the warm-start options above)
+ESCAPE_DUALS = True
 
 #: Exponent q of the fine mesh's predicted local error, ``e_coarse (h_fine / h_coarse) ** q``
 #: (:func:`predicted_meshes`), ``None``: no prediction. The shipped maneuvers' coarse and first
