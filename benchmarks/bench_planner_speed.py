@@ -15,6 +15,12 @@ solve).
     python3 benchmarks/bench_planner_speed.py --problems water_exit --variant base= \
         --variant "amd=ipopt:mumps_pivot_order=0" --variant "mesh=set:transcription.intervals=24" \
         --variant "pretol=presolve:tol=1e-5"
+    python3 benchmarks/bench_planner_speed.py --variant "none=predict:q=none" --variant "pred=" \
+        --variant "cold_escape=escape:cold=1,duals=0,saddle_step=0.1" --variant "wmu=warm:mu_init=1e-8"
+
+``predict:q=Q`` sets the exponent of the first mesh's prediction (``none``: no prediction,
+:data:`tjff_ocp.ocp.presolve.PREDICT_EXPONENT`); ``escape:`` takes IPOPT options and ``saddle_step``,
+``duals`` (0/1) and ``cold=1`` (no warm-start options) for the solve after a saddle escape.
 """
 from __future__ import annotations
 
@@ -47,8 +53,10 @@ def _parse_variant(text: str) -> tuple[str, dict[str, Any], list[str]]:
                 ipopt[k] = _value(v)
         elif kind == "set":
             sets.append(body)
-        elif kind in ("presolve", "escape", "warm", "predict"):  # IPOPT options of the pre-solve / of its solve after a saddle
-            for kv in filter(None, body.split(",")):  # escape, warm (presolve.PRESOLVE_IPOPT, ESCAPE_IPOPT, solve.WARM_START_OPTIONS)
+        elif kind in ("presolve", "escape", "warm", "predict"):
+            # IPOPT options of the pre-solve, of its solve after a saddle escape, of a warm start
+            # (presolve.PRESOLVE_IPOPT, presolve.ESCAPE_IPOPT, solve.WARM_START_OPTIONS); predict:q=...
+            for kv in filter(None, body.split(",")):
                 k, _, v = kv.partition("=")
                 ipopt.setdefault(f"__{kind}__", {})[k] = _value(v)
         else:

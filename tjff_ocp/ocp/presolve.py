@@ -19,7 +19,9 @@ transcription, using what the multipliers approximate in the continuous problem:
 guess, then its optimum mapped onto the fine transcription as a primal-dual warm start (with the
 engine's ``WARM_START_OPTIONS``; the
 coarse iterations are cheap: an iteration costs about linearly in the number of intervals; the
-fine mesh then needs only the last few).
+fine mesh then needs only the last few). :func:`presolve_coarse` is its coarse part alone, and
+:func:`predicted_meshes` sizes the first mesh from the coarse optimum's re-simulation errors before
+that mesh is built (the refinement rounds it foresees are saved).
 """
 from __future__ import annotations
 

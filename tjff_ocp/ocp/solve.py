@@ -124,7 +124,10 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     presolve
         Intervals per phase of a coarse pre-solve (IPOPT, a cold start from ``guess`` only): its
         optimum, primal and dual values mapped onto the first mesh, warm-starts the solve there
-        (:func:`tjff_ocp.ocp.presolve.coarse_to_fine`). ``None``: no pre-solve.
+        (:func:`tjff_ocp.ocp.presolve.coarse_to_fine`). With ``refine``, the coarse optimum's
+        re-simulation first sizes the first mesh: a phase it predicts above the tolerance is refined
+        before its first solve (:func:`tjff_ocp.ocp.presolve.predicted_meshes`; the numbers in
+        ``history[0]["presolve"]["predicted_mesh"]``). ``None``: no pre-solve.
 
     Returns
     -------
@@ -173,8 +176,9 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     total_build = tr.graph_time
     total_solve = 0.0
     total_iter = 0
+    # the pre-solve's optimum mapped onto the first mesh; without one (or if it did not converge), the guess
     start: dict[str, Any] = _start_point(tr, guess, warm_start) if coarse is None else mapped_start(tr, *coarse)
-    if pre is not None:  # a pre-solve that did not converge: the first mesh starts from the guess
+    if pre is not None:
         if pre["stalled"]:  # no progress towards feasibility on the coarse mesh: a shorter budget here
             stall_iterations = max(10, stall_iterations // 4)
         total_iter, total_solve = pre["iterations"], pre["solve_time_s"]
