@@ -648,7 +648,8 @@ def _nodes_per_interval(dt: float, n_total: int) -> int:
 def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0: np.ndarray,
                      segments: Sequence[tuple[int, int]], sigma: np.ndarray, X_init: list[np.ndarray] | None = None,
                      max_iter: int = 60, verbose: bool = False, label: str = "fit",
-                     soft_gaps: np.ndarray | None = None, covariance: bool = True, solver: str = "gn") -> FitResult:
+                     soft_gaps: np.ndarray | None = None, covariance: bool = True, solver: str = "gn",
+                     stop_above: tuple[int, float] | None = None) -> FitResult:
     """Multiple-shooting output-error estimate of ``free`` parameters (and the states).
 
     Parameters
@@ -669,6 +670,10 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
     solver : ``gn`` (default: sparse Gauss-Newton SQP on the multiple-shooting problem, one
         Jacobian per iteration) or ``ipopt`` (CasADi nlpsol with the Gauss-Newton Hessian as
         ``hess_lag``; same solution, about three times slower)
+    stop_above : ``(k, cost)``: stop (status ``Not_Competitive``, not a success) once the fit has run
+        ``k`` iterations and its whitened cost is still above ``cost`` (``gn`` only): a fit that only
+        matters if it comes near another one's cost (the rival of a screened candidate, see
+        ``ident/pipeline.py``) is not run to its iteration limit
 
     Returns
     -------
@@ -775,7 +780,7 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
 
         sol_W, sol_t, status, success, n_it = _gauss_newton_ms(
             (G_eval, G_val), (T_eval, T_val), dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, soft_gaps,
-            max_iter, verbose, label, model.state_names, approx="Gc" in fns and APPROX_JACOBIAN)
+            max_iter, verbose, label, model.state_names, approx="Gc" in fns and APPROX_JACOBIAN, stop_above=stop_above)
         return _finish(dm, data, free, idx, th0, scales, sol_W, sol_t, status, success, n_it, nodes, segments,
                        seg_first, U, Uh, Ymeas, sig, soft_gaps, covariance, fixed, t_start, verbose, label)
     if data.mask is not None:
@@ -1129,13 +1134,14 @@ def _par_child(i: int):
     return out, time.process_time() - c0
 
 
-def parallel_calls(jobs: Sequence[tuple], label: str = "", verbose: bool = False) -> list:
+def parallel_calls(jobs: Sequence[tuple], label: str = "", verbose: bool = False, workers: int | None = None) -> list:
     """``[fn(*args, **kwargs) for fn, args, kwargs in jobs]``, the calls run at once in up to
     :data:`FIT_WORKERS` forked processes (they inherit every built CasADi function and cache; each
     returns its result by pickling). The calls must be independent and free of side effects the
     caller needs (a worker's caches are not sent back). Serial when there is one job, one worker,
     no ``fork`` on this platform, or inside a worker; a pool that cannot start or breaks falls back
-    to serial calls (the same results: the same calls)."""
+    to serial calls (the same results: the same calls). ``workers``: processes at once instead of
+    :data:`FIT_WORKERS` (still serial when that is 1)."""
     import os
 
     jobs = list(jobs)
@@ -1145,10 +1151,11 @@ def parallel_calls(jobs: Sequence[tuple], label: str = "", verbose: bool = False
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
+    n_proc = min(max(2, FIT_WORKERS if workers is None else int(workers)), len(jobs))
     t0, c0 = time.time(), time.process_time()
     _PAR_JOBS[:] = jobs
     try:
-        with ProcessPoolExecutor(max_workers=min(FIT_WORKERS, len(jobs)),
+        with ProcessPoolExecutor(max_workers=n_proc,
                                  mp_context=multiprocessing.get_context("fork")) as ex:
             got = list(ex.map(_par_child, range(len(jobs))))
     except (BrokenProcessPool, OSError) as exc:
@@ -1158,7 +1165,7 @@ def parallel_calls(jobs: Sequence[tuple], label: str = "", verbose: bool = False
     finally:
         _PAR_JOBS.clear()
     if verbose:
-        print(f"{label}: {len(jobs)} independent fits in {min(FIT_WORKERS, len(jobs))} processes: "
+        print(f"{label}: {len(jobs)} independent fits in {n_proc} processes: "
               f"{time.time() - t0:.1f} s wall, CPU per fit " + ", ".join(f"{c:.1f}" for _, c in got)
               + f" s (this process {time.process_time() - c0:.1f} s)", file=sys.stderr)
     return [r for r, _ in got]
@@ -1179,7 +1186,7 @@ APPROX_GAP = np.inf
 
 
 def _gauss_newton_ms(G, Gt, dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, soft_gaps, max_iter, verbose,
-                     label, state_names=None, approx: bool = False):
+                     label, state_names=None, approx: bool = False, stop_above: tuple[int, float] | None = None):
     """Sparse Gauss-Newton SQP for the multiple-shooting least-squares problem.
 
     min 0.5 ||e(W, t)||^2  s.t.  gaps(W, t) = 0  (or gaps/soft_gaps added to e), fixed states and
@@ -1393,6 +1400,12 @@ def _gauss_newton_ms(G, Gt, dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term
             worst = state_names[int(np.argmax(np.max(np.abs(gaps_now), axis=1)))] if state_names and gaps_now.size else ""
             print(f"{label}:   it {it:3d}  cost {2 * f:12.4f}  max gap {gap_max:8.2e} {worst:8s} step {step:8.2e}  "
                   f"alpha {alpha:.3g}{'  (approximate Jacobian)' if mode['approx'] else ''}", file=sys.stderr)
+        if stop_above is not None and it >= stop_above[0] and 2 * f > stop_above[1]:
+            if verbose:
+                print(f"{label}: stopped: cost {2 * f:.1f} after {it} iterations is above {stop_above[1]:.1f}, the "
+                      "level it would have to approach to matter", file=sys.stderr)
+            status = "Not_Competitive"
+            break
         if mode["approx"]:
             if ((sg is not None or gap_max < APPROX_GAP) and abs(df) < APPROX_SWITCH * max(f, 1)) \
                     or it >= max_iter // 2:

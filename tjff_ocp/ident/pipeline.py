@@ -234,7 +234,7 @@ def _model(params: VehicleParams) -> VehicleModel:
 def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]], free_base: Sequence[str],
            p_prev: np.ndarray | None, prev_model: VehicleModel | None, data: Dataset, train, sigma, verbose: bool,
            label: str, nominal_base: bool = False, start: dict[str, float] | None = None, covariance: bool = True,
-           max_iter: int | None = None):
+           max_iter: int | None = None, stop_above: tuple[int, float] | None = None):
     """Build the augmented model and refit all free parameters (base + effects) by output error.
 
     ``effects`` holds (candidate name, parameters freed): a candidate may be restricted to the
@@ -243,6 +243,7 @@ def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]]
     base parameters ``free_base``); with ``nominal_base`` the base parameters start from their
     nominal values instead (see :func:`_refit_two_starts`); ``start`` overrides the start of the
     candidate's parameters (a profiled shape parameter and its magnitude, see :func:`_shape_start`).
+    ``stop_above``: see :func:`tjff_ocp.ident.fit.fit_output_error` (a rival that cannot compete).
     """
     aug = augment_params(params, [e for e, _ in effects])
     model = _model(aug)
@@ -269,7 +270,7 @@ def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]]
     for n, v in (start or {}).items():
         p0[model.param_names.index(n)] = v
     fit = fit_output_error(model, data, free, p0, train, sigma, verbose=verbose, label=label, covariance=covariance,
-                           max_iter=FIT_MAX_ITER if max_iter is None else max_iter)
+                           max_iter=FIT_MAX_ITER if max_iter is None else max_iter, stop_above=stop_above)
     return model, fit
 
 
@@ -325,7 +326,7 @@ def _drifted(free_base: Sequence[str], p_prev: np.ndarray, prev_model: VehicleMo
 def _refit_two_starts(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]],
                       free_base: Sequence[str], p_prev: np.ndarray, prev_model: VehicleModel, data: Dataset, train,
                       sigma, verbose: bool, label: str, log: list[str], second_start: bool = True,
-                      start: dict[str, float] | None = None):
+                      start: dict[str, float] | None = None, stop_above: tuple[int, float] | None = None):
     """:func:`_refit` from the current fit and, if that fit's base parameters have drifted, also
     from their nominal values; the lower training cost is kept.
 
@@ -344,16 +345,37 @@ def _refit_two_starts(params: VehicleParams, effects: Sequence[tuple[str, tuple[
     every candidate but the best-ranked of a round), the second start is not run (it costs one more
     fit).
     """
-    drift = _drifted(free_base, p_prev, prev_model) if second_start else {}
+    jobs, drift = _start_jobs(params, effects, free_base, p_prev, prev_model, data, train, sigma, verbose, label,
+                              second_start, start, stop_above)
     if not drift:
-        return _refit(params, effects, free_base, p_prev, prev_model, data, train, sigma, verbose, label, start=start)
+        return _refit(params, effects, free_base, p_prev, prev_model, data, train, sigma, verbose, label, start=start,
+                      stop_above=stop_above)
     # the two starts are independent fits: at once, in two processes (the model built here, once)
     model = _model(augment_params(params, [e for e, _ in effects]))
+    return _best_start(model, parallel_calls(jobs, label, verbose), drift, label, log, verbose)
+
+
+def _start_jobs(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]], free_base: Sequence[str],
+                p_prev: np.ndarray, prev_model: VehicleModel, data: Dataset, train, sigma, verbose: bool, label: str,
+                second_start: bool = True, start: dict[str, float] | None = None,
+                stop_above: tuple[int, float] | None = None) -> tuple[list[tuple], dict[str, float]]:
+    """The fits of :func:`_refit_two_starts` as jobs of :func:`tjff_ocp.ident.fit.parallel_calls` (the warm
+    start, and the nominal start if the base parameters drifted) and that drift."""
+    drift = _drifted(free_base, p_prev, prev_model) if second_start else {}
     args = (params, effects, free_base, p_prev, prev_model, data, train, sigma, verbose)
-    f_w, f_n = parallel_calls([(_refit_fit, args + (label,), {"start": start}),
-                               (_refit_fit, args + (label + "[nominal start]",), {"nominal_base": True, "start": start})],
-                              label, verbose)
-    warm, nominal = (model, f_w), (model, f_n)
+    jobs = [(_refit_fit, args + (label,), {"start": start, "stop_above": stop_above})]
+    if drift:
+        jobs.append((_refit_fit, args + (label + "[nominal start]",), {"nominal_base": True, "start": start,
+                                                                        "stop_above": stop_above}))
+    return jobs, drift
+
+
+def _best_start(model: VehicleModel, fits: Sequence[FitResult], drift: dict[str, float], label: str, log: list[str],
+                verbose: bool) -> tuple[VehicleModel, FitResult]:
+    """:func:`_refit_two_starts`'s choice among the fits of its starts (:func:`_start_jobs`)."""
+    if not drift:
+        return model, fits[0]
+    warm, nominal = (model, fits[0]), (model, fits[1])
     f_w, f_n = warm[1], nominal[1]
     _log(log, f"trace:   {label}: base parameters drifted from nominal ("
               + ", ".join(f"{n} x {r:.3g}" for n, r in drift.items())
@@ -363,6 +385,24 @@ def _refit_two_starts(params: VehicleParams, effects: Sequence[tuple[str, tuple[
     if not ok:
         return warm
     return min(ok, key=lambda t: t[1].cost)
+
+
+def _prefit_round(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]], to_refit: Sequence[CandidateScore],
+                  free_base: Sequence[str], fit: FitResult, model: VehicleModel, data: Dataset, train, sigma,
+                  verbose: bool, stop_above: tuple[int, float] | None) -> dict[str, tuple]:
+    """All the fits of a round's refits (:func:`_refit_two_starts` of every candidate of ``to_refit``, none with a
+    shape) at once, in forked processes: ``{name: (model, fits, drift)}`` for :func:`_best_start`. The same fits
+    as the loop's one-after-the-other calls (the second start for the best-ranked candidate only)."""
+    jobs, parts = [], []
+    for rank_i, s in enumerate(to_refit):
+        own = candidate(s.name).params if candidate(s.name).structural else s.params
+        eff = list(effects) + [(s.name, own + tuple(s.shape))]
+        j, drift = _start_jobs(params, eff, free_base, fit.p, model, data, train, sigma, verbose, f"fit[+{s.name}]",
+                               rank_i == 0, _shape_start(s, model, fit.p), stop_above)
+        parts.append((s.name, _model(augment_params(params, [e for e, _ in eff])), len(jobs), len(j), drift))
+        jobs += j
+    fits = parallel_calls(jobs, "fit[round]", verbose, workers=len(jobs))
+    return {name: (m, fits[a:a + n], drift) for name, m, a, n, drift in parts}
 
 
 #: Iteration cap of the base fit and of every refit: a fit that needs more is a model that does not fit
@@ -502,27 +542,41 @@ def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free
     Returns ``[(names, model, fit)]``: the converged fit of the best screened set (empty if none
     converged). The loop judges it like any other refit (held-out error on every fold, plausibility).
     """
+    from tjff_ocp.ident import fit as fitmod
+
     tries = []
-    for names in combos:
+    combos, stop, n_par = list(combos), False, max(1, fitmod.FIT_WORKERS)
+    # the screens are independent fits: a batch of FIT_WORKERS at once, in forked processes (the models built
+    # here, once); the batch's results are taken in order, so a screen that ends the screening discards the
+    # rest exactly as if they had not been run
+    for b0 in range(0, len(combos), n_par):
         if deadline_passed(state):
             state["budget_hit"] = True
             break
-        label = " + ".join(names)
-        _log(log, f"identify: [2/3] round 1: base fit implausible, screening {label} jointly with the base "
-                  "parameters from nominal", verbose)
-        m, f = _refit(params, [(n, candidate(n).params) for n in names], free_base, model0.p_nominal, model0, data,
-                      train, sigma, False, f"fit[screen {label}]", nominal_base=True, covariance=False,
-                      max_iter=SCREEN_MAX_ITER)
-        bad = _base_checks(f, m, free_base) + _screen_inconsistent(names, m, f)
-        ok = np.isfinite(f.cost) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
-        _log(log, f"trace:   screen {label}: training cost {f.cost:.1f} ({f.status})"
-                  + (f"; {'; '.join(bad)}" if bad else ""), verbose)
-        if ok:
-            tries.append((0 if not bad else 1, f.cost, names, m, f))
-        if ok and f.success and not bad and f.cost <= SCREEN_ENOUGH * f.n_res:
-            _log(log, f"trace:   screen {label}: converged at the noise floor with physical base parameters; the "
-                      "remaining screens are skipped", verbose)
-            tries = tries[-1:]
+        batch = combos[b0:b0 + n_par]
+        for names in batch:
+            _log(log, f"identify: [2/3] round 1: base fit implausible, screening {' + '.join(names)} jointly with the "
+                      "base parameters from nominal", verbose)
+        models = [_model(augment_params(params, list(names))) for names in batch]
+        got = parallel_calls([(_refit_fit, (params, [(n, candidate(n).params) for n in names], free_base,
+                                            model0.p_nominal, model0, data, train, sigma, False,
+                                            f"fit[screen {' + '.join(names)}]"),
+                               {"nominal_base": True, "covariance": False, "max_iter": SCREEN_MAX_ITER})
+                              for names in batch], "fit[screen]", verbose)
+        for names, m, f in zip(batch, models, got):
+            label = " + ".join(names)
+            bad = _base_checks(f, m, free_base) + _screen_inconsistent(names, m, f)
+            ok = np.isfinite(f.cost) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
+            _log(log, f"trace:   screen {label}: training cost {f.cost:.1f} ({f.status})"
+                      + (f"; {'; '.join(bad)}" if bad else ""), verbose)
+            if ok:
+                tries.append((0 if not bad else 1, f.cost, names, m, f))
+            if ok and f.success and not bad and f.cost <= SCREEN_ENOUGH * f.n_res:
+                _log(log, f"trace:   screen {label}: converged at the noise floor with physical base parameters; the "
+                          "remaining screens are skipped", verbose)
+                tries, stop = tries[-1:], True
+                break
+        if stop:
             break
     if not tries:
         return []
@@ -584,6 +638,11 @@ def _member_matters(name: str, model: VehicleModel, fit: FitResult) -> bool:
 #: A screening fit that converges with a whitened training cost per residual at most this (and physical base
 #: parameters) ends the screening: the others cannot do better than the noise floor.
 SCREEN_ENOUGH = 1.6
+#: The best-ranked rival of a screened candidate that reached the held-out noise floor is stopped once it has
+#: run :data:`SCREEN_MAX_ITER` iterations with a training cost still this many times the screened fit's (a
+#: fit 10x off the noise floor at that point does not come back to it: on a payload record the rival
+#: ``rotor_offset`` ran its 40 iterations from both starts at 670x, 60 s of CPU, and was not accepted).
+RIVAL_FACTOR = 10.0
 
 
 def _converge(params: VehicleParams, names: Sequence[str], free_base: Sequence[str], m: VehicleModel, f: FitResult,
@@ -892,6 +951,7 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             break
         done = {n for names, _, _ in screened for n in names}
         to_refit = [e for e in eligible if e.name not in done][:options.top_k]
+        rival_stop = None
         if trials:
             # a screened candidate already brings every held-out channel to the noise floor; the ranking's best
             # candidate is still refitted, so that a collinear rival (a buoyancy error against a payload: both
@@ -899,6 +959,18 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             _log(log, "trace: a screened candidate reaches the held-out noise floor; only the best-ranked rival is "
                       "refitted", verbose)
             to_refit = to_refit[:1]
+            # that rival matters only if it comes near the screened fit: once it has run SCREEN_MAX_ITER iterations
+            # and its training cost is still RIVAL_FACTOR times the screened one's, it stops (Not_Competitive)
+            rival_stop = (SCREEN_MAX_ITER, RIVAL_FACTOR * min(t[3].cost for t in trials))
+        pre: dict[str, tuple] = {}
+        if len(to_refit) > 1 and not any(s.shape for s in to_refit) and not deadline_passed(state):
+            # the round's refits are independent fits: all of them at once, in forked processes; the loop below
+            # takes them in rank order as if they had run one after the other (a fit it would not have run,
+            # after the best-ranked one failed, is discarded)
+            _log(log, f"identify: [2/3] round {rnd + 1}: refits with {', '.join(s.name for s in to_refit)} at once "
+                      f"({time.time() - t0:.0f} s)", verbose)
+            pre = _prefit_round(params, effects, to_refit, options.free, fit, model, data, train, sig, verbose,
+                                rival_stop)
         for rank_i, s in enumerate(to_refit):
             if deadline is not None and time.time() > deadline:
                 state["budget_hit"] = True
@@ -912,11 +984,16 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                 lin = [abs(d) / cs.relevance_of(n) for n, d in zip(s.params, s.delta) if cs.relevance_of(n) > 0]
                 kw = {"min_relevance": options.min_relevance, "linear_size": max(lin, default=np.inf)}
             refit = _refit_profiled if s.shape else _refit_two_starts
+            if rival_stop is not None and not s.shape:
+                kw["stop_above"] = rival_stop
             # (a lag is ranked by one small-lag direction; its refit frees all the candidate's parameters)
             own = candidate(s.name).params if candidate(s.name).structural else s.params
-            m_try, f_try = refit(params, effects + [(s.name, own + tuple(s.shape))], options.free, fit.p, model,
-                                 data, train, sig, verbose, f"fit[+{s.name}]", log, second_start=rank_i == 0,
-                                 start=_shape_start(s, model, fit.p), **kw)
+            if s.name in pre:
+                m_try, f_try = _best_start(*pre[s.name], f"fit[+{s.name}]", log, verbose)
+            else:
+                m_try, f_try = refit(params, effects + [(s.name, own + tuple(s.shape))], options.free, fit.p, model,
+                                     data, train, sig, verbose, f"fit[+{s.name}]", log, second_start=rank_i == 0,
+                                     start=_shape_start(s, model, fit.p), **kw)
             if not f_try.success:
                 _log(log, f"trace: refit with {s.name} did not converge ({f_try.status})", verbose)
                 if rank_i == 0:

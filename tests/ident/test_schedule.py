@@ -1,0 +1,84 @@
+"""How the loop schedules its independent fits (ident/pipeline.py, ident/fit.py): the screens of a batch and
+a round's refits run at once in forked processes and give the same fits as one after the other; a fit that
+cannot compete stops early and says so."""
+import numpy as np
+import pytest
+
+from tjff_ocp.ident import fit as fitmod
+from tjff_ocp.ident import pipeline
+from tjff_ocp.ident.data import noise_floor
+from tjff_ocp.ident.fit import fit_output_error, parallel_calls, wrap_output_error
+from tjff_ocp.ident.pipeline import DEFAULT_FREE, split_segments
+from tjff_ocp.ident.synth import SynthConfig, synthesize
+from tjff_ocp.ident.trace import score_candidates
+from tjff_ocp.ident.candidates import candidate
+from tjff_ocp.params import load_vehicle
+
+
+@pytest.fixture(scope="module")
+def record():
+    r = synthesize(SynthConfig(duration=6.0, rate=20.0, effects={"buoyancy": (4e-5,)}, seed=5))
+    data = r.data
+    train, hold = split_segments(data.n, 0.3)
+    return data, noise_floor(data.outputs), train, hold
+
+
+def test_parallel_calls_with_more_processes_than_workers_equal_serial(monkeypatch):
+    E = np.array([[0.5, 7.0, -7.0], [1.0, 2.0, 3.0]])
+    jobs = [(wrap_output_error, (E * k, ("psi", "z")), {}) for k in (1.0, 2.0, 3.0)]
+    monkeypatch.setattr(fitmod, "FIT_WORKERS", 1)
+    serial = parallel_calls(jobs)
+    monkeypatch.setattr(fitmod, "FIT_WORKERS", 2)
+    par = parallel_calls(jobs, workers=3)
+    assert all(np.array_equal(a, b) for a, b in zip(serial, par))
+    assert np.all(np.abs(par[2][0]) <= np.pi) and par[2][1].tolist() == [3.0, 6.0, 9.0]
+
+
+def test_stop_above_ends_a_fit_that_cannot_compete(model, record):
+    data, sig, train, _ = record
+    full = fit_output_error(model, data, ("V", "dL_heave"), model.p_nominal, train, sig)
+    assert full.success and full.iterations > 2
+    # a level it never reaches: it stops after 2 iterations, not a success, with its own status
+    low = fit_output_error(model, data, ("V", "dL_heave"), model.p_nominal, train, sig, stop_above=(2, 0.0))
+    assert (low.status, low.success, low.iterations) == ("Not_Competitive", False, 2)
+    # a level it stays below: the same fit as without the rule
+    high = fit_output_error(model, data, ("V", "dL_heave"), model.p_nominal, train, sig, stop_above=(2, 1e300))
+    assert high.status == full.status and high.iterations == full.iterations
+    assert np.array_equal(high.estimate, full.estimate)
+
+
+def test_screens_and_round_refits_in_processes_equal_the_serial_ones(model, record, monkeypatch):
+    """``_screen_joint`` (batches of FIT_WORKERS screens) and ``_prefit_round`` (a round's refits at once) give
+    bit-identical fits to the one-after-the-other calls."""
+    data, sig, train, hold = record
+    params = load_vehicle("problems/vehicles/tjff.yaml")
+    base = fit_output_error(model, data, DEFAULT_FREE, model.p_nominal, train, sig)
+    combos = [("rotor_efficiency",), ("cg_offset",), ("buoyancy",)]
+
+    def screens():
+        log: list[str] = []
+        out = pipeline._screen_joint(params, combos, DEFAULT_FREE, model, data, train, sig, False, log,
+                                     {"deadline": None})
+        return out, [m for m in log if "training cost" in m]
+
+    monkeypatch.setattr(fitmod, "FIT_WORKERS", 1)
+    s_ser, log_ser = screens()
+    monkeypatch.setattr(fitmod, "FIT_WORKERS", 2)
+    s_par, log_par = screens()
+    assert log_par == log_ser and len(log_ser) >= 2          # the same screens, costs and statuses, in order
+    assert [n for n, _, _ in s_par] == [n for n, _, _ in s_ser]
+    for (_, _, a), (_, _, b) in zip(s_ser, s_par):
+        assert np.array_equal(a.estimate, b.estimate) and a.iterations == b.iterations
+
+    from tjff_ocp.ident.residual import error_table
+    _, X_ho, R_ho = error_table(model, data, base.p, hold, sig)
+    scores = score_candidates(model, data, base, DEFAULT_FREE, [candidate("buoyancy"), candidate("payload")], hold,
+                              X_ho, R_ho)
+    pre = pipeline._prefit_round(params, [], scores, DEFAULT_FREE, base, model, data, train, sig, False, None)
+    for rank_i, s in enumerate(scores):
+        own = s.params
+        m1, f1 = pipeline._refit_two_starts(params, [(s.name, own)], DEFAULT_FREE, base.p, model, data, train, sig,
+                                            False, f"fit[+{s.name}]", [], second_start=rank_i == 0)
+        m2, f2 = pipeline._best_start(*pre[s.name], f"fit[+{s.name}]", [], False)
+        assert m2 is m1 and f2.status == f1.status and f2.iterations == f1.iterations
+        assert np.array_equal(f2.estimate, f1.estimate) and f2.cost == f1.cost
