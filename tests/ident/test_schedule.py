@@ -55,20 +55,22 @@ def test_screens_and_round_refits_in_processes_equal_the_serial_ones(model, reco
     base = fit_output_error(model, data, DEFAULT_FREE, model.p_nominal, train, sig)
     combos = [("rotor_efficiency",), ("cg_offset",), ("buoyancy",)]
 
-    def screens():
+    def screens(started: bool = False):
         log: list[str] = []
+        # ``started``: the first batch started before (as the loop does, beside the ranking)
+        first = pipeline._start_screens(params, combos, DEFAULT_FREE, model, data, train, sig, False) if started else None
         out = pipeline._screen_joint(params, combos, DEFAULT_FREE, model, data, train, sig, False, log,
-                                     {"deadline": None})
+                                     {"deadline": None}, first=first)
         return out, [m for m in log if "training cost" in m]
 
     monkeypatch.setattr(fitmod, "FIT_WORKERS", 1)
     s_ser, log_ser = screens()
     monkeypatch.setattr(fitmod, "FIT_WORKERS", 2)
-    s_par, log_par = screens()
-    assert log_par == log_ser and len(log_ser) >= 2          # the same screens, costs and statuses, in order
-    assert [n for n, _, _ in s_par] == [n for n, _, _ in s_ser]
-    for (_, _, a), (_, _, b) in zip(s_ser, s_par):
-        assert np.array_equal(a.estimate, b.estimate) and a.iterations == b.iterations
+    for s_par, log_par in (screens(), screens(started=True)):
+        assert log_par == log_ser and len(log_ser) >= 2          # the same screens, costs and statuses, in order
+        assert [n for n, _, _ in s_par] == [n for n, _, _ in s_ser]
+        for (_, _, a), (_, _, b) in zip(s_ser, s_par):
+            assert np.array_equal(a.estimate, b.estimate) and a.iterations == b.iterations
 
     from tjff_ocp.ident.residual import error_table
     _, X_ho, R_ho = error_table(model, data, base.p, hold, sig)

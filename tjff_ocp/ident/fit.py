@@ -32,7 +32,7 @@ from tjff_ocp.model.propulsion import SURFACE_TABLE_PARAMS
 
 __all__ = ["DiscreteModel", "discrete_model", "FitResult", "fit_output_error", "fit_equation_error", "simulate_outputs",
            "estimate_initial_state", "smooth_states", "hac_covariance", "newey_west_bandwidth", "PARAM_SCALE",
-           "wrap_output_error", "parallel_calls"]
+           "wrap_output_error", "parallel_calls", "ParallelCalls", "single_blas_thread"]
 
 #: Typical magnitude of parameters whose nominal value is zero (used for scaling and step sizes).
 PARAM_SCALE = {"vc_n": 0.1, "vc_e": 0.1, "vc_d": 0.1, "x_G": 0.01, "y_G": 0.01, "z_G": 0.01, "x_B": 0.01,
@@ -1119,19 +1119,94 @@ class fit_deadline:
         return False
 
 
+class single_blas_thread:
+    """Context manager: BLAS/LAPACK (numpy's and scipy's OpenBLAS) on one thread inside (``threadpoolctl``).
+
+    The fits' linear algebra is small (banded KKT solves, 16 x 16 blocks, projections of a few columns): a
+    second BLAS thread only spins between calls, and on a 2-core machine it takes the core the mapped CasADi
+    evaluations and the fit processes need (base fit of a 60 s record: 13.8-14.1 -> 12.6-12.7 s CPU, the same
+    iterations and cost to the last digit). Processes forked inside inherit the setting."""
+
+    def __enter__(self):
+        try:
+            from threadpoolctl import threadpool_limits
+            self._lim = threadpool_limits(limits=1, user_api="blas")
+        except ImportError:         # pragma: no cover - a dependency of scikit-learn, declared in pyproject
+            self._lim = None
+        return self
+
+    def __exit__(self, *exc):
+        if self._lim is not None:
+            self._lim.restore_original_limits()
+        return False
+
+
 #: Independent fits (the cross-validation folds, the two starts of a refit) run in this many forked
 #: processes at once (:func:`parallel_calls`); 1: one after the other in this process.
 FIT_WORKERS = 2
-_PAR_JOBS: list = []
+_PAR_JOBS: dict = {}
 _IN_WORKER = [False]
 
 
-def _par_child(i: int):
+def _par_child(key: int, i: int):
     _IN_WORKER[0] = True
-    fn, args, kw = _PAR_JOBS[i]
+    fn, args, kw = _PAR_JOBS[key][i]
     c0 = time.process_time()
     out = fn(*args, **kw)
     return out, time.process_time() - c0
+
+
+class ParallelCalls:
+    """:func:`parallel_calls` started now and collected by :meth:`result`, so that the caller can do
+    independent work meanwhile (the ranking beside the first screens, ident/pipeline.py). The processes
+    are forked here, at once. Serial (the calls run in :meth:`result`) in the cases where
+    :func:`parallel_calls` is serial; a pool that cannot start or breaks falls back to serial calls."""
+
+    def __init__(self, jobs: Sequence[tuple], label: str = "", verbose: bool = False, workers: int | None = None):
+        import os
+
+        self.jobs, self.label, self.verbose = list(jobs), label, verbose
+        self.ex, self.futs, self.key = None, None, id(self)
+        self.t0, self.c0 = time.time(), time.process_time()
+        if FIT_WORKERS < 2 or len(self.jobs) < 2 or _IN_WORKER[0] or not hasattr(os, "fork"):
+            return
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.n_proc = min(max(2, FIT_WORKERS if workers is None else int(workers)), len(self.jobs))
+        _PAR_JOBS[self.key] = self.jobs
+        try:
+            self.ex = ProcessPoolExecutor(max_workers=self.n_proc, mp_context=multiprocessing.get_context("fork"))
+            self.futs = [self.ex.submit(_par_child, self.key, i) for i in range(len(self.jobs))]
+        except OSError as exc:
+            self._fail(exc)
+
+    def _fail(self, exc: Exception) -> None:
+        if self.verbose:
+            print(f"{self.label}: parallel fits failed to run ({exc}); one after the other", file=sys.stderr)
+        if self.ex is not None:
+            self.ex.shutdown(wait=True, cancel_futures=True)
+        self.ex, self.futs = None, None
+        _PAR_JOBS.pop(self.key, None)
+
+    def result(self) -> list:
+        """The calls' results, in order (waits for the processes)."""
+        from concurrent.futures.process import BrokenProcessPool
+
+        if self.futs is not None:
+            try:
+                got = [f.result() for f in self.futs]
+            except (BrokenProcessPool, OSError) as exc:
+                self._fail(exc)
+            else:
+                self.ex.shutdown(wait=True)
+                _PAR_JOBS.pop(self.key, None)
+                if self.verbose:
+                    print(f"{self.label}: {len(self.jobs)} independent fits in {self.n_proc} processes: "
+                          f"{time.time() - self.t0:.1f} s wall, CPU per fit " + ", ".join(f"{c:.1f}" for _, c in got)
+                          + f" s (this process {time.process_time() - self.c0:.1f} s)", file=sys.stderr)
+                return [r for r, _ in got]
+        return [fn(*a, **k) for fn, a, k in self.jobs]
 
 
 def parallel_calls(jobs: Sequence[tuple], label: str = "", verbose: bool = False, workers: int | None = None) -> list:
@@ -1142,33 +1217,7 @@ def parallel_calls(jobs: Sequence[tuple], label: str = "", verbose: bool = False
     no ``fork`` on this platform, or inside a worker; a pool that cannot start or breaks falls back
     to serial calls (the same results: the same calls). ``workers``: processes at once instead of
     :data:`FIT_WORKERS` (still serial when that is 1)."""
-    import os
-
-    jobs = list(jobs)
-    if FIT_WORKERS < 2 or len(jobs) < 2 or _IN_WORKER[0] or not hasattr(os, "fork"):
-        return [fn(*a, **k) for fn, a, k in jobs]
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures.process import BrokenProcessPool
-
-    n_proc = min(max(2, FIT_WORKERS if workers is None else int(workers)), len(jobs))
-    t0, c0 = time.time(), time.process_time()
-    _PAR_JOBS[:] = jobs
-    try:
-        with ProcessPoolExecutor(max_workers=n_proc,
-                                 mp_context=multiprocessing.get_context("fork")) as ex:
-            got = list(ex.map(_par_child, range(len(jobs))))
-    except (BrokenProcessPool, OSError) as exc:
-        if verbose:
-            print(f"{label}: parallel fits failed to run ({exc}); one after the other", file=sys.stderr)
-        return [fn(*a, **k) for fn, a, k in jobs]
-    finally:
-        _PAR_JOBS.clear()
-    if verbose:
-        print(f"{label}: {len(jobs)} independent fits in {n_proc} processes: "
-              f"{time.time() - t0:.1f} s wall, CPU per fit " + ", ".join(f"{c:.1f}" for _, c in got)
-              + f" s (this process {time.process_time() - c0:.1f} s)", file=sys.stderr)
-    return [r for r, _ in got]
+    return ParallelCalls(jobs, label, verbose, workers).result()
 
 
 #: Statistical stopping rule of :func:`_gauss_newton_ms`: largest gap [state units] and the cost change,

@@ -21,7 +21,8 @@ from tjff_ocp.ident import acceptance, crossval
 from tjff_ocp.ident.candidates import LIBRARY, Candidate, augment_params, candidate
 from tjff_ocp.ident.data import Dataset, noise_floor
 from tjff_ocp.ident.discovery import discovery_step
-from tjff_ocp.ident.fit import FitResult, _bounds, fit_deadline, fit_equation_error, fit_output_error, parallel_calls
+from tjff_ocp.ident.fit import (FitResult, ParallelCalls, _bounds, fit_deadline, fit_equation_error, fit_output_error,
+                                parallel_calls, single_blas_thread)
 from tjff_ocp.ident.residual import ErrorTable, error_table, signature
 from tjff_ocp.ident.trace import CandidateScore, canonical_correlation, score_candidates
 from tjff_ocp.model import VehicleModel, build_model, params_from_vector
@@ -533,14 +534,37 @@ def _unscored(name: str) -> CandidateScore:
     return CandidateScore(name, c.params, 0.0, 1.0, z, 0.0, 0.0, 0.0, True, 0.0, np.zeros((0, 0)))
 
 
+def _screen_jobs(params: VehicleParams, batch: Sequence[tuple[str, ...]], free_base: Sequence[str],
+                 model0: VehicleModel, data: Dataset, train, sigma) -> list[tuple]:
+    """The screening fits of ``batch`` (:func:`_screen_joint`) as jobs of :func:`parallel_calls` (their models
+    built here, so that forked processes share them)."""
+    for names in batch:
+        _model(augment_params(params, list(names)))
+    return [(_refit_fit, (params, [(n, candidate(n).params) for n in names], free_base, model0.p_nominal, model0,
+                          data, train, sigma, False, f"fit[screen {' + '.join(names)}]"),
+             {"nominal_base": True, "covariance": False, "max_iter": SCREEN_MAX_ITER}) for names in batch]
+
+
+def _start_screens(params: VehicleParams, combos: Sequence[tuple[str, ...]], free_base: Sequence[str],
+                   model0: VehicleModel, data: Dataset, train, sigma, verbose: bool) -> ParallelCalls:
+    """The first batch of :func:`_screen_joint` started now (it does not depend on the ranking, which the loop
+    computes meanwhile); pass it to :func:`_screen_joint` as ``first``."""
+    from tjff_ocp.ident import fit as fitmod
+
+    batch = list(combos)[:max(1, fitmod.FIT_WORKERS)]
+    return ParallelCalls(_screen_jobs(params, batch, free_base, model0, data, train, sigma), "fit[screen]", verbose)
+
+
 def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free_base: Sequence[str],
-                  model0: VehicleModel, data: Dataset, train, sigma, verbose: bool, log: list[str], state: dict):
+                  model0: VehicleModel, data: Dataset, train, sigma, verbose: bool, log: list[str], state: dict,
+                  first: ParallelCalls | None = None):
     """Fit each candidate set of ``combos`` jointly with the base parameters from nominal (at most
     :data:`SCREEN_MAX_ITER` iterations, no covariance); the one of lowest training cost whose base
     parameters are a physical vehicle is fitted to convergence from there (:func:`_converge`).
 
     Returns ``[(names, model, fit)]``: the converged fit of the best screened set (empty if none
     converged). The loop judges it like any other refit (held-out error on every fold, plausibility).
+    ``first``: the first batch, already started by :func:`_start_screens` with the same ``combos``.
     """
     from tjff_ocp.ident import fit as fitmod
 
@@ -551,6 +575,8 @@ def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free
     # rest exactly as if they had not been run
     for b0 in range(0, len(combos), n_par):
         if deadline_passed(state):
+            if first is not None and b0 == 0:
+                first.result()          # started before the deadline: waited for, not used
             state["budget_hit"] = True
             break
         batch = combos[b0:b0 + n_par]
@@ -558,11 +584,8 @@ def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free
             _log(log, f"identify: [2/3] round 1: base fit implausible, screening {' + '.join(names)} jointly with the "
                       "base parameters from nominal", verbose)
         models = [_model(augment_params(params, list(names))) for names in batch]
-        got = parallel_calls([(_refit_fit, (params, [(n, candidate(n).params) for n in names], free_base,
-                                            model0.p_nominal, model0, data, train, sigma, False,
-                                            f"fit[screen {' + '.join(names)}]"),
-                               {"nominal_base": True, "covariance": False, "max_iter": SCREEN_MAX_ITER})
-                              for names in batch], "fit[screen]", verbose)
+        got = (first.result() if first is not None and b0 == 0 else
+               parallel_calls(_screen_jobs(params, batch, free_base, model0, data, train, sigma), "fit[screen]", verbose))
         for names, m, f in zip(batch, models, got):
             label = " + ".join(names)
             bad = _base_checks(f, m, free_base) + _screen_inconsistent(names, m, f)
@@ -662,7 +685,7 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
     """
     t0 = time.time()
     deadline = None if options.time_budget is None else t0 + float(options.time_budget)
-    with fit_deadline(deadline):
+    with fit_deadline(deadline), single_blas_thread():
         return _identify(data, params, options, sigma, verbose, t0, deadline)
 
 
@@ -850,6 +873,13 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         if deadline is not None and time.time() > deadline:
             state["budget_hit"] = True
             break
+        screen_now = rnd == 0 and options.screen and _runaway(fit0, model0, options.free)
+        first_screens = None
+        if screen_now and not deadline_passed(state):
+            # the first screens do not depend on the ranking: started now, they run beside it
+            left = [r.name for r in remaining]
+            first_screens = _start_screens(params, [c for c in SCREEN_JOINT if all(n in left for n in c)],
+                                           options.free, model0, data, train, sig, verbose)
         _log(log, f"identify: [2/3] round {rnd + 1}: ranking {len(remaining)} candidates ({time.time() - t0:.0f} s)", verbose)
         skipped: list[dict] = []
         scores = score_candidates(model, data, fit, fit.free, remaining, hold, X_ho, R_ho, verbose=verbose,
@@ -924,10 +954,10 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         trials = []
         screened = []
         screened_sets: dict[int, tuple[str, ...]] = {}     # the candidates of a screened trial (a payload: two)
-        if rnd == 0 and options.screen and _runaway(fit0, model0, options.free):
+        if screen_now:
             left = [r.name for r in remaining]
             screened = _screen_joint(params, [c for c in SCREEN_JOINT if all(n in left for n in c)],
-                                     options.free, model0, data, train, sig, verbose, log, state)
+                                     options.free, model0, data, train, sig, verbose, log, state, first=first_screens)
             for names, m_try, f_try in screened:
                 s = next((sc for sc in scores if sc.name == names[0]), None) or _unscored(names[0])
                 tr = judge(s, m_try, f_try, names)
