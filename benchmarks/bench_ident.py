@@ -1,7 +1,8 @@
 """Benchmark: the whole identification pipeline on 60 s of 100 Hz data (IMU + depth and full state).
 
 Run: ``python3 benchmarks/bench_ident.py [--repeats N] [--sensors full_state,imu_depth] [--json FILE]``, or
-``python3 -m benchmarks.bench_ident --compare /tmp/base --out /tmp/bench [--only NAMES] [--json FILE]``.
+``python3 -m benchmarks.bench_ident --compare /tmp/base --out /tmp/bench [--only NAMES] [--records CSV,..] [--json FILE]``
+(each run's stderr is kept with the wall time of every line: the stage split).
 
 Data are synthesized once per sensor set (a constant-ish water current, seed 5) and decimated to
 the 25 Hz fit rate; then, interleaved and repeated, three timings are taken in the same process:
@@ -150,10 +151,23 @@ def _blind_cases() -> list[tuple]:
     ]
 
 
-def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = None, duration: float = 60.0) -> dict:
-    """``identify`` CPU time on blind-truth records, baseline checkout ``src`` vs this one (module text)."""
-    import resource
+def _identify_timed(cmd: list[str], env: dict, cwd: str) -> tuple[int, str]:
+    """Run ``cmd`` (an identify), its stderr lines prefixed with the wall time since the start [s] (the stage
+    split: ``[1/3] base fit``, ``[2/3] round k``, the fits' lines); (exit code, timestamped stderr)."""
     import subprocess
+
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=cwd)
+    lines = [f"{time.perf_counter() - t0:8.2f} {line}" for line in proc.stderr]
+    proc.stdout.read()
+    return proc.wait(), "".join(lines)
+
+
+def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = None, duration: float = 60.0,
+            records: tuple[str, ...] = ()) -> dict:
+    """``identify`` CPU time on blind-truth records, baseline checkout ``src`` vs this one (module text).
+    ``records``: CSV records to run instead of the built-in cases (e.g. ``train.csv`` of a blind case)."""
+    import resource
     import sys
     from pathlib import Path
 
@@ -163,10 +177,11 @@ def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = N
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
     res = {"load_before": os.getloadavg(), "cases": {}}
-    for name, effects, sensors, excitation, seed in _blind_cases():
+    cases = _blind_cases() if not records else [(Path(r).parent.name or Path(r).stem, (), "", "", 0) for r in records]
+    for k, (name, effects, sensors, excitation, seed) in enumerate(cases):
         if names and name not in names:
             continue
-        csv = root / f"{name}.csv"
+        csv = Path(records[k]) if records else root / f"{name}.csv"
         if not csv.exists():
             simulate_record(TruthConfig(effects=effects, duration=duration, rate=100.0, sensors=sensors,
                                         excitation=excitation, seed=seed)).write_csv(csv)
@@ -176,13 +191,12 @@ def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = N
             env = {**os.environ, "PYTHONPATH": path, "MPLBACKEND": "Agg"}
             r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             t0 = time.perf_counter()
-            proc = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", "identify", str(csv), "--out",
-                                   str(root / f"{name}_{label}"), "--force", *extra], capture_output=True, text=True,
-                                  env=env, cwd=path)
+            code, stderr = _identify_timed([sys.executable, "-m", "tjff_ocp.cli", "identify", str(csv), "--out",
+                                            str(root / f"{name}_{label}"), "--force", *extra], env, path)
             wall = time.perf_counter() - t0
             r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
-            (root / f"{name}_{label}.log").write_text(proc.stderr)
+            (root / f"{name}_{label}.log").write_text(stderr)
             rep = root / f"{name}_{label}" / "report.json"
             verdict, acc, final, est = "none", [], None, {}
             if rep.exists():
@@ -192,14 +206,16 @@ def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = N
                 # every reported estimate with its 95 % interval (the final model's)
                 est = {k: [v.get("estimate"), *(v.get("ci95") or [None, None])]
                        for k, v in (js.get("intervals") or {}).get("parameters", {}).items()}
-            # the CPU of fits that ran beside another one (fit.parallel_calls): on an idle 2-core machine the
-            # shorter of each pair overlaps the longer, so cpu - overlap bounds the single-thread critical path
-            overlap = sum(min(float(c) for c in m.group(1).split(", ")) for m in
-                          re.finditer(r"independent fits in 2 processes: .* CPU per fit ([0-9., ]+) s", proc.stderr))
-            row[label] = {"cpu_s": cpu, "wall_s": wall, "exit": proc.returncode, "verdict": verdict,
+            # the CPU of fits that ran beside another one (fit.parallel_calls): on an idle 2-core machine all but
+            # the longest of each batch overlap it, so cpu - overlap bounds the single-thread critical path
+            overlap = 0.0
+            for m in re.finditer(r"independent fits in \d+ processes: .* CPU per fit ([0-9., ]+) s", stderr):
+                c = [float(v) for v in m.group(1).split(", ")]
+                overlap += sum(c) - max(c)
+            row[label] = {"cpu_s": cpu, "wall_s": wall, "exit": code, "verdict": verdict,
                           "accepted": acc, "final": final, "estimates": est, "parallel_overlap_cpu_s": overlap}
             print(f"{name:18s} {label:8s}: cpu {cpu:6.1f} s (overlapped in parallel fits {overlap:5.1f} s)  wall "
-                  f"{wall:6.1f} s  exit {proc.returncode}  verdict {verdict}{'' if final in (None, True) else ' (not final)'} "
+                  f"{wall:6.1f} s  exit {code}  verdict {verdict}{'' if final in (None, True) else ' (not final)'} "
                   f"{acc}", flush=True)
             for k, v in est.items():
                 print(f"{'':29s}{k} {v[0]:.6g} [{v[1]:.6g}, {v[2]:.6g}]", flush=True)
@@ -229,9 +245,12 @@ if __name__ == "__main__":
     ap.add_argument("--out", default="out/bench_ident", help="with --compare: records and reports")
     ap.add_argument("--compare-budget", type=float, default=0.0, help="with --compare: --time-budget of this checkout's runs")
     ap.add_argument("--duration", type=float, default=60.0, help="with --compare: record length [s]")
+    ap.add_argument("--records", default="", help="with --compare: these CSV records (comma-separated; e.g. a blind "
+                                                   "case's train.csv) instead of the built-in cases")
     a = ap.parse_args()
     if a.compare:
-        res = compare(a.compare, tuple(n for n in a.only.split(",") if n), a.out, a.compare_budget or None, a.duration)
+        res = compare(a.compare, tuple(n for n in a.only.split(",") if n), a.out, a.compare_budget or None, a.duration,
+                      tuple(r for r in a.records.split(",") if r))
         if a.json:
             with open(a.json, "w") as fh:
                 json.dump(res, fh, indent=1)
