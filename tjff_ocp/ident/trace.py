@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
+import time
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -40,6 +41,12 @@ from tjff_ocp.ident.candidates import LIBRARY, Candidate, augment_params
 from tjff_ocp.ident.data import Dataset
 from tjff_ocp.ident.lag import first_order_lag
 from tjff_ocp.ident.fit import DiscreteModel, FitResult, _affects_outputs, _bounds, discrete_model, hac_covariance
+from tjff_ocp.ident.fit import _DEADLINE
+
+
+def _fit_deadline() -> float | None:
+    """The deadline of the fits (:class:`tjff_ocp.ident.fit.fit_deadline`; None: no time budget)."""
+    return _DEADLINE[0]
 from tjff_ocp.model import VehicleModel
 
 __all__ = ["CandidateScore", "score_candidates", "canonical_correlation", "identifiability", "IDENT_TOL",
@@ -267,10 +274,21 @@ def score_candidates(model: VehicleModel, data: Dataset, fit: FitResult, base_fr
     along a diverging run, ...), so that none is dropped silently.
     """
     skipped = [] if skipped is None else skipped
+
+    def out_of_time(names: Sequence[str]) -> bool:
+        """The run's time budget (``fit.fit_deadline``) is spent: ``names`` are listed as not scored."""
+        d = _fit_deadline()
+        if d is None or time.time() <= d:
+            return False
+        skipped.extend({"name": n, "reason": "not scored: time budget reached"} for n in names)
+        return True
+
     plain = [c for c in cands if not c.shape]
-    scores = _score(model, data, fit, base_free, plain, heldout, X_ho, R_ho, verbose, skipped=skipped) if plain else []
+    scores = []
+    if plain and not out_of_time([c.name for c in plain]):
+        scores = _score(model, data, fit, base_free, plain, heldout, X_ho, R_ho, verbose, skipped=skipped)
     for c in cands:
-        if not c.shape:
+        if not c.shape or out_of_time([c.name]):
             continue
         name, grid = c.shape
         reduced = dataclasses.replace(c, params=tuple(n for n in c.params if n != name), shape=())
