@@ -144,3 +144,60 @@ def test_a_rate_limit_without_a_servo_lag_is_refused(tmp_path):
     p.write_text(yaml.safe_dump(d))
     with pytest.raises(ParameterFileError, match="servo_rate_limit"):
         load(p)
+
+
+def test_rival_and_nested_candidates():
+    """A payload and a buoyancy error are rivals (the same static imbalance, different physics) both ways; the
+    servo lag is the rate-limited servo without its limit (its parameters a subset), the simpler form."""
+    from tjff_ocp.ident.candidates import RIVALS, SIMPLER, simpler_form
+    for a, bs in RIVALS.items():
+        assert all(a in RIVALS[b] for b in bs)
+    assert RIVALS["payload"] == ("buoyancy",)
+    for complex_, simple in SIMPLER.items():
+        assert set(candidate(simple).params) < set(candidate(complex_).params)
+        assert candidate(simple).structural == candidate(complex_).structural
+    assert simpler_form("servo_rate_limit") == "servo_lag" and simpler_form("payload") == ""
+
+
+def test_buoyancy_and_payload_are_the_same_static_force_but_not_the_same_dynamics():
+    """A volume change dV (no mass) and a mass dm = rho dV give the same net force at rest, but the mass also
+    enters M_RB: the heave acceleration for the same thrust differs by dm / (m + m_A, heave) (what lets the data
+    name one of them)."""
+    p = load_vehicle()
+    dV = -2.5e-5
+    dm = -p.rho_water * dV                                # 25 g: the same weight excess
+    mb, mp = build_model(p.replace(volume=p.volume + dV)), build_model(p.replace(mass=p.mass + dm))
+    x = np.zeros(16)
+    x[2] = 1.0                                            # 1 m deep, level, at rest, tilts 0 (thrust up)
+    rest = np.zeros(8)
+    nb, npay = (np.array(m.f(x, rest)).ravel()[6:12] for m in (mb, mp))
+    m_heave = p.mass + float(np.asarray(p.added_mass, float)[2, 2])      # rigid-body and added mass in heave
+    assert nb[2] == pytest.approx(npay[2], rel=2 * dm / m_heave) and abs(nb[2]) > 0.01
+    u = np.r_[np.full(4, 400.0), np.zeros(4)]
+    db = np.array(mb.f(x, u)).ravel()[8] - nb[2]          # the thrust's part of the heave acceleration
+    dp = np.array(mp.f(x, u)).ravel()[8] - npay[2]
+    assert abs(db) > 0.5                                  # a real thrust
+    # heavier: a slower response, by the ratio of the heave masses (within 10 % of the difference)
+    assert db / dp - 1.0 == pytest.approx(dm / m_heave, rel=0.1)
+
+
+def test_the_simpler_nested_form_is_judged_first_when_it_explains_as_well():
+    """``pipeline._prefer_simpler``: the servo lag goes before the rate-limited servo when its held-out cost is
+    within min_gain, or the rate limit does not pay the BIC's log(n) per extra parameter; not otherwise."""
+    from types import SimpleNamespace as NS
+
+    def trial(name, ho, train, k):
+        return (ho, NS(name=name), None, NS(free=["a"] * k, cost=train, n_res=10000), None, None, None, 5.0)
+
+    opts = pipeline.IdentOptions()
+    log: list[str] = []
+    # the limit lowers the held-out cost 2 % and the training cost by 3 (log(10000) = 9.2 per parameter): servo lag
+    t = [trial("servo_rate_limit", 10.0, 1000.0, 2), trial("servo_lag", 10.2, 1003.0, 1)]
+    assert [x[1].name for x in pipeline._prefer_simpler(t, opts, log, False)] == ["servo_lag", "servo_rate_limit"]
+    # held-out 40 % lower and training cost lower by 500: the rate limit is named
+    t = [trial("servo_rate_limit", 10.0, 1000.0, 2), trial("servo_lag", 14.0, 1500.0, 1)]
+    assert [x[1].name for x in pipeline._prefer_simpler(t, opts, log, False)] == ["servo_rate_limit", "servo_lag"]
+    # an order the simpler form already leads is kept; other candidates are not moved
+    t = [trial("servo_lag", 9.0, 990.0, 1), trial("rotor_lag", 9.5, 995.0, 1), trial("servo_rate_limit", 10.0, 1000.0, 2)]
+    assert [x[1].name for x in pipeline._prefer_simpler(t, opts, log, False)] == ["servo_lag", "rotor_lag",
+                                                                                   "servo_rate_limit"]

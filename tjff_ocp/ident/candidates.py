@@ -24,7 +24,7 @@ import casadi as ca
 from tjff_ocp.model.propulsion import SURFACE_TABLE_DEPTHS, SURFACE_TABLE_PARAMS, surface_loss_fraction
 from tjff_ocp.params import VehicleParams
 
-__all__ = ["Candidate", "LIBRARY", "candidate", "augment_params", "REPLACES"]
+__all__ = ["Candidate", "LIBRARY", "candidate", "augment_params", "REPLACES", "RIVALS", "SIMPLER", "simpler_form"]
 
 
 @dataclass(frozen=True)
@@ -132,6 +132,24 @@ LIBRARY: tuple[Candidate, ...] = (
 
 #: Base parameters a candidate replaces while it is in the model (they are not refitted with it).
 REPLACES: dict[str, tuple[str, ...]] = {"rotor_efficiency": ("Kt_water", "Kq_water")}
+
+#: Candidates that explain the same static imbalance by different physics. A buoyancy error (a volume: rho g dV,
+#: no mass) and a payload (a mass: its weight *and* its inertia, m in M_RB) give the same B - W; only the
+#: acceleration response to thrust and to the hydrodynamic forces tells them apart. Whenever one of them is
+#: refitted as a screened set its rival is refitted too, so that the held-out data decide the name, or the pair
+#: is reported as not distinguishable on the record (pipeline, "collinear pair").
+RIVALS: dict[str, tuple[str, ...]] = {"payload": ("buoyancy",), "buoyancy": ("payload",)}
+
+#: A candidate -> the simpler candidate nested in it (the extra parameters at their null value give the simpler
+#: one exactly): a servo whose rate limit is never reached is a first-order servo lag. When both refits explain
+#: the held-out data about equally (held-out cost within ``min_gain``, or the training cost not lower by the
+#: BIC's log(n) per extra parameter), the simpler one is named (``pipeline._prefer_simpler``).
+SIMPLER: dict[str, str] = {"servo_rate_limit": "servo_lag"}
+
+
+def simpler_form(name: str) -> str:
+    """The simpler candidate nested in ``name`` ("" if none, see :data:`SIMPLER`)."""
+    return SIMPLER.get(name, "")
 
 
 def candidate(name: str) -> Candidate:

@@ -18,7 +18,7 @@ import numpy as np
 
 from tjff_ocp.errors import DataError, SolveError
 from tjff_ocp.ident import acceptance, crossval
-from tjff_ocp.ident.candidates import LIBRARY, Candidate, augment_params, candidate
+from tjff_ocp.ident.candidates import LIBRARY, RIVALS, Candidate, augment_params, candidate, simpler_form
 from tjff_ocp.ident.data import Dataset, noise_floor
 from tjff_ocp.ident.discovery import discovery_step
 from tjff_ocp.ident.fit import FitResult, _bounds, fit_deadline, fit_equation_error, fit_output_error, parallel_calls
@@ -86,6 +86,16 @@ class IdentOptions:
         screening)
     white_test : the final held-out residual must also be white by
         :func:`tjff_ocp.ident.acceptance.whiteness` for ``no_effect_needed`` / ``effect_found``
+    tentative : combined effects. A refit that passes every check of its own (held-out gain, significance,
+        relevance, every cross-validation fold) but leaves the base parameters implausible (the effect still
+        missing makes them run away), or a screened static set that leaves the held-out residual above the
+        noise floor, is accepted *tentatively*: the next round ranks and refits every remaining candidate on
+        top of it. It is confirmed when a later model passes the check it failed (plausible base parameters;
+        the noise floor); tentative effects still unconfirmed when the loop ends are rolled back (listed as the
+        best partial explanation) before the verdict and discovery (:func:`_identify`)
+    backward : backward elimination when two or more rounds accepted effects: each round's effects are
+        removed in turn and the model refitted without them; they are dropped unless the removal raises the
+        held-out error by ``min_gain`` and on every cross-validation fold (:func:`_backward_eliminate`)
     """
 
     free: tuple[str, ...] = DEFAULT_FREE
@@ -112,6 +122,8 @@ class IdentOptions:
     fold_intervals: bool = True
     screen: bool = True
     stop_implausible_base: bool = True
+    tentative: bool = True
+    backward: bool = True
 
 
 def _heldout_mse(tab: ErrorTable, options: IdentOptions) -> np.ndarray:
@@ -593,6 +605,104 @@ def _converge(params: VehicleParams, names: Sequence[str], free_base: Sequence[s
                   f"fit[+{' + '.join(names)}, joint]")
 
 
+def _prefer_simpler(trials: list, options: IdentOptions, log: list[str], verbose: bool) -> list:
+    """``trials`` (ordered) with a simpler nested candidate (:data:`candidates.SIMPLER`: a servo lag for a rate-limited
+    servo) moved before the complex one when both explain the data about equally: the simpler one's held-out cost
+    within ``min_gain`` of the complex one's, or the complex one's training cost not lower by the BIC's log(n) per
+    extra parameter. The loop then judges the simpler one first; if it fails a check, the complex one is next."""
+    out = list(trials)
+    for t in list(out):
+        simple = simpler_form(t[1].name)
+        u = next((x for x in out if x[1].name == simple), None)
+        if u is None or out.index(u) < out.index(t):
+            continue
+        f_t, f_u = t[3], u[3]
+        extra = max(len(f_t.free) - len(f_u.free), 1)
+        bic_gain = float(f_u.cost - f_t.cost) - extra * float(np.log(max(f_t.n_res, 2)))
+        tie = u[0] <= t[0] * (1 + options.min_gain)
+        if tie or bic_gain <= 0:
+            out.remove(u)
+            out.insert(out.index(t), u)
+            _log(log, f"trace:   {simple} before {t[1].name}: the simpler form explains about as well (held-out cost "
+                      f"{u[0]:.2f} vs {t[0]:.2f}; training cost {f_u.cost:.1f} vs {f_t.cost:.1f}, BIC gain of the "
+                      f"complex form {bic_gain:.1f})", verbose)
+        else:
+            _log(log, f"trace:   {t[1].name} over the simpler {simple}: held-out cost {t[0]:.2f} vs {u[0]:.2f}, BIC gain "
+                      f"{bic_gain:.1f}", verbose)
+    return out
+
+
+def _refresh_entry(entry: dict, model: VehicleModel, fit: FitResult) -> None:
+    """An accepted effect's ``parameters`` from ``fit`` (after the model it belongs to was refitted)."""
+    for prm in entry.get("parameters", []):
+        if prm["name"] in fit.free:
+            k = fit.free.index(prm["name"])
+            prm.update({"estimate": float(fit.estimate[k]), "se_gauss_newton": float(fit.se_gn[k]),
+                        "se_hac": float(fit.se_hac[k]), "ci95": [float(fit.ci_low[k]), float(fit.ci_high[k])]})
+
+
+def _backward_eliminate(params: VehicleParams, effects: list, accepted: list[dict], refused: list[dict],
+                        model: VehicleModel, fit: FitResult, table: ErrorTable, X_ho, R_ho, data: Dataset, train, hold,
+                        sig: np.ndarray, options: IdentOptions, state: dict, log: list[str], verbose: bool):
+    """Backward elimination over the rounds' effects (``effects`` and ``accepted`` are edited in place).
+
+    Forward selection judges each effect on top of the ones before it; an early one may have taken part of what
+    a later one explains (a payload taking a buoyancy error's static imbalance before the volume is tried). So each
+    round's effects, earliest first, are removed and the model refitted without them (warm from the final fit):
+    they stay only if their removal raises the held-out cost by ``min_gain`` (the forward rule, in reverse) **and**
+    on every cross-validation fold, or leaves implausible base parameters. Returns the final (model, fit, table,
+    X_ho, R_ho)."""
+    cost = float(np.sum(_heldout_mse(table, options)))
+    for rnd in sorted({a["round"] for a in accepted}):
+        if len({a["round"] for a in accepted}) < 2 or deadline_passed(state):
+            break
+        idx = [i for i, a in enumerate(accepted) if a["round"] == rnd]
+        names = [accepted[i]["name"] for i in idx]
+        rest = [e for i, e in enumerate(effects) if i not in idx]
+        label = f"fit[without {' + '.join(names)}]"
+        _log(log, f"identify: [2/3] backward elimination: refit without {' + '.join(names)}", verbose)
+        # the removed effects' parameters back at their null values (the warm start would copy the fitted ones)
+        names_red = _model(augment_params(params, [e for e, _ in rest])).param_names
+        null = {n: float(model.p_nominal[model.param_names.index(n)]) for i in idx
+                for n in set(effects[i][1]) | set(candidate(effects[i][0]).params) if n in names_red}
+        m_red, f_red = _refit_two_starts(params, rest, options.free, fit.p, model, data, train, sig, verbose, label, log,
+                                         start=null)
+        if not f_red.success:
+            _log(log, f"trace:   backward: without {' + '.join(names)} the refit ended {f_red.status}: kept", verbose)
+            continue
+        tab_red, Xr, Rr = error_table(m_red, data, f_red.p, hold, sig, options.horizon)
+        c_red = float(np.sum(_heldout_mse(tab_red, options)))
+        why_keep = []
+        bad = _base_checks(f_red, m_red, options.free)
+        if bad:
+            why_keep.append("without it " + "; ".join(bad))
+        elif not np.isfinite(c_red) or cost < c_red * (1 - options.min_gain):
+            cv_full = _cross_validate(state, model, data, fit, _heldout_mse(table, options), sig, options,
+                                      "fit[final model]", log, verbose)
+            cv_red = _cross_validate(state, m_red, data, f_red, _heldout_mse(tab_red, options), sig, options, label,
+                                     log, verbose)
+            if np.all(cv_full.costs < cv_red.costs):
+                why_keep.append(f"its removal raises the held-out cost ({cost:.2f} -> {c_red:.2f}) and on every fold ("
+                                + ", ".join(f"{a:.2f} -> {b:.2f}" for a, b in zip(cv_full.costs, cv_red.costs)) + ")")
+        if why_keep:
+            _log(log, f"trace:   backward: {' + '.join(names)} kept: {'; '.join(why_keep)}", verbose)
+            continue
+        _log(log, f"trace:   backward: {' + '.join(names)} dropped: without it the held-out cost is {c_red:.2f} (with "
+                  f"{cost:.2f}), not worse by {options.min_gain:.0%} on every fold", verbose)
+        for i in idx:
+            refused.append({"name": accepted[i]["name"], "round": rnd, "reason": "dropped by backward elimination: "
+                            f"without it the held-out cost is {c_red:.2f} (with it {cost:.2f}); the later effects "
+                            "explain what it took", "estimate": {p["name"]: p["estimate"] for p in accepted[i]["parameters"]}})
+        keep = [i for i in range(len(accepted)) if i not in idx]
+        effects[:] = [effects[i] for i in keep]
+        accepted[:] = [accepted[i] for i in keep]
+        for a in accepted:
+            _refresh_entry(a, m_red, f_red)
+            a["heldout_cost_after"] = c_red
+        model, fit, table, X_ho, R_ho, cost = m_red, f_red, tab_red, Xr, Rr, c_red
+    return model, fit, table, X_ho, R_ho
+
+
 def identify(data: Dataset, params: VehicleParams, options: IdentOptions = IdentOptions(),
              sigma: np.ndarray | None = None, verbose: bool = False) -> IdentResult:
     """Run the loop on one record (within ``options.time_budget`` seconds if set).
@@ -784,6 +894,9 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
     collinear: list[dict] = []
     model, fit, table = model0, fit0, before
     remaining = [candidate(n) for n in options.candidates]
+    open_tentative: list[tuple[tuple[str, ...], bool]] = []      # (names, screened above the floor) not yet confirmed
+    snapshot = None
+    chosen_soft: list[str] = []
     ho_cost = float(np.sum(_heldout_mse(before, options)))
     for rnd in range(options.max_effects):
         if not remaining:
@@ -865,6 +978,7 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         trials = []
         screened = []
         screened_sets: dict[int, tuple[str, ...]] = {}     # the candidates of a screened trial (a payload: two)
+        floor_tentative: set[int] = set()                  # screened trials above the noise floor (tentative only)
         if rnd == 0 and options.screen and _runaway(fit0, model0, options.free):
             left = [r.name for r in remaining]
             screened = _screen_joint(params, [c for c in SCREEN_JOINT if all(n in left for n in c)],
@@ -872,7 +986,15 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             for names, m_try, f_try in screened:
                 s = next((sc for sc in scores if sc.name == names[0]), None) or _unscored(names[0])
                 tr = judge(s, m_try, f_try, names)
-                if tr is not None and not _at_floor(tr[4], options):
+                if tr is not None and not _at_floor(tr[4], options) and options.tentative \
+                        and rnd + 1 < options.max_effects:
+                    # found outside the ranking, a screened set that does not explain the whole residual is taken
+                    # only tentatively: a partial fit of a static term is also what an out-of-library force (a
+                    # tether) gets from it, so it stays only if a later round brings the model to the noise floor
+                    _log(log, f"trace: screened {' + '.join(names)} leaves the held-out residual above the noise floor: "
+                              "a tentative trial (kept only if a later round reaches the floor)", verbose)
+                    floor_tentative.add(id(tr))
+                elif tr is not None and not _at_floor(tr[4], options):
                     # found outside the ranking, a screened set must explain the whole residual: a partial fit of
                     # a static term is what an out-of-library force (a tether) also gets from it
                     _log(log, f"trace: screened {' + '.join(names)} not taken: it leaves the held-out residual above "
@@ -899,6 +1021,11 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             _log(log, "trace: a screened candidate reaches the held-out noise floor; only the best-ranked rival is "
                       "refitted", verbose)
             to_refit = to_refit[:1]
+            # and the rival physics of a screened static term (a buoyancy error for a payload): the held-out data,
+            # not the order of the screening, decide which of the two is named (candidates.RIVALS)
+            rivals = {r for names, _, _ in screened for n in names for r in RIVALS.get(n, ())} - done
+            to_refit += [sc for sc in scores if sc.name in rivals and sc.identifiable and sc.physical
+                         and sc.name not in [t.name for t in to_refit]]
         for rank_i, s in enumerate(to_refit):
             if deadline is not None and time.time() > deadline:
                 state["budget_hit"] = True
@@ -915,7 +1042,8 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             # (a lag is ranked by one small-lag direction; its refit frees all the candidate's parameters)
             own = candidate(s.name).params if candidate(s.name).structural else s.params
             m_try, f_try = refit(params, effects + [(s.name, own + tuple(s.shape))], options.free, fit.p, model,
-                                 data, train, sig, verbose, f"fit[+{s.name}]", log, second_start=rank_i == 0,
+                                 data, train, sig, verbose, f"fit[+{s.name}]", log,
+                                 second_start=rank_i == 0 or (bool(trials) and s.name in RIVALS),
                                  start=_shape_start(s, model, fit.p), **kw)
             if not f_try.success:
                 _log(log, f"trace: refit with {s.name} did not converge ({f_try.status})", verbose)
@@ -930,7 +1058,15 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                 trials.append(tr)
         if (failed is not None and not screened) or not trials:
             break
-        trials.sort(key=lambda t: t[0])
+        # a tentative trial may be accepted only if another round can follow, to confirm it
+        may_tentate = options.tentative and rnd + 1 < options.max_effects and len(remaining) > 1
+        soft_of = {id(t): _base_checks(t[3], t[2], options.free) + (
+            ["a screened set that leaves the held-out residual above the noise floor"] if id(t) in floor_tentative
+            else []) for t in trials}
+        # the trials that pass on their own first (lowest held-out cost first), then those that could only be
+        # tentative; a simpler nested candidate that explains about as well goes before the complex one
+        trials.sort(key=lambda t: (bool(soft_of[id(t)]), t[0]))
+        trials = _prefer_simpler(trials, options, log, verbose)
         chosen = None
         for tr in trials:
             cost, s, m_try, f_try, tab, Xh, Rh, z = tr
@@ -938,7 +1074,9 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             if not (cost < ho_cost * (1 - options.min_gain) and z > 3.0):
                 why.append(f"does not improve the held-out error enough ({cost:.2f} vs {ho_cost:.2f}) or is not "
                            f"significant (|z| {z:.1f})")
-            why += _base_checks(f_try, m_try, options.free)
+            soft = soft_of[id(tr)]
+            if not may_tentate:
+                why += soft
             fin = acceptance.non_finite({"estimates": f_try.estimate, "intervals": np.r_[f_try.ci_low, f_try.ci_high],
                                          "held-out errors": np.r_[tab.rmse_free, tab.rmse_k]})
             if fin:
@@ -961,12 +1099,13 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                                "per fold " + ", ".join(f"{a:.2f} vs {b:.2f}" for a, b in zip(fc, folds_now)) + ")")
             if not why:
                 chosen, chosen_key = tr + (cv_d, cv_try, cv_now), id(tr)
+                chosen_soft = list(soft) if may_tentate else []
                 break
             state["partial"].append({"name": s.name, "round": rnd + 1, "label": "best partial explanation (not accepted)",
                                      "heldout_cost": cost, "heldout_cost_before": ho_cost,
                                      "cross_validation": cv_d,
                                      "estimate": dict(zip(f_try.free, f_try.estimate.tolist())),
-                                     "why_not_accepted": "; ".join(why)})
+                                     "why_not_accepted": "; ".join(why + (soft if may_tentate else []))})
             _log(log, f"trace: {s.name} not accepted: {'; '.join(why)}", verbose)
         if chosen is None:
             break
@@ -998,7 +1137,9 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             same_dir = bool(candidate(s.name).structural) and candidate(s.name).structural == candidate(o.name).structural
             lin_close = (s.heldout_gain > 0 and o.heldout_gain > 0.7 * s.heldout_gain and chosen_key not in screened_sets
                          and not same_dir)
-            if cc > options.collinear_threshold and (close or both_adequate or lin_close):
+            # (a candidate and the simpler one nested in it are not a collinear pair: _prefer_simpler chose)
+            nested = simpler_form(s.name) == o.name or simpler_form(o.name) == s.name
+            if cc > options.collinear_threshold and (close or both_adequate or lin_close) and not nested:
                 combo = ""
                 if s.S_perp.shape[1] == 1 and o.S_perp.shape[1] == 1:
                     a = float(np.linalg.lstsq(s.S_perp, o.S_perp, rcond=None)[0][0, 0])
@@ -1008,7 +1149,9 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                         "note": f"{s.name} and {o.name} are collinear on this data (canonical correlation "
                                 f"{cc:.3f}): the data determine their combination"
                                 f"{' ' + combo if combo else ''}, not each; the model keeps {s.name} "
-                                f"(lower held-out error) but the attribution is ambiguous"}
+                                f"(lower held-out error) but the attribution is ambiguous"
+                                + (f"; {s.name} or {o.name}: not distinguishable on this record" if o.name in
+                                   RIVALS.get(s.name, ()) else "")}
                 collinear.append(pair)
                 _log(log, "trace: collinear pair " + " ~ ".join(pair["candidates"]) + f" (corr {cc:.3f})", verbose)
                 break
@@ -1040,14 +1183,49 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                                             "estimate": float(f_try.estimate[k]), "se_gauss_newton": float(f_try.se_gn[k]),
                                             "se_hac": float(f_try.se_hac[k]),
                                             "ci95": [float(f_try.ci_low[k]), float(f_try.ci_high[k])]})
+            if chosen_soft:
+                entry["tentative"] = "; ".join(chosen_soft)
             accepted.append(entry)
-            _log(log, f"trace: accepted {name} ({c.title})", verbose)
+            _log(log, f"trace: accepted {name} ({c.title})" + (f" tentatively: {'; '.join(chosen_soft)}; the next "
+                                                              "round refits the rest on top of it" if chosen_soft else ""),
+                 verbose)
+        if chosen_soft and not open_tentative:
+            # the state to roll back to if the tentative effects are never confirmed
+            snapshot = (model, fit, table, X_ho, R_ho, ho_cost, len(effects) - len(names), len(collinear) - bool(pair))
         model, fit, table, X_ho, R_ho, ho_cost = m_try, f_try, tab, Xh, Rh, cost
+        if chosen_soft:
+            open_tentative.append((names, chosen_key in floor_tentative))
+        elif open_tentative:
+            # confirmed by a later model: plausible base parameters (and the noise floor for a screened set)
+            if not _base_checks(fit, model, options.free) and (
+                    not any(fl for _, fl in open_tentative) or _at_floor(table, options)):
+                _log(log, "trace: tentative " + ", ".join(" + ".join(n) for n, _ in open_tentative)
+                     + f" confirmed: with {' + '.join(names)} the base parameters are plausible", verbose)
+                for a in accepted:
+                    if a.pop("tentative", None):
+                        a["confirmed_in_round"] = rnd + 1
+                open_tentative, snapshot = [], None
+            else:
+                open_tentative.append((names, False))
         drop = set(names)
         if pair:
             drop.add(pair["candidates"][1])
         remaining = [r for r in remaining if r.name not in drop and not (r.structural and r.structural in
                      [candidate(e).structural for e, _ in effects])]
+    if open_tentative and snapshot is not None:
+        # tentative effects never confirmed: back to the model before them (discovery then sees the residual
+        # unmasked: a static term must not keep part of an out-of-library force)
+        model, fit, table, X_ho, R_ho, ho_cost, n_eff, n_col = snapshot
+        for a in accepted[n_eff:]:
+            state["partial"].append(dict(a, label="best partial explanation (not accepted)",
+                                         why_not_accepted="accepted tentatively (" + a.get("tentative", "on top of a "
+                                         "tentative effect") + "), never confirmed by a later round: rolled back"))
+        _log(log, "trace: tentative " + ", ".join(a["name"] for a in accepted[n_eff:]) + " not confirmed by a later "
+                  "round: rolled back", verbose)
+        del effects[n_eff:], accepted[n_eff:], collinear[n_col:]
+    if options.backward and len({a["round"] for a in accepted}) > 1 and not deadline_passed(state):
+        model, fit, table, X_ho, R_ho = _backward_eliminate(params, effects, accepted, refused, model, fit, table, X_ho,
+                                                            R_ho, data, train, hold, sig, options, state, log, verbose)
     # final: accepted effects are already refitted with all free parameters (the last refit)
     return _finalize_verdict(data, params, options, log, t0, fit0, fit, model, before, table, X_ho, R_ho, hold, sig,
                              train, effects, accepted, ranking, collinear, refused, failed, state, verbose=verbose)
