@@ -156,21 +156,32 @@ def test_surface_loss_reach_is_profiled_in_the_ranking_and_tabulated_in_the_refi
 
 
 def test_collinear_pair_is_reported_not_guessed():
-    """On quasi-static data (slow excitation) a buoyancy excess and a missing mass enter only as B - W:
-    the buoyancy and payload candidates are the same direction; the report must say so."""
+    """On quasi-static data (slow excitation) a buoyancy excess and a missing mass enter the ranking's
+    linearization only as B - W: the buoyancy and payload candidates are nearly the same direction. Both are
+    refitted; the loop names one of them only if the other's held-out cost is higher by min_gain on the split
+    and on every cross-validation fold (here the volume: the truth), otherwise it reports the pair. Never a
+    unique payload for a buoyancy error."""
     cfg = SynthConfig(duration=16, rate=20, effects={"buoyancy": DEFAULT_VALUES["buoyancy"]}, seed=1,
                       rotor_bandwidth=0.4, tilt_bandwidth=0.3)
     r = synthesize(cfg)
     sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
     res = identify(r.data, load_vehicle(), IdentOptions(max_effects=1), sigma=sig)
-    pairs = [set(c["candidates"]) for c in res.collinear]
-    assert {"buoyancy", "payload"} in pairs, res.log
     a = res.accepted[0]
-    assert a["name"] in ("buoyancy", "payload")
-    assert a["attribution"] == "ambiguous" and a["ambiguous_with"] in ("buoyancy", "payload")
-    assert "V" in a["identified_combination"] and "m" in a["identified_combination"]
-    c = res.collinear[0]
-    assert c["canonical_correlation"] > 0.95 and "ambiguous" in c["note"]
+    assert res.verdict == "effect_found" and a["name"] in ("buoyancy", "payload"), res.log
+    pairs = [set(c["candidates"]) for c in res.collinear]
+    if a["attribution"] == "ambiguous":
+        assert {"buoyancy", "payload"} in pairs and a["ambiguous_with"] in ("buoyancy", "payload")
+        assert "V" in a["identified_combination"] and "m" in a["identified_combination"]
+        c = res.collinear[0]
+        assert c["canonical_correlation"] > 0.95 and "not distinguishable on this record" in c["note"]
+    else:
+        assert a["name"] == "buoyancy" and pairs == [], res.log
+        won = a["named_over_rival"]
+        assert won["rival"] == "payload" and won["heldout_cost"][1] > 1.05 * won["heldout_cost"][0]
+        mine, theirs = (np.array(f) for f in won["fold_costs"])
+        assert mine.size == 3 and np.all(theirs > 1.05 * mine)
+        V = next(p for p in a["parameters"] if p["name"] == "V")
+        assert V["estimate"] == pytest.approx(r.truth["buoyancy"]["V"], rel=5e-3)
 
 
 @pytest.mark.slow

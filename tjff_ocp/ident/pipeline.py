@@ -1117,8 +1117,25 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         fc_after, folds_now = cv_try.costs, cv_now.costs
         # collinearity: other eligible candidates nearly parallel to the accepted one
         pair = None
+        # a rival physics refitted beside it (a payload for a buoyancy error): named over it only if the rival's
+        # held-out cost is higher by min_gain on the split and on every cross-validation fold (the acceptance rule)
+        rival_won: dict = {}
+        for o_tr in [t for t in trials if t[1].name in RIVALS.get(s.name, ())]:
+            if o_tr[0] <= cost * (1 + options.min_gain) or deadline_passed(state):
+                continue
+            cv_o = _cross_validate(state, o_tr[2], data, o_tr[3], _heldout_mse(o_tr[4], options), sig, options,
+                                   f"fit[+{o_tr[1].name}]", log, verbose)
+            if np.all(cv_o.costs > fc_after * (1 + options.min_gain)):
+                rival_won = {"rival": o_tr[1].name, "heldout_cost": [cost, o_tr[0]],
+                             "fold_costs": [fc_after.tolist(), cv_o.costs.tolist()],
+                             "note": f"{s.name} named over its rival {o_tr[1].name}: held-out cost {cost:.2f} vs "
+                                     f"{o_tr[0]:.2f}, and lower by {options.min_gain:.0%} on every fold ("
+                                     + ", ".join(f"{a:.2f} vs {b:.2f}" for a, b in zip(fc_after, cv_o.costs)) + ")"}
+                _log(log, f"trace:   {rival_won['note']}", verbose)
         for o in eligible:
             if o.name == s.name or s.S_perp.size == 0 or o.S_perp.size == 0:
+                continue
+            if rival_won and o.name == rival_won["rival"]:
                 continue
             cc = canonical_correlation(s.S_perp, o.S_perp)
             other = next((t for t in trials if t[1].name == o.name), None)
@@ -1155,6 +1172,18 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                 collinear.append(pair)
                 _log(log, "trace: collinear pair " + " ~ ".join(pair["candidates"]) + f" (corr {cc:.3f})", verbose)
                 break
+        rival_tr = next((t for t in trials if t[1].name in RIVALS.get(s.name, ())), None)
+        if pair is None and rival_tr is not None and not rival_won:
+            # a rival physics refitted beside it and not beaten on every fold: the data do not decide the name
+            o = rival_tr[1]
+            cc = canonical_correlation(s.S_perp, o.S_perp) if s.S_perp.size and o.S_perp.size else float("nan")
+            pair = {"candidates": [s.name, o.name], "canonical_correlation": cc,
+                    "heldout_cost": [cost, rival_tr[0]], "identified_combination": "",
+                    "note": f"{s.name} or {o.name}: not distinguishable on this record (held-out cost {cost:.2f} vs "
+                            f"{rival_tr[0]:.2f}, not lower by {options.min_gain:.0%} on every cross-validation fold); "
+                            f"the model keeps {s.name} (lower held-out error) but the attribution is ambiguous"}
+            collinear.append(pair)
+            _log(log, f"trace: rival pair {s.name} ~ {o.name}: not distinguishable on this record", verbose)
         names = screened_sets.get(chosen_key, (s.name,))
         new_params = [n for n in f_try.free if n not in fit.free]
         for name in names:
@@ -1174,6 +1203,8 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                      "identified_combination": pair["identified_combination"] if pair else "", "parameters": []}
             if len(names) > 1:
                 entry["fitted_jointly_with"] = [o for o in names if o != name]
+            if rival_won and name == s.name:
+                entry["named_over_rival"] = rival_won
             if chosen_key in screened_sets:
                 entry["screened"] = ("fitted jointly with the base parameters from nominal: the base fit alone was "
                                      "not a physical vehicle")
@@ -1210,6 +1241,8 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         drop = set(names)
         if pair:
             drop.add(pair["candidates"][1])
+        if rival_won:
+            drop.add(rival_won["rival"])         # decided head to head: not tried again on top
         remaining = [r for r in remaining if r.name not in drop and not (r.structural and r.structural in
                      [candidate(e).structural for e, _ in effects])]
     if open_tentative and snapshot is not None:
