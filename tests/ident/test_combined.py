@@ -12,8 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from benchmarks.blind.truth import Effect
-from blind_records import identify_truth, truth_record
+from blind_records import Effect, identify_truth, truth_record
 from tjff_ocp.params import load_vehicle
 
 pytestmark = pytest.mark.slow
