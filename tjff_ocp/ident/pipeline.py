@@ -1014,7 +1014,7 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             break
         done = {n for names, _, _ in screened for n in names}
         to_refit = [e for e in eligible if e.name not in done][:options.top_k]
-        if trials:
+        if any(id(t) not in floor_tentative for t in trials):
             # a screened candidate already brings every held-out channel to the noise floor; the ranking's best
             # candidate is still refitted, so that a collinear rival (a buoyancy error against a payload: both
             # change the static balance) competes on held-out data instead of losing by default
@@ -1024,7 +1024,8 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             # and the rival physics of a screened static term (a buoyancy error for a payload): the held-out data,
             # not the order of the screening, decide which of the two is named (candidates.RIVALS)
             rivals = {r for names, _, _ in screened for n in names for r in RIVALS.get(n, ())} - done
-            to_refit += [sc for sc in scores if sc.name in rivals and sc.identifiable and sc.physical
+            # (whatever the sign of its linearization at the runaway base fit: the refit judges it)
+            to_refit += [sc for sc in scores if sc.name in rivals and sc.identifiable
                          and sc.name not in [t.name for t in to_refit]]
         for rank_i, s in enumerate(to_refit):
             if deadline is not None and time.time() > deadline:
