@@ -72,6 +72,21 @@ def draw_cases(n: int, seed: int) -> list[dict]:
     return cases
 
 
+def draw_negative(n: int, seed: int) -> list[dict]:
+    """``n`` negative-control cases (no effect) for the false-alarm rate: the excitation family and the
+    sensor set cycle through all six pairs (so that every family meets both sensor sets once in six), the
+    amplitude, depth and the record's own seed are random from ``seed``. Ids are ``1000 + i``, so that
+    their case directories never collide with :func:`draw_cases`' ones."""
+    rng = np.random.default_rng([seed, 104729])
+    cases = []
+    for i in range(n):
+        cases.append({"id": 1000 + i, "effects": (), "excitation": EXCITATIONS[i % 3], "excitation_unseen": None,
+                      "sensors": SENSORS[(i // 3) % 2], "amplitude": float(rng.uniform(0.7, 1.2)),
+                      "depth": float(rng.uniform(0.8, 1.6)), "seed": int(rng.integers(1 << 30)),
+                      "negative_control": True})
+    return cases
+
+
 def _describe(effects: tuple[Effect, ...]) -> str:
     return " + ".join(f"{e.name}(" + ", ".join(f"{k}={v:.4g}" for k, v in e.values.items()) + ")" for e in effects) or "none"
 
@@ -93,7 +108,9 @@ def case_records(case: dict, out: Path, duration: float, rate: float, reuse: boo
             rec, unseen = got[1], got[2]
     if rec is None:
         rec = simulate_record(TruthConfig(excitation=case["excitation"], seed=case["seed"], **common))
-        unseen = simulate_record(TruthConfig(excitation=case["excitation_unseen"], seed=case["seed"] + 1, **common))
+        # a negative control needs no unseen record (there is no effect whose explanation to score)
+        unseen = None if case.get("negative_control") else \
+            simulate_record(TruthConfig(excitation=case["excitation_unseen"], seed=case["seed"] + 1, **common))
         with open(cache, "wb") as fh:
             pickle.dump((key, rec, unseen), fh)
     return d, rec, unseen
@@ -161,6 +178,10 @@ def run_case(case: dict, out: Path, duration: float, rate: float, timeout: float
            "excitation": case["excitation"], "sensors": case["sensors"], "exit_code": code, "verdict": verdict,
            "accepted": ";".join(names), "not_observable": ";".join(unobs), "class": cls, "identify_wall_s": round(wall, 1),
            "identify_cpu_s": round(cpu_s, 1), "stderr_last": err_tail}
+    if unseen is None:       # a negative control: only the verdict counts
+        row.update(kstep_nominal=float("nan"), kstep_augmented=float("nan"), error_ratio=float("nan"),
+                   reason=str(rep.get("reason", "")) if rep_path.exists() else "")
+        return row
     # independent held-out error on the unseen record: nominal vs the written vehicle file
     row["kstep_nominal"] = kstep_error(None, unseen)
     aug = d / "ident" / "vehicle_augmented.yaml"
@@ -241,12 +262,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="reuse the truth records of an earlier run of the same case in --out (records.pkl)")
     ap.add_argument("--keep-ident", action="store_true",
                     help="score an identify run already in --out for the case instead of running it again")
+    ap.add_argument("--negative-control", type=int, default=0, metavar="N",
+                    help="instead of --cases: N no-effect records (excitation families x sensor sets in turn, "
+                         "other draws from --seed) for the false-alarm rate")
     ap.add_argument("--out", required=True)
     ap.add_argument("identify_args", nargs="*", help="extra arguments passed to identify (after --)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    cases = draw_cases(a.cases, a.seed)
+    cases = draw_negative(a.negative_control, a.seed) if a.negative_control else draw_cases(a.cases, a.seed)
     if a.only:
         keep = set(a.only.split(","))
         cases = [c for c in cases if ("+".join(e.name for e in c["effects"]) or "none") in keep]
@@ -260,7 +284,8 @@ def main(argv: list[str] | None = None) -> int:
         row = run_case(c, out, a.duration, a.rate, a.timeout, a.identify_args, reuse=a.reuse_records, keep_ident=a.keep_ident)
         rows.append(row)
         print(f"    -> {row['verdict']} [{row['accepted']}] = {row['class']}, ratio {row['error_ratio']:.2f}, "
-              f"{row['identify_wall_s']} s", file=sys.stderr, flush=True)
+              f"{row['identify_wall_s']} s" + (f": {row['reason']}" if row.get("reason") and row["class"] != "right" else ""),
+              file=sys.stderr, flush=True)
         keys = list(rows[0])
         with open(out / "cases.csv", "w") as fh:
             fh.write(",".join(keys) + "\n")

@@ -37,11 +37,14 @@ ACCEPT = {
     "payload": ("payload", "cg_height"),
     "damaged_prop": ("efficien", "damaged", "rotor_thrust", "rotor_scale"),
 }
-#: Words a discovered (out-of-library) term must carry to count as the right physics.
+#: Words a discovered (out-of-library) term must carry to count as the right physics: a tether is a
+#: restoring spring (or its damper), not any term along x_n (a constant push, a spring pushing away);
+#: a damaged propeller is a rotor that lost thrust, not a tilt offset. A drift with time cannot be a model
+#: term (discovery only reports it), so no discovered term counts for it.
 DISCOVERY_WORDS = {
-    "tether": ("x_n", "spring", "tether", "position"),
-    "drift_force": ("time", "drift"),
-    "damaged_prop": ("rotor",),
+    "tether": ("like a spring or tether pulling toward", "like a damper (tether drag)"),
+    "drift_force": (),
+    "damaged_prop": ("damaged or fouled propeller",),
 }
 OUT_OF_LIBRARY = ("tether", "drift_force")
 

@@ -130,7 +130,14 @@ def test_classify():
     assert classify(none, Verdict(0, "unexplained_residual", (), ())) == "false_alarm"
     assert classify(("tether",), Verdict(0, "effect_found", ("coupled_damping",), ("",))) == "wrong_confident"
     assert classify(("tether",), Verdict(0, "unexplained_residual", (), ())) == "right"
-    assert classify(("tether",), Verdict(0, "effect_found", ("discovered",), ("force along x_n like a spring",))) == "right"
+    tether_words = "force along x_n proportional to x_n - 1 m: -1.1 N/m, like a spring or tether pulling toward x_n = 1 m"
+    assert classify(("tether",), Verdict(0, "effect_found", ("discovered: x",), (tether_words,))) == "right"
+    # a discovered term of other physics is a confident wrong explanation, however close its axis
+    for words in ("constant force along x_n: 0.3 N, like a bias or steady push",
+                  "force along x_n proportional to x_n: 0.8 N/m, pushing away from x_n = 1 m (unstable, unusual)"):
+        assert classify(("tether",), Verdict(0, "effect_found", ("discovered: x",), (words,))) == "wrong_confident"
+    assert classify(("drift_force",), Verdict(0, "effect_found", ("discovered: x",), ("constant force along x_n",))) \
+        == "wrong_confident"
     assert classify(("rotor_lag",), Verdict(0, "effect_found", ("rotor_lag",), ("",))) == "right"
     assert classify(("rotor_lag", "cg_shift"), Verdict(0, "effect_found", ("rotor_lag",), ("",))) == "honest_unexplained"
     assert classify(("rotor_lag",), Verdict(0, "no_effect_needed", (), ())) == "missed"
@@ -171,6 +178,19 @@ def test_blind_draws_cover_effects_excitations_and_sensor_sets():
     a = {c["id"]: c for c in draw_cases(12, 7)}
     b = {c["id"]: c for c in draw_cases(12, 11)}
     assert a[2]["effects"][0].values != b[2]["effects"][0].values        # magnitudes are drawn, not fixed
+
+
+def test_negative_control_draws_cover_every_family_and_sensor_set():
+    """The negative-control mode's draws: no effect, each excitation family with each sensor set once in
+    six, independent record seeds, ids clear of the ordinary cases'."""
+    from tjff_blind.run import EXCITATIONS, SENSORS, draw_negative
+
+    cases = draw_negative(12, 100)
+    assert all(c["effects"] == () and c["negative_control"] for c in cases)
+    assert {(c["excitation"], c["sensors"]) for c in cases[:6]} == {(e, s) for e in EXCITATIONS for s in SENSORS}
+    assert len({c["seed"] for c in cases}) == 12 and min(c["id"] for c in cases) >= 1000
+    assert [c["seed"] for c in draw_negative(12, 101)] != [c["seed"] for c in cases]
+    assert draw_negative(12, 100) == cases
 
 
 @pytest.mark.slow

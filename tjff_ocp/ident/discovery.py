@@ -167,6 +167,8 @@ class DiscoveryResult:
     p_base : the full parameter vector with the free base parameters corrected jointly with the terms
     reason : one line: why the result is what it is
     inclusion : the largest inclusion probabilities of the stability selection {column: probability}
+    diagnostic : the stable, significant diagnostic terms (a drift with time, a lagged command) with their
+        words: what the residual points to, never put in the model (reported whatever share they explain)
     excess_factor : the training residual's energy (after the base parameters) over its white-noise
         floor (about 1 when there is nothing to find)
     """
@@ -181,6 +183,7 @@ class DiscoveryResult:
     reason: str = ""
     inclusion: dict = field(default_factory=dict)
     excess_factor: float = float("nan")
+    diagnostic: list[dict] = field(default_factory=list)
 
     @property
     def words(self) -> str:
@@ -190,7 +193,7 @@ class DiscoveryResult:
     def as_dict(self) -> dict:
         """JSON-ready summary."""
         return {"status": self.status, "reason": self.reason, "accepted": self.accepted,
-                "not_accepted": self.not_accepted, "explained_train": self.explained_train,
+                "not_accepted": self.not_accepted, "points_to": self.diagnostic, "explained_train": self.explained_train,
                 "explained_holdout": self.explained_holdout, "inclusion_probabilities": self.inclusion,
                 "residual_to_noise_energy": self.excess_factor,
                 "method": "stability selection (LARS-Lasso path, scikit-learn) over time-block halves; "
@@ -543,6 +546,7 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     # negligible terms one at a time (the weakest first)
     nf = J.shape[1]
     e_nuis = float(np.sum((y - J @ _ols(J, y)) ** 2)) if nf else float(np.sum(y ** 2))
+    result.excess_factor = e_nuis / n_rows
     while stable:
         S = [int(ucols[k]) for k in stable]
         A = np.hstack([J, W[:, S]])
@@ -647,7 +651,8 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
                 entry["words"] += (f" (or a spring toward an anchor far outside the {xs.min():.2f} to {xs.max():.2f} m "
                                    f"that {c.target} spanned: the data tell them apart only over a longer excursion)")
         else:
-            entry["words"] = f"{c.name}: {coef[i]:.3g} {c.unit} (diagnostic; not put in the model): {c.hint}"
+            entry["words"] = _diagnostic_words(c, float(coef[i]), (float(entry["ci95"][0]), float(entry["ci95"][1])),
+                                               float(np.ptp(np.concatenate([r.t for r in rows_tr]))))
         entries.append(entry)
     # a feature paired with the constant was handled; a constant left alone is its own term
     result.accepted = entries
@@ -658,16 +663,23 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
         lo, hi = _bounds(n)
         p_new[i] = float(np.clip(th[k] - b[k], lo, hi))
     result.p_base = p_new
+    # a diagnostic term (a drift with time, a lagged command) never enters the model, so the energy rule below,
+    # which guards the model against a weak term, does not apply to it: stable and significant, it is reported
+    # as what the residual points to (the verdict stays unexplained_residual)
+    result.diagnostic = [e for e in entries if e["kind"] == "diagnostic"]
+    points = ("; points to (diagnostic, not put in the model): " + "; ".join(e["words"] for e in result.diagnostic)) \
+        if result.diagnostic else ""
     small = result.explained_train < opts.min_explained or not (result.explained_holdout >= opts.min_explained_holdout)
     if small:
         result.reason = (f"the stable terms explain {100 * result.explained_train:.0f} % of the residual "
                          f"on training data and {100 * result.explained_holdout:.0f} % held out "
                          f"(need {100 * opts.min_explained:.0f} % and {100 * opts.min_explained_holdout:.0f} %)")
         result.not_accepted = [dict(e, reason="explains too little: " + result.reason) for e in entries] + rejected
+        result.reason += points
         result.accepted, result.terms = [], []
         return result
     if not terms:
-        result.reason = "only diagnostic terms are stable (the model cannot carry them): " + result.words
+        result.reason = "only diagnostic terms are stable (the model cannot carry them)" + points
         result.not_accepted = [dict(e, reason="diagnostic: " + e["words"]) for e in entries] + rejected
         result.accepted = []
         return result
@@ -675,6 +687,23 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     result.reason = (f"{len(entries)} stable term(s) explain {100 * result.explained_train:.0f} % of the residual "
                      f"on training data, {100 * result.explained_holdout:.0f} % held out")
     return result
+
+
+def _diagnostic_words(c: Column, coef: float, ci: tuple[float, float], span_s: float) -> str:
+    """A diagnostic term in physical words and units (it is reported, never put in the model)."""
+    ci_s = f" [{ci[0]:.3g}, {ci[1]:.3g}]"
+    if c.feature == "t":
+        unit = "N" if c.target in _DOFS[:3] else "N m"
+        where = {"surge": "force along x_b", "sway": "force along y_b", "heave": "force along z_b",
+                 "roll": "moment about x_b", "pitch": "moment about y_b", "yaw": "moment about z_b"}[c.target]
+        return (f"{where} changing with time: {coef:.3g}{ci_s} {unit}/s, {coef * span_s:+.3g} {unit} over the "
+                f"{span_s:.0f} s of training data: a slow change during the record (a paying-out cable, a drifting "
+                f"current or a slowly flooding hull; a time term cannot go into the vehicle model)")
+    j = c.feature[-1]
+    if coef < 0:
+        return (f"rotor {j}'s thrust follows its command late, by about {-coef:.3g} s{ci_s}: try the library "
+                f"candidate rotor_lag")
+    return f"rotor {j}'s thrust leads its command by about {coef:.3g} s{ci_s} (unusual: a timing error of the log?)"
 
 
 def augment_with_terms(params: VehicleParams, terms: Sequence[GenericTerm]) -> VehicleParams:

@@ -146,6 +146,22 @@ _VECTOR_LENGTH = {"surface_loss_table": len(SURFACE_TABLE_PARAMS), "rotor_effici
 _VECTOR_DEFAULT = {"rotor_efficiency": 1.0}
 
 
+def _discovery_md(d: dict | None) -> list[str]:
+    """The discovery's findings in words (``report.md``): what it claimed, what the residual points to, and
+    the best terms it did not claim, with why."""
+    if not d:
+        return []
+    md = ["## Discovery beyond the library", "", f"{d.get('status', '')}: {d.get('reason', '')}"
+          + (f" ({d['decision']})" if d.get("decision") else ""), ""]
+    for a in d.get("accepted", []):
+        md.append(f"- claimed: {a['words']}")
+    for a in d.get("points_to", []):
+        md.append(f"- points to (diagnostic, not put in the model): {a['words']}")
+    for a in [a for a in d.get("not_accepted", []) if a.get("kind") != "diagnostic"][:5]:
+        md.append(f"- not claimed: {a.get('words', a.get('term', ''))}: {a.get('reason', '')}")
+    return md + [""]
+
+
 def augmented_vehicle_dict(base_file: str | Path | None, params: VehicleParams, fitted: dict[str, tuple[float, float, float]],
                            data_source: str) -> dict:
     """The vehicle file (as a dict) of the identified, augmented vehicle.
@@ -298,6 +314,7 @@ def write_report(out: str | Path, result, data_source: str, base_vehicle: str | 
         md += ["## Collinear candidates", ""] + [f"- {c['note']}" for c in result.collinear] + [""]
     if getattr(result, "refused", None):
         md += ["## Candidates refused (unidentifiable before fitting, or physically negligible after)", ""] + [f"- {r['name']}: {r['reason']}" for r in result.refused] + [""]
+    md += _discovery_md((result.unexplained or {}).get("discovery"))
     if result.unexplained:
         md += ["## Unexplained residual", "", f"```\n{yaml.safe_dump(result.unexplained, sort_keys=False)}```", ""]
     if result.ranking:
