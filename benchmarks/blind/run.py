@@ -50,6 +50,15 @@ DRAWS = {
     "drift_force": lambda r: Effect("drift_force", {"F1": r.uniform(0.3, 0.8), "dir": r.uniform(-np.pi, np.pi)},
                                     in_library=False),
 }
+#: More out-of-library forms (``--out-of-library N``; kept out of :data:`DRAWS` so that the draws of
+#: :func:`draw_cases` for a seed stay what they were).
+EXTRA_DRAWS = {
+    "tether": DRAWS["tether"],
+    "drift_force": DRAWS["drift_force"],
+    "hull_compression": lambda r: Effect("hull_compression", {"kappa": r.uniform(0.04, 0.1)}, in_library=False),
+    "yaw_cable": lambda r: Effect("yaw_cable", {"k": r.uniform(0.05, 0.2), "psi0": r.uniform(-0.3, 0.3)},
+                                  in_library=False),
+}
 #: Combined cases (pairs of the draws above).
 COMBOS = (("rotor_lag", "cg_shift"), ("current", "servo_lag"))
 EXCITATIONS = ("multisine", "steps", "doublets")
@@ -84,6 +93,21 @@ def draw_negative(n: int, seed: int) -> list[dict]:
                       "sensors": SENSORS[(i // 3) % 2], "amplitude": float(rng.uniform(0.7, 1.2)),
                       "depth": float(rng.uniform(0.8, 1.6)), "seed": int(rng.integers(1 << 30)),
                       "negative_control": True})
+    return cases
+
+
+def draw_out_of_library(n: int, seed: int) -> list[dict]:
+    """``n`` cases of out-of-library effects (:data:`EXTRA_DRAWS` in turn, full state and IMU + depth in turn
+    per kind, random excitation family and magnitudes); ids ``2000 + i``."""
+    rng = np.random.default_rng([seed, 7919])
+    kinds = list(EXTRA_DRAWS)
+    cases = []
+    for i in range(n):
+        kind = kinds[i % len(kinds)]
+        cases.append({"id": 2000 + i, "effects": (EXTRA_DRAWS[kind](rng),), "excitation": EXCITATIONS[int(rng.integers(3))],
+                      "excitation_unseen": EXCITATIONS[int(rng.integers(3))],
+                      "sensors": SENSORS[(i // len(kinds)) % 2], "amplitude": float(rng.uniform(0.7, 1.2)),
+                      "depth": float(rng.uniform(0.8, 1.6)), "seed": int(rng.integers(1 << 30))})
     return cases
 
 
@@ -265,12 +289,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--negative-control", type=int, default=0, metavar="N",
                     help="instead of --cases: N no-effect records (excitation families x sensor sets in turn, "
                          "other draws from --seed) for the false-alarm rate")
+    ap.add_argument("--out-of-library", type=int, default=0, metavar="N",
+                    help="instead of --cases: N cases of out-of-library effects (tether, drift force, hull compressed "
+                         "with depth, twisting cable) in turn")
     ap.add_argument("--out", required=True)
     ap.add_argument("identify_args", nargs="*", help="extra arguments passed to identify (after --)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    cases = draw_negative(a.negative_control, a.seed) if a.negative_control else draw_cases(a.cases, a.seed)
+    cases = draw_negative(a.negative_control, a.seed) if a.negative_control else \
+        draw_out_of_library(a.out_of_library, a.seed) if a.out_of_library else draw_cases(a.cases, a.seed)
     if a.only:
         keep = set(a.only.split(","))
         cases = [c for c in cases if ("+".join(e.name for e in c["effects"]) or "none") in keep]

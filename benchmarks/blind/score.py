@@ -45,8 +45,11 @@ DISCOVERY_WORDS = {
     "tether": ("like a spring or tether pulling toward", "like a damper (tether drag)"),
     "drift_force": (),
     "damaged_prop": ("damaged or fouled propeller",),
+    # less buoyancy deeper: a force along z_n growing with depth (an unstable spring in depth)
+    "hull_compression": ("pushing away from z_n",),
+    "yaw_cable": (),          # the dictionary has no yaw-angle feature: only unexplained_residual is right
 }
-OUT_OF_LIBRARY = ("tether", "drift_force")
+OUT_OF_LIBRARY = ("tether", "drift_force", "hull_compression", "yaw_cable")
 
 _STATE_CH = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
 

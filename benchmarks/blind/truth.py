@@ -11,7 +11,8 @@ the vehicle) would make them, so the estimator cannot pass by sharing assumption
   mass matrix ``M = M_RB + M_A`` (submerged-fraction mixed).
 - **Effect forms** are written here, from the physics of each effect, not from the library's
   candidate terms (see :data:`EFFECTS`). Some are in the library (rotor lag, servo lag, current,
-  CG shift, buoyancy, damaged propeller, payload), others are not (tether, drifting force).
+  CG shift, buoyancy, damaged propeller, payload), others are not (tether, drifting force, a hull
+  compressed with depth, a twisting cable).
 - **Actuators** of the truth: first-order rotor spin-up with an optional lag, a rate-limited tilt
   servo with an optional lag; both are own states of this simulator.
 - **Sensors**: full state, or IMU + depth (attitude, rates, specific force at the IMU, depth), with
@@ -94,6 +95,9 @@ def _describe() -> dict[str, str]:
         "cg_shift": "CG moved by (dx, dy) [m] (a shifted battery), weight moment and rigid-body mass matrix",
         "buoyancy": "displaced volume changed by dV [m^3] (a flooded or extra float)",
         "drift_force": "a slowly rising horizontal force F(t) = F1 t / T along a fixed NED direction (a paying-out cable)",
+        "hull_compression": "displaced volume shrinking with depth, V(z) = V (1 - kappa (z - z_ref)) [kappa 1/m] "
+                            "(a compressible foam hull): less buoyancy deeper, acting at the CB",
+        "yaw_cable": "a twisting cable: yaw moment about the NED vertical -k (psi - psi0) [k N m/rad]",
     }
 
 
@@ -252,6 +256,17 @@ def truth_rhs(model, nominal: VehicleParams, cfg: TruthConfig, eff: dict[str, Ef
             e = eff["drift_force"].values
             d_n = ca.DM([np.cos(e["dir"]), np.sin(e["dir"]), 0.0])
             w[0:3] += R_nb.T @ (e["F1"] * tt / cfg.duration * d_n)
+        if "hull_compression" in eff:
+            # buoyancy lost with depth: rho g V kappa (z - z_ref) more downward force (NED), at the centre of buoyancy
+            e = eff["hull_compression"].values
+            dB = nominal.rho_water * G * nominal.volume * e["kappa"] * (x[2] - cfg.depth)
+            F_b = R_nb.T @ ca.vertcat(0.0, 0.0, dB)
+            w[0:3] += F_b
+            w[3:6] += ca.cross(ca.DM(np.asarray(nominal.r_b, float)), F_b)
+        if "yaw_cable" in eff:
+            e = eff["yaw_cable"].values
+            dpsi = ca.atan2(ca.sin(x[5] - e["psi0"]), ca.cos(x[5] - e["psi0"]))
+            w[3:6] += R_nb.T @ ca.vertcat(0.0, 0.0, -e["k"] * dpsi)
         if "damaged_prop" in eff:
             e = eff["damaged_prop"].values
             j = int(e["rotor"]) - 1
@@ -287,7 +302,7 @@ def truth_rhs(model, nominal: VehicleParams, cfg: TruthConfig, eff: dict[str, Ef
             d = model.f_p(x, uu, ca.vertcat(*p))
         else:
             d = model.f(x, uu)
-        if "tether" in eff or "drift_force" in eff or "damaged_prop" in eff or m_p:
+        if any(k in eff for k in ("tether", "drift_force", "damaged_prop", "hull_compression", "yaw_cable")) or m_p:
             M = M_fun(x)
             nud = ca.solve(M + ca.DM(M_p), M @ d[6:12] + wrench(tt, x, om_use))
             d = ca.vertcat(d[0:6], nud, d[12:16])

@@ -110,6 +110,40 @@ def test_payload_adds_its_weight_at_rest(setup):
     np.testing.assert_allclose(w[3:], np.cross(r_p, W_b), atol=1e-10)
 
 
+def test_hull_compression_loses_buoyancy_with_depth_at_the_cb(setup):
+    """Deeper than the reference depth, the compressed hull displaces less: rho g V kappa (z - z_ref) more
+    downward force (NED) at the centre of buoyancy."""
+    params, model, x, omega = setup
+    kappa, depth = 0.08, 0.9                 # x[2] = 1.1: 0.2 m below the reference depth
+    d0 = _nudot(params, model, x, omega, [], depth=depth)
+    d1 = _nudot(params, model, x, omega, [Effect("hull_compression", {"kappa": kappa}, in_library=False)], depth=depth)
+    M = np.array(model.terms["M"](x))
+    w = M @ (d1[6:12] - d0[6:12])
+    F_b = _rzyx(*x[3:6]).T @ np.array([0, 0, params.rho_water * 9.81 * params.volume * kappa * (x[2] - depth)])
+    np.testing.assert_allclose(w[:3], F_b, atol=1e-10)
+    np.testing.assert_allclose(w[3:], np.cross(np.asarray(params.r_b), F_b), atol=1e-10)
+    assert F_b @ _rzyx(*x[3:6]).T[:, 2] > 0          # pushes down (NED +z): less buoyancy deeper
+
+
+def test_yaw_cable_twists_back_about_the_vertical(setup):
+    params, model, x, omega = setup
+    k, psi0 = 0.15, -0.1
+    d0 = _nudot(params, model, x, omega, [])
+    d1 = _nudot(params, model, x, omega, [Effect("yaw_cable", {"k": k, "psi0": psi0}, in_library=False)])
+    w = np.array(model.terms["M"](x)) @ (d1[6:12] - d0[6:12])
+    np.testing.assert_allclose(w[:3], 0.0, atol=1e-10)
+    np.testing.assert_allclose(w[3:], _rzyx(*x[3:6]).T @ np.array([0, 0, -k * (x[5] - psi0)]), atol=1e-10)
+
+
+def test_out_of_library_draws_cover_every_form_and_both_sensor_sets():
+    from tjff_blind.run import EXTRA_DRAWS, SENSORS, draw_out_of_library
+
+    cases = draw_out_of_library(8, 3)
+    assert [c["effects"][0].name for c in cases] == list(EXTRA_DRAWS) * 2
+    assert not any(c["effects"][0].in_library for c in cases)
+    assert {c["sensors"] for c in cases} == set(SENSORS) and min(c["id"] for c in cases) >= 2000
+
+
 @pytest.mark.parametrize("excitation", ["multisine", "steps", "doublets"])
 def test_records_are_bounded_and_the_nominal_model_predicts_them(excitation):
     rec = simulate_record(TruthConfig(duration=5.0, excitation=excitation, seed=11, sensors="imu_depth"))
@@ -138,6 +172,10 @@ def test_classify():
         assert classify(("tether",), Verdict(0, "effect_found", ("discovered: x",), (words,))) == "wrong_confident"
     assert classify(("drift_force",), Verdict(0, "effect_found", ("discovered: x",), ("constant force along x_n",))) \
         == "wrong_confident"
+    assert classify(("hull_compression",), Verdict(0, "effect_found", ("discovered: x",), (
+        "force along z_n proportional to z_n - 1 m: 0.9 N/m, pushing away from z_n = 1 m (unstable, unusual)",))) == "right"
+    assert classify(("yaw_cable",), Verdict(0, "effect_found", ("rotor_offset",), ("",))) == "wrong_confident"
+    assert classify(("yaw_cable",), Verdict(0, "unexplained_residual", (), ())) == "right"
     assert classify(("rotor_lag",), Verdict(0, "effect_found", ("rotor_lag",), ("",))) == "right"
     assert classify(("rotor_lag", "cg_shift"), Verdict(0, "effect_found", ("rotor_lag",), ("",))) == "honest_unexplained"
     assert classify(("rotor_lag",), Verdict(0, "no_effect_needed", (), ())) == "missed"

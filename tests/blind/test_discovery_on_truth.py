@@ -1,0 +1,65 @@
+"""Discovery beyond the library (ident/discovery.py) on records of the blind evaluation's independent truth
+(benchmarks/blind/truth.py: its own integration, effect forms written from their physics), full state, 40 s
+at 100 Hz decimated to the fit rate (25 Hz) as ``identify`` does, regressed on the *nominal* model:
+
+- a tether (spring-damper toward an anchor 1 m north at the hover depth) is named a spring toward x_n = 1 m
+  with its stiffness;
+- a slowly rising horizontal force (a time term, which a vehicle model cannot carry) is never put in the
+  model, but reported in words with units as what the residual points to, with its rate of change.
+"""
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tjff_ocp.ident.data import dataset_from_columns, dataset_noise_floor, decimate
+from tjff_ocp.ident.discovery import discover
+from tjff_ocp.ident.pipeline import DEFAULT_FREE, split_segments
+from tjff_ocp.model import build_model
+from tjff_ocp.params import load_vehicle
+
+_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "blind"
+if "tjff_blind" not in sys.modules:
+    _spec = importlib.util.spec_from_file_location("tjff_blind", _DIR / "__init__.py", submodule_search_locations=[str(_DIR)])
+    sys.modules["tjff_blind"] = importlib.util.module_from_spec(_spec)
+    _spec.loader.exec_module(sys.modules["tjff_blind"])
+from tjff_blind.truth import Effect, TruthConfig, simulate_record  # noqa: E402
+
+
+def _discover(effect: Effect, seed: int = 5):
+    rec = simulate_record(TruthConfig(effects=(effect,), duration=40.0, rate=100.0, sensors="full_state",
+                                      excitation="steps", seed=seed, depth=1.0))
+    ds = dataset_from_columns(rec.columns, source="truth")
+    sig = np.maximum(dataset_noise_floor(ds), 1e-6)
+    data = decimate(ds, 4)
+    m = build_model(load_vehicle())
+    tr, ho = split_segments(data.n, 0.3)
+    return discover(m, data, m.p_nominal, tr, ho, sig, DEFAULT_FREE)
+
+
+def test_tether_from_the_independent_truth_is_a_spring_toward_its_anchor():
+    res = _discover(Effect("tether", {"k": 1.2, "c": 0.5, "dx": 1.0}, in_library=False))
+    assert res.status == "discovered", res.reason
+    springs = {t.target: t for t in res.terms if t.feature == t.target}
+    assert "x_n" in springs, res.words
+    assert springs["x_n"].coefficient == pytest.approx(-1.2, rel=0.1)
+    assert springs["x_n"].anchor == pytest.approx(1.0, abs=0.1)
+    # nothing of other physics is claimed beside the springs (the damper is taken by the base damping)
+    assert all(t.feature in ("x_n", "y_n", "z_n", "1") and t.target in ("x_n", "y_n", "z_n") for t in res.terms), res.words
+    assert "spring or tether pulling toward x_n" in res.words
+
+
+def test_drift_force_is_reported_in_words_never_put_in_the_model():
+    F1, direction = 0.6, -2.77
+    res = _discover(Effect("drift_force", {"F1": F1, "dir": direction}, in_library=False))
+    assert res.status != "discovered" and res.terms == [] and res.accepted == [], res.words
+    drift = [d for d in res.diagnostic if d["feature"] == "t"]
+    assert drift and drift[0]["target"] == "surge", res.diagnostic
+    # the truth's rate along north (the heading stays near 0, so x_b ~ x_n): F1 / T cos(dir)
+    assert drift[0]["coefficient"] == pytest.approx(F1 / 40.0 * np.cos(direction), rel=0.15)
+    assert "changing with time" in drift[0]["words"] and "N/s" in drift[0]["words"]
+    assert "points to" in res.reason
