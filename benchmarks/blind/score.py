@@ -47,7 +47,7 @@ DISCOVERY_WORDS = {
     "damaged_prop": ("damaged or fouled propeller",),
     # less buoyancy deeper: a force along z_n growing with depth (an unstable spring in depth)
     "hull_compression": ("pushing away from z_n",),
-    "yaw_cable": (),          # the dictionary has no yaw-angle feature: only unexplained_residual is right
+    "yaw_cable": ("twisting cable or a yaw spring turning back",),
 }
 OUT_OF_LIBRARY = ("tether", "drift_force", "hull_compression", "yaw_cable")
 

@@ -63,3 +63,23 @@ def test_drift_force_is_reported_in_words_never_put_in_the_model():
     assert drift[0]["coefficient"] == pytest.approx(F1 / 40.0 * np.cos(direction), rel=0.15)
     assert "changing with time" in drift[0]["words"] and "N/s" in drift[0]["words"]
     assert "points to" in res.reason
+
+
+def test_twisting_cable_is_a_yaw_spring_in_the_model():
+    """A yaw moment -k (psi - psi0) of a twisting cable: named a yaw spring with its stiffness; the term is
+    one the model carries (its moment at a heading is -k (psi - anchor) about z_b)."""
+    from tjff_ocp.ident.discovery import augment_with_terms
+
+    res = _discover(Effect("yaw_cable", {"k": 0.12, "psi0": 0.2}, in_library=False))
+    assert res.status == "discovered", res.reason
+    yaw = [t for t in res.terms if (t.target, t.feature) == ("yaw", "psi")]
+    assert yaw and yaw[0].coefficient == pytest.approx(-0.12, rel=0.25), res.words
+    assert "twisting cable or a yaw spring turning back" in res.words and "N m/rad" in res.words
+    m = build_model(augment_with_terms(load_vehicle(), yaw))
+    m0 = build_model(load_vehicle())
+    x = np.array(m0.state_vector(z_n=1.0), float)
+    x[5] = yaw[0].anchor + 0.3
+    u = np.zeros(m0.nu)
+    M = np.array(m0.terms["M"](x))
+    dtau = M @ (np.array(m.f(x, u)).ravel()[6:12] - np.array(m0.f(x, u)).ravel()[6:12])
+    np.testing.assert_allclose(dtau, [0, 0, 0, 0, 0, yaw[0].coefficient * 0.3], atol=1e-9)

@@ -25,7 +25,7 @@ term is accepted), plus diagnostic columns the model cannot carry:
 - body DOF (surge ... yaw) x {constant; unit down vector g_x, g_y, g_z (restoring errors); u, v, w,
   p, q, r; a|a| of each; the 15 products of two of them (cross-coupled drag); near_surface};
 - earth axes x_n, y_n, z_n x {constant; the same axis' position (a spring, a tether); its velocity
-  (tether damping)};
+  (tether damping)}; yaw x heading psi (a twisting cable: a yaw spring);
 - per rotor j: its whole wrench (thrust and torque, x 1: a damaged or fouled propeller), reaction
   torque x torque_j, tilt direction x thrust_j (tilt offset);
 - diagnostic (reported, never put in the model): rotor j thrust line x dT_j/dt (a lagged command:
@@ -77,7 +77,7 @@ __all__ = ["Column", "DiscoveryOptions", "DiscoveryResult", "dictionary", "disco
 
 _DOFS = ("surge", "sway", "heave", "roll", "pitch", "yaw")
 _VEL = ("u", "v", "w", "p", "q", "r")
-_POSITION_FEATURES = ("x_n", "y_n", "z_n", "g_x", "g_y", "g_z", "near_surface")
+_POSITION_FEATURES = ("x_n", "y_n", "z_n", "psi", "g_x", "g_y", "g_z", "near_surface")
 
 
 @dataclass(frozen=True)
@@ -113,6 +113,8 @@ def dictionary(diagnostic: bool = True) -> list[Column]:
     # same-axis springs and dampers only: a cross-axis column (a force along x_n proportional to z_n)
     # names nothing common and is nearly collinear with the constant wherever the depth varies little
     cols += [Column(a, f) for a in ("x_n", "y_n", "z_n") for f in ("1", a, a[0] + "dot_n")]
+    # a yaw spring (a twisting cable or tether line): moment about z_b proportional to the heading
+    cols += [Column("yaw", "psi")]
     for j in range(1, 5):
         # a damaged propeller loses thrust and torque together (one column); a torque-only change and a
         # tilt offset are their own
@@ -529,10 +531,11 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     pi, stable, rejected, C = select_stable(Xu, y_p, blk, names, opts, rng)
     # an affine term is one physical unit (a spring and its anchor): with the constant along an earth
     # axis stable, the same axis' position gets in at half the threshold; significance and share decide
+    spring_of = {"x_n": "x_n", "y_n": "y_n", "z_n": "z_n", "yaw": "psi"}
     for k in list(stable):
         c = cols[ucols[k]]
-        if c.feature == "1" and c.target in ("x_n", "y_n", "z_n") and f"{c.target} x {c.target}" in names:
-            q = names.index(f"{c.target} x {c.target}")
+        if c.feature == "1" and c.target in spring_of and f"{c.target} x {spring_of[c.target]}" in names:
+            q = names.index(f"{c.target} x {spring_of[c.target]}")
             if q not in stable and pi[q] >= opts.partner_threshold:
                 stable.append(q)
                 rejected = [r for r in rejected if r["term"] != names[q]]

@@ -81,6 +81,7 @@ def _prod_unit(a: str, b: str) -> str:
 FEATURES: dict[str, tuple[str, str]] = {
     "1": ("1", "constant (bias)"),
     "x_n": ("m", "north position"), "y_n": ("m", "east position"), "z_n": ("m", "depth coordinate (NED down)"),
+    "psi": ("rad", "heading (yaw angle, continuous)"),
     "xdot_n": ("m/s", "north velocity"), "ydot_n": ("m/s", "east velocity"), "zdot_n": ("m/s", "down velocity"),
     "g_x": ("1", "x_b component of the unit down vector (-sin theta)"),
     "g_y": ("1", "y_b component of the unit down vector (cos theta sin phi)"),
@@ -180,6 +181,8 @@ def feature_expr(name: str, c: GenericContext) -> ca.SX:
         return ca.SX(1.0)
     if name in ("x_n", "y_n", "z_n"):
         return c.eta["xyz".index(name[0])]
+    if name == "psi":
+        return c.eta[5]
     if name in ("xdot_n", "ydot_n", "zdot_n"):
         return (c.R_nb @ c.nu[0:3])["xyz".index(name[0])]
     if name in ("g_x", "g_y", "g_z"):
@@ -293,6 +296,10 @@ def term_words(t: GenericTerm, interval: tuple[float, float] | None = None) -> s
         if t.coefficient < 0:
             return s + f", like a spring or tether pulling toward {t.feature} = {t.anchor:.3g} m"
         return s + f", pushing away from {t.feature} = {t.anchor:.3g} m (unstable, unusual)"
+    if t.feature == "psi" and t.target == "yaw":
+        if t.coefficient < 0:
+            return s + f", like a twisting cable or a yaw spring turning back toward psi = {t.anchor:.3g} rad"
+        return s + f", turning away from psi = {t.anchor:.3g} rad (unstable, unusual)"
     if t.feature in ("xdot_n", "ydot_n", "zdot_n") and t.target == t.feature[0] + "_n":
         return s + (", like a damper (tether drag)" if t.coefficient < 0 else ", injecting energy (unusual)")
     if t.feature in _VEL or t.feature.endswith("|"):
