@@ -24,6 +24,7 @@ import json
 import os
 import pickle
 import resource
+import signal
 import subprocess
 import sys
 import time
@@ -149,15 +150,20 @@ def _run_identify(d: Path, timeout: float, extra_args: list[str]) -> tuple[int, 
     def cpu() -> float:
         ru = resource.getrusage(resource.RUSAGE_CHILDREN)
         return ru.ru_utime + ru.ru_stime - ru0.ru_utime - ru0.ru_stime
+    # its own process group: at the timeout the whole group goes (identify forks workers for independent fits,
+    # which would otherwise live on as orphans)
+    proc = subprocess.Popen([sys.executable, "-m", "tjff_ocp.cli", "identify", str(d / "train.csv"), "--out",
+                             str(d / "ident"), "--force", *extra_args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env, start_new_session=True)
     try:
-        proc = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", "identify", str(d / "train.csv"), "--out",
-                               str(d / "ident"), "--force", *extra_args], capture_output=True, text=True, timeout=timeout, env=env)
-        (d / "identify.log").write_text(proc.stderr)
-        return proc.returncode, (proc.stderr.strip().splitlines() or [""])[-1], cpu()
-    except subprocess.TimeoutExpired as exc:
+        _, err = proc.communicate(timeout=timeout)
+        (d / "identify.log").write_text(err)
+        return proc.returncode, (err.strip().splitlines() or [""])[-1], cpu()
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        _, err = proc.communicate()
         # keep what it printed up to the timeout (where it spent the time)
-        err = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else (exc.stderr or "")
-        (d / "identify.log").write_text(err + f"\n[benchmarks.blind.run: killed at the timeout, {timeout:.0f} s]\n")
+        (d / "identify.log").write_text((err or "") + f"\n[benchmarks.blind.run: killed at the timeout, {timeout:.0f} s]\n")
         return -9, f"timeout after {timeout:.0f} s", float("nan")
 
 

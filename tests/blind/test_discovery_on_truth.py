@@ -3,7 +3,7 @@
 at 100 Hz decimated to the fit rate (25 Hz) as ``identify`` does, regressed on the *nominal* model:
 
 - a tether (spring-damper toward an anchor 1 m north at the hover depth) is named a spring toward x_n = 1 m
-  with its stiffness;
+  with its stiffness, and its damper along x_n (with the hull's surge damping held at nominal);
 - a slowly rising horizontal force (a time term, which a vehicle model cannot carry) is never put in the
   model, but reported in words with units as what the residual points to, with its rate of change.
 """
@@ -48,9 +48,17 @@ def test_tether_from_the_independent_truth_is_a_spring_toward_its_anchor():
     assert "x_n" in springs, res.words
     assert springs["x_n"].coefficient == pytest.approx(-1.2, rel=0.1)
     assert springs["x_n"].anchor == pytest.approx(1.0, abs=0.1)
-    # nothing of other physics is claimed beside the springs (the damper is taken by the base damping)
-    assert all(t.feature in ("x_n", "y_n", "z_n", "1") and t.target in ("x_n", "y_n", "z_n") for t in res.terms), res.words
+    # nothing of other physics is claimed beside the tether's springs and damper
+    assert all(t.feature in ("x_n", "y_n", "z_n", "xdot_n", "ydot_n", "zdot_n") and t.target in ("x_n", "y_n", "z_n")
+               for t in res.terms), res.words
     assert "spring or tether pulling toward x_n" in res.words
+    # the damper c = 0.5 N s/m along x_n and the hull's surge damping (0.2 N s/m) are collinear: the free split
+    # puts it into dL_surge (x 3.2, beyond its plausible x 3); the split with the hull damping nominal fits as
+    # well and is taken, the damping on the tether line
+    assert [h["parameter"] for h in res.held_nominal] == ["dL_surge"]
+    damper = [t for t in res.terms if (t.target, t.feature) == ("x_n", "xdot_n")]
+    assert damper and -0.6 < damper[0].coefficient < -0.3, res.words
+    assert "like a damper (tether drag)" in res.words
 
 
 def test_drift_force_is_reported_in_words_never_put_in_the_model():

@@ -149,6 +149,7 @@ class DiscoveryOptions:
     min_share: float = 0.02
     min_per_row: float = 0.05
     sg_window_s: float = 0.3
+    split_tolerance: float = 0.01
     seed: int = 0
 
 
@@ -169,6 +170,9 @@ class DiscoveryResult:
     p_base : the full parameter vector with the free base parameters corrected jointly with the terms
     reason : one line: why the result is what it is
     inclusion : the largest inclusion probabilities of the stability selection {column: probability}
+    held_nominal : hull damping parameters held at nominal because a discovered tether's damper along the
+        same line takes their excess (``parameter``, ``term``, ``free_split_ratio``: the parameter over nominal
+        in the other split, ``residual_change``: the relative change of the training residual)
     diagnostic : the stable, significant diagnostic terms (a drift with time, a lagged command) with their
         words: what the residual points to, never put in the model (reported whatever share they explain)
     excess_factor : the training residual's energy (after the base parameters) over its white-noise
@@ -186,6 +190,7 @@ class DiscoveryResult:
     inclusion: dict = field(default_factory=dict)
     excess_factor: float = float("nan")
     diagnostic: list[dict] = field(default_factory=list)
+    held_nominal: list[dict] = field(default_factory=list)
 
     @property
     def words(self) -> str:
@@ -195,7 +200,8 @@ class DiscoveryResult:
     def as_dict(self) -> dict:
         """JSON-ready summary."""
         return {"status": self.status, "reason": self.reason, "accepted": self.accepted,
-                "not_accepted": self.not_accepted, "points_to": self.diagnostic, "explained_train": self.explained_train,
+                "not_accepted": self.not_accepted, "points_to": self.diagnostic, "held_at_nominal": self.held_nominal,
+                "explained_train": self.explained_train,
                 "explained_holdout": self.explained_holdout, "inclusion_probabilities": self.inclusion,
                 "residual_to_noise_energy": self.excess_factor,
                 "method": "stability selection (LARS-Lasso path, scikit-learn) over time-block halves; "
@@ -591,15 +597,50 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
         e_nuis = float(np.sum((y - J @ _ols(J, y)) ** 2))
         A = np.hstack([J, W[:, S]])
         b, se, bs, e_after = _fit(A, y, blk, nb, rng)
+    # a tether is a spring and a damper on one line: the damper along an earth axis and the hull's linear
+    # damping of the matching body DOF are collinear on a record whose heading varies little (the damper column
+    # is absorbed by the nuisance and dropped above), so the joint estimate puts the tether's damping into the
+    # hull's. Where that makes the hull damping implausible (acceptance.PLAUSIBLE_FACTOR), the other split is
+    # tried: hull damping held at nominal, the damping on the spring's line; it is kept if it fits as well.
+    S_ho, b_ho, J_base, y_base = list(S), b, J, y
+    dampers = _tether_dampers(model, free, cols, names_all, S, b, th, nf) if nf else []
+    if dampers:
+        th_a = th.copy()
+        for k, _, dl in dampers:
+            th_a[k] = float(model.p_nominal[model.param_names.index(dl)])
+        rows_a = rows_at(th_a, train)
+        y_a, W_a, J_a, _ = _stack(rows_a, scale)
+        J_free = J_a
+        held_k = [k for k, _, _ in dampers]
+        S_a = list(S) + [d for _, d, _ in dampers]
+        b_r, se_r, bs_r, e_a = _fit(np.hstack([np.delete(J_a, held_k, axis=1), W_a[:, S_a]]), y_a, blk, nb, rng)
+        # held at nominal: their nuisance coefficients are zero
+        b_a, se_a, bs_a = (np.insert(a, [k - i for i, k in enumerate(sorted(held_k))], 0.0, axis=-1)
+                           for a in (b_r, se_r, bs_r))
+        damp = b_a[nf + len(S):]
+        if e_a <= e_after * (1.0 + opts.split_tolerance) and np.all(damp < 0):
+            result.held_nominal = [{"parameter": dl, "term": cols[d].name, "free_split_ratio": float(
+                (th[k] - b[k]) / model.p_nominal[model.param_names.index(dl)]), "residual_change": e_a / e_after - 1.0}
+                for k, d, dl in dampers]
+            th, y, W, J_base, y_base = th_a, y_a, W_a, J_free, y_a
+            n_main = nf + len(S)
+            b, se, bs, e_after = b_a[:n_main], se_a[:n_main], bs_a[:, :n_main], e_a
+            S_ho, b_ho = S_a, b_a
+            extra = [(cols[d], float(b_a[n_main + i]), float(se_a[n_main + i]), dl)
+                     for i, (_, d, dl) in enumerate(dampers)]
+        else:
+            extra = []
+    else:
+        extra = []
     rows_ho = rows_at(th, hold)
     result.explained_train = float((e_nuis - e_after) / max(e_nuis, 1e-300))
     result.excess_factor = e_nuis / n_rows
     # held out: coefficients from training
     if rows_ho:
         yh, Wh, Jh, _ = _stack(rows_ho, scale)
-        bn = _ols(J, y) if nf else np.zeros(0)
+        bn = _ols(J_base, y_base) if nf else np.zeros(0)
         e0 = float(np.sum((yh - Jh @ bn) ** 2))
-        e1 = float(np.sum((yh - np.hstack([Jh, Wh[:, S]]) @ b) ** 2))
+        e1 = float(np.sum((yh - np.hstack([Jh, Wh[:, S_ho]]) @ b_ho) ** 2))
         result.explained_holdout = float((e0 - e1) / max(e0, 1e-300))
     else:
         result.explained_holdout = float("nan")
@@ -657,6 +698,17 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
             entry["words"] = _diagnostic_words(c, float(coef[i]), (float(entry["ci95"][0]), float(entry["ci95"][1])),
                                                float(np.ptp(np.concatenate([r.t for r in rows_tr]))))
         entries.append(entry)
+    for c, cf, cs, dl in extra:
+        held = next(h for h in result.held_nominal if h["parameter"] == dl)
+        term = GenericTerm(c.target, c.feature, cf, 0.0)
+        words = term_words(term, (cf - 1.96 * cs, cf + 1.96 * cs)) + (
+            f" (the tether's damper: collinear with the hull's {dl} on this record, which with it would be "
+            f"{held['free_split_ratio']:.3g} x nominal; {dl} held at nominal, residual {100 * held['residual_change']:+.2f} %)")
+        entries.append({"target": c.target, "feature": c.feature, "kind": "model", "unit": c.unit, "coefficient": cf,
+                        "ci95": [cf - 1.96 * cs, cf + 1.96 * cs], "inclusion_probability": None, "share": None,
+                        "alternatives": [{"term": f"{dl} (hull damping)", "correlation": None, "inclusion_probability": None}],
+                        "held_nominal": dl, "words": words})
+        terms.append(GenericTerm(c.target, c.feature, cf, 0.0, words))
     # a feature paired with the constant was handled; a constant left alone is its own term
     result.accepted = entries
     result.terms = terms
@@ -690,6 +742,33 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     result.reason = (f"{len(entries)} stable term(s) explain {100 * result.explained_train:.0f} % of the residual "
                      f"on training data, {100 * result.explained_holdout:.0f} % held out")
     return result
+
+
+#: The body DOF whose linear damping a damper along an earth axis is collinear with (small roll, pitch, yaw).
+_EARTH_DOF = {"x_n": "surge", "y_n": "sway", "z_n": "heave"}
+
+
+def _tether_dampers(model: VehicleModel, free: Sequence[str], cols: Sequence[Column], names_all: Sequence[str],
+                    S: Sequence[int], b: np.ndarray, th: np.ndarray, nf: int) -> list[tuple[int, int, str]]:
+    """For each claimed restoring spring along an earth axis whose matching hull damping ``dL_<dof>`` (free) the
+    joint estimate leaves outside its plausible range of nominal: (index of ``dL_<dof>`` in ``free``, column of
+    the same axis' damper, ``dL_<dof>``)."""
+    from tjff_ocp.ident import acceptance
+
+    out = []
+    for i, s_ in enumerate(S):
+        c = cols[s_]
+        if not (c.kind == "model" and c.target == c.feature and c.target in _EARTH_DOF and b[nf + i] < 0):
+            continue
+        dl = f"dL_{_EARTH_DOF[c.target]}"
+        dcol = f"{c.target} x {c.target[0]}dot_n"
+        if dl not in free or dcol not in names_all or names_all.index(dcol) in S:
+            continue
+        k = list(free).index(dl)
+        nom = float(model.p_nominal[model.param_names.index(dl)])
+        if acceptance.implausible([dl], [th[k] - b[k]], {dl: nom}):
+            out.append((k, names_all.index(dcol), dl))
+    return out
 
 
 def _diagnostic_words(c: Column, coef: float, ci: tuple[float, float], span_s: float) -> str:
@@ -773,7 +852,8 @@ def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: 
     cost_ee = float(np.sum(heldout(tab_ee)))
     report["heldout_cost_before"] = ho_cost
     report["heldout_cost_equation_error"] = cost_ee
-    f = fit_output_error(m_aug, data, tuple(fit.free) + tuple(names), m_aug.p_nominal, train, sigma,
+    held = {h["parameter"] for h in res.held_nominal}
+    f = fit_output_error(m_aug, data, tuple(n for n in fit.free if n not in held) + tuple(names), m_aug.p_nominal, train, sigma,
                          verbose=verbose, label="fit[+discovered]")
     report["refit"] = {"success": bool(f.success), "status": f.status}
     if not f.success or not np.all(np.isfinite(f.estimate)):
