@@ -783,8 +783,8 @@ def _diagnostic_words(c: Column, coef: float, ci: tuple[float, float], span_s: f
                 f"current or a slowly flooding hull; a time term cannot go into the vehicle model)")
     j = c.feature[-1]
     if coef < 0:
-        return (f"rotor {j}'s thrust follows its command late, by about {-coef:.3g} s{ci_s}: try the library "
-                f"candidate rotor_lag")
+        return (f"rotor {j}'s thrust follows its command late, by about {-coef:.3g} s [{-ci[1]:.3g}, {-ci[0]:.3g}]: "
+                f"try the library candidate rotor_lag")
     return f"rotor {j}'s thrust leads its command by about {coef:.3g} s{ci_s} (unusual: a timing error of the log?)"
 
 
