@@ -228,6 +228,35 @@ def run_case(case: dict, out: Path, duration: float, rate: float, timeout: float
     return row
 
 
+def write_cases_csv(rows: list[dict], path: Path) -> None:
+    """One row per case (strings quoted, numbers and booleans bare), as each case finishes."""
+    import csv
+
+    keys = list(rows[0])
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh, quoting=csv.QUOTE_MINIMAL)
+        w.writerow(keys)
+        for r in rows:
+            w.writerow([r.get(k) for k in keys])
+
+
+def read_cases_csv(path: Path) -> list[dict]:
+    """The rows of a ``cases.csv`` written by :func:`main` (strings JSON-quoted, numbers and booleans bare)."""
+    import csv
+
+    def val(v: str):
+        if v in ("True", "False"):
+            return v == "True"
+        for kind in (int, float):
+            try:
+                return kind(v)
+            except ValueError:
+                pass
+        return v
+    with open(path) as fh:
+        return [{k: val(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
 def summarize(rows: list[dict]) -> dict:
     """Confusion matrix (truth kind x verdict class) and the headline rates."""
     kinds = sorted({r["truth_kind"] for r in rows})
@@ -298,11 +327,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out-of-library", type=int, default=0, metavar="N",
                     help="instead of --cases: N cases of out-of-library effects (tether, drift force, hull compressed "
                          "with depth, twisting cable) in turn")
+    ap.add_argument("--summarize", action="store_true",
+                    help="only write confusion.json / confusion.md from the cases.csv already in --out (a run stopped "
+                         "part way)")
     ap.add_argument("--out", required=True)
     ap.add_argument("identify_args", nargs="*", help="extra arguments passed to identify (after --)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    if a.summarize:
+        rows = read_cases_csv(out / "cases.csv")
+        summary = summarize(rows)
+        summary.update(seed=a.seed, duration_s=a.duration, identify_args=list(a.identify_args), partial_run=True)
+        (out / "confusion.json").write_text(json.dumps({"summary": summary, "cases": rows}, indent=1, default=str))
+        (out / "confusion.md").write_text(_markdown(summary, rows))
+        print(_markdown(summary, rows))
+        return 0
     cases = draw_negative(a.negative_control, a.seed) if a.negative_control else \
         draw_out_of_library(a.out_of_library, a.seed) if a.out_of_library else draw_cases(a.cases, a.seed)
     if a.only:
@@ -320,11 +360,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"    -> {row['verdict']} [{row['accepted']}] = {row['class']}, ratio {row['error_ratio']:.2f}, "
               f"{row['identify_wall_s']} s" + (f": {row['reason']}" if row.get("reason") and row["class"] != "right" else ""),
               file=sys.stderr, flush=True)
-        keys = list(rows[0])
-        with open(out / "cases.csv", "w") as fh:
-            fh.write(",".join(keys) + "\n")
-            for r in rows:
-                fh.write(",".join(json.dumps(r.get(k)) if isinstance(r.get(k), str) else str(r.get(k)) for k in keys) + "\n")
+        write_cases_csv(rows, out / "cases.csv")
     summary = summarize(rows)
     summary["identify_args"] = list(a.identify_args)
     summary["seed"], summary["duration_s"] = a.seed, a.duration

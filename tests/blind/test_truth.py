@@ -276,3 +276,18 @@ def test_blind_summary_counts_classes_and_skips_unknown_cpu_times():
     assert s["right_rate"] == 0.75 and s["right_rate_strict"] == 0.5
     assert s["identify_cpu_s_max"] == 210.0 and s["identify_cpu_s_median"] == 120.0
     assert s["negative_control_right_rate"] == 1.0 and s["out_of_library_confident_wrong"] == 0
+
+
+def test_cases_csv_round_trip(tmp_path):
+    """A run stopped part way is summarized from its cases.csv: the rows read back as written."""
+    from tjff_blind.run import read_cases_csv, summarize, write_cases_csv
+
+    rows = [{"id": 1000, "truth_kind": "none", "class": "right", "out_of_library": False, "identify_wall_s": 14.5,
+             "identify_cpu_s": 19.0, "error_ratio": float("nan"), "reason": 'a "quoted", comma reason'},
+            {"id": 1001, "truth_kind": "none", "class": "false_alarm", "out_of_library": False, "identify_wall_s": 20.0,
+             "identify_cpu_s": 21.0, "error_ratio": float("nan"), "reason": "held-out residual not white in r"}]
+    write_cases_csv(rows, tmp_path / "cases.csv")
+    back = read_cases_csv(tmp_path / "cases.csv")
+    assert [r["id"] for r in back] == [1000, 1001] and back[0]["reason"] == rows[0]["reason"]
+    assert back[1]["out_of_library"] is False and np.isnan(back[0]["error_ratio"])
+    assert summarize(back)["negative_control_right_rate"] == 0.5
