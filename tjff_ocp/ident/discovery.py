@@ -52,7 +52,11 @@ probability is the fraction of halves that select it. A term is claimed only if
   make it worse; the held-out part may hardly excite the effect, e.g. a tether whose vehicle stays
   near the anchor there; the loop's output-error held-out check decides).
 
-Otherwise the result is ``not_explained``, with the best candidate terms listed as not accepted.
+Otherwise the result is ``not_explained``, with the best candidate terms listed as not accepted. Stable,
+significant diagnostic terms are reported in words (``points_to``) whatever share they explain: they never
+enter the model. A claimed restoring spring along an earth axis whose matching hull damping the joint
+estimate leaves implausible gets the tether's damper on its line instead, with the hull damping held at
+nominal, if that split fits as well (``held_at_nominal``; :func:`_tether_dampers`).
 A position feature and the constant on the same target are reported as one affine term
 k (x - x0) with its anchor x0 = -c_const / k. See docs/identification.md, "When no library effect
 explains the data".
