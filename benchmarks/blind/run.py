@@ -24,6 +24,7 @@ import json
 import os
 import pickle
 import resource
+import signal
 import subprocess
 import sys
 import time
@@ -50,6 +51,15 @@ DRAWS = {
     "drift_force": lambda r: Effect("drift_force", {"F1": r.uniform(0.3, 0.8), "dir": r.uniform(-np.pi, np.pi)},
                                     in_library=False),
 }
+#: More out-of-library forms (``--out-of-library N``; kept out of :data:`DRAWS` so that the draws of
+#: :func:`draw_cases` for a seed stay what they were).
+EXTRA_DRAWS = {
+    "tether": DRAWS["tether"],
+    "drift_force": DRAWS["drift_force"],
+    "hull_compression": lambda r: Effect("hull_compression", {"kappa": r.uniform(0.04, 0.1)}, in_library=False),
+    "yaw_cable": lambda r: Effect("yaw_cable", {"k": r.uniform(0.05, 0.2), "psi0": r.uniform(-0.3, 0.3)},
+                                  in_library=False),
+}
 #: Combined cases (pairs of the draws above).
 COMBOS = (("rotor_lag", "cg_shift"), ("current", "servo_lag"))
 EXCITATIONS = ("multisine", "steps", "doublets")
@@ -68,6 +78,36 @@ def draw_cases(n: int, seed: int) -> list[dict]:
         cases.append({"id": i, "effects": effects, "excitation": EXCITATIONS[int(rng.integers(3))],
                       "excitation_unseen": EXCITATIONS[int(rng.integers(3))],
                       "sensors": SENSORS[int(rng.integers(2))], "amplitude": float(rng.uniform(0.7, 1.2)),
+                      "depth": float(rng.uniform(0.8, 1.6)), "seed": int(rng.integers(1 << 30))})
+    return cases
+
+
+def draw_negative(n: int, seed: int) -> list[dict]:
+    """``n`` negative-control cases (no effect) for the false-alarm rate: the excitation family and the
+    sensor set cycle through all six pairs (so that every family meets both sensor sets once in six), the
+    amplitude, depth and the record's own seed are random from ``seed``. Ids are ``1000 + i``, so that
+    their case directories never collide with :func:`draw_cases`' ones."""
+    rng = np.random.default_rng([seed, 104729])
+    cases = []
+    for i in range(n):
+        cases.append({"id": 1000 + i, "effects": (), "excitation": EXCITATIONS[i % 3], "excitation_unseen": None,
+                      "sensors": SENSORS[(i // 3) % 2], "amplitude": float(rng.uniform(0.7, 1.2)),
+                      "depth": float(rng.uniform(0.8, 1.6)), "seed": int(rng.integers(1 << 30)),
+                      "negative_control": True})
+    return cases
+
+
+def draw_out_of_library(n: int, seed: int) -> list[dict]:
+    """``n`` cases of out-of-library effects (:data:`EXTRA_DRAWS` in turn, full state and IMU + depth in turn
+    per kind, random excitation family and magnitudes); ids ``2000 + i``."""
+    rng = np.random.default_rng([seed, 7919])
+    kinds = list(EXTRA_DRAWS)
+    cases = []
+    for i in range(n):
+        kind = kinds[i % len(kinds)]
+        cases.append({"id": 2000 + i, "effects": (EXTRA_DRAWS[kind](rng),), "excitation": EXCITATIONS[int(rng.integers(3))],
+                      "excitation_unseen": EXCITATIONS[int(rng.integers(3))],
+                      "sensors": SENSORS[(i // len(kinds)) % 2], "amplitude": float(rng.uniform(0.7, 1.2)),
                       "depth": float(rng.uniform(0.8, 1.6)), "seed": int(rng.integers(1 << 30))})
     return cases
 
@@ -93,7 +133,9 @@ def case_records(case: dict, out: Path, duration: float, rate: float, reuse: boo
             rec, unseen = got[1], got[2]
     if rec is None:
         rec = simulate_record(TruthConfig(excitation=case["excitation"], seed=case["seed"], **common))
-        unseen = simulate_record(TruthConfig(excitation=case["excitation_unseen"], seed=case["seed"] + 1, **common))
+        # a negative control needs no unseen record (there is no effect whose explanation to score)
+        unseen = None if case.get("negative_control") else \
+            simulate_record(TruthConfig(excitation=case["excitation_unseen"], seed=case["seed"] + 1, **common))
         with open(cache, "wb") as fh:
             pickle.dump((key, rec, unseen), fh)
     return d, rec, unseen
@@ -108,15 +150,20 @@ def _run_identify(d: Path, timeout: float, extra_args: list[str]) -> tuple[int, 
     def cpu() -> float:
         ru = resource.getrusage(resource.RUSAGE_CHILDREN)
         return ru.ru_utime + ru.ru_stime - ru0.ru_utime - ru0.ru_stime
+    # its own process group: at the timeout the whole group goes (identify forks workers for independent fits,
+    # which would otherwise live on as orphans)
+    proc = subprocess.Popen([sys.executable, "-m", "tjff_ocp.cli", "identify", str(d / "train.csv"), "--out",
+                             str(d / "ident"), "--force", *extra_args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env, start_new_session=True)
     try:
-        proc = subprocess.run([sys.executable, "-m", "tjff_ocp.cli", "identify", str(d / "train.csv"), "--out",
-                               str(d / "ident"), "--force", *extra_args], capture_output=True, text=True, timeout=timeout, env=env)
-        (d / "identify.log").write_text(proc.stderr)
-        return proc.returncode, (proc.stderr.strip().splitlines() or [""])[-1], cpu()
-    except subprocess.TimeoutExpired as exc:
+        _, err = proc.communicate(timeout=timeout)
+        (d / "identify.log").write_text(err)
+        return proc.returncode, (err.strip().splitlines() or [""])[-1], cpu()
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        _, err = proc.communicate()
         # keep what it printed up to the timeout (where it spent the time)
-        err = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else (exc.stderr or "")
-        (d / "identify.log").write_text(err + f"\n[benchmarks.blind.run: killed at the timeout, {timeout:.0f} s]\n")
+        (d / "identify.log").write_text((err or "") + f"\n[benchmarks.blind.run: killed at the timeout, {timeout:.0f} s]\n")
         return -9, f"timeout after {timeout:.0f} s", float("nan")
 
 
@@ -161,6 +208,10 @@ def run_case(case: dict, out: Path, duration: float, rate: float, timeout: float
            "excitation": case["excitation"], "sensors": case["sensors"], "exit_code": code, "verdict": verdict,
            "accepted": ";".join(names), "not_observable": ";".join(unobs), "class": cls, "identify_wall_s": round(wall, 1),
            "identify_cpu_s": round(cpu_s, 1), "stderr_last": err_tail}
+    if unseen is None:       # a negative control: only the verdict counts
+        row.update(kstep_nominal=float("nan"), kstep_augmented=float("nan"), error_ratio=float("nan"),
+                   reason=str(rep.get("reason", "")) if rep_path.exists() else "")
+        return row
     # independent held-out error on the unseen record: nominal vs the written vehicle file
     row["kstep_nominal"] = kstep_error(None, unseen)
     aug = d / "ident" / "vehicle_augmented.yaml"
@@ -175,6 +226,35 @@ def run_case(case: dict, out: Path, duration: float, rate: float, timeout: float
         row["kstep_augmented"] = float("nan")
         row["error_ratio"] = float("nan")
     return row
+
+
+def write_cases_csv(rows: list[dict], path: Path) -> None:
+    """One row per case (strings quoted, numbers and booleans bare), as each case finishes."""
+    import csv
+
+    keys = list(rows[0])
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh, quoting=csv.QUOTE_MINIMAL)
+        w.writerow(keys)
+        for r in rows:
+            w.writerow([r.get(k) for k in keys])
+
+
+def read_cases_csv(path: Path) -> list[dict]:
+    """The rows of a ``cases.csv`` written by :func:`main` (strings JSON-quoted, numbers and booleans bare)."""
+    import csv
+
+    def val(v: str):
+        if v in ("True", "False"):
+            return v == "True"
+        for kind in (int, float):
+            try:
+                return kind(v)
+            except ValueError:
+                pass
+        return v
+    with open(path) as fh:
+        return [{k: val(v) for k, v in r.items()} for r in csv.DictReader(fh)]
 
 
 def summarize(rows: list[dict]) -> dict:
@@ -241,12 +321,30 @@ def main(argv: list[str] | None = None) -> int:
                     help="reuse the truth records of an earlier run of the same case in --out (records.pkl)")
     ap.add_argument("--keep-ident", action="store_true",
                     help="score an identify run already in --out for the case instead of running it again")
+    ap.add_argument("--negative-control", type=int, default=0, metavar="N",
+                    help="instead of --cases: N no-effect records (excitation families x sensor sets in turn, "
+                         "other draws from --seed) for the false-alarm rate")
+    ap.add_argument("--out-of-library", type=int, default=0, metavar="N",
+                    help="instead of --cases: N cases of out-of-library effects (tether, drift force, hull compressed "
+                         "with depth, twisting cable) in turn")
+    ap.add_argument("--summarize", action="store_true",
+                    help="only write confusion.json / confusion.md from the cases.csv already in --out (a run stopped "
+                         "part way)")
     ap.add_argument("--out", required=True)
     ap.add_argument("identify_args", nargs="*", help="extra arguments passed to identify (after --)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    cases = draw_cases(a.cases, a.seed)
+    if a.summarize:
+        rows = read_cases_csv(out / "cases.csv")
+        summary = summarize(rows)
+        summary.update(seed=a.seed, duration_s=a.duration, identify_args=list(a.identify_args), partial_run=True)
+        (out / "confusion.json").write_text(json.dumps({"summary": summary, "cases": rows}, indent=1, default=str))
+        (out / "confusion.md").write_text(_markdown(summary, rows))
+        print(_markdown(summary, rows))
+        return 0
+    cases = draw_negative(a.negative_control, a.seed) if a.negative_control else \
+        draw_out_of_library(a.out_of_library, a.seed) if a.out_of_library else draw_cases(a.cases, a.seed)
     if a.only:
         keep = set(a.only.split(","))
         cases = [c for c in cases if ("+".join(e.name for e in c["effects"]) or "none") in keep]
@@ -260,12 +358,9 @@ def main(argv: list[str] | None = None) -> int:
         row = run_case(c, out, a.duration, a.rate, a.timeout, a.identify_args, reuse=a.reuse_records, keep_ident=a.keep_ident)
         rows.append(row)
         print(f"    -> {row['verdict']} [{row['accepted']}] = {row['class']}, ratio {row['error_ratio']:.2f}, "
-              f"{row['identify_wall_s']} s", file=sys.stderr, flush=True)
-        keys = list(rows[0])
-        with open(out / "cases.csv", "w") as fh:
-            fh.write(",".join(keys) + "\n")
-            for r in rows:
-                fh.write(",".join(json.dumps(r.get(k)) if isinstance(r.get(k), str) else str(r.get(k)) for k in keys) + "\n")
+              f"{row['identify_wall_s']} s" + (f": {row['reason']}" if row.get("reason") and row["class"] != "right" else ""),
+              file=sys.stderr, flush=True)
+        write_cases_csv(rows, out / "cases.csv")
     summary = summarize(rows)
     summary["identify_args"] = list(a.identify_args)
     summary["seed"], summary["duration_s"] = a.seed, a.duration

@@ -110,6 +110,40 @@ def test_payload_adds_its_weight_at_rest(setup):
     np.testing.assert_allclose(w[3:], np.cross(r_p, W_b), atol=1e-10)
 
 
+def test_hull_compression_loses_buoyancy_with_depth_at_the_cb(setup):
+    """Deeper than the reference depth, the compressed hull displaces less: rho g V kappa (z - z_ref) more
+    downward force (NED) at the centre of buoyancy."""
+    params, model, x, omega = setup
+    kappa, depth = 0.08, 0.9                 # x[2] = 1.1: 0.2 m below the reference depth
+    d0 = _nudot(params, model, x, omega, [], depth=depth)
+    d1 = _nudot(params, model, x, omega, [Effect("hull_compression", {"kappa": kappa}, in_library=False)], depth=depth)
+    M = np.array(model.terms["M"](x))
+    w = M @ (d1[6:12] - d0[6:12])
+    F_b = _rzyx(*x[3:6]).T @ np.array([0, 0, params.rho_water * 9.81 * params.volume * kappa * (x[2] - depth)])
+    np.testing.assert_allclose(w[:3], F_b, atol=1e-10)
+    np.testing.assert_allclose(w[3:], np.cross(np.asarray(params.r_b), F_b), atol=1e-10)
+    assert F_b @ _rzyx(*x[3:6]).T[:, 2] > 0          # pushes down (NED +z): less buoyancy deeper
+
+
+def test_yaw_cable_twists_back_about_the_vertical(setup):
+    params, model, x, omega = setup
+    k, psi0 = 0.15, -0.1
+    d0 = _nudot(params, model, x, omega, [])
+    d1 = _nudot(params, model, x, omega, [Effect("yaw_cable", {"k": k, "psi0": psi0}, in_library=False)])
+    w = np.array(model.terms["M"](x)) @ (d1[6:12] - d0[6:12])
+    np.testing.assert_allclose(w[:3], 0.0, atol=1e-10)
+    np.testing.assert_allclose(w[3:], _rzyx(*x[3:6]).T @ np.array([0, 0, -k * (x[5] - psi0)]), atol=1e-10)
+
+
+def test_out_of_library_draws_cover_every_form_and_both_sensor_sets():
+    from tjff_blind.run import EXTRA_DRAWS, SENSORS, draw_out_of_library
+
+    cases = draw_out_of_library(8, 3)
+    assert [c["effects"][0].name for c in cases] == list(EXTRA_DRAWS) * 2
+    assert not any(c["effects"][0].in_library for c in cases)
+    assert {c["sensors"] for c in cases} == set(SENSORS) and min(c["id"] for c in cases) >= 2000
+
+
 @pytest.mark.parametrize("excitation", ["multisine", "steps", "doublets"])
 def test_records_are_bounded_and_the_nominal_model_predicts_them(excitation):
     rec = simulate_record(TruthConfig(duration=5.0, excitation=excitation, seed=11, sensors="imu_depth"))
@@ -130,7 +164,18 @@ def test_classify():
     assert classify(none, Verdict(0, "unexplained_residual", (), ())) == "false_alarm"
     assert classify(("tether",), Verdict(0, "effect_found", ("coupled_damping",), ("",))) == "wrong_confident"
     assert classify(("tether",), Verdict(0, "unexplained_residual", (), ())) == "right"
-    assert classify(("tether",), Verdict(0, "effect_found", ("discovered",), ("force along x_n like a spring",))) == "right"
+    tether_words = "force along x_n proportional to x_n - 1 m: -1.1 N/m, like a spring or tether pulling toward x_n = 1 m"
+    assert classify(("tether",), Verdict(0, "effect_found", ("discovered: x",), (tether_words,))) == "right"
+    # a discovered term of other physics is a confident wrong explanation, however close its axis
+    for words in ("constant force along x_n: 0.3 N, like a bias or steady push",
+                  "force along x_n proportional to x_n: 0.8 N/m, pushing away from x_n = 1 m (unstable, unusual)"):
+        assert classify(("tether",), Verdict(0, "effect_found", ("discovered: x",), (words,))) == "wrong_confident"
+    assert classify(("drift_force",), Verdict(0, "effect_found", ("discovered: x",), ("constant force along x_n",))) \
+        == "wrong_confident"
+    assert classify(("hull_compression",), Verdict(0, "effect_found", ("discovered: x",), (
+        "force along z_n proportional to z_n - 1 m: 0.9 N/m, pushing away from z_n = 1 m (unstable, unusual)",))) == "right"
+    assert classify(("yaw_cable",), Verdict(0, "effect_found", ("rotor_offset",), ("",))) == "wrong_confident"
+    assert classify(("yaw_cable",), Verdict(0, "unexplained_residual", (), ())) == "right"
     assert classify(("rotor_lag",), Verdict(0, "effect_found", ("rotor_lag",), ("",))) == "right"
     assert classify(("rotor_lag", "cg_shift"), Verdict(0, "effect_found", ("rotor_lag",), ("",))) == "honest_unexplained"
     assert classify(("rotor_lag",), Verdict(0, "no_effect_needed", (), ())) == "missed"
@@ -171,6 +216,19 @@ def test_blind_draws_cover_effects_excitations_and_sensor_sets():
     a = {c["id"]: c for c in draw_cases(12, 7)}
     b = {c["id"]: c for c in draw_cases(12, 11)}
     assert a[2]["effects"][0].values != b[2]["effects"][0].values        # magnitudes are drawn, not fixed
+
+
+def test_negative_control_draws_cover_every_family_and_sensor_set():
+    """The negative-control mode's draws: no effect, each excitation family with each sensor set once in
+    six, independent record seeds, ids clear of the ordinary cases'."""
+    from tjff_blind.run import EXCITATIONS, SENSORS, draw_negative
+
+    cases = draw_negative(12, 100)
+    assert all(c["effects"] == () and c["negative_control"] for c in cases)
+    assert {(c["excitation"], c["sensors"]) for c in cases[:6]} == {(e, s) for e in EXCITATIONS for s in SENSORS}
+    assert len({c["seed"] for c in cases}) == 12 and min(c["id"] for c in cases) >= 1000
+    assert [c["seed"] for c in draw_negative(12, 101)] != [c["seed"] for c in cases]
+    assert draw_negative(12, 100) == cases
 
 
 @pytest.mark.slow
@@ -218,3 +276,18 @@ def test_blind_summary_counts_classes_and_skips_unknown_cpu_times():
     assert s["right_rate"] == 0.75 and s["right_rate_strict"] == 0.5
     assert s["identify_cpu_s_max"] == 210.0 and s["identify_cpu_s_median"] == 120.0
     assert s["negative_control_right_rate"] == 1.0 and s["out_of_library_confident_wrong"] == 0
+
+
+def test_cases_csv_round_trip(tmp_path):
+    """A run stopped part way is summarized from its cases.csv: the rows read back as written."""
+    from tjff_blind.run import read_cases_csv, summarize, write_cases_csv
+
+    rows = [{"id": 1000, "truth_kind": "none", "class": "right", "out_of_library": False, "identify_wall_s": 14.5,
+             "identify_cpu_s": 19.0, "error_ratio": float("nan"), "reason": 'a "quoted", comma reason'},
+            {"id": 1001, "truth_kind": "none", "class": "false_alarm", "out_of_library": False, "identify_wall_s": 20.0,
+             "identify_cpu_s": 21.0, "error_ratio": float("nan"), "reason": "held-out residual not white in r"}]
+    write_cases_csv(rows, tmp_path / "cases.csv")
+    back = read_cases_csv(tmp_path / "cases.csv")
+    assert [r["id"] for r in back] == [1000, 1001] and back[0]["reason"] == rows[0]["reason"]
+    assert back[1]["out_of_library"] is False and np.isnan(back[0]["error_ratio"])
+    assert summarize(back)["negative_control_right_rate"] == 0.5

@@ -25,7 +25,7 @@ term is accepted), plus diagnostic columns the model cannot carry:
 - body DOF (surge ... yaw) x {constant; unit down vector g_x, g_y, g_z (restoring errors); u, v, w,
   p, q, r; a|a| of each; the 15 products of two of them (cross-coupled drag); near_surface};
 - earth axes x_n, y_n, z_n x {constant; the same axis' position (a spring, a tether); its velocity
-  (tether damping)};
+  (tether damping)}; yaw x heading psi (a twisting cable: a yaw spring);
 - per rotor j: its whole wrench (thrust and torque, x 1: a damaged or fouled propeller), reaction
   torque x torque_j, tilt direction x thrust_j (tilt offset);
 - diagnostic (reported, never put in the model): rotor j thrust line x dT_j/dt (a lagged command:
@@ -52,7 +52,11 @@ probability is the fraction of halves that select it. A term is claimed only if
   make it worse; the held-out part may hardly excite the effect, e.g. a tether whose vehicle stays
   near the anchor there; the loop's output-error held-out check decides).
 
-Otherwise the result is ``not_explained``, with the best candidate terms listed as not accepted.
+Otherwise the result is ``not_explained``, with the best candidate terms listed as not accepted. Stable,
+significant diagnostic terms are reported in words (``points_to``) whatever share they explain: they never
+enter the model. A claimed restoring spring along an earth axis whose matching hull damping the joint
+estimate leaves implausible gets the tether's damper on its line instead, with the hull damping held at
+nominal, if that split fits as well (``held_at_nominal``; :func:`_tether_dampers`).
 A position feature and the constant on the same target are reported as one affine term
 k (x - x0) with its anchor x0 = -c_const / k. See docs/identification.md, "When no library effect
 explains the data".
@@ -77,7 +81,7 @@ __all__ = ["Column", "DiscoveryOptions", "DiscoveryResult", "dictionary", "disco
 
 _DOFS = ("surge", "sway", "heave", "roll", "pitch", "yaw")
 _VEL = ("u", "v", "w", "p", "q", "r")
-_POSITION_FEATURES = ("x_n", "y_n", "z_n", "g_x", "g_y", "g_z", "near_surface")
+_POSITION_FEATURES = ("x_n", "y_n", "z_n", "psi", "g_x", "g_y", "g_z", "near_surface")
 
 
 @dataclass(frozen=True)
@@ -113,6 +117,8 @@ def dictionary(diagnostic: bool = True) -> list[Column]:
     # same-axis springs and dampers only: a cross-axis column (a force along x_n proportional to z_n)
     # names nothing common and is nearly collinear with the constant wherever the depth varies little
     cols += [Column(a, f) for a in ("x_n", "y_n", "z_n") for f in ("1", a, a[0] + "dot_n")]
+    # a yaw spring (a twisting cable or tether line): moment about z_b proportional to the heading
+    cols += [Column("yaw", "psi")]
     for j in range(1, 5):
         # a damaged propeller loses thrust and torque together (one column); a torque-only change and a
         # tilt offset are their own
@@ -147,6 +153,7 @@ class DiscoveryOptions:
     min_share: float = 0.02
     min_per_row: float = 0.05
     sg_window_s: float = 0.3
+    split_tolerance: float = 0.01
     seed: int = 0
 
 
@@ -167,6 +174,11 @@ class DiscoveryResult:
     p_base : the full parameter vector with the free base parameters corrected jointly with the terms
     reason : one line: why the result is what it is
     inclusion : the largest inclusion probabilities of the stability selection {column: probability}
+    held_nominal : hull damping parameters held at nominal because a discovered tether's damper along the
+        same line takes their excess (``parameter``, ``term``, ``free_split_ratio``: the parameter over nominal
+        in the other split, ``residual_change``: the relative change of the training residual)
+    diagnostic : the stable, significant diagnostic terms (a drift with time, a lagged command) with their
+        words: what the residual points to, never put in the model (reported whatever share they explain)
     excess_factor : the training residual's energy (after the base parameters) over its white-noise
         floor (about 1 when there is nothing to find)
     """
@@ -181,6 +193,8 @@ class DiscoveryResult:
     reason: str = ""
     inclusion: dict = field(default_factory=dict)
     excess_factor: float = float("nan")
+    diagnostic: list[dict] = field(default_factory=list)
+    held_nominal: list[dict] = field(default_factory=list)
 
     @property
     def words(self) -> str:
@@ -190,7 +204,8 @@ class DiscoveryResult:
     def as_dict(self) -> dict:
         """JSON-ready summary."""
         return {"status": self.status, "reason": self.reason, "accepted": self.accepted,
-                "not_accepted": self.not_accepted, "explained_train": self.explained_train,
+                "not_accepted": self.not_accepted, "points_to": self.diagnostic, "held_at_nominal": self.held_nominal,
+                "explained_train": self.explained_train,
                 "explained_holdout": self.explained_holdout, "inclusion_probabilities": self.inclusion,
                 "residual_to_noise_energy": self.excess_factor,
                 "method": "stability selection (LARS-Lasso path, scikit-learn) over time-block halves; "
@@ -526,10 +541,11 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     pi, stable, rejected, C = select_stable(Xu, y_p, blk, names, opts, rng)
     # an affine term is one physical unit (a spring and its anchor): with the constant along an earth
     # axis stable, the same axis' position gets in at half the threshold; significance and share decide
+    spring_of = {"x_n": "x_n", "y_n": "y_n", "z_n": "z_n", "yaw": "psi"}
     for k in list(stable):
         c = cols[ucols[k]]
-        if c.feature == "1" and c.target in ("x_n", "y_n", "z_n") and f"{c.target} x {c.target}" in names:
-            q = names.index(f"{c.target} x {c.target}")
+        if c.feature == "1" and c.target in spring_of and f"{c.target} x {spring_of[c.target]}" in names:
+            q = names.index(f"{c.target} x {spring_of[c.target]}")
             if q not in stable and pi[q] >= opts.partner_threshold:
                 stable.append(q)
                 rejected = [r for r in rejected if r["term"] != names[q]]
@@ -543,6 +559,7 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     # negligible terms one at a time (the weakest first)
     nf = J.shape[1]
     e_nuis = float(np.sum((y - J @ _ols(J, y)) ** 2)) if nf else float(np.sum(y ** 2))
+    result.excess_factor = e_nuis / n_rows
     while stable:
         S = [int(ucols[k]) for k in stable]
         A = np.hstack([J, W[:, S]])
@@ -584,15 +601,50 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
         e_nuis = float(np.sum((y - J @ _ols(J, y)) ** 2))
         A = np.hstack([J, W[:, S]])
         b, se, bs, e_after = _fit(A, y, blk, nb, rng)
+    # a tether is a spring and a damper on one line: the damper along an earth axis and the hull's linear
+    # damping of the matching body DOF are collinear on a record whose heading varies little (the damper column
+    # is absorbed by the nuisance and dropped above), so the joint estimate puts the tether's damping into the
+    # hull's. Where that makes the hull damping implausible (acceptance.PLAUSIBLE_FACTOR), the other split is
+    # tried: hull damping held at nominal, the damping on the spring's line; it is kept if it fits as well.
+    S_ho, b_ho, J_base, y_base = list(S), b, J, y
+    dampers = _tether_dampers(model, free, cols, names_all, S, b, th, nf) if nf else []
+    if dampers:
+        th_a = th.copy()
+        for k, _, dl in dampers:
+            th_a[k] = float(model.p_nominal[model.param_names.index(dl)])
+        rows_a = rows_at(th_a, train)
+        y_a, W_a, J_a, _ = _stack(rows_a, scale)
+        J_free = J_a
+        held_k = [k for k, _, _ in dampers]
+        S_a = list(S) + [d for _, d, _ in dampers]
+        b_r, se_r, bs_r, e_a = _fit(np.hstack([np.delete(J_a, held_k, axis=1), W_a[:, S_a]]), y_a, blk, nb, rng)
+        # held at nominal: their nuisance coefficients are zero
+        b_a, se_a, bs_a = (np.insert(a, [k - i for i, k in enumerate(sorted(held_k))], 0.0, axis=-1)
+                           for a in (b_r, se_r, bs_r))
+        damp = b_a[nf + len(S):]
+        if e_a <= e_after * (1.0 + opts.split_tolerance) and np.all(damp < 0):
+            result.held_nominal = [{"parameter": dl, "term": cols[d].name, "free_split_ratio": float(
+                (th[k] - b[k]) / model.p_nominal[model.param_names.index(dl)]), "residual_change": e_a / e_after - 1.0}
+                for k, d, dl in dampers]
+            th, y, W, J_base, y_base = th_a, y_a, W_a, J_free, y_a
+            n_main = nf + len(S)
+            b, se, bs, e_after = b_a[:n_main], se_a[:n_main], bs_a[:, :n_main], e_a
+            S_ho, b_ho = S_a, b_a
+            extra = [(cols[d], float(b_a[n_main + i]), float(se_a[n_main + i]), dl)
+                     for i, (_, d, dl) in enumerate(dampers)]
+        else:
+            extra = []
+    else:
+        extra = []
     rows_ho = rows_at(th, hold)
     result.explained_train = float((e_nuis - e_after) / max(e_nuis, 1e-300))
     result.excess_factor = e_nuis / n_rows
     # held out: coefficients from training
     if rows_ho:
         yh, Wh, Jh, _ = _stack(rows_ho, scale)
-        bn = _ols(J, y) if nf else np.zeros(0)
+        bn = _ols(J_base, y_base) if nf else np.zeros(0)
         e0 = float(np.sum((yh - Jh @ bn) ** 2))
-        e1 = float(np.sum((yh - np.hstack([Jh, Wh[:, S]]) @ b) ** 2))
+        e1 = float(np.sum((yh - np.hstack([Jh, Wh[:, S_ho]]) @ b_ho) ** 2))
         result.explained_holdout = float((e0 - e1) / max(e0, 1e-300))
     else:
         result.explained_holdout = float("nan")
@@ -647,8 +699,20 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
                 entry["words"] += (f" (or a spring toward an anchor far outside the {xs.min():.2f} to {xs.max():.2f} m "
                                    f"that {c.target} spanned: the data tell them apart only over a longer excursion)")
         else:
-            entry["words"] = f"{c.name}: {coef[i]:.3g} {c.unit} (diagnostic; not put in the model): {c.hint}"
+            entry["words"] = _diagnostic_words(c, float(coef[i]), (float(entry["ci95"][0]), float(entry["ci95"][1])),
+                                               float(np.ptp(np.concatenate([r.t for r in rows_tr]))))
         entries.append(entry)
+    for c, cf, cs, dl in extra:
+        held = next(h for h in result.held_nominal if h["parameter"] == dl)
+        term = GenericTerm(c.target, c.feature, cf, 0.0)
+        words = term_words(term, (cf - 1.96 * cs, cf + 1.96 * cs)) + (
+            f" (the tether's damper: collinear with the hull's {dl} on this record, which with it would be "
+            f"{held['free_split_ratio']:.3g} x nominal; {dl} held at nominal, residual {100 * held['residual_change']:+.2f} %)")
+        entries.append({"target": c.target, "feature": c.feature, "kind": "model", "unit": c.unit, "coefficient": cf,
+                        "ci95": [cf - 1.96 * cs, cf + 1.96 * cs], "inclusion_probability": None, "share": None,
+                        "alternatives": [{"term": f"{dl} (hull damping)", "correlation": None, "inclusion_probability": None}],
+                        "held_nominal": dl, "words": words})
+        terms.append(GenericTerm(c.target, c.feature, cf, 0.0, words))
     # a feature paired with the constant was handled; a constant left alone is its own term
     result.accepted = entries
     result.terms = terms
@@ -658,16 +722,23 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
         lo, hi = _bounds(n)
         p_new[i] = float(np.clip(th[k] - b[k], lo, hi))
     result.p_base = p_new
+    # a diagnostic term (a drift with time, a lagged command) never enters the model, so the energy rule below,
+    # which guards the model against a weak term, does not apply to it: stable and significant, it is reported
+    # as what the residual points to (the verdict stays unexplained_residual)
+    result.diagnostic = [e for e in entries if e["kind"] == "diagnostic"]
+    points = ("; points to (diagnostic, not put in the model): " + "; ".join(e["words"] for e in result.diagnostic)) \
+        if result.diagnostic else ""
     small = result.explained_train < opts.min_explained or not (result.explained_holdout >= opts.min_explained_holdout)
     if small:
         result.reason = (f"the stable terms explain {100 * result.explained_train:.0f} % of the residual "
                          f"on training data and {100 * result.explained_holdout:.0f} % held out "
                          f"(need {100 * opts.min_explained:.0f} % and {100 * opts.min_explained_holdout:.0f} %)")
         result.not_accepted = [dict(e, reason="explains too little: " + result.reason) for e in entries] + rejected
+        result.reason += points
         result.accepted, result.terms = [], []
         return result
     if not terms:
-        result.reason = "only diagnostic terms are stable (the model cannot carry them): " + result.words
+        result.reason = "only diagnostic terms are stable (the model cannot carry them)" + points
         result.not_accepted = [dict(e, reason="diagnostic: " + e["words"]) for e in entries] + rejected
         result.accepted = []
         return result
@@ -675,6 +746,50 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     result.reason = (f"{len(entries)} stable term(s) explain {100 * result.explained_train:.0f} % of the residual "
                      f"on training data, {100 * result.explained_holdout:.0f} % held out")
     return result
+
+
+#: The body DOF whose linear damping a damper along an earth axis is collinear with (small roll, pitch, yaw).
+_EARTH_DOF = {"x_n": "surge", "y_n": "sway", "z_n": "heave"}
+
+
+def _tether_dampers(model: VehicleModel, free: Sequence[str], cols: Sequence[Column], names_all: Sequence[str],
+                    S: Sequence[int], b: np.ndarray, th: np.ndarray, nf: int) -> list[tuple[int, int, str]]:
+    """For each claimed restoring spring along an earth axis whose matching hull damping ``dL_<dof>`` (free) the
+    joint estimate leaves outside its plausible range of nominal: (index of ``dL_<dof>`` in ``free``, column of
+    the same axis' damper, ``dL_<dof>``)."""
+    from tjff_ocp.ident import acceptance
+
+    out = []
+    for i, s_ in enumerate(S):
+        c = cols[s_]
+        if not (c.kind == "model" and c.target == c.feature and c.target in _EARTH_DOF and b[nf + i] < 0):
+            continue
+        dl = f"dL_{_EARTH_DOF[c.target]}"
+        dcol = f"{c.target} x {c.target[0]}dot_n"
+        if dl not in free or dcol not in names_all or names_all.index(dcol) in S:
+            continue
+        k = list(free).index(dl)
+        nom = float(model.p_nominal[model.param_names.index(dl)])
+        if acceptance.implausible([dl], [th[k] - b[k]], {dl: nom}):
+            out.append((k, names_all.index(dcol), dl))
+    return out
+
+
+def _diagnostic_words(c: Column, coef: float, ci: tuple[float, float], span_s: float) -> str:
+    """A diagnostic term in physical words and units (it is reported, never put in the model)."""
+    ci_s = f" [{ci[0]:.3g}, {ci[1]:.3g}]"
+    if c.feature == "t":
+        unit = "N" if c.target in _DOFS[:3] else "N m"
+        where = {"surge": "force along x_b", "sway": "force along y_b", "heave": "force along z_b",
+                 "roll": "moment about x_b", "pitch": "moment about y_b", "yaw": "moment about z_b"}[c.target]
+        return (f"{where} changing with time: {coef:.3g}{ci_s} {unit}/s, {coef * span_s:+.3g} {unit} over the "
+                f"{span_s:.0f} s of training data: a slow change during the record (a paying-out cable, a drifting "
+                f"current or a slowly flooding hull; a time term cannot go into the vehicle model)")
+    j = c.feature[-1]
+    if coef < 0:
+        return (f"rotor {j}'s thrust follows its command late, by about {-coef:.3g} s [{-ci[1]:.3g}, {-ci[0]:.3g}]: "
+                f"try the library candidate rotor_lag")
+    return f"rotor {j}'s thrust leads its command by about {coef:.3g} s{ci_s} (unusual: a timing error of the log?)"
 
 
 def augment_with_terms(params: VehicleParams, terms: Sequence[GenericTerm]) -> VehicleParams:
@@ -741,7 +856,8 @@ def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: 
     cost_ee = float(np.sum(heldout(tab_ee)))
     report["heldout_cost_before"] = ho_cost
     report["heldout_cost_equation_error"] = cost_ee
-    f = fit_output_error(m_aug, data, tuple(fit.free) + tuple(names), m_aug.p_nominal, train, sigma,
+    held = {h["parameter"] for h in res.held_nominal}
+    f = fit_output_error(m_aug, data, tuple(n for n in fit.free if n not in held) + tuple(names), m_aug.p_nominal, train, sigma,
                          verbose=verbose, label="fit[+discovered]")
     report["refit"] = {"success": bool(f.success), "status": f.status}
     if not f.success or not np.all(np.isfinite(f.estimate)):
