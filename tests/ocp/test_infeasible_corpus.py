@@ -195,43 +195,32 @@ def test_a_variant_that_solves_counts_only_when_it_solved():
     assert not judge({**case, "or_solved": False}, solved)["right"]
 
 
-@pytest.mark.parametrize("name", RANDOM_SPEC)
-def test_random_spec_variants_are_refused_before_solving(name):
+#: The generated variants, seed 14 (RANDOM_CASES) and the wider seed-15 set (WIDE_CASES): (table, name).
+_SPEC_VARIANTS = [("random", n) for n in RANDOM_SPEC] + [("wide", n) for n in WIDE_SPEC]
+_ELASTIC_VARIANTS = [("random", n) for n in RANDOM_ELASTIC] + [("wide", n) for n in WIDE_ELASTIC]
+
+
+def _variant(table: str, name: str) -> dict:
+    return (_bench.RANDOM_CASES if table == "random" else _bench.WIDE_CASES)[name]
+
+
+@pytest.mark.parametrize("table,name", _SPEC_VARIANTS)
+def test_spec_variants_are_refused_before_solving(table, name):
     from tjff_ocp.errors import SpecError
     from tjff_ocp.ocp.speccheck import check_maneuver, load_lines
 
-    case = _bench.RANDOM_CASES[name]
+    case = _variant(table, name)
     path, spec, params = _load(case)
     with pytest.raises(SpecError) as exc:
         check_maneuver(spec, params, path, load_lines(path))
     assert f": {case['key']}: " in str(exc.value) and "\n" not in str(exc.value)
 
 
-@pytest.mark.parametrize("name", RANDOM_ELASTIC)
-def test_random_elastic_variants_pass_the_pre_solve_checks(name):
+@pytest.mark.parametrize("table,name", _ELASTIC_VARIANTS)
+def test_elastic_variants_pass_the_pre_solve_checks(table, name):
     from tjff_ocp.ocp.speccheck import check_maneuver, load_lines
 
-    path, spec, params = _load(_bench.RANDOM_CASES[name])
-    check_maneuver(spec, params, path, load_lines(path))
-
-
-@pytest.mark.parametrize("name", WIDE_SPEC)
-def test_wide_spec_variants_are_refused_before_solving(name):
-    from tjff_ocp.errors import SpecError
-    from tjff_ocp.ocp.speccheck import check_maneuver, load_lines
-
-    case = _bench.WIDE_CASES[name]
-    path, spec, params = _load(case)
-    with pytest.raises(SpecError) as exc:
-        check_maneuver(spec, params, path, load_lines(path))
-    assert f": {case['key']}: " in str(exc.value) and "\n" not in str(exc.value)
-
-
-@pytest.mark.parametrize("name", WIDE_ELASTIC)
-def test_wide_elastic_variants_pass_the_pre_solve_checks(name):
-    from tjff_ocp.ocp.speccheck import check_maneuver, load_lines
-
-    path, spec, params = _load(_bench.WIDE_CASES[name])
+    path, spec, params = _load(_variant(table, name))
     check_maneuver(spec, params, path, load_lines(path))
 
 
