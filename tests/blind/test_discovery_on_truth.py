@@ -9,9 +9,6 @@ at 100 Hz decimated to the fit rate (25 Hz) as ``identify`` does, regressed on t
 """
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,12 +19,7 @@ from tjff_ocp.ident.pipeline import DEFAULT_FREE, split_segments
 from tjff_ocp.model import build_model
 from tjff_ocp.params import load_vehicle
 
-_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "blind"
-if "tjff_blind" not in sys.modules:
-    _spec = importlib.util.spec_from_file_location("tjff_blind", _DIR / "__init__.py", submodule_search_locations=[str(_DIR)])
-    sys.modules["tjff_blind"] = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(sys.modules["tjff_blind"])
-from tjff_blind.truth import Effect, TruthConfig, simulate_record  # noqa: E402
+from tjff_blind.truth import Effect, TruthConfig, simulate_record
 
 
 def _discover(effect: Effect, seed: int = 5):

@@ -2,7 +2,6 @@
 and each effect's wrench is the physics it claims (checked against hand-computed values)."""
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 
@@ -12,14 +11,8 @@ import pytest
 from tjff_ocp.model import build_model
 from tjff_ocp.params import load_vehicle
 
-# benchmarks/blind is loaded by path (tests/benchmarks is a package of the same top-level name)
-_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "blind"
-if "tjff_blind" not in sys.modules:
-    _spec = importlib.util.spec_from_file_location("tjff_blind", _DIR / "__init__.py", submodule_search_locations=[str(_DIR)])
-    sys.modules["tjff_blind"] = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(sys.modules["tjff_blind"])
-from tjff_blind.score import Verdict, classify, kstep_error  # noqa: E402
-from tjff_blind.truth import IMU_DEPTH, Effect, TruthConfig, simulate_record, truth_rhs  # noqa: E402
+from tjff_blind.score import Verdict, classify, kstep_error
+from tjff_blind.truth import IMU_DEPTH, Effect, TruthConfig, simulate_record, truth_rhs
 
 
 def _rzyx(phi, theta, psi):
@@ -195,7 +188,7 @@ def test_blind_generator_is_independent_of_ident():
     """The truth, its scoring and the runner import nothing of tjff_ocp.ident (nor ident/synth.py): the
     estimator cannot pass by sharing the generator's assumptions."""
     import ast
-    for f in sorted(_DIR.glob("*.py")):
+    for f in sorted(Path(sys.modules["tjff_blind"].__file__).parent.glob("*.py")):
         tree = ast.parse(f.read_text())
         mods = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
         mods += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]

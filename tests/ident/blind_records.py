@@ -7,9 +7,6 @@ cases of the tests use seeds other than the blind benchmark's (seed 7), so the b
 """
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 from typing import Sequence
 
 from tjff_ocp.ident.cli import _prepare
@@ -17,14 +14,7 @@ from tjff_ocp.ident.data import dataset_from_columns
 from tjff_ocp.ident.pipeline import IdentOptions, IdentResult, identify
 from tjff_ocp.params import load_vehicle
 
-# benchmarks/blind is loaded by path, as in tests/blind/test_truth.py (tests/benchmarks is a package of the same
-# top-level name)
-_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "blind"
-if "tjff_blind" not in sys.modules:
-    _spec = importlib.util.spec_from_file_location("tjff_blind", _DIR / "__init__.py", submodule_search_locations=[str(_DIR)])
-    sys.modules["tjff_blind"] = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(sys.modules["tjff_blind"])
-from tjff_blind.truth import Effect, TruthConfig, simulate_record  # noqa: E402
+from tjff_blind.truth import Effect, TruthConfig, simulate_record
 
 __all__ = ["Effect", "truth_record", "identify_truth"]
 

@@ -99,21 +99,28 @@ def test_fold_intervals_cover_the_truth_95_percent_of_repeated_records(k, rho):
     assert np.median(half) == pytest.approx(expect, rel=0.15)
 
 
-def test_cross_validate_refits_every_fold_on_its_training_part_only(model):
-    """A short record: the two extra folds are refitted (warm-started, capped iterations) on their own
-    training parts and scored on their blocks; the loop's fold is the loop's fit, untouched."""
+def _buoyancy_fit(model, seed: int):
+    """An 8 s record at 20 Hz with a 40 mL bubble, its volume fitted on the leading 70 %: the record, its data
+    and noise floor, the training and held-out segments, the fit and its held-out MSE."""
     from tjff_ocp.ident.data import noise_floor
     from tjff_ocp.ident.fit import fit_output_error
     from tjff_ocp.ident.synth import SynthConfig, synthesize
 
-    r = synthesize(SynthConfig(duration=8.0, rate=20.0, effects={"buoyancy": (4e-5,)}, seed=2))
+    r = synthesize(SynthConfig(duration=8.0, rate=20.0, effects={"buoyancy": (4e-5,)}, seed=seed))
     data = r.data
     sig = noise_floor(data.outputs)
     n = data.n
     train, hold = [(0, n - int(round(0.3 * n)))], [(n - int(round(0.3 * n)), n)]
     f = fit_output_error(model, data, ("V",), model.p_nominal, train, sig)
+    return r, data, sig, train, hold, f, crossval.heldout_mse(model, data, f.p, hold[0], sig)
+
+
+def test_cross_validate_refits_every_fold_on_its_training_part_only(model):
+    """A short record: the two extra folds are refitted (warm-started, capped iterations) on their own
+    training parts and scored on their blocks; the loop's fold is the loop's fit, untouched."""
+    r, data, sig, train, hold, f, mse = _buoyancy_fit(model, seed=2)
+    n = data.n
     assert f.success
-    mse = crossval.heldout_mse(model, data, f.p, hold[0], sig)
     cv = crossval.cross_validate(model, data, f, make_folds(n, train, hold, 3), sig, mse)
     assert len(cv.folds) == 3 and cv.main.fit is f and np.array_equal(cv.main.mse, mse)
     for ff in cv.folds[:2]:
@@ -132,17 +139,9 @@ def test_fold_refits_in_processes_equal_the_serial_ones(model, monkeypatch):
     """The folds' refits run at once in forked processes (``fit.parallel_calls``): the same fits,
     estimates and held-out scores as one after the other."""
     from tjff_ocp.ident import fit as fitmod
-    from tjff_ocp.ident.data import noise_floor
-    from tjff_ocp.ident.fit import fit_output_error
-    from tjff_ocp.ident.synth import SynthConfig, synthesize
 
-    r = synthesize(SynthConfig(duration=8.0, rate=20.0, effects={"buoyancy": (4e-5,)}, seed=3))
-    data = r.data
-    sig = noise_floor(data.outputs)
+    r, data, sig, train, hold, f, mse = _buoyancy_fit(model, seed=3)
     n = data.n
-    train, hold = [(0, n - int(round(0.3 * n)))], [(n - int(round(0.3 * n)), n)]
-    f = fit_output_error(model, data, ("V",), model.p_nominal, train, sig)
-    mse = crossval.heldout_mse(model, data, f.p, hold[0], sig)
     folds = make_folds(n, train, hold, 3)
     monkeypatch.setattr(fitmod, "FIT_WORKERS", 1)
     serial = crossval.cross_validate(model, data, f, folds, sig, mse)

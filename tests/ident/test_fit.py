@@ -88,16 +88,22 @@ def native_record():
     return decimate(r.data, 4), sig
 
 
-def test_approximate_interval_has_exact_values_and_a_close_jacobian(model, native_record):
-    data, _ = native_record
+def _three_step_interval(model, data):
+    """The native-command record's discrete model in ``Kt_water``, ``dL_heave``, its free state directions,
+    its 3-step interval functions, and their arguments at sample 20 (with a body velocity set, so the damping acts)."""
     dm = discrete_model(model, data.dt, data.output_names, ("Kt_water", "dL_heave"), substeps=data.input_substeps)
-    assert dm.q == 4
     dirs = tuple(int(i) for i in np.nonzero(~dm.fixed_mask(data))[0])
     fns = dm.interval_functions(3, dirs, 1, 1)
     x = dm.data_states(data)[:, 20]
     x[[model.index(n) for n in ("u", "v", "w")]] = (0.3, -0.1, 0.05)
     U, Uh, Y = dm.model_inputs(data)[:, 20:23], dm.output_inputs(data)[:, 20:23], data.outputs[:, 20:23]
-    th = dm.theta(model.p_nominal)
+    return dm, dirs, fns, (x, U, Uh, Y, dm.theta(model.p_nominal))
+
+
+def test_approximate_interval_has_exact_values_and_a_close_jacobian(model, native_record):
+    data, _ = native_record
+    dm, dirs, fns, (x, U, Uh, Y, th) = _three_step_interval(model, data)
+    assert dm.q == 4
     z, J = (np.array(v) for v in fns["G"](x, U, Uh, Y, th))
     zc, Jc = (np.array(v) for v in fns["Gc"](x, U, Uh, Y, th))
     assert np.array_equal(z, zc)                          # the same values (the exact RK3 substeps)
@@ -156,13 +162,7 @@ def test_tangent_interval_and_step_jacobians_equal_symbolic_jacobians(model, nat
     stages' sparse Jacobians (RK3 native-command substeps here; RK4 in the test above), equal
     CasADi's jacobian of the same step to rounding, and their values are the step's exactly."""
     data, _ = native_record
-    dm = discrete_model(model, data.dt, data.output_names, ("Kt_water", "dL_heave"), substeps=data.input_substeps)
-    dirs = tuple(int(i) for i in np.nonzero(~dm.fixed_mask(data))[0])
-    fns = dm.interval_functions(3, dirs, 1, 1)
-    x = dm.data_states(data)[:, 20]
-    x[[model.index(n) for n in ("u", "v", "w")]] = (0.3, -0.1, 0.05)
-    U, Uh, Y = dm.model_inputs(data)[:, 20:23], dm.output_inputs(data)[:, 20:23], data.outputs[:, 20:23]
-    th = dm.theta(model.p_nominal)
+    dm, dirs, fns, (x, U, Uh, Y, th) = _three_step_interval(model, data)
     z, J = (np.array(v) for v in fns["G"](x, U, Uh, Y, th))
     X0, E0 = (np.array(v) for v in fns["G0"](x, U, Uh, Y, th))
     assert np.array_equal(z, np.vstack([X0, E0]))

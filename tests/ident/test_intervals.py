@@ -10,9 +10,6 @@ and the default base parameters by the loop's own refit (``pipeline._refit``), a
 loop's: ``crossval.calibrated_intervals`` over the loop's 3 folds (``pipeline`` does exactly this for an
 accepted effect). The ranking and acceptance are not part of this test (they are in test_loop.py).
 """
-import importlib.util
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,16 +17,10 @@ from scipy.stats import binom
 
 from tjff_ocp.ident import crossval
 from tjff_ocp.ident.data import dataset_from_columns, dataset_noise_floor, decimate
-from tjff_ocp.ident.pipeline import DEFAULT_FREE, IdentOptions, _refit, split_segments
+from tjff_ocp.ident.pipeline import IdentOptions, _refit, split_segments
 from tjff_ocp.params import load_vehicle
 
-# benchmarks/blind is loaded by path (as tests/blind/test_truth.py does)
-_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "blind"
-if "tjff_blind" not in sys.modules:
-    _spec = importlib.util.spec_from_file_location("tjff_blind", _DIR / "__init__.py", submodule_search_locations=[str(_DIR)])
-    sys.modules["tjff_blind"] = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(sys.modules["tjff_blind"])
-from tjff_blind.truth import Effect, TruthConfig, simulate_record  # noqa: E402
+from tjff_blind.truth import Effect, TruthConfig, simulate_record
 
 #: Independent records (noise and excitation seeds; the excitation family cycles through all three).
 N_RECORDS = 20

@@ -4,18 +4,10 @@ first-order servo clipped at 2 rad/s, its own integration, no import of tjff_ocp
 shared 2-core machine)."""
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import pytest
 
-_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "blind"
-if "tjff_blind" not in sys.modules:
-    _spec = importlib.util.spec_from_file_location("tjff_blind", _DIR / "__init__.py", submodule_search_locations=[str(_DIR)])
-    sys.modules["tjff_blind"] = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(sys.modules["tjff_blind"])
 
 #: The blind truth's servo rate limit [rad/s] (benchmarks/blind/truth.py).
 TRUE_RATE_LIMIT = 2.0
