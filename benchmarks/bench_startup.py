@@ -135,7 +135,9 @@ def _child(out: str, spec: str) -> None:
 
     transcription.Transcription.solver = solver
     timed(solve_mod, "_transcribe", "build_cpu")
-    if hasattr(solve_mod, "coarse_to_fine"):  # the pre-solve's own transcription and saddle check
+    # the pre-solve's own transcription and saddle check (solve imports coarse_to_fine in older checkouts,
+    # presolve_coarse since the first mesh is sized from it)
+    if hasattr(solve_mod, "coarse_to_fine") or hasattr(solve_mod, "presolve_coarse"):
         presolve = importlib.import_module("tjff_ocp.ocp.presolve")
         timed(transcription, "transcribe", "build_cpu")  # (solve's own goes through _transcribe)
         if hasattr(presolve, "negative_curvature"):

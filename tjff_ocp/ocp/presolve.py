@@ -15,12 +15,11 @@ transcription, using what the multipliers approximate in the continuous problem:
 * point rows (boundary conditions, linkages, events, the start control) and the bounds of a
   phase's first and last state node and of its duration: copied by name.
 
-:func:`coarse_to_fine` is the pre-solve: the problem on a coarse uniform mesh, from the usual
-guess, then its optimum mapped onto the fine transcription as a primal-dual warm start (with the
-engine's ``WARM_START_OPTIONS``; the
-coarse iterations are cheap: an iteration costs about linearly in the number of intervals; the
-fine mesh then needs only the last few). :func:`presolve_coarse` is its coarse part alone, and
-:func:`predicted_meshes` sizes the first mesh from the coarse optimum's re-simulation errors before
+:func:`presolve_coarse` is the pre-solve: the problem on a coarse uniform mesh, from the usual
+guess; the engine maps its optimum onto the fine transcription (:func:`mapped_start`) as a
+primal-dual warm start (with the engine's ``WARM_START_OPTIONS``; the coarse iterations are cheap:
+an iteration costs about linearly in the number of intervals; the fine mesh then needs only the
+last few), and :func:`predicted_meshes` sizes the first mesh from the coarse optimum's re-simulation errors before
 that mesh is built (the refinement rounds it foresees are saved).
 """
 from __future__ import annotations
@@ -34,7 +33,7 @@ from tjff_ocp.ocp.guess import solution_guess
 from tjff_ocp.ocp.solution import Solution
 from tjff_ocp.ocp.transcription import Transcription
 
-__all__ = ["mapped_start", "refined_start", "coarse_to_fine", "presolve_coarse", "predicted_meshes", "PRESOLVE_IPOPT"]
+__all__ = ["mapped_start", "refined_start", "presolve_coarse", "predicted_meshes", "PRESOLVE_IPOPT"]
 
 #: IPOPT options of the pre-solve on top of the user's (it is only a warm start: the fine mesh
 #: converges to the user's tolerance). A looser tolerance stops the pre-solve as soon as it sits at
@@ -237,22 +236,19 @@ def negative_curvature(tr: Transcription, w: np.ndarray, lam_x: np.ndarray, lam_
     return d, info
 
 
-def coarse_to_fine(tr: Transcription, problem, method, intervals: int, start: dict[str, Any],
-                   ipopt_options: dict[str, Any], cache: bool = True, progress=None,
-                   stall_iterations: int = 80) -> tuple[dict[str, Any] | None, dict[str, Any]]:
+def presolve_coarse(problem, method, intervals: int, start: dict[str, Any], ipopt_options: dict[str, Any],
+                    cache: bool = True, progress=None,
+                    stall_iterations: int = 80) -> tuple[Transcription, Solution | None, dict[str, Any]]:
     """The pre-solve: ``problem`` on a uniform mesh of ``intervals`` per phase from ``start`` (the
-    usual guess, packed for the coarse layout by the caller through ``start["guess"]``), then its
-    optimum mapped onto ``tr`` (:func:`mapped_start`) as a primal-dual warm start.
+    usual guess, packed for the coarse layout by the caller through ``start["guess"]``). The engine
+    maps its optimum onto the first mesh (:func:`mapped_start`) as a primal-dual warm start.
 
     The coarse solve is not verified (the fine one is) and is abandoned, like the engine's first
     solve with a diagnosis, when no iterate has come within 1e-3 of feasibility after
-    ``stall_iterations`` iterations: then ``None`` is returned and the caller starts the fine mesh
-    from its usual guess.
+    ``stall_iterations`` iterations.
 
     Parameters
     ----------
-    tr
-        The fine transcription.
     problem, method
         The problem and its method (the coarse mesh uses the same method).
     intervals
@@ -266,28 +262,13 @@ def coarse_to_fine(tr: Transcription, problem, method, intervals: int, start: di
 
     Returns
     -------
-    (start, info)
-        The fine start (``w, lam_x, lam_g``) or ``None``, and ``info``: coarse intervals,
-        iterations, IPOPT status, objective, wall times [s], ``stalled`` (abandoned for making
-        no progress towards feasibility) and ``saddle_checks`` (per converged coarse solve, the
-        least curvature on its active constraints, :func:`negative_curvature`; a negative one was
-        stepped off and solved again).
-    """
-    tr_c, sol, info = presolve_coarse(problem, method, intervals, start, ipopt_options, cache, progress,
-                                      stall_iterations)
-    return (None if sol is None else mapped_start(tr, tr_c, sol)), info
-
-
-def presolve_coarse(problem, method, intervals: int, start: dict[str, Any], ipopt_options: dict[str, Any],
-                    cache: bool = True, progress=None,
-                    stall_iterations: int = 80) -> tuple[Transcription, Solution | None, dict[str, Any]]:
-    """The coarse solve of :func:`coarse_to_fine` (same parameters, no fine transcription).
-
-    Returns
-    -------
     (coarse transcription, coarse solution or ``None``, info)
         The solution (status ``"presolve"``, its ``nlp`` holding the iterate) is ``None`` when the
-        coarse solve did not converge or stalled; ``info`` as for :func:`coarse_to_fine`.
+        coarse solve did not converge or stalled (the caller then starts the fine mesh from its
+        usual guess). ``info``: coarse intervals, iterations, IPOPT status, objective, wall times
+        [s], ``stalled`` (abandoned for making no progress towards feasibility) and
+        ``saddle_checks`` (per converged coarse solve, the least curvature on its active
+        constraints, :func:`negative_curvature`; a negative one was stepped off and solved again).
     """
     import contextlib
 

@@ -140,7 +140,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     presolve
         Intervals per phase of a coarse pre-solve (IPOPT, a cold start from ``guess`` only): its
         optimum, primal and dual values mapped onto the first mesh, warm-starts the solve there
-        (:func:`tjff_ocp.ocp.presolve.coarse_to_fine`). With ``refine``, the coarse optimum's
+        (:func:`tjff_ocp.ocp.presolve.presolve_coarse`, :func:`~tjff_ocp.ocp.presolve.mapped_start`). With ``refine``, the coarse optimum's
         re-simulation first sizes the first mesh: a phase it predicts above the tolerance is refined
         before its first solve (:func:`tjff_ocp.ocp.presolve.predicted_meshes`; the numbers in
         ``history[0]["presolve"]["predicted_mesh"]``). ``None``: no pre-solve.
