@@ -5,9 +5,10 @@ Uses matplotlib's non-interactive Agg backend; every function writes a PNG and r
 matplotlib is imported when the first plot is drawn, not with this module.
 
 Drawing costs about a second of CPU for the six plots of a maneuver and importing matplotlib half
-a second more. :class:`PlotWorkers` moves both off a command's critical path: worker processes
-start (and import matplotlib) while the command computes, then draw their share of the plots in
-parallel when the data is ready; the command waits for them, so the files exist when it returns.
+a second more. :class:`PlotWorkers` moves both off a command's critical path: a worker process
+starts (and imports matplotlib) while the command computes, then forks into as many drawers as
+asked and they draw their shares of the plots in parallel when the data is ready; the command waits
+for them, so the files exist when it returns.
 
 Run ``python3 -m tjff_ocp.plotting --worker`` only through :class:`PlotWorkers` (it reads its
 jobs from stdin).
@@ -252,15 +253,18 @@ def plot_all(t: np.ndarray, x: np.ndarray, u: np.ndarray, state_names: Sequence[
 class PlotWorkers:
     """Worker processes that import matplotlib now and draw plots later, in parallel.
 
-    Start them as early as possible (their imports then overlap the command's own work on a second
+    Start them as early as possible (the import then overlaps the command's own work on a second
     core); :meth:`submit` hands them the jobs (shared by cost), :meth:`wait` waits until every file
-    is written. A worker that could not start or failed is replaced by drawing its jobs in this
-    process, so the plots are written either way (an error in a plot raises as it would in-process).
+    is written. One process imports matplotlib and warms up; when the jobs come it forks the other
+    drawers, which inherit the import (on 2 cores, ``n`` separate imports competed with the
+    command's own work: BENCHMARKS.md, "main job, round 4"). A worker that could not start or failed
+    is replaced by drawing the jobs in this process, so the plots are written either way (an error
+    in a plot raises as it would in-process).
 
     Parameters
     ----------
     n
-        Number of workers (0: draw in this process).
+        Number of drawers (0: draw in this process).
     """
 
     def __init__(self, n: int = 2):
@@ -270,23 +274,27 @@ class PlotWorkers:
         self.draw_cpu: list[float] = []  #: CPU seconds each worker spent drawing (benchmarks)
         self.overlap_cpu = 0.0  #: CPU seconds this process worked between :meth:`submit` and :meth:`wait`
         self._submit_cpu = 0.0
+        self._drawers = 0
         env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
                    MPLBACKEND="Agg")
         # the workers import this same package (not one that happens to be in their working folder)
         root = str(Path(__file__).resolve().parents[1])
         env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
-        for _ in range(max(int(n), 0)):
+        # one process imports matplotlib and warms up; it forks the other drawers when the jobs come
+        # (one import on the second core instead of n: the n imports competed with this process)
+        if int(n) > 0:
             try:
                 self._procs.append(subprocess.Popen(
-                    [sys.executable, "-m", "tjff_ocp.plotting", "--worker"], stdin=subprocess.PIPE,
+                    [sys.executable, "-m", "tjff_ocp.plotting", "--worker", str(int(n))], stdin=subprocess.PIPE,
                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env))
+                self._drawers = int(n)
             except OSError:
-                break
+                pass
 
     @property
     def n(self) -> int:
-        """Number of running workers."""
-        return len(self._procs)
+        """Number of drawing workers (0 if none could start)."""
+        return self._drawers if self._procs else 0
 
     def submit(self, jobs: Sequence[tuple[str, dict[str, Any]]]) -> None:
         """Share ``jobs`` between the workers (largest first, to the least loaded) and send them."""
@@ -298,9 +306,9 @@ class PlotWorkers:
             load[k] += _COST.get(job[0], 1.0)
         self._jobs = buckets
         self._submit_cpu = time.process_time()
-        for proc, bucket in zip(self._procs, buckets):
+        for proc in self._procs:
             try:
-                pickle.dump(bucket, proc.stdin)  # type: ignore[arg-type]
+                pickle.dump(buckets, proc.stdin)  # type: ignore[arg-type]
                 proc.stdin.close()  # type: ignore[union-attr]
             except (OSError, ValueError):  # the worker died: wait() draws its jobs here
                 pass
@@ -312,7 +320,7 @@ class PlotWorkers:
         files: list[Path] = []
         if not self._procs:
             files = run_jobs([j for b in self._jobs for j in b])
-        for proc, bucket in zip(self._procs, self._jobs):
+        for proc in self._procs:
             out = proc.stdout.read()  # type: ignore[union-attr]
             proc.stdout.close()  # type: ignore[union-attr]
             if proc.wait() == 0:
@@ -322,7 +330,7 @@ class PlotWorkers:
                     elif ln.strip():
                         files.append(Path(ln))
             else:
-                files += run_jobs(bucket)  # raises here what the worker hit
+                files += run_jobs([j for b in self._jobs for j in b])  # raises here what the worker hit
         self._procs, self._jobs = [], []
         self.wait_time = time.perf_counter() - t0
         return files
@@ -359,18 +367,54 @@ def _warm_up() -> None:
     plt.close(fig)
 
 
-def _worker_main() -> int:
-    """The worker: import matplotlib, warm up, read the pickled jobs from stdin, draw them, print the
-    files. Exits quietly when its input ends without jobs."""
+def _draw(bucket: list[tuple[str, dict[str, Any]]]) -> str:
+    """Draw ``bucket``; the worker's report: one file per line, then ``#cpu SECONDS``."""
+    c0 = time.process_time()
+    files = run_jobs(bucket)
+    return "".join(f"{f}\n" for f in files) + f"#cpu {time.process_time() - c0:.4f}\n"
+
+
+def _worker_main(n: int = 1) -> int:
+    """The worker: import matplotlib, warm up, read the pickled job buckets (one per drawer) from
+    stdin, fork a drawer per bucket after the first (which it draws itself; without ``os.fork``
+    it draws them all), print the files. Exits quietly when its input ends without jobs; exit 1
+    if any drawer failed (the caller then draws every plot itself)."""
     _warm_up()
     data = sys.stdin.buffer.read()
     if not data:
         return 0
-    c0 = time.process_time()
-    files = run_jobs(pickle.loads(data))
-    sys.stdout.write("".join(f"{f}\n" for f in files) + f"#cpu {time.process_time() - c0:.4f}\n")
+    buckets = [b for b in pickle.loads(data) if b]
+    children: list[tuple[int, int]] = []
+    report = ""
+    for bucket in buckets[1:]:
+        if not hasattr(os, "fork"):
+            report += _draw(bucket)
+            continue
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the drawer: draw, report through the pipe, leave without any clean-up
+            os.close(r)
+            code = 1
+            try:
+                with os.fdopen(w, "w") as fh:
+                    fh.write(_draw(bucket))
+                code = 0
+            finally:
+                os._exit(code)
+        os.close(w)
+        children.append((pid, r))
+    ok = True
+    if buckets:
+        report = _draw(buckets[0]) + report
+    for pid, r in children:
+        with os.fdopen(r) as fh:
+            report += fh.read()
+        ok = os.waitpid(pid, 0)[1] == 0 and ok
+    if not ok:
+        return 1
+    sys.stdout.write(report)
     return 0
 
 
-if __name__ == "__main__" and sys.argv[1:] == ["--worker"]:
-    sys.exit(_worker_main())
+if __name__ == "__main__" and sys.argv[1:2] == ["--worker"]:
+    sys.exit(_worker_main(int(sys.argv[2]) if len(sys.argv) > 2 else 1))
