@@ -154,3 +154,27 @@ def test_mode_and_cache_folder(monkeypatch, tmp_path):
     assert d.parent == tmp_path / "xdg" / "tjff-ocp" and d.name.startswith("blocks-")
     assert ca.__version__ in d.name
     compiled._DIR.clear()
+
+
+def test_threaded_block_evaluation_gives_the_same_bits(cache, monkeypatch):
+    """``TJFF_OCP_THREADS=2`` evaluates the large block groups on two threads: the same numbers to the
+    bit as the serial maps (each instance runs the same operations), and the same solve."""
+    problem = min_time_double_integrator()
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "0")
+    monkeypatch.setenv("TJFF_OCP_THREADS", "1")
+    tr1 = transcribe(problem, Radau(N=12, degree=3), cache=False)
+    ref = _evaluate(tr1)
+    sol1 = solve(problem, Radau(N=12, degree=3), verbose=False, cache=False)
+    monkeypatch.setenv("TJFF_OCP_THREADS", "2")
+    tr2 = transcribe(problem, Radau(N=12, degree=3), cache=False)
+    fun = ca.Function("sq", [ca.SX.sym("x")], [ca.SX.sym("y")], {"allow_free": True})
+    assert blocks._map(fun, blocks.MIN_THREADED_INSTANCES).class_name() == "ThreadMap"
+    assert blocks._map(fun, blocks.MIN_THREADED_INSTANCES - 1).class_name() == "Map"
+    got = _evaluate(tr2)
+    for k in ref:
+        assert ref[k].shape == got[k].shape and np.array_equal(ref[k], got[k]), k
+    sol2 = solve(problem, Radau(N=12, degree=3), verbose=False, cache=False)
+    assert sol1.success and sol2.success and sol1.iterations == sol2.iterations
+    assert np.array_equal(sol1.nlp["w"], sol2.nlp["w"])
+    monkeypatch.setenv("TJFF_OCP_THREADS", "x")  # not a number: serial
+    assert blocks._threads() == 1

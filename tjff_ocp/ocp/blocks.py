@@ -13,6 +13,7 @@ expanded SX (fast to evaluate) and are handed to ``nlpsol`` so it does no AD of 
 from __future__ import annotations
 
 import hashlib
+import os
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Callable
@@ -97,13 +98,13 @@ class Assembler:
             ng = fun.size1_out(0)
             nq = fun.size1_in(1)
             Z, Q = self._inputs(grp)
-            G, F = fun.map(n_inst)(Z, Q)
+            G, F = _map(fun, n_inst)(Z, Q)
             if ng:
                 g_parts.append(ca.vec(G))
             f_total = f_total + ca.sum2(F)
             if fun_eval is not fun:  # compiled: g and f of the derivative functions (the NLP's own g
                 # and f stay SX, which CasADi differentiates for its multiplier of the parameters)
-                Gc, Fc = fun_eval.map(n_inst)(Z, Q)
+                Gc, Fc = _map(fun_eval, n_inst)(Z, Q)
             else:
                 Gc, Fc = G, F
             if ng:
@@ -113,12 +114,12 @@ class Assembler:
             old_rows = start + np.arange(n_inst)[:, None] * ng  # (n_inst, 1)
             if Jf is not None:
                 r, c = jrc
-                jv.append(ca.vec(Jf.map(n_inst)(Z, Q)))
+                jv.append(ca.vec(_map(Jf, n_inst)(Z, Q)))
                 jr.append(inv[(old_rows + np.asarray(r)[None, :]).ravel()])
                 jc.append(grp.z_idx[:, np.asarray(c)].ravel())
             if Gf is not None:
                 r, c = grc
-                gr_v.append(ca.vec(Gf.map(n_inst)(Z, Q)))
+                gr_v.append(ca.vec(_map(Gf, n_inst)(Z, Q)))
                 gr_c.append(grp.z_idx[:, np.asarray(c)].ravel())
             if Hf is not None:
                 r, c = hrc
@@ -126,7 +127,7 @@ class Assembler:
                     LAM = ca.reshape(lam_g[inv[(old_rows + np.arange(ng)[None, :]).ravel()].tolist()], ng, n_inst)
                 else:
                     LAM = S(0, n_inst)
-                hv.append(ca.vec(Hf.map(n_inst)(Z, Q, LAM, ca.repmat(lam_f, 1, n_inst))))
+                hv.append(ca.vec(_map(Hf, n_inst)(Z, Q, LAM, ca.repmat(lam_f, 1, n_inst))))
                 a = grp.z_idx[:, np.asarray(r)].ravel()
                 b = grp.z_idx[:, np.asarray(c)].ravel()
                 hr.append(np.minimum(a, b))
@@ -150,6 +151,27 @@ class Assembler:
             "hess_lag": ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [H], ["x", "p", "lam_f", "lam_g"],
                                     ["triu_hess_gamma_x_x"]),
         }
+
+
+def _threads() -> int:
+    """Threads of a block group's evaluation: ``$TJFF_OCP_THREADS``, default 1 (serial)."""
+    try:
+        return max(1, int(os.environ.get("TJFF_OCP_THREADS", "1")))
+    except ValueError:
+        return 1
+
+
+#: groups with fewer instances than this are evaluated serially whatever the thread count
+MIN_THREADED_INSTANCES = 8
+
+
+def _map(f: ca.Function, n: int) -> ca.Function:
+    """``f`` mapped over ``n`` instances: serial, or on :func:`_threads` threads for a large group
+    (the same operations per instance, so the same values to the bit)."""
+    nt = _threads()
+    if nt > 1 and n >= MIN_THREADED_INSTANCES:
+        return f.map(n, "thread", nt)
+    return f.map(n)
 
 
 _DERIVATIVES: "OrderedDict[str, tuple]" = OrderedDict()
