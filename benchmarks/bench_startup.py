@@ -21,7 +21,9 @@ were handed over (``max(0, max(worker draw CPU) - CPU between submit and wait)``
 
 Run: ``python3 -m benchmarks.bench_startup --main-job --imports --runs 3 --json FILE``; with
 ``--against CHECKOUT`` (e.g. ``git worktree add /tmp/base 615df52``) the baseline's main job is
-timed in the same session, run by run interleaved.
+timed in the same session, run by run interleaved; ``--variant "t2:TJFF_OCP_THREADS=2"`` times this
+checkout with the block evaluations on two threads (or any other environment switch), interleaved
+too. The plot workers' CPU row counts the worker and the drawer it forks.
 """
 from __future__ import annotations
 
