@@ -551,23 +551,31 @@ def saddle_check(name: str, N: int, amps: tuple[float, ...] = (1e-6, 1e-4, 1e-2)
     return out
 
 
-def basin_start(case: Case, noise: float, seed: int = 0) -> dict[str, Any]:
+def basin_start(case: Case, noise: float, seed: int = 0, base_from: str = "own") -> dict[str, Any]:
     """Replace the case's guess by a start inside one basin: our converged solution on this mesh
-    (from the problem's own guess, untimed) plus Gaussian noise of relative size ``noise`` on the
-    scaled variables (fixed seed), clipped into the bounds. Every tool then starts from these node
-    values. For a problem with several local minima within a few percent (the water exit) this is
-    the start that makes "same problem, same optimum" checkable; it is not a cold solve from the
-    problem's guess, and the table says so."""
-    base, sol = run_ours(case)
+    (untimed) plus Gaussian noise of relative size ``noise`` on the scaled variables (fixed seed),
+    clipped into the bounds. Every tool then starts from these node values. For a problem with
+    several local minima within a few percent (the water exit) this is the start that makes "same
+    problem, same optimum" checkable; it is not a cold solve from the problem's guess, and the table
+    says so. ``base_from``: ``"own"``, our solve from the problem's own guess; ``"shipped"``, ours as
+    the problem file ships it (its pre-solve; the same final NLP), which on the water exit is the
+    minimum (J = 1.99084) and not the saddle the plain solve stops at (J = 2.0612), so that both tools
+    start next to a minimum, not beside a saddle they may leave in different directions."""
+    if base_from == "shipped" and case.presolve and isinstance(case.guess, str):
+        base, sol = run_ours(case, presolve=case.presolve)
+        what = f"ours as shipped (pre-solve on {case.presolve} intervals)"
+    else:
+        base, sol = run_ours(case)
+        what, base_from = "our solution from the problem's guess", "own"
     tr = transcribe(case.problem, case.method)
     lbx, ubx, _, _ = tr.bounds()
     w = np.asarray(sol.nlp["w"], float)
     w0 = np.clip(w + noise * np.random.default_rng(seed).standard_normal(w.size), lbx, ubx)
     case.guess = tr.unpack(w0)
-    case.start = (f"basin start: our solution from the problem's guess (J = {base.objective:.10g}) plus "
+    case.start = (f"common start: {what} (J = {base.objective:.10g}) plus "
                   f"Gaussian noise {noise:g} on the scaled variables (seed {seed})")
     return {"base_objective": base.objective, "base_iterations": base.iterations, "base_status": base.status,
-            "noise": noise, "seed": seed}
+            "noise": noise, "seed": seed, "base_from": base_from}
 
 
 def mesh_scaling(case: Case, Ns: list[int], runs: int,
@@ -695,6 +703,63 @@ def fatrop_vs_ipopt(case: Case, runs: int = 3, max_iter: int = 300) -> dict[str,
 # ----------------------------------------------------------------------------------------------
 # report
 # ----------------------------------------------------------------------------------------------
+#: the rockit formulation choices of :func:`rockit_build_study`: (label, merged rows, guess handover, expand)
+ROCKIT_VARIANTS = [
+    ("previous peer: rows per bound set, guess by stage.set_initial, expand", False, "public", True),
+    ("expert peer: rows merged per grid, guess on the transcribed variables, expand", True, "opti", True),
+    ("expert peer without expand (MX graph)", True, "opti", False),
+]
+
+
+def rockit_build_study(case: Case, runs: int, iterations: int = 20) -> dict[str, Any]:
+    """Where rockit's build goes for each formulation choice an expert could make, and what it does to
+    the cost of an IPOPT iteration: per variant (``ROCKIT_VARIANTS``, interleaved run by run) the
+    build CPU split (graph / transcription / guess handover / nlpsol) and IPOPT's CPU per iteration
+    over the first ``iterations`` iterations from the problem's guess (``max_iter``; the same start
+    for every variant)."""
+    from benchmarks.peers.rockit_radau import RockitRadau
+
+    out: dict[str, list[dict[str, Any]]] = {v[0]: [] for v in ROCKIT_VARIANTS}
+    for r in range(runs):
+        for label, merge, handover, expand in ROCKIT_VARIANTS:
+            problem = copy.deepcopy(case.problem)
+            _, guess, xs, us, Ts = _setup(case, problem)
+            opts = _ipopt_opts(case)
+            opts["max_iter"] = iterations
+            c0 = time.process_time()
+            peer = RockitRadau(problem, case.method, guess, xs, us, Ts, ipopt_options=opts, expand=expand,
+                               merge_rows=merge, guess_handover=handover)
+            graph = time.process_time() - c0
+            res = peer.solve()
+            cpu = dict(res.cpu)
+            cpu["build"] += graph - cpu["graph"]
+            cpu["graph"] = graph
+            cpu["per_iter_ms"] = 1e3 * cpu["solve"] / max(res.iterations, 1)
+            out[label].append({"cpu": cpu, "iterations": res.iterations, "n_g": res.size.n_g})
+            print(f"  [{case.name}] run {r + 1}/{runs} rockit ({label}): build {cpu['build']:.2f} s CPU "
+                  f"(transcription {cpu['transcription']:.2f}, guess {cpu['guess']:.2f}, nlpsol {cpu['nlpsol']:.2f}), "
+                  f"{cpu['per_iter_ms']:.1f} ms per iteration", flush=True)
+    med = {}
+    for label, rs in out.items():
+        med[label] = {k: float(median(x["cpu"][k] for x in rs))
+                      for k in ("graph", "transcription", "guess", "nlpsol", "build", "per_iter_ms")}
+        med[label]["per_run_build"] = [x["cpu"]["build"] for x in rs]
+    return {"problem": case.name, "N": case.method.N, "degree": case.method.degree, "runs": runs,
+            "iterations": iterations, "median": med, "runs_raw": out}
+
+
+def rockit_build_markdown(res: dict[str, Any]) -> str:
+    """The build study as a markdown table."""
+    L = ["| problem | rockit formulation | build CPU [s]: graph / transcription / guess / nlpsol = total "
+         "(per run) | IPOPT CPU per iteration [ms] |", "|---|---|---|---|"]
+    for st in res["studies"]:
+        for label, m in st["median"].items():
+            per = ", ".join(f"{x:.2f}" for x in m["per_run_build"])
+            L.append(f"| {st['problem']} | {label} | {m['graph']:.2f} / {m['transcription']:.2f} / {m['guess']:.2f} / "
+                     f"{m['nlpsol']:.2f} = **{m['build']:.2f}** ({per}) | {m['per_iter_ms']:.1f} |")
+    return "\n".join(L) + "\n"
+
+
 def machine() -> dict[str, str]:
     """``nproc`` and ``lscpu | head`` of this machine, plus versions."""
     import casadi
@@ -870,6 +935,23 @@ def main(argv: list[str] | None = None) -> int:
                     help="start every tool from our converged solution plus this relative noise (scaled "
                          "variables) instead of the problem's guess; results go to compare_peers_basin.json/.md")
     ap.add_argument("--basin-seed", type=int, default=0)
+    ap.add_argument("--basin-from", choices=["own", "shipped"], default=None,
+                    help="the common start's base point: our solve from the problem's guess (own; default "
+                         "with --basin) or ours as the problem ships it, with its pre-solve (shipped; default "
+                         "with --side-by-side: on the water exit the minimum, not the saddle)")
+    ap.add_argument("--rockit-rows", choices=["merged", "per-set"], default="merged",
+                    help="the rockit peer's rows: one subject_to per grid and stage (merged) or at most four "
+                         "per bound set (per-set, the peer before 18 Dec)")
+    ap.add_argument("--rockit-guess", choices=["opti", "public"], default="opti",
+                    help="hand the guess to rockit's transcribed variables (opti) or through rockit's "
+                         "stage.set_initial with a time expression (public, the peer before 18 Dec)")
+    ap.add_argument("--ours-compiled", choices=["off", "auto"], default="off",
+                    help="our compiled blocks (TJFF_OCP_COMPILE): off (default: both tools evaluate on "
+                         "CasADi's SX virtual machine) or auto (ours loads compiled blocks found on disk)")
+    ap.add_argument("--rockit-build", action="store_true",
+                    help="only the rockit build study: the peer's build CPU (graph / transcription / guess / "
+                         "nlpsol) and IPOPT CPU per iteration (20 iterations) for each formulation choice, "
+                         "interleaved (compare_peers_rockit_build.{json,md})")
     ap.add_argument("--side-by-side", action="store_true",
                     help="the issue-14 comparison in one command: rockit only, dive and water exit (or "
                          "--problems), N = 15, 3 interleaved runs, no extras, each problem from its own guess "
@@ -890,6 +972,21 @@ def main(argv: list[str] | None = None) -> int:
     if "rockit" in a.peers and not a.only_extras and not a.only_scaling:
         import benchmarks.peers.rockit_radau as rr
         rr.RockitRadau_DETECT_SIMPLE_BOUNDS = a.rockit_bounds == "variables"
+        rr.RockitRadau_MERGE_ROWS = a.rockit_rows == "merged"
+        rr.RockitRadau_GUESS = a.rockit_guess
+    # our compiled blocks (generated C, only where an earlier TJFF_OCP_COMPILE=1 run left them on disk)
+    # would evaluate our NLP 3-6 x faster than rockit's SX virtual machine: off unless asked for
+    os.environ["TJFF_OCP_COMPILE"] = "0" if a.ours_compiled == "off" else "auto"
+    if a.rockit_build:
+        probs = load_problems(a.problems, a.N or 15, a.degree)
+        res = {"machine": machine(), "command": "python3 -m benchmarks.compare_peers " +
+               " ".join(argv if argv is not None else sys.argv[1:]),
+               "studies": [rockit_build_study(case, a.runs) for case in probs.values()]}
+        (a.out / "compare_peers_rockit_build.json").write_text(json.dumps(res, indent=1, default=float))
+        md = rockit_build_markdown(res)
+        (a.out / "compare_peers_rockit_build.md").write_text(md)
+        print(md)
+        return 0
     if a.saddle_check:
         res = {"machine": machine(), "checks": [saddle_check(n, a.N or 15) for n in a.problems]}
         (a.out / "compare_peers_saddle.json").write_text(json.dumps(res, indent=1, default=float))
@@ -897,7 +994,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     probs = load_problems(a.problems, a.N, a.degree)
     results: dict[str, Any] = {"machine": machine(), "command": "python3 -m benchmarks.compare_peers " +
-                               " ".join(argv if argv is not None else sys.argv[1:]), "comparisons": [], "extras": {}}
+                               " ".join(argv if argv is not None else sys.argv[1:]), "comparisons": [], "extras": {},
+                               "settings": {"rockit_rows": a.rockit_rows, "rockit_guess": a.rockit_guess,
+                                            "rockit_bounds": a.rockit_bounds, "ours_compiled": a.ours_compiled}}
     for name, case in probs.items():
         method = case.method
         print(f"[compare_peers] {name}: {case.source}, Radau(N={method.N}, degree={method.degree}), {a.runs} runs",
@@ -909,10 +1008,11 @@ def main(argv: list[str] | None = None) -> int:
         if not a.only_extras:
             # --side-by-side: the problem's own guess first, then the common start in the same process
             starts = [None, a.basin if a.basin is not None else 1e-3] if a.side_by_side else [a.basin]
+            base_from = a.basin_from or ("shipped" if a.side_by_side else "own")
             for noise in starts:
                 if noise is not None:
                     case = copy.copy(case)
-                    b = basin_start(case, noise, a.basin_seed)
+                    b = basin_start(case, noise, a.basin_seed, base_from)
                     print(f"  [{name}] {case.start}", flush=True)
                 c = compare(case, a.runs, a.peers, shipped=a.side_by_side)
                 c["source"], c["start"] = case.source, case.start

@@ -56,6 +56,21 @@ __all__ = ["RockitRadau"]
 #: default (bounds as rows).
 RockitRadau_DETECT_SIMPLE_BOUNDS = True
 
+#: Post each stage's rows as one ``subject_to`` per grid (``_Rows``): rockit substitutes every
+#: constraint at every grid point in Python, so the call count sets its transcription time (dive,
+#: N = 15: 1.0-1.4 s CPU with at most four calls per bound set). ``--rockit-rows per-set`` restores
+#: the previous peer.
+RockitRadau_MERGE_ROWS = True
+
+#: How the initial guess reaches rockit's NLP. ``"opti"``: after rockit's transcription, the node
+#: values are set on the transcribed variables (``stage._method.X/xr/U/V``, CasADi's
+#: ``Opti.set_initial``), as :meth:`RockitRadau.evaluate` sets another tool's point. ``"public"``:
+#: rockit's ``stage.set_initial`` with a time expression (a linear interpolant of the node values),
+#: which rockit substitutes at every collocation point in Python (1.1-1.5 s CPU on the dive; its
+#: numeric form takes control-grid values only and gives every collocation state its interval's start
+#: value, which is not the same guess). Both hand over the same numbers.
+RockitRadau_GUESS = "opti"
+
 
 def _constrain(stage: Any, lb: np.ndarray, expr: Any, ub: np.ndarray, **kw: Any) -> None:
     """``lb <= expr <= ub`` as at most four vectorised constraints (equalities, two-sided, lower,
@@ -82,7 +97,50 @@ def _constrain(stage: Any, lb: np.ndarray, expr: Any, ub: np.ndarray, **kw: Any)
             stage.subject_to(e <= hi, **kw)
 
 
-def _hull_collocation(rockit: Any, rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], **kw: Any) -> Any:
+def _constrain_one(stage: Any, lb: np.ndarray, expr: Any, ub: np.ndarray, **kw: Any) -> None:
+    """``lb <= expr <= ub`` as one ``subject_to`` (an equality when every row is one; else one
+    double inequality, infinite ends allowed, rows with both ends infinite dropped). Rockit
+    substitutes every constraint expression at every point of its grid in Python, so the number of
+    ``subject_to`` calls per grid, not their size, sets its transcription time."""
+    lb, ub = np.asarray(lb, float).ravel(), np.asarray(ub, float).ravel()
+    keep = np.isfinite(lb) | np.isfinite(ub)
+    if not keep.any():
+        return
+    if not keep.all():
+        idx = np.flatnonzero(keep).tolist()
+        expr, lb, ub = expr[idx], lb[idx], ub[idx]
+    if np.array_equal(lb, ub):
+        stage.subject_to(expr == ca.DM(lb), **kw)
+    else:
+        stage.subject_to((ca.DM(lb) <= expr) <= ca.DM(ub), **kw)
+
+
+class _Rows:
+    """Constraint rows collected per grid and posted as one ``subject_to`` each (:func:`_constrain_one`):
+    the vectorised form a rockit expert writes (one call per grid instead of one per bound set)."""
+
+    def __init__(self, merge: bool = True) -> None:
+        self.merge = merge
+        self.groups: dict[tuple[tuple[str, Any], ...], list[tuple[np.ndarray, Any, np.ndarray]]] = {}
+
+    def add(self, lb: Any, expr: Any, ub: Any, **kw: Any) -> None:
+        lb, ub = np.asarray(lb, float).ravel(), np.asarray(ub, float).ravel()
+        self.groups.setdefault(tuple(sorted(kw.items())), []).append((lb, expr, ub))
+
+    def post(self, stage: Any) -> None:
+        for key, rows in self.groups.items():
+            kw = dict(key)
+            if not self.merge:  # the previous peer: at most four calls per bound set
+                for lb, e, ub in rows:
+                    _constrain(stage, lb, e, ub, **kw)
+                continue
+            _constrain_one(stage, np.concatenate([r[0] for r in rows]), ca.vertcat(*[r[1] for r in rows]),
+                           np.concatenate([r[2] for r in rows]), **kw)
+        self.groups = {}
+
+
+def _hull_collocation(rockit: Any, rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+                      merge: bool = True, **kw: Any) -> Any:
     """Rockit's ``DirectCollocation`` with the engine's ``state_hull_bound`` rows added to its
     transcription: on every interval ``k``, ``lb / s <= (Xc_k[hs] H^T) / s <= ub / s`` with ``Xc_k``
     rockit's own state nodes of the interval (the mesh point and the ``d`` collocation states) and
@@ -96,12 +154,14 @@ def _hull_collocation(rockit: Any, rows: list[tuple[np.ndarray, np.ndarray, np.n
     class HullCollocation(rockit.DirectCollocation):
         def add_constraints(self, stage: Any, opti: Any) -> None:
             super().add_constraints(stage, opti)
+            acc = _Rows(merge)
             for hs, H, s, (lb, ub) in rows:
                 nr = H.shape[0]
                 for k in range(self.N):
                     Xc = self.Xc[k][0]  # (nx, d + 1): the interval's start node and collocation states
                     v = ca.vec(ca.mtimes(Xc[hs.tolist(), :], ca.DM(H.T)) / ca.repmat(ca.DM(s), 1, nr))
-                    _constrain(opti, np.tile(lb / s, nr), v, np.tile(ub / s, nr))
+                    acc.add(np.tile(lb / s, nr), v, np.tile(ub / s, nr))
+            acc.post(opti)
 
     return HullCollocation(**kw)
 
@@ -117,11 +177,17 @@ class RockitRadau:
     def __init__(self, problem: OcpProblem, method: Radau, guess: list[tuple[float, np.ndarray, np.ndarray]],
                  x_scales: list[np.ndarray], u_scales: list[np.ndarray], T_scales: list[float],
                  expand: bool = True, ipopt_options: dict[str, Any] | None = None,
-                 detect_simple_bounds: bool | None = None):
+                 detect_simple_bounds: bool | None = None, merge_rows: bool | None = None,
+                 guess_handover: str | None = None):
         import rockit  # benchmark-only dependency
 
         if detect_simple_bounds is None:
             detect_simple_bounds = RockitRadau_DETECT_SIMPLE_BOUNDS
+        merge = RockitRadau_MERGE_ROWS if merge_rows is None else merge_rows
+        self.guess_handover = RockitRadau_GUESS if guess_handover is None else guess_handover
+        if self.guess_handover not in ("opti", "public"):
+            raise ValueError(f"guess_handover: expected 'opti' or 'public', got {self.guess_handover!r}")
+        self.guess = guess
 
         t0 = time.perf_counter()
         c0 = time.process_time()
@@ -165,22 +231,23 @@ class RockitRadau:
             hs = bounded_states(ph) if xhull.shape[0] else np.zeros(0, dtype=int)
             xs_k = np.asarray(x_scales[k], float)
             hull_rows = [(hs, xhull, xs_k[hs], (ph.x_lb[hs], ph.x_ub[hs]))] if hs.size else []
-            st.method(_hull_collocation(rockit, hull_rows, N=N, degree=d, scheme="radau"))
+            st.method(_hull_collocation(rockit, hull_rows, merge=merge, N=N, degree=d, scheme="radau"))
+            acc = _Rows(merge)  # this stage's rows, one ``subject_to`` per grid (posted below)
             if ph.duration.is_free:
                 st.subject_to(Tv >= lo)
                 st.subject_to(Tv <= hi)
             # state bounds imposed once per node: the phase start (the first mesh point) and the LGR
             # points; every later mesh point equals the last LGR point of its interval (rockit's
             # continuity equality), so bounding it too would impose each bound twice
-            _constrain(st, ph.x_lb, st.at_t0(x), ph.x_ub)
+            acc.add(ph.x_lb, st.at_t0(x), ph.x_ub)
             if hs.size:
                 # with the hull rows, the bounded states' interior collocation nodes are convex
                 # combinations of the Bernstein coefficients and bounded through them only (as in the
                 # engine); their node at each interval end is bounded on rockit's mesh point there
                 # (grid "control" after the start: X_k+1, equal to the interval's last collocation state)
-                _constrain(st, ph.x_lb, x, ph.x_ub, grid="control", include_first=False)
+                acc.add(ph.x_lb, x, ph.x_ub, grid="control", include_first=False)
             else:
-                _constrain(st, ph.x_lb, x, ph.x_ub, grid="integrator_roots")
+                acc.add(ph.x_lb, x, ph.x_ub, grid="integrator_roots")
             # control bounds as in the engine: the node at the interval end (tau = 1) as a simple bound,
             # and the interval's control polynomial between the nodes through its Bernstein
             # coefficients (linear in the stacked LGR values U); the interior LGR nodes are convex
@@ -192,7 +259,8 @@ class RockitRadau:
             u_nodes = [j for j in range(d) if j not in inner_u]
             if u_nodes:
                 U_end = ca.vertcat(*[U[j * ph.nu:(j + 1) * ph.nu] for j in u_nodes])
-                _constrain(st, np.tile(ph.u_lb, len(u_nodes)), U_end, np.tile(ph.u_ub, len(u_nodes)), include_last=False)
+                acc.add(np.tile(ph.u_lb, len(u_nodes)), U_end, np.tile(ph.u_ub, len(u_nodes)),
+                        include_first=True, include_last=False)
             rows_all = interval_hull_rows(hull, w0, False)
             rows_first = interval_hull_rows(hull, w0, True)
             skip_first = [r for r in range(rows_all.shape[0])
@@ -202,22 +270,23 @@ class RockitRadau:
                     continue
                 Hr = ca.DM(np.kron(rows_all[rows], np.eye(ph.nu)))  # (nu * n_rows, nu * d) on the stacked U
                 su_r = np.tile(u_scales[k], len(rows))  # rows in units of the control scale, as the engine's
-                _constrain(st, np.tile(ph.u_lb, len(rows)) / su_r, ca.mtimes(Hr, U) / ca.DM(su_r),
+                acc.add(np.tile(ph.u_lb, len(rows)) / su_r, ca.mtimes(Hr, U) / ca.DM(su_r),
                            np.tile(ph.u_ub, len(rows)) / su_r, include_first=first, include_last=False)
-            _constrain(st, ph.x0_lb, st.at_t0(x), ph.x0_ub)
-            _constrain(st, ph.xf_lb, st.at_tf(x), ph.xf_ub)
+            acc.add(ph.x0_lb, st.at_t0(x), ph.x0_ub)
+            acc.add(ph.xf_lb, st.at_tf(x), ph.xf_ub)
             for c in ph.path:
-                _constrain(st, c.lb / c.scale, c.fun(x, u) / ca.DM(c.scale), c.ub / c.scale, grid="integrator_roots")
+                acc.add(c.lb / c.scale, c.fun(x, u) / ca.DM(c.scale), c.ub / c.scale, grid="integrator_roots")
             pt = {"start": (st.at_t0(x), st.at_t0(u)), "end": (st.at_tf(x), st.at_tf(u)), "T": Tv}
             for c in ph.path:  # and at the phase start (node 0 with the start control), as the engine does
-                _constrain(st, c.lb / c.scale, c.fun(*pt["start"]) / ca.DM(c.scale), c.ub / c.scale)
+                acc.add(c.lb / c.scale, c.fun(*pt["start"]) / ca.DM(c.scale), c.ub / c.scale)
             points.append(pt)
             if not np.allclose(w0, np.eye(d)[0]):
                 # the start control extrapolates the first control polynomial: bounded like the nodes
-                _constrain(st, ph.u_lb / u_scales[k], st.at_t0(u) / ca.DM(u_scales[k]), ph.u_ub / u_scales[k])
+                acc.add(ph.u_lb / u_scales[k], st.at_t0(u) / ca.DM(u_scales[k]), ph.u_ub / u_scales[k])
             for c in ph.boundary:
                 xb, ub = pt[c.where]
-                _constrain(st, c.lb / c.scale, c.fun(xb, ub) / ca.DM(c.scale), c.ub / c.scale)
+                acc.add(c.lb / c.scale, c.fun(xb, ub) / ca.DM(c.scale), c.ub / c.scale)
+            acc.post(st)
             for t in ph.lagrange:
                 st.add_objective(t.weight * st.integral(Tv * t.fun(x, u), grid="inf"))
             # control smoothness (the engine's term): pairs of consecutive LGR control nodes, inside an
@@ -246,11 +315,12 @@ class RockitRadau:
             # initial guess: the engine's node values (linear interpolation in time between nodes)
             _, Xg, Ug = guess[k]
             tau_nodes = method.node_tau(np.full(N, 1.0 / N), "x")
-            lin = ca.interpolant(f"guess_{k}", "linear", [tau_nodes.tolist()], Xg.ravel(order="F").tolist())
-            st.set_initial(x, lin(st.t))
-            st.set_initial(U, ca.DM(np.vstack([Ug[:, j::d] for j in range(d)])))
-            if ph.duration.is_free:
-                st.set_initial(Tv, Tg)
+            if self.guess_handover == "public":
+                lin = ca.interpolant(f"guess_{k}", "linear", [tau_nodes.tolist()], Xg.ravel(order="F").tolist())
+                st.set_initial(x, lin(st.t))
+                st.set_initial(U, ca.DM(np.vstack([Ug[:, j::d] for j in range(d)])))
+                if ph.duration.is_free:
+                    st.set_initial(Tv, Tg)
         for lk in problem.linkages:
             pa, pb = problem.phases[lk.a], problem.phases[lk.b]
             ia = [pa.state_index(s) for s in lk.states]
@@ -307,6 +377,10 @@ class RockitRadau:
             ocp._transcribed  # noqa: B018 (rockit transcribes on first access, as ocp.solve() does)
         finally:
             rdc.DirectCollocation.set_initial = orig
+        if self.guess_handover == "opti":  # the node values onto the transcribed variables
+            g0 = time.process_time()
+            self._set_point(self.guess)
+            guess_cpu[0] += time.process_time() - g0
         c1 = time.process_time()
         try:
             sol = ocp.solve()
@@ -351,16 +425,24 @@ class RockitRadau:
         (per phase ``(T, X, U)``, unscaled), after :meth:`solve` transcribed it: every row rockit
         hands to IPOPT (the simple bounds included; rockit's extra mesh-point states are set to the
         node they equal). The other half of the same-NLP check: our solution evaluated here."""
+        self._set_point(trajectory)
+        return opti_point_check(self.ocp._method.opti)
+
+    def _set_point(self, trajectory: list[tuple[float, np.ndarray, np.ndarray]]) -> None:
+        """Initial values of rockit's transcribed variables from node values on our layout (per phase
+        ``(T, X, U)``, unscaled): each mesh point, the interval's collocation states and its stacked
+        LGR controls, the duration; CasADi's ``Opti.set_initial`` directly (rockit's wrapper hashes
+        every NLP variable on each call)."""
         opti = self.ocp._method.opti
         d = self.method.degree
         for st, N, ph, (T, X, U) in zip(self.stages, self.N, self.problem.phases, trajectory):
             m = st._method
+            X, U = np.asarray(X, float), np.asarray(U, float)
             for k in range(N + 1):
-                opti.set_initial(m.X[k], X[:, k * d])
+                ca.Opti.set_initial(opti, m.X[k], X[:, k * d])
             for k in range(N):
-                opti.set_initial(m.xr[k][0], X[:, k * d + 1:(k + 1) * d + 1])
-                opti.set_initial(m.U[k], np.concatenate([U[:, k * d + j] for j in range(d)]))
+                ca.Opti.set_initial(opti, m.xr[k][0], X[:, k * d + 1:(k + 1) * d + 1])
+                ca.Opti.set_initial(opti, m.U[k], np.concatenate([U[:, k * d + j] for j in range(d)]))
             if ph.duration.is_free:
-                opti.set_initial(m.V, T)
-        return opti_point_check(opti)
+                ca.Opti.set_initial(opti, m.V, float(T))
 
