@@ -817,7 +817,7 @@ def markdown(results: dict[str, Any]) -> str:
         L.append("")
         if any(s.get("cpu") for s in c["tools"].values()):
             L.append("CPU seconds (`time.process_time`; build = everything before IPOPT's first iteration "
-                     "(for rockit: graph, transcription, handing over the guess (`set_initial`), nlpsol "
+                     "(for rockit: graph, transcription, handing over the guess, nlpsol "
                      "construction); solve = IPOPT's `t_proc_total` for the peers, the rest of `solve()` for "
                      "ours (IPOPT, its iteration callback and the unpacking; our guess and re-simulation check "
                      "excluded)):\n")
@@ -955,7 +955,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--side-by-side", action="store_true",
                     help="the issue-14 comparison in one command: rockit only, dive and water exit (or "
                          "--problems), N = 15, 3 interleaved runs, no extras, each problem from its own guess "
-                         "and then from the common start --basin (default 1e-3: our solution plus noise); "
+                         "and then from the common start --basin (default 1e-3: ours as shipped plus noise); "
                          "results compare_peers_side_by_side.{json,md}")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
     a = ap.parse_args(argv)

@@ -31,6 +31,19 @@ through those rows only and their node at each interval end on rockit's mesh poi
 rows carry the engine's scaling (``set_der(..., scale=N x_scale)``), hull and
 start-control rows are divided by the control scale. :meth:`RockitRadau.evaluate` puts another
 tool's point into this NLP, so "same NLP" is checked both ways (``compare_peers``).
+
+Build as a rockit expert writes it (issue 14, 18 Dec; ``compare_peers --rockit-build`` measures each
+choice): IPOPT on the expanded SX graph (``ocp.solver("ipopt", {"expand": True})``; without expand
+nlpsol builds in about half the time but an IPOPT iteration on the MX graph costs 4-5 x more, 240-290
+against 55-65 ms on the dive, so expand pays after about 10 iterations); each stage's rows posted as
+one ``subject_to`` per grid (rockit substitutes every constraint expression at every point of its grid
+in Python, so the number of calls, not their size, sets the transcription time); the guess handed to
+the transcribed variables with CasADi's ``Opti.set_initial`` (rockit's ``stage.set_initial`` with a
+time expression substitutes it at every collocation point, 1.1-1.5 s on the dive; its numeric form
+takes control-grid values only and is not the same guess). What stays is rockit's own transcription
+loop (one ``subject_to`` per collocation equation and continuity row) and nlpsol's AD of the whole
+expanded NLP (the Hessian of the Lagrangian alone 2.1 s, the constraint Jacobian 1.1 s on the dive),
+where the engine assembles its derivatives from one interval's block.
 """
 from __future__ import annotations
 

@@ -54,3 +54,57 @@ def test_rockit_peer_is_the_same_nlp_on_a_small_case(tmp_path: Path) -> None:
     cpu = peer["cpu"]
     parts = cpu["graph"] + cpu["transcription"] + cpu["guess"] + cpu["nlpsol"]
     assert np.isclose(parts, cpu["build"]) and cpu["solve"] > 0 and ours["cpu"]["solve"] > 0
+
+
+_VARIANTS_SCRIPT = r"""
+import copy, json
+import casadi as ca
+import numpy as np
+from benchmarks.compare_peers import load_problems, _setup, _ipopt_opts
+from benchmarks.peers.rockit_radau import RockitRadau
+
+case = load_problems(["double_integrator"], 4, 3)["double_integrator"]
+out = {}
+for merge, handover in ((True, "opti"), (False, "public")):
+    problem = copy.deepcopy(case.problem)
+    _, guess, xs, us, Ts = _setup(case, problem)
+    peer = RockitRadau(problem, case.method, guess, xs, us, Ts, ipopt_options=_ipopt_opts(case),
+                       merge_rows=merge, guess_handover=handover)
+    peer.ocp._transcribed
+    if handover == "opti":
+        peer._set_point(guess)
+    opti = peer.ocp._method.opti
+    vals = opti.initial()
+    x0 = np.array(opti.debug.value(opti.x, vals)).ravel()
+    g = np.array(opti.debug.value(opti.g, vals)).ravel()
+    lbg = np.array(opti.debug.value(opti.lbg, vals)).ravel()
+    ubg = np.array(opti.debug.value(opti.ubg, vals)).ravel()
+    f = float(opti.debug.value(opti.f, vals))
+    key = np.lexsort((np.round(g, 12), np.round(ubg, 12), np.round(lbg, 12)))  # rows up to their order
+    out[f"{merge}-{handover}"] = {"x0": x0.tolist(), "f": f, "g": g[key].tolist(), "lbg": lbg[key].tolist(),
+                                  "ubg": ubg[key].tolist(), "n_subject_to": int(opti.ng)}
+print("RESULT" + json.dumps(out))
+"""
+
+
+def test_rockit_peer_variants_are_one_nlp_from_one_start() -> None:
+    """The expert peer (rows merged into one ``subject_to`` per grid, the guess set on rockit's
+    transcribed variables) and the previous peer (at most four ``subject_to`` per bound set, the guess
+    through ``stage.set_initial``) hand IPOPT the same start, the same objective and the same rows
+    (up to their order) on the two-phase double integrator: the build-time lever changes no number."""
+    import rockit  # noqa: F401
+
+    proc = subprocess.run([sys.executable, "-c", _VARIANTS_SCRIPT], cwd=REPO, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    res = json.loads(proc.stdout.split("RESULT", 1)[1])
+    a, b = res["True-opti"], res["False-public"]
+    x0a, x0b = np.array(a["x0"]), np.array(b["x0"])
+    assert x0a.shape == x0b.shape and np.abs(x0a).max() > 0.1  # a real guess, not rockit's zeros
+    assert np.allclose(x0a, x0b, rtol=0, atol=1e-12), np.abs(x0a - x0b).max()
+    assert abs(a["f"] - b["f"]) <= 1e-12 * max(1.0, abs(a["f"]))
+    for k in ("lbg", "ubg", "g"):
+        va, vb = np.array(a[k]), np.array(b[k])
+        assert va.shape == vb.shape, (k, va.shape, vb.shape)
+        fin = np.isfinite(va)
+        assert np.array_equal(fin, np.isfinite(vb)) and np.allclose(va[fin], vb[fin], rtol=0, atol=1e-10), k
