@@ -36,8 +36,9 @@ Build as a rockit expert writes it (issue 14, 18 Dec; ``compare_peers --rockit-b
 choice): IPOPT on the expanded SX graph (``ocp.solver("ipopt", {"expand": True})``; without expand
 nlpsol builds in about half the time but an IPOPT iteration on the MX graph costs 4-5 x more, 240-290
 against 55-65 ms on the dive, so expand pays after about 10 iterations); each stage's rows posted as
-one ``subject_to`` per grid (rockit substitutes every constraint expression at every point of its grid
-in Python, so the number of calls, not their size, sets the transcription time); the guess handed to
+one ``subject_to`` per grid (measured: this does not shorten rockit's transcription, 1.47-1.54 against
+1.29-1.43 s on the dive, since rockit's substitution at each grid point costs in proportion to the
+expression's size; kept because it is the vectorised form and the NLP is the same); the guess handed to
 the transcribed variables with CasADi's ``Opti.set_initial`` (rockit's ``stage.set_initial`` with a
 time expression substitutes it at every collocation point, 1.1-1.5 s on the dive; its numeric form
 takes control-grid values only and is not the same guess). What stays is rockit's own transcription
@@ -69,10 +70,10 @@ __all__ = ["RockitRadau"]
 #: default (bounds as rows).
 RockitRadau_DETECT_SIMPLE_BOUNDS = True
 
-#: Post each stage's rows as one ``subject_to`` per grid (``_Rows``): rockit substitutes every
-#: constraint at every grid point in Python, so the call count sets its transcription time (dive,
-#: N = 15: 1.0-1.4 s CPU with at most four calls per bound set). ``--rockit-rows per-set`` restores
-#: the previous peer.
+#: Post each stage's rows as one ``subject_to`` per grid (``_Rows``; the same rows, measured not to
+#: shorten rockit's transcription: its substitution at each grid point costs in proportion to the
+#: expression's size). ``--rockit-rows per-set`` restores the previous peer (at most four calls per
+#: bound set).
 RockitRadau_MERGE_ROWS = True
 
 #: How the initial guess reaches rockit's NLP. ``"opti"``: after rockit's transcription, the node
@@ -112,9 +113,8 @@ def _constrain(stage: Any, lb: np.ndarray, expr: Any, ub: np.ndarray, **kw: Any)
 
 def _constrain_one(stage: Any, lb: np.ndarray, expr: Any, ub: np.ndarray, **kw: Any) -> None:
     """``lb <= expr <= ub`` as one ``subject_to`` (an equality when every row is one; else one
-    double inequality, infinite ends allowed, rows with both ends infinite dropped). Rockit
-    substitutes every constraint expression at every point of its grid in Python, so the number of
-    ``subject_to`` calls per grid, not their size, sets its transcription time."""
+    double inequality, infinite ends allowed, rows with both ends infinite dropped): the number of
+    ``subject_to`` calls changes, not the rows."""
     lb, ub = np.asarray(lb, float).ravel(), np.asarray(ub, float).ravel()
     keep = np.isfinite(lb) | np.isfinite(ub)
     if not keep.any():
