@@ -572,7 +572,7 @@ def basin_start(case: Case, noise: float, seed: int = 0, base_from: str = "own")
     w = np.asarray(sol.nlp["w"], float)
     w0 = np.clip(w + noise * np.random.default_rng(seed).standard_normal(w.size), lbx, ubx)
     case.guess = tr.unpack(w0)
-    case.start = (f"common start: {what} (J = {base.objective:.10g}) plus "
+    case.start = (f"basin start: {what} (J = {base.objective:.10g}) plus "
                   f"Gaussian noise {noise:g} on the scaled variables (seed {seed})")
     return {"base_objective": base.objective, "base_iterations": base.iterations, "base_status": base.status,
             "noise": noise, "seed": seed, "base_from": base_from}
