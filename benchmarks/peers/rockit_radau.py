@@ -35,7 +35,7 @@ tool's point into this NLP, so "same NLP" is checked both ways (``compare_peers`
 Build as a rockit expert writes it (issue 14, 18 Dec; ``compare_peers --rockit-build`` measures each
 choice): IPOPT on the expanded SX graph (``ocp.solver("ipopt", {"expand": True})``; without expand
 nlpsol builds in about half the time but an IPOPT iteration on the MX graph costs 4-5 x more, 240-290
-against 55-65 ms on the dive, so expand pays after about 10 iterations); each stage's rows posted as
+against 55-65 ms on the dive, so expand pays after 15-16 iterations); each stage's rows posted as
 one ``subject_to`` per grid (measured: this does not shorten rockit's transcription, 1.47-1.54 against
 1.29-1.43 s on the dive, since rockit's substitution at each grid point costs in proportion to the
 expression's size; kept because it is the vectorised form and the NLP is the same); the guess handed to
