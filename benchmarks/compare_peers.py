@@ -22,6 +22,8 @@ Run (from the repository root)::
     python3 -m benchmarks.compare_peers --tiny --peers opti --out DIR     # CI size
     python3 -m benchmarks.compare_peers --only-scaling --problems water_exit --scaling 25 50 100 200 400
     python3 -m benchmarks.compare_peers --only-extras --problems water_exit underwater_transit --scaling
+    python3 -m benchmarks.compare_peers --side-by-side --runs 3 --out DIR     # issue 14: ours / rockit
+    python3 -m benchmarks.compare_peers --rockit-build --runs 3 --problems dive --out DIR  # rockit's build
 """
 from __future__ import annotations
 
