@@ -84,3 +84,48 @@ def test_a_limit_kept_hard_is_not_named_and_the_fallback_frees_every_limit():
                              hard=lambda lim: True)
     assert both.get("fallback") and both["status"] == "diagnosed", both["text"]
     assert len(both["stages"]) >= 2
+
+
+def test_a_no_limit_verdict_resumes_within_the_diagnosis_deadline(monkeypatch):
+    # a feasible problem whose first solve fails (one IPOPT iteration): the elastic re-solve needs no
+    # limit moved, and the solve resumes from its trajectory. With the diagnosis' CPU deadline passed
+    # the resumed solve stops at its first iteration, and the verdict says what is known, not "solved"
+    import time
+
+    import tjff_ocp.ocp.diagnose as dg
+
+    real = dg.elastic_diagnosis
+
+    def past_deadline(*a, **kw):
+        d = real(*a, **kw)
+        d["cpu_deadline"] = time.process_time()  # no time left for the resumed solve
+        return d
+
+    monkeypatch.setattr(dg, "elastic_diagnosis", past_deadline)
+    sol = solve(_move(t_max=3.0), Radau(N=12), verbose=False, refine=False, ipopt_options={"max_iter": 1},
+                diagnose={"verify_cpu_deadline": time.process_time() + 600.0})
+    d = sol.diagnosis
+    assert not sol.success and sol.status == "failed" and d["status"] == "no_limit"
+    assert d["resumed"]["out_of_time"] and d["resumed"]["iterations"] <= 1, d["resumed"]
+    assert sol.history[-1]["time_budget"] and "User_Requested_Stop" in sol.history[-1]["ipopt_status"]
+    assert d["text"].startswith("feasible per the elastic re-solve (every slack 0 at 5 intervals per phase")
+    assert "but the solve did not converge within the budget: IPOPT stopped" in d["text"]
+    assert "did not converge within the budget" in sol.summary()["diagnosis"]["text"] and d["text"] in sol.message
+    # without the deadline the resumed solve runs (here it fails on its own: one iteration allowed)
+    monkeypatch.setattr(dg, "elastic_diagnosis", real)
+    sol = solve(_move(t_max=3.0), Radau(N=12), verbose=False, refine=False, ipopt_options={"max_iter": 1},
+                diagnose=True)
+    assert not sol.success and not sol.diagnosis["resumed"]["out_of_time"]
+    assert "but the solve resumed from the elastic trajectory did not succeed: IPOPT stopped " \
+           "(Maximum_Iterations_Exceeded)" in sol.diagnosis["text"]
+
+
+def test_the_elastic_re_solve_stops_at_the_deadline_and_says_so():
+    import time
+
+    d = elastic_diagnosis(_move(t_max=1.5), intervals=5, verify_cpu_deadline=time.process_time() - 1.0)
+    assert d["status"] == "failed" and d["out_of_time"] and "time budget" in d["ipopt_status"]
+    assert len(d["stages"]) == 1 and d["iterations"] <= 1  # no softened stage, no fallback after the deadline
+    assert "did not finish within the diagnosis' time budget" in d["text"]
+    # and the deadline does not outlive the diagnosis: a solve after it is unbounded again
+    assert _feasible(_move(t_max=3.0), N=8)

@@ -40,7 +40,7 @@ import numpy as np
 from tjff_ocp.ocp.methods import Method, Radau
 from tjff_ocp.ocp.problem import Duration, OcpProblem, Phase
 
-__all__ = ["Limit", "elastic_diagnosis", "maneuver_namer", "maneuver_diagnosis_options", "maneuver_user_limits"]
+__all__ = ["CpuDeadline", "Limit", "elastic_diagnosis", "resumed_outcome", "maneuver_namer", "maneuver_diagnosis_options", "maneuver_user_limits"]
 
 #: magnitude [rad] a softened bound never passes: roll and pitch stay clear of the Euler singularity
 _SOFT_CAP = {"phi": 80.0 * math.pi / 180.0, "theta": 80.0 * math.pi / 180.0}
@@ -463,8 +463,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                   verify_margin=verify_margin, verify_margins=verify_margins, verify_at=verify_at,
                                   verify_budget_s=verify_budget_s, verify_cpu_deadline=verify_cpu_deadline,
                                   verify_first_refinements=verify_first_refinements, hard=hard, fallback=False)
-        if first["status"] != "failed":
-            return first
+        if first["status"] != "failed" or first.get("out_of_time"):
+            return first  # a verdict, or no time left for a second attempt
         # the limits the user wrote cannot explain it (or the relaxed solve failed): every limit,
         # the vehicle's and the end targets too
         wide = tuple(dict.fromkeys(tuple(kinds) + ("input", "state", "final", "duration")))
@@ -491,32 +491,11 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     opts.update(ipopt_options or {})
     stages: list[dict[str, Any]] = []
     first_nodes = _elastic_guess(tr, problem, limits, guess)
-    for soften in ([False, True] if soften_first == "auto" else [bool(soften_first)]):
-        nodes = first_nodes
-        opts2 = dict(opts)
-        if soften:
-            # stage 1: every elastic limit held at its softened value (the slacks fixed at their upper
-            # bounds): a problem as easy as the shipped maneuvers, whose solution satisfies the physics;
-            # stage 2 then only has to shrink the slacks from there
-            saved = [q.x_lb.copy() for q in ocp.phases]
-            try:
-                for k, cols in slack_cols.items():
-                    ocp.phases[k].x_lb[cols] = ocp.phases[k].x_ub[cols]
-                res1, st1 = _run(tr, opts, nodes)
-            finally:
-                for q, lb in zip(ocp.phases, saved):
-                    q.x_lb[:] = lb
-            stages.append({"stage": "softened", "ipopt_status": st1["status"], "iterations": st1["iter"]})
-            if st1["status"] in CONVERGED or st1["inf"] < 1e-4:
-                nodes = _nodes_map(ocp, problem, tr.unpack(np.array(res1["x"]).ravel()))  # vehicle inputs
-                nodes = _nodes_map(ocp, problem, _cover_slacks(problem, limits, nodes), inverse=True)
-                for key, v in _FROM_FEASIBLE.items():
-                    opts2.setdefault(key, v)
-        res, st = _run(tr, opts2, nodes)
-        stages.append({"stage": "elastic", "ipopt_status": st["status"], "iterations": st["iter"]})
-        if st["status"] in CONVERGED:
-            break
-    status_ipopt = st["status"]
+    with CpuDeadline(verify_cpu_deadline) as clock:  # the relaxed solves stop at the run's deadline too
+        res, st = _elastic_stages(tr, ocp, problem, limits, slack_cols, opts, first_nodes, soften_first, stages,
+                                  clock)
+    out_of_time = clock.hit and st["status"] not in CONVERGED
+    status_ipopt = st["status"] + (" (time budget)" if out_of_time else "")
     w = np.array(res["x"]).ravel()
     phases = _phase_solutions(tr, w)
     moved: list[Limit] = []
@@ -532,6 +511,10 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     out: dict[str, Any] = {"status": status, "ipopt_status": status_ipopt, "solution": orig,
                            "iterations": sum(s["iterations"] for s in stages), "stages": stages,
                            "intervals_per_phase": intervals, "limits": out_limits}
+    if out_of_time:
+        out["out_of_time"] = True
+    if verify_cpu_deadline is not None:
+        out["cpu_deadline"] = verify_cpu_deadline
     if verify and status == "diagnosed":
         margins = tuple(verify_margins) if verify_margins else (verify_margin,)
         if verify_at is None:  # the coarse mesh of the diagnosis
@@ -559,8 +542,83 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
             d["feasible_at_file_mesh"] = bool(ver["solves"] or ver.get("converges"))
         out["limits"] = out_limits
     out["time_s"] = time.perf_counter() - t0
-    out["text"] = _text(status, out_limits, out.get("verification"))
+    out["text"] = _text(status, out_limits, out.get("verification"), out_of_time)
     return out
+
+
+def _elastic_stages(tr, ocp: OcpProblem, problem: OcpProblem, limits: list[Limit], slack_cols: dict[int, np.ndarray],
+                    opts: dict[str, Any], first_nodes, soften_first: bool | str, stages: list[dict[str, Any]],
+                    clock: "CpuDeadline") -> tuple[dict[str, Any], dict[str, Any]]:
+    """The relaxed solves of :func:`elastic_diagnosis` (appended to ``stages``): the elastic problem
+    from ``first_nodes`` and, with ``soften_first`` ``"auto"`` if that does not converge (and the
+    deadline of ``clock`` has not passed), the softened stage, then the elastic one from there."""
+    from tjff_ocp.ocp.solve import CONVERGED
+
+    for soften in ([False, True] if soften_first == "auto" else [bool(soften_first)]):
+        if stages and clock.hit:  # the run's deadline passed: no further stage
+            break
+        nodes = first_nodes
+        opts2 = dict(opts)
+        if soften:
+            # stage 1: every elastic limit held at its softened value (the slacks fixed at their upper
+            # bounds): a problem as easy as the shipped maneuvers, whose solution satisfies the physics;
+            # stage 2 then only has to shrink the slacks from there
+            saved = [q.x_lb.copy() for q in ocp.phases]
+            try:
+                for k, cols in slack_cols.items():
+                    ocp.phases[k].x_lb[cols] = ocp.phases[k].x_ub[cols]
+                res1, st1 = _run(tr, opts, nodes)
+            finally:
+                for q, lb in zip(ocp.phases, saved):
+                    q.x_lb[:] = lb
+            stages.append({"stage": "softened", "ipopt_status": st1["status"], "iterations": st1["iter"]})
+            if clock.hit:
+                break
+            if st1["status"] in CONVERGED or st1["inf"] < 1e-4:
+                nodes = _nodes_map(ocp, problem, tr.unpack(np.array(res1["x"]).ravel()))  # vehicle inputs
+                nodes = _nodes_map(ocp, problem, _cover_slacks(problem, limits, nodes), inverse=True)
+                for key, v in _FROM_FEASIBLE.items():
+                    opts2.setdefault(key, v)
+        res, st = _run(tr, opts2, nodes)
+        stages.append({"stage": "elastic", "ipopt_status": st["status"], "iterations": st["iter"]})
+        if st["status"] in CONVERGED:
+            break
+    return res, st
+
+
+class CpuDeadline:
+    """Context: every IPOPT solve of a transcription stops at its next iteration once the process'
+    CPU clock (``time.process_time()``) passes ``deadline`` (``None``: no deadline of its own; an
+    earlier one already set stays). ``hit`` says whether a solve inside was stopped by a deadline
+    (read live inside the context, kept after it)."""
+
+    def __init__(self, deadline: float | None):
+        self.deadline = deadline
+        self._hit: bool | None = None
+
+    @property
+    def hit(self) -> bool:
+        from tjff_ocp.ocp.transcription import _IterationRecorder
+
+        return bool(_IterationRecorder.deadline_hit) if self._hit is None else self._hit
+
+    def __enter__(self) -> "CpuDeadline":
+        from tjff_ocp.ocp.transcription import _IterationRecorder
+
+        self.saved = (_IterationRecorder.deadline, _IterationRecorder.deadline_hit)
+        if self.deadline is not None:
+            old = _IterationRecorder.deadline
+            _IterationRecorder.deadline = self.deadline if old is None else min(old, self.deadline)
+        _IterationRecorder.deadline_hit = False
+        self._hit = None
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        from tjff_ocp.ocp.transcription import _IterationRecorder
+
+        self._hit = bool(_IterationRecorder.deadline_hit)
+        _IterationRecorder.deadline, hit = self.saved
+        _IterationRecorder.deadline_hit = hit or self._hit
 
 
 def _named(problem: OcpProblem, moved: list[Limit], margin: float,
@@ -698,7 +756,11 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
            "iterations": sum(t["iterations"] for t in tried), "intervals_per_phase": last["intervals_per_phase"],
            "tried": tried, "out_of_time": out_of_time, "budget_s": budget_s, "cpu_deadline": cpu_deadline}
     if ok_margin is None and not conv and at.get("coarse") is not None:
-        out["coarse"] = attempt(margins[0], {**at["coarse"], "mesh": "coarse"})
+        # the coarse check is cheap (20-90 iterations on 5 intervals per phase), but bounded too
+        with CpuDeadline(None if deadline is None else max(deadline, time.process_time()) + COARSE_CHECK_S) as clock:
+            out["coarse"] = attempt(margins[0], {**at["coarse"], "mesh": "coarse"})
+        if clock.hit and not out["coarse"]["solves"]:
+            out["coarse"]["ipopt_status"] += " (time budget)"
     out["time_s"] = sum(t.get("time_s", 0.0) for t in tried) + out.get("coarse", {}).get("time_s", 0.0)
     return out
 
@@ -739,7 +801,8 @@ class _moved:
             ph.duration = dur
 
 
-def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any] | None = None) -> str:
+def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any] | None = None,
+          out_of_time: bool = False) -> str:
     if status == "diagnosed":
         if verification is None:
             return "infeasible as written; to make it feasible: " + "; ".join(d["text"] for d in limits)
@@ -783,14 +846,52 @@ def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any
         coarse = verification.get("coarse")
         on_coarse = ("" if not shipped else
                      f"; with them moved {100 * coarse['margin']:g} % further it solves on the coarse mesh of the "
-                     "diagnosis" if coarse and coarse["solves"] else "; not on the coarse mesh of the diagnosis either")
+                     "diagnosis" if coarse and coarse["solves"] else
+                     "; the check on the coarse mesh of the diagnosis did not finish within its budget either"
+                     if coarse and "time budget" in coarse["ipopt_status"] else
+                     "; not on the coarse mesh of the diagnosis either")
         return ("infeasible as written; at least these changes are needed (lower bounds, NOT confirmed to "
                 "suffice): " + "; ".join(d["text"] for d in limits) +
                 f" (not confirmed {where}: {why}{on_coarse})")
     if status == "no_limit":
         return ("the elastic re-solve needs no change of any limit: the failure is numerical or comes from a "
                 "hard rule (dynamics, media, hover, continuity)")
+    if out_of_time:
+        return ("the elastic re-solve did not finish within the diagnosis' time budget: no verdict on which "
+                "limit to move")
     return "the elastic re-solve did not converge either: no verdict on which limit to move"
+
+
+def resumed_outcome(diagnosis: dict[str, Any], sol: Any, resumed: list[dict[str, Any]]) -> None:
+    """After a ``no_limit`` diagnosis whose resumed solve did not succeed: say so in ``diagnosis``
+    (``resumed``: how it ended, ``text``) in the words of what is known. ``sol`` is the solution
+    the solve returns, ``resumed`` the history entries of the resumed solve and its refinements."""
+    out_of_time = any(h.get("time_budget") for h in resumed)
+    last = resumed[-1] if resumed else {}
+    iters = sum(int(h.get("iterations", 0)) for h in resumed)
+    mesh = "/".join(str(p.N) for p in sol.phases)
+    n = diagnosis.get("intervals_per_phase")
+    head = (f"feasible per the elastic re-solve (every slack 0 at {n} intervals per phase, "
+            f"{diagnosis.get('iterations', 0)} iterations: no limit needs to move)")
+    if sol.status == "inaccurate":
+        what = (f"IPOPT converged on {mesh} intervals, but the re-simulation error {sol.resim_error:.1e} is above "
+                f"the tolerance {sol.resim_tol:.1e} ({len(resumed)} meshes, {iters} iterations)")
+    else:
+        what = (f"IPOPT stopped ({str(last.get('ipopt_status', sol.ipopt_status)).split(' (')[0]}) after {iters} "
+                f"iterations on {mesh} intervals, max constraint violation {sol.max_violation:.1e}")
+    deadline = diagnosis.get("cpu_deadline")
+    if out_of_time:
+        text = (f"{head}, but the solve did not converge within the budget: {what}; the solve resumed from the "
+                "elastic trajectory was stopped at the diagnosis' deadline, so a longer solve may still succeed")
+    else:
+        text = f"{head}, but the solve resumed from the elastic trajectory did not succeed: {what}"
+    diagnosis["resumed"] = {"status": sol.status, "out_of_time": out_of_time, "iterations": iters,
+                            "intervals_per_phase": [p.N for p in sol.phases], "resim_error": float(sol.resim_error),
+                            "meshes": [{"intervals": h.get("intervals"), "ipopt_status": h.get("ipopt_status"),
+                                        "iterations": h.get("iterations"), "resim_error": h.get("resim_error")}
+                                       for h in resumed],
+                            "cpu_deadline": deadline}
+    diagnosis["text"] = text
 
 
 def _attempt_text(t: dict[str, Any]) -> str:
@@ -965,6 +1066,10 @@ def maneuver_diagnosis_options(spec, params) -> dict[str, Any]:
 #: margins of the check at the shipped mesh: each named limit moved by its slack times ``1 + m``,
 #: in turn until one solves (the elastic estimate comes from a coarse mesh; the fine one may need more)
 VERIFY_MARGINS: tuple[float, ...] = (0.02, 0.15, 0.5, 1.0)
+
+#: CPU seconds the check on the coarse mesh of the diagnosis (when the file's mesh confirmed
+#: nothing) may take beyond the run's deadline
+COARSE_CHECK_S: float = 2.0
 
 #: CPU seconds of the whole diagnosis after which no further margin is tried (the verdict then
 #: states the values as lower bounds, not confirmed)

@@ -17,6 +17,7 @@ import numpy as np
 
 from tjff_ocp.ocp.guess import interpolated_guess, simulated_guess, solution_guess
 from tjff_ocp.ocp.methods import Method, Radau
+from tjff_ocp.ocp.diagnose import CpuDeadline, resumed_outcome
 from tjff_ocp.ocp.presolve import mapped_start, predicted_meshes, presolve_coarse, refined_start
 from tjff_ocp.ocp.problem import OcpProblem
 from tjff_ocp.ocp.progress import Progress
@@ -206,6 +207,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     prev_errs: tuple[float, list[float]] | None = None  # (max, per phase) of the previous refinement round
     n_grow = 0
     stall = bool(diagnose) and not fatrop and warm_start is None
+    resume_deadline: float | None = None  # after a ``no_limit`` diagnosis: the diagnosis' CPU deadline
+    resumed_at: int | None = None  # the history index of the first resumed solve
     while True:
         opts = dict(user_opts)
         if fatrop:
@@ -237,7 +240,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                            f"intervals, {tr.n_w} variables" + (" (warm start)" if "lam_x0" in args else ""))
         t0 = time.perf_counter()
         try:
-            with progress.capture() if progress is not None else contextlib.nullcontext():
+            with progress.capture() if progress is not None else contextlib.nullcontext(), \
+                    CpuDeadline(resume_deadline) as clock:
                 res = nlp_solver(**args)
         except RuntimeError as exc:  # e.g. an option FATROP does not know
             if not fatrop:
@@ -288,6 +292,11 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                         "resim_error": resim_err, "resim_error_per_phase": errs})
         if pred is not None:
             history[-1]["predictor"] = pred
+        out_of_time = resume_deadline is not None and clock.hit
+        if out_of_time:
+            history[-1]["time_budget"] = True
+            if not converged and sol is not None and sol.status == "inaccurate":
+                break  # a refinement stopped at the deadline: the converged previous mesh stands
         stalled = tr.recorder is not None and tr.recorder.stalled
         if stalled:
             ipopt_status = f"{ipopt_status} (stalled: least infeasibility {tr.recorder.best_inf:.1e} after " \
@@ -328,11 +337,18 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             if diagnosis["status"] == "no_limit":  # feasible after all: resume from the relaxed trajectory
                 start = {"w": tr.pack(solution_guess(tr, diagnosis.pop("solution"))), "refined": True}
                 history[-1]["elastic"] = {k: v for k, v in diagnosis.items() if k != "solution"}
+                # the resumed solve and its refinements end at the diagnosis' deadline (a feasible
+                # spec near its threshold may otherwise take minutes)
+                resume_deadline = diagnosis.get("cpu_deadline")
+                resumed_at = len(history)
                 continue
             diagnosis.pop("solution", None)
             sol.diagnosis = diagnosis
             break
         if status != "inaccurate" or not refine or n_ref >= max_refinements:
+            break
+        if resume_deadline is not None and time.process_time() >= resume_deadline:
+            history[-1]["time_budget"] = True  # no time left for a refinement of the resumed solve
             break
         # error-driven policy: another round while the error still falls; two rounds in a row with a
         # growing error stop it; a phase whose error fell by less than 30 % since the last round
@@ -381,6 +397,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     sol.bound_excess = {p.name: bound_excess(p, ph) for p, ph in zip(sol.phases, problem.phases)}
     if diagnosis is not None and not sol.diagnosis and not sol.success:
         sol.diagnosis = {k: v for k, v in diagnosis.items() if k != "solution"}
+        if sol.diagnosis["status"] == "no_limit" and resumed_at is not None:
+            resumed_outcome(sol.diagnosis, sol, history[resumed_at:])
     sol.message = _message(sol, name)
     if sol.diagnosis:
         sol.message += f"; {sol.diagnosis['text']}"
