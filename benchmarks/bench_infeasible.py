@@ -20,10 +20,13 @@ Run (from the repository root)::
     python3 benchmarks/bench_infeasible.py --json benchmarks/results/infeasible.json
     python3 benchmarks/bench_infeasible.py --cases dive_tilt_rate_1 --check-values
     python3 benchmarks/bench_infeasible.py --wide --check-values --json benchmarks/results/infeasible_wide_seed15.json
+    python3 benchmarks/bench_infeasible.py --borderline --check-values --json benchmarks/results/infeasible_borderline.json
 
 ``--wide`` runs the wider randomized set instead (:func:`random_cases_wide`, seed 15, 15 variants
 of all four maneuvers); a variant marked ``or_solved`` may be feasible after all and is right only
-if it solves.
+if it solves. ``--borderline`` runs limits just below and just above the thresholds the corpus
+named (:func:`borderline_cases`): right if it solves, or if it is diagnosed and (with
+``--check-values``) the stated value, applied, solves.
 """
 from __future__ import annotations
 
@@ -208,9 +211,61 @@ def random_cases_wide(seed: int = SEED_WIDE) -> dict[str, dict[str, Any]]:
     }
 
 
+#: the thresholds the corpus named on the quiet machine (main at c085e52+, 18 Dec,
+#: ``benchmarks/results/infeasible_quiet_merged_18dec.json``): the least value of the named limit
+#: as the verdict stated it (confirmed to solve at the file's mesh, except the dive's tilt rate)
+THRESHOLDS: dict[str, float] = {
+    "dive_submerged_tilt_rate_deg_s": 3.8543,   # dive_tilt_rate_1 (the other phases at 1 deg/s); NOT confirmed
+    "water_exit_submerged_duration_s": 0.632,   # water_exit_submerged_0.1s (a fixed duration); confirmed
+    "transit_duration_max_s": 1.9483,           # transit_duration_0.6; confirmed
+    "water_exit_airborne_duration_max_s": 1.165,  # water_exit_altitude_5_in_0.8s (end altitude 5 m); confirmed
+}
+
+
+def borderline_cases() -> dict[str, dict[str, Any]]:
+    """Limits just below and just above the thresholds of :data:`THRESHOLDS` (the tilt rate at
+    0.9 / 1.1 x, the durations at 0.95 / 1.05 x), and the dive with 2.23 deg/s in all three phases
+    (a spec whose elastic re-solve needed no limit moved, then resumed for minutes: BENCHMARKS.md).
+
+    The right verdict (``expect``): ``"solved"`` for a value above one confirmed to solve (a
+    ``solved`` trajectory, exit 0); ``"either"`` where feasibility is not known: a ``solved``
+    trajectory, or a diagnosis naming one of ``keys`` whose stated value, applied, solves (checked
+    with ``--check-values``). A verdict without a named limit (``no_limit``, the budget ran out) is
+    not right, only honest if it says so."""
+    th = THRESHOLDS
+    rate, sub, tr, air = (th["dive_submerged_tilt_rate_deg_s"], th["water_exit_submerged_duration_s"],
+                          th["transit_duration_max_s"], th["water_exit_airborne_duration_max_s"])
+    out: dict[str, dict[str, Any]] = {}
+    for f in (0.9, 1.1):
+        out[f"bl_dive_submerged_rate_{f:g}x"] = {
+            "spec": "dive", "sets": ["phases.airborne.tilt_rate_max_deg_s=1", "phases.entry.tilt_rate_max_deg_s=1",
+                                     f"phases.submerged.tilt_rate_max_deg_s={f * rate:.4g}"],
+            "kind": "borderline", "expect": "either", "keys": ["tilt_rate_max_deg_s"], "phase": None,
+            "side": "at least"}
+    out["bl_dive_rate_2.23_all"] = {
+        "spec": "dive", "sets": [f"phases.{p}.tilt_rate_max_deg_s=2.23" for p in ("airborne", "entry", "submerged")],
+        "kind": "borderline", "expect": "either", "keys": ["tilt_rate_max_deg_s"], "phase": None, "side": "at least"}
+    for f in (0.95, 1.05):
+        out[f"bl_exit_submerged_{f:g}x"] = {
+            "spec": "water_exit", "sets": [f"phases.submerged.duration={f * sub:.4g}"], "kind": "borderline",
+            "expect": "solved" if f > 1 else "either", "keys": ["duration"], "phase": "submerged",
+            "side": "at least"}
+        out[f"bl_transit_duration_{f:g}x"] = {
+            "spec": "underwater_transit", "sets": [f"phases.transit.duration={{min: 0.5, max: {f * tr:.4g}}}"],
+            "kind": "borderline", "expect": "solved" if f > 1 else "either", "keys": ["duration.max"],
+            "phase": "transit", "side": "at least"}
+        out[f"bl_exit_airborne_{f:g}x"] = {
+            "spec": "water_exit", "sets": ["phases.airborne.end.altitude=5",
+                                           f"phases.airborne.duration={{min: 0.5, max: {f * air:.4g}, guess: 0.7}}"],
+            "kind": "borderline", "expect": "solved" if f > 1 else "either",
+            "keys": ["duration.max", "duration.min"], "phase": None, "side": None}
+    return out
+
+
 RANDOM_CASES = random_cases()
 WIDE_CASES = random_cases_wide()
-ALL_CASES = {**CASES, **RANDOM_CASES, **WIDE_CASES}
+BORDERLINE_CASES = borderline_cases()
+ALL_CASES = {**CASES, **RANDOM_CASES, **WIDE_CASES, **BORDERLINE_CASES}
 
 
 def _child_cpu() -> float:
@@ -239,6 +294,8 @@ def judge(case: dict[str, Any], r: dict[str, Any]) -> dict[str, Any]:
         ok = r["exit"] == 2 and len(lines) == 1 and f": {case['key']}: " in lines[0]
         return {"right": ok, "verdict": lines[-1] if lines else "", "limits": []}
     s = r["summary"] or {}
+    if case["kind"] == "borderline":
+        return _judge_borderline(case, r, s)
     if case.get("or_solved") and r["exit"] == 0 and s.get("status") == "solved":
         # feasible after all: right only because it solved (re-simulated within tolerance)
         return {"right": True, "verdict": f"solved (feasible after all): {s.get('message', '')}", "limits": [],
@@ -256,10 +313,32 @@ def judge(case: dict[str, Any], r: dict[str, Any]) -> dict[str, Any]:
             "verification": d.get("verification"), "main_iterations": s.get("ipopt_iterations")}
 
 
+def _judge_borderline(case: dict[str, Any], r: dict[str, Any], s: dict[str, Any]) -> dict[str, Any]:
+    """A borderline case: right if it solved, or (``expect`` ``"either"``) if its diagnosis names an
+    expected key and direction (the stated value is checked by :func:`check_values`); ``honest``:
+    the run ended with summary.json, exit 0 only if solved, and a text saying what is known."""
+    d = s.get("diagnosis") or {}
+    limits = d.get("limits", [])
+    solved = r["exit"] == 0 and s.get("status") == "solved"
+    named = [x for x in limits if x.get("yaml_key") in case["keys"] and
+             (case.get("phase") is None or x.get("phase") == case["phase"]) and
+             (case.get("side") is None or case["side"] in x.get("text", ""))]
+    diagnosed = r["exit"] == 1 and d.get("status") == "diagnosed" and bool(named)
+    right = solved or (case["expect"] == "either" and diagnosed)
+    honest = bool(s) and (solved or (r["exit"] == 1 and s.get("status") != "solved" and bool(d.get("text"))))
+    verdict = (f"solved: {s.get('message', '')}" if solved else
+               d.get("text", s.get("message", r["stderr"][-300:])))
+    return {"right": right, "honest": honest, "solved": solved, "verdict": verdict, "limits": limits,
+            "named": named if diagnosed else [], "diagnosis_status": d.get("status"),
+            "resumed": d.get("resumed"), "diagnosis_time_s": d.get("time_s"),
+            "verification": d.get("verification"), "main_iterations": s.get("ipopt_iterations")}
+
+
 def check_values(case: dict[str, Any], named: list[dict[str, Any]], tmp: Path, margin: float = 0.03,
-                 well_below: float = 0.5) -> dict[str, Any]:
+                 well_below: float | None = 0.5) -> dict[str, Any]:
     """Re-solve with every named limit moved just beyond the named value (must converge) and with
-    the first one only ``well_below`` of the way from its current to its named value (must not)."""
+    the first one only ``well_below`` of the way from its current to its named value (must not;
+    ``None``: not run, as for a borderline case whose current value is already next to the named one)."""
     def sets_for(frac: float | None, only_first: bool = False) -> list[str]:
         out = list(case["sets"])
         for i, x in enumerate(named):
@@ -272,16 +351,20 @@ def check_values(case: dict[str, Any], named: list[dict[str, Any]], tmp: Path, m
         return out
 
     above = run_solve(case["spec"], sets_for(None), tmp / "above")
-    below = run_solve(case["spec"], sets_for(well_below, only_first=True), tmp / "below")
 
     def converged(r: dict[str, Any]) -> bool:
         return (r["summary"] or {}).get("status") in ("solved", "inaccurate")
 
-    return {"above": {"sets": sets_for(None), "status": (above["summary"] or {}).get("status"),
-                      "converged": converged(above), "cpu_s": above["cpu_s"]},
-            "below": {"sets": sets_for(well_below, True), "status": (below["summary"] or {}).get("status"),
-                      "converged": converged(below), "cpu_s": below["cpu_s"]},
-            "right": converged(above) and not converged(below)}
+    out = {"above": {"sets": sets_for(None), "status": (above["summary"] or {}).get("status"),
+                     "converged": converged(above), "cpu_s": above["cpu_s"], "wall_s": above["wall_s"]}}
+    if well_below is None:
+        out["right"] = converged(above)
+        return out
+    below = run_solve(case["spec"], sets_for(well_below, only_first=True), tmp / "below")
+    out["below"] = {"sets": sets_for(well_below, True), "status": (below["summary"] or {}).get("status"),
+                    "converged": converged(below), "cpu_s": below["cpu_s"], "wall_s": below["wall_s"]}
+    out["right"] = converged(above) and not converged(below)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -290,12 +373,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="default: the fixed corpus and the randomized variants (seed SEED); see --wide")
     ap.add_argument("--wide", action="store_true",
                     help="run the wider randomized set (seed SEED_WIDE) instead of the default cases")
+    ap.add_argument("--borderline", action="store_true",
+                    help="run the borderline cases (limits just below and above the named thresholds) instead")
     ap.add_argument("--check-values", action="store_true",
                     help="re-solve with each named limit just beyond (must solve) and well short of (must not) "
                          "the named value")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
-    names = a.cases or (list(WIDE_CASES) if a.wide else list(CASES) + list(RANDOM_CASES))
+    names = a.cases or (list(WIDE_CASES) if a.wide else list(BORDERLINE_CASES) if a.borderline else
+                        list(CASES) + list(RANDOM_CASES))
     rows = []
     with tempfile.TemporaryDirectory() as td:
         for name in names:
@@ -304,8 +390,11 @@ def main(argv: list[str] | None = None) -> int:
             v = judge(case, r)
             row = {"case": name, **{k: case.get(k) for k in ("spec", "sets", "kind", "key", "keys")}, "exit": r["exit"],
                    "wall_s": r["wall_s"], "cpu_s": r["cpu_s"], **v}
-            if a.check_values and case["kind"] == "elastic" and v.get("named"):
-                row["values"] = check_values(case, v["named"], Path(td) / f"{name}_check")
+            if a.check_values and case["kind"] in ("elastic", "borderline") and v.get("named"):
+                row["values"] = check_values(case, v["named"], Path(td) / f"{name}_check",
+                                             well_below=None if case["kind"] == "borderline" else 0.5)
+                if case["kind"] == "borderline":  # right only if the stated value, applied, solves
+                    row["right"] = v["right"] = bool(v["right"] and row["values"]["right"])
             rows.append(row)
             ver = v.get("verification") or {}
             row["named_values"] = [{"phase": x.get("phase"), "key": x.get("yaml_key"), "required": x.get("required"),

@@ -316,3 +316,54 @@ def test_a_check_that_converges_inaccurately_keeps_its_margin_unless_told_to_pas
     assert [t["margin"] for t in ver["tried"]] == [0.02] and not ver["solves"] and ver["converges"], ver
     assert len(ver["tried"][0]["meshes"]) == 2 and ver["tried"][0]["status"] == "inaccurate"
     assert "the file's refinement ended (1 refinements" in d["text"] and "NOT confirmed" in d["text"]
+
+
+#: borderline cases (limits just below / above the corpus' named thresholds, BENCHMARKS.md): all
+#: pass the pre-solve checks (fast); the two transit ones, the cheapest, are solved end to end
+BORDERLINE = list(_bench.BORDERLINE_CASES)
+BORDERLINE_RUN = ["bl_transit_duration_0.95x", "bl_transit_duration_1.05x"]
+
+
+def test_borderline_cases_bracket_the_named_thresholds():
+    import re
+
+    th = _bench.THRESHOLDS
+    assert set(BORDERLINE_RUN) <= set(BORDERLINE) and len(BORDERLINE) == 9
+    for name, case in _bench.BORDERLINE_CASES.items():
+        f = float(re.search(r"_([0-9.]+)x$", name).group(1)) if name.endswith("x") else None
+        if f is None:
+            continue
+        assert (f < 1) == (case["expect"] == "either") or name.startswith("bl_dive"), name
+        ref = {"dive": th["dive_submerged_tilt_rate_deg_s"], "water_exit": None,
+               "underwater_transit": th["transit_duration_max_s"]}[case["spec"]]
+        if ref is None:
+            ref = th["water_exit_submerged_duration_s" if "submerged" in name else "water_exit_airborne_duration_max_s"]
+        last = case["sets"][-1]  # the limit near its threshold: "key=v" or "key={..., max: v, ...}"
+        v = float((re.search(r"max: ([0-9.]+)", last) or re.search(r"=([0-9.]+)$", last)).group(1))
+        assert v == pytest.approx(f * ref, rel=1e-3), (name, last)
+
+
+@pytest.mark.parametrize("name", BORDERLINE)
+def test_borderline_cases_pass_the_pre_solve_checks(name):
+    from tjff_ocp.ocp.speccheck import check_maneuver, load_lines
+
+    path, spec, params = _load(_bench.BORDERLINE_CASES[name])
+    check_maneuver(spec, params, path, load_lines(path))  # near the threshold: only a solve decides
+
+
+@pytest.mark.parametrize("name", BORDERLINE_RUN)
+def test_borderline_case_gets_a_right_verdict(name, tmp_path):
+    # a value above one confirmed to solve must solve; below it, a solved trajectory or a diagnosis
+    # naming duration.max whose stated value, applied (3 % of the change beyond), solves
+    case = _bench.BORDERLINE_CASES[name]
+    r = run_solve(case["spec"], case["sets"], tmp_path / "out")
+    assert r["summary"] is not None, r["stderr"][-500:]
+    v = judge(case, r)
+    assert v["right"] and v["honest"], v["verdict"]
+    if case["expect"] == "solved":
+        assert v["solved"] and r["exit"] == 0 and r["summary"]["status"] == "solved"
+        return
+    if not v["solved"]:
+        assert r["exit"] == 1 and v["named"][0]["required"] > v["named"][0]["current"]
+        values = check_values(case, v["named"], tmp_path, well_below=None)
+        assert values["above"]["converged"] and "below" not in values, values

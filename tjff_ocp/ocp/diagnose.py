@@ -698,7 +698,17 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
             ipopt.setdefault(key, v)
         t1 = time.perf_counter()
         with _moved(problem, moved, m):
-            sol = solve(problem, where["method"], guess=start, meshes=where.get("meshes"),
+            meshes, predicted = where.get("meshes"), None
+            if where.get("predict") and meshes is None and where.get("refine"):
+                # the first mesh sized from the elastic trajectory's re-simulation, as the solve sizes
+                # it from its pre-solve (a value on the edge of feasibility may need a finer mesh)
+                from tjff_ocp.ocp.presolve import predicted_meshes
+                from tjff_ocp.ocp.transcription import _default_meshes
+
+                meshes, predicted = predicted_meshes(problem, _default_meshes(problem, where["method"], None), start,
+                                                     float(where.get("resim_tol", 1e-3)),
+                                                     int(where.get("max_intervals", 400)))
+            sol = solve(problem, where["method"], guess=start, meshes=meshes,
                         refine=bool(where.get("refine")), max_refinements=int(where.get("max_refinements", 3)),
                         resim_tol=float(where.get("resim_tol", 1e-3)), max_intervals=int(where.get("max_intervals", 400)),
                         verbose=False, ipopt_options=ipopt, cache=True)
@@ -710,6 +720,7 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
         return {"margin": m, "status": sol.status, "ipopt_status": sol.ipopt_status, "converges": bool(conv),
                 "iterations": int(sol.iterations), "intervals_per_phase": [p.N for p in sol.phases],
                 "resim_error": float(sol.resim_error), "solves": bool(ok), "time_s": time.perf_counter() - t1,
+                "predicted_mesh": None if predicted is None else [int(np.size(fr)) for fr in meshes],
                 "meshes": [{"intervals": h["intervals"], "ipopt_status": h["ipopt_status"],
                             "iterations": h["iterations"], "resim_error": h["resim_error"]} for h in sol.history]}
 
