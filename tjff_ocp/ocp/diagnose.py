@@ -369,7 +369,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                       verify: bool = True, verify_margin: float = 0.02,
                       verify_margins: tuple[float, ...] | None = None, verify_at: dict[str, Any] | None = None,
                       verify_budget_s: float | None = None, verify_cpu_deadline: float | None = None,
-                      verify_first_refinements: int | None = None,
+                      verify_first_refinements: int | None = None, elastic_min_s: float = 0.0,
                       hard: Callable[[Limit], bool] | None = None, fallback: bool = True) -> dict[str, Any]:
     """Solve the elastic version of ``problem`` and say which limits must move, and by how much.
 
@@ -430,6 +430,11 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         A deadline on the process' CPU clock (a ``time.process_time()`` value) after which no
         further margin is tried either: the failed solve before the diagnosis counts, so that a
         whole run ends within a wall-time target.
+    elastic_min_s
+        CPU seconds from the start of the diagnosis the relaxed solves may always take, even past
+        ``verify_cpu_deadline`` (the verdict comes from them; a failed solve before the diagnosis
+        that took most of the run's budget must not leave none): their deadline is the later of the
+        two.
     verify_first_refinements
         ``None`` (default): a check that converges at ``verify_at`` keeps its margin and refines as
         ``verify_at`` says. An integer: every margin but the last refines at most this many times,
@@ -462,7 +467,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                   ipopt_options=ipopt_options, soften_first=soften_first, verify=verify,
                                   verify_margin=verify_margin, verify_margins=verify_margins, verify_at=verify_at,
                                   verify_budget_s=verify_budget_s, verify_cpu_deadline=verify_cpu_deadline,
-                                  verify_first_refinements=verify_first_refinements, hard=hard, fallback=False)
+                                  verify_first_refinements=verify_first_refinements, elastic_min_s=elastic_min_s,
+                                  hard=hard, fallback=False)
         if first["status"] != "failed" or first.get("out_of_time"):
             return first  # a verdict, or no time left for a second attempt
         # the limits the user wrote cannot explain it (or the relaxed solve failed): every limit,
@@ -476,7 +482,9 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                    verify_budget_s=None if verify_budget_s is None else
                                    max(verify_budget_s - (time.process_time() - c0), 0.0),
                                    verify_cpu_deadline=verify_cpu_deadline,
-                                   verify_first_refinements=verify_first_refinements, hard=None, fallback=False)
+                                   verify_first_refinements=verify_first_refinements,
+                                   elastic_min_s=max(elastic_min_s - (time.process_time() - c0), 0.0),
+                                   hard=None, fallback=False)
         second["stages"] = first["stages"] + second["stages"]
         second["iterations"] += first["iterations"]
         second["time_s"] += first["time_s"]
@@ -491,7 +499,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     opts.update(ipopt_options or {})
     stages: list[dict[str, Any]] = []
     first_nodes = _elastic_guess(tr, problem, limits, guess)
-    with CpuDeadline(verify_cpu_deadline) as clock:  # the relaxed solves stop at the run's deadline too
+    elastic_deadline = None if verify_cpu_deadline is None else max(verify_cpu_deadline, c0 + elastic_min_s)
+    with CpuDeadline(elastic_deadline) as clock:  # the relaxed solves stop at the run's deadline too
         res, st = _elastic_stages(tr, ocp, problem, limits, slack_cols, opts, first_nodes, soften_first, stages,
                                   clock)
     out_of_time = clock.hit and st["status"] not in CONVERGED
@@ -1070,13 +1079,19 @@ def maneuver_diagnosis_options(spec, params) -> dict[str, Any]:
             "kinds": ("input", "state", "duration"), "hard": maneuver_user_limits(spec, params),
             "verify_at": {"method": make_method(spec), "meshes": None, "refine": t.refine,
                           "max_refinements": t.max_refinements, "resim_tol": t.resim_tol},
-            "verify_margins": VERIFY_MARGINS, "verify_budget_s": VERIFY_BUDGET_S,
+            "verify_margins": VERIFY_MARGINS, "verify_budget_s": VERIFY_BUDGET_S, "elastic_min_s": ELASTIC_MIN_S,
             "verify_cpu_deadline": time.process_time() + VERIFY_RUN_BUDGET_S}
 
 
 #: margins of the check at the shipped mesh: each named limit moved by its slack times ``1 + m``,
 #: in turn until one solves (the elastic estimate comes from a coarse mesh; the fine one may need more)
 VERIFY_MARGINS: tuple[float, ...] = (0.02, 0.15, 0.5, 1.0)
+
+#: CPU seconds the relaxed solves of a maneuver's diagnosis may always take (past the run's deadline
+#: when the failed solve before it took most of the budget): ~230 iterations of the dive's relaxed
+#: problem on 5 intervals per phase at ~25 ms each on a quiet machine, 300 near a threshold (the dive
+#: at 3.47 deg/s: 305 iterations, 10 s CPU on the shared machine)
+ELASTIC_MIN_S: float = 10.0
 
 #: CPU seconds the check on the coarse mesh of the diagnosis (when the file's mesh confirmed
 #: nothing) may take beyond the run's deadline
