@@ -429,7 +429,9 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     verify_cpu_deadline
         A deadline on the process' CPU clock (a ``time.process_time()`` value) after which no
         further margin is tried either: the failed solve before the diagnosis counts, so that a
-        whole run ends within a wall-time target.
+        whole run ends within a wall-time target. The relaxed solves stop there too (see
+        ``elastic_min_s``; the verdict is then ``failed`` with ``out_of_time``), and it is returned
+        as ``cpu_deadline`` for the solve resumed after a ``no_limit`` verdict.
     elastic_min_s
         CPU seconds from the start of the diagnosis the relaxed solves may always take, even past
         ``verify_cpu_deadline`` (the verdict comes from them; a failed solve before the diagnosis
@@ -1068,7 +1070,10 @@ def maneuver_diagnosis_options(spec, params) -> dict[str, Any]:
     yardsticks from the vehicle (the servo's tilt-rate limit, 1 s for durations) so that a tiny
     limit the user wrote is not itself the measure of how far it must move; the named change is
     checked at the file's own mesh and refinement settings (:data:`VERIFY_MARGINS`,
-    :data:`VERIFY_BUDGET_S`, :data:`VERIFY_RUN_BUDGET_S` from this call on). A check that converges
+    :data:`VERIFY_BUDGET_S`, :data:`VERIFY_RUN_BUDGET_S` from this call on). The run's deadline
+    (``verify_cpu_deadline``) bounds the whole diagnosis path: the relaxed solves (but they always
+    get :data:`ELASTIC_MIN_S`), the checks, and in :func:`~tjff_ocp.ocp.solve.solve` the solve
+    resumed after a ``no_limit`` verdict with its refinements. A check that converges
     at the file's mesh keeps its margin and refines as the file says (no larger move: on the
     corpus' dive and transit larger moves re-simulated no better, BENCHMARKS.md)."""
     from tjff_ocp.ocp.maneuver import make_method
