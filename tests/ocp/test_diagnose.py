@@ -129,3 +129,16 @@ def test_the_elastic_re_solve_stops_at_the_deadline_and_says_so():
     assert "did not finish within the diagnosis' time budget" in d["text"]
     # and the deadline does not outlive the diagnosis: a solve after it is unbounded again
     assert _feasible(_move(t_max=3.0), N=8)
+
+
+def test_a_resumed_solve_that_converges_above_tolerance_is_not_called_solved():
+    # the first solve stopped by the early-stop rule after one iteration, the elastic re-solve needs
+    # no limit moved, the resumed solve converges but cannot reach a tolerance no mesh meets
+    sol = solve(_move(t_max=3.0), Radau(N=8), verbose=False, refine=False, resim_tol=1e-14, diagnose=True,
+                stall_iterations=1)
+    assert sol.history[0]["ipopt_status"] == "User_Requested_Stop" and "elastic" in sol.history[0]
+    assert sol.status == "inaccurate" and not sol.success
+    d = sol.diagnosis
+    assert d["status"] == "no_limit" and d["resumed"]["status"] == "inaccurate" and not d["resumed"]["out_of_time"]
+    assert "but the solve resumed from the elastic trajectory did not succeed: IPOPT converged on 8 intervals, " \
+           "but the re-simulation error" in d["text"] and "above the tolerance 1.0e-14" in d["text"]
