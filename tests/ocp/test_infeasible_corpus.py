@@ -11,7 +11,9 @@ of the changed file: with the limit just beyond it the maneuver solves, half-way
 value it does not. The wider randomized set (seed 15, ``WIDE_CASES``): its file-contradicted cases
 are refused before solving, the others pass the pre-solve checks (fast); slow: each gets the right
 verdict (a diagnosis naming an expected key, or, for a variant that may be feasible after all, a
-solved trajectory), and ``WIDE_VALUE_CASES`` have their named values checked by cold solves.
+solved trajectory), and ``WIDE_VALUE_CASES`` have their named values checked by cold solves. The
+borderline set (``BORDERLINE``, limits just below and above the named thresholds): every case
+passes the pre-solve checks, and the two transit cases get a right verdict end to end (fast).
 """
 from __future__ import annotations
 
