@@ -903,7 +903,8 @@ def resumed_outcome(diagnosis: dict[str, Any], sol: Any, resumed: list[dict[str,
                 f"iterations on {mesh} intervals, max constraint violation {sol.max_violation:.1e}")
     deadline = diagnosis.get("cpu_deadline")
     if out_of_time:
-        text = (f"{head}, but the solve did not converge within the budget: {what}; the solve resumed from the "
+        done = "reach the re-simulation tolerance" if sol.status == "inaccurate" else "converge"
+        text = (f"{head}, but the solve did not {done} within the budget: {what}; the solve resumed from the "
                 "elastic trajectory was stopped at the diagnosis' deadline, so a longer solve may still succeed")
     else:
         text = f"{head}, but the solve resumed from the elastic trajectory did not succeed: {what}"
