@@ -40,7 +40,7 @@ import numpy as np
 from tjff_ocp.ocp.methods import Method, Radau
 from tjff_ocp.ocp.problem import Duration, OcpProblem, Phase
 
-__all__ = ["Limit", "elastic_diagnosis", "maneuver_namer", "maneuver_diagnosis_options", "maneuver_user_limits"]
+__all__ = ["CpuDeadline", "Limit", "elastic_diagnosis", "resumed_outcome", "maneuver_namer", "maneuver_diagnosis_options", "maneuver_user_limits"]
 
 #: magnitude [rad] a softened bound never passes: roll and pitch stay clear of the Euler singularity
 _SOFT_CAP = {"phi": 80.0 * math.pi / 180.0, "theta": 80.0 * math.pi / 180.0}
@@ -369,7 +369,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                       verify: bool = True, verify_margin: float = 0.02,
                       verify_margins: tuple[float, ...] | None = None, verify_at: dict[str, Any] | None = None,
                       verify_budget_s: float | None = None, verify_cpu_deadline: float | None = None,
-                      verify_first_refinements: int | None = None,
+                      verify_first_refinements: int | None = None, elastic_min_s: float = 0.0,
                       hard: Callable[[Limit], bool] | None = None, fallback: bool = True) -> dict[str, Any]:
     """Solve the elastic version of ``problem`` and say which limits must move, and by how much.
 
@@ -429,7 +429,14 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     verify_cpu_deadline
         A deadline on the process' CPU clock (a ``time.process_time()`` value) after which no
         further margin is tried either: the failed solve before the diagnosis counts, so that a
-        whole run ends within a wall-time target.
+        whole run ends within a wall-time target. The relaxed solves stop there too (see
+        ``elastic_min_s``; the verdict is then ``failed`` with ``out_of_time``), and it is returned
+        as ``cpu_deadline`` for the solve resumed after a ``no_limit`` verdict.
+    elastic_min_s
+        CPU seconds from the start of the diagnosis the relaxed solves may always take, even past
+        ``verify_cpu_deadline`` (the verdict comes from them; a failed solve before the diagnosis
+        that took most of the run's budget must not leave none): their deadline is the later of the
+        two.
     verify_first_refinements
         ``None`` (default): a check that converges at ``verify_at`` keeps its margin and refines as
         ``verify_at`` says. An integer: every margin but the last refines at most this many times,
@@ -462,9 +469,10 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                   ipopt_options=ipopt_options, soften_first=soften_first, verify=verify,
                                   verify_margin=verify_margin, verify_margins=verify_margins, verify_at=verify_at,
                                   verify_budget_s=verify_budget_s, verify_cpu_deadline=verify_cpu_deadline,
-                                  verify_first_refinements=verify_first_refinements, hard=hard, fallback=False)
-        if first["status"] != "failed":
-            return first
+                                  verify_first_refinements=verify_first_refinements, elastic_min_s=elastic_min_s,
+                                  hard=hard, fallback=False)
+        if first["status"] != "failed" or first.get("out_of_time"):
+            return first  # a verdict, or no time left for a second attempt
         # the limits the user wrote cannot explain it (or the relaxed solve failed): every limit,
         # the vehicle's and the end targets too
         wide = tuple(dict.fromkeys(tuple(kinds) + ("input", "state", "final", "duration")))
@@ -476,7 +484,9 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                    verify_budget_s=None if verify_budget_s is None else
                                    max(verify_budget_s - (time.process_time() - c0), 0.0),
                                    verify_cpu_deadline=verify_cpu_deadline,
-                                   verify_first_refinements=verify_first_refinements, hard=None, fallback=False)
+                                   verify_first_refinements=verify_first_refinements,
+                                   elastic_min_s=max(elastic_min_s - (time.process_time() - c0), 0.0),
+                                   hard=None, fallback=False)
         second["stages"] = first["stages"] + second["stages"]
         second["iterations"] += first["iterations"]
         second["time_s"] += first["time_s"]
@@ -491,32 +501,12 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     opts.update(ipopt_options or {})
     stages: list[dict[str, Any]] = []
     first_nodes = _elastic_guess(tr, problem, limits, guess)
-    for soften in ([False, True] if soften_first == "auto" else [bool(soften_first)]):
-        nodes = first_nodes
-        opts2 = dict(opts)
-        if soften:
-            # stage 1: every elastic limit held at its softened value (the slacks fixed at their upper
-            # bounds): a problem as easy as the shipped maneuvers, whose solution satisfies the physics;
-            # stage 2 then only has to shrink the slacks from there
-            saved = [q.x_lb.copy() for q in ocp.phases]
-            try:
-                for k, cols in slack_cols.items():
-                    ocp.phases[k].x_lb[cols] = ocp.phases[k].x_ub[cols]
-                res1, st1 = _run(tr, opts, nodes)
-            finally:
-                for q, lb in zip(ocp.phases, saved):
-                    q.x_lb[:] = lb
-            stages.append({"stage": "softened", "ipopt_status": st1["status"], "iterations": st1["iter"]})
-            if st1["status"] in CONVERGED or st1["inf"] < 1e-4:
-                nodes = _nodes_map(ocp, problem, tr.unpack(np.array(res1["x"]).ravel()))  # vehicle inputs
-                nodes = _nodes_map(ocp, problem, _cover_slacks(problem, limits, nodes), inverse=True)
-                for key, v in _FROM_FEASIBLE.items():
-                    opts2.setdefault(key, v)
-        res, st = _run(tr, opts2, nodes)
-        stages.append({"stage": "elastic", "ipopt_status": st["status"], "iterations": st["iter"]})
-        if st["status"] in CONVERGED:
-            break
-    status_ipopt = st["status"]
+    elastic_deadline = None if verify_cpu_deadline is None else max(verify_cpu_deadline, c0 + elastic_min_s)
+    with CpuDeadline(elastic_deadline) as clock:  # the relaxed solves stop at the run's deadline too
+        res, st = _elastic_stages(tr, ocp, problem, limits, slack_cols, opts, first_nodes, soften_first, stages,
+                                  clock)
+    out_of_time = clock.hit and st["status"] not in CONVERGED
+    status_ipopt = st["status"] + (" (time budget)" if out_of_time else "")
     w = np.array(res["x"]).ravel()
     phases = _phase_solutions(tr, w)
     moved: list[Limit] = []
@@ -532,6 +522,10 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     out: dict[str, Any] = {"status": status, "ipopt_status": status_ipopt, "solution": orig,
                            "iterations": sum(s["iterations"] for s in stages), "stages": stages,
                            "intervals_per_phase": intervals, "limits": out_limits}
+    if out_of_time:
+        out["out_of_time"] = True
+    if verify_cpu_deadline is not None:
+        out["cpu_deadline"] = verify_cpu_deadline
     if verify and status == "diagnosed":
         margins = tuple(verify_margins) if verify_margins else (verify_margin,)
         if verify_at is None:  # the coarse mesh of the diagnosis
@@ -559,8 +553,83 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
             d["feasible_at_file_mesh"] = bool(ver["solves"] or ver.get("converges"))
         out["limits"] = out_limits
     out["time_s"] = time.perf_counter() - t0
-    out["text"] = _text(status, out_limits, out.get("verification"))
+    out["text"] = _text(status, out_limits, out.get("verification"), out_of_time)
     return out
+
+
+def _elastic_stages(tr, ocp: OcpProblem, problem: OcpProblem, limits: list[Limit], slack_cols: dict[int, np.ndarray],
+                    opts: dict[str, Any], first_nodes, soften_first: bool | str, stages: list[dict[str, Any]],
+                    clock: "CpuDeadline") -> tuple[dict[str, Any], dict[str, Any]]:
+    """The relaxed solves of :func:`elastic_diagnosis` (appended to ``stages``): the elastic problem
+    from ``first_nodes`` and, with ``soften_first`` ``"auto"`` if that does not converge (and the
+    deadline of ``clock`` has not passed), the softened stage, then the elastic one from there."""
+    from tjff_ocp.ocp.solve import CONVERGED
+
+    for soften in ([False, True] if soften_first == "auto" else [bool(soften_first)]):
+        if stages and clock.hit:  # the run's deadline passed: no further stage
+            break
+        nodes = first_nodes
+        opts2 = dict(opts)
+        if soften:
+            # stage 1: every elastic limit held at its softened value (the slacks fixed at their upper
+            # bounds): a problem as easy as the shipped maneuvers, whose solution satisfies the physics;
+            # stage 2 then only has to shrink the slacks from there
+            saved = [q.x_lb.copy() for q in ocp.phases]
+            try:
+                for k, cols in slack_cols.items():
+                    ocp.phases[k].x_lb[cols] = ocp.phases[k].x_ub[cols]
+                res1, st1 = _run(tr, opts, nodes)
+            finally:
+                for q, lb in zip(ocp.phases, saved):
+                    q.x_lb[:] = lb
+            stages.append({"stage": "softened", "ipopt_status": st1["status"], "iterations": st1["iter"]})
+            if clock.hit:
+                break
+            if st1["status"] in CONVERGED or st1["inf"] < 1e-4:
+                nodes = _nodes_map(ocp, problem, tr.unpack(np.array(res1["x"]).ravel()))  # vehicle inputs
+                nodes = _nodes_map(ocp, problem, _cover_slacks(problem, limits, nodes), inverse=True)
+                for key, v in _FROM_FEASIBLE.items():
+                    opts2.setdefault(key, v)
+        res, st = _run(tr, opts2, nodes)
+        stages.append({"stage": "elastic", "ipopt_status": st["status"], "iterations": st["iter"]})
+        if st["status"] in CONVERGED:
+            break
+    return res, st
+
+
+class CpuDeadline:
+    """Context: every IPOPT solve of a transcription stops at its next iteration once the process'
+    CPU clock (``time.process_time()``) passes ``deadline`` (``None``: no deadline of its own; an
+    earlier one already set stays). ``hit`` says whether a solve inside was stopped by a deadline
+    (read live inside the context, kept after it)."""
+
+    def __init__(self, deadline: float | None):
+        self.deadline = deadline
+        self._hit: bool | None = None
+
+    @property
+    def hit(self) -> bool:
+        from tjff_ocp.ocp.transcription import _IterationRecorder
+
+        return bool(_IterationRecorder.deadline_hit) if self._hit is None else self._hit
+
+    def __enter__(self) -> "CpuDeadline":
+        from tjff_ocp.ocp.transcription import _IterationRecorder
+
+        self.saved = (_IterationRecorder.deadline, _IterationRecorder.deadline_hit)
+        if self.deadline is not None:
+            old = _IterationRecorder.deadline
+            _IterationRecorder.deadline = self.deadline if old is None else min(old, self.deadline)
+        _IterationRecorder.deadline_hit = False
+        self._hit = None
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        from tjff_ocp.ocp.transcription import _IterationRecorder
+
+        self._hit = bool(_IterationRecorder.deadline_hit)
+        _IterationRecorder.deadline, hit = self.saved
+        _IterationRecorder.deadline_hit = hit or self._hit
 
 
 def _named(problem: OcpProblem, moved: list[Limit], margin: float,
@@ -640,7 +709,17 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
             ipopt.setdefault(key, v)
         t1 = time.perf_counter()
         with _moved(problem, moved, m):
-            sol = solve(problem, where["method"], guess=start, meshes=where.get("meshes"),
+            meshes, predicted = where.get("meshes"), None
+            if where.get("predict") and meshes is None and where.get("refine"):
+                # the first mesh sized from the elastic trajectory's re-simulation, as the solve sizes
+                # it from its pre-solve (a value on the edge of feasibility may need a finer mesh)
+                from tjff_ocp.ocp.presolve import predicted_meshes
+                from tjff_ocp.ocp.transcription import _default_meshes
+
+                meshes, predicted = predicted_meshes(problem, _default_meshes(problem, where["method"], None), start,
+                                                     float(where.get("resim_tol", 1e-3)),
+                                                     int(where.get("max_intervals", 400)))
+            sol = solve(problem, where["method"], guess=start, meshes=meshes,
                         refine=bool(where.get("refine")), max_refinements=int(where.get("max_refinements", 3)),
                         resim_tol=float(where.get("resim_tol", 1e-3)), max_intervals=int(where.get("max_intervals", 400)),
                         verbose=False, ipopt_options=ipopt, cache=True)
@@ -652,6 +731,7 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
         return {"margin": m, "status": sol.status, "ipopt_status": sol.ipopt_status, "converges": bool(conv),
                 "iterations": int(sol.iterations), "intervals_per_phase": [p.N for p in sol.phases],
                 "resim_error": float(sol.resim_error), "solves": bool(ok), "time_s": time.perf_counter() - t1,
+                "predicted_mesh": None if predicted is None else [int(np.size(fr)) for fr in meshes],
                 "meshes": [{"intervals": h["intervals"], "ipopt_status": h["ipopt_status"],
                             "iterations": h["iterations"], "resim_error": h["resim_error"]} for h in sol.history]}
 
@@ -698,7 +778,11 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
            "iterations": sum(t["iterations"] for t in tried), "intervals_per_phase": last["intervals_per_phase"],
            "tried": tried, "out_of_time": out_of_time, "budget_s": budget_s, "cpu_deadline": cpu_deadline}
     if ok_margin is None and not conv and at.get("coarse") is not None:
-        out["coarse"] = attempt(margins[0], {**at["coarse"], "mesh": "coarse"})
+        # the coarse check is cheap (20-90 iterations on 5 intervals per phase), but bounded too
+        with CpuDeadline(None if deadline is None else max(deadline, time.process_time()) + COARSE_CHECK_S) as clock:
+            out["coarse"] = attempt(margins[0], {**at["coarse"], "mesh": "coarse"})
+        if clock.hit and not out["coarse"]["solves"]:
+            out["coarse"]["ipopt_status"] += " (time budget)"
     out["time_s"] = sum(t.get("time_s", 0.0) for t in tried) + out.get("coarse", {}).get("time_s", 0.0)
     return out
 
@@ -739,7 +823,8 @@ class _moved:
             ph.duration = dur
 
 
-def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any] | None = None) -> str:
+def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any] | None = None,
+          out_of_time: bool = False) -> str:
     if status == "diagnosed":
         if verification is None:
             return "infeasible as written; to make it feasible: " + "; ".join(d["text"] for d in limits)
@@ -783,14 +868,53 @@ def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any
         coarse = verification.get("coarse")
         on_coarse = ("" if not shipped else
                      f"; with them moved {100 * coarse['margin']:g} % further it solves on the coarse mesh of the "
-                     "diagnosis" if coarse and coarse["solves"] else "; not on the coarse mesh of the diagnosis either")
+                     "diagnosis" if coarse and coarse["solves"] else
+                     "; the check on the coarse mesh of the diagnosis did not finish within its budget either"
+                     if coarse and "time budget" in coarse["ipopt_status"] else
+                     "; not on the coarse mesh of the diagnosis either")
         return ("infeasible as written; at least these changes are needed (lower bounds, NOT confirmed to "
                 "suffice): " + "; ".join(d["text"] for d in limits) +
                 f" (not confirmed {where}: {why}{on_coarse})")
     if status == "no_limit":
         return ("the elastic re-solve needs no change of any limit: the failure is numerical or comes from a "
                 "hard rule (dynamics, media, hover, continuity)")
+    if out_of_time:
+        return ("the elastic re-solve did not finish within the diagnosis' time budget: no verdict on which "
+                "limit to move")
     return "the elastic re-solve did not converge either: no verdict on which limit to move"
+
+
+def resumed_outcome(diagnosis: dict[str, Any], sol: Any, resumed: list[dict[str, Any]]) -> None:
+    """After a ``no_limit`` diagnosis whose resumed solve did not succeed: say so in ``diagnosis``
+    (``resumed``: how it ended, ``text``) in the words of what is known. ``sol`` is the solution
+    the solve returns, ``resumed`` the history entries of the resumed solve and its refinements."""
+    out_of_time = any(h.get("time_budget") for h in resumed)
+    last = resumed[-1] if resumed else {}
+    iters = sum(int(h.get("iterations", 0)) for h in resumed)
+    mesh = "/".join(str(p.N) for p in sol.phases)
+    n = diagnosis.get("intervals_per_phase")
+    head = (f"feasible per the elastic re-solve (every slack 0 at {n} intervals per phase, "
+            f"{diagnosis.get('iterations', 0)} iterations: no limit needs to move)")
+    if sol.status == "inaccurate":
+        what = (f"IPOPT converged on {mesh} intervals, but the re-simulation error {sol.resim_error:.1e} is above "
+                f"the tolerance {sol.resim_tol:.1e} ({len(resumed)} meshes, {iters} iterations)")
+    else:
+        what = (f"IPOPT stopped ({str(last.get('ipopt_status', sol.ipopt_status)).split(' (')[0]}) after {iters} "
+                f"iterations on {mesh} intervals, max constraint violation {sol.max_violation:.1e}")
+    deadline = diagnosis.get("cpu_deadline")
+    if out_of_time:
+        done = "reach the re-simulation tolerance" if sol.status == "inaccurate" else "converge"
+        text = (f"{head}, but the solve did not {done} within the budget: {what}; the solve resumed from the "
+                "elastic trajectory was stopped at the diagnosis' deadline, so a longer solve may still succeed")
+    else:
+        text = f"{head}, but the solve resumed from the elastic trajectory did not succeed: {what}"
+    diagnosis["resumed"] = {"status": sol.status, "out_of_time": out_of_time, "iterations": iters,
+                            "intervals_per_phase": [p.N for p in sol.phases], "resim_error": float(sol.resim_error),
+                            "meshes": [{"intervals": h.get("intervals"), "ipopt_status": h.get("ipopt_status"),
+                                        "iterations": h.get("iterations"), "resim_error": h.get("resim_error")}
+                                       for h in resumed],
+                            "cpu_deadline": deadline}
+    diagnosis["text"] = text
 
 
 def _attempt_text(t: dict[str, Any]) -> str:
@@ -947,7 +1071,10 @@ def maneuver_diagnosis_options(spec, params) -> dict[str, Any]:
     yardsticks from the vehicle (the servo's tilt-rate limit, 1 s for durations) so that a tiny
     limit the user wrote is not itself the measure of how far it must move; the named change is
     checked at the file's own mesh and refinement settings (:data:`VERIFY_MARGINS`,
-    :data:`VERIFY_BUDGET_S`, :data:`VERIFY_RUN_BUDGET_S` from this call on). A check that converges
+    :data:`VERIFY_BUDGET_S`, :data:`VERIFY_RUN_BUDGET_S` from this call on). The run's deadline
+    (``verify_cpu_deadline``) bounds the whole diagnosis path: the relaxed solves (but they always
+    get :data:`ELASTIC_MIN_S`), the checks, and in :func:`~tjff_ocp.ocp.solve.solve` the solve
+    resumed after a ``no_limit`` verdict with its refinements. A check that converges
     at the file's mesh keeps its margin and refines as the file says (no larger move: on the
     corpus' dive and transit larger moves re-simulated no better, BENCHMARKS.md)."""
     from tjff_ocp.ocp.maneuver import make_method
@@ -958,13 +1085,23 @@ def maneuver_diagnosis_options(spec, params) -> dict[str, Any]:
             "kinds": ("input", "state", "duration"), "hard": maneuver_user_limits(spec, params),
             "verify_at": {"method": make_method(spec), "meshes": None, "refine": t.refine,
                           "max_refinements": t.max_refinements, "resim_tol": t.resim_tol},
-            "verify_margins": VERIFY_MARGINS, "verify_budget_s": VERIFY_BUDGET_S,
+            "verify_margins": VERIFY_MARGINS, "verify_budget_s": VERIFY_BUDGET_S, "elastic_min_s": ELASTIC_MIN_S,
             "verify_cpu_deadline": time.process_time() + VERIFY_RUN_BUDGET_S}
 
 
 #: margins of the check at the shipped mesh: each named limit moved by its slack times ``1 + m``,
 #: in turn until one solves (the elastic estimate comes from a coarse mesh; the fine one may need more)
 VERIFY_MARGINS: tuple[float, ...] = (0.02, 0.15, 0.5, 1.0)
+
+#: CPU seconds the relaxed solves of a maneuver's diagnosis may always take (past the run's deadline
+#: when the failed solve before it took most of the budget): ~230 iterations of the dive's relaxed
+#: problem on 5 intervals per phase at ~25 ms each on a quiet machine, 300 near a threshold (the dive
+#: at 3.47 deg/s: 305 iterations, 10 s CPU on the shared machine)
+ELASTIC_MIN_S: float = 10.0
+
+#: CPU seconds the check on the coarse mesh of the diagnosis (when the file's mesh confirmed
+#: nothing) may take beyond the run's deadline
+COARSE_CHECK_S: float = 2.0
 
 #: CPU seconds of the whole diagnosis after which no further margin is tried (the verdict then
 #: states the values as lower bounds, not confirmed)
