@@ -1,16 +1,21 @@
-"""Warm re-solves after small changes, with and without the tangential predictor (issue 14, item 4).
+"""Warm re-solves after small changes of every shipped maneuver (issue 14, item 4).
 
 For each maneuver the shipped file is solved cold as ``tjff-ocp solve`` solves it; then every small
-change (one ``--set`` override: start or end depth/altitude +-0.1 m, horizontal end offset +0.1 m,
-pitch limit of the water phase -2 deg) is re-solved from that optimum (primal and dual values, its
-mesh) twice: the default warm start (the stretched previous optimum,
-:func:`tjff_ocp.ocp.warm.shift_onto_boundaries`) and ``warm_predictor=True``
-(:func:`tjff_ocp.ocp.warm.tangent_predictor`), and once cold as the CLI solves it (the reference
-objective). Recorded: IPOPT iterations, refinements, status, objective, CPU time
-(``time.process_time``; the machine may be shared) of each solve and of the predictor's linear
-solves. Medians and maxima per mode are printed.
+change (one ``--set`` override: a start or end depth/altitude +-0.1 m, a horizontal end offset
++0.1 m, a tilt limit -2 deg, a yaw +3 deg) is re-solved from that optimum (primal and dual values,
+its mesh, refinement on as in the file) on the default warm path
+(:func:`tjff_ocp.ocp.warm.shift_onto_boundaries`, :data:`tjff_ocp.ocp.solve.WARM_START_OPTIONS`),
+and, with ``--predictor``, with ``warm_predictor=True`` (:func:`tjff_ocp.ocp.warm.tangent_predictor`);
+with ``--cold``, once cold as the CLI solves it (the reference objective: another local minimum in
+most cases). Recorded per re-solve: IPOPT iterations (every round), refinements, status, objective,
+CPU time (``time.process_time``; the machine may be shared), the iterations whose primal step the
+fraction-to-the-boundary rule cut below 0.5 (``short_steps``), the re-simulation error per phase of
+the first solve against the cold optimum's, and which bounds change activity between the two optima
+(``activity``: counts per phase and constraint). Printed per maneuver and mode: median / max
+iterations and the fraction of changes with <= 10 iterations and no refinement.
 
-    python3 benchmarks/bench_warm.py --problems water_exit dive --json benchmarks/results/bench_warm.json
+    python3 benchmarks/bench_warm.py --json benchmarks/results/bench_warm.json
+    python3 benchmarks/bench_warm.py --problems water_exit dive --predictor --cold
 """
 from __future__ import annotations
 
@@ -18,24 +23,73 @@ import argparse
 import json
 import statistics
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 
 CHANGES: dict[str, list[str]] = {
     "water_exit": ["phases.submerged.start.depth=1.1", "phases.submerged.start.depth=0.9",
                    "phases.airborne.end.altitude=1.1", "phases.airborne.end.altitude=0.9",
-                   "phases.airborne.end.x=0.1", "phases.submerged.pitch_max_deg=28"],
+                   "phases.airborne.end.x=0.1", "phases.submerged.pitch_max_deg=28",
+                   "phases.submerged.start.yaw_deg=3"],
     "dive": ["phases.airborne.start.altitude=1.1", "phases.airborne.start.altitude=0.9",
              "phases.submerged.end.depth=1.1", "phases.submerged.end.depth=0.9",
-             "phases.submerged.end.x=0.1", "phases.submerged.pitch_max_deg=28"],
+             "phases.submerged.end.x=0.1", "phases.submerged.pitch_max_deg=28",
+             "phases.airborne.start.yaw_deg=3"],
     "surface_dive": ["phases.submerged.end.depth=1.1", "phases.submerged.end.depth=0.9",
-                     "phases.submerged.end.x=0.1", "phases.submerged.pitch_max_deg=28"],
+                     "phases.submerged.end.x=0.1", "phases.submerged.pitch_max_deg=28",
+                     "phases.surface.start.yaw_deg=3"],
+    "underwater_transit": ["phases.transit.start.depth=1.1", "phases.transit.start.depth=0.9",
+                           "phases.transit.end.depth=1.1", "phases.transit.end.depth=0.9",
+                           "phases.transit.end.x=3.1", "phases.transit.pitch_max_deg=18",
+                           "phases.transit.end.yaw_deg=3"],
 }
 
 
-def run(problems: list[str]) -> list[dict[str, Any]]:
+def activity_changes(sol, base, tol: float = 1e-6) -> dict[str, int]:
+    """Bounds (simple bounds and inequality rows, equality rows and fixed variables excluded) whose
+    activity (the sign of a multiplier above ``tol``) differs between the optima ``base`` and ``sol``
+    (same layout), counted per ``phase:constraint``."""
+    from tjff_ocp.ocp import transcribe
+
+    tr = transcribe(sol_problem(sol), sol_method(sol), [p.fractions for p in sol.phases], cache=True)
+    names_x = np.empty(tr.n_w, dtype=object)
+    for k, lay in enumerate(tr.layouts):
+        ph = tr.problem.phases[k]
+        names_x[lay.idx_T] = f"{ph.name}:duration"
+        for i in range(ph.nx):
+            names_x[lay.idx_X[i]] = f"{ph.name}:{ph.state_names[i]}"
+        for i in range(ph.nu):
+            names_x[lay.idx_U[i]] = f"{ph.name}:{ph.input_names[i]}"
+    names_g = [f"{tr.problem.phases[tr.rows.phase[r]].name}:{tr.rows.name[r]}" for r in range(len(tr.rows.name))]
+
+    def act(lam):
+        lam = np.asarray(lam, dtype=float)
+        return np.sign(lam) * (np.abs(lam) > tol)
+
+    fixed = np.asarray(sol.nlp["lbx"]) == np.asarray(sol.nlp["ubx"])
+    eq = np.asarray(sol.nlp["lbg"]) == np.asarray(sol.nlp["ubg"])
+    cx = (act(base.nlp["lam_x"]) != act(sol.nlp["lam_x"])) & ~fixed
+    cg = (act(base.nlp["lam_g"]) != act(sol.nlp["lam_g"])) & ~eq
+    return dict(Counter(list(names_x[cx]) + [names_g[r] for r in np.nonzero(cg)[0]]).most_common())
+
+
+_BUILT: dict[int, Any] = {}
+
+
+def sol_problem(sol):
+    return _BUILT[id(sol)][0]
+
+
+def sol_method(sol):
+    return _BUILT[id(sol)][1]
+
+
+def run(problems: list[str], predictor: bool = False, cold: bool = False) -> list[dict[str, Any]]:
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp import solve
     from tjff_ocp.ocp.maneuver import build_problem
@@ -53,48 +107,70 @@ def run(problems: list[str]) -> list[dict[str, Any]]:
         sol = solve(built.problem, built.method, verbose=False, ipopt_options=dict(spec.solver.ipopt),
                     resim_tol=t.resim_tol, refine=t.refine, max_refinements=t.max_refinements,
                     presolve=None if "warm_start" in kw else t.presolve_intervals, **kw)
+        _BUILT[id(sol)] = (built.problem, built.method)
         return sol, time.process_time() - c0
 
+    modes = [("warm", {})] + ([("predictor", {"warm_predictor": True})] if predictor else [])
     rows = []
     for name in problems:
         base, cpu = cli_solve(name, [])
-        print(f"{name}: cold {base.status}, {base.iterations} it, J = {base.objective:.9f}, {cpu:.1f} s CPU", flush=True)
+        print(f"{name}: cold {base.status}, {base.iterations} it, J = {base.objective:.9f}, errors "
+              f"{[float(f'{p.resim_error:.2e}') for p in base.phases]}, {cpu:.1f} s CPU", flush=True)
         for ov in CHANGES[name]:
-            row: dict[str, Any] = {"problem": name, "change": ov}
-            for mode, kw in (("warm", {}), ("predictor", {"warm_predictor": True}), ("cold", None)):
-                sol, cpu = cli_solve(name, [ov]) if kw is None else cli_solve(name, [ov], warm_start=base, **kw)
+            row: dict[str, Any] = {"problem": name, "change": ov,
+                                   "cold_errors": [p.resim_error for p in base.phases]}
+            for mode, kw in modes:
+                sol, cpu = cli_solve(name, [ov], warm_start=base, **kw)
                 pred = [h.get("predictor") for h in sol.history if h.get("predictor")]
                 row[mode] = {"status": sol.status, "iterations": sol.iterations, "refinements": sol.refinements,
+                             "rounds": [h["iterations"] for h in sol.history],
+                             "short_steps": [h.get("short_steps") for h in sol.history],
+                             "first_errors": sol.history[0]["resim_error_per_phase"],
                              "objective": sol.objective, "cpu_s": cpu,
                              "predictor_sweeps": pred[0]["sweeps"] if pred else 0,
                              "predictor_cpu_s": pred[0]["cpu_s"] if pred else 0.0}
-            J = row["cold"]["objective"]
-            for mode in ("warm", "predictor"):
-                row[mode]["rel_to_cold"] = (row[mode]["objective"] - J) / abs(J)
-            row["rel_predictor_to_warm"] = (row["predictor"]["objective"] - row["warm"]["objective"]) / abs(J)
+                if mode == "warm" and sol.refinements == 0:
+                    row["activity"] = activity_changes(sol, base)
+            if cold:
+                sol, cpu = cli_solve(name, [ov])
+                row["cold"] = {"status": sol.status, "iterations": sol.iterations, "refinements": sol.refinements,
+                               "objective": sol.objective, "cpu_s": cpu}
             rows.append(row)
-            print(f"  {ov:40s} warm {row['warm']['iterations']:3d} it ({row['warm']['refinements']} ref, "
-                  f"{row['warm']['cpu_s']:.1f} s) | predictor {row['predictor']['iterations']:3d} it "
-                  f"({row['predictor']['refinements']} ref, {row['predictor']['predictor_sweeps']} solves "
-                  f"{row['predictor']['predictor_cpu_s']:.1f} s, total {row['predictor']['cpu_s']:.1f} s) | cold "
-                  f"{row['cold']['iterations']:3d} it J {J:.9f} | rel warm {row['warm']['rel_to_cold']:.1e} "
-                  f"pred {row['predictor']['rel_to_cold']:.1e} pred-warm {row['rel_predictor_to_warm']:.1e}",
-                  flush=True)
-    for mode in ("warm", "predictor"):
-        its = [r[mode]["iterations"] for r in rows]
-        print(f"{mode}: iterations median {statistics.median(its)}, max {max(its)}, <= 10 in "
-              f"{sum(i <= 10 for i in its)} of {len(its)}; refinements {sum(r[mode]['refinements'] for r in rows)}; "
-              f"solved {sum(r[mode]['status'] == 'solved' for r in rows)}; CPU median "
-              f"{statistics.median(r[mode]['cpu_s'] for r in rows):.2f} s", flush=True)
+            w = row["warm"]
+            line = (f"  {ov:40s} warm {w['iterations']:3d} it {w['rounds']} ({w['refinements']} ref, "
+                    f"short steps {w['short_steps']}, {w['cpu_s']:.1f} s) J {w['objective']:.9f}")
+            if predictor:
+                p = row["predictor"]
+                line += (f" | predictor {p['iterations']:3d} it ({p['refinements']} ref, {p['predictor_sweeps']} "
+                         f"solves {p['predictor_cpu_s']:.1f} s, total {p['cpu_s']:.1f} s)")
+            if cold:
+                c = row["cold"]
+                line += f" | cold {c['iterations']:3d} it J {c['objective']:.9f}"
+            if "activity" in row:
+                line += f" | activity changes {sum(row['activity'].values())}"
+            print(line, flush=True)
+    for mode, _ in modes:
+        for name in problems + ["all"]:
+            sel = [r[mode] for r in rows if name in ("all", r["problem"])]
+            if not sel:
+                continue
+            its = [s["iterations"] for s in sel]
+            ok = sum(s["iterations"] <= 10 and s["refinements"] == 0 and s["status"] == "solved" for s in sel)
+            print(f"{mode:9s} {name:18s}: iterations median {statistics.median(its)}, max {max(its)}; "
+                  f"<= 10 and no refinement in {ok} of {len(sel)}; refinements {sum(s['refinements'] for s in sel)}; "
+                  f"solved {sum(s['status'] == 'solved' for s in sel)}; CPU median "
+                  f"{statistics.median(s['cpu_s'] for s in sel):.2f} s", flush=True)
     return rows
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--problems", nargs="+", default=["water_exit", "dive"], choices=sorted(CHANGES))
+    ap.add_argument("--problems", nargs="+", default=sorted(CHANGES), choices=sorted(CHANGES))
+    ap.add_argument("--predictor", action="store_true", help="also re-solve with warm_predictor=True")
+    ap.add_argument("--cold", action="store_true", help="also solve every changed problem cold (the reference)")
     ap.add_argument("--json", type=Path, help="write the rows here")
     args = ap.parse_args()
-    rows = run(args.problems)
+    rows = run(args.problems, predictor=args.predictor, cold=args.cold)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(rows, indent=1))

@@ -1,10 +1,17 @@
 """A warm start moved onto changed boundary values (tjff_ocp.ocp.warm, issue 14 item 4)."""
 from __future__ import annotations
 
-import numpy as np
+from pathlib import Path
 
+import numpy as np
+import pytest
+
+from tjff_ocp.model import build_model
 from tjff_ocp.ocp import Radau, clear_cache, solve, transcribe
+from tjff_ocp.ocp.maneuver import build_problem
+from tjff_ocp.ocp.spec import load_maneuver
 from tjff_ocp.ocp.warm import shift_onto_boundaries, tangent_predictor
+from tjff_ocp.params import load_vehicle
 
 
 def _scaled(make, switch: float | None = None):
@@ -82,3 +89,70 @@ def test_the_predictor_moves_the_optimum_to_the_moved_switch(two_phase):
     assert warm.success and abs(warm.objective - ref.objective) < 1e-6
     assert warm.history[0]["predictor"]["sweeps"] == pr["sweeps"]
     assert warm.iterations < ref.iterations
+
+
+# --- the shipped maneuvers: a warm re-solve after a small change (issue 14, item 4) -------------------
+
+_PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    """``get(name, override=None, warm=None)``: the shipped maneuver solved as ``tjff-ocp solve`` solves
+    it (cold, with its pre-solve), or with one ``--set`` override warm-started from ``warm``; each once
+    per module."""
+    params = load_vehicle(_PROBLEMS / "vehicles" / "tjff.yaml")
+    model = build_model(params)
+    cache: dict = {}
+
+    def get(name: str, override: str | None = None, warm=None):
+        key = (name, override)
+        if key not in cache:
+            spec, _ = load_maneuver(_PROBLEMS / f"{name}.yaml", [override] if override else [])
+            built = build_problem(spec, model, params)
+            t = spec.transcription
+            cache[key] = solve(built.problem, built.method, verbose=False, ipopt_options=dict(spec.solver.ipopt),
+                               resim_tol=t.resim_tol, refine=t.refine, max_refinements=t.max_refinements,
+                               presolve=None if warm is not None else t.presolve_intervals, warm_start=warm)
+        return cache[key]
+
+    return get
+
+
+def _warm(shipped, name: str, override: str):
+    cold = shipped(name)
+    assert cold.status == "solved", cold.message
+    sol = shipped(name, override, warm=cold)
+    assert sol.status == "solved", sol.message
+    return cold, sol
+
+
+@pytest.mark.parametrize("override", ["phases.airborne.end.altitude=1.1", "phases.submerged.start.yaw_deg=3"])
+def test_water_exit_warm_re_solve_within_ten_iterations(shipped, override):
+    """The water exit re-solved from its cold optimum (primal and dual values, its mesh) after one
+    small change: at most 10 IPOPT iterations, no refinement, on the same mesh (measured: end
+    altitude +0.1 m 6, yaw +3 deg 3; BENCHMARKS.md, warm re-solve of every shipped maneuver)."""
+    cold, sol = _warm(shipped, "water_exit", override)
+    assert sol.refinements == 0 and sol.iterations <= 10, sol.history
+    assert [p.N for p in sol.phases] == [p.N for p in cold.phases]
+    if "yaw" in override:  # nothing in the problem depends on the yaw: the same optimum, turned by 3 deg
+        assert sol.objective == pytest.approx(cold.objective, rel=1e-7)
+        assert sol.phases[0].x_named("psi")[0] == pytest.approx(np.radians(3.0), abs=1e-9)
+    else:
+        assert sol.phases[-1].x_named("z_n")[-1] == pytest.approx(cold.phases[-1].x_named("z_n")[-1] - 0.1, abs=1e-6)
+
+
+@pytest.mark.parametrize("override", ["phases.submerged.end.x=0.1", "phases.airborne.start.yaw_deg=3"])
+def test_dive_warm_re_solve_within_ten_iterations(shipped, override):
+    """The dive re-solved from its cold optimum after one small change: at most 10 IPOPT iterations,
+    no refinement (measured: end offset +0.1 m 8, yaw +3 deg 3). Its end depth +-0.1 m takes 22-31:
+    17-24 inequality rows change activity (roll and pitch hull rows of the water phase, rotor-speed
+    hull rows of the entry), each cutting IPOPT's first steps by the fraction to the boundary."""
+    cold, sol = _warm(shipped, "dive", override)
+    assert sol.refinements == 0 and sol.iterations <= 10, sol.history
+    assert [p.N for p in sol.phases] == [p.N for p in cold.phases]
+    if "yaw" in override:
+        assert sol.objective == pytest.approx(cold.objective, rel=1e-7)
+    else:
+        assert sol.phases[-1].x_named("x_n")[-1] == pytest.approx(0.1, abs=1e-9)
+    assert sol.history[0]["short_steps"] <= sol.iterations

@@ -157,7 +157,7 @@ def _solve(args: argparse.Namespace, workers: list) -> int:  # type: ignore[no-u
                         ipopt_options=ipopt_options, solver=spec.solver.name,
                         fatrop_options=fatrop_options, resim_tol=t.resim_tol, refine=t.refine,
                         max_refinements=t.max_refinements, presolve=t.presolve_intervals, progress=progress,
-                        diagnose=maneuver_diagnosis_options(spec, params))
+                        diagnose=maneuver_diagnosis_options(spec, params), warm_predictor=spec.solver.warm_predictor)
         wall = time.perf_counter() - t0
         progress.stage("write summary.json, trajectory.csv, solution.npz" +
                        (" and plots" if spec.outputs.plots else ""))

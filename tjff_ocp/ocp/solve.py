@@ -286,6 +286,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                         "iterations": iters,
                         "objective": f_val, "solve_time_s": dt, "verify_time_s": verify_time,
                         "resim_error": resim_err, "resim_error_per_phase": errs})
+        if not fatrop:  # iterations whose primal step the fraction-to-the-boundary rule cut below 0.5
+            history[-1]["short_steps"] = int(sum(a < 0.5 for a in stats.get("iterations", {}).get("alpha_pr", [])[1:]))
         if pred is not None:
             history[-1]["predictor"] = pred
         stalled = tr.recorder is not None and tr.recorder.stalled

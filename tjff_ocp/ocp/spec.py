@@ -268,6 +268,10 @@ class SolverSpec(StrictModel):
     ipopt: dict[str, Union[float, int, str]] = Field(default_factory=dict, description="IPOPT options")
     fatrop: dict[str, Union[float, int, str, bool]] = Field(default_factory=dict,
                                                             description="FATROP options (with name: fatrop)")
+    warm_predictor: bool = Field(False, description="with --warm-start: start IPOPT from the tangential predictor "
+                                                    "(the previous optimum moved along the linearized KKT "
+                                                    "conditions to the changed bounds) instead of the stretched "
+                                                    "previous optimum (BENCHMARKS.md, warm re-solve)")
 
     @model_validator(mode="before")
     @classmethod
