@@ -3,9 +3,11 @@
 For each maneuver the shipped file is solved cold as ``tjff-ocp solve`` solves it; then every small
 change (one ``--set`` override: a start or end depth/altitude +-0.1 m, a horizontal end offset
 +0.1 m, a tilt limit -2 deg, a yaw +3 deg) is re-solved from that optimum (primal and dual values,
-its mesh, refinement on as in the file) on the default warm path
-(:func:`tjff_ocp.ocp.warm.shift_onto_boundaries`, :data:`tjff_ocp.ocp.solve.WARM_START_OPTIONS`),
-and, with ``--predictor``, with ``warm_predictor=True`` (:func:`tjff_ocp.ocp.warm.tangent_predictor`);
+its mesh, refinement on as in the file) as ``tjff-ocp solve --warm-start`` re-solves it (mode
+``warm``: the file's ``solver.warm_predictor``, off by default: the stretched previous optimum of
+:func:`tjff_ocp.ocp.warm.shift_onto_boundaries` with :data:`tjff_ocp.ocp.solve.WARM_START_OPTIONS`;
+the water exit turns on :func:`tjff_ocp.ocp.warm.tangent_predictor`); with ``--predictor`` both
+starts are also measured (modes ``stretch`` and ``predictor``);
 with ``--cold``, once cold as the CLI solves it (the reference objective: another local minimum in
 most cases). Recorded per re-solve: IPOPT iterations (every round), refinements, status, objective,
 CPU time (``time.process_time``; the machine may be shared), the iterations whose primal step the
@@ -110,17 +112,25 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False) -> lis
         _BUILT[id(sol)] = (built.problem, built.method)
         return sol, time.process_time() - c0
 
-    modes = [("warm", {})] + ([("predictor", {"warm_predictor": True})] if predictor else [])
+    # "warm": as the CLI re-solves with --warm-start (the file's solver.warm_predictor); with --predictor
+    # also "stretch" and "predictor" forced (the one the file names is the "warm" run itself)
+    modes = [("warm", None)] + ([("stretch", {"warm_predictor": False}), ("predictor", {"warm_predictor": True})]
+                                if predictor else [])
     rows = []
     for name in problems:
         base, cpu = cli_solve(name, [])
         print(f"{name}: cold {base.status}, {base.iterations} it, J = {base.objective:.9f}, errors "
               f"{[float(f'{p.resim_error:.2e}') for p in base.phases]}, {cpu:.1f} s CPU", flush=True)
+        file_pred = load_maneuver(ROOT / "problems" / f"{name}.yaml", [])[0].solver.warm_predictor
         for ov in CHANGES[name]:
-            row: dict[str, Any] = {"problem": name, "change": ov,
+            row: dict[str, Any] = {"problem": name, "change": ov, "file_warm_predictor": file_pred,
                                    "cold_errors": [p.resim_error for p in base.phases]}
             for mode, kw in modes:
-                sol, cpu = cli_solve(name, [ov], warm_start=base, **kw)
+                if kw is not None and kw["warm_predictor"] == file_pred:
+                    row[mode] = row["warm"]  # the file's own choice: the "warm" run
+                    continue
+                sol, cpu = cli_solve(name, [ov], warm_start=base, warm_predictor=file_pred if kw is None
+                                     else kw["warm_predictor"])
                 pred = [h.get("predictor") for h in sol.history if h.get("predictor")]
                 row[mode] = {"status": sol.status, "iterations": sol.iterations, "refinements": sol.refinements,
                              "rounds": [h["iterations"] for h in sol.history],
@@ -139,10 +149,11 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False) -> lis
             w = row["warm"]
             line = (f"  {ov:40s} warm {w['iterations']:3d} it {w['rounds']} ({w['refinements']} ref, "
                     f"short steps {w['short_steps']}, {w['cpu_s']:.1f} s) J {w['objective']:.9f}")
+            line = line.replace(" warm ", " warm (predictor) " if file_pred else " warm (stretch) ", 1)
             if predictor:
-                p = row["predictor"]
-                line += (f" | predictor {p['iterations']:3d} it ({p['refinements']} ref, {p['predictor_sweeps']} "
-                         f"solves {p['predictor_cpu_s']:.1f} s, total {p['cpu_s']:.1f} s)")
+                p, q = row["predictor"], row["stretch"]
+                line += (f" | stretch {q['iterations']:3d} it | predictor {p['iterations']:3d} it ({p['refinements']} "
+                         f"ref, {p['predictor_sweeps']} solves {p['predictor_cpu_s']:.1f} s, total {p['cpu_s']:.1f} s)")
             if cold:
                 c = row["cold"]
                 line += f" | cold {c['iterations']:3d} it J {c['objective']:.9f}"
@@ -150,7 +161,7 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False) -> lis
                 line += f" | activity changes {sum(row['activity'].values())}"
             print(line, flush=True)
     for mode, _ in modes:
-        for name in problems + ["all"]:
+        for name in sorted(problems) + ["all"]:
             sel = [r[mode] for r in rows if name in ("all", r["problem"])]
             if not sel:
                 continue

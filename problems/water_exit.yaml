@@ -57,3 +57,4 @@ transcription:
   presolve_intervals: 10      # solve on 10 per phase first, warm-start the 30/40/30 from it (12: CPU 1.2 x, the same minimum; 8: another; BENCHMARKS.md)
 solver:
   ipopt: {max_iter: 1500}
+  warm_predictor: true        # --warm-start after a small change: 7 changes, median 7 IPOPT iterations (stretch: 11), 6 of 7 <= 10 (BENCHMARKS.md, warm re-solve of every shipped maneuver)

@@ -113,7 +113,8 @@ def shipped():
             t = spec.transcription
             cache[key] = solve(built.problem, built.method, verbose=False, ipopt_options=dict(spec.solver.ipopt),
                                resim_tol=t.resim_tol, refine=t.refine, max_refinements=t.max_refinements,
-                               presolve=None if warm is not None else t.presolve_intervals, warm_start=warm)
+                               presolve=None if warm is not None else t.presolve_intervals, warm_start=warm,
+                               warm_predictor=spec.solver.warm_predictor)  # as the CLI re-solves it
         return cache[key]
 
     return get
@@ -127,27 +128,34 @@ def _warm(shipped, name: str, override: str):
     return cold, sol
 
 
-@pytest.mark.parametrize("override", ["phases.airborne.end.altitude=1.1", "phases.submerged.start.yaw_deg=3"])
+@pytest.mark.parametrize("override", ["phases.submerged.start.depth=0.9", "phases.airborne.end.altitude=0.9",
+                                      "phases.submerged.start.yaw_deg=3"])
 def test_water_exit_warm_re_solve_within_ten_iterations(shipped, override):
     """The water exit re-solved from its cold optimum (primal and dual values, its mesh) after one
-    small change: at most 10 IPOPT iterations, no refinement, on the same mesh (measured: end
-    altitude +0.1 m 6, yaw +3 deg 3; BENCHMARKS.md, warm re-solve of every shipped maneuver)."""
+    small change, as ``tjff-ocp solve --warm-start`` does it (``solver.warm_predictor: true`` in
+    water_exit.yaml): at most 10 IPOPT iterations, no refinement, on the same mesh (measured with
+    the predictor: start depth -0.1 m 7, end altitude -0.1 m 5, yaw +3 deg 3; from the stretch
+    13, 11, 3; BENCHMARKS.md, warm re-solve of every shipped maneuver)."""
     cold, sol = _warm(shipped, "water_exit", override)
     assert sol.refinements == 0 and sol.iterations <= 10, sol.history
     assert [p.N for p in sol.phases] == [p.N for p in cold.phases]
-    if "yaw" in override:  # nothing in the problem depends on the yaw: the same optimum, turned by 3 deg
+    if "depth" in override:
+        assert sol.history[0]["predictor"]["sweeps"] >= 1  # the file's predictor was used
+        assert sol.phases[0].x_named("z_n")[0] == pytest.approx(cold.phases[0].x_named("z_n")[0] - 0.1, abs=1e-9)
+    elif "yaw" in override:  # nothing in the problem depends on the yaw: the same optimum, turned by 3 deg
         assert sol.objective == pytest.approx(cold.objective, rel=1e-7)
         assert sol.phases[0].x_named("psi")[0] == pytest.approx(np.radians(3.0), abs=1e-9)
     else:
-        assert sol.phases[-1].x_named("z_n")[-1] == pytest.approx(cold.phases[-1].x_named("z_n")[-1] - 0.1, abs=1e-6)
+        z_end = cold.phases[-1].x_named("z_n")[-1] + 0.1  # 0.1 m lower (z down)
+        assert sol.phases[-1].x_named("z_n")[-1] == pytest.approx(z_end, abs=1e-6)
 
 
 @pytest.mark.parametrize("override", ["phases.submerged.end.x=0.1", "phases.airborne.start.yaw_deg=3"])
 def test_dive_warm_re_solve_within_ten_iterations(shipped, override):
     """The dive re-solved from its cold optimum after one small change: at most 10 IPOPT iterations,
     no refinement (measured: end offset +0.1 m 8, yaw +3 deg 3). Its end depth +-0.1 m takes 22-31:
-    17-24 inequality rows change activity (roll and pitch hull rows of the water phase, rotor-speed
-    hull rows of the entry), each cutting IPOPT's first steps by the fraction to the boundary."""
+    22-34 bounds change activity (roll, pitch and rotor-speed hull rows of the water phase and the
+    entry), and 14 of IPOPT's steps are cut below 0.5 by the fraction to the boundary."""
     cold, sol = _warm(shipped, "dive", override)
     assert sol.refinements == 0 and sol.iterations <= 10, sol.history
     assert [p.N for p in sol.phases] == [p.N for p in cold.phases]
