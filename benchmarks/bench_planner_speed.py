@@ -20,7 +20,9 @@ solve).
 
 ``predict:q=Q`` sets the exponent of the first mesh's prediction (``none``: no prediction,
 :data:`tjff_ocp.ocp.presolve.PREDICT_EXPONENT`); ``escape:`` takes IPOPT options and ``saddle_step``,
-``duals`` (0/1) and ``cold=1`` (no warm-start options) for the solve after a saddle escape.
+``duals`` (0/1) and ``cold=1`` (no warm-start options) for the solve after a saddle escape;
+``start:`` the IPOPT options of the first mesh after the pre-solve
+(:data:`tjff_ocp.ocp.presolve.PRESOLVE_START_OPTIONS`, ``start:off=1``: none, the warm re-solve's).
 """
 from __future__ import annotations
 
@@ -53,9 +55,11 @@ def _parse_variant(text: str) -> tuple[str, dict[str, Any], list[str]]:
                 ipopt[k] = _value(v)
         elif kind == "set":
             sets.append(body)
-        elif kind in ("presolve", "escape", "warm", "predict"):
+        elif kind in ("presolve", "escape", "warm", "predict", "start"):
             # IPOPT options of the pre-solve, of its solve after a saddle escape, of a warm start
-            # (presolve.PRESOLVE_IPOPT, presolve.ESCAPE_IPOPT, solve.WARM_START_OPTIONS); predict:q=...
+            # (presolve.PRESOLVE_IPOPT, presolve.ESCAPE_IPOPT, solve.WARM_START_OPTIONS); predict:q=...;
+            # start: the first mesh's options after the pre-solve (presolve.PRESOLVE_START_OPTIONS;
+            # start:off=1 clears them)
             for kv in filter(None, body.split(",")):
                 k, _, v = kv.partition("=")
                 ipopt.setdefault(f"__{kind}__", {})[k] = _value(v)
@@ -108,12 +112,17 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
     pre_opts = ipopt.pop("__presolve__", None)
     esc_opts = dict(ipopt.pop("__escape__", {}))
     warm_opts = dict(ipopt.pop("__warm__", {}))
+    start_opts = dict(ipopt.pop("__start__", {}))
     predict = ipopt.pop("__predict__", {})  # predict:q=3 (q=none: no prediction) sets presolve.PREDICT_EXPONENT
     step = esc_opts.pop("saddle_step", None)  # escape:saddle_step=0.3 sets presolve.SADDLE_STEP
     esc_duals = esc_opts.pop("duals", None)  # escape:duals=1 sets presolve.ESCAPE_DUALS
     opts.update(ipopt)
     saved = dict(presolve_mod.PRESOLVE_IPOPT), dict(presolve_mod.ESCAPE_IPOPT), presolve_mod.SADDLE_STEP
     saved_warm = dict(solve_mod.WARM_START_OPTIONS)
+    saved_start = dict(presolve_mod.PRESOLVE_START_OPTIONS)
+    if start_opts.pop("off", None):
+        presolve_mod.PRESOLVE_START_OPTIONS.clear()
+    presolve_mod.PRESOLVE_START_OPTIONS.update(start_opts)
     saved_q, saved_duals = presolve_mod.PREDICT_EXPONENT, presolve_mod.ESCAPE_DUALS
     if "q" in predict:
         presolve_mod.PREDICT_EXPONENT = None if predict["q"] == "none" else float(predict["q"])
@@ -146,6 +155,8 @@ def one_run(problem: str, ipopt: dict[str, Any], sets: list[str]) -> dict[str, A
     presolve_mod.ESCAPE_DUALS = saved_duals
     solve_mod.WARM_START_OPTIONS.clear()
     solve_mod.WARM_START_OPTIONS.update(saved_warm)
+    presolve_mod.PRESOLVE_START_OPTIONS.clear()
+    presolve_mod.PRESOLVE_START_OPTIONS.update(saved_start)
     presolve_mod.PREDICT_EXPONENT = saved_q
     regs = [int(m.group(1)) for m in re.finditer(r"inertia corrected in (\d+) of", text)]
     tim = _timing(text)

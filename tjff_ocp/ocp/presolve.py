@@ -33,7 +33,8 @@ from tjff_ocp.ocp.guess import solution_guess
 from tjff_ocp.ocp.solution import Solution
 from tjff_ocp.ocp.transcription import Transcription
 
-__all__ = ["mapped_start", "refined_start", "presolve_coarse", "predicted_meshes", "PRESOLVE_IPOPT"]
+__all__ = ["mapped_start", "refined_start", "presolve_coarse", "predicted_meshes", "PRESOLVE_IPOPT",
+           "PRESOLVE_START_OPTIONS"]
 
 #: IPOPT options of the pre-solve on top of the user's (it is only a warm start: the fine mesh
 #: converges to the user's tolerance). A looser tolerance stops the pre-solve as soon as it sits at
@@ -41,6 +42,16 @@ __all__ = ["mapped_start", "refined_start", "presolve_coarse", "predicted_meshes
 #: :func:`negative_curvature` then leaves; without the escape it would make the fine mesh leave it
 #: (BENCHMARKS.md, planner speed).
 PRESOLVE_IPOPT: dict[str, Any] = {"tol": 1e-5}
+
+#: IPOPT options of the first mesh's solve from the mapped pre-solve optimum, on top of the engine's
+#: ``WARM_START_OPTIONS``: the start is pushed 1e-3 (not 1e-9) into its bounds and its bound multipliers
+#: kept above 1e-3. The mapped coarse optimum violates the fine mesh's defects by up to 0.05-0.12
+#: (the coarse mesh's own local error); pushed only 1e-9 off its active bounds, IPOPT's fraction-to-
+#: the-boundary rule cut the first 10-17 steps to alpha 1e-10 .. 1e-1 (dive 28 fine iterations,
+#: surface dive 25, transit 23; with 1e-3: 15, 14, 12, the same optima; BENCHMARKS.md, planner speed).
+PRESOLVE_START_OPTIONS: dict[str, Any] = {"warm_start_bound_push": 1e-3, "warm_start_bound_frac": 1e-3,
+                                          "warm_start_slack_bound_push": 1e-3, "warm_start_slack_bound_frac": 1e-3,
+                                          "warm_start_mult_bound_push": 1e-3}
 
 #: Saddle escapes of the pre-solve: at most this many, each a step of ``SADDLE_STEP`` (largest
 #: change of a scaled variable) along the direction of most negative curvature. 0.03 with the

@@ -17,7 +17,7 @@ import numpy as np
 
 from tjff_ocp.ocp.guess import interpolated_guess, simulated_guess, solution_guess
 from tjff_ocp.ocp.methods import Method, Radau
-from tjff_ocp.ocp.presolve import mapped_start, predicted_meshes, presolve_coarse, refined_start
+from tjff_ocp.ocp.presolve import PRESOLVE_START_OPTIONS, mapped_start, predicted_meshes, presolve_coarse, refined_start
 from tjff_ocp.ocp.problem import OcpProblem
 from tjff_ocp.ocp.progress import Progress
 from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
@@ -194,7 +194,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     total_iter = 0
     # the pre-solve's optimum mapped onto the first mesh; without one (or if it did not converge), the guess
     start: dict[str, Any] = (_start_point(tr, guess, warm_start, warm_predictor and not fatrop) if coarse is None
-                             else mapped_start(tr, *coarse))
+                             else {**mapped_start(tr, *coarse), "presolved": True})
     if pre is not None:
         if pre["stalled"]:  # no progress towards feasibility on the coarse mesh: a shorter budget here
             stall_iterations = max(10, stall_iterations // 4)
@@ -214,6 +214,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                     opts.setdefault(k, v)
         if start.get("lam_x") is not None:
             for k, v in ({**WARM_START_OPTIONS, **PREDICTOR_OPTIONS} if start.get("predictor") else
+                         {**WARM_START_OPTIONS, **PRESOLVE_START_OPTIONS} if start.get("presolved") else
                          WARM_START_OPTIONS).items():
                 opts.setdefault(k, v)
             if start.get("predictor"):
