@@ -40,3 +40,4 @@ transcription:
   presolve_intervals: 12      # a coarse pre-solve warm-starts the 20 (BENCHMARKS.md, planner speed)
 solver:
   ipopt: {max_iter: 1500}
+  guess_tilt_offset_deg: 17    # the tilt guesses off the mirror-symmetric pattern: transit 54 -> 34-45 pre-solve iterations for 10-30 deg, the same optimum (BENCHMARKS.md, planner speed)

@@ -144,7 +144,7 @@ def build_problem(spec: ManeuverSpec, model, params) -> Built:
         ph.scale(x_n=1.0, y_n=1.0, z_n=1.0, phi=1.0, theta=1.0, psi=1.0, u=1.0, v=1.0, w=1.0,
                  p=1.0, q=1.0, r=1.0, **{f"beta_{i}": math.pi / 2 for i in range(1, 5)},
                  **{f"omega_{i}": w_hi for i in range(1, 5)}, **{f"beta_dot_{i}": rate for i in range(1, 5)})
-        _guess(ph, ps, params, w_lo, w_hi, tilt_lo, tilt_hi, notes)
+        _guess(ph, ps, params, w_lo, w_hi, tilt_lo, tilt_hi, notes, spec.solver.guess_tilt_offset_deg * _DEG)
         # objective terms along the phase
         obj = spec.objective
         if obj.min_energy > 0:
@@ -212,7 +212,7 @@ def _exits_from_hover(ps: PhaseSpec) -> bool:
 
 
 def _guess(ph: Phase, ps: PhaseSpec, params, w_lo: float, w_hi: float, tilt_lo: float, tilt_hi: float,
-           notes: list[str]) -> None:
+           notes: list[str], tilt_offset: float = 0.0) -> None:
     """Control and tilt guesses: the phase's hints, else a medium-specific trim.
 
     Water: the symmetric hover trim (b, b, -b, -b) of :func:`hover_tilt_water`, except for a water
@@ -227,6 +227,12 @@ def _guess(ph: Phase, ps: PhaseSpec, params, w_lo: float, w_hi: float, tilt_lo: 
     phase's first node (issue 14) 0.5 and 0.4 fall back to the saddle (J = 2.0707) at N = 30, 0.3
     reaches J = 1.9997 (0.7: 2.0071); which of the many nearby minima is reached depends on the
     path, so the value is a tested choice, not a derived one.
+
+    ``tilt_offset`` [rad] (the file's ``solver.guess_tilt_offset_deg``) is added to all four tilts
+    of every phase: the same common mode (e, e, e, e) off the mirror symmetry, for the maneuvers whose
+    pre-solve otherwise creeps along the symmetric trajectories to a saddle (surface dive 124 -> 75
+    pre-solve iterations, underwater transit 54 -> 35 with 0.3 rad, the same optima; BENCHMARKS.md,
+    planner speed, s14-cold4).
     """
     if ps.guess.omega is not None:
         w_g = ps.guess.omega
@@ -247,6 +253,6 @@ def _guess(ph: Phase, ps: PhaseSpec, params, w_lo: float, w_hi: float, tilt_lo: 
                          "mirror-symmetric hover trim")
     else:
         betas = [0.0] * 4
-    ph.guess(**{f"beta_{i + 1}": float(np.clip(b, tilt_lo, tilt_hi)) for i, b in enumerate(betas)})
+    ph.guess(**{f"beta_{i + 1}": float(np.clip(b + tilt_offset, tilt_lo, tilt_hi)) for i, b in enumerate(betas)})
     if ps.guess.depth is not None:
         ph.guess(z_n=(params.z_surface + ps.guess.depth[0], params.z_surface + ps.guess.depth[1]))

@@ -265,6 +265,9 @@ class SolverSpec(StrictModel):
         "ipopt", description="NLP solver: ipopt (default; MUMPS) or fatrop (structure-exploiting, on the "
                              "stage-wise layout; radau only)")
     guess: Literal["interpolate", "simulate"] = Field("interpolate", description="initial-guess strategy")
+    guess_tilt_offset_deg: float = Field(
+        0.0, ge=-90, le=90, description="added to the four tilt guesses of every phase [deg]: a start off the "
+                                        "mirror-symmetric tilt pattern (b, b, -b, -b), which leads the solver to a saddle")
     ipopt: dict[str, Union[float, int, str]] = Field(default_factory=dict, description="IPOPT options")
     fatrop: dict[str, Union[float, int, str, bool]] = Field(default_factory=dict,
                                                             description="FATROP options (with name: fatrop)")
