@@ -1,4 +1,5 @@
-"""The water-exit guess breaks the mirror symmetry of the problem; other water phases keep the trim.
+"""The water-exit guess breaks the mirror symmetry of the problem; other water phases keep the trim
+(plus the file's ``solver.guess_tilt_offset_deg``).
 
 The mirror y_b -> -y_b maps rotor 1 to 3 and 2 to 4, reverses the spins and the tilt signs, so a
 tilt pattern (b1, b2, b3, b4) is mirror-symmetric iff b1 = -b3 and b2 = -b4. Started on that
@@ -47,14 +48,34 @@ def test_water_exit_guess_is_pre_tilted_off_the_mirror(vehicle):
     assert any("pre-tilted" in n for n in built.notes)
 
 
-@pytest.mark.parametrize("name", ["dive", "underwater_transit"])
-def test_other_water_phases_keep_the_symmetric_trim(vehicle, name):
+@pytest.mark.parametrize("name, offset_deg", [("dive", 0.0), ("underwater_transit", 17.0)])
+def test_other_water_phases_keep_the_trim_plus_the_files_offset(vehicle, name, offset_deg):
+    """The dive's water phase keeps the symmetric trim; the transit's file shifts all four tilts by
+    ``solver.guess_tilt_offset_deg`` (the common mode, off the mirror by 2 x the offset)."""
     params, model = vehicle
     spec, _ = load_maneuver(PROBLEMS / f"{name}.yaml")
+    assert spec.solver.guess_tilt_offset_deg == offset_deg
+    e = math.radians(offset_deg)
     built = build_problem(spec, model, params)
     for ph, ps in zip(built.problem.phases, spec.phases):
         if ps.medium != "water" or ps.guess.beta_deg is not None:
             continue
         beta = _tilt_guess(ph)[:, 0]
-        assert beta[0] == pytest.approx(-beta[2]) and beta[1] == pytest.approx(-beta[3])
-        assert beta[0] == pytest.approx(hover_tilt_water(params, ph.u_guess["omega_1"][0]))
+        assert beta[0] + beta[2] == pytest.approx(2 * e) and beta[1] + beta[3] == pytest.approx(2 * e)
+        assert beta[0] - e == pytest.approx(hover_tilt_water(params, ph.u_guess["omega_1"][0]))
+
+
+def test_tilt_offset_shifts_every_phase_within_the_tilt_bounds(vehicle):
+    """``solver.guess_tilt_offset_deg`` adds to the tilt guesses of every phase (air, surface hints,
+    water trim alike), clipped to the phase's tilt bounds."""
+    params, model = vehicle
+    spec0, _ = load_maneuver(PROBLEMS / "dive.yaml")
+    spec, _ = load_maneuver(PROBLEMS / "dive.yaml", ["solver.guess_tilt_offset_deg=10",
+                                                     "phases.entry.tilt_max_deg=95"])
+    base = [_tilt_guess(ph) for ph in build_problem(spec0, model, params).problem.phases]
+    moved = [_tilt_guess(ph) for ph in build_problem(spec, model, params).problem.phases]
+    e = math.radians(10)
+    np.testing.assert_allclose(moved[0], base[0] + e, atol=1e-12)       # airborne: 0 -> 10 deg
+    np.testing.assert_allclose(moved[2], base[2] + e, atol=1e-12)       # submerged: the trim + 10 deg
+    # entry: the file's hint (90, 90, -90, -90) deg + 10, the first two clipped at the new 95 deg bound
+    np.testing.assert_allclose(np.degrees(moved[1][:, 0]), [95, 95, -80, -80], atol=1e-9)
