@@ -48,9 +48,9 @@ def test_water_exit_guess_is_pre_tilted_off_the_mirror(vehicle):
     assert any("pre-tilted" in n for n in built.notes)
 
 
-@pytest.mark.parametrize("name, offset_deg", [("dive", 0.0), ("underwater_transit", 17.0)])
+@pytest.mark.parametrize("name, offset_deg", [("dive", 17.0), ("underwater_transit", 17.0)])
 def test_other_water_phases_keep_the_trim_plus_the_files_offset(vehicle, name, offset_deg):
-    """The dive's water phase keeps the symmetric trim; the transit's file shifts all four tilts by
+    """The water phases keep the hover trim, shifted in all four tilts by the file's
     ``solver.guess_tilt_offset_deg`` (the common mode, off the mirror by 2 x the offset)."""
     params, model = vehicle
     spec, _ = load_maneuver(PROBLEMS / f"{name}.yaml")
@@ -69,7 +69,7 @@ def test_tilt_offset_shifts_every_phase_within_the_tilt_bounds(vehicle):
     """``solver.guess_tilt_offset_deg`` adds to the tilt guesses of every phase (air, surface hints,
     water trim alike), clipped to the phase's tilt bounds."""
     params, model = vehicle
-    spec0, _ = load_maneuver(PROBLEMS / "dive.yaml")
+    spec0, _ = load_maneuver(PROBLEMS / "dive.yaml", ["solver.guess_tilt_offset_deg=0"])
     spec, _ = load_maneuver(PROBLEMS / "dive.yaml", ["solver.guess_tilt_offset_deg=10",
                                                      "phases.entry.tilt_max_deg=95"])
     base = [_tilt_guess(ph) for ph in build_problem(spec0, model, params).problem.phases]

@@ -106,11 +106,13 @@ def test_shipped_problem_solves(name, solved, vehicle):
         assert np.all(np.abs(ps.u[4:8]) <= params.tilt_rate_max * (1 + TOL))
 
 
-# Cold solves as the CLI runs them (issue 14, item 4; BENCHMARKS.md, planner speed, s14-iter):
-# (pre-solve iterations max, first-mesh iterations max, objective). The first mesh is the file's or
-# the one the pre-solve's re-simulation predicts (presolve.predicted_meshes): no refinement round.
-_COLD = {"water_exit": (65, 20, 1.999723544), "dive": (125, 35, 2.179944243),
-         "surface_dive": (140, 30, 1.200448898), "underwater_transit": (65, 28, 2.338336628)}
+# Cold solves as the CLI runs them (issue 14, item 4; BENCHMARKS.md, planner speed, s14-iter and
+# s14-cold4): (pre-solve iterations max, first-mesh iterations max, objective). The first mesh is the
+# file's or the one the pre-solve's re-simulation predicts (presolve.predicted_meshes): no refinement
+# round. Measured (s14-cold4): dive 87 + 14, surface dive 76 + 14, transit 38 + 12 (the tilt offset
+# of the files' guesses and the first mesh's start pushed 1e-3 into its bounds), water exit 56 + 12.
+_COLD = {"water_exit": (65, 20, 1.999723544), "dive": (92, 18, 2.179863141),
+         "surface_dive": (82, 18, 1.200448904), "underwater_transit": (42, 15, 2.338336628)}
 
 
 @pytest.mark.parametrize("name", ["water_exit", pytest.param("dive", marks=_SLOW),
