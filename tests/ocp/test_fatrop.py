@@ -180,6 +180,7 @@ def test_yaml_solver_key(tmp_path) -> None:
     spec, _ = load_maneuver(PROBLEMS / "underwater_transit.yaml")
     assert spec.solver.name == "ipopt"  # the default
     src = (PROBLEMS / "underwater_transit.yaml").read_text()
+    src = "".join(ln for ln in src.splitlines(True) if "guess_tilt_offset_deg" not in ln)  # the solver block replaced below
     (tmp_path / "vehicles").mkdir()
     (tmp_path / "vehicles" / "tjff.yaml").write_text((PROBLEMS / "vehicles" / "tjff.yaml").read_text())
     p = tmp_path / "m.yaml"
