@@ -55,7 +55,7 @@ transcription:
   method: radau
   degree: 3
   intervals: 15
-  presolve_intervals: 10      # a coarse pre-solve warm-starts the 15 (BENCHMARKS.md, planner speed); 10 with the tilt offset below: 87 pre-solve iterations (8 without it: 110)
+  presolve_intervals: 8       # a coarse pre-solve warm-starts the 15 (BENCHMARKS.md, planner speed)
 solver:
   ipopt: {max_iter: 1500}
-  guess_tilt_offset_deg: 17    # the tilt guesses off the mirror-symmetric pattern: 101 iterations instead of 125, the same optimum; 14, 20, 25 deg reach lower minima (J 1.956-1.983) at 93-128 (BENCHMARKS.md, planner speed)
+  guess_tilt_offset_deg: 0     # 17 deg (off the mirror-symmetric pattern) cut the shipped file's pre-solve iterations by a third, but over the seed-14 family it reached higher minima more often than lower ones (BENCHMARKS.md, planner speed, round 4): off

@@ -47,4 +47,4 @@ transcription:
   presolve_intervals: 6       # a coarse pre-solve warm-starts the 15/40: 6 reaches the lower minimum J = 1.2004 (12: 1.4332), CPU 0.56 x (8: 165 fine iterations; BENCHMARKS.md)
 solver:
   ipopt: {max_iter: 1500}
-  guess_tilt_offset_deg: 17    # the tilt guesses off the mirror-symmetric pattern: surface dive 124 -> 76-91 pre-solve iterations for 10-25 deg, the same optimum (BENCHMARKS.md, planner speed)
+  guess_tilt_offset_deg: 0     # 17 deg (off the mirror-symmetric pattern) cut the shipped file's pre-solve iterations by a third, but over the seed-14 family it reached higher minima more often than lower ones (BENCHMARKS.md, planner speed, round 4): off

@@ -40,4 +40,4 @@ transcription:
   presolve_intervals: 12      # a coarse pre-solve warm-starts the 20 (BENCHMARKS.md, planner speed)
 solver:
   ipopt: {max_iter: 1500}
-  guess_tilt_offset_deg: 17    # the tilt guesses off the mirror-symmetric pattern: transit 54 -> 34-45 pre-solve iterations for 10-30 deg, the same optimum (BENCHMARKS.md, planner speed)
+  guess_tilt_offset_deg: 0     # 17 deg (off the mirror-symmetric pattern) cut the shipped file's pre-solve iterations by a third, but over the seed-14 family it reached higher minima more often than lower ones (BENCHMARKS.md, planner speed, round 4): off

@@ -109,10 +109,10 @@ def test_shipped_problem_solves(name, solved, vehicle):
 # Cold solves as the CLI runs them (issue 14, item 4; BENCHMARKS.md, planner speed, s14-iter and
 # s14-cold4): (pre-solve iterations max, first-mesh iterations max, objective). The first mesh is the
 # file's or the one the pre-solve's re-simulation predicts (presolve.predicted_meshes): no refinement
-# round. Measured (s14-cold4): dive 87 + 14, surface dive 76 + 14, transit 38 + 12 (the tilt offset
-# of the files' guesses and the first mesh's start pushed 1e-3 into its bounds), water exit 56 + 12.
-_COLD = {"water_exit": (65, 20, 1.999723544), "dive": (92, 18, 2.179863141),
-         "surface_dive": (82, 18, 1.200448904), "underwater_transit": (42, 15, 2.338336628)}
+# round. Measured (s14-cold4, the first mesh's start pushed 1e-3 into its bounds; the files' tilt
+# guesses without offset): dive 110 + 15, surface dive 124 + 14, transit 54 + 12, water exit 56 + 12.
+_COLD = {"water_exit": (65, 20, 1.999723544), "dive": (118, 18, 2.179944243),
+         "surface_dive": (132, 18, 1.200448902), "underwater_transit": (60, 15, 2.338336628)}
 
 
 @pytest.mark.parametrize("name", ["water_exit", pytest.param("dive", marks=_SLOW),
