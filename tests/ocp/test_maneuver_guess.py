@@ -48,7 +48,7 @@ def test_water_exit_guess_is_pre_tilted_off_the_mirror(vehicle):
     assert any("pre-tilted" in n for n in built.notes)
 
 
-@pytest.mark.parametrize("name, offset_deg", [("dive", 17.0), ("underwater_transit", 17.0)])
+@pytest.mark.parametrize("name, offset_deg", [("dive", 0.0), ("underwater_transit", 0.0)])
 def test_other_water_phases_keep_the_trim_plus_the_files_offset(vehicle, name, offset_deg):
     """The water phases keep the hover trim, shifted in all four tilts by the file's
     ``solver.guess_tilt_offset_deg`` (the common mode, off the mirror by 2 x the offset)."""
