@@ -201,3 +201,23 @@ def test_the_simpler_nested_form_is_judged_first_when_it_explains_as_well():
     t = [trial("servo_lag", 9.0, 990.0, 1), trial("rotor_lag", 9.5, 995.0, 1), trial("servo_rate_limit", 10.0, 1000.0, 2)]
     assert [x[1].name for x in pipeline._prefer_simpler(t, opts, log, False)] == ["servo_lag", "rotor_lag",
                                                                                    "servo_rate_limit"]
+
+
+def test_pair_screen_pool_and_valid_pairs():
+    """The pair screening's pool (pipeline._pair_pool): the best-ranked eligible candidates, PAIR_POOL distinct
+    slots (both servo forms in one), and the screened static set of lowest training cost; a pair never joins two
+    forms of one actuator, a candidate and its nested form, or two rivals (pipeline._pair_valid)."""
+    class S:
+        def __init__(self, name):
+            self.name = name
+    elig = [S(n) for n in ("servo_rate_limit", "servo_lag", "current", "rotor_offset", "buoyancy")]
+    state = {"screen_tries": [(("rotor_efficiency",), 9e6), (("payload", "cg_height"), 4e6), (("cg_offset",), 1e7)]}
+    pool = pipeline._pair_pool(elig, state)
+    assert pool == [("servo_rate_limit",), ("servo_lag",), ("current",), ("rotor_offset",), ("payload", "cg_height")]
+    assert pipeline._pair_pool(elig, {})[-1] == ("rotor_offset",)
+    assert not pipeline._pair_valid(("servo_rate_limit",), ("servo_lag",))
+    assert not pipeline._pair_valid(("payload", "cg_height"), ("buoyancy",))
+    assert not pipeline._pair_valid(("payload", "cg_height"), ("cg_height",))
+    assert pipeline._pair_valid(("servo_rate_limit",), ("current",))
+    assert pipeline._pair_valid(("payload", "cg_height"), ("servo_rate_limit",))
+    assert pipeline._pair_valid(("rotor_lag",), ("servo_lag",))

@@ -300,3 +300,17 @@ def test_base_checks_of_a_discovered_model_are_relative_to_the_nominal_vehicle(P
     assert pipeline._base_checks(back, m_run, free, P) == []
     bad = pipeline._base_checks(stays, m_run, free, P)
     assert len(bad) == 1 and "dL_surge x 30" in bad[0] and "dL_heave x 30" in bad[0]
+
+
+def test_slow_share_labels_a_slowly_coloured_residual():
+    """The label of a residual that fails the whiteness test: the share of its variance slower than the test's
+    1 s of lags is about dt / 1 s for white noise, most of it for a slow drift, and low for a fast colour."""
+    rng = np.random.default_rng(1)
+    n, dt = 450, 1 / 25
+    white = rng.standard_normal(n)
+    drift = 0.3 * white + np.cumsum(rng.standard_normal(n)) * 0.3            # a random walk: slow
+    fast = white + 1.5 * np.sin(2 * np.pi * 3.0 * np.arange(n) * dt)          # coloured at 3 Hz: not slow
+    sh = acceptance.slow_share([np.vstack([white, drift, fast])], dt, ("a", "b", "c"))
+    assert sh["a"] < 0.06 and sh["b"] > 0.5 and sh["c"] < 0.06, sh
+    wt = acceptance.whiteness([np.vstack([white, drift, fast])], dt, ("a", "b", "c"))
+    assert wt["failed"] == ["b", "c"]

@@ -21,7 +21,7 @@ import numpy as np
 
 __all__ = ["PLAUSIBLE_FACTOR", "ESTIMATOR_FACTOR", "plausible_factor", "estimator_bounds", "implausible",
            "passivity_violation", "degenerate", "whiteness", "non_finite", "WHITE_MAX_LAG_S", "WHITE_LEVEL",
-           "WHITE_MIN_BAND", "DEGENERATE_FRACTION", "efficiency_violation"]
+           "WHITE_MIN_BAND", "DEGENERATE_FRACTION", "efficiency_violation", "slow_share"]
 
 #: Plausible range of a base parameter in an accepted model: ``nominal / f <= estimate <= nominal * f``
 #: (by name prefix; the first match counts). Damping from CFD tables is uncertain to a factor of
@@ -180,6 +180,32 @@ def whiteness(R: Sequence[np.ndarray], dt: float, channels: Sequence[str], folds
         if not (np.isfinite(rho) and abs(rho) <= band):
             failed.append(channels[i])
     return {"white": not failed, "band": float(band), "max_lag": L, "channels": out, "failed": failed}
+
+
+def slow_share(R: Sequence[np.ndarray], dt: float, channels: Sequence[str], folds: int = 3,
+               span_s: float = WHITE_MAX_LAG_S) -> dict[str, float]:
+    """Share of each channel's residual variance that is slower than ``span_s``: the variance of its
+    ``span_s`` moving average over its own variance, on the pieces :func:`whiteness` tests (a line removed
+    from each). About ``dt / span_s`` for a white residual (0.04 at 25 Hz over 1 s); near 1 for a residual that
+    is a slow drift (a current or a force that changes during the record, which constant parameters cannot
+    follow). A label for a residual that fails the whiteness test, not a test of its own."""
+    w = max(1, int(round(span_s / dt)))
+    num = np.zeros(len(channels))
+    den = np.zeros(len(channels))
+    for r in R:
+        r = np.atleast_2d(np.asarray(r, float))
+        for ix in np.array_split(np.arange(r.shape[1]), max(1, folds)):
+            if ix.size < 2 * w or not np.all(np.isfinite(r[:, ix])):
+                continue
+            t = np.linspace(-1, 1, ix.size)
+            seg = r[:, ix]
+            coef = np.polyfit(t, seg.T, 1)
+            seg = seg - (coef[0][:, None] * t[None] + coef[1][:, None])
+            kern = np.ones(w) / w
+            sm = np.array([np.convolve(x, kern, mode="valid") for x in seg])
+            num += np.sum(sm ** 2, axis=1) * seg.shape[1] / sm.shape[1]
+            den += np.sum(seg ** 2, axis=1)
+    return {c: float(n / d) if d > 0 else float("nan") for c, n, d in zip(channels, num, den)}
 
 
 def non_finite(items: dict[str, np.ndarray | float | Sequence[float]]) -> list[str]:

@@ -97,6 +97,9 @@ class IdentOptions:
     backward : backward elimination when two or more rounds accepted effects: each round's effects are
         removed in turn and the model refitted without them; they are dropped unless the removal raises the
         held-out error by ``min_gain`` and on every cross-validation fold (:func:`_backward_eliminate`)
+    pair_screen : when no single effect of round 1 can be accepted (not even tentatively) and the base fit is not a
+        physical vehicle, fit pairs of the best-ranked candidates (and the best screened static set) jointly with the
+        base parameters from nominal (:func:`_screen_pairs`); a pair is accepted only at the held-out noise floor
     """
 
     free: tuple[str, ...] = DEFAULT_FREE
@@ -125,6 +128,7 @@ class IdentOptions:
     stop_implausible_base: bool = True
     tentative: bool = True
     backward: bool = True
+    pair_screen: bool = True
 
 
 def _heldout_mse(tab: ErrorTable, options: IdentOptions) -> np.ndarray:
@@ -609,6 +613,7 @@ def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free
                       + (f"; {'; '.join(bad)}" if bad else ""), verbose)
             if ok:
                 tries.append((0 if not bad else 1, f.cost, names, m, f))
+                state.setdefault("screen_tries", []).append((names, float(f.cost)))
             if ok and f.success and not bad and f.cost <= SCREEN_ENOUGH * f.n_res:
                 _log(log, f"trace:   screen {label}: converged at the noise floor with physical base parameters; the "
                           "remaining screens are skipped", verbose)
@@ -688,6 +693,146 @@ def _converge(params: VehicleParams, names: Sequence[str], free_base: Sequence[s
     """The screened fit of ``names`` continued to convergence, with its covariance (the refit the loop judges)."""
     return _refit(params, [(n, candidate(n).params) for n in names], free_base, f.p, m, data, train, sigma, verbose,
                   f"fit[+{' + '.join(names)}, joint]")
+
+
+#: Pair screening (:func:`_screen_pairs`): the pool holds the best-ranked eligible candidates of round 1 (this many
+#: distinct actuators or effects; both forms of the tilt servo count as one) and the screened static set of lowest
+#: training cost.
+PAIR_POOL = 3
+
+
+def _pair_pool(eligible: Sequence[CandidateScore], state: dict) -> list[tuple[str, ...]]:
+    """The items of :func:`_screen_pairs`'s pool: the best-ranked eligible candidates (:data:`PAIR_POOL` distinct
+    slots, the two servo forms sharing one) and the screened set of lowest training cost (if the screening ran)."""
+    items: list[tuple[str, ...]] = []
+    slots: set[str] = set()
+    for s in eligible:
+        slot = candidate(s.name).structural or s.name
+        if slot in slots or len(slots) < PAIR_POOL:
+            slots.add(slot)
+            items.append((s.name,))
+    tries = state.get("screen_tries", [])
+    if tries:
+        best = tuple(min(tries, key=lambda t: t[1])[0])
+        if best not in items:
+            items.append(best)
+    return items
+
+
+def _pair_valid(a: Sequence[str], b: Sequence[str]) -> bool:
+    """Two pool items make a pair: no candidate in common, not two forms of one actuator, not rivals or nested forms."""
+    if set(a) & set(b):
+        return False
+    for x in a:
+        for y in b:
+            cx, cy = candidate(x), candidate(y)
+            if (cx.structural and cx.structural == cy.structural) or y in RIVALS.get(x, ()) \
+                    or simpler_form(x) == y or simpler_form(y) == x:
+                return False
+    return True
+
+
+def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequence[CandidateScore],
+                  scores: Sequence[CandidateScore], state: dict, model0: VehicleModel, fit0: FitResult,
+                  model: VehicleModel, fit: FitResult, table: ErrorTable, ho_cost: float, data: Dataset, train, hold,
+                  sig: np.ndarray, judge, log: list[str], verbose: bool):
+    """Round 1's last resort for two effects at once: pairs of candidates fitted jointly with the base parameters
+    from nominal.
+
+    Forward selection needs one of two effects to pass on its own first (tentatively, if only the base parameters'
+    plausibility fails). When *each* single refit fails a check that is not plausibility (the other effect still
+    missing leaves the held-out gain, a fold, or the refit's convergence short: a current with a rate-limited servo,
+    heave damping x30 with either one alone; a servo lag with a payload, where the best-ranked refit does not
+    converge), nothing starts the combination. Called only then, and only when the base fit itself is not a physical
+    vehicle (:func:`_base_checks` of the base fit: something is missing). The pool (:func:`_pair_pool`): the best-
+    ranked eligible candidates and the best screened static set; every valid pair (:func:`_pair_valid`) is fitted
+    jointly from nominal for :data:`SCREEN_MAX_ITER` iterations (as the screening, in parallel), the one of lowest
+    BIC (training cost + log(n) per free parameter: a nested form with a parameter more must pay for it) whose base
+    parameters are physical is fitted to convergence, a member that the joint fit leaves negligible or not
+    significant is dropped (each item must keep one), and it is accepted only if **all** hold, stricter than for a
+    single effect since it was not found by forward selection: held-out gain >= ``min_gain`` with |z| > 3 and on every
+    cross-validation fold, plausible base parameters (never tentative), every held-out channel at the noise floor
+    (:func:`_at_floor`; a pair that leaves the floor is what an out-of-library force could also get from two terms),
+    finite numbers. Returns ``(trial + (cv_d, cv_try, cv_now), names)`` for the loop's acceptance, or None.
+    """
+    if not options.pair_screen or not _base_checks(fit0, model0, options.free) or deadline_passed(state):
+        return None
+    items = _pair_pool(eligible, state)
+    pairs = [tuple(a) + tuple(b) for i, a in enumerate(items) for b in items[i + 1:] if _pair_valid(a, b)]
+    if not pairs:
+        return None
+    _log(log, "identify: [2/3] round 1: no single effect passes; pairs fitted jointly with the base parameters from "
+              "nominal: " + ", ".join(" + ".join(p) for p in pairs), verbose)
+    for names in pairs:
+        _model(augment_params(params, list(names)))
+    got = parallel_calls(_screen_jobs(params, pairs, options.free, model0, data, train, sig), "fit[pair]", verbose)
+    tries = []
+    for names, f in zip(pairs, got):
+        m = _model(augment_params(params, list(names)))
+        bad = _base_checks(f, m, options.free) + _screen_inconsistent(names, m, f)
+        ok = np.isfinite(f.cost) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
+        bic = float(f.cost + len(f.free) * np.log(max(f.n_res, 2))) if ok else float("inf")
+        _log(log, f"trace:   pair {' + '.join(names)}: training cost {f.cost:.1f} ({f.status}), BIC {bic:.1f}"
+                  + (f"; {'; '.join(bad)}" if bad else ""), verbose)
+        if ok and not bad:
+            tries.append((bic, names, m, f))
+    if not tries:
+        _log(log, "trace:   pairs: none leaves the base parameters physical", verbose)
+        return None
+    _, names, m, f = min(tries, key=lambda t: t[0])
+    m2, f2 = _converge(params, names, options.free, m, f, data, train, sig, verbose)
+    if f2.success:
+        keep = tuple(n for n in names if _member_matters(n, m2, f2))
+        item_kept = all(any(n in keep for n in it) for it in items if set(it) <= set(names))
+        if not item_kept:
+            _log(log, f"trace:   pair {' + '.join(names)}: a member is negligible or not significant in the joint fit "
+                      f"(kept {', '.join(keep) or 'none'}): not a pair", verbose)
+            return None
+        if keep != names:
+            names = keep
+            m2, f2 = _converge(params, names, options.free, m2, f2, data, train, sig, verbose)
+    if not f2.success:
+        _log(log, f"trace:   pair {' + '.join(names)}: the joint fit did not converge ({f2.status})", verbose)
+        return None
+    s = next((sc for sc in scores if sc.name == names[0]), None) or _unscored(names[0])
+    tr = judge(s, m2, f2, names)
+    if tr is None:
+        return None
+    cost, _, _, _, tab, _, _, z = tr
+    why = _base_checks(f2, m2, options.free) + _screen_inconsistent(names, m2, f2)
+    if not (cost < ho_cost * (1 - options.min_gain) and z > 3.0):
+        why.append(f"does not improve the held-out error enough ({cost:.2f} vs {ho_cost:.2f}) or is not significant "
+                   f"(|z| {z:.1f})")
+    fin = acceptance.non_finite({"estimates": f2.estimate, "intervals": np.r_[f2.ci_low, f2.ci_high],
+                                 "held-out errors": np.r_[tab.rmse_free, tab.rmse_k]})
+    if fin:
+        why.append("non-finite " + ", ".join(fin))
+    if not why and not _at_floor(tab, options):
+        why.append("a pair found outside forward selection must bring every held-out channel to the noise floor")
+    cv_d = cv_try = cv_now = None
+    if not why:
+        cv_now = _cross_validate(state, model, data, fit, _heldout_mse(table, options), sig, options,
+                                 "fit[round 1 current model]", log, verbose)
+        cv_try = _cross_validate(state, m2, data, f2, _heldout_mse(tab, options), sig, options,
+                                 f"fit[+{' + '.join(names)}, pair]", log, verbose)
+        cv_d = cv_try.as_dict(cv_now)
+        if any(fl.fit.status == "Time_Budget_Reached" for fl in cv_now.folds + cv_try.folds):
+            state["budget_hit"] = True
+            why.append("time budget reached during its cross-validation")
+        elif not np.all(cv_try.costs < cv_now.costs):
+            why.append(f"does not improve every one of the {cv_try.costs.size} cross-validation folds (held-out cost "
+                       "per fold " + ", ".join(f"{a:.2f} vs {b:.2f}" for a, b in zip(cv_try.costs, cv_now.costs)) + ")")
+    if why:
+        state["partial"].append({"name": " + ".join(names), "round": 1, "label": "best partial explanation (not accepted)",
+                                 "heldout_cost": cost, "heldout_cost_before": ho_cost, "cross_validation": cv_d,
+                                 "estimate": dict(zip(f2.free, f2.estimate.tolist())),
+                                 "why_not_accepted": "fitted as a pair jointly with the base parameters: "
+                                                     + "; ".join(why)})
+        _log(log, f"trace: pair {' + '.join(names)} not accepted: {'; '.join(why)}", verbose)
+        return None
+    _log(log, f"trace: pair {' + '.join(names)} passes every check (held-out cost {cost:.2f} vs {ho_cost:.2f}, every "
+              "fold, plausible base parameters, noise floor)", verbose)
+    return tr + (cv_d, cv_try, cv_now), names
 
 
 def _prefer_simpler(trials: list, options: IdentOptions, log: list[str], verbose: bool) -> list:
@@ -1168,8 +1313,16 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             tr = judge(s, m_try, f_try)
             if tr is not None:
                 trials.append(tr)
+        chosen, pair_tried = None, False
         if (failed is not None and not screened) or not trials:
-            break
+            # nothing of the round can be accepted: two effects at once, or the loop ends (_screen_pairs)
+            pick, pair_tried = (_screen_pairs(params, options, eligible, scores, state, model0, fit0, model, fit, table,
+                                              ho_cost, data, train, hold, sig, judge, log, verbose)
+                                if rnd == 0 else None), True
+            if pick is None:
+                break
+            chosen, chosen_key, chosen_soft = pick[0], id(pick[0]), []
+            screened_sets[chosen_key] = pick[1]
         # a tentative trial may be accepted only if another round can follow, to confirm it
         may_tentate = options.tentative and rnd + 1 < options.max_effects and len(remaining) > 1
         soft_of = {id(t): _base_checks(t[3], t[2], options.free) + (
@@ -1179,7 +1332,6 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         # tentative; a simpler nested candidate that explains about as well goes before the complex one
         trials.sort(key=lambda t: (bool(soft_of[id(t)]), t[0]))
         trials = _prefer_simpler(trials, options, log, verbose)
-        chosen = None
         for tr in trials:
             cost, s, m_try, f_try, tab, Xh, Rh, z = tr
             why = []
@@ -1219,6 +1371,12 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                                      "estimate": dict(zip(f_try.free, f_try.estimate.tolist())),
                                      "why_not_accepted": "; ".join(why + (soft if may_tentate else []))})
             _log(log, f"trace: {s.name} not accepted: {'; '.join(why)}", verbose)
+        if chosen is None and rnd == 0 and not pair_tried:
+            pick = _screen_pairs(params, options, eligible, scores, state, model0, fit0, model, fit, table, ho_cost,
+                                 data, train, hold, sig, judge, log, verbose)
+            if pick is not None:
+                chosen, chosen_key, chosen_soft = pick[0], id(pick[0]), []
+                screened_sets[chosen_key] = pick[1]
         if chosen is None:
             break
         if failed is not None:
@@ -1440,8 +1598,16 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
         if excess:
             reasons.append("held-out residual above the noise floor in " + ", ".join(excess))
         if not_white:
+            # a label, not a test: how much of what fails is slow (slower than the whiteness test's lags)
+            slow = acceptance.slow_share(after.r_k or R_ho, data.dt, after.channels, options.folds)
+            white["slow_share"] = {c: slow[c] for c in not_white}
+            slow_txt = [f"{c} {100 * slow[c]:.0f} %" for c in not_white if slow[c] >= SLOW_LABEL]
             reasons.append(f"held-out residual not white in {', '.join(not_white)} (RMS autocorrelation over lags "
-                           f"1-{white['max_lag']} above {white['band']:.2f})")
+                           f"1-{white['max_lag']} above {white['band']:.2f})"
+                           + (f"; its variance slower than {acceptance.WHITE_MAX_LAG_S:g} s: {', '.join(slow_txt)} (a "
+                              f"white residual keeps {100 * data.dt / acceptance.WHITE_MAX_LAG_S:.0f} %): a slow "
+                              "disturbance the model does not carry, such as a current or force that changes during "
+                              "the record" if slow_txt else ""))
         if base_bad:
             reasons += base_bad
         if not fit.success:
@@ -1498,6 +1664,11 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
     res.not_observable = not_obs
     res.intervals = intervals
     return res
+
+
+#: A channel that fails the whiteness test with at least this share of its residual variance slower than the test's
+#: lags (:func:`tjff_ocp.ident.acceptance.slow_share`) is labelled slowly coloured in the verdict's reason.
+SLOW_LABEL = 0.5
 
 
 def not_observable(ranking: list[list[dict]], sensor_set: str) -> list[dict]:
