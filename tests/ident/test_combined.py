@@ -46,24 +46,58 @@ def test_rotor_lag_and_cg_shift_are_both_named(sensors, excitation, seed, tau, d
     assert not any("tentative" in a for a in res.accepted)
 
 
-def test_servo_lag_and_payload_give_no_confident_wrong_name():
-    """The truth's servo is rate limited (2 rad/s) and the payload hangs 3 cm below the CG. Not found on this
-    record (measured on this branch): the base fit runs away (thrust x0.07, heave damping x30), no screened static
-    set leaves the base parameters plausible with the servo still missing, and the best-ranked refit
-    (rotor_offset) does not converge, which ends the loop. What must hold: the verdict is honest, either both
-    effects named by their physics or ``unexplained_residual`` with nothing accepted, never another name."""
+def _pair_entries(res) -> list[dict]:
+    """The effects fitted as a pair (accepted, or the labelled best partial explanation)."""
+    return [a for a in (res.accepted if res.verdict == "effect_found" else res.partial) if "fitted_jointly_with" in a]
+
+
+def test_current_and_servo_lag_are_fitted_as_a_pair():
+    """A water current with a rate-limited servo lag (full state, random steps): each single refit of round 1 fails
+    a cross-validation fold while the other effect is missing (heave and yaw damping x30 in the base fit), so
+    forward selection cannot start; the pair screening fits ``servo_rate_limit + current`` jointly from nominal. The
+    truth's current varies by +-20 % over 45 s, which the constant current cannot follow, so the verdict is
+    ``effect_found`` with both, or ``unexplained_residual`` with exactly the pair as the labelled best partial
+    explanation (seed 8 case 11 of the blind benchmark: the latter); never another name."""
+    V, chi, tau = 0.09, 1.3, 0.065
+    rec = truth_record([Effect("current", {"V": V, "chi": chi}), Effect("servo_lag", {"tau": tau})], "full_state",
+                       "steps", 39)
+    res = identify_truth(rec)
+    assert res.verdict in ("effect_found", "unexplained_residual"), (res.verdict, res.reason)
+    pair = _pair_entries(res)
+    assert sorted(a["name"] for a in pair) == ["current", "servo_rate_limit"], ([a["name"] for a in pair], res.reason)
+    if res.verdict == "effect_found":
+        assert sorted(a["name"] for a in res.accepted) == ["current", "servo_rate_limit"]
+    else:
+        assert res.accepted == [] and "not white" in res.reason
+    est = {p["name"]: (p["estimate"], tuple(p["ci95"])) for a in pair for p in a["parameters"]}
+    _within(est, tau, 0.1, "tau_servo")
+    _within(est, 0.5, 0.1, "k_servo")                       # the truth's servo: rate limit 2 rad/s
+    # the record's mean current (the truth's varies by +-20 %)
+    for name, truth in (("vc_n", V * np.cos(chi)), ("vc_e", V * np.sin(chi))):
+        v, (lo, hi) = est[name]
+        assert lo <= truth <= hi or abs(v - truth) <= 0.2 * V, (name, v, lo, hi, truth)
+
+
+def test_servo_lag_and_payload_are_fitted_as_a_pair():
+    """The truth's servo is rate limited (2 rad/s) and the payload hangs 3 cm below the CG (full state, doublets).
+    The base fit runs away (thrust x0.07, heave damping x30) and is stopped; no screened static set leaves the base
+    parameters plausible while the servo is missing, and the best-ranked refit (rotor_offset) does not converge. The
+    pair screening pairs the best screened set (payload + cg_height) with the actuator lags (the ranking at thrust
+    x0.07 cannot see them): ``payload + cg_height + servo_rate_limit`` is the only pair with physical base parameters
+    (measured: held-out cost 25214 -> 12.7, every fold). Before the pair screening: ``unexplained_residual``."""
     rec = truth_record([Effect("servo_lag", {"tau": 0.07}), Effect("payload", {"m": 0.15, "dz": 0.03})],
                        "full_state", "doublets", 36)
     res = identify_truth(rec)
-    names = {a["name"] for a in res.accepted}
-    if res.verdict == "effect_found":
-        assert names & {"servo_lag", "servo_rate_limit"} and "payload" in names and names <= {
-            "servo_lag", "servo_rate_limit", "payload", "cg_height"}, names
-        est = _est(res)
-        _within(est, P.mass + 0.15, 0.1, "m")
-        _within(est, 0.07, 0.1, "tau_servo")
-    else:
-        assert res.verdict == "unexplained_residual" and names == set(), (res.verdict, names)
+    names = sorted(a["name"] for a in res.accepted)
+    assert res.verdict == "effect_found" and names == ["cg_height", "payload", "servo_rate_limit"], (
+        res.verdict, names, res.reason)
+    assert all("fitted_jointly_with" in a for a in res.accepted)
+    est = _est(res)
+    _within(est, P.mass + 0.15, 0.01, "m")
+    # the CG of vehicle and payload together: 0.15 kg 3 cm below the vehicle's CG
+    _within(est, (P.mass * P.r_g[2] + 0.15 * (P.r_g[2] + 0.03)) / (P.mass + 0.15), 0.05, "z_G")
+    _within(est, 0.07, 0.03, "tau_servo")
+    _within(est, 0.5, 0.03, "k_servo")
 
 
 def test_buoyancy_is_named_buoyancy_or_stated_indistinguishable():

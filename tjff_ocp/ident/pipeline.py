@@ -745,7 +745,9 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
     heave damping x30 with either one alone; a servo lag with a payload, where the best-ranked refit does not
     converge), nothing starts the combination. Called only then, and only when the base fit itself is not a physical
     vehicle (:func:`_base_checks` of the base fit: something is missing). The pool (:func:`_pair_pool`): the best-
-    ranked eligible candidates and the best screened static set; every valid pair (:func:`_pair_valid`) is fitted
+    ranked eligible candidates and the best screened static set (when the base fit's thrust or torque coefficient is
+    implausible, the eligible actuator lags are paired with that set as well: their linearized direction scales with
+    the thrust, so the ranking at such a fit cannot see them); every valid pair (:func:`_pair_valid`) is fitted
     jointly from nominal for :data:`SCREEN_MAX_ITER` iterations (as the screening, in parallel), the one of lowest
     BIC (training cost + log(n) per free parameter: a nested form with a parameter more must pay for it) whose base
     parameters are physical is fitted to convergence, a member that the joint fit leaves negligible or not
@@ -759,6 +761,18 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
         return None
     items = _pair_pool(eligible, state)
     pairs = [tuple(a) + tuple(b) for i, a in enumerate(items) for b in items[i + 1:] if _pair_valid(a, b)]
+    nom0 = dict(zip(model0.param_names, model0.p_nominal))
+    thrust_off = [n for n in acceptance.implausible(options.free, [fit0.p[model0.param_names.index(n)] for n in
+                                                                   options.free], nom0) if n.startswith(("Kt_", "Kq_"))]
+    if thrust_off and state.get("screen_tries"):
+        # an actuator lag's linearized direction is proportional to the thrust it delays or turns: at a base fit whose
+        # thrust coefficient ran away (x0.07 with a payload) the ranking cannot see it, so every eligible actuator
+        # candidate is also paired with the screened static set that takes the thrust's share back
+        best = tuple(min(state["screen_tries"], key=lambda t: t[1])[0])
+        for sc in eligible:
+            pr = best + (sc.name,)
+            if candidate(sc.name).structural and _pair_valid(best, (sc.name,)) and pr not in pairs:
+                pairs.append(pr)
     if not pairs:
         return None
     _log(log, "identify: [2/3] round 1: no single effect passes; pairs fitted jointly with the base parameters from "
