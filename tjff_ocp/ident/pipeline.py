@@ -760,7 +760,7 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
     if not options.pair_screen or not _base_checks(fit0, model0, options.free) or deadline_passed(state):
         return None
     items = _pair_pool(eligible, state)
-    pairs = [tuple(a) + tuple(b) for i, a in enumerate(items) for b in items[i + 1:] if _pair_valid(a, b)]
+    parts = [(tuple(a), tuple(b)) for i, a in enumerate(items) for b in items[i + 1:] if _pair_valid(a, b)]
     nom0 = dict(zip(model0.param_names, model0.p_nominal))
     thrust_off = [n for n in acceptance.implausible(options.free, [fit0.p[model0.param_names.index(n)] for n in
                                                                    options.free], nom0) if n.startswith(("Kt_", "Kq_"))]
@@ -770,9 +770,10 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
         # candidate is also paired with the screened static set that takes the thrust's share back
         best = tuple(min(state["screen_tries"], key=lambda t: t[1])[0])
         for sc in eligible:
-            pr = best + (sc.name,)
-            if candidate(sc.name).structural and _pair_valid(best, (sc.name,)) and pr not in pairs:
-                pairs.append(pr)
+            pr = (best, (sc.name,))
+            if candidate(sc.name).structural and _pair_valid(*pr) and pr not in parts and pr[::-1] not in parts:
+                parts.append(pr)
+    pairs = [a + b for a, b in parts]
     if not pairs:
         return None
     _log(log, "identify: [2/3] round 1: no single effect passes; pairs fitted jointly with the base parameters from "
@@ -794,10 +795,11 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
         _log(log, "trace:   pairs: none leaves the base parameters physical", verbose)
         return None
     _, names, m, f = min(tries, key=lambda t: t[0])
+    halves = parts[pairs.index(names)]
     m2, f2 = _converge(params, names, options.free, m, f, data, train, sig, verbose)
     if f2.success:
         keep = tuple(n for n in names if _member_matters(n, m2, f2))
-        item_kept = all(any(n in keep for n in it) for it in items if set(it) <= set(names))
+        item_kept = all(any(n in keep for n in half) for half in halves)
         if not item_kept:
             _log(log, f"trace:   pair {' + '.join(names)}: a member is negligible or not significant in the joint fit "
                       f"(kept {', '.join(keep) or 'none'}): not a pair", verbose)
