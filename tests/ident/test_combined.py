@@ -46,15 +46,17 @@ def test_rotor_lag_and_cg_shift_are_both_named(sensors, excitation, seed, tau, d
     assert not any("tentative" in a for a in res.accepted)
 
 
-def _pair_entries(res) -> list[dict]:
-    """The effects fitted as a pair (accepted, or the labelled best partial explanation)."""
-    return [a for a in (res.accepted if res.verdict == "effect_found" else res.partial) if "fitted_jointly_with" in a]
+def _explained_by(res) -> list[dict]:
+    """The effects the final model holds: accepted, or (``unexplained_residual``) the ones accepted on the way and
+    labelled the best partial explanation (refused refits carry no ``parameters``)."""
+    return [a for a in (res.accepted if res.verdict == "effect_found" else res.partial) if "parameters" in a]
 
 
 def test_current_and_servo_lag_are_fitted_as_a_pair():
     """A water current with a rate-limited servo lag (full state, random steps): each single refit of round 1 fails
     a cross-validation fold while the other effect is missing (heave and yaw damping x30 in the base fit), so
-    forward selection cannot start; the pair screening fits ``servo_rate_limit + current`` jointly from nominal. The
+    forward selection cannot start; the pair screening fits ``servo_rate_limit + current`` jointly from nominal (on
+    another record one single refit may pass tentatively and the other effect follow in round 2: the same names). The
     truth's current varies by +-20 % over 45 s, which the constant current cannot follow, so the verdict is
     ``effect_found`` with both, or ``unexplained_residual`` with exactly the pair as the labelled best partial
     explanation (seed 8 case 11 of the blind benchmark: the latter); never another name."""
@@ -63,7 +65,7 @@ def test_current_and_servo_lag_are_fitted_as_a_pair():
                        "steps", 39)
     res = identify_truth(rec)
     assert res.verdict in ("effect_found", "unexplained_residual"), (res.verdict, res.reason)
-    pair = _pair_entries(res)
+    pair = _explained_by(res)
     assert sorted(a["name"] for a in pair) == ["current", "servo_rate_limit"], ([a["name"] for a in pair], res.reason)
     if res.verdict == "effect_found":
         assert sorted(a["name"] for a in res.accepted) == ["current", "servo_rate_limit"]
