@@ -75,6 +75,9 @@ SUBSTEP_RK3_MAX = 0.0125
 
 #: Threads of the mapped per-sample and per-interval evaluations (the development and CI machines have 2 cores).
 MAP_THREADS = 2
+#: Shooting intervals per fit from which the intervals are compiled (:mod:`tjff_ocp.ident.ccode`): below,
+#: the compile (about 1 s of CPU) would not pay back within the fit.
+COMPILE_MIN_INTERVALS = 60
 
 
 def wrap_output_error(E: np.ndarray, channels: Sequence[str]) -> np.ndarray:
@@ -234,6 +237,13 @@ class DiscreteModel:
             if self._plan[2]:
                 self._int_fns[key]["Gc"] = self._approx_interval(M, seed)
         fns = self._int_fns[key]
+        if "cc" not in fns and n >= COMPILE_MIN_INTERVALS:
+            # compiled C of the same intervals (:mod:`tjff_ocp.ident.ccode`), once a fit is long enough for
+            # the compile (about 1 s of CPU) to pay back; from then on for every count of this model
+            fns["cc"] = self._compiled_intervals(M, dirs_x, fns)
+            if fns["cc"] is not None:
+                fns.update(fns["cc"])
+                fns["maps"] = {}
         mkey = (n, n_term)
         if mkey not in fns["maps"]:
             fns["maps"][mkey] = {"G": _mapped(fns["G"], n), "G0": _mapped(fns["G0"], n),
@@ -241,6 +251,88 @@ class DiscreteModel:
             if "Gc" in fns:
                 fns["maps"][mkey]["Gc"] = _mapped(fns["Gc"], n)
         return fns["maps"][mkey]
+
+    def _compiled_intervals(self, M: int, dirs_x: tuple[int, ...], fns: dict) -> dict | None:
+        """``G``, ``G0``, ``T``, ``T0`` (and ``Gc``) of :meth:`interval_functions` as compiled C
+        (:func:`tjff_ocp.ident.ccode.compile_functions`), or ``None``. The intervals are MX graphs
+        calling the stage functions (f with its Jacobians, the step ``F``, the output error) once per
+        stage, in the order of :meth:`_tangent_step` and :attr:`F`: the same operations as the SX
+        functions, so the same numbers."""
+        from tjff_ocp.ident import ccode
+
+        if not ccode.enabled():
+            return None
+        nx, nu, npar, q = self.nx, self.nu, self.np, self.q
+        xs, ths = self._lin_expr[0], self._lin_expr[2]
+        us = ca.SX.sym("u", nu)
+        fx = self._f(xs, us, ths)
+        fJ = ca.Function("fJx", [xs, us, ths], [fx, ca.jacobian(fx, xs), ca.jacobian(fx, ths)])
+        yy = ca.SX.sym("y", self.ny)
+        e0 = ca.Function("e0", [xs, us, yy, ths], [self.output_error(self.h(xs, us, ths), yy)])
+        eJ = self._stage("e")
+        x = ca.MX.sym("x", nx)
+        Us, Uhs = ca.MX.sym("U", nu * q, M), ca.MX.sym("Uh", nu, M)
+        Ym, th = ca.MX.sym("Y", self.ny, M), ca.MX.sym("th", npar)
+        nd = len(dirs_x)
+        seed = np.zeros((nx + npar, nd + npar))
+        seed[list(dirs_x), np.arange(nd)] = 1.0
+        seed[nx + np.arange(npar), nd + np.arange(npar)] = 1.0
+        Eth = ca.sparsify(ca.DM(seed[nx:]))
+        n_sub, h, rk3 = self._plan
+
+        def tangent(euler: bool):
+            X, Z = x, ca.MX(ca.sparsify(ca.DM(seed[:nx])))
+            es, des = [], []
+            for k in range(M):
+                e_k, Jex, Jet = eJ(X, Uhs[:, k], Ym[:, k], th)
+                es.append(e_k)
+                des.append(ca.mtimes(Jex, Z) + ca.mtimes(Jet, Eth))
+                for j in range(q):
+                    uj = Us[j * nu:(j + 1) * nu, k]
+                    for _ in range(n_sub):
+                        k1, J1x, J1t = fJ(X, uj, th)
+                        dk1 = ca.mtimes(J1x, Z) + ca.mtimes(J1t, Eth)
+                        if rk3:
+                            if euler:
+                                k2 = self._f(X + h / 2 * k1, uj, th)
+                                k3 = self._f(X + h * (2 * k2 - k1), uj, th)
+                                X = X + h / 6 * (k1 + 4 * k2 + k3)
+                                Z = Z + h * dk1
+                                continue
+                            k2, J2x, J2t = fJ(X + h / 2 * k1, uj, th)
+                            k3, J3x, J3t = fJ(X + h * (2 * k2 - k1), uj, th)
+                            X = X + h / 6 * (k1 + 4 * k2 + k3)
+                            dk2 = ca.mtimes(J2x, Z + h / 2 * dk1) + ca.mtimes(J2t, Eth)
+                            dk3 = ca.mtimes(J3x, Z + h * (2 * dk2 - dk1)) + ca.mtimes(J3t, Eth)
+                            Z = Z + h / 6 * (dk1 + 4 * dk2 + dk3)
+                            continue
+                        if euler:
+                            k2 = self._f(X + h / 2 * k1, uj, th)
+                            k3 = self._f(X + h / 2 * k2, uj, th)
+                            k4 = self._f(X + h * k3, uj, th)
+                            X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+                            Z = Z + h * dk1
+                            continue
+                        k2, J2x, J2t = fJ(X + h / 2 * k1, uj, th)
+                        k3, J3x, J3t = fJ(X + h / 2 * k2, uj, th)
+                        k4, J4x, J4t = fJ(X + h * k3, uj, th)
+                        X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+                        dk2 = ca.mtimes(J2x, Z + h / 2 * dk1) + ca.mtimes(J2t, Eth)
+                        dk3 = ca.mtimes(J3x, Z + h / 2 * dk2) + ca.mtimes(J3t, Eth)
+                        dk4 = ca.mtimes(J4x, Z + h * dk3) + ca.mtimes(J4t, Eth)
+                        Z = Z + h / 6 * (dk1 + 2 * dk2 + 2 * dk3 + dk4)
+            return ca.vertcat(X, *es), ca.densify(ca.vertcat(Z, *des))
+
+        Xk, es = x, []
+        for k in range(M):
+            es.append(e0(Xk, Uhs[:, k], Ym[:, k], th))
+            Xk = self.F(Xk, Us[:, k], th)
+        funcs = {"G": ca.Function("G_int", [x, Us, Uhs, Ym, th], list(tangent(False))),
+                 "G0": ca.Function("G0_int", [x, Us, Uhs, Ym, th], [Xk, ca.vertcat(*es)]),
+                 "T": fns["T"], "T0": fns["T0"]}
+        if rk3:
+            funcs["Gc"] = ca.Function("Gc_int", [x, Us, Uhs, Ym, th], list(tangent(True)))
+        return ccode.compile_functions(funcs)
 
     def _approx_interval(self, M: int, seed: ca.DM) -> ca.Function:
         """``Gc(x, U, Uh, Y, th) -> (z, Jz)`` as ``G`` of :meth:`interval_functions`: the same values

@@ -1,0 +1,89 @@
+"""Compiled shooting intervals (tjff_ocp.ident.ccode): the same numbers as the SX virtual machine."""
+import numpy as np
+import pytest
+
+from tjff_ocp.ident import ccode
+from tjff_ocp.ident import fit as fitmod
+from tjff_ocp.ident.data import decimate
+from tjff_ocp.ident.fit import DiscreteModel, fit_output_error
+from tjff_ocp.ident.pipeline import split_segments
+from tjff_ocp.ident.synth import DEFAULT_VALUES, SynthConfig, synthesize
+
+
+@pytest.fixture(autouse=True)
+def _own_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("TJFF_OCP_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("TJFF_IDENT_COMPILE", "1")
+    monkeypatch.setattr(ccode, "_FAILED", [False])
+    monkeypatch.setattr(ccode, "_LOADED", {})
+
+
+def _record(rate, q, effects):
+    r = synthesize(SynthConfig(duration=3.0, rate=rate, effects=effects, sensors="imu_depth", seed=5))
+    sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
+    return (decimate(r.data, q) if q > 1 else r.data), sig
+
+
+@pytest.mark.parametrize("rate,q", [(100.0, 4), (20.0, 1)])      # RK3 native substeps / RK4 steps
+def test_compiled_intervals_equal_the_virtual_machine(model, rate, q):
+    data, _ = _record(rate, q, {"current": DEFAULT_VALUES["current"]})
+    dm = DiscreteModel(model, data.dt, data.output_names, ("Kt_water", "dL_heave", "vc_n"), substeps=data.input_substeps)
+    dirs = tuple(int(i) for i in np.nonzero(~dm.fixed_mask(data))[0])
+    n = 5
+    dm.interval_functions(3, dirs, 1, 1)                              # below the threshold: the SX functions
+    sx = {k: v for k, v in dm._int_fns[(3, dirs)].items() if k in ("G", "G0", "T", "T0", "Gc")}
+    cc = dm._compiled_intervals(3, dirs, dm._int_fns[(3, dirs)])
+    assert cc is not None and all(f.is_a("External") for f in cc.values())
+    assert set(cc) == ({"G", "G0", "T", "T0", "Gc"} if q > 1 else {"G", "G0", "T", "T0"})
+    rng = np.random.default_rng(3)
+    X0 = dm.data_states(data)[:, 10:10 + 3 * n:3].copy()
+    X0[[model.index(s) for s in ("u", "v", "w", "p", "q", "r")]] += rng.normal(0, 0.2, (6, n))
+    starts = range(10, 10 + 3 * n, 3)
+    U = np.hstack([dm.model_inputs(data)[:, s:s + 3] for s in starts])
+    Uh = np.hstack([dm.output_inputs(data)[:, s:s + 3] for s in starts])
+    Y = np.hstack([data.outputs[:, s:s + 3] for s in starts])
+    th = np.tile(dm.theta(model.p_nominal)[:, None] * 1.3, (1, n))
+    for name in cc:
+        if name.startswith("T"):
+            args = (X0, Uh[:, :n], Y[:, :n], th)
+        else:
+            args = (X0, U, Uh, Y, th)
+        a = [np.array(v) for v in cc[name].map(n).call(list(args))]
+        b = [np.array(v) for v in sx[name].map(n).call(list(args))]
+        for va, vb in zip(a, b):
+            assert va.shape == vb.shape
+            assert np.all(np.isfinite(va))
+            np.testing.assert_allclose(va, vb, rtol=1e-13, atol=1e-13 * (1 + np.abs(vb).max()))
+
+
+def test_fit_with_compiled_intervals_equals_the_virtual_machine(model, monkeypatch):
+    data, sig = _record(100.0, 4, {"rotor_lag": (0.08,)})
+    train, _ = split_segments(data.n, 0.3)
+    free = ("Kt_water", "dL_heave", "dL_yaw")
+    monkeypatch.setattr(fitmod, "COMPILE_MIN_INTERVALS", 1)
+    fitmod._DM_CACHE.clear()
+    monkeypatch.setenv("TJFF_IDENT_COMPILE", "0")
+    a = fit_output_error(model, data, free, model.p_nominal, train, sig)
+    fitmod._DM_CACHE.clear()
+    monkeypatch.setenv("TJFF_IDENT_COMPILE", "1")
+    b = fit_output_error(model, data, free, model.p_nominal, train, sig)
+    dm = fitmod.discrete_model(model, data.dt, data.output_names, free, model.p_nominal, data.input_substeps)
+    assert any(f.get("cc") for f in dm._int_fns.values())            # the second fit ran compiled
+    assert a.success and b.success and a.iterations == b.iterations
+    np.testing.assert_allclose(b.estimate, a.estimate, rtol=1e-9)
+    assert abs(a.cost - b.cost) <= 1e-9 * a.cost
+    np.testing.assert_allclose(b.ci_high, a.ci_high, rtol=1e-7)
+    fitmod._DM_CACHE.clear()
+
+
+def test_missing_compiler_leaves_the_virtual_machine(model, monkeypatch, capsys):
+    data, sig = _record(20.0, 1, {})
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    dm = DiscreteModel(model, data.dt, data.output_names, ("Kt_water",))
+    dirs = tuple(int(i) for i in np.nonzero(~dm.fixed_mask(data))[0])
+    dm.interval_functions(3, dirs, 1, 1)
+    assert dm._compiled_intervals(3, dirs, dm._int_fns[(3, dirs)]) is None
+    assert "virtual machine" in capsys.readouterr().err
+    assert not ccode.enabled()                      # not retried in this process
+    fns = dm.interval_functions(3, dirs, 80, 1)     # a long fit still gets (SX) functions
+    assert "G" in fns and not dm._int_fns[(3, dirs)]["cc"]

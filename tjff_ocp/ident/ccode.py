@@ -1,0 +1,128 @@
+"""Compiled shooting intervals of the output-error fits (issue 12, item 5).
+
+The Gauss-Newton fits of :mod:`tjff_ocp.ident.fit` spend most of their time evaluating one
+shooting interval (a few samples of RK3 substeps) with its forward derivative, mapped over a few
+hundred intervals per iteration. CasADi's SX virtual machine runs those ~175 000 instructions per
+interval at about 6 ns each. Here the interval is written as a small CasADi MX graph that calls the
+model's stage function (f with its sparse Jacobians, the non-free parameters folded in as numbers)
+once per RK stage, and that graph is generated as C and compiled with ``gcc -O1``: about 1 s of
+compiler CPU per discrete model, after which one interval costs about a fifth of the virtual
+machine's time. A fit evaluates its intervals 20-60 times, so the compile pays back within the fit
+that triggers it. The compiled code does the virtual machine's operations in the same order (the
+same numbers, ``tests/ident/test_fit.py``).
+
+Libraries are kept on disk, keyed by the SHA-1 of the generated C source (so a later fit or run of
+the same model structure, free set and fixed parameter values loads them in milliseconds), in
+``$TJFF_OCP_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/tjff-ocp`` (``~/.cache/tjff-ocp``), in a
+sub-folder per CasADi version and compiler command. Files are written under a temporary name and
+renamed into place, so concurrent processes (the forked fit workers) never load a half-written one.
+
+Switch: ``TJFF_IDENT_COMPILE=0`` (or ``no``, ``off``) keeps every interval on the SX virtual machine;
+the default compiles. The compiler is ``$CC`` (default ``gcc``); a compiler that is missing or fails
+leaves the intervals on the virtual machine (a one-line note on stderr, once per process).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+
+__all__ = ["enabled", "compile_functions", "CFLAGS"]
+
+#: Compiler flags: no ``-ffast-math`` and no ``-march``, so the generated code rounds as the virtual
+#: machine does.
+CFLAGS = ("-O1", "-fPIC", "-shared")
+
+_NOTED: dict[str, bool] = {}
+_FAILED = [False]
+_LOADED: dict[str, dict] = {}
+
+
+def enabled() -> bool:
+    """False when ``TJFF_IDENT_COMPILE`` is ``0``/``no``/``off``/``false`` or a compiler run failed in
+    this process."""
+    v = os.environ.get("TJFF_IDENT_COMPILE", "1").strip().lower()
+    return v not in ("0", "no", "off", "false") and not _FAILED[0]
+
+
+def _note(msg: str) -> None:
+    if not _NOTED.get(msg):
+        _NOTED[msg] = True
+        print(f"tjff-ocp: {msg}", file=sys.stderr, flush=True)
+
+
+def _compiler() -> list[str]:
+    return [os.environ.get("CC", "gcc"), *CFLAGS]
+
+
+def cache_dir() -> Path:
+    """The folder of the compiled intervals of this CasADi version and compiler command."""
+    root = os.environ.get("TJFF_OCP_CACHE_DIR")
+    if root:
+        base = Path(root)
+    else:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")) / "tjff-ocp"
+    h = hashlib.sha1(" ".join(_compiler()).encode()).hexdigest()[:10]
+    return base / f"ident-casadi{ca.__version__}-{h}"
+
+
+def compile_functions(funcs: dict[str, ca.Function]) -> dict[str, ca.Function] | None:
+    """``funcs`` (name -> CasADi function) generated as C in one library, compiled (or found in the
+    cache) and loaded: name -> ``ca.external`` with the same inputs and outputs. ``None`` when
+    compiling is switched off, no compiler runs, or it fails (the caller keeps the originals)."""
+    if not enabled():
+        return None
+    cg = ca.CodeGenerator("ident_int.c", {"with_header": False})
+    for name, f in funcs.items():
+        cg.add(f if f.name() == name else _renamed(f, name))
+    src = cg.dump()
+    key = hashlib.sha1(src.encode()).hexdigest()
+    if key in _LOADED:
+        return _LOADED[key]
+    d = cache_dir()
+    so = d / f"{key}.so"
+    if not so.is_file():
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+            fd, c_tmp = tempfile.mkstemp(suffix=".c", prefix="build-", dir=d)
+            with os.fdopen(fd, "w") as fh:
+                fh.write(src)
+            so_tmp = c_tmp[:-2] + ".so"
+            try:
+                run = subprocess.run([*_compiler(), "-o", so_tmp, c_tmp], stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.PIPE)
+                if run.returncode != 0:
+                    _FAILED[0] = True
+                    _note(f"the C compiler failed on a shooting interval ({run.stderr.decode(errors='replace').strip()[:120]}); "
+                          "the fits use the SX virtual machine")
+                    return None
+                os.replace(so_tmp, so)
+            finally:
+                for f in (c_tmp, so_tmp):
+                    if os.path.exists(f):
+                        os.unlink(f)
+        except OSError as exc:
+            _FAILED[0] = True
+            _note(f"no compiled shooting intervals ({_compiler()[0]}: {exc.strerror or exc}); the fits use the SX "
+                  "virtual machine")
+            return None
+    try:
+        out = {name: ca.external(name, str(so)) for name in funcs}
+    except RuntimeError as exc:
+        _note(f"compiled shooting interval {so} not usable ({str(exc).strip()[:80]}); the fits use the SX virtual "
+              "machine")
+        return None
+    _LOADED[key] = out
+    return out
+
+
+def _renamed(f: ca.Function, name: str) -> ca.Function:
+    """``f`` under another name (the library's symbol)."""
+    if f.is_a("SXFunction"):
+        return ca.Function(name, f.sx_in(), f.call(f.sx_in()), f.name_in(), f.name_out())
+    return ca.Function(name, f.mx_in(), f.call(f.mx_in()), f.name_in(), f.name_out())
