@@ -32,7 +32,15 @@ def test_compiled_intervals_equal_the_virtual_machine(model, rate, q):
     n = 5
     dm.interval_functions(3, dirs, 1, 1)                              # below the threshold: the SX functions
     sx = {k: v for k, v in dm._int_fns[(3, dirs)].items() if k in ("G", "G0", "T", "T0", "Gc")}
+    th1 = dm.theta(model.p_nominal) * 1.3
+    Ua, Uha = dm.model_inputs(data)[:, 5:40], dm.output_inputs(data)[:, 5:40]
+    Xs = dm.simulate(dm.data_states(data)[:, 5], Ua, th1)
+    lin_sx = dm.jacobians(Xs, Ua, th1, Uh=Uha, with_u=False)
     cc = dm._compiled_intervals(3, dirs, dm._int_fns[(3, dirs)])
+    # the per-sample step and output Jacobians now compiled too: the same numbers
+    assert dm._jac_fns["step"].is_a("External") and dm._jac_fns["out"].is_a("External")
+    for a, b in zip(dm.jacobians(Xs, Ua, th1, Uh=Uha, with_u=False), lin_sx):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * (1 + np.abs(b).max()))
     assert cc is not None and all(f.is_a("External") for f in cc.values())
     assert set(cc) == ({"G", "G0", "T", "T0", "Gc"} if q > 1 else {"G", "G0", "T", "T0"})
     rng = np.random.default_rng(3)

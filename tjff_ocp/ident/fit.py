@@ -278,7 +278,6 @@ class DiscreteModel:
         seed[list(dirs_x), np.arange(nd)] = 1.0
         seed[nx + np.arange(npar), nd + np.arange(npar)] = 1.0
         Eth = ca.sparsify(ca.DM(seed[nx:]))
-        n_sub, h, rk3 = self._plan
 
         def tangent(euler: bool):
             X, Z = x, ca.MX(ca.sparsify(ca.DM(seed[:nx])))
@@ -287,40 +286,7 @@ class DiscreteModel:
                 e_k, Jex, Jet = eJ(X, Uhs[:, k], Ym[:, k], th)
                 es.append(e_k)
                 des.append(ca.mtimes(Jex, Z) + ca.mtimes(Jet, Eth))
-                for j in range(q):
-                    uj = Us[j * nu:(j + 1) * nu, k]
-                    for _ in range(n_sub):
-                        k1, J1x, J1t = fJ(X, uj, th)
-                        dk1 = ca.mtimes(J1x, Z) + ca.mtimes(J1t, Eth)
-                        if rk3:
-                            if euler:
-                                k2 = self._f(X + h / 2 * k1, uj, th)
-                                k3 = self._f(X + h * (2 * k2 - k1), uj, th)
-                                X = X + h / 6 * (k1 + 4 * k2 + k3)
-                                Z = Z + h * dk1
-                                continue
-                            k2, J2x, J2t = fJ(X + h / 2 * k1, uj, th)
-                            k3, J3x, J3t = fJ(X + h * (2 * k2 - k1), uj, th)
-                            X = X + h / 6 * (k1 + 4 * k2 + k3)
-                            dk2 = ca.mtimes(J2x, Z + h / 2 * dk1) + ca.mtimes(J2t, Eth)
-                            dk3 = ca.mtimes(J3x, Z + h * (2 * dk2 - dk1)) + ca.mtimes(J3t, Eth)
-                            Z = Z + h / 6 * (dk1 + 4 * dk2 + dk3)
-                            continue
-                        if euler:
-                            k2 = self._f(X + h / 2 * k1, uj, th)
-                            k3 = self._f(X + h / 2 * k2, uj, th)
-                            k4 = self._f(X + h * k3, uj, th)
-                            X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-                            Z = Z + h * dk1
-                            continue
-                        k2, J2x, J2t = fJ(X + h / 2 * k1, uj, th)
-                        k3, J3x, J3t = fJ(X + h / 2 * k2, uj, th)
-                        k4, J4x, J4t = fJ(X + h * k3, uj, th)
-                        X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-                        dk2 = ca.mtimes(J2x, Z + h / 2 * dk1) + ca.mtimes(J2t, Eth)
-                        dk3 = ca.mtimes(J3x, Z + h / 2 * dk2) + ca.mtimes(J3t, Eth)
-                        dk4 = ca.mtimes(J4x, Z + h * dk3) + ca.mtimes(J4t, Eth)
-                        Z = Z + h / 6 * (dk1 + 2 * dk2 + 2 * dk3 + dk4)
+                X, Z = self._mx_tangent_step(fJ, X, Z, Us[:, k], th, Eth, euler)
             return ca.vertcat(X, *es), ca.densify(ca.vertcat(Z, *des))
 
         Xk, es = x, []
@@ -330,9 +296,64 @@ class DiscreteModel:
         funcs = {"G": ca.Function("G_int", [x, Us, Uhs, Ym, th], list(tangent(False))),
                  "G0": ca.Function("G0_int", [x, Us, Uhs, Ym, th], [Xk, ca.vertcat(*es)]),
                  "T": fns["T"], "T0": fns["T0"]}
-        if rk3:
+        if self._plan[2]:
             funcs["Gc"] = ca.Function("Gc_int", [x, Us, Uhs, Ym, th], list(tangent(True)))
-        return ccode.compile_functions(funcs)
+        # the per-sample Jacobians of the step (without the input columns) and of the outputs (the
+        # covariances and the ranking, :meth:`jacobians`): the same stage function, so little more to compile
+        xq = ca.MX.sym("us", nu * q)
+        Z0 = np.zeros((nx, nx + npar))
+        Z0[:, :nx] = np.eye(nx)
+        E0 = np.zeros((npar, nx + npar))
+        E0[:, nx:] = np.eye(npar)
+        _, Zs = self._mx_tangent_step(fJ, x, ca.MX(ca.sparsify(ca.DM(Z0))), xq, th, ca.sparsify(ca.DM(E0)), False)
+        funcs["jac_step"] = ca.Function("jac_step", [x, xq, th], [Zs[:, :nx], Zs[:, nx:], ca.DM.zeros(nx, 0)])
+        funcs["jac_out"] = self._jac("out")
+        out = ccode.compile_functions(funcs)
+        if out is not None:
+            self._jac_fns["step"], self._jac_fns["out"] = out.pop("jac_step"), out.pop("jac_out")
+        return out
+
+    def _mx_tangent_step(self, fJ: ca.Function, X, Z, us, th, Eth, euler: bool):
+        """:meth:`_tangent_step` on MX symbols with the stage function ``fJ`` (x, u, th -> f, df/dx,
+        df/dth; no input columns), the values-only stages by f itself: the same operations in the same
+        order, as calls (the compiled intervals of :meth:`_compiled_intervals`)."""
+        n_sub, h, rk3 = self._plan
+        nu = self.nu
+        for j in range(self.q):
+            uj = us[j * nu:(j + 1) * nu]
+            for _ in range(n_sub):
+                k1, J1x, J1t = fJ(X, uj, th)
+                dk1 = ca.mtimes(J1x, Z) + ca.mtimes(J1t, Eth)
+                if rk3:
+                    if euler:
+                        k2 = self._f(X + h / 2 * k1, uj, th)
+                        k3 = self._f(X + h * (2 * k2 - k1), uj, th)
+                        X = X + h / 6 * (k1 + 4 * k2 + k3)
+                        Z = Z + h * dk1
+                        continue
+                    k2, J2x, J2t = fJ(X + h / 2 * k1, uj, th)
+                    k3, J3x, J3t = fJ(X + h * (2 * k2 - k1), uj, th)
+                    X = X + h / 6 * (k1 + 4 * k2 + k3)
+                    dk2 = ca.mtimes(J2x, Z + h / 2 * dk1) + ca.mtimes(J2t, Eth)
+                    dk3 = ca.mtimes(J3x, Z + h * (2 * dk2 - dk1)) + ca.mtimes(J3t, Eth)
+                    Z = Z + h / 6 * (dk1 + 4 * dk2 + dk3)
+                    continue
+                if euler:
+                    k2 = self._f(X + h / 2 * k1, uj, th)
+                    k3 = self._f(X + h / 2 * k2, uj, th)
+                    k4 = self._f(X + h * k3, uj, th)
+                    X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+                    Z = Z + h * dk1
+                    continue
+                k2, J2x, J2t = fJ(X + h / 2 * k1, uj, th)
+                k3, J3x, J3t = fJ(X + h / 2 * k2, uj, th)
+                k4, J4x, J4t = fJ(X + h * k3, uj, th)
+                X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+                dk2 = ca.mtimes(J2x, Z + h / 2 * dk1) + ca.mtimes(J2t, Eth)
+                dk3 = ca.mtimes(J3x, Z + h / 2 * dk2) + ca.mtimes(J3t, Eth)
+                dk4 = ca.mtimes(J4x, Z + h * dk3) + ca.mtimes(J4t, Eth)
+                Z = Z + h / 6 * (dk1 + 2 * dk2 + 2 * dk3 + dk4)
+        return X, Z
 
     def _approx_interval(self, M: int, seed: ca.DM) -> ca.Function:
         """``Gc(x, U, Uh, Y, th) -> (z, Jz)`` as ``G`` of :meth:`interval_functions`: the same values
