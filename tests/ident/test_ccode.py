@@ -27,7 +27,10 @@ def _record(rate, q, effects):
 @pytest.mark.parametrize("rate,q", [(100.0, 4), (20.0, 1)])      # RK3 native substeps / RK4 steps
 def test_compiled_intervals_equal_the_virtual_machine(model, rate, q):
     data, _ = _record(rate, q, {"current": DEFAULT_VALUES["current"]})
-    dm = DiscreteModel(model, data.dt, data.output_names, ("Kt_water", "dL_heave", "vc_n"), substeps=data.input_substeps)
+    p_base = model.p_nominal.copy()
+    p_base[model.param_names.index("dL_yaw")] *= 2.0                 # a fixed value off nominal (an input "hp")
+    dm = DiscreteModel(model, data.dt, data.output_names, ("Kt_water", "dL_heave", "vc_n"), p_base,
+                       substeps=data.input_substeps)
     dirs = tuple(int(i) for i in np.nonzero(~dm.fixed_mask(data))[0])
     n = 5
     dm.interval_functions(3, dirs, 1, 1)                              # below the threshold: the SX functions
@@ -38,10 +41,16 @@ def test_compiled_intervals_equal_the_virtual_machine(model, rate, q):
     lin_sx = dm.jacobians(Xs, Ua, th1, Uh=Uha, with_u=False)
     cc = dm._compiled_intervals(3, dirs, dm._int_fns[(3, dirs)])
     # the per-sample step and output Jacobians now compiled too: the same numbers
-    assert dm._jac_fns["step"].is_a("External") and dm._jac_fns["out"].is_a("External")
+    assert "step" in dm._cc_tried and not dm._jac_fns["step"].is_a("SXFunction")
     for a, b in zip(dm.jacobians(Xs, Ua, th1, Uh=Uha, with_u=False), lin_sx):
         np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * (1 + np.abs(b).max()))
-    assert cc is not None and all(f.is_a("External") for f in cc.values())
+    # with the input columns (the ranking's lag directions): compiled on their own
+    lin_u = dm.jacobians(Xs, Ua, th1, Uh=Uha, with_u=True)
+    dm._compiled_jacobians(True)
+    assert "step_u" in dm._cc_tried and not dm._jac_fns["step_u"].is_a("SXFunction")
+    for a, b in zip(dm.jacobians(Xs, Ua, th1, Uh=Uha, with_u=True), lin_u):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * (1 + np.abs(b).max()))
+    assert cc is not None
     assert set(cc) == ({"G", "G0", "T", "T0", "Gc"} if q > 1 else {"G", "G0", "T", "T0"})
     rng = np.random.default_rng(3)
     X0 = dm.data_states(data)[:, 10:10 + 3 * n:3].copy()

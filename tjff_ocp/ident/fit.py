@@ -78,6 +78,8 @@ MAP_THREADS = 2
 #: Shooting intervals per fit from which the intervals are compiled (:mod:`tjff_ocp.ident.ccode`): below,
 #: the compile (about 1 s of CPU) would not pay back within the fit.
 COMPILE_MIN_INTERVALS = 60
+#: Samples from which the per-sample Jacobians of a model are compiled (:meth:`DiscreteModel.jacobians`).
+COMPILE_MIN_SAMPLES = 300
 
 
 def wrap_output_error(E: np.ndarray, channels: Sequence[str]) -> np.ndarray:
@@ -178,6 +180,8 @@ class DiscreteModel:
         self._jac_fns: dict[str, ca.Function] = {}
         self._int_fns: dict[tuple, dict] = {}
         self._stage_fns: dict[str, ca.Function] = {}
+        #: kinds of per-sample Jacobians compiled (or tried): :meth:`_compiled_jacobians`
+        self._cc_tried: set[str] = set()
 
     def output_error(self, yhat, y):
         """Model minus measured output, the yaw channel wrapped to (-pi, pi] (a yaw crossing +-pi is
@@ -252,24 +256,87 @@ class DiscreteModel:
                 fns["maps"][mkey]["Gc"] = _mapped(fns["Gc"], n)
         return fns["maps"][mkey]
 
+    def _cc_stages(self) -> dict:
+        """The stage functions of the compiled code (:meth:`_compiled_intervals`, :meth:`_compiled_jacobians`),
+        built once: as :attr:`F`, :attr:`h` and :meth:`_stage`, but with one more input ``hp``, the values of
+        the fixed parameters that differ from the model's nominal ones (symbolic, not folded), so that one
+        library serves every fit of the same model structure and free set whatever its start or fixed
+        values (the smoothers of every fitted parameter vector, the starts of a refit, later runs)."""
+        if "cc" in self._stage_fns:
+            return self._stage_fns["cc"]
+        model = self.model
+        nom = np.asarray(model.p_nominal, float)
+        hidden = [i for i in range(nom.size) if i not in self.idx and not self.p_base[i] == nom[i]]
+        nx, nu, q = self.nx, self.nu, self.q
+        x, u, th = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("th", self.np)
+        us, hp = ca.SX.sym("us", nu * q), ca.SX.sym("hp", len(hidden))
+        plist = [ca.SX(float(v)) for v in nom]
+        for k, i in enumerate(self.idx):
+            plist[i] = th[k]
+        for k, i in enumerate(hidden):
+            plist[i] = hp[k]
+        pp = ca.vertcat(*plist)
+        fx = model.f_p(x, u, pp)
+        f = ca.Function("f_c", [x, u, th, hp], [fx])
+        fJ = ca.Function("fJ_c", [x, u, th, hp], [fx, ca.jacobian(fx, x), ca.jacobian(fx, th)])
+        n_sub, h, rk3 = self._plan
+        X = x
+        for j in range(q):
+            uj = us[j * nu:(j + 1) * nu]
+            for _ in range(n_sub):
+                if rk3:
+                    k1 = f(X, uj, th, hp)
+                    k2 = f(X + h / 2 * k1, uj, th, hp)
+                    k3 = f(X + h * (2 * k2 - k1), uj, th, hp)
+                    X = X + h / 6 * (k1 + 4 * k2 + k3)
+                    continue
+                k1 = f(X, uj, th, hp)
+                k2 = f(X + h / 2 * k1, uj, th, hp)
+                k3 = f(X + h / 2 * k2, uj, th, hp)
+                k4 = f(X + h * k3, uj, th, hp)
+                X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        ys, f_spec = [], None
+        for c in self.channels:
+            if c in CHANNEL_STATE:
+                ys.append(x[model.index(CHANNEL_STATE[c])])
+            else:
+                if f_spec is None:
+                    f_spec = model.output_p("specific_force_b")(x, u, pp)
+                ys.append(f_spec["xyz".index(c[1])])
+        y = ca.vertcat(*ys) if ys else ca.SX(0, 1)
+        yy = ca.SX.sym("y", self.ny)
+        ex = self.output_error(y, yy)
+        st = {"f": f, "fJ": fJ, "F": ca.Function("F_c", [x, us, th, hp], [X]),
+              "e0": ca.Function("e0_c", [x, u, yy, th, hp], [ex]),
+              "eJ": ca.Function("eJ_c", [x, u, yy, th, hp], [ex, ca.jacobian(ex, x), ca.jacobian(ex, th)]),
+              "y": (x, u, th, hp, y, ex, yy), "hp": ca.DM(self.p_base[hidden])}
+        self._stage_fns["cc"] = st
+        return st
+
+    def _cc_wrap(self, lib: dict[str, ca.Function], names: dict[str, str]) -> dict[str, ca.Function]:
+        """The compiled functions with the original inputs (the fixed values ``hp`` given as numbers)."""
+        hp = self._cc_stages()["hp"]
+        out = {}
+        for key, name in names.items():
+            ext = lib[key]
+            ins = [ca.MX.sym(ext.name_in(i), ext.sparsity_in(i)) for i in range(ext.n_in() - 1)]
+            out[key] = ca.Function(name, ins, ext.call([*ins, hp]))
+        return out
+
     def _compiled_intervals(self, M: int, dirs_x: tuple[int, ...], fns: dict) -> dict | None:
         """``G``, ``G0``, ``T``, ``T0`` (and ``Gc``) of :meth:`interval_functions` as compiled C
-        (:func:`tjff_ocp.ident.ccode.compile_functions`), or ``None``. The intervals are MX graphs
-        calling the stage functions (f with its Jacobians, the step ``F``, the output error) once per
-        stage, in the order of :meth:`_tangent_step` and :attr:`F`: the same operations as the SX
-        functions, so the same numbers."""
+        (:func:`tjff_ocp.ident.ccode.compile_functions`), or ``None``; with them the per-sample step and
+        output Jacobians of :meth:`jacobians` (without the input columns). The intervals are MX graphs
+        calling the stage functions (:meth:`_cc_stages`) once per stage, in the order of
+        :meth:`_tangent_step` and :attr:`F`: the same operations as the SX functions."""
         from tjff_ocp.ident import ccode
 
         if not ccode.enabled():
             return None
         nx, nu, npar, q = self.nx, self.nu, self.np, self.q
-        xs, ths = self._lin_expr[0], self._lin_expr[2]
-        us = ca.SX.sym("u", nu)
-        fx = self._f(xs, us, ths)
-        fJ = ca.Function("fJx", [xs, us, ths], [fx, ca.jacobian(fx, xs), ca.jacobian(fx, ths)])
-        yy = ca.SX.sym("y", self.ny)
-        e0 = ca.Function("e0", [xs, us, yy, ths], [self.output_error(self.h(xs, us, ths), yy)])
-        eJ = self._stage("e")
+        st = self._cc_stages()
+        fJ, eJ, e0, Fc = st["fJ"], st["eJ"], st["e0"], st["F"]
+        hp = ca.MX.sym("hp", st["hp"].shape[0])
         x = ca.MX.sym("x", nx)
         Us, Uhs = ca.MX.sym("U", nu * q, M), ca.MX.sym("Uh", nu, M)
         Ym, th = ca.MX.sym("Y", self.ny, M), ca.MX.sym("th", npar)
@@ -283,75 +350,141 @@ class DiscreteModel:
             X, Z = x, ca.MX(ca.sparsify(ca.DM(seed[:nx])))
             es, des = [], []
             for k in range(M):
-                e_k, Jex, Jet = eJ(X, Uhs[:, k], Ym[:, k], th)
+                e_k, Jex, Jet = eJ(X, Uhs[:, k], Ym[:, k], th, hp)
                 es.append(e_k)
                 des.append(ca.mtimes(Jex, Z) + ca.mtimes(Jet, Eth))
-                X, Z = self._mx_tangent_step(fJ, X, Z, Us[:, k], th, Eth, euler)
+                X, Z = self._mx_tangent_step(fJ, st["f"], hp, X, Z, Us[:, k], th, Eth, euler)
             return ca.vertcat(X, *es), ca.densify(ca.vertcat(Z, *des))
 
         Xk, es = x, []
         for k in range(M):
-            es.append(e0(Xk, Uhs[:, k], Ym[:, k], th))
-            Xk = self.F(Xk, Us[:, k], th)
-        funcs = {"G": ca.Function("G_int", [x, Us, Uhs, Ym, th], list(tangent(False))),
-                 "G0": ca.Function("G0_int", [x, Us, Uhs, Ym, th], [Xk, ca.vertcat(*es)]),
-                 "T": fns["T"], "T0": fns["T0"]}
+            es.append(e0(Xk, Uhs[:, k], Ym[:, k], th, hp))
+            Xk = Fc(Xk, Us[:, k], th, hp)
+        ins = [x, Us, Uhs, Ym, th, hp]
+        xs, us, ths, hps, _, ex, yy = st["y"]
+        w = ca.vertcat(xs, ths)
+        funcs = {"G": ca.Function("G_int", ins, list(tangent(False))),
+                 "G0": ca.Function("G0_int", ins, [Xk, ca.vertcat(*es)]),
+                 "T": ca.Function("G_term", [xs, us, yy, ths, hps], [ex, ca.densify(ca.jtimes(ex, w, ca.DM(seed)))]),
+                 "T0": ca.Function("G0_term", [xs, us, yy, ths, hps], [ex])}
         if self._plan[2]:
-            funcs["Gc"] = ca.Function("Gc_int", [x, Us, Uhs, Ym, th], list(tangent(True)))
-        # the per-sample Jacobians of the step (without the input columns) and of the outputs (the
-        # covariances and the ranking, :meth:`jacobians`): the same stage function, so little more to compile
-        xq = ca.MX.sym("us", nu * q)
-        Z0 = np.zeros((nx, nx + npar))
-        Z0[:, :nx] = np.eye(nx)
-        E0 = np.zeros((npar, nx + npar))
-        E0[:, nx:] = np.eye(npar)
-        _, Zs = self._mx_tangent_step(fJ, x, ca.MX(ca.sparsify(ca.DM(Z0))), xq, th, ca.sparsify(ca.DM(E0)), False)
-        funcs["jac_step"] = ca.Function("jac_step", [x, xq, th], [Zs[:, :nx], Zs[:, nx:], ca.DM.zeros(nx, 0)])
-        funcs["jac_out"] = self._jac("out")
-        out = ccode.compile_functions(funcs)
-        if out is not None:
-            self._jac_fns["step"], self._jac_fns["out"] = out.pop("jac_step"), out.pop("jac_out")
+            funcs["Gc"] = ca.Function("Gc_int", ins, list(tangent(True)))
+        funcs.update(self._jacobian_functions(False))
+        lib = ccode.compile_functions(funcs)
+        if lib is None:
+            return None
+        out = self._cc_wrap(lib, {k: funcs[k].name() for k in funcs})
+        self._jac_fns["step"], self._jac_fns["out"] = out.pop("jac_step"), out.pop("jac_out")
+        self._cc_tried.add("step")
         return out
 
-    def _mx_tangent_step(self, fJ: ca.Function, X, Z, us, th, Eth, euler: bool):
-        """:meth:`_tangent_step` on MX symbols with the stage function ``fJ`` (x, u, th -> f, df/dx,
-        df/dth; no input columns), the values-only stages by f itself: the same operations in the same
-        order, as calls (the compiled intervals of :meth:`_compiled_intervals`)."""
+    def _jacobian_functions(self, with_u: bool) -> dict[str, ca.Function]:
+        """``jac_step`` (x, us, th, hp -> A, B_th, B_u: the input columns only ``with_u``) and ``jac_out``
+        (x, u, th, hp -> C, D_th, D_u) on the stage functions of :meth:`_cc_stages`, for compiling."""
+        nx, nu, npar, q = self.nx, self.nu, self.np, self.q
+        st = self._cc_stages()
+        xs, us, ths, hps, y, _, _ = st["y"]
+        hp = ca.MX.sym("hp", st["hp"].shape[0])
+        x, xq, th = ca.MX.sym("x", nx), ca.MX.sym("us", nu * q), ca.MX.sym("th", npar)
+        nuq = nu * q if with_u else 0
+        nw = nx + npar + nuq
+        Z0 = np.zeros((nx, nw))
+        Z0[:, :nx] = np.eye(nx)
+        E0 = np.zeros((npar, nw))
+        E0[:, nx:nx + npar] = np.eye(npar)
+        fJ = st["fJ"]
+        Eu = None
+        if with_u:
+            fJ = st.get("fJu")
+            if fJ is None:
+                fx = st["f"](xs, us, ths, hps)
+                fJ = st["fJu"] = ca.Function("fJu_c", [xs, us, ths, hps], [fx, ca.jacobian(fx, xs), ca.jacobian(fx, ths),
+                                                                        ca.jacobian(fx, us)])
+            Eu = []
+            for j in range(q):
+                e = np.zeros((nu, nw))
+                e[:, nx + npar + j * nu + np.arange(nu)] = np.eye(nu)
+                Eu.append(ca.sparsify(ca.DM(e)))
+        _, Zs = self._mx_tangent_step(fJ, st["f"], hp, x, ca.MX(ca.sparsify(ca.DM(Z0))), xq, th,
+                                      ca.sparsify(ca.DM(E0)), False, Eu)
+        name = "jac_step_u" if with_u else "jac_step"
+        return {"jac_step": ca.Function(name, [x, xq, th, hp], [Zs[:, :nx], Zs[:, nx:nx + npar],
+                                                             Zs[:, nx + npar:] if nuq else ca.DM.zeros(nx, 0)]),
+                "jac_out": ca.Function("jac_out", [xs, us, ths, hps], [ca.jacobian(y, xs), ca.jacobian(y, ths),
+                                                                    ca.jacobian(y, us)])}
+
+    def _compiled_jacobians(self, with_u: bool) -> None:
+        """Compile the per-sample Jacobians of :meth:`jacobians` (kind ``step_u``/``step`` and ``out``) on
+        their own (a model whose intervals are not compiled, e.g. the ranking's, with every candidate's
+        parameters free); on failure they stay on the SX virtual machine."""
+        from tjff_ocp.ident import ccode
+
+        kind = "step_u" if with_u else "step"
+        if kind in self._cc_tried or not ccode.enabled():
+            return
+        self._cc_tried.add(kind)
+        funcs = self._jacobian_functions(with_u)
+        lib = ccode.compile_functions(funcs)
+        if lib is not None:
+            out = self._cc_wrap(lib, {"jac_step": f"jac_{kind}", "jac_out": "jac_out"})
+            self._jac_fns[kind], self._jac_fns["out"] = out["jac_step"], out["jac_out"]
+
+    def _mx_tangent_step(self, fJ: ca.Function, f: ca.Function, hp, X, Z, us, th, Eth, euler: bool, Eu=None):
+        """:meth:`_tangent_step` on MX symbols with the stage functions of :meth:`_cc_stages` (``fJ``: x, u,
+        th, hp -> f, df/dx, df/dth (, df/du with ``Eu``); ``f`` for the values-only stages): the same
+        operations in the same order, as calls (the compiled code of :meth:`_compiled_intervals`)."""
         n_sub, h, rk3 = self._plan
         nu = self.nu
+
+        def stage(Xs, uj, j, Zs):
+            r = fJ(Xs, uj, th, hp)
+            d = ca.mtimes(r[1], Zs) + ca.mtimes(r[2], Eth)
+            return r[0], (d if Eu is None else d + ca.mtimes(r[3], Eu[j]))
+
         for j in range(self.q):
             uj = us[j * nu:(j + 1) * nu]
             for _ in range(n_sub):
-                k1, J1x, J1t = fJ(X, uj, th)
-                dk1 = ca.mtimes(J1x, Z) + ca.mtimes(J1t, Eth)
+                k1, dk1 = stage(X, uj, j, Z)
                 if rk3:
                     if euler:
-                        k2 = self._f(X + h / 2 * k1, uj, th)
-                        k3 = self._f(X + h * (2 * k2 - k1), uj, th)
+                        k2 = f(X + h / 2 * k1, uj, th, hp)
+                        k3 = f(X + h * (2 * k2 - k1), uj, th, hp)
                         X = X + h / 6 * (k1 + 4 * k2 + k3)
                         Z = Z + h * dk1
                         continue
-                    k2, J2x, J2t = fJ(X + h / 2 * k1, uj, th)
-                    k3, J3x, J3t = fJ(X + h * (2 * k2 - k1), uj, th)
-                    X = X + h / 6 * (k1 + 4 * k2 + k3)
-                    dk2 = ca.mtimes(J2x, Z + h / 2 * dk1) + ca.mtimes(J2t, Eth)
-                    dk3 = ca.mtimes(J3x, Z + h * (2 * dk2 - dk1)) + ca.mtimes(J3t, Eth)
+                    # the stage Jacobians at the stage points; their products need the previous stage's
+                    r2 = fJ(X + h / 2 * k1, uj, th, hp)
+                    k2 = r2[0]
+                    r3 = fJ(X + h * (2 * k2 - k1), uj, th, hp)
+                    X = X + h / 6 * (k1 + 4 * k2 + r3[0])
+                    dk2 = ca.mtimes(r2[1], Z + h / 2 * dk1) + ca.mtimes(r2[2], Eth)
+                    if Eu is not None:
+                        dk2 = dk2 + ca.mtimes(r2[3], Eu[j])
+                    dk3 = ca.mtimes(r3[1], Z + h * (2 * dk2 - dk1)) + ca.mtimes(r3[2], Eth)
+                    if Eu is not None:
+                        dk3 = dk3 + ca.mtimes(r3[3], Eu[j])
                     Z = Z + h / 6 * (dk1 + 4 * dk2 + dk3)
                     continue
                 if euler:
-                    k2 = self._f(X + h / 2 * k1, uj, th)
-                    k3 = self._f(X + h / 2 * k2, uj, th)
-                    k4 = self._f(X + h * k3, uj, th)
+                    k2 = f(X + h / 2 * k1, uj, th, hp)
+                    k3 = f(X + h / 2 * k2, uj, th, hp)
+                    k4 = f(X + h * k3, uj, th, hp)
                     X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
                     Z = Z + h * dk1
                     continue
-                k2, J2x, J2t = fJ(X + h / 2 * k1, uj, th)
-                k3, J3x, J3t = fJ(X + h / 2 * k2, uj, th)
-                k4, J4x, J4t = fJ(X + h * k3, uj, th)
-                X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-                dk2 = ca.mtimes(J2x, Z + h / 2 * dk1) + ca.mtimes(J2t, Eth)
-                dk3 = ca.mtimes(J3x, Z + h / 2 * dk2) + ca.mtimes(J3t, Eth)
-                dk4 = ca.mtimes(J4x, Z + h * dk3) + ca.mtimes(J4t, Eth)
+                r2 = fJ(X + h / 2 * k1, uj, th, hp)
+                r3 = fJ(X + h / 2 * r2[0], uj, th, hp)
+                r4 = fJ(X + h * r3[0], uj, th, hp)
+                X = X + h / 6 * (k1 + 2 * r2[0] + 2 * r3[0] + r4[0])
+                dk2 = ca.mtimes(r2[1], Z + h / 2 * dk1) + ca.mtimes(r2[2], Eth)
+                if Eu is not None:
+                    dk2 = dk2 + ca.mtimes(r2[3], Eu[j])
+                dk3 = ca.mtimes(r3[1], Z + h / 2 * dk2) + ca.mtimes(r3[2], Eth)
+                if Eu is not None:
+                    dk3 = dk3 + ca.mtimes(r3[3], Eu[j])
+                dk4 = ca.mtimes(r4[1], Z + h * dk3) + ca.mtimes(r4[2], Eth)
+                if Eu is not None:
+                    dk4 = dk4 + ca.mtimes(r4[3], Eu[j])
                 Z = Z + h / 6 * (dk1 + 2 * dk2 + 2 * dk3 + dk4)
         return X, Z
 
@@ -486,6 +619,8 @@ class DiscreteModel:
         substeps summed over them: the derivative along an input change held over the whole interval)
         and C, D_th, D_u of the outputs (inputs ``Uh``)."""
         N = X.shape[1]
+        if N >= COMPILE_MIN_SAMPLES:
+            self._compiled_jacobians(with_u)
         P = np.tile(np.asarray(p, float)[:, None], (1, N))
         A, Bp, Bu = (np.array(v) for v in _mapped(self._jac("step_u" if with_u else "step"), N)(X, U, P))
         if not with_u:
