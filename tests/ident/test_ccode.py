@@ -44,6 +44,12 @@ def test_compiled_intervals_equal_the_virtual_machine(model, rate, q):
     assert "step" in dm._cc_tried and not dm._jac_fns["step"].is_a("SXFunction")
     for a, b in zip(dm.jacobians(Xs, Ua, th1, Uh=Uha, with_u=False), lin_sx):
         np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * (1 + np.abs(b).max()))
+    # a parameter's columns alone (the ranking's shape profiles): compiled on their own
+    ref = dm.param_jacobians(Xs, Ua, th1, Uha, [2, 0])
+    dm._compiled_param_jacobians(("th", (2, 0)), (2, 0))
+    assert not dm._jac_fns[("th", (2, 0))].is_a("SXFunction")
+    for a, b in zip(dm.param_jacobians(Xs, Ua, th1, Uha, [2, 0]), ref):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * (1 + np.abs(b).max()))
     # with the input columns (the ranking's lag directions): compiled on their own
     lin_u = dm.jacobians(Xs, Ua, th1, Uh=Uha, with_u=True)
     dm._compiled_jacobians(True)

@@ -5,7 +5,7 @@ shooting interval (a few samples of RK3 substeps) with its forward derivative, m
 hundred intervals per iteration. CasADi's SX virtual machine runs those ~175 000 instructions per
 interval at about 6 ns each. Here the interval is written as a small CasADi MX graph that calls the
 model's stage function (f with its sparse Jacobians, the non-free parameters folded in as numbers)
-once per RK stage, and that graph is generated as C and compiled with ``gcc -O1``: about 1 s of
+once per RK stage, and that graph is generated as C and compiled with ``gcc -Og``: about 1 s of
 compiler CPU per discrete model, after which one interval costs about a fifth of the virtual
 machine's time. A fit evaluates its intervals 20-60 times, so the compile pays back within the fit
 that triggers it. The compiled code does the virtual machine's operations in the same order (the
@@ -28,6 +28,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import casadi as ca
@@ -35,8 +36,9 @@ import casadi as ca
 __all__ = ["enabled", "compile_functions", "CFLAGS"]
 
 #: Compiler flags: no ``-ffast-math`` and no ``-march``, so the generated code rounds as the virtual
-#: machine does.
-CFLAGS = ("-O1", "-fPIC", "-shared")
+#: machine does. ``-Og``: the exact interval evaluates as fast as at ``-O1`` (0.094 s against 0.096 s for 500
+#: intervals; ``-O0`` 0.30 s, the virtual machine 0.59 s) for three quarters of its compile time.
+CFLAGS = ("-Og", "-fPIC", "-shared")
 
 _NOTED: dict[str, bool] = {}
 _FAILED = [False]
@@ -86,7 +88,7 @@ def compile_functions(funcs: dict[str, ca.Function]) -> dict[str, ca.Function] |
         return _LOADED[key]
     d = cache_dir()
     so = d / f"{key}.so"
-    if not so.is_file():
+    if not so.is_file() and not _wait_for_other(d, key):
         try:
             d.mkdir(parents=True, exist_ok=True)
             fd, c_tmp = tempfile.mkstemp(suffix=".c", prefix="build-", dir=d)
@@ -103,7 +105,7 @@ def compile_functions(funcs: dict[str, ca.Function]) -> dict[str, ca.Function] |
                     return None
                 os.replace(so_tmp, so)
             finally:
-                for f in (c_tmp, so_tmp):
+                for f in (c_tmp, so_tmp, str(d / f"{key}.lock")):
                     if os.path.exists(f):
                         os.unlink(f)
         except OSError as exc:
@@ -119,6 +121,33 @@ def compile_functions(funcs: dict[str, ca.Function]) -> dict[str, ca.Function] |
         return None
     _LOADED[key] = out
     return out
+
+
+def _wait_for_other(d: Path, key: str) -> bool:
+    """Claim the compile of ``key`` (False: compile it here), or wait for the process that claimed it
+    (two fit workers that need the same library at once: one compiles, the other waits for the file;
+    True once it is there). A claim older than :data:`STALE_LOCK` seconds is taken over."""
+    lock = d / f"{key}.lock"
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        os.close(os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        return False
+    except FileExistsError:
+        pass
+    except OSError:
+        return False
+    t0 = time.time()
+    while time.time() - t0 < STALE_LOCK:
+        if (d / f"{key}.so").is_file():
+            return True
+        if not lock.exists():
+            return (d / f"{key}.so").is_file()
+        time.sleep(0.05)
+    return False
+
+
+#: Seconds after which another process's claim to compile a library is ignored.
+STALE_LOCK = 60.0
 
 
 def _renamed(f: ca.Function, name: str) -> ca.Function:

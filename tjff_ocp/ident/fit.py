@@ -655,10 +655,34 @@ class DiscreteModel:
             _, Z = self._tangent_step(x, ca.SX(self.nx, len(cols)), us, th, ca.sparsify(ca.DM(E)))
             self._jac_fns[key] = ca.Function("jac_th", [x, us, self._u_out, th], [Z, ca.jacobian(y, ths)])
         N = X.shape[1]
+        if N >= COMPILE_MIN_SAMPLES and key not in self._cc_tried:
+            self._compiled_param_jacobians(key, cols)
         P = np.tile(np.asarray(p, float)[:, None], (1, N))
         Bc, Dc = (np.array(v) for v in _mapped(self._jac_fns[key], N)(X, U, Uh, P))
         k = len(cols)
         return (Bc.reshape(self.nx, N, k).transpose(1, 0, 2), Dc.reshape(self.ny, N, k).transpose(1, 0, 2))
+
+    def _compiled_param_jacobians(self, key: tuple, cols: tuple[int, ...]) -> None:
+        """:meth:`param_jacobians`' function for the columns ``cols`` compiled (:mod:`tjff_ocp.ident.ccode`;
+        on failure it stays on the SX virtual machine)."""
+        from tjff_ocp.ident import ccode
+
+        self._cc_tried.add(key)
+        if not ccode.enabled():
+            return
+        nx, nu, npar, q = self.nx, self.nu, self.np, self.q
+        st = self._cc_stages()
+        xs, us, ths, hps, y, _, _ = st["y"]
+        hp = ca.MX.sym("hp", st["hp"].shape[0])
+        x, xq, th, uo = ca.MX.sym("x", nx), ca.MX.sym("us", nu * q), ca.MX.sym("th", npar), ca.MX.sym("u", nu)
+        E = np.zeros((npar, len(cols)))
+        E[list(cols), np.arange(len(cols))] = 1.0
+        _, Z = self._mx_tangent_step(st["fJ"], st["f"], hp, x, ca.MX(nx, len(cols)), xq, th, ca.sparsify(ca.DM(E)), False)
+        Dy = ca.Function("Dy_c", [xs, us, ths, hps], [ca.jacobian(y, ths)[:, list(cols)] if cols else ca.DM.zeros(self.ny, 0)])
+        funcs = {"jac_th": ca.Function("jac_th", [x, xq, uo, th, hp], [Z, Dy(x, uo, th, hp)])}
+        lib = ccode.compile_functions(funcs)
+        if lib is not None:
+            self._jac_fns[key] = self._cc_wrap(lib, {"jac_th": "jac_th"})["jac_th"]
 
     def theta(self, p: np.ndarray) -> np.ndarray:
         """Active parameter values taken from a full vector."""
