@@ -18,7 +18,7 @@ sub-folder per CasADi version and compiler command. Files are written under a te
 renamed into place, so concurrent processes (the forked fit workers) never load a half-written one.
 
 Switch: ``TJFF_IDENT_COMPILE=0`` (or ``no``, ``off``) keeps every interval on the SX virtual machine;
-the default compiles. The compiler is ``$CC`` (default ``gcc``); a compiler that is missing or fails
+the default compiles (``verbose``: and says so on stderr for every library compiled). The compiler is ``$CC`` (default ``gcc``); a compiler that is missing or fails
 leaves the intervals on the virtual machine (a one-line note on stderr, once per process).
 """
 from __future__ import annotations
@@ -96,8 +96,12 @@ def compile_functions(funcs: dict[str, ca.Function]) -> dict[str, ca.Function] |
                 fh.write(src)
             so_tmp = c_tmp[:-2] + ".so"
             try:
+                t0 = time.time()
                 run = subprocess.run([*_compiler(), "-o", so_tmp, c_tmp], stdout=subprocess.DEVNULL,
                                      stderr=subprocess.PIPE)
+                if os.environ.get("TJFF_IDENT_COMPILE", "").strip().lower() == "verbose":
+                    print(f"tjff-ocp: compiled {', '.join(f.name() for f in funcs.values())} ({len(src) // 1000} kB of C, "
+                          f"{time.time() - t0:.1f} s) into {so.name}", file=sys.stderr, flush=True)
                 if run.returncode != 0:
                     _FAILED[0] = True
                     _note(f"the C compiler failed on a shooting interval ({run.stderr.decode(errors='replace').strip()[:120]}); "
