@@ -44,20 +44,6 @@ def test_compiled_intervals_equal_the_virtual_machine(model, rate, q):
     assert "step" in dm._cc_tried and not dm._jac_fns["step"].is_a("SXFunction")
     for a, b in zip(dm.jacobians(Xs, Ua, th1, Uh=Uha, with_u=False), lin_sx):
         np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * (1 + np.abs(b).max()))
-    # a parameter's columns alone (the ranking's shape profiles): compiled on their own
-    ref = dm.param_jacobians(Xs, Ua, th1, Uha, [2, 0])
-    dm._compiled_param_jacobians(("th", (2, 0)), (2, 0))
-    assert not dm._jac_fns[("th", (2, 0))].is_a("SXFunction")
-    for a, b in zip(dm.param_jacobians(Xs, Ua, th1, Uha, [2, 0]), ref):
-        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * (1 + np.abs(b).max()))
-    # with the input columns (the ranking's lag directions): compiled on their own
-    lin_u = dm.jacobians(Xs, Ua, th1, Uh=Uha, with_u=True)
-    dm._compiled_jacobians(True)
-    assert "step_u" in dm._cc_tried and not dm._jac_fns["step_u"].is_a("SXFunction")
-    for a, b in zip(dm.jacobians(Xs, Ua, th1, Uh=Uha, with_u=True), lin_u):
-        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * (1 + np.abs(b).max()))
-    assert cc is not None
-    assert set(cc) == ({"G", "G0", "T", "T0", "Gc"} if q > 1 else {"G", "G0", "T", "T0"})
     rng = np.random.default_rng(3)
     X0 = dm.data_states(data)[:, 10:10 + 3 * n:3].copy()
     X0[[model.index(s) for s in ("u", "v", "w", "p", "q", "r")]] += rng.normal(0, 0.2, (6, n))
@@ -65,7 +51,7 @@ def test_compiled_intervals_equal_the_virtual_machine(model, rate, q):
     U = np.hstack([dm.model_inputs(data)[:, s:s + 3] for s in starts])
     Uh = np.hstack([dm.output_inputs(data)[:, s:s + 3] for s in starts])
     Y = np.hstack([data.outputs[:, s:s + 3] for s in starts])
-    th = np.tile(dm.theta(model.p_nominal)[:, None] * 1.3, (1, n))
+    th = np.tile(th1[:, None], (1, n))
     for name in cc:
         if name.startswith("T"):
             args = (X0, Uh[:, :n], Y[:, :n], th)

@@ -78,8 +78,6 @@ MAP_THREADS = 2
 #: Shooting intervals per fit from which the intervals are compiled (:mod:`tjff_ocp.ident.ccode`): below,
 #: the compile (about 1 s of CPU) would not pay back within the fit.
 COMPILE_MIN_INTERVALS = 60
-#: Samples from which the per-sample Jacobians of a model are compiled (:meth:`DiscreteModel.jacobians`).
-COMPILE_MIN_SAMPLES = 300
 
 
 def wrap_output_error(E: np.ndarray, channels: Sequence[str]) -> np.ndarray:
@@ -180,7 +178,7 @@ class DiscreteModel:
         self._jac_fns: dict[str, ca.Function] = {}
         self._int_fns: dict[tuple, dict] = {}
         self._stage_fns: dict[str, ca.Function] = {}
-        #: kinds of per-sample Jacobians compiled (or tried): :meth:`_compiled_jacobians`
+        #: kinds of per-sample Jacobians compiled (with the intervals, :meth:`_compiled_intervals`)
         self._cc_tried: set[str] = set()
 
     def output_error(self, yhat, y):
@@ -257,9 +255,8 @@ class DiscreteModel:
         return fns["maps"][mkey]
 
     def _cc_stages(self) -> dict:
-        """The stage functions of the compiled code (:meth:`_compiled_intervals`, :meth:`_compiled_jacobians`),
-        built once: as :attr:`F`, :attr:`h` and :meth:`_stage`, but with one more input ``hp``, the values of
-        the fixed parameters that differ from the model's nominal ones (symbolic, not folded), so that one
+        """The stage functions of the compiled code (:meth:`_compiled_intervals`), built once: as
+        :attr:`h` and :meth:`_stage`, but with one more input ``hp``, the values of the fixed parameters that differ from the model's nominal ones (symbolic, not folded), so that one
         library serves every fit of the same model structure and free set whatever its start or fixed
         values (the smoothers of every fitted parameter vector, the starts of a refit, later runs)."""
         if "cc" in self._stage_fns:
@@ -267,9 +264,9 @@ class DiscreteModel:
         model = self.model
         nom = np.asarray(model.p_nominal, float)
         hidden = [i for i in range(nom.size) if i not in self.idx and not self.p_base[i] == nom[i]]
-        nx, nu, q = self.nx, self.nu, self.q
+        nx, nu = self.nx, self.nu
         x, u, th = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("th", self.np)
-        us, hp = ca.SX.sym("us", nu * q), ca.SX.sym("hp", len(hidden))
+        hp = ca.SX.sym("hp", len(hidden))
         plist = [ca.SX(float(v)) for v in nom]
         for k, i in enumerate(self.idx):
             plist[i] = th[k]
@@ -279,22 +276,6 @@ class DiscreteModel:
         fx = model.f_p(x, u, pp)
         f = ca.Function("f_c", [x, u, th, hp], [fx])
         fJ = ca.Function("fJ_c", [x, u, th, hp], [fx, ca.jacobian(fx, x), ca.jacobian(fx, th)])
-        n_sub, h, rk3 = self._plan
-        X = x
-        for j in range(q):
-            uj = us[j * nu:(j + 1) * nu]
-            for _ in range(n_sub):
-                if rk3:
-                    k1 = f(X, uj, th, hp)
-                    k2 = f(X + h / 2 * k1, uj, th, hp)
-                    k3 = f(X + h * (2 * k2 - k1), uj, th, hp)
-                    X = X + h / 6 * (k1 + 4 * k2 + k3)
-                    continue
-                k1 = f(X, uj, th, hp)
-                k2 = f(X + h / 2 * k1, uj, th, hp)
-                k3 = f(X + h / 2 * k2, uj, th, hp)
-                k4 = f(X + h * k3, uj, th, hp)
-                X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         ys, f_spec = [], None
         for c in self.channels:
             if c in CHANNEL_STATE:
@@ -306,7 +287,7 @@ class DiscreteModel:
         y = ca.vertcat(*ys) if ys else ca.SX(0, 1)
         yy = ca.SX.sym("y", self.ny)
         ex = self.output_error(y, yy)
-        st = {"f": f, "fJ": fJ, "F": ca.Function("F_c", [x, us, th, hp], [X]),
+        st = {"f": f, "fJ": fJ,
               "e0": ca.Function("e0_c", [x, u, yy, th, hp], [ex]),
               "eJ": ca.Function("eJ_c", [x, u, yy, th, hp], [ex, ca.jacobian(ex, x), ca.jacobian(ex, th)]),
               "y": (x, u, th, hp, y, ex, yy), "hp": ca.DM(self.p_base[hidden])}
@@ -335,7 +316,7 @@ class DiscreteModel:
             return None
         nx, nu, npar, q = self.nx, self.nu, self.np, self.q
         st = self._cc_stages()
-        fJ, eJ, e0, Fc = st["fJ"], st["eJ"], st["e0"], st["F"]
+        fJ, eJ, e0 = st["fJ"], st["eJ"], st["e0"]
         hp = ca.MX.sym("hp", st["hp"].shape[0])
         x = ca.MX.sym("x", nx)
         Us, Uhs = ca.MX.sym("U", nu * q, M), ca.MX.sym("Uh", nu, M)
@@ -359,7 +340,7 @@ class DiscreteModel:
         Xk, es = x, []
         for k in range(M):
             es.append(e0(Xk, Uhs[:, k], Ym[:, k], th, hp))
-            Xk = Fc(Xk, Us[:, k], th, hp)
+            Xk = self._mx_step_values(st["f"], hp, Xk, Us[:, k], th)
         ins = [x, Us, Uhs, Ym, th, hp]
         xs, us, ths, hps, _, ex, yy = st["y"]
         w = ca.vertcat(xs, ths)
@@ -369,7 +350,7 @@ class DiscreteModel:
                  "T0": ca.Function("G0_term", [xs, us, yy, ths, hps], [ex])}
         if self._plan[2]:
             funcs["Gc"] = ca.Function("Gc_int", ins, list(tangent(True)))
-        funcs.update(self._jacobian_functions(False))
+        funcs.update(self._jacobian_functions())
         lib = ccode.compile_functions(funcs)
         if lib is None:
             return None
@@ -378,56 +359,44 @@ class DiscreteModel:
         self._cc_tried.add("step")
         return out
 
-    def _jacobian_functions(self, with_u: bool) -> dict[str, ca.Function]:
-        """``jac_step`` (x, us, th, hp -> A, B_th, B_u: the input columns only ``with_u``) and ``jac_out``
+    def _jacobian_functions(self) -> dict[str, ca.Function]:
+        """``jac_step`` (x, us, th, hp -> A, B_th, B_u = 0: kind ``step`` of :meth:`_jac`) and ``jac_out``
         (x, u, th, hp -> C, D_th, D_u) on the stage functions of :meth:`_cc_stages`, for compiling."""
         nx, nu, npar, q = self.nx, self.nu, self.np, self.q
         st = self._cc_stages()
         xs, us, ths, hps, y, _, _ = st["y"]
         hp = ca.MX.sym("hp", st["hp"].shape[0])
         x, xq, th = ca.MX.sym("x", nx), ca.MX.sym("us", nu * q), ca.MX.sym("th", npar)
-        nuq = nu * q if with_u else 0
-        nw = nx + npar + nuq
-        Z0 = np.zeros((nx, nw))
+        Z0 = np.zeros((nx, nx + npar))
         Z0[:, :nx] = np.eye(nx)
-        E0 = np.zeros((npar, nw))
-        E0[:, nx:nx + npar] = np.eye(npar)
-        fJ = st["fJ"]
-        Eu = None
-        if with_u:
-            fJ = st.get("fJu")
-            if fJ is None:
-                fx = st["f"](xs, us, ths, hps)
-                fJ = st["fJu"] = ca.Function("fJu_c", [xs, us, ths, hps], [fx, ca.jacobian(fx, xs), ca.jacobian(fx, ths),
-                                                                        ca.jacobian(fx, us)])
-            Eu = []
-            for j in range(q):
-                e = np.zeros((nu, nw))
-                e[:, nx + npar + j * nu + np.arange(nu)] = np.eye(nu)
-                Eu.append(ca.sparsify(ca.DM(e)))
-        _, Zs = self._mx_tangent_step(fJ, st["f"], hp, x, ca.MX(ca.sparsify(ca.DM(Z0))), xq, th,
-                                      ca.sparsify(ca.DM(E0)), False, Eu)
-        name = "jac_step_u" if with_u else "jac_step"
-        return {"jac_step": ca.Function(name, [x, xq, th, hp], [Zs[:, :nx], Zs[:, nx:nx + npar],
-                                                             Zs[:, nx + npar:] if nuq else ca.DM.zeros(nx, 0)]),
+        E0 = np.zeros((npar, nx + npar))
+        E0[:, nx:] = np.eye(npar)
+        _, Zs = self._mx_tangent_step(st["fJ"], st["f"], hp, x, ca.MX(ca.sparsify(ca.DM(Z0))), xq, th,
+                                      ca.sparsify(ca.DM(E0)), False)
+        return {"jac_step": ca.Function("jac_step", [x, xq, th, hp], [Zs[:, :nx], Zs[:, nx:], ca.DM.zeros(nx, 0)]),
                 "jac_out": ca.Function("jac_out", [xs, us, ths, hps], [ca.jacobian(y, xs), ca.jacobian(y, ths),
                                                                     ca.jacobian(y, us)])}
 
-    def _compiled_jacobians(self, with_u: bool) -> None:
-        """Compile the per-sample Jacobians of :meth:`jacobians` (kind ``step_u``/``step`` and ``out``) on
-        their own (a model whose intervals are not compiled, e.g. the ranking's, with every candidate's
-        parameters free); on failure they stay on the SX virtual machine."""
-        from tjff_ocp.ident import ccode
-
-        kind = "step_u" if with_u else "step"
-        if kind in self._cc_tried or not ccode.enabled():
-            return
-        self._cc_tried.add(kind)
-        funcs = self._jacobian_functions(with_u)
-        lib = ccode.compile_functions(funcs)
-        if lib is not None:
-            out = self._cc_wrap(lib, {"jac_step": f"jac_{kind}", "jac_out": "jac_out"})
-            self._jac_fns[kind], self._jac_fns["out"] = out["jac_step"], out["jac_out"]
+    def _mx_step_values(self, f: ca.Function, hp, X, us, th):
+        """One sample step of :attr:`F` on MX symbols as calls of the stage function ``f`` (x, u, th, hp;
+        :meth:`_cc_stages`): the same operations in the same order as :attr:`F`'s substeps."""
+        n_sub, h, rk3 = self._plan
+        nu = self.nu
+        for j in range(self.q):
+            uj = us[j * nu:(j + 1) * nu]
+            for _ in range(n_sub):
+                if rk3:
+                    k1 = f(X, uj, th, hp)
+                    k2 = f(X + h / 2 * k1, uj, th, hp)
+                    k3 = f(X + h * (2 * k2 - k1), uj, th, hp)
+                    X = X + h / 6 * (k1 + 4 * k2 + k3)
+                    continue
+                k1 = f(X, uj, th, hp)
+                k2 = f(X + h / 2 * k1, uj, th, hp)
+                k3 = f(X + h / 2 * k2, uj, th, hp)
+                k4 = f(X + h * k3, uj, th, hp)
+                X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return X
 
     def _mx_tangent_step(self, fJ: ca.Function, f: ca.Function, hp, X, Z, us, th, Eth, euler: bool, Eu=None):
         """:meth:`_tangent_step` on MX symbols with the stage functions of :meth:`_cc_stages` (``fJ``: x, u,
@@ -619,8 +588,6 @@ class DiscreteModel:
         substeps summed over them: the derivative along an input change held over the whole interval)
         and C, D_th, D_u of the outputs (inputs ``Uh``)."""
         N = X.shape[1]
-        if N >= COMPILE_MIN_SAMPLES:
-            self._compiled_jacobians(with_u)
         P = np.tile(np.asarray(p, float)[:, None], (1, N))
         A, Bp, Bu = (np.array(v) for v in _mapped(self._jac("step_u" if with_u else "step"), N)(X, U, P))
         if not with_u:
@@ -655,34 +622,10 @@ class DiscreteModel:
             _, Z = self._tangent_step(x, ca.SX(self.nx, len(cols)), us, th, ca.sparsify(ca.DM(E)))
             self._jac_fns[key] = ca.Function("jac_th", [x, us, self._u_out, th], [Z, ca.jacobian(y, ths)])
         N = X.shape[1]
-        if N >= COMPILE_MIN_SAMPLES and key not in self._cc_tried:
-            self._compiled_param_jacobians(key, cols)
         P = np.tile(np.asarray(p, float)[:, None], (1, N))
         Bc, Dc = (np.array(v) for v in _mapped(self._jac_fns[key], N)(X, U, Uh, P))
         k = len(cols)
         return (Bc.reshape(self.nx, N, k).transpose(1, 0, 2), Dc.reshape(self.ny, N, k).transpose(1, 0, 2))
-
-    def _compiled_param_jacobians(self, key: tuple, cols: tuple[int, ...]) -> None:
-        """:meth:`param_jacobians`' function for the columns ``cols`` compiled (:mod:`tjff_ocp.ident.ccode`;
-        on failure it stays on the SX virtual machine)."""
-        from tjff_ocp.ident import ccode
-
-        self._cc_tried.add(key)
-        if not ccode.enabled():
-            return
-        nx, nu, npar, q = self.nx, self.nu, self.np, self.q
-        st = self._cc_stages()
-        xs, us, ths, hps, y, _, _ = st["y"]
-        hp = ca.MX.sym("hp", st["hp"].shape[0])
-        x, xq, th, uo = ca.MX.sym("x", nx), ca.MX.sym("us", nu * q), ca.MX.sym("th", npar), ca.MX.sym("u", nu)
-        E = np.zeros((npar, len(cols)))
-        E[list(cols), np.arange(len(cols))] = 1.0
-        _, Z = self._mx_tangent_step(st["fJ"], st["f"], hp, x, ca.MX(nx, len(cols)), xq, th, ca.sparsify(ca.DM(E)), False)
-        Dy = ca.Function("Dy_c", [xs, us, ths, hps], [ca.jacobian(y, ths)[:, list(cols)] if cols else ca.DM.zeros(self.ny, 0)])
-        funcs = {"jac_th": ca.Function("jac_th", [x, xq, uo, th, hp], [Z, Dy(x, uo, th, hp)])}
-        lib = ccode.compile_functions(funcs)
-        if lib is not None:
-            self._jac_fns[key] = self._cc_wrap(lib, {"jac_th": "jac_th"})["jac_th"]
 
     def theta(self, p: np.ndarray) -> np.ndarray:
         """Active parameter values taken from a full vector."""
