@@ -378,84 +378,91 @@ class DiscreteModel:
                                                                     ca.jacobian(y, us)])}
 
     def _mx_step_values(self, f: ca.Function, hp, X, us, th):
-        """One sample step of :attr:`F` on MX symbols as calls of the stage function ``f`` (x, u, th, hp;
-        :meth:`_cc_stages`): the same operations in the same order as :attr:`F`'s substeps."""
-        n_sub, h, rk3 = self._plan
+        """One sample step of :attr:`F` on MX symbols as calls of one RK substep function on the stage
+        function ``f`` (x, u, th, hp; :meth:`_cc_stages`): the same operations in the same order as
+        :attr:`F`'s substeps."""
+        sub = self._mx_substep("values", 0, None)
         nu = self.nu
         for j in range(self.q):
-            uj = us[j * nu:(j + 1) * nu]
-            for _ in range(n_sub):
-                if rk3:
-                    k1 = f(X, uj, th, hp)
-                    k2 = f(X + h / 2 * k1, uj, th, hp)
-                    k3 = f(X + h * (2 * k2 - k1), uj, th, hp)
-                    X = X + h / 6 * (k1 + 4 * k2 + k3)
-                    continue
-                k1 = f(X, uj, th, hp)
-                k2 = f(X + h / 2 * k1, uj, th, hp)
-                k3 = f(X + h / 2 * k2, uj, th, hp)
-                k4 = f(X + h * k3, uj, th, hp)
-                X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            for _ in range(self._plan[0]):
+                X = sub(X, us[j * nu:(j + 1) * nu], th, hp)
         return X
 
-    def _mx_tangent_step(self, fJ: ca.Function, f: ca.Function, hp, X, Z, us, th, Eth, euler: bool, Eu=None):
-        """:meth:`_tangent_step` on MX symbols with the stage functions of :meth:`_cc_stages` (``fJ``: x, u,
-        th, hp -> f, df/dx, df/dth (, df/du with ``Eu``); ``f`` for the values-only stages): the same
-        operations in the same order, as calls (the compiled code of :meth:`_compiled_intervals`)."""
-        n_sub, h, rk3 = self._plan
+    def _mx_tangent_step(self, fJ: ca.Function, f: ca.Function, hp, X, Z, us, th, Eth, euler: bool):
+        """:meth:`_tangent_step` on MX symbols, one call of an RK substep function (:meth:`_mx_substep`, on
+        the stage functions ``fJ``: x, u, th, hp -> f, df/dx, df/dth and ``f`` of :meth:`_cc_stages`) per
+        substep: the same operations in the same order, as calls (the compiled code of
+        :meth:`_compiled_intervals`: a substep's code once, not once per substep)."""
+        sub = self._mx_substep("euler" if euler else "exact", Z.shape[1], Eth)
         nu = self.nu
-
-        def stage(Xs, uj, j, Zs):
-            r = fJ(Xs, uj, th, hp)
-            d = ca.mtimes(r[1], Zs) + ca.mtimes(r[2], Eth)
-            return r[0], (d if Eu is None else d + ca.mtimes(r[3], Eu[j]))
-
+        Z = ca.densify(Z)
         for j in range(self.q):
-            uj = us[j * nu:(j + 1) * nu]
-            for _ in range(n_sub):
-                k1, dk1 = stage(X, uj, j, Z)
-                if rk3:
-                    if euler:
-                        k2 = f(X + h / 2 * k1, uj, th, hp)
-                        k3 = f(X + h * (2 * k2 - k1), uj, th, hp)
-                        X = X + h / 6 * (k1 + 4 * k2 + k3)
-                        Z = Z + h * dk1
-                        continue
-                    # the stage Jacobians at the stage points; their products need the previous stage's
-                    r2 = fJ(X + h / 2 * k1, uj, th, hp)
-                    k2 = r2[0]
-                    r3 = fJ(X + h * (2 * k2 - k1), uj, th, hp)
-                    X = X + h / 6 * (k1 + 4 * k2 + r3[0])
-                    dk2 = ca.mtimes(r2[1], Z + h / 2 * dk1) + ca.mtimes(r2[2], Eth)
-                    if Eu is not None:
-                        dk2 = dk2 + ca.mtimes(r2[3], Eu[j])
-                    dk3 = ca.mtimes(r3[1], Z + h * (2 * dk2 - dk1)) + ca.mtimes(r3[2], Eth)
-                    if Eu is not None:
-                        dk3 = dk3 + ca.mtimes(r3[3], Eu[j])
-                    Z = Z + h / 6 * (dk1 + 4 * dk2 + dk3)
-                    continue
-                if euler:
-                    k2 = f(X + h / 2 * k1, uj, th, hp)
-                    k3 = f(X + h / 2 * k2, uj, th, hp)
-                    k4 = f(X + h * k3, uj, th, hp)
-                    X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-                    Z = Z + h * dk1
-                    continue
-                r2 = fJ(X + h / 2 * k1, uj, th, hp)
-                r3 = fJ(X + h / 2 * r2[0], uj, th, hp)
-                r4 = fJ(X + h * r3[0], uj, th, hp)
-                X = X + h / 6 * (k1 + 2 * r2[0] + 2 * r3[0] + r4[0])
-                dk2 = ca.mtimes(r2[1], Z + h / 2 * dk1) + ca.mtimes(r2[2], Eth)
-                if Eu is not None:
-                    dk2 = dk2 + ca.mtimes(r2[3], Eu[j])
-                dk3 = ca.mtimes(r3[1], Z + h / 2 * dk2) + ca.mtimes(r3[2], Eth)
-                if Eu is not None:
-                    dk3 = dk3 + ca.mtimes(r3[3], Eu[j])
-                dk4 = ca.mtimes(r4[1], Z + h * dk3) + ca.mtimes(r4[2], Eth)
-                if Eu is not None:
-                    dk4 = dk4 + ca.mtimes(r4[3], Eu[j])
-                Z = Z + h / 6 * (dk1 + 2 * dk2 + 2 * dk3 + dk4)
+            for _ in range(self._plan[0]):
+                X, Z = sub(X, Z, us[j * nu:(j + 1) * nu], th, hp)
         return X, Z
+
+    def _mx_substep(self, kind: str, n_dir: int, Eth) -> ca.Function:
+        """One RK substep of :attr:`F` (RK3 on native command substeps, else RK4) as an MX function of
+        the stage functions of :meth:`_cc_stages`: ``values`` (x, u, th, hp -> x+), ``exact`` (x, Z, u, th,
+        hp -> x+, Z+: the chain rule through every stage, as :meth:`_tangent_step`) or ``euler`` (the
+        explicit-Euler substep derivative along the exact values, as :meth:`_approx_interval`). ``Eth``:
+        (np, n_dir) parameter directions. Built once per kind and directions."""
+        key = ("sub", kind, n_dir, None if Eth is None else np.array(ca.DM(Eth)).tobytes())
+        if key in self._stage_fns:
+            return self._stage_fns[key]
+        st = self._cc_stages()
+        f, fJ = st["f"], st["fJ"]
+        n_sub, h, rk3 = self._plan
+        X = ca.MX.sym("x", self.nx)
+        u, th = ca.MX.sym("u", self.nu), ca.MX.sym("th", self.np)
+        hp = ca.MX.sym("hp", st["hp"].shape[0])
+        if kind == "values":
+            k1 = f(X, u, th, hp)
+            if rk3:
+                k2 = f(X + h / 2 * k1, u, th, hp)
+                k3 = f(X + h * (2 * k2 - k1), u, th, hp)
+                Xn = X + h / 6 * (k1 + 4 * k2 + k3)
+            else:
+                k2 = f(X + h / 2 * k1, u, th, hp)
+                k3 = f(X + h / 2 * k2, u, th, hp)
+                k4 = f(X + h * k3, u, th, hp)
+                Xn = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            fn = ca.Function("sub_v", [X, u, th, hp], [Xn])
+            self._stage_fns[key] = fn
+            return fn
+        Z = ca.MX.sym("Z", self.nx, n_dir)
+        k1, J1x, J1t = fJ(X, u, th, hp)
+        dk1 = ca.mtimes(J1x, Z) + ca.mtimes(J1t, Eth)
+        if kind == "euler":
+            if rk3:
+                k2 = f(X + h / 2 * k1, u, th, hp)
+                k3 = f(X + h * (2 * k2 - k1), u, th, hp)
+                Xn = X + h / 6 * (k1 + 4 * k2 + k3)
+            else:
+                k2 = f(X + h / 2 * k1, u, th, hp)
+                k3 = f(X + h / 2 * k2, u, th, hp)
+                k4 = f(X + h * k3, u, th, hp)
+                Xn = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            Zn = Z + h * dk1
+        elif rk3:
+            k2, J2x, J2t = fJ(X + h / 2 * k1, u, th, hp)
+            k3, J3x, J3t = fJ(X + h * (2 * k2 - k1), u, th, hp)
+            Xn = X + h / 6 * (k1 + 4 * k2 + k3)
+            dk2 = ca.mtimes(J2x, Z + h / 2 * dk1) + ca.mtimes(J2t, Eth)
+            dk3 = ca.mtimes(J3x, Z + h * (2 * dk2 - dk1)) + ca.mtimes(J3t, Eth)
+            Zn = Z + h / 6 * (dk1 + 4 * dk2 + dk3)
+        else:
+            k2, J2x, J2t = fJ(X + h / 2 * k1, u, th, hp)
+            k3, J3x, J3t = fJ(X + h / 2 * k2, u, th, hp)
+            k4, J4x, J4t = fJ(X + h * k3, u, th, hp)
+            Xn = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            dk2 = ca.mtimes(J2x, Z + h / 2 * dk1) + ca.mtimes(J2t, Eth)
+            dk3 = ca.mtimes(J3x, Z + h / 2 * dk2) + ca.mtimes(J3t, Eth)
+            dk4 = ca.mtimes(J4x, Z + h * dk3) + ca.mtimes(J4t, Eth)
+            Zn = Z + h / 6 * (dk1 + 2 * dk2 + 2 * dk3 + dk4)
+        fn = ca.Function(f"sub_{kind[0]}{n_dir}", [X, Z, u, th, hp], [Xn, ca.densify(Zn)])
+        self._stage_fns[key] = fn
+        return fn
 
     def _approx_interval(self, M: int, seed: ca.DM) -> ca.Function:
         """``Gc(x, U, Uh, Y, th) -> (z, Jz)`` as ``G`` of :meth:`interval_functions`: the same values
