@@ -75,6 +75,9 @@ SUBSTEP_RK3_MAX = 0.0125
 
 #: Threads of the mapped per-sample and per-interval evaluations (the development and CI machines have 2 cores).
 MAP_THREADS = 2
+#: Shooting intervals per fit from which the intervals are compiled (:mod:`tjff_ocp.ident.ccode`): below,
+#: the compile (about 1 s of CPU) would not pay back within the fit.
+COMPILE_MIN_INTERVALS = 60
 
 
 def wrap_output_error(E: np.ndarray, channels: Sequence[str]) -> np.ndarray:
@@ -175,6 +178,8 @@ class DiscreteModel:
         self._jac_fns: dict[str, ca.Function] = {}
         self._int_fns: dict[tuple, dict] = {}
         self._stage_fns: dict[str, ca.Function] = {}
+        #: kinds of per-sample Jacobians compiled (with the intervals, :meth:`_compiled_intervals`)
+        self._cc_tried: set[str] = set()
 
     def output_error(self, yhat, y):
         """Model minus measured output, the yaw channel wrapped to (-pi, pi] (a yaw crossing +-pi is
@@ -234,6 +239,13 @@ class DiscreteModel:
             if self._plan[2]:
                 self._int_fns[key]["Gc"] = self._approx_interval(M, seed)
         fns = self._int_fns[key]
+        if "cc" not in fns and n >= COMPILE_MIN_INTERVALS:
+            # compiled C of the same intervals (:mod:`tjff_ocp.ident.ccode`), once a fit is long enough for
+            # the compile (about 1 s of CPU) to pay back; from then on for every count of this model
+            fns["cc"] = self._compiled_intervals(M, dirs_x, fns)
+            if fns["cc"] is not None:
+                fns.update(fns["cc"])
+                fns["maps"] = {}
         mkey = (n, n_term)
         if mkey not in fns["maps"]:
             fns["maps"][mkey] = {"G": _mapped(fns["G"], n), "G0": _mapped(fns["G0"], n),
@@ -241,6 +253,216 @@ class DiscreteModel:
             if "Gc" in fns:
                 fns["maps"][mkey]["Gc"] = _mapped(fns["Gc"], n)
         return fns["maps"][mkey]
+
+    def _cc_stages(self) -> dict:
+        """The stage functions of the compiled code (:meth:`_compiled_intervals`), built once: as
+        :attr:`h` and :meth:`_stage`, but with one more input ``hp``, the values of the fixed parameters that differ from the model's nominal ones (symbolic, not folded), so that one
+        library serves every fit of the same model structure and free set whatever its start or fixed
+        values (the smoothers of every fitted parameter vector, the starts of a refit, later runs)."""
+        if "cc" in self._stage_fns:
+            return self._stage_fns["cc"]
+        model = self.model
+        nom = np.asarray(model.p_nominal, float)
+        hidden = [i for i in range(nom.size) if i not in self.idx and not self.p_base[i] == nom[i]]
+        nx, nu = self.nx, self.nu
+        x, u, th = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("th", self.np)
+        hp = ca.SX.sym("hp", len(hidden))
+        plist = [ca.SX(float(v)) for v in nom]
+        for k, i in enumerate(self.idx):
+            plist[i] = th[k]
+        for k, i in enumerate(hidden):
+            plist[i] = hp[k]
+        pp = ca.vertcat(*plist)
+        fx = model.f_p(x, u, pp)
+        f = ca.Function("f_c", [x, u, th, hp], [fx])
+        fJ = ca.Function("fJ_c", [x, u, th, hp], [fx, ca.jacobian(fx, x), ca.jacobian(fx, th)])
+        ys, f_spec = [], None
+        for c in self.channels:
+            if c in CHANNEL_STATE:
+                ys.append(x[model.index(CHANNEL_STATE[c])])
+            else:
+                if f_spec is None:
+                    f_spec = model.output_p("specific_force_b")(x, u, pp)
+                ys.append(f_spec["xyz".index(c[1])])
+        y = ca.vertcat(*ys) if ys else ca.SX(0, 1)
+        yy = ca.SX.sym("y", self.ny)
+        ex = self.output_error(y, yy)
+        st = {"f": f, "fJ": fJ,
+              "e0": ca.Function("e0_c", [x, u, yy, th, hp], [ex]),
+              "eJ": ca.Function("eJ_c", [x, u, yy, th, hp], [ex, ca.jacobian(ex, x), ca.jacobian(ex, th)]),
+              "y": (x, u, th, hp, y, ex, yy), "hp": ca.DM(self.p_base[hidden])}
+        self._stage_fns["cc"] = st
+        return st
+
+    def _cc_wrap(self, lib: dict[str, ca.Function], names: dict[str, str]) -> dict[str, ca.Function]:
+        """The compiled functions with the original inputs (the fixed values ``hp`` given as numbers)."""
+        hp = self._cc_stages()["hp"]
+        out = {}
+        for key, name in names.items():
+            ext = lib[key]
+            ins = [ca.MX.sym(ext.name_in(i), ext.sparsity_in(i)) for i in range(ext.n_in() - 1)]
+            out[key] = ca.Function(name, ins, ext.call([*ins, hp]))
+        return out
+
+    def _compiled_intervals(self, M: int, dirs_x: tuple[int, ...], fns: dict) -> dict | None:
+        """``G``, ``G0``, ``T``, ``T0`` (and ``Gc``) of :meth:`interval_functions` as compiled C
+        (:func:`tjff_ocp.ident.ccode.compile_functions`), or ``None``; with them the per-sample step and
+        output Jacobians of :meth:`jacobians` (without the input columns). The intervals are MX graphs
+        calling the stage functions (:meth:`_cc_stages`) once per stage, in the order of
+        :meth:`_tangent_step` and :attr:`F`: the same operations as the SX functions."""
+        from tjff_ocp.ident import ccode
+
+        if not ccode.enabled():
+            return None
+        nx, nu, npar, q = self.nx, self.nu, self.np, self.q
+        st = self._cc_stages()
+        fJ, eJ, e0 = st["fJ"], st["eJ"], st["e0"]
+        hp = ca.MX.sym("hp", st["hp"].shape[0])
+        x = ca.MX.sym("x", nx)
+        Us, Uhs = ca.MX.sym("U", nu * q, M), ca.MX.sym("Uh", nu, M)
+        Ym, th = ca.MX.sym("Y", self.ny, M), ca.MX.sym("th", npar)
+        nd = len(dirs_x)
+        seed = np.zeros((nx + npar, nd + npar))
+        seed[list(dirs_x), np.arange(nd)] = 1.0
+        seed[nx + np.arange(npar), nd + np.arange(npar)] = 1.0
+        Eth = ca.sparsify(ca.DM(seed[nx:]))
+
+        def tangent(euler: bool):
+            X, Z = x, ca.MX(ca.sparsify(ca.DM(seed[:nx])))
+            es, des = [], []
+            for k in range(M):
+                e_k, Jex, Jet = eJ(X, Uhs[:, k], Ym[:, k], th, hp)
+                es.append(e_k)
+                des.append(ca.mtimes(Jex, Z) + ca.mtimes(Jet, Eth))
+                X, Z = self._mx_tangent_step(fJ, st["f"], hp, X, Z, Us[:, k], th, Eth, euler)
+            return ca.vertcat(X, *es), ca.densify(ca.vertcat(Z, *des))
+
+        Xk, es = x, []
+        for k in range(M):
+            es.append(e0(Xk, Uhs[:, k], Ym[:, k], th, hp))
+            Xk = self._mx_step_values(st["f"], hp, Xk, Us[:, k], th)
+        ins = [x, Us, Uhs, Ym, th, hp]
+        xs, us, ths, hps, _, ex, yy = st["y"]
+        w = ca.vertcat(xs, ths)
+        funcs = {"G": ca.Function("G_int", ins, list(tangent(False))),
+                 "G0": ca.Function("G0_int", ins, [Xk, ca.vertcat(*es)]),
+                 "T": ca.Function("G_term", [xs, us, yy, ths, hps], [ex, ca.densify(ca.jtimes(ex, w, ca.DM(seed)))]),
+                 "T0": ca.Function("G0_term", [xs, us, yy, ths, hps], [ex])}
+        if self._plan[2]:
+            funcs["Gc"] = ca.Function("Gc_int", ins, list(tangent(True)))
+        funcs.update(self._jacobian_functions())
+        lib = ccode.compile_functions(funcs)
+        if lib is None:
+            return None
+        out = self._cc_wrap(lib, {k: funcs[k].name() for k in funcs})
+        self._jac_fns["step"], self._jac_fns["out"] = out.pop("jac_step"), out.pop("jac_out")
+        self._cc_tried.add("step")
+        return out
+
+    def _jacobian_functions(self) -> dict[str, ca.Function]:
+        """``jac_step`` (x, us, th, hp -> A, B_th, B_u = 0: kind ``step`` of :meth:`_jac`) and ``jac_out``
+        (x, u, th, hp -> C, D_th, D_u) on the stage functions of :meth:`_cc_stages`, for compiling."""
+        nx, nu, npar, q = self.nx, self.nu, self.np, self.q
+        st = self._cc_stages()
+        xs, us, ths, hps, y, _, _ = st["y"]
+        hp = ca.MX.sym("hp", st["hp"].shape[0])
+        x, xq, th = ca.MX.sym("x", nx), ca.MX.sym("us", nu * q), ca.MX.sym("th", npar)
+        Z0 = np.zeros((nx, nx + npar))
+        Z0[:, :nx] = np.eye(nx)
+        E0 = np.zeros((npar, nx + npar))
+        E0[:, nx:] = np.eye(npar)
+        _, Zs = self._mx_tangent_step(st["fJ"], st["f"], hp, x, ca.MX(ca.sparsify(ca.DM(Z0))), xq, th,
+                                      ca.sparsify(ca.DM(E0)), False)
+        return {"jac_step": ca.Function("jac_step", [x, xq, th, hp], [Zs[:, :nx], Zs[:, nx:], ca.DM.zeros(nx, 0)]),
+                "jac_out": ca.Function("jac_out", [xs, us, ths, hps], [ca.jacobian(y, xs), ca.jacobian(y, ths),
+                                                                    ca.jacobian(y, us)])}
+
+    def _mx_step_values(self, f: ca.Function, hp, X, us, th):
+        """One sample step of :attr:`F` on MX symbols as calls of one RK substep function on the stage
+        function ``f`` (x, u, th, hp; :meth:`_cc_stages`): the same operations in the same order as
+        :attr:`F`'s substeps."""
+        sub = self._mx_substep("values", 0, None)
+        nu = self.nu
+        for j in range(self.q):
+            for _ in range(self._plan[0]):
+                X = sub(X, us[j * nu:(j + 1) * nu], th, hp)
+        return X
+
+    def _mx_tangent_step(self, fJ: ca.Function, f: ca.Function, hp, X, Z, us, th, Eth, euler: bool):
+        """:meth:`_tangent_step` on MX symbols, one call of an RK substep function (:meth:`_mx_substep`, on
+        the stage functions ``fJ``: x, u, th, hp -> f, df/dx, df/dth and ``f`` of :meth:`_cc_stages`) per
+        substep: the same operations in the same order, as calls (the compiled code of
+        :meth:`_compiled_intervals`: a substep's code once, not once per substep)."""
+        sub = self._mx_substep("euler" if euler else "exact", Z.shape[1], Eth)
+        nu = self.nu
+        Z = ca.densify(Z)
+        for j in range(self.q):
+            for _ in range(self._plan[0]):
+                X, Z = sub(X, Z, us[j * nu:(j + 1) * nu], th, hp)
+        return X, Z
+
+    def _mx_substep(self, kind: str, n_dir: int, Eth) -> ca.Function:
+        """One RK substep of :attr:`F` (RK3 on native command substeps, else RK4) as an MX function of
+        the stage functions of :meth:`_cc_stages`: ``values`` (x, u, th, hp -> x+), ``exact`` (x, Z, u, th,
+        hp -> x+, Z+: the chain rule through every stage, as :meth:`_tangent_step`) or ``euler`` (the
+        explicit-Euler substep derivative along the exact values, as :meth:`_approx_interval`). ``Eth``:
+        (np, n_dir) parameter directions. Built once per kind and directions."""
+        key = ("sub", kind, n_dir, None if Eth is None else np.array(ca.DM(Eth)).tobytes())
+        if key in self._stage_fns:
+            return self._stage_fns[key]
+        st = self._cc_stages()
+        f, fJ = st["f"], st["fJ"]
+        n_sub, h, rk3 = self._plan
+        X = ca.MX.sym("x", self.nx)
+        u, th = ca.MX.sym("u", self.nu), ca.MX.sym("th", self.np)
+        hp = ca.MX.sym("hp", st["hp"].shape[0])
+        if kind == "values":
+            k1 = f(X, u, th, hp)
+            if rk3:
+                k2 = f(X + h / 2 * k1, u, th, hp)
+                k3 = f(X + h * (2 * k2 - k1), u, th, hp)
+                Xn = X + h / 6 * (k1 + 4 * k2 + k3)
+            else:
+                k2 = f(X + h / 2 * k1, u, th, hp)
+                k3 = f(X + h / 2 * k2, u, th, hp)
+                k4 = f(X + h * k3, u, th, hp)
+                Xn = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            fn = ca.Function("sub_v", [X, u, th, hp], [Xn])
+            self._stage_fns[key] = fn
+            return fn
+        Z = ca.MX.sym("Z", self.nx, n_dir)
+        k1, J1x, J1t = fJ(X, u, th, hp)
+        dk1 = ca.mtimes(J1x, Z) + ca.mtimes(J1t, Eth)
+        if kind == "euler":
+            if rk3:
+                k2 = f(X + h / 2 * k1, u, th, hp)
+                k3 = f(X + h * (2 * k2 - k1), u, th, hp)
+                Xn = X + h / 6 * (k1 + 4 * k2 + k3)
+            else:
+                k2 = f(X + h / 2 * k1, u, th, hp)
+                k3 = f(X + h / 2 * k2, u, th, hp)
+                k4 = f(X + h * k3, u, th, hp)
+                Xn = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            Zn = Z + h * dk1
+        elif rk3:
+            k2, J2x, J2t = fJ(X + h / 2 * k1, u, th, hp)
+            k3, J3x, J3t = fJ(X + h * (2 * k2 - k1), u, th, hp)
+            Xn = X + h / 6 * (k1 + 4 * k2 + k3)
+            dk2 = ca.mtimes(J2x, Z + h / 2 * dk1) + ca.mtimes(J2t, Eth)
+            dk3 = ca.mtimes(J3x, Z + h * (2 * dk2 - dk1)) + ca.mtimes(J3t, Eth)
+            Zn = Z + h / 6 * (dk1 + 4 * dk2 + dk3)
+        else:
+            k2, J2x, J2t = fJ(X + h / 2 * k1, u, th, hp)
+            k3, J3x, J3t = fJ(X + h / 2 * k2, u, th, hp)
+            k4, J4x, J4t = fJ(X + h * k3, u, th, hp)
+            Xn = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            dk2 = ca.mtimes(J2x, Z + h / 2 * dk1) + ca.mtimes(J2t, Eth)
+            dk3 = ca.mtimes(J3x, Z + h / 2 * dk2) + ca.mtimes(J3t, Eth)
+            dk4 = ca.mtimes(J4x, Z + h * dk3) + ca.mtimes(J4t, Eth)
+            Zn = Z + h / 6 * (dk1 + 2 * dk2 + 2 * dk3 + dk4)
+        fn = ca.Function(f"sub_{kind[0]}{n_dir}", [X, Z, u, th, hp], [Xn, ca.densify(Zn)])
+        self._stage_fns[key] = fn
+        return fn
 
     def _approx_interval(self, M: int, seed: ca.DM) -> ca.Function:
         """``Gc(x, U, Uh, Y, th) -> (z, Jz)`` as ``G`` of :meth:`interval_functions`: the same values
