@@ -13,6 +13,8 @@ Run::
     python3 -m benchmarks.blind.run --cases 24 --seed 7 --out out/blind            # full (slow)
     python3 -m benchmarks.blind.run --cases 4 --duration 20 --out out/blind_small  # smoke
     python3 -m benchmarks.blind.run --cases 12 --duration 60 --out out/blind_screen -- --screen-static
+    python3 -m benchmarks.blind.run --out-of-library 8 --seed 4 --sensors imu_depth --out out/ool_imu
+                                         # every drawn case on one sensor set
                                          # arguments after ``--`` are passed to every identify
 
 Writes ``cases.csv`` (one row per case, as it finishes), ``confusion.json`` and ``confusion.md``.
@@ -110,6 +112,13 @@ def draw_out_of_library(n: int, seed: int) -> list[dict]:
                       "sensors": SENSORS[(i // len(kinds)) % 2], "amplitude": float(rng.uniform(0.7, 1.2)),
                       "depth": float(rng.uniform(0.8, 1.6)), "seed": int(rng.integers(1 << 30))})
     return cases
+
+
+def with_sensors(cases: list[dict], sensors: str) -> list[dict]:
+    """The same cases (effects, magnitudes, excitations, record seeds) on one sensor set (``--sensors``)."""
+    if sensors not in SENSORS:
+        raise ValueError(f"sensors: expected one of {', '.join(SENSORS)}, got {sensors!r}")
+    return [{**c, "sensors": sensors} for c in cases]
 
 
 def _describe(effects: tuple[Effect, ...]) -> str:
@@ -327,6 +336,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out-of-library", type=int, default=0, metavar="N",
                     help="instead of --cases: N cases of out-of-library effects (tether, drift force, hull compressed "
                          "with depth, twisting cable) in turn")
+    ap.add_argument("--sensors", choices=SENSORS, default=None,
+                    help="every drawn case on this sensor set (the other draws, magnitudes and seeds unchanged; "
+                         "the case directories are the same, so use another --out)")
     ap.add_argument("--summarize", action="store_true",
                     help="only write confusion.json / confusion.md from the cases.csv already in --out (a run stopped "
                          "part way)")
@@ -345,6 +357,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     cases = draw_negative(a.negative_control, a.seed) if a.negative_control else \
         draw_out_of_library(a.out_of_library, a.seed) if a.out_of_library else draw_cases(a.cases, a.seed)
+    if a.sensors:
+        cases = with_sensors(cases, a.sensors)
     if a.only:
         keep = set(a.only.split(","))
         cases = [c for c in cases if ("+".join(e.name for e in c["effects"]) or "none") in keep]
@@ -364,6 +378,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = summarize(rows)
     summary["identify_args"] = list(a.identify_args)
     summary["seed"], summary["duration_s"] = a.seed, a.duration
+    summary["sensors_forced"] = a.sensors
     try:
         summary["commit"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                                            cwd=Path(__file__).resolve().parent).stdout.strip()

@@ -284,3 +284,18 @@ def test_cases_csv_round_trip(tmp_path):
     assert [r["id"] for r in back] == [1000, 1001] and back[0]["reason"] == rows[0]["reason"]
     assert back[1]["out_of_library"] is False and np.isnan(back[0]["error_ratio"])
     assert summarize(back)["negative_control_right_rate"] == 0.5
+
+
+def test_sensor_set_can_be_forced_without_changing_the_draws():
+    """``--sensors imu_depth``: every out-of-library case on IMU + depth, its effect, magnitudes, excitation and
+    record seed those drawn for the seed (only the sensor set differs)."""
+    from tjff_blind.run import draw_out_of_library, with_sensors
+
+    cases = draw_out_of_library(8, 4)
+    forced = with_sensors(cases, "imu_depth")
+    assert [c["sensors"] for c in forced] == ["imu_depth"] * 8
+    assert [c["sensors"] for c in cases].count("full_state") == 4          # the draws themselves are untouched
+    for c, f in zip(cases, forced):
+        assert {k: v for k, v in c.items() if k != "sensors"} == {k: v for k, v in f.items() if k != "sensors"}
+    with pytest.raises(ValueError, match="sensors"):
+        with_sensors(cases, "gps")
