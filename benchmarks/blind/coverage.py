@@ -29,8 +29,8 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import resource
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -71,6 +71,12 @@ CASES = {
 EXCITATIONS = ("multisine", "steps", "doublets")
 
 
+def _cpu() -> float:
+    """CPU time [s] of this process and its reaped children (the folds' refits run in forked workers)."""
+    return sum(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
+                                                resource.getrusage(resource.RUSAGE_CHILDREN)))
+
+
 def record_intervals(case: CoverageCase, i: int, duration: float = 30.0, sensors: str = "full_state",
                      seed0: int = 7000, fit_rate: float = 25.0, folds: int | None = None) -> list[dict]:
     """Record ``i`` of a coverage run: one row per free parameter (truth, estimate, the reported interval, the
@@ -85,15 +91,15 @@ def record_intervals(case: CoverageCase, i: int, duration: float = 30.0, sensors
     opts = IdentOptions() if folds is None else IdentOptions(folds=folds)
     cfg = TruthConfig(effects=(case.effect,), duration=duration, rate=100.0, sensors=sensors,
                       excitation=EXCITATIONS[i % 3], seed=seed0 + 17 * i)
-    t0 = time.process_time()
+    t0 = _cpu()
     ds, sig = _prepare(dataset_from_columns(simulate_record(cfg).columns), fit_rate)
-    t_sim = time.process_time() - t0
+    t_sim = _cpu() - t0
     train, hold = split_segments(ds.n, opts.holdout)
     m, f = _refit(P, [(case.candidate, case.params)], opts.free, None, None, ds, train, sig, False, "fit")
     mse = crossval.heldout_mse(m, ds, f.p, hold[0], sig)
     cv = crossval.cross_validate(m, ds, f, crossval.make_folds(ds.n, train, hold, opts.folds), sig, mse)
     ci = crossval.calibrated_intervals(f, cv)
-    cpu = time.process_time() - t0
+    cpu = _cpu() - t0
     truth = {n: float(m.p_nominal[m.param_names.index(n)]) for n in f.free}
     truth.update(case.truth(P))
     rows = []

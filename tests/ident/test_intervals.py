@@ -70,3 +70,28 @@ def test_95_percent_intervals_cover_the_truth_over_repeated_blind_records():
     assert binom.cdf(need - 1, N_RECORDS, 0.95) < 0.005
     assert all(h >= need for h in hits.values()), hits
     assert all(np.median(h) < 0.10 for h in half.values()), {n: np.median(h) for n, h in half.items()}
+
+
+def test_coverage_summary_counts_per_parameter():
+    """The coverage benchmark's summary (benchmarks/blind/coverage.py): per parameter the reported, model-based and
+    fold coverage counts, the exact (Clopper-Pearson) 95 % interval of the coverage (19 of 20: [0.751, 0.999]) and
+    the probability of so few covering if the intervals were calibrated (15 of 20: 0.26 %)."""
+    from tjff_blind.coverage import summarize
+
+    def row(i, n, covers, z, source="folds"):
+        return {"record": i, "param": n, "effect_param": n == "tau_rotor", "truth": 0.1, "covers": covers,
+                "covers_model": abs(z) <= 1.96, "covers_folds": covers, "source": source, "z_model": z,
+                "rel_half_width": 0.01 * (i + 1)}
+
+    rows = [row(i, "tau_rotor", i != 3, 3.0 if i == 3 else 0.5) for i in range(20)]
+    rows += [row(i, "dL_heave", i >= 5, -1.0, "model") for i in range(20)]
+    s = summarize(rows)
+    t = s["tau_rotor"]
+    assert (t["covers"], t["records"], t["covers_model"], t["source_folds"]) == (19, 20, 19, 20)
+    np.testing.assert_allclose(t["coverage_ci95"], [0.7513, 0.9987], atol=1e-4)
+    np.testing.assert_allclose(t["rms_z_model"], np.sqrt((19 * 0.25 + 9.0) / 20))
+    np.testing.assert_allclose(t["median_rel_half_width"], 0.105)
+    h = s["dL_heave"]
+    assert h["covers"] == 15 and h["source_folds"] == 0 and not h["effect_param"]
+    np.testing.assert_allclose(h["p_this_low_if_calibrated"], 0.002574, rtol=1e-3)
+    assert h["bias_over_se_model"] == -1.0
