@@ -119,6 +119,61 @@ def record_intervals(case: CoverageCase, i: int, duration: float = 30.0, sensors
     return rows
 
 
+def effect_truth(effects, nominal) -> dict[str, float]:
+    """The true values of the library parameters that describe the truth's effects exactly (no entry for an
+    effect whose truth form the library only approximates: a point-mass payload, a slowly varying current, an
+    out-of-library effect), and of the base parameters (the nominal vehicle file, which the truth integrates)."""
+    out = {}
+    for e in effects:
+        v = e.values
+        if e.name == "rotor_lag":
+            out["tau_rotor"] = v["tau"]
+        elif e.name == "servo_lag":
+            out["tau_servo"], out["k_servo"] = v["tau"], 1.0 / 2.0     # the truth's servo is clipped at 2 rad/s
+        elif e.name == "cg_shift":
+            out["x_G"], out["y_G"] = float(nominal.r_g[0]) + v["dx"], float(nominal.r_g[1]) + v["dy"]
+        elif e.name == "buoyancy":
+            out["V"] = float(nominal.volume) + v["dV"]
+        elif e.name == "damaged_prop":
+            out.update({f"eta_{j}": (v["eta"] if j == int(v["rotor"]) else 1.0) for j in range(1, 5)})
+    return out
+
+
+def blind_report_coverage(run_dir: Path, seed: int, n_cases: int, kind: str = "cases") -> list[dict]:
+    """Coverage of the intervals ``identify`` reported in a blind run (``benchmarks.blind.run``'s ``--out``): for
+    every case whose verdict is ``effect_found`` or ``no_effect_needed``, every reported parameter whose truth is
+    known exactly (:func:`effect_truth`; base parameters: nominal, unless an accepted effect describes the truth
+    only approximately)."""
+    from tjff_ocp.model import build_model
+    from tjff_ocp.params import load_vehicle
+
+    from .run import draw_cases, draw_out_of_library
+
+    P = load_vehicle()
+    m0 = build_model(P)
+    base = dict(zip(m0.param_names, map(float, m0.p_nominal)))
+    cases = draw_out_of_library(n_cases, seed) if kind == "out_of_library" else draw_cases(n_cases, seed)
+    rows = []
+    for c in cases:
+        rp = Path(run_dir) / f"case_{c['id']:03d}" / "ident" / "report.json"
+        if not rp.exists():
+            continue
+        rep = json.loads(rp.read_text())
+        if rep.get("verdict") not in ("effect_found", "no_effect_needed"):
+            continue
+        exact = {e.name for e in c["effects"]} <= {"rotor_lag", "servo_lag", "cg_shift", "buoyancy", "damaged_prop"}
+        truth = {**(base if exact else {}), **effect_truth(c["effects"], P)}
+        for n, v in rep.get("intervals", {}).get("parameters", {}).items():
+            if n not in truth:
+                continue
+            lo, hi = v["ci95"]
+            rows.append({"case": c["id"], "truth_kind": "+".join(e.name for e in c["effects"]) or "none", "param": n,
+                         "truth": truth[n], "estimate": v["estimate"], "low": lo, "high": hi, "source": v["source"],
+                         "covers": bool(lo <= truth[n] <= hi),
+                         "z_model": (v["estimate"] - truth[n]) / v["se_model"] if v["se_model"] > 0 else float("nan")})
+    return rows
+
+
 def summarize(rows: list[dict], level: float = 0.95) -> dict:
     """Coverage per parameter (reported, model-based, folds), with a two-sided 95 % Clopper-Pearson interval of
     the reported coverage and the probability of a count this low or lower if the coverage were ``level``."""
@@ -190,10 +245,30 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fit-rate", type=float, default=25.0)
     ap.add_argument("--folds", type=int, default=None, help="cross-validation folds (default: the loop's)")
     ap.add_argument("--summarize", action="store_true", help="only summarize the records.csv already in --out")
+    ap.add_argument("--from-blind", default="", metavar="DIR",
+                    help="instead: the coverage of the intervals identify reported in a blind run's --out DIR "
+                         "(with --blind-seed, --blind-cases; --out-of-library for such a run)")
+    ap.add_argument("--blind-seed", type=int, default=9)
+    ap.add_argument("--blind-cases", type=int, default=12)
+    ap.add_argument("--out-of-library", action="store_true")
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    if a.from_blind:
+        rows = blind_report_coverage(Path(a.from_blind), a.blind_seed, a.blind_cases,
+                                     "out_of_library" if a.out_of_library else "cases")
+        lines = ["| case | truth | parameter | truth value | estimate [95 % interval] | covers | wider was | z (model) |",
+                 "|---|---|---|---|---|---|---|---|"]
+        lines += [f"| {r['case']} | {r['truth_kind']} | `{r['param']}` | {r['truth']:.6g} | {r['estimate']:.6g} "
+                  f"[{r['low']:.6g}, {r['high']:.6g}] | {'yes' if r['covers'] else 'NO'} | {r['source']} | "
+                  f"{r['z_model']:+.2f} |" for r in rows]
+        n_in = sum(r["covers"] for r in rows)
+        lines += ["", f"{n_in} of {len(rows)} intervals cover the truth"]
+        (out / "blind_coverage.md").write_text("\n".join(lines) + "\n")
+        (out / "blind_coverage.json").write_text(json.dumps(rows, indent=1))
+        print("\n".join(lines))
+        return 0
     from tjff_ocp.ident.pipeline import IdentOptions
     meta = {"effect": a.effect, "sensors": a.sensors, "duration": a.duration, "fit_rate": a.fit_rate,
             "seed": a.seed, "folds": a.folds or IdentOptions().folds}
