@@ -186,13 +186,20 @@ def test_classify():
 
 def test_blind_generator_is_independent_of_ident():
     """The truth, its scoring and the runner import nothing of tjff_ocp.ident (nor ident/synth.py): the
-    estimator cannot pass by sharing the generator's assumptions."""
+    estimator cannot pass by sharing the generator's assumptions. The interval-coverage harness (coverage.py)
+    runs the estimator's own refit on the truth's records, as the tests do: it is the one module that imports
+    tjff_ocp.ident, and no other module imports it."""
     import ast
-    for f in sorted(Path(sys.modules["tjff_blind"].__file__).parent.glob("*.py")):
+    files = sorted(Path(sys.modules["tjff_blind"].__file__).parent.glob("*.py"))
+    assert "coverage.py" in [f.name for f in files]
+    for f in files:
         tree = ast.parse(f.read_text())
         mods = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
         mods += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+        if f.name == "coverage.py":
+            continue
         assert not [m for m in mods if m.startswith("tjff_ocp.ident") or m.endswith("synth")], f.name
+        assert not [m for m in mods if m.endswith("coverage")], f.name
 
 
 def test_blind_draws_cover_effects_excitations_and_sensor_sets():

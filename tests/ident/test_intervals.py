@@ -72,6 +72,26 @@ def test_95_percent_intervals_cover_the_truth_over_repeated_blind_records():
     assert all(np.median(h) < 0.10 for h in half.values()), {n: np.median(h) for n, h in half.items()}
 
 
+@pytest.mark.slow
+def test_single_effect_intervals_cover_every_free_parameter_on_short_blind_records():
+    """The coverage benchmark in small (``python3 -m benchmarks.blind.coverage --effect rotor_lag --records 4
+    --duration 20``): a rotor lag of 0.12 s on four 20 s records of the independent truth (multisine, steps,
+    doublets, multisine). Every free parameter is counted, the base ones against the nominal vehicle file the
+    truth integrates: at least 24 of the 28 intervals cover the truth (a calibrated 95 % interval covers fewer
+    with probability 1.2 %), the rotor lag's in at least 3 of 4, and the lag's interval stays narrow (median
+    half-width below 5 % of the value)."""
+    from tjff_blind.coverage import CASES, record_intervals, summarize
+
+    rows = [r for i in range(4) for r in record_intervals(CASES["rotor_lag"], i, duration=20.0)]
+    s = summarize(rows)
+    assert {n for n in s} >= {"tau_rotor", "Kt_water", "dL_heave"} and all(v["records"] == 4 for v in s.values())
+    assert all(np.isfinite(r["low"]) and np.isfinite(r["high"]) and r["low"] < r["high"] for r in rows)
+    assert sum(r["covers"] for r in rows) >= 24, [(r["record"], r["param"], r["z_model"]) for r in rows if not r["covers"]]
+    assert s["tau_rotor"]["covers"] >= 3, s["tau_rotor"]
+    assert s["tau_rotor"]["median_rel_half_width"] < 0.05, s["tau_rotor"]
+    assert binom.cdf(23, 28, 0.95) < 0.02
+
+
 def test_coverage_summary_counts_per_parameter():
     """The coverage benchmark's summary (benchmarks/blind/coverage.py): per parameter the reported, model-based and
     fold coverage counts, the exact (Clopper-Pearson) 95 % interval of the coverage (19 of 20: [0.751, 0.999]) and
