@@ -177,8 +177,15 @@ def blind_report_coverage(run_dir: Path, seed: int, n_cases: int, kind: str = "c
 def summarize(rows: list[dict], level: float = 0.95) -> dict:
     """Coverage per parameter (reported, model-based, folds), with a two-sided 95 % Clopper-Pearson interval of
     the reported coverage and the probability of a count this low or lower if the coverage were ``level``."""
-    from scipy.stats import beta, binom
+    from scipy.stats import beta, binom, norm, t as student_t
 
+    zq = float(norm.ppf(0.5 + level / 2))
+
+    def widths(r) -> tuple[float, float]:
+        """Half-widths of the model-based and of the fold interval alone [units of the parameter]."""
+        se_m, se_f, dof = r.get("se_model", np.nan), r.get("se_fold", np.nan), r.get("dof", 0)
+        h_f = float(student_t.ppf(0.5 + level / 2, dof)) * se_f if dof and dof > 0 else np.nan
+        return zq * se_m, h_f
     out = {}
     for n in dict.fromkeys(r["param"] for r in rows):
         rs = [r for r in rows if r["param"] == n]
@@ -192,6 +199,11 @@ def summarize(rows: list[dict], level: float = 0.95) -> dict:
                   "source_folds": sum(r["source"] == "folds" for r in rs),
                   "effect_param": bool(rs[0]["effect_param"]), "truth": rs[0]["truth"],
                   "median_rel_half_width": float(np.median([r["rel_half_width"] for r in rs])),
+                  # how much narrower each interval alone is than the reported (the wider) one, median over records
+                  "median_model_over_reported": float(np.nanmedian([widths(r)[0] / np.nanmax(widths(r)) for r in rs]))
+                  if all("se_model" in r for r in rs) else None,
+                  "median_folds_over_reported": float(np.nanmedian([widths(r)[1] / np.nanmax(widths(r)) for r in rs]))
+                  if all("se_fold" in r for r in rs) else None,
                   "rms_z_model": float(np.sqrt(np.mean(z[np.isfinite(z)] ** 2))) if np.isfinite(z).any() else None,
                   "bias_over_se_model": float(np.mean(z[np.isfinite(z)])) if np.isfinite(z).any() else None}
     return out
@@ -201,16 +213,25 @@ def _markdown(summary: dict, meta: dict) -> str:
     lines = [f"Coverage of the reported 95 % intervals: {meta['effect']} ({meta['sensors']}, {meta['duration']:g} s at "
              f"100 Hz fitted at {meta['fit_rate']:g} Hz, {meta['records']} records, folds {meta['folds']})", "",
              "| parameter (truth) | reported covers | model-based covers | folds cover | wider was folds | "
-             "95 % CI of coverage | P(this low if 95 %) | RMS z (model) | mean z (model) | median half-width |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "95 % CI of coverage | P(this low if 95 %) | RMS z (model) | mean z (model) | median half-width | "
+             "model / reported width | folds / reported width |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for n, s in summary.items():
         N = s["records"]
         lines.append(f"| `{n}` ({s['truth']:.6g}){' effect' if s['effect_param'] else ''} | {s['covers']} / {N} | "
                      f"{s['covers_model']} / {N} | {s['covers_folds']} / {N} | {s['source_folds']} | "
                      f"[{s['coverage_ci95'][0]:.2f}, {s['coverage_ci95'][1]:.2f}] | {s['p_this_low_if_calibrated']:.3g} | "
-                     f"{s['rms_z_model']:.2f} | {s['bias_over_se_model']:+.2f} | {s['median_rel_half_width']:.3%} |")
-    lines += ["", "RMS z (model): root mean square of (estimate - truth) / se_model over the records (1 if the "
-                  "model-based standard error is right); mean z: its bias in the same units."]
+                     f"{s['rms_z_model']:.2f} | {s['bias_over_se_model']:+.2f} | {s['median_rel_half_width']:.3%} | "
+                     f"{s['median_model_over_reported']:.2f} | {s['median_folds_over_reported']:.2f} |")
+    tot = sum(s["covers"] for s in summary.values())
+    n_all = sum(s["records"] for s in summary.values())
+    tot_m = sum(s["covers_model"] for s in summary.values())
+    tot_f = sum(s["covers_folds"] for s in summary.values())
+    lines += ["", f"All parameters together: reported {tot} / {n_all}, model-based alone {tot_m} / {n_all}, folds alone "
+                  f"{tot_f} / {n_all} (not independent: the parameters of one record share its noise).",
+              "", "RMS z (model): root mean square of (estimate - truth) / se_model over the records (1 if the "
+                  "model-based standard error is right); mean z: its bias in the same units; model / reported and "
+                  "folds / reported width: the median ratio of each interval's half-width alone to the reported one."]
     return "\n".join(lines) + "\n"
 
 
