@@ -186,13 +186,20 @@ def test_classify():
 
 def test_blind_generator_is_independent_of_ident():
     """The truth, its scoring and the runner import nothing of tjff_ocp.ident (nor ident/synth.py): the
-    estimator cannot pass by sharing the generator's assumptions."""
+    estimator cannot pass by sharing the generator's assumptions. The interval-coverage harness (coverage.py)
+    runs the estimator's own refit on the truth's records, as the tests do: it is the one module that imports
+    tjff_ocp.ident, and no other module imports it."""
     import ast
-    for f in sorted(Path(sys.modules["tjff_blind"].__file__).parent.glob("*.py")):
+    files = sorted(Path(sys.modules["tjff_blind"].__file__).parent.glob("*.py"))
+    assert "coverage.py" in [f.name for f in files]
+    for f in files:
         tree = ast.parse(f.read_text())
         mods = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
         mods += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+        if f.name == "coverage.py":
+            continue
         assert not [m for m in mods if m.startswith("tjff_ocp.ident") or m.endswith("synth")], f.name
+        assert not [m for m in mods if m.endswith("coverage")], f.name
 
 
 def test_blind_draws_cover_effects_excitations_and_sensor_sets():
@@ -284,3 +291,18 @@ def test_cases_csv_round_trip(tmp_path):
     assert [r["id"] for r in back] == [1000, 1001] and back[0]["reason"] == rows[0]["reason"]
     assert back[1]["out_of_library"] is False and np.isnan(back[0]["error_ratio"])
     assert summarize(back)["negative_control_right_rate"] == 0.5
+
+
+def test_sensor_set_can_be_forced_without_changing_the_draws():
+    """``--sensors imu_depth``: every out-of-library case on IMU + depth, its effect, magnitudes, excitation and
+    record seed those drawn for the seed (only the sensor set differs)."""
+    from tjff_blind.run import draw_out_of_library, with_sensors
+
+    cases = draw_out_of_library(8, 4)
+    forced = with_sensors(cases, "imu_depth")
+    assert [c["sensors"] for c in forced] == ["imu_depth"] * 8
+    assert [c["sensors"] for c in cases].count("full_state") == 4          # the draws themselves are untouched
+    for c, f in zip(cases, forced):
+        assert {k: v for k, v in c.items() if k != "sensors"} == {k: v for k, v in f.items() if k != "sensors"}
+    with pytest.raises(ValueError, match="sensors"):
+        with_sensors(cases, "gps")
