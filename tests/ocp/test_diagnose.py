@@ -142,3 +142,19 @@ def test_a_resumed_solve_that_converges_above_tolerance_is_not_called_solved():
     assert d["status"] == "no_limit" and d["resumed"]["status"] == "inaccurate" and not d["resumed"]["out_of_time"]
     assert "but the solve resumed from the elastic trajectory did not succeed: IPOPT converged on 8 intervals, " \
            "but the re-simulation error" in d["text"] and "above the tolerance 1.0e-14" in d["text"]
+
+
+def test_a_diagnosis_near_the_threshold_is_not_called_infeasible():
+    """Limits that move by at most NEAR_THRESHOLD are hedged (the elastic slack is a local result there);
+    a large move keeps "infeasible as written"; other statuses are untouched."""
+    from tjff_ocp.ocp.diagnose import NEAR_THRESHOLD, _near_threshold
+
+    text = "infeasible as written; to make it feasible: duration of phase submerged must be at least 0.738 s"
+    near = [{"current": 0.664, "required": 0.738}]  # 11 %: the borderline water exit that solves as written
+    far = [{"current": 0.1, "required": 0.632}, {"current": 0.664, "required": 0.738}]
+    hedged = _near_threshold("diagnosed", near, text)
+    assert hedged.startswith("no feasible trajectory found as written, but NOT shown infeasible")
+    assert "11 %" in hedged and "infeasible as written" not in hedged and hedged.endswith("at least 0.738 s")
+    assert _near_threshold("diagnosed", far, text) == text
+    assert _near_threshold("diagnosed", [{"current": 1.0, "required": 1.0 + 1.01 * NEAR_THRESHOLD}], text) == text
+    assert _near_threshold("no_limit", near, text) == text

@@ -553,8 +553,29 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
             d["feasible_at_file_mesh"] = bool(ver["solves"] or ver.get("converges"))
         out["limits"] = out_limits
     out["time_s"] = time.perf_counter() - t0
-    out["text"] = _text(status, out_limits, out.get("verification"), out_of_time)
+    out["text"] = _near_threshold(status, out_limits, _text(status, out_limits, out.get("verification"), out_of_time))
     return out
+
+
+#: A diagnosis whose every named limit moves by at most this fraction of its value is "near the threshold":
+#: the elastic re-solve is a local method, and there its positive slack does not prove infeasibility (the
+#: borderline set: a water exit with 0.664 s submerged, told "at least 0.738 s", solves as written with a
+#: longer solve; BENCHMARKS.md, the corpus of impossible maneuvers)
+NEAR_THRESHOLD = 0.15
+
+
+def _near_threshold(status: str, limits: list[dict[str, Any]], text: str) -> str:
+    """The verdict's text, hedged when every named limit moves by at most :data:`NEAR_THRESHOLD`."""
+    if status != "diagnosed" or not limits:
+        return text
+    moves = [abs(d["required"] - d["current"]) / max(abs(d["current"]), 1e-9) for d in limits
+             if "required" in d and "current" in d]
+    if len(moves) != len(limits) or max(moves) > NEAR_THRESHOLD:
+        return text
+    return text.replace(
+        "infeasible as written", f"no feasible trajectory found as written, but NOT shown infeasible: the limits "
+        f"below move by at most {100 * max(moves):.2g} %, near the threshold, where the elastic re-solve (a local "
+        "method) cannot prove infeasibility; a longer solve (solver.ipopt.max_iter) may solve the file as written", 1)
 
 
 def _elastic_stages(tr, ocp: OcpProblem, problem: OcpProblem, limits: list[Limit], slack_cols: dict[int, np.ndarray],
