@@ -243,17 +243,10 @@ def _write_csv(rows: list[dict], path: Path) -> None:
 
 
 def _read_csv(path: Path) -> list[dict]:
-    def val(v: str):
-        if v in ("True", "False"):
-            return v == "True"
-        for kind in (int, float):
-            try:
-                return kind(v)
-            except ValueError:
-                pass
-        return v
-    with open(path) as fh:
-        return [{k: val(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+    """Rows of a CSV this module or the runner wrote (numbers and booleans parsed)."""
+    from .run import read_cases_csv
+
+    return read_cases_csv(path)
 
 
 def main(argv: list[str] | None = None) -> int:

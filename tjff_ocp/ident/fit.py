@@ -417,16 +417,7 @@ class DiscreteModel:
         u, th = ca.MX.sym("u", self.nu), ca.MX.sym("th", self.np)
         hp = ca.MX.sym("hp", st["hp"].shape[0])
         if kind == "values":
-            k1 = f(X, u, th, hp)
-            if rk3:
-                k2 = f(X + h / 2 * k1, u, th, hp)
-                k3 = f(X + h * (2 * k2 - k1), u, th, hp)
-                Xn = X + h / 6 * (k1 + 4 * k2 + k3)
-            else:
-                k2 = f(X + h / 2 * k1, u, th, hp)
-                k3 = f(X + h / 2 * k2, u, th, hp)
-                k4 = f(X + h * k3, u, th, hp)
-                Xn = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            Xn = _rk_state_step(f, X, f(X, u, th, hp), u, th, hp, h, rk3)
             fn = ca.Function("sub_v", [X, u, th, hp], [Xn])
             self._stage_fns[key] = fn
             return fn
@@ -434,15 +425,7 @@ class DiscreteModel:
         k1, J1x, J1t = fJ(X, u, th, hp)
         dk1 = ca.mtimes(J1x, Z) + ca.mtimes(J1t, Eth)
         if kind == "euler":
-            if rk3:
-                k2 = f(X + h / 2 * k1, u, th, hp)
-                k3 = f(X + h * (2 * k2 - k1), u, th, hp)
-                Xn = X + h / 6 * (k1 + 4 * k2 + k3)
-            else:
-                k2 = f(X + h / 2 * k1, u, th, hp)
-                k3 = f(X + h / 2 * k2, u, th, hp)
-                k4 = f(X + h * k3, u, th, hp)
-                Xn = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            Xn = _rk_state_step(f, X, k1, u, th, hp, h, rk3)
             Zn = Z + h * dk1
         elif rk3:
             k2, J2x, J2t = fJ(X + h / 2 * k1, u, th, hp)
@@ -1945,3 +1928,17 @@ def fit_equation_error(model: VehicleModel, data: Dataset, free: Sequence[str], 
         if np.max(np.abs(step)) < 1e-10:
             break
     return p
+
+
+def _rk_state_step(f: ca.Function, X: ca.MX, k1: ca.MX, u: ca.MX, th: ca.MX, hp: ca.MX, h: float,
+                   rk3: bool) -> ca.MX:
+    """One explicit Runge-Kutta substep of the state alone (Kutta's RK3 or the classic RK4) from the
+    first stage ``k1 = f(X, u, th, hp)``: the compiled intervals' values and Euler-sensitivity forms."""
+    if rk3:
+        k2 = f(X + h / 2 * k1, u, th, hp)
+        k3 = f(X + h * (2 * k2 - k1), u, th, hp)
+        return X + h / 6 * (k1 + 4 * k2 + k3)
+    k2 = f(X + h / 2 * k1, u, th, hp)
+    k3 = f(X + h / 2 * k2, u, th, hp)
+    k4 = f(X + h * k3, u, th, hp)
+    return X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
