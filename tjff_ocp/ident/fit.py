@@ -20,7 +20,7 @@ import sys
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Any, Sequence
 
 import casadi as ca
 import numpy as np
@@ -153,16 +153,7 @@ class DiscreteModel:
         self.F = ca.Function("F", [x, us, th], [X], ["x", "u", "th"], ["x_next"])
         # the substep plan, for the approximate-derivative interval (:meth:`interval_functions`)
         self._f, self._plan = f, (n_sub, h, self.q > 1 and h <= SUBSTEP_RK3_MAX)
-        ys = []
-        f_spec = None
-        for c in self.channels:
-            if c in CHANNEL_STATE:
-                ys.append(x[model.index(CHANNEL_STATE[c])])
-            else:
-                if f_spec is None:
-                    f_spec = model.output_p("specific_force_b")(x, u, p)
-                ys.append(f_spec["xyz".index(c[1])])
-        y = ca.vertcat(*ys) if ys else ca.SX(0, 1)
+        y = self._outputs(model, x, u, p)
         self.h = ca.Function("h", [x, u, th], [y], ["x", "u", "th"], ["y"])
         self._lin_expr = (x, us, th, X, y)
         self._u_out = u
@@ -254,6 +245,19 @@ class DiscreteModel:
                 fns["maps"][mkey]["Gc"] = _mapped(fns["Gc"], n)
         return fns["maps"][mkey]
 
+    def _outputs(self, model: Any, x: ca.SX, u: ca.SX, p: ca.SX) -> ca.SX:
+        """The measured channels as expressions: states directly, accelerometer axes from the
+        model's ``specific_force_b`` [m/s^2, FRD] (built once when any is measured)."""
+        ys, f_spec = [], None
+        for c in self.channels:
+            if c in CHANNEL_STATE:
+                ys.append(x[model.index(CHANNEL_STATE[c])])
+            else:
+                if f_spec is None:
+                    f_spec = model.output_p("specific_force_b")(x, u, p)
+                ys.append(f_spec["xyz".index(c[1])])
+        return ca.vertcat(*ys) if ys else ca.SX(0, 1)
+
     def _cc_stages(self) -> dict:
         """The stage functions of the compiled code (:meth:`_compiled_intervals`), built once: as
         :attr:`h` and :meth:`_stage`, but with one more input ``hp``, the values of the fixed parameters that differ from the model's nominal ones (symbolic, not folded), so that one
@@ -276,15 +280,7 @@ class DiscreteModel:
         fx = model.f_p(x, u, pp)
         f = ca.Function("f_c", [x, u, th, hp], [fx])
         fJ = ca.Function("fJ_c", [x, u, th, hp], [fx, ca.jacobian(fx, x), ca.jacobian(fx, th)])
-        ys, f_spec = [], None
-        for c in self.channels:
-            if c in CHANNEL_STATE:
-                ys.append(x[model.index(CHANNEL_STATE[c])])
-            else:
-                if f_spec is None:
-                    f_spec = model.output_p("specific_force_b")(x, u, pp)
-                ys.append(f_spec["xyz".index(c[1])])
-        y = ca.vertcat(*ys) if ys else ca.SX(0, 1)
+        y = self._outputs(model, x, u, pp)
         yy = ca.SX.sym("y", self.ny)
         ex = self.output_error(y, yy)
         st = {"f": f, "fJ": fJ,
