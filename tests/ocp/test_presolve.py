@@ -113,3 +113,64 @@ def test_negative_curvature_finds_the_saddle_direction(c, least):
         assert d is not None and d == pytest.approx([0.0, 1.0, 0.0], abs=1e-6)
     else:
         assert d is None
+
+
+class _SaddleNlp:
+    """``min (x0 - 1)^2 + (x1^2 - 1)^2`` s.t. ``x0 + x2 = 1``, ``x2`` in [-5, 5] (the interface of
+    :class:`_TinyNlp`): from ``x1 = 0`` IPOPT never leaves the mirror plane (the gradient in x1 is
+    0 there) and converges to the saddle (1, 0, 0), whose curvature along x1 is -4; the minima are
+    at ``x1 = +-1``."""
+
+    def __init__(self):
+        import casadi as ca
+
+        x, p, lf, lg = ca.SX.sym("x", 3), ca.SX.sym("p", 0), ca.SX.sym("lam_f"), ca.SX.sym("lam_g", 1)
+        self.f = (x[0] - 1) ** 2 + (x[1] ** 2 - 1) ** 2
+        self.g = x[0] + x[2]
+        self.x = x
+        hess = ca.hessian(lf * self.f + lg * self.g, x)[0]
+        self._derivatives = {"hess_lag": ca.Function("h", [x, p, lf, lg], [ca.triu(hess)]),
+                             "jac_g": ca.Function("j", [x, p], [self.g, ca.jacobian(self.g, x)])}
+
+    def parameters(self) -> np.ndarray:
+        return np.zeros(0)
+
+    def bounds(self):
+        return np.array([-np.inf, -np.inf, -5.0]), np.array([np.inf, np.inf, 5.0]), np.ones(1), np.ones(1)
+
+    def solve(self, x0):  # type: ignore[no-untyped-def]
+        import casadi as ca
+
+        s = ca.nlpsol("s", "ipopt", {"x": self.x, "f": self.f, "g": self.g},
+                      {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-10}})
+        lbx, ubx, lbg, ubg = self.bounds()
+        r = s(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        reg = s.stats()["iterations"]["regularization_size"]
+        return ([np.array(r[k]).ravel() for k in ("x", "lam_x", "lam_g", "g")], reg)
+
+
+def test_saddle_check_trusts_ipopt_inertia_only_where_it_needed_no_shift():
+    """IPOPT converges to the saddle of :class:`_SaddleNlp` with its Hessian shifted in its last
+    iterations (the wrong inertia): the check still runs there and returns the direction +x1 with
+    the eigenvalue -4. From beside the mirror plane IPOPT reaches a minimum with no shift in its
+    last iterations: the check is skipped (no eigenvalue solve) and says so."""
+    from tjff_ocp.ocp.presolve import INERTIA_ITERATIONS, ipopt_inertia_correct, negative_curvature
+
+    nlp = _SaddleNlp()
+    (w, lam_x, lam_g, g), reg = nlp.solve([3.0, 0.0, -2.0])
+    assert w == pytest.approx([1.0, 0.0, 0.0], abs=1e-6)  # the saddle
+    assert max(reg[-INERTIA_ITERATIONS:]) > 3.9 and not ipopt_inertia_correct(reg)  # shifted by > 4
+    d, info = negative_curvature(nlp, w, lam_x, lam_g, g, regularization=reg)
+    assert "skipped" not in info and min(info["eigenvalues"]) == pytest.approx(-4.0, rel=1e-6)
+    assert d is not None and d == pytest.approx([0.0, 1.0, 0.0], abs=1e-6)
+    (w, lam_x, lam_g, g), reg = nlp.solve([3.0, 0.3, -2.0])
+    assert w == pytest.approx([1.0, 1.0, 0.0], abs=1e-6)  # a minimum
+    assert ipopt_inertia_correct(reg) and all(r == 0.0 for r in reg[-INERTIA_ITERATIONS:])
+    d, info = negative_curvature(nlp, w, lam_x, lam_g, g, regularization=reg)
+    assert d is None and "skipped" in info and "eigenvalues" not in info
+    # without IPOPT's record the check runs: the curvature at the minimum is 8 along x1 and 1 along
+    # (1, 0, -1) / sqrt(2) on the tangent space {d0 + d2 = 0}
+    d, info = negative_curvature(nlp, w, lam_x, lam_g, g)
+    assert d is None and sorted(info["eigenvalues"]) == pytest.approx([1.0, 8.0], rel=1e-6)
+    # too short a record (entry 0 is the start point) is not trusted
+    assert not ipopt_inertia_correct([0.0] * INERTIA_ITERATIONS) and not ipopt_inertia_correct(None)

@@ -121,7 +121,8 @@ _COLD = {"water_exit": (65, 20, 1.999723544), "dive": (118, 18, 2.179944243),
 def test_shipped_problem_cold_iterations(name, solved):
     """The pre-solve and one first mesh, without a refinement round, to the recorded objective; the
     water exit's pre-solve stops at the mirror-symmetric saddle, finds its negative curvature and
-    leaves it for a minimum (least curvature >= 0 at the second check)."""
+    leaves it for a minimum (at the second check IPOPT's own last factorizations had the right
+    inertia without a Hessian shift, so no eigenvalue solve was needed)."""
     spec, built, sol = solved(name)
     pre_max, fine_max, J = _COLD[name]
     pre = sol.history[0]["presolve"]
@@ -131,7 +132,7 @@ def test_shipped_problem_cold_iterations(name, solved):
     if name == "water_exit":
         checks = pre["saddle_checks"]
         assert min(checks[0]["eigenvalues"]) < -1e-4 and checks[0]["objective"] > sol.objective + 0.03
-        assert min(checks[-1]["eigenvalues"]) > -1e-5
+        assert len(checks) == 2 and "skipped" in checks[-1] and "eigenvalues" not in checks[-1], checks
 
 
 def test_water_exit_crosses_the_surface(solved, vehicle):

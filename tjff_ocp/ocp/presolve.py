@@ -34,7 +34,7 @@ from tjff_ocp.ocp.solution import Solution
 from tjff_ocp.ocp.transcription import Transcription
 
 __all__ = ["mapped_start", "refined_start", "presolve_coarse", "predicted_meshes", "PRESOLVE_IPOPT",
-           "PRESOLVE_START_OPTIONS"]
+           "PRESOLVE_START_OPTIONS", "negative_curvature", "ipopt_inertia_correct"]
 
 #: IPOPT options of the pre-solve on top of the user's (it is only a warm start: the fine mesh
 #: converges to the user's tolerance). A looser tolerance stops the pre-solve as soon as it sits at
@@ -178,9 +178,32 @@ def mapped_start(tr: Transcription, old: Transcription, sol: Solution) -> dict[s
     return {"w": w, "lam_x": lam_x, "lam_g": lam_g}
 
 
+#: IPOPT iterations at the end of a solve whose factorizations must all have had the right inertia
+#: without correction (IPOPT's ``regularization_size`` 0) for :func:`negative_curvature` to trust
+#: them and skip its own eigenvalue solve (BENCHMARKS.md, "Main job, round 5")
+INERTIA_ITERATIONS = 3
+
+
+def ipopt_inertia_correct(regularization: Any, iterations: int = INERTIA_ITERATIONS) -> bool:
+    """Whether IPOPT's last ``iterations`` KKT factorizations had the right inertia uncorrected.
+
+    ``regularization`` is IPOPT's per-iteration ``regularization_size`` (``stats()["iterations"]``;
+    entry ``k`` is the Hessian shift ``delta_w`` of the factorization that made step ``k``, entry 0
+    belongs to the start point and is not counted). A KKT matrix ``[[H + Sigma, J'], [J, 0]]`` with
+    the right inertia and no shift means the Hessian of the barrier Lagrangian is positive definite
+    on the null space of the constraint Jacobian: the iterate is no saddle of the barrier problem.
+    At a saddle IPOPT must shift the Hessian (the water exit's saddle: ``delta_w`` 1e-3 in each
+    of its last 6 iterations; after the escape 0 in all of them).
+    """
+    reg = [] if regularization is None else [float(r) for r in regularization]
+    if len(reg) < iterations + 1:  # too few iterations to tell (entry 0 is the start point)
+        return False
+    return all(r == 0.0 for r in reg[-iterations:])
+
+
 def negative_curvature(tr: Transcription, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray, g: np.ndarray,
-                       active_tol: float = 1e-6, sigma: float = -1e-2,
-                       threshold: float = -1e-5) -> tuple[np.ndarray | None, dict[str, Any]]:
+                       active_tol: float = 1e-6, sigma: float = -1e-2, threshold: float = -1e-5,
+                       regularization: Any = None) -> tuple[np.ndarray | None, dict[str, Any]]:
     """Direction of most negative curvature of the Lagrangian on the active constraints at a KKT point.
 
     A point where IPOPT converged is a local minimum only if the Hessian of the Lagrangian is
@@ -192,17 +215,26 @@ def negative_curvature(tr: Transcription, w: np.ndarray, lam_x: np.ndarray, lam_
     ``threshold``: the point is then a saddle and a step along the direction (either sign) lowers
     the objective to second order while keeping the active constraints to first order.
 
+    With ``regularization`` (IPOPT's ``regularization_size`` per iteration of the solve that
+    reached ``w``) the eigenvalue solve is skipped when IPOPT's last :data:`INERTIA_ITERATIONS`
+    factorizations had the right inertia without a Hessian shift
+    (:func:`ipopt_inertia_correct`): IPOPT has then shown the curvature positive on the active
+    constraints itself (``info["skipped"]``). At a saddle IPOPT shifts the Hessian, and the solve
+    runs as without it.
+
     Returns
     -------
     (direction, info)
         The direction on the scaled variables (largest component +1, so the sign is reproducible)
         or ``None``, and ``info``: the smallest eigenvalues, sizes and CPU time.
     """
+    c0 = time.process_time()
+    if ipopt_inertia_correct(regularization):  # (before the imports: scipy may still be loading on its thread)
+        return None, {"skipped": f"IPOPT's last {INERTIA_ITERATIONS} factorizations had the right inertia "
+                                 "without a Hessian shift", "cpu_s": time.process_time() - c0}
     import casadi as ca
     import scipy.sparse as sp
     import scipy.sparse.linalg as sla
-
-    c0 = time.process_time()
 
     def to_sp(m) -> "sp.csc_matrix":
         m = ca.DM(m)
@@ -279,7 +311,8 @@ def presolve_coarse(problem, method, intervals: int, start: dict[str, Any], ipop
         usual guess). ``info``: coarse intervals, iterations, IPOPT status, objective, wall times
         [s], ``stalled`` (abandoned for making no progress towards feasibility) and
         ``saddle_checks`` (per converged coarse solve, the least curvature on its active
-        constraints, :func:`negative_curvature`; a negative one was stepped off and solved again).
+        constraints, :func:`negative_curvature`; a negative one was stepped off and solved again;
+        ``skipped`` where IPOPT's own factorizations showed no negative curvature).
     """
     import contextlib
 
@@ -310,7 +343,8 @@ def presolve_coarse(problem, method, intervals: int, start: dict[str, Any], ipop
     while status in CONVERGED and not stalled and len(escapes) < MAX_SADDLE_ESCAPES:
         w = np.array(res["x"]).ravel()
         d, nc = negative_curvature(tr_c, w, np.array(res["lam_x"]).ravel(), np.array(res["lam_g"]).ravel(),
-                                   np.array(res["g"]).ravel())
+                                   np.array(res["g"]).ravel(),
+                                   regularization=st.get("iterations", {}).get("regularization_size"))
         nc["objective"] = float(res["f"])
         escapes.append(nc)
         if d is None:
