@@ -170,6 +170,8 @@ def _child(out: str, spec: str) -> None:
         rec["plot_wait_wall"] = workers[0].wait_time
         rec["plot_draw_cpu_max"] = max(workers[0].draw_cpu, default=0.0)
         rec["plot_overlap_cpu"] = workers[0].overlap_cpu
+        if hasattr(workers[0], "ahead"):  # plots drawn on figures the worker made ahead
+            rec["plot_ahead"] = float(sum(workers[0].ahead))
     summary = json.loads((Path(out) / "summary.json").read_text())
     rec.update(exit_code=code, iterations=summary.get("ipopt_iterations"), objective=summary.get("objective"),
                resim_error=summary.get("max_resimulation_error"), refinements=summary.get("mesh_refinements"))
@@ -212,6 +214,7 @@ ROWS = [("setup_cpu", "start-up until the solve begins (interpreter, imports, ve
         ("plot_wait_wall", "... of which waiting for the plot workers [wall s]"),
         ("plot_draw_cpu_max", "plot workers: drawing, the busier worker [CPU s]"),
         ("plot_overlap_cpu", "main process work while the workers draw [CPU s]"),
+        ("plot_ahead", "plots drawn on figures the worker made ahead (of 6)"),
         ("workers_cpu", "plot workers in all (imports + drawing, second core) [CPU s]"),
         ("non_ipopt_cpu", "main process outside IPOPT [CPU s]"),
         ("quiet_estimate_non_ipopt", "quiet-machine estimate of everything but IPOPT [s]"),

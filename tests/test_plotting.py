@@ -70,3 +70,41 @@ def test_unused_workers_are_stopped():
     procs = list(workers._procs)
     workers.close()
     assert all(p.poll() is not None for p in procs)
+
+
+def test_figures_made_ahead_draw_the_same_pixels(tmp_path):
+    """A worker makes every plot's figure ahead and draws it once while it waits; a plot drawn on
+    such a figure has the same pixels as one drawn on a new figure, and each figure serves once."""
+    from tjff_ocp import plotting
+
+    fresh, ahead = tmp_path / "fresh", tmp_path / "ahead"
+    run_jobs(jobs_for(fresh))
+    assert plotting.prepare_figures() == 6
+    used = plotting._AHEAD_USED[0]
+    files = run_jobs(jobs_for(ahead))
+    assert plotting._AHEAD_USED[0] - used == 6 and not any(plotting._READY.values())  # all used, once
+    assert len(files) == 6
+    for f in files:
+        np.testing.assert_array_equal(_pixels(fresh / f.name), _pixels(f))
+    # a stop request before the first figure makes none
+    assert plotting.prepare_figures(stop=lambda: True) == 0 and not any(plotting._READY.values())
+
+
+def test_every_plot_is_written_when_wait_returns_even_from_a_slow_worker(tmp_path):
+    """Jobs sent while the worker is still starting (it cuts its preparation short), with 40 x the
+    samples (a slower drawing): when ``wait`` returns, all six files are written and complete, as
+    the two drawers report them."""
+    t = np.linspace(0.0, 2.0, 8001)
+    x = np.vstack([np.sin((k + 1) * t) for k in range(len(STATES))])
+    u = np.vstack([300.0 + 100.0 * np.cos((k + 1) * t) for k in range(len(INPUTS))])
+    jobs = all_jobs(t, x, u, STATES, INPUTS, tmp_path, z_surface=0.0, hull_height=0.1, tilt_limits=(-1.5, 1.5))
+    jobs.append(("plot_crossing", {"t": t, "z_n": x[2], "submerged": np.clip(x[2] + 0.5, 0, 1),
+                                   "rotor_in_water": np.vstack([x[2] > 0] * 4) * 1.0, "path": tmp_path / "crossing.png",
+                                   "boundaries": [0.8], "phase_names": ["a", "b"]}))
+    with PlotWorkers(2) as workers:
+        workers.submit(jobs)
+        files = workers.wait()
+        assert len(workers.draw_cpu) == 2 and len(workers.ahead) == 2 and sum(workers.ahead) <= 6
+    assert sorted(f.name for f in files) == sorted(p.name for p in tmp_path.glob("*.png")) and len(files) == 6
+    for f in files:
+        assert f.stat().st_size > 10_000 and _pixels(f).shape[0] >= 400  # a whole PNG, readable

@@ -26,7 +26,7 @@ from typing import Any, Sequence
 import numpy as np
 
 __all__ = ["plot_states", "plot_tilts", "plot_rotor_speeds", "plot_depth", "plot_side_view", "plot_all",
-           "plot_crossing", "all_jobs", "run_jobs", "PlotWorkers"]
+           "plot_crossing", "all_jobs", "run_jobs", "PlotWorkers", "prepare_figures"]
 
 #: PNG resolution and zlib level: level 1 encodes in ~half the time of the default 6 for files
 #: ~1.3 x larger (benchmarks/bench_plots.py); the pixels are the same.
@@ -56,15 +56,59 @@ MAX_TICKS = 5
 
 
 def _save(fig, path: str | Path) -> Path:
+    fig.savefig(path, dpi=DPI, pil_kwargs=_PNG)
+    _pyplot().close(fig)
+    return Path(path)
+
+
+#: Figures made ahead, per plot function: a plot worker makes every plot's skeleton (figure, axes,
+#: fixed labels, grid, margins, tick locators) and draws it once while it waits for its jobs, so
+#: that drawing a plot is only its data, legend and the final draw (the tick artists, the text
+#: layouts and the axes exist: the six plots of the water exit in 0.5 instead of 0.8 s of CPU,
+#: the same pixels; BENCHMARKS.md, "Main job, round 5").
+_READY: dict[str, list[tuple[Any, Any]]] = {}
+
+
+def _new_skeleton(kind: str) -> tuple[Any, Any]:
+    """A new skeleton of plot ``kind`` with its tick locators set."""
     from matplotlib.ticker import MaxNLocator
 
+    fig, axs = _SKELETONS[kind]()
     for ax in fig.axes:
         for axis, scale in ((ax.xaxis, ax.get_xscale()), (ax.yaxis, ax.get_yscale())):
             if scale == "linear":
                 axis.set_major_locator(MaxNLocator(nbins=MAX_TICKS, steps=[1, 2, 2.5, 5, 10]))
-    fig.savefig(path, dpi=DPI, pil_kwargs=_PNG)
-    _pyplot().close(fig)
-    return Path(path)
+    return fig, axs
+
+
+_AHEAD_USED = [0]  # figures made ahead that plots were drawn on, in this process
+
+
+def _figure(kind: str) -> tuple[Any, Any]:
+    """The figure and axes to draw plot ``kind`` on: one made ahead (:data:`_READY`), else a new one."""
+    ready = _READY.get(kind)
+    if ready:
+        _AHEAD_USED[0] += 1
+        return ready.pop()
+    return _new_skeleton(kind)
+
+
+def prepare_figures(stop=None) -> int:  # type: ignore[no-untyped-def]
+    """Make every plot's skeleton and draw it once (in memory), for the plots drawn later in this
+    process (:data:`_READY`; a plot worker calls it while it waits), the costliest first.
+
+    ``stop``: called before each skeleton; if it returns true, the rest are not made (the jobs
+    have come: they then draw on new figures, as in-process). Returns the number made.
+    """
+    made = 0
+    for kind in _SKELETONS:
+        if stop is not None and stop():
+            break
+        fig, axs = _new_skeleton(kind)
+        fig.canvas.draw()
+        _READY.setdefault(kind, []).append((fig, axs))
+        made += 1
+    return made
 
 
 def _draw_water(ax, z_surface: float, deepest: float) -> None:
@@ -81,10 +125,14 @@ def _layout(fig, top: float = 0.92) -> None:
                         hspace=0.12)
 
 
-def _finish(fig, ax, path: str | Path) -> Path:
+def _frame(fig, ax) -> None:
+    """Grid and margins of the one-axes plots (their skeleton)."""
     ax.grid(alpha=0.3)
-    ax.legend(loc="best")
     _layout(fig, 1 - 0.3 / fig.get_size_inches()[1])
+
+
+def _finish(fig, ax, path: str | Path) -> Path:
+    ax.legend(loc="best")
     return _save(fig, path)
 
 
@@ -92,62 +140,80 @@ def _series(names: Sequence[str], x: np.ndarray, name: str) -> np.ndarray:
     return x[list(names).index(name)]
 
 
-def plot_states(t: np.ndarray, x: np.ndarray, state_names: Sequence[str], path: str | Path, title: str = "") -> Path:
-    """Position (NED), attitude [deg], body velocities and rates against time."""
+_STATE_GROUPS = [("position [m] (NED)", ["x_n", "y_n", "z_n"], 1.0),
+                 ("attitude [deg]", ["phi", "theta", "psi"], float(np.rad2deg(1.0))),
+                 ("body velocity [m/s]", ["u", "v", "w"], 1.0),
+                 ("body rates [deg/s]", ["p", "q", "r"], float(np.rad2deg(1.0)))]
+
+
+def _skeleton_states():  # type: ignore[no-untyped-def]
     fig, axs = _pyplot().subplots(2, 2, figsize=(11, 7), sharex=True)
-    groups = [("position [m] (NED)", ["x_n", "y_n", "z_n"], 1.0),
-              ("attitude [deg]", ["phi", "theta", "psi"], np.rad2deg(1.0)),
-              ("body velocity [m/s]", ["u", "v", "w"], 1.0),
-              ("body rates [deg/s]", ["p", "q", "r"], np.rad2deg(1.0))]
-    for ax, (label, names, scale) in zip(axs.flat, groups):
-        for n in names:
-            ax.plot(t, scale * _series(state_names, x, n), label=n)
+    for ax, (label, _, _) in zip(axs.flat, _STATE_GROUPS):
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
     for ax in axs[-1]:
         ax.set_xlabel("time [s]")
-    fig.suptitle(title or "states")
     _layout(fig, 0.93)
+    return fig, axs
+
+
+def plot_states(t: np.ndarray, x: np.ndarray, state_names: Sequence[str], path: str | Path, title: str = "") -> Path:
+    """Position (NED), attitude [deg], body velocities and rates against time."""
+    fig, axs = _figure("plot_states")
+    for ax, (_, names, scale) in zip(axs.flat, _STATE_GROUPS):
+        for n in names:
+            ax.plot(t, scale * _series(state_names, x, n), label=n)
+        ax.legend(loc="best", fontsize=8)
+    fig.suptitle(title or "states")
     return _save(fig, path)
 
 
 def plot_tilts(t: np.ndarray, x: np.ndarray, state_names: Sequence[str], path: str | Path,
                limits_rad: tuple[float, float] | None = None) -> Path:
     """Tilt angles beta_1..4 [deg] (0 = thrust up, +90 = horizontal tangential)."""
-    fig, ax = _pyplot().subplots(figsize=(9, 4))
+    fig, ax = _figure("plot_tilts")
     for i in range(1, 5):
         ax.plot(t, np.rad2deg(_series(state_names, x, f"beta_{i}")), label=f"beta_{i}")
     if limits_rad is not None:
         for lim in limits_rad:
             ax.axhline(np.rad2deg(lim), color="k", ls="--", lw=0.8)
+    ax.legend()
+    return _save(fig, path)
+
+
+def _skeleton_tilts():  # type: ignore[no-untyped-def]
+    fig, ax = _pyplot().subplots(figsize=(9, 4))
     ax.set_xlabel("time [s]")
     ax.set_ylabel("tilt angle [deg]")
     ax.set_title("tilt angles (0 deg = thrust up, 90 deg = tangential)")
     ax.grid(alpha=0.3)
-    ax.legend()
     _layout(fig, 0.9)
-    return _save(fig, path)
+    return fig, ax
 
 
 def plot_rotor_speeds(t: np.ndarray, omega: np.ndarray, path: str | Path) -> Path:
     """Rotor (propeller) speeds [rad/s], shape (4, N)."""
-    fig, ax = _pyplot().subplots(figsize=(9, 4))
+    fig, ax = _figure("plot_rotor_speeds")
     for i in range(4):
         ax.step(t, omega[i], where="post", label=f"omega_{i+1}")
+    ax.legend()
+    return _save(fig, path)
+
+
+def _skeleton_rotor_speeds():  # type: ignore[no-untyped-def]
+    fig, ax = _pyplot().subplots(figsize=(9, 4))
     ax.set_xlabel("time [s]")
     ax.set_ylabel("rotor speed [rad/s]")
     ax.set_yscale("symlog", linthresh=10.0)
     ax.grid(alpha=0.3)
-    ax.legend()
     _layout(fig, 0.95)
-    return _save(fig, path)
+    return fig, ax
 
 
 def plot_depth(t: np.ndarray, z_n: np.ndarray, path: str | Path, z_surface: float = 0.0,
                hull_height: float | None = None) -> Path:
     """Depth z_n [m] (down positive, axis inverted so up is up) with the water surface drawn."""
-    fig, ax = _pyplot().subplots(figsize=(9, 4))
+    fig, ax = _figure("plot_depth")
     lo = min(z_n.min(), z_surface) - 0.2
     hi = max(z_n.max(), z_surface) + 0.2
     _draw_water(ax, z_surface, hi)
@@ -156,14 +222,20 @@ def plot_depth(t: np.ndarray, z_n: np.ndarray, path: str | Path, z_surface: floa
                    label="crossing band")
     ax.plot(t, z_n, color="k", label="z_n (body origin)")
     ax.set_ylim(hi, lo)
+    return _finish(fig, ax, path)
+
+
+def _skeleton_depth():  # type: ignore[no-untyped-def]
+    fig, ax = _pyplot().subplots(figsize=(9, 4))
     ax.set_xlabel("time [s]")
     ax.set_ylabel("depth z_n [m] (down +)")
-    return _finish(fig, ax, path)
+    _frame(fig, ax)
+    return fig, ax
 
 
 def plot_side_view(x_n: np.ndarray, z_n: np.ndarray, path: str | Path, z_surface: float = 0.0) -> Path:
     """Side view of the path (x_n against depth, up is up) with the water surface."""
-    fig, ax = _pyplot().subplots(figsize=(9, 4.5))
+    fig, ax = _figure("plot_side_view")
     lo = min(z_n.min(), z_surface) - 0.3
     hi = max(z_n.max(), z_surface) + 0.3
     _draw_water(ax, z_surface, hi)
@@ -171,9 +243,15 @@ def plot_side_view(x_n: np.ndarray, z_n: np.ndarray, path: str | Path, z_surface
     ax.plot(x_n[0], z_n[0], "go", label="start")
     ax.plot(x_n[-1], z_n[-1], "rs", label="end")
     ax.set_ylim(hi, lo)
+    return _finish(fig, ax, path)
+
+
+def _skeleton_side_view():  # type: ignore[no-untyped-def]
+    fig, ax = _pyplot().subplots(figsize=(9, 4.5))
     ax.set_xlabel("x_n [m] (north)")
     ax.set_ylabel("depth z_n [m]")
-    return _finish(fig, ax, path)
+    _frame(fig, ax)
+    return fig, ax
 
 
 def plot_crossing(t: np.ndarray, z_n: np.ndarray, submerged: np.ndarray, rotor_in_water: np.ndarray,
@@ -181,31 +259,37 @@ def plot_crossing(t: np.ndarray, z_n: np.ndarray, submerged: np.ndarray, rotor_i
                   phase_names: Sequence[str] = ()) -> Path:
     """Depth, the hull's submerged fraction and each rotor's medium against time, with the phase
     boundaries (dotted). ``rotor_in_water`` is (n_rotors, N), 1 in water and 0 in air."""
-    fig, axs = _pyplot().subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig, axs = _figure("plot_crossing")
     axs[0].axhspan(z_surface, max(z_n.max(), 0) + 0.1, color="tab:blue", alpha=0.12, label="water")
     axs[0].axhline(z_surface, color="tab:blue")
     axs[0].plot(t, z_n, "k", label="z_n (body origin)")
     axs[0].set_ylim(max(z_n.max(), 0) + 0.1, min(z_n.min(), 0) - 0.1)
-    axs[0].set_ylabel("depth z_n [m] (down +)")
     axs[1].plot(t, submerged, "k", label="hull submerged fraction")
     for i in range(rotor_in_water.shape[0]):
         axs[1].plot(t, rotor_in_water[i], "--", lw=1, label=f"rotor {i + 1} in water")
-    axs[1].set_ylabel("fraction [-]")
-    axs[1].set_xlabel("time [s]")
     for ax in axs:
         for tb in boundaries:
             ax.axvline(tb, color="tab:red", lw=0.8, ls=":")
-        ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
     axs[0].set_title("surface crossing (dotted: phase boundaries " + " | ".join(phase_names) + ")")
-    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.09, top=0.94, hspace=0.12)  # fixed: no tight_layout pass
     return _save(fig, path)
 
 
-#: Drawing cost of each plot of the water exit [CPU s, median of 2 runs at 100 dpi], to share them
-#: between workers.
-_COST = {"plot_states": 0.43, "plot_crossing": 0.25, "plot_tilts": 0.14, "plot_rotor_speeds": 0.15, "plot_depth": 0.12,
-         "plot_side_view": 0.10}
+def _skeleton_crossing():  # type: ignore[no-untyped-def]
+    fig, axs = _pyplot().subplots(2, 1, figsize=(9, 6), sharex=True)
+    axs[0].set_ylabel("depth z_n [m] (down +)")
+    axs[1].set_ylabel("fraction [-]")
+    axs[1].set_xlabel("time [s]")
+    for ax in axs:
+        ax.grid(alpha=0.3)
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.09, top=0.94, hspace=0.12)  # fixed: no tight_layout pass
+    return fig, axs
+
+
+#: Drawing cost of each plot of the water exit [CPU s, in a worker, on the figures made ahead], to
+#: share them between workers (the busier of two draws 0.29 s of the 0.54 s)
+_COST = {"plot_states": 0.163, "plot_crossing": 0.127, "plot_tilts": 0.069, "plot_rotor_speeds": 0.071,
+         "plot_depth": 0.059, "plot_side_view": 0.054}
 
 
 def all_jobs(t: np.ndarray, x: np.ndarray, u: np.ndarray, state_names: Sequence[str], input_names: Sequence[str],
@@ -230,6 +314,10 @@ def all_jobs(t: np.ndarray, x: np.ndarray, u: np.ndarray, state_names: Sequence[
 
 
 _JOB_FUNCTIONS = ("plot_states", "plot_tilts", "plot_rotor_speeds", "plot_depth", "plot_side_view", "plot_crossing")
+#: the skeleton of each plot function's figure (:func:`_figure`), the costliest plot first
+_SKELETONS = {"plot_states": _skeleton_states, "plot_crossing": _skeleton_crossing,
+              "plot_rotor_speeds": _skeleton_rotor_speeds, "plot_tilts": _skeleton_tilts, "plot_depth": _skeleton_depth,
+              "plot_side_view": _skeleton_side_view}
 
 
 def run_jobs(jobs: Sequence[tuple[str, dict[str, Any]]]) -> list[Path]:
@@ -272,6 +360,7 @@ class PlotWorkers:
         self._jobs: list[list[tuple[str, dict[str, Any]]]] = []
         self.wait_time = 0.0  #: wall seconds :meth:`wait` waited for the workers
         self.draw_cpu: list[float] = []  #: CPU seconds each worker spent drawing (benchmarks)
+        self.ahead: list[int] = []  #: per drawer, the plots drawn on figures made ahead (:func:`prepare_figures`)
         self.overlap_cpu = 0.0  #: CPU seconds this process worked between :meth:`submit` and :meth:`wait`
         self._submit_cpu = 0.0
         self._drawers = 0
@@ -327,6 +416,8 @@ class PlotWorkers:
                 for ln in out.decode().splitlines():
                     if ln.startswith("#cpu "):
                         self.draw_cpu.append(float(ln.split()[1]))
+                    elif ln.startswith("#ahead "):
+                        self.ahead.append(int(ln.split()[1]))
                     elif ln.strip():
                         files.append(Path(ln))
             else:
@@ -353,9 +444,10 @@ class PlotWorkers:
         self.close()
 
 
-def _warm_up() -> None:
-    """Draw a small figure with text into memory: loads the fonts and the glyph cache before the
-    real plots are asked for."""
+def _warm_up(stop=None) -> None:  # type: ignore[no-untyped-def]
+    """Draw a small figure with text and a legend into a PNG in memory (loads the fonts, the glyph
+    cache and the PNG writer), then make and draw every plot's skeleton (:func:`prepare_figures`;
+    ``stop`` as there), before the real plots are asked for."""
     import io
 
     plt = _pyplot()
@@ -365,13 +457,16 @@ def _warm_up() -> None:
     ax.legend(loc="best", fontsize=8)
     fig.savefig(io.BytesIO(), format="png", dpi=DPI, pil_kwargs=_PNG)
     plt.close(fig)
+    prepare_figures(stop)
 
 
 def _draw(bucket: list[tuple[str, dict[str, Any]]]) -> str:
-    """Draw ``bucket``; the worker's report: one file per line, then ``#cpu SECONDS``."""
+    """Draw ``bucket``; the worker's report: one file per line, then ``#cpu SECONDS`` and ``#ahead N``
+    (the plots drawn on figures made ahead)."""
     c0 = time.process_time()
+    a0 = _AHEAD_USED[0]
     files = run_jobs(bucket)
-    return "".join(f"{f}\n" for f in files) + f"#cpu {time.process_time() - c0:.4f}\n"
+    return "".join(f"{f}\n" for f in files) + f"#cpu {time.process_time() - c0:.4f}\n#ahead {_AHEAD_USED[0] - a0}\n"
 
 
 def _worker_main(n: int = 1) -> int:
@@ -379,7 +474,15 @@ def _worker_main(n: int = 1) -> int:
     stdin, fork a drawer per bucket after the first (which it draws itself; without ``os.fork``
     it draws them all), print the files. Exits quietly when its input ends without jobs; exit 1
     if any drawer failed (the caller then draws every plot itself)."""
-    _warm_up()
+    import select
+
+    def jobs_waiting() -> bool:  # the jobs (or the end of the input) have come: stop preparing
+        try:
+            return bool(select.select([sys.stdin.buffer], [], [], 0)[0])
+        except (OSError, ValueError):
+            return False
+
+    _warm_up(jobs_waiting)
     data = sys.stdin.buffer.read()
     if not data:
         return 0
