@@ -301,12 +301,19 @@ class Transcription:
             edges = np.concatenate([[0.0], np.cumsum(lay.fractions)])
             # ---- interval blocks: defects, path constraints at the interval's own control nodes, Lagrange
             own_u = list(range(m.stride_u))
+            interval_funs: dict[tuple[int, ...], ca.Function] = {}
             for last in (False, True):
                 inst = [N - 1] if last else list(range(N - 1))
                 if not inst:
                     continue
                 nodes = own_u + (list(range(m.stride_u, lu)) if last else [])
-                fun = self._interval_block(ph, fns, xs, us, Ts, nodes, f"interval_{ph.name}_{int(last)}")
+                # the last interval's block is the others' when it has no extra control nodes
+                # (Radau): one function, so its derivatives are derived once (blocks.py memoizes
+                # them on the function's serialization, which includes its name)
+                fun = interval_funs.get(tuple(nodes))
+                if fun is None:
+                    fun = interval_funs[tuple(nodes)] = self._interval_block(ph, fns, xs, us, Ts, nodes,
+                                                                            f"interval_{ph.name}_{int(last)}")
                 z_idx = np.array([np.concatenate([lay.idx_X[:, m.x_block(i)].ravel(order="F"),
                                                   lay.idx_U[:, m.u_block(i)].ravel(order="F"), [lay.idx_T]])
                                   for i in inst])
