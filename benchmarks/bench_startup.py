@@ -129,7 +129,7 @@ def _child(out: str, spec: str) -> None:
                 return f(*a, **k)
             finally:
                 rec[key] += time.process_time() - c
-                if key in ("outputs_cpu", "saddle_cpu"):
+                if key in ("outputs_cpu", "saddle_cpu", "verify_cpu"):
                     wk = key.replace("_cpu", "_wall")
                     rec[wk] = rec.get(wk, 0.0) + time.perf_counter() - w
 
@@ -144,7 +144,8 @@ def _child(out: str, spec: str) -> None:
         timed(transcription, "transcribe", "build_cpu")  # (solve's own goes through _transcribe)
         if hasattr(presolve, "negative_curvature"):
             timed(presolve, "negative_curvature", "saddle_cpu")
-    timed(solve_mod, "resimulate_phase", "verify_cpu")
+    # (the phases re-simulated two at a time since round 5: resimulate_phases)
+    timed(solve_mod, "resimulate_phases" if hasattr(solve_mod, "resimulate_phases") else "resimulate_phase", "verify_cpu")
     timed(solve_mod, "solve", "solve_cpu")
     timed(output, "write_outputs", "outputs_cpu")
     workers: list = []
@@ -206,7 +207,8 @@ def main_job_once(spec: str, checkout: Path = ROOT, env_extra: dict[str, str] | 
 
 ROWS = [("setup_cpu", "start-up until the solve begins (interpreter, imports, vehicle, model, problem) [CPU s]"),
         ("build_cpu", "symbolic builds + IPOPT instances, all meshes [CPU s]"),
-        ("verify_cpu", "re-simulation checks, all meshes [CPU s]"),
+        ("verify_cpu", "re-simulation checks, all meshes [CPU s, both threads]"),
+        ("verify_wall", "... the same [wall s]"),
         ("saddle_cpu", "saddle checks of the pre-solve (negative curvature, scipy import included) [CPU s]"),
         ("saddle_wall", "... the same [wall s]"),
         ("other_solve_cpu", "rest of the solve loop (start point, violations, bound excess, ...) [CPU s]"),

@@ -43,3 +43,23 @@ def test_chained_and_threaded_equal_separate_calls(lq):
     ref = resimulate_phase(ph, f, tol=1e-13)
     assert 1e-7 < ref["error"] < 1e-2  # a coarse mesh: a real, measurable collocation error
     assert abs(r["error"] - ref["error"]) < 5e-9
+
+
+def test_phases_on_two_threads_equal_one_at_a_time(two_phase):
+    """``resimulate_phases`` integrates two phases at a time on two threads: each phase's error,
+    re-simulated trajectory and local errors are those of ``resimulate_phase`` to the bit (the
+    two-phase problem: different dynamics per phase; the same phase twice shares one integrator)."""
+    from tjff_ocp.ocp.verify import resimulate_phases
+
+    make, _, _ = two_phase
+    prob = make()
+    sol = solve(prob, Radau(N=5, degree=3), verbose=False, refine=False)
+    phases, fs = list(sol.phases) * 2, [ph.f for ph in prob.phases] * 2
+    both = resimulate_phases(phases, fs)
+    assert len(both) == 4
+    for ph, f, r in zip(phases, fs, both):
+        one = resimulate_phase(ph, f)
+        assert r["error"] == one["error"] and 0 < r["error"] < 1.0
+        np.testing.assert_array_equal(r["x_sim"], one["x_sim"])
+        np.testing.assert_array_equal(r["interval_errors"], one["interval_errors"])
+    assert both[0]["error"] == both[2]["error"] and both[1]["error"] == both[3]["error"]

@@ -401,7 +401,7 @@ def predicted_meshes(problem, meshes: list[np.ndarray], coarse: Solution, tol: f
         Per phase the fractions (the given ones where no refinement is predicted) and ``info``: the
         coarse global errors, the predicted ones before and after, the CPU time of the check.
     """
-    from tjff_ocp.ocp.verify import refine_mesh, resimulate_phase
+    from tjff_ocp.ocp.verify import refine_mesh, resimulate_phases
 
     q = PREDICT_EXPONENT if exponent is None else exponent
     if q is None:
@@ -409,8 +409,8 @@ def predicted_meshes(problem, meshes: list[np.ndarray], coarse: Solution, tol: f
     c0 = time.process_time()
     out: list[np.ndarray] = []
     info: dict[str, Any] = {"exponent": q, "coarse_error": [], "predicted_error": [], "predicted_after": []}
-    for ps, ph, fr in zip(coarse.phases, problem.phases, meshes):
-        r = resimulate_phase(ps, ph.f, local=True)
+    resims = resimulate_phases(coarse.phases, [ph.f for ph in problem.phases], local=True)  # two at a time
+    for ps, ph, fr, r in zip(coarse.phases, problem.phases, meshes, resims):
         e_c = np.asarray(r["interval_errors"], float)
         g_c = float(r["error"])
         edges_c = np.concatenate([[0.0], np.cumsum(ps.fractions)])

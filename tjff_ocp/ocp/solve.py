@@ -24,7 +24,7 @@ from tjff_ocp.ocp.progress import Progress
 from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
 from tjff_ocp.ocp.stagewise import DEFAULT_FATROP, LAYOUTS, StagewiseUnsupported, fatrop_status, transcribe_stagewise
 from tjff_ocp.ocp.transcription import Transcription, _default_meshes, transcribe
-from tjff_ocp.ocp.verify import bound_excess, refine_mesh, resimulate_phase
+from tjff_ocp.ocp.verify import bound_excess, refine_mesh, resimulate_phase, resimulate_phases
 from tjff_ocp.ocp.warm import PREDICTOR_OPTIONS, shift_onto_boundaries, tangent_predictor
 
 __all__ = ["solve", "CONVERGED", "WARM_START_OPTIONS", "SOLVERS"]
@@ -273,8 +273,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         phases = _phase_solutions(tr, w)
         t_v = time.perf_counter()
         errs = []
-        for ph_sol, ph in zip(phases, problem.phases):
-            r = resimulate_phase(ph_sol, ph.f, local=True)
+        for ph_sol, r in zip(phases, resimulate_phases(phases, [ph.f for ph in problem.phases], local=True)):
             ph_sol.resim_error = float(r["error"])
             ph_sol.interval_errors = np.asarray(r["interval_errors"])
             errs.append(ph_sol.resim_error)

@@ -31,7 +31,7 @@ import numpy as np
 from tjff_ocp.ocp.methods import lagrange_basis
 from tjff_ocp.ocp.solution import PhaseSolution
 
-__all__ = ["resimulate_phase", "refine_mesh", "check_tau", "bound_excess"]
+__all__ = ["resimulate_phase", "resimulate_phases", "refine_mesh", "check_tau", "bound_excess"]
 
 _INTEGRATOR_CACHE: dict[tuple, ca.Function] = {}
 
@@ -126,10 +126,41 @@ def resimulate_phase(ph: PhaseSolution, f: ca.Function, tol: float = 1e-10,
     ``local``, ``t`` and ``x_sim`` (the chained re-simulation at the check points) and ``x_col``
     (the collocation polynomial there).
     """
+    return _integrate(_prepare(ph, f, tol), local)
+
+
+def resimulate_phases(phases: list[PhaseSolution], fs: list[ca.Function], tol: float = 1e-10,
+                      local: bool = True) -> list[dict[str, np.ndarray | float]]:
+    """:func:`resimulate_phase` for every phase of a solution, two phases at a time on two threads.
+
+    The integrators (symbolic: CasADi's symbolic construction is not thread-safe) are built here
+    one after the other; the integrations then run concurrently (CasADi evaluates without the
+    GIL). Each phase's integrations are the same calls with the same inputs as
+    :func:`resimulate_phase`'s, so the numbers are the same to the bit.
+    """
+    preps = [_prepare(ph, f, tol) for ph, f in zip(phases, fs)]
+    if len(preps) < 2 or _THREADS < 2:
+        return [_integrate(pr, local) for pr in preps]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=_THREADS, thread_name_prefix="tjff-resim") as pool:
+        return list(pool.map(lambda pr: _integrate(pr, local), preps))
+
+
+def _prepare(ph: PhaseSolution, f: ca.Function, tol: float) -> dict:
+    """The integrators of a phase's re-simulation (built here) and their inputs."""
     m = ph.method
     tau_out = check_tau(m)
     F = _integrator(f, m, np.asarray(ph.x_scale, float), np.asarray(ph.u_lb, float), np.asarray(ph.u_ub, float),
                     tau_out, tol)
+    chain, local_map = _chained(F, ph.N)
+    return {"ph": ph, "F": F, "chain": chain, "local_map": local_map, "n_out": tau_out.size, "tau_out": tau_out}
+
+
+def _integrate(pr: dict, local: bool) -> dict[str, np.ndarray | float]:
+    """The re-simulation of :func:`resimulate_phase` from :func:`_prepare`'s integrators."""
+    ph, F, chain, local_map, n_out, tau_out = (pr[k] for k in ("ph", "F", "chain", "local_map", "n_out", "tau_out"))
+    m = ph.method
     N = ph.N
     h = ph.duration * ph.fractions
     sc = np.asarray(ph.x_scale, float)[:, None]
@@ -142,9 +173,7 @@ def resimulate_phase(ph: PhaseSolution, f: ca.Function, tol: float = 1e-10,
     # chained (global) re-simulation
     x_sim = np.zeros_like(x_col)
     x0 = ph.x[:, 0] / sc[:, 0]
-    n_out = tau_out.size
     ok = True
-    chain, local_map = _chained(F, N)
     try:  # all intervals in one call
         x_sim[:] = np.array(chain(np.append(x0, 0.0), P)[1])[:-1, :] * sc
     except RuntimeError:  # an interval failed: find which, interval by interval
