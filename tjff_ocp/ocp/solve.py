@@ -22,7 +22,6 @@ from tjff_ocp.ocp.presolve import PRESOLVE_START_OPTIONS, mapped_start, predicte
 from tjff_ocp.ocp.problem import OcpProblem
 from tjff_ocp.ocp.progress import Progress
 from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
-from tjff_ocp.ocp.stagewise import DEFAULT_FATROP, LAYOUTS, StagewiseUnsupported, fatrop_status, transcribe_stagewise
 from tjff_ocp.ocp.transcription import Transcription, _default_meshes, transcribe
 from tjff_ocp.ocp.verify import bound_excess, refine_mesh, resimulate_phase, resimulate_phases
 from tjff_ocp.ocp.warm import PREDICTOR_OPTIONS, shift_onto_boundaries, tangent_predictor
@@ -153,7 +152,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     """
     method = method or Radau(N=20, degree=3)
     if solver not in SOLVERS:
-        raise StagewiseUnsupported(f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}")
+        raise _stagewise().StagewiseUnsupported(f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}")
     fatrop = solver == "fatrop"
     user_opts = dict((fatrop_options if fatrop else ipopt_options) or {})
     condensed = fatrop and _fatrop_layout(user_opts.pop("layout", "stagewise")) == "condensed"
@@ -248,11 +247,12 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             if not fatrop:
                 raise
             lines = [ln for ln in str(exc).splitlines() if ln.strip()]
-            raise StagewiseUnsupported(f"solver fatrop: {lines[-1].split(': ', 1)[-1] if lines else exc}") from None
+            raise _stagewise().StagewiseUnsupported(f"solver fatrop: {lines[-1].split(': ', 1)[-1] if lines else exc}") from None
         dt = time.perf_counter() - t0
         stats = nlp_solver.stats()
         if fatrop:
-            ipopt_status, converged = fatrop_status(stats, int(opts.get("max_iter", DEFAULT_FATROP["max_iter"])))
+            sw = _stagewise()
+            ipopt_status, converged = sw.fatrop_status(stats, int(opts.get("max_iter", sw.DEFAULT_FATROP["max_iter"])))
         else:
             ipopt_status = str(stats.get("return_status", "unknown"))
             converged = ipopt_status in CONVERGED
@@ -407,17 +407,26 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     return sol
 
 
+def _stagewise():  # type: ignore[no-untyped-def]
+    """:mod:`tjff_ocp.ocp.stagewise` (FATROP's layouts), imported when a solve needs it: its 1500
+    lines cost ~30 ms of every IPOPT run's start-up to compile and load (BENCHMARKS.md, main job, round 5)."""
+    from tjff_ocp.ocp import stagewise
+
+    return stagewise
+
+
 def _transcribe(problem: OcpProblem, method: Method, meshes, cache: bool, fatrop: bool, condensed: bool = False):
     """The engine's transcription, or its stage-wise layout for FATROP."""
     if fatrop:
-        return transcribe_stagewise(problem, method, meshes, cache=cache, condensed=condensed)
+        return _stagewise().transcribe_stagewise(problem, method, meshes, cache=cache, condensed=condensed)
     return transcribe(problem, method, meshes, cache=cache)
 
 
 def _fatrop_layout(value: Any) -> str:
     """The FATROP option ``layout`` checked (one line naming the choices)."""
-    if value not in LAYOUTS:
-        raise StagewiseUnsupported(f"solver fatrop: option layout must be one of {', '.join(LAYOUTS)} (got {value!r})")
+    sw = _stagewise()
+    if value not in sw.LAYOUTS:
+        raise sw.StagewiseUnsupported(f"solver fatrop: option layout must be one of {', '.join(sw.LAYOUTS)} (got {value!r})")
     return str(value)
 
 
