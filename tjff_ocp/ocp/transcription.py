@@ -318,24 +318,20 @@ class Transcription:
                                                   lay.idx_U[:, m.u_block(i)].ravel(order="F"), [lay.idx_T]])
                                   for i in inst])
                 q = ca.reshape(p[[lay.p_slice.start + i for i in inst]], 1, len(inst))
-                names, labels, taus, key, scl = [], [], [], [], []
-                path_rows = [(j, c) for j, c in enumerate(ph.path)]
+                # the rows of one interval (defects, then the path rows at each node), repeated for
+                # every instance (the same lists the row-by-row loop built, in a tenth of the time)
+                path_rows = [(nloc, c, r) for nloc in nodes for c in ph.path for r in range(c.fun.size1_out(0))]
+                n_def = nd * nx
+                names = ([f"defect.{fns.defect_labels[col]}" for col in range(nd) for _ in range(nx)] +
+                         [f"path.{c.name}" for _, c, _ in path_rows]) * len(inst)
+                labels = ([ph.state_names[s] for _ in range(nd) for s in range(nx)] +
+                          [c.labels[r] for _, c, r in path_rows]) * len(inst)
+                scl = ([1.0] * n_def + [c.scale[r] for _, c, r in path_rows]) * len(inst)
+                key = [(k, i) for i in inst for _ in range(n_def + len(path_rows))]
+                taus = []
                 for i in inst:
-                    for col in range(nd):
-                        for s in range(nx):
-                            names.append(f"defect.{fns.defect_labels[col]}")
-                            labels.append(ph.state_names[s])
-                            taus.append(edges[i])
-                            key.append((k, i))
-                            scl.append(1.0)
-                    for nloc in nodes:
-                        for j, c in path_rows:
-                            for r in range(c.fun.size1_out(0)):
-                                names.append(f"path.{c.name}")
-                                labels.append(c.labels[r])
-                                taus.append(edges[i] + lay.fractions[i] * m.tau_u[nloc])
-                                key.append((k, i))
-                                scl.append(c.scale[r])
+                    taus += [edges[i]] * n_def
+                    taus += [edges[i] + lay.fractions[i] * m.tau_u[nloc] for nloc, _, _ in path_rows]
 
                 def bnd(k=k, inst=inst, nodes=nodes, nx=nx, nd=nd):  # bound now: phases may differ in nx
                     ph_ = self.problem.phases[k]
