@@ -23,7 +23,9 @@ Run: ``python3 -m benchmarks.bench_startup --main-job --imports --runs 3 --json 
 ``--against CHECKOUT`` (e.g. ``git worktree add /tmp/base 615df52``) the baseline's main job is
 timed in the same session, run by run interleaved; ``--variant "t2:TJFF_OCP_THREADS=2"`` times this
 checkout with the block evaluations on two threads (or any other environment switch), interleaved
-too. The plot workers' CPU row counts the worker and the drawer it forks.
+too. The plot workers' CPU row counts the worker and the drawer it forks. ``--set KEY=VALUE`` passes
+an override to every main job (``--set transcription.presolve_intervals=null``: one mesh from the
+guess, no pre-solve and no saddle check, the overhead of a solve that needs no pre-solve).
 """
 from __future__ import annotations
 
@@ -81,7 +83,7 @@ class _Clock:
         return time.perf_counter() - self.start
 
 
-def _child(out: str, spec: str) -> None:
+def _child(out: str, spec: str, sets: list[str] | None = None) -> None:
     """Run the main job with timers around its steps; print one JSON line; exit as the console does."""
     clock = _Clock()
     import importlib
@@ -162,7 +164,7 @@ def _child(out: str, spec: str) -> None:
 
     if has_workers:
         plotting.PlotWorkers.__init__ = init
-    code = cli.main(["solve", spec, "--out", out, "--quiet"])
+    code = cli.main(["solve", spec, "--out", out, "--quiet"] + [a for kv in (sets or []) for a in ("--set", kv)])
     rec["end_elapsed"] = clock.elapsed()
     rec["main_cpu"] = time.process_time()
     ch = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -182,14 +184,16 @@ def _child(out: str, spec: str) -> None:
         os._exit(0)
 
 
-def main_job_once(spec: str, checkout: Path = ROOT, env_extra: dict[str, str] | None = None) -> dict[str, float]:
+def main_job_once(spec: str, checkout: Path = ROOT, env_extra: dict[str, str] | None = None,
+                  sets: list[str] | None = None) -> dict[str, float]:
     """One main job in a fresh interpreter running ``checkout``'s code (with ``env_extra`` in its
-    environment); the child's record plus the parent's wall time."""
+    environment and ``sets`` as ``--set`` overrides); the child's record plus the parent's wall time."""
     env = dict(os.environ, PYTHONPATH=str(checkout), **(env_extra or {}))
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", str(Path(tmp) / "o"),
-                            "--spec", spec], capture_output=True, text=True, cwd=checkout, env=env)
+                            "--spec", spec] + [a for kv in (sets or []) for a in ("--set", kv)],
+                           capture_output=True, text=True, cwd=checkout, env=env)
         wall = time.perf_counter() - t0
     if "BENCH " not in p.stdout:
         raise RuntimeError(f"the main job failed in {checkout}: {p.stderr.strip()[-600:]}")
@@ -239,10 +243,13 @@ def main() -> None:
     ap.add_argument("--variant", action="append", default=[], metavar="NAME:K=V,K=V",
                     help="also time this checkout's main job with these environment variables (e.g. "
                          "'sx:TJFF_OCP_COMPILE=0'), interleaved run by run; repeatable")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",
+                    help="a --set override of the main job, for every checkout and variant (e.g. "
+                         "'transcription.presolve_intervals=null': one mesh, no pre-solve); repeatable")
     ap.add_argument("--child", metavar="OUT", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
-        _child(a.child, a.spec)
+        _child(a.child, a.spec, a.set)
         return
     if not (a.imports or a.main_job):
         a.imports = True
@@ -270,9 +277,9 @@ def main() -> None:
         recs: dict[str, list[dict[str, float]]] = {k: [] for k in checkouts}
         for _ in range(a.runs):
             for name, path in checkouts.items():
-                recs[name].append(main_job_once(a.spec, path, envs[name]))
+                recs[name].append(main_job_once(a.spec, path, envs[name], a.set))
         out["main_job"] = {k: v for k, v in recs.items()}
-        print(f"\nmain job {a.spec}: medians of {a.runs} fresh processes")
+        print(f"\nmain job {a.spec} {' '.join('--set ' + kv for kv in a.set)}: medians of {a.runs} fresh processes")
         for name, rs in recs.items():
             print(f"  {name} ({checkouts[name]}): iterations {[r['iterations'] for r in rs]}, "
                   f"resim error {[r['resim_error'] for r in rs]}, J {[r['objective'] for r in rs]}")
