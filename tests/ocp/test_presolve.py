@@ -174,3 +174,38 @@ def test_saddle_check_trusts_ipopt_inertia_only_where_it_needed_no_shift():
     assert d is None and sorted(info["eigenvalues"]) == pytest.approx([1.0, 8.0], rel=1e-6)
     # too short a record (entry 0 is the start point) is not trusted
     assert not ipopt_inertia_correct([0.0] * INERTIA_ITERATIONS) and not ipopt_inertia_correct(None)
+
+
+_PREFETCH_CHILD = """
+import sys
+import casadi as ca
+from tjff_ocp.ocp import Duration, OcpProblem, Radau, solve
+x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+ocp = OcpProblem()
+ph = ocp.add_phase("move", ca.Function("f", [x, u], [ca.vertcat(x[1], u)]), ["pos", "vel"], ["acc"],
+                   duration=Duration(min=0.1, max=10.0, guess=1.0))
+ph.bound_input("acc", -1, 1)
+ph.initial(pos=0, vel=0)
+ph.final(pos=1.0, vel=0)
+ocp.minimize_time()
+sol = solve(ocp, Radau(8, 3), verbose=False, refine=False, presolve=int(sys.argv[1]) or None)
+import threading
+for t in threading.enumerate():  # the background import, if one was started, has finished
+    if t.name == "tjff-prefetch":
+        t.join()
+print(sol.status, round(sol.objective, 6), "scipy.sparse.linalg" in sys.modules)
+"""
+
+
+@pytest.mark.parametrize("presolve, imported", [(0, False), (4, True)])
+def test_saddle_check_import_is_prefetched_only_for_a_presolve(presolve, imported):
+    """scipy.sparse.linalg (0.3-0.45 s of CPU to import) is imported on a thread while a pre-solve's
+    IPOPT iterates (its saddle check needs it); a solve without a pre-solve never imports it (a
+    fresh interpreter; the minimum-time double integrator, T* = 2)."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _PREFETCH_CHILD, str(presolve)], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out[0] == "solved" and float(out[1]) == pytest.approx(2.0, abs=1e-5)
+    assert out[2] == str(imported)

@@ -327,6 +327,7 @@ def presolve_coarse(problem, method, intervals: int, start: dict[str, Any], ipop
     lbx, ubx, lbg, ubg = tr_c.bounds()
     solver = tr_c.solver({**ipopt_options, **PRESOLVE_IPOPT})
     tr_c.recorder.stall_after = stall_iterations
+    tr_c.recorder.prefetch = True  # the saddle check's scipy import, on a thread while IPOPT iterates
     tr_c.recorder.reset(lbg, ubg, lbx, ubx)
     t0 = time.perf_counter()
     with progress.capture() if progress is not None else contextlib.nullcontext():

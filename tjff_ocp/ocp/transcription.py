@@ -87,12 +87,14 @@ class RowInfo:
     kind: list[str] = field(default_factory=list)
 
 
-#: Modules imported on a background thread when IPOPT first iterates: the pre-solve's saddle check
-#: (:func:`tjff_ocp.ocp.presolve.negative_curvature`) and the elastic diagnosis need
-#: ``scipy.sparse.linalg`` right after a solve, and importing it costs 0.3-0.45 s of CPU (most of it
-#: ``scipy._lib.array_api_compat`` loading ``numpy.f2py``). IPOPT runs without the GIL (only the
-#: iteration callback takes it), so the import runs on the second core meanwhile; the first use
-#: waits for it through Python's import lock if it has not finished.
+#: Modules imported on a background thread when a pre-solve's IPOPT first iterates
+#: (:attr:`_IterationRecorder.prefetch`): the pre-solve's saddle check
+#: (:func:`tjff_ocp.ocp.presolve.negative_curvature`) needs ``scipy.sparse.linalg`` right after
+#: the solve, and importing it costs 0.3-0.45 s of CPU (most of it ``scipy._lib.array_api_compat``
+#: loading ``numpy.f2py``). IPOPT runs without the GIL (only the iteration callback takes it), so
+#: the import runs on the second core meanwhile; the first use waits for it through Python's
+#: import lock if it has not finished. A solve without a pre-solve does not import it (the second
+#: core is the plot worker's then).
 PREFETCH_MODULES: tuple[str, ...] = ("scipy.sparse.linalg",)
 _PREFETCHED: list[bool] = []
 
@@ -122,6 +124,9 @@ class _IterationRecorder(ca.Callback):
     #: transcriptions, set by the elastic diagnosis around its checks (``None``: none)
     deadline: float | None = None
     deadline_hit: bool = False
+    #: start the background import of :data:`PREFETCH_MODULES` at the first iteration (set by the
+    #: pre-solve, whose saddle check needs them)
+    prefetch: bool = False
 
     def __init__(self, nx: int, ng: int):
         ca.Callback.__init__(self)
@@ -168,7 +173,7 @@ class _IterationRecorder(ca.Callback):
 
     def eval(self, arg: list) -> list:
         self.n_calls += 1
-        if not _PREFETCHED:
+        if self.prefetch and not _PREFETCHED:
             _prefetch_imports()
         if _IterationRecorder.deadline is not None and time.process_time() > _IterationRecorder.deadline:
             _IterationRecorder.deadline_hit = True
