@@ -133,6 +133,8 @@ def test_shipped_problem_cold_iterations(name, solved):
         checks = pre["saddle_checks"]
         assert min(checks[0]["eigenvalues"]) < -1e-4 and checks[0]["objective"] > sol.objective + 0.03
         assert len(checks) == 2 and "skipped" in checks[-1] and "eigenvalues" not in checks[-1], checks
+    # the fine mesh's IPOPT ended without a Hessian shift (no saddle of its barrier problem)
+    assert sol.history[-1]["inertia_correct"] is True
 
 
 def test_water_exit_crosses_the_surface(solved, vehicle):

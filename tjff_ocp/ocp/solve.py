@@ -19,6 +19,7 @@ from tjff_ocp.ocp.guess import interpolated_guess, simulated_guess, solution_gue
 from tjff_ocp.ocp.methods import Method, Radau
 from tjff_ocp.ocp.diagnose import CpuDeadline, resumed_outcome
 from tjff_ocp.ocp.presolve import PRESOLVE_START_OPTIONS, mapped_start, predicted_meshes, presolve_coarse, refined_start
+from tjff_ocp.ocp.presolve import ipopt_inertia_correct
 from tjff_ocp.ocp.problem import OcpProblem
 from tjff_ocp.ocp.progress import Progress
 from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
@@ -292,6 +293,9 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                         "resim_error": resim_err, "resim_error_per_phase": errs})
         if not fatrop:  # iterations whose primal step the fraction-to-the-boundary rule cut below 0.5
             history[-1]["short_steps"] = int(sum(a < 0.5 for a in stats.get("iterations", {}).get("alpha_pr", [])[1:]))
+            # IPOPT's last factorizations had the right inertia unshifted: no saddle of the barrier
+            # problem (False: it shifted the Hessian at the end, as at a saddle; not checked further)
+            history[-1]["inertia_correct"] = ipopt_inertia_correct(stats.get("iterations", {}).get("regularization_size"))
         if pred is not None:
             history[-1]["predictor"] = pred
         out_of_time = resume_deadline is not None and clock.hit
