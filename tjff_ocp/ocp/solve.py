@@ -19,12 +19,12 @@ from tjff_ocp.ocp.guess import interpolated_guess, simulated_guess, solution_gue
 from tjff_ocp.ocp.methods import Method, Radau
 from tjff_ocp.ocp.diagnose import CpuDeadline, resumed_outcome
 from tjff_ocp.ocp.presolve import PRESOLVE_START_OPTIONS, mapped_start, predicted_meshes, presolve_coarse, refined_start
+from tjff_ocp.ocp.presolve import ipopt_inertia_correct
 from tjff_ocp.ocp.problem import OcpProblem
 from tjff_ocp.ocp.progress import Progress
 from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
-from tjff_ocp.ocp.stagewise import DEFAULT_FATROP, LAYOUTS, StagewiseUnsupported, fatrop_status, transcribe_stagewise
 from tjff_ocp.ocp.transcription import Transcription, _default_meshes, transcribe
-from tjff_ocp.ocp.verify import bound_excess, refine_mesh, resimulate_phase
+from tjff_ocp.ocp.verify import bound_excess, refine_mesh, resimulate_phase, resimulate_phases
 from tjff_ocp.ocp.warm import PREDICTOR_OPTIONS, shift_onto_boundaries, tangent_predictor
 
 __all__ = ["solve", "CONVERGED", "WARM_START_OPTIONS", "SOLVERS"]
@@ -153,7 +153,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     """
     method = method or Radau(N=20, degree=3)
     if solver not in SOLVERS:
-        raise StagewiseUnsupported(f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}")
+        raise _stagewise().StagewiseUnsupported(f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}")
     fatrop = solver == "fatrop"
     user_opts = dict((fatrop_options if fatrop else ipopt_options) or {})
     condensed = fatrop and _fatrop_layout(user_opts.pop("layout", "stagewise")) == "condensed"
@@ -248,11 +248,12 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             if not fatrop:
                 raise
             lines = [ln for ln in str(exc).splitlines() if ln.strip()]
-            raise StagewiseUnsupported(f"solver fatrop: {lines[-1].split(': ', 1)[-1] if lines else exc}") from None
+            raise _stagewise().StagewiseUnsupported(f"solver fatrop: {lines[-1].split(': ', 1)[-1] if lines else exc}") from None
         dt = time.perf_counter() - t0
         stats = nlp_solver.stats()
         if fatrop:
-            ipopt_status, converged = fatrop_status(stats, int(opts.get("max_iter", DEFAULT_FATROP["max_iter"])))
+            sw = _stagewise()
+            ipopt_status, converged = sw.fatrop_status(stats, int(opts.get("max_iter", sw.DEFAULT_FATROP["max_iter"])))
         else:
             ipopt_status = str(stats.get("return_status", "unknown"))
             converged = ipopt_status in CONVERGED
@@ -273,8 +274,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         phases = _phase_solutions(tr, w)
         t_v = time.perf_counter()
         errs = []
-        for ph_sol, ph in zip(phases, problem.phases):
-            r = resimulate_phase(ph_sol, ph.f, local=True)
+        for ph_sol, r in zip(phases, resimulate_phases(phases, [ph.f for ph in problem.phases], local=True)):
             ph_sol.resim_error = float(r["error"])
             ph_sol.interval_errors = np.asarray(r["interval_errors"])
             errs.append(ph_sol.resim_error)
@@ -293,6 +293,9 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                         "resim_error": resim_err, "resim_error_per_phase": errs})
         if not fatrop:  # iterations whose primal step the fraction-to-the-boundary rule cut below 0.5
             history[-1]["short_steps"] = int(sum(a < 0.5 for a in stats.get("iterations", {}).get("alpha_pr", [])[1:]))
+            # IPOPT's last factorizations had the right inertia unshifted: no saddle of the barrier
+            # problem (False: it shifted the Hessian at the end, as at a saddle; not checked further)
+            history[-1]["inertia_correct"] = ipopt_inertia_correct(stats.get("iterations", {}).get("regularization_size"))
         if pred is not None:
             history[-1]["predictor"] = pred
         out_of_time = resume_deadline is not None and clock.hit
@@ -408,17 +411,26 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     return sol
 
 
+def _stagewise():  # type: ignore[no-untyped-def]
+    """:mod:`tjff_ocp.ocp.stagewise` (FATROP's layouts), imported when a solve needs it: its 1500
+    lines cost ~30 ms of every IPOPT run's start-up to compile and load (BENCHMARKS.md, main job, round 5)."""
+    from tjff_ocp.ocp import stagewise
+
+    return stagewise
+
+
 def _transcribe(problem: OcpProblem, method: Method, meshes, cache: bool, fatrop: bool, condensed: bool = False):
     """The engine's transcription, or its stage-wise layout for FATROP."""
     if fatrop:
-        return transcribe_stagewise(problem, method, meshes, cache=cache, condensed=condensed)
+        return _stagewise().transcribe_stagewise(problem, method, meshes, cache=cache, condensed=condensed)
     return transcribe(problem, method, meshes, cache=cache)
 
 
 def _fatrop_layout(value: Any) -> str:
     """The FATROP option ``layout`` checked (one line naming the choices)."""
-    if value not in LAYOUTS:
-        raise StagewiseUnsupported(f"solver fatrop: option layout must be one of {', '.join(LAYOUTS)} (got {value!r})")
+    sw = _stagewise()
+    if value not in sw.LAYOUTS:
+        raise sw.StagewiseUnsupported(f"solver fatrop: option layout must be one of {', '.join(sw.LAYOUTS)} (got {value!r})")
     return str(value)
 
 

@@ -87,12 +87,14 @@ class RowInfo:
     kind: list[str] = field(default_factory=list)
 
 
-#: Modules imported on a background thread when IPOPT first iterates: the pre-solve's saddle check
-#: (:func:`tjff_ocp.ocp.presolve.negative_curvature`) and the elastic diagnosis need
-#: ``scipy.sparse.linalg`` right after a solve, and importing it costs 0.3-0.45 s of CPU (most of it
-#: ``scipy._lib.array_api_compat`` loading ``numpy.f2py``). IPOPT runs without the GIL (only the
-#: iteration callback takes it), so the import runs on the second core meanwhile; the first use
-#: waits for it through Python's import lock if it has not finished.
+#: Modules imported on a background thread when a pre-solve's IPOPT first iterates
+#: (:attr:`_IterationRecorder.prefetch`): the pre-solve's saddle check
+#: (:func:`tjff_ocp.ocp.presolve.negative_curvature`) needs ``scipy.sparse.linalg`` right after
+#: the solve, and importing it costs 0.3-0.45 s of CPU (most of it ``scipy._lib.array_api_compat``
+#: loading ``numpy.f2py``). IPOPT runs without the GIL (only the iteration callback takes it), so
+#: the import runs on the second core meanwhile; the first use waits for it through Python's
+#: import lock if it has not finished. A solve without a pre-solve does not import it (the second
+#: core is the plot worker's then).
 PREFETCH_MODULES: tuple[str, ...] = ("scipy.sparse.linalg",)
 _PREFETCHED: list[bool] = []
 
@@ -122,6 +124,9 @@ class _IterationRecorder(ca.Callback):
     #: transcriptions, set by the elastic diagnosis around its checks (``None``: none)
     deadline: float | None = None
     deadline_hit: bool = False
+    #: start the background import of :data:`PREFETCH_MODULES` at the first iteration (set by the
+    #: pre-solve, whose saddle check needs them)
+    prefetch: bool = False
 
     def __init__(self, nx: int, ng: int):
         ca.Callback.__init__(self)
@@ -168,7 +173,7 @@ class _IterationRecorder(ca.Callback):
 
     def eval(self, arg: list) -> list:
         self.n_calls += 1
-        if not _PREFETCHED:
+        if self.prefetch and not _PREFETCHED:
             _prefetch_imports()
         if _IterationRecorder.deadline is not None and time.process_time() > _IterationRecorder.deadline:
             _IterationRecorder.deadline_hit = True
@@ -301,34 +306,37 @@ class Transcription:
             edges = np.concatenate([[0.0], np.cumsum(lay.fractions)])
             # ---- interval blocks: defects, path constraints at the interval's own control nodes, Lagrange
             own_u = list(range(m.stride_u))
+            interval_funs: dict[tuple[int, ...], ca.Function] = {}
             for last in (False, True):
                 inst = [N - 1] if last else list(range(N - 1))
                 if not inst:
                     continue
                 nodes = own_u + (list(range(m.stride_u, lu)) if last else [])
-                fun = self._interval_block(ph, fns, xs, us, Ts, nodes, f"interval_{ph.name}_{int(last)}")
+                # the last interval's block is the others' when it has no extra control nodes
+                # (Radau): one function, so its derivatives are derived once (blocks.py memoizes
+                # them on the function's serialization, which includes its name)
+                fun = interval_funs.get(tuple(nodes))
+                if fun is None:
+                    fun = interval_funs[tuple(nodes)] = self._interval_block(ph, fns, xs, us, Ts, nodes,
+                                                                            f"interval_{ph.name}_{int(last)}")
                 z_idx = np.array([np.concatenate([lay.idx_X[:, m.x_block(i)].ravel(order="F"),
                                                   lay.idx_U[:, m.u_block(i)].ravel(order="F"), [lay.idx_T]])
                                   for i in inst])
                 q = ca.reshape(p[[lay.p_slice.start + i for i in inst]], 1, len(inst))
-                names, labels, taus, key, scl = [], [], [], [], []
-                path_rows = [(j, c) for j, c in enumerate(ph.path)]
+                # the rows of one interval (defects, then the path rows at each node), repeated for
+                # every instance (the same lists the row-by-row loop built, in a tenth of the time)
+                path_rows = [(nloc, c, r) for nloc in nodes for c in ph.path for r in range(c.fun.size1_out(0))]
+                n_def = nd * nx
+                names = ([f"defect.{fns.defect_labels[col]}" for col in range(nd) for _ in range(nx)] +
+                         [f"path.{c.name}" for _, c, _ in path_rows]) * len(inst)
+                labels = ([ph.state_names[s] for _ in range(nd) for s in range(nx)] +
+                          [c.labels[r] for _, c, r in path_rows]) * len(inst)
+                scl = ([1.0] * n_def + [c.scale[r] for _, c, r in path_rows]) * len(inst)
+                key = [(k, i) for i in inst for _ in range(n_def + len(path_rows))]
+                taus = []
                 for i in inst:
-                    for col in range(nd):
-                        for s in range(nx):
-                            names.append(f"defect.{fns.defect_labels[col]}")
-                            labels.append(ph.state_names[s])
-                            taus.append(edges[i])
-                            key.append((k, i))
-                            scl.append(1.0)
-                    for nloc in nodes:
-                        for j, c in path_rows:
-                            for r in range(c.fun.size1_out(0)):
-                                names.append(f"path.{c.name}")
-                                labels.append(c.labels[r])
-                                taus.append(edges[i] + lay.fractions[i] * m.tau_u[nloc])
-                                key.append((k, i))
-                                scl.append(c.scale[r])
+                    taus += [edges[i]] * n_def
+                    taus += [edges[i] + lay.fractions[i] * m.tau_u[nloc] for nloc, _, _ in path_rows]
 
                 def bnd(k=k, inst=inst, nodes=nodes, nx=nx, nd=nd):  # bound now: phases may differ in nx
                     ph_ = self.problem.phases[k]
