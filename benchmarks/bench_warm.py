@@ -52,13 +52,8 @@ CHANGES: dict[str, list[str]] = {
 }
 
 
-def activity_changes(sol, base, tol: float = 1e-6) -> dict[str, int]:
-    """Bounds (simple bounds and inequality rows, equality rows and fixed variables excluded) whose
-    activity (the sign of a multiplier above ``tol``) differs between the optima ``base`` and ``sol``
-    (same layout), counted per ``phase:constraint``."""
-    from tjff_ocp.ocp import transcribe
-
-    tr = transcribe(sol_problem(sol), sol_method(sol), [p.fractions for p in sol.phases], cache=True)
+def _names(tr) -> np.ndarray:
+    """``phase:variable`` of every entry of ``tr``'s decision vector."""
     names_x = np.empty(tr.n_w, dtype=object)
     for k, lay in enumerate(tr.layouts):
         ph = tr.problem.phases[k]
@@ -67,6 +62,30 @@ def activity_changes(sol, base, tol: float = 1e-6) -> dict[str, int]:
             names_x[lay.idx_X[i]] = f"{ph.name}:{ph.state_names[i]}"
         for i in range(ph.nu):
             names_x[lay.idx_U[i]] = f"{ph.name}:{ph.input_names[i]}"
+    return names_x
+
+
+def largest_moves(sol, base, n: int = 4) -> dict[str, float]:
+    """The ``n`` variables (``phase:variable``) whose scaled values moved most between the optima
+    ``base`` and ``sol`` (same layout): the max over their nodes of ``|w_sol - w_base|``."""
+    from tjff_ocp.ocp import transcribe
+
+    tr = transcribe(sol_problem(sol), sol_method(sol), [p.fractions for p in sol.phases], cache=True)
+    d = np.abs(np.asarray(sol.nlp["w"], dtype=float) - np.asarray(base.nlp["w"], dtype=float))
+    best: dict[str, float] = {}
+    for name, v in zip(_names(tr), d):
+        best[name] = max(best.get(name, 0.0), float(v))
+    return dict(sorted(best.items(), key=lambda t: -t[1])[:n])
+
+
+def activity_changes(sol, base, tol: float = 1e-6) -> dict[str, int]:
+    """Bounds (simple bounds and inequality rows, equality rows and fixed variables excluded) whose
+    activity (the sign of a multiplier above ``tol``) differs between the optima ``base`` and ``sol``
+    (same layout), counted per ``phase:constraint``."""
+    from tjff_ocp.ocp import transcribe
+
+    tr = transcribe(sol_problem(sol), sol_method(sol), [p.fractions for p in sol.phases], cache=True)
+    names_x = _names(tr)
     names_g = [f"{tr.problem.phases[tr.rows.phase[r]].name}:{tr.rows.name[r]}" for r in range(len(tr.rows.name))]
 
     def act(lam):
@@ -91,7 +110,8 @@ def sol_method(sol):
     return _BUILT[id(sol)][1]
 
 
-def run(problems: list[str], predictor: bool = False, cold: bool = False) -> list[dict[str, Any]]:
+def run(problems: list[str], predictor: bool = False, cold: bool = False,
+        ipopt: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp import solve
     from tjff_ocp.ocp.maneuver import build_problem
@@ -105,8 +125,11 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False) -> lis
         spec, _ = load_maneuver(ROOT / "problems" / f"{name}.yaml", overrides)
         built = build_problem(spec, model, params)
         t = spec.transcription
+        opts = dict(spec.solver.ipopt)
+        if "warm_start" in kw:
+            opts.update(ipopt or {})  # a lever measured on the warm re-solves only
         c0 = time.process_time()
-        sol = solve(built.problem, built.method, verbose=False, ipopt_options=dict(spec.solver.ipopt),
+        sol = solve(built.problem, built.method, verbose=False, ipopt_options=opts,
                     resim_tol=t.resim_tol, refine=t.refine, max_refinements=t.max_refinements,
                     presolve=None if "warm_start" in kw else t.presolve_intervals, **kw)
         _BUILT[id(sol)] = (built.problem, built.method)
@@ -141,6 +164,7 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False) -> lis
                              "predictor_cpu_s": pred[0]["cpu_s"] if pred else 0.0}
                 if mode == "warm" and sol.refinements == 0:
                     row["activity"] = activity_changes(sol, base)
+                    row["moves"] = largest_moves(sol, base)
             if cold:
                 sol, cpu = cli_solve(name, [ov])
                 row["cold"] = {"status": sol.status, "iterations": sol.iterations, "refinements": sol.refinements,
@@ -159,6 +183,7 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False) -> lis
                 line += f" | cold {c['iterations']:3d} it J {c['objective']:.9f}"
             if "activity" in row:
                 line += f" | activity changes {sum(row['activity'].values())}"
+                line += " | moved most " + ", ".join(f"{k} {v:.2f}" for k, v in list(row["moves"].items())[:2])
             print(line, flush=True)
     for mode, _ in modes:
         for name in sorted(problems) + ["all"]:
@@ -169,7 +194,7 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False) -> lis
             ok = sum(s["iterations"] <= 10 and s["refinements"] == 0 and s["status"] == "solved" for s in sel)
             print(f"{mode:9s} {name:18s}: iterations median {statistics.median(its)}, max {max(its)}; "
                   f"<= 10 and no refinement in {ok} of {len(sel)}; refinements {sum(s['refinements'] for s in sel)}; "
-                  f"solved {sum(s['status'] == 'solved' for s in sel)}; CPU median "
+                  f"solved {sum(s['status'] == 'solved' for s in sel)}; iterations in all {sum(its)}; CPU median "
                   f"{statistics.median(s['cpu_s'] for s in sel):.2f} s", flush=True)
     return rows
 
@@ -180,8 +205,10 @@ def main() -> None:
     ap.add_argument("--predictor", action="store_true", help="also re-solve with warm_predictor=True")
     ap.add_argument("--cold", action="store_true", help="also solve every changed problem cold (the reference)")
     ap.add_argument("--json", type=Path, help="write the rows here")
+    ap.add_argument("--ipopt", type=json.loads, default={},
+                    help='extra IPOPT options of the warm re-solves (a lever), e.g. \'{"alpha_for_y": "min-dual-infeas"}\'')
     args = ap.parse_args()
-    rows = run(args.problems, predictor=args.predictor, cold=args.cold)
+    rows = run(args.problems, predictor=args.predictor, cold=args.cold, ipopt=args.ipopt)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(rows, indent=1))

@@ -99,14 +99,14 @@ _PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
 @pytest.fixture(scope="module")
 def shipped():
     """``get(name, override=None, warm=None)``: the shipped maneuver solved as ``tjff-ocp solve`` solves
-    it (cold, with its pre-solve), or with one ``--set`` override warm-started from ``warm``; each once
-    per module."""
+    it (cold, with its pre-solve), or with one ``--set`` override warm-started from ``warm`` (or cold
+    without it); each once per module."""
     params = load_vehicle(_PROBLEMS / "vehicles" / "tjff.yaml")
     model = build_model(params)
     cache: dict = {}
 
     def get(name: str, override: str | None = None, warm=None):
-        key = (name, override)
+        key = (name, override, warm is not None)
         if key not in cache:
             spec, _ = load_maneuver(_PROBLEMS / f"{name}.yaml", [override] if override else [])
             built = build_problem(spec, model, params)
@@ -164,3 +164,45 @@ def test_dive_warm_re_solve_within_ten_iterations(shipped, override):
     else:
         assert sol.phases[-1].x_named("x_n")[-1] == pytest.approx(0.1, abs=1e-9)
     assert sol.history[0]["short_steps"] <= sol.iterations
+
+
+def test_surface_dive_warm_re_solve_of_a_yaw_change_within_ten_iterations(shipped):
+    """The surface dive with its start yaw +3 deg, re-solved from its cold optimum: nothing in the
+    problem depends on the yaw (the dynamics, the water rules and the objective are yaw-invariant,
+    its end yaw is free), so the optimum is the cold one turned by 3 deg: the same objective to 1e-7
+    relative, within 10 IPOPT iterations (measured 2), no refinement, the same mesh."""
+    cold, sol = _warm(shipped, "surface_dive", "phases.surface.start.yaw_deg=3")
+    assert sol.refinements == 0 and sol.iterations <= 10, sol.history
+    assert [p.N for p in sol.phases] == [p.N for p in cold.phases]
+    assert sol.objective == pytest.approx(cold.objective, rel=1e-7)
+    assert sol.phases[0].x_named("psi")[0] == pytest.approx(np.radians(3.0), abs=1e-9)
+    psi_turn = sol.phases[-1].x_named("psi")[-1] - cold.phases[-1].x_named("psi")[-1]
+    assert psi_turn == pytest.approx(np.radians(3.0), abs=1e-4)  # the whole trajectory turned
+
+
+def test_transit_warm_re_solve_of_an_end_yaw_change_within_ten_iterations(shipped):
+    """The underwater transit with its end yaw +3 deg (the end yaw is fixed, so the optimum does
+    change: J 2.338337 -> 2.339589), re-solved from its cold optimum within 10 IPOPT iterations
+    (measured 5), no refinement, the same mesh; the turn costs little (J within 1e-3 relative of
+    the unchanged optimum). The cold solve of the changed file ends in another local minimum
+    (2.338859, 3.1e-4 lower; BENCHMARKS.md, warm re-solve s14-warm5): the warm re-solve stays in
+    the previous optimum's basin, it does not search for a better one."""
+    cold, sol = _warm(shipped, "underwater_transit", "phases.transit.end.yaw_deg=3")
+    assert sol.refinements == 0 and sol.iterations <= 10, sol.history
+    assert [p.N for p in sol.phases] == [p.N for p in cold.phases]
+    assert sol.phases[-1].x_named("psi")[-1] == pytest.approx(np.radians(3.0), abs=1e-9)
+    assert cold.objective < sol.objective < cold.objective * (1.0 + 1e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, override", [("dive", "phases.airborne.start.altitude=1.1"),
+                                            ("dive", "phases.submerged.end.x=0.1")])
+def test_dive_warm_optimum_equals_the_cold_optimum_of_the_changed_file(shipped, name, override):
+    """A dive change whose cold solve reaches the same local minimum as the warm re-solve (many do
+    not: BENCHMARKS.md, warm re-solve): within 10 iterations, and J equal to the cold one to 1e-8
+    relative (measured 1e-12)."""
+    cold, sol = _warm(shipped, name, override)
+    assert sol.refinements == 0 and sol.iterations <= 10, sol.history
+    ref = shipped(name, override)
+    assert ref.status == "solved", ref.message
+    assert sol.objective == pytest.approx(ref.objective, rel=1e-8)

@@ -27,7 +27,7 @@ from tjff_ocp.ocp.transcription import Transcription, _default_meshes, transcrib
 from tjff_ocp.ocp.verify import bound_excess, refine_mesh, resimulate_phase
 from tjff_ocp.ocp.warm import PREDICTOR_OPTIONS, shift_onto_boundaries, tangent_predictor
 
-__all__ = ["solve", "CONVERGED", "WARM_START_OPTIONS", "SOLVERS"]
+__all__ = ["solve", "CONVERGED", "WARM_START_OPTIONS", "WARM_RESOLVE_OPTIONS", "SOLVERS"]
 
 #: NLP solvers: ``"ipopt"`` (MUMPS, the engine's own layout) and ``"fatrop"`` (stage-wise layout).
 SOLVERS = ("ipopt", "fatrop")
@@ -49,6 +49,14 @@ WARM_START_OPTIONS: dict[str, Any] = {
     # 6 iterations on the underwater transit (monotone from mu_init: 16); see BENCHMARKS.md
     "mu_strategy": "adaptive",
 }
+
+#: IPOPT options of a re-solve warm-started from a previous solution on the same layout (over
+#: :data:`WARM_START_OPTIONS`, every round of that re-solve; not the cold path's warm-started
+#: rounds): the equality multipliers take the step that minimizes the dual infeasibility instead of
+#: the primal step length, which the hull rows' active-set changes cut (26 small changes of the four
+#: shipped maneuvers: 427 -> 391 iterations, within 10 and no refinement 12 -> 14 of 26;
+#: BENCHMARKS.md, planner robustness, warm re-solve s14-warm5)
+WARM_RESOLVE_OPTIONS: dict[str, Any] = {"alpha_for_y": "min-dual-infeas"}
 
 #: IPOPT iterations allowed from the tangential predictor's point before the warm start falls back
 #: to the stretched previous optimum (from the predictor: 5-17 where it went well, 54-131 where not;
@@ -196,6 +204,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     # the pre-solve's optimum mapped onto the first mesh; without one (or if it did not converge), the guess
     start: dict[str, Any] = (_start_point(tr, guess, warm_start, warm_predictor and not fatrop) if coarse is None
                              else {**mapped_start(tr, *coarse), "presolved": True})
+    # a re-solve from a previous solution's primal and dual values (the warm-start path)
+    warm_resolve = warm_start is not None and not fatrop and start.get("lam_x") is not None
     if pre is not None:
         if pre["stalled"]:  # no progress towards feasibility on the coarse mesh: a shorter budget here
             stall_iterations = max(10, stall_iterations // 4)
@@ -224,6 +234,9 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                 opts["max_iter"] = min(int(opts.get("max_iter", 3000)), _PREDICTOR_MAX_ITER)
         elif start.get("refined") and not fatrop:
             for k, v in _REFINE_OPTIONS.items():
+                opts.setdefault(k, v)
+        if warm_resolve:
+            for k, v in WARM_RESOLVE_OPTIONS.items():
                 opts.setdefault(k, v)
         lbx, ubx, lbg, ubg = tr.bounds()
         sb0 = tr.solver_build_time
