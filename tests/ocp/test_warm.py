@@ -195,12 +195,15 @@ def test_transit_warm_re_solve_of_an_end_yaw_change_within_ten_iterations(shippe
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, override", [("dive", "phases.airborne.start.altitude=1.1"),
-                                            ("dive", "phases.submerged.end.x=0.1")])
-def test_dive_warm_optimum_equals_the_cold_optimum_of_the_changed_file(shipped, name, override):
-    """A dive change whose cold solve reaches the same local minimum as the warm re-solve (many do
-    not: BENCHMARKS.md, warm re-solve): within 10 iterations, and J equal to the cold one to 1e-8
-    relative (measured 1e-12)."""
+@pytest.mark.parametrize("name, override", [("underwater_transit", "phases.transit.end.x=3.1"),
+                                            ("water_exit", "phases.submerged.pitch_max_deg=28"),
+                                            ("dive", "phases.airborne.start.yaw_deg=3")])
+def test_warm_optimum_equals_the_cold_optimum_of_the_changed_file(shipped, name, override):
+    """A change whose cold solve (as the CLI solves the changed file, its own pre-solve and mesh)
+    reaches the same local minimum as the warm re-solve: within 10 iterations, no refinement, and J
+    equal to the cold one to 1e-8 relative (measured 4e-10, 2e-10, 1e-11). Many changes do not
+    end in the same minimum cold (BENCHMARKS.md, warm re-solve s14-warm5: 1e-6 to 19 % apart, either
+    side); the warm re-solve stays in the previous optimum's basin."""
     cold, sol = _warm(shipped, name, override)
     assert sol.refinements == 0 and sol.iterations <= 10, sol.history
     ref = shipped(name, override)
