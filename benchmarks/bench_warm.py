@@ -5,7 +5,8 @@ change (one ``--set`` override: a start or end depth/altitude +-0.1 m, a horizon
 +0.1 m, a tilt limit -2 deg, a yaw +3 deg) is re-solved from that optimum (primal and dual values,
 its mesh, refinement on as in the file) as ``tjff-ocp solve --warm-start`` re-solves it (mode
 ``warm``: the file's ``solver.warm_predictor``, off by default: the stretched previous optimum of
-:func:`tjff_ocp.ocp.warm.shift_onto_boundaries` with :data:`tjff_ocp.ocp.solve.WARM_START_OPTIONS`;
+:func:`tjff_ocp.ocp.warm.shift_onto_boundaries` with :data:`tjff_ocp.ocp.solve.WARM_START_OPTIONS` and
+``WARM_RESOLVE_OPTIONS``; ``--ipopt`` adds IPOPT options to the warm re-solves, a lever to measure;
 the water exit turns on :func:`tjff_ocp.ocp.warm.tangent_predictor`); with ``--predictor`` both
 starts are also measured (modes ``stretch`` and ``predictor``);
 with ``--cold``, once cold as the CLI solves it (the reference objective: another local minimum in
@@ -13,7 +14,7 @@ most cases). Recorded per re-solve: IPOPT iterations (every round), refinements,
 CPU time (``time.process_time``; the machine may be shared), the iterations whose primal step the
 fraction-to-the-boundary rule cut below 0.5 (``short_steps``), the re-simulation error per phase of
 the first solve against the cold optimum's, and which bounds change activity between the two optima
-(``activity``: counts per phase and constraint). Printed per maneuver and mode: median / max
+(``activity``: counts per phase and constraint), and the variables that moved most (``moves``). Printed per maneuver and mode: median / max
 iterations and the fraction of changes with <= 10 iterations and no refinement.
 
     python3 benchmarks/bench_warm.py --json benchmarks/results/bench_warm.json

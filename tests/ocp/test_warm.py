@@ -153,7 +153,7 @@ def test_water_exit_warm_re_solve_within_ten_iterations(shipped, override):
 @pytest.mark.parametrize("override", ["phases.submerged.end.x=0.1", "phases.airborne.start.yaw_deg=3"])
 def test_dive_warm_re_solve_within_ten_iterations(shipped, override):
     """The dive re-solved from its cold optimum after one small change: at most 10 IPOPT iterations,
-    no refinement (measured: end offset +0.1 m 8, yaw +3 deg 3). Its end depth +-0.1 m takes 22-31:
+    no refinement (measured: end offset +0.1 m 9, yaw +3 deg 4). Its end depth +-0.1 m takes 23-24:
     22-34 bounds change activity (roll, pitch and rotor-speed hull rows of the water phase and the
     entry), and 14 of IPOPT's steps are cut below 0.5 by the fraction to the boundary."""
     cold, sol = _warm(shipped, "dive", override)

@@ -95,7 +95,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         for Radau of degree d on N intervals), as :meth:`Transcription.unpack` returns them.
     warm_start
         A previous solution (or its ``.npz`` file). On the same layout its primal and dual values
-        are used (IPOPT ``warm_start_init_point``); otherwise it is interpolated as a primal guess.
+        are used (IPOPT ``warm_start_init_point``, :data:`WARM_START_OPTIONS` and
+        :data:`WARM_RESOLVE_OPTIONS`); otherwise it is interpolated as a primal guess.
     ipopt_options
         IPOPT options overriding :data:`~tjff_ocp.ocp.transcription.DEFAULT_IPOPT`.
     solver
