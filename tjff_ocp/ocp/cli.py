@@ -153,11 +153,17 @@ def _solve(args: argparse.Namespace, workers: list) -> int:  # type: ignore[no-u
     t0 = time.perf_counter()
     try:
         with time_budget(None if budget is None else 2.0 * budget + 60.0):  # the hard stop (refinements, FATROP)
-            sol = solve(built.problem, built.method, guess=spec.solver.guess, warm_start=warm,
-                        ipopt_options=ipopt_options, solver=spec.solver.name,
-                        fatrop_options=fatrop_options, resim_tol=t.resim_tol, refine=t.refine,
-                        max_refinements=t.max_refinements, presolve=t.presolve_intervals, progress=progress,
-                        diagnose=maneuver_diagnosis_options(spec, params), warm_predictor=spec.solver.warm_predictor)
+            kw = dict(guess=spec.solver.guess, ipopt_options=ipopt_options, solver=spec.solver.name,
+                      fatrop_options=fatrop_options, resim_tol=t.resim_tol, refine=t.refine,
+                      max_refinements=t.max_refinements, presolve=t.presolve_intervals, progress=progress,
+                      diagnose=maneuver_diagnosis_options(spec, params), warm_predictor=spec.solver.warm_predictor)
+            guess_record: dict = {"source": "warm_start" if warm is not None else "cold"}
+            if warm is None and spec.solver.guess_library and spec.solver.name == "ipopt":
+                from tjff_ocp.ocp.library import solve_with_library  # the nearest solved neighbour, else cold
+
+                sol, guess_record = solve_with_library(built.problem, built.method, **kw)
+            else:
+                sol = solve(built.problem, built.method, warm_start=warm, **kw)
         wall = time.perf_counter() - t0
         progress.stage("write summary.json, trajectory.csv, solution.npz" +
                        (" and plots" if spec.outputs.plots else ""))
@@ -167,7 +173,7 @@ def _solve(args: argparse.Namespace, workers: list) -> int:  # type: ignore[no-u
     interrupted = str(getattr(sol, "ipopt_status", "")) == "NonIpopt_Exception_Thrown" and _sigint_seen()
     extra = {"spec": str(spec_path), "vehicle": str(vehicle_path), "overrides": overrides,
              "solver": spec.solver.name,
-             "warm_start": args.warm_start, "solve_wall_time_s": wall, "wall_time_s": elapsed(),
+             "warm_start": args.warm_start, "guess": guess_record, "solve_wall_time_s": wall, "wall_time_s": elapsed(),
              "media": {p.name: p.medium for p in spec.phases}}
     if interrupted:
         extra.update(interrupted=True, status="interrupted")

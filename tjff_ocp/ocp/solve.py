@@ -71,7 +71,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
           refine: bool = True, max_refinements: int = 8, max_intervals: int = 400,
           meshes: list[np.ndarray] | None = None, verbose: bool = True, cache: bool = True,
           progress: Progress | None = None, diagnose: bool | dict[str, Any] = False,
-          stall_iterations: int = 80, presolve: int | None = None, warm_predictor: bool = False) -> Solution:
+          stall_iterations: int = 80, presolve: int | None = None, warm_predictor: bool = False,
+          presolved: tuple | None = None) -> Solution:
     """Solve a multi-phase optimal-control problem.
 
     Parameters
@@ -145,6 +146,10 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         re-simulation first sizes the first mesh: a phase it predicts above the tolerance is refined
         before its first solve (:func:`tjff_ocp.ocp.presolve.predicted_meshes`; the numbers in
         ``history[0]["presolve"]["predicted_mesh"]``). ``None``: no pre-solve.
+    presolved
+        ``(coarse transcription, coarse solution or None, info)`` of a pre-solve done elsewhere (the
+        library of solved neighbours, :mod:`tjff_ocp.ocp.library`), used in place of
+        :func:`~tjff_ocp.ocp.presolve.presolve_coarse` (with ``presolve`` set to its intervals).
 
     Returns
     -------
@@ -174,9 +179,9 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     if presolve and not fatrop and warm_start is None and isinstance(guess, str) and \
             max(fr.size for fr in _default_meshes(problem, method, meshes)) > presolve:
         # the coarse solve first: its solution may refine the first mesh before it is built
-        tr_c, sol_c, pre = presolve_coarse(problem, method, int(presolve),
-                                           {"guess": lambda t: _start_point(t, guess, None)["w"]}, user_opts,
-                                           cache, progress, stall_iterations)
+        tr_c, sol_c, pre = presolved if presolved is not None else presolve_coarse(
+            problem, method, int(presolve), {"guess": lambda t: _start_point(t, guess, None)["w"]}, user_opts,
+            cache, progress, stall_iterations)
         if sol_c is not None:
             coarse = (tr_c, sol_c)
             if refine:

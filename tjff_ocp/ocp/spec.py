@@ -271,6 +271,10 @@ class SolverSpec(StrictModel):
     ipopt: dict[str, Union[float, int, str]] = Field(default_factory=dict, description="IPOPT options")
     fatrop: dict[str, Union[float, int, str, bool]] = Field(default_factory=dict,
                                                             description="FATROP options (with name: fatrop)")
+    guess_library: bool = Field(True, description="start from the nearest solved neighbour in the shipped library "
+                                                  "of solved maneuvers (same phases and method; skips the pre-solve; "
+                                                  "falls back to the cold path if that solve fails); false: the cold "
+                                                  "guess and pre-solve only (docs/maneuver_files.md)")
     warm_predictor: bool = Field(False, description="with --warm-start: start IPOPT from the tangential predictor "
                                                     "(the previous optimum moved along the linearized KKT "
                                                     "conditions to the changed bounds) instead of the stretched "

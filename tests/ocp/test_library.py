@@ -1,0 +1,215 @@
+"""The library of solved neighbours (tjff_ocp.ocp.library): keys, features, nearest-neighbour choice,
+the shipped library's honesty (no shipped spec in it), the start from a neighbour, the fallback to
+the cold path, and the switch that restores the cold path exactly."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tjff_ocp.model import build_model
+from tjff_ocp.ocp import Radau, HermiteSimpson, solve
+from tjff_ocp.ocp import library as L
+from tjff_ocp.ocp.maneuver import build_problem
+from tjff_ocp.ocp.spec import load_maneuver
+from tjff_ocp.params import load_vehicle
+
+from tests.ocp.conftest import min_time_double_integrator
+
+ROOT = Path(__file__).resolve().parents[2]
+PROBLEMS = ROOT / "problems"
+SHIPPED = ("water_exit", "dive", "surface_dive", "underwater_transit")
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    params = load_vehicle(PROBLEMS / "vehicles" / "tjff.yaml")
+    return params, build_model(params)
+
+
+def _built(name, vehicle, overrides=()):
+    params, model = vehicle
+    spec, _ = load_maneuver(PROBLEMS / f"{name}.yaml", list(overrides))
+    return spec, build_problem(spec, model, params)
+
+
+def _kw(spec):
+    t = spec.transcription
+    return dict(verbose=False, ipopt_options=dict(spec.solver.ipopt), resim_tol=t.resim_tol, refine=t.refine,
+                max_refinements=t.max_refinements, presolve=t.presolve_intervals)
+
+
+# ------------------------------------------------------------------------------------------------
+# keys, features, nearest neighbour (constructed entries)
+# ------------------------------------------------------------------------------------------------
+def test_features_and_structure_key():
+    a, b = min_time_double_integrator(1.0), min_time_double_integrator(1.5)
+    names_a, fa = L.features(a)
+    names_b, fb = L.features(b)
+    assert names_a == names_b
+    i = names_a.index("move.pos.end.min")
+    assert fa[i] == 1.0 and fb[i] == 1.5 and np.sum(fa != fb) == 2  # end.min and end.max of pos
+    assert "move.duration.max" in names_a and "mayer.time[move]" in names_a
+    m = Radau(10, 3)
+    assert L.structure_key(a, m) == L.structure_key(b, m)  # a changed value keeps the structure
+    assert L.structure_key(a, Radau(10, 2)) != L.structure_key(a, m)  # another degree
+    assert L.structure_key(a, HermiteSimpson(10)) != L.structure_key(a, m)
+    c = min_time_double_integrator(1.0)
+    c.phases[0].final(vel=(-np.inf, np.inf))  # a bound dropped: other feature names, other key
+    assert L.structure_key(c, m) != L.structure_key(a, m)
+
+
+def _entry(name, key, names, f, J=1.0):
+    return L.Entry(name=name, key=key, feature_names=list(names), features=np.asarray(f, float), objective=J)
+
+
+def test_nearest_neighbour_normalized_per_feature():
+    problem = min_time_double_integrator(1.0)
+    m = Radau(10, 3)
+    names, f = L.features(problem)
+    key = L.structure_key(problem, m, names)
+    i_end = names.index("move.pos.end.min")
+    j_end = names.index("move.pos.end.max")
+    i_T = names.index("move.duration.max")
+
+    def feat(end, tmax):
+        g = f.copy()
+        g[i_end] = g[j_end] = end
+        g[i_T] = tmax
+        return g
+
+    # end position varies by ~0.1 across the library, the duration bound by ~10: normalized, a 0.15 m
+    # change of the end weighs more than a 5 s change of the duration bound
+    lib = L.Library([_entry("near_end", key, names, feat(1.15, 10.0)),
+                     _entry("near_tmax", key, names, feat(1.3, 15.0)),
+                     _entry("far", key, names, feat(1.0, 30.0)),
+                     _entry("other", "another-structure", names, feat(1.0, 10.0))])
+    s = lib.scales(key)
+    assert s[i_end] == pytest.approx(np.std([1.15, 1.3, 1.0]))
+    assert s[i_T] == pytest.approx(np.std([10.0, 15.0, 30.0]))
+    assert s[names.index("move.vel.end.min")] == 1.0  # not varied: the SI yardstick
+    e, d, why = lib.nearest(problem, m)
+    assert e.name == "near_end" and why == ""
+    d_all = {x.name: dd for dd, x in lib.distances(key, f)}
+    assert set(d_all) == {"near_end", "near_tmax", "far"}  # the other structure is never a candidate
+    assert d == pytest.approx(d_all["near_end"])
+    assert d_all["near_end"] == pytest.approx(np.sqrt(2) * 0.15 / s[i_end], rel=1e-9)  # end.min and end.max
+    # no entry of this structure: none, with the reason
+    e, d, why = L.Library([lib.entries[-1]]).nearest(problem, m)
+    assert e is None and d == np.inf and "no entry with this problem's structure" in why
+
+
+def test_save_load_roundtrip(tmp_path):
+    problem = min_time_double_integrator(1.0)
+    m = Radau(6, 3)
+    sol = solve(problem, m, verbose=False, refine=False)
+    assert sol.success
+    from tjff_ocp.ocp.transcription import transcribe
+
+    tr = transcribe(problem, m)
+    e = L.entry_from_solution("di", problem, m, sol, tr, {"seed": 1}, coarse_intervals=3)
+    assert e.coarse and e.meta["coarse"]["intervals"] == 3
+    L.Library([e], {"seed": 1}).save(tmp_path, "fam")
+    back = L.Library.load(tmp_path)
+    assert len(back) == 1 and back.provenance["fam"]["seed"] == 1
+    b = back.entries[0].load()
+    assert b.key == e.key and np.allclose(b.features, e.features)
+    assert np.allclose(b.nodes[0][1], e.nodes[0][1], rtol=1e-6, atol=1e-6)  # float32 storage
+    assert b.nodes[0][0] == pytest.approx(2.0, rel=1e-6) and b.coarse["fractions"][0].size == 3
+
+
+# ------------------------------------------------------------------------------------------------
+# the shipped library
+# ------------------------------------------------------------------------------------------------
+def test_shipped_library_is_honest(vehicle):
+    """It loads, says how it was built (a seed the sweep tests do not use), and no entry is a
+    shipped maneuver: every entry lies at least MIN_SHIPPED_DISTANCE from its shipped file and its
+    objective differs from the shipped optimum by at least 0.5 %."""
+    lib = L.default_library()
+    assert len(lib) >= 40
+    assert sum(f.stat().st_size for f in L.LIBRARY_DIR.glob("*.npz")) < 5e6
+    for fam in SHIPPED:
+        prov = lib.provenance[fam]
+        assert prov["seed"] not in (14, 15) and len(prov["commit"]) == 40 and prov["date"].startswith("2026")
+        spec, built = _built(fam, vehicle)
+        names, f = L.features(built.problem)
+        key = L.structure_key(built.problem, built.method, names)
+        d = lib.distances(key, f)
+        assert len(d) >= 10, fam
+        assert d[0][0] >= L.MIN_SHIPPED_DISTANCE, (fam, d[0][1].name, d[0][0])
+        for _, e in d:
+            assert not np.allclose(e.features, f)
+            assert abs(e.objective / prov["shipped_objective"] - 1) >= L.MIN_SHIPPED_OBJECTIVE_GAP, e.name
+            assert e.meta["family"] == fam and e.meta["seed"] == prov["seed"]
+
+
+# ------------------------------------------------------------------------------------------------
+# solves from the library, the fallback, the switch
+# ------------------------------------------------------------------------------------------------
+def test_fallback_to_cold_when_no_entry_matches():
+    problem = min_time_double_integrator(1.0)
+    m = Radau(8, 3)
+    sol, rec = L.solve_with_library(problem, m, L.Library(), verbose=False, refine=False)
+    cold = solve(problem, m, verbose=False, refine=False)
+    assert rec["source"] == "cold" and rec["library"]["used"] is False
+    assert sol.success and sol.iterations == cold.iterations and sol.objective == pytest.approx(2.0, rel=1e-6)
+
+
+def test_fallback_to_cold_when_the_library_solve_fails(monkeypatch):
+    """A neighbour whose start cannot converge within the allowed iterations: the cold path runs,
+    and the record says why."""
+    m = Radau(8, 3)
+    src = min_time_double_integrator(3.0)
+    s0 = solve(src, m, verbose=False, refine=False)
+    from tjff_ocp.ocp.transcription import transcribe
+
+    e = L.entry_from_solution("di3", src, m, s0, transcribe(src, m))
+    problem = min_time_double_integrator(1.0)
+    monkeypatch.setattr(L, "MAX_ITER", 1)
+    sol, rec = L.solve_with_library(problem, m, L.Library([e]), max_distance=1e9, verbose=False, refine=False)
+    cold = solve(problem, m, verbose=False, refine=False)
+    assert rec["source"] == "cold" and rec["library"]["used"] and "ended" in rec["library"]["fallback"]
+    assert rec["library"]["entry"] == "di3" and rec["library"]["iterations"] <= 1
+    assert sol.success and sol.iterations == cold.iterations and sol.objective == pytest.approx(cold.objective)
+    # with the iterations it needs, the same neighbour solves it (fewer iterations than cold)
+    monkeypatch.setattr(L, "MAX_ITER", 150)
+    sol2, rec2 = L.solve_with_library(problem, m, L.Library([e]), max_distance=1e9, verbose=False, refine=False)
+    assert rec2["source"] == "library" and sol2.objective == pytest.approx(2.0, rel=1e-6)
+
+
+def test_library_solve_of_the_transit_reaches_the_cold_optimum(vehicle):
+    """The shipped transit from its nearest neighbour in the shipped library: the cold optimum, in
+    fewer IPOPT iterations than the cold solve (numbers: BENCHMARKS.md, planner speed, library)."""
+    spec, built = _built("underwater_transit", vehicle)
+    cold = solve(built.problem, built.method, **_kw(spec))
+    sol, rec = L.solve_with_library(built.problem, built.method, **_kw(spec))
+    assert cold.success and sol.success, sol.message
+    assert rec["source"] == "library" and rec["distance"] >= L.MIN_SHIPPED_DISTANCE
+    assert abs(sol.objective / cold.objective - 1) < 2e-3, (sol.objective, cold.objective)
+    assert sol.iterations < cold.iterations, (sol.iterations, cold.iterations)
+
+
+def test_cli_switch_false_is_the_cold_path(tmp_path, capsys, vehicle):
+    """``--set solver.guess_library=false``: the cold solve exactly (same iterations and objective as
+    ``solve`` without the library); the default run says which entry it started from."""
+    from tjff_ocp.ocp import cli
+
+    spec, built = _built("underwater_transit", vehicle)
+    cold = solve(built.problem, built.method, **_kw(spec))
+    parser = argparse.ArgumentParser()
+    cli.register(parser.add_subparsers())
+    runs = {}
+    for tag, extra in (("off", ["--set", "solver.guess_library=false"]), ("on", [])):
+        out = tmp_path / tag
+        args = parser.parse_args(["solve", str(PROBLEMS / "underwater_transit.yaml"), "--out", str(out), "--quiet",
+                                  "--set", "outputs.plots=false", *extra])
+        assert args.func(args) == 0, capsys.readouterr().err
+        runs[tag] = json.loads((out / "summary.json").read_text())
+    off, on = runs["off"], runs["on"]
+    assert off["guess"] == {"source": "cold"}
+    assert off["ipopt_iterations"] == cold.iterations and off["objective"] == pytest.approx(cold.objective, rel=1e-12)
+    assert on["guess"]["source"] == "library" and on["guess"]["entry"].startswith("underwater_transit[")
+    assert on["ipopt_iterations"] < off["ipopt_iterations"]
