@@ -58,3 +58,4 @@ transcription:
 solver:
   ipopt: {max_iter: 1500}
   warm_predictor: true        # --warm-start after a small change: 7 changes, median 7 IPOPT iterations (stretch: 11), 6 of 7 <= 10 (BENCHMARKS.md, warm re-solve of every shipped maneuver)
+  guess_library: false        # the nearest solved neighbour reaches another minimum, J 0.54 % above this file's 1.99972 (37 instead of 68 iterations, CPU 0.80 x; BENCHMARKS.md, planner speed, library)

@@ -81,22 +81,26 @@ def test_nearest_neighbour_normalized_per_feature():
         g[i_T] = tmax
         return g
 
-    # end position varies by ~0.1 across the library, the duration bound by ~10: normalized, a 0.15 m
-    # change of the end weighs more than a 5 s change of the duration bound
+    # the end position varies by ~0.07 across the library, the duration bound by ~8.5: normalized,
+    # and a limit weighted LIMIT_WEIGHT against a start or end value
     lib = L.Library([_entry("near_end", key, names, feat(1.15, 10.0)),
                      _entry("near_tmax", key, names, feat(1.3, 15.0)),
-                     _entry("far", key, names, feat(1.0, 30.0)),
+                     _entry("far", key, names, feat(1.3, 30.0)),
                      _entry("other", "another-structure", names, feat(1.0, 10.0))])
     s = lib.scales(key)
-    assert s[i_end] == pytest.approx(np.std([1.15, 1.3, 1.0]))
+    assert s[i_end] == pytest.approx(np.std([1.15, 1.3, 1.3]))
     assert s[i_T] == pytest.approx(np.std([10.0, 15.0, 30.0]))
     assert s[names.index("move.vel.end.min")] == 1.0  # not varied: the SI yardstick
+    w = L.feature_weights(names)
+    assert w[i_end] == 1.0 and w[i_T] == L.LIMIT_WEIGHT
     e, d, why = lib.nearest(problem, m)
     assert e.name == "near_end" and why == ""
     d_all = {x.name: dd for dd, x in lib.distances(key, f)}
     assert set(d_all) == {"near_end", "near_tmax", "far"}  # the other structure is never a candidate
     assert d == pytest.approx(d_all["near_end"])
     assert d_all["near_end"] == pytest.approx(np.sqrt(2) * 0.15 / s[i_end], rel=1e-9)  # end.min and end.max
+    lw = L.LIMIT_WEIGHT / s[i_T]
+    assert d_all["far"] ** 2 - d_all["near_tmax"] ** 2 == pytest.approx((lw * 20) ** 2 - (lw * 5) ** 2, rel=1e-9)
     # no entry of this structure: none, with the reason
     e, d, why = L.Library([lib.entries[-1]]).nearest(problem, m)
     assert e is None and d == np.inf and "no entry with this problem's structure" in why
@@ -180,25 +184,32 @@ def test_fallback_to_cold_when_the_library_solve_fails(monkeypatch):
     assert rec2["source"] == "library" and sol2.objective == pytest.approx(2.0, rel=1e-6)
 
 
-def test_library_solve_of_the_transit_reaches_the_cold_optimum(vehicle):
-    """The shipped transit from its nearest neighbour in the shipped library: the cold optimum, in
-    fewer IPOPT iterations than the cold solve (numbers: BENCHMARKS.md, planner speed, library)."""
+@pytest.fixture(scope="module")
+def transit_cold(vehicle):
+    """The shipped transit solved cold, as the CLI solves it without the library."""
     spec, built = _built("underwater_transit", vehicle)
-    cold = solve(built.problem, built.method, **_kw(spec))
+    return spec, built, solve(built.problem, built.method, **_kw(spec))
+
+
+def test_library_solve_of_the_transit_reaches_the_cold_optimum(transit_cold):
+    """The shipped transit from its nearest neighbour in the shipped library: the cold optimum, in
+    fewer IPOPT iterations than the cold solve (numbers: BENCHMARKS.md, planner speed, library:
+    66 cold, 29 from the library, J equal to 1e-8)."""
+    spec, built, cold = transit_cold
     sol, rec = L.solve_with_library(built.problem, built.method, **_kw(spec))
     assert cold.success and sol.success, sol.message
     assert rec["source"] == "library" and rec["distance"] >= L.MIN_SHIPPED_DISTANCE
-    assert abs(sol.objective / cold.objective - 1) < 2e-3, (sol.objective, cold.objective)
-    assert sol.iterations < cold.iterations, (sol.iterations, cold.iterations)
+    assert abs(sol.objective / cold.objective - 1) < 1e-6, (sol.objective, cold.objective)
+    assert sol.iterations <= 0.6 * cold.iterations, (sol.iterations, cold.iterations)
+    assert rec["mode"] == "presolve" and rec["presolve"]["iterations"] < cold.history[0]["presolve"]["iterations"]
 
 
-def test_cli_switch_false_is_the_cold_path(tmp_path, capsys, vehicle):
+def test_cli_switch_false_is_the_cold_path(tmp_path, capsys, transit_cold):
     """``--set solver.guess_library=false``: the cold solve exactly (same iterations and objective as
     ``solve`` without the library); the default run says which entry it started from."""
     from tjff_ocp.ocp import cli
 
-    spec, built = _built("underwater_transit", vehicle)
-    cold = solve(built.problem, built.method, **_kw(spec))
+    spec, built, cold = transit_cold
     parser = argparse.ArgumentParser()
     cli.register(parser.add_subparsers())
     runs = {}

@@ -55,6 +55,9 @@ __all__ = ["Entry", "Library", "structure_key", "features", "default_library", "
 #: the shipped library
 LIBRARY_DIR = Path(__file__).resolve().parent.parent / "data" / "guess_library"
 FORMAT = "tjff-ocp-guess-library/1"
+#: weight of a limit (a bound along a phase, a duration bound, an objective weight) in the distance,
+#: against 1 for a start or end value (:func:`feature_weights`)
+LIMIT_WEIGHT = 0.3
 #: the nearest entry is used only within this normalized distance (else: the cold path)
 MAX_DISTANCE = 6.0
 #: IPOPT iterations the library start may take (all meshes) before the cold path takes over
@@ -114,6 +117,13 @@ def features(problem) -> tuple[list[str], np.ndarray]:
     for m in problem.mayer:
         put(f"mayer.{m.name}", m.weight)
     return names, np.asarray(vals, float)
+
+
+def feature_weights(names: list[str]) -> np.ndarray:
+    """Weight of each feature in the distance: 1 for the start and end values and the boundary
+    constraints, :data:`LIMIT_WEIGHT` for the limits (state and input bounds along a phase, duration
+    bounds, objective weights), which change the solution only where they are active."""
+    return np.array([1.0 if (".start." in n or ".end." in n) else LIMIT_WEIGHT for n in names])
 
 
 def structure_key(problem, method, names: list[str] | None = None) -> str:
@@ -187,11 +197,12 @@ class Library:
         return np.where(s > 1e-9 * (1.0 + np.abs(F).max(axis=0)), s, 1.0)
 
     def distances(self, key: str, f: np.ndarray) -> list[tuple[float, Entry]]:
-        """Normalized distances of ``f`` to every entry of ``key``, nearest first."""
+        """Normalized distances of ``f`` to every entry of ``key``, nearest first (the limits weighted
+        by :data:`LIMIT_WEIGHT`, :func:`feature_weights`)."""
         es = self.of_key(key)
         if not es:
             return []
-        s = self.scales(key)
+        s = self.scales(key) / feature_weights(es[0].feature_names)
         out = [(float(np.linalg.norm((e.features - f) / s)), e) for e in es]
         return sorted(out, key=lambda t: t[0])
 

@@ -52,6 +52,7 @@
 - {id: set_intervals_zero, kind: set, argv: [solve, "{P}/water_exit.yaml", --out, "{T}/o", --set, transcription.intervals=0], exit: 2, names: [water_exit.yaml, transcription.intervals]}
 - {id: set_unknown_fatrop_option, kind: set, argv: [solve, "{P}/water_exit.yaml", --out, "{T}/o", --solver, fatrop, --set, solver.fatrop.bogus_option=1], exit: 2, names: [water_exit.yaml, solver.fatrop, bogus_option]}
 - {id: set_bad_fatrop_layout, kind: set, argv: [solve, "{P}/water_exit.yaml", --out, "{T}/o", --solver, fatrop, --set, solver.fatrop.layout=dense], exit: 2, names: [water_exit.yaml, solver.fatrop, layout]}
+- {id: set_bad_guess_library, kind: set, argv: [solve, "{P}/water_exit.yaml", --out, "{T}/o", --set, solver.guess_library=maybe], exit: 2, names: [water_exit.yaml, solver.guess_library]}
 - {id: set_air_rotor_below_hover, kind: set, argv: [solve, "{P}/water_exit.yaml", --out, "{T}/o", --set, phases.airborne.omega_max=400], exit: 2, names: ["water_exit.yaml:", "phases[2].omega_max", "599.7 rad/s"]}
 - {id: set_tilt_range_no_underwater_hover, kind: set, argv: [solve, "{P}/water_exit.yaml", --out, "{T}/o", --set, phases.submerged.tilt_max_deg=60, --set, phases.submerged.tilt_min_deg=-60], exit: 2, names: ["water_exit.yaml:", "phases[0].tilt_max_deg", "level"]}
 
