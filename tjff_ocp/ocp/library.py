@@ -529,6 +529,15 @@ def solve_with_library(problem, method, library: Library | None = None, *, progr
         info.update(status="failed", iterations=pre[2]["iterations"])
     if progress is not None:
         progress.note(f"guess: {reason} after {info['iterations']} iterations; solving cold")
+    diag = kwargs.get("diagnose")
+    if isinstance(diag, dict) and diag.get("verify_cpu_deadline") is not None:
+        # the diagnosis' CPU deadline (set before the solve) does not count the library attempt
+        kwargs = {**kwargs, "diagnose": {**diag, "verify_cpu_deadline": diag["verify_cpu_deadline"] +
+                                         time.process_time() - c0}}
+    if kwargs.get("cache", True):  # the cold path as from a fresh start: no transcription or solver of the attempt
+        from tjff_ocp.ocp.transcription import clear_cache
+
+        clear_cache()
     cold = solve(problem, method, progress=progress, **kwargs)
     return cold, {"source": "cold", "library": {"used": True, "fallback": reason, **info}}
 
