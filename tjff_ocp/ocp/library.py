@@ -514,7 +514,7 @@ def solve_with_library(problem, method, library: Library | None = None, *, progr
         lib_kwargs["ipopt_options"] = opts
         sol = solve(problem, method, warm_start=warm, progress=progress, **lib_kwargs)
     info = {"entry": entry.name, "distance": dist, "mode": mode, "neighbour_objective": entry.objective,
-            "setup_cpu_s": time.process_time() - c0}
+            "cpu_s": time.process_time() - c0}  # CPU of the library path (look-up, start, solve)
     if pre is not None:
         info["presolve"] = {k: pre[2][k] for k in ("iterations", "ipopt_status", "objective")}
     if sol is not None:
