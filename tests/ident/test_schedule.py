@@ -84,3 +84,42 @@ def test_screens_and_round_refits_in_processes_equal_the_serial_ones(model, reco
         m2, f2 = pipeline._best_start(*pre[s.name], f"fit[+{s.name}]", [], False)
         assert m2 is m1 and f2.status == f1.status and f2.iterations == f1.iterations
         assert np.array_equal(f2.estimate, f1.estimate) and f2.cost == f1.cost
+
+
+@pytest.mark.parametrize("order", [("V",), ("x_G", "y_G")])
+def test_backward_elimination_in_processes_equals_the_serial_one(model, record, monkeypatch, order):
+    """``_backward_eliminate`` with every round's refit at once (``_prefit_backward``, FIT_WORKERS 2) keeps or drops
+    the same effects as one refit after the other (FIT_WORKERS 1), with bit-identical final estimates and the same
+    log; both orders of the rounds (the effect kept first, or the one the data do not need first)."""
+    from tjff_ocp.ident import crossval
+    from tjff_ocp.ident.residual import error_table
+
+    data, sig, train, hold = record
+    params = load_vehicle("problems/vehicles/tjff.yaml")
+    opts = pipeline.IdentOptions()
+    rounds = [("buoyancy", ("V",)), ("cg_offset", ("x_G", "y_G"))]
+    rounds.sort(key=lambda e: e[1] != order)
+    m2, f2 = pipeline._refit(params, rounds, DEFAULT_FREE, None, None, data, train, sig, False, "fit[both]")
+    assert f2.success
+    tab, X_ho, R_ho = error_table(m2, data, f2.p, hold, sig, opts.horizon)
+
+    def run(workers: int):
+        monkeypatch.setattr(fitmod, "FIT_WORKERS", workers)
+        effects = list(rounds)
+        accepted = [{"name": e, "round": k + 1, "parameters": [{"name": n, "estimate": float(f2.p[m2.param_names.index(n)])}
+                                                                for n in names]} for k, (e, names) in enumerate(rounds)]
+        state = {"deadline": None, "budget_hit": False, "cv": [],
+                 "folds": crossval.make_folds(data.n, train, hold, opts.folds)}
+        refused, log = [], []
+        m, f, t, _, _ = pipeline._backward_eliminate(params, effects, accepted, refused, m2, f2, tab, X_ho, R_ho, data,
+                                                     train, hold, sig, opts, state, log, False)
+        return m, f, t, [a["name"] for a in accepted], [r["name"] for r in refused], log
+
+    ser, par = run(1), run(2)
+    assert par[0] is ser[0] and par[3] == ser[3] and par[4] == ser[4]
+    assert par[1].free == ser[1].free and np.array_equal(par[1].estimate, ser[1].estimate)
+    assert np.array_equal(par[1].ci_low, ser[1].ci_low) and par[1].cost == ser[1].cost
+    assert np.array_equal(par[2].rmse_free, ser[2].rmse_free)
+    assert par[5] == ser[5] and any("backward" in line for line in ser[5])
+    # the buoyancy record needs its volume: it is never dropped
+    assert "buoyancy" in ser[3]

@@ -887,6 +887,39 @@ def _refresh_entry(entry: dict, model: VehicleModel, fit: FitResult) -> None:
                         "se_hac": float(fit.se_hac[k]), "ci95": [float(fit.ci_low[k]), float(fit.ci_high[k])]})
 
 
+def _backward_null(params: VehicleParams, effects: list, idx: Sequence[int], rest: list, model: VehicleModel) -> dict:
+    """The start of a backward-elimination refit without the effects ``idx``: their parameters back at their null
+    values (the warm start would copy the fitted ones)."""
+    names_red = _model(augment_params(params, [e for e, _ in rest])).param_names
+    return {n: float(model.p_nominal[model.param_names.index(n)]) for i in idx
+            for n in set(effects[i][1]) | set(candidate(effects[i][0]).params) if n in names_red}
+
+
+def _prefit_backward(params: VehicleParams, effects: list, accepted: list[dict], model: VehicleModel, fit: FitResult,
+                     data: Dataset, train, sig: np.ndarray, options: IdentOptions, state: dict,
+                     verbose: bool) -> dict[int, tuple]:
+    """The refits of :func:`_backward_eliminate` (every round's effects removed in turn, from the final fit ``fit``)
+    all at once, in forked processes: ``{round: (model, fits, drift)}`` for :func:`_best_start`, the same fits as the
+    one-after-the-other calls of :func:`_refit_two_starts`. Empty when they would run one after the other anyway
+    (one worker, fewer than two rounds) or the time budget is spent."""
+    from tjff_ocp.ident import fit as fitmod
+
+    rounds = sorted({a["round"] for a in accepted})
+    if fitmod.FIT_WORKERS < 2 or len(rounds) < 2 or deadline_passed(state):
+        return {}
+    jobs, parts = [], []
+    for rnd in rounds:
+        idx = [i for i, a in enumerate(accepted) if a["round"] == rnd]
+        rest = [e for i, e in enumerate(effects) if i not in idx]
+        label = f"fit[without {' + '.join(accepted[i]['name'] for i in idx)}]"
+        j, drift = _start_jobs(params, rest, options.free, fit.p, model, data, train, sig, verbose, label,
+                               start=_backward_null(params, effects, idx, rest, model))
+        parts.append((rnd, _model(augment_params(params, [e for e, _ in rest])), len(jobs), len(j), drift))
+        jobs += j
+    fits = parallel_calls(jobs, "fit[backward]", verbose, workers=len(jobs))
+    return {rnd: (m, fits[a:a + n], drift) for rnd, m, a, n, drift in parts}
+
+
 def _backward_eliminate(params: VehicleParams, effects: list, accepted: list[dict], refused: list[dict],
                         model: VehicleModel, fit: FitResult, table: ErrorTable, X_ho, R_ho, data: Dataset, train, hold,
                         sig: np.ndarray, options: IdentOptions, state: dict, log: list[str], verbose: bool):
@@ -899,6 +932,11 @@ def _backward_eliminate(params: VehicleParams, effects: list, accepted: list[dic
     on every cross-validation fold, or leaves implausible base parameters. Returns the final (model, fit, table,
     X_ho, R_ho)."""
     cost = float(np.sum(_heldout_mse(table, options)))
+    # every round's refit at once, in forked processes (_prefit_backward), each from the final fit: exactly the
+    # refits the loop below runs one after the other as long as it keeps every effect (a drop changes the model
+    # the later refits start from: those are then run again, here, from the new one)
+    pre = _prefit_backward(params, effects, accepted, model, fit, data, train, sig, options, state, verbose)
+    fit_pre = fit
     for rnd in sorted({a["round"] for a in accepted}):
         if len({a["round"] for a in accepted}) < 2 or deadline_passed(state):
             break
@@ -907,12 +945,11 @@ def _backward_eliminate(params: VehicleParams, effects: list, accepted: list[dic
         rest = [e for i, e in enumerate(effects) if i not in idx]
         label = f"fit[without {' + '.join(names)}]"
         _log(log, f"identify: [2/3] backward elimination: refit without {' + '.join(names)}", verbose)
-        # the removed effects' parameters back at their null values (the warm start would copy the fitted ones)
-        names_red = _model(augment_params(params, [e for e, _ in rest])).param_names
-        null = {n: float(model.p_nominal[model.param_names.index(n)]) for i in idx
-                for n in set(effects[i][1]) | set(candidate(effects[i][0]).params) if n in names_red}
-        m_red, f_red = _refit_two_starts(params, rest, options.free, fit.p, model, data, train, sig, verbose, label, log,
-                                         start=null)
+        if fit is fit_pre and rnd in pre:
+            m_red, f_red = _best_start(*pre[rnd], label, log, verbose)
+        else:
+            m_red, f_red = _refit_two_starts(params, rest, options.free, fit.p, model, data, train, sig, verbose, label,
+                                             log, start=_backward_null(params, effects, idx, rest, model))
         if not f_red.success:
             _log(log, f"trace:   backward: without {' + '.join(names)} the refit ended {f_red.status}: kept", verbose)
             continue
