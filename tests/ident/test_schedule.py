@@ -65,6 +65,8 @@ def test_screens_and_round_refits_in_processes_equal_the_serial_ones(model, reco
 
     monkeypatch.setattr(fitmod, "FIT_WORKERS", 1)
     s_ser, log_ser = screens()
+    s_ser1, log_ser1 = screens(started=True)           # one worker: only the first screen started before
+    assert log_ser1 == log_ser
     monkeypatch.setattr(fitmod, "FIT_WORKERS", 2)
     for s_par, log_par in (screens(), screens(started=True)):
         assert log_par == log_ser and len(log_ser) >= 2          # the same screens, costs and statuses, in order
@@ -123,3 +125,30 @@ def test_backward_elimination_in_processes_equals_the_serial_one(model, record, 
     assert par[5] == ser[5] and any("backward" in line for line in ser[5])
     # the buoyancy record needs its volume: it is never dropped
     assert "buoyancy" in ser[3]
+
+
+def test_ranking_with_the_shape_profile_in_a_process_equals_the_serial_one(model, record, monkeypatch):
+    """``score_candidates`` profiles a shape candidate (the near-surface loss over its grid of reaches) in a forked
+    process beside the plain candidates' scores: the same scores, bit for bit, in the same order, as in one process."""
+    from tjff_ocp.ident.residual import error_table
+
+    data, sig, train, hold = record
+    base = fit_output_error(model, data, DEFAULT_FREE, model.p_nominal, train, sig)
+    _, X_ho, R_ho = error_table(model, data, base.p, hold, sig)
+    cands = [candidate(n) for n in ("buoyancy", "surface_loss", "payload")]
+    assert candidate("surface_loss").shape
+
+    def rank(workers: int):
+        monkeypatch.setattr(fitmod, "FIT_WORKERS", workers)
+        skipped: list[dict] = []
+        return score_candidates(model, data, base, DEFAULT_FREE, cands, hold, X_ho, R_ho, skipped=skipped), skipped
+
+    (ser, sk_ser), (par, sk_par) = rank(1), rank(2)
+    assert [s.name for s in par] == [s.name for s in ser] and sk_par == sk_ser
+    assert "surface_loss" in [s.name for s in ser]
+    for a, b in zip(ser, par):
+        assert (a.lm_robust, a.p_value, a.train_gain, a.heldout_gain, a.dbic, a.shape, a.shape_profile) == \
+            (b.lm_robust, b.p_value, b.train_gain, b.heldout_gain, b.dbic, b.shape, b.shape_profile)
+        assert np.array_equal(a.delta, b.delta) and np.array_equal(a.S_perp, b.S_perp)
+    sl = next(s for s in ser if s.name == "surface_loss")
+    assert len(sl.shape_profile) > 1 and np.isfinite(sl.lm_robust)

@@ -1363,13 +1363,15 @@ class ParallelCalls:
     are forked here, at once. Serial (the calls run in :meth:`result`) in the cases where
     :func:`parallel_calls` is serial; a pool that cannot start or breaks falls back to serial calls."""
 
-    def __init__(self, jobs: Sequence[tuple], label: str = "", verbose: bool = False, workers: int | None = None):
+    def __init__(self, jobs: Sequence[tuple], label: str = "", verbose: bool = False, workers: int | None = None,
+                 background: bool = False):
         import os
 
         self.jobs, self.label, self.verbose = list(jobs), label, verbose
         self.ex, self.futs, self.key = None, None, id(self)
         self.t0, self.c0 = time.time(), time.process_time()
-        if FIT_WORKERS < 2 or len(self.jobs) < 2 or _IN_WORKER[0] or not hasattr(os, "fork"):
+        # ``background``: even a single job runs in a process (the caller works meanwhile)
+        if FIT_WORKERS < 2 or len(self.jobs) < (1 if background else 2) or _IN_WORKER[0] or not hasattr(os, "fork"):
             return
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor

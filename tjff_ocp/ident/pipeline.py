@@ -566,12 +566,14 @@ def _screen_jobs(params: VehicleParams, batch: Sequence[tuple[str, ...]], free_b
 
 def _start_screens(params: VehicleParams, combos: Sequence[tuple[str, ...]], free_base: Sequence[str],
                    model0: VehicleModel, data: Dataset, train, sigma, verbose: bool) -> ParallelCalls:
-    """The first batch of :func:`_screen_joint` started now (it does not depend on the ranking, which the loop
-    computes meanwhile); pass it to :func:`_screen_joint` as ``first``."""
+    """The screens of :func:`_screen_joint` started now, all at once (they do not depend on the ranking, which the
+    loop computes meanwhile); pass them to :func:`_screen_joint` as ``first``. (With one worker only the first,
+    run when :func:`_screen_joint` asks for it: one screen that ends the screening leaves the others unrun.)"""
     from tjff_ocp.ident import fit as fitmod
 
-    batch = list(combos)[:max(1, fitmod.FIT_WORKERS)]
-    return ParallelCalls(_screen_jobs(params, batch, free_base, model0, data, train, sigma), "fit[screen]", verbose)
+    batch = list(combos) if fitmod.FIT_WORKERS > 1 else list(combos)[:1]
+    return ParallelCalls(_screen_jobs(params, batch, free_base, model0, data, train, sigma), "fit[screen]", verbose,
+                         workers=len(batch))
 
 
 def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free_base: Sequence[str],
@@ -583,7 +585,8 @@ def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free
 
     Returns ``[(names, model, fit)]``: the converged fit of the best screened set (empty if none
     converged). The loop judges it like any other refit (held-out error on every fold, plausibility).
-    ``first``: the first batch, already started by :func:`_start_screens` with the same ``combos``.
+    ``first``: the screens, already started by :func:`_start_screens` with the same ``combos`` (all of them, taken
+    batch by batch as if run one batch after the other).
     """
     from tjff_ocp.ident import fit as fitmod
 
@@ -592,9 +595,10 @@ def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free
     # the screens are independent fits: a batch of FIT_WORKERS at once, in forked processes (the models built
     # here, once); the batch's results are taken in order, so a screen that ends the screening discards the
     # rest exactly as if they had not been run
+    started = None
     for b0 in range(0, len(combos), n_par):
         if deadline_passed(state):
-            if first is not None and b0 == 0:
+            if first is not None and started is None:
                 first.result()          # started before the deadline: waited for, not used
             state["budget_hit"] = True
             break
@@ -603,7 +607,9 @@ def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free
             _log(log, f"identify: [2/3] round 1: base fit implausible, screening {' + '.join(names)} jointly with the "
                       "base parameters from nominal", verbose)
         models = [_model(augment_params(params, list(names))) for names in batch]
-        got = (first.result() if first is not None and b0 == 0 else
+        if first is not None and started is None:
+            started = first.result()
+        got = (started[b0:b0 + len(batch)] if started is not None and b0 + len(batch) <= len(started) else
                parallel_calls(_screen_jobs(params, batch, free_base, model0, data, train, sigma), "fit[screen]", verbose))
         for names, m, f in zip(batch, models, got):
             label = " + ".join(names)

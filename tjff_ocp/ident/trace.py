@@ -284,57 +284,81 @@ def score_candidates(model: VehicleModel, data: Dataset, fit: FitResult, base_fr
         return True
 
     plain = [c for c in cands if not c.shape]
+    shaped = [c for c in cands if c.shape]
+    # a shape candidate's profile (its grid, then the full statistics at the chosen value) does not depend on the
+    # plain candidates' scores: started now, in a forked process beside them (fit.ParallelCalls; serial, in
+    # result(), with one worker), taken after them as before
+    prof = None
+    if plain and shaped and not out_of_time([]):
+        from tjff_ocp.ident.fit import ParallelCalls
+
+        prof = ParallelCalls([(_profile, (model, data, fit, base_free, c, heldout, X_ho, R_ho), {}) for c in shaped],
+                             "trace[profile]", False, workers=len(shaped), background=True)
     scores = []
     if plain and not out_of_time([c.name for c in plain]):
         scores = _score(model, data, fit, base_free, plain, heldout, X_ho, R_ho, verbose, skipped=skipped)
-    for c in cands:
-        if not c.shape or out_of_time([c.name]):
+    done = prof.result() if prof is not None else [None] * len(shaped)
+    for c, got in zip(shaped, done):
+        if out_of_time([c.name]):
             continue
-        name, grid = c.shape
-        reduced = dataclasses.replace(c, params=tuple(n for n in c.params if n != name), shape=())
-        i = model.param_names.index(name)
-        others = [model.param_names.index(n) for n in reduced.params]
-        if np.any(fit.p[others] != 0):
-            # not at the null value: the shape is defined, score at the current one
-            grid = (float(fit.p[i]),)
-        profile = []
-        cache: dict = {}            # the grid shares every Jacobian but the candidate's columns
-        for g in grid:
-            p = fit.p.copy()
-            p[i] = g
-            sc = _score(model, data, dataclasses.replace(fit, p=p), base_free, [reduced], heldout, X_ho, R_ho,
-                        train_only=len(grid) > 1, skipped=[], shape_cache=cache)
-            if sc:
-                profile.append((g, sc[0]))
-        if not profile:
-            skipped.append({"name": c.name, "reason": f"not scored: no value of its shape parameter {name} gave "
-                                                      "finite sensitivities"})
-            continue
-        ok = [t for t in profile if t[1].identifiable] or profile
-        g, best = max(ok, key=lambda t: t[1].train_gain)
-        m_eff = effective_number_of_tests([sc.S_perp for _, sc in ok])
-        if len(grid) > 1:
-            # the full statistics (held-out gain, windowed identifiability) at the chosen grid value
-            p = fit.p.copy()
-            p[i] = g
-            full = _score(model, data, dataclasses.replace(fit, p=p), base_free, [reduced], heldout, X_ho, R_ho,
-                          skipped=skipped, shape_cache=cache)
-            if not full:
-                continue
-            best = full[0]
-        best.p_value = min(1.0, best.p_value * m_eff)
-        if best.n_eff > 0:
-            best.dbic += np.log(best.n_eff)
-        best.shape = {name: float(g)}
-        best.shape_profile = {float(gg): float(sc.train_gain) for gg, sc in profile}
-        scores.append(best)
-        if verbose:
-            print(f"trace:   {c.name:16s} LM_hac {best.lm_robust:10.1f} (p {best.p_value:.1e}, x {m_eff:.2f} effective "
-                  f"tests of {len(grid)} grid values)  held-out gain {100 * best.heldout_gain:6.2f} %  effect size {best.effect_size:.2f}  "
-                  f"{'ok' if best.physical else 'unphysical sign'}; {name} profiled: best {g:g} (train gain "
-                  + ", ".join(f"{gg:g}: {sc.train_gain:.3f}" for gg, sc in profile) + ")", file=sys.stderr)
+        best, skip, msg = got if got is not None else _profile(model, data, fit, base_free, c, heldout, X_ho, R_ho)
+        skipped.extend(skip)
+        if best is not None:
+            scores.append(best)
+            if verbose and msg:
+                print(msg, file=sys.stderr)
     scores.sort(key=lambda s: (s.identifiable, s.physical and s.p_value < 1e-3, s.heldout_gain), reverse=True)
     return scores
+
+
+def _profile(model: VehicleModel, data: Dataset, fit: FitResult, base_free: Sequence[str], c: Candidate,
+             heldout: Sequence[tuple[int, int]], X_ho: Sequence[np.ndarray],
+             R_ho: Sequence[np.ndarray]) -> tuple[CandidateScore | None, list[dict], str]:
+    """A shape candidate of :func:`score_candidates` profiled over its grid (module text): (its score or None, the
+    ``skipped`` entries, the progress line)."""
+    skipped: list[dict] = []
+    name, grid = c.shape
+    reduced = dataclasses.replace(c, params=tuple(n for n in c.params if n != name), shape=())
+    i = model.param_names.index(name)
+    others = [model.param_names.index(n) for n in reduced.params]
+    if np.any(fit.p[others] != 0):
+        # not at the null value: the shape is defined, score at the current one
+        grid = (float(fit.p[i]),)
+    profile = []
+    cache: dict = {}            # the grid shares every Jacobian but the candidate's columns
+    for g in grid:
+        p = fit.p.copy()
+        p[i] = g
+        sc = _score(model, data, dataclasses.replace(fit, p=p), base_free, [reduced], heldout, X_ho, R_ho,
+                    train_only=len(grid) > 1, skipped=[], shape_cache=cache)
+        if sc:
+            profile.append((g, sc[0]))
+    if not profile:
+        skipped.append({"name": c.name, "reason": f"not scored: no value of its shape parameter {name} gave "
+                                                  "finite sensitivities"})
+        return None, skipped, ""
+    ok = [t for t in profile if t[1].identifiable] or profile
+    g, best = max(ok, key=lambda t: t[1].train_gain)
+    m_eff = effective_number_of_tests([sc.S_perp for _, sc in ok])
+    if len(grid) > 1:
+        # the full statistics (held-out gain, windowed identifiability) at the chosen grid value
+        p = fit.p.copy()
+        p[i] = g
+        full = _score(model, data, dataclasses.replace(fit, p=p), base_free, [reduced], heldout, X_ho, R_ho,
+                      skipped=skipped, shape_cache=cache)
+        if not full:
+            return None, skipped, ""
+        best = full[0]
+    best.p_value = min(1.0, best.p_value * m_eff)
+    if best.n_eff > 0:
+        best.dbic += np.log(best.n_eff)
+    best.shape = {name: float(g)}
+    best.shape_profile = {float(gg): float(sc.train_gain) for gg, sc in profile}
+    msg = (f"trace:   {c.name:16s} LM_hac {best.lm_robust:10.1f} (p {best.p_value:.1e}, x {m_eff:.2f} effective "
+           f"tests of {len(grid)} grid values)  held-out gain {100 * best.heldout_gain:6.2f} %  effect size {best.effect_size:.2f}  "
+           f"{'ok' if best.physical else 'unphysical sign'}; {name} profiled: best {g:g} (train gain "
+           + ", ".join(f"{gg:g}: {sc.train_gain:.3f}" for gg, sc in profile) + ")")
+    return best, skipped, msg
 
 
 def effective_number_of_tests(columns: Sequence[np.ndarray]) -> float:
