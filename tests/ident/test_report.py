@@ -55,3 +55,51 @@ def test_tabulated_surface_loss_round_trips_through_the_augmented_vehicle_file(t
     np.testing.assert_allclose(v.surface_loss_table, [0.1972, 0.1005, 0.0364, 0.0, 0.0])
     m = build_model(v)
     assert m.p_nominal[m.param_names.index("cs_1")] == pytest.approx(0.1005)
+
+
+def _tables(n: int = 450):
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    ch = ("z", "phi", "theta", "psi", "p", "q", "r")
+    t = np.arange(n) * 0.04
+    return [SimpleNamespace(channels=ch, t=t, y=rng.standard_normal((len(ch), n)),
+                            y_free=rng.standard_normal((len(ch), n)), noise=np.full(len(ch), 0.1)) for _ in range(2)]
+
+
+def test_plot_worker_draws_the_report_plots_in_a_forked_process(tmp_path):
+    """``write_report``'s plots come from a forked process (``_PlotWorker``): both PNG files, complete."""
+    from types import SimpleNamespace
+
+    from tjff_ocp.ident.report import _PlotWorker
+
+    before, after = _tables()
+    ranking = [[{"name": f"c{i}", "heldout_gain": 0.01 * i, "physical_sign": i % 2 == 0, "p_value": 1e-3}
+                for i in range(5)]]
+    res = SimpleNamespace(before=before, after=after, verdict="effect_found", ranking=ranking)
+    w = _PlotWorker(tmp_path, res, "rec.csv")
+    assert w.pid is not None          # forked (Linux)
+    w.wait()
+    for name, (wpx, hpx) in (("compare_heldout.png", (1320, int(1.7 * 7 * 110))), ("ranking.png", (770, 385))):
+        data = (tmp_path / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")) == (wpx, hpx)
+
+
+def test_plot_worker_that_fails_draws_here_and_raises(tmp_path):
+    """A plot that fails in the forked process is drawn again in this one, so its error surfaces (no silent
+    missing file)."""
+    from types import SimpleNamespace
+
+    import pytest
+
+    from tjff_ocp.ident.report import _PlotWorker
+
+    before, after = _tables()
+    after.y_free = after.y_free[:, :10]           # a table of the wrong length: matplotlib refuses it
+    w = _PlotWorker(tmp_path, SimpleNamespace(before=before, after=after, verdict="x", ranking=[]), "rec.csv")
+    with pytest.raises(ValueError):
+        w.wait()
+    assert not (tmp_path / "compare_heldout.png").exists()

@@ -3,10 +3,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import os
+import sys
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
@@ -20,6 +19,17 @@ from tjff_ocp.results import write_csv, write_json  # noqa: E402
 from tjff_ocp.yamlio import validate_data  # noqa: E402
 
 __all__ = ["write_error_csv", "write_report", "augmented_vehicle_dict", "write_vehicle", "plot_compare"]
+
+
+def _plt():
+    """matplotlib's pyplot on the Agg backend, imported when a plot is drawn (about 0.8 s of CPU: ``identify`` draws
+    its plots in a forked process, :func:`write_report`, so the command itself never pays it)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def write_error_csv(path: str | Path, table: ErrorTable) -> Path:
@@ -50,6 +60,7 @@ def _fmt_table(before: ErrorTable, after: ErrorTable | None) -> str:
 
 def plot_compare(path: str | Path, before: ErrorTable, after: ErrorTable, title: str = "") -> Path:
     """Measured against predicted (free run) before and after, and the residual, per channel."""
+    plt = _plt()
     n = len(before.channels)
     fig, axes = plt.subplots(n, 2, figsize=(12, 1.7 * n), sharex=True, squeeze=False)
     for i, c in enumerate(before.channels):
@@ -69,9 +80,12 @@ def plot_compare(path: str | Path, before: ErrorTable, after: ErrorTable, title:
     axes[0, 1].set_title("held-out residual (grey: +-2 noise floor)")
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
+    h = 1.7 * n
     if title:
-        fig.suptitle(title)
-    fig.tight_layout()
+        fig.suptitle(title, y=1 - 0.18 / h)
+    # fixed margins in inches (the labels' room) instead of tight_layout, which measured every axis's text
+    # (about 45 % of the plot's CPU)
+    fig.subplots_adjust(left=0.075, right=0.99, wspace=0.22, hspace=0.12, top=1 - 0.85 / h, bottom=0.45 / h)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
@@ -79,6 +93,7 @@ def plot_compare(path: str | Path, before: ErrorTable, after: ErrorTable, title:
 
 def plot_ranking(path: str | Path, ranking: list[dict]) -> Path:
     """Bar chart of the held-out gain of each candidate in the first ranking round."""
+    plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 3.5))
     names = [r["name"] for r in ranking]
     gains = [100 * r["heldout_gain"] for r in ranking]
@@ -261,10 +276,12 @@ def write_report(out: str | Path, result, data_source: str, base_vehicle: str | 
     rep["data"] = data_source
     files["err_before"] = write_error_csv(out / "errors_before.csv", result.before)
     files["err_after"] = write_error_csv(out / "errors_after.csv", result.after)
-    files["compare"] = plot_compare(out / "compare_heldout.png", result.before, result.after,
-                                    f"{Path(data_source).name}: verdict {result.verdict}")
+    # the plots (most of the report's time, matplotlib's import included) in a forked process while the rest is
+    # written; if it fails they are drawn here
+    plots = _PlotWorker(out, result, data_source)
+    files["compare"] = out / "compare_heldout.png"
     if result.ranking:
-        files["ranking"] = plot_ranking(out / "ranking.png", result.ranking[0])
+        files["ranking"] = out / "ranking.png"
     fitted = {n: (float(e), float(lo), float(hi)) for n, e, lo, hi in
               zip(result.fit_after.free, result.fit_after.estimate, result.fit_after.ci_low, result.fit_after.ci_high)}
     vehicle_note = ""
@@ -331,4 +348,42 @@ def write_report(out: str | Path, result, data_source: str, base_vehicle: str | 
            "## Log", "", "```", *result.log, "```", ""]
     (out / "report.md").write_text("\n".join(md))
     files["md"] = out / "report.md"
+    plots.wait()
     return files
+
+
+def _draw_plots(out: Path, result, data_source: str) -> None:
+    """The report's plots: held-out comparison and the first round's ranking."""
+    plot_compare(out / "compare_heldout.png", result.before, result.after,
+                 f"{Path(data_source).name}: verdict {result.verdict}")
+    if result.ranking:
+        plot_ranking(out / "ranking.png", result.ranking[0])
+
+
+class _PlotWorker:
+    """:func:`_draw_plots` in a forked process (started here, waited for by :meth:`wait`); where ``fork`` is not
+    available, or the process fails, :meth:`wait` draws them in this process (so an error surfaces as before)."""
+
+    def __init__(self, out: Path, result, data_source: str):
+        self.args, self.pid = (out, result, data_source), None
+        if hasattr(os, "fork"):
+            sys.stdout.flush()
+            sys.stderr.flush()
+            pid = os.fork()
+            if pid == 0:                                       # pragma: no cover - the child's exit code is checked
+                code = 1
+                try:
+                    _draw_plots(*self.args)
+                    code = 0
+                finally:
+                    os._exit(code)
+            self.pid = pid
+
+    def wait(self) -> None:
+        if self.pid is not None:
+            _, status = os.waitpid(self.pid, 0)
+            out, result, _ = self.args
+            want = [out / "compare_heldout.png"] + ([out / "ranking.png"] if result.ranking else [])
+            if os.waitstatus_to_exitcode(status) == 0 and all(f.is_file() for f in want):
+                return
+        _draw_plots(*self.args)
