@@ -151,16 +151,80 @@ def _blind_cases() -> list[tuple]:
     ]
 
 
+def _proc_cpu(pid: int) -> tuple[float, float]:
+    """(CPU of process ``pid`` itself, CPU of it with its reaped and live children) [s], from ``/proc`` (nan if gone)."""
+    tck = os.sysconf("SC_CLK_TCK")
+    try:
+        f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+        own = (int(f[11]) + int(f[12])) / tck
+        tot = own + (int(f[13]) + int(f[14])) / tck
+        try:
+            for c in open(f"/proc/{pid}/task/{pid}/children").read().split():
+                g = open(f"/proc/{c}/stat").read().rsplit(")", 1)[1].split()
+                tot += (int(g[11]) + int(g[12])) / tck
+        except OSError:
+            pass
+        return own, tot
+    except (OSError, IndexError, ValueError):
+        return float("nan"), float("nan")
+
+
 def _identify_timed(cmd: list[str], env: dict, cwd: str) -> tuple[int, str]:
-    """Run ``cmd`` (an identify), its stderr lines prefixed with the wall time since the start [s] (the stage
-    split: ``[1/3] base fit``, ``[2/3] round k``, the fits' lines); (exit code, timestamped stderr)."""
+    """Run ``cmd`` (an identify), each stderr line prefixed with the wall time since the start, the CPU of the
+    process with its worker processes and the CPU of the process alone [s] (the stage split: ``[1/3] base fit``,
+    ``[2/3] round k``, the fits' lines; :func:`stage_split`); (exit code, stamped stderr)."""
     import subprocess
 
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=cwd)
-    lines = [f"{time.perf_counter() - t0:8.2f} {line}" for line in proc.stderr]
+    lines = []
+    for line in proc.stderr:
+        own, tot = _proc_cpu(proc.pid)
+        lines.append(f"{time.perf_counter() - t0:8.2f} {tot:8.2f} {own:8.2f} {line}")
     proc.stdout.read()
     return proc.wait(), "".join(lines)
+
+
+#: Stage markers of identify's progress lines (:func:`stage_split`), in the order they appear.
+STAGES = (("load", None), ("base fit", r"identify: \[1/3\] base fit"),
+          ("ranking", r"identify: \[2/3\] round \d+: ranking"),
+          ("screens", r"identify: \[2/3\] round 1: base fit implausible, screening"),
+          ("refits", r"identify: \[2/3\] round \d+: refits? with"),
+          ("pairs", r"identify: \[2/3\] round 1: no single effect passes"),
+          ("backward", r"identify: \[2/3\] backward elimination"),
+          ("discovery", r"discovery"),
+          ("report", r"identify: \[3/3\] verdict"))
+
+
+def stage_split(stamped: str, wall: float | None = None, cpu: float | None = None) -> list[dict]:
+    """A stamped stderr (:func:`_identify_timed`) cut at the stage markers of :data:`STAGES` (consecutive lines of
+    one stage merged): ``[{"stage", "round", "wall_s", "cpu_s", "cpu_own_s"}]``; ``wall``/``cpu``: the whole
+    command's, closing the last stage ("report": the verdict line to the end, the report and plots)."""
+    marks, rnd = [], 0
+    for line in stamped.splitlines():
+        parts = line.split(None, 3)
+        if len(parts) < 4:
+            continue
+        try:
+            w, c, o = (float(v) for v in parts[:3])
+        except ValueError:
+            continue
+        text = parts[3]
+        m = re.search(r"round (\d+)", text)
+        rnd = int(m.group(1)) if m and text.startswith("identify:") else rnd
+        for name, pat in STAGES[1:]:
+            if pat and re.match(pat, text) if name != "discovery" else text.startswith("discovery"):
+                if not marks or marks[-1][0] != (name, rnd):
+                    marks.append(((name, rnd), w, c, o))
+                break
+    out, prev = [], (("load", 0), 0.0, 0.0, 0.0)
+    for mk in marks + [(("end", rnd), wall if wall is not None else float("nan"),
+                        cpu if cpu is not None else float("nan"), float("nan"))]:
+        (name, r), w0, c0, o0 = prev
+        out.append({"stage": name, "round": r, "wall_s": round(mk[1] - w0, 2), "cpu_s": round(mk[2] - c0, 2),
+                    "cpu_own_s": round(mk[3] - o0, 2)})
+        prev = mk
+    return out
 
 
 def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = None, duration: float = 60.0,
@@ -197,6 +261,7 @@ def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = N
             r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
             (root / f"{name}_{label}.log").write_text(stderr)
+            stages = stage_split(stderr, wall, cpu)
             rep = root / f"{name}_{label}" / "report.json"
             verdict, acc, final, est = "none", [], None, {}
             if rep.exists():
@@ -213,12 +278,15 @@ def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = N
                 c = [float(v) for v in m.group(1).split(", ")]
                 overlap += sum(c) - max(c)
             row[label] = {"cpu_s": cpu, "wall_s": wall, "exit": code, "verdict": verdict,
-                          "accepted": acc, "final": final, "estimates": est, "parallel_overlap_cpu_s": overlap}
+                          "accepted": acc, "final": final, "estimates": est, "parallel_overlap_cpu_s": overlap,
+                          "stages": stages}
             print(f"{name:18s} {label:8s}: cpu {cpu:6.1f} s (overlapped in parallel fits {overlap:5.1f} s)  wall "
                   f"{wall:6.1f} s  exit {code}  verdict {verdict}{'' if final in (None, True) else ' (not final)'} "
                   f"{acc}", flush=True)
             for k, v in est.items():
                 print(f"{'':29s}{k} {v[0]:.6g} [{v[1]:.6g}, {v[2]:.6g}]", flush=True)
+            print(f"{'':29s}stages (wall / CPU s): " + ", ".join(
+                f"{st['stage']}{st['round'] or ''} {st['wall_s']:.1f}/{st['cpu_s']:.1f}" for st in stages), flush=True)
         row["cpu_ratio"] = row["baseline"]["cpu_s"] / max(row["this"]["cpu_s"], 1e-9)
         res["cases"][name] = row
         print(f"{name:18s} cpu baseline / this {row['cpu_ratio']:.2f}", flush=True)

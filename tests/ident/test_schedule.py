@@ -122,7 +122,9 @@ def test_backward_elimination_in_processes_equals_the_serial_one(model, record, 
     assert par[1].free == ser[1].free and np.array_equal(par[1].estimate, ser[1].estimate)
     assert np.array_equal(par[1].ci_low, ser[1].ci_low) and par[1].cost == ser[1].cost
     assert np.array_equal(par[2].rmse_free, ser[2].rmse_free)
-    assert par[5] == ser[5] and any("backward" in line for line in ser[5])
+    # the same log but the line that says the refits ran at once
+    assert [m for m in par[5] if not m.endswith(" at once")] == ser[5] and any("backward" in m for m in ser[5])
+    assert sum(m.endswith(" at once") for m in par[5]) == 1
     # the buoyancy record needs its volume: it is never dropped
     assert "buoyancy" in ser[3]
 

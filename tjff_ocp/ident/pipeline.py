@@ -902,7 +902,7 @@ def _backward_null(params: VehicleParams, effects: list, idx: Sequence[int], res
 
 
 def _prefit_backward(params: VehicleParams, effects: list, accepted: list[dict], model: VehicleModel, fit: FitResult,
-                     data: Dataset, train, sig: np.ndarray, options: IdentOptions, state: dict,
+                     data: Dataset, train, sig: np.ndarray, options: IdentOptions, state: dict, log: list[str],
                      verbose: bool) -> dict[int, tuple]:
     """The refits of :func:`_backward_eliminate` (every round's effects removed in turn, from the final fit ``fit``)
     all at once, in forked processes: ``{round: (model, fits, drift)}`` for :func:`_best_start`, the same fits as the
@@ -922,6 +922,8 @@ def _prefit_backward(params: VehicleParams, effects: list, accepted: list[dict],
                                start=_backward_null(params, effects, idx, rest, model))
         parts.append((rnd, _model(augment_params(params, [e for e, _ in rest])), len(jobs), len(j), drift))
         jobs += j
+    _log(log, "identify: [2/3] backward elimination: refits without " + ", ".join(
+        " + ".join(a["name"] for a in accepted if a["round"] == r) for r in rounds) + " at once", verbose)
     fits = parallel_calls(jobs, "fit[backward]", verbose, workers=len(jobs))
     return {rnd: (m, fits[a:a + n], drift) for rnd, m, a, n, drift in parts}
 
@@ -941,7 +943,7 @@ def _backward_eliminate(params: VehicleParams, effects: list, accepted: list[dic
     # every round's refit at once, in forked processes (_prefit_backward), each from the final fit: exactly the
     # refits the loop below runs one after the other as long as it keeps every effect (a drop changes the model
     # the later refits start from: those are then run again, here, from the new one)
-    pre = _prefit_backward(params, effects, accepted, model, fit, data, train, sig, options, state, verbose)
+    pre = _prefit_backward(params, effects, accepted, model, fit, data, train, sig, options, state, log, verbose)
     fit_pre = fit
     for rnd in sorted({a["round"] for a in accepted}):
         if len({a["round"] for a in accepted}) < 2 or deadline_passed(state):
