@@ -154,3 +154,30 @@ def test_ranking_with_the_shape_profile_in_a_process_equals_the_serial_one(model
         assert np.array_equal(a.delta, b.delta) and np.array_equal(a.S_perp, b.S_perp)
     sl = next(s for s in ser if s.name == "surface_loss")
     assert len(sl.shape_profile) > 1 and np.isfinite(sl.lm_robust)
+
+
+def test_backward_refit_that_cannot_compete_stops_and_keeps_the_effect(model, record, monkeypatch):
+    """With the final model at the noise floor, a backward-elimination refit whose training cost after
+    ``SCREEN_MAX_ITER`` iterations is still ``RIVAL_FACTOR`` times the final fit's stops (``Not_Competitive``) and the
+    effect is kept; here forced by a factor of 1e-9 (every refit is above it) after 1 iteration."""
+    from tjff_ocp.ident import crossval
+    from tjff_ocp.ident.residual import error_table
+
+    data, sig, train, hold = record
+    params = load_vehicle("problems/vehicles/tjff.yaml")
+    opts = pipeline.IdentOptions()
+    rounds = [("buoyancy", ("V",)), ("cg_offset", ("x_G", "y_G"))]
+    m2, f2 = pipeline._refit(params, rounds, DEFAULT_FREE, None, None, data, train, sig, False, "fit[both]")
+    tab, X_ho, R_ho = error_table(m2, data, f2.p, hold, sig, opts.horizon)
+    assert pipeline._at_floor(tab, opts)
+    monkeypatch.setattr(pipeline, "RIVAL_FACTOR", 1e-9)
+    monkeypatch.setattr(pipeline, "SCREEN_MAX_ITER", 1)
+    effects = list(rounds)
+    accepted = [{"name": e, "round": k + 1, "parameters": []} for k, (e, _) in enumerate(rounds)]
+    state = {"deadline": None, "budget_hit": False, "cv": [], "folds": crossval.make_folds(data.n, train, hold, opts.folds)}
+    log: list[str] = []
+    m, f, *_ = pipeline._backward_eliminate(params, effects, accepted, [], m2, f2, tab, X_ho, R_ho, data, train, hold,
+                                            sig, opts, state, log, False)
+    assert m is m2 and f is f2 and [a["name"] for a in accepted] == ["buoyancy", "cg_offset"]
+    kept = [line for line in log if "Not_Competitive" in line and line.endswith(": kept")]
+    assert len(kept) == 2 and "after 1 iterations" in kept[0]

@@ -903,7 +903,7 @@ def _backward_null(params: VehicleParams, effects: list, idx: Sequence[int], res
 
 def _prefit_backward(params: VehicleParams, effects: list, accepted: list[dict], model: VehicleModel, fit: FitResult,
                      data: Dataset, train, sig: np.ndarray, options: IdentOptions, state: dict, log: list[str],
-                     verbose: bool) -> dict[int, tuple]:
+                     verbose: bool, stop_above: tuple[int, float] | None = None) -> dict[int, tuple]:
     """The refits of :func:`_backward_eliminate` (every round's effects removed in turn, from the final fit ``fit``)
     all at once, in forked processes: ``{round: (model, fits, drift)}`` for :func:`_best_start`, the same fits as the
     one-after-the-other calls of :func:`_refit_two_starts`. Empty when they would run one after the other anyway
@@ -919,7 +919,7 @@ def _prefit_backward(params: VehicleParams, effects: list, accepted: list[dict],
         rest = [e for i, e in enumerate(effects) if i not in idx]
         label = f"fit[without {' + '.join(accepted[i]['name'] for i in idx)}]"
         j, drift = _start_jobs(params, rest, options.free, fit.p, model, data, train, sig, verbose, label,
-                               start=_backward_null(params, effects, idx, rest, model))
+                               start=_backward_null(params, effects, idx, rest, model), stop_above=stop_above)
         parts.append((rnd, _model(augment_params(params, [e for e, _ in rest])), len(jobs), len(j), drift))
         jobs += j
     _log(log, "identify: [2/3] backward elimination: refits without " + ", ".join(
@@ -943,7 +943,11 @@ def _backward_eliminate(params: VehicleParams, effects: list, accepted: list[dic
     # every round's refit at once, in forked processes (_prefit_backward), each from the final fit: exactly the
     # refits the loop below runs one after the other as long as it keeps every effect (a drop changes the model
     # the later refits start from: those are then run again, here, from the new one)
-    pre = _prefit_backward(params, effects, accepted, model, fit, data, train, sig, options, state, log, verbose)
+    # with the final model at the noise floor, a refit without an effect whose training cost is still RIVAL_FACTOR
+    # times the final fit's after SCREEN_MAX_ITER iterations cannot come near it on held-out data: it stops there
+    # (Not_Competitive, so the effect is kept, as when such a refit ends without converging)
+    stop = (SCREEN_MAX_ITER, RIVAL_FACTOR * float(fit.cost)) if _at_floor(table, options) else None
+    pre = _prefit_backward(params, effects, accepted, model, fit, data, train, sig, options, state, log, verbose, stop)
     fit_pre = fit
     for rnd in sorted({a["round"] for a in accepted}):
         if len({a["round"] for a in accepted}) < 2 or deadline_passed(state):
@@ -957,9 +961,14 @@ def _backward_eliminate(params: VehicleParams, effects: list, accepted: list[dic
             m_red, f_red = _best_start(*pre[rnd], label, log, verbose)
         else:
             m_red, f_red = _refit_two_starts(params, rest, options.free, fit.p, model, data, train, sig, verbose, label,
-                                             log, start=_backward_null(params, effects, idx, rest, model))
+                                             log, start=_backward_null(params, effects, idx, rest, model),
+                                             stop_above=(SCREEN_MAX_ITER, RIVAL_FACTOR * float(fit.cost))
+                                             if _at_floor(table, options) else None)
         if not f_red.success:
-            _log(log, f"trace:   backward: without {' + '.join(names)} the refit ended {f_red.status}: kept", verbose)
+            _log(log, f"trace:   backward: without {' + '.join(names)} the refit ended {f_red.status}"
+                      + (f" (training cost {f_red.cost:.1f} after {f_red.iterations} iterations, more than {RIVAL_FACTOR:g} "
+                         f"x the final fit's {fit.cost:.1f})" if f_red.status == "Not_Competitive" else "") + ": kept",
+                 verbose)
             continue
         tab_red, Xr, Rr = error_table(m_red, data, f_red.p, hold, sig, options.horizon)
         c_red = float(np.sum(_heldout_mse(tab_red, options)))
