@@ -202,6 +202,14 @@ class DiscreteModel:
         Whitening and parameter scaling are applied by the caller (numbers, not graph constants).
         """
         key = (M, dirs_x)
+        tried = False
+        if key not in self._int_fns and n >= COMPILE_MIN_INTERVALS:
+            # a fit long enough for the compiled code: the SX functions are built only if it is not available
+            # (their graphs cost about 0.25 s of CPU per discrete model, and a smoother or refit of every fitted
+            # parameter vector is a new discrete model)
+            cc, tried = self._compiled_intervals(M, dirs_x, {}), True
+            if cc is not None:
+                self._int_fns[key] = {**cc, "cc": cc, "maps": {}}
         if key not in self._int_fns:
             x, th, u = self._lin_expr[0], self._lin_expr[2], self._u_out
             Us = ca.SX.sym("U", self.nu * self.q, M)
@@ -229,6 +237,8 @@ class DiscreteModel:
                 "T0": ca.Function("G0_term", [x, u, yy, th], [et]), "maps": {}}
             if self._plan[2]:
                 self._int_fns[key]["Gc"] = self._approx_interval(M, seed)
+            if tried:
+                self._int_fns[key]["cc"] = None            # compiling failed: not tried again
         fns = self._int_fns[key]
         if "cc" not in fns and n >= COMPILE_MIN_INTERVALS:
             # compiled C of the same intervals (:mod:`tjff_ocp.ident.ccode`), once a fit is long enough for
