@@ -2,7 +2,9 @@
 
 Run: ``python3 benchmarks/bench_ident.py [--repeats N] [--sensors full_state,imu_depth] [--json FILE]``, or
 ``python3 -m benchmarks.bench_ident --compare /tmp/base --out /tmp/bench [--only NAMES] [--records CSV,..] [--json FILE]``
-(each run's stderr is kept with the wall time of every line: the stage split).
+(each run's stderr is kept with the wall time, the CPU with workers and the CPU of the process alone at every line:
+the stage split and a quiet 2-core estimate, :func:`stage_split`, :func:`quiet_wall_estimate`; ``--stages LOG`` prints
+them for a kept log).
 
 Data are synthesized once per sensor set (a constant-ish water current, seed 5) and decimated to
 the 25 Hz fit rate; then, interleaved and repeated, three timings are taken in the same process:
@@ -93,6 +95,18 @@ def cases(names: tuple[str, ...], budget: float = 60.0) -> dict:
         print(f"case {name:12s}: {dt:6.1f} s  verdict {res.verdict}{'' if res.final else ' (not final)'}  effects "
               f"{out[name]['accepted']}  partial {out[name]['partial']}  {res.reason}", flush=True)
     return out
+
+
+def quiet_wall_estimate(stages: list[dict], cores: int = 2) -> float:
+    """A model of the wall time on an idle machine with ``cores`` cores from a run's stage split (taken on a shared
+    one): each stage takes the longer of the main process's own CPU (its serial path; its mapped CasADi evaluations
+    use a second thread, not counted) and the stage's CPU with its worker processes spread over the cores. On seed
+    8 case 10 at b0c1bab it gives 63.2 s (load 14); the lead measured 65.0 s on a quiet 2-core machine."""
+    tot = 0.0
+    for st in stages:
+        own = st["cpu_own_s"] if np.isfinite(st["cpu_own_s"]) else 0.0
+        tot += max(own, st["cpu_s"] / cores)
+    return tot
 
 
 def main(repeats: int = 3, sensor_sets: tuple[str, ...] = ("full_state", "imu_depth"), json_path: str = "") -> dict:
@@ -285,8 +299,10 @@ def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = N
                   f"{acc}", flush=True)
             for k, v in est.items():
                 print(f"{'':29s}{k} {v[0]:.6g} [{v[1]:.6g}, {v[2]:.6g}]", flush=True)
-            print(f"{'':29s}stages (wall / CPU s): " + ", ".join(
-                f"{st['stage']}{st['round'] or ''} {st['wall_s']:.1f}/{st['cpu_s']:.1f}" for st in stages), flush=True)
+            row[label]["quiet_wall_estimate_s"] = quiet_wall_estimate(stages)
+            print(f"{'':29s}stages (wall / CPU / own CPU s): " + ", ".join(
+                f"{st['stage']}{st['round'] or ''} {st['wall_s']:.1f}/{st['cpu_s']:.1f}/{st['cpu_own_s']:.1f}"
+                for st in stages) + f"; quiet 2-core estimate {quiet_wall_estimate(stages):.1f} s", flush=True)
         row["cpu_ratio"] = row["baseline"]["cpu_s"] / max(row["this"]["cpu_s"], 1e-9)
         res["cases"][name] = row
         print(f"{name:18s} cpu baseline / this {row['cpu_ratio']:.2f}", flush=True)
@@ -315,8 +331,20 @@ if __name__ == "__main__":
     ap.add_argument("--duration", type=float, default=60.0, help="with --compare: record length [s]")
     ap.add_argument("--records", default="", help="with --compare: these CSV records (comma-separated; e.g. a blind "
                                                    "case's train.csv) instead of the built-in cases")
+    ap.add_argument("--stages", default="", metavar="LOG",
+                    help="instead: the stage split and quiet 2-core estimate of a stamped stderr (a --compare run's "
+                         "NAME_LABEL.log); give --wall and --cpu of the run to close the last stage")
+    ap.add_argument("--wall", type=float, default=None)
+    ap.add_argument("--cpu", type=float, default=None)
     a = ap.parse_args()
-    if a.compare:
+    if a.stages:
+        with open(a.stages) as fh:
+            split = stage_split(fh.read(), a.wall, a.cpu)
+        for st in split:
+            print(f"{st['stage']:10s} {st['round'] or '':>2} wall {st['wall_s']:7.1f} s  CPU {st['cpu_s']:6.1f} s  "
+                  f"own CPU {st['cpu_own_s']:6.1f} s")
+        print(f"quiet 2-core estimate {quiet_wall_estimate(split):.1f} s")
+    elif a.compare:
         res = compare(a.compare, tuple(n for n in a.only.split(",") if n), a.out, a.compare_budget or None, a.duration,
                       tuple(r for r in a.records.split(",") if r))
         if a.json:
