@@ -185,5 +185,8 @@ def test_tangent_interval_and_step_jacobians_equal_symbolic_jacobians(model, nat
     for k in range(Xs.shape[1]):
         a, b, c = (np.array(v) for v in jr(Xs[:, k], Us[:, k], th))
         c = c.reshape(dm.nx, dm.q, dm.nu).sum(axis=1)
-        for got, want in ((A[k], a), (Bp[k], b), (Bu[k], c)):
+        # (B_u: its rotor-speed columns, the only ones computed; the tilt-rate columns are zero)
+        nr = fitmod.ROTOR_INPUTS
+        for got, want in ((A[k], a), (Bp[k], b), (Bu[k][:, :nr], c[:, :nr])):
             assert np.max(np.abs(got - want)) <= 1e-12 * max(np.max(np.abs(want)), 1.0)
+        assert np.all(Bu[k][:, nr:] == 0.0) and np.max(np.abs(c[:, nr:])) > 0

@@ -79,6 +79,10 @@ MAP_THREADS = 2
 #: the compile (about 1 s of CPU) would not pay back within the fit.
 COMPILE_MIN_INTERVALS = 60
 
+#: The model's first inputs are the rotor-speed commands (then the tilt rates): the columns of B_u that
+#: :meth:`DiscreteModel.jacobians` computes (the trace's rotor-lag direction; the tilt lag shifts a state).
+ROTOR_INPUTS = 4
+
 
 def wrap_output_error(E: np.ndarray, channels: Sequence[str]) -> np.ndarray:
     """(ny, n) output errors with the yaw row (``psi``) wrapped to (-pi, pi]."""
@@ -551,7 +555,11 @@ class DiscreteModel:
             # the step's Jacobians by the chain rule through its stages (:meth:`_tangent_step`; the
             # same numbers as ``ca.jacobian`` of the step, at about a third of the instructions)
             x, us, th = self._lin_expr[0], self._lin_expr[1], self._lin_expr[2]
-            nx, npar, nuq = self.nx, self.np, (self.nu * self.q if kind == "step_u" else 0)
+            # B_u only along the rotor-speed commands (the first ROTOR_INPUTS inputs of each substep): the only
+            # columns the trace's lag directions use; every column of the chain rule is its own product, so the
+            # others (A, B_th, these) are the same numbers as with every input, at a fifth fewer directions
+            nr = ROTOR_INPUTS
+            nx, npar, nuq = self.nx, self.np, (nr * self.q if kind == "step_u" else 0)
             nw = nx + npar + nuq
             Z0 = np.zeros((nx, nw))
             Z0[:, :nx] = np.eye(nx)
@@ -562,7 +570,7 @@ class DiscreteModel:
                 Eu = []
                 for j in range(self.q):
                     e = np.zeros((self.nu, nw))
-                    e[:, nx + npar + j * self.nu + np.arange(self.nu)] = np.eye(self.nu)
+                    e[np.arange(nr), nx + npar + j * nr + np.arange(nr)] = 1.0
                     Eu.append(ca.sparsify(ca.DM(e)))
             _, Z = self._tangent_step(x, ca.SX(ca.sparsify(ca.DM(Z0))), us, th, ca.sparsify(ca.DM(Eth)), Eu)
             self._jac_fns[kind] = ca.Function(f"jac_{kind}", [x, us, th], [Z[:, :nx], Z[:, nx:nx + npar],
@@ -580,7 +588,8 @@ class DiscreteModel:
     def jacobians(self, X: np.ndarray, U: np.ndarray, p: np.ndarray, Uh: np.ndarray | None = None,
                   with_u: bool = True) -> tuple:
         """Per-sample Jacobians along a trajectory, each (N, rows, cols): A = dF/dx, B_th = dF/dth,
-        B_u = dF/du of the step (inputs ``U``; B_u zero unless ``with_u``; with native command
+        B_u = dF/du of the step (inputs ``U``; B_u zero unless ``with_u``, and then only its rotor-speed
+        columns, :data:`ROTOR_INPUTS`, the others zero; with native command
         substeps summed over them: the derivative along an input change held over the whole interval)
         and C, D_th, D_u of the outputs (inputs ``Uh``)."""
         N = X.shape[1]
@@ -588,8 +597,12 @@ class DiscreteModel:
         A, Bp, Bu = (np.array(v) for v in _mapped(self._jac("step_u" if with_u else "step"), N)(X, U, P))
         if not with_u:
             Bu = np.zeros((self.nx, N * self.nu))
-        elif self.q > 1:
-            Bu = Bu.reshape(self.nx, N, self.q, self.nu).sum(axis=2).reshape(self.nx, N * self.nu)
+        else:
+            # the rotor-speed columns (summed over the native command substeps), the other inputs' zero
+            nr = ROTOR_INPUTS
+            Bf = np.zeros((self.nx, N, self.nu))
+            Bf[:, :, :nr] = Bu.reshape(self.nx, N, self.q, nr).sum(axis=2) if self.q > 1 else Bu.reshape(self.nx, N, nr)
+            Bu = Bf.reshape(self.nx, N * self.nu)
         if Uh is None:
             Uh = self.output_inputs_from(U)
         C, Dp, Du = (np.array(v) for v in _mapped(self._jac("out"), N)(X, Uh, P))
