@@ -2,7 +2,9 @@
 
 Run: ``python3 benchmarks/bench_ident.py [--repeats N] [--sensors full_state,imu_depth] [--json FILE]``, or
 ``python3 -m benchmarks.bench_ident --compare /tmp/base --out /tmp/bench [--only NAMES] [--records CSV,..] [--json FILE]``
-(each run's stderr is kept with the wall time of every line: the stage split).
+(each run's stderr is kept with the wall time, the CPU with workers and the CPU of the process alone at every line:
+the stage split and a quiet 2-core estimate, :func:`stage_split`, :func:`quiet_wall_estimate`; ``--stages LOG`` prints
+them for a kept log).
 
 Data are synthesized once per sensor set (a constant-ish water current, seed 5) and decimated to
 the 25 Hz fit rate; then, interleaved and repeated, three timings are taken in the same process:
@@ -95,6 +97,18 @@ def cases(names: tuple[str, ...], budget: float = 60.0) -> dict:
     return out
 
 
+def quiet_wall_estimate(stages: list[dict], cores: int = 2) -> float:
+    """A model of the wall time on an idle machine with ``cores`` cores from a run's stage split (taken on a shared
+    one): each stage takes the longer of the main process's own CPU (its serial path; its mapped CasADi evaluations
+    use a second thread, not counted) and the stage's CPU with its worker processes spread over the cores. On seed
+    8 case 10 at b0c1bab it gives 63.2 s (load 14); the lead measured 65.0 s on a quiet 2-core machine."""
+    tot = 0.0
+    for st in stages:
+        own = st["cpu_own_s"] if np.isfinite(st["cpu_own_s"]) else 0.0
+        tot += max(own, st["cpu_s"] / cores)
+    return tot
+
+
 def main(repeats: int = 3, sensor_sets: tuple[str, ...] = ("full_state", "imu_depth"), json_path: str = "") -> dict:
     params = load_vehicle()
     model = build_model(params)
@@ -151,16 +165,80 @@ def _blind_cases() -> list[tuple]:
     ]
 
 
+def _proc_cpu(pid: int) -> tuple[float, float]:
+    """(CPU of process ``pid`` itself, CPU of it with its reaped and live children) [s], from ``/proc`` (nan if gone)."""
+    tck = os.sysconf("SC_CLK_TCK")
+    try:
+        f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+        own = (int(f[11]) + int(f[12])) / tck
+        tot = own + (int(f[13]) + int(f[14])) / tck
+        try:
+            for c in open(f"/proc/{pid}/task/{pid}/children").read().split():
+                g = open(f"/proc/{c}/stat").read().rsplit(")", 1)[1].split()
+                tot += (int(g[11]) + int(g[12])) / tck
+        except OSError:
+            pass
+        return own, tot
+    except (OSError, IndexError, ValueError):
+        return float("nan"), float("nan")
+
+
 def _identify_timed(cmd: list[str], env: dict, cwd: str) -> tuple[int, str]:
-    """Run ``cmd`` (an identify), its stderr lines prefixed with the wall time since the start [s] (the stage
-    split: ``[1/3] base fit``, ``[2/3] round k``, the fits' lines); (exit code, timestamped stderr)."""
+    """Run ``cmd`` (an identify), each stderr line prefixed with the wall time since the start, the CPU of the
+    process with its worker processes and the CPU of the process alone [s] (the stage split: ``[1/3] base fit``,
+    ``[2/3] round k``, the fits' lines; :func:`stage_split`); (exit code, stamped stderr)."""
     import subprocess
 
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=cwd)
-    lines = [f"{time.perf_counter() - t0:8.2f} {line}" for line in proc.stderr]
+    lines = []
+    for line in proc.stderr:
+        own, tot = _proc_cpu(proc.pid)
+        lines.append(f"{time.perf_counter() - t0:8.2f} {tot:8.2f} {own:8.2f} {line}")
     proc.stdout.read()
     return proc.wait(), "".join(lines)
+
+
+#: Stage markers of identify's progress lines (:func:`stage_split`), in the order they appear.
+STAGES = (("load", None), ("base fit", r"identify: \[1/3\] base fit"),
+          ("ranking", r"identify: \[2/3\] round \d+: ranking"),
+          ("screens", r"identify: \[2/3\] round 1: base fit implausible, screening"),
+          ("refits", r"identify: \[2/3\] round \d+: refits? with"),
+          ("pairs", r"identify: \[2/3\] round 1: no single effect passes"),
+          ("backward", r"identify: \[2/3\] backward elimination"),
+          ("discovery", r"discovery"),
+          ("report", r"identify: \[3/3\] verdict"))
+
+
+def stage_split(stamped: str, wall: float | None = None, cpu: float | None = None) -> list[dict]:
+    """A stamped stderr (:func:`_identify_timed`) cut at the stage markers of :data:`STAGES` (consecutive lines of
+    one stage merged): ``[{"stage", "round", "wall_s", "cpu_s", "cpu_own_s"}]``; ``wall``/``cpu``: the whole
+    command's, closing the last stage ("report": the verdict line to the end, the report and plots)."""
+    marks, rnd = [], 0
+    for line in stamped.splitlines():
+        parts = line.split(None, 3)
+        if len(parts) < 4:
+            continue
+        try:
+            w, c, o = (float(v) for v in parts[:3])
+        except ValueError:
+            continue
+        text = parts[3]
+        m = re.search(r"round (\d+)", text)
+        rnd = int(m.group(1)) if m and text.startswith("identify:") else rnd
+        for name, pat in STAGES[1:]:
+            if pat and re.match(pat, text) if name != "discovery" else text.startswith("discovery"):
+                if not marks or marks[-1][0] != (name, rnd):
+                    marks.append(((name, rnd), w, c, o))
+                break
+    out, prev = [], (("load", 0), 0.0, 0.0, 0.0)
+    for mk in marks + [(("end", rnd), wall if wall is not None else float("nan"),
+                        cpu if cpu is not None else float("nan"), float("nan"))]:
+        (name, r), w0, c0, o0 = prev
+        out.append({"stage": name, "round": r, "wall_s": round(mk[1] - w0, 2), "cpu_s": round(mk[2] - c0, 2),
+                    "cpu_own_s": round(mk[3] - o0, 2)})
+        prev = mk
+    return out
 
 
 def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = None, duration: float = 60.0,
@@ -197,6 +275,7 @@ def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = N
             r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
             (root / f"{name}_{label}.log").write_text(stderr)
+            stages = stage_split(stderr, wall, cpu)
             rep = root / f"{name}_{label}" / "report.json"
             verdict, acc, final, est = "none", [], None, {}
             if rep.exists():
@@ -213,12 +292,17 @@ def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = N
                 c = [float(v) for v in m.group(1).split(", ")]
                 overlap += sum(c) - max(c)
             row[label] = {"cpu_s": cpu, "wall_s": wall, "exit": code, "verdict": verdict,
-                          "accepted": acc, "final": final, "estimates": est, "parallel_overlap_cpu_s": overlap}
+                          "accepted": acc, "final": final, "estimates": est, "parallel_overlap_cpu_s": overlap,
+                          "stages": stages}
             print(f"{name:18s} {label:8s}: cpu {cpu:6.1f} s (overlapped in parallel fits {overlap:5.1f} s)  wall "
                   f"{wall:6.1f} s  exit {code}  verdict {verdict}{'' if final in (None, True) else ' (not final)'} "
                   f"{acc}", flush=True)
             for k, v in est.items():
                 print(f"{'':29s}{k} {v[0]:.6g} [{v[1]:.6g}, {v[2]:.6g}]", flush=True)
+            row[label]["quiet_wall_estimate_s"] = quiet_wall_estimate(stages)
+            print(f"{'':29s}stages (wall / CPU / own CPU s): " + ", ".join(
+                f"{st['stage']}{st['round'] or ''} {st['wall_s']:.1f}/{st['cpu_s']:.1f}/{st['cpu_own_s']:.1f}"
+                for st in stages) + f"; quiet 2-core estimate {quiet_wall_estimate(stages):.1f} s", flush=True)
         row["cpu_ratio"] = row["baseline"]["cpu_s"] / max(row["this"]["cpu_s"], 1e-9)
         res["cases"][name] = row
         print(f"{name:18s} cpu baseline / this {row['cpu_ratio']:.2f}", flush=True)
@@ -247,8 +331,20 @@ if __name__ == "__main__":
     ap.add_argument("--duration", type=float, default=60.0, help="with --compare: record length [s]")
     ap.add_argument("--records", default="", help="with --compare: these CSV records (comma-separated; e.g. a blind "
                                                    "case's train.csv) instead of the built-in cases")
+    ap.add_argument("--stages", default="", metavar="LOG",
+                    help="instead: the stage split and quiet 2-core estimate of a stamped stderr (a --compare run's "
+                         "NAME_LABEL.log); give --wall and --cpu of the run to close the last stage")
+    ap.add_argument("--wall", type=float, default=None)
+    ap.add_argument("--cpu", type=float, default=None)
     a = ap.parse_args()
-    if a.compare:
+    if a.stages:
+        with open(a.stages) as fh:
+            split = stage_split(fh.read(), a.wall, a.cpu)
+        for st in split:
+            print(f"{st['stage']:10s} {st['round'] or '':>2} wall {st['wall_s']:7.1f} s  CPU {st['cpu_s']:6.1f} s  "
+                  f"own CPU {st['cpu_own_s']:6.1f} s")
+        print(f"quiet 2-core estimate {quiet_wall_estimate(split):.1f} s")
+    elif a.compare:
         res = compare(a.compare, tuple(n for n in a.only.split(",") if n), a.out, a.compare_budget or None, a.duration,
                       tuple(r for r in a.records.split(",") if r))
         if a.json:

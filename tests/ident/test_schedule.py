@@ -65,6 +65,8 @@ def test_screens_and_round_refits_in_processes_equal_the_serial_ones(model, reco
 
     monkeypatch.setattr(fitmod, "FIT_WORKERS", 1)
     s_ser, log_ser = screens()
+    s_ser1, log_ser1 = screens(started=True)           # one worker: only the first screen started before
+    assert log_ser1 == log_ser
     monkeypatch.setattr(fitmod, "FIT_WORKERS", 2)
     for s_par, log_par in (screens(), screens(started=True)):
         assert log_par == log_ser and len(log_ser) >= 2          # the same screens, costs and statuses, in order
@@ -84,3 +86,98 @@ def test_screens_and_round_refits_in_processes_equal_the_serial_ones(model, reco
         m2, f2 = pipeline._best_start(*pre[s.name], f"fit[+{s.name}]", [], False)
         assert m2 is m1 and f2.status == f1.status and f2.iterations == f1.iterations
         assert np.array_equal(f2.estimate, f1.estimate) and f2.cost == f1.cost
+
+
+@pytest.mark.parametrize("order", [("V",), ("x_G", "y_G")])
+def test_backward_elimination_in_processes_equals_the_serial_one(model, record, monkeypatch, order):
+    """``_backward_eliminate`` with every round's refit at once (``_prefit_backward``, FIT_WORKERS 2) keeps or drops
+    the same effects as one refit after the other (FIT_WORKERS 1), with bit-identical final estimates and the same
+    log; both orders of the rounds (the effect kept first, or the one the data do not need first)."""
+    from tjff_ocp.ident import crossval
+    from tjff_ocp.ident.residual import error_table
+
+    data, sig, train, hold = record
+    params = load_vehicle("problems/vehicles/tjff.yaml")
+    opts = pipeline.IdentOptions()
+    rounds = [("buoyancy", ("V",)), ("cg_offset", ("x_G", "y_G"))]
+    rounds.sort(key=lambda e: e[1] != order)
+    m2, f2 = pipeline._refit(params, rounds, DEFAULT_FREE, None, None, data, train, sig, False, "fit[both]")
+    assert f2.success
+    tab, X_ho, R_ho = error_table(m2, data, f2.p, hold, sig, opts.horizon)
+
+    def run(workers: int):
+        monkeypatch.setattr(fitmod, "FIT_WORKERS", workers)
+        effects = list(rounds)
+        accepted = [{"name": e, "round": k + 1, "parameters": [{"name": n, "estimate": float(f2.p[m2.param_names.index(n)])}
+                                                                for n in names]} for k, (e, names) in enumerate(rounds)]
+        state = {"deadline": None, "budget_hit": False, "cv": [],
+                 "folds": crossval.make_folds(data.n, train, hold, opts.folds)}
+        refused, log = [], []
+        m, f, t, _, _ = pipeline._backward_eliminate(params, effects, accepted, refused, m2, f2, tab, X_ho, R_ho, data,
+                                                     train, hold, sig, opts, state, log, False)
+        return m, f, t, [a["name"] for a in accepted], [r["name"] for r in refused], log
+
+    ser, par = run(1), run(2)
+    assert par[0] is ser[0] and par[3] == ser[3] and par[4] == ser[4]
+    assert par[1].free == ser[1].free and np.array_equal(par[1].estimate, ser[1].estimate)
+    assert np.array_equal(par[1].ci_low, ser[1].ci_low) and par[1].cost == ser[1].cost
+    assert np.array_equal(par[2].rmse_free, ser[2].rmse_free)
+    # the same log but the line that says the refits ran at once
+    assert [m for m in par[5] if not m.endswith(" at once")] == ser[5] and any("backward" in m for m in ser[5])
+    assert sum(m.endswith(" at once") for m in par[5]) == 1
+    # the buoyancy record needs its volume: it is never dropped
+    assert "buoyancy" in ser[3]
+
+
+def test_ranking_with_the_shape_profile_in_a_process_equals_the_serial_one(model, record, monkeypatch):
+    """``score_candidates`` profiles a shape candidate (the near-surface loss over its grid of reaches) in a forked
+    process beside the plain candidates' scores: the same scores, bit for bit, in the same order, as in one process."""
+    from tjff_ocp.ident.residual import error_table
+
+    data, sig, train, hold = record
+    base = fit_output_error(model, data, DEFAULT_FREE, model.p_nominal, train, sig)
+    _, X_ho, R_ho = error_table(model, data, base.p, hold, sig)
+    cands = [candidate(n) for n in ("buoyancy", "surface_loss", "payload")]
+    assert candidate("surface_loss").shape
+
+    def rank(workers: int):
+        monkeypatch.setattr(fitmod, "FIT_WORKERS", workers)
+        skipped: list[dict] = []
+        return score_candidates(model, data, base, DEFAULT_FREE, cands, hold, X_ho, R_ho, skipped=skipped), skipped
+
+    (ser, sk_ser), (par, sk_par) = rank(1), rank(2)
+    assert [s.name for s in par] == [s.name for s in ser] and sk_par == sk_ser
+    assert "surface_loss" in [s.name for s in ser]
+    for a, b in zip(ser, par):
+        assert (a.lm_robust, a.p_value, a.train_gain, a.heldout_gain, a.dbic, a.shape, a.shape_profile) == \
+            (b.lm_robust, b.p_value, b.train_gain, b.heldout_gain, b.dbic, b.shape, b.shape_profile)
+        assert np.array_equal(a.delta, b.delta) and np.array_equal(a.S_perp, b.S_perp)
+    sl = next(s for s in ser if s.name == "surface_loss")
+    assert len(sl.shape_profile) > 1 and np.isfinite(sl.lm_robust)
+
+
+def test_backward_refit_that_cannot_compete_stops_and_keeps_the_effect(model, record, monkeypatch):
+    """With the final model at the noise floor, a backward-elimination refit whose training cost after
+    ``SCREEN_MAX_ITER`` iterations is still ``RIVAL_FACTOR`` times the final fit's stops (``Not_Competitive``) and the
+    effect is kept; here forced by a factor of 1e-9 (every refit is above it) after 1 iteration."""
+    from tjff_ocp.ident import crossval
+    from tjff_ocp.ident.residual import error_table
+
+    data, sig, train, hold = record
+    params = load_vehicle("problems/vehicles/tjff.yaml")
+    opts = pipeline.IdentOptions()
+    rounds = [("buoyancy", ("V",)), ("cg_offset", ("x_G", "y_G"))]
+    m2, f2 = pipeline._refit(params, rounds, DEFAULT_FREE, None, None, data, train, sig, False, "fit[both]")
+    tab, X_ho, R_ho = error_table(m2, data, f2.p, hold, sig, opts.horizon)
+    assert pipeline._at_floor(tab, opts)
+    monkeypatch.setattr(pipeline, "RIVAL_FACTOR", 1e-9)
+    monkeypatch.setattr(pipeline, "SCREEN_MAX_ITER", 1)
+    effects = list(rounds)
+    accepted = [{"name": e, "round": k + 1, "parameters": []} for k, (e, _) in enumerate(rounds)]
+    state = {"deadline": None, "budget_hit": False, "cv": [], "folds": crossval.make_folds(data.n, train, hold, opts.folds)}
+    log: list[str] = []
+    m, f, *_ = pipeline._backward_eliminate(params, effects, accepted, [], m2, f2, tab, X_ho, R_ho, data, train, hold,
+                                            sig, opts, state, log, False)
+    assert m is m2 and f is f2 and [a["name"] for a in accepted] == ["buoyancy", "cg_offset"]
+    kept = [line for line in log if "Not_Competitive" in line and line.endswith(": kept")]
+    assert len(kept) == 2 and "after 1 iterations" in kept[0]

@@ -566,12 +566,14 @@ def _screen_jobs(params: VehicleParams, batch: Sequence[tuple[str, ...]], free_b
 
 def _start_screens(params: VehicleParams, combos: Sequence[tuple[str, ...]], free_base: Sequence[str],
                    model0: VehicleModel, data: Dataset, train, sigma, verbose: bool) -> ParallelCalls:
-    """The first batch of :func:`_screen_joint` started now (it does not depend on the ranking, which the loop
-    computes meanwhile); pass it to :func:`_screen_joint` as ``first``."""
+    """The screens of :func:`_screen_joint` started now, all at once (they do not depend on the ranking, which the
+    loop computes meanwhile); pass them to :func:`_screen_joint` as ``first``. (With one worker only the first,
+    run when :func:`_screen_joint` asks for it: one screen that ends the screening leaves the others unrun.)"""
     from tjff_ocp.ident import fit as fitmod
 
-    batch = list(combos)[:max(1, fitmod.FIT_WORKERS)]
-    return ParallelCalls(_screen_jobs(params, batch, free_base, model0, data, train, sigma), "fit[screen]", verbose)
+    batch = list(combos) if fitmod.FIT_WORKERS > 1 else list(combos)[:1]
+    return ParallelCalls(_screen_jobs(params, batch, free_base, model0, data, train, sigma), "fit[screen]", verbose,
+                         workers=len(batch))
 
 
 def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free_base: Sequence[str],
@@ -583,7 +585,8 @@ def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free
 
     Returns ``[(names, model, fit)]``: the converged fit of the best screened set (empty if none
     converged). The loop judges it like any other refit (held-out error on every fold, plausibility).
-    ``first``: the first batch, already started by :func:`_start_screens` with the same ``combos``.
+    ``first``: the screens, already started by :func:`_start_screens` with the same ``combos`` (all of them, taken
+    batch by batch as if run one batch after the other).
     """
     from tjff_ocp.ident import fit as fitmod
 
@@ -592,9 +595,10 @@ def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free
     # the screens are independent fits: a batch of FIT_WORKERS at once, in forked processes (the models built
     # here, once); the batch's results are taken in order, so a screen that ends the screening discards the
     # rest exactly as if they had not been run
+    started = None
     for b0 in range(0, len(combos), n_par):
         if deadline_passed(state):
-            if first is not None and b0 == 0:
+            if first is not None and started is None:
                 first.result()          # started before the deadline: waited for, not used
             state["budget_hit"] = True
             break
@@ -603,7 +607,9 @@ def _screen_joint(params: VehicleParams, combos: Sequence[tuple[str, ...]], free
             _log(log, f"identify: [2/3] round 1: base fit implausible, screening {' + '.join(names)} jointly with the "
                       "base parameters from nominal", verbose)
         models = [_model(augment_params(params, list(names))) for names in batch]
-        got = (first.result() if first is not None and b0 == 0 else
+        if first is not None and started is None:
+            started = first.result()
+        got = (started[b0:b0 + len(batch)] if started is not None and b0 + len(batch) <= len(started) else
                parallel_calls(_screen_jobs(params, batch, free_base, model0, data, train, sigma), "fit[screen]", verbose))
         for names, m, f in zip(batch, models, got):
             label = " + ".join(names)
@@ -887,6 +893,41 @@ def _refresh_entry(entry: dict, model: VehicleModel, fit: FitResult) -> None:
                         "se_hac": float(fit.se_hac[k]), "ci95": [float(fit.ci_low[k]), float(fit.ci_high[k])]})
 
 
+def _backward_null(params: VehicleParams, effects: list, idx: Sequence[int], rest: list, model: VehicleModel) -> dict:
+    """The start of a backward-elimination refit without the effects ``idx``: their parameters back at their null
+    values (the warm start would copy the fitted ones)."""
+    names_red = _model(augment_params(params, [e for e, _ in rest])).param_names
+    return {n: float(model.p_nominal[model.param_names.index(n)]) for i in idx
+            for n in set(effects[i][1]) | set(candidate(effects[i][0]).params) if n in names_red}
+
+
+def _prefit_backward(params: VehicleParams, effects: list, accepted: list[dict], model: VehicleModel, fit: FitResult,
+                     data: Dataset, train, sig: np.ndarray, options: IdentOptions, state: dict, log: list[str],
+                     verbose: bool, stop_above: tuple[int, float] | None = None) -> dict[int, tuple]:
+    """The refits of :func:`_backward_eliminate` (every round's effects removed in turn, from the final fit ``fit``)
+    all at once, in forked processes: ``{round: (model, fits, drift)}`` for :func:`_best_start`, the same fits as the
+    one-after-the-other calls of :func:`_refit_two_starts`. Empty when they would run one after the other anyway
+    (one worker, fewer than two rounds) or the time budget is spent."""
+    from tjff_ocp.ident import fit as fitmod
+
+    rounds = sorted({a["round"] for a in accepted})
+    if fitmod.FIT_WORKERS < 2 or len(rounds) < 2 or deadline_passed(state):
+        return {}
+    jobs, parts = [], []
+    for rnd in rounds:
+        idx = [i for i, a in enumerate(accepted) if a["round"] == rnd]
+        rest = [e for i, e in enumerate(effects) if i not in idx]
+        label = f"fit[without {' + '.join(accepted[i]['name'] for i in idx)}]"
+        j, drift = _start_jobs(params, rest, options.free, fit.p, model, data, train, sig, verbose, label,
+                               start=_backward_null(params, effects, idx, rest, model), stop_above=stop_above)
+        parts.append((rnd, _model(augment_params(params, [e for e, _ in rest])), len(jobs), len(j), drift))
+        jobs += j
+    _log(log, "identify: [2/3] backward elimination: refits without " + ", ".join(
+        " + ".join(a["name"] for a in accepted if a["round"] == r) for r in rounds) + " at once", verbose)
+    fits = parallel_calls(jobs, "fit[backward]", verbose, workers=len(jobs))
+    return {rnd: (m, fits[a:a + n], drift) for rnd, m, a, n, drift in parts}
+
+
 def _backward_eliminate(params: VehicleParams, effects: list, accepted: list[dict], refused: list[dict],
                         model: VehicleModel, fit: FitResult, table: ErrorTable, X_ho, R_ho, data: Dataset, train, hold,
                         sig: np.ndarray, options: IdentOptions, state: dict, log: list[str], verbose: bool):
@@ -899,6 +940,15 @@ def _backward_eliminate(params: VehicleParams, effects: list, accepted: list[dic
     on every cross-validation fold, or leaves implausible base parameters. Returns the final (model, fit, table,
     X_ho, R_ho)."""
     cost = float(np.sum(_heldout_mse(table, options)))
+    # every round's refit at once, in forked processes (_prefit_backward), each from the final fit: exactly the
+    # refits the loop below runs one after the other as long as it keeps every effect (a drop changes the model
+    # the later refits start from: those are then run again, here, from the new one)
+    # with the final model at the noise floor, a refit without an effect whose training cost is still RIVAL_FACTOR
+    # times the final fit's after SCREEN_MAX_ITER iterations cannot come near it on held-out data: it stops there
+    # (Not_Competitive, so the effect is kept, as when such a refit ends without converging)
+    stop = (SCREEN_MAX_ITER, RIVAL_FACTOR * float(fit.cost)) if _at_floor(table, options) else None
+    pre = _prefit_backward(params, effects, accepted, model, fit, data, train, sig, options, state, log, verbose, stop)
+    fit_pre = fit
     for rnd in sorted({a["round"] for a in accepted}):
         if len({a["round"] for a in accepted}) < 2 or deadline_passed(state):
             break
@@ -907,14 +957,18 @@ def _backward_eliminate(params: VehicleParams, effects: list, accepted: list[dic
         rest = [e for i, e in enumerate(effects) if i not in idx]
         label = f"fit[without {' + '.join(names)}]"
         _log(log, f"identify: [2/3] backward elimination: refit without {' + '.join(names)}", verbose)
-        # the removed effects' parameters back at their null values (the warm start would copy the fitted ones)
-        names_red = _model(augment_params(params, [e for e, _ in rest])).param_names
-        null = {n: float(model.p_nominal[model.param_names.index(n)]) for i in idx
-                for n in set(effects[i][1]) | set(candidate(effects[i][0]).params) if n in names_red}
-        m_red, f_red = _refit_two_starts(params, rest, options.free, fit.p, model, data, train, sig, verbose, label, log,
-                                         start=null)
+        if fit is fit_pre and rnd in pre:
+            m_red, f_red = _best_start(*pre[rnd], label, log, verbose)
+        else:
+            m_red, f_red = _refit_two_starts(params, rest, options.free, fit.p, model, data, train, sig, verbose, label,
+                                             log, start=_backward_null(params, effects, idx, rest, model),
+                                             stop_above=(SCREEN_MAX_ITER, RIVAL_FACTOR * float(fit.cost))
+                                             if _at_floor(table, options) else None)
         if not f_red.success:
-            _log(log, f"trace:   backward: without {' + '.join(names)} the refit ended {f_red.status}: kept", verbose)
+            _log(log, f"trace:   backward: without {' + '.join(names)} the refit ended {f_red.status}"
+                      + (f" (training cost {f_red.cost:.1f} after {f_red.iterations} iterations, more than {RIVAL_FACTOR:g} "
+                         f"x the final fit's {fit.cost:.1f})" if f_red.status == "Not_Competitive" else "") + ": kept",
+                 verbose)
             continue
         tab_red, Xr, Rr = error_table(m_red, data, f_red.p, hold, sig, options.horizon)
         c_red = float(np.sum(_heldout_mse(tab_red, options)))
