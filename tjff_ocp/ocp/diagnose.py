@@ -370,7 +370,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                       verify_margins: tuple[float, ...] | None = None, verify_at: dict[str, Any] | None = None,
                       verify_budget_s: float | None = None, verify_cpu_deadline: float | None = None,
                       verify_first_refinements: int | None = None, elastic_min_s: float = 0.0,
-                      hard: Callable[[Limit], bool] | None = None, fallback: bool = True) -> dict[str, Any]:
+                      hard: Callable[[Limit], bool] | None = None, fallback: bool = True,
+                      bracket: bool = True) -> dict[str, Any]:
     """Solve the elastic version of ``problem`` and say which limits must move, and by how much.
 
     Parameters
@@ -448,13 +449,19 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     fallback
         If the first attempt (with ``hard`` or without ``"final"`` in ``kinds``) fails, retry with
         every limit elastic, the end targets included.
+    bracket
+        When the check at ``verify_at`` solved and every named limit moves by at most
+        :data:`NEAR_THRESHOLD`: solve the problem as written from the checked solution, and if that
+        does not solve, bisect the move between the written and the checked value
+        (:func:`_bracket`; ``bracket`` in the result, and the least value that solved is stated). A
+        solve as written makes the status ``"solved_as_written"`` (``as_written``: the solution).
 
     Returns
     -------
     dict
         ``status`` (``"diagnosed"``: limits found; ``"no_limit"``: the relaxed problem needs no
         slack, so the failure is numerical or in a hard rule; ``"failed"``: the relaxed solve
-        itself did not converge), ``limits`` (the ones that must move: ``key``, ``text``,
+        itself did not converge; ``"solved_as_written"``: see ``bracket``), ``limits`` (the ones that must move: ``key``, ``text``,
         ``current``, ``required``, ``phase``), ``stages`` (each relaxed solve), ``verification``,
         ``time_s``, ``iterations``.
     """
@@ -470,7 +477,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                   verify_margin=verify_margin, verify_margins=verify_margins, verify_at=verify_at,
                                   verify_budget_s=verify_budget_s, verify_cpu_deadline=verify_cpu_deadline,
                                   verify_first_refinements=verify_first_refinements, elastic_min_s=elastic_min_s,
-                                  hard=hard, fallback=False)
+                                  hard=hard, fallback=False, bracket=bracket)
         if first["status"] != "failed" or first.get("out_of_time"):
             return first  # a verdict, or no time left for a second attempt
         # the limits the user wrote cannot explain it (or the relaxed solve failed): every limit,
@@ -486,7 +493,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                    verify_cpu_deadline=verify_cpu_deadline,
                                    verify_first_refinements=verify_first_refinements,
                                    elastic_min_s=max(elastic_min_s - (time.process_time() - c0), 0.0),
-                                   hard=None, fallback=False)
+                                   hard=None, fallback=False, bracket=bracket)
         second["stages"] = first["stages"] + second["stages"]
         second["iterations"] += first["iterations"]
         second["time_s"] += first["time_s"]
@@ -551,10 +558,118 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
             d["estimate"] = estimate.get((d["phase"], d["key"]), d["required"])
             d["verified"] = bool(ver["solves"])  # the maneuver solves with this value at the file's mesh
             d["feasible_at_file_mesh"] = bool(ver["solves"] or ver.get("converges"))
-        out["limits"] = out_limits
+        sol_ok = ver.pop("_solution", None)
+        if bracket and sol_ok is not None and verify_at is not None and _moves(out_limits) <= NEAR_THRESHOLD:
+            # near the threshold the positive slack is a local result: solve the file as written from
+            # the confirmed neighbour, then bisect between the written value and the confirmed one
+            br = _bracket(problem, moved, sol_ok, ver["margin"], opts, at, verify_cpu_deadline)
+            sol_w = br.pop("solution_as_written", None)
+            out["bracket"] = br
+            if sol_w is not None:
+                out["status"] = status = "solved_as_written"
+                out["as_written"] = sol_w
+            elif br["upper_margin"] < ver["margin"]:  # a value nearer the written one solves
+                estimate = {(d["phase"], d["key"]): d.get("estimate", d["required"]) for d in out_limits}
+                out_limits = _named(problem, moved, br["upper_margin"], namer)
+                for d in out_limits:
+                    d["estimate"] = estimate.get((d["phase"], d["key"]), d["required"])
+                    d["verified"] = d["feasible_at_file_mesh"] = True
+                out["limits"] = out_limits
+            if sol_w is None:
+                below = _named(problem, moved, br["lower_margin"], namer)
+                out["bracket"]["below"] = [{"key": d["key"], "value": d["required"]} for d in below]
     out["time_s"] = time.perf_counter() - t0
     out["text"] = _near_threshold(status, out_limits, _text(status, out_limits, out.get("verification"), out_of_time))
+    if "bracket" in out:
+        out["text"] = _bracket_text(out["bracket"], out["text"], out_limits)
     return out
+
+
+#: IPOPT iterations per mesh of one solve of :func:`_bracket` (the water exit near its submerged
+#: duration threshold, as written from the neighbour confirmed at 0.738 s: 91 + 23 iterations)
+BRACKET_MAX_ITER = 150
+
+#: CPU seconds the bracket may always take (past the run's deadline): a feasible spec near its
+#: threshold is solved as written from the confirmed neighbour (the water exit at 0.664 s submerged:
+#: 84 + ~20 iterations from the neighbour confirmed at 0.738 s, ~11 s of CPU)
+BRACKET_MIN_S = 12.0
+
+#: bisection steps of the bracket after the written value (each from the nearest value that solved)
+BRACKET_STEPS = 3
+
+
+def _moves(limits: list[dict[str, Any]]) -> float:
+    """The largest relative move of the named limits (``inf`` if one has no values)."""
+    moves = [abs(d["required"] - d["current"]) / max(abs(d["current"]), 1e-9) for d in limits
+             if "required" in d and "current" in d]
+    return max(moves) if moves and len(moves) == len(limits) else math.inf
+
+
+def _bracket(problem: OcpProblem, moved: list[Limit], sol_ok: Any, m_ok: float, opts: dict[str, Any],
+             at: dict[str, Any], cpu_deadline: float | None) -> dict[str, Any]:
+    """Near the threshold: the file as written, solved from ``sol_ok`` (the solution the check
+    confirmed with the limits moved by their slacks times ``1 + m_ok``), then bisection on the move
+    between the written value (margin -1: no move) and the least one that solved, each solve started
+    from the nearest value that solved, at the file's mesh and refinement (``at``), within
+    :data:`BRACKET_MAX_ITER` iterations per mesh and the run's CPU deadline (but always
+    :data:`BRACKET_MIN_S`).
+
+    Returns ``steps`` (per solve: ``margin``, ``solves``, ``ipopt_status``, ``iterations``),
+    ``lower_margin`` (the largest move that did not solve, -1: as written), ``upper_margin`` (the
+    least that solved), ``out_of_time``, and ``solution_as_written`` (a solved
+    :class:`~tjff_ocp.ocp.solution.Solution` of the file as written, or absent)."""
+    c0 = time.process_time()
+    deadline = c0 + BRACKET_MIN_S if cpu_deadline is None else max(cpu_deadline, c0 + BRACKET_MIN_S)
+    ipopt = {**opts, "max_iter": min(int(opts.get("max_iter", BRACKET_MAX_ITER)), BRACKET_MAX_ITER)}
+    lo, hi, best = -1.0, float(m_ok), sol_ok
+    steps: list[dict[str, Any]] = []
+    out: dict[str, Any] = {}
+    with CpuDeadline(deadline) as clock:
+        m = -1.0
+        while True:
+            # on the mesh the nearest solved value ended on (refined for it: usually no refinement round)
+            where = {**at, "attempt_only": True, "meshes": [np.asarray(p.fractions, float) for p in best.phases]}
+            r = _verify(problem, moved, best, ipopt, (m,), where, None, c0)
+            sol = r.pop("_solution", None)
+            steps.append({k: r[k] for k in ("margin", "solves", "status", "ipopt_status", "iterations",
+                                            "intervals_per_phase", "resim_error", "time_s")})
+            if r["solves"]:
+                hi, best = m, sol
+                if m == -1.0:
+                    out["solution_as_written"] = sol
+                    break
+            else:
+                lo = m
+            if clock.hit or len(steps) > BRACKET_STEPS or time.process_time() >= deadline:
+                break
+            m = 0.5 * ((1.0 + lo) + (1.0 + hi)) - 1.0  # the middle of the move
+    out.update({"steps": steps, "lower_margin": lo, "upper_margin": hi, "out_of_time": bool(clock.hit),
+                "time_s": time.process_time() - c0, "iterations": sum(st["iterations"] for st in steps)})
+    return out
+
+
+def _bracket_text(br: dict[str, Any], text: str, limits: list[dict[str, Any]]) -> str:
+    """The verdict's text with what the bracket of :func:`_bracket` established."""
+    first = br["steps"][0] if br["steps"] else None
+    if first is None:
+        return text
+    if first["solves"]:
+        return ("solved as written: near the threshold the elastic re-solve (a local method) asked for "
+                + "; ".join(d["text"] for d in limits) + f", but the file as written solves ({first['iterations']} "
+                "iterations, started from the solution with that value)")
+    how = f"the file as written did not solve from the confirmed neighbour ({first['ipopt_status']}, " \
+          f"{first['iterations']} iterations)"
+    below = "; ".join(f"{d['key']} = {d['value']:.4g}" for d in br.get("below", []))
+    mids = br["steps"][1:]
+    if mids:
+        how += "; bisection between the written and the confirmed value: " + ", ".join(
+            f"moved {100 * (1.0 + st['margin']):.0f} % of the way {'solves' if st['solves'] else 'did not solve'}"
+            for st in mids)
+    if br["lower_margin"] > -1.0 and below:
+        how += f"; the threshold lies between {below} (did not solve) and the stated value (solves)"
+    if br.get("out_of_time"):
+        how += "; the bisection stopped at the time budget"
+    return f"{text} [bracket: {how}]"
 
 
 #: A diagnosis whose every named limit moves by at most this fraction of its value is "near the threshold":
@@ -724,7 +839,7 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
     from tjff_ocp.ocp.solve import CONVERGED, solve
     from tjff_ocp.ocp.transcription import _IterationRecorder
 
-    def attempt(m: float, where: dict[str, Any]) -> dict[str, Any]:
+    def attempt(m: float, where: dict[str, Any], start: Any = start) -> dict[str, Any]:
         ipopt = dict(opts)
         for key, v in _FROM_FEASIBLE.items():  # the elastic trajectory satisfies the moved limits
             ipopt.setdefault(key, v)
@@ -754,8 +869,11 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
                 "resim_error": float(sol.resim_error), "solves": bool(ok), "time_s": time.perf_counter() - t1,
                 "predicted_mesh": None if predicted is None else [int(np.size(fr)) for fr in meshes],
                 "meshes": [{"intervals": h["intervals"], "ipopt_status": h["ipopt_status"],
-                            "iterations": h["iterations"], "resim_error": h["resim_error"]} for h in sol.history]}
+                            "iterations": h["iterations"], "resim_error": h["resim_error"]} for h in sol.history],
+                "_solution": sol if ok else None}  # popped by the caller (a start for the bracket)
 
+    if at.get("attempt_only"):  # one solve from ``start`` (the bracket of :func:`_bracket`)
+        return attempt(margins[0], at)
     tried: list[dict[str, Any]] = []
     ok_margin: float | None = None
     out_of_time = False
@@ -805,6 +923,9 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
         if clock.hit and not out["coarse"]["solves"]:
             out["coarse"]["ipopt_status"] += " (time budget)"
     out["time_s"] = sum(t.get("time_s", 0.0) for t in tried) + out.get("coarse", {}).get("time_s", 0.0)
+    out["_solution"] = next((t["_solution"] for t in tried if t["solves"]), None)
+    for t in tried + ([out["coarse"]] if "coarse" in out else []):
+        t.pop("_solution", None)
     return out
 
 

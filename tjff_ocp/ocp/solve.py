@@ -345,6 +345,16 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                 resume_deadline = diagnosis.get("cpu_deadline")
                 resumed_at = len(history)
                 continue
+            if diagnosis.get("as_written") is not None:  # near the threshold: the file as written solved
+                sol_w = diagnosis.pop("as_written")
+                diagnosis.pop("solution", None)
+                history[-1]["elastic"] = dict(diagnosis)
+                sol_w.history = history + sol_w.history
+                sol_w.iterations += total_iter
+                sol_w.solve_time += total_solve
+                sol_w.build_time += total_build
+                sol = sol_w
+                break
             diagnosis.pop("solution", None)
             sol.diagnosis = diagnosis
             break
