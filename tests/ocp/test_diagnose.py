@@ -158,3 +158,55 @@ def test_a_diagnosis_near_the_threshold_is_not_called_infeasible():
     assert _near_threshold("diagnosed", far, text) == text
     assert _near_threshold("diagnosed", [{"current": 1.0, "required": 1.0 + 1.01 * NEAR_THRESHOLD}], text) == text
     assert _near_threshold("no_limit", near, text) == text
+
+
+#: where the checks of the tests below solve: the file's mesh of the double integrator (12 intervals,
+#: the bang-bang switch at t = T / 2 on a node, so it re-simulates exactly)
+_AT = {"method": Radau(N=12), "meshes": None, "refine": False}
+
+
+def test_a_feasible_spec_near_its_threshold_is_solved_as_written():
+    # rest to rest over 1 m with |acc| <= 1 (T* = 2 s, well within duration.max 3 s): feasible. With a
+    # heavy original objective the elastic re-solve trades the input bound for time (a local optimum
+    # of the relaxed problem with a positive slack, as near the water exit's thresholds): it asks for
+    # |acc| <= 1.098. Near the threshold (< 15 %) the file as written is solved from the checked
+    # neighbour, and the solve ends solved, not "infeasible"
+    from tjff_ocp.ocp.diagnose import NEAR_THRESHOLD
+
+    d = elastic_diagnosis(_move(t_max=3.0), intervals=6, objective_weight=2.3, verify_at=_AT)
+    assert d["status"] == "solved_as_written", d["text"]
+    need = max(abs(x["required"]) for x in d["limits"])
+    assert 1.05 < need < 1.0 + NEAR_THRESHOLD
+    first = d["bracket"]["steps"][0]
+    assert first["margin"] == -1.0 and first["solves"] and first["status"] == "solved"
+    assert d["as_written"].status == "solved" and d["as_written"].phases[0].duration == pytest.approx(2.0, rel=1e-4)
+    assert d["text"].startswith("solved as written: near the threshold") and "infeasible" not in d["text"]
+    # through solve(): the first solve fails (one iteration allowed), the diagnosis solves the file as written
+    sol = solve(_move(t_max=3.0), Radau(N=12), verbose=False, refine=False, ipopt_options={"max_iter": 1},
+                diagnose={"objective_weight": 2.3, "verify_at": _AT, "intervals": 6})
+    assert sol.success and sol.status == "solved" and not sol.diagnosis
+    assert sol.phases[0].duration == pytest.approx(2.0, rel=1e-4) and sol.resim_error < 1e-6
+    assert sol.history[0]["ipopt_status"] == "Maximum_Iterations_Exceeded"
+    assert sol.history[0]["elastic"]["status"] == "solved_as_written"
+    assert sol.iterations == 1 + first["iterations"]
+    # a larger move (19 %, beyond NEAR_THRESHOLD) is not bracketed: the verdict stays "infeasible as written"
+    far = elastic_diagnosis(_move(t_max=3.0), intervals=6, objective_weight=2.6, verify_at=_AT)
+    assert far["status"] == "diagnosed" and "bracket" not in far and far["text"].startswith("infeasible as written")
+
+
+def test_the_bisection_brackets_the_threshold():
+    # duration.max 1.9 s < T* = 2 s: infeasible, 5 % from the threshold. The file as written does not
+    # solve from the checked neighbour, and the bisection of the move between 1.9 s and the checked
+    # value narrows the bracket around T*: the largest value that did not solve is below 2 s, and the
+    # stated (least solved) value is at or above it
+    d = elastic_diagnosis(_move(t_max=1.9), intervals=6, verify_at=_AT)
+    assert d["status"] == "diagnosed"
+    br = d["bracket"]
+    assert br["steps"][0]["margin"] == -1.0 and not br["steps"][0]["solves"]
+    assert len(br["steps"]) >= 3 and br["lower_margin"] > -1.0
+    below, stated = br["below"][0]["value"], d["limits"][0]["required"]
+    assert 1.9 < below < 2.0 - 1e-4 and 2.0 - 1e-6 <= stated < 2.0 + 0.01
+    assert stated - below < 0.25 * (stated - 1.9)  # the bracket is a fraction of the move
+    assert _feasible(_move(t_max=stated), N=12) and not _feasible(_move(t_max=below), N=12)
+    assert f"the threshold lies between duration.max = {below:.4g} (did not solve)" in d["text"]
+    assert d["text"].startswith("no feasible trajectory found as written, but NOT shown infeasible")
