@@ -21,6 +21,7 @@ Run (from the repository root)::
     python3 benchmarks/bench_infeasible.py --cases dive_tilt_rate_1 --check-values
     python3 benchmarks/bench_infeasible.py --wide --check-values --json benchmarks/results/infeasible_wide_seed15.json
     python3 benchmarks/bench_infeasible.py --borderline --check-values --json benchmarks/results/infeasible_borderline.json
+    python3 benchmarks/bench_infeasible.py --near --json benchmarks/results/infeasible_near_seed23.json
 
 ``--wide`` runs the wider randomized set instead (:func:`random_cases_wide`, seed 15, 15 variants
 of all four maneuvers); a variant marked ``or_solved`` may be feasible after all and is right only
@@ -262,10 +263,54 @@ def borderline_cases() -> dict[str, dict[str, Any]]:
     return out
 
 
+#: the seed of the randomized near-threshold set (:func:`random_cases_near`; not used by any other set)
+SEED_NEAR = 23
+
+
+def random_cases_near(seed: int = SEED_NEAR) -> dict[str, dict[str, Any]]:
+    """Randomized limits near the thresholds of :data:`THRESHOLDS` (fixed ``seed``), to check that
+    the borderline verdicts were not tuned to :func:`borderline_cases`: the water exit's submerged
+    duration at 0.9-1.15 x, its airborne duration.max (end altitude 5 m) at 0.92-1.1 x, the transit's
+    duration.max at 0.9-1.1 x, and the water exit's submerged duration with the end depth moved.
+    Feasibility is not known for any (``expect`` ``"either"``): right is a ``solved`` trajectory or a
+    diagnosis naming one of ``keys`` (``--check-values``: whose stated value, applied, solves)."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    th = THRESHOLDS
+
+    def u(lo: float, hi: float) -> float:
+        return float(np.round(rng.uniform(lo, hi), 4))
+
+    sub = u(0.9, 1.15) * th["water_exit_submerged_duration_s"]
+    air = u(0.92, 1.1) * th["water_exit_airborne_duration_max_s"]
+    tr = u(0.9, 1.1) * th["transit_duration_max_s"]
+    sub2, depth = u(0.95, 1.15) * th["water_exit_submerged_duration_s"], u(1.0, 1.3)
+    return {
+        f"n23_exit_submerged_{sub:.4g}s": {
+            "spec": "water_exit", "sets": [f"phases.submerged.duration={sub:.4g}"], "kind": "borderline",
+            "expect": "either", "keys": ["duration"], "phase": "submerged", "side": "at least"},
+        f"n23_exit_airborne_{air:.4g}s": {
+            "spec": "water_exit", "sets": ["phases.airborne.end.altitude=5",
+                                           f"phases.airborne.duration={{min: 0.5, max: {air:.4g}, guess: 0.7}}"],
+            "kind": "borderline", "expect": "either", "keys": ["duration.max", "duration.min"], "phase": None,
+            "side": None},
+        f"n23_transit_duration_{tr:.4g}s": {
+            "spec": "underwater_transit", "sets": [f"phases.transit.duration={{min: 0.5, max: {tr:.4g}}}"],
+            "kind": "borderline", "expect": "either", "keys": ["duration.max"], "phase": "transit",
+            "side": "at least"},
+        f"n23_exit_depth_{depth:.3g}_submerged_{sub2:.4g}s": {
+            "spec": "water_exit", "sets": [f"phases.submerged.start.depth={depth:.3g}",
+                                           f"phases.submerged.duration={sub2:.4g}"], "kind": "borderline",
+            "expect": "either", "keys": ["duration"], "phase": "submerged", "side": "at least"},
+    }
+
+
 RANDOM_CASES = random_cases()
 WIDE_CASES = random_cases_wide()
 BORDERLINE_CASES = borderline_cases()
-ALL_CASES = {**CASES, **RANDOM_CASES, **WIDE_CASES, **BORDERLINE_CASES}
+NEAR_CASES = random_cases_near()
+ALL_CASES = {**CASES, **RANDOM_CASES, **WIDE_CASES, **BORDERLINE_CASES, **NEAR_CASES}
 
 
 def _child_cpu() -> float:
@@ -375,13 +420,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="run the wider randomized set (seed SEED_WIDE) instead of the default cases")
     ap.add_argument("--borderline", action="store_true",
                     help="run the borderline cases (limits just below and above the named thresholds) instead")
+    ap.add_argument("--near", action="store_true",
+                    help="run the randomized near-threshold cases (seed SEED_NEAR) instead")
     ap.add_argument("--check-values", action="store_true",
                     help="re-solve with each named limit just beyond (must solve) and well short of (must not) "
                          "the named value")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
     names = a.cases or (list(WIDE_CASES) if a.wide else list(BORDERLINE_CASES) if a.borderline else
-                        list(CASES) + list(RANDOM_CASES))
+                        list(NEAR_CASES) if a.near else list(CASES) + list(RANDOM_CASES))
     rows = []
     with tempfile.TemporaryDirectory() as td:
         for name in names:

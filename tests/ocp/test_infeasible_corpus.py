@@ -326,6 +326,13 @@ BORDERLINE = list(_bench.BORDERLINE_CASES)
 BORDERLINE_RUN = ["bl_transit_duration_0.95x", "bl_transit_duration_1.05x"]
 
 
+def test_near_threshold_variants_are_fixed_by_their_seed():
+    # seed 23 (used by no other set): the values near the named thresholds, as BENCHMARKS.md ran them
+    assert list(_bench.NEAR_CASES) == ["n23_exit_submerged_0.6785s", "n23_exit_airborne_1.206s",
+                                       "n23_transit_duration_1.804s", "n23_exit_depth_1.2_submerged_0.6147s"]
+    assert _bench.random_cases_near(24) != _bench.NEAR_CASES
+
+
 def test_borderline_cases_bracket_the_named_thresholds():
     import re
 
@@ -345,11 +352,11 @@ def test_borderline_cases_bracket_the_named_thresholds():
         assert v == pytest.approx(f * ref, rel=1e-3), (name, last)
 
 
-@pytest.mark.parametrize("name", BORDERLINE)
+@pytest.mark.parametrize("name", BORDERLINE + list(_bench.NEAR_CASES))
 def test_borderline_cases_pass_the_pre_solve_checks(name):
     from tjff_ocp.ocp.speccheck import check_maneuver, load_lines
 
-    path, spec, params = _load(_bench.BORDERLINE_CASES[name])
+    path, spec, params = _load(_bench.ALL_CASES[name])
     check_maneuver(spec, params, path, load_lines(path))  # near the threshold: only a solve decides
 
 
