@@ -376,3 +376,20 @@ def test_borderline_case_gets_a_right_verdict(name, tmp_path):
         assert r["exit"] == 1 and v["named"][0]["required"] > v["named"][0]["current"]
         values = check_values(case, v["named"], tmp_path, well_below=None)
         assert values["above"]["converged"] and "below" not in values, values
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["bl_exit_submerged_1.05x", "bl_exit_airborne_1.05x"])
+def test_a_feasible_water_exit_near_its_threshold_is_solved(name, tmp_path):
+    # feasible (a longer solve finds them), near the threshold: the first solve is cut by the
+    # diagnosis' early stop and the elastic re-solve asks for a little more (0.738 s submerged,
+    # duration.max 1.23 s); the file as written is then solved from the checked neighbour
+    # (diagnose._bracket): exit 0, solved, the diagnosis kept in history[0]
+    case = _bench.BORDERLINE_CASES[name]
+    r = run_solve(case["spec"], case["sets"], tmp_path / "out")
+    s = r["summary"]
+    assert s is not None, r["stderr"][-500:]
+    assert r["exit"] == 0 and s["status"] == "solved" and s["max_resimulation_error"] <= 1e-3, s.get("message")
+    el = next(h["elastic"] for h in s["history"] if "elastic" in h)
+    assert el["status"] == "solved_as_written" and el["bracket"]["steps"][0]["margin"] == -1.0
+    assert el["limits"] and all(0 < d["required"] - d["current"] <= 0.15 * d["current"] for d in el["limits"])
