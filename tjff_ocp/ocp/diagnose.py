@@ -657,8 +657,11 @@ def _bracket_text(br: dict[str, Any], text: str, limits: list[dict[str, Any]]) -
         return ("solved as written: near the threshold the elastic re-solve (a local method) asked for "
                 + "; ".join(d["text"] for d in limits) + f", but the file as written solves ({first['iterations']} "
                 "iterations, started from the solution with that value)")
-    how = f"the file as written did not solve from the confirmed neighbour ({first['ipopt_status']}, " \
-          f"{first['iterations']} iterations)"
+    stopped = "User_Requested_Stop" in first["ipopt_status"] and br.get("out_of_time") and len(br["steps"]) == 1
+    how = (f"the file as written, solved from the confirmed neighbour, was stopped at the time budget after "
+           f"{first['iterations']} iterations" if stopped else
+           f"the file as written did not solve from the confirmed neighbour ({first['ipopt_status']}, "
+           f"{first['iterations']} iterations)")
     below = "; ".join(f"{d['key']} = {d['value']:.4g}" for d in br.get("below", []))
     mids = br["steps"][1:]
     if mids:
@@ -667,7 +670,7 @@ def _bracket_text(br: dict[str, Any], text: str, limits: list[dict[str, Any]]) -
             for st in mids)
     if br["lower_margin"] > -1.0 and below:
         how += f"; the threshold lies between {below} (did not solve) and the stated value (solves)"
-    if br.get("out_of_time"):
+    if br.get("out_of_time") and not stopped:
         how += "; the bisection stopped at the time budget"
     return f"{text} [bracket: {how}]"
 
