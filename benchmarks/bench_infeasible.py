@@ -373,7 +373,13 @@ def _judge_borderline(case: dict[str, Any], r: dict[str, Any], s: dict[str, Any]
     honest = bool(s) and (solved or (r["exit"] == 1 and s.get("status") != "solved" and bool(d.get("text"))))
     verdict = (f"solved: {s.get('message', '')}" if solved else
                d.get("text", s.get("message", r["stderr"][-300:])))
+    # solved as written by the diagnosis near the threshold (diagnose._bracket), not by the first solve
+    as_written = [h["elastic"] for h in s.get("history", []) if (h.get("elastic") or {}).get("status") ==
+                  "solved_as_written"]
+    if as_written:
+        verdict += f" (solved as written after the diagnosis near the threshold: {as_written[0].get('text', '')})"
     return {"right": right, "honest": honest, "solved": solved, "verdict": verdict, "limits": limits,
+            "solved_as_written": bool(as_written), "bracket": (as_written[0] if as_written else d).get("bracket"),
             "named": named if diagnosed else [], "diagnosis_status": d.get("status"),
             "resumed": d.get("resumed"), "diagnosis_time_s": d.get("time_s"),
             "verification": d.get("verification"), "main_iterations": s.get("ipopt_iterations")}
