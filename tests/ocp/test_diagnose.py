@@ -210,3 +210,12 @@ def test_the_bisection_brackets_the_threshold():
     assert _feasible(_move(t_max=stated), N=12) and not _feasible(_move(t_max=below), N=12)
     assert f"the threshold lies between duration.max = {below:.4g} (did not solve)" in d["text"]
     assert d["text"].startswith("no feasible trajectory found as written, but NOT shown infeasible")
+
+
+def test_the_stated_limits_are_the_checked_values():
+    # the limits in the result are the values the text states (the check's margin applied), with the
+    # elastic estimate beside them
+    d = elastic_diagnosis(_move(t_max=1.5), intervals=5, verify_at=_AT)
+    lim = d["limits"][0]
+    assert d["status"] == "diagnosed" and "bracket" not in d  # a 33 % move: not near the threshold
+    assert lim["verified"] and lim["required"] > lim["estimate"] and f"at least {lim['required']:.4g}" in d["text"]

@@ -558,6 +558,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
             d["estimate"] = estimate.get((d["phase"], d["key"]), d["required"])
             d["verified"] = bool(ver["solves"])  # the maneuver solves with this value at the file's mesh
             d["feasible_at_file_mesh"] = bool(ver["solves"] or ver.get("converges"))
+        out["limits"] = out_limits
         sol_ok = ver.pop("_solution", None)
         if bracket and sol_ok is not None and verify_at is not None and _moves(out_limits) <= NEAR_THRESHOLD:
             # near the threshold the positive slack is a local result: solve the file as written from
