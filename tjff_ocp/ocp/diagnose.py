@@ -563,13 +563,16 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         if bracket and sol_ok is not None and verify_at is not None and _moves(out_limits) <= NEAR_THRESHOLD:
             # near the threshold the positive slack is a local result: solve the file as written from
             # the confirmed neighbour, then bisect between the written value and the confirmed one
-            br = _bracket(problem, moved, sol_ok, ver["margin"], opts, at, verify_cpu_deadline)
+            # (from the check that solved, or that converged at the file's mesh when its refinement was
+            # cut by the deadline: a point of the neighbouring problem all the same)
+            br = _bracket(problem, moved, sol_ok, ver["margin"] if ver["solves"] else ver["converges_margin"], opts,
+                          at, verify_cpu_deadline)
             sol_w = br.pop("solution_as_written", None)
             out["bracket"] = br
             if sol_w is not None:
                 out["status"] = status = "solved_as_written"
                 out["as_written"] = sol_w
-            elif br["upper_margin"] < ver["margin"]:  # a value nearer the written one solves
+            elif any(st["solves"] for st in br["steps"]):  # a value nearer the written one solves
                 estimate = {(d["phase"], d["key"]): d.get("estimate", d["required"]) for d in out_limits}
                 out_limits = _named(problem, moved, br["upper_margin"], namer)
                 for d in out_limits:
@@ -874,7 +877,7 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
                 "predicted_mesh": None if predicted is None else [int(np.size(fr)) for fr in meshes],
                 "meshes": [{"intervals": h["intervals"], "ipopt_status": h["ipopt_status"],
                             "iterations": h["iterations"], "resim_error": h["resim_error"]} for h in sol.history],
-                "_solution": sol if ok else None}  # popped by the caller (a start for the bracket)
+                "_solution": sol if ok or conv else None}  # popped by the caller (a start for the bracket)
 
     if at.get("attempt_only"):  # one solve from ``start`` (the bracket of :func:`_bracket`)
         return attempt(margins[0], at)
@@ -927,7 +930,9 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
         if clock.hit and not out["coarse"]["solves"]:
             out["coarse"]["ipopt_status"] += " (time budget)"
     out["time_s"] = sum(t.get("time_s", 0.0) for t in tried) + out.get("coarse", {}).get("time_s", 0.0)
-    out["_solution"] = next((t["_solution"] for t in tried if t["solves"]), None)
+    # the bracket's start: the solution that solved, else the first that converged at the file's mesh
+    out["_solution"] = next((t["_solution"] for t in tried if t["solves"]),
+                            next((t["_solution"] for t in tried if t["converges"]), None))
     for t in tried + ([out["coarse"]] if "coarse" in out else []):
         t.pop("_solution", None)
     return out
