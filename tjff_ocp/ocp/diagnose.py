@@ -595,8 +595,9 @@ BRACKET_MAX_ITER = 150
 
 #: CPU seconds the bracket may always take (past the run's deadline): a feasible spec near its
 #: threshold is solved as written from the confirmed neighbour (the water exit at 0.664 s submerged:
-#: 84 + ~20 iterations from the neighbour confirmed at 0.738 s, ~11 s of CPU)
-BRACKET_MIN_S = 12.0
+#: ~100-115 iterations from the neighbour confirmed at 0.738 s, 10-12 s of CPU at ~100 ms per iteration,
+#: more on a loaded machine: 12 s cut it after 81-99 iterations in 3 of 4 runs at load 7-15)
+BRACKET_MIN_S = 15.0
 
 #: bisection steps of the bracket after the written value (each from the nearest value that solved)
 BRACKET_STEPS = 3
