@@ -326,6 +326,13 @@ BORDERLINE = list(_bench.BORDERLINE_CASES)
 BORDERLINE_RUN = ["bl_transit_duration_0.95x", "bl_transit_duration_1.05x"]
 
 
+def test_near_threshold_variants_are_fixed_by_their_seed():
+    # seed 23 (used by no other set): the values near the named thresholds, as BENCHMARKS.md ran them
+    assert list(_bench.NEAR_CASES) == ["n23_exit_submerged_0.6785s", "n23_exit_airborne_1.206s",
+                                       "n23_transit_duration_1.804s", "n23_exit_depth_1.2_submerged_0.6147s"]
+    assert _bench.random_cases_near(24) != _bench.NEAR_CASES
+
+
 def test_borderline_cases_bracket_the_named_thresholds():
     import re
 
@@ -345,11 +352,11 @@ def test_borderline_cases_bracket_the_named_thresholds():
         assert v == pytest.approx(f * ref, rel=1e-3), (name, last)
 
 
-@pytest.mark.parametrize("name", BORDERLINE)
+@pytest.mark.parametrize("name", BORDERLINE + list(_bench.NEAR_CASES))
 def test_borderline_cases_pass_the_pre_solve_checks(name):
     from tjff_ocp.ocp.speccheck import check_maneuver, load_lines
 
-    path, spec, params = _load(_bench.BORDERLINE_CASES[name])
+    path, spec, params = _load(_bench.ALL_CASES[name])
     check_maneuver(spec, params, path, load_lines(path))  # near the threshold: only a solve decides
 
 
@@ -369,3 +376,29 @@ def test_borderline_case_gets_a_right_verdict(name, tmp_path):
         assert r["exit"] == 1 and v["named"][0]["required"] > v["named"][0]["current"]
         values = check_values(case, v["named"], tmp_path, well_below=None)
         assert values["above"]["converged"] and "below" not in values, values
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["bl_exit_submerged_1.05x", "bl_exit_airborne_1.05x"])
+def test_a_feasible_water_exit_near_its_threshold_is_solved(name, tmp_path):
+    # feasible (a longer solve finds them), near the threshold: the first solve is cut by the
+    # diagnosis' early stop and the elastic re-solve asks for a little more (0.738 s submerged,
+    # duration.max 1.23 s); the file as written is then solved from the checked neighbour
+    # (diagnose._bracket): exit 0, solved, the diagnosis kept in history[0]. The one way it may end
+    # otherwise is the bracket's CPU budget (BRACKET_MIN_S): on a machine loaded ~15 deep the
+    # submerged case's solve as written (~100 iterations) was cut there twice of three runs; then
+    # the run must say so, exit 1, and never claim "infeasible as written"
+    case = _bench.BORDERLINE_CASES[name]
+    r = run_solve(case["spec"], case["sets"], tmp_path / "out")
+    s = r["summary"]
+    assert s is not None, r["stderr"][-500:]
+    if s["status"] != "solved":
+        d = s["diagnosis"]
+        assert r["exit"] == 1 and d["status"] == "diagnosed" and d["bracket"]["out_of_time"], d["text"]
+        assert d["bracket"]["steps"][0]["margin"] == -1.0 and "infeasible as written" not in d["text"]
+        assert "was stopped at the time budget" in d["text"]
+        return
+    assert r["exit"] == 0 and s["max_resimulation_error"] <= 1e-3, s.get("message")
+    el = next(h["elastic"] for h in s["history"] if "elastic" in h)
+    assert el["status"] == "solved_as_written" and el["bracket"]["steps"][0]["margin"] == -1.0
+    assert el["limits"] and all(0 < d["required"] - d["current"] <= 0.15 * d["current"] for d in el["limits"])
