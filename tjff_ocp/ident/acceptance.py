@@ -21,7 +21,7 @@ import numpy as np
 
 __all__ = ["PLAUSIBLE_FACTOR", "ESTIMATOR_FACTOR", "plausible_factor", "estimator_bounds", "implausible",
            "passivity_violation", "degenerate", "whiteness", "non_finite", "WHITE_MAX_LAG_S", "WHITE_LEVEL",
-           "WHITE_MIN_BAND", "DEGENERATE_FRACTION", "efficiency_violation", "slow_share"]
+           "WHITE_MIN_BAND", "DEGENERATE_FRACTION", "efficiency_violation", "slow_share", "undetermined"]
 
 #: Plausible range of a base parameter in an accepted model: ``nominal / f <= estimate <= nominal * f``
 #: (by name prefix; the first match counts). Damping from CFD tables is uncertain to a factor of
@@ -75,6 +75,19 @@ def implausible(names: Sequence[str], values: np.ndarray, nominal: dict[str, flo
         if not (np.isfinite(r) and 1.0 / f <= r <= f):
             out[n] = r
     return out
+
+
+def undetermined(name: str, ratio: float, ci_high: float, nominal: float) -> bool:
+    """A base parameter below its plausible range that the record does not determine: its estimate is off
+    the estimator's bound and its 95 % interval (upper end ``ci_high``) reaches into the plausible range
+    (a damping of a DOF the record hardly excites, heave with the depth held by the autopilot). Such a
+    parameter is not evidence of a missing effect: a runaway that compensates for one is determined. A value
+    *above* the range is never excused (a compensating damping grows, with a tight interval)."""
+    f = plausible_factor(name)
+    if f is None or not (nominal > 0 and np.isfinite(ratio) and np.isfinite(ci_high)):
+        return False
+    at_bound = ratio <= 1.05 / (f * ESTIMATOR_FACTOR)
+    return ratio < 1.0 / f and not at_bound and ci_high >= nominal / f
 
 
 def passivity_violation(values: dict[str, float]) -> float:

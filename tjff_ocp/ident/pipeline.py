@@ -1013,6 +1013,9 @@ def _base_checks(fit: FitResult, model: VehicleModel, base_free: Sequence[str],
     nom = {n: nom.get(n, float(v)) for n, v in zip(model.param_names, model.p_nominal)}
     out = []
     bad = acceptance.implausible(list(base_free), [vals[n] for n in base_free], nom)
+    # a parameter the record does not determine (it shrank, but its 95 % interval reaches into the plausible
+    # range: heave damping 0.013 +- 0.23 with nominal 0.163 when the autopilot holds the depth) is not implausible
+    bad = {n: r for n, r in bad.items() if not acceptance.undetermined(n, r, _ci_high(fit, n), nom.get(n, 0.0))}
     if bad:
         out.append("base parameters outside their plausible range of nominal ("
                    + ", ".join(f"{n} x {r:.3g} (allowed x{acceptance.plausible_factor(n):g})" for n, r in bad.items())
@@ -1025,6 +1028,14 @@ def _base_checks(fit: FitResult, model: VehicleModel, base_free: Sequence[str],
     if deg:
         out.append("degenerate thrusters (" + ", ".join(f"{n} x {r:.3g} of nominal" for n, r in deg.items()) + ")")
     return out + acceptance.efficiency_violation(vals)
+
+
+def _ci_high(fit: FitResult, name: str) -> float:
+    """Upper end of a free parameter's 95 % interval in ``fit`` (nan if it is not free or not known)."""
+    free, hi = list(getattr(fit, "free", ()) or ()), getattr(fit, "ci_high", None)
+    if name not in free or hi is None or len(hi) != len(free):
+        return float("nan")
+    return float(hi[free.index(name)])
 
 
 def _runaway(fit: FitResult, model: VehicleModel, base_free: Sequence[str]) -> bool:
@@ -1604,6 +1615,9 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                   "whiteness": white}
         not_white = white["failed"] if options.white_test else []
         base_bad = _base_checks(fit, model, options.free, params)
+        if not_white and not excess and not base_bad and fit.success:
+            not_white = _varying_current(data, model, fit, hold, sig, options, effects, accepted, checks, not_white,
+                                         state, log, verbose)
         if excess or not_white:
             unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
         if failed is not None:
@@ -1680,6 +1694,46 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
     res.not_observable = not_obs
     res.intervals = intervals
     return res
+
+
+def _varying_current(data: Dataset, model: VehicleModel, fit: FitResult, hold, sig: np.ndarray, options: IdentOptions,
+                     effects, accepted: list[dict], checks: dict, not_white: list[str], state: dict,
+                     log: list[str], verbose: bool) -> list[str]:
+    """A model with an accepted constant ``current`` at the noise floor whose held-out residual is not white:
+    is the slow residual the current's own change during the record, rather than a force's
+    (:func:`tjff_ocp.ident.varying.slow_current_test`)? If so, and the held-out residual with the fitted slow
+    current removed is white, the channels pass (the accepted current's entry says it varies; its estimate is
+    the record's mean). Returns the channels still not white."""
+    if not any(n == "current" for n, _ in effects) or "vc_n" not in fit.free or "vc_e" not in fit.free \
+            or not {"x", "y", "u", "v"} & set(data.output_names) or deadline_passed(state):
+        return not_white
+    from tjff_ocp.ident.varying import slow_current_test
+    t1 = time.time()
+    try:
+        test = slow_current_test(model, data, fit.p, [(0, data.n)], hold, sig, options.horizon,
+                                 free=[n for n in fit.free if n not in ("vc_n", "vc_e", "vc_d")])
+    except (ValueError, np.linalg.LinAlgError, RuntimeError) as err:     # the test could not be made: no change
+        _log(log, f"trace: varying-current test not made ({err})", verbose)
+        return not_white
+    rep = test.as_dict()
+    still = not_white
+    if test.varying and test.r_k_corrected:
+        w2 = acceptance.whiteness(test.r_k_corrected, data.dt, data.output_names, options.folds)
+        rep["whiteness_corrected"] = w2
+        if w2["white"]:
+            still = []
+            for a in accepted:
+                if a.get("name") == "current":
+                    a["varying_during_record"] = {"amplitude_m_s": test.amplitude, "knots_s": rep["knots_s"],
+                                                  "dvc_n_m_s": rep["dvc_n_m_s"], "dvc_e_m_s": rep["dvc_e_m_s"],
+                                                  "note": "the estimate is the record's mean current; it changes by "
+                                                          f"up to {test.amplitude:.3g} m/s during the record"}
+    checks["varying_current"] = rep
+    _log(log, f"trace: {test.reason}; " + ("the held-out residual with it removed is white: the current varies "
+                                           f"during the record (up to {test.amplitude:.3g} m/s)" if not still else
+                                           "the verdict's whiteness test stands") + f" ({time.time() - t1:.1f} s)",
+         verbose)
+    return still
 
 
 #: A channel that fails the whiteness test with at least this share of its residual variance slower than the test's
