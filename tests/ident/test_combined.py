@@ -133,3 +133,37 @@ def test_a_single_rotor_lag_picks_up_no_second_effect():
         res.verdict, [a["name"] for a in res.accepted], res.reason)
     _within(_est(res), 0.1, 0.03, "tau_rotor")
     assert np.isfinite(res.after.rmse_k).all()
+
+
+def _record_mean(V: float, duration: float = 60.0) -> float:
+    """The record's mean speed of the truth's current V (1 + 0.2 sin(2 pi t / 45 s)) over [0, duration]."""
+    w = 2 * np.pi / 45.0
+    return V * (1.0 + 0.2 * (1.0 - np.cos(w * duration)) / (w * duration))
+
+
+def test_a_varying_current_is_named_current_with_its_mean():
+    """The truth's current varies by +-20 % over 45 s (full state, doublets). The constant current explains the
+    record to the noise floor but leaves a slow residual; the varying-current test (``ident/varying.py``) finds that
+    a slowly varying current explains it and an equally flexible slowly varying NED force does not, and the held-out
+    residual with it removed is white: ``current`` is named, its estimate the record's mean."""
+    V, chi = 0.12, 0.7
+    rec = truth_record([Effect("current", {"V": V, "chi": chi})], "full_state", "doublets", 43)
+    res = identify_truth(rec)
+    assert res.verdict == "effect_found" and [a["name"] for a in res.accepted] == ["current"], (res.verdict, res.reason)
+    est = _est(res)
+    Vm = _record_mean(V)
+    for name, truth in (("vc_n", Vm * np.cos(chi)), ("vc_e", Vm * np.sin(chi))):
+        v, (lo, hi) = est[name]
+        assert abs(v - truth) <= 0.1 * V, (name, v, truth)
+    vary = res.accepted[0]["varying_during_record"]
+    assert 0.5 * 0.2 * V <= vary["amplitude_m_s"] <= 1.5 * 0.2 * V, vary["amplitude_m_s"]
+    assert res.checks["varying_current"]["varying_current"]
+
+
+def test_a_drift_force_is_not_named_current():
+    """A paying-out cable (a horizontal force rising to 0.5 N along a fixed NED direction, out of the library; full
+    state, random steps): whatever the loop accepts on the way, ``current`` is never the named explanation."""
+    rec = truth_record([Effect("drift_force", {"F1": 0.5, "dir": 0.7}, in_library=False)], "full_state", "steps", 44)
+    res = identify_truth(rec)
+    assert "current" not in [a["name"] for a in res.accepted], (res.verdict, res.reason)
+    assert not res.checks.get("varying_current", {}).get("varying_current", False)

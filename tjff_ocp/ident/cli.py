@@ -142,6 +142,9 @@ def _run_identify(args: argparse.Namespace) -> int:
     res = identify(ds, params, opts, sigma=sigma, verbose=True)
     files = write_report(out, res, str(args.data), args.vehicle)
     print(f"identify: verdict {res.verdict}; wrote {', '.join(str(f) for f in files.values())}")
+    for a in res.accepted:
+        if a.get("varying_during_record"):
+            print(f"identify: {a['name']}: {a['varying_during_record']['note']}")
     if res.not_observable and not res.failed:
         print("identify: not observable with these sensors, so neither found nor excluded: "
               + ", ".join(f"{o['name']} ({', '.join(o['params'])})" for o in res.not_observable))

@@ -1615,9 +1615,9 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                   "whiteness": white}
         not_white = white["failed"] if options.white_test else []
         base_bad = _base_checks(fit, model, options.free, params)
-        if not_white and not excess and not base_bad and fit.success:
-            not_white = _varying_current(data, model, fit, hold, sig, options, effects, accepted, checks, not_white,
-                                         state, log, verbose)
+        if (not_white or excess) and not base_bad and fit.success:
+            excess, not_white = _varying_current(data, model, fit, hold, sig, options, effects, accepted, checks,
+                                                 excess, not_white, state, log, verbose)
         if excess or not_white:
             unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
         if failed is not None:
@@ -1697,16 +1697,17 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
 
 
 def _varying_current(data: Dataset, model: VehicleModel, fit: FitResult, hold, sig: np.ndarray, options: IdentOptions,
-                     effects, accepted: list[dict], checks: dict, not_white: list[str], state: dict,
-                     log: list[str], verbose: bool) -> list[str]:
-    """A model with an accepted constant ``current`` at the noise floor whose held-out residual is not white:
-    is the slow residual the current's own change during the record, rather than a force's
-    (:func:`tjff_ocp.ident.varying.slow_current_test`)? If so, and the held-out residual with the fitted slow
-    current removed is white, the channels pass (the accepted current's entry says it varies; its estimate is
-    the record's mean). Returns the channels still not white."""
+                     effects, accepted: list[dict], checks: dict, excess: list[str], not_white: list[str],
+                     state: dict, log: list[str], verbose: bool) -> tuple[list[str], list[str]]:
+    """A model with an accepted constant ``current`` whose held-out residual is above the noise floor or not
+    white: is the slow residual the current's own change during the record, rather than a force's
+    (:func:`tjff_ocp.ident.varying.slow_current_test`)? If so, and the held-out k-step residual with the fitted
+    slow current removed is at the noise floor (k-step RMSE <= ``kstep_floor``) and white in every channel, the
+    channels pass (the accepted current's entry says it varies; its estimate is the record's mean). Returns the
+    channels still (above the floor, not white)."""
     if not any(n == "current" for n, _ in effects) or "vc_n" not in fit.free or "vc_e" not in fit.free \
             or not {"x", "y", "u", "v"} & set(data.output_names) or deadline_passed(state):
-        return not_white
+        return excess, not_white
     from tjff_ocp.ident.varying import slow_current_test
     t1 = time.time()
     try:
@@ -1714,14 +1715,17 @@ def _varying_current(data: Dataset, model: VehicleModel, fit: FitResult, hold, s
                                  free=[n for n in fit.free if n not in ("vc_n", "vc_e", "vc_d")])
     except (ValueError, np.linalg.LinAlgError, RuntimeError) as err:     # the test could not be made: no change
         _log(log, f"trace: varying-current test not made ({err})", verbose)
-        return not_white
+        return excess, not_white
     rep = test.as_dict()
-    still = not_white
+    still = list(excess) + [c for c in not_white if c not in excess]
     if test.varying and test.r_k_corrected:
         w2 = acceptance.whiteness(test.r_k_corrected, data.dt, data.output_names, options.folds)
+        kf2 = np.sqrt(np.mean(np.hstack(test.r_k_corrected) ** 2, axis=1))
         rep["whiteness_corrected"] = w2
-        if w2["white"]:
+        rep["k_step_factor_corrected"] = dict(zip(data.output_names, map(float, kf2)))
+        if w2["white"] and np.all(kf2 <= options.kstep_floor):
             still = []
+            excess, not_white = [], []
             for a in accepted:
                 if a.get("name") == "current":
                     a["varying_during_record"] = {"amplitude_m_s": test.amplitude, "knots_s": rep["knots_s"],
@@ -1731,9 +1735,9 @@ def _varying_current(data: Dataset, model: VehicleModel, fit: FitResult, hold, s
     checks["varying_current"] = rep
     _log(log, f"trace: {test.reason}; " + ("the held-out residual with it removed is white: the current varies "
                                            f"during the record (up to {test.amplitude:.3g} m/s)" if not still else
-                                           "the verdict's whiteness test stands") + f" ({time.time() - t1:.1f} s)",
-         verbose)
-    return still
+                                           "the verdict's noise-floor and whiteness tests stand")
+         + f" ({time.time() - t1:.1f} s)", verbose)
+    return excess, not_white
 
 
 #: A channel that fails the whiteness test with at least this share of its residual variance slower than the test's

@@ -302,6 +302,9 @@ def write_report(out: str | Path, result, data_source: str, base_vehicle: str | 
                 md.append(f"  - {p['name']} = {p['estimate']:.5g} {p['unit']}, 95% CI [{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]"
                           + ({"folds": " (interval from cross-validation)", "model": " (Gauss-Newton/HAC interval)"}
                              .get(p.get("interval_source", ""), "")))
+            if a.get("varying_during_record"):
+                md.append(f"  - varies during the record: {a['varying_during_record']['note']} (report.json "
+                          "`checks.varying_current`)")
         md.append("")
         for a in result.accepted:
             if a.get("cross_validation"):
