@@ -78,16 +78,18 @@ def implausible(names: Sequence[str], values: np.ndarray, nominal: dict[str, flo
 
 
 def undetermined(name: str, ratio: float, ci_high: float, nominal: float) -> bool:
-    """A base parameter below its plausible range that the record does not determine: its estimate is off
-    the estimator's bound and its 95 % interval (upper end ``ci_high``) reaches into the plausible range
-    (a damping of a DOF the record hardly excites, heave with the depth held by the autopilot). Such a
-    parameter is not evidence of a missing effect: a runaway that compensates for one is determined. A value
-    *above* the range is never excused (a compensating damping grows, with a tight interval)."""
+    """A base parameter below its plausible range that the record does not determine: its 95 % interval
+    (upper end ``ci_high``) reaches into the plausible range, or, for an estimate at the estimator's lower
+    bound (where the interval is only a curvature), up to the nominal value itself (a damping of a DOF the
+    record hardly excites: heave with the depth held by the autopilot, 0.031 +- 0.105 or 0.013 +- 0.39 at the
+    bound, nominal 0.39). Such a parameter is not evidence of a missing effect: a runaway that compensates for
+    one is determined. A value *above* the range is never excused (a compensating damping grows, with a tight
+    interval)."""
     f = plausible_factor(name)
     if f is None or not (nominal > 0 and np.isfinite(ratio) and np.isfinite(ci_high)):
         return False
     at_bound = ratio <= 1.05 / (f * ESTIMATOR_FACTOR)
-    return ratio < 1.0 / f and not at_bound and ci_high >= nominal / f
+    return ratio < 1.0 / f and ci_high >= (nominal if at_bound else nominal / f)
 
 
 def passivity_violation(values: dict[str, float]) -> float:
