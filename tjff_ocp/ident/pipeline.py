@@ -1014,7 +1014,7 @@ def _base_checks(fit: FitResult, model: VehicleModel, base_free: Sequence[str],
     out = []
     bad = acceptance.implausible(list(base_free), [vals[n] for n in base_free], nom)
     # a parameter the record does not determine (it shrank, but its 95 % interval reaches into the plausible
-    # range: heave damping 0.013 +- 0.23 with nominal 0.163 when the autopilot holds the depth) is not implausible
+    # range: heave damping 0.031 +- 0.21 with nominal 0.39 when the autopilot holds the depth) is not implausible
     bad = {n: r for n, r in bad.items() if not acceptance.undetermined(n, r, _ci_high(fit, n), nom.get(n, 0.0))}
     if bad:
         out.append("base parameters outside their plausible range of nominal ("
