@@ -37,6 +37,13 @@ CASES = {
     "hull": (Effect("hull_compression", {"kappa": 0.07}, in_library=False),),
     "hull_imu": (Effect("hull_compression", {"kappa": 0.07}, in_library=False),),
     "none": (), "none_ms": (), "none_db": (),
+    # IMU + depth (attitude, rates, specific force, depth): the yaw spring is observable (psi, r), the
+    # tether's horizontal springs and the horizontal drift are not (no horizontal position or velocity)
+    "yawcable_imu": (Effect("yaw_cable", {"k": 0.12, "psi0": 0.2}, in_library=False),),
+    "yawcable_ms_imu": (Effect("yaw_cable", {"k": 0.12, "psi0": 0.2}, in_library=False),),
+    "tether_imu": (Effect("tether", {"k": 1.2, "c": 0.5, "dx": 1.0}, in_library=False),),
+    "drift_imu": (Effect("drift_force", {"F1": 0.6, "dir": -2.77}, in_library=False),),
+    "none_imu": (), "none_ms_imu": (), "none_db_imu": (),
 }
 
 
@@ -73,7 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in a.cases:
         p = out / f"{name}.csv"
         if not p.exists():
-            exc = "multisine" if name.endswith("_ms") else "doublets" if name.endswith("_db") else "steps"
+            base = name[:-4] if name.endswith("_imu") else name
+            exc = "multisine" if base.endswith("_ms") else "doublets" if base.endswith("_db") else "steps"
             rec = simulate_record(TruthConfig(effects=CASES[name], duration=60.0, rate=100.0, seed=5, excitation=exc,
                                               sensors="imu_depth" if name.endswith("_imu") else "full_state"))
             rec.write_csv(p)

@@ -113,7 +113,11 @@ def dictionary(diagnostic: bool = True) -> list[Column]:
     """The discovery dictionary (see the module docstring)."""
     body_feats = ["1", "g_x", "g_y", "g_z", *_VEL, *[f"{a}|{a}|" for a in _VEL],
                   *[f"{a}*{b}" for i, a in enumerate(_VEL) for b in _VEL[i + 1:]], "near_surface"]
-    cols = [Column(d, f) for d in _DOFS for f in body_feats]
+    # a weight or buoyancy acting at a lever arm r gives the moment r x (g_x, g_y, g_z) F: a roll moment in g_y
+    # and g_z, a pitch moment in g_x and g_z, never a roll moment in g_x nor a pitch moment in g_y (no lever arm
+    # makes them, so they name no restoring error; on IMU + depth they took the model's error in the unmeasured
+    # sway and surge velocities, which follow the tilt)
+    cols = [Column(d, f) for d in _DOFS for f in body_feats if (d, f) not in (("roll", "g_x"), ("pitch", "g_y"))]
     # same-axis springs and dampers only: a cross-axis column (a force along x_n proportional to z_n)
     # names nothing common and is nearly collinear with the constant wherever the depth varies little
     cols += [Column(a, f) for a in ("x_n", "y_n", "z_n") for f in ("1", a, a[0] + "dot_n")]
@@ -132,6 +136,61 @@ def dictionary(diagnostic: bool = True) -> list[Column]:
                  for d in _DOFS]
     assert all(c.kind == "diagnostic" or c.feature in FEATURES for c in cols)
     return cols
+
+
+#: What the residual and the dictionary need measured, and why a feature is not observable without it.
+#: ``horizontal``: the records without horizontal position or velocity (IMU + depth: attitude, rates, specific
+#: force, depth). There the north/east position is the accelerometer's double integral with two unknown initial
+#: conditions per axis (and the surge and sway velocities its single integral with one), and a horizontal force
+#: that changes slower than the hull's surge/sway damping time (about 1 s) is balanced by a drag on an
+#: unmeasured velocity, as a current is: the surge and sway rows of the residual and every column that needs
+#: horizontal position or velocity are left out, and reported as not observable.
+NOT_OBSERVABLE_WHY = {
+    "horizontal_position": "needs the north/east position, which IMU + depth do not measure (the accelerometer's "
+                           "double integral has two unknown initial conditions per axis and drifts)",
+    "horizontal_velocity": "needs the surge/sway velocity, which IMU + depth do not measure (the accelerometer's "
+                           "integral has an unknown initial value per axis, and the smoother fills it from the model "
+                           "that is being tested)",
+    "horizontal_force": "a force along x_b, y_b, x_n or y_n: on a record without horizontal position or velocity it is "
+                        "balanced by a drag on an unmeasured horizontal velocity (as a current is), so the surge and "
+                        "sway residual cannot show it",
+}
+#: The physics each group of unobservable columns stands for (for the report).
+NOT_OBSERVABLE_PHYSICS = {
+    "horizontal_position": "a horizontal spring or tether (force along x_n or y_n proportional to the position)",
+    "horizontal_velocity": "surge/sway damping or drag, a tether's horizontal damper",
+    "horizontal_force": "a constant or drifting horizontal force (a push, a paying-out cable), horizontal "
+                        "restoring errors",
+}
+
+
+def observability(output_names: Sequence[str]) -> tuple[set[str], dict[str, str]]:
+    """Which residual rows and dictionary columns a sensor set can give.
+
+    Parameters
+    ----------
+    output_names : the record's measured channels
+
+    Returns
+    -------
+    (dofs, why)
+        the body DOFs whose residual rows are regressed (``surge`` ... ``yaw``), and for every column
+        name :func:`dictionary` has that the channels cannot give, the key of :data:`NOT_OBSERVABLE_WHY`.
+    """
+    have = set(output_names)
+    horiz_pos = {"x", "y"} <= have
+    horiz_vel = {"u", "v"} <= have or horiz_pos
+    dofs = set(_DOFS) if horiz_vel else set(_DOFS) - {"surge", "sway"}
+    why: dict[str, str] = {}
+    for c in dictionary():
+        uses = c.feature.replace("|", "*").split("*")
+        if not horiz_pos and (c.feature in ("x_n", "y_n")):
+            why[c.name] = "horizontal_position"
+        elif not horiz_vel and (c.feature in ("xdot_n", "ydot_n") or "u" in uses or "v" in uses):
+            why[c.name] = "horizontal_velocity"
+        elif not horiz_vel and c.target in ("surge", "sway", "x_n", "y_n"):
+            why[c.name] = "horizontal_force"
+    return dofs, why
 
 
 @dataclass(frozen=True)
@@ -181,6 +240,8 @@ class DiscoveryResult:
         words: what the residual points to, never put in the model (reported whatever share they explain)
     excess_factor : the training residual's energy (after the base parameters) over its white-noise
         floor (about 1 when there is nothing to find)
+    not_observable : the kinds of term the record's sensors cannot give (``physics``, ``why``, ``columns``:
+        how many dictionary columns were left out for it), from :func:`observability`
     """
 
     status: str
@@ -195,6 +256,7 @@ class DiscoveryResult:
     excess_factor: float = float("nan")
     diagnostic: list[dict] = field(default_factory=list)
     held_nominal: list[dict] = field(default_factory=list)
+    not_observable: list[dict] = field(default_factory=list)
 
     @property
     def words(self) -> str:
@@ -205,6 +267,7 @@ class DiscoveryResult:
         """JSON-ready summary."""
         return {"status": self.status, "reason": self.reason, "accepted": self.accepted,
                 "not_accepted": self.not_accepted, "points_to": self.diagnostic, "held_at_nominal": self.held_nominal,
+                "not_observable": self.not_observable,
                 "explained_train": self.explained_train,
                 "explained_holdout": self.explained_holdout, "inclusion_probabilities": self.inclusion,
                 "residual_to_noise_energy": self.excess_factor,
@@ -328,13 +391,16 @@ def _rows(model: VehicleModel, data: Dataset, ev: _Evaluator, theta: np.ndarray,
     return out
 
 
-def _stack(rows: list[_Rows], scale: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(y (6N,), W (6N, ncol), J (6N, nfree), sample index (6N,)) whitened by ``scale`` per DOF;
-    rows of one sample are consecutive (so time blocks keep all six DOFs together)."""
-    y = np.concatenate([(r.y / scale[:, None]).T.ravel() for r in rows])
-    W = np.concatenate([(r.W / scale[:, None, None]).transpose(2, 0, 1).reshape(-1, r.W.shape[1]) for r in rows])
-    J = np.concatenate([(r.J / scale[:, None, None]).transpose(2, 0, 1).reshape(-1, r.J.shape[1]) for r in rows])
-    t = np.concatenate([np.repeat(r.t, 6) for r in rows])
+def _stack(rows: list[_Rows], scale: np.ndarray, dofs: np.ndarray | None = None
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(y (dN,), W (dN, ncol), J (dN, nfree), sample time (dN,)) whitened by ``scale`` per DOF, of the
+    body DOFs ``dofs`` (indices, default all six); rows of one sample are consecutive (so time blocks keep
+    the DOFs together)."""
+    d = np.arange(6) if dofs is None else np.asarray(dofs, int)
+    y = np.concatenate([(r.y[d] / scale[d, None]).T.ravel() for r in rows])
+    W = np.concatenate([(r.W[d] / scale[d, None, None]).transpose(2, 0, 1).reshape(-1, r.W.shape[1]) for r in rows])
+    J = np.concatenate([(r.J[d] / scale[d, None, None]).transpose(2, 0, 1).reshape(-1, r.J.shape[1]) for r in rows])
+    t = np.concatenate([np.repeat(r.t, d.size) for r in rows])
     return y, W, J, t
 
 
@@ -473,6 +539,23 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
              options: DiscoveryOptions = DiscoveryOptions()) -> DiscoveryResult:
     """Regress the residual generalized force on the dictionary; claim only stable, large terms.
 
+    Only the residual rows and the dictionary columns the record's sensors can give are used
+    (:func:`observability`); the kinds of term left out are in ``not_observable`` and the reason says
+    "not observable with these sensors" for them (neither found nor excluded). Parameters and returns
+    as :func:`_discover`.
+    """
+    res = _discover(model, data, p, train, hold, sigma, free, options)
+    if res.not_observable:
+        res.reason += ("; not observable with these sensors, so neither found nor excluded: "
+                       + "; ".join(f"{o['physics']} ({o['why']})" for o in res.not_observable))
+    return res
+
+
+def _discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[tuple[int, int]],
+              hold: Sequence[tuple[int, int]], sigma: np.ndarray, free: Sequence[str] = (),
+              options: DiscoveryOptions = DiscoveryOptions()) -> DiscoveryResult:
+    """Regress the residual generalized force on the dictionary; claim only stable, large terms.
+
     Parameters
     ----------
     model : the fitted base model (its expressions give the residual)
@@ -490,8 +573,17 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     opts = options
     if not {"p", "q", "r", "phi", "theta"} <= set(data.output_names):
         return DiscoveryResult("not_applicable", reason="the record lacks body rates or attitude")
-    cols = dictionary()
-    free = [n for n in free if n in model.param_names]
+    # only what the sensors can give: the residual rows of the DOFs they observe and the columns whose
+    # features they measure (or that follow from what they measure); the rest is reported as not observable
+    dofs_obs, unobs = observability(data.output_names)
+    cols = [c for c in dictionary() if c.name not in unobs]
+    di = np.array([i for i, d in enumerate(_DOFS) if d in dofs_obs])
+    not_obs = [{"physics": NOT_OBSERVABLE_PHYSICS[k], "why": NOT_OBSERVABLE_WHY[k],
+                "columns": sum(1 for v in unobs.values() if v == k)} for k in NOT_OBSERVABLE_WHY if k in unobs.values()]
+    # a base parameter of a DOF whose rows are left out (dL_surge on IMU + depth) is not refitted here: it stays
+    # at the fitted value (its column on the kept rows is only the small coupling through the lever arms)
+    free = [n for n in free if n in model.param_names
+            and not any(n.endswith("_" + d) for d in _DOFS if d not in dofs_obs)]
     ev = _Evaluator(model, p, free, cols)
     rows_tr = _rows(model, data, ev, ev.theta, train, sigma, cols, opts, p)
     if not rows_tr:
@@ -515,15 +607,18 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
 
     rows_tr = _centred(rows_tr)
     scale = _noise_scale(model, data, sigma, opts, rows_tr)
-    y, W, J, t = _stack(rows_tr, scale)
+    y, W, J, t = _stack(rows_tr, scale, di)
     # the free base parameters at their equation-error estimate first (the residual is linear in them):
     # a degenerate output-error fit (thrust near zero) would make the rotor columns vanish
     # (y(th + d) = y(th) + J d, so the regression's coefficient of J is -d)
     th = _clip_free(model, free, ev.theta - (_ols(J, y) if J.shape[1] else 0.0), degenerate_to_nominal=True)
     if J.shape[1]:
         rows_tr = rows_at(th, train)
-        y, W, J, t = _stack(rows_tr, scale)
-    Q = np.linalg.qr(J / (np.linalg.norm(J, axis=0) + 1e-300))[0] if J.shape[1] else None
+        y, W, J, t = _stack(rows_tr, scale, di)
+    # (a base parameter that acts only on rows left out, dL_surge on IMU + depth, has a zero column here)
+    jn = np.linalg.norm(J, axis=0)
+    Jq = J[:, jn > 1e-9 * max(float(jn.max(initial=0.0)), 1e-300)]
+    Q = np.linalg.qr(Jq / np.linalg.norm(Jq, axis=0))[0] if Jq.shape[1] else None
     y_p = _project(y, Q)
     W_p = _project(W, Q)
     n0 = np.linalg.norm(W, axis=0)
@@ -550,7 +645,8 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
                 stable.append(q)
                 rejected = [r for r in rejected if r["term"] != names[q]]
     order = np.argsort(-pi)
-    result = DiscoveryResult("not_explained", inclusion={names[k]: float(pi[k]) for k in order[:12]})
+    result = DiscoveryResult("not_explained", inclusion={names[k]: float(pi[k]) for k in order[:12]},
+                             not_observable=not_obs)
 
     def alternatives(k: int) -> list[dict]:
         return _alternatives(k, C, pi, names, opts)
@@ -597,7 +693,7 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     if nf:
         th = _clip_free(model, free, th - b[:nf])
         rows_tr = rows_at(th, train)
-        y, W, J, t = _stack(rows_tr, scale)
+        y, W, J, t = _stack(rows_tr, scale, di)
         e_nuis = float(np.sum((y - J @ _ols(J, y)) ** 2))
         A = np.hstack([J, W[:, S]])
         b, se, bs, e_after = _fit(A, y, blk, nb, rng)
@@ -613,7 +709,7 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
         for k, _, dl in dampers:
             th_a[k] = float(model.p_nominal[model.param_names.index(dl)])
         rows_a = rows_at(th_a, train)
-        y_a, W_a, J_a, _ = _stack(rows_a, scale)
+        y_a, W_a, J_a, _ = _stack(rows_a, scale, di)
         J_free = J_a
         held_k = [k for k, _, _ in dampers]
         S_a = list(S) + [d for _, d, _ in dampers]
@@ -641,7 +737,7 @@ def discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence[
     result.excess_factor = e_nuis / n_rows
     # held out: coefficients from training
     if rows_ho:
-        yh, Wh, Jh, _ = _stack(rows_ho, scale)
+        yh, Wh, Jh, _ = _stack(rows_ho, scale, di)
         bn = _ols(J_base, y_base) if nf else np.zeros(0)
         e0 = float(np.sum((yh - Jh @ bn) ** 2))
         e1 = float(np.sum((yh - np.hstack([Jh, Wh[:, S_ho]]) @ b_ho) ** 2))
