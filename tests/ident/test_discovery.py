@@ -151,3 +151,68 @@ def test_identify_names_the_damaged_rotor():
     assert res.verdict == "effect_found", res.log
     names = [a["name"] for a in res.accepted]
     assert any(n.startswith("discovered: rotor 3 thrust and torque 0.7") for n in names), names
+
+
+# ---------------------------------------------------------------------------------------------
+# IMU + depth (attitude, rates, specific force, depth): what discovery can see and what it cannot
+# ---------------------------------------------------------------------------------------------
+IMU_REC = {"duration": 24.0, "rate": 25.0}
+YAW_SPRING = (GenericTerm("yaw", "psi", -0.12, 0.1),)
+TETHER_XY = (GenericTerm("x_n", "x_n", -1.1, 1.0), GenericTerm("y_n", "y_n", -1.1, 0.0))
+
+
+def run_discover_imu(terms, seed=1, rec=IMU_REC):
+    p0 = load_vehicle()
+    r = synthesize(SynthConfig(duration=rec["duration"], rate=rec["rate"], seed=seed, sensors="imu_depth"),
+                   params=p0.replace(generic_terms=terms))
+    assert r.data.sensor_set == "imu_depth"
+    sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
+    m = build_model(load_vehicle())
+    tr, ho = split_segments(r.data.n, 0.3)
+    return discover(m, r.data, m.p_nominal, tr, ho, sig, DEFAULT_FREE)
+
+
+def test_observability_of_the_dictionary_by_sensor_set():
+    from tjff_ocp.ident.discovery import observability
+    dofs, why = observability(("z", "phi", "theta", "psi", "p", "q", "r", "ax", "ay", "az"))
+    assert dofs == {"heave", "roll", "pitch", "yaw"}
+    assert why["x_n x x_n"] == why["y_n x y_n"] == "horizontal_position"
+    assert why["x_n x xdot_n"] == why["surge x u"] == why["pitch x v*q"] == "horizontal_velocity"
+    assert why["x_n x 1"] == why["surge x t"] == why["sway x g_y"] == "horizontal_force"
+    # what attitude, rates and depth give stays: a yaw spring, a spring in depth, heave damping, the rotors
+    for name in ("yaw x psi", "z_n x z_n", "z_n x zdot_n", "heave x w", "yaw x r|r|", "rotor_unit_3 x 1", "heave x t"):
+        assert name not in why, name
+    dofs_f, why_f = observability(("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r"))
+    assert len(dofs_f) == 6 and why_f == {}
+
+
+def test_yaw_spring_is_discovered_on_imu_depth_within_20_percent():
+    res = run_discover_imu(YAW_SPRING)
+    assert res.status == "discovered", res.reason
+    assert [(t.target, t.feature) for t in res.terms] == [("yaw", "psi")], res.words
+    assert res.terms[0].coefficient == pytest.approx(-0.12, rel=0.2)
+    # the constant on yaw is the spring's anchor (psi0 0.1 rad), taken although a rotor's torque change is
+    # collinear with it (selected less often)
+    assert res.terms[0].anchor == pytest.approx(0.1, abs=0.05)
+    assert "twisting cable or a yaw spring turning back" in res.words and "N m/rad" in res.words
+    # the horizontal springs it could not have seen are stated as such
+    assert "not observable with these sensors" in res.reason
+    assert any("horizontal spring or tether" in o["physics"] for o in res.not_observable)
+
+
+def test_horizontal_tether_on_imu_depth_is_not_observable_never_a_wrong_name():
+    res = run_discover_imu(TETHER_XY)
+    assert res.status == "not_explained", res.words
+    assert res.terms == [] and res.accepted == []
+    assert "not observable with these sensors" in res.reason
+    assert "horizontal spring or tether" in res.reason
+    assert not any(k.startswith(("x_n", "y_n", "surge", "sway")) for k in res.inclusion)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [2, 3])
+def test_imu_depth_yaw_spring_and_no_effect_more_seeds(seed):
+    res = run_discover_imu(YAW_SPRING, seed)
+    assert res.status == "discovered" and res.terms[0].coefficient == pytest.approx(-0.12, rel=0.2), res.reason
+    res0 = run_discover_imu((), seed)
+    assert res0.status == "not_explained" and res0.terms == [], res0.words

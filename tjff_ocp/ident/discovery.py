@@ -644,6 +644,16 @@ def _discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence
             if q not in stable and pi[q] >= opts.partner_threshold:
                 stable.append(q)
                 rejected = [r for r in rejected if r["term"] != names[q]]
+    # the other way round: with the spring stable, the constant on its target is the spring's anchor; where the
+    # constant is selected in >= threshold of the halves but called ambiguous with columns selected less often
+    # (the yaw constant and a rotor's torque change on IMU + depth, correlation 0.97), it is the anchor
+    for c_name, f_name in (("yaw x 1", "yaw x psi"), ("z_n x 1", "z_n x z_n")):
+        if c_name in names and f_name in names and names.index(f_name) in stable and names.index(c_name) not in stable:
+            k = names.index(c_name)
+            rivals = [a for a in _alternatives(k, C, pi, names, opts) if a["inclusion_probability"] >= opts.alternative_threshold]
+            if pi[k] >= opts.threshold and all(a["inclusion_probability"] < pi[k] for a in rivals):
+                stable.append(k)
+                rejected = [r for r in rejected if r["term"] != c_name]
     order = np.argsort(-pi)
     result = DiscoveryResult("not_explained", inclusion={names[k]: float(pi[k]) for k in order[:12]},
                              not_observable=not_obs)
@@ -938,8 +948,29 @@ def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: 
         if verbose:
             print(msg, file=sys.stderr)
 
-    res = discover(model, data, fit.p, train, hold, sigma, fit.free, options)
+    from tjff_ocp.ident import acceptance
+
+    # a guard against a base fit that ran away to absorb what the model lacks (thrust x0.07 of nominal on an
+    # IMU + depth record with a twisting cable): the regression starts from the nominal values of the base
+    # parameters outside their plausible range (the nuisance regression re-estimates them linearly), and the
+    # output-error refit holds at nominal those it would take outside that range again
+    nom = {n: float(v) for n, v in zip(model.param_names, model.p_nominal)}
+    base_free = [n for n in fit.free if acceptance.plausible_factor(n) is not None]
+
+    def implausible_in(pv: np.ndarray, names: Sequence[str]) -> dict[str, float]:
+        return acceptance.implausible(list(names), [pv[model.param_names.index(n)] for n in names], nom)
+
+    p_start = np.asarray(fit.p, float).copy()
+    ran_away = implausible_in(p_start, base_free)
+    for n in ran_away:
+        p_start[model.param_names.index(n)] = nom[n]
+    if ran_away:
+        say("discovery: the base fit is outside the plausible range (" + ", ".join(
+            f"{n} x {r:.3g}" for n, r in ran_away.items()) + "); the regression starts from their nominal values")
+    res = discover(model, data, p_start, train, hold, sigma, fit.free, options)
     report = res.as_dict()
+    if ran_away:
+        report["base_started_at_nominal"] = {n: float(r) for n, r in ran_away.items()}
     say(f"discovery: {res.status}: {res.reason}" + (f": {res.words}" if res.accepted else ""))
     if res.status != "discovered":
         return {"accepted": False, "report": report}
@@ -953,9 +984,25 @@ def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: 
     report["heldout_cost_before"] = ho_cost
     report["heldout_cost_equation_error"] = cost_ee
     held = {h["parameter"] for h in res.held_nominal}
-    f = fit_output_error(m_aug, data, tuple(n for n in fit.free if n not in held) + tuple(names), m_aug.p_nominal, train, sigma,
+    # the joint equation-error estimate outside the plausible range: that parameter at its nominal value, held
+    p0 = m_aug.p_nominal.copy()
+    for n in implausible_in(p0, [n for n in base_free if n not in held]):
+        p0[m_aug.param_names.index(n)] = nom[n]
+        held.add(n)
+    f = fit_output_error(m_aug, data, tuple(n for n in fit.free if n not in held) + tuple(names), p0, train, sigma,
                          verbose=verbose, label="fit[+discovered]")
-    report["refit"] = {"success": bool(f.success), "status": f.status}
+    away = implausible_in(f.p, [n for n in base_free if n not in held]) if f.success else {}
+    if away:
+        # the refit took base parameters outside their range: once more with them held at nominal
+        say("discovery: the refit with the discovered terms took " + ", ".join(f"{n} x {r:.3g}" for n, r in away.items())
+            + " of nominal; refitted with them held at nominal")
+        for n in away:
+            p0[m_aug.param_names.index(n)] = nom[n]
+        held |= set(away)
+        f = fit_output_error(m_aug, data, tuple(n for n in fit.free if n not in held) + tuple(names), p0, train, sigma,
+                             verbose=verbose, label="fit[+discovered]")
+    report["refit"] = {"success": bool(f.success), "status": f.status,
+                       "held_at_nominal": sorted(held)}
     if not f.success or not np.all(np.isfinite(f.estimate)):
         report["decision"] = f"not accepted: the output-error refit with the discovered terms did not converge ({f.status})"
         say("discovery: " + report["decision"])
