@@ -296,7 +296,9 @@ class _Evaluator:
         pp = ca.vertcat(*plist)
         M = model.terms["M"](x)
         Mf = M @ model.f_p(x, u, pp)[6:12]
-        self.res = ca.Function("res", [x, u, nud, th], [M @ nud, Mf, -ca.jacobian(Mf, th)])
+        # the last output: the residual's sensitivity to the surge and sway velocities (u, v), for the
+        # nuisance of their estimation error where they are not measured (_velocity_nuisance)
+        self.res = ca.Function("res", [x, u, nud, th], [M @ nud, Mf, -ca.jacobian(Mf, th), -ca.jacobian(Mf, x[6:8])])
         prm = model.params
         omega = x[model.state_names.index("omega_1"):][:4] if prm.rotor_lag is not None else u[0:4]
         T = model.output_p("thrust")(x, u, pp)
@@ -328,6 +330,7 @@ class _Rows:
     J: np.ndarray       # (6, nfree, N) nuisance (d residual / d theta)
     t: np.ndarray       # (N,)
     F: np.ndarray       # (ncol, N) feature values (zero for diagnostic columns)
+    V: np.ndarray | None = None   # (6, 2, N) d residual / d (u, v)
 
 
 def _rows(model: VehicleModel, data: Dataset, ev: _Evaluator, theta: np.ndarray, segs: Sequence[tuple[int, int]],
@@ -366,8 +369,9 @@ def _rows(model: VehicleModel, data: Dataset, ev: _Evaluator, theta: np.ndarray,
         # sample sees both halves: the model side is the mean of the two (else a half-sample advance
         # of the model shows up as a spurious thrust-rate term)
         U_prev = np.concatenate([U[:, :1], U[:, :-1]], axis=1)
-        Mnud, Mf, J = (np.array(a) for a in ev.res.map(n)(X, U, nud, TH))
-        _, Mf2, J2 = (np.array(a) for a in ev.res.map(n)(X, U_prev, nud, TH))
+        Mnud, Mf, J, V1 = (np.array(a) for a in ev.res.map(n)(X, U, nud, TH))
+        _, Mf2, J2, V2 = (np.array(a) for a in ev.res.map(n)(X, U_prev, nud, TH))
+        V = savgol_filter(0.5 * (V1 + V2).reshape(6, n, 2), win, 3, axis=1).transpose(0, 2, 1)
         r = Mnud - savgol_filter(0.5 * (Mf + Mf2), win, 3, axis=1)
         J = savgol_filter(0.5 * (J + J2).reshape(6, n, len(theta)), win, 3, axis=1).transpose(0, 2, 1) \
             if len(theta) else np.zeros((6, 0, n))
@@ -387,21 +391,41 @@ def _rows(model: VehicleModel, data: Dataset, ev: _Evaluator, theta: np.ndarray,
         W = savgol_filter(W, win, 3, axis=2)
         h = win // 2
         sl = slice(h, n - h)
-        out.append(_Rows(r[:, sl], W[:, :, sl], J[:, :, sl], tt[sl], Fv[:, sl]))
+        out.append(_Rows(r[:, sl], W[:, :, sl], J[:, :, sl], tt[sl], Fv[:, sl], V[:, :, sl]))
     return out
 
 
-def _stack(rows: list[_Rows], scale: np.ndarray, dofs: np.ndarray | None = None
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _stack(rows: list[_Rows], scale: np.ndarray, dofs: np.ndarray | None = None,
+           velocity_knots: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(y (dN,), W (dN, ncol), J (dN, nfree), sample time (dN,)) whitened by ``scale`` per DOF, of the
     body DOFs ``dofs`` (indices, default all six); rows of one sample are consecutive (so time blocks keep
-    the DOFs together)."""
+    the DOFs together). With ``velocity_knots`` the nuisance columns of :func:`_velocity_nuisance` follow the
+    base parameters' ones in J."""
     d = np.arange(6) if dofs is None else np.asarray(dofs, int)
     y = np.concatenate([(r.y[d] / scale[d, None]).T.ravel() for r in rows])
     W = np.concatenate([(r.W[d] / scale[d, None, None]).transpose(2, 0, 1).reshape(-1, r.W.shape[1]) for r in rows])
     J = np.concatenate([(r.J[d] / scale[d, None, None]).transpose(2, 0, 1).reshape(-1, r.J.shape[1]) for r in rows])
     t = np.concatenate([np.repeat(r.t, d.size) for r in rows])
+    if velocity_knots is not None:
+        V = np.concatenate([(r.V[d] / scale[d, None, None]).transpose(2, 0, 1).reshape(-1, 2) for r in rows])
+        J = np.hstack([J, _velocity_nuisance(V, t, velocity_knots)])
     return y, W, J, t
+
+
+def _velocity_nuisance(V: np.ndarray, t: np.ndarray, knots: np.ndarray) -> np.ndarray:
+    """Columns of an unknown, slowly varying error of the surge and sway velocities (piecewise linear in time,
+    continuous, knots ``knots``): the residual's sensitivity to u and v (``V``, (rows, 2)) times each hat
+    function. Where u and v are not measured (IMU + depth) the smoother's estimate of them follows the model that is
+    being tested; an unmodelled horizontal force shows up as their error, which the body DOFs' rows see through
+    the Coriolis, Munk and lever-arm terms (a yaw moment that turns with the heading, on a tethered record). As
+    unpenalized nuisance regressors (projected out like the base parameters) they keep that error out of the
+    dictionary's columns."""
+    k = np.clip(np.searchsorted(knots, t) - 1, 0, knots.size - 2)
+    w = np.clip((t - knots[k]) / (knots[k + 1] - knots[k]), 0.0, 1.0)
+    H = np.zeros((t.size, knots.size))
+    H[np.arange(t.size), k] = 1.0 - w
+    H[np.arange(t.size), k + 1] = w
+    return np.hstack([V[:, [a]] * H for a in range(2)])
 
 
 def _noise_scale(model: VehicleModel, data: Dataset, sigma: np.ndarray, opts: DiscoveryOptions,
@@ -607,14 +631,25 @@ def _discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence
 
     rows_tr = _centred(rows_tr)
     scale = _noise_scale(model, data, sigma, opts, rows_tr)
-    y, W, J, t = _stack(rows_tr, scale, di)
+    nfree = len(free)
+    # unmeasured surge and sway velocities (IMU + depth): their estimation error is a nuisance too, piecewise
+    # linear in time with knots at the selection's time blocks (_velocity_nuisance)
+    t_tr = np.concatenate([r.t for r in rows_tr])
+
+    def knots_of(tt: np.ndarray) -> np.ndarray | None:
+        if "surge" in dofs_obs:
+            return None
+        step = min(opts.block_s, (tt.max() - tt.min()) / opts.min_blocks)
+        return np.append(np.arange(tt.min(), tt.max(), step), tt.max() + 1e-9)
+    vk = knots_of(t_tr)
+    y, W, J, t = _stack(rows_tr, scale, di, vk)
     # the free base parameters at their equation-error estimate first (the residual is linear in them):
     # a degenerate output-error fit (thrust near zero) would make the rotor columns vanish
     # (y(th + d) = y(th) + J d, so the regression's coefficient of J is -d)
-    th = _clip_free(model, free, ev.theta - (_ols(J, y) if J.shape[1] else 0.0), degenerate_to_nominal=True)
-    if J.shape[1]:
+    th = _clip_free(model, free, ev.theta - (_ols(J, y)[:nfree] if J.shape[1] else 0.0), degenerate_to_nominal=True)
+    if nfree:
         rows_tr = rows_at(th, train)
-        y, W, J, t = _stack(rows_tr, scale, di)
+        y, W, J, t = _stack(rows_tr, scale, di, vk)
     # (a base parameter that acts only on rows left out, dL_surge on IMU + depth, has a zero column here)
     jn = np.linalg.norm(J, axis=0)
     Jq = J[:, jn > 1e-9 * max(float(jn.max(initial=0.0)), 1e-300)]
@@ -701,9 +736,9 @@ def _discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence
         return result
     # polish: the features (the rotors' thrust) and the residual at the joint estimate of the base parameters
     if nf:
-        th = _clip_free(model, free, th - b[:nf])
+        th = _clip_free(model, free, th - b[:nfree])
         rows_tr = rows_at(th, train)
-        y, W, J, t = _stack(rows_tr, scale, di)
+        y, W, J, t = _stack(rows_tr, scale, di, vk)
         e_nuis = float(np.sum((y - J @ _ols(J, y)) ** 2))
         A = np.hstack([J, W[:, S]])
         b, se, bs, e_after = _fit(A, y, blk, nb, rng)
@@ -713,13 +748,13 @@ def _discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence
     # hull's. Where that makes the hull damping implausible (acceptance.PLAUSIBLE_FACTOR), the other split is
     # tried: hull damping held at nominal, the damping on the spring's line; it is kept if it fits as well.
     S_ho, b_ho, J_base, y_base = list(S), b, J, y
-    dampers = _tether_dampers(model, free, cols, names_all, S, b, th, nf) if nf else []
+    dampers = _tether_dampers(model, free, cols, names_all, S, b, th, nf) if nfree else []
     if dampers:
         th_a = th.copy()
         for k, _, dl in dampers:
             th_a[k] = float(model.p_nominal[model.param_names.index(dl)])
         rows_a = rows_at(th_a, train)
-        y_a, W_a, J_a, _ = _stack(rows_a, scale, di)
+        y_a, W_a, J_a, _ = _stack(rows_a, scale, di, vk)
         J_free = J_a
         held_k = [k for k, _, _ in dampers]
         S_a = list(S) + [d for _, d, _ in dampers]
@@ -747,10 +782,17 @@ def _discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence
     result.excess_factor = e_nuis / n_rows
     # held out: coefficients from training
     if rows_ho:
-        yh, Wh, Jh, _ = _stack(rows_ho, scale, di)
-        bn = _ols(J_base, y_base) if nf else np.zeros(0)
-        e0 = float(np.sum((yh - Jh @ bn) ** 2))
-        e1 = float(np.sum((yh - np.hstack([Jh, Wh[:, S_ho]]) @ b_ho) ** 2))
+        th_ho = np.concatenate([r.t for r in rows_ho])
+        yh, Wh, Jh, _ = _stack(rows_ho, scale, di, knots_of(th_ho))
+        # the base parameters' coefficients from training; the velocity nuisance (an estimation error, not a
+        # model) fitted on the held-out part itself
+        bn = _ols(J_base, y_base)[:nfree] if nf else np.zeros(0)
+        Nh = Jh[:, nfree:]
+
+        def _e(r_: np.ndarray) -> float:
+            return float(np.sum((r_ - Nh @ _ols(Nh, r_)) ** 2)) if Nh.shape[1] else float(np.sum(r_ ** 2))
+        e0 = _e(yh - Jh[:, :nfree] @ bn)
+        e1 = _e(yh - np.hstack([Jh[:, :nfree], Wh[:, S_ho]]) @ np.concatenate([b_ho[:nfree], b_ho[nf:]]))
         result.explained_holdout = float((e0 - e1) / max(e0, 1e-300))
     else:
         result.explained_holdout = float("nan")
