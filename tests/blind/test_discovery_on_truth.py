@@ -67,12 +67,12 @@ def test_drift_force_is_reported_in_words_never_put_in_the_model():
 
 def test_twisting_cable_is_a_yaw_spring_in_the_model():
     """A yaw moment -k (psi - psi0) of a twisting cable: named a yaw spring with its stiffness; the term is
-    one the model carries (its moment at a heading is -k (psi - anchor) about z_b)."""
+    one the model carries (its moment at a heading is -k (psi - anchor) about the vertical, z_b when level)."""
     from tjff_ocp.ident.discovery import augment_with_terms
 
     res = _discover(Effect("yaw_cable", {"k": 0.12, "psi0": 0.2}, in_library=False))
     assert res.status == "discovered", res.reason
-    yaw = [t for t in res.terms if (t.target, t.feature) == ("yaw", "psi")]
+    yaw = [t for t in res.terms if (t.target, t.feature) == ("yaw_n", "psi")]
     assert yaw and yaw[0].coefficient == pytest.approx(-0.12, rel=0.25), res.words
     assert "twisting cable or a yaw spring turning back" in res.words and "N m/rad" in res.words
     m = build_model(augment_with_terms(load_vehicle(), yaw))

@@ -157,7 +157,8 @@ def test_identify_names_the_damaged_rotor():
 # IMU + depth (attitude, rates, specific force, depth): what discovery can see and what it cannot
 # ---------------------------------------------------------------------------------------------
 IMU_REC = {"duration": 24.0, "rate": 25.0}
-YAW_SPRING = (GenericTerm("yaw", "psi", -0.12, 0.1),)
+#: a twisting cable: a yaw spring about the vertical toward psi0 = 0.1 rad
+YAW_SPRING = (GenericTerm("yaw_n", "psi", -0.12, 0.1),)
 TETHER_XY = (GenericTerm("x_n", "x_n", -1.1, 1.0), GenericTerm("y_n", "y_n", -1.1, 0.0))
 
 
@@ -180,7 +181,7 @@ def test_observability_of_the_dictionary_by_sensor_set():
     assert why["x_n x xdot_n"] == why["surge x u"] == why["pitch x v*q"] == "horizontal_velocity"
     assert why["x_n x 1"] == why["surge x t"] == why["sway x g_y"] == "horizontal_force"
     # what attitude, rates and depth give stays: a yaw spring, a spring in depth, heave damping, the rotors
-    for name in ("yaw x psi", "z_n x z_n", "z_n x zdot_n", "heave x w", "yaw x r|r|", "rotor_unit_3 x 1", "heave x t"):
+    for name in ("yaw_n x psi", "yaw_n x 1", "z_n x z_n", "z_n x zdot_n", "heave x w", "yaw x r|r|", "rotor_unit_3 x 1", "heave x t"):
         assert name not in why, name
     dofs_f, why_f = observability(("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r"))
     assert len(dofs_f) == 6 and why_f == {}
@@ -189,7 +190,7 @@ def test_observability_of_the_dictionary_by_sensor_set():
 def test_yaw_spring_is_discovered_on_imu_depth_within_20_percent():
     res = run_discover_imu(YAW_SPRING)
     assert res.status == "discovered", res.reason
-    assert [(t.target, t.feature) for t in res.terms] == [("yaw", "psi")], res.words
+    assert [(t.target, t.feature) for t in res.terms] == [("yaw_n", "psi")], res.words
     assert res.terms[0].coefficient == pytest.approx(-0.12, rel=0.2)
     # the constant on yaw is the spring's anchor (psi0 0.1 rad), taken although a rotor's torque change is
     # collinear with it (selected less often)

@@ -69,7 +69,25 @@ def test_units_and_words():
     assert coefficient_unit("z_n", "1") == "N"
     assert "spring or tether pulling toward x_n = 1 m" in term_words(TETHER)
     assert "rotor 3 thrust 0.75 x nominal" in term_words(ROTOR3)
-    assert len(TARGETS) == 25 and "u*q" in FEATURES
+    assert len(TARGETS) == 26 and "u*q" in FEATURES
+    assert coefficient_unit("yaw_n", "psi") == "N m/rad"
+    assert "twisting cable or a yaw spring turning back toward psi = 0.2 rad" in \
+        term_words(GenericTerm("yaw_n", "psi", -0.12, 0.2))
+
+
+def test_yaw_spring_about_the_vertical_acts_in_roll_and_pitch_when_tilted():
+    """A twisting cable's moment -k (psi - psi0) about the NED vertical: in the body frame R_nb^T e_z times it
+    (a tilted body feels it partly in roll and pitch)."""
+    p = load_vehicle()
+    m = build_model(p)
+    mg = build_model(p.replace(generic_terms=(GenericTerm("yaw_n", "psi", -0.12, 0.2),)))
+    x, u = _state(m), m.input_vector(22.0)
+    R = np.array(Rzyx(*x[3:6]))
+    M = np.array(m.terms["M"](x))
+    dnu = np.array(mg.f(x, u)).ravel()[6:12] - np.array(m.f(x, u)).ravel()[6:12]
+    w = np.concatenate([np.zeros(3), R.T @ np.array([0.0, 0.0, -0.12 * (x[5] - 0.2)])])
+    assert np.allclose(M @ dnu, w, rtol=1e-10, atol=1e-12)
+    assert abs(w[3]) > 1e-3 * abs(w[5]) > 0      # tilted: a roll part (the check is not vacuous)
 
 
 def _write(tmp_path, terms):

@@ -117,12 +117,16 @@ def dictionary(diagnostic: bool = True) -> list[Column]:
     # and g_z, a pitch moment in g_x and g_z, never a roll moment in g_x nor a pitch moment in g_y (no lever arm
     # makes them, so they name no restoring error; on IMU + depth they took the model's error in the unmeasured
     # sway and surge velocities, which follow the tilt)
-    cols = [Column(d, f) for d in _DOFS for f in body_feats if (d, f) not in (("roll", "g_x"), ("pitch", "g_y"))]
+    # (the yaw constant is about the vertical, yaw_n below: the partner of the twisting cable's spring)
+    cols = [Column(d, f) for d in _DOFS for f in body_feats
+            if (d, f) not in (("roll", "g_x"), ("pitch", "g_y"), ("yaw", "1"))]
     # same-axis springs and dampers only: a cross-axis column (a force along x_n proportional to z_n)
     # names nothing common and is nearly collinear with the constant wherever the depth varies little
     cols += [Column(a, f) for a in ("x_n", "y_n", "z_n") for f in ("1", a, a[0] + "dot_n")]
-    # a yaw spring (a twisting cable or tether line): moment about z_b proportional to the heading
-    cols += [Column("yaw", "psi")]
+    # a yaw spring (a twisting cable or tether line): moment about the vertical proportional to the heading (a
+    # cable hangs vertically: a tilted body feels its moment partly in roll and pitch, k (psi - psi0) sin(theta)),
+    # and the constant moment about the vertical (the spring's anchor, or a steady yaw bias)
+    cols += [Column("yaw_n", "psi"), Column("yaw_n", "1")]
     for j in range(1, 5):
         # a damaged propeller loses thrust and torque together (one column); a torque-only change and a
         # tilt offset are their own
@@ -671,7 +675,7 @@ def _discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence
     pi, stable, rejected, C = select_stable(Xu, y_p, blk, names, opts, rng)
     # an affine term is one physical unit (a spring and its anchor): with the constant along an earth
     # axis stable, the same axis' position gets in at half the threshold; significance and share decide
-    spring_of = {"x_n": "x_n", "y_n": "y_n", "z_n": "z_n", "yaw": "psi"}
+    spring_of = {"x_n": "x_n", "y_n": "y_n", "z_n": "z_n", "yaw_n": "psi"}
     for k in list(stable):
         c = cols[ucols[k]]
         if c.feature == "1" and c.target in spring_of and f"{c.target} x {spring_of[c.target]}" in names:
@@ -682,7 +686,7 @@ def _discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence
     # the other way round: with the spring stable, the constant on its target is the spring's anchor; where the
     # constant is selected in >= threshold of the halves but called ambiguous with columns selected less often
     # (the yaw constant and a rotor's torque change on IMU + depth, correlation 0.97), it is the anchor
-    for c_name, f_name in (("yaw x 1", "yaw x psi"), ("z_n x 1", "z_n x z_n")):
+    for c_name, f_name in (("yaw_n x 1", "yaw_n x psi"), ("z_n x 1", "z_n x z_n")):
         if c_name in names and f_name in names and names.index(f_name) in stable and names.index(c_name) not in stable:
             k = names.index(c_name)
             rivals = [a for a in _alternatives(k, C, pi, names, opts) if a["inclusion_probability"] >= opts.alternative_threshold]

@@ -14,6 +14,8 @@ with a **feature** phi_k (a scalar of the state and input, :data:`FEATURES`), it
   ``roll``, ``pitch``, ``yaw`` (moment about them [N m]): d = e_i;
 - an earth axis ``x_n``, ``y_n``, ``z_n``: a force along that NED axis applied at the body origin,
   d = [R_nb^T e_a; 0] [N] (a tether, a spring to the bottom, a constant push);
+- ``yaw_n``: a moment about the NED vertical, d = [0; R_nb^T e_z] [N m] (a twisting cable: with ``psi``
+  a yaw spring about the vertical, which a tilted body feels partly in roll and pitch);
 - ``rotor_j``: along rotor j's thrust line, d = [d_j; r_j x d_j] per newton (paper eqs. 23-29): with
   the feature ``thrust_j`` the coefficient is the fractional change of that rotor's thrust
   (c = -0.25: a damaged propeller giving 75 %);
@@ -60,6 +62,7 @@ TARGETS: dict[str, tuple[str, str]] = {
     **{d: ("N" if i < 3 else "N m", f"{'force along' if i < 3 else 'moment about'} the body {'xyz'[i % 3]} axis ({d})")
        for i, d in enumerate(_DOFS)},
     **{a: ("N", f"force along the NED axis {a}, applied at the body origin") for a in ("x_n", "y_n", "z_n")},
+    "yaw_n": ("N m", "moment about the NED vertical z_n"),
     **{f"rotor_{j}": ("N", f"along rotor {j}'s thrust line") for j in _ROT},
     **{f"rotor_torque_{j}": ("N m", f"along rotor {j}'s reaction torque") for j in _ROT},
     **{f"rotor_tilt_{j}": ("N rad", f"change of rotor {j}'s thrust wrench per radian of tilt") for j in _ROT},
@@ -217,6 +220,8 @@ def direction_expr(target: str, c: GenericContext) -> ca.SX:
         return ca.SX(ca.DM(e))
     if target in ("x_n", "y_n", "z_n"):
         return ca.vertcat(c.R_nb["xyz".index(target[0]), :].T, ca.SX.zeros(3))
+    if target == "yaw_n":
+        return ca.vertcat(ca.SX.zeros(3), c.R_nb[2, :].T)
     kind, j = target.rsplit("_", 1)
     j = int(j) - 1
     r = rotor_positions(c.arm_length)[j]
@@ -265,7 +270,8 @@ def tau_generic(terms: Sequence[GenericTerm], coefficients: Sequence, anchors: S
 
 _DIR_WORDS = {"surge": "force along x_b", "sway": "force along y_b", "heave": "force along z_b",
               "roll": "moment about x_b", "pitch": "moment about y_b", "yaw": "moment about z_b",
-              "x_n": "force along x_n", "y_n": "force along y_n", "z_n": "force along z_n"}
+              "x_n": "force along x_n", "y_n": "force along y_n", "z_n": "force along z_n",
+              "yaw_n": "moment about z_n (the vertical)"}
 
 
 def term_words(t: GenericTerm, interval: tuple[float, float] | None = None) -> str:
@@ -296,7 +302,7 @@ def term_words(t: GenericTerm, interval: tuple[float, float] | None = None) -> s
         if t.coefficient < 0:
             return s + f", like a spring or tether pulling toward {t.feature} = {t.anchor:.3g} m"
         return s + f", pushing away from {t.feature} = {t.anchor:.3g} m (unstable, unusual)"
-    if t.feature == "psi" and t.target == "yaw":
+    if t.feature == "psi" and t.target in ("yaw", "yaw_n"):
         if t.coefficient < 0:
             return s + f", like a twisting cable or a yaw spring turning back toward psi = {t.anchor:.3g} rad"
         return s + f", turning away from psi = {t.anchor:.3g} rad (unstable, unusual)"
