@@ -25,11 +25,17 @@ term is accepted), plus diagnostic columns the model cannot carry:
 - body DOF (surge ... yaw) x {constant; unit down vector g_x, g_y, g_z (restoring errors); u, v, w,
   p, q, r; a|a| of each; the 15 products of two of them (cross-coupled drag); near_surface};
 - earth axes x_n, y_n, z_n x {constant; the same axis' position (a spring, a tether); its velocity
-  (tether damping)}; yaw x heading psi (a twisting cable: a yaw spring);
+  (tether damping)}; yaw_n (a moment about the vertical) x {heading psi, constant} (a twisting cable: a yaw
+  spring and its anchor);
 - per rotor j: its whole wrench (thrust and torque, x 1: a damaged or fouled propeller), reaction
   torque x torque_j, tilt direction x thrust_j (tilt offset);
 - diagnostic (reported, never put in the model): rotor j thrust line x dT_j/dt (a lagged command:
   see the library's rotor_lag), body DOF x time (drift).
+
+Observability (:func:`observability`). Only the residual rows and columns the record's sensors can give are
+used: without horizontal position and velocity (IMU + depth) the surge and sway rows and every column that needs
+x_n, y_n, u or v, or is a horizontal force, are left out and reported as not observable; the estimation error of
+the smoother's u and v (piecewise linear in time) is one more nuisance (:func:`_velocity_nuisance`).
 
 Method. The free base parameters of the fit enter as unpenalized nuisance regressors (the residual
 is linear in damping and thrust coefficients): they are projected out of the residual and of every
