@@ -217,3 +217,37 @@ def test_imu_depth_yaw_spring_and_no_effect_more_seeds(seed):
     assert res.status == "discovered" and res.terms[0].coefficient == pytest.approx(-0.12, rel=0.2), res.reason
     res0 = run_discover_imu((), seed)
     assert res0.status == "not_explained" and res0.terms == [], res0.words
+
+
+@pytest.mark.slow
+def test_run_away_base_fit_is_not_the_start_and_the_refit_stays_plausible():
+    """discovery_step on a base fit that ran away (thrust x0.07 of nominal, as on a twisting-cable record on IMU +
+    depth): the regression starts from nominal, the yaw spring is found, and the output-error refit with it keeps
+    every base parameter within its plausible range (acceptance.PLAUSIBLE_FACTOR)."""
+    from types import SimpleNamespace
+
+    from tjff_ocp.ident import acceptance
+    from tjff_ocp.ident.discovery import discovery_step
+    from tjff_ocp.ident.residual import error_table
+    p0 = load_vehicle()
+    r = synthesize(SynthConfig(duration=24.0, rate=25.0, seed=1, sensors="imu_depth"),
+                   params=p0.replace(generic_terms=YAW_SPRING))
+    sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
+    m = build_model(p0)
+    tr, ho = split_segments(r.data.n, 0.3)
+    p_bad = m.p_nominal.copy()
+    p_bad[m.param_names.index("Kt_water")] *= 0.07
+    p_bad[m.param_names.index("dL_yaw")] *= 30.0
+    tab, _, _ = error_table(m, r.data, m.p_nominal, ho, sig, 0.5)
+    ho_cost = float(np.sum(tab.whitened_mse_free))
+    out = discovery_step(m, SimpleNamespace(p=p_bad, free=DEFAULT_FREE), r.data, tr, ho, sig, ho_cost, 0.5, 0.05)
+    rep = out["report"]
+    assert set(rep["base_started_at_nominal"]) == {"Kt_water", "dL_yaw"}
+    assert rep["status"] == "discovered" and "twisting cable" in rep["accepted"][0]["words"]
+    assert out["accepted"], rep.get("decision")
+    f = out["fit"]
+    nom = dict(zip(m.param_names, m.p_nominal))
+    vals = [f.p[out["model"].param_names.index(n)] for n in DEFAULT_FREE]
+    assert acceptance.implausible(list(DEFAULT_FREE), vals, nom) == {}
+    k = f.estimate[f.free.index("gen_1")]
+    assert k == pytest.approx(-0.12, rel=0.2)
