@@ -331,6 +331,7 @@ class _Evaluator:
         self.FD = ca.Function("FD", [x, u, th], [ca.vertcat(*[feature_expr(f, ctx) for f in feats]),
                                                  ca.vertcat(*[direction_expr(t, ctx) for t in targets]), T])
         self.theta = np.asarray(p, float)[idx]
+        self.M = ca.Function("M", [x], [M])
 
 
 @dataclass
@@ -369,6 +370,9 @@ def _rows(model: VehicleModel, data: Dataset, ev: _Evaluator, theta: np.ndarray,
             phi, th_, g = X[3], X[4], model.params.g
             gb = g * np.vstack([-np.sin(th_), np.cos(th_) * np.sin(phi), np.cos(th_) * np.cos(phi)])
             nud[0:3] = f - np.cross(X[9:12].T, X[6:9].T).T + gb
+            acc = True
+        else:
+            acc = False
         U = Uall[:, i0:i1]
         TH = np.tile(theta[:, None], (1, n))
         # the same filter on both sides of the equation of motion: the model side (its inputs step at
@@ -381,7 +385,15 @@ def _rows(model: VehicleModel, data: Dataset, ev: _Evaluator, theta: np.ndarray,
         U_prev = np.concatenate([U[:, :1], U[:, :-1]], axis=1)
         Mnud, Mf, J, V1 = (np.array(a) for a in ev.res.map(n)(X, U, nud, TH))
         _, Mf2, J2, V2 = (np.array(a) for a in ev.res.map(n)(X, U_prev, nud, TH))
-        V = savgol_filter(0.5 * (V1 + V2).reshape(6, n, 2), win, 3, axis=1).transpose(0, 2, 1)
+        Vr = 0.5 * (V1 + V2).reshape(6, n, 2)
+        if acc:
+            # nu_dot_lin from the accelerometer depends on the estimated velocity through - omega x v:
+            # d/du = (0, -r, q), d/dv = (r, 0, -p); the residual M nu_dot sees them through the mass matrix
+            Mx = np.array(ev.M.map(n)(X)).reshape(6, n, 6)[:, :, :3]
+            zero = np.zeros(n)
+            Vr[:, :, 0] += np.einsum("isc,cs->is", Mx, np.vstack([zero, -X[11], X[10]]))
+            Vr[:, :, 1] += np.einsum("isc,cs->is", Mx, np.vstack([X[11], zero, -X[9]]))
+        V = savgol_filter(Vr, win, 3, axis=1).transpose(0, 2, 1)
         r = Mnud - savgol_filter(0.5 * (Mf + Mf2), win, 3, axis=1)
         J = savgol_filter(0.5 * (J + J2).reshape(6, n, len(theta)), win, 3, axis=1).transpose(0, 2, 1) \
             if len(theta) else np.zeros((6, 0, n))
