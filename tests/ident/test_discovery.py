@@ -245,6 +245,8 @@ def test_run_away_base_fit_is_not_the_start_and_the_refit_stays_plausible():
     assert set(rep["base_started_at_nominal"]) == {"Kt_water", "dL_yaw"}
     assert rep["status"] == "discovered" and "twisting cable" in rep["accepted"][0]["words"]
     assert out["accepted"], rep.get("decision")
+    # the physics in words is the accepted entry's description too (what a report reader, and the blind scorer, read)
+    assert "twisting cable or a yaw spring turning back" in out["entry"]["description"]
     f = out["fit"]
     nom = dict(zip(m.param_names, m.p_nominal))
     vals = [f.p[out["model"].param_names.index(n)] for n in DEFAULT_FREE]

@@ -1103,7 +1103,10 @@ def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: 
     m_final = build_model(final)
     report["decision"] = f"accepted: held-out whitened cost {ho_cost:.4g} -> {cost:.4g}"
     say("discovery: " + report["decision"] + ": " + "; ".join(words))
-    entry = {"name": "discovered: " + "; ".join(words), "title": "discovered generic term (not a library effect)",
+    # the words (physics, coefficient, unit, interval) also as the entry's description: the report's reader (and the
+    # blind evaluation's scorer) reads an accepted effect's physics there, the name may be cut short
+    entry = {"name": "discovered: " + "; ".join(words), "description": "; ".join(words),
+             "title": "discovered generic term (not a library effect)",
              "equation": "tau += c (feature - anchor) along target (effects.generic_terms)", "round": None,
              "unidentifiable_params": [], "heldout_cost_before": ho_cost, "heldout_cost_after": cost,
              "ambiguous_with": None, "attribution": "discovered", "identified_combination": "",
