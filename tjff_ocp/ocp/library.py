@@ -325,9 +325,8 @@ def _coarse_optimum(tr_c, start: dict[str, Any], user_opts: dict[str, Any], prog
     pre-solve is, when no iterate comes near feasibility)."""
     import contextlib
 
-    from tjff_ocp.ocp.presolve import PRESOLVE_IPOPT, PRESOLVE_START_OPTIONS
-    from tjff_ocp.ocp.solution import Solution
-    from tjff_ocp.ocp.solve import CONVERGED, WARM_START_OPTIONS, _phase_solutions
+    from tjff_ocp.ocp.presolve import PRESOLVE_IPOPT, PRESOLVE_START_OPTIONS, presolve_solution
+    from tjff_ocp.ocp.solve import CONVERGED, WARM_START_OPTIONS
 
     opts = {**user_opts, **PRESOLVE_IPOPT}
     if "lam_x" in start:
@@ -357,13 +356,7 @@ def _coarse_optimum(tr_c, start: dict[str, Any], user_opts: dict[str, Any], prog
             "build_time_s": tr_c.build_time, "stalled": stalled, "saddle_checks": []}
     if status not in CONVERGED or stalled:
         return None, info
-    w = np.array(res["x"]).ravel()
-    sol = Solution(phases=_phase_solutions(tr_c, w), status="presolve", ipopt_status=status,
-                   objective=float(res["f"]), iterations=info["iterations"], build_time=0.0, solve_time=dt,
-                   resim_error=float("nan"), resim_tol=float("nan"), max_violation=0.0, violations=[],
-                   refinements=0, history=[],
-                   nlp={"w": w, "lam_x": np.array(res["lam_x"]).ravel(), "lam_g": np.array(res["lam_g"]).ravel()})
-    return sol, info
+    return presolve_solution(tr_c, res, info), info
 
 
 def _uniform(problem, n: int) -> list[np.ndarray]:

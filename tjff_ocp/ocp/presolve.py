@@ -316,7 +316,7 @@ def presolve_coarse(problem, method, intervals: int, start: dict[str, Any], ipop
     """
     import contextlib
 
-    from tjff_ocp.ocp.solve import CONVERGED, _phase_solutions  # here: solve imports this module
+    from tjff_ocp.ocp.solve import CONVERGED  # here: solve imports this module
     from tjff_ocp.ocp.transcription import transcribe
 
     meshes = [np.full(intervals, 1.0 / intervals) for _ in problem.phases]
@@ -372,13 +372,34 @@ def presolve_coarse(problem, method, intervals: int, start: dict[str, Any], ipop
                       ("" if status in CONVERGED and not tr_c.recorder.stalled else "; the fine mesh starts from the guess"))
     if status not in CONVERGED or stalled:
         return tr_c, None, info
+    return tr_c, presolve_solution(tr_c, res, info), info
+
+
+def presolve_solution(tr_c, res: dict, info: dict[str, Any]) -> Solution:
+    """The converged pre-solve (or library start) of ``tr_c`` as a :class:`Solution` whose ``nlp`` holds
+    IPOPT's primal and dual values, for the fine mesh to start from.
+
+    Parameters
+    ----------
+    tr_c
+        The coarse transcription the NLP was solved on.
+    res
+        The CasADi ``nlpsol`` result (``x``, ``f``, ``lam_x``, ``lam_g``).
+    info
+        The solve's record (``ipopt_status``, ``iterations``, ``solve_time_s``).
+
+    Returns
+    -------
+    Solution
+        Status ``"presolve"``, no re-simulation (NaN errors).
+    """
+    from tjff_ocp.ocp.solve import _phase_solutions  # here: solve imports this module
     w = np.array(res["x"]).ravel()
-    sol = Solution(phases=_phase_solutions(tr_c, w), status="presolve", ipopt_status=status,
-                   objective=float(res["f"]), iterations=info["iterations"], build_time=0.0, solve_time=dt,
-                   resim_error=float("nan"), resim_tol=float("nan"), max_violation=0.0, violations=[],
-                   refinements=0, history=[],
-                   nlp={"w": w, "lam_x": np.array(res["lam_x"]).ravel(), "lam_g": np.array(res["lam_g"]).ravel()})
-    return tr_c, sol, info
+    return Solution(phases=_phase_solutions(tr_c, w), status="presolve", ipopt_status=info["ipopt_status"],
+                    objective=float(res["f"]), iterations=info["iterations"], build_time=0.0,
+                    solve_time=info["solve_time_s"], resim_error=float("nan"), resim_tol=float("nan"),
+                    max_violation=0.0, violations=[], refinements=0, history=[],
+                    nlp={"w": w, "lam_x": np.array(res["lam_x"]).ravel(), "lam_g": np.array(res["lam_g"]).ravel()})
 
 
 def predicted_meshes(problem, meshes: list[np.ndarray], coarse: Solution, tol: float, max_intervals: int = 400,
