@@ -212,6 +212,43 @@ def test_the_bisection_brackets_the_threshold():
     assert d["text"].startswith("no feasible trajectory found as written, but NOT shown infeasible")
 
 
+def test_the_bracket_ends_at_the_run_s_wall_deadline(monkeypatch):
+    # the feasible double integrator near its threshold, which without a deadline is solved as
+    # written (test above). A wall deadline with less than BRACKET_SKIP_S left: the bracket does not
+    # start, and the verdict is the hedged one (never "infeasible as written", never solved)
+    import time
+
+    from tjff_ocp.ocp import diagnose
+    from tjff_ocp.ocp.transcription import _IterationRecorder
+
+    d = elastic_diagnosis(_move(t_max=3.0), intervals=6, objective_weight=2.3, verify_at=_AT,
+                          wall_deadline=time.perf_counter() + 0.5 * diagnose.BRACKET_SKIP_S)
+    br = d["bracket"]
+    assert d["status"] == "diagnosed" and "as_written" not in d
+    assert br["skipped"] and br["out_of_time"] and br["steps"] == [] and br["iterations"] == 0
+    assert br["wall_left_s"] < diagnose.BRACKET_SKIP_S and br["lower_margin"] == -1.0
+    assert d["limits"][0]["verified"] and 1.05 < max(abs(x["required"]) for x in d["limits"]) < 1.15
+    assert d["text"].startswith("no feasible trajectory found as written, but NOT shown infeasible")
+    assert "infeasible as written" not in d["text"] and "was not solved from the confirmed neighbour" in d["text"]
+    # a deadline that passes once the bracket has started (here: already passed, the skip rule off):
+    # the solve as written is stopped at its first iteration, the verdict says so, hedged
+    monkeypatch.setattr(diagnose, "BRACKET_SKIP_S", -1e9)
+    cut = elastic_diagnosis(_move(t_max=3.0), intervals=6, objective_weight=2.3, verify_at=_AT,
+                            wall_deadline=time.perf_counter() - 1.0)
+    first = cut["bracket"]["steps"]
+    assert cut["status"] == "diagnosed" and "as_written" not in cut and len(first) == 1
+    assert not first[0]["solves"] and "User_Requested_Stop" in first[0]["ipopt_status"]
+    assert first[0]["margin"] == -1.0 and first[0]["iterations"] <= 1 and cut["bracket"]["out_of_time"]
+    assert cut["text"].startswith("no feasible trajectory found as written, but NOT shown infeasible")
+    assert "was stopped at the time budget after" in cut["text"] and "infeasible as written" not in cut["text"]
+    # through solve(): the run fails with the hedged verdict, and the wall deadline does not outlive it
+    sol = solve(_move(t_max=3.0), Radau(N=12), verbose=False, refine=False, ipopt_options={"max_iter": 1},
+                diagnose={"objective_weight": 2.3, "verify_at": _AT, "intervals": 6,
+                          "wall_deadline": time.perf_counter() - 1.0})
+    assert not sol.success and sol.diagnosis["status"] == "diagnosed" and sol.diagnosis["bracket"]["out_of_time"]
+    assert _IterationRecorder.wall_deadline is None and _IterationRecorder.deadline is None
+
+
 def test_the_stated_limits_are_the_checked_values():
     # the limits in the result are the values the text states (the check's margin applied), with the
     # elastic estimate beside them

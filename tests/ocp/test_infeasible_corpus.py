@@ -385,7 +385,8 @@ def test_a_feasible_water_exit_near_its_threshold_is_solved(name, tmp_path):
     # diagnosis' early stop and the elastic re-solve asks for a little more (0.738 s submerged,
     # duration.max 1.23 s); the file as written is then solved from the checked neighbour
     # (diagnose._bracket): exit 0, solved, the diagnosis kept in history[0]. The one way it may end
-    # otherwise is the bracket's CPU budget (BRACKET_MIN_S): on a machine loaded ~15 deep the
+    # otherwise is the bracket's budget (BRACKET_MIN_S of CPU, cut at RUN_WALL_S of wall time from the
+    # command's start, diagnose.RUN_WALL_S): on a machine loaded ~15 deep the
     # submerged case's solve as written (~100 iterations) was cut there twice of three runs; then
     # the run must say so, exit 1, and never claim "infeasible as written"
     case = _bench.BORDERLINE_CASES[name]
@@ -395,8 +396,11 @@ def test_a_feasible_water_exit_near_its_threshold_is_solved(name, tmp_path):
     if s["status"] != "solved":
         d = s["diagnosis"]
         assert r["exit"] == 1 and d["status"] == "diagnosed" and d["bracket"]["out_of_time"], d["text"]
-        assert d["bracket"]["steps"][0]["margin"] == -1.0 and "infeasible as written" not in d["text"]
-        assert "was stopped at the time budget" in d["text"]
+        assert "infeasible as written" not in d["text"]
+        if d["bracket"].get("skipped"):  # too little of the run's wall time left (RUN_WALL_S) to start
+            assert not d["bracket"]["steps"] and "was not solved from the confirmed neighbour" in d["text"]
+            return
+        assert d["bracket"]["steps"][0]["margin"] == -1.0 and "was stopped at the time budget" in d["text"]
         return
     assert r["exit"] == 0 and s["max_resimulation_error"] <= 1e-3, s.get("message")
     el = next(h["elastic"] for h in s["history"] if "elastic" in h)

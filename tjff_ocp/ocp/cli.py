@@ -156,7 +156,8 @@ def _solve(args: argparse.Namespace, workers: list) -> int:  # type: ignore[no-u
             kw = dict(guess=spec.solver.guess, ipopt_options=ipopt_options, solver=spec.solver.name,
                       fatrop_options=fatrop_options, resim_tol=t.resim_tol, refine=t.refine,
                       max_refinements=t.max_refinements, presolve=t.presolve_intervals, progress=progress,
-                      diagnose=maneuver_diagnosis_options(spec, params), warm_predictor=spec.solver.warm_predictor)
+                      diagnose=maneuver_diagnosis_options(spec, params, started=process_start()),
+                      warm_predictor=spec.solver.warm_predictor)
             guess_record: dict = {"source": "warm_start" if warm is not None else "cold"}
             if warm is None and spec.solver.guess_library and spec.solver.name == "ipopt":
                 from tjff_ocp.ocp.library import solve_with_library  # the nearest solved neighbour, else cold

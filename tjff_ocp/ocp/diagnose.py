@@ -371,7 +371,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                       verify_budget_s: float | None = None, verify_cpu_deadline: float | None = None,
                       verify_first_refinements: int | None = None, elastic_min_s: float = 0.0,
                       hard: Callable[[Limit], bool] | None = None, fallback: bool = True,
-                      bracket: bool = True) -> dict[str, Any]:
+                      bracket: bool = True, wall_deadline: float | None = None) -> dict[str, Any]:
     """Solve the elastic version of ``problem`` and say which limits must move, and by how much.
 
     Parameters
@@ -455,6 +455,12 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         does not solve, bisect the move between the written and the checked value
         (:func:`_bracket`; ``bracket`` in the result, and the least value that solved is stated). A
         solve as written makes the status ``"solved_as_written"`` (``as_written``: the solution).
+    wall_deadline
+        A hard deadline on the wall clock (a ``time.perf_counter()`` value) for the bracket: no
+        solve of it starts, or runs, past it (its :data:`BRACKET_MIN_S` of CPU is kept only while
+        the wall clock allows it), and with less than :data:`BRACKET_SKIP_S` left it does not start
+        (``bracket["skipped"]``). A bracket cut there ends with the hedged verdict, never
+        "infeasible as written" (``None``: no wall deadline).
 
     Returns
     -------
@@ -477,7 +483,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                   verify_margin=verify_margin, verify_margins=verify_margins, verify_at=verify_at,
                                   verify_budget_s=verify_budget_s, verify_cpu_deadline=verify_cpu_deadline,
                                   verify_first_refinements=verify_first_refinements, elastic_min_s=elastic_min_s,
-                                  hard=hard, fallback=False, bracket=bracket)
+                                  hard=hard, fallback=False, bracket=bracket, wall_deadline=wall_deadline)
         if first["status"] != "failed" or first.get("out_of_time"):
             return first  # a verdict, or no time left for a second attempt
         # the limits the user wrote cannot explain it (or the relaxed solve failed): every limit,
@@ -493,7 +499,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                    verify_cpu_deadline=verify_cpu_deadline,
                                    verify_first_refinements=verify_first_refinements,
                                    elastic_min_s=max(elastic_min_s - (time.process_time() - c0), 0.0),
-                                   hard=None, fallback=False, bracket=bracket)
+                                   hard=None, fallback=False, bracket=bracket, wall_deadline=wall_deadline)
         second["stages"] = first["stages"] + second["stages"]
         second["iterations"] += first["iterations"]
         second["time_s"] += first["time_s"]
@@ -566,7 +572,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
             # (from the check that solved, or that converged at the file's mesh when its refinement was
             # cut by the deadline: a point of the neighbouring problem all the same)
             br = _bracket(problem, moved, sol_ok, ver["margin"] if ver["solves"] else ver["converges_margin"], opts,
-                          at, verify_cpu_deadline)
+                          at, verify_cpu_deadline, wall_deadline)
             sol_w = br.pop("solution_as_written", None)
             out["bracket"] = br
             if sol_w is not None:
@@ -602,6 +608,10 @@ BRACKET_MIN_S = 15.0
 #: bisection steps of the bracket after the written value (each from the nearest value that solved)
 BRACKET_STEPS = 3
 
+#: wall seconds before the run's hard wall deadline (``wall_deadline``) below which the bracket does
+#: not start (a solve as written from the neighbour needs 50-115 iterations, 4-12 s: less is no try)
+BRACKET_SKIP_S = 2.0
+
 
 def _moves(limits: list[dict[str, Any]]) -> float:
     """The largest relative move of the named limits (``inf`` if one has no values)."""
@@ -611,17 +621,19 @@ def _moves(limits: list[dict[str, Any]]) -> float:
 
 
 def _bracket(problem: OcpProblem, moved: list[Limit], sol_ok: Any, m_ok: float, opts: dict[str, Any],
-             at: dict[str, Any], cpu_deadline: float | None) -> dict[str, Any]:
+             at: dict[str, Any], cpu_deadline: float | None, wall_deadline: float | None = None) -> dict[str, Any]:
     """Near the threshold: the file as written, solved from ``sol_ok`` (the solution the check
     confirmed with the limits moved by their slacks times ``1 + m_ok``), then bisection on the move
     between the written value (margin -1: no move) and the least one that solved, each solve started
     from the nearest value that solved, at the file's mesh and refinement (``at``), within
     :data:`BRACKET_MAX_ITER` iterations per mesh and the run's CPU deadline (but always
-    :data:`BRACKET_MIN_S`).
+    :data:`BRACKET_MIN_S`), and never past ``wall_deadline`` (a ``time.perf_counter()`` value: the
+    hard deadline of the whole run; with less than :data:`BRACKET_SKIP_S` left no solve starts).
 
     Returns ``steps`` (per solve: ``margin``, ``solves``, ``ipopt_status``, ``iterations``),
     ``lower_margin`` (the largest move that did not solve, -1: as written), ``upper_margin`` (the
-    least that solved), ``out_of_time``, and ``solution_as_written`` (a solved
+    least that solved), ``out_of_time``, ``skipped`` (no solve started: ``wall_left_s`` was below
+    :data:`BRACKET_SKIP_S`), and ``solution_as_written`` (a solved
     :class:`~tjff_ocp.ocp.solution.Solution` of the file as written, or absent)."""
     c0 = time.process_time()
     deadline = c0 + BRACKET_MIN_S if cpu_deadline is None else max(cpu_deadline, c0 + BRACKET_MIN_S)
@@ -629,7 +641,14 @@ def _bracket(problem: OcpProblem, moved: list[Limit], sol_ok: Any, m_ok: float, 
     lo, hi, best = -1.0, float(m_ok), sol_ok
     steps: list[dict[str, Any]] = []
     out: dict[str, Any] = {}
-    with CpuDeadline(deadline) as clock:
+    cut = False
+    if wall_deadline is not None:
+        out["wall_left_s"] = wall_left = wall_deadline - time.perf_counter()
+        if wall_left < BRACKET_SKIP_S:  # no time for a solve as written: the hedged verdict stands
+            out.update({"steps": steps, "lower_margin": lo, "upper_margin": hi, "out_of_time": True,
+                        "skipped": True, "time_s": 0.0, "iterations": 0})
+            return out
+    with CpuDeadline(deadline, wall_deadline) as clock:
         m = -1.0
         while True:
             # on the mesh the nearest solved value ended on (refined for it: usually no refinement round)
@@ -647,8 +666,11 @@ def _bracket(problem: OcpProblem, moved: list[Limit], sol_ok: Any, m_ok: float, 
                 lo = m
             if clock.hit or len(steps) > BRACKET_STEPS or time.process_time() >= deadline:
                 break
+            if wall_deadline is not None and time.perf_counter() >= wall_deadline - BRACKET_SKIP_S:
+                cut = True  # too little wall time left for another step
+                break
             m = 0.5 * ((1.0 + lo) + (1.0 + hi)) - 1.0  # the middle of the move
-    out.update({"steps": steps, "lower_margin": lo, "upper_margin": hi, "out_of_time": bool(clock.hit),
+    out.update({"steps": steps, "lower_margin": lo, "upper_margin": hi, "out_of_time": bool(clock.hit) or cut,
                 "time_s": time.process_time() - c0, "iterations": sum(st["iterations"] for st in steps)})
     return out
 
@@ -657,6 +679,9 @@ def _bracket_text(br: dict[str, Any], text: str, limits: list[dict[str, Any]]) -
     """The verdict's text with what the bracket of :func:`_bracket` established."""
     first = br["steps"][0] if br["steps"] else None
     if first is None:
+        if br.get("skipped"):
+            return (f"{text} [bracket: the file as written was not solved from the confirmed neighbour: "
+                    f"{max(br.get('wall_left_s', 0.0), 0.0):.1f} s of the run's wall-time budget left]")
         return text
     if first["solves"]:
         return ("solved as written: near the threshold the elastic re-solve (a local method) asked for "
@@ -744,11 +769,13 @@ def _elastic_stages(tr, ocp: OcpProblem, problem: OcpProblem, limits: list[Limit
 class CpuDeadline:
     """Context: every IPOPT solve of a transcription stops at its next iteration once the process'
     CPU clock (``time.process_time()``) passes ``deadline`` (``None``: no deadline of its own; an
-    earlier one already set stays). ``hit`` says whether a solve inside was stopped by a deadline
+    earlier one already set stays), or the wall clock (``time.perf_counter()``) passes ``wall``
+    (the same rule). ``hit`` says whether a solve inside was stopped by a deadline
     (read live inside the context, kept after it)."""
 
-    def __init__(self, deadline: float | None):
+    def __init__(self, deadline: float | None, wall: float | None = None):
         self.deadline = deadline
+        self.wall = wall
         self._hit: bool | None = None
 
     @property
@@ -761,9 +788,13 @@ class CpuDeadline:
         from tjff_ocp.ocp.transcription import _IterationRecorder
 
         self.saved = (_IterationRecorder.deadline, _IterationRecorder.deadline_hit)
+        self.saved_wall = _IterationRecorder.wall_deadline
         if self.deadline is not None:
             old = _IterationRecorder.deadline
             _IterationRecorder.deadline = self.deadline if old is None else min(old, self.deadline)
+        if self.wall is not None:
+            old = _IterationRecorder.wall_deadline
+            _IterationRecorder.wall_deadline = self.wall if old is None else min(old, self.wall)
         _IterationRecorder.deadline_hit = False
         self._hit = None
         return self
@@ -773,6 +804,7 @@ class CpuDeadline:
 
         self._hit = bool(_IterationRecorder.deadline_hit)
         _IterationRecorder.deadline, hit = self.saved
+        _IterationRecorder.wall_deadline = self.saved_wall
         _IterationRecorder.deadline_hit = hit or self._hit
 
 
@@ -1218,7 +1250,7 @@ def maneuver_user_limits(spec, params) -> Callable[[Limit], bool]:
     return hard
 
 
-def maneuver_diagnosis_options(spec, params) -> dict[str, Any]:
+def maneuver_diagnosis_options(spec, params, started: float | None = None) -> dict[str, Any]:
     """Keyword arguments of :func:`elastic_diagnosis` for a maneuver file: its key names, and
     yardsticks from the vehicle (the servo's tilt-rate limit, 1 s for durations) so that a tiny
     limit the user wrote is not itself the measure of how far it must move; the named change is
@@ -1226,7 +1258,10 @@ def maneuver_diagnosis_options(spec, params) -> dict[str, Any]:
     :data:`VERIFY_BUDGET_S`, :data:`VERIFY_RUN_BUDGET_S` from this call on). The run's deadline
     (``verify_cpu_deadline``) bounds the whole diagnosis path: the relaxed solves (but they always
     get :data:`ELASTIC_MIN_S`), the checks, and in :func:`~tjff_ocp.ocp.solve.solve` the solve
-    resumed after a ``no_limit`` verdict with its refinements. A check that converges
+    resumed after a ``no_limit`` verdict with its refinements. The near-threshold bracket also
+    ends at a hard wall-clock deadline (``wall_deadline``), :data:`RUN_WALL_S` after ``started``
+    (a ``time.perf_counter()`` value: the command's start, :func:`tjff_ocp.clock.process_start`,
+    for ``tjff-ocp solve``; ``None``: this call). A check that converges
     at the file's mesh keeps its margin and refines as the file says (no larger move: on the
     corpus' dive and transit larger moves re-simulated no better, BENCHMARKS.md)."""
     from tjff_ocp.ocp.maneuver import make_method
@@ -1238,7 +1273,8 @@ def maneuver_diagnosis_options(spec, params) -> dict[str, Any]:
             "verify_at": {"method": make_method(spec), "meshes": None, "refine": t.refine,
                           "max_refinements": t.max_refinements, "resim_tol": t.resim_tol},
             "verify_margins": VERIFY_MARGINS, "verify_budget_s": VERIFY_BUDGET_S, "elastic_min_s": ELASTIC_MIN_S,
-            "verify_cpu_deadline": time.process_time() + VERIFY_RUN_BUDGET_S}
+            "verify_cpu_deadline": time.process_time() + VERIFY_RUN_BUDGET_S,
+            "wall_deadline": (time.perf_counter() if started is None else float(started)) + RUN_WALL_S}
 
 
 #: margins of the check at the shipped mesh: each named limit moved by its slack times ``1 + m``,
@@ -1264,3 +1300,8 @@ VERIFY_BUDGET_S: float = 18.0
 #: of ``tjff-ocp solve`` on an impossible maneuver (~3 s of imports and build before, ~1-2 s of
 #: writing after) ends within 30 s on a quiet 2-core machine
 VERIFY_RUN_BUDGET_S: float = 22.0
+
+#: wall seconds from the command's start (``maneuver_diagnosis_options(started=...)``) after which the
+#: near-threshold bracket (:func:`_bracket`) stops, whatever its :data:`BRACKET_MIN_S` of CPU: the
+#: 30 s target is wall time for the whole ``tjff-ocp solve``, ~1-2 s of writing the outputs after it
+RUN_WALL_S: float = 28.0

@@ -123,6 +123,8 @@ class _IterationRecorder(ca.Callback):
     #: (IPOPT ``User_Requested_Stop``; ``deadline_hit`` says so): a budget shared by all
     #: transcriptions, set by the elastic diagnosis around its checks (``None``: none)
     deadline: float | None = None
+    #: the same on the wall clock (a ``time.perf_counter()`` value; ``None``: none)
+    wall_deadline: float | None = None
     deadline_hit: bool = False
     #: start the background import of :data:`PREFETCH_MODULES` at the first iteration (set by the
     #: pre-solve, whose saddle check needs them)
@@ -175,7 +177,8 @@ class _IterationRecorder(ca.Callback):
         self.n_calls += 1
         if self.prefetch and not _PREFETCHED:
             _prefetch_imports()
-        if _IterationRecorder.deadline is not None and time.process_time() > _IterationRecorder.deadline:
+        if (_IterationRecorder.deadline is not None and time.process_time() > _IterationRecorder.deadline) or \
+                (_IterationRecorder.wall_deadline is not None and time.perf_counter() > _IterationRecorder.wall_deadline):
             _IterationRecorder.deadline_hit = True
             return [1]
         x = np.asarray(arg[0]).ravel()
