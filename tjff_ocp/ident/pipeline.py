@@ -1674,7 +1674,16 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                                                  excess, not_white, state, log, verbose)
         if excess or not_white:
             unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
-        if failed is not None:
+        if failed is not None and effects and not excess and not not_white and not base_bad and fit.success:
+            # a later round's best-ranked refit that did not converge, on top of accepted effects whose model is
+            # already at the noise floor with a white residual: there is no residual left for it to be the name of,
+            # and no worse-ranked candidate was taken in its place (the loop stopped); the accepted effects stand
+            # (as before 4486166; on the constant-current record servo_lag's free run diverges in round 2)
+            unexplained["failed_refit"] = failed
+            unexplained["note"] = (f"a further candidate, {failed['name']}, ranked best in round {failed['round']}, "
+                                   f"could not be fitted (output error {failed['status']}); the model with the "
+                                   "accepted effects is at the noise floor and white without it")
+        elif failed is not None:
             unexplained = unexplained or signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
             unexplained["failed_refit"] = failed
             reasons.append(f"the best-ranked candidate {failed['name']} could not be fitted (output error "
