@@ -105,13 +105,15 @@ def _force_model(model: VehicleModel) -> tuple[VehicleModel, list[str]]:
     return m2, new[-2:]
 
 
-def _kstep(dm, X0: np.ndarray, U: np.ndarray, Uh: np.ndarray, K: int) -> np.ndarray:
+def _kstep(dm, X0: np.ndarray, U: np.ndarray, Uh: np.ndarray, K: int, th: np.ndarray) -> np.ndarray:
+    """Outputs predicted ``K`` steps ahead from every state of ``X0``, with ``dm``'s symbolic parameters ``th``."""
     n = X0.shape[1]
     Xk = X0[:, :n - K]
     Fm = dm.F.map(n - K)
+    TH = np.tile(th[:, None], (1, n - K))
     for j in range(K):
-        Xk = np.array(Fm(Xk, U[:, j:n - K + j], np.zeros((0, n - K))))
-    return dm.outputs(Xk, Uh[:, K:], np.zeros(0))
+        Xk = np.array(Fm(Xk, U[:, j:n - K + j], TH))
+    return dm.outputs(Xk, Uh[:, K:], th)
 
 
 def slow_current_test(model: VehicleModel, data: Dataset, p: np.ndarray, segments: Sequence[tuple[int, int]],
@@ -139,29 +141,28 @@ def slow_current_test(model: VehicleModel, data: Dataset, p: np.ndarray, segment
                    for n, v in zip(mF.param_names, mF.p_nominal)])
     for n in fnames:
         pF[mF.param_names.index(n)] = 0.0
-    dirs = []
     nuis = [n for n in free if n in mF.param_names and n not in ("vc_n", "vc_e")]
     steps = [(n, 1e-3 * max(abs(pF[mF.param_names.index(n)]), 1e-3)) for n in nuis]
-    for n, e in [("vc_n", EPS_CURRENT), ("vc_e", EPS_CURRENT), (fnames[0], EPS_FORCE), (fnames[1], EPS_FORCE)] + steps:
-        q = pF.copy()
-        q[mF.param_names.index(n)] += e
-        dirs.append((q, e))
-    dm0 = discrete_model(mF, data.dt, data.output_names, (), pF, data.input_substeps)
+    dirs = [("vc_n", EPS_CURRENT), ("vc_e", EPS_CURRENT), (fnames[0], EPS_FORCE), (fnames[1], EPS_FORCE)] + steps
+    # one discrete model with the directions' parameters symbolic, shared by every direction and segment
+    dm = discrete_model(mF, data.dt, data.output_names, [n for n, _ in dirs], pF, data.input_substeps)
+    th0 = pF[dm.idx]
+    U_all, Uh_all = dm.model_inputs(data), dm.output_inputs(data)
     R, S, T, where = [], [], [], []
     for i0, i1 in segments:
         n = i1 - i0
         if n <= K + 2:
             continue
         Xs = smooth_states(model, data, p, (i0, i1), sigma)
-        U = dm0.model_inputs(data)[:, i0:i1]
-        Uh = dm0.output_inputs(data)[:, i0:i1]
+        U, Uh = U_all[:, i0:i1], Uh_all[:, i0:i1]
         Ym = data.outputs[:, i0:i1][:, K:]
-        Y0 = _kstep(dm0, Xs, U, Uh, K)
+        Y0 = _kstep(dm, Xs, U, Uh, K, th0)
         r = wrap_output_error(Y0 - Ym, data.output_names) / sigma[:, None]
         Sj = []
-        for q, e in dirs:
-            dmq = discrete_model(mF, data.dt, data.output_names, (), q, data.input_substeps)
-            Sj.append(wrap_output_error(_kstep(dmq, Xs, U, Uh, K) - Y0, data.output_names) / (e * sigma[:, None]))
+        for j, (_, e) in enumerate(dirs):
+            th = th0.copy()
+            th[j] += e
+            Sj.append(wrap_output_error(_kstep(dm, Xs, U, Uh, K, th) - Y0, data.output_names) / (e * sigma[:, None]))
         R.append(r)
         S.append(np.stack(Sj, axis=2))                        # (ny, n - K, 4)
         T.append(data.t[i0:i1][K // 2:n - K + K // 2])        # the middle of each prediction window
