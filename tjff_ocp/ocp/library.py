@@ -14,14 +14,15 @@ better start. The library keeps solved trajectories, each under
   weight.
 
 At solve time (:func:`solve_with_library`) the entry of matching structure whose feature vector is
-nearest (Euclidean distance, each feature divided by its standard deviation over the library's
-entries of that structure, or by a yardstick of 1 SI unit where the library does not vary it) is
-put onto the new problem: the new problem is transcribed on the entry's own (refined) mesh, its
-node values are copied (interpolation in normalized time is exact on the same mesh), the states
-are stretched onto the new boundary values (:func:`~tjff_ocp.ocp.warm.shift_onto_boundaries`, as a
-``--warm-start``), and the entry's multipliers are rescaled to the new problem's variable and row
-scales; IPOPT then warm-starts from these primal and dual values (no pre-solve). If that solve does
-not end ``solved`` within :data:`MAX_ITER` iterations, or its objective is more than
+nearest (Euclidean distance, each feature divided by its spread over the library's entries of that
+structure, limits weighted by :data:`LIMIT_WEIGHT`) is put onto the new problem. With a pre-solve
+(the shipped files), the entry's optimum on the pre-solve mesh replaces the cold pre-solve's start:
+its node values copied, the states stretched onto the new boundary values
+(:func:`~tjff_ocp.ocp.warm.shift_onto_boundaries`, as a ``--warm-start``), its multipliers rescaled
+to the new variable and row scales; IPOPT solves that coarse problem and the engine goes on as after
+its own pre-solve. Without a pre-solve, or within :data:`NEAR_DISTANCE`, the solve starts on the
+entry's own refined mesh instead (no pre-solve). If the library solve does not end ``solved`` (at
+most :data:`MAX_ITER` iterations from the neighbour), or its objective is more than
 :data:`MAX_WORSE` above the neighbour's, the cold path runs as without the library, and the summary
 says so (``guess``).
 
@@ -29,7 +30,7 @@ The shipped library (``tjff_ocp/data/guess_library/``) holds solved randomized v
 shipped maneuvers (the generator of ``benchmarks/bench_planner_sweep.py``, a seed the sweep tests do
 not use), none within :data:`MIN_SHIPPED_DISTANCE` of a shipped file. It is rebuilt with::
 
-    python3 -m tjff_ocp.ocp.library build --seed 1414 --per-family 12 --out tjff_ocp/data/guess_library
+    python3 -m tjff_ocp.ocp.library build --seed 1414 --per-family 16 --out tjff_ocp/data/guess_library
 
 (from the checkout's root: the generator lives in ``benchmarks/``).
 """
