@@ -120,16 +120,26 @@ def _child(out: str, spec: str, sets: list[str] | None = None) -> None:
         rec["build_cpu"] += time.process_time() - c
         return Timed(s)
 
+    depth = {"solve_cpu": 0}  # the library's solve calls solve: the outer call counts
+
     def timed(mod, name, key):  # type: ignore[no-untyped-def]
         f = getattr(mod, name)
 
         def wrapper(*a, **k):  # type: ignore[no-untyped-def]
             c, w = time.process_time(), time.perf_counter()
             if key == "solve_cpu":
+                depth[key] += 1
+                if depth[key] > 1:
+                    try:
+                        return f(*a, **k)
+                    finally:
+                        depth[key] -= 1
                 rec["setup_cpu"], rec["setup_wall"] = c, clock.elapsed()
             try:
                 return f(*a, **k)
             finally:
+                if key == "solve_cpu":
+                    depth[key] -= 1
                 rec[key] += time.process_time() - c
                 if key in ("outputs_cpu", "saddle_cpu", "verify_cpu"):
                     wk = key.replace("_cpu", "_wall")
@@ -149,6 +159,8 @@ def _child(out: str, spec: str, sets: list[str] | None = None) -> None:
     # (the phases re-simulated two at a time since round 5: resimulate_phases)
     timed(solve_mod, "resimulate_phases" if hasattr(solve_mod, "resimulate_phases") else "resimulate_phase", "verify_cpu")
     timed(solve_mod, "solve", "solve_cpu")
+    if importlib.util.find_spec("tjff_ocp.ocp.library") is not None:  # the start from a solved neighbour
+        timed(importlib.import_module("tjff_ocp.ocp.library"), "solve_with_library", "solve_cpu")
     timed(output, "write_outputs", "outputs_cpu")
     workers: list = []
     spec_p = importlib.util.find_spec("tjff_ocp.plotting")

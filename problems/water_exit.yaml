@@ -58,4 +58,4 @@ transcription:
 solver:
   ipopt: {max_iter: 1500}
   warm_predictor: true        # --warm-start after a small change: 7 changes, median 7 IPOPT iterations (stretch: 11), 6 of 7 <= 10 (BENCHMARKS.md, warm re-solve of every shipped maneuver)
-  guess_library: false        # the nearest solved neighbour reaches another minimum, J 0.54 % above this file's 1.99972 (37 instead of 68 iterations, CPU 0.80 x; BENCHMARKS.md, planner speed, library)
+  guess_library: true         # from the nearest solved neighbour (water_exit[14], built by continuation from this file's cold optimum): the cold J 1.99972354 (its 180-degree twin) in 31 instead of 68 IPOPT iterations (BENCHMARKS.md, main job, round 6)

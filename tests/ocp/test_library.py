@@ -224,3 +224,33 @@ def test_cli_switch_false_is_the_cold_path(tmp_path, capsys, transit_cold):
     assert off["ipopt_iterations"] == cold.iterations and off["objective"] == pytest.approx(cold.objective, rel=1e-12)
     assert on["guess"]["source"] == "library" and on["guess"]["entry"].startswith("underwater_transit[")
     assert on["ipopt_iterations"] < off["ipopt_iterations"]
+
+
+def test_library_solve_of_the_water_exit_reaches_the_cold_optimum(vehicle):
+    """The shipped water exit (the main job) from its nearest neighbour: water_exit[14], built by
+    continuation from the shipped cold optimum (``build --continuation``). It reaches the cold
+    optimum's J (to 1e-9; numbers: BENCHMARKS.md, main job, round 6: 31 against 68 iterations), and
+    the trajectory is the cold one or its twin under the vehicle's 180-degree symmetry about the
+    body z axis (rotors 1 <-> 2 and 3 <-> 4, x, y, roll, pitch and their rates negated)."""
+    spec, built = _built("water_exit", vehicle)
+    assert spec.solver.guess_library  # the shipped file starts from the library
+    cold = solve(built.problem, built.method, guess=spec.solver.guess, **_kw(spec))
+    sol, rec = L.solve_with_library(built.problem, built.method, guess=spec.solver.guess, **_kw(spec))
+    assert cold.success and sol.success, sol.message
+    assert rec["source"] == "library" and rec["entry"] == "water_exit[14]" and rec["mode"] == "presolve"
+    assert rec["distance"] >= L.MIN_SHIPPED_DISTANCE
+    assert abs(sol.objective / cold.objective - 1) < 1e-9, (sol.objective, cold.objective)
+    assert sol.iterations <= 0.6 * cold.iterations, (sol.iterations, cold.iterations)
+    names = list(cold.phases[0].state_names) + list(cold.phases[0].input_names)
+    twin_sign = {n: -1.0 for n in ("x_n", "y_n", "phi", "theta", "u", "v", "p", "q")}
+    twin_of = {"beta_1": "beta_2", "beta_2": "beta_1", "beta_3": "beta_4", "beta_4": "beta_3",
+               "omega_1": "omega_2", "omega_2": "omega_1", "omega_3": "omega_4", "omega_4": "omega_3",
+               "beta_dot_1": "beta_dot_2", "beta_dot_2": "beta_dot_1", "beta_dot_3": "beta_dot_4",
+               "beta_dot_4": "beta_dot_3"}
+    _, a, _ = cold.sample(None, grid="uniform", refine=4)
+    _, b, _ = sol.sample(None, grid="uniform", refine=4)
+    scale = np.maximum(np.abs(a).max(axis=1), 1e-6)
+    same = np.max(np.abs(a - b).max(axis=1) / scale)
+    twin = np.array([b[names.index(twin_of.get(n, n))] * twin_sign.get(n, 1.0) for n in names])
+    mirrored = np.max(np.abs(a - twin).max(axis=1) / scale)
+    assert min(same, mirrored) < 1e-5, (same, mirrored)

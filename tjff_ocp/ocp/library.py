@@ -542,9 +542,10 @@ def solve_with_library(problem, method, library: Library | None = None, *, progr
 SHIPPED = ("water_exit", "dive", "surface_dive", "underwater_transit")
 
 
-def _solve_spec(spec_path: Path, overrides: list[str]):
-    """Build and solve a maneuver file cold as ``tjff-ocp solve`` does (no library); returns
-    ``(problem, method, solution, transcription of its last mesh)``."""
+def _solve_spec(spec_path: Path, overrides: list[str], warm_start=None):
+    """Build and solve a maneuver file cold as ``tjff-ocp solve`` does (no library), or from
+    ``warm_start`` (a solution of another variant of the same file, as ``--warm-start``); returns
+    ``(problem, method, solution, transcription of its last mesh, pre-solve intervals)``."""
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp.maneuver import build_problem
     from tjff_ocp.ocp.solve import solve
@@ -558,7 +559,7 @@ def _solve_spec(spec_path: Path, overrides: list[str]):
     t = spec.transcription
     sol = solve(built.problem, built.method, guess=spec.solver.guess, ipopt_options=dict(spec.solver.ipopt),
                 resim_tol=t.resim_tol, refine=t.refine, max_refinements=t.max_refinements,
-                presolve=t.presolve_intervals, verbose=False)
+                presolve=t.presolve_intervals, verbose=False, warm_start=warm_start)
     tr = transcribe(built.problem, built.method, [np.asarray(p.fractions, float) for p in sol.phases])
     return built.problem, built.method, sol, tr, t.presolve_intervals
 
@@ -623,12 +624,19 @@ def local_variant(overrides: list[str], shipped_data: Any, rng: np.random.Genera
 
 
 def build(seed: int, per_family: int, out: Path, families: tuple[str, ...] = SHIPPED,
-          root: Path | None = None, local_fraction: float = 0.5) -> dict[str, Any]:
+          root: Path | None = None, local_fraction: float = 0.5, continuation: bool = False) -> dict[str, Any]:
     """Solve ``per_family`` randomized variants of each family (the sweep's generator, seed
     ``seed``; the last ``local_fraction`` of them moved towards the shipped file by
     :func:`local_variant`), keep the solved ones that lie at least :data:`MIN_SHIPPED_DISTANCE`
     from the shipped file and whose objective differs from its optimum by at least
-    :data:`MIN_SHIPPED_OBJECTIVE_GAP`, and write one library file per family to ``out``."""
+    :data:`MIN_SHIPPED_OBJECTIVE_GAP`, and write one library file per family to ``out``.
+
+    With ``continuation`` each variant is also solved from the shipped file's optimum (its primal
+    and dual values, as ``--warm-start``) and the lower of the two minima is kept: the entries then
+    lie in the shipped optimum's basin wherever that basin is the better one. (The water exit's
+    nearest entry, water_exit[14], solved cold ends at J = 2.12099 and leads the shipped file to a
+    minimum 0.54 % above its cold one; continued from the shipped optimum it ends at 2.11749 and
+    leads it to the cold minimum: BENCHMARKS.md, "Main job, round 6".)"""
     from benchmarks.bench_planner_sweep import variants  # the sweep's generator (run from the checkout)
     from tjff_ocp.errors import SpecError
     from tjff_ocp.yamlio import load_yaml
@@ -655,17 +663,28 @@ def build(seed: int, per_family: int, out: Path, families: tuple[str, ...] = SHI
                 v["local"] = True
             c0 = time.process_time()
             problem, method, sol, tr, n_pre = _solve_spec(spec_path, v["overrides"])
+            start = "cold"
+            cont = None
+            if continuation:  # the same variant from the shipped file's optimum: keep the lower minimum
+                cont = _solve_spec(spec_path, v["overrides"], warm_start=ship_sol)
+                if cont[2].success and (not sol.success or cont[2].objective < sol.objective):
+                    problem, method, sol, tr, n_pre = cont
+                    start = "continuation"
             gap = abs(sol.objective / ship_sol.objective - 1.0)
             row = {"index": v["index"], "local": bool(v.get("local")), "status": sol.status,
                    "iterations": sol.iterations, "objective": sol.objective, "gap_to_shipped": gap,
-                   "cpu_s": time.process_time() - c0}
+                   "start": start, "cpu_s": time.process_time() - c0}
+            if cont is not None:
+                row["continuation"] = {"status": cont[2].status, "iterations": cont[2].iterations,
+                                       "objective": cont[2].objective}
             rows.append(row)
-            print(f"{fam}[{v['index']}]: {sol.status}, {sol.iterations} it, J = {sol.objective:.6g}, "
+            print(f"{fam}[{v['index']}]: {sol.status} ({start}), {sol.iterations} it, J = {sol.objective:.6g}, "
                   f"{row['cpu_s']:.1f} s CPU", file=sys.stderr, flush=True)
             if sol.success and gap >= MIN_SHIPPED_OBJECTIVE_GAP:
                 entries.append(entry_from_solution(f"{fam}[{v['index']}]", problem, method, sol, tr,
                                                    {"family": fam, "seed": seed, "index": v["index"],
                                                     "overrides": v["overrides"], "local": bool(v.get("local")),
+                                                    "start": start,
                                                     "iterations": sol.iterations,
                                                     "resim_error": sol.resim_error}, n_pre))
         lib = Library(entries)
@@ -680,7 +699,9 @@ def build(seed: int, per_family: int, out: Path, families: tuple[str, ...] = SHI
         d = lib.distances(key, f_ship)
         lib.provenance = {"family": fam, "seed": seed, "per_family": per_family, "commit": commit,
                           "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                          "command": f"python3 -m tjff_ocp.ocp.library build --seed {seed} --per-family {per_family}",
+                          "command": f"python3 -m tjff_ocp.ocp.library build --seed {seed} --per-family {per_family}"
+                                     f"{' --continuation' if continuation else ''} --families {fam}",
+                          "continuation": continuation,
                           "generator": "benchmarks/bench_planner_sweep.py:variants; the last "
                                        f"{n_local} moved towards the shipped file (local_variant, {LOCAL_SHRINK})",
                           "shipped_objective": ship_sol.objective,
@@ -707,12 +728,14 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--out", type=Path, default=LIBRARY_DIR)
     b.add_argument("--local-fraction", type=float, default=0.5,
                    help="fraction of the variants moved towards the shipped file (local_variant)")
+    b.add_argument("--continuation", action="store_true",
+                   help="also solve each variant from the shipped file's optimum and keep the lower minimum")
     s = sub.add_parser("show", help="list a library's entries and their distances to the shipped files")
     s.add_argument("--dir", type=Path, default=LIBRARY_DIR)
     args = ap.parse_args(argv)
     if args.cmd == "build":
-        print(json.dumps(build(args.seed, args.per_family, args.out, tuple(args.families), None, args.local_fraction),
-                         indent=1))
+        print(json.dumps(build(args.seed, args.per_family, args.out, tuple(args.families), None, args.local_fraction,
+                               args.continuation), indent=1))
         return 0
     lib = Library.load(args.dir)
     ship = shipped_features(Path.cwd())
