@@ -31,8 +31,12 @@ shipped maneuvers (the generator of ``benchmarks/bench_planner_sweep.py``, a see
 not use), none within :data:`MIN_SHIPPED_DISTANCE` of a shipped file. It is rebuilt with::
 
     python3 -m tjff_ocp.ocp.library build --seed 1414 --per-family 16 --out tjff_ocp/data/guess_library
+    python3 -m tjff_ocp.ocp.library build --seed 1414 --per-family 16 --continuation --families water_exit \
+        --out tjff_ocp/data/guess_library
 
-(from the checkout's root: the generator lives in ``benchmarks/``).
+(from the checkout's root: the generator lives in ``benchmarks/``). The water-exit file is built
+with ``--continuation`` (each variant also solved from the shipped optimum, the lower minimum
+kept): from it the shipped water exit reaches its cold optimum (:func:`build`).
 """
 from __future__ import annotations
 
