@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 import time
 
-__all__ = ["process_start", "elapsed"]
+__all__ = ["process_start", "command_start", "elapsed"]
 
 _IMPORTED = time.perf_counter()
 
@@ -47,6 +47,19 @@ def process_start() -> float:
     """The ``time.perf_counter()`` value at the start of this process (or of the first import of
     this module where the process's start cannot be read)."""
     return _START
+
+
+#: seconds from the process's start within which a command counts as the process's own (``python3 -m
+#: tjff_ocp.cli ...``: the interpreter's start and the CLI's light imports take 0.1-2 s)
+FRESH_S = 5.0
+
+
+def command_start(entry: float) -> float:
+    """The ``time.perf_counter()`` value at which the running command started: the process's start
+    when the command was entered (at ``entry``) within :data:`FRESH_S` of it (a fresh ``tjff-ocp``
+    process: start-up and imports count), else ``entry`` itself (a command run inside a long-lived
+    process: a test, a notebook, a script calling :func:`tjff_ocp.cli.main`)."""
+    return _START if entry - _START <= FRESH_S else float(entry)
 
 
 def elapsed() -> float:

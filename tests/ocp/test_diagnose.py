@@ -230,11 +230,18 @@ def test_the_bracket_ends_at_the_run_s_wall_deadline(monkeypatch):
     assert d["limits"][0]["verified"] and 1.05 < max(abs(x["required"]) for x in d["limits"]) < 1.15
     assert d["text"].startswith("no feasible trajectory found as written, but NOT shown infeasible")
     assert "infeasible as written" not in d["text"] and "was not solved from the confirmed neighbour" in d["text"]
-    # a deadline that passes once the bracket has started (here: already passed, the skip rule off):
+    # a deadline that passes once the bracket has started (here: already passed when the bracket
+    # starts, the skip rule off; the relaxed solve and the check before it have the time they need):
     # the solve as written is stopped at its first iteration, the verdict says so, hedged
     monkeypatch.setattr(diagnose, "BRACKET_SKIP_S", -1e9)
+    real_bracket = diagnose._bracket
+
+    def passed_at_the_bracket(*a):
+        return real_bracket(*a[:7], time.perf_counter() - 1.0)
+
+    monkeypatch.setattr(diagnose, "_bracket", passed_at_the_bracket)
     cut = elastic_diagnosis(_move(t_max=3.0), intervals=6, objective_weight=2.3, verify_at=_AT,
-                            wall_deadline=time.perf_counter() - 1.0)
+                            wall_deadline=time.perf_counter() + 600.0)
     first = cut["bracket"]["steps"]
     assert cut["status"] == "diagnosed" and "as_written" not in cut and len(first) == 1
     assert not first[0]["solves"] and "User_Requested_Stop" in first[0]["ipopt_status"]
@@ -244,7 +251,7 @@ def test_the_bracket_ends_at_the_run_s_wall_deadline(monkeypatch):
     # through solve(): the run fails with the hedged verdict, and the wall deadline does not outlive it
     sol = solve(_move(t_max=3.0), Radau(N=12), verbose=False, refine=False, ipopt_options={"max_iter": 1},
                 diagnose={"objective_weight": 2.3, "verify_at": _AT, "intervals": 6,
-                          "wall_deadline": time.perf_counter() - 1.0})
+                          "wall_deadline": time.perf_counter() + 600.0})
     assert not sol.success and sol.diagnosis["status"] == "diagnosed" and sol.diagnosis["bracket"]["out_of_time"]
     assert _IterationRecorder.wall_deadline is None and _IterationRecorder.deadline is None
 
@@ -256,3 +263,103 @@ def test_the_stated_limits_are_the_checked_values():
     lim = d["limits"][0]
     assert d["status"] == "diagnosed" and "bracket" not in d  # a 33 % move: not near the threshold
     assert lim["verified"] and lim["required"] > lim["estimate"] and f"at least {lim['required']:.4g}" in d["text"]
+
+
+def test_every_stage_of_the_diagnosis_ends_at_the_wall_deadline(monkeypatch):
+    """The run's hard wall deadline (``wall_deadline``; ``diagnose.RUN_WALL_S`` after the command's
+    start for ``tjff-ocp solve``) cuts each stage, and each cut stage ends hedged: no verdict from a cut
+    relaxed solve, lower bounds NOT confirmed from a cut check, no "solved" from a cut resumed solve."""
+    import time
+
+    from tjff_ocp.ocp import diagnose
+    from tjff_ocp.ocp.transcription import _IterationRecorder
+
+    # the relaxed solve: the deadline passed before it, whatever its elastic_min_s of CPU
+    d = elastic_diagnosis(_move(t_max=1.5), intervals=5, elastic_min_s=600.0, wall_deadline=time.perf_counter() - 1.0)
+    assert d["status"] == "failed" and d["out_of_time"] and d["wall_cut"] == ["elastic"], d
+    assert d["limits"] == [] and d["iterations"] == 0 and d["stages"] == [] and d["wall_left_s"] < 0.0
+    assert "did not finish within the diagnosis' time budget (stopped at the run's wall-time deadline)" in d["text"]
+    assert "infeasible as written" not in d["text"] and "none that the maneuver is infeasible" in d["text"]
+    # the check at the file's mesh (and the coarse check after it): the deadline passes once the relaxed
+    # solve has ended (duration.max 1.5 s < T* = 2 s: a 33 % move, no bracket)
+    real_verify = diagnose._verify
+
+    def passed_at_the_check(*a, **kw):
+        return real_verify(*a, **{**kw, "wall_deadline": time.perf_counter() - 1.0})
+
+    monkeypatch.setattr(diagnose, "_verify", passed_at_the_check)
+    d = elastic_diagnosis(_move(t_max=1.5), intervals=5, verify_at=_AT, wall_deadline=time.perf_counter() + 600.0)
+    ver = d["verification"]
+    assert d["status"] == "diagnosed" and [x["key"] for x in d["limits"]] == ["duration.max"]
+    assert d["limits"][0]["required"] == pytest.approx(2.0, rel=0.02)  # the elastic estimate, stated as a bound
+    assert not ver["solves"] and ver["out_of_time"] and ver["tried"] == [] and ver["wall_cut"] == ["check", "coarse"]
+    assert d["wall_cut"] == ["check", "coarse"] and not d["limits"][0]["verified"]
+    assert ver["coarse"]["ipopt_status"] == "not run (time budget)" and ver["coarse"]["iterations"] == 0
+    assert "at least these changes are needed (lower bounds, NOT confirmed to suffice)" in d["text"]
+    assert "the check was stopped at the run's wall-time deadline before it confirmed a value" in d["text"]
+    assert "did not finish within its budget either" in d["text"] and "checked:" not in d["text"]
+    monkeypatch.setattr(diagnose, "_verify", real_verify)
+    # the solve resumed after a no_limit verdict (a feasible problem whose first solve is cut at one
+    # iteration): the deadline passes once the relaxed solve has ended
+    real = diagnose.elastic_diagnosis
+
+    def passed_after_the_relaxed_solve(*a, **kw):
+        out = real(*a, **kw)
+        out["wall_deadline"] = time.perf_counter() - 1.0
+        return out
+
+    monkeypatch.setattr(diagnose, "elastic_diagnosis", passed_after_the_relaxed_solve)
+    sol = solve(_move(t_max=3.0), Radau(N=12), verbose=False, refine=False, ipopt_options={"max_iter": 1},
+                diagnose={"wall_deadline": time.perf_counter() + 600.0})
+    d = sol.diagnosis
+    assert not sol.success and sol.status == "failed" and d["status"] == "no_limit"
+    assert d["resumed"]["out_of_time"] and d["resumed"]["iterations"] <= 1 and d["wall_cut"] == ["resumed"]
+    assert sol.history[-1]["time_budget"] and "User_Requested_Stop" in sol.history[-1]["ipopt_status"]
+    assert "but the solve did not converge within the budget" in d["text"] and d["text"] in sol.message
+    # the deadlines do not outlive the diagnosis
+    assert _IterationRecorder.wall_deadline is None and _IterationRecorder.deadline is None
+
+
+def test_a_tiny_run_wall_deadline_ends_tjff_ocp_solve_hedged_with_summary(monkeypatch, tmp_path, capsys):
+    """``tjff-ocp solve`` on an impossible maneuver (3 m in at most 0.6 s under water) with
+    ``diagnose.RUN_WALL_S`` forced to 0: the diagnosis has no wall time left, and the run still ends
+    with exit 1, ``summary.json`` written, and a verdict that claims nothing it did not establish."""
+    import argparse
+    import json
+    from pathlib import Path
+
+    from tjff_ocp.ocp import cli, diagnose
+
+    monkeypatch.setattr(diagnose, "RUN_WALL_S", 0.0)
+    out = tmp_path / "inf"
+    parser = argparse.ArgumentParser()
+    cli.register(parser.add_subparsers())
+    problems = Path(__file__).resolve().parents[2] / "problems"
+    args = parser.parse_args(["solve", str(problems / "underwater_transit.yaml"), "--out", str(out), "--quiet",
+                              "--set", "phases.transit.duration={min: 0.5, max: 0.6}",
+                              "--set", "solver.ipopt.max_iter=150", "--set", "outputs.plots=false"])
+    code = args.func(args)
+    err = capsys.readouterr().err
+    assert code == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] in ("infeasible", "failed") and not summary["success"]
+    d = summary["diagnosis"]
+    assert d["status"] == "failed" and d["out_of_time"] and d["wall_cut"] == ["elastic"] and d["limits"] == []
+    assert d["wall_left_s"] < 0.0 and d["iterations"] == 0
+    assert "stopped at the run's wall-time deadline" in d["text"] and "infeasible as written" not in d["text"]
+    assert "must be at least" not in err and "no verdict on which limit to move" in err
+
+
+def test_the_command_s_start_is_the_process_s_only_in_a_fresh_process():
+    """The diagnosis' wall deadline counts from the command's start: the process's start for a fresh
+    ``python3 -m tjff_ocp.cli`` (start-up and imports count), the command's entry inside a long-lived
+    process (this test run), whose start may be long past."""
+    import time
+
+    from tjff_ocp.clock import FRESH_S, command_start, process_start
+
+    assert command_start(process_start() + 0.5 * FRESH_S) == process_start()
+    late = process_start() + 2.0 * FRESH_S
+    assert command_start(late) == late
+    now = time.perf_counter()
+    assert command_start(now) == (process_start() if now - process_start() <= FRESH_S else now)

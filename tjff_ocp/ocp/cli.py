@@ -106,7 +106,8 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _solve(args: argparse.Namespace, workers: list) -> int:  # type: ignore[no-untyped-def]
-    from tjff_ocp.clock import elapsed, process_start
+    entered = time.perf_counter()
+    from tjff_ocp.clock import command_start, elapsed, process_start
     from tjff_ocp.plotting import PlotWorkers
     from tjff_ocp.ocp.spec import load_maneuver
     from tjff_ocp.model import build_model
@@ -156,7 +157,7 @@ def _solve(args: argparse.Namespace, workers: list) -> int:  # type: ignore[no-u
             kw = dict(guess=spec.solver.guess, ipopt_options=ipopt_options, solver=spec.solver.name,
                       fatrop_options=fatrop_options, resim_tol=t.resim_tol, refine=t.refine,
                       max_refinements=t.max_refinements, presolve=t.presolve_intervals, progress=progress,
-                      diagnose=maneuver_diagnosis_options(spec, params, started=process_start()),
+                      diagnose=maneuver_diagnosis_options(spec, params, started=command_start(entered)),
                       warm_predictor=spec.solver.warm_predictor)
             guess_record: dict = {"source": "warm_start" if warm is not None else "cold"}
             if warm is None and spec.solver.guess_library and spec.solver.name == "ipopt":

@@ -456,11 +456,17 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         (:func:`_bracket`; ``bracket`` in the result, and the least value that solved is stated). A
         solve as written makes the status ``"solved_as_written"`` (``as_written``: the solution).
     wall_deadline
-        A hard deadline on the wall clock (a ``time.perf_counter()`` value) for the bracket: no
-        solve of it starts, or runs, past it (its :data:`BRACKET_MIN_S` of CPU is kept only while
-        the wall clock allows it), and with less than :data:`BRACKET_SKIP_S` left it does not start
-        (``bracket["skipped"]``). A bracket cut there ends with the hedged verdict, never
-        "infeasible as written" (``None``: no wall deadline).
+        A hard deadline on the wall clock (a ``time.perf_counter()`` value: for ``tjff-ocp solve``
+        :data:`RUN_WALL_S` after the command's start) for every stage of the diagnosis: the relaxed
+        solves (whatever ``elastic_min_s``), the checks at ``verify_at`` and on the coarse mesh, the
+        bracket (whatever its :data:`BRACKET_MIN_S`; with less than :data:`BRACKET_SKIP_S` left it
+        does not start, ``bracket["skipped"]``), and, through ``wall_deadline`` in the result, the
+        solve :func:`~tjff_ocp.ocp.solve.solve` resumes after a ``no_limit`` verdict. No solve
+        starts, or runs, past it; ``wall_cut`` in the result names the stages it cut
+        (``"elastic"``, ``"check"``, ``"coarse"``, ``"bracket"``, ``"resumed"``). A cut stage ends
+        with a hedged verdict: a cut relaxed solve gives no verdict (``failed``, ``out_of_time``), a
+        cut check states lower bounds, not confirmed, a cut bracket or resumed solve never ends
+        "infeasible as written" or solved (``None``: no wall deadline).
 
     Returns
     -------
@@ -505,6 +511,14 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         second["time_s"] += first["time_s"]
         second["fallback"] = "every limit (the vehicle's and the end targets too)"
         return second
+    if wall_deadline is not None and time.perf_counter() >= wall_deadline:
+        # no wall time left for the relaxed solve: no verdict (building it would cost seconds more)
+        text = _text("failed", [], None, True, wall=True)
+        return {"status": "failed", "ipopt_status": "not run (time budget)", "solution": None, "iterations": 0,
+                "stages": [], "intervals_per_phase": intervals, "limits": [], "out_of_time": True,
+                "cpu_deadline": verify_cpu_deadline, "wall_deadline": wall_deadline, "wall_cut": ["elastic"],
+                "wall_left_s": wall_deadline - time.perf_counter(), "time_s": time.perf_counter() - t0,
+                "text": text}
     ocp, limits = _elastic_problem(problem, objective_weight, refs, kinds, target_weight, hard)
     method = method or Radau(N=intervals, degree=3)
     meshes = [np.full(intervals, 1.0 / intervals) for _ in ocp.phases]
@@ -515,10 +529,15 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     stages: list[dict[str, Any]] = []
     first_nodes = _elastic_guess(tr, problem, limits, guess)
     elastic_deadline = None if verify_cpu_deadline is None else max(verify_cpu_deadline, c0 + elastic_min_s)
-    with CpuDeadline(elastic_deadline) as clock:  # the relaxed solves stop at the run's deadline too
+    wall_cut: list[str] = []
+    # the relaxed solves stop at the run's CPU deadline too (but always get elastic_min_s of CPU), and
+    # at its hard wall deadline whatever elastic_min_s
+    with CpuDeadline(elastic_deadline, wall_deadline) as clock:
         res, st = _elastic_stages(tr, ocp, problem, limits, slack_cols, opts, first_nodes, soften_first, stages,
                                   clock)
     out_of_time = clock.hit and st["status"] not in CONVERGED
+    if out_of_time and _wall_passed(wall_deadline):
+        wall_cut.append("elastic")
     status_ipopt = st["status"] + (" (time budget)" if out_of_time else "")
     w = np.array(res["x"]).ravel()
     phases = _phase_solutions(tr, w)
@@ -539,6 +558,9 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         out["out_of_time"] = True
     if verify_cpu_deadline is not None:
         out["cpu_deadline"] = verify_cpu_deadline
+    if wall_deadline is not None:
+        out["wall_deadline"] = wall_deadline  # the resumed solve after a no_limit verdict ends there too
+        out["wall_cut"] = wall_cut
     if verify and status == "diagnosed":
         margins = tuple(verify_margins) if verify_margins else (verify_margin,)
         if verify_at is None:  # the coarse mesh of the diagnosis
@@ -548,12 +570,14 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                   "coarse": {"method": method, "meshes": meshes, "refine": False}}
         try:
             out["verification"] = _verify(problem, moved, orig, opts, margins, at, verify_budget_s, c0,
-                                          verify_cpu_deadline, verify_first_refinements)
+                                          verify_cpu_deadline, verify_first_refinements,
+                                          wall_deadline=wall_deadline)
         except (RuntimeError, ValueError) as exc:  # the verdict stands; say the check could not run
             out["verification"] = {"solves": False, "ipopt_status": f"not run ({type(exc).__name__}: "
                                                                     f"{str(exc).strip()[:80]})",
                                    "iterations": 0, "margin": margins[0], "mesh": at["mesh"], "tried": []}
         ver = out["verification"]
+        wall_cut += ver.get("wall_cut", [])
         # the values the verdict states: the least ones the check confirmed (the elastic estimate
         # when its first margin solved, a raised value when only a larger margin did); when none
         # did, the elastic estimate, stated as a lower bound
@@ -575,6 +599,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                           at, verify_cpu_deadline, wall_deadline)
             sol_w = br.pop("solution_as_written", None)
             out["bracket"] = br
+            if br.get("out_of_time") and _wall_passed(wall_deadline, BRACKET_SKIP_S):
+                wall_cut.append("bracket")
             if sol_w is not None:
                 out["status"] = status = "solved_as_written"
                 out["as_written"] = sol_w
@@ -589,7 +615,10 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                 below = _named(problem, moved, br["lower_margin"], namer)
                 out["bracket"]["below"] = [{"key": d["key"], "value": d["required"]} for d in below]
     out["time_s"] = time.perf_counter() - t0
-    out["text"] = _near_threshold(status, out_limits, _text(status, out_limits, out.get("verification"), out_of_time))
+    if wall_deadline is not None:
+        out["wall_left_s"] = wall_deadline - time.perf_counter()
+    out["text"] = _near_threshold(status, out_limits, _text(status, out_limits, out.get("verification"), out_of_time,
+                                                              "elastic" in wall_cut))
     if "bracket" in out:
         out["text"] = _bracket_text(out["bracket"], out["text"], out_limits)
     return out
@@ -611,6 +640,12 @@ BRACKET_STEPS = 3
 #: wall seconds before the run's hard wall deadline (``wall_deadline``) below which the bracket does
 #: not start (a solve as written from the neighbour needs 50-115 iterations, 4-12 s: less is no try)
 BRACKET_SKIP_S = 2.0
+
+
+def _wall_passed(wall_deadline: float | None, within: float = 0.0) -> bool:
+    """Whether the hard wall deadline (a ``time.perf_counter()`` value) has passed, or is less than
+    ``within`` seconds away (``False`` without one)."""
+    return wall_deadline is not None and time.perf_counter() >= wall_deadline - within
 
 
 def _moves(limits: list[dict[str, Any]]) -> float:
@@ -858,7 +893,7 @@ def _run(tr, opts: dict[str, Any], nodes) -> tuple[dict[str, Any], dict[str, Any
 
 def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str, Any], margins: tuple[float, ...],
             at: dict[str, Any], budget_s: float | None, c0: float, cpu_deadline: float | None = None,
-            first_refinements: int | None = None) -> dict[str, Any]:
+            first_refinements: int | None = None, wall_deadline: float | None = None) -> dict[str, Any]:
     """Re-solve the original problem (hard limits, no slacks) with every named limit moved by its
     slack times ``1 + margin``, from the elastic trajectory, for each margin of ``margins`` in turn
     until one solves (a bracket upwards: the value the verdict states is the least that solved).
@@ -875,6 +910,9 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
     one that converges without re-simulating within tolerance passes on to the next, larger margin.
     If the shipped mesh confirms no margin,
     the first margin is checked on the coarse mesh ``at["coarse"]`` (``coarse``: that result).
+    ``wall_deadline`` (a ``time.perf_counter()`` value, the run's hard wall deadline) ends every
+    solve of the check and of the coarse check, whatever their CPU budgets; no solve starts after it
+    (``wall_cut``: the stages it cut, ``"check"``, ``"coarse"``).
     The problem's bounds are restored."""
     from tjff_ocp.ocp.solve import CONVERGED, solve
     from tjff_ocp.ocp.transcription import _IterationRecorder
@@ -917,7 +955,10 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
     tried: list[dict[str, Any]] = []
     ok_margin: float | None = None
     out_of_time = False
-    saved = _IterationRecorder.deadline
+    saved, saved_wall = _IterationRecorder.deadline, _IterationRecorder.wall_deadline
+    if wall_deadline is not None:
+        _IterationRecorder.wall_deadline = wall_deadline if saved_wall is None else min(saved_wall, wall_deadline)
+    wall_cut: list[str] = []
     deadline = None if budget_s is None else c0 + budget_s
     if cpu_deadline is not None:  # the run's CPU clock (the failed solve before the diagnosis included)
         deadline = cpu_deadline if deadline is None else min(deadline, cpu_deadline)
@@ -926,6 +967,10 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
     n_ref = int(at.get("max_refinements", 3))
     try:
         for i, m in enumerate(margins):
+            if _wall_passed(wall_deadline):
+                out_of_time = True
+                wall_cut.append("check")
+                break
             if deadline is not None and time.process_time() >= deadline:
                 out_of_time = True
                 break
@@ -940,6 +985,8 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
             if _IterationRecorder.deadline_hit and not tried[-1]["solves"]:
                 out_of_time = True
                 tried[-1]["ipopt_status"] += " (time budget)"
+                if _wall_passed(wall_deadline):
+                    wall_cut.append("check")
                 break
             if tried[-1]["solves"]:
                 ok_margin = m
@@ -947,7 +994,7 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
             if tried[-1]["converges"] and first_refinements is None:
                 break  # feasible there, and its refinement ended as the file's own solve would
     finally:
-        _IterationRecorder.deadline = saved
+        _IterationRecorder.deadline, _IterationRecorder.wall_deadline = saved, saved_wall
         _IterationRecorder.deadline_hit = False
     last = tried[-1] if tried else {"ipopt_status": "not run (time budget)", "intervals_per_phase": None}
     conv = [t for t in tried if t["converges"]]
@@ -956,12 +1003,22 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
            "margin": ok_margin if ok_margin is not None else margins[0], "ipopt_status": last["ipopt_status"],
            "iterations": sum(t["iterations"] for t in tried), "intervals_per_phase": last["intervals_per_phase"],
            "tried": tried, "out_of_time": out_of_time, "budget_s": budget_s, "cpu_deadline": cpu_deadline}
-    if ok_margin is None and not conv and at.get("coarse") is not None:
+    if ok_margin is None and not conv and at.get("coarse") is not None and _wall_passed(wall_deadline):
+        # no wall time left for the coarse check: said as a check that did not finish
+        out["coarse"] = {"margin": margins[0], "solves": False, "converges": False, "iterations": 0,
+                         "ipopt_status": "not run (time budget)", "status": "not run", "time_s": 0.0}
+        wall_cut.append("coarse")
+    elif ok_margin is None and not conv and at.get("coarse") is not None:
         # the coarse check is cheap (20-90 iterations on 5 intervals per phase), but bounded too
-        with CpuDeadline(None if deadline is None else max(deadline, time.process_time()) + COARSE_CHECK_S) as clock:
+        with CpuDeadline(None if deadline is None else max(deadline, time.process_time()) + COARSE_CHECK_S,
+                         wall_deadline) as clock:
             out["coarse"] = attempt(margins[0], {**at["coarse"], "mesh": "coarse"})
         if clock.hit and not out["coarse"]["solves"]:
             out["coarse"]["ipopt_status"] += " (time budget)"
+            if _wall_passed(wall_deadline):
+                wall_cut.append("coarse")
+    if wall_deadline is not None:
+        out["wall_cut"] = list(dict.fromkeys(wall_cut))
     out["time_s"] = sum(t.get("time_s", 0.0) for t in tried) + out.get("coarse", {}).get("time_s", 0.0)
     # the bracket's start: the solution that solved, else the first that converged at the file's mesh
     out["_solution"] = next((t["_solution"] for t in tried if t["solves"]),
@@ -1008,7 +1065,7 @@ class _moved:
 
 
 def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any] | None = None,
-          out_of_time: bool = False) -> str:
+          out_of_time: bool = False, wall: bool = False) -> str:
     if status == "diagnosed":
         if verification is None:
             return "infeasible as written; to make it feasible: " + "; ".join(d["text"] for d in limits)
@@ -1033,7 +1090,8 @@ def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any
                                 if m["ipopt_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")),
                                key=lambda cm: cm[1]["resim_error"])
             last = tried[-1]
-            stop = ("its CPU budget ran out" if "time budget" in last["ipopt_status"] else
+            stop = (("the run's wall-time deadline passed" if "check" in verification.get("wall_cut", []) else
+                     "its CPU budget ran out") if "time budget" in last["ipopt_status"] else
                     f"the file's refinement ended ({len(last['meshes']) - 1} refinements, "
                     f"{'/'.join(str(i) for i in last['meshes'][-1]['intervals'])} intervals)")
             pcts = ", ".join(f"{100 * c['margin']:g}" for c in conv)
@@ -1045,7 +1103,9 @@ def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any
                     f"{'/'.join(str(i) for i in best['intervals'])} intervals) when {stop}, above tolerance: "
                     "feasible there, NOT confirmed to re-simulate within tolerance; the solve may end 'inaccurate')")
         budget = verification.get("budget_s") or float("nan")
-        why = (f"no check finished within the diagnosis' CPU budget ({budget:g} s)"
+        why = ("the check was stopped at the run's wall-time deadline before it confirmed a value"
+               if "check" in verification.get("wall_cut", []) else
+               f"no check finished within the diagnosis' CPU budget ({budget:g} s)"
                if verification.get("out_of_time") else
                f"with the changes up to {100 * max(failed, default=verification['margin']):g} % larger it still "
                f"did not solve ({verification['ipopt_status']})")
@@ -1063,8 +1123,9 @@ def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any
         return ("the elastic re-solve needs no change of any limit: the failure is numerical or comes from a "
                 "hard rule (dynamics, media, hover, continuity)")
     if out_of_time:
-        return ("the elastic re-solve did not finish within the diagnosis' time budget: no verdict on which "
-                "limit to move")
+        return ("the elastic re-solve did not finish within the diagnosis' time budget" +
+                (" (stopped at the run's wall-time deadline)" if wall else "") +
+                ": no verdict on which limit to move, and none that the maneuver is infeasible")
     return "the elastic re-solve did not converge either: no verdict on which limit to move"
 
 
@@ -1086,6 +1147,8 @@ def resumed_outcome(diagnosis: dict[str, Any], sol: Any, resumed: list[dict[str,
         what = (f"IPOPT stopped ({str(last.get('ipopt_status', sol.ipopt_status)).split(' (')[0]}) after {iters} "
                 f"iterations on {mesh} intervals, max constraint violation {sol.max_violation:.1e}")
     deadline = diagnosis.get("cpu_deadline")
+    if out_of_time and _wall_passed(diagnosis.get("wall_deadline")):
+        diagnosis.setdefault("wall_cut", []).append("resumed")
     if out_of_time:
         done = "reach the re-simulation tolerance" if sol.status == "inaccurate" else "converge"
         text = (f"{head}, but the solve did not {done} within the budget: {what}; the solve resumed from the "
@@ -1258,10 +1321,12 @@ def maneuver_diagnosis_options(spec, params, started: float | None = None) -> di
     :data:`VERIFY_BUDGET_S`, :data:`VERIFY_RUN_BUDGET_S` from this call on). The run's deadline
     (``verify_cpu_deadline``) bounds the whole diagnosis path: the relaxed solves (but they always
     get :data:`ELASTIC_MIN_S`), the checks, and in :func:`~tjff_ocp.ocp.solve.solve` the solve
-    resumed after a ``no_limit`` verdict with its refinements. The near-threshold bracket also
-    ends at a hard wall-clock deadline (``wall_deadline``), :data:`RUN_WALL_S` after ``started``
-    (a ``time.perf_counter()`` value: the command's start, :func:`tjff_ocp.clock.process_start`,
-    for ``tjff-ocp solve``; ``None``: this call). A check that converges
+    resumed after a ``no_limit`` verdict with its refinements. Every one of these stages, and the
+    near-threshold bracket, also ends at a hard wall-clock deadline (``wall_deadline``),
+    :data:`RUN_WALL_S` after ``started`` (a ``time.perf_counter()`` value: the command's start,
+    :func:`tjff_ocp.clock.command_start`, for ``tjff-ocp solve``; ``None``: this call), whatever
+    their CPU budgets: on a loaded machine the CPU budgets alone let a run take 50-100 s of wall
+    time (BENCHMARKS.md, the corpus of impossible maneuvers, s14-diag7). A check that converges
     at the file's mesh keeps its margin and refines as the file says (no larger move: on the
     corpus' dive and transit larger moves re-simulated no better, BENCHMARKS.md)."""
     from tjff_ocp.ocp.maneuver import make_method
@@ -1301,7 +1366,8 @@ VERIFY_BUDGET_S: float = 18.0
 #: writing after) ends within 30 s on a quiet 2-core machine
 VERIFY_RUN_BUDGET_S: float = 22.0
 
-#: wall seconds from the command's start (``maneuver_diagnosis_options(started=...)``) after which the
-#: near-threshold bracket (:func:`_bracket`) stops, whatever its :data:`BRACKET_MIN_S` of CPU: the
-#: 30 s target is wall time for the whole ``tjff-ocp solve``, ~1-2 s of writing the outputs after it
+#: wall seconds from the command's start (``maneuver_diagnosis_options(started=...)``) after which every
+#: stage of the diagnosis stops (the relaxed solves, the checks, the bracket, the resumed solve),
+#: whatever its CPU budget (:data:`ELASTIC_MIN_S`, :data:`BRACKET_MIN_S`, ...): the 30 s target is wall
+#: time for the whole ``tjff-ocp solve``, ~1-2 s of writing the outputs after it
 RUN_WALL_S: float = 28.0

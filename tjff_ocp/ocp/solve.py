@@ -224,6 +224,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     n_grow = 0
     stall = bool(diagnose) and not fatrop and warm_start is None
     resume_deadline: float | None = None  # after a ``no_limit`` diagnosis: the diagnosis' CPU deadline
+    resume_wall: float | None = None  # ... and its hard wall deadline (diagnose.RUN_WALL_S from the command's start)
     resumed_at: int | None = None  # the history index of the first resumed solve
     while True:
         opts = dict(user_opts)
@@ -261,7 +262,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         t0 = time.perf_counter()
         try:
             with progress.capture() if progress is not None else contextlib.nullcontext(), \
-                    CpuDeadline(resume_deadline) as clock:
+                    CpuDeadline(resume_deadline, resume_wall) as clock:
                 res = nlp_solver(**args)
         except RuntimeError as exc:  # e.g. an option FATROP does not know
             if not fatrop:
@@ -317,7 +318,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             history[-1]["inertia_correct"] = ipopt_inertia_correct(stats.get("iterations", {}).get("regularization_size"))
         if pred is not None:
             history[-1]["predictor"] = pred
-        out_of_time = resume_deadline is not None and clock.hit
+        out_of_time = (resume_deadline is not None or resume_wall is not None) and clock.hit
         if out_of_time:
             history[-1]["time_budget"] = True
             if not converged and sol is not None and sol.status == "inaccurate":
@@ -365,6 +366,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                 # the resumed solve and its refinements end at the diagnosis' deadline (a feasible
                 # spec near its threshold may otherwise take minutes)
                 resume_deadline = diagnosis.get("cpu_deadline")
+                resume_wall = diagnosis.get("wall_deadline")
                 resumed_at = len(history)
                 continue
             if diagnosis.get("as_written") is not None:  # near the threshold: the file as written solved
@@ -382,7 +384,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             break
         if status != "inaccurate" or not refine or n_ref >= max_refinements:
             break
-        if resume_deadline is not None and time.process_time() >= resume_deadline:
+        if (resume_deadline is not None and time.process_time() >= resume_deadline) or \
+                (resume_wall is not None and time.perf_counter() >= resume_wall):
             history[-1]["time_budget"] = True  # no time left for a refinement of the resumed solve
             break
         # error-driven policy: another round while the error still falls; two rounds in a row with a
