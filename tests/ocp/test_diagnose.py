@@ -363,3 +363,48 @@ def test_the_command_s_start_is_the_process_s_only_in_a_fresh_process():
     assert command_start(late) == late
     now = time.perf_counter()
     assert command_start(now) == (process_start() if now - process_start() <= FRESH_S else now)
+
+
+def test_a_no_limit_verdict_says_how_well_its_coarse_trajectory_re_simulates(monkeypatch):
+    """After a ``no_limit`` verdict the elastic trajectory is re-simulated (``elastic_resim``) and the
+    verdict grades what it shows: a motion the vehicle can fly (within tolerance), feasibility on the
+    coarse mesh only (above it), or no evidence at all (at NO_EVIDENCE_RESIM or more: the coarse mesh
+    admits a motion the vehicle cannot fly, as for the dive near its tilt-rate threshold, 8e2)."""
+    import copy
+    import time
+
+    import tjff_ocp.ocp.diagnose as dg
+
+    at = {**_AT, "resim_tol": 1e-3}
+    real = dg.elastic_diagnosis
+    seen: dict = {}
+
+    def past_deadline(*a, **kw):
+        d = real(*a, **kw)
+        d["cpu_deadline"] = time.process_time()  # the resumed solve stops at once: resumed_outcome runs
+        seen["d"] = copy.deepcopy({k: v for k, v in d.items() if k != "solution"})
+        return d
+
+    monkeypatch.setattr(dg, "elastic_diagnosis", past_deadline)
+    sol = solve(_move(t_max=3.0), Radau(N=12), verbose=False, refine=False, ipopt_options={"max_iter": 1},
+                diagnose={"verify_at": at, "intervals": 5})
+    d = sol.diagnosis
+    er = d["elastic_resim"]
+    assert d["status"] == "no_limit" and er["file_intervals"] == [12] and er["resim_tol"] == 1e-3
+    errs = er["resim_error_per_phase"]
+    assert len(errs) == 1 and 0.0 < errs[0] < dg.NO_EVIDENCE_RESIM  # a bang-bang on 5 intervals: close, not exact
+    assert er["predicted_intervals"][0] >= 12
+    graded = ("within the tolerance 1.0e-03: it can be flown" if errs[0] <= 1e-3 else
+              "above the tolerance 1.0e-03)")
+    assert d["text"].startswith("feasible per the elastic re-solve") and graded in d["text"], d["text"]
+    assert f"re-simulates at {errs[0]:.1e}" in d["text"] and "no verdict" not in d["text"]
+    # the same verdict with a coarse trajectory that re-simulates at 8e2: no evidence either way
+    bad = copy.deepcopy(seen["d"])
+    bad["elastic_resim"].update(resim_error_per_phase=[822.0], predicted_intervals=[60])
+    dg.resumed_outcome(bad, sol, sol.history[1:])
+    assert bad["text"].startswith("no verdict: the elastic re-solve needs no limit moved on its coarse mesh "
+                                  "(every slack 0 at 5 intervals per phase"), bad["text"]
+    assert "re-simulates at 8.2e+02 (tolerance 1.0e-03): the coarse mesh admits motions the vehicle cannot fly" \
+        in bad["text"] and "feasible per" not in bad["text"]
+    assert "a first mesh of about 60 intervals, phases.<name>.intervals, is predicted" in bad["text"]
+    assert bad["resumed"]["out_of_time"] and "did not converge within the budget" in bad["text"]

@@ -371,7 +371,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                       verify_budget_s: float | None = None, verify_cpu_deadline: float | None = None,
                       verify_first_refinements: int | None = None, elastic_min_s: float = 0.0,
                       hard: Callable[[Limit], bool] | None = None, fallback: bool = True,
-                      bracket: bool = True, wall_deadline: float | None = None) -> dict[str, Any]:
+                      bracket: bool = True, wall_deadline: float | None = None,
+                      resume_predicted: bool = False) -> dict[str, Any]:
     """Solve the elastic version of ``problem`` and say which limits must move, and by how much.
 
     Parameters
@@ -467,6 +468,12 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         with a hedged verdict: a cut relaxed solve gives no verdict (``failed``, ``out_of_time``), a
         cut check states lower bounds, not confirmed, a cut bracket or resumed solve never ends
         "infeasible as written" or solved (``None``: no wall deadline).
+    resume_predicted
+        After a ``no_limit`` verdict with ``verify_at``: ``resume_meshes`` in the result, the meshes
+        sized from the elastic trajectory's re-simulation (as after a pre-solve), on which
+        :func:`~tjff_ocp.ocp.solve.solve` then resumes (``False``: it resumes on its current mesh).
+        ``elastic_resim`` (that trajectory's re-simulation error per phase and the predicted
+        intervals) is in the result after a ``no_limit`` verdict either way.
 
     Returns
     -------
@@ -489,7 +496,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                   verify_margin=verify_margin, verify_margins=verify_margins, verify_at=verify_at,
                                   verify_budget_s=verify_budget_s, verify_cpu_deadline=verify_cpu_deadline,
                                   verify_first_refinements=verify_first_refinements, elastic_min_s=elastic_min_s,
-                                  hard=hard, fallback=False, bracket=bracket, wall_deadline=wall_deadline)
+                                  hard=hard, fallback=False, bracket=bracket, wall_deadline=wall_deadline,
+                                  resume_predicted=resume_predicted)
         if first["status"] != "failed" or first.get("out_of_time"):
             return first  # a verdict, or no time left for a second attempt
         # the limits the user wrote cannot explain it (or the relaxed solve failed): every limit,
@@ -505,7 +513,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                    verify_cpu_deadline=verify_cpu_deadline,
                                    verify_first_refinements=verify_first_refinements,
                                    elastic_min_s=max(elastic_min_s - (time.process_time() - c0), 0.0),
-                                   hard=None, fallback=False, bracket=bracket, wall_deadline=wall_deadline)
+                                   hard=None, fallback=False, bracket=bracket, wall_deadline=wall_deadline,
+                                   resume_predicted=resume_predicted)
         second["stages"] = first["stages"] + second["stages"]
         second["iterations"] += first["iterations"]
         second["time_s"] += first["time_s"]
@@ -561,6 +570,15 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     if wall_deadline is not None:
         out["wall_deadline"] = wall_deadline  # the resumed solve after a no_limit verdict ends there too
         out["wall_cut"] = wall_cut
+    if status == "no_limit" and verify_at is not None and not _wall_passed(wall_deadline):
+        # how far the coarse feasible trajectory is from one that can be flown: its re-simulation
+        # error, and the mesh it predicts for the file's tolerance (a second or less)
+        try:
+            out["elastic_resim"], meshes_r = _elastic_resim(problem, orig, verify_at)
+            if resume_predicted:
+                out["resume_meshes"] = meshes_r
+        except (RuntimeError, ValueError) as exc:  # the verdict stands without it
+            out["elastic_resim"] = {"error": f"not run ({type(exc).__name__})"}
     if verify and status == "diagnosed":
         margins = tuple(verify_margins) if verify_margins else (verify_margin,)
         if verify_at is None:  # the coarse mesh of the diagnosis
@@ -640,6 +658,22 @@ BRACKET_STEPS = 3
 #: wall seconds before the run's hard wall deadline (``wall_deadline``) below which the bracket does
 #: not start (a solve as written from the neighbour needs 50-115 iterations, 4-12 s: less is no try)
 BRACKET_SKIP_S = 2.0
+
+
+def _elastic_resim(problem: OcpProblem, orig: Any, at: dict[str, Any]) -> tuple[dict[str, Any], list[np.ndarray]]:
+    """The elastic trajectory ``orig`` re-simulated (its error per phase) and the meshes it predicts
+    for the tolerance of ``at`` (``verify_at``: the file's method, meshes and tolerance), as
+    :func:`~tjff_ocp.ocp.presolve.predicted_meshes` sizes a first mesh from a pre-solve."""
+    from tjff_ocp.ocp.presolve import predicted_meshes
+    from tjff_ocp.ocp.transcription import _default_meshes
+
+    tol = float(at.get("resim_tol", 1e-3))
+    meshes0 = _default_meshes(problem, at["method"], at.get("meshes"))
+    meshes, info = predicted_meshes(problem, meshes0, orig, tol, int(at.get("max_intervals", 400)))
+    return ({"resim_error_per_phase": [float(e) for e in info.get("coarse_error", [])], "resim_tol": tol,
+             "file_intervals": [int(m.size) for m in meshes0], "predicted_intervals": [int(m.size) for m in meshes],
+             "predicted_error_per_phase": [float(e) for e in info.get("predicted_after", [])],
+             "cpu_s": float(info.get("cpu_s", 0.0))}, meshes)
 
 
 def _wall_passed(wall_deadline: float | None, within: float = 0.0) -> bool:
@@ -1138,8 +1172,26 @@ def resumed_outcome(diagnosis: dict[str, Any], sol: Any, resumed: list[dict[str,
     iters = sum(int(h.get("iterations", 0)) for h in resumed)
     mesh = "/".join(str(p.N) for p in sol.phases)
     n = diagnosis.get("intervals_per_phase")
-    head = (f"feasible per the elastic re-solve (every slack 0 at {n} intervals per phase, "
-            f"{diagnosis.get('iterations', 0)} iterations: no limit needs to move)")
+    er = diagnosis.get("elastic_resim") or {}
+    errs = er.get("resim_error_per_phase") or []
+    tol = float(er.get("resim_tol", 0.0))
+    pred = er.get("predicted_intervals") or []
+    finer = pred if pred and errs and max(errs) > tol and pred != er.get("file_intervals") else []
+    slack0 = f"every slack 0 at {n} intervals per phase, {diagnosis.get('iterations', 0)} iterations"
+    if errs and max(errs) >= NO_EVIDENCE_RESIM:
+        # the coarse "feasible" trajectory is not a motion of the vehicle: the coarse mesh admits it
+        # (the dive near its tilt-rate threshold: 8e2), so it is no evidence either way
+        head = (f"no verdict: the elastic re-solve needs no limit moved on its coarse mesh ({slack0}), but that "
+                f"trajectory re-simulates at {max(errs):.1e} (tolerance {tol:.1e}): the coarse mesh admits motions the "
+                "vehicle cannot fly, so it shows neither that the maneuver is feasible nor which limit must move")
+    elif errs and max(errs) > tol:
+        head = (f"feasible per the elastic re-solve on its coarse mesh ({slack0}: no limit needs to move; that "
+                f"trajectory re-simulates at {max(errs):.1e}, above the tolerance {tol:.1e})")
+    elif errs:
+        head = (f"feasible per the elastic re-solve ({slack0}: no limit needs to move; that trajectory re-simulates "
+                f"at {max(errs):.1e}, within the tolerance {tol:.1e}: it can be flown)")
+    else:
+        head = f"feasible per the elastic re-solve ({slack0}: no limit needs to move)"
     if sol.status == "inaccurate":
         what = (f"IPOPT converged on {mesh} intervals, but the re-simulation error {sol.resim_error:.1e} is above "
                 f"the tolerance {sol.resim_tol:.1e} ({len(resumed)} meshes, {iters} iterations)")
@@ -1151,8 +1203,12 @@ def resumed_outcome(diagnosis: dict[str, Any], sol: Any, resumed: list[dict[str,
         diagnosis.setdefault("wall_cut", []).append("resumed")
     if out_of_time:
         done = "reach the re-simulation tolerance" if sol.status == "inaccurate" else "converge"
+        wall = "resumed" in diagnosis.get("wall_cut", [])
         text = (f"{head}, but the solve did not {done} within the budget: {what}; the solve resumed from the "
-                "elastic trajectory was stopped at the diagnosis' deadline, so a longer solve may still succeed")
+                f"elastic trajectory was stopped at the diagnosis' {'wall-time ' if wall else ''}deadline, so a longer "
+                "solve may still succeed (--time-budget and solver.ipopt.max_iter give it time" +
+                (f"; a first mesh of about {'/'.join(str(i) for i in finer)} intervals, phases.<name>.intervals, is "
+                 "predicted from the elastic trajectory's re-simulation" if finer else "") + ")")
     else:
         text = f"{head}, but the solve resumed from the elastic trajectory did not succeed: {what}"
     diagnosis["resumed"] = {"status": sol.status, "out_of_time": out_of_time, "iterations": iters,
@@ -1365,6 +1421,12 @@ VERIFY_BUDGET_S: float = 18.0
 #: of ``tjff-ocp solve`` on an impossible maneuver (~3 s of imports and build before, ~1-2 s of
 #: writing after) ends within 30 s on a quiet 2-core machine
 VERIFY_RUN_BUDGET_S: float = 22.0
+
+#: a ``no_limit`` verdict whose coarse trajectory re-simulates at this error or more (the maximum over
+#: the phases, relative to the states' scales: 100 % of a scale) is no evidence of feasibility: the coarse
+#: mesh admits a motion the vehicle cannot fly (the dive near its tilt-rate threshold re-simulates at
+#: 1e1-8e2 on 5 intervals per phase; BENCHMARKS.md, s14-diag7)
+NO_EVIDENCE_RESIM: float = 1.0
 
 #: wall seconds from the command's start (``maneuver_diagnosis_options(started=...)``) after which every
 #: stage of the diagnosis stops (the relaxed solves, the checks, the bracket, the resumed solve),

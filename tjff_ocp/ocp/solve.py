@@ -361,6 +361,10 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             with progress.capture() if progress is not None else contextlib.nullcontext():
                 diagnosis = elastic_diagnosis(problem, **kw)
             if diagnosis["status"] == "no_limit":  # feasible after all: resume from the relaxed trajectory
+                meshes_r = diagnosis.pop("resume_meshes", None)  # sized from its re-simulation (an option)
+                if meshes_r is not None and any(m.size != lay.N for m, lay in zip(meshes_r, tr.layouts)):
+                    tr = _transcribe(problem, method, meshes_r, cache, fatrop, condensed)
+                    total_build += tr.graph_time
                 start = {"w": tr.pack(solution_guess(tr, diagnosis.pop("solution"))), "refined": True}
                 history[-1]["elastic"] = {k: v for k, v in diagnosis.items() if k != "solution"}
                 # the resumed solve and its refinements end at the diagnosis' deadline (a feasible
