@@ -325,11 +325,13 @@ def run_solve(spec: str, sets: list[str], out: Path, timeout: float = 1800.0) ->
     for s in sets:
         cmd += ["--set", s]
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    c0, t0 = _child_cpu(), time.perf_counter()
+    c0, t0, load0 = _child_cpu(), time.perf_counter(), os.getloadavg()[0]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
     wall, cpu = time.perf_counter() - t0, _child_cpu() - c0
     summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else None
-    return {"exit": r.returncode, "wall_s": wall, "cpu_s": cpu, "stderr": r.stderr.strip(), "summary": summary}
+    # the machine's load (1-min average) at the start and end: wall times scale with it on a shared machine
+    return {"exit": r.returncode, "wall_s": wall, "cpu_s": cpu, "stderr": r.stderr.strip(), "summary": summary,
+            "load_1min": [load0, os.getloadavg()[0]]}
 
 
 def judge(case: dict[str, Any], r: dict[str, Any]) -> dict[str, Any]:
@@ -442,7 +444,11 @@ def main(argv: list[str] | None = None) -> int:
             r = run_solve(case["spec"], case["sets"], Path(td) / name)
             v = judge(case, r)
             row = {"case": name, **{k: case.get(k) for k in ("spec", "sets", "kind", "key", "keys")}, "exit": r["exit"],
-                   "wall_s": r["wall_s"], "cpu_s": r["cpu_s"], **v}
+                   "wall_s": r["wall_s"], "cpu_s": r["cpu_s"], "load_1min": r["load_1min"], **v}
+            diag = (r["summary"] or {}).get("diagnosis") or {}
+            # the stages the run's wall deadline cut (diagnose.RUN_WALL_S), and what the first solve took
+            row["wall_cut"] = diag.get("wall_cut")
+            row["summary_written"] = r["summary"] is not None
             if a.check_values and case["kind"] in ("elastic", "borderline") and v.get("named"):
                 row["values"] = check_values(case, v["named"], Path(td) / f"{name}_check",
                                              well_below=None if case["kind"] == "borderline" else 0.5)
@@ -458,6 +464,7 @@ def main(argv: list[str] | None = None) -> int:
                                   else "coarse only (lower bound)" if (ver.get("coarse") or {}).get("solves")
                                   else "no") if ver else None
             print(f"[bench_infeasible] {name}: exit {r['exit']}, {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU, "
+                  f"load {r['load_1min'][0]:.1f}-{r['load_1min'][1]:.1f}, cut {row['wall_cut']}, "
                   f"{'RIGHT' if v['right'] else 'WRONG'}: {v['verdict'][:400]}"
                   + (f"; values {'RIGHT' if row['values']['right'] else 'WRONG'}: {row['values']}"
                      if "values" in row else ""), flush=True)
@@ -466,11 +473,12 @@ def main(argv: list[str] | None = None) -> int:
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps(res, indent=1, default=float))
-    print("\n| case | kind | exit | wall [s] | CPU [s] | right | named (value) | verified at | verdict |\n"
-          "|---|---|---|---|---|---|---|---|---|")
+    print("\n| case | kind | exit | wall [s] | CPU [s] | load | cut | right | named (value) | verified at | verdict |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|")
     for row in rows:
         named = "; ".join(f"{x['phase']}.{x['key']} {x['required']:.3g} {x['unit']}" for x in row["named_values"])
         print(f"| {row['case']} | {row['kind']} | {row['exit']} | {row['wall_s']:.1f} | {row['cpu_s']:.1f} | "
+              f"{row['load_1min'][0]:.0f}-{row['load_1min'][1]:.0f} | {','.join(row['wall_cut'] or []) or '-'} | "
               f"{'yes' if row['right'] else 'NO'} | {named} | {row['verified_at']} | {row['verdict'][:160]} |")
     return 0 if all(r["right"] for r in rows) else 1
 
