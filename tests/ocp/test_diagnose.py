@@ -126,6 +126,7 @@ def test_the_elastic_re_solve_stops_at_the_deadline_and_says_so():
     d = elastic_diagnosis(_move(t_max=1.5), intervals=5, verify_cpu_deadline=time.process_time() - 1.0)
     assert d["status"] == "failed" and d["out_of_time"] and "time budget" in d["ipopt_status"]
     assert len(d["stages"]) == 1 and d["iterations"] <= 1  # no softened stage, no fallback after the deadline
+    assert d["limits"] == []  # the slacks of an iterate that did not converge name no limit
     assert "did not finish within the diagnosis' time budget" in d["text"]
     # and the deadline does not outlive the diagnosis: a solve after it is unbounded again
     assert _feasible(_move(t_max=3.0), N=8)
@@ -408,3 +409,35 @@ def test_a_no_limit_verdict_says_how_well_its_coarse_trajectory_re_simulates(mon
         in bad["text"] and "feasible per" not in bad["text"]
     assert "a first mesh of about 60 intervals, phases.<name>.intervals, is predicted" in bad["text"]
     assert bad["resumed"]["out_of_time"] and "did not converge within the budget" in bad["text"]
+
+
+def test_the_wall_deadline_keeps_the_run_s_tail_clear_at_the_load_it_has_seen():
+    """``wall_tail``: the deadline moves earlier by the CPU seconds that follow the diagnosis times the
+    load the run has seen (wall over CPU seconds since its solve started), so that on a shared machine
+    the outputs written after it still end by the run's target."""
+    import time
+
+    from tjff_ocp.ocp import diagnose
+
+    now, cpu = time.perf_counter(), time.process_time()
+    # 10 s of wall time for 2.5 s of CPU since the solve started: a load factor of 4
+    tail = {"end": now + 60.0, "t": now - 10.0, "cpu": cpu - 2.5, "tail_cpu_s": 1.5}
+    d = elastic_diagnosis(_move(t_max=1.5), intervals=5, wall_deadline=now + 600.0, wall_tail=tail)
+    assert d["status"] == "diagnosed" and d["wall_cut"] == []
+    assert d["wall_reserve_s"] == pytest.approx(4.0 * 1.5, rel=0.05)
+    assert d["wall_deadline"] == pytest.approx(now + 60.0 - d["wall_reserve_s"], abs=1e-9)
+    # a quiet machine (CPU as fast as the wall clock): the reserve is the tail itself, and an earlier
+    # wall_deadline stands
+    tail = {"end": now + 60.0, "t": now - 10.0, "cpu": cpu - 10.0, "tail_cpu_s": 1.5}
+    d = elastic_diagnosis(_move(t_max=1.5), intervals=5, wall_deadline=now + 30.0, wall_tail=tail)
+    assert 1.5 <= d["wall_reserve_s"] < 1.5 * 1.2 and d["wall_deadline"] == now + 30.0
+    # the maneuver options give the tail: the run's target (TARGET_WALL_S from the command's start)
+    from tjff_ocp.ocp.spec import load_maneuver
+    from tjff_ocp.params import load_vehicle
+    from pathlib import Path
+
+    spec, vp = load_maneuver(Path(__file__).resolve().parents[2] / "problems" / "dive.yaml", [])
+    opts = diagnose.maneuver_diagnosis_options(spec, load_vehicle(vp), started=now - 1.0)
+    assert opts["wall_deadline"] == now - 1.0 + diagnose.RUN_WALL_S
+    assert opts["wall_tail"]["end"] == now - 1.0 + diagnose.TARGET_WALL_S
+    assert opts["wall_tail"]["tail_cpu_s"] == diagnose.TAIL_CPU_S

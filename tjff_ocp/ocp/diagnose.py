@@ -372,7 +372,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                       verify_first_refinements: int | None = None, elastic_min_s: float = 0.0,
                       hard: Callable[[Limit], bool] | None = None, fallback: bool = True,
                       bracket: bool = True, wall_deadline: float | None = None,
-                      resume_predicted: bool = False) -> dict[str, Any]:
+                      wall_tail: dict[str, float] | None = None, resume_predicted: bool = False) -> dict[str, Any]:
     """Solve the elastic version of ``problem`` and say which limits must move, and by how much.
 
     Parameters
@@ -468,6 +468,14 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         with a hedged verdict: a cut relaxed solve gives no verdict (``failed``, ``out_of_time``), a
         cut check states lower bounds, not confirmed, a cut bracket or resumed solve never ends
         "infeasible as written" or solved (``None``: no wall deadline).
+    wall_tail
+        The run's end, kept clear of what follows the diagnosis: ``{"end", "t", "cpu", "tail_cpu_s"}``
+        (a ``time.perf_counter()`` value the run should end by, the wall and CPU clocks when the run's
+        solve started, the CPU seconds of the run after the diagnosis' deadline). The wall deadline
+        becomes the earlier of ``wall_deadline`` and ``end`` less ``tail_cpu_s`` times the load the
+        run has seen since ``t`` (wall over CPU seconds, at least 1): on a machine shared 12-17 deep
+        the ~1.2 s of CPU after the deadline (the stopped iteration, re-simulation, the outputs) took
+        3-4 s of wall time (``wall_reserve_s`` in the result; ``None``: ``wall_deadline`` as given).
     resume_predicted
         After a ``no_limit`` verdict with ``verify_at``: ``resume_meshes`` in the result, the meshes
         sized from the elastic trajectory's re-simulation (as after a pre-solve), on which
@@ -488,6 +496,11 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     from tjff_ocp.ocp.transcription import transcribe
 
     t0, c0 = time.perf_counter(), time.process_time()
+    wall_reserve = None
+    if wall_tail is not None and wall_deadline is not None:  # the time after the deadline, at this load
+        load = max((t0 - float(wall_tail["t"])) / max(c0 - float(wall_tail["cpu"]), 0.2), 1.0)
+        wall_reserve = min(load, WALL_LOAD_CAP) * float(wall_tail["tail_cpu_s"])
+        wall_deadline = min(wall_deadline, float(wall_tail["end"]) - wall_reserve)
     if fallback and (hard is not None or "final" not in kinds):
         first = elastic_diagnosis(problem, method, intervals=intervals, guess=guess, refs=refs, kinds=kinds,
                                   target_weight=target_weight, namer=namer, max_iter=max_iter,
@@ -498,6 +511,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                   verify_first_refinements=verify_first_refinements, elastic_min_s=elastic_min_s,
                                   hard=hard, fallback=False, bracket=bracket, wall_deadline=wall_deadline,
                                   resume_predicted=resume_predicted)
+        if wall_reserve is not None:
+            first["wall_reserve_s"] = wall_reserve
         if first["status"] != "failed" or first.get("out_of_time"):
             return first  # a verdict, or no time left for a second attempt
         # the limits the user wrote cannot explain it (or the relaxed solve failed): every limit,
@@ -519,6 +534,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         second["iterations"] += first["iterations"]
         second["time_s"] += first["time_s"]
         second["fallback"] = "every limit (the vehicle's and the end targets too)"
+        if wall_reserve is not None:
+            second["wall_reserve_s"] = wall_reserve
         return second
     if wall_deadline is not None and time.perf_counter() >= wall_deadline:
         # no wall time left for the relaxed solve: no verdict (building it would cost seconds more)
@@ -527,7 +544,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                 "stages": [], "intervals_per_phase": intervals, "limits": [], "out_of_time": True,
                 "cpu_deadline": verify_cpu_deadline, "wall_deadline": wall_deadline, "wall_cut": ["elastic"],
                 "wall_left_s": wall_deadline - time.perf_counter(), "time_s": time.perf_counter() - t0,
-                "text": text}
+                "text": text, **({} if wall_reserve is None else {"wall_reserve_s": wall_reserve})}
     ocp, limits = _elastic_problem(problem, objective_weight, refs, kinds, target_weight, hard)
     method = method or Radau(N=intervals, degree=3)
     meshes = [np.full(intervals, 1.0 / intervals) for _ in ocp.phases]
@@ -559,17 +576,24 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     out_limits = _named(problem, moved, 0.0, namer)
     converged = status_ipopt in CONVERGED
     status = "diagnosed" if out_limits and converged else "failed" if not converged else "no_limit"
+    at_stop = [] if converged else out_limits
+    if not converged:  # the slacks of an iterate that did not converge name no limit (``slacks_at_stop``: what they were)
+        out_limits = []
     orig = _original_solution(problem, phases, ocp.input_maps)
     out: dict[str, Any] = {"status": status, "ipopt_status": status_ipopt, "solution": orig,
                            "iterations": sum(s["iterations"] for s in stages), "stages": stages,
                            "intervals_per_phase": intervals, "limits": out_limits}
     if out_of_time:
         out["out_of_time"] = True
+    if at_stop:
+        out["slacks_at_stop"] = [{k: d[k] for k in ("key", "current", "required", "unit") if k in d} for d in at_stop]
     if verify_cpu_deadline is not None:
         out["cpu_deadline"] = verify_cpu_deadline
     if wall_deadline is not None:
         out["wall_deadline"] = wall_deadline  # the resumed solve after a no_limit verdict ends there too
         out["wall_cut"] = wall_cut
+        if wall_reserve is not None:
+            out["wall_reserve_s"] = wall_reserve
     if status == "no_limit" and verify_at is not None and not _wall_passed(wall_deadline):
         # how far the coarse feasible trajectory is from one that can be flown: its re-simulation
         # error, and the mesh it predicts for the file's tolerance (a second or less)
@@ -1388,6 +1412,7 @@ def maneuver_diagnosis_options(spec, params, started: float | None = None) -> di
     from tjff_ocp.ocp.maneuver import make_method
 
     t = spec.transcription
+    t_start = time.perf_counter() if started is None else float(started)
     return {"namer": maneuver_namer(spec, params.z_surface),
             "refs": {"beta_dot": float(params.tilt_rate_max), "duration": 1.0},
             "kinds": ("input", "state", "duration"), "hard": maneuver_user_limits(spec, params),
@@ -1395,7 +1420,9 @@ def maneuver_diagnosis_options(spec, params, started: float | None = None) -> di
                           "max_refinements": t.max_refinements, "resim_tol": t.resim_tol},
             "verify_margins": VERIFY_MARGINS, "verify_budget_s": VERIFY_BUDGET_S, "elastic_min_s": ELASTIC_MIN_S,
             "verify_cpu_deadline": time.process_time() + VERIFY_RUN_BUDGET_S,
-            "wall_deadline": (time.perf_counter() if started is None else float(started)) + RUN_WALL_S}
+            "wall_deadline": t_start + RUN_WALL_S,
+            "wall_tail": {"end": t_start + TARGET_WALL_S, "t": time.perf_counter(), "cpu": time.process_time(),
+                          "tail_cpu_s": TAIL_CPU_S}}
 
 
 #: margins of the check at the shipped mesh: each named limit moved by its slack times ``1 + m``,
@@ -1433,3 +1460,16 @@ NO_EVIDENCE_RESIM: float = 1.0
 #: whatever its CPU budget (:data:`ELASTIC_MIN_S`, :data:`BRACKET_MIN_S`, ...): the 30 s target is wall
 #: time for the whole ``tjff-ocp solve``, ~1-2 s of writing the outputs after it
 RUN_WALL_S: float = 28.0
+
+#: wall seconds from the command's start within which ``tjff-ocp solve`` on an impossible maneuver ends
+#: (issue 14: a verdict in <= 30 s on 2 cores); the diagnosis' deadline keeps :data:`TAIL_CPU_S` times
+#: the machine's load clear of it (``elastic_diagnosis(wall_tail=...)``)
+TARGET_WALL_S: float = 30.0
+
+#: CPU seconds of a run after the diagnosis' deadline: the stopped IPOPT iteration, the re-simulation of
+#: the result, summary.json, trajectory.csv, solution.npz and waiting for the plots (1.1-1.4 s of wall time
+#: on a quiet machine, s14-budget6; 3-4 s on a machine shared 12-17 deep, s14-diag7)
+TAIL_CPU_S: float = 1.2
+
+#: the largest load factor (wall over CPU seconds) the reserve counts: at most 8 x TAIL_CPU_S
+WALL_LOAD_CAP: float = 8.0
