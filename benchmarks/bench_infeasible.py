@@ -434,7 +434,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="re-solve with each named limit just beyond (must solve) and well short of (must not) "
                          "the named value")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--wall", default=None, metavar="SECONDS|off",
+                    help="the runs' wall-time target (TJFF_OCP_DIAGNOSIS_WALL_S; default: the diagnosis' own, 30 s "
+                         "from the command's start); 'off': the CPU budgets alone, to judge the verdicts apart "
+                         "from the machine's load")
     a = ap.parse_args(argv)
+    if a.wall is not None:
+        os.environ["TJFF_OCP_DIAGNOSIS_WALL_S"] = a.wall  # inherited by every child run
     names = a.cases or (list(WIDE_CASES) if a.wide else list(BORDERLINE_CASES) if a.borderline else
                         list(NEAR_CASES) if a.near else list(CASES) + list(RANDOM_CASES))
     rows = []
@@ -469,7 +475,8 @@ def main(argv: list[str] | None = None) -> int:
                   + (f"; values {'RIGHT' if row['values']['right'] else 'WRONG'}: {row['values']}"
                      if "values" in row else ""), flush=True)
     res = {"command": "python3 benchmarks/bench_infeasible.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-           "nproc": os.cpu_count(), "load_1min": os.getloadavg()[0], "rows": rows}
+           "nproc": os.cpu_count(), "load_1min": os.getloadavg()[0],
+           "wall_target": os.environ.get("TJFF_OCP_DIAGNOSIS_WALL_S", "default"), "rows": rows}
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps(res, indent=1, default=float))

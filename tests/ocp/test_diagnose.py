@@ -322,8 +322,8 @@ def test_every_stage_of_the_diagnosis_ends_at_the_wall_deadline(monkeypatch):
 
 
 def test_a_tiny_run_wall_deadline_ends_tjff_ocp_solve_hedged_with_summary(monkeypatch, tmp_path, capsys):
-    """``tjff-ocp solve`` on an impossible maneuver (3 m in at most 0.6 s under water) with
-    ``diagnose.RUN_WALL_S`` forced to 0: the diagnosis has no wall time left, and the run still ends
+    """``tjff-ocp solve`` on an impossible maneuver (3 m in at most 0.6 s under water) with the run's
+    wall-time target forced to 0 (``TJFF_OCP_DIAGNOSIS_WALL_S=0``): the diagnosis has no wall time left, and the run still ends
     with exit 1, ``summary.json`` written, and a verdict that claims nothing it did not establish."""
     import argparse
     import json
@@ -331,7 +331,7 @@ def test_a_tiny_run_wall_deadline_ends_tjff_ocp_solve_hedged_with_summary(monkey
 
     from tjff_ocp.ocp import cli, diagnose
 
-    monkeypatch.setattr(diagnose, "RUN_WALL_S", 0.0)
+    monkeypatch.setenv(diagnose.WALL_ENV, "0")  # the run's wall-time target: 0 s from the command's start
     out = tmp_path / "inf"
     parser = argparse.ArgumentParser()
     cli.register(parser.add_subparsers())
@@ -441,3 +441,29 @@ def test_the_wall_deadline_keeps_the_run_s_tail_clear_at_the_load_it_has_seen():
     assert opts["wall_deadline"] == now - 1.0 + diagnose.RUN_WALL_S
     assert opts["wall_tail"]["end"] == now - 1.0 + diagnose.TARGET_WALL_S
     assert opts["wall_tail"]["tail_cpu_s"] == diagnose.TAIL_CPU_S
+
+
+def test_the_run_s_wall_target_is_read_from_the_environment(monkeypatch):
+    """``TJFF_OCP_DIAGNOSIS_WALL_S``: seconds (the deadline 2 s before), ``off`` (none: the CPU budgets
+    alone), anything else a one-line usage error."""
+    from pathlib import Path
+
+    from tjff_ocp.errors import UsageError
+    from tjff_ocp.ocp import diagnose
+    from tjff_ocp.ocp.spec import load_maneuver
+    from tjff_ocp.params import load_vehicle
+
+    spec, vp = load_maneuver(Path(__file__).resolve().parents[2] / "problems" / "dive.yaml", [])
+    params = load_vehicle(vp)
+    monkeypatch.delenv(diagnose.WALL_ENV, raising=False)
+    assert diagnose.run_wall_target() == diagnose.TARGET_WALL_S == 30.0
+    monkeypatch.setenv(diagnose.WALL_ENV, "12.5")
+    opts = diagnose.maneuver_diagnosis_options(spec, params, started=100.0)
+    assert opts["wall_tail"]["end"] == 112.5 and opts["wall_deadline"] == 100.0 + 12.5 - 2.0
+    monkeypatch.setenv(diagnose.WALL_ENV, "off")
+    opts = diagnose.maneuver_diagnosis_options(spec, params, started=100.0)
+    assert opts["wall_deadline"] is None and opts["wall_tail"] is None
+    for bad in ("-1", "nan", "soon"):
+        monkeypatch.setenv(diagnose.WALL_ENV, bad)
+        with pytest.raises(UsageError, match="TJFF_OCP_DIAGNOSIS_WALL_S: expected a number of seconds >= 0 or 'off'"):
+            diagnose.run_wall_target()

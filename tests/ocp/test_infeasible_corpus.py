@@ -44,6 +44,14 @@ WIDE_VALUE_CASES = [n for n in _bench.WIDE_CASES if n.startswith(("w15_transit_d
                                                                     "w15_surface_dive_submerged"))]
 
 
+@pytest.fixture(autouse=True)
+def _no_wall_deadline(monkeypatch):
+    """These tests judge the verdicts, not the time: the runs have no wall deadline (the CPU budgets
+    alone, load-independent), so that a shared machine does not cut their stages. The wall deadline
+    itself is tested in tests/ocp/test_diagnose.py and measured in benchmarks/bench_infeasible.py."""
+    monkeypatch.setenv("TJFF_OCP_DIAGNOSIS_WALL_S", "off")
+
+
 def _load(case: dict):
     from tjff_ocp.ocp.spec import load_maneuver
     from tjff_ocp.params import load_vehicle

@@ -40,7 +40,8 @@ import numpy as np
 from tjff_ocp.ocp.methods import Method, Radau
 from tjff_ocp.ocp.problem import Duration, OcpProblem, Phase
 
-__all__ = ["CpuDeadline", "Limit", "elastic_diagnosis", "resumed_outcome", "maneuver_namer", "maneuver_diagnosis_options", "maneuver_user_limits"]
+__all__ = ["CpuDeadline", "Limit", "elastic_diagnosis", "resumed_outcome", "maneuver_namer", "maneuver_diagnosis_options", "maneuver_user_limits",
+           "run_wall_target"]
 
 #: magnitude [rad] a softened bound never passes: roll and pitch stay clear of the Euler singularity
 _SOFT_CAP = {"phi": 80.0 * math.pi / 180.0, "theta": 80.0 * math.pi / 180.0}
@@ -1413,6 +1414,7 @@ def maneuver_diagnosis_options(spec, params, started: float | None = None) -> di
 
     t = spec.transcription
     t_start = time.perf_counter() if started is None else float(started)
+    target = run_wall_target()
     return {"namer": maneuver_namer(spec, params.z_surface),
             "refs": {"beta_dot": float(params.tilt_rate_max), "duration": 1.0},
             "kinds": ("input", "state", "duration"), "hard": maneuver_user_limits(spec, params),
@@ -1420,9 +1422,41 @@ def maneuver_diagnosis_options(spec, params, started: float | None = None) -> di
                           "max_refinements": t.max_refinements, "resim_tol": t.resim_tol},
             "verify_margins": VERIFY_MARGINS, "verify_budget_s": VERIFY_BUDGET_S, "elastic_min_s": ELASTIC_MIN_S,
             "verify_cpu_deadline": time.process_time() + VERIFY_RUN_BUDGET_S,
-            "wall_deadline": t_start + RUN_WALL_S,
-            "wall_tail": {"end": t_start + TARGET_WALL_S, "t": time.perf_counter(), "cpu": time.process_time(),
-                          "tail_cpu_s": TAIL_CPU_S}}
+            "wall_deadline": None if target is None else t_start + max(target - (TARGET_WALL_S - RUN_WALL_S), 0.0),
+            "wall_tail": None if target is None else
+            {"end": t_start + target, "t": time.perf_counter(), "cpu": time.process_time(), "tail_cpu_s": TAIL_CPU_S}}
+
+
+#: environment variable: the run's wall-time target in seconds instead of :data:`TARGET_WALL_S` (the
+#: deadline moves with it, 2 s before), or ``off`` (no wall deadline: the CPU budgets alone, as for the
+#: slow corpus tests, which judge the verdicts, not the time, on a shared machine)
+WALL_ENV = "TJFF_OCP_DIAGNOSIS_WALL_S"
+
+
+def run_wall_target() -> float | None:
+    """The run's wall-time target (:data:`TARGET_WALL_S`, or :data:`WALL_ENV`; ``None``: off).
+
+    Raises
+    ------
+    UsageError
+        :data:`WALL_ENV` is neither a number of seconds >= 0 nor ``off``.
+    """
+    import os
+
+    from tjff_ocp.errors import UsageError
+
+    raw = os.environ.get(WALL_ENV, "").strip()
+    if not raw:
+        return TARGET_WALL_S
+    if raw.lower() == "off":
+        return None
+    try:
+        v = float(raw)
+    except ValueError:
+        v = float("nan")
+    if not (math.isfinite(v) and v >= 0.0):
+        raise UsageError(WALL_ENV, f"expected a number of seconds >= 0 or 'off' (got {raw[:60]!r})")
+    return v
 
 
 #: margins of the check at the shipped mesh: each named limit moved by its slack times ``1 + m``,
