@@ -1229,13 +1229,15 @@ def resumed_outcome(diagnosis: dict[str, Any], sol: Any, resumed: list[dict[str,
     if out_of_time:
         done = "reach the re-simulation tolerance" if sol.status == "inaccurate" else "converge"
         wall = "resumed" in diagnosis.get("wall_cut", [])
-        text = (f"{head}, but the solve did not {done} within the budget: {what}; the solve resumed from the "
+        lead = ("; the solve resumed from it did not " if head.startswith("no verdict") else ", but the solve did not ")
+        text = (f"{head}{lead}{done} within the budget: {what}; the solve resumed from the "
                 f"elastic trajectory was stopped at the diagnosis' {'wall-time ' if wall else ''}deadline, so a longer "
                 "solve may still succeed (--time-budget and solver.ipopt.max_iter give it time" +
                 (f"; a first mesh of about {'/'.join(str(i) for i in finer)} intervals, phases.<name>.intervals, is "
                  "predicted from the elastic trajectory's re-simulation" if finer else "") + ")")
     else:
-        text = f"{head}, but the solve resumed from the elastic trajectory did not succeed: {what}"
+        text = (f"{head}; the solve resumed from it did not succeed either: {what}" if head.startswith("no verdict")
+                else f"{head}, but the solve resumed from the elastic trajectory did not succeed: {what}")
     diagnosis["resumed"] = {"status": sol.status, "out_of_time": out_of_time, "iterations": iters,
                             "intervals_per_phase": [p.N for p in sol.phases], "resim_error": float(sol.resim_error),
                             "meshes": [{"intervals": h.get("intervals"), "ipopt_status": h.get("ipopt_status"),
