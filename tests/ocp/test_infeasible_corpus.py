@@ -414,3 +414,23 @@ def test_a_feasible_water_exit_near_its_threshold_is_solved(name, tmp_path):
     el = next(h["elastic"] for h in s["history"] if "elastic" in h)
     assert el["status"] == "solved_as_written" and el["bracket"]["steps"][0]["margin"] == -1.0
     assert el["limits"] and all(0 < d["required"] - d["current"] <= 0.15 * d["current"] for d in el["limits"])
+
+
+@pytest.mark.slow
+def test_the_dive_near_its_tilt_rate_threshold_gets_no_verdict_from_a_coarse_artefact(tmp_path):
+    # the dive at 4.24 deg/s submerged (1 deg/s in the other phases): the elastic re-solve needs no limit
+    # moved on 5 intervals per phase, but that trajectory re-simulates at ~8e2 (s14-diag7): no evidence of
+    # feasibility. The verdict must say so, exit 1, never "feasible per the elastic re-solve", never solved
+    from tjff_ocp.ocp.diagnose import NO_EVIDENCE_RESIM
+
+    case = _bench.BORDERLINE_CASES["bl_dive_submerged_rate_1.1x"]
+    r = run_solve(case["spec"], case["sets"], tmp_path / "out")
+    s = r["summary"]
+    assert r["exit"] == 1 and s is not None and s["status"] != "solved", r["stderr"][-500:]
+    d = s["diagnosis"]
+    assert d["status"] == "no_limit" and d["limits"] == []
+    er = d["elastic_resim"]
+    assert max(er["resim_error_per_phase"]) >= NO_EVIDENCE_RESIM and er["file_intervals"] == [15, 15, 15]
+    assert d["text"].startswith("no verdict: the elastic re-solve needs no limit moved on its coarse mesh")
+    assert "the coarse mesh admits motions the vehicle cannot fly" in d["text"] and "feasible per" not in d["text"]
+    assert d["resumed"]["status"] in ("failed", "inaccurate") and d["resumed"]["out_of_time"]
