@@ -40,7 +40,8 @@ import numpy as np
 from tjff_ocp.ocp.methods import Method, Radau
 from tjff_ocp.ocp.problem import Duration, OcpProblem, Phase
 
-__all__ = ["CpuDeadline", "Limit", "elastic_diagnosis", "resumed_outcome", "maneuver_namer", "maneuver_diagnosis_options", "maneuver_user_limits"]
+__all__ = ["CpuDeadline", "Limit", "elastic_diagnosis", "resumed_outcome", "maneuver_namer", "maneuver_diagnosis_options", "maneuver_user_limits",
+           "run_wall_target"]
 
 #: magnitude [rad] a softened bound never passes: roll and pitch stay clear of the Euler singularity
 _SOFT_CAP = {"phi": 80.0 * math.pi / 180.0, "theta": 80.0 * math.pi / 180.0}
@@ -371,7 +372,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                       verify_budget_s: float | None = None, verify_cpu_deadline: float | None = None,
                       verify_first_refinements: int | None = None, elastic_min_s: float = 0.0,
                       hard: Callable[[Limit], bool] | None = None, fallback: bool = True,
-                      bracket: bool = True, wall_deadline: float | None = None) -> dict[str, Any]:
+                      bracket: bool = True, wall_deadline: float | None = None,
+                      wall_tail: dict[str, float] | None = None, resume_predicted: bool = False) -> dict[str, Any]:
     """Solve the elastic version of ``problem`` and say which limits must move, and by how much.
 
     Parameters
@@ -456,11 +458,31 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         (:func:`_bracket`; ``bracket`` in the result, and the least value that solved is stated). A
         solve as written makes the status ``"solved_as_written"`` (``as_written``: the solution).
     wall_deadline
-        A hard deadline on the wall clock (a ``time.perf_counter()`` value) for the bracket: no
-        solve of it starts, or runs, past it (its :data:`BRACKET_MIN_S` of CPU is kept only while
-        the wall clock allows it), and with less than :data:`BRACKET_SKIP_S` left it does not start
-        (``bracket["skipped"]``). A bracket cut there ends with the hedged verdict, never
-        "infeasible as written" (``None``: no wall deadline).
+        A hard deadline on the wall clock (a ``time.perf_counter()`` value: for ``tjff-ocp solve``
+        :data:`RUN_WALL_S` after the command's start) for every stage of the diagnosis: the relaxed
+        solves (whatever ``elastic_min_s``), the checks at ``verify_at`` and on the coarse mesh, the
+        bracket (whatever its :data:`BRACKET_MIN_S`; with less than :data:`BRACKET_SKIP_S` left it
+        does not start, ``bracket["skipped"]``), and, through ``wall_deadline`` in the result, the
+        solve :func:`~tjff_ocp.ocp.solve.solve` resumes after a ``no_limit`` verdict. No solve
+        starts, or runs, past it; ``wall_cut`` in the result names the stages it cut
+        (``"elastic"``, ``"check"``, ``"coarse"``, ``"bracket"``, ``"resumed"``). A cut stage ends
+        with a hedged verdict: a cut relaxed solve gives no verdict (``failed``, ``out_of_time``), a
+        cut check states lower bounds, not confirmed, a cut bracket or resumed solve never ends
+        "infeasible as written" or solved (``None``: no wall deadline).
+    wall_tail
+        The run's end, kept clear of what follows the diagnosis: ``{"end", "t", "cpu", "tail_cpu_s"}``
+        (a ``time.perf_counter()`` value the run should end by, the wall and CPU clocks when the run's
+        solve started, the CPU seconds of the run after the diagnosis' deadline). The wall deadline
+        becomes the earlier of ``wall_deadline`` and ``end`` less ``tail_cpu_s`` times the load the
+        run has seen since ``t`` (wall over CPU seconds, at least 1): on a machine shared 12-17 deep
+        the ~1.2 s of CPU after the deadline (the stopped iteration, re-simulation, the outputs) took
+        3-4 s of wall time (``wall_reserve_s`` in the result; ``None``: ``wall_deadline`` as given).
+    resume_predicted
+        After a ``no_limit`` verdict with ``verify_at``: ``resume_meshes`` in the result, the meshes
+        sized from the elastic trajectory's re-simulation (as after a pre-solve), on which
+        :func:`~tjff_ocp.ocp.solve.solve` then resumes (``False``: it resumes on its current mesh).
+        ``elastic_resim`` (that trajectory's re-simulation error per phase and the predicted
+        intervals) is in the result after a ``no_limit`` verdict either way.
 
     Returns
     -------
@@ -475,6 +497,11 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     from tjff_ocp.ocp.transcription import transcribe
 
     t0, c0 = time.perf_counter(), time.process_time()
+    wall_reserve = None
+    if wall_tail is not None and wall_deadline is not None:  # the time after the deadline, at this load
+        load = max((t0 - float(wall_tail["t"])) / max(c0 - float(wall_tail["cpu"]), 0.2), 1.0)
+        wall_reserve = min(load, WALL_LOAD_CAP) * float(wall_tail["tail_cpu_s"])
+        wall_deadline = min(wall_deadline, float(wall_tail["end"]) - wall_reserve)
     if fallback and (hard is not None or "final" not in kinds):
         first = elastic_diagnosis(problem, method, intervals=intervals, guess=guess, refs=refs, kinds=kinds,
                                   target_weight=target_weight, namer=namer, max_iter=max_iter,
@@ -483,7 +510,10 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                   verify_margin=verify_margin, verify_margins=verify_margins, verify_at=verify_at,
                                   verify_budget_s=verify_budget_s, verify_cpu_deadline=verify_cpu_deadline,
                                   verify_first_refinements=verify_first_refinements, elastic_min_s=elastic_min_s,
-                                  hard=hard, fallback=False, bracket=bracket, wall_deadline=wall_deadline)
+                                  hard=hard, fallback=False, bracket=bracket, wall_deadline=wall_deadline,
+                                  resume_predicted=resume_predicted)
+        if wall_reserve is not None:
+            first["wall_reserve_s"] = wall_reserve
         if first["status"] != "failed" or first.get("out_of_time"):
             return first  # a verdict, or no time left for a second attempt
         # the limits the user wrote cannot explain it (or the relaxed solve failed): every limit,
@@ -499,12 +529,23 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                    verify_cpu_deadline=verify_cpu_deadline,
                                    verify_first_refinements=verify_first_refinements,
                                    elastic_min_s=max(elastic_min_s - (time.process_time() - c0), 0.0),
-                                   hard=None, fallback=False, bracket=bracket, wall_deadline=wall_deadline)
+                                   hard=None, fallback=False, bracket=bracket, wall_deadline=wall_deadline,
+                                   resume_predicted=resume_predicted)
         second["stages"] = first["stages"] + second["stages"]
         second["iterations"] += first["iterations"]
         second["time_s"] += first["time_s"]
         second["fallback"] = "every limit (the vehicle's and the end targets too)"
+        if wall_reserve is not None:
+            second["wall_reserve_s"] = wall_reserve
         return second
+    if wall_deadline is not None and time.perf_counter() >= wall_deadline:
+        # no wall time left for the relaxed solve: no verdict (building it would cost seconds more)
+        text = _text("failed", [], None, True, wall=True)
+        return {"status": "failed", "ipopt_status": "not run (time budget)", "solution": None, "iterations": 0,
+                "stages": [], "intervals_per_phase": intervals, "limits": [], "out_of_time": True,
+                "cpu_deadline": verify_cpu_deadline, "wall_deadline": wall_deadline, "wall_cut": ["elastic"],
+                "wall_left_s": wall_deadline - time.perf_counter(), "time_s": time.perf_counter() - t0,
+                "text": text, **({} if wall_reserve is None else {"wall_reserve_s": wall_reserve})}
     ocp, limits = _elastic_problem(problem, objective_weight, refs, kinds, target_weight, hard)
     method = method or Radau(N=intervals, degree=3)
     meshes = [np.full(intervals, 1.0 / intervals) for _ in ocp.phases]
@@ -515,10 +556,15 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     stages: list[dict[str, Any]] = []
     first_nodes = _elastic_guess(tr, problem, limits, guess)
     elastic_deadline = None if verify_cpu_deadline is None else max(verify_cpu_deadline, c0 + elastic_min_s)
-    with CpuDeadline(elastic_deadline) as clock:  # the relaxed solves stop at the run's deadline too
+    wall_cut: list[str] = []
+    # the relaxed solves stop at the run's CPU deadline too (but always get elastic_min_s of CPU), and
+    # at its hard wall deadline whatever elastic_min_s
+    with CpuDeadline(elastic_deadline, wall_deadline) as clock:
         res, st = _elastic_stages(tr, ocp, problem, limits, slack_cols, opts, first_nodes, soften_first, stages,
                                   clock)
     out_of_time = clock.hit and st["status"] not in CONVERGED
+    if out_of_time and _wall_passed(wall_deadline):
+        wall_cut.append("elastic")
     status_ipopt = st["status"] + (" (time budget)" if out_of_time else "")
     w = np.array(res["x"]).ravel()
     phases = _phase_solutions(tr, w)
@@ -531,14 +577,33 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     out_limits = _named(problem, moved, 0.0, namer)
     converged = status_ipopt in CONVERGED
     status = "diagnosed" if out_limits and converged else "failed" if not converged else "no_limit"
+    at_stop = [] if converged else out_limits
+    if not converged:  # the slacks of an iterate that did not converge name no limit (``slacks_at_stop``: what they were)
+        out_limits = []
     orig = _original_solution(problem, phases, ocp.input_maps)
     out: dict[str, Any] = {"status": status, "ipopt_status": status_ipopt, "solution": orig,
                            "iterations": sum(s["iterations"] for s in stages), "stages": stages,
                            "intervals_per_phase": intervals, "limits": out_limits}
     if out_of_time:
         out["out_of_time"] = True
+    if at_stop:
+        out["slacks_at_stop"] = [{k: d[k] for k in ("key", "current", "required", "unit") if k in d} for d in at_stop]
     if verify_cpu_deadline is not None:
         out["cpu_deadline"] = verify_cpu_deadline
+    if wall_deadline is not None:
+        out["wall_deadline"] = wall_deadline  # the resumed solve after a no_limit verdict ends there too
+        out["wall_cut"] = wall_cut
+        if wall_reserve is not None:
+            out["wall_reserve_s"] = wall_reserve
+    if status == "no_limit" and verify_at is not None and not _wall_passed(wall_deadline):
+        # how far the coarse feasible trajectory is from one that can be flown: its re-simulation
+        # error, and the mesh it predicts for the file's tolerance (a second or less)
+        try:
+            out["elastic_resim"], meshes_r = _elastic_resim(problem, orig, verify_at)
+            if resume_predicted:
+                out["resume_meshes"] = meshes_r
+        except (RuntimeError, ValueError) as exc:  # the verdict stands without it
+            out["elastic_resim"] = {"error": f"not run ({type(exc).__name__})"}
     if verify and status == "diagnosed":
         margins = tuple(verify_margins) if verify_margins else (verify_margin,)
         if verify_at is None:  # the coarse mesh of the diagnosis
@@ -548,12 +613,14 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                   "coarse": {"method": method, "meshes": meshes, "refine": False}}
         try:
             out["verification"] = _verify(problem, moved, orig, opts, margins, at, verify_budget_s, c0,
-                                          verify_cpu_deadline, verify_first_refinements)
+                                          verify_cpu_deadline, verify_first_refinements,
+                                          wall_deadline=wall_deadline)
         except (RuntimeError, ValueError) as exc:  # the verdict stands; say the check could not run
             out["verification"] = {"solves": False, "ipopt_status": f"not run ({type(exc).__name__}: "
                                                                     f"{str(exc).strip()[:80]})",
                                    "iterations": 0, "margin": margins[0], "mesh": at["mesh"], "tried": []}
         ver = out["verification"]
+        wall_cut += ver.get("wall_cut", [])
         # the values the verdict states: the least ones the check confirmed (the elastic estimate
         # when its first margin solved, a raised value when only a larger margin did); when none
         # did, the elastic estimate, stated as a lower bound
@@ -575,6 +642,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                           at, verify_cpu_deadline, wall_deadline)
             sol_w = br.pop("solution_as_written", None)
             out["bracket"] = br
+            if br.get("out_of_time") and _wall_passed(wall_deadline, BRACKET_SKIP_S):
+                wall_cut.append("bracket")
             if sol_w is not None:
                 out["status"] = status = "solved_as_written"
                 out["as_written"] = sol_w
@@ -589,7 +658,10 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                 below = _named(problem, moved, br["lower_margin"], namer)
                 out["bracket"]["below"] = [{"key": d["key"], "value": d["required"]} for d in below]
     out["time_s"] = time.perf_counter() - t0
-    out["text"] = _near_threshold(status, out_limits, _text(status, out_limits, out.get("verification"), out_of_time))
+    if wall_deadline is not None:
+        out["wall_left_s"] = wall_deadline - time.perf_counter()
+    out["text"] = _near_threshold(status, out_limits, _text(status, out_limits, out.get("verification"), out_of_time,
+                                                              "elastic" in wall_cut))
     if "bracket" in out:
         out["text"] = _bracket_text(out["bracket"], out["text"], out_limits)
     return out
@@ -611,6 +683,28 @@ BRACKET_STEPS = 3
 #: wall seconds before the run's hard wall deadline (``wall_deadline``) below which the bracket does
 #: not start (a solve as written from the neighbour needs 50-115 iterations, 4-12 s: less is no try)
 BRACKET_SKIP_S = 2.0
+
+
+def _elastic_resim(problem: OcpProblem, orig: Any, at: dict[str, Any]) -> tuple[dict[str, Any], list[np.ndarray]]:
+    """The elastic trajectory ``orig`` re-simulated (its error per phase) and the meshes it predicts
+    for the tolerance of ``at`` (``verify_at``: the file's method, meshes and tolerance), as
+    :func:`~tjff_ocp.ocp.presolve.predicted_meshes` sizes a first mesh from a pre-solve."""
+    from tjff_ocp.ocp.presolve import predicted_meshes
+    from tjff_ocp.ocp.transcription import _default_meshes
+
+    tol = float(at.get("resim_tol", 1e-3))
+    meshes0 = _default_meshes(problem, at["method"], at.get("meshes"))
+    meshes, info = predicted_meshes(problem, meshes0, orig, tol, int(at.get("max_intervals", 400)))
+    return ({"resim_error_per_phase": [float(e) for e in info.get("coarse_error", [])], "resim_tol": tol,
+             "file_intervals": [int(m.size) for m in meshes0], "predicted_intervals": [int(m.size) for m in meshes],
+             "predicted_error_per_phase": [float(e) for e in info.get("predicted_after", [])],
+             "cpu_s": float(info.get("cpu_s", 0.0))}, meshes)
+
+
+def _wall_passed(wall_deadline: float | None, within: float = 0.0) -> bool:
+    """Whether the hard wall deadline (a ``time.perf_counter()`` value) has passed, or is less than
+    ``within`` seconds away (``False`` without one)."""
+    return wall_deadline is not None and time.perf_counter() >= wall_deadline - within
 
 
 def _moves(limits: list[dict[str, Any]]) -> float:
@@ -858,7 +952,7 @@ def _run(tr, opts: dict[str, Any], nodes) -> tuple[dict[str, Any], dict[str, Any
 
 def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str, Any], margins: tuple[float, ...],
             at: dict[str, Any], budget_s: float | None, c0: float, cpu_deadline: float | None = None,
-            first_refinements: int | None = None) -> dict[str, Any]:
+            first_refinements: int | None = None, wall_deadline: float | None = None) -> dict[str, Any]:
     """Re-solve the original problem (hard limits, no slacks) with every named limit moved by its
     slack times ``1 + margin``, from the elastic trajectory, for each margin of ``margins`` in turn
     until one solves (a bracket upwards: the value the verdict states is the least that solved).
@@ -875,6 +969,9 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
     one that converges without re-simulating within tolerance passes on to the next, larger margin.
     If the shipped mesh confirms no margin,
     the first margin is checked on the coarse mesh ``at["coarse"]`` (``coarse``: that result).
+    ``wall_deadline`` (a ``time.perf_counter()`` value, the run's hard wall deadline) ends every
+    solve of the check and of the coarse check, whatever their CPU budgets; no solve starts after it
+    (``wall_cut``: the stages it cut, ``"check"``, ``"coarse"``).
     The problem's bounds are restored."""
     from tjff_ocp.ocp.solve import CONVERGED, solve
     from tjff_ocp.ocp.transcription import _IterationRecorder
@@ -917,7 +1014,10 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
     tried: list[dict[str, Any]] = []
     ok_margin: float | None = None
     out_of_time = False
-    saved = _IterationRecorder.deadline
+    saved, saved_wall = _IterationRecorder.deadline, _IterationRecorder.wall_deadline
+    if wall_deadline is not None:
+        _IterationRecorder.wall_deadline = wall_deadline if saved_wall is None else min(saved_wall, wall_deadline)
+    wall_cut: list[str] = []
     deadline = None if budget_s is None else c0 + budget_s
     if cpu_deadline is not None:  # the run's CPU clock (the failed solve before the diagnosis included)
         deadline = cpu_deadline if deadline is None else min(deadline, cpu_deadline)
@@ -926,6 +1026,10 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
     n_ref = int(at.get("max_refinements", 3))
     try:
         for i, m in enumerate(margins):
+            if _wall_passed(wall_deadline):
+                out_of_time = True
+                wall_cut.append("check")
+                break
             if deadline is not None and time.process_time() >= deadline:
                 out_of_time = True
                 break
@@ -940,6 +1044,8 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
             if _IterationRecorder.deadline_hit and not tried[-1]["solves"]:
                 out_of_time = True
                 tried[-1]["ipopt_status"] += " (time budget)"
+                if _wall_passed(wall_deadline):
+                    wall_cut.append("check")
                 break
             if tried[-1]["solves"]:
                 ok_margin = m
@@ -947,7 +1053,7 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
             if tried[-1]["converges"] and first_refinements is None:
                 break  # feasible there, and its refinement ended as the file's own solve would
     finally:
-        _IterationRecorder.deadline = saved
+        _IterationRecorder.deadline, _IterationRecorder.wall_deadline = saved, saved_wall
         _IterationRecorder.deadline_hit = False
     last = tried[-1] if tried else {"ipopt_status": "not run (time budget)", "intervals_per_phase": None}
     conv = [t for t in tried if t["converges"]]
@@ -956,12 +1062,22 @@ def _verify(problem: OcpProblem, moved: list[Limit], start: Any, opts: dict[str,
            "margin": ok_margin if ok_margin is not None else margins[0], "ipopt_status": last["ipopt_status"],
            "iterations": sum(t["iterations"] for t in tried), "intervals_per_phase": last["intervals_per_phase"],
            "tried": tried, "out_of_time": out_of_time, "budget_s": budget_s, "cpu_deadline": cpu_deadline}
-    if ok_margin is None and not conv and at.get("coarse") is not None:
+    if ok_margin is None and not conv and at.get("coarse") is not None and _wall_passed(wall_deadline):
+        # no wall time left for the coarse check: said as a check that did not finish
+        out["coarse"] = {"margin": margins[0], "solves": False, "converges": False, "iterations": 0,
+                         "ipopt_status": "not run (time budget)", "status": "not run", "time_s": 0.0}
+        wall_cut.append("coarse")
+    elif ok_margin is None and not conv and at.get("coarse") is not None:
         # the coarse check is cheap (20-90 iterations on 5 intervals per phase), but bounded too
-        with CpuDeadline(None if deadline is None else max(deadline, time.process_time()) + COARSE_CHECK_S) as clock:
+        with CpuDeadline(None if deadline is None else max(deadline, time.process_time()) + COARSE_CHECK_S,
+                         wall_deadline) as clock:
             out["coarse"] = attempt(margins[0], {**at["coarse"], "mesh": "coarse"})
         if clock.hit and not out["coarse"]["solves"]:
             out["coarse"]["ipopt_status"] += " (time budget)"
+            if _wall_passed(wall_deadline):
+                wall_cut.append("coarse")
+    if wall_deadline is not None:
+        out["wall_cut"] = list(dict.fromkeys(wall_cut))
     out["time_s"] = sum(t.get("time_s", 0.0) for t in tried) + out.get("coarse", {}).get("time_s", 0.0)
     # the bracket's start: the solution that solved, else the first that converged at the file's mesh
     out["_solution"] = next((t["_solution"] for t in tried if t["solves"]),
@@ -1008,7 +1124,7 @@ class _moved:
 
 
 def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any] | None = None,
-          out_of_time: bool = False) -> str:
+          out_of_time: bool = False, wall: bool = False) -> str:
     if status == "diagnosed":
         if verification is None:
             return "infeasible as written; to make it feasible: " + "; ".join(d["text"] for d in limits)
@@ -1033,7 +1149,8 @@ def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any
                                 if m["ipopt_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")),
                                key=lambda cm: cm[1]["resim_error"])
             last = tried[-1]
-            stop = ("its CPU budget ran out" if "time budget" in last["ipopt_status"] else
+            stop = (("the run's wall-time deadline passed" if "check" in verification.get("wall_cut", []) else
+                     "its CPU budget ran out") if "time budget" in last["ipopt_status"] else
                     f"the file's refinement ended ({len(last['meshes']) - 1} refinements, "
                     f"{'/'.join(str(i) for i in last['meshes'][-1]['intervals'])} intervals)")
             pcts = ", ".join(f"{100 * c['margin']:g}" for c in conv)
@@ -1045,7 +1162,9 @@ def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any
                     f"{'/'.join(str(i) for i in best['intervals'])} intervals) when {stop}, above tolerance: "
                     "feasible there, NOT confirmed to re-simulate within tolerance; the solve may end 'inaccurate')")
         budget = verification.get("budget_s") or float("nan")
-        why = (f"no check finished within the diagnosis' CPU budget ({budget:g} s)"
+        why = ("the check was stopped at the run's wall-time deadline before it confirmed a value"
+               if "check" in verification.get("wall_cut", []) else
+               f"no check finished within the diagnosis' CPU budget ({budget:g} s)"
                if verification.get("out_of_time") else
                f"with the changes up to {100 * max(failed, default=verification['margin']):g} % larger it still "
                f"did not solve ({verification['ipopt_status']})")
@@ -1063,8 +1182,9 @@ def _text(status: str, limits: list[dict[str, Any]], verification: dict[str, Any
         return ("the elastic re-solve needs no change of any limit: the failure is numerical or comes from a "
                 "hard rule (dynamics, media, hover, continuity)")
     if out_of_time:
-        return ("the elastic re-solve did not finish within the diagnosis' time budget: no verdict on which "
-                "limit to move")
+        return ("the elastic re-solve did not finish within the diagnosis' time budget" +
+                (" (stopped at the run's wall-time deadline)" if wall else "") +
+                ": no verdict on which limit to move, and none that the maneuver is infeasible")
     return "the elastic re-solve did not converge either: no verdict on which limit to move"
 
 
@@ -1077,8 +1197,26 @@ def resumed_outcome(diagnosis: dict[str, Any], sol: Any, resumed: list[dict[str,
     iters = sum(int(h.get("iterations", 0)) for h in resumed)
     mesh = "/".join(str(p.N) for p in sol.phases)
     n = diagnosis.get("intervals_per_phase")
-    head = (f"feasible per the elastic re-solve (every slack 0 at {n} intervals per phase, "
-            f"{diagnosis.get('iterations', 0)} iterations: no limit needs to move)")
+    er = diagnosis.get("elastic_resim") or {}
+    errs = er.get("resim_error_per_phase") or []
+    tol = float(er.get("resim_tol", 0.0))
+    pred = er.get("predicted_intervals") or []
+    finer = pred if pred and errs and max(errs) > tol and pred != er.get("file_intervals") else []
+    slack0 = f"every slack 0 at {n} intervals per phase, {diagnosis.get('iterations', 0)} iterations"
+    if errs and max(errs) >= NO_EVIDENCE_RESIM:
+        # the coarse "feasible" trajectory is not a motion of the vehicle: the coarse mesh admits it
+        # (the dive near its tilt-rate threshold: 8e2), so it is no evidence either way
+        head = (f"no verdict: the elastic re-solve needs no limit moved on its coarse mesh ({slack0}), but that "
+                f"trajectory re-simulates at {max(errs):.1e} (tolerance {tol:.1e}): the coarse mesh admits motions the "
+                "vehicle cannot fly, so it shows neither that the maneuver is feasible nor which limit must move")
+    elif errs and max(errs) > tol:
+        head = (f"feasible per the elastic re-solve on its coarse mesh ({slack0}: no limit needs to move; that "
+                f"trajectory re-simulates at {max(errs):.1e}, above the tolerance {tol:.1e})")
+    elif errs:
+        head = (f"feasible per the elastic re-solve ({slack0}: no limit needs to move; that trajectory re-simulates "
+                f"at {max(errs):.1e}, within the tolerance {tol:.1e}: it can be flown)")
+    else:
+        head = f"feasible per the elastic re-solve ({slack0}: no limit needs to move)"
     if sol.status == "inaccurate":
         what = (f"IPOPT converged on {mesh} intervals, but the re-simulation error {sol.resim_error:.1e} is above "
                 f"the tolerance {sol.resim_tol:.1e} ({len(resumed)} meshes, {iters} iterations)")
@@ -1086,12 +1224,20 @@ def resumed_outcome(diagnosis: dict[str, Any], sol: Any, resumed: list[dict[str,
         what = (f"IPOPT stopped ({str(last.get('ipopt_status', sol.ipopt_status)).split(' (')[0]}) after {iters} "
                 f"iterations on {mesh} intervals, max constraint violation {sol.max_violation:.1e}")
     deadline = diagnosis.get("cpu_deadline")
+    if out_of_time and _wall_passed(diagnosis.get("wall_deadline")):
+        diagnosis.setdefault("wall_cut", []).append("resumed")
     if out_of_time:
         done = "reach the re-simulation tolerance" if sol.status == "inaccurate" else "converge"
-        text = (f"{head}, but the solve did not {done} within the budget: {what}; the solve resumed from the "
-                "elastic trajectory was stopped at the diagnosis' deadline, so a longer solve may still succeed")
+        wall = "resumed" in diagnosis.get("wall_cut", [])
+        lead = ("; the solve resumed from it did not " if head.startswith("no verdict") else ", but the solve did not ")
+        text = (f"{head}{lead}{done} within the budget: {what}; the solve resumed from the "
+                f"elastic trajectory was stopped at the diagnosis' {'wall-time ' if wall else ''}deadline, so a longer "
+                "solve may still succeed (--time-budget and solver.ipopt.max_iter give it time" +
+                (f"; a first mesh of about {'/'.join(str(i) for i in finer)} intervals, phases.<name>.intervals, is "
+                 "predicted from the elastic trajectory's re-simulation" if finer else "") + ")")
     else:
-        text = f"{head}, but the solve resumed from the elastic trajectory did not succeed: {what}"
+        text = (f"{head}; the solve resumed from it did not succeed either: {what}" if head.startswith("no verdict")
+                else f"{head}, but the solve resumed from the elastic trajectory did not succeed: {what}")
     diagnosis["resumed"] = {"status": sol.status, "out_of_time": out_of_time, "iterations": iters,
                             "intervals_per_phase": [p.N for p in sol.phases], "resim_error": float(sol.resim_error),
                             "meshes": [{"intervals": h.get("intervals"), "ipopt_status": h.get("ipopt_status"),
@@ -1258,15 +1404,19 @@ def maneuver_diagnosis_options(spec, params, started: float | None = None) -> di
     :data:`VERIFY_BUDGET_S`, :data:`VERIFY_RUN_BUDGET_S` from this call on). The run's deadline
     (``verify_cpu_deadline``) bounds the whole diagnosis path: the relaxed solves (but they always
     get :data:`ELASTIC_MIN_S`), the checks, and in :func:`~tjff_ocp.ocp.solve.solve` the solve
-    resumed after a ``no_limit`` verdict with its refinements. The near-threshold bracket also
-    ends at a hard wall-clock deadline (``wall_deadline``), :data:`RUN_WALL_S` after ``started``
-    (a ``time.perf_counter()`` value: the command's start, :func:`tjff_ocp.clock.process_start`,
-    for ``tjff-ocp solve``; ``None``: this call). A check that converges
+    resumed after a ``no_limit`` verdict with its refinements. Every one of these stages, and the
+    near-threshold bracket, also ends at a hard wall-clock deadline (``wall_deadline``),
+    :data:`RUN_WALL_S` after ``started`` (a ``time.perf_counter()`` value: the command's start,
+    :func:`tjff_ocp.clock.command_start`, for ``tjff-ocp solve``; ``None``: this call), whatever
+    their CPU budgets: on a loaded machine the CPU budgets alone let a run take 50-100 s of wall
+    time (BENCHMARKS.md, the corpus of impossible maneuvers, s14-diag7). A check that converges
     at the file's mesh keeps its margin and refines as the file says (no larger move: on the
     corpus' dive and transit larger moves re-simulated no better, BENCHMARKS.md)."""
     from tjff_ocp.ocp.maneuver import make_method
 
     t = spec.transcription
+    t_start = time.perf_counter() if started is None else float(started)
+    target = run_wall_target()
     return {"namer": maneuver_namer(spec, params.z_surface),
             "refs": {"beta_dot": float(params.tilt_rate_max), "duration": 1.0},
             "kinds": ("input", "state", "duration"), "hard": maneuver_user_limits(spec, params),
@@ -1274,7 +1424,41 @@ def maneuver_diagnosis_options(spec, params, started: float | None = None) -> di
                           "max_refinements": t.max_refinements, "resim_tol": t.resim_tol},
             "verify_margins": VERIFY_MARGINS, "verify_budget_s": VERIFY_BUDGET_S, "elastic_min_s": ELASTIC_MIN_S,
             "verify_cpu_deadline": time.process_time() + VERIFY_RUN_BUDGET_S,
-            "wall_deadline": (time.perf_counter() if started is None else float(started)) + RUN_WALL_S}
+            "wall_deadline": None if target is None else t_start + max(target - (TARGET_WALL_S - RUN_WALL_S), 0.0),
+            "wall_tail": None if target is None else
+            {"end": t_start + target, "t": time.perf_counter(), "cpu": time.process_time(), "tail_cpu_s": TAIL_CPU_S}}
+
+
+#: environment variable: the run's wall-time target in seconds instead of :data:`TARGET_WALL_S` (the
+#: deadline moves with it, 2 s before), or ``off`` (no wall deadline: the CPU budgets alone, as for the
+#: slow corpus tests, which judge the verdicts, not the time, on a shared machine)
+WALL_ENV = "TJFF_OCP_DIAGNOSIS_WALL_S"
+
+
+def run_wall_target() -> float | None:
+    """The run's wall-time target (:data:`TARGET_WALL_S`, or :data:`WALL_ENV`; ``None``: off).
+
+    Raises
+    ------
+    UsageError
+        :data:`WALL_ENV` is neither a number of seconds >= 0 nor ``off``.
+    """
+    import os
+
+    from tjff_ocp.errors import UsageError
+
+    raw = os.environ.get(WALL_ENV, "").strip()
+    if not raw:
+        return TARGET_WALL_S
+    if raw.lower() == "off":
+        return None
+    try:
+        v = float(raw)
+    except ValueError:
+        v = float("nan")
+    if not (math.isfinite(v) and v >= 0.0):
+        raise UsageError(WALL_ENV, f"expected a number of seconds >= 0 or 'off' (got {raw[:60]!r})")
+    return v
 
 
 #: margins of the check at the shipped mesh: each named limit moved by its slack times ``1 + m``,
@@ -1301,7 +1485,27 @@ VERIFY_BUDGET_S: float = 18.0
 #: writing after) ends within 30 s on a quiet 2-core machine
 VERIFY_RUN_BUDGET_S: float = 22.0
 
-#: wall seconds from the command's start (``maneuver_diagnosis_options(started=...)``) after which the
-#: near-threshold bracket (:func:`_bracket`) stops, whatever its :data:`BRACKET_MIN_S` of CPU: the
-#: 30 s target is wall time for the whole ``tjff-ocp solve``, ~1-2 s of writing the outputs after it
+#: a ``no_limit`` verdict whose coarse trajectory re-simulates at this error or more (the maximum over
+#: the phases, relative to the states' scales: 100 % of a scale) is no evidence of feasibility: the coarse
+#: mesh admits a motion the vehicle cannot fly (the dive near its tilt-rate threshold re-simulates at
+#: 1e1-8e2 on 5 intervals per phase; BENCHMARKS.md, s14-diag7)
+NO_EVIDENCE_RESIM: float = 1.0
+
+#: wall seconds from the command's start (``maneuver_diagnosis_options(started=...)``) after which every
+#: stage of the diagnosis stops (the relaxed solves, the checks, the bracket, the resumed solve),
+#: whatever its CPU budget (:data:`ELASTIC_MIN_S`, :data:`BRACKET_MIN_S`, ...): the 30 s target is wall
+#: time for the whole ``tjff-ocp solve``, ~1-2 s of writing the outputs after it
 RUN_WALL_S: float = 28.0
+
+#: wall seconds from the command's start within which ``tjff-ocp solve`` on an impossible maneuver ends
+#: (issue 14: a verdict in <= 30 s on 2 cores); the diagnosis' deadline keeps :data:`TAIL_CPU_S` times
+#: the machine's load clear of it (``elastic_diagnosis(wall_tail=...)``)
+TARGET_WALL_S: float = 30.0
+
+#: CPU seconds of a run after the diagnosis' deadline: the stopped IPOPT iteration, the re-simulation of
+#: the result, summary.json, trajectory.csv, solution.npz and waiting for the plots (1.1-1.4 s of wall time
+#: on a quiet machine, s14-budget6; 3-4 s on a machine shared 12-17 deep, s14-diag7)
+TAIL_CPU_S: float = 1.2
+
+#: the largest load factor (wall over CPU seconds) the reserve counts: at most 8 x TAIL_CPU_S
+WALL_LOAD_CAP: float = 8.0
