@@ -10,7 +10,11 @@ its mesh, refinement on as in the file) as ``tjff-ocp solve --warm-start`` re-so
 the water exit turns on :func:`tjff_ocp.ocp.warm.tangent_predictor`); with ``--predictor`` both
 starts are also measured (modes ``stretch`` and ``predictor``);
 with ``--cold``, once cold as the CLI solves it (the reference objective: another local minimum in
-most cases). Recorded per re-solve: IPOPT iterations (every round), refinements, status, objective,
+most cases); with ``--qp-step`` (mode ``qp``, a lever measured by s14-warm7) from the exact QP step:
+the QP of the KKT conditions linearized at the previous optimum with the new bounds, the inequality
+set free to change, solved by IPOPT (:func:`qp_step`), then the NLP re-solved from the QP's primal
+and dual solution as ``--warm-start`` re-solves it (the QP's IPOPT iterations counted apart and in
+the total). Recorded per re-solve: IPOPT iterations (every round), refinements, status, objective,
 CPU time (``time.process_time``; the machine may be shared), the iterations whose primal step the
 fraction-to-the-boundary rule cut below 0.5 (``short_steps``), the re-simulation error per phase of
 the first solve against the cold optimum's, and which bounds change activity between the two optima
@@ -19,6 +23,7 @@ iterations and the fraction of changes with <= 10 iterations and no refinement.
 
     python3 benchmarks/bench_warm.py --json benchmarks/results/bench_warm.json
     python3 benchmarks/bench_warm.py --problems water_exit dive --predictor --cold
+    python3 benchmarks/bench_warm.py --qp-step --json benchmarks/results/bench_warm_qp_s14warm7.json
 """
 from __future__ import annotations
 
@@ -100,6 +105,53 @@ def activity_changes(sol, base, tol: float = 1e-6) -> dict[str, int]:
     return dict(Counter(list(names_x[cx]) + [names_g[r] for r in np.nonzero(cg)[0]]).most_common())
 
 
+def qp_step(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray, ipopt: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The exact QP step of a warm re-solve (one SQP step with the inequality set free to change).
+
+    The QP ``min grad f' dw + dw' H dw / 2`` subject to ``lbg - g <= J dw <= ubg - g`` and
+    ``lbx - w <= dw <= ubx - w`` (``H`` the Hessian of the Lagrangian at the previous optimum ``(w,
+    lam_g)``, ``J`` the constraint Jacobian; scaled, ``tr``'s new bounds) is solved by IPOPT
+    (constant derivatives, the warm-start options, started at the stretched previous optimum and its
+    multipliers). The wheel's active-set QP solvers do not take it: ``qrqp`` (sparse QR: 26.5 M + 38 M
+    factor entries on the dive) crashed, ``highs`` returned "Not Set" at once (indefinite ``H``),
+    ``proxqp`` crashed, ``osqp`` (``H + 1e-3 I``) took 6.8 s CPU and its point 19 NLP iterations.
+
+    Returns ``w``, ``lam_x``, ``lam_g`` (the QP's multipliers: those of the linearized KKT
+    conditions, the NLP's multiplier estimate), ``status``, ``iterations`` and ``cpu_s``."""
+    import casadi as ca
+    import scipy.sparse as sp
+
+    from tjff_ocp.ocp.solve import WARM_START_OPTIONS
+    from tjff_ocp.ocp.warm import _csc, shift_onto_boundaries
+
+    c0 = time.process_time()
+    w, lam_x, lam_g = (np.asarray(v, dtype=float) for v in (w, lam_x, lam_g))
+    p, d = tr.parameters(), tr._derivatives
+    _, gf = d["grad_f"](w, p)
+    g, Jc = d["jac_g"](w, p)
+    gf, g = np.asarray(gf, dtype=float).ravel(), np.asarray(g, dtype=float).ravel()
+    Hu = _csc(d["hess_lag"](w, p, 1.0, lam_g))
+
+    def dm(M):
+        M = M.tocsc()
+        M.sort_indices()
+        return ca.DM(ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist()), M.data.tolist())
+
+    H, J = dm(Hu + sp.triu(Hu, 1).T), dm(_csc(Jc))
+    lbx, ubx, lbg, ubg = tr.bounds()
+    dw = ca.MX.sym("dw", w.size)
+    nlp = {"x": dw, "f": ca.dot(ca.DM(gf), dw) + 0.5 * ca.dot(dw, ca.mtimes(H, dw)), "g": ca.mtimes(J, dw)}
+    opts = {"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes", "print_level": 0,
+            "tol": 1e-8, **WARM_START_OPTIONS, **(ipopt or {})}
+    S = ca.nlpsol("qp_step", "ipopt", nlp, {"ipopt": opts, "print_time": False})
+    x0 = np.clip(shift_onto_boundaries(tr, w), lbx, ubx) - w
+    r = S(x0=x0, lbx=lbx - w, ubx=ubx - w, lbg=lbg - g, ubg=ubg - g, lam_x0=lam_x, lam_g0=lam_g)
+    st = S.stats()
+    return {"w": w + np.array(r["x"]).ravel(), "lam_x": np.array(r["lam_x"]).ravel(),
+            "lam_g": np.array(r["lam_g"]).ravel(), "status": str(st["return_status"]),
+            "iterations": int(st["iter_count"]), "cpu_s": time.process_time() - c0}
+
+
 _BUILT: dict[int, Any] = {}
 
 
@@ -112,7 +164,7 @@ def sol_method(sol):
 
 
 def run(problems: list[str], predictor: bool = False, cold: bool = False,
-        ipopt: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+        ipopt: dict[str, Any] | None = None, qp: bool = False) -> list[dict[str, Any]]:
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp import solve
     from tjff_ocp.ocp.maneuver import build_problem
@@ -166,6 +218,24 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                 if mode == "warm" and sol.refinements == 0:
                     row["activity"] = activity_changes(sol, base)
                     row["moves"] = largest_moves(sol, base)
+            if qp:
+                import copy
+
+                from tjff_ocp.ocp import transcribe
+
+                spec, _ = load_maneuver(ROOT / "problems" / f"{name}.yaml", [ov])
+                built = build_problem(spec, model, params)
+                tr = transcribe(built.problem, built.method, [np.asarray(p.fractions, dtype=float) for p in base.phases])
+                step = qp_step(tr, base.nlp["w"], base.nlp["lam_x"], base.nlp["lam_g"])
+                start = copy.copy(base)  # the previous solution with its NLP point replaced by the QP's
+                start.nlp = {**base.nlp, "w": step["w"], "lam_x": step["lam_x"], "lam_g": step["lam_g"]}
+                sol, cpu = cli_solve(name, [ov], warm_start=start, warm_predictor=False)
+                row["qp"] = {"status": sol.status, "iterations": step["iterations"] + sol.iterations,
+                             "nlp_iterations": sol.iterations, "qp_iterations": step["iterations"],
+                             "qp_status": step["status"], "qp_cpu_s": step["cpu_s"], "refinements": sol.refinements,
+                             "rounds": [h["iterations"] for h in sol.history],
+                             "short_steps": [h.get("short_steps") for h in sol.history],
+                             "objective": sol.objective, "cpu_s": cpu + step["cpu_s"]}
             if cold:
                 sol, cpu = cli_solve(name, [ov])
                 row["cold"] = {"status": sol.status, "iterations": sol.iterations, "refinements": sol.refinements,
@@ -179,6 +249,10 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                 p, q = row["predictor"], row["stretch"]
                 line += (f" | stretch {q['iterations']:3d} it | predictor {p['iterations']:3d} it ({p['refinements']} "
                          f"ref, {p['predictor_sweeps']} solves {p['predictor_cpu_s']:.1f} s, total {p['cpu_s']:.1f} s)")
+            if qp:
+                q = row["qp"]
+                line += (f" | QP step {q['qp_iterations']} it ({q['qp_cpu_s']:.1f} s) + {q['nlp_iterations']} it "
+                         f"{q['rounds']} ({q['refinements']} ref) J {q['objective']:.9f}")
             if cold:
                 c = row["cold"]
                 line += f" | cold {c['iterations']:3d} it J {c['objective']:.9f}"
@@ -186,7 +260,7 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                 line += f" | activity changes {sum(row['activity'].values())}"
                 line += " | moved most " + ", ".join(f"{k} {v:.2f}" for k, v in list(row["moves"].items())[:2])
             print(line, flush=True)
-    for mode, _ in modes:
+    for mode, _ in modes + ([("qp", None)] if qp else []):
         for name in sorted(problems) + ["all"]:
             sel = [r[mode] for r in rows if name in ("all", r["problem"])]
             if not sel:
@@ -208,8 +282,10 @@ def main() -> None:
     ap.add_argument("--json", type=Path, help="write the rows here")
     ap.add_argument("--ipopt", type=json.loads, default={},
                     help='extra IPOPT options of the warm re-solves (a lever), e.g. \'{"alpha_for_y": "min-dual-infeas"}\'')
+    ap.add_argument("--qp-step", action="store_true",
+                    help="also re-solve from the exact QP step (QP solved by IPOPT; its iterations counted)")
     args = ap.parse_args()
-    rows = run(args.problems, predictor=args.predictor, cold=args.cold, ipopt=args.ipopt)
+    rows = run(args.problems, predictor=args.predictor, cold=args.cold, ipopt=args.ipopt, qp=args.qp_step)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(rows, indent=1))
