@@ -14,7 +14,9 @@ most cases); with ``--qp-step`` (mode ``qp``, a lever measured by s14-warm7) fro
 the QP of the KKT conditions linearized at the previous optimum with the new bounds, the inequality
 set free to change, solved by IPOPT (:func:`qp_step`), then the NLP re-solved from the QP's primal
 and dual solution as ``--warm-start`` re-solves it (the QP's IPOPT iterations counted apart and in
-the total). Recorded per re-solve: IPOPT iterations (every round), refinements, status, objective,
+the total); with ``--homotopy`` (mode ``homotopy``) the same QP solved exactly by
+:func:`tjff_ocp.ocp.warm.qp_homotopy` (a parametric active-set method; its breakpoints are KKT
+solves, counted apart). Recorded per re-solve: IPOPT iterations (every round), refinements, status, objective,
 CPU time (``time.process_time``; the machine may be shared), the iterations whose primal step the
 fraction-to-the-boundary rule cut below 0.5 (``short_steps``), the re-simulation error per phase of
 the first solve against the cold optimum's, and which bounds change activity between the two optima
@@ -24,6 +26,7 @@ iterations and the fraction of changes with <= 10 iterations and no refinement.
     python3 benchmarks/bench_warm.py --json benchmarks/results/bench_warm.json
     python3 benchmarks/bench_warm.py --problems water_exit dive --predictor --cold
     python3 benchmarks/bench_warm.py --qp-step --json benchmarks/results/bench_warm_qp_s14warm7.json
+    python3 benchmarks/bench_warm.py --homotopy --json benchmarks/results/bench_warm_homotopy_s14warm7.json
 """
 from __future__ import annotations
 
@@ -164,7 +167,7 @@ def sol_method(sol):
 
 
 def run(problems: list[str], predictor: bool = False, cold: bool = False,
-        ipopt: dict[str, Any] | None = None, qp: bool = False) -> list[dict[str, Any]]:
+        ipopt: dict[str, Any] | None = None, qp: bool = False, homotopy: bool = False) -> list[dict[str, Any]]:
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp import solve
     from tjff_ocp.ocp.maneuver import build_problem
@@ -236,6 +239,27 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                              "rounds": [h["iterations"] for h in sol.history],
                              "short_steps": [h.get("short_steps") for h in sol.history],
                              "objective": sol.objective, "cpu_s": cpu + step["cpu_s"]}
+            if homotopy:
+                import copy
+
+                from tjff_ocp.ocp import transcribe
+                from tjff_ocp.ocp.warm import qp_homotopy
+
+                spec, _ = load_maneuver(ROOT / "problems" / f"{name}.yaml", [ov])
+                built = build_problem(spec, model, params)
+                tr = transcribe(built.problem, built.method, [np.asarray(p.fractions, dtype=float) for p in base.phases])
+                hom = qp_homotopy(tr, base.nlp["w"], base.nlp["lam_x"], base.nlp["lam_g"],
+                                  tuple(base.nlp[k] for k in ("lbx", "ubx", "lbg", "ubg")), tr.bounds())
+                start = copy.copy(base)
+                if hom is not None:
+                    start.nlp = {**base.nlp, "w": hom["w"], "lam_x": hom["lam_x"], "lam_g": hom["lam_g"]}
+                sol, cpu = cli_solve(name, [ov], warm_start=start, warm_predictor=False)
+                row["homotopy"] = {"status": sol.status, "iterations": sol.iterations, "refinements": sol.refinements,
+                                   "rounds": [h["iterations"] for h in sol.history],
+                                   "qp_status": hom["status"] if hom else "failed",
+                                   "breakpoints": hom["breakpoints"] if hom else 0,
+                                   "homotopy_cpu_s": hom["cpu_s"] if hom else 0.0,
+                                   "objective": sol.objective, "cpu_s": cpu + (hom["cpu_s"] if hom else 0.0)}
             if cold:
                 sol, cpu = cli_solve(name, [ov])
                 row["cold"] = {"status": sol.status, "iterations": sol.iterations, "refinements": sol.refinements,
@@ -253,6 +277,10 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                 q = row["qp"]
                 line += (f" | QP step {q['qp_iterations']} it ({q['qp_cpu_s']:.1f} s) + {q['nlp_iterations']} it "
                          f"{q['rounds']} ({q['refinements']} ref) J {q['objective']:.9f}")
+            if homotopy:
+                q = row["homotopy"]
+                line += (f" | homotopy {q['qp_status']} {q['breakpoints']} breakpoints ({q['homotopy_cpu_s']:.1f} s) + "
+                         f"{q['iterations']} it {q['rounds']} ({q['refinements']} ref) J {q['objective']:.9f}")
             if cold:
                 c = row["cold"]
                 line += f" | cold {c['iterations']:3d} it J {c['objective']:.9f}"
@@ -260,7 +288,7 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                 line += f" | activity changes {sum(row['activity'].values())}"
                 line += " | moved most " + ", ".join(f"{k} {v:.2f}" for k, v in list(row["moves"].items())[:2])
             print(line, flush=True)
-    for mode, _ in modes + ([("qp", None)] if qp else []):
+    for mode, _ in modes + ([("qp", None)] if qp else []) + ([("homotopy", None)] if homotopy else []):
         for name in sorted(problems) + ["all"]:
             sel = [r[mode] for r in rows if name in ("all", r["problem"])]
             if not sel:
@@ -284,8 +312,11 @@ def main() -> None:
                     help='extra IPOPT options of the warm re-solves (a lever), e.g. \'{"alpha_for_y": "min-dual-infeas"}\'')
     ap.add_argument("--qp-step", action="store_true",
                     help="also re-solve from the exact QP step (QP solved by IPOPT; its iterations counted)")
+    ap.add_argument("--homotopy", action="store_true",
+                    help="also re-solve from the QP step solved by the parametric active-set homotopy")
     args = ap.parse_args()
-    rows = run(args.problems, predictor=args.predictor, cold=args.cold, ipopt=args.ipopt, qp=args.qp_step)
+    rows = run(args.problems, predictor=args.predictor, cold=args.cold, ipopt=args.ipopt, qp=args.qp_step,
+               homotopy=args.homotopy)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(rows, indent=1))

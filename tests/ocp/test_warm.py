@@ -10,7 +10,7 @@ from tjff_ocp.model import build_model
 from tjff_ocp.ocp import Radau, clear_cache, solve, transcribe
 from tjff_ocp.ocp.maneuver import build_problem
 from tjff_ocp.ocp.spec import load_maneuver
-from tjff_ocp.ocp.warm import shift_onto_boundaries, tangent_predictor
+from tjff_ocp.ocp.warm import _csc, qp_homotopy, shift_onto_boundaries, tangent_predictor
 from tjff_ocp.params import load_vehicle
 
 
@@ -89,6 +89,43 @@ def test_the_predictor_moves_the_optimum_to_the_moved_switch(two_phase):
     assert warm.success and abs(warm.objective - ref.objective) < 1e-6
     assert warm.history[0]["predictor"]["sweeps"] == pr["sweeps"]
     assert warm.iterations < ref.iterations
+
+
+def test_the_qp_homotopy_solves_the_linearized_qp_of_the_moved_switch(two_phase):
+    """The parametric active-set homotopy from the optimum with the switch at pos = 1 to the switch
+    at 1.2 ends at a KKT point of the QP linearized at the old optimum with the new bounds: the
+    linearized constraints hold (equalities and bounds to 1e-8: the KKT solve's regularization is
+    1e-9), stationarity to 1e-8, every multiplier has its bound's sign and is zero off its bound."""
+    import scipy.sparse as sp
+
+    make, T_star, _ = two_phase
+    clear_cache()
+    m = Radau(N=6, degree=3)
+    cold = solve(_scaled(make), m, verbose=False, refine=False)
+    tr = transcribe(_scaled(make, 1.2), m)
+    lbx, ubx, lbg, ubg = tr.bounds()
+    old = tuple(cold.nlp[k] for k in ("lbx", "ubx", "lbg", "ubg"))
+    w, lx, lg = (np.asarray(cold.nlp[k]) for k in ("w", "lam_x", "lam_g"))
+    h = qp_homotopy(tr, w, lx, lg, old, (lbx, ubx, lbg, ubg))
+    assert h is not None and h["status"] == "solved" and h["t"] == 1.0 and h["breakpoints"] >= 1
+    p, d = tr.parameters(), tr._derivatives
+    gf = np.asarray(d["grad_f"](w, p)[1], dtype=float).ravel()
+    g, Jc = d["jac_g"](w, p)
+    g, J = np.asarray(g, dtype=float).ravel(), _csc(Jc)
+    Hu = _csc(d["hess_lag"](w, p, 1.0, lg))
+    H = Hu + sp.triu(Hu, 1).T
+    dw = h["w"] - w
+    gl = g + J @ dw
+    eq = lbg == ubg
+    assert np.max(np.abs(gl[eq] - lbg[eq])) < 1e-8
+    assert np.all(gl >= lbg - 1e-8) and np.all(gl <= ubg + 1e-8)
+    assert np.all(h["w"] >= lbx - 1e-8) and np.all(h["w"] <= ubx + 1e-8)
+    assert np.max(np.abs(gf + H @ dw + J.T @ h["lam_g"] + h["lam_x"])) < 1e-8
+    for lam, v, lo, hi, fix in ((h["lam_x"], h["w"], lbx, ubx, lbx == ubx), (h["lam_g"], gl, lbg, ubg, eq)):
+        free = ~fix
+        assert np.all(lam[free & (v > lo + 1e-7) & (v < hi - 1e-7)] == 0.0)  # off its bounds: no multiplier
+        assert np.all(lam[free & (v <= lo + 1e-7)] <= 1e-12)  # at the lower bound: lam <= 0
+        assert np.all(lam[free & (v >= hi - 1e-7)] >= -1e-12)  # at the upper: lam >= 0
 
 
 # --- the shipped maneuvers: a warm re-solve after a small change (issue 14, item 4) -------------------

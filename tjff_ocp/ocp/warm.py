@@ -13,12 +13,18 @@ no single interval carries the jump; a linked next phase starts where the shifte
 optimum along the linearized KKT conditions instead, with the active set updated for the new
 bounds (BENCHMARKS.md, warm re-solve: fewer IPOPT iterations, about as much CPU in its linear
 solves as the iterations it saves).
+
+:func:`qp_homotopy` solves the QP of that linearization exactly (every inequality free to change its
+activity), following its solution from the old bounds to the new ones one active-set change at a
+time (a parametric active-set method, as qpOASES's online strategy). Measured, not used by
+:func:`~tjff_ocp.ocp.solve.solve` (BENCHMARKS.md, warm re-solve round 6: from its point IPOPT needs
+2-15 iterations on the long changes, but each of its 19-300 breakpoints refactors the KKT).
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["shift_onto_boundaries", "tangent_predictor", "PREDICTOR_OPTIONS"]
+__all__ = ["shift_onto_boundaries", "tangent_predictor", "qp_homotopy", "PREDICTOR_OPTIONS"]
 
 #: IPOPT options for a start at the predicted point (over the warm-start options): pushes 1e-5
 #: (not 1e-9) so that the bounds the predictor just made active do not cut the first steps;
@@ -219,6 +225,166 @@ def tangent_predictor(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
     assert out is not None
     return {"w": out[0], "lam_x": out[1], "lam_g": out[2], "sweeps": len(changes), "changes": changes,
             "cpu_s": time.process_time() - t0}
+
+
+def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
+                old_bounds: tuple[np.ndarray, ...], new_bounds: tuple[np.ndarray, ...],
+                max_breakpoints: int = 300, tol_active: float = 1e-7, reg: float = 1e-9,
+                tol: float = 1e-10) -> dict | None:
+    """The QP of the KKT conditions linearized at the previous optimum, with the new bounds, solved
+    exactly by a parametric active-set method.
+
+    The QP is that of :func:`tangent_predictor` (``min grad f' dw + dw' H dw / 2``, the linearized
+    constraints) with every simple bound and inequality row free to change its activity. Its
+    bounds move from ``old_bounds`` (``t = 0``, where the previous optimum solves it with the active
+    set of :func:`tangent_predictor`) to ``new_bounds`` (``t = 1``). For a fixed active set the
+    solution is affine in ``t``; it is followed to the first breakpoint, where an inactive bound
+    becomes binding (it joins the active set) or an active one's multiplier reaches zero (it leaves),
+    and so on to ``t = 1``. Every breakpoint is one sparse KKT solve of the NLP's size
+    (:func:`_kkt_solve`, a fresh factorization); ties change together. No convexity check: along a
+    path where the reduced Hessian loses definiteness the point is a KKT point of the QP, not
+    necessarily its minimum (IPOPT, started from it, still decides).
+
+    Parameters
+    ----------
+    tr
+        The engine's transcription (its ``_derivatives``), with the new problem's bounds.
+    w, lam_x, lam_g
+        The previous optimum (scaled, CasADi's sign convention), converged.
+    old_bounds, new_bounds
+        ``(lbx, ubx, lbg, ubg)`` (scaled) of the previous and of the changed problem.
+    max_breakpoints
+        At most this many active-set changes; then the point at the last breakpoint's active set,
+        solved for ``t = 1``, is returned with status ``"max_breakpoints"``.
+    tol_active, reg
+        As in :func:`tangent_predictor`.
+    tol
+        A bound is crossed (a multiplier has the wrong sign) by more than this at ``t = 1`` before
+        it blocks the step.
+
+    Returns
+    -------
+    dict or None
+        ``w``, ``lam_x``, ``lam_g`` (the QP's solution and multipliers), ``status`` (``"solved"``:
+        the exact QP solution at ``t = 1``), ``t`` (where the path stopped), ``breakpoints``,
+        ``solves`` and ``cpu_s``; ``None`` when a linear solve failed.
+    """
+    import time
+
+    import scipy.sparse as sp
+
+    t0 = time.process_time()
+    lbx0, ubx0, lbg0, ubg0 = (np.asarray(b, dtype=float) for b in old_bounds)
+    lbx1, ubx1, lbg1, ubg1 = (np.asarray(b, dtype=float) for b in new_bounds)
+    w, lam_x, lam_g = (np.asarray(v, dtype=float) for v in (w, lam_x, lam_g))
+    n, m = w.size, lam_g.size
+    p = tr.parameters()
+    d = tr._derivatives
+    _, gf = d["grad_f"](w, p)
+    g, Jc = d["jac_g"](w, p)
+    gf, g = np.asarray(gf, dtype=float).ravel(), np.asarray(g, dtype=float).ravel()
+    J = _csc(Jc)
+    Hu = _csc(d["hess_lag"](w, p, 1.0, lam_g))
+    H = (Hu + sp.triu(Hu, 1).T).tocsc()
+    Hc, Jo = H.tocoo(), J.tocoo()
+    idx = np.arange(n + m)
+    tr_r = np.concatenate([Hc.row, Jo.row + n, Jo.col, idx])
+    tr_c = np.concatenate([Hc.col, Jo.col, Jo.row + n, idx])
+    tr_v = np.concatenate([Hc.data, Jo.data, Jo.data, np.zeros(n + m)])
+    Kc = sp.csc_matrix((np.ones(tr_v.size), (tr_r, tr_c)), shape=(n + m, n + m))
+    Kc.sort_indices()
+    Kv = sp.csc_matrix((tr_v, (tr_r, tr_c)), shape=(n + m, n + m))
+    Kv.sort_indices()
+    if Kv.nnz != Kc.nnz or not np.array_equal(Kv.indices, Kc.indices):
+        return None
+    rows, vals0 = Kc.indices, Kv.data
+    cols = np.repeat(np.arange(n + m), np.diff(Kc.indptr))
+    diag = rows == cols
+    primal, dual = diag & (rows < n), diag & (rows >= n)
+
+    def at(a0: np.ndarray, a1: np.ndarray, t: float) -> np.ndarray:  # the bounds at t
+        ok = np.isfinite(a0) & np.isfinite(a1)
+        return np.where(ok, np.where(ok, a0, 0.0) + t * (np.where(ok, a1, 0.0) - np.where(ok, a0, 0.0)), a1)
+
+    def blocking_bound(v_c, v_1, b_c, b_1, free, sign):  # first s where a free row reaches its bound
+        sl_c, sl_1 = sign * (v_c - b_c), sign * (v_1 - b_1)
+        hit = free & np.isfinite(b_1) & (sl_1 < -tol) & (sl_c > sl_1)
+        s = np.full(v_c.size, np.inf)
+        s[hit] = np.clip(sl_c[hit], 0.0, None) / (sl_c[hit] - sl_1[hit])
+        return s
+
+    def blocking_multiplier(l_c, l_1, act):  # first s where an active multiplier reaches zero
+        v_c, v_1 = np.where(act < 0, l_c, -l_c), np.where(act < 0, l_1, -l_1)  # > 0: the wrong sign
+        hit = (act != 0) & (v_1 > tol) & (v_1 > v_c)
+        s = np.full(l_c.size, np.inf)
+        s[hit] = np.clip(-v_c[hit], 0.0, None) / (v_1[hit] - v_c[hit])
+        return s
+
+    fixed, eq = lbx1 == ubx1, lbg1 == ubg1
+    ax, ag = np.zeros(n, dtype=int), np.zeros(m, dtype=int)  # -1 at the lower bound, +1 at the upper
+    ax[(lam_x < 0) & (w - lbx0 < tol_active)] = -1
+    ax[(lam_x > 0) & (ubx0 - w < tol_active)] = 1
+    ag[(lam_g < 0) & (g - lbg0 < tol_active)] = -1
+    ag[(lam_g > 0) & (ubg0 - g < tol_active)] = 1
+    ax[fixed], ag[eq] = 0, 0
+    dw_c = np.zeros(n)  # the path's point at t_c
+    lx_c = np.where(fixed | (ax != 0), lam_x, 0.0)
+    lg_c = np.where(eq | (ag != 0), lam_g, 0.0)
+    t_c, n_bp, n_solve = 0.0, 0, 0
+    offs = np.cumsum([0, n, n, m, m, n])  # blocks of the candidates below
+    while True:
+        held, on = fixed | (ax != 0), eq | (ag != 0)
+        dw = np.where(held, np.where(fixed | (ax < 0), lbx1, ubx1) - w, 0.0)
+        out_row = np.concatenate([held, ~on])
+        vals = np.where(out_row[rows] | out_row[cols], 0.0, vals0)
+        held_r, on_r = held[np.minimum(rows, n - 1)], on[np.maximum(rows - n, 0)]
+        vals[primal & ~held_r] += reg
+        vals[dual & on_r] = -reg
+        vals[primal & held_r] = 1.0
+        vals[dual & ~on_r] = -1.0
+        r1 = -gf - H @ dw
+        r2 = np.where(on, np.where(eq | (ag < 0), lbg1, ubg1) - g - J @ dw, 0.0)
+        r1[held] = dw[held]
+        with np.errstate(invalid="ignore"):
+            sol = _kkt_solve(sp.csc_matrix((vals, Kc.indices, Kc.indptr), shape=Kc.shape), np.concatenate([r1, r2]), n)
+        n_solve += 1
+        if sol is None or not np.all(np.isfinite(sol)):
+            return None
+        # the solution at t = 1 for this active set; the path runs on the segment z_c -> z_1
+        dw1 = np.where(held, dw, sol[:n])
+        lg1 = np.where(on, sol[n:], 0.0)
+        lx1 = np.where(held, -(gf + H @ dw1 + J.T @ lg1), 0.0)
+        x_c, x_1, gv_c, gv_1 = w + dw_c, w + dw1, g + J @ dw_c, g + J @ dw1
+        cand = np.concatenate([
+            blocking_bound(x_c, x_1, at(lbx0, lbx1, t_c), lbx1, ~held, 1.0),
+            blocking_bound(x_c, x_1, at(ubx0, ubx1, t_c), ubx1, ~held, -1.0),
+            blocking_bound(gv_c, gv_1, at(lbg0, lbg1, t_c), lbg1, ~on, 1.0),
+            blocking_bound(gv_c, gv_1, at(ubg0, ubg1, t_c), ubg1, ~on, -1.0),
+            blocking_multiplier(lx_c, lx1, np.where(fixed, 0, ax)),
+            blocking_multiplier(lg_c, lg1, np.where(eq, 0, ag))])
+        s = float(np.min(cand))
+        if not s < 1.0 or n_bp >= max_breakpoints:
+            status = "solved" if not s < 1.0 else "max_breakpoints"
+            dw_c, lx_c, lg_c = dw1, lx1, lg1
+            break
+        dw_c, lx_c, lg_c = dw_c + s * (dw1 - dw_c), lx_c + s * (lx1 - lx_c), lg_c + s * (lg1 - lg_c)
+        t_c += s * (1.0 - t_c)
+        for k in np.nonzero(cand <= s + 1e-12)[0]:
+            b = int(np.searchsorted(offs, k, side="right") - 1)
+            j = int(k - offs[b])
+            if b < 2:
+                ax[j] = -1 if b == 0 else 1
+                lx_c[j] = 0.0
+            elif b < 4:
+                ag[j] = -1 if b == 2 else 1
+                lg_c[j] = 0.0
+            elif b == 4:
+                ax[j], lx_c[j] = 0, 0.0
+            else:
+                ag[j], lg_c[j] = 0, 0.0
+        n_bp += 1
+    return {"w": w + dw_c, "lam_x": lx_c, "lam_g": lg_c, "status": status, "t": 1.0 if status == "solved" else t_c,
+            "breakpoints": n_bp, "solves": n_solve, "cpu_s": time.process_time() - t0}
 
 
 def _kkt_solve(K, rhs: np.ndarray, n: int, reg: float = 1e-7, max_refine: int = 20) -> np.ndarray | None:
