@@ -18,7 +18,8 @@ solves as the iterations it saves).
 activity), following its solution from the old bounds to the new ones one active-set change at a
 time (a parametric active-set method, as qpOASES's online strategy). Measured, not used by
 :func:`~tjff_ocp.ocp.solve.solve` (BENCHMARKS.md, warm re-solve round 6: from its point IPOPT needs
-2-15 iterations on the long changes, but each of its 19-300 breakpoints refactors the KKT).
+2-15 iterations on the long changes; its breakpoints are solved on one factorization bordered by
+the active-set changes).
 """
 from __future__ import annotations
 
@@ -230,7 +231,7 @@ def tangent_predictor(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
 def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
                 old_bounds: tuple[np.ndarray, ...], new_bounds: tuple[np.ndarray, ...],
                 max_breakpoints: int = 300, tol_active: float = 1e-7, reg: float = 1e-9,
-                tol: float = 1e-10) -> dict | None:
+                tol: float = 1e-10, max_border: int = 150) -> dict | None:
     """The QP of the KKT conditions linearized at the previous optimum, with the new bounds, solved
     exactly by a parametric active-set method.
 
@@ -240,10 +241,14 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
     set of :func:`tangent_predictor`) to ``new_bounds`` (``t = 1``). For a fixed active set the
     solution is affine in ``t``; it is followed to the first breakpoint, where an inactive bound
     becomes binding (it joins the active set) or an active one's multiplier reaches zero (it leaves),
-    and so on to ``t = 1``. Every breakpoint is one sparse KKT solve of the NLP's size
-    (:func:`_kkt_solve`, a fresh factorization); ties change together. No convexity check: along a
-    path where the reduced Hessian loses definiteness the point is a KKT point of the QP, not
-    necessarily its minimum (IPOPT, started from it, still decides).
+    and so on to ``t = 1``; ties change together. The KKT matrix of the first active set (every bound
+    a row, an inactive one's row ``-lam = 0``) is factorized once (QDLDL); the changes since border it
+    (an added constraint's row, or a unit column that frees a removed one's row and sets its
+    multiplier to zero), solved through their Schur complement (one solve per change, a small dense
+    system) with iterative refinement on the bordered matrix; after ``max_border`` changes the
+    current active set is factorized afresh. No convexity check: along a path where the reduced
+    Hessian loses definiteness the point is a KKT point of the QP, not necessarily its minimum (IPOPT,
+    started from it, still decides).
 
     Parameters
     ----------
@@ -254,55 +259,74 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
     old_bounds, new_bounds
         ``(lbx, ubx, lbg, ubg)`` (scaled) of the previous and of the changed problem.
     max_breakpoints
-        At most this many active-set changes; then the point at the last breakpoint's active set,
-        solved for ``t = 1``, is returned with status ``"max_breakpoints"``.
+        At most this many active-set changes; then the solution for ``t = 1`` on the last active set
+        is returned with status ``"max_breakpoints"``.
     tol_active, reg
         As in :func:`tangent_predictor`.
     tol
         A bound is crossed (a multiplier has the wrong sign) by more than this at ``t = 1`` before
         it blocks the step.
+    max_border
+        Changes bordered onto one factorization before the next.
 
     Returns
     -------
     dict or None
         ``w``, ``lam_x``, ``lam_g`` (the QP's solution and multipliers), ``status`` (``"solved"``:
         the exact QP solution at ``t = 1``), ``t`` (where the path stopped), ``breakpoints``,
-        ``solves`` and ``cpu_s``; ``None`` when a linear solve failed.
+        ``factorizations``, ``solves`` and ``cpu_s``; ``None`` when QDLDL is missing or a solve failed.
     """
     import time
 
     import scipy.sparse as sp
 
+    try:
+        import qdldl
+    except ImportError:
+        return None
     t0 = time.process_time()
     lbx0, ubx0, lbg0, ubg0 = (np.asarray(b, dtype=float) for b in old_bounds)
     lbx1, ubx1, lbg1, ubg1 = (np.asarray(b, dtype=float) for b in new_bounds)
     w, lam_x, lam_g = (np.asarray(v, dtype=float) for v in (w, lam_x, lam_g))
     n, m = w.size, lam_g.size
+    N = n + m + n  # primal, rows, bounds
     p = tr.parameters()
     d = tr._derivatives
     _, gf = d["grad_f"](w, p)
     g, Jc = d["jac_g"](w, p)
     gf, g = np.asarray(gf, dtype=float).ravel(), np.asarray(g, dtype=float).ravel()
-    J = _csc(Jc)
+    J = _csc(Jc).tocsr()
     Hu = _csc(d["hess_lag"](w, p, 1.0, lam_g))
     H = (Hu + sp.triu(Hu, 1).T).tocsc()
-    Hc, Jo = H.tocoo(), J.tocoo()
-    idx = np.arange(n + m)
-    tr_r = np.concatenate([Hc.row, Jo.row + n, Jo.col, idx])
-    tr_c = np.concatenate([Hc.col, Jo.col, Jo.row + n, idx])
-    tr_v = np.concatenate([Hc.data, Jo.data, Jo.data, np.zeros(n + m)])
-    Kc = sp.csc_matrix((np.ones(tr_v.size), (tr_r, tr_c)), shape=(n + m, n + m))
-    Kc.sort_indices()
-    Kv = sp.csc_matrix((tr_v, (tr_r, tr_c)), shape=(n + m, n + m))
-    Kv.sort_indices()
-    if Kv.nnz != Kc.nnz or not np.array_equal(Kv.indices, Kc.indices):
-        return None
-    rows, vals0 = Kc.indices, Kv.data
-    cols = np.repeat(np.arange(n + m), np.diff(Kc.indptr))
-    diag = rows == cols
-    primal, dual = diag & (rows < n), diag & (rows >= n)
+    fixed, eq = lbx1 == ubx1, lbg1 == ubg1
+    ax, ag = np.zeros(n, dtype=int), np.zeros(m, dtype=int)  # -1 at the lower bound, +1 at the upper
+    ax[(lam_x < 0) & (w - lbx0 < tol_active)] = -1
+    ax[(lam_x > 0) & (ubx0 - w < tol_active)] = 1
+    ag[(lam_g < 0) & (g - lbg0 < tol_active)] = -1
+    ag[(lam_g > 0) & (ubg0 - g < tol_active)] = 1
+    ax[fixed], ag[eq] = 0, 0
 
-    def at(a0: np.ndarray, a1: np.ndarray, t: float) -> np.ndarray:  # the bounds at t
+    class _LU:  # SciPy's LU of the unperturbed matrix (QDLDL's perturbed factor did not refine)
+        def __init__(self, K):
+            import scipy.sparse.linalg as spla
+
+            self.lu = spla.splu(K.tocsc(), permc_spec="COLAMD")
+
+        def solve(self, rhs):
+            return self.lu.solve(rhs)
+
+    def factor(exact: bool = False):
+        onx, ong = fixed | (ax != 0), eq | (ag != 0)
+        Ja = sp.diags(ong.astype(float)) @ J
+        Ea = sp.diags(onx.astype(float), format="csr")
+        K = sp.bmat([[H + reg * sp.eye(n), Ja.T, Ea.T], [Ja, sp.diags(np.where(ong, -reg, -1.0)), None],
+                     [Ea, None, sp.diags(np.where(onx, -reg, -1.0))]], format="csc")
+        if exact:
+            return K, _LU(K), onx.copy(), ong.copy()
+        dd = np.concatenate([np.full(n, 1e-7), np.full(m + n, -1e-7)])  # as _kkt_solve: refined below
+        return K, qdldl.Solver(sp.triu(K + sp.diags(dd), format="csc")), onx.copy(), ong.copy()
+
+    def at(a0, a1, t):  # the bounds at t
         ok = np.isfinite(a0) & np.isfinite(a1)
         return np.where(ok, np.where(ok, a0, 0.0) + t * (np.where(ok, a1, 0.0) - np.where(ok, a0, 0.0)), a1)
 
@@ -320,46 +344,86 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
         s[hit] = np.clip(-v_c[hit], 0.0, None) / (v_1[hit] - v_c[hit])
         return s
 
-    fixed, eq = lbx1 == ubx1, lbg1 == ubg1
-    ax, ag = np.zeros(n, dtype=int), np.zeros(m, dtype=int)  # -1 at the lower bound, +1 at the upper
-    ax[(lam_x < 0) & (w - lbx0 < tol_active)] = -1
-    ax[(lam_x > 0) & (ubx0 - w < tol_active)] = 1
-    ag[(lam_g < 0) & (g - lbg0 < tol_active)] = -1
-    ag[(lam_g > 0) & (ubg0 - g < tol_active)] = 1
-    ax[fixed], ag[eq] = 0, 0
+    def border_column(kind, j, active):
+        b = np.zeros(N)
+        if active:  # a constraint inactive in the factorized set joins: its row
+            if kind == "g":
+                r = J.getrow(j)
+                b[r.indices] = r.data
+            else:
+                b[j] = 1.0
+        else:  # one active there leaves: a slack frees its row, the bordering row sets its multiplier to 0
+            b[n + j if kind == "g" else n + m + j] = 1.0
+        return b
+
+    with np.errstate(invalid="ignore"):
+        K0, f0, onx0, ong0 = factor()
+    n_fact, n_solve = 1, 0
+    keys: list[tuple[str, int, bool]] = []
+    Bm, Ym = np.zeros((N, 0)), np.zeros((N, 0))
     dw_c = np.zeros(n)  # the path's point at t_c
     lx_c = np.where(fixed | (ax != 0), lam_x, 0.0)
     lg_c = np.where(eq | (ag != 0), lam_g, 0.0)
-    t_c, n_bp, n_solve = 0.0, 0, 0
+    t_c, n_bp = 0.0, 0
     offs = np.cumsum([0, n, n, m, m, n])  # blocks of the candidates below
+    retry = 0  # 1: refactorize at the current active set, 2: with SciPy's exact LU
     while True:
-        held, on = fixed | (ax != 0), eq | (ag != 0)
-        dw = np.where(held, np.where(fixed | (ax < 0), lbx1, ubx1) - w, 0.0)
-        out_row = np.concatenate([held, ~on])
-        vals = np.where(out_row[rows] | out_row[cols], 0.0, vals0)
-        held_r, on_r = held[np.minimum(rows, n - 1)], on[np.maximum(rows - n, 0)]
-        vals[primal & ~held_r] += reg
-        vals[dual & on_r] = -reg
-        vals[primal & held_r] = 1.0
-        vals[dual & ~on_r] = -1.0
-        r1 = -gf - H @ dw
-        r2 = np.where(on, np.where(eq | (ag < 0), lbg1, ubg1) - g - J @ dw, 0.0)
-        r1[held] = dw[held]
-        with np.errstate(invalid="ignore"):
-            sol = _kkt_solve(sp.csc_matrix((vals, Kc.indices, Kc.indptr), shape=Kc.shape), np.concatenate([r1, r2]), n)
-        n_solve += 1
-        if sol is None or not np.all(np.isfinite(sol)):
-            return None
-        # the solution at t = 1 for this active set; the path runs on the segment z_c -> z_1
-        dw1 = np.where(held, dw, sol[:n])
-        lg1 = np.where(on, sol[n:], 0.0)
-        lx1 = np.where(held, -(gf + H @ dw1 + J.T @ lg1), 0.0)
+        onx, ong = fixed | (ax != 0), eq | (ag != 0)
+        want = [("g", int(j), bool(ong[j])) for j in np.nonzero(ong != ong0)[0]] + \
+               [("x", int(j), bool(onx[j])) for j in np.nonzero(onx != onx0)[0]]
+        if len(want) > max_border or retry:
+            with np.errstate(invalid="ignore"):
+                K0, f0, onx0, ong0 = factor(exact=retry == 2)
+            n_fact += 1
+            keys, Bm, Ym, want = [], np.zeros((N, 0)), np.zeros((N, 0)), []
+        keep = [i for i, k in enumerate(keys) if k in set(want)]
+        keys, Bm, Ym = [keys[i] for i in keep], Bm[:, keep], Ym[:, keep]
+        for k in want:
+            if k not in keys:
+                b = border_column(*k)
+                y = f0.solve(b)
+                n_solve += 1
+                keys.append(k)
+                Bm, Ym = np.column_stack([Bm, b]), np.column_stack([Ym, y])
+        tx = np.where(fixed | (ax < 0), lbx1, ubx1) - w
+        tg = np.where(eq | (ag < 0), lbg1, ubg1) - g
+        r = np.concatenate([-gf, np.where(ong0 & ong, tg, 0.0), np.where(onx0 & onx, tx, 0.0)])
+        c = np.array([(tg[j] if kd == "g" else tx[j]) if act else 0.0 for kd, j, act in keys])
+        S = -(Bm.T @ Ym) - reg * np.eye(len(keys))
+        scale = max(1.0, float(np.max(np.abs(r))))
+        z, y = np.zeros(N), np.zeros(len(keys))
+        ok = False
+        for _ in range(20):  # iterative refinement on the bordered matrix [[K0, B], [B', -reg I]]
+            rt, rb = r - K0 @ z - Bm @ y, c - Bm.T @ z + reg * y
+            if not (np.all(np.isfinite(rt)) and np.all(np.isfinite(rb))):
+                break
+            if max(float(np.max(np.abs(rt))), float(np.max(np.abs(rb), initial=0.0))) <= 1e-10 * scale:
+                ok = True
+                break
+            dz0 = f0.solve(rt)
+            n_solve += 1
+            dy = np.linalg.solve(S, rb - Bm.T @ dz0) if keys else np.zeros(0)
+            z, y = z + dz0 - Ym @ dy, y + dy
+        if not ok and isinstance(f0, _LU) and np.all(np.isfinite(z)) and np.all(np.isfinite(y)):
+            ok = True  # a degenerate active set (dependent rows, regularized): as _kkt_solve, SciPy's answer
+        if not ok:
+            if retry == 2 or (retry == 1 and isinstance(f0, _LU)):
+                return None
+            retry = 2 if retry == 1 or not keys else 1
+            continue
+        retry = 0
+        dw1 = np.where(onx, tx, z[:n])
+        lg1 = np.where(ong & ong0, z[n:n + m], 0.0)
+        lx1 = np.where(onx & onx0, z[n + m:], 0.0)
+        for (kd, j, act), yy in zip(keys, y):
+            if act:
+                (lg1 if kd == "g" else lx1)[j] = yy
         x_c, x_1, gv_c, gv_1 = w + dw_c, w + dw1, g + J @ dw_c, g + J @ dw1
         cand = np.concatenate([
-            blocking_bound(x_c, x_1, at(lbx0, lbx1, t_c), lbx1, ~held, 1.0),
-            blocking_bound(x_c, x_1, at(ubx0, ubx1, t_c), ubx1, ~held, -1.0),
-            blocking_bound(gv_c, gv_1, at(lbg0, lbg1, t_c), lbg1, ~on, 1.0),
-            blocking_bound(gv_c, gv_1, at(ubg0, ubg1, t_c), ubg1, ~on, -1.0),
+            blocking_bound(x_c, x_1, at(lbx0, lbx1, t_c), lbx1, ~onx, 1.0),
+            blocking_bound(x_c, x_1, at(ubx0, ubx1, t_c), ubx1, ~onx, -1.0),
+            blocking_bound(gv_c, gv_1, at(lbg0, lbg1, t_c), lbg1, ~ong, 1.0),
+            blocking_bound(gv_c, gv_1, at(ubg0, ubg1, t_c), ubg1, ~ong, -1.0),
             blocking_multiplier(lx_c, lx1, np.where(fixed, 0, ax)),
             blocking_multiplier(lg_c, lg1, np.where(eq, 0, ag))])
         s = float(np.min(cand))
@@ -384,7 +448,7 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
                 ag[j], lg_c[j] = 0, 0.0
         n_bp += 1
     return {"w": w + dw_c, "lam_x": lx_c, "lam_g": lg_c, "status": status, "t": 1.0 if status == "solved" else t_c,
-            "breakpoints": n_bp, "solves": n_solve, "cpu_s": time.process_time() - t0}
+            "breakpoints": n_bp, "factorizations": n_fact, "solves": n_solve, "cpu_s": time.process_time() - t0}
 
 
 def _kkt_solve(K, rhs: np.ndarray, n: int, reg: float = 1e-7, max_refine: int = 20) -> np.ndarray | None:
