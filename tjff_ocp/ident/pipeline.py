@@ -806,6 +806,15 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
     if f2.success:
         keep = tuple(n for n in names if _member_matters(n, m2, f2))
         item_kept = all(any(n in keep for n in half) for half in halves)
+        whole = [h for h in halves if all(n in keep for n in h)]
+        if not item_kept and len(whole) == 1:
+            # one item alone carries the joint fit (rotor_lag + rotor_efficiency on a rotor-lag record whose staged
+            # base fit ran away, thrust x0.25: the efficiencies came out negligible). That item, fitted jointly with
+            # the base parameters from nominal, is found outside forward selection as a pair is: it is judged by the
+            # pair's rules below (every fold, plausible, never tentative, the noise floor), not dropped unjudged
+            _log(log, f"trace:   pair {' + '.join(names)}: a member is negligible or not significant in the joint fit "
+                      f"(kept {', '.join(keep)}): {' + '.join(whole[0])} judged alone by the pair's rules", verbose)
+            keep, item_kept = tuple(whole[0]), True
         if not item_kept:
             _log(log, f"trace:   pair {' + '.join(names)}: a member is negligible or not significant in the joint fit "
                       f"(kept {', '.join(keep) or 'none'}): not a pair", verbose)
@@ -848,8 +857,9 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
         state["partial"].append({"name": " + ".join(names), "round": 1, "label": "best partial explanation (not accepted)",
                                  "heldout_cost": cost, "heldout_cost_before": ho_cost, "cross_validation": cv_d,
                                  "estimate": dict(zip(f2.free, f2.estimate.tolist())),
-                                 "why_not_accepted": "fitted as a pair jointly with the base parameters: "
-                                                     + "; ".join(why)})
+                                 "why_not_accepted": ("fitted as a pair" if len(names) > 1 else "fitted alone (the "
+                                                      "pair screening's one item left)") + " jointly with the base "
+                                                     "parameters: " + "; ".join(why)})
         _log(log, f"trace: pair {' + '.join(names)} not accepted: {'; '.join(why)}", verbose)
         return None
     _log(log, f"trace: pair {' + '.join(names)} passes every check (held-out cost {cost:.2f} vs {ho_cost:.2f}, every "
