@@ -96,7 +96,12 @@ DEFAULT_VALUES: dict[str, tuple[float, ...]] = {
     "servo_lag": (0.08,),                   # s
     "cg_offset": (0.002, -0.0015),          # m CG shift x, y
     "buoyancy": (4.0e-5,),                  # m^3 bubble volume at the surface
-    "coupled_damping": (0.03, -0.02),       # N s sway-roll, surge-pitch
+    # N s sway-roll, surge-pitch at zero speed (the truth grows as 1 + |v| / 0.4). Passive: the former (0.03, -0.02)
+    # made the low-rate damping matrix indefinite (its symmetric part's smallest eigenvalue -0.0011 at zero speed,
+    # -0.0115 at its constant equivalent (0.066, -0.052): 0.052^2 > dL_surge dL_pitch = 1.77e-4), a vehicle that
+    # injects energy, which the verdict refuses (acceptance.passivity_violation); the constant equivalent of these
+    # values, about (0.024, -0.0107), keeps a margin (0.0107^2 = 1.14e-4)
+    "coupled_damping": (0.012, -0.004),
     "inflow_loss": (0.05,),                 # N s^2/m
     "surface_loss": (0.2,),                 # fraction lost at the surface
     "cg_height": (0.004,),                  # m downward CG shift
