@@ -327,6 +327,36 @@ def test_rotor_lag_with_a_slow_second_pole_is_named_but_leaves_a_reported_residu
     assert "yaw" in res.unexplained["dofs"]
 
 
+def _named_value(entry: dict, name: str) -> float:
+    """A parameter's estimate in an accepted effect or a best partial explanation (either layout)."""
+    for p in entry.get("parameters", []):
+        if p["name"] == name:
+            return p["estimate"]
+    return entry["estimate"][name]
+
+
+@pytest.mark.slow
+def test_rotor_lag_behind_a_staged_base_fit_is_judged_from_nominal():
+    """The rotor-lag record on full state: the equation-error start looks like a damaged propeller (Kt x0.53), the
+    staged base fit stops with thrust x0.25 and torque x0.05, and the ranking there puts no lag first (its best,
+    cb_height, does not converge). The pair screening fits rotor_lag with the rotor efficiencies jointly with the
+    base parameters from nominal; the efficiencies come out negligible, and rotor_lag alone is then judged by the
+    pair's rules instead of being dropped unjudged. Its estimate is the first-order equivalent of the true
+    two-pole rotor within 1 %; the first-order form leaves the yaw rate above the noise floor (about 3.3 x noise,
+    even at the true value with the nominal base parameters: docs/notes/s12-lib7.md), so the verdict is
+    ``effect_found`` only if that residual is gone, else ``unexplained_residual`` with rotor_lag as the labelled
+    best partial explanation and yaw in the signature. Never another name."""
+    r, res = run("rotor_lag", "full_state", rec=FULL)
+    _summary("rotor_lag", "full_state", r, res, label="rotor_lag(staged base)")
+    assert [a["name"] for a in res.accepted] in ([], ["rotor_lag"]), res.log
+    named = res.accepted if res.verdict == "effect_found" else [p for p in res.partial if p["name"] == "rotor_lag"]
+    assert res.verdict in ("effect_found", "unexplained_residual") and named, res.log
+    assert _named_value(named[0], "tau_rotor") == pytest.approx(r.truth["rotor_lag"]["tau_rotor"], rel=0.01)
+    if res.verdict == "unexplained_residual":
+        assert "yaw" in res.unexplained["dofs"]
+        assert all(p["label"].startswith("best partial explanation") for p in res.partial)
+
+
 @pytest.mark.slow
 def test_unexplained_residual_gives_signature():
     r, res = run("wave", rec=FULL)
