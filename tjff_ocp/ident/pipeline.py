@@ -757,7 +757,8 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
     jointly from nominal for :data:`SCREEN_MAX_ITER` iterations (as the screening, in parallel), the one of lowest
     BIC (training cost + log(n) per free parameter: a nested form with a parameter more must pay for it) whose base
     parameters are physical is fitted to convergence, a member that the joint fit leaves negligible or not
-    significant is dropped (each item must keep one), and it is accepted only if **all** hold, stricter than for a
+    significant is dropped (each item must keep one; if one whole item alone carries the fit, that item is judged
+    by the same rules), and it is accepted only if **all** hold, stricter than for a
     single effect since it was not found by forward selection: held-out gain >= ``min_gain`` with |z| > 3 and on every
     cross-validation fold, plausible base parameters (never tentative), every held-out channel at the noise floor
     (:func:`_at_floor`; a pair that leaves the floor is what an out-of-library force could also get from two terms),
