@@ -858,12 +858,13 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
         state["partial"].append({"name": " + ".join(names), "round": 1, "label": "best partial explanation (not accepted)",
                                  "heldout_cost": cost, "heldout_cost_before": ho_cost, "cross_validation": cv_d,
                                  "estimate": dict(zip(f2.free, f2.estimate.tolist())),
-                                 # the candidates' own parameters with their (model-based) 95 % intervals
-                                 "parameters": [{"name": n, "unit": m2.param_units[m2.param_names.index(n)],
-                                                 "estimate": float(f2.estimate[k]),
-                                                 "ci95": [float(f2.ci_low[k]), float(f2.ci_high[k])]}
-                                                for k, n in enumerate(f2.free)
-                                                if any(n in candidate(o).params for o in names)],
+                                 # the candidates' own parameters with their (model-based) 95 % intervals (not
+                                 # "parameters": that key marks effects accepted on the way, tests/ident/test_combined)
+                                 "fitted_parameters": [{"name": n, "unit": m2.param_units[m2.param_names.index(n)],
+                                                        "estimate": float(f2.estimate[k]),
+                                                        "ci95": [float(f2.ci_low[k]), float(f2.ci_high[k])]}
+                                                       for k, n in enumerate(f2.free)
+                                                       if any(n in candidate(o).params for o in names)],
                                  "why_not_accepted": ("fitted as a pair" if len(names) > 1 else "fitted alone (the "
                                                       "pair screening's one item left)") + " jointly with the base "
                                                      "parameters: " + "; ".join(why)})
