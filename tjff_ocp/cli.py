@@ -87,16 +87,18 @@ EXAMPLES: dict[str, str] = {
         "example:\n  tjff-ocp linearize problems/hover_underwater.yaml --out out/hover"),
     "identify": (
         "file format: a data CSV (docs/identification.md; header 'name [unit]': t [s], omega_1..4 [rad/s], "
-        "beta_1..4 [rad], phi/theta/psi [rad], x,y,z [m], u,v,w [m/s], p,q,r [rad/s], ax,ay,az [m/s^2]) or a "
-        "PX4 ULog (.ulg).\n"
+        "beta_1..4 [rad], phi/theta/psi [rad], x,y,z [m], u,v,w [m/s], p,q,r [rad/s], ax,ay,az [m/s^2]), or a "
+        "log read through a topic map: a PX4 ULog (.ulg), an ArduPilot DataFlash log (.BIN, e.g. ArduSub) "
+        "or a MAVLink telemetry log (.tlog); a log is recognised by its first bytes (tjff-ocp inspect LOG shows "
+        "what it holds; docs/real_logs.md).\n"
         "writes: report.json, report.md, errors_before/after.csv, plots, vehicle_augmented.yaml.\n"
         "example:\n  tjff-ocp synth --effect current --out data/cur.csv\n"
         "  tjff-ocp identify data/cur.csv --out out/ident --time-budget 1800"),
     "evaluate": (
-        "file format: a data CSV or ULog as for identify (SI units, radians) and a vehicle YAML "
+        "file format: a data CSV or a log (.ulg, .BIN, .tlog) as for identify (SI units, radians) and a vehicle YAML "
         "(problems/vehicles/tjff.yaml; every value with its unit).\n"
-        "writes: errors.csv and errors.json (per channel: RMSE in the channel's unit, fit in %, k-step "
-        "prediction over --horizon seconds).\n"
+        "writes: errors.csv and errors.json (per channel: RMSE in the channel's unit and fit in % of the free "
+        "run and of the k-step prediction over --horizon seconds, noise floor); stdout shows the same table.\n"
         "example:\n  tjff-ocp evaluate data/cur.csv --vehicle problems/vehicles/tjff.yaml --out out/eval"),
     "synth": (
         "writes: DATA.csv (the identification CSV format, SI units, radians) and DATA.csv.truth.json (the "

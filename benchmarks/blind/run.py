@@ -319,8 +319,12 @@ def _markdown(summary: dict, rows: list[dict]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", type=int, default=24)
-    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--cases", type=int, default=24,
+                    help="number of cases drawn (default 24): the effects of DRAWS and the two combinations in turn, "
+                         "the negative control first, each with its own magnitude, excitation and sensor set")
+    ap.add_argument("--seed", type=int, default=7,
+                    help="seed of the draws (default 7); the same seed and --cases give the same cases, so take a "
+                         "seed not used before for a blind run")
     ap.add_argument("--duration", type=float, default=60.0, help="record length [s]")
     ap.add_argument("--rate", type=float, default=100.0, help="log rate [Hz]")
     ap.add_argument("--timeout", type=float, default=600.0, help="per identify run [s]")

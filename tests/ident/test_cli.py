@@ -85,6 +85,15 @@ def test_console_script_synth_identify_evaluate(tmp_path):
     assert p.returncode == 0, p.stderr
     e = json.loads((tmp_path / "eval" / "errors.json").read_text())
     assert len(e["errors"]["channels"]) == 12
+    # stdout shows what errors.json holds, free run and k-step (the help says both): one row per channel
+    assert "free run" in p.stdout and "k-step" in p.stdout
+    rows = {ln.split()[0]: [float(v) for v in ln.split()[1:]] for ln in p.stdout.splitlines()[1:]}
+    for c in e["errors"]["channels"]:
+        rmse_f, fit_f, rmse_k, fit_k, noise = rows[c["channel"]]
+        assert abs(rmse_f - c["rmse_free_run"]) <= 1e-3 * c["rmse_free_run"]
+        assert abs(rmse_k - c["rmse_k_step"]) <= 1e-3 * c["rmse_k_step"] and rmse_k != rmse_f
+        assert abs(fit_f - c["fit_percent_free_run"]) <= 0.051 and abs(fit_k - c["fit_percent_k_step"]) <= 0.051
+        assert abs(noise - c["noise_floor"]) <= 1e-2 * c["noise_floor"]
     # refuses to overwrite: one line, non-zero
     p = _sh(["identify", "data.csv", "--out", "out"], tmp_path)
     assert p.returncode != 0 and "refusing" in p.stderr and "Traceback" not in p.stderr

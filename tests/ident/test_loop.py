@@ -296,7 +296,7 @@ def test_traceable_effects_on_other_seeds(effect, sensors, seed):
     """Other excitation phases and noise: the effect is named first and its CIs cover the same
     reference with the same tolerances; the k-step error at least halves, to below 5 x noise (the
     per-effect bounds of seed 1 are met in 25 of these 30 cases: the rotor lag ends at 3.8-4.3 x, the
-    inflow loss at 3.9-4.1 x on seed 2; docs/identification.md)."""
+    inflow loss at 3.9-4.1 x on seed 2; docs/notes/identification-history.md, "Per-effect results")."""
     ci_rel, factor, ci_abs, ref = (TRACEABLE[(effect, sensors)] + (0.0, "truth"))[:4]
     r, res = run(effect, sensors, seed=seed, rec=FULL)
     _summary(effect, f"{sensors}, seed {seed}", r, res)

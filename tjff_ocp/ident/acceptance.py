@@ -1,6 +1,7 @@
 """What an identified model must satisfy before the loop calls it an explanation.
 
-One place for the rules of verdict discipline (``docs/identification.md``, "Verdict discipline"):
+One place for the rules of verdict discipline (``docs/identification.md``, "When an effect is accepted
+(verdict discipline)"):
 
 * :data:`PLAUSIBLE_FACTOR`: how far (a factor either way) each base parameter may move from its
   nominal value in an accepted model. A refit that needs more is compensating for something the

@@ -180,8 +180,10 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     write_error_csv(out / "errors.csv", tab)
     write_json(out / "errors.json", {"data": str(args.data), "vehicle": str(args.vehicle), "errors": tab.as_dict()})
-    for c, a, b in zip(tab.channels, tab.rmse_free, tab.fit_free):
-        print(f"{c:6s} RMSE {a:.4g}  fit {b:6.1f} %")
+    print(f"{'channel':7s} {'free run: RMSE':>15s} {'fit %':>7s}   {f'{tab.horizon_s:g} s k-step: RMSE':>20s} "
+          f"{'fit %':>7s}   {'noise':>9s}")
+    for c, a, b, d, e, n in zip(tab.channels, tab.rmse_free, tab.fit_free, tab.rmse_k, tab.fit_k, tab.noise):
+        print(f"{c:7s} {a:15.4g} {b:7.1f}   {d:20.4g} {e:7.1f}   {n:9.3g}")
     return 0
 
 
@@ -250,8 +252,11 @@ def register(subparsers) -> None:
 
     p = subparsers.add_parser("evaluate", help="error table of a vehicle file on a data set",
                               description="Error table of a vehicle file on a measured record: per output "
-                                          "channel the RMSE (in the channel's unit) and the fit [%] of the "
-                                          "k-step-ahead prediction, written to errors.csv and errors.json.")
+                                          "channel the RMSE (in the channel's unit) and the fit [%] of the free "
+                                          "run (simulated from the record's first state with its commands) and of "
+                                          "the k-step-ahead prediction over --horizon (from the smoothed state at "
+                                          "every sample), with the noise floor; printed and written to errors.csv "
+                                          "and errors.json.")
     p.add_argument("data", help="DATA.csv (identification CSV, SI units, radians), or a log: PX4 .ulg, "
                                 "ArduPilot .BIN, MAVLink .tlog")
     p.add_argument("--vehicle", required=True, help="vehicle YAML file to evaluate, e.g. problems/vehicles/tjff.yaml")

@@ -64,8 +64,8 @@ enter the model. A claimed restoring spring along an earth axis whose matching h
 estimate leaves implausible gets the tether's damper on its line instead, with the hull damping held at
 nominal, if that split fits as well (``held_at_nominal``; :func:`_tether_dampers`).
 A position feature and the constant on the same target are reported as one affine term
-k (x - x0) with its anchor x0 = -c_const / k. See docs/identification.md, "When no library effect
-explains the data".
+k (x - x0) with its anchor x0 = -c_const / k. See docs/identification.md, "Discovery beyond the library
+(when no library effect explains the data)".
 """
 from __future__ import annotations
 

@@ -1574,15 +1574,20 @@ def _gauss_newton_ms(G, Gt, dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term
     band_s = _BandedKKT(kkt_order[kkt_order < nv], nt)
 
     def merit_parts(W, t):
-        """Merit terms from a value-only evaluation (no Jacobians: cheap line-search trials)."""
+        """Merit terms from a value-only evaluation (no Jacobians: cheap line-search trials).
+
+        A trial step whose states run away gives residuals whose squares overflow: the merit is then
+        inf (or nan), which the line search rejects (``np.isfinite``), so the overflow is expected
+        here and not reported as a warning."""
         Xe, E = G0(W[:, a_nodes], t)
         gaps = Xe - W[:, b_nodes]
         et = Gt0(W[:, term], t)
         e = np.concatenate([E.ravel(order="F"), et.ravel(order="F")])
         c = gaps.ravel(order="F")[keep]
-        if sg is not None:
-            return 0.5 * float(e @ e + np.sum((c / sg) ** 2)), 0.0, gaps
-        return 0.5 * float(e @ e), float(np.abs(c).sum()), gaps
+        with np.errstate(over="ignore", invalid="ignore"):
+            if sg is not None:
+                return 0.5 * float(e @ e + np.sum((c / sg) ** 2)), 0.0, gaps
+            return 0.5 * float(e @ e), float(np.abs(c).sum()), gaps
 
     f, cv, gaps_now = merit_parts(W, t)
     ev = None

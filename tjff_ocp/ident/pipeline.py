@@ -1007,8 +1007,8 @@ def identify(data: Dataset, params: VehicleParams, options: IdentOptions = Ident
              sigma: np.ndarray | None = None, verbose: bool = False) -> IdentResult:
     """Run the loop on one record (within ``options.time_budget`` seconds if set).
 
-    The verdict is decided by :func:`_finalize_verdict` (``docs/identification.md``, "Verdict
-    discipline"); ``fit_failed`` when a fit diverged or any reported number is not finite.
+    The verdict is decided by :func:`_finalize_verdict` (``docs/identification.md``, "When an effect
+    is accepted (verdict discipline)"); ``fit_failed`` when a fit diverged or any reported number is not finite.
 \n    Parameters, raises: as :func:`_identify`.
     """
     t0 = time.time()
@@ -1253,7 +1253,7 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
         # The score statistic per parameter (the former rule) halved the statistic of every
         # two-parameter candidate whatever its second parameter contributed: on full-state data
         # the two-parameter inflow term explained 0.86 of the excess residual against <= 0.40 for
-        # the others and was ranked last of 7 (docs/identification.md, "The loop").
+        # the others and was ranked last of 7 (docs/notes/identification-history.md, "The loop in detail").
         eligible.sort(key=lambda s: (True, s.heldout_gain) if s.heldout_gain > options.min_gain / 2
                       else (False, s.train_gain), reverse=True)
 
@@ -1366,7 +1366,7 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
                 break
             _log(log, f"identify: [2/3] round {rnd + 1}: refit with {s.name} ({time.time() - t0:.0f} s)", verbose)
             # the second start only for the best-ranked candidate: over the slow suite it changed the
-            # outcome of no other refit (docs/identification.md, "Open"), and it costs one more fit
+            # outcome of no other refit (docs/notes/identification-history.md, "Open"), and it costs one more fit
             kw = {}
             if s.shape:
                 cs = candidate(s.name)
@@ -1619,7 +1619,7 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                       fit0: FitResult, fit: FitResult, model: VehicleModel, before: ErrorTable, after: ErrorTable,
                       X_ho, R_ho, hold, sig: np.ndarray, train, effects, accepted: list[dict], ranking, collinear,
                       refused, failed: dict | None, state: dict, failure: str = "", verbose: bool = False) -> IdentResult:
-    """The verdict, by the rules of ``docs/identification.md`` ("Verdict discipline").
+    """The verdict, by the rules of ``docs/identification.md`` ("When an effect is accepted (verdict discipline)").
 
     * ``fit_failed``: the base fit diverged, or any reported error, estimate or interval is not
       finite (``failure`` says which); nothing is concluded.

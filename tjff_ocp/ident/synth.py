@@ -48,7 +48,7 @@ K_T0 - a J - b J^2, b / a = 0.3, it left 7.9 x noise in the held-out yaw rate). 
 library ranks it with the Minsaas profile (exponent 1.258, from the literature; free magnitude and
 reach), which misses the quadratic ramp by 3.7% of the loss (rms over the rotor depths of the
 ``near_surface`` record, ~4.3 x the noise left in yaw), and refits it as a depth table (nodes every
-0.1 m: 1.0%, ~2.0 x; docs/identification.md); with 50% loss at the surface (the former default)
+0.1 m: 1.0%, ~2.0 x; docs/notes/identification-history.md, "Synthetic truth"); with 50% loss at the surface (the former default)
 the nominal model's base fit is too far off for the linearized ranking.
 
 Depth profiles (:data:`PROFILES`): ``deep``, ``near_surface`` and ``through_surface``, whose
