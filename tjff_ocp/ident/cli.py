@@ -29,7 +29,16 @@ def load_data(path: str, verbose: bool = True, args: argparse.Namespace | None =
     except DataError:
         if Path(path).suffix.lower() in (".ulg", ".bin", ".tlog", ".log"):
             raise               # named as a log but not one: "not a ULog/DataFlash/MAVLink file"
-        ds = select_channels(read_data_csv(path, verbose=verbose), getattr(args, "channels", None))
+        try:
+            raw = read_data_csv(path, verbose=verbose)
+        except DataError as err:
+            if _thrust_stand_header(path):
+                raise DataError(err.path, f"{err.message}; this looks like a thrust-stand export (thrust and torque "
+                                          "columns), not an identification record: fit it with tjff-ocp fit-thruster "
+                                          "FILE --medium air|water (docs/thruster_identification.md)",
+                                key=err.key, line=err.line) from None
+            raise
+        ds = select_channels(raw, getattr(args, "channels", None))
         check_units(ds, params)
         return ds
     from tjff_ocp.ident.inspect import import_options
@@ -40,6 +49,20 @@ def load_data(path: str, verbose: bool = True, args: argparse.Namespace | None =
     ds = select_channels(ds, getattr(args, "channels", None))
     check_units(ds, params)
     return ds
+
+
+def _thrust_stand_header(path: str) -> bool:
+    """The first line of ``path`` names a thrust column and a torque, ESC or motor-speed column (an
+    RCbenchmark / Tyto export or a bench CSV of ``fit-thruster``), with no identification column."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4096).decode("utf-8", errors="replace").lstrip("\ufeff").splitlines()
+    except OSError:
+        return False
+    names = [c.split("[")[0].split("(")[0].strip().lower() for c in (head[0].split(",") if head else [])]
+    return any(n.startswith("thrust") for n in names) and \
+        any(n.startswith(("torque", "esc signal", "motor electrical speed", "motor optical speed", "omega"))
+            for n in names) and not any(n in ("phi", "theta", "psi", "omega_1") for n in names)
 
 
 def select_channels(ds, channels: str | None):

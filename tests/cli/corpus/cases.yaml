@@ -67,6 +67,8 @@
 - {id: data_random_bytes, kind: data, argv: [evaluate, "{C}/random.bin", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [random.bin]}
 - {id: data_ulog_as_csv, kind: data, argv: [identify, "{R}/sample_log_small.ulg.csv", --out, "{T}/o"], needs_real: true, copy_real: {sample_log_small.ulg: sample_log_small.ulg.csv}, exit: 2, names: [sample_log_small.ulg.csv]}
 - {id: data_text_as_ulog, kind: data, argv: [identify, "{C}/text.ulg", --out, "{T}/o"], exit: 2, names: [text.ulg]}
+- {id: data_bench_csv_to_identify, kind: data, bench: ok, argv: [identify, "{B}", --out, "{T}/o"], exit: 2, names: [bench.csv, fit-thruster]}
+- {id: data_rcbench_to_evaluate, kind: data, needs_real: true, argv: [evaluate, "{R}/rcbench_T7056_2019-11-05.csv", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [rcbench_T7056_2019-11-05.csv, fit-thruster]}
 - {id: data_random_as_ulog, kind: data, copy_corpus: {random.bin: random.ulg}, argv: [evaluate, "{T}/random.ulg", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [random.ulg]}
 - {id: data_rpm_under_rad_s, kind: data, data: rpm, argv: [evaluate, "{D}", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [data.csv, omega_]}
 - {id: data_time_in_ms, kind: data, data: ms, argv: [evaluate, "{D}", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [data.csv, t]}
