@@ -47,7 +47,7 @@ def load_data(path: str, verbose: bool = True, args: argparse.Namespace | None =
     opts = import_options(args) if args is not None and hasattr(args, "omega_max") else ImportOptions()
     ds = build_dataset(log, load_topic_map(getattr(args, "topic_map", None), log.format), opts, verbose=verbose)
     ds = select_channels(ds, getattr(args, "channels", None))
-    check_units(ds, params)
+    check_units(ds, params, from_log=True)
     return ds
 
 
@@ -82,7 +82,7 @@ def select_channels(ds, channels: str | None):
 MAX_SAMPLE_INTERVAL = 0.5
 
 
-def check_units(ds, params=None) -> None:  # type: ignore[no-untyped-def]
+def check_units(ds, params=None, from_log: bool = False) -> None:  # type: ignore[no-untyped-def]
     """Refuse a record whose numbers do not fit its header's units.
 
     - a median sample interval above :data:`MAX_SAMPLE_INTERVAL` (time in ms under ``[s]``);
@@ -90,6 +90,9 @@ def check_units(ds, params=None) -> None:  # type: ignore[no-untyped-def]
       median depth is under the surface, else the fastest gear): rpm under ``[rad/s]`` are 9.55
       times too large;
     - an output channel that never changes (a stuck sensor).
+
+    ``from_log``: the rotor speeds come from a log's command through the declared calibration
+    (``--omega-max``, the topic map's ``rotor_speed``), so that is what the message points to.
 
     Raises
     ------
@@ -112,9 +115,11 @@ def check_units(ds, params=None) -> None:  # type: ignore[no-untyped-def]
     w = ds.inputs[:4]
     if np.max(np.abs(w)) > 1.5 * top:
         i = int(np.argmax(np.max(np.abs(w), axis=1)))
+        hint = ("the log's rotor command through the declared calibration (--omega-max, or rotor_speed in the topic "
+                "map) gives that: declare this vehicle's own calibration, or give the vehicle file that flew it "
+                "(--vehicle)") if from_log else "rpm under a [rad/s] header? (divide by 9.549)"
         raise DataError(ds.source, f"rotor speed up to {np.max(np.abs(w[i])):.6g} rad/s, beyond the vehicle's {gear} "
-                                   f"(at most {top:g} rad/s); rpm under a [rad/s] header? (divide by 9.549)",
-                        key=f"omega_{i + 1}")
+                                   f"(at most {top:g} rad/s); {hint}", key=f"omega_{i + 1}")
     for k, name in enumerate(ds.output_names):
         if np.ptp(ds.outputs[k]) == 0.0:
             raise DataError(ds.source, f"the {name} channel is constant ({ds.outputs[k][0]:.6g}) over the whole record: "

@@ -69,6 +69,7 @@
 - {id: data_text_as_ulog, kind: data, argv: [identify, "{C}/text.ulg", --out, "{T}/o"], exit: 2, names: [text.ulg]}
 - {id: data_bench_csv_to_identify, kind: data, bench: ok, argv: [identify, "{B}", --out, "{T}/o"], exit: 2, names: [bench.csv, fit-thruster]}
 - {id: data_rcbench_to_evaluate, kind: data, needs_real: true, argv: [evaluate, "{R}/rcbench_T7056_2019-11-05.csv", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [rcbench_T7056_2019-11-05.csv, fit-thruster]}
+- {id: data_log_calibration_beyond_gear, kind: data, needs_real: true, argv: [evaluate, "{R}/small.BIN", --fixed-tilt-deg, "0", --omega-max, "1000", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [small.BIN, --omega-max]}
 - {id: data_random_as_ulog, kind: data, copy_corpus: {random.bin: random.ulg}, argv: [evaluate, "{T}/random.ulg", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [random.ulg]}
 - {id: data_rpm_under_rad_s, kind: data, data: rpm, argv: [evaluate, "{D}", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [data.csv, omega_]}
 - {id: data_time_in_ms, kind: data, data: ms, argv: [evaluate, "{D}", --vehicle, "{P}/vehicles/tjff.yaml", --out, "{T}/o"], exit: 2, names: [data.csv, t]}
