@@ -216,11 +216,11 @@ def test_every_command_line_names_existing_subcommands_and_options():
 
 
 def test_every_option_the_guide_names_exists():
-    """Inline ``--option`` mentions (tables, prose) are options of identify, evaluate, synth, inspect or the
-    benchmarks; the options table of "Running it" lists exactly the options of identify."""
+    """Inline ``--option`` mentions (tables, prose) are options of identify, evaluate, synth, inspect,
+    fit-thruster or the benchmarks; the options table of "Running it" lists exactly the options of identify."""
     text = GUIDE.read_text()
     subs = _subparsers(build_parser())
-    known = set().union(*(_options(subs[c]) for c in ("identify", "evaluate", "synth", "inspect")),
+    known = set().union(*(_options(subs[c]) for c in ("identify", "evaluate", "synth", "inspect", "fit-thruster")),
                         *(set(v["options"]) for v in _bench_parsers_cached(json.dumps(_guide_bench_argv(), sort_keys=True)).values()))
     named = set(re.findall(r"(?<![\w-])(--[a-z][a-z0-9-]*)", text))
     assert len(named) >= 30, sorted(named)

@@ -208,7 +208,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     write_error_csv(out / "errors.csv", tab)
     write_json(out / "errors.json", {"data": str(args.data), "vehicle": str(args.vehicle), "errors": tab.as_dict()})
-    print(f"{'channel':7s} {'free run: RMSE':>15s} {'fit %':>7s}   {f'{tab.horizon_s:g} s k-step: RMSE':>20s} "
+    print(f"{'channel':7s} {'free run: RMSE':>15s} {'fit %':>7s}   {f'{tab.horizon_s:.3g} s k-step: RMSE':>20s} "
           f"{'fit %':>7s}   {'noise':>9s}")
     for c, a, b, d, e, n in zip(tab.channels, tab.rmse_free, tab.fit_free, tab.rmse_k, tab.fit_k, tab.noise):
         print(f"{c:7s} {a:15.4g} {b:7.1f}   {d:20.4g} {e:7.1f}   {n:9.3g}")
