@@ -29,7 +29,16 @@ def load_data(path: str, verbose: bool = True, args: argparse.Namespace | None =
     except DataError:
         if Path(path).suffix.lower() in (".ulg", ".bin", ".tlog", ".log"):
             raise               # named as a log but not one: "not a ULog/DataFlash/MAVLink file"
-        ds = select_channels(read_data_csv(path, verbose=verbose), getattr(args, "channels", None))
+        try:
+            raw = read_data_csv(path, verbose=verbose)
+        except DataError as err:
+            if _thrust_stand_header(path):
+                raise DataError(err.path, f"{err.message}; this looks like a thrust-stand export (thrust and torque "
+                                          "columns), not an identification record: fit it with tjff-ocp fit-thruster "
+                                          "FILE --medium air|water (docs/thruster_identification.md)",
+                                key=err.key, line=err.line) from None
+            raise
+        ds = select_channels(raw, getattr(args, "channels", None))
         check_units(ds, params)
         return ds
     from tjff_ocp.ident.inspect import import_options
@@ -38,8 +47,22 @@ def load_data(path: str, verbose: bool = True, args: argparse.Namespace | None =
     opts = import_options(args) if args is not None and hasattr(args, "omega_max") else ImportOptions()
     ds = build_dataset(log, load_topic_map(getattr(args, "topic_map", None), log.format), opts, verbose=verbose)
     ds = select_channels(ds, getattr(args, "channels", None))
-    check_units(ds, params)
+    check_units(ds, params, from_log=True)
     return ds
+
+
+def _thrust_stand_header(path: str) -> bool:
+    """The first line of ``path`` names a thrust column and a torque, ESC or motor-speed column (an
+    RCbenchmark / Tyto export or a bench CSV of ``fit-thruster``), with no identification column."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4096).decode("utf-8", errors="replace").lstrip("\ufeff").splitlines()
+    except OSError:
+        return False
+    names = [c.split("[")[0].split("(")[0].strip().lower() for c in (head[0].split(",") if head else [])]
+    return any(n.startswith("thrust") for n in names) and \
+        any(n.startswith(("torque", "esc signal", "motor electrical speed", "motor optical speed", "omega"))
+            for n in names) and not any(n in ("phi", "theta", "psi", "omega_1") for n in names)
 
 
 def select_channels(ds, channels: str | None):
@@ -59,7 +82,7 @@ def select_channels(ds, channels: str | None):
 MAX_SAMPLE_INTERVAL = 0.5
 
 
-def check_units(ds, params=None) -> None:  # type: ignore[no-untyped-def]
+def check_units(ds, params=None, from_log: bool = False) -> None:  # type: ignore[no-untyped-def]
     """Refuse a record whose numbers do not fit its header's units.
 
     - a median sample interval above :data:`MAX_SAMPLE_INTERVAL` (time in ms under ``[s]``);
@@ -67,6 +90,9 @@ def check_units(ds, params=None) -> None:  # type: ignore[no-untyped-def]
       median depth is under the surface, else the fastest gear): rpm under ``[rad/s]`` are 9.55
       times too large;
     - an output channel that never changes (a stuck sensor).
+
+    ``from_log``: the rotor speeds come from a log's command through the declared calibration
+    (``--omega-max``, the topic map's ``rotor_speed``), so that is what the message points to.
 
     Raises
     ------
@@ -89,9 +115,11 @@ def check_units(ds, params=None) -> None:  # type: ignore[no-untyped-def]
     w = ds.inputs[:4]
     if np.max(np.abs(w)) > 1.5 * top:
         i = int(np.argmax(np.max(np.abs(w), axis=1)))
+        hint = ("the log's rotor command through the declared calibration (--omega-max, or rotor_speed in the topic "
+                "map) gives that: declare this vehicle's own calibration, or give the vehicle file that flew it "
+                "(--vehicle)") if from_log else "rpm under a [rad/s] header? (divide by 9.549)"
         raise DataError(ds.source, f"rotor speed up to {np.max(np.abs(w[i])):.6g} rad/s, beyond the vehicle's {gear} "
-                                   f"(at most {top:g} rad/s); rpm under a [rad/s] header? (divide by 9.549)",
-                        key=f"omega_{i + 1}")
+                                   f"(at most {top:g} rad/s); {hint}", key=f"omega_{i + 1}")
     for k, name in enumerate(ds.output_names):
         if np.ptp(ds.outputs[k]) == 0.0:
             raise DataError(ds.source, f"the {name} channel is constant ({ds.outputs[k][0]:.6g}) over the whole record: "
@@ -180,8 +208,10 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     write_error_csv(out / "errors.csv", tab)
     write_json(out / "errors.json", {"data": str(args.data), "vehicle": str(args.vehicle), "errors": tab.as_dict()})
-    for c, a, b in zip(tab.channels, tab.rmse_free, tab.fit_free):
-        print(f"{c:6s} RMSE {a:.4g}  fit {b:6.1f} %")
+    print(f"{'channel':7s} {'free run: RMSE':>15s} {'fit %':>7s}   {f'{tab.horizon_s:.3g} s k-step: RMSE':>20s} "
+          f"{'fit %':>7s}   {'noise':>9s}")
+    for c, a, b, d, e, n in zip(tab.channels, tab.rmse_free, tab.fit_free, tab.rmse_k, tab.fit_k, tab.noise):
+        print(f"{c:7s} {a:15.4g} {b:7.1f}   {d:20.4g} {e:7.1f}   {n:9.3g}")
     return 0
 
 
@@ -250,8 +280,11 @@ def register(subparsers) -> None:
 
     p = subparsers.add_parser("evaluate", help="error table of a vehicle file on a data set",
                               description="Error table of a vehicle file on a measured record: per output "
-                                          "channel the RMSE (in the channel's unit) and the fit [%] of the "
-                                          "k-step-ahead prediction, written to errors.csv and errors.json.")
+                                          "channel the RMSE (in the channel's unit) and the fit [%] of the free "
+                                          "run (simulated from the record's first state with its commands) and of "
+                                          "the k-step-ahead prediction over --horizon (from the smoothed state at "
+                                          "every sample), with the noise floor; printed and written to errors.csv "
+                                          "and errors.json.")
     p.add_argument("data", help="DATA.csv (identification CSV, SI units, radians), or a log: PX4 .ulg, "
                                 "ArduPilot .BIN, MAVLink .tlog")
     p.add_argument("--vehicle", required=True, help="vehicle YAML file to evaluate, e.g. problems/vehicles/tjff.yaml")
