@@ -96,3 +96,44 @@ def test_missing_compiler_leaves_the_virtual_machine(model, monkeypatch, capsys)
     assert not ccode.enabled()                      # not retried in this process
     fns = dm.interval_functions(3, dirs, 80, 1)     # a long fit still gets (SX) functions
     assert "G" in fns and not dm._int_fns[(3, dirs)]["cc"]
+
+
+@pytest.mark.parametrize("rate,q", [(100.0, 4), (20.0, 1)])
+def test_varying_kstep_compiled_and_batched_equals_the_virtual_machine_to_the_bit(model, rate, q):
+    """The varying-current test's k-step predictions (tjff_ocp.ident.varying._kstep): every parameter vector in one
+    mapped call of the compiled step, on two threads, against one virtual-machine call per vector: equal to the bit
+    (the compiled step is the same SX function generated as C, its folded constants printed exactly)."""
+    from tjff_ocp.ident import varying
+    data, _ = _record(rate, q, {"current": DEFAULT_VALUES["current"]})
+    free = ("vc_n", "vc_e", "Kt_water", "dL_yaw")
+    dm = DiscreteModel(model, data.dt, data.output_names, free, model.p_nominal * 1.01, substeps=data.input_substeps)
+    X0 = dm.data_states(data)
+    U, Uh = dm.model_inputs(data), dm.output_inputs(data)
+    th0 = dm.theta(model.p_nominal)
+    ths = [th0] + [th0 + 1e-2 * np.eye(len(free))[j] for j in range(len(free))]
+    got = varying._kstep(dm, X0, U, Uh, 5, ths, varying._step_function(dm))
+    assert not dm._varying_F.is_a("SXFunction")                     # it ran compiled
+    for th, y in zip(ths, got):
+        Xk = X0[:, :data.n - 5]
+        for j in range(5):
+            Xk = np.array(dm.F.map(data.n - 5)(Xk, U[:, j:data.n - 5 + j], np.tile(th[:, None], (1, data.n - 5))))
+        ref = dm.outputs(Xk, Uh[:, 5:], th)
+        assert np.all(np.isfinite(ref)) and np.array_equal(y, ref)
+    assert not np.array_equal(got[0], got[1])                         # the directions do differ
+
+
+def test_compile_start_runs_beside_the_caller_and_loads_the_cache(model):
+    """compile_start returns at once with the compiler running; result() loads it; a second start of the same
+    source finds the library in the cache (no compiler)."""
+    data, _ = _record(20.0, 1, {})
+    dm = DiscreteModel(model, data.dt, data.output_names, ("Kt_water",))
+    job = ccode.compile_start({"kst_F": dm.F})
+    assert job._proc is not None                                     # the compiler runs as its own process
+    lib = job.result()
+    assert lib is not None and job.result() is lib
+    ccode._LOADED.clear()
+    again = ccode.compile_start({"kst_F": dm.F})
+    assert again._proc is None                                       # found on disk
+    x, u = dm.data_states(data)[:, 3], dm.model_inputs(data)[:, 3]
+    th = dm.theta(model.p_nominal)
+    assert np.array_equal(np.array(again.result()["kst_F"](x, u, th)), np.array(dm.F(x, u, th)))

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["enabled", "compile_functions", "CFLAGS"]
+__all__ = ["enabled", "compile_functions", "compile_start", "PendingCompile", "CFLAGS"]
 
 #: Compiler flags: no ``-ffast-math`` and no ``-march``, so the generated code rounds as the virtual
 #: machine does. ``-Og``: the exact interval evaluates as fast as at ``-O1`` (0.094 s against 0.096 s for 500
@@ -77,54 +77,97 @@ def compile_functions(funcs: dict[str, ca.Function]) -> dict[str, ca.Function] |
     """``funcs`` (name -> CasADi function) generated as C in one library, compiled (or found in the
     cache) and loaded: name -> ``ca.external`` with the same inputs and outputs. ``None`` when
     compiling is switched off, no compiler runs, or it fails (the caller keeps the originals)."""
-    if not enabled():
-        return None
-    cg = ca.CodeGenerator("ident_int.c", {"with_header": False})
-    for name, f in funcs.items():
-        cg.add(f if f.name() == name else _renamed(f, name))
-    src = cg.dump()
-    key = hashlib.sha1(src.encode()).hexdigest()
-    if key in _LOADED:
-        return _LOADED[key]
-    d = cache_dir()
-    so = d / f"{key}.so"
-    if not so.is_file() and not _wait_for_other(d, key):
+    return compile_start(funcs).result()
+
+
+class PendingCompile:
+    """A library being compiled in the background (:func:`compile_start`): the compiler runs as its own
+    process while the caller goes on; :meth:`result` waits for it and loads the library (what
+    :func:`compile_functions` returns)."""
+
+    def __init__(self, funcs: dict[str, ca.Function]):
+        self.funcs = funcs
+        self._done: dict[str, ca.Function] | None = None
+        self._finished = False
+        self._proc: subprocess.Popen | None = None
+        self._so: Path | None = None
+        if not enabled():
+            self._finished = True
+            return
+        cg = ca.CodeGenerator("ident_int.c", {"with_header": False})
+        for name, f in funcs.items():
+            cg.add(f if f.name() == name else _renamed(f, name))
+        src = cg.dump()
+        self._key = key = hashlib.sha1(src.encode()).hexdigest()
+        if key in _LOADED:
+            self._done, self._finished = _LOADED[key], True
+            return
+        self._dir = d = cache_dir()
+        self._so = so = d / f"{key}.so"
+        if so.is_file() or _wait_for_other(d, key):
+            return
         try:
             d.mkdir(parents=True, exist_ok=True)
-            fd, c_tmp = tempfile.mkstemp(suffix=".c", prefix="build-", dir=d)
+            fd, self._c_tmp = tempfile.mkstemp(suffix=".c", prefix="build-", dir=d)
             with os.fdopen(fd, "w") as fh:
                 fh.write(src)
-            so_tmp = c_tmp[:-2] + ".so"
+            self._so_tmp = self._c_tmp[:-2] + ".so"
+            self._t0, self._kb = time.time(), len(src) // 1000
+            self._proc = subprocess.Popen([*_compiler(), "-o", self._so_tmp, self._c_tmp], stdout=subprocess.DEVNULL,
+                                          stderr=subprocess.PIPE)
+        except OSError as exc:
+            self._cleanup()
+            self._fail_os(exc)
+
+    def _fail_os(self, exc: OSError) -> None:
+        _FAILED[0] = True
+        _note(f"no compiled shooting intervals ({_compiler()[0]}: {exc.strerror or exc}); the fits use the SX "
+              "virtual machine")
+        self._finished = True
+
+    def _cleanup(self) -> None:
+        for f in (getattr(self, "_c_tmp", None), getattr(self, "_so_tmp", None),
+                  str(self._dir / f"{self._key}.lock") if self._so is not None else None):
+            if f and os.path.exists(f):
+                os.unlink(f)
+
+    def result(self) -> dict[str, ca.Function] | None:
+        """Wait for the compiler (if it runs) and load the library: name -> ``ca.external``, or ``None``."""
+        if self._finished:
+            return self._done
+        self._finished = True
+        if self._proc is not None:
             try:
-                t0 = time.time()
-                run = subprocess.run([*_compiler(), "-o", so_tmp, c_tmp], stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.PIPE)
+                _, err = self._proc.communicate()
                 if os.environ.get("TJFF_IDENT_COMPILE", "").strip().lower() == "verbose":
-                    print(f"tjff-ocp: compiled {', '.join(f.name() for f in funcs.values())} ({len(src) // 1000} kB of C, "
-                          f"{time.time() - t0:.1f} s) into {so.name}", file=sys.stderr, flush=True)
-                if run.returncode != 0:
+                    print(f"tjff-ocp: compiled {', '.join(f.name() for f in self.funcs.values())} ({self._kb} kB of C, "
+                          f"{time.time() - self._t0:.1f} s) into {self._so.name}", file=sys.stderr, flush=True)
+                if self._proc.returncode != 0:
                     _FAILED[0] = True
-                    _note(f"the C compiler failed on a shooting interval ({run.stderr.decode(errors='replace').strip()[:120]}); "
+                    _note(f"the C compiler failed on a shooting interval ({err.decode(errors='replace').strip()[:120]}); "
                           "the fits use the SX virtual machine")
                     return None
-                os.replace(so_tmp, so)
+                os.replace(self._so_tmp, self._so)
+            except OSError as exc:
+                self._fail_os(exc)
+                return None
             finally:
-                for f in (c_tmp, so_tmp, str(d / f"{key}.lock")):
-                    if os.path.exists(f):
-                        os.unlink(f)
-        except OSError as exc:
-            _FAILED[0] = True
-            _note(f"no compiled shooting intervals ({_compiler()[0]}: {exc.strerror or exc}); the fits use the SX "
+                self._cleanup()
+        try:
+            out = {name: ca.external(name, str(self._so)) for name in self.funcs}
+        except RuntimeError as exc:
+            _note(f"compiled shooting interval {self._so} not usable ({str(exc).strip()[:80]}); the fits use the SX "
                   "virtual machine")
             return None
-    try:
-        out = {name: ca.external(name, str(so)) for name in funcs}
-    except RuntimeError as exc:
-        _note(f"compiled shooting interval {so} not usable ({str(exc).strip()[:80]}); the fits use the SX virtual "
-              "machine")
-        return None
-    _LOADED[key] = out
-    return out
+        _LOADED[self._key] = out
+        self._done = out
+        return out
+
+
+def compile_start(funcs: dict[str, ca.Function]) -> PendingCompile:
+    """Start compiling ``funcs`` as :func:`compile_functions` does, without waiting for the compiler (a process
+    of its own): the caller computes meanwhile and calls ``.result()`` when it needs the library."""
+    return PendingCompile(funcs)
 
 
 def _wait_for_other(d: Path, key: str) -> bool:

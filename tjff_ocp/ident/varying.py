@@ -38,7 +38,7 @@ from typing import Sequence
 import numpy as np
 
 from tjff_ocp.ident.data import Dataset
-from tjff_ocp.ident.fit import discrete_model, smooth_states, wrap_output_error
+from tjff_ocp.ident.fit import _mapped, discrete_model, smooth_states, wrap_output_error
 from tjff_ocp.model import VehicleModel, build_model
 from tjff_ocp.model.generic import GenericTerm
 
@@ -105,15 +105,44 @@ def _force_model(model: VehicleModel) -> tuple[VehicleModel, list[str]]:
     return m2, new[-2:]
 
 
-def _kstep(dm, X0: np.ndarray, U: np.ndarray, Uh: np.ndarray, K: int, th: np.ndarray) -> np.ndarray:
-    """Outputs predicted ``K`` steps ahead from every state of ``X0``, with ``dm``'s symbolic parameters ``th``."""
+def _step_start(dm):
+    """Start compiling ``dm.F`` (the discrete step with the directions' parameters symbolic) as C
+    (:func:`tjff_ocp.ident.ccode.compile_start`: the compiler runs as its own process while the smoother runs);
+    ``None`` when it is compiled already or compiling is off."""
+    from tjff_ocp.ident import ccode
+    if getattr(dm, "_varying_F", None) is not None or not ccode.enabled():
+        return None
+    return ccode.compile_start({"varying_F": dm.F})
+
+
+def _step_function(dm, pending=None):
+    """``dm.F`` as compiled C (the same SX operations in the same order, so the same numbers to the bit, about
+    5x faster than the virtual machine for about 1 s of compiler CPU), kept on ``dm``; ``dm.F`` itself when
+    compiling is off or fails. ``pending``: the compile :func:`_step_start` started."""
+    F = getattr(dm, "_varying_F", None)
+    if F is None:
+        pending = pending if pending is not None else _step_start(dm)
+        cc = pending.result() if pending is not None else None
+        F = cc["varying_F"] if cc is not None else dm.F
+        dm._varying_F = F
+    return F
+
+
+def _kstep(dm, X0: np.ndarray, U: np.ndarray, Uh: np.ndarray, K: int, ths: Sequence[np.ndarray],
+           F=None) -> list[np.ndarray]:
+    """Outputs predicted ``K`` steps ahead from every state of ``X0``, with ``dm``'s symbolic parameters at each
+    vector of ``ths``: one list entry per vector. All vectors are stepped in one mapped call per step (on
+    :data:`tjff_ocp.ident.fit.MAP_THREADS` threads; each column is evaluated on its own, so the numbers are
+    those of one call per vector). ``F``: the step function to map (default ``dm.F``, compiled)."""
     n = X0.shape[1]
-    Xk = X0[:, :n - K]
-    Fm = dm.F.map(n - K)
-    TH = np.tile(th[:, None], (1, n - K))
+    m, D = n - K, len(ths)
+    Xk = np.tile(X0[:, :m], (1, D))
+    TH = np.repeat(np.stack([np.asarray(th, float) for th in ths], axis=1), m, axis=1)
+    Fm = _mapped(F if F is not None else _step_function(dm), m * D)
     for j in range(K):
-        Xk = np.array(Fm(Xk, U[:, j:n - K + j], TH))
-    return dm.outputs(Xk, Uh[:, K:], th)
+        Xk = np.array(Fm(Xk, np.tile(U[:, j:m + j], (1, D)), TH))
+    Y = np.array(_mapped(dm.h, m * D)(Xk, np.tile(Uh[:, K:], (1, D)), TH))
+    return [Y[:, d * m:(d + 1) * m] for d in range(D)]
 
 
 def slow_current_test(model: VehicleModel, data: Dataset, p: np.ndarray, segments: Sequence[tuple[int, int]],
@@ -147,6 +176,7 @@ def slow_current_test(model: VehicleModel, data: Dataset, p: np.ndarray, segment
     # one discrete model with the directions' parameters symbolic, shared by every direction and segment
     dm = discrete_model(mF, data.dt, data.output_names, [n for n, _ in dirs], pF, data.input_substeps)
     th0 = pF[dm.idx]
+    pending = _step_start(dm)           # the compiler runs beside the smoother
     U_all, Uh_all = dm.model_inputs(data), dm.output_inputs(data)
     R, S, T, where = [], [], [], []
     for i0, i1 in segments:
@@ -156,13 +186,14 @@ def slow_current_test(model: VehicleModel, data: Dataset, p: np.ndarray, segment
         Xs = smooth_states(model, data, p, (i0, i1), sigma)
         U, Uh = U_all[:, i0:i1], Uh_all[:, i0:i1]
         Ym = data.outputs[:, i0:i1][:, K:]
-        Y0 = _kstep(dm, Xs, U, Uh, K, th0)
-        r = wrap_output_error(Y0 - Ym, data.output_names) / sigma[:, None]
-        Sj = []
+        ths = [th0]
         for j, (_, e) in enumerate(dirs):
             th = th0.copy()
             th[j] += e
-            Sj.append(wrap_output_error(_kstep(dm, Xs, U, Uh, K, th) - Y0, data.output_names) / (e * sigma[:, None]))
+            ths.append(th)
+        Y0, *Yd = _kstep(dm, Xs, U, Uh, K, ths, _step_function(dm, pending))
+        r = wrap_output_error(Y0 - Ym, data.output_names) / sigma[:, None]
+        Sj = [wrap_output_error(Yj - Y0, data.output_names) / (e * sigma[:, None]) for Yj, (_, e) in zip(Yd, dirs)]
         R.append(r)
         S.append(np.stack(Sj, axis=2))                        # (ny, n - K, 4)
         T.append(data.t[i0:i1][K // 2:n - K + K // 2])        # the middle of each prediction window
