@@ -210,11 +210,16 @@ STAGES = (("load", None), ("base fit", r"identify: \[1/3\] base fit"),
           ("report", r"identify: \[3/3\] verdict"))
 
 
+#: The varying-current test's line (:func:`stage_split`: the stage "varying" ends there).
+VARYING_END = r"trace: slow residual"
+
+
 def stage_split(stamped: str, wall: float | None = None, cpu: float | None = None) -> list[dict]:
     """A stamped stderr (:func:`_identify_timed`) cut at the stage markers of :data:`STAGES` (consecutive lines of
-    one stage merged): ``[{"stage", "round", "wall_s", "cpu_s", "cpu_own_s"}]``; ``wall``/``cpu``: the whole
+    one stage merged; the varying-current test, :data:`VARYING_END`, a stage of its own, then "final" to the
+    verdict): ``[{"stage", "round", "wall_s", "cpu_s", "cpu_own_s"}]``; ``wall``/``cpu``: the whole
     command's, closing the last stage ("report": the verdict line to the end, the report and plots)."""
-    marks, rnd = [], 0
+    marks, rnd, last = [], 0, None
     for line in stamped.splitlines():
         parts = line.split(None, 3)
         if len(parts) < 4:
@@ -224,6 +229,12 @@ def stage_split(stamped: str, wall: float | None = None, cpu: float | None = Non
         except ValueError:
             continue
         text = parts[3]
+        if re.match(VARYING_END, text) and last is not None:
+            # the varying-current test logs at its end only: it ran from the line before (ident/varying.py);
+            # what follows it up to the verdict (the intervals' folds, discovery) is "final"
+            marks += [(("varying", rnd), *last), (("final", rnd), w, c, o)]
+            continue
+        last = (w, c, o)
         m = re.search(r"round (\d+)", text)
         rnd = int(m.group(1)) if m and text.startswith("identify:") else rnd
         for name, pat in STAGES[1:]:

@@ -98,6 +98,37 @@ def _mapped(fn: ca.Function, n: int) -> ca.Function:
     return fn.map(n, "thread", MAP_THREADS) if MAP_THREADS > 1 and n > 1 else fn.map(n)
 
 
+def np_call(fn: ca.Function, *args) -> list[np.ndarray]:
+    """``fn(*args)`` with every result a numpy array, written by CasADi straight into it (``Function.buffer``)
+    instead of converted from a DM: ``np.array(DM)`` goes through a Python list of every entry, about a fifth of
+    a fit's CPU. The same evaluation, so the same numbers to the bit. Inputs and outputs must be dense and the
+    inputs of the function's exact shapes (else: the ordinary call, whose broadcasting rules apply)."""
+    ok = len(args) == fn.n_in()
+    cols = []
+    for i, a in enumerate(args if ok else ()):
+        sp = fn.sparsity_in(i)
+        a = np.asarray(a, float) if isinstance(a, (np.ndarray, float, int)) else None
+        if a is None or not sp.is_dense() or sp.numel() == 0 or a.size != sp.numel() or \
+                (a.ndim == 2 and a.shape != (sp.size1(), sp.size2())) or (a.ndim < 2 and sp.size2() != 1):
+            ok = False
+            break
+        cols.append(np.ascontiguousarray(a.T))              # CasADi's column-major order
+    if ok and all(fn.sparsity_out(j).is_dense() and fn.sparsity_out(j).numel() > 0 for j in range(fn.n_out())):
+        buf, trigger = fn.buffer()
+        for i, c in enumerate(cols):
+            buf.set_arg(i, memoryview(c))
+        out = []
+        for j in range(fn.n_out()):
+            sp = fn.sparsity_out(j)
+            o = np.empty((sp.size2(), sp.size1()))
+            buf.set_res(j, memoryview(o))
+            out.append(o)
+        trigger()
+        return [np.ascontiguousarray(o.T) for o in out]     # C order, as np.array(DM) gives (sums run in memory order)
+    res = fn(*args)
+    return [np.array(v) for v in (res if isinstance(res, tuple) else (res,))]
+
+
 class DiscreteModel:
     """The vehicle model sampled at the data's interval, with the outputs of a sensor set.
 
@@ -594,7 +625,7 @@ class DiscreteModel:
         and C, D_th, D_u of the outputs (inputs ``Uh``)."""
         N = X.shape[1]
         P = np.tile(np.asarray(p, float)[:, None], (1, N))
-        A, Bp, Bu = (np.array(v) for v in _mapped(self._jac("step_u" if with_u else "step"), N)(X, U, P))
+        A, Bp, Bu = np_call(_mapped(self._jac("step_u" if with_u else "step"), N), X, U, P)
         if not with_u:
             Bu = np.zeros((self.nx, N * self.nu))
         else:
@@ -605,7 +636,7 @@ class DiscreteModel:
             Bu = Bf.reshape(self.nx, N * self.nu)
         if Uh is None:
             Uh = self.output_inputs_from(U)
-        C, Dp, Du = (np.array(v) for v in _mapped(self._jac("out"), N)(X, Uh, P))
+        C, Dp, Du = np_call(_mapped(self._jac("out"), N), X, Uh, P)
 
         def blocks(Mat: np.ndarray, cols: int) -> np.ndarray:
             """(rows, N*cols) horizontally stacked Jacobians -> (N, rows, cols)."""
@@ -632,7 +663,7 @@ class DiscreteModel:
             self._jac_fns[key] = ca.Function("jac_th", [x, us, self._u_out, th], [Z, ca.jacobian(y, ths)])
         N = X.shape[1]
         P = np.tile(np.asarray(p, float)[:, None], (1, N))
-        Bc, Dc = (np.array(v) for v in _mapped(self._jac_fns[key], N)(X, U, Uh, P))
+        Bc, Dc = np_call(_mapped(self._jac_fns[key], N), X, U, Uh, P)
         k = len(cols)
         return (Bc.reshape(self.nx, N, k).transpose(1, 0, 2), Dc.reshape(self.ny, N, k).transpose(1, 0, 2))
 
@@ -721,14 +752,13 @@ class DiscreteModel:
         X = np.zeros((self.nx, N))
         X[:, 0] = x0
         if N > 1:
-            Xn = self._sim_cache[N](x0, U[:, :-1], np.tile(np.asarray(p)[:, None], (1, N - 1)))
-            X[:, 1:] = np.array(Xn)
+            X[:, 1:] = np_call(self._sim_cache[N], x0, U[:, :-1], np.tile(np.asarray(p)[:, None], (1, N - 1)))[0]
         return X
 
     def outputs(self, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
         """(ny, N) model outputs along a state trajectory."""
         N = X.shape[1]
-        return np.array(self.h.map(N)(X, U, np.tile(np.asarray(p)[:, None], (1, N))))
+        return np_call(self.h.map(N), X, U, np.tile(np.asarray(p)[:, None], (1, N)))[0]
 
     def sensitivities(self, X: np.ndarray, U: np.ndarray, p: np.ndarray, extra_x: np.ndarray | None = None,
                       extra_y: np.ndarray | None = None, reset: dict[int, np.ndarray] | None = None,
@@ -987,20 +1017,19 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
             return J
 
         def G_eval(Wa, t, approx=False):
-            z, J = fns["Gc" if approx else "G"](Wa, U_int, Uh_int, Y_int, th_cols(t, n_int))
-            z = np.array(z)
+            z, J = np_call(fns["Gc" if approx else "G"], Wa, U_int, Uh_int, Y_int, th_cols(t, n_int))
             return z[:nx], z[nx:] / sig_int, scale_jac(J, z.shape[0], n_int, nx)
 
         def G_val(Wa, t):
-            Xe, E = fns["G0"](Wa, U_int, Uh_int, Y_int, th_cols(t, n_int))
-            return np.array(Xe), np.array(E) / sig_int
+            Xe, E = np_call(fns["G0"], Wa, U_int, Uh_int, Y_int, th_cols(t, n_int))
+            return Xe, E / sig_int
 
         def T_eval(Wt, t):
-            e, J = fns["T"](Wt, Uh_t, Y_t, th_cols(t, len(term)))
-            return np.array(e) / sig_t, scale_jac(J, ny, len(term), 0)
+            e, J = np_call(fns["T"], Wt, Uh_t, Y_t, th_cols(t, len(term)))
+            return e / sig_t, scale_jac(J, ny, len(term), 0)
 
         def T_val(Wt, t):
-            return np.array(fns["T0"](Wt, Uh_t, Y_t, th_cols(t, len(term)))) / sig_t
+            return np_call(fns["T0"], Wt, Uh_t, Y_t, th_cols(t, len(term)))[0] / sig_t
 
         sol_W, sol_t, status, success, n_it = _gauss_newton_ms(
             (G_eval, G_val), (T_eval, T_val), dirs, W0, lbw, ubw, lbt, ubt, a_nodes, b_nodes, term, soft_gaps,

@@ -38,7 +38,7 @@ from typing import Sequence
 import numpy as np
 
 from tjff_ocp.ident.data import Dataset
-from tjff_ocp.ident.fit import _mapped, discrete_model, smooth_states, wrap_output_error
+from tjff_ocp.ident.fit import _mapped, discrete_model, np_call, smooth_states, wrap_output_error
 from tjff_ocp.model import VehicleModel, build_model
 from tjff_ocp.model.generic import GenericTerm
 
@@ -140,8 +140,8 @@ def _kstep(dm, X0: np.ndarray, U: np.ndarray, Uh: np.ndarray, K: int, ths: Seque
     TH = np.repeat(np.stack([np.asarray(th, float) for th in ths], axis=1), m, axis=1)
     Fm = _mapped(F if F is not None else _step_function(dm), m * D)
     for j in range(K):
-        Xk = np.array(Fm(Xk, np.tile(U[:, j:m + j], (1, D)), TH))
-    Y = np.array(_mapped(dm.h, m * D)(Xk, np.tile(Uh[:, K:], (1, D)), TH))
+        Xk = np_call(Fm, Xk, np.tile(U[:, j:m + j], (1, D)), TH)[0]
+    Y = np_call(_mapped(dm.h, m * D), Xk, np.tile(Uh[:, K:], (1, D)), TH)[0]
     return [Y[:, d * m:(d + 1) * m] for d in range(D)]
 
 
