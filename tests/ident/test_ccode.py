@@ -137,3 +137,29 @@ def test_compile_start_runs_beside_the_caller_and_loads_the_cache(model):
     x, u = dm.data_states(data)[:, 3], dm.model_inputs(data)[:, 3]
     th = dm.theta(model.p_nominal)
     assert np.array_equal(np.array(again.result()["kst_F"](x, u, th)), np.array(dm.F(x, u, th)))
+
+
+def test_np_call_equals_the_ordinary_call_to_the_bit(model):
+    """fit.np_call (results written by CasADi into numpy arrays) against np.array of the ordinary call's DMs: the
+    same numbers and C order, on the virtual machine, mapped on threads, compiled, with empty inputs and outputs;
+    broadcast inputs (a column for a mapped matrix) take the ordinary call."""
+    from tjff_ocp.ident.fit import _mapped, np_call
+    data, _ = _record(20.0, 1, {})
+    dm = DiscreteModel(model, data.dt, data.output_names, ("Kt_water", "dL_yaw"), model.p_nominal)
+    X, U, Uh = dm.data_states(data), dm.model_inputs(data), dm.output_inputs(data)
+    n = X.shape[1]
+    P = np.tile(dm.theta(model.p_nominal)[:, None], (1, n))
+    cc = ccode.compile_functions({"npc_F": dm.F})
+    empty = DiscreteModel(model, data.dt, data.output_names, (), model.p_nominal)
+    cases = [(dm.F.map(n), (X, U, P)), (_mapped(dm.F, n), (X, U, P)), (_mapped(cc["npc_F"], n), (X, U, P)),
+             (_mapped(dm.h, n), (X, Uh, P)), (_mapped(dm._jac("step"), n), (X, U, P)),
+             (empty.F.map(n), (X, U, np.zeros((0, n)))), (dm.F, (X[:, 0], U[:, 0], P[:, 0])),
+             (dm.F.map(n), (X, U, P[:, :1]))]                         # the last: broadcast, the ordinary call
+    for fn, args in cases:
+        got = np_call(fn, *args)
+        res = fn(*args)
+        ref = [np.array(v) for v in (res if isinstance(res, tuple) else (res,))]
+        assert len(got) == len(ref)
+        for a, b in zip(got, ref):
+            assert a.shape == b.shape and a.flags["C_CONTIGUOUS"] and np.array_equal(a, b)
+    assert np.any(np_call(_mapped(dm.F, n), X, U, P)[0] != X)
