@@ -254,7 +254,8 @@ def stage_split(stamped: str, wall: float | None = None, cpu: float | None = Non
 
 def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = None, duration: float = 60.0,
             records: tuple[str, ...] = ()) -> dict:
-    """``identify`` CPU time on blind-truth records, baseline checkout ``src`` vs this one (module text).
+    """``identify`` CPU time on blind-truth records, baseline checkout ``src`` vs this one (module text; ``src``
+    empty: this checkout only).
     ``records``: CSV records to run instead of the built-in cases (e.g. ``train.csv`` of a blind case)."""
     import resource
     import sys
@@ -275,7 +276,7 @@ def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = N
             simulate_record(TruthConfig(effects=effects, duration=duration, rate=100.0, sensors=sensors,
                                         excitation=excitation, seed=seed)).write_csv(csv)
         row = {}
-        for label, path in (("baseline", src), ("this", here)):
+        for label, path in ((("baseline", src),) if src else ()) + (("this", here),):
             extra = ["--time-budget", f"{budget:g}"] if (budget and label == "this") else []
             env = {**os.environ, "PYTHONPATH": path, "MPLBACKEND": "Agg"}
             r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -314,12 +315,14 @@ def compare(src: str, names: tuple[str, ...], out: str, budget: float | None = N
             print(f"{'':29s}stages (wall / CPU / own CPU s): " + ", ".join(
                 f"{st['stage']}{st['round'] or ''} {st['wall_s']:.1f}/{st['cpu_s']:.1f}/{st['cpu_own_s']:.1f}"
                 for st in stages) + f"; quiet 2-core estimate {quiet_wall_estimate(stages):.1f} s", flush=True)
-        row["cpu_ratio"] = row["baseline"]["cpu_s"] / max(row["this"]["cpu_s"], 1e-9)
         res["cases"][name] = row
+        if not src:
+            continue
+        row["cpu_ratio"] = row["baseline"]["cpu_s"] / max(row["this"]["cpu_s"], 1e-9)
         print(f"{name:18s} cpu baseline / this {row['cpu_ratio']:.2f}", flush=True)
-    ratios = [r["cpu_ratio"] for r in res["cases"].values()]
+    ratios = [r["cpu_ratio"] for r in res["cases"].values() if "cpu_ratio" in r]
     res["cpu_ratio_median"] = statistics.median(ratios) if ratios else None
-    res["this_cpu_median_s"] = statistics.median([r["this"]["cpu_s"] for r in res["cases"].values()]) if ratios else None
+    res["this_cpu_median_s"] = statistics.median([r["this"]["cpu_s"] for r in res["cases"].values()]) if res["cases"] else None
     res["load_after"] = os.getloadavg()
     print(f"median cpu ratio baseline / this {res['cpu_ratio_median']}; this checkout's median cpu "
           f"{res['this_cpu_median_s']} s; load {np.round(res['load_before'], 1).tolist()} -> "
@@ -336,6 +339,9 @@ if __name__ == "__main__":
     ap.add_argument("--budget", type=float, default=60.0, help="time budget of each case [s]")
     ap.add_argument("--compare", default="", metavar="SRC",
                     help="instead: identify on blind-truth records, the checkout SRC vs this one (CPU time)")
+    ap.add_argument("--single", action="store_true",
+                    help="instead of --compare: this checkout only (same records, logs and stage split), e.g. to "
+                         "interleave runs of two checkouts by hand")
     ap.add_argument("--only", default="", help="with --compare: these cases only (comma-separated)")
     ap.add_argument("--out", default="out/bench_ident", help="with --compare: records and reports")
     ap.add_argument("--compare-budget", type=float, default=0.0, help="with --compare: --time-budget of this checkout's runs")
@@ -355,8 +361,8 @@ if __name__ == "__main__":
             print(f"{st['stage']:10s} {st['round'] or '':>2} wall {st['wall_s']:7.1f} s  CPU {st['cpu_s']:6.1f} s  "
                   f"own CPU {st['cpu_own_s']:6.1f} s")
         print(f"quiet 2-core estimate {quiet_wall_estimate(split):.1f} s")
-    elif a.compare:
-        res = compare(a.compare, tuple(n for n in a.only.split(",") if n), a.out, a.compare_budget or None, a.duration,
+    elif a.compare or a.single:
+        res = compare("" if a.single else a.compare, tuple(n for n in a.only.split(",") if n), a.out, a.compare_budget or None, a.duration,
                       tuple(r for r in a.records.split(",") if r))
         if a.json:
             with open(a.json, "w") as fh:
