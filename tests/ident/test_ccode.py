@@ -163,3 +163,17 @@ def test_np_call_equals_the_ordinary_call_to_the_bit(model):
         for a, b in zip(got, ref):
             assert a.shape == b.shape and a.flags["C_CONTIGUOUS"] and np.array_equal(a, b)
     assert np.any(np_call(_mapped(dm.F, n), X, U, P)[0] != X)
+
+
+def test_a_dropped_compile_still_finishes_its_library(model):
+    """A compile whose caller fails before result() (the varying test's smoother raising) is finished when the
+    handle is dropped: the library is in the cache and no claim is left for a later process to wait on."""
+    import gc
+    data, _ = _record(20.0, 1, {})
+    dm = DiscreteModel(model, data.dt, data.output_names, ("dL_yaw",))
+    job = ccode.compile_start({"drop_F": dm.F})
+    assert job._proc is not None
+    so, lock = job._so, job._dir / f"{job._key}.lock"
+    del job
+    gc.collect()
+    assert so.is_file() and not lock.exists()

@@ -131,6 +131,15 @@ class PendingCompile:
             if f and os.path.exists(f):
                 os.unlink(f)
 
+    def __del__(self) -> None:
+        # dropped without result() (the caller failed meanwhile): finish anyway, so that the library is renamed
+        # into place and the claim removed; a later process would otherwise wait for a stale claim
+        if not getattr(self, "_finished", True) and getattr(self, "_proc", None) is not None:
+            try:
+                self.result()
+            except Exception:       # noqa: BLE001 - at collection time nothing may escape
+                pass
+
     def result(self) -> dict[str, ca.Function] | None:
         """Wait for the compiler (if it runs) and load the library: name -> ``ca.external``, or ``None``."""
         if self._finished:
