@@ -234,7 +234,44 @@ PSEUDO_TRUE_REL = 0.15
 #: depth profile (:func:`exact_model_floor`).
 NAMED_FIRST: dict = {}
 
+#: The record's truth has a form the library's candidate does not have, and what the candidate
+#: cannot take stays above the verdict's noise floor even at the true base parameters and the
+#: effect's reference value (docs/notes/s12-lib7.md): the rotor's 3.6 ms second (ESC) pole leaves
+#: the yaw rate at 3.2-3.3 x noise, not white; the blade-element inflow curve 2.0 x with the yaw
+#: rate not white; the quadratic depth ramp 2.1 x. Here the honest outcome is accepted in place of
+#: ``effect_found``: ``unexplained_residual`` with yaw in its signature, never a wrong name, and a
+#: best partial explanation, if any, that names this effect with its reference inside its interval.
+FORM_LIMITED = {("rotor_lag", "full_state"), ("rotor_lag", "imu_depth"), ("inflow_loss", "full_state"),
+                ("inflow_loss", "imu_depth"), ("surface_loss", "full_state")}
+
 _FLOOR: dict = {}
+
+
+def _check_honest_partial(r, res, effect, sensors, ci_rel, ci_abs, truth=None):
+    """The honest outcome of a form-limited record (:data:`FORM_LIMITED`): unexplained, nothing
+    accepted, yaw in the signature; where the effect was fitted as a best partial explanation, its
+    estimates are the reference's (within the interval where one is given, else ``ci_rel`` of it,
+    at least 2 %, plus ``ci_abs``)."""
+    assert res.verdict == "unexplained_residual", res.log
+    assert not res.accepted, res.log
+    assert res.unexplained["dofs"] and res.unexplained["channels"], res.unexplained
+    assert "yaw" in res.unexplained["dofs"], res.unexplained
+    ref = r.truth[effect] if truth is None else truth
+    mine = [e for e in res.partial if e["name"] == effect]
+    print(f"TABLE {effect}: partial explanations {[e['name'] for e in res.partial]}")
+    if (effect, sensors) != ("inflow_loss", "imu_depth"):   # there the base fit's heave damping takes it
+        assert mine, res.partial
+    for entry in mine:
+        ci = {p["name"]: p["ci95"] for p in entry.get("fitted_parameters", [])}
+        for n, est in entry.get("estimate", {}).items():
+            if n not in ref:
+                continue
+            v = ref[n]
+            tol = max(ci_rel, 0.02) * abs(v) + ci_abs
+            if n in ci:
+                assert ci[n][0] - tol <= v <= ci[n][1] + tol, (n, ci[n], v)
+            else:
+                assert abs(est - v) <= tol, (n, est, v)
 
 
 def exact_model_floor(profile, sensors):
@@ -264,6 +301,9 @@ def test_every_library_effect(effect, sensors):
             for n, v in truth.items():
                 eq = r.truth[effect][n]
                 assert abs(v - eq) <= PSEUDO_TRUE_REL * abs(eq) + ci_abs, (n, v, eq)
+        if (effect, sensors) in FORM_LIMITED and res.verdict != "effect_found":
+            _check_honest_partial(r, res, effect, sensors, ci_rel, ci_abs, truth)
+            return
         _check_effect(r, res, effect, ci_rel, factor, ci_abs, truth=truth)
         if effect == "surface_loss":
             floor = exact_model_floor("near_surface", sensors)
