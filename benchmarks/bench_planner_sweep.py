@@ -240,12 +240,15 @@ def check_between_nodes(summary: dict[str, Any], spec, params, u_tol: float = 1e
 # runner
 # ------------------------------------------------------------------------------------------------
 def run_variant(v: dict[str, Any], intervals: int | None = None, out_dir: Path | None = None,
-                extra: list[str] | None = None) -> dict[str, Any]:
-    """Solve one variant with the default settings, write its outputs, check its trajectory.csv."""
+                extra: list[str] | None = None, compare_cold: bool = False) -> dict[str, Any]:
+    """Solve one variant as ``tjff-ocp solve`` does with the default settings (:func:`solve_default`:
+    the library of solved neighbours unless the file or ``extra`` sets ``solver.guess_library=false``,
+    the infeasibility diagnosis with its early stop), write its outputs, check its trajectory.csv.
+    With ``compare_cold``, a variant whose default solve went through the library is also solved
+    cold (``solver.guess_library=false``, the symbolic cache cleared first), and ``cold`` records it."""
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp.maneuver import build_problem
     from tjff_ocp.ocp.output import write_outputs
-    from tjff_ocp.ocp.solve import solve
     from tjff_ocp.ocp.spec import load_maneuver
     from tjff_ocp.params import load_vehicle
 
@@ -254,19 +257,21 @@ def run_variant(v: dict[str, Any], intervals: int | None = None, out_dir: Path |
     params = load_vehicle(vehicle)
     model = _model_cache(vehicle, params, build_model)
     built = build_problem(spec, model, params)
-    t = spec.transcription
-    t0 = time.perf_counter()
-    sol = solve(built.problem, built.method, guess=spec.solver.guess, ipopt_options=dict(spec.solver.ipopt),
-                solver=spec.solver.name, resim_tol=t.resim_tol, refine=t.refine,
-                max_refinements=t.max_refinements, presolve=t.presolve_intervals, verbose=False)
-    wall = time.perf_counter() - t0
+    nearest = _nearest_entry(built.problem, built.method)
+    from tjff_ocp.ocp.transcription import clear_cache
+
+    clear_cache()  # as in a fresh ``tjff-ocp solve`` process: no symbolic build of another variant
+    t0, c0 = time.perf_counter(), time.process_time()
+    sol, guess = solve_default(spec, params, built)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     tmp = None
     if out_dir is None:
         tmp = tempfile.TemporaryDirectory()
         out = Path(tmp.name)
     else:
         out = out_dir / f"{v['family']}_{v['index']:02d}"
-    write_outputs(sol, out, model, params, {"overrides": over}, spec.outputs.samples_per_interval, plots=False)
+    write_outputs(sol, out, model, params, {"overrides": over, "guess": guess}, spec.outputs.samples_per_interval,
+                  plots=False)
     problems = check_trajectory(out / "trajectory.csv", spec, params, model)
     summary = json.loads((out / "summary.json").read_text())
     problems += check_between_nodes(summary, spec, params)
@@ -275,12 +280,67 @@ def run_variant(v: dict[str, Any], intervals: int | None = None, out_dir: Path |
     ok = sol.status == "solved" and not problems
     between = {f"{ph}.{k}": e["max_excess"] for ph, d in (summary.get("max_excess_between_nodes") or {}).items()
                for k, e in d.items() if e["max_excess"] > 0}
-    return {"family": v["family"], "index": v["index"], "overrides": over, "status": sol.status,
-            "max_excess_between_nodes": between,
-            "ok": ok, "csv_problems": problems, "iterations": sol.iterations, "refinements": sol.refinements,
-            "resim_error": sol.resim_error, "wall_s": wall, "objective": sol.objective,
-            "history": [{k: h[k] for k in ("intervals", "ipopt_status", "iterations", "resim_error")}
-                        for h in sol.history]}
+    r = {"family": v["family"], "index": v["index"], "overrides": over, "status": sol.status,
+         "max_excess_between_nodes": between,
+         "ok": ok, "csv_problems": problems, "iterations": sol.iterations, "refinements": sol.refinements,
+         "resim_error": sol.resim_error, "wall_s": wall, "cpu_s": cpu, "objective": sol.objective,
+         "guess": _jsonable(guess), "nearest": nearest,
+         "history": [{k: h[k] for k in ("intervals", "ipopt_status", "iterations", "resim_error")}
+                     for h in sol.history]}
+    if compare_cold and (guess.get("source") == "library" or guess.get("library", {}).get("used")):
+        spec_c, _ = load_maneuver(ROOT / "problems" / f"{v['family']}.yaml", over + ["solver.guess_library=false"])
+        built_c = build_problem(spec_c, model, params)
+        clear_cache()
+        t1, c1 = time.perf_counter(), time.process_time()
+        sol_c, _ = solve_default(spec_c, params, built_c)
+        r["cold"] = {"status": sol_c.status, "objective": sol_c.objective, "iterations": sol_c.iterations,
+                     "refinements": sol_c.refinements, "resim_error": sol_c.resim_error,
+                     "wall_s": time.perf_counter() - t1, "cpu_s": time.process_time() - c1}
+    return r
+
+
+def solve_default(spec, params, built):
+    """``(solution, guess record)`` of a built maneuver solved as ``tjff-ocp solve`` solves it
+    (``tjff_ocp.ocp.cli``): the file's solver options, the diagnosis options of a maneuver file
+    (whose early stop applies to the first solve), and the library of solved neighbours when
+    ``solver.guess_library`` is on (the default)."""
+    from tjff_ocp.ocp.diagnose import maneuver_diagnosis_options
+    from tjff_ocp.ocp.solve import solve
+
+    t = spec.transcription
+    kw = dict(guess=spec.solver.guess, ipopt_options=dict(spec.solver.ipopt), solver=spec.solver.name,
+              fatrop_options=dict(spec.solver.fatrop), resim_tol=t.resim_tol, refine=t.refine,
+              max_refinements=t.max_refinements, presolve=t.presolve_intervals, verbose=False,
+              diagnose=maneuver_diagnosis_options(spec, params, started=time.perf_counter()),
+              warm_predictor=spec.solver.warm_predictor)
+    if spec.solver.guess_library and spec.solver.name == "ipopt":
+        from tjff_ocp.ocp.library import solve_with_library
+
+        return solve_with_library(built.problem, built.method, **kw)
+    return solve(built.problem, built.method, **kw), {"source": "cold", "library": {"used": False,
+                                                                                  "reason": "guess_library off"}}
+
+
+def _nearest_entry(problem, method) -> dict[str, Any] | None:
+    """The library's nearest entry to a problem (whether or not the solve uses it): name, distance,
+    objective and the entry's own sweep overrides (to see whether a variant is a near-copy)."""
+    from tjff_ocp.ocp.library import default_library
+
+    e, d, _ = default_library().nearest(problem, method)
+    if e is None:
+        return None
+    return {"entry": e.name, "distance": d, "objective": e.objective, "seed": e.meta.get("seed"),
+            "local": e.meta.get("local")}
+
+
+def _jsonable(d: Any) -> Any:
+    if isinstance(d, dict):
+        return {k: _jsonable(x) for k, x in d.items()}
+    if isinstance(d, (list, tuple)):
+        return [_jsonable(x) for x in d]
+    if isinstance(d, (np.floating, np.integer)):
+        return d.item()
+    return d
 
 
 _MODELS: dict[str, Any] = {}
@@ -305,7 +365,16 @@ def main() -> None:
     ap.add_argument("--interleave", action="store_true", help="run the families' variants in turn")
     ap.add_argument("--out", type=Path, default=None, help="keep each variant's output folder here")
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
+    ap.add_argument("--compare-cold", action="store_true",
+                    help="also solve cold (solver.guess_library=false) every variant that went through the library")
+    ap.add_argument("--report", nargs="+", type=Path, default=None,
+                    help="print the markdown table of these --json files and exit")
+    ap.add_argument("--report-cold", nargs="+", type=Path, default=None,
+                    help="with --report: the same variants run with --set solver.guess_library=false")
     args = ap.parse_args()
+    if args.report:
+        print(report(args.report, args.report_cold))
+        return
     vs = variants(args.seed, args.per_family, tuple(args.families))
     if args.only is not None:
         vs = [v for v in vs if v["index"] in args.only]
@@ -317,11 +386,11 @@ def main() -> None:
         return
     results = []
     for v in vs:
-        r = run_variant(v, args.intervals, args.out, args.set)
+        r = run_variant(v, args.intervals, args.out, args.set, args.compare_cold)
         results.append(r)
         hist = " -> ".join(f"{h['intervals']}:{h['resim_error']:.1e}" for h in r["history"])
         print(f"{r['family']}[{r['index']:2d}] {'OK ' if r['ok'] else 'BAD'} {r['status']:10s} "
-              f"it {r['iterations']:4d} ref {r['refinements']} {r['wall_s']:6.1f} s  {hist}"
+              f"it {r['iterations']:4d} ref {r['refinements']} {r['wall_s']:6.1f} s  {_guess_text(r)}  {hist}"
               + (f"  csv: {r['csv_problems'][:2]}" if r["csv_problems"] else ""), flush=True)
         if args.json:
             _write(args, results)
@@ -333,6 +402,89 @@ def main() -> None:
             print(f"{fam:22s} {n_ok:3d} / {len(rr):3d}  ({100 * n_ok / len(rr):.1f} %)")
     if args.json:
         _write(args, results)
+
+
+def _guess_text(r: dict[str, Any]) -> str:
+    """The start a variant's solve took, in a few words."""
+    g = r.get("guess") or {}
+    near = r.get("nearest") or {}
+    if g.get("source") == "library":
+        text = f"lib {g.get('entry')} d {g.get('distance', 0):.2f}"
+    elif (g.get("library") or {}).get("used"):
+        text = f"cold after lib {g['library'].get('entry')} ({g['library'].get('fallback', '')[:40]})"
+    else:
+        text = f"cold (nearest {near.get('entry')} d {near.get('distance', float('nan')):.2f})"
+    if "cold" in r:
+        text += f"; cold J {r['cold']['objective']:.6g} vs {r['objective']:.6g}, it {r['cold']['iterations']}"
+    return text
+
+
+def report(paths: list[Path], cold_paths: list[Path] | None = None) -> str:
+    """A markdown table of sweep results (``--json`` files): per family solved and clean, refinements,
+    IPOPT iterations, the start (library / cold after a library attempt / cold), errors, between-node
+    excess; with ``cold_paths`` (the same variants run with ``--set solver.guess_library=false``) the
+    objectives of the library solves against the cold ones."""
+    res = [r for p in paths for r in json.loads(Path(p).read_text())["results"]]
+    cold = {(r["family"], r["index"]): r for p in (cold_paths or []) for r in json.loads(Path(p).read_text())["results"]}
+    head = ("| family | solved and clean | refinements 0/1/2/3/4+ | IPOPT iterations median (min-max) | "
+            "start: library / cold after a library attempt / cold (none within reach or file's choice) | "
+            "nearest entry distance min (median) | max resim error | max between-node excess: inputs (rotor speeds "
+            "relative to their bound, tilt rates in rad/s), states [rad, m], path rows (scaled) |")
+    lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
+    jl: list[str] = []
+    for fam in FAMILIES:
+        rr = [r for r in res if r["family"] == fam]
+        if not rr:
+            continue
+        ok = sum(r["ok"] for r in rr)
+        refs = [sum(min(r["refinements"], 4) == k for r in rr) for k in range(5)]
+        it = np.array([r["iterations"] for r in rr])
+        lib = sum((r.get("guess") or {}).get("source") == "library" for r in rr)
+        fb = sum(((r.get("guess") or {}).get("library") or {}).get("used", False) for r in rr)
+        dist = [r["nearest"]["distance"] for r in rr if r.get("nearest")]
+        ex_x, ex_p = 0.0, 0.0
+        for r in rr:
+            for k, e in r["max_excess_between_nodes"].items():
+                kind = k.split(".")[1]
+                if kind == "state":
+                    ex_x = max(ex_x, e)
+                else:
+                    ex_p = max(ex_p, e)
+        ex_u = max((max((e / _input_scale(r, k) for k, e in r["max_excess_between_nodes"].items()
+                         if k.split(".")[1] == "input"), default=0.0) for r in rr), default=0.0)
+        lines.append(f"| {fam} | **{ok} / {len(rr)}** | {' / '.join(map(str, refs))} | {int(np.median(it))} "
+                     f"({it.min()}-{it.max()}) | {lib} / {fb} / {len(rr) - lib - fb} | "
+                     + (f"{min(dist):.2f} ({np.median(dist):.2f})" if dist else "-")
+                     + f" | {max(r['resim_error'] for r in rr):.1e} | {ex_u:.1e}, {ex_x:.1e}, {ex_p:.1e} |")
+        pairs = [(r, cold[(fam, r["index"])]) for r in rr if (fam, r["index"]) in cold
+                 and (r.get("guess") or {}).get("source") == "library"]
+        pairs = [(r, c) for r, c in pairs if r["status"] == "solved" and c["status"] == "solved"]
+        if pairs:
+            rel = np.array([r["objective"] / c["objective"] - 1.0 for r, c in pairs])
+            its = np.array([(r["iterations"], c["iterations"]) for r, c in pairs])
+            cpu = np.array([(r.get("cpu_s", np.nan), c.get("cpu_s", np.nan)) for r, c in pairs])
+            worst = pairs[int(np.argmax(rel))][0]["index"]
+            jl.append(f"| {fam} | {len(pairs)} | {int((rel > 1e-3).sum())} / {int((abs(rel) <= 1e-3).sum())} / "
+                      f"{int((rel < -1e-3).sum())} | {rel.max():+.1e} ([{worst}]), {rel.min():+.1e} | "
+                      f"{int((rel > 1e-2).sum())} | {int(np.median(its[:, 0]))} / {int(np.median(its[:, 1]))} | "
+                      f"{np.nansum(cpu[:, 0]):.0f} / {np.nansum(cpu[:, 1]):.0f} |")
+    if jl:
+        h2 = ("| family | variants solved from the library and cold | J_lib/J_cold - 1 > +1e-3 / within 1e-3 / "
+              "< -1e-3 | max (variant), min | > +1 % | IPOPT iterations median, library / cold | CPU s sum, library / cold |")
+        lines += ["", h2, "|" + "---|" * h2.count(" | ") + "---|"] + jl
+    return "\n".join(lines)
+
+
+def _input_scale(r: dict[str, Any], key: str) -> float:
+    """The bound an input's between-node excess is relative to: the variant's rotor-speed limit of
+    that phase (``omega_max`` override), else 1 rad/s (tilt rates: their limit is ~2-3 rad/s)."""
+    phase = key.split(".")[0]
+    if ".omega" in key:
+        for o in r["overrides"]:
+            k, val = o.split("=", 1)
+            if k == f"phases.{phase}.omega_max":
+                return float(val)
+    return 1.0
 
 
 def _write(args, results) -> None:
