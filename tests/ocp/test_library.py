@@ -224,3 +224,48 @@ def test_cli_switch_false_is_the_cold_path(tmp_path, capsys, transit_cold):
     assert off["ipopt_iterations"] == cold.iterations and off["objective"] == pytest.approx(cold.objective, rel=1e-12)
     assert on["guess"]["source"] == "library" and on["guess"]["entry"].startswith("underwater_transit[")
     assert on["ipopt_iterations"] < off["ipopt_iterations"]
+
+
+def test_a_refused_library_solve_stands_when_the_cold_one_is_worse(monkeypatch):
+    """A library solve refused for its objective (here every one: ``MAX_WORSE`` below -1) is solved
+    cold too, and the lower objective stands: the library's when the cold solve ends higher (faked
+    by adding 1 to the cold objective) or fails; the cold one otherwise."""
+    import importlib
+
+    from tjff_ocp.ocp.transcription import transcribe
+
+    S = importlib.import_module("tjff_ocp.ocp.solve")  # the module (``tjff_ocp.ocp.solve`` is also the function)
+
+    m = Radau(8, 3)
+    src = min_time_double_integrator(1.2)
+    e = L.entry_from_solution("di12", src, m, solve(src, m, verbose=False, refine=False), transcribe(src, m))
+    problem = min_time_double_integrator(1.0)
+    real = S.solve
+    monkeypatch.setattr(L, "MAX_WORSE", -2.0)
+
+    def cold_worse(*a, **kw):
+        sol = real(*a, **kw)
+        if kw.get("warm_start") is None and kw.get("presolved") is None:
+            sol.objective += 1.0
+        return sol
+
+    monkeypatch.setattr(S, "solve", cold_worse)
+    sol, rec = L.solve_with_library(problem, m, L.Library([e]), max_distance=1e9, verbose=False, refine=False)
+    assert rec["source"] == "library" and "above the neighbour's" in rec["checked"]
+    assert sol.success and sol.objective == pytest.approx(2.0, rel=1e-6)
+    assert rec["cold"]["status"] == "solved" and rec["cold"]["objective"] == pytest.approx(3.0, rel=1e-6)
+
+    def cold_fails(*a, **kw):
+        sol = real(*a, **kw)
+        if kw.get("warm_start") is None and kw.get("presolved") is None:
+            sol.status = "failed"
+        return sol
+
+    monkeypatch.setattr(S, "solve", cold_fails)
+    sol, rec = L.solve_with_library(problem, m, L.Library([e]), max_distance=1e9, verbose=False, refine=False)
+    assert rec["source"] == "library" and rec["cold"]["status"] == "failed" and sol.success
+
+    monkeypatch.setattr(S, "solve", real)  # equal objectives: the cold solve stands, as before
+    sol, rec = L.solve_with_library(problem, m, L.Library([e]), max_distance=1e9, verbose=False, refine=False)
+    assert rec["source"] == "cold" and "above the neighbour's" in rec["library"]["fallback"]
+    assert sol.success and sol.objective == pytest.approx(2.0, rel=1e-6)

@@ -24,7 +24,8 @@ its own pre-solve. Without a pre-solve, or within :data:`NEAR_DISTANCE`, the sol
 entry's own refined mesh instead (no pre-solve). If the library solve does not end ``solved`` (at
 most :data:`MAX_ITER` iterations from the neighbour), or its objective is more than
 :data:`MAX_WORSE` above the neighbour's, the cold path runs as without the library, and the summary
-says so (``guess``).
+says so (``guess``); of a library solve refused for its objective and the cold one, the lower
+objective stands (``guess["checked"]`` when it is the library's).
 
 The shipped library (``tjff_ocp/data/guess_library/``) holds solved randomized variants of the four
 shipped maneuvers (the generator of ``benchmarks/bench_planner_sweep.py``, a seed the sweep tests do
@@ -463,8 +464,9 @@ def solve_with_library(problem, method, library: Library | None = None, *, progr
     -------
     (Solution, dict)
         The solution and the guess record for ``summary.json``: ``{"source": "library", "entry",
-        "distance", ...}`` or ``{"source": "cold", ...}`` (with ``"library"``: why it was not used
-        or how its solve ended).
+        "distance", ...}`` (with ``"checked"`` and ``"cold"`` when the library solve was refused for
+        its objective, solved cold too, and kept as the lower one) or ``{"source": "cold", ...}``
+        (with ``"library"``: why it was not used or how its solve ended).
     """
     from tjff_ocp.ocp.solve import solve
 
@@ -533,6 +535,15 @@ def solve_with_library(problem, method, library: Library | None = None, *, progr
 
         clear_cache()
     cold = solve(problem, method, progress=progress, **kwargs)
+    if sol is not None and sol.success and (not cold.success or sol.objective < cold.objective):
+        # the library solve was refused only for its objective, and the cold one is no better (or
+        # failed): the better of the two solutions stands (the neighbour's objective is another
+        # problem's; seed 16 of the sweep: 2 of 5 refused library optima were below the cold ones)
+        info["cold"] = {"status": cold.status, "objective": cold.objective, "iterations": cold.iterations}
+        if progress is not None:
+            progress.note(f"guess: the cold solve ended {cold.status}, J = {cold.objective:.6g}: the library "
+                          f"solve's J = {sol.objective:.6g} stands")
+        return sol, {"source": "library", "checked": reason, **info}
     return cold, {"source": "cold", "library": {"used": True, "fallback": reason, **info}}
 
 
