@@ -194,13 +194,20 @@ def transit_cold(vehicle):
 def test_library_solve_of_the_transit_reaches_the_cold_optimum(transit_cold):
     """The shipped transit from its nearest neighbour in the shipped library: the cold optimum, in
     fewer IPOPT iterations than the cold solve (numbers: BENCHMARKS.md, planner speed, library:
-    66 cold, 29 from the library, J equal to 1e-8)."""
+    66 cold, 29 from the library, J equal to 1e-8). The pre-solve starts from the ``CANDIDATES`` = 2
+    nearest entries; the other candidate's coarse iterations (14) are counted in the total."""
     spec, built, cold = transit_cold
     sol, rec = L.solve_with_library(built.problem, built.method, **_kw(spec))
     assert cold.success and sol.success, sol.message
     assert rec["source"] == "library" and rec["distance"] >= L.MIN_SHIPPED_DISTANCE
     assert abs(sol.objective / cold.objective - 1) < 1e-6, (sol.objective, cold.objective)
-    assert sol.iterations <= 0.6 * cold.iterations, (sol.iterations, cold.iterations)
+    cands = rec["candidates"]
+    assert len(cands) == L.CANDIDATES == 2 and all(c["converged"] for c in cands)
+    chosen = next(c for c in cands if c["entry"] == rec["entry"])
+    assert chosen["objective"] == min(c["objective"] for c in cands)
+    other = sum(c["iterations"] for c in cands if c is not chosen)
+    assert sol.iterations - other <= 0.6 * cold.iterations, (sol.iterations, other, cold.iterations)
+    assert sol.iterations <= 0.7 * cold.iterations, (sol.iterations, cold.iterations)
     assert rec["mode"] == "presolve" and rec["presolve"]["iterations"] < cold.history[0]["presolve"]["iterations"]
 
 

@@ -19,8 +19,9 @@ structure, limits weighted by :data:`LIMIT_WEIGHT`) is put onto the new problem.
 (the shipped files), the entry's optimum on the pre-solve mesh replaces the cold pre-solve's start:
 its node values copied, the states stretched onto the new boundary values
 (:func:`~tjff_ocp.ocp.warm.shift_onto_boundaries`, as a ``--warm-start``), its multipliers rescaled
-to the new variable and row scales; IPOPT solves that coarse problem and the engine goes on as after
-its own pre-solve. Without a pre-solve, or within :data:`NEAR_DISTANCE`, the solve starts on the
+to the new variable and row scales; IPOPT solves that coarse problem from each of the
+:data:`CANDIDATES` nearest entries, and the engine goes on from the lowest converged objective as
+after its own pre-solve. Without a pre-solve, or within :data:`NEAR_DISTANCE`, the solve starts on the
 entry's own refined mesh instead (no pre-solve). If the library solve does not end ``solved`` (at
 most :data:`MAX_ITER` iterations from the neighbour), or its objective is more than
 :data:`MAX_WORSE` above the neighbour's, the cold path runs as without the library, and the summary
@@ -52,7 +53,8 @@ from typing import Any
 import numpy as np
 
 __all__ = ["Entry", "Library", "structure_key", "features", "default_library", "library_start",
-           "solve_with_library", "library_presolve", "entry_from_solution", "LIBRARY_DIR", "MAX_DISTANCE", "NEAR_DISTANCE", "MAX_ITER", "MAX_WORSE", "MIN_SHIPPED_DISTANCE"]
+           "solve_with_library", "library_presolve", "entry_from_solution", "LIBRARY_DIR", "MAX_DISTANCE", "NEAR_DISTANCE", "MAX_ITER", "MAX_WORSE", "CANDIDATES",
+           "MIN_SHIPPED_DISTANCE"]
 
 #: the shipped library
 LIBRARY_DIR = Path(__file__).resolve().parent.parent / "data" / "guess_library"
@@ -68,6 +70,12 @@ MAX_ITER = 150
 NEAR_DISTANCE = 0.0
 #: the library solve is refused (cold path) if its objective exceeds the neighbour's by more than this fraction
 MAX_WORSE = 0.25
+#: with a pre-solve, the pre-solve starts from each of this many nearest entries (within
+#: :data:`MAX_DISTANCE`) and the lowest converged objective goes on to the fine mesh: the nearest
+#: entry alone led to a minimum 1.6-12.5 % above the cold path's in 9 of 34 variants of the seed-16
+#: sweep, and the second nearest reached the cold one in 4 of the first 5 such (BENCHMARKS.md,
+#: planner robustness, s14-sweep7); the pre-solve's objective ranked the fine optima right in every case
+CANDIDATES = 2
 #: no entry of the shipped library lies within this normalized distance of a shipped maneuver file
 MIN_SHIPPED_DISTANCE = 0.5
 #: IPOPT options of the start from a neighbour, on top of the engine's warm-start options: the
@@ -486,12 +494,27 @@ def solve_with_library(problem, method, library: Library | None = None, *, progr
     if progress is not None:
         progress.note(f"guess: library entry {entry.name} (distance {dist:.3g}, J = {entry.objective:.6g})")
     pre = None
+    tried: list[dict[str, Any]] = []
     if presolve and dist > near:
         user = dict(kwargs.get("ipopt_options") or {})
         if progress is None and not kwargs.get("verbose", True):
             user.setdefault("print_level", 0)
-        pre = library_presolve(problem, method, entry, int(presolve), user, progress, cache,
-                               int(kwargs.get("stall_iterations", 80)))
+        names, f = features(problem)
+        cands = [(d, e) for d, e in lib.distances(structure_key(problem, method, names), f)[:max(1, CANDIDATES)]
+                 if d <= max_distance]
+        for d_k, e_k in cands:  # the pre-solve from each candidate; the lowest converged objective goes on
+            p_k = library_presolve(problem, method, e_k, int(presolve), user, progress, cache,
+                                   int(kwargs.get("stall_iterations", 80)))
+            if p_k is None:
+                continue
+            tried.append({"entry": e_k.name, "distance": d_k, "converged": p_k[1] is not None,
+                          **{k: p_k[2][k] for k in ("iterations", "ipopt_status", "objective", "solve_time_s")}})
+            if pre is None or (p_k[1] is not None and (pre[1] is None or p_k[2]["objective"] < pre[2]["objective"])):
+                pre, entry, dist = p_k, e_k, d_k
+        if len(tried) > 1 and progress is not None:
+            progress.note(f"guess: library entry {entry.name} (distance {dist:.3g}): the lowest pre-solve objective of "
+                          + ", ".join(f"{t['entry']} {t['objective']:.6g}" + ("" if t["converged"] else " (failed)")
+                                      for t in tried))
     if pre is not None:
         mode = "presolve"
         if pre[1] is None:  # the neighbour's pre-solve did not converge: the cold path
@@ -509,10 +532,16 @@ def solve_with_library(problem, method, library: Library | None = None, *, progr
         opts["max_iter"] = min(int(opts.get("max_iter", 3000)), MAX_ITER)
         lib_kwargs["ipopt_options"] = opts
         sol = solve(problem, method, warm_start=warm, progress=progress, **lib_kwargs)
+    others = [t for t in tried if t["entry"] != entry.name]
+    if sol is not None and others:  # the other candidates' pre-solves are part of this solve's cost
+        sol.iterations += sum(t["iterations"] for t in others)
+        sol.solve_time += sum(t["solve_time_s"] for t in others)
     info = {"entry": entry.name, "distance": dist, "mode": mode, "neighbour_objective": entry.objective,
             "cpu_s": time.process_time() - c0}  # CPU of the library path (look-up, start, solve)
     if pre is not None:
         info["presolve"] = {k: pre[2][k] for k in ("iterations", "ipopt_status", "objective")}
+    if len(tried) > 1:
+        info["candidates"] = [{k: v for k, v in t.items() if k != "solve_time_s"} for t in tried]
     if sol is not None:
         worse = sol.objective / entry.objective - 1.0 if entry.objective else 0.0
         info.update(status=sol.status, iterations=sol.iterations, objective=sol.objective)
@@ -522,7 +551,7 @@ def solve_with_library(problem, method, library: Library | None = None, *, progr
                   f"library solve's J = {sol.objective:.6g} is {100 * worse:.0f} % above the neighbour's")
     else:
         reason = f"pre-solve from the neighbour ended {pre[2]['ipopt_status']}"
-        info.update(status="failed", iterations=pre[2]["iterations"])
+        info.update(status="failed", iterations=sum(t["iterations"] for t in tried) or pre[2]["iterations"])
     if progress is not None:
         progress.note(f"guess: {reason} after {info['iterations']} iterations; solving cold")
     diag = kwargs.get("diagnose")
