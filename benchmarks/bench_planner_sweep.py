@@ -13,8 +13,9 @@ the shipped file plus ``--set`` overrides (printed, so any variant reruns with
 * rotor-speed ranges (upper limit 85-100 % of the gear's);
 * phase duration bounds (upper bounds 70-100 % of the shipped ones).
 
-Every variant is solved with the default settings (the file's own transcription and solver
-options), then **checked from its trajectory.csv** (not from the summary): controls inside their
+Every variant is solved with the default settings as ``tjff-ocp solve`` solves it (the file's own
+transcription and solver options, the library of solved neighbours when the file leaves
+``solver.guess_library`` on, the diagnosis' early stop; each in a fresh symbolic cache), then **checked from its trajectory.csv** (not from the summary): controls inside their
 bounds, tilt, roll, pitch and depth inside the phase limits, the water phases' rotors at least
 ``medium_band/2`` under water and the air phases' rotors as far above it (sampled between nodes,
 so a tolerance of 2 mm applies to the rotors' rule, 1e-6 to the state bounds, which the Bernstein
@@ -26,6 +27,9 @@ limited to the bounds, so an overshoot would only show there).
     python3 benchmarks/bench_planner_sweep.py --families dive --per-family 3 --intervals 8
     python3 benchmarks/bench_planner_sweep.py --list                  # print the variants only
     python3 benchmarks/bench_planner_sweep.py --json benchmarks/results/planner_sweep.json
+    python3 benchmarks/bench_planner_sweep.py --seed 16 --per-family 25 --interleave --json A.json
+    python3 benchmarks/bench_planner_sweep.py --seed 16 --per-family 25 --set solver.guess_library=false --json B.json
+    python3 benchmarks/bench_planner_sweep.py --report A.json --report-cold B.json   # the markdown tables
 """
 from __future__ import annotations
 

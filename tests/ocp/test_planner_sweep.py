@@ -95,7 +95,9 @@ def test_randomized_sweep_converges_on_98_percent_of_each_family(tmp_path, famil
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("seed", [SEED + 1, SEED + 2])
 @pytest.mark.parametrize("family", FAMILIES)
-def test_randomized_sweep_on_a_second_seed(tmp_path, family):
-    """Other variants than the ones the policy was chosen on (seed 15, 25 per family)."""
-    _assert_family_converges(family, SEED + 1, 25, tmp_path)
+def test_randomized_sweep_on_other_seeds(tmp_path, family, seed):
+    """Other variants than the ones the policy was chosen on (seeds 15 and 16, 25 per family),
+    solved as ``tjff-ocp solve`` solves them (the library of solved neighbours included)."""
+    _assert_family_converges(family, seed, 25, tmp_path)
