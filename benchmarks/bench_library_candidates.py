@@ -1,0 +1,59 @@
+"""The shipped maneuvers from the library of solved neighbours with 1 and 2 pre-solve candidates.
+
+``tjff_ocp.ocp.library.CANDIDATES`` set to 1 and 2 in turn, interleaved, each solve from an empty
+symbolic cache, as ``tjff-ocp solve`` solves the file (``bench_planner_sweep.solve_default``); per run
+the CPU time of this process (``time.process_time``), IPOPT iterations (the other candidate's
+included), the objective, the entry that went on and the candidates' pre-solves.
+
+    python3 benchmarks/bench_library_candidates.py --json benchmarks/results/library_candidates_shipped_s14-sweep7.json
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+_spec = importlib.util.spec_from_file_location("bench_planner_sweep", ROOT / "benchmarks" / "bench_planner_sweep.py")
+bps = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(bps)
+
+
+def main() -> None:
+    from tjff_ocp.model import build_model
+    from tjff_ocp.ocp import library as L
+    from tjff_ocp.ocp.maneuver import build_problem
+    from tjff_ocp.ocp.spec import load_maneuver
+    from tjff_ocp.ocp.transcription import clear_cache
+    from tjff_ocp.params import load_vehicle
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--problems", nargs="+", default=["dive", "surface_dive", "underwater_transit"])
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args()
+    rows = []
+    for name in args.problems:
+        spec, veh = load_maneuver(ROOT / "problems" / f"{name}.yaml", [])
+        params = load_vehicle(veh)
+        built = build_problem(spec, build_model(params), params)
+        for rep in range(args.repeats):
+            for k in (1, 2):
+                L.CANDIDATES = k
+                clear_cache()
+                c0 = time.process_time()
+                sol, g = bps.solve_default(spec, params, built)
+                r = {"problem": name, "candidates": k, "rep": rep, "cpu_s": time.process_time() - c0,
+                     "iterations": sol.iterations, "objective": sol.objective, "status": sol.status,
+                     "entry": g.get("entry"),
+                     "tried": [(c["entry"], c["iterations"], c["objective"]) for c in g.get("candidates", [])]}
+                rows.append(r)
+                print(json.dumps(r), flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
