@@ -22,6 +22,11 @@ _spec.loader.exec_module(bps)
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--problems", nargs="+", default=["dive", "surface_dive", "underwater_transit"])
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args()
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp import library as L
     from tjff_ocp.ocp.maneuver import build_problem
@@ -29,11 +34,6 @@ def main() -> None:
     from tjff_ocp.ocp.transcription import clear_cache
     from tjff_ocp.params import load_vehicle
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--problems", nargs="+", default=["dive", "surface_dive", "underwater_transit"])
-    ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--json", type=Path, default=None)
-    args = ap.parse_args()
     rows = []
     for name in args.problems:
         spec, veh = load_maneuver(ROOT / "problems" / f"{name}.yaml", [])
