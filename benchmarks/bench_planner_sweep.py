@@ -433,7 +433,7 @@ def report(paths: list[Path], cold_paths: list[Path] | None = None) -> str:
     head = ("| family | solved and clean | refinements 0/1/2/3/4+ | IPOPT iterations median (min-max) | "
             "start: library / cold after a library attempt / cold (none within reach or file's choice) | "
             "nearest entry distance min (median) | max resim error | max between-node excess: inputs (rotor speeds "
-            "relative to their bound, tilt rates in rad/s), states [rad, m], path rows (scaled) |")
+            "relative to their bound, tilt rates in rad/s), states [rad, m], path rows (the rotors' depth rule, m) |")
     lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
     jl: list[str] = []
     for fam in FAMILIES:
