@@ -72,9 +72,10 @@ NEAR_DISTANCE = 0.0
 MAX_WORSE = 0.25
 #: with a pre-solve, the pre-solve starts from each of this many nearest entries (within
 #: :data:`MAX_DISTANCE`) and the lowest converged objective goes on to the fine mesh: the nearest
-#: entry alone led to a minimum 1.6-12.5 % above the cold path's in 9 of 34 variants of the seed-16
-#: sweep, and the second nearest reached the cold one in 4 of the first 5 such (BENCHMARKS.md,
-#: planner robustness, s14-sweep7); the pre-solve's objective ranked the fine optima right in every case
+#: entry alone led to a minimum more than 1 % above the cold path's in 8 of 45 variants of the
+#: seed-16 sweep, two candidates in 3, at 1.25 x the CPU of one (BENCHMARKS.md, planner robustness,
+#: s14-sweep7); the pre-solve's objective ranked the fine optima right in every case checked.
+#: 1: the nearest entry only (cheaper: the shipped surface dive and transit 0.85-0.9 x the CPU)
 CANDIDATES = 2
 #: no entry of the shipped library lies within this normalized distance of a shipped maneuver file
 MIN_SHIPPED_DISTANCE = 0.5
@@ -567,7 +568,7 @@ def solve_with_library(problem, method, library: Library | None = None, *, progr
     if sol is not None and sol.success and (not cold.success or sol.objective < cold.objective):
         # the library solve was refused only for its objective, and the cold one is no better (or
         # failed): the better of the two solutions stands (the neighbour's objective is another
-        # problem's; seed 16 of the sweep: 2 of 5 refused library optima were below the cold ones)
+        # problem's; seed 16 of the sweep: 3 of 8 refused library optima were below the cold ones)
         info["cold"] = {"status": cold.status, "objective": cold.objective, "iterations": cold.iterations}
         if progress is not None:
             progress.note(f"guess: the cold solve ended {cold.status}, J = {cold.objective:.6g}: the library "
