@@ -6,6 +6,7 @@ the CPU time of this process (``time.process_time``), IPOPT iterations (the othe
 included), the objective, the entry that went on and the candidates' pre-solves.
 
     python3 benchmarks/bench_library_candidates.py --json benchmarks/results/library_candidates_shipped_s14-sweep7.json
+    python3 benchmarks/bench_library_candidates.py --seed 17 --only 10 11 12 13 --repeats 1 --json OUT.json
 """
 from __future__ import annotations
 
@@ -26,6 +27,9 @@ def main() -> None:
     ap.add_argument("--problems", nargs="+", default=["dive", "surface_dive", "underwater_transit"])
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--seed", type=int, default=None,
+                    help="instead of the shipped files: the planner sweep's variants of this seed (--only)")
+    ap.add_argument("--only", nargs="+", type=int, default=[0], help="with --seed: variant indices")
     args = ap.parse_args()
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp import library as L
@@ -35,8 +39,13 @@ def main() -> None:
     from tjff_ocp.params import load_vehicle
 
     rows = []
-    for name in args.problems:
-        spec, veh = load_maneuver(ROOT / "problems" / f"{name}.yaml", [])
+    jobs = [(name, name, []) for name in args.problems]
+    if args.seed is not None:
+        vs = bps.variants(args.seed, max(args.only) + 1, tuple(args.problems))
+        jobs = [(v["family"], f"{v['family']}[{v['index']}]", v["overrides"]) for v in
+                sorted(vs, key=lambda v: (v["index"], v["family"])) if v["index"] in args.only]
+    for fam, name, over in jobs:
+        spec, veh = load_maneuver(ROOT / "problems" / f"{fam}.yaml", over)
         params = load_vehicle(veh)
         built = build_problem(spec, build_model(params), params)
         for rep in range(args.repeats):
