@@ -194,13 +194,20 @@ def transit_cold(vehicle):
 def test_library_solve_of_the_transit_reaches_the_cold_optimum(transit_cold):
     """The shipped transit from its nearest neighbour in the shipped library: the cold optimum, in
     fewer IPOPT iterations than the cold solve (numbers: BENCHMARKS.md, planner speed, library:
-    66 cold, 29 from the library, J equal to 1e-8)."""
+    66 cold, 29 from the library, J equal to 1e-8). The pre-solve starts from the ``CANDIDATES`` = 2
+    nearest entries; the other candidate's coarse iterations (14) are counted in the total."""
     spec, built, cold = transit_cold
     sol, rec = L.solve_with_library(built.problem, built.method, **_kw(spec))
     assert cold.success and sol.success, sol.message
     assert rec["source"] == "library" and rec["distance"] >= L.MIN_SHIPPED_DISTANCE
     assert abs(sol.objective / cold.objective - 1) < 1e-6, (sol.objective, cold.objective)
-    assert sol.iterations <= 0.6 * cold.iterations, (sol.iterations, cold.iterations)
+    cands = rec["candidates"]
+    assert len(cands) == L.CANDIDATES == 2 and all(c["converged"] for c in cands)
+    chosen = next(c for c in cands if c["entry"] == rec["entry"])
+    assert chosen["objective"] == min(c["objective"] for c in cands)
+    other = sum(c["iterations"] for c in cands if c is not chosen)
+    assert sol.iterations - other <= 0.6 * cold.iterations, (sol.iterations, other, cold.iterations)
+    assert sol.iterations <= 0.7 * cold.iterations, (sol.iterations, cold.iterations)
     assert rec["mode"] == "presolve" and rec["presolve"]["iterations"] < cold.history[0]["presolve"]["iterations"]
 
 
@@ -254,3 +261,48 @@ def test_library_solve_of_the_water_exit_reaches_the_cold_optimum(vehicle):
     twin = np.array([b[names.index(twin_of.get(n, n))] * twin_sign.get(n, 1.0) for n in names])
     mirrored = np.max(np.abs(a - twin).max(axis=1) / scale)
     assert min(same, mirrored) < 1e-5, (same, mirrored)
+
+
+def test_a_refused_library_solve_stands_when_the_cold_one_is_worse(monkeypatch):
+    """A library solve refused for its objective (here every one: ``MAX_WORSE`` below -1) is solved
+    cold too, and the lower objective stands: the library's when the cold solve ends higher (faked
+    by adding 1 to the cold objective) or fails; the cold one otherwise."""
+    import importlib
+
+    from tjff_ocp.ocp.transcription import transcribe
+
+    S = importlib.import_module("tjff_ocp.ocp.solve")  # the module (``tjff_ocp.ocp.solve`` is also the function)
+
+    m = Radau(8, 3)
+    src = min_time_double_integrator(1.2)
+    e = L.entry_from_solution("di12", src, m, solve(src, m, verbose=False, refine=False), transcribe(src, m))
+    problem = min_time_double_integrator(1.0)
+    real = S.solve
+    monkeypatch.setattr(L, "MAX_WORSE", -2.0)
+
+    def cold_worse(*a, **kw):
+        sol = real(*a, **kw)
+        if kw.get("warm_start") is None and kw.get("presolved") is None:
+            sol.objective += 1.0
+        return sol
+
+    monkeypatch.setattr(S, "solve", cold_worse)
+    sol, rec = L.solve_with_library(problem, m, L.Library([e]), max_distance=1e9, verbose=False, refine=False)
+    assert rec["source"] == "library" and "above the neighbour's" in rec["checked"]
+    assert sol.success and sol.objective == pytest.approx(2.0, rel=1e-6)
+    assert rec["cold"]["status"] == "solved" and rec["cold"]["objective"] == pytest.approx(3.0, rel=1e-6)
+
+    def cold_fails(*a, **kw):
+        sol = real(*a, **kw)
+        if kw.get("warm_start") is None and kw.get("presolved") is None:
+            sol.status = "failed"
+        return sol
+
+    monkeypatch.setattr(S, "solve", cold_fails)
+    sol, rec = L.solve_with_library(problem, m, L.Library([e]), max_distance=1e9, verbose=False, refine=False)
+    assert rec["source"] == "library" and rec["cold"]["status"] == "failed" and sol.success
+
+    monkeypatch.setattr(S, "solve", real)  # equal objectives: the cold solve stands, as before
+    sol, rec = L.solve_with_library(problem, m, L.Library([e]), max_distance=1e9, verbose=False, refine=False)
+    assert rec["source"] == "cold" and "above the neighbour's" in rec["library"]["fallback"]
+    assert sol.success and sol.objective == pytest.approx(2.0, rel=1e-6)
