@@ -320,7 +320,7 @@ def solve_default(spec, params, built):
     if spec.solver.guess_library and spec.solver.name == "ipopt":
         from tjff_ocp.ocp.library import solve_with_library
 
-        return solve_with_library(built.problem, built.method, **kw)
+        return solve_with_library(built.problem, built.method, candidates=spec.solver.guess_library_candidates, **kw)
     return solve(built.problem, built.method, **kw), {"source": "cold", "library": {"used": False,
                                                                                   "reason": "guess_library off"}}
 

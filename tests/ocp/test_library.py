@@ -194,15 +194,16 @@ def transit_cold(vehicle):
 def test_library_solve_of_the_transit_reaches_the_cold_optimum(transit_cold):
     """The shipped transit from its nearest neighbour in the shipped library: the cold optimum, in
     fewer IPOPT iterations than the cold solve (numbers: BENCHMARKS.md, planner speed, library:
-    66 cold, 29 from the library, J equal to 1e-8). The pre-solve starts from the ``CANDIDATES`` = 2
-    nearest entries; the other candidate's coarse iterations (14) are counted in the total."""
+    66 cold, 29 from the library, J equal to 1e-8). The pre-solve starts from the 2
+    nearest entries (``candidates=2``, ``solver.guess_library_candidates``; the default is 1); the
+    other candidate's coarse iterations (14) are counted in the total."""
     spec, built, cold = transit_cold
-    sol, rec = L.solve_with_library(built.problem, built.method, **_kw(spec))
+    sol, rec = L.solve_with_library(built.problem, built.method, candidates=2, **_kw(spec))
     assert cold.success and sol.success, sol.message
     assert rec["source"] == "library" and rec["distance"] >= L.MIN_SHIPPED_DISTANCE
     assert abs(sol.objective / cold.objective - 1) < 1e-6, (sol.objective, cold.objective)
     cands = rec["candidates"]
-    assert len(cands) == L.CANDIDATES == 2 and all(c["converged"] for c in cands)
+    assert len(cands) == 2 and all(c["converged"] for c in cands)
     chosen = next(c for c in cands if c["entry"] == rec["entry"])
     assert chosen["objective"] == min(c["objective"] for c in cands)
     other = sum(c["iterations"] for c in cands if c is not chosen)
@@ -247,10 +248,8 @@ def test_library_solve_of_the_water_exit_reaches_the_cold_optimum(vehicle):
     assert rec["source"] == "library" and rec["entry"] == "water_exit[14]" and rec["mode"] == "presolve"
     assert rec["distance"] >= L.MIN_SHIPPED_DISTANCE
     assert abs(sol.objective / cold.objective - 1) < 1e-9, (sol.objective, cold.objective)
-    # both candidates' pre-solves count (library.CANDIDATES = 2): 19 + 12 on the way taken, plus the other's
-    assert sol.iterations < cold.iterations, (sol.iterations, cold.iterations)
-    taken = rec["presolve"]["iterations"]
-    assert taken < 0.5 * cold.iterations, (taken, cold.iterations)
+    assert L.CANDIDATES == 1 and "candidates" not in rec  # the default: the nearest entry alone
+    assert sol.iterations <= 0.6 * cold.iterations, (sol.iterations, cold.iterations)
     names = list(cold.phases[0].state_names) + list(cold.phases[0].input_names)
     twin_sign = {n: -1.0 for n in ("x_n", "y_n", "phi", "theta", "u", "v", "p", "q")}
     twin_of = {"beta_1": "beta_2", "beta_2": "beta_1", "beta_3": "beta_4", "beta_4": "beta_3",

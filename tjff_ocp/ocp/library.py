@@ -79,8 +79,11 @@ MAX_WORSE = 0.25
 #: entry alone led to a minimum more than 1 % above the cold path's in 8 of 45 variants of the
 #: seed-16 sweep, two candidates in 3, at 1.25 x the CPU of one (BENCHMARKS.md, planner robustness,
 #: s14-sweep7); the pre-solve's objective ranked the fine optima right in every case checked.
-#: 1: the nearest entry only (cheaper: the shipped surface dive and transit 0.85-0.9 x the CPU)
-CANDIDATES = 2
+#: The default is 1, the nearest entry only: two cost the other candidate's pre-solve on every
+#: solve (the shipped water exit 56 against 31 IPOPT iterations, the dive 68 against 49, the
+#: surface dive 55 against 29, the transit 43 against 29, the same optima); a file asks for more
+#: with ``solver.guess_library_candidates``.
+CANDIDATES = 1
 #: no entry of the shipped library lies within this normalized distance of a shipped maneuver file
 MIN_SHIPPED_DISTANCE = 0.5
 #: IPOPT options of the start from a neighbour, on top of the engine's warm-start options: the
@@ -448,7 +451,8 @@ def library_presolve(problem, method, entry: Entry, intervals: int, user_opts: d
 
 
 def solve_with_library(problem, method, library: Library | None = None, *, progress=None,
-                       max_distance: float = MAX_DISTANCE, near_distance: float | None = None, **kwargs):
+                       max_distance: float = MAX_DISTANCE, near_distance: float | None = None,
+                       candidates: int | None = None, **kwargs):
     """:func:`~tjff_ocp.ocp.solve.solve` from the nearest solved neighbour, else (or if that fails) cold.
 
     With a pre-solve (``presolve=N``) and a neighbour that has a level on that mesh, the pre-solve
@@ -470,6 +474,9 @@ def solve_with_library(problem, method, library: Library | None = None, *, progr
         The nearest entry is used only within this normalized distance.
     near_distance
         Within this distance the pre-solve is skipped (the start on the neighbour's own mesh).
+    candidates
+        With a pre-solve, how many nearest entries it starts from (the lowest converged objective
+        goes on; the others' iterations are counted). Default :data:`CANDIDATES`.
     **kwargs
         Every other argument of :func:`~tjff_ocp.ocp.solve.solve` (the cold path uses them as given).
 
@@ -505,7 +512,7 @@ def solve_with_library(problem, method, library: Library | None = None, *, progr
         if progress is None and not kwargs.get("verbose", True):
             user.setdefault("print_level", 0)
         names, f = features(problem)
-        cands = [(d, e) for d, e in lib.distances(structure_key(problem, method, names), f)[:max(1, CANDIDATES)]
+        cands = [(d, e) for d, e in lib.distances(structure_key(problem, method, names), f)[:max(1, CANDIDATES if candidates is None else int(candidates))]
                  if d <= max_distance]
         for d_k, e_k in cands:  # the pre-solve from each candidate; the lowest converged objective goes on
             p_k = library_presolve(problem, method, e_k, int(presolve), user, progress, cache,

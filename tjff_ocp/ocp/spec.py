@@ -18,7 +18,7 @@ import copy
 import json
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal, Optional, Union
 
 from pydantic import Field, field_validator, model_validator
 
@@ -275,6 +275,11 @@ class SolverSpec(StrictModel):
                                                   "of solved maneuvers (same phases and method; skips the pre-solve; "
                                                   "falls back to the cold path if that solve fails); false: the cold "
                                                   "guess and pre-solve only (docs/maneuver_files.md)")
+    guess_library_candidates: Optional[int] = Field(
+        None, ge=1, le=4, description="with guess_library: the pre-solve starts from this many nearest entries and "
+                                      "the lowest converged objective goes on (null: library.CANDIDATES, 1); 2 "
+                                      "reached the cold path's minimum or a lower one more often on randomized "
+                                      "variants, at the other candidates' pre-solve iterations (docs/maneuver_files.md)")
     warm_predictor: bool = Field(False, description="with --warm-start: start IPOPT from the tangential predictor "
                                                     "(the previous optimum moved along the linearized KKT "
                                                     "conditions to the changed bounds) instead of the stretched "
