@@ -221,3 +221,29 @@ def test_pair_screen_pool_and_valid_pairs():
     assert pipeline._pair_valid(("servo_rate_limit",), ("current",))
     assert pipeline._pair_valid(("payload", "cg_height"), ("servo_rate_limit",))
     assert pipeline._pair_valid(("rotor_lag",), ("servo_lag",))
+
+
+def test_current_joins_the_pair_pool_when_the_damping_ran_away():
+    """``current`` acts through the damping of the velocity relative to the water: at a base fit whose linear
+    damping ran away upward its linearized held-out gain says nothing, so it is paired with every pool item
+    (pipeline._current_pairs); not when the damping is plausible or ran away downward, not when it is not eligible
+    (not observable, not significant), not twice when the ranking already put it in the pool."""
+    from types import SimpleNamespace as NS
+
+    names = ["Kt_water", "Kq_water", "dL_surge", "dL_sway", "dL_heave", "dL_yaw"]
+    nom = np.array([1e-5, 2e-7, 0.5, 0.6, 0.4, 0.02])
+    model0 = NS(param_names=names, p_nominal=nom)
+    opts = pipeline.IdentOptions(free=tuple(names))
+    elig = [NS(name=n) for n in ("servo_lag", "servo_rate_limit", "rotor_offset", "cg_height", "current")]
+    items = [("servo_lag",), ("servo_rate_limit",), ("rotor_offset",), ("cg_height",), ("payload", "cg_height")]
+    ran_up = NS(p=nom * np.array([1.0, 1.0, 8.4, 30.0, 30.0, 30.0]))
+    got = pipeline._current_pairs(elig, items, ran_up, model0, opts)
+    assert got == [(("current",), it) for it in items]
+    # plausible damping (x2.9 is inside x3), or damping that shrank (x0.033): the ranking's order stands
+    assert pipeline._current_pairs(elig, items, NS(p=nom * np.array([1.0, 1.0, 2.9, 2.9, 2.9, 2.9])), model0, opts) == []
+    assert pipeline._current_pairs(elig, items, NS(p=nom * np.array([1.0, 1.0, 0.033, 1, 1, 1])), model0, opts) == []
+    # a thrust that ran away alone does not bring it in (the actuator lags are paired then, _screen_pairs)
+    assert pipeline._current_pairs(elig, items, NS(p=nom * np.array([0.07, 1.0, 1, 1, 1, 1])), model0, opts) == []
+    # not eligible (IMU + depth: not observable), or already in the pool
+    assert pipeline._current_pairs(elig[:-1], items, ran_up, model0, opts) == []
+    assert pipeline._current_pairs(elig, items + [("current",)], ran_up, model0, opts) == []

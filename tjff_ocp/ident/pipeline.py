@@ -779,6 +779,9 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
             pr = (best, (sc.name,))
             if candidate(sc.name).structural and _pair_valid(*pr) and pr not in parts and pr[::-1] not in parts:
                 parts.append(pr)
+    for pr in _current_pairs(eligible, items, fit0, model0, options):
+        if pr not in parts and pr[::-1] not in parts:
+            parts.append(pr)
     pairs = [a + b for a, b in parts]
     if not pairs:
         return None
@@ -829,7 +832,8 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
                                  "held-out errors": np.r_[tab.rmse_free, tab.rmse_k]})
     if fin:
         why.append("non-finite " + ", ".join(fin))
-    if not why and not _at_floor(tab, options):
+    if not why and not _at_floor(tab, options) and not _pair_current_varies(names, data, m2, f2, hold, sig, options,
+                                                                           state, log, verbose):
         why.append("a pair found outside forward selection must bring every held-out channel to the noise floor")
     cv_d = cv_try = cv_now = None
     if not why:
@@ -855,6 +859,39 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
     _log(log, f"trace: pair {' + '.join(names)} passes every check (held-out cost {cost:.2f} vs {ho_cost:.2f}, every "
               "fold, plausible base parameters, noise floor)", verbose)
     return tr + (cv_d, cv_try, cv_now), names
+
+
+def _current_pairs(eligible: Sequence[CandidateScore], items: Sequence[tuple[str, ...]], fit0: FitResult,
+                   model0: VehicleModel, options: IdentOptions) -> list[tuple[tuple[str, ...], tuple[str, ...]]]:
+    """The pairs of :func:`_screen_pairs` with ``current`` when the ranking cannot place it: a current acts on the
+    vehicle through the damping of the velocity relative to the water, so at a base fit whose linear damping ran
+    away *upward* (x30 to absorb what is missing) the current's linearized held-out gain is that of a current seen
+    through a damping 30 times too large, and says nothing (-17 % on blind seed 12 case 11, a current with a servo
+    lag: ranked sixth, outside the pool of three). Then ``current``, if eligible (identifiable with the sensors,
+    significant by the score test), is paired with every item of the pool. Empty otherwise."""
+    cur = next((sc for sc in eligible if sc.name == "current"), None)
+    if cur is None or any("current" in it for it in items):
+        return []
+    nom0 = dict(zip(model0.param_names, model0.p_nominal))
+    up = [n for n, r in acceptance.implausible(options.free, [fit0.p[model0.param_names.index(n)] for n in options.free],
+                                               nom0).items() if n.startswith("dL_") and r > 1.0]
+    if not up:
+        return []
+    return [(("current",), tuple(it)) for it in items if _pair_valid(("current",), it)]
+
+
+def _pair_current_varies(names: Sequence[str], data: Dataset, model: VehicleModel, fit: FitResult, hold,
+                         sig: np.ndarray, options: IdentOptions, state: dict, log: list[str], verbose: bool) -> bool:
+    """A pair with ``current`` that leaves the held-out residual above the noise floor: is what it leaves the
+    current's own change during the record (:func:`tjff_ocp.ident.varying.slow_current_test`, as the verdict asks
+    of an accepted current, :func:`_varying_current`)? True only if the current wins the test on every fold and the
+    held-out k-step residual with the fitted slow current removed is at the noise floor and white in every
+    channel; a residual a slow force explains as well keeps the pair out."""
+    if "current" not in names:
+        return False
+    excess, not_white = _varying_current(data, model, fit, hold, sig, options, [("current", ())], [], {}, ["?"], [],
+                                         state, log, verbose)
+    return not excess and not not_white
 
 
 def _prefer_simpler(trials: list, options: IdentOptions, log: list[str], verbose: bool) -> list:
@@ -1773,9 +1810,13 @@ def _varying_current(data: Dataset, model: VehicleModel, fit: FitResult, hold, s
         return excess, not_white
     from tjff_ocp.ident.varying import slow_current_test
     t1 = time.time()
+    cache = state.setdefault("varying_tests", [])       # (fit, test): a pair's test is the verdict's if nothing follows
+    test = next((t for f, t in cache if f is fit), None)
     try:
-        test = slow_current_test(model, data, fit.p, [(0, data.n)], hold, sig, options.horizon,
-                                 free=[n for n in fit.free if n not in ("vc_n", "vc_e", "vc_d")])
+        if test is None:
+            test = slow_current_test(model, data, fit.p, [(0, data.n)], hold, sig, options.horizon,
+                                     free=[n for n in fit.free if n not in ("vc_n", "vc_e", "vc_d")])
+            cache.append((fit, test))
     except (ValueError, np.linalg.LinAlgError, RuntimeError) as err:     # the test could not be made: no change
         _log(log, f"trace: varying-current test not made ({err})", verbose)
         return excess, not_white
