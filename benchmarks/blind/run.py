@@ -336,6 +336,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out-of-library", type=int, default=0, metavar="N",
                     help="instead of --cases: N cases of out-of-library effects (tether, drift force, hull compressed "
                          "with depth, twisting cable) in turn")
+    ap.add_argument("--triples", type=int, default=0, metavar="N",
+                    help="instead of --cases: N three-effect cases (benchmarks/blind/triples.py; ids 3000 + i)")
     ap.add_argument("--sensors", choices=SENSORS, default=None,
                     help="every drawn case on this sensor set (the other draws, magnitudes and seeds unchanged; "
                          "the case directories are the same, so use another --out)")
@@ -357,6 +359,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     cases = draw_negative(a.negative_control, a.seed) if a.negative_control else \
         draw_out_of_library(a.out_of_library, a.seed) if a.out_of_library else draw_cases(a.cases, a.seed)
+    if a.triples:
+        from .triples import draw_triples
+        cases = draw_triples(a.triples, a.seed)
     if a.sensors:
         cases = with_sensors(cases, a.sensors)
     if a.only:

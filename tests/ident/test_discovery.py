@@ -253,3 +253,25 @@ def test_run_away_base_fit_is_not_the_start_and_the_refit_stays_plausible():
     assert acceptance.implausible(list(DEFAULT_FREE), vals, nom) == {}
     k = f.estimate[f.free.index("gen_1")]
     assert k == pytest.approx(-0.12, rel=0.2)
+
+
+def test_tether_vertical_part_is_reported_with_what_the_record_determines():
+    """A claimed horizontal tether spring comes with the spring along z_n fitted beside it (``vertical_part``): on
+    a record whose tether has no vertical part (depth std 20 cm) its interval holds zero and excludes the horizontal
+    stiffness, never a made-up stiffness; with a vertical spring as stiff as the horizontal one, either discovery
+    claims it or the fitted value's interval holds the truth and excludes zero."""
+    r, res = run_discover(TETHER)
+    vp = res.vertical_part
+    assert vp and vp["unit"] == "N/m" and vp["horizontal_coefficient"] == pytest.approx(-1.1, rel=0.1)
+    lo, hi = vp["ci95"]
+    assert lo <= 0.0 <= hi and vp["determined"] and hi - lo < 0.5, vp
+    assert "no vertical spring" in vp["words"] and vp["depth_std_m"] > 0.1
+    r, res = run_discover(TETHER + (GenericTerm("z_n", "z_n", -1.1, 1.0),))
+    claimed = {(t.target, t.feature) for t in res.terms}
+    assert ("x_n", "x_n") in claimed, res.words
+    if ("z_n", "z_n") in claimed:
+        assert res.vertical_part == {}
+    else:
+        lo, hi = res.vertical_part["ci95"]
+        assert lo <= -1.1 <= hi and hi < 0, res.vertical_part
+        assert "in the data" in res.vertical_part["words"]

@@ -252,6 +252,8 @@ class DiscoveryResult:
         floor (about 1 when there is nothing to find)
     not_observable : the kinds of term the record's sensors cannot give (``physics``, ``why``, ``columns``:
         how many dictionary columns were left out for it), from :func:`observability`
+    vertical_part : with a claimed horizontal tether spring, the spring along z_n fitted beside it and whether the
+        record determines it (:func:`_vertical_part`; empty otherwise)
     """
 
     status: str
@@ -267,6 +269,7 @@ class DiscoveryResult:
     diagnostic: list[dict] = field(default_factory=list)
     held_nominal: list[dict] = field(default_factory=list)
     not_observable: list[dict] = field(default_factory=list)
+    vertical_part: dict = field(default_factory=dict)
 
     @property
     def words(self) -> str:
@@ -277,7 +280,7 @@ class DiscoveryResult:
         """JSON-ready summary."""
         return {"status": self.status, "reason": self.reason, "accepted": self.accepted,
                 "not_accepted": self.not_accepted, "points_to": self.diagnostic, "held_at_nominal": self.held_nominal,
-                "not_observable": self.not_observable,
+                "not_observable": self.not_observable, "tether_vertical_part": self.vertical_part,
                 "explained_train": self.explained_train,
                 "explained_holdout": self.explained_holdout, "inclusion_probabilities": self.inclusion,
                 "residual_to_noise_energy": self.excess_factor,
@@ -886,6 +889,7 @@ def _discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence
     # a feature paired with the constant was handled; a constant left alone is its own term
     result.accepted = entries
     result.terms = terms
+    result.vertical_part = _vertical_part(entries, names_all, S, J, W, y, blk, nb, rng, rows_tr, nf)
     p_new = np.asarray(p, float).copy()
     for k, n in enumerate(free):
         i = model.param_names.index(n)
@@ -920,6 +924,45 @@ def _discover(model: VehicleModel, data: Dataset, p: np.ndarray, train: Sequence
 
 #: The body DOF whose linear damping a damper along an earth axis is collinear with (small roll, pitch, yaw).
 _EARTH_DOF = {"x_n": "surge", "y_n": "sway", "z_n": "heave"}
+
+
+def _vertical_part(entries: Sequence[dict], names_all: Sequence[str], S: Sequence[int], J: np.ndarray, W: np.ndarray,
+                   y: np.ndarray, blk: np.ndarray, nb: int, rng: np.random.Generator, rows_tr: list[_Rows],
+                   nf: int) -> dict:
+    """What the record says about the vertical part of a tether whose horizontal spring was claimed.
+
+    A tether pulls along its line, so a spring along x_n or y_n has a vertical part as well; with the depth held by
+    the autopilot it is a tiny force (k times a few cm). The spring along z_n is fitted by least squares beside the
+    claimed terms and the nuisance (block-bootstrap interval, as the claimed terms'): ``determined`` only if its 95 %
+    interval is narrower than the horizontal stiffness (then the words say whether it holds zero). Empty when no
+    restoring earth-axis spring along x_n or y_n is claimed, or the spring along z_n is itself claimed or not in the
+    dictionary (no depth)."""
+    horiz = [e for e in entries if e.get("kind") == "model" and e["target"] in ("x_n", "y_n")
+             and e["feature"] == e["target"] and e["coefficient"] < 0]
+    zc = "z_n x z_n"
+    if not horiz or zc not in names_all or names_all.index(zc) in S:
+        return {}
+    k = names_all.index(zc)
+    A = np.hstack([J, W[:, list(S) + [k]]])
+    b, se, _, _ = _fit(A, y, blk, nb, rng)
+    kz, sz = float(b[-1]), float(se[-1])
+    lo, hi = kz - 1.96 * sz, kz + 1.96 * sz
+    kh = float(np.mean([e["coefficient"] for e in horiz]))
+    zs = np.concatenate([r.F[k] for r in rows_tr])
+    z_std = float(np.std(zs))
+    determined = (hi - lo) < abs(kh)
+    words = (f"the tether's vertical part: a spring along z_n fitted beside the claimed terms gives {kz:.3g} [{lo:.3g}, "
+             f"{hi:.3g}] N/m (the horizontal spring {kh:.3g} N/m); the depth varied by {100 * z_std:.2g} cm (standard "
+             f"deviation), where a spring as stiff as the horizontal one pushes {abs(kh) * z_std:.2g} N (rms): ")
+    if not determined:
+        words += ("not determined by this record (its interval is wider than the horizontal stiffness), neither found "
+                  "nor excluded; record depth changes of tens of cm to see it")
+    elif lo <= 0 <= hi:
+        words += "no vertical spring within that interval (the line pulls about horizontally); not put in the model"
+    else:
+        words += "a vertical spring of that stiffness is in the data (reported, not put in the model)"
+    return {"coefficient": kz, "ci95": [lo, hi], "unit": "N/m", "horizontal_coefficient": kh, "depth_std_m": z_std,
+            "force_rms_at_horizontal_k_N": abs(kh) * z_std, "determined": bool(determined), "words": words}
 
 
 def _tether_dampers(model: VehicleModel, free: Sequence[str], cols: Sequence[Column], names_all: Sequence[str],
@@ -1036,6 +1079,8 @@ def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: 
     if ran_away:
         report["base_started_at_nominal"] = {n: float(r) for n, r in ran_away.items()}
     say(f"discovery: {res.status}: {res.reason}" + (f": {res.words}" if res.accepted else ""))
+    if res.vertical_part:
+        say("discovery: " + res.vertical_part["words"])
     if res.status != "discovered":
         return {"accepted": False, "report": report}
     base = params_from_vector(model.params, res.p_base, model.param_names)
