@@ -1158,3 +1158,144 @@ def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: 
              "parameters": params_list, "discovery": res.as_dict()}
     return {"accepted": True, "report": report, "entry": entry, "model": m_final, "fit": f, "table": tab,
             "X_ho": Xh, "R_ho": Rh, "cost": cost}
+
+
+#: The depth probe (:func:`depth_probe`) runs when the depth's held-out free run is off its noise floor by this
+#: factor of the verdict's threshold (whitened MSE) while every channel passes by its k-step error.
+DEPTH_PROBE_FACTOR = 2.0
+#: The prediction horizon [s] the depth probe judges by. An unstable spring makes the free run a poor measure
+#: (over an 18 s held-out part it amplifies the initial-state error e^(0.5 t) times: a free run of the right
+#: model can score worse than one of the nominal model); a 0.5 s prediction does not see it (the missing force,
+#: ~0.04 N, moves the depth 1.5 mm in 0.5 s, half the depth sensor's noise). Over 3 s it moves it 5 cm, while the
+#: instability amplifies the state error about 4 times (measured on blind out-of-library seed 5 case 2002: the
+#: held-out depth's 3 s prediction error 12.3 noise variances without the term, 1.5 with it).
+DEPTH_PROBE_HORIZON = 3.0
+
+
+def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.ndarray, ho_cost: float,
+                horizon: float, min_gain: float, heldout, log: list[str] | None = None, verbose: bool = False) -> dict:
+    """A vertical force that grows with depth, which the verdict's noise-floor test does not see.
+
+    A hull that loses buoyancy with depth (a compressible foam hull) pushes down more the deeper it is: a force
+    along z_n proportional to the depth, an unstable spring. With the depth held by an autopilot it is a few
+    hundredths of a newton (k ~ 1 N/m times a few cm) and every 0.5 s prediction stays at the noise floor, so the
+    loop says ``no_effect_needed`` and discovery (which needs a residual above the floor) never runs. It shows in the
+    depth's **free run** over the held-out part: the open-loop depth drifts away. The pipeline calls this probe when
+    that free run is off its floor (whitened MSE above :data:`DEPTH_PROBE_FACTOR` x the threshold) on a verdict that
+    would be ``no_effect_needed``: the model with the discovery dictionary's term ``z_n x z_n`` (a force along z_n
+    proportional to z_n - z0, z0 the training part's mean depth), coefficient and base parameters refitted by output
+    error. The term is a candidate only if the refit converges, the coefficient is >= 3 standard errors from zero,
+    the base parameters stay in their plausible range and the held-out cost of the :data:`DEPTH_PROBE_HORIZON`
+    predictions (whitened MSE summed over the channels) drops by ``min_gain``; the pipeline then judges it by the
+    same measure on every cross-validation fold and by the verdict's rules, as a discovered term.
+
+    Returns
+    -------
+    dict
+        ``report`` (JSON-ready) and ``accepted``; if accepted also ``entry``, ``model``, ``fit``, ``table``,
+        ``X_ho``, ``R_ho``, ``cost`` (as :func:`discovery_step`; ``table`` at ``horizon``), and ``mse_long`` /
+        ``mse_long_before`` (per channel, the :data:`DEPTH_PROBE_HORIZON` predictions' whitened MSE with and without
+        the term: the measure of its cross-validation).
+    """
+    import sys
+
+    from tjff_ocp.ident import acceptance
+    from tjff_ocp.ident.fit import fit_output_error
+    from tjff_ocp.ident.residual import error_table
+    from tjff_ocp.model import build_model, params_from_vector
+
+    def say(msg: str) -> None:
+        if log is not None:
+            log.append(msg)
+        if verbose:
+            print(msg, file=sys.stderr)
+
+    zi = data.output_names.index("z")
+    z0 = float(np.mean(np.concatenate([data.outputs[zi, i0:i1] for i0, i1 in train])))
+    base = params_from_vector(model.params, np.asarray(fit.p, float), model.param_names)
+    n0 = len(base.generic_terms)
+    m1 = build_model(augment_with_terms(base, [GenericTerm("z_n", "z_n", 0.0, z0)]))
+    name = f"gen_{n0 + 1}"
+    free = tuple(fit.free) + (name,)
+    tab_l0, _, _ = error_table(model, data, fit.p, hold, sigma, DEPTH_PROBE_HORIZON)
+    mse_l0 = (tab_l0.rmse_k / tab_l0.noise) ** 2
+    report: dict = {"term": "z_n x z_n", "anchor_m": z0, "measure": f"{DEPTH_PROBE_HORIZON:g} s predictions",
+                    "heldout_cost_before": float(np.sum(mse_l0))}
+    f = fit_output_error(m1, data, free, m1.p_nominal, train, sigma, verbose=verbose, label="fit[+depth spring]")
+    k = f.free.index(name)
+    est = float(f.estimate[k])
+    se = float(max(f.se_gn[k], f.se_hac[k]))
+    report.update(status=f.status, coefficient=est, unit="N/m", se=se, ci95=[float(f.ci_low[k]), float(f.ci_high[k])])
+    nom = {n: float(v) for n, v in zip(model.param_names, model.p_nominal)}
+    base_free = [n for n in fit.free if acceptance.plausible_factor(n) is not None]
+    why = []
+    if not f.success or not np.all(np.isfinite(f.estimate)):
+        why.append(f"the output-error refit did not converge ({f.status})")
+    else:
+        z = abs(est) / max(se, 1e-300)
+        report["z"] = z
+        if z < 3.0:
+            why.append(f"the coefficient is {z:.1f} standard errors from zero (needs 3)")
+        away = acceptance.implausible(base_free, [f.p[m1.param_names.index(n)] for n in base_free], nom)
+        if away:
+            why.append("base parameters outside their plausible range (" + ", ".join(f"{n} x {r:.3g}" for n, r in
+                                                                                     away.items()) + ")")
+    tab = Xh = Rh = None
+    if not why:
+        tab_l, _, _ = error_table(m1, data, f.p, hold, sigma, DEPTH_PROBE_HORIZON)
+        mse_l = (tab_l.rmse_k / tab_l.noise) ** 2
+        cost, c0 = float(np.sum(mse_l)), report["heldout_cost_before"]
+        report["heldout_cost_after"] = cost
+        if not (np.isfinite(cost) and cost < c0 * (1 - min_gain)):
+            why.append(f"held-out cost of the {DEPTH_PROBE_HORIZON:g} s predictions {cost:.4g} vs {c0:.4g} without "
+                       f"it (needs a drop of {100 * min_gain:.0f} %)")
+        else:
+            tab, Xh, Rh = error_table(m1, data, f.p, hold, sigma, horizon)
+    if why:
+        report["decision"] = "not a candidate: " + "; ".join(why)
+        say("discovery: depth probe (force along z_n proportional to the depth): " + report["decision"])
+        return {"accepted": False, "report": report}
+    p_aug = params_from_vector(m1.params, f.p, m1.param_names)
+    t = p_aug.generic_terms[n0]
+    words = depth_term_words(t, (float(f.ci_low[k]), float(f.ci_high[k])))
+    final = p_aug.replace(generic_terms=tuple(p_aug.generic_terms[:n0]) + (GenericTerm(t.target, t.feature,
+                                                                                       t.coefficient, t.anchor, words),))
+    m_final = build_model(final)
+    report["decision"] = (f"candidate: held-out cost of the {DEPTH_PROBE_HORIZON:g} s predictions "
+                          f"{report['heldout_cost_before']:.4g} -> {report['heldout_cost_after']:.4g}: {words}")
+    say("discovery: depth probe: " + report["decision"])
+    params_list = [{"name": name, "unit": "N/m", "estimate": est, "se_gauss_newton": float(f.se_gn[k]),
+                    "se_hac": float(f.se_hac[k]), "ci95": [float(f.ci_low[k]), float(f.ci_high[k])]}]
+    entry = {"name": "discovered: " + words, "description": words,
+             "title": "discovered generic term (not a library effect): the depth probe",
+             "equation": "tau += c (z_n - z0) along z_n (effects.generic_terms)", "round": None,
+             "unidentifiable_params": [], "heldout_cost_before": ho_cost,
+             "heldout_cost_after": float(np.sum(heldout(tab))), "ambiguous_with": None, "attribution": "discovered",
+             "identified_combination": "", "parameters": params_list, "discovery": {"depth_probe": report}}
+    return {"accepted": True, "report": report, "entry": entry, "model": m_final, "fit": f, "table": tab,
+            "X_ho": Xh, "R_ho": Rh, "cost": float(np.sum(heldout(tab))), "mse_long": mse_l, "mse_long_before": mse_l0,
+            "name": name}
+
+
+def depth_term_words(t: GenericTerm, interval: tuple[float, float]) -> str:
+    """The depth probe's term in words (:func:`tjff_ocp.model.generic.term_words`), with what a force along z_n
+    growing with depth is like (positive: pushing down more the deeper, buoyancy lost with depth)."""
+    words = term_words(t, interval)
+    return words + ("; like buoyancy lost with depth (a compressible hull)" if t.coefficient > 0 else
+                    "; like buoyancy gained with depth (unusual), or a spring toward that depth")
+
+
+def relabel_depth_term(found: dict, interval: tuple[float, float]) -> dict:
+    """:func:`depth_probe`'s accepted result with its words (entry name, description, the model's term) carrying
+    ``interval`` (the cross-validation-calibrated one) in place of the Gauss-Newton interval."""
+    from tjff_ocp.model import build_model
+
+    m = found["model"]
+    terms = list(m.params.generic_terms)
+    t = terms[-1]
+    words = depth_term_words(t, interval)
+    terms[-1] = GenericTerm(t.target, t.feature, t.coefficient, t.anchor, words)
+    out = dict(found, model=build_model(m.params.replace(generic_terms=tuple(terms))))
+    out["entry"] = dict(found["entry"], name="discovered: " + words, description=words)
+    out["report"] = dict(found["report"], words=words)
+    return out

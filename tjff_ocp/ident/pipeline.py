@@ -1754,6 +1754,12 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                 partial += [dict(a, label="best partial explanation (not accepted)") for a in accepted]
                 accepted = []
             unexplained["note"] = "; ".join(reasons)
+    if verdict == "no_effect_needed" and options.discover and "z" in data.output_names \
+            and not state.get("depth_probe_done") and not deadline_passed(state):
+        res = _depth_probe(data, params, options, log, t0, fit0, fit, model, before, after, hold, sig, train, effects,
+                           accepted_in, ranking, collinear, refused, state, checks, verbose)
+        if res is not None:
+            return res
     if verdict == "unexplained_residual" and options.discover and not state.get("discovery_done") \
             and not deadline_passed(state):
         # discovery beyond the library (ident/discovery.py): a stable generic term, accepted by held-out error;
@@ -1793,6 +1799,63 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
     res.final, res.reason, res.partial, res.unscored, res.checks = final, reason, partial, state.get("unscored", []), checks
     res.not_observable = not_obs
     res.intervals = intervals
+    return res
+
+
+def _depth_probe(data: Dataset, params: VehicleParams, options: IdentOptions, log: list[str], t0: float,
+                 fit0: FitResult, fit: FitResult, model: VehicleModel, before: ErrorTable, after: ErrorTable, hold,
+                 sig: np.ndarray, train, effects, accepted_in: list[dict], ranking, collinear, refused, state: dict,
+                 checks: dict, verbose: bool) -> IdentResult | None:
+    """A ``no_effect_needed`` verdict whose depth free run is off its floor (whitened MSE above
+    :data:`tjff_ocp.ident.discovery.DEPTH_PROBE_FACTOR` x ``unexplained_mse``, every channel passing by its k-step
+    error): is there a vertical force growing with depth (a hull losing buoyancy with depth,
+    :func:`tjff_ocp.ident.discovery.depth_probe`)? Its term is accepted only if it also lowers the held-out cost of
+    the longer predictions by ``min_gain`` on every cross-validation fold, with one sign of its coefficient on all;
+    the model with it is then judged by the verdict's rules (the result returned). None:
+    the verdict stands (the probe's numbers in ``checks['depth_probe']``)."""
+    from tjff_ocp.ident.discovery import DEPTH_PROBE_FACTOR, DEPTH_PROBE_HORIZON, depth_probe, relabel_depth_term
+
+    state["depth_probe_done"] = True
+    mse_z = float(after.whitened_mse_free[after.channels.index("z")])
+    if not mse_z > DEPTH_PROBE_FACTOR * options.unexplained_mse:
+        return None
+    _log(log, f"identify: depth free run off its floor (whitened MSE {mse_z:.3g}) with every 0.5 s prediction at "
+              "the floor: probing for a vertical force that grows with depth", verbose)
+    ho_cost = float(np.sum(_heldout_mse(after, options)))
+    found = depth_probe(model, fit, data, train, hold, sig, ho_cost, options.horizon, options.min_gain,
+                        lambda tab: _heldout_mse(tab, options), log, verbose)
+    checks["depth_probe"] = found["report"]
+    if not found["accepted"]:
+        return None
+    # every fold, by the probe's own measure (the longer predictions: an unstable spring's free run is ill-posed)
+    cvs = [crossval.cross_validate(m, data, f, state["folds"], sig, mse, "kstep", DEPTH_PROBE_HORIZON, label=lab,
+                                   verbose=verbose)
+           for m, f, mse, lab in ((model, fit, found["mse_long_before"], "fit[model without the depth term]"),
+                                  (found["model"], found["fit"], found["mse_long"], "fit[+depth spring]"))]
+    cv_now, cv_try = cvs
+    found["entry"]["cross_validation"] = cv_try.as_dict(cv_now)
+    k = cv_try.free.index(found["name"])
+    signs = np.sign(cv_try.estimates[:, k])
+    gain = 1.0 - cv_try.costs / cv_now.costs
+    _log(log, f"crossval: depth probe ({DEPTH_PROBE_HORIZON:g} s predictions): held-out cost per fold "
+              + ", ".join(f"{a:.3g} vs {b:.3g}" for a, b in zip(cv_try.costs, cv_now.costs))
+              + "; coefficient per fold " + ", ".join(f"{v:.3g}" for v in cv_try.estimates[:, k]), verbose)
+    if any(f.fit.status == "Time_Budget_Reached" for f in cv_now.folds + cv_try.folds) \
+            or not np.all(gain >= options.min_gain) or not np.all(signs == signs[0]):
+        found["report"]["decision"] = (f"not accepted: does not lower the held-out cost of the {DEPTH_PROBE_HORIZON:g} "
+                                       f"s predictions by {100 * options.min_gain:.0f} % on every one of the "
+                                       f"{cv_try.costs.size} cross-validation folds with one sign of the coefficient ("
+                                       + ", ".join(f"{a:.3g} vs {b:.3g}" for a, b in zip(cv_try.costs, cv_now.costs))
+                                       + "; coefficient " + ", ".join(f"{v:.3g}" for v in cv_try.estimates[:, k]) + ")")
+        _log(log, "discovery: depth probe " + found["report"]["decision"], verbose)
+        return None
+    ci = crossval.calibrated_intervals(found["fit"], cv_try)
+    found = relabel_depth_term(found, (float(ci["low"][k]), float(ci["high"][k])))
+    found["report"]["decision"] = "accepted: every fold; " + found["report"]["words"]
+    res = _finalize_verdict(data, params, options, log, t0, fit0, found["fit"], found["model"], before, found["table"],
+                            found["X_ho"], found["R_ho"], hold, sig, train, list(effects) + [(found["entry"]["name"], ())],
+                            accepted_in + [found["entry"]], ranking, collinear, refused, None, state, verbose=verbose)
+    res.checks["depth_probe"] = found["report"]
     return res
 
 
