@@ -275,3 +275,35 @@ def test_tether_vertical_part_is_reported_with_what_the_record_determines():
         lo, hi = res.vertical_part["ci95"]
         assert lo <= -1.1 <= hi and hi < 0, res.vertical_part
         assert "in the data" in res.vertical_part["words"]
+
+
+@pytest.mark.parametrize("k_true", [0.9, 0.0])
+def test_depth_probe_names_buoyancy_lost_with_depth_and_nothing_without(k_true):
+    """The depth probe (discovery.depth_probe): a force along z_n growing with depth (k > 0: a hull losing
+    buoyancy deeper) on an IMU + depth record is fitted by output error from zero, within 15 % of the truth, and
+    lowers the held-out cost of the 3 s predictions; on the same record without it the coefficient is not
+    significant or the held-out cost does not drop: no candidate."""
+    from types import SimpleNamespace
+
+    from tjff_ocp.ident.discovery import DEPTH_PROBE_HORIZON, depth_probe
+
+    p0 = load_vehicle()
+    terms = (GenericTerm("z_n", "z_n", k_true, 1.0),) if k_true else ()
+    r = synthesize(SynthConfig(duration=20.0, rate=25.0, seed=3, sensors="imu_depth"),
+                   params=p0.replace(generic_terms=terms))
+    sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
+    m = build_model(p0)
+    tr, ho = split_segments(r.data.n, 0.3)
+    got = depth_probe(m, SimpleNamespace(p=m.p_nominal, free=()), r.data, tr, ho, sig, 1.0, 0.5, 0.05,
+                      lambda tab: tab.whitened_mse_free)
+    rep = got["report"]
+    assert rep["measure"] == f"{DEPTH_PROBE_HORIZON:g} s predictions"
+    if k_true:
+        assert got["accepted"], rep
+        assert rep["coefficient"] == pytest.approx(k_true, rel=0.15)
+        assert rep["heldout_cost_after"] < 0.95 * rep["heldout_cost_before"]
+        assert "pushing away from z_n" in got["entry"]["description"] and "compressible hull" in got["entry"]["description"]
+        assert [t.target for t in got["model"].params.generic_terms] == ["z_n"]
+    else:
+        assert not got["accepted"], rep
+        assert abs(rep["coefficient"]) < 0.2

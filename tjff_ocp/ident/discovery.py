@@ -1183,8 +1183,8 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
     depth's **free run** over the held-out part: the open-loop depth drifts away. The pipeline calls this probe when
     that free run is off its floor (whitened MSE above :data:`DEPTH_PROBE_FACTOR` x the threshold) on a verdict that
     would be ``no_effect_needed``: the model with the discovery dictionary's term ``z_n x z_n`` (a force along z_n
-    proportional to z_n - z0, z0 the training part's mean depth), coefficient and base parameters refitted by output
-    error. The term is a candidate only if the refit converges, the coefficient is >= 3 standard errors from zero,
+    proportional to z_n - z0), coefficient and base parameters refitted by output error with z0 at the training
+    part's mean depth, then with z0 free as well (kept if that refit converges). The term is a candidate only if the refit converges, the coefficient is >= 3 standard errors from zero,
     the base parameters stay in their plausible range and the held-out cost of the :data:`DEPTH_PROBE_HORIZON`
     predictions (whitened MSE summed over the channels) drops by ``min_gain``; the pipeline then judges it by the
     same measure on every cross-validation fold and by the verdict's rules, as a discovered term.
@@ -1222,6 +1222,14 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
     report: dict = {"term": "z_n x z_n", "anchor_m": z0, "measure": f"{DEPTH_PROBE_HORIZON:g} s predictions",
                     "heldout_cost_before": float(np.sum(mse_l0))}
     f = fit_output_error(m1, data, free, m1.p_nominal, train, sigma, verbose=verbose, label="fit[+depth spring]")
+    if f.success and np.all(np.isfinite(f.estimate)):
+        # the anchor (the depth where the force is zero) free as well, from there (at a zero coefficient it has no
+        # sensitivity, so it cannot start free): a hull compressed relative to a depth other than the record's mean
+        f2 = fit_output_error(m1, data, free + (name + "_x0",), f.p, train, sigma, verbose=verbose,
+                              label="fit[+depth spring, anchor]")
+        report["anchor_fit"] = f2.status
+        if f2.success and np.all(np.isfinite(f2.estimate)):
+            f = f2
     k = f.free.index(name)
     est = float(f.estimate[k])
     se = float(max(f.se_gn[k], f.se_hac[k]))
