@@ -247,3 +247,19 @@ def test_current_joins_the_pair_pool_when_the_damping_ran_away():
     # not eligible (IMU + depth: not observable), or already in the pool
     assert pipeline._current_pairs(elig[:-1], items, ran_up, model0, opts) == []
     assert pipeline._current_pairs(elig, items + [("current",)], ran_up, model0, opts) == []
+
+
+def test_a_failed_refit_heading_for_a_negligible_effect():
+    """pipeline._failed_negligible: a best-ranked refit that did not converge with its candidate's parameters within
+    their relevance scale of the null value (a 3.7 ms servo lag; 10 ms is the scale) is no sign of a missing effect;
+    one beyond it (a 50 ms lag, a 2 mm CG shift), or one whose estimate is missing or not finite, is."""
+    from types import SimpleNamespace as NS
+
+    model = NS(param_names=["x_G", "y_G"], p_nominal=np.array([0.0, 0.0]))
+    opts = pipeline.IdentOptions()
+    assert pipeline._failed_negligible({"name": "servo_lag", "estimate": {"tau_servo": 0.0037}}, model, opts)
+    assert not pipeline._failed_negligible({"name": "servo_lag", "estimate": {"tau_servo": 0.05}}, model, opts)
+    assert not pipeline._failed_negligible({"name": "servo_lag", "estimate": {"tau_servo": float("nan")}}, model, opts)
+    assert not pipeline._failed_negligible({"name": "servo_lag", "estimate": {}}, model, opts)
+    assert pipeline._failed_negligible({"name": "cg_offset", "estimate": {"x_G": 1e-4, "y_G": -2e-4}}, model, opts)
+    assert not pipeline._failed_negligible({"name": "cg_offset", "estimate": {"x_G": 2e-3, "y_G": 0.0}}, model, opts)

@@ -167,3 +167,43 @@ def test_a_drift_force_is_not_named_current():
     res = identify_truth(rec)
     assert "current" not in [a["name"] for a in res.accepted], (res.verdict, res.reason)
     assert not res.checks.get("varying_current", {}).get("varying_current", False)
+
+
+def test_current_is_paired_when_the_run_away_damping_hides_it():
+    """A current of 0.13 m/s with a rate-limited servo lag of 0.11 s (full state, random steps; the form of blind
+    seed 12 case 11, another seed): the base fit's damping runs away (x30) to absorb both, no single refit passes every
+    fold, and the current's linearized held-out gain at that fit is negative, so the ranking leaves it out of the
+    pair pool. ``pipeline._current_pairs`` pairs it with the pool; the varying-current test judges what the pair
+    leaves. Both are named (servo_lag or its rate-limited form), or the verdict is an honest
+    ``unexplained_residual``: never a wrong name."""
+    V, chi, tau = 0.13, -1.3, 0.11
+    rec = truth_record([Effect("current", {"V": V, "chi": chi}), Effect("servo_lag", {"tau": tau})], "full_state",
+                       "steps", 48)
+    res = identify_truth(rec)
+    names = sorted(a["name"] for a in res.accepted)
+    assert res.verdict == "effect_found", (res.verdict, res.reason)
+    assert names in (["current", "servo_rate_limit"], ["current", "servo_lag"]), names
+    est = _est(res)
+    _within(est, tau, 0.05, "tau_servo")
+    Vm = _record_mean(V)
+    for name, truth in (("vc_n", Vm * np.cos(chi)), ("vc_e", Vm * np.sin(chi))):
+        v, (lo, hi) = est[name]
+        assert lo <= truth <= hi or abs(v - truth) <= 0.1 * V, (name, v, lo, hi, truth)
+
+
+def test_buoyancy_lost_with_depth_is_found_by_the_depth_probe():
+    """A hull that loses buoyancy with depth (kappa 0.07 /m: rho g V kappa = 1.14 N/m; out of the library) on IMU +
+    depth data, the depth held by the autopilot within a few cm: every 0.5 s prediction is at the noise floor, so
+    the library loop alone says ``no_effect_needed`` (blind out-of-library seed 5 case 2002 did). The depth's free run
+    is off its floor, so the depth probe fits a force along z_n proportional to the depth and judges it by 3 s
+    predictions on every fold: ``effect_found`` with the discovered term, pushing away from the anchor, within 10 %."""
+    kappa = 0.07
+    rec = truth_record([Effect("hull_compression", {"kappa": kappa}, in_library=False)], "imu_depth", "doublets", 47)
+    res = identify_truth(rec)
+    assert res.verdict == "effect_found", (res.verdict, res.reason, res.checks.get("depth_probe"))
+    (a,) = res.accepted
+    assert a["name"].startswith("discovered: force along z_n proportional to z_n") and "pushing away from z_n" in a["name"]
+    k = next(p for p in a["parameters"] if p["name"].startswith("gen_") and not p["name"].endswith("_x0"))
+    truth = P.rho_water * 9.81 * P.volume * kappa
+    assert abs(k["estimate"] - truth) <= 0.1 * truth, (k, truth)
+    assert k["ci95"][0] < k["estimate"] < k["ci95"][1]

@@ -1711,7 +1711,8 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                                                  excess, not_white, state, log, verbose)
         if excess or not_white:
             unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
-        if failed is not None and effects and not excess and not not_white and not base_bad and fit.success:
+        if failed is not None and (effects or _failed_negligible(failed, model, options)) and not excess \
+                and not not_white and not base_bad and fit.success:
             # a later round's best-ranked refit that did not converge, on top of accepted effects whose model is
             # already at the noise floor with a white residual: there is no residual left for it to be the name of,
             # and no worse-ranked candidate was taken in its place (the loop stopped); the accepted effects stand
@@ -1800,6 +1801,24 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
     res.not_observable = not_obs
     res.intervals = intervals
     return res
+
+
+def _failed_negligible(failed: dict, model: VehicleModel, options: IdentOptions) -> bool:
+    """The best-ranked refit that did not converge was heading for a physically negligible effect: every one of
+    its candidate's parameters at its last iterate within ``min_relevance`` x its relevance scale of the null value
+    (a servo lag of 3.7 ms against 10 ms, whose free run diverged on a no-effect record: blind negative control seed
+    103 case 1000). On a model at the noise floor and white it is then no sign of a missing effect."""
+    c = candidate(failed["name"])
+    est = failed.get("estimate", {})
+    if not all(n in est for n in c.params):
+        return False
+    for n in c.params:
+        null = 0.0 if c.structural else float(model.p_nominal[model.param_names.index(n)]) \
+            if n in model.param_names else 0.0
+        scale = c.relevance_of(n)
+        if not (scale > 0 and np.isfinite(est[n]) and abs(est[n] - null) < options.min_relevance * scale):
+            return False
+    return True
 
 
 def _depth_probe(data: Dataset, params: VehicleParams, options: IdentOptions, log: list[str], t0: float,
