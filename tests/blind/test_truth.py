@@ -306,3 +306,17 @@ def test_sensor_set_can_be_forced_without_changing_the_draws():
         assert {k: v for k, v in c.items() if k != "sensors"} == {k: v for k, v in f.items() if k != "sensors"}
     with pytest.raises(ValueError, match="sensors"):
         with_sensors(cases, "gps")
+
+
+def test_triple_draws_combine_three_effects_and_leave_the_other_draws_alone():
+    """benchmarks/blind/triples.py: three effects per case (TRIPLES in turn, both sensor sets), ids 3000 + i,
+    reproducible from the seed; draw_cases' cases for a seed are what they were (its draws untouched)."""
+    from tjff_blind.run import SENSORS, draw_cases
+    from tjff_blind.triples import TRIPLES, draw_triples
+
+    before = draw_cases(12, 7)
+    cases = draw_triples(8, 21)
+    assert [tuple(e.name for e in c["effects"]) for c in cases] == list(TRIPLES) * 2
+    assert {c["sensors"] for c in cases} == set(SENSORS) and [c["id"] for c in cases] == list(range(3000, 3008))
+    assert draw_triples(8, 21) == cases and [c["seed"] for c in draw_triples(8, 22)] != [c["seed"] for c in cases]
+    assert draw_cases(12, 7) == before
