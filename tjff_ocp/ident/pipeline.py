@@ -1720,7 +1720,11 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
             unexplained["failed_refit"] = failed
             unexplained["note"] = (f"a further candidate, {failed['name']}, ranked best in round {failed['round']}, "
                                    f"could not be fitted (output error {failed['status']}); the model with the "
-                                   "accepted effects is at the noise floor and white without it")
+                                   "accepted effects is at the noise floor and white without it" if effects else
+                                   f"the best-ranked candidate, {failed['name']}, could not be fitted (output error "
+                                   f"{failed['status']}) and was heading for a physically negligible effect (every "
+                                   "parameter within its relevance scale of null); the model is at the noise floor "
+                                   "and white without it")
         elif failed is not None:
             unexplained = unexplained or signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
             unexplained["failed_refit"] = failed
