@@ -307,3 +307,28 @@ def test_depth_probe_names_buoyancy_lost_with_depth_and_nothing_without(k_true):
     else:
         assert not got["accepted"], rep
         assert abs(rep["coefficient"]) < 0.2
+
+
+def test_depth_probe_holds_a_run_away_heave_damping_at_nominal():
+    """With the heave damping run away (x5, as the base fit does against the unstable spring) and held at nominal
+    (``hold_nominal``), the probe still finds the force growing with depth within 5 % and keeps dL_heave out of
+    the refit."""
+    from types import SimpleNamespace
+
+    from tjff_ocp.ident.discovery import depth_probe
+
+    p0 = load_vehicle()
+    r = synthesize(SynthConfig(duration=20.0, rate=25.0, seed=3, sensors="imu_depth"),
+                   params=p0.replace(generic_terms=(GenericTerm("z_n", "z_n", 0.9, 1.0),)))
+    sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
+    m = build_model(p0)
+    tr, ho = split_segments(r.data.n, 0.3)
+    i = m.param_names.index("dL_heave")
+    p = m.p_nominal.copy()
+    p[i] *= 5.0
+    got = depth_probe(m, SimpleNamespace(p=p, free=("dL_heave",)), r.data, tr, ho, sig, 1.0, 0.5, 0.05,
+                      lambda tab: tab.whitened_mse_free, hold_nominal={"dL_heave": float(m.p_nominal[i])})
+    assert got["accepted"] and got["report"]["held_at_nominal"] == ["dL_heave"], got["report"]
+    assert got["report"]["coefficient"] == pytest.approx(0.9, rel=0.05)
+    assert "dL_heave" not in got["fit"].free
+    assert got["fit"].p[got["model"].param_names.index("dL_heave")] == pytest.approx(m.p_nominal[i])

@@ -1173,7 +1173,8 @@ DEPTH_PROBE_HORIZON = 3.0
 
 
 def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.ndarray, ho_cost: float,
-                horizon: float, min_gain: float, heldout, log: list[str] | None = None, verbose: bool = False) -> dict:
+                horizon: float, min_gain: float, heldout, log: list[str] | None = None, verbose: bool = False,
+                hold_nominal: dict[str, float] | None = None) -> dict:
     """A vertical force that grows with depth, which the verdict's noise-floor test does not see.
 
     A hull that loses buoyancy with depth (a compressible foam hull) pushes down more the deeper it is: a force
@@ -1212,15 +1213,21 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
 
     zi = data.output_names.index("z")
     z0 = float(np.mean(np.concatenate([data.outputs[zi, i0:i1] for i0, i1 in train])))
-    base = params_from_vector(model.params, np.asarray(fit.p, float), model.param_names)
+    p_start = np.asarray(fit.p, float).copy()
+    held = dict(hold_nominal or {})
+    for n, v in held.items():
+        # a base parameter that ran away to absorb the force (heave damping x5 against the unstable spring): at its
+        # nominal value, not refitted
+        p_start[model.param_names.index(n)] = v
+    base = params_from_vector(model.params, p_start, model.param_names)
     n0 = len(base.generic_terms)
     m1 = build_model(augment_with_terms(base, [GenericTerm("z_n", "z_n", 0.0, z0)]))
     name = f"gen_{n0 + 1}"
-    free = tuple(fit.free) + (name,)
+    free = tuple(n for n in fit.free if n not in held) + (name,)
     tab_l0, _, _ = error_table(model, data, fit.p, hold, sigma, DEPTH_PROBE_HORIZON)
     mse_l0 = (tab_l0.rmse_k / tab_l0.noise) ** 2
     report: dict = {"term": "z_n x z_n", "anchor_m": z0, "measure": f"{DEPTH_PROBE_HORIZON:g} s predictions",
-                    "heldout_cost_before": float(np.sum(mse_l0))}
+                    "heldout_cost_before": float(np.sum(mse_l0)), "held_at_nominal": sorted(held)}
     f = fit_output_error(m1, data, free, m1.p_nominal, train, sigma, verbose=verbose, label="fit[+depth spring]")
     if f.success and np.all(np.isfinite(f.estimate)):
         # the anchor (the depth where the force is zero) free as well, from there (at a zero coefficient it has no

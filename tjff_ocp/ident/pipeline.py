@@ -1783,6 +1783,21 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                 res.unexplained.setdefault("failed_refit", failed)
             return res
         unexplained["discovery"] = found["report"]
+        m_nom = _model(params)
+        nom_h = float(m_nom.p_nominal[m_nom.param_names.index("dL_heave")])
+        heave_x = float(fit.p[model.param_names.index("dL_heave")]) / nom_h if "dL_heave" in options.free else 1.0
+        if heave_x > acceptance.plausible_factor("dL_heave") and "z" in data.output_names and _z_unexplained(checks) \
+                and not state.get("depth_probe_done") and not deadline_passed(state):
+            # the heave damping ran away upward, the depth left unexplained: the unstable spring of a hull that loses
+            # buoyancy with depth, which a larger damping slows (blind out-of-library seeds 5, 6: x4.2-x7.9)
+            _log(log, f"identify: heave damping x {heave_x:.3g} of nominal with the depth unexplained: probing for a "
+                      "vertical force that grows with depth, dL_heave held at nominal", verbose)
+            res = _depth_probe(data, params, options, log, t0, fit0, fit, model, before, after, hold, sig, train,
+                               effects, accepted_in, ranking, collinear, refused, state, checks, verbose,
+                               hold_nominal={"dL_heave": nom_h}, force=True)
+            if res is not None:
+                res.unexplained.setdefault("discovery", found["report"])
+                return res
     intervals = _calibrate_intervals(state, model, data, fit, after, sig, options, accepted_in, verdict, log, verbose)
     final = not (state.get("budget_hit") and verdict not in ("effect_found", "no_effect_needed"))
     not_obs = not_observable(ranking, data.sensor_set)
@@ -1807,6 +1822,11 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
     return res
 
 
+def _z_unexplained(checks: dict) -> bool:
+    """The verdict's checks left the depth channel above the noise floor or not white."""
+    return "z" in checks.get("noise_floor", {}).get("above", []) or "z" in checks.get("whiteness", {}).get("failed", [])
+
+
 def _failed_negligible(failed: dict, model: VehicleModel, options: IdentOptions) -> bool:
     """The best-ranked refit that did not converge was heading for a physically negligible effect: every one of
     its candidate's parameters at its last iterate within ``min_relevance`` x its relevance scale of the null value
@@ -1828,7 +1848,8 @@ def _failed_negligible(failed: dict, model: VehicleModel, options: IdentOptions)
 def _depth_probe(data: Dataset, params: VehicleParams, options: IdentOptions, log: list[str], t0: float,
                  fit0: FitResult, fit: FitResult, model: VehicleModel, before: ErrorTable, after: ErrorTable, hold,
                  sig: np.ndarray, train, effects, accepted_in: list[dict], ranking, collinear, refused, state: dict,
-                 checks: dict, verbose: bool) -> IdentResult | None:
+                 checks: dict, verbose: bool, hold_nominal: dict[str, float] | None = None,
+                 force: bool = False) -> IdentResult | None:
     """A ``no_effect_needed`` verdict whose depth free run is off its floor (whitened MSE above
     :data:`tjff_ocp.ident.discovery.DEPTH_PROBE_FACTOR` x ``unexplained_mse``, every channel passing by its k-step
     error): is there a vertical force growing with depth (a hull losing buoyancy with depth,
@@ -1840,13 +1861,14 @@ def _depth_probe(data: Dataset, params: VehicleParams, options: IdentOptions, lo
 
     state["depth_probe_done"] = True
     mse_z = float(after.whitened_mse_free[after.channels.index("z")])
-    if not mse_z > DEPTH_PROBE_FACTOR * options.unexplained_mse:
-        return None
-    _log(log, f"identify: depth free run off its floor (whitened MSE {mse_z:.3g}) with every 0.5 s prediction at "
-              "the floor: probing for a vertical force that grows with depth", verbose)
+    if not force:
+        if not mse_z > DEPTH_PROBE_FACTOR * options.unexplained_mse:
+            return None
+        _log(log, f"identify: depth free run off its floor (whitened MSE {mse_z:.3g}) with every 0.5 s prediction at "
+                  "the floor: probing for a vertical force that grows with depth", verbose)
     ho_cost = float(np.sum(_heldout_mse(after, options)))
     found = depth_probe(model, fit, data, train, hold, sig, ho_cost, options.horizon, options.min_gain,
-                        lambda tab: _heldout_mse(tab, options), log, verbose)
+                        lambda tab: _heldout_mse(tab, options), log, verbose, hold_nominal=hold_nominal)
     checks["depth_probe"] = found["report"]
     if not found["accepted"]:
         return None
