@@ -170,12 +170,13 @@ def test_a_drift_force_is_not_named_current():
 
 
 def test_current_is_paired_when_the_run_away_damping_hides_it():
-    """A current of 0.13 m/s with a rate-limited servo lag of 0.11 s (full state, random steps; the form of blind
-    seed 12 case 11, another seed): the base fit's damping runs away (x30) to absorb both, no single refit passes every
-    fold, and the current's linearized held-out gain at that fit is negative, so the ranking leaves it out of the
-    pair pool. ``pipeline._current_pairs`` pairs it with the pool; the varying-current test judges what the pair
-    leaves. Both are named (servo_lag or its rate-limited form), or the verdict is an honest
-    ``unexplained_residual``: never a wrong name."""
+    """A current of 0.13 m/s (+-20 % over 45 s) with a rate-limited servo lag of 0.11 s (full state, random steps:
+    the form of blind seed 12 case 11, another seed). On seed 12 case 11 the base fit's damping ran away (x30) to
+    absorb both, no single refit passed every fold, and the current's linearized held-out gain at that fit was
+    negative (ranked sixth, out of the pair pool): ``unexplained_residual`` before ``pipeline._current_pairs``; and a
+    pair with the varying current leaves the held-out residual above the floor, which only the varying-current test
+    (``pipeline._pair_current_varies``) can clear. Here both must be named, with the servo's lag within 5 % and the
+    record's mean current."""
     V, chi, tau = 0.13, -1.3, 0.11
     rec = truth_record([Effect("current", {"V": V, "chi": chi}), Effect("servo_lag", {"tau": tau})], "full_state",
                        "steps", 48)
