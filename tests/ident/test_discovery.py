@@ -253,3 +253,82 @@ def test_run_away_base_fit_is_not_the_start_and_the_refit_stays_plausible():
     assert acceptance.implausible(list(DEFAULT_FREE), vals, nom) == {}
     k = f.estimate[f.free.index("gen_1")]
     assert k == pytest.approx(-0.12, rel=0.2)
+
+
+def test_tether_vertical_part_is_reported_with_what_the_record_determines():
+    """A claimed horizontal tether spring comes with the spring along z_n fitted beside it (``vertical_part``): on
+    a record whose tether has no vertical part (depth std 20 cm) its interval holds zero and excludes the horizontal
+    stiffness, never a made-up stiffness; with a vertical spring as stiff as the horizontal one, either discovery
+    claims it or the fitted value's interval holds the truth and excludes zero."""
+    r, res = run_discover(TETHER)
+    vp = res.vertical_part
+    assert vp and vp["unit"] == "N/m" and vp["horizontal_coefficient"] == pytest.approx(-1.1, rel=0.1)
+    lo, hi = vp["ci95"]
+    assert lo <= 0.0 <= hi and vp["determined"] and hi - lo < 0.5, vp
+    assert "no vertical spring" in vp["words"] and vp["depth_std_m"] > 0.1
+    r, res = run_discover(TETHER + (GenericTerm("z_n", "z_n", -1.1, 1.0),))
+    claimed = {(t.target, t.feature) for t in res.terms}
+    assert ("x_n", "x_n") in claimed, res.words
+    if ("z_n", "z_n") in claimed:
+        assert res.vertical_part == {}
+    else:
+        lo, hi = res.vertical_part["ci95"]
+        assert lo <= -1.1 <= hi and hi < 0, res.vertical_part
+        assert "in the data" in res.vertical_part["words"]
+
+
+@pytest.mark.parametrize("k_true", [0.9, 0.0])
+def test_depth_probe_names_buoyancy_lost_with_depth_and_nothing_without(k_true):
+    """The depth probe (discovery.depth_probe): a force along z_n growing with depth (k > 0: a hull losing
+    buoyancy deeper) on an IMU + depth record is fitted by output error from zero, within 15 % of the truth, and
+    lowers the held-out cost of the 3 s predictions; on the same record without it the coefficient is not
+    significant or the held-out cost does not drop: no candidate."""
+    from types import SimpleNamespace
+
+    from tjff_ocp.ident.discovery import DEPTH_PROBE_HORIZON, depth_probe
+
+    p0 = load_vehicle()
+    terms = (GenericTerm("z_n", "z_n", k_true, 1.0),) if k_true else ()
+    r = synthesize(SynthConfig(duration=20.0, rate=25.0, seed=3, sensors="imu_depth"),
+                   params=p0.replace(generic_terms=terms))
+    sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
+    m = build_model(p0)
+    tr, ho = split_segments(r.data.n, 0.3)
+    got = depth_probe(m, SimpleNamespace(p=m.p_nominal, free=()), r.data, tr, ho, sig, 1.0, 0.5, 0.05,
+                      lambda tab: tab.whitened_mse_free)
+    rep = got["report"]
+    assert rep["measure"] == f"{DEPTH_PROBE_HORIZON:g} s predictions"
+    if k_true:
+        assert got["accepted"], rep
+        assert rep["coefficient"] == pytest.approx(k_true, rel=0.15)
+        assert rep["heldout_cost_after"] < 0.95 * rep["heldout_cost_before"]
+        assert "pushing away from z_n" in got["entry"]["description"] and "compressible hull" in got["entry"]["description"]
+        assert [t.target for t in got["model"].params.generic_terms] == ["z_n"]
+    else:
+        assert not got["accepted"], rep
+        assert abs(rep["coefficient"]) < 0.2
+
+
+def test_depth_probe_holds_a_run_away_heave_damping_at_nominal():
+    """With the heave damping run away (x5, as the base fit does against the unstable spring) and held at nominal
+    (``hold_nominal``), the probe still finds the force growing with depth within 5 % and keeps dL_heave out of
+    the refit."""
+    from types import SimpleNamespace
+
+    from tjff_ocp.ident.discovery import depth_probe
+
+    p0 = load_vehicle()
+    r = synthesize(SynthConfig(duration=20.0, rate=25.0, seed=3, sensors="imu_depth"),
+                   params=p0.replace(generic_terms=(GenericTerm("z_n", "z_n", 0.9, 1.0),)))
+    sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
+    m = build_model(p0)
+    tr, ho = split_segments(r.data.n, 0.3)
+    i = m.param_names.index("dL_heave")
+    p = m.p_nominal.copy()
+    p[i] *= 5.0
+    got = depth_probe(m, SimpleNamespace(p=p, free=("dL_heave",)), r.data, tr, ho, sig, 1.0, 0.5, 0.05,
+                      lambda tab: tab.whitened_mse_free, hold_nominal={"dL_heave": float(m.p_nominal[i])})
+    assert got["accepted"] and got["report"]["held_at_nominal"] == ["dL_heave"], got["report"]
+    assert got["report"]["coefficient"] == pytest.approx(0.9, rel=0.05)
+    assert "dL_heave" not in got["fit"].free
+    assert got["fit"].p[got["model"].param_names.index("dL_heave")] == pytest.approx(m.p_nominal[i])

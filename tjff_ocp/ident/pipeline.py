@@ -780,6 +780,9 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
             pr = (best, (sc.name,))
             if candidate(sc.name).structural and _pair_valid(*pr) and pr not in parts and pr[::-1] not in parts:
                 parts.append(pr)
+    for pr in _current_pairs(eligible, items, fit0, model0, options):
+        if pr not in parts and pr[::-1] not in parts:
+            parts.append(pr)
     pairs = [a + b for a, b in parts]
     if not pairs:
         return None
@@ -839,7 +842,8 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
                                  "held-out errors": np.r_[tab.rmse_free, tab.rmse_k]})
     if fin:
         why.append("non-finite " + ", ".join(fin))
-    if not why and not _at_floor(tab, options):
+    if not why and not _at_floor(tab, options) and not _pair_current_varies(names, data, m2, f2, hold, sig, options,
+                                                                           state, log, verbose):
         why.append("a pair found outside forward selection must bring every held-out channel to the noise floor")
     cv_d = cv_try = cv_now = None
     if not why:
@@ -873,6 +877,39 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
     _log(log, f"trace: pair {' + '.join(names)} passes every check (held-out cost {cost:.2f} vs {ho_cost:.2f}, every "
               "fold, plausible base parameters, noise floor)", verbose)
     return tr + (cv_d, cv_try, cv_now), names
+
+
+def _current_pairs(eligible: Sequence[CandidateScore], items: Sequence[tuple[str, ...]], fit0: FitResult,
+                   model0: VehicleModel, options: IdentOptions) -> list[tuple[tuple[str, ...], tuple[str, ...]]]:
+    """The pairs of :func:`_screen_pairs` with ``current`` when the ranking cannot place it: a current acts on the
+    vehicle through the damping of the velocity relative to the water, so at a base fit whose linear damping ran
+    away *upward* (x30 to absorb what is missing) the current's linearized held-out gain is that of a current seen
+    through a damping 30 times too large, and says nothing (-17 % on blind seed 12 case 11, a current with a servo
+    lag: ranked sixth, outside the pool of three). Then ``current``, if eligible (identifiable with the sensors,
+    significant by the score test), is paired with every item of the pool. Empty otherwise."""
+    cur = next((sc for sc in eligible if sc.name == "current"), None)
+    if cur is None or any("current" in it for it in items):
+        return []
+    nom0 = dict(zip(model0.param_names, model0.p_nominal))
+    up = [n for n, r in acceptance.implausible(options.free, [fit0.p[model0.param_names.index(n)] for n in options.free],
+                                               nom0).items() if n.startswith("dL_") and r > 1.0]
+    if not up:
+        return []
+    return [(("current",), tuple(it)) for it in items if _pair_valid(("current",), it)]
+
+
+def _pair_current_varies(names: Sequence[str], data: Dataset, model: VehicleModel, fit: FitResult, hold,
+                         sig: np.ndarray, options: IdentOptions, state: dict, log: list[str], verbose: bool) -> bool:
+    """A pair with ``current`` that leaves the held-out residual above the noise floor: is what it leaves the
+    current's own change during the record (:func:`tjff_ocp.ident.varying.slow_current_test`, as the verdict asks
+    of an accepted current, :func:`_varying_current`)? True only if the current wins the test on every fold and the
+    held-out k-step residual with the fitted slow current removed is at the noise floor and white in every
+    channel; a residual a slow force explains as well keeps the pair out."""
+    if "current" not in names:
+        return False
+    excess, not_white = _varying_current(data, model, fit, hold, sig, options, [("current", ())], [], {}, ["?"], [],
+                                         state, log, verbose)
+    return not excess and not not_white
 
 
 def _prefer_simpler(trials: list, options: IdentOptions, log: list[str], verbose: bool) -> list:
@@ -1692,7 +1729,8 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                                                  excess, not_white, state, log, verbose)
         if excess or not_white:
             unexplained = signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
-        if failed is not None and effects and not excess and not not_white and not base_bad and fit.success:
+        if failed is not None and (effects or _failed_negligible(failed, model, options)) and not excess \
+                and not not_white and not base_bad and fit.success:
             # a later round's best-ranked refit that did not converge, on top of accepted effects whose model is
             # already at the noise floor with a white residual: there is no residual left for it to be the name of,
             # and no worse-ranked candidate was taken in its place (the loop stopped); the accepted effects stand
@@ -1700,7 +1738,11 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
             unexplained["failed_refit"] = failed
             unexplained["note"] = (f"a further candidate, {failed['name']}, ranked best in round {failed['round']}, "
                                    f"could not be fitted (output error {failed['status']}); the model with the "
-                                   "accepted effects is at the noise floor and white without it")
+                                   "accepted effects is at the noise floor and white without it" if effects else
+                                   f"the best-ranked candidate, {failed['name']}, could not be fitted (output error "
+                                   f"{failed['status']}) and was heading for a physically negligible effect (every "
+                                   "parameter within its relevance scale of null); the model is at the noise floor "
+                                   "and white without it")
         elif failed is not None:
             unexplained = unexplained or signature(data, R_ho, hold, X_ho, model.state_names, options.unexplained_mse)
             unexplained["failed_refit"] = failed
@@ -1735,6 +1777,12 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                 partial += [dict(a, label="best partial explanation (not accepted)") for a in accepted]
                 accepted = []
             unexplained["note"] = "; ".join(reasons)
+    if verdict == "no_effect_needed" and options.discover and "z" in data.output_names \
+            and not state.get("depth_probe_done") and not deadline_passed(state):
+        res = _depth_probe(data, params, options, log, t0, fit0, fit, model, before, after, hold, sig, train, effects,
+                           accepted_in, ranking, collinear, refused, state, checks, verbose)
+        if res is not None:
+            return res
     if verdict == "unexplained_residual" and options.discover and not state.get("discovery_done") \
             and not deadline_passed(state):
         # discovery beyond the library (ident/discovery.py): a stable generic term, accepted by held-out error;
@@ -1753,6 +1801,21 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                 res.unexplained.setdefault("failed_refit", failed)
             return res
         unexplained["discovery"] = found["report"]
+        m_nom = _model(params)
+        nom_h = float(m_nom.p_nominal[m_nom.param_names.index("dL_heave")])
+        heave_x = float(fit.p[model.param_names.index("dL_heave")]) / nom_h if "dL_heave" in options.free else 1.0
+        if heave_x > acceptance.plausible_factor("dL_heave") and "z" in data.output_names and _z_unexplained(checks) \
+                and not state.get("depth_probe_done") and not deadline_passed(state):
+            # the heave damping ran away upward, the depth left unexplained: the unstable spring of a hull that loses
+            # buoyancy with depth, which a larger damping slows (blind out-of-library seeds 5, 6: x4.2-x7.9)
+            _log(log, f"identify: heave damping x {heave_x:.3g} of nominal with the depth unexplained: probing for a "
+                      "vertical force that grows with depth, dL_heave held at nominal", verbose)
+            res = _depth_probe(data, params, options, log, t0, fit0, fit, model, before, after, hold, sig, train,
+                               effects, accepted_in, ranking, collinear, refused, state, checks, verbose,
+                               hold_nominal={"dL_heave": nom_h}, force=True)
+            if res is not None:
+                res.unexplained.setdefault("discovery", found["report"])
+                return res
     intervals = _calibrate_intervals(state, model, data, fit, after, sig, options, accepted_in, verdict, log, verbose)
     final = not (state.get("budget_hit") and verdict not in ("effect_found", "no_effect_needed"))
     not_obs = not_observable(ranking, data.sensor_set)
@@ -1777,6 +1840,88 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
     return res
 
 
+def _z_unexplained(checks: dict) -> bool:
+    """The verdict's checks left the depth channel above the noise floor or not white."""
+    return "z" in checks.get("noise_floor", {}).get("above", []) or "z" in checks.get("whiteness", {}).get("failed", [])
+
+
+def _failed_negligible(failed: dict, model: VehicleModel, options: IdentOptions) -> bool:
+    """The best-ranked refit that did not converge was heading for a physically negligible effect: every one of
+    its candidate's parameters at its last iterate within ``min_relevance`` x its relevance scale of the null value
+    (a servo lag of 3.7 ms against 10 ms, whose free run diverged on a no-effect record: blind negative control seed
+    103 case 1000). On a model at the noise floor and white it is then no sign of a missing effect."""
+    c = candidate(failed["name"])
+    est = failed.get("estimate", {})
+    if not all(n in est for n in c.params):
+        return False
+    for n in c.params:
+        null = 0.0 if c.structural else float(model.p_nominal[model.param_names.index(n)]) \
+            if n in model.param_names else 0.0
+        scale = c.relevance_of(n)
+        if not (scale > 0 and np.isfinite(est[n]) and abs(est[n] - null) < options.min_relevance * scale):
+            return False
+    return True
+
+
+def _depth_probe(data: Dataset, params: VehicleParams, options: IdentOptions, log: list[str], t0: float,
+                 fit0: FitResult, fit: FitResult, model: VehicleModel, before: ErrorTable, after: ErrorTable, hold,
+                 sig: np.ndarray, train, effects, accepted_in: list[dict], ranking, collinear, refused, state: dict,
+                 checks: dict, verbose: bool, hold_nominal: dict[str, float] | None = None,
+                 force: bool = False) -> IdentResult | None:
+    """A ``no_effect_needed`` verdict whose depth free run is off its floor (whitened MSE above
+    :data:`tjff_ocp.ident.discovery.DEPTH_PROBE_FACTOR` x ``unexplained_mse``, every channel passing by its k-step
+    error): is there a vertical force growing with depth (a hull losing buoyancy with depth,
+    :func:`tjff_ocp.ident.discovery.depth_probe`)? Its term is accepted only if it also lowers the held-out cost of
+    the longer predictions by ``min_gain`` on every cross-validation fold, with one sign of its coefficient on all;
+    the model with it is then judged by the verdict's rules (the result returned). None:
+    the verdict stands (the probe's numbers in ``checks['depth_probe']``)."""
+    from tjff_ocp.ident.discovery import DEPTH_PROBE_FACTOR, DEPTH_PROBE_HORIZON, depth_probe, relabel_depth_term
+
+    state["depth_probe_done"] = True
+    mse_z = float(after.whitened_mse_free[after.channels.index("z")])
+    if not force:
+        if not mse_z > DEPTH_PROBE_FACTOR * options.unexplained_mse:
+            return None
+        _log(log, f"identify: depth free run off its floor (whitened MSE {mse_z:.3g}) with every 0.5 s prediction at "
+                  "the floor: probing for a vertical force that grows with depth", verbose)
+    ho_cost = float(np.sum(_heldout_mse(after, options)))
+    found = depth_probe(model, fit, data, train, hold, sig, ho_cost, options.horizon, options.min_gain,
+                        lambda tab: _heldout_mse(tab, options), log, verbose, hold_nominal=hold_nominal)
+    checks["depth_probe"] = found["report"]
+    if not found["accepted"]:
+        return None
+    # every fold, by the probe's own measure (the longer predictions: an unstable spring's free run is ill-posed)
+    cvs = [crossval.cross_validate(m, data, f, state["folds"], sig, mse, "kstep", DEPTH_PROBE_HORIZON, label=lab,
+                                   verbose=verbose)
+           for m, f, mse, lab in ((model, fit, found["mse_long_before"], "fit[model without the depth term]"),
+                                  (found["model"], found["fit"], found["mse_long"], "fit[+depth spring]"))]
+    cv_now, cv_try = cvs
+    found["entry"]["cross_validation"] = cv_try.as_dict(cv_now)
+    k = cv_try.free.index(found["name"])
+    signs = np.sign(cv_try.estimates[:, k])
+    gain = 1.0 - cv_try.costs / cv_now.costs
+    _log(log, f"crossval: depth probe ({DEPTH_PROBE_HORIZON:g} s predictions): held-out cost per fold "
+              + ", ".join(f"{a:.3g} vs {b:.3g}" for a, b in zip(cv_try.costs, cv_now.costs))
+              + "; coefficient per fold " + ", ".join(f"{v:.3g}" for v in cv_try.estimates[:, k]), verbose)
+    if any(f.fit.status == "Time_Budget_Reached" for f in cv_now.folds + cv_try.folds) \
+            or not np.all(gain >= options.min_gain) or not np.all(signs == signs[0]):
+        found["report"]["decision"] = (f"not accepted: does not lower the held-out cost of the {DEPTH_PROBE_HORIZON:g} "
+                                       f"s predictions by {100 * options.min_gain:.0f} % on every one of the "
+                                       f"{cv_try.costs.size} cross-validation folds with one sign of the coefficient ("
+                                       + ", ".join(f"{a:.3g} vs {b:.3g}" for a, b in zip(cv_try.costs, cv_now.costs))
+                                       + "; coefficient " + ", ".join(f"{v:.3g}" for v in cv_try.estimates[:, k]) + ")")
+        _log(log, "discovery: depth probe " + found["report"]["decision"], verbose)
+        return None
+    ci = crossval.calibrated_intervals(found["fit"], cv_try)
+    found = relabel_depth_term(found, (float(ci["low"][k]), float(ci["high"][k])))
+    found["report"]["decision"] = "accepted: every fold; " + found["report"]["words"]
+    res = _finalize_verdict(data, params, options, log, t0, fit0, found["fit"], found["model"], before, found["table"],
+                            found["X_ho"], found["R_ho"], hold, sig, train, list(effects) + [(found["entry"]["name"], ())],
+                            accepted_in + [found["entry"]], ranking, collinear, refused, None, state, verbose=verbose)
+    res.checks["depth_probe"] = found["report"]
+    return res
+
+
 def _varying_current(data: Dataset, model: VehicleModel, fit: FitResult, hold, sig: np.ndarray, options: IdentOptions,
                      effects, accepted: list[dict], checks: dict, excess: list[str], not_white: list[str],
                      state: dict, log: list[str], verbose: bool) -> tuple[list[str], list[str]]:
@@ -1791,9 +1936,13 @@ def _varying_current(data: Dataset, model: VehicleModel, fit: FitResult, hold, s
         return excess, not_white
     from tjff_ocp.ident.varying import slow_current_test
     t1 = time.time()
+    cache = state.setdefault("varying_tests", [])       # (fit, test): a pair's test is the verdict's if nothing follows
+    test = next((t for f, t in cache if f is fit), None)
     try:
-        test = slow_current_test(model, data, fit.p, [(0, data.n)], hold, sig, options.horizon,
-                                 free=[n for n in fit.free if n not in ("vc_n", "vc_e", "vc_d")])
+        if test is None:
+            test = slow_current_test(model, data, fit.p, [(0, data.n)], hold, sig, options.horizon,
+                                     free=[n for n in fit.free if n not in ("vc_n", "vc_e", "vc_d")])
+            cache.append((fit, test))
     except (ValueError, np.linalg.LinAlgError, RuntimeError) as err:     # the test could not be made: no change
         _log(log, f"trace: varying-current test not made ({err})", verbose)
         return excess, not_white
