@@ -18,7 +18,7 @@ import numpy as np
 
 from tjff_ocp.errors import DataError, SolveError
 from tjff_ocp.ident import acceptance, crossval
-from tjff_ocp.ident.candidates import LIBRARY, RIVALS, Candidate, augment_params, candidate, simpler_form
+from tjff_ocp.ident.candidates import LIBRARY, RIVALS, augment_params, candidate, simpler_form
 from tjff_ocp.ident.data import Dataset, noise_floor
 from tjff_ocp.ident.discovery import discovery_step
 from tjff_ocp.ident.fit import (FitResult, ParallelCalls, _bounds, fit_deadline, fit_equation_error, fit_output_error,
@@ -902,14 +902,13 @@ def _pair_current_varies(names: Sequence[str], data: Dataset, model: VehicleMode
                          sig: np.ndarray, options: IdentOptions, state: dict, log: list[str], verbose: bool) -> bool:
     """A pair with ``current`` that leaves the held-out residual above the noise floor: is what it leaves the
     current's own change during the record (:func:`tjff_ocp.ident.varying.slow_current_test`, as the verdict asks
-    of an accepted current, :func:`_varying_current`)? True only if the current wins the test on every fold and the
+    of an accepted current, :func:`_slow_current_check`)? True only if the current wins the test on every fold and the
     held-out k-step residual with the fitted slow current removed is at the noise floor and white in every
     channel; a residual a slow force explains as well keeps the pair out."""
     if "current" not in names:
         return False
-    excess, not_white = _varying_current(data, model, fit, hold, sig, options, [("current", ())], [], {}, ["?"], [],
-                                         state, log, verbose)
-    return not excess and not not_white
+    made = _slow_current_check(data, model, fit, hold, sig, options, state, log, verbose)
+    return made is not None and made[2]
 
 
 def _prefer_simpler(trials: list, options: IdentOptions, log: list[str], verbose: bool) -> list:
@@ -1927,16 +1926,40 @@ def _varying_current(data: Dataset, model: VehicleModel, fit: FitResult, hold, s
                      state: dict, log: list[str], verbose: bool) -> tuple[list[str], list[str]]:
     """A model with an accepted constant ``current`` whose held-out residual is above the noise floor or not
     white: is the slow residual the current's own change during the record, rather than a force's
-    (:func:`tjff_ocp.ident.varying.slow_current_test`)? If so, and the held-out k-step residual with the fitted
-    slow current removed is at the noise floor (k-step RMSE <= ``kstep_floor``) and white in every channel, the
-    channels pass (the accepted current's entry says it varies; its estimate is the record's mean). Returns the
-    channels still (above the floor, not white)."""
-    if not any(n == "current" for n, _ in effects) or "vc_n" not in fit.free or "vc_e" not in fit.free \
-            or not {"x", "y", "u", "v"} & set(data.output_names) or deadline_passed(state):
+    (:func:`_slow_current_check`)? If so, the channels pass (the accepted current's entry says it varies; its
+    estimate is the record's mean). Returns the channels still (above the floor, not white)."""
+    if not any(n == "current" for n, _ in effects):
         return excess, not_white
+    made = _slow_current_check(data, model, fit, hold, sig, options, state, log, verbose)
+    if made is None:
+        return excess, not_white
+    test, rep, passes = made
+    if passes:
+        excess, not_white = [], []
+        for a in accepted:
+            if a.get("name") == "current":
+                a["varying_during_record"] = {"amplitude_m_s": test.amplitude, "knots_s": rep["knots_s"],
+                                              "dvc_n_m_s": rep["dvc_n_m_s"], "dvc_e_m_s": rep["dvc_e_m_s"],
+                                              "note": "the estimate is the record's mean current; it changes by "
+                                                      f"up to {test.amplitude:.3g} m/s during the record"}
+    checks["varying_current"] = rep
+    return excess, not_white
+
+
+def _slow_current_check(data: Dataset, model: VehicleModel, fit: FitResult, hold, sig: np.ndarray,
+                        options: IdentOptions, state: dict, log: list[str], verbose: bool) -> tuple | None:
+    """The varying-current test (:func:`tjff_ocp.ident.varying.slow_current_test`) of a model with a free
+    constant current: ``(test, report, passes)``, ``passes`` when the slow current wins the test and the held-out
+    k-step residual with it removed is at the noise floor (k-step RMSE <= ``kstep_floor``) and white in every
+    channel; ``None`` when the test cannot be made (no free horizontal current, no horizontal channel, the
+    deadline passed, or it failed). One test per fit (``state["varying_tests"]``): a pair's test is the
+    verdict's if nothing follows."""
+    if "vc_n" not in fit.free or "vc_e" not in fit.free or not {"x", "y", "u", "v"} & set(data.output_names) \
+            or deadline_passed(state):
+        return None
     from tjff_ocp.ident.varying import slow_current_test
     t1 = time.time()
-    cache = state.setdefault("varying_tests", [])       # (fit, test): a pair's test is the verdict's if nothing follows
+    cache = state.setdefault("varying_tests", [])       # (fit, test)
     test = next((t for f, t in cache if f is fit), None)
     try:
         if test is None:
@@ -1945,29 +1968,20 @@ def _varying_current(data: Dataset, model: VehicleModel, fit: FitResult, hold, s
             cache.append((fit, test))
     except (ValueError, np.linalg.LinAlgError, RuntimeError) as err:     # the test could not be made: no change
         _log(log, f"trace: varying-current test not made ({err})", verbose)
-        return excess, not_white
+        return None
     rep = test.as_dict()
-    still = list(excess) + [c for c in not_white if c not in excess]
+    passes = False
     if test.varying and test.r_k_corrected:
         w2 = acceptance.whiteness(test.r_k_corrected, data.dt, data.output_names, options.folds)
         kf2 = np.sqrt(np.mean(np.hstack(test.r_k_corrected) ** 2, axis=1))
         rep["whiteness_corrected"] = w2
         rep["k_step_factor_corrected"] = dict(zip(data.output_names, map(float, kf2)))
-        if w2["white"] and np.all(kf2 <= options.kstep_floor):
-            still = []
-            excess, not_white = [], []
-            for a in accepted:
-                if a.get("name") == "current":
-                    a["varying_during_record"] = {"amplitude_m_s": test.amplitude, "knots_s": rep["knots_s"],
-                                                  "dvc_n_m_s": rep["dvc_n_m_s"], "dvc_e_m_s": rep["dvc_e_m_s"],
-                                                  "note": "the estimate is the record's mean current; it changes by "
-                                                          f"up to {test.amplitude:.3g} m/s during the record"}
-    checks["varying_current"] = rep
+        passes = bool(w2["white"] and np.all(kf2 <= options.kstep_floor))
     _log(log, f"trace: {test.reason}; " + ("the held-out residual with it removed is white: the current varies "
-                                           f"during the record (up to {test.amplitude:.3g} m/s)" if not still else
+                                           f"during the record (up to {test.amplitude:.3g} m/s)" if passes else
                                            "the verdict's noise-floor and whiteness tests stand")
          + f" ({time.time() - t1:.1f} s)", verbose)
-    return excess, not_white
+    return test, rep, passes
 
 
 #: A channel that fails the whiteness test with at least this share of its residual variance slower than the test's

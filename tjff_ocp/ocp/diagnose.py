@@ -1203,7 +1203,8 @@ def resumed_outcome(diagnosis: dict[str, Any], sol: Any, resumed: list[dict[str,
     pred = er.get("predicted_intervals") or []
     finer = pred if pred and errs and max(errs) > tol and pred != er.get("file_intervals") else []
     slack0 = f"every slack 0 at {n} intervals per phase, {diagnosis.get('iterations', 0)} iterations"
-    if errs and max(errs) >= NO_EVIDENCE_RESIM:
+    no_evidence = bool(errs) and max(errs) >= NO_EVIDENCE_RESIM
+    if no_evidence:
         # the coarse "feasible" trajectory is not a motion of the vehicle: the coarse mesh admits it
         # (the dive near its tilt-rate threshold: 8e2), so it is no evidence either way
         head = (f"no verdict: the elastic re-solve needs no limit moved on its coarse mesh ({slack0}), but that "
@@ -1229,14 +1230,14 @@ def resumed_outcome(diagnosis: dict[str, Any], sol: Any, resumed: list[dict[str,
     if out_of_time:
         done = "reach the re-simulation tolerance" if sol.status == "inaccurate" else "converge"
         wall = "resumed" in diagnosis.get("wall_cut", [])
-        lead = ("; the solve resumed from it did not " if head.startswith("no verdict") else ", but the solve did not ")
+        lead = "; the solve resumed from it did not " if no_evidence else ", but the solve did not "
         text = (f"{head}{lead}{done} within the budget: {what}; the solve resumed from the "
                 f"elastic trajectory was stopped at the diagnosis' {'wall-time ' if wall else ''}deadline, so a longer "
                 "solve may still succeed (--time-budget and solver.ipopt.max_iter give it time" +
                 (f"; a first mesh of about {'/'.join(str(i) for i in finer)} intervals, phases.<name>.intervals, is "
                  "predicted from the elastic trajectory's re-simulation" if finer else "") + ")")
     else:
-        text = (f"{head}; the solve resumed from it did not succeed either: {what}" if head.startswith("no verdict")
+        text = (f"{head}; the solve resumed from it did not succeed either: {what}" if no_evidence
                 else f"{head}, but the solve resumed from the elastic trajectory did not succeed: {what}")
     diagnosis["resumed"] = {"status": sol.status, "out_of_time": out_of_time, "iterations": iters,
                             "intervals_per_phase": [p.N for p in sol.phases], "resim_error": float(sol.resim_error),

@@ -224,14 +224,18 @@ class Library:
         out = [(float(np.linalg.norm((e.features - f) / s)), e) for e in es]
         return sorted(out, key=lambda t: t[0])
 
-    def nearest(self, problem, method) -> tuple[Entry | None, float, str]:
-        """The nearest entry of matching structure, its distance, and why none if ``None``."""
+    def ranked(self, problem, method) -> tuple[list[tuple[float, Entry]], str]:
+        """The entries of matching structure with their distances, nearest first, and why there are
+        none if the list is empty."""
         names, f = features(problem)
         key = structure_key(problem, method, names)
         d = self.distances(key, f)
-        if not d:
-            return None, math.inf, f"no entry with this problem's structure (key {key}) among {len(self)} entries"
-        return d[0][1], d[0][0], ""
+        return d, ("" if d else f"no entry with this problem's structure (key {key}) among {len(self)} entries")
+
+    def nearest(self, problem, method) -> tuple[Entry | None, float, str]:
+        """The nearest entry of matching structure, its distance, and why none if ``None``."""
+        d, why = self.ranked(problem, method)
+        return (d[0][1], d[0][0], "") if d else (None, math.inf, why)
 
     # -- persistence --------------------------------------------------------------------------
     def save(self, out: str | Path, name: str = "library") -> Path:
@@ -493,7 +497,8 @@ def solve_with_library(problem, method, library: Library | None = None, *, progr
     near = NEAR_DISTANCE if near_distance is None else near_distance
     lib = default_library() if library is None else library
     c0 = time.process_time()
-    entry, dist, why = lib.nearest(problem, method)
+    ranked, why = lib.ranked(problem, method)
+    entry, dist = (ranked[0][1], ranked[0][0]) if ranked else (None, math.inf)
     record: dict[str, Any] = {"source": "cold"}
     if entry is None or dist > max_distance:
         record["library"] = {"used": False, "reason": why or f"nearest entry {entry.name} at distance {dist:.3g} > "
@@ -511,10 +516,8 @@ def solve_with_library(problem, method, library: Library | None = None, *, progr
         user = dict(kwargs.get("ipopt_options") or {})
         if progress is None and not kwargs.get("verbose", True):
             user.setdefault("print_level", 0)
-        names, f = features(problem)
-        cands = [(d, e) for d, e in lib.distances(structure_key(problem, method, names), f)[:max(1, CANDIDATES if candidates is None else int(candidates))]
-                 if d <= max_distance]
-        for d_k, e_k in cands:  # the pre-solve from each candidate; the lowest converged objective goes on
+        n_cand = max(1, CANDIDATES if candidates is None else int(candidates))
+        for d_k, e_k in [(d, e) for d, e in ranked[:n_cand] if d <= max_distance]:  # the pre-solve from each candidate; the lowest converged objective goes on
             p_k = library_presolve(problem, method, e_k, int(presolve), user, progress, cache,
                                    int(kwargs.get("stall_iterations", 80)))
             if p_k is None:

@@ -97,6 +97,38 @@ def _stretch(X: np.ndarray, d0: np.ndarray, df: np.ndarray, tau: np.ndarray) -> 
     return X
 
 
+def _linearized(tr, w: np.ndarray, lam_g: np.ndarray):
+    """The KKT conditions' linearization at ``(w, lam_g)`` (scaled): ``grad f``, ``g``, the
+    constraint Jacobian ``J`` (CSC) and the Lagrangian's Hessian ``H`` (both triangles, CSC), from
+    the transcription's derivative functions."""
+    import scipy.sparse as sp
+
+    p = tr.parameters()
+    d = tr._derivatives
+    _, gf = d["grad_f"](w, p)
+    g, Jc = d["jac_g"](w, p)
+    gf, g = np.asarray(gf, dtype=float).ravel(), np.asarray(g, dtype=float).ravel()
+    Hu = _csc(d["hess_lag"](w, p, 1.0, lam_g))
+    return gf, g, _csc(Jc), (Hu + sp.triu(Hu, 1).T).tocsc()
+
+
+def _active_set(w: np.ndarray, g: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
+                old_bounds: tuple[np.ndarray, ...], fixed: np.ndarray, eq: np.ndarray,
+                tol_active: float) -> tuple[np.ndarray, np.ndarray]:
+    """The active set of the previous optimum: per variable and row ``-1`` at the lower bound, ``+1``
+    at the upper, ``0`` free (a bound within ``tol_active`` of the point, with a multiplier of its
+    sign); fixed variables and equality rows are ``0`` (always held)."""
+    lbx0, ubx0, lbg0, ubg0 = (np.asarray(b, dtype=float) for b in old_bounds)
+    ax = np.zeros(w.size, dtype=int)
+    ax[(lam_x < 0) & (w - lbx0 < tol_active)] = -1
+    ax[(lam_x > 0) & (ubx0 - w < tol_active)] = 1
+    ag = np.zeros(g.size, dtype=int)
+    ag[(lam_g < 0) & (g - lbg0 < tol_active)] = -1
+    ag[(lam_g > 0) & (ubg0 - g < tol_active)] = 1
+    ax[fixed], ag[eq] = 0, 0
+    return ax, ag
+
+
 def tangent_predictor(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
                       old_bounds: tuple[np.ndarray, ...], new_bounds: tuple[np.ndarray, ...],
                       sweeps: int = 8, tol_active: float = 1e-7, reg: float = 1e-9) -> dict | None:
@@ -148,14 +180,7 @@ def tangent_predictor(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
         return None
     w, lam_x, lam_g = (np.asarray(v, dtype=float) for v in (w, lam_x, lam_g))
     n, m = w.size, lam_g.size
-    p = tr.parameters()
-    d = tr._derivatives
-    _, gf = d["grad_f"](w, p)
-    g, Jc = d["jac_g"](w, p)
-    gf, g = np.asarray(gf, dtype=float).ravel(), np.asarray(g, dtype=float).ravel()
-    J = _csc(Jc)
-    Hu = _csc(d["hess_lag"](w, p, 1.0, lam_g))
-    H = (Hu + sp.triu(Hu, 1).T).tocsc()
+    gf, g, J, H = _linearized(tr, w, lam_g)
     # the KKT pattern once, every diagonal entry present: [[H, J'], [J, 0]]
     Hc, Jo = H.tocoo(), J.tocoo()
     idx = np.arange(n + m)
@@ -172,13 +197,7 @@ def tangent_predictor(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
     cols = np.repeat(np.arange(n + m), np.diff(Kc.indptr))
     fixed = lbx == ubx
     eq = lbg == ubg
-    ax = np.zeros(n, dtype=int)  # -1 at the lower bound, +1 at the upper, 0 free
-    ax[(lam_x < 0) & (w - lbx0 < tol_active)] = -1
-    ax[(lam_x > 0) & (ubx0 - w < tol_active)] = 1
-    ag = np.zeros(m, dtype=int)
-    ag[(lam_g < 0) & (g - lbg0 < tol_active)] = -1
-    ag[(lam_g > 0) & (ubg0 - g < tol_active)] = 1
-    ax[fixed], ag[eq] = 0, 0
+    ax, ag = _active_set(w, g, lam_x, lam_g, old_bounds, fixed, eq, tol_active)
     changes: list[int] = []
     out = None
     with np.errstate(invalid="ignore"):
@@ -290,21 +309,10 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
     w, lam_x, lam_g = (np.asarray(v, dtype=float) for v in (w, lam_x, lam_g))
     n, m = w.size, lam_g.size
     N = n + m + n  # primal, rows, bounds
-    p = tr.parameters()
-    d = tr._derivatives
-    _, gf = d["grad_f"](w, p)
-    g, Jc = d["jac_g"](w, p)
-    gf, g = np.asarray(gf, dtype=float).ravel(), np.asarray(g, dtype=float).ravel()
-    J = _csc(Jc).tocsr()
-    Hu = _csc(d["hess_lag"](w, p, 1.0, lam_g))
-    H = (Hu + sp.triu(Hu, 1).T).tocsc()
+    gf, g, J, H = _linearized(tr, w, lam_g)
+    J = J.tocsr()
     fixed, eq = lbx1 == ubx1, lbg1 == ubg1
-    ax, ag = np.zeros(n, dtype=int), np.zeros(m, dtype=int)  # -1 at the lower bound, +1 at the upper
-    ax[(lam_x < 0) & (w - lbx0 < tol_active)] = -1
-    ax[(lam_x > 0) & (ubx0 - w < tol_active)] = 1
-    ag[(lam_g < 0) & (g - lbg0 < tol_active)] = -1
-    ag[(lam_g > 0) & (ubg0 - g < tol_active)] = 1
-    ax[fixed], ag[eq] = 0, 0
+    ax, ag = _active_set(w, g, lam_x, lam_g, old_bounds, fixed, eq, tol_active)
 
     class _LU:  # SciPy's LU of the unperturbed matrix (QDLDL's perturbed factor did not refine)
         def __init__(self, K):
