@@ -14,6 +14,7 @@ model builder consumes. Damping given as ``from: cfd_tables`` is fitted at load 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal
 
@@ -56,8 +57,11 @@ class _Quantity(StrictModel):
         return v
 
 
+@lru_cache(maxsize=None)
 def _q(unit: str, kind: str = "scalar", positive: bool = False, nonneg: bool = False, length: int | None = None):
-    """Build a quantity schema that checks the unit, the shape and the sign of the value."""
+    """Build a quantity schema that checks the unit, the shape and the sign of the value (one class
+    per distinct check, shared by the fields that ask for it: 23 classes for 35 fields, each a
+    pydantic schema built at import; BENCHMARKS.md, main job round 8)."""
 
     class Q(_Quantity):
         @model_validator(mode="after")

@@ -20,6 +20,12 @@ from tjff_ocp.ocp.methods import Method, method_from_dict
 __all__ = ["PhaseSolution", "Solution", "load_solution"]
 
 
+def _intervals(i: np.ndarray) -> list[int]:
+    """The distinct interval indices in ``i``, ascending (``np.unique`` would import ``numpy.ma``
+    for its masked-array check: 11 ms of the main job's start-up; BENCHMARKS.md, main job round 8)."""
+    return sorted(set(np.ravel(i).tolist()))
+
+
 @dataclass
 class PhaseSolution:
     """The trajectory of one phase.
@@ -109,7 +115,7 @@ class PhaseSolution:
             tau = (np.asarray(t, dtype=float).ravel() - self.t_mesh[i]) / (self.t_mesh[i + 1] - self.t_mesh[i])
         out = np.zeros((len(self.state_names), tau.size))
         h = self.duration * self.fractions
-        for k in np.unique(i):
+        for k in _intervals(i):
             sel = i == k
             blk = self.method.x_block(int(k))
             out[:, sel] = self.method.interpolate_x(self.x[:, blk], self.xdot[:, blk], h[k], tau[sel])
@@ -126,7 +132,7 @@ class PhaseSolution:
             i = np.asarray(interval)
             tau = (np.asarray(t, dtype=float).ravel() - self.t_mesh[i]) / (self.t_mesh[i + 1] - self.t_mesh[i])
         out = np.zeros((len(self.input_names), tau.size))
-        for k in np.unique(i):
+        for k in _intervals(i):
             sel = i == k
             out[:, sel] = self.method.interpolate_u(self.u[:, self.method.u_block(int(k))], tau[sel])
         if clip:

@@ -40,7 +40,7 @@ def check_tau(method) -> np.ndarray:
     """Local check points of an interval: six equally spaced points, the state and control nodes
     (all in (0, 1])."""
     pts = np.concatenate([np.linspace(0.0, 1.0, 7)[1:], method.tau_x[1:], method.tau_u])
-    pts = np.unique(np.round(pts, 12))
+    pts = np.array(sorted(set(np.round(pts, 12).tolist())))  # (np.unique imports numpy.ma: 11 ms)
     return pts[pts > 0]
 
 
