@@ -56,6 +56,8 @@ transcription:
   intervals: 30               # submerged and airborne (8.1e-4, 3.8e-4 < 1e-3); the breach sets its own 40: no refinement round
   presolve_intervals: 10      # solve on 10 per phase first, warm-start the 30/40/30 from it (12: CPU 1.2 x, the same minimum; 8: another; BENCHMARKS.md)
 solver:
-  ipopt: {max_iter: 1500}
+  # no MUMPS scaling (IPOPT's mumps_scaling 0, default 77 automatic): the same iterates (1e-12), the fine mesh's
+  # IPOPT 0.93 x the CPU (BENCHMARKS.md, main job round 8)
+  ipopt: {max_iter: 1500, mumps_scaling: 0}
   warm_predictor: true        # --warm-start after a small change: 7 changes, median 7 IPOPT iterations (stretch: 11), 6 of 7 <= 10 (BENCHMARKS.md, warm re-solve of every shipped maneuver)
   guess_library: true         # from the nearest solved neighbour (water_exit[14], built by continuation from this file's cold optimum): the cold J 1.99972354 (its 180-degree twin) in 31 instead of 68 IPOPT iterations (BENCHMARKS.md, main job, round 6)
