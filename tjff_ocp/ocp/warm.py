@@ -250,7 +250,7 @@ def tangent_predictor(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
 def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
                 old_bounds: tuple[np.ndarray, ...], new_bounds: tuple[np.ndarray, ...],
                 max_breakpoints: int = 300, tol_active: float = 1e-7, reg: float = 1e-9,
-                tol: float = 1e-10, max_border: int = 150) -> dict | None:
+                tol: float = 1e-10, max_border: int = 150, tie: float = 1e-12) -> dict | None:
     """The QP of the KKT conditions linearized at the previous optimum, with the new bounds, solved
     exactly by a parametric active-set method.
 
@@ -352,68 +352,112 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
         s[hit] = np.clip(-v_c[hit], 0.0, None) / (v_1[hit] - v_c[hit])
         return s
 
-    def border_column(kind, j, active):
-        b = np.zeros(N)
+    def border_column(kind, j, active):  # the column's nonzeros (indices, values)
         if active:  # a constraint inactive in the factorized set joins: its row
             if kind == "g":
-                r = J.getrow(j)
-                b[r.indices] = r.data
-            else:
-                b[j] = 1.0
-        else:  # one active there leaves: a slack frees its row, the bordering row sets its multiplier to 0
-            b[n + j if kind == "g" else n + m + j] = 1.0
-        return b
+                a, b = J.indptr[j], J.indptr[j + 1]
+                return J.indices[a:b].copy(), J.data[a:b].copy()
+            return np.array([j]), np.array([1.0])
+        # one active there leaves: a slack frees its row, the bordering row sets its multiplier to 0
+        return np.array([n + j if kind == "g" else n + m + j]), np.array([1.0])
 
     with np.errstate(invalid="ignore"):
         K0, f0, onx0, ong0 = factor()
     n_fact, n_solve = 1, 0
+    # the border: its columns (sparse), Y = Kp^-1 B (dense) and S = -B'Y - (reg + pd) I, with Kp the
+    # operator the factor solves (K0 + its perturbation pd: the path follows that slightly regularized
+    # QP without refinement; the end point is refined on K0 itself)
     keys: list[tuple[str, int, bool]] = []
-    Bm, Ym = np.zeros((N, 0)), np.zeros((N, 0))
+    cols: list[tuple[np.ndarray, np.ndarray]] = []
+    cap = max_border + 8
+    Y = np.zeros((N, cap), order="F")
+    S = np.zeros((cap, cap))
+    r_base = u_base = None  # a right-hand side and its solve with the factor
     dw_c = np.zeros(n)  # the path's point at t_c
     lx_c = np.where(fixed | (ax != 0), lam_x, 0.0)
     lg_c = np.where(eq | (ag != 0), lam_g, 0.0)
     t_c, n_bp = 0.0, 0
     offs = np.cumsum([0, n, n, m, m, n])  # blocks of the candidates below
     retry = 0  # 1: refactorize at the current active set, 2: with SciPy's exact LU
+    final = False  # the end point: refined on K0
     while True:
+        pd = 0.0 if isinstance(f0, _LU) else _PERTURB
         onx, ong = fixed | (ax != 0), eq | (ag != 0)
         want = [("g", int(j), bool(ong[j])) for j in np.nonzero(ong != ong0)[0]] + \
                [("x", int(j), bool(onx[j])) for j in np.nonzero(onx != onx0)[0]]
         if len(want) > max_border or retry:
             with np.errstate(invalid="ignore"):
                 K0, f0, onx0, ong0 = factor(exact=retry == 2)
+            pd = 0.0 if isinstance(f0, _LU) else _PERTURB
             n_fact += 1
-            keys, Bm, Ym, want = [], np.zeros((N, 0)), np.zeros((N, 0)), []
-        keep = [i for i, k in enumerate(keys) if k in set(want)]
-        keys, Bm, Ym = [keys[i] for i in keep], Bm[:, keep], Ym[:, keep]
+            keys, cols, want, r_base = [], [], [], None
+        wanted = set(want)
+        keep = [i for i, k in enumerate(keys) if k in wanted]
+        if len(keep) < len(keys):
+            Y[:, :len(keep)] = Y[:, keep]
+            S[:len(keep), :len(keep)] = S[np.ix_(keep, keep)]
+            keys, cols = [keys[i] for i in keep], [cols[i] for i in keep]
+        have = set(keys)
         for k in want:
-            if k not in keys:
-                b = border_column(*k)
-                y = f0.solve(b)
+            if k not in have:
+                idx, val = border_column(*k)
+                b = np.zeros(N)
+                b[idx] = val
+                K = len(keys)
+                Y[:, K] = f0.solve(b)
                 n_solve += 1
+                row = -(val @ Y[idx, :K + 1])
+                S[K, :K + 1], S[:K, K] = row, row[:K]
+                S[K, K] -= reg + pd
                 keys.append(k)
-                Bm, Ym = np.column_stack([Bm, b]), np.column_stack([Ym, y])
+                cols.append((idx, val))
+        K = len(keys)
+        if K:
+            Bm = sp.csc_matrix((np.concatenate([v for _, v in cols]), np.concatenate([i for i, _ in cols]),
+                                np.cumsum([0] + [i.size for i, _ in cols])), shape=(N, K))
+        else:
+            Bm = sp.csc_matrix((N, 0))
+        Ya, Sa = Y[:, :K], S[:K, :K]
         tx = np.where(fixed | (ax < 0), lbx1, ubx1) - w
         tg = np.where(eq | (ag < 0), lbg1, ubg1) - g
         r = np.concatenate([-gf, np.where(ong0 & ong, tg, 0.0), np.where(onx0 & onx, tx, 0.0)])
         c = np.array([(tg[j] if kd == "g" else tx[j]) if act else 0.0 for kd, j, act in keys])
-        S = -(Bm.T @ Ym) - reg * np.eye(len(keys))
-        scale = max(1.0, float(np.max(np.abs(r))))
-        z, y = np.zeros(N), np.zeros(len(keys))
-        ok = False
-        for _ in range(20):  # iterative refinement on the bordered matrix [[K0, B], [B', -reg I]]
-            rt, rb = r - K0 @ z - Bm @ y, c - Bm.T @ z + reg * y
-            if not (np.all(np.isfinite(rt)) and np.all(np.isfinite(rb))):
-                break
-            if max(float(np.max(np.abs(rt))), float(np.max(np.abs(rb), initial=0.0))) <= 1e-10 * scale:
-                ok = True
-                break
-            dz0 = f0.solve(rt)
-            n_solve += 1
-            dy = np.linalg.solve(S, rb - Bm.T @ dz0) if keys else np.zeros(0)
-            z, y = z + dz0 - Ym @ dy, y + dy
-        if not ok and isinstance(f0, _LU) and np.all(np.isfinite(z)) and np.all(np.isfinite(y)):
-            ok = True  # a degenerate active set (dependent rows, regularized): as _kkt_solve, SciPy's answer
+        with np.errstate(invalid="ignore", over="ignore"):
+            # Kp^-1 r: from the base's solve and the columns of the leaving constraints (unit vectors
+            # where r lost its entries), else one solve
+            if r_base is not None:
+                pos = np.nonzero(r != r_base)[0]
+                slot = {int(cols[i][0][0]): i for i, (kd, j, act) in enumerate(keys) if not act}
+                if all(int(q) in slot for q in pos):
+                    u = u_base + Ya[:, [slot[int(q)] for q in pos]] @ (r - r_base)[pos] if pos.size else u_base
+                else:
+                    r_base = None
+            if r_base is None:
+                r_base, u_base = r, f0.solve(r)
+                u = u_base
+                n_solve += 1
+            y = np.linalg.solve(Sa, c - Bm.T @ u) if K else np.zeros(0)
+            z = u - Ya @ y
+        ok = bool(np.all(np.isfinite(z)) and np.all(np.isfinite(y)))
+        if ok and final:
+            # the end point: iterative refinement on the bordered matrix [[K0, B], [B', -reg I]]
+            scale = max(1.0, float(np.max(np.abs(r))))
+            ok = False
+            z1, y1 = z.copy(), y.copy()
+            for _ in range(20):
+                rt, rb = r - K0 @ z1 - Bm @ y1, c - Bm.T @ z1 + reg * y1
+                if not (np.all(np.isfinite(rt)) and np.all(np.isfinite(rb))):
+                    break
+                if max(float(np.max(np.abs(rt))), float(np.max(np.abs(rb), initial=0.0))) <= 1e-10 * scale:
+                    ok = True
+                    break
+                dz0 = f0.solve(rt)
+                n_solve += 1
+                dy = np.linalg.solve(Sa, rb - Bm.T @ dz0) if K else np.zeros(0)
+                z1, y1 = z1 + dz0 - Ya @ dy, y1 + dy
+            if ok or (isinstance(f0, _LU) and np.all(np.isfinite(z1)) and np.all(np.isfinite(y1))):
+                z, y = z1, y1  # (a degenerate set on SciPy's LU: as _kkt_solve, its answer)
+            ok = True  # else the path's (regularized) end point
         if not ok:
             if retry == 2 or (retry == 1 and isinstance(f0, _LU)):
                 return None
@@ -435,13 +479,16 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
             blocking_multiplier(lx_c, lx1, np.where(fixed, 0, ax)),
             blocking_multiplier(lg_c, lg1, np.where(eq, 0, ag))])
         s = float(np.min(cand))
-        if not s < 1.0 or n_bp >= max_breakpoints:
-            status = "solved" if not s < 1.0 else "max_breakpoints"
+        if final or not s < 1.0 or n_bp >= max_breakpoints:
+            if not final:
+                status = "solved" if not s < 1.0 else "max_breakpoints"
+                final = True
+                continue  # the same active set once more, refined
             dw_c, lx_c, lg_c = dw1, lx1, lg1
             break
         dw_c, lx_c, lg_c = dw_c + s * (dw1 - dw_c), lx_c + s * (lx1 - lx_c), lg_c + s * (lg1 - lg_c)
         t_c += s * (1.0 - t_c)
-        for k in np.nonzero(cand <= s + 1e-12)[0]:
+        for k in np.nonzero(cand <= s + tie)[0]:
             b = int(np.searchsorted(offs, k, side="right") - 1)
             j = int(k - offs[b])
             if b < 2:
@@ -457,6 +504,10 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
         n_bp += 1
     return {"w": w + dw_c, "lam_x": lx_c, "lam_g": lg_c, "status": status, "t": 1.0 if status == "solved" else t_c,
             "breakpoints": n_bp, "factorizations": n_fact, "solves": n_solve, "cpu_s": time.process_time() - t0}
+
+
+#: the perturbation of the homotopy's QDLDL factor (+ on the primal, - on the dual diagonal)
+_PERTURB = 1e-7
 
 
 def _kkt_solve(K, rhs: np.ndarray, n: int, reg: float = 1e-7, max_refine: int = 20) -> np.ndarray | None:
