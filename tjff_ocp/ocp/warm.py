@@ -248,7 +248,7 @@ def tangent_predictor(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
 
 
 def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
-                old_bounds: tuple[np.ndarray, ...], new_bounds: tuple[np.ndarray, ...],
+                old_bounds: tuple[np.ndarray, ...] | None, new_bounds: tuple[np.ndarray, ...],
                 max_breakpoints: int = 300, tol_active: float = 1e-7, reg: float = 1e-9,
                 tol: float = 1e-10, max_border: int = 150, tie: float = 1e-12) -> dict | None:
     """The QP of the KKT conditions linearized at the previous optimum, with the new bounds, solved
@@ -304,7 +304,6 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
     except ImportError:
         return None
     t0 = time.process_time()
-    lbx0, ubx0, lbg0, ubg0 = (np.asarray(b, dtype=float) for b in old_bounds)
     lbx1, ubx1, lbg1, ubg1 = (np.asarray(b, dtype=float) for b in new_bounds)
     w, lam_x, lam_g = (np.asarray(v, dtype=float) for v in (w, lam_x, lam_g))
     n, m = w.size, lam_g.size
@@ -312,7 +311,20 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
     gf, g, J, H = _linearized(tr, w, lam_g)
     J = J.tocsr()
     fixed, eq = lbx1 == ubx1, lbg1 == ubg1
-    ax, ag = _active_set(w, g, lam_x, lam_g, old_bounds, fixed, eq, tol_active)
+    if old_bounds is None:
+        # a point that solves no QP (the end of a previous homotopy, re-linearized): the problem at
+        # t = 0 is built around it; its bounds with a multiplier of their sign hold it (with the
+        # gradient -J' lam_g - lam_x the point is the QP's solution), the others contain it
+        ax = np.where(np.isfinite(lbx1) & (lam_x < 0), -1, np.where(np.isfinite(ubx1) & (lam_x > 0), 1, 0))
+        ag = np.where(np.isfinite(lbg1) & (lam_g < 0), -1, np.where(np.isfinite(ubg1) & (lam_g > 0), 1, 0))
+        ax[fixed], ag[eq] = 0, 0
+        lam_x = np.where(fixed | (ax != 0), lam_x, 0.0)
+        lam_g = np.where(eq | (ag != 0), lam_g, 0.0)
+        old_bounds = (np.where(ax < 0, w, np.minimum(lbx1, w)), np.where(ax > 0, w, np.maximum(ubx1, w)),
+                      np.where(eq | (ag < 0), g, np.minimum(lbg1, g)), np.where(eq | (ag > 0), g, np.maximum(ubg1, g)))
+    else:
+        ax, ag = _active_set(w, g, lam_x, lam_g, old_bounds, fixed, eq, tol_active)
+    lbx0, ubx0, lbg0, ubg0 = (np.asarray(b, dtype=float) for b in old_bounds)
 
     class _LU:  # SciPy's LU of the unperturbed matrix (QDLDL's perturbed factor did not refine)
         def __init__(self, K):
@@ -378,6 +390,10 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
     lg_c = np.where(eq | (ag != 0), lam_g, 0.0)
     t_c, n_bp = 0.0, 0
     offs = np.cumsum([0, n, n, m, m, n])  # blocks of the candidates below
+    # a bound that joins a second time stays (its multiplier free in sign): where the path folds (the
+    # QP's reduced Hessian singular), a bound leaves and joins again at the same t without end
+    joins_x, joins_g = np.zeros(n, dtype=int), np.zeros(m, dtype=int)
+    n_kind = [0] * 6  # changes per block: bounds joining (lower, upper), rows joining, bounds / rows leaving
     retry = 0  # 1: refactorize at the current active set, 2: with SciPy's exact LU
     final = False  # the end point: refined on K0
     while True:
@@ -476,8 +492,8 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
             blocking_bound(x_c, x_1, at(ubx0, ubx1, t_c), ubx1, ~onx, -1.0),
             blocking_bound(gv_c, gv_1, at(lbg0, lbg1, t_c), lbg1, ~ong, 1.0),
             blocking_bound(gv_c, gv_1, at(ubg0, ubg1, t_c), ubg1, ~ong, -1.0),
-            blocking_multiplier(lx_c, lx1, np.where(fixed, 0, ax)),
-            blocking_multiplier(lg_c, lg1, np.where(eq, 0, ag))])
+            blocking_multiplier(lx_c, lx1, np.where(fixed | (joins_x > 1), 0, ax)),
+            blocking_multiplier(lg_c, lg1, np.where(eq | (joins_g > 1), 0, ag))])
         s = float(np.min(cand))
         if final or not s < 1.0 or n_bp >= max_breakpoints:
             if not final:
@@ -490,22 +506,28 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
         t_c += s * (1.0 - t_c)
         for k in np.nonzero(cand <= s + tie)[0]:
             b = int(np.searchsorted(offs, k, side="right") - 1)
+            n_kind[b] += 1
+            _TRACE.append((t_c, s, b, int(k - offs[b])))
             j = int(k - offs[b])
             if b < 2:
                 ax[j] = -1 if b == 0 else 1
                 lx_c[j] = 0.0
+                joins_x[j] += 1
             elif b < 4:
                 ag[j] = -1 if b == 2 else 1
                 lg_c[j] = 0.0
+                joins_g[j] += 1
             elif b == 4:
                 ax[j], lx_c[j] = 0, 0.0
             else:
                 ag[j], lg_c[j] = 0, 0.0
         n_bp += 1
     return {"w": w + dw_c, "lam_x": lx_c, "lam_g": lg_c, "status": status, "t": 1.0 if status == "solved" else t_c,
-            "breakpoints": n_bp, "factorizations": n_fact, "solves": n_solve, "cpu_s": time.process_time() - t0}
+            "breakpoints": n_bp, "changes": {"x_joins": n_kind[0] + n_kind[1], "g_joins": n_kind[2] + n_kind[3],
+                                      "x_leaves": n_kind[4], "g_leaves": n_kind[5]}, "factorizations": n_fact, "solves": n_solve, "cpu_s": time.process_time() - t0}
 
 
+_TRACE: list = []
 #: the perturbation of the homotopy's QDLDL factor (+ on the primal, - on the dual diagonal)
 _PERTURB = 1e-7
 
