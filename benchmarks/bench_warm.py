@@ -191,9 +191,10 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
         _BUILT[id(sol)] = (built.problem, built.method)
         return sol, time.process_time() - c0
 
-    # "warm": as the CLI re-solves with --warm-start (the file's solver.warm_predictor); with --predictor
-    # also "stretch" and "predictor" forced (the one the file names is the "warm" run itself)
-    modes = [("warm", None)] + ([("stretch", {"warm_predictor": False}), ("predictor", {"warm_predictor": True})]
+    # "warm": as the CLI re-solves with --warm-start (the file's solver.warm_predictor, by default the
+    # homotopy); with --predictor also "stretch" and "predictor" (the tangential one) forced (the one
+    # the file names is the "warm" run itself)
+    modes = [("warm", None)] + ([("stretch", {"warm_predictor": "stretch"}), ("predictor", {"warm_predictor": "tangent"})]
                                 if predictor else [])
     rows = []
     for name in problems:
@@ -201,6 +202,7 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
         print(f"{name}: cold {base.status}, {base.iterations} it, J = {base.objective:.9f}, errors "
               f"{[float(f'{p.resim_error:.2e}') for p in base.phases]}, {cpu:.1f} s CPU", flush=True)
         file_pred = load_maneuver(ROOT / "problems" / f"{name}.yaml", [])[0].solver.warm_predictor
+        file_pred = {True: "tangent", False: "stretch"}.get(file_pred, file_pred) if isinstance(file_pred, bool) else file_pred
         for ov in CHANGES[name]:
             row: dict[str, Any] = {"problem": name, "change": ov, "file_warm_predictor": file_pred,
                                    "cold_errors": [p.resim_error for p in base.phases]}
@@ -216,7 +218,10 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                              "short_steps": [h.get("short_steps") for h in sol.history],
                              "first_errors": sol.history[0]["resim_error_per_phase"],
                              "objective": sol.objective, "cpu_s": cpu,
-                             "predictor_sweeps": pred[0]["sweeps"] if pred else 0,
+                             "predictor_sweeps": pred[0].get("sweeps", 0) if pred else 0,
+                             "predictor_breakpoints": pred[0].get("breakpoints") if pred else None,
+                             "predictor_solves": pred[0].get("solves") if pred else None,
+                             "predictor_fallback": bool(pred and pred[0].get("fallback")),
                              "predictor_cpu_s": pred[0]["cpu_s"] if pred else 0.0}
                 if mode == "warm" and sol.refinements == 0:
                     row["activity"] = activity_changes(sol, base)
@@ -232,7 +237,7 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                 step = qp_step(tr, base.nlp["w"], base.nlp["lam_x"], base.nlp["lam_g"])
                 start = copy.copy(base)  # the previous solution with its NLP point replaced by the QP's
                 start.nlp = {**base.nlp, "w": step["w"], "lam_x": step["lam_x"], "lam_g": step["lam_g"]}
-                sol, cpu = cli_solve(name, [ov], warm_start=start, warm_predictor=False)
+                sol, cpu = cli_solve(name, [ov], warm_start=start, warm_predictor="stretch")
                 row["qp"] = {"status": sol.status, "iterations": step["iterations"] + sol.iterations,
                              "nlp_iterations": sol.iterations, "qp_iterations": step["iterations"],
                              "qp_status": step["status"], "qp_cpu_s": step["cpu_s"], "refinements": sol.refinements,
@@ -253,7 +258,7 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                 start = copy.copy(base)
                 if hom is not None:
                     start.nlp = {**base.nlp, "w": hom["w"], "lam_x": hom["lam_x"], "lam_g": hom["lam_g"]}
-                sol, cpu = cli_solve(name, [ov], warm_start=start, warm_predictor=False)
+                sol, cpu = cli_solve(name, [ov], warm_start=start, warm_predictor="stretch")
                 row["homotopy"] = {"status": sol.status, "iterations": sol.iterations, "refinements": sol.refinements,
                                    "rounds": [h["iterations"] for h in sol.history],
                                    "qp_status": hom["status"] if hom else "failed",
@@ -268,10 +273,12 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
             w = row["warm"]
             line = (f"  {ov:40s} warm {w['iterations']:3d} it {w['rounds']} ({w['refinements']} ref, "
                     f"short steps {w['short_steps']}, {w['cpu_s']:.1f} s) J {w['objective']:.9f}")
-            line = line.replace(" warm ", " warm (predictor) " if file_pred else " warm (stretch) ", 1)
+            line = line.replace(" warm ", f" warm ({file_pred}) ", 1)
+            if w["predictor_breakpoints"] is not None:
+                line += f" [homotopy {w['predictor_breakpoints']} breakpoints, {w['predictor_cpu_s']:.2f} s]"
             if predictor:
                 p, q = row["predictor"], row["stretch"]
-                line += (f" | stretch {q['iterations']:3d} it | predictor {p['iterations']:3d} it ({p['refinements']} "
+                line += (f" | stretch {q['iterations']:3d} it ({q['cpu_s']:.1f} s) | tangent {p['iterations']:3d} it ({p['refinements']} "
                          f"ref, {p['predictor_sweeps']} solves {p['predictor_cpu_s']:.1f} s, total {p['cpu_s']:.1f} s)")
             if qp:
                 q = row["qp"]

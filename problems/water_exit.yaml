@@ -57,5 +57,5 @@ transcription:
   presolve_intervals: 10      # solve on 10 per phase first, warm-start the 30/40/30 from it (12: CPU 1.2 x, the same minimum; 8: another; BENCHMARKS.md)
 solver:
   ipopt: {max_iter: 1500}
-  warm_predictor: true        # --warm-start after a small change: 7 changes, median 7 IPOPT iterations (stretch: 11), 6 of 7 <= 10 (BENCHMARKS.md, warm re-solve of every shipped maneuver)
+  warm_predictor: homotopy    # --warm-start after a small change: 7 changes, 0-2 IPOPT iterations after the homotopy's two QP steps (tangent: 1-10, stretch: 3-18; BENCHMARKS.md, warm re-solve round 8)
   guess_library: true         # from the nearest solved neighbour (water_exit[14], built by continuation from this file's cold optimum): the cold J 1.99972354 (its 180-degree twin) in 31 instead of 68 IPOPT iterations (BENCHMARKS.md, main job, round 6)

@@ -25,7 +25,8 @@ from tjff_ocp.ocp.progress import Progress
 from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
 from tjff_ocp.ocp.transcription import Transcription, _default_meshes, transcribe
 from tjff_ocp.ocp.verify import bound_excess, refine_mesh, resimulate_phase, resimulate_phases
-from tjff_ocp.ocp.warm import PREDICTOR_OPTIONS, shift_onto_boundaries, tangent_predictor
+from tjff_ocp.ocp.warm import (PREDICTOR_OPTIONS, WARM_PREDICTORS, homotopy_predictor, shift_onto_boundaries,
+                               tangent_predictor)
 
 __all__ = ["solve", "CONVERGED", "WARM_START_OPTIONS", "WARM_RESOLVE_OPTIONS", "SOLVERS"]
 
@@ -79,7 +80,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
           refine: bool = True, max_refinements: int = 8, max_intervals: int = 400,
           meshes: list[np.ndarray] | None = None, verbose: bool = True, cache: bool = True,
           progress: Progress | None = None, diagnose: bool | dict[str, Any] = False,
-          stall_iterations: int = 80, presolve: int | None = None, warm_predictor: bool = False,
+          stall_iterations: int = 80, presolve: int | None = None, warm_predictor: bool | str = "homotopy",
           presolved: tuple | None = None) -> Solution:
     """Solve a multi-phase optimal-control problem.
 
@@ -138,13 +139,14 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     stall_iterations
         The early-stop budget above (IPOPT only).
     warm_predictor
-        With a warm start on the same layout (IPOPT): start from the tangential predictor of
-        :func:`~tjff_ocp.ocp.warm.tangent_predictor` (the previous optimum moved along the
-        linearized KKT conditions to the changed bounds, active set updated) instead of the
-        stretched previous optimum. Fewer IPOPT iterations on the water exit (six small changes:
-        median 8 against 12), but its sparse linear solves (up to 8, 0.2-0.5 s in all) cost about
-        as much CPU as the iterations they save, and on the dive and the surface dive a predicted
-        start can lead IPOPT far away; so it is off by default (BENCHMARKS.md, warm re-solve).
+        With a warm start on the same layout (IPOPT), where IPOPT starts: ``"homotopy"`` (the
+        default) from :func:`~tjff_ocp.ocp.warm.homotopy_predictor`, two SQP steps from the previous
+        optimum to the changed bounds, each QP solved exactly by a parametric active-set method
+        (26 small changes of the shipped maneuvers: 24 within 10 IPOPT iterations against 14 from
+        the stretch, 0.7 x its CPU, the homotopy's own CPU included; BENCHMARKS.md, warm re-solve
+        round 8); ``"tangent"`` (or ``True``) from the tangential predictor of
+        :func:`~tjff_ocp.ocp.warm.tangent_predictor`; ``"stretch"`` (or ``False``) from the
+        stretched previous optimum (:func:`~tjff_ocp.ocp.warm.shift_onto_boundaries`).
         Needs a solution saved with its bounds (this version); otherwise the stretch is used. A
         predicted start that has not converged after 25 IPOPT iterations is abandoned for the
         stretch (``history[0]["predictor"]["fallback"]``; its iterations are counted).
@@ -208,7 +210,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     total_solve = 0.0
     total_iter = 0
     # the pre-solve's optimum mapped onto the first mesh; without one (or if it did not converge), the guess
-    start: dict[str, Any] = (_start_point(tr, guess, warm_start, warm_predictor and not fatrop) if coarse is None
+    start: dict[str, Any] = (_start_point(tr, guess, warm_start, False if fatrop else warm_predictor) if coarse is None
                              else {**mapped_start(tr, *coarse), "presolved": True})
     # a re-solve from a previous solution's primal and dual values (the warm-start path)
     warm_resolve = warm_start is not None and not fatrop and start.get("lam_x") is not None
@@ -233,7 +235,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
                 for k, v in _REFINE_FATROP.items():  # FATROP: primal warm start only, small barrier
                     opts.setdefault(k, v)
         if start.get("lam_x") is not None:
-            for k, v in ({**WARM_START_OPTIONS, **PREDICTOR_OPTIONS} if start.get("predictor") else
+            tangent = start.get("predictor") and start["predictor"].get("method") != "homotopy"
+            for k, v in ({**WARM_START_OPTIONS, **PREDICTOR_OPTIONS} if tangent else
                          {**WARM_START_OPTIONS, **PRESOLVE_START_OPTIONS} if start.get("presolved") else
                          WARM_START_OPTIONS).items():
                 opts.setdefault(k, v)
@@ -471,15 +474,20 @@ def _fatrop_layout(value: Any) -> str:
 
 
 def _start_point(tr: Transcription, guess: str | Solution | list, warm: Solution | None,
-                 predictor: bool = False) -> dict[str, Any]:
+                 predictor: bool | str = False) -> dict[str, Any]:
     if warm is not None:
         if warm.nlp.get("layout_key") == tr.layout_key() and "lam_g" in warm.nlp and \
                 np.size(warm.nlp["w"]) == tr.n_w:
             old = tuple(warm.nlp.get(k) for k in ("lbx", "ubx", "lbg", "ubg"))
-            if predictor and isinstance(tr, Transcription) and warm.ipopt_status in CONVERGED and \
+            kind = {True: "tangent", False: "stretch"}.get(predictor, predictor) if isinstance(predictor, bool) \
+                else predictor
+            if kind not in WARM_PREDICTORS:
+                raise ValueError(f"unknown warm_predictor {predictor!r}; expected one of {', '.join(WARM_PREDICTORS)}")
+            if kind != "stretch" and isinstance(tr, Transcription) and warm.ipopt_status in CONVERGED and \
                     all(b is not None for b in old):
-                pr = tangent_predictor(tr, np.asarray(warm.nlp["w"], float), np.asarray(warm.nlp["lam_x"], float),
-                                       np.asarray(warm.nlp["lam_g"], float), old, tr.bounds())
+                pr = (homotopy_predictor if kind == "homotopy" else tangent_predictor)(
+                    tr, np.asarray(warm.nlp["w"], float), np.asarray(warm.nlp["lam_x"], float),
+                    np.asarray(warm.nlp["lam_g"], float), old, tr.bounds())
                 if pr is not None:
                     return {"w": pr.pop("w"), "lam_x": pr.pop("lam_x"), "lam_g": pr.pop("lam_g"), "predictor": pr}
             return {"w": shift_onto_boundaries(tr, warm.nlp["w"]), "lam_x": np.asarray(warm.nlp["lam_x"], float),

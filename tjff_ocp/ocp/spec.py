@@ -280,10 +280,11 @@ class SolverSpec(StrictModel):
                                       "the lowest converged objective goes on (null: library.CANDIDATES, 1); 2 "
                                       "reached the cold path's minimum or a lower one more often on randomized "
                                       "variants, at the other candidates' pre-solve iterations (docs/maneuver_files.md)")
-    warm_predictor: bool = Field(False, description="with --warm-start: start IPOPT from the tangential predictor "
-                                                    "(the previous optimum moved along the linearized KKT "
-                                                    "conditions to the changed bounds) instead of the stretched "
-                                                    "previous optimum (BENCHMARKS.md, warm re-solve)")
+    warm_predictor: Union[bool, Literal["stretch", "tangent", "homotopy"]] = Field(
+        "homotopy", description="with --warm-start, where IPOPT starts: homotopy (two SQP steps to the changed "
+                                "bounds, each QP solved by an active-set homotopy), tangent (true: the "
+                                "tangential predictor) or stretch (false: the stretched previous optimum); "
+                                "BENCHMARKS.md, warm re-solve round 8")
 
     @model_validator(mode="before")
     @classmethod

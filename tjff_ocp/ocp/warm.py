@@ -25,7 +25,12 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["shift_onto_boundaries", "tangent_predictor", "qp_homotopy", "PREDICTOR_OPTIONS"]
+__all__ = ["shift_onto_boundaries", "tangent_predictor", "qp_homotopy", "homotopy_predictor", "PREDICTOR_OPTIONS",
+           "WARM_PREDICTORS"]
+
+#: the starts of a warm re-solve (``solve(..., warm_predictor=...)``): the stretched previous optimum,
+#: the tangential predictor, the QP homotopy (the default)
+WARM_PREDICTORS = ("stretch", "tangent", "homotopy")
 
 #: IPOPT options for a start at the predicted point (over the warm-start options): pushes 1e-5
 #: (not 1e-9) so that the bounds the predictor just made active do not cut the first steps;
@@ -507,7 +512,6 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
         for k in np.nonzero(cand <= s + tie)[0]:
             b = int(np.searchsorted(offs, k, side="right") - 1)
             n_kind[b] += 1
-            _TRACE.append((t_c, s, b, int(k - offs[b])))
             j = int(k - offs[b])
             if b < 2:
                 ax[j] = -1 if b == 0 else 1
@@ -527,7 +531,69 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
                                       "x_leaves": n_kind[4], "g_leaves": n_kind[5]}, "factorizations": n_fact, "solves": n_solve, "cpu_s": time.process_time() - t0}
 
 
-_TRACE: list = []
+def homotopy_predictor(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
+                       old_bounds: tuple[np.ndarray, ...], new_bounds: tuple[np.ndarray, ...],
+                       steps: int = 2, tol_active: float = 1e-6, max_breakpoints: int = 300) -> dict | None:
+    """The previous optimum moved to the changed bounds by ``steps`` SQP steps, each QP solved
+    exactly by :func:`qp_homotopy` (the default start of a warm re-solve).
+
+    The first step is the QP of the KKT conditions linearized at the previous optimum, followed from
+    the old bounds to the new ones; each further step re-linearizes at the previous step's primal
+    and dual solution and follows the QP from the problem that point solves (``old_bounds=None``) to
+    the new bounds. On the 26 small changes of ``benchmarks/bench_warm.py`` the second step cuts
+    IPOPT's iterations from its point from 234 to 117 in all, to 0-7 per change (BENCHMARKS.md,
+    warm re-solve round 8).
+
+    Parameters
+    ----------
+    tr
+        The engine's transcription (its ``_derivatives``), with the new problem's bounds.
+    w, lam_x, lam_g
+        The previous optimum (scaled), converged.
+    old_bounds, new_bounds
+        ``(lbx, ubx, lbg, ubg)`` (scaled) of the previous and of the changed problem.
+    steps
+        SQP steps (1: the QP of the previous optimum's linearization only).
+    tol_active, max_breakpoints
+        As in :func:`qp_homotopy`: a bound within ``tol_active`` (scaled) of the previous optimum,
+        with a multiplier of its sign, is active there (1e-6: IPOPT's optimum lies up to about 1e-6
+        inside the bounds it rides; with 1e-7 the dive's changes took 90-120 breakpoints instead of
+        2-34, each such bound joining at once).
+
+    Returns
+    -------
+    dict or None
+        ``w``, ``lam_x``, ``lam_g`` (the last QP's solution and multipliers), ``method``
+        (``"homotopy"``), ``steps`` (done), ``breakpoints`` and ``status`` (per step), ``solves``,
+        ``factorizations`` and ``cpu_s`` (all steps); ``None`` when no bound changed or the first
+        step failed (QDLDL missing, a singular KKT matrix).
+    """
+    import time
+
+    t0 = time.process_time()
+    if all(np.array_equal(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+           for a, b in zip(old_bounds, new_bounds)):
+        return None
+    out = None
+    info: dict = {"method": "homotopy", "steps": 0, "breakpoints": [], "status": [], "solves": 0, "factorizations": 0}
+    for k in range(max(1, int(steps))):
+        h = qp_homotopy(tr, w, lam_x, lam_g, old_bounds if k == 0 else None, new_bounds,
+                        max_breakpoints=max_breakpoints, tol_active=tol_active)
+        if h is None or not (np.all(np.isfinite(h["w"])) and np.all(np.isfinite(h["lam_g"]))):
+            break
+        w, lam_x, lam_g = h["w"], h["lam_x"], h["lam_g"]
+        out = (w, lam_x, lam_g)
+        info["steps"] += 1
+        info["breakpoints"].append(h["breakpoints"])
+        info["status"].append(h["status"])
+        info["solves"] += h["solves"]
+        info["factorizations"] += h["factorizations"]
+    if out is None:
+        return None
+    info["cpu_s"] = time.process_time() - t0
+    return {"w": out[0], "lam_x": out[1], "lam_g": out[2], **info}
+
+
 #: the perturbation of the homotopy's QDLDL factor (+ on the primal, - on the dual diagonal)
 _PERTURB = 1e-7
 
