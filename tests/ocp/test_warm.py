@@ -10,7 +10,7 @@ from tjff_ocp.model import build_model
 from tjff_ocp.ocp import Radau, clear_cache, solve, transcribe
 from tjff_ocp.ocp.maneuver import build_problem
 from tjff_ocp.ocp.spec import load_maneuver
-from tjff_ocp.ocp.warm import _csc, qp_homotopy, shift_onto_boundaries, tangent_predictor
+from tjff_ocp.ocp.warm import _csc, homotopy_predictor, qp_homotopy, shift_onto_boundaries, tangent_predictor
 from tjff_ocp.params import load_vehicle
 
 
@@ -128,6 +128,36 @@ def test_the_qp_homotopy_solves_the_linearized_qp_of_the_moved_switch(two_phase)
         assert np.all(lam[free & (v >= hi - 1e-7)] >= -1e-12)  # at the upper: lam >= 0
 
 
+def test_two_homotopy_steps_land_closer_to_the_moved_optimum(two_phase):
+    """:func:`homotopy_predictor` (the default warm start): nothing when no bound changed; from the
+    optimum with the switch at pos = 1 to the switch at 1.2, its second step (the QP re-linearized
+    at the first QP's solution, followed from the problem that point solves) lands closer to the
+    cold optimum of the moved problem than the first, the moved boundary value exact; the default
+    warm re-solve starts there and reaches that optimum."""
+    make, T_star, _ = two_phase
+    clear_cache()
+    m = Radau(N=6, degree=3)
+    cold = solve(_scaled(make), m, verbose=False, refine=False)
+    ocp = _scaled(make, 1.2)
+    tr = transcribe(ocp, m)
+    old = tuple(cold.nlp[k] for k in ("lbx", "ubx", "lbg", "ubg"))
+    w, lx, lg = (np.asarray(cold.nlp[k]) for k in ("w", "lam_x", "lam_g"))
+    assert homotopy_predictor(tr, w, lx, lg, old, old) is None
+    one = homotopy_predictor(tr, w, lx, lg, old, tr.bounds(), steps=1)
+    two = homotopy_predictor(tr, w, lx, lg, old, tr.bounds(), steps=2)
+    assert one["steps"] == 1 and two["steps"] == 2 and two["status"] == ["solved", "solved"]
+    assert two["breakpoints"][0] == one["breakpoints"][0] >= 1
+    ref = solve(_scaled(make, 1.2), m, verbose=False, refine=False)  # cold on the moved switch
+    w_ref = np.asarray(ref.nlp["w"])
+    assert np.linalg.norm(two["w"] - w_ref) < np.linalg.norm(one["w"] - w_ref)
+    (_, X1, _), _ = tr.unpack(two["w"])
+    assert abs(X1[0, -1] - 1.2) < 1e-6
+    warm = solve(ocp, m, verbose=False, refine=False, warm_start=cold)  # the default: the homotopy
+    assert warm.success and abs(warm.objective - ref.objective) < 1e-6
+    assert warm.history[0]["predictor"]["method"] == "homotopy"
+    assert warm.history[0]["predictor"]["breakpoints"] == two["breakpoints"]
+
+
 # --- the shipped maneuvers: a warm re-solve after a small change (issue 14, item 4) -------------------
 
 _PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
@@ -135,15 +165,16 @@ _PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
 
 @pytest.fixture(scope="module")
 def shipped():
-    """``get(name, override=None, warm=None)``: the shipped maneuver solved as ``tjff-ocp solve`` solves
-    it (cold, with its pre-solve), or with one ``--set`` override warm-started from ``warm`` (or cold
-    without it); each once per module."""
+    """``get(name, override=None, warm=None, predictor=None)``: the shipped maneuver solved as ``tjff-ocp
+    solve`` solves it (cold, with its pre-solve), or with one ``--set`` override warm-started from
+    ``warm`` (or cold without it; ``predictor`` overrides the file's ``solver.warm_predictor``); each
+    once per module."""
     params = load_vehicle(_PROBLEMS / "vehicles" / "tjff.yaml")
     model = build_model(params)
     cache: dict = {}
 
-    def get(name: str, override: str | None = None, warm=None):
-        key = (name, override, warm is not None)
+    def get(name: str, override: str | None = None, warm=None, predictor: str | None = None):
+        key = (name, override, warm is not None, predictor)
         if key not in cache:
             spec, _ = load_maneuver(_PROBLEMS / f"{name}.yaml", [override] if override else [])
             built = build_problem(spec, model, params)
@@ -151,7 +182,7 @@ def shipped():
             cache[key] = solve(built.problem, built.method, verbose=False, ipopt_options=dict(spec.solver.ipopt),
                                resim_tol=t.resim_tol, refine=t.refine, max_refinements=t.max_refinements,
                                presolve=None if warm is not None else t.presolve_intervals, warm_start=warm,
-                               warm_predictor=spec.solver.warm_predictor)  # as the CLI re-solves it
+                               warm_predictor=predictor or spec.solver.warm_predictor)  # as the CLI re-solves it
         return cache[key]
 
     return get
@@ -177,7 +208,8 @@ def test_water_exit_warm_re_solve_within_ten_iterations(shipped, override):
     assert sol.refinements == 0 and sol.iterations <= 10, sol.history
     assert [p.N for p in sol.phases] == [p.N for p in cold.phases]
     if "depth" in override:
-        assert sol.history[0]["predictor"]["sweeps"] >= 1  # the file's predictor was used
+        assert sol.history[0]["predictor"]["method"] == "homotopy"  # the file's predictor was used
+        assert sol.history[0]["predictor"]["steps"] == 2
         assert sol.phases[0].x_named("z_n")[0] == pytest.approx(cold.phases[0].x_named("z_n")[0] - 0.1, abs=1e-9)
     elif "yaw" in override:  # nothing in the problem depends on the yaw: the same optimum, turned by 3 deg
         assert sol.objective == pytest.approx(cold.objective, rel=1e-7)
@@ -201,6 +233,28 @@ def test_dive_warm_re_solve_within_ten_iterations(shipped, override):
     else:
         assert sol.phases[-1].x_named("x_n")[-1] == pytest.approx(0.1, abs=1e-9)
     assert sol.history[0]["short_steps"] <= sol.iterations
+
+
+@pytest.mark.parametrize("name, override", [("dive", "phases.submerged.end.depth=1.1"),
+                                            ("surface_dive", "phases.submerged.end.depth=0.9")])
+def test_end_depth_warm_re_solve_within_ten_iterations_from_the_homotopy(shipped, name, override):
+    """An end depth 0.1 m away, re-solved from the cold optimum as ``--warm-start`` does it (the
+    default start: two QP steps solved by the active-set homotopy): at most 10 IPOPT iterations
+    (measured 2 and 2), no refinement, the end depth exact; from the stretched previous optimum
+    (``warm_predictor="stretch"``, the start before round 8) the same optimum (J to 1e-7 relative)
+    takes more than 10 (measured 23 and 25: 22-76 hull rows change activity, each cutting IPOPT's
+    steps; BENCHMARKS.md, warm re-solve round 8)."""
+    cold, sol = _warm(shipped, name, override)
+    assert sol.refinements == 0 and sol.iterations <= 10, sol.history
+    pred = sol.history[0]["predictor"]
+    assert pred["method"] == "homotopy" and pred["status"] == ["solved", "solved"] and not pred.get("fallback")
+    depth = float(override.split("=")[1])
+    assert sol.phases[-1].x_named("z_n")[-1] - cold.phases[-1].x_named("z_n")[-1] == \
+        pytest.approx(depth - 1.0, abs=1e-6)  # z down: 0.1 m deeper or shallower
+    stretch = shipped(name, override, warm=cold, predictor="stretch")
+    assert stretch.status == "solved" and stretch.refinements == 0
+    assert stretch.iterations > 10, stretch.history
+    assert sol.objective == pytest.approx(stretch.objective, rel=1e-7)
 
 
 def test_surface_dive_warm_re_solve_of_a_yaw_change_within_ten_iterations(shipped):
