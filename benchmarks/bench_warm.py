@@ -4,11 +4,12 @@ For each maneuver the shipped file is solved cold as ``tjff-ocp solve`` solves i
 change (one ``--set`` override: a start or end depth/altitude +-0.1 m, a horizontal end offset
 +0.1 m, a tilt limit -2 deg, a yaw +3 deg) is re-solved from that optimum (primal and dual values,
 its mesh, refinement on as in the file) as ``tjff-ocp solve --warm-start`` re-solves it (mode
-``warm``: the file's ``solver.warm_predictor``, off by default: the stretched previous optimum of
-:func:`tjff_ocp.ocp.warm.shift_onto_boundaries` with :data:`tjff_ocp.ocp.solve.WARM_START_OPTIONS` and
-``WARM_RESOLVE_OPTIONS``; ``--ipopt`` adds IPOPT options to the warm re-solves, a lever to measure;
-the water exit turns on :func:`tjff_ocp.ocp.warm.tangent_predictor`); with ``--predictor`` both
-starts are also measured (modes ``stretch`` and ``predictor``);
+``warm``: the file's ``solver.warm_predictor``, by default ``homotopy``: two SQP steps, each QP solved
+by :func:`tjff_ocp.ocp.warm.qp_homotopy`, :func:`tjff_ocp.ocp.warm.homotopy_predictor`; its CPU is in
+the re-solve's, its breakpoints and KKT solves are recorded apart; ``--ipopt`` adds IPOPT options to the
+warm re-solves, a lever to measure); with ``--predictor`` the stretched previous optimum
+(:func:`tjff_ocp.ocp.warm.shift_onto_boundaries`, mode ``stretch``, the default before round 8) and the
+tangential predictor (:func:`tjff_ocp.ocp.warm.tangent_predictor`, mode ``predictor``) are also measured;
 with ``--cold``, once cold as the CLI solves it (the reference objective: another local minimum in
 most cases); with ``--qp-step`` (mode ``qp``, a lever measured by s14-warm7) from the exact QP step:
 the QP of the KKT conditions linearized at the previous optimum with the new bounds, the inequality
@@ -27,6 +28,7 @@ iterations and the fraction of changes with <= 10 iterations and no refinement.
     python3 benchmarks/bench_warm.py --problems water_exit dive --predictor --cold
     python3 benchmarks/bench_warm.py --qp-step --json benchmarks/results/bench_warm_qp_s14warm7.json
     python3 benchmarks/bench_warm.py --homotopy --json benchmarks/results/bench_warm_homotopy_s14warm7.json
+    python3 benchmarks/bench_warm.py --predictor --cold --json benchmarks/results/bench_warm_s14warm8.json
 """
 from __future__ import annotations
 

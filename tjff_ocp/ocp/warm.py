@@ -16,10 +16,11 @@ solves as the iterations it saves).
 
 :func:`qp_homotopy` solves the QP of that linearization exactly (every inequality free to change its
 activity), following its solution from the old bounds to the new ones one active-set change at a
-time (a parametric active-set method, as qpOASES's online strategy). Measured, not used by
-:func:`~tjff_ocp.ocp.solve.solve` (BENCHMARKS.md, warm re-solve round 6: from its point IPOPT needs
-2-15 iterations on the long changes; its breakpoints are solved on one factorization bordered by
-the active-set changes).
+time (a parametric active-set method, as qpOASES's online strategy); its breakpoints are solved on
+one factorization bordered by the active-set changes. :func:`homotopy_predictor` takes two such SQP
+steps (the second re-linearized at the first QP's solution) and is the default start of a warm
+re-solve (``solve(..., warm_predictor="homotopy")``; BENCHMARKS.md, warm re-solve round 8: 24 of 26
+small changes within 10 IPOPT iterations, against 14 from the stretch, at less CPU in all).
 """
 from __future__ import annotations
 
@@ -269,19 +270,29 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
     a row, an inactive one's row ``-lam = 0``) is factorized once (QDLDL); the changes since border it
     (an added constraint's row, or a unit column that frees a removed one's row and sets its
     multiplier to zero), solved through their Schur complement (one solve per change, a small dense
-    system) with iterative refinement on the bordered matrix; after ``max_border`` changes the
-    current active set is factorized afresh. No convexity check: along a path where the reduced
-    Hessian loses definiteness the point is a KKT point of the QP, not necessarily its minimum (IPOPT,
-    started from it, still decides).
+    system updated by a row and a column per change); after ``max_border`` changes the current active
+    set is factorized afresh. The path is followed on the operator the factor solves (the KKT matrix
+    regularized by ``+-1e-7``: no refinement per breakpoint, 3-4 ms each on the dive's 17k rows); the
+    end point is refined on the bordered KKT matrix itself. A bound that joins the active set a
+    second time stays in it, its multiplier free in sign: where the reduced Hessian is singular the
+    path folds and a bound would leave and join again at the same ``t`` without end (the dive's end
+    depth -0.1 m). No convexity check: along a path where the reduced Hessian loses definiteness the
+    point is a KKT point of the QP, not necessarily its minimum (IPOPT, started from it, still
+    decides).
 
     Parameters
     ----------
     tr
         The engine's transcription (its ``_derivatives``), with the new problem's bounds.
     w, lam_x, lam_g
-        The previous optimum (scaled, CasADi's sign convention), converged.
+        The previous optimum (scaled, CasADi's sign convention), converged; or, with ``old_bounds``
+        ``None``, any primal-dual point (the end of a previous homotopy).
     old_bounds, new_bounds
-        ``(lbx, ubx, lbg, ubg)`` (scaled) of the previous and of the changed problem.
+        ``(lbx, ubx, lbg, ubg)`` (scaled) of the previous and of the changed problem. ``old_bounds``
+        ``None``: the problem at ``t = 0`` is built around the point (its bounds and rows with a
+        multiplier of their sign active and held at the point's values, the others relaxed to
+        contain it; with the gradient ``-J' lam_g - lam_x`` the point solves that QP), so the path
+        leads from the point to the QP of its own linearization: a further SQP step.
     max_breakpoints
         At most this many active-set changes; then the solution for ``t = 1`` on the last active set
         is returned with status ``"max_breakpoints"``.
@@ -292,13 +303,16 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
         it blocks the step.
     max_border
         Changes bordered onto one factorization before the next.
+    tie
+        Candidates whose breakpoint lies within this (in the path's remaining fraction) of the first
+        one change together.
 
     Returns
     -------
     dict or None
         ``w``, ``lam_x``, ``lam_g`` (the QP's solution and multipliers), ``status`` (``"solved"``:
         the exact QP solution at ``t = 1``), ``t`` (where the path stopped), ``breakpoints``,
-        ``factorizations``, ``solves`` and ``cpu_s``; ``None`` when QDLDL is missing or a solve failed.
+        ``changes`` (bounds and rows joining, leaving), ``factorizations``, ``solves`` and ``cpu_s``; ``None`` when QDLDL is missing or a solve failed.
     """
     import time
 
