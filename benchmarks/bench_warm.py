@@ -169,7 +169,8 @@ def sol_method(sol):
 
 
 def run(problems: list[str], predictor: bool = False, cold: bool = False,
-        ipopt: dict[str, Any] | None = None, qp: bool = False, homotopy: bool = False) -> list[dict[str, Any]]:
+        ipopt: dict[str, Any] | None = None, qp: bool = False, homotopy: bool = False,
+        cold_only: bool = False) -> list[dict[str, Any]]:
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp import solve
     from tjff_ocp.ocp.maneuver import build_problem
@@ -196,8 +197,9 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
     # "warm": as the CLI re-solves with --warm-start (the file's solver.warm_predictor, by default the
     # homotopy); with --predictor also "stretch" and "predictor" (the tangential one) forced (the one
     # the file names is the "warm" run itself)
-    modes = [("warm", None)] + ([("stretch", {"warm_predictor": "stretch"}), ("predictor", {"warm_predictor": "tangent"})]
-                                if predictor else [])
+    modes = [] if cold_only else [("warm", None)] + (
+        [("stretch", {"warm_predictor": "stretch"}), ("predictor", {"warm_predictor": "tangent"})] if predictor else [])
+    cold = cold or cold_only
     rows = []
     for name in problems:
         base, cpu = cli_solve(name, [])
@@ -272,6 +274,10 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                 row["cold"] = {"status": sol.status, "iterations": sol.iterations, "refinements": sol.refinements,
                                "objective": sol.objective, "cpu_s": cpu}
             rows.append(row)
+            if cold_only:
+                print(f"  {ov:40s} cold {row['cold']['iterations']:3d} it ({row['cold']['refinements']} ref, "
+                      f"{row['cold']['cpu_s']:.1f} s) J {row['cold']['objective']:.9f}", flush=True)
+                continue
             w = row["warm"]
             line = (f"  {ov:40s} warm {w['iterations']:3d} it {w['rounds']} ({w['refinements']} ref, "
                     f"short steps {w['short_steps']}, {w['cpu_s']:.1f} s) J {w['objective']:.9f}")
@@ -297,7 +303,8 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                 line += f" | activity changes {sum(row['activity'].values())}"
                 line += " | moved most " + ", ".join(f"{k} {v:.2f}" for k, v in list(row["moves"].items())[:2])
             print(line, flush=True)
-    for mode, _ in modes + ([("qp", None)] if qp else []) + ([("homotopy", None)] if homotopy else []):
+    for mode, _ in modes + ([("qp", None)] if qp else []) + ([("homotopy", None)] if homotopy else []) + \
+            ([("cold", None)] if cold else []):
         for name in sorted(problems) + ["all"]:
             sel = [r[mode] for r in rows if name in ("all", r["problem"])]
             if not sel:
@@ -323,9 +330,10 @@ def main() -> None:
                     help="also re-solve from the exact QP step (QP solved by IPOPT; its iterations counted)")
     ap.add_argument("--homotopy", action="store_true",
                     help="also re-solve from the QP step solved by the parametric active-set homotopy")
+    ap.add_argument("--cold-only", action="store_true", help="only the cold solves of the changed files (the reference)")
     args = ap.parse_args()
     rows = run(args.problems, predictor=args.predictor, cold=args.cold, ipopt=args.ipopt, qp=args.qp_step,
-               homotopy=args.homotopy)
+               homotopy=args.homotopy, cold_only=args.cold_only)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(rows, indent=1))
