@@ -206,7 +206,8 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
         print(f"{name}: cold {base.status}, {base.iterations} it, J = {base.objective:.9f}, errors "
               f"{[float(f'{p.resim_error:.2e}') for p in base.phases]}, {cpu:.1f} s CPU", flush=True)
         file_pred = load_maneuver(ROOT / "problems" / f"{name}.yaml", [])[0].solver.warm_predictor
-        file_pred = {True: "tangent", False: "stretch"}.get(file_pred, file_pred) if isinstance(file_pred, bool) else file_pred
+        if isinstance(file_pred, bool):
+            file_pred = "tangent" if file_pred else "stretch"
         for ov in CHANGES[name]:
             row: dict[str, Any] = {"problem": name, "change": ov, "file_warm_predictor": file_pred,
                                    "cold_errors": [p.resim_error for p in base.phases]}
@@ -286,7 +287,8 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                 line += f" [homotopy {w['predictor_breakpoints']} breakpoints, {w['predictor_cpu_s']:.2f} s]"
             if predictor:
                 p, q = row["predictor"], row["stretch"]
-                line += (f" | stretch {q['iterations']:3d} it ({q['cpu_s']:.1f} s) | tangent {p['iterations']:3d} it ({p['refinements']} "
+                line += (f" | stretch {q['iterations']:3d} it ({q['cpu_s']:.1f} s) | tangent {p['iterations']:3d} it "
+                         f"({p['refinements']} "
                          f"ref, {p['predictor_sweeps']} solves {p['predictor_cpu_s']:.1f} s, total {p['cpu_s']:.1f} s)")
             if qp:
                 q = row["qp"]
@@ -330,7 +332,8 @@ def main() -> None:
                     help="also re-solve from the exact QP step (QP solved by IPOPT; its iterations counted)")
     ap.add_argument("--homotopy", action="store_true",
                     help="also re-solve from the QP step solved by the parametric active-set homotopy")
-    ap.add_argument("--cold-only", action="store_true", help="only the cold solves of the changed files (the reference)")
+    ap.add_argument("--cold-only", action="store_true",
+                    help="only the cold solves of the changed files (the reference)")
     args = ap.parse_args()
     rows = run(args.problems, predictor=args.predictor, cold=args.cold, ipopt=args.ipopt, qp=args.qp_step,
                homotopy=args.homotopy, cold_only=args.cold_only)

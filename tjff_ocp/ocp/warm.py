@@ -312,7 +312,8 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
     dict or None
         ``w``, ``lam_x``, ``lam_g`` (the QP's solution and multipliers), ``status`` (``"solved"``:
         the exact QP solution at ``t = 1``), ``t`` (where the path stopped), ``breakpoints``,
-        ``changes`` (bounds and rows joining, leaving), ``factorizations``, ``solves`` and ``cpu_s``; ``None`` when QDLDL is missing or a solve failed.
+        ``changes`` (bounds and rows joining, leaving), ``factorizations``, ``solves`` and ``cpu_s``;
+        ``None`` when QDLDL is missing or a solve failed.
     """
     import time
 
@@ -362,7 +363,7 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
                      [Ea, None, sp.diags(np.where(onx, -reg, -1.0))]], format="csc")
         if exact:
             return K, _LU(K), onx.copy(), ong.copy()
-        dd = np.concatenate([np.full(n, 1e-7), np.full(m + n, -1e-7)])  # as _kkt_solve: refined below
+        dd = np.concatenate([np.full(n, _PERTURB), np.full(m + n, -_PERTURB)])  # the path's operator
         return K, qdldl.Solver(sp.triu(K + sp.diags(dd), format="csc")), onx.copy(), ong.copy()
 
     def at(a0, a1, t):  # the bounds at t
@@ -542,7 +543,8 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
         n_bp += 1
     return {"w": w + dw_c, "lam_x": lx_c, "lam_g": lg_c, "status": status, "t": 1.0 if status == "solved" else t_c,
             "breakpoints": n_bp, "changes": {"x_joins": n_kind[0] + n_kind[1], "g_joins": n_kind[2] + n_kind[3],
-                                      "x_leaves": n_kind[4], "g_leaves": n_kind[5]}, "factorizations": n_fact, "solves": n_solve, "cpu_s": time.process_time() - t0}
+                                             "x_leaves": n_kind[4], "g_leaves": n_kind[5]},
+            "factorizations": n_fact, "solves": n_solve, "cpu_s": time.process_time() - t0}
 
 
 def homotopy_predictor(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
