@@ -200,10 +200,10 @@ def _warm(shipped, name: str, override: str):
                                       "phases.submerged.start.yaw_deg=3"])
 def test_water_exit_warm_re_solve_within_ten_iterations(shipped, override):
     """The water exit re-solved from its cold optimum (primal and dual values, its mesh) after one
-    small change, as ``tjff-ocp solve --warm-start`` does it (``solver.warm_predictor: true`` in
-    water_exit.yaml): at most 10 IPOPT iterations, no refinement, on the same mesh (measured with
-    the predictor: start depth -0.1 m 7, end altitude -0.1 m 5, yaw +3 deg 3; from the stretch
-    13, 11, 3; BENCHMARKS.md, warm re-solve of every shipped maneuver)."""
+    small change, as ``tjff-ocp solve --warm-start`` does it (``solver.warm_predictor: homotopy`` in
+    water_exit.yaml): at most 10 IPOPT iterations, no refinement, on the same mesh (measured from
+    the homotopy: start depth -0.1 m 2, end altitude -0.1 m 1, yaw +3 deg 0; from the tangential
+    predictor 7, 5, 3; from the stretch 14, 11, 3; BENCHMARKS.md, warm re-solve round 8)."""
     cold, sol = _warm(shipped, "water_exit", override)
     assert sol.refinements == 0 and sol.iterations <= 10, sol.history
     assert [p.N for p in sol.phases] == [p.N for p in cold.phases]
@@ -222,9 +222,8 @@ def test_water_exit_warm_re_solve_within_ten_iterations(shipped, override):
 @pytest.mark.parametrize("override", ["phases.submerged.end.x=0.1", "phases.airborne.start.yaw_deg=3"])
 def test_dive_warm_re_solve_within_ten_iterations(shipped, override):
     """The dive re-solved from its cold optimum after one small change: at most 10 IPOPT iterations,
-    no refinement (measured: end offset +0.1 m 9, yaw +3 deg 4). Its end depth +-0.1 m takes 23-24:
-    22-34 bounds change activity (roll, pitch and rotor-speed hull rows of the water phase and the
-    entry), and 14 of IPOPT's steps are cut below 0.5 by the fraction to the boundary."""
+    no refinement (measured from the default homotopy: end offset +0.1 m 3, yaw +3 deg 2; from the
+    stretch 9 and 4). The end depth: below."""
     cold, sol = _warm(shipped, "dive", override)
     assert sol.refinements == 0 and sol.iterations <= 10, sol.history
     assert [p.N for p in sol.phases] == [p.N for p in cold.phases]
