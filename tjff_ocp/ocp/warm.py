@@ -401,6 +401,7 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
     # QP without refinement; the end point is refined on K0 itself)
     keys: list[tuple[str, int, bool]] = []
     cols: list[tuple[np.ndarray, np.ndarray]] = []
+    max_border = int(min(max_border, max(20, 8_000_000 // N)))  # Y below about 64 MB on a large NLP
     cap = max_border + 8
     Y = np.zeros((N, cap), order="F")
     S = np.zeros((cap, cap))
