@@ -366,9 +366,14 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
         dd = np.concatenate([np.full(n, _PERTURB), np.full(m + n, -_PERTURB)])  # the path's operator
         return K, qdldl.Solver(sp.triu(K + sp.diags(dd), format="csc")), onx.copy(), ong.copy()
 
-    def at(a0, a1, t):  # the bounds at t
+    def path_of(a0, a1):  # a bound's path: where it moves, its start, its change, its end
         ok = np.isfinite(a0) & np.isfinite(a1)
-        return np.where(ok, np.where(ok, a0, 0.0) + t * (np.where(ok, a1, 0.0) - np.where(ok, a0, 0.0)), a1)
+        a0z = np.where(ok, a0, 0.0)
+        return ok, a0z, np.where(ok, a1, 0.0) - a0z, a1
+
+    def at(path, t):  # the bounds at t
+        ok, a0z, d, a1 = path
+        return np.where(ok, a0z + t * d, a1)
 
     def blocking_bound(v_c, v_1, b_c, b_1, free, sign):  # first s where a free row reaches its bound
         sl_c, sl_1 = sign * (v_c - b_c), sign * (v_1 - b_1)
@@ -407,6 +412,8 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
     S = np.zeros((cap, cap))
     r_base = u_base = None  # a right-hand side and its solve with the factor
     dw_c = np.zeros(n)  # the path's point at t_c
+    gv_c = g.copy()  # its rows, g + J dw_c
+    p_lbx, p_ubx, p_lbg, p_ubg = path_of(lbx0, lbx1), path_of(ubx0, ubx1), path_of(lbg0, lbg1), path_of(ubg0, ubg1)
     lx_c = np.where(fixed | (ax != 0), lam_x, 0.0)
     lg_c = np.where(eq | (ag != 0), lam_g, 0.0)
     t_c, n_bp = 0.0, 0
@@ -507,12 +514,12 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
         for (kd, j, act), yy in zip(keys, y):
             if act:
                 (lg1 if kd == "g" else lx1)[j] = yy
-        x_c, x_1, gv_c, gv_1 = w + dw_c, w + dw1, g + J @ dw_c, g + J @ dw1
+        x_c, x_1, gv_1 = w + dw_c, w + dw1, g + J @ dw1
         cand = np.concatenate([
-            blocking_bound(x_c, x_1, at(lbx0, lbx1, t_c), lbx1, ~onx, 1.0),
-            blocking_bound(x_c, x_1, at(ubx0, ubx1, t_c), ubx1, ~onx, -1.0),
-            blocking_bound(gv_c, gv_1, at(lbg0, lbg1, t_c), lbg1, ~ong, 1.0),
-            blocking_bound(gv_c, gv_1, at(ubg0, ubg1, t_c), ubg1, ~ong, -1.0),
+            blocking_bound(x_c, x_1, at(p_lbx, t_c), lbx1, ~onx, 1.0),
+            blocking_bound(x_c, x_1, at(p_ubx, t_c), ubx1, ~onx, -1.0),
+            blocking_bound(gv_c, gv_1, at(p_lbg, t_c), lbg1, ~ong, 1.0),
+            blocking_bound(gv_c, gv_1, at(p_ubg, t_c), ubg1, ~ong, -1.0),
             blocking_multiplier(lx_c, lx1, np.where(fixed | (joins_x > 1), 0, ax)),
             blocking_multiplier(lg_c, lg1, np.where(eq | (joins_g > 1), 0, ag))])
         s = float(np.min(cand))
@@ -524,6 +531,7 @@ def qp_homotopy(tr, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
             dw_c, lx_c, lg_c = dw1, lx1, lg1
             break
         dw_c, lx_c, lg_c = dw_c + s * (dw1 - dw_c), lx_c + s * (lx1 - lx_c), lg_c + s * (lg1 - lg_c)
+        gv_c = gv_c + s * (gv_1 - gv_c)  # g + J dw_c
         t_c += s * (1.0 - t_c)
         for k in np.nonzero(cand <= s + tie)[0]:
             b = int(np.searchsorted(offs, k, side="right") - 1)
