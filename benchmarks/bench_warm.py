@@ -4,11 +4,12 @@ For each maneuver the shipped file is solved cold as ``tjff-ocp solve`` solves i
 change (one ``--set`` override: a start or end depth/altitude +-0.1 m, a horizontal end offset
 +0.1 m, a tilt limit -2 deg, a yaw +3 deg) is re-solved from that optimum (primal and dual values,
 its mesh, refinement on as in the file) as ``tjff-ocp solve --warm-start`` re-solves it (mode
-``warm``: the file's ``solver.warm_predictor``, off by default: the stretched previous optimum of
-:func:`tjff_ocp.ocp.warm.shift_onto_boundaries` with :data:`tjff_ocp.ocp.solve.WARM_START_OPTIONS` and
-``WARM_RESOLVE_OPTIONS``; ``--ipopt`` adds IPOPT options to the warm re-solves, a lever to measure;
-the water exit turns on :func:`tjff_ocp.ocp.warm.tangent_predictor`); with ``--predictor`` both
-starts are also measured (modes ``stretch`` and ``predictor``);
+``warm``: the file's ``solver.warm_predictor``, by default ``homotopy``: two SQP steps, each QP solved
+by :func:`tjff_ocp.ocp.warm.qp_homotopy`, :func:`tjff_ocp.ocp.warm.homotopy_predictor`; its CPU is in
+the re-solve's, its breakpoints and KKT solves are recorded apart; ``--ipopt`` adds IPOPT options to the
+warm re-solves, a lever to measure); with ``--predictor`` the stretched previous optimum
+(:func:`tjff_ocp.ocp.warm.shift_onto_boundaries`, mode ``stretch``, the default before round 8) and the
+tangential predictor (:func:`tjff_ocp.ocp.warm.tangent_predictor`, mode ``predictor``) are also measured;
 with ``--cold``, once cold as the CLI solves it (the reference objective: another local minimum in
 most cases); with ``--qp-step`` (mode ``qp``, a lever measured by s14-warm7) from the exact QP step:
 the QP of the KKT conditions linearized at the previous optimum with the new bounds, the inequality
@@ -27,6 +28,7 @@ iterations and the fraction of changes with <= 10 iterations and no refinement.
     python3 benchmarks/bench_warm.py --problems water_exit dive --predictor --cold
     python3 benchmarks/bench_warm.py --qp-step --json benchmarks/results/bench_warm_qp_s14warm7.json
     python3 benchmarks/bench_warm.py --homotopy --json benchmarks/results/bench_warm_homotopy_s14warm7.json
+    python3 benchmarks/bench_warm.py --predictor --cold --json benchmarks/results/bench_warm_s14warm8.json
 """
 from __future__ import annotations
 
@@ -167,7 +169,8 @@ def sol_method(sol):
 
 
 def run(problems: list[str], predictor: bool = False, cold: bool = False,
-        ipopt: dict[str, Any] | None = None, qp: bool = False, homotopy: bool = False) -> list[dict[str, Any]]:
+        ipopt: dict[str, Any] | None = None, qp: bool = False, homotopy: bool = False,
+        cold_only: bool = False) -> list[dict[str, Any]]:
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp import solve
     from tjff_ocp.ocp.maneuver import build_problem
@@ -191,16 +194,20 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
         _BUILT[id(sol)] = (built.problem, built.method)
         return sol, time.process_time() - c0
 
-    # "warm": as the CLI re-solves with --warm-start (the file's solver.warm_predictor); with --predictor
-    # also "stretch" and "predictor" forced (the one the file names is the "warm" run itself)
-    modes = [("warm", None)] + ([("stretch", {"warm_predictor": False}), ("predictor", {"warm_predictor": True})]
-                                if predictor else [])
+    # "warm": as the CLI re-solves with --warm-start (the file's solver.warm_predictor, by default the
+    # homotopy); with --predictor also "stretch" and "predictor" (the tangential one) forced (the one
+    # the file names is the "warm" run itself)
+    modes = [] if cold_only else [("warm", None)] + (
+        [("stretch", {"warm_predictor": "stretch"}), ("predictor", {"warm_predictor": "tangent"})] if predictor else [])
+    cold = cold or cold_only
     rows = []
     for name in problems:
         base, cpu = cli_solve(name, [])
         print(f"{name}: cold {base.status}, {base.iterations} it, J = {base.objective:.9f}, errors "
               f"{[float(f'{p.resim_error:.2e}') for p in base.phases]}, {cpu:.1f} s CPU", flush=True)
         file_pred = load_maneuver(ROOT / "problems" / f"{name}.yaml", [])[0].solver.warm_predictor
+        if isinstance(file_pred, bool):
+            file_pred = "tangent" if file_pred else "stretch"
         for ov in CHANGES[name]:
             row: dict[str, Any] = {"problem": name, "change": ov, "file_warm_predictor": file_pred,
                                    "cold_errors": [p.resim_error for p in base.phases]}
@@ -216,7 +223,10 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                              "short_steps": [h.get("short_steps") for h in sol.history],
                              "first_errors": sol.history[0]["resim_error_per_phase"],
                              "objective": sol.objective, "cpu_s": cpu,
-                             "predictor_sweeps": pred[0]["sweeps"] if pred else 0,
+                             "predictor_sweeps": pred[0].get("sweeps", 0) if pred else 0,
+                             "predictor_breakpoints": pred[0].get("breakpoints") if pred else None,
+                             "predictor_solves": pred[0].get("solves") if pred else None,
+                             "predictor_fallback": bool(pred and pred[0].get("fallback")),
                              "predictor_cpu_s": pred[0]["cpu_s"] if pred else 0.0}
                 if mode == "warm" and sol.refinements == 0:
                     row["activity"] = activity_changes(sol, base)
@@ -232,7 +242,7 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                 step = qp_step(tr, base.nlp["w"], base.nlp["lam_x"], base.nlp["lam_g"])
                 start = copy.copy(base)  # the previous solution with its NLP point replaced by the QP's
                 start.nlp = {**base.nlp, "w": step["w"], "lam_x": step["lam_x"], "lam_g": step["lam_g"]}
-                sol, cpu = cli_solve(name, [ov], warm_start=start, warm_predictor=False)
+                sol, cpu = cli_solve(name, [ov], warm_start=start, warm_predictor="stretch")
                 row["qp"] = {"status": sol.status, "iterations": step["iterations"] + sol.iterations,
                              "nlp_iterations": sol.iterations, "qp_iterations": step["iterations"],
                              "qp_status": step["status"], "qp_cpu_s": step["cpu_s"], "refinements": sol.refinements,
@@ -253,7 +263,7 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                 start = copy.copy(base)
                 if hom is not None:
                     start.nlp = {**base.nlp, "w": hom["w"], "lam_x": hom["lam_x"], "lam_g": hom["lam_g"]}
-                sol, cpu = cli_solve(name, [ov], warm_start=start, warm_predictor=False)
+                sol, cpu = cli_solve(name, [ov], warm_start=start, warm_predictor="stretch")
                 row["homotopy"] = {"status": sol.status, "iterations": sol.iterations, "refinements": sol.refinements,
                                    "rounds": [h["iterations"] for h in sol.history],
                                    "qp_status": hom["status"] if hom else "failed",
@@ -265,13 +275,20 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                 row["cold"] = {"status": sol.status, "iterations": sol.iterations, "refinements": sol.refinements,
                                "objective": sol.objective, "cpu_s": cpu}
             rows.append(row)
+            if cold_only:
+                print(f"  {ov:40s} cold {row['cold']['iterations']:3d} it ({row['cold']['refinements']} ref, "
+                      f"{row['cold']['cpu_s']:.1f} s) J {row['cold']['objective']:.9f}", flush=True)
+                continue
             w = row["warm"]
             line = (f"  {ov:40s} warm {w['iterations']:3d} it {w['rounds']} ({w['refinements']} ref, "
                     f"short steps {w['short_steps']}, {w['cpu_s']:.1f} s) J {w['objective']:.9f}")
-            line = line.replace(" warm ", " warm (predictor) " if file_pred else " warm (stretch) ", 1)
+            line = line.replace(" warm ", f" warm ({file_pred}) ", 1)
+            if w["predictor_breakpoints"] is not None:
+                line += f" [homotopy {w['predictor_breakpoints']} breakpoints, {w['predictor_cpu_s']:.2f} s]"
             if predictor:
                 p, q = row["predictor"], row["stretch"]
-                line += (f" | stretch {q['iterations']:3d} it | predictor {p['iterations']:3d} it ({p['refinements']} "
+                line += (f" | stretch {q['iterations']:3d} it ({q['cpu_s']:.1f} s) | tangent {p['iterations']:3d} it "
+                         f"({p['refinements']} "
                          f"ref, {p['predictor_sweeps']} solves {p['predictor_cpu_s']:.1f} s, total {p['cpu_s']:.1f} s)")
             if qp:
                 q = row["qp"]
@@ -288,7 +305,8 @@ def run(problems: list[str], predictor: bool = False, cold: bool = False,
                 line += f" | activity changes {sum(row['activity'].values())}"
                 line += " | moved most " + ", ".join(f"{k} {v:.2f}" for k, v in list(row["moves"].items())[:2])
             print(line, flush=True)
-    for mode, _ in modes + ([("qp", None)] if qp else []) + ([("homotopy", None)] if homotopy else []):
+    for mode, _ in modes + ([("qp", None)] if qp else []) + ([("homotopy", None)] if homotopy else []) + \
+            ([("cold", None)] if cold else []):
         for name in sorted(problems) + ["all"]:
             sel = [r[mode] for r in rows if name in ("all", r["problem"])]
             if not sel:
@@ -314,9 +332,11 @@ def main() -> None:
                     help="also re-solve from the exact QP step (QP solved by IPOPT; its iterations counted)")
     ap.add_argument("--homotopy", action="store_true",
                     help="also re-solve from the QP step solved by the parametric active-set homotopy")
+    ap.add_argument("--cold-only", action="store_true",
+                    help="only the cold solves of the changed files (the reference)")
     args = ap.parse_args()
     rows = run(args.problems, predictor=args.predictor, cold=args.cold, ipopt=args.ipopt, qp=args.qp_step,
-               homotopy=args.homotopy)
+               homotopy=args.homotopy, cold_only=args.cold_only)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(rows, indent=1))
