@@ -163,8 +163,11 @@ def _solve(args: argparse.Namespace, workers: list) -> int:  # type: ignore[no-u
             if warm is None and spec.solver.guess_library and spec.solver.name == "ipopt":
                 from tjff_ocp.ocp.library import solve_with_library  # the nearest solved neighbour, else cold
 
-                sol, guess_record = solve_with_library(built.problem, built.method,
-                                                       candidates=spec.solver.guess_library_candidates, **kw)
+                from tjff_ocp.ocp.diagnose import first_solve_wall
+
+                with first_solve_wall(kw["diagnose"]):  # the library's pre-solve ends at the verdict's wall points too
+                    sol, guess_record = solve_with_library(built.problem, built.method,
+                                                           candidates=spec.solver.guess_library_candidates, **kw)
             else:
                 sol = solve(built.problem, built.method, warm_start=warm, **kw)
         wall = time.perf_counter() - t0

@@ -28,6 +28,7 @@ generically (``phase 'move': duration.max``); a ``namer`` turns them into the ke
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 import time
@@ -41,7 +42,8 @@ from tjff_ocp.ocp.methods import Method, Radau
 from tjff_ocp.ocp.problem import Duration, OcpProblem, Phase
 
 __all__ = ["CpuDeadline", "Limit", "elastic_diagnosis", "resumed_outcome", "maneuver_namer", "maneuver_diagnosis_options", "maneuver_user_limits",
-           "run_wall_target"]
+           "run_wall_target", "first_solve_wall", "first_solve_wall_pending", "first_stop_record",
+           "wall_stopped_text"]
 
 #: magnitude [rad] a softened bound never passes: roll and pitch stay clear of the Euler singularity
 _SOFT_CAP = {"phi": 80.0 * math.pi / 180.0, "theta": 80.0 * math.pi / 180.0}
@@ -1426,8 +1428,77 @@ def maneuver_diagnosis_options(spec, params, started: float | None = None) -> di
             "verify_margins": VERIFY_MARGINS, "verify_budget_s": VERIFY_BUDGET_S, "elastic_min_s": ELASTIC_MIN_S,
             "verify_cpu_deadline": time.process_time() + VERIFY_RUN_BUDGET_S,
             "wall_deadline": None if target is None else t_start + max(target - (TARGET_WALL_S - RUN_WALL_S), 0.0),
+            # the solve before the diagnosis stops at these wall points unless it has come near feasibility
+            # (first_solve_wall; solve() hands the rest of this dict to elastic_diagnosis)
+            "first_solve_wall": None if target is None else tuple(t_start + f * target for f in FIRST_SOLVE_WALL),
+            "command_start": t_start,
             "wall_tail": None if target is None else
             {"end": t_start + target, "t": time.perf_counter(), "cpu": time.process_time(), "tail_cpu_s": TAIL_CPU_S}}
+
+
+#: fractions of the run's wall-time target (:data:`TARGET_WALL_S`: 12 and 18 s of 30) after which the solve
+#: before the diagnosis (the library's or the cold pre-solve, the first mesh) stops, whatever its iteration
+#: count, if no iterate has come within 1e-3 of feasibility (the first), or within 1e-6 (the second): the
+#: early stop's iteration rule alone let that solve take up to 62 s of wall time on a machine shared 14-19
+#: deep (bl_dive_submerged_rate_0.9x: 78 pre-solve iterations in 56.6 s, BENCHMARKS.md s14-diag7), leaving
+#: the diagnosis no time. A solve whose iterates are feasible to 1e-6 is never stopped by the clock (a
+#: feasible maneuver that is only slow), and a stopped one is ``failed``, never ``infeasible``: the clock is
+#: no evidence (:func:`wall_stopped_text`)
+FIRST_SOLVE_WALL: tuple[float, float] = (0.4, 0.6)
+
+
+@contextlib.contextmanager
+def first_solve_wall(diagnose: Any):  # type: ignore[no-untyped-def]
+    """Within this block the solves with an early stop (the pre-solves, the first mesh of a solve with
+    ``diagnose``) also stop at the wall points ``diagnose["first_solve_wall"]`` (of
+    :func:`maneuver_diagnosis_options`; :data:`FIRST_SOLVE_WALL`) when they have not come near feasibility
+    (:attr:`tjff_ocp.ocp.transcription._IterationRecorder.stall_wall`). Without such points (``diagnose``
+    not a dict, or the wall target ``off``) nothing changes. Nested blocks restore the outer setting."""
+    from tjff_ocp.ocp.transcription import _IterationRecorder
+
+    walls = diagnose.get("first_solve_wall") if isinstance(diagnose, dict) else None
+    prev = _IterationRecorder.stall_wall
+    if walls is not None:
+        _IterationRecorder.stall_wall = (float(walls[0]), float(walls[1]))
+    try:
+        yield
+    finally:
+        _IterationRecorder.stall_wall = prev
+
+
+def first_solve_wall_pending(diagnose: Any) -> bool:
+    """Whether ``diagnose`` has wall points (:func:`first_solve_wall`) not yet in force."""
+    from tjff_ocp.ocp.transcription import _IterationRecorder
+
+    walls = diagnose.get("first_solve_wall") if isinstance(diagnose, dict) else None
+    return walls is not None and _IterationRecorder.stall_wall != (float(walls[0]), float(walls[1]))
+
+
+def first_stop_record(diagnose: Any, recorder: Any, iterations: int) -> dict[str, Any]:
+    """How the solve before the diagnosis ended when the clock stopped it (``recorder``: its iteration
+    recorder; ``iterations``: its iterations, the pre-solve's included), for :func:`wall_stopped_text`."""
+    start = diagnose.get("command_start") if isinstance(diagnose, dict) else None
+    return {"iterations": int(iterations), "least_infeasibility": float(recorder.best_inf),
+            "stall_inf": float(recorder.stall_inf),
+            "elapsed_s": float("nan") if start is None else time.perf_counter() - float(start)}
+
+
+def wall_stopped_text(diagnosis: dict[str, Any], first: dict[str, Any]) -> None:
+    """The verdict of a diagnosis whose solve as written was stopped by the clock (:data:`FIRST_SOLVE_WALL`),
+    not shown infeasible: ``diagnosis["first_solve"]`` records how that solve ended (``first``: ``iterations``,
+    ``least_infeasibility``, ``elapsed_s``), and the text says that the maneuver was not shown infeasible;
+    the elastic re-solve's findings (the limits that must move, checked or not) follow as its own."""
+    diagnosis["first_solve"] = dict(first, wall_stopped=True)
+    head = (f"NOT shown infeasible: the solve of the file as written was stopped at the verdict's wall-time deadline "
+            f"({first['elapsed_s']:.1f} s after the start, {first['iterations']} iterations, no iterate within "
+            f"{first['stall_inf']:.0e} of feasibility: least infeasibility {first['least_infeasibility']:.1e}), "
+            "which is no evidence either way")
+    text = str(diagnosis.get("text", ""))
+    for lead in ("infeasible as written; ", "no feasible trajectory found as written, but NOT shown infeasible: "):
+        if text.startswith(lead):
+            text = "per the elastic re-solve, " + text[len(lead):] if lead.startswith("infeasible") else text[len(lead):]
+            break
+    diagnosis["text"] = f"{head}; {text}"
 
 
 #: environment variable: the run's wall-time target in seconds instead of :data:`TARGET_WALL_S` (the

@@ -17,7 +17,8 @@ import numpy as np
 
 from tjff_ocp.ocp.guess import interpolated_guess, simulated_guess, solution_guess
 from tjff_ocp.ocp.methods import Method, Radau
-from tjff_ocp.ocp.diagnose import CpuDeadline, resumed_outcome
+from tjff_ocp.ocp.diagnose import CpuDeadline, first_solve_wall, first_solve_wall_pending, first_stop_record, resumed_outcome
+from tjff_ocp.ocp.diagnose import wall_stopped_text
 from tjff_ocp.ocp.presolve import PRESOLVE_START_OPTIONS, mapped_start, predicted_meshes, presolve_coarse, refined_start
 from tjff_ocp.ocp.presolve import ipopt_inertia_correct
 from tjff_ocp.ocp.problem import OcpProblem
@@ -165,6 +166,10 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     Solution
         Check ``solution.success``; :meth:`Solution.report` says what failed.
     """
+    if first_solve_wall_pending(diagnose):  # a maneuver's diagnosis: the solve before it ends at its wall points too
+        kw_all = dict(locals())
+        with first_solve_wall(diagnose):
+            return solve(**kw_all)
     method = method or Radau(N=20, degree=3)
     if solver not in SOLVERS:
         raise _stagewise().StagewiseUnsupported(f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}")
@@ -191,6 +196,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         tr_c, sol_c, pre = presolved if presolved is not None else presolve_coarse(
             problem, method, int(presolve), {"guess": lambda t: _start_point(t, guess, None)["w"]}, user_opts,
             cache, progress, stall_iterations)
+        if getattr(tr_c.recorder, "wall_stalled", False):
+            pre["wall_stalled"] = True  # stopped by the clock (diagnose.FIRST_SOLVE_WALL): so is the first mesh at once
         if sol_c is not None:
             coarse = (tr_c, sol_c)
             if refine:
@@ -226,6 +233,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     resume_deadline: float | None = None  # after a ``no_limit`` diagnosis: the diagnosis' CPU deadline
     resume_wall: float | None = None  # ... and its hard wall deadline (diagnose.RUN_WALL_S from the command's start)
     resumed_at: int | None = None  # the history index of the first resumed solve
+    first_stop: dict[str, Any] | None = None  # the solve before the diagnosis, stopped by the clock
     while True:
         opts = dict(user_opts)
         if fatrop:
@@ -255,6 +263,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             args["lam_x0"], args["lam_g0"] = start["lam_x"], start["lam_g"]
         if tr.recorder is not None:
             tr.recorder.stall_after = stall_iterations if stall else None
+            tr.recorder.stall_wall_min_iter = 0 if pre is not None and pre.get("wall_stalled") else 5
             tr.recorder.reset(lbg, ubg, lbx, ubx)
         if progress is not None:
             progress.stage(f"solve with {name} on mesh {n_ref + 1}: {'/'.join(str(lay.N) for lay in tr.layouts)} "
@@ -324,7 +333,12 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             if not converged and sol is not None and sol.status == "inaccurate":
                 break  # a refinement stopped at the deadline: the converged previous mesh stands
         stalled = tr.recorder is not None and tr.recorder.stalled
-        if stalled:
+        if stalled and tr.recorder.wall_stalled:  # the clock, not the iterations: no evidence of infeasibility
+            stalled = False
+            first_stop = first_stop_record(diagnose, tr.recorder, total_iter)
+            ipopt_status = f"{ipopt_status} (stopped at the verdict's wall-time deadline: least infeasibility " \
+                           f"{tr.recorder.best_inf:.1e} after {iters} iterations)"
+        elif stalled:
             ipopt_status = f"{ipopt_status} (stalled: least infeasibility {tr.recorder.best_inf:.1e} after " \
                            f"{iters} iterations)"
         stall = False
@@ -357,6 +371,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             elif verbose:
                 print(f"[tjff-ocp] {status} ({ipopt_status}): elastic re-solve over the limits", flush=True)
             kw = dict(diagnose) if isinstance(diagnose, dict) else {}
+            kw.pop("first_solve_wall", None), kw.pop("command_start", None)
             kw.setdefault("ipopt_options", {k: v for k, v in user_opts.items() if k == "linear_solver"})
             with progress.capture() if progress is not None else contextlib.nullcontext():
                 diagnosis = elastic_diagnosis(problem, **kw)
@@ -441,6 +456,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         sol.diagnosis = {k: v for k, v in diagnosis.items() if k != "solution"}
         if sol.diagnosis["status"] == "no_limit" and resumed_at is not None:
             resumed_outcome(sol.diagnosis, sol, history[resumed_at:])
+    if first_stop is not None and sol.diagnosis:
+        wall_stopped_text(sol.diagnosis, first_stop)
     sol.message = _message(sol, name)
     if sol.diagnosis:
         sol.message += f"; {sol.diagnosis['text']}"

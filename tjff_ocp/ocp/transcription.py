@@ -126,6 +126,13 @@ class _IterationRecorder(ca.Callback):
     #: the same on the wall clock (a ``time.perf_counter()`` value; ``None``: none)
     wall_deadline: float | None = None
     deadline_hit: bool = False
+    #: wall-clock points (``time.perf_counter()`` values) of the early stop below, whatever the iteration
+    #: count: past the first, stop if no iterate has come within ``stall_inf`` of feasibility, past the
+    #: second if none within 1e-6 (``wall_stalled`` says so; after at least ``stall_wall_min_iter``
+    #: iterations of this solve); only where ``stall_after`` is set (the solve before a maneuver's
+    #: diagnosis: :func:`tjff_ocp.ocp.diagnose.first_solve_wall` sets it; ``None``: none)
+    stall_wall: tuple[float, float] | None = None
+    stall_wall_min_iter: int = 5
     #: start the background import of :data:`PREFETCH_MODULES` at the first iteration (set by the
     #: pre-solve, whose saddle check needs them)
     prefetch: bool = False
@@ -149,6 +156,7 @@ class _IterationRecorder(ca.Callback):
         self.stall_after: int | None = getattr(self, "stall_after", None)
         self.stall_inf: float = getattr(self, "stall_inf", 1e-3)
         self.stalled = False
+        self.wall_stalled = False
         self.infs: list[float] = []
 
     def get_n_in(self) -> int:
@@ -199,6 +207,12 @@ class _IterationRecorder(ca.Callback):
                                               inf > 0.9 * self.infs[self.n_calls // 2])):
             self.stalled = True
             return [1]  # non-zero: CasADi asks IPOPT to stop
+        sw = _IterationRecorder.stall_wall
+        if self.stall_after is not None and sw is not None and self.n_calls > self.stall_wall_min_iter:
+            now = time.perf_counter()
+            if (now > sw[0] and self.best_inf > self.stall_inf) or (now > sw[1] and self.best_inf > 1e-6):
+                self.stalled = self.wall_stalled = True
+                return [1]
         return [0]
 
 
