@@ -349,6 +349,10 @@ def test_a_tiny_run_wall_deadline_ends_tjff_ocp_solve_hedged_with_summary(monkey
     assert d["wall_left_s"] < 0.0 and d["iterations"] == 0
     assert "stopped at the run's wall-time deadline" in d["text"] and "infeasible as written" not in d["text"]
     assert "must be at least" not in err and "no verdict on which limit to move" in err
+    # the solve before the diagnosis ended at the verdict's wall points too (after 5 iterations of the library's
+    # and the cold pre-solve, the first mesh at once), and is not called infeasible for it
+    assert summary["status"] == "failed" and d["first_solve"]["wall_stopped"]
+    assert d["text"].startswith("NOT shown infeasible: the solve of the file as written was stopped")
 
 
 def test_the_command_s_start_is_the_process_s_only_in_a_fresh_process():
@@ -467,3 +471,57 @@ def test_the_run_s_wall_target_is_read_from_the_environment(monkeypatch):
         monkeypatch.setenv(diagnose.WALL_ENV, bad)
         with pytest.raises(UsageError, match="TJFF_OCP_DIAGNOSIS_WALL_S: expected a number of seconds >= 0 or 'off'"):
             diagnose.run_wall_target()
+
+
+def _walls(passed: bool = True) -> dict:
+    """The wall points of a maneuver's diagnosis (``maneuver_diagnosis_options``' ``first_solve_wall``) both
+    passed 1 s ago (a command that started 20 s ago), or both an hour ahead."""
+    import time
+
+    now = time.perf_counter()
+    w = now - 1.0 if passed else now + 3600.0
+    return {"first_solve_wall": (w, w), "command_start": now - 20.0}
+
+
+def test_a_solve_stopped_by_the_clock_is_diagnosed_but_not_called_infeasible():
+    """The solve before the diagnosis ends at the verdict's wall points (issue 14, item 3: the whole command
+    under the deadline): with them passed the first solve (pre-solve or not) stops after 5 iterations, far
+    from feasibility; that is ``failed``, not ``infeasible``, and the verdict says the maneuver was not shown
+    infeasible; the elastic re-solve still names the limit, at the threshold a feasibility bisection finds."""
+    from tjff_ocp.ocp.transcription import _IterationRecorder
+
+    lo, hi = 1.5, 3.0  # independent: bisection of feasibility of duration.max on the diagnosis' coarse mesh
+    for _ in range(7):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if _feasible(_move(t_max=mid), N=5) else (mid, hi)
+    assert hi == pytest.approx(2.0, rel=0.02)  # T* = 2 sqrt(d / a)
+    for presolve, N in ((None, 5), (4, 10)):
+        sol = solve(_move(t_max=1.5), Radau(N=N), verbose=False, refine=False, diagnose=_walls(), presolve=presolve)
+        assert sol.status == "failed" and not sol.success
+        assert "stopped at the verdict's wall-time deadline" in sol.ipopt_status
+        if presolve:  # the pre-solve was stopped (5 iterations), and the first mesh at once
+            assert sol.history[0]["presolve"]["wall_stalled"] and sol.history[0]["presolve"]["iterations"] == 5
+            assert sol.history[0]["iterations"] == 0
+        else:
+            assert sol.history[0]["iterations"] == 5
+        d = sol.diagnosis
+        assert d["first_solve"]["wall_stopped"] and d["first_solve"]["least_infeasibility"] > 1e-3
+        assert d["first_solve"]["elapsed_s"] == pytest.approx(20.0, abs=5.0)
+        assert d["status"] == "diagnosed" and [x["key"] for x in d["limits"]] == ["duration.max"]
+        assert d["limits"][0]["required"] == pytest.approx(hi, rel=0.03)
+        assert d["text"].startswith("NOT shown infeasible: the solve of the file as written was stopped")
+        assert "infeasible as written" not in d["text"] and "duration.max of phase move must be at least 2.0" in d["text"]
+        assert _IterationRecorder.stall_wall is None  # restored after the solve
+    # before the wall points, nothing changes: IPOPT itself finds it infeasible
+    sol = solve(_move(t_max=1.5), Radau(N=5), verbose=False, refine=False, diagnose=_walls(passed=False))
+    assert sol.status == "infeasible" and "first_solve" not in sol.diagnosis
+    assert sol.diagnosis["text"].startswith("infeasible as written")
+
+
+def test_a_feasible_solve_is_not_stopped_by_the_clock():
+    """A feasible maneuver whose iterates are feasible (to 1e-6) is never stopped by the verdict's wall points,
+    however far past them: a slow feasible solve never becomes 'infeasible' or 'failed' for the clock."""
+    for presolve, N in ((None, 5), (4, 10)):
+        sol = solve(_move(t_max=3.0), Radau(N=N), verbose=False, refine=False, diagnose=_walls(), presolve=presolve)
+        assert sol.status == "solved" and not sol.diagnosis, sol.message
+        assert sol.final_time == pytest.approx(2.0, rel=0.02)
