@@ -32,6 +32,7 @@ named (:func:`borderline_cases`): right if it solves, or if it is diagnosed and 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import resource
@@ -434,6 +435,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="re-solve with each named limit just beyond (must solve) and well short of (must not) "
                          "the named value")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--keep", type=Path, default=None, metavar="DIR",
+                    help="write each case's output folder (summary.json, solver.log, ...) under DIR instead of a "
+                         "temporary folder")
     ap.add_argument("--wall", default=None, metavar="SECONDS|off",
                     help="the runs' wall-time target (TJFF_OCP_DIAGNOSIS_WALL_S; default: the diagnosis' own, 30 s "
                          "from the command's start); 'off': the CPU budgets alone, to judge the verdicts apart "
@@ -444,7 +448,7 @@ def main(argv: list[str] | None = None) -> int:
     names = a.cases or (list(WIDE_CASES) if a.wide else list(BORDERLINE_CASES) if a.borderline else
                         list(NEAR_CASES) if a.near else list(CASES) + list(RANDOM_CASES))
     rows = []
-    with tempfile.TemporaryDirectory() as td:
+    with tempfile.TemporaryDirectory() if a.keep is None else contextlib.nullcontext(str(a.keep)) as td:
         for name in names:
             case = ALL_CASES[name]
             r = run_solve(case["spec"], case["sets"], Path(td) / name)
@@ -455,6 +459,9 @@ def main(argv: list[str] | None = None) -> int:
             # the stages the run's wall deadline cut (diagnose.RUN_WALL_S), and what the first solve took
             row["wall_cut"] = diag.get("wall_cut")
             row["summary_written"] = r["summary"] is not None
+            row["status"] = (r["summary"] or {}).get("status")
+            # the solve before the diagnosis stopped at the verdict's wall points (diagnose.FIRST_SOLVE_WALL)
+            row["first_solve"] = diag.get("first_solve")
             if a.check_values and case["kind"] in ("elastic", "borderline") and v.get("named"):
                 row["values"] = check_values(case, v["named"], Path(td) / f"{name}_check",
                                              well_below=None if case["kind"] == "borderline" else 0.5)
@@ -471,6 +478,7 @@ def main(argv: list[str] | None = None) -> int:
                                   else "no") if ver else None
             print(f"[bench_infeasible] {name}: exit {r['exit']}, {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU, "
                   f"load {r['load_1min'][0]:.1f}-{r['load_1min'][1]:.1f}, cut {row['wall_cut']}, "
+                  f"first solve {'stopped by the clock at %.1f s' % row['first_solve']['elapsed_s'] if row['first_solve'] else '-'}, "
                   f"{'RIGHT' if v['right'] else 'WRONG'}: {v['verdict'][:400]}"
                   + (f"; values {'RIGHT' if row['values']['right'] else 'WRONG'}: {row['values']}"
                      if "values" in row else ""), flush=True)

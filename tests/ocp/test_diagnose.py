@@ -349,8 +349,8 @@ def test_a_tiny_run_wall_deadline_ends_tjff_ocp_solve_hedged_with_summary(monkey
     assert d["wall_left_s"] < 0.0 and d["iterations"] == 0
     assert "stopped at the run's wall-time deadline" in d["text"] and "infeasible as written" not in d["text"]
     assert "must be at least" not in err and "no verdict on which limit to move" in err
-    # the solve before the diagnosis ended at the verdict's wall points too (after 5 iterations of the library's
-    # and the cold pre-solve, the first mesh at once), and is not called infeasible for it
+    # the solve before the diagnosis ended at the verdict's wall points too (after 20 iterations of the library's
+    # pre-solve, the cold pre-solve and the first mesh at once), and is not called infeasible for it
     assert summary["status"] == "failed" and d["first_solve"]["wall_stopped"]
     assert d["text"].startswith("NOT shown infeasible: the solve of the file as written was stopped")
 
@@ -483,12 +483,16 @@ def _walls(passed: bool = True) -> dict:
     return {"first_solve_wall": (w, w), "command_start": now - 20.0}
 
 
-def test_a_solve_stopped_by_the_clock_is_diagnosed_but_not_called_infeasible():
+def test_a_solve_stopped_by_the_clock_is_diagnosed_but_not_called_infeasible(monkeypatch):
     """The solve before the diagnosis ends at the verdict's wall points (issue 14, item 3: the whole command
-    under the deadline): with them passed the first solve (pre-solve or not) stops after 5 iterations, far
-    from feasibility; that is ``failed``, not ``infeasible``, and the verdict says the maneuver was not shown
-    infeasible; the elastic re-solve still names the limit, at the threshold a feasibility bisection finds."""
+    under the deadline): with them passed the first solve (pre-solve or not) stops after its minimum of
+    iterations (5 here: IPOPT finds this small problem infeasible itself after 16), far from feasibility; that
+    is ``failed``, not ``infeasible``, and the verdict says the maneuver was not shown infeasible; the elastic
+    re-solve still names the limit, at the threshold a feasibility bisection finds."""
     from tjff_ocp.ocp.transcription import _IterationRecorder
+
+    assert _IterationRecorder.stall_wall_min_iter == 20
+    monkeypatch.setattr(_IterationRecorder, "stall_wall_min_iter", 5)
 
     lo, hi = 1.5, 3.0  # independent: bisection of feasibility of duration.max on the diagnosis' coarse mesh
     for _ in range(7):
@@ -511,16 +515,20 @@ def test_a_solve_stopped_by_the_clock_is_diagnosed_but_not_called_infeasible():
         assert d["limits"][0]["required"] == pytest.approx(hi, rel=0.03)
         assert d["text"].startswith("NOT shown infeasible: the solve of the file as written was stopped")
         assert "infeasible as written" not in d["text"] and "duration.max of phase move must be at least 2.0" in d["text"]
-        assert _IterationRecorder.stall_wall is None  # restored after the solve
+        assert _IterationRecorder.stall_wall is None and not _IterationRecorder.wall_stop_seen  # restored after it
     # before the wall points, nothing changes: IPOPT itself finds it infeasible
     sol = solve(_move(t_max=1.5), Radau(N=5), verbose=False, refine=False, diagnose=_walls(passed=False))
     assert sol.status == "infeasible" and "first_solve" not in sol.diagnosis
     assert sol.diagnosis["text"].startswith("infeasible as written")
 
 
-def test_a_feasible_solve_is_not_stopped_by_the_clock():
+def test_a_feasible_solve_is_not_stopped_by_the_clock(monkeypatch):
     """A feasible maneuver whose iterates are feasible (to 1e-6) is never stopped by the verdict's wall points,
-    however far past them: a slow feasible solve never becomes 'infeasible' or 'failed' for the clock."""
+    however far past them (checked from its 3rd iteration on): a slow feasible solve never becomes 'infeasible'
+    or 'failed' for the clock."""
+    from tjff_ocp.ocp.transcription import _IterationRecorder
+
+    monkeypatch.setattr(_IterationRecorder, "stall_wall_min_iter", 2)
     for presolve, N in ((None, 5), (4, 10)):
         sol = solve(_move(t_max=3.0), Radau(N=N), verbose=False, refine=False, diagnose=_walls(), presolve=presolve)
         assert sol.status == "solved" and not sol.diagnosis, sol.message

@@ -1443,7 +1443,9 @@ def maneuver_diagnosis_options(spec, params, started: float | None = None) -> di
 #: deep (bl_dive_submerged_rate_0.9x: 78 pre-solve iterations in 56.6 s, BENCHMARKS.md s14-diag7), leaving
 #: the diagnosis no time. A solve whose iterates are feasible to 1e-6 is never stopped by the clock (a
 #: feasible maneuver that is only slow), and a stopped one is ``failed``, never ``infeasible``: the clock is
-#: no evidence (:func:`wall_stopped_text`)
+#: no evidence (:func:`wall_stopped_text`). Each solve gets 20 iterations first
+#: (``_IterationRecorder.stall_wall_min_iter``: the cold dive is within 3e-5 of feasibility after 12), the
+#: ones after a solve stopped so none (a pre-solve's first mesh, the cold path after the library's start)
 FIRST_SOLVE_WALL: tuple[float, float] = (0.4, 0.6)
 
 
@@ -1457,13 +1459,14 @@ def first_solve_wall(diagnose: Any):  # type: ignore[no-untyped-def]
     from tjff_ocp.ocp.transcription import _IterationRecorder
 
     walls = diagnose.get("first_solve_wall") if isinstance(diagnose, dict) else None
-    prev = _IterationRecorder.stall_wall
-    if walls is not None:
+    prev = _IterationRecorder.stall_wall, _IterationRecorder.wall_stop_seen
+    if walls is not None and prev[0] != (float(walls[0]), float(walls[1])):
         _IterationRecorder.stall_wall = (float(walls[0]), float(walls[1]))
+        _IterationRecorder.wall_stop_seen = False
     try:
         yield
     finally:
-        _IterationRecorder.stall_wall = prev
+        _IterationRecorder.stall_wall, _IterationRecorder.wall_stop_seen = prev
 
 
 def first_solve_wall_pending(diagnose: Any) -> bool:

@@ -197,7 +197,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             problem, method, int(presolve), {"guess": lambda t: _start_point(t, guess, None)["w"]}, user_opts,
             cache, progress, stall_iterations)
         if getattr(tr_c.recorder, "wall_stalled", False):
-            pre["wall_stalled"] = True  # stopped by the clock (diagnose.FIRST_SOLVE_WALL): so is the first mesh at once
+            pre["wall_stalled"] = True  # stopped by the clock (diagnose.FIRST_SOLVE_WALL): the first mesh stops at once
         if sol_c is not None:
             coarse = (tr_c, sol_c)
             if refine:
@@ -263,7 +263,6 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             args["lam_x0"], args["lam_g0"] = start["lam_x"], start["lam_g"]
         if tr.recorder is not None:
             tr.recorder.stall_after = stall_iterations if stall else None
-            tr.recorder.stall_wall_min_iter = 0 if pre is not None and pre.get("wall_stalled") else 5
             tr.recorder.reset(lbg, ubg, lbx, ubx)
         if progress is not None:
             progress.stage(f"solve with {name} on mesh {n_ref + 1}: {'/'.join(str(lay.N) for lay in tr.layouts)} "

@@ -128,11 +128,13 @@ class _IterationRecorder(ca.Callback):
     deadline_hit: bool = False
     #: wall-clock points (``time.perf_counter()`` values) of the early stop below, whatever the iteration
     #: count: past the first, stop if no iterate has come within ``stall_inf`` of feasibility, past the
-    #: second if none within 1e-6 (``wall_stalled`` says so; after at least ``stall_wall_min_iter``
-    #: iterations of this solve); only where ``stall_after`` is set (the solve before a maneuver's
-    #: diagnosis: :func:`tjff_ocp.ocp.diagnose.first_solve_wall` sets it; ``None``: none)
+    #: second if none within 1e-6 (``wall_stalled`` says so); after at least ``stall_wall_min_iter``
+    #: iterations of this solve, or at once once a solve has been stopped so (``wall_stop_seen``); only
+    #: where ``stall_after`` is set (the solve before a maneuver's diagnosis:
+    #: :func:`tjff_ocp.ocp.diagnose.first_solve_wall` sets them; ``None``: none)
     stall_wall: tuple[float, float] | None = None
-    stall_wall_min_iter: int = 5
+    stall_wall_min_iter: int = 20
+    wall_stop_seen: bool = False
     #: start the background import of :data:`PREFETCH_MODULES` at the first iteration (set by the
     #: pre-solve, whose saddle check needs them)
     prefetch: bool = False
@@ -208,10 +210,11 @@ class _IterationRecorder(ca.Callback):
             self.stalled = True
             return [1]  # non-zero: CasADi asks IPOPT to stop
         sw = _IterationRecorder.stall_wall
-        if self.stall_after is not None and sw is not None and self.n_calls > self.stall_wall_min_iter:
+        if self.stall_after is not None and sw is not None and \
+                self.n_calls > (0 if _IterationRecorder.wall_stop_seen else self.stall_wall_min_iter):
             now = time.perf_counter()
             if (now > sw[0] and self.best_inf > self.stall_inf) or (now > sw[1] and self.best_inf > 1e-6):
-                self.stalled = self.wall_stalled = True
+                self.stalled = self.wall_stalled = _IterationRecorder.wall_stop_seen = True
                 return [1]
         return [0]
 
