@@ -510,6 +510,7 @@ def test_a_solve_stopped_by_the_clock_is_diagnosed_but_not_called_infeasible(mon
             assert sol.history[0]["iterations"] == 5
         d = sol.diagnosis
         assert d["first_solve"]["wall_stopped"] and d["first_solve"]["least_infeasibility"] > 1e-3
+        assert d["first_solve"]["iterations"] == 5  # every solve's before the diagnosis (the pre-solve's here)
         assert d["first_solve"]["elapsed_s"] == pytest.approx(20.0, abs=5.0)
         assert d["status"] == "diagnosed" and [x["key"] for x in d["limits"]] == ["duration.max"]
         assert d["limits"][0]["required"] == pytest.approx(hi, rel=0.03)

@@ -1459,14 +1459,16 @@ def first_solve_wall(diagnose: Any):  # type: ignore[no-untyped-def]
     from tjff_ocp.ocp.transcription import _IterationRecorder
 
     walls = diagnose.get("first_solve_wall") if isinstance(diagnose, dict) else None
-    prev = _IterationRecorder.stall_wall, _IterationRecorder.wall_stop_seen
+    prev = _IterationRecorder.stall_wall, _IterationRecorder.wall_stop_seen, _IterationRecorder.stall_wall_iterations
     if walls is not None and prev[0] != (float(walls[0]), float(walls[1])):
         _IterationRecorder.stall_wall = (float(walls[0]), float(walls[1]))
         _IterationRecorder.wall_stop_seen = False
+        _IterationRecorder.stall_wall_iterations = 0
     try:
         yield
     finally:
-        _IterationRecorder.stall_wall, _IterationRecorder.wall_stop_seen = prev
+        (_IterationRecorder.stall_wall, _IterationRecorder.wall_stop_seen,
+         _IterationRecorder.stall_wall_iterations) = prev
 
 
 def first_solve_wall_pending(diagnose: Any) -> bool:
@@ -1479,9 +1481,11 @@ def first_solve_wall_pending(diagnose: Any) -> bool:
 
 def first_stop_record(diagnose: Any, recorder: Any, iterations: int) -> dict[str, Any]:
     """How the solve before the diagnosis ended when the clock stopped it (``recorder``: its iteration
-    recorder; ``iterations``: its iterations, the pre-solve's included), for :func:`wall_stopped_text`."""
+    recorder; ``iterations``: its iterations, the pre-solve's included; the iterations of every solve under
+    the wall points, the library's start included, are stated if more), for :func:`wall_stopped_text`."""
     start = diagnose.get("command_start") if isinstance(diagnose, dict) else None
-    return {"iterations": int(iterations), "least_infeasibility": float(recorder.best_inf),
+    n_all = max(int(getattr(type(recorder), "stall_wall_iterations", 0)), int(iterations))
+    return {"iterations": n_all, "least_infeasibility": float(recorder.best_inf),
             "stall_inf": float(recorder.stall_inf),
             "elapsed_s": float("nan") if start is None else time.perf_counter() - float(start)}
 

@@ -135,6 +135,8 @@ class _IterationRecorder(ca.Callback):
     stall_wall: tuple[float, float] | None = None
     stall_wall_min_iter: int = 20
     wall_stop_seen: bool = False
+    #: iterations of the solves under ``stall_wall`` so far (the library's start and the cold path's together)
+    stall_wall_iterations: int = 0
     #: start the background import of :data:`PREFETCH_MODULES` at the first iteration (set by the
     #: pre-solve, whose saddle check needs them)
     prefetch: bool = False
@@ -210,6 +212,8 @@ class _IterationRecorder(ca.Callback):
             self.stalled = True
             return [1]  # non-zero: CasADi asks IPOPT to stop
         sw = _IterationRecorder.stall_wall
+        if self.stall_after is not None and sw is not None and self.n_calls > 1:  # the first call is the start
+            _IterationRecorder.stall_wall_iterations += 1
         if self.stall_after is not None and sw is not None and \
                 self.n_calls > (0 if _IterationRecorder.wall_stop_seen else self.stall_wall_min_iter):
             now = time.perf_counter()
