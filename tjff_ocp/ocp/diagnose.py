@@ -1466,7 +1466,6 @@ def maneuver_diagnosis_options(spec, params, started: float | None = None) -> di
             "verify_at": {"method": make_method(spec), "meshes": None, "refine": t.refine,
                           "max_refinements": t.max_refinements, "resim_tol": t.resim_tol},
             "verify_margins": VERIFY_MARGINS, "verify_budget_s": VERIFY_BUDGET_S, "elastic_min_s": ELASTIC_MIN_S,
-            "refine_no_evidence": NO_EVIDENCE_INTERVALS,
             "verify_cpu_deadline": time.process_time() + VERIFY_RUN_BUDGET_S,
             "wall_deadline": None if target is None else t_start + max(target - (TARGET_WALL_S - RUN_WALL_S), 0.0),
             # the solve before the diagnosis stops at these wall points unless it has come near feasibility
@@ -1611,10 +1610,14 @@ VERIFY_RUN_BUDGET_S: float = 22.0
 #: 1e1-8e2 on 5 intervals per phase; BENCHMARKS.md, s14-diag7)
 NO_EVIDENCE_RESIM: float = 1.0
 
-#: intervals per phase of the second relaxed solve after such a verdict (``elastic_diagnosis(refine_no_evidence=...)``):
-#: the dive at 3.469 deg/s submerged (1 deg/s in the other phases) needs a tilt rate of at least 3.68 deg/s on 10
-#: intervals per phase (250 iterations, 12.7 s of CPU at load 17 from a cold start), its trajectory re-simulating at
-#: 1.2; at 4.24 deg/s still none (6.4); BENCHMARKS.md, s14-diag8
+#: intervals per phase of a second relaxed solve after such a verdict (``elastic_diagnosis(refine_no_evidence=...)``,
+#: an option, off in :func:`maneuver_diagnosis_options`): the dive at 3.469 deg/s submerged (1 deg/s in the other
+#: phases) needs a tilt rate of at least 3.68 deg/s on 10 intervals per phase (250 iterations, 12.7 s of CPU at load
+#: 17 from a cold start), its trajectory re-simulating at 1.2; at 4.24 deg/s still none (6.4); 2.23 deg/s in every
+#: phase: the submerged one at least 3.38 deg/s (355 iterations, 21.5 s). In a run of ``tjff-ocp solve`` the CPU
+#: budget (:data:`VERIFY_RUN_BUDGET_S`) is spent before it ends (the first solve and the 5-interval relaxed solve take
+#: 13-24 s of CPU there), so it is off: it would take the time of the resumed solve and change no verdict
+#: (BENCHMARKS.md, s14-diag8)
 NO_EVIDENCE_INTERVALS: int = 10
 
 #: wall seconds from the command's start (``maneuver_diagnosis_options(started=...)``) after which every
