@@ -69,35 +69,3 @@ def test_a_transit_stopped_by_the_clock_names_duration_max_at_the_bisected_thres
     # and within 10 % of it (1.95 s: the elastic re-solve's local optimum on its coarse mesh, not the least value)
     assert lo <= stated <= hi * 1.10, (lo, hi, stated)
 
-
-@pytest.mark.slow
-def test_a_no_evidence_no_limit_verdict_is_refined_on_a_finer_mesh():
-    """The dive at 0.9 x its submerged tilt-rate threshold (3.469 deg/s, 1 deg/s in the other phases): on 5
-    intervals per phase the relaxed problem needs no limit moved, but its trajectory re-simulates at ~4.5e2 (a
-    coarse-mesh artefact, no evidence); ``refine_no_evidence=10`` solves it again on 10 intervals per phase from
-    there, which names the submerged tilt rate (3.68 deg/s measured, 18 Dec), between the written value and the
-    3.85 deg/s the corpus' dive is told (and IPOPT converges with at the file's mesh). Off in a maneuver's
-    options (it does not end within the run's CPU budget there). ~25 s of CPU."""
-    from tjff_ocp.model import build_model
-    from tjff_ocp.ocp.diagnose import NO_EVIDENCE_INTERVALS, NO_EVIDENCE_RESIM, elastic_diagnosis
-    from tjff_ocp.ocp.maneuver import build_problem
-    from tjff_ocp.ocp.spec import load_maneuver
-    from tjff_ocp.params import load_vehicle
-
-    spec, vehicle = load_maneuver(ROOT / "problems" / "dive.yaml",
-                                  ["phases.airborne.tilt_rate_max_deg_s=1", "phases.entry.tilt_rate_max_deg_s=1",
-                                   "phases.submerged.tilt_rate_max_deg_s=3.469"])
-    params = load_vehicle(vehicle)
-    built = build_problem(spec, build_model(params), params)
-    opts = maneuver_diagnosis_options(spec, params)
-    for k in ("first_solve_wall", "command_start", "verify_cpu_deadline", "wall_deadline", "wall_tail"):
-        opts.pop(k)
-    assert "refine_no_evidence" not in opts  # off by default
-    d = elastic_diagnosis(built.problem, **{**opts, "verify": False, "refine_no_evidence": NO_EVIDENCE_INTERVALS})
-    coarse = d["no_evidence_coarse"]
-    assert coarse["intervals_per_phase"] == 5 and max(coarse["elastic_resim"]["resim_error_per_phase"]) >= NO_EVIDENCE_RESIM
-    assert d["status"] == "diagnosed" and d["intervals_per_phase"] == NO_EVIDENCE_INTERVALS
-    named = [x for x in d["limits"] if x["yaml_key"] == "tilt_rate_max_deg_s"]
-    assert [x["phase"] for x in named] == ["submerged"], d["text"]
-    assert 3.55 <= named[0]["required"] <= 3.85
-    assert d["text"].startswith("on 10 intervals per phase (on 5 the elastic re-solve needed no limit moved")

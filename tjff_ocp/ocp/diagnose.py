@@ -375,8 +375,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                       verify_first_refinements: int | None = None, elastic_min_s: float = 0.0,
                       hard: Callable[[Limit], bool] | None = None, fallback: bool = True,
                       bracket: bool = True, wall_deadline: float | None = None,
-                      wall_tail: dict[str, float] | None = None, resume_predicted: bool = False,
-                      refine_no_evidence: int | None = None) -> dict[str, Any]:
+                      wall_tail: dict[str, float] | None = None, resume_predicted: bool = False) -> dict[str, Any]:
     """Solve the elastic version of ``problem`` and say which limits must move, and by how much.
 
     Parameters
@@ -486,12 +485,6 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         :func:`~tjff_ocp.ocp.solve.solve` then resumes (``False``: it resumes on its current mesh).
         ``elastic_resim`` (that trajectory's re-simulation error per phase and the predicted
         intervals) is in the result after a ``no_limit`` verdict either way.
-    refine_no_evidence
-        Intervals per phase of a second relaxed solve after a ``no_limit`` verdict whose trajectory
-        re-simulates at :data:`NO_EVIDENCE_RESIM` or more (a coarse-mesh artefact): the relaxed problem
-        again on this finer mesh, started from the coarse one's trajectory, within the time left (no
-        ``elastic_min_s``); its verdict replaces the coarse one (``no_evidence_coarse`` records that), unless
-        it did not converge (``None``: none).
 
     Returns
     -------
@@ -520,7 +513,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                   verify_budget_s=verify_budget_s, verify_cpu_deadline=verify_cpu_deadline,
                                   verify_first_refinements=verify_first_refinements, elastic_min_s=elastic_min_s,
                                   hard=hard, fallback=False, bracket=bracket, wall_deadline=wall_deadline,
-                                  resume_predicted=resume_predicted, refine_no_evidence=refine_no_evidence)
+                                  resume_predicted=resume_predicted)
         if wall_reserve is not None:
             first["wall_reserve_s"] = wall_reserve
         if first["status"] != "failed" or first.get("out_of_time"):
@@ -539,7 +532,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                    verify_first_refinements=verify_first_refinements,
                                    elastic_min_s=max(elastic_min_s - (time.process_time() - c0), 0.0),
                                    hard=None, fallback=False, bracket=bracket, wall_deadline=wall_deadline,
-                                   resume_predicted=resume_predicted, refine_no_evidence=refine_no_evidence)
+                                   resume_predicted=resume_predicted)
         second["stages"] = first["stages"] + second["stages"]
         second["iterations"] += first["iterations"]
         second["time_s"] += first["time_s"]
@@ -613,39 +606,6 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                 out["resume_meshes"] = meshes_r
         except (RuntimeError, ValueError) as exc:  # the verdict stands without it
             out["elastic_resim"] = {"error": f"not run ({type(exc).__name__})"}
-        errs = (out.get("elastic_resim") or {}).get("resim_error_per_phase") or []
-        if refine_no_evidence and refine_no_evidence > intervals and errs and max(errs) >= NO_EVIDENCE_RESIM and \
-                not _wall_passed(wall_deadline) and \
-                (verify_cpu_deadline is None or time.process_time() < verify_cpu_deadline):
-            # the coarse "feasible" trajectory is no motion of the vehicle: the relaxed problem again on a finer
-            # mesh, from it (the dive at 3.469 deg/s submerged: 0 slack and 4.5e2 on 5 intervals per phase, a
-            # tilt rate of at least 3.68 deg/s and 1.2 on 10; BENCHMARKS.md, s14-diag8)
-            finer = elastic_diagnosis(problem, None, intervals=refine_no_evidence, guess=orig, refs=refs, kinds=kinds,
-                                      target_weight=target_weight, namer=namer, max_iter=max_iter,
-                                      objective_weight=objective_weight, threshold=threshold,
-                                      ipopt_options=ipopt_options, soften_first=False, verify=verify,
-                                      verify_margin=verify_margin, verify_margins=verify_margins, verify_at=verify_at,
-                                      verify_budget_s=verify_budget_s, verify_cpu_deadline=verify_cpu_deadline,
-                                      verify_first_refinements=verify_first_refinements, elastic_min_s=0.0,
-                                      hard=hard, fallback=False, bracket=bracket, wall_deadline=wall_deadline,
-                                      resume_predicted=resume_predicted, refine_no_evidence=None)
-            coarse = {"intervals_per_phase": intervals, "iterations": out["iterations"],
-                      "elastic_resim": out["elastic_resim"], "finer_status": finer["status"],
-                      "finer_ipopt_status": finer["ipopt_status"]}
-            if finer["status"] in ("diagnosed", "no_limit", "solved_as_written"):
-                finer["stages"] = stages + finer["stages"]
-                finer["iterations"] += out["iterations"]
-                finer["time_s"] = time.perf_counter() - t0
-                finer["no_evidence_coarse"] = coarse
-                finer["wall_cut"] = wall_cut + finer.get("wall_cut", [])
-                finer["text"] = (f"on {refine_no_evidence} intervals per phase (on {intervals} the elastic re-solve "
-                                 f"needed no limit moved, but its trajectory re-simulated at {max(errs):.1e}: a "
-                                 f"coarse-mesh artefact): {finer['text']}")
-                if wall_reserve is not None:
-                    finer["wall_reserve_s"] = wall_reserve
-                return finer
-            out["no_evidence_coarse"] = coarse  # the finer relaxed solve did not converge: the coarse verdict stands
-            wall_cut += [c for c in finer.get("wall_cut", []) if c not in wall_cut]
     if verify and status == "diagnosed":
         margins = tuple(verify_margins) if verify_margins else (verify_margin,)
         if verify_at is None:  # the coarse mesh of the diagnosis
@@ -1609,16 +1569,6 @@ VERIFY_RUN_BUDGET_S: float = 22.0
 #: mesh admits a motion the vehicle cannot fly (the dive near its tilt-rate threshold re-simulates at
 #: 1e1-8e2 on 5 intervals per phase; BENCHMARKS.md, s14-diag7)
 NO_EVIDENCE_RESIM: float = 1.0
-
-#: intervals per phase of a second relaxed solve after such a verdict (``elastic_diagnosis(refine_no_evidence=...)``,
-#: an option, off in :func:`maneuver_diagnosis_options`): the dive at 3.469 deg/s submerged (1 deg/s in the other
-#: phases) needs a tilt rate of at least 3.68 deg/s on 10 intervals per phase (250 iterations, 12.7 s of CPU at load
-#: 17 from a cold start), its trajectory re-simulating at 1.2; at 4.24 deg/s still none (6.4); 2.23 deg/s in every
-#: phase: the submerged one at least 3.38 deg/s (355 iterations, 21.5 s). In a run of ``tjff-ocp solve`` the CPU
-#: budget (:data:`VERIFY_RUN_BUDGET_S`) is spent before it ends (the first solve and the 5-interval relaxed solve take
-#: 13-24 s of CPU there), so it is off: it would take the time of the resumed solve and change no verdict
-#: (BENCHMARKS.md, s14-diag8)
-NO_EVIDENCE_INTERVALS: int = 10
 
 #: wall seconds from the command's start (``maneuver_diagnosis_options(started=...)``) after which every
 #: stage of the diagnosis stops (the relaxed solves, the checks, the bracket, the resumed solve),
