@@ -336,7 +336,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             stalled = False
             first_stop = first_stop_record(diagnose, tr.recorder, total_iter)
             ipopt_status = f"{ipopt_status} (stopped at the verdict's wall-time deadline: least infeasibility " \
-                           f"{tr.recorder.best_inf:.1e} after {iters} iterations)"
+                           f"{tr.recorder.best_inf:.1e} after {first_stop['iterations']} iterations)"
         elif stalled:
             ipopt_status = f"{ipopt_status} (stalled: least infeasibility {tr.recorder.best_inf:.1e} after " \
                            f"{iters} iterations)"
@@ -370,7 +370,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             elif verbose:
                 print(f"[tjff-ocp] {status} ({ipopt_status}): elastic re-solve over the limits", flush=True)
             kw = dict(diagnose) if isinstance(diagnose, dict) else {}
-            kw.pop("first_solve_wall", None), kw.pop("command_start", None)
+            for k in ("first_solve_wall", "command_start"):  # the solve's own (maneuver_diagnosis_options)
+                kw.pop(k, None)
             kw.setdefault("ipopt_options", {k: v for k, v in user_opts.items() if k == "linear_solver"})
             with progress.capture() if progress is not None else contextlib.nullcontext():
                 diagnosis = elastic_diagnosis(problem, **kw)
