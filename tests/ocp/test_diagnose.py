@@ -534,3 +534,25 @@ def test_a_feasible_solve_is_not_stopped_by_the_clock(monkeypatch):
         sol = solve(_move(t_max=3.0), Radau(N=N), verbose=False, refine=False, diagnose=_walls(), presolve=presolve)
         assert sol.status == "solved" and not sol.diagnosis, sol.message
         assert sol.final_time == pytest.approx(2.0, rel=0.02)
+
+
+def test_past_the_third_wall_point_the_clock_needs_no_minimum_of_iterations(monkeypatch):
+    """Each solve before the diagnosis gets ``stall_wall_min_iter`` iterations before the clock stops it, but
+    not past the third wall point (0.6 of the target): on a loaded machine 20 pre-solve iterations took until
+    30.8 s. Here the minimum is 1000 (never reached): with the third point ahead the first solve ends as IPOPT
+    ends it (infeasible), with it passed the clock stops it after its first iteration."""
+    import time
+
+    from tjff_ocp.ocp.diagnose import FIRST_SOLVE_WALL
+    from tjff_ocp.ocp.transcription import _IterationRecorder
+
+    assert len(FIRST_SOLVE_WALL) == 3 and FIRST_SOLVE_WALL[2] == FIRST_SOLVE_WALL[1]
+    monkeypatch.setattr(_IterationRecorder, "stall_wall_min_iter", 1000)
+    now = time.perf_counter()
+    ahead = {"first_solve_wall": (now - 1.0, now - 1.0, now + 3600.0), "command_start": now - 20.0}
+    sol = solve(_move(t_max=1.5), Radau(N=5), verbose=False, refine=False, diagnose=ahead)
+    assert sol.status == "infeasible" and "first_solve" not in sol.diagnosis
+    passed = {"first_solve_wall": (now - 1.0, now - 1.0, now - 1.0), "command_start": now - 20.0}
+    sol = solve(_move(t_max=1.5), Radau(N=5), verbose=False, refine=False, diagnose=passed)
+    assert sol.status == "failed" and sol.diagnosis["first_solve"]["iterations"] == 0
+    assert sol.diagnosis["status"] == "diagnosed" and sol.diagnosis["limits"][0]["key"] == "duration.max"

@@ -1445,8 +1445,10 @@ def maneuver_diagnosis_options(spec, params, started: float | None = None) -> di
 #: feasible maneuver that is only slow), and a stopped one is ``failed``, never ``infeasible``: the clock is
 #: no evidence (:func:`wall_stopped_text`). Each solve gets 20 iterations first
 #: (``_IterationRecorder.stall_wall_min_iter``: the cold dive is within 3e-5 of feasibility after 12), the
-#: ones after a solve stopped so none (a pre-solve's first mesh, the cold path after the library's start)
-FIRST_SOLVE_WALL: tuple[float, float] = (0.4, 0.6)
+#: ones after a solve stopped so none (a pre-solve's first mesh, the cold path after the library's start), and
+#: none past the third point (0.6 of the target, 18 s: on a machine loaded ~13 deep 20 pre-solve iterations took
+#: until 30.8 s, BENCHMARKS.md s14-diag8)
+FIRST_SOLVE_WALL: tuple[float, float, float] = (0.4, 0.6, 0.6)
 
 
 @contextlib.contextmanager
@@ -1460,8 +1462,8 @@ def first_solve_wall(diagnose: Any):  # type: ignore[no-untyped-def]
 
     walls = diagnose.get("first_solve_wall") if isinstance(diagnose, dict) else None
     prev = _IterationRecorder.stall_wall, _IterationRecorder.wall_stop_seen, _IterationRecorder.stall_wall_iterations
-    if walls is not None and prev[0] != (float(walls[0]), float(walls[1])):
-        _IterationRecorder.stall_wall = (float(walls[0]), float(walls[1]))
+    if walls is not None and prev[0] != tuple(float(w) for w in walls):
+        _IterationRecorder.stall_wall = tuple(float(w) for w in walls)
         _IterationRecorder.wall_stop_seen = False
         _IterationRecorder.stall_wall_iterations = 0
     try:
@@ -1476,7 +1478,7 @@ def first_solve_wall_pending(diagnose: Any) -> bool:
     from tjff_ocp.ocp.transcription import _IterationRecorder
 
     walls = diagnose.get("first_solve_wall") if isinstance(diagnose, dict) else None
-    return walls is not None and _IterationRecorder.stall_wall != (float(walls[0]), float(walls[1]))
+    return walls is not None and _IterationRecorder.stall_wall != tuple(float(w) for w in walls)
 
 
 def first_stop_record(diagnose: Any, recorder: Any, iterations: int) -> dict[str, Any]:

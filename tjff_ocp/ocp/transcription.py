@@ -129,10 +129,11 @@ class _IterationRecorder(ca.Callback):
     #: wall-clock points (``time.perf_counter()`` values) of the early stop below, whatever the iteration
     #: count: past the first, stop if no iterate has come within ``stall_inf`` of feasibility, past the
     #: second if none within 1e-6 (``wall_stalled`` says so); after at least ``stall_wall_min_iter``
-    #: iterations of this solve, or at once once a solve has been stopped so (``wall_stop_seen``); only
+    #: iterations of this solve, or at once once a solve has been stopped so (``wall_stop_seen``) or past an
+    #: optional third point; only
     #: where ``stall_after`` is set (the solve before a maneuver's diagnosis:
     #: :func:`tjff_ocp.ocp.diagnose.first_solve_wall` sets them; ``None``: none)
-    stall_wall: tuple[float, float] | None = None
+    stall_wall: tuple[float, ...] | None = None
     stall_wall_min_iter: int = 20
     wall_stop_seen: bool = False
     #: iterations of the solves under ``stall_wall`` so far (the library's start and the cold path's together)
@@ -214,10 +215,12 @@ class _IterationRecorder(ca.Callback):
         sw = _IterationRecorder.stall_wall
         if self.stall_after is not None and sw is not None and self.n_calls > 1:  # the first call is the start
             _IterationRecorder.stall_wall_iterations += 1
-        if self.stall_after is not None and sw is not None and \
-                self.n_calls > (0 if _IterationRecorder.wall_stop_seen else self.stall_wall_min_iter):
+        if self.stall_after is not None and sw is not None:
             now = time.perf_counter()
-            if (now > sw[0] and self.best_inf > self.stall_inf) or (now > sw[1] and self.best_inf > 1e-6):
+            # no minimum of iterations once a solve was stopped so, or past the third point
+            floor = 0 if _IterationRecorder.wall_stop_seen or (len(sw) > 2 and now > sw[2]) else self.stall_wall_min_iter
+            if self.n_calls > floor and ((now > sw[0] and self.best_inf > self.stall_inf) or
+                                         (now > sw[1] and self.best_inf > 1e-6)):
                 self.stalled = self.wall_stalled = _IterationRecorder.wall_stop_seen = True
                 return [1]
         return [0]
