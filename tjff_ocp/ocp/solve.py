@@ -9,22 +9,24 @@ solution holds the best (least infeasible) iterate.
 from __future__ import annotations
 
 import contextlib
+import functools
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from tjff_ocp.ocp.guess import interpolated_guess, simulated_guess, solution_guess
 from tjff_ocp.ocp.methods import Method, Radau
-from tjff_ocp.ocp.diagnose import CpuDeadline, resumed_outcome
+from tjff_ocp.ocp.diagnose import CpuDeadline, first_solve_wall, first_solve_wall_pending, first_stop_record, resumed_outcome
+from tjff_ocp.ocp.diagnose import wall_stopped_text
 from tjff_ocp.ocp.presolve import PRESOLVE_START_OPTIONS, mapped_start, predicted_meshes, presolve_coarse, refined_start
 from tjff_ocp.ocp.presolve import ipopt_inertia_correct
 from tjff_ocp.ocp.problem import OcpProblem
 from tjff_ocp.ocp.progress import Progress
 from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
 from tjff_ocp.ocp.transcription import Transcription, _default_meshes, transcribe
-from tjff_ocp.ocp.verify import bound_excess, refine_mesh, resimulate_phase, resimulate_phases
+from tjff_ocp.ocp.verify import bound_excess, refine_mesh, resimulate_phases
 from tjff_ocp.ocp.warm import (PREDICTOR_OPTIONS, WARM_PREDICTORS, homotopy_predictor, shift_onto_boundaries,
                                tangent_predictor)
 
@@ -73,6 +75,21 @@ _MARGIN = 0.8
 _REFINE_FATROP: dict[str, Any] = {"mu_init": 1e-4, "bound_push": 1e-6, "bound_frac": 1e-6}
 
 
+def _under_first_solve_wall(fn: Callable[..., Solution]) -> Callable[..., Solution]:
+    """Run ``fn`` (:func:`solve`) inside :func:`~tjff_ocp.ocp.diagnose.first_solve_wall` when its
+    ``diagnose`` has wall points not yet in force: the solve before a maneuver's diagnosis then ends at the
+    verdict's wall points too (the pre-solves and the first mesh)."""
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Solution:
+        diagnose = kwargs.get("diagnose", False)
+        if first_solve_wall_pending(diagnose):
+            with first_solve_wall(diagnose):
+                return fn(*args, **kwargs)
+        return fn(*args, **kwargs)
+    return wrapper
+
+
+@_under_first_solve_wall
 def solve(problem: OcpProblem, method: Method | None = None, *,
           guess: str | Solution | list[tuple[float, np.ndarray, np.ndarray]] = "interpolate",
           warm_start: Solution | str | Path | None = None, ipopt_options: dict[str, Any] | None = None,
@@ -193,6 +210,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         tr_c, sol_c, pre = presolved if presolved is not None else presolve_coarse(
             problem, method, int(presolve), {"guess": lambda t: _start_point(t, guess, None)["w"]}, user_opts,
             cache, progress, stall_iterations)
+        if getattr(tr_c.recorder, "wall_stalled", False):
+            pre["wall_stalled"] = True  # stopped by the clock (diagnose.FIRST_SOLVE_WALL): the first mesh stops at once
         if sol_c is not None:
             coarse = (tr_c, sol_c)
             if refine:
@@ -228,6 +247,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     resume_deadline: float | None = None  # after a ``no_limit`` diagnosis: the diagnosis' CPU deadline
     resume_wall: float | None = None  # ... and its hard wall deadline (diagnose.RUN_WALL_S from the command's start)
     resumed_at: int | None = None  # the history index of the first resumed solve
+    first_stop: dict[str, Any] | None = None  # the solve before the diagnosis, stopped by the clock
     while True:
         opts = dict(user_opts)
         if fatrop:
@@ -327,7 +347,12 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             if not converged and sol is not None and sol.status == "inaccurate":
                 break  # a refinement stopped at the deadline: the converged previous mesh stands
         stalled = tr.recorder is not None and tr.recorder.stalled
-        if stalled:
+        if stalled and tr.recorder.wall_stalled:  # the clock, not the iterations: no evidence of infeasibility
+            stalled = False
+            first_stop = first_stop_record(diagnose, tr.recorder, total_iter)
+            ipopt_status = f"{ipopt_status} (stopped at the verdict's wall-time deadline: least infeasibility " \
+                           f"{tr.recorder.best_inf:.1e} after {first_stop['iterations']} iterations)"
+        elif stalled:
             ipopt_status = f"{ipopt_status} (stalled: least infeasibility {tr.recorder.best_inf:.1e} after " \
                            f"{iters} iterations)"
         stall = False
@@ -360,6 +385,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             elif verbose:
                 print(f"[tjff-ocp] {status} ({ipopt_status}): elastic re-solve over the limits", flush=True)
             kw = dict(diagnose) if isinstance(diagnose, dict) else {}
+            for k in ("first_solve_wall", "command_start"):  # the solve's own (maneuver_diagnosis_options)
+                kw.pop(k, None)
             kw.setdefault("ipopt_options", {k: v for k, v in user_opts.items() if k == "linear_solver"})
             with progress.capture() if progress is not None else contextlib.nullcontext():
                 diagnosis = elastic_diagnosis(problem, **kw)
@@ -444,6 +471,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         sol.diagnosis = {k: v for k, v in diagnosis.items() if k != "solution"}
         if sol.diagnosis["status"] == "no_limit" and resumed_at is not None:
             resumed_outcome(sol.diagnosis, sol, history[resumed_at:])
+    if first_stop is not None and sol.diagnosis:
+        wall_stopped_text(sol.diagnosis, first_stop)
     sol.message = _message(sol, name)
     if sol.diagnosis:
         sol.message += f"; {sol.diagnosis['text']}"
