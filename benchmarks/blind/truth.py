@@ -91,7 +91,8 @@ def _describe() -> dict[str, str]:
         "payload": "point mass m_p [kg] hanging dz [m] below the CG: weight, moment and inertia (exact point-mass rigid body)",
         "rotor_lag": "first-order spin-up of every rotor, time constant tau [s]",
         "servo_lag": "tilt servo: first-order, time constant tau [s], rate limit 2 rad/s",
-        "current": "horizontal water current of speed V [m/s] from heading chi, slowly varying by +-20 % (period 45 s)",
+        "current": "horizontal water current of speed V [m/s] from heading chi, slowly varying by +-20 % (period 45 s; "
+                   "an optional ``vary`` sets that fraction, 0: constant)",
         "cg_shift": "CG moved by (dx, dy) [m] (a shifted battery), weight moment and rigid-body mass matrix",
         "buoyancy": "displaced volume changed by dV [m^3] (a flooded or extra float)",
         "drift_force": "a slowly rising horizontal force F(t) = F1 t / T along a fixed NED direction (a paying-out cable)",
@@ -296,7 +297,8 @@ def truth_rhs(model, nominal: VehicleParams, cfg: TruthConfig, eff: dict[str, Ef
         uu = ca.vertcat(om_use, brate)
         if "current" in eff:
             e = eff["current"].values
-            V = e["V"] * (1.0 + 0.2 * ca.sin(2 * np.pi * tt / 45.0))
+            # the +-20 % slow variation (``vary``, default 0.2; 0: a constant current, as the library's)
+            V = e["V"] * (1.0 + e.get("vary", 0.2) * ca.sin(2 * np.pi * tt / 45.0))
             p = [float(v) for v in model.p_nominal]
             p[p_idx["vc_n"]], p[p_idx["vc_e"]] = V * np.cos(e["chi"]), V * np.sin(e["chi"])
             d = model.f_p(x, uu, ca.vertcat(*p))

@@ -238,13 +238,16 @@ def fold_se(cv: CrossValidation) -> tuple[np.ndarray, int]:
     return np.sqrt(s2 * A[m, m] / denom), k - 1
 
 
-def calibrated_intervals(fit: FitResult, cv: CrossValidation | None, level: float = 0.95) -> dict:
+def calibrated_intervals(fit: FitResult, cv: CrossValidation | None, level: float = 0.95,
+                         method: str = "calibrated") -> dict:
     """The reported intervals of ``fit``'s free parameters (module text).
 
     Returns ``{"se_model", "se_fold", "dof", "t", "half_width", "low", "high", "source"}``: arrays
     over ``fit.free`` (``source`` per parameter: ``model`` or ``folds``, which interval was wider).
     Without usable folds the model-based interval is returned (``dof`` 0)."""
     from scipy.stats import norm, t as student_t
+    if method not in ("calibrated", "wider"):
+        raise ValueError(f"method must be 'calibrated' or 'wider' (got {method!r})")
     z = float(norm.ppf(0.5 + level / 2))
     se_m = np.fmax(fit.se_gn, fit.se_hac)
     se_f, dof = fold_se(cv) if cv is not None else (np.full(len(fit.free), np.nan), 0)

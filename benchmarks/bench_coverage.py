@@ -1,0 +1,337 @@
+"""Coverage of the 95 % intervals over repeated records with randomized magnitudes (issue 12, item 2; s12-calib8).
+
+Do the reported 95 % intervals cover the truth in about 95 % of repeated records, and how wide are they? For
+each effect, ``--records`` records are made by the blind evaluation's independent truth simulator
+(:mod:`benchmarks.blind.truth`, not :mod:`tjff_ocp.ident.synth`), each with its own magnitudes drawn uniformly
+from the blind draws' ranges (:data:`benchmarks.blind.run.DRAWS`), its own excitation family (multisine,
+random steps, doublets in turn) and its own excitation and noise seed. The records are short (``--duration``,
+30 s by default, 100 Hz), read and decimated as ``tjff-ocp identify`` does, fitted with the effect's model
+structure and the default base parameters by the loop's own refit, cross-validated over the loop's folds, and
+given intervals by both the method before this branch (:func:`tjff_ocp.ident.crossval.calibrated_intervals`
+with ``method="wider"``) and the reported one (``method="calibrated"``, what ``identify`` writes). Ranking and
+acceptance are not part of it (the blind run measures those).
+
+The effects (truth -> the fitted structure; the parameters whose truth is exact):
+
+- ``rotor_lag`` (tau 0.06-0.2 s) -> ``rotor_lag``: ``tau_rotor``;
+- ``cg_shift`` (+-1.5-3.5 mm each way) -> ``cg_offset``: ``x_G``, ``y_G``;
+- ``payload`` (a point mass of 0.08-0.2 kg 2-4 cm below the CG) -> ``payload + cg_height``: ``m`` (the total
+  mass) and ``z_G`` (the combined CG, z_G0 + m_p dz / (m0 + m_p)); the point mass also adds
+  m0 m_p dz^2 / (m0 + m_p) to the roll and pitch inertia about the combined CG, which the library form lacks
+  (a small model-form error, about 1e-4 kg m^2);
+- ``current`` (0.08-0.2 m/s from any heading, **constant**: the truth's ``vary`` = 0, so that the truth of
+  the library's constant current is exact) -> ``current``: ``vc_n``, ``vc_e``, ``vc_d`` (0);
+- ``tether`` (k 0.6-2 N/m, c 0.2-1 N s/m, anchor 1 m north or south at the hover depth; out of the library)
+  -> the discovered form, three generic springs ``x_n``, ``y_n``, ``z_n`` proportional to the position with
+  free anchors (the damper is an isotropic linear damping, which the free base damping ``dL_surge``,
+  ``dL_sway``, ``dL_heave`` carries exactly: their truth is nominal + c): ``gen_1`` = -k, ``gen_1_x0`` = the
+  anchor's north, ``gen_2`` = -k, ``gen_3`` = -k, ``gen_3_x0`` = the depth.
+
+The base parameters (``Kt_water``, ``Kq_water``, ``dL_*``) are counted too, against the nominal vehicle file
+the truth integrates (and nominal + c for the tether's damping).
+
+Per parameter: the empirical coverage with its exact (Clopper-Pearson) 95 % interval, for the model-based
+interval alone, the folds alone, the earlier reported interval (the wider of the two) and the calibrated one;
+the median half-width relative to the truth and the median ratio of the half-width to the actual error
+|estimate - truth| (about 2 for a calibrated normal interval: 1.96 / 0.674; much larger: wider than needed).
+For ``payload`` also the joint (m, z_G) 95 % region.
+
+Run (single-threaded, one effect at a time; about 10-25 s CPU per record)::
+
+    OMP_NUM_THREADS=1 python3 -m benchmarks.bench_coverage --effect rotor_lag --records 20 --out out/cov
+    python3 -m benchmarks.bench_coverage --summarize --out out/cov        # all effects found in --out
+
+Writes ``OUT/<effect>.csv`` (one row per record and parameter, as each record finishes) and
+``OUT/coverage.json`` / ``coverage.md`` (every effect found in ``OUT``).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import resource
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from benchmarks.blind.truth import Effect, TruthConfig, simulate_record
+
+__all__ = ["CASES", "record_rows", "summarize", "main"]
+
+EXCITATIONS = ("multisine", "steps", "doublets")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One effect of the benchmark: how to draw it, the structure fitted, the true values of its parameters."""
+
+    draw: Callable[[np.random.Generator], Effect]
+    structure: tuple[tuple[str, tuple[str, ...]], ...]      # library candidates (name, params); () for the tether
+    truth: Callable[[Effect, object, dict], dict]            # (effect, nominal VehicleParams, base) -> {param: value}
+    seed_offset: int
+
+
+def _truth_payload(e: Effect, P, base: dict) -> dict:
+    m0, zg0, mp, dz = base["m"], base["z_G"], e.values["m"], e.values["dz"]
+    return {"m": m0 + mp, "z_G": zg0 + mp * dz / (m0 + mp)}
+
+
+def _truth_tether(e: Effect, P, base: dict) -> dict:
+    k, c = e.values["k"], e.values["c"]
+    return {"gen_1": -k, "gen_1_x0": e.values["dx"], "gen_2": -k, "gen_3": -k, "gen_3_x0": 1.0,
+            "dL_surge": base["dL_surge"] + c, "dL_sway": base["dL_sway"] + c, "dL_heave": base["dL_heave"] + c}
+
+
+CASES: dict[str, Case] = {
+    "rotor_lag": Case(lambda r: Effect("rotor_lag", {"tau": r.uniform(0.06, 0.2)}), (("rotor_lag", ("tau_rotor",)),),
+                      lambda e, P, b: {"tau_rotor": e.values["tau"]}, 0),
+    "cg_shift": Case(lambda r: Effect("cg_shift", {"dx": r.uniform(1.5, 3.5) * r.choice([-1, 1]) * 1e-3,
+                                                   "dy": r.uniform(1.5, 3.5) * r.choice([-1, 1]) * 1e-3}),
+                     (("cg_offset", ("x_G", "y_G")),),
+                     lambda e, P, b: {"x_G": b["x_G"] + e.values["dx"], "y_G": b["y_G"] + e.values["dy"]}, 1),
+    "payload": Case(lambda r: Effect("payload", {"m": r.uniform(0.08, 0.2), "dz": r.uniform(0.02, 0.04)}),
+                    (("payload", ("m",)), ("cg_height", ("z_G",))), _truth_payload, 2),
+    "current": Case(lambda r: Effect("current", {"V": r.uniform(0.08, 0.2), "chi": r.uniform(-np.pi, np.pi), "vary": 0.0}),
+                    (("current", ("vc_n", "vc_e", "vc_d")),),
+                    lambda e, P, b: {"vc_n": e.values["V"] * np.cos(e.values["chi"]),
+                                     "vc_e": e.values["V"] * np.sin(e.values["chi"]), "vc_d": 0.0}, 3),
+    "tether": Case(lambda r: Effect("tether", {"k": r.uniform(0.6, 2.0), "c": r.uniform(0.2, 1.0),
+                                               "dx": float(r.choice([-1.0, 1.0]))}, in_library=False),
+                   (), _truth_tether, 4),
+}
+
+
+def _cpu() -> float:
+    """CPU time [s] of this process and its reaped children (the folds' refits run in forked workers)."""
+    return sum(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
+                                                resource.getrusage(resource.RUSAGE_CHILDREN)))
+
+
+def _fit_tether(P, ds, train, sig, free_base, dx_sign: float):
+    """The discovered form of a tether (three NED springs with free anchors) refitted by output error, started
+    where the discovery's regression would leave it roughly (coefficients -1 N/m, the anchors 0.5 m off)."""
+    from tjff_ocp.ident.discovery import augment_with_terms
+    from tjff_ocp.ident.fit import fit_output_error
+    from tjff_ocp.model import build_model
+    from tjff_ocp.model.generic import GenericTerm
+
+    terms = (GenericTerm("x_n", "x_n", -1.0, 0.5 * dx_sign), GenericTerm("y_n", "y_n", -1.0, 0.0),
+             GenericTerm("z_n", "z_n", -1.0, 0.8))
+    m = build_model(augment_with_terms(P, terms))
+    free = tuple(free_base) + ("gen_1", "gen_1_x0", "gen_2", "gen_3", "gen_3_x0")
+    return m, fit_output_error(m, ds, free, m.p_nominal.copy(), train, sig, label="fit[tether form]")
+
+
+def record_rows(effect: str, i: int, duration: float = 30.0, sensors: str = "full_state", seed0: int = 7100,
+                fit_rate: float = 25.0, folds: int | None = None) -> list[dict]:
+    """Record ``i`` of effect ``effect``: one row per free parameter (truth, estimate, both methods' intervals)."""
+    from tjff_ocp.ident import crossval
+    from tjff_ocp.ident.cli import _prepare
+    from tjff_ocp.ident.data import dataset_from_columns
+    from tjff_ocp.ident.pipeline import IdentOptions, _refit, split_segments
+    from tjff_ocp.model import build_model
+    from tjff_ocp.params import load_vehicle
+
+    case = CASES[effect]
+    P = load_vehicle()
+    m0 = build_model(P)
+    base = dict(zip(m0.param_names, map(float, m0.p_nominal)))
+    opts = IdentOptions() if folds is None else IdentOptions(folds=folds)
+    seed = seed0 + 1000 * case.seed_offset + 17 * i
+    eff = case.draw(np.random.default_rng(seed))
+    cfg = TruthConfig(effects=(eff,), duration=duration, rate=100.0, sensors=sensors,
+                      excitation=EXCITATIONS[i % 3], seed=seed)
+    t0 = _cpu()
+    ds, sig = _prepare(dataset_from_columns(simulate_record(cfg).columns), fit_rate)
+    t_sim = _cpu() - t0
+    train, hold = split_segments(ds.n, opts.holdout)
+    if case.structure:
+        m, f = _refit(P, list(case.structure), opts.free, None, None, ds, train, sig, False, "fit")
+    else:
+        m, f = _fit_tether(P, ds, train, sig, opts.free, eff.values["dx"])
+    mse = crossval.heldout_mse(m, ds, f.p, hold[0], sig)
+    cv = crossval.cross_validate(m, ds, f, crossval.make_folds(ds.n, train, hold, opts.folds), sig, mse)
+    ci_old = crossval.calibrated_intervals(f, cv, method="wider")
+    ci = crossval.calibrated_intervals(f, cv)
+    cpu = _cpu() - t0
+    truth = {n: base[n] for n in f.free if n in base}
+    truth.update(case.truth(eff, P, base))
+    mags = ";".join(f"{k}={v:.6g}" for k, v in eff.values.items())
+    rows = []
+    for k, n in enumerate(f.free):
+        v, est = truth[n], float(f.estimate[k])
+        err = abs(est - v)
+        row = {"effect": effect, "record": i, "excitation": cfg.excitation, "seed": seed, "magnitudes": mags,
+               "fit_status": f.status, "param": n, "effect_param": n not in base or n in case.truth(eff, P, base),
+               "truth": v, "estimate": est, "abs_error": err,
+               "se_model": float(ci["se_model"][k]), "se_fold": float(ci["se_fold"][k]), "dof": int(ci["dof"]),
+               "t": float(ci["t"]),
+               "half_before": float(ci_old["half_width"][k]), "half_after": float(ci["half_width"][k]),
+               "source_before": str(ci_old["source"][k]), "source_after": str(ci["source"][k]),
+               "covers_model": bool(err <= ci["z"] * ci["se_model"][k]),
+               "covers_folds": bool(ci["dof"] > 0 and err <= ci["t"] * ci["se_fold"][k]),
+               "covers_before": bool(err <= ci_old["half_width"][k]), "covers_after": bool(err <= ci["half_width"][k]),
+               "cpu_s": round(cpu, 1), "truth_sim_cpu_s": round(t_sim, 1)}
+        # the raw material of the intervals, so that other combinations can be computed from the CSV
+        row.update({"se_gn": float(f.se_gn[k]), "se_hac": float(f.se_hac[k]),
+                    "fold_estimates": " ".join(f"{v:.10g}" for v in cv.estimates[:, k]),
+                    "fold_main": next(j for j, ff in enumerate(cv.folds) if ff.fold.main),
+                    "fold_refitted": " ".join(str(int(ff.refitted)) for ff in cv.folds)})
+        for key in ("inflation", "whiteness_factor"):
+            if key in ci:
+                row[key] = float(np.atleast_1d(ci[key])[k] if np.ndim(ci[key]) else ci[key])
+        rows.append(row)
+    if effect == "payload" and f.correlation.size:
+        i, j = f.free.index("m"), f.free.index("z_G")
+        for r in rows:
+            if r["param"] in ("m", "z_G"):
+                r["corr_m_zG"] = float(f.correlation[i, j])
+    return rows
+
+
+def _cp(k: int, n: int) -> tuple[float, float]:
+    """Exact (Clopper-Pearson) two-sided 95 % interval of a binomial proportion k / n."""
+    from scipy.stats import beta
+    lo = float(beta.ppf(0.025, k, n - k + 1)) if k > 0 else 0.0
+    hi = float(beta.ppf(0.975, k + 1, n - k)) if k < n else 1.0
+    return lo, hi
+
+
+def summarize(rows: list[dict]) -> dict:
+    """Per effect and parameter: coverage counts of each interval with their 95 % binomial intervals, median
+    relative half-widths and median ratio of the half-width to the actual error."""
+    from scipy.stats import binom
+    out: dict = {}
+    for eff in dict.fromkeys(r["effect"] for r in rows):
+        re_ = [r for r in rows if r["effect"] == eff]
+        per = {}
+        for n in dict.fromkeys(r["param"] for r in re_):
+            rs = [r for r in re_ if r["param"] == n]
+            N = len(rs)
+            s = {"records": N, "effect_param": bool(rs[0]["effect_param"]),
+                 "truth_median": float(np.median([r["truth"] for r in rs]))}
+            for key in ("model", "folds", "before", "after"):
+                k = sum(bool(r[f"covers_{key}"]) for r in rs)
+                s[f"covers_{key}"] = k
+                s[f"ci95_{key}"] = list(_cp(k, N))
+            s["p_this_low_if_95_after"] = float(binom.cdf(s["covers_after"], N, 0.95))
+            s["p_this_low_if_95_before"] = float(binom.cdf(s["covers_before"], N, 0.95))
+            for key in ("before", "after"):
+                h = np.array([r[f"half_{key}"] for r in rs], float)
+                e = np.array([r["abs_error"] for r in rs], float)
+                tv = np.array([abs(r["truth"]) for r in rs], float)
+                s[f"median_rel_half_{key}"] = float(np.median(h / tv)) if np.all(tv > 0) else None
+                s[f"median_half_{key}"] = float(np.median(h))
+                s[f"median_width_over_error_{key}"] = float(np.median(h / np.maximum(e, 1e-300)))
+            z = np.array([(r["estimate"] - r["truth"]) / r["se_model"] for r in rs if r["se_model"] > 0])
+            s["rms_z_model"] = float(np.sqrt(np.mean(z ** 2))) if z.size else None
+            per[n] = s
+        out[eff] = per
+    return out
+
+
+def _md(summary: dict, meta: dict) -> str:
+    lines = [f"# Interval coverage over repeated records (s12-calib8)", "",
+             f"{meta.get('note', '')}", "",
+             "| effect | parameter | records | model-based covers | folds covers | before: reported (wider) covers "
+             "[95 % CI] | after: calibrated covers [95 % CI] | median half-width / |truth| before -> after | "
+             "median half-width / |error| before -> after |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for eff, per in summary.items():
+        for n, s in per.items():
+            N = s["records"]
+            rel = (f"{s['median_rel_half_before']:.3g} -> {s['median_rel_half_after']:.3g}"
+                   if s["median_rel_half_before"] is not None else
+                   f"{s['median_half_before']:.3g} -> {s['median_half_after']:.3g} (abs)")
+            lines.append(f"| {eff} | `{n}`{' (effect)' if s['effect_param'] else ''} | {N} | {s['covers_model']} | "
+                         f"{s['covers_folds']} | {s['covers_before']} [{s['ci95_before'][0]:.2f}, {s['ci95_before'][1]:.2f}] | "
+                         f"{s['covers_after']} [{s['ci95_after'][0]:.2f}, {s['ci95_after'][1]:.2f}] | {rel} | "
+                         f"{s['median_width_over_error_before']:.2f} -> {s['median_width_over_error_after']:.2f} |")
+    lines.append("")
+    for eff, per in summary.items():
+        tot = {k: sum(s[f"covers_{k}"] for s in per.values()) for k in ("model", "folds", "before", "after")}
+        n_all = sum(s["records"] for s in per.values())
+        ef = [s for s in per.values() if s["effect_param"]]
+        tot_e = {k: sum(s[f"covers_{k}"] for s in ef) for k in ("model", "folds", "before", "after")}
+        n_e = sum(s["records"] for s in ef)
+        lines.append(f"- {eff}: all parameters model {tot['model']}/{n_all}, folds {tot['folds']}/{n_all}, before "
+                     f"{tot['before']}/{n_all}, after {tot['after']}/{n_all}; the effect's parameters before "
+                     f"{tot_e['before']}/{n_e} [{_cp(tot_e['before'], n_e)[0]:.2f}, {_cp(tot_e['before'], n_e)[1]:.2f}], "
+                     f"after {tot_e['after']}/{n_e} [{_cp(tot_e['after'], n_e)[0]:.2f}, {_cp(tot_e['after'], n_e)[1]:.2f}]"
+                     + (f"; joint (m, z_G) region {next(iter(s['joint_covers_after'] for s in per.values() if 'joint_covers_after' in s))}"
+                        f"/{ef[0]['records']}" if any("joint_covers_after" in s for s in per.values()) else ""))
+    lines += ["", "Half-width / |error|: the median over records of the interval's half-width over the actual error "
+                  "(a calibrated normal 95 % interval gives about 2.9 = 1.96 / 0.674; much more: needlessly wide). "
+                  "The parameters of one record share its noise, so the counts over parameters are not independent."]
+    return "\n".join(lines) + "\n"
+
+
+def _write_csv(rows: list[dict], path: Path) -> None:
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _read_csv(path: Path) -> list[dict]:
+    def conv(v: str):
+        if v in ("True", "False"):
+            return v == "True"
+        try:
+            return int(v)
+        except ValueError:
+            try:
+                return float(v)
+            except ValueError:
+                return v
+    with open(path) as fh:
+        return [{k: conv(v) for k, v in r.items() if v != ""} for r in csv.DictReader(fh)]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--effect", choices=sorted(CASES), default="rotor_lag")
+    ap.add_argument("--records", type=int, default=10)
+    ap.add_argument("--first", type=int, default=0, help="index of the first record (to extend a run)")
+    ap.add_argument("--duration", type=float, default=30.0, help="record length [s]")
+    ap.add_argument("--sensors", choices=("full_state", "imu_depth"), default="full_state")
+    ap.add_argument("--seed", type=int, default=7100)
+    ap.add_argument("--fit-rate", type=float, default=25.0)
+    ap.add_argument("--folds", type=int, default=None)
+    ap.add_argument("--summarize", action="store_true", help="only summarize the CSVs already in --out")
+    ap.add_argument("--recompute", action="store_true",
+                    help="with --summarize: recompute the intervals from the stored estimates and standard errors "
+                         "is not possible; this flag is reserved")
+    ap.add_argument("--note", default="", help="a line for the markdown (commit, machine)")
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if not a.summarize:
+        path = out / f"{a.effect}.csv"
+        rows = [r for r in _read_csv(path) if r["record"] < a.first] if a.first and path.exists() else []
+        for i in range(a.first, a.first + a.records):
+            got = record_rows(a.effect, i, a.duration, a.sensors, a.seed, a.fit_rate, a.folds)
+            rows += got
+            print(f"{a.effect} record {i} ({got[0]['excitation']}, {got[0]['magnitudes']}, {got[0]['fit_status']}, "
+                  f"CPU {got[0]['cpu_s']} s): " + "; ".join(
+                      f"{r['param']} {r['estimate']:.5g} (truth {r['truth']:.5g}) +-{r['half_before']:.3g} "
+                      f"{'ok' if r['covers_before'] else 'MISS'} -> +-{r['half_after']:.3g} "
+                      f"{'ok' if r['covers_after'] else 'MISS'}" for r in got if r["effect_param"]),
+                  file=sys.stderr, flush=True)
+            _write_csv(rows, path)
+    rows = [r for p in sorted(out.glob("*.csv")) if p.stem in CASES for r in _read_csv(p)]
+    summary = summarize(rows)
+    meta = {"note": a.note, "duration": a.duration, "sensors": a.sensors, "fit_rate": a.fit_rate}
+    (out / "coverage.json").write_text(json.dumps({"meta": meta, "summary": summary}, indent=1))
+    (out / "coverage.md").write_text(_md(summary, meta))
+    print(_md(summary, meta))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
