@@ -72,11 +72,18 @@ class Case:
     structure: tuple[tuple[str, tuple[str, ...]], ...]      # library candidates (name, params); () for the tether
     truth: Callable[[Effect, object, dict], dict]            # (effect, nominal VehicleParams, base) -> {param: value}
     seed_offset: int
+    extra_free: tuple[str, ...] = ()                          # base parameters freed as well for this case
 
 
 def _truth_payload(e: Effect, P, base: dict) -> dict:
     m0, zg0, mp, dz = base["m"], base["z_G"], e.values["m"], e.values["dz"]
     return {"m": m0 + mp, "z_G": zg0 + mp * dz / (m0 + mp)}
+
+
+def _truth_payload_inertia(e: Effect, P, base: dict) -> dict:
+    m0, mp, dz = base["m"], e.values["m"], e.values["dz"]
+    dI = m0 * mp * dz ** 2 / (m0 + mp)          # the point mass's roll and pitch inertia about the combined CG
+    return {**_truth_payload(e, P, base), "I_xx": base["I_xx"] + dI, "I_yy": base["I_yy"] + dI}
 
 
 def _truth_tether(e: Effect, P, base: dict) -> dict:
@@ -94,6 +101,10 @@ CASES: dict[str, Case] = {
                      lambda e, P, b: {"x_G": b["x_G"] + e.values["dx"], "y_G": b["y_G"] + e.values["dy"]}, 1),
     "payload": Case(lambda r: Effect("payload", {"m": r.uniform(0.08, 0.2), "dz": r.uniform(0.02, 0.04)}),
                     (("payload", ("m",)), ("cg_height", ("z_G",))), _truth_payload, 2),
+    # the payload with its roll and pitch inertia free as well (the form that is exact for a point mass)
+    "payload_inertia": Case(lambda r: Effect("payload", {"m": r.uniform(0.08, 0.2), "dz": r.uniform(0.02, 0.04)}),
+                            (("payload", ("m",)), ("cg_height", ("z_G",))), _truth_payload_inertia, 2,
+                            ("I_xx", "I_yy")),
     "current": Case(lambda r: Effect("current", {"V": r.uniform(0.08, 0.2), "chi": r.uniform(-np.pi, np.pi), "vary": 0.0}),
                     (("current", ("vc_n", "vc_e", "vc_d")),),
                     lambda e, P, b: {"vc_n": e.values["V"] * np.cos(e.values["chi"]),
@@ -125,8 +136,44 @@ def _fit_tether(P, ds, train, sig, free_base, dx_sign: float):
     return m, fit_output_error(m, ds, free, m.p_nominal.copy(), train, sig, label="fit[tether form]")
 
 
+def _bootstrap_rows(eff: Effect, ds, train, hold, sig, free_base, like: dict) -> list[dict]:
+    """The discovery's own (equation-error regression, block-bootstrap) 95 % intervals of the tether's springs on
+    the record (:func:`tjff_ocp.ident.discovery.discover` from the nominal base, as
+    ``benchmarks/discovery_on_truth.py``), as rows ``boot:<target>`` (coefficient) and ``boot:<target>_x0``
+    (anchor); none for a spring it does not claim (``boot_claimed`` says which it did)."""
+    from tjff_ocp.ident.discovery import discover
+    from tjff_ocp.ident.pipeline import _model
+    from tjff_ocp.params import load_vehicle
+
+    m = _model(load_vehicle())
+    r = discover(m, ds, m.p_nominal, train, hold, np.maximum(sig, 1e-6), free_base)
+    k = eff.values["k"]
+    truth = {("x_n", False): -k, ("x_n", True): eff.values["dx"], ("y_n", False): -k, ("y_n", True): 0.0,
+             ("z_n", False): -k, ("z_n", True): 1.0}
+    out = []
+    for a in r.accepted:
+        if a.get("feature") != a.get("target") or a.get("target") not in ("x_n", "y_n", "z_n"):
+            continue
+        for anchor in (False, True):
+            ci = a.get("anchor_ci95") if anchor else a.get("ci95")
+            if not ci:
+                continue
+            est = float(a["anchor"] if anchor else a["coefficient"])
+            v = truth[(a["target"], anchor)]
+            h = 0.5 * (ci[1] - ci[0])
+            cov = bool(ci[0] <= v <= ci[1])
+            out.append({**{key: like[key] for key in ("effect", "record", "excitation", "seed", "magnitudes")},
+                        "fit_status": r.status, "param": f"boot:{a['target']}" + ("_x0" if anchor else ""),
+                        "effect_param": True, "truth": v, "estimate": est, "abs_error": abs(est - v),
+                        "se_model": h / 1.96, "se_fold": float("nan"), "dof": 0, "t": float("nan"),
+                        "half_before": h, "half_after": h, "source_before": "bootstrap", "source_after": "bootstrap",
+                        "covers_model": cov, "covers_folds": cov, "covers_before": cov, "covers_after": cov,
+                        "cpu_s": like["cpu_s"], "truth_sim_cpu_s": like["truth_sim_cpu_s"]})
+    return out
+
+
 def record_rows(effect: str, i: int, duration: float = 30.0, sensors: str = "full_state", seed0: int = 7100,
-                fit_rate: float = 25.0, folds: int | None = None) -> list[dict]:
+                fit_rate: float = 25.0, folds: int | None = None, bootstrap: bool = False) -> list[dict]:
     """Record ``i`` of effect ``effect``: one row per free parameter (truth, estimate, both methods' intervals)."""
     from tjff_ocp.ident import crossval
     from tjff_ocp.ident.cli import _prepare
@@ -149,7 +196,8 @@ def record_rows(effect: str, i: int, duration: float = 30.0, sensors: str = "ful
     t_sim = _cpu() - t0
     train, hold = split_segments(ds.n, opts.holdout)
     if case.structure:
-        m, f = _refit(P, list(case.structure), opts.free, None, None, ds, train, sig, False, "fit")
+        m, f = _refit(P, list(case.structure), tuple(opts.free) + case.extra_free, None, None, ds, train, sig, False,
+                      "fit")
     else:
         m, f = _fit_tether(P, ds, train, sig, opts.free, eff.values["dx"])
     mse = crossval.heldout_mse(m, ds, f.p, hold[0], sig)
@@ -184,12 +232,37 @@ def record_rows(effect: str, i: int, duration: float = 30.0, sensors: str = "ful
             if key in ci:
                 row[key] = float(np.atleast_1d(ci[key])[k] if np.ndim(ci[key]) else ci[key])
         rows.append(row)
+    if effect == "tether" and bootstrap:
+        rows += _bootstrap_rows(eff, ds, train, hold, sig, opts.free, rows[0])
     if effect == "payload" and f.correlation.size:
         i, j = f.free.index("m"), f.free.index("z_G")
         for r in rows:
             if r["param"] in ("m", "z_G"):
                 r["corr_m_zG"] = float(f.correlation[i, j])
     return rows
+
+
+def recompute(rows: list[dict]) -> list[dict]:
+    """The rows with both methods' intervals recomputed from their stored standard errors
+    (:func:`tjff_ocp.ident.crossval.combine_intervals`): records run on earlier code of the combination
+    summarized with the current one. The discovery's bootstrap rows (``boot:*``) are left as they are."""
+    from tjff_ocp.ident.crossval import combine_intervals
+    out = [dict(r) for r in rows]
+    groups: dict = {}
+    for r in out:
+        if not str(r["param"]).startswith("boot:"):
+            groups.setdefault((r["effect"], r["record"]), []).append(r)
+    for rs in groups.values():
+        se_m = np.array([r["se_model"] for r in rs], float)
+        se_f = np.array([r["se_fold"] for r in rs], float)
+        for key, method in (("before", "wider"), ("after", "calibrated")):
+            c = combine_intervals(se_m, se_f, int(rs[0]["dof"]), method=method)
+            for r, h, src in zip(rs, c["half_width"], c["source"]):
+                r[f"half_{key}"], r[f"source_{key}"] = float(h), str(src)
+                r[f"covers_{key}"] = bool(r["abs_error"] <= h)
+                if key == "after":
+                    r["inflation"] = c["inflation"]
+    return out
 
 
 def _cp(k: int, n: int) -> tuple[float, float]:
@@ -303,9 +376,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fit-rate", type=float, default=25.0)
     ap.add_argument("--folds", type=int, default=None)
     ap.add_argument("--summarize", action="store_true", help="only summarize the CSVs already in --out")
+    ap.add_argument("--bootstrap", action="store_true",
+                    help="tether: also the discovery's own block-bootstrap intervals (rows boot:*; the discovery "
+                         "claims the springs on 60 s records, mostly not on 30 s ones)")
     ap.add_argument("--recompute", action="store_true",
-                    help="with --summarize: recompute the intervals from the stored estimates and standard errors "
-                         "is not possible; this flag is reserved")
+                    help="recompute both methods' intervals from the stored standard errors (records made by "
+                         "earlier code of the combination)")
     ap.add_argument("--note", default="", help="a line for the markdown (commit, machine)")
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
@@ -315,7 +391,7 @@ def main(argv: list[str] | None = None) -> int:
         path = out / f"{a.effect}.csv"
         rows = [r for r in _read_csv(path) if r["record"] < a.first] if a.first and path.exists() else []
         for i in range(a.first, a.first + a.records):
-            got = record_rows(a.effect, i, a.duration, a.sensors, a.seed, a.fit_rate, a.folds)
+            got = record_rows(a.effect, i, a.duration, a.sensors, a.seed, a.fit_rate, a.folds, a.bootstrap)
             rows += got
             print(f"{a.effect} record {i} ({got[0]['excitation']}, {got[0]['magnitudes']}, {got[0]['fit_status']}, "
                   f"CPU {got[0]['cpu_s']} s): " + "; ".join(
@@ -325,6 +401,8 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr, flush=True)
             _write_csv(rows, path)
     rows = [r for p in sorted(out.glob("*.csv")) if p.stem in CASES for r in _read_csv(p)]
+    if a.recompute:
+        rows = recompute(rows)
     summary = summarize(rows)
     meta = {"note": a.note, "duration": a.duration, "sensors": a.sensors, "fit_rate": a.fit_rate}
     (out / "coverage.json").write_text(json.dumps({"meta": meta, "summary": summary}, indent=1))

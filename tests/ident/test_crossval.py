@@ -42,10 +42,10 @@ def test_fold_se_is_the_block_jackknife_of_the_loop_estimate():
     assert dof == 2
     s2 = np.var(np.array(est), axis=0, ddof=1)
     assert se == pytest.approx(np.sqrt(7.0 / 3.0 * s2), rel=1e-12)
-    # the reported interval: the wider of 1.96 se_model and t_2 se_fold, per parameter
+    # the interval before s12-calib8 (method "wider"): the wider of 1.96 se_model and t_2 se_fold, per parameter
     main = cv.main.fit
     main.se_gn = main.se_hac = np.array([0.01, 1.0])
-    ci = calibrated_intervals(main, cv)
+    ci = calibrated_intervals(main, cv, method="wider")
     t2 = student_t.ppf(0.975, 2)
     assert ci["t"] == pytest.approx(t2) and t2 == pytest.approx(4.303, abs=1e-3)
     assert ci["z"] == pytest.approx(1.96, abs=1e-4)
@@ -150,3 +150,44 @@ def test_fold_refits_in_processes_equal_the_serial_ones(model, monkeypatch):
     assert np.array_equal(serial.estimates, par.estimates) and np.array_equal(serial.costs, par.costs)
     assert [ff.fit.iterations for ff in serial.folds] == [ff.fit.iterations for ff in par.folds]
     assert np.all(np.isfinite(par.costs)) and np.ptp(par.estimates[:, 0]) > 0
+
+
+def test_calibrated_intervals_pool_one_inflation_factor_and_give_an_outlier_its_own_folds():
+    """The reported combination (s12-calib8, :func:`crossval.combine_intervals`) against numbers worked by hand.
+
+    Three folds (2 degrees of freedom per parameter). Five parameters whose fold spread is 1.5 x, 1 x, 2 x, 0.5 x
+    and 1 x their model-based standard error: F = 2.25, 1, 4, 0.25, 1, none is an outlier (the largest, 4, over
+    the robust pool estimate median(F) / median(chi2_2 / 2) = 1 / ln 2 = 1.443 is 2.77, below the 99 % quantile of
+    F(2, 8), 8.65), so the inflation factor is sqrt(mean F) = sqrt(1.7) and every interval is
+    t_10 sqrt(1.7) se_model (t_10 = 2.228). A sixth parameter with a fold spread 100 x its model-based standard
+    error (the depth probe's spring: 2e-7 against 0.05 N/m is 250000 x) is judged on its own folds: t_2 se_fold
+    (t_2 = 4.303), and does not inflate the others. A fit whose folds agree with the model (all F < 1) keeps
+    lambda = 1: t_(2 n) se_model, never narrower than the model-based interval's own t."""
+    se_m = np.array([1.0, 2.0, 0.5, 4.0, 1.0])
+    se_f = se_m * np.array([1.5, 1.0, 2.0, 0.5, 1.0])
+    c = crossval.combine_intervals(se_m, se_f, 2)
+    assert c["inflation"] == pytest.approx(np.sqrt(1.7), rel=1e-12)
+    assert c["pooled_dof"] == 10 and c["t_pooled"] == pytest.approx(2.2281, abs=1e-4)
+    assert c["t"] == pytest.approx(4.3027, abs=1e-4) and c["z"] == pytest.approx(1.95996, abs=1e-5)
+    np.testing.assert_allclose(c["half_width"], 2.228139 * np.sqrt(1.7) * se_m, rtol=1e-6)
+    assert c["source"].tolist() == ["inflated"] * 5 and not c["own"].any()
+    # an outlier: its own fold interval; the pool (and its t) as before
+    c6 = crossval.combine_intervals(np.r_[se_m, 1e-3], np.r_[se_f, 0.1], 2)
+    assert c6["own"].tolist() == [False] * 5 + [True]
+    assert c6["inflation"] == pytest.approx(np.sqrt(1.7)) and c6["pooled_dof"] == 10
+    assert c6["half_width"][5] == pytest.approx(4.302653 * 0.1, rel=1e-6) and c6["source"][5] == "folds"
+    np.testing.assert_allclose(c6["half_width"][:5], c["half_width"], rtol=1e-12)
+    # a zero model-based standard error (an unstable mode): the folds only
+    c0 = crossval.combine_intervals(np.array([0.0, 1.0, 1.0]), np.array([0.05, 0.5, 0.5]), 2)
+    assert c0["own"].tolist() == [True, False, False] and c0["half_width"][0] == pytest.approx(4.302653 * 0.05)
+    # folds narrower than the model: lambda 1, t_(2 n) se_model (n = 2 pooled: t_4 = 2.776)
+    c1 = crossval.combine_intervals(np.array([1.0, 1.0]), np.array([0.3, 0.9]), 2)
+    assert c1["inflation"] == 1.0 and c1["source"].tolist() == ["model", "model"]
+    np.testing.assert_allclose(c1["half_width"], 2.776445, rtol=1e-6)
+    # the earlier method, and no folds at all
+    w = crossval.combine_intervals(np.array([1.0, 1.0]), np.array([0.3, 0.9]), 2, method="wider")
+    np.testing.assert_allclose(w["half_width"], [1.959964, 4.302653 * 0.9], rtol=1e-6)
+    n0 = crossval.combine_intervals(np.array([1.0]), np.array([np.nan]), 0)
+    assert n0["half_width"][0] == pytest.approx(1.959964, rel=1e-6) and n0["source"][0] == "model"
+    with pytest.raises(ValueError, match="method"):
+        crossval.combine_intervals(se_m, se_f, 2, method="narrow")

@@ -41,7 +41,7 @@ from tjff_ocp.ident.fit import (FitResult, estimate_initial_state, fit_output_er
 from tjff_ocp.model import VehicleModel
 
 __all__ = ["Fold", "FoldFit", "CrossValidation", "make_folds", "cross_validate", "heldout_mse", "fold_se",
-           "calibrated_intervals", "FOLD_MAX_ITER", "MIN_SEGMENT"]
+           "calibrated_intervals", "combine_intervals", "FOLD_MAX_ITER", "MIN_SEGMENT", "OWN_ALPHA"]
 
 #: Iteration cap of a fold's refit, warm-started at the whole fit. Rotor lag + CG shift on 30 s records
 #: of the blind truth (benchmarks/blind/truth.py), 9 free parameters: after 3 iterations every fold
@@ -50,6 +50,9 @@ __all__ = ["Fold", "FoldFit", "CrossValidation", "make_folds", "cross_validate",
 FOLD_MAX_ITER = 4
 #: Shortest training segment of a fold [samples]; shorter pieces are left out.
 MIN_SEGMENT = 20
+#: Level of the test that a parameter's fold spread is not that of the others (:func:`combine_intervals`): above
+#: the 99 % quantile of F(k - 1, (k - 1)(n - 1)) its interval is its own fold interval.
+OWN_ALPHA = 0.01
 
 
 @dataclass(frozen=True)
@@ -238,24 +241,69 @@ def fold_se(cv: CrossValidation) -> tuple[np.ndarray, int]:
     return np.sqrt(s2 * A[m, m] / denom), k - 1
 
 
-def calibrated_intervals(fit: FitResult, cv: CrossValidation | None, level: float = 0.95,
-                         method: str = "calibrated") -> dict:
-    """The reported intervals of ``fit``'s free parameters (module text).
+def combine_intervals(se_model: np.ndarray, se_fold: np.ndarray, dof: int, level: float = 0.95,
+                      method: str = "calibrated", alpha: float = OWN_ALPHA) -> dict:
+    """Half-widths of the reported intervals from the model-based and the fold standard errors (module text).
 
-    Returns ``{"se_model", "se_fold", "dof", "t", "half_width", "low", "high", "source"}``: arrays
-    over ``fit.free`` (``source`` per parameter: ``model`` or ``folds``, which interval was wider).
-    Without usable folds the model-based interval is returned (``dof`` 0)."""
-    from scipy.stats import norm, t as student_t
+    ``method="wider"``: per parameter the wider of ``z se_model`` and ``t_dof se_fold`` (before s12-calib8).
+    ``method="calibrated"``: the fold spread estimates one variance inflation factor of the model-based standard
+    errors for the whole fit, ``lambda^2 = max(1, mean_j F_j)`` with ``F_j = (se_fold_j / se_model_j)^2`` (under
+    the model each ``F_j`` is ``chi2_dof / dof``), over the parameters whose ``F_j`` is consistent with the others;
+    the interval is ``t_(dof n) lambda se_model`` (``n`` parameters pooled). A parameter whose ``F_j`` is not
+    consistent (``F_j / lambda0^2`` above the ``1 - alpha`` quantile of ``F(dof, dof (n - 1))``, ``lambda0^2``
+    the pool's robust median-based estimate), or whose model-based standard error is zero or not finite (an
+    unstable mode: the depth probe's spring), has a model-form error of its own: its interval is its own fold
+    interval ``t_dof se_fold`` when that is wider.
+
+    Returns ``{"half_width", "source", "t", "z", "inflation", "pooled_dof", "t_pooled", "own"}`` (``source`` per
+    parameter: ``model``, ``inflated`` or ``folds``; ``own``: the parameters judged on their own folds)."""
+    from scipy.stats import chi2, f as f_dist, norm, t as student_t
     if method not in ("calibrated", "wider"):
         raise ValueError(f"method must be 'calibrated' or 'wider' (got {method!r})")
-    z = float(norm.ppf(0.5 + level / 2))
+    se_m = np.asarray(se_model, float)
+    se_f = np.asarray(se_fold, float)
+    n = se_m.size
+    q = 0.5 + level / 2
+    z = float(norm.ppf(q))
+    tq = float(student_t.ppf(q, dof)) if dof > 0 else float("nan")
+    h_m = z * se_m
+    out = {"t": tq, "z": z, "inflation": 1.0, "pooled_dof": 0, "t_pooled": float("nan"), "own": np.zeros(n, bool)}
+    if dof <= 0:
+        return {**out, "half_width": h_m, "source": np.full(n, "model")}
+    h_f = tq * se_f
+    if method == "wider":
+        use_f = np.nan_to_num(h_f, nan=-1.0) > np.nan_to_num(h_m, nan=-1.0)
+        return {**out, "half_width": np.where(use_f, h_f, h_m), "source": np.where(use_f, "folds", "model")}
+    with np.errstate(divide="ignore", invalid="ignore"):
+        F = np.where((se_m > 0) & np.isfinite(se_m) & np.isfinite(se_f), (se_f / se_m) ** 2, np.nan)
+    usable = np.isfinite(F)
+    own = ~usable & np.isfinite(se_f)
+    if usable.sum() >= 2:
+        lam0 = max(1.0, float(np.median(F[usable])) / (float(chi2.median(dof)) / dof))
+        crit = float(f_dist.ppf(1.0 - alpha, dof, dof * (int(usable.sum()) - 1)))
+        own |= usable & (F / lam0 > crit)
+    pool = usable & ~own
+    lam2 = max(1.0, float(np.mean(F[pool]))) if pool.any() else 1.0
+    nu_p = dof * int(pool.sum()) if pool.any() else dof
+    tp = float(student_t.ppf(q, nu_p))
+    h_pool = tp * np.sqrt(lam2) * se_m
+    wider_f = own & (np.nan_to_num(h_f, nan=-1.0) > np.nan_to_num(h_pool, nan=-1.0))
+    half = np.where(wider_f, h_f, h_pool)
+    source = np.where(wider_f, "folds", "inflated" if lam2 > 1.0 else "model")
+    return {**out, "half_width": half, "source": source, "inflation": float(np.sqrt(lam2)), "pooled_dof": nu_p,
+            "t_pooled": tp, "own": own}
+
+
+def calibrated_intervals(fit: FitResult, cv: CrossValidation | None, level: float = 0.95,
+                         method: str = "calibrated") -> dict:
+    """The reported intervals of ``fit``'s free parameters (module text, :func:`combine_intervals`).
+
+    Returns ``{"se_model", "se_fold", "dof", "t", "z", "half_width", "low", "high", "source", "inflation",
+    "pooled_dof", "t_pooled", "own"}``: arrays over ``fit.free`` where per parameter. Without usable folds the
+    model-based interval is returned (``dof`` 0)."""
     se_m = np.fmax(fit.se_gn, fit.se_hac)
     se_f, dof = fold_se(cv) if cv is not None else (np.full(len(fit.free), np.nan), 0)
-    tq = float(student_t.ppf(0.5 + level / 2, dof)) if dof > 0 else float("nan")
-    h_m = z * se_m
-    h_f = tq * se_f if dof > 0 else np.full(len(fit.free), np.nan)
-    use_f = np.nan_to_num(h_f, nan=-1.0) > np.nan_to_num(h_m, nan=-1.0)
-    half = np.where(use_f, h_f, h_m)
-    return {"se_model": se_m, "se_fold": se_f, "dof": dof, "t": tq, "z": z, "half_width": half,
-            "low": fit.estimate - half, "high": fit.estimate + half,
-            "source": np.where(use_f, "folds", "model")}
+    c = combine_intervals(se_m, se_f, dof, level, method)
+    half = c["half_width"]
+    return {**c, "se_model": se_m, "se_fold": se_f, "dof": dof, "low": fit.estimate - half,
+            "high": fit.estimate + half}
