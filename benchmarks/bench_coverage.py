@@ -16,9 +16,10 @@ The effects (truth -> the fitted structure; the parameters whose truth is exact)
 - ``rotor_lag`` (tau 0.06-0.2 s) -> ``rotor_lag``: ``tau_rotor``;
 - ``cg_shift`` (+-1.5-3.5 mm each way) -> ``cg_offset``: ``x_G``, ``y_G``;
 - ``payload`` (a point mass of 0.08-0.2 kg 2-4 cm below the CG) -> ``payload + cg_height``: ``m`` (the total
-  mass) and ``z_G`` (the combined CG, z_G0 + m_p dz / (m0 + m_p)); the point mass also adds
-  m0 m_p dz^2 / (m0 + m_p) to the roll and pitch inertia about the combined CG, which the library form lacks
-  (a small model-form error, about 1e-4 kg m^2);
+  mass) and ``z_G`` (the combined CG, z_G0 + m_p dz / (m0 + m_p)), and ``I_xx``, ``I_yy``, which the loop's
+  refit of that pair frees too (:data:`tjff_ocp.ident.candidates.JOINT_FREES`): the point mass adds
+  m0 m_p dz^2 / (m0 + m_p) to the roll and pitch inertia about the combined CG (about 1e-4 kg m^2, 1 %).
+  ``--no-joint-frees`` refits without them (the form before s12-calib8, a model-form error);
 - ``current`` (0.08-0.2 m/s from any heading, **constant**: the truth's ``vary`` = 0, so that the truth of
   the library's constant current is exact) -> ``current``: ``vc_n``, ``vc_e``, ``vc_d`` (0);
 - ``tether`` (k 0.6-2 N/m, c 0.2-1 N s/m, anchor 1 m north or south at the hover depth; out of the library)
@@ -99,12 +100,10 @@ CASES: dict[str, Case] = {
                                                    "dy": r.uniform(1.5, 3.5) * r.choice([-1, 1]) * 1e-3}),
                      (("cg_offset", ("x_G", "y_G")),),
                      lambda e, P, b: {"x_G": b["x_G"] + e.values["dx"], "y_G": b["y_G"] + e.values["dy"]}, 1),
+    # the loop's refit of payload + cg_height frees the roll and pitch inertia too (candidates.JOINT_FREES); before
+    # s12-calib8 it did not (``--no-joint-frees`` reproduces that)
     "payload": Case(lambda r: Effect("payload", {"m": r.uniform(0.08, 0.2), "dz": r.uniform(0.02, 0.04)}),
-                    (("payload", ("m",)), ("cg_height", ("z_G",))), _truth_payload, 2),
-    # the payload with its roll and pitch inertia free as well (the form that is exact for a point mass)
-    "payload_inertia": Case(lambda r: Effect("payload", {"m": r.uniform(0.08, 0.2), "dz": r.uniform(0.02, 0.04)}),
-                            (("payload", ("m",)), ("cg_height", ("z_G",))), _truth_payload_inertia, 2,
-                            ("I_xx", "I_yy")),
+                    (("payload", ("m",)), ("cg_height", ("z_G",))), _truth_payload_inertia, 2),
     "current": Case(lambda r: Effect("current", {"V": r.uniform(0.08, 0.2), "chi": r.uniform(-np.pi, np.pi), "vary": 0.0}),
                     (("current", ("vc_n", "vc_e", "vc_d")),),
                     lambda e, P, b: {"vc_n": e.values["V"] * np.cos(e.values["chi"]),
@@ -173,7 +172,8 @@ def _bootstrap_rows(eff: Effect, ds, train, hold, sig, free_base, like: dict) ->
 
 
 def record_rows(effect: str, i: int, duration: float = 30.0, sensors: str = "full_state", seed0: int = 7100,
-                fit_rate: float = 25.0, folds: int | None = None, bootstrap: bool = False) -> list[dict]:
+                fit_rate: float = 25.0, folds: int | None = None, bootstrap: bool = False,
+                joint_frees: bool = True) -> list[dict]:
     """Record ``i`` of effect ``effect``: one row per free parameter (truth, estimate, both methods' intervals)."""
     from tjff_ocp.ident import crossval
     from tjff_ocp.ident.cli import _prepare
@@ -195,7 +195,16 @@ def record_rows(effect: str, i: int, duration: float = 30.0, sensors: str = "ful
     ds, sig = _prepare(dataset_from_columns(simulate_record(cfg).columns), fit_rate)
     t_sim = _cpu() - t0
     train, hold = split_segments(ds.n, opts.holdout)
-    if case.structure:
+    if case.structure and not joint_frees:
+        from tjff_ocp.ident import candidates
+        saved = dict(candidates.JOINT_FREES)
+        candidates.JOINT_FREES.clear()
+        try:
+            m, f = _refit(P, list(case.structure), tuple(opts.free) + case.extra_free, None, None, ds, train, sig,
+                          False, "fit")
+        finally:
+            candidates.JOINT_FREES.update(saved)
+    elif case.structure:
         m, f = _refit(P, list(case.structure), tuple(opts.free) + case.extra_free, None, None, ds, train, sig, False,
                       "fit")
     else:
@@ -379,6 +388,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--bootstrap", action="store_true",
                     help="tether: also the discovery's own block-bootstrap intervals (rows boot:*; the discovery "
                          "claims the springs on 60 s records, mostly not on 30 s ones)")
+    ap.add_argument("--no-joint-frees", action="store_true",
+                    help="refit without the base parameters candidates.JOINT_FREES adds (the payload's inertia): "
+                         "the loop before s12-calib8")
     ap.add_argument("--recompute", action="store_true",
                     help="recompute both methods' intervals from the stored standard errors (records made by "
                          "earlier code of the combination)")
@@ -391,7 +403,8 @@ def main(argv: list[str] | None = None) -> int:
         path = out / f"{a.effect}.csv"
         rows = [r for r in _read_csv(path) if r["record"] < a.first] if a.first and path.exists() else []
         for i in range(a.first, a.first + a.records):
-            got = record_rows(a.effect, i, a.duration, a.sensors, a.seed, a.fit_rate, a.folds, a.bootstrap)
+            got = record_rows(a.effect, i, a.duration, a.sensors, a.seed, a.fit_rate, a.folds, a.bootstrap,
+                              not a.no_joint_frees)
             rows += got
             print(f"{a.effect} record {i} ({got[0]['excitation']}, {got[0]['magnitudes']}, {got[0]['fit_status']}, "
                   f"CPU {got[0]['cpu_s']} s): " + "; ".join(

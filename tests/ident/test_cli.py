@@ -63,9 +63,12 @@ def test_console_script_synth_identify_evaluate(tmp_path):
     assert iv["calibrated"] and iv["dof"] == 2 and "95 %" in iv["method"]
     for prm in acc["parameters"]:
         q = iv["parameters"][prm["name"]]
-        assert prm["ci95"] == q["ci95"] and prm["interval_source"] == q["source"] in ("model", "folds")
+        assert prm["ci95"] == q["ci95"] and prm["interval_source"] == q["source"] in ("model", "inflated", "folds")
         half = (q["ci95"][1] - q["ci95"][0]) / 2
-        assert half >= 1.959 * q["se_model"] * (1 - 1e-9) and half >= iv["t_quantile"] * q["se_fold"] * (1 - 1e-9)
+        # the model-based error times the fit's one inflation factor and the pooled t, or the parameter's own folds
+        expect = (iv["t_quantile"] * q["se_fold"] if q["source"] == "folds"
+                  else iv["t_pooled"] * iv["inflation"] * q["se_model"])
+        assert half >= 1.959 * q["se_model"] * (1 - 1e-9) and half == pytest.approx(expect, rel=1e-9)
         assert len(q["fold_estimates"]) == 3
     md = (out / "report.md").read_text()
     assert "## 95 % intervals" in md and "### Cross-validation of current" in md

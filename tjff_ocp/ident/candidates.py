@@ -24,7 +24,8 @@ import casadi as ca
 from tjff_ocp.model.propulsion import SURFACE_TABLE_DEPTHS, SURFACE_TABLE_PARAMS, surface_loss_fraction
 from tjff_ocp.params import VehicleParams
 
-__all__ = ["Candidate", "LIBRARY", "candidate", "augment_params", "REPLACES", "RIVALS", "SIMPLER", "simpler_form"]
+__all__ = ["Candidate", "LIBRARY", "candidate", "augment_params", "REPLACES", "RIVALS", "SIMPLER", "simpler_form",
+           "JOINT_FREES", "joint_frees"]
 
 
 @dataclass(frozen=True)
@@ -133,6 +134,13 @@ LIBRARY: tuple[Candidate, ...] = (
 #: Base parameters a candidate replaces while it is in the model (they are not refitted with it).
 REPLACES: dict[str, tuple[str, ...]] = {"rotor_efficiency": ("Kt_water", "Kq_water")}
 
+#: Base parameters refitted with a set of candidates that holds all of the key's (and only then): a payload hung
+#: below the CG (``payload`` + ``cg_height``: more mass, a lower CG) also adds m0 m_p dz^2 / (m0 + m_p) to the roll
+#: and pitch inertia about the combined CG, about 1 % of the nominal inertia for 0.15 kg 3 cm below it. Without it
+#: the refit moves the CG height and the mass to mimic the inertia, by 5-15 standard errors (benchmarks/
+#: bench_coverage.py: the 95 % intervals of z_G covered the truth in 2 of 10 records, with it free in 10 of 10).
+JOINT_FREES: dict[frozenset[str], tuple[str, ...]] = {frozenset({"payload", "cg_height"}): ("I_xx", "I_yy")}
+
 #: Candidates that explain the same static imbalance by different physics. A buoyancy error (a volume: rho g dV,
 #: no mass) and a payload (a mass: its weight *and* its inertia, m in M_RB) give the same B - W; only the
 #: acceleration response to thrust and to the hydrodynamic forces tells them apart. Whenever one of them is
@@ -145,6 +153,12 @@ RIVALS: dict[str, tuple[str, ...]] = {"payload": ("buoyancy",), "buoyancy": ("pa
 #: the held-out data about equally (held-out cost within ``min_gain``, or the training cost not lower by the
 #: BIC's log(n) per extra parameter), the simpler one is named (``pipeline._prefer_simpler``).
 SIMPLER: dict[str, str] = {"servo_rate_limit": "servo_lag"}
+
+
+def joint_frees(names) -> tuple[str, ...]:
+    """The base parameters :data:`JOINT_FREES` adds to a refit of the candidates ``names``."""
+    have = set(names)
+    return tuple(dict.fromkeys(n for key, extra in JOINT_FREES.items() if key <= have for n in extra))
 
 
 def simpler_form(name: str) -> str:

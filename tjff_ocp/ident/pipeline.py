@@ -269,9 +269,10 @@ def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]]
         for i, n in enumerate(prev_model.param_names):
             if n in model.param_names and not (nominal_base and n in free_base):
                 p0[model.param_names.index(n)] = p_prev[i]
-    from tjff_ocp.ident.candidates import REPLACES
+    from tjff_ocp.ident.candidates import REPLACES, joint_frees
     replaced = {n for e, _ in effects for n in REPLACES.get(e, ())}
     free = [n for n in free_base if n not in replaced]
+    free += [n for n in joint_frees([e for e, _ in effects]) if n not in free and n in model.param_names]
     for e, names in effects:
         c = candidate(e)
         free += [n for n in names if n not in free and n not in c.params]     # a tabulated refit's nodes
@@ -1078,10 +1079,14 @@ def deadline_passed(state: dict) -> bool:
 
 
 #: What the reported 95 % intervals mean (report.json ``intervals.method``; docs/identification.md).
-INTERVAL_METHOD = ("95 % interval: the wider of the model-based interval (estimate +- 1.96 max(Gauss-Newton, HAC "
-                   "standard error), right if the model form is right) and the cross-validation interval (estimate +- "
-                   "t_(k-1) x the standard error from the spread of the k fold refits, a delete-a-block jackknife that "
-                   "also sees model-form error); over repeated records it covers the truth in about 95 % of them")
+INTERVAL_METHOD = ("95 % interval: the model-based standard error (max(Gauss-Newton, HAC), right if the model form is "
+                   "right) times one inflation factor lambda >= 1 for the whole fit, estimated from the spread of the k "
+                   "fold refits (a delete-a-block jackknife that also sees model-form error: lambda^2 the mean over the "
+                   "parameters of (se_fold / se_model)^2), times Student's t with (k-1) x n degrees of freedom for the "
+                   "n parameters pooled; a parameter whose fold spread is not that of the others (F test at 1 %), or "
+                   "whose model-based error is zero, gets its own fold interval (estimate +- t_(k-1) se_fold) when that "
+                   "is wider; over repeated records it covers the truth in about 95 % of them "
+                   "(benchmarks/bench_coverage.py)")
 
 
 def _cv_of(state: dict, fit: FitResult) -> "crossval.CrossValidation | None":
@@ -2043,9 +2048,10 @@ def _calibrate_intervals(state: dict, model: VehicleModel, data: Dataset, fit: F
                "source": str(ci["source"][k]),
                "fold_estimates": [float(v) for v in cv.estimates[:, k]]}
            for k, n in enumerate(fit.free)}
-    _log(log, f"identify: 95 % intervals calibrated by {len(cv.folds)}-fold cross-validation (t quantile "
-              f"{ci['t']:.2f}, {ci['dof']} dof): " + ", ".join(f"{n} [{v['ci95'][0]:.4g}, {v['ci95'][1]:.4g}] ({v['source']})"
+    _log(log, f"identify: 95 % intervals calibrated by {len(cv.folds)}-fold cross-validation (inflation "
+              f"{ci['inflation']:.2f}, t {ci['t_pooled']:.2f} with {ci['pooled_dof']} dof; own folds t {ci['t']:.2f}): " + ", ".join(f"{n} [{v['ci95'][0]:.4g}, {v['ci95'][1]:.4g}] ({v['source']})"
                                                              for n, v in per.items()), verbose)
     return {"method": INTERVAL_METHOD, "calibrated": True, "folds": len(cv.folds), "dof": ci["dof"],
-            "t_quantile": ci["t"], "z_quantile": ci["z"], "parameters": per,
+            "t_quantile": ci["t"], "z_quantile": ci["z"], "inflation": ci["inflation"],
+            "pooled_dof": ci["pooled_dof"], "t_pooled": ci["t_pooled"], "parameters": per,
             "cross_validation": cv.as_dict()}

@@ -147,7 +147,9 @@ def _intervals_md(iv: dict) -> list[str]:
     out = ["## 95 % intervals", "", iv["method"] + ".", ""]
     if iv.get("parameters"):
         out += [f"Cross-validation over {iv['folds']} folds ({iv['dof']} degrees of freedom, t quantile "
-                f"{iv['t_quantile']:.2f}).", "", "| parameter | estimate | 95 % interval | interval from | se model | "
+                f"{iv['t_quantile']:.2f})"
+                + (f"; inflation of the model-based errors {iv['inflation']:.2f}, t {iv['t_pooled']:.2f} with "
+                   f"{iv['pooled_dof']} degrees of freedom" if "inflation" in iv else "") + ".", "", "| parameter | estimate | 95 % interval | interval from | se model | "
                 "se folds | estimate per fold |", "|---|---|---|---|---|---|---|"]
         for n, v in iv["parameters"].items():
             out.append(f"| {n} | {v['estimate']:.5g} | [{v['ci95'][0]:.5g}, {v['ci95'][1]:.5g}] | {v['source']} | "
@@ -317,7 +319,8 @@ def write_report(out: str | Path, result, data_source: str, base_vehicle: str | 
                       (f"; ambiguous with {a['ambiguous_with']} (collinear)" if a["ambiguous_with"] else ""))
             for p in a["parameters"]:
                 md.append(f"  - {p['name']} = {p['estimate']:.5g} {p['unit']}, 95% CI [{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]"
-                          + ({"folds": " (interval from cross-validation)", "model": " (Gauss-Newton/HAC interval)"}
+                          + ({"folds": " (interval from cross-validation)", "model": " (Gauss-Newton/HAC interval)",
+                              "inflated": " (Gauss-Newton/HAC interval inflated by the folds' spread)"}
                              .get(p.get("interval_source", ""), "")))
             if a.get("varying_during_record"):
                 md.append(f"  - varies during the record: {a['varying_during_record']['note']} (report.json "
