@@ -115,3 +115,61 @@ def test_coverage_summary_counts_per_parameter():
     assert h["covers"] == 15 and h["source_folds"] == 0 and not h["effect_param"]
     np.testing.assert_allclose(h["p_this_low_if_calibrated"], 0.002574, rtol=1e-3)
     assert h["bias_over_se_model"] == -1.0
+
+
+@pytest.mark.slow
+def test_payload_intervals_cover_mass_cg_height_and_inertia_on_ten_short_records():
+    """The case that was miscalibrated (s12-calib8; blind seed 13: the payload's mass and CG height missed in 3 of
+    4): a point mass of 0.08-0.2 kg hung 2-4 cm below the CG (drawn per record from the blind ranges) on ten 30 s
+    records of the independent truth, refitted as the loop refits ``payload + cg_height`` (which frees the roll and
+    pitch inertia too, ``candidates.JOINT_FREES``) with the loop's calibrated intervals. Truth: the total mass, the
+    combined CG height z_G0 + m_p dz / (m0 + m_p) and the inertia about it, I + m0 m_p dz^2 / (m0 + m_p). Each of
+    m, z_G, I_xx, I_yy covers in at least 7 of 10 (a calibrated 95 % interval covers fewer with probability 0.1 %;
+    before the inertia was freed z_G covered in 2 and m in 6, ``benchmarks/bench_coverage.py``), and the intervals
+    stay useful: the median half-width of m below 0.05 % of the value and of z_G below 3 %, and below 10 x their
+    actual error in the median (a calibrated normal interval: about 2.9 x)."""
+    from tjff_ocp.ident.candidates import joint_frees
+    from tjff_ocp.model import build_model
+
+    assert joint_frees(["payload", "cg_height"]) == ("I_xx", "I_yy") and joint_frees(["payload"]) == ()
+    P = load_vehicle()
+    base = dict(zip(build_model(P).param_names, map(float, build_model(P).p_nominal)))
+    opts = IdentOptions()
+    names = ("m", "z_G", "I_xx", "I_yy")
+    hits = {n: 0 for n in names}
+    rel, ratio = {n: [] for n in names}, {n: [] for n in names}
+    for i in range(10):
+        rng = np.random.default_rng(9100 + 17 * i)
+        mp, dz = rng.uniform(0.08, 0.2), rng.uniform(0.02, 0.04)
+        m0 = base["m"]
+        truth = {"m": m0 + mp, "z_G": base["z_G"] + mp * dz / (m0 + mp),
+                 "I_xx": base["I_xx"] + m0 * mp * dz ** 2 / (m0 + mp), "I_yy": base["I_yy"] + m0 * mp * dz ** 2 / (m0 + mp)}
+        cfg = TruthConfig(effects=(Effect("payload", {"m": mp, "dz": dz}),), duration=30.0, rate=100.0,
+                          sensors="full_state", excitation=("multisine", "steps", "doublets")[i % 3], seed=9100 + 17 * i)
+        ds = dataset_from_columns(simulate_record(cfg).columns)
+        sig = dataset_noise_floor(ds)
+        ds = decimate(ds, 4)
+        train, hold = split_segments(ds.n, opts.holdout)
+        m, f = _refit(P, [("payload", ("m",)), ("cg_height", ("z_G",))], opts.free, None, None, ds, train, sig, False,
+                      "fit")
+        assert f.success, f.status
+        assert set(names) <= set(f.free)
+        mse = crossval.heldout_mse(m, ds, f.p, hold[0], sig)
+        cv = crossval.cross_validate(m, ds, f, crossval.make_folds(ds.n, train, hold, opts.folds), sig, mse)
+        ci = crossval.calibrated_intervals(f, cv)
+        row = []
+        for n in names:
+            k = f.free.index(n)
+            err = abs(float(f.estimate[k]) - truth[n])
+            h = float(ci["half_width"][k])
+            assert np.isfinite(h) and h > 0
+            hits[n] += int(err <= h)
+            rel[n].append(h / abs(truth[n]))
+            ratio[n].append(h / max(err, 1e-300))
+            row.append(f"{n} {f.estimate[k]:.6g} +- {h:.3g} (truth {truth[n]:.6g}, {ci['source'][k]})")
+        print(f"PAYLOAD record {i} ({cfg.excitation}, m_p {mp:.3f}, dz {dz:.4f}): " + "; ".join(row), flush=True)
+    print(f"PAYLOAD covers {hits} of 10")
+    assert binom.cdf(6, 10, 0.95) < 0.002
+    assert all(h >= 7 for h in hits.values()), hits
+    assert np.median(rel["m"]) < 5e-4 and np.median(rel["z_G"]) < 0.03, {n: np.median(v) for n, v in rel.items()}
+    assert all(np.median(ratio[n]) < 10.0 for n in ("m", "z_G")), {n: np.median(v) for n, v in ratio.items()}

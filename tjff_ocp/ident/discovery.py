@@ -285,7 +285,9 @@ class DiscoveryResult:
                 "explained_holdout": self.explained_holdout, "inclusion_probabilities": self.inclusion,
                 "residual_to_noise_energy": self.excess_factor,
                 "method": "stability selection (LARS-Lasso path, scikit-learn) over time-block halves; "
-                          "least-squares refit with block-bootstrap intervals"}
+                          "least-squares refit with block-bootstrap intervals (the screening regression's, on "
+                          "smoothed states: an accepted term's reported interval is its output-error refit's, "
+                          "calibrated by cross-validation, in the effect's parameters and words)"}
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1831,6 +1831,8 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                        + ", ".join(f"{o['name']} ({', '.join(o['params'])})" for o in not_obs))
     reason = "; ".join(reasons)
     pa = model.params
+    if intervals.get("words_updated") and pa.generic_terms:
+        pa = pa.replace(generic_terms=tuple(_reworded(t, intervals["words_updated"]) for t in pa.generic_terms))
     p_after = params_from_vector(pa, fit.p, model.param_names)
     _log(log, f"identify: [3/3] verdict {verdict}{'' if final else ' (not final: time budget reached)'}; "
               f"effects {[a['name'] for a in accepted] or 'none'}"
@@ -1842,6 +1844,17 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
     res.not_observable = not_obs
     res.intervals = intervals
     return res
+
+
+def _reworded(t, pairs):
+    """A generic term with the intervals in its words replaced (``pairs``: (old, new) text of
+    :func:`_calibrate_intervals`)."""
+    from dataclasses import replace
+
+    d = t.description
+    for a, b in pairs:
+        d = d.replace(a, b)
+    return replace(t, description=d) if d != t.description else t
 
 
 def _z_unexplained(checks: dict) -> bool:
@@ -1918,6 +1931,14 @@ def _depth_probe(data: Dataset, params: VehicleParams, options: IdentOptions, lo
         return None
     ci = crossval.calibrated_intervals(found["fit"], cv_try)
     found = relabel_depth_term(found, (float(ci["low"][k]), float(ci["high"][k])))
+    # an unstable spring's model-based (multiple-shooting) standard error is not meaningful (2e-7 N/m against a fold
+    # spread of 0.05): the reported interval is the folds' (crossval.combine_intervals: its own folds)
+    found["report"].update(ci95=[float(ci["low"][k]), float(ci["high"][k])], se_fold=float(ci["se_fold"][k]),
+                           interval_source=str(ci["source"][k]), model_se_consistent=not bool(ci["own"][k]))
+    for prm in found["entry"]["parameters"]:
+        if prm["name"] == found["name"]:
+            prm.update(ci95=[float(ci["low"][k]), float(ci["high"][k])], se_fold=float(ci["se_fold"][k]),
+                       interval_source=str(ci["source"][k]))
     found["report"]["decision"] = "accepted: every fold; " + found["report"]["words"]
     res = _finalize_verdict(data, params, options, log, t0, fit0, found["fit"], found["model"], before, found["table"],
                             found["X_ho"], found["R_ho"], hold, sig, train, list(effects) + [(found["entry"]["name"], ())],
@@ -2036,13 +2057,23 @@ def _calibrate_intervals(state: dict, model: VehicleModel, data: Dataset, fit: F
                           f"({len(cv.folds)} of {options.folds})", "calibrated": False,
                 "cross_validation": cv.as_dict()}
     fit.ci_low, fit.ci_high = ci["low"], ci["high"]
+    words_updated = []
     for a in entries:
         for prm in a.get("parameters", []):
             if prm.get("name") not in fit.free:
                 continue
             k = fit.free.index(prm["name"])
+            old = prm.get("ci95")
             prm.update({"estimate": float(fit.estimate[k]), "se_fold": float(ci["se_fold"][k]),
                         "interval_source": str(ci["source"][k]), "ci95": [float(ci["low"][k]), float(ci["high"][k])]})
+            if a.get("attribution") == "discovered" and old is not None:
+                # a discovered term's words carry its interval: the reported (calibrated) one, as everywhere else
+                pair = (f" [{old[0]:.4g}, {old[1]:.4g}]", f" [{ci['low'][k]:.4g}, {ci['high'][k]:.4g}]")
+                if pair[0] != pair[1] and any(pair[0] in str(a.get(key, "")) for key in ("name", "description")):
+                    words_updated.append(pair)
+                    for key in ("name", "description"):
+                        if key in a:
+                            a[key] = a[key].replace(*pair)
     per = {n: {"estimate": float(fit.estimate[k]), "se_model": float(ci["se_model"][k]),
                "se_fold": float(ci["se_fold"][k]), "ci95": [float(ci["low"][k]), float(ci["high"][k])],
                "source": str(ci["source"][k]),
@@ -2054,4 +2085,5 @@ def _calibrate_intervals(state: dict, model: VehicleModel, data: Dataset, fit: F
     return {"method": INTERVAL_METHOD, "calibrated": True, "folds": len(cv.folds), "dof": ci["dof"],
             "t_quantile": ci["t"], "z_quantile": ci["z"], "inflation": ci["inflation"],
             "pooled_dof": ci["pooled_dof"], "t_pooled": ci["t_pooled"], "parameters": per,
+            "words_updated": words_updated,
             "cross_validation": cv.as_dict()}
