@@ -18,7 +18,7 @@ import numpy as np
 
 from tjff_ocp.errors import DataError, SolveError
 from tjff_ocp.ident import acceptance, crossval
-from tjff_ocp.ident.candidates import LIBRARY, RIVALS, augment_params, candidate, simpler_form
+from tjff_ocp.ident.candidates import LIBRARY, RIVALS, augment_params, candidate, joint_frees, simpler_form
 from tjff_ocp.ident.data import Dataset, noise_floor
 from tjff_ocp.ident.discovery import discovery_step
 from tjff_ocp.ident.fit import (FitResult, ParallelCalls, _bounds, fit_deadline, fit_equation_error, fit_output_error,
@@ -269,7 +269,7 @@ def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]]
         for i, n in enumerate(prev_model.param_names):
             if n in model.param_names and not (nominal_base and n in free_base):
                 p0[model.param_names.index(n)] = p_prev[i]
-    from tjff_ocp.ident.candidates import REPLACES, joint_frees
+    from tjff_ocp.ident.candidates import REPLACES
     replaced = {n for e, _ in effects for n in REPLACES.get(e, ())}
     free = [n for n in free_base if n not in replaced]
     free += [n for n in joint_frees([e for e, _ in effects]) if n not in free and n in model.param_names]
@@ -1324,7 +1324,9 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             cost = float(np.sum(_heldout_mse(tab, options)))
             c = candidate(s.name)
             # the candidate's parameters as refitted (a shape candidate's magnitude, or its table's nodes)
-            judged = [n for n in f_try.free if n not in fit.free and n != c.shape_param] or list(s.params)
+            extra = set(joint_frees([e for e, _ in effects] + [s.name, *names]))      # base parameters, not its own
+            judged = [n for n in f_try.free if n not in fit.free and n != c.shape_param and n not in extra] \
+                or list(s.params)
             # (a candidate that declares which of its parameters decide, the servo's rate limit: those only)
             judged = [n for n in judged if n in c.judged] or judged
             k_idx = [f_try.free.index(n) for n in judged]
@@ -1595,7 +1597,8 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             collinear.append(pair)
             _log(log, f"trace: rival pair {s.name} ~ {o.name}: not distinguishable on this record", verbose)
         names = screened_sets.get(chosen_key, (s.name,))
-        new_params = [n for n in f_try.free if n not in fit.free]
+        extra = set(joint_frees([e for e, _ in effects] + list(names)))
+        new_params = [n for n in f_try.free if n not in fit.free and n not in extra]
         for name in names:
             c = candidate(name)
             # a screened set's members each get their own parameters (the first also any table nodes)
