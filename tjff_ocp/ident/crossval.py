@@ -22,10 +22,20 @@ a delete-a-block jackknife. It needs no noise model: a model-form error that mak
 depend on which part of the record it comes from, residual autocorrelation, a wrong noise level
 all show in it, where the Gauss-Newton and HAC (sandwich) standard errors, which assume the model
 right, do not. With ``k`` folds it has ``k - 1`` degrees of freedom, so its 95 % interval uses
-Student's t quantile (4.30 for three folds). The reported interval (:func:`calibrated_intervals`)
-is the wider of the model-based one, estimate +- 1.96 max(se_GN, se_HAC), and the fold one,
-estimate +- t_{k-1} se_fold: it covers the truth in about 95 % of repeated records when either is
-right, and never less often than the better of the two.
+Student's t quantile (4.30 for three folds).
+
+The reported interval (:func:`calibrated_intervals`, :func:`combine_intervals`) pools the folds of all
+``n`` free parameters into one variance inflation factor of the model-based standard errors
+``se_m = max(se_GN, se_HAC)``: ``lambda^2 = max(1, mean_j (se_fold_j / se_m_j)^2)`` (each ratio is
+``chi2_{k-1} / (k-1)`` under the model), and reports estimate +- t_{(k-1) n} lambda se_m: a fold spread
+estimated with ``(k-1) n`` degrees of freedom instead of ``k - 1``, so the interval is about half as wide as
+the fold interval alone while it still sees a model-form error common to the fit. A parameter whose own
+fold spread is not that of the others (F test at :data:`OWN_ALPHA`), or whose model-based error is zero
+(an unstable mode), keeps its own fold interval estimate +- t_{k-1} se_fold when that is wider. Until
+s12-calib8 the reported interval was the wider of estimate +- 1.96 se_m and the fold interval
+(``method="wider"``): as often right, about 1.7 x wider (benchmarks/bench_coverage.py). A bias that every
+fold shares (a model form wrong the same way over the whole record) is seen by neither: it needs the
+right form (the payload's inertia, :data:`tjff_ocp.ident.candidates.JOINT_FREES`).
 """
 from __future__ import annotations
 
