@@ -173,3 +173,19 @@ def test_payload_intervals_cover_mass_cg_height_and_inertia_on_ten_short_records
     assert all(h >= 7 for h in hits.values()), hits
     assert np.median(rel["m"]) < 5e-4 and np.median(rel["z_G"]) < 0.03, {n: np.median(v) for n, v in rel.items()}
     assert all(np.median(ratio[n]) < 10.0 for n in ("m", "z_G")), {n: np.median(v) for n, v in ratio.items()}
+
+
+def test_a_discovered_terms_words_carry_the_reported_interval():
+    """A discovered term's words are written with its refit's interval; once the intervals are calibrated the loop
+    replaces that interval in the words (entry name, description, the vehicle file's term description) by the
+    reported one (``pipeline._calibrate_intervals``, ``pipeline._reworded``): one interval in every place."""
+    from tjff_ocp.ident.pipeline import _reworded
+    from tjff_ocp.model.generic import GenericTerm, term_words
+
+    t = GenericTerm("x_n", "x_n", -1.1, 1.0)
+    t = GenericTerm(t.target, t.feature, t.coefficient, t.anchor, term_words(t, (-1.1021, -1.0979)))
+    assert " [-1.102, -1.098] N/m" in t.description
+    new = _reworded(t, [(" [-1.102, -1.098]", " [-1.121, -1.079]")])
+    assert new.description == t.description.replace("[-1.102, -1.098]", "[-1.121, -1.079]")
+    assert (new.coefficient, new.anchor, new.target) == (-1.1, 1.0, "x_n")
+    assert _reworded(t, [(" [0, 1]", " [0, 2]")]) is t
