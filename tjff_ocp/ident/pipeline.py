@@ -18,7 +18,7 @@ import numpy as np
 
 from tjff_ocp.errors import DataError, SolveError
 from tjff_ocp.ident import acceptance, crossval
-from tjff_ocp.ident.candidates import LIBRARY, RIVALS, augment_params, candidate, simpler_form
+from tjff_ocp.ident.candidates import LIBRARY, RIVALS, augment_params, candidate, joint_frees, simpler_form
 from tjff_ocp.ident.data import Dataset, noise_floor
 from tjff_ocp.ident.discovery import discovery_step
 from tjff_ocp.ident.fit import (FitResult, ParallelCalls, _bounds, fit_deadline, fit_equation_error, fit_output_error,
@@ -272,6 +272,7 @@ def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]]
     from tjff_ocp.ident.candidates import REPLACES
     replaced = {n for e, _ in effects for n in REPLACES.get(e, ())}
     free = [n for n in free_base if n not in replaced]
+    free += [n for n in joint_frees([e for e, _ in effects]) if n not in free and n in model.param_names]
     for e, names in effects:
         c = candidate(e)
         free += [n for n in names if n not in free and n not in c.params]     # a tabulated refit's nodes
@@ -1078,10 +1079,14 @@ def deadline_passed(state: dict) -> bool:
 
 
 #: What the reported 95 % intervals mean (report.json ``intervals.method``; docs/identification.md).
-INTERVAL_METHOD = ("95 % interval: the wider of the model-based interval (estimate +- 1.96 max(Gauss-Newton, HAC "
-                   "standard error), right if the model form is right) and the cross-validation interval (estimate +- "
-                   "t_(k-1) x the standard error from the spread of the k fold refits, a delete-a-block jackknife that "
-                   "also sees model-form error); over repeated records it covers the truth in about 95 % of them")
+INTERVAL_METHOD = ("95 % interval: the model-based standard error (max(Gauss-Newton, HAC), right if the model form is "
+                   "right) times one inflation factor lambda >= 1 for the whole fit, estimated from the spread of the k "
+                   "fold refits (a delete-a-block jackknife that also sees model-form error: lambda^2 the mean over the "
+                   "parameters of (se_fold / se_model)^2), times Student's t with (k-1) x n degrees of freedom for the "
+                   "n parameters pooled; a parameter whose fold spread is not that of the others (F test at 1 %), or "
+                   "whose model-based error is zero, gets its own fold interval (estimate +- t_(k-1) se_fold) when that "
+                   "is wider; over repeated records it covers the truth in about 95 % of them "
+                   "(benchmarks/bench_coverage.py)")
 
 
 def _cv_of(state: dict, fit: FitResult) -> "crossval.CrossValidation | None":
@@ -1319,7 +1324,9 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             cost = float(np.sum(_heldout_mse(tab, options)))
             c = candidate(s.name)
             # the candidate's parameters as refitted (a shape candidate's magnitude, or its table's nodes)
-            judged = [n for n in f_try.free if n not in fit.free and n != c.shape_param] or list(s.params)
+            extra = set(joint_frees([e for e, _ in effects] + [s.name, *names]))      # base parameters, not its own
+            judged = [n for n in f_try.free if n not in fit.free and n != c.shape_param and n not in extra] \
+                or list(s.params)
             # (a candidate that declares which of its parameters decide, the servo's rate limit: those only)
             judged = [n for n in judged if n in c.judged] or judged
             k_idx = [f_try.free.index(n) for n in judged]
@@ -1590,7 +1597,8 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             collinear.append(pair)
             _log(log, f"trace: rival pair {s.name} ~ {o.name}: not distinguishable on this record", verbose)
         names = screened_sets.get(chosen_key, (s.name,))
-        new_params = [n for n in f_try.free if n not in fit.free]
+        extra = set(joint_frees([e for e, _ in effects] + list(names)))
+        new_params = [n for n in f_try.free if n not in fit.free and n not in extra]
         for name in names:
             c = candidate(name)
             # a screened set's members each get their own parameters (the first also any table nodes)
@@ -1826,6 +1834,8 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
                        + ", ".join(f"{o['name']} ({', '.join(o['params'])})" for o in not_obs))
     reason = "; ".join(reasons)
     pa = model.params
+    if intervals.get("words_updated") and pa.generic_terms:
+        pa = pa.replace(generic_terms=tuple(_reworded(t, intervals["words_updated"]) for t in pa.generic_terms))
     p_after = params_from_vector(pa, fit.p, model.param_names)
     _log(log, f"identify: [3/3] verdict {verdict}{'' if final else ' (not final: time budget reached)'}; "
               f"effects {[a['name'] for a in accepted] or 'none'}"
@@ -1837,6 +1847,17 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
     res.not_observable = not_obs
     res.intervals = intervals
     return res
+
+
+def _reworded(t, pairs):
+    """A generic term with the intervals in its words replaced (``pairs``: (old, new) text of
+    :func:`_calibrate_intervals`)."""
+    from dataclasses import replace
+
+    d = t.description
+    for a, b in pairs:
+        d = d.replace(a, b)
+    return replace(t, description=d) if d != t.description else t
 
 
 def _z_unexplained(checks: dict) -> bool:
@@ -1913,6 +1934,14 @@ def _depth_probe(data: Dataset, params: VehicleParams, options: IdentOptions, lo
         return None
     ci = crossval.calibrated_intervals(found["fit"], cv_try)
     found = relabel_depth_term(found, (float(ci["low"][k]), float(ci["high"][k])))
+    # an unstable spring's model-based (multiple-shooting) standard error is not meaningful (2e-7 N/m against a fold
+    # spread of 0.05): the reported interval is the folds' (crossval.combine_intervals: its own folds)
+    found["report"].update(ci95=[float(ci["low"][k]), float(ci["high"][k])], se_fold=float(ci["se_fold"][k]),
+                           interval_source=str(ci["source"][k]), model_se_consistent=not bool(ci["own"][k]))
+    for prm in found["entry"]["parameters"]:
+        if prm["name"] == found["name"]:
+            prm.update(ci95=[float(ci["low"][k]), float(ci["high"][k])], se_fold=float(ci["se_fold"][k]),
+                       interval_source=str(ci["source"][k]))
     found["report"]["decision"] = "accepted: every fold; " + found["report"]["words"]
     res = _finalize_verdict(data, params, options, log, t0, fit0, found["fit"], found["model"], before, found["table"],
                             found["X_ho"], found["R_ho"], hold, sig, train, list(effects) + [(found["entry"]["name"], ())],
@@ -2031,21 +2060,33 @@ def _calibrate_intervals(state: dict, model: VehicleModel, data: Dataset, fit: F
                           f"({len(cv.folds)} of {options.folds})", "calibrated": False,
                 "cross_validation": cv.as_dict()}
     fit.ci_low, fit.ci_high = ci["low"], ci["high"]
+    words_updated = []
     for a in entries:
         for prm in a.get("parameters", []):
             if prm.get("name") not in fit.free:
                 continue
             k = fit.free.index(prm["name"])
+            old = prm.get("ci95")
             prm.update({"estimate": float(fit.estimate[k]), "se_fold": float(ci["se_fold"][k]),
                         "interval_source": str(ci["source"][k]), "ci95": [float(ci["low"][k]), float(ci["high"][k])]})
+            if a.get("attribution") == "discovered" and old is not None:
+                # a discovered term's words carry its interval: the reported (calibrated) one, as everywhere else
+                pair = (f" [{old[0]:.4g}, {old[1]:.4g}]", f" [{ci['low'][k]:.4g}, {ci['high'][k]:.4g}]")
+                if pair[0] != pair[1] and any(pair[0] in str(a.get(key, "")) for key in ("name", "description")):
+                    words_updated.append(pair)
+                    for key in ("name", "description"):
+                        if key in a:
+                            a[key] = a[key].replace(*pair)
     per = {n: {"estimate": float(fit.estimate[k]), "se_model": float(ci["se_model"][k]),
                "se_fold": float(ci["se_fold"][k]), "ci95": [float(ci["low"][k]), float(ci["high"][k])],
                "source": str(ci["source"][k]),
                "fold_estimates": [float(v) for v in cv.estimates[:, k]]}
            for k, n in enumerate(fit.free)}
-    _log(log, f"identify: 95 % intervals calibrated by {len(cv.folds)}-fold cross-validation (t quantile "
-              f"{ci['t']:.2f}, {ci['dof']} dof): " + ", ".join(f"{n} [{v['ci95'][0]:.4g}, {v['ci95'][1]:.4g}] ({v['source']})"
+    _log(log, f"identify: 95 % intervals calibrated by {len(cv.folds)}-fold cross-validation (inflation "
+              f"{ci['inflation']:.2f}, t {ci['t_pooled']:.2f} with {ci['pooled_dof']} dof; own folds t {ci['t']:.2f}): " + ", ".join(f"{n} [{v['ci95'][0]:.4g}, {v['ci95'][1]:.4g}] ({v['source']})"
                                                              for n, v in per.items()), verbose)
     return {"method": INTERVAL_METHOD, "calibrated": True, "folds": len(cv.folds), "dof": ci["dof"],
-            "t_quantile": ci["t"], "z_quantile": ci["z"], "parameters": per,
+            "t_quantile": ci["t"], "z_quantile": ci["z"], "inflation": ci["inflation"],
+            "pooled_dof": ci["pooled_dof"], "t_pooled": ci["t_pooled"], "parameters": per,
+            "words_updated": words_updated,
             "cross_validation": cv.as_dict()}
