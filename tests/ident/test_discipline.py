@@ -259,7 +259,9 @@ def test_damaged_propeller(P):
 
 @pytest.mark.slow
 def test_payload_below_cg(P):
-    _honest(_identify_60s(P, payload(0.15, 0.03)), ("payload", "cg_height", "buoyancy"))
+    # the truth is a weight without inertia: a downward force at a point under the CG. Less buoyancy acting
+    # at a lower centre of buoyancy (buoyancy + cb_height) describes that wrench exactly, as does a payload
+    _honest(_identify_60s(P, payload(0.15, 0.03)), ("payload", "cg_height", "buoyancy", "cb_height"))
 
 
 @pytest.mark.slow
