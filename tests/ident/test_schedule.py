@@ -181,3 +181,35 @@ def test_backward_refit_that_cannot_compete_stops_and_keeps_the_effect(model, re
     assert m is m2 and f is f2 and [a["name"] for a in accepted] == ["buoyancy", "cg_offset"]
     kept = [line for line in log if "Not_Competitive" in line and line.endswith(": kept")]
     assert len(kept) == 2 and "after 1 iterations" in kept[0]
+
+
+def test_pair_probe_continues_only_the_competitive_pairs_with_their_full_fits(model, record, monkeypatch):
+    """``_pair_fits``: with more pairs than fit workers every pair first runs ``PAIR_PROBE_ITER`` iterations; the pairs
+    within ``RIVAL_FACTOR`` of the lowest probe cost then get exactly the fit they get without the probe (the same
+    status, iterations, cost and estimates), the others None: a factor of 1 keeps only the lowest pair. A probe that
+    ends on its own (longer than every fit here) is the pair's fit."""
+    data, sig, train, _ = record
+    params = load_vehicle("problems/vehicles/tjff.yaml")
+    model0 = pipeline._model(params)
+    opts = pipeline.IdentOptions()
+    pairs = [("buoyancy", "cg_offset"), ("cg_offset", "rotor_efficiency"), ("buoyancy", "rotor_efficiency")]
+    monkeypatch.setattr(fitmod, "FIT_WORKERS", 2)
+    full = parallel_calls(pipeline._screen_jobs(params, pairs, opts.free, model0, data, train, sig))
+    probe = parallel_calls(pipeline._screen_jobs(params, pairs, opts.free, model0, data, train, sig,
+                                                 stop_above=(3, 0.0)))
+    assert [f.status for f in probe] == ["Not_Competitive"] * 3
+    assert [f.iterations for f in probe] == [3] * 3
+    assert all(f.iterations >= 3 for f in full)
+    best = int(np.argmin([f.cost for f in probe]))
+    state = {"deadline": None, "budget_hit": False}
+    # (a probe longer than every fit: each ends on its own within it, and is taken as the pair's fit)
+    for factor, kept, n_probe in ((1.0, {best}, 3), (1.0, {0, 1, 2}, 100)):
+        monkeypatch.setattr(pipeline, "RIVAL_FACTOR", factor)
+        monkeypatch.setattr(pipeline, "PAIR_PROBE_ITER", n_probe)
+        log: list[str] = []
+        got = pipeline._pair_fits(params, pairs, opts, model0, data, train, sig, state, log, False)
+        assert {i for i, f in enumerate(got) if f is not None} == kept
+        for i in kept:
+            assert (got[i].status, got[i].iterations, got[i].cost) == (full[i].status, full[i].iterations, full[i].cost)
+            assert np.array_equal(got[i].estimate, full[i].estimate)
+        assert sum("not continued" in line for line in log) == 3 - len(kept)

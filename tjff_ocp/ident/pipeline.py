@@ -554,14 +554,16 @@ def _unscored(name: str) -> CandidateScore:
 
 
 def _screen_jobs(params: VehicleParams, batch: Sequence[tuple[str, ...]], free_base: Sequence[str],
-                 model0: VehicleModel, data: Dataset, train, sigma) -> list[tuple]:
+                 model0: VehicleModel, data: Dataset, train, sigma,
+                 stop_above: tuple[int, float] | None = None) -> list[tuple]:
     """The screening fits of ``batch`` (:func:`_screen_joint`) as jobs of :func:`parallel_calls` (their models
-    built here, so that forked processes share them)."""
+    built here, so that forked processes share them); ``stop_above``: see :func:`_refit` (the pairs' probe)."""
     for names in batch:
         _model(augment_params(params, list(names)))
     return [(_refit_fit, (params, [(n, candidate(n).params) for n in names], free_base, model0.p_nominal, model0,
                           data, train, sigma, False, f"fit[screen {' + '.join(names)}]"),
-             {"nominal_base": True, "covariance": False, "max_iter": SCREEN_MAX_ITER}) for names in batch]
+             {"nominal_base": True, "covariance": False, "max_iter": SCREEN_MAX_ITER, "stop_above": stop_above})
+            for names in batch]
 
 
 def _start_screens(params: VehicleParams, combos: Sequence[tuple[str, ...]], free_base: Sequence[str],
@@ -790,9 +792,11 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
               "nominal: " + ", ".join(" + ".join(p) for p in pairs), verbose)
     for names in pairs:
         _model(augment_params(params, list(names)))
-    got = parallel_calls(_screen_jobs(params, pairs, options.free, model0, data, train, sig), "fit[pair]", verbose)
+    got = _pair_fits(params, pairs, options, model0, data, train, sig, state, log, verbose)
     tries = []
     for names, f in zip(pairs, got):
+        if f is None:
+            continue
         m = _model(augment_params(params, list(names)))
         bad = _base_checks(f, m, options.free) + _screen_inconsistent(names, m, f)
         ok = np.isfinite(f.cost) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
@@ -877,6 +881,55 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
     _log(log, f"trace: pair {' + '.join(names)} passes every check (held-out cost {cost:.2f} vs {ho_cost:.2f}, every "
               "fold, plausible base parameters, noise floor)", verbose)
     return tr + (cv_d, cv_try, cv_now), names
+
+
+#: The pairs' probe (:func:`_pair_fits`): every pair is first fitted for this many iterations (on the path of its
+#: :data:`SCREEN_MAX_ITER`-iteration fit: half of it, where that fit leaves the approximate Jacobian); only those within
+#: :data:`RIVAL_FACTOR` of the lowest training cost then run their :data:`SCREEN_MAX_ITER` iterations.
+PAIR_PROBE_ITER = 6
+
+
+def _pair_fits(params: VehicleParams, pairs: Sequence[tuple[str, ...]], options: IdentOptions, model0: VehicleModel,
+               data: Dataset, train, sig: np.ndarray, state: dict, log: list[str], verbose: bool) -> list:
+    """The fits of :func:`_screen_pairs` (each pair jointly with the base parameters from nominal, at most
+    :data:`SCREEN_MAX_ITER` iterations), ``None`` for a pair not continued after the probe.
+
+    With more pairs than fit workers, every pair first runs :data:`PAIR_PROBE_ITER` iterations of the same fit (its
+    path is the full fit's: ``stop_above``, not a smaller iteration limit, which would switch to the exact Jacobian
+    earlier). A pair whose training cost then is still :data:`RIVAL_FACTOR` x the lowest pair's is taken not to
+    become the pair of lowest BIC in the iterations left, as a rival of a screened set is (blind seed 8 case 11: the
+    pair ``servo_rate_limit + current`` at 1.18e5 after six iterations, converged there after ten; each of the
+    seven others at 9.4e6 or more after six and 7.6e6-1.3e7 after twelve): it is not continued. The others (and
+    only they) then run their full fit from nominal, the same fit as without the probe; a probe that ended on its
+    own (converged, diverged, failed) already is that fit. A probe that diverged or failed is what the full fit
+    would have done, so it drops out as before. (After three iterations the costs still jump by 30x and more
+    between iterations, e.g. 4.4e8 -> 1.3e7 at twelve: too early to judge.)"""
+    from tjff_ocp.ident import fit as fitmod
+
+    def ok(f: FitResult) -> bool:
+        return bool(np.isfinite(f.cost)) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
+
+    if len(pairs) <= max(1, fitmod.FIT_WORKERS) or deadline_passed(state):
+        return parallel_calls(_screen_jobs(params, pairs, options.free, model0, data, train, sig), "fit[pair]", verbose)
+    probe = parallel_calls(_screen_jobs(params, pairs, options.free, model0, data, train, sig,
+                                        stop_above=(PAIR_PROBE_ITER, 0.0)), "fit[pair probe]", verbose)
+    best = min((f.cost for f in probe if ok(f)), default=float("inf"))
+    got: list = [None] * len(pairs)
+    again = []
+    for i, (names, f) in enumerate(zip(pairs, probe)):
+        if f.status != "Not_Competitive":
+            got[i] = f                      # it ended within the probe: the full fit is this one
+        elif f.cost <= RIVAL_FACTOR * best:
+            again.append(i)
+        else:
+            _log(log, f"trace:   pair {' + '.join(names)}: training cost {f.cost:.1f} after {PAIR_PROBE_ITER} "
+                      f"iterations, above {RIVAL_FACTOR:g} x the lowest pair's ({best:.1f}): not continued", verbose)
+    if again:
+        full = parallel_calls(_screen_jobs(params, [pairs[i] for i in again], options.free, model0, data, train, sig),
+                              "fit[pair]", verbose)
+        for i, f in zip(again, full):
+            got[i] = f
+    return got
 
 
 def _current_pairs(eligible: Sequence[CandidateScore], items: Sequence[tuple[str, ...]], fit0: FitResult,
@@ -1315,8 +1368,6 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             """The trial of a converged refit with candidate ``s`` (and the other candidates ``names`` of a
             screened set) (None: physically negligible)."""
             owner = {n: candidate(o) for o in names for n in candidate(o).params}
-            tab, Xh, Rh = error_table(m_try, data, f_try.p, hold, sig, options.horizon)
-            cost = float(np.sum(_heldout_mse(tab, options)))
             c = candidate(s.name)
             # the candidate's parameters as refitted (a shape candidate's magnitude, or its table's nodes)
             judged = [n for n in f_try.free if n not in fit.free and n != c.shape_param] or list(s.params)
@@ -1330,21 +1381,25 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
             z = float(np.max(np.abs(est - null) / np.maximum(se, 1e-300)))
             scale = np.array([owner.get(n, c).relevance_of(n) for n in judged])
             rel = float(np.max(np.abs(est - null) / scale)) if np.all(scale > 0) else np.inf
-            _log(log, f"trace:   refit +{s.name}: held-out cost {cost:.2f} (current {ho_cost:.2f}), max |z| {z:.1f}, "
-                      f"size {rel:.2g} x its relevance scale", verbose)
             if rel < options.min_relevance:
-                # it lowers the error but names nothing physical: it absorbs what another term leaves
+                # it names nothing physical, whatever it does to the held-out error: it absorbs what another term
+                # leaves (its held-out error table, a smoother and k-step predictions, is not computed for it)
+                _log(log, f"trace:   refit +{s.name}: max |z| {z:.1f}, size {rel:.2g} x its relevance scale", verbose)
                 if s.name not in [r["name"] for r in refused]:
                     moved = ", ".join(f"{n} {e - n0:.3g} vs {sc:g}" for n, e, n0, sc in zip(judged, est, null, scale))
                     refused.append({"name": s.name, "round": rnd + 1,
                                     "reason": f"physically negligible: the refit moves every parameter by less than "
-                                              f"{options.min_relevance:g} x its relevance scale ({moved}; held-out "
-                                              f"cost {cost:.2f} vs {ho_cost:.2f}): it absorbs residual without naming "
-                                              "an effect",
+                                              f"{options.min_relevance:g} x its relevance scale ({moved}): it would "
+                                              "absorb residual without naming an effect (its held-out error is not "
+                                              "computed)",
                                     "estimate": dict(zip(judged, est.tolist()))})
                 _log(log, f"trace:   {s.name} is physically negligible ({rel:.2g} x its relevance scale): not accepted",
                      verbose)
                 return None
+            tab, Xh, Rh = error_table(m_try, data, f_try.p, hold, sig, options.horizon)
+            cost = float(np.sum(_heldout_mse(tab, options)))
+            _log(log, f"trace:   refit +{s.name}: held-out cost {cost:.2f} (current {ho_cost:.2f}), max |z| {z:.1f}, "
+                      f"size {rel:.2g} x its relevance scale", verbose)
             return (cost, s, m_try, f_try, tab, Xh, Rh, z)
 
         trials = []
