@@ -179,8 +179,9 @@ def whiteness(R: Sequence[np.ndarray], dt: float, channels: Sequence[str], folds
     ny = Rs[0].shape[0] if Rs else 0
     n_tot = sum(r.shape[1] for r in Rs)
     L = max(1, int(round(WHITE_MAX_LAG_S / dt)))
-    from scipy.stats import chi2
-    band = max(float(np.sqrt(chi2.ppf(WHITE_LEVEL, L) / (max(n_tot, 1) * L))), WHITE_MIN_BAND)
+    from scipy import special
+    # chi2.ppf(WHITE_LEVEL, L) of scipy.stats (the same function; scipy.stats costs about 1 s of CPU to import)
+    band = max(float(np.sqrt(2 * special.gammaincinv(L / 2, WHITE_LEVEL) / (max(n_tot, 1) * L))), WHITE_MIN_BAND)
     out: dict[str, float] = {}
     failed = []
     for i in range(ny):

@@ -244,11 +244,12 @@ def calibrated_intervals(fit: FitResult, cv: CrossValidation | None, level: floa
     Returns ``{"se_model", "se_fold", "dof", "t", "half_width", "low", "high", "source"}``: arrays
     over ``fit.free`` (``source`` per parameter: ``model`` or ``folds``, which interval was wider).
     Without usable folds the model-based interval is returned (``dof`` 0)."""
-    from scipy.stats import norm, t as student_t
-    z = float(norm.ppf(0.5 + level / 2))
+    from scipy import special
+    # norm.ppf and t.ppf of scipy.stats (the same functions; scipy.stats costs about 1 s of CPU to import)
+    z = float(special.ndtri(0.5 + level / 2))
     se_m = np.fmax(fit.se_gn, fit.se_hac)
     se_f, dof = fold_se(cv) if cv is not None else (np.full(len(fit.free), np.nan), 0)
-    tq = float(student_t.ppf(0.5 + level / 2, dof)) if dof > 0 else float("nan")
+    tq = float(special.stdtrit(dof, 0.5 + level / 2)) if dof > 0 else float("nan")
     h_m = z * se_m
     h_f = tq * se_f if dof > 0 else np.full(len(fit.free), np.nan)
     use_f = np.nan_to_num(h_f, nan=-1.0) > np.nan_to_num(h_m, nan=-1.0)

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
-from scipy.stats import chi2
+from scipy import special
 
 from tjff_ocp.ident.candidates import LIBRARY, Candidate, augment_params
 from tjff_ocp.ident.data import Dataset
@@ -510,7 +510,8 @@ def _score(model: VehicleModel, data: Dataset, fit: FitResult, base_free: Sequen
         Om = hac_covariance(g_list, L=max(3, int(round(0.5 / data.dt))))
         gs = sum(g.sum(axis=0) for g in g_list)
         lm = float(gs @ np.linalg.pinv(Om, rcond=1e-12) @ gs)
-        pval = float(chi2.sf(lm, k))
+        # chi2.sf(lm, k) of scipy.stats, whose import alone costs about 1 s of CPU at the start of every run
+        pval = 1.0 if lm < 0 else float(special.chdtrc(k, lm))
         white = sum(g.T @ g for g in g_list)
         infl = max(float(np.trace(Om) / max(np.trace(white), 1e-300)), 1.0)
         n_eff = n_res / infl
