@@ -898,8 +898,8 @@ def _pair_fits(params: VehicleParams, pairs: Sequence[tuple[str, ...]], options:
     path is the full fit's: ``stop_above``, not a smaller iteration limit, which would switch to the exact Jacobian
     earlier). A pair whose training cost then is still :data:`RIVAL_FACTOR` x the lowest pair's is taken not to
     become the pair of lowest BIC in the iterations left, as a rival of a screened set is (blind seed 8 case 11: the
-    pair ``servo_rate_limit + current`` at 1.18e5 after six iterations, converged there after ten; each of the
-    seven others at 9.4e6 or more after six and 7.6e6-1.3e7 after twelve): it is not continued. The others (and
+    pair ``servo_rate_limit + current`` at 1.18e5 after six iterations, converged there after ten; the seven others
+    at 1.2e7-6.3e7 after six and 7.6e6-1.3e7 after twelve): it is not continued. The others (and
     only they) then run their full fit from nominal, the same fit as without the probe; a probe that ended on its
     own (converged, diverged, failed) already is that fit. A probe that diverged or failed is what the full fit
     would have done, so it drops out as before. (After three iterations the costs still jump by 30x and more
