@@ -267,15 +267,17 @@ def combine_intervals(se_model: np.ndarray, se_fold: np.ndarray, dof: int, level
 
     Returns ``{"half_width", "source", "t", "z", "inflation", "pooled_dof", "t_pooled", "own"}`` (``source`` per
     parameter: ``model``, ``inflated`` or ``folds``; ``own``: the parameters judged on their own folds)."""
-    from scipy.stats import chi2, f as f_dist, norm, t as student_t
+    from scipy import special
+    # the quantiles of scipy.stats' norm, t, chi2 and f (the same functions; scipy.stats costs about 1 s of
+    # CPU to import)
     if method not in ("calibrated", "wider"):
         raise ValueError(f"method must be 'calibrated' or 'wider' (got {method!r})")
     se_m = np.asarray(se_model, float)
     se_f = np.asarray(se_fold, float)
     n = se_m.size
     q = 0.5 + level / 2
-    z = float(norm.ppf(q))
-    tq = float(student_t.ppf(q, dof)) if dof > 0 else float("nan")
+    z = float(special.ndtri(q))
+    tq = float(special.stdtrit(dof, q)) if dof > 0 else float("nan")
     h_m = z * se_m
     out = {"t": tq, "z": z, "inflation": 1.0, "pooled_dof": 0, "t_pooled": float("nan"), "own": np.zeros(n, bool)}
     if dof <= 0:
@@ -289,13 +291,13 @@ def combine_intervals(se_model: np.ndarray, se_fold: np.ndarray, dof: int, level
     usable = np.isfinite(F)
     own = ~usable & np.isfinite(se_f)
     if usable.sum() >= 2:
-        lam0 = max(1.0, float(np.median(F[usable])) / (float(chi2.median(dof)) / dof))
-        crit = float(f_dist.ppf(1.0 - alpha, dof, dof * (int(usable.sum()) - 1)))
+        lam0 = max(1.0, float(np.median(F[usable])) / (float(special.chdtri(dof, 0.5)) / dof))
+        crit = float(special.fdtri(dof, dof * (int(usable.sum()) - 1), 1.0 - alpha))
         own |= usable & (F / lam0 > crit)
     pool = usable & ~own
     lam2 = max(1.0, float(np.mean(F[pool]))) if pool.any() else 1.0
     nu_p = dof * int(pool.sum()) if pool.any() else dof
-    tp = float(student_t.ppf(q, nu_p))
+    tp = float(special.stdtrit(nu_p, q))
     h_pool = tp * np.sqrt(lam2) * se_m
     wider_f = own & (np.nan_to_num(h_f, nan=-1.0) > np.nan_to_num(h_pool, nan=-1.0))
     half = np.where(wider_f, h_f, h_pool)
