@@ -7,6 +7,10 @@ included), the objective, the entry that went on and the candidates' pre-solves.
 
     python3 benchmarks/bench_library_candidates.py --json benchmarks/results/library_candidates_shipped_s14-sweep7.json
     python3 benchmarks/bench_library_candidates.py --seed 17 --only 10 11 12 13 --repeats 1 --json OUT.json
+    python3 benchmarks/bench_library_candidates.py --modes c1 lib --library DIR ...   # another library, 1 candidate
+
+``--modes``: ``c1`` (the shipped library, 1 candidate), ``c2`` (2 candidates), ``lib`` (the library in
+``--library``, 1 candidate), ``cold`` (``solver.guess_library=false``), in turn per problem.
 """
 from __future__ import annotations
 
@@ -30,6 +34,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=None,
                     help="instead of the shipped files: the planner sweep's variants of this seed (--only)")
     ap.add_argument("--only", nargs="+", type=int, default=[0], help="with --seed: variant indices")
+    ap.add_argument("--modes", nargs="+", default=["c1", "c2"], choices=["c1", "c2", "lib", "cold"])
+    ap.add_argument("--library", type=Path, default=None, help="the library folder of mode lib")
+    ap.add_argument("--families", nargs="+", default=None, help="with --seed: the families (default --problems)")
     args = ap.parse_args()
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp import library as L
@@ -38,10 +45,12 @@ def main() -> None:
     from tjff_ocp.ocp.transcription import clear_cache
     from tjff_ocp.params import load_vehicle
 
+    shipped_lib = L.default_library()
+    other_lib = L.Library.load(args.library) if args.library else None
     rows = []
     jobs = [(name, name, []) for name in args.problems]
     if args.seed is not None:
-        vs = bps.variants(args.seed, max(args.only) + 1, tuple(args.problems))
+        vs = bps.variants(args.seed, max(args.only) + 1, tuple(args.families or args.problems))
         jobs = [(v["family"], f"{v['family']}[{v['index']}]", v["overrides"]) for v in
                 sorted(vs, key=lambda v: (v["index"], v["family"])) if v["index"] in args.only]
     for fam, name, over in jobs:
@@ -49,14 +58,18 @@ def main() -> None:
         params = load_vehicle(veh)
         built = build_problem(spec, build_model(params), params)
         for rep in range(args.repeats):
-            for k in (1, 2):
+            for mode in args.modes:
+                k = 2 if mode == "c2" else 1
                 L.CANDIDATES = k
+                L._DEFAULT["lib"] = other_lib if mode == "lib" else shipped_lib
+                spec_m = spec.model_copy(update={"solver": spec.solver.model_copy(
+                    update={"guess_library": spec.solver.guess_library and mode != "cold"})})
                 clear_cache()
                 c0 = time.process_time()
-                sol, g = bps.solve_default(spec, params, built)
-                r = {"problem": name, "candidates": k, "rep": rep, "cpu_s": time.process_time() - c0,
+                sol, g = bps.solve_default(spec_m, params, built)
+                r = {"problem": name, "mode": mode, "candidates": k, "rep": rep, "cpu_s": time.process_time() - c0,
                      "iterations": sol.iterations, "objective": sol.objective, "status": sol.status,
-                     "entry": g.get("entry"),
+                     "entry": g.get("entry"), "source": g.get("source"),
                      "tried": [(c["entry"], c["iterations"], c["objective"]) for c in g.get("candidates", [])]}
                 rows.append(r)
                 print(json.dumps(r), flush=True)

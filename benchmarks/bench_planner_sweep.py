@@ -369,6 +369,8 @@ def main() -> None:
     ap.add_argument("--interleave", action="store_true", help="run the families' variants in turn")
     ap.add_argument("--out", type=Path, default=None, help="keep each variant's output folder here")
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
+    ap.add_argument("--library", type=Path, default=None,
+                    help="solve from the library in this folder instead of the shipped one")
     ap.add_argument("--compare-cold", action="store_true",
                     help="also solve cold (solver.guess_library=false) every variant that went through the library")
     ap.add_argument("--report", nargs="+", type=Path, default=None,
@@ -379,6 +381,10 @@ def main() -> None:
     if args.report:
         print(report(args.report, args.report_cold))
         return
+    if args.library is not None:  # every solve of this process from that library (and its nearest entry reported)
+        from tjff_ocp.ocp import library as L
+
+        L._DEFAULT["lib"] = L.Library.load(args.library)
     vs = variants(args.seed, args.per_family, tuple(args.families))
     if args.only is not None:
         vs = [v for v in vs if v["index"] in args.only]
@@ -499,7 +505,7 @@ def _write(args, results) -> None:
             summary[fam] = {"ok": sum(r["ok"] for r in rr), "n": len(rr)}
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({"seed": args.seed, "per_family": args.per_family, "intervals": args.intervals,
-                                     "summary": summary, "results": results}, indent=1, default=float))
+                                     "library": str(args.library) if args.library else None, "summary": summary, "results": results}, indent=1, default=float))
 
 
 if __name__ == "__main__":

@@ -772,6 +772,117 @@ def build(seed: int, per_family: int, out: Path, families: tuple[str, ...] = SHI
     return report
 
 
+#: a relaxation step must lower an entry's objective (pre-solve mesh and fine mesh) by at least this fraction
+RELAX_TOL = 1e-3
+
+
+def _entry_problem(spec_path: Path, e: Entry):
+    """The built problem of an entry (its family's file plus its overrides) and the solve's arguments."""
+    from tjff_ocp.model import build_model
+    from tjff_ocp.ocp.maneuver import build_problem
+    from tjff_ocp.ocp.spec import load_maneuver
+    from tjff_ocp.params import load_vehicle
+
+    spec, vpath = load_maneuver(spec_path, list(e.meta.get("overrides", [])))
+    params = load_vehicle(vpath)
+    built = build_problem(spec, build_model(params), params)
+    t = spec.transcription
+    kw = dict(guess=spec.solver.guess, ipopt_options=dict(spec.solver.ipopt), resim_tol=t.resim_tol, refine=t.refine,
+              max_refinements=t.max_refinements, presolve=t.presolve_intervals, verbose=False)
+    return built.problem, built.method, kw
+
+
+def relax(folder: Path, out: Path, families: tuple[str, ...] = SHIPPED, neighbours: int = 3, passes: int = 3,
+          root: Path | None = None, with_shipped: bool = True, freeze: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A relaxation pass over a library: each entry is pre-solved again from its ``neighbours`` nearest
+    other entries (and, with ``with_shipped``, from the shipped file's optimum), as a new problem would
+    be (:func:`library_presolve`); where a start reaches a pre-solve minimum more than
+    :data:`RELAX_TOL` below the entry's own, the fine mesh is solved from it (``solve(...,
+    presolved=...)``) and, if that optimum is lower too (and still :data:`MIN_SHIPPED_OBJECTIVE_GAP`
+    from the shipped optimum), it replaces the entry (same problem, same name: ``meta["relaxed_from"]``).
+    Passes repeat until no entry improves (at most ``passes``; a later pass re-solves only the entries
+    with a replaced one among their nearest, from their neighbours only); the entries named in ``freeze``
+    are kept as they are (they still serve as starts). Neighbours then share the lowest basin
+    any of them found, so the nearest entry of a new problem leads to it more often.
+
+    The entries' problems (features) do not change, only the minimum each one stores."""
+    from tjff_ocp.errors import SpecError  # noqa: F401 (load_maneuver raises it on a bad entry)
+    from tjff_ocp.ocp.solve import solve
+    from tjff_ocp.ocp.transcription import transcribe
+
+    root = Path(root or Path.cwd())
+    src = Library.load(folder)
+    report: dict[str, Any] = {}
+    for fam in families:
+        spec_path = root / "problems" / f"{fam}.yaml"
+        entries = [e.load() for e in src.entries if e.meta.get("family") == fam]
+        lib = Library(entries, dict(src.provenance.get(fam, {})))
+        built = {e.name: _entry_problem(spec_path, e) for e in entries}
+        n_pre = next(iter(built.values()))[2]["presolve"]
+        starts_extra: list[Entry] = []
+        ship_J = lib.provenance.get("shipped_objective")
+        if with_shipped:
+            problem, method, sol, tr, n_pre_s = _solve_spec(spec_path, [])
+            starts_extra.append(entry_from_solution("shipped", problem, method, sol, tr, {}, n_pre_s))
+            ship_J = sol.objective
+        changes: list[dict[str, Any]] = []
+        n_pass = 0
+        todo = {e.name for e in entries if e.name not in freeze}
+        for n_pass in range(1, passes + 1):
+            changed: set[str] = set()
+            for i, e in enumerate(list(lib.entries)):
+                if e.name not in todo:
+                    continue
+                problem, method, kw = built[e.name]
+                own = float(e.meta.get("coarse", {}).get("objective", e.objective))
+                near = [n for _, n in lib.distances(e.key, e.features) if n.name != e.name][:neighbours]
+                best = None
+                for n in near + (starts_extra if n_pass == 1 else []):
+                    p = library_presolve(problem, method, n, int(n_pre), {"print_level": 0})
+                    if p is None or p[1] is None:
+                        continue
+                    if p[2]["objective"] < own * (1 - RELAX_TOL) and (best is None or p[2]["objective"] <
+                                                                      best[1][2]["objective"]):
+                        best = (n, p)
+                if best is None:
+                    continue
+                n, p = best
+                sol = solve(problem, method, presolved=p, **kw)
+                gap = abs(sol.objective / ship_J - 1.0) if ship_J else 1.0
+                row = {"pass": n_pass, "entry": e.name, "from": n.name, "coarse": [own, p[2]["objective"]],
+                       "objective": [e.objective, sol.objective], "status": sol.status,
+                       "iterations": sol.iterations}
+                if sol.success and sol.objective < e.objective * (1 - RELAX_TOL) and gap >= MIN_SHIPPED_OBJECTIVE_GAP:
+                    tr = transcribe(problem, method, [np.asarray(ph.fractions, float) for ph in sol.phases])
+                    meta = {**e.meta, "relaxed_from": n.name, "relaxed_pass": n_pass, "objective_before": e.objective,
+                            "iterations": sol.iterations, "resim_error": sol.resim_error}
+                    meta.pop("coarse", None)
+                    lib.entries[i] = entry_from_solution(e.name, problem, method, sol, tr, meta, int(n_pre))
+                    row["kept"] = True
+                    changed.add(e.name)
+                else:
+                    row["kept"] = False
+                changes.append(row)
+                print(f"relax {fam} pass {n_pass}: {e.name} from {n.name}: coarse {own:.6g} -> {p[2]['objective']:.6g}, "
+                      f"J {e.objective:.6g} -> {sol.objective:.6g} ({sol.status}) {'kept' if row['kept'] else 'not kept'}",
+                      file=sys.stderr, flush=True)
+            if not changed:
+                break
+            # the next pass re-solves only the entries with a replaced one among their nearest
+            todo = {e.name for e in lib.entries if e.name not in freeze and
+                    changed & {n.name for _, n in lib.distances(e.key, e.features)[1:neighbours + 1]}}
+        lib.provenance["relaxation"] = {
+            "command": f"python3 -m tjff_ocp.ocp.library relax --families {fam} --neighbours {neighbours}"
+                       f"{'' if with_shipped else ' --no-shipped'}",
+            "neighbours": neighbours, "with_shipped": with_shipped, "passes": n_pass, "frozen": list(freeze), "tol": RELAX_TOL,
+            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), "changes": changes}
+        path = lib.save(out, fam)
+        report[fam] = {"entries": len(lib), "passes": n_pass, "replaced": sorted({c["entry"] for c in changes if c["kept"]}),
+                       "file": str(path)}
+        print(json.dumps({fam: report[fam]}), file=sys.stderr, flush=True)
+    return report
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python3 -m tjff_ocp.ocp.library build|show``."""
     ap = argparse.ArgumentParser(prog="python3 -m tjff_ocp.ocp.library", description=__doc__.split("\n")[0])
@@ -785,12 +896,24 @@ def main(argv: list[str] | None = None) -> int:
                    help="fraction of the variants moved towards the shipped file (local_variant)")
     b.add_argument("--continuation", action="store_true",
                    help="also solve each variant from the shipped file's optimum and keep the lower minimum")
+    r = sub.add_parser("relax", help="re-solve each entry from its nearest neighbours and keep the lower minimum")
+    r.add_argument("--dir", type=Path, default=LIBRARY_DIR, help="the library to relax")
+    r.add_argument("--out", type=Path, default=LIBRARY_DIR)
+    r.add_argument("--families", nargs="+", default=list(SHIPPED), choices=list(SHIPPED))
+    r.add_argument("--neighbours", type=int, default=3)
+    r.add_argument("--passes", type=int, default=3)
+    r.add_argument("--no-shipped", action="store_true", help="do not start the entries from the shipped optimum")
+    r.add_argument("--freeze", nargs="+", default=[], help="entries kept as they are (e.g. water_exit[14])")
     s = sub.add_parser("show", help="list a library's entries and their distances to the shipped files")
     s.add_argument("--dir", type=Path, default=LIBRARY_DIR)
     args = ap.parse_args(argv)
     if args.cmd == "build":
         print(json.dumps(build(args.seed, args.per_family, args.out, tuple(args.families), None, args.local_fraction,
                                args.continuation), indent=1))
+        return 0
+    if args.cmd == "relax":
+        print(json.dumps(relax(args.dir, args.out, tuple(args.families), args.neighbours, args.passes, None,
+                               not args.no_shipped, tuple(args.freeze)), indent=1))
         return 0
     lib = Library.load(args.dir)
     ship = shipped_features(Path.cwd())
