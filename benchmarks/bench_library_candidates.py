@@ -36,6 +36,14 @@ def main() -> None:
     ap.add_argument("--only", nargs="+", type=int, default=[0], help="with --seed: variant indices")
     ap.add_argument("--modes", nargs="+", default=["c1", "c2"], choices=["c1", "c2", "lib", "cold"])
     ap.add_argument("--library", type=Path, default=None, help="the library folder of mode lib")
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="the library folder of modes c1 and c2 (default: the shipped library)")
+    ap.add_argument("--changed-only", action="store_true",
+                    help="only the problems whose nearest entry differs between --baseline and --library (in name "
+                         "or stored minimum); for the others mode lib is mode c1 exactly")
+    ap.add_argument("--reuse-same", action="store_true",
+                    help="mode lib copies mode c1's row where both libraries have the same nearest entry (the same "
+                         "start, the same solve) instead of solving again")
     ap.add_argument("--families", nargs="+", default=None, help="with --seed: the families (default --problems)")
     args = ap.parse_args()
     from tjff_ocp.model import build_model
@@ -45,7 +53,7 @@ def main() -> None:
     from tjff_ocp.ocp.transcription import clear_cache
     from tjff_ocp.params import load_vehicle
 
-    shipped_lib = L.default_library()
+    shipped_lib = L.Library.load(args.baseline) if args.baseline else L.default_library()
     other_lib = L.Library.load(args.library) if args.library else None
     rows = []
     jobs = [(name, name, []) for name in args.problems]
@@ -57,8 +65,23 @@ def main() -> None:
         spec, veh = load_maneuver(ROOT / "problems" / f"{fam}.yaml", over)
         params = load_vehicle(veh)
         built = build_problem(spec, build_model(params), params)
+        same = None
+        if other_lib is not None:  # the nearest entries of both libraries: the same one, as stored?
+            a, _, _ = shipped_lib.nearest(built.problem, built.method)
+            b, _, _ = other_lib.nearest(built.problem, built.method)
+            same = (a is None and b is None) or (a is not None and b is not None and a.name == b.name and
+                                                 a.objective == b.objective)
+            if args.changed_only and same:
+                print(json.dumps({"problem": name, "skipped": "the same nearest entry in both libraries"}), flush=True)
+                continue
         for rep in range(args.repeats):
             for mode in args.modes:
+                if mode == "lib" and same and args.reuse_same:
+                    prev = next((r for r in rows if r["problem"] == name and r["mode"] == "c1" and r["rep"] == rep), None)
+                    if prev is not None:
+                        rows.append({**prev, "mode": "lib", "reused": "c1"})
+                        print(json.dumps(rows[-1]), flush=True)
+                        continue
                 k = 2 if mode == "c2" else 1
                 L.CANDIDATES = k
                 L._DEFAULT["lib"] = other_lib if mode == "lib" else shipped_lib
@@ -69,7 +92,7 @@ def main() -> None:
                 sol, g = bps.solve_default(spec_m, params, built)
                 r = {"problem": name, "mode": mode, "candidates": k, "rep": rep, "cpu_s": time.process_time() - c0,
                      "iterations": sol.iterations, "objective": sol.objective, "status": sol.status,
-                     "entry": g.get("entry"), "source": g.get("source"),
+                     "entry": g.get("entry"), "source": g.get("source"), "same_nearest": same,
                      "tried": [(c["entry"], c["iterations"], c["objective"]) for c in g.get("candidates", [])]}
                 rows.append(r)
                 print(json.dumps(r), flush=True)

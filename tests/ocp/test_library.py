@@ -308,3 +308,49 @@ def test_a_refused_library_solve_stands_when_the_cold_one_is_worse(monkeypatch):
     sol, rec = L.solve_with_library(problem, m, L.Library([e]), max_distance=1e9, verbose=False, refine=False)
     assert rec["source"] == "cold" and "above the neighbour's" in rec["library"]["fallback"]
     assert sol.success and sol.objective == pytest.approx(2.0, rel=1e-6)
+
+
+# ------------------------------------------------------------------------------------------------
+# the relaxed library (library.relax): neighbours share the lowest minimum any of them found
+# ------------------------------------------------------------------------------------------------
+def _sweep_variant(seed, family, index):
+    """The overrides of one variant of the planner sweep (benchmarks/bench_planner_sweep.py)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_planner_sweep", ROOT / "benchmarks" / "bench_planner_sweep.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.variants(seed, index + 1, (family,))[index]["overrides"]
+
+
+def test_shipped_library_is_relaxed():
+    """Every family's file says how it was relaxed, every replacement lowered its entry's objective
+    by at least RELAX_TOL (and kept its problem: the entry's overrides and features are its own),
+    and no relaxed entry comes within MIN_SHIPPED_OBJECTIVE_GAP of the shipped optimum."""
+    lib = L.default_library()
+    replaced = 0
+    for fam in ("dive", "surface_dive", "underwater_transit", "water_exit"):
+        prov = lib.provenance[fam]
+        rel = prov["relaxation"]
+        assert rel["neighbours"] >= 3 and rel["tol"] == L.RELAX_TOL and rel["passes"] >= 1
+        for c in rel["changes"]:
+            if c["kept"]:
+                assert c["objective"][1] < c["objective"][0] * (1 - L.RELAX_TOL), c
+        es = {e.name: e for e in lib.entries if e.meta["family"] == fam}
+        for name in {c["entry"] for c in rel["changes"] if c["kept"]}:
+            e = es[name]
+            replaced += 1
+            assert e.meta["relaxed_from"] and e.objective < e.meta["objective_before"] * (1 - L.RELAX_TOL)
+            assert abs(e.objective / prov["shipped_objective"] - 1) >= L.MIN_SHIPPED_OBJECTIVE_GAP
+        assert all(name not in es or "relaxed_from" not in es[name].meta for name in rel.get("frozen", []))
+    assert replaced >= 20
+
+
+def test_relaxed_library_leads_a_far_surface_dive_to_the_cold_minimum(vehicle):
+    """Seed 16's surface dive [11] of the planner sweep: before the relaxation each of its 4 nearest
+    entries led to a minimum 12.8-16 % above the cold one (J 2.2290; BENCHMARKS.md, planner robustness,
+    s14-sweep7 and s14-lib8); from the relaxed library the nearest entry alone reaches it (to 1 %)."""
+    spec, built = _built("surface_dive", vehicle, _sweep_variant(16, "surface_dive", 11))
+    sol, rec = L.solve_with_library(built.problem, built.method, guess=spec.solver.guess, **_kw(spec))
+    assert sol.success and rec["source"] == "library" and "candidates" not in rec, rec
+    assert sol.objective < 2.2290405 * 1.01, (sol.objective, rec["entry"])

@@ -38,7 +38,17 @@ not use), none within :data:`MIN_SHIPPED_DISTANCE` of a shipped file. It is rebu
 
 (from the checkout's root: the generator lives in ``benchmarks/``). The water-exit file is built
 with ``--continuation`` (each variant also solved from the shipped optimum, the lower minimum
-kept): from it the shipped water exit reaches its cold optimum (:func:`build`).
+kept): from it the shipped water exit reaches its cold optimum (:func:`build`). Then every file is
+relaxed (:func:`relax`: each entry re-solved from its 3 nearest neighbours and the shipped optimum,
+the lower minimum kept, until no entry improves), the water exit's nearest entry left as built::
+
+    python3 -m tjff_ocp.ocp.library relax --families dive surface_dive underwater_transit
+    python3 -m tjff_ocp.ocp.library relax --families water_exit --freeze "water_exit[14]"
+
+A cold-built entry often stores a worse minimum than a neighbour's start reaches on its own problem
+(seed 1414: 32 of 64 entries replaced, by up to -20 %), and a new problem's start from it then
+lands in that worse minimum too; relaxed, the nearest entry alone lands within 1 % of the best
+known minimum about as often as the best of two candidates did (BENCHMARKS.md, s14-lib8).
 """
 from __future__ import annotations
 
