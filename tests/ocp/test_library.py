@@ -354,3 +354,22 @@ def test_relaxed_library_leads_a_far_surface_dive_to_the_cold_minimum(vehicle):
     sol, rec = L.solve_with_library(built.problem, built.method, guess=spec.solver.guess, **_kw(spec))
     assert sol.success and rec["source"] == "library" and "candidates" not in rec, rec
     assert sol.objective < 2.2290405 * 1.01, (sol.objective, rec["entry"])
+
+
+def test_relax_leaves_a_relaxed_entry_as_it_is(tmp_path):
+    """``library.relax`` on the shipped transit entry underwater_transit[13] and its two nearest
+    neighbours: the pre-solves from those neighbours reach no lower minimum than the one it stores
+    (the shipped file was relaxed to a fixed point: its last pass replaced nothing), so it is not
+    replaced, and the file written keeps its problem and minimum."""
+    lib = L.default_library()
+    fam = "underwater_transit"
+    centre = next(e for e in lib.entries if e.name == "underwater_transit[13]")
+    near = [e for _, e in lib.distances(centre.key, centre.features)[:3]]
+    assert near[0] is centre
+    L.Library([e.load() for e in near], dict(lib.provenance[fam])).save(tmp_path / "in", fam)
+    report = L.relax(tmp_path / "in", tmp_path / "out", (fam,), neighbours=2, passes=1, root=ROOT, with_shipped=False)
+    assert centre.name not in report[fam]["replaced"]
+    back = {e.name: e for e in L.Library.load(tmp_path / "out").entries}
+    assert back[centre.name].objective == centre.objective and np.allclose(back[centre.name].features, centre.features)
+    rows = L.Library.load(tmp_path / "out").provenance[fam]["relaxation"]["changes"]
+    assert all(r["entry"] != centre.name or not r["kept"] for r in rows)
