@@ -49,6 +49,8 @@ def main() -> None:
     ap.add_argument("--candidates", type=int, default=3)
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--library", type=Path, default=None, help="a library folder (default: the shipped one)")
+    ap.add_argument("--compare", type=Path, default=None,
+                    help="a second library folder: its nearest entries' pre-solves too (row key compare)")
     args = ap.parse_args()
     from tjff_ocp.model import build_model
     from tjff_ocp.ocp import library as L
@@ -58,6 +60,7 @@ def main() -> None:
     from tjff_ocp.params import load_vehicle
 
     lib = L.Library.load(args.library) if args.library else L.default_library()
+    other = L.Library.load(args.compare) if args.compare else None
     vs = bps.variants(args.seed, max(args.only) + 1, tuple(args.families))
     jobs = sorted((v for v in vs if v["index"] in args.only), key=lambda v: (v["index"], v["family"]))
     rows = []
@@ -85,6 +88,17 @@ def main() -> None:
                  "cpu_s": cpu}
             c["history"] = {k: [float(x) for x in it.get(k, [])] for k in ("obj", "inf_pr", "inf_du")}
             row["candidates"].append(c)
+        if args.compare is not None:  # the same variant's pre-solve from the other library's nearest entries
+            row["compare"] = []
+            for d, e in other.ranked(built.problem, built.method)[0][:args.candidates]:
+                if d > L.MAX_DISTANCE:
+                    break
+                c0 = time.process_time()
+                _, sol_c, info = L.library_presolve(built.problem, built.method, e.load(), n_pre, {"print_level": 0})
+                row["compare"].append({"entry": e.name, "distance": d, "entry_objective": e.objective,
+                                       "relaxed_from": e.meta.get("relaxed_from"), "converged": sol_c is not None,
+                                       "iterations": info["iterations"], "status": info["ipopt_status"],
+                                       "objective": info["objective"], "cpu_s": time.process_time() - c0})
         rows.append(row)
         print(json.dumps({k: (v if k != "candidates" else [{kk: vv for kk, vv in c.items() if kk != "history"}
                                                              for c in v]) for k, v in row.items()}), flush=True)

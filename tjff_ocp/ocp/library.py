@@ -42,13 +42,14 @@ kept): from it the shipped water exit reaches its cold optimum (:func:`build`). 
 relaxed (:func:`relax`: each entry re-solved from its 3 nearest neighbours and the shipped optimum,
 the lower minimum kept, until no entry improves), the water exit's nearest entry left as built::
 
-    python3 -m tjff_ocp.ocp.library relax --families dive surface_dive underwater_transit
+    python3 -m tjff_ocp.ocp.library relax --families dive surface_dive underwater_transit --freeze "dive[11]"
     python3 -m tjff_ocp.ocp.library relax --families water_exit --freeze "water_exit[14]"
 
-A cold-built entry often stores a worse minimum than a neighbour's start reaches on its own problem
-(seed 1414: 32 of 64 entries replaced, by up to -20 %), and a new problem's start from it then
-lands in that worse minimum too; relaxed, the nearest entry alone lands within 1 % of the best
-known minimum about as often as the best of two candidates did (BENCHMARKS.md, s14-lib8).
+(the shipped dive file was relaxed without the freeze and dive[11] put back as built afterwards:
+its provenance says so). A cold-built entry often stores a worse minimum than a neighbour's start
+reaches on its own problem (seed 1414: 35 of 63 entries lowered, by up to 20 %), and a new
+problem's start from it then lands in that worse minimum too (BENCHMARKS.md, planner robustness,
+s14-lib8).
 """
 from __future__ import annotations
 
