@@ -817,7 +817,6 @@ def relax(folder: Path, out: Path, families: tuple[str, ...] = SHIPPED, neighbou
     any of them found, so the nearest entry of a new problem leads to it more often.
 
     The entries' problems (features) do not change, only the minimum each one stores."""
-    from tjff_ocp.errors import SpecError  # noqa: F401 (load_maneuver raises it on a bad entry)
     from tjff_ocp.ocp.solve import solve
     from tjff_ocp.ocp.transcription import transcribe
 
@@ -884,7 +883,7 @@ def relax(folder: Path, out: Path, families: tuple[str, ...] = SHIPPED, neighbou
                     changed & {n.name for _, n in lib.distances(e.key, e.features)[1:neighbours + 1]}}
         lib.provenance["relaxation"] = {
             "command": f"python3 -m tjff_ocp.ocp.library relax --families {fam} --neighbours {neighbours}"
-                       f"{'' if with_shipped else ' --no-shipped'}",
+                       f"{'' if with_shipped else ' --no-shipped'}" + "".join(f' --freeze "{n}"' for n in freeze),
             "neighbours": neighbours, "with_shipped": with_shipped, "passes": n_pass, "frozen": list(freeze), "tol": RELAX_TOL,
             "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), "changes": changes}
         path = lib.save(out, fam)
@@ -895,7 +894,7 @@ def relax(folder: Path, out: Path, families: tuple[str, ...] = SHIPPED, neighbou
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python3 -m tjff_ocp.ocp.library build|show``."""
+    """``python3 -m tjff_ocp.ocp.library build|relax|show``."""
     ap = argparse.ArgumentParser(prog="python3 -m tjff_ocp.ocp.library", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     b = sub.add_parser("build", help="solve randomized variants of the shipped maneuvers into a library")
