@@ -100,6 +100,8 @@ class IdentOptions:
     pair_screen : when no single effect of round 1 can be accepted (not even tentatively) and the base fit is not a
         physical vehicle, fit pairs of the best-ranked candidates (and the best screened static set) jointly with the
         base parameters from nominal (:func:`_screen_pairs`); a pair is accepted only at the held-out noise floor
+    triple_screen : when the pair screening's best pair is close but not accepted (it helps, its base parameters
+        are within x3 of their range), add a third effect to it (:mod:`tjff_ocp.ident.triple`), by the pair's rules
     """
 
     free: tuple[str, ...] = DEFAULT_FREE
@@ -129,6 +131,7 @@ class IdentOptions:
     tentative: bool = True
     backward: bool = True
     pair_screen: bool = True
+    triple_screen: bool = True
 
 
 def _heldout_mse(tab: ErrorTable, options: IdentOptions) -> np.ndarray:
@@ -873,7 +876,13 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
                                                       "pair screening's one item left)") + " jointly with the base "
                                                      "parameters: " + "; ".join(why)})
         _log(log, f"trace: pair {' + '.join(names)} not accepted: {'; '.join(why)}", verbose)
-        return None
+        # three effects: the best pair close but not accepted (the third one missing); the gate is cheap
+        from tjff_ocp.ident.triple import screen_triples
+        folds_failed = cv_try is not None and not np.all(cv_try.costs < cv_now.costs)
+        return screen_triples(params, options, names, [h for h in ([n for n in h if n in names] for h in halves) if h],
+                              m2, f2, cost, cost < ho_cost * (1 - options.min_gain) and z > 3.0, not fin, folds_failed,
+                              items, eligible, scores, state, model, fit, table, ho_cost, data, train, hold, sig, judge,
+                              log, verbose)
     _log(log, f"trace: pair {' + '.join(names)} passes every check (held-out cost {cost:.2f} vs {ho_cost:.2f}, every "
               "fold, plausible base parameters, noise floor)", verbose)
     return tr + (cv_d, cv_try, cv_now), names

@@ -1,0 +1,198 @@
+"""Triple screening: three effects at once, when the best pair is close but not accepted (issue 12).
+
+The pair screening (:func:`tjff_ocp.ident.pipeline._screen_pairs`) fits pairs of candidates jointly with the base
+parameters when no single effect of round 1 can be accepted. With three effects in the record the best pair cannot
+be accepted either: the third one still missing makes the base parameters absorb it (blind seed 21 case 3000, a
+rotor lag, a CG shift and a current: the pair ``current + cg_offset`` converged with only the heave damping x3.58
+and the yaw damping x0.27 out of their x3 range) or leaves the held-out residual above the noise floor. Then, and
+only then (:func:`triple_gate`), each remaining item of the pair screening's pool, and each eligible actuator lag,
+is added to the converged pair and the three are refitted jointly, warm from the pair's fit
+(:data:`tjff_ocp.ident.pipeline.SCREEN_MAX_ITER` iterations each, in parallel); the one of lowest BIC whose base
+parameters are physical is fitted to convergence and accepted only by the pair's rules, plus one of its own:
+
+- every one of the three moves its parameters by its relevance scale and 3 standard errors (none is dropped: a
+  negligible member means the triple is not the explanation, and the pair stays refused);
+- held-out gain >= ``min_gain`` over the model of round 1 with |z| > 3, **and** >= ``min_gain`` over the pair
+  (the third effect must earn its place);
+- plausible base parameters (never tentative), a passive damping matrix, finite numbers;
+- every held-out channel at the noise floor (a current whose own slow change is what is left: the varying-current
+  test, as for a pair);
+- every cross-validation fold improved over the model of round 1.
+
+Otherwise the triple closest to acceptance is listed as the best partial explanation (not accepted) and the verdict
+is decided without it, as before. The gate costs nothing on a record with one or two effects: the pair screening
+runs only when round 1 accepts nothing with a run-away base fit, and the gate only after its best pair failed.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from tjff_ocp.ident import acceptance
+from tjff_ocp.ident.candidates import augment_params, candidate
+
+__all__ = ["NEAR_FACTOR", "TRIPLE_MAX", "near_plausible", "triple_gate", "third_items", "screen_triples"]
+
+#: The pair is "close" when every base parameter outside its plausible range is within this factor beyond the
+#: range's edge (damping x3 allowed: x0.111-x9). A pair whose base parameters ran away further than that is not
+#: a vehicle with one effect missing.
+NEAR_FACTOR = 3.0
+#: Most third items tried (each one 12-iteration fit, two at once on two cores).
+TRIPLE_MAX = 4
+
+
+def near_plausible(names: Sequence[str], values: Sequence[float], nominal: dict[str, float],
+                   factor: float = NEAR_FACTOR) -> bool:
+    """Every base parameter of ``names`` within ``factor`` beyond its plausible range of nominal
+    (:func:`tjff_ocp.ident.acceptance.plausible_factor`); True also when all are inside it."""
+    for n, v in zip(names, values):
+        f = acceptance.plausible_factor(n)
+        v0 = nominal.get(n, 0.0)
+        if f is None or v0 <= 0:
+            continue
+        r = float(v) / v0
+        if not (np.isfinite(r) and 1.0 / (f * factor) <= r <= f * factor):
+            return False
+    return True
+
+
+def triple_gate(enabled: bool, gain_ok: bool, finite_ok: bool, folds_failed: bool, near: bool, passive: bool,
+                n_third: int, time_left: bool) -> bool:
+    """Whether a failed best pair is close enough for the triple screening.
+
+    Parameters
+    ----------
+    enabled : the option (``IdentOptions.triple_screen``)
+    gain_ok : the pair improves the held-out error of round 1's model by ``min_gain`` with |z| > 3
+    finite_ok : every estimate, interval and held-out error of the pair is finite
+    folds_failed : the pair's cross-validation ran and a fold was not improved (a pair that got that far is not
+        missing an effect: it fails on held-out data)
+    near : its base parameters are within :data:`NEAR_FACTOR` of their plausible range (:func:`near_plausible`)
+    passive : its damping matrix is passive, its thrusters not degenerate, its names consistent with its fit (a
+        payload that adds mass)
+    n_third : the number of third items that make a valid triple with it
+    time_left : the time budget is not spent
+    """
+    return bool(enabled and gain_ok and finite_ok and not folds_failed and near and passive and n_third > 0
+                and time_left)
+
+
+def third_items(names: Sequence[str], halves: Sequence[Sequence[str]], items: Sequence[tuple[str, ...]],
+                eligible_names: Sequence[str], valid) -> list[tuple[str, ...]]:
+    """The items added to the pair ``names`` (made of ``halves``): the pool's other items, then ``current`` if
+    eligible (its ranking is blind at a run-away damping, :func:`tjff_ocp.ident.pipeline._current_pairs`), then every
+    eligible actuator lag (their linearized direction scales with the thrust, which a run-away base fit changes),
+    each valid with both halves by ``valid`` (:func:`tjff_ocp.ident.pipeline._pair_valid`); at most
+    :data:`TRIPLE_MAX`."""
+    out: list[tuple[str, ...]] = []
+    cands = ([tuple(it) for it in items] + [("current",)] * ("current" in eligible_names)
+             + [(n,) for n in eligible_names if candidate(n).structural])
+    slots = {candidate(n).structural for n in names} - {""}
+    for it in cands:
+        slot = {candidate(n).structural for n in it} - {""}
+        if it in out or set(it) & set(names) or slot & slots or not all(valid(tuple(h), it) for h in halves):
+            continue
+        slots |= slot           # one form of each actuator (the two servo forms: the better-ranked one)
+        out.append(it)
+    return out[:TRIPLE_MAX]
+
+
+def screen_triples(params, options, names: tuple[str, ...], halves, m2, f2, cost_pair: float, gain_ok: bool,
+                   finite_ok: bool, folds_failed: bool, items, eligible, scores, state: dict, model, fit, table,
+                   ho_cost: float, data, train, hold, sig: np.ndarray, judge, log: list[str], verbose: bool):
+    """The triple screening after the best pair ``names`` (model ``m2``, converged fit ``f2``, held-out cost
+    ``cost_pair``) failed (see the module text). Returns the loop's pick ``(trial + (cv_d, cv_try, cv_now),
+    names3)`` or None (also when the gate is closed: nothing is fitted then)."""
+    from tjff_ocp.ident import pipeline as pl
+    from tjff_ocp.ident.fit import parallel_calls
+
+    nom = {n: float(v) for n, v in zip(m2.param_names, m2.p_nominal)}
+    vals = {n: float(f2.p[m2.param_names.index(n)]) for n in m2.param_names}
+    near = near_plausible(options.free, [vals[n] for n in options.free], nom)
+    passive = (acceptance.passivity_violation(vals) >= 0 and not acceptance.degenerate(vals, nom)
+               and not pl._screen_inconsistent(names, m2, f2))
+    thirds = third_items(names, halves, items, [s.name for s in eligible], pl._pair_valid)
+    if not triple_gate(getattr(options, "triple_screen", True), gain_ok, finite_ok, folds_failed, near, passive,
+                       len(thirds), not pl.deadline_passed(state)):
+        return None
+    triples = [tuple(names) + it for it in thirds]
+    pl._log(log, f"identify: [2/3] round 1: the best pair {' + '.join(names)} is close (held-out cost {cost_pair:.2f} vs "
+                 f"{ho_cost:.2f}, base parameters within x{NEAR_FACTOR:g} of their range); triples fitted jointly, warm "
+                 "from it: " + ", ".join(" + ".join(t) for t in triples), verbose)
+    for t in triples:
+        pl._model(augment_params(params, list(t)))
+    jobs = [(pl._refit_fit, (params, [(n, candidate(n).params) for n in t], options.free, f2.p, m2, data, train, sig,
+                             False, f"fit[triple {' + '.join(t)}]"),
+             {"covariance": False, "max_iter": pl.SCREEN_MAX_ITER}) for t in triples]
+    got = parallel_calls(jobs, "fit[triple]", verbose)
+    tries = []
+    for t, f in zip(triples, got):
+        m = pl._model(augment_params(params, list(t)))
+        bad = pl._base_checks(f, m, options.free) + pl._screen_inconsistent(t, m, f)
+        ok = np.isfinite(f.cost) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
+        bic = float(f.cost + len(f.free) * np.log(max(f.n_res, 2))) if ok else float("inf")
+        pl._log(log, f"trace:   triple {' + '.join(t)}: training cost {f.cost:.1f} ({f.status}), BIC {bic:.1f}"
+                     + (f"; {'; '.join(bad)}" if bad else ""), verbose)
+        if ok and not bad:
+            tries.append((bic, t, m, f))
+    if not tries:
+        pl._log(log, "trace:   triples: none leaves the base parameters physical", verbose)
+        return None
+    _, t3, m, f = min(tries, key=lambda x: x[0])
+    m3, f3 = pl._converge(params, t3, options.free, m, f, data, train, sig, verbose)
+    why: list[str] = []
+    if not f3.success:
+        pl._log(log, f"trace:   triple {' + '.join(t3)}: the joint fit did not converge ({f3.status})", verbose)
+        return None
+    weak = [n for n in t3 if not pl._member_matters(n, m3, f3)]
+    if weak:
+        why.append(f"{', '.join(weak)} negligible or not significant in the joint fit")
+    s = next((sc for sc in scores if sc.name == t3[0]), None) or pl._unscored(t3[0])
+    tr = judge(s, m3, f3, t3)
+    if tr is None:
+        return None
+    cost, _, _, _, tab, _, _, z = tr
+    why += pl._base_checks(f3, m3, options.free) + pl._screen_inconsistent(t3, m3, f3)
+    if not (cost < ho_cost * (1 - options.min_gain) and z > 3.0):
+        why.append(f"does not improve the held-out error enough ({cost:.2f} vs {ho_cost:.2f}) or is not significant "
+                   f"(|z| {z:.1f})")
+    if not cost < cost_pair * (1 - options.min_gain):
+        why.append(f"does not improve on the pair {' + '.join(names)} by {options.min_gain:.0%} (held-out cost "
+                   f"{cost:.2f} vs {cost_pair:.2f})")
+    fin = acceptance.non_finite({"estimates": f3.estimate, "intervals": np.r_[f3.ci_low, f3.ci_high],
+                                 "held-out errors": np.r_[tab.rmse_free, tab.rmse_k]})
+    if fin:
+        why.append("non-finite " + ", ".join(fin))
+    if not why and not pl._at_floor(tab, options) and not pl._pair_current_varies(t3, data, m3, f3, hold, sig, options,
+                                                                                  state, log, verbose):
+        why.append("a triple found outside forward selection must bring every held-out channel to the noise floor")
+    cv_d = cv_try = cv_now = None
+    if not why:
+        cv_now = pl._cross_validate(state, model, data, fit, pl._heldout_mse(table, options), sig, options,
+                                    "fit[round 1 current model]", log, verbose)
+        cv_try = pl._cross_validate(state, m3, data, f3, pl._heldout_mse(tab, options), sig, options,
+                                    f"fit[+{' + '.join(t3)}, triple]", log, verbose)
+        cv_d = cv_try.as_dict(cv_now)
+        if any(fl.fit.status == "Time_Budget_Reached" for fl in cv_now.folds + cv_try.folds):
+            state["budget_hit"] = True
+            why.append("time budget reached during its cross-validation")
+        elif not np.all(cv_try.costs < cv_now.costs):
+            why.append(f"does not improve every one of the {cv_try.costs.size} cross-validation folds (held-out cost "
+                       "per fold " + ", ".join(f"{a:.2f} vs {b:.2f}" for a, b in zip(cv_try.costs, cv_now.costs)) + ")")
+    if why:
+        state["partial"].append({"name": " + ".join(t3), "round": 1, "label": "best partial explanation (not accepted)",
+                                 "heldout_cost": cost, "heldout_cost_before": ho_cost, "cross_validation": cv_d,
+                                 "estimate": dict(zip(f3.free, f3.estimate.tolist())),
+                                 "fitted_parameters": [{"name": n, "unit": m3.param_units[m3.param_names.index(n)],
+                                                        "estimate": float(f3.estimate[k]),
+                                                        "ci95": [float(f3.ci_low[k]), float(f3.ci_high[k])]}
+                                                       for k, n in enumerate(f3.free)
+                                                       if any(n in candidate(o).params for o in t3)],
+                                 "why_not_accepted": f"fitted as a triple (the pair {' + '.join(names)} plus one) jointly "
+                                                     "with the base parameters: " + "; ".join(why)})
+        pl._log(log, f"trace: triple {' + '.join(t3)} not accepted: {'; '.join(why)}", verbose)
+        return None
+    pl._log(log, f"trace: triple {' + '.join(t3)} passes every check (held-out cost {cost:.2f} vs {ho_cost:.2f}, pair "
+                 f"{cost_pair:.2f}, every fold, plausible base parameters, noise floor)", verbose)
+    return tr + (cv_d, cv_try, cv_now), t3
