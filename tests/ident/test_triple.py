@@ -62,3 +62,18 @@ def test_third_items_pool_then_current_then_one_form_per_actuator():
                                                      ("coupled_damping",), ("inflow_loss",)],
                       ["current", "rotor_lag", "servo_lag"], _pair_valid)
     assert len(got) == TRIPLE_MAX and got[0] == ("cg_offset",)
+
+
+def test_pair_helps_by_held_out_gain_or_a_halved_training_cost():
+    from tjff_ocp.ident.triple import TRAIN_FRACTION, pair_helps
+
+    # held-out cost down by more than min_gain
+    assert pair_helps(90.0, 100.0, 9e6, 1e7, 0.05)
+    assert not pair_helps(96.0, 100.0, 9e6, 1e7, 0.05)
+    # seed 21 case 3000: the held-out free run worse than the run-away base fit's, the training cost 9x lower
+    assert pair_helps(76845.04, 19452.12, 2295547.8, 20588595.8, 0.05)
+    assert pair_helps(1e5, 1.0, TRAIN_FRACTION * 1e7, 1e7, 0.05)
+    assert not pair_helps(1e5, 1.0, TRAIN_FRACTION * 1e7 * 1.01, 1e7, 0.05)
+    # non-finite: never
+    assert not pair_helps(float("nan"), 100.0, 1.0, 1e7, 0.05)
+    assert not pair_helps(1.0, 100.0, float("inf"), 1e7, 0.05)

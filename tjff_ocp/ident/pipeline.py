@@ -794,7 +794,7 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
     for names in pairs:
         _model(augment_params(params, list(names)))
     got = parallel_calls(_screen_jobs(params, pairs, options.free, model0, data, train, sig), "fit[pair]", verbose)
-    tries = []
+    tries, near = [], []
     for names, f in zip(pairs, got):
         m = _model(augment_params(params, list(names)))
         bad = _base_checks(f, m, options.free) + _screen_inconsistent(names, m, f)
@@ -804,9 +804,14 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
                   + (f"; {'; '.join(bad)}" if bad else ""), verbose)
         if ok and not bad:
             tries.append((bic, names, m, f))
+        elif ok:
+            near.append((bic, names, m, f))
     if not tries:
         _log(log, "trace:   pairs: none leaves the base parameters physical", verbose)
-        return None
+        # three effects: a pair whose base parameters are only near their range (the third one missing)
+        from tjff_ocp.ident.triple import triples_after_near_pair
+        return triples_after_near_pair(params, options, near, parts, pairs, items, eligible, scores, state, model, fit,
+                                       table, ho_cost, data, train, hold, sig, judge, log, verbose)
     _, names, m, f = min(tries, key=lambda t: t[0])
     halves = parts[pairs.index(names)]
     m2, f2 = _converge(params, names, options.free, m, f, data, train, sig, verbose)
@@ -877,10 +882,11 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
                                                      "parameters: " + "; ".join(why)})
         _log(log, f"trace: pair {' + '.join(names)} not accepted: {'; '.join(why)}", verbose)
         # three effects: the best pair close but not accepted (the third one missing); the gate is cheap
-        from tjff_ocp.ident.triple import screen_triples
+        from tjff_ocp.ident.triple import pair_helps, screen_triples
         folds_failed = cv_try is not None and not np.all(cv_try.costs < cv_now.costs)
         return screen_triples(params, options, names, [h for h in ([n for n in h if n in names] for h in halves) if h],
-                              m2, f2, cost, cost < ho_cost * (1 - options.min_gain) and z > 3.0, not fin, folds_failed,
+                              m2, f2, cost, z > 3.0 and pair_helps(cost, ho_cost, f2.cost, fit.cost, options.min_gain),
+                              not fin, folds_failed,
                               items, eligible, scores, state, model, fit, table, ho_cost, data, train, hold, sig, judge,
                               log, verbose)
     _log(log, f"trace: pair {' + '.join(names)} passes every check (held-out cost {cost:.2f} vs {ho_cost:.2f}, every "

@@ -4,8 +4,11 @@ The pair screening (:func:`tjff_ocp.ident.pipeline._screen_pairs`) fits pairs of
 parameters when no single effect of round 1 can be accepted. With three effects in the record the best pair cannot
 be accepted either: the third one still missing makes the base parameters absorb it (blind seed 21 case 3000, a
 rotor lag, a CG shift and a current: the pair ``current + cg_offset`` converged with only the heave damping x3.58
-and the yaw damping x0.27 out of their x3 range) or leaves the held-out residual above the noise floor. Then, and
-only then (:func:`triple_gate`), each remaining item of the pair screening's pool, and each eligible actuator lag,
+and the yaw damping x0.27 out of their x3 range) or leaves the held-out residual above the noise floor. Two entry
+points, both in the pair screening after it has refused everything: :func:`screen_triples` after the best pair
+converged and failed a check, :func:`triples_after_near_pair` when no pair screen left the base parameters physical
+but one converged with them near their range (:func:`near_pairs`). Then, and only then (:func:`triple_gate`), each
+remaining item of the pair screening's pool, and each eligible actuator lag,
 is added to the converged pair and the three are refitted jointly, warm from the pair's fit
 (:data:`tjff_ocp.ident.pipeline.SCREEN_MAX_ITER` iterations each, in parallel); the one of lowest BIC whose base
 parameters are physical is fitted to convergence and accepted only by the pair's rules, plus one of its own:
@@ -32,12 +35,18 @@ import numpy as np
 from tjff_ocp.ident import acceptance
 from tjff_ocp.ident.candidates import augment_params, candidate
 
-__all__ = ["NEAR_FACTOR", "TRIPLE_MAX", "near_plausible", "triple_gate", "third_items", "screen_triples"]
+__all__ = ["NEAR_FACTOR", "TRAIN_FRACTION", "TRIPLE_MAX", "pair_helps", "near_plausible", "triple_gate", "third_items", "screen_triples", "near_pairs",
+           "triples_after_near_pair"]
 
 #: The pair is "close" when every base parameter outside its plausible range is within this factor beyond the
 #: range's edge (damping x3 allowed: x0.111-x9). A pair whose base parameters ran away further than that is not
 #: a vehicle with one effect missing.
 NEAR_FACTOR = 3.0
+#: Or the pair is "close" when its training cost is at most this fraction of round 1's model's: a base fit run away
+#: x30 to damp everything has a free run that stays near the data, so a pair with plausible damping whose third
+#: effect is missing can have the higher *held-out* free-run cost (seed 21 case 3000: 76845 against 19452) while it
+#: explains most of the training record (2.30e6 against 2.06e7).
+TRAIN_FRACTION = 0.5
 #: Most third items tried (each one 12-iteration fit, two at once on two cores).
 TRIPLE_MAX = 4
 
@@ -57,6 +66,14 @@ def near_plausible(names: Sequence[str], values: Sequence[float], nominal: dict[
     return True
 
 
+def pair_helps(cost: float, ho_cost: float, train_cost: float, train_cost_before: float, min_gain: float) -> bool:
+    """The gate's gain: the pair lowers round 1's held-out cost by ``min_gain``, or its training cost to at most
+    :data:`TRAIN_FRACTION` of round 1's model's (see there). False for non-finite costs."""
+    if not all(np.isfinite(v) for v in (cost, ho_cost, train_cost, train_cost_before)):
+        return False
+    return bool(cost < ho_cost * (1 - min_gain) or train_cost <= TRAIN_FRACTION * train_cost_before)
+
+
 def triple_gate(enabled: bool, gain_ok: bool, finite_ok: bool, folds_failed: bool, near: bool, passive: bool,
                 n_third: int, time_left: bool) -> bool:
     """Whether a failed best pair is close enough for the triple screening.
@@ -64,7 +81,7 @@ def triple_gate(enabled: bool, gain_ok: bool, finite_ok: bool, folds_failed: boo
     Parameters
     ----------
     enabled : the option (``IdentOptions.triple_screen``)
-    gain_ok : the pair improves the held-out error of round 1's model by ``min_gain`` with |z| > 3
+    gain_ok : the pair helps (:func:`pair_helps`; after a converged pair also with |z| > 3)
     finite_ok : every estimate, interval and held-out error of the pair is finite
     folds_failed : the pair's cross-validation ran and a fold was not improved (a pair that got that far is not
         missing an effect: it fails on held-out data)
@@ -196,3 +213,49 @@ def screen_triples(params, options, names: tuple[str, ...], halves, m2, f2, cost
     pl._log(log, f"trace: triple {' + '.join(t3)} passes every check (held-out cost {cost:.2f} vs {ho_cost:.2f}, pair "
                  f"{cost_pair:.2f}, every fold, plausible base parameters, noise floor)", verbose)
     return tr + (cv_d, cv_try, cv_now), t3
+
+
+def near_pairs(near: Sequence[tuple], free_base: Sequence[str]) -> list[tuple]:
+    """The pair screens of ``near`` (``(bic, names, model, fit)``, each refused for its base parameters) that are
+    *close*: converged within the screening's iterations, every base parameter within :data:`NEAR_FACTOR` of its
+    plausible range, a passive damping matrix, thrusters not degenerate; lowest BIC first."""
+    from tjff_ocp.ident import pipeline as pl
+
+    out = []
+    for bic, names, m, f in near:
+        nom = {n: float(v) for n, v in zip(m.param_names, m.p_nominal)}
+        vals = {n: float(f.p[m.param_names.index(n)]) for n in m.param_names}
+        if (f.success and near_plausible(free_base, [vals[n] for n in free_base], nom)
+                and acceptance.passivity_violation(vals) >= 0 and not acceptance.degenerate(vals, nom)
+                and not acceptance.efficiency_violation(vals) and not pl._screen_inconsistent(names, m, f)):
+            out.append((bic, names, m, f))
+    return sorted(out, key=lambda t: t[0])
+
+
+def triples_after_near_pair(params, options, near: Sequence[tuple], parts, pairs, items, eligible, scores,
+                            state: dict, model, fit, table, ho_cost: float, data, train, hold, sig: np.ndarray, judge,
+                            log: list[str], verbose: bool):
+    """The triple screening when no pair screen left the base parameters physical, from the best *close* one
+    (:func:`near_pairs`: on blind seed 21 case 3000 ``current + cg_offset`` converged in the screening with the heave
+    damping x3.58 and the yaw damping x0.27, every other pair x5-x30 or non-passive). Its held-out cost must improve
+    on round 1's model by ``min_gain`` (the gate's gain); then :func:`screen_triples`. None when no pair is close
+    (nothing else is computed then)."""
+    from tjff_ocp.ident import pipeline as pl
+
+    if not getattr(options, "triple_screen", True) or pl.deadline_passed(state):
+        return None
+    close = near_pairs(near, options.free)
+    if not close:
+        return None
+    _, names, m, f = close[0]
+    tab, _, _ = pl.error_table(m, data, f.p, hold, sig, options.horizon)
+    cost = float(np.sum(pl._heldout_mse(tab, options)))
+    finite_ok = bool(np.isfinite(cost) and np.all(np.isfinite(f.estimate)))
+    pl._log(log, f"trace:   pair {' + '.join(names)} is close (screen converged, base parameters within "
+                 f"x{NEAR_FACTOR:g} of their range): held-out cost {cost:.2f} vs {ho_cost:.2f}, training cost "
+                 f"{f.cost:.1f} vs {fit.cost:.1f}", verbose)
+    halves = parts[pairs.index(names)]
+    return screen_triples(params, options, names, halves, m, f, cost, pair_helps(cost, ho_cost, f.cost, fit.cost,
+                                                                                 options.min_gain),
+                          finite_ok, False, items, eligible, scores, state, model, fit, table, ho_cost, data, train,
+                          hold, sig, judge, log, verbose)
