@@ -80,11 +80,13 @@ def main(argv: list[str] | None = None) -> int:
 
 def per_channel(vehicle, rec, horizon: float = 0.5) -> np.ndarray:
     """The scorer's k-step error per state channel (RMS in noise units), the same computation as
-    :func:`benchmarks.blind.score.kstep_error` kept apart per channel."""
+    :func:`benchmarks.blind.score.kstep_error` kept apart per channel (``vehicle``: a file, None for the shipped
+    one, or :class:`~tjff_ocp.params.VehicleParams`). The scorer's number is the RMS over the channels."""
     from tjff_ocp.model import build_model
+    from tjff_ocp.params import VehicleParams
 
     from .score import _rk4
-    model = build_model(load_vehicle(vehicle))
+    model = build_model(vehicle if isinstance(vehicle, VehicleParams) else load_vehicle(vehicle))
     t = rec.t
     dt = float(t[1] - t[0])
     n_h = int(round(horizon / dt))
@@ -108,6 +110,21 @@ def per_channel(vehicle, rec, horizon: float = 0.5) -> np.ndarray:
         err[5] = (err[5] + np.pi) % (2 * np.pi) - np.pi
         sq += np.sum((err / sig) ** 2, axis=1)
     return np.sqrt(sq / (n_h * starts.size))
+
+
+def decompose(augmented: Path, rec, names=("Kt_water", "Kq_water", "dL_surge", "dL_sway", "dL_heave", "dL_yaw")) -> dict:
+    """Where an identified vehicle file's k-step error on ``rec`` comes from: the file as written, the same with
+    each base parameter of ``names`` (alone, then all) back at its nominal value, and the nominal vehicle with the
+    file's generic terms only. ``{label: (total, per-channel)}``."""
+    from tjff_ocp.model.parameters import param_entries, params_from_vector
+
+    aug, nom = load_vehicle(augmented), load_vehicle()
+    nominal = {e.name: e.get(nom) for e in param_entries(nom)}
+    out = {"nominal": per_channel(nom, rec), "as identified": per_channel(aug, rec)}
+    for n in names:
+        out[f"{n} nominal"] = per_channel(params_from_vector(aug, np.array([nominal[n]]), (n,)), rec)
+    out["base nominal, its terms"] = per_channel(params_from_vector(aug, np.array([nominal[n] for n in names]), names), rec)
+    return {k: (float(np.sqrt(np.mean(v ** 2))), v) for k, v in out.items()}
 
 
 if __name__ == "__main__":

@@ -34,7 +34,11 @@ def test_near_plausible_uses_the_range_times_the_factor():
     # at the edge of f * NEAR_FACTOR, and just beyond it, either way
     assert near_plausible(names, [0.4 * f * NEAR_FACTOR * 0.999, 0.02, 1e-5], nom)
     assert not near_plausible(names, [0.4 * f * NEAR_FACTOR * 1.001, 0.02, 1e-5], nom)
-    assert not near_plausible(names, [0.4, 0.02 / (f * NEAR_FACTOR) * 0.99, 1e-5], nom)
+    # a damping below its range is not limited (the converged fit's interval decides); a thrust coefficient is
+    ft = acceptance.plausible_factor("Kt_water")
+    assert near_plausible(names, [0.4 * 0.075, 0.02 * 0.05, 1e-5], nom)
+    assert near_plausible(names, [0.4, 0.02, 1e-5 / (ft * NEAR_FACTOR) * 1.01], nom)
+    assert not near_plausible(names, [0.4, 0.02, 1e-5 / (ft * NEAR_FACTOR) * 0.99], nom)
     # a base fit run away x30 (the heave damping absorbing a missing effect) is not close
     assert not near_plausible(names, [0.4 * 30, 0.02, 1e-5], nom)
     # a negative or non-finite value is never close

@@ -54,14 +54,19 @@ TRIPLE_MAX = 4
 def near_plausible(names: Sequence[str], values: Sequence[float], nominal: dict[str, float],
                    factor: float = NEAR_FACTOR) -> bool:
     """Every base parameter of ``names`` within ``factor`` beyond its plausible range of nominal
-    (:func:`tjff_ocp.ident.acceptance.plausible_factor`); True also when all are inside it."""
+    (:func:`tjff_ocp.ident.acceptance.plausible_factor`); True also when all are inside it. A damping coefficient
+    *below* its range is not limited (down to the estimator's bound): a damping that the record hardly excites
+    shrinks (heave x0.075 with the depth held), and the converged fit's interval decides whether that is
+    implausible (:func:`tjff_ocp.ident.acceptance.undetermined`); a damping that compensates for a missing effect
+    grows. Thrust and torque coefficients are limited both ways (a shrunk thrust is a static fault absorbed)."""
     for n, v in zip(names, values):
         f = acceptance.plausible_factor(n)
         v0 = nominal.get(n, 0.0)
         if f is None or v0 <= 0:
             continue
         r = float(v) / v0
-        if not (np.isfinite(r) and 1.0 / (f * factor) <= r <= f * factor):
+        low = 0.0 if n.startswith("dL_") else 1.0 / (f * factor)
+        if not (np.isfinite(r) and r > 0 and low <= r <= f * factor):
             return False
     return True
 
@@ -143,7 +148,7 @@ def screen_triples(params, options, names: tuple[str, ...], halves, m2, f2, cost
                              False, f"fit[triple {' + '.join(t)}]"),
              {"covariance": False, "max_iter": pl.SCREEN_MAX_ITER}) for t in triples]
     got = parallel_calls(jobs, "fit[triple]", verbose)
-    tries = []
+    tries, close = [], []
     for t, f in zip(triples, got):
         m = pl._model(augment_params(params, list(t)))
         bad = pl._base_checks(f, m, options.free) + pl._screen_inconsistent(t, m, f)
@@ -153,9 +158,18 @@ def screen_triples(params, options, names: tuple[str, ...], halves, m2, f2, cost
                      + (f"; {'; '.join(bad)}" if bad else ""), verbose)
         if ok and not bad:
             tries.append((bic, t, m, f))
+        elif ok:
+            close.append((bic, t, m, f))
     if not tries:
-        pl._log(log, "trace:   triples: none leaves the base parameters physical", verbose)
-        return None
+        # a screen has no covariance, so a damping the record does not determine (heave with the depth held,
+        # below its range: acceptance.undetermined) counts as implausible there; a close triple is converged with
+        # its covariance and judged by the full checks
+        tries = near_pairs(close, options.free)
+        if not tries:
+            pl._log(log, "trace:   triples: none leaves the base parameters physical or near their range", verbose)
+            return None
+        pl._log(log, f"trace:   triples: none physical in the screen; {' + '.join(tries[0][1])} is near its range and "
+                     "converged with its covariance", verbose)
     _, t3, m, f = min(tries, key=lambda x: x[0])
     m3, f3 = pl._converge(params, t3, options.free, m, f, data, train, sig, verbose)
     why: list[str] = []
