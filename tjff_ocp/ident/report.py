@@ -285,6 +285,12 @@ def write_report(out: str | Path, result, data_source: str, base_vehicle: str | 
     fitted = {n: (float(e), float(lo), float(hi)) for n, e, lo, hi in
               zip(result.fit_after.free, result.fit_after.estimate, result.fit_after.ci_low, result.fit_after.ci_high)}
     vehicle_note = ""
+    stale = out / "vehicle_augmented.yaml"
+    if stale.exists():
+        # the caller checked the folder (tjff_ocp.outdir.check_out_dir: absent, or --force): a vehicle file of an
+        # earlier run must not stay beside this run's report (write_vehicle refuses to overwrite, so it did: a
+        # rerun with --force kept the old file and the blind benchmark scored it)
+        stale.unlink()
     if getattr(result, "failed", False):
         vehicle_note = "no vehicle file written: the verdict is a failure (" + result.reason + ")"
     else:
