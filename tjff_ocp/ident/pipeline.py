@@ -1279,7 +1279,8 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
     chosen_soft: list[str] = []
     ho_cost = float(np.sum(_heldout_mse(before, options)))
     for rnd in range(options.max_effects):
-        if not remaining:
+        # (max_effects counts effects: a triple accepted in round 1 leaves no round 2 to rank and refit)
+        if not remaining or len(effects) >= options.max_effects:
             break
         if deadline is not None and time.time() > deadline:
             state["budget_hit"] = True
