@@ -100,6 +100,8 @@ class IdentOptions:
     pair_screen : when no single effect of round 1 can be accepted (not even tentatively) and the base fit is not a
         physical vehicle, fit pairs of the best-ranked candidates (and the best screened static set) jointly with the
         base parameters from nominal (:func:`_screen_pairs`); a pair is accepted only at the held-out noise floor
+    triple_screen : when the pair screening's best pair is close but not accepted (it helps, its base parameters
+        are within x3 of their range), add a third effect to it (:mod:`tjff_ocp.ident.triple`), by the pair's rules
     """
 
     free: tuple[str, ...] = DEFAULT_FREE
@@ -129,6 +131,7 @@ class IdentOptions:
     tentative: bool = True
     backward: bool = True
     pair_screen: bool = True
+    triple_screen: bool = True
 
 
 def _heldout_mse(tab: ErrorTable, options: IdentOptions) -> np.ndarray:
@@ -794,7 +797,7 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
     for names in pairs:
         _model(augment_params(params, list(names)))
     got = _pair_fits(params, pairs, options, model0, data, train, sig, state, log, verbose)
-    tries = []
+    tries, near = [], []
     for names, f in zip(pairs, got):
         if f is None:
             continue
@@ -806,9 +809,14 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
                   + (f"; {'; '.join(bad)}" if bad else ""), verbose)
         if ok and not bad:
             tries.append((bic, names, m, f))
+        elif ok:
+            near.append((bic, names, m, f))
     if not tries:
         _log(log, "trace:   pairs: none leaves the base parameters physical", verbose)
-        return None
+        # three effects: a pair whose base parameters are only near their range (the third one missing)
+        from tjff_ocp.ident.triple import triples_after_near_pair
+        return triples_after_near_pair(params, options, near, parts, pairs, items, eligible, scores, state, model, fit,
+                                       table, ho_cost, data, train, hold, sig, judge, log, verbose)
     _, names, m, f = min(tries, key=lambda t: t[0])
     halves = parts[pairs.index(names)]
     m2, f2 = _converge(params, names, options.free, m, f, data, train, sig, verbose)
@@ -878,7 +886,14 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
                                                       "pair screening's one item left)") + " jointly with the base "
                                                      "parameters: " + "; ".join(why)})
         _log(log, f"trace: pair {' + '.join(names)} not accepted: {'; '.join(why)}", verbose)
-        return None
+        # three effects: the best pair close but not accepted (the third one missing); the gate is cheap
+        from tjff_ocp.ident.triple import pair_helps, screen_triples
+        folds_failed = cv_try is not None and not np.all(cv_try.costs < cv_now.costs)
+        return screen_triples(params, options, names, [h for h in ([n for n in h if n in names] for h in halves) if h],
+                              m2, f2, cost, z > 3.0 and pair_helps(cost, ho_cost, f2.cost, fit.cost, options.min_gain),
+                              not fin, folds_failed,
+                              items, eligible, scores, state, model, fit, table, ho_cost, data, train, hold, sig, judge,
+                              log, verbose)
     _log(log, f"trace: pair {' + '.join(names)} passes every check (held-out cost {cost:.2f} vs {ho_cost:.2f}, every "
               "fold, plausible base parameters, noise floor)", verbose)
     return tr + (cv_d, cv_try, cv_now), names
@@ -1322,7 +1337,8 @@ def _identify(data: Dataset, params: VehicleParams, options: IdentOptions, sigma
     chosen_soft: list[str] = []
     ho_cost = float(np.sum(_heldout_mse(before, options)))
     for rnd in range(options.max_effects):
-        if not remaining:
+        # (max_effects counts effects: a triple accepted in round 1 leaves no round 2 to rank and refit)
+        if not remaining or len(effects) >= options.max_effects:
             break
         if deadline is not None and time.time() > deadline:
             state["budget_hit"] = True
