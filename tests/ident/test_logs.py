@@ -231,6 +231,19 @@ def test_inspect_cli_screen_and_json(tmp_path, capsys):
     assert "expected one or four numbers" in capsys.readouterr().err
 
 
+@needs_real
+def test_identify_air_flight_with_default_fit_names_the_medium(tmp_path, capsys):
+    """A new user's first declared run on an air flight refits the water thrusters by default: the one-line
+    refusal says the record is in air throughout and names the air parameters to fit instead."""
+    args = ["identify", str(REAL / "robologs_test.ulg"), "--fixed-tilt-deg", "0", "--omega-max", "1000",
+            "--surface-z", "100", "--out", str(tmp_path / "o")]
+    assert main(args) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("tjff-ocp identify: error:")]
+    assert len(err) == 1 and "too little excitation to identify 'Kt_water'" in err[0]
+    assert "in air throughout, z -100 to -100 m" in err[0] and "--fit Kt_air,Kq_air" in err[0]
+    assert not (tmp_path / "o" / "report.json").exists()
+
+
 @pytest.mark.slow
 @needs_real
 def test_identify_real_quadrotor_refuses_in_one_line(tmp_path, capsys):
@@ -239,10 +252,10 @@ def test_identify_real_quadrotor_refuses_in_one_line(tmp_path, capsys):
     base = ["identify", str(REAL / "robologs_test.ulg"), "--vehicle", QUAD, "--fit", "Kt_air,Kq_air",
             "--omega-max", "1000", "--fixed-tilt-deg", "0", "--surface-z", "100", "--segments", "armed",
             "--channels", "phi,theta,psi,p,q,r,ax,ay,az,z"]
-    assert main(base + ["--out", str(tmp_path / "a")]) == 2
+    assert main(base + ["--out", str(tmp_path / "a")]) == 1  # fit_failed: a run that did not succeed (docs/identification.md), not bad input
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("tjff-ocp identify: error:")]
     assert len(err) == 1 and "free run of the base fit diverges" in err[0] and "--acceptance kstep" in err[0]
-    assert main(base + ["--out", str(tmp_path / "b"), "--acceptance", "kstep"]) == 2
+    assert main(base + ["--out", str(tmp_path / "b"), "--acceptance", "kstep"]) == 1
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("tjff-ocp identify: error:")]
     assert len(err) == 1 and "base fit did not converge" in err[0]
     assert not (tmp_path / "b" / "report.json").exists()

@@ -227,7 +227,19 @@ def _check_excitation(model: VehicleModel, data: Dataset, free: Sequence[str], p
         if info * scale ** 2 < 1.0:
             raise DataError(data.source, f"too little excitation to identify '{n}': the measured channels "
                                          f"{', '.join(data.output_names)} barely depend on it (information "
-                                         f"{info * scale ** 2:.2g} < 1); excite it or leave it fixed", key=n)
+                                         f"{info * scale ** 2:.2g} < 1); excite it or leave it fixed"
+                                         f"{_medium_hint(n, X[model.index('z_n')])}", key=n)
+
+
+def _medium_hint(name: str, z: np.ndarray) -> str:
+    """Why a medium's parameter has no information: the record never enters that medium (z down from the surface)."""
+    if "_water" in name and np.all(z < 0.0):
+        return (f" (the record is in air throughout, z {float(np.min(z)):.3g} to {float(np.max(z)):.3g} m: a water "
+                f"parameter needs time under water; for an air flight fit the air ones, e.g. --fit Kt_air,Kq_air)")
+    if "_air" in name and np.all(z > 0.0):
+        return (f" (the record is under water throughout, z {float(np.min(z)):.3g} to {float(np.max(z)):.3g} m: an "
+                f"air parameter needs time above the surface)")
+    return ""
 
 
 #: Symbolic models of the vehicle structures met so far (the nominal and each augmentation), so that
