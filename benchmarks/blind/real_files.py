@@ -50,6 +50,10 @@ RUNS: tuple[tuple[str, list[str], str], ...] = (
     ("bin_naive", ["identify", f"{REAL}/small.BIN", "--out", "{out}"], "first try, no options"),
     ("bin_declared", ["identify", f"{REAL}/small.BIN", "--fixed-tilt-deg", "0", "--omega-max", "1000",
                       "--out", "{out}", "--time-budget", "300"], "the two declarations the refusal asks for"),
+    ("bin_table", ["identify", f"{REAL}/small.BIN", "--topic-map", "{rovmap}", "--out", "{out}", "--time-budget", "300"],
+     "as the refusal says: a table with zero speed at 1500 us (the shipped DataFlash map + rotor_speed, tilt)"),
+    ("bin_table_raw", ["identify", f"{REAL}/small.BIN", "--topic-map", "{rovmap}", *RAW, "--out", "{out}",
+                       "--time-budget", "300"], "the same without the constant position (as the refusal says)"),
     ("bin_armed", ["identify", f"{REAL}/small.BIN", "--fixed-tilt-deg", "0", "--omega-max", "1000",
                    "--segments", "armed", "--out", "{out}", "--time-budget", "300"], "only the armed part"),
     ("bin_eval", ["evaluate", f"{REAL}/small.BIN", "--vehicle", "problems/vehicles/tjff.yaml", "--fixed-tilt-deg", "0",
@@ -67,7 +71,14 @@ RUNS: tuple[tuple[str, list[str], str], ...] = (
 def run(name: str, argv: list[str], root: Path) -> dict:
     """One command: exit code, last stderr line, the tail of stdout, CPU and wall time."""
     out = root / name
-    cmd = [sys.executable, "-m", "tjff_ocp.cli"] + [a.replace("{out}", str(out)) for a in argv]
+    rovmap = root / "rov_map.yaml"
+    if not rovmap.exists():
+        root.mkdir(parents=True, exist_ok=True)
+        shipped = Path(__file__).resolve().parents[2] / "tjff_ocp" / "data" / "topicmaps" / "dataflash.yaml"
+        rovmap.write_text(shipped.read_text() + "rotor_speed: {table: {command: [1100, 1500, 1900], omega: [-50, 0, 50]}}\n"
+                          "fixed_tilt_deg: [0, 0, 0, 0]\n")
+    cmd = [sys.executable, "-m", "tjff_ocp.cli"] + [a.replace("{out}", str(out)).replace("{rovmap}", str(rovmap))
+                                                    for a in argv]
     if "--out" in argv:
         cmd.append("--force")
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -77,7 +88,7 @@ def run(name: str, argv: list[str], root: Path) -> dict:
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     err = [ln for ln in p.stderr.splitlines() if ln.strip()]
     last = next((ln for ln in reversed(err) if "error:" in ln), err[-1] if err else "")
-    return {"name": name, "command": "tjff-ocp " + " ".join(argv).replace("{out}", f"out/real/{name}"),
+    return {"name": name, "command": "tjff-ocp " + " ".join(argv).replace("{out}", f"out/real/{name}").replace("{rovmap}", "rov_map.yaml"),
             "exit_code": p.returncode, "error_line": last if p.returncode else "",
             "stdout_tail": p.stdout.splitlines()[-12:],
             "cpu_s": round((r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime), 2), "wall_s": round(wall, 1)}

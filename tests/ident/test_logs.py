@@ -99,6 +99,18 @@ def test_ardusub_import_with_declared_calibration(tmp_path):
     assert native["phi"] == 237 and native["z"] == 237
 
 
+@needs_real
+def test_ardusub_linear_calibration_points_to_the_bidirectional_neutral(tmp_path, capsys):
+    """--omega-max on an ROV's thrusters resting at 1500 us gives half of omega_max on every rotor: the one-line
+    refusal names the bidirectional neutral and the table that calibrates it."""
+    args = ["identify", str(REAL / "small.BIN"), "--fixed-tilt-deg", "0", "--omega-max", "1000",
+            "--out", str(tmp_path / "o")]
+    assert main(args) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("tjff-ocp identify: error:")]
+    assert len(err) == 1 and "rotor speed up to 510 rad/s" in err[0]
+    assert "if the thrusters are bidirectional" in err[0] and "rotor_speed: {table: ...}" in err[0]
+
+
 def _tlog(path, n=300, ardusub=True):
     from pymavlink.dialects.v20 import ardupilotmega as mav
 

@@ -47,7 +47,7 @@ def load_data(path: str, verbose: bool = True, args: argparse.Namespace | None =
     opts = import_options(args) if args is not None and hasattr(args, "omega_max") else ImportOptions()
     ds = build_dataset(log, load_topic_map(getattr(args, "topic_map", None), log.format), opts, verbose=verbose)
     ds = select_channels(ds, getattr(args, "channels", None))
-    check_units(ds, params, from_log=True)
+    check_units(ds, params, from_log=True, omega_max=opts.omega_max)
     return ds
 
 
@@ -82,7 +82,8 @@ def select_channels(ds, channels: str | None):
 MAX_SAMPLE_INTERVAL = 0.5
 
 
-def check_units(ds, params=None, from_log: bool = False) -> None:  # type: ignore[no-untyped-def]
+def check_units(ds, params=None, from_log: bool = False,  # type: ignore[no-untyped-def]
+                omega_max: float | None = None) -> None:
     """Refuse a record whose numbers do not fit its header's units.
 
     - a median sample interval above :data:`MAX_SAMPLE_INTERVAL` (time in ms under ``[s]``);
@@ -92,7 +93,9 @@ def check_units(ds, params=None, from_log: bool = False) -> None:  # type: ignor
     - an output channel that never changes (a stuck sensor).
 
     ``from_log``: the rotor speeds come from a log's command through the declared calibration
-    (``--omega-max``, the topic map's ``rotor_speed``), so that is what the message points to.
+    (``--omega-max``, the topic map's ``rotor_speed``), so that is what the message points to;
+    ``omega_max``: the declared linear calibration, if any: rotors resting at half of it (a PWM of
+    1500 us, the neutral of a bidirectional thruster) add that hint.
 
     Raises
     ------
@@ -118,6 +121,10 @@ def check_units(ds, params=None, from_log: bool = False) -> None:  # type: ignor
         hint = ("the log's rotor command through the declared calibration (--omega-max, or rotor_speed in the topic "
                 "map) gives that: declare this vehicle's own calibration, or give the vehicle file that flew it "
                 "(--vehicle)") if from_log else "rpm under a [rad/s] header? (divide by 9.549)"
+        if from_log and omega_max and abs(float(np.median(w)) / omega_max - 0.5) < 0.03:
+            hint += ("; the command sits at mid-range (PWM about 1500 us): if the thrusters are bidirectional (an "
+                     "ROV's), that is their neutral and a linear 0..omega_max calibration does not fit them: declare "
+                     "a table with zero speed there (rotor_speed: {table: ...}, docs/real_logs.md)")
         raise DataError(ds.source, f"rotor speed up to {np.max(np.abs(w[i])):.6g} rad/s, beyond the vehicle's {gear} "
                                    f"(at most {top:g} rad/s); {hint}", key=f"omega_{i + 1}")
     for k, name in enumerate(ds.output_names):
