@@ -111,6 +111,26 @@ def test_ardusub_linear_calibration_points_to_the_bidirectional_neutral(tmp_path
     assert "if the thrusters are bidirectional" in err[0] and "rotor_speed: {table: ...}" in err[0]
 
 
+@needs_real
+def test_ardusub_bench_log_refusals_name_the_channels_to_keep(tmp_path, capsys):
+    """With the thrusters calibrated, the bench log's position (no fix) is constant and its 10 Hz roll and pitch
+    quantized: each refusal is one line that names the --channels which leave them out."""
+    tm = tmp_path / "rov.yaml"
+    text = (PROJECT_ROOT / "tjff_ocp" / "data" / "topicmaps" / "dataflash.yaml").read_text()
+    tm.write_text(text + "fixed_tilt_deg: [0, 0, 0, 0]\nrotor_speed:\n  table: {command: [1100, 1500, 1900], "
+                  "omega: [-50, 0, 50]}\n")
+    base = ["identify", str(REAL / "small.BIN"), "--topic-map", str(tm), "--out", str(tmp_path / "o")]
+    assert main(base) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("tjff-ocp identify: error:")]
+    assert len(err) == 1 and "the x, y channel(s) constant over the whole record" in err[0]
+    keep = err[0].split("--channels ")[1]
+    assert keep == "z,phi,theta,psi,u,v,w,p,q,r,ax,ay,az"
+    assert main(base + ["--channels", keep]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("tjff-ocp identify: error:")]
+    assert len(err) == 1 and "no noise floor for phi, theta" in err[0]
+    assert err[0].endswith("leave them out: --channels z,psi,u,v,w,p,q,r,ax,ay,az")
+
+
 def _tlog(path, n=300, ardusub=True):
     from pymavlink.dialects.v20 import ardupilotmega as mav
 

@@ -127,6 +127,12 @@ def check_units(ds, params=None, from_log: bool = False,  # type: ignore[no-unty
                      "a table with zero speed there (rotor_speed: {table: ...}, docs/real_logs.md)")
         raise DataError(ds.source, f"rotor speed up to {np.max(np.abs(w[i])):.6g} rad/s, beyond the vehicle's {gear} "
                                    f"(at most {top:g} rad/s); {hint}", key=f"omega_{i + 1}")
+    stuck = [name for k, name in enumerate(ds.output_names) if np.ptp(ds.outputs[k]) == 0.0]
+    if stuck and from_log:      # a log: the channels come from the topic map, --channels leaves them out
+        rest = [n for n in ds.output_names if n not in stuck]
+        raise DataError(ds.source, f"the {', '.join(stuck)} channel(s) constant over the whole record (no source for "
+                                   f"them in the log, e.g. an estimator without a position fix?): leave them out, "
+                                   f"--channels {','.join(rest)}", key=stuck[0])
     for k, name in enumerate(ds.output_names):
         if np.ptp(ds.outputs[k]) == 0.0:
             raise DataError(ds.source, f"the {name} channel is constant ({ds.outputs[k][0]:.6g}) over the whole record: "
@@ -143,8 +149,10 @@ def _prepare(ds, fit_rate: float):
     sigma = dataset_noise_floor(ds)
     bad = [c for c, s in zip(ds.output_names, sigma) if not np.isfinite(s) or s <= 0]
     if bad:
+        rest = ",".join(c for c in ds.output_names if c not in bad)
         raise DataError(ds.source, f"no noise floor for {', '.join(bad)}: too few distinct measured samples "
-                                   f"(a channel held constant or quantized away?)", key=bad[0])
+                                   f"(a channel held constant or quantized away?)"
+                                   f"{f'; leave them out: --channels {rest}' if rest else ''}", key=bad[0])
     q = max(1, int(round((1.0 / ds.dt) / fit_rate)))
     return decimate(ds, q), sigma
 
