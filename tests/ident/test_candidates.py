@@ -102,6 +102,10 @@ def test_servo_rate_limit_is_a_smooth_saturation_of_the_servo_lag():
     k = ca.SX.sym("k")
     dk = ca.Function("d", [k], [ca.jacobian(servo_rate(ca.DM(0.2), tau, k), k)])
     assert float(dk(0.5)) < 0                                                  # a tighter limit, a slower servo
+    # the knee: where the first-order rate equals the limit, 2^(-1/32) = 0.979 of it (a 16th power gave 0.958 and
+    # left a multisine record's pitch and yaw residual coloured at the true values: blind seed 14 case 5)
+    corner = float(ca.DM(servo_rate(ca.DM(r_max * tau), tau, 1.0 / r_max)))
+    assert corner == pytest.approx(r_max * 2 ** (-1 / 32), rel=1e-12) and corner > 0.975 * r_max
 
 
 def test_servo_rate_limit_candidate_augments_and_writes_the_vehicle_file(model, tmp_path):
