@@ -99,6 +99,38 @@ def test_ardusub_import_with_declared_calibration(tmp_path):
     assert native["phi"] == 237 and native["z"] == 237
 
 
+@needs_real
+def test_ardusub_linear_calibration_points_to_the_bidirectional_neutral(tmp_path, capsys):
+    """--omega-max on an ROV's thrusters resting at 1500 us gives half of omega_max on every rotor: the one-line
+    refusal names the bidirectional neutral and the table that calibrates it."""
+    args = ["identify", str(REAL / "small.BIN"), "--fixed-tilt-deg", "0", "--omega-max", "1000",
+            "--out", str(tmp_path / "o")]
+    assert main(args) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("tjff-ocp identify: error:")]
+    assert len(err) == 1 and "rotor speed up to 510 rad/s" in err[0]
+    assert "if the thrusters are bidirectional" in err[0] and "rotor_speed: {table: ...}" in err[0]
+
+
+@needs_real
+def test_ardusub_bench_log_refusals_name_the_channels_to_keep(tmp_path, capsys):
+    """With the thrusters calibrated, the bench log's position (no fix) is constant and its 10 Hz roll and pitch
+    quantized: each refusal is one line that names the --channels which leave them out."""
+    tm = tmp_path / "rov.yaml"
+    text = (PROJECT_ROOT / "tjff_ocp" / "data" / "topicmaps" / "dataflash.yaml").read_text()
+    tm.write_text(text + "fixed_tilt_deg: [0, 0, 0, 0]\nrotor_speed:\n  table: {command: [1100, 1500, 1900], "
+                  "omega: [-50, 0, 50]}\n")
+    base = ["identify", str(REAL / "small.BIN"), "--topic-map", str(tm), "--out", str(tmp_path / "o")]
+    assert main(base) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("tjff-ocp identify: error:")]
+    assert len(err) == 1 and "the x, y channel(s) constant over the whole record" in err[0]
+    keep = err[0].split("--channels ")[1]
+    assert keep == "z,phi,theta,psi,u,v,w,p,q,r,ax,ay,az"
+    assert main(base + ["--channels", keep]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("tjff-ocp identify: error:")]
+    assert len(err) == 1 and "no noise floor for phi, theta" in err[0]
+    assert err[0].endswith("leave them out: --channels z,psi,u,v,w,p,q,r,ax,ay,az")
+
+
 def _tlog(path, n=300, ardusub=True):
     from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -231,6 +263,19 @@ def test_inspect_cli_screen_and_json(tmp_path, capsys):
     assert "expected one or four numbers" in capsys.readouterr().err
 
 
+@needs_real
+def test_identify_air_flight_with_default_fit_names_the_medium(tmp_path, capsys):
+    """A new user's first declared run on an air flight refits the water thrusters by default: the one-line
+    refusal says the record is in air throughout and names the air parameters to fit instead."""
+    args = ["identify", str(REAL / "robologs_test.ulg"), "--fixed-tilt-deg", "0", "--omega-max", "1000",
+            "--surface-z", "100", "--out", str(tmp_path / "o")]
+    assert main(args) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("tjff-ocp identify: error:")]
+    assert len(err) == 1 and "too little excitation to identify 'Kt_water'" in err[0]
+    assert "in air throughout, z -100 to -100 m" in err[0] and "--fit Kt_air,Kq_air" in err[0]
+    assert not (tmp_path / "o" / "report.json").exists()
+
+
 @pytest.mark.slow
 @needs_real
 def test_identify_real_quadrotor_refuses_in_one_line(tmp_path, capsys):
@@ -239,10 +284,10 @@ def test_identify_real_quadrotor_refuses_in_one_line(tmp_path, capsys):
     base = ["identify", str(REAL / "robologs_test.ulg"), "--vehicle", QUAD, "--fit", "Kt_air,Kq_air",
             "--omega-max", "1000", "--fixed-tilt-deg", "0", "--surface-z", "100", "--segments", "armed",
             "--channels", "phi,theta,psi,p,q,r,ax,ay,az,z"]
-    assert main(base + ["--out", str(tmp_path / "a")]) == 2
+    assert main(base + ["--out", str(tmp_path / "a")]) == 1  # fit_failed: a run that did not succeed (docs/identification.md), not bad input
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("tjff-ocp identify: error:")]
     assert len(err) == 1 and "free run of the base fit diverges" in err[0] and "--acceptance kstep" in err[0]
-    assert main(base + ["--out", str(tmp_path / "b"), "--acceptance", "kstep"]) == 2
+    assert main(base + ["--out", str(tmp_path / "b"), "--acceptance", "kstep"]) == 1
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("tjff-ocp identify: error:")]
     assert len(err) == 1 and "base fit did not converge" in err[0]
     assert not (tmp_path / "b" / "report.json").exists()
