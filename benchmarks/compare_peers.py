@@ -205,14 +205,14 @@ def _setup(case: Case, problem: OcpProblem):
 def _cpu_outside_ipopt():
     """CPU seconds our ``solve`` spends on the initial guess and on the re-simulation check (the
     peers get the guess computed outside their timing and do no check): the engine's
-    ``_start_point`` and ``resimulate_phase`` timed in place for the duration of the block. The
+    ``_start_point`` and ``resimulate_phases`` timed in place for the duration of the block. The
     engine's IPOPT stats carry no ``t_proc_total`` (it does not set ``record_time``), so our solve
     CPU is the rest of ``solve`` (IPOPT plus the solution's unpacking, counted against us)."""
     import importlib
 
     solve_mod = importlib.import_module("tjff_ocp.ocp.solve")  # the module (the package exports the function)
     acc = {"guess": 0.0, "verification": 0.0}
-    saved = {"guess": solve_mod._start_point, "verification": solve_mod.resimulate_phase}
+    saved = {"guess": solve_mod._start_point, "verification": solve_mod.resimulate_phases}
 
     def timed(key: str) -> Callable[..., Any]:
         fn = saved[key]
@@ -225,11 +225,11 @@ def _cpu_outside_ipopt():
                 acc[key] += time.process_time() - c0
         return wrapper
 
-    solve_mod._start_point, solve_mod.resimulate_phase = timed("guess"), timed("verification")
+    solve_mod._start_point, solve_mod.resimulate_phases = timed("guess"), timed("verification")
     try:
         yield acc
     finally:
-        solve_mod._start_point, solve_mod.resimulate_phase = saved["guess"], saved["verification"]
+        solve_mod._start_point, solve_mod.resimulate_phases = saved["guess"], saved["verification"]
 
 
 def run_ours(case: Case, problem: OcpProblem | None = None, method: Radau | None = None, cold: bool = True,
