@@ -872,31 +872,12 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
         why.append("a pair found outside forward selection must bring every held-out channel to the noise floor")
     cv_d = cv_try = cv_now = None
     if not why:
-        cv_now = _cross_validate(state, model, data, fit, _heldout_mse(table, options), sig, options,
-                                 "fit[round 1 current model]", log, verbose)
-        cv_try = _cross_validate(state, m2, data, f2, _heldout_mse(tab, options), sig, options,
-                                 f"fit[+{' + '.join(names)}, pair]", log, verbose)
-        cv_d = cv_try.as_dict(cv_now)
-        if any(fl.fit.status == "Time_Budget_Reached" for fl in cv_now.folds + cv_try.folds):
-            state["budget_hit"] = True
-            why.append("time budget reached during its cross-validation")
-        elif not np.all(cv_try.costs < cv_now.costs):
-            why.append(f"does not improve every one of the {cv_try.costs.size} cross-validation folds (held-out cost "
-                       "per fold " + ", ".join(f"{a:.2f} vs {b:.2f}" for a, b in zip(cv_try.costs, cv_now.costs)) + ")")
+        cv_d, cv_try, cv_now, more = _joint_folds(state, model, data, fit, table, m2, f2, tab, names, "pair", sig,
+                                                  options, log, verbose)
+        why += more
     if why:
-        state["partial"].append({"name": " + ".join(names), "round": 1, "label": "best partial explanation (not accepted)",
-                                 "heldout_cost": cost, "heldout_cost_before": ho_cost, "cross_validation": cv_d,
-                                 "estimate": dict(zip(f2.free, f2.estimate.tolist())),
-                                 # the candidates' own parameters with their (model-based) 95 % intervals (not
-                                 # "parameters": that key marks effects accepted on the way, tests/ident/test_combined)
-                                 "fitted_parameters": [{"name": n, "unit": m2.param_units[m2.param_names.index(n)],
-                                                        "estimate": float(f2.estimate[k]),
-                                                        "ci95": [float(f2.ci_low[k]), float(f2.ci_high[k])]}
-                                                       for k, n in enumerate(f2.free)
-                                                       if any(n in candidate(o).params for o in names)],
-                                 "why_not_accepted": ("fitted as a pair" if len(names) > 1 else "fitted alone (the "
-                                                      "pair screening's one item left)") + " jointly with the base "
-                                                     "parameters: " + "; ".join(why)})
+        state["partial"].append(_joint_partial(names, m2, f2, cost, ho_cost, cv_d, "fitted as a pair" if len(names) > 1
+                                               else "fitted alone (the pair screening's one item left)", why))
         _log(log, f"trace: pair {' + '.join(names)} not accepted: {'; '.join(why)}", verbose)
         # three effects: the best pair close but not accepted (the third one missing); the gate is cheap
         from tjff_ocp.ident.triple import pair_helps, screen_triples
@@ -915,6 +896,42 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
 #: :data:`SCREEN_MAX_ITER`-iteration fit: half of it, where that fit leaves the approximate Jacobian); only those within
 #: :data:`RIVAL_FACTOR` of the lowest training cost then run their :data:`SCREEN_MAX_ITER` iterations.
 PAIR_PROBE_ITER = 6
+
+
+def _joint_folds(state: dict, model: VehicleModel, data: Dataset, fit: FitResult, table, m: VehicleModel,
+                 f: FitResult, tab, names: Sequence[str], kind: str, sig, options: IdentOptions, log,
+                 verbose: bool) -> "tuple[dict, crossval.CrossValidation, crossval.CrossValidation, list[str]]":
+    """The cross-validation of a joint fit found outside forward selection (``kind``: a pair, a triple; model ``m``,
+    fit ``f``, held-out table ``tab``) against round 1's current model (``model``, ``fit``, ``table``).
+
+    Returns ``(cv_dict, cv_joint, cv_current, why)``: ``why`` lists what fails (a fold not improved, the time budget
+    reached), empty if every fold improves."""
+    cv_now = _cross_validate(state, model, data, fit, _heldout_mse(table, options), sig, options,
+                             "fit[round 1 current model]", log, verbose)
+    cv_try = _cross_validate(state, m, data, f, _heldout_mse(tab, options), sig, options,
+                             f"fit[+{' + '.join(names)}, {kind}]", log, verbose)
+    why: list[str] = []
+    if any(fl.fit.status == "Time_Budget_Reached" for fl in cv_now.folds + cv_try.folds):
+        state["budget_hit"] = True
+        why.append("time budget reached during its cross-validation")
+    elif not np.all(cv_try.costs < cv_now.costs):
+        why.append(f"does not improve every one of the {cv_try.costs.size} cross-validation folds (held-out cost "
+                   "per fold " + ", ".join(f"{a:.2f} vs {b:.2f}" for a, b in zip(cv_try.costs, cv_now.costs)) + ")")
+    return cv_try.as_dict(cv_now), cv_try, cv_now, why
+
+
+def _joint_partial(names: Sequence[str], m: VehicleModel, f: FitResult, cost: float, ho_cost: float,
+                   cv_d: dict | None, fitted_as: str, why: Sequence[str]) -> dict:
+    """The report's record of a joint fit (a pair, a triple) that is not accepted: the best partial explanation,
+    labelled as such, with the candidates' own parameters and their 95 % intervals (not "parameters": that key
+    marks effects accepted on the way, tests/ident/test_combined)."""
+    return {"name": " + ".join(names), "round": 1, "label": "best partial explanation (not accepted)",
+            "heldout_cost": cost, "heldout_cost_before": ho_cost, "cross_validation": cv_d,
+            "estimate": dict(zip(f.free, f.estimate.tolist())),
+            "fitted_parameters": [{"name": n, "unit": m.param_units[m.param_names.index(n)],
+                                   "estimate": float(f.estimate[k]), "ci95": [float(f.ci_low[k]), float(f.ci_high[k])]}
+                                  for k, n in enumerate(f.free) if any(n in candidate(o).params for o in names)],
+            "why_not_accepted": f"{fitted_as} jointly with the base parameters: " + "; ".join(why)}
 
 
 def _pair_fits(params: VehicleParams, pairs: Sequence[tuple[str, ...]], options: IdentOptions, model0: VehicleModel,

@@ -200,28 +200,12 @@ def screen_triples(params, options, names: tuple[str, ...], halves, m2, f2, cost
         why.append("a triple found outside forward selection must bring every held-out channel to the noise floor")
     cv_d = cv_try = cv_now = None
     if not why:
-        cv_now = pl._cross_validate(state, model, data, fit, pl._heldout_mse(table, options), sig, options,
-                                    "fit[round 1 current model]", log, verbose)
-        cv_try = pl._cross_validate(state, m3, data, f3, pl._heldout_mse(tab, options), sig, options,
-                                    f"fit[+{' + '.join(t3)}, triple]", log, verbose)
-        cv_d = cv_try.as_dict(cv_now)
-        if any(fl.fit.status == "Time_Budget_Reached" for fl in cv_now.folds + cv_try.folds):
-            state["budget_hit"] = True
-            why.append("time budget reached during its cross-validation")
-        elif not np.all(cv_try.costs < cv_now.costs):
-            why.append(f"does not improve every one of the {cv_try.costs.size} cross-validation folds (held-out cost "
-                       "per fold " + ", ".join(f"{a:.2f} vs {b:.2f}" for a, b in zip(cv_try.costs, cv_now.costs)) + ")")
+        cv_d, cv_try, cv_now, more = pl._joint_folds(state, model, data, fit, table, m3, f3, tab, t3, "triple", sig,
+                                                     options, log, verbose)
+        why += more
     if why:
-        state["partial"].append({"name": " + ".join(t3), "round": 1, "label": "best partial explanation (not accepted)",
-                                 "heldout_cost": cost, "heldout_cost_before": ho_cost, "cross_validation": cv_d,
-                                 "estimate": dict(zip(f3.free, f3.estimate.tolist())),
-                                 "fitted_parameters": [{"name": n, "unit": m3.param_units[m3.param_names.index(n)],
-                                                        "estimate": float(f3.estimate[k]),
-                                                        "ci95": [float(f3.ci_low[k]), float(f3.ci_high[k])]}
-                                                       for k, n in enumerate(f3.free)
-                                                       if any(n in candidate(o).params for o in t3)],
-                                 "why_not_accepted": f"fitted as a triple (the pair {' + '.join(names)} plus one) jointly "
-                                                     "with the base parameters: " + "; ".join(why)})
+        state["partial"].append(pl._joint_partial(t3, m3, f3, cost, ho_cost, cv_d, "fitted as a triple (the pair "
+                                                  f"{' + '.join(names)} plus one)", why))
         pl._log(log, f"trace: triple {' + '.join(t3)} not accepted: {'; '.join(why)}", verbose)
         return None
     pl._log(log, f"trace: triple {' + '.join(t3)} passes every check (held-out cost {cost:.2f} vs {ho_cost:.2f}, pair "
