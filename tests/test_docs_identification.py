@@ -28,7 +28,7 @@ GUIDE = ROOT / "docs" / "identification.md"
 
 #: ``python3 -m MODULE`` programs the guide may name, besides the ``tjff-ocp`` command line itself.
 BENCH_MODULES = ("benchmarks.blind.run", "benchmarks.blind.coverage", "benchmarks.discovery_on_truth",
-                 "benchmarks.bench_ident")
+                 "benchmarks.bench_ident", "benchmarks.bench_coverage", "benchmarks.blind.real_files")
 
 
 #: Run in a child process from the project root (where ``benchmarks`` is the top-level folder, not

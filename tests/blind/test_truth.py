@@ -186,20 +186,21 @@ def test_classify():
 
 def test_blind_generator_is_independent_of_ident():
     """The truth, its scoring and the runner import nothing of tjff_ocp.ident (nor ident/synth.py): the
-    estimator cannot pass by sharing the generator's assumptions. The interval-coverage harness (coverage.py)
-    runs the estimator's own refit on the truth's records, as the tests do: it is the one module that imports
-    tjff_ocp.ident, and no other module imports it."""
+    estimator cannot pass by sharing the generator's assumptions. The harnesses that run the estimator's own
+    code on the truth's records in-process, as the tests do (coverage.py: the interval coverage; triple_cost.py:
+    the triple screening's CPU), are the modules that import tjff_ocp.ident, and no other module imports them."""
     import ast
+    harnesses = {"coverage.py", "triple_cost.py"}
     files = sorted(Path(sys.modules["tjff_blind"].__file__).parent.glob("*.py"))
-    assert "coverage.py" in [f.name for f in files]
+    assert harnesses <= {f.name for f in files}
     for f in files:
         tree = ast.parse(f.read_text())
         mods = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
         mods += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
-        if f.name == "coverage.py":
+        if f.name in harnesses:
             continue
         assert not [m for m in mods if m.startswith("tjff_ocp.ident") or m.endswith("synth")], f.name
-        assert not [m for m in mods if m.endswith("coverage")], f.name
+        assert not [m for m in mods if m.split(".")[-1] + ".py" in harnesses], f.name
 
 
 def test_blind_draws_cover_effects_excitations_and_sensor_sets():
