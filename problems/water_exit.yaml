@@ -56,8 +56,9 @@ transcription:
   intervals: 30               # submerged and airborne (8.1e-4, 3.8e-4 < 1e-3); the breach sets its own 40: no refinement round
   presolve_intervals: 10      # solve on 10 per phase first, warm-start the 30/40/30 from it (12: CPU 1.2 x, the same minimum; 8: another; BENCHMARKS.md)
 solver:
-  # no MUMPS scaling (IPOPT's mumps_scaling 0, default 77 automatic): the same iterates (1e-12), the fine mesh's
-  # IPOPT 0.93 x the CPU (BENCHMARKS.md, main job round 8)
-  ipopt: {max_iter: 1500, mumps_scaling: 0}
+  # MUMPS's default scaling: without it (mumps_scaling 0) the fine mesh's IPOPT takes 0.93 x the CPU with the same
+  # iterates, but the elastic diagnosis of infeasible variants of this file, which inherits these options, took
+  # 24.4 s instead of 17.8 s (BENCHMARKS.md, after the merge of 18 Dec, noon)
+  ipopt: {max_iter: 1500}
   warm_predictor: homotopy    # --warm-start after a small change: 7 changes, 0-2 IPOPT iterations after the homotopy's two QP steps (tangent: 1-10, stretch: 3-18; BENCHMARKS.md, warm re-solve round 8)
   guess_library: true         # from the nearest solved neighbour (water_exit[14], built by continuation from this file's cold optimum): the cold J 1.99972354 (its 180-degree twin) in 31 instead of 68 IPOPT iterations (BENCHMARKS.md, main job, round 6)
