@@ -809,20 +809,7 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
     for names in pairs:
         _model(augment_params(params, list(names)))
     got = _pair_fits(params, pairs, options, model0, data, train, sig, state, log, verbose)
-    tries, near = [], []
-    for names, f in zip(pairs, got):
-        if f is None:
-            continue
-        m = _model(augment_params(params, list(names)))
-        bad = _base_checks(f, m, options.free) + _screen_inconsistent(names, m, f)
-        ok = np.isfinite(f.cost) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
-        bic = float(f.cost + len(f.free) * np.log(max(f.n_res, 2))) if ok else float("inf")
-        _log(log, f"trace:   pair {' + '.join(names)}: training cost {f.cost:.1f} ({f.status}), BIC {bic:.1f}"
-                  + (f"; {'; '.join(bad)}" if bad else ""), verbose)
-        if ok and not bad:
-            tries.append((bic, names, m, f))
-        elif ok:
-            near.append((bic, names, m, f))
+    tries, near = _sort_screened("pair", pairs, got, params, options, log, verbose)
     if not tries:
         _log(log, "trace:   pairs: none leaves the base parameters physical", verbose)
         # three effects: a pair whose base parameters are only near their range (the third one missing)
@@ -896,6 +883,31 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
 #: :data:`SCREEN_MAX_ITER`-iteration fit: half of it, where that fit leaves the approximate Jacobian); only those within
 #: :data:`RIVAL_FACTOR` of the lowest training cost then run their :data:`SCREEN_MAX_ITER` iterations.
 PAIR_PROBE_ITER = 6
+
+
+def _sort_screened(kind: str, combos: Sequence[tuple[str, ...]], fits: Sequence[FitResult | None],
+                   params: VehicleParams, options: IdentOptions, log, verbose: bool) -> tuple[list[tuple], list[tuple]]:
+    """The screened joint fits (``kind``: pair, triple) of ``combos``, each logged with its training cost and BIC.
+
+    Returns ``(tries, near)``, lists of ``(bic, names, model, fit)``: ``tries`` converged to finite costs with the
+    base parameters physical and the names consistent, ``near`` finite but failing those checks. A fit that was not
+    run (``None``: not continued after the pair probe) is in neither."""
+    tries: list[tuple] = []
+    near: list[tuple] = []
+    for names, f in zip(combos, fits):
+        if f is None:
+            continue
+        m = _model(augment_params(params, list(names)))
+        bad = _base_checks(f, m, options.free) + _screen_inconsistent(names, m, f)
+        ok = np.isfinite(f.cost) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
+        bic = float(f.cost + len(f.free) * np.log(max(f.n_res, 2))) if ok else float("inf")
+        _log(log, f"trace:   {kind} {' + '.join(names)}: training cost {f.cost:.1f} ({f.status}), BIC {bic:.1f}"
+                  + (f"; {'; '.join(bad)}" if bad else ""), verbose)
+        if ok and not bad:
+            tries.append((bic, names, m, f))
+        elif ok:
+            near.append((bic, names, m, f))
+    return tries, near
 
 
 def _joint_folds(state: dict, model: VehicleModel, data: Dataset, fit: FitResult, table, m: VehicleModel,

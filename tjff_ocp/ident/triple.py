@@ -148,18 +148,7 @@ def screen_triples(params, options, names: tuple[str, ...], halves, m2, f2, cost
                              False, f"fit[triple {' + '.join(t)}]"),
              {"covariance": False, "max_iter": pl.SCREEN_MAX_ITER}) for t in triples]
     got = parallel_calls(jobs, "fit[triple]", verbose)
-    tries, close = [], []
-    for t, f in zip(triples, got):
-        m = pl._model(augment_params(params, list(t)))
-        bad = pl._base_checks(f, m, options.free) + pl._screen_inconsistent(t, m, f)
-        ok = np.isfinite(f.cost) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
-        bic = float(f.cost + len(f.free) * np.log(max(f.n_res, 2))) if ok else float("inf")
-        pl._log(log, f"trace:   triple {' + '.join(t)}: training cost {f.cost:.1f} ({f.status}), BIC {bic:.1f}"
-                     + (f"; {'; '.join(bad)}" if bad else ""), verbose)
-        if ok and not bad:
-            tries.append((bic, t, m, f))
-        elif ok:
-            close.append((bic, t, m, f))
+    tries, close = pl._sort_screened("triple", triples, got, params, options, log, verbose)
     if not tries:
         # a screen has no covariance, so a damping the record does not determine (heave with the depth held,
         # below its range: acceptance.undetermined) counts as implausible there; a close triple is converged with
