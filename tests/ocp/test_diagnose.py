@@ -556,3 +556,50 @@ def test_past_the_third_wall_point_the_clock_needs_no_minimum_of_iterations(monk
     sol = solve(_move(t_max=1.5), Radau(N=5), verbose=False, refine=False, diagnose=passed)
     assert sol.status == "failed" and sol.diagnosis["first_solve"]["iterations"] == 0
     assert sol.diagnosis["status"] == "diagnosed" and sol.diagnosis["limits"][0]["key"] == "duration.max"
+
+
+def test_a_cut_diagnosis_says_what_it_did_not_check_and_how_much_cpu_the_run_had(monkeypatch):
+    """On a loaded machine the run's deadline cuts a stage (s14-diag9): the verdict stays hedged, and its
+    text names what was NOT checked (``not_checked``) and the CPU the run had in its wall time
+    (``cpu_share``: wall over CPU seconds since the solve started, the load the run saw)."""
+    import time
+
+    from tjff_ocp.ocp import diagnose
+
+    # the relaxed solve: no wall time left; the run had 2 s of CPU in its last 10 s of wall time
+    tail = {"end": time.perf_counter() + 600.0, "t": time.perf_counter() - 10.0, "cpu": time.process_time() - 2.0,
+            "tail_cpu_s": 1.2}
+    d = elastic_diagnosis(_move(t_max=1.5), intervals=5, wall_deadline=time.perf_counter() - 1.0, wall_tail=tail)
+    assert d["status"] == "failed" and d["limits"] == [] and len(d["not_checked"]) == 1
+    assert d["not_checked"][0].startswith("which limits must move, and whether the maneuver is infeasible at all")
+    assert "did not start" in d["not_checked"][0]
+    share = d["cpu_share"]
+    assert share["wall_s"] >= 10.0 and 2.0 <= share["cpu_s"] < 5.0
+    assert share["load"] == pytest.approx(share["wall_s"] / share["cpu_s"]) and 2.0 < share["load"] <= 5.0
+    assert f"this run had {share['cpu_s']:.1f} s of CPU in the {share['wall_s']:.1f} s" in d["text"]
+    assert "NOT checked for lack of time: which limits must move" in d["text"] and "shared about" in d["text"]
+    assert "infeasible as written" not in d["text"] and "must be at least" not in d["text"]
+    # stopped mid-solve by its CPU deadline: the unconverged slacks are stated as candidates, not as a verdict
+    d = elastic_diagnosis(_move(t_max=1.5), intervals=5, verify_cpu_deadline=time.process_time() - 1.0)
+    assert d["limits"] == [] and d["not_checked"][0].startswith("which limits must move") and d["out_of_time"]
+    # a second call replaces the sentence, it does not repeat it
+    text = d["text"]
+    diagnose.hedge_text(d)
+    assert d["text"] == text and d["text"].count("NOT checked for lack of time") == 1
+    # the check at the file's mesh cut (duration.max 1.5 s < T* = 2 s): the value is a lower bound, and the
+    # sentence says that neither the file's mesh nor the coarse mesh confirmed it
+    real_verify = diagnose._verify
+
+    def passed_at_the_check(*a, **kw):
+        return real_verify(*a, **{**kw, "wall_deadline": time.perf_counter() - 1.0})
+
+    monkeypatch.setattr(diagnose, "_verify", passed_at_the_check)
+    d = elastic_diagnosis(_move(t_max=1.5), intervals=5, verify_at=_AT, wall_deadline=time.perf_counter() + 600.0)
+    assert d["status"] == "diagnosed" and d["limits"][0]["required"] == pytest.approx(2.0, rel=0.02)
+    assert d["not_checked"] == ["that the stated values suffice: the re-solve with them moved at the file's mesh "
+                                "did not start", "the same on the coarse mesh of the diagnosis"]
+    assert "lower bounds, NOT confirmed to suffice" in d["text"]
+    monkeypatch.setattr(diagnose, "_verify", real_verify)
+    # nothing cut: nothing said
+    d = elastic_diagnosis(_move(t_max=1.5), intervals=5, verify_at=_AT, wall_deadline=time.perf_counter() + 600.0)
+    assert d["verification"]["solves"] and "not_checked" not in d and "NOT checked" not in d["text"]

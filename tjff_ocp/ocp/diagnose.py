@@ -43,7 +43,7 @@ from tjff_ocp.ocp.problem import Duration, OcpProblem, Phase
 
 __all__ = ["CpuDeadline", "Limit", "elastic_diagnosis", "resumed_outcome", "maneuver_namer", "maneuver_diagnosis_options", "maneuver_user_limits",
            "run_wall_target", "first_solve_wall", "first_solve_wall_pending", "first_stop_record",
-           "wall_stopped_text"]
+           "wall_stopped_text", "hedge_text"]
 
 #: magnitude [rad] a softened bound never passes: roll and pitch stay clear of the Euler singularity
 _SOFT_CAP = {"phi": 80.0 * math.pi / 180.0, "theta": 80.0 * math.pi / 180.0}
@@ -543,11 +543,13 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
     if wall_deadline is not None and time.perf_counter() >= wall_deadline:
         # no wall time left for the relaxed solve: no verdict (building it would cost seconds more)
         text = _text("failed", [], None, True, wall=True)
-        return {"status": "failed", "ipopt_status": "not run (time budget)", "solution": None, "iterations": 0,
+        none = {"status": "failed", "ipopt_status": "not run (time budget)", "solution": None, "iterations": 0,
                 "stages": [], "intervals_per_phase": intervals, "limits": [], "out_of_time": True,
                 "cpu_deadline": verify_cpu_deadline, "wall_deadline": wall_deadline, "wall_cut": ["elastic"],
                 "wall_left_s": wall_deadline - time.perf_counter(), "time_s": time.perf_counter() - t0,
                 "text": text, **({} if wall_reserve is None else {"wall_reserve_s": wall_reserve})}
+        hedge_text(none, wall_tail)
+        return none
     ocp, limits = _elastic_problem(problem, objective_weight, refs, kinds, target_weight, hard)
     method = method or Radau(N=intervals, degree=3)
     meshes = [np.full(intervals, 1.0 / intervals) for _ in ocp.phases]
@@ -666,6 +668,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                                               "elastic" in wall_cut))
     if "bracket" in out:
         out["text"] = _bracket_text(out["bracket"], out["text"], out_limits)
+    hedge_text(out, wall_tail)  # what a cut stage left unchecked
     return out
 
 
@@ -1590,3 +1593,71 @@ TAIL_CPU_S: float = 1.2
 
 #: the largest load factor (wall over CPU seconds) the reserve counts: at most 8 x TAIL_CPU_S
 WALL_LOAD_CAP: float = 8.0
+
+
+#: the separator before :func:`hedge_text`'s sentence in a diagnosis' text (so that it is replaced, not repeated)
+_HEDGE_SEP = " -- NOT checked for lack of time: "
+
+
+def _cpu_share(wall_tail: dict[str, Any] | None) -> dict[str, float] | None:
+    """CPU and wall seconds of the run since its solve started (``wall_tail``'s ``t`` and ``cpu``)."""
+    if not wall_tail or "t" not in wall_tail or "cpu" not in wall_tail:
+        return None
+    wall = time.perf_counter() - float(wall_tail["t"])
+    cpu = time.process_time() - float(wall_tail["cpu"])
+    return {"cpu_s": cpu, "wall_s": wall, "load": wall / max(cpu, 1e-3)}
+
+
+def hedge_text(diagnosis: dict[str, Any], wall_tail: dict[str, Any] | None = None) -> None:
+    """When the run's deadline cut a stage of the diagnosis (``wall_cut``, ``out_of_time``, a first solve
+    stopped by the clock), say in ``diagnosis["text"]`` what was NOT checked, and how much CPU the run had:
+    ``diagnosis["not_checked"]`` lists it (each an item of the sentence), ``diagnosis["cpu_share"]`` the run's
+    CPU and wall seconds since its solve started (``wall_tail``: :func:`maneuver_diagnosis_options`' record
+    of that start) and their ratio (the machine's load as this run saw it). Idempotent: a second call
+    replaces the sentence (the text after :func:`resumed_outcome` or :func:`wall_stopped_text`). A
+    diagnosis that nothing cut is left as it is."""
+    cut = list(diagnosis.get("wall_cut") or [])
+    ver = diagnosis.get("verification") or {}
+    items: list[str] = []
+    if diagnosis.get("status") == "failed" and diagnosis.get("out_of_time"):
+        at_stop = diagnosis.get("slacks_at_stop") or []
+        cand = "; ".join(f"{d['key']} {d['current']:.4g} -> {d['required']:.4g}" +
+                         (f" {d['unit']}" if d.get("unit") else "") for d in at_stop[:3])
+        n = diagnosis.get("iterations", 0)
+        items.append("which limits must move, and whether the maneuver is infeasible at all (the relaxed solve "
+                     + ("did not start" if not n else f"stopped unconverged after {n} iterations") +
+                     (f"; its largest slacks when it stopped, candidates only, no evidence: {cand}" if cand else "")
+                     + ")")
+    if diagnosis.get("status") in ("diagnosed", "solved_as_written") and ver and not ver.get("solves"):
+        if ver.get("out_of_time") or "check" in cut:
+            n_try = len(ver.get("tried") or [])
+            items.append("that the stated values suffice: " +
+                         ("the re-solve with them moved at the file's mesh did not start" if not n_try else
+                          f"the re-solve with them moved at the file's mesh was stopped ({ver.get('iterations', 0)} "
+                          f"iterations{', IPOPT converged there' if ver.get('converges') else ''}, not re-simulated "
+                          "within tolerance)"))
+        coarse = ver.get("coarse") or {}
+        if "coarse" in cut or "time budget" in str(coarse.get("ipopt_status", "")):
+            items.append("the same on the coarse mesh of the diagnosis")
+    br = diagnosis.get("bracket") or {}
+    if br.get("skipped") or br.get("out_of_time") or "bracket" in cut:
+        items.append("whether a value nearer the one written suffices, or the file as written solves (the bisection "
+                     "between the written and the checked value was " + ("skipped" if br.get("skipped") else "cut") + ")")
+    res = diagnosis.get("resumed") or {}
+    if res.get("out_of_time") or "resumed" in cut:
+        items.append("whether the maneuver is feasible as written (the solve resumed from the elastic trajectory was "
+                     f"stopped after {res.get('iterations', 0)} iterations)")
+    text = str(diagnosis.get("text", "")).split(_HEDGE_SEP)[0]
+    if not items:
+        diagnosis["text"] = text
+        return
+    share = _cpu_share(wall_tail) or diagnosis.get("cpu_share")
+    if share is not None:
+        diagnosis["cpu_share"] = share
+    diagnosis["not_checked"] = items
+    how = ""
+    if share is not None:
+        how = (f"; this run had {share['cpu_s']:.1f} s of CPU in the {share['wall_s']:.1f} s of wall time since its "
+               f"solve started" + (f" (the machine shared about {share['load']:.1f} deep)" if share["load"] > 1.3 else ""))
+    diagnosis["text"] = (text + _HEDGE_SEP + "; ".join(items) + how +
+                         f"; with {WALL_ENV}=off the diagnosis runs on its CPU budgets alone, whatever the load")

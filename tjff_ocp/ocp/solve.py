@@ -19,7 +19,7 @@ import numpy as np
 from tjff_ocp.ocp.guess import interpolated_guess, simulated_guess, solution_guess
 from tjff_ocp.ocp.methods import Method, Radau
 from tjff_ocp.ocp.diagnose import CpuDeadline, first_solve_wall, first_solve_wall_pending, first_stop_record, resumed_outcome
-from tjff_ocp.ocp.diagnose import wall_stopped_text
+from tjff_ocp.ocp.diagnose import hedge_text, wall_stopped_text
 from tjff_ocp.ocp.presolve import PRESOLVE_START_OPTIONS, mapped_start, predicted_meshes, presolve_coarse, refined_start
 from tjff_ocp.ocp.presolve import ipopt_inertia_correct
 from tjff_ocp.ocp.problem import OcpProblem
@@ -473,6 +473,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             resumed_outcome(sol.diagnosis, sol, history[resumed_at:])
     if first_stop is not None and sol.diagnosis:
         wall_stopped_text(sol.diagnosis, first_stop)
+    if sol.diagnosis:  # what the run's deadline left unchecked (after the resumed solve's and the clock's texts)
+        hedge_text(sol.diagnosis, diagnose.get("wall_tail") if isinstance(diagnose, dict) else None)
     sol.message = _message(sol, name)
     if sol.diagnosis:
         sol.message += f"; {sol.diagnosis['text']}"
