@@ -462,6 +462,11 @@ def main(argv: list[str] | None = None) -> int:
             row["status"] = (r["summary"] or {}).get("status")
             # the solve before the diagnosis stopped at the verdict's wall points (diagnose.FIRST_SOLVE_WALL)
             row["first_solve"] = diag.get("first_solve")
+            # what a cut stage left unchecked and the CPU the run had (diagnose.hedge_text), and the continuation
+            # from a tightened start after a no-evidence no_limit verdict (diagnose._from_below)
+            row["not_checked"] = diag.get("not_checked")
+            row["cpu_share"] = diag.get("cpu_share")
+            row["from_below"] = diag.get("from_below")
             if a.check_values and case["kind"] in ("elastic", "borderline") and v.get("named"):
                 row["values"] = check_values(case, v["named"], Path(td) / f"{name}_check",
                                              well_below=None if case["kind"] == "borderline" else 0.5)

@@ -603,3 +603,46 @@ def test_a_cut_diagnosis_says_what_it_did_not_check_and_how_much_cpu_the_run_had
     # nothing cut: nothing said
     d = elastic_diagnosis(_move(t_max=1.5), intervals=5, verify_at=_AT, wall_deadline=time.perf_counter() + 600.0)
     assert d["verification"]["solves"] and "not_checked" not in d and "NOT checked" not in d["text"]
+
+
+def test_the_continuation_from_a_tightened_start_names_the_limit_a_no_evidence_verdict_hid():
+    """After a ``no_limit`` verdict whose coarse trajectory is no motion of the vehicle (s14-diag9, the dive
+    near its tilt-rate threshold), :func:`diagnose._from_below` holds the symmetric input limits that
+    trajectory rides at 0.3 x, solves the relaxed problem, then solves it as written from there. Here the
+    rest-to-rest move in at most 1.5 s (T* = 2 s at |acc| <= 1) stands in for it, started from the bang-bang
+    trajectory of the feasible move in 3 s (which rides |acc| = 1): the continuation names duration.max at
+    T* within 3 %, checked, and leaves the problem's bounds as they were."""
+    from tjff_ocp.ocp import diagnose
+
+    feasible = elastic_diagnosis(_move(t_max=3.0), intervals=5, verify=False)
+    assert feasible["status"] == "no_limit"
+    problem = _move(t_max=1.5)
+    limits = diagnose._limits(problem.phases[0], 0, None, ("input", "state", "duration"))
+    ridden = diagnose._ridden(problem, feasible["solution"], limits)
+    assert [(lim.group, lim.side) for lim in ridden] == [("acc", "lower"), ("acc", "upper")]
+    out = {"status": "no_limit", "solution": feasible["solution"], "stages": feasible["stages"],
+           "iterations": feasible["iterations"], "elastic_resim": {"resim_error_per_phase": [1e2]}}
+    kw = dict(method=None, intervals=5, guess=None, refs=None, kinds=("input", "state", "duration"),
+              target_weight=10.0, namer=None, max_iter=500, objective_weight=1e-3, threshold=1e-4,
+              ipopt_options=None, soften_first="auto", verify=True, verify_margin=0.02, verify_margins=None,
+              verify_at=None, verify_budget_s=None, verify_cpu_deadline=None, verify_first_refinements=None,
+              hard=None, fallback=False, bracket=False, wall_deadline=None, resume_predicted=False, from_below=False)
+    d = diagnose._from_below(problem, out, limits, kw)
+    assert d is not None and d["status"] == "diagnosed", out.get("from_below")
+    assert [x["key"] for x in d["limits"]] == ["duration.max"]
+    assert d["limits"][0]["required"] == pytest.approx(2.0, rel=0.03)  # T* = 2 sqrt(d / a)
+    assert d["verification"]["solves"] and "found by continuation" in d["text"]
+    fb = d["from_below"]
+    assert fb["tightened"]["status"] == "diagnosed" and fb["fraction"] == 0.3 and fb["status"].endswith("diagnosed")
+    # the tightened solve needed more: |acc| <= 0.3 takes T >= 2 sqrt(1 / 0.3) = 3.65 s (or acc >= 4 / 1.5^2)
+    assert any(x["required"] > 2.5 or x["key"].startswith("input.acc") for x in fb["tightened"]["limits"])
+    assert [s["stage"] for s in d["stages"]][:2] == ["elastic", "tightened elastic"]
+    ph = problem.phases[0]
+    assert ph.u_lb[0] == -1.0 and ph.u_ub[0] == 1.0  # restored
+    # without a ridden limit nothing runs
+    import copy
+
+    calm = copy.deepcopy(feasible["solution"])
+    calm.phases[0].u = 0.5 * np.asarray(calm.phases[0].u)  # |acc| <= 0.5: rides nothing
+    out2 = dict(out, solution=calm)
+    assert diagnose._from_below(problem, out2, limits, kw) is None and out2["from_below"]["status"].startswith("not run")

@@ -375,7 +375,8 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                       verify_first_refinements: int | None = None, elastic_min_s: float = 0.0,
                       hard: Callable[[Limit], bool] | None = None, fallback: bool = True,
                       bracket: bool = True, wall_deadline: float | None = None,
-                      wall_tail: dict[str, float] | None = None, resume_predicted: bool = False) -> dict[str, Any]:
+                      wall_tail: dict[str, float] | None = None, resume_predicted: bool = False,
+                      from_below: bool = True) -> dict[str, Any]:
     """Solve the elastic version of ``problem`` and say which limits must move, and by how much.
 
     Parameters
@@ -485,6 +486,14 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         :func:`~tjff_ocp.ocp.solve.solve` then resumes (``False``: it resumes on its current mesh).
         ``elastic_resim`` (that trajectory's re-simulation error per phase and the predicted
         intervals) is in the result after a ``no_limit`` verdict either way.
+    from_below
+        After a ``no_limit`` verdict with ``verify_at`` whose coarse trajectory is no motion of the vehicle
+        (it re-simulates at :data:`NO_EVIDENCE_RESIM` or more): a continuation from a tightened start
+        (:func:`_from_below`): the relaxed problem solved with the symmetric input limits (tilt rates) that
+        trajectory rides held at :data:`FROM_BELOW_FRACTION` of their values, then as written from that
+        solution. If that names a limit, its verdict (checked as any other) is the result, with
+        ``from_below`` saying how it was found; otherwise ``from_below`` records the attempt and the
+        ``no_limit`` verdict stands. Within the run's deadlines (``False``: no continuation).
 
     Returns
     -------
@@ -513,7 +522,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                   verify_budget_s=verify_budget_s, verify_cpu_deadline=verify_cpu_deadline,
                                   verify_first_refinements=verify_first_refinements, elastic_min_s=elastic_min_s,
                                   hard=hard, fallback=False, bracket=bracket, wall_deadline=wall_deadline,
-                                  resume_predicted=resume_predicted)
+                                  resume_predicted=resume_predicted, from_below=from_below)
         if wall_reserve is not None:
             first["wall_reserve_s"] = wall_reserve
         if first["status"] != "failed" or first.get("out_of_time"):
@@ -532,7 +541,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                                    verify_first_refinements=verify_first_refinements,
                                    elastic_min_s=max(elastic_min_s - (time.process_time() - c0), 0.0),
                                    hard=None, fallback=False, bracket=bracket, wall_deadline=wall_deadline,
-                                   resume_predicted=resume_predicted)
+                                   resume_predicted=resume_predicted, from_below=from_below)
         second["stages"] = first["stages"] + second["stages"]
         second["iterations"] += first["iterations"]
         second["time_s"] += first["time_s"]
@@ -608,6 +617,22 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
                 out["resume_meshes"] = meshes_r
         except (RuntimeError, ValueError) as exc:  # the verdict stands without it
             out["elastic_resim"] = {"error": f"not run ({type(exc).__name__})"}
+    errs_r = (out.get("elastic_resim") or {}).get("resim_error_per_phase") or []
+    if from_below and status == "no_limit" and verify_at is not None and errs_r and max(errs_r) >= NO_EVIDENCE_RESIM:
+        # no evidence either way: the coarse mesh admits a motion the vehicle cannot fly; a continuation
+        # from a tightened start may find the limit it hides (the dive near its tilt-rate threshold)
+        fb = _from_below(problem, out, limits, dict(
+            method=method, intervals=intervals, guess=guess, refs=refs, kinds=kinds, target_weight=target_weight,
+            namer=namer, max_iter=max_iter, objective_weight=objective_weight, threshold=threshold,
+            ipopt_options=ipopt_options, soften_first=soften_first, verify=verify, verify_margin=verify_margin,
+            verify_margins=verify_margins, verify_at=verify_at, verify_budget_s=verify_budget_s,
+            verify_cpu_deadline=verify_cpu_deadline, verify_first_refinements=verify_first_refinements,
+            hard=hard, fallback=False, bracket=bracket, wall_deadline=wall_deadline,
+            resume_predicted=resume_predicted, from_below=False))
+        if fb is not None:
+            fb["time_s"] = time.perf_counter() - t0
+            hedge_text(fb, wall_tail)
+            return fb
     if verify and status == "diagnosed":
         margins = tuple(verify_margins) if verify_margins else (verify_margin,)
         if verify_at is None:  # the coarse mesh of the diagnosis
@@ -670,6 +695,107 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         out["text"] = _bracket_text(out["bracket"], out["text"], out_limits)
     hedge_text(out, wall_tail)  # what a cut stage left unchecked
     return out
+
+
+#: the fraction of their values at which :func:`_from_below` holds the limits a no-evidence coarse trajectory rides
+FROM_BELOW_FRACTION: float = 0.3
+
+#: a limit counts as ridden when one of its signals is within 1e-3 of the bound on at least this fraction of
+#: the phase's control nodes
+FROM_BELOW_RIDDEN: float = 0.3
+
+#: CPU seconds the continuation's relaxed solves may always take past the run's CPU deadline (its wall
+#: deadline still ends them): the tightened solve of the dive at 3.47 deg/s took 196 iterations, the one
+#: as written from it 33 (6.1 and 1.3 s of CPU on the shared machine, s14-diag9)
+FROM_BELOW_MIN_S: float = 6.0
+
+#: CPU seconds the check of a limit the continuation names may take past the run's CPU deadline (IPOPT
+#: converged after 83 iterations at the dive's 15/15/15 intervals with the corpus' 3.85 deg/s)
+FROM_BELOW_CHECK_S: float = 12.0
+
+#: wall seconds the continuation needs left before the run's wall deadline to start
+FROM_BELOW_SKIP_S: float = 4.0
+
+
+def _ridden(problem: OcpProblem, sol: Any, limits: list[Limit]) -> list[Limit]:
+    """The symmetric input limits (``-r <= u <= r``, the tilt rates) that ``sol`` rides: a signal within 1e-3
+    of the bound on at least :data:`FROM_BELOW_RIDDEN` of the phase's control nodes (either side)."""
+    out: list[Limit] = []
+    by = {(lim.phase, lim.group, lim.side): lim for lim in limits if lim.kind == "input"}
+    for (k, g, side), lim in by.items():
+        if side != "upper" or (k, g, "lower") not in by:
+            continue
+        lo = by[(k, g, "lower")]
+        if lo.names != lim.names or not np.allclose(-lo.bounds, lim.bounds) or np.any(lim.bounds <= 0.0):
+            continue
+        ph = problem.phases[k]
+        u = np.asarray(sol.phases[k].u, float)
+        frac = max(float(np.mean(np.abs(u[ph.input_names.index(n)]) >= (1.0 - 1e-3) * b))
+                   for n, b in zip(lim.names, lim.bounds))
+        if frac >= FROM_BELOW_RIDDEN:
+            out += [lo, lim]
+    return out
+
+
+def _from_below(problem: OcpProblem, out: dict[str, Any], limits: list[Limit],
+                kw: dict[str, Any]) -> dict[str, Any] | None:
+    """The continuation of :func:`elastic_diagnosis` after a ``no_limit`` verdict without evidence (``out``):
+    the relaxed problem solved with the ridden symmetric input limits (:func:`_ridden`) held at
+    :data:`FROM_BELOW_FRACTION` of their values (they then need a slack: a start on the honest side of the
+    threshold), then as written from that solution (``kw``: the diagnosis' arguments; its check, bracket and
+    deadlines as usual). Returns that second diagnosis when it names a limit (``from_below`` in it: how it was
+    found, ``stages`` and ``iterations`` of all three relaxed solves), else ``None`` with ``out["from_below"]``
+    recording the attempt. Not started with less than :data:`FROM_BELOW_SKIP_S` of wall time left."""
+    ridden = _ridden(problem, out["solution"], limits)
+    rec: dict[str, Any] = {"fraction": FROM_BELOW_FRACTION,
+                           "limits": sorted({f"phase {problem.phases[lim.phase].name!r}: {lim.group}" for lim in ridden})}
+    out["from_below"] = rec
+    if not ridden:
+        rec["status"] = "not run (no ridden limit)"
+        return None
+    if _wall_passed(kw.get("wall_deadline"), FROM_BELOW_SKIP_S):
+        rec["status"] = "not run (time budget)"
+        return None
+    saved = [(ph.u_lb.copy(), ph.u_ub.copy()) for ph in problem.phases]
+    c_start = time.process_time()
+    try:
+        for lim in ridden:
+            ph = problem.phases[lim.phase]
+            idx = [ph.input_names.index(n) for n in lim.names]
+            (ph.u_lb if lim.side == "lower" else ph.u_ub)[idx] = lim.bounds * FROM_BELOW_FRACTION
+        tight = elastic_diagnosis(problem, **{**kw, "verify": False, "bracket": False, "elastic_min_s": FROM_BELOW_MIN_S})
+    finally:
+        for ph, (lb, ub) in zip(problem.phases, saved):
+            ph.u_lb[:], ph.u_ub[:] = lb, ub
+    rec["tightened"] = {"status": tight["status"], "iterations": tight["iterations"],
+                        "limits": [{k: d[k] for k in ("key", "current", "required") if k in d} for d in tight["limits"]]}
+    if tight["status"] != "diagnosed" or tight.get("solution") is None:
+        rec["status"] = f"tightened relaxed solve {tight['status']}"
+        return None
+    spent = time.process_time() - c_start
+    # the check of what it names gets FROM_BELOW_CHECK_S of CPU past the run's CPU deadline (the wall deadline
+    # still ends it): the first relaxed solve and the continuation have used the run's CPU budget by then
+    cpu_dl = kw.get("verify_cpu_deadline")
+    if cpu_dl is not None:
+        cpu_dl = max(float(cpu_dl), time.process_time() + FROM_BELOW_CHECK_S)
+    second = elastic_diagnosis(problem, **{**kw, "guess": tight["solution"], "verify_cpu_deadline": cpu_dl,
+                                           "elastic_min_s": max(FROM_BELOW_MIN_S - spent, 2.0)})
+    rec["status"] = f"as written from it: {second['status']}"
+    rec["as_written"] = {"status": second["status"], "iterations": second["iterations"]}
+    if second["status"] not in ("diagnosed", "solved_as_written"):
+        return None
+    errs = (out.get("elastic_resim") or {}).get("resim_error_per_phase") or []
+    second["from_below"] = rec
+    second["stages"] = (out["stages"] + [dict(st, stage="tightened " + st["stage"]) for st in tight["stages"]] +
+                        second["stages"])
+    second["iterations"] += out["iterations"] + tight["iterations"]
+    second["first_relaxed"] = {"status": "no_limit", "iterations": out["iterations"], "elastic_resim": out.get("elastic_resim")}
+    text = str(second["text"]).split(_HEDGE_SEP)[0]
+    second["text"] = (text + f" (found by continuation: the relaxed solve as written needed no limit moved, but on its "
+                      f"coarse mesh that trajectory re-simulates at {max(errs):.1e}, no motion of the vehicle; solved "
+                      f"first with the limits it rides ({', '.join(rec['limits'])}) held at {FROM_BELOW_FRACTION:g} x, "
+                      "then as written from there, it needs the change above)")
+    return second
 
 
 #: IPOPT iterations per mesh of one solve of :func:`_bracket` (the water exit near its submerged
@@ -1656,8 +1782,10 @@ def hedge_text(diagnosis: dict[str, Any], wall_tail: dict[str, Any] | None = Non
         diagnosis["cpu_share"] = share
     diagnosis["not_checked"] = items
     how = ""
+    wall_on = diagnosis.get("wall_deadline") is not None
     if share is not None:
         how = (f"; this run had {share['cpu_s']:.1f} s of CPU in the {share['wall_s']:.1f} s of wall time since its "
                f"solve started" + (f" (the machine shared about {share['load']:.1f} deep)" if share["load"] > 1.3 else ""))
     diagnosis["text"] = (text + _HEDGE_SEP + "; ".join(items) + how +
-                         f"; with {WALL_ENV}=off the diagnosis runs on its CPU budgets alone, whatever the load")
+                         (f"; with {WALL_ENV}=off the diagnosis runs on its CPU budgets alone, whatever the load"
+                          if wall_on else "; the diagnosis' CPU budgets ran out"))
