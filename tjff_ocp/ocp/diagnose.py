@@ -782,9 +782,17 @@ def _from_below(problem: OcpProblem, out: dict[str, Any], limits: list[Limit],
                                            "elastic_min_s": max(FROM_BELOW_MIN_S - spent, 2.0)})
     rec["status"] = f"as written from it: {second['status']}"
     rec["as_written"] = {"status": second["status"], "iterations": second["iterations"]}
-    if second["status"] not in ("diagnosed", "solved_as_written"):
-        return None
     errs = (out.get("elastic_resim") or {}).get("resim_error_per_phase") or []
+    if second["status"] not in ("diagnosed", "solved_as_written"):
+        errs2 = (second.get("elastic_resim") or {}).get("resim_error_per_phase") or []
+        if second["status"] == "no_limit" and errs2 and errs and max(errs2) < max(errs):
+            # no limit needed either, from a trajectory nearer one that can be flown: the solve resumes from it
+            rec["resumes_from_it"] = True
+            out["solution"], out["elastic_resim"] = second["solution"], second["elastic_resim"]
+            if "resume_meshes" in second:
+                out["resume_meshes"] = second["resume_meshes"]
+        rec["elastic_resim"] = errs2
+        return None
     second["from_below"] = rec
     second["stages"] = (out["stages"] + [dict(st, stage="tightened " + st["stage"]) for st in tight["stages"]] +
                         second["stages"])
@@ -1335,6 +1343,7 @@ def resumed_outcome(diagnosis: dict[str, Any], sol: Any, resumed: list[dict[str,
     finer = pred if pred and errs and max(errs) > tol and pred != er.get("file_intervals") else []
     slack0 = f"every slack 0 at {n} intervals per phase, {diagnosis.get('iterations', 0)} iterations"
     no_evidence = bool(errs) and max(errs) >= NO_EVIDENCE_RESIM
+    fb = diagnosis.get("from_below") or {}
     if no_evidence:
         # the coarse "feasible" trajectory is not a motion of the vehicle: the coarse mesh admits it
         # (the dive near its tilt-rate threshold: 8e2), so it is no evidence either way
@@ -1349,6 +1358,10 @@ def resumed_outcome(diagnosis: dict[str, Any], sol: Any, resumed: list[dict[str,
                 f"at {max(errs):.1e}, within the tolerance {tol:.1e}: it can be flown)")
     else:
         head = f"feasible per the elastic re-solve ({slack0}: no limit needs to move)"
+    if fb.get("status"):  # the continuation from a tightened start (_from_below) named no limit either
+        head += (f" (a continuation from a tightened start, the limits it rides held at {fb.get('fraction', 0):g} x: "
+                 f"{fb['status']}" + (", the solve resumes from its trajectory" if fb.get("resumes_from_it") else "")
+                 + ")")
     if sol.status == "inaccurate":
         what = (f"IPOPT converged on {mesh} intervals, but the re-simulation error {sol.resim_error:.1e} is above "
                 f"the tolerance {sol.resim_tol:.1e} ({len(resumed)} meshes, {iters} iterations)")
