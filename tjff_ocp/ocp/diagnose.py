@@ -788,7 +788,7 @@ def _from_below(problem: OcpProblem, out: dict[str, Any], limits: list[Limit],
         if second["status"] == "no_limit" and errs2 and errs and max(errs2) < max(errs):
             # no limit needed either, from a trajectory nearer one that can be flown: the solve resumes from it
             rec["resumes_from_it"] = True
-            out["solution"], out["elastic_resim"] = second["solution"], second["elastic_resim"]
+            out["solution"] = second["solution"]  # (out["elastic_resim"] stays the first relaxed solve's)
             if "resume_meshes" in second:
                 out["resume_meshes"] = second["resume_meshes"]
         rec["elastic_resim"] = errs2
@@ -1360,7 +1360,8 @@ def resumed_outcome(diagnosis: dict[str, Any], sol: Any, resumed: list[dict[str,
         head = f"feasible per the elastic re-solve ({slack0}: no limit needs to move)"
     if fb.get("status"):  # the continuation from a tightened start (_from_below) named no limit either
         head += (f" (a continuation from a tightened start, the limits it rides held at {fb.get('fraction', 0):g} x: "
-                 f"{fb['status']}" + (", the solve resumes from its trajectory" if fb.get("resumes_from_it") else "")
+                 f"{fb['status']}" + (f", its trajectory re-simulates at {max(fb['elastic_resim']):.1e}: the solve "
+                                      "resumes from it" if fb.get("resumes_from_it") and fb.get("elastic_resim") else "")
                  + ")")
     if sol.status == "inaccurate":
         what = (f"IPOPT converged on {mesh} intervals, but the re-simulation error {sol.resim_error:.1e} is above "
