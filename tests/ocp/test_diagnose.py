@@ -646,3 +646,27 @@ def test_the_continuation_from_a_tightened_start_names_the_limit_a_no_evidence_v
     calm.phases[0].u = 0.5 * np.asarray(calm.phases[0].u)  # |acc| <= 0.5: rides nothing
     out2 = dict(out, solution=calm)
     assert diagnose._from_below(problem, out2, limits, kw) is None and out2["from_below"]["status"].startswith("not run")
+
+
+def test_after_a_solve_stopped_by_the_clock_the_cold_path_skips_its_pre_solve(monkeypatch):
+    """Once a solve under the verdict's wall points was stopped by the clock (the library's pre-solve from a
+    neighbour), the cold path's pre-solve would stop at its first iteration after its build (s14-diag9: on a
+    machine loaded ~19 deep the cold pre-solve's build and stopped solve took 2.9 s, the first mesh's 11 s, and
+    the run ended at 39.3 s): it is skipped, the first mesh stops at once, and the diagnosis runs."""
+    from tjff_ocp.ocp.diagnose import first_solve_wall
+    from tjff_ocp.ocp.transcription import _IterationRecorder
+
+    walls = _walls()
+    with first_solve_wall(walls):
+        _IterationRecorder.wall_stop_seen = True  # as the library's pre-solve leaves it
+        sol = solve(_move(t_max=1.5), Radau(N=10), verbose=False, refine=False, diagnose=walls, presolve=4)
+    assert "presolve" not in sol.history[0] and len(sol.history) == 1 and sol.history[0]["iterations"] == 0
+    assert sol.status == "failed" and "stopped at the verdict's wall-time deadline" in sol.ipopt_status
+    d = sol.diagnosis
+    assert d["first_solve"]["wall_stopped"] and d["status"] == "diagnosed"
+    assert [x["key"] for x in d["limits"]] == ["duration.max"] and d["limits"][0]["required"] == pytest.approx(2.0, rel=0.03)
+    assert _IterationRecorder.stall_wall is None and not _IterationRecorder.wall_stop_seen  # restored after it
+    # without a stop before, the pre-solve runs (and is stopped by the clock itself, after its minimum)
+    monkeypatch.setattr(_IterationRecorder, "stall_wall_min_iter", 5)
+    sol = solve(_move(t_max=1.5), Radau(N=10), verbose=False, refine=False, diagnose=_walls(), presolve=4)
+    assert sol.history[0]["presolve"]["wall_stalled"] and sol.history[0]["presolve"]["iterations"] == 5

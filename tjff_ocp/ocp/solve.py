@@ -25,7 +25,7 @@ from tjff_ocp.ocp.presolve import ipopt_inertia_correct
 from tjff_ocp.ocp.problem import OcpProblem
 from tjff_ocp.ocp.progress import Progress
 from tjff_ocp.ocp.solution import PhaseSolution, Solution, load_solution
-from tjff_ocp.ocp.transcription import Transcription, _default_meshes, transcribe
+from tjff_ocp.ocp.transcription import Transcription, _IterationRecorder, _default_meshes, transcribe
 from tjff_ocp.ocp.verify import bound_excess, refine_mesh, resimulate_phases
 from tjff_ocp.ocp.warm import (PREDICTOR_OPTIONS, WARM_PREDICTORS, homotopy_predictor, shift_onto_boundaries,
                                tangent_predictor)
@@ -204,7 +204,12 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         meshes = [np.asarray(w.fractions, dtype=float) for w in warm_start.phases]  # reuse its (refined) mesh
     pre: dict[str, Any] | None = None
     coarse = None
-    if presolve and not fatrop and warm_start is None and isinstance(guess, str) and \
+    # a solve under the verdict's wall points was stopped by the clock already (the library's pre-solve): a cold
+    # pre-solve would stop at its first iteration, after its build (2.6 s of wall time at load ~19, s14-diag9)
+    skip_pre = bool(diagnose) and _IterationRecorder.stall_wall is not None and _IterationRecorder.wall_stop_seen
+    if skip_pre and presolve and progress is not None:
+        progress.note("pre-solve skipped: the solve before was stopped at the verdict's wall-time deadline")
+    if presolve and not fatrop and warm_start is None and isinstance(guess, str) and not skip_pre and \
             max(fr.size for fr in _default_meshes(problem, method, meshes)) > presolve:
         # the coarse solve first: its solution may refine the first mesh before it is built
         tr_c, sol_c, pre = presolved if presolved is not None else presolve_coarse(
