@@ -575,13 +575,16 @@ def test_a_cut_diagnosis_says_what_it_did_not_check_and_how_much_cpu_the_run_had
     assert "did not start" in d["not_checked"][0]
     share = d["cpu_share"]
     assert share["wall_s"] >= 10.0 and 2.0 <= share["cpu_s"] < 5.0
-    assert share["load"] == pytest.approx(share["wall_s"] / share["cpu_s"]) and 2.0 < share["load"] <= 5.0
+    assert share["load"] == pytest.approx(share["wall_s"] / share["cpu_s"]) and 2.0 < share["load"] < 6.0  # 10 s / 2 s, plus the call itself
     assert f"this run had {share['cpu_s']:.1f} s of CPU in the {share['wall_s']:.1f} s" in d["text"]
     assert "NOT checked for lack of time: which limits must move" in d["text"] and "shared about" in d["text"]
     assert "infeasible as written" not in d["text"] and "must be at least" not in d["text"]
     # stopped mid-solve by its CPU deadline: the unconverged slacks are stated as candidates, not as a verdict
     d = elastic_diagnosis(_move(t_max=1.5), intervals=5, verify_cpu_deadline=time.process_time() - 1.0)
     assert d["limits"] == [] and d["not_checked"][0].startswith("which limits must move") and d["out_of_time"]
+    if d.get("slacks_at_stop"):  # an iterate that violates the relaxed problem itself: its slacks mean little
+        said = "so even these mean little" in d["not_checked"][0]
+        assert said == (d["violation_at_stop"] > diagnose.VIOLATION_AT_STOP_TOL), d["not_checked"]
     # a second call replaces the sentence, it does not repeat it
     text = d["text"]
     diagnose.hedge_text(d)

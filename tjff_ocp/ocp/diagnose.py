@@ -601,6 +601,7 @@ def elastic_diagnosis(problem: OcpProblem, method: Method | None = None, *, inte
         out["out_of_time"] = True
     if at_stop:
         out["slacks_at_stop"] = [{k: d[k] for k in ("key", "current", "required", "unit") if k in d} for d in at_stop]
+        out["violation_at_stop"] = float(st.get("inf", math.nan))  # the relaxed problem's own, at that iterate
     if verify_cpu_deadline is not None:
         out["cpu_deadline"] = verify_cpu_deadline
     if wall_deadline is not None:
@@ -1735,6 +1736,10 @@ TAIL_CPU_S: float = 1.2
 WALL_LOAD_CAP: float = 8.0
 
 
+#: a cut relaxed solve's iterate violating its own constraints by more than this: its slacks are not even
+#: candidates of a relaxed solution (:func:`hedge_text` says so)
+VIOLATION_AT_STOP_TOL: float = 1e-3
+
 #: the separator before :func:`hedge_text`'s sentence in a diagnosis' text (so that it is replaced, not repeated)
 _HEDGE_SEP = " -- NOT checked for lack of time: "
 
@@ -1765,8 +1770,12 @@ def hedge_text(diagnosis: dict[str, Any], wall_tail: dict[str, Any] | None = Non
                          (f" {d['unit']}" if d.get("unit") else "") for d in at_stop[:3])
         n = diagnosis.get("iterations", 0)
         items.append("which limits must move, and whether the maneuver is infeasible at all (the relaxed solve "
-                     + ("did not start" if not n else f"stopped unconverged after {n} iterations") +
+                     + (f"stopped unconverged after {n} iterations" if n else
+                        "was stopped at its starting point" if cand else "did not start") +
                      (f"; its largest slacks when it stopped, candidates only, no evidence: {cand}" if cand else "")
+                     + (f"; that iterate still violated the relaxed problem's own constraints by "
+                        f"{diagnosis['violation_at_stop']:.1e}, so even these mean little"
+                        if cand and diagnosis.get("violation_at_stop", 0.0) > VIOLATION_AT_STOP_TOL else "")
                      + ")")
     if diagnosis.get("status") in ("diagnosed", "solved_as_written") and ver and not ver.get("solves"):
         if ver.get("out_of_time") or "check" in cut:
