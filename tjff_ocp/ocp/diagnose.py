@@ -1359,7 +1359,7 @@ def resumed_outcome(diagnosis: dict[str, Any], sol: Any, resumed: list[dict[str,
                 f"at {max(errs):.1e}, within the tolerance {tol:.1e}: it can be flown)")
     else:
         head = f"feasible per the elastic re-solve ({slack0}: no limit needs to move)"
-    if fb.get("status"):  # the continuation from a tightened start (_from_below) named no limit either
+    if fb.get("status") and "no ridden limit" not in fb["status"]:  # the continuation (_from_below) named none either
         head += (f" (a continuation from a tightened start, the limits it rides held at {fb.get('fraction', 0):g} x: "
                  f"{fb['status']}" + (f", its trajectory re-simulates at {max(fb['elastic_resim']):.1e}: the solve "
                                       "resumes from it" if fb.get("resumes_from_it") and fb.get("elastic_resim") else "")
