@@ -206,7 +206,8 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
     coarse = None
     # a solve under the verdict's wall points was stopped by the clock already (the library's pre-solve): a cold
     # pre-solve would stop at its first iteration, after its build (2.6 s of wall time at load ~19, s14-diag9)
-    skip_pre = bool(diagnose) and _IterationRecorder.stall_wall is not None and _IterationRecorder.wall_stop_seen
+    skip_pre = bool(diagnose) and presolved is None and _IterationRecorder.stall_wall is not None and \
+        _IterationRecorder.wall_stop_seen
     if skip_pre and presolve and progress is not None:
         progress.note("pre-solve skipped: the solve before was stopped at the verdict's wall-time deadline")
     if presolve and not fatrop and warm_start is None and isinstance(guess, str) and not skip_pre and \
