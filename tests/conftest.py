@@ -7,6 +7,7 @@ package of the same top-level name as ``benchmarks``), so test modules import it
 from __future__ import annotations
 
 import importlib.util
+import os
 import sys
 from pathlib import Path
 
@@ -15,6 +16,11 @@ import pytest
 
 from tjff_ocp.model import build_model
 from tjff_ocp.params import load_vehicle
+
+# the suite never starts background compilers (tjff_ocp.ocp.compiled: ``auto``, the default, compiles a new
+# problem structure's hot blocks after a ``tjff-ocp solve``); subprocesses inherit it. Tests of the background
+# compile set the mode themselves.
+os.environ.setdefault("TJFF_OCP_COMPILE", "cached")
 
 #: The blind evaluation's folder (benchmarks/blind), imported as ``tjff_blind``.
 BLIND_DIR = Path(__file__).resolve().parents[1] / "benchmarks" / "blind"

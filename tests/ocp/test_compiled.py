@@ -144,7 +144,7 @@ def test_no_compiler_and_damaged_entries_fall_back_to_sx(cache, monkeypatch, cap
 
 def test_mode_and_cache_folder(monkeypatch, tmp_path):
     for v, want in (("1", "compile"), ("on", "compile"), ("0", "off"), ("off", "off"), ("auto", "auto"),
-                    ("", "auto"), ("bogus", "auto")):
+                    ("", "auto"), ("bogus", "auto"), ("cached", "cached")):
         monkeypatch.setenv("TJFF_OCP_COMPILE", v)
         assert compiled.mode() == want
     compiled._DIR.clear()
@@ -178,3 +178,117 @@ def test_threaded_block_evaluation_gives_the_same_bits(cache, monkeypatch):
     assert np.array_equal(sol1.nlp["w"], sol2.nlp["w"])
     monkeypatch.setenv("TJFF_OCP_THREADS", "x")  # not a number: serial
     assert blocks._threads() == 1
+
+
+def _wait_for(job, timeout: float = 600.0) -> None:
+    import time
+
+    t0 = time.monotonic()
+    while job.exists() and time.monotonic() - t0 < timeout:
+        time.sleep(0.1)
+    assert not job.exists(), "the background compile did not finish"
+
+
+def test_background_compile_fills_the_cache_for_the_next_run(cache, monkeypatch):
+    """``auto`` (the default): a transcription notes the hot blocks missing from the cache,
+    :func:`compiled.compile_later` compiles them in a detached process, and the next transcription
+    loads them, with the SX machine's numbers (to the bit; at least to 1e-10)."""
+    problem = min_time_double_integrator()
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "0")
+    ref = _evaluate(transcribe(problem, Radau(N=6, degree=3), cache=False))
+    monkeypatch.setattr(compiled, "HOT_INSTRUCTIONS", 0)  # every block type is hot here
+    monkeypatch.setattr(compiled, "BACKGROUND_NICE", 0)  # no need to yield in a test
+    compiled._MISSING.clear()
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "cached")  # cached: looks up, notes nothing, starts nothing
+    cache()
+    transcribe(problem, Radau(N=6, degree=3), cache=False)
+    assert not compiled._MISSING and compiled.compile_later() is None
+    cache()
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "auto")
+    transcribe(problem, Radau(N=6, degree=3), cache=False)
+    n_blocks = len({blocks._block_key(g.fun) for g in _groups(problem)})
+    assert len(compiled._MISSING) == n_blocks >= 3 and not blocks._COMPILED
+    job = compiled.compile_later()
+    assert job is not None and job.parent == compiled.cache_dir() and not compiled._MISSING
+    _wait_for(job)
+    import json
+
+    rec = json.loads((job.parent / "last_compile.json").read_text())
+    assert rec["blocks"] == rec["compiled"] == n_blocks and rec["cpu_s"] > 0
+    assert len(list(job.parent.glob("*.so"))) == n_blocks
+    cache()  # the next run: loads every block, derives and notes nothing
+    got = _evaluate(transcribe(problem, Radau(N=8, degree=3), cache=False))
+    assert len(blocks._COMPILED) == n_blocks and not blocks._DERIVATIVES and not compiled._MISSING
+    assert compiled.compile_later() is None
+    cache()
+    got = _evaluate(transcribe(problem, Radau(N=6, degree=3), cache=False))
+    for k in ref:
+        assert ref[k].shape == got[k].shape and np.max(np.abs(ref[k] - got[k]), initial=0.0) <= 1e-10, k
+        assert np.array_equal(ref[k], got[k]), k
+
+
+def test_a_damaged_entry_is_ignored_with_a_note_and_compiled_again_in_the_background(cache, monkeypatch, capsys):
+    problem = min_time_double_integrator()
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "0")
+    ref = _evaluate(transcribe(problem, Radau(N=5, degree=3), cache=False))
+    monkeypatch.setattr(compiled, "HOT_INSTRUCTIONS", 0)
+    monkeypatch.setattr(compiled, "BACKGROUND_NICE", 0)
+    compiled._MISSING.clear()
+    cache()
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "auto")
+    d = compiled.cache_dir()
+    d.mkdir(parents=True, exist_ok=True)
+    keys = sorted({blocks._block_key(g.fun) for g in _groups(problem)})
+    for key in keys:  # a truncated library and metadata that is not JSON
+        (d / f"{key}.so").write_bytes(b"\x7fELF truncated")
+        (d / f"{key}.json").write_text("{")
+    got = _evaluate(transcribe(problem, Radau(N=5, degree=3), cache=False))
+    err = capsys.readouterr().err
+    assert err.count("not usable") == len(keys) and "using the SX virtual machine" in err
+    assert not blocks._COMPILED and sorted(compiled._MISSING) == keys
+    for k in ref:
+        assert np.array_equal(ref[k], got[k]), k
+    job = compiled.compile_later()
+    _wait_for(job)
+    cache()
+    got = _evaluate(transcribe(problem, Radau(N=5, degree=3), cache=False))
+    assert sorted(blocks._COMPILED) == keys and not capsys.readouterr().err  # rebuilt, loaded, no note
+    for k in ref:
+        assert np.array_equal(ref[k], got[k]), k
+
+
+def test_the_cache_key_follows_the_problem_structure_not_its_numbers():
+    """Durations and mesh sizes keep every block's key (one cache entry serves them all); a bound or a
+    boundary value that sets a variable's scale (the scales are constants of the interval block) and
+    other dynamics change the interval block's key and keep the others'."""
+    from tests.ocp.conftest import OcpProblem, Duration
+
+    def keys(problem, N=3):  # type: ignore[no-untyped-def]
+        return {g.fun.name(): blocks._block_key(g.fun) for g in _groups(problem)}
+
+    base = keys(min_time_double_integrator())
+    assert len(base) >= 3
+    assert keys(min_time_double_integrator(t_max=4.0)) == base  # another duration bound: the same entries
+    wider = min_time_double_integrator()
+    wider.phases[0].bound_input("acc", -2, 2)  # the input's scale doubles
+    for other in (keys(min_time_double_integrator(distance=2.5)), keys(wider)):
+        assert set(other) == set(base)
+        assert [n for n in base if base[n] != other[n]] == ["interval_move_0"]
+
+    def damped() -> OcpProblem:
+        x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+        ocp = OcpProblem()
+        ph = ocp.add_phase("move", ca.Function("f", [x, u], [ca.vertcat(x[1], u - 0.1 * x[1])]), ["pos", "vel"],
+                           ["acc"], duration=Duration(min=0.1, max=10.0, guess=1.0), state_units=["m", "m/s"],
+                           input_units=["m/s^2"])
+        ph.bound_input("acc", -1, 1)
+        ph.initial(pos=0, vel=0)
+        ph.final(pos=1.0, vel=0)
+        ocp.minimize_time()
+        return ocp
+
+    other = keys(damped())
+    assert set(other) == set(base)
+    changed = sorted(n for n in base if base[n] != other[n])
+    assert changed and all(n.startswith("interval") for n in changed)
+    assert len(changed) < len(base)

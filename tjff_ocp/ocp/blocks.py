@@ -207,6 +207,8 @@ def _block_functions(funs: list[ca.Function]) -> list[tuple[ca.Function, tuple]]
         else:
             out[i] = (f, _block_derivatives(f, key))
             missing.setdefault(key, i)
+            if use == "auto":  # a hot block: compiled in the background after the command's results
+                compiled.note_missing(key, f, out[i][1])
     if use == "compile" and missing:
         built = compiled.compile_blocks([(key, funs[i], out[i][1]) for key, i in missing.items()])
         for key, hit in built.items():

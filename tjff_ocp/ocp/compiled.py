@@ -12,8 +12,15 @@ mesh sizes) loads them in milliseconds and skips the symbolic derivation as well
 
 Switch (environment variable ``TJFF_OCP_COMPILE``):
 
-* ``auto`` (default): use the compiled blocks found in the cache, never compile (a first run on a
-  fresh machine is exactly as fast as without the cache);
+* ``auto`` (default): use the compiled blocks found in the cache; ``tjff-ocp solve`` then hands the
+  *hot* block types it did not find (those of at least :data:`HOT_INSTRUCTIONS` SX instructions with
+  their derivatives: the collocation intervals and the hover conditions, 95 % of the evaluations)
+  to a detached background process after its results are written (:func:`compile_later`): the
+  run's outputs never wait for a compiler, and a later run of the same problem structure loads the
+  libraries. The background process runs at ``nice 19``, one at a time per user (a lock file in the
+  temporary folder), and says nothing; without a C compiler nothing is started;
+* ``cached``: use the compiled blocks found in the cache, never compile (not even in the
+  background; the test suite's setting);
 * ``1`` (or ``yes``, ``on``): also compile the blocks that are missing (with up to ``os.cpu_count()``
   compiler processes at once), then use them; the run that compiles is slower, every later one
   faster;
@@ -32,6 +39,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -41,7 +49,8 @@ from typing import Any
 
 import casadi as ca
 
-__all__ = ["mode", "cache_dir", "load_block", "compile_blocks", "CFLAGS"]
+__all__ = ["mode", "cache_dir", "load_block", "compile_blocks", "compile_later", "note_missing", "CFLAGS",
+           "HOT_INSTRUCTIONS"]
 
 #: Compiler flags. ``-O1``: the Hessian blocks evaluate 1.9 x faster than at ``-O0`` for 3 x the
 #: compile time (BENCHMARKS.md). No ``-ffast-math`` and no ``-march``: the generated code then does
@@ -53,14 +62,29 @@ _NAMES = ("blk", "jb", "gfb", "hb")
 
 _NOTED: dict[str, bool] = {}
 
+#: a block type is *hot* (compiled in the background by :func:`compile_later`) if its function and
+#: derivatives have at least this many SX instructions: on the water exit the three collocation
+#: intervals (31 000 each) and the two hover conditions (8 300 and 7 700); every other block type
+#: has fewer than 700 and costs more in compiler start-up than it saves
+HOT_INSTRUCTIONS = 5000
+
+#: the background compile's niceness (``os.nice``): it yields both cores to anything else the user runs
+BACKGROUND_NICE = 19
+
+#: key -> (SX block function, instructions): hot blocks this process looked up and did not find
+_MISSING: "dict[str, tuple[ca.Function, int]]" = {}
+
 
 def mode() -> str:
-    """``"auto"``, ``"compile"`` or ``"off"`` from ``TJFF_OCP_COMPILE`` (unknown values: ``"auto"``)."""
+    """``"auto"``, ``"cached"``, ``"compile"`` or ``"off"`` from ``TJFF_OCP_COMPILE`` (unknown values:
+    ``"auto"``)."""
     v = os.environ.get("TJFF_OCP_COMPILE", "auto").strip().lower()
     if v in ("1", "yes", "on", "true", "compile"):
         return "compile"
     if v in ("0", "no", "off", "false"):
         return "off"
+    if v == "cached":
+        return "cached"
     return "auto"
 
 
@@ -118,8 +142,10 @@ def _note(msg: str) -> None:
         print(f"tjff-ocp: {msg}", file=sys.stderr, flush=True)
 
 
-def load_block(key: str) -> tuple | None:
+def load_block(key: str, folder: Path | None = None) -> tuple | None:
     """The compiled functions of the block with serialization hash ``key``, or ``None``.
+
+    ``folder``: the cache folder (default :func:`cache_dir`).
 
     Returns
     -------
@@ -131,7 +157,7 @@ def load_block(key: str) -> tuple | None:
     """
     if mode() == "off":
         return None
-    d = cache_dir()
+    d = cache_dir() if folder is None else Path(folder)
     so, meta = d / f"{key}.so", d / f"{key}.json"
     if not so.is_file() or not meta.is_file():
         return None
@@ -148,7 +174,8 @@ def load_block(key: str) -> tuple | None:
     return fun, tuple(parts)
 
 
-def compile_blocks(items: list[tuple[str, ca.Function, tuple]]) -> dict[str, tuple]:
+def compile_blocks(items: list[tuple[str, ca.Function, tuple]], folder: Path | None = None,
+                   quiet: bool = False) -> dict[str, tuple]:
     """Compile blocks into the cache and load them.
 
     Parameters
@@ -156,6 +183,10 @@ def compile_blocks(items: list[tuple[str, ca.Function, tuple]]) -> dict[str, tup
     items
         ``(key, fun, derivatives)`` per block: its serialization hash, the SX block function and
         its derivatives as :func:`tjff_ocp.ocp.blocks._block_derivatives` returns them.
+    folder
+        The cache folder (default :func:`cache_dir`).
+    quiet
+        No line on stderr when compiling starts (the background process).
 
     Returns
     -------
@@ -163,14 +194,15 @@ def compile_blocks(items: list[tuple[str, ca.Function, tuple]]) -> dict[str, tup
         key -> what :func:`load_block` returns, for the blocks that compiled (a block whose
         compiler run failed is left out: it stays on the SX virtual machine).
     """
-    d = cache_dir()
+    d = cache_dir() if folder is None else Path(folder)
     try:
         d.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         _note(f"cannot create the compiled-code cache {d} ({exc.strerror}); using the SX virtual machine")
         return {}
-    print(f"tjff-ocp: compiling {len(items)} block function(s) into {d} (TJFF_OCP_COMPILE=1; later runs of "
-          "this problem structure load them)", file=sys.stderr, flush=True)
+    if not quiet:
+            print(f"tjff-ocp: compiling {len(items)} block function(s) into {d} (TJFF_OCP_COMPILE=1; later runs of "
+              "this problem structure load them)", file=sys.stderr, flush=True)
     procs: list[tuple[str, subprocess.Popen, Path, dict]] = []
     tmpdir = Path(tempfile.mkdtemp(prefix="build-", dir=d))
     out: dict[str, tuple] = {}
@@ -219,7 +251,7 @@ def compile_blocks(items: list[tuple[str, ca.Function, tuple]]) -> dict[str, tup
                 meta_tmp.write_text(json.dumps(info))
                 os.replace(meta_tmp, d / f"{key}.json")  # metadata first: the library marks the entry
                 os.replace(so_tmp, d / f"{key}.so")
-                hit = load_block(key)
+                hit = load_block(key, d)
                 if hit is not None:
                     out[key] = hit
     finally:
@@ -235,3 +267,99 @@ def compile_blocks(items: list[tuple[str, ca.Function, tuple]]) -> dict[str, tup
 def _renamed(f: ca.Function, name: str) -> ca.Function:
     """``f`` under another name (the library's symbol); SX functions keep their operations."""
     return ca.Function(name, f.sx_in(), f.call(f.sx_in()), f.name_in(), f.name_out())
+
+
+def note_missing(key: str, fun: ca.Function, derivatives: tuple) -> None:
+    """Remember a block the cache did not have, for :func:`compile_later` (hot blocks only)."""
+    n = fun.n_instructions() + sum(F.n_instructions() for F, _ in derivatives if F is not None)
+    if n >= HOT_INSTRUCTIONS:
+        _MISSING[key] = (fun, n)
+
+
+def _lock_path() -> Path:
+    """The lock file that keeps background compiles one at a time for this user."""
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    return Path(tempfile.gettempdir()) / f"tjff-ocp-compile-{uid}.lock"
+
+
+def compile_later() -> Path | None:
+    """Start a detached, low-priority process that compiles the hot blocks this process did not find.
+
+    Called by ``tjff-ocp solve`` after its results are written, in the default mode ``auto`` only
+    (``cached``, ``0`` and ``1`` start nothing). The blocks are serialized into a job file in the
+    cache folder (``job-*.json``, removed by the background process when it is done); the process
+    (``nice 19``, its own session, no terminal output) waits for any other background compile of
+    this user to end, then compiles with :func:`compile_blocks` what is still missing. A later run
+    of the same problem structure loads the libraries (:func:`load_block`).
+
+    Returns
+    -------
+    Path or None
+        The job file, or ``None`` if nothing was started (nothing missing, another mode, no C
+        compiler, the cache folder not writable).
+    """
+    if mode() != "auto" or not _MISSING:
+        return None
+    if shutil.which(_compiler()[0]) is None:
+        return None
+    d = cache_dir()
+    items = sorted(_MISSING.items(), key=lambda kv: -kv[1][1])
+    job = {"folder": str(d), "nice": BACKGROUND_NICE, "blocks": [{"key": k, "fun": f.serialize()} for k, (f, _) in items]}
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix="job-", suffix=".tmp", dir=d)
+        with os.fdopen(fd, "w") as fh:
+            json.dump(job, fh)
+        path = Path(tmp).with_suffix(".json")
+        os.replace(tmp, path)
+        subprocess.Popen([sys.executable, "-c", "import sys; from tjff_ocp.ocp.compiled import background_main; "
+                          "background_main(sys.argv[1])", str(path)],
+                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                         start_new_session=True, close_fds=True, cwd=str(d))
+    except OSError:
+        return None
+    _MISSING.clear()
+    return path
+
+
+def background_main(job_file: str) -> None:
+    """The background compile of :func:`compile_later` (run in its own process).
+
+    Lowers its priority, waits for the user's compile lock, then compiles every block of the job
+    that the cache does not hold in a usable state (a damaged entry is compiled again), writes
+    ``last_compile.json`` (blocks compiled, CPU seconds of this process and its compilers, wall
+    seconds after the lock) into the cache folder and removes the job file. A block whose
+    serialization no longer hashes to its key is skipped.
+    """
+    import fcntl
+    import resource
+
+    from tjff_ocp.ocp import blocks
+
+    path = Path(job_file)
+    try:
+        job = json.loads(path.read_text())
+        try:
+            os.nice(int(job.get("nice", BACKGROUND_NICE)))
+        except OSError:
+            pass
+        with open(_lock_path(), "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            t0 = time.perf_counter()
+            d = Path(job["folder"])
+            items = []
+            for b in job["blocks"]:
+                key = b["key"]
+                if load_block(key, d) is not None:
+                    continue
+                fun = ca.Function.deserialize(b["fun"])
+                if blocks._block_key(fun) != key:
+                    continue
+                items.append((key, fun, blocks._block_derivatives(fun, key)))
+            built = compile_blocks(items, d, quiet=True) if items else {}
+            ru = [resource.getrusage(who) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+            (d / "last_compile.json").write_text(json.dumps({
+                "blocks": len(items), "compiled": len(built), "wall_s": time.perf_counter() - t0,
+                "cpu_s": sum(r.ru_utime + r.ru_stime for r in ru), "finished": time.time()}))
+    finally:
+        path.unlink(missing_ok=True)
