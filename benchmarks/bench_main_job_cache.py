@@ -18,6 +18,11 @@ the objective, and the summary's ``solve_wall_time_s``. Medians per column.
 Run: ``python3 -m benchmarks.bench_main_job_cache --against /tmp/base_main9 --runs 5 --json FILE``
 (``--variant NAME:K=V,...``: one more column of this checkout with these environment variables and
 an empty cache each run).
+
+``--evaluations CACHE`` instead: in one process, the main job's fine mesh (30/40/30) transcribed on
+the SX virtual machine and with the compiled blocks a background compile left in ``CACHE``, and the
+functions IPOPT calls every iteration timed alternately (CPU ms per call, medians of ``--runs``
+blocks of 20 calls; the values compared to the bit), plus each transcription's build CPU.
 """
 from __future__ import annotations
 
@@ -69,6 +74,62 @@ def wait_background(cache: Path, timeout: float = 900.0) -> dict:
     return rec
 
 
+def evaluations(cache: Path, spec_file: str, runs: int) -> dict:
+    """Per-call CPU of ``nlp_hess_l``, ``nlp_jac_g``, ``nlp_grad_f`` on the fine mesh: SX against compiled."""
+    import numpy as np
+
+    os.environ["TJFF_OCP_CACHE_DIR"] = str(cache)
+    from tjff_ocp.model import build_model
+    from tjff_ocp.ocp import blocks, clear_cache, compiled, transcribe
+    from tjff_ocp.ocp.guess import interpolated_guess
+    from tjff_ocp.ocp.maneuver import build_problem
+    from tjff_ocp.ocp.spec import load_maneuver
+    from tjff_ocp.params import load_vehicle
+
+    spec, vehicle = load_maneuver(Path(spec_file), [])
+    params = load_vehicle(vehicle)
+    built = build_problem(spec, build_model(params), params)
+    meshes = [np.full(n, 1.0 / n) for n in (30, 40, 30)]
+    trs, builds = {}, {}
+    for label, mode in (("sx", "0"), ("compiled", "cached")):
+        os.environ["TJFF_OCP_COMPILE"] = mode
+        blocks._COMPILED.clear()
+        blocks._DERIVATIVES.clear()
+        compiled._DIR.clear()
+        clear_cache()
+        c0 = time.process_time()
+        trs[label] = transcribe(built.problem, built.method, meshes, cache=False)
+        builds[label] = time.process_time() - c0
+    n_compiled = len(blocks._COMPILED)
+    calls = {}
+    for label, tr in trs.items():
+        w = tr.pack(interpolated_guess(tr)) + 0.01 * np.sin(np.arange(tr.n_w))
+        p, lam, d = tr.parameters(), np.cos(np.arange(tr.n_g)), tr._derivatives
+        calls[label] = {"nlp_hess_l": lambda d=d, w=w, p=p, lam=lam: d["hess_lag"](w, p, 1.0, lam),
+                        "nlp_jac_g": lambda d=d, w=w, p=p: d["jac_g"](w, p),
+                        "nlp_grad_f": lambda d=d, w=w, p=p: d["grad_f"](w, p)}
+    same = {}
+    for name in calls["sx"]:
+        a, b = calls["sx"][name](), calls["compiled"][name]()
+        a, b = (a if isinstance(a, (list, tuple)) else [a]), (b if isinstance(b, (list, tuple)) else [b])
+        same[name] = all(np.array_equal(np.array(x), np.array(y)) for x, y in zip(a, b))
+    per: dict = {label: {name: [] for name in calls[label]} for label in calls}
+    for _ in range(runs):
+        for name in calls["sx"]:
+            for label in calls:  # alternately: the same load for both
+                c0 = time.process_time()
+                for _ in range(20):
+                    calls[label][name]()
+                per[label][name].append((time.process_time() - c0) / 20 * 1e3)
+    out = {"blocks_compiled": n_compiled, "build_cpu_s": builds, "same_bits": same,
+           "ms_per_call": {label: {k: statistics.median(v) for k, v in d.items()} for label, d in per.items()}}
+    for name in calls["sx"]:
+        sx, cc = out["ms_per_call"]["sx"][name], out["ms_per_call"]["compiled"][name]
+        print(f"{name:11s} SX {sx:6.2f} ms  compiled {cc:6.2f} ms  ({cc / sx:.2f} x)  same bits {same[name]}")
+    print(f"build CPU: SX {builds['sx']:.3f} s, compiled {builds['compiled']:.3f} s ({n_compiled} block types loaded)")
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spec", default="problems/water_exit.yaml")
@@ -76,7 +137,14 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--variant", action="append", default=[], metavar="NAME:K=V,K=V")
     ap.add_argument("--json")
+    ap.add_argument("--evaluations", type=Path, metavar="CACHE", help="per-call CPU, SX against the compiled "
+                    "blocks in CACHE (a cache filled by a background compile)")
     a = ap.parse_args()
+    if a.evaluations:
+        res = evaluations(a.evaluations, a.spec, a.runs)
+        if a.json:
+            Path(a.json).write_text(json.dumps(dict(res, load_1min=os.getloadavg()[0]), indent=1))
+        return
     variants = {}
     for v in a.variant:
         name, kv = v.split(":", 1)

@@ -23,6 +23,7 @@ def cache(tmp_path, monkeypatch):
         blocks._DERIVATIVES.clear()
         compiled._DIR.clear()
         compiled._NOTED.clear()
+        compiled._MISSING.clear()
         clear_cache()
 
     reset()
@@ -292,3 +293,45 @@ def test_the_cache_key_follows_the_problem_structure_not_its_numbers():
     changed = sorted(n for n in base if base[n] != other[n])
     assert changed and all(n.startswith("interval") for n in changed)
     assert len(changed) < len(base)
+
+
+def test_the_water_exits_hot_blocks_go_to_the_background_compiler(cache, monkeypatch, capsys):
+    """On the main job's problem the background job holds exactly the hot block types: the three
+    phases' collocation intervals and the two hover conditions (at least HOT_INSTRUCTIONS SX
+    instructions with their derivatives), largest first, each serialized to its own key; the CLI
+    says so in one line. The compiler process itself is not started here."""
+    import json
+    from pathlib import Path
+
+    from tjff_ocp.model import build_model
+    from tjff_ocp.ocp import cli as ocp_cli
+    from tjff_ocp.ocp.maneuver import build_problem
+    from tjff_ocp.ocp.spec import load_maneuver
+    from tjff_ocp.params import load_vehicle
+
+    root = Path(__file__).resolve().parents[2]
+    spec, vehicle = load_maneuver(root / "problems" / "water_exit.yaml", [])
+    params = load_vehicle(vehicle)
+    built = build_problem(spec, build_model(params), params)
+    started = []
+    monkeypatch.setattr(compiled.subprocess, "Popen", lambda cmd, **kw: started.append((cmd, kw)))
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "auto")
+    compiled._MISSING.clear()
+    transcribe(built.problem, built.method, [np.full(3, 1 / 3)] * 3, cache=False)
+    ocp_cli._compile_later()
+    assert len(started) == 1 and started[0][1]["start_new_session"] is True
+    job_file = Path(started[0][0][-1])
+    job = json.loads(job_file.read_text())
+    funs = [ca.Function.deserialize(b["fun"]) for b in job["blocks"]]
+    names = [f.name() for f in funs]
+    assert sorted(names) == ["bc_airborne_hover_acceleration", "bc_submerged_hover_acceleration",
+                             "interval_airborne_0", "interval_breach_0", "interval_submerged_0"]
+    assert names[0].startswith("interval") and names[-1].startswith("bc_")
+    assert [blocks._block_key(f) for f in funs] == [b["key"] for b in job["blocks"]]
+    assert job["nice"] == 19 and Path(job["folder"]) == compiled.cache_dir()
+    assert "in the background" in capsys.readouterr().err
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "cached")  # the suite's mode: nothing noted, nothing started
+    cache()
+    transcribe(built.problem, built.method, [np.full(3, 1 / 3)] * 3, cache=False)
+    ocp_cli._compile_later()
+    assert len(started) == 1 and not compiled._MISSING
