@@ -59,6 +59,15 @@ OPTION_SETS: dict[str, dict[str, Any]] = {
     "nlp_scaling_method none": {"nlp_scaling_method": "none"},
     "adaptive_mu_kkterror_red_fact 0.5": {"adaptive_mu_kkterror_red_fact": 0.5},
     "corrector_type affine": {"corrector_type": "affine"},
+    # s14-main9: the barrier's tail (the last three iterations bring mu from 1e-8 to 1e-11)
+    "mu_init 1e-7": {"mu_init": 1e-7},
+    "mu_init 1e-8": {"mu_init": 1e-8},
+    "mu_init 1e-5": {"mu_init": 1e-5},
+    "mu_superlinear_decrease_power 1.9": {"mu_superlinear_decrease_power": 1.9},
+    "mu_linear_decrease_factor 0.1": {"mu_linear_decrease_factor": 0.1},
+    "barrier_tol_factor 100": {"barrier_tol_factor": 100.0},
+    "barrier_tol_factor 1": {"barrier_tol_factor": 1.0},
+    "adaptive_mu_monotone_init_factor 0.1": {"adaptive_mu_monotone_init_factor": 0.1},
 }
 
 

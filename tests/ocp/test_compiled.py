@@ -190,7 +190,7 @@ def _wait_for(job, timeout: float = 600.0) -> None:
     assert not job.exists(), "the background compile did not finish"
 
 
-def test_background_compile_fills_the_cache_for_the_next_run(cache, monkeypatch):
+def test_background_compile_fills_the_cache_for_the_next_run(cache, monkeypatch, tmp_path):
     """``auto`` (the default): a transcription notes the hot blocks missing from the cache,
     :func:`compiled.compile_later` compiles them in a detached process, and the next transcription
     loads them, with the SX machine's numbers (to the bit; at least to 1e-10)."""
@@ -199,6 +199,7 @@ def test_background_compile_fills_the_cache_for_the_next_run(cache, monkeypatch)
     ref = _evaluate(transcribe(problem, Radau(N=6, degree=3), cache=False))
     monkeypatch.setattr(compiled, "HOT_INSTRUCTIONS", 0)  # every block type is hot here
     monkeypatch.setattr(compiled, "BACKGROUND_NICE", 0)  # no need to yield in a test
+    monkeypatch.setattr(compiled, "_lock_path", lambda: tmp_path / "lock")  # nor to wait for another compile
     compiled._MISSING.clear()
     monkeypatch.setenv("TJFF_OCP_COMPILE", "cached")  # cached: looks up, notes nothing, starts nothing
     cache()
@@ -228,12 +229,14 @@ def test_background_compile_fills_the_cache_for_the_next_run(cache, monkeypatch)
         assert np.array_equal(ref[k], got[k]), k
 
 
-def test_a_damaged_entry_is_ignored_with_a_note_and_compiled_again_in_the_background(cache, monkeypatch, capsys):
+def test_a_damaged_entry_is_ignored_with_a_note_and_compiled_again_in_the_background(cache, monkeypatch, capsys,
+                                                                                     tmp_path):
     problem = min_time_double_integrator()
     monkeypatch.setenv("TJFF_OCP_COMPILE", "0")
     ref = _evaluate(transcribe(problem, Radau(N=5, degree=3), cache=False))
     monkeypatch.setattr(compiled, "HOT_INSTRUCTIONS", 0)
     monkeypatch.setattr(compiled, "BACKGROUND_NICE", 0)
+    monkeypatch.setattr(compiled, "_lock_path", lambda: tmp_path / "lock")
     compiled._MISSING.clear()
     cache()
     monkeypatch.setenv("TJFF_OCP_COMPILE", "auto")
@@ -318,7 +321,7 @@ def test_the_water_exits_hot_blocks_go_to_the_background_compiler(cache, monkeyp
     monkeypatch.setenv("TJFF_OCP_COMPILE", "auto")
     compiled._MISSING.clear()
     transcribe(built.problem, built.method, [np.full(3, 1 / 3)] * 3, cache=False)
-    ocp_cli._compile_later()
+    notes = ocp_cli._compile_later()
     assert len(started) == 1 and started[0][1]["start_new_session"] is True
     job_file = Path(started[0][0][-1])
     job = json.loads(job_file.read_text())
@@ -329,9 +332,9 @@ def test_the_water_exits_hot_blocks_go_to_the_background_compiler(cache, monkeyp
     assert names[0].startswith("interval") and names[-1].startswith("bc_")
     assert [blocks._block_key(f) for f in funs] == [b["key"] for b in job["blocks"]]
     assert job["nice"] == 19 and Path(job["folder"]) == compiled.cache_dir()
-    assert "in the background" in capsys.readouterr().err
+    assert len(notes) == 1 and "in the background" in notes[0]
     monkeypatch.setenv("TJFF_OCP_COMPILE", "cached")  # the suite's mode: nothing noted, nothing started
     cache()
     transcribe(built.problem, built.method, [np.full(3, 1 / 3)] * 3, cache=False)
-    ocp_cli._compile_later()
+    assert ocp_cli._compile_later() == []
     assert len(started) == 1 and not compiled._MISSING

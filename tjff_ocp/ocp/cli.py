@@ -183,31 +183,34 @@ def _solve(args: argparse.Namespace, workers: list) -> int:  # type: ignore[no-u
              "media": {p.name: p.medium for p in spec.phases}}
     if interrupted:
         extra.update(interrupted=True, status="interrupted")
+    notes: list[str] = []
     files = write_outputs(sol, out, model, params, extra, spec.outputs.samples_per_interval, spec.outputs.plots,
-                          plotter=plotter)
+                          plotter=plotter, before_wait=None if interrupted else lambda: notes.extend(_compile_later()))
     if interrupted:
         print(f"tjff-ocp solve: interrupted (Ctrl-C) after {elapsed():.1f} s; the last iterate is in {out}/solution.npz "
               "(not a solution)", file=sys.stderr)
         return 130
     print(sol.report(), file=sys.stderr)
-    _compile_later()
+    for note in notes:
+        print(note, file=sys.stderr)
     print(f"wrote {len(files) + 1} files to {out}/ (summary.json, trajectory.csv, solution.npz"
           f"{', plots' if spec.outputs.plots else ''}, solver.log); wall time {elapsed():.1f} s since the start "
           f"(solve {wall:.1f} s)", file=sys.stderr)
     return 0 if sol.success else 1
 
 
-def _compile_later() -> None:
-    """After the results are written: the problem's hot block functions missing from the compiled-code
-    cache go to a background compiler (``TJFF_OCP_COMPILE=auto``, the default; docs/optimal_control.md,
-    "Compiled blocks"), so that a later run of the same structure evaluates them as C."""
+def _compile_later() -> list[str]:
+    """Once summary.json, trajectory.csv and solution.npz are written (while the plots are drawn): the
+    problem's hot block functions missing from the compiled-code cache go to a background compiler
+    (``TJFF_OCP_COMPILE=auto``, the default; docs/optimal_control.md, "Compiled blocks"), so that a later
+    run of the same structure evaluates them as C. Returns the line to show (none if nothing started)."""
     from tjff_ocp.ocp import compiled
 
     job = compiled.compile_later()
-    if job is not None:
-        print(f"tjff-ocp solve: compiling this problem's block functions in the background into {job.parent} "
-              "(nice 19; later runs of the same structure use them; TJFF_OCP_COMPILE=cached: never)",
-              file=sys.stderr)
+    if job is None:
+        return []
+    return [f"tjff-ocp solve: compiling this problem's block functions in the background into {job.parent} "
+            "(nice 19; later runs of the same structure use them; TJFF_OCP_COMPILE=cached: never)"]
 
 
 _SIGINT = {"seen": False}

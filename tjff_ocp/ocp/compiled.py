@@ -304,7 +304,7 @@ def compile_later() -> Path | None:
         return None
     d = cache_dir()
     items = sorted(_MISSING.items(), key=lambda kv: -kv[1][1])
-    job = {"folder": str(d), "nice": BACKGROUND_NICE, "blocks": [{"key": k, "fun": f.serialize()} for k, (f, _) in items]}
+    job = {"folder": str(d), "nice": BACKGROUND_NICE, "lock": str(_lock_path()), "blocks": [{"key": k, "fun": f.serialize()} for k, (f, _) in items]}
     try:
         d.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix="job-", suffix=".tmp", dir=d)
@@ -343,7 +343,7 @@ def background_main(job_file: str) -> None:
             os.nice(int(job.get("nice", BACKGROUND_NICE)))
         except OSError:
             pass
-        with open(_lock_path(), "a") as lock:
+        with open(job.get("lock") or _lock_path(), "a") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
             t0 = time.perf_counter()
             d = Path(job["folder"])

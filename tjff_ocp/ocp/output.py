@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -64,12 +64,15 @@ def plot_jobs(sol: Solution, out: Path, model, params, samples_per_interval: int
 
 
 def write_outputs(sol: Solution, out: Path, model, params, extra: dict[str, Any] | None = None,
-                  samples_per_interval: int = 4, plots: bool = True, plotter=None) -> list[Path]:
+                  samples_per_interval: int = 4, plots: bool = True, plotter=None,
+                  before_wait: Callable[[], Any] | None = None) -> list[Path]:
     """Write ``summary.json``, ``trajectory.csv``, ``solution.npz`` and (optionally) PNG plots to ``out``.
 
     ``plotter``: a :class:`tjff_ocp.plotting.PlotWorkers` started earlier; the plots are handed to
     it first, drawn while the other files are written, and waited for (the files exist when this
-    returns). Without it the plots are drawn in this process.
+    returns). Without it the plots are drawn in this process. ``before_wait``: called once the other
+    files are written, while the plot workers draw (``tjff-ocp solve`` starts its background compile
+    there, in time this process would spend waiting).
     """
     from tjff_ocp.plotting import PlotWorkers
     from tjff_ocp.results import write_csv, write_json
@@ -85,6 +88,8 @@ def write_outputs(sol: Solution, out: Path, model, params, extra: dict[str, Any]
     files.append(write_json(out / "summary.json", summary))
     files.append(write_csv(out / "trajectory.csv", trajectory_columns(sol, samples_per_interval)))
     files.append(sol.save(out / "solution.npz"))
+    if before_wait is not None:
+        before_wait()
     if workers is not None:
         files += workers.wait()
     return files
