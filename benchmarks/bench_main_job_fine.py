@@ -68,6 +68,13 @@ OPTION_SETS: dict[str, dict[str, Any]] = {
     "barrier_tol_factor 100": {"barrier_tol_factor": 100.0},
     "barrier_tol_factor 1": {"barrier_tol_factor": 1.0},
     "adaptive_mu_monotone_init_factor 0.1": {"adaptive_mu_monotone_init_factor": 0.1},
+    # the fine mesh's iterations 7-11 take primal steps of 0.98-0.99 (the fraction to the boundary) while
+    # the dual infeasibility stays at 2-8e-5
+    "tau_min 0.999": {"tau_min": 0.999},
+    "tau_min 0.9999": {"tau_min": 0.9999},
+    "alpha_for_y full": {"alpha_for_y": "full"},
+    "alpha_for_y primal-and-full": {"alpha_for_y": "primal-and-full"},
+    "alpha_for_y dual-and-full": {"alpha_for_y": "dual-and-full"},
 }
 
 
