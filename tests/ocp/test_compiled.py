@@ -338,3 +338,44 @@ def test_the_water_exits_hot_blocks_go_to_the_background_compiler(cache, monkeyp
     transcribe(built.problem, built.method, [np.full(3, 1 / 3)] * 3, cache=False)
     assert ocp_cli._compile_later() == []
     assert len(started) == 1 and not compiled._MISSING
+
+
+@pytest.mark.slow
+def test_the_water_exits_hot_blocks_compiled_evaluate_as_the_sx_machine(cache, monkeypatch, tmp_path):
+    """The background compile's own code (run in this process) on the main job's five hot block types:
+    the fine mesh's Hessian, Jacobian and gradient with them equal the SX machine's to the bit."""
+    from pathlib import Path
+
+    from tjff_ocp.model import build_model
+    from tjff_ocp.ocp.maneuver import build_problem
+    from tjff_ocp.ocp.spec import load_maneuver
+    from tjff_ocp.params import load_vehicle
+
+    root = Path(__file__).resolve().parents[2]
+    spec, vehicle = load_maneuver(root / "problems" / "water_exit.yaml", [])
+    params = load_vehicle(vehicle)
+    built = build_problem(spec, build_model(params), params)
+    meshes = [np.full(n, 1.0 / n) for n in (30, 40, 30)]
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "0")
+    ref = _evaluate(transcribe(built.problem, built.method, meshes, cache=False))
+    cache()
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "auto")
+    monkeypatch.setattr(compiled, "BACKGROUND_NICE", 0)
+    monkeypatch.setattr(compiled, "_lock_path", lambda: tmp_path / "lock")
+    transcribe(built.problem, built.method, [np.full(3, 1 / 3)] * 3, cache=False)
+    assert len(compiled._MISSING) == 5
+    popen = compiled.subprocess.Popen
+
+    def run_here(cmd, **kw):  # type: ignore[no-untyped-def]
+        if "background_main" in " ".join(cmd):  # the background process' work, here
+            return compiled.background_main(cmd[-1])
+        return popen(cmd, **kw)  # the compilers
+
+    monkeypatch.setattr(compiled.subprocess, "Popen", run_here)
+    job = compiled.compile_later()
+    assert not job.exists() and len(list(job.parent.glob("*.so"))) == 5
+    cache()
+    got = _evaluate(transcribe(built.problem, built.method, meshes, cache=False))
+    assert len(blocks._COMPILED) == 5
+    for k in ref:
+        assert ref[k].shape == got[k].shape and np.array_equal(ref[k], got[k]), k

@@ -331,13 +331,13 @@ def background_main(job_file: str) -> None:
     seconds after the lock) into the cache folder and removes the job file. A block whose
     serialization no longer hashes to its key is skipped.
     """
-    import fcntl
-    import resource
-
-    from tjff_ocp.ocp import blocks
-
     path = Path(job_file)
     try:
+        import fcntl
+        import resource
+
+        from tjff_ocp.ocp import blocks
+
         job = json.loads(path.read_text())
         try:
             os.nice(int(job.get("nice", BACKGROUND_NICE)))
