@@ -298,7 +298,7 @@ def compile_later() -> Path | None:
         The job file, or ``None`` if nothing was started (nothing missing, another mode, no C
         compiler, the cache folder not writable).
     """
-    if mode() != "auto" or not _MISSING:
+    if mode() != "auto" or not _MISSING or not sys.executable:
         return None
     if shutil.which(_compiler()[0]) is None:
         return None
