@@ -206,7 +206,10 @@ def _compile_later() -> list[str]:
     run of the same structure evaluates them as C. Returns the line to show (none if nothing started)."""
     from tjff_ocp.ocp import compiled
 
-    job = compiled.compile_later()
+    try:
+        job = compiled.compile_later()
+    except Exception:  # noqa: BLE001 - an optional speed-up never costs the user the plots or the exit code
+        return []
     if job is None:
         return []
     return [f"tjff-ocp solve: compiling this problem's block functions in the background into {job.parent} "

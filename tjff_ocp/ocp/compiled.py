@@ -14,10 +14,10 @@ Switch (environment variable ``TJFF_OCP_COMPILE``):
 
 * ``auto`` (default): use the compiled blocks found in the cache; ``tjff-ocp solve`` then hands the
   *hot* block types it did not find (those of at least :data:`HOT_INSTRUCTIONS` SX instructions with
-  their derivatives: the collocation intervals and the hover conditions, 95 % of the evaluations)
-  to a detached background process after its results are written (:func:`compile_later`): the
-  run's outputs never wait for a compiler, and a later run of the same problem structure loads the
-  libraries. The background process runs at ``nice 19``, one at a time per user (a lock file in the
+  their derivatives: the collocation intervals and the hover conditions, nearly all of the
+  evaluation work) to a detached background process once its result files are written, while its
+  plots are drawn (:func:`compile_later`): the run's outputs never wait for a compiler, and a later
+  run of the same problem structure loads the libraries. The background process runs at ``nice 19``, one at a time per user (a lock file in the
   temporary folder), and says nothing; without a C compiler nothing is started;
 * ``cached``: use the compiled blocks found in the cache, never compile (not even in the
   background; the test suite's setting);
@@ -201,7 +201,7 @@ def compile_blocks(items: list[tuple[str, ca.Function, tuple]], folder: Path | N
         _note(f"cannot create the compiled-code cache {d} ({exc.strerror}); using the SX virtual machine")
         return {}
     if not quiet:
-            print(f"tjff-ocp: compiling {len(items)} block function(s) into {d} (TJFF_OCP_COMPILE=1; later runs of "
+        print(f"tjff-ocp: compiling {len(items)} block function(s) into {d} (TJFF_OCP_COMPILE=1; later runs of "
               "this problem structure load them)", file=sys.stderr, flush=True)
     procs: list[tuple[str, subprocess.Popen, Path, dict]] = []
     tmpdir = Path(tempfile.mkdtemp(prefix="build-", dir=d))
@@ -285,7 +285,8 @@ def _lock_path() -> Path:
 def compile_later() -> Path | None:
     """Start a detached, low-priority process that compiles the hot blocks this process did not find.
 
-    Called by ``tjff-ocp solve`` after its results are written, in the default mode ``auto`` only
+    Called by ``tjff-ocp solve`` once summary.json, trajectory.csv and solution.npz are written (while
+    the plot workers draw), in the default mode ``auto`` only
     (``cached``, ``0`` and ``1`` start nothing). The blocks are serialized into a job file in the
     cache folder (``job-*.json``, removed by the background process when it is done); the process
     (``nice 19``, its own session, no terminal output) waits for any other background compile of
@@ -304,7 +305,8 @@ def compile_later() -> Path | None:
         return None
     d = cache_dir()
     items = sorted(_MISSING.items(), key=lambda kv: -kv[1][1])
-    job = {"folder": str(d), "nice": BACKGROUND_NICE, "lock": str(_lock_path()), "blocks": [{"key": k, "fun": f.serialize()} for k, (f, _) in items]}
+    job = {"folder": str(d), "nice": BACKGROUND_NICE, "lock": str(_lock_path()),
+           "blocks": [{"key": k, "fun": f.serialize()} for k, (f, _) in items]}
     try:
         d.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix="job-", suffix=".tmp", dir=d)
