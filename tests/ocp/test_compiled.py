@@ -23,6 +23,7 @@ def cache(tmp_path, monkeypatch):
         blocks._DERIVATIVES.clear()
         compiled._DIR.clear()
         compiled._NOTED.clear()
+        compiled._MISSING.clear()
         clear_cache()
 
     reset()
@@ -144,7 +145,7 @@ def test_no_compiler_and_damaged_entries_fall_back_to_sx(cache, monkeypatch, cap
 
 def test_mode_and_cache_folder(monkeypatch, tmp_path):
     for v, want in (("1", "compile"), ("on", "compile"), ("0", "off"), ("off", "off"), ("auto", "auto"),
-                    ("", "auto"), ("bogus", "auto")):
+                    ("", "auto"), ("bogus", "auto"), ("cached", "cached")):
         monkeypatch.setenv("TJFF_OCP_COMPILE", v)
         assert compiled.mode() == want
     compiled._DIR.clear()
@@ -178,3 +179,203 @@ def test_threaded_block_evaluation_gives_the_same_bits(cache, monkeypatch):
     assert np.array_equal(sol1.nlp["w"], sol2.nlp["w"])
     monkeypatch.setenv("TJFF_OCP_THREADS", "x")  # not a number: serial
     assert blocks._threads() == 1
+
+
+def _wait_for(job, timeout: float = 600.0) -> None:
+    import time
+
+    t0 = time.monotonic()
+    while job.exists() and time.monotonic() - t0 < timeout:
+        time.sleep(0.1)
+    assert not job.exists(), "the background compile did not finish"
+
+
+def test_background_compile_fills_the_cache_for_the_next_run(cache, monkeypatch, tmp_path):
+    """``auto`` (the default): a transcription notes the hot blocks missing from the cache,
+    :func:`compiled.compile_later` compiles them in a detached process, and the next transcription
+    loads them, with the SX machine's numbers (to the bit; at least to 1e-10)."""
+    problem = min_time_double_integrator()
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "0")
+    ref = _evaluate(transcribe(problem, Radau(N=6, degree=3), cache=False))
+    monkeypatch.setattr(compiled, "HOT_INSTRUCTIONS", 0)  # every block type is hot here
+    monkeypatch.setattr(compiled, "BACKGROUND_NICE", 0)  # no need to yield in a test
+    monkeypatch.setattr(compiled, "_lock_path", lambda: tmp_path / "lock")  # nor to wait for another compile
+    compiled._MISSING.clear()
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "cached")  # cached: looks up, notes nothing, starts nothing
+    cache()
+    transcribe(problem, Radau(N=6, degree=3), cache=False)
+    assert not compiled._MISSING and compiled.compile_later() is None
+    cache()
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "auto")
+    transcribe(problem, Radau(N=6, degree=3), cache=False)
+    n_blocks = len({blocks._block_key(g.fun) for g in _groups(problem)})
+    assert len(compiled._MISSING) == n_blocks >= 3 and not blocks._COMPILED
+    job = compiled.compile_later()
+    assert job is not None and job.parent == compiled.cache_dir() and not compiled._MISSING
+    _wait_for(job)
+    import json
+
+    rec = json.loads((job.parent / "last_compile.json").read_text())
+    assert rec["blocks"] == rec["compiled"] == n_blocks and rec["cpu_s"] > 0
+    assert len(list(job.parent.glob("*.so"))) == n_blocks
+    cache()  # the next run: loads every block, derives and notes nothing
+    got = _evaluate(transcribe(problem, Radau(N=8, degree=3), cache=False))
+    assert len(blocks._COMPILED) == n_blocks and not blocks._DERIVATIVES and not compiled._MISSING
+    assert compiled.compile_later() is None
+    cache()
+    got = _evaluate(transcribe(problem, Radau(N=6, degree=3), cache=False))
+    for k in ref:
+        assert ref[k].shape == got[k].shape and np.max(np.abs(ref[k] - got[k]), initial=0.0) <= 1e-10, k
+        assert np.array_equal(ref[k], got[k]), k
+
+
+def test_a_damaged_entry_is_ignored_with_a_note_and_compiled_again_in_the_background(cache, monkeypatch, capsys,
+                                                                                     tmp_path):
+    problem = min_time_double_integrator()
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "0")
+    ref = _evaluate(transcribe(problem, Radau(N=5, degree=3), cache=False))
+    monkeypatch.setattr(compiled, "HOT_INSTRUCTIONS", 0)
+    monkeypatch.setattr(compiled, "BACKGROUND_NICE", 0)
+    monkeypatch.setattr(compiled, "_lock_path", lambda: tmp_path / "lock")
+    compiled._MISSING.clear()
+    cache()
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "auto")
+    d = compiled.cache_dir()
+    d.mkdir(parents=True, exist_ok=True)
+    keys = sorted({blocks._block_key(g.fun) for g in _groups(problem)})
+    for key in keys:  # a truncated library and metadata that is not JSON
+        (d / f"{key}.so").write_bytes(b"\x7fELF truncated")
+        (d / f"{key}.json").write_text("{")
+    got = _evaluate(transcribe(problem, Radau(N=5, degree=3), cache=False))
+    err = capsys.readouterr().err
+    assert err.count("not usable") == len(keys) and "using the SX virtual machine" in err
+    assert not blocks._COMPILED and sorted(compiled._MISSING) == keys
+    for k in ref:
+        assert np.array_equal(ref[k], got[k]), k
+    job = compiled.compile_later()
+    _wait_for(job)
+    cache()
+    got = _evaluate(transcribe(problem, Radau(N=5, degree=3), cache=False))
+    assert sorted(blocks._COMPILED) == keys and not capsys.readouterr().err  # rebuilt, loaded, no note
+    for k in ref:
+        assert np.array_equal(ref[k], got[k]), k
+
+
+def test_the_cache_key_follows_the_problem_structure_not_its_numbers():
+    """Durations and mesh sizes keep every block's key (one cache entry serves them all); a bound or a
+    boundary value that sets a variable's scale (the scales are constants of the interval block) and
+    other dynamics change the interval block's key and keep the others'."""
+    from tests.ocp.conftest import OcpProblem, Duration
+
+    def keys(problem, N=3):  # type: ignore[no-untyped-def]
+        return {g.fun.name(): blocks._block_key(g.fun) for g in _groups(problem)}
+
+    base = keys(min_time_double_integrator())
+    assert len(base) >= 3
+    assert keys(min_time_double_integrator(t_max=4.0)) == base  # another duration bound: the same entries
+    wider = min_time_double_integrator()
+    wider.phases[0].bound_input("acc", -2, 2)  # the input's scale doubles
+    for other in (keys(min_time_double_integrator(distance=2.5)), keys(wider)):
+        assert set(other) == set(base)
+        assert [n for n in base if base[n] != other[n]] == ["interval_move_0"]
+
+    def damped() -> OcpProblem:
+        x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+        ocp = OcpProblem()
+        ph = ocp.add_phase("move", ca.Function("f", [x, u], [ca.vertcat(x[1], u - 0.1 * x[1])]), ["pos", "vel"],
+                           ["acc"], duration=Duration(min=0.1, max=10.0, guess=1.0), state_units=["m", "m/s"],
+                           input_units=["m/s^2"])
+        ph.bound_input("acc", -1, 1)
+        ph.initial(pos=0, vel=0)
+        ph.final(pos=1.0, vel=0)
+        ocp.minimize_time()
+        return ocp
+
+    other = keys(damped())
+    assert set(other) == set(base)
+    changed = sorted(n for n in base if base[n] != other[n])
+    assert changed and all(n.startswith("interval") for n in changed)
+    assert len(changed) < len(base)
+
+
+def test_the_water_exits_hot_blocks_go_to_the_background_compiler(cache, monkeypatch, capsys):
+    """On the main job's problem the background job holds exactly the hot block types: the three
+    phases' collocation intervals and the two hover conditions (at least HOT_INSTRUCTIONS SX
+    instructions with their derivatives), largest first, each serialized to its own key; the CLI
+    says so in one line. The compiler process itself is not started here."""
+    import json
+    from pathlib import Path
+
+    from tjff_ocp.model import build_model
+    from tjff_ocp.ocp import cli as ocp_cli
+    from tjff_ocp.ocp.maneuver import build_problem
+    from tjff_ocp.ocp.spec import load_maneuver
+    from tjff_ocp.params import load_vehicle
+
+    root = Path(__file__).resolve().parents[2]
+    spec, vehicle = load_maneuver(root / "problems" / "water_exit.yaml", [])
+    params = load_vehicle(vehicle)
+    built = build_problem(spec, build_model(params), params)
+    started = []
+    monkeypatch.setattr(compiled.subprocess, "Popen", lambda cmd, **kw: started.append((cmd, kw)))
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "auto")
+    compiled._MISSING.clear()
+    transcribe(built.problem, built.method, [np.full(3, 1 / 3)] * 3, cache=False)
+    notes = ocp_cli._compile_later()
+    assert len(started) == 1 and started[0][1]["start_new_session"] is True
+    job_file = Path(started[0][0][-1])
+    job = json.loads(job_file.read_text())
+    funs = [ca.Function.deserialize(b["fun"]) for b in job["blocks"]]
+    names = [f.name() for f in funs]
+    assert sorted(names) == ["bc_airborne_hover_acceleration", "bc_submerged_hover_acceleration",
+                             "interval_airborne_0", "interval_breach_0", "interval_submerged_0"]
+    assert names[0].startswith("interval") and names[-1].startswith("bc_")
+    assert [blocks._block_key(f) for f in funs] == [b["key"] for b in job["blocks"]]
+    assert job["nice"] == 19 and Path(job["folder"]) == compiled.cache_dir()
+    assert len(notes) == 1 and "in the background" in notes[0]
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "cached")  # the suite's mode: nothing noted, nothing started
+    cache()
+    transcribe(built.problem, built.method, [np.full(3, 1 / 3)] * 3, cache=False)
+    assert ocp_cli._compile_later() == []
+    assert len(started) == 1 and not compiled._MISSING
+
+
+@pytest.mark.slow
+def test_the_water_exits_hot_blocks_compiled_evaluate_as_the_sx_machine(cache, monkeypatch, tmp_path):
+    """The background compile's own code (run in this process) on the main job's five hot block types:
+    the fine mesh's Hessian, Jacobian and gradient with them equal the SX machine's to the bit."""
+    from pathlib import Path
+
+    from tjff_ocp.model import build_model
+    from tjff_ocp.ocp.maneuver import build_problem
+    from tjff_ocp.ocp.spec import load_maneuver
+    from tjff_ocp.params import load_vehicle
+
+    root = Path(__file__).resolve().parents[2]
+    spec, vehicle = load_maneuver(root / "problems" / "water_exit.yaml", [])
+    params = load_vehicle(vehicle)
+    built = build_problem(spec, build_model(params), params)
+    meshes = [np.full(n, 1.0 / n) for n in (30, 40, 30)]
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "0")
+    ref = _evaluate(transcribe(built.problem, built.method, meshes, cache=False))
+    cache()
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "auto")
+    monkeypatch.setattr(compiled, "BACKGROUND_NICE", 0)
+    monkeypatch.setattr(compiled, "_lock_path", lambda: tmp_path / "lock")
+    transcribe(built.problem, built.method, [np.full(3, 1 / 3)] * 3, cache=False)
+    assert len(compiled._MISSING) == 5
+    popen = compiled.subprocess.Popen
+
+    def run_here(cmd, **kw):  # type: ignore[no-untyped-def]
+        if "background_main" in " ".join(cmd):  # the background process' work, here
+            return compiled.background_main(cmd[-1])
+        return popen(cmd, **kw)  # the compilers
+
+    monkeypatch.setattr(compiled.subprocess, "Popen", run_here)
+    job = compiled.compile_later()
+    assert not job.exists() and len(list(job.parent.glob("*.so"))) == 5
+    cache()
+    got = _evaluate(transcribe(built.problem, built.method, meshes, cache=False))
+    assert len(blocks._COMPILED) == 5
+    for k in ref:
+        assert ref[k].shape == got[k].shape and np.array_equal(ref[k], got[k]), k
