@@ -379,3 +379,25 @@ def test_the_water_exits_hot_blocks_compiled_evaluate_as_the_sx_machine(cache, m
     assert len(blocks._COMPILED) == 5
     for k in ref:
         assert ref[k].shape == got[k].shape and np.array_equal(ref[k], got[k]), k
+
+
+def test_no_more_than_max_pending_jobs_wait_for_the_background_compiler(cache, monkeypatch, tmp_path):
+    """A study running ``tjff-ocp solve`` on many new structures must not queue one waiting process per
+    run: with MAX_PENDING_JOBS job files in the cache folder, compile_later starts nothing."""
+    problem = min_time_double_integrator()
+    monkeypatch.setattr(compiled, "HOT_INSTRUCTIONS", 0)
+    monkeypatch.setenv("TJFF_OCP_COMPILE", "auto")
+    started = []
+    monkeypatch.setattr(compiled.subprocess, "Popen", lambda *a, **k: started.append(a))
+    compiled._MISSING.clear()
+    cache()
+    transcribe(problem, Radau(N=6, degree=3), cache=False)
+    assert compiled._MISSING
+    d = compiled.cache_dir()
+    d.mkdir(parents=True, exist_ok=True)
+    for i in range(compiled.MAX_PENDING_JOBS):
+        (d / f"job-waiting{i}.json").write_text("{}")
+    assert compiled.compile_later() is None and not started
+    (d / "job-waiting0.json").unlink()
+    job = compiled.compile_later()
+    assert job is not None and len(started) == 1 and len(list(d.glob("job-*.json"))) == compiled.MAX_PENDING_JOBS

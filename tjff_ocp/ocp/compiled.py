@@ -70,6 +70,9 @@ HOT_INSTRUCTIONS = 5000
 
 #: the background compile's niceness (``os.nice``): it yields both cores to anything else the user runs
 BACKGROUND_NICE = 19
+#: At most this many background compile jobs wait or run at once per cache folder: a study that runs
+#: ``tjff-ocp solve`` on many new structures does not queue one waiting process per run.
+MAX_PENDING_JOBS = 2
 
 #: key -> (SX block function, instructions): hot blocks this process looked up and did not find
 _MISSING: "dict[str, tuple[ca.Function, int]]" = {}
@@ -297,13 +300,15 @@ def compile_later() -> Path | None:
     -------
     Path or None
         The job file, or ``None`` if nothing was started (nothing missing, another mode, no C
-        compiler, the cache folder not writable).
+        compiler, the cache folder not writable, :data:`MAX_PENDING_JOBS` jobs already waiting).
     """
     if mode() != "auto" or not _MISSING or not sys.executable:
         return None
     if shutil.which(_compiler()[0]) is None:
         return None
     d = cache_dir()
+    if len(list(d.glob("job-*.json"))) >= MAX_PENDING_JOBS:
+        return None
     items = sorted(_MISSING.items(), key=lambda kv: -kv[1][1])
     job = {"folder": str(d), "nice": BACKGROUND_NICE, "lock": str(_lock_path()),
            "blocks": [{"key": k, "fun": f.serialize()} for k, (f, _) in items]}
