@@ -398,6 +398,13 @@ def test_no_more_than_max_pending_jobs_wait_for_the_background_compiler(cache, m
     for i in range(compiled.MAX_PENDING_JOBS):
         (d / f"job-waiting{i}.json").write_text("{}")
     assert compiled.compile_later() is None and not started
+    import os
+
+    old = compiled.STALE_JOB_S + 60.0  # a job file left by a compile that died no longer blocks
+    os.utime(d / "job-waiting1.json", (os.path.getmtime(d / "job-waiting1.json") - old,) * 2)
+    assert compiled._pending_jobs(d) == compiled.MAX_PENDING_JOBS - 1
+    (d / "job-waiting1.json").unlink()
     (d / "job-waiting0.json").unlink()
+    (d / "job-waiting0.json").write_text("{}")
     job = compiled.compile_later()
     assert job is not None and len(started) == 1 and len(list(d.glob("job-*.json"))) == compiled.MAX_PENDING_JOBS

@@ -285,6 +285,24 @@ def _lock_path() -> Path:
     return Path(tempfile.gettempdir()) / f"tjff-ocp-compile-{uid}.lock"
 
 
+#: A job file older than this (seconds) is left over from a background compile that died; it no
+#: longer counts as pending.
+STALE_JOB_S = 3600.0
+
+
+def _pending_jobs(folder: Path) -> int:
+    """Job files in ``folder`` that a live background compile may still be working on."""
+    now = time.time()
+    n = 0
+    for job in folder.glob("job-*.json"):
+        try:
+            if now - job.stat().st_mtime < STALE_JOB_S:
+                n += 1
+        except OSError:
+            continue
+    return n
+
+
 def compile_later() -> Path | None:
     """Start a detached, low-priority process that compiles the hot blocks this process did not find.
 
@@ -307,7 +325,7 @@ def compile_later() -> Path | None:
     if shutil.which(_compiler()[0]) is None:
         return None
     d = cache_dir()
-    if len(list(d.glob("job-*.json"))) >= MAX_PENDING_JOBS:
+    if _pending_jobs(d) >= MAX_PENDING_JOBS:
         return None
     items = sorted(_MISSING.items(), key=lambda kv: -kv[1][1])
     job = {"folder": str(d), "nice": BACKGROUND_NICE, "lock": str(_lock_path()),
@@ -319,10 +337,14 @@ def compile_later() -> Path | None:
             json.dump(job, fh)
         path = Path(tmp).with_suffix(".json")
         os.replace(tmp, path)
+        # the child imports this very package, also when it runs from a source tree that is not installed
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parents[2])
+        env["PYTHONPATH"] = os.pathsep.join([root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
         subprocess.Popen([sys.executable, "-c", "import sys; from tjff_ocp.ocp.compiled import background_main; "
                           "background_main(sys.argv[1])", str(path)],
                          stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                         start_new_session=True, close_fds=True, cwd=str(d))
+                         start_new_session=True, close_fds=True, cwd=str(d), env=env)
     except OSError:
         return None
     _MISSING.clear()
