@@ -16,6 +16,14 @@ Run::
 
 ``--set KEY.PATH=VALUE`` passes an override to this checkout's runs only (``--variant NAME:K=V,K=V``
 adds this checkout again with those overrides as another column).
+
+``--in-process`` instead solves each maneuver in this process as the command does (the library, its
+pre-solve, the first mesh, the verification; no plots, no files), the library's pre-solve with
+:data:`tjff_ocp.ocp.library.START_IPOPT` ("after") and without it ("before", the pre-solve's own
+``tol`` 1e-5), interleaved, the transcription cache cleared before each, and records the CPU
+(``time.process_time``) of the whole solve and IPOPT's iterations and wall per mesh::
+
+    python3 benchmarks/bench_cold_shipped.py --in-process --runs 5 --problems dive surface_dive underwater_transit water_exit
 """
 from __future__ import annotations
 
@@ -67,6 +75,57 @@ def run_once(checkout: Path, name: str, sets: list[str]) -> dict[str, Any]:
         return rec
 
 
+def in_process(names: list[str], runs: int) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    """``--in-process``: each maneuver through :func:`~tjff_ocp.ocp.library.solve_with_library`, with
+    and without ``START_IPOPT``, interleaved; CPU, iterations, J."""
+    from tjff_ocp.model import build_model
+    from tjff_ocp.ocp import library as L
+    from tjff_ocp.ocp.maneuver import build_problem
+    from tjff_ocp.ocp.spec import load_maneuver
+    from tjff_ocp.ocp.transcription import clear_cache
+    from tjff_ocp.params import load_vehicle
+
+    shipped = dict(L.START_IPOPT)
+    out: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for name in names:
+        spec, vpath = load_maneuver(ROOT / "problems" / f"{name}.yaml", [])
+        params = load_vehicle(vpath)
+        built = build_problem(spec, build_model(params), params)
+        t = spec.transcription
+        kw = dict(verbose=False, guess=spec.solver.guess, ipopt_options=dict(spec.solver.ipopt), resim_tol=t.resim_tol,
+                  refine=t.refine, max_refinements=t.max_refinements, presolve=t.presolve_intervals)
+        out[name] = {"before": [], "after": []}
+        for k in range(runs):
+            for col, opts in (("before", {}), ("after", shipped)):
+                L.START_IPOPT = dict(opts)
+                clear_cache()
+                c0 = time.process_time()
+                if spec.solver.guess_library:
+                    sol, rec = L.solve_with_library(built.problem, built.method, **kw)
+                else:
+                    from tjff_ocp.ocp.solve import solve
+
+                    sol, rec = solve(built.problem, built.method, **kw), {"source": "cold"}
+                cpu = time.process_time() - c0
+                h = sol.history
+                r = {"cpu_s": cpu, "status": sol.status, "objective": sol.objective, "iterations": sol.iterations,
+                     "presolve_iterations": (h[0].get("presolve") or {}).get("iterations"),
+                     "mesh_iterations": [x["iterations"] for x in h], "first_mesh": h[0]["intervals"],
+                     "solve_time_s": sol.solve_time, "guess": rec.get("entry", rec.get("source"))}
+                out[name][col].append(r)
+                print(f"run {k} {name:20s} {col:7s} {r['status']} J {r['objective']:.11f} it {r['iterations']} "
+                      f"(pre-solve {r['presolve_iterations']}, meshes {r['mesh_iterations']}) mesh {r['first_mesh']} "
+                      f"CPU {cpu:.2f} s, IPOPT wall {r['solve_time_s']:.2f} s, {r['guess']}", flush=True)
+    L.START_IPOPT = shipped
+    for name in names:
+        for col in ("before", "after"):
+            rs = out[name][col]
+            print(f"{name:20s} {col:7s} CPU median {statistics.median(r['cpu_s'] for r in rs):.2f} s, IPOPT wall median "
+                  f"{statistics.median(r['solve_time_s'] for r in rs):.2f} s; iterations {sorted({r['iterations'] for r in rs})}; "
+                  f"J {sorted({round(r['objective'], 11) for r in rs})}")
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problems", nargs="+", default=["dive", "surface_dive", "underwater_transit", "water_exit"])
@@ -75,7 +134,14 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE")
     ap.add_argument("--variant", action="append", default=[], metavar="NAME:K=V,K=V")
     ap.add_argument("--json")
+    ap.add_argument("--in-process", action="store_true", help="in this process, the library pre-solve with and "
+                                                               "without library.START_IPOPT (CPU)")
     a = ap.parse_args()
+    if a.in_process:
+        res = in_process(a.problems, a.runs)
+        if a.json:
+            Path(a.json).write_text(json.dumps(res, indent=1))
+        return
     columns: list[tuple[str, Path, list[str]]] = [("this", ROOT, list(a.set))]
     for v in a.variant:
         n, _, body = v.partition(":")

@@ -103,6 +103,13 @@ MIN_SHIPPED_DISTANCE = 0.5
 START_OPTIONS: dict[str, Any] = {"warm_start_bound_push": 1e-3, "warm_start_bound_frac": 1e-3,
                                  "warm_start_slack_bound_push": 1e-3, "warm_start_slack_bound_frac": 1e-3,
                                  "warm_start_mult_bound_push": 1e-3}
+#: IPOPT options of the pre-solve from a neighbour, on top of the pre-solve's
+#: (:data:`tjff_ocp.ocp.presolve.PRESOLVE_IPOPT`, ``tol`` 1e-5): converged to 3e-6, the shipped dive's
+#: pre-solve took 32 instead of 27 iterations and its first mesh 15 instead of 22 from there (the
+#: coarse point IPOPT stopped at with 1e-5 was a poor start for the fine mesh's multipliers), the same
+#: J; the water exit and the surface dive the same iterates, the transit one more pre-solve iteration
+#: (BENCHMARKS.md, planner speed, cold solves round 9)
+START_IPOPT: dict[str, Any] = {"tol": 3e-6}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -361,7 +368,7 @@ def _coarse_optimum(tr_c, start: dict[str, Any], user_opts: dict[str, Any], prog
     from tjff_ocp.ocp.presolve import PRESOLVE_IPOPT, PRESOLVE_START_OPTIONS, presolve_solution
     from tjff_ocp.ocp.solve import CONVERGED, WARM_START_OPTIONS
 
-    opts = {**user_opts, **PRESOLVE_IPOPT}
+    opts = {**user_opts, **PRESOLVE_IPOPT, **START_IPOPT}
     if "lam_x" in start:
         for k, v in {**WARM_START_OPTIONS, **PRESOLVE_START_OPTIONS}.items():
             opts.setdefault(k, v)
