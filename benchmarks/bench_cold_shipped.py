@@ -70,6 +70,7 @@ def run_once(checkout: Path, name: str, sets: list[str]) -> dict[str, Any]:
         rec.update(status=s["status"], objective=s["objective"], iterations=s["ipopt_iterations"],
                    presolve_iterations=pre.get("iterations"), mesh_iterations=[x.get("iterations") for x in h],
                    first_mesh=h[0].get("intervals"), solve_time_s=s["solve_time_s"],
+                   solve_wall_time_s=s.get("solve_wall_time_s"),
                    resim_error=s["max_resimulation_error"], max_violation=s["max_constraint_violation"],
                    guess=(s.get("guess") or {}).get("entry") or (s.get("guess") or {}).get("source"))
         return rec
