@@ -30,6 +30,7 @@ limited to the bounds, so an overshoot would only show there).
     python3 benchmarks/bench_planner_sweep.py --seed 16 --per-family 25 --interleave --json A.json
     python3 benchmarks/bench_planner_sweep.py --seed 16 --per-family 25 --set solver.guess_library=false --json B.json
     python3 benchmarks/bench_planner_sweep.py --report A.json --report-cold B.json   # the markdown tables
+    python3 benchmarks/bench_planner_sweep.py --report A.json --report-cold B.json --report-other C.json  # + best known
 """
 from __future__ import annotations
 
@@ -318,9 +319,11 @@ def solve_default(spec, params, built):
               diagnose=maneuver_diagnosis_options(spec, params, started=time.perf_counter()),
               warm_predictor=spec.solver.warm_predictor)
     if spec.solver.guess_library and spec.solver.name == "ipopt":
+        from tjff_ocp.ocp.diagnose import first_solve_wall
         from tjff_ocp.ocp.library import solve_with_library
 
-        return solve_with_library(built.problem, built.method, candidates=spec.solver.guess_library_candidates, **kw)
+        with first_solve_wall(kw["diagnose"]):  # as the CLI: the library's pre-solve ends at the verdict's wall points too
+            return solve_with_library(built.problem, built.method, candidates=spec.solver.guess_library_candidates, **kw)
     return solve(built.problem, built.method, **kw), {"source": "cold", "library": {"used": False,
                                                                                   "reason": "guess_library off"}}
 
@@ -373,13 +376,24 @@ def main() -> None:
                     help="solve from the library in this folder instead of the shipped one")
     ap.add_argument("--compare-cold", action="store_true",
                     help="also solve cold (solver.guess_library=false) every variant that went through the library")
+    ap.add_argument("--library-path-of", type=Path, default=None,
+                    help="only the variants whose solve in this --json file went through the library (a library "
+                         "start, or a library attempt before the cold path): the others were solved cold already")
     ap.add_argument("--report", nargs="+", type=Path, default=None,
                     help="print the markdown table of these --json files and exit")
     ap.add_argument("--report-cold", nargs="+", type=Path, default=None,
                     help="with --report: the same variants run with --set solver.guess_library=false")
+    ap.add_argument("--report-other", nargs="+", type=Path, default=None,
+                    help="with --report: the same variants solved from other starts (e.g. --set "
+                         "solver.guess_library_candidates=3): more minima for the best known one")
     args = ap.parse_args()
     if args.report:
         print(report(args.report, args.report_cold))
+        print()
+        print(timing_report(args.report))
+        if args.report_cold or args.report_other:
+            print()
+            print(honesty_report(args.report, list(args.report_cold or []) + list(args.report_other or [])))
         return
     if args.library is not None:  # every solve of this process from that library (and its nearest entry reported)
         from tjff_ocp.ocp import library as L
@@ -388,6 +402,11 @@ def main() -> None:
     vs = variants(args.seed, args.per_family, tuple(args.families))
     if args.only is not None:
         vs = [v for v in vs if v["index"] in args.only]
+    if args.library_path_of is not None:
+        went = {(r["family"], r["index"]) for r in json.loads(args.library_path_of.read_text())["results"]
+                if (r.get("guess") or {}).get("source") == "library"
+                or ((r.get("guess") or {}).get("library") or {}).get("used")}
+        vs = [v for v in vs if (v["family"], v["index"]) in went]
     if args.interleave:  # variant 0 of every family, then variant 1, ...: partial runs cover all families
         vs.sort(key=lambda v: (v["index"], FAMILIES.index(v["family"])))
     if args.list:
@@ -482,6 +501,60 @@ def report(paths: list[Path], cold_paths: list[Path] | None = None) -> str:
         h2 = ("| family | variants solved from the library and cold | J_lib/J_cold - 1 > +1e-3 / within 1e-3 / "
               "< -1e-3 | max (variant), min | > +1 % | IPOPT iterations median, library / cold | CPU s sum, library / cold |")
         lines += ["", h2, "|" + "---|" * h2.count(" | ") + "---|"] + jl
+    return "\n".join(lines)
+
+
+def timing_report(paths: list[Path]) -> str:
+    """A markdown table of the sweep's cost per family: IPOPT iterations, CPU and wall seconds per
+    variant (median, 90th percentile, max; the CPU of the solving process, ``time.process_time``)."""
+    res = [r for p in paths for r in json.loads(Path(p).read_text())["results"]]
+    head = ("| family | variants | IPOPT iterations median / p90 / max (sum) | CPU s median / p90 / max (sum) | "
+            "wall s median / p90 / max (sum) |")
+    lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
+
+    def dist(a: np.ndarray, fmt: str) -> str:
+        return (f"{np.median(a):{fmt}} / {np.percentile(a, 90):{fmt}} / {a.max():{fmt}} ({a.sum():{fmt}})")
+
+    for fam in FAMILIES + ("all",):
+        rr = [r for r in res if fam in ("all", r["family"])]
+        if not rr:
+            continue
+        it = np.array([r["iterations"] for r in rr], float)
+        cpu = np.array([r["cpu_s"] for r in rr], float)
+        wall = np.array([r["wall_s"] for r in rr], float)
+        lines.append(f"| {fam} | {len(rr)} | {dist(it, '.0f')} | {dist(cpu, '.1f')} | {dist(wall, '.1f')} |")
+    return "\n".join(lines)
+
+
+def honesty_report(paths: list[Path], alt_paths: list[Path], tol: float = 1e-2) -> str:
+    """How often the default solve's optimum lies more than ``tol`` above the best known one: the
+    lowest objective any of the runs in ``paths`` and ``alt_paths`` (the same variants solved cold or
+    from other starts) reached on that variant, over the variants solved in the default run and at
+    least one other."""
+    res = {(r["family"], r["index"]): r for p in paths for r in json.loads(Path(p).read_text())["results"]}
+    alt: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    for p in alt_paths:
+        for r in json.loads(Path(p).read_text())["results"]:
+            alt.setdefault((r["family"], r["index"]), []).append(r)
+    head = ("| family | variants compared (default solved, another start solved) | default > 1 % above the best "
+            "known (variants: excess) | > 0.1 % above | default the best known (to 0.1 %) | mean excess |")
+    lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
+    for fam in FAMILIES + ("all",):
+        rows = []
+        for (f, i), r in sorted(res.items()):
+            if fam not in ("all", f) or r["status"] != "solved":
+                continue
+            others = [a["objective"] for a in alt.get((f, i), []) if a["status"] == "solved"]
+            if not others:
+                continue
+            best = min([r["objective"]] + others)
+            rows.append((f, i, r["objective"] / best - 1.0))
+        if not rows:
+            continue
+        ex = np.array([x for _, _, x in rows])
+        worst = ", ".join(f"{f if fam == 'all' else ''}[{i}] +{100 * x:.1f} %" for f, i, x in rows if x > tol)
+        lines.append(f"| {fam} | {len(rows)} | {int((ex > tol).sum())}" + (f": {worst}" if worst else "")
+                     + f" | {int((ex > 1e-3).sum())} | {int((ex <= 1e-3).sum())} | {100 * ex.mean():.2f} % |")
     return "\n".join(lines)
 
 

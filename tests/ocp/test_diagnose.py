@@ -536,6 +536,52 @@ def test_a_feasible_solve_is_not_stopped_by_the_clock(monkeypatch):
         assert sol.final_time == pytest.approx(2.0, rel=0.02)
 
 
+def test_a_converged_pre_solve_exempts_the_first_mesh_from_the_clock(monkeypatch):
+    """A pre-solve that converged has shown the maneuver feasible, so the verdict's wall points no longer
+    stop the first mesh (``solve.WALL_EXEMPT_INF``): on a loaded machine the sweep's cold dives and water
+    exits were stopped 13-20 iterations into the first mesh, started from the mapped pre-solve optimum
+    (infeasible on the fine mesh by its defects), and ended ``failed`` (BENCHMARKS.md, s14-sweep9). Here
+    no minimum of iterations: without the exemption the first mesh stops at its start."""
+    import sys
+
+    from tjff_ocp.ocp.transcription import _IterationRecorder
+
+    S = sys.modules["tjff_ocp.ocp.solve"]
+    assert S.WALL_EXEMPT_INF == 1e-4
+    coarse = S.presolve_coarse
+
+    def presolve_then_no_minimum(*args, **kwargs):  # the pre-solve gets its iterations, the first mesh none
+        monkeypatch.setattr(_IterationRecorder, "stall_wall_min_iter", 1000)
+        out = coarse(*args, **kwargs)
+        monkeypatch.setattr(_IterationRecorder, "stall_wall_min_iter", 0)
+        assert out[1] is not None  # converged (not stopped by the clock)
+        return out
+
+    monkeypatch.setattr(S, "presolve_coarse", presolve_then_no_minimum)
+
+    def swing() -> OcpProblem:  # nonlinear (a pendulum pushed over): the coarse optimum is off the fine defects
+        x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+        ocp = OcpProblem()
+        ph = ocp.add_phase("move", ca.Function("f", [x, u], [ca.vertcat(x[1], u - ca.sin(x[0]))]), ["pos", "vel"],
+                           ["acc"], duration=Duration(min=0.1, max=6.0, guess=2.0))
+        ph.bound_input("acc", -1.0, 1.0)
+        ph.initial(pos=0, vel=0)
+        ph.final(pos=2.0, vel=0)
+        ocp.minimize_time()
+        return ocp
+
+    sol = solve(swing(), Radau(N=12), verbose=False, refine=False, diagnose=_walls(), presolve=4)
+    assert sol.status == "solved" and not sol.diagnosis, sol.message
+    assert sol.history[0]["iterations"] > 0
+    T = sol.final_time
+    monkeypatch.setattr(S, "WALL_EXEMPT_INF", -1.0)  # the rule switched off: the clock stops the first mesh
+    sol = solve(swing(), Radau(N=12), verbose=False, refine=False, diagnose=_walls(), presolve=4)
+    # stopped at its start, and only the elastic re-solve's "no limit" resumed it (on the sweep's variants the
+    # diagnosis itself then ran out of time: ``failed``)
+    assert sol.history[0]["ipopt_status"] == "User_Requested_Stop" and sol.history[0]["iterations"] == 0
+    assert sol.history[0]["elastic"]["status"] == "no_limit" and 1.0 < T < 6.0
+
+
 def test_past_the_third_wall_point_the_clock_needs_no_minimum_of_iterations(monkeypatch):
     """Each solve before the diagnosis gets ``stall_wall_min_iter`` iterations before the clock stops it, but
     not past the third wall point (0.6 of the target): on a loaded machine 20 pre-solve iterations took until

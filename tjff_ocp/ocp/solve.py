@@ -71,6 +71,10 @@ _REFINE_OPTIONS: dict[str, Any] = {"mu_init": 1e-4, "bound_push": 1e-6, "bound_f
 #: in a refinement round, phases whose re-simulation error exceeds this fraction of the tolerance
 #: are refined too (not only those above it)
 _MARGIN = 0.8
+#: a converged pre-solve whose least infeasibility is at most this (IPOPT's default ``constr_viol_tol``,
+#: which its convergence test holds; seed 19 surface_dive[23]: 8.5e-6 at tol 1e-5) exempts the first mesh
+#: from the verdict's wall points (diagnose.FIRST_SOLVE_WALL): the maneuver has been shown feasible
+WALL_EXEMPT_INF = 1e-4
 #: FATROP options for a start from a previous solution (refined mesh, or a primal warm start).
 _REFINE_FATROP: dict[str, Any] = {"mu_init": 1e-4, "bound_push": 1e-6, "bound_frac": 1e-6}
 
@@ -214,6 +218,11 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
             pre["wall_stalled"] = True  # stopped by the clock (diagnose.FIRST_SOLVE_WALL): the first mesh stops at once
         if sol_c is not None:
             coarse = (tr_c, sol_c)
+            # a converged pre-solve shows the maneuver feasible: the clock (the verdict's wall points) no
+            # longer stops the first mesh, which only takes time on a loaded machine (seed 19 of the sweep,
+            # load ~15: 4 of 100 feasible variants stopped after 13-20 first-mesh iterations and ended
+            # ``failed``, BENCHMARKS.md, s14-sweep9)
+            pre["feasible_seen"] = float(getattr(tr_c.recorder, "best_inf", np.inf)) <= WALL_EXEMPT_INF
             if refine:
                 meshes0 = _default_meshes(problem, method, meshes)
                 meshes, pre["predicted_mesh"] = predicted_meshes(problem, meshes0, sol_c, resim_tol, max_intervals)
@@ -279,6 +288,7 @@ def solve(problem: OcpProblem, method: Method | None = None, *,
         if tr.recorder is not None:
             tr.recorder.stall_after = stall_iterations if stall else None
             tr.recorder.reset(lbg, ubg, lbx, ubx)
+            tr.recorder.wall_exempt = bool(pre is not None and pre.get("feasible_seen"))
         if progress is not None:
             progress.stage(f"solve with {name} on mesh {n_ref + 1}: {'/'.join(str(lay.N) for lay in tr.layouts)} "
                            f"intervals, {tr.n_w} variables" + (" (warm start)" if "lam_x0" in args else ""))

@@ -138,6 +138,9 @@ class _IterationRecorder(ca.Callback):
     wall_stop_seen: bool = False
     #: iterations of the solves under ``stall_wall`` so far (the library's start and the cold path's together)
     stall_wall_iterations: int = 0
+    #: this solve is not stopped at the wall points (set per solve: its pre-solve converged, within
+    #: :data:`tjff_ocp.ocp.solve.WALL_EXEMPT_INF` of feasibility)
+    wall_exempt: bool = False
     #: start the background import of :data:`PREFETCH_MODULES` at the first iteration (set by the
     #: pre-solve, whose saddle check needs them)
     prefetch: bool = False
@@ -215,7 +218,7 @@ class _IterationRecorder(ca.Callback):
         sw = _IterationRecorder.stall_wall
         if self.stall_after is not None and sw is not None and self.n_calls > 1:  # the first call is the start
             _IterationRecorder.stall_wall_iterations += 1
-        if self.stall_after is not None and sw is not None:
+        if self.stall_after is not None and sw is not None and not self.wall_exempt:
             now = time.perf_counter()
             # no minimum of iterations once a solve was stopped so, or past the third point
             floor = 0 if _IterationRecorder.wall_stop_seen or (len(sw) > 2 and now > sw[2]) else self.stall_wall_min_iter
