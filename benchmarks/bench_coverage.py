@@ -63,6 +63,8 @@ from benchmarks.blind.truth import Effect, TruthConfig, simulate_record
 __all__ = ["CASES", "record_rows", "summarize", "main"]
 
 EXCITATIONS = ("multisine", "steps", "doublets")
+#: The rows summarized last (for the model-form lines of the markdown).
+_ROWS: list[dict] = []
 
 
 @dataclass(frozen=True)
@@ -108,6 +110,16 @@ CASES: dict[str, Case] = {
                     (("current", ("vc_n", "vc_e", "vc_d")),),
                     lambda e, P, b: {"vc_n": e.values["V"] * np.cos(e.values["chi"]),
                                      "vc_e": e.values["V"] * np.sin(e.values["chi"]), "vc_d": 0.0}, 3),
+    # model-form cases (s12-calib9): a truth whose form differs from the fitted candidate's, every fold biased alike.
+    # A rotor lag with the ESC's own pole (two poles) fitted by the one-pole rotor_lag: its "truth" is the
+    # one-pole equivalent with the same mean delay, tau + tau_esc (the low-frequency phase); the servo clipped hard
+    # at 2 rad/s fitted by servo_rate_limit's smooth 32nd-power knee: k_servo = 1 / 2 s/rad
+    "rotor_esc": Case(lambda r: Effect("rotor_lag", {"tau": r.uniform(0.06, 0.15), "tau_esc": r.uniform(0.02, 0.05)}),
+                      (("rotor_lag", ("tau_rotor",)),),
+                      lambda e, P, b: {"tau_rotor": e.values["tau"] + e.values["tau_esc"]}, 5),
+    "servo_knee": Case(lambda r: Effect("servo_lag", {"tau": r.uniform(0.04, 0.12)}),
+                       (("servo_rate_limit", ("tau_servo", "k_servo")),),
+                       lambda e, P, b: {"tau_servo": e.values["tau"], "k_servo": 0.5}, 6),
     "tether": Case(lambda r: Effect("tether", {"k": r.uniform(0.6, 2.0), "c": r.uniform(0.2, 1.0),
                                                "dx": float(r.choice([-1.0, 1.0]))}, in_library=False),
                    (), _truth_tether, 4),
@@ -212,7 +224,8 @@ def record_rows(effect: str, i: int, duration: float = 30.0, sensors: str = "ful
     mse = crossval.heldout_mse(m, ds, f.p, hold[0], sig)
     cv = crossval.cross_validate(m, ds, f, crossval.make_folds(ds.n, train, hold, opts.folds), sig, mse)
     ci_old = crossval.calibrated_intervals(f, cv, method="wider")
-    ci = crossval.calibrated_intervals(f, cv)
+    ci = crossval.calibrated_intervals(f, cv, model=m, data=ds)
+    mf = ci["model_form"]
     cpu = _cpu() - t0
     truth = {n: base[n] for n in f.free if n in base}
     truth.update(case.truth(eff, P, base))
@@ -231,6 +244,11 @@ def record_rows(effect: str, i: int, duration: float = 30.0, sensors: str = "ful
                "covers_model": bool(err <= ci["z"] * ci["se_model"][k]),
                "covers_folds": bool(ci["dof"] > 0 and err <= ci["t"] * ci["se_fold"][k]),
                "covers_before": bool(err <= ci_old["half_width"][k]), "covers_after": bool(err <= ci["half_width"][k]),
+               # the frequency-split model-form test (tjff_ocp.ident.modelform) and the interval before its widening
+               "mf_z": float(mf["z"][k]), "mf_delta_low": float(mf["delta_low"][k]),
+               "mf_delta_high": float(mf["delta_high"][k]), "mf_se_diff": float(mf["se_diff"][k]),
+               "mf_split_hz": float(mf["split_hz"][k]), "mf_flagged": bool(ci["flagged"][k]),
+               "mf_factor": float(ci["widening"][k]), "half_unwidened": float(ci["half_unwidened"][k]),
                "cpu_s": round(cpu, 1), "truth_sim_cpu_s": round(t_sim, 1)}
         # the raw material of the intervals, so that other combinations can be computed from the CSV
         row.update({"se_gn": float(f.se_gn[k]), "se_hac": float(f.se_hac[k]),
@@ -256,6 +274,7 @@ def recompute(rows: list[dict]) -> list[dict]:
     (:func:`tjff_ocp.ident.crossval.combine_intervals`): records run on earlier code of the combination
     summarized with the current one. The discovery's bootstrap rows (``boot:*``) are left as they are."""
     from tjff_ocp.ident.crossval import combine_intervals
+    from tjff_ocp.ident.modelform import widen_for_model_form
     out = [dict(r) for r in rows]
     groups: dict = {}
     for r in out:
@@ -266,7 +285,15 @@ def recompute(rows: list[dict]) -> list[dict]:
         se_f = np.array([r["se_fold"] for r in rs], float)
         for key, method in (("before", "wider"), ("after", "calibrated")):
             c = combine_intervals(se_m, se_f, int(rs[0]["dof"]), method=method)
-            for r, h, src in zip(rs, c["half_width"], c["source"]):
+            half, src_ = c["half_width"], c["source"]
+            if key == "after" and all("mf_z" in r for r in rs):
+                # the model-form widening from the stored frequency-split test (s12-calib9)
+                w = widen_for_model_form(half, {k: np.array([r[f"mf_{k}"] for r in rs], float)
+                                                for k in ("z", "delta_low", "delta_high")})
+                for r, h0, fl, fa in zip(rs, half, w["flagged"], w["factor"]):
+                    r.update(half_unwidened=float(h0), mf_flagged=bool(fl), mf_factor=float(fa))
+                half, src_ = w["half_width"], np.where(w["flagged"], "model_form", src_)
+            for r, h, src in zip(rs, half, src_):
                 r[f"half_{key}"], r[f"source_{key}"] = float(h), str(src)
                 r[f"covers_{key}"] = bool(r["abs_error"] <= h)
                 if key == "after":
@@ -300,6 +327,10 @@ def summarize(rows: list[dict]) -> dict:
                 s[f"covers_{key}"] = k
                 s[f"ci95_{key}"] = list(_cp(k, N))
             s["p_this_low_if_95_after"] = float(binom.cdf(s["covers_after"], N, 0.95))
+            if all("mf_flagged" in r for r in rs):
+                s["mf_flagged"] = sum(bool(r["mf_flagged"]) for r in rs)
+                s["covers_unwidened"] = sum(bool(r["abs_error"] <= r["half_unwidened"]) for r in rs)
+                s["records_fit_flagged"] = None
             s["p_this_low_if_95_before"] = float(binom.cdf(s["covers_before"], N, 0.95))
             for key in ("before", "after"):
                 h = np.array([r[f"half_{key}"] for r in rs], float)
@@ -316,7 +347,7 @@ def summarize(rows: list[dict]) -> dict:
 
 
 def _md(summary: dict, meta: dict) -> str:
-    lines = [f"# Interval coverage over repeated records (s12-calib8)", "",
+    lines = [f"# Interval coverage over repeated records (s12-calib8, s12-calib9)", "",
              f"{meta.get('note', '')}", "",
              "| effect | parameter | records | model-based covers | folds covers | before: reported (wider) covers "
              "[95 % CI] | after: calibrated covers [95 % CI] | median half-width / |truth| before -> after | "
@@ -345,6 +376,14 @@ def _md(summary: dict, meta: dict) -> str:
                      f"after {tot_e['after']}/{n_e} [{_cp(tot_e['after'], n_e)[0]:.2f}, {_cp(tot_e['after'], n_e)[1]:.2f}]"
                      + (f"; joint (m, z_G) region {next(iter(s['joint_covers_after'] for s in per.values() if 'joint_covers_after' in s))}"
                         f"/{ef[0]['records']}" if any("joint_covers_after" in s for s in per.values()) else ""))
+    for eff in summary:
+        rs = [r for r in _ROWS if r["effect"] == eff and "mf_flagged" in r]
+        if rs:
+            recs = sorted({r["record"] for r in rs})
+            fl = sorted({r["record"] for r in rs if r["mf_flagged"]})
+            lines.append(f"- {eff}: the model-form test flags {len(fl)} of {len(recs)} records (any parameter; "
+                         f"{sum(bool(r['mf_flagged']) for r in rs)} of {len(rs)} intervals widened); the intervals "
+                         f"before the widening cover {sum(r['abs_error'] <= r['half_unwidened'] for r in rs)}/{len(rs)}")
     lines += ["", "Half-width / |error|: the median over records of the interval's half-width over the actual error "
                   "(a calibrated normal 95 % interval gives about 2.9 = 1.96 / 0.674; much more: needlessly wide). "
                   "The parameters of one record share its noise, so the counts over parameters are not independent."]
@@ -417,6 +456,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.recompute:
         rows = recompute(rows)
     summary = summarize(rows)
+    _ROWS[:] = rows
     meta = {"note": a.note, "duration": a.duration, "sensors": a.sensors, "fit_rate": a.fit_rate}
     (out / "coverage.json").write_text(json.dumps({"meta": meta, "summary": summary}, indent=1))
     (out / "coverage.md").write_text(_md(summary, meta))

@@ -89,7 +89,8 @@ def _describe() -> dict[str, str]:
         "tether": "spring-damper from the body origin to a fixed anchor (k [N/m], c [N s/m], anchor offset dx [m] north)",
         "damaged_prop": "rotor j delivers a fraction eta of its thrust and torque (a damaged or fouled propeller)",
         "payload": "point mass m_p [kg] hanging dz [m] below the CG: weight, moment and inertia (exact point-mass rigid body)",
-        "rotor_lag": "first-order spin-up of every rotor, time constant tau [s]",
+        "rotor_lag": "first-order spin-up of every rotor, time constant tau [s]; an optional ``tau_esc`` [s] adds the "
+                     "ESC's own first-order pole before it (two poles: a form the library's one-pole lag lacks)",
         "servo_lag": "tilt servo: first-order, time constant tau [s], rate limit 2 rad/s",
         "current": "horizontal water current of speed V [m/s] from heading chi, slowly varying by +-20 % (period 45 s; "
                    "an optional ``vary`` sets that fraction, 0: constant)",
@@ -225,7 +226,9 @@ def truth_rhs(model, nominal: VehicleParams, cfg: TruthConfig, eff: dict[str, Ef
     the model's f with the actuators' actual outputs, plus ``M^-1 w_b`` of the external wrench
     ``w_b`` of the effects (written here in CasADi SX), ``frac`` the position in the log interval
     ``dt`` (the tilt command ramps from beta_cmd0 to beta_cmd1)."""
-    z = ca.SX.sym("z", 20)
+    tau_esc = eff["rotor_lag"].values.get("tau_esc", 0.0) if "rotor_lag" in eff else 0.0
+    nz = 24 if tau_esc > 0 else 20
+    z = ca.SX.sym("z", nz)
     tt_s = ca.SX.sym("t")
     fr_s = ca.SX.sym("frac")
     wc = ca.SX.sym("wc", 4)
@@ -290,7 +293,10 @@ def truth_rhs(model, nominal: VehicleParams, cfg: TruthConfig, eff: dict[str, Ef
             brate = ca.fmin(ca.fmax((bc - x[12:16]) / tau_servo, -servo_rate), servo_rate)
         else:
             brate = (bc1 - bc0) / dt
-        if tau_rotor > 0:
+        if tau_rotor > 0 and tau_esc > 0:
+            # the ESC's pole: the motor's spin-up follows the ESC's output, not the command
+            dom, om_use = ca.vertcat((zz[20:24] - om) / tau_rotor, (wc - zz[20:24]) / tau_esc), om
+        elif tau_rotor > 0:
             dom, om_use = (wc - om) / tau_rotor, om
         else:
             dom, om_use = ca.SX.zeros(4), wc
@@ -318,7 +324,8 @@ def _truth_step(model, nominal: VehicleParams, cfg: TruthConfig, eff: dict[str, 
     """One log interval of the truth (classical RK4, ``substeps`` steps) as a CasADi Function
     ``(z, t0, omega_cmd, beta_cmd0, beta_cmd1) -> (z_next, nu_dot at t0)``."""
     rhs = truth_rhs(model, nominal, cfg, eff, dt)
-    z = ca.SX.sym("z", 20)
+    n_esc = 4 if "rotor_lag" in eff and eff["rotor_lag"].values.get("tau_esc", 0.0) > 0 else 0
+    z = ca.SX.sym("z", 20 + n_esc)
     t0 = ca.SX.sym("t0")
     wc = ca.SX.sym("wc", 4)
     bc0 = ca.SX.sym("bc0", 4)
@@ -340,7 +347,7 @@ def _truth_step(model, nominal: VehicleParams, cfg: TruthConfig, eff: dict[str, 
         k4 = full(ts + h, zz + h * k3, fr + 1.0 / substeps)
         zz = zz + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     if tau_servo == 0:   # the tilts follow the commanded ramp exactly
-        zz = ca.vertcat(zz[0:12], bc1, zz[16:20])
+        zz = ca.vertcat(zz[0:12], bc1, zz[16:])
     if tau_rotor == 0:
         zz = ca.vertcat(zz[0:16], wc)
     return ca.Function("truth_step", [z, t0, wc, bc0, bc1], [zz, nud0])
@@ -396,6 +403,8 @@ def simulate_record(cfg: TruthConfig, params: VehicleParams | None = None, subst
     # state of the truth: model states x (16) and actual rotor speeds (4)
     x = x_star.copy()
     omega_act = u_star[:4].copy()
+    # the ESC pole's states (rotor_lag with tau_esc): start at the trim command
+    esc = u_star[:4].copy() if eff.get("rotor_lag") and eff["rotor_lag"].values.get("tau_esc", 0.0) > 0 else np.zeros(0)
     beta_cmd = x_star[12:16].copy()
     X = np.zeros((16, N))
     OM = np.zeros((4, N))
@@ -416,10 +425,10 @@ def simulate_record(cfg: TruthConfig, params: VehicleParams | None = None, subst
         U[:, k] = np.concatenate([omega_cmd, beta_cmd])
         X[:, k] = x
         OM[:, k] = omega_act
-        z_next, nud = truth_step(np.concatenate([x, omega_act]), tk, omega_cmd, beta_cmd, beta_next)
+        z_next, nud = truth_step(np.concatenate([x, omega_act, esc]), tk, omega_cmd, beta_cmd, beta_next)
         NUD[:, k] = np.array(nud).ravel()
         z_next = np.array(z_next).ravel()
-        x, omega_act = z_next[:16], z_next[16:20]
+        x, omega_act, esc = z_next[:16], z_next[16:20], z_next[20:]
         beta_cmd = beta_next
         if not np.all(np.isfinite(x)) or abs(x[4]) > 1.2 or abs(x[3]) > 1.2:
             raise RuntimeError(f"truth left the envelope at t = {tk:.2f} s (attitude {x[3]:.2f}, {x[4]:.2f} rad)")

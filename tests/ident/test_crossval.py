@@ -162,17 +162,18 @@ def test_calibrated_intervals_pool_one_inflation_factor_and_give_an_outlier_its_
     t_10 sqrt(1.7) se_model (t_10 = 2.228). A sixth parameter with a fold spread 100 x its model-based standard
     error (the depth probe's spring: 2e-7 against 0.05 N/m is 250000 x) is judged on its own folds: t_2 se_fold
     (t_2 = 4.303), and does not inflate the others. A fit whose folds agree with the model (all F < 1) keeps
-    lambda = 1: t_(2 n) se_model, never narrower than the model-based interval's own t."""
+    lambda = 1: t_(2 n) se_model, never narrower than the model-based interval's own t. (These are s12-calib8's
+    numbers, ``fold_excess=1``; the default divides F by the jackknife's measured excess, see the next test.)"""
     se_m = np.array([1.0, 2.0, 0.5, 4.0, 1.0])
     se_f = se_m * np.array([1.5, 1.0, 2.0, 0.5, 1.0])
-    c = crossval.combine_intervals(se_m, se_f, 2)
+    c = crossval.combine_intervals(se_m, se_f, 2, fold_excess=1.0)
     assert c["inflation"] == pytest.approx(np.sqrt(1.7), rel=1e-12)
     assert c["pooled_dof"] == 10 and c["t_pooled"] == pytest.approx(2.2281, abs=1e-4)
     assert c["t"] == pytest.approx(4.3027, abs=1e-4) and c["z"] == pytest.approx(1.95996, abs=1e-5)
     np.testing.assert_allclose(c["half_width"], 2.228139 * np.sqrt(1.7) * se_m, rtol=1e-6)
     assert c["source"].tolist() == ["inflated"] * 5 and not c["own"].any()
     # an outlier: its own fold interval; the pool (and its t) as before
-    c6 = crossval.combine_intervals(np.r_[se_m, 1e-3], np.r_[se_f, 0.1], 2)
+    c6 = crossval.combine_intervals(np.r_[se_m, 1e-3], np.r_[se_f, 0.1], 2, fold_excess=1.0)
     assert c6["own"].tolist() == [False] * 5 + [True]
     assert c6["inflation"] == pytest.approx(np.sqrt(1.7)) and c6["pooled_dof"] == 10
     assert c6["half_width"][5] == pytest.approx(4.302653 * 0.1, rel=1e-6) and c6["source"][5] == "folds"
@@ -191,3 +192,25 @@ def test_calibrated_intervals_pool_one_inflation_factor_and_give_an_outlier_its_
     assert n0["half_width"][0] == pytest.approx(1.959964, rel=1e-6) and n0["source"][0] == "model"
     with pytest.raises(ValueError, match="method"):
         crossval.combine_intervals(se_m, se_f, 2, method="narrow")
+
+
+def test_the_fold_spread_is_compared_with_the_jackknifes_measured_excess():
+    """s12-calib9: under a right model the fold jackknife's variance is 1.6 x the actual one
+    (:data:`crossval.FOLD_EXCESS`, measured on s12-calib8's coverage records), so the default rule divides
+    F = (se_fold / se_model)^2 by 1.6 before pooling. The five parameters of the previous test (mean F 1.7) now
+    inflate by sqrt(1.7 / 1.6) = 1.0308 instead of sqrt(1.7) = 1.3038; a fit whose fold spread is just the
+    jackknife's excess (F = 1.6 for all) keeps lambda = 1 (before: sqrt(1.6) = 1.265); twice the excess
+    (F = 3.2) gives sqrt(2)."""
+    assert crossval.FOLD_EXCESS == 1.6
+    se_m = np.array([1.0, 2.0, 0.5, 4.0, 1.0])
+    se_f = se_m * np.array([1.5, 1.0, 2.0, 0.5, 1.0])
+    c = crossval.combine_intervals(se_m, se_f, 2)
+    assert c["inflation"] == pytest.approx(np.sqrt(1.7 / 1.6), rel=1e-12) and c["pooled_dof"] == 10
+    np.testing.assert_allclose(c["half_width"], 2.228139 * np.sqrt(1.7 / 1.6) * se_m, rtol=1e-6)
+    ones = np.ones(4)
+    c1 = crossval.combine_intervals(ones, np.sqrt(1.6) * ones, 2)
+    assert c1["inflation"] == 1.0 and c1["source"].tolist() == ["model"] * 4
+    assert crossval.combine_intervals(ones, np.sqrt(1.6) * ones, 2, fold_excess=1.0)["inflation"] == \
+        pytest.approx(np.sqrt(1.6))
+    c2 = crossval.combine_intervals(ones, np.sqrt(3.2) * ones, 2)
+    assert c2["inflation"] == pytest.approx(np.sqrt(2.0)) and c2["source"].tolist() == ["inflated"] * 4

@@ -27,7 +27,8 @@ Student's t quantile (4.30 for three folds).
 The reported interval (:func:`calibrated_intervals`, :func:`combine_intervals`) pools the folds of all
 ``n`` free parameters into one variance inflation factor of the model-based standard errors
 ``se_m = max(se_GN, se_HAC)``: ``lambda^2 = max(1, mean_j (se_fold_j / se_m_j)^2)`` (each ratio is
-``chi2_{k-1} / (k-1)`` under the model), and reports estimate +- t_{(k-1) n} lambda se_m: a fold spread
+``chi2_{k-1} / (k-1)`` under the model, once divided by the jackknife's measured excess :data:`FOLD_EXCESS`),
+and reports estimate +- t_{(k-1) n} lambda se_m: a fold spread
 estimated with ``(k-1) n`` degrees of freedom instead of ``k - 1``, so the interval is about half as wide as
 the fold interval alone while it still sees a model-form error common to the fit. A parameter whose own
 fold spread is not that of the others (F test at :data:`OWN_ALPHA`), or whose model-based error is zero
@@ -35,7 +36,10 @@ fold spread is not that of the others (F test at :data:`OWN_ALPHA`), or whose mo
 s12-calib8 the reported interval was the wider of estimate +- 1.96 se_m and the fold interval
 (``method="wider"``): as often right, about 1.7 x wider (benchmarks/bench_coverage.py). A bias that every
 fold shares (a model form wrong the same way over the whole record) is seen by neither: it needs the
-right form (the payload's inertia, :data:`tjff_ocp.ident.candidates.JOINT_FREES`).
+right form (the payload's inertia, :data:`tjff_ocp.ident.candidates.JOINT_FREES`). Where it makes the estimate
+depend on frequency (a rotor lag with a second pole fitted by one), the frequency-split test of
+:mod:`tjff_ocp.ident.modelform` flags it: the flagged parameters' intervals are widened to cover both halves'
+estimates, and the report says that the intervals do not cover the error of a truth of another form.
 """
 from __future__ import annotations
 
@@ -51,7 +55,7 @@ from tjff_ocp.ident.fit import (FitResult, estimate_initial_state, fit_output_er
 from tjff_ocp.model import VehicleModel
 
 __all__ = ["Fold", "FoldFit", "CrossValidation", "make_folds", "cross_validate", "heldout_mse", "fold_se",
-           "calibrated_intervals", "combine_intervals", "FOLD_MAX_ITER", "MIN_SEGMENT", "OWN_ALPHA"]
+           "calibrated_intervals", "combine_intervals", "FOLD_MAX_ITER", "MIN_SEGMENT", "OWN_ALPHA", "FOLD_EXCESS"]
 
 #: Iteration cap of a fold's refit, warm-started at the whole fit. Rotor lag + CG shift on 30 s records
 #: of the blind truth (benchmarks/blind/truth.py), 9 free parameters: after 3 iterations every fold
@@ -60,6 +64,14 @@ __all__ = ["Fold", "FoldFit", "CrossValidation", "make_folds", "cross_validate",
 FOLD_MAX_ITER = 4
 #: Shortest training segment of a fold [samples]; shorter pieces are left out.
 MIN_SEGMENT = 20
+#: The fold jackknife's variance over the actual one when the model form is right (:func:`combine_intervals`).
+#: On the 780 intervals of s12-calib8's coverage records (benchmarks/results/coverage_s12-calib8, 30 s, full state)
+#: whose parameter had no model-form error of its own, the model-based standard error was exact (mean
+#: (error / se_model)^2 = 1.03, median 0.97 of chi2_1's) while (se_fold / se_model)^2 had a median 1.60 x that
+#: of chi2_2 / 2 (mean 1.94): the jackknife of :func:`fold_se` overstates the variance (its overlap formula
+#: assumes the information spread evenly over the record, and the middle fold's two segments estimate two
+#: initial states), so the fold spread is compared with 1.6 x the model's. s12-calib9.
+FOLD_EXCESS = 1.6
 #: Level of the test that a parameter's fold spread is not that of the others (:func:`combine_intervals`): above
 #: the 99 % quantile of F(k - 1, (k - 1)(n - 1)) its interval is its own fold interval.
 OWN_ALPHA = 0.01
@@ -252,13 +264,14 @@ def fold_se(cv: CrossValidation) -> tuple[np.ndarray, int]:
 
 
 def combine_intervals(se_model: np.ndarray, se_fold: np.ndarray, dof: int, level: float = 0.95,
-                      method: str = "calibrated", alpha: float = OWN_ALPHA) -> dict:
+                      method: str = "calibrated", alpha: float = OWN_ALPHA, fold_excess: float = FOLD_EXCESS) -> dict:
     """Half-widths of the reported intervals from the model-based and the fold standard errors (module text).
 
     ``method="wider"``: per parameter the wider of ``z se_model`` and ``t_dof se_fold`` (before s12-calib8).
     ``method="calibrated"``: the fold spread estimates one variance inflation factor of the model-based standard
-    errors for the whole fit, ``lambda^2 = max(1, mean_j F_j)`` with ``F_j = (se_fold_j / se_model_j)^2`` (under
-    the model each ``F_j`` is ``chi2_dof / dof``), over the parameters whose ``F_j`` is consistent with the others;
+    errors for the whole fit, ``lambda^2 = max(1, mean_j F_j)`` with ``F_j = (se_fold_j / se_model_j)^2 /
+    fold_excess`` (under the model each ``F_j`` is ``chi2_dof / dof``; ``fold_excess``, :data:`FOLD_EXCESS`, the
+    jackknife's measured excess; 1: s12-calib8's rule), over the parameters whose ``F_j`` is consistent with the others;
     the interval is ``t_(dof n) lambda se_model`` (``n`` parameters pooled). A parameter whose ``F_j`` is not
     consistent (``F_j / lambda0^2`` above the ``1 - alpha`` quantile of ``F(dof, dof (n - 1))``, ``lambda0^2``
     the pool's robust median-based estimate), or whose model-based standard error is zero or not finite (an
@@ -287,7 +300,7 @@ def combine_intervals(se_model: np.ndarray, se_fold: np.ndarray, dof: int, level
         use_f = np.nan_to_num(h_f, nan=-1.0) > np.nan_to_num(h_m, nan=-1.0)
         return {**out, "half_width": np.where(use_f, h_f, h_m), "source": np.where(use_f, "folds", "model")}
     with np.errstate(divide="ignore", invalid="ignore"):
-        F = np.where((se_m > 0) & np.isfinite(se_m) & np.isfinite(se_f), (se_f / se_m) ** 2, np.nan)
+        F = np.where((se_m > 0) & np.isfinite(se_m) & np.isfinite(se_f), (se_f / se_m) ** 2 / fold_excess, np.nan)
     usable = np.isfinite(F)
     own = ~usable & np.isfinite(se_f)
     if usable.sum() >= 2:
@@ -307,15 +320,29 @@ def combine_intervals(se_model: np.ndarray, se_fold: np.ndarray, dof: int, level
 
 
 def calibrated_intervals(fit: FitResult, cv: CrossValidation | None, level: float = 0.95,
-                         method: str = "calibrated") -> dict:
+                         method: str = "calibrated", model: VehicleModel | None = None,
+                         data: Dataset | None = None) -> dict:
     """The reported intervals of ``fit``'s free parameters (module text, :func:`combine_intervals`).
 
+    With ``model`` and ``data`` (the fit's), the frequency-split model-form test
+    (:func:`tjff_ocp.ident.modelform.band_split`) runs too, and a parameter it flags gets its interval widened
+    (:func:`tjff_ocp.ident.modelform.widen_for_model_form`; ``source`` ``model_form``).
+
     Returns ``{"se_model", "se_fold", "dof", "t", "z", "half_width", "low", "high", "source", "inflation",
-    "pooled_dof", "t_pooled", "own"}``: arrays over ``fit.free`` where per parameter. Without usable folds the
-    model-based interval is returned (``dof`` 0)."""
+    "pooled_dof", "t_pooled", "own", "model_form", "flagged", "widening", "half_unwidened"}``: arrays over
+    ``fit.free`` where per parameter (``model_form`` the test's dict, NaN without ``model``). Without usable
+    folds the model-based interval is returned (``dof`` 0)."""
+    from tjff_ocp.ident import modelform
     se_m = np.fmax(fit.se_gn, fit.se_hac)
     se_f, dof = fold_se(cv) if cv is not None else (np.full(len(fit.free), np.nan), 0)
     c = combine_intervals(se_m, se_f, dof, level, method)
-    half = c["half_width"]
-    return {**c, "se_model": se_m, "se_fold": se_f, "dof": dof, "low": fit.estimate - half,
-            "high": fit.estimate + half}
+    half0 = np.asarray(c["half_width"], float)
+    nan = np.full(len(fit.free), np.nan)
+    test = (modelform.band_split(model, data, fit) if model is not None and data is not None else
+            {"z": nan, "delta_low": nan, "delta_high": nan, "se_diff": nan, "split_hz": nan, "ok": False})
+    w = modelform.widen_for_model_form(half0, test)
+    half = w["half_width"]
+    source = np.where(w["flagged"], "model_form", c["source"])
+    return {**c, "half_width": half, "source": source, "se_model": se_m, "se_fold": se_f, "dof": dof,
+            "low": fit.estimate - half, "high": fit.estimate + half, "model_form": test, "flagged": w["flagged"],
+            "widening": w["factor"], "half_unwidened": half0, "model_form_threshold": w["threshold"]}

@@ -1191,10 +1191,12 @@ def deadline_passed(state: dict) -> bool:
 INTERVAL_METHOD = ("95 % interval: the model-based standard error (max(Gauss-Newton, HAC), right if the model form is "
                    "right) times one inflation factor lambda >= 1 for the whole fit, estimated from the spread of the k "
                    "fold refits (a delete-a-block jackknife that also sees model-form error: lambda^2 the mean over the "
-                   "parameters of (se_fold / se_model)^2), times Student's t with (k-1) x n degrees of freedom for the "
-                   "n parameters pooled; a parameter whose fold spread is not that of the others (F test at 1 %), or "
-                   "whose model-based error is zero, gets its own fold interval (estimate +- t_(k-1) se_fold) when that "
-                   "is wider; over repeated records it covers the truth in about 95 % of them "
+                   "parameters of (se_fold / se_model)^2 / 1.6, the jackknife's measured excess), times Student's t "
+                   "with (k-1) x n degrees of freedom for the n parameters pooled; a parameter whose fold spread is not "
+                   "that of the others (F test at 1 %), or whose model-based error is zero, gets its own fold interval "
+                   "(estimate +- t_(k-1) se_fold) when that is wider; a parameter whose low- and high-frequency "
+                   "estimates differ (a model-form error every fold shares, ident/modelform.py) is widened to cover "
+                   "both; over repeated records it covers the truth in about 95 % of them "
                    "(benchmarks/bench_coverage.py)")
 
 
@@ -2144,6 +2146,25 @@ def not_observable(ranking: list[list[dict]], sensor_set: str) -> list[dict]:
     return out
 
 
+def _model_form_entry(fit: FitResult, ci: dict) -> dict:
+    """report.json ``intervals.model_form``: the frequency-split test of the final fit (ident/modelform.py), the
+    parameters it flags, their widening factors, and the words the interval label carries when it flags any."""
+    t = ci["model_form"]
+    flagged = [n for n, f in zip(fit.free, ci["flagged"]) if f]
+    per = {n: {"z": float(t["z"][k]), "low_band_estimate": float(fit.estimate[k] + t["delta_low"][k]),
+               "high_band_estimate": float(fit.estimate[k] + t["delta_high"][k]), "split_hz": float(t["split_hz"][k]),
+               "flagged": bool(ci["flagged"][k]), "widening_factor": float(ci["widening"][k])}
+           for k, n in enumerate(fit.free)}
+    label = ("MODEL-FORM ERROR FLAGGED: the estimates of " + ", ".join(flagged) + " differ between the low- and the "
+             f"high-frequency half of the record's information by more than the noise explains (|z| > "
+             f"{ci['model_form_threshold']:.2f}, ident/modelform.py); their intervals are widened to cover both "
+             "halves' estimates (x " + ", ".join(f"{per[n]['widening_factor']:.2f}" for n in flagged) + "), and ALL "
+             "intervals are of the model's form: they do NOT cover the error of a truth whose form differs (the "
+             "values are effective ones)") if flagged else ""
+    return {"test": "frequency split of the fit's information (ident/modelform.py)", "ok": bool(t["ok"]),
+            "threshold": float(ci["model_form_threshold"]), "flagged": flagged, "parameters": per, "label": label}
+
+
 def _calibrate_intervals(state: dict, model: VehicleModel, data: Dataset, fit: FitResult, after: ErrorTable,
                          sig: np.ndarray, options: IdentOptions, entries: Sequence[dict], verdict: str,
                          log: list[str], verbose: bool) -> dict:
@@ -2166,7 +2187,7 @@ def _calibrate_intervals(state: dict, model: VehicleModel, data: Dataset, fit: F
     if any(f.fit.status == "Time_Budget_Reached" for f in cv.folds):
         state["budget_hit"] = True
         return model_only
-    ci = crossval.calibrated_intervals(fit, cv)
+    ci = crossval.calibrated_intervals(fit, cv, model=model, data=data)
     if ci["dof"] == 0:
         return {"method": "model-based only (Gauss-Newton / HAC): fewer than two usable cross-validation folds "
                           f"({len(cv.folds)} of {options.folds})", "calibrated": False,
@@ -2197,7 +2218,11 @@ def _calibrate_intervals(state: dict, model: VehicleModel, data: Dataset, fit: F
     _log(log, f"identify: 95 % intervals calibrated by {len(cv.folds)}-fold cross-validation (inflation "
               f"{ci['inflation']:.2f}, t {ci['t_pooled']:.2f} with {ci['pooled_dof']} dof; own folds t {ci['t']:.2f}): " + ", ".join(f"{n} [{v['ci95'][0]:.4g}, {v['ci95'][1]:.4g}] ({v['source']})"
                                                              for n, v in per.items()), verbose)
-    return {"method": INTERVAL_METHOD, "calibrated": True, "folds": len(cv.folds), "dof": ci["dof"],
+    mf = _model_form_entry(fit, ci)
+    if mf["flagged"]:
+        _log(log, "identify: " + mf["label"], verbose)
+    return {"method": INTERVAL_METHOD + (". " + mf["label"] if mf["flagged"] else ""), "calibrated": True,
+            "covers_model_form": not mf["flagged"], "model_form": mf, "folds": len(cv.folds), "dof": ci["dof"],
             "t_quantile": ci["t"], "z_quantile": ci["z"], "inflation": ci["inflation"],
             "pooled_dof": ci["pooled_dof"], "t_pooled": ci["t_pooled"], "parameters": per,
             "words_updated": words_updated,

@@ -326,7 +326,8 @@ def write_report(out: str | Path, result, data_source: str, base_vehicle: str | 
             for p in a["parameters"]:
                 md.append(f"  - {p['name']} = {p['estimate']:.5g} {p['unit']}, 95% CI [{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]"
                           + ({"folds": " (interval from cross-validation)", "model": " (Gauss-Newton/HAC interval)",
-                              "inflated": " (Gauss-Newton/HAC interval inflated by the folds' spread)"}
+                              "inflated": " (Gauss-Newton/HAC interval inflated by the folds' spread)",
+                              "model_form": " (widened for a model-form error: an effective value, see the 95 % intervals)"}
                              .get(p.get("interval_source", ""), "")))
             if a.get("varying_during_record"):
                 md.append(f"  - varies during the record: {a['varying_during_record']['note']} (report.json "

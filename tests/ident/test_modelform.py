@@ -1,0 +1,75 @@
+"""The model-form test that every cross-validation fold shares (ident/modelform.py, s12-calib9): the estimate from
+the low- and the high-frequency half of the fit's information, and the widening of a flagged parameter's interval.
+
+The records come from the blind evaluation's independent truth (benchmarks/blind/truth.py, as ``tjff_blind``): a
+one-pole rotor lag fitted by the library's one-pole ``rotor_lag`` (the right form), and the same lag behind the
+ESC's own pole (two poles, ``tau_esc``), fitted by the same one-pole form: a model-form error every fold shares.
+"""
+import numpy as np
+import pytest
+
+from tjff_ocp.ident import crossval, modelform
+from tjff_ocp.ident.data import dataset_from_columns, dataset_noise_floor, decimate
+from tjff_ocp.ident.pipeline import IdentOptions, _model_form_entry, _refit, split_segments
+from tjff_ocp.params import load_vehicle
+
+from tjff_blind.truth import Effect, TruthConfig, simulate_record
+
+
+def test_widening_of_a_flagged_parameter_worked_by_hand():
+    """Three parameters: the flag's threshold is the two-sided 1 % quantile with Bonferroni over 3,
+    ndtri(1 - 0.01 / 6) = 2.935. z = 0.5 is not flagged; z = 4 is, and its half-width 1 grows by the larger
+    band shift, 1.5, to 2.5 (widening factor 2.5); a parameter without a test (NaN) is left alone."""
+    assert modelform.flag_threshold(3) == pytest.approx(2.9352, abs=1e-4)
+    assert modelform.flag_threshold(9) == pytest.approx(3.2608, abs=1e-4)
+    w = modelform.widen_for_model_form(np.ones(3), {"z": np.array([0.5, 4.0, np.nan]),
+                                                     "delta_low": np.array([0.1, -0.5, np.nan]),
+                                                     "delta_high": np.array([-0.1, 1.5, np.nan])})
+    assert w["flagged"].tolist() == [False, True, False]
+    np.testing.assert_allclose(w["half_width"], [1.0, 2.5, 1.0])
+    np.testing.assert_allclose(w["factor"], [1.0, 2.5, 1.0])
+
+
+def _fit(effect: Effect, seed: int):
+    P = load_vehicle()
+    opts = IdentOptions()
+    cfg = TruthConfig(effects=(effect,), duration=20.0, rate=100.0, sensors="full_state", excitation="multisine",
+                      seed=seed)
+    ds = dataset_from_columns(simulate_record(cfg).columns)
+    sig = dataset_noise_floor(ds)
+    ds = decimate(ds, 4)                                           # the default fit rate, 25 Hz
+    train, hold = split_segments(ds.n, opts.holdout)
+    m, f = _refit(P, [("rotor_lag", ("tau_rotor",))], opts.free, None, None, ds, train, sig, False, "fit")
+    assert f.success, f.status
+    mse = crossval.heldout_mse(m, ds, f.p, hold[0], sig)
+    cv = crossval.cross_validate(m, ds, f, crossval.make_folds(ds.n, train, hold, opts.folds), sig, mse)
+    return f, crossval.calibrated_intervals(f, cv, model=m, data=ds)
+
+
+def test_a_rotor_lag_with_an_esc_pole_is_flagged_and_its_interval_widened_to_cover_the_effective_lag():
+    """20 s of multisines at 100 Hz, fitted at 25 Hz with the loop's refit and intervals.
+
+    Right form (one pole, tau 0.10 s): no parameter flagged (every |z| below 3.0; the threshold for 7 parameters is 3.19), nothing widened, the lag's
+    interval covers 0.10. Two poles (tau 0.12 s behind an ESC pole of 0.025 s): the one-pole lag's estimate from
+    the low half of the spectrum is shorter than from the high half (z about -11), the flag fires, the lag's
+    interval is widened about 2.3 x and covers the one-pole equivalent with the same mean delay, 0.145 s; the
+    interval label (report.json ``intervals.method``) then says that the intervals do not cover model-form error."""
+    f, ci = _fit(Effect("rotor_lag", {"tau": 0.10}), 12100)
+    k = f.free.index("tau_rotor")
+    assert ci["model_form"]["ok"] and not ci["flagged"].any(), ci["model_form"]["z"]
+    assert np.all(np.abs(ci["model_form"]["z"]) < 3.0)
+    np.testing.assert_array_equal(ci["widening"], 1.0)
+    assert ci["low"][k] <= 0.10 <= ci["high"][k]
+    assert _model_form_entry(f, ci)["label"] == ""
+
+    f, ci = _fit(Effect("rotor_lag", {"tau": 0.12, "tau_esc": 0.025}), 12100)
+    k = f.free.index("tau_rotor")
+    z = ci["model_form"]["z"][k]
+    print(f"ESC: tau_rotor {f.estimate[k]:.5g} [{ci['low'][k]:.5g}, {ci['high'][k]:.5g}], z {z:.2f}, widening "
+          f"{ci['widening'][k]:.3f}, flagged {[n for n, fl in zip(f.free, ci['flagged']) if fl]}")
+    assert ci["flagged"][k] and z < -5.0, z
+    assert 1.5 < ci["widening"][k] < 4.0, ci["widening"][k]
+    assert ci["source"][k] == "model_form"
+    assert ci["low"][k] <= 0.145 <= ci["high"][k], (ci["low"][k], ci["high"][k])
+    entry = _model_form_entry(f, ci)
+    assert "tau_rotor" in entry["flagged"] and "do NOT cover the error of a truth whose form differs" in entry["label"]

@@ -1,0 +1,156 @@
+"""A test for model-form error that every cross-validation fold shares: the estimate split by frequency.
+
+The folds of :mod:`tjff_ocp.ident.crossval` cut the record in time. A model form that is wrong the same way
+over the whole record (a servo knee of another shape, a rotor lag with a second pole the model lacks) biases
+every fold alike, and no interval built from the fit or its folds sees it. Such an error shows in
+*frequency* instead: a first-order lag fitted to a two-pole truth, or a smooth knee fitted to a hard clip, is
+the best compromise of a form that fits the slow and the fast part of the response differently, so the
+estimate that the low-frequency half of the record's information gives differs from the high-frequency
+half's. A right form gives the same value from both, within their (independent) errors.
+
+**The test** (:func:`band_split`). At the converged output-error fit, the whitened output sensitivities
+``J`` (to the free parameters and the segments' initial states, as for the covariance) and the whitened
+residual ``r`` are Fourier transformed over time. Per frequency bin ``f`` they give an information matrix
+``H_f = Re(J_f^H J_f)`` and a score ``g_f = Re(J_f^H r_f)``, whose sums over all bins are ``J^T J`` and
+``J^T r = 0`` (Parseval). Split the bins at a frequency ``f_s`` into a low and a high band ``b``; one
+Gauss-Newton step from the estimate on each band alone, ``delta_b = -H_b^+ g_b``, is that band's estimate
+(to first order), with variance ``s_b^2 H_b^+`` (``s_b^2`` the band's own residual power per degree of
+freedom, so a coloured residual does not raise false alarms by itself). The two bands' data are
+independent, so under the model ``d = delta_lo - delta_hi`` has variance ``V_lo + V_hi`` and
+``z_j = d_j / sqrt((V_lo + V_hi)_jj)`` is standard normal. Per parameter the split ``f_s`` is where both
+bands determine it equally well (``(V_lo)_jj`` closest to ``(V_hi)_jj``), on a log grid of :data:`N_SPLITS`
+frequencies. No refit, no new simulation: one sensitivity run at the estimate and a few FFTs.
+
+**Flag and widening** (:func:`widen_for_model_form`). A parameter is flagged when ``|z_j|`` exceeds the
+two-sided :data:`ALPHA` quantile with a Bonferroni correction over the free parameters (``|z| > 3.2`` for 9
+parameters at 1 %). Its estimate then depends on which part of the spectrum it comes from by more than the
+noise explains: it is an *effective* value of the model's form, not the physical value of a truth of another
+form. Its interval is widened to ``h + max(|delta_lo_j|, |delta_hi_j|)`` (``h`` the calibrated half-width):
+it covers both bands' estimates with their statistical error, and the report labels it ``model_form``: it
+covers the candidate form's effective value over the record's spectrum, not necessarily the physical
+parameter of a truth whose form differs.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from tjff_ocp.ident.data import Dataset
+from tjff_ocp.ident.fit import FitResult, _affects_outputs, discrete_model
+from tjff_ocp.model import VehicleModel
+
+__all__ = ["band_split", "flag_threshold", "widen_for_model_form", "ALPHA", "N_SPLITS"]
+
+#: Family-wise level of the model-form flag over a fit's free parameters (Bonferroni).
+ALPHA = 0.01
+#: Candidate split frequencies (log grid from :data:`F_LOW` to 0.8 x Nyquist).
+N_SPLITS = 24
+#: Lowest split frequency [Hz].
+F_LOW = 0.05
+
+
+def _band_sums(J: np.ndarray, R: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                                   np.ndarray]:
+    """Per-bin information, score and residual power of one segment (Parseval-scaled: their sums over the bins
+    are ``J^T J``, ``J^T r`` and ``r^T r``), the bins' frequencies [Hz] and their real degrees of freedom."""
+    ny, N, k = J.shape
+    Jf = np.fft.rfft(J, axis=1)
+    Rf = np.fft.rfft(R, axis=1)
+    w = np.full(Jf.shape[1], 2.0)
+    w[0] = 1.0
+    if N % 2 == 0:
+        w[-1] = 1.0
+    H = np.real(np.einsum("ifk,ifl->fkl", np.conj(Jf), Jf)) * (w / N)[:, None, None]
+    g = np.real(np.einsum("ifk,if->fk", np.conj(Jf), Rf)) * (w / N)[:, None]
+    P = np.sum(np.abs(Rf) ** 2, axis=0) * (w / N)
+    return H, g, P, np.fft.rfftfreq(N, dt), w * ny
+
+
+def band_split(model: VehicleModel, data: Dataset, fit: FitResult, n_splits: int = N_SPLITS) -> dict:
+    """The frequency-split test of ``fit`` (module text).
+
+    Returns ``{"z", "delta_low", "delta_high", "se_diff", "split_hz", "ok"}``: arrays over ``fit.free``
+    (``z`` the standardized difference of the low- and high-band estimates, ``delta_*`` each band's estimate
+    minus the fit's [parameter units], ``split_hz`` the split used), ``ok`` False (and NaN arrays) when the
+    sensitivities are not finite or no split determines a parameter in both bands."""
+    nf = len(fit.free)
+    nan = np.full(nf, np.nan)
+    bad = {"z": nan, "delta_low": nan, "delta_high": nan, "se_diff": nan, "split_hz": nan, "ok": False}
+    if not nf or not fit.X:
+        return bad
+    dm = discrete_model(model, data.dt, data.output_names, fit.free, fit.p, data.input_substeps)
+    U, Uh = dm.model_inputs(data), dm.output_inputs(data)
+    sig = np.asarray(fit.sigma, float)
+    free_x0 = ~dm.fixed_mask(data) & _affects_outputs(dm, data)
+    th = np.asarray(fit.estimate, float)
+    parts = []
+    for (i0, i1), X, R in zip(fit.segments, fit.X, fit.residual):
+        with np.errstate(all="ignore"):
+            Sx, Sp, _ = dm.sensitivities(X, U[:, i0:i1], th, Uh=Uh[:, i0:i1])
+        if data.mask is not None:
+            Sx, Sp = Sx * data.mask[:, i0:i1, None], Sp * data.mask[:, i0:i1, None]
+        J = np.concatenate([Sx[:, :, free_x0], Sp], axis=2) / sig[:, None, None]
+        if not (np.all(np.isfinite(J)) and np.all(np.isfinite(R))):
+            return bad
+        parts.append(_band_sums(J, np.asarray(R, float), data.dt))
+    k0 = [p[0].shape[1] - nf for p in parts]
+    nt = sum(k0) + nf
+    f_nyq = 0.5 / data.dt
+    splits = np.geomspace(F_LOW, 0.8 * f_nyq, n_splits)
+
+    def band(lo: float, hi: float):
+        Hb, gb, Pb, db = np.zeros((nt, nt)), np.zeros(nt), 0.0, 0.0
+        off = 0
+        for (H, g, P, f, dof), k in zip(parts, k0):
+            sel = (f >= lo) & (f < hi)
+            cols = np.r_[off:off + k, nt - nf:nt]
+            Hb[np.ix_(cols, cols)] += H[sel].sum(0)
+            gb[cols] += g[sel].sum(0)
+            Pb += float(P[sel].sum())
+            db += float(dof[sel].sum())
+            off += k
+        Hp = np.linalg.pinv(Hb, rcond=1e-10)
+        s2 = Pb / max(db - 0.5 * nt, 1.0)
+        return -(Hp @ gb)[-nf:], s2 * np.diag(Hp)[-nf:]
+
+    bands = [(band(0.0, fs), band(fs, np.inf)) for fs in splits]
+    out = {k: nan.copy() for k in ("z", "delta_low", "delta_high", "se_diff", "split_hz")}
+    for j in range(nf):
+        best, score = None, np.inf
+        for i, ((dl, vl), (dh, vh)) in enumerate(bands):
+            if vl[j] > 0 and vh[j] > 0 and np.isfinite(vl[j]) and np.isfinite(vh[j]):
+                s = abs(np.log(vl[j] / vh[j]))
+                if s < score:
+                    best, score = i, s
+        if best is None:
+            continue
+        (dl, vl), (dh, vh) = bands[best]
+        se = float(np.sqrt(vl[j] + vh[j]))
+        out["delta_low"][j], out["delta_high"][j], out["se_diff"][j] = dl[j], dh[j], se
+        out["z"][j] = (dl[j] - dh[j]) / se
+        out["split_hz"][j] = splits[best]
+    return {**out, "ok": bool(np.any(np.isfinite(out["z"])))}
+
+
+def flag_threshold(n: int, alpha: float = ALPHA) -> float:
+    """The ``|z|`` above which a parameter is flagged: two-sided, Bonferroni over ``n`` parameters."""
+    from scipy import special
+    return float(special.ndtri(1.0 - alpha / (2.0 * max(n, 1))))
+
+
+def widen_for_model_form(half_width: np.ndarray, test: dict, alpha: float = ALPHA,
+                         names: Sequence[str] = ()) -> dict:
+    """The half-widths widened where the frequency-split test flags a model-form error (module text).
+
+    Returns ``{"half_width", "flagged", "factor", "threshold"}``: per parameter the new half-width, whether it
+    was flagged, and the widening factor (1 where not flagged)."""
+    h = np.asarray(half_width, float)
+    z = np.asarray(test.get("z", np.full(h.size, np.nan)), float)
+    thr = flag_threshold(h.size, alpha)
+    flagged = np.isfinite(z) & (np.abs(z) > thr)
+    shift = np.fmax(np.abs(np.nan_to_num(test.get("delta_low", 0.0))), np.abs(np.nan_to_num(test.get("delta_high", 0.0))))
+    new = np.where(flagged, h + shift, h)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        factor = np.where(flagged & (h > 0), new / h, 1.0)
+    return {"half_width": new, "flagged": flagged, "factor": factor, "threshold": thr}
