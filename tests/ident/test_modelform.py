@@ -73,3 +73,47 @@ def test_a_rotor_lag_with_an_esc_pole_is_flagged_and_its_interval_widened_to_cov
     assert ci["low"][k] <= 0.145 <= ci["high"][k], (ci["low"][k], ci["high"][k])
     entry = _model_form_entry(f, ci)
     assert "tau_rotor" in entry["flagged"] and "do NOT cover the error of a truth whose form differs" in entry["label"]
+
+
+def _stored_rows(name: str) -> list[dict]:
+    """The rows of a stored coverage run (benchmarks/results/NAME/*.csv) with the reported intervals recomputed
+    from their stored standard errors and model-form tests (as ``benchmarks/bench_coverage.py --recompute``)."""
+    import csv
+    from pathlib import Path
+
+    d = Path(__file__).resolve().parents[2] / "benchmarks" / "results" / name
+    rows = [r for p in sorted(d.glob("*.csv")) for r in csv.DictReader(open(p)) if not r["param"].startswith("boot")]
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r["effect"], r["record"]), []).append(r)
+    for rs in groups.values():
+        num = lambda key: np.array([float(r[key]) for r in rs])          # noqa: E731
+        c = crossval.combine_intervals(num("se_model"), num("se_fold"), int(rs[0]["dof"]))
+        w = crossval.combine_intervals(num("se_model"), num("se_fold"), int(rs[0]["dof"]), method="wider")
+        half = c["half_width"]
+        if rs[0].get("mf_z", "") != "":
+            half = modelform.widen_for_model_form(half, {k: num(f"mf_{k}") for k in ("z", "delta_low",
+                                                                                      "delta_high")})["half_width"]
+        for r, h, hw in zip(rs, half, w["half_width"]):
+            r.update(err=float(r["abs_error"]), half=float(h), covers=float(r["abs_error"]) <= h,
+                     covers_wider=float(r["abs_error"]) <= hw)
+    return rows
+
+
+def test_the_reported_rule_on_the_stored_coverage_records():
+    """Coverage on a fixed set: the 900 intervals of s12-calib8's 100 coverage records (30 s, full state, five
+    effects x 20 records; benchmarks/results/coverage_s12-calib8, their standard errors stored), recomputed with
+    the reported rule. s12-calib8's rule (``fold_excess`` 1) covered 893 (99.2 %, conservative); with the
+    jackknife's measured excess 877 (97.4 %, exact 95 % interval [0.961, 0.983]), and no effect below 92 % of its
+    intervals (the tether 212 of 220): narrower (median half-width 3.5 x the actual error instead of 4.1 x; 2.9 x
+    is exactly calibrated), still not under-covering."""
+    rows = _stored_rows("coverage_s12-calib8")
+    assert len(rows) == 900
+    per = {}
+    for r in rows:
+        per.setdefault(r["effect"], []).append(r["covers"])
+    assert {e: sum(v) for e, v in per.items()} == {"cg_shift": 157, "current": 176, "payload": 195, "rotor_lag": 137,
+                                                   "tether": 212}
+    assert sum(r["covers_wider"] for r in rows) == 896          # the "wider" rule before s12-calib8
+    ratio = np.median([r["half"] / max(r["err"], 1e-300) for r in rows])
+    assert 3.0 < ratio < 3.7, ratio
