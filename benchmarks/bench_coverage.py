@@ -248,6 +248,7 @@ def record_rows(effect: str, i: int, duration: float = 30.0, sensors: str = "ful
                "mf_z": float(mf["z"][k]), "mf_delta_low": float(mf["delta_low"][k]),
                "mf_delta_high": float(mf["delta_high"][k]), "mf_se_diff": float(mf["se_diff"][k]),
                "mf_split_hz": float(mf["split_hz"][k]), "mf_flagged": bool(ci["flagged"][k]),
+               "mf_knee_shift": float(mf.get("knee_shift", np.zeros(len(f.free)))[k]),
                "mf_factor": float(ci["widening"][k]), "half_unwidened": float(ci["half_unwidened"][k]),
                "cpu_s": round(cpu, 1), "truth_sim_cpu_s": round(t_sim, 1)}
         # the raw material of the intervals, so that other combinations can be computed from the CSV
@@ -288,8 +289,8 @@ def recompute(rows: list[dict]) -> list[dict]:
             half, src_ = c["half_width"], c["source"]
             if key == "after" and all("mf_z" in r for r in rs):
                 # the model-form widening from the stored frequency-split test (s12-calib9)
-                w = widen_for_model_form(half, {k: np.array([r[f"mf_{k}"] for r in rs], float)
-                                                for k in ("z", "delta_low", "delta_high")})
+                w = widen_for_model_form(half, {k: np.array([r.get(f"mf_{k}", 0.0) for r in rs], float)
+                                                for k in ("z", "delta_low", "delta_high", "knee_shift")})
                 for r, h0, fl, fa in zip(rs, half, w["flagged"], w["factor"]):
                     r.update(half_unwidened=float(h0), mf_flagged=bool(fl), mf_factor=float(fa))
                 half, src_ = w["half_width"], np.where(w["flagged"], "model_form", src_)

@@ -92,8 +92,9 @@ def _stored_rows(name: str) -> list[dict]:
         w = crossval.combine_intervals(num("se_model"), num("se_fold"), int(rs[0]["dof"]), method="wider")
         half = c["half_width"]
         if rs[0].get("mf_z", "") != "":
-            half = modelform.widen_for_model_form(half, {k: num(f"mf_{k}") for k in ("z", "delta_low",
-                                                                                      "delta_high")})["half_width"]
+            half = modelform.widen_for_model_form(half, {k: num(f"mf_{k}") for k in ("z", "delta_low", "delta_high")}
+                                                  | ({"knee_shift": num("mf_knee_shift")} if "mf_knee_shift" in rs[0]
+                                                     else {}))["half_width"]
         for r, h, hw in zip(rs, half, w["half_width"]):
             r.update(err=float(r["abs_error"]), half=float(h), covers=float(r["abs_error"]) <= h,
                      covers_wider=float(r["abs_error"]) <= hw)

@@ -340,6 +340,8 @@ def calibrated_intervals(fit: FitResult, cv: CrossValidation | None, level: floa
     nan = np.full(len(fit.free), np.nan)
     test = (modelform.band_split(model, data, fit) if model is not None and data is not None else
             {"z": nan, "delta_low": nan, "delta_high": nan, "se_diff": nan, "split_hz": nan, "ok": False})
+    if model is not None and data is not None:
+        test["knee_shift"] = modelform.knee_shift(model, data, fit)["shift"]
     w = modelform.widen_for_model_form(half0, test)
     half = w["half_width"]
     source = np.where(w["flagged"], "model_form", c["source"])

@@ -40,7 +40,7 @@ from tjff_ocp.ident.data import Dataset
 from tjff_ocp.ident.fit import FitResult, _affects_outputs, discrete_model
 from tjff_ocp.model import VehicleModel
 
-__all__ = ["band_split", "flag_threshold", "widen_for_model_form", "ALPHA", "N_SPLITS"]
+__all__ = ["band_split", "knee_shift", "flag_threshold", "widen_for_model_form", "ALPHA", "N_SPLITS", "KNEE_ALTERNATIVES"]
 
 #: Family-wise level of the model-form flag over a fit's free parameters (Bonferroni).
 ALPHA = 0.01
@@ -48,6 +48,10 @@ ALPHA = 0.01
 N_SPLITS = 24
 #: Lowest split frequency [Hz].
 F_LOW = 0.05
+#: The servo knee's alternative powers (:func:`knee_shift`): a softer knee and a hard clip.
+KNEE_ALTERNATIVES = (16, float("inf"))
+#: A parameter whose interval the knee's sensitivity widens by more than this fraction is labelled ``model_form``.
+KNEE_LABEL_FRACTION = 0.1
 
 
 def _band_sums(J: np.ndarray, R: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
@@ -67,6 +71,83 @@ def _band_sums(J: np.ndarray, R: np.ndarray, dt: float) -> tuple[np.ndarray, np.
     return H, g, P, np.fft.rfftfreq(N, dt), w * ny
 
 
+def _whitened_jacobians(model: VehicleModel, data: Dataset, fit: FitResult) -> list[np.ndarray] | None:
+    """Per training segment the whitened output sensitivities (ny, N, k0 + n_free) to the initial states that
+    affect the outputs and to the free parameters, at the estimate (as for the covariance); None if not finite."""
+    dm = discrete_model(model, data.dt, data.output_names, fit.free, fit.p, data.input_substeps)
+    U, Uh = dm.model_inputs(data), dm.output_inputs(data)
+    sig = np.asarray(fit.sigma, float)
+    free_x0 = ~dm.fixed_mask(data) & _affects_outputs(dm, data)
+    th = np.asarray(fit.estimate, float)
+    out = []
+    for (i0, i1), X, R in zip(fit.segments, fit.X, fit.residual):
+        with np.errstate(all="ignore"):
+            Sx, Sp, _ = dm.sensitivities(X, U[:, i0:i1], th, Uh=Uh[:, i0:i1])
+        if data.mask is not None:
+            Sx, Sp = Sx * data.mask[:, i0:i1, None], Sp * data.mask[:, i0:i1, None]
+        J = np.concatenate([Sx[:, :, free_x0], Sp], axis=2) / sig[:, None, None]
+        if not (np.all(np.isfinite(J)) and np.all(np.isfinite(R))):
+            return None
+        out.append(J)
+    return out
+
+
+def knee_shift(model: VehicleModel, data: Dataset, fit: FitResult, powers: Sequence[float] = KNEE_ALTERNATIVES) -> dict:
+    """The estimate's sensitivity to the servo rate limit's knee, a shape the model fixes (module text).
+
+    For a model with a rate-limited servo whose ``k_servo`` is free: per alternative knee power (a softer knee,
+    16, and a hard clip) the first-order shift of the estimate if the model had that knee,
+    ``-(J^T J)^+ J^T (y_alt - y)`` (whitened, the initial states refitted too; ``y_alt`` the alternative model's
+    free run from the fitted initial states with the fitted parameters). Returns ``{"shift", "shifts", "ok"}``:
+    per parameter the largest absolute shift over the alternatives, and each alternative's; zeros (``ok``
+    False) when the model has no free rate limit."""
+    from tjff_ocp.ident.fit import simulate_outputs, wrap_output_error
+    from tjff_ocp.model import build_model
+    from tjff_ocp.model import vehicle
+
+    nf = len(fit.free)
+    none = {"shift": np.zeros(nf), "shifts": {}, "ok": False}
+    if "k_servo" not in fit.free or model.params.servo_rate_limit is None or not fit.X:
+        return none
+    Js = _whitened_jacobians(model, data, fit)
+    if Js is None:
+        return none
+    sig = np.asarray(fit.sigma, float)
+    nt = sum(J.shape[2] - nf for J in Js) + nf
+    H = np.zeros((nt, nt))
+    off = 0
+    cols_of = []
+    for J in Js:
+        k0 = J.shape[2] - nf
+        cols = np.r_[off:off + k0, nt - nf:nt]
+        Jm = J.reshape(-1, J.shape[2])
+        H[np.ix_(cols, cols)] += Jm.T @ Jm
+        cols_of.append(cols)
+        off += k0
+    Hp = np.linalg.pinv(H, rcond=1e-10)
+    shifts = {}
+    for pw in powers:
+        saved = vehicle.SERVO_KNEE_POWER
+        vehicle.SERVO_KNEE_POWER = pw
+        try:
+            alt = build_model(model.params)
+        finally:
+            vehicle.SERVO_KNEE_POWER = saved
+        g = np.zeros(nt)
+        for (i0, i1), X, J, cols in zip(fit.segments, fit.X, Js, cols_of):
+            with np.errstate(all="ignore"):
+                _, Y0 = simulate_outputs(model, data, fit.p, X[:, 0], (i0, i1))
+                _, Y1 = simulate_outputs(alt, data, fit.p, X[:, 0], (i0, i1))
+            dY = wrap_output_error(Y1 - Y0, data.output_names) / sig[:, None]
+            if data.mask is not None:
+                dY = np.where(data.mask[:, i0:i1], dY, 0.0)
+            if not np.all(np.isfinite(dY)):
+                return none
+            g[cols] += np.einsum("ink,in->k", J, dY)
+        shifts[str(pw)] = -(Hp @ g)[-nf:]
+    return {"shift": np.max(np.abs(np.array(list(shifts.values()))), axis=0), "shifts": shifts, "ok": True}
+
+
 def band_split(model: VehicleModel, data: Dataset, fit: FitResult, n_splits: int = N_SPLITS) -> dict:
     """The frequency-split test of ``fit`` (module text).
 
@@ -79,21 +160,10 @@ def band_split(model: VehicleModel, data: Dataset, fit: FitResult, n_splits: int
     bad = {"z": nan, "delta_low": nan, "delta_high": nan, "se_diff": nan, "split_hz": nan, "ok": False}
     if not nf or not fit.X:
         return bad
-    dm = discrete_model(model, data.dt, data.output_names, fit.free, fit.p, data.input_substeps)
-    U, Uh = dm.model_inputs(data), dm.output_inputs(data)
-    sig = np.asarray(fit.sigma, float)
-    free_x0 = ~dm.fixed_mask(data) & _affects_outputs(dm, data)
-    th = np.asarray(fit.estimate, float)
-    parts = []
-    for (i0, i1), X, R in zip(fit.segments, fit.X, fit.residual):
-        with np.errstate(all="ignore"):
-            Sx, Sp, _ = dm.sensitivities(X, U[:, i0:i1], th, Uh=Uh[:, i0:i1])
-        if data.mask is not None:
-            Sx, Sp = Sx * data.mask[:, i0:i1, None], Sp * data.mask[:, i0:i1, None]
-        J = np.concatenate([Sx[:, :, free_x0], Sp], axis=2) / sig[:, None, None]
-        if not (np.all(np.isfinite(J)) and np.all(np.isfinite(R))):
-            return bad
-        parts.append(_band_sums(J, np.asarray(R, float), data.dt))
+    Js = _whitened_jacobians(model, data, fit)
+    if Js is None:
+        return bad
+    parts = [_band_sums(J, np.asarray(R, float), data.dt) for J, R in zip(Js, fit.residual)]
     k0 = [p[0].shape[1] - nf for p in parts]
     nt = sum(k0) + nf
     f_nyq = 0.5 / data.dt
@@ -141,7 +211,8 @@ def flag_threshold(n: int, alpha: float = ALPHA) -> float:
 
 def widen_for_model_form(half_width: np.ndarray, test: dict, alpha: float = ALPHA,
                          names: Sequence[str] = ()) -> dict:
-    """The half-widths widened where the frequency-split test flags a model-form error (module text).
+    """The half-widths widened where the frequency-split test flags a model-form error, plus the servo knee's
+    sensitivity ``test["knee_shift"]`` if given (module text).
 
     Returns ``{"half_width", "flagged", "factor", "threshold"}``: per parameter the new half-width, whether it
     was flagged, and the widening factor (1 where not flagged)."""
@@ -151,6 +222,10 @@ def widen_for_model_form(half_width: np.ndarray, test: dict, alpha: float = ALPH
     flagged = np.isfinite(z) & (np.abs(z) > thr)
     shift = np.fmax(np.abs(np.nan_to_num(test.get("delta_low", 0.0))), np.abs(np.nan_to_num(test.get("delta_high", 0.0))))
     new = np.where(flagged, h + shift, h)
+    # the knee's sensitivity (knee_shift): always added, labelled where it is not negligible
+    knee = np.abs(np.nan_to_num(np.asarray(test.get("knee_shift", np.zeros(h.size)), float)))
+    flagged = flagged | (knee > KNEE_LABEL_FRACTION * h)
+    new = new + knee
     with np.errstate(divide="ignore", invalid="ignore"):
         factor = np.where(flagged & (h > 0), new / h, 1.0)
     return {"half_width": new, "flagged": flagged, "factor": factor, "threshold": thr}

@@ -51,6 +51,12 @@ OUTPUT_SIZES = {"submerged_fraction": 1, "buoyancy": 1, "thrust": 4, "rotor_torq
                 "depth_rotors": 4, "tau_p": 6, "power": 1, "specific_force_b": 3, "nu_dot": 6, "tau_generic": 6}
 
 
+#: The power of the servo rate limit's smooth knee (:func:`servo_rate`), read when a model is built; ``inf``: a hard
+#: clip. The identification's model-form check (ident/modelform.py: knee_shift) builds its alternatives with 16 and
+#: ``inf``; everything else uses 32.
+SERVO_KNEE_POWER: float = 32
+
+
 def servo_rate(err: ca.SX, tau: Any, k: Any | None) -> ca.SX:
     """Tilt rate of a first-order servo [rad/s]: ``err / tau`` (``err = beta_cmd - beta`` [rad], time constant
     ``tau`` [s]), with a rate limit ``1 / k`` [rad/s] if ``k`` [s/rad] is given, as a smooth saturation
@@ -65,7 +71,10 @@ def servo_rate(err: ca.SX, tau: Any, k: Any | None) -> ca.SX:
     v = err / tau
     if k is None:
         return v
-    return v / (1 + (k * v) ** 32) ** 0.03125
+    pw = SERVO_KNEE_POWER
+    if pw == float("inf"):
+        return ca.fmin(ca.fmax(v, -1 / k), 1 / k)
+    return v / (1 + (k * v) ** pw) ** (1.0 / pw)
 
 
 def _expressions(x: ca.SX, u: ca.SX, P: dict[str, Any], params: VehicleParams) -> dict[str, ca.SX]:
