@@ -214,3 +214,18 @@ def test_the_fold_spread_is_compared_with_the_jackknifes_measured_excess():
         pytest.approx(np.sqrt(1.6))
     c2 = crossval.combine_intervals(ones, np.sqrt(3.2) * ones, 2)
     assert c2["inflation"] == pytest.approx(np.sqrt(2.0)) and c2["source"].tolist() == ["inflated"] * 4
+
+
+def test_folds_that_reject_the_model_based_errors_give_every_parameter_at_least_its_own_fold_interval():
+    """A degenerate fit (s12-calib9: a current on IMU + depth, the folds 10-1000 x the model-based errors apart):
+    se_model 1, se_fold 10, 20, 40, 5. F / 1.6 = 62.5, 250, 1000, 15.6: no outlier (over the robust pool estimate
+    225 the largest is 4.4, below F(2, 6)'s 99 % quantile 10.9), lambda^2 = 332 far above chi2_8's 99.9 % quantile
+    / 8 = 3.27: rejected. The pooled interval t_8 sqrt(332) = 42.0 stays for the fourth parameter (its own fold
+    interval t_2 x 5 = 21.5 is narrower), the others get their own: 4.303 x 10, 20, 40."""
+    assert crossval.REJECT_ALPHA == 1e-3
+    c = crossval.combine_intervals(np.ones(4), np.array([10.0, 20.0, 40.0, 5.0]), 2)
+    assert c["model_rejected"] and c["inflation"] == pytest.approx(np.sqrt(1328.125 / 4))
+    np.testing.assert_allclose(c["half_width"], [43.02653, 86.05305, 172.1061, 2.306004 * np.sqrt(1328.125 / 4)],
+                               rtol=1e-5)
+    assert c["source"].tolist() == ["folds", "folds", "folds", "inflated"]
+    assert not crossval.combine_intervals(np.ones(4), np.full(4, 1.5), 2)["model_rejected"]

@@ -55,7 +55,7 @@ from tjff_ocp.ident.fit import (FitResult, estimate_initial_state, fit_output_er
 from tjff_ocp.model import VehicleModel
 
 __all__ = ["Fold", "FoldFit", "CrossValidation", "make_folds", "cross_validate", "heldout_mse", "fold_se",
-           "calibrated_intervals", "combine_intervals", "FOLD_MAX_ITER", "MIN_SEGMENT", "OWN_ALPHA", "FOLD_EXCESS"]
+           "calibrated_intervals", "combine_intervals", "FOLD_MAX_ITER", "MIN_SEGMENT", "OWN_ALPHA", "FOLD_EXCESS", "REJECT_ALPHA"]
 
 #: Iteration cap of a fold's refit, warm-started at the whole fit. Rotor lag + CG shift on 30 s records
 #: of the blind truth (benchmarks/blind/truth.py), 9 free parameters: after 3 iterations every fold
@@ -72,6 +72,10 @@ MIN_SEGMENT = 20
 #: assumes the information spread evenly over the record, and the middle fold's two segments estimate two
 #: initial states), so the fold spread is compared with 1.6 x the model's. s12-calib9.
 FOLD_EXCESS = 1.6
+#: Level at which the pooled fold spread rejects the model-based errors outright (:func:`combine_intervals`): then
+#: every parameter's interval is at least its own fold interval. s12-calib9 (a degenerate current fit on IMU + depth,
+#: lambda 193, missed by the pooled interval).
+REJECT_ALPHA = 1e-3
 #: Level of the test that a parameter's fold spread is not that of the others (:func:`combine_intervals`): above
 #: the 99 % quantile of F(k - 1, (k - 1)(n - 1)) its interval is its own fold interval.
 OWN_ALPHA = 0.01
@@ -312,11 +316,17 @@ def combine_intervals(se_model: np.ndarray, se_fold: np.ndarray, dof: int, level
     nu_p = dof * int(pool.sum()) if pool.any() else dof
     tp = float(special.stdtrit(nu_p, q))
     h_pool = tp * np.sqrt(lam2) * se_m
+    # folds that reject the model-based errors outright (lambda^2 above the 1 - REJECT_ALPHA quantile of
+    # chi2_nu / nu: a degenerate fit, the folds 10-1000 x apart): the common-ratio premise of the pool is not
+    # trusted either, and every parameter gets the wider of the pooled and its own fold interval
+    rejected = bool(pool.any() and lam2 > float(special.chdtri(nu_p, REJECT_ALPHA)) / nu_p)
+    if rejected:
+        own = own | (usable & np.isfinite(se_f))
     wider_f = own & (np.nan_to_num(h_f, nan=-1.0) > np.nan_to_num(h_pool, nan=-1.0))
     half = np.where(wider_f, h_f, h_pool)
     source = np.where(wider_f, "folds", "inflated" if lam2 > 1.0 else "model")
     return {**out, "half_width": half, "source": source, "inflation": float(np.sqrt(lam2)), "pooled_dof": nu_p,
-            "t_pooled": tp, "own": own}
+            "t_pooled": tp, "own": own, "model_rejected": rejected}
 
 
 def calibrated_intervals(fit: FitResult, cv: CrossValidation | None, level: float = 0.95,
