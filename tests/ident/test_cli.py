@@ -61,6 +61,9 @@ def test_console_script_synth_identify_evaluate(tmp_path):
     # the reported intervals are the calibrated ones, the same in every place they are reported
     iv = rep["intervals"]
     assert iv["calibrated"] and iv["dof"] == 2 and "95 %" in iv["method"]
+    # the model-form test (ident/modelform.py) ran and, on the project's own right-form record, flags nothing
+    assert iv["model_form"]["ok"] and iv["model_form"]["flagged"] == [] and iv["covers_model_form"]
+    assert "MODEL-FORM" not in iv["method"] and set(iv["model_form"]["parameters"]) == set(iv["parameters"])
     for prm in acc["parameters"]:
         q = iv["parameters"][prm["name"]]
         assert prm["ci95"] == q["ci95"] and prm["interval_source"] == q["source"] in ("model", "inflated", "folds")
