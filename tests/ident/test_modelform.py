@@ -52,7 +52,7 @@ def test_a_rotor_lag_with_an_esc_pole_is_flagged_and_its_interval_widened_to_cov
     Right form (one pole, tau 0.10 s): no parameter flagged (every |z| below 3.0; the threshold for 7 parameters is 3.19), nothing widened, the lag's
     interval covers 0.10. Two poles (tau 0.12 s behind an ESC pole of 0.025 s): the one-pole lag's estimate from
     the low half of the spectrum is shorter than from the high half (z about -11), the flag fires, the lag's
-    interval is widened about 2.3 x and covers the one-pole equivalent with the same mean delay, 0.145 s; the
+    interval (0.154 +- 0.067 s) is widened about 1.45 x and covers the one-pole equivalent with the same mean delay, 0.145 s; the
     interval label (report.json ``intervals.method``) then says that the intervals do not cover model-form error."""
     f, ci = _fit(Effect("rotor_lag", {"tau": 0.10}), 12100)
     k = f.free.index("tau_rotor")
@@ -68,7 +68,7 @@ def test_a_rotor_lag_with_an_esc_pole_is_flagged_and_its_interval_widened_to_cov
     print(f"ESC: tau_rotor {f.estimate[k]:.5g} [{ci['low'][k]:.5g}, {ci['high'][k]:.5g}], z {z:.2f}, widening "
           f"{ci['widening'][k]:.3f}, flagged {[n for n, fl in zip(f.free, ci['flagged']) if fl]}")
     assert ci["flagged"][k] and z < -5.0, z
-    assert 1.5 < ci["widening"][k] < 4.0, ci["widening"][k]
+    assert 1.3 < ci["widening"][k] < 3.0, ci["widening"][k]
     assert ci["source"][k] == "model_form"
     assert ci["low"][k] <= 0.145 <= ci["high"][k], (ci["low"][k], ci["high"][k])
     entry = _model_form_entry(f, ci)

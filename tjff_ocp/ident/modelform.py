@@ -124,7 +124,9 @@ def knee_shift(model: VehicleModel, data: Dataset, fit: FitResult, powers: Seque
         H[np.ix_(cols, cols)] += Jm.T @ Jm
         cols_of.append(cols)
         off += k0
-    Hp = np.linalg.pinv(H, rcond=1e-10)
+    dg = np.diag(H)
+    D = np.where(dg > 0, 1.0 / np.sqrt(np.where(dg > 0, dg, 1.0)), 0.0)
+    Hp = D[:, None] * np.linalg.pinv(D[:, None] * H * D[None, :], rcond=1e-10) * D[None, :]
     shifts = {}
     for pw in powers:
         saved = vehicle.SERVO_KNEE_POWER
@@ -168,6 +170,15 @@ def band_split(model: VehicleModel, data: Dataset, fit: FitResult, n_splits: int
     nt = sum(k0) + nf
     f_nyq = 0.5 / data.dt
     splits = np.geomspace(F_LOW, 0.8 * f_nyq, n_splits)
+    # Jacobi scaling by the whole record's information (the parameters' units differ by orders of magnitude)
+    Htot = np.zeros((nt, nt))
+    off = 0
+    for (H, *_), k in zip(parts, k0):
+        cols = np.r_[off:off + k, nt - nf:nt]
+        Htot[np.ix_(cols, cols)] += H.sum(0)
+        off += k
+    dg = np.diag(Htot)
+    D = np.where(dg > 0, 1.0 / np.sqrt(np.where(dg > 0, dg, 1.0)), 0.0)
 
     def band(lo: float, hi: float):
         Hb, gb, Pb, db = np.zeros((nt, nt)), np.zeros(nt), 0.0, 0.0
@@ -180,7 +191,7 @@ def band_split(model: VehicleModel, data: Dataset, fit: FitResult, n_splits: int
             Pb += float(P[sel].sum())
             db += float(dof[sel].sum())
             off += k
-        Hp = np.linalg.pinv(Hb, rcond=1e-10)
+        Hp = D[:, None] * np.linalg.pinv(D[:, None] * Hb * D[None, :], rcond=1e-10) * D[None, :]
         s2 = Pb / max(db - 0.5 * nt, 1.0)
         return -(Hp @ gb)[-nf:], s2 * np.diag(Hp)[-nf:]
 
