@@ -28,18 +28,27 @@ def test_widening_of_a_flagged_parameter_worked_by_hand():
     assert w["flagged"].tolist() == [False, True, False]
     np.testing.assert_allclose(w["half_width"], [1.0, 2.5, 1.0])
     np.testing.assert_allclose(w["factor"], [1.0, 2.5, 1.0])
+    # the servo knee's sensitivity is added to every interval, and labelled where it is above 10 % of it
+    k = modelform.widen_for_model_form(np.ones(3), {"z": np.array([0.5, 4.0, np.nan]),
+                                                     "delta_low": np.array([0.1, -0.5, np.nan]),
+                                                     "delta_high": np.array([-0.1, 1.5, np.nan]),
+                                                     "knee_shift": np.array([0.05, 0.0, 0.3])})
+    np.testing.assert_allclose(k["half_width"], [1.05, 2.5, 1.3])
+    assert k["flagged_band"].tolist() == [False, True, False] and k["flagged_knee"].tolist() == [False, False, True]
+    assert k["flagged"].tolist() == [False, True, True]
 
 
-def _fit(effect: Effect, seed: int):
+def _fit(effect: Effect, seed: int, structure=(("rotor_lag", ("tau_rotor",)),), duration: float = 20.0,
+         excitation: str = "multisine"):
     P = load_vehicle()
     opts = IdentOptions()
-    cfg = TruthConfig(effects=(effect,), duration=20.0, rate=100.0, sensors="full_state", excitation="multisine",
+    cfg = TruthConfig(effects=(effect,), duration=duration, rate=100.0, sensors="full_state", excitation=excitation,
                       seed=seed)
     ds = dataset_from_columns(simulate_record(cfg).columns)
     sig = dataset_noise_floor(ds)
     ds = decimate(ds, 4)                                           # the default fit rate, 25 Hz
     train, hold = split_segments(ds.n, opts.holdout)
-    m, f = _refit(P, [("rotor_lag", ("tau_rotor",))], opts.free, None, None, ds, train, sig, False, "fit")
+    m, f = _refit(P, list(structure), opts.free, None, None, ds, train, sig, False, "fit")
     assert f.success, f.status
     mse = crossval.heldout_mse(m, ds, f.p, hold[0], sig)
     cv = crossval.cross_validate(m, ds, f, crossval.make_folds(ds.n, train, hold, opts.folds), sig, mse)
@@ -73,6 +82,34 @@ def test_a_rotor_lag_with_an_esc_pole_is_flagged_and_its_interval_widened_to_cov
     assert ci["low"][k] <= 0.145 <= ci["high"][k], (ci["low"][k], ci["high"][k])
     entry = _model_form_entry(f, ci)
     assert "tau_rotor" in entry["flagged"] and "do NOT cover the error of a truth whose form differs" in entry["label"]
+
+
+@pytest.mark.slow
+def test_the_servo_knee_widens_the_rate_limits_interval_to_cover_the_hard_clip():
+    """The blind truth clips its tilt servo hard at 2 rad/s; the model's rate limit has a smooth 32nd-power knee
+    (model.vehicle.servo_rate): every fold is biased the same way (k_servo below 1/2 s/rad on every record of the
+    coverage benchmark). Record 2 of ``bench_coverage --effect servo_knee`` (30 s of doublets, tau 0.0681 s):
+    k_servo 0.49783 misses 0.5 by 6.5 model-based errors and by more than its calibrated half-width (0.0017); the
+    knee's sensitivity (a softer knee or a hard clip would move it by 0.0005) widens it to [0.49560, 0.50006]:
+    it covers, just (the first-order shift is smaller than the actual bias, 0.0022), and the label names the
+    knee."""
+    import pytest as _pytest
+
+    seed = 7100 + 1000 * 6 + 17 * 2
+    tau = float(np.random.default_rng(seed).uniform(0.04, 0.12))
+    assert tau == _pytest.approx(0.06812, abs=1e-5)
+    f, ci = _fit(Effect("servo_lag", {"tau": tau}), seed, (("servo_rate_limit", ("tau_servo", "k_servo")),), 30.0,
+                 "doublets")
+    k = f.free.index("k_servo")
+    err = abs(f.estimate[k] - 0.5)
+    knee = ci["model_form"]["knee_shift"][k]
+    print(f"KNEE: k_servo {f.estimate[k]:.6g}, unwidened +-{ci['half_unwidened'][k]:.3g}, knee shift {knee:.3g}, "
+          f"reported [{ci['low'][k]:.6g}, {ci['high'][k]:.6g}]")
+    assert f.estimate[k] < 0.5 and err > ci["half_unwidened"][k]
+    assert ci["flagged_knee"][k] and knee > 0.1 * ci["half_unwidened"][k]
+    assert ci["low"][k] <= 0.5 <= ci["high"][k] and ci["widening"][k] < 2.0
+    entry = _model_form_entry(f, ci)
+    assert "k_servo" in entry["flagged_servo_knee"] and "servo rate limit's knee" in entry["label"]
 
 
 def _stored_rows(name: str) -> list[dict]:

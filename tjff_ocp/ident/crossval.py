@@ -357,4 +357,5 @@ def calibrated_intervals(fit: FitResult, cv: CrossValidation | None, level: floa
     source = np.where(w["flagged"], "model_form", c["source"])
     return {**c, "half_width": half, "source": source, "se_model": se_m, "se_fold": se_f, "dof": dof,
             "low": fit.estimate - half, "high": fit.estimate + half, "model_form": test, "flagged": w["flagged"],
-            "widening": w["factor"], "half_unwidened": half0, "model_form_threshold": w["threshold"]}
+            "widening": w["factor"], "half_unwidened": half0, "model_form_threshold": w["threshold"],
+            "flagged_band": w["flagged_band"], "flagged_knee": w["flagged_knee"]}

@@ -225,18 +225,21 @@ def widen_for_model_form(half_width: np.ndarray, test: dict, alpha: float = ALPH
     """The half-widths widened where the frequency-split test flags a model-form error, plus the servo knee's
     sensitivity ``test["knee_shift"]`` if given (module text).
 
-    Returns ``{"half_width", "flagged", "factor", "threshold"}``: per parameter the new half-width, whether it
-    was flagged, and the widening factor (1 where not flagged)."""
+    Returns ``{"half_width", "flagged", "factor", "threshold", "flagged_band", "flagged_knee"}``: per parameter the
+    new half-width, whether it was flagged (by the frequency split, by the knee's sensitivity), and the widening
+    factor (1 where not flagged)."""
     h = np.asarray(half_width, float)
     z = np.asarray(test.get("z", np.full(h.size, np.nan)), float)
     thr = flag_threshold(h.size, alpha)
-    flagged = np.isfinite(z) & (np.abs(z) > thr)
+    band = np.isfinite(z) & (np.abs(z) > thr)
     shift = np.fmax(np.abs(np.nan_to_num(test.get("delta_low", 0.0))), np.abs(np.nan_to_num(test.get("delta_high", 0.0))))
-    new = np.where(flagged, h + shift, h)
+    new = np.where(band, h + shift, h)
     # the knee's sensitivity (knee_shift): always added, labelled where it is not negligible
     knee = np.abs(np.nan_to_num(np.asarray(test.get("knee_shift", np.zeros(h.size)), float)))
-    flagged = flagged | (knee > KNEE_LABEL_FRACTION * h)
+    knee_flag = knee > KNEE_LABEL_FRACTION * h
+    flagged = band | knee_flag
     new = new + knee
     with np.errstate(divide="ignore", invalid="ignore"):
-        factor = np.where(flagged & (h > 0), new / h, 1.0)
-    return {"half_width": new, "flagged": flagged, "factor": factor, "threshold": thr}
+        factor = np.where(h > 0, new / h, 1.0)
+    return {"half_width": new, "flagged": flagged, "factor": factor, "threshold": thr, "flagged_band": band,
+            "flagged_knee": knee_flag}

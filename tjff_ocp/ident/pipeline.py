@@ -2153,16 +2153,26 @@ def _model_form_entry(fit: FitResult, ci: dict) -> dict:
     flagged = [n for n, f in zip(fit.free, ci["flagged"]) if f]
     per = {n: {"z": float(t["z"][k]), "low_band_estimate": float(fit.estimate[k] + t["delta_low"][k]),
                "high_band_estimate": float(fit.estimate[k] + t["delta_high"][k]), "split_hz": float(t["split_hz"][k]),
+               "servo_knee_shift": float(t.get("knee_shift", np.zeros(len(fit.free)))[k]),
                "flagged": bool(ci["flagged"][k]), "widening_factor": float(ci["widening"][k])}
            for k, n in enumerate(fit.free)}
-    label = ("MODEL-FORM ERROR FLAGGED: the estimates of " + ", ".join(flagged) + " differ between the low- and the "
-             f"high-frequency half of the record's information by more than the noise explains (|z| > "
-             f"{ci['model_form_threshold']:.2f}, ident/modelform.py); their intervals are widened to cover both "
-             "halves' estimates (x " + ", ".join(f"{per[n]['widening_factor']:.2f}" for n in flagged) + "), and ALL "
-             "intervals are of the model's form: they do NOT cover the error of a truth whose form differs (the "
-             "values are effective ones)") if flagged else ""
+    band = [n for n, f in zip(fit.free, ci["flagged_band"]) if f]
+    knee = [n for n, f in zip(fit.free, ci["flagged_knee"]) if f]
+    words = []
+    if band:
+        words.append("the estimates of " + ", ".join(band) + " differ between the low- and the high-frequency half of "
+                     f"the record's information by more than the noise explains (|z| > {ci['model_form_threshold']:.2f}): "
+                     "their intervals are widened to cover both halves' estimates")
+    if knee:
+        words.append("the estimates of " + ", ".join(knee) + " depend on the servo rate limit's knee, a shape the model "
+                     "fixes: their intervals are widened by the shift a softer knee or a hard clip would give")
+    label = ("MODEL-FORM ERROR FLAGGED (ident/modelform.py): " + "; ".join(words) + " (widening x "
+             + ", ".join(f"{n} {per[n]['widening_factor']:.2f}" for n in flagged) + "). ALL intervals are of the "
+             "model's form: they do NOT cover the error of a truth whose form differs (the values are effective "
+             "ones)") if flagged else ""
     return {"test": "frequency split of the fit's information (ident/modelform.py)", "ok": bool(t["ok"]),
-            "threshold": float(ci["model_form_threshold"]), "flagged": flagged, "parameters": per, "label": label}
+            "threshold": float(ci["model_form_threshold"]), "flagged": flagged, "flagged_frequency_split": band,
+            "flagged_servo_knee": knee, "parameters": per, "label": label}
 
 
 def _calibrate_intervals(state: dict, model: VehicleModel, data: Dataset, fit: FitResult, after: ErrorTable,
