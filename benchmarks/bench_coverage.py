@@ -28,6 +28,18 @@ The effects (truth -> the fitted structure; the parameters whose truth is exact)
   ``dL_sway``, ``dL_heave`` carries exactly: their truth is nominal + c): ``gen_1`` = -k, ``gen_1_x0`` = the
   anchor's north, ``gen_2`` = -k, ``gen_3`` = -k, ``gen_3_x0`` = the depth.
 
+Model-form cases (s12-calib9; the truth's form differs from the candidate's, so every fold is biased alike):
+
+- ``rotor_esc`` (tau 0.06-0.15 s behind the ESC's own pole tau_esc 0.02-0.05 s: two poles) -> the one-pole
+  ``rotor_lag``: ``tau_rotor``, whose "truth" is the one-pole equivalent with the same mean delay, tau + tau_esc;
+- ``servo_knee`` (the truth's servo clipped hard at 2 rad/s, tau 0.04-0.12 s) -> ``servo_rate_limit`` with its
+  smooth 32nd-power knee: ``tau_servo``, ``k_servo`` = 0.5 s/rad.
+
+Each row also carries the model-form test (:mod:`tjff_ocp.ident.modelform`: ``mf_z``, ``mf_delta_low``,
+``mf_delta_high``, ``mf_split_hz``, ``mf_knee_shift``, ``mf_flagged``, ``mf_factor``) and the interval before its
+widening (``half_unwidened``); ``--recompute`` recomputes the reported intervals from these stored columns with the
+current rule. ``--sensors imu_depth`` runs the IMU + depth sensor set (the tether needs the horizontal position).
+
 The base parameters (``Kt_water``, ``Kq_water``, ``dL_*``) are counted too, against the nominal vehicle file
 the truth integrates (and nominal + c for the tether's damping).
 
