@@ -155,3 +155,20 @@ def test_the_reported_rule_on_the_stored_coverage_records():
     assert sum(r["covers_wider"] for r in rows) == 896          # the "wider" rule before s12-calib8
     ratio = np.median([r["half"] / max(r["err"], 1e-300) for r in rows])
     assert 3.0 < ratio < 3.7, ratio
+
+
+def test_a_check_that_could_not_run_is_said_so_in_the_label():
+    """When the model-form test cannot run (``ok`` False, e.g. non-finite sensitivities), the intervals stand
+    without it and the label says so; nothing is flagged or widened."""
+    from types import SimpleNamespace
+
+    nan = np.full(2, np.nan)
+    ci = {"model_form": {"z": nan, "delta_low": nan, "delta_high": nan, "se_diff": nan, "split_hz": nan,
+                         "ok": False, "error": "ValueError: x"},
+          "flagged": np.zeros(2, bool), "flagged_band": np.zeros(2, bool), "flagged_knee": np.zeros(2, bool),
+          "widening": np.ones(2), "model_form_threshold": 2.8}
+    e = _model_form_entry(SimpleNamespace(free=("a", "b"), estimate=np.array([1.0, 2.0])), ci)
+    assert e["flagged"] == [] and not e["ok"]
+    assert e["label"].startswith("the model-form test (ident/modelform.py) could not run (ValueError: x)")
+    w = modelform.widen_for_model_form(np.array([1.0, 2.0]), ci["model_form"])
+    np.testing.assert_array_equal(w["half_width"], [1.0, 2.0])

@@ -348,10 +348,14 @@ def calibrated_intervals(fit: FitResult, cv: CrossValidation | None, level: floa
     c = combine_intervals(se_m, se_f, dof, level, method)
     half0 = np.asarray(c["half_width"], float)
     nan = np.full(len(fit.free), np.nan)
-    test = (modelform.band_split(model, data, fit) if model is not None and data is not None else
-            {"z": nan, "delta_low": nan, "delta_high": nan, "se_diff": nan, "split_hz": nan, "ok": False})
+    test = {"z": nan, "delta_low": nan, "delta_high": nan, "se_diff": nan, "split_hz": nan, "ok": False}
     if model is not None and data is not None:
-        test["knee_shift"] = modelform.knee_shift(model, data, fit)["shift"]
+        try:
+            test = modelform.band_split(model, data, fit)
+            test["knee_shift"] = modelform.knee_shift(model, data, fit)["shift"]
+        except (np.linalg.LinAlgError, ValueError, RuntimeError) as exc:
+            # the intervals stand without the check; report.json says it did not run (intervals.model_form.ok)
+            test = {**test, "ok": False, "error": f"{type(exc).__name__}: {str(exc).strip()[:160]}"}
     w = modelform.widen_for_model_form(half0, test)
     half = w["half_width"]
     source = np.where(w["flagged"], "model_form", c["source"])

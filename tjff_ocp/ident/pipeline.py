@@ -2170,6 +2170,9 @@ def _model_form_entry(fit: FitResult, ci: dict) -> dict:
              + ", ".join(f"{n} {per[n]['widening_factor']:.2f}" for n in flagged) + "). ALL intervals are of the "
              "model's form: they do NOT cover the error of a truth whose form differs (the values are effective "
              "ones)") if flagged else ""
+    if not t["ok"]:
+        label = ("the model-form test (ident/modelform.py) could not run" + (f" ({t['error']})" if t.get("error") else "")
+                 + ": the intervals are not checked for a model-form error that every fold shares")
     return {"test": "frequency split of the fit's information (ident/modelform.py)", "ok": bool(t["ok"]),
             "threshold": float(ci["model_form_threshold"]), "flagged": flagged, "flagged_frequency_split": band,
             "flagged_servo_knee": knee, "parameters": per, "label": label}
@@ -2229,10 +2232,11 @@ def _calibrate_intervals(state: dict, model: VehicleModel, data: Dataset, fit: F
               f"{ci['inflation']:.2f}, t {ci['t_pooled']:.2f} with {ci['pooled_dof']} dof; own folds t {ci['t']:.2f}): " + ", ".join(f"{n} [{v['ci95'][0]:.4g}, {v['ci95'][1]:.4g}] ({v['source']})"
                                                              for n, v in per.items()), verbose)
     mf = _model_form_entry(fit, ci)
-    if mf["flagged"]:
+    if mf["label"]:
         _log(log, "identify: " + mf["label"], verbose)
-    return {"method": INTERVAL_METHOD + (". " + mf["label"] if mf["flagged"] else ""), "calibrated": True,
-            "covers_model_form": not mf["flagged"], "model_form": mf, "folds": len(cv.folds), "dof": ci["dof"],
+    return {"method": INTERVAL_METHOD + (". " + mf["label"] if mf["label"] else ""), "calibrated": True,
+            "covers_model_form": (not mf["flagged"]) if mf["ok"] else None, "model_form": mf, "folds": len(cv.folds),
+            "dof": ci["dof"],
             "t_quantile": ci["t"], "z_quantile": ci["z"], "inflation": ci["inflation"],
             "pooled_dof": ci["pooled_dof"], "t_pooled": ci["t_pooled"], "parameters": per,
             "words_updated": words_updated,
