@@ -1196,7 +1196,8 @@ INTERVAL_METHOD = ("95 % interval: the model-based standard error (max(Gauss-New
                    "that of the others (F test at 1 %), or whose model-based error is zero, gets its own fold interval "
                    "(estimate +- t_(k-1) se_fold) when that is wider; a parameter whose low- and high-frequency "
                    "estimates differ (a model-form error every fold shares, ident/modelform.py) is widened to cover "
-                   "both; over repeated records it covers the truth in about 95 % of them "
+                   "both, and with a free servo rate limit every interval by its sensitivity to the knee's shape; "
+                   "over repeated records it covers the truth in about 95 % of them "
                    "(benchmarks/bench_coverage.py)")
 
 
