@@ -2167,10 +2167,12 @@ def _model_form_entry(fit: FitResult, ci: dict) -> dict:
     if knee:
         words.append("the estimates of " + ", ".join(knee) + " depend on the servo rate limit's knee, a shape the model "
                      "fixes: their intervals are widened by the shift a softer knee or a hard clip would give")
-    label = ("MODEL-FORM ERROR FLAGGED (ident/modelform.py): " + "; ".join(words) + " (widening x "
+    # a detected error (the frequency split) or only the knee's assumed shape (widened for, first order)
+    label = (("MODEL-FORM ERROR FLAGGED" if band else "MODEL-FORM ASSUMPTION (the servo knee)")
+             + " (ident/modelform.py): " + "; ".join(words) + " (widening x "
              + ", ".join(f"{n} {per[n]['widening_factor']:.2f}" for n in flagged) + "). ALL intervals are of the "
              "model's form: they do NOT cover the error of a truth whose form differs (the values are effective "
-             "ones)") if flagged else ""
+             "ones)" + ("" if band else ", beyond the knee's shape to first order")) if flagged else ""
     if not t["ok"]:
         label = ("the model-form test (ident/modelform.py) could not run" + (f" ({t['error']})" if t.get("error") else "")
                  + ": the intervals are not checked for a model-form error that every fold shares")
