@@ -321,3 +321,36 @@ def test_triple_draws_combine_three_effects_and_leave_the_other_draws_alone():
     assert {c["sensors"] for c in cases} == set(SENSORS) and [c["id"] for c in cases] == list(range(3000, 3008))
     assert draw_triples(8, 21) == cases and [c["seed"] for c in draw_triples(8, 22)] != [c["seed"] for c in cases]
     assert draw_cases(12, 7) == before
+
+
+def test_a_rotor_lag_with_an_esc_pole_is_the_exact_two_pole_response_of_the_logged_command():
+    """``rotor_lag`` with ``tau_esc`` (s12-calib9): the rotor speed follows the ESC's first-order output, which
+    follows the logged (sample-held) command: omega(s) / omega_cmd(s) = 1 / ((1 + tau_esc s)(1 + tau s)). The truth's
+    rotor speed over 3 s of steps equals the exact discretization (matrix exponential per held sample) of that
+    two-pole system, started at the hover trim, within 1e-6 of the command's range (RK4 at 1 kHz: about 3e-9 rad/s),
+    and lags more than the one-pole lag alone."""
+    from scipy.linalg import expm
+
+    tau, tau_esc = 0.1, 0.03
+    cfg = TruthConfig(effects=(Effect("rotor_lag", {"tau": tau, "tau_esc": tau_esc}),), duration=3.0, rate=100.0,
+                      excitation="steps", seed=3)
+    rec = simulate_record(cfg)
+    one = simulate_record(TruthConfig(effects=(Effect("rotor_lag", {"tau": tau}),), duration=3.0, rate=100.0,
+                                      excitation="steps", seed=3))
+    cmd = rec.columns["omega_1"]
+    A = np.array([[-1 / tau_esc, 0.0], [1 / tau, -1 / tau]])          # state (esc, omega)
+    B = np.array([1 / tau_esc, 0.0])
+    dt = 1.0 / cfg.rate
+    Ad = expm(A * dt)
+    Bd = np.linalg.solve(A, (Ad - np.eye(2)) @ B)
+    s = np.full(2, rec.omega_true[0][0])                  # both poles start at the hover trim (the truth's start)
+    om = np.zeros(cmd.size)
+    for k in range(cmd.size):
+        om[k] = s[1]
+        s = Ad @ s + Bd * cmd[k]
+    scale = np.ptp(cmd)
+    assert scale > 10.0
+    assert np.max(np.abs(rec.omega_true[0] - om)) < 1e-6 * scale
+    # the second pole delays the response: the two-pole speed is further from the command than the one-pole one
+    # (the same command sequence: the same seed, the closed loop differs only slightly)
+    assert np.mean(np.abs(cmd - rec.omega_true[0])) > 1.1 * np.mean(np.abs(one.columns["omega_1"] - one.omega_true[0]))
