@@ -309,6 +309,42 @@ def test_depth_probe_names_buoyancy_lost_with_depth_and_nothing_without(k_true):
         assert abs(rep["coefficient"]) < 0.2
 
 
+def test_depth_probe_stops_a_refit_far_from_the_noise_floor():
+    """``stop_cost`` (the pipeline passes DEPTH_PROBE_STOP_FACTOR x the verdict's threshold per residual): on the
+    hull record whose anchor (1 m) is 22 cm off the mean depth the first refit (anchor at the mean) is still at 52
+    per residual after DEPTH_PROBE_STOP_ITER iterations; it stops there, the anchor's refit from there reaches the
+    floor, and the term is accepted with the unstopped probe's coefficient (within its interval) and anchor. With a rotor lag and a CG shift
+    missing beside the depth force both refits stay far above the floor: Not_Competitive, no candidate."""
+    from types import SimpleNamespace
+
+    from tjff_ocp.ident.discovery import DEPTH_PROBE_STOP_FACTOR, DEPTH_PROBE_STOP_ITER, depth_probe
+
+    p0 = load_vehicle()
+    r = synthesize(SynthConfig(duration=20.0, rate=25.0, seed=3, sensors="imu_depth"),
+                   params=p0.replace(generic_terms=(GenericTerm("z_n", "z_n", 0.9, 1.0),)))
+    sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
+    m = build_model(p0)
+    tr, ho = split_segments(r.data.n, 0.3)
+    args = (m, SimpleNamespace(p=m.p_nominal, free=()), r.data, tr, ho, sig, 1.0, 0.5, 0.05,
+            lambda tab: tab.whitened_mse_free)
+    kept = depth_probe(*args, stop_cost=DEPTH_PROBE_STOP_FACTOR * 1.6)
+    assert kept["accepted"] and kept["report"]["anchor_fit"] == "Solve_Succeeded", kept["report"]
+    # the unstopped probe on this record: 0.899 [0.8953, 0.9028] N/m, anchor 1.0 m
+    assert kept["report"]["coefficient"] == pytest.approx(0.899, abs=0.004)
+    assert kept["model"].params.generic_terms[0].anchor == pytest.approx(1.0, abs=0.01)
+    n_res = len(r.data.output_names) * sum(i1 - i0 for i0, i1 in tr)
+    assert kept["report"]["stop_above"]["cost"] == pytest.approx(16.0 * n_res)
+    # more than a depth force missing (a rotor lag and a CG shift beside it): the refit crawls far above the floor
+    r2 = synthesize(SynthConfig(duration=20.0, rate=25.0, seed=3, sensors="imu_depth",
+                                effects={"rotor_lag": (0.15,), "cg_offset": (0.003, -0.003)}),
+                    params=p0.replace(generic_terms=(GenericTerm("z_n", "z_n", 0.9, 1.0),)))
+    stopped = depth_probe(m, SimpleNamespace(p=m.p_nominal, free=()), r2.data, tr, ho, sig, 1.0, 0.5, 0.05,
+                          lambda tab: tab.whitened_mse_free, stop_cost=DEPTH_PROBE_STOP_FACTOR * 1.6)
+    assert not stopped["accepted"]
+    assert stopped["report"]["status"] == "Not_Competitive", stopped["report"]
+    assert f"after {DEPTH_PROBE_STOP_ITER} iterations" in stopped["report"]["decision"]
+
+
 def test_depth_probe_holds_a_run_away_heave_damping_at_nominal():
     """With the heave damping run away (x5, as the base fit does against the unstable spring) and held at nominal
     (``hold_nominal``), the probe still finds the force growing with depth within 5 % and keeps dL_heave out of

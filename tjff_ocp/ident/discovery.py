@@ -1172,11 +1172,19 @@ DEPTH_PROBE_FACTOR = 2.0
 #: instability amplifies the state error about 4 times (measured on blind out-of-library seed 5 case 2002: the
 #: held-out depth's 3 s prediction error 12.3 noise variances without the term, 1.5 with it).
 DEPTH_PROBE_HORIZON = 3.0
+#: The depth probe's refit stops (status ``Not_Competitive``, not a candidate) once it has run this many iterations
+#: with its training cost still above :data:`DEPTH_PROBE_STOP_FACTOR` x the verdict's threshold per residual
+#: (:func:`depth_probe`'s ``stop_cost``). On the hull records the refit has converged by then at 0.9-1.8 per
+#: residual (blind out-of-library seeds 5-7, both sensor sets: 7-11 iterations); where more than a depth force is
+#: missing (the three-effect records, heave damping x18-x30) it is at 575-1300 per residual after 12 iterations
+#: and ran on to 20-60 iterations, diverged, at its limit or with implausible base parameters, never a candidate.
+DEPTH_PROBE_STOP_ITER = 12
+DEPTH_PROBE_STOP_FACTOR = 10.0
 
 
 def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.ndarray, ho_cost: float,
                 horizon: float, min_gain: float, heldout, log: list[str] | None = None, verbose: bool = False,
-                hold_nominal: dict[str, float] | None = None) -> dict:
+                hold_nominal: dict[str, float] | None = None, stop_cost: float | None = None) -> dict:
     """A vertical force that grows with depth, which the verdict's noise-floor test does not see.
 
     A hull that loses buoyancy with depth (a compressible foam hull) pushes down more the deeper it is: a force
@@ -1187,7 +1195,11 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
     that free run is off its floor (whitened MSE above :data:`DEPTH_PROBE_FACTOR` x the threshold) on a verdict that
     would be ``no_effect_needed``: the model with the discovery dictionary's term ``z_n x z_n`` (a force along z_n
     proportional to z_n - z0), coefficient and base parameters refitted by output error with z0 at the training
-    part's mean depth, then with z0 free as well (kept if that refit converges). The term is a candidate only if the refit converges, the coefficient is >= 3 standard errors from zero,
+    part's mean depth, then with z0 free as well (kept if that refit converges). ``stop_cost``: the first refit stops
+    (``Not_Competitive``) once it has run :data:`DEPTH_PROBE_STOP_ITER` iterations with its training cost (whitened,
+    summed) still above this many times the number of its residuals, and the anchor's refit then starts from there
+    under the same bar; if that one stops too, a model that far from the noise floor cannot bring the held-out
+    channels to it: no candidate (the pipeline passes :data:`DEPTH_PROBE_STOP_FACTOR` x the verdict's threshold). The term is a candidate only if the refit converges, the coefficient is >= 3 standard errors from zero,
     the base parameters stay in their plausible range and the held-out cost of the :data:`DEPTH_PROBE_HORIZON`
     predictions (whitened MSE summed over the channels) drops by ``min_gain``; the pipeline then judges it by the
     same measure on every cross-validation fold and by the verdict's rules, as a discovered term.
@@ -1230,12 +1242,21 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
     mse_l0 = (tab_l0.rmse_k / tab_l0.noise) ** 2
     report: dict = {"term": "z_n x z_n", "anchor_m": z0, "measure": f"{DEPTH_PROBE_HORIZON:g} s predictions",
                     "heldout_cost_before": float(np.sum(mse_l0)), "held_at_nominal": sorted(held)}
-    f = fit_output_error(m1, data, free, m1.p_nominal, train, sigma, verbose=verbose, label="fit[+depth spring]")
-    if f.success and np.all(np.isfinite(f.estimate)):
+    stop = None
+    if stop_cost is not None:
+        n_res = len(data.output_names) * sum(i1 - i0 for i0, i1 in train)
+        stop = (DEPTH_PROBE_STOP_ITER, float(stop_cost) * n_res)
+        report["stop_above"] = {"iterations": DEPTH_PROBE_STOP_ITER, "cost": stop[1]}
+    f = fit_output_error(m1, data, free, m1.p_nominal, train, sigma, verbose=verbose, label="fit[+depth spring]",
+                         stop_above=stop)
+    stopped = f.status == "Not_Competitive"
+    if (f.success or stopped) and np.all(np.isfinite(f.estimate)):
         # the anchor (the depth where the force is zero) free as well, from there (at a zero coefficient it has no
         # sensitivity, so it cannot start free): a hull compressed relative to a depth other than the record's mean
+        # (with the anchor held at the mean depth, 22 cm off, the first refit converges at 52 per residual, the
+        # second at 1: tests/ident/test_discovery.py); after a stopped first refit under the same bar
         f2 = fit_output_error(m1, data, free + (name + "_x0",), f.p, train, sigma, verbose=verbose,
-                              label="fit[+depth spring, anchor]")
+                              label="fit[+depth spring, anchor]", stop_above=stop if stopped else None)
         report["anchor_fit"] = f2.status
         if f2.success and np.all(np.isfinite(f2.estimate)):
             f = f2
@@ -1246,7 +1267,12 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
     nom = {n: float(v) for n, v in zip(model.param_names, model.p_nominal)}
     base_free = [n for n in fit.free if acceptance.plausible_factor(n) is not None]
     why = []
-    if not f.success or not np.all(np.isfinite(f.estimate)):
+    if f.status == "Not_Competitive":
+        why.append(f"the output-error refit's training cost was still above {stop[1]:.4g} ({stop_cost:.3g} per "
+                   f"residual) after {DEPTH_PROBE_STOP_ITER} iterations, with the anchor at the mean depth and then "
+                   f"free ({report.get('anchor_fit', 'not run')}): too far from the noise floor for a depth force to explain the "
+                   "record (stopped there, Not_Competitive)")
+    elif not f.success or not np.all(np.isfinite(f.estimate)):
         why.append(f"the output-error refit did not converge ({f.status})")
     else:
         z = abs(est) / max(se, 1e-300)

@@ -2007,7 +2007,8 @@ def _depth_probe(data: Dataset, params: VehicleParams, options: IdentOptions, lo
     the longer predictions by ``min_gain`` on every cross-validation fold, with one sign of its coefficient on all;
     the model with it is then judged by the verdict's rules (the result returned). None:
     the verdict stands (the probe's numbers in ``checks['depth_probe']``)."""
-    from tjff_ocp.ident.discovery import DEPTH_PROBE_FACTOR, DEPTH_PROBE_HORIZON, depth_probe, relabel_depth_term
+    from tjff_ocp.ident.discovery import (DEPTH_PROBE_FACTOR, DEPTH_PROBE_HORIZON, DEPTH_PROBE_STOP_FACTOR, depth_probe,
+                                          relabel_depth_term)
 
     state["depth_probe_done"] = True
     mse_z = float(after.whitened_mse_free[after.channels.index("z")])
@@ -2018,7 +2019,8 @@ def _depth_probe(data: Dataset, params: VehicleParams, options: IdentOptions, lo
                   "the floor: probing for a vertical force that grows with depth", verbose)
     ho_cost = float(np.sum(_heldout_mse(after, options)))
     found = depth_probe(model, fit, data, train, hold, sig, ho_cost, options.horizon, options.min_gain,
-                        lambda tab: _heldout_mse(tab, options), log, verbose, hold_nominal=hold_nominal)
+                        lambda tab: _heldout_mse(tab, options), log, verbose, hold_nominal=hold_nominal,
+                        stop_cost=DEPTH_PROBE_STOP_FACTOR * options.unexplained_mse)
     checks["depth_probe"] = found["report"]
     if not found["accepted"]:
         return None
