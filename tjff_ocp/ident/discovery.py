@@ -1238,10 +1238,8 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
     m1 = build_model(augment_with_terms(base, [GenericTerm("z_n", "z_n", 0.0, z0)]))
     name = f"gen_{n0 + 1}"
     free = tuple(n for n in fit.free if n not in held) + (name,)
-    tab_l0, _, _ = error_table(model, data, fit.p, hold, sigma, DEPTH_PROBE_HORIZON)
-    mse_l0 = (tab_l0.rmse_k / tab_l0.noise) ** 2
     report: dict = {"term": "z_n x z_n", "anchor_m": z0, "measure": f"{DEPTH_PROBE_HORIZON:g} s predictions",
-                    "heldout_cost_before": float(np.sum(mse_l0)), "held_at_nominal": sorted(held)}
+                    "held_at_nominal": sorted(held)}
     stop = None
     if stop_cost is not None:
         n_res = len(data.output_names) * sum(i1 - i0 for i0, i1 in train)
@@ -1260,6 +1258,12 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
         report["anchor_fit"] = f2.status
         if f2.success and np.all(np.isfinite(f2.estimate)):
             f = f2
+    if f.status != "Not_Competitive":
+        # the model's own longer predictions (after the refits: they do not touch the smoothers' starts,
+        # fit._SMOOTH_CACHE, so this table is the one computed before them); not needed for a stopped probe
+        tab_l0, _, _ = error_table(model, data, fit.p, hold, sigma, DEPTH_PROBE_HORIZON)
+        mse_l0 = (tab_l0.rmse_k / tab_l0.noise) ** 2
+        report["heldout_cost_before"] = float(np.sum(mse_l0))
     k = f.free.index(name)
     est = float(f.estimate[k])
     se = float(max(f.se_gn[k], f.se_hac[k]))
@@ -1270,8 +1274,8 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
     if f.status == "Not_Competitive":
         why.append(f"the output-error refit's training cost was still above {stop[1]:.4g} ({stop_cost:.3g} per "
                    f"residual) after {DEPTH_PROBE_STOP_ITER} iterations, with the anchor at the mean depth and then "
-                   f"free ({report.get('anchor_fit', 'not run')}): too far from the noise floor for a depth force to explain the "
-                   "record (stopped there, Not_Competitive)")
+                   f"free ({report.get('anchor_fit', 'not run')}): too far from the noise floor for a depth force "
+                   "to explain the record (stopped there, Not_Competitive)")
     elif not f.success or not np.all(np.isfinite(f.estimate)):
         why.append(f"the output-error refit did not converge ({f.status})")
     else:
