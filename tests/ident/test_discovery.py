@@ -348,10 +348,12 @@ def test_depth_probe_stops_a_refit_far_from_the_noise_floor():
 def test_depth_probe_holds_a_run_away_heave_damping_at_nominal():
     """With the heave damping run away (x5, as the base fit does against the unstable spring) and held at nominal
     (``hold_nominal``), the probe still finds the force growing with depth within 5 % and keeps dL_heave out of
-    the refit."""
+    the refit. Its refits run ahead in another process (``depth_probe_fits``, as the pipeline runs them beside
+    discovery) give the same report to the bit."""
     from types import SimpleNamespace
 
-    from tjff_ocp.ident.discovery import depth_probe
+    from tjff_ocp.ident.discovery import depth_probe, depth_probe_fits
+    from tjff_ocp.ident.fit import _SMOOTH_CACHE, ParallelCalls
 
     p0 = load_vehicle()
     r = synthesize(SynthConfig(duration=20.0, rate=25.0, seed=3, sensors="imu_depth"),
@@ -362,9 +364,20 @@ def test_depth_probe_holds_a_run_away_heave_damping_at_nominal():
     i = m.param_names.index("dL_heave")
     p = m.p_nominal.copy()
     p[i] *= 5.0
-    got = depth_probe(m, SimpleNamespace(p=p, free=("dL_heave",)), r.data, tr, ho, sig, 1.0, 0.5, 0.05,
-                      lambda tab: tab.whitened_mse_free, hold_nominal={"dL_heave": float(m.p_nominal[i])})
+    fit = SimpleNamespace(p=p, free=("dL_heave",))
+    hold = {"dL_heave": float(m.p_nominal[i])}
+    # the refits ahead in a forked process, as the pipeline starts them beside discovery
+    ahead = ParallelCalls([(depth_probe_fits, (m, fit, r.data, tr, sig, hold), {})], background=True)
+    _SMOOTH_CACHE.clear()           # both probes' error tables from the same smoother starts
+    got = depth_probe(m, fit, r.data, tr, ho, sig, 1.0, 0.5, 0.05, lambda tab: tab.whitened_mse_free, hold_nominal=hold)
     assert got["accepted"] and got["report"]["held_at_nominal"] == ["dL_heave"], got["report"]
     assert got["report"]["coefficient"] == pytest.approx(0.9, rel=0.05)
     assert "dL_heave" not in got["fit"].free
     assert got["fit"].p[got["model"].param_names.index("dL_heave")] == pytest.approx(m.p_nominal[i])
+    fits = ahead.result()[0]
+    assert np.array_equal(fits["fit"].p, got["fit"].p)
+    _SMOOTH_CACHE.clear()
+    same = depth_probe(m, fit, r.data, tr, ho, sig, 1.0, 0.5, 0.05, lambda tab: tab.whitened_mse_free,
+                       hold_nominal=hold, fits=fits)
+    assert same["report"] == got["report"]                                   # every number to the bit
+    assert np.array_equal(same["fit"].p, got["fit"].p) and same["cost"] == got["cost"]

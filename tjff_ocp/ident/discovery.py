@@ -1182,9 +1182,63 @@ DEPTH_PROBE_STOP_ITER = 12
 DEPTH_PROBE_STOP_FACTOR = 10.0
 
 
+def _depth_probe_model(model: VehicleModel, fit, data: Dataset, train, hold_nominal: dict[str, float] | None):
+    """:func:`depth_probe`'s model: ``(m1, name, free, z0, held)``, the model with the term ``z_n x z_n`` at a zero
+    coefficient anchored at the training part's mean depth, the term's parameter name, the refit's free
+    parameters, that depth and the base parameters held at nominal."""
+    from tjff_ocp.model import build_model, params_from_vector
+
+    zi = data.output_names.index("z")
+    z0 = float(np.mean(np.concatenate([data.outputs[zi, i0:i1] for i0, i1 in train])))
+    p_start = np.asarray(fit.p, float).copy()
+    held = dict(hold_nominal or {})
+    for n, v in held.items():
+        # a base parameter that ran away to absorb the force (heave damping x5 against the unstable spring): at its
+        # nominal value, not refitted
+        p_start[model.param_names.index(n)] = v
+    base = params_from_vector(model.params, p_start, model.param_names)
+    n0 = len(base.generic_terms)
+    m1 = build_model(augment_with_terms(base, [GenericTerm("z_n", "z_n", 0.0, z0)]))
+    name = f"gen_{n0 + 1}"
+    free = tuple(n for n in fit.free if n not in held) + (name,)
+    return m1, name, free, z0, held
+
+
+def depth_probe_fits(model: VehicleModel, fit, data: Dataset, train, sigma: np.ndarray,
+                     hold_nominal: dict[str, float] | None = None, stop_cost: float | None = None,
+                     verbose: bool = False) -> dict:
+    """:func:`depth_probe`'s output-error refits (the term's coefficient with the base parameters, then its anchor
+    as well), without its error tables: ``{"fit", "anchor_fit" (status or None), "stop"}``. They use no smoother
+    (``fit._SMOOTH_CACHE`` is neither read nor written), so they give the same numbers whenever and in whichever
+    process they run: the pipeline starts them beside discovery, whose outcome decides whether they are used."""
+    from tjff_ocp.ident.fit import fit_output_error
+
+    m1, name, free, _, _ = _depth_probe_model(model, fit, data, train, hold_nominal)
+    stop = None
+    if stop_cost is not None:
+        n_res = len(data.output_names) * sum(i1 - i0 for i0, i1 in train)
+        stop = (DEPTH_PROBE_STOP_ITER, float(stop_cost) * n_res)
+    f = fit_output_error(m1, data, free, m1.p_nominal, train, sigma, verbose=verbose, label="fit[+depth spring]",
+                         stop_above=stop)
+    anchor = None
+    stopped = f.status == "Not_Competitive"
+    if (f.success or stopped) and np.all(np.isfinite(f.estimate)):
+        # the anchor (the depth where the force is zero) free as well, from there (at a zero coefficient it has no
+        # sensitivity, so it cannot start free): a hull compressed relative to a depth other than the record's mean
+        # (with the anchor held at the mean depth, 22 cm off, the first refit converges at 52 per residual, the
+        # second at 1: tests/ident/test_discovery.py); after a stopped first refit under the same bar
+        f2 = fit_output_error(m1, data, free + (name + "_x0",), f.p, train, sigma, verbose=verbose,
+                              label="fit[+depth spring, anchor]", stop_above=stop if stopped else None)
+        anchor = f2.status
+        if f2.success and np.all(np.isfinite(f2.estimate)):
+            f = f2
+    return {"fit": f, "anchor_fit": anchor, "stop": stop}
+
+
 def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.ndarray, ho_cost: float,
                 horizon: float, min_gain: float, heldout, log: list[str] | None = None, verbose: bool = False,
-                hold_nominal: dict[str, float] | None = None, stop_cost: float | None = None) -> dict:
+                hold_nominal: dict[str, float] | None = None, stop_cost: float | None = None,
+                fits: dict | None = None) -> dict:
     """A vertical force that grows with depth, which the verdict's noise-floor test does not see.
 
     A hull that loses buoyancy with depth (a compressible foam hull) pushes down more the deeper it is: a force
@@ -1199,7 +1253,9 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
     (``Not_Competitive``) once it has run :data:`DEPTH_PROBE_STOP_ITER` iterations with its training cost (whitened,
     summed) still above this many times the number of its residuals, and the anchor's refit then starts from there
     under the same bar; if that one stops too, a model that far from the noise floor cannot bring the held-out
-    channels to it: no candidate (the pipeline passes :data:`DEPTH_PROBE_STOP_FACTOR` x the verdict's threshold). The term is a candidate only if the refit converges, the coefficient is >= 3 standard errors from zero,
+    channels to it: no candidate (the pipeline passes :data:`DEPTH_PROBE_STOP_FACTOR` x the verdict's threshold).
+    ``fits``: the result of :func:`depth_probe_fits` with the same arguments, computed ahead (the pipeline runs it
+    in another process beside discovery); None: computed here. The term is a candidate only if the refit converges, the coefficient is >= 3 standard errors from zero,
     the base parameters stay in their plausible range and the held-out cost of the :data:`DEPTH_PROBE_HORIZON`
     predictions (whitened MSE summed over the channels) drops by ``min_gain``; the pipeline then judges it by the
     same measure on every cross-validation fold and by the verdict's rules, as a discovered term.
@@ -1215,7 +1271,6 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
     import sys
 
     from tjff_ocp.ident import acceptance
-    from tjff_ocp.ident.fit import fit_output_error
     from tjff_ocp.ident.residual import error_table
     from tjff_ocp.model import build_model, params_from_vector
 
@@ -1225,39 +1280,17 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
         if verbose:
             print(msg, file=sys.stderr)
 
-    zi = data.output_names.index("z")
-    z0 = float(np.mean(np.concatenate([data.outputs[zi, i0:i1] for i0, i1 in train])))
-    p_start = np.asarray(fit.p, float).copy()
-    held = dict(hold_nominal or {})
-    for n, v in held.items():
-        # a base parameter that ran away to absorb the force (heave damping x5 against the unstable spring): at its
-        # nominal value, not refitted
-        p_start[model.param_names.index(n)] = v
-    base = params_from_vector(model.params, p_start, model.param_names)
-    n0 = len(base.generic_terms)
-    m1 = build_model(augment_with_terms(base, [GenericTerm("z_n", "z_n", 0.0, z0)]))
-    name = f"gen_{n0 + 1}"
-    free = tuple(n for n in fit.free if n not in held) + (name,)
+    m1, name, free, z0, held = _depth_probe_model(model, fit, data, train, hold_nominal)
+    n0 = len(m1.params.generic_terms) - 1
     report: dict = {"term": "z_n x z_n", "anchor_m": z0, "measure": f"{DEPTH_PROBE_HORIZON:g} s predictions",
                     "held_at_nominal": sorted(held)}
-    stop = None
-    if stop_cost is not None:
-        n_res = len(data.output_names) * sum(i1 - i0 for i0, i1 in train)
-        stop = (DEPTH_PROBE_STOP_ITER, float(stop_cost) * n_res)
+    if fits is None:
+        fits = depth_probe_fits(model, fit, data, train, sigma, hold_nominal, stop_cost, verbose)
+    f, stop = fits["fit"], fits["stop"]
+    if stop is not None:
         report["stop_above"] = {"iterations": DEPTH_PROBE_STOP_ITER, "cost": stop[1]}
-    f = fit_output_error(m1, data, free, m1.p_nominal, train, sigma, verbose=verbose, label="fit[+depth spring]",
-                         stop_above=stop)
-    stopped = f.status == "Not_Competitive"
-    if (f.success or stopped) and np.all(np.isfinite(f.estimate)):
-        # the anchor (the depth where the force is zero) free as well, from there (at a zero coefficient it has no
-        # sensitivity, so it cannot start free): a hull compressed relative to a depth other than the record's mean
-        # (with the anchor held at the mean depth, 22 cm off, the first refit converges at 52 per residual, the
-        # second at 1: tests/ident/test_discovery.py); after a stopped first refit under the same bar
-        f2 = fit_output_error(m1, data, free + (name + "_x0",), f.p, train, sigma, verbose=verbose,
-                              label="fit[+depth spring, anchor]", stop_above=stop if stopped else None)
-        report["anchor_fit"] = f2.status
-        if f2.success and np.all(np.isfinite(f2.estimate)):
-            f = f2
+    if fits["anchor_fit"] is not None:
+        report["anchor_fit"] = fits["anchor_fit"]
     if f.status != "Not_Competitive":
         # the model's own longer predictions (after the refits: they do not touch the smoothers' starts,
         # fit._SMOOTH_CACHE, so this table is the one computed before them); not needed for a stopped probe
@@ -1272,7 +1305,8 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
     base_free = [n for n in fit.free if acceptance.plausible_factor(n) is not None]
     why = []
     if f.status == "Not_Competitive":
-        why.append(f"the output-error refit's training cost was still above {stop[1]:.4g} ({stop_cost:.3g} per "
+        per_res = stop[1] / (len(data.output_names) * sum(i1 - i0 for i0, i1 in train))
+        why.append(f"the output-error refit's training cost was still above {stop[1]:.4g} ({per_res:.3g} per "
                    f"residual) after {DEPTH_PROBE_STOP_ITER} iterations, with the anchor at the mean depth and then "
                    f"free ({report.get('anchor_fit', 'not run')}): too far from the noise floor for a depth force "
                    "to explain the record (stopped there, Not_Competitive)")

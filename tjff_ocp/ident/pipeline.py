@@ -1908,6 +1908,15 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
         # the model with it (and the library effects accepted before) is judged by the same rules as any other
         state["discovery_done"] = True
         ho_cost = float(np.sum(_heldout_mse(after, options)))
+        m_nom = _model(params)
+        nom_h = float(m_nom.p_nominal[m_nom.param_names.index("dL_heave")])
+        heave_x = float(fit.p[model.param_names.index("dL_heave")]) / nom_h if "dL_heave" in options.free else 1.0
+        probe = heave_x > acceptance.plausible_factor("dL_heave") and "z" in data.output_names \
+            and _z_unexplained(checks) and not state.get("depth_probe_done")
+        # the depth probe below runs if discovery accepts nothing: its two refits (no smoother, so the same numbers
+        # in any process at any time) start now in another process, beside discovery (on the seed 23 three-effect
+        # record 5 s of fits beside discovery's 19 s)
+        pending = _start_depth_probe_fits(model, fit, data, train, sig, options, nom_h, verbose) if probe else None
         found = discovery_step(model, fit, data, train, hold, sig, ho_cost, options.horizon, options.min_gain,
                                log, verbose, heldout=lambda tab: _heldout_mse(tab, options))
         if found["accepted"]:
@@ -1918,23 +1927,23 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
             res.unexplained["discovery"] = found["report"]
             if failed is not None:
                 res.unexplained.setdefault("failed_refit", failed)
+            _discard(pending)
             return res
         unexplained["discovery"] = found["report"]
-        m_nom = _model(params)
-        nom_h = float(m_nom.p_nominal[m_nom.param_names.index("dL_heave")])
-        heave_x = float(fit.p[model.param_names.index("dL_heave")]) / nom_h if "dL_heave" in options.free else 1.0
-        if heave_x > acceptance.plausible_factor("dL_heave") and "z" in data.output_names and _z_unexplained(checks) \
-                and not state.get("depth_probe_done") and not deadline_passed(state):
+        if probe and not deadline_passed(state):
             # the heave damping ran away upward, the depth left unexplained: the unstable spring of a hull that loses
             # buoyancy with depth, which a larger damping slows (blind out-of-library seeds 5, 6: x4.2-x7.9)
             _log(log, f"identify: heave damping x {heave_x:.3g} of nominal with the depth unexplained: probing for a "
                       "vertical force that grows with depth, dL_heave held at nominal", verbose)
             res = _depth_probe(data, params, options, log, t0, fit0, fit, model, before, after, hold, sig, train,
                                effects, accepted_in, ranking, collinear, refused, state, checks, verbose,
-                               hold_nominal={"dL_heave": nom_h}, force=True)
+                               hold_nominal={"dL_heave": nom_h}, force=True,
+                               fits=None if pending is None else pending.result()[0])
             if res is not None:
                 res.unexplained.setdefault("discovery", found["report"])
                 return res
+        else:
+            _discard(pending)
     intervals = _calibrate_intervals(state, model, data, fit, after, sig, options, accepted_in, verdict, log, verbose)
     final = not (state.get("budget_hit") and verdict not in ("effect_found", "no_effect_needed"))
     not_obs = not_observable(ranking, data.sensor_set)
@@ -1995,11 +2004,30 @@ def _failed_negligible(failed: dict, model: VehicleModel, options: IdentOptions)
     return True
 
 
+def _start_depth_probe_fits(model: VehicleModel, fit: FitResult, data: Dataset, train, sig: np.ndarray,
+                            options: IdentOptions, nom_h: float, verbose: bool) -> "ParallelCalls | None":
+    """The forced depth probe's refits (:func:`tjff_ocp.ident.discovery.depth_probe_fits`, dL_heave held at
+    nominal) started in a forked process; None where they would run serially anyway (one fit worker, inside a
+    worker, no fork): then :func:`_depth_probe` fits them itself, when needed."""
+    from tjff_ocp.ident.discovery import DEPTH_PROBE_STOP_FACTOR, depth_probe_fits
+
+    pc = ParallelCalls([(depth_probe_fits, (model, fit, data, train, sig, {"dL_heave": nom_h},
+                                            DEPTH_PROBE_STOP_FACTOR * options.unexplained_mse, verbose), {})],
+                       label="fit[depth probe, beside discovery]", verbose=verbose, background=True)
+    return pc if pc.futs is not None else None
+
+
+def _discard(pending: "ParallelCalls | None") -> None:
+    """Wait for started fits whose result is not needed (their process ends; nothing is used)."""
+    if pending is not None:
+        pending.result()
+
+
 def _depth_probe(data: Dataset, params: VehicleParams, options: IdentOptions, log: list[str], t0: float,
                  fit0: FitResult, fit: FitResult, model: VehicleModel, before: ErrorTable, after: ErrorTable, hold,
                  sig: np.ndarray, train, effects, accepted_in: list[dict], ranking, collinear, refused, state: dict,
                  checks: dict, verbose: bool, hold_nominal: dict[str, float] | None = None,
-                 force: bool = False) -> IdentResult | None:
+                 force: bool = False, fits: dict | None = None) -> IdentResult | None:
     """A ``no_effect_needed`` verdict whose depth free run is off its floor (whitened MSE above
     :data:`tjff_ocp.ident.discovery.DEPTH_PROBE_FACTOR` x ``unexplained_mse``, every channel passing by its k-step
     error): is there a vertical force growing with depth (a hull losing buoyancy with depth,
@@ -2020,7 +2048,7 @@ def _depth_probe(data: Dataset, params: VehicleParams, options: IdentOptions, lo
     ho_cost = float(np.sum(_heldout_mse(after, options)))
     found = depth_probe(model, fit, data, train, hold, sig, ho_cost, options.horizon, options.min_gain,
                         lambda tab: _heldout_mse(tab, options), log, verbose, hold_nominal=hold_nominal,
-                        stop_cost=DEPTH_PROBE_STOP_FACTOR * options.unexplained_mse)
+                        stop_cost=DEPTH_PROBE_STOP_FACTOR * options.unexplained_mse, fits=fits)
     checks["depth_probe"] = found["report"]
     if not found["accepted"]:
         return None
