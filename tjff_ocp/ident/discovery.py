@@ -1175,9 +1175,10 @@ DEPTH_PROBE_HORIZON = 3.0
 #: The depth probe's refit stops (status ``Not_Competitive``, not a candidate) once it has run this many iterations
 #: with its training cost still above :data:`DEPTH_PROBE_STOP_FACTOR` x the verdict's threshold per residual
 #: (:func:`depth_probe`'s ``stop_cost``). On the hull records the refit has converged by then at 0.9-1.8 per
-#: residual (blind out-of-library seeds 5-7, both sensor sets: 7-11 iterations); where more than a depth force is
-#: missing (the three-effect records, heave damping x18-x30) it is at 575-1300 per residual after 12 iterations
-#: and ran on to 20-60 iterations, diverged, at its limit or with implausible base parameters, never a candidate.
+#: residual (blind out-of-library seeds 5-7, both sensor sets: 7-11 iterations, 6 runs, all candidates); where more
+#: than a depth force is missing (the three-effect records of seeds 21-23, heave damping x18-x30: 13 runs) it is at
+#: 575-1790 per residual after 12 iterations and ran on to 19-60 iterations, diverged, at its limit or with
+#: implausible base parameters, never a candidate (every identify log of 16-18 Dec on the shared machine).
 DEPTH_PROBE_STOP_ITER = 12
 DEPTH_PROBE_STOP_FACTOR = 10.0
 
