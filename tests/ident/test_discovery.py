@@ -381,3 +381,29 @@ def test_depth_probe_holds_a_run_away_heave_damping_at_nominal():
                        hold_nominal=hold, fits=fits)
     assert same["report"] == got["report"]                                   # every number to the bit
     assert np.array_equal(same["fit"].p, got["fit"].p) and same["cost"] == got["cost"]
+
+
+def test_discovery_refit_beside_its_error_table_equals_the_serial_order(monkeypatch):
+    """discovery_step runs the output-error refit of the discovered terms in a forked process while it computes the
+    equation-error model's error table (a smoother); the refit does not touch the smoothers' starts, so the report,
+    the refit and the held-out table are those of the serial order (one fit worker) to the bit."""
+    from types import SimpleNamespace
+
+    from tjff_ocp.ident import fit as fitmod
+    from tjff_ocp.ident.discovery import discovery_step
+    from tjff_ocp.ident.residual import error_table
+
+    r, sig = record(TETHER)
+    m = build_model(load_vehicle())
+    tr, ho = split_segments(r.data.n, 0.3)
+    tab, _, _ = error_table(m, r.data, m.p_nominal, ho, sig, 0.5)
+    ho_cost = float(np.sum(tab.whitened_mse_free))
+    out = {}
+    for workers in (1, 2):
+        monkeypatch.setattr(fitmod, "FIT_WORKERS", workers)
+        fitmod._SMOOTH_CACHE.clear()
+        out[workers] = discovery_step(m, SimpleNamespace(p=m.p_nominal, free=DEFAULT_FREE), r.data, tr, ho, sig,
+                                      ho_cost, 0.5, 0.05)
+    assert out[1]["accepted"] and out[1]["report"]["status"] == "discovered", out[1]["report"].get("decision")
+    assert out[2]["report"] == out[1]["report"]
+    assert np.array_equal(out[2]["fit"].p, out[1]["fit"].p) and out[2]["cost"] == out[1]["cost"]

@@ -1045,7 +1045,7 @@ def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: 
     """
     import sys
 
-    from tjff_ocp.ident.fit import fit_output_error
+    from tjff_ocp.ident.fit import ParallelCalls, fit_output_error
     from tjff_ocp.ident.residual import error_table
     from tjff_ocp.model import build_model, params_from_vector
 
@@ -1090,18 +1090,22 @@ def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: 
     aug = augment_with_terms(base, res.terms)
     m_aug = build_model(aug)
     names = _gen_names(m_aug, n0, res.terms)
-    tab_ee, _, _ = error_table(m_aug, data, m_aug.p_nominal, hold, sigma, horizon)
-    cost_ee = float(np.sum(heldout(tab_ee)))
-    report["heldout_cost_before"] = ho_cost
-    report["heldout_cost_equation_error"] = cost_ee
     held = {h["parameter"] for h in res.held_nominal}
     # the joint equation-error estimate outside the plausible range: that parameter at its nominal value, held
     p0 = m_aug.p_nominal.copy()
     for n in implausible_in(p0, [n for n in base_free if n not in held]):
         p0[m_aug.param_names.index(n)] = nom[n]
         held.add(n)
-    f = fit_output_error(m_aug, data, tuple(n for n in fit.free if n not in held) + tuple(names), p0, train, sigma,
-                         verbose=verbose, label="fit[+discovered]")
+    # the refit in another process while this one computes the equation-error model's error table (a smoother: the
+    # refit does not touch the smoothers' starts, fit._SMOOTH_CACHE, so both give the numbers of the serial order)
+    refit = ParallelCalls([(fit_output_error, (m_aug, data, tuple(n for n in fit.free if n not in held) + tuple(names),
+                                               p0, train, sigma), {"verbose": verbose, "label": "fit[+discovered]"})],
+                          label="fit[+discovered, beside its error table]", verbose=verbose, background=True)
+    tab_ee, _, _ = error_table(m_aug, data, m_aug.p_nominal, hold, sigma, horizon)
+    cost_ee = float(np.sum(heldout(tab_ee)))
+    report["heldout_cost_before"] = ho_cost
+    report["heldout_cost_equation_error"] = cost_ee
+    f = refit.result()[0]
     away = implausible_in(f.p, [n for n in base_free if n not in held]) if f.success else {}
     if away:
         # the refit took base parameters outside their range: once more with them held at nominal
