@@ -1914,8 +1914,8 @@ def _finalize_verdict(data: Dataset, params: VehicleParams, options: IdentOption
         probe = heave_x > acceptance.plausible_factor("dL_heave") and "z" in data.output_names \
             and _z_unexplained(checks) and not state.get("depth_probe_done")
         # the depth probe below runs if discovery accepts nothing: its two refits (no smoother, so the same numbers
-        # in any process at any time) start now in another process, beside discovery (on the seed 23 three-effect
-        # record 5 s of fits beside discovery's 19 s)
+        # in any process at any time) start now in another process, beside discovery (blind seed 23 case 3003, three
+        # effects: the probe's 3.5 s of fits beside discovery's 10 s in this process)
         pending = _start_depth_probe_fits(model, fit, data, train, sig, options, nom_h, verbose) if probe else None
         found = discovery_step(model, fit, data, train, hold, sig, ho_cost, options.horizon, options.min_gain,
                                log, verbose, heldout=lambda tab: _heldout_mse(tab, options))
