@@ -309,13 +309,51 @@ def test_depth_probe_names_buoyancy_lost_with_depth_and_nothing_without(k_true):
         assert abs(rep["coefficient"]) < 0.2
 
 
+def test_depth_probe_stops_a_refit_far_from_the_noise_floor():
+    """``stop_cost`` (the pipeline passes DEPTH_PROBE_STOP_FACTOR x the verdict's threshold per residual): on the
+    hull record whose anchor (1 m) is 22 cm off the mean depth the first refit (anchor at the mean) is still at 52
+    per residual after DEPTH_PROBE_STOP_ITER iterations; it stops there, the anchor's refit from there reaches the
+    floor, and the term is accepted with the unstopped probe's coefficient (within its interval) and anchor. With a rotor lag and a CG shift
+    missing beside the depth force both refits stay far above the floor: Not_Competitive, no candidate."""
+    from types import SimpleNamespace
+
+    from tjff_ocp.ident.discovery import DEPTH_PROBE_STOP_FACTOR, DEPTH_PROBE_STOP_ITER, depth_probe
+
+    p0 = load_vehicle()
+    r = synthesize(SynthConfig(duration=20.0, rate=25.0, seed=3, sensors="imu_depth"),
+                   params=p0.replace(generic_terms=(GenericTerm("z_n", "z_n", 0.9, 1.0),)))
+    sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
+    m = build_model(p0)
+    tr, ho = split_segments(r.data.n, 0.3)
+    args = (m, SimpleNamespace(p=m.p_nominal, free=()), r.data, tr, ho, sig, 1.0, 0.5, 0.05,
+            lambda tab: tab.whitened_mse_free)
+    kept = depth_probe(*args, stop_cost=DEPTH_PROBE_STOP_FACTOR * 1.6)
+    assert kept["accepted"] and kept["report"]["anchor_fit"] == "Solve_Succeeded", kept["report"]
+    # the unstopped probe on this record: 0.899 [0.8953, 0.9028] N/m, anchor 1.0 m
+    assert kept["report"]["coefficient"] == pytest.approx(0.899, abs=0.004)
+    assert kept["model"].params.generic_terms[0].anchor == pytest.approx(1.0, abs=0.01)
+    n_res = len(r.data.output_names) * sum(i1 - i0 for i0, i1 in tr)
+    assert kept["report"]["stop_above"]["cost"] == pytest.approx(16.0 * n_res)
+    # more than a depth force missing (a rotor lag and a CG shift beside it): the refit crawls far above the floor
+    r2 = synthesize(SynthConfig(duration=20.0, rate=25.0, seed=3, sensors="imu_depth",
+                                effects={"rotor_lag": (0.15,), "cg_offset": (0.003, -0.003)}),
+                    params=p0.replace(generic_terms=(GenericTerm("z_n", "z_n", 0.9, 1.0),)))
+    stopped = depth_probe(m, SimpleNamespace(p=m.p_nominal, free=()), r2.data, tr, ho, sig, 1.0, 0.5, 0.05,
+                          lambda tab: tab.whitened_mse_free, stop_cost=DEPTH_PROBE_STOP_FACTOR * 1.6)
+    assert not stopped["accepted"]
+    assert stopped["report"]["status"] == "Not_Competitive", stopped["report"]
+    assert f"after {DEPTH_PROBE_STOP_ITER} iterations" in stopped["report"]["decision"]
+
+
 def test_depth_probe_holds_a_run_away_heave_damping_at_nominal():
     """With the heave damping run away (x5, as the base fit does against the unstable spring) and held at nominal
     (``hold_nominal``), the probe still finds the force growing with depth within 5 % and keeps dL_heave out of
-    the refit."""
+    the refit. Its refits run ahead in another process (``depth_probe_fits``, as the pipeline runs them beside
+    discovery) give the same report to the bit."""
     from types import SimpleNamespace
 
-    from tjff_ocp.ident.discovery import depth_probe
+    from tjff_ocp.ident.discovery import depth_probe, depth_probe_fits
+    from tjff_ocp.ident.fit import _SMOOTH_CACHE, ParallelCalls
 
     p0 = load_vehicle()
     r = synthesize(SynthConfig(duration=20.0, rate=25.0, seed=3, sensors="imu_depth"),
@@ -326,9 +364,46 @@ def test_depth_probe_holds_a_run_away_heave_damping_at_nominal():
     i = m.param_names.index("dL_heave")
     p = m.p_nominal.copy()
     p[i] *= 5.0
-    got = depth_probe(m, SimpleNamespace(p=p, free=("dL_heave",)), r.data, tr, ho, sig, 1.0, 0.5, 0.05,
-                      lambda tab: tab.whitened_mse_free, hold_nominal={"dL_heave": float(m.p_nominal[i])})
+    fit = SimpleNamespace(p=p, free=("dL_heave",))
+    hold = {"dL_heave": float(m.p_nominal[i])}
+    # the refits ahead in a forked process, as the pipeline starts them beside discovery
+    ahead = ParallelCalls([(depth_probe_fits, (m, fit, r.data, tr, sig, hold), {})], background=True)
+    _SMOOTH_CACHE.clear()           # both probes' error tables from the same smoother starts
+    got = depth_probe(m, fit, r.data, tr, ho, sig, 1.0, 0.5, 0.05, lambda tab: tab.whitened_mse_free, hold_nominal=hold)
     assert got["accepted"] and got["report"]["held_at_nominal"] == ["dL_heave"], got["report"]
     assert got["report"]["coefficient"] == pytest.approx(0.9, rel=0.05)
     assert "dL_heave" not in got["fit"].free
     assert got["fit"].p[got["model"].param_names.index("dL_heave")] == pytest.approx(m.p_nominal[i])
+    fits = ahead.result()[0]
+    assert np.array_equal(fits["fit"].p, got["fit"].p)
+    _SMOOTH_CACHE.clear()
+    same = depth_probe(m, fit, r.data, tr, ho, sig, 1.0, 0.5, 0.05, lambda tab: tab.whitened_mse_free,
+                       hold_nominal=hold, fits=fits)
+    assert same["report"] == got["report"]                                   # every number to the bit
+    assert np.array_equal(same["fit"].p, got["fit"].p) and same["cost"] == got["cost"]
+
+
+def test_discovery_refit_beside_its_error_table_equals_the_serial_order(monkeypatch):
+    """discovery_step runs the output-error refit of the discovered terms in a forked process while it computes the
+    equation-error model's error table (a smoother); the refit does not touch the smoothers' starts, so the report,
+    the refit and the held-out table are those of the serial order (one fit worker) to the bit."""
+    from types import SimpleNamespace
+
+    from tjff_ocp.ident import fit as fitmod
+    from tjff_ocp.ident.discovery import discovery_step
+    from tjff_ocp.ident.residual import error_table
+
+    r, sig = record(TETHER)
+    m = build_model(load_vehicle())
+    tr, ho = split_segments(r.data.n, 0.3)
+    tab, _, _ = error_table(m, r.data, m.p_nominal, ho, sig, 0.5)
+    ho_cost = float(np.sum(tab.whitened_mse_free))
+    out = {}
+    for workers in (1, 2):
+        monkeypatch.setattr(fitmod, "FIT_WORKERS", workers)
+        fitmod._SMOOTH_CACHE.clear()
+        out[workers] = discovery_step(m, SimpleNamespace(p=m.p_nominal, free=DEFAULT_FREE), r.data, tr, ho, sig,
+                                      ho_cost, 0.5, 0.05)
+    assert out[1]["accepted"] and out[1]["report"]["status"] == "discovered", out[1]["report"].get("decision")
+    assert out[2]["report"] == out[1]["report"]
+    assert np.array_equal(out[2]["fit"].p, out[1]["fit"].p) and out[2]["cost"] == out[1]["cost"]

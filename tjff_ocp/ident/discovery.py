@@ -1045,7 +1045,7 @@ def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: 
     """
     import sys
 
-    from tjff_ocp.ident.fit import fit_output_error
+    from tjff_ocp.ident.fit import ParallelCalls, fit_output_error
     from tjff_ocp.ident.residual import error_table
     from tjff_ocp.model import build_model, params_from_vector
 
@@ -1090,18 +1090,22 @@ def discovery_step(model: VehicleModel, fit, data: Dataset, train, hold, sigma: 
     aug = augment_with_terms(base, res.terms)
     m_aug = build_model(aug)
     names = _gen_names(m_aug, n0, res.terms)
-    tab_ee, _, _ = error_table(m_aug, data, m_aug.p_nominal, hold, sigma, horizon)
-    cost_ee = float(np.sum(heldout(tab_ee)))
-    report["heldout_cost_before"] = ho_cost
-    report["heldout_cost_equation_error"] = cost_ee
     held = {h["parameter"] for h in res.held_nominal}
     # the joint equation-error estimate outside the plausible range: that parameter at its nominal value, held
     p0 = m_aug.p_nominal.copy()
     for n in implausible_in(p0, [n for n in base_free if n not in held]):
         p0[m_aug.param_names.index(n)] = nom[n]
         held.add(n)
-    f = fit_output_error(m_aug, data, tuple(n for n in fit.free if n not in held) + tuple(names), p0, train, sigma,
-                         verbose=verbose, label="fit[+discovered]")
+    # the refit in another process while this one computes the equation-error model's error table (a smoother: the
+    # refit does not touch the smoothers' starts, fit._SMOOTH_CACHE, so both give the numbers of the serial order)
+    refit = ParallelCalls([(fit_output_error, (m_aug, data, tuple(n for n in fit.free if n not in held) + tuple(names),
+                                               p0, train, sigma), {"verbose": verbose, "label": "fit[+discovered]"})],
+                          label="fit[+discovered, beside its error table]", verbose=verbose, background=True)
+    tab_ee, _, _ = error_table(m_aug, data, m_aug.p_nominal, hold, sigma, horizon)
+    cost_ee = float(np.sum(heldout(tab_ee)))
+    report["heldout_cost_before"] = ho_cost
+    report["heldout_cost_equation_error"] = cost_ee
+    f = refit.result()[0]
     away = implausible_in(f.p, [n for n in base_free if n not in held]) if f.success else {}
     if away:
         # the refit took base parameters outside their range: once more with them held at nominal
@@ -1172,11 +1176,74 @@ DEPTH_PROBE_FACTOR = 2.0
 #: instability amplifies the state error about 4 times (measured on blind out-of-library seed 5 case 2002: the
 #: held-out depth's 3 s prediction error 12.3 noise variances without the term, 1.5 with it).
 DEPTH_PROBE_HORIZON = 3.0
+#: The depth probe's refit stops (status ``Not_Competitive``, not a candidate) once it has run this many iterations
+#: with its training cost still above :data:`DEPTH_PROBE_STOP_FACTOR` x the verdict's threshold per residual
+#: (:func:`depth_probe`'s ``stop_cost``). On the hull records the refit has converged by then at 0.9-1.8 per
+#: residual (blind out-of-library seeds 5-7, both sensor sets: 7-11 iterations, 6 runs, all candidates); where more
+#: than a depth force is missing (the three-effect records of seeds 21-23, heave damping x18-x30: 13 runs) it is at
+#: 575-1790 per residual after 12 iterations and ran on to 19-60 iterations, diverged, at its limit or with
+#: implausible base parameters, never a candidate (every identify log of 16-18 Dec on the shared machine).
+DEPTH_PROBE_STOP_ITER = 12
+DEPTH_PROBE_STOP_FACTOR = 10.0
+
+
+def _depth_probe_model(model: VehicleModel, fit, data: Dataset, train, hold_nominal: dict[str, float] | None):
+    """:func:`depth_probe`'s model: ``(m1, name, free, z0, held)``, the model with the term ``z_n x z_n`` at a zero
+    coefficient anchored at the training part's mean depth, the term's parameter name, the refit's free
+    parameters, that depth and the base parameters held at nominal."""
+    from tjff_ocp.model import build_model, params_from_vector
+
+    zi = data.output_names.index("z")
+    z0 = float(np.mean(np.concatenate([data.outputs[zi, i0:i1] for i0, i1 in train])))
+    p_start = np.asarray(fit.p, float).copy()
+    held = dict(hold_nominal or {})
+    for n, v in held.items():
+        # a base parameter that ran away to absorb the force (heave damping x5 against the unstable spring): at its
+        # nominal value, not refitted
+        p_start[model.param_names.index(n)] = v
+    base = params_from_vector(model.params, p_start, model.param_names)
+    n0 = len(base.generic_terms)
+    m1 = build_model(augment_with_terms(base, [GenericTerm("z_n", "z_n", 0.0, z0)]))
+    name = f"gen_{n0 + 1}"
+    free = tuple(n for n in fit.free if n not in held) + (name,)
+    return m1, name, free, z0, held
+
+
+def depth_probe_fits(model: VehicleModel, fit, data: Dataset, train, sigma: np.ndarray,
+                     hold_nominal: dict[str, float] | None = None, stop_cost: float | None = None,
+                     verbose: bool = False) -> dict:
+    """:func:`depth_probe`'s output-error refits (the term's coefficient with the base parameters, then its anchor
+    as well), without its error tables: ``{"fit", "anchor_fit" (status or None), "stop"}``. They use no smoother
+    (``fit._SMOOTH_CACHE`` is neither read nor written), so they give the same numbers whenever and in whichever
+    process they run: the pipeline starts them beside discovery, whose outcome decides whether they are used."""
+    from tjff_ocp.ident.fit import fit_output_error
+
+    m1, name, free, _, _ = _depth_probe_model(model, fit, data, train, hold_nominal)
+    stop = None
+    if stop_cost is not None:
+        n_res = len(data.output_names) * sum(i1 - i0 for i0, i1 in train)
+        stop = (DEPTH_PROBE_STOP_ITER, float(stop_cost) * n_res)
+    f = fit_output_error(m1, data, free, m1.p_nominal, train, sigma, verbose=verbose, label="fit[+depth spring]",
+                         stop_above=stop)
+    anchor = None
+    stopped = f.status == "Not_Competitive"
+    if (f.success or stopped) and np.all(np.isfinite(f.estimate)):
+        # the anchor (the depth where the force is zero) free as well, from there (at a zero coefficient it has no
+        # sensitivity, so it cannot start free): a hull compressed relative to a depth other than the record's mean
+        # (with the anchor held at the mean depth, 22 cm off, the first refit converges at 52 per residual, the
+        # second at 1: tests/ident/test_discovery.py); after a stopped first refit under the same bar
+        f2 = fit_output_error(m1, data, free + (name + "_x0",), f.p, train, sigma, verbose=verbose,
+                              label="fit[+depth spring, anchor]", stop_above=stop if stopped else None)
+        anchor = f2.status
+        if f2.success and np.all(np.isfinite(f2.estimate)):
+            f = f2
+    return {"fit": f, "anchor_fit": anchor, "stop": stop}
 
 
 def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.ndarray, ho_cost: float,
                 horizon: float, min_gain: float, heldout, log: list[str] | None = None, verbose: bool = False,
-                hold_nominal: dict[str, float] | None = None) -> dict:
+                hold_nominal: dict[str, float] | None = None, stop_cost: float | None = None,
+                fits: dict | None = None) -> dict:
     """A vertical force that grows with depth, which the verdict's noise-floor test does not see.
 
     A hull that loses buoyancy with depth (a compressible foam hull) pushes down more the deeper it is: a force
@@ -1187,7 +1254,13 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
     that free run is off its floor (whitened MSE above :data:`DEPTH_PROBE_FACTOR` x the threshold) on a verdict that
     would be ``no_effect_needed``: the model with the discovery dictionary's term ``z_n x z_n`` (a force along z_n
     proportional to z_n - z0), coefficient and base parameters refitted by output error with z0 at the training
-    part's mean depth, then with z0 free as well (kept if that refit converges). The term is a candidate only if the refit converges, the coefficient is >= 3 standard errors from zero,
+    part's mean depth, then with z0 free as well (kept if that refit converges). ``stop_cost``: the first refit stops
+    (``Not_Competitive``) once it has run :data:`DEPTH_PROBE_STOP_ITER` iterations with its training cost (whitened,
+    summed) still above this many times the number of its residuals, and the anchor's refit then starts from there
+    under the same bar; if that one stops too, a model that far from the noise floor cannot bring the held-out
+    channels to it: no candidate (the pipeline passes :data:`DEPTH_PROBE_STOP_FACTOR` x the verdict's threshold).
+    ``fits``: the result of :func:`depth_probe_fits` with the same arguments, computed ahead (the pipeline runs it
+    in another process beside discovery); None: computed here. The term is a candidate only if the refit converges, the coefficient is >= 3 standard errors from zero,
     the base parameters stay in their plausible range and the held-out cost of the :data:`DEPTH_PROBE_HORIZON`
     predictions (whitened MSE summed over the channels) drops by ``min_gain``; the pipeline then judges it by the
     same measure on every cross-validation fold and by the verdict's rules, as a discovered term.
@@ -1203,7 +1276,6 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
     import sys
 
     from tjff_ocp.ident import acceptance
-    from tjff_ocp.ident.fit import fit_output_error
     from tjff_ocp.ident.residual import error_table
     from tjff_ocp.model import build_model, params_from_vector
 
@@ -1213,32 +1285,23 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
         if verbose:
             print(msg, file=sys.stderr)
 
-    zi = data.output_names.index("z")
-    z0 = float(np.mean(np.concatenate([data.outputs[zi, i0:i1] for i0, i1 in train])))
-    p_start = np.asarray(fit.p, float).copy()
-    held = dict(hold_nominal or {})
-    for n, v in held.items():
-        # a base parameter that ran away to absorb the force (heave damping x5 against the unstable spring): at its
-        # nominal value, not refitted
-        p_start[model.param_names.index(n)] = v
-    base = params_from_vector(model.params, p_start, model.param_names)
-    n0 = len(base.generic_terms)
-    m1 = build_model(augment_with_terms(base, [GenericTerm("z_n", "z_n", 0.0, z0)]))
-    name = f"gen_{n0 + 1}"
-    free = tuple(n for n in fit.free if n not in held) + (name,)
-    tab_l0, _, _ = error_table(model, data, fit.p, hold, sigma, DEPTH_PROBE_HORIZON)
-    mse_l0 = (tab_l0.rmse_k / tab_l0.noise) ** 2
+    m1, name, free, z0, held = _depth_probe_model(model, fit, data, train, hold_nominal)
+    n0 = len(m1.params.generic_terms) - 1
     report: dict = {"term": "z_n x z_n", "anchor_m": z0, "measure": f"{DEPTH_PROBE_HORIZON:g} s predictions",
-                    "heldout_cost_before": float(np.sum(mse_l0)), "held_at_nominal": sorted(held)}
-    f = fit_output_error(m1, data, free, m1.p_nominal, train, sigma, verbose=verbose, label="fit[+depth spring]")
-    if f.success and np.all(np.isfinite(f.estimate)):
-        # the anchor (the depth where the force is zero) free as well, from there (at a zero coefficient it has no
-        # sensitivity, so it cannot start free): a hull compressed relative to a depth other than the record's mean
-        f2 = fit_output_error(m1, data, free + (name + "_x0",), f.p, train, sigma, verbose=verbose,
-                              label="fit[+depth spring, anchor]")
-        report["anchor_fit"] = f2.status
-        if f2.success and np.all(np.isfinite(f2.estimate)):
-            f = f2
+                    "held_at_nominal": sorted(held)}
+    if fits is None:
+        fits = depth_probe_fits(model, fit, data, train, sigma, hold_nominal, stop_cost, verbose)
+    f, stop = fits["fit"], fits["stop"]
+    if stop is not None:
+        report["stop_above"] = {"iterations": DEPTH_PROBE_STOP_ITER, "cost": stop[1]}
+    if fits["anchor_fit"] is not None:
+        report["anchor_fit"] = fits["anchor_fit"]
+    if f.status != "Not_Competitive":
+        # the model's own longer predictions (after the refits: they do not touch the smoothers' starts,
+        # fit._SMOOTH_CACHE, so this table is the one computed before them); not needed for a stopped probe
+        tab_l0, _, _ = error_table(model, data, fit.p, hold, sigma, DEPTH_PROBE_HORIZON)
+        mse_l0 = (tab_l0.rmse_k / tab_l0.noise) ** 2
+        report["heldout_cost_before"] = float(np.sum(mse_l0))
     k = f.free.index(name)
     est = float(f.estimate[k])
     se = float(max(f.se_gn[k], f.se_hac[k]))
@@ -1246,7 +1309,13 @@ def depth_probe(model: VehicleModel, fit, data: Dataset, train, hold, sigma: np.
     nom = {n: float(v) for n, v in zip(model.param_names, model.p_nominal)}
     base_free = [n for n in fit.free if acceptance.plausible_factor(n) is not None]
     why = []
-    if not f.success or not np.all(np.isfinite(f.estimate)):
+    if f.status == "Not_Competitive":
+        per_res = stop[1] / (len(data.output_names) * sum(i1 - i0 for i0, i1 in train))
+        why.append(f"the output-error refit's training cost was still above {stop[1]:.4g} ({per_res:.3g} per "
+                   f"residual) after {DEPTH_PROBE_STOP_ITER} iterations, with the anchor at the mean depth and then "
+                   f"free ({report.get('anchor_fit', 'not run')}): too far from the noise floor for a depth force "
+                   "to explain the record (stopped there, Not_Competitive)")
+    elif not f.success or not np.all(np.isfinite(f.estimate)):
         why.append(f"the output-error refit did not converge ({f.status})")
     else:
         z = abs(est) / max(se, 1e-300)
