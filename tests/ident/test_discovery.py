@@ -150,7 +150,16 @@ def test_identify_names_the_damaged_rotor():
     res = identify(r.data, load_vehicle(), IdentOptions(), sigma=sig)
     assert res.verdict == "effect_found", res.log
     names = [a["name"] for a in res.accepted]
-    assert any(n.startswith("discovered: rotor 3 thrust and torque 0.7") for n in names), names
+    # the library's per-rotor efficiency (issue 12 item 4) describes this fault exactly and is screened
+    # before discovery; a discovered rotor-3 term is the other right answer
+    if "rotor_efficiency" in names:
+        eta = {p["name"]: p["estimate"] for a in res.accepted if a["name"] == "rotor_efficiency"
+               for p in a["parameters"]}
+        others = np.mean([eta["eta_1"], eta["eta_2"], eta["eta_4"]])
+        assert eta["eta_3"] / others == pytest.approx(0.75, abs=0.03), eta
+        assert all(abs(eta[f"eta_{i}"] / others - 1.0) < 0.03 for i in (1, 2, 4)), eta
+    else:
+        assert any(n.startswith("discovered: rotor 3 thrust and torque 0.7") for n in names), names
 
 
 # ---------------------------------------------------------------------------------------------
