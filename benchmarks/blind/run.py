@@ -14,6 +14,7 @@ Run::
     python3 -m benchmarks.blind.run --cases 4 --duration 20 --out out/blind_small  # smoke
     python3 -m benchmarks.blind.run --cases 12 --duration 60 --out out/blind_screen -- --screen-static
     python3 -m benchmarks.blind.run --out-of-library 8 --seed 4 --sensors imu_depth --out out/ool_imu
+    python3 -m benchmarks.blind.run --combine out/b15f/cases.csv out/b15i/cases.csv --out out/fresh  # several runs
                                          # every drawn case on one sensor set
                                          # arguments after ``--`` are passed to every identify
 
@@ -295,6 +296,89 @@ def summarize(rows: list[dict]) -> dict:
     }
 
 
+def clopper_pearson(k: int, n: int, conf: float = 0.95) -> tuple[float, float]:
+    """One-sided exact (Clopper-Pearson) bounds of a binomial rate from ``k`` successes in ``n`` trials.
+
+    Returns
+    -------
+    (lower, upper) : the rate is above ``lower`` with confidence ``conf`` and, separately, below ``upper``
+        with confidence ``conf`` (0 and 1 at the ends: ``k = 0`` has no lower bound, ``k = n`` no upper one).
+    """
+    from scipy.stats import beta
+
+    if n <= 0:
+        return float("nan"), float("nan")
+    lower = 0.0 if k <= 0 else float(beta.ppf(1.0 - conf, k, n - k + 1))
+    upper = 1.0 if k >= n else float(beta.ppf(conf, k + 1, n - k))
+    return lower, upper
+
+
+def combine(sources: list[tuple[str, list[dict]]]) -> dict:
+    """The confusion matrix and headline rates over several runs' ``cases.csv`` (e.g. fresh seeds on both
+    sensor sets), each with its one-sided 95 % Clopper-Pearson bound.
+
+    Parameters
+    ----------
+    sources : (label, rows) per run; each row is tagged with its label as ``source``
+
+    Returns
+    -------
+    :func:`summarize` of all rows, plus ``sources``, ``right`` / ``right_lower_95`` (runs with a verdict in
+    :data:`RIGHT_CLASSES`), ``negative_control_right`` / ``..._lower_95``, ``wrong_confident_upper_95``
+    (rate of confident wrong names, upper bound), the same per sensor set (``by_sensors``), and
+    ``error_ratio_below_2``: the cases with an accepted effect whose augmented file is less than 2 x better
+    than nominal on the unseen run.
+    """
+    rows = [dict(r, source=label) for label, rs in sources for r in rs]
+    s = summarize(rows)
+    s["sources"] = [label for label, _ in sources]
+
+    def rates(rs: list[dict]) -> dict:
+        n, k = len(rs), sum(r["class"] in RIGHT_CLASSES for r in rs)
+        wrong = sum(r["class"] == "wrong_confident" for r in rs)
+        neg = [r for r in rs if r["truth_kind"] == "none"]
+        kn = sum(r["class"] == "right" for r in neg)
+        return {"runs": n, "right": k, "right_lower_95": clopper_pearson(k, n)[0],
+                "wrong_confident": wrong, "wrong_confident_upper_95": clopper_pearson(wrong, n)[1],
+                "negative_control_runs": len(neg), "negative_control_right": kn,
+                "negative_control_right_lower_95": clopper_pearson(kn, len(neg))[0]}
+
+    s.update(rates(rows))
+    s["by_sensors"] = {sens: rates([r for r in rows if r["sensors"] == sens])
+                       for sens in sorted({r["sensors"] for r in rows})}
+    s["error_ratio_below_2"] = [f"{r['source']} case {r['id']}" for r in rows if r["truth_kind"] != "none"
+                                and np.isfinite(r["error_ratio"]) and r["error_ratio"] < 2.0]
+    return s
+
+
+def _combined_markdown(s: dict, rows: list[dict]) -> str:
+    cls = VERDICT_CLASSES
+    lines = ["Runs: " + ", ".join(s["sources"]), "",
+             "| truth | " + " | ".join(cls) + " |", "|---|" + "---|" * len(cls)]
+    for k, v in s["matrix"].items():
+        lines.append(f"| {k} | " + " | ".join(str(v[c]) for c in cls) + " |")
+    tot = {c: sum(v[c] for v in s["matrix"].values()) for c in cls}
+    lines.append(f"| all {s['runs']} | " + " | ".join(str(tot[c]) for c in cls) + " |")
+    lines.append("")
+    for label, r in [("all", s)] + list(s["by_sensors"].items()):
+        lines.append(f"- {label}: right {r['right']} of {r['runs']} ({r['right'] / max(r['runs'], 1):.1%}; above "
+                     f"{r['right_lower_95']:.1%} at one-sided 95 %), confident wrong {r['wrong_confident']} (rate below "
+                     f"{r['wrong_confident_upper_95']:.1%}), negative control {r['negative_control_right']} of "
+                     f"{r['negative_control_runs']} (above {r['negative_control_right_lower_95']:.1%})")
+    ratios = sorted(r["error_ratio"] for r in rows if r["truth_kind"] != "none" and np.isfinite(r["error_ratio"]))
+    if ratios:
+        lines.append(f"- error ratio (nominal / augmented, unseen run) wherever an effect was accepted: {len(ratios)} "
+                     f"runs, min {ratios[0]:.3g}, median {float(np.median(ratios)):.3g}, max {ratios[-1]:.3g}; "
+                     f"below 2: {', '.join(s['error_ratio_below_2']) or 'none'}")
+    lines += ["", "| run | id | truth | sensors | verdict | accepted | class | ratio | CPU s |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        acc = str(r["accepted"])
+        acc = acc if len(acc) <= 60 else acc[:57] + "..."
+        lines.append(f"| {r['source']} | {r['id']} | {r['truth']} | {r['sensors']} | {r['verdict']} | {acc} | "
+                     f"{r['class']} | {r['error_ratio']:.3g} | {r.get('identify_cpu_s', '')} |")
+    return "\n".join(lines) + "\n"
+
+
 def _markdown(summary: dict, rows: list[dict]) -> str:
     cls = VERDICT_CLASSES
     lines = ["| truth | " + " | ".join(cls) + " |", "|---|" + "---|" * len(cls)]
@@ -348,11 +432,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--summarize", action="store_true",
                     help="only write confusion.json / confusion.md from the cases.csv already in --out (a run stopped "
                          "part way)")
+    ap.add_argument("--combine", nargs="+", default=[], metavar="CASES_CSV",
+                    help="only write confusion.json / confusion.md in --out over the cases.csv of several runs (e.g. "
+                         "fresh seeds on both sensor sets), with one-sided 95 %% Clopper-Pearson bounds; each run is "
+                         "labelled by its folder's name")
     ap.add_argument("--out", required=True)
     ap.add_argument("identify_args", nargs="*", help="extra arguments passed to identify (after --)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    if a.combine:
+        sources = [(Path(p).parent.name if Path(p).name == "cases.csv" else Path(p).stem, read_cases_csv(Path(p)))
+                   for p in a.combine]
+        summary = combine(sources)
+        rows = [dict(r, source=label) for label, rs in sources for r in rs]
+        (out / "confusion.json").write_text(json.dumps({"summary": summary, "cases": rows}, indent=1, default=str))
+        (out / "confusion.md").write_text(_combined_markdown(summary, rows))
+        print(_combined_markdown(summary, rows))
+        return 0
     if a.summarize:
         rows = read_cases_csv(out / "cases.csv")
         summary = summarize(rows)

@@ -2,6 +2,7 @@
 and each effect's wrench is the physics it claims (checked against hand-computed values)."""
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -321,3 +322,45 @@ def test_triple_draws_combine_three_effects_and_leave_the_other_draws_alone():
     assert {c["sensors"] for c in cases} == set(SENSORS) and [c["id"] for c in cases] == list(range(3000, 3008))
     assert draw_triples(8, 21) == cases and [c["seed"] for c in draw_triples(8, 22)] != [c["seed"] for c in cases]
     assert draw_cases(12, 7) == before
+
+
+def test_clopper_pearson_bounds_are_exact():
+    """The one-sided 95 % bounds of the combined confusion matrix: at the lower bound, k or more successes in n
+    have probability 0.05 (and at the upper one, k or fewer); all of n right gives 0.05^(1/n)."""
+    from scipy.stats import binom
+
+    from tjff_blind.run import clopper_pearson
+
+    lo, hi = clopper_pearson(44, 48)
+    assert abs(binom.sf(43, 48, lo) - 0.05) < 1e-9 and abs(binom.cdf(44, 48, hi) - 0.05) < 1e-9
+    assert 0.81 < lo < 0.83 and 0.97 < hi < 0.98
+    assert abs(clopper_pearson(78, 78)[0] - 0.05 ** (1 / 78)) < 1e-12 and clopper_pearson(78, 78)[1] == 1.0
+    assert abs(clopper_pearson(0, 96)[1] - (1 - 0.05 ** (1 / 96))) < 1e-12 and clopper_pearson(0, 96)[0] == 0.0
+
+
+def test_combined_runs_count_classes_per_sensor_set(tmp_path):
+    """``--combine``: the matrix over several runs' cases.csv, each run labelled by its folder, the right and
+    negative-control counts per sensor set, and an accepted effect less than 2 x better than nominal listed."""
+    from tjff_blind.run import main, read_cases_csv, write_cases_csv
+
+    def row(i, kind, sens, cls, ratio):
+        return {"id": i, "truth": kind, "truth_kind": kind, "out_of_library": kind == "tether", "sensors": sens,
+                "verdict": "effect_found", "accepted": "x", "class": cls, "identify_wall_s": 10.0,
+                "identify_cpu_s": 5.0, "error_ratio": ratio}
+
+    for name, sens, rows in [("s15f", "full_state", [row(0, "none", "full_state", "right", float("nan")),
+                                                     row(1, "rotor_lag", "full_state", "right", 1.5)]),
+                             ("s15i", "imu_depth", [row(0, "none", "imu_depth", "false_alarm", float("nan")),
+                                                    row(1, "tether", "imu_depth", "wrong_confident", 3.0)])]:
+        (tmp_path / name).mkdir()
+        write_cases_csv(rows, tmp_path / name / "cases.csv")
+    assert main(["--combine", str(tmp_path / "s15f" / "cases.csv"), str(tmp_path / "s15i" / "cases.csv"),
+                 "--out", str(tmp_path / "all")]) == 0
+    s = json.loads((tmp_path / "all" / "confusion.json").read_text())["summary"]
+    assert s["sources"] == ["s15f", "s15i"] and s["runs"] == 4 and s["right"] == 2
+    assert s["matrix"]["none"]["right"] == 1 and s["matrix"]["none"]["false_alarm"] == 1
+    assert s["by_sensors"]["full_state"]["right"] == 2 and s["by_sensors"]["imu_depth"]["wrong_confident"] == 1
+    assert s["negative_control_right"] == 1 and s["error_ratio_below_2"] == ["s15f case 1"]
+    assert s["out_of_library_confident_wrong"] == 1
+    assert "| all 4 | 2 | 0 | 0 | 0 | 1 | 1 | 0 |" in (tmp_path / "all" / "confusion.md").read_text()
+    assert len(read_cases_csv(tmp_path / "s15i" / "cases.csv")) == 2
