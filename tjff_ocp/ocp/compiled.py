@@ -303,6 +303,26 @@ def _pending_jobs(folder: Path) -> int:
     return n
 
 
+def _lower_priority(pid: int, nice: int) -> None:
+    """Give process ``pid`` the niceness ``nice``, and its session's autogroup too (best effort).
+
+    The background compile runs in a session of its own, and with the Linux scheduler's autogroups
+    (``/proc/sys/kernel/sched_autogroup_enabled``) a process's niceness only ranks it within its
+    session: the session itself would compete as an equal with the user's terminal, and a niced
+    compile would still take a whole core from the next ``tjff-ocp solve`` (measured: 5.4 s instead
+    of 3.6 s for the main job started while the compile ran). Done from the parent right after the
+    start, so that the child's imports already run at low priority, and again by the child.
+    """
+    try:
+        os.setpriority(os.PRIO_PROCESS, pid, nice)
+    except (OSError, AttributeError):
+        pass
+    try:
+        Path(f"/proc/{pid}/autogroup").write_text(f"{nice}\n")
+    except OSError:
+        pass
+
+
 def compile_later() -> Path | None:
     """Start a detached, low-priority process that compiles the hot blocks this process did not find.
 
@@ -341,10 +361,11 @@ def compile_later() -> Path | None:
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = os.pathsep.join([root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-        subprocess.Popen([sys.executable, "-c", "import sys; from tjff_ocp.ocp.compiled import background_main; "
-                          "background_main(sys.argv[1])", str(path)],
-                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                         start_new_session=True, close_fds=True, cwd=str(d), env=env)
+        proc = subprocess.Popen([sys.executable, "-c", "import sys; from tjff_ocp.ocp.compiled import background_main; "
+                                 "background_main(sys.argv[1])", str(path)],
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True, close_fds=True, cwd=str(d), env=env)
+        _lower_priority(proc.pid, int(job["nice"]))
     except OSError:
         return None
     _MISSING.clear()
@@ -368,10 +389,7 @@ def background_main(job_file: str) -> None:
         from tjff_ocp.ocp import blocks
 
         job = json.loads(path.read_text())
-        try:
-            os.nice(int(job.get("nice", BACKGROUND_NICE)))
-        except OSError:
-            pass
+        _lower_priority(os.getpid(), int(job.get("nice", BACKGROUND_NICE)))
         with open(job.get("lock") or _lock_path(), "a") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
             t0 = time.perf_counter()
