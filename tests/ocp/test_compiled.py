@@ -2,6 +2,8 @@
 on disk, reused by a later transcription, and a safe fallback when compiling is not possible."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -316,13 +318,16 @@ def test_the_water_exits_hot_blocks_go_to_the_background_compiler(cache, monkeyp
     spec, vehicle = load_maneuver(root / "problems" / "water_exit.yaml", [])
     params = load_vehicle(vehicle)
     built = build_problem(spec, build_model(params), params)
-    started = []
-    monkeypatch.setattr(compiled.subprocess, "Popen", lambda cmd, **kw: started.append((cmd, kw)))
+    started, lowered = [], []
+    monkeypatch.setattr(compiled.subprocess, "Popen",
+                        lambda cmd, **kw: started.append((cmd, kw)) or SimpleNamespace(pid=4242))
+    monkeypatch.setattr(compiled, "_lower_priority", lambda pid, nice: lowered.append((pid, nice)))
     monkeypatch.setenv("TJFF_OCP_COMPILE", "auto")
     compiled._MISSING.clear()
     transcribe(built.problem, built.method, [np.full(3, 1 / 3)] * 3, cache=False)
     notes = ocp_cli._compile_later()
     assert len(started) == 1 and started[0][1]["start_new_session"] is True
+    assert lowered == [(4242, 19)]  # the process and its session's autogroup, lowered by the parent at once
     job_file = Path(started[0][0][-1])
     job = json.loads(job_file.read_text())
     funs = [ca.Function.deserialize(b["fun"]) for b in job["blocks"]]
@@ -368,7 +373,8 @@ def test_the_water_exits_hot_blocks_compiled_evaluate_as_the_sx_machine(cache, m
 
     def run_here(cmd, **kw):  # type: ignore[no-untyped-def]
         if "background_main" in " ".join(cmd):  # the background process' work, here
-            return compiled.background_main(cmd[-1])
+            compiled.background_main(cmd[-1])
+            return SimpleNamespace(pid=4243)
         return popen(cmd, **kw)  # the compilers
 
     monkeypatch.setattr(compiled.subprocess, "Popen", run_here)
@@ -388,7 +394,8 @@ def test_no_more_than_max_pending_jobs_wait_for_the_background_compiler(cache, m
     monkeypatch.setattr(compiled, "HOT_INSTRUCTIONS", 0)
     monkeypatch.setenv("TJFF_OCP_COMPILE", "auto")
     started = []
-    monkeypatch.setattr(compiled.subprocess, "Popen", lambda *a, **k: started.append(a))
+    monkeypatch.setattr(compiled.subprocess, "Popen", lambda *a, **k: started.append(a) or SimpleNamespace(pid=4242))
+    monkeypatch.setattr(compiled, "_lower_priority", lambda pid, nice: None)
     compiled._MISSING.clear()
     cache()
     transcribe(problem, Radau(N=6, degree=3), cache=False)
@@ -408,3 +415,23 @@ def test_no_more_than_max_pending_jobs_wait_for_the_background_compiler(cache, m
     (d / "job-waiting0.json").write_text("{}")
     job = compiled.compile_later()
     assert job is not None and len(started) == 1 and len(list(d.glob("job-*.json"))) == compiled.MAX_PENDING_JOBS
+
+
+def test_the_background_process_and_its_session_run_at_the_lowest_priority():
+    """With the scheduler's autogroups a process's niceness only ranks it within its session, so the
+    background compile's own session (start_new_session) gets nice 19 as well."""
+    import os
+    import subprocess
+    from pathlib import Path
+
+    child = subprocess.Popen(["sleep", "30"], start_new_session=True)
+    try:
+        compiled._lower_priority(child.pid, 19)
+        assert os.getpriority(os.PRIO_PROCESS, child.pid) == 19
+        group = Path(f"/proc/{child.pid}/autogroup")
+        if group.exists():  # Linux with CONFIG_SCHED_AUTOGROUP
+            assert group.read_text().split()[-1] == "19"
+            assert Path("/proc/self/autogroup").read_text() != group.read_text()  # not the test's own session
+    finally:
+        child.kill()
+        child.wait()
