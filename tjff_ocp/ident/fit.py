@@ -903,7 +903,8 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
                      segments: Sequence[tuple[int, int]], sigma: np.ndarray, X_init: list[np.ndarray] | None = None,
                      max_iter: int = 60, verbose: bool = False, label: str = "fit",
                      soft_gaps: np.ndarray | None = None, covariance: bool = True, solver: str = "gn",
-                     stop_above: tuple[int, float] | None = None) -> FitResult:
+                     stop_above: tuple[int, float] | None = None,
+                     bounds: dict[str, tuple[float, float]] | None = None) -> FitResult:
     """Multiple-shooting output-error estimate of ``free`` parameters (and the states).
 
     Parameters
@@ -928,6 +929,8 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
         ``k`` iterations and its whitened cost is still above ``cost`` (``gn`` only): a fit that only
         matters if it comes near another one's cost (the rival of a screened candidate, see
         ``ident/pipeline.py``) is not run to its iteration limit
+    bounds : ``{name: (low, high)}`` in place of the estimator's bounds (:func:`_bounds`) of those parameters (a
+        screen held in the plausible range of the base parameters, ``ident/triple.py``)
 
     Returns
     -------
@@ -982,7 +985,7 @@ def fit_output_error(model: VehicleModel, data: Dataset, free: Sequence[str], p0
             lbw[i, seg_first] = ubw[i, seg_first] = W0[i, seg_first]
     lbt, ubt = np.zeros(len(free)), np.zeros(len(free))
     for k, (n, i) in enumerate(zip(free, idx)):
-        lo, hi = _bounds(n, model.p_nominal[i])
+        lo, hi = bounds[n] if bounds and n in bounds else _bounds(n, model.p_nominal[i])
         p0[i] = min(max(p0[i], lo), hi)
         th0[k] = p0[i]
         lbt[k] = (lo - p0[i]) / scales[k] if np.isfinite(lo) else -np.inf

@@ -266,7 +266,8 @@ def _model(params: VehicleParams) -> VehicleModel:
 def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]], free_base: Sequence[str],
            p_prev: np.ndarray | None, prev_model: VehicleModel | None, data: Dataset, train, sigma, verbose: bool,
            label: str, nominal_base: bool = False, start: dict[str, float] | None = None, covariance: bool = True,
-           max_iter: int | None = None, stop_above: tuple[int, float] | None = None):
+           max_iter: int | None = None, stop_above: tuple[int, float] | None = None,
+           bounds: dict[str, tuple[float, float]] | None = None):
     """Build the augmented model and refit all free parameters (base + effects) by output error.
 
     ``effects`` holds (candidate name, parameters freed): a candidate may be restricted to the
@@ -275,7 +276,8 @@ def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]]
     base parameters ``free_base``); with ``nominal_base`` the base parameters start from their
     nominal values instead (see :func:`_refit_two_starts`); ``start`` overrides the start of the
     candidate's parameters (a profiled shape parameter and its magnitude, see :func:`_shape_start`).
-    ``stop_above``: see :func:`tjff_ocp.ident.fit.fit_output_error` (a rival that cannot compete).
+    ``stop_above``: see :func:`tjff_ocp.ident.fit.fit_output_error` (a rival that cannot compete); ``bounds``: the
+    same function's (a screen held in the base parameters' plausible range, :mod:`tjff_ocp.ident.triple`).
     """
     aug = augment_params(params, [e for e, _ in effects])
     model = _model(aug)
@@ -303,7 +305,8 @@ def _refit(params: VehicleParams, effects: Sequence[tuple[str, tuple[str, ...]]]
     for n, v in (start or {}).items():
         p0[model.param_names.index(n)] = v
     fit = fit_output_error(model, data, free, p0, train, sigma, verbose=verbose, label=label, covariance=covariance,
-                           max_iter=FIT_MAX_ITER if max_iter is None else max_iter, stop_above=stop_above)
+                           max_iter=FIT_MAX_ITER if max_iter is None else max_iter, stop_above=stop_above,
+                           bounds=bounds)
     return model, fit
 
 
@@ -769,7 +772,8 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
     heave damping x30 with either one alone; a servo lag with a payload, where the best-ranked refit does not
     converge), nothing starts the combination. Called only then, and only when the base fit itself is not a physical
     vehicle (:func:`_base_checks` of the base fit: something is missing). The pool (:func:`_pair_pool`): the best-
-    ranked eligible candidates and the best screened static set (when the base fit's thrust or torque coefficient is
+    ranked eligible candidates, the actuator lags the ranking cannot place (:func:`_blind_lags`: a damping run away
+    upward), and the best screened static set (when the base fit's thrust or torque coefficient is
     implausible, the eligible actuator lags are paired with that set as well: their linearized direction scales with
     the thrust, so the ranking at such a fit cannot see them); every valid pair (:func:`_pair_valid`) is fitted
     jointly from nominal for :data:`SCREEN_MAX_ITER` iterations (as the screening, in parallel), the one of lowest
@@ -785,6 +789,12 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
     if not options.pair_screen or not _base_checks(fit0, model0, options.free) or deadline_passed(state):
         return None
     items = _pair_pool(eligible, state)
+    lags = _blind_lags(scores, items, fit0, model0, options)
+    if lags:
+        # (the ranking is blind to an actuator lag behind a damping run away upward: see _blind_lags)
+        items += [(n,) for n in lags]
+        _log(log, f"trace:   pairs: base damping above its range ({', '.join(_damping_up(fit0, model0, options))}): "
+                  f"{', '.join(lags)} added to the pool whatever its ranking", verbose)
     parts = [(tuple(a), tuple(b)) for i, a in enumerate(items) for b in items[i + 1:] if _pair_valid(a, b)]
     nom0 = dict(zip(model0.param_names, model0.p_nominal))
     thrust_off = [n for n in acceptance.implausible(options.free, [fit0.p[model0.param_names.index(n)] for n in
@@ -1006,6 +1016,35 @@ def _current_pairs(eligible: Sequence[CandidateScore], items: Sequence[tuple[str
     if not up:
         return []
     return [(("current",), tuple(it)) for it in items if _pair_valid(("current",), it)]
+
+
+def _damping_up(fit0: FitResult, model0: VehicleModel, options: IdentOptions) -> list[str]:
+    """The linear damping coefficients of the base fit ``fit0`` above their plausible range (run away upward to
+    absorb what the model lacks)."""
+    nom0 = dict(zip(model0.param_names, model0.p_nominal))
+    return [n for n, r in acceptance.implausible(options.free, [fit0.p[model0.param_names.index(n)] for n in options.free],
+                                                 nom0).items() if n.startswith("dL_") and r > 1.0]
+
+
+def _blind_lags(scores: Sequence[CandidateScore], items: Sequence[tuple[str, ...]], fit0: FitResult,
+                model0: VehicleModel, options: IdentOptions) -> list[str]:
+    """The actuator lags added to :func:`_screen_pairs`'s pool when the ranking cannot place them: at a base fit
+    whose linear damping ran away *upward* the damping has taken the lag's part (both slow the response to a
+    command), so a lag's linearized direction there is that of a lag behind a vehicle damped x10-x30, and its score
+    and sign say nothing (blind seed 13 case 11, a current with a servo lag, full state: ``servo_lag`` at LM 0.0,
+    p 0.98, "unphysical sign", left out of the pool; the pairs without it all ran away). Then every actuator without
+    a form in the pool gets one (the simpler one: ``servo_lag``, not the rate limit, whose refit is judged by its
+    limit), if identifiable with the sensors, whatever its score. Empty when no damping ran away upward."""
+    if not _damping_up(fit0, model0, options):
+        return []
+    have = {candidate(n).structural for it in items for n in it} - {""}
+    out: list[str] = []
+    for s in scores:
+        c = candidate(s.name)
+        if c.structural and c.structural not in have and s.identifiable and not simpler_form(s.name):
+            have.add(c.structural)
+            out.append(s.name)
+    return out
 
 
 def _pair_current_varies(names: Sequence[str], data: Dataset, model: VehicleModel, fit: FitResult, hold,

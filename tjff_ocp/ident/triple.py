@@ -35,7 +35,7 @@ import numpy as np
 from tjff_ocp.ident import acceptance
 from tjff_ocp.ident.candidates import augment_params, candidate
 
-__all__ = ["NEAR_FACTOR", "TRAIN_FRACTION", "TRIPLE_MAX", "pair_helps", "near_plausible", "triple_gate", "third_items", "screen_triples", "near_pairs",
+__all__ = ["NEAR_FACTOR", "TRAIN_FRACTION", "TRIPLE_MAX", "BOX_PAIRS", "plausible_box", "boxed_pairs", "pair_helps", "near_plausible", "triple_gate", "third_items", "screen_triples", "near_pairs",
            "triples_after_near_pair"]
 
 #: The pair is "close" when every base parameter outside its plausible range is within this factor beyond the
@@ -49,6 +49,33 @@ NEAR_FACTOR = 3.0
 TRAIN_FRACTION = 0.5
 #: Most third items tried (each one 12-iteration fit, two at once on two cores).
 TRIPLE_MAX = 4
+#: When no pair screen is close, this many pairs (lowest training cost of their free screens first) are screened
+#: again with the base parameters held in their plausible range (:func:`plausible_box`, :func:`boxed_pairs`).
+BOX_PAIRS = 3
+
+
+def plausible_box(free_base: Sequence[str], model) -> dict[str, tuple[float, float]]:
+    """Bounds that hold the base parameters ``free_base`` of ``model`` in their plausible range of nominal
+    (:func:`tjff_ocp.ident.acceptance.plausible_factor`) during a screen: a thrust or torque coefficient both ways,
+    a damping coefficient only upward (below its range down to the estimator's bound, as :func:`near_plausible`
+    allows it: a damping the record hardly excites shrinks, the converged fit's interval judges it). A base fit
+    run away upward absorbs whatever effect is missing in its damping (x10-x30), so free screens of two effects out
+    of three all run away too and none comes near a vehicle; in the box the damping cannot take the missing
+    effect's part, and the screens are ranked by what the *effects* explain. A boxed fit is only a ranking: the one
+    picked is fitted again without the box (:func:`tjff_ocp.ident.pipeline._converge`) and judged free."""
+    from tjff_ocp.ident.fit import _bounds
+
+    out: dict[str, tuple[float, float]] = {}
+    for n in free_base:
+        f = acceptance.plausible_factor(n)
+        if f is None or n not in model.param_names:
+            continue
+        v0 = float(model.p_nominal[model.param_names.index(n)])
+        if not v0 > 0:
+            continue
+        lo_est, _ = _bounds(n, v0)
+        out[n] = (lo_est if n.startswith("dL_") else v0 / f, v0 * f)
+    return out
 
 
 def near_plausible(names: Sequence[str], values: Sequence[float], nominal: dict[str, float],
@@ -122,10 +149,13 @@ def third_items(names: Sequence[str], halves: Sequence[Sequence[str]], items: Se
 
 def screen_triples(params, options, names: tuple[str, ...], halves, m2, f2, cost_pair: float, gain_ok: bool,
                    finite_ok: bool, folds_failed: bool, items, eligible, scores, state: dict, model, fit, table,
-                   ho_cost: float, data, train, hold, sig: np.ndarray, judge, log: list[str], verbose: bool):
+                   ho_cost: float, data, train, hold, sig: np.ndarray, judge, log: list[str], verbose: bool,
+                   box: dict[str, tuple[float, float]] | None = None):
     """The triple screening after the best pair ``names`` (model ``m2``, converged fit ``f2``, held-out cost
     ``cost_pair``) failed (see the module text). Returns the loop's pick ``(trial + (cv_d, cv_try, cv_now),
-    names3)`` or None (also when the gate is closed: nothing is fitted then)."""
+    names3)`` or None (also when the gate is closed: nothing is fitted then). ``box``: the pair was screened with
+    the base parameters held in their plausible range (:func:`boxed_pairs`); its triples are screened in the same
+    box, and the one picked is fitted to convergence without it and judged free."""
     from tjff_ocp.ident import pipeline as pl
     from tjff_ocp.ident.fit import parallel_calls
 
@@ -140,13 +170,15 @@ def screen_triples(params, options, names: tuple[str, ...], halves, m2, f2, cost
         return None
     triples = [tuple(names) + it for it in thirds]
     pl._log(log, f"identify: [2/3] round 1: the best pair {' + '.join(names)} is close (held-out cost {cost_pair:.2f} vs "
-                 f"{ho_cost:.2f}, base parameters within x{NEAR_FACTOR:g} of their range); triples fitted jointly, warm "
-                 "from it: " + ", ".join(" + ".join(t) for t in triples), verbose)
+                 f"{ho_cost:.2f}, base parameters within x{NEAR_FACTOR:g} of their range"
+                 + ("; screened in the plausible box" if box else "") + "); triples fitted jointly, warm "
+                 "from it" + (", in the same box" if box else "") + ": " + ", ".join(" + ".join(t) for t in triples),
+            verbose)
     for t in triples:
         pl._model(augment_params(params, list(t)))
     jobs = [(pl._refit_fit, (params, [(n, candidate(n).params) for n in t], options.free, f2.p, m2, data, train, sig,
                              False, f"fit[triple {' + '.join(t)}]"),
-             {"covariance": False, "max_iter": pl.SCREEN_MAX_ITER}) for t in triples]
+             {"covariance": False, "max_iter": pl.SCREEN_MAX_ITER, "bounds": box}) for t in triples]
     got = parallel_calls(jobs, "fit[triple]", verbose)
     tries, close = pl._sort_screened("triple", triples, got, params, options, log, verbose)
     if not tries:
@@ -232,17 +264,62 @@ def triples_after_near_pair(params, options, near: Sequence[tuple], parts, pairs
     if not getattr(options, "triple_screen", True) or pl.deadline_passed(state):
         return None
     close = near_pairs(near, options.free)
+    box = None
     if not close:
-        return None
+        close, box = boxed_pairs(params, options, near, data, train, sig, state, log, verbose)
+        if not close:
+            return None
     _, names, m, f = close[0]
     tab, _, _ = pl.error_table(m, data, f.p, hold, sig, options.horizon)
     cost = float(np.sum(pl._heldout_mse(tab, options)))
     finite_ok = bool(np.isfinite(cost) and np.all(np.isfinite(f.estimate)))
-    pl._log(log, f"trace:   pair {' + '.join(names)} is close (screen converged, base parameters within "
-                 f"x{NEAR_FACTOR:g} of their range): held-out cost {cost:.2f} vs {ho_cost:.2f}, training cost "
-                 f"{f.cost:.1f} vs {fit.cost:.1f}", verbose)
+    pl._log(log, f"trace:   pair {' + '.join(names)} is close ("
+                 + ("lowest training cost in the plausible box" if box else
+                    f"screen converged, base parameters within x{NEAR_FACTOR:g} of their range")
+                 + f"): held-out cost {cost:.2f} vs {ho_cost:.2f}, training cost {f.cost:.1f} vs {fit.cost:.1f}",
+            verbose)
     halves = parts[pairs.index(names)]
     return screen_triples(params, options, names, halves, m, f, cost, pair_helps(cost, ho_cost, f.cost, fit.cost,
                                                                                  options.min_gain),
                           finite_ok, False, items, eligible, scores, state, model, fit, table, ho_cost, data, train,
-                          hold, sig, judge, log, verbose)
+                          hold, sig, judge, log, verbose, box=box)
+
+
+def boxed_pairs(params, options, near: Sequence[tuple], data, train, sig: np.ndarray, state: dict, log: list[str],
+                verbose: bool) -> tuple[list[tuple], dict | None]:
+    """When no pair screen is close (:func:`near_pairs`: all ran away x10-x30 or did not converge, the third
+    effect missing), the :data:`BOX_PAIRS` pairs of ``near`` of lowest training cost screened again from nominal
+    with the base parameters held in their plausible range (:func:`plausible_box`;
+    :data:`tjff_ocp.ident.pipeline.SCREEN_MAX_ITER` iterations, in parallel). Returns ``(close, box)``: the boxed
+    screens that ended finite, passive, with thrusters not degenerate and names consistent with the fit, lowest BIC
+    first, and the box; ``([], None)`` if none (or the time budget is spent)."""
+    from tjff_ocp.ident import pipeline as pl
+    from tjff_ocp.ident.fit import parallel_calls
+
+    if pl.deadline_passed(state):
+        return [], None
+    cands = sorted((t for t in near if np.isfinite(t[3].cost)), key=lambda t: t[3].cost)[:BOX_PAIRS]
+    if not cands:
+        return [], None
+    box = plausible_box(options.free, cands[0][2])
+    pl._log(log, "trace:   pairs: none is close; the pairs of lowest training cost screened again from nominal with "
+                 "the base parameters held in their plausible range: " + ", ".join(" + ".join(t[1]) for t in cands),
+            verbose)
+    jobs = [(pl._refit_fit, (params, [(n, candidate(n).params) for n in names], options.free, m.p_nominal, m, data,
+                             train, sig, False, f"fit[boxed pair {' + '.join(names)}]"),
+             {"nominal_base": True, "covariance": False, "max_iter": pl.SCREEN_MAX_ITER, "bounds": box})
+            for _, names, m, _ in cands]
+    got = parallel_calls(jobs, "fit[boxed pair]", verbose)
+    out = []
+    for (_, names, m, _), f in zip(cands, got):
+        ok = bool(np.isfinite(f.cost)) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
+        vals = {n: float(f.p[m.param_names.index(n)]) for n in m.param_names}
+        nom = {n: float(v) for n, v in zip(m.param_names, m.p_nominal)}
+        good = bool(ok and acceptance.passivity_violation(vals) >= 0 and not acceptance.degenerate(vals, nom)
+                    and not acceptance.efficiency_violation(vals) and not pl._screen_inconsistent(names, m, f))
+        bic = float(f.cost + len(f.free) * np.log(max(f.n_res, 2))) if ok else float("inf")
+        pl._log(log, f"trace:   boxed pair {' + '.join(names)}: training cost {f.cost:.1f} ({f.status}), BIC {bic:.1f}"
+                     + ("" if good else "; not passive, degenerate or inconsistent"), verbose)
+        if good:
+            out.append((bic, names, m, f))
+    return sorted(out, key=lambda t: t[0]), (box if out else None)
