@@ -1032,19 +1032,16 @@ def _blind_lags(scores: Sequence[CandidateScore], items: Sequence[tuple[str, ...
     whose linear damping ran away *upward* the damping has taken the lag's part (both slow the response to a
     command), so a lag's linearized direction there is that of a lag behind a vehicle damped x10-x30, and its score
     and sign say nothing (blind seed 13 case 11, a current with a servo lag, full state: ``servo_lag`` at LM 0.0,
-    p 0.98, "unphysical sign", left out of the pool; the pairs without it all ran away). Then every actuator without
-    a form in the pool gets one (the simpler one: ``servo_lag``, not the rate limit, whose refit is judged by its
-    limit), if identifiable with the sensors, whatever its score. Empty when no damping ran away upward."""
+    p 0.98, "unphysical sign", left out of the pool; the pairs without it all ran away). Then every form of each
+    actuator that has none in the pool is added (both servo forms: the ranking cannot tell a plain lag from a
+    rate-limited one, and a rate-limited servo fitted as a plain lag runs away as well: ``servo_lag + current``
+    x14.8 heave damping where ``servo_rate_limit + current`` converges), if identifiable with the sensors, whatever
+    its score. Empty when no damping ran away upward."""
     if not _damping_up(fit0, model0, options):
         return []
     have = {candidate(n).structural for it in items for n in it} - {""}
-    out: list[str] = []
-    for s in scores:
-        c = candidate(s.name)
-        if c.structural and c.structural not in have and s.identifiable and not simpler_form(s.name):
-            have.add(c.structural)
-            out.append(s.name)
-    return out
+    return [s.name for s in scores if candidate(s.name).structural and candidate(s.name).structural not in have
+            and s.identifiable]
 
 
 def _pair_current_varies(names: Sequence[str], data: Dataset, model: VehicleModel, fit: FitResult, hold,
