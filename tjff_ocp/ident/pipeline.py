@@ -820,13 +820,21 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
         _model(augment_params(params, list(names)))
     got = _pair_fits(params, pairs, options, model0, data, train, sig, state, log, verbose)
     tries, near = _sort_screened("pair", pairs, got, params, options, log, verbose)
+    box = None
     if not tries:
         _log(log, "trace:   pairs: none leaves the base parameters physical", verbose)
-        # three effects: a pair whose base parameters are only near their range (the third one missing)
-        from tjff_ocp.ident.triple import triples_after_near_pair
-        return triples_after_near_pair(params, options, near, parts, pairs, items, eligible, scores, state, model, fit,
-                                       table, ho_cost, data, train, hold, sig, judge, log, verbose)
+        from tjff_ocp.ident.triple import boxed_pairs, near_pairs, triples_after_near_pair
+        if near_pairs(near, options.free):
+            # three effects: a pair whose base parameters are only near their range (the third one missing)
+            return triples_after_near_pair(params, options, near, parts, pairs, items, eligible, scores, state, model,
+                                           fit, table, ho_cost, data, train, hold, sig, judge, log, verbose)
+        # every pair ran away with the damping (or did not converge): the pairs of lowest training cost screened
+        # again with the base parameters held in their plausible range; the best one is judged free, as a pair
+        tries, box = boxed_pairs(params, options, near, data, train, sig, state, log, verbose)
+        if not tries:
+            return None
     _, names, m, f = min(tries, key=lambda t: t[0])
+    boxed = (names, m, f) if box else None
     halves = parts[pairs.index(names)]
     m2, f2 = _converge(params, names, options.free, m, f, data, train, sig, verbose)
     if f2.success:
@@ -879,11 +887,13 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
         # three effects: the best pair close but not accepted (the third one missing); the gate is cheap
         from tjff_ocp.ident.triple import pair_helps, screen_triples
         folds_failed = cv_try is not None and not np.all(cv_try.costs < cv_now.costs)
+        # (a pair found in the plausible box: its triples start from the boxed fit, in the same box)
+        m_t, f_t = (boxed[1], boxed[2]) if boxed is not None and boxed[0] == names else (m2, f2)
         return screen_triples(params, options, names, [h for h in ([n for n in h if n in names] for h in halves) if h],
-                              m2, f2, cost, z > 3.0 and pair_helps(cost, ho_cost, f2.cost, fit.cost, options.min_gain),
+                              m_t, f_t, cost, z > 3.0 and pair_helps(cost, ho_cost, f2.cost, fit.cost, options.min_gain),
                               not fin, folds_failed,
                               items, eligible, scores, state, model, fit, table, ho_cost, data, train, hold, sig, judge,
-                              log, verbose)
+                              log, verbose, box=box)
     _log(log, f"trace: pair {' + '.join(names)} passes every check (held-out cost {cost:.2f} vs {ho_cost:.2f}, every "
               "fold, plausible base parameters, noise floor)", verbose)
     return tr + (cv_d, cv_try, cv_now), names

@@ -264,31 +264,27 @@ def triples_after_near_pair(params, options, near: Sequence[tuple], parts, pairs
     if not getattr(options, "triple_screen", True) or pl.deadline_passed(state):
         return None
     close = near_pairs(near, options.free)
-    box = None
     if not close:
-        close, box = boxed_pairs(params, options, near, data, train, sig, state, log, verbose)
-        if not close:
-            return None
+        return None
     _, names, m, f = close[0]
     tab, _, _ = pl.error_table(m, data, f.p, hold, sig, options.horizon)
     cost = float(np.sum(pl._heldout_mse(tab, options)))
     finite_ok = bool(np.isfinite(cost) and np.all(np.isfinite(f.estimate)))
-    pl._log(log, f"trace:   pair {' + '.join(names)} is close ("
-                 + ("lowest training cost in the plausible box" if box else
-                    f"screen converged, base parameters within x{NEAR_FACTOR:g} of their range")
-                 + f"): held-out cost {cost:.2f} vs {ho_cost:.2f}, training cost {f.cost:.1f} vs {fit.cost:.1f}",
-            verbose)
+    pl._log(log, f"trace:   pair {' + '.join(names)} is close (screen converged, base parameters within "
+                 f"x{NEAR_FACTOR:g} of their range): held-out cost {cost:.2f} vs {ho_cost:.2f}, training cost "
+                 f"{f.cost:.1f} vs {fit.cost:.1f}", verbose)
     halves = parts[pairs.index(names)]
     return screen_triples(params, options, names, halves, m, f, cost, pair_helps(cost, ho_cost, f.cost, fit.cost,
                                                                                  options.min_gain),
                           finite_ok, False, items, eligible, scores, state, model, fit, table, ho_cost, data, train,
-                          hold, sig, judge, log, verbose, box=box)
+                          hold, sig, judge, log, verbose)
 
 
 def boxed_pairs(params, options, near: Sequence[tuple], data, train, sig: np.ndarray, state: dict, log: list[str],
                 verbose: bool) -> tuple[list[tuple], dict | None]:
-    """When no pair screen is close (:func:`near_pairs`: all ran away x10-x30 or did not converge, the third
-    effect missing), the :data:`BOX_PAIRS` pairs of ``near`` of lowest training cost screened again from nominal
+    """When no pair screen is physical or close (:func:`near_pairs`: all ran away x10-x30 or did not converge in
+    the screen's iterations), the :data:`BOX_PAIRS` pairs of ``near`` of lowest training cost screened again from
+    nominal
     with the base parameters held in their plausible range (:func:`plausible_box`;
     :data:`tjff_ocp.ident.pipeline.SCREEN_MAX_ITER` iterations, in parallel). Returns ``(close, box)``: the boxed
     screens that ended finite, passive, with thrusters not degenerate and names consistent with the fit, lowest BIC
