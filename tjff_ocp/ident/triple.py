@@ -186,11 +186,16 @@ def screen_triples(params, options, names: tuple[str, ...], halves, m2, f2, cost
         # below its range: acceptance.undetermined) counts as implausible there; a close triple is converged with
         # its covariance and judged by the full checks
         tries = near_pairs(close, options.free)
+        if not tries and box:
+            # in the box a screen that has not converged in its iterations is still a ranking (the box keeps its
+            # base parameters in range): the best passive one is converged free and judged by the full checks
+            tries = sorted((t for t in close if _box_ok(t[1], t[2], t[3])), key=lambda t: t[0])[:1]
         if not tries:
             pl._log(log, "trace:   triples: none leaves the base parameters physical or near their range", verbose)
             return None
-        pl._log(log, f"trace:   triples: none physical in the screen; {' + '.join(tries[0][1])} is near its range and "
-                     "converged with its covariance", verbose)
+        pl._log(log, f"trace:   triples: none physical in the screen; {' + '.join(tries[0][1])} is "
+                     + ("the lowest BIC in the plausible box" if box else "near its range")
+                     + " and converged with its covariance", verbose)
     _, t3, m, f = min(tries, key=lambda x: x[0])
     m3, f3 = pl._converge(params, t3, options.free, m, f, data, train, sig, verbose)
     why: list[str] = []
@@ -309,13 +314,23 @@ def boxed_pairs(params, options, near: Sequence[tuple], data, train, sig: np.nda
     out = []
     for (_, names, m, _), f in zip(cands, got):
         ok = bool(np.isfinite(f.cost)) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
-        vals = {n: float(f.p[m.param_names.index(n)]) for n in m.param_names}
-        nom = {n: float(v) for n, v in zip(m.param_names, m.p_nominal)}
-        good = bool(ok and acceptance.passivity_violation(vals) >= 0 and not acceptance.degenerate(vals, nom)
-                    and not acceptance.efficiency_violation(vals) and not pl._screen_inconsistent(names, m, f))
+        good = ok and _box_ok(names, m, f)
         bic = float(f.cost + len(f.free) * np.log(max(f.n_res, 2))) if ok else float("inf")
         pl._log(log, f"trace:   boxed pair {' + '.join(names)}: training cost {f.cost:.1f} ({f.status}), BIC {bic:.1f}"
                      + ("" if good else "; not passive, degenerate or inconsistent"), verbose)
         if good:
             out.append((bic, names, m, f))
     return sorted(out, key=lambda t: t[0]), (box if out else None)
+
+
+def _box_ok(names: Sequence[str], m, f) -> bool:
+    """A boxed screen that may be converged free and judged: finite, its damping matrix passive, its thrusters and
+    rotor efficiencies not degenerate, its names consistent with the fit (a payload that adds mass)."""
+    from tjff_ocp.ident import pipeline as pl
+
+    if not np.isfinite(f.cost) or f.status in ("Free_Run_Diverged", "Linear_Solver_Failed"):
+        return False
+    vals = {n: float(f.p[m.param_names.index(n)]) for n in m.param_names}
+    nom = {n: float(v) for n, v in zip(m.param_names, m.p_nominal)}
+    return bool(acceptance.passivity_violation(vals) >= 0 and not acceptance.degenerate(vals, nom)
+                and not acceptance.efficiency_violation(vals) and not pl._screen_inconsistent(names, m, f))
