@@ -893,7 +893,7 @@ def _screen_pairs(params: VehicleParams, options: IdentOptions, eligible: Sequen
                               m_t, f_t, cost, z > 3.0 and pair_helps(cost, ho_cost, f2.cost, fit.cost, options.min_gain),
                               not fin, folds_failed,
                               items, eligible, scores, state, model, fit, table, ho_cost, data, train, hold, sig, judge,
-                              log, verbose, box=box)
+                              log, verbose, box=box, pair_fit=(m2, f2))
     _log(log, f"trace: pair {' + '.join(names)} passes every check (held-out cost {cost:.2f} vs {ho_cost:.2f}, every "
               "fold, plausible base parameters, noise floor)", verbose)
     return tr + (cv_d, cv_try, cv_now), names

@@ -150,12 +150,17 @@ def third_items(names: Sequence[str], halves: Sequence[Sequence[str]], items: Se
 def screen_triples(params, options, names: tuple[str, ...], halves, m2, f2, cost_pair: float, gain_ok: bool,
                    finite_ok: bool, folds_failed: bool, items, eligible, scores, state: dict, model, fit, table,
                    ho_cost: float, data, train, hold, sig: np.ndarray, judge, log: list[str], verbose: bool,
-                   box: dict[str, tuple[float, float]] | None = None):
+                   box: dict[str, tuple[float, float]] | None = None, pair_fit: tuple | None = None):
     """The triple screening after the best pair ``names`` (model ``m2``, converged fit ``f2``, held-out cost
     ``cost_pair``) failed (see the module text). Returns the loop's pick ``(trial + (cv_d, cv_try, cv_now),
     names3)`` or None (also when the gate is closed: nothing is fitted then). ``box``: the pair was screened with
     the base parameters held in their plausible range (:func:`boxed_pairs`); its triples are screened in the same
-    box, and the one picked is fitted to convergence without it and judged free."""
+    box, and the one picked is fitted to convergence without it and judged free. ``pair_fit``: ``(model, fit)`` of
+    the pair converged free (default ``m2, f2``): the triple must improve on its held-out error only if its base
+    parameters are plausible; a pair whose damping ran away has a free run that the damping keeps near the data
+    (the reason for :data:`TRAIN_FRACTION`), so against it the third effect must lower the *training* cost by
+    ``min_gain`` instead (blind seed 22 case 3000: the right triple, converged with every base parameter
+    plausible, held-out 12536 against the pair's 2214, whose heave damping was x11.3)."""
     from tjff_ocp.ident import pipeline as pl
     from tjff_ocp.ident.fit import parallel_calls
 
@@ -214,9 +219,14 @@ def screen_triples(params, options, names: tuple[str, ...], halves, m2, f2, cost
     if not (cost < ho_cost * (1 - options.min_gain) and z > 3.0):
         why.append(f"does not improve the held-out error enough ({cost:.2f} vs {ho_cost:.2f}) or is not significant "
                    f"(|z| {z:.1f})")
-    if not cost < cost_pair * (1 - options.min_gain):
-        why.append(f"does not improve on the pair {' + '.join(names)} by {options.min_gain:.0%} (held-out cost "
-                   f"{cost:.2f} vs {cost_pair:.2f})")
+    mp, fp = pair_fit if pair_fit is not None else (m2, f2)
+    if not pl._base_checks(fp, mp, options.free):
+        if not cost < cost_pair * (1 - options.min_gain):
+            why.append(f"does not improve on the pair {' + '.join(names)} by {options.min_gain:.0%} (held-out cost "
+                       f"{cost:.2f} vs {cost_pair:.2f})")
+    elif not f3.cost < fp.cost * (1 - options.min_gain):
+        why.append(f"does not improve on the pair {' + '.join(names)} (its base parameters implausible) by "
+                   f"{options.min_gain:.0%} in training cost ({f3.cost:.1f} vs {fp.cost:.1f})")
     fin = acceptance.non_finite({"estimates": f3.estimate, "intervals": np.r_[f3.ci_low, f3.ci_high],
                                  "held-out errors": np.r_[tab.rmse_free, tab.rmse_k]})
     if fin:
