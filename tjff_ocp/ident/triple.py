@@ -35,7 +35,7 @@ import numpy as np
 from tjff_ocp.ident import acceptance
 from tjff_ocp.ident.candidates import augment_params, candidate
 
-__all__ = ["NEAR_FACTOR", "TRAIN_FRACTION", "TRIPLE_MAX", "pair_helps", "near_plausible", "triple_gate", "third_items", "screen_triples", "near_pairs",
+__all__ = ["NEAR_FACTOR", "TRAIN_FRACTION", "TRIPLE_MAX", "BOX_PAIRS", "plausible_box", "boxed_pairs", "pair_helps", "near_plausible", "triple_gate", "third_items", "screen_triples", "near_pairs",
            "triples_after_near_pair"]
 
 #: The pair is "close" when every base parameter outside its plausible range is within this factor beyond the
@@ -49,6 +49,33 @@ NEAR_FACTOR = 3.0
 TRAIN_FRACTION = 0.5
 #: Most third items tried (each one 12-iteration fit, two at once on two cores).
 TRIPLE_MAX = 4
+#: When no pair screen is close, this many pairs (lowest training cost of their free screens first) are screened
+#: again with the base parameters held in their plausible range (:func:`plausible_box`, :func:`boxed_pairs`).
+BOX_PAIRS = 3
+
+
+def plausible_box(free_base: Sequence[str], model) -> dict[str, tuple[float, float]]:
+    """Bounds that hold the base parameters ``free_base`` of ``model`` in their plausible range of nominal
+    (:func:`tjff_ocp.ident.acceptance.plausible_factor`) during a screen: a thrust or torque coefficient both ways,
+    a damping coefficient only upward (below its range down to the estimator's bound, as :func:`near_plausible`
+    allows it: a damping the record hardly excites shrinks, the converged fit's interval judges it). A base fit
+    run away upward absorbs whatever effect is missing in its damping (x10-x30), so free screens of two effects out
+    of three all run away too and none comes near a vehicle; in the box the damping cannot take the missing
+    effect's part, and the screens are ranked by what the *effects* explain. A boxed fit is only a ranking: the one
+    picked is fitted again without the box (:func:`tjff_ocp.ident.pipeline._converge`) and judged free."""
+    from tjff_ocp.ident.fit import _bounds
+
+    out: dict[str, tuple[float, float]] = {}
+    for n in free_base:
+        f = acceptance.plausible_factor(n)
+        if f is None or n not in model.param_names:
+            continue
+        v0 = float(model.p_nominal[model.param_names.index(n)])
+        if not v0 > 0:
+            continue
+        lo_est, _ = _bounds(n, v0)
+        out[n] = (lo_est if n.startswith("dL_") else v0 / f, v0 * f)
+    return out
 
 
 def near_plausible(names: Sequence[str], values: Sequence[float], nominal: dict[str, float],
@@ -122,10 +149,18 @@ def third_items(names: Sequence[str], halves: Sequence[Sequence[str]], items: Se
 
 def screen_triples(params, options, names: tuple[str, ...], halves, m2, f2, cost_pair: float, gain_ok: bool,
                    finite_ok: bool, folds_failed: bool, items, eligible, scores, state: dict, model, fit, table,
-                   ho_cost: float, data, train, hold, sig: np.ndarray, judge, log: list[str], verbose: bool):
+                   ho_cost: float, data, train, hold, sig: np.ndarray, judge, log: list[str], verbose: bool,
+                   box: dict[str, tuple[float, float]] | None = None, pair_fit: tuple | None = None):
     """The triple screening after the best pair ``names`` (model ``m2``, converged fit ``f2``, held-out cost
     ``cost_pair``) failed (see the module text). Returns the loop's pick ``(trial + (cv_d, cv_try, cv_now),
-    names3)`` or None (also when the gate is closed: nothing is fitted then)."""
+    names3)`` or None (also when the gate is closed: nothing is fitted then). ``box``: the pair was screened with
+    the base parameters held in their plausible range (:func:`boxed_pairs`); its triples are screened in the same
+    box, and the one picked is fitted to convergence without it and judged free. ``pair_fit``: ``(model, fit)`` of
+    the pair converged free (default ``m2, f2``): the triple must improve on its held-out error only if its base
+    parameters are plausible; a pair whose damping ran away has a free run that the damping keeps near the data
+    (the reason for :data:`TRAIN_FRACTION`), so against it the third effect must lower the *training* cost by
+    ``min_gain`` instead (blind seed 22 case 3000: the right triple, converged with every base parameter
+    plausible, held-out 12536 against the pair's 2214, whose heave damping was x11.3)."""
     from tjff_ocp.ident import pipeline as pl
     from tjff_ocp.ident.fit import parallel_calls
 
@@ -140,13 +175,15 @@ def screen_triples(params, options, names: tuple[str, ...], halves, m2, f2, cost
         return None
     triples = [tuple(names) + it for it in thirds]
     pl._log(log, f"identify: [2/3] round 1: the best pair {' + '.join(names)} is close (held-out cost {cost_pair:.2f} vs "
-                 f"{ho_cost:.2f}, base parameters within x{NEAR_FACTOR:g} of their range); triples fitted jointly, warm "
-                 "from it: " + ", ".join(" + ".join(t) for t in triples), verbose)
+                 f"{ho_cost:.2f}, base parameters within x{NEAR_FACTOR:g} of their range"
+                 + ("; screened in the plausible box" if box else "") + "); triples fitted jointly, warm "
+                 "from it" + (", in the same box" if box else "") + ": " + ", ".join(" + ".join(t) for t in triples),
+            verbose)
     for t in triples:
         pl._model(augment_params(params, list(t)))
     jobs = [(pl._refit_fit, (params, [(n, candidate(n).params) for n in t], options.free, f2.p, m2, data, train, sig,
                              False, f"fit[triple {' + '.join(t)}]"),
-             {"covariance": False, "max_iter": pl.SCREEN_MAX_ITER}) for t in triples]
+             {"covariance": False, "max_iter": pl.SCREEN_MAX_ITER, "bounds": box}) for t in triples]
     got = parallel_calls(jobs, "fit[triple]", verbose)
     tries, close = pl._sort_screened("triple", triples, got, params, options, log, verbose)
     if not tries:
@@ -154,11 +191,16 @@ def screen_triples(params, options, names: tuple[str, ...], halves, m2, f2, cost
         # below its range: acceptance.undetermined) counts as implausible there; a close triple is converged with
         # its covariance and judged by the full checks
         tries = near_pairs(close, options.free)
+        if not tries and box:
+            # in the box a screen that has not converged in its iterations is still a ranking (the box keeps its
+            # base parameters in range): the best passive one is converged free and judged by the full checks
+            tries = sorted((t for t in close if _box_ok(t[1], t[2], t[3])), key=lambda t: t[0])[:1]
         if not tries:
             pl._log(log, "trace:   triples: none leaves the base parameters physical or near their range", verbose)
             return None
-        pl._log(log, f"trace:   triples: none physical in the screen; {' + '.join(tries[0][1])} is near its range and "
-                     "converged with its covariance", verbose)
+        pl._log(log, f"trace:   triples: none physical in the screen; {' + '.join(tries[0][1])} is "
+                     + ("the lowest BIC in the plausible box" if box else "near its range")
+                     + " and converged with its covariance", verbose)
     _, t3, m, f = min(tries, key=lambda x: x[0])
     m3, f3 = pl._converge(params, t3, options.free, m, f, data, train, sig, verbose)
     why: list[str] = []
@@ -177,9 +219,14 @@ def screen_triples(params, options, names: tuple[str, ...], halves, m2, f2, cost
     if not (cost < ho_cost * (1 - options.min_gain) and z > 3.0):
         why.append(f"does not improve the held-out error enough ({cost:.2f} vs {ho_cost:.2f}) or is not significant "
                    f"(|z| {z:.1f})")
-    if not cost < cost_pair * (1 - options.min_gain):
-        why.append(f"does not improve on the pair {' + '.join(names)} by {options.min_gain:.0%} (held-out cost "
-                   f"{cost:.2f} vs {cost_pair:.2f})")
+    mp, fp = pair_fit if pair_fit is not None else (m2, f2)
+    if not pl._base_checks(fp, mp, options.free):
+        if not cost < cost_pair * (1 - options.min_gain):
+            why.append(f"does not improve on the pair {' + '.join(names)} by {options.min_gain:.0%} (held-out cost "
+                       f"{cost:.2f} vs {cost_pair:.2f})")
+    elif not f3.cost < fp.cost * (1 - options.min_gain):
+        why.append(f"does not improve on the pair {' + '.join(names)} (its base parameters implausible) by "
+                   f"{options.min_gain:.0%} in training cost ({f3.cost:.1f} vs {fp.cost:.1f})")
     fin = acceptance.non_finite({"estimates": f3.estimate, "intervals": np.r_[f3.ci_low, f3.ci_high],
                                  "held-out errors": np.r_[tab.rmse_free, tab.rmse_k]})
     if fin:
@@ -246,3 +293,54 @@ def triples_after_near_pair(params, options, near: Sequence[tuple], parts, pairs
                                                                                  options.min_gain),
                           finite_ok, False, items, eligible, scores, state, model, fit, table, ho_cost, data, train,
                           hold, sig, judge, log, verbose)
+
+
+def boxed_pairs(params, options, near: Sequence[tuple], data, train, sig: np.ndarray, state: dict, log: list[str],
+                verbose: bool) -> tuple[list[tuple], dict | None]:
+    """When no pair screen is physical or close (:func:`near_pairs`: all ran away x10-x30 or did not converge in
+    the screen's iterations), the :data:`BOX_PAIRS` pairs of ``near`` of lowest training cost screened again from
+    nominal
+    with the base parameters held in their plausible range (:func:`plausible_box`;
+    :data:`tjff_ocp.ident.pipeline.SCREEN_MAX_ITER` iterations, in parallel). Returns ``(close, box)``: the boxed
+    screens that ended finite, passive, with thrusters not degenerate and names consistent with the fit, lowest BIC
+    first, and the box; ``([], None)`` if none (or the time budget is spent)."""
+    from tjff_ocp.ident import pipeline as pl
+    from tjff_ocp.ident.fit import parallel_calls
+
+    if pl.deadline_passed(state):
+        return [], None
+    cands = sorted((t for t in near if np.isfinite(t[3].cost)), key=lambda t: t[3].cost)[:BOX_PAIRS]
+    if not cands:
+        return [], None
+    box = plausible_box(options.free, cands[0][2])
+    pl._log(log, "trace:   pairs: none is close; the pairs of lowest training cost screened again from nominal with "
+                 "the base parameters held in their plausible range: " + ", ".join(" + ".join(t[1]) for t in cands),
+            verbose)
+    jobs = [(pl._refit_fit, (params, [(n, candidate(n).params) for n in names], options.free, m.p_nominal, m, data,
+                             train, sig, False, f"fit[boxed pair {' + '.join(names)}]"),
+             {"nominal_base": True, "covariance": False, "max_iter": pl.SCREEN_MAX_ITER, "bounds": box})
+            for _, names, m, _ in cands]
+    got = parallel_calls(jobs, "fit[boxed pair]", verbose)
+    out = []
+    for (_, names, m, _), f in zip(cands, got):
+        ok = bool(np.isfinite(f.cost)) and f.status not in ("Free_Run_Diverged", "Linear_Solver_Failed")
+        good = ok and _box_ok(names, m, f)
+        bic = float(f.cost + len(f.free) * np.log(max(f.n_res, 2))) if ok else float("inf")
+        pl._log(log, f"trace:   boxed pair {' + '.join(names)}: training cost {f.cost:.1f} ({f.status}), BIC {bic:.1f}"
+                     + ("" if good else "; not passive, degenerate or inconsistent"), verbose)
+        if good:
+            out.append((bic, names, m, f))
+    return sorted(out, key=lambda t: t[0]), (box if out else None)
+
+
+def _box_ok(names: Sequence[str], m, f) -> bool:
+    """A boxed screen that may be converged free and judged: finite, its damping matrix passive, its thrusters and
+    rotor efficiencies not degenerate, its names consistent with the fit (a payload that adds mass)."""
+    from tjff_ocp.ident import pipeline as pl
+
+    if not np.isfinite(f.cost) or f.status in ("Free_Run_Diverged", "Linear_Solver_Failed"):
+        return False
+    vals = {n: float(f.p[m.param_names.index(n)]) for n in m.param_names}
+    nom = {n: float(v) for n, v in zip(m.param_names, m.p_nominal)}
+    return bool(acceptance.passivity_violation(vals) >= 0 and not acceptance.degenerate(vals, nom)
+                and not acceptance.efficiency_violation(vals) and not pl._screen_inconsistent(names, m, f))
