@@ -286,6 +286,20 @@ def test_tether_vertical_part_is_reported_with_what_the_record_determines():
         assert "in the data" in res.vertical_part["words"]
 
 
+def depth_record(k: float = 0.9, effects: dict | None = None):
+    """The depth probe's IMU + depth record (20 s at 25 Hz, seed 3) with a force along z_n of ``k`` N/m per
+    m of depth below z_n = 1 m (none for ``k = 0``) and the truth's ``effects``; with its noise sigmas, the
+    nominal model and the 70/30 split."""
+    p0 = load_vehicle()
+    terms = (GenericTerm("z_n", "z_n", k, 1.0),) if k else ()
+    r = synthesize(SynthConfig(duration=20.0, rate=25.0, seed=3, sensors="imu_depth", effects=effects or {}),
+                   params=p0.replace(generic_terms=terms))
+    sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
+    m = build_model(p0)
+    tr, ho = split_segments(r.data.n, 0.3)
+    return r, sig, m, tr, ho
+
+
 @pytest.mark.parametrize("k_true", [0.9, 0.0])
 def test_depth_probe_names_buoyancy_lost_with_depth_and_nothing_without(k_true):
     """The depth probe (discovery.depth_probe): a force along z_n growing with depth (k > 0: a hull losing
@@ -296,13 +310,7 @@ def test_depth_probe_names_buoyancy_lost_with_depth_and_nothing_without(k_true):
 
     from tjff_ocp.ident.discovery import DEPTH_PROBE_HORIZON, depth_probe
 
-    p0 = load_vehicle()
-    terms = (GenericTerm("z_n", "z_n", k_true, 1.0),) if k_true else ()
-    r = synthesize(SynthConfig(duration=20.0, rate=25.0, seed=3, sensors="imu_depth"),
-                   params=p0.replace(generic_terms=terms))
-    sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
-    m = build_model(p0)
-    tr, ho = split_segments(r.data.n, 0.3)
+    r, sig, m, tr, ho = depth_record(k_true)
     got = depth_probe(m, SimpleNamespace(p=m.p_nominal, free=()), r.data, tr, ho, sig, 1.0, 0.5, 0.05,
                       lambda tab: tab.whitened_mse_free)
     rep = got["report"]
@@ -328,12 +336,7 @@ def test_depth_probe_stops_a_refit_far_from_the_noise_floor():
 
     from tjff_ocp.ident.discovery import DEPTH_PROBE_STOP_FACTOR, DEPTH_PROBE_STOP_ITER, depth_probe
 
-    p0 = load_vehicle()
-    r = synthesize(SynthConfig(duration=20.0, rate=25.0, seed=3, sensors="imu_depth"),
-                   params=p0.replace(generic_terms=(GenericTerm("z_n", "z_n", 0.9, 1.0),)))
-    sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
-    m = build_model(p0)
-    tr, ho = split_segments(r.data.n, 0.3)
+    r, sig, m, tr, ho = depth_record(0.9)
     args = (m, SimpleNamespace(p=m.p_nominal, free=()), r.data, tr, ho, sig, 1.0, 0.5, 0.05,
             lambda tab: tab.whitened_mse_free)
     kept = depth_probe(*args, stop_cost=DEPTH_PROBE_STOP_FACTOR * 1.6)
@@ -344,9 +347,7 @@ def test_depth_probe_stops_a_refit_far_from_the_noise_floor():
     n_res = len(r.data.output_names) * sum(i1 - i0 for i0, i1 in tr)
     assert kept["report"]["stop_above"]["cost"] == pytest.approx(16.0 * n_res)
     # more than a depth force missing (a rotor lag and a CG shift beside it): the refit crawls far above the floor
-    r2 = synthesize(SynthConfig(duration=20.0, rate=25.0, seed=3, sensors="imu_depth",
-                                effects={"rotor_lag": (0.15,), "cg_offset": (0.003, -0.003)}),
-                    params=p0.replace(generic_terms=(GenericTerm("z_n", "z_n", 0.9, 1.0),)))
+    r2 = depth_record(0.9, effects={"rotor_lag": (0.15,), "cg_offset": (0.003, -0.003)})[0]
     stopped = depth_probe(m, SimpleNamespace(p=m.p_nominal, free=()), r2.data, tr, ho, sig, 1.0, 0.5, 0.05,
                           lambda tab: tab.whitened_mse_free, stop_cost=DEPTH_PROBE_STOP_FACTOR * 1.6)
     assert not stopped["accepted"]
@@ -364,12 +365,7 @@ def test_depth_probe_holds_a_run_away_heave_damping_at_nominal():
     from tjff_ocp.ident.discovery import depth_probe, depth_probe_fits
     from tjff_ocp.ident.fit import _SMOOTH_CACHE, ParallelCalls
 
-    p0 = load_vehicle()
-    r = synthesize(SynthConfig(duration=20.0, rate=25.0, seed=3, sensors="imu_depth"),
-                   params=p0.replace(generic_terms=(GenericTerm("z_n", "z_n", 0.9, 1.0),)))
-    sig = np.array([r.noise_sigma[c] for c in r.data.output_names])
-    m = build_model(p0)
-    tr, ho = split_segments(r.data.n, 0.3)
+    r, sig, m, tr, ho = depth_record(0.9)
     i = m.param_names.index("dL_heave")
     p = m.p_nominal.copy()
     p[i] *= 5.0
